@@ -1,0 +1,25 @@
+"""pathgraph: kinodynamic path switching for robot manipulators.
+
+Robot → path → projected dynamics (eq. 2) → constraints (eqs. 3-4) → reach-avoid sets (Definition 1)
+→ profiles (eq. 6) → trajectories.
+"""
+from .errors import InfeasibleError, InputError, PathError, PathgraphError, RobotError
+from .robot import Robot
+from .path import HermitePath, LinearPath, Path, PolynomialPath, SplinePath
+from .dynamics import PathDynamics, path_dynamics
+from .constraints import CONSTRAINTS
+from .sets import (PhasePlane, ReachableSet, ReachAvoidSet, SpeedSet, forward_reachable_set, phase_plane,
+                   phase_planes, reach_avoid_set, reach_avoid_sets)
+from .profile import Profile, time_optimal_profile, velocity_profile
+from .trajectory import Trajectory
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "PathgraphError", "InputError", "RobotError", "PathError", "InfeasibleError",
+    "Robot", "Path", "LinearPath", "PolynomialPath", "SplinePath", "HermitePath",
+    "PathDynamics", "path_dynamics", "CONSTRAINTS",
+    "PhasePlane", "SpeedSet", "ReachAvoidSet", "ReachableSet", "phase_plane", "phase_planes",
+    "reach_avoid_set", "reach_avoid_sets", "forward_reachable_set",
+    "Profile", "velocity_profile", "time_optimal_profile", "Trajectory",
+]

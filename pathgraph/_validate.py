@@ -1,0 +1,47 @@
+"""Argument checks shared by the public functions (one place for the messages)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InputError
+
+
+def finite_array(value, name: str, *, shape: tuple | None = None, ndim: int | None = None,
+                 error: type[InputError] = InputError) -> np.ndarray:
+    """``value`` as a float array, or ``error`` naming ``name`` if it is not numeric, finite and shaped."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise error(f"{name} must be numeric, got {value!r}") from None
+    if ndim is not None and arr.ndim != ndim:
+        raise error(f"{name} must have {ndim} dimension(s), got shape {arr.shape}")
+    if shape is not None:
+        if arr.shape != tuple(shape):
+            raise error(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise error(f"{name} must be finite, got {arr.tolist() if arr.size < 20 else 'non-finite entries'}")
+    return arr
+
+
+def positive_int(value, name: str) -> int:
+    """``value`` as an int >= 1, or an InputError."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"{name} must be a positive integer, got {value!r}")
+    if value < 1:
+        raise InputError(f"{name} must be a positive integer, got {value}")
+    return int(value)
+
+
+def speed_interval(value, name: str) -> tuple[float, float]:
+    """A path-speed interval (lo, hi) with 0 <= lo <= hi; hi may be +inf."""
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a pair (lo, hi) of path speeds, got {value!r}") from None
+    if np.isnan(lo) or np.isnan(hi) or np.isinf(lo):
+        raise InputError(f"{name} must be finite numbers (hi may be inf), got ({lo}, {hi})")
+    if lo < 0:
+        raise InputError(f"{name} must have lo >= 0 (path speeds are non-negative), got ({lo}, {hi})")
+    if lo > hi:
+        raise InputError(f"{name} is empty: lo = {lo} > hi = {hi}")
+    return lo, hi

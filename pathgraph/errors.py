@@ -1,0 +1,22 @@
+"""The exceptions pathgraph raises. Every error a caller can cause is a :class:`PathgraphError`."""
+from __future__ import annotations
+
+
+class PathgraphError(Exception):
+    """Base class of every error pathgraph raises on purpose."""
+
+
+class InputError(PathgraphError, ValueError):
+    """An argument is malformed: wrong shape, non-finite, out of range, inconsistent."""
+
+
+class RobotError(InputError):
+    """A robot cannot be loaded or its limits are unusable."""
+
+
+class PathError(InputError):
+    """A path is malformed or evaluated outside its interval."""
+
+
+class InfeasibleError(PathgraphError):
+    """A request is well formed but no motion satisfies the limits (e.g. a start outside the set)."""

@@ -1,0 +1,179 @@
+"""Joint-space paths q(s), s in [0, 1]: any object callable as ``path(s, order)`` (toppra's protocol)."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from ._validate import finite_array
+from .errors import PathError
+
+_S_TOL = 1e-9
+
+
+class Path:
+    """Base of pathgraph's paths. ``path(s, order)`` gives the exact ``order``-th derivative in s.
+
+    ``s`` may be a scalar (result shape (dof,)) or an array (result shape (len(s), dof)).
+    """
+
+    dof: int
+    path_interval = (0.0, 1.0)
+
+    def __call__(self, s, order: int = 0) -> np.ndarray:
+        if order not in (0, 1, 2, 3):
+            raise PathError(f"order must be 0, 1, 2 or 3, got {order!r}")
+        try:
+            arr = np.asarray(s, dtype=float)
+        except (TypeError, ValueError):
+            raise PathError(f"path parameter s must be numeric, got {s!r}") from None
+        if not np.all(np.isfinite(arr)):
+            raise PathError("path parameter s must be finite")
+        if arr.size and (arr.min() < -_S_TOL or arr.max() > 1.0 + _S_TOL):
+            raise PathError(f"path parameter s must lie in [0, 1], got [{arr.min():.6g}, {arr.max():.6g}]")
+        flat = np.clip(arr.reshape(-1), 0.0, 1.0)
+        out = self._eval(flat, order)
+        return out[0] if arr.ndim == 0 else out.reshape(arr.shape + (self.dof,))
+
+    def _eval(self, s: np.ndarray, order: int) -> np.ndarray:  # (n,) -> (n, dof)
+        raise NotImplementedError
+
+    # toppra's Interpolator names, so a pathgraph path serves toppra's constraints unchanged
+    def eval(self, s) -> np.ndarray:
+        return self(s, 0)
+
+    def evald(self, s) -> np.ndarray:
+        return self(s, 1)
+
+    def evaldd(self, s) -> np.ndarray:
+        return self(s, 2)
+
+    @property
+    def start(self) -> np.ndarray:
+        return self(0.0)
+
+    @property
+    def end(self) -> np.ndarray:
+        return self(1.0)
+
+    def length(self, n: int = 256) -> float:
+        """Joint-space arc length (Gauss-Legendre quadrature of |q'(s)|)."""
+        x, w = np.polynomial.legendre.leggauss(n)
+        return float(0.5 * np.sum(w * np.linalg.norm(self(0.5 * (x + 1.0), 1), axis=1)))
+
+
+class LinearPath(Path):
+    """q(s) = q0 + s (q1 - q0) (eq. 14)."""
+
+    def __init__(self, q0, q1):
+        self.q0 = finite_array(q0, "q0", ndim=1, error=PathError)
+        self.q1 = finite_array(q1, "q1", shape=self.q0.shape, error=PathError)
+        self.dof = self.q0.size
+        self.direction = self.q1 - self.q0
+
+    def _eval(self, s, order):
+        if order == 0:
+            return self.q0 + s[:, None] * self.direction
+        if order == 1:
+            return np.broadcast_to(self.direction, (s.size, self.dof)).copy()
+        return np.zeros((s.size, self.dof))
+
+    def __repr__(self):
+        return f"LinearPath({self.q0.tolist()}, {self.q1.tolist()})"
+
+
+class PolynomialPath(Path):
+    """q_j(s) = sum_k coeffs[j, k] s^k: one row per joint, increasing powers of s (as the paper's q_A)."""
+
+    def __init__(self, coeffs):
+        c = finite_array(coeffs, "coeffs", error=PathError)
+        if c.ndim != 2 or c.shape[1] < 1:
+            raise PathError(f"coeffs must be a (dof, degree + 1) array, got shape {c.shape}")
+        self.coeffs = c
+        self.dof = c.shape[0]
+        self._derivs = [c]
+        for _ in range(3):
+            d = self._derivs[-1]
+            k = np.arange(1, d.shape[1])
+            self._derivs.append(d[:, 1:] * k if d.shape[1] > 1 else np.zeros((self.dof, 1)))
+
+    def _eval(self, s, order):
+        c = self._derivs[order]
+        out = np.zeros((s.size, self.dof)) + c[:, -1]
+        for k in range(c.shape[1] - 2, -1, -1):  # Horner
+            out = out * s[:, None] + c[:, k]
+        return out
+
+    def __repr__(self):
+        return f"PolynomialPath({self.coeffs.tolist()})"
+
+
+class SplinePath(Path):
+    """C² cubic spline through ``waypoints`` (rows), knots by chord length (or uniform) scaled to [0, 1]."""
+
+    def __init__(self, waypoints, knots: str | np.ndarray = "chord", bc_type="not-a-knot"):
+        w = finite_array(waypoints, "waypoints", ndim=2, error=PathError)
+        if w.shape[0] < 2:
+            raise PathError(f"a spline needs at least 2 waypoints, got {w.shape[0]}")
+        if isinstance(knots, str):
+            if knots == "chord":
+                seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
+                if np.any(seg <= 1e-12 * max(1.0, float(np.abs(w).max()))):
+                    raise PathError("consecutive waypoints coincide; remove duplicates or pass knots")
+                u = np.concatenate([[0.0], np.cumsum(seg)])
+            elif knots == "uniform":
+                u = np.arange(w.shape[0], dtype=float)
+            else:
+                raise PathError(f"knots must be 'chord', 'uniform' or an array, got {knots!r}")
+        else:
+            u = finite_array(knots, "knots", shape=(w.shape[0],), error=PathError)
+        if np.any(np.diff(u) <= 0):
+            raise PathError("knots must be strictly increasing")
+        u = (u - u[0]) / (u[-1] - u[0])
+        self.waypoints = w
+        self.knots = u
+        self.dof = w.shape[1]
+        kind = "not-a-knot" if (bc_type == "not-a-knot" and w.shape[0] < 4) else bc_type
+        if w.shape[0] == 2:
+            kind = "natural"
+        try:
+            self._spline = CubicSpline(u, w, bc_type=kind, axis=0)
+        except ValueError as exc:
+            raise PathError(f"cannot build spline: {exc}") from None
+        self._derivs = [self._spline] + [self._spline.derivative(k) for k in (1, 2, 3)]
+
+    def _eval(self, s, order):
+        return self._derivs[order](s)
+
+    def __repr__(self):
+        return f"SplinePath({self.waypoints.shape[0]} waypoints, dof={self.dof})"
+
+
+class HermitePath(Path):
+    """Cubic Hermite segment from q0 to q1 with derivatives dq0 = q'(0), dq1 = q'(1) (w.r.t. s)."""
+
+    def __init__(self, q0, q1, dq0, dq1):
+        self.q0 = finite_array(q0, "q0", ndim=1, error=PathError)
+        n = self.q0.shape
+        self.q1 = finite_array(q1, "q1", shape=n, error=PathError)
+        self.dq0 = finite_array(dq0, "dq0", shape=n, error=PathError)
+        self.dq1 = finite_array(dq1, "dq1", shape=n, error=PathError)
+        self.dof = n[0]
+        # power-basis coefficients: q(s) = a0 + a1 s + a2 s^2 + a3 s^3
+        d = self.q1 - self.q0
+        coeffs = np.stack([self.q0, self.dq0, 3 * d - 2 * self.dq0 - self.dq1, -2 * d + self.dq0 + self.dq1], axis=1)
+        self._poly = PolynomialPath(coeffs)
+
+    def _eval(self, s, order):
+        return self._poly._eval(s, order)
+
+    def __repr__(self):
+        return f"HermitePath({self.q0.tolist()} -> {self.q1.tolist()})"
+
+
+def check_path(path, dof: int | None = None):
+    """``path`` if it follows the protocol (callable, ``dof``, values finite), else a PathError."""
+    if not callable(path) or not hasattr(path, "dof"):
+        raise PathError(f"a path must be callable as path(s, order) and have .dof, got {type(path).__name__}")
+    if dof is not None and int(path.dof) != dof:
+        raise PathError(f"path has {path.dof} joints, the robot has {dof}")
+    return path

@@ -1,0 +1,330 @@
+"""The phase plane of a path and its sets: admissible region (eq. 4), reach-avoid sets (Definition 1)
+and forward-reachable sets, as intervals of ṡ at the grid points.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import recursion
+from ._validate import finite_array, positive_int, speed_interval
+from .constraints import StageRows, select, stage_rows
+from .dynamics import PathDynamics, path_dynamics_batch
+from .errors import InputError
+from .path import check_path
+from .robot import Robot
+
+_GRID_TOL = 1e-12
+
+
+def make_grid(n_grid: int, s_target: float = 1.0) -> np.ndarray:
+    """``n_grid`` equal intervals on [0, 1], with ``s_target`` inserted as a grid point if it is not one."""
+    n = positive_int(n_grid, "n_grid")
+    grid = np.linspace(0.0, 1.0, n + 1)
+    k = int(np.argmin(np.abs(grid - s_target)))
+    if abs(grid[k] - s_target) > _GRID_TOL:
+        grid = np.sort(np.append(grid, s_target))
+    return grid
+
+
+def _check_grid(grid) -> np.ndarray:
+    s = finite_array(grid, "grid", ndim=1)
+    if s.size < 2 or abs(s[0]) > _GRID_TOL or abs(s[-1] - 1.0) > _GRID_TOL or np.any(np.diff(s) <= 0):
+        raise InputError("grid must increase strictly from 0 to 1 with at least 2 points")
+    return s
+
+
+@dataclass(frozen=True, eq=False)
+class PhasePlane:
+    """A path's (s, ṡ) plane on a grid: eq. 2 coefficients, constraint rows and the admissible region X.
+
+    Immutable and shareable (a pinocchio ``Model``-like object); every set is computed from it.
+    """
+
+    robot: Robot
+    path: object
+    s: np.ndarray
+    dynamics: PathDynamics
+    constraints: tuple[str, ...]
+    margin: float
+    rows: StageRows
+    x_adm_lo: np.ndarray          # admissible region X (eq. 4) as x = ṡ² ranges; lo > hi where empty
+    x_adm_hi: np.ndarray
+
+    @property
+    def n_grid(self) -> int:
+        return self.s.size - 1
+
+    @property
+    def ds(self) -> np.ndarray:
+        return np.diff(self.s)
+
+    def index(self, s: float, name: str = "s") -> int:
+        """Index of grid point ``s`` (an InputError if ``s`` is not on the grid)."""
+        s = float(s)
+        k = int(np.argmin(np.abs(self.s - s)))
+        if abs(self.s[k] - s) > 1e-9:
+            raise InputError(f"{name} = {s} is not a grid point; build the plane with it in the grid")
+        return k
+
+    def admissible(self) -> "SpeedSet":
+        """The admissible region X (eq. 4) as a set of ṡ intervals."""
+        ok = self.x_adm_lo <= self.x_adm_hi
+        return SpeedSet(self, self.s, np.where(ok, self.x_adm_lo, 0.0), np.where(ok, self.x_adm_hi, 0.0), ok)
+
+    def reach_avoid_set(self, target=(0.0, 0.0), s_target: float = 1.0) -> "ReachAvoidSet":
+        """R(X_T) for X_T = {s = s_target, ṡ in target} (Definition 1), on this plane's grid."""
+        it = self.index(s_target, "s_target")
+        tlo, thi = speed_interval(target, "target")
+        xlo, xhi = tlo * tlo, thi * thi
+        if self.x_adm_lo[it] <= self.x_adm_hi[it] and (xlo > self.x_adm_hi[it] * (1 + 1e-12) + 1e-300
+                                                         or xhi < self.x_adm_lo[it] * (1 - 1e-12)):
+            raise InputError(
+                f"target ṡ in [{tlo:.6g}, {thi:.6g}] at s = {s_target:g} lies outside the admissible speeds "
+                f"[{np.sqrt(max(self.x_adm_lo[it], 0)):.6g}, {np.sqrt(self.x_adm_hi[it]):.6g}] there")
+        Klo = np.empty(it + 1)
+        Khi = np.empty(it + 1)
+        P, R, W = self.rows.P, self.rows.R, self.rows.W
+        empty_at = recursion.backward_one(P, R, W, self.x_adm_lo, self.x_adm_hi, self.ds, it,
+                                          xlo, xhi, Klo, Khi)
+        return ReachAvoidSet._make(self, Klo, Khi, empty_at, (tlo, thi), float(self.s[it]))
+
+    def reachable_set(self, start=(0.0, 0.0), s_start: float = 0.0, s_end: float = 1.0,
+                      within: "SpeedSet | None" = None) -> "ReachableSet":
+        """Forward-reachable set from ṡ in ``start`` at ``s_start``, inside ``within`` (default X)."""
+        i0 = self.index(s_start, "s_start")
+        it = self.index(s_end, "s_end")
+        if it <= i0:
+            raise InputError(f"s_end = {s_end} must exceed s_start = {s_start}")
+        lo, hi = speed_interval(start, "start")
+        if within is None:
+            Blo, Bhi = self.x_adm_lo, self.x_adm_hi
+        else:
+            if within.plane is not self:
+                raise InputError("`within` belongs to another phase plane")
+            Blo = np.full(self.s.size, 1.0)
+            Bhi = np.full(self.s.size, 0.0)
+            n = within.s.size
+            Blo[:n] = np.where(within.mask, within.x_lower, 1.0)
+            Bhi[:n] = np.where(within.mask, within.x_upper, 0.0)
+            if it >= n:
+                raise InputError(f"s_end = {s_end} lies beyond the set's end s = {within.s[-1]}")
+        Llo = np.empty(self.s.size)
+        Lhi = np.empty(self.s.size)
+        empty_at = recursion.forward_one(self.rows.P, self.rows.R, self.rows.W, Blo, Bhi, self.ds,
+                                         i0, it, lo * lo, hi * hi, Llo, Lhi)
+        sl = slice(i0, it + 1)
+        mask = np.ones(it + 1 - i0, bool)
+        if empty_at >= 0:
+            mask[empty_at - i0:] = False
+        xl = np.where(mask, Llo[sl], 0.0)
+        xu = np.where(mask, Lhi[sl], 0.0)
+        return ReachableSet(self, self.s[sl], xl, xu, mask, start=(lo, hi))
+
+
+@dataclass(frozen=True, eq=False)
+class SpeedSet:
+    """A set of (s, ṡ) states given by an interval of ṡ at each grid point.
+
+    ``x_lower``/``x_upper`` bound ṡ² (exact); ``lower``/``upper`` bound ṡ. Where the set has no state,
+    ``mask`` is False and the bounds are 0: an explicit empty result, never NaN.
+    """
+
+    plane: PhasePlane
+    s: np.ndarray
+    x_lower: np.ndarray
+    x_upper: np.ndarray
+    mask: np.ndarray
+
+    @property
+    def lower(self) -> np.ndarray:
+        return np.sqrt(self.x_lower)
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.sqrt(self.x_upper)
+
+    @property
+    def empty(self) -> bool:
+        """True when the set holds no state at all."""
+        return not bool(self.mask.any())
+
+    def slice(self, s: float) -> tuple[float, float] | None:
+        """W(R, s) of eq. 10 as (lo, hi) in ṡ, or None where empty.
+
+        Exact at grid points; between them the bounds of ṡ² are interpolated linearly.
+        """
+        s = float(s)
+        if not np.isfinite(s) or s < self.s[0] - 1e-12 or s > self.s[-1] + 1e-12:
+            raise InputError(f"s = {s} lies outside the set's interval [{self.s[0]:g}, {self.s[-1]:g}]")
+        k = int(np.searchsorted(self.s, s))
+        k = min(max(k, 0), self.s.size - 1)
+        if abs(self.s[k] - s) <= 1e-12 or (k > 0 and abs(self.s[k - 1] - s) <= 1e-12):
+            k = k if abs(self.s[k] - s) <= 1e-12 else k - 1
+            if not self.mask[k]:
+                return None
+            return float(np.sqrt(self.x_lower[k])), float(np.sqrt(self.x_upper[k]))
+        a = k - 1
+        if not (self.mask[a] and self.mask[k]):
+            return None
+        t = (s - self.s[a]) / (self.s[k] - self.s[a])
+        xl = (1 - t) * self.x_lower[a] + t * self.x_lower[k]
+        xu = (1 - t) * self.x_upper[a] + t * self.x_upper[k]
+        return float(np.sqrt(xl)), float(np.sqrt(xu))
+
+    def contains(self, s: float, sd: float, tol: float = 1e-9) -> bool:
+        """Whether the state (s, ṡ) lies in the set (``tol`` relative on ṡ)."""
+        w = self.slice(s)
+        if w is None:
+            return False
+        lo, hi = w
+        sd = float(sd)
+        return lo - tol * max(1.0, lo) <= sd <= hi + tol * max(1.0, hi)
+
+
+@dataclass(frozen=True, eq=False)
+class ReachAvoidSet(SpeedSet):
+    """The maximal reach-avoid set R(X_T) of Definition 1 on the grid ``s`` (which ends at ``s_target``).
+
+    ``reason`` says why the set is empty, where it is.
+    """
+
+    target: tuple[float, float] = (0.0, 0.0)
+    s_target: float = 1.0
+    reason: str | None = None
+
+    @classmethod
+    def _make(cls, plane: PhasePlane, Klo, Khi, empty_at: int, target, s_target) -> "ReachAvoidSet":
+        n = Klo.size
+        mask = np.ones(n, bool)
+        reason = None
+        if empty_at >= 0:
+            mask[: empty_at + 1] = False
+            reason = _empty_reason(plane, empty_at, target, s_target)
+        return cls(plane, plane.s[:n], np.where(mask, Klo, 0.0), np.where(mask, Khi, 0.0), mask,
+                   target=target, s_target=s_target, reason=reason)
+
+    def reachable(self, start=(0.0, 0.0)) -> "ReachableSet":
+        """States of R reachable from ṡ in ``start`` at s = 0 (condition iv of Theorem 1)."""
+        return self.plane.reachable_set(start, 0.0, self.s_target, within=self)
+
+    def profile(self, sd_start: float = 0.0, lam: float = 1.0, s_start: float = 0.0):
+        """A velocity profile inside R from ṡ = ``sd_start`` (eq. 6; λ = 1 is time-optimal)."""
+        from .profile import velocity_profile
+        return velocity_profile(self, sd_start, lam=lam, s_start=s_start)
+
+    def time_optimal(self, sd_start: float = 0.0, s_start: float = 0.0):
+        """The time-optimal profile inside R from ṡ = ``sd_start`` at ``s_start``."""
+        return self.profile(sd_start, 1.0, s_start)
+
+
+@dataclass(frozen=True, eq=False)
+class ReachableSet(SpeedSet):
+    """Forward-reachable states from ``start`` (an interval of ṡ at the first grid point)."""
+
+    start: tuple[float, float] = (0.0, 0.0)
+
+
+def _empty_reason(plane: PhasePlane, i: int, target, s_target: float) -> str:
+    s = plane.s[i]
+    if plane.x_adm_lo[i] > plane.x_adm_hi[i]:
+        g = plane.dynamics.g[i]
+        tau = plane.robot.torque_limit * (1 - plane.margin)
+        M = plane.dynamics.M[i]
+        over = np.flatnonzero((np.abs(g) > tau) & (np.abs(M) <= 1e-9 * max(1.0, float(np.abs(M).max()))))
+        if over.size == 0:
+            over = np.flatnonzero(np.abs(g) > tau)
+        if over.size:
+            j = int(over[np.argmax(np.abs(g[over]) / tau[over])])
+            return (f"the limits admit no motion at s = {s:.4g}: torque limits cannot hold the arm against "
+                    f"gravity ({plane.robot.joint_names[j]} needs |g| = {abs(g[j]):.4g} N·m, limit {tau[j]:.4g})")
+        return (f"the limits admit no motion at s = {s:.4g}: no path acceleration satisfies all "
+                f"{', '.join(plane.constraints)} limits there at any speed")
+    return (f"no state at s = {s:.4g} can reach ṡ in [{target[0]:.4g}, {target[1]:.4g}] at s = {s_target:g} "
+            f"within the {', '.join(plane.constraints)} limits")
+
+
+# ----------------------------------------------------------------------------- construction
+def phase_plane(robot: Robot, path, n_grid: int = 200, constraints=None, margin: float = 0.0,
+                grid=None, s_target: float = 1.0) -> PhasePlane:
+    """The phase plane of ``path`` for ``robot`` on ``grid`` (default: ``n_grid`` equal steps)."""
+    return phase_planes(robot, [path], n_grid, constraints, margin, grid, s_target)[0]
+
+
+def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margin: float = 0.0,
+                 grid=None, s_target: float = 1.0) -> list[PhasePlane]:
+    """Phase planes of many paths on one grid: one batched rnea per sweep, one kernel call."""
+    if not isinstance(robot, Robot):
+        raise InputError(f"robot must be a pathgraph.Robot, got {type(robot).__name__}")
+    paths = list(paths)
+    if not paths:
+        raise InputError("no paths given")
+    for p in paths:
+        check_path(p, robot.dof)
+    names = select(robot, constraints)
+    try:
+        margin = float(margin)
+    except (TypeError, ValueError):
+        raise InputError(f"margin must be a number in [0, 1), got {margin!r}") from None
+    if not (0.0 <= margin < 1.0):
+        raise InputError(f"margin must lie in [0, 1), got {margin}")
+    s_target = float(s_target)
+    if not (0.0 < s_target <= 1.0):
+        raise InputError(f"s_target must lie in (0, 1], got {s_target}")
+    s = make_grid(n_grid, s_target) if grid is None else _check_grid(grid)
+    dyns = path_dynamics_batch(robot, paths, s)
+    for p, d in zip(paths, dyns):
+        for arr, what in ((d.q, "positions"), (d.dq, "first derivative"), (d.ddq, "second derivative")):
+            if not np.all(np.isfinite(arr)):
+                raise InputError(f"path {p!r} has non-finite {what} on the grid")
+    stacked = PathDynamics(s, *(np.stack([getattr(d, f) for d in dyns]) for f in ("q", "dq", "ddq", "M", "C", "g")))
+    rows = stage_rows(robot, stacked, names, margin)
+    P, R, W = (np.ascontiguousarray(a) for a in (rows.P, rows.R, rows.W))
+    xcap = np.ascontiguousarray(rows.xcap)
+    lo = np.empty(xcap.shape)
+    hi = np.empty(xcap.shape)
+    if len(paths) == 1:
+        recursion.admissible_one(P[0], R[0], W[0], xcap[0], lo[0], hi[0])
+    else:
+        recursion.admissible_many(P, R, W, xcap, lo, hi)
+    return [PhasePlane(robot, p, s, d, names, margin, StageRows(P[k], R[k], W[k], xcap[k]), lo[k], hi[k])
+            for k, (p, d) in enumerate(zip(paths, dyns))]
+
+
+def reach_avoid_set(robot: Robot, path, target=(0.0, 0.0), n_grid: int = 200, s_target: float = 1.0,
+                    constraints=None, margin: float = 0.0, grid=None) -> ReachAvoidSet:
+    """The maximal reach-avoid set R(X_T), X_T = {s = s_target, ṡ in target} (Definition 1, eq. 8).
+
+    ``constraints`` selects from ``"torque", "velocity", "acceleration", "energy", "ee_speed"`` (default:
+    all limits the robot has); ``margin`` scales every limit by (1 - margin).
+    """
+    plane = phase_plane(robot, path, n_grid, constraints, margin, grid, s_target)
+    return plane.reach_avoid_set(target, s_target)
+
+
+def reach_avoid_sets(robot: Robot, paths, target=(0.0, 0.0), n_grid: int = 200, s_target: float = 1.0,
+                     constraints=None, margin: float = 0.0, grid=None) -> list[ReachAvoidSet]:
+    """``reach_avoid_set`` for many paths at once (batched dynamics, parallel recursion)."""
+    planes = phase_planes(robot, paths, n_grid, constraints, margin, grid, s_target)
+    plane0 = planes[0]
+    it = plane0.index(s_target, "s_target")
+    tlo, thi = speed_interval(target, "target")
+    B = len(planes)
+    P = np.stack([p.rows.P for p in planes])
+    R = np.stack([p.rows.R for p in planes])
+    W = np.stack([p.rows.W for p in planes])
+    alo = np.stack([p.x_adm_lo for p in planes])
+    ahi = np.stack([p.x_adm_hi for p in planes])
+    Klo = np.empty((B, it + 1))
+    Khi = np.empty((B, it + 1))
+    empty_at = np.empty(B, np.int64)
+    recursion.backward_many(P, R, W, alo, ahi, plane0.ds, it, tlo * tlo, thi * thi, Klo, Khi, empty_at)
+    return [ReachAvoidSet._make(pl, Klo[b], Khi[b], int(empty_at[b]), (tlo, thi), float(plane0.s[it]))
+            for b, pl in enumerate(planes)]
+
+
+def forward_reachable_set(robot: Robot, path, start=(0.0, 0.0), n_grid: int = 200, constraints=None,
+                          margin: float = 0.0, grid=None) -> ReachableSet:
+    """States reachable from ṡ in ``start`` at s = 0 within the admissible region (forward recursion)."""
+    return phase_plane(robot, path, n_grid, constraints, margin, grid).reachable_set(start)
