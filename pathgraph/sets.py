@@ -9,7 +9,7 @@ import numpy as np
 
 from . import recursion
 from ._validate import finite_array, positive_int, speed_interval
-from .constraints import StageRows, select, stage_rows
+from .constraints import DISCRETIZATIONS, StageRows, interpolate_rows, select, stage_rows
 from .dynamics import PathDynamics, path_dynamics_batch
 from .errors import InputError
 from .path import check_path
@@ -48,6 +48,7 @@ class PhasePlane:
     dynamics: PathDynamics
     constraints: tuple[str, ...]
     margin: float
+    discretization: str
     rows: StageRows
     x_adm_lo: np.ndarray          # admissible region X (eq. 4) as x = ṡ² ranges; lo > hi where empty
     x_adm_hi: np.ndarray
@@ -247,13 +248,18 @@ def _empty_reason(plane: PhasePlane, i: int, target, s_target: float) -> str:
 
 # ----------------------------------------------------------------------------- construction
 def phase_plane(robot: Robot, path, n_grid: int = 200, constraints=None, margin: float = 0.0,
-                grid=None, s_target: float = 1.0) -> PhasePlane:
-    """The phase plane of ``path`` for ``robot`` on ``grid`` (default: ``n_grid`` equal steps)."""
-    return phase_planes(robot, [path], n_grid, constraints, margin, grid, s_target)[0]
+                grid=None, s_target: float = 1.0, discretization: str = "collocation") -> PhasePlane:
+    """The phase plane of ``path`` for ``robot`` on ``grid`` (default: ``n_grid`` equal steps).
+
+    ``discretization="collocation"`` checks the limits at the grid points (toppra's default);
+    ``"interpolation"`` also checks each stage's constant s̈ at the stage's far end, which cuts the
+    overshoot between grid points from first to second order in the step.
+    """
+    return phase_planes(robot, [path], n_grid, constraints, margin, grid, s_target, discretization)[0]
 
 
 def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margin: float = 0.0,
-                 grid=None, s_target: float = 1.0) -> list[PhasePlane]:
+                 grid=None, s_target: float = 1.0, discretization: str = "collocation") -> list[PhasePlane]:
     """Phase planes of many paths on one grid: one batched rnea per sweep, one kernel call."""
     if not isinstance(robot, Robot):
         raise InputError(f"robot must be a pathgraph.Robot, got {type(robot).__name__}")
@@ -269,6 +275,8 @@ def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margi
         raise InputError(f"margin must be a number in [0, 1), got {margin!r}") from None
     if not (0.0 <= margin < 1.0):
         raise InputError(f"margin must lie in [0, 1), got {margin}")
+    if discretization not in DISCRETIZATIONS:
+        raise InputError(f"discretization must be one of {DISCRETIZATIONS}, got {discretization!r}")
     s_target = float(s_target)
     if not (0.0 < s_target <= 1.0):
         raise InputError(f"s_target must lie in (0, 1], got {s_target}")
@@ -280,6 +288,8 @@ def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margi
                 raise InputError(f"path {p!r} has non-finite {what} on the grid")
     stacked = PathDynamics(s, *(np.stack([getattr(d, f) for d in dyns]) for f in ("q", "dq", "ddq", "M", "C", "g")))
     rows = stage_rows(robot, stacked, names, margin)
+    if discretization == "interpolation":
+        rows = interpolate_rows(rows, np.diff(s))
     P, R, W = (np.ascontiguousarray(a) for a in (rows.P, rows.R, rows.W))
     xcap = np.ascontiguousarray(rows.xcap)
     lo = np.empty(xcap.shape)
@@ -288,25 +298,28 @@ def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margi
         recursion.admissible_one(P[0], R[0], W[0], xcap[0], lo[0], hi[0])
     else:
         recursion.admissible_many(P, R, W, xcap, lo, hi)
-    return [PhasePlane(robot, p, s, d, names, margin, StageRows(P[k], R[k], W[k], xcap[k]), lo[k], hi[k])
+    return [PhasePlane(robot, p, s, d, names, margin, discretization, StageRows(P[k], R[k], W[k], xcap[k]), lo[k], hi[k])
             for k, (p, d) in enumerate(zip(paths, dyns))]
 
 
 def reach_avoid_set(robot: Robot, path, target=(0.0, 0.0), n_grid: int = 200, s_target: float = 1.0,
-                    constraints=None, margin: float = 0.0, grid=None) -> ReachAvoidSet:
+                    constraints=None, margin: float = 0.0, grid=None,
+                    discretization: str = "collocation") -> ReachAvoidSet:
     """The maximal reach-avoid set R(X_T), X_T = {s = s_target, ṡ in target} (Definition 1, eq. 8).
 
     ``constraints`` selects from ``"torque", "velocity", "acceleration", "energy", "ee_speed"`` (default:
-    all limits the robot has); ``margin`` scales every limit by (1 - margin).
+    all limits the robot has); ``margin`` scales every limit by (1 - margin); ``discretization`` as in
+    :func:`phase_plane`.
     """
-    plane = phase_plane(robot, path, n_grid, constraints, margin, grid, s_target)
+    plane = phase_plane(robot, path, n_grid, constraints, margin, grid, s_target, discretization)
     return plane.reach_avoid_set(target, s_target)
 
 
 def reach_avoid_sets(robot: Robot, paths, target=(0.0, 0.0), n_grid: int = 200, s_target: float = 1.0,
-                     constraints=None, margin: float = 0.0, grid=None) -> list[ReachAvoidSet]:
+                     constraints=None, margin: float = 0.0, grid=None,
+                     discretization: str = "collocation") -> list[ReachAvoidSet]:
     """``reach_avoid_set`` for many paths at once (batched dynamics, parallel recursion)."""
-    planes = phase_planes(robot, paths, n_grid, constraints, margin, grid, s_target)
+    planes = phase_planes(robot, paths, n_grid, constraints, margin, grid, s_target, discretization)
     plane0 = planes[0]
     it = plane0.index(s_target, "s_target")
     tlo, thi = speed_interval(target, "target")
@@ -325,6 +338,7 @@ def reach_avoid_sets(robot: Robot, paths, target=(0.0, 0.0), n_grid: int = 200, 
 
 
 def forward_reachable_set(robot: Robot, path, start=(0.0, 0.0), n_grid: int = 200, constraints=None,
-                          margin: float = 0.0, grid=None) -> ReachableSet:
+                          margin: float = 0.0, grid=None, discretization: str = "collocation") -> ReachableSet:
     """States reachable from ṡ in ``start`` at s = 0 within the admissible region (forward recursion)."""
-    return phase_plane(robot, path, n_grid, constraints, margin, grid).reachable_set(start)
+    plane = phase_plane(robot, path, n_grid, constraints, margin, grid, discretization=discretization)
+    return plane.reachable_set(start)
