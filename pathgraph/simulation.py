@@ -19,7 +19,8 @@ class SimulationResult:
     t: np.ndarray
     q: np.ndarray
     dq: np.ndarray
-    tau: np.ndarray          # commanded torques
+    tau: np.ndarray          # commanded torques: feedforward + joint PD correction
+    tau_ff: np.ndarray       # M(s) u + C(s) ṡ² + g(s) at the estimated path state: what the feedback asks for
     s: np.ndarray
     sd: np.ndarray
     x_cap_ratio: np.ndarray  # ṡ² / (cap on ṡ² from velocity, energy, speed limits) at each sample
@@ -30,9 +31,9 @@ class SimulationResult:
     def final(self) -> tuple[float, float]:
         return float(self.s[-1]), float(self.sd[-1])
 
-    def torque_ratio(self, limit: np.ndarray) -> float:
-        """Largest |τ_j| / τmax_j over the run."""
-        return float(np.max(np.abs(self.tau) / limit))
+    def torque_ratio(self, limit: np.ndarray, feedforward: bool = False) -> float:
+        """Largest |τ_j| / τmax_j over the run (of the commanded or of the feedforward torque)."""
+        return float(np.max(np.abs(self.tau_ff if feedforward else self.tau) / limit))
 
 
 def _project(path, q: np.ndarray, s: float, iterations: int = 3) -> float:
@@ -56,8 +57,8 @@ def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, d
 
     At every RK4 stage: estimate (s, ṡ), take u = clip(law(s, ṡ), D, A) at that state, command
     τ = rnea(q, q̇, q' u + q'' ṡ² + kp (q(s) - q) + kd (q' ṡ - q̇)), integrate q̈ = aba(q, q̇, τ).
-    Where no u satisfies the limits (D > A) the law's u is clipped to D and the sample is counted in
-    ``inadmissible``. The run stops when s reaches ``s_end``, when the robot stops (ṡ <= 0), or at ``t_max``.
+    Where no u satisfies the limits (D > A) the law's u is clipped to [A, D] and the sample is counted
+    in ``inadmissible``. The run stops when s reaches ``s_end``, when the robot stops (ṡ <= 0), or at ``t_max``.
     """
     robot, path = plane.robot, plane.path
     model = robot.model
@@ -73,9 +74,11 @@ def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, d
         rows = stage_at(plane, s, q0, d1, d2)
         D, A = u_bounds(rows.P[0], rows.R[0], rows.W[0], x)
         bad = D > A
-        u = (D if np.isfinite(D) else 0.0) if bad else float(np.clip(law(s, sd), D, A))
-        acc = d1 * u + d2 * sd * sd + kp * (q0 - q) + kd * (d1 * sd - v)
-        return pin.rnea(model, data, q, v, acc), s, sd, x / rows.xcap[0], bad
+        lo, hi = (A, D) if bad else (D, A)   # inadmissible: stay between the crossed bounds
+        u = float(np.clip(law(s, sd), lo, hi)) if np.isfinite(lo) or np.isfinite(hi) else 0.0
+        ff = d1 * u + d2 * sd * sd
+        acc = ff + kp * (q0 - q) + kd * (d1 * sd - v)
+        return pin.rnea(model, data, q, v, acc), s, sd, x / rows.xcap[0], bad, (q0, d1 * sd, ff)
 
     def f(q, v):
         tau = control(q, v)[0]
@@ -83,13 +86,14 @@ def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, d
 
     q = path(s0, 0).copy()
     v = path(s0, 1) * sd0
-    ts, qs, vs, taus, ss, sds, caps = [], [], [], [], [], [], []
+    ts, qs, vs, taus, ss, sds, caps, ffs = [], [], [], [], [], [], [], []
     t = 0.0
     bad_count = 0
     outcome = "timeout"
     while t <= t_max:
         state["s"] = ss[-1] if ss else float(s0)
-        tau, s, sd, cap, bad = control(q, v)
+        tau, s, sd, cap, bad, ff = control(q, v)
+        ffs.append(pin.rnea(model, data, *ff))
         bad_count += int(bad)
         ts.append(t); qs.append(q.copy()); vs.append(v.copy()); taus.append(tau); ss.append(s); sds.append(sd)
         caps.append(cap)
@@ -106,5 +110,5 @@ def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, d
         q = q + dt / 6.0 * (k1q + 2 * k2q + 2 * k3q + k4q)
         v = v + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
         t += dt
-    return SimulationResult(np.array(ts), np.array(qs), np.array(vs), np.array(taus), np.array(ss),
+    return SimulationResult(np.array(ts), np.array(qs), np.array(vs), np.array(taus), np.array(ffs), np.array(ss),
                             np.array(sds), np.array(caps), bad_count, outcome)
