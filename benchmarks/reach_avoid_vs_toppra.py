@@ -39,6 +39,7 @@ import gc  # noqa: E402
 import json  # noqa: E402
 import logging  # noqa: E402
 import platform  # noqa: E402
+import resource  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -380,13 +381,27 @@ def phase_table(title: str, phases: dict[str, float | None], floor: float | None
     return "\n".join(lines)
 
 
-def load_warning(start: float) -> str | None:
-    """A warning when other processes competed for the cores (1-minute load averages around the run)."""
-    end = os.getloadavg()[0]
-    if max(start, end) - 1.0 < 0.5:      # this benchmark itself counts for about one
+def busy_cpu_seconds() -> tuple[float, float] | None:
+    """(CPU seconds used by the whole machine, by this process) so far; None without /proc/stat."""
+    try:
+        with open("/proc/stat") as fh:
+            user, nice, system, _idle, _iowait, irq, softirq = (int(v) for v in fh.readline().split()[1:8])
+    except (OSError, ValueError):
         return None
-    return (f"WARNING: load average {start:.2f} at start, {end:.2f} at end on {os.cpu_count()} cpus: other "
-            f"processes were running, the times above are not reliable")
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    return (user + nice + system + irq + softirq) / os.sysconf("SC_CLK_TCK"), own.ru_utime + own.ru_stime
+
+
+def contention_warning(start: tuple[float, float] | None, wall: float) -> str | None:
+    """A warning when other processes took more than 10 % of a core on average during the run."""
+    end = busy_cpu_seconds()
+    if start is None or end is None:
+        return None
+    others = (end[0] - start[0]) - (end[1] - start[1])
+    if others <= 0.1 * wall:
+        return None
+    return (f"WARNING: other processes used {others:.0f} CPU-s during this {wall:.0f} s run on "
+            f"{os.cpu_count()} cpus: the times above are not reliable, rerun on an idle machine")
 
 
 def machine() -> dict[str, object]:
@@ -404,7 +419,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     settings = QUICK if args.quick else FULL
     logging.getLogger("toppra").setLevel(logging.ERROR)
-    load_start = os.getloadavg()[0]
+    cpu_start, wall_start = busy_cpu_seconds(), time.perf_counter()
 
     robot = pg.Robot.from_example("panda")
     constraints = toppra_constraints(robot)
@@ -434,7 +449,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         floor = None if case.floor is None else median_time(case.floor, case.repeats)
         phases[case.title] = {**phase_times(case.call, case.repeats), "rnea_floor": floor}
         print(phase_table(case.title, phases[case.title], floor), flush=True)
-    warning = load_warning(load_start)
+    warning = contention_warning(cpu_start, time.perf_counter() - wall_start)
     if warning:
         print("\n" + warning)
 
@@ -442,7 +457,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         result = {"machine": machine(), "settings": asdict(settings), "seed": args.seed,
                   "rows": [{**asdict(r), "ratio": r.ratio, "met": r.met,
                             "unit": "paths/s" if r.rate else "s"} for r in rows],
-                  "correctness": asdict(agreement), "phases_s": phases, "load_warning": warning}
+                  "correctness": asdict(agreement), "phases_s": phases, "contention_warning": warning}
         with open(args.json, "w") as fh:
             json.dump(result, fh, indent=2)
         print(f"\nwrote {args.json}")

@@ -33,7 +33,10 @@ def select(robot: Robot, constraints) -> tuple[str, ...]:
         return robot.available_constraints
     if isinstance(constraints, str):
         constraints = (constraints,)
-    names = tuple(dict.fromkeys(constraints))
+    try:
+        names = tuple(dict.fromkeys(constraints))
+    except TypeError:
+        raise InputError(f"constraints must be a sequence of names from {CONSTRAINTS}, got {constraints!r}") from None
     unknown = [c for c in names if c not in CONSTRAINTS]
     if unknown:
         raise InputError(f"unknown constraint {unknown[0]!r}; choose from {', '.join(CONSTRAINTS)}")

@@ -32,12 +32,13 @@ class PathDynamics:
 def projected_coefficients(robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray):
     """(M, C, g) of eq. 2 for rows of (n, dof) arrays: three batched rnea sweeps.
 
-    g = rnea(q, 0, 0); M = rnea(q, 0, q') - g; C = rnea(q, q', q'') - g.
+    g = rnea(q, 0, 0); M = rnea₀(q, 0, q'); C = rnea₀(q, q', q''), where rnea₀ runs on the model without
+    gravity, so M and C keep full precision where |M_L q'| << |g| (short paths, q' -> 0).
     """
     zero = np.zeros_like(q)
     g = robot.rnea(q, zero, zero)
-    M = robot.rnea(q, zero, dq) - g
-    C = robot.rnea(q, dq, ddq) - g
+    M = robot.rnea(q, zero, dq, gravity=False)
+    C = robot.rnea(q, dq, ddq, gravity=False)
     return M, C, g
 
 

@@ -112,6 +112,8 @@ class SplinePath(Path):
 
     def __init__(self, waypoints, knots: str | np.ndarray = "chord", bc_type="not-a-knot"):
         w = finite_array(waypoints, "waypoints", ndim=2, error=PathError)
+        if w.shape[1] == 0:
+            raise PathError("waypoints have no joints (shape {})".format(w.shape))
         if w.shape[0] < 2:
             raise PathError(f"a spline needs at least 2 waypoints, got {w.shape[0]}")
         if isinstance(knots, str):

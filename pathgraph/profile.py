@@ -77,6 +77,8 @@ def velocity_profile(ras: ReachAvoidSet, sd_start: float = 0.0, lam: float = 1.0
     x0 = min(max(sd_start ** 2, ras.x_lower[i0]), ras.x_upper[i0])
     P, R, W = ras.plane.rows.P, ras.plane.rows.R, ras.plane.rows.W
     recursion.profile_one(P, R, W, ras.x_lower, ras.x_upper, ras.plane.ds, i0, n - 1, x0, lam, xs, us)
+    if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
+        raise InfeasibleError("the profile is unbounded: no limit bounds ṡ or s̈ on this path")
     return Profile(ras, ras.s[i0:], np.sqrt(xs[i0:]), us[i0:], lam)
 
 

@@ -66,14 +66,17 @@ class Robot:
         self.ee_speed_limit = self._scalar_limit(ee_speed_limit, "ee_speed_limit")
         if ee_frame is None:
             ee_frame = model.frames[len(model.frames) - 1].name
-        if not model.existFrame(ee_frame):
+        if not isinstance(ee_frame, str) or not model.existFrame(ee_frame):
             raise RobotError(f"robot {name!r} has no frame {ee_frame!r}")
         self.ee_frame = ee_frame
         self.ee_frame_id = int(model.getFrameId(ee_frame))
         lo = model.lowerPositionLimit if position_lower is None else position_lower
         hi = model.upperPositionLimit if position_upper is None else position_upper
-        self.position_lower = np.array(lo, dtype=float).reshape(-1)
-        self.position_upper = np.array(hi, dtype=float).reshape(-1)
+        try:
+            self.position_lower = np.array(lo, dtype=float).reshape(-1)
+            self.position_upper = np.array(hi, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise RobotError(f"robot {name!r}: position limits must be numeric, got {lo!r}, {hi!r}") from None
         if self.position_lower.shape != (dof,) or self.position_upper.shape != (dof,):
             raise RobotError(f"position limits must have {dof} entries")
         if np.any(np.isnan(self.position_lower)) or np.any(self.position_lower > self.position_upper):
@@ -85,15 +88,24 @@ class Robot:
             arr.setflags(write=False)
         if self.acceleration_limit is not None:
             self.acceleration_limit.setflags(write=False)
+        self._init_scratch()
+
+    def _init_scratch(self) -> None:
+        """Per-robot scratch (pinocchio Data, pools); the model without gravity gives M and C exactly."""
         self._lock = threading.Lock()
-        self._pool = None
-        self._data = model.createData()
+        self._data = self.model.createData()
+        self._free = self.model.copy()
+        self._free.gravity.linear = np.zeros(3)
+        self._free_data = self._free.createData()
+        self._pools = {}
 
     # ----------------------------------------------------------------- construction
     @classmethod
     def from_urdf(cls, urdf: str | os.PathLike, srdf: str | os.PathLike | None = None,
                   package_dirs=None, **limits) -> "Robot":
         """Load a URDF file (limits from its ``<limit>`` tags unless given in ``limits``)."""
+        if not isinstance(urdf, (str, os.PathLike)):
+            raise RobotError(f"urdf must be a file path, got {urdf!r}")
         path = _FsPath(urdf)
         if not path.is_file():
             raise RobotError(f"URDF file not found: {urdf}")
@@ -234,15 +246,17 @@ class Robot:
         return h.hexdigest()[:16]
 
     # ----------------------------------------------------------------- batched dynamics
-    def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """Inverse dynamics tau = M(q) a + C(q, v) v + g(q) for rows of (n, dof) arrays, batched."""
+    def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, gravity: bool = True) -> np.ndarray:
+        """Inverse dynamics M(q) a + C(q, v) v (+ g(q) if ``gravity``) for rows of (n, dof) arrays, batched."""
+        model, data = (self.model, self._data) if gravity else (self._free, self._free_data)
         q = np.atleast_2d(q)
         n = q.shape[0]
         if n >= _PARALLEL_MIN_BATCH and _THREADS > 1:
             with self._lock:
-                if self._pool is None:
-                    self._pool = pin.ModelPool(self.model, _THREADS)
-                out = pin.rneaInParallel(_THREADS, self._pool, np.asfortranarray(q.T),
+                pool = self._pools.get(gravity)
+                if pool is None:
+                    pool = self._pools[gravity] = pin.ModelPool(model, _THREADS)
+                out = pin.rneaInParallel(_THREADS, pool, np.asfortranarray(q.T),
                                          np.asfortranarray(np.atleast_2d(v).T),
                                          np.asfortranarray(np.atleast_2d(a).T))
             return np.asarray(out).T
@@ -251,7 +265,7 @@ class Robot:
         a = np.atleast_2d(a)
         with self._lock:
             for k in range(n):
-                out[k] = pin.rnea(self.model, self._data, q[k], v[k], a[k])
+                out[k] = pin.rnea(model, data, q[k], v[k], a[k])
         return out
 
     def frame_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -290,15 +304,13 @@ class Robot:
     # ----------------------------------------------------------------- pickling (Dask workers)
     def __getstate__(self):
         state = self.__dict__.copy()
-        for key in ("_lock", "_pool", "_data"):
+        for key in ("_lock", "_pools", "_data", "_free", "_free_data"):
             state.pop(key)
         return state
 
     def __setstate__(self, state):
         self.__dict__.update(state)
-        self._lock = threading.Lock()
-        self._pool = None
-        self._data = self.model.createData()
+        self._init_scratch()
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, dof={self.dof}, constraints={self.available_constraints})"

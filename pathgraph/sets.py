@@ -18,6 +18,17 @@ from .robot import Robot
 _GRID_TOL = 1e-12
 
 
+def _number(value, name: str) -> float:
+    """``value`` as a finite float, or an InputError naming it."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise InputError(f"{name} must be finite, got {v}")
+    return v
+
+
 def make_grid(n_grid: int, s_target: float = 1.0) -> np.ndarray:
     """``n_grid`` equal intervals on [0, 1], with ``s_target`` inserted as a grid point if it is not one."""
     n = positive_int(n_grid, "n_grid")
@@ -63,11 +74,19 @@ class PhasePlane:
 
     def index(self, s: float, name: str = "s") -> int:
         """Index of grid point ``s`` (an InputError if ``s`` is not on the grid)."""
-        s = float(s)
+        s = _number(s, name)
         k = int(np.argmin(np.abs(self.s - s)))
         if abs(self.s[k] - s) > 1e-9:
             raise InputError(f"{name} = {s} is not a grid point; build the plane with it in the grid")
         return k
+
+    def _check_target(self, it: int, tlo: float, thi: float) -> None:
+        """InputError if the target speeds lie wholly outside the admissible speeds at grid point ``it``."""
+        alo, ahi = self.x_adm_lo[it], self.x_adm_hi[it]
+        if alo <= ahi and (tlo * tlo > ahi * (1 + 1e-12) + 1e-300 or thi * thi < alo * (1 - 1e-12)):
+            raise InputError(
+                f"target ṡ in [{tlo:.6g}, {thi:.6g}] at s = {self.s[it]:g} lies outside the admissible speeds "
+                f"[{np.sqrt(max(alo, 0)):.6g}, {np.sqrt(ahi):.6g}] there")
 
     def admissible(self) -> "SpeedSet":
         """The admissible region X (eq. 4) as a set of ṡ intervals."""
@@ -78,12 +97,8 @@ class PhasePlane:
         """R(X_T) for X_T = {s = s_target, ṡ in target} (Definition 1), on this plane's grid."""
         it = self.index(s_target, "s_target")
         tlo, thi = speed_interval(target, "target")
+        self._check_target(it, tlo, thi)
         xlo, xhi = tlo * tlo, thi * thi
-        if self.x_adm_lo[it] <= self.x_adm_hi[it] and (xlo > self.x_adm_hi[it] * (1 + 1e-12) + 1e-300
-                                                         or xhi < self.x_adm_lo[it] * (1 - 1e-12)):
-            raise InputError(
-                f"target ṡ in [{tlo:.6g}, {thi:.6g}] at s = {s_target:g} lies outside the admissible speeds "
-                f"[{np.sqrt(max(self.x_adm_lo[it], 0)):.6g}, {np.sqrt(self.x_adm_hi[it]):.6g}] there")
         Klo = np.empty(it + 1)
         Khi = np.empty(it + 1)
         P, R, W = self.rows.P, self.rows.R, self.rows.W
@@ -156,8 +171,8 @@ class SpeedSet:
 
         Exact at grid points; between them the bounds of ṡ² are interpolated linearly.
         """
-        s = float(s)
-        if not np.isfinite(s) or s < self.s[0] - 1e-12 or s > self.s[-1] + 1e-12:
+        s = _number(s, "s")
+        if s < self.s[0] - 1e-12 or s > self.s[-1] + 1e-12:
             raise InputError(f"s = {s} lies outside the set's interval [{self.s[0]:g}, {self.s[-1]:g}]")
         k = int(np.searchsorted(self.s, s))
         k = min(max(k, 0), self.s.size - 1)
@@ -180,7 +195,7 @@ class SpeedSet:
         if w is None:
             return False
         lo, hi = w
-        sd = float(sd)
+        sd = _number(sd, "sd")
         return lo - tol * max(1.0, lo) <= sd <= hi + tol * max(1.0, hi)
 
 
@@ -277,12 +292,14 @@ def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margi
         raise InputError(f"margin must lie in [0, 1), got {margin}")
     if discretization not in DISCRETIZATIONS:
         raise InputError(f"discretization must be one of {DISCRETIZATIONS}, got {discretization!r}")
-    s_target = float(s_target)
+    s_target = _number(s_target, "s_target")
     if not (0.0 < s_target <= 1.0):
         raise InputError(f"s_target must lie in (0, 1], got {s_target}")
     s = make_grid(n_grid, s_target) if grid is None else _check_grid(grid)
     dyns = path_dynamics_batch(robot, paths, s)
     for p, d in zip(paths, dyns):
+        if not np.any(d.dq):
+            raise InputError(f"path {p!r} does not move (q'(s) = 0 on the whole grid)")
         for arr, what in ((d.q, "positions"), (d.dq, "first derivative"), (d.ddq, "second derivative")):
             if not np.all(np.isfinite(arr)):
                 raise InputError(f"path {p!r} has non-finite {what} on the grid")
@@ -329,6 +346,8 @@ def reach_avoid_sets(robot: Robot, paths, target=(0.0, 0.0), n_grid: int = 200, 
     W = np.stack([p.rows.W for p in planes])
     alo = np.stack([p.x_adm_lo for p in planes])
     ahi = np.stack([p.x_adm_hi for p in planes])
+    for pl in planes:
+        pl._check_target(it, tlo, thi)
     Klo = np.empty((B, it + 1))
     Khi = np.empty((B, it + 1))
     empty_at = np.empty(B, np.int64)

@@ -38,7 +38,10 @@ class Trajectory:
             sd = profile.sd
             sdd = np.append(profile.sdd, profile.sdd[-1])
         else:
-            dt = float(dt)
+            try:
+                dt = float(dt)
+            except (TypeError, ValueError):
+                raise InputError(f"dt must be a number of seconds, got {dt!r}") from None
             if not np.isfinite(dt) or dt <= 0:
                 raise InputError(f"dt must be positive and finite, got {dt}")
             t = np.arange(0.0, T[-1], dt)

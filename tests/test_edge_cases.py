@@ -1,8 +1,7 @@
 """Edge cases of the phase-plane computations: degenerate paths, weak limits, odd targets, explicit emptiness.
 
 Every test checks a property that a wrong implementation could violate (finite values, torque limits at
-the collocation points, agreement with toppra, the exception class and message). Known pathgraph bugs are
-written as the correct behaviour and marked ``xfail(strict=True)``.
+the collocation points, agreement with toppra, the exception class and message).
 """
 from __future__ import annotations
 
@@ -22,11 +21,6 @@ Q_PANDA = np.array([0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0])
 DIR_A = np.ones(7) / np.sqrt(7.0)
 DIR_B = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0]) / np.sqrt(7.0)
 DIR_C = np.array([0.3, -0.2, 0.25, 0.3, -0.4, 0.2, 0.5])
-
-CANCELLATION_BUG = ("dynamics.projected_coefficients computes M = rnea(q, 0, q') - g and "
-                    "C = rnea(q, q', q'') - g: where |M_L q'| << |g| the subtraction cancels and the "
-                    "constraint rows carry an absolute error ~eps*|g|, so the profile exceeds the torque "
-                    "limit at its own collocation points by more than 1e-9")
 
 
 @pytest.fixture(scope="module")
@@ -117,8 +111,7 @@ SHORT_CASES = [
     pytest.param("linear", 1e-6, id="linear-1e-6"),
     pytest.param("spline", 1e-4, id="spline-1e-4"),
     pytest.param("spline", 1e-5, id="spline-1e-5"),
-    pytest.param("spline", 1e-6, id="spline-1e-6",
-                 marks=pytest.mark.xfail(strict=True, reason=CANCELLATION_BUG)),
+    pytest.param("spline", 1e-6, id="spline-1e-6"),
 ]
 
 
@@ -152,7 +145,6 @@ def test_very_short_path_interpolation_holds_limits_at_every_grid_point(panda, k
     _assert_profile_within_limits(panda, ras, last_point=True)
 
 
-@pytest.mark.xfail(strict=True, reason=CANCELLATION_BUG)
 @pytest.mark.parametrize("kind", ["linear", "spline"])
 def test_projected_coefficients_accurate_on_short_paths(panda, kind):
     """M(s) = M_L(q) q' and C(s) = M_L q'' + C_L(q, q') q' to round-off of their own size (eq. 2), however
@@ -204,10 +196,8 @@ VANISHING_CASES = [
                  (0.0, 1.0), 200, id="planar-hermite-rest-ends"),
     pytest.param("panda", lambda: _turnaround(Q_PANDA, DIR_C, 0.4), (0.4,), 200, id="panda-turnaround"),
     pytest.param("planar", lambda: _turnaround(Q_PLANAR, D_PLANAR, 0.4), (0.4,), 200, id="planar-turnaround"),
-    pytest.param("planar", lambda: _inflection(Q_PLANAR, D_PLANAR, 0.5), (0.5,), 200, id="planar-inflection",
-                 marks=pytest.mark.xfail(strict=True, reason=CANCELLATION_BUG)),
-    pytest.param("panda", lambda: _inflection(Q_PANDA, DIR_C, 0.5), (0.5,), 200, id="panda-inflection",
-                 marks=pytest.mark.xfail(strict=True, reason=CANCELLATION_BUG)),
+    pytest.param("planar", lambda: _inflection(Q_PLANAR, D_PLANAR, 0.5), (0.5,), 200, id="planar-inflection"),
+    pytest.param("panda", lambda: _inflection(Q_PANDA, DIR_C, 0.5), (0.5,), 200, id="panda-inflection"),
 ]
 
 
@@ -319,8 +309,6 @@ def test_target_negative(planar, target):
         pg.reach_avoid_set(planar, pg.LinearPath([0.0, 0.0], [0.5, 0.5]), target=target, n_grid=20)
 
 
-@pytest.mark.xfail(strict=True, reason="reach_avoid_sets skips the target-vs-admissible check of "
-                                       "PhasePlane.reach_avoid_set and returns an empty set instead")
 def test_batched_target_above_admissible_speeds_is_an_input_error(panda):
     path = pg.LinearPath(Q_PANDA, Q_PANDA + 0.3)
     with pytest.raises(pg.InputError, match="outside"):
@@ -380,7 +368,7 @@ NONFINITE_CASES = [
     ("lam-nan", lambda r: pg.reach_avoid_set(r, _LP2, n_grid=10).profile(0.0, lam=NAN), pg.InputError, "lam"),
     ("dt-nan", lambda r: pg.reach_avoid_set(r, _LP2, n_grid=10).time_optimal().trajectory(dt=NAN),
      pg.InputError, "dt must be positive and finite"),
-    ("slice-nan", lambda r: pg.reach_avoid_set(r, _LP2, n_grid=10).slice(NAN), pg.InputError, "outside"),
+    ("slice-nan", lambda r: pg.reach_avoid_set(r, _LP2, n_grid=10).slice(NAN), pg.InputError, "finite"),
 ]
 
 
@@ -460,9 +448,6 @@ def test_partially_empty_set_is_explicit(weak_planar):
 
 
 # ----------------------------------------------------------------------------- degenerate: zero length
-@pytest.mark.xfail(strict=True, reason="a zero-length path (q' = 0 everywhere) gives x_upper = inf on every "
-                                       "stage and no row with p != 0; recursion.profile_one then takes "
-                                       "u = D + lam*(inf - D) = inf and the profile's sd is [0, inf, nan, ...]")
 @pytest.mark.parametrize("robot_name", ["planar", "panda"])
 def test_zero_length_path_never_gives_nan(request, robot_name):
     robot = request.getfixturevalue(robot_name)

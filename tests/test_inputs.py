@@ -2,8 +2,7 @@
 
 Table-driven: (id, callable, expected exception class, message substring). The class is checked exactly
 (a RobotError where a RobotError is due, not just any InputError) and never a bare ValueError/TypeError
-from numpy, Python or pinocchio. Known gaps are written as the correct behaviour and marked
-``xfail(strict=True)``.
+from numpy, Python or pinocchio.
 """
 from __future__ import annotations
 
@@ -57,10 +56,6 @@ def ras(**kw):
     return pg.reach_avoid_set(args.pop("robot"), args.pop("path"), **args)
 
 
-def bug(reason: str):
-    return pytest.mark.xfail(strict=True, reason=reason)
-
-
 RobotE, PathE, InputE, InfE = pg.RobotError, pg.PathError, pg.InputError, pg.InfeasibleError
 
 CASES = [
@@ -72,8 +67,7 @@ CASES = [
     ("urdf-missing", lambda: pg.Robot.from_urdf("/nonexistent/robot.urdf"), RobotE, "URDF file not found"),
     ("urdf-directory", lambda: pg.Robot.from_urdf(FsPath(__file__).parent), RobotE, "URDF file not found"),
     ("urdf-not-xml", lambda: pg.Robot.from_urdf(__file__), RobotE, "cannot read URDF"),
-    pytest.param("urdf-none", lambda: pg.Robot.from_urdf(None), RobotE, "URDF",
-                 marks=bug("robot.py Robot.from_urdf: pathlib.Path(None) raises a bare TypeError")),
+    pytest.param("urdf-none", lambda: pg.Robot.from_urdf(None), RobotE, "urdf must be a file path"),
     ("model-not-pinocchio", lambda: pg.Robot("model"), RobotE, "must be a pinocchio.Model"),
     ("torque-wrong-length", lambda: planar().with_limits(torque_limit=[1.0, 2.0, 3.0]), RobotE,
      "torque_limit must have 2 entries, got 3"),
@@ -102,16 +96,14 @@ CASES = [
     ("ee-speed-zero", lambda: planar().with_limits(ee_speed_limit=0.0), RobotE,
      "ee_speed_limit must be positive and finite"),
     ("ee-frame-unknown", lambda: planar().with_limits(ee_frame="no_frame"), RobotE, "has no frame 'no_frame'"),
-    pytest.param("ee-frame-int", lambda: planar().with_limits(ee_frame=3), RobotE, "frame",
-                 marks=bug("robot.py Robot.__init__: model.existFrame(3) raises Boost.Python.ArgumentError")),
+    pytest.param("ee-frame-int", lambda: planar().with_limits(ee_frame=3), RobotE, "frame"),
     ("position-limits-crossed", lambda: planar().with_limits(position_lower=[0.0, 0.0],
                                                               position_upper=[-1.0, -1.0]), RobotE,
      "inconsistent position limits"),
     ("position-limits-length", lambda: planar().with_limits(position_lower=[0.0], position_upper=[1.0]), RobotE,
      "position limits must have 2 entries"),
     pytest.param("position-limits-strings", lambda: planar().with_limits(position_lower=["a", "b"]), RobotE,
-                 "position", marks=bug("robot.py Robot.__init__: np.array(['a','b'], dtype=float) raises a bare "
-                                       "ValueError for non-numeric position limits")),
+                 "position"),
     # ------------------------------------------------------------------ paths
     ("linear-q0-2d", lambda: pg.LinearPath([[0.0, 0.0]], [[1.0, 1.0]]), PathE, "q0 must have 1 dimension"),
     ("linear-q0-scalar", lambda: pg.LinearPath(0.0, 1.0), PathE, "q0 must have 1 dimension"),
@@ -133,9 +125,7 @@ CASES = [
      "knots must have shape (3,)"),
     ("spline-bc-type", lambda: pg.SplinePath([[0, 0], [1, 0], [1, 1], [2, 2]], bc_type="foo"), PathE,
      "cannot build spline"),
-    pytest.param("spline-zero-dof", lambda: pg.SplinePath(np.zeros((3, 0))), PathE, "waypoints",
-                 marks=bug("path.py SplinePath.__init__: np.abs(w).max() on a (n, 0) array raises numpy's "
-                           "'zero-size array to reduction operation' ValueError")),
+    pytest.param("spline-zero-dof", lambda: pg.SplinePath(np.zeros((3, 0))), PathE, "waypoints"),
     ("poly-1d", lambda: pg.PolynomialPath([1.0, 2.0, 3.0]), PathE, "coeffs must be a (dof, degree + 1) array"),
     ("poly-no-columns", lambda: pg.PolynomialPath(np.zeros((2, 0))), PathE,
      "coeffs must be a (dof, degree + 1) array"),
@@ -171,19 +161,15 @@ CASES = [
     ("ras-constraint-no-acceleration-bound", lambda: ras(robot=panda(), path=line7(), constraints=("velocity",)),
      InputE, "select 'torque' or 'acceleration'"),
     ("ras-constraint-empty", lambda: ras(constraints=()), InputE, "select 'torque' or 'acceleration'"),
-    pytest.param("ras-constraint-int", lambda: ras(constraints=3), InputE, "constraint",
-                 marks=bug("constraints.py select: tuple(dict.fromkeys(3)) raises a bare TypeError")),
-    pytest.param("ras-constraint-unhashable", lambda: ras(constraints=[["torque"]]), InputE, "constraint",
-                 marks=bug("constraints.py select: dict.fromkeys([['torque']]) raises a bare TypeError")),
+    pytest.param("ras-constraint-int", lambda: ras(constraints=3), InputE, "constraint"),
+    pytest.param("ras-constraint-unhashable", lambda: ras(constraints=[["torque"]]), InputE, "constraint"),
     ("ras-margin-negative", lambda: ras(margin=-0.1), InputE, "margin must lie in [0, 1), got -0.1"),
     ("ras-margin-one", lambda: ras(margin=1.0), InputE, "margin must lie in [0, 1), got 1.0"),
     ("ras-margin-string", lambda: ras(margin="x"), InputE, "margin must be a number"),
     ("ras-s-target-zero", lambda: ras(s_target=0), InputE, "s_target must lie in (0, 1], got 0.0"),
     ("ras-s-target-above-1", lambda: ras(s_target=1.5), InputE, "s_target must lie in (0, 1], got 1.5"),
-    pytest.param("ras-s-target-string", lambda: ras(s_target="end"), InputE, "s_target",
-                 marks=bug("sets.py phase_planes: float(s_target) raises a bare ValueError")),
-    pytest.param("ras-s-target-none", lambda: ras(s_target=None), InputE, "s_target",
-                 marks=bug("sets.py phase_planes: float(None) raises a bare TypeError")),
+    pytest.param("ras-s-target-string", lambda: ras(s_target="end"), InputE, "s_target"),
+    pytest.param("ras-s-target-none", lambda: ras(s_target=None), InputE, "s_target"),
     ("ras-s-target-off-grid", lambda: ras(grid=[0.0, 0.5, 1.0], s_target=0.3), InputE,
      "s_target = 0.3 is not a grid point"),
     ("ras-discretization", lambda: ras(discretization="foo"), InputE, "discretization must be one of"),
@@ -202,10 +188,8 @@ CASES = [
     ("ras-batch-no-paths", lambda: pg.reach_avoid_sets(planar(), [], n_grid=10), InputE, "no paths given"),
     # ------------------------------------------------------------------ sets
     ("slice-above", lambda: ras2().slice(1.5), InputE, "lies outside the set's interval"),
-    pytest.param("slice-string", lambda: ras2().slice("end"), InputE, "'end'",
-                 marks=bug("sets.py SpeedSet.slice: float('end') raises a bare ValueError")),
-    pytest.param("contains-string", lambda: ras2().contains(0.5, "fast"), InputE, "'fast'",
-                 marks=bug("sets.py SpeedSet.contains: float('fast') raises a bare ValueError")),
+    pytest.param("slice-string", lambda: ras2().slice("end"), InputE, "'end'"),
+    pytest.param("contains-string", lambda: ras2().contains(0.5, "fast"), InputE, "'fast'"),
     ("reachable-start-negative", lambda: ras2().reachable(start=(-1.0, 0.0)), InputE, "start must have lo >= 0"),
     ("reachable-start-empty", lambda: ras2().reachable(start=(2.0, 1.0)), InputE, "start is empty"),
     ("plane-reachable-backwards", lambda: ras2().plane.reachable_set(s_start=0.5, s_end=0.2), InputE,
@@ -222,15 +206,13 @@ CASES = [
      "s_start = 0.33 is not a grid point"),
     ("profile-s-start-at-target", lambda: ras2().time_optimal(0.0, s_start=1.0), InputE,
      "must lie before the target"),
-    pytest.param("profile-s-start-string", lambda: ras2().time_optimal(0.0, s_start="begin"), InputE, "s_start",
-                 marks=bug("sets.py PhasePlane.index: float('begin') raises a bare ValueError")),
+    pytest.param("profile-s-start-string", lambda: ras2().time_optimal(0.0, s_start="begin"), InputE, "s_start"),
     ("trajectory-dt-zero", lambda: prof2().trajectory(dt=0), InputE, "dt must be positive and finite, got 0.0"),
     ("trajectory-dt-negative", lambda: prof2().trajectory(dt=-1), InputE,
      "dt must be positive and finite, got -1.0"),
     ("trajectory-dt-nan", lambda: prof2().trajectory(dt=NAN), InputE, "dt must be positive and finite, got nan"),
     ("trajectory-dt-inf", lambda: prof2().trajectory(dt=INF), InputE, "dt must be positive and finite"),
-    pytest.param("trajectory-dt-string", lambda: prof2().trajectory(dt="fine"), InputE, "dt",
-                 marks=bug("trajectory.py Trajectory.from_profile: float('fine') raises a bare ValueError")),
+    pytest.param("trajectory-dt-string", lambda: prof2().trajectory(dt="fine"), InputE, "dt"),
 ]
 
 
