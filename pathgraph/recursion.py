@@ -41,6 +41,14 @@ def _close(lo, hi):
     return lo, hi, True
 
 
+@njit(cache=True, inline="always")
+def _mark_empty(lo_arr, hi_arr, start, stop):
+    """Write the empty interval (1, 0) into entries start..stop-1."""
+    for j in range(start, stop):
+        lo_arr[j] = 1.0
+        hi_arr[j] = 0.0
+
+
 @njit(cache=True)
 def admissible_one(P, R, W, xcap, lo_out, hi_out):
     """x-range of the admissible region X at each stage (eq. 4): D(x) <= A(x) and the caps on x."""
@@ -62,8 +70,7 @@ def admissible_one(P, R, W, xcap, lo_out, hi_out):
             lo_out[i] = lo
             hi_out[i] = hi
         else:
-            lo_out[i] = 1.0
-            hi_out[i] = 0.0
+            _mark_empty(lo_out, hi_out, i, i + 1)
 
 
 @njit(cache=True)
@@ -78,9 +85,7 @@ def backward_one(P, R, W, alo, ahi, ds, it, tlo, thi, Klo, Khi):
     hi = min(thi, ahi[it])
     lo, hi, ok = _close(lo, hi)
     if not ok or alo[it] > ahi[it]:
-        for i in range(it + 1):
-            Klo[i] = 1.0
-            Khi[i] = 0.0
+        _mark_empty(Klo, Khi, 0, it + 1)
         return it
     Klo[it] = lo
     Khi[it] = hi
@@ -105,9 +110,7 @@ def backward_one(P, R, W, alo, ahi, ds, it, tlo, thi, Klo, Khi):
                 lo, hi = _apply(coef, rhs, lo, hi)
             lo, hi, ok = _close(lo, hi)
         if not ok:
-            for j in range(i + 1):
-                Klo[j] = 1.0
-                Khi[j] = 0.0
+            _mark_empty(Klo, Khi, 0, i + 1)
             return i
         Klo[i] = lo
         Khi[i] = hi
@@ -129,9 +132,7 @@ def forward_one(P, R, W, Blo, Bhi, ds, i0, it, l0, h0, Llo, Lhi):
     hi = min(h0, Bhi[i0])
     lo, hi, ok = _close(lo, hi)
     if not ok:
-        for j in range(i0, it + 1):
-            Llo[j] = 1.0
-            Lhi[j] = 0.0
+        _mark_empty(Llo, Lhi, i0, it + 1)
         return i0
     Llo[i0] = lo
     Lhi[i0] = hi
@@ -163,9 +164,7 @@ def forward_one(P, R, W, Blo, Bhi, ds, i0, it, l0, h0, Llo, Lhi):
             ylo = 0.0
         ylo, yhi, ok = _close(ylo, yhi)
         if not ok:
-            for j in range(i + 1, it + 1):
-                Llo[j] = 1.0
-                Lhi[j] = 0.0
+            _mark_empty(Llo, Lhi, i + 1, it + 1)
             return i + 1
         Llo[i + 1] = ylo
         Lhi[i + 1] = yhi
