@@ -18,7 +18,11 @@ Ratios are toppra time / pathgraph time (for the batch: pathgraph paths/s / topp
 C² splines through 5 random Panda configurations in the middle 60 % of each joint's range (fixed seed).
 The correctness line gives the largest difference between toppra's and pathgraph's bounds of ṡ (square
 roots of the sets), relative to the path's largest ṡ bound, over every compared path: the speeds above
-are speeds of equal results. After the table, a phase breakdown shows where pathgraph's time goes.
+are speeds of equal results. After the table, a phase breakdown shows where pathgraph's time goes
+(path evaluation, rnea sweeps, constraint rows, kernels, the rest), timed inside the real calls.
+
+Run it on an idle machine: a warning is printed when other processes took CPU during the run. The script
+sets OMP_PROC_BIND=true unless it is set (see the comment at the top of the code).
 
 Run (about 1 minute on 2 cores; ``--quick`` takes about 20 s)::
 
