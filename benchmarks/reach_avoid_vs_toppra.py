@@ -249,10 +249,10 @@ def batch_row(robot: pg.Robot, constraints: list, paths: Sequence, settings: Set
 
 # ----------------------------------------------------------------------------- phase breakdown
 #: Functions timed inside pathgraph's own calls (patched in this process only, never on disk), as
-#: (module, name, phase). ``path_dynamics_batch`` contains ``projected_coefficients``. A function that
+#: (module, name, phase). ``stacked_dynamics`` contains ``projected_coefficients``. A function that
 #: no longer exists under its name is skipped, and its time then shows up under "rest".
 PHASES = (
-    (sets, "path_dynamics_batch", "dynamics"),
+    (sets, "stacked_dynamics", "dynamics"),
     (dynamics, "projected_coefficients", "rnea"),
     (sets, "stage_rows", "rows"),
     (recursion, "admissible_one", "admissible"),

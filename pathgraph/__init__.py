@@ -3,6 +3,13 @@
 Robot → path → projected dynamics (eq. 2) → constraints (eqs. 3-4) → reach-avoid sets (Definition 1)
 → profiles (eq. 6) → trajectories.
 """
+import os as _os
+
+# pinocchio's rneaInParallel runs on libgomp, which reads this when it loads. Unbound, its worker threads
+# were seen to stall every call (~8 ms whatever the batch size) in about half of the processes on a
+# 2-vCPU machine; bound, never. Set OMP_PROC_BIND yourself (before importing pinocchio) to choose otherwise.
+_os.environ.setdefault("OMP_PROC_BIND", "true")
+
 from .errors import InfeasibleError, InputError, PathError, PathgraphError, RobotError
 from .robot import Robot
 from .path import HermitePath, LinearPath, Path, PolynomialPath, SplinePath

@@ -1,6 +1,8 @@
 """Argument checks shared by the public functions (one place for the messages)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import InputError
@@ -35,10 +37,11 @@ def positive_int(value, name: str) -> int:
 def speed_interval(value, name: str) -> tuple[float, float]:
     """A path-speed interval (lo, hi) with 0 <= lo <= hi; hi may be +inf."""
     try:
-        lo, hi = (float(v) for v in value)
+        lo, hi = value
+        lo, hi = float(lo), float(hi)
     except (TypeError, ValueError):
         raise InputError(f"{name} must be a pair (lo, hi) of path speeds, got {value!r}") from None
-    if np.isnan(lo) or np.isnan(hi) or np.isinf(lo):
+    if not (lo == lo and hi == hi) or lo == math.inf:     # NaN fails x == x
         raise InputError(f"{name} must be finite numbers (hi may be inf), got ({lo}, {hi})")
     if lo < 0:
         raise InputError(f"{name} must have lo >= 0 (path speeds are non-negative), got ({lo}, {hi})")

@@ -10,7 +10,7 @@ from .robot import Robot
 
 @dataclass(frozen=True, eq=False)
 class PathDynamics:
-    """Coefficients of eq. 2 at the grid points ``s`` (each array (N+1, dof)).
+    """Coefficients of eq. 2 at the grid points ``s`` (each array (N+1, dof), or (B, N+1, dof) stacked).
 
     ``M = M_L(q) q'``, ``C = M_L(q) q'' + C_L(q, q') q'``, ``g = g_L(q)``; ``q, dq, ddq`` are the path and its
     first two s-derivatives at the grid.
@@ -23,6 +23,10 @@ class PathDynamics:
     M: np.ndarray
     C: np.ndarray
     g: np.ndarray
+
+    def path(self, k: int) -> "PathDynamics":
+        """Path ``k`` of stacked (B, N+1, dof) coefficients, as views."""
+        return PathDynamics(self.s, self.q[k], self.dq[k], self.ddq[k], self.M[k], self.C[k], self.g[k])
 
     def torque(self, sdd: np.ndarray, sd: np.ndarray) -> np.ndarray:
         """τ = M s̈ + C ṡ² + g at the grid points (eq. 2)."""
@@ -44,19 +48,18 @@ def projected_coefficients(robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.
 
 def path_dynamics(robot: Robot, path, s: np.ndarray) -> PathDynamics:
     """Eq. 2 coefficients of ``path`` on the grid ``s``."""
-    return path_dynamics_batch(robot, [path], s)[0]
+    d = stacked_dynamics(robot, [path], s)
+    return PathDynamics(d.s, d.q[0], d.dq[0], d.ddq[0], d.M[0], d.C[0], d.g[0])
 
 
-def path_dynamics_batch(robot: Robot, paths, s: np.ndarray) -> list[PathDynamics]:
-    """Eq. 2 coefficients of many paths on one grid, with one batched rnea call per sweep."""
+def stacked_dynamics(robot: Robot, paths, s: np.ndarray) -> PathDynamics:
+    """Eq. 2 coefficients of many paths on one grid, arrays (B, N+1, dof); one batched rnea per sweep."""
     s = np.asarray(s, dtype=float)
-    n = s.size
-    q = np.concatenate([p(s, 0) for p in paths])
-    dq = np.concatenate([p(s, 1) for p in paths])
-    ddq = np.concatenate([p(s, 2) for p in paths])
-    M, C, g = projected_coefficients(robot, q, dq, ddq)
-    out = []
-    for k in range(len(paths)):
-        sl = slice(k * n, (k + 1) * n)
-        out.append(PathDynamics(s, q[sl], dq[sl], ddq[sl], M[sl], C[sl], g[sl]))
-    return out
+    B, n, dof = len(paths), s.size, robot.dof
+    q = np.empty((B, n, dof))
+    dq = np.empty((B, n, dof))
+    ddq = np.empty((B, n, dof))
+    for k, p in enumerate(paths):
+        q[k], dq[k], ddq[k] = p.jet(s) if hasattr(p, "jet") else (p(s, 0), p(s, 1), p(s, 2))
+    M, C, g = projected_coefficients(robot, q.reshape(-1, dof), dq.reshape(-1, dof), ddq.reshape(-1, dof))
+    return PathDynamics(s, q, dq, ddq, M.reshape(B, n, dof), C.reshape(B, n, dof), g.reshape(B, n, dof))

@@ -37,6 +37,17 @@ class Path:
     def _eval(self, s: np.ndarray, order: int) -> np.ndarray:  # (n,) -> (n, dof)
         raise NotImplementedError
 
+    def jet(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, q', q'') at the points of the 1-D array ``s`` in one call (each (len(s), dof))."""
+        s = self._check_s(s)
+        return self._eval(s, 0), self._eval(s, 1), self._eval(s, 2)
+
+    def _check_s(self, s) -> np.ndarray:
+        arr = np.asarray(s, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(arr)) or (arr.size and (arr.min() < -_S_TOL or arr.max() > 1.0 + _S_TOL)):
+            raise PathError("path parameters s must be finite and lie in [0, 1]")
+        return np.clip(arr, 0.0, 1.0)
+
     # toppra's Interpolator names, so a pathgraph path serves toppra's constraints unchanged
     def eval(self, s) -> np.ndarray:
         return self(s, 0)
@@ -145,6 +156,15 @@ class SplinePath(Path):
 
     def _eval(self, s, order):
         return self._derivs[order](s)
+
+    def jet(self, s):
+        """(q, q', q'') from the spline's piecewise coefficients with one interval search."""
+        s = self._check_s(s)
+        c, x = self._spline.c, self._spline.x
+        i = np.clip(np.searchsorted(x, s, side="right") - 1, 0, x.size - 2)
+        t = (s - x[i])[:, None]
+        c0, c1, c2, c3 = c[0, i], c[1, i], c[2, i], c[3, i]
+        return ((c0 * t + c1) * t + c2) * t + c3, (3.0 * c0 * t + 2.0 * c1) * t + c2, 6.0 * c0 * t + 2.0 * c1
 
     def __repr__(self):
         return f"SplinePath({self.waypoints.shape[0]} waypoints, dof={self.dof})"

@@ -51,20 +51,37 @@ def _mark_empty(lo_arr, hi_arr, start, stop):
 
 @njit(cache=True)
 def admissible_one(P, R, W, xcap, lo_out, hi_out):
-    """x-range of the admissible region X at each stage (eq. 4): D(x) <= A(x) and the caps on x."""
+    """x-range of the admissible region X at each stage (eq. 4): D(x) <= A(x) and the caps on x.
+
+    Every row bounding u above (p > 0) is paired with every row bounding it below (p < 0).
+    """
     n, m = P.shape
+    up = np.empty(m, np.int64)
+    down = np.empty(m, np.int64)
     for i in range(n):
         lo = 0.0
         hi = xcap[i]
+        nu = 0
+        nd = 0
         for j in range(m):
             pj = P[i, j]
             if pj > 0.0:
-                for k in range(m):
-                    pk = P[i, k]
-                    if pk < 0.0:
-                        lo, hi = _apply(pj * R[i, k] - pk * R[i, j], pj * W[i, k] - pk * W[i, j], lo, hi)
-            elif pj == 0.0:
+                up[nu] = j
+                nu += 1
+            elif pj < 0.0:
+                down[nd] = j
+                nd += 1
+            else:
                 lo, hi = _apply(R[i, j], W[i, j], lo, hi)
+        for a in range(nu):
+            j = up[a]
+            pj = P[i, j]
+            rj = R[i, j]
+            wj = W[i, j]
+            for b in range(nd):
+                k = down[b]
+                pk = P[i, k]
+                lo, hi = _apply(pj * R[i, k] - pk * rj, pj * W[i, k] - pk * wj, lo, hi)
         lo, hi, ok = _close(lo, hi)
         if ok:
             lo_out[i] = lo

@@ -18,7 +18,7 @@ from .errors import RobotError
 PLANAR_2LINK_TORQUE_LIMIT = (4.0, 2.0)
 
 _THREADS = max(1, min(os.cpu_count() or 1, 8))
-_PARALLEL_MIN_BATCH = 256
+_PARALLEL_MIN_BATCH = 8     # rneaInParallel beats a Python loop from ~8 rows (measured)
 
 
 class Robot:

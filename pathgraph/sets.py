@@ -10,12 +10,25 @@ import numpy as np
 from . import recursion
 from ._validate import finite_array, positive_int, speed_interval
 from .constraints import DISCRETIZATIONS, StageRows, interpolate_rows, select, stage_rows
-from .dynamics import PathDynamics, path_dynamics_batch
+from .dynamics import PathDynamics, stacked_dynamics
 from .errors import InputError
 from .path import check_path
 from .robot import Robot
 
 _GRID_TOL = 1e-12
+
+
+_ALL_TRUE: dict[int, np.ndarray] = {}
+
+
+def _all_true(n: int) -> np.ndarray:
+    """A shared read-only mask of n True values (most sets have no empty grid point)."""
+    m = _ALL_TRUE.get(n)
+    if m is None:
+        m = np.ones(n, bool)
+        m.setflags(write=False)
+        _ALL_TRUE[n] = m
+    return m
 
 
 def _number(value, name: str) -> float:
@@ -56,26 +69,35 @@ class PhasePlane:
     robot: Robot
     path: object
     s: np.ndarray
+    ds: np.ndarray                # grid steps Δ_i
     dynamics: PathDynamics
     constraints: tuple[str, ...]
     margin: float
     discretization: str
-    rows: StageRows
     x_adm_lo: np.ndarray          # admissible region X (eq. 4) as x = ṡ² ranges; lo > hi where empty
     x_adm_hi: np.ndarray
+    _rows: StageRows | None = field(default=None, repr=False)
+
+    @property
+    def rows(self) -> StageRows:
+        """The stage rows p u + r x <= w (derived from ``dynamics``; computed once, on first use)."""
+        if self._rows is None:
+            object.__setattr__(self, "_rows", _stage_rows(self.robot, self.dynamics, self.constraints,
+                                                          self.margin, self.discretization, self.ds))
+        return self._rows
 
     @property
     def n_grid(self) -> int:
         return self.s.size - 1
 
-    @property
-    def ds(self) -> np.ndarray:
-        return np.diff(self.s)
-
     def index(self, s: float, name: str = "s") -> int:
         """Index of grid point ``s`` (an InputError if ``s`` is not on the grid)."""
+        if s == 1.0:
+            return self.s.size - 1
         s = _number(s, name)
-        k = int(np.argmin(np.abs(self.s - s)))
+        k = min(int(np.searchsorted(self.s, s)), self.s.size - 1)
+        if k > 0 and s - self.s[k - 1] < self.s[k] - s:
+            k -= 1
         if abs(self.s[k] - s) > 1e-9:
             raise InputError(f"{name} = {s} is not a grid point; build the plane with it in the grid")
         return k
@@ -213,13 +235,14 @@ class ReachAvoidSet(SpeedSet):
     @classmethod
     def _make(cls, plane: PhasePlane, Klo, Khi, empty_at: int, target, s_target) -> "ReachAvoidSet":
         n = Klo.size
+        if empty_at < 0:          # the kernel wrote every entry
+            return cls(plane, plane.s[:n], Klo, Khi, _all_true(n), target=target, s_target=s_target)
         mask = np.ones(n, bool)
-        reason = None
-        if empty_at >= 0:
-            mask[: empty_at + 1] = False
-            reason = _empty_reason(plane, empty_at, target, s_target)
-        return cls(plane, plane.s[:n], np.where(mask, Klo, 0.0), np.where(mask, Khi, 0.0), mask,
-                   target=target, s_target=s_target, reason=reason)
+        mask[: empty_at + 1] = False
+        Klo[: empty_at + 1] = 0.0
+        Khi[: empty_at + 1] = 0.0
+        return cls(plane, plane.s[:n], Klo, Khi, mask, target=target, s_target=s_target,
+                   reason=_empty_reason(plane, empty_at, target, s_target))
 
     def reachable(self, start=(0.0, 0.0)) -> "ReachableSet":
         """States of R reachable from ṡ in ``start`` at s = 0 (condition iv of Theorem 1)."""
@@ -262,20 +285,18 @@ def _empty_reason(plane: PhasePlane, i: int, target, s_target: float) -> str:
 
 
 # ----------------------------------------------------------------------------- construction
-def phase_plane(robot: Robot, path, n_grid: int = 200, constraints=None, margin: float = 0.0,
-                grid=None, s_target: float = 1.0, discretization: str = "collocation") -> PhasePlane:
-    """The phase plane of ``path`` for ``robot`` on ``grid`` (default: ``n_grid`` equal steps).
-
-    ``discretization="collocation"`` checks the limits at the grid points (toppra's default);
-    ``"interpolation"`` also checks each stage's constant s̈ at the stage's far end, which cuts the
-    overshoot between grid points from first to second order in the step.
-    """
-    return phase_planes(robot, [path], n_grid, constraints, margin, grid, s_target, discretization)[0]
+_CHUNK = 64     # paths per batch chunk: the row arrays stay a few MB and are reused, not paged in anew
 
 
-def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margin: float = 0.0,
-                 grid=None, s_target: float = 1.0, discretization: str = "collocation") -> list[PhasePlane]:
-    """Phase planes of many paths on one grid: one batched rnea per sweep, one kernel call."""
+def _stage_rows(robot, dyn, names, margin, discretization, ds) -> StageRows:
+    rows = stage_rows(robot, dyn, names, margin)
+    if discretization == "interpolation":
+        rows = interpolate_rows(rows, ds)
+    return StageRows(*(np.ascontiguousarray(a) for a in (rows.P, rows.R, rows.W, rows.xcap)))
+
+
+def _arguments(robot, paths, n_grid, constraints, margin, grid, s_target, discretization):
+    """Validated (paths, constraint names, margin, grid) shared by every constructor."""
     if not isinstance(robot, Robot):
         raise InputError(f"robot must be a pathgraph.Robot, got {type(robot).__name__}")
     paths = list(paths)
@@ -296,27 +317,56 @@ def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margi
     if not (0.0 < s_target <= 1.0):
         raise InputError(f"s_target must lie in (0, 1], got {s_target}")
     s = make_grid(n_grid, s_target) if grid is None else _check_grid(grid)
-    dyns = path_dynamics_batch(robot, paths, s)
-    for p, d in zip(paths, dyns):
-        if not np.any(d.dq):
-            raise InputError(f"path {p!r} does not move (q'(s) = 0 on the whole grid)")
-        for arr, what in ((d.q, "positions"), (d.dq, "first derivative"), (d.ddq, "second derivative")):
-            if not np.all(np.isfinite(arr)):
-                raise InputError(f"path {p!r} has non-finite {what} on the grid")
-    stacked = PathDynamics(s, *(np.stack([getattr(d, f) for d in dyns]) for f in ("q", "dq", "ddq", "M", "C", "g")))
-    rows = stage_rows(robot, stacked, names, margin)
-    if discretization == "interpolation":
-        rows = interpolate_rows(rows, np.diff(s))
-    P, R, W = (np.ascontiguousarray(a) for a in (rows.P, rows.R, rows.W))
-    xcap = np.ascontiguousarray(rows.xcap)
-    lo = np.empty(xcap.shape)
-    hi = np.empty(xcap.shape)
+    return paths, names, margin, s
+
+
+def _chunk_planes(robot, paths, s, names, margin, discretization, keep_rows: bool):
+    """Planes of one chunk of paths, and the chunk's stacked rows (B, N+1, m) for the batch kernels."""
+    dyn = stacked_dynamics(robot, paths, s)
+    moving = np.any(dyn.dq != 0.0, axis=(1, 2))
+    finite = np.isfinite(dyn.q).all(axis=(1, 2)) & np.isfinite(dyn.dq).all(axis=(1, 2)) \
+        & np.isfinite(dyn.ddq).all(axis=(1, 2))
+    for k in np.flatnonzero(~(moving & finite)):
+        what = "has non-finite values" if not finite[k] else "does not move (q'(s) = 0 on the whole grid)"
+        raise InputError(f"path {paths[k]!r} {what} on the grid")
+    ds = np.diff(s)
+    rows = _stage_rows(robot, dyn, names, margin, discretization, ds)
+    lo = np.empty(rows.xcap.shape)
+    hi = np.empty(rows.xcap.shape)
     if len(paths) == 1:
-        recursion.admissible_one(P[0], R[0], W[0], xcap[0], lo[0], hi[0])
+        recursion.admissible_one(rows.P[0], rows.R[0], rows.W[0], rows.xcap[0], lo[0], hi[0])
     else:
-        recursion.admissible_many(P, R, W, xcap, lo, hi)
-    return [PhasePlane(robot, p, s, d, names, margin, discretization, StageRows(P[k], R[k], W[k], xcap[k]), lo[k], hi[k])
-            for k, (p, d) in enumerate(zip(paths, dyns))]
+        recursion.admissible_many(rows.P, rows.R, rows.W, rows.xcap, lo, hi)
+    planes = []
+    for k, p in enumerate(paths):
+        own = StageRows(rows.P[k], rows.R[k], rows.W[k], rows.xcap[k]) if keep_rows else None
+        planes.append(PhasePlane(robot, p, s, ds, dyn.path(k), names, margin, discretization,
+                                 lo[k], hi[k], own))
+    return planes, rows
+
+
+def phase_plane(robot: Robot, path, n_grid: int = 200, constraints=None, margin: float = 0.0,
+                grid=None, s_target: float = 1.0, discretization: str = "collocation") -> PhasePlane:
+    """The phase plane of ``path`` for ``robot`` on ``grid`` (default: ``n_grid`` equal steps).
+
+    ``discretization="collocation"`` checks the limits at the grid points (toppra's default);
+    ``"interpolation"`` also checks each stage's constant s̈ at the stage's far end, which cuts the
+    overshoot between grid points from first to second order in the step.
+    """
+    paths, names, margin, s = _arguments(robot, [path], n_grid, constraints, margin, grid, s_target,
+                                         discretization)
+    return _chunk_planes(robot, paths, s, names, margin, discretization, keep_rows=True)[0][0]
+
+
+def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margin: float = 0.0,
+                 grid=None, s_target: float = 1.0, discretization: str = "collocation") -> list[PhasePlane]:
+    """Phase planes of many paths on one grid (batched rnea, parallel kernels; rows derived on use)."""
+    paths, names, margin, s = _arguments(robot, paths, n_grid, constraints, margin, grid, s_target,
+                                         discretization)
+    out = []
+    for c in range(0, len(paths), _CHUNK):
+        out += _chunk_planes(robot, paths[c:c + _CHUNK], s, names, margin, discretization, keep_rows=False)[0]
+    return out
 
 
 def reach_avoid_set(robot: Robot, path, target=(0.0, 0.0), n_grid: int = 200, s_target: float = 1.0,
@@ -336,24 +386,27 @@ def reach_avoid_sets(robot: Robot, paths, target=(0.0, 0.0), n_grid: int = 200, 
                      constraints=None, margin: float = 0.0, grid=None,
                      discretization: str = "collocation") -> list[ReachAvoidSet]:
     """``reach_avoid_set`` for many paths at once (batched dynamics, parallel recursion)."""
-    planes = phase_planes(robot, paths, n_grid, constraints, margin, grid, s_target, discretization)
-    plane0 = planes[0]
-    it = plane0.index(s_target, "s_target")
+    paths, names, margin, s = _arguments(robot, paths, n_grid, constraints, margin, grid, s_target,
+                                         discretization)
     tlo, thi = speed_interval(target, "target")
-    B = len(planes)
-    P = np.stack([p.rows.P for p in planes])
-    R = np.stack([p.rows.R for p in planes])
-    W = np.stack([p.rows.W for p in planes])
-    alo = np.stack([p.x_adm_lo for p in planes])
-    ahi = np.stack([p.x_adm_hi for p in planes])
-    for pl in planes:
-        pl._check_target(it, tlo, thi)
-    Klo = np.empty((B, it + 1))
-    Khi = np.empty((B, it + 1))
-    empty_at = np.empty(B, np.int64)
-    recursion.backward_many(P, R, W, alo, ahi, plane0.ds, it, tlo * tlo, thi * thi, Klo, Khi, empty_at)
-    return [ReachAvoidSet._make(pl, Klo[b], Khi[b], int(empty_at[b]), (tlo, thi), float(plane0.s[it]))
-            for b, pl in enumerate(planes)]
+    out: list[ReachAvoidSet] = []
+    for c in range(0, len(paths), _CHUNK):
+        planes, rows = _chunk_planes(robot, paths[c:c + _CHUNK], s, names, margin, discretization,
+                                     keep_rows=False)
+        it = planes[0].index(s_target, "s_target")
+        for pl in planes:
+            pl._check_target(it, tlo, thi)
+        B = len(planes)
+        alo = np.stack([p.x_adm_lo for p in planes])
+        ahi = np.stack([p.x_adm_hi for p in planes])
+        Klo = np.empty((B, it + 1))
+        Khi = np.empty((B, it + 1))
+        empty_at = np.empty(B, np.int64)
+        recursion.backward_many(rows.P, rows.R, rows.W, alo, ahi, planes[0].ds, it, tlo * tlo, thi * thi,
+                                Klo, Khi, empty_at)
+        out += [ReachAvoidSet._make(pl, Klo[b], Khi[b], int(empty_at[b]), (tlo, thi), float(s[it]))
+                for b, pl in enumerate(planes)]
+    return out
 
 
 def forward_reachable_set(robot: Robot, path, start=(0.0, 0.0), n_grid: int = 200, constraints=None,
