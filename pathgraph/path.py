@@ -153,18 +153,21 @@ class SplinePath(Path):
         except ValueError as exc:
             raise PathError(f"cannot build spline: {exc}") from None
         self._derivs = [self._spline] + [self._spline.derivative(k) for k in (1, 2, 3)]
+        self._coeffs = np.ascontiguousarray(np.moveaxis(self._spline.c, 0, 1))   # (intervals, 4, dof)
 
     def _eval(self, s, order):
         return self._derivs[order](s)
 
     def jet(self, s):
-        """(q, q', q'') from the spline's piecewise coefficients with one interval search."""
+        """(q, q', q'') from the spline's piecewise coefficients with one interval search and one gather."""
         s = self._check_s(s)
-        c, x = self._spline.c, self._spline.x
+        x = self._spline.x
         i = np.clip(np.searchsorted(x, s, side="right") - 1, 0, x.size - 2)
         t = (s - x[i])[:, None]
-        c0, c1, c2, c3 = c[0, i], c[1, i], c[2, i], c[3, i]
-        return ((c0 * t + c1) * t + c2) * t + c3, (3.0 * c0 * t + 2.0 * c1) * t + c2, 6.0 * c0 * t + 2.0 * c1
+        c = self._coeffs[i]                      # (n, 4, dof): cubic, quadratic, linear, constant
+        c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
+        a = c0 * t
+        return ((a + c1) * t + c2) * t + c3, (3.0 * a + 2.0 * c1) * t + c2, 6.0 * a + 2.0 * c1
 
     def __repr__(self):
         return f"SplinePath({self.waypoints.shape[0]} waypoints, dof={self.dof})"
