@@ -12,10 +12,10 @@ import pinocchio as pin
 from ._validate import finite_array
 from .errors import RobotError
 
-#: Torque limits of the paper's planar arm (N·m). The paper gives none; these hold the stretched arm
-#: against gravity (1.47 and 0.49 N·m) with room to accelerate, and give reach-avoid slices of the same
-#: order as the paper's §4 intervals.
-PLANAR_2LINK_TORQUE_LIMIT = (4.0, 2.0)
+#: Torque limits of the paper's planar arm (N·m). The paper gives none; with these, the slice of path A's
+#: reach-avoid set (arriving at rest) at its switch point s = 0.5 is [0, 5.78] 1/s against the paper's
+#: printed I_A = [0, 5.75]. Gravity alone needs at most 1.47 and 0.49 N·m.
+PLANAR_2LINK_TORQUE_LIMIT = (6.5, 3.5)
 
 _THREADS = max(1, min(os.cpu_count() or 1, 8))
 _PARALLEL_MIN_BATCH = 8     # rneaInParallel beats a Python loop from ~8 rows (measured)
@@ -154,8 +154,8 @@ class Robot:
         """The paper's §4 arm: two 0.2 m links, 0.25 kg point masses at the elbow and the end effector.
 
         Joints rotate about z; gravity is -9.81 m/s² along y, in the plane of motion (q = 0 points the arm
-        along +x). Torque limits default to ``PLANAR_2LINK_TORQUE_LIMIT`` = (4.0, 2.0) N·m (the paper gives
-        none); no velocity limit; joint positions in [-pi, pi].
+        along +x). Torque limits default to ``PLANAR_2LINK_TORQUE_LIMIT`` = (6.5, 3.5) N·m (the paper gives
+        none; these reproduce its I_A); no velocity limit; joint positions in [-pi, pi].
         """
         model = pin.Model()
         model.name = "planar_2link"

@@ -52,10 +52,11 @@ def _project(path, q: np.ndarray, s: float, iterations: int = 3) -> float:
 
 
 def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, dt: float = 5e-4,
-             t_max: float = 30.0, kp: float = 400.0, kd: float = 40.0) -> SimulationResult:
-    """Integrate the robot from q = path(s0), q̇ = path'(s0) ṡ0 under ``law`` until s reaches ``s_end``.
+             t_max: float = 30.0, kp: float = 400.0, kd: float = 40.0, q0=None, v0=None) -> SimulationResult:
+    """Integrate the robot from q = path(s0), q̇ = path'(s0) ṡ0 (or from ``q0``, ``v0``) under ``law``
+    until s reaches ``s_end``.
 
-    At every RK4 stage: estimate (s, ṡ), take u = clip(law(s, ṡ), D, A) at that state, command
+    At every RK4 stage: estimate (s, ṡ), take u = clip(law(s, ṡ, D, A), D, A) at that state, command
     τ = rnea(q, q̇, q' u + q'' ṡ² + kp (q(s) - q) + kd (q' ṡ - q̇)), integrate q̈ = aba(q, q̇, τ).
     Where no u satisfies the limits (D > A) the law's u is clipped to [A, D] and the sample is counted
     in ``inadmissible``. The run stops when s reaches ``s_end``, when the robot stops (ṡ <= 0), or at ``t_max``.
@@ -75,7 +76,7 @@ def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, d
         D, A = u_bounds(rows.P[0], rows.R[0], rows.W[0], x)
         bad = D > A
         lo, hi = (A, D) if bad else (D, A)   # inadmissible: stay between the crossed bounds
-        u = float(np.clip(law(s, sd), lo, hi)) if np.isfinite(lo) or np.isfinite(hi) else 0.0
+        u = float(np.clip(law(s, sd, D, A), lo, hi)) if np.isfinite(lo) or np.isfinite(hi) else 0.0
         ff = d1 * u + d2 * sd * sd
         acc = ff + kp * (q0 - q) + kd * (d1 * sd - v)
         return pin.rnea(model, data, q, v, acc), s, sd, x / rows.xcap[0], bad, (q0, d1 * sd, ff)
@@ -84,8 +85,8 @@ def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, d
         tau = control(q, v)[0]
         return v, pin.aba(model, data, q, v, tau)
 
-    q = path(s0, 0).copy()
-    v = path(s0, 1) * sd0
+    q = path(s0, 0).copy() if q0 is None else np.array(q0, dtype=float)
+    v = path(s0, 1) * sd0 if v0 is None else np.array(v0, dtype=float)
     ts, qs, vs, taus, ss, sds, caps, ffs = [], [], [], [], [], [], [], []
     t = 0.0
     bad_count = 0
@@ -112,3 +113,11 @@ def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, d
         t += dt
     return SimulationResult(np.array(ts), np.array(qs), np.array(vs), np.array(taus), np.array(ffs), np.array(ss),
                             np.array(sds), np.array(caps), bad_count, outcome)
+
+
+def simulate_switched(plane_a, law_a, switch, plane_b, law_b, s0: float, sd0: float, **options):
+    """Follow path A under ``law_a`` up to the switch, then path B under ``law_b`` from the robot's actual
+    state there (the joint state is integrated without a break). Returns (result on A, result on B)."""
+    on_a = simulate(plane_a, law_a, s0, sd0, s_end=switch.s_a, **options)
+    on_b = simulate(plane_b, law_b, switch.s_b, 0.0, q0=on_a.q[-1], v0=on_a.dq[-1], **options)
+    return on_a, on_b
