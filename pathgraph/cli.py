@@ -36,6 +36,17 @@ def _demo(args) -> int:
     return EXIT_OK
 
 
+def _paper_example(args) -> int:
+    from .paper import figures, report, run
+    if os.path.exists(args.out_dir) and not os.path.isdir(args.out_dir):
+        raise PathgraphError(f"--out-dir {args.out_dir} exists and is not a directory")
+    example = run(n_grid=args.n_grid)
+    print(report(example))
+    for path in figures(example, args.out_dir):
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="pathgraph", description="Kinodynamic path switching for robot manipulators.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -43,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="pathgraph-demo.png", help="PNG to write (default: %(default)s)")
     demo.add_argument("--n-grid", type=int, default=400, help="grid intervals (default: %(default)s)")
     demo.set_defaults(func=_demo)
+    paper = sub.add_parser("paper-example", help="reproduce §4 of the paper: switch, I_A, I_B, I*, Figs. 1-4")
+    paper.add_argument("--out-dir", default="paper-figures", help="folder for the four PNGs (default: %(default)s)")
+    paper.add_argument("--n-grid", type=int, default=1000, help="grid intervals (default: %(default)s)")
+    paper.set_defaults(func=_paper_example)
     return parser
 
 
@@ -56,6 +71,8 @@ def main(argv=None) -> int:
     except PathgraphError as exc:
         sys.stderr.write(f"pathgraph: {exc}\n")
         return EXIT_INPUT
+    except BrokenPipeError:            # output piped into a reader that quit (e.g. head)
+        return EXIT_OK
     except KeyboardInterrupt:
         sys.stderr.write("pathgraph: interrupted\n")
         return 130

@@ -1,9 +1,6 @@
 """The main demo: a Panda reach-avoid set with its time-optimal and λ = 0.5 profiles."""
 from __future__ import annotations
 
-import os
-import tempfile
-
 import numpy as np
 
 from .overshoot import limit_ratio
@@ -22,7 +19,7 @@ DEMO_WAYPOINTS = np.array([
 def run_demo(out: str = "pathgraph-demo.png", n_grid: int = 400) -> dict:
     """Compute the set, two profiles and their trajectories; write the figure to ``out`` (atomically)."""
     import matplotlib.pyplot as plt
-    from .plotting import plot_limits, plot_phase_plane
+    from .plotting import plot_limits, plot_phase_plane, save_figure
 
     robot = Robot.from_example("panda")
     path = SplinePath(DEMO_WAYPOINTS)
@@ -38,15 +35,6 @@ def run_demo(out: str = "pathgraph-demo.png", n_grid: int = 400) -> dict:
     ax1 = fig.add_subplot(grid[1])
     plot_limits(traj, robot, axes=[ax1, fig.add_subplot(grid[2], sharex=ax1)])
     fig.tight_layout()
-    directory = os.path.dirname(os.path.abspath(out))
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=directory)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, out)
-    finally:
-        plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    save_figure(fig, out)
     return {"out": out, "time_optimal_s": fastest.duration, "lambda_0.5_s": calm.duration,
             "slice_at_0.5": ras.slice(0.5), "dense_limit_ratio": limit_ratio(fastest, 10)}

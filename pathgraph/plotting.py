@@ -4,8 +4,26 @@ from __future__ import annotations
 import matplotlib
 
 matplotlib.use("Agg")
+import os  # noqa: E402
+import tempfile  # noqa: E402
+
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+
+def save_figure(fig, out: str, dpi: int = 110) -> str:
+    """Write ``fig`` to ``out`` atomically (a temporary file in the same folder, then a rename)."""
+    directory = os.path.dirname(os.path.abspath(out))
+    fd, tmp = tempfile.mkstemp(suffix=os.path.splitext(out)[1] or ".png", dir=directory)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi)
+        os.replace(tmp, out)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
 
 
 def plot_phase_plane(ras, profiles=(), ax=None, title: str | None = None):
@@ -26,7 +44,9 @@ def plot_phase_plane(ras, profiles=(), ax=None, title: str | None = None):
     ax.set_xlabel("s (path position)")
     ax.set_ylabel("ṡ (path speed, 1/s)")
     ax.set_xlim(0, ras.s_target)
-    ax.set_ylim(bottom=0)
+    top = max([float(ras.upper[ras.mask].max()) if not ras.empty else 1.0, hi if np.isfinite(hi) else 0.0]
+              + [float(p.sd.max()) for p in profiles])
+    ax.set_ylim(0, 1.3 * top)          # the admissible bound can spike where a joint's M_j(s) = 0
     if title:
         ax.set_title(title)
     ax.legend(loc="upper right", fontsize=8)

@@ -165,8 +165,8 @@ class Robot:
         model.appendBodyToJoint(j1, pin.Inertia(0.25, np.array([0.2, 0.0, 0.0]), zero), pin.SE3.Identity())
         j2 = model.addJoint(j1, pin.JointModelRZ(), pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0])), "joint2")
         model.appendBodyToJoint(j2, pin.Inertia(0.25, np.array([0.2, 0.0, 0.0]), zero), pin.SE3.Identity())
-        parent = model.getFrameId("joint2")
-        model.addFrame(pin.Frame("ee", j2, parent, pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0])),
+        model.addFrame(pin.Frame("elbow", j2, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+        model.addFrame(pin.Frame("ee", j2, 0, pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0])),
                                  pin.FrameType.OP_FRAME))
         model.lowerPositionLimit = np.full(2, -np.pi)
         model.upperPositionLimit = np.full(2, np.pi)
@@ -283,6 +283,8 @@ class Robot:
     def frame_position(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
         """Position (n, 3) of ``frame`` (default ``ee_frame``) for rows of q."""
         q = np.atleast_2d(q)
+        if frame is not None and not (isinstance(frame, str) and self.model.existFrame(frame)):
+            raise RobotError(f"robot {self.name!r} has no frame {frame!r}")
         fid = self.ee_frame_id if frame is None else int(self.model.getFrameId(frame))
         out = np.empty((q.shape[0], 3))
         with self._lock:
