@@ -212,3 +212,24 @@ def test_switching_interval_rejects_foreign_sets_and_off_path_switches(paper):
         switching_interval(paper.ras_a, paper.ras_b, moved)
     with pytest.raises(pg.InputError, match="Switch"):
         switching_slices(paper.ras_a, paper.ras_b, (0.5, 0.5))
+
+
+def test_actuation_law_is_lipschitz_inside_the_set(paper):
+    """λ(s, ṡ²) of the feedback changes at most proportionally to the change of state (Lipschitz)."""
+    from pathgraph.control import ActuationLaw
+    ras = paper.ras_b
+    law = ActuationLaw(ras)
+    rng = np.random.default_rng(3)
+    s = rng.uniform(0.05, 0.8, 400)                  # where W(R_B, s) is wide
+    lo = np.interp(s, ras.s, ras.x_lower)
+    hi = np.interp(s, ras.s, ras.x_upper)
+    x = lo + rng.uniform(0, 1, s.size) * (hi - lo)
+    h = 1e-6
+    lam = np.array([law.lam(a, np.sqrt(b)) for a, b in zip(s, x)])
+    d_s = np.array([law.lam(a + h, np.sqrt(b)) for a, b in zip(s, x)]) - lam
+    d_x = np.array([law.lam(a, np.sqrt(b + h)) for a, b in zip(s, x)]) - lam
+    width = np.min(hi - lo)
+    bound = 1.0 / ((1 - 2 * law.band) * width)      # |∂λ/∂x| <= 1 / ((1 - 2 band) width)
+    assert np.max(np.abs(d_x)) / h <= bound * (1 + 1e-3)
+    assert np.max(np.abs(d_s)) / h < 50 * bound      # ∂λ/∂s: the slice bounds' slopes times the same factor
+    assert np.all((0 <= lam) & (lam <= 1))
