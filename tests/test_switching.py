@@ -233,3 +233,38 @@ def test_actuation_law_is_lipschitz_inside_the_set(paper):
     assert np.max(np.abs(d_x)) / h <= bound * (1 + 1e-3)
     assert np.max(np.abs(d_s)) / h < 50 * bound      # ∂λ/∂s: the slice bounds' slopes times the same factor
     assert np.all((0 <= lam) & (lam <= 1))
+
+
+# ----------------------------------------------------------------------------- no crossing or touching missed
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_A_WAYPOINTS = np.array([[0, 0, 0], [0.6, 0.8, 0.1], [1.5, 0.4, 0.6], [2.0, 1.0, 1.0], [2.4, 0.2, 1.4]])
+
+
+@settings(max_examples=40, deadline=None)
+@given(s_star=st.floats(0.02, 0.98), y_star=st.floats(0.02, 0.98), seed=st.integers(0, 10**6))
+def test_general_method_finds_random_crossings(s_star, y_star, seed):
+    a = pg.SplinePath(_A_WAYPOINTS)
+    p = a(s_star)
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=3)
+    b = pg.PolynomialPath(np.stack([p - y_star * d, d, 0.3 * rng.normal(size=3)], axis=1))
+    b = pg.PolynomialPath(b.coeffs - np.outer(b(y_star) - p, [1, 0, 0]))     # exactly through p at y*
+    sw = find_switches(a, b, tol=1e-8, method="general")
+    assert any(abs(w.s_a - s_star) < 1e-6 and abs(w.s_b - y_star) < 1e-6 for w in sw)
+
+
+@settings(max_examples=40, deadline=None)
+@given(s_star=st.floats(0.05, 0.95), y_star=st.floats(0.05, 0.95), k=st.floats(0.2, 3.0), seed=st.integers(0, 10**6))
+def test_general_method_finds_random_tangent_touchings_at_speed(s_star, y_star, k, seed):
+    """B touches A tangentially at one point (the at-speed case): B(y) = p + (y - y*) v + k (y - y*)² n."""
+    a = pg.SplinePath(_A_WAYPOINTS)
+    p, v = a(s_star), a(s_star, 1)
+    n = np.cross(v, np.random.default_rng(seed).normal(size=3))
+    n /= np.linalg.norm(n)
+    c0 = p - y_star * v + k * y_star ** 2 * n
+    b = pg.PolynomialPath(np.stack([c0, v - 2 * k * y_star * n, k * n], axis=1))
+    assert np.linalg.norm(b(y_star) - p) < 1e-12
+    sw = find_switches(a, b, tol=1e-6, method="general")
+    hit = [w for w in sw if abs(w.s_a - s_star) < 1e-3 and abs(w.s_b - y_star) < 1e-3]
+    assert len(hit) == 1 and hit[0].at_speed and hit[0].ratio == pytest.approx(1.0, rel=1e-3)
