@@ -47,6 +47,52 @@ def _paper_example(args) -> int:
     return EXIT_OK
 
 
+def _load_robot(name: str, srdf: str | None):
+    from .robot import Robot
+    if name.endswith(".urdf") or os.path.sep in name:
+        return Robot.from_urdf(name, srdf=srdf, package_dirs=[os.path.dirname(os.path.abspath(name))]), name
+    if srdf is not None:
+        raise PathgraphError("--srdf goes with a URDF path as --robot (example robots bring their own)")
+    return Robot.from_example(name), name
+
+
+def _build(args) -> int:
+    from library_builders.build import BuildOptions, build_library
+    from .scene import Scene
+    robot, name = _load_robot(args.robot, args.srdf)
+    scene = Scene.from_file(args.scene) if args.scene else None
+    for flag, value in (("--primitives", args.primitives), ("--workers", args.workers)):
+        if value is not None and value < 1:
+            raise PathgraphError(f"{flag} must be a positive integer, got {value}")
+    options = BuildOptions(primitives=args.primitives, seed=args.seed, n_grid=args.n_grid,
+                           resolution=args.resolution)
+    summary = build_library(robot, args.out, options, scene=scene, workers=args.workers or 1,
+                            scheduler=args.scheduler, progress=True, robot_name=name)
+    sw = summary.switches
+    print(f"{'resumed' if summary.resumed else 'built'} {summary.path}: {summary.primitives} primitives "
+          f"(requested {summary.requested}), switches {sw['at_speed']} at speed / {sw['stop_only']} stop-only, "
+          f"{summary.seconds:.1f} s")
+    print(f"digest {summary.digest}")
+    return EXIT_OK
+
+
+def _info(args) -> int:
+    import json
+    from .library import library_info
+    info = library_info(args.file)
+    if args.json:
+        print(json.dumps(info, indent=2, sort_keys=True))
+    else:
+        sw = info["switches"]
+        print(f"{info['path']}: robot {info['robot']} ({info['dof']} joints, identity {info['robot_identity']})")
+        print(f"  primitives {info['primitives']} of {info['requested']} requested, {info['vertices']} roadmap vertices")
+        print(f"  switches   {sw['at_speed']} at speed, {sw['stop_only']} stop-only")
+        print(f"  scene      {info['scene'] or 'none (serves any scene, checked at query time)'}")
+        print(f"  complete   {str(info['complete']).lower()}")
+        print(f"  digest     {info['digest']}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="pathgraph", description="Kinodynamic path switching for robot manipulators.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -58,6 +104,24 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument("--out-dir", default="paper-figures", help="folder for the four PNGs (default: %(default)s)")
     paper.add_argument("--n-grid", type=int, default=1000, help="grid intervals (default: %(default)s)")
     paper.set_defaults(func=_paper_example)
+    build = sub.add_parser("build", help="build (or resume) a primitive library")
+    build.add_argument("--robot", required=True, help="example-robot-data name (panda, ur5) or a URDF path")
+    build.add_argument("--srdf", help="SRDF with the disabled collision pairs (with a URDF)")
+    build.add_argument("--scene", help="scene (MoveIt YAML or pathgraph JSON/YAML); colliding primitives are dropped")
+    build.add_argument("--primitives", type=int, required=True, help="number of primitives")
+    build.add_argument("--out", required=True, help="library file to write (SQLite)")
+    build.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    build.add_argument("--n-grid", type=int, default=100, help="grid intervals per primitive (default: %(default)s)")
+    build.add_argument("--resolution", type=float, default=0.02,
+                       help="collision-check resolution in rad (default: %(default)s)")
+    where = build.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, help="local worker processes (default: 1)")
+    where.add_argument("--scheduler", help="address of a Dask scheduler, e.g. tcp://127.0.0.1:8786")
+    build.set_defaults(func=_build)
+    info = sub.add_parser("info", help="describe a library file")
+    info.add_argument("file")
+    info.add_argument("--json", action="store_true", help="print JSON")
+    info.set_defaults(func=_info)
     return parser
 
 

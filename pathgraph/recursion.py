@@ -242,3 +242,22 @@ def backward_many(P, R, W, alo, ahi, ds, it, tlo, thi, Klo, Khi, empty_at):
     """``backward_one`` over a batch of paths sharing a grid and a target, in parallel."""
     for b in prange(P.shape[0]):
         empty_at[b] = backward_one(P[b], R[b], W[b], alo[b], ahi[b], ds, it, tlo, thi, Klo[b], Khi[b])
+
+
+@njit(cache=True, parallel=True)
+def transfer_many(P, R, W, Klo, Khi, ds, it, X0, lam, out):
+    """End states x_it of λ-profiles (eq. 6) from each start x0 = X0[b, k] at stage 0, inside K[b].
+
+    λ = 1 gives the largest reachable end state and λ = 0 the smallest (the extreme profiles bound every
+    trajectory that stays inside K): the monotone transfer map of a segment (DESIGN decision 3).
+    """
+    B, n0 = X0.shape
+    for b in prange(B):
+        xs = np.empty(it + 1)
+        us = np.empty(it)
+        for k in range(n0):
+            if Klo[b, 0] > Khi[b, 0]:      # an empty set has no transfer map: -1 marks it
+                out[b, k] = -1.0
+                continue
+            profile_one(P[b], R[b], W[b], Klo[b], Khi[b], ds, 0, it, X0[b, k], lam, xs, us)
+            out[b, k] = xs[it]

@@ -361,12 +361,38 @@ def phase_plane(robot: Robot, path, n_grid: int = 200, constraints=None, margin:
 def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margin: float = 0.0,
                  grid=None, s_target: float = 1.0, discretization: str = "collocation") -> list[PhasePlane]:
     """Phase planes of many paths on one grid (batched rnea, parallel kernels; rows derived on use)."""
+    out = []
+    for planes, _ in plane_chunks(robot, paths, n_grid, constraints, margin, grid, s_target, discretization):
+        out += planes
+    return out
+
+
+def plane_chunks(robot: Robot, paths, n_grid: int = 200, constraints=None, margin: float = 0.0, grid=None,
+                 s_target: float = 1.0, discretization: str = "collocation", chunk: int = _CHUNK):
+    """Yield (planes, stacked rows) for consecutive chunks of ``paths``: the batch kernels' input."""
     paths, names, margin, s = _arguments(robot, paths, n_grid, constraints, margin, grid, s_target,
                                          discretization)
-    out = []
-    for c in range(0, len(paths), _CHUNK):
-        out += _chunk_planes(robot, paths[c:c + _CHUNK], s, names, margin, discretization, keep_rows=False)[0]
-    return out
+    for c in range(0, len(paths), chunk):
+        yield _chunk_planes(robot, paths[c:c + chunk], s, names, margin, discretization, keep_rows=False)
+
+
+def backward_batch(planes: list[PhasePlane], rows: StageRows, target, s_target: float = 1.0) -> list["ReachAvoidSet"]:
+    """Reach-avoid sets of a chunk of planes sharing a grid (one parallel kernel call)."""
+    tlo, thi = speed_interval(target, "target")
+    it = planes[0].index(s_target, "s_target")
+    for pl in planes:
+        pl._check_target(it, tlo, thi)
+    B = len(planes)
+    alo = np.stack([p.x_adm_lo for p in planes])
+    ahi = np.stack([p.x_adm_hi for p in planes])
+    Klo = np.empty((B, it + 1))
+    Khi = np.empty((B, it + 1))
+    empty_at = np.empty(B, np.int64)
+    recursion.backward_many(rows.P, rows.R, rows.W, alo, ahi, planes[0].ds, it, tlo * tlo, thi * thi,
+                            Klo, Khi, empty_at)
+    s_it = float(planes[0].s[it])
+    return [ReachAvoidSet._make(pl, Klo[b], Khi[b], int(empty_at[b]), (tlo, thi), s_it)
+            for b, pl in enumerate(planes)]
 
 
 def reach_avoid_set(robot: Robot, path, target=(0.0, 0.0), n_grid: int = 200, s_target: float = 1.0,
@@ -386,26 +412,10 @@ def reach_avoid_sets(robot: Robot, paths, target=(0.0, 0.0), n_grid: int = 200, 
                      constraints=None, margin: float = 0.0, grid=None,
                      discretization: str = "collocation") -> list[ReachAvoidSet]:
     """``reach_avoid_set`` for many paths at once (batched dynamics, parallel recursion)."""
-    paths, names, margin, s = _arguments(robot, paths, n_grid, constraints, margin, grid, s_target,
-                                         discretization)
-    tlo, thi = speed_interval(target, "target")
+    speed_interval(target, "target")
     out: list[ReachAvoidSet] = []
-    for c in range(0, len(paths), _CHUNK):
-        planes, rows = _chunk_planes(robot, paths[c:c + _CHUNK], s, names, margin, discretization,
-                                     keep_rows=False)
-        it = planes[0].index(s_target, "s_target")
-        for pl in planes:
-            pl._check_target(it, tlo, thi)
-        B = len(planes)
-        alo = np.stack([p.x_adm_lo for p in planes])
-        ahi = np.stack([p.x_adm_hi for p in planes])
-        Klo = np.empty((B, it + 1))
-        Khi = np.empty((B, it + 1))
-        empty_at = np.empty(B, np.int64)
-        recursion.backward_many(rows.P, rows.R, rows.W, alo, ahi, planes[0].ds, it, tlo * tlo, thi * thi,
-                                Klo, Khi, empty_at)
-        out += [ReachAvoidSet._make(pl, Klo[b], Khi[b], int(empty_at[b]), (tlo, thi), float(s[it]))
-                for b, pl in enumerate(planes)]
+    for planes, rows in plane_chunks(robot, paths, n_grid, constraints, margin, grid, s_target, discretization):
+        out += backward_batch(planes, rows, target, s_target)
     return out
 
 

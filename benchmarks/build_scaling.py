@@ -1,0 +1,90 @@
+"""Library build time against size, switch detection against all pairs, and 1 vs 2 workers (Panda).
+
+    python benchmarks/build_scaling.py [--sizes 500 1000 2000 5000 10000] [--workers-size 2000]
+
+For each size: a full `build_library` (roadmap, collision of every edge's curve, reach-avoid data,
+switches) into a fresh file with one worker, its stage times, and the switch detection alone (k-d tree
+over primitive endpoints) against the all-pairs comparison it replaces, in the same run. Then the same
+build with 1 and 2 local worker processes. Goals (issue 4): 10,000 primitives in <= 120 s on 2 cores;
+switch detection close to P log P; 2 workers >= 1.7x one.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import pathgraph as pg  # noqa: E402
+from library_builders.build import BuildOptions, build_library, find_endpoint_switches  # noqa: E402
+from pathgraph.library import Library  # noqa: E402
+
+
+def endpoints(lib: Library):
+    P = lib.primitives
+    return (np.array([p.q0 for p in P]), np.array([p.q1 for p in P]),
+            np.array([p.dq0 for p in P]), np.array([p.dq1 for p in P]))
+
+
+def all_pairs(starts, ends, tol=1e-9) -> int:
+    """The comparison the k-d tree replaces: every end against every start (vectorised by rows)."""
+    n = 0
+    for a in range(len(ends)):
+        n += int(np.count_nonzero(np.linalg.norm(starts - ends[a], axis=1) <= tol)) - int(
+            np.linalg.norm(starts[a] - ends[a]) <= tol)
+    return n
+
+
+def timed_build(robot, size: int, workers: int, folder: str):
+    out = os.path.join(folder, f"lib_{size}_{workers}.db")
+    t = time.perf_counter()
+    summary = build_library(robot, out, BuildOptions(primitives=size, seed=1), workers=workers)
+    return time.perf_counter() - t, summary, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000, 5000, 10000])
+    ap.add_argument("--workers-size", type=int, default=2000, help="size of the 1-vs-2-worker comparison")
+    args = ap.parse_args()
+    robot = pg.Robot.from_example("panda")
+    with tempfile.TemporaryDirectory() as folder:
+        timed_build(robot, 50, 1, folder)                       # compile numba kernels, warm caches
+        print(f"{'P':>6} {'build s':>8} {'roadmap':>8} {'collision':>9} {'reach-avoid':>11} {'switches':>8} "
+              f"{'kd-tree ms':>10} {'all-pairs ms':>12} {'ratio':>6} {'kd/(P log P) us':>15} {'at speed':>8} "
+              f"{'stop-only':>9}")
+        for size in args.sizes:
+            seconds, summary, out = timed_build(robot, size, 1, folder)
+            lib = Library.open(out)
+            q0, q1, dq0, dq1 = endpoints(lib)
+            t = time.perf_counter()
+            found = find_endpoint_switches(q0, q1, dq0, dq1)
+            kd = time.perf_counter() - t
+            t = time.perf_counter()
+            brute = all_pairs(q0, q1)
+            ap_t = time.perf_counter() - t
+            assert brute == len(found), (brute, len(found))
+            tm = summary.timings
+            p = summary.primitives
+            print(f"{p:>6} {seconds:>8.1f} {tm['roadmap']:>8.1f} {tm['collision']:>9.1f} {tm['reach_avoid']:>11.1f} "
+                  f"{tm['switches']:>8.2f} {1e3 * kd:>10.1f} {1e3 * ap_t:>12.1f} {ap_t / kd:>5.1f}x "
+                  f"{1e6 * kd / (p * math.log(p)):>15.3f} {summary.switches['at_speed']:>8} "
+                  f"{summary.switches['stop_only']:>9}", flush=True)
+            if size == max(args.sizes):
+                status = "met" if seconds <= 120 else "NOT met"
+                print(f"goal: {p} primitives in <= 120 s: {seconds:.1f} s, {status}")
+        one, s1, _ = timed_build(robot, args.workers_size, 1, folder)
+        two, s2, _ = timed_build(robot, args.workers_size, 2, folder)
+        assert s1.digest == s2.digest
+        print(f"workers: {args.workers_size} primitives, 1 worker {one:.1f} s, 2 workers {two:.1f} s, "
+              f"speedup {one / two:.2f}x (goal >= 1.7x: {'met' if one / two >= 1.7 else 'NOT met'}); same digest")
+
+
+if __name__ == "__main__":
+    main()

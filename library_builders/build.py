@@ -1,0 +1,303 @@
+"""Build a primitive library: roadmap -> tangent-consistent primitives checked for collision -> reach-avoid
+data -> switches -> one SQLite file. Resumable stage by stage and chunk by chunk; the same seed and
+parameters give the same library (the same digest) on any number of local workers or on Dask.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+import multiprocessing as mp
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from pathgraph.errors import InputError
+from pathgraph.path import HermitePath
+from pathgraph.robot import Robot
+from pathgraph.segment import segment_data
+from pathgraph.storage import EDGE_COLLIDES, EDGE_MISALIGNED, EDGE_VALID, LibraryFile, blob, unblob
+from pathgraph.switching import tangent_ratio
+from planners.roadmap import Roadmap, build_roadmap, edge_path, reverse, sample_configurations
+
+EDGE_CHUNK = 256        # roadmap edges per unit of collision work
+SEGMENT_CHUNK = 512     # primitives per unit of reach-avoid work
+SWITCH_TOL = 1e-9       # primitives that meet at a shared roadmap vertex meet exactly
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """What a library depends on; stored in the file and compared on resume."""
+
+    primitives: int
+    seed: int = 0
+    k: int = 8                      # roadmap neighbours
+    n_grid: int = 100               # grid intervals of every primitive's sets
+    resolution: float = 0.02        # joint-space collision-check resolution (rad, infinity norm)
+    backend: str = "coal"
+    n_starts: int = 16              # transfer-map samples
+
+    def n_vertices(self) -> int:
+        # both directions of ~0.65 k/2 usable edges per vertex (alignment and collision drop some)
+        return max(8, math.ceil(1.6 * self.primitives / (0.65 * self.k)))
+
+
+@dataclass
+class BuildSummary:
+    path: str
+    primitives: int
+    requested: int
+    switches: dict
+    seconds: float
+    resumed: bool
+    digest: str
+    timings: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------- work units (run anywhere)
+_WORKER: dict = {}
+
+
+def _init_worker(robot: Robot, scene, backend: str) -> None:
+    """Per-process state: the robot and a collision checker (pinocchio Data is not shareable)."""
+    from pathgraph.collision import make_checker
+    _WORKER["robot"] = robot
+    _WORKER["checker"] = make_checker(robot, scene, backend)
+
+
+def _state(robot=None, scene=None, backend="coal"):
+    if "robot" not in _WORKER or (robot is not None and _WORKER["robot"] is not robot):
+        _init_worker(robot, scene, backend)
+    return _WORKER["robot"], _WORKER["checker"]
+
+
+def check_edges(task) -> list[tuple[int, int]]:
+    """[(edge id, status)] for a chunk of roadmap edges: alignment, then dense collision of the curve.
+
+    The last item of every task is the worker context: None where the process was initialised
+    (locally, or a pool initializer), the scattered (robot, scene, backend) on Dask."""
+    edges, vertices, tangents, resolution, ctx = task
+    _, checker = _state(*ctx) if ctx is not None else _state()
+    roadmap = Roadmap(vertices, tangents, np.zeros((0, 2), np.int64))
+    out = []
+    for eid, i, j in edges:
+        path = edge_path(roadmap, i, j)
+        if path is None:
+            out.append((eid, EDGE_MISALIGNED))
+        else:
+            out.append((eid, EDGE_VALID if checker.path_valid(path, resolution) else EDGE_COLLIDES))
+    return out
+
+
+def compute_segments(task):
+    """[(primitive id, SegmentData)] for a chunk of primitives."""
+    ids, params, n_grid, n_starts, ctx = task
+    robot, _ = _state(*ctx) if ctx is not None else _state()
+    paths = [HermitePath(*p.reshape(4, -1)) for p in params]
+    return list(zip(ids, segment_data(robot, paths, n_grid=n_grid, n_starts=n_starts)))
+
+
+class _Runner:
+    """Maps work units over the current process, local worker processes, or a Dask cluster."""
+
+    def __init__(self, robot, scene, backend, workers: int = 1, scheduler: str | None = None):
+        self.ctx = (robot, scene, backend)
+        self.pool = self.client = None
+        if scheduler is not None:
+            from distributed import Client
+            try:
+                self.client = Client(scheduler, timeout="10s")
+            except (OSError, TimeoutError) as exc:
+                raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+            self.remote_ctx = self.client.scatter([self.ctx], broadcast=True)[0]
+        elif workers > 1:
+            self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                                            initializer=_init_worker, initargs=self.ctx)
+        else:
+            _init_worker(*self.ctx)
+
+    @property
+    def local(self) -> bool:
+        """Work runs in this process (its checker is ``_WORKER['checker']``)."""
+        return self.pool is None and self.client is None
+
+    def map(self, fn, tasks):
+        """Results in the order of ``tasks``, yielded as soon as each (and all before it) is done."""
+        if self.client is not None:
+            futures = self.client.map(lambda t, c: fn(t[:-1] + (c,)), tasks, c=self.remote_ctx, pure=False)
+            for f in futures:
+                yield f.result()
+        elif self.pool is not None:
+            yield from self.pool.map(fn, tasks)
+        else:
+            for t in tasks:
+                yield fn(t)
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.shutdown()
+        if self.client is not None:
+            self.client.close()
+
+
+class _Progress:
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.t0 = time.perf_counter()
+
+    def __call__(self, stage: str, done: int, total: int):
+        if not self.enabled:
+            return
+        width = 30
+        filled = int(width * done / max(total, 1))
+        sys.stderr.write(f"\r{stage:<12} [{'#' * filled}{'.' * (width - filled)}] {done}/{total} "
+                         f"{time.perf_counter() - self.t0:6.1f} s")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+# ----------------------------------------------------------------------------- the build
+def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, workers: int = 1,
+                  scheduler: str | None = None, progress: bool = False, robot_name: str | None = None) -> BuildSummary:
+    """Build (or resume) the library ``out`` for ``robot`` (and ``scene``, whose colliding primitives are
+    dropped; without one the library serves any scene, checked at query time)."""
+    if options.primitives < 1:
+        raise InputError(f"--primitives must be a positive integer, got {options.primitives}")
+    if workers < 1:
+        raise InputError(f"--workers must be a positive integer, got {workers}")
+    t0 = time.perf_counter()
+    params = {"robot": robot_name or robot.name, "robot_identity": robot.identity(), "dof": robot.dof,
+              "joint_names": robot.joint_names, "torque_limit": robot.torque_limit.tolist(),
+              "velocity_limit": [float(v) for v in robot.velocity_limit],
+              "constraints": list(robot.available_constraints),
+              "scene": None if scene is None else scene.digest(), **options.__dict__}
+    lib, resumed = LibraryFile.create_or_resume(out, params)
+    show = _Progress(progress)
+    runner = None
+    timings = {}
+    try:
+        runner = _Runner(robot, scene, options.backend, workers, scheduler)
+        t = time.perf_counter()
+        if not lib.stage_done("roadmap"):
+            _stage_roadmap(lib, robot, options, runner)
+        timings["roadmap"] = time.perf_counter() - t
+        t = time.perf_counter()
+        _stage_edges(lib, options, runner, show)
+        timings["collision"] = time.perf_counter() - t
+        if not lib.stage_done("primitives"):
+            _stage_primitives(lib, options)
+        t = time.perf_counter()
+        _stage_segments(lib, options, runner, show)
+        timings["reach_avoid"] = time.perf_counter() - t
+        t = time.perf_counter()
+        if not lib.stage_done("switches"):
+            _stage_switches(lib)
+        timings["switches"] = time.perf_counter() - t
+        with lib.transaction() as c:
+            lib.set_meta(c, "complete", True)
+        counts = lib.counts()
+        return BuildSummary(out, counts["primitives"], options.primitives, counts["switches"],
+                            time.perf_counter() - t0, resumed, lib.digest(), timings)
+    finally:
+        if runner is not None:
+            runner.close()
+        lib.close()
+
+
+def _stage_roadmap(lib: LibraryFile, robot: Robot, options: BuildOptions, runner: _Runner) -> None:
+    if runner.local:
+        checker = _WORKER["checker"]
+    else:
+        from pathgraph.collision import make_checker
+        checker = make_checker(robot, runner.ctx[1], options.backend)
+    V = sample_configurations(robot.position_lower, robot.position_upper, options.n_vertices(),
+                              checker.valid_many, options.seed)
+    roadmap = build_roadmap(V, options.k)
+    with lib.transaction() as c:
+        c.executemany("INSERT INTO vertices VALUES (?, ?, ?)",
+                      [(i, blob(q), blob(t)) for i, (q, t) in enumerate(zip(roadmap.vertices, roadmap.tangents))])
+        c.executemany("INSERT INTO edges VALUES (?, ?, ?, NULL)",
+                      [(e, int(i), int(j)) for e, (i, j) in enumerate(roadmap.edges)])
+        lib.mark_stage(c, "roadmap")
+
+
+def _vertices(lib: LibraryFile) -> tuple[np.ndarray, np.ndarray]:
+    rows = lib.conn.execute("SELECT q, tangent FROM vertices ORDER BY id").fetchall()
+    return np.array([unblob(q) for q, _ in rows]), np.array([unblob(t) for _, t in rows])
+
+
+def _stage_edges(lib: LibraryFile, options: BuildOptions, runner: _Runner, show) -> None:
+    total = lib.conn.execute("SELECT COUNT(*) FROM edges").fetchone()[0]
+    todo = lib.conn.execute("SELECT id, i, j FROM edges WHERE status IS NULL ORDER BY id").fetchall()
+    if not todo:
+        return
+    V, T = _vertices(lib)
+    tasks = [(todo[c:c + EDGE_CHUNK], V, T, options.resolution, None) for c in range(0, len(todo), EDGE_CHUNK)]
+    done = total - len(todo)
+    for result in runner.map(check_edges, tasks):
+        with lib.transaction() as c:
+            c.executemany("UPDATE edges SET status = ? WHERE id = ?", [(s, e) for e, s in result])
+        done += len(result)
+        show("collision", done, total)
+
+
+def _stage_primitives(lib: LibraryFile, options: BuildOptions) -> None:
+    """Both directions of every valid edge, in edge order, up to the requested count."""
+    V, T = _vertices(lib)
+    roadmap = Roadmap(V, T, np.zeros((0, 2), np.int64))
+    rows = []
+    for eid, i, j in lib.conn.execute("SELECT id, i, j FROM edges WHERE status = ? ORDER BY id", (EDGE_VALID,)):
+        fwd = edge_path(roadmap, i, j)
+        for (a, b), p in (((i, j), fwd), ((j, i), reverse(fwd))):
+            if len(rows) < options.primitives:
+                rows.append((len(rows), "hermite", a, b, eid, blob(np.concatenate([p.q0, p.q1, p.dq0, p.dq1]))))
+    with lib.transaction() as c:
+        c.executemany("INSERT INTO primitives VALUES (?, ?, ?, ?, ?, ?)", rows)
+        lib.mark_stage(c, "primitives")
+
+
+def _stage_segments(lib: LibraryFile, options: BuildOptions, runner: _Runner, show) -> None:
+    total = lib.conn.execute("SELECT COUNT(*) FROM primitives").fetchone()[0]
+    todo = lib.conn.execute("SELECT id, params FROM primitives WHERE id NOT IN (SELECT primitive FROM segments) "
+                            "ORDER BY id").fetchall()
+    if not todo:
+        return
+    tasks = [([r[0] for r in todo[c:c + SEGMENT_CHUNK]], [unblob(r[1]) for r in todo[c:c + SEGMENT_CHUNK]],
+              options.n_grid, options.n_starts, None) for c in range(0, len(todo), SEGMENT_CHUNK)]
+    done = total - len(todo)
+    for result in runner.map(compute_segments, tasks):
+        with lib.transaction() as c:
+            c.executemany("INSERT INTO segments VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                          [(pid, blob(d.x_rest_lo), blob(d.x_rest_hi), blob(d.x_any_lo), blob(d.x_any_hi),
+                            blob(d.x0), blob(d.L), blob(d.U), int(d.empty)) for pid, d in result])
+        done += len(result)
+        show("reach-avoid", done, total)
+
+
+def find_endpoint_switches(starts: np.ndarray, ends: np.ndarray, d_start: np.ndarray, d_end: np.ndarray,
+                           tol: float = SWITCH_TOL) -> list[tuple[int, int, float | None]]:
+    """(a, b, ratio) for every primitive a whose end meets primitive b's start (a k-d tree over endpoints,
+    not all pairs); ratio = |q_a'(1)| / |q_b'(0)| where the tangents agree (eq. 11), None for stop-only."""
+    tree_starts = cKDTree(starts)
+    out = []
+    for a, hits in enumerate(cKDTree(ends).query_ball_tree(tree_starts, tol)):
+        for b in sorted(hits):
+            if b != a:
+                out.append((a, b, tangent_ratio(d_end[a], d_start[b])))
+    return out
+
+
+def _stage_switches(lib: LibraryFile) -> None:
+    rows = lib.conn.execute("SELECT id, params FROM primitives ORDER BY id").fetchall()
+    P = np.array([unblob(r[1]) for r in rows])
+    dof = P.shape[1] // 4
+    q0, q1, dq0, dq1 = (P[:, k * dof:(k + 1) * dof] for k in range(4))
+    found = find_endpoint_switches(q0, q1, dq0, dq1)
+    with lib.transaction() as c:
+        c.executemany("INSERT INTO switches VALUES (?, ?, 1.0, 0.0, ?, ?)",
+                      [(a, b, r, int(r is not None)) for a, b, r in found])
+        lib.mark_stage(c, "switches")

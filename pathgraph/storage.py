@@ -1,0 +1,192 @@
+"""The library file: one SQLite database (stdlib sqlite3, WAL journal) written in transactions.
+
+Tables: ``meta`` (schema version, robot identity and limits, scene digest, build parameters, stage
+progress, completeness), ``vertices``, ``edges`` (roadmap edges and their validity), ``primitives``,
+``segments`` (reach-avoid arrays and transfer maps), ``switches``. Every chunk of work is committed in
+one transaction, so a build killed at any moment loses at most the chunk in flight, and a restart with
+the same command resumes. The digest hashes the content in key order, independent of write order.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sqlite3
+from contextlib import contextmanager
+
+import numpy as np
+
+from .errors import PathgraphError
+
+SCHEMA_VERSION = 1
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS vertices (id INTEGER PRIMARY KEY, q BLOB NOT NULL, tangent BLOB NOT NULL);
+CREATE TABLE IF NOT EXISTS edges (id INTEGER PRIMARY KEY, i INTEGER NOT NULL, j INTEGER NOT NULL,
+                                  status INTEGER);
+CREATE TABLE IF NOT EXISTS primitives (id INTEGER PRIMARY KEY, kind TEXT NOT NULL, start_vertex INTEGER,
+                                       end_vertex INTEGER, edge INTEGER, params BLOB NOT NULL);
+CREATE TABLE IF NOT EXISTS segments (primitive INTEGER PRIMARY KEY, rest_lo BLOB, rest_hi BLOB, any_lo BLOB,
+                                     any_hi BLOB, x0 BLOB, lo_map BLOB, hi_map BLOB, empty INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS switches (a INTEGER NOT NULL, b INTEGER NOT NULL, s_a REAL NOT NULL,
+                                     s_b REAL NOT NULL, ratio REAL, at_speed INTEGER NOT NULL,
+                                     PRIMARY KEY (a, b, s_a, s_b));
+"""
+
+#: edge status values
+EDGE_VALID, EDGE_COLLIDES, EDGE_MISALIGNED = 1, 0, 2
+
+
+class StorageError(PathgraphError):
+    """A library file is missing, not a library, of another schema or robot, corrupt, or mismatched."""
+
+
+def blob(a: np.ndarray) -> bytes:
+    return np.ascontiguousarray(a, dtype="<f8").tobytes()
+
+
+def unblob(b: bytes) -> np.ndarray:
+    return np.frombuffer(b, dtype="<f8").copy()
+
+
+class LibraryFile:
+    """A connection to a library file (one writer; readers see committed transactions only)."""
+
+    def __init__(self, path: str, conn: sqlite3.Connection):
+        self.path = path
+        self.conn = conn
+
+    # ------------------------------------------------------------------ opening
+    @classmethod
+    def create_or_resume(cls, path: str, params: dict) -> tuple["LibraryFile", bool]:
+        """Open ``path`` for a build with ``params``; (file, resumed). A file built with other parameters,
+        or one that is not a library, is an error and is left untouched."""
+        path = os.fspath(path)
+        if os.path.isdir(path):
+            raise StorageError(f"--out {path} is a directory")
+        parent = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(parent):
+            raise StorageError(f"cannot create {path}: directory {parent} does not exist")
+        exists = os.path.exists(path) and os.path.getsize(path) > 0
+        if exists:
+            lib = cls.open(path, require_complete=False)
+            stored = lib.meta("params")
+            if stored != params:
+                diff = sorted(k for k in set(stored) | set(params) if stored.get(k) != params.get(k))
+                lib.close()
+                raise StorageError(f"{path} was built with other parameters ({', '.join(diff)} differ); "
+                                   "choose another --out or the same parameters to resume")
+            return lib, True
+        # the file appears complete with its schema and parameters, or not at all: written aside, renamed
+        tmp = f"{path}.creating-{os.getpid()}"
+        conn = sqlite3.connect(tmp)
+        conn.executescript(_SCHEMA)
+        with conn:
+            for k, v in (("format", "pathgraph-library"), ("schema_version", SCHEMA_VERSION),
+                         ("params", params), ("complete", False), ("stages", {})):
+                conn.execute("INSERT INTO meta VALUES (?, ?)", (k, json.dumps(v, sort_keys=True)))
+        conn.close()
+        os.replace(tmp, path)
+        return cls(path, _connect(path)), False
+
+    @classmethod
+    def open(cls, path: str, require_complete: bool = True, robot_identity: str | None = None) -> "LibraryFile":
+        """Open an existing library, checking that it is one, of this schema, intact (and complete)."""
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise StorageError(f"library file not found: {path}")
+        try:
+            conn = _connect(path)
+            check = conn.execute("PRAGMA quick_check").fetchone()[0]
+            if check != "ok":
+                raise StorageError(f"{path} is corrupt: {check}")
+            tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        except sqlite3.DatabaseError as exc:
+            raise StorageError(f"{path} is not a pathgraph library or is corrupt/truncated ({exc})") from None
+        lib = cls(path, conn)
+        if "meta" not in tables or lib._meta_raw("format") != "pathgraph-library":
+            conn.close()
+            raise StorageError(f"{path} is not a pathgraph library")
+        version = lib.meta("schema_version")
+        if version != SCHEMA_VERSION:
+            conn.close()
+            raise StorageError(f"{path} has schema version {version}; this pathgraph reads version {SCHEMA_VERSION}")
+        missing = {"vertices", "edges", "primitives", "segments", "switches"} - tables
+        if missing:
+            conn.close()
+            raise StorageError(f"{path} is truncated: tables {sorted(missing)} are missing")
+        if require_complete and not lib.meta("complete"):
+            conn.close()
+            raise StorageError(f"{path} is an unfinished build; rerun the same build command to resume it")
+        built_for = lib.meta("params").get("robot_identity")
+        if robot_identity is not None and built_for != robot_identity:
+            conn.close()
+            raise StorageError(f"{path} was built for another robot (identity {built_for}, "
+                               f"expected {robot_identity})")
+        return lib
+
+    def close(self) -> None:
+        self.conn.close()
+
+    # ------------------------------------------------------------------ meta
+    def _meta_raw(self, key: str):
+        row = self.conn.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        if row is None:
+            return None
+        try:
+            return json.loads(row[0])
+        except json.JSONDecodeError:
+            raise StorageError(f"{self.path} is corrupt: meta {key!r} is not JSON") from None
+
+    def meta(self, key: str):
+        value = self._meta_raw(key)
+        if value is None:
+            raise StorageError(f"{self.path} is truncated: meta {key!r} is missing")
+        return value
+
+    @contextmanager
+    def transaction(self):
+        """One atomic write: everything inside commits together or not at all."""
+        with self.conn:
+            yield self.conn
+
+    def set_meta(self, conn, key: str, value) -> None:
+        conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(value, sort_keys=True)))
+
+    def stage_done(self, name: str) -> bool:
+        return bool(self.meta("stages").get(name))
+
+    def mark_stage(self, conn, name: str) -> None:
+        stages = self.meta("stages")
+        stages[name] = True
+        self.set_meta(conn, "stages", stages)
+
+    # ------------------------------------------------------------------ content
+    def digest(self) -> str:
+        """sha256 of the content in key order: the same for the same library however it was written."""
+        h = hashlib.sha256()
+        h.update(json.dumps(self.meta("params"), sort_keys=True).encode())
+        for table, key in (("vertices", "id"), ("edges", "id"), ("primitives", "id"), ("segments", "primitive"),
+                           ("switches", "a, b, s_a, s_b")):
+            for row in self.conn.execute(f"SELECT * FROM {table} ORDER BY {key}"):
+                for v in row:
+                    h.update(repr(v).encode() if not isinstance(v, bytes) else v)
+                h.update(b"|")
+        return h.hexdigest()
+
+    def counts(self) -> dict:
+        c = self.conn
+        at_speed, stop = c.execute("SELECT COALESCE(SUM(at_speed), 0), COUNT(*) - COALESCE(SUM(at_speed), 0) "
+                                   "FROM switches").fetchone()
+        return {"vertices": c.execute("SELECT COUNT(*) FROM vertices").fetchone()[0],
+                "primitives": c.execute("SELECT COUNT(*) FROM primitives").fetchone()[0],
+                "segments": c.execute("SELECT COUNT(*) FROM segments").fetchone()[0],
+                "switches": {"at_speed": int(at_speed), "stop_only": int(stop)}}
+
+
+def _connect(path: str) -> sqlite3.Connection:
+    conn = sqlite3.connect(path, timeout=30.0)
+    conn.execute("PRAGMA journal_mode = WAL")
+    conn.execute("PRAGMA synchronous = NORMAL")
+    return conn

@@ -1,0 +1,200 @@
+"""Primitive libraries: build, store, resume, reproduce on any worker count and on Dask, load, reject."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import pathgraph as pg
+from library_builders.build import BuildOptions, build_library, find_endpoint_switches
+from pathgraph.library import Library, library_info
+from pathgraph.storage import LibraryFile, StorageError
+
+SMALL = BuildOptions(primitives=60, seed=4, n_grid=40, resolution=0.05)
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def built(panda, tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("lib") / "panda.db")
+    summary = build_library(panda, out, SMALL)
+    return out, summary
+
+
+def test_build_summary_and_info(built):
+    out, summary = built
+    info = library_info(out)
+    assert info["complete"] and info["robot"] == "panda" and info["primitives"] == summary.primitives == 60
+    assert info["switches"] == summary.switches
+    assert info["switches"]["at_speed"] > 0 and info["switches"]["stop_only"] > 0
+    assert info["digest"] == summary.digest
+
+
+def test_rebuild_gives_the_same_digest_and_another_seed_does_not(panda, built, tmp_path):
+    out, summary = built
+    again = build_library(panda, str(tmp_path / "again.db"), SMALL)
+    assert again.digest == summary.digest
+    other = build_library(panda, str(tmp_path / "other.db"), BuildOptions(**{**SMALL.__dict__, "seed": 5}))
+    assert other.digest != summary.digest
+
+
+def test_two_local_workers_give_the_same_library(panda, built, tmp_path):
+    out, summary = built
+    two = build_library(panda, str(tmp_path / "two.db"), SMALL, workers=2)
+    assert two.digest == summary.digest
+
+
+def test_dask_local_cluster_gives_the_same_library(panda, built, tmp_path):
+    from distributed import LocalCluster
+    out, summary = built
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        remote = build_library(panda, str(tmp_path / "dask.db"), SMALL, scheduler=cluster.scheduler_address)
+    assert remote.digest == summary.digest
+
+
+def test_library_graph_and_switches(built, panda):
+    out, _ = built
+    lib = Library.open(out, robot=panda)
+    P = len(lib.primitives)
+    g = lib.graph
+    assert g.number_of_nodes() == 2 * P
+    segments = [e for e in g.edges(data=True) if e[2]["kind"] == "segment"]
+    switches = [e for e in g.edges(data=True) if e[2]["kind"] == "switch"]
+    assert len(segments) == P and len(switches) == len(lib.switches)
+    # brute force over all pairs: the k-d tree found every endpoint meeting, and classified it right
+    brute = set()
+    for a, pa in enumerate(lib.primitives):
+        for b, pb in enumerate(lib.primitives):
+            if a != b and np.linalg.norm(pa(1.0) - pb(0.0)) <= 1e-9:
+                brute.add((a, b))
+    assert brute == {(a, b) for a, b, _ in lib.switches}
+    for (a, _), (b, _), d in switches:
+        ta, tb = lib.primitives[a](1.0, 1), lib.primitives[b](0.0, 1)
+        cos = ta @ tb / np.linalg.norm(ta) / np.linalg.norm(tb)
+        if d["at_speed"]:
+            assert cos > 1 - 1e-9
+            assert d["ratio"] == pytest.approx(np.linalg.norm(ta) / np.linalg.norm(tb), rel=1e-12)
+        else:
+            assert cos < 1 - 1e-9
+
+
+def test_segment_data_equals_direct_computation(built, panda):
+    out, _ = built
+    lib = Library.open(out)
+    rng = np.random.default_rng(0)
+    for pid in rng.choice(len(lib.primitives), 3, replace=False):
+        path, seg = lib.primitives[pid], lib.segments[pid]
+        rest = pg.reach_avoid_set(panda, path, target=(0, 0), n_grid=SMALL.n_grid)
+        np.testing.assert_array_equal(rest.x_upper, seg.x_rest_hi)
+        anyv = pg.reach_avoid_set(panda, path, target=(0, np.inf), n_grid=SMALL.n_grid)
+        np.testing.assert_array_equal(anyv.x_upper, seg.x_any_hi)
+        k = 7
+        x0 = seg.x0[k]
+        reach = anyv.plane.reachable_set((np.sqrt(x0),) * 2, within=anyv)   # independent: Fourier-Motzkin
+        assert seg.L[k] == pytest.approx(reach.x_lower[-1], rel=1e-9, abs=1e-12)
+        assert seg.U[k] == pytest.approx(reach.x_upper[-1], rel=1e-9, abs=1e-12)
+
+
+def test_primitives_are_collision_free_by_the_other_checker(built, panda):
+    """Built with coal; every primitive re-checked densely with python-fcl."""
+    from pathgraph.collision import make_checker
+    out, _ = built
+    lib = Library.open(out)
+    fcl = make_checker(panda, None, "fcl")
+    assert all(fcl.path_valid(p, resolution=0.02) for p in lib.primitives)
+
+
+# ----------------------------------------------------------------------------- storage failures
+def test_opening_bad_files_fails_clearly(built, tmp_path, ur5):
+    out, _ = built
+    with pytest.raises(StorageError, match="not found"):
+        LibraryFile.open(str(tmp_path / "missing.db"))
+    garbage = tmp_path / "garbage.db"
+    garbage.write_bytes(b"this is not sqlite" * 100)
+    with pytest.raises(StorageError, match="not a pathgraph library|corrupt"):
+        LibraryFile.open(str(garbage))
+    data = open(out, "rb").read()
+    truncated = tmp_path / "truncated.db"
+    truncated.write_bytes(data[: len(data) // 3])
+    with pytest.raises(StorageError):
+        Library.open(str(truncated))
+    other = tmp_path / "other_version.db"
+    other.write_bytes(data)
+    with sqlite3.connect(other) as c:
+        c.execute("UPDATE meta SET value = '99' WHERE key = 'schema_version'")
+    with pytest.raises(StorageError, match="schema version 99"):
+        Library.open(str(other))
+    with pytest.raises(StorageError, match="another robot"):
+        Library.open(out, robot=ur5)
+    empty_sqlite = tmp_path / "plain.db"
+    with sqlite3.connect(empty_sqlite) as c:
+        c.execute("CREATE TABLE t (x)")
+    with pytest.raises(StorageError, match="not a pathgraph library"):
+        Library.open(str(empty_sqlite))
+
+
+# ----------------------------------------------------------------------------- the CLI
+def _cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "pathgraph", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def test_cli_build_info_and_resume_after_sigkill(tmp_path, panda):
+    """A build killed (SIGKILL) mid-way, three times, then finished, equals the uninterrupted build."""
+    options = BuildOptions(primitives=400, seed=4, n_grid=40, resolution=0.005)
+    reference = build_library(panda, str(tmp_path / "reference.db"), options)
+    target = str(tmp_path / "cli.db")
+    args = ["build", "--robot", "panda", "--primitives", "400", "--seed", "4", "--n-grid", "40",
+            "--resolution", "0.005", "--out", target]
+    interrupted = 0
+    for delay in (0.3, 0.8, 1.5):
+        proc = subprocess.Popen([sys.executable, "-m", "pathgraph", *args], cwd=ROOT,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        t0 = time.time()
+        while not os.path.exists(target) and time.time() - t0 < 60:
+            time.sleep(0.02)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        interrupted += not library_info(target)["complete"]
+    assert interrupted >= 2                      # the kills really landed mid-build
+    done = _cli(*args)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("resumed") and f"digest {reference.digest}" in done.stdout
+    data = json.loads(_cli("info", target, "--json").stdout)
+    assert data["complete"] is True and data["digest"] == reference.digest
+    assert set(data["switches"]) == {"at_speed", "stop_only"}
+
+
+@pytest.mark.parametrize("args,message", [
+    (["build", "--robot", "nonesuch", "--primitives", "5", "--out", "{tmp}/x.db"], "unknown robot"),
+    (["build", "--robot", "panda", "--primitives", "0", "--out", "{tmp}/x.db"], "--primitives"),
+    (["build", "--robot", "panda", "--primitives", "5", "--out", "{tmp}"], "is a directory"),
+    (["build", "--robot", "panda", "--primitives", "5", "--scene", "{tmp}/none.yaml", "--out", "{tmp}/x.db"],
+     "none.yaml"),
+    (["build", "--robot", "/nope/robot.urdf", "--primitives", "5", "--out", "{tmp}/x.db"], "URDF file not found"),
+    (["build", "--robot", "panda", "--primitives", "5", "--workers", "0", "--out", "{tmp}/x.db"], "--workers"),
+    (["info", "{tmp}/missing.db"], "not found"),
+])
+def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, message):
+    res = _cli(*[a.format(tmp=tmp_path) for a in args])
+    assert res.returncode == 2
+    assert message in res.stderr and res.stderr.count("\n") == 1 and "Traceback" not in res.stderr
+
+
+def test_resuming_with_other_parameters_is_refused_and_nothing_is_overwritten(built, tmp_path):
+    out, _ = built
+    copy = tmp_path / "copy.db"
+    copy.write_bytes(open(out, "rb").read())
+    before = copy.read_bytes()
+    res = _cli("build", "--robot", "panda", "--primitives", "61", "--seed", "4", "--n-grid", "40",
+               "--resolution", "0.05", "--out", str(copy))
+    assert res.returncode == 2 and "other parameters" in res.stderr
+    assert copy.read_bytes() == before
