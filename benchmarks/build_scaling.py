@@ -5,7 +5,7 @@
 For each size: a full `build_library` (roadmap, collision of every edge's curve, reach-avoid data,
 switches) into a fresh file with one worker, its stage times, and the switch detection alone (k-d tree
 over primitive endpoints) against the all-pairs comparison it replaces, in the same run. Then the same
-build with 1 and 2 local worker processes. Goals (issue 4): 10,000 primitives in <= 120 s on 2 cores;
+build in this process (its kernels use every core), in 1 worker process and in 2 worker processes. Goals (issue 4): 10,000 primitives in <= 120 s on 2 cores;
 switch detection close to P log P; 2 workers >= 1.7x one.
 """
 from __future__ import annotations
@@ -41,17 +41,18 @@ def all_pairs(starts, ends, tol=1e-9) -> int:
     return n
 
 
-def timed_build(robot, size: int, workers: int, folder: str):
-    out = os.path.join(folder, f"lib_{size}_{workers}.db")
+def timed_build(robot, size: int, workers: int, folder: str, tag: str = "", in_process: bool = True):
+    out = os.path.join(folder, f"lib_{size}_{workers}{tag}.db")
     t = time.perf_counter()
-    summary = build_library(robot, out, BuildOptions(primitives=size, seed=1), workers=workers)
+    summary = build_library(robot, out, BuildOptions(primitives=size, seed=1), workers=workers,
+                            in_process=in_process)
     return time.perf_counter() - t, summary, out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000, 5000, 10000])
-    ap.add_argument("--workers-size", type=int, default=2000, help="size of the 1-vs-2-worker comparison")
+    ap.add_argument("--workers-size", type=int, default=10000, help="size of the 1-vs-2-worker comparison")
     args = ap.parse_args()
     robot = pg.Robot.from_example("panda")
     with tempfile.TemporaryDirectory() as folder:
@@ -79,11 +80,14 @@ def main() -> None:
             if size == max(args.sizes):
                 status = "met" if seconds <= 120 else "NOT met"
                 print(f"goal: {p} primitives in <= 120 s: {seconds:.1f} s, {status}")
-        one, s1, _ = timed_build(robot, args.workers_size, 1, folder)
-        two, s2, _ = timed_build(robot, args.workers_size, 2, folder)
-        assert s1.digest == s2.digest
-        print(f"workers: {args.workers_size} primitives, 1 worker {one:.1f} s, 2 workers {two:.1f} s, "
-              f"speedup {one / two:.2f}x (goal >= 1.7x: {'met' if one / two >= 1.7 else 'NOT met'}); same digest")
+        here, s0, _ = timed_build(robot, args.workers_size, 1, folder, "-here")
+        one, s1, _ = timed_build(robot, args.workers_size, 1, folder, "-one", in_process=False)
+        two, s2, _ = timed_build(robot, args.workers_size, 2, folder, "-two")
+        assert s0.digest == s1.digest == s2.digest
+        print(f"workers ({args.workers_size} primitives, same digest for all three): this process (kernels on "
+              f"every core) {here:.1f} s; 1 worker process {one:.1f} s; 2 worker processes {two:.1f} s")
+        print(f"speedup 2 workers / 1 worker {one / two:.2f}x (goal >= 1.7x: "
+              f"{'met' if one / two >= 1.7 else 'NOT met'}); 2 workers / this process {here / two:.2f}x")
 
 
 if __name__ == "__main__":

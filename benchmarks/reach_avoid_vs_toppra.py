@@ -22,7 +22,7 @@ are speeds of equal results. After the table, a phase breakdown shows where path
 (path evaluation, rnea sweeps, constraint rows, kernels, the rest), timed inside the real calls.
 
 Run it on an idle machine: a warning is printed when other processes took CPU during the run. The script
-sets OMP_PROC_BIND=true unless it is set (see the comment at the top of the code).
+sets OMP_WAIT_POLICY=passive unless it is set, as pathgraph does (see the comment at the top of the code).
 
 Run (about 1 minute on 2 cores; ``--quick`` takes about 20 s)::
 
@@ -32,11 +32,11 @@ from __future__ import annotations
 
 import os
 
-# libgomp runs pinocchio's rneaInParallel and numba's parallel kernels and reads this when it loads. With
-# unbound threads, about half of the processes on this 2-vCPU machine park a worker on the CPU where the
-# caller spins, and every rneaInParallel call then takes ~8 ms whatever its size (0.14 ms for 303 rows
-# when bound). Binding makes runs comparable; run with OMP_PROC_BIND=false to see the default.
-os.environ.setdefault("OMP_PROC_BIND", "true")
+# libgomp runs pinocchio's rneaInParallel and numba's parallel kernels and reads its settings when it
+# loads. With spinning waits, about half of the processes on this 2-vCPU machine park a worker on the CPU
+# where the caller spins, and every rneaInParallel call then takes ~8 ms whatever its size. pathgraph
+# sets OMP_WAIT_POLICY=passive on import; set here too, before anything loads libgomp.
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 import argparse  # noqa: E402
 import gc  # noqa: E402
@@ -411,7 +411,7 @@ def contention_warning(start: tuple[float, float] | None, wall: float) -> str | 
 def machine() -> dict[str, object]:
     return {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count(),
             "numpy": np.__version__, "pinocchio": pin.__version__, "pathgraph": pg.__version__,
-            "OMP_PROC_BIND": os.environ["OMP_PROC_BIND"]}
+            "OMP_WAIT_POLICY": os.environ["OMP_WAIT_POLICY"]}
 
 
 # ----------------------------------------------------------------------------- main
@@ -430,7 +430,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     batch = random_paths(robot, settings.batch_paths, args.seed)
     single = batch[: settings.n_paths]
     print(f"panda, constraints {CONSTRAINTS}, {os.cpu_count()} cpus, "
-          f"OMP_PROC_BIND={os.environ['OMP_PROC_BIND']}, {settings}", flush=True)
+          f"OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}, {settings}", flush=True)
 
     # The comparisons run first, untimed: they also compile the numba kernels (one- and many-path).
     agreement = Agreement()

@@ -4,23 +4,24 @@ parameters give the same library (the same digest) on any number of local worker
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
+import multiprocessing as mp
 import time
 from concurrent.futures import ProcessPoolExecutor
-import multiprocessing as mp
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from pathgraph.errors import InputError
-from pathgraph.path import HermitePath
+from pathgraph.path import check_path, path_from_dict, path_to_dict
 from pathgraph.robot import Robot
-from pathgraph.segment import segment_data
-from pathgraph.storage import EDGE_COLLIDES, EDGE_MISALIGNED, EDGE_VALID, LibraryFile, blob, unblob
-from pathgraph.switching import tangent_ratio
+from pathgraph.segment import segment_data, split_segment_data
+from pathgraph.storage import EDGE_COLLIDES, EDGE_MISALIGNED, EDGE_VALID, LibraryFile, blob, stored_path, unblob
+from pathgraph.switching import find_switches, tangent_ratio
 from planners.roadmap import Roadmap, build_roadmap, edge_path, reverse, sample_configurations
 
 EDGE_CHUNK = 256        # roadmap edges per unit of collision work
@@ -68,6 +69,17 @@ def _init_worker(robot: Robot, scene, backend: str) -> None:
     _WORKER["checker"] = make_checker(robot, scene, backend)
 
 
+def _init_pool_worker(robot: Robot, scene, backend: str) -> None:
+    """A local worker process: one thread in the kernels, since the workers already share the cores; any
+    CPU affinity inherited from a parent whose OpenMP threads were bound is lifted."""
+    import numba
+    os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    from pathgraph.robot import set_threads
+    numba.set_num_threads(1)
+    set_threads(1)
+    _init_worker(robot, scene, backend)
+
+
 def _state(robot=None, scene=None, backend="coal"):
     if "robot" not in _WORKER or (robot is not None and _WORKER["robot"] is not robot):
         _init_worker(robot, scene, backend)
@@ -93,17 +105,25 @@ def check_edges(task) -> list[tuple[int, int]]:
 
 
 def compute_segments(task):
-    """[(primitive id, SegmentData)] for a chunk of primitives."""
-    ids, params, n_grid, n_starts, ctx = task
+    """[(primitive id, [SegmentData per segment between its switch points])] for a chunk of primitives."""
+    items, n_grid, n_starts, ctx = task
     robot, _ = _state(*ctx) if ctx is not None else _state()
-    paths = [HermitePath(*p.reshape(4, -1)) for p in params]
-    return list(zip(ids, segment_data(robot, paths, n_grid=n_grid, n_starts=n_starts)))
+    whole = [(pid, stored_path(kind, params)) for pid, kind, params, splits in items if not splits]
+    out = dict(zip([pid for pid, _ in whole],
+                   ([d] for d in segment_data(robot, [p for _, p in whole], n_grid=n_grid, n_starts=n_starts))
+                   if whole else []))
+    for pid, kind, params, splits in items:
+        if splits:
+            out[pid] = split_segment_data(robot, stored_path(kind, params), splits, n_grid=n_grid,
+                                          n_starts=n_starts)
+    return [(pid, out[pid]) for pid, *_ in items]
 
 
 class _Runner:
     """Maps work units over the current process, local worker processes, or a Dask cluster."""
 
-    def __init__(self, robot, scene, backend, workers: int = 1, scheduler: str | None = None):
+    def __init__(self, robot, scene, backend, workers: int = 1, scheduler: str | None = None,
+                 in_process: bool = True):
         self.ctx = (robot, scene, backend)
         self.pool = self.client = None
         if scheduler is not None:
@@ -113,9 +133,9 @@ class _Runner:
             except (OSError, TimeoutError) as exc:
                 raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
             self.remote_ctx = self.client.scatter([self.ctx], broadcast=True)[0]
-        elif workers > 1:
+        elif workers > 1 or not in_process:
             self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                            initializer=_init_worker, initargs=self.ctx)
+                                            initializer=_init_pool_worker, initargs=self.ctx)
         else:
             _init_worker(*self.ctx)
 
@@ -162,25 +182,34 @@ class _Progress:
 
 # ----------------------------------------------------------------------------- the build
 def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, workers: int = 1,
-                  scheduler: str | None = None, progress: bool = False, robot_name: str | None = None) -> BuildSummary:
+                  scheduler: str | None = None, progress: bool = False, robot_name: str | None = None,
+                  user_paths=(), in_process: bool = True) -> BuildSummary:
     """Build (or resume) the library ``out`` for ``robot`` (and ``scene``, whose colliding primitives are
-    dropped; without one the library serves any scene, checked at query time)."""
+    dropped; without one the library serves any scene, checked at query time).
+
+    ``user_paths``: primitives of any pathgraph path type added to the roadmap's; their switches with each
+    other and with the roadmap primitives (anywhere along them) come from ``find_switches``.
+    ``workers=1`` works in this process, whose kernels use every core; ``in_process=False`` puts even one
+    worker in a process of its own (single-threaded, like each of several workers).
+    """
     if options.primitives < 1:
         raise InputError(f"--primitives must be a positive integer, got {options.primitives}")
     if workers < 1:
         raise InputError(f"--workers must be a positive integer, got {workers}")
+    user = [path_to_dict(check_path(p, robot.dof)) for p in user_paths]
     t0 = time.perf_counter()
     params = {"robot": robot_name or robot.name, "robot_identity": robot.identity(), "dof": robot.dof,
               "joint_names": robot.joint_names, "torque_limit": robot.torque_limit.tolist(),
               "velocity_limit": [float(v) for v in robot.velocity_limit],
               "constraints": list(robot.available_constraints),
-              "scene": None if scene is None else scene.digest(), **options.__dict__}
+              "scene": None if scene is None else scene.digest(), "user_primitives": user,
+              **options.__dict__}
     lib, resumed = LibraryFile.create_or_resume(out, params)
     show = _Progress(progress)
     runner = None
     timings = {}
     try:
-        runner = _Runner(robot, scene, options.backend, workers, scheduler)
+        runner = _Runner(robot, scene, options.backend, workers, scheduler, in_process)
         t = time.perf_counter()
         if not lib.stage_done("roadmap"):
             _stage_roadmap(lib, robot, options, runner)
@@ -189,14 +218,14 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
         _stage_edges(lib, options, runner, show)
         timings["collision"] = time.perf_counter() - t
         if not lib.stage_done("primitives"):
-            _stage_primitives(lib, options)
-        t = time.perf_counter()
-        _stage_segments(lib, options, runner, show)
-        timings["reach_avoid"] = time.perf_counter() - t
+            _stage_primitives(lib, options, user, runner)
         t = time.perf_counter()
         if not lib.stage_done("switches"):
             _stage_switches(lib)
         timings["switches"] = time.perf_counter() - t
+        t = time.perf_counter()
+        _stage_segments(lib, options, runner, show)
+        timings["reach_avoid"] = time.perf_counter() - t
         with lib.transaction() as c:
             lib.set_meta(c, "complete", True)
         counts = lib.counts()
@@ -245,8 +274,9 @@ def _stage_edges(lib: LibraryFile, options: BuildOptions, runner: _Runner, show)
         show("collision", done, total)
 
 
-def _stage_primitives(lib: LibraryFile, options: BuildOptions) -> None:
-    """Both directions of every valid edge, in edge order, up to the requested count."""
+def _stage_primitives(lib: LibraryFile, options: BuildOptions, user: list[dict], runner: _Runner) -> None:
+    """Both directions of every valid edge, in edge order, up to the requested count; then the user's
+    primitives that are free of collision at the build's resolution (robot and scene)."""
     V, T = _vertices(lib)
     roadmap = Roadmap(V, T, np.zeros((0, 2), np.int64))
     rows = []
@@ -255,25 +285,45 @@ def _stage_primitives(lib: LibraryFile, options: BuildOptions) -> None:
         for (a, b), p in (((i, j), fwd), ((j, i), reverse(fwd))):
             if len(rows) < options.primitives:
                 rows.append((len(rows), "hermite", a, b, eid, blob(np.concatenate([p.q0, p.q1, p.dq0, p.dq1]))))
+    checker = _WORKER["checker"] if runner.local else None
+    if checker is None and user:
+        from pathgraph.collision import make_checker
+        checker = make_checker(runner.ctx[0], runner.ctx[1], options.backend)
+    for d in user:
+        if checker.path_valid(path_from_dict(d), options.resolution):
+            rows.append((len(rows), "user", None, None, None, json.dumps(d, sort_keys=True).encode()))
     with lib.transaction() as c:
         c.executemany("INSERT INTO primitives VALUES (?, ?, ?, ?, ?, ?)", rows)
         lib.mark_stage(c, "primitives")
 
 
+def _splits(lib: LibraryFile) -> dict[int, list[float]]:
+    """Interior switch points of each primitive (where a switch leaves or enters it)."""
+    out: dict[int, set] = {}
+    for a, b, s_a, s_b in lib.conn.execute("SELECT a, b, s_a, s_b FROM switches"):
+        for p, s in ((a, s_a), (b, s_b)):
+            if 0.0 < s < 1.0:
+                out.setdefault(p, set()).add(float(s))
+    return {p: sorted(v) for p, v in out.items()}
+
+
 def _stage_segments(lib: LibraryFile, options: BuildOptions, runner: _Runner, show) -> None:
     total = lib.conn.execute("SELECT COUNT(*) FROM primitives").fetchone()[0]
-    todo = lib.conn.execute("SELECT id, params FROM primitives WHERE id NOT IN (SELECT primitive FROM segments) "
-                            "ORDER BY id").fetchall()
+    todo = lib.conn.execute("SELECT id, kind, params FROM primitives WHERE id NOT IN "
+                            "(SELECT primitive FROM segments) ORDER BY id").fetchall()
     if not todo:
         return
-    tasks = [([r[0] for r in todo[c:c + SEGMENT_CHUNK]], [unblob(r[1]) for r in todo[c:c + SEGMENT_CHUNK]],
-              options.n_grid, options.n_starts, None) for c in range(0, len(todo), SEGMENT_CHUNK)]
+    splits = _splits(lib)
+    items = [(pid, kind, params, splits.get(pid, [])) for pid, kind, params in todo]
+    tasks = [(items[c:c + SEGMENT_CHUNK], options.n_grid, options.n_starts, None)
+             for c in range(0, len(items), SEGMENT_CHUNK)]
     done = total - len(todo)
     for result in runner.map(compute_segments, tasks):
         with lib.transaction() as c:
-            c.executemany("INSERT INTO segments VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                          [(pid, blob(d.x_rest_lo), blob(d.x_rest_hi), blob(d.x_any_lo), blob(d.x_any_hi),
-                            blob(d.x0), blob(d.L), blob(d.U), int(d.empty)) for pid, d in result])
+            c.executemany("INSERT INTO segments VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                          [(pid, float(d.s[0]), float(d.s[-1]), blob(d.s), blob(d.x_rest_lo), blob(d.x_rest_hi),
+                            blob(d.x_any_lo), blob(d.x_any_hi), blob(d.x0), blob(d.L), blob(d.U), int(d.empty))
+                           for pid, parts in result for d in parts])
         done += len(result)
         show("reach-avoid", done, total)
 
@@ -291,13 +341,48 @@ def find_endpoint_switches(starts: np.ndarray, ends: np.ndarray, d_start: np.nda
     return out
 
 
+def _user_switches(paths: list, user_ids: list[int], tol: float = 1e-6) -> list[tuple[int, int, float, float, float | None]]:
+    """Switches of user primitives with every primitive, anywhere along them: candidate pairs from a k-d
+    tree over dense samples (about 0.02 rad apart), then ``find_switches`` on each candidate pair."""
+    if not user_ids:
+        return []
+    samples, owner = [], []
+    for pid, p in enumerate(paths):
+        n = int(np.clip(np.ceil(p.length(32) / 0.02), 8, 2000))
+        q = p(np.linspace(0, 1, n))
+        samples.append(q)
+        owner.append(np.full(n, pid))
+    pts, who = np.concatenate(samples), np.concatenate(owner)
+    step = max(float(np.max(np.linalg.norm(np.diff(s, axis=0), axis=1))) for s in samples)
+    tree = cKDTree(pts)
+    pairs = set()
+    for u in user_ids:
+        for hits in tree.query_ball_point(samples[u], tol + step):
+            pairs.update((min(u, int(o)), max(u, int(o))) for o in set(who[hits]) if o != u)
+    out = []
+    for a, b in sorted(pairs):
+        for w in find_switches(paths[a], paths[b], tol=tol, method="general"):
+            points = [(w.s_a, w.s_b)] if not w.overlap else [(w.s_a_range[0], w.s_b_range[0]),
+                                                              (w.s_a_range[1], w.s_b_range[1])]
+            for s_a, s_b in points:
+                r = tangent_ratio(paths[a](s_a, 1), paths[b](s_b, 1))
+                if s_a > 0.0 and s_b < 1.0:                  # leave a after moving on it, onto what is left of b
+                    out.append((a, b, float(s_a), float(s_b), r))
+                if s_b > 0.0 and s_a < 1.0:
+                    out.append((b, a, float(s_b), float(s_a), None if r is None else 1.0 / r))
+    return out
+
+
 def _stage_switches(lib: LibraryFile) -> None:
-    rows = lib.conn.execute("SELECT id, params FROM primitives ORDER BY id").fetchall()
-    P = np.array([unblob(r[1]) for r in rows])
-    dof = P.shape[1] // 4
-    q0, q1, dq0, dq1 = (P[:, k * dof:(k + 1) * dof] for k in range(4))
-    found = find_endpoint_switches(q0, q1, dq0, dq1)
+    rows = lib.conn.execute("SELECT id, kind, params FROM primitives ORDER BY id").fetchall()
+    paths = [stored_path(kind, params) for _, kind, params in rows]
+    starts = np.array([p(0.0) for p in paths])
+    ends = np.array([p(1.0) for p in paths])
+    d0 = np.array([p(0.0, 1) for p in paths])
+    d1 = np.array([p(1.0, 1) for p in paths])
+    found = [(a, b, 1.0, 0.0, r) for a, b, r in find_endpoint_switches(starts, ends, d0, d1)]
+    found += _user_switches(paths, [pid for pid, kind, _ in rows if kind == "user"])
     with lib.transaction() as c:
-        c.executemany("INSERT INTO switches VALUES (?, ?, 1.0, 0.0, ?, ?)",
-                      [(a, b, r, int(r is not None)) for a, b, r in found])
+        c.executemany("INSERT OR IGNORE INTO switches VALUES (?, ?, ?, ?, ?, ?)",
+                      [(a, b, s_a, s_b, r, int(r is not None)) for a, b, s_a, s_b, r in found])
         lib.mark_stage(c, "switches")

@@ -5,10 +5,12 @@ Robot → path → projected dynamics (eq. 2) → constraints (eqs. 3-4) → rea
 """
 import os as _os
 
-# pinocchio's rneaInParallel runs on libgomp, which reads this when it loads. Unbound, its worker threads
-# were seen to stall every call (~8 ms whatever the batch size) in about half of the processes on a
-# 2-vCPU machine; bound, never. Set OMP_PROC_BIND yourself (before importing pinocchio) to choose otherwise.
-_os.environ.setdefault("OMP_PROC_BIND", "true")
+# pinocchio's rneaInParallel runs on libgomp. With its default wait policy (spinning), a worker thread
+# that the OS put on the caller's CPU stalls every call (~8 ms whatever the batch size; seen in about half
+# of the processes on a 2-vCPU machine). Passive waiting avoids that without pinning threads to cores
+# (OMP_PROC_BIND=true also cures it, but pins the main thread, and every thread and child process it
+# starts, to one core). Set OMP_WAIT_POLICY yourself before importing pinocchio to choose otherwise.
+_os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 from .errors import InfeasibleError, InputError, PathError, PathgraphError, RobotError
 from .robot import Robot

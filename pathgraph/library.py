@@ -10,9 +10,8 @@ from __future__ import annotations
 import networkx as nx
 import numpy as np
 
-from .path import HermitePath
 from .segment import SegmentData
-from .storage import LibraryFile, unblob
+from .storage import LibraryFile, stored_path, unblob
 
 
 def library_info(path: str) -> dict:
@@ -33,13 +32,14 @@ def library_info(path: str) -> dict:
 class Library:
     """Immutable, shareable planning data (a pinocchio ``Model``-like object)."""
 
-    def __init__(self, path, params, primitives, vertices, segments, switches, digest):
+    def __init__(self, path, params, primitives, kinds, vertices, segments, switches, digest):
         self.path = str(path)
         self.params = params
-        self.primitives: list[HermitePath] = primitives
-        self.vertex_of: list[tuple[int, int]] = vertices          # (start vertex, end vertex) per primitive
-        self.segments: list[SegmentData] = segments
-        self.switches = switches                                   # [(a, b, ratio | None)]
+        self.primitives = primitives                               # pathgraph paths, by id
+        self.kinds: list[str] = kinds                              # "hermite" (roadmap) or "user"
+        self.vertex_of: list[tuple] = vertices                     # (start, end) roadmap vertex, None for user
+        self.segments: dict[int, list[SegmentData]] = segments     # per primitive, in order of s
+        self.switches = switches                                   # [(a, b, s_a, s_b, ratio | None)]
         self.digest = digest
         self.graph = self._graph()
 
@@ -49,30 +49,33 @@ class Library:
         lib = LibraryFile.open(path, robot_identity=None if robot is None else robot.identity())
         try:
             params = lib.meta("params")
-            dof = params["dof"]
-            prims, verts = [], []
-            for _, a, b, p in lib.conn.execute("SELECT id, start_vertex, end_vertex, params FROM primitives ORDER BY id"):
-                x = unblob(p).reshape(4, dof)
-                prims.append(HermitePath(*x))
+            prims, kinds, verts = [], [], []
+            for _, kind, a, b, p in lib.conn.execute(
+                    "SELECT id, kind, start_vertex, end_vertex, params FROM primitives ORDER BY id"):
+                prims.append(stored_path(kind, p))
+                kinds.append(kind)
                 verts.append((a, b))
-            segs = [SegmentData(*(unblob(r[k]) for k in range(1, 8)), bool(r[8]))
-                    for r in lib.conn.execute("SELECT * FROM segments ORDER BY primitive")]
-            sw = [(a, b, r) for a, b, r in lib.conn.execute("SELECT a, b, ratio FROM switches ORDER BY a, b")]
-            return cls(path, params, prims, verts, segs, sw, lib.digest())
+            segs: dict[int, list[SegmentData]] = {}
+            for r in lib.conn.execute("SELECT * FROM segments ORDER BY primitive, s0"):
+                segs.setdefault(r[0], []).append(SegmentData(*(unblob(r[k]) for k in range(3, 11)), bool(r[11])))
+            sw = list(lib.conn.execute("SELECT a, b, s_a, s_b, ratio FROM switches ORDER BY a, b, s_a, s_b"))
+            return cls(path, params, prims, kinds, verts, segs, sw, lib.digest())
         finally:
             lib.close()
 
     def _graph(self) -> nx.DiGraph:
         g = nx.DiGraph(robot=self.params["robot"], digest=self.digest)
-        for pid, (path, seg) in enumerate(zip(self.primitives, self.segments)):
-            g.add_node((pid, 0.0), q=path.q0, vertex=self.vertex_of[pid][0])
-            g.add_node((pid, 1.0), q=path.q1, vertex=self.vertex_of[pid][1])
-            g.add_edge((pid, 0.0), (pid, 1.0), kind="segment", primitive=pid, segment=seg)
-        for a, b, ratio in self.switches:
-            g.add_edge((a, 1.0), (b, 0.0), kind="switch", ratio=ratio, at_speed=ratio is not None)
+        for pid, path in enumerate(self.primitives):
+            for seg in self.segments.get(pid, []):
+                a, b = (pid, float(seg.s[0])), (pid, float(seg.s[-1]))
+                g.add_node(a, q=path(seg.s[0]), vertex=self.vertex_of[pid][0] if seg.s[0] == 0.0 else None)
+                g.add_node(b, q=path(seg.s[-1]), vertex=self.vertex_of[pid][1] if seg.s[-1] == 1.0 else None)
+                g.add_edge(a, b, kind="segment", primitive=pid, segment=seg)
+        for a, b, s_a, s_b, ratio in self.switches:
+            g.add_edge((a, float(s_a)), (b, float(s_b)), kind="switch", ratio=ratio, at_speed=ratio is not None)
         return g
 
     def __repr__(self) -> str:
-        at = sum(r is not None for _, _, r in self.switches)
+        at = sum(r is not None for *_, r in self.switches)
         return (f"Library({self.params['robot']!r}, {len(self.primitives)} primitives, "
                 f"{at} at-speed / {len(self.switches) - at} stop-only switches)")

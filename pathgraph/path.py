@@ -144,6 +144,7 @@ class SplinePath(Path):
         u = (u - u[0]) / (u[-1] - u[0])
         self.waypoints = w
         self.knots = u
+        self.bc_type = bc_type
         self.dof = w.shape[1]
         kind = "not-a-knot" if (bc_type == "not-a-knot" and w.shape[0] < 4) else bc_type
         if w.shape[0] == 2:
@@ -202,3 +203,35 @@ def check_path(path, dof: int | None = None):
     if dof is not None and int(path.dof) != dof:
         raise PathError(f"path has {path.dof} joints, the robot has {dof}")
     return path
+
+
+def path_to_dict(path) -> dict:
+    """A JSON-ready description of a pathgraph path (what a library stores for user primitives)."""
+    if isinstance(path, LinearPath):
+        return {"type": "linear", "q0": path.q0.tolist(), "q1": path.q1.tolist()}
+    if isinstance(path, HermitePath):
+        return {"type": "hermite", "q0": path.q0.tolist(), "q1": path.q1.tolist(), "dq0": path.dq0.tolist(),
+                "dq1": path.dq1.tolist()}
+    if isinstance(path, PolynomialPath):
+        return {"type": "polynomial", "coeffs": path.coeffs.tolist()}
+    if isinstance(path, SplinePath):
+        return {"type": "spline", "waypoints": path.waypoints.tolist(), "knots": path.knots.tolist(),
+                "bc_type": path.bc_type}
+    raise PathError(f"cannot store a {type(path).__name__}: use LinearPath, PolynomialPath, SplinePath or HermitePath")
+
+
+def path_from_dict(d: dict) -> Path:
+    """The path ``path_to_dict`` described."""
+    try:
+        kind = d["type"]
+        if kind == "linear":
+            return LinearPath(d["q0"], d["q1"])
+        if kind == "hermite":
+            return HermitePath(d["q0"], d["q1"], d["dq0"], d["dq1"])
+        if kind == "polynomial":
+            return PolynomialPath(d["coeffs"])
+        if kind == "spline":
+            return SplinePath(d["waypoints"], knots=np.asarray(d["knots"]), bc_type=d.get("bc_type", "not-a-knot"))
+    except (KeyError, TypeError) as exc:
+        raise PathError(f"malformed path description {d!r}: {exc}") from None
+    raise PathError(f"unknown path type {d.get('type')!r}")

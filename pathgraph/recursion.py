@@ -245,8 +245,8 @@ def backward_many(P, R, W, alo, ahi, ds, it, tlo, thi, Klo, Khi, empty_at):
 
 
 @njit(cache=True, parallel=True)
-def transfer_many(P, R, W, Klo, Khi, ds, it, X0, lam, out):
-    """End states x_it of λ-profiles (eq. 6) from each start x0 = X0[b, k] at stage 0, inside K[b].
+def transfer_many(P, R, W, Klo, Khi, ds, i0, it, X0, lam, out):
+    """End states x_it of λ-profiles (eq. 6) from each start x0 = X0[b, k] at stage i0, inside K[b].
 
     λ = 1 gives the largest reachable end state and λ = 0 the smallest (the extreme profiles bound every
     trajectory that stays inside K): the monotone transfer map of a segment (DESIGN decision 3).
@@ -256,8 +256,8 @@ def transfer_many(P, R, W, Klo, Khi, ds, it, X0, lam, out):
         xs = np.empty(it + 1)
         us = np.empty(it)
         for k in range(n0):
-            if Klo[b, 0] > Khi[b, 0]:      # an empty set has no transfer map: -1 marks it
+            if Klo[b, i0] > Khi[b, i0]:    # an empty set has no transfer map: -1 marks it
                 out[b, k] = -1.0
                 continue
-            profile_one(P[b], R[b], W[b], Klo[b], Khi[b], ds, 0, it, X0[b, k], lam, xs, us)
+            profile_one(P[b], R[b], W[b], Klo[b], Khi[b], ds, i0, it, X0[b, k], lam, xs, us)
             out[b, k] = xs[it]

@@ -18,6 +18,12 @@ from .errors import RobotError
 PLANAR_2LINK_TORQUE_LIMIT = (6.5, 3.5)
 
 _THREADS = max(1, min(os.cpu_count() or 1, 8))
+
+
+def set_threads(n: int) -> None:
+    """Threads of the batched rnea (pinocchio's rneaInParallel); 1 in worker processes that share cores."""
+    global _THREADS
+    _THREADS = max(1, int(n))
 _PARALLEL_MIN_BATCH = 8     # rneaInParallel beats a Python loop from ~8 rows (measured)
 
 
@@ -251,11 +257,11 @@ class Robot:
         model, data = (self.model, self._data) if gravity else (self._free, self._free_data)
         q = np.atleast_2d(q)
         n = q.shape[0]
-        if n >= _PARALLEL_MIN_BATCH and _THREADS > 1:
+        if n >= _PARALLEL_MIN_BATCH and _THREADS > 1:  # noqa: SIM102
             with self._lock:
-                pool = self._pools.get(gravity)
+                pool = self._pools.get((gravity, _THREADS))
                 if pool is None:
-                    pool = self._pools[gravity] = pin.ModelPool(model, _THREADS)
+                    pool = self._pools[(gravity, _THREADS)] = pin.ModelPool(model, _THREADS)
                 out = pin.rneaInParallel(_THREADS, pool, np.asfortranarray(q.T),
                                          np.asfortranarray(np.atleast_2d(v).T),
                                          np.asfortranarray(np.atleast_2d(a).T))

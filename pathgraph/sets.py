@@ -42,13 +42,15 @@ def _number(value, name: str) -> float:
     return v
 
 
-def make_grid(n_grid: int, s_target: float = 1.0) -> np.ndarray:
-    """``n_grid`` equal intervals on [0, 1], with ``s_target`` inserted as a grid point if it is not one."""
+def make_grid(n_grid: int, s_target: float = 1.0, extra=()) -> np.ndarray:
+    """``n_grid`` equal intervals on [0, 1], with ``s_target`` and the ``extra`` points inserted as grid
+    points where they are not ones already."""
     n = positive_int(n_grid, "n_grid")
     grid = np.linspace(0.0, 1.0, n + 1)
-    k = int(np.argmin(np.abs(grid - s_target)))
-    if abs(grid[k] - s_target) > _GRID_TOL:
-        grid = np.sort(np.append(grid, s_target))
+    for p in (s_target, *extra):
+        k = int(np.argmin(np.abs(grid - p)))
+        if abs(grid[k] - p) > _GRID_TOL:
+            grid = np.sort(np.append(grid, p))
     return grid
 
 

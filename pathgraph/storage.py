@@ -17,6 +17,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from .errors import PathgraphError
+from .path import HermitePath, path_from_dict
 
 SCHEMA_VERSION = 1
 
@@ -27,8 +28,10 @@ CREATE TABLE IF NOT EXISTS edges (id INTEGER PRIMARY KEY, i INTEGER NOT NULL, j 
                                   status INTEGER);
 CREATE TABLE IF NOT EXISTS primitives (id INTEGER PRIMARY KEY, kind TEXT NOT NULL, start_vertex INTEGER,
                                        end_vertex INTEGER, edge INTEGER, params BLOB NOT NULL);
-CREATE TABLE IF NOT EXISTS segments (primitive INTEGER PRIMARY KEY, rest_lo BLOB, rest_hi BLOB, any_lo BLOB,
-                                     any_hi BLOB, x0 BLOB, lo_map BLOB, hi_map BLOB, empty INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS segments (primitive INTEGER NOT NULL, s0 REAL NOT NULL, s1 REAL NOT NULL, s BLOB,
+                                     rest_lo BLOB, rest_hi BLOB, any_lo BLOB, any_hi BLOB, x0 BLOB,
+                                     lo_map BLOB, hi_map BLOB, empty INTEGER NOT NULL,
+                                     PRIMARY KEY (primitive, s0));
 CREATE TABLE IF NOT EXISTS switches (a INTEGER NOT NULL, b INTEGER NOT NULL, s_a REAL NOT NULL,
                                      s_b REAL NOT NULL, ratio REAL, at_speed INTEGER NOT NULL,
                                      PRIMARY KEY (a, b, s_a, s_b));
@@ -48,6 +51,14 @@ def blob(a: np.ndarray) -> bytes:
 
 def unblob(b: bytes) -> np.ndarray:
     return np.frombuffer(b, dtype="<f8").copy()
+
+
+def stored_path(kind: str, params: bytes):
+    """A primitive's path from its row: Hermite parameters, or a user path's JSON description."""
+    if kind == "user":
+        return path_from_dict(json.loads(params.decode()))
+    x = unblob(params)
+    return HermitePath(*x.reshape(4, -1))
 
 
 class LibraryFile:
@@ -167,7 +178,7 @@ class LibraryFile:
         """sha256 of the content in key order: the same for the same library however it was written."""
         h = hashlib.sha256()
         h.update(json.dumps(self.meta("params"), sort_keys=True).encode())
-        for table, key in (("vertices", "id"), ("edges", "id"), ("primitives", "id"), ("segments", "primitive"),
+        for table, key in (("vertices", "id"), ("edges", "id"), ("primitives", "id"), ("segments", "primitive, s0"),
                            ("switches", "a, b, s_a, s_b")):
             for row in self.conn.execute(f"SELECT * FROM {table} ORDER BY {key}"):
                 for v in row:
@@ -182,6 +193,7 @@ class LibraryFile:
         return {"vertices": c.execute("SELECT COUNT(*) FROM vertices").fetchone()[0],
                 "primitives": c.execute("SELECT COUNT(*) FROM primitives").fetchone()[0],
                 "segments": c.execute("SELECT COUNT(*) FROM segments").fetchone()[0],
+                "user_primitives": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'user'").fetchone()[0],
                 "switches": {"at_speed": int(at_speed), "stop_only": int(stop)}}
 
 

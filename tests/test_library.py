@@ -74,7 +74,7 @@ def test_library_graph_and_switches(built, panda):
         for b, pb in enumerate(lib.primitives):
             if a != b and np.linalg.norm(pa(1.0) - pb(0.0)) <= 1e-9:
                 brute.add((a, b))
-    assert brute == {(a, b) for a, b, _ in lib.switches}
+    assert brute == {(a, b) for a, b, *_ in lib.switches}
     for (a, _), (b, _), d in switches:
         ta, tb = lib.primitives[a](1.0, 1), lib.primitives[b](0.0, 1)
         cos = ta @ tb / np.linalg.norm(ta) / np.linalg.norm(tb)
@@ -90,7 +90,7 @@ def test_segment_data_equals_direct_computation(built, panda):
     lib = Library.open(out)
     rng = np.random.default_rng(0)
     for pid in rng.choice(len(lib.primitives), 3, replace=False):
-        path, seg = lib.primitives[pid], lib.segments[pid]
+        path, (seg,) = lib.primitives[pid], lib.segments[pid]
         rest = pg.reach_avoid_set(panda, path, target=(0, 0), n_grid=SMALL.n_grid)
         np.testing.assert_array_equal(rest.x_upper, seg.x_rest_hi)
         anyv = pg.reach_avoid_set(panda, path, target=(0, np.inf), n_grid=SMALL.n_grid)
@@ -198,3 +198,34 @@ def test_resuming_with_other_parameters_is_refused_and_nothing_is_overwritten(bu
                "--resolution", "0.05", "--out", str(copy))
     assert res.returncode == 2 and "other parameters" in res.stderr
     assert copy.read_bytes() == before
+
+
+def test_user_primitives_switch_anywhere_along_them(panda, tmp_path):
+    """User paths of any type join the library; their switches come from find_switches, at interior
+    points, and their segments are split there."""
+    c = 0.5 * (panda.position_lower + panda.position_upper)
+    e1, e2 = np.eye(7)[0] * 0.6, np.eye(7)[1] * 0.4
+    cross_a = pg.LinearPath(c - e1, c + e1)                    # crosses cross_b at its middle: stop-only
+    cross_b = pg.LinearPath(c - e2, c + e2)
+    along = pg.LinearPath(c + 0.5 * e1, c + 1.5 * e1)          # continues cross_a on the same line: at speed
+    options = BuildOptions(primitives=20, seed=2, n_grid=40, resolution=0.05)
+    build_library(panda, str(tmp_path / "user.db"), options, user_paths=[cross_a, cross_b, along])
+    lib = Library.open(str(tmp_path / "user.db"))
+    users = [pid for pid, k in enumerate(lib.kinds) if k == "user"]
+    assert len(users) == 3
+    ua, ub, ul = users
+    sw: dict = {}
+    for a, b, s_a, s_b, r in lib.switches:
+        if a in users and b in users:
+            sw.setdefault((a, b), []).append((s_a, s_b, r))
+    ((s_a, s_b, r),) = sw[(ua, ub)]
+    assert (s_a, s_b) == pytest.approx((0.5, 0.5), abs=1e-6) and r is None
+    assert len(sw[(ub, ua)]) == 1
+    (s_a, s_b, r), end = sorted(sw[(ua, ul)])                  # the overlap's start and end: at speed, 2 / 1
+    assert (s_a, s_b) == pytest.approx((0.75, 0.0), abs=1e-6) and r == pytest.approx(2.0, rel=1e-9)
+    assert end[:2] == pytest.approx((1.0, 0.5), abs=1e-6)
+    parts = lib.segments[ua]
+    assert [float(p.s[0]) for p in parts] == pytest.approx([0.0, 0.5, 0.75], abs=1e-5)
+    assert all(p.s[-1] == q.s[0] for p, q in zip(parts[:-1], parts[1:]))
+    import networkx as nx
+    assert nx.has_path(lib.graph, (ua, 0.0), (ul, 1.0)) and nx.has_path(lib.graph, (ua, 0.0), (ub, 1.0))

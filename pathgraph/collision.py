@@ -1,0 +1,559 @@
+"""Collision checking of a :class:`~pathgraph.robot.Robot` in a :class:`~pathgraph.scene.Scene`.
+
+Two backends with one interface (:class:`CollisionChecker`):
+
+* :class:`CoalChecker` (default, fast): the obstacles become coal geometries in a copy of the robot's
+  pinocchio GeometryModel, attached to the universe joint; ``pin.computeCollisions`` runs on a
+  broad-phase manager (DynamicAABBTree), about 4x faster than looping over the pair list.
+* :class:`FclChecker` (reference): the same geometry in python-fcl — robot meshes as ``fcl.BVHModel``
+  built from the vertices and triangles of the robot's collision meshes (the STL files in each
+  GeometryObject's ``meshPath``, as coal's loader read them), primitives as ``fcl.Box`` / ``Cylinder``
+  / ``Sphere``; robot-vs-scene through two FCL broad-phase managers, self-collision over the pair list.
+  It gives the same verdicts as coal (tested on thousands of configurations) and is several times slower.
+
+What is checked
+---------------
+A configuration q is *valid* when it lies within the joint limits (to 1e-9 rad) and no checked pair of
+geometries intersects. The checked pairs are
+
+* self-collision: every pair of robot geometries, minus pairs attached to the same joint (rigidly
+  connected, pinocchio's ``addAllCollisionPairs`` rule), minus the SRDF's ``disable_collisions`` pairs
+  (``pin.removeCollisionPairs``), minus pairs of *adjacent links* (one link is the other's parent in the
+  kinematic tree), whether or not the SRDF lists them;
+* robot-vs-scene: every robot geometry (the fixed base included) against every obstacle.
+
+Obstacles are not checked against each other. No padding or security margin is applied: touching at a
+single point may go either way, by a margin of floating-point rounding.
+
+Threads and pickling
+--------------------
+A checker holds pinocchio Data / GeometryData and FCL objects whose poses it rewrites on every call: it
+is **not thread-safe**. Use one checker per thread (``checker.copy()``) or per process: checkers pickle
+as (robot, scene, backend options) and are rebuilt on unpickling.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pinocchio as pin
+
+from ._validate import finite_array
+from .errors import InputError, PathError, RobotError
+from .robot import Robot
+from .scene import Obstacle, Scene
+
+__all__ = ["CollisionChecker", "CoalChecker", "FclChecker", "make_checker", "BACKENDS",
+           "self_collision_pairs"]
+
+_LIMIT_TOL = 1e-9
+_OBSTACLE_PREFIX = "obstacle:"
+_INITIAL_INTERVALS = 32           # path sampling starts from this many equal steps in s (plus any knots)
+_MAX_PATH_SAMPLES = 10_000_000
+_FIRST_COLLISION_CHUNK = 256
+_THREADS = max(1, min(os.cpu_count() or 1, 8))
+_PARALLEL_MIN_BATCH = 64          # coal: pooled computeCollisionsInParallel from this many configurations
+
+
+# --------------------------------------------------------------------------- pair selection
+def _body_frame(model: pin.Model, frame_id: int) -> int | None:
+    """The BODY frame (link) a frame belongs to: itself, or the nearest BODY ancestor."""
+    seen = set()
+    f = int(frame_id)
+    while f not in seen and 0 <= f < len(model.frames):
+        seen.add(f)
+        if model.frames[f].type == pin.FrameType.BODY:
+            return f
+        f = int(model.frames[f].parentFrame)
+    return None
+
+
+def _parent_link(model: pin.Model, body: int) -> int | None:
+    """The link whose joint (moving or fixed) carries link ``body``: the next BODY frame up the frame tree."""
+    seen = {body}
+    f = int(model.frames[body].parentFrame)
+    while f not in seen and 0 <= f < len(model.frames):
+        seen.add(f)
+        if model.frames[f].type == pin.FrameType.BODY:
+            return f
+        f = int(model.frames[f].parentFrame)
+    return None
+
+
+def self_collision_pairs(robot: Robot) -> list[tuple[int, int]]:
+    """Index pairs (i < j) into ``robot.collision_model`` checked for self-collision (see module doc)."""
+    if not isinstance(robot, Robot):
+        raise InputError(f"robot must be a pathgraph Robot, got {type(robot).__name__}")
+    if robot.collision_model is None:
+        raise RobotError(f"robot {robot.name!r} has no collision model (load it with Robot.from_example or "
+                         f"Robot.from_urdf(..., package_dirs=...))")
+    model = robot.model
+    gm = robot.collision_model.copy()
+    gm.removeAllCollisionPairs()
+    gm.addAllCollisionPairs()                     # all pairs except those on the same joint
+    if robot.srdf is not None:
+        try:
+            pin.removeCollisionPairs(model, gm, str(robot.srdf))
+        except Exception as exc:                  # pinocchio raises bare RuntimeError/ValueError
+            raise RobotError(f"cannot read the disabled collision pairs of SRDF {robot.srdf}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else exc}") from None
+    links = [_body_frame(model, g.parentFrame) for g in gm.geometryObjects]
+    parent = {b: _parent_link(model, b) for b in set(links) if b is not None}
+    pairs = []
+    for cp in gm.collisionPairs:
+        i, j = sorted((int(cp.first), int(cp.second)))
+        a, b = links[i], links[j]
+        if a is not None and b is not None and (a == b or parent.get(a) == b or parent.get(b) == a):
+            continue                              # same or adjacent links
+        if gm.geometryObjects[i].parentJoint == gm.geometryObjects[j].parentJoint:
+            continue                              # rigidly attached to each other
+        pairs.append((i, j))
+    return sorted(pairs)
+
+
+# --------------------------------------------------------------------------- base class
+class CollisionChecker:
+    """Validity of configurations and paths of ``robot`` among the obstacles of ``scene``.
+
+    Not thread-safe (holds pinocchio Data): use :meth:`copy` per thread. Picklable (rebuilt on load).
+
+    Parameters
+    ----------
+    robot : Robot
+        Needs a collision model (``Robot.from_example("panda")`` has one) and ideally an SRDF.
+    scene : Scene, optional
+        Obstacles in the robot base frame; ``None`` means no obstacles (self-collision and limits only).
+    """
+
+    backend = "base"
+
+    def __init__(self, robot: Robot, scene: Scene | None = None):
+        self.self_pairs = self_collision_pairs(robot)      # validates the robot
+        if scene is None:
+            scene = Scene.empty()
+        if not isinstance(scene, Scene):
+            raise InputError(f"scene must be a pathgraph Scene (or None), got {type(scene).__name__}")
+        self.robot = robot
+        self.scene = scene
+        self.dof = robot.dof
+        self._shape = (robot.dof,)
+        self._lower = np.asarray(robot.position_lower) - _LIMIT_TOL
+        self._upper = np.asarray(robot.position_upper) + _LIMIT_TOL
+        self._robot_names = [g.name for g in robot.collision_model.geometryObjects]
+        self._build()
+
+    # ------------------------------------------------------------- backend hooks
+    def _build(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _collides(self, q: np.ndarray) -> bool:  # pragma: no cover - abstract
+        """True if q (validated, (dof,) float array) is in collision (self or scene)."""
+        raise NotImplementedError
+
+    def _colliding_pairs(self, q: np.ndarray) -> list[tuple[str, str]]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _collides_many(self, Q: np.ndarray, mode: str = "all") -> np.ndarray:
+        """Collision flags (n,) of the rows of Q (validated). ``mode``: "all" every flag exact; "first"
+        flags exact up to the first True (later ones undefined); "any" only ``flags.any()`` meaningful.
+        Serial here; backends may batch."""
+        out = np.zeros(Q.shape[0], dtype=bool)
+        for k in range(Q.shape[0]):
+            out[k] = self._collides(np.ascontiguousarray(Q[k]))
+            if mode != "all" and out[k]:
+                break
+        return out
+
+    def _options(self) -> dict:
+        return {}
+
+    # ------------------------------------------------------------- configurations
+    @property
+    def pairs(self) -> list[tuple[str, str]]:
+        """Names of every checked pair: robot geometries, obstacles as ``"obstacle:<name>"``."""
+        names = self._robot_names
+        out = [(names[i], names[j]) for i, j in self.self_pairs]
+        out += [(n, _OBSTACLE_PREFIX + o.name) for o in self.scene for n in names]
+        return out
+
+    def _q(self, q) -> np.ndarray:
+        return finite_array(q, "q", shape=(self.dof,))
+
+    def within_limits(self, q) -> bool:
+        """True if q lies within the joint limits (to 1e-9 rad)."""
+        q = self._q(q)
+        return bool(np.all(q >= self._lower) and np.all(q <= self._upper))
+
+    def is_valid(self, q) -> bool:
+        """True if q is within the joint limits and collision-free (self and scene).
+
+        Raises InputError if q is not a finite array of ``dof`` numbers.
+        """
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == self._shape
+                and q.flags.c_contiguous):
+            q = np.ascontiguousarray(self._q(q))
+        if not ((q >= self._lower) & (q <= self._upper)).all():      # NaN fails both comparisons
+            if not np.isfinite(q).all():
+                self._q(q)                                         # raises the InputError
+            return False
+        return not self._collides(q)
+
+    def valid_many(self, Q) -> np.ndarray:
+        """Validity of each row of Q (n, dof) as a boolean array (n,)."""
+        Q = finite_array(Q, "Q", ndim=2)
+        if Q.shape[1] != self.dof:
+            raise InputError(f"Q must have {self.dof} columns (one per joint), got shape {Q.shape}")
+        ok = np.all((Q >= self._lower) & (Q <= self._upper), axis=1)
+        rows = np.flatnonzero(ok)
+        if rows.size:
+            ok[rows] = ~self._collides_many(Q[rows])
+        return ok
+
+    def colliding_pairs(self, q) -> list[tuple[str, str]]:
+        """Every checked pair in collision at q (names as in :attr:`pairs`); ignores joint limits."""
+        return self._colliding_pairs(self._q(q))
+
+    # ------------------------------------------------------------- paths
+    def path_samples(self, path, resolution: float = 0.01) -> np.ndarray:
+        """Increasing path parameters s, from 0 to 1 inclusive, at which :meth:`path_valid` checks ``path``.
+
+        Guarantee: consecutive samples differ by at most ``resolution`` rad in every joint,
+        ``max_j |q_j(s_{k+1}) - q_j(s_k)| <= resolution``, and both endpoints are samples. The samples come
+        from refining an initial grid (32 equal steps in s, plus the path's ``knots`` if it has them) by
+        splitting every step that moves too much into equal sub-steps until none does. Between two
+        samples the path is assumed not to swing further than its endpoints do, which holds for linear
+        paths and for smooth paths whose joints are monotone over 1/32 of s.
+        """
+        return self._samples(path, resolution)[0]
+
+    def _samples(self, path, resolution) -> tuple[np.ndarray, np.ndarray]:
+        """(s, q(s)) of :meth:`path_samples`: the configurations checked are exactly these rows."""
+        res = self._resolution(resolution)
+        if not callable(path) or not hasattr(path, "dof"):
+            raise InputError(f"path must be a pathgraph path (callable with a dof), got {type(path).__name__}")
+        if path.dof != self.dof:
+            raise InputError(f"path has {path.dof} joints, the robot has {self.dof}")
+        s = np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1)
+        knots = getattr(path, "knots", None)
+        if knots is not None:
+            k = np.asarray(knots, dtype=float).reshape(-1)
+            s = np.union1d(s, np.clip(k[np.isfinite(k)], 0.0, 1.0))
+        q = self._eval_path(path, s)
+        while True:
+            step = np.max(np.abs(np.diff(q, axis=0)), axis=1)
+            bad = np.flatnonzero(step > res)
+            if bad.size == 0:
+                return s, q
+            width = s[bad + 1] - s[bad]
+            if np.any(width < 1e-12):
+                j = bad[np.argmin(width)]
+                raise PathError(f"path jumps by {step[j]:.4g} rad at s = {s[j]:.12g}: it is not continuous, "
+                                f"no sampling can meet resolution {res}")
+            m = np.ceil(step[bad] / res * (1 + 1e-12)).astype(int)       # sub-steps per bad step
+            if s.size + int(m.sum()) > _MAX_PATH_SAMPLES:
+                raise InputError(f"checking this path at resolution {res} needs more than "
+                                 f"{_MAX_PATH_SAMPLES} samples; use a coarser resolution")
+            new = np.concatenate([s[i] + (s[i + 1] - s[i]) * np.arange(1, mi) / mi for i, mi in zip(bad, m)])
+            s_all = np.concatenate([s, new])
+            order = np.argsort(s_all, kind="stable")
+            s = s_all[order]
+            q = np.concatenate([q, self._eval_path(path, new)])[order]
+
+    def path_valid(self, path, resolution: float = 0.01) -> bool:
+        """True if every configuration of :meth:`path_samples` (``resolution`` rad apart in every joint,
+        endpoints included) is valid. Samples are checked coarse-to-fine, so collisions are found early."""
+        s, Q = self._samples(path, resolution)
+        if not np.all((Q >= self._lower) & (Q <= self._upper)):
+            return False
+        k = np.arange(s.size)
+        low_bit = np.where(k == 0, 1 << 62, k & -k)
+        low_bit[-1] = 1 << 62                         # both endpoints first, then halves, quarters, ...
+        order = np.argsort(-low_bit, kind="stable")
+        return not bool(np.any(self._collides_many(Q[order], "any")))
+
+    def first_collision(self, path, resolution: float = 0.01) -> float | None:
+        """The smallest s among :meth:`path_samples` whose configuration is invalid (in collision or
+        outside the joint limits), or None if the path is valid at this resolution."""
+        s, Q = self._samples(path, resolution)
+        bad = ~np.all((Q >= self._lower) & (Q <= self._upper), axis=1)
+        stop = int(np.argmax(bad)) if bad.any() else s.size        # first sample outside the limits
+        for start in range(0, stop, _FIRST_COLLISION_CHUNK):      # in order of s, a chunk at a time
+            hit = self._collides_many(Q[start:min(stop, start + _FIRST_COLLISION_CHUNK)], "first")
+            if hit.any():
+                return float(s[start + int(np.argmax(hit))])
+        return float(s[stop]) if stop < s.size else None
+
+    @staticmethod
+    def _resolution(resolution) -> float:
+        if isinstance(resolution, bool):
+            raise InputError(f"resolution must be a positive number of radians, got {resolution!r}")
+        try:
+            r = float(resolution)
+        except (TypeError, ValueError):
+            raise InputError(f"resolution must be a positive number of radians, got {resolution!r}") from None
+        if not (math.isfinite(r) and r > 0):
+            raise InputError(f"resolution must be a positive finite number of radians, got {resolution!r}")
+        return r
+
+    def _eval_path(self, path, s: np.ndarray) -> np.ndarray:
+        try:
+            q = np.asarray(path(s), dtype=float)
+        except PathError:
+            raise
+        except Exception as exc:
+            raise InputError(f"cannot evaluate path at {s.size} points: {exc}") from None
+        if q.shape != (s.size, self.dof):
+            raise InputError(f"path(s) must return an array of shape ({s.size}, {self.dof}), got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise InputError("path returned non-finite configurations")
+        return q
+
+    # ------------------------------------------------------------- copies, pickling
+    def copy(self) -> "CollisionChecker":
+        """An independent checker (own Data) on the same robot and scene: one per thread."""
+        return type(self)(self.robot, self.scene, **self._options())
+
+    def __reduce__(self):
+        return (_rebuild, (self.backend, self.robot, self.scene, self._options()))
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}({self.robot.name!r}, {len(self.scene)} obstacles, "
+                f"{len(self.self_pairs)} self pairs)")
+
+
+def _rebuild(backend, robot, scene, options):
+    return make_checker(robot, scene, backend=backend, **options)
+
+
+# --------------------------------------------------------------------------- coal
+def _coal_shape(o: Obstacle):
+    import coal
+    if o.kind == "box":
+        return coal.Box(*o.dims)
+    if o.kind == "cylinder":
+        height, radius = o.dims
+        return coal.Cylinder(radius, height)              # coal takes (radius, full length)
+    return coal.Sphere(o.dims[0])
+
+
+class CoalChecker(CollisionChecker):
+    """Collision checker on pinocchio + coal (the default backend).
+
+    ``broadphase=True`` (default) runs ``pin.computeCollisions`` on a DynamicAABBTree broad-phase
+    manager; ``False`` loops over the pair list (slower, same verdicts). Batches of at least 64
+    configurations (:meth:`valid_many`, path checks) go to ``pin.computeCollisionsInParallel`` on a
+    broad-phase manager pool of ``threads`` OpenMP threads (default None: pathgraph's thread count,
+    i.e. the CPU count up to 8 unless ``pathgraph.robot.set_threads`` changed it; 1 = strictly
+    serial): ~2.6x faster per configuration on 2 idle cores, less on a loaded machine, and the OpenMP
+    workers spin briefly after each batch. The checker itself is not thread-safe.
+    """
+
+    backend = "coal"
+
+    def __init__(self, robot: Robot, scene: Scene | None = None, *, broadphase: bool = True,
+                 threads: int | None = None):
+        self.broadphase = bool(broadphase)
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
+                                    or threads < 1):
+            raise InputError(f"threads must be a positive integer or None, got {threads!r}")
+        self._threads_option = None if threads is None else int(threads)
+        if threads is None:                       # follow pathgraph.robot.set_threads (worker processes)
+            from . import robot as _robot_module
+            threads = getattr(_robot_module, "_THREADS", _THREADS)
+        self.threads = max(1, int(threads))
+        super().__init__(robot, scene)
+
+    def _options(self) -> dict:
+        return {"broadphase": self.broadphase, "threads": self._threads_option}
+
+    def _build(self) -> None:
+        model = self.robot.model
+        gm = self.robot.collision_model.copy()
+        gm.removeAllCollisionPairs()
+        for i, j in self.self_pairs:
+            gm.addCollisionPair(pin.CollisionPair(i, j))
+        n_robot = len(self._robot_names)
+        for o in self.scene:
+            placement = pin.SE3(o.rotation, np.asarray(o.position, dtype=float))
+            idx = gm.addGeometryObject(pin.GeometryObject(_OBSTACLE_PREFIX + o.name, 0, 0, placement,
+                                                          _coal_shape(o)))
+            for i in range(n_robot):
+                gm.addCollisionPair(pin.CollisionPair(i, idx))
+        self._model = model
+        self._data = model.createData()
+        self._gmodel = gm
+        self._gdata = pin.GeometryData(gm)
+        self._manager = None
+        self._pool = None                         # BroadPhaseManagerPool for batches, built on first use
+        if self.broadphase:
+            self._manager = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(model, gm, self._gdata)
+
+    def _collides_many(self, Q: np.ndarray, mode: str = "all") -> np.ndarray:
+        if self.threads < 2 or self._manager is None or Q.shape[0] < _PARALLEL_MIN_BATCH:
+            return super()._collides_many(Q, mode)
+        if self._pool is None:
+            self._pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(
+                self._model, self._gmodel, self.threads)
+        # stopping the whole batch at a collision leaves earlier rows of other threads unchecked: only
+        # for "any"
+        res = pin.computeCollisionsInParallel(self.threads, self._pool, np.asfortranarray(Q.T), True,
+                                              mode == "any")
+        return np.asarray(res).astype(bool).reshape(-1)
+
+    def _collides(self, q: np.ndarray) -> bool:
+        if self._manager is not None:
+            return bool(pin.computeCollisions(self._model, self._data, self._manager, q, True))
+        return bool(pin.computeCollisions(self._model, self._data, self._gmodel, self._gdata, q, True))
+
+    def _colliding_pairs(self, q: np.ndarray) -> list[tuple[str, str]]:
+        pin.computeCollisions(self._model, self._data, self._gmodel, self._gdata, q, False)
+        names = [g.name for g in self._gmodel.geometryObjects]
+        out = []
+        for k, cp in enumerate(self._gmodel.collisionPairs):
+            if self._gdata.collisionResults[k].isCollision():
+                out.append((names[cp.first], names[cp.second]))
+        return out
+
+
+# --------------------------------------------------------------------------- python-fcl
+def _fcl_from_coal(geom, name: str):
+    """An fcl geometry equal to a coal geometry of the robot's collision model."""
+    import coal
+    import fcl
+    if isinstance(geom, coal.BVHModelBase):
+        verts = np.asarray(geom.vertices(), dtype=float)
+        tris = np.array([[geom.tri_indices(k)[c] for c in range(3)] for k in range(geom.num_tris)],
+                        dtype=np.int64)
+        if verts.size == 0 or tris.size == 0:
+            raise RobotError(f"collision mesh of {name!r} is empty")
+        m = fcl.BVHModel()
+        m.beginModel(len(tris), len(verts))
+        m.addSubModel(verts, tris)
+        m.endModel()
+        return m
+    if isinstance(geom, coal.Box):
+        return fcl.Box(*(2.0 * np.asarray(geom.halfSide, dtype=float)))
+    if isinstance(geom, coal.Sphere):
+        return fcl.Sphere(float(geom.radius))
+    if isinstance(geom, coal.Cylinder):
+        return fcl.Cylinder(float(geom.radius), 2.0 * float(geom.halfLength))
+    if isinstance(geom, coal.Capsule):
+        return fcl.Capsule(float(geom.radius), 2.0 * float(geom.halfLength))
+    raise RobotError(f"collision geometry {name!r} of type {type(geom).__name__} is not supported by the "
+                     f"FCL checker (meshes, boxes, spheres, cylinders and capsules are)")
+
+
+def _fcl_shape(o: Obstacle):
+    import fcl
+    if o.kind == "box":
+        return fcl.Box(*o.dims)
+    if o.kind == "cylinder":
+        height, radius = o.dims
+        return fcl.Cylinder(radius, height)               # fcl takes (radius, full length) too
+    return fcl.Sphere(o.dims[0])
+
+
+class FclChecker(CollisionChecker):
+    """Collision checker on python-fcl (the reference backend; same verdicts as coal, slower).
+
+    Robot meshes become ``fcl.BVHModel`` (OBBRSS) with the vertices and triangles of the robot's
+    collision meshes; robot poses come from pinocchio's forward kinematics. Not thread-safe.
+    """
+
+    backend = "fcl"
+
+    def _build(self) -> None:
+        import fcl
+        self._fcl = fcl
+        robot = self.robot
+        gm = robot.collision_model
+        self._model = robot.model
+        self._data = robot.model.createData()
+        self._gmodel = gm
+        self._gdata = pin.GeometryData(gm)
+        self._geoms = [_fcl_from_coal(g.geometry, g.name) for g in gm.geometryObjects]
+        self._objs = [fcl.CollisionObject(g, fcl.Transform()) for g in self._geoms]
+        self._obs_geoms = [_fcl_shape(o) for o in self.scene]
+        self._obs_objs = [fcl.CollisionObject(g, fcl.Transform(o.rotation, np.asarray(o.position, dtype=float)))
+                          for g, o in zip(self._obs_geoms, self.scene)]
+        self._robot_manager = self._obs_manager = None
+        if self._obs_objs:
+            self._robot_manager = fcl.DynamicAABBTreeCollisionManager()
+            self._robot_manager.registerObjects(self._objs)
+            self._robot_manager.setup()
+            self._obs_manager = fcl.DynamicAABBTreeCollisionManager()
+            self._obs_manager.registerObjects(self._obs_objs)
+            self._obs_manager.setup()
+        self._request = fcl.CollisionRequest()
+        self._pair_objs = [(self._objs[i], self._objs[j]) for i, j in self.self_pairs]
+
+    def _place(self, q: np.ndarray) -> None:
+        pin.updateGeometryPlacements(self._model, self._data, self._gmodel, self._gdata, q)
+        Transform = self._fcl.Transform
+        for obj, M in zip(self._objs, self._gdata.oMg):
+            obj.setTransform(Transform(M.rotation, M.translation))
+
+    def _collides(self, q: np.ndarray) -> bool:
+        fcl = self._fcl
+        self._place(q)
+        request = self._request
+        if self._robot_manager is not None:
+            self._robot_manager.update()
+            cdata = fcl.CollisionData(request=request)
+            self._robot_manager.collide(self._obs_manager, cdata, _fcl_stop_at_first)
+            if cdata.result.is_collision:
+                return True
+        collide = fcl.collide
+        result = fcl.CollisionResult()
+        for a, b in self._pair_objs:
+            if collide(a, b, request, result):
+                return True
+        return False
+
+    def _colliding_pairs(self, q: np.ndarray) -> list[tuple[str, str]]:
+        fcl = self._fcl
+        self._place(q)
+        names = self._robot_names
+        out = []
+        for (i, j), (a, b) in zip(self.self_pairs, self._pair_objs):
+            if fcl.collide(a, b, self._request, fcl.CollisionResult()):
+                out.append((names[i], names[j]))
+        for o, ob in zip(self.scene, self._obs_objs):
+            for name, a in zip(names, self._objs):
+                if fcl.collide(a, ob, self._request, fcl.CollisionResult()):
+                    out.append((name, _OBSTACLE_PREFIX + o.name))
+        return out
+
+
+def _fcl_stop_at_first(o1, o2, cdata):
+    """Broad-phase callback: narrow-phase test of one candidate pair, stop at the first collision."""
+    if cdata.done:
+        return True
+    if _fcl_collide(o1, o2, cdata.request, cdata.result):
+        cdata.done = True
+    return cdata.done
+
+
+def _fcl_collide(*args):
+    global _fcl_collide
+    import fcl
+    _fcl_collide = fcl.collide                   # bound on first use: python-fcl is imported lazily
+    return fcl.collide(*args)
+
+
+# --------------------------------------------------------------------------- factory
+BACKENDS = {"coal": CoalChecker, "fcl": FclChecker}
+_OPTIONS = {"coal": {"broadphase", "threads"}, "fcl": set()}
+
+
+def make_checker(robot: Robot, scene: Scene | None = None, backend: str = "coal", **options) -> CollisionChecker:
+    """A collision checker for ``robot`` in ``scene``: ``backend="coal"`` (default, fast) or ``"fcl"``."""
+    cls = BACKENDS.get(backend) if isinstance(backend, str) else None
+    if cls is None:
+        raise InputError(f"unknown collision backend {backend!r} (expected one of {', '.join(BACKENDS)})")
+    unknown = sorted(set(options) - _OPTIONS[backend])
+    if unknown:
+        raise InputError(f"unknown option(s) {unknown} for the {backend} checker "
+                         f"(allowed: {sorted(_OPTIONS[backend]) or 'none'})")
+    return cls(robot, scene, **options)
