@@ -229,3 +229,21 @@ def test_user_primitives_switch_anywhere_along_them(panda, tmp_path):
     assert all(p.s[-1] == q.s[0] for p, q in zip(parts[:-1], parts[1:]))
     import networkx as nx
     assert nx.has_path(lib.graph, (ua, 0.0), (ul, 1.0)) and nx.has_path(lib.graph, (ua, 0.0), (ub, 1.0))
+
+
+def test_library_built_in_a_scene_drops_colliding_primitives(panda, tmp_path):
+    from pathgraph.collision import make_checker
+    from pathgraph.scene import Scene
+    scene_file = os.path.join(ROOT, "..", "shared", "data", "motionbenchmaker", "panda", "box_panda", "scene0001.yaml")
+    scene = Scene.from_file(scene_file)
+    options = BuildOptions(primitives=80, seed=3, n_grid=30, resolution=0.05)
+    free = build_library(panda, str(tmp_path / "free.db"), options)
+    boxed = build_library(panda, str(tmp_path / "boxed.db"), options, scene=scene)
+    info = library_info(str(tmp_path / "boxed.db"))
+    assert info["scene"] == scene.digest() and library_info(str(tmp_path / "free.db"))["scene"] is None
+    lib = Library.open(str(tmp_path / "boxed.db"))
+    fcl = make_checker(panda, scene, "fcl")                      # built with coal, checked with FCL
+    assert all(fcl.path_valid(p, resolution=0.02) for p in lib.primitives)
+    free_lib = Library.open(str(tmp_path / "free.db"))
+    assert any(not fcl.path_valid(p, resolution=0.05) for p in free_lib.primitives)   # the scene mattered
+    assert boxed.digest != free.digest
