@@ -46,7 +46,8 @@ import pathgraph as pg  # noqa: E402
 from pathgraph.collision import CoalChecker, FclChecker  # noqa: E402
 from pathgraph.scene import Scene  # noqa: E402
 
-MBM = FsPath("/work/shared/data/motionbenchmaker/panda")
+MBM = next((d for d in (FsPath(__file__).resolve().parents[2] / "shared", FsPath("/work/shared")) if d.is_dir()),
+           FsPath("../shared")) / "data" / "motionbenchmaker" / "panda"   # shared/ beside the checkout
 SCENES = [("table_pick_panda", 1), ("box_panda", 1), ("bookshelf_small_panda", 1)]
 SERIAL = ("coal", "coal-pairs", "fcl")
 

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pathgraph.errors import InputError
-from pathgraph.path import check_path, path_from_dict, path_to_dict
+from pathgraph.path import PiecewisePath, check_path, path_from_dict, path_to_dict
 from pathgraph.robot import Robot
 from pathgraph.segment import segment_data, split_segment_data
 from pathgraph.storage import EDGE_COLLIDES, EDGE_MISALIGNED, EDGE_VALID, LibraryFile, blob, stored_path, unblob
@@ -40,6 +40,7 @@ class BuildOptions:
     resolution: float = 0.02        # joint-space collision-check resolution (rad, infinity norm)
     backend: str = "coal"
     n_starts: int = 16              # transfer-map samples
+    chains: float = 0.2             # share of the primitives that are chains of two edges through a vertex
 
     def n_vertices(self) -> int:
         # both directions of ~0.65 k/2 usable edges per vertex (alignment and collision drop some)
@@ -275,16 +276,32 @@ def _stage_edges(lib: LibraryFile, options: BuildOptions, runner: _Runner, show)
 
 
 def _stage_primitives(lib: LibraryFile, options: BuildOptions, user: list[dict], runner: _Runner) -> None:
-    """Both directions of every valid edge, in edge order, up to the requested count; then the user's
-    primitives that are free of collision at the build's resolution (robot and scene)."""
+    """Both directions of every valid edge, in edge order; chains of two of them that pass straight
+    through a vertex (the ``chains`` share of the count); then the user's primitives that are free of
+    collision at the build's resolution (robot and scene)."""
     V, T = _vertices(lib)
     roadmap = Roadmap(V, T, np.zeros((0, 2), np.int64))
-    rows = []
+    n_chains = int(round(options.chains * options.primitives))
+    n_edges = options.primitives - n_chains
+    candidates = []                                     # both directions of every valid edge, in edge order
     for eid, i, j in lib.conn.execute("SELECT id, i, j FROM edges WHERE status = ? ORDER BY id", (EDGE_VALID,)):
         fwd = edge_path(roadmap, i, j)
-        for (a, b), p in (((i, j), fwd), ((j, i), reverse(fwd))):
-            if len(rows) < options.primitives:
-                rows.append((len(rows), "hermite", a, b, eid, blob(np.concatenate([p.q0, p.q1, p.dq0, p.dq1]))))
+        candidates += [(i, j, eid, fwd), (j, i, eid, reverse(fwd))]
+    chosen = candidates[:n_edges]
+    leaving: dict[int, list[int]] = {}
+    for k, (a, *_) in enumerate(chosen):
+        leaving.setdefault(a, []).append(k)
+    chains = []
+    for u, v, _, p in chosen:                           # p ends at v: continue straight through v
+        for m in leaving.get(v, []):
+            w, q = chosen[m][1], chosen[m][3]
+            if len(chains) < n_chains and w != u and tangent_ratio(p(1.0, 1), q(0.0, 1)) is not None:
+                chains.append((u, w, PiecewisePath.chain([p, q])))
+    chosen = candidates[:options.primitives - len(chains)]     # too few chains: more single edges instead
+    rows = [(k, "hermite", a, b, eid, blob(np.concatenate([p.q0, p.q1, p.dq0, p.dq1])))
+            for k, (a, b, eid, p) in enumerate(chosen)]
+    rows += [(len(rows) + k, "chain", u, w, None, json.dumps(path_to_dict(c), sort_keys=True).encode())
+             for k, (u, w, c) in enumerate(chains)]
     checker = _WORKER["checker"] if runner.local else None
     if checker is None and user:
         from pathgraph.collision import make_checker
@@ -373,6 +390,29 @@ def _user_switches(paths: list, user_ids: list[int], tol: float = 1e-6) -> list[
     return out
 
 
+def _chain_joint_switches(paths, chain_ids, starts, ends, d0, d1, tol: float = SWITCH_TOL):
+    """Switches at the vertices inside chains: onto primitives leaving there, from primitives ending
+    there, and between chains passing through the same vertex."""
+    if not chain_ids:
+        return []
+    joints = [(c, float(s), paths[c](s), paths[c](s, 1)) for c in chain_ids for s in paths[c].breaks[1:-1]]
+    tree_starts, tree_ends = cKDTree(starts), cKDTree(ends)
+    tree_joints = cKDTree(np.array([q for *_, q, _ in joints]))
+    out = []
+    for c, s, q, dq in joints:
+        for b in tree_starts.query_ball_point(q, tol):
+            if b != c:
+                out.append((c, int(b), s, 0.0, tangent_ratio(dq, d0[b])))
+        for a in tree_ends.query_ball_point(q, tol):
+            if a != c:
+                out.append((int(a), c, 1.0, s, tangent_ratio(d1[a], dq)))
+        for k in tree_joints.query_ball_point(q, tol):
+            other, s_o, _, dq_o = joints[k]
+            if other != c:
+                out.append((c, other, s, s_o, tangent_ratio(dq, dq_o)))
+    return out
+
+
 def _stage_switches(lib: LibraryFile) -> None:
     rows = lib.conn.execute("SELECT id, kind, params FROM primitives ORDER BY id").fetchall()
     paths = [stored_path(kind, params) for _, kind, params in rows]
@@ -381,6 +421,7 @@ def _stage_switches(lib: LibraryFile) -> None:
     d0 = np.array([p(0.0, 1) for p in paths])
     d1 = np.array([p(1.0, 1) for p in paths])
     found = [(a, b, 1.0, 0.0, r) for a, b, r in find_endpoint_switches(starts, ends, d0, d1)]
+    found += _chain_joint_switches(paths, [pid for pid, kind, _ in rows if kind == "chain"], starts, ends, d0, d1)
     found += _user_switches(paths, [pid for pid, kind, _ in rows if kind == "user"])
     with lib.transaction() as c:
         c.executemany("INSERT OR IGNORE INTO switches VALUES (?, ?, ?, ?, ?, ?)",

@@ -85,7 +85,8 @@ def _info(args) -> int:
     else:
         sw = info["switches"]
         print(f"{info['path']}: robot {info['robot']} ({info['dof']} joints, identity {info['robot_identity']})")
-        print(f"  primitives {info['primitives']} of {info['requested']} requested, {info['vertices']} roadmap vertices")
+        print(f"  primitives {info['primitives']} of {info['requested']} requested ({info['chains']} chains of two "
+              f"edges, {info['user_primitives']} user), {info['vertices']} roadmap vertices")
         print(f"  switches   {sw['at_speed']} at speed, {sw['stop_only']} stop-only")
         print(f"  scene      {info['scene'] or 'none (serves any scene, checked at query time)'}")
         print(f"  complete   {str(info['complete']).lower()}")

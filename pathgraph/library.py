@@ -22,7 +22,8 @@ def library_info(path: str) -> dict:
         counts = lib.counts()
         return {"path": str(path), "robot": params["robot"], "robot_identity": params["robot_identity"],
                 "dof": params["dof"], "primitives": counts["primitives"], "requested": params["primitives"],
-                "vertices": counts["vertices"], "switches": counts["switches"],
+                "vertices": counts["vertices"], "chains": counts["chains"], "user_primitives": counts["user_primitives"],
+                "switches": counts["switches"],
                 "complete": bool(lib.meta("complete")), "scene": params["scene"], "seed": params["seed"],
                 "n_grid": params["n_grid"], "resolution": params["resolution"], "digest": lib.digest()}
     finally:
@@ -36,7 +37,7 @@ class Library:
         self.path = str(path)
         self.params = params
         self.primitives = primitives                               # pathgraph paths, by id
-        self.kinds: list[str] = kinds                              # "hermite" (roadmap) or "user"
+        self.kinds: list[str] = kinds                              # "hermite" (edge), "chain", "user"
         self.vertex_of: list[tuple] = vertices                     # (start, end) roadmap vertex, None for user
         self.segments: dict[int, list[SegmentData]] = segments     # per primitive, in order of s
         self.switches = switches                                   # [(a, b, s_a, s_b, ratio | None)]

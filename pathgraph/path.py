@@ -196,6 +196,52 @@ class HermitePath(Path):
         return f"HermitePath({self.q0.tolist()} -> {self.q1.tolist()})"
 
 
+class PiecewisePath(Path):
+    """Paths joined end to end: piece k runs over [breaks[k], breaks[k+1]] of s (each piece on its own
+    [0, 1]). Derivatives are exact; the joint is C¹ where dq_k(1) / h_k = dq_{k+1}(0) / h_{k+1}
+    (h the pieces' shares of s), which ``chain`` arranges for pieces meeting with parallel tangents."""
+
+    def __init__(self, pieces, breaks):
+        self.pieces = list(pieces)
+        if len(self.pieces) < 1:
+            raise PathError("a piecewise path needs at least one piece")
+        self.dof = int(self.pieces[0].dof)
+        for p in self.pieces:
+            check_path(p, self.dof)
+        b = finite_array(breaks, "breaks", shape=(len(self.pieces) + 1,), error=PathError)
+        if abs(b[0]) > 1e-12 or abs(b[-1] - 1) > 1e-12 or np.any(np.diff(b) <= 0):
+            raise PathError("breaks must increase strictly from 0 to 1, one more than the pieces")
+        self.breaks = b
+        for a, c in zip(self.pieces[:-1], self.pieces[1:]):
+            if np.linalg.norm(a(1.0) - c(0.0)) > 1e-9:
+                raise PathError("consecutive pieces must meet: piece end and next start differ")
+
+    @classmethod
+    def chain(cls, pieces) -> "PiecewisePath":
+        """Pieces whose tangents at the joints are parallel, with s shares proportional to |q'| at the
+        joints so that q'(s) is continuous there."""
+        pieces = list(pieces)
+        # share_k ∝ |dq_k(1)| chained: h_{k+1} = h_k |dq_{k+1}(0)| / |dq_k(1)|
+        h = [1.0]
+        for a, c in zip(pieces[:-1], pieces[1:]):
+            h.append(h[-1] * np.linalg.norm(c(0.0, 1)) / np.linalg.norm(a(1.0, 1)))
+        h = np.array(h) / np.sum(h)
+        return cls(pieces, np.concatenate([[0.0], np.cumsum(h)[:-1], [1.0]]))
+
+    def _eval(self, s, order):
+        k = np.clip(np.searchsorted(self.breaks, s, side="right") - 1, 0, len(self.pieces) - 1)
+        out = np.empty((s.size, self.dof))
+        for i, piece in enumerate(self.pieces):
+            m = k == i
+            if m.any():
+                h = self.breaks[i + 1] - self.breaks[i]
+                out[m] = piece(np.clip((s[m] - self.breaks[i]) / h, 0.0, 1.0), order) / h ** order
+        return out
+
+    def __repr__(self):
+        return f"PiecewisePath({len(self.pieces)} pieces)"
+
+
 def check_path(path, dof: int | None = None):
     """``path`` if it follows the protocol (callable, ``dof``, values finite), else a PathError."""
     if not callable(path) or not hasattr(path, "dof"):
@@ -217,7 +263,11 @@ def path_to_dict(path) -> dict:
     if isinstance(path, SplinePath):
         return {"type": "spline", "waypoints": path.waypoints.tolist(), "knots": path.knots.tolist(),
                 "bc_type": path.bc_type}
-    raise PathError(f"cannot store a {type(path).__name__}: use LinearPath, PolynomialPath, SplinePath or HermitePath")
+    if isinstance(path, PiecewisePath):
+        return {"type": "piecewise", "pieces": [path_to_dict(p) for p in path.pieces],
+                "breaks": path.breaks.tolist()}
+    raise PathError(f"cannot store a {type(path).__name__}: use LinearPath, PolynomialPath, SplinePath, "
+                    "HermitePath or PiecewisePath")
 
 
 def path_from_dict(d: dict) -> Path:
@@ -232,6 +282,8 @@ def path_from_dict(d: dict) -> Path:
             return PolynomialPath(d["coeffs"])
         if kind == "spline":
             return SplinePath(d["waypoints"], knots=np.asarray(d["knots"]), bc_type=d.get("bc_type", "not-a-knot"))
+        if kind == "piecewise":
+            return PiecewisePath([path_from_dict(p) for p in d["pieces"]], d["breaks"])
     except (KeyError, TypeError) as exc:
         raise PathError(f"malformed path description {d!r}: {exc}") from None
     raise PathError(f"unknown path type {d.get('type')!r}")

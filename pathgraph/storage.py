@@ -55,7 +55,7 @@ def unblob(b: bytes) -> np.ndarray:
 
 def stored_path(kind: str, params: bytes):
     """A primitive's path from its row: Hermite parameters, or a user path's JSON description."""
-    if kind == "user":
+    if kind in ("user", "chain"):
         return path_from_dict(json.loads(params.decode()))
     x = unblob(params)
     return HermitePath(*x.reshape(4, -1))
@@ -194,6 +194,7 @@ class LibraryFile:
                 "primitives": c.execute("SELECT COUNT(*) FROM primitives").fetchone()[0],
                 "segments": c.execute("SELECT COUNT(*) FROM segments").fetchone()[0],
                 "user_primitives": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'user'").fetchone()[0],
+                "chains": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'chain'").fetchone()[0],
                 "switches": {"at_speed": int(at_speed), "stop_only": int(stop)}}
 
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -10,6 +11,19 @@ import pytest
 import pathgraph as pg
 
 logging.getLogger("toppra").setLevel(logging.ERROR)
+
+_ROOT = Path(__file__).resolve().parent.parent
+
+
+def shared_path(*parts: str) -> Path:
+    """A file of the project's shared/ folder, which lies beside the checkout (../shared)."""
+    for base in (_ROOT.parent / "shared", Path("/work/shared")):
+        if base.is_dir():
+            return base.joinpath(*parts)
+    raise FileNotFoundError("shared/ not found beside the checkout")
+
+
+MBM = shared_path("data", "motionbenchmaker", "panda")
 
 
 @pytest.fixture(scope="session")

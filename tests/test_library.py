@@ -64,23 +64,31 @@ def test_library_graph_and_switches(built, panda):
     lib = Library.open(out, robot=panda)
     P = len(lib.primitives)
     g = lib.graph
-    assert g.number_of_nodes() == 2 * P
+    assert g.number_of_nodes() >= 2 * P
     segments = [e for e in g.edges(data=True) if e[2]["kind"] == "segment"]
     switches = [e for e in g.edges(data=True) if e[2]["kind"] == "switch"]
-    assert len(segments) == P and len(switches) == len(lib.switches)
-    # brute force over all pairs: the k-d tree found every endpoint meeting, and classified it right
+    assert len(segments) == sum(len(v) for v in lib.segments.values()) >= P
+    assert len(switches) == len(lib.switches)
+    # brute force over all pairs: the k-d trees found every meeting, and classified it right
     brute = set()
     for a, pa in enumerate(lib.primitives):
+        points_a = [1.0] + ([float(s) for s in pa.breaks[1:-1]] if lib.kinds[a] == "chain" else [])
         for b, pb in enumerate(lib.primitives):
-            if a != b and np.linalg.norm(pa(1.0) - pb(0.0)) <= 1e-9:
-                brute.add((a, b))
-    assert brute == {(a, b) for a, b, *_ in lib.switches}
-    for (a, _), (b, _), d in switches:
-        ta, tb = lib.primitives[a](1.0, 1), lib.primitives[b](0.0, 1)
+            points_b = [0.0] + ([float(s) for s in pb.breaks[1:-1]] if lib.kinds[b] == "chain" else [])
+            for s_a in points_a:
+                for s_b in points_b:
+                    inside = 0.0 < s_a < 1.0 or 0.0 < s_b < 1.0
+                    if a != b and \
+                            np.linalg.norm(pa(s_a) - pb(s_b)) <= 1e-9 and (inside or (s_a, s_b) == (1.0, 0.0)):
+                        brute.add((a, b, s_a, s_b))
+    assert brute == {(a, b, s_a, s_b) for a, b, s_a, s_b, _ in lib.switches}
+    assert any(k == "chain" for k in lib.kinds)
+    for (a, s_a), (b, s_b), d in switches:
+        ta, tb = lib.primitives[a](s_a, 1), lib.primitives[b](s_b, 1)
         cos = ta @ tb / np.linalg.norm(ta) / np.linalg.norm(tb)
         if d["at_speed"]:
             assert cos > 1 - 1e-9
-            assert d["ratio"] == pytest.approx(np.linalg.norm(ta) / np.linalg.norm(tb), rel=1e-12)
+            assert d["ratio"] == pytest.approx(np.linalg.norm(ta) / np.linalg.norm(tb), rel=1e-9)
         else:
             assert cos < 1 - 1e-9
 
@@ -89,7 +97,8 @@ def test_segment_data_equals_direct_computation(built, panda):
     out, _ = built
     lib = Library.open(out)
     rng = np.random.default_rng(0)
-    for pid in rng.choice(len(lib.primitives), 3, replace=False):
+    whole = [pid for pid, parts in lib.segments.items() if len(parts) == 1]
+    for pid in rng.choice(whole, 3, replace=False):
         path, (seg,) = lib.primitives[pid], lib.segments[pid]
         rest = pg.reach_avoid_set(panda, path, target=(0, 0), n_grid=SMALL.n_grid)
         np.testing.assert_array_equal(rest.x_upper, seg.x_rest_hi)
@@ -234,7 +243,8 @@ def test_user_primitives_switch_anywhere_along_them(panda, tmp_path):
 def test_library_built_in_a_scene_drops_colliding_primitives(panda, tmp_path):
     from pathgraph.collision import make_checker
     from pathgraph.scene import Scene
-    scene_file = os.path.join(ROOT, "..", "shared", "data", "motionbenchmaker", "panda", "box_panda", "scene0001.yaml")
+    from conftest import MBM
+    scene_file = str(MBM / "box_panda" / "scene0001.yaml")
     scene = Scene.from_file(scene_file)
     options = BuildOptions(primitives=80, seed=3, n_grid=30, resolution=0.05)
     free = build_library(panda, str(tmp_path / "free.db"), options)

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from pathgraph.errors import InputError
 from pathgraph.scene import Obstacle, Scene, quaternion_matrix
 
-MBM = FsPath("/work/shared/data/motionbenchmaker/panda")
+from conftest import MBM  # noqa: E402  (shared/ beside the checkout)
 FAMILIES = {"table_pick_panda": 12, "box_panda": 7, "bookshelf_small_panda": 7}   # obstacles per scene
 
 
