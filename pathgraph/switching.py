@@ -307,15 +307,30 @@ def _edge(pa, pb, sA, bi, sb_row, k, direction, tol) -> float:
 
 
 def _dedupe(switches: list[Switch], eps: float = 1e-7) -> list[Switch]:
+    """One switch per contact: refinements that ended within 1e-3 of each other in s, with the paths
+    within tol all the way between them, are the same contact (the closer one is kept); points inside a
+    reported overlap are dropped."""
     out: list[Switch] = []
     for sw in sorted(switches, key=lambda w: (w.s_a, w.s_b)):
-        if out and abs(sw.s_a - out[-1].s_a) < eps and abs(sw.s_b - out[-1].s_b) < eps and not sw.overlap:
-            continue
         if any(o.overlap and o.s_a_range[0] - eps <= sw.s_a <= o.s_a_range[1] + eps and not sw.overlap
                for o in out):
             continue
+        prev = out[-1] if out else None
+        if prev is not None and not (sw.overlap or prev.overlap) and _same_contact(prev, sw):
+            if sw.distance < prev.distance:
+                out[-1] = sw
+            continue
         out.append(sw)
     return out
+
+
+def _same_contact(u: Switch, w: Switch) -> bool:
+    if abs(u.s_a - w.s_a) > 1e-3 or abs(u.s_b - w.s_b) > 1e-3:
+        return False
+    t = np.linspace(0.0, 1.0, 9)
+    sa, sb = u.s_a + t * (w.s_a - u.s_a), u.s_b + t * (w.s_b - u.s_b)
+    gap = np.linalg.norm(u.path_a(sa) - u.path_b(sb), axis=1) if u.path_a is not None else np.zeros(1)
+    return bool(np.all(gap <= u.tol))
 
 
 def find_switches(path_a, path_b, tol: float = 1e-6, angle_tol: float = ANGLE_TOL,
