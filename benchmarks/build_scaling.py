@@ -28,8 +28,8 @@ from pathgraph.library import Library  # noqa: E402
 
 def endpoints(lib: Library):
     P = lib.primitives
-    return (np.array([p.q0 for p in P]), np.array([p.q1 for p in P]),
-            np.array([p.dq0 for p in P]), np.array([p.dq1 for p in P]))
+    return (np.array([p(0.0) for p in P]), np.array([p(1.0) for p in P]),
+            np.array([p(0.0, 1) for p in P]), np.array([p(1.0, 1) for p in P]))
 
 
 def all_pairs(starts, ends, tol=1e-9) -> int:

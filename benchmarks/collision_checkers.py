@@ -32,13 +32,13 @@ import argparse  # noqa: E402
 import gc  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
-import resource  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path as FsPath  # noqa: E402
 from typing import Sequence  # noqa: E402
 
+from machine import busy_cpu_seconds, contention_warning  # noqa: E402  (benchmarks/machine.py)
 import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
@@ -78,28 +78,6 @@ def time_batch(checker, Q: np.ndarray, repeats: int) -> tuple[float, np.ndarray]
         times.append((time.perf_counter() - t0) / len(Q))
         gc.enable()
     return statistics.median(times), verdicts
-
-
-def busy_cpu_seconds() -> tuple[float, float] | None:
-    """(CPU seconds used by the whole machine, by this process) so far; None without /proc/stat."""
-    try:
-        with open("/proc/stat") as fh:
-            user, nice, system, _idle, _iowait, irq, softirq = (int(v) for v in fh.readline().split()[1:8])
-    except (OSError, ValueError):
-        return None
-    own = resource.getrusage(resource.RUSAGE_SELF)
-    return (user + nice + system + irq + softirq) / os.sysconf("SC_CLK_TCK"), own.ru_utime + own.ru_stime
-
-
-def contention_warning(start, wall: float) -> str | None:
-    end = busy_cpu_seconds()
-    if start is None or end is None:
-        return None
-    others = (end[0] - start[0]) - (end[1] - start[1])
-    if others <= 0.1 * wall:
-        return None
-    return (f"WARNING: other processes used {others:.0f} CPU-s during this {wall:.0f} s run on "
-            f"{os.cpu_count()} cpus: the times above are not reliable, rerun on an idle machine")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
@@ -48,3 +49,23 @@ def speed_interval(value, name: str) -> tuple[float, float]:
     if lo > hi:
         raise InputError(f"{name} is empty: lo = {lo} > hi = {hi}")
     return lo, hi
+
+
+_NUMERIC_STR = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")   # PyYAML 1.1 leaves "1e-5" a string
+
+
+def finite_number(value, name: str) -> float:
+    """``value`` as a finite float (a numeric string counts; bool and None do not), else an InputError."""
+    if isinstance(value, bool) or value is None:
+        raise InputError(f"{name} must be a number, got {value!r}")
+    if isinstance(value, str):
+        if not _NUMERIC_STR.match(value.strip()):
+            raise InputError(f"{name} must be a number, got {value!r}")
+        value = float(value)
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise InputError(f"{name} must be finite, got {x}")
+    return x

@@ -71,14 +71,8 @@ def _body_frame(model: pin.Model, frame_id: int) -> int | None:
 
 def _parent_link(model: pin.Model, body: int) -> int | None:
     """The link whose joint (moving or fixed) carries link ``body``: the next BODY frame up the frame tree."""
-    seen = {body}
-    f = int(model.frames[body].parentFrame)
-    while f not in seen and 0 <= f < len(model.frames):
-        seen.add(f)
-        if model.frames[f].type == pin.FrameType.BODY:
-            return f
-        f = int(model.frames[f].parentFrame)
-    return None
+    parent = int(model.frames[body].parentFrame)
+    return None if parent == body else _body_frame(model, parent)
 
 
 def self_collision_pairs(robot: Robot) -> list[tuple[int, int]]:

@@ -51,6 +51,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
+from ._validate import finite_number
 from .errors import InputError
 
 __all__ = ["Obstacle", "Scene", "KINDS"]
@@ -60,25 +61,8 @@ KINDS = {"box": 3, "cylinder": 2, "sphere": 1}
 _DIMS_DOC = {"box": "[x, y, z]", "cylinder": "[height, radius]", "sphere": "[radius]"}
 # MoveIt's shape_msgs/SolidPrimitive type codes
 _MOVEIT_TYPES = {1: "box", 2: "sphere", 3: "cylinder", 4: "cone"}
-_NUMERIC_STR = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")   # PyYAML 1.1 leaves "1e-5" a string
 _OWN_KEYS = {"name", "type", "size", "position", "orientation"}
 _EPS = np.finfo(float).eps
-
-
-def _number(value, what: str) -> float:
-    if isinstance(value, bool) or value is None:
-        raise InputError(f"{what} must be a number, got {value!r}")
-    if isinstance(value, str):
-        if not _NUMERIC_STR.match(value.strip()):
-            raise InputError(f"{what} must be a number, got {value!r}")
-        value = float(value)
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be a number, got {value!r}") from None
-    if not math.isfinite(x):
-        raise InputError(f"{what} must be finite, got {x}")
-    return x
 
 
 def _vector(value, n: int | None, what: str) -> tuple[float, ...]:
@@ -87,7 +71,7 @@ def _vector(value, n: int | None, what: str) -> tuple[float, ...]:
     items = list(value)
     if n is not None and len(items) != n:
         raise InputError(f"{what} must have {n} entries, got {len(items)}: {items!r}")
-    return tuple(_number(v, f"{what}[{i}]") for i, v in enumerate(items))
+    return tuple(finite_number(v, f"{what}[{i}]") for i, v in enumerate(items))
 
 
 def _canonical_quaternion(q: tuple[float, ...], what: str) -> tuple[float, ...]:

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import recursion
-from ._validate import finite_array, positive_int, speed_interval
+from ._validate import finite_array, finite_number, positive_int, speed_interval
 from .constraints import DISCRETIZATIONS, StageRows, interpolate_rows, select, stage_rows
 from .dynamics import PathDynamics, stacked_dynamics
 from .errors import InputError
@@ -29,17 +29,6 @@ def _all_true(n: int) -> np.ndarray:
         m.setflags(write=False)
         _ALL_TRUE[n] = m
     return m
-
-
-def _number(value, name: str) -> float:
-    """``value`` as a finite float, or an InputError naming it."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a number, got {value!r}") from None
-    if not np.isfinite(v):
-        raise InputError(f"{name} must be finite, got {v}")
-    return v
 
 
 def make_grid(n_grid: int, s_target: float = 1.0, extra=()) -> np.ndarray:
@@ -96,7 +85,7 @@ class PhasePlane:
         """Index of grid point ``s`` (an InputError if ``s`` is not on the grid)."""
         if s == 1.0:
             return self.s.size - 1
-        s = _number(s, name)
+        s = finite_number(s, name)
         k = min(int(np.searchsorted(self.s, s)), self.s.size - 1)
         if k > 0 and s - self.s[k - 1] < self.s[k] - s:
             k -= 1
@@ -195,7 +184,7 @@ class SpeedSet:
 
         Exact at grid points; between them the bounds of ṡ² are interpolated linearly.
         """
-        s = _number(s, "s")
+        s = finite_number(s, "s")
         if s < self.s[0] - 1e-12 or s > self.s[-1] + 1e-12:
             raise InputError(f"s = {s} lies outside the set's interval [{self.s[0]:g}, {self.s[-1]:g}]")
         k = int(np.searchsorted(self.s, s))
@@ -219,7 +208,7 @@ class SpeedSet:
         if w is None:
             return False
         lo, hi = w
-        sd = _number(sd, "sd")
+        sd = finite_number(sd, "sd")
         return lo - tol * max(1.0, lo) <= sd <= hi + tol * max(1.0, hi)
 
 
@@ -315,7 +304,7 @@ def _arguments(robot, paths, n_grid, constraints, margin, grid, s_target, discre
         raise InputError(f"margin must lie in [0, 1), got {margin}")
     if discretization not in DISCRETIZATIONS:
         raise InputError(f"discretization must be one of {DISCRETIZATIONS}, got {discretization!r}")
-    s_target = _number(s_target, "s_target")
+    s_target = finite_number(s_target, "s_target")
     if not (0.0 < s_target <= 1.0):
         raise InputError(f"s_target must lie in (0, 1], got {s_target}")
     s = make_grid(n_grid, s_target) if grid is None else _check_grid(grid)
