@@ -21,7 +21,7 @@ from pathgraph.path import PiecewisePath, check_path, path_from_dict, path_to_di
 from pathgraph.robot import Robot
 from pathgraph.segment import segment_data, split_segment_data
 from pathgraph.storage import EDGE_COLLIDES, EDGE_MISALIGNED, EDGE_VALID, LibraryFile, blob, stored_path, unblob
-from pathgraph.switching import find_switches, tangent_ratio
+from pathgraph.switching import find_switches, tangent_ratio, tangent_ratios
 from planners.roadmap import Roadmap, build_roadmap, edge_path, reverse, sample_configurations
 
 EDGE_CHUNK = 256        # roadmap edges per unit of collision work
@@ -349,13 +349,13 @@ def find_endpoint_switches(starts: np.ndarray, ends: np.ndarray, d_start: np.nda
                            tol: float = SWITCH_TOL) -> list[tuple[int, int, float | None]]:
     """(a, b, ratio) for every primitive a whose end meets primitive b's start (a k-d tree over endpoints,
     not all pairs); ratio = |q_a'(1)| / |q_b'(0)| where the tangents agree (eq. 11), None for stop-only."""
-    tree_starts = cKDTree(starts)
-    out = []
-    for a, hits in enumerate(cKDTree(ends).query_ball_tree(tree_starts, tol)):
-        for b in sorted(hits):
-            if b != a:
-                out.append((a, b, tangent_ratio(d_end[a], d_start[b])))
-    return out
+    hits = cKDTree(ends).query_ball_tree(cKDTree(starts), tol)
+    a = np.repeat(np.arange(len(hits)), [len(h) for h in hits])
+    b = np.fromiter((j for h in hits for j in sorted(h)), dtype=np.int64, count=a.size)
+    keep = a != b
+    a, b = a[keep], b[keep]
+    ratio, ok = tangent_ratios(d_end[a], d_start[b])
+    return [(int(i), int(j), float(r) if k else None) for i, j, r, k in zip(a, b, ratio, ok)]
 
 
 def _user_switches(paths: list, user_ids: list[int], tol: float = 1e-6) -> list[tuple[int, int, float, float, float | None]]:
@@ -392,25 +392,24 @@ def _user_switches(paths: list, user_ids: list[int], tol: float = 1e-6) -> list[
 
 def _chain_joint_switches(paths, chain_ids, starts, ends, d0, d1, tol: float = SWITCH_TOL):
     """Switches at the vertices inside chains: onto primitives leaving there, from primitives ending
-    there, and between chains passing through the same vertex."""
+    there, and between chains passing through the same vertex (k-d trees; tangents classified at once)."""
     if not chain_ids:
         return []
-    joints = [(c, float(s), paths[c](s), paths[c](s, 1)) for c in chain_ids for s in paths[c].breaks[1:-1]]
-    tree_starts, tree_ends = cKDTree(starts), cKDTree(ends)
-    tree_joints = cKDTree(np.array([q for *_, q, _ in joints]))
-    out = []
-    for c, s, q, dq in joints:
-        for b in tree_starts.query_ball_point(q, tol):
-            if b != c:
-                out.append((c, int(b), s, 0.0, tangent_ratio(dq, d0[b])))
-        for a in tree_ends.query_ball_point(q, tol):
-            if a != c:
-                out.append((int(a), c, 1.0, s, tangent_ratio(d1[a], dq)))
-        for k in tree_joints.query_ball_point(q, tol):
-            other, s_o, _, dq_o = joints[k]
-            if other != c:
-                out.append((c, other, s, s_o, tangent_ratio(dq, dq_o)))
-    return out
+    joints = [(c, float(s)) for c in chain_ids for s in paths[c].breaks[1:-1]]
+    jq = np.array([paths[c](s) for c, s in joints])
+    jd = np.array([paths[c](s, 1) for c, s in joints])
+    pairs = []                                   # (a, b, s_a, s_b, tangent of a, tangent of b)
+    for (c, s), q, dq, on_start, on_end, on_joint in zip(
+            joints, jq, jd, cKDTree(starts).query_ball_point(jq, tol), cKDTree(ends).query_ball_point(jq, tol),
+            cKDTree(jq).query_ball_point(jq, tol)):
+        pairs += [(c, b, s, 0.0, dq, d0[b]) for b in on_start if b != c]
+        pairs += [(a, c, 1.0, s, d1[a], dq) for a in on_end if a != c]
+        pairs += [(c, joints[k][0], s, joints[k][1], dq, jd[k]) for k in on_joint if joints[k][0] != c]
+    if not pairs:
+        return []
+    ratio, ok = tangent_ratios(np.array([p[4] for p in pairs]), np.array([p[5] for p in pairs]))
+    return [(int(a), int(b), s_a, s_b, float(r) if k else None)
+            for (a, b, s_a, s_b, _, _), r, k in zip(pairs, ratio, ok)]
 
 
 def _stage_switches(lib: LibraryFile) -> None:

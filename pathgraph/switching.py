@@ -44,14 +44,23 @@ class Switch:
         return self.s_a_range is not None
 
 
+def tangent_ratios(dq_a: np.ndarray, dq_b: np.ndarray, angle_tol: float = ANGLE_TOL):
+    """Rows of (n, dof) tangents: (ratio |q_A'| / |q_B'|, at_speed) where the tangents are parallel and
+    point the same way (eq. 11); ratio is 0 where the switch is stop-only (at_speed False)."""
+    na, nb = np.linalg.norm(dq_a, axis=-1), np.linalg.norm(dq_b, axis=-1)
+    scale = np.maximum(np.maximum(na, nb), 1e-300)
+    moving = (na > 1e-12 * scale) & (nb > 1e-12 * scale)   # a vanishing tangent: at rest there anyway
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos = np.einsum("...j,...j->...", dq_a, dq_b) / (na * nb)
+        ok = moving & (cos >= np.cos(angle_tol))
+        ratio = np.where(ok, na / np.where(ok, nb, 1.0), 0.0)
+    return ratio, ok
+
+
 def tangent_ratio(dq_a: np.ndarray, dq_b: np.ndarray, angle_tol: float = ANGLE_TOL) -> float | None:
     """ratio = |q_A'| / |q_B'| when the tangents are parallel and point the same way (eq. 11), else None."""
-    na, nb = float(np.linalg.norm(dq_a)), float(np.linalg.norm(dq_b))
-    scale = max(na, nb, 1e-300)
-    if na <= 1e-12 * scale or nb <= 1e-12 * scale or max(na, nb) < 1e-300:
-        return None                      # a tangent vanishes: the robot is at rest there anyway
-    cos = float(dq_a @ dq_b) / (na * nb)
-    return na / nb if cos >= np.cos(angle_tol) else None
+    ratio, ok = tangent_ratios(np.asarray(dq_a, float)[None], np.asarray(dq_b, float)[None], angle_tol)
+    return float(ratio[0]) if ok[0] else None
 
 
 def _make_switch(pa, pb, s_a, s_b, tol, angle_tol, s_a_range=None, s_b_range=None) -> Switch:
