@@ -414,14 +414,22 @@ def _chain_joint_switches(paths, chain_ids, starts, ends, d0, d1, tol: float = S
 
 def _stage_switches(lib: LibraryFile) -> None:
     rows = lib.conn.execute("SELECT id, kind, params FROM primitives ORDER BY id").fetchall()
-    paths = [stored_path(kind, params) for _, kind, params in rows]
-    starts = np.array([p(0.0) for p in paths])
-    ends = np.array([p(1.0) for p in paths])
-    d0 = np.array([p(0.0, 1) for p in paths])
-    d1 = np.array([p(1.0, 1) for p in paths])
+    dof = lib.meta("params")["dof"]
+    n = len(rows)
+    starts, ends, d0, d1 = (np.empty((n, dof)) for _ in range(4))
+    paths: list = [None] * n                      # built only where needed (chains, user primitives)
+    for pid, kind, params in rows:
+        if kind == "hermite":                      # endpoints and end tangents are the stored parameters
+            starts[pid], ends[pid], d0[pid], d1[pid] = unblob(params).reshape(4, dof)
+        else:
+            p = paths[pid] = stored_path(kind, params)
+            starts[pid], ends[pid], d0[pid], d1[pid] = p(0.0), p(1.0), p(0.0, 1), p(1.0, 1)
     found = [(a, b, 1.0, 0.0, r) for a, b, r in find_endpoint_switches(starts, ends, d0, d1)]
     found += _chain_joint_switches(paths, [pid for pid, kind, _ in rows if kind == "chain"], starts, ends, d0, d1)
-    found += _user_switches(paths, [pid for pid, kind, _ in rows if kind == "user"])
+    users = [pid for pid, kind, _ in rows if kind == "user"]
+    if users:
+        paths = [p if p is not None else stored_path(k, x) for p, (_, k, x) in zip(paths, rows)]
+        found += _user_switches(paths, users)
     with lib.transaction() as c:
         c.executemany("INSERT OR IGNORE INTO switches VALUES (?, ?, ?, ?, ?, ?)",
                       [(a, b, s_a, s_b, r, int(r is not None)) for a, b, s_a, s_b, r in found])
