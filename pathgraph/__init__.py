@@ -14,21 +14,28 @@ _os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 from .errors import InfeasibleError, InputError, PathError, PathgraphError, RobotError
 from .robot import Robot
-from .path import HermitePath, LinearPath, Path, PolynomialPath, SplinePath
+from .path import HermitePath, LinearPath, Path, PiecewisePath, PolynomialPath, SplinePath
 from .dynamics import PathDynamics, path_dynamics
 from .constraints import CONSTRAINTS
 from .sets import (PhasePlane, ReachableSet, ReachAvoidSet, SpeedSet, forward_reachable_set, phase_plane,
                    phase_planes, reach_avoid_set, reach_avoid_sets)
 from .profile import Profile, time_optimal_profile, velocity_profile
 from .trajectory import Trajectory
+from .switching import Switch, find_switches, switching_interval
+from .scene import Obstacle, Scene
+from .collision import make_checker
+from .storage import StorageError
+from .library import Library
 
 __version__ = "0.1.0"
 
 __all__ = [
     "PathgraphError", "InputError", "RobotError", "PathError", "InfeasibleError",
-    "Robot", "Path", "LinearPath", "PolynomialPath", "SplinePath", "HermitePath",
+    "Robot", "Path", "LinearPath", "PolynomialPath", "SplinePath", "HermitePath", "PiecewisePath",
     "PathDynamics", "path_dynamics", "CONSTRAINTS",
     "PhasePlane", "SpeedSet", "ReachAvoidSet", "ReachableSet", "phase_plane", "phase_planes",
     "reach_avoid_set", "reach_avoid_sets", "forward_reachable_set",
     "Profile", "velocity_profile", "time_optimal_profile", "Trajectory",
+    "Switch", "find_switches", "switching_interval", "Scene", "Obstacle", "make_checker",
+    "StorageError", "Library",
 ]
