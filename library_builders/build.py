@@ -42,6 +42,22 @@ class BuildOptions:
     n_starts: int = 16              # transfer-map samples
     chains: float = 0.2             # share of the primitives that are chains of two edges through a vertex
 
+    def __post_init__(self):
+        from pathgraph._validate import finite_number, positive_int
+        from pathgraph.collision import BACKENDS
+        for name in ("primitives", "k", "n_grid", "n_starts"):
+            positive_int(getattr(self, name), f"--{name.replace('_', '-')}")
+        if self.n_starts < 2:
+            raise InputError(f"n_starts must be at least 2, got {self.n_starts}")
+        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool) or self.seed < 0:
+            raise InputError(f"--seed must be a non-negative integer, got {self.seed!r}")
+        if finite_number(self.resolution, "--resolution") <= 0:
+            raise InputError(f"--resolution must be positive, got {self.resolution}")
+        if not 0.0 <= finite_number(self.chains, "chains") < 1.0:
+            raise InputError(f"chains must lie in [0, 1), got {self.chains}")
+        if self.backend not in BACKENDS:
+            raise InputError(f"unknown collision backend {self.backend!r}; choose from {', '.join(BACKENDS)}")
+
     def n_vertices(self) -> int:
         # both directions of ~0.65 k/2 usable edges per vertex (alignment and collision drop some)
         return max(8, math.ceil(1.6 * self.primitives / (0.65 * self.k)))
@@ -193,8 +209,6 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
     ``workers=1`` works in this process, whose kernels use every core; ``in_process=False`` puts even one
     worker in a process of its own (single-threaded, like each of several workers).
     """
-    if options.primitives < 1:
-        raise InputError(f"--primitives must be a positive integer, got {options.primitives}")
     if workers < 1:
         raise InputError(f"--workers must be a positive integer, got {workers}")
     user = [path_to_dict(check_path(p, robot.dof)) for p in user_paths]

@@ -190,12 +190,17 @@ def test_cli_build_info_and_resume_after_sigkill(tmp_path, panda):
      "none.yaml"),
     (["build", "--robot", "/nope/robot.urdf", "--primitives", "5", "--out", "{tmp}/x.db"], "URDF file not found"),
     (["build", "--robot", "panda", "--primitives", "5", "--workers", "0", "--out", "{tmp}/x.db"], "--workers"),
+    (["build", "--robot", "panda", "--primitives", "5", "--resolution", "0", "--out", "{tmp}/x.db"], "--resolution"),
+    (["build", "--robot", "panda", "--primitives", "5", "--n-grid", "0", "--out", "{tmp}/x.db"], "--n-grid"),
+    (["build", "--robot", "panda", "--primitives", "5", "--seed", "-1", "--out", "{tmp}/x.db"], "--seed"),
+    (["build", "--robot", "panda", "--primitives", "x", "--out", "{tmp}/x.db"], "invalid int"),
     (["info", "{tmp}/missing.db"], "not found"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, message):
     res = _cli(*[a.format(tmp=tmp_path) for a in args])
     assert res.returncode == 2
     assert message in res.stderr and res.stderr.count("\n") == 1 and "Traceback" not in res.stderr
+    assert not (tmp_path / "x.db").exists()                  # nothing written
 
 
 def test_resuming_with_other_parameters_is_refused_and_nothing_is_overwritten(built, tmp_path):
