@@ -142,7 +142,7 @@ class _Runner:
     def __init__(self, robot, scene, backend, workers: int = 1, scheduler: str | None = None,
                  in_process: bool = True):
         self.ctx = (robot, scene, backend)
-        self.pool = self.client = None
+        self.pool = self.client = self._checker = None
         if scheduler is not None:
             from distributed import Client
             try:
@@ -155,6 +155,16 @@ class _Runner:
                                             initializer=_init_pool_worker, initargs=self.ctx)
         else:
             _init_worker(*self.ctx)
+
+    @property
+    def checker(self):
+        """A collision checker for work done in this process (the worker's own when work runs here)."""
+        if self.local:
+            return _WORKER["checker"]
+        if self._checker is None:
+            from pathgraph.collision import make_checker
+            self._checker = make_checker(*self.ctx)
+        return self._checker
 
     @property
     def local(self) -> bool:
@@ -253,13 +263,8 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
 
 
 def _stage_roadmap(lib: LibraryFile, robot: Robot, options: BuildOptions, runner: _Runner) -> None:
-    if runner.local:
-        checker = _WORKER["checker"]
-    else:
-        from pathgraph.collision import make_checker
-        checker = make_checker(robot, runner.ctx[1], options.backend)
     V = sample_configurations(robot.position_lower, robot.position_upper, options.n_vertices(),
-                              checker.valid_many, options.seed)
+                              runner.checker.valid_many, options.seed)
     roadmap = build_roadmap(V, options.k)
     with lib.transaction() as c:
         c.executemany("INSERT INTO vertices VALUES (?, ?, ?)",
@@ -316,12 +321,8 @@ def _stage_primitives(lib: LibraryFile, options: BuildOptions, user: list[dict],
             for k, (a, b, eid, p) in enumerate(chosen)]
     rows += [(len(rows) + k, "chain", u, w, None, json.dumps(path_to_dict(c), sort_keys=True).encode())
              for k, (u, w, c) in enumerate(chains)]
-    checker = _WORKER["checker"] if runner.local else None
-    if checker is None and user:
-        from pathgraph.collision import make_checker
-        checker = make_checker(runner.ctx[0], runner.ctx[1], options.backend)
     for d in user:
-        if checker.path_valid(path_from_dict(d), options.resolution):
+        if runner.checker.path_valid(path_from_dict(d), options.resolution):
             rows.append((len(rows), "user", None, None, None, json.dumps(d, sort_keys=True).encode()))
     with lib.transaction() as c:
         c.executemany("INSERT INTO primitives VALUES (?, ?, ?, ?, ?, ?)", rows)

@@ -22,14 +22,6 @@ def stage_at(plane, s: float, q=None, dq=None, ddq=None):
                       plane.constraints, plane.margin)
 
 
-def admissible_u(plane, s: float, sd: float) -> tuple[float, float]:
-    """[D(x), A(x)] (eq. 3) at the exact state (s, ṡ); D > A where the state is inadmissible."""
-    rows = stage_at(plane, s)
-    if sd * sd > rows.xcap[0]:
-        return np.inf, -np.inf
-    return u_bounds(rows.P[0], rows.R[0], rows.W[0], sd * sd)
-
-
 @dataclass(frozen=True)
 class TrackingLaw:
     """u = u_ref(s) + k (x_ref(s) - ṡ²): follow a profile's ṡ² (piecewise linear in s) with gain ``k``."""

@@ -257,7 +257,7 @@ class Robot:
         model, data = (self.model, self._data) if gravity else (self._free, self._free_data)
         q = np.atleast_2d(q)
         n = q.shape[0]
-        if n >= _PARALLEL_MIN_BATCH and _THREADS > 1:  # noqa: SIM102
+        if n >= _PARALLEL_MIN_BATCH and _THREADS > 1:
             with self._lock:
                 pool = self._pools.get((gravity, _THREADS))
                 if pool is None:

@@ -72,11 +72,16 @@ def segment_data(robot, paths, n_grid: int = 100, constraints=None, n_starts: in
     return out
 
 
+def segment_grid(n_grid: int, splits=()) -> np.ndarray:
+    """The grid of a primitive in a library: ``n_grid`` equal steps with its switch points inserted."""
+    return make_grid(n_grid, 1.0, sorted({float(s) for s in splits}))
+
+
 def split_segment_data(robot, path, splits, n_grid: int = 100, constraints=None,
                        n_starts: int = 16) -> list[SegmentData]:
     """SegmentData of the segments between consecutive ``splits`` (switch points, with 0 and 1)."""
     points = sorted({0.0, 1.0, *(float(s) for s in splits)})
-    plane = phase_plane(robot, path, grid=make_grid(n_grid, 1.0, points), constraints=constraints)
+    plane = phase_plane(robot, path, grid=segment_grid(n_grid, points), constraints=constraints)
     rows = plane.rows
     stacked = type(rows)(rows.P[None], rows.R[None], rows.W[None], rows.xcap[None])
     idx = [plane.index(p) for p in points]

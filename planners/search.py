@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pathgraph.errors import InfeasibleError, InputError
-from pathgraph.sets import make_grid, phase_plane
+from pathgraph.segment import segment_grid
+from pathgraph.sets import phase_plane
 
 
 @dataclass(frozen=True)
@@ -83,10 +84,9 @@ class RouteSearch:
     def _plane(self, pid: int):
         """The primitive's phase plane on the library's grid (its segment boundaries inserted)."""
         if pid not in self._planes:
-            parts = self.library.segments[pid]
-            splits = sorted({float(p.s[0]) for p in parts} | {float(p.s[-1]) for p in parts})
+            splits = [float(p.s[0]) for p in self.library.segments[pid]]
             self._planes[pid] = phase_plane(self.robot, self.library.primitives[pid],
-                                            grid=make_grid(self.library.params["n_grid"], 1.0, splits))
+                                            grid=segment_grid(self.library.params["n_grid"], splits))
         return self._planes[pid]
 
     def exact(self, route: tuple[RouteStep, ...], start_speed: float = 0.0):
