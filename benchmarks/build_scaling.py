@@ -23,10 +23,10 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import pathgraph as pg  # noqa: E402
 from library_builders.build import BuildOptions, build_library, find_endpoint_switches  # noqa: E402
-from pathgraph.library import Library  # noqa: E402
+from pathgraph.library import LibraryData  # noqa: E402
 
 
-def endpoints(lib: Library):
+def endpoints(lib: LibraryData):
     P = lib.primitives
     return (np.array([p(0.0) for p in P]), np.array([p(1.0) for p in P]),
             np.array([p(0.0, 1) for p in P]), np.array([p(1.0, 1) for p in P]))
@@ -62,7 +62,7 @@ def main() -> None:
               f"{'stop-only':>9}")
         for size in args.sizes:
             seconds, summary, out = timed_build(robot, size, 1, folder)
-            lib = Library.open(out)
+            lib = LibraryData.open(out)
             q0, q1, dq0, dq1 = endpoints(lib)
             t = time.perf_counter()
             found = find_endpoint_switches(q0, q1, dq0, dq1)

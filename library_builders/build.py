@@ -229,6 +229,8 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
               "constraints": list(robot.available_constraints),
               "scene": None if scene is None else scene.digest(), "user_primitives": user,
               **options.__dict__}
+    if robot_name is not None and robot_name.endswith(".urdf") and robot.srdf is not None:
+        params["srdf"] = os.path.abspath(robot.srdf)        # Library.open rebuilds the robot from these
     lib, resumed = LibraryFile.create_or_resume(out, params)
     show = _Progress(progress)
     runner = None

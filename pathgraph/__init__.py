@@ -25,7 +25,9 @@ from .switching import Switch, find_switches, switching_interval
 from .scene import Obstacle, Scene
 from .collision import make_checker
 from .storage import StorageError
-from .library import Library
+from .library import LibraryData
+from .plan import Plan
+from .verify import Certificate, verify
 
 __version__ = "0.1.0"
 
@@ -37,5 +39,13 @@ __all__ = [
     "reach_avoid_set", "reach_avoid_sets", "forward_reachable_set",
     "Profile", "velocity_profile", "time_optimal_profile", "Trajectory",
     "Switch", "find_switches", "switching_interval", "Scene", "Obstacle", "make_checker",
-    "StorageError", "Library",
+    "StorageError", "LibraryData", "Library", "Plan", "Certificate", "verify",
 ]
+
+
+def __getattr__(name):
+    # The planning face reaches planners/, which imports this package: load it on first use only.
+    if name == "Library":
+        from .facade import Library
+        return Library
+    raise AttributeError(f"module 'pathgraph' has no attribute {name!r}")

@@ -50,7 +50,8 @@ def _paper_example(args) -> int:
 def _load_robot(name: str, srdf: str | None):
     from .robot import Robot
     if name.endswith(".urdf") or os.path.sep in name:
-        return Robot.from_urdf(name, srdf=srdf, package_dirs=[os.path.dirname(os.path.abspath(name))]), name
+        return (Robot.from_urdf(name, srdf=srdf, package_dirs=[os.path.dirname(os.path.abspath(name))]),
+                os.path.abspath(name))
     if srdf is not None:
         raise PathgraphError("--srdf goes with a URDF path as --robot (example robots bring their own)")
     return Robot.from_example(name), name

@@ -30,7 +30,7 @@ def library_info(path: str) -> dict:
         lib.close()
 
 
-class Library:
+class LibraryData:
     """Immutable, shareable planning data (a pinocchio ``Model``-like object)."""
 
     def __init__(self, path, params, primitives, kinds, vertices, segments, switches, digest):
@@ -45,7 +45,7 @@ class Library:
         self.graph = self._graph()
 
     @classmethod
-    def open(cls, path, robot=None) -> "Library":
+    def open(cls, path, robot=None) -> "LibraryData":
         """Load a complete library (of ``robot``, if given: its identity must match)."""
         lib = LibraryFile.open(path, robot_identity=None if robot is None else robot.identity())
         try:

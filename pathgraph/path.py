@@ -242,6 +242,24 @@ class PiecewisePath(Path):
         return f"PiecewisePath({len(self.pieces)} pieces)"
 
 
+class SubPath(Path):
+    """The part [a, b] of another path, on its own [0, 1]: q(σ) = base(a + (b - a) σ)."""
+
+    def __init__(self, base, a: float, b: float):
+        check_path(base)
+        if not (0.0 <= a < b <= 1.0):
+            raise PathError(f"a sub-path needs 0 <= a < b <= 1, got a = {a}, b = {b}")
+        self.base, self.a, self.b = base, float(a), float(b)
+        self.dof = int(base.dof)
+
+    def _eval(self, s, order):
+        h = self.b - self.a
+        return self.base(np.clip(self.a + h * s, 0.0, 1.0), order) * h ** order
+
+    def __repr__(self):
+        return f"SubPath({self.base!r}, {self.a:.6g}, {self.b:.6g})"
+
+
 def check_path(path, dof: int | None = None):
     """``path`` if it follows the protocol (callable, ``dof``, values finite), else a PathError."""
     if not callable(path) or not hasattr(path, "dof"):
@@ -266,8 +284,10 @@ def path_to_dict(path) -> dict:
     if isinstance(path, PiecewisePath):
         return {"type": "piecewise", "pieces": [path_to_dict(p) for p in path.pieces],
                 "breaks": path.breaks.tolist()}
+    if isinstance(path, SubPath):
+        return {"type": "sub", "base": path_to_dict(path.base), "a": path.a, "b": path.b}
     raise PathError(f"cannot store a {type(path).__name__}: use LinearPath, PolynomialPath, SplinePath, "
-                    "HermitePath or PiecewisePath")
+                    "HermitePath, PiecewisePath or SubPath")
 
 
 def path_from_dict(d: dict) -> Path:
@@ -284,6 +304,8 @@ def path_from_dict(d: dict) -> Path:
             return SplinePath(d["waypoints"], knots=np.asarray(d["knots"]), bc_type=d.get("bc_type", "not-a-knot"))
         if kind == "piecewise":
             return PiecewisePath([path_from_dict(p) for p in d["pieces"]], d["breaks"])
+        if kind == "sub":
+            return SubPath(path_from_dict(d["base"]), d["a"], d["b"])
     except (KeyError, TypeError) as exc:
         raise PathError(f"malformed path description {d!r}: {exc}") from None
     raise PathError(f"unknown path type {d.get('type')!r}")

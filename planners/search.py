@@ -6,16 +6,21 @@ segment's monotone transfer map; an at-speed switch scales it by ratio² (ṡ_b 
 stop-only switch keeps only rest. The goal is reached at rest through the last segment's R_rest.
 
 Time bounds are admissible (each segment at its fastest admissible speed; to the goal, the joint distance
-at the joint speed limits), so the search is a best-first branch and bound over simple routes (no primitive
-twice): every complete route is timed exactly (backward sets through the route, then the time-optimal
-forward profile) and the search stops when no open label's bound beats the best exact time found. It is
-exact on the routes it considers; dominance pruning for large libraries is issue 5's remaining work.
+at the joint speed limits): a best-first branch and bound over simple routes (no primitive twice). A label
+is dropped when another label at the same node (and switching state) holds a superset of its speeds with a
+smaller time bound (dominance); the bound is not the time itself, so this can lose the optimum — the tests
+measure by how much against brute force. Every complete route is timed exactly (backward sets through the
+route, then the time-optimal forward profile); the search stops when no open label's bound beats the best
+exact time.
+
+The graph searched is a :class:`QueryGraph`: the library's graph (shared, never modified) plus the
+query's own nodes and edges (attachment primitives, the start) and the primitives a scene blocks.
 """
 from __future__ import annotations
 
 import heapq
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,7 +34,7 @@ class RouteStep:
     """Primitive ``primitive`` from s0 to s1, entered with ṡ = ``ratio`` x the previous step's final ṡ
     (None: stop-only; 1.0 for the first step and for continuing along the same primitive)."""
 
-    primitive: int
+    primitive: int | str
     s0: float
     s1: float
     ratio: float | None
@@ -41,6 +46,7 @@ class RoutePlan:
     duration: float
     profiles: tuple            # pathgraph.Profile per step (time-optimal inside the route's sets)
     expanded: int              # labels expanded by the search
+    pruned: int = 0            # labels dropped by dominance
 
 
 def segment_time_bound(seg) -> float:
@@ -49,6 +55,37 @@ def segment_time_bound(seg) -> float:
     v = np.maximum(hi[:-1], hi[1:])
     with np.errstate(divide="ignore"):
         return float(np.sum(np.where(v > 0, np.diff(seg.s) / np.where(v > 0, v, 1.0), np.inf)))
+
+
+@dataclass
+class QueryGraph:
+    """The library's switch graph seen by one query: extra nodes/edges and blocked primitives on top.
+
+    ``extra`` maps a node to extra out-edges [(next node, edge data)] (the same data as the library's
+    edges: ``kind="segment"`` with ``segment`` and ``primitive``, or ``kind="switch"`` with ``ratio`` and
+    ``at_speed``); ``paths`` and ``q`` hold the query's own primitives and node configurations.
+    """
+
+    base: object                                            # networkx.DiGraph of the library
+    extra: dict = field(default_factory=dict)
+    q: dict = field(default_factory=dict)
+    paths: dict = field(default_factory=dict)
+    blocked: set = field(default_factory=set)               # primitives a scene rules out
+
+    def add_edge(self, u, v, **data) -> None:
+        self.extra.setdefault(u, []).append((v, data))
+
+    def out_edges(self, node):
+        if node in self.base:
+            for _, v, d in self.base.out_edges(node, data=True):
+                yield v, d
+        yield from self.extra.get(node, ())
+
+    def node_q(self, node) -> np.ndarray:
+        return self.q[node] if node in self.q else self.base.nodes[node]["q"]
+
+    def __contains__(self, node) -> bool:
+        return node in self.q or node in self.base or node in self.extra
 
 
 def route_from_nodes(graph, nodes) -> tuple[RouteStep, ...] | None:
@@ -71,33 +108,54 @@ def route_from_nodes(graph, nodes) -> tuple[RouteStep, ...] | None:
 
 
 class RouteSearch:
-    """Search data of a library for one robot (time bounds, phase planes built on demand)."""
+    """Search data of a library for one robot: time bounds, and the exact pass's phase planes (built on
+    demand on the library's grid refined ``refine`` times, with ``discretization`` and ``margin``)."""
 
-    def __init__(self, library, robot):
+    def __init__(self, library, robot, refine: int = 1, discretization: str = "collocation"):
         self.library = library
         self.robot = robot
         self.graph = library.graph
+        self.refine = int(refine)
+        self.discretization = discretization
         self.bound = {(u, v): segment_time_bound(d["segment"]) for u, v, d in self.graph.edges(data=True)
                       if d["kind"] == "segment"}
         self._planes: dict = {}
 
-    def _plane(self, pid: int):
-        """The primitive's phase plane on the library's grid (its segment boundaries inserted)."""
-        if pid not in self._planes:
-            splits = [float(p.s[0]) for p in self.library.segments[pid]]
-            self._planes[pid] = phase_plane(self.robot, self.library.primitives[pid],
-                                            grid=segment_grid(self.library.params["n_grid"], splits))
-        return self._planes[pid]
+    def splits(self, pid) -> list[float]:
+        return [float(p.s[0]) for p in self.library.segments[pid]]
 
-    def exact(self, route: tuple[RouteStep, ...], start_speed: float = 0.0):
+    def plane(self, pid, margin: float = 0.0, path=None, splits=None):
+        """The phase plane of a primitive for the exact pass (library primitives cached; the query's own,
+        given by ``path`` and ``splits``, built each time)."""
+        key = (pid, margin)
+        if path is None and key in self._planes:
+            return self._planes[key]
+        own = path is not None
+        path = self.library.primitives[pid] if path is None else path
+        splits = self.splits(pid) if splits is None else splits
+        plane = phase_plane(self.robot, path, grid=segment_grid(self.library.params["n_grid"] * self.refine, splits),
+                            margin=margin, discretization=self.discretization)
+        if not own:
+            self._planes[key] = plane
+        return plane
+
+    def exact(self, route: tuple[RouteStep, ...], start_speed: float = 0.0, qg: QueryGraph | None = None,
+              margin: float = 0.0, goal_speed=(0.0, 0.0)):
         """(duration, profiles) of the time-optimal motion along ``route`` from ṡ = ``start_speed``,
-        arriving at rest; None where the route cannot be traversed."""
+        arriving with ṡ in ``goal_speed``; None where the route cannot be traversed."""
+        planes = []
+        for step in route:
+            if qg is not None and step.primitive in qg.paths:
+                path, splits = qg.paths[step.primitive]
+                planes.append(self.plane(step.primitive, margin, path, splits))
+            else:
+                planes.append(self.plane(step.primitive, margin))
         sets = [None] * len(route)
-        target = (0.0, 0.0)
+        target = goal_speed
         for k in range(len(route) - 1, -1, -1):
             step = route[k]
             try:
-                ras = self._plane(step.primitive).reach_avoid_set(target, s_target=step.s1)
+                ras = planes[k].reach_avoid_set(target, s_target=step.s1)
             except InputError:                       # the target lies outside the admissible speeds
                 return None
             entry = None if ras.empty else ras.slice(step.s0)
@@ -126,53 +184,89 @@ class RouteSearch:
             sd = float(prof.sd[-1])
         return total, tuple(profiles)
 
-    def _heuristic(self, node, goal_q) -> float:
-        q = self.graph.nodes[node]["q"]
+    def _heuristic(self, q, goal_q) -> float:
         vmax = self.robot.velocity_limit
         return float(np.max(np.abs(q - goal_q) / vmax)) if np.all(np.isfinite(vmax)) else 0.0
 
+    def _bound(self, u, v, seg) -> float:
+        b = self.bound.get((u, v))
+        return segment_time_bound(seg) if b is None else b
+
     def search(self, start_node, goal_node, start_speed: float = 0.0, max_segments: int | None = None,
-               max_expansions: int = 100000) -> RoutePlan:
-        """The fastest simple route from ``start_node`` (at ṡ = ``start_speed``) to ``goal_node``, at rest,
-        of at most ``max_segments`` segments (default: any)."""
-        g = self.graph
+               max_expansions: int = 100000, qg: QueryGraph | None = None, margin: float = 0.0,
+               dominance: bool = True, start_interval=None, goal_speed=(0.0, 0.0), validate=None) -> RoutePlan:
+        """The fastest simple route from ``start_node`` (at ṡ = ``start_speed``) to ``goal_node``, arriving
+        with ṡ in ``goal_speed`` (default at rest), of at most ``max_segments`` segments (default: any).
+
+        Complete routes go back on the queue with their bound and are timed exactly only when they come
+        out first (then again with the exact time: the first exactly-timed route out is the best).
+        ``validate(primitive) -> bool`` (lazy collision checking) is asked on a complete route when it
+        comes out; primitives it rejects are added to ``qg.blocked``."""
+        qg = QueryGraph(self.graph) if qg is None else qg
         for name, node in (("start", start_node), ("goal", goal_node)):
-            if node not in g:
+            if node not in qg:
                 raise InputError(f"{name} node {node!r} is not in the library's graph")
-        goal_q = g.nodes[goal_node]["q"]
+        goal_q = qg.node_q(goal_node)
+        glo, ghi = goal_speed[0] ** 2, goal_speed[1] ** 2
         tie = itertools.count()
         x0 = float(start_speed) ** 2
-        # (f, tie, g, node, (xlo, xhi), route, pending ratio, primitives used, just switched)
-        heap = [(self._heuristic(start_node, goal_q), next(tie), 0.0, start_node, (x0, x0), (), 1.0,
-                 frozenset(), False)]
-        best = None
-        expanded = 0
+        first = (x0, x0) if start_interval is None else start_interval
+        blocked = qg.blocked
+        # (f, tie, g, node, (xlo, xhi), route, pending ratio, primitives used, just switched, state)
+        # state: None for a label; "bound" / (time, profiles) for a complete route
+        heap = [(self._heuristic(qg.node_q(start_node), goal_q), next(tie), 0.0, start_node, first, (), 1.0,
+                 frozenset(), False, None)]
+        labels: dict = {}                                   # (node, switched) -> [(lo, hi, g)]
+        expanded = pruned = 0
         while heap and expanded < max_expansions:
-            f, _, cost, node, (lo, hi), route, ratio, used, switched = heapq.heappop(heap)
-            if best is not None and f >= best[0]:
-                break
+            f, _, cost, node, (lo, hi), route, ratio, used, switched, state = heapq.heappop(heap)
+            if blocked and any(s.primitive in blocked for s in route):
+                continue
+            if state is not None:                           # a complete route
+                if state != "bound":
+                    return RoutePlan(route, state[0], state[1], expanded, pruned)
+                if validate is not None:
+                    bad = {s.primitive for s in route if not validate(s.primitive)}
+                    if bad:
+                        blocked.update(bad)
+                        continue
+                timed = self.exact(route, start_speed, qg, margin, goal_speed)
+                if timed is not None:
+                    heapq.heappush(heap, (timed[0], next(tie), timed[0], node, (lo, hi), route, ratio, used,
+                                          switched, timed))
+                continue
+            if dominance:
+                kept = labels.setdefault((node, switched), [])
+                if any(a <= lo * (1 + 1e-12) and b >= hi * (1 - 1e-12) and c <= cost for a, b, c in kept):
+                    pruned += 1
+                    continue
+                kept.append((lo, hi, cost))
             expanded += 1
-            for _, nxt, d in g.out_edges(node, data=True):
+            for nxt, d in qg.out_edges(node):
                 if d["kind"] == "segment":
                     seg = d["segment"]
                     pid = d["primitive"]
-                    if seg.empty or (pid in used and not (route and route[-1].primitive == pid)):
+                    if seg.empty or pid in blocked or (pid in used and not (route and route[-1].primitive == pid)):
                         continue
                     new_route = route + (RouteStep(pid, float(seg.s[0]), float(seg.s[-1]), ratio),)
                     if max_segments is not None and len(new_route) > max_segments:
                         continue
-                    if nxt == goal_node:                     # arrive at rest: entry must meet R_rest
-                        if lo <= seg.x_rest_hi[0] * (1 + 1e-9) + 1e-15 and hi >= seg.x_rest_lo[0] * (1 - 1e-9):
-                            timed = self.exact(new_route, start_speed)
-                            if timed is not None and (best is None or timed[0] < best[0]):
-                                best = (timed[0], new_route, timed[1])
+                    c = cost + self._bound(node, nxt, seg)
+                    if nxt == goal_node:                     # arrive in the goal interval
+                        if glo == ghi == 0.0:
+                            ok = lo <= seg.x_rest_hi[0] * (1 + 1e-9) + 1e-15 and hi >= seg.x_rest_lo[0] * (1 - 1e-9)
+                        else:
+                            out = seg.transfer(lo, hi)
+                            ok = out is not None and out[0] <= ghi and out[1] >= glo
+                        if ok:
+                            heapq.heappush(heap, (c, next(tie), c, nxt, (lo, hi), new_route, 1.0, used, False,
+                                                  "bound"))
                         continue
                     out = seg.transfer(lo, hi)
                     if out is None:
                         continue
-                    c = cost + self.bound[(node, nxt)]
-                    heapq.heappush(heap, (c + self._heuristic(nxt, goal_q), next(tie), c, nxt, out, new_route,
-                                          1.0, used | {pid}, False))
+                    heapq.heappush(heap, (c + self._heuristic(qg.node_q(nxt), goal_q), next(tie), c, nxt, out,
+                                          new_route, 1.0, used | {pid}, False, None))
                 elif not switched:                           # one switch at a time between segments
                     r = d["ratio"]
                     if d["at_speed"]:
@@ -181,7 +275,8 @@ class RouteSearch:
                         out, r = (0.0, 0.0), None
                     else:
                         continue
-                    heapq.heappush(heap, (f, next(tie), cost, nxt, out, route, r, used, True))
-        if best is None:
-            raise InfeasibleError(f"no route from {start_node} to {goal_node} in the library")
-        return RoutePlan(best[1], best[0], best[2], expanded)
+                    heapq.heappush(heap, (f, next(tie), cost, nxt, out, route, r, used, True, None))
+        if expanded >= max_expansions:
+            raise InfeasibleError(f"no route from {start_node} to {goal_node} found within {max_expansions} "
+                                  "expansions")
+        raise InfeasibleError(f"no route from {start_node} to {goal_node} in the library")

@@ -14,7 +14,7 @@ import pytest
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library, find_endpoint_switches
-from pathgraph.library import Library, library_info
+from pathgraph.library import LibraryData, library_info
 from pathgraph.storage import LibraryFile, StorageError
 
 SMALL = BuildOptions(primitives=60, seed=4, n_grid=40, resolution=0.05)
@@ -61,7 +61,7 @@ def test_dask_local_cluster_gives_the_same_library(panda, built, tmp_path):
 
 def test_library_graph_and_switches(built, panda):
     out, _ = built
-    lib = Library.open(out, robot=panda)
+    lib = LibraryData.open(out, robot=panda)
     P = len(lib.primitives)
     g = lib.graph
     assert g.number_of_nodes() >= 2 * P
@@ -95,7 +95,7 @@ def test_library_graph_and_switches(built, panda):
 
 def test_segment_data_equals_direct_computation(built, panda):
     out, _ = built
-    lib = Library.open(out)
+    lib = LibraryData.open(out)
     rng = np.random.default_rng(0)
     whole = [pid for pid, parts in lib.segments.items() if len(parts) == 1]
     for pid in rng.choice(whole, 3, replace=False):
@@ -115,7 +115,7 @@ def test_primitives_are_collision_free_by_the_other_checker(built, panda):
     """Built with coal; every primitive re-checked densely with python-fcl."""
     from pathgraph.collision import make_checker
     out, _ = built
-    lib = Library.open(out)
+    lib = LibraryData.open(out)
     fcl = make_checker(panda, None, "fcl")
     assert all(fcl.path_valid(p, resolution=0.02) for p in lib.primitives)
 
@@ -133,20 +133,20 @@ def test_opening_bad_files_fails_clearly(built, tmp_path, ur5):
     truncated = tmp_path / "truncated.db"
     truncated.write_bytes(data[: len(data) // 3])
     with pytest.raises(StorageError):
-        Library.open(str(truncated))
+        LibraryData.open(str(truncated))
     other = tmp_path / "other_version.db"
     other.write_bytes(data)
     with sqlite3.connect(other) as c:
         c.execute("UPDATE meta SET value = '99' WHERE key = 'schema_version'")
     with pytest.raises(StorageError, match="schema version 99"):
-        Library.open(str(other))
+        LibraryData.open(str(other))
     with pytest.raises(StorageError, match="another robot"):
-        Library.open(out, robot=ur5)
+        LibraryData.open(out, robot=ur5)
     empty_sqlite = tmp_path / "plain.db"
     with sqlite3.connect(empty_sqlite) as c:
         c.execute("CREATE TABLE t (x)")
     with pytest.raises(StorageError, match="not a pathgraph library"):
-        Library.open(str(empty_sqlite))
+        LibraryData.open(str(empty_sqlite))
 
 
 # ----------------------------------------------------------------------------- the CLI
@@ -224,7 +224,7 @@ def test_user_primitives_switch_anywhere_along_them(panda, tmp_path):
     along = pg.LinearPath(c + 0.5 * e1, c + 1.5 * e1)          # continues cross_a on the same line: at speed
     options = BuildOptions(primitives=20, seed=2, n_grid=40, resolution=0.05)
     build_library(panda, str(tmp_path / "user.db"), options, user_paths=[cross_a, cross_b, along])
-    lib = Library.open(str(tmp_path / "user.db"))
+    lib = LibraryData.open(str(tmp_path / "user.db"))
     users = [pid for pid, k in enumerate(lib.kinds) if k == "user"]
     assert len(users) == 3
     ua, ub, ul = users
@@ -256,9 +256,9 @@ def test_library_built_in_a_scene_drops_colliding_primitives(panda, tmp_path):
     boxed = build_library(panda, str(tmp_path / "boxed.db"), options, scene=scene)
     info = library_info(str(tmp_path / "boxed.db"))
     assert info["scene"] == scene.digest() and library_info(str(tmp_path / "free.db"))["scene"] is None
-    lib = Library.open(str(tmp_path / "boxed.db"))
+    lib = LibraryData.open(str(tmp_path / "boxed.db"))
     fcl = make_checker(panda, scene, "fcl")                      # built with coal, checked with FCL
     assert all(fcl.path_valid(p, resolution=0.02) for p in lib.primitives)
-    free_lib = Library.open(str(tmp_path / "free.db"))
+    free_lib = LibraryData.open(str(tmp_path / "free.db"))
     assert any(not fcl.path_valid(p, resolution=0.05) for p in free_lib.primitives)   # the scene mattered
     assert boxed.digest != free.digest

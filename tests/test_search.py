@@ -8,7 +8,7 @@ import pytest
 import pathgraph as pg
 
 from library_builders.build import BuildOptions, build_library
-from pathgraph.library import Library
+from pathgraph.library import LibraryData
 from planners.search import RouteSearch, route_from_nodes
 
 
@@ -19,7 +19,7 @@ MAX_SEGMENTS = 4
 def small(panda, tmp_path_factory):
     out = str(tmp_path_factory.mktemp("search") / "small.db")
     build_library(panda, out, BuildOptions(primitives=100, seed=11, n_grid=30, resolution=0.05))
-    lib = Library.open(out)
+    lib = LibraryData.open(out)
     return lib, RouteSearch(lib, panda)
 
 
@@ -43,19 +43,27 @@ def test_search_matches_brute_force(small):
     starts = [n for n in search.graph if n[1] == 0.0]
     goals = [n for n in search.graph if n[1] == 1.0]
     found = infeasible = at_speed = 0
+    gaps = []
     for _ in range(30):
         start, goal = starts[rng.integers(len(starts))], goals[rng.integers(len(goals))]
         brute = _brute(search, start, goal)
         if brute is None:
             infeasible += 1
-            with pytest.raises(pg.InfeasibleError, match="no route"):
-                search.search(start, goal, max_segments=MAX_SEGMENTS)
+            for dominance in (True, False):
+                with pytest.raises(pg.InfeasibleError, match="no route"):
+                    search.search(start, goal, max_segments=MAX_SEGMENTS, dominance=dominance)
             continue
         found += 1
-        plan = search.search(start, goal, max_segments=MAX_SEGMENTS)
-        assert brute[0] * (1 - 1e-9) <= plan.duration <= brute[0] * 1.01   # within 1% of the best route
+        exact = search.search(start, goal, max_segments=MAX_SEGMENTS, dominance=False)
+        assert brute[0] * (1 - 1e-9) <= exact.duration <= brute[0] * (1 + 1e-9)   # branch and bound: the best
+        plan = search.search(start, goal, max_segments=MAX_SEGMENTS)             # with dominance pruning
+        assert plan.duration >= brute[0] * (1 - 1e-9)
+        gaps.append(plan.duration / brute[0] - 1)
         at_speed += any(s.ratio not in (None, 1.0) for s in plan.route)
     assert found >= 10 and infeasible >= 1 and at_speed >= 2
+    gaps = np.array(gaps)
+    # dominance compares time bounds, not times: it may drop the optimum; measured, bounded here
+    assert np.mean(gaps <= 0.01) >= 0.9 and gaps.max() <= 0.05, gaps
 
 
 def test_found_route_is_continuous_and_ends_at_rest(small):

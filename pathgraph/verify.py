@@ -1,0 +1,137 @@
+"""The independent check of a motion (DESIGN decision 6): the planner proposes, this disposes.
+
+It knows nothing of phase planes, sets or profiles. It takes the motion as a function of time — q(t),
+q̇(t), q̈(t) — and checks, densely in time: joint position, velocity and acceleration limits; torques
+recomputed with pinocchio's rnea on (q, q̇, q̈) against the torque limits; q and q̇ continuous at every
+join between pieces; the start and goal states; the sampled trajectory equal to the motion at its sample
+times and ending exactly at the goal; and collision at a fine joint-space resolution (consecutive checked
+configurations at most ``resolution`` rad apart in every joint).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Relative slack on every limit (round-off of the arithmetic, not of the discretisation).
+LIMIT_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """What the verifier checked and found. ``passed`` only if every check passed."""
+
+    passed: bool
+    reason: str | None
+    checks: dict = field(default_factory=dict)      # name -> {"passed", "value", "limit", ...}
+    samples: int = 0                                # dense time samples of the dynamics checks
+    collision_checks: int = 0
+    resolution: float = 0.0
+    tolerance: float = LIMIT_TOLERANCE
+
+    def to_dict(self) -> dict:
+        return {"passed": self.passed, "reason": self.reason, "checks": self.checks, "samples": self.samples,
+                "collision_checks": self.collision_checks, "resolution": self.resolution,
+                "tolerance": self.tolerance, "verifier": "pathgraph.verify (pinocchio rnea, dense collision)"}
+
+
+def _dense_times(duration: float, step: float, extra) -> np.ndarray:
+    n = max(int(np.ceil(duration / step)), 1)
+    t = np.concatenate([np.linspace(0.0, duration, n + 1), np.asarray(extra, float).reshape(-1)])
+    return np.unique(np.clip(t, 0.0, duration))
+
+
+def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity=None, goal_velocity=None,
+           samples=None, step: float = 0.0025, resolution: float = 0.01,
+           tolerance: float = LIMIT_TOLERANCE, continuity_tol: float = 1e-6) -> Certificate:
+    """Check ``motion`` for ``robot``.
+
+    ``motion`` has ``duration``, ``state(t) -> (q, q̇, q̈)`` for an array of times (inside a piece; at a
+    join the later piece) and ``joins() -> [(t, q⁻, q̇⁻, q⁺, q̇⁺)]`` (the two pieces' states at each join).
+    ``samples``: the sampled trajectory handed to the user (t, q, dq), checked against the motion.
+    ``checker``: a collision checker (pathgraph.collision) for the scene; None skips the collision check.
+    """
+    checks: dict = {}
+    failures: list[str] = []
+
+    def record(name, ok, value, limit, detail=None):
+        checks[name] = {"passed": bool(ok), "value": float(value), "limit": float(limit)}
+        if not ok:
+            failures.append(detail or f"{name}: {value:.6g} exceeds {limit:.6g}")
+
+    T = float(motion.duration)
+    if not np.isfinite(T) or T < 0:
+        return Certificate(False, f"duration {T} is not finite and non-negative")
+    extra = [] if samples is None else samples.t
+    extra = np.concatenate([np.asarray(extra, float), [j[0] for j in motion.joins()]]) if motion.joins() else extra
+    t = _dense_times(T, step, extra)
+    q, dq, ddq = motion.state(t)
+    finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(ddq)))
+    record("finite", finite, 0.0 if finite else 1.0, 0.0, "the motion has non-finite values")
+    if not finite:
+        return Certificate(False, failures[0], checks, t.size, 0, resolution, tolerance)
+    lo, hi = robot.position_lower, robot.position_upper
+    over = np.max(np.maximum(lo - q, q - hi))
+    record("position_limits", over <= 1e-9, over, 0.0, f"joint position outside its limits by {over:.3g} rad")
+    tau = robot.rnea(q, dq, ddq)
+    names = ["torque", "velocity"]
+    vals = [np.abs(tau) / robot.torque_limit, np.abs(dq) / robot.velocity_limit]
+    if robot.acceleration_limit is not None:
+        names.append("acceleration")
+        vals.append(np.abs(ddq) / robot.acceleration_limit)
+    for name, ratio in zip(names, vals):
+        k = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        r = float(ratio[k])
+        record(f"{name}_limits", r <= 1.0 + tolerance, r, 1.0 + tolerance,
+               f"{name} {r:.4f} x its limit at t = {t[k[0]]:.4f} s, joint {robot.joint_names[k[1]]}")
+    # joins: q and q̇ continuous where one piece hands over to the next
+    worst_q = worst_v = 0.0
+    for tj, qa, va, qb, vb in motion.joins():
+        worst_q = max(worst_q, float(np.max(np.abs(qa - qb))))
+        worst_v = max(worst_v, float(np.max(np.abs(va - vb))))
+    record("continuity_q", worst_q <= continuity_tol, worst_q, continuity_tol,
+           f"q jumps by {worst_q:.3g} rad at a switch")
+    record("continuity_dq", worst_v <= continuity_tol * 10, worst_v, continuity_tol * 10,
+           f"q̇ jumps by {worst_v:.3g} rad/s at a switch")
+    # start and goal
+    q0, v0, _ = motion.state(np.array([0.0]))
+    qT, vT, _ = motion.state(np.array([T]))
+    for name, target, actual in (("start", start, q0[0]), ("goal", goal, qT[0])):
+        if target is not None:
+            err = float(np.max(np.abs(actual - np.asarray(target, float))))
+            record(f"{name}_position", err <= continuity_tol, err, continuity_tol,
+                   f"the motion {'starts' if name == 'start' else 'ends'} {err:.3g} rad from the {name}")
+    for name, target, actual in (("start", start_velocity, v0[0]), ("goal", goal_velocity, vT[0])):
+        if target is not None:
+            err = float(np.max(np.abs(actual - np.asarray(target, float))))
+            record(f"{name}_velocity", err <= continuity_tol * 10, err, continuity_tol * 10,
+                   f"the {name} velocity is off by {err:.3g} rad/s")
+    # the samples handed out are the motion, and end at the goal
+    if samples is not None and len(samples.t):
+        sq, sv, _ = motion.state(np.asarray(samples.t, float))
+        err = float(max(np.max(np.abs(sq - samples.q)), np.max(np.abs(sv - samples.dq))))
+        record("samples", err <= continuity_tol and abs(samples.t[-1] - T) <= 1e-9, err, continuity_tol,
+               f"the sampled trajectory differs from the motion by {err:.3g}")
+    # collision, at the resolution, along the motion as executed
+    n_checks = 0
+    if checker is not None and T > 0:
+        tc, qc = t, q
+        for _ in range(4):                     # subdivide until neighbours are within the resolution
+            gaps = np.max(np.abs(np.diff(qc, axis=0)), axis=1)
+            if gaps.size == 0 or gaps.max() <= resolution:
+                break
+            sub = np.maximum(np.ceil(gaps / resolution * 1.05).astype(int), 1)
+            idx = np.repeat(np.arange(sub.size), sub)
+            frac = (np.arange(idx.size) - np.repeat(np.cumsum(sub) - sub, sub)) / np.repeat(sub, sub)
+            tc = np.append(tc[idx] + frac * (tc[idx + 1] - tc[idx]), T)
+            qc = motion.state(tc)[0]
+        ok = checker.valid_many(qc)
+        n_checks = int(qc.shape[0])
+        bad = np.flatnonzero(~ok)
+        record("collision", bad.size == 0, float(bad.size), 0.0,
+               None if bad.size == 0 else f"in collision (or outside the joint limits) at t = {tc[bad[0]]:.4f} s")
+        gmax = float(np.max(np.abs(np.diff(qc, axis=0)))) if qc.shape[0] > 1 else 0.0
+        record("collision_resolution", gmax <= resolution * (1 + 1e-6), gmax, resolution,
+               f"collision samples {gmax:.3g} rad apart, more than the resolution")
+    passed = not failures
+    return Certificate(passed, None if passed else failures[0], checks, int(t.size), n_checks, resolution, tolerance)

@@ -1,0 +1,136 @@
+"""Attaching a query's start and goal to a library: new primitives to nearby library configurations.
+
+A start configuration is joined to the ``k`` nearest configurations where library segments begin, by
+cubic Hermite primitives that arrive tangent to the library's direction there (so the switch onto the
+library can be made at speed, Theorem 1 (ii)) and by straight lines (which stop there unless aligned);
+a goal is joined likewise from the nearest configurations where segments end. The direct primitive from start to goal is a candidate too. The
+new primitives get their segment data (reach-avoid sets, transfer maps) at query time, batched.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from pathgraph.path import HermitePath
+from pathgraph.segment import segment_data
+from pathgraph.switching import tangent_ratio
+
+from .roadmap import MIN_ALIGNMENT
+from .search import QueryGraph
+
+START, GOAL = ("start",), ("goal",)
+_SAME = 1e-9
+
+
+@dataclass(frozen=True)
+class NodeIndex:
+    """k-d trees over the configurations where library segments begin (departures) and end (arrivals)."""
+
+    dep_q: np.ndarray
+    dep_nodes: list            # per distinct configuration: [(node, unit tangent there)]
+    arr_q: np.ndarray
+    arr_nodes: list            # per distinct configuration: [(segment start node, node, unit tangent)]
+    dep_tree: cKDTree
+    arr_tree: cKDTree
+
+    @classmethod
+    def of(cls, library) -> "NodeIndex":
+        g = library.graph
+        dep: dict = {}
+        arr: dict = {}
+        for u, v, d in g.edges(data=True):
+            if d["kind"] != "segment" or d["segment"].empty:
+                continue
+            path = library.primitives[d["primitive"]]
+            qu, qv = g.nodes[u]["q"], g.nodes[v]["q"]
+            tu, tv = path(u[1], 1), path(v[1], 1)
+            dep.setdefault(tuple(np.round(qu, 12)), []).append((u, tu / np.linalg.norm(tu)))
+            arr.setdefault(tuple(np.round(qv, 12)), []).append((u, v, tv / np.linalg.norm(tv)))
+        dq, dn = np.array(list(dep)), list(dep.values())
+        aq, an = np.array(list(arr)), list(arr.values())
+        return cls(dq, dn, aq, an, cKDTree(dq), cKDTree(aq))
+
+
+def _nearest(tree: cKDTree, q: np.ndarray, k: int) -> list[int]:
+    k = min(k, tree.n)
+    _, idx = tree.query(q, k)
+    return [int(i) for i in np.atleast_1d(idx)]
+
+
+def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, goal: np.ndarray, k: int = 6,
+           start_dq: np.ndarray | None = None, direct: bool = True) -> list:
+    """Add the start and goal primitives (and the direct one) to ``qg``; START and GOAL are its nodes.
+
+    ``start_dq``: q'(s) of the path the robot is moving along when it reaches ``start`` (the new primitives
+    leave along it and START switches onto them at speed); None for a start at rest.
+    Returns the new primitives' names."""
+    qg.q[START], qg.q[GOAL] = start, goal
+    start_tangent = None if start_dq is None else start_dq / np.linalg.norm(start_dq)
+    cand = []                          # (name, path, kind, configuration index)
+    for i in _nearest(index.dep_tree, start, k):
+        c = index.dep_q[i]
+        chord = c - start
+        L = float(np.linalg.norm(chord))
+        if L <= _SAME:
+            for node, _ in index.dep_nodes[i]:       # the start is a library configuration
+                if start_tangent is None:
+                    qg.add_edge(START, node, kind="switch", ratio=None, at_speed=False)
+            continue
+        t = index.dep_nodes[i][0][1]
+        cos = float(t @ chord) / L
+        dq0 = chord if start_tangent is None else L * start_tangent
+        if start_tangent is not None and float(start_tangent @ chord) < MIN_ALIGNMENT * L:
+            continue
+        if abs(cos) >= MIN_ALIGNMENT:                 # tangent to the library there: at-speed switches
+            cand.append((f"start-{i}", HermitePath(start, c, dq0, np.sign(cos) * L * t), "start", i))
+        if start_tangent is None:                     # straight there (it stops, unless aligned)
+            cand.append((f"start-line-{i}", HermitePath(start, c, chord, chord), "start", i))
+    for i in _nearest(index.arr_tree, goal, k):
+        c = index.arr_q[i]
+        chord = goal - c
+        L = float(np.linalg.norm(chord))
+        if L <= _SAME:                                # the goal is a library configuration
+            for u, v, _ in index.arr_nodes[i]:
+                d = library.graph.edges[u, v]
+                qg.add_edge(u, GOAL, **d)
+            continue
+        t = index.arr_nodes[i][0][2]
+        cos = float(t @ chord) / L
+        if abs(cos) >= MIN_ALIGNMENT:
+            cand.append((f"goal-{i}", HermitePath(c, goal, np.sign(cos) * L * t, chord), "goal", i))
+        cand.append((f"goal-line-{i}", HermitePath(c, goal, chord, chord), "goal", i))
+    L = float(np.linalg.norm(goal - start))
+    if direct and L > _SAME and (start_tangent is None or float(start_tangent @ (goal - start)) >= MIN_ALIGNMENT * L):
+        dq0 = goal - start if start_tangent is None else L * start_tangent
+        cand.append(("direct", HermitePath(start, goal, dq0, goal - start), "direct", -1))
+    if not cand:
+        return []
+    segs = segment_data(robot, [p for _, p, _, _ in cand], n_grid=library.params["n_grid"],
+                        n_starts=library.params["n_starts"])
+    for (name, path, kind, i), seg in zip(cand, segs):
+        qg.paths[name] = (path, [0.0, 1.0])
+        begin = START
+        if start_dq is not None and kind in ("start", "direct"):      # moving: switch onto it at speed
+            begin = (name, 0.0)
+            qg.q[begin] = start
+            r = tangent_ratio(start_dq, path(0.0, 1))
+            qg.add_edge(START, begin, kind="switch", ratio=r, at_speed=r is not None)
+        if kind == "start":
+            end = (name, 1.0)
+            qg.q[end] = path(1.0)
+            qg.add_edge(begin, end, kind="segment", primitive=name, segment=seg)
+            for node, t in index.dep_nodes[i]:
+                r = tangent_ratio(path(1.0, 1), library.primitives[node[0]](node[1], 1))
+                qg.add_edge(end, node, kind="switch", ratio=r, at_speed=r is not None)
+        elif kind == "goal":
+            first = (name, 0.0)
+            qg.q[first] = path(0.0)
+            qg.add_edge(first, GOAL, kind="segment", primitive=name, segment=seg)
+            for u, v, t in index.arr_nodes[i]:
+                r = tangent_ratio(library.primitives[v[0]](v[1], 1), path(0.0, 1))
+                qg.add_edge(v, first, kind="switch", ratio=r, at_speed=r is not None)
+        else:
+            qg.add_edge(begin, GOAL, kind="segment", primitive=name, segment=seg)
+    return [name for name, *_ in cand]

@@ -1,0 +1,347 @@
+"""Answering queries on a library: attach, search, validate lazily against the scene, time exactly, sample,
+certify — and fall back to RRTConnect when the library holds no route.
+
+A :class:`Planner` is the per-library workspace beside the immutable library (pinocchio's Data beside
+its Model): the node index, the exact pass's phase planes and the per-scene validation caches. It is
+safe to share between threads (caches are filled idempotently; nothing is mutated in place).
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from pathgraph.collision import make_checker
+from pathgraph.control import ActuationLaw
+from pathgraph.errors import InfeasibleError, InputError
+from pathgraph.path import SubPath
+from pathgraph.plan import Piece, Plan, sample_pieces
+from pathgraph.scene import Scene
+from pathgraph.verify import verify
+
+from .attach import GOAL, START, NodeIndex, attach
+from .search import QueryGraph, RouteSearch
+
+#: Margins tried in turn until the verifier passes the time-optimal plan (limits between grid points).
+MARGINS = (0.0, 0.01, 0.03, 0.1)
+
+
+class Planner:
+    """Planning workspace of one library for one robot."""
+
+    def __init__(self, library, robot, *, attach_k: int = 6, refine: int = 2,
+                 discretization: str = "interpolation", backend: str = "coal"):
+        self.library = library
+        self.robot = robot
+        self.attach_k = int(attach_k)
+        self.backend = backend
+        self.resolution = float(library.params["resolution"])
+        self.search = RouteSearch(library, robot, refine=refine, discretization=discretization)
+        self.index = NodeIndex.of(library)
+        self._lock = threading.Lock()
+        self._checkers: dict = {}            # (scene digest, thread id) -> checker
+        self._scenes: dict = {}              # scene digest -> Scene
+        self._valid: dict = {}               # scene digest -> {primitive: bool}
+
+    # ----------------------------------------------------------------- scenes
+    def scene(self, scene) -> Scene:
+        if scene is None:
+            return Scene.empty()
+        if isinstance(scene, Scene):
+            return scene
+        if isinstance(scene, dict):
+            return Scene.from_dict(scene)
+        return Scene.from_file(scene)
+
+    def checker(self, scene: Scene):
+        """A collision checker for ``scene`` owned by the calling thread (pinocchio data is not shared)."""
+        key = (scene.digest(), threading.get_ident())
+        c = self._checkers.get(key)
+        if c is None:
+            c = self._checkers[key] = make_checker(self.robot, scene, self.backend)
+        return c
+
+    def validity(self, scene: Scene) -> dict:
+        return self._valid.setdefault(scene.digest(), {})
+
+    def primitive_valid(self, pid, scene: Scene) -> bool:
+        """Is library primitive ``pid`` free of collision in ``scene`` (dense check, cached per scene)?"""
+        cache = self.validity(scene)
+        ok = cache.get(pid)
+        if ok is None:
+            ok = cache[pid] = bool(self.checker(scene).path_valid(self.library.primitives[pid], self.resolution))
+        return ok
+
+    def prepare(self, scene) -> int:
+        """Validate every library primitive against ``scene`` now (a scene known in advance: warm
+        queries); returns how many are blocked."""
+        scene = self.scene(scene)
+        return sum(not self.primitive_valid(pid, scene) for pid in range(len(self.library.primitives)))
+
+    # ----------------------------------------------------------------- queries
+    def resolve(self, value, name: str, checker, seeds=()) -> np.ndarray:
+        """A joint configuration from a configuration or an end-effector pose (IK), checked."""
+        if isinstance(value, dict) or hasattr(value, "quaternion"):
+            from pathgraph.ik import Pose, solve_ik
+            pose = value if hasattr(value, "quaternion") else Pose.from_dict(value)
+            q = solve_ik(self.robot, pose, seeds=[s for s in seeds if s is not None], checker=checker)
+        else:
+            q = self.robot.check_configuration(value, name)
+        if not checker.is_valid(q):
+            pairs = checker.colliding_pairs(q)
+            what = ", ".join(f"{a}-{b}" for a, b in pairs[:3]) or "outside the limits"
+            raise InputError(f"the {name} configuration is in collision ({what})")
+        return q
+
+    def plan(self, start, goal, scene=None, *, dt: float = 0.01, goal_speed=(0.0, 0.0), fallback: bool = True,
+             max_expansions: int = 20000, fallback_time: float = 1.0, verify_plan: bool = True,
+             dominance: bool = True) -> Plan:
+        """A certified plan from ``start`` to ``goal`` (joint configurations or end-effector poses), at rest
+        at both ends, in ``scene``. Infeasible queries give ``Plan(ok=False, reason=...)``; malformed
+        ones an InputError."""
+        t0 = time.perf_counter()
+        dt = _positive(dt, "dt")
+        scene = self.scene(scene)
+        checker = self.checker(scene)
+        q0 = self.resolve(start, "start", checker)
+        qT = self.resolve(goal, "goal", checker, seeds=[q0])
+        timings = {"resolve": time.perf_counter() - t0}
+        return self._plan_from(q0, None, qT, scene, checker, dt, goal_speed, fallback, max_expansions,
+                               fallback_time, verify_plan, dominance, timings, t0)
+
+    def retarget(self, plan: Plan, t: float, goal, scene=None, **options) -> Plan:
+        """A plan that continues ``plan`` from its state at time ``t`` to a new ``goal`` — without stopping
+        when the new route can be joined at speed. Its time 0 is ``t`` of the old plan."""
+        t0 = time.perf_counter()
+        if not isinstance(plan, Plan) or not plan.ok:
+            raise InputError("retarget needs an ok Plan that is being executed")
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            raise InputError(f"t must be a time in seconds, got {t!r}") from None
+        if not np.isfinite(t) or not 0.0 <= t <= plan.duration:
+            raise InputError(f"t = {t} lies outside the plan [0, {plan.duration:.6g}] s")
+        dt = _positive(options.pop("dt", plan.dt), "dt")
+        scene = self.scene(scene)
+        checker = self.checker(scene)
+        qT = self.resolve(goal, "goal", checker, seeds=[plan.goal])
+        timings = {"resolve": time.perf_counter() - t0}
+        q, dq, _, k, s, sd = plan.state(t)
+        if k < 0 or sd <= 1e-9 or t >= plan.duration:        # at rest: a fresh plan from here
+            return self._plan_from(q, None, qT, scene, checker, dt, options.pop("goal_speed", (0.0, 0.0)),
+                                   options.pop("fallback", True), options.pop("max_expansions", 20000),
+                                   options.pop("fallback_time", 1.0), options.pop("verify_plan", True),
+                                   options.pop("dominance", True), timings, t0)
+        piece = plan.pieces[k]
+        # the current piece to its end, reparameterised on [0, 1]: σ̇ = ṡ / (s1 - s)
+        h = piece.s1 - s
+        if h <= 1e-9:
+            current, sd0 = None, 0.0
+        else:
+            current, sd0 = SubPath(piece.path, s, piece.s1), sd / h
+        return self._plan_from(q, (current, sd0), qT, scene, checker, dt, options.pop("goal_speed", (0.0, 0.0)),
+                               options.pop("fallback", True), options.pop("max_expansions", 20000),
+                               options.pop("fallback_time", 1.0), options.pop("verify_plan", True),
+                               options.pop("dominance", True), timings, t0, start_velocity=dq)
+
+    # ----------------------------------------------------------------- the pipeline
+    def _plan_from(self, q0, moving, qT, scene, checker, dt, goal_speed, fallback, max_expansions,
+                   fallback_time, verify_plan, dominance, timings, t_start, start_velocity=None) -> Plan:
+        names = tuple(self.robot.joint_names)
+        gs = _speed_interval(goal_speed)
+        if moving is None and np.max(np.abs(q0 - qT)) <= 1e-12:
+            return _empty_plan(self.robot, q0, dt, timings, t_start)
+        qg = QueryGraph(self.library.graph)
+        start_node, start_speed, prefix_end = START, 0.0, None
+        if moving is not None:
+            current, sd0 = moving
+            if current is None:
+                raise InfeasibleError("the plan is at the end of a piece while moving: retarget a moment later")
+            from pathgraph.segment import segment_data
+            seg = segment_data(self.robot, [current], n_grid=max(10, self.library.params["n_grid"] // 2),
+                               n_starts=self.library.params["n_starts"])[0]
+            qg.paths["current"] = (current, [0.0, 1.0])
+            prefix_end = ("current", 1.0)
+            qe = current(1.0)
+            qg.q[START], qg.q[prefix_end] = q0, qe
+            qg.add_edge(START, prefix_end, kind="segment", primitive="current", segment=seg)
+            start_speed = sd0
+            sub = QueryGraph(self.library.graph)      # attach from the end of the current piece
+            attach(sub, self.library, self.robot, self.index, qe, qT, self.attach_k, start_dq=current(1.0, 1))
+            for u, edges in sub.extra.items():
+                for v, d in edges:
+                    qg.add_edge(prefix_end if u == START else u, v, **d)
+            qg.q.update({n: x for n, x in sub.q.items() if n != START})
+            qg.paths.update(sub.paths)
+            # switches from the end of the current piece onto the library at that configuration
+            i = int(self.index.dep_tree.query(qe)[1])
+            if np.max(np.abs(self.index.dep_q[i] - qe)) <= 1e-9:
+                from pathgraph.switching import tangent_ratio
+                for node, _ in self.index.dep_nodes[i]:
+                    r = tangent_ratio(current(1.0, 1), self.library.primitives[node[0]](node[1], 1))
+                    qg.add_edge(prefix_end, node, kind="switch", ratio=r, at_speed=r is not None)
+        else:
+            attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k)
+        timings["attach"] = time.perf_counter() - t_start - sum(timings.values())
+        valid_query: dict = {}
+
+        def validate(pid) -> bool:                      # lazy collision checking, cached per scene
+            if pid in qg.paths:
+                if pid not in valid_query:
+                    valid_query[pid] = bool(checker.path_valid(qg.paths[pid][0], self.resolution))
+                return valid_query[pid]
+            return self.primitive_valid(pid, scene)
+
+        known = self.validity(scene)
+        qg.blocked.update(pid for pid, ok in known.items() if not ok)
+        verified, last_reason = None, None
+        rp = None
+        t = time.perf_counter()
+        for _ in range(3):             # again if routes were pruned by labels that later proved blocked
+            n_blocked = len(qg.blocked)
+            try:
+                rp = self.search.search(START, GOAL, start_speed, qg=qg, max_expansions=max_expansions,
+                                        dominance=dominance, goal_speed=gs, validate=validate)
+                break
+            except InfeasibleError as exc:
+                last_reason = str(exc)
+                if len(qg.blocked) == n_blocked or "expansions" in last_reason:
+                    break
+        timings["search"] = time.perf_counter() - t
+        if rp is not None:
+            route, profiles = rp.route, rp.profiles
+            method = "direct" if [s.primitive for s in route] == ["direct"] else "library"
+            for margin in MARGINS:     # the same route with a margin until the limits hold between samples
+                if margin > 0:
+                    timed = self.search.exact(route, start_speed, qg, margin, gs)
+                    if timed is None:
+                        break
+                    profiles = timed[1]
+                plan = self._finish(self._pieces(route, profiles, qg), rp, q0, qT, start_velocity, checker, dt,
+                                    timings, t_start, margin, method, verify_plan)
+                if plan.ok or not _limit_failure(plan.certificate):
+                    break
+            if plan.ok:
+                return plan
+            verified = plan
+        if fallback and moving is None:
+            fb = self._fallback(q0, qT, checker, dt, timings, t_start, fallback_time, verify_plan)
+            if fb.ok or verified is None:
+                return fb
+        if verified is not None:
+            return verified
+        return Plan(False, last_reason or "no route", names, q0, qT, timings=_done(timings, t_start))
+
+    def _pieces(self, route, profiles, qg) -> list[Piece]:
+        pieces, t = [], 0.0
+        for k, (step, prof) in enumerate(zip(route, profiles)):
+            path = qg.paths[step.primitive][0] if step.primitive in qg.paths else self.library.primitives[step.primitive]
+            entry = "start" if k == 0 else ("stop" if step.ratio is None else
+                                            "continue" if route[k - 1].primitive == step.primitive else "at-speed")
+            pieces.append(Piece(step.primitive, path, prof, t, entry, step.ratio))
+            t += prof.duration
+        return pieces
+
+    def _finish(self, pieces, rp, q0, qT, v0, checker, dt, timings, t_start, margin, method, verify_plan) -> Plan:
+        t = time.perf_counter()
+        traj = sample_pieces(self.robot, pieces, dt)
+        timings["trajectory"] = time.perf_counter() - t
+        t = time.perf_counter()
+        cert = None
+        if verify_plan:
+            from pathgraph.plan import Motion
+            cert = verify(self.robot, Motion(tuple(pieces)), checker=checker, start=q0, goal=qT,
+                          start_velocity=np.zeros_like(q0) if v0 is None else v0,
+                          goal_velocity=np.zeros_like(qT), samples=traj, resolution=self.resolution)
+        timings["verify"] = time.perf_counter() - t
+        ok = cert is None or cert.passed
+        info = {"margin": margin, "expanded": getattr(rp, "expanded", 0), "pruned": getattr(rp, "pruned", 0),
+                "switches_at_speed": sum(p.entry == "at-speed" for p in pieces),
+                "stops": sum(p.entry == "stop" for p in pieces)}
+        return Plan(ok, None if ok else f"the verifier rejected the plan: {cert.reason}", tuple(self.robot.joint_names),
+                    q0, qT, tuple(pieces), traj, tuple(ActuationLaw(p.profile.ras) for p in pieces), cert, method,
+                    dt, _done(timings, t_start), info)
+
+    def _fallback(self, q0, qT, checker, dt, timings, t_start, time_limit, verify_plan) -> Plan:
+        """RRTConnect, smoothed inside the checked region, timed with the reach-avoid machinery."""
+        from .rrt import rrt_connect, smooth_path
+        t = time.perf_counter()
+        names = tuple(self.robot.joint_names)
+        try:
+            waypoints = rrt_connect(self.robot, checker, q0, qT, time_limit=time_limit, resolution=self.resolution)
+        except InfeasibleError as exc:
+            return Plan(False, f"no route in the library, and {exc}", names, q0, qT, method="fallback (RRTConnect)",
+                        timings=_done(timings, t_start))
+        path, smooth = smooth_path(waypoints, checker, self.resolution)
+        timings["fallback"] = time.perf_counter() - t
+        qg = QueryGraph(self.library.graph)
+        from .search import RouteStep
+        if smooth:
+            qg.paths["fallback"] = (path, [0.0, 1.0])
+            route = (RouteStep("fallback", 0.0, 1.0, 1.0),)
+        else:
+            route = []
+            for k, piece in enumerate(path.pieces):
+                qg.paths[f"fallback-{k}"] = (piece, [0.0, 1.0])
+                route.append(RouteStep(f"fallback-{k}", 0.0, 1.0, 1.0 if k == 0 else None))
+            route = tuple(route)
+        plan = None
+        for margin in MARGINS:
+            timed = self.search.exact(route, 0.0, qg, margin)
+            if timed is None:
+                return Plan(False, "no route in the library, and the RRTConnect path cannot be timed within the "
+                            "limits", names, q0, qT, method="fallback (RRTConnect)", timings=_done(timings, t_start))
+            pieces = self._pieces(route, timed[1], qg)
+            plan = self._finish(pieces, None, q0, qT, None, checker, dt, timings, t_start, margin,
+                                "fallback (RRTConnect)", verify_plan)
+            if plan.ok or not _limit_failure(plan.certificate):
+                return plan
+        return plan
+
+
+def _limit_failure(cert) -> bool:
+    return cert is not None and not cert.passed and all(
+        v["passed"] for k, v in cert.checks.items() if not k.endswith("_limits"))
+
+
+def _done(timings: dict, t_start: float) -> dict:
+    timings = dict(timings)
+    timings["total"] = time.perf_counter() - t_start
+    return timings
+
+
+def _positive(value, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(v) or v <= 0:
+        raise InputError(f"{name} must be positive and finite, got {v}")
+    return v
+
+
+def _speed_interval(value) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise InputError(f"goal_speed must be an interval (lo, hi) of path speed, got {value!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo <= hi):
+        raise InputError(f"goal_speed must satisfy 0 <= lo <= hi (finite), got ({lo}, {hi})")
+    return lo, hi
+
+
+def _empty_plan(robot, q, dt, timings, t_start) -> Plan:
+    """Goal equal to start: a valid plan of one point, nothing to move."""
+    from pathgraph.trajectory import Trajectory
+    from pathgraph.verify import Certificate
+    z = np.zeros((1, robot.dof))
+    tau = robot.rnea(q[None], z, z)
+    traj = Trajectory(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), q[None].copy(), z, z, tau,
+                      tuple(robot.joint_names))
+    ok = bool(np.all(np.abs(tau[0]) <= robot.torque_limit))
+    cert = Certificate(ok, None if ok else "the robot cannot hold the start against gravity",
+                       {"torque_limits": {"passed": ok, "value": float(np.max(np.abs(tau[0]) / robot.torque_limit)),
+                                          "limit": 1.0}}, 1)
+    return Plan(ok, cert.reason, tuple(robot.joint_names), q, q.copy(), (), traj, (), cert, "empty", dt,
+                _done(timings, t_start))
