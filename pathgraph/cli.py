@@ -1,6 +1,7 @@
 """The ``pathgraph`` command line.
 
-Exit codes: 0 success; 2 bad input (one line on stderr); 3 no feasible motion; 1 internal error.
+Exit codes: 0 success; 2 bad input (one line on stderr); 3 no feasible motion (``plan``: no plan exists,
+the reason on stderr); 1 internal error.
 """
 from __future__ import annotations
 
@@ -95,6 +96,51 @@ def _info(args) -> int:
     return EXIT_OK
 
 
+def _joints(text: str, flag: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise PathgraphError(f"{flag} must be comma-separated joint positions, got {text!r}") from None
+    return values
+
+
+def _plan(args) -> int:
+    from .facade import Library
+    lib = Library.open(args.library)
+    start, goal = _joints(args.start, "--start"), _joints(args.goal, "--goal")
+    for flag, value in (("--start", start), ("--goal", goal)):
+        if len(value) != lib.robot.dof:
+            raise PathgraphError(f"{flag} needs {lib.robot.dof} joint positions, got {len(value)}")
+    for flag, out in (("--out", args.out), ("--plot", args.plot), ("--csv", args.csv)):
+        if out is not None and (os.path.isdir(out) or not os.path.isdir(os.path.dirname(os.path.abspath(out)))):
+            raise PathgraphError(f"{flag} {out}: not a file in an existing directory")
+    plan = lib.plan(start, goal, args.scene, dt=args.dt)
+    if not plan.ok:
+        raise InfeasibleError(f"no plan: {plan.reason}")
+    plan.write_json(args.out)
+    if args.csv:
+        plan.to_csv(args.csv)
+    if args.plot:
+        from .plotting import plot_plan
+        plot_plan(plan, lib.robot, args.plot)
+    print(f"{plan.method} plan: {plan.duration:.4f} s, {len(plan.pieces)} pieces "
+          f"({plan.info.get('switches_at_speed', 0)} switches at speed, {plan.info.get('stops', 0)} stops), "
+          f"{len(plan.trajectory.t)} points every {plan.dt:g} s, certificate "
+          f"{'passed' if plan.certificate.passed else 'FAILED'}; planned in {plan.timings['total'] * 1e3:.1f} ms")
+    for path in (args.out, args.csv, args.plot):
+        if path:
+            print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _serve(args) -> int:
+    from .service import serve
+    if not 0 < args.port < 65536:
+        raise PathgraphError(f"--port must lie in 1..65535, got {args.port}")
+    serve(args.library, host=args.host, port=args.port)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="pathgraph", description="Kinodynamic path switching for robot manipulators.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -124,6 +170,21 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("file")
     info.add_argument("--json", action="store_true", help="print JSON")
     info.set_defaults(func=_info)
+    plan = sub.add_parser("plan", help="plan a certified motion from --start to --goal on a library")
+    plan.add_argument("--library", required=True, help="library file (SQLite)")
+    plan.add_argument("--start", required=True, help="start joint positions q1,...,qn (rad)")
+    plan.add_argument("--goal", required=True, help="goal joint positions q1,...,qn (rad)")
+    plan.add_argument("--scene", help="obstacles (MoveIt YAML or pathgraph JSON/YAML)")
+    plan.add_argument("--out", required=True, help="plan JSON to write (ROS JointTrajectory field names)")
+    plan.add_argument("--plot", help="PNG of the phase plane along the route and q, q̇, τ against time")
+    plan.add_argument("--csv", help="CSV of the sampled trajectory")
+    plan.add_argument("--dt", type=float, default=0.01, help="sample period in s (default: %(default)s)")
+    plan.set_defaults(func=_plan)
+    serve = sub.add_parser("serve", help="serve a library over HTTP (FastAPI; OpenAPI at /docs)")
+    serve.add_argument("--library", required=True, help="library file (SQLite)")
+    serve.add_argument("--host", default="127.0.0.1", help="address to bind (default: %(default)s)")
+    serve.add_argument("--port", type=int, default=8000, help="port (default: %(default)s)")
+    serve.set_defaults(func=_serve)
     return parser
 
 

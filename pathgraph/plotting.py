@@ -67,3 +67,43 @@ def plot_limits(traj, robot, axes=None):
     axes[1].set_xlabel("t (s)")
     axes[0].legend(fontsize=6, ncol=4, loc="lower right")
     return axes
+
+
+def plot_plan(plan, robot, out: str) -> str:
+    """A plan's figure: the phase plane along the route (each piece's reach-avoid band and the chosen
+    profile, against time-scaled route position) and q, q̇, τ against time with their limits."""
+    if plan.trajectory is None or not plan.pieces:
+        raise ValueError(f"the plan has no motion to plot: {plan.reason or 'goal equals start'}")
+    fig, axes = plt.subplots(4, 1, figsize=(9, 11), constrained_layout=True)
+    ax = axes[0]
+    offset = 0.0
+    for k, p in enumerate(plan.pieces):
+        ras = p.profile.ras
+        m = (ras.s >= p.s0 - 1e-12) & ras.mask
+        x = offset + (ras.s[m] - p.s0)
+        ax.fill_between(x, ras.lower[m], ras.upper[m], color="tab:blue", alpha=0.25,
+                        label="reach-avoid set R" if k == 0 else None)
+        ax.plot(offset + p.profile.s - p.s0, p.profile.sd, color="tab:red", lw=1.5,
+                label="chosen profile" if k == 0 else None)
+        offset += p.s1 - p.s0
+        if k + 1 < len(plan.pieces):
+            ax.axvline(offset, color="0.5", lw=0.8, ls=":")
+    ax.set_xlabel("route position (sum of s along the pieces; dotted: switches)")
+    ax.set_ylabel("ṡ")
+    ax.set_title(f"{plan.method}: {len(plan.pieces)} pieces, {plan.duration:.3f} s")
+    ax.legend(loc="upper right")
+    tr = plan.trajectory
+    for ax, values, limit, label in ((axes[1], tr.q, None, "q [rad]"),
+                                     (axes[2], tr.dq / robot.velocity_limit, 1.0, "q̇ / limit"),
+                                     (axes[3], tr.tau / robot.torque_limit, 1.0, "τ / limit")):
+        for j in range(values.shape[1]):
+            ax.plot(tr.t, values[:, j], lw=1, label=robot.joint_names[j])
+        if limit is not None:
+            for y in (-limit, limit):
+                ax.axhline(y, color="k", lw=0.8, ls="--")
+        for p in plan.pieces[1:]:
+            ax.axvline(p.t0, color="0.6", lw=0.6, ls=":")
+        ax.set_ylabel(label)
+        ax.set_xlabel("t [s]")
+    axes[1].legend(fontsize=7, ncol=4, loc="best")
+    return save_figure(fig, out)

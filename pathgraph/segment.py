@@ -72,6 +72,14 @@ def segment_data(robot, paths, n_grid: int = 100, constraints=None, n_starts: in
     return out
 
 
+def grid_segment_data(robot, path, grid, constraints=None, n_starts: int = 16) -> SegmentData:
+    """SegmentData of a whole path on the given grid (e.g. the grid a profile on it was timed on)."""
+    plane = phase_plane(robot, path, grid=grid, constraints=constraints)
+    rows = plane.rows
+    stacked = type(rows)(rows.P[None], rows.R[None], rows.W[None], rows.xcap[None])
+    return _segments([plane], stacked, 0, plane.n_grid, n_starts)[0]
+
+
 def segment_grid(n_grid: int, splits=()) -> np.ndarray:
     """The grid of a primitive in a library: ``n_grid`` equal steps with its switch points inserted."""
     return make_grid(n_grid, 1.0, sorted({float(s) for s in splits}))

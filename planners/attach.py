@@ -81,12 +81,11 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
         t = index.dep_nodes[i][0][1]
         cos = float(t @ chord) / L
         dq0 = chord if start_tangent is None else L * start_tangent
-        if start_tangent is not None and float(start_tangent @ chord) < MIN_ALIGNMENT * L:
-            continue
-        if abs(cos) >= MIN_ALIGNMENT:                 # tangent to the library there: at-speed switches
+        forward = start_tangent is None or float(start_tangent @ chord) >= MIN_ALIGNMENT * L
+        if abs(cos) >= MIN_ALIGNMENT and forward:     # tangent to the library there: at-speed switches
             cand.append((f"start-{i}", HermitePath(start, c, dq0, np.sign(cos) * L * t), "start", i))
-        if start_tangent is None:                     # straight there (it stops, unless aligned)
-            cand.append((f"start-line-{i}", HermitePath(start, c, chord, chord), "start", i))
+        # straight there (it stops at its ends, unless aligned)
+        cand.append((f"start-line-{i}", HermitePath(start, c, chord, chord), "start", i))
     for i in _nearest(index.arr_tree, goal, k):
         c = index.arr_q[i]
         chord = goal - c
@@ -102,9 +101,11 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
             cand.append((f"goal-{i}", HermitePath(c, goal, np.sign(cos) * L * t, chord), "goal", i))
         cand.append((f"goal-line-{i}", HermitePath(c, goal, chord, chord), "goal", i))
     L = float(np.linalg.norm(goal - start))
-    if direct and L > _SAME and (start_tangent is None or float(start_tangent @ (goal - start)) >= MIN_ALIGNMENT * L):
-        dq0 = goal - start if start_tangent is None else L * start_tangent
-        cand.append(("direct", HermitePath(start, goal, dq0, goal - start), "direct", -1))
+    if direct and L > _SAME:
+        chord = goal - start
+        cand.append(("direct", HermitePath(start, goal, chord, chord), "direct", -1))
+        if start_tangent is not None and float(start_tangent @ chord) >= MIN_ALIGNMENT * L:
+            cand.append(("direct-curve", HermitePath(start, goal, L * start_tangent, chord), "direct", -1))
     if not cand:
         return []
     segs = segment_data(robot, [p for _, p, _, _ in cand], n_grid=library.params["n_grid"],

@@ -95,8 +95,8 @@ class Planner:
         return q
 
     def plan(self, start, goal, scene=None, *, dt: float = 0.01, goal_speed=(0.0, 0.0), fallback: bool = True,
-             max_expansions: int = 20000, fallback_time: float = 1.0, verify_plan: bool = True,
-             dominance: bool = True) -> Plan:
+             max_expansions: int = 5000, fallback_time: float = 1.0, verify_plan: bool = True,
+             dominance: bool = True, direct: bool = True, use_library: bool = True) -> Plan:
         """A certified plan from ``start`` to ``goal`` (joint configurations or end-effector poses), at rest
         at both ends, in ``scene``. Infeasible queries give ``Plan(ok=False, reason=...)``; malformed
         ones an InputError."""
@@ -108,7 +108,8 @@ class Planner:
         qT = self.resolve(goal, "goal", checker, seeds=[q0])
         timings = {"resolve": time.perf_counter() - t0}
         return self._plan_from(q0, None, qT, scene, checker, dt, goal_speed, fallback, max_expansions,
-                               fallback_time, verify_plan, dominance, timings, t0)
+                               fallback_time, verify_plan, dominance, timings, t0, direct=direct,
+                               use_library=use_library)
 
     def retarget(self, plan: Plan, t: float, goal, scene=None, **options) -> Plan:
         """A plan that continues ``plan`` from its state at time ``t`` to a new ``goal`` — without stopping
@@ -128,26 +129,46 @@ class Planner:
         qT = self.resolve(goal, "goal", checker, seeds=[plan.goal])
         timings = {"resolve": time.perf_counter() - t0}
         q, dq, _, k, s, sd = plan.state(t)
-        if k < 0 or sd <= 1e-9 or t >= plan.duration:        # at rest: a fresh plan from here
-            return self._plan_from(q, None, qT, scene, checker, dt, options.pop("goal_speed", (0.0, 0.0)),
-                                   options.pop("fallback", True), options.pop("max_expansions", 20000),
-                                   options.pop("fallback_time", 1.0), options.pop("verify_plan", True),
-                                   options.pop("dominance", True), timings, t0)
-        piece = plan.pieces[k]
-        # the current piece to its end, reparameterised on [0, 1]: σ̇ = ṡ / (s1 - s)
-        h = piece.s1 - s
-        if h <= 1e-9:
-            current, sd0 = None, 0.0
-        else:
-            current, sd0 = SubPath(piece.path, s, piece.s1), sd / h
-        return self._plan_from(q, (current, sd0), qT, scene, checker, dt, options.pop("goal_speed", (0.0, 0.0)),
-                               options.pop("fallback", True), options.pop("max_expansions", 20000),
-                               options.pop("fallback_time", 1.0), options.pop("verify_plan", True),
-                               options.pop("dominance", True), timings, t0, start_velocity=dq)
+        opts = dict(goal_speed=options.pop("goal_speed", (0.0, 0.0)), fallback=options.pop("fallback", True),
+                    max_expansions=options.pop("max_expansions", 5000),
+                    fallback_time=options.pop("fallback_time", 1.0), verify_plan=options.pop("verify_plan", True),
+                    dominance=options.pop("dominance", True))
+        if options:
+            raise InputError(f"unknown retarget options: {', '.join(sorted(options))}")
+        # keep to the current piece up to its next grid point (a few ms), then the new route: the lead-in
+        # ends on the grid the old plan was timed on, so its state lies in the new sets there
+        piece = plan.pieces[k] if k >= 0 else None
+        j = None
+        if piece is not None and sd > 1e-9:
+            j = int(np.searchsorted(piece.profile.s, s + 1e-12))
+            if j >= piece.profile.s.size - 1:
+                j = None
+        if j is None:          # at rest, or at the end of a piece: the robot stops there; plan from its end
+            end = plan.motion.duration
+            rest_q = plan.state(end)[0] if piece is None or k == len(plan.pieces) - 1 else None
+            if rest_q is None or sd > 1e-9 and t < end:
+                raise InfeasibleError(f"cannot retarget at t = {t:.6g} s: the plan is at a switch; retarget a "
+                                      "moment later")
+            return self._plan_from(rest_q, None, qT, scene, checker, dt, opts["goal_speed"], opts["fallback"],
+                                   opts["max_expansions"], opts["fallback_time"], opts["verify_plan"],
+                                   opts["dominance"], timings, t0)
+        prof = piece.profile
+        lead_profile = type(prof)(prof.ras, prof.s[:j + 1], prof.sd[:j + 1], prof.sdd[:j], prof.lam)
+        lead = Piece(piece.primitive, piece.path, lead_profile, piece.t0 - t, piece.entry, piece.ratio)
+        sj, sdj = float(prof.s[j]), float(prof.sd[j])
+        h = piece.s1 - sj
+        grid = (prof.s[j:] - sj) / h
+        grid[-1] = 1.0
+        current = (SubPath(piece.path, sj, piece.s1), sdj / h, grid)
+        return self._plan_from(piece.path(sj), current, qT, scene, checker, dt, opts["goal_speed"], opts["fallback"],
+                               opts["max_expansions"], opts["fallback_time"], opts["verify_plan"], opts["dominance"],
+                               timings, t0, start_velocity=dq, lead=lead, start_q=q)
 
     # ----------------------------------------------------------------- the pipeline
     def _plan_from(self, q0, moving, qT, scene, checker, dt, goal_speed, fallback, max_expansions,
-                   fallback_time, verify_plan, dominance, timings, t_start, start_velocity=None) -> Plan:
+                   fallback_time, verify_plan, dominance, timings, t_start, start_velocity=None,
+                   direct: bool = True, lead=None, start_q=None,
+                   use_library: bool = True) -> Plan:
         names = tuple(self.robot.joint_names)
         gs = _speed_interval(goal_speed)
         if moving is None and np.max(np.abs(q0 - qT)) <= 1e-12:
@@ -155,12 +176,10 @@ class Planner:
         qg = QueryGraph(self.library.graph)
         start_node, start_speed, prefix_end = START, 0.0, None
         if moving is not None:
-            current, sd0 = moving
-            if current is None:
-                raise InfeasibleError("the plan is at the end of a piece while moving: retarget a moment later")
-            from pathgraph.segment import segment_data
-            seg = segment_data(self.robot, [current], n_grid=max(10, self.library.params["n_grid"] // 2),
-                               n_starts=self.library.params["n_starts"])[0]
+            current, sd0, grid = moving
+            from pathgraph.segment import grid_segment_data
+            seg = grid_segment_data(self.robot, current, grid, n_starts=self.library.params["n_starts"])
+            qg.grids["current"] = grid
             qg.paths["current"] = (current, [0.0, 1.0])
             prefix_end = ("current", 1.0)
             qe = current(1.0)
@@ -182,7 +201,7 @@ class Planner:
                     r = tangent_ratio(current(1.0, 1), self.library.primitives[node[0]](node[1], 1))
                     qg.add_edge(prefix_end, node, kind="switch", ratio=r, at_speed=r is not None)
         else:
-            attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k)
+            attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k, direct=direct)
         timings["attach"] = time.perf_counter() - t_start - sum(timings.values())
         valid_query: dict = {}
 
@@ -198,7 +217,7 @@ class Planner:
         verified, last_reason = None, None
         rp = None
         t = time.perf_counter()
-        for _ in range(3):             # again if routes were pruned by labels that later proved blocked
+        for _ in range(3 if use_library else 0):   # again if routes were pruned by labels later blocked
             n_blocked = len(qg.blocked)
             try:
                 rp = self.search.search(START, GOAL, start_speed, qg=qg, max_expansions=max_expansions,
@@ -218,7 +237,8 @@ class Planner:
                     if timed is None:
                         break
                     profiles = timed[1]
-                plan = self._finish(self._pieces(route, profiles, qg), rp, q0, qT, start_velocity, checker, dt,
+                plan = self._finish(self._pieces(route, profiles, qg, lead), rp,
+                                    q0 if start_q is None else start_q, qT, start_velocity, checker, dt,
                                     timings, t_start, margin, method, verify_plan)
                 if plan.ok or not _limit_failure(plan.certificate):
                     break
@@ -233,11 +253,12 @@ class Planner:
             return verified
         return Plan(False, last_reason or "no route", names, q0, qT, timings=_done(timings, t_start))
 
-    def _pieces(self, route, profiles, qg) -> list[Piece]:
-        pieces, t = [], 0.0
+    def _pieces(self, route, profiles, qg, lead=None) -> list[Piece]:
+        """Timed pieces of a route (after the ``lead`` piece of a retargeted plan, if any)."""
+        pieces, t = ([], 0.0) if lead is None else ([lead], lead.t0 + lead.duration)
         for k, (step, prof) in enumerate(zip(route, profiles)):
             path = qg.paths[step.primitive][0] if step.primitive in qg.paths else self.library.primitives[step.primitive]
-            entry = "start" if k == 0 else ("stop" if step.ratio is None else
+            entry = ("start" if lead is None else "continue") if k == 0 else ("stop" if step.ratio is None else
                                             "continue" if route[k - 1].primitive == step.primitive else "at-speed")
             pieces.append(Piece(step.primitive, path, prof, t, entry, step.ratio))
             t += prof.duration

@@ -69,7 +69,8 @@ class QueryGraph:
     base: object                                            # networkx.DiGraph of the library
     extra: dict = field(default_factory=dict)
     q: dict = field(default_factory=dict)
-    paths: dict = field(default_factory=dict)
+    paths: dict = field(default_factory=dict)               # name -> (path, switch points)
+    grids: dict = field(default_factory=dict)               # name -> own grid (else the library's)
     blocked: set = field(default_factory=set)               # primitives a scene rules out
 
     def add_edge(self, u, v, **data) -> None:
@@ -124,7 +125,7 @@ class RouteSearch:
     def splits(self, pid) -> list[float]:
         return [float(p.s[0]) for p in self.library.segments[pid]]
 
-    def plane(self, pid, margin: float = 0.0, path=None, splits=None):
+    def plane(self, pid, margin: float = 0.0, path=None, splits=None, grid=None):
         """The phase plane of a primitive for the exact pass (library primitives cached; the query's own,
         given by ``path`` and ``splits``, built each time)."""
         key = (pid, margin)
@@ -133,8 +134,9 @@ class RouteSearch:
         own = path is not None
         path = self.library.primitives[pid] if path is None else path
         splits = self.splits(pid) if splits is None else splits
-        plane = phase_plane(self.robot, path, grid=segment_grid(self.library.params["n_grid"] * self.refine, splits),
-                            margin=margin, discretization=self.discretization)
+        if grid is None:
+            grid = segment_grid(self.library.params["n_grid"] * self.refine, splits)
+        plane = phase_plane(self.robot, path, grid=grid, margin=margin, discretization=self.discretization)
         if not own:
             self._planes[key] = plane
         return plane
@@ -147,7 +149,7 @@ class RouteSearch:
         for step in route:
             if qg is not None and step.primitive in qg.paths:
                 path, splits = qg.paths[step.primitive]
-                planes.append(self.plane(step.primitive, margin, path, splits))
+                planes.append(self.plane(step.primitive, margin, path, splits, qg.grids.get(step.primitive)))
             else:
                 planes.append(self.plane(step.primitive, margin))
         sets = [None] * len(route)

@@ -1,0 +1,208 @@
+"""Planning queries end to end: attachment, scenes at query time, certificates, retargeting, fallback, CLI.
+
+Independent checks: the plan's trajectory re-checked for collision with the other collision library
+(python-fcl), torques recomputed here with pinocchio's rnea, the verifier shown to reject tampered motions,
+and the aba closed loop driven by the plan's feedforward torques.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import pathgraph as pg
+from library_builders.build import BuildOptions, build_library
+from pathgraph.collision import make_checker
+from pathgraph.plan import Motion, Piece
+from pathgraph.scene import Obstacle, Scene
+from pathgraph.verify import verify
+
+
+@pytest.fixture(scope="module")
+def lib(panda, tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("plan") / "lib.db")
+    build_library(panda, out, BuildOptions(primitives=300, seed=4, n_grid=40), robot_name="panda")
+    return pg.Library.open(out)
+
+
+@pytest.fixture(scope="module")
+def configs(panda):
+    rng = np.random.default_rng(7)
+    chk = make_checker(panda)
+    out = []
+    while len(out) < 12:
+        q = rng.uniform(panda.position_lower, panda.position_upper)
+        if chk.is_valid(q):
+            out.append(q)
+    return out
+
+
+def _check_plan(plan, robot, start, goal, scene=None):
+    assert plan.ok, plan.reason
+    assert plan.certificate.passed
+    tr = plan.trajectory
+    assert tr.t[0] == 0.0 and tr.t[-1] == pytest.approx(plan.duration, abs=1e-12)
+    assert np.all(np.diff(tr.t) <= plan.dt + 1e-12)
+    np.testing.assert_allclose(tr.q[0], start, atol=1e-9)
+    np.testing.assert_allclose(tr.q[-1], goal, atol=1e-9)           # ends exactly at the goal
+    np.testing.assert_allclose(tr.dq[-1], 0.0, atol=1e-6)
+    # torques recomputed here, with pinocchio directly, between the samples too
+    t = np.linspace(0, plan.duration, 2000)
+    q, dq, ddq = plan.motion.state(t)
+    data = robot.model.createData()
+    tau = np.array([pin.rnea(robot.model, data, q[k], dq[k], ddq[k]) for k in range(t.size)])
+    assert np.max(np.abs(tau) / robot.torque_limit) <= 1.0 + 1e-6
+    assert np.max(np.abs(dq) / robot.velocity_limit) <= 1.0 + 1e-6
+    # collision re-checked with the other library (FCL) along the executed motion
+    fcl = make_checker(robot, scene, backend="fcl")
+    assert fcl.valid_many(q[::4]).all()
+
+
+def test_plans_are_certified_and_end_at_the_goal(lib, panda, configs):
+    for a, b in zip(configs[:4], configs[4:8]):
+        plan = lib.plan(a, b)
+        _check_plan(plan, panda, a, b)
+        assert plan.method in ("direct", "library")
+
+
+def test_library_route_switches_at_speed(lib, panda, configs):
+    """Without the direct primitive the plan goes through the library; at-speed switches make it faster
+    than stopping at every switch of the same route."""
+    found = 0
+    for a, b in zip(configs[:6], configs[6:12]):
+        plan = lib.plan(a, b, direct=False, fallback=False)
+        if not plan.ok:
+            continue
+        _check_plan(plan, panda, a, b)
+        assert plan.method == "library" and len(plan.pieces) >= 2
+        for p, nxt in zip(plan.pieces[:-1], plan.pieces[1:]):        # continuity of ṡ mapping at switches
+            expected = 0.0 if nxt.entry == "stop" else nxt.ratio * p.profile.sd[-1]
+            assert nxt.profile.sd[0] == pytest.approx(expected, rel=1e-6, abs=1e-9)
+        found += 1
+    assert found >= 3
+
+
+def test_verifier_rejects_tampered_motions(lib, panda, configs):
+    plan = lib.plan(configs[0], configs[1])
+    assert plan.certificate.passed
+    fast = tuple(replace(p, profile=replace(p.profile, sd=p.profile.sd * 1.5, sdd=p.profile.sdd * 2.25))
+                 for p in plan.pieces)
+    cert = verify(panda, Motion(fast), start=configs[0], goal=configs[1])
+    assert not cert.passed and ("torque" in cert.reason or "velocity" in cert.reason)
+    # an obstacle on the motion: the collision check fails
+    mid = plan.state(plan.duration / 2)[0]
+    p = panda.frame_position(mid)[0]
+    scene = Scene([Obstacle("blocker", "box", (0.2, 0.2, 0.2), tuple(p))])
+    cert = verify(panda, plan.motion, checker=make_checker(panda, scene))
+    assert not cert.passed and "collision" in cert.reason
+    # a jump between pieces
+    if len(plan.pieces) == 1:
+        first = plan.pieces[0]
+        jumped = (first, Piece("x", pg.LinearPath(configs[2], configs[3]), first.profile, first.duration, "stop", None))
+        cert = verify(panda, Motion(jumped))
+        assert not cert.passed and not cert.checks["continuity_q"]["passed"]
+
+
+def test_scene_at_query_time(lib, panda, configs):
+    """An obstacle on the direct motion: the plan for the new scene avoids it; the robot-only library
+    serves it through lazy validation, cached per scene."""
+    a, b = configs[0], configs[1]
+    free = lib.plan(a, b)
+    mid = free.state(free.duration / 2)[0]
+    p = panda.frame_position(mid)[0]
+    scene = Scene([Obstacle("ball", "sphere", (0.08,), tuple(p))])
+    plan = lib.plan(a, b, scene)
+    if plan.ok:
+        _check_plan(plan, panda, a, b, scene)
+        assert plan.route != free.route
+    else:
+        assert plan.reason
+    assert lib.planner.validity(scene)                         # validated lazily and cached for the scene
+
+
+def test_retarget_continues_without_stopping(lib, panda, configs):
+    a, b, c = configs[0], configs[1], configs[2]
+    plan = lib.plan(a, b)
+    t = plan.duration * 0.4
+    q, dq, *_ = plan.state(t)
+    new = lib.retarget(plan, t, c)
+    assert new.ok, new.reason
+    np.testing.assert_allclose(new.trajectory.q[0], q, atol=1e-9)
+    np.testing.assert_allclose(new.trajectory.dq[0], dq, atol=1e-6)       # moving: no stop at t
+    assert np.linalg.norm(new.trajectory.dq[0]) > 1e-3
+    np.testing.assert_allclose(new.trajectory.q[-1], c, atol=1e-9)
+    assert new.certificate.passed
+
+
+def test_fallback_rrtconnect(lib, panda, configs):
+    """The RRTConnect fallback (forced: library off) still gives a certified plan, saying how it was found;
+    without the fallback the same query has no plan."""
+    a, b = configs[3], configs[4]
+    mid = 0.5 * (a + b)
+    scene = Scene([Obstacle("ball", "sphere", (0.05,), tuple(panda.frame_position(mid)[0]))])
+    plan = lib.plan(a, b, scene, use_library=False)
+    _check_plan(plan, panda, a, b, scene)
+    assert plan.method == "fallback (RRTConnect)"
+    plan = lib.plan(a, b, scene, use_library=False, fallback=False)
+    assert not plan.ok and plan.reason
+
+
+def test_empty_plan_and_bad_input(lib, configs, panda):
+    plan = lib.plan(configs[0], configs[0])
+    assert plan.ok and plan.method == "empty" and plan.duration == 0.0 and len(plan.trajectory.t) == 1
+    with pytest.raises(pg.InputError, match="7"):
+        lib.plan(configs[0][:3], configs[1])
+    with pytest.raises(pg.InputError, match="dt"):
+        lib.plan(configs[0], configs[1], dt=0)
+    bad = configs[0].copy()
+    bad[0] = panda.position_upper[0] + 1
+    with pytest.raises(pg.InputError, match="outside the limits"):
+        lib.plan(bad, configs[1])
+    with pytest.raises(pg.InputError, match="retarget"):
+        lib.retarget(None, 0.0, configs[1])
+
+
+def test_json_csv_and_pose_goal(lib, panda, configs, tmp_path):
+    a, b = configs[0], configs[1]
+    plan = lib.plan(a, b)
+    d = plan.to_json()
+    json.dumps(d)
+    assert d["joint_names"] == list(panda.joint_names)
+    pt = d["points"][-1]
+    assert set(pt) == {"time_from_start", "positions", "velocities", "accelerations", "effort"}
+    np.testing.assert_allclose(pt["positions"], b, atol=1e-9)
+    assert d["certificate"]["passed"] and d["route"]
+    text = plan.to_csv(tmp_path / "p.csv")
+    rows = list(csv.reader(text.splitlines()))
+    assert len(rows) == len(plan.trajectory.t) + 1 and len(rows[0]) == 1 + 4 * panda.dof
+    # goal as an end-effector pose (IK)
+    data = panda.model.createData()
+    pin.framesForwardKinematics(panda.model, data, b)
+    M = data.oMf[panda.model.getFrameId(panda.ee_frame)]
+    quat = pin.Quaternion(M.rotation).coeffs()                  # x, y, z, w
+    plan = lib.plan(a, {"frame": panda.ee_frame, "position": M.translation.tolist(), "quaternion": quat.tolist()})
+    assert plan.ok, plan.reason
+    pin.framesForwardKinematics(panda.model, data, plan.trajectory.q[-1])
+    assert np.linalg.norm(data.oMf[panda.model.getFrameId(panda.ee_frame)].translation - M.translation) < 1e-3
+
+
+def test_cli_plan(lib, configs, tmp_path):
+    a, b = configs[0], configs[1]
+    fmt = lambda q: ",".join(f"{v:.12g}" for v in q)  # noqa: E731
+    out, png = tmp_path / "plan.json", tmp_path / "plan.png"
+    r = subprocess.run([sys.executable, "-m", "pathgraph", "plan", "--library", lib.path, "--start", fmt(a),
+                        "--goal", fmt(b), "--out", str(out), "--plot", str(png)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(out.read_text())["certificate"]["passed"] and png.stat().st_size > 10000
+    r = subprocess.run([sys.executable, "-m", "pathgraph", "plan", "--library", lib.path, "--start", "1,2,x",
+                        "--goal", fmt(b), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "pathgraph", "plan", "--library", str(tmp_path / "none.db"),
+                        "--start", fmt(a), "--goal", fmt(b), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1

@@ -1,0 +1,198 @@
+"""RRTConnect on MotionBenchMaker box problems (real OMPL, coal), smoothing, and the peer pipeline."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pathgraph import InfeasibleError, InputError, LinearPath, PiecewisePath, SplinePath
+from pathgraph.collision import make_checker
+from pathgraph.problem import load_problems, mbm_robot
+from planners.rrt import plan_rrt_connect, polyline, rrt_connect, smooth_path
+
+from conftest import MBM, shared_path  # noqa: E402  (shared/ beside the checkout)
+
+pytestmark = pytest.mark.skipif(not MBM.is_dir(), reason="MotionBenchMaker data not present")
+
+RES = 0.01
+
+
+def _load_pipeline():
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "pipeline.py"
+    spec = importlib.util.spec_from_file_location("benchmarks_pipeline", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return mbm_robot(shared_path("data", "motionbenchmaker"))
+
+
+@pytest.fixture(scope="module")
+def box(robot):
+    """(problem, checker) of box_panda 0001-0002."""
+    return [(p, make_checker(robot, p.scene)) for p in load_problems(MBM / "box_panda", robot.joint_names, limit=2)]
+
+
+@pytest.fixture(scope="module")
+def solved(robot, box):
+    """RRTConnect results (seed 1) on the box problems."""
+    return [plan_rrt_connect(robot, c, p.start, p.goal, time_limit=5.0, seed=1) for p, c in box]
+
+
+def _dense_segments_valid(checker, w, step):
+    """Every segment sampled every ``step`` rad (max over joints), independently of path_valid."""
+    for a, b in zip(w[:-1], w[1:]):
+        n = max(2, int(np.ceil(np.abs(b - a).max() / step)) + 1)
+        if not checker.valid_many(a + np.linspace(0, 1, n)[:, None] * (b - a)).all():
+            return False
+    return True
+
+
+@pytest.mark.parametrize("k", [0, 1])
+def test_rrt_connect_solves_box(box, solved, k):
+    (p, checker), res = box[k], solved[k]
+    w = res.waypoints
+    assert w.ndim == 2 and w.shape[1] == 7 and len(w) >= 2
+    np.testing.assert_array_equal(w[0], p.start)
+    np.testing.assert_array_equal(w[-1], p.goal)
+    assert checker.valid_many(w).all()
+    for a, b in zip(w[:-1], w[1:]):
+        assert checker.path_valid(LinearPath(a, b), RES)
+    assert _dense_segments_valid(checker, w, RES / 2)
+    assert not checker.path_valid(LinearPath(p.start, p.goal), RES)   # the problem is not trivial
+    assert res.solve_time > 0 and res.simplify_time > 0
+    assert len(w) <= len(res.raw) + 40                                  # simplification ran
+    assert polyline(w).length() <= polyline(res.raw).length() + 1e-9
+
+
+def test_seed_reproducible(robot, box):
+    p, checker = box[1]
+    a = rrt_connect(robot, checker, p.start, p.goal, time_limit=5.0, simplify=False, seed=7)
+    b = rrt_connect(robot, checker, p.start, p.goal, time_limit=5.0, simplify=False, seed=7)
+    np.testing.assert_array_equal(a, b)
+
+
+class _Picky:
+    """A checker that rejects the first ``n`` segment checks of path_valid (as a grazing contact would)."""
+
+    def __init__(self, checker, n):
+        self._checker, self._n = checker, n
+
+    def __getattr__(self, name):
+        return getattr(self._checker, name)
+
+    def path_valid(self, path, resolution):
+        if self._n > 0 and isinstance(path, LinearPath):
+            self._n -= 1
+            return False
+        return self._checker.path_valid(path, resolution)
+
+
+def test_rejected_segments_are_replanned(robot, box):
+    p, checker = box[1]
+    res = plan_rrt_connect(robot, _Picky(checker, 2), p.start, p.goal, time_limit=5.0, simplify=False, seed=3)
+    assert res.repaired >= 2
+    w = res.waypoints
+    np.testing.assert_array_equal(w[0], p.start)
+    np.testing.assert_array_equal(w[-1], p.goal)
+    assert all(checker.path_valid(LinearPath(a, b), RES) for a, b in zip(w[:-1], w[1:]))
+    with pytest.raises(InfeasibleError, match="fail the collision check"):
+        plan_rrt_connect(robot, _Picky(checker, 10 ** 6), p.start, p.goal, time_limit=5.0, simplify=False, seed=3)
+
+
+def test_smooth_path(box, solved):
+    for (p, checker), res in zip(box, solved):
+        path, smooth = smooth_path(res.waypoints, checker, RES)
+        assert smooth and isinstance(path, SplinePath)
+        assert checker.path_valid(path, RES)
+        np.testing.assert_allclose(path(0.0), p.start, atol=1e-12)
+        np.testing.assert_allclose(path(1.0), p.goal, atol=1e-12)
+        for q in res.waypoints:                                       # passes through every waypoint
+            assert np.min(np.abs(path.waypoints - q).max(axis=1)) < 1e-12
+
+
+def test_smooth_path_densifies_and_falls_back(box, solved):
+    (p, checker), w = box[0], solved[0].waypoints
+    # box 0001 (seed 1): the plain spline through the waypoints cuts into an obstacle
+    assert not checker.path_valid(SplinePath(w), RES)
+    path, smooth = smooth_path(w, checker, RES)
+    assert smooth and len(path.waypoints) > len(w) and checker.path_valid(path, RES)
+    path, smooth = smooth_path(w, checker, RES, max_rounds=0)            # no densification allowed
+    assert not smooth and isinstance(path, PiecewisePath)
+    assert checker.path_valid(path, RES)
+    two, smooth = smooth_path(w[:2], checker, RES)
+    assert smooth and isinstance(two, LinearPath)
+
+
+def test_smooth_path_rejects_colliding_waypoints(box):
+    p, checker = box[0]
+    with pytest.raises(InputError, match="segment 0 .* not collision-free"):
+        smooth_path([p.start, p.goal], checker, RES)
+    with pytest.raises(InputError, match="columns"):
+        smooth_path(np.zeros((3, 6)), checker, RES)
+
+
+def _colliding_within_limits(robot, checker, p):
+    Q = p.start + np.linspace(0, 1, 41)[:, None] * (p.goal - p.start)
+    bad = Q[~checker.valid_many(Q)]
+    assert len(bad)
+    assert checker.within_limits(bad[0])
+    return bad[0]
+
+
+def test_invalid_endpoints(robot, box):
+    p, checker = box[0]
+    q = _colliding_within_limits(robot, checker, p)
+    with pytest.raises(InputError, match="start configuration is in collision: .*obstacle:"):
+        rrt_connect(robot, checker, q, p.goal)
+    with pytest.raises(InputError, match="goal configuration is in collision"):
+        rrt_connect(robot, checker, p.start, q)
+    out = p.start.copy()
+    out[3] = 0.5                                                        # panda_joint4 upper limit 0.0873
+    with pytest.raises(InputError, match=r"start configuration is outside the joint limits: panda_joint4 = 0\.5"):
+        rrt_connect(robot, checker, out, p.goal)
+    with pytest.raises(InputError, match="start"):
+        rrt_connect(robot, checker, p.start[:6], p.goal)
+    with pytest.raises(InputError, match="time_limit"):
+        rrt_connect(robot, checker, p.start, p.goal, time_limit=0)
+    with pytest.raises(InputError, match="resolution"):
+        rrt_connect(robot, checker, p.start, p.goal, resolution=-1)
+    with pytest.raises(InputError, match="seed"):
+        rrt_connect(robot, checker, p.start, p.goal, seed=-3)
+
+
+def test_no_path_in_time(robot, box):
+    p, checker = box[0]
+    with pytest.raises(InfeasibleError, match=r"RRTConnect found no path within 1e-06 s"):
+        rrt_connect(robot, checker, p.start, p.goal, time_limit=1e-6)
+
+
+def test_pipeline(robot, box):
+    pipeline = _load_pipeline()
+    p, checker = box[1]
+    out = pipeline.pipeline_plan(robot, checker, p.start, p.goal, time_limit=5.0, n_grid=100, seed=1)
+    assert out["ok"], out["reason"]
+    assert out["duration"] > 0
+    t = out["timings"]
+    assert set(t) >= {"rrt", "simplify", "toppra", "total"}
+    assert all(t[k] > 0 for k in ("rrt", "simplify", "toppra", "total"))
+    assert t["total"] >= t["rrt"] + t["simplify"] + t["toppra"]
+    assert isinstance(out["collision_free"], bool)
+    grid_t = out["grid_times"]
+    assert len(grid_t) == 101 and abs(grid_t[-1] - out["duration"]) < 1e-9
+    q, qd, qdd = out["sample"](grid_t[:-1])          # at each gridpoint with the acceleration toppra chose there
+    tau = robot.rnea(q, qd, qdd)
+    assert np.all(np.abs(tau) <= 1.05 * robot.torque_limit)
+    assert np.all(np.abs(qd) <= 1.05 * robot.velocity_limit)
+    q, qd, _ = out["sample"](np.array([0.0, out["duration"]]))
+    np.testing.assert_allclose(q[0], p.start, atol=1e-9)
+    np.testing.assert_allclose(q[1], p.goal, atol=1e-9)
+    np.testing.assert_allclose(qd, 0.0, atol=1e-6)
+
+    fail = pipeline.pipeline_plan(robot, checker, p.start, p.goal, time_limit=1e-6)
+    assert not fail["ok"] and "no path" in fail["reason"] and fail["sample"] is None
