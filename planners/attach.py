@@ -60,12 +60,13 @@ def _nearest(tree: cKDTree, q: np.ndarray, k: int) -> list[int]:
 
 
 def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, goal: np.ndarray, k: int = 6,
-           start_dq: np.ndarray | None = None, direct: bool = True) -> list:
+           start_dq: np.ndarray | None = None, direct: bool = True, checker=None, resolution: float = 0.02) -> dict:
     """Add the start and goal primitives (and the direct one) to ``qg``; START and GOAL are its nodes.
 
     ``start_dq``: q'(s) of the path the robot is moving along when it reaches ``start`` (the new primitives
     leave along it and START switches onto them at speed); None for a start at rest.
-    Returns the new primitives' names."""
+    ``checker``: candidates are checked for collision (at ``resolution``) before their sets are computed,
+    and only collision-free ones are added. Returns {name: "start" | "goal" | "direct"} of those added."""
     qg.q[START], qg.q[GOAL] = start, goal
     start_tangent = None if start_dq is None else start_dq / np.linalg.norm(start_dq)
     cand = []                          # (name, path, kind, configuration index)
@@ -106,8 +107,10 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
         cand.append(("direct", HermitePath(start, goal, chord, chord), "direct", -1))
         if start_tangent is not None and float(start_tangent @ chord) >= MIN_ALIGNMENT * L:
             cand.append(("direct-curve", HermitePath(start, goal, L * start_tangent, chord), "direct", -1))
+    if checker is not None:
+        cand = [c for c in cand if checker.path_valid(c[1], resolution)]
     if not cand:
-        return []
+        return {}
     segs = segment_data(robot, [p for _, p, _, _ in cand], n_grid=library.params["n_grid"],
                         n_starts=library.params["n_starts"])
     for (name, path, kind, i), seg in zip(cand, segs):
@@ -134,4 +137,52 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
                 qg.add_edge(v, first, kind="switch", ratio=r, at_speed=r is not None)
         else:
             qg.add_edge(begin, GOAL, kind="segment", primitive=name, segment=seg)
-    return [name for name, *_ in cand]
+    return {name: kind for name, _, kind, _ in cand}
+
+
+def bridge(qg: QueryGraph, library, robot, index: NodeIndex, checker, q: np.ndarray, side: str, k: int = 3,
+           time_limit: float = 0.1, resolution: float = 0.02) -> dict:
+    """Attach ``q`` (side "start" or "goal") where no short primitive reaches the library without
+    collision: RRTConnect from ``q`` to each of the ``k`` nearest library configurations, smoothed inside
+    the checked region (a C² spline), as a new primitive with its sets (stop-only at the library end
+    unless the tangents agree). Returns {name: side} of those added."""
+    from pathgraph.errors import InfeasibleError, InputError
+    from pathgraph.segment import grid_segment_data
+    from pathgraph.sets import make_grid
+
+    from .rrt import rrt_connect, smooth_path
+    tree, qs = (index.dep_tree, index.dep_q) if side == "start" else (index.arr_tree, index.arr_q)
+    added = {}
+    for i in _nearest(tree, q, k):
+        c = qs[i]
+        a, b = (q, c) if side == "start" else (c, q)
+        try:
+            w = rrt_connect(robot, checker, a, b, time_limit=time_limit, resolution=resolution,
+                            simplify_time=min(0.05, time_limit))
+            path, smooth = smooth_path(w, checker, resolution)
+        except (InfeasibleError, InputError):
+            continue
+        if not smooth:
+            continue
+        n = library.params["n_grid"] * max(1, min(len(w) - 1, 8))
+        seg = grid_segment_data(robot, path, make_grid(n), n_starts=library.params["n_starts"])
+        name = f"{side}-bridge-{i}"
+        qg.paths[name] = (path, [0.0, 1.0])
+        qg.grids[name] = make_grid(n)
+        if side == "start":
+            end = (name, 1.0)
+            qg.q[end] = c
+            qg.add_edge(START, end, kind="segment", primitive=name, segment=seg)
+            for node, _ in index.dep_nodes[i]:
+                r = tangent_ratio(path(1.0, 1), library.primitives[node[0]](node[1], 1))
+                qg.add_edge(end, node, kind="switch", ratio=r, at_speed=r is not None)
+        else:
+            first = (name, 0.0)
+            qg.q[first] = c
+            qg.add_edge(first, GOAL, kind="segment", primitive=name, segment=seg)
+            for u, v, _ in index.arr_nodes[i]:
+                r = tangent_ratio(library.primitives[v[0]](v[1], 1), path(0.0, 1))
+                qg.add_edge(v, first, kind="switch", ratio=r, at_speed=r is not None)
+        added[name] = side
+        break
+    return added

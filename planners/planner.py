@@ -20,7 +20,7 @@ from pathgraph.plan import Piece, Plan, sample_pieces
 from pathgraph.scene import Scene
 from pathgraph.verify import verify
 
-from .attach import GOAL, START, NodeIndex, attach
+from .attach import GOAL, START, NodeIndex, attach, bridge
 from .search import QueryGraph, RouteSearch
 
 #: Margins tried in turn until the verifier passes the time-optimal plan (limits between grid points).
@@ -31,10 +31,11 @@ class Planner:
     """Planning workspace of one library for one robot."""
 
     def __init__(self, library, robot, *, attach_k: int = 6, refine: int = 2,
-                 discretization: str = "interpolation", backend: str = "coal"):
+                 discretization: str = "interpolation", backend: str = "coal", bridge_time: float = 0.1):
         self.library = library
         self.robot = robot
         self.attach_k = int(attach_k)
+        self.bridge_time = float(bridge_time)
         self.backend = backend
         self.resolution = float(library.params["resolution"])
         self.search = RouteSearch(library, robot, refine=refine, discretization=discretization)
@@ -164,6 +165,23 @@ class Planner:
                                opts["max_expansions"], opts["fallback_time"], opts["verify_plan"], opts["dominance"],
                                timings, t0, start_velocity=dq, lead=lead, start_q=q)
 
+    def route_duration(self, plan: Plan, margin: float = 0.0, stop_at_switches: bool = False) -> float | None:
+        """The time-optimal duration of ``plan``'s own route (with ``margin``; stopping at every switch if
+        ``stop_at_switches``); None if the route cannot be traversed so. For plans from rest only."""
+        from .search import RouteStep
+        if not plan.ok or not plan.pieces or plan.pieces[0].entry != "start":
+            return None
+        qg = QueryGraph(self.library.graph)
+        route = []
+        for k, p in enumerate(plan.pieces):
+            if not isinstance(p.primitive, (int, np.integer)):
+                qg.paths[p.primitive] = (p.path, [0.0, 1.0])
+                qg.grids[p.primitive] = p.profile.ras.plane.s
+            ratio = p.ratio if k == 0 or p.entry == "continue" or not stop_at_switches else None
+            route.append(RouteStep(p.primitive, p.s0, p.s1, 1.0 if k == 0 else ratio))
+        timed = self.search.exact(tuple(route), 0.0, qg, margin)
+        return None if timed is None else timed[0]
+
     # ----------------------------------------------------------------- the pipeline
     def _plan_from(self, q0, moving, qT, scene, checker, dt, goal_speed, fallback, max_expansions,
                    fallback_time, verify_plan, dominance, timings, t_start, start_velocity=None,
@@ -187,12 +205,16 @@ class Planner:
             qg.add_edge(START, prefix_end, kind="segment", primitive="current", segment=seg)
             start_speed = sd0
             sub = QueryGraph(self.library.graph)      # attach from the end of the current piece
-            attach(sub, self.library, self.robot, self.index, qe, qT, self.attach_k, start_dq=current(1.0, 1))
+            added_sub = attach(sub, self.library, self.robot, self.index, qe, qT, self.attach_k,
+                               start_dq=current(1.0, 1), checker=checker, resolution=self.resolution)
             for u, edges in sub.extra.items():
                 for v, d in edges:
                     qg.add_edge(prefix_end if u == START else u, v, **d)
             qg.q.update({n: x for n, x in sub.q.items() if n != START})
             qg.paths.update(sub.paths)
+            valid_current = checker.path_valid(current, self.resolution)
+            if not valid_current:
+                raise InfeasibleError("the rest of the current piece collides with the new scene: stop first")
             # switches from the end of the current piece onto the library at that configuration
             i = int(self.index.dep_tree.query(qe)[1])
             if np.max(np.abs(self.index.dep_q[i] - qe)) <= 1e-9:
@@ -200,10 +222,19 @@ class Planner:
                 for node, _ in self.index.dep_nodes[i]:
                     r = tangent_ratio(current(1.0, 1), self.library.primitives[node[0]](node[1], 1))
                     qg.add_edge(prefix_end, node, kind="switch", ratio=r, at_speed=r is not None)
+            added = {name: kind for name, kind in added_sub.items()}
         else:
-            attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k, direct=direct)
+            added = attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k, direct=direct,
+                           checker=checker, resolution=self.resolution)
+        kinds = set(added.values())
+        if use_library and "direct" not in kinds:
+            for side, q in (("start", q0), ("goal", qT)):
+                if side not in kinds and not (side == "start" and moving is not None):
+                    added.update(bridge(qg, self.library, self.robot, self.index, checker, q, side,
+                                        time_limit=self.bridge_time, resolution=self.resolution))
         timings["attach"] = time.perf_counter() - t_start - sum(timings.values())
-        valid_query: dict = {}
+        valid_query: dict = {name: True for name in added}
+        valid_query["current"] = True
 
         def validate(pid) -> bool:                      # lazy collision checking, cached per scene
             if pid in qg.paths:

@@ -23,6 +23,8 @@ import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.segment import segment_grid
@@ -121,6 +123,19 @@ class RouteSearch:
         self.bound = {(u, v): segment_time_bound(d["segment"]) for u, v, d in self.graph.edges(data=True)
                       if d["kind"] == "segment"}
         self._planes: dict = {}
+        # the graph reversed, weighted by the segments' time bounds (switches ~0): per query, one Dijkstra
+        # from the goal's entry nodes gives every node an admissible time-to-goal bound (or proves it
+        # cannot reach the goal at all)
+        self.nodes = list(self.graph.nodes)
+        self.node_id = {n: k for k, n in enumerate(self.nodes)}
+        rows, cols, w = [], [], []
+        for u, v, d in self.graph.edges(data=True):
+            rows.append(self.node_id[v])
+            cols.append(self.node_id[u])
+            b = self.bound[(u, v)] if d["kind"] == "segment" else 0.0
+            w.append(max(b, 1e-12) if np.isfinite(b) else 1e12)
+        n = len(self.nodes)
+        self.reverse = csr_matrix((w, (rows, cols)), shape=(n, n))
 
     def splits(self, pid) -> list[float]:
         return [float(p.s[0]) for p in self.library.segments[pid]]
@@ -190,6 +205,17 @@ class RouteSearch:
         vmax = self.robot.velocity_limit
         return float(np.max(np.abs(q - goal_q) / vmax)) if np.all(np.isfinite(vmax)) else 0.0
 
+    def goal_bounds(self, qg: QueryGraph, goal_node) -> np.ndarray:
+        """Per library node, a lower bound of the time to the goal through the library (inf: no way)."""
+        sources = {self.node_id[u] for u, edges in qg.extra.items() if u in self.node_id
+                   for v, d in edges if v == goal_node or v in qg.q and any(
+                       w == goal_node for w, _ in qg.extra.get(v, ()))}
+        if goal_node in self.node_id:
+            sources.add(self.node_id[goal_node])
+        if not sources:
+            return np.full(len(self.nodes), np.inf)
+        return dijkstra(self.reverse, directed=True, indices=sorted(sources), min_only=True)
+
     def _bound(self, u, v, seg) -> float:
         b = self.bound.get((u, v))
         return segment_time_bound(seg) if b is None else b
@@ -209,6 +235,13 @@ class RouteSearch:
             if node not in qg:
                 raise InputError(f"{name} node {node!r} is not in the library's graph")
         goal_q = qg.node_q(goal_node)
+        to_goal = self.goal_bounds(qg, goal_node)
+        node_id = self.node_id
+
+        def h(node) -> float:
+            k = node_id.get(node)
+            cheb = self._heuristic(qg.node_q(node), goal_q)
+            return cheb if k is None else max(cheb, float(to_goal[k]))
         glo, ghi = goal_speed[0] ** 2, goal_speed[1] ** 2
         tie = itertools.count()
         x0 = float(start_speed) ** 2
@@ -216,7 +249,7 @@ class RouteSearch:
         blocked = qg.blocked
         # (f, tie, g, node, (xlo, xhi), route, pending ratio, primitives used, just switched, state)
         # state: None for a label; "bound" / (time, profiles) for a complete route
-        heap = [(self._heuristic(qg.node_q(start_node), goal_q), next(tie), 0.0, start_node, first, (), 1.0,
+        heap = [(h(start_node), next(tie), 0.0, start_node, first, (), 1.0,
                  frozenset(), False, None)]
         labels: dict = {}                                   # (node, switched) -> [(lo, hi, g)]
         expanded = pruned = 0
@@ -267,7 +300,10 @@ class RouteSearch:
                     out = seg.transfer(lo, hi)
                     if out is None:
                         continue
-                    heapq.heappush(heap, (c + self._heuristic(qg.node_q(nxt), goal_q), next(tie), c, nxt, out,
+                    hn = h(nxt)
+                    if not np.isfinite(hn):                  # the goal cannot be reached from there
+                        continue
+                    heapq.heappush(heap, (c + hn, next(tie), c, nxt, out,
                                           new_route, 1.0, used | {pid}, False, None))
                 elif not switched:                           # one switch at a time between segments
                     r = d["ratio"]
