@@ -35,9 +35,10 @@ class SegmentData:
         """Reachable ṡ² interval at s[-1] from entry ṡ² in [lo, hi] (clipped to W(R_any, s[0])), or None."""
         if self.empty:
             return None
-        lo, hi = max(lo, self.x0[0]), min(hi, self.x0[-1])
-        if lo > hi:
+        tol = 1e-9 * max(1.0, self.x0[-1])          # round-off of the recursions, not of the physics
+        if lo > self.x0[-1] + tol or hi < self.x0[0] - tol or lo > hi:
             return None
+        lo, hi = min(max(lo, self.x0[0]), self.x0[-1]), max(min(hi, self.x0[-1]), self.x0[0])
         return float(np.interp(lo, self.x0, self.L)), float(np.interp(hi, self.x0, self.U))
 
 

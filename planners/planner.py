@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import OrderedDict
 
 import numpy as np
 
@@ -25,6 +26,8 @@ from .search import QueryGraph, RouteSearch
 
 #: Margins tried in turn until the verifier passes the time-optimal plan (limits between grid points).
 MARGINS = (0.0, 0.01, 0.03, 0.1)
+#: Scenes whose collision checkers and validation results are kept (least recently used dropped).
+MAX_SCENES = 32
 
 
 class Planner:
@@ -40,10 +43,8 @@ class Planner:
         self.resolution = float(library.params["resolution"])
         self.search = RouteSearch(library, robot, refine=refine, discretization=discretization)
         self.index = NodeIndex.of(library)
-        self._lock = threading.Lock()
-        self._checkers: dict = {}            # (scene digest, thread id) -> checker
-        self._scenes: dict = {}              # scene digest -> Scene
-        self._valid: dict = {}               # scene digest -> {primitive: bool}
+        self._local = threading.local()      # per thread: scene digest -> checker (pinocchio data)
+        self._valid: OrderedDict = OrderedDict()   # scene digest -> {primitive: bool}, least recent first
 
     # ----------------------------------------------------------------- scenes
     def scene(self, scene) -> Scene:
@@ -57,14 +58,32 @@ class Planner:
 
     def checker(self, scene: Scene):
         """A collision checker for ``scene`` owned by the calling thread (pinocchio data is not shared)."""
-        key = (scene.digest(), threading.get_ident())
-        c = self._checkers.get(key)
+        cache = getattr(self._local, "checkers", None)
+        if cache is None:
+            cache = self._local.checkers = OrderedDict()
+        key = scene.digest()
+        c = cache.get(key)
         if c is None:
-            c = self._checkers[key] = make_checker(self.robot, scene, self.backend)
+            c = cache[key] = make_checker(self.robot, scene, self.backend)
+            while len(cache) > MAX_SCENES:
+                cache.popitem(last=False)
+        cache.move_to_end(key)
         return c
 
     def validity(self, scene: Scene) -> dict:
-        return self._valid.setdefault(scene.digest(), {})
+        """The per-scene cache {primitive: collision-free?} (the last MAX_SCENES scenes are kept)."""
+        key = scene.digest()
+        v = self._valid.get(key)
+        if v is None:
+            v = self._valid[key] = {}
+            while len(self._valid) > MAX_SCENES:
+                self._valid.popitem(last=False)
+        else:
+            try:
+                self._valid.move_to_end(key)
+            except KeyError:                  # evicted by another thread meanwhile
+                pass
+        return v
 
     def primitive_valid(self, pid, scene: Scene) -> bool:
         """Is library primitive ``pid`` free of collision in ``scene`` (dense check, cached per scene)?"""
@@ -144,13 +163,12 @@ class Planner:
             j = int(np.searchsorted(piece.profile.s, s + 1e-12))
             if j >= piece.profile.s.size - 1:
                 j = None
-        if j is None:          # at rest, or at the end of a piece: the robot stops there; plan from its end
-            end = plan.motion.duration
-            rest_q = plan.state(end)[0] if piece is None or k == len(plan.pieces) - 1 else None
-            if rest_q is None or sd > 1e-9 and t < end:
+        if j is None:
+            if sd > 1e-9 and t < plan.duration:       # moving, at the last grid point of a piece
                 raise InfeasibleError(f"cannot retarget at t = {t:.6g} s: the plan is at a switch; retarget a "
                                       "moment later")
-            return self._plan_from(rest_q, None, qT, scene, checker, dt, opts["goal_speed"], opts["fallback"],
+            # at rest (before the start, at a stop, at the goal): a fresh plan from where the robot is
+            return self._plan_from(q, None, qT, scene, checker, dt, opts["goal_speed"], opts["fallback"],
                                    opts["max_expansions"], opts["fallback_time"], opts["verify_plan"],
                                    opts["dominance"], timings, t0)
         prof = piece.profile

@@ -187,8 +187,11 @@ class RouteSearch:
                 else:
                     target = (entry[0] / step.ratio, entry[1] / step.ratio)
         sd = float(start_speed)
-        if not sets[0].contains(route[0].s0, sd):
+        lo, hi = sets[0].slice(route[0].s0)
+        tol = 1e-9 * max(1.0, hi)
+        if not lo - tol <= sd <= hi + tol:
             return None
+        sd = min(max(sd, lo), hi)                    # round-off of the recursions only
         profiles, total = [], 0.0
         for k, step in enumerate(route):
             if k > 0:

@@ -1,0 +1,411 @@
+"""The HTTP service behind ``pathgraph serve``: a library opened once, queried over JSON.
+
+Endpoints (all bodies and answers are JSON; the OpenAPI spec is at ``/openapi.json``, docs at ``/docs``):
+
+======  ===========  ==============================================  ==========================================
+method  path         body                                            status
+======  ===========  ==============================================  ==========================================
+GET     /health      --                                              200 ``{"status", "library", "primitives"}``
+GET     /library     --                                              200 what ``pathgraph info`` prints
+POST    /plan        ``{"start", "goal", "scene"?, "dt"?}``          200 plan, 409 no plan, 400 bad input, 422
+POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, "dt"?}``   200 plan, 409 no plan, 404 unknown plan_id,
+                                                                     400 bad input, 422
+======  ===========  ==============================================  ==========================================
+
+* ``start`` / ``goal``: a joint configuration ``[q1, ..., qn]`` (the library robot's joint order, see
+  ``/library``), or an end-effector pose ``{"frame"?, "position": [x, y, z], "quaternion": [x, y, z, w]}``
+  (``"orientation"`` is accepted instead of ``"quaternion"``). ``scene``: pathgraph's own scene format
+  ``{"obstacles": [...]}`` or a MoveIt planning-scene mapping (``{"world": {"collision_objects": ...}}``);
+  omitted or null = no obstacles for ``/plan``, and the scene of the plan being retargeted for
+  ``/retarget``. Scene *file paths* are not accepted over HTTP. ``dt``: the sampling step of the returned
+  trajectory in seconds, in [1e-4, 10] (default 0.01 for ``/plan``, the old plan's for ``/retarget``).
+* 200: ``Plan.to_json()`` (ROS ``JointTrajectory`` field names: ``joint_names``, ``points`` with
+  ``time_from_start``, ``positions``, ``velocities``, ``accelerations``, ``effort``; plus ``route``,
+  ``certificate``, ...) and ``"plan_id"``, the id to retarget it by. The service keeps the last
+  ``max_plans`` ok plans (least recently used first out); an evicted or never issued id gives 404.
+* 409 Conflict: the request is well formed but no certified plan exists (no route, the verifier rejected
+  the one found, or an :class:`~pathgraph.errors.InfeasibleError`):
+  ``{"detail": {"reason": "...", "plan": Plan.to_json() or null}}``.
+* 400: pathgraph rejected an input (wrong number of joints, outside the limits, start or goal in
+  collision, malformed scene, unreachable pose, ``t`` outside the plan, ...): ``{"detail": {"reason"}}``.
+* 422: the body does not have the shape above (missing field, wrong type, unknown field, NaN or infinity,
+  invalid JSON): ``{"detail": {"reason": "...", "errors": [{"loc", "msg", "type"}]}}``.
+* 500 only for a bug (an exception pathgraph did not raise on purpose), still as JSON
+  ``{"detail": {"reason"}}``.
+
+Every answer is strict JSON: non-finite floats in a plan (e.g. an unbounded check value) become null.
+
+Concurrency: the endpoints are plain functions, run by FastAPI in its thread pool, so queries are served
+in parallel; the planner keeps a collision checker per thread. If numba's threading layer is the
+``workqueue`` one (not thread-safe: concurrent parallel kernels abort the process), queries are serialised
+by a lock instead.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import threading
+import uuid
+from collections import OrderedDict
+from typing import Annotated, Any, Optional, Union
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import Response
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+
+from . import __version__
+from .errors import InfeasibleError, InputError, PathgraphError
+from .scene import Scene
+
+__all__ = ["create_app", "serve", "PlanStore"]
+
+log = logging.getLogger("pathgraph.service")
+
+#: Environment variable through which ``serve(..., workers > 1)`` hands the library path to its workers.
+LIBRARY_ENV = "PATHGRAPH_SERVICE_LIBRARY"
+
+#: A JSON number: finite, and not a string or a boolean (strict: "1.5" and true are type errors).
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False, strict=True)]
+
+
+# ============================================================================ request / response models
+class _Body(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class PoseModel(_Body):
+    """An end-effector pose (solved by IK): position in metres, unit quaternion [x, y, z, w]."""
+
+    frame: Optional[str] = Field(None, description="frame of the robot to place (default: its end-effector)")
+    position: Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+    quaternion: Optional[Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]] = None
+    orientation: Optional[Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]] = Field(
+        None, description="alias of quaternion (give one of them)")
+
+    @model_validator(mode="after")
+    def _one_rotation(self):
+        if (self.quaternion is None) == (self.orientation is None):
+            raise ValueError("a pose needs exactly one of 'quaternion' or 'orientation' [x, y, z, w]")
+        return self
+
+    def to_pose_dict(self) -> dict:
+        out = {"position": self.position, "quaternion": self.quaternion or self.orientation}
+        if self.frame is not None:
+            out["frame"] = self.frame
+        return out
+
+
+Configuration = Annotated[list[FiniteFloat], Field(min_length=1, max_length=256,
+                                                   description="joint positions, in the robot's joint order")]
+Target = Annotated[Union[Annotated[Configuration, Tag("joints")], Annotated[PoseModel, Tag("pose")]],
+                   Discriminator(lambda v: "pose" if isinstance(v, (dict, PoseModel)) else "joints")]
+SceneBody = Optional[dict[str, Any]]
+Dt = Annotated[float, Field(ge=1e-4, le=10.0, allow_inf_nan=False, strict=True,
+                            description="trajectory sampling step (s)")]
+
+
+class PlanRequest(_Body):
+    start: Target
+    goal: Target
+    scene: SceneBody = Field(None, description="pathgraph scene {'obstacles': [...]} or a MoveIt planning "
+                                               "scene; omitted: no obstacles")
+    dt: Dt = 0.01
+
+
+class RetargetRequest(_Body):
+    plan_id: Annotated[str, Field(min_length=1, max_length=128)]
+    t: Annotated[float, Field(ge=0.0, allow_inf_nan=False, strict=True, description="time into that plan (s)")]
+    goal: Target
+    scene: SceneBody = Field(None, description="omitted: the scene the plan was made in")
+    dt: Optional[Dt] = Field(None, description="default: the plan's")
+
+
+class HealthResponse(BaseModel):
+    status: str
+    library: str
+    primitives: int
+
+
+class TrajectoryPoint(BaseModel):
+    time_from_start: float
+    positions: list[float]
+    velocities: list[float]
+    accelerations: list[float]
+    effort: list[float]
+
+
+class PlanResponse(BaseModel):
+    plan_id: str
+    ok: bool
+    reason: Optional[str]
+    method: str
+    duration: float
+    dt: float
+    joint_names: list[str]
+    points: list[TrajectoryPoint]
+    route: list[dict[str, Any]]
+    feedback: list[dict[str, Any]]
+    certificate: Optional[dict[str, Any]]
+    timings: dict[str, Optional[float]]
+    info: dict[str, Any]
+
+
+class ErrorDetail(BaseModel):
+    reason: str
+    plan: Optional[dict[str, Any]] = None
+    errors: Optional[list[dict[str, Any]]] = None
+
+
+class ErrorResponse(BaseModel):
+    detail: ErrorDetail
+
+
+_ERRORS = {400: {"model": ErrorResponse, "description": "pathgraph rejected an input"},
+           409: {"model": ErrorResponse, "description": "well formed, but no certified plan exists"},
+           422: {"model": ErrorResponse, "description": "malformed body"},
+           500: {"model": ErrorResponse, "description": "internal error (a bug)"}}
+
+
+# ============================================================================ helpers
+class ServiceError(Exception):
+    """An HTTP error answer ``{"detail": {"reason", ...}}``."""
+
+    def __init__(self, status: int, reason: str, **extra):
+        super().__init__(reason)
+        self.status, self.reason, self.extra = status, reason, extra
+
+
+def _finite(obj):
+    """``obj`` with every non-finite float replaced by None (strict JSON has no NaN / Infinity)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if hasattr(obj, "tolist") and hasattr(obj, "dtype"):        # numpy scalar or array
+        return _finite(obj.tolist())
+    return obj
+
+
+def json_response(content, status: int = 200) -> Response:
+    body = json.dumps(_finite(content), allow_nan=False, separators=(",", ":"), default=str)
+    return Response(body, status_code=status, media_type="application/json")
+
+
+def _error_response(status: int, reason: str, **extra) -> Response:
+    return json_response({"detail": {"reason": reason, **extra}}, status)
+
+
+class PlanStore:
+    """A bounded LRU map plan_id -> (Plan, Scene), safe to share between threads."""
+
+    def __init__(self, capacity: int = 256):
+        if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
+            raise InputError(f"max_plans must be a positive integer, got {capacity!r}")
+        self.capacity = capacity
+        self._items: OrderedDict = OrderedDict()
+        self._lock = threading.Lock()
+
+    def add(self, plan, scene) -> str:
+        key = uuid.uuid4().hex
+        with self._lock:
+            self._items[key] = (plan, scene)
+            while len(self._items) > self.capacity:
+                self._items.popitem(last=False)
+        return key
+
+    def get(self, key: str):
+        with self._lock:
+            item = self._items.get(key)
+            if item is not None:
+                self._items.move_to_end(key)
+            return item
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._items)
+
+
+def _numba_thread_safe() -> bool:
+    """Is numba's threading layer safe for parallel kernels launched from several threads at once?"""
+    try:
+        import numba
+        from numba.np.ufunc.parallel import _launch_threads
+        _launch_threads()
+        return numba.threading_layer() != "workqueue"
+    except Exception:                       # cannot tell: be safe
+        return False
+
+
+class _NoLock:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _parse_scene(data) -> Scene:
+    if data is None:
+        return Scene.empty()
+    try:
+        return Scene.from_dict(data)
+    except PathgraphError as exc:
+        raise ServiceError(400, str(exc)) from None
+    except Exception as exc:                 # a scene pathgraph did not foresee: still the caller's input
+        log.warning("unexpected error parsing a scene: %r", exc)
+        raise ServiceError(400, f"invalid scene: {type(exc).__name__}: {exc}") from None
+
+
+def _target(value):
+    return value.to_pose_dict() if isinstance(value, PoseModel) else value
+
+
+def _validation_summary(errors) -> tuple[str, list[dict]]:
+    plain, parts = [], []
+    for e in errors:
+        loc = [str(x) if not isinstance(x, int) else x for x in e.get("loc", ())]
+        msg = str(e.get("msg", "invalid"))
+        plain.append({"loc": loc, "msg": msg, "type": str(e.get("type", ""))})
+        if e.get("type") == "json_invalid":
+            parts.append(f"the body is not valid JSON (error at character {loc[-1]})")
+            continue
+        where = ".".join(str(x) for x in loc[1:] if x not in ("joints", "pose")) or "body"
+        parts.append(f"{where}: {msg}")
+    return "malformed request: " + "; ".join(dict.fromkeys(parts)), plain
+
+
+# ============================================================================ the app
+def create_app(library, *, max_plans: int = 256) -> FastAPI:
+    """The FastAPI app serving ``library`` (a :class:`pathgraph.Library`, or the path of a library file)."""
+    from .facade import Library
+    from .library import library_info
+
+    if isinstance(library, (str, os.PathLike)):
+        library = Library.open(library)
+    if not isinstance(library, Library):
+        raise InputError(f"create_app needs a pathgraph.Library (or a library path), got {type(library).__name__}")
+    lib = library
+    info = library_info(lib.path)            # once: it describes the library loaded, whatever the file becomes
+    if info.get("digest") != lib.digest:
+        info = {**info, "digest": lib.digest, "note": "the file changed since it was loaded"}
+    store = PlanStore(max_plans)
+    serial = not _numba_thread_safe()
+    query_lock = threading.Lock() if serial else _NoLock()
+    if serial:
+        log.warning("numba's threading layer is not thread-safe (workqueue): queries are served one at a time")
+
+    app = FastAPI(title="pathgraph", version=__version__,
+                  description="Certified kinodynamic plans from a pathgraph primitive library "
+                              f"({lib.params.get('robot')}, {len(lib.primitives)} primitives).")
+    app.state.library = lib
+    app.state.plans = store
+    app.state.serial = serial
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError):
+        reason, errors = _validation_summary(exc.errors())
+        return _error_response(422, reason, errors=errors)
+
+    @app.exception_handler(ServiceError)
+    async def _service_error(request: Request, exc: ServiceError):
+        return _error_response(exc.status, exc.reason, **exc.extra)
+
+    @app.exception_handler(Exception)
+    async def _internal(request: Request, exc: Exception):          # a bug: still JSON
+        log.error("internal error on %s %s", request.method, request.url.path, exc_info=exc)
+        return _error_response(500, f"internal error: {type(exc).__name__}: {exc}")
+
+    def answer(plan, scene) -> Response:
+        if plan.ok:
+            plan_id = store.add(plan, scene)
+            return json_response({"plan_id": plan_id, **plan.to_json()})
+        return _error_response(409, plan.reason or "no plan", plan=plan.to_json())
+
+    def run(fn, scene):
+        """Call the planner; pathgraph's errors become 400 (bad input) or 409 (infeasible)."""
+        try:
+            with query_lock:
+                plan = fn()
+        except InfeasibleError as exc:
+            raise ServiceError(409, str(exc), plan=None) from None
+        except PathgraphError as exc:
+            raise ServiceError(400, str(exc)) from None
+        except ServiceError:
+            raise
+        except Exception as exc:
+            log.error("internal error while planning", exc_info=exc)
+            raise ServiceError(500, f"internal error: {type(exc).__name__}: {exc}") from None
+        return answer(plan, scene)
+
+    @app.get("/health", response_model=HealthResponse, summary="Liveness and the library served")
+    def health():
+        return {"status": "ok", "library": lib.digest, "primitives": len(lib.primitives)}
+
+    @app.get("/library", response_model=dict[str, Any], summary="What `pathgraph info` prints")
+    def library_endpoint():
+        return json_response(info)
+
+    @app.post("/plan", response_model=None, summary="A certified plan from start to goal",
+              responses={200: {"model": PlanResponse, "description": "the plan (ROS JointTrajectory fields)"},
+                         **_ERRORS})
+    def plan(body: PlanRequest):
+        scene = _parse_scene(body.scene)
+        return run(lambda: lib.plan(_target(body.start), _target(body.goal), scene, dt=body.dt), scene)
+
+    @app.post("/retarget", response_model=None, summary="Continue a plan from its state at time t to a new goal",
+              responses={200: {"model": PlanResponse, "description": "the new plan; its time 0 is t of the old"},
+                         404: {"model": ErrorResponse, "description": "unknown (or evicted) plan_id"},
+                         **_ERRORS})
+    def retarget(body: RetargetRequest):
+        item = store.get(body.plan_id)
+        if item is None:
+            raise ServiceError(404, f"unknown plan_id {body.plan_id!r}: never issued, or evicted (the service "
+                                    f"keeps the last {store.capacity} plans)")
+        old, old_scene = item
+        scene = old_scene if body.scene is None else _parse_scene(body.scene)
+        options = {} if body.dt is None else {"dt": body.dt}
+        return run(lambda: lib.retarget(old, body.t, _target(body.goal), scene, **options), scene)
+
+    return app
+
+
+# ============================================================================ serving
+def app_from_env() -> FastAPI:
+    """App factory of the worker processes of ``serve(..., workers > 1)`` (library path from the env)."""
+    path = os.environ.get(LIBRARY_ENV)
+    if not path:
+        raise InputError(f"{LIBRARY_ENV} is not set: start the service with pathgraph.service.serve")
+    return create_app(path)
+
+
+def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int = 1,
+          log_level: str = "info") -> None:
+    """Open the library at ``library_path`` and serve it with uvicorn until interrupted.
+
+    ``workers > 1`` starts that many processes (each opens the library; plans and ``plan_id`` are per
+    process, so retarget needs sticky routing — prefer one worker, which serves requests in parallel)."""
+    import uvicorn
+
+    from .facade import Library
+    from .library import library_info
+
+    if not isinstance(host, str) or not host:
+        raise InputError(f"--host must be a host name or address, got {host!r}")
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise InputError(f"--port must be an integer in [0, 65535], got {port!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"--workers must be a positive integer, got {workers!r}")
+    path = os.path.abspath(os.fspath(library_path))
+    if workers == 1:
+        uvicorn.run(create_app(Library.open(path)), host=host, port=port, log_level=log_level)
+        return
+    if not library_info(path)["complete"]:       # fail here, not in every worker
+        Library.open(path)
+    os.environ[LIBRARY_ENV] = path
+    uvicorn.run("pathgraph.service:app_from_env", factory=True, host=host, port=port, workers=workers,
+                log_level=log_level)
