@@ -90,6 +90,8 @@ def main() -> None:
     ap.add_argument("--library", default=os.path.join(HERE, ".cache", "mbm-panda-5000.db"))
     ap.add_argument("--time-limit", type=float, default=1.0, help="RRTConnect time limit (s)")
     ap.add_argument("--families", default=",".join(FAMILIES))
+    ap.add_argument("--bridge-time", type=float, default=None,
+                    help="RRTConnect time per bridge attempt (0: no bridges; default: the planner's)")
     args = ap.parse_args()
     root = shared("data", "motionbenchmaker")
     robot = mbm_robot(root)
@@ -100,7 +102,8 @@ def main() -> None:
     print(f"library {args.library}: {s.primitives} primitives, {s.switches['at_speed']} at-speed / "
           f"{s.switches['stop_only']} stop-only switches ({'resumed/reused' if s.resumed else 'built'} in "
           f"{time.perf_counter() - t:.1f} s)")
-    lib = pg.Library.open(args.library, robot=robot)
+    opts = {} if args.bridge_time is None else {"bridge_time": args.bridge_time}
+    lib = pg.Library.open(args.library, robot=robot, **opts)
     lib.plan(robot.position_lower * 0.0 + np.array([0, -0.785, 0, -2.356, 0, 1.571, 0.785]),
              np.array([0.1, -0.7, 0.1, -2.2, 0.1, 1.6, 0.8]))            # warm the JIT and the pools
     cpu0, wall0 = busy_cpu_seconds(), time.perf_counter()
@@ -141,11 +144,14 @@ def main() -> None:
                 opt = lib.planner.route_duration(warm, margin=0.0)
                 if opt is not None:
                     R["optimal"].append(warm.duration / opt)
-                switches = sum(x.entry == "at-speed" for x in warm.pieces)
-                if switches:
-                    stop = lib.planner.route_duration(warm, margin=warm.info["margin"], stop_at_switches=True)
-                    if stop is not None:
-                        R["stop"].append(1.0 - warm.duration / stop)
+            # at-speed switching against stopping at every switch, on library routes (no direct primitive)
+            routed = warm if warm.ok and warm.method == "library" else lib.plan(
+                p.start, p.goal, p.scene, direct=False, prefer_direct=False, fallback=False)
+            if routed.ok and any(x.entry == "at-speed" for x in routed.pieces):
+                stop = lib.planner.route_duration(routed, margin=routed.info["margin"], stop_at_switches=True)
+                if stop is not None:
+                    R["stop"].append(1.0 - routed.duration / stop)
+            if warm.ok:
                 if out["ok"]:
                     R["vs_pipe"].append(warm.duration / out["duration"])
                 other = probs[(i + 1) % len(probs)].goal
@@ -168,18 +174,18 @@ def main() -> None:
     rows["all"] = allr
     ms = lambda v: f"{v * 1e3:.1f}"  # noqa: E731
     print()
-    print("| family | planner | success | p50 ms | p95 ms | p99 ms | verifier pass | mean duration s |")
+    print("| family | planner | success | p50 ms | p95 ms | p99 ms | verifier pass | median duration s |")
     print("|---|---|---|---|---|---|---|---|")
     for fam, R in rows.items():
         n = len(R["pipe_ok"])
         print(f"| {fam} | pipeline (RRTConnect+simplify+toppra) | {sum(R['pipe_ok'])}/{n} | {ms(pct(R['pipe_lat'], 50))} | "
               f"{ms(pct(R['pipe_lat'], 95))} | {ms(pct(R['pipe_lat'], 99))} | {sum(R['pipe_ver'])}/{len(R['pipe_ver'])} | "
-              f"{np.mean(R['pipe_dur']) if R['pipe_dur'] else float('nan'):.2f} |")
+              f"{np.median(R['pipe_dur']) if R['pipe_dur'] else float('nan'):.2f} |")
         print(f"| {fam} | pathgraph cold | {sum(R['cold_ok'])}/{n} | {ms(pct(R['cold_lat'], 50))} | "
               f"{ms(pct(R['cold_lat'], 95))} | {ms(pct(R['cold_lat'], 99))} | {sum(R['cold_ver'])}/{len(R['cold_ver'])} | |")
         print(f"| {fam} | pathgraph warm | {sum(R['warm_ok'])}/{n} | {ms(pct(R['warm_lat'], 50))} | "
               f"{ms(pct(R['warm_lat'], 95))} | {ms(pct(R['warm_lat'], 99))} | {sum(R['warm_ver'])}/{len(R['warm_ver'])} | "
-              f"{np.mean(R['warm_dur']) if R['warm_dur'] else float('nan'):.2f} |")
+              f"{np.median(R['warm_dur']) if R['warm_dur'] else float('nan'):.2f} |")
     A = allr
     print()
     print("| measurement | value | goal |")

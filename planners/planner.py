@@ -34,7 +34,7 @@ class Planner:
     """Planning workspace of one library for one robot."""
 
     def __init__(self, library, robot, *, attach_k: int = 6, refine: int = 2,
-                 discretization: str = "interpolation", backend: str = "coal", bridge_time: float = 0.1):
+                 discretization: str = "interpolation", backend: str = "coal", bridge_time: float = 0.0):
         self.library = library
         self.robot = robot
         self.attach_k = int(attach_k)
@@ -116,7 +116,8 @@ class Planner:
 
     def plan(self, start, goal, scene=None, *, dt: float = 0.01, goal_speed=(0.0, 0.0), fallback: bool = True,
              max_expansions: int = 5000, fallback_time: float = 1.0, verify_plan: bool = True,
-             dominance: bool = True, direct: bool = True, use_library: bool = True) -> Plan:
+             dominance: bool = True, direct: bool = True, use_library: bool = True,
+             prefer_direct: bool = True) -> Plan:
         """A certified plan from ``start`` to ``goal`` (joint configurations or end-effector poses), at rest
         at both ends, in ``scene``. Infeasible queries give ``Plan(ok=False, reason=...)``; malformed
         ones an InputError."""
@@ -129,7 +130,7 @@ class Planner:
         timings = {"resolve": time.perf_counter() - t0}
         return self._plan_from(q0, None, qT, scene, checker, dt, goal_speed, fallback, max_expansions,
                                fallback_time, verify_plan, dominance, timings, t0, direct=direct,
-                               use_library=use_library)
+                               use_library=use_library, prefer_direct=prefer_direct)
 
     def retarget(self, plan: Plan, t: float, goal, scene=None, **options) -> Plan:
         """A plan that continues ``plan`` from its state at time ``t`` to a new ``goal`` — without stopping
@@ -179,9 +180,45 @@ class Planner:
         grid = (prof.s[j:] - sj) / h
         grid[-1] = 1.0
         current = (SubPath(piece.path, sj, piece.s1), sdj / h, grid)
-        return self._plan_from(piece.path(sj), current, qT, scene, checker, dt, opts["goal_speed"], opts["fallback"],
-                               opts["max_expansions"], opts["fallback_time"], opts["verify_plan"], opts["dominance"],
-                               timings, t0, start_velocity=dq, lead=lead, start_q=q)
+        new = self._plan_from(piece.path(sj), current, qT, scene, checker, dt, opts["goal_speed"], opts["fallback"],
+                              opts["max_expansions"], opts["fallback_time"], opts["verify_plan"], opts["dominance"],
+                              timings, t0, start_velocity=dq, lead=lead, start_q=q)
+        if new.ok or not opts["fallback"]:
+            return new
+        return self._stop_then_go(lead, current, q, dq, qT, scene, checker, dt, opts, timings, t0, new)
+
+    def _stop_then_go(self, lead, current, q, dq, qT, scene, checker, dt, opts, timings, t0, failed) -> Plan:
+        """No route continues at speed: brake to rest at the end of the current piece, then a fresh plan
+        (library or fallback) from there; the whole motion is certified."""
+        from dataclasses import replace
+        from .search import RouteStep
+        path, sd0, grid = current
+        qg = QueryGraph(self.library.graph)
+        qg.paths["current"] = (path, [0.0, 1.0])
+        qg.grids["current"] = grid
+        route = (RouteStep("current", 0.0, 1.0, 1.0),)
+        qe = path(1.0)
+        rest = None
+        if np.max(np.abs(qe - qT)) > 1e-12:
+            rest = self._plan_from(qe, None, qT, scene, checker, dt, opts["goal_speed"], True, opts["max_expansions"],
+                                   opts["fallback_time"], opts["verify_plan"], opts["dominance"], {}, time.perf_counter())
+            if not rest.ok:
+                return failed
+        plan = failed
+        for margin in MARGINS:
+            timed = self.search.exact(route, sd0, qg, margin)
+            if timed is None:
+                return failed
+            brake = self._pieces(route, timed[1], qg, lead)
+            T1 = brake[-1].t0 + brake[-1].duration
+            after = [] if rest is None else [replace(p, t0=p.t0 + T1, entry="stop" if i == 0 else p.entry)
+                                             for i, p in enumerate(rest.pieces)]
+            method = "stop, then " + ("empty" if rest is None else rest.method)
+            plan = self._finish(brake + after, None, q, qT, dq, checker, dt, timings, t0, margin, method,
+                                opts["verify_plan"])
+            if plan.ok or not _limit_failure(plan.certificate):
+                break
+        return plan
 
     def route_duration(self, plan: Plan, margin: float = 0.0, stop_at_switches: bool = False) -> float | None:
         """The time-optimal duration of ``plan``'s own route (with ``margin``; stopping at every switch if
@@ -204,11 +241,15 @@ class Planner:
     def _plan_from(self, q0, moving, qT, scene, checker, dt, goal_speed, fallback, max_expansions,
                    fallback_time, verify_plan, dominance, timings, t_start, start_velocity=None,
                    direct: bool = True, lead=None, start_q=None,
-                   use_library: bool = True) -> Plan:
+                   use_library: bool = True, prefer_direct: bool = True) -> Plan:
         names = tuple(self.robot.joint_names)
         gs = _speed_interval(goal_speed)
         if moving is None and np.max(np.abs(q0 - qT)) <= 1e-12:
             return _empty_plan(self.robot, q0, dt, timings, t_start)
+        if moving is None and direct and prefer_direct:
+            plan = self._direct(q0, qT, checker, dt, gs, timings, t_start, verify_plan)
+            if plan is not None:
+                return plan
         qg = QueryGraph(self.library.graph)
         start_node, start_speed, prefix_end = START, 0.0, None
         if moving is not None:
@@ -245,7 +286,7 @@ class Planner:
             added = attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k, direct=direct,
                            checker=checker, resolution=self.resolution)
         kinds = set(added.values())
-        if use_library and "direct" not in kinds:
+        if use_library and self.bridge_time > 0 and "direct" not in kinds:
             for side, q in (("start", q0), ("goal", qT)):
                 if side not in kinds and not (side == "start" and moving is not None):
                     added.update(bridge(qg, self.library, self.robot, self.index, checker, q, side,
@@ -288,7 +329,7 @@ class Planner:
                     profiles = timed[1]
                 plan = self._finish(self._pieces(route, profiles, qg, lead), rp,
                                     q0 if start_q is None else start_q, qT, start_velocity, checker, dt,
-                                    timings, t_start, margin, method, verify_plan)
+                                    timings, t_start, margin, method, verify_plan, at_rest=gs == (0.0, 0.0))
                 if plan.ok or not _limit_failure(plan.certificate):
                     break
             if plan.ok:
@@ -302,6 +343,33 @@ class Planner:
             return verified
         return Plan(False, last_reason or "no route", names, q0, qT, timings=_done(timings, t_start))
 
+    def _direct(self, q0, qT, checker, dt, gs, timings, t_start, verify_plan) -> Plan | None:
+        """The straight line from start to goal, when it is collision-free: the shortest path in joint
+        space, taken without searching the library (``prefer_direct=False`` searches anyway)."""
+        from pathgraph.path import HermitePath
+        from .search import RouteStep
+        t = time.perf_counter()
+        line = HermitePath(q0, qT, qT - q0, qT - q0)
+        free = checker.path_valid(line, self.resolution)
+        timings["attach"] = time.perf_counter() - t
+        if not free:
+            return None
+        qg = QueryGraph(self.library.graph)
+        qg.paths["direct"] = (line, [0.0, 1.0])
+        route = (RouteStep("direct", 0.0, 1.0, 1.0),)
+        plan = None
+        for margin in MARGINS:
+            t = time.perf_counter()
+            timed = self.search.exact(route, 0.0, qg, margin, gs)
+            timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
+            if timed is None:
+                return None
+            plan = self._finish(self._pieces(route, timed[1], qg), None, q0, qT, None, checker, dt, timings,
+                                t_start, margin, "direct", verify_plan, at_rest=gs == (0.0, 0.0))
+            if plan.ok or not _limit_failure(plan.certificate):
+                return plan if plan.ok else None
+        return None
+
     def _pieces(self, route, profiles, qg, lead=None) -> list[Piece]:
         """Timed pieces of a route (after the ``lead`` piece of a retargeted plan, if any)."""
         pieces, t = ([], 0.0) if lead is None else ([lead], lead.t0 + lead.duration)
@@ -313,7 +381,8 @@ class Planner:
             t += prof.duration
         return pieces
 
-    def _finish(self, pieces, rp, q0, qT, v0, checker, dt, timings, t_start, margin, method, verify_plan) -> Plan:
+    def _finish(self, pieces, rp, q0, qT, v0, checker, dt, timings, t_start, margin, method, verify_plan,
+                at_rest: bool = True) -> Plan:
         t = time.perf_counter()
         traj = sample_pieces(self.robot, pieces, dt)
         timings["trajectory"] = time.perf_counter() - t
@@ -323,7 +392,8 @@ class Planner:
             from pathgraph.plan import Motion
             cert = verify(self.robot, Motion(tuple(pieces)), checker=checker, start=q0, goal=qT,
                           start_velocity=np.zeros_like(q0) if v0 is None else v0,
-                          goal_velocity=np.zeros_like(qT), samples=traj, resolution=self.resolution)
+                          goal_velocity=np.zeros_like(qT) if at_rest else None, samples=traj,
+                          resolution=self.resolution)
         timings["verify"] = time.perf_counter() - t
         ok = cert is None or cert.passed
         info = {"margin": margin, "expanded": getattr(rp, "expanded", 0), "pruned": getattr(rp, "pruned", 0),
