@@ -60,13 +60,15 @@ def _nearest(tree: cKDTree, q: np.ndarray, k: int) -> list[int]:
 
 
 def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, goal: np.ndarray, k: int = 6,
-           start_dq: np.ndarray | None = None, direct: bool = True, checker=None, resolution: float = 0.02) -> dict:
+           start_dq: np.ndarray | None = None, direct: bool = True, checker=None, resolution: float = 0.02,
+           goal_side: bool = True, tag: str = "") -> dict:
     """Add the start and goal primitives (and the direct one) to ``qg``; START and GOAL are its nodes.
 
     ``start_dq``: q'(s) of the path the robot is moving along when it reaches ``start`` (the new primitives
     leave along it and START switches onto them at speed); None for a start at rest.
     ``checker``: candidates are checked for collision (at ``resolution``) before their sets are computed,
-    and only collision-free ones are added. Returns {name: "start" | "goal" | "direct"} of those added."""
+    and only collision-free ones are added. ``goal_side=False`` attaches the start only; ``tag`` prefixes
+    the start side's names. Returns {name: "start" | "goal" | "direct"} of those added."""
     qg.q[START], qg.q[GOAL] = start, goal
     start_tangent = None if start_dq is None else start_dq / np.linalg.norm(start_dq)
     cand = []                          # (name, path, kind, configuration index)
@@ -84,10 +86,10 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
         dq0 = chord if start_tangent is None else L * start_tangent
         forward = start_tangent is None or float(start_tangent @ chord) >= MIN_ALIGNMENT * L
         if abs(cos) >= MIN_ALIGNMENT and forward:     # tangent to the library there: at-speed switches
-            cand.append((f"start-{i}", HermitePath(start, c, dq0, np.sign(cos) * L * t), "start", i))
+            cand.append((f"{tag}start-{i}", HermitePath(start, c, dq0, np.sign(cos) * L * t), "start", i))
         # straight there (it stops at its ends, unless aligned)
-        cand.append((f"start-line-{i}", HermitePath(start, c, chord, chord), "start", i))
-    for i in _nearest(index.arr_tree, goal, k):
+        cand.append((f"{tag}start-line-{i}", HermitePath(start, c, chord, chord), "start", i))
+    for i in (_nearest(index.arr_tree, goal, k) if goal_side else ()):
         c = index.arr_q[i]
         chord = goal - c
         L = float(np.linalg.norm(chord))
@@ -104,9 +106,9 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
     L = float(np.linalg.norm(goal - start))
     if direct and L > _SAME:
         chord = goal - start
-        cand.append(("direct", HermitePath(start, goal, chord, chord), "direct", -1))
+        cand.append((f"{tag}direct", HermitePath(start, goal, chord, chord), "direct", -1))
         if start_tangent is not None and float(start_tangent @ chord) >= MIN_ALIGNMENT * L:
-            cand.append(("direct-curve", HermitePath(start, goal, L * start_tangent, chord), "direct", -1))
+            cand.append((f"{tag}direct-curve", HermitePath(start, goal, L * start_tangent, chord), "direct", -1))
     if checker is not None:
         cand = [c for c in cand if checker.path_valid(c[1], resolution)]
     if not cand:

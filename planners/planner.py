@@ -271,6 +271,11 @@ class Planner:
                     qg.add_edge(prefix_end if u == START else u, v, **d)
             qg.q.update({n: x for n, x in sub.q.items() if n != START})
             qg.paths.update(sub.paths)
+            # or leave the current piece right away, along its direction (at speed): to the goal directly
+            # or to the library
+            now = attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k, start_dq=current(0.0, 1),
+                         checker=checker, resolution=self.resolution, goal_side=False, tag="now-")
+            added_sub.update(now)
             valid_current = checker.path_valid(current, self.resolution)
             if not valid_current:
                 raise InfeasibleError("the rest of the current piece collides with the new scene: stop first")
