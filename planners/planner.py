@@ -24,8 +24,10 @@ from pathgraph.verify import verify
 from .attach import GOAL, START, NodeIndex, attach, bridge
 from .search import QueryGraph, RouteSearch
 
-#: Margins tried in turn until the verifier passes the time-optimal plan (limits between grid points).
-MARGINS = (0.0, 0.01, 0.03, 0.1)
+#: Timings of a route tried with growing margins until the verifier passes it (limits between grid points).
+MARGIN_TRIALS = 5
+MAX_MARGIN = 0.3
+DYNAMIC_LIMITS = ("torque_limits", "velocity_limits", "acceleration_limits")
 #: Scenes whose collision checkers and validation results are kept (least recently used dropped).
 MAX_SCENES = 32
 
@@ -204,21 +206,16 @@ class Planner:
                                    opts["fallback_time"], opts["verify_plan"], opts["dominance"], {}, time.perf_counter())
             if not rest.ok:
                 return failed
-        plan = failed
-        for margin in MARGINS:
-            timed = self.search.exact(route, sd0, qg, margin)
-            if timed is None:
-                return failed
-            brake = self._pieces(route, timed[1], qg, lead)
+        def make(profiles, margin):
+            brake = self._pieces(route, profiles, qg, lead)
             T1 = brake[-1].t0 + brake[-1].duration
             after = [] if rest is None else [replace(p, t0=p.t0 + T1, entry="stop" if i == 0 else p.entry)
                                              for i, p in enumerate(rest.pieces)]
             method = "stop, then " + ("empty" if rest is None else rest.method)
-            plan = self._finish(brake + after, None, q, qT, dq, checker, dt, timings, t0, margin, method,
+            return self._finish(brake + after, None, q, qT, dq, checker, dt, timings, t0, margin, method,
                                 opts["verify_plan"])
-            if plan.ok or not _limit_failure(plan.certificate):
-                break
-        return plan
+        plan = self._with_margins(route, sd0, qg, (0.0, 0.0), make)
+        return failed if plan is None else plan
 
     def route_duration(self, plan: Plan, margin: float = 0.0, stop_at_switches: bool = False) -> float | None:
         """The time-optimal duration of ``plan``'s own route (with ``margin``; stopping at every switch if
@@ -326,17 +323,11 @@ class Planner:
         if rp is not None:
             route, profiles = rp.route, rp.profiles
             method = "direct" if [s.primitive for s in route] == ["direct"] else "library"
-            for margin in MARGINS:     # the same route with a margin until the limits hold between samples
-                if margin > 0:
-                    timed = self.search.exact(route, start_speed, qg, margin, gs)
-                    if timed is None:
-                        break
-                    profiles = timed[1]
-                plan = self._finish(self._pieces(route, profiles, qg, lead), rp,
+            def make(profiles, margin):
+                return self._finish(self._pieces(route, profiles, qg, lead), rp,
                                     q0 if start_q is None else start_q, qT, start_velocity, checker, dt,
                                     timings, t_start, margin, method, verify_plan, at_rest=gs == (0.0, 0.0))
-                if plan.ok or not _limit_failure(plan.certificate):
-                    break
+            plan = self._with_margins(route, start_speed, qg, gs, make, profiles)
             if plan.ok:
                 return plan
             verified = plan
@@ -362,18 +353,35 @@ class Planner:
         qg = QueryGraph(self.library.graph)
         qg.paths["direct"] = (line, [0.0, 1.0])
         route = (RouteStep("direct", 0.0, 1.0, 1.0),)
-        plan = None
-        for margin in MARGINS:
-            t = time.perf_counter()
-            timed = self.search.exact(route, 0.0, qg, margin, gs)
-            timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
-            if timed is None:
-                return None
-            plan = self._finish(self._pieces(route, timed[1], qg), None, q0, qT, None, checker, dt, timings,
+
+        def make(profiles, margin):
+            return self._finish(self._pieces(route, profiles, qg), None, q0, qT, None, checker, dt, timings,
                                 t_start, margin, "direct", verify_plan, at_rest=gs == (0.0, 0.0))
+        plan = self._with_margins(route, 0.0, qg, gs, make)
+        return plan if plan is not None and plan.ok else None
+
+    def _long_grid(self, path) -> np.ndarray:
+        """The exact pass's grid for a path made at query time: as fine per radian as a library primitive's."""
+        from pathgraph.sets import make_grid
+        return make_grid(_grid_steps(path.length(), self.library.params["n_grid"] * self.search.refine))
+
+    def _with_margins(self, route, start_speed, qg, gs, make, profiles=None) -> Plan | None:
+        """Time ``route`` and certify it, raising the margin until the verifier passes the limits between
+        samples: margin' = 1 - (1 - margin) / (worst value/limit) + 0.1 %, at most MARGIN_TRIALS times.
+        ``make(profiles, margin) -> Plan``; None if the route cannot be timed at all."""
+        margin, plan = 0.0, None
+        for _ in range(MARGIN_TRIALS):
+            if profiles is None or margin > 0:
+                timed = self.search.exact(route, start_speed, qg, margin, gs)
+                if timed is None:
+                    return plan
+                profiles = timed[1]
+            plan = make(profiles, margin)
             if plan.ok or not _limit_failure(plan.certificate):
-                return plan if plan.ok else None
-        return None
+                return plan
+            worst = max(plan.certificate.checks[k]["value"] for k in DYNAMIC_LIMITS if k in plan.certificate.checks)
+            margin = min(MAX_MARGIN, max(margin + 0.002, 1.0 - (1.0 - margin) / worst + 0.001))
+        return plan
 
     def _pieces(self, route, profiles, qg, lead=None) -> list[Piece]:
         """Timed pieces of a route (after the ``lead`` piece of a retargeted plan, if any)."""
@@ -424,30 +432,35 @@ class Planner:
         from .search import RouteStep
         if smooth:
             qg.paths["fallback"] = (path, [0.0, 1.0])
+            qg.grids["fallback"] = self._long_grid(path)
             route = (RouteStep("fallback", 0.0, 1.0, 1.0),)
         else:
             route = []
             for k, piece in enumerate(path.pieces):
                 qg.paths[f"fallback-{k}"] = (piece, [0.0, 1.0])
+                qg.grids[f"fallback-{k}"] = self._long_grid(piece)
                 route.append(RouteStep(f"fallback-{k}", 0.0, 1.0, 1.0 if k == 0 else None))
             route = tuple(route)
-        plan = None
-        for margin in MARGINS:
-            timed = self.search.exact(route, 0.0, qg, margin)
-            if timed is None:
-                return Plan(False, "no route in the library, and the RRTConnect path cannot be timed within the "
-                            "limits", names, q0, qT, method="fallback (RRTConnect)", timings=_done(timings, t_start))
-            pieces = self._pieces(route, timed[1], qg)
-            plan = self._finish(pieces, None, q0, qT, None, checker, dt, timings, t_start, margin,
-                                "fallback (RRTConnect)", verify_plan)
-            if plan.ok or not _limit_failure(plan.certificate):
-                return plan
+
+        def make(profiles, margin):
+            return self._finish(self._pieces(route, profiles, qg), None, q0, qT, None, checker, dt, timings,
+                                t_start, margin, "fallback (RRTConnect)", verify_plan)
+        plan = self._with_margins(route, 0.0, qg, (0.0, 0.0), make)
+        if plan is None:
+            return Plan(False, "no route in the library, and the RRTConnect path cannot be timed within the "
+                        "limits", names, q0, qT, method="fallback (RRTConnect)", timings=_done(timings, t_start))
         return plan
 
 
+def _grid_steps(length: float, base: int) -> int:
+    """Grid steps for a path of joint-space ``length`` rad: ``base`` per 1.5 rad (at least ``base``)."""
+    return int(min(10 * base, base * max(1.0, np.ceil(length / 1.5))))
+
+
 def _limit_failure(cert) -> bool:
+    """The certificate failed on torque, velocity or acceleration only (a margin can cure that)."""
     return cert is not None and not cert.passed and all(
-        v["passed"] for k, v in cert.checks.items() if not k.endswith("_limits"))
+        v["passed"] for k, v in cert.checks.items() if k not in DYNAMIC_LIMITS)
 
 
 def _done(timings: dict, t_start: float) -> dict:
