@@ -69,7 +69,7 @@ def stage_rows(robot: Robot, dyn: PathDynamics, names: tuple[str, ...], margin: 
         R += [ddq, -ddq]
         W += [np.broadcast_to(acc, dq.shape), np.broadcast_to(acc, dq.shape)]
     xcap = np.full(dq.shape[:-1], np.inf)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):   # tiny q' -> no cap (inf)
         if "velocity" in names:                 # q'_j² x <= vmax_j²
             vmax = scale * robot.velocity_limit
             cap = np.where(dq != 0.0, (vmax / np.abs(dq)) ** 2, np.inf)

@@ -301,6 +301,10 @@ class Robot:
 
     def check_configuration(self, q, name: str = "q") -> np.ndarray:
         """``q`` as a (dof,) array, or a RobotError if it is malformed or outside the joint limits."""
+        size = np.size(q) if isinstance(q, (list, tuple, np.ndarray)) else None
+        if size is not None and size != self.dof:
+            raise RobotError(f"{name} must have {self.dof} joint positions ({', '.join(self.joint_names)}), "
+                             f"got {size}")
         q = finite_array(q, name, shape=(self.dof,), error=RobotError)
         bad = np.flatnonzero((q < self.position_lower - 1e-9) | (q > self.position_upper + 1e-9))
         if bad.size:

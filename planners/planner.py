@@ -110,6 +110,13 @@ class Planner:
             q = solve_ik(self.robot, pose, seeds=[s for s in seeds if s is not None], checker=checker)
         else:
             q = self.robot.check_configuration(value, name)
+        g = self.robot.rnea(q[None], np.zeros((1, q.size)), np.zeros((1, q.size)))[0]
+        over = np.abs(g) > self.robot.torque_limit
+        if np.any(over):
+            j = int(np.flatnonzero(over)[0])
+            raise InfeasibleError(f"the torque limits cannot hold the robot against gravity at the {name}: "
+                                  f"{self.robot.joint_names[j]} needs |g| = {abs(g[j]):.4g} N·m, limit "
+                                  f"{self.robot.torque_limit[j]:.4g}")
         if not checker.is_valid(q):
             pairs = checker.colliding_pairs(q)
             what = ", ".join(f"{a}-{b}" for a, b in pairs[:3]) or "outside the limits"

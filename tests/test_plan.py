@@ -206,3 +206,16 @@ def test_cli_plan(lib, configs, tmp_path):
     r = subprocess.run([sys.executable, "-m", "pathgraph", "plan", "--library", str(tmp_path / "none.db"),
                         "--start", fmt(a), "--goal", fmt(b), "--out", str(out)], capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1
+
+
+def test_goal_within_a_speed_interval(lib, panda, configs):
+    """A goal interval of path speed: the plan arrives at the goal moving, with ṡ inside the interval."""
+    a, b = configs[0], configs[1]
+    plan = lib.plan(a, b, goal_speed=(0.2, 0.3), fallback=False)
+    assert plan.ok, plan.reason
+    last = plan.pieces[-1]
+    assert 0.2 - 1e-9 <= last.profile.sd[-1] <= 0.3 + 1e-9
+    np.testing.assert_allclose(plan.trajectory.q[-1], b, atol=1e-9)
+    np.testing.assert_allclose(plan.trajectory.dq[-1], last.path(1.0, 1) * last.profile.sd[-1], rtol=1e-9)
+    with pytest.raises(pg.InputError, match="goal_speed"):
+        lib.plan(a, b, goal_speed=(0.5, 0.1))
