@@ -197,13 +197,13 @@ def sample_pieces(robot, pieces, dt: float) -> Trajectory:
     k = motion.piece_index(t)
     dof = robot.dof
     q, dq, ddq = (np.empty((t.size, dof)) for _ in range(3))
-    s, sd = np.empty(t.size), np.empty(t.size)
+    s, sd, sdd = np.empty(t.size), np.empty(t.size), np.empty(t.size)
     for i in np.unique(k):
         m = k == i
         q[m], dq[m], ddq[m], s[m], sd[m] = pieces[i].state(t[m])
+        sdd[m] = pieces[i].profile.sample(t[m] - pieces[i].t0)[2]
     last = pieces[-1]
     q[-1], dq[-1] = last.path(last.s1), last.path(last.s1, 1) * last.profile.sd[-1]
-    sdd = np.zeros(t.size)
     return Trajectory(t, s, sd, sdd, q, dq, ddq, robot.rnea(q, dq, ddq), tuple(robot.joint_names))
 
 

@@ -19,6 +19,8 @@ from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.path import SubPath
 from pathgraph.plan import Piece, Plan, sample_pieces
 from pathgraph.scene import Scene
+from pathgraph.segment import grid_segment_data
+from pathgraph.switching import tangent_ratio
 from pathgraph.verify import verify
 
 from .attach import GOAL, START, NodeIndex, attach, bridge
@@ -255,10 +257,11 @@ class Planner:
             if plan is not None:
                 return plan
         qg = QueryGraph(self.library.graph)
-        start_node, start_speed, prefix_end = START, 0.0, None
+        start_speed = 0.0
         if moving is not None:
             current, sd0, grid = moving
-            from pathgraph.segment import grid_segment_data
+            if not checker.path_valid(current, self.resolution):
+                raise InfeasibleError("the rest of the current piece collides with the new scene: stop first")
             seg = grid_segment_data(self.robot, current, grid, n_starts=self.library.params["n_starts"])
             qg.grids["current"] = grid
             qg.paths["current"] = (current, [0.0, 1.0])
@@ -280,13 +283,9 @@ class Planner:
             now = attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k, start_dq=current(0.0, 1),
                          checker=checker, resolution=self.resolution, goal_side=False, tag="now-")
             added_sub.update(now)
-            valid_current = checker.path_valid(current, self.resolution)
-            if not valid_current:
-                raise InfeasibleError("the rest of the current piece collides with the new scene: stop first")
             # switches from the end of the current piece onto the library at that configuration
             i = int(self.index.dep_tree.query(qe)[1])
             if np.max(np.abs(self.index.dep_q[i] - qe)) <= 1e-9:
-                from pathgraph.switching import tangent_ratio
                 for node, _ in self.index.dep_nodes[i]:
                     r = tangent_ratio(current(1.0, 1), self.library.primitives[node[0]](node[1], 1))
                     qg.add_edge(prefix_end, node, kind="switch", ratio=r, at_speed=r is not None)
