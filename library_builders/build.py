@@ -207,6 +207,18 @@ class _Progress:
         sys.stderr.flush()
 
 
+def _within_limits(robot: Robot, path, k: int):
+    """``path`` if it stays inside the joint limits (checked at 1,001 points), else an InputError."""
+    s = np.linspace(0.0, 1.0, 1001)
+    q = path(s)
+    out = (q < robot.position_lower - 1e-9) | (q > robot.position_upper + 1e-9)
+    if out.any():
+        i, j = np.argwhere(out)[0]
+        raise InputError(f"user path {k} leaves the joint limits: {robot.joint_names[j]} = {q[i, j]:.4g} at "
+                         f"s = {s[i]:.3g}, limits [{robot.position_lower[j]:.4g}, {robot.position_upper[j]:.4g}]")
+    return path
+
+
 # ----------------------------------------------------------------------------- the build
 def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, workers: int = 1,
                   scheduler: str | None = None, progress: bool = False, robot_name: str | None = None,
@@ -221,7 +233,7 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
     """
     if workers < 1:
         raise InputError(f"--workers must be a positive integer, got {workers}")
-    user = [path_to_dict(check_path(p, robot.dof)) for p in user_paths]
+    user = [path_to_dict(_within_limits(robot, check_path(p, robot.dof), k)) for k, p in enumerate(user_paths)]
     t0 = time.perf_counter()
     params = {"robot": robot_name or robot.name, "robot_identity": robot.identity(), "dof": robot.dof,
               "joint_names": robot.joint_names, "torque_limit": robot.torque_limit.tolist(),

@@ -45,6 +45,8 @@ class Library(LibraryData):
     def open(cls, path, robot: Robot | None = None, **planner_options) -> "Library":
         """Open a complete library file; ``robot`` defaults to the one it was built for."""
         lib = super().open(path, robot)
+        if not lib.primitives:
+            raise StorageError(f"{path} holds no primitives: nothing to plan with")
         lib.robot = library_robot(lib.params) if robot is None else robot
         lib.planner = Planner(lib, lib.robot, **planner_options)
         return lib

@@ -43,6 +43,12 @@ def files(lib, tmp_path_factory, ur5):
     (d / "bad-scene.yaml").write_text("world: {collision_objects: [{id: a, primitives: [{type: box}]}]}\n")
     (d / "words.json").write_text("{not json")
     sqlite3.connect(d / "empty.db").close()
+    hollow = d / "hollow.db"
+    hollow.write_bytes(data)
+    with sqlite3.connect(hollow) as c:
+        c.execute("DELETE FROM segments")
+        c.execute("DELETE FROM switches")
+        c.execute("DELETE FROM primitives")
     return d
 
 
@@ -97,6 +103,11 @@ PY_CASES = [
     ("limits-negative", lambda L, F, R: R.with_limits(torque_limit=-1.0), RobotError, "positive"),
     ("library-other-limits", lambda L, F, R: pg.Library.open(L.path, robot=R.with_limits(torque_limit=0.5)),
      StorageError, "robot"),
+    ("path-leaving-joint-limits", lambda L, F, R: build_library(R, str(F / "user.db"), BuildOptions(primitives=4),
+                                                                 user_paths=[pg.LinearPath(START, [4.0] + START[1:])]),
+     InputError, "leaves the joint limits"),
+    ("library-without-primitives", lambda L, F, R: pg.Library.open(str(F / "hollow.db")), StorageError,
+     "no primitives"),
     ("build-zero-primitives", lambda L, F, R: BuildOptions(primitives=0), InputError, "primitives"),
     ("build-negative-grid", lambda L, F, R: BuildOptions(primitives=10, n_grid=-3), InputError, "n-grid"),
     ("build-words-count", lambda L, F, R: BuildOptions(primitives="many"), InputError, "primitives"),
