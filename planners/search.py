@@ -5,13 +5,15 @@ interval is clipped to the states from which the segment can be finished (W(R_an
 segment's monotone transfer map; an at-speed switch scales it by ratio² (ṡ_b = ratio ṡ_a, eqs. 12-13), a
 stop-only switch keeps only rest. The goal is reached at rest through the last segment's R_rest.
 
-Time bounds are admissible (each segment at its fastest admissible speed; to the goal, the joint distance
-at the joint speed limits): a best-first branch and bound over simple routes (no primitive twice). A label
-is dropped when another label at the same node (and switching state) holds a superset of its speeds with a
-smaller time bound (dominance); the bound is not the time itself, so this can lose the optimum — the tests
-measure by how much against brute force. Every complete route is timed exactly (backward sets through the
-route, then the time-optimal forward profile); the search stops when no open label's bound beats the best
-exact time.
+Time bounds are admissible (each segment at its fastest admissible speed; to the goal, the larger of the
+joint distance at the joint speed limits and a per-query Dijkstra over the reversed graph weighted by the
+segment bounds): a best-first search over simple routes (no primitive twice). A label is dropped when
+another label at the same node (and switching state) holds a superset of its speeds with a smaller time
+bound (dominance); the bound is not the time itself, so this can lose the optimum — the tests measure by
+how much against brute force. A complete route goes back on the queue with its bound; when it comes out
+first it is validated (lazily, against the scene) and timed exactly (backward sets through the route, then
+the time-optimal forward profile) and queued again with that time; the first exactly timed route to come
+out is the best.
 
 The graph searched is a :class:`QueryGraph`: the library's graph (shared, never modified) plus the
 query's own nodes and edges (attachment primitives, the start) and the primitives a scene blocks.
