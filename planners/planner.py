@@ -432,7 +432,11 @@ class Planner:
         except InfeasibleError as exc:
             return Plan(False, f"no route in the library, and {exc}", names, q0, qT, method="fallback (RRTConnect)",
                         timings=_done(timings, t_start))
-        path, smooth = smooth_path(waypoints, checker, self.resolution)
+        try:
+            path, smooth = smooth_path(waypoints, checker, self.resolution)
+        except (InfeasibleError, InputError) as exc:      # RRTConnect's waypoints, not the caller's input
+            return Plan(False, f"no route in the library, and the RRTConnect path cannot be smoothed: {exc}",
+                        names, q0, qT, method="fallback (RRTConnect)", timings=_done(timings, t_start))
         timings["fallback"] = time.perf_counter() - t
         qg = QueryGraph(self.library.graph)
         from .search import RouteStep
