@@ -69,3 +69,11 @@ def finite_number(value, name: str) -> float:
     if not math.isfinite(x):
         raise InputError(f"{name} must be finite, got {x}")
     return x
+
+
+def positive_number(value, name: str) -> float:
+    """``value`` as a finite float > 0, else an InputError."""
+    x = finite_number(value, name)
+    if x <= 0:
+        raise InputError(f"{name} must be positive, got {value!r}")
+    return x

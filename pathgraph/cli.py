@@ -20,14 +20,21 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(EXIT_INPUT)
 
 
+def _output_file(flag: str, out: str | None) -> None:
+    """A PathgraphError unless ``out`` (if given) can be written as a file: not a directory, its folder exists."""
+    if out is None:
+        return
+    if os.path.isdir(out):
+        raise PathgraphError(f"{flag} {out} is a directory")
+    parent = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(parent):
+        raise PathgraphError(f"{flag}: directory {parent} does not exist")
+
+
 def _demo(args) -> int:
     from .demo import run_demo
     out = args.out
-    if os.path.isdir(out):
-        raise PathgraphError(f"--out {out} is a directory")
-    parent = os.path.dirname(os.path.abspath(out))
-    if not os.path.isdir(parent):
-        raise PathgraphError(f"--out: directory {parent} does not exist")
+    _output_file("--out", out)
     info = run_demo(out, n_grid=args.n_grid)
     lo, hi = info["slice_at_0.5"]
     print(f"time-optimal duration {info['time_optimal_s']:.4f} s; λ = 0.5: {info['lambda_0.5_s']:.4f} s; "
@@ -112,8 +119,7 @@ def _plan(args) -> int:
         if len(value) != lib.robot.dof:
             raise PathgraphError(f"{flag} needs {lib.robot.dof} joint positions, got {len(value)}")
     for flag, out in (("--out", args.out), ("--plot", args.plot), ("--csv", args.csv)):
-        if out is not None and (os.path.isdir(out) or not os.path.isdir(os.path.dirname(os.path.abspath(out)))):
-            raise PathgraphError(f"{flag} {out}: not a file in an existing directory")
+        _output_file(flag, out)
     plan = lib.plan(start, goal, args.scene, dt=args.dt)
     if not plan.ok:
         raise InfeasibleError(f"no plan: {plan.reason}")

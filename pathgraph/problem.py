@@ -25,7 +25,7 @@ import numpy as np
 from ._validate import finite_array, finite_number, positive_int
 from .errors import InputError
 from .robot import Robot
-from .scene import Scene
+from .scene import Scene, parse_yaml
 
 __all__ = ["Problem", "load_problems", "mbm_robot", "read_request"]
 
@@ -110,15 +110,7 @@ def _load_yaml(path: str | os.PathLike, what: str):
         raise InputError(f"cannot read {what} file {path}: {exc}") from None
     if not text.strip():
         raise InputError(f"{what} file {path} is empty")
-    import yaml
-    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-    try:
-        return yaml.load(text, Loader=loader)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise InputError(f"{what} file {path}: malformed YAML{at}: {problem}") from None
+    return parse_yaml(text, f"{what} file {path}")
 
 
 def _get(mapping, key: str, where: str, kind: type, kind_name: str):

@@ -353,12 +353,18 @@ def _load_text(text: str, source: str, json_first: bool):
             raise InputError(f"scene file {source}: malformed JSON at line {exc.lineno}, column {exc.colno}: "
                              f"{exc.msg}") from None
     try:
-        import yaml
+        import yaml  # noqa: F401  (is PyYAML installed? JSON only otherwise)
     except ImportError:  # pragma: no cover - a dependency
         try:
             return json.loads(text)
         except json.JSONDecodeError as exc:
             raise InputError(f"scene file {source}: not JSON ({exc.msg}) and PyYAML is not installed") from None
+    return parse_yaml(text, f"scene file {source}")
+
+
+def parse_yaml(text: str, label: str):
+    """YAML text parsed safely; an InputError naming ``label``, the line and the column if it is malformed."""
+    import yaml
     loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     try:
         return yaml.load(text, Loader=loader)
@@ -366,7 +372,7 @@ def _load_text(text: str, source: str, json_first: bool):
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise InputError(f"scene file {source}: malformed YAML{at}: {problem}") from None
+        raise InputError(f"{label}: malformed YAML{at}: {problem}") from None
 
 
 def _parse_own(data: dict, where: str) -> list[Obstacle]:

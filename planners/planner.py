@@ -13,6 +13,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from pathgraph._validate import positive_number, speed_interval
 from pathgraph.collision import make_checker
 from pathgraph.control import ActuationLaw
 from pathgraph.errors import InfeasibleError, InputError
@@ -133,7 +134,7 @@ class Planner:
         at both ends, in ``scene``. Infeasible queries give ``Plan(ok=False, reason=...)``; malformed
         ones an InputError."""
         t0 = time.perf_counter()
-        dt = _positive(dt, "dt")
+        dt = positive_number(dt, "dt")
         scene = self.scene(scene)
         checker = self.checker(scene)
         q0 = self.resolve(start, "start", checker)
@@ -155,7 +156,7 @@ class Planner:
             raise InputError(f"t must be a time in seconds, got {t!r}") from None
         if not np.isfinite(t) or not 0.0 <= t <= plan.duration:
             raise InputError(f"t = {t} lies outside the plan [0, {plan.duration:.6g}] s")
-        dt = _positive(options.pop("dt", plan.dt), "dt")
+        dt = positive_number(options.pop("dt", plan.dt), "dt")
         scene = self.scene(scene)
         checker = self.checker(scene)
         qT = self.resolve(goal, "goal", checker, seeds=[plan.goal])
@@ -249,7 +250,7 @@ class Planner:
                    direct: bool = True, lead=None, start_q=None,
                    use_library: bool = True, prefer_direct: bool = True) -> Plan:
         names = tuple(self.robot.joint_names)
-        gs = _speed_interval(goal_speed)
+        gs = _goal_speed(goal_speed)
         if moving is None and np.max(np.abs(q0 - qT)) <= 1e-12:
             return _empty_plan(self.robot, q0, dt, timings, t_start)
         if moving is None and direct and prefer_direct:
@@ -479,23 +480,10 @@ def _done(timings: dict, t_start: float) -> dict:
     return timings
 
 
-def _positive(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a number, got {value!r}") from None
-    if not np.isfinite(v) or v <= 0:
-        raise InputError(f"{name} must be positive and finite, got {v}")
-    return v
-
-
-def _speed_interval(value) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise InputError(f"goal_speed must be an interval (lo, hi) of path speed, got {value!r}") from None
-    if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo <= hi):
-        raise InputError(f"goal_speed must satisfy 0 <= lo <= hi (finite), got ({lo}, {hi})")
+def _goal_speed(value) -> tuple[float, float]:
+    lo, hi = speed_interval(value, "goal_speed")
+    if not np.isfinite(hi):
+        raise InputError(f"goal_speed must be finite, got ({lo}, {hi})")
     return lo, hi
 
 

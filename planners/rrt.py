@@ -35,7 +35,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from pathgraph._validate import finite_array, finite_number
+from pathgraph._validate import finite_array, positive_number
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.path import LinearPath, Path, PiecewisePath, SplinePath
 
@@ -91,13 +91,6 @@ def _seed(seed: int | None) -> None:
     with _ompl_log(ou.LOG_NONE):                  # "already started" is logged, the reseed still happens
         ou.RNG.setSeed(int(seed) % (2 ** 32 - 1) + 1)   # OMPL ignores 0
     _SEEDED = True
-
-
-def _positive(value, name: str) -> float:
-    x = finite_number(value, name)
-    if x <= 0:
-        raise InputError(f"{name} must be positive, got {value!r}")
-    return x
 
 
 def _endpoint(robot, checker, q, what: str) -> np.ndarray:
@@ -188,9 +181,9 @@ def plan_rrt_connect(robot, checker, start, goal, time_limit: float = 1.0, resol
                      simplify: bool = True, simplify_time: float = 1.0, seed: int | None = None) -> RRTResult:
     """RRTConnect from ``start`` to ``goal`` with timings (see :func:`rrt_connect`)."""
     _check_pair(robot, checker)
-    time_limit = _positive(time_limit, "time_limit")
-    resolution = _positive(resolution, "resolution")
-    simplify_time = _positive(simplify_time, "simplify_time")
+    time_limit = positive_number(time_limit, "time_limit")
+    resolution = positive_number(resolution, "resolution")
+    simplify_time = positive_number(simplify_time, "simplify_time")
     a = _endpoint(robot, checker, start, "start")
     b = _endpoint(robot, checker, goal, "goal")
     _seed(seed)
@@ -282,7 +275,7 @@ def smooth_path(waypoints, checker, resolution: float = 0.01, max_rounds: int = 
     w = _dedupe(finite_array(waypoints, "waypoints", ndim=2))
     if w.shape[1] != checker.dof:
         raise InputError(f"waypoints have {w.shape[1]} columns, the checker's robot has {checker.dof} joints")
-    resolution = _positive(resolution, "resolution")
+    resolution = positive_number(resolution, "resolution")
     if isinstance(max_rounds, bool) or not isinstance(max_rounds, (int, np.integer)) or max_rounds < 0:
         raise InputError(f"max_rounds must be a non-negative integer, got {max_rounds!r}")
     bad = _bad_segments(checker, w, resolution)
