@@ -25,7 +25,7 @@ import numpy as np
 from ._validate import finite_array, finite_number, positive_int
 from .errors import InputError
 from .robot import Robot
-from .scene import Scene, parse_yaml
+from .scene import Scene, parse_yaml, read_text_file
 
 __all__ = ["Problem", "load_problems", "mbm_robot", "read_request"]
 
@@ -99,15 +99,7 @@ def _joint_names(joint_names) -> list[str]:
 
 
 def _load_yaml(path: str | os.PathLike, what: str):
-    if not isinstance(path, (str, os.PathLike)):
-        raise InputError(f"{what} path must be a file path, got {path!r}")
-    p = _FsPath(path)
-    if not p.is_file():
-        raise InputError(f"{what} file not found: {path}" if not p.exists() else f"{what} path is not a file: {path}")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read {what} file {path}: {exc}") from None
+    text = read_text_file(path, what)
     if not text.strip():
         raise InputError(f"{what} file {path} is empty")
     return parse_yaml(text, f"{what} file {path}")

@@ -229,17 +229,8 @@ class Scene:
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> "Scene":
         """Read a MoveIt planning-scene YAML (MotionBenchMaker) or a scene in pathgraph's own format."""
-        if not isinstance(path, (str, os.PathLike)):
-            raise InputError(f"scene path must be a file path, got {path!r}")
-        p = _FsPath(path)
-        if not p.is_file():
-            raise InputError(f"scene file not found: {path}" if not p.exists()
-                             else f"scene path is not a file: {path}")
-        try:
-            text = p.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"cannot read scene file {path}: {exc}") from None
-        data = _load_text(text, str(path), json_first=p.suffix.lower() == ".json")
+        text = read_text_file(path, "scene")
+        data = _load_text(text, str(path), json_first=_FsPath(path).suffix.lower() == ".json")
         return cls.from_dict(data, source=str(path))
 
     @classmethod
@@ -360,6 +351,19 @@ def _load_text(text: str, source: str, json_first: bool):
         except json.JSONDecodeError as exc:
             raise InputError(f"scene file {source}: not JSON ({exc.msg}) and PyYAML is not installed") from None
     return parse_yaml(text, f"scene file {source}")
+
+
+def read_text_file(path, what: str) -> str:
+    """The UTF-8 text of the file ``path``; an InputError saying what is wrong (named as ``what``) if none."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise InputError(f"{what} path must be a file path, got {path!r}")
+    p = _FsPath(path)
+    if not p.is_file():
+        raise InputError(f"{what} file not found: {path}" if not p.exists() else f"{what} path is not a file: {path}")
+    try:
+        return p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read {what} file {path}: {exc}") from None
 
 
 def parse_yaml(text: str, label: str):

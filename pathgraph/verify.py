@@ -63,7 +63,8 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
     if not np.isfinite(T) or T < 0:
         return Certificate(False, f"duration {T} is not finite and non-negative")
     extra = [] if samples is None else samples.t
-    extra = np.concatenate([np.asarray(extra, float), [j[0] for j in motion.joins()]]) if motion.joins() else extra
+    joins = motion.joins()
+    extra = np.concatenate([np.asarray(extra, float), [j[0] for j in joins]]) if joins else extra
     t = _dense_times(T, step, extra)
     q, dq, ddq = motion.state(t)
     finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(ddq)))
@@ -86,7 +87,7 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
                f"{name} {r:.4f} x its limit at t = {t[k[0]]:.4f} s, joint {robot.joint_names[k[1]]}")
     # joins: q and q̇ continuous where one piece hands over to the next
     worst_q = worst_v = 0.0
-    for tj, qa, va, qb, vb in motion.joins():
+    for tj, qa, va, qb, vb in joins:
         worst_q = max(worst_q, float(np.max(np.abs(qa - qb))))
         worst_v = max(worst_v, float(np.max(np.abs(va - vb))))
     record("continuity_q", worst_q <= continuity_tol, worst_q, continuity_tol,
