@@ -22,7 +22,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import pathgraph as pg  # noqa: E402
-from library_builders.build import BuildOptions, build_library, find_endpoint_switches  # noqa: E402
+from library_builders.build import BuildOptions, build_library  # noqa: E402
+from pathgraph.switching import find_endpoint_switches  # noqa: E402
 from pathgraph.library import LibraryData  # noqa: E402
 
 

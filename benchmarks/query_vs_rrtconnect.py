@@ -136,7 +136,7 @@ def main() -> None:
             R["warm_ok"].append(warm.ok)
             if warm.ok:
                 R["warm_lat"].append(warm.timings["total"])
-                R["warm_noverify"].append(warm.timings["total"] - warm.timings.get("verify", 0.0))
+                R["warm_noverify"].append(warm.timings["total"] - warm.timings.get("certify", 0.0))
                 R["warm_dur"].append(warm.duration)
                 R["warm_ver"].append(warm.certificate.passed)
                 R["method"].append(warm.method)

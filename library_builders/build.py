@@ -21,12 +21,16 @@ from pathgraph.path import PiecewisePath, check_path, path_from_dict, path_to_di
 from pathgraph.robot import Robot
 from pathgraph.segment import segment_data, split_segment_data
 from pathgraph.storage import EDGE_COLLIDES, EDGE_MISALIGNED, EDGE_VALID, LibraryFile, blob, stored_path, unblob
-from pathgraph.switching import find_switches, tangent_ratio, tangent_ratios
-from planners.roadmap import Roadmap, build_roadmap, edge_path, reverse, sample_configurations
+from pathgraph.switching import ENDPOINT_TOL, find_endpoint_switches, tangent_ratio, tangent_ratios, user_switches
+from planners.roadmap import Roadmap, build_roadmap, edge_path, edge_ranks, reverse, sample_configurations
+from planners.workcell import task_region_vertices
 
 EDGE_CHUNK = 256        # roadmap edges per unit of collision work
 SEGMENT_CHUNK = 512     # primitives per unit of reach-avoid work
-SWITCH_TOL = 1e-9       # primitives that meet at a shared roadmap vertex meet exactly
+WORKCELL_PRIMITIVES_PER_VERTEX = 8.0   # measured on box_panda 1-30 -> 31-50: 4, 6, 8 (with k 8, 8, 12) gave 7, 9, 11 of 20
+WORKCELL_K = 12
+#: Stored with the options: a file built by another version of the builder's algorithm is not resumed.
+BUILDER_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -35,16 +39,31 @@ class BuildOptions:
 
     primitives: int
     seed: int = 0
-    k: int = 8                      # roadmap neighbours
+    k: int | None = None            # roadmap neighbours (default 8; 12 for a workcell with tasks)
     n_grid: int = 100               # grid intervals of every primitive's sets
     resolution: float = 0.02        # joint-space collision-check resolution (rad, infinity norm)
     backend: str = "coal"
     n_starts: int = 16              # transfer-map samples
     chains: float = 0.2             # share of the primitives that are chains of two edges through a vertex
+    scenes: tuple = ()              # instances of the workcell (pathgraph Scenes): primitives free in one of them
+    tasks: tuple = ()               # example queries (pathgraph.tasks.Task): roadmap vertices where the work is
 
     def __post_init__(self):
         from pathgraph._validate import finite_number, positive_int
         from pathgraph.collision import BACKENDS
+        from pathgraph.scene import Scene
+        from pathgraph.tasks import Task
+        for name, kind in (("scenes", Scene), ("tasks", Task)):
+            value = getattr(self, name)
+            if isinstance(value, (str, bytes, kind)) or not hasattr(value, "__iter__"):
+                raise InputError(f"{name} must be a list of {kind.__name__} objects, got {value!r}"[:300])
+            value = tuple(value)
+            bad = [type(v).__name__ for v in value if not isinstance(v, kind)]
+            if bad:
+                raise InputError(f"{name} must hold {kind.__name__} objects, got {bad[0]}")
+            object.__setattr__(self, name, value)
+        if self.k is None:              # a workcell's scenes block about half of the edges: more neighbours
+            object.__setattr__(self, "k", WORKCELL_K if self.tasks else 8)
         for name in ("primitives", "k", "n_grid", "n_starts"):
             positive_int(getattr(self, name), f"--{name.replace('_', '-')}")
         if self.n_starts < 2:
@@ -58,7 +77,19 @@ class BuildOptions:
         if self.backend not in BACKENDS:
             raise InputError(f"unknown collision backend {self.backend!r}; choose from {', '.join(BACKENDS)}")
 
+    def stored(self) -> dict:
+        """The options as stored in the library file: scenes by digest, tasks by count and digest."""
+        from pathgraph.tasks import tasks_digest
+        d = {k: v for k, v in self.__dict__.items() if k not in ("scenes", "tasks")}
+        d["scenes"] = [sc.digest() for sc in self.scenes]
+        d["tasks"] = {"count": len(self.tasks), "digest": tasks_digest(self.tasks) if self.tasks else None}
+        return d
+
     def n_vertices(self) -> int:
+        if self.tasks:
+            # a workcell: a scene blocks about half of the edges, so a vertex needs more of them than in
+            # free space for the roadmap to stay connected (about 5 primitives per vertex, measured)
+            return max(8, math.ceil(self.primitives / WORKCELL_PRIMITIVES_PER_VERTEX))
         # both directions of ~0.65 k/2 usable edges per vertex (alignment and collision drop some)
         return max(8, math.ceil(1.6 * self.primitives / (0.65 * self.k)))
 
@@ -79,14 +110,21 @@ class BuildSummary:
 _WORKER: dict = {}
 
 
-def _init_worker(robot: Robot, scene, backend: str) -> None:
+def _make_checker(robot: Robot, scenes: tuple, backend: str):
+    """The build's checker: robot only, one scene, or free in at least one of the workcell's instances."""
+    from pathgraph.collision import SceneSetChecker, make_checker
+    if len(scenes) > 1:
+        return SceneSetChecker(robot, scenes, backend)
+    return make_checker(robot, scenes[0] if scenes else None, backend)
+
+
+def _init_worker(robot: Robot, scenes: tuple, backend: str) -> None:
     """Per-process state: the robot and a collision checker (pinocchio Data is not shareable)."""
-    from pathgraph.collision import make_checker
     _WORKER["robot"] = robot
-    _WORKER["checker"] = make_checker(robot, scene, backend)
+    _WORKER["checker"] = _make_checker(robot, scenes, backend)
 
 
-def _init_pool_worker(robot: Robot, scene, backend: str) -> None:
+def _init_pool_worker(robot: Robot, scenes: tuple, backend: str) -> None:
     """A local worker process: one thread in the kernels, since the workers already share the cores; any
     CPU affinity inherited from a parent whose OpenMP threads were bound is lifted."""
     import numba
@@ -94,12 +132,12 @@ def _init_pool_worker(robot: Robot, scene, backend: str) -> None:
     from pathgraph.robot import set_threads
     numba.set_num_threads(1)
     set_threads(1)
-    _init_worker(robot, scene, backend)
+    _init_worker(robot, scenes, backend)
 
 
-def _state(robot=None, scene=None, backend="coal"):
+def _state(robot=None, scenes=(), backend="coal"):
     if "robot" not in _WORKER or (robot is not None and _WORKER["robot"] is not robot):
-        _init_worker(robot, scene, backend)
+        _init_worker(robot, scenes, backend)
     return _WORKER["robot"], _WORKER["checker"]
 
 
@@ -139,9 +177,9 @@ def compute_segments(task):
 class _Runner:
     """Maps work units over the current process, local worker processes, or a Dask cluster."""
 
-    def __init__(self, robot, scene, backend, workers: int = 1, scheduler: str | None = None,
+    def __init__(self, robot, scenes: tuple, backend, workers: int = 1, scheduler: str | None = None,
                  in_process: bool = True):
-        self.ctx = (robot, scene, backend)
+        self.ctx = (robot, scenes, backend)
         self.pool = self.client = self._checker = None
         if scheduler is not None:
             from distributed import Client
@@ -162,8 +200,7 @@ class _Runner:
         if self.local:
             return _WORKER["checker"]
         if self._checker is None:
-            from pathgraph.collision import make_checker
-            self._checker = make_checker(*self.ctx)
+            self._checker = _make_checker(*self.ctx)
         return self._checker
 
     @property
@@ -223,8 +260,14 @@ def _within_limits(robot: Robot, path, k: int):
 def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, workers: int = 1,
                   scheduler: str | None = None, progress: bool = False, robot_name: str | None = None,
                   user_paths=(), in_process: bool = True) -> BuildSummary:
-    """Build (or resume) the library ``out`` for ``robot`` (and ``scene``, whose colliding primitives are
-    dropped; without one the library serves any scene, checked at query time).
+    """Build (or resume) the library ``out`` for ``robot``.
+
+    Without a scene the library serves any scene (checked at query time). With one (``scene``, or one in
+    ``options.scenes``) its colliding primitives are dropped. With several (a workcell's instances) a
+    primitive is kept where it is free in at least one of them, and ``options.tasks`` (example queries)
+    put roadmap vertices at and around the tasks' ends and in their end-effector region
+    (planners/workcell.py). Tasks are resolved, and rejected if an end collides in every scene, before
+    any file is written.
 
     ``user_paths``: primitives of any pathgraph path type added to the roadmap's; their switches with each
     other and with the roadmap primitives (anywhere along them) come from ``find_switches``.
@@ -234,13 +277,24 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
     if workers < 1:
         raise InputError(f"--workers must be a positive integer, got {workers}")
     user = [path_to_dict(_within_limits(robot, check_path(p, robot.dof), k)) for k, p in enumerate(user_paths)]
+    scenes = ((scene,) if scene is not None else ()) + options.scenes
+    if len({s.digest() for s in scenes}) < len(scenes):
+        raise InputError("the same scene is given twice")
+    ends = None
+    if options.tasks:
+        from pathgraph.collision import make_checker
+        from pathgraph.tasks import resolve_tasks
+        checkers = [make_checker(robot, s, options.backend) for s in scenes] or [make_checker(robot, None,
+                                                                                           options.backend)]
+        ends = resolve_tasks(robot, options.tasks, checkers).reshape(-1, robot.dof)
     t0 = time.perf_counter()
     params = {"robot": robot_name or robot.name, "robot_identity": robot.identity(), "dof": robot.dof,
               "joint_names": robot.joint_names, "torque_limit": robot.torque_limit.tolist(),
               "velocity_limit": [float(v) for v in robot.velocity_limit],
               "constraints": list(robot.available_constraints),
-              "scene": None if scene is None else scene.digest(), "user_primitives": user,
-              **options.__dict__}
+              "scene": scenes[0].digest() if len(scenes) == 1 else None, "user_primitives": user,
+              "builder": BUILDER_VERSION,
+              **options.stored()}
     if robot_name is not None and robot_name.endswith(".urdf") and robot.srdf is not None:
         params["srdf"] = os.path.abspath(robot.srdf)        # Library.open rebuilds the robot from these
     lib, resumed = LibraryFile.create_or_resume(out, params)
@@ -248,10 +302,10 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
     runner = None
     timings = {}
     try:
-        runner = _Runner(robot, scene, options.backend, workers, scheduler, in_process)
+        runner = _Runner(robot, scenes, options.backend, workers, scheduler, in_process)
         t = time.perf_counter()
         if not lib.stage_done("roadmap"):
-            _stage_roadmap(lib, robot, options, runner)
+            _stage_roadmap(lib, robot, options, runner, ends, scenes)
         timings["roadmap"] = time.perf_counter() - t
         t = time.perf_counter()
         _stage_edges(lib, options, runner, show)
@@ -276,15 +330,26 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
         lib.close()
 
 
-def _stage_roadmap(lib: LibraryFile, robot: Robot, options: BuildOptions, runner: _Runner) -> None:
-    V = sample_configurations(robot.position_lower, robot.position_upper, options.n_vertices(),
-                              runner.checker.valid_many, options.seed)
-    roadmap = build_roadmap(V, options.k)
+def _stage_roadmap(lib: LibraryFile, robot: Robot, options: BuildOptions, runner: _Runner,
+                   ends: np.ndarray | None = None, scenes: tuple = ()) -> None:
+    """Vertices (uniform; for a workcell with tasks, at and around the tasks first: planners/workcell.py),
+    their k nearest neighbours and tangents."""
+    if ends is None:
+        V = sample_configurations(robot.position_lower, robot.position_upper, options.n_vertices(),
+                                  runner.checker.valid_many, options.seed)
+        kinds, first = None, np.zeros((0, 2), np.int64)
+    else:
+        V, kinds, first = task_region_vertices(robot, runner.checker, ends, options.n_vertices(), options.seed,
+                                               scenes, options.resolution, options.backend)
+    roadmap = build_roadmap(V, options.k, first)
     with lib.transaction() as c:
         c.executemany("INSERT INTO vertices VALUES (?, ?, ?)",
                       [(i, blob(q), blob(t)) for i, (q, t) in enumerate(zip(roadmap.vertices, roadmap.tangents))])
         c.executemany("INSERT INTO edges VALUES (?, ?, ?, NULL)",
                       [(e, int(i), int(j)) for e, (i, j) in enumerate(roadmap.edges)])
+        if kinds is not None:
+            lib.set_meta(c, "vertex_kinds", kinds)
+            lib.set_meta(c, "first_edges", first.tolist())
         lib.mark_stage(c, "roadmap")
 
 
@@ -316,8 +381,15 @@ def _stage_primitives(lib: LibraryFile, options: BuildOptions, user: list[dict],
     roadmap = Roadmap(V, T, np.zeros((0, 2), np.int64))
     n_chains = int(round(options.chains * options.primitives))
     n_edges = options.primitives - n_chains
-    candidates = []                                     # both directions of every valid edge, in edge order
-    for eid, i, j in lib.conn.execute("SELECT id, i, j FROM edges WHERE status = ? ORDER BY id", (EDGE_VALID,)):
+    valid = lib.conn.execute("SELECT id, i, j FROM edges WHERE status = ? ORDER BY id", (EDGE_VALID,)).fetchall()
+    # nearest neighbours first, so that every vertex gets its shortest edges before any vertex gets long
+    # ones (edges along the tasks' solutions first of all)
+    rank = edge_ranks(V, np.array([(i, j) for _, i, j in valid], dtype=np.int64).reshape(-1, 2), options.k)
+    first = {tuple(e) for e in (lib._meta_raw("first_edges") or [])}
+    order = sorted(range(len(valid)), key=lambda e: (-1 if tuple(valid[e][1:]) in first else int(rank[e]), e))
+    candidates = []                                     # both directions of every valid edge, by rank
+    for e in order:
+        eid, i, j = valid[e]
         fwd = edge_path(roadmap, i, j)
         candidates += [(i, j, eid, fwd), (j, i, eid, reverse(fwd))]
     chosen = candidates[:n_edges]
@@ -374,52 +446,7 @@ def _stage_segments(lib: LibraryFile, options: BuildOptions, runner: _Runner, sh
         show("reach-avoid", done, total)
 
 
-def find_endpoint_switches(starts: np.ndarray, ends: np.ndarray, d_start: np.ndarray, d_end: np.ndarray,
-                           tol: float = SWITCH_TOL) -> list[tuple[int, int, float | None]]:
-    """(a, b, ratio) for every primitive a whose end meets primitive b's start (a k-d tree over endpoints,
-    not all pairs); ratio = |q_a'(1)| / |q_b'(0)| where the tangents agree (eq. 11), None for stop-only."""
-    hits = cKDTree(ends).query_ball_tree(cKDTree(starts), tol)
-    a = np.repeat(np.arange(len(hits)), [len(h) for h in hits])
-    b = np.fromiter((j for h in hits for j in sorted(h)), dtype=np.int64, count=a.size)
-    keep = a != b
-    a, b = a[keep], b[keep]
-    ratio, ok = tangent_ratios(d_end[a], d_start[b])
-    return [(int(i), int(j), float(r) if k else None) for i, j, r, k in zip(a, b, ratio, ok)]
-
-
-def _user_switches(paths: list, user_ids: list[int], tol: float = 1e-6) -> list[tuple[int, int, float, float, float | None]]:
-    """Switches of user primitives with every primitive, anywhere along them: candidate pairs from a k-d
-    tree over dense samples (about 0.02 rad apart), then ``find_switches`` on each candidate pair."""
-    if not user_ids:
-        return []
-    samples, owner = [], []
-    for pid, p in enumerate(paths):
-        n = int(np.clip(np.ceil(p.length(32) / 0.02), 8, 2000))
-        q = p(np.linspace(0, 1, n))
-        samples.append(q)
-        owner.append(np.full(n, pid))
-    pts, who = np.concatenate(samples), np.concatenate(owner)
-    step = max(float(np.max(np.linalg.norm(np.diff(s, axis=0), axis=1))) for s in samples)
-    tree = cKDTree(pts)
-    pairs = set()
-    for u in user_ids:
-        for hits in tree.query_ball_point(samples[u], tol + step):
-            pairs.update((min(u, int(o)), max(u, int(o))) for o in set(who[hits]) if o != u)
-    out = []
-    for a, b in sorted(pairs):
-        for w in find_switches(paths[a], paths[b], tol=tol, method="general"):
-            points = [(w.s_a, w.s_b)] if not w.overlap else [(w.s_a_range[0], w.s_b_range[0]),
-                                                              (w.s_a_range[1], w.s_b_range[1])]
-            for s_a, s_b in points:
-                r = tangent_ratio(paths[a](s_a, 1), paths[b](s_b, 1))
-                if s_a > 0.0 and s_b < 1.0:                  # leave a after moving on it, onto what is left of b
-                    out.append((a, b, float(s_a), float(s_b), r))
-                if s_b > 0.0 and s_a < 1.0:
-                    out.append((b, a, float(s_b), float(s_a), None if r is None else 1.0 / r))
-    return out
-
-
-def _chain_joint_switches(paths, chain_ids, starts, ends, d0, d1, tol: float = SWITCH_TOL):
+def _chain_joint_switches(paths, chain_ids, starts, ends, d0, d1, tol: float = ENDPOINT_TOL):
     """Switches at the vertices inside chains: onto primitives leaving there, from primitives ending
     there, and between chains passing through the same vertex (k-d trees; tangents classified at once)."""
     if not chain_ids:
@@ -458,8 +485,13 @@ def _stage_switches(lib: LibraryFile) -> None:
     users = [pid for pid, kind, _ in rows if kind == "user"]
     if users:
         paths = [p if p is not None else stored_path(k, x) for p, (_, k, x) in zip(paths, rows)]
-        found += _user_switches(paths, users)
+        found += user_switches(paths, users)
+    grid = np.linspace(0.0, 1.0, lib.meta("params")["n_grid"] + 1)
+
+    def on_grid(s: float) -> float:          # where the segments will split (make_grid snaps to grid points)
+        k = int(np.argmin(np.abs(grid - s)))
+        return float(grid[k]) if abs(grid[k] - s) <= 1e-12 else float(s)
     with lib.transaction() as c:
         c.executemany("INSERT OR IGNORE INTO switches VALUES (?, ?, ?, ?, ?, ?)",
-                      [(a, b, s_a, s_b, r, int(r is not None)) for a, b, s_a, s_b, r in found])
+                      [(a, b, on_grid(s_a), on_grid(s_b), r, int(r is not None)) for a, b, s_a, s_b, r in found])
         lib.mark_stage(c, "switches")

@@ -68,14 +68,16 @@ def _load_robot(name: str, srdf: str | None):
 def _build(args) -> int:
     from library_builders.build import BuildOptions, build_library
     from .scene import Scene
+    from .tasks import load_tasks
     robot, name = _load_robot(args.robot, args.srdf)
-    scene = Scene.from_file(args.scene) if args.scene else None
+    scenes = [Scene.from_file(f) for f in args.scene or ()]
+    tasks = [t for f in args.tasks or () for t in load_tasks(f, robot)]
     for flag, value in (("--primitives", args.primitives), ("--workers", args.workers)):
         if value is not None and value < 1:
             raise PathgraphError(f"{flag} must be a positive integer, got {value}")
     options = BuildOptions(primitives=args.primitives, seed=args.seed, n_grid=args.n_grid,
-                           resolution=args.resolution)
-    summary = build_library(robot, args.out, options, scene=scene, workers=args.workers or 1,
+                           resolution=args.resolution, scenes=scenes, tasks=tasks)
+    summary = build_library(robot, args.out, options, workers=args.workers or 1,
                             scheduler=args.scheduler, progress=True, robot_name=name)
     sw = summary.switches
     print(f"{'resumed' if summary.resumed else 'built'} {summary.path}: {summary.primitives} primitives "
@@ -95,9 +97,15 @@ def _info(args) -> int:
         sw = info["switches"]
         print(f"{info['path']}: robot {info['robot']} ({info['dof']} joints, identity {info['robot_identity']})")
         print(f"  primitives {info['primitives']} of {info['requested']} requested ({info['chains']} chains of two "
-              f"edges, {info['user_primitives']} user), {info['vertices']} roadmap vertices")
+              f"edges, {info['user_primitives']} user, learned {info.get('learned', 0)}), "
+              f"{info['vertices']} roadmap vertices")
         print(f"  switches   {sw['at_speed']} at speed, {sw['stop_only']} stop-only")
-        print(f"  scene      {info['scene'] or 'none (serves any scene, checked at query time)'}")
+        wc = info.get("workcell")
+        if wc and (wc["scenes"] > 1 or wc["tasks"]):
+            plural = lambda n, w: f"{n} {w}{'' if n == 1 else 's'}"      # noqa: E731
+            print(f"  workcell: {plural(wc['scenes'], 'scene')}, {plural(wc['tasks'], 'task')}")
+        else:
+            print(f"  scene      {info['scene'] or 'none (serves any scene, checked at query time)'}")
         print(f"  complete   {str(info['complete']).lower()}")
         print(f"  digest     {info['digest']}")
     return EXIT_OK
@@ -113,14 +121,14 @@ def _joints(text: str, flag: str) -> list[float]:
 
 def _plan(args) -> int:
     from .facade import Library
-    lib = Library.open(args.library)
+    lib = Library.open(args.library, writable=args.learn)
     start, goal = _joints(args.start, "--start"), _joints(args.goal, "--goal")
     for flag, value in (("--start", start), ("--goal", goal)):
         if len(value) != lib.robot.dof:
             raise PathgraphError(f"{flag} needs {lib.robot.dof} joint positions, got {len(value)}")
     for flag, out in (("--out", args.out), ("--plot", args.plot), ("--csv", args.csv)):
         _output_file(flag, out)
-    plan = lib.plan(start, goal, args.scene, dt=args.dt)
+    plan = lib.plan(start, goal, args.scene, dt=args.dt, timeout=args.timeout, learn=args.learn)
     if not plan.ok:
         raise InfeasibleError(f"no plan: {plan.reason}")
     plan.write_json(args.out)
@@ -133,6 +141,11 @@ def _plan(args) -> int:
           f"({plan.info.get('switches_at_speed', 0)} switches at speed, {plan.info.get('stops', 0)} stops), "
           f"{len(plan.trajectory.t)} points every {plan.dt:g} s, certificate "
           f"{'passed' if plan.certificate.passed else 'FAILED'}; planned in {plan.timings['total'] * 1e3:.1f} ms")
+    if args.learn and plan.info.get("learned"):
+        print(f"learned {plan.info['learned']} primitives: {args.library} holds {len(lib.primitives)}, "
+              f"{lib.learned} learned")
+    elif args.learn:
+        print(f"learned nothing: {plan.info.get('learn')}")
     for path in (args.out, args.csv, args.plot):
         if path:
             print(f"wrote {path}")
@@ -143,7 +156,7 @@ def _serve(args) -> int:
     from .service import serve
     if not 0 < args.port < 65536:
         raise PathgraphError(f"--port must lie in 1..65535, got {args.port}")
-    serve(args.library, host=args.host, port=args.port)
+    serve(args.library, host=args.host, port=args.port, learn=args.learn)
     return EXIT_OK
 
 
@@ -161,7 +174,12 @@ def build_parser() -> argparse.ArgumentParser:
     build = sub.add_parser("build", help="build (or resume) a primitive library")
     build.add_argument("--robot", required=True, help="example-robot-data name (panda, ur5) or a URDF path")
     build.add_argument("--srdf", help="SRDF with the disabled collision pairs (with a URDF)")
-    build.add_argument("--scene", help="scene (MoveIt YAML or pathgraph JSON/YAML); colliding primitives are dropped")
+    build.add_argument("--scene", action="append", metavar="FILE",
+                       help="scene (MoveIt YAML or pathgraph JSON/YAML); colliding primitives are dropped. Given "
+                            "several times: instances of a workcell (primitives free in at least one are kept)")
+    build.add_argument("--tasks", action="append", metavar="FILE",
+                       help="example queries of the workcell: a MoveIt MotionPlanRequest YAML, or a JSON/YAML list "
+                            "of {start, goal} (joints or end-effector poses); may be given several times")
     build.add_argument("--primitives", type=int, required=True, help="number of primitives")
     build.add_argument("--out", required=True, help="library file to write (SQLite)")
     build.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
@@ -185,11 +203,17 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--plot", help="PNG of the phase plane along the route and q, q̇, τ against time")
     plan.add_argument("--csv", help="CSV of the sampled trajectory")
     plan.add_argument("--dt", type=float, default=0.01, help="sample period in s (default: %(default)s)")
+    plan.add_argument("--timeout", type=float, default=5.0, metavar="SECONDS",
+                      help="wall-clock budget of the whole query, fallback included (default: %(default)s)")
+    plan.add_argument("--learn", action="store_true",
+                      help="add the path of a fallback answer to the library file (opened for writing)")
     plan.set_defaults(func=_plan)
     serve = sub.add_parser("serve", help="serve a library over HTTP (FastAPI; OpenAPI at /docs)")
     serve.add_argument("--library", required=True, help="library file (SQLite)")
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default: %(default)s)")
     serve.add_argument("--port", type=int, default=8000, help="port (default: %(default)s)")
+    serve.add_argument("--learn", action="store_true",
+                       help="add the paths of fallback answers to the library file (opened for writing)")
     serve.set_defaults(func=_serve)
     return parser
 

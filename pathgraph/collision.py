@@ -44,7 +44,7 @@ from .errors import InputError, PathError, RobotError
 from .robot import Robot
 from .scene import Obstacle, Scene
 
-__all__ = ["CollisionChecker", "CoalChecker", "FclChecker", "make_checker", "BACKENDS",
+__all__ = ["CollisionChecker", "CoalChecker", "FclChecker", "SceneSetChecker", "make_checker", "BACKENDS",
            "self_collision_pairs"]
 
 _LIMIT_TOL = 1e-9
@@ -551,3 +551,55 @@ def make_checker(robot: Robot, scene: Scene | None = None, backend: str = "coal"
         raise InputError(f"unknown option(s) {unknown} for the {backend} checker "
                          f"(allowed: {sorted(_OPTIONS[backend]) or 'none'})")
     return cls(robot, scene, **options)
+
+
+class SceneSetChecker:
+    """Validity in *at least one* of several scenes (instances of one workcell), for library builds.
+
+    A configuration or path is accepted when some instance leaves it free: the union of all instances'
+    obstacles is tried first (free there means free in every instance), then the instances one by one
+    until one is free. It offers the checker methods a build uses (``is_valid``, ``valid_many``,
+    ``path_valid``, ``within_limits``, ``colliding_pairs``); like a checker it is not thread-safe and
+    pickles as (robot, scenes, backend).
+    """
+
+    def __init__(self, robot: Robot, scenes, backend: str = "coal"):
+        self.robot, self.scenes, self.backend = robot, tuple(scenes), backend
+        if not self.scenes:
+            raise InputError("a scene set needs at least one scene")
+        union = Scene([o.moved(name=f"{k}/{o.name}") for k, s in enumerate(self.scenes) for o in s])
+        self.union = make_checker(robot, union, backend)
+        self.checkers = [make_checker(robot, s, backend) for s in self.scenes]
+        self.dof = robot.dof
+
+    def __reduce__(self):
+        return (SceneSetChecker, (self.robot, self.scenes, self.backend))
+
+    def within_limits(self, q) -> bool:
+        return self.union.within_limits(q)
+
+    def colliding_pairs(self, q) -> list[tuple[str, str]]:
+        """The pairs in collision in the first instance."""
+        return self.checkers[0].colliding_pairs(q)
+
+    def is_valid(self, q) -> bool:
+        return self.union.is_valid(q) or any(c.is_valid(q) for c in self.checkers)
+
+    def valid_many(self, Q) -> np.ndarray:
+        ok = self.union.valid_many(Q)
+        for c in self.checkers:
+            rest = np.flatnonzero(~ok)
+            if rest.size == 0:
+                break
+            ok[rest] = c.valid_many(np.asarray(Q)[rest])
+        return ok
+
+    def free_count(self, Q) -> np.ndarray:
+        """In how many instances each row of Q (n, dof) is valid."""
+        return np.sum([c.valid_many(Q) for c in self.checkers], axis=0)
+
+    def path_valid(self, path, resolution: float = 0.01) -> bool:
+        return self.union.path_valid(path, resolution) or any(c.path_valid(path, resolution) for c in self.checkers)
+
+    def __repr__(self) -> str:
+        return f"SceneSetChecker({self.robot.name!r}, {len(self.scenes)} scenes)"

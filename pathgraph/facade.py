@@ -7,14 +7,24 @@ never imports it (DESIGN: core <- planners <- builders <- faces).
 """
 from __future__ import annotations
 
+import logging
 import os
+import sqlite3
+import threading
 
+from planners.experience import learn_from, learnable
 from planners.planner import Planner
 
+from .errors import PathgraphError
 from .library import LibraryData
 from .plan import Plan
 from .robot import Robot
-from .storage import StorageError
+from .storage import LibraryChanged, StorageError
+
+log = logging.getLogger("pathgraph.learn")
+
+#: Scenes given to Library.prepare that are prepared again on the planner a learn swaps in.
+MAX_PREPARED = 8
 
 
 def library_robot(params: dict) -> Robot:
@@ -36,25 +46,112 @@ def library_robot(params: dict) -> Robot:
 
 
 class Library(LibraryData):
-    """A primitive library opened for planning: ``plan``, ``retarget``, ``prepare``."""
+    """A primitive library opened for planning: ``plan``, ``retarget``, ``prepare`` — and learning from
+    fallback answers (``plan(..., learn=True)``, planners/experience.py).
+
+    What it plans on is one immutable pair, the library's data (a :class:`LibraryData`) and its
+    Planner; a learn that adds primitives builds a new pair and swaps it in whole, under a lock. A query
+    reads the pair once, so queries in flight keep the old one. The data's attributes (``primitives``,
+    ``segments``, ``switches``, ``graph``, ``digest``, ``learned``, ...) are those of the current pair.
+    Opened ``writable``, learned primitives are added to the file (one transaction); otherwise they live in
+    memory only and no file is touched.
+    """
 
     robot: Robot
-    planner: Planner
+
+    def __init__(self, data: LibraryData, robot: Robot, *, writable: bool = False, **planner_options):
+        self.robot = robot
+        self.writable = bool(writable)
+        self._planner_options = dict(planner_options)
+        self._learn_lock = threading.Lock()
+        self._prepared: list = []               # scenes given to prepare(): prepared again after a learn
+        self._state = (data, Planner(data, robot, **planner_options))
+
+    def __getattr__(self, name):
+        # only for names not found on the instance or class: the current data's attributes
+        state = self.__dict__.get("_state")
+        if state is None or name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(state[0], name)
 
     @classmethod
-    def open(cls, path, robot: Robot | None = None, **planner_options) -> "Library":
-        """Open a complete library file; ``robot`` defaults to the one it was built for."""
-        lib = super().open(path, robot)
-        if not lib.primitives:
+    def open(cls, path, robot: Robot | None = None, writable: bool = False, **planner_options) -> "Library":
+        """Open a complete library file; ``robot`` defaults to the one it was built for. ``writable``:
+        what ``plan(..., learn=True)`` learns is added to the file (else kept in memory only)."""
+        data = LibraryData.open(path, robot)
+        if not data.primitives:
             raise StorageError(f"{path} holds no primitives: nothing to plan with")
-        lib.robot = library_robot(lib.params) if robot is None else robot
-        lib.planner = Planner(lib, lib.robot, **planner_options)
-        return lib
+        if writable:
+            folder = os.path.dirname(os.path.abspath(path))
+            if not (os.access(path, os.W_OK) and os.access(folder, os.W_OK)):   # SQLite writes its WAL beside it
+                raise StorageError(f"{path} cannot be opened for writing (the file and its folder must be writable)")
+        robot = library_robot(data.params) if robot is None else robot
+        return cls(data, robot, writable=writable, **planner_options)
 
-    def plan(self, start, goal, scene=None, **options) -> Plan:
+    @property
+    def data(self) -> LibraryData:
+        """The library data planned on now."""
+        return self._state[0]
+
+    @property
+    def planner(self) -> Planner:
+        """The planner of the library data planned on now."""
+        return self._state[1]
+
+    def plan(self, start, goal, scene=None, *, learn: bool = False, **options) -> Plan:
         """A certified plan from ``start`` to ``goal`` (joint configurations, or end-effector poses
-        ``{"frame", "position", "quaternion"}``) in ``scene`` (a Scene, a dict, or a file path)."""
-        return self.planner.plan(start, goal, scene, **options)
+        ``{"frame", "position", "quaternion"}``) in ``scene`` (a Scene, a dict, or a file path).
+
+        ``learn``: a certified fallback answer is added to the library (:meth:`learn`); the plan's
+        ``info`` then says how many primitives were learned (``"learned"``) and why (``"learn"``)."""
+        learn = bool(learn) or bool(getattr(options.get("options"), "learn", False))
+        plan = self.planner.plan(start, goal, scene, **options)
+        if learn:
+            self.learn(plan, scene, **options)
+        return plan
+
+    def learn(self, plan: Plan, scene=None, **options) -> int:
+        """Add the path of ``plan`` — a certified fallback answer to a query in ``scene`` with ``options``
+        — to the library as new primitives, unless the library already covers it
+        (planners/experience.py); returns how many primitives were added. A failure to learn (the file
+        cannot be written, ...) is reported in ``plan.info["learn"]`` and logged, never raised: the plan
+        stands."""
+        added, reason = 0, learnable(plan)
+        if reason is None:
+            with self._learn_lock:
+                try:
+                    added, reason = self._learn(plan, scene, options)
+                except (PathgraphError, sqlite3.Error, OSError) as exc:
+                    log.warning("learning from a fallback answer failed: %s", exc)
+                    reason = f"not learned: {exc}"
+                except Exception as exc:            # a bug in learning must not lose the answer
+                    log.error("learning from a fallback answer failed", exc_info=exc)
+                    reason = f"not learned: internal error: {type(exc).__name__}: {exc}"
+        if isinstance(plan.info, dict):
+            plan.info["learned"] = added
+            plan.info["learn"] = reason
+        return added
+
+    def _learn(self, plan, scene, options) -> tuple[int, str]:
+        data, planner = self._state
+        backend = self._planner_options.get("backend", "coal")
+        for attempt in (0, 1):
+            try:
+                out = learn_from(data.path if self.writable else None, data, self.robot, plan, planner=planner,
+                                 scene=scene, options=options, backend=backend)
+                break
+            except LibraryChanged:                   # another process learned into the file: take its library
+                if attempt:
+                    raise
+                data = LibraryData.open(data.path, self.robot)
+                planner = Planner(data, self.robot, **self._planner_options)
+                self._state = (data, planner)
+        if out.added:
+            planner = Planner(out.library, self.robot, **self._planner_options)
+            for prepared in list(self._prepared):    # warm before it is swapped in
+                planner.prepare(prepared)
+            self._state = (out.library, planner)
+        return out.added, out.reason
 
     def retarget(self, plan: Plan, t: float, goal, scene=None, **options) -> Plan:
         """Continue the executing ``plan`` from its state at time ``t`` to a new ``goal``."""
@@ -62,4 +159,6 @@ class Library(LibraryData):
 
     def prepare(self, scene) -> int:
         """Validate all primitives against a scene known in advance; returns how many it blocks."""
-        return self.planner.prepare(scene)
+        blocked = self.planner.prepare(scene)
+        self._prepared = [*self._prepared, scene][-MAX_PREPARED:]
+        return blocked

@@ -18,16 +18,25 @@ def library_info(path: str) -> dict:
     """What ``pathgraph info`` prints: robot, counts, switches by kind, completeness and digest."""
     lib = LibraryFile.open(path, require_complete=False)
     try:
+        return _info(lib, path)
+    finally:
+        lib.close()
+
+
+def _info(lib: LibraryFile, path) -> dict:
+    with lib.snapshot():                      # counts and digest of one state (a learn may commit meanwhile)
         params = lib.meta("params")
         counts = lib.counts()
         return {"path": str(path), "robot": params["robot"], "robot_identity": params["robot_identity"],
                 "dof": params["dof"], "primitives": counts["primitives"], "requested": params["primitives"],
                 "vertices": counts["vertices"], "chains": counts["chains"], "user_primitives": counts["user_primitives"],
-                "switches": counts["switches"],
+                "learned": counts["learned"], "switches": counts["switches"],
                 "complete": bool(lib.meta("complete")), "scene": params["scene"], "seed": params["seed"],
+                "workcell": {"scenes": len(params.get("scenes") or ()),
+                             "tasks": (params.get("tasks") or {}).get("count", 0),
+                             "scene_digests": params.get("scenes") or [],
+                             "vertex_kinds": lib._meta_raw("vertex_kinds")},
                 "n_grid": params["n_grid"], "resolution": params["resolution"], "digest": lib.digest()}
-    finally:
-        lib.close()
 
 
 class LibraryData:
@@ -37,7 +46,7 @@ class LibraryData:
         self.path = str(path)
         self.params = params
         self.primitives = primitives                               # pathgraph paths, by id
-        self.kinds: list[str] = kinds                              # "hermite" (edge), "chain", "user"
+        self.kinds: list[str] = kinds                              # "hermite" (edge), "chain", "user", "learned"
         self.vertex_of: list[tuple] = vertices                     # (start, end) roadmap vertex, None for user
         self.segments: dict[int, list[SegmentData]] = segments     # per primitive, in order of s
         self.switches = switches                                   # [(a, b, s_a, s_b, ratio | None)]
@@ -49,20 +58,47 @@ class LibraryData:
         """Load a complete library (of ``robot``, if given: its identity must match)."""
         lib = LibraryFile.open(path, robot_identity=None if robot is None else robot.identity())
         try:
-            params = lib.meta("params")
-            prims, kinds, verts = [], [], []
-            for _, kind, a, b, p in lib.conn.execute(
-                    "SELECT id, kind, start_vertex, end_vertex, params FROM primitives ORDER BY id"):
-                prims.append(stored_path(kind, p))
-                kinds.append(kind)
-                verts.append((a, b))
-            segs: dict[int, list[SegmentData]] = {}
-            for r in lib.conn.execute("SELECT * FROM segments ORDER BY primitive, s0"):
-                segs.setdefault(r[0], []).append(SegmentData(*(unblob(r[k]) for k in range(3, 11)), bool(r[11])))
-            sw = list(lib.conn.execute("SELECT a, b, s_a, s_b, ratio FROM switches ORDER BY a, b, s_a, s_b"))
-            return cls(path, params, prims, kinds, verts, segs, sw, lib.digest())
+            with lib.snapshot():              # one state of the file, even while a learn commits
+                return cls._load(lib, path)
         finally:
             lib.close()
+
+    @classmethod
+    def _load(cls, lib: LibraryFile, path) -> "LibraryData":
+        params = lib.meta("params")
+        prims, kinds, verts = [], [], []
+        for _, kind, a, b, p in lib.conn.execute(
+                "SELECT id, kind, start_vertex, end_vertex, params FROM primitives ORDER BY id"):
+            prims.append(stored_path(kind, p))
+            kinds.append(kind)
+            verts.append((a, b))
+        segs: dict[int, list[SegmentData]] = {}
+        for r in lib.conn.execute("SELECT * FROM segments ORDER BY primitive, s0"):
+            segs.setdefault(r[0], []).append(SegmentData(*(unblob(r[k]) for k in range(3, 11)), bool(r[11])))
+        sw = list(lib.conn.execute("SELECT a, b, s_a, s_b, ratio FROM switches ORDER BY a, b, s_a, s_b"))
+        return cls(path, params, prims, kinds, verts, segs, sw, lib.digest())
+
+    @property
+    def learned(self) -> int:
+        """How many primitives were learned from answers (kind "learned", planners/experience.py)."""
+        return self.kinds.count("learned")
+
+    def counts(self) -> dict:
+        """The counts ``library_info`` reads from the file, of the data loaded (and learned since)."""
+        at = sum(r is not None for *_, r in self.switches)
+        return {"primitives": len(self.primitives), "chains": self.kinds.count("chain"),
+                "user_primitives": self.kinds.count("user"), "learned": self.kinds.count("learned"),
+                "switches": {"at_speed": at, "stop_only": len(self.switches) - at}}
+
+    def with_learned(self, paths, segments: dict, switches, digest: str) -> "LibraryData":
+        """A new LibraryData: this one plus learned primitives ``paths`` (ids from len(primitives) on),
+        ``segments`` {id: [SegmentData]} (replacing those of any id named), more ``switches``."""
+        segs = dict(self.segments)
+        segs.update(segments)
+        sw = sorted({tuple(r[:4]): tuple(r) for r in [*switches, *self.switches]}.values(),   # the file's kept
+                    key=lambda r: r[:4])
+        return LibraryData(self.path, self.params, [*self.primitives, *paths], [*self.kinds, *["learned"] * len(paths)],
+                           [*self.vertex_of, *[(None, None)] * len(paths)], segs, sw, digest)
 
     def _graph(self) -> nx.DiGraph:
         g = nx.DiGraph(robot=self.params["robot"], digest=self.digest)

@@ -19,6 +19,8 @@ POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, "dt"?}``   200 plan, 4
   omitted or null = no obstacles for ``/plan``, and the scene of the plan being retargeted for
   ``/retarget``. Scene *file paths* are not accepted over HTTP. ``dt``: the sampling step of the returned
   trajectory in seconds, in [1e-4, 10] (default 0.01 for ``/plan``, the old plan's for ``/retarget``).
+  ``timeout``: the wall-clock budget of the query in seconds, in (0, 600] (default 5), fallback included;
+  a query that runs out of it is a 409 whose reason says so.
 * 200: ``Plan.to_json()`` (ROS ``JointTrajectory`` field names: ``joint_names``, ``points`` with
   ``time_from_start``, ``positions``, ``velocities``, ``accelerations``, ``effort``; plus ``route``,
   ``certificate``, ...) and ``"plan_id"``, the id to retarget it by. The service keeps the last
@@ -66,6 +68,8 @@ log = logging.getLogger("pathgraph.service")
 
 #: Environment variable through which ``serve(..., workers > 1)`` hands the library path to its workers.
 LIBRARY_ENV = "PATHGRAPH_SERVICE_LIBRARY"
+#: ... and whether they learn from fallback answers ("1").
+LEARN_ENV = "PATHGRAPH_SERVICE_LEARN"
 
 #: A JSON number: finite, and not a string or a boolean (strict: "1.5" and true are type errors).
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False, strict=True)]
@@ -103,6 +107,11 @@ Configuration = Annotated[list[FiniteFloat], Field(min_length=1, max_length=256,
 Target = Annotated[Union[Annotated[Configuration, Tag("joints")], Annotated[PoseModel, Tag("pose")]],
                    Discriminator(lambda v: "pose" if isinstance(v, (dict, PoseModel)) else "joints")]
 SceneBody = Optional[dict[str, Any]]
+#: The largest query budget (s): the same bound as planners.options.MAX_TIMEOUT (the core does not import
+#: planners; tests/test_budget.py checks that they agree).
+MAX_TIMEOUT = 600.0
+Timeout = Annotated[float, Field(gt=0.0, le=MAX_TIMEOUT, allow_inf_nan=False, strict=True,
+                                 description="wall-clock budget of the whole query (s), fallback included")]
 Dt = Annotated[float, Field(ge=1e-4, le=10.0, allow_inf_nan=False, strict=True,
                             description="trajectory sampling step (s)")]
 
@@ -113,6 +122,7 @@ class PlanRequest(_Body):
     scene: SceneBody = Field(None, description="pathgraph scene {'obstacles': [...]} or a MoveIt planning "
                                                "scene; omitted: no obstacles")
     dt: Dt = 0.01
+    timeout: Timeout = 5.0
 
 
 class RetargetRequest(_Body):
@@ -121,6 +131,7 @@ class RetargetRequest(_Body):
     goal: Target
     scene: SceneBody = Field(None, description="omitted: the scene the plan was made in")
     dt: Optional[Dt] = Field(None, description="default: the plan's")
+    timeout: Timeout = 5.0
 
 
 class HealthResponse(BaseModel):
@@ -280,19 +291,24 @@ def _validation_summary(errors) -> tuple[str, list[dict]]:
 
 
 # ============================================================================ the app
-def create_app(library, *, max_plans: int = 256) -> FastAPI:
-    """The FastAPI app serving ``library`` (a :class:`pathgraph.Library`, or the path of a library file)."""
+def create_app(library, *, max_plans: int = 256, learn: bool = False) -> FastAPI:
+    """The FastAPI app serving ``library`` (a :class:`pathgraph.Library`, or the path of a library file).
+
+    ``learn``: /plan adds the paths of certified fallback answers to the library (``Library.plan(...,
+    learn=True)``; a path is opened for writing, a Library learns into its file if it was opened writable,
+    else in memory); /health and /library then describe the library grown."""
     from .facade import Library
     from .library import library_info
 
     if isinstance(library, (str, os.PathLike)):
-        library = Library.open(library)
+        library = Library.open(library, writable=bool(learn))
     if not isinstance(library, Library):
         raise InputError(f"create_app needs a pathgraph.Library (or a library path), got {type(library).__name__}")
     lib = library
     info = library_info(lib.path)            # once: it describes the library loaded, whatever the file becomes
     if info.get("digest") != lib.digest:
         info = {**info, "digest": lib.digest, "note": "the file changed since it was loaded"}
+    loaded = lib.digest
     store = PlanStore(max_plans)
     serial = not _numba_thread_safe()
     query_lock = threading.Lock() if serial else _NoLock()
@@ -348,14 +364,17 @@ def create_app(library, *, max_plans: int = 256) -> FastAPI:
 
     @app.get("/library", response_model=dict[str, Any], summary="What `pathgraph info` prints")
     def library_endpoint():
-        return json_response(info)
+        if lib.digest == loaded:
+            return json_response(info)
+        return json_response({**info, **lib.counts(), "digest": lib.digest})     # learned since it was loaded
 
     @app.post("/plan", response_model=None, summary="A certified plan from start to goal",
               responses={200: {"model": PlanResponse, "description": "the plan (ROS JointTrajectory fields)"},
                          **_ERRORS})
     def plan(body: PlanRequest):
         scene = _parse_scene(body.scene)
-        return run(lambda: lib.plan(_target(body.start), _target(body.goal), scene, dt=body.dt), scene)
+        return run(lambda: lib.plan(_target(body.start), _target(body.goal), scene, dt=body.dt,
+                                    timeout=body.timeout, learn=learn), scene)
 
     @app.post("/retarget", response_model=None, summary="Continue a plan from its state at time t to a new goal",
               responses={200: {"model": PlanResponse, "description": "the new plan; its time 0 is t of the old"},
@@ -368,7 +387,7 @@ def create_app(library, *, max_plans: int = 256) -> FastAPI:
                                     f"keeps the last {store.capacity} plans)")
         old, old_scene = item
         scene = old_scene if body.scene is None else _parse_scene(body.scene)
-        options = {} if body.dt is None else {"dt": body.dt}
+        options = {"timeout": body.timeout} if body.dt is None else {"dt": body.dt, "timeout": body.timeout}
         return run(lambda: lib.retarget(old, body.t, _target(body.goal), scene, **options), scene)
 
     return app
@@ -380,12 +399,13 @@ def app_from_env() -> FastAPI:
     path = os.environ.get(LIBRARY_ENV)
     if not path:
         raise InputError(f"{LIBRARY_ENV} is not set: start the service with pathgraph.service.serve")
-    return create_app(path)
+    return create_app(path, learn=os.environ.get(LEARN_ENV) == "1")
 
 
 def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int = 1,
-          log_level: str = "info") -> None:
-    """Open the library at ``library_path`` and serve it with uvicorn until interrupted.
+          log_level: str = "info", learn: bool = False) -> None:
+    """Open the library at ``library_path`` and serve it with uvicorn until interrupted; ``learn``: open
+    it for writing and add the paths of fallback answers to it (see :func:`create_app`).
 
     ``workers > 1`` starts that many processes (each opens the library; plans and ``plan_id`` are per
     process, so retarget needs sticky routing — prefer one worker, which serves requests in parallel)."""
@@ -402,10 +422,12 @@ def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int 
         raise InputError(f"--workers must be a positive integer, got {workers!r}")
     path = os.path.abspath(os.fspath(library_path))
     if workers == 1:
-        uvicorn.run(create_app(Library.open(path)), host=host, port=port, log_level=log_level)
+        uvicorn.run(create_app(Library.open(path, writable=bool(learn)), learn=learn), host=host, port=port,
+                    log_level=log_level)
         return
     if not library_info(path)["complete"]:       # fail here, not in every worker
         Library.open(path)
     os.environ[LIBRARY_ENV] = path
+    os.environ[LEARN_ENV] = "1" if learn else "0"
     uvicorn.run("pathgraph.service:app_from_env", factory=True, host=host, port=port, workers=workers,
                 log_level=log_level)

@@ -5,6 +5,10 @@ progress, completeness), ``vertices``, ``edges`` (roadmap edges and their validi
 ``segments`` (reach-avoid arrays and transfer maps), ``switches``. Every chunk of work is committed in
 one transaction, so a build killed at any moment loses at most the chunk in flight, and a restart with
 the same command resumes. The digest hashes the content in key order, independent of write order.
+
+Primitives of kind ``"learned"`` are added to a complete library by :meth:`LibraryFile.add_learned`
+(planners/experience.py: paths of certified fallback answers), with their segments and switches, in one
+transaction; readers that load inside :meth:`LibraryFile.snapshot` see a library before or after it.
 """
 from __future__ import annotations
 
@@ -17,7 +21,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from .errors import PathgraphError
-from .path import HermitePath, path_from_dict
+from .path import HermitePath, path_from_dict, path_to_dict
 
 SCHEMA_VERSION = 1
 
@@ -45,6 +49,10 @@ class StorageError(PathgraphError):
     """A library file is missing, not a library, of another schema or robot, corrupt, or mismatched."""
 
 
+class LibraryChanged(StorageError):
+    """The file no longer holds the library loaded from it (another process added to it meanwhile)."""
+
+
 def blob(a: np.ndarray) -> bytes:
     return np.ascontiguousarray(a, dtype="<f8").tobytes()
 
@@ -54,8 +62,8 @@ def unblob(b: bytes) -> np.ndarray:
 
 
 def stored_path(kind: str, params: bytes):
-    """A primitive's path from its row: Hermite parameters, or a user path's JSON description."""
-    if kind in ("user", "chain"):
+    """A primitive's path from its row: Hermite parameters, or a JSON description (user, chain, learned)."""
+    if kind in ("user", "chain", "learned"):
         return path_from_dict(json.loads(params.decode()))
     x = unblob(params)
     return HermitePath(*x.reshape(4, -1))
@@ -102,16 +110,18 @@ class LibraryFile:
         return cls(path, _connect(path)), False
 
     @classmethod
-    def open(cls, path: str, require_complete: bool = True, robot_identity: str | None = None) -> "LibraryFile":
-        """Open an existing library, checking that it is one, of this schema, intact (and complete)."""
+    def open(cls, path: str, require_complete: bool = True, robot_identity: str | None = None,
+             check: bool = True) -> "LibraryFile":
+        """Open an existing library, checking that it is one, of this schema, intact (and complete);
+        ``check=False`` skips the integrity scan (a file checked when it was loaded, opened again to write)."""
         path = os.fspath(path)
         if not os.path.isfile(path):
             raise StorageError(f"library file not found: {path}")
         try:
             conn = _connect(path)
-            check = conn.execute("PRAGMA quick_check").fetchone()[0]
-            if check != "ok":
-                raise StorageError(f"{path} is corrupt: {check}")
+            result = conn.execute("PRAGMA quick_check").fetchone()[0] if check else "ok"
+            if result != "ok":
+                raise StorageError(f"{path} is corrupt: {result}")
             tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         except sqlite3.DatabaseError as exc:
             raise StorageError(f"{path} is not a pathgraph library or is corrupt/truncated ({exc})") from None
@@ -162,6 +172,19 @@ class LibraryFile:
         with self.conn:
             yield self.conn
 
+    @contextmanager
+    def snapshot(self):
+        """One read transaction: every read inside sees the same committed state (WAL), whatever a writer
+        commits meanwhile."""
+        if self.conn.in_transaction:
+            yield self.conn
+            return
+        self.conn.execute("BEGIN")
+        try:
+            yield self.conn
+        finally:
+            self.conn.rollback()
+
     def set_meta(self, conn, key: str, value) -> None:
         conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(value, sort_keys=True)))
 
@@ -195,7 +218,71 @@ class LibraryFile:
                 "segments": c.execute("SELECT COUNT(*) FROM segments").fetchone()[0],
                 "user_primitives": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'user'").fetchone()[0],
                 "chains": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'chain'").fetchone()[0],
+                "learned": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'learned'").fetchone()[0],
                 "switches": {"at_speed": int(at_speed), "stop_only": int(stop)}}
+
+    # ------------------------------------------------------------------ learning
+    def add_learned(self, primitives, segments, switches, expect: dict | None = None) -> str:
+        """Add learned primitives to a complete library in one transaction; returns the new digest.
+
+        ``primitives``: [(id, path)] (kind "learned", stored as their JSON description); ``segments``:
+        {primitive id: [SegmentData]} — all segments of each primitive named, which replace any it had
+        (a library primitive split at a new switch point); ``switches``: [(a, b, s_a, s_b, ratio | None)].
+        ``expect``: {"primitives", "segments", "switches"} counts the file must hold before (the library the
+        caller loaded), else :class:`LibraryChanged` and nothing is written."""
+        prim_rows, seg_rows, sw_rows = learned_rows(primitives, segments, switches)
+        conn = self.conn
+        if conn.in_transaction:
+            conn.commit()
+        conn.execute("BEGIN IMMEDIATE")              # the write lock first: counts and ids stay ours
+        try:
+            if expect is not None:
+                have = {t: conn.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0]
+                        for t in ("primitives", "segments", "switches")}
+                if any(have[k] != expect[k] for k in have):
+                    raise LibraryChanged(f"{self.path} changed since it was loaded ({have} != {expect}): reload it")
+            n = conn.execute("SELECT COALESCE(MAX(id) + 1, 0) FROM primitives").fetchone()[0]
+            if prim_rows and prim_rows[0][0] != n:
+                raise LibraryChanged(f"{self.path} holds {n} primitives; the learned ones start at {prim_rows[0][0]}")
+            conn.executemany("INSERT INTO primitives VALUES (?, ?, ?, ?, ?, ?)", prim_rows)
+            conn.executemany("DELETE FROM segments WHERE primitive = ?", [(pid,) for pid in sorted(segments)])
+            conn.executemany("INSERT INTO segments VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", seg_rows)
+            conn.executemany("INSERT OR IGNORE INTO switches VALUES (?, ?, ?, ?, ?, ?)", sw_rows)
+            digest = self.digest()
+        except BaseException:
+            conn.rollback()
+            raise
+        conn.commit()
+        return digest
+
+
+def segment_row(pid: int, d) -> tuple:
+    """The ``segments`` row of one SegmentData of primitive ``pid``."""
+    return (int(pid), float(d.s[0]), float(d.s[-1]), blob(d.s), blob(d.x_rest_lo), blob(d.x_rest_hi),
+            blob(d.x_any_lo), blob(d.x_any_hi), blob(d.x0), blob(d.L), blob(d.U), int(d.empty))
+
+
+def learned_rows(primitives, segments, switches) -> tuple[list, list, list]:
+    """The rows :meth:`LibraryFile.add_learned` writes (primitives, segments, switches), in key order."""
+    prim_rows = [(int(pid), "learned", None, None, None, json.dumps(path_to_dict(p), sort_keys=True).encode())
+                 for pid, p in sorted(primitives, key=lambda x: x[0])]
+    seg_rows = sorted((segment_row(pid, d) for pid, parts in segments.items() for d in parts), key=lambda r: r[:2])
+    sw_rows = sorted({(int(a), int(b), float(s_a), float(s_b)): (None if r is None else float(r))
+                      for a, b, s_a, s_b, r in switches}.items())
+    return prim_rows, seg_rows, [(*k, r, int(r is not None)) for k, r in sw_rows]
+
+
+def extended_digest(digest: str, primitives, segments, switches) -> str:
+    """The digest of a library learned in memory only: ``digest`` chained with the rows it would have
+    written (it is not the file's: nothing was written)."""
+    h = hashlib.sha256(f"{digest}|learned|".encode())
+    for rows in learned_rows(primitives, segments, switches):
+        for row in rows:
+            for v in row:
+                h.update(repr(v).encode() if not isinstance(v, bytes) else v)
+            h.update(b"|")
+        h.update(b"#")
+    return h.hexdigest()
 
 
 def _connect(path: str) -> sqlite3.Connection:

@@ -437,3 +437,52 @@ def switching_interval(ras_a, ras_b, switch: Switch, start=None) -> tuple[float,
     (eq. 27) the consistent map divides, ṡ_A = ṡ_B / ratio, which is what is computed here.
     """
     return switching_slices(ras_a, ras_b, switch, start).I_star
+
+
+#: Primitives that meet at a shared roadmap vertex meet exactly.
+ENDPOINT_TOL = 1e-9
+
+
+def find_endpoint_switches(starts: np.ndarray, ends: np.ndarray, d_start: np.ndarray, d_end: np.ndarray,
+                           tol: float = ENDPOINT_TOL) -> list[tuple[int, int, float | None]]:
+    """(a, b, ratio) for every primitive a whose end meets primitive b's start (a k-d tree over endpoints,
+    not all pairs); ratio = |q_a'(1)| / |q_b'(0)| where the tangents agree (eq. 11), None for stop-only."""
+    hits = cKDTree(ends).query_ball_tree(cKDTree(starts), tol)
+    a = np.repeat(np.arange(len(hits)), [len(h) for h in hits])
+    b = np.fromiter((j for h in hits for j in sorted(h)), dtype=np.int64, count=a.size)
+    keep = a != b
+    a, b = a[keep], b[keep]
+    ratio, ok = tangent_ratios(d_end[a], d_start[b])
+    return [(int(i), int(j), float(r) if k else None) for i, j, r, k in zip(a, b, ratio, ok)]
+
+
+def user_switches(paths: list, user_ids: list[int], tol: float = 1e-6) -> list[tuple[int, int, float, float, float | None]]:
+    """Switches of user primitives with every primitive, anywhere along them: candidate pairs from a k-d
+    tree over dense samples (about 0.02 rad apart), then ``find_switches`` on each candidate pair."""
+    if not user_ids:
+        return []
+    samples, owner = [], []
+    for pid, p in enumerate(paths):
+        n = int(np.clip(np.ceil(p.length(32) / 0.02), 8, 2000))
+        q = p(np.linspace(0, 1, n))
+        samples.append(q)
+        owner.append(np.full(n, pid))
+    pts, who = np.concatenate(samples), np.concatenate(owner)
+    step = max(float(np.max(np.linalg.norm(np.diff(s, axis=0), axis=1))) for s in samples)
+    tree = cKDTree(pts)
+    pairs = set()
+    for u in user_ids:
+        for hits in tree.query_ball_point(samples[u], tol + step):
+            pairs.update((min(u, int(o)), max(u, int(o))) for o in set(who[hits]) if o != u)
+    out = []
+    for a, b in sorted(pairs):
+        for w in find_switches(paths[a], paths[b], tol=tol, method="general"):
+            points = [(w.s_a, w.s_b)] if not w.overlap else [(w.s_a_range[0], w.s_b_range[0]),
+                                                              (w.s_a_range[1], w.s_b_range[1])]
+            for s_a, s_b in points:
+                r = tangent_ratio(paths[a](s_a, 1), paths[b](s_b, 1))
+                if s_a > 0.0 and s_b < 1.0:                  # leave a after moving on it, onto what is left of b
+                    out.append((a, b, float(s_a), float(s_b), r))
+                if s_b > 0.0 and s_a < 1.0:
+                    out.append((b, a, float(s_b), float(s_a), None if r is None else 1.0 / r))
+    return out

@@ -54,8 +54,10 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
     checks: dict = {}
     failures: list[str] = []
 
-    def record(name, ok, value, limit, detail=None):
+    def record(name, ok, value, limit, detail=None, at=None):
         checks[name] = {"passed": bool(ok), "value": float(value), "limit": float(limit)}
+        if at is not None and not ok:
+            checks[name]["t"] = float(at)             # where it fails first (or worst)
         if not ok:
             failures.append(detail or f"{name}: {value:.6g} exceeds {limit:.6g}")
 
@@ -84,7 +86,7 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
         k = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         r = float(ratio[k])
         record(f"{name}_limits", r <= 1.0 + tolerance, r, 1.0 + tolerance,
-               f"{name} {r:.4f} x its limit at t = {t[k[0]]:.4f} s, joint {robot.joint_names[k[1]]}")
+               f"{name} {r:.4f} x its limit at t = {t[k[0]]:.4f} s, joint {robot.joint_names[k[1]]}", at=t[k[0]])
     # joins: q and q̇ continuous where one piece hands over to the next
     worst_q = worst_v = 0.0
     for tj, qa, va, qb, vb in joins:
@@ -130,7 +132,8 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
         n_checks = int(qc.shape[0])
         bad = np.flatnonzero(~ok)
         record("collision", bad.size == 0, float(bad.size), 0.0,
-               None if bad.size == 0 else f"in collision (or outside the joint limits) at t = {tc[bad[0]]:.4f} s")
+               None if bad.size == 0 else f"in collision (or outside the joint limits) at t = {tc[bad[0]]:.4f} s",
+               at=tc[bad[0]] if bad.size else None)
         gmax = float(np.max(np.abs(np.diff(qc, axis=0)))) if qc.shape[0] > 1 else 0.0
         record("collision_resolution", gmax <= resolution * (1 + 1e-6), gmax, resolution,
                f"collision samples {gmax:.3g} rad apart, more than the resolution")

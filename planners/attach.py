@@ -22,6 +22,11 @@ from .search import QueryGraph
 
 START, GOAL = ("start",), ("goal",)
 _SAME = 1e-9
+#: Retreats (m) of a goal's approach: goals inside a box, between shelf boards or among objects on a table
+#: are left along the tool's approach axis (back along its z axis) or straight up before the library is
+#: joined (a pre-grasp or lift pose, by IK seeded at the goal); the farthest free one of each direction.
+APPROACH = (0.06, 0.12, 0.24)
+APPROACH_DIRECTIONS = ("tool -z", "world +z")
 
 
 @dataclass(frozen=True)
@@ -53,6 +58,35 @@ class NodeIndex:
         return cls(dq, dn, aq, an, cKDTree(dq), cKDTree(aq))
 
 
+def approach_configurations(robot, goal: np.ndarray, checker, resolution: float = 0.02) -> list[np.ndarray]:
+    """Per direction of ``APPROACH_DIRECTIONS``, the configuration that holds the tool farthest back
+    from its pose at ``goal`` (``APPROACH`` distances, nearest first, stopping at the first that fails)
+    and is joined to the goal by a collision-free straight line; IK seeded at the goal."""
+    import pinocchio as pin
+
+    from pathgraph.errors import InfeasibleError
+    from pathgraph.ik import Pose, frame_pose, solve_ik
+    pose = frame_pose(robot, goal).to_se3()
+    out = []
+    for direction in APPROACH_DIRECTIONS:
+        axis = -pose.rotation[:, 2] if direction == "tool -z" else np.array([0.0, 0.0, 1.0])
+        best, seed = None, goal
+        for d in APPROACH:
+            target = pin.SE3(pose.rotation, pose.translation + d * axis)
+            try:
+                q = solve_ik(robot, Pose.from_se3(target, robot.ee_frame), seeds=seed, n_seeds=1, checker=checker,
+                             max_iter=60)
+            except InfeasibleError:
+                break
+            line = HermitePath(q, goal, goal - q, goal - q)
+            if np.max(np.abs(q - goal)) > 1.0 or not checker.path_valid(line, resolution):
+                break
+            best, seed = q, q
+        if best is not None and not any(np.max(np.abs(best - o)) <= 1e-6 for o in out):
+            out.append(best)
+    return out
+
+
 def _nearest(tree: cKDTree, q: np.ndarray, k: int) -> list[int]:
     k = min(k, tree.n)
     _, idx = tree.query(q, k)
@@ -72,7 +106,10 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
     qg.q[START], qg.q[GOAL] = start, goal
     start_tangent = None if start_dq is None else start_dq / np.linalg.norm(start_dq)
     cand = []                          # (name, path, kind, configuration index)
-    for i in _nearest(index.dep_tree, start, k):
+    near = _nearest(index.dep_tree, start, k)
+    if start_tangent is None and near and np.linalg.norm(index.dep_q[near[0]] - start) <= _SAME:
+        near = near[:1]                # at rest on a library configuration: its own primitives leave from it
+    for i in near:
         c = index.dep_q[i]
         chord = c - start
         L = float(np.linalg.norm(chord))
@@ -89,7 +126,10 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
             cand.append((f"{tag}start-{i}", HermitePath(start, c, dq0, np.sign(cos) * L * t), "start", i))
         # straight there (it stops at its ends, unless aligned)
         cand.append((f"{tag}start-line-{i}", HermitePath(start, c, chord, chord), "start", i))
-    for i in (_nearest(index.arr_tree, goal, k) if goal_side else ()):
+    near = _nearest(index.arr_tree, goal, k) if goal_side else []
+    if near and np.linalg.norm(index.arr_q[near[0]] - goal) <= _SAME:
+        near = near[:1]                # a library configuration: its own primitives arrive there
+    for i in near:
         c = index.arr_q[i]
         chord = goal - c
         L = float(np.linalg.norm(chord))
@@ -103,6 +143,24 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
         if abs(cos) >= MIN_ALIGNMENT:
             cand.append((f"goal-{i}", HermitePath(c, goal, np.sign(cos) * L * t, chord), "goal", i))
         cand.append((f"goal-line-{i}", HermitePath(c, goal, chord, chord), "goal", i))
+    approach = []                      # (name, chain) pieces: library -> retreat -> goal, at speed at the retreat
+    if goal_side and checker is not None and hasattr(robot, "ee_frame"):
+        for r, p in enumerate(approach_configurations(robot, goal, checker, resolution)):
+            into = goal - p
+            n_in = float(np.linalg.norm(into))
+            for i in _nearest(index.arr_tree, p, k):
+                c = index.arr_q[i]
+                chord = p - c
+                L = float(np.linalg.norm(chord))
+                if L <= _SAME:
+                    continue
+                t = index.arr_nodes[i][0][2]
+                cos = float(t @ chord) / L
+                dq0 = np.sign(cos) * L * t if abs(cos) >= MIN_ALIGNMENT else chord
+                approach.append((f"approach{r}-{i}", HermitePath(c, p, dq0, L * into / n_in), i, r))
+            cand.append((f"approach{r}-in", HermitePath(p, goal, into, into), "approach-in", r))
+    for name, path, i, r in approach:
+        cand.append((name, path, "approach", i))
     L = float(np.linalg.norm(goal - start))
     if direct and L > _SAME:
         chord = goal - start
@@ -110,9 +168,15 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
         if start_tangent is not None and float(start_tangent @ chord) >= MIN_ALIGNMENT * L:
             cand.append((f"{tag}direct-curve", HermitePath(start, goal, L * start_tangent, chord), "direct", -1))
     if checker is not None:
-        cand = [c for c in cand if checker.path_valid(c[1], resolution)]
+        cand = [c for c in cand if c[2] == "approach-in" or checker.path_valid(c[1], resolution)]
+    if not any(c[2] == "approach" for c in cand):           # the way in is only worth it with a way there
+        cand = [c for c in cand if c[2] != "approach-in"]
+    # the start or goal on a library configuration counts as attached (its switches were added above)
+    on_library = {f"{tag}start-on-library": "start" for _ in (START,) if START in qg.extra}
+    if goal_side and any(v == GOAL for edges in qg.extra.values() for v, _ in edges):
+        on_library["goal-on-library"] = "goal"
     if not cand:
-        return {}
+        return on_library
     segs = segment_data(robot, [p for _, p, _, _ in cand], n_grid=library.params["n_grid"],
                         n_starts=library.params["n_starts"])
     for (name, path, kind, i), seg in zip(cand, segs):
@@ -130,6 +194,21 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
             for node, t in index.dep_nodes[i]:
                 r = tangent_ratio(path(1.0, 1), library.primitives[node[0]](node[1], 1))
                 qg.add_edge(end, node, kind="switch", ratio=r, at_speed=r is not None)
+        elif kind == "approach-in":                       # retreat -> goal (checked when found)
+            first = (f"approach{i}", "in")
+            qg.q[first] = path(0.0)
+            qg.add_edge(first, GOAL, kind="segment", primitive=name, segment=seg)
+        elif kind == "approach":                          # library -> retreat, then on at speed
+            first, end = (name, 0.0), (name, 1.0)
+            qg.q[first], qg.q[end] = path(0.0), path(1.0)
+            qg.add_edge(first, end, kind="segment", primitive=name, segment=seg)
+            for u, v, t in index.arr_nodes[i]:
+                r = tangent_ratio(library.primitives[v[0]](v[1], 1), path(0.0, 1))
+                qg.add_edge(v, first, kind="switch", ratio=r, at_speed=r is not None)
+            r_in = int(name[len("approach"):name.index("-")])
+            inn = next(p for n, p, kk, _ in cand if kk == "approach-in" and n == f"approach{r_in}-in")
+            r = tangent_ratio(path(1.0, 1), inn(0.0, 1))
+            qg.add_edge(end, (f"approach{r_in}", "in"), kind="switch", ratio=r, at_speed=r is not None)
         elif kind == "goal":
             first = (name, 0.0)
             qg.q[first] = path(0.0)
@@ -139,11 +218,11 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
                 qg.add_edge(v, first, kind="switch", ratio=r, at_speed=r is not None)
         else:
             qg.add_edge(begin, GOAL, kind="segment", primitive=name, segment=seg)
-    return {name: kind for name, _, kind, _ in cand}
+    return {**on_library, **{name: kind for name, _, kind, _ in cand}}
 
 
 def bridge(qg: QueryGraph, library, robot, index: NodeIndex, checker, q: np.ndarray, side: str, k: int = 3,
-           time_limit: float = 0.1, resolution: float = 0.02) -> dict:
+           time_limit: float = 0.1, resolution: float = 0.02, allowed: set | None = None) -> dict:
     """Attach ``q`` (side "start" or "goal") where no short primitive reaches the library without
     collision: RRTConnect from ``q`` to each of the ``k`` nearest library configurations, smoothed inside
     the checked region (a C² spline), as a new primitive with its sets (stop-only at the library end
@@ -154,8 +233,13 @@ def bridge(qg: QueryGraph, library, robot, index: NodeIndex, checker, q: np.ndar
 
     from .rrt import rrt_connect, smooth_path
     tree, qs = (index.dep_tree, index.dep_q) if side == "start" else (index.arr_tree, index.arr_q)
+    near = _nearest(tree, q, k if allowed is None else 20 * k)
+    if allowed is not None:             # only towards library configurations the other side reaches
+        nodes = index.dep_nodes if side == "start" else index.arr_nodes
+        near = [i for i in near if any(e[-2] in allowed for e in nodes[i])]
+    near = [i for i in near if checker.is_valid(qs[i])][:k]    # a library configuration free in the scene
     added = {}
-    for i in _nearest(tree, q, k):
+    for i in near:
         c = qs[i]
         a, b = (q, c) if side == "start" else (c, q)
         try:

@@ -1,31 +1,44 @@
 """Answering queries on a library: attach, search, validate lazily against the scene, time exactly, sample,
 certify — and fall back to RRTConnect when the library holds no route.
 
+A query is a :class:`_Query` (its start, goal, scene, checker, :class:`PlanOptions` and budget) passed
+through named stages: resolve -> attach -> search -> time -> certify -> fallback (the straight line is
+tried first: attach, time, certify). Each stage adds its wall time to ``plan.timings[stage]``; "other" is
+the rest, and the parts add up to ``timings["total"]``. ``options.timeout`` is one budget for all of it:
+every stage checks the deadline, the search and RRTConnect get what is left (less a reserve to time and
+certify what they find), and a query that runs out is ``Plan(ok=False, reason="no plan within the ... s
+budget: ...")``. Answers are never cached (the per-scene validation results are).
+
 A :class:`Planner` is the per-library workspace beside the immutable library (pinocchio's Data beside
 its Model): the node index, the exact pass's phase planes and the per-scene validation caches. It is
 safe to share between threads (caches are filled idempotently; nothing is mutated in place).
 """
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections import OrderedDict
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pathgraph._validate import positive_number, speed_interval
 from pathgraph.collision import make_checker
 from pathgraph.control import ActuationLaw
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.path import SubPath
-from pathgraph.plan import Piece, Plan, sample_pieces
+from pathgraph.plan import Motion, Piece, Plan, sample_pieces
 from pathgraph.scene import Scene
 from pathgraph.segment import grid_segment_data
 from pathgraph.switching import tangent_ratio
 from pathgraph.verify import verify
 
 from .attach import GOAL, START, NodeIndex, attach, bridge
-from .search import QueryGraph, RouteSearch
+from .options import MAX_TIMEOUT, PlanOptions
+from .search import QueryGraph, RoutePlan, RouteSearch, RouteStep, SearchError, SearchStatus
+
+__all__ = ["Planner", "PlanOptions", "MAX_TIMEOUT"]
 
 #: Timings of a route tried with growing margins until the verifier passes it (limits between grid points).
 MARGIN_TRIALS = 5
@@ -33,13 +46,21 @@ MAX_MARGIN = 0.3
 DYNAMIC_LIMITS = ("torque_limits", "velocity_limits", "acceleration_limits")
 #: Scenes whose collision checkers and validation results are kept (least recently used dropped).
 MAX_SCENES = 32
+#: Of the budget left, kept back from the search and RRTConnect to time and certify what they find: at
+#: most RESERVE s, and RESERVE_FRACTION of what is left.
+RESERVE = 0.25
+RESERVE_FRACTION = 0.2
+#: RRTConnect (fallback, bridges) is not started with less than this (s).
+MIN_RRT_TIME = 1e-3
+#: Routes tried when the verifier rejects one that no margin cures (its failing primitive left out).
+ROUTE_TRIES = 3
 
 
 class Planner:
     """Planning workspace of one library for one robot."""
 
     def __init__(self, library, robot, *, attach_k: int = 6, refine: int = 2,
-                 discretization: str = "interpolation", backend: str = "coal", bridge_time: float = 0.0):
+                 discretization: str = "interpolation", backend: str = "coal", bridge_time: float = 0.1):
         self.library = library
         self.robot = robot
         self.attach_k = int(attach_k)
@@ -126,27 +147,23 @@ class Planner:
             raise InputError(f"the {name} configuration is in collision ({what})")
         return q
 
-    def plan(self, start, goal, scene=None, *, dt: float = 0.01, goal_speed=(0.0, 0.0), fallback: bool = True,
-             max_expansions: int = 5000, fallback_time: float = 1.0, verify_plan: bool = True,
-             dominance: bool = True, direct: bool = True, use_library: bool = True,
-             prefer_direct: bool = True) -> Plan:
+    def plan(self, start, goal, scene=None, *, options: PlanOptions | None = None, **kwargs) -> Plan:
         """A certified plan from ``start`` to ``goal`` (joint configurations or end-effector poses), at rest
-        at both ends, in ``scene``. Infeasible queries give ``Plan(ok=False, reason=...)``; malformed
-        ones an InputError."""
+        at both ends, in ``scene``. ``options`` (a :class:`PlanOptions`) and/or its fields as keywords.
+        Infeasible queries, and queries that run out of their ``timeout``, give ``Plan(ok=False,
+        reason=...)``; malformed ones an InputError."""
         t0 = time.perf_counter()
-        dt = positive_number(dt, "dt")
-        scene = self.scene(scene)
-        checker = self.checker(scene)
-        q0 = self.resolve(start, "start", checker)
-        qT = self.resolve(goal, "goal", checker, seeds=[q0])
-        timings = {"resolve": time.perf_counter() - t0}
-        return self._plan_from(q0, None, qT, scene, checker, dt, goal_speed, fallback, max_expansions,
-                               fallback_time, verify_plan, dominance, timings, t0, direct=direct,
-                               use_library=use_library, prefer_direct=prefer_direct)
+        query = self._query(scene, PlanOptions.of(options, **kwargs), t0)
+        with query.stage("resolve"):
+            query.origin = query.start = self.resolve(start, "start", query.checker)
+            query.goal = self.resolve(goal, "goal", query.checker, seeds=[query.start])
+        return self._run(query)
 
-    def retarget(self, plan: Plan, t: float, goal, scene=None, **options) -> Plan:
+    def retarget(self, plan: Plan, t: float, goal, scene=None, *, options: PlanOptions | None = None,
+                 **kwargs) -> Plan:
         """A plan that continues ``plan`` from its state at time ``t`` to a new ``goal`` — without stopping
-        when the new route can be joined at speed. Its time 0 is ``t`` of the old plan."""
+        when the new route can be joined at speed. Its time 0 is ``t`` of the old plan. Options as for
+        :meth:`plan`; ``dt`` defaults to the old plan's unless ``options`` is given."""
         t0 = time.perf_counter()
         if not isinstance(plan, Plan) or not plan.ok:
             raise InputError("retarget needs an ok Plan that is being executed")
@@ -156,81 +173,83 @@ class Planner:
             raise InputError(f"t must be a time in seconds, got {t!r}") from None
         if not np.isfinite(t) or not 0.0 <= t <= plan.duration:
             raise InputError(f"t = {t} lies outside the plan [0, {plan.duration:.6g}] s")
-        dt = positive_number(options.pop("dt", plan.dt), "dt")
-        scene = self.scene(scene)
-        checker = self.checker(scene)
-        qT = self.resolve(goal, "goal", checker, seeds=[plan.goal])
-        timings = {"resolve": time.perf_counter() - t0}
-        q, dq, _, k, s, sd = plan.state(t)
-        opts = dict(goal_speed=options.pop("goal_speed", (0.0, 0.0)), fallback=options.pop("fallback", True),
-                    max_expansions=options.pop("max_expansions", 5000),
-                    fallback_time=options.pop("fallback_time", 1.0), verify_plan=options.pop("verify_plan", True),
-                    dominance=options.pop("dominance", True))
-        if options:
-            raise InputError(f"unknown retarget options: {', '.join(sorted(options))}")
-        # keep to the current piece up to its next grid point (a few ms), then the new route: the lead-in
-        # ends on the grid the old plan was timed on, so its state lies in the new sets there
-        piece = plan.pieces[k] if k >= 0 else None
-        j = None
-        if piece is not None and sd > 1e-9:
-            j = int(np.searchsorted(piece.profile.s, s + 1e-12))
-            if j >= piece.profile.s.size - 1:
-                j = None
+        if options is None:
+            kwargs.setdefault("dt", plan.dt)
+        query = self._query(scene, PlanOptions.of(options, **kwargs), t0)
+        with query.stage("resolve"):
+            query.goal = self.resolve(goal, "goal", query.checker, seeds=[plan.goal])
+            q, dq, _, k, s, sd = plan.state(t)
+            # keep to the current piece up to its next grid point (a few ms), then the new route: the lead-in
+            # ends on the grid the old plan was timed on, so its state lies in the new sets there
+            piece = plan.pieces[k] if k >= 0 else None
+            j = None
+            if piece is not None and sd > 1e-9:
+                j = int(np.searchsorted(piece.profile.s, s + 1e-12))
+                if j >= piece.profile.s.size - 1:
+                    j = None
+        query.origin = q
         if j is None:
             if sd > 1e-9 and t < plan.duration:       # moving, at the last grid point of a piece
                 raise InfeasibleError(f"cannot retarget at t = {t:.6g} s: the plan is at a switch; retarget a "
                                       "moment later")
             # at rest (before the start, at a stop, at the goal): a fresh plan from where the robot is
-            return self._plan_from(q, None, qT, scene, checker, dt, opts["goal_speed"], opts["fallback"],
-                                   opts["max_expansions"], opts["fallback_time"], opts["verify_plan"],
-                                   opts["dominance"], timings, t0)
-        prof = piece.profile
-        lead_profile = type(prof)(prof.ras, prof.s[:j + 1], prof.sd[:j + 1], prof.sdd[:j], prof.lam)
-        lead = Piece(piece.primitive, piece.path, lead_profile, piece.t0 - t, piece.entry, piece.ratio)
-        sj, sdj = float(prof.s[j]), float(prof.sd[j])
-        h = piece.s1 - sj
-        grid = (prof.s[j:] - sj) / h
-        grid[-1] = 1.0
-        current = (SubPath(piece.path, sj, piece.s1), sdj / h, grid)
-        new = self._plan_from(piece.path(sj), current, qT, scene, checker, dt, opts["goal_speed"], opts["fallback"],
-                              opts["max_expansions"], opts["fallback_time"], opts["verify_plan"], opts["dominance"],
-                              timings, t0, start_velocity=dq, lead=lead, start_q=q)
-        if new.ok or not opts["fallback"]:
+            query.start = q
+            return self._run(query)
+        with query.stage("resolve"):
+            prof = piece.profile
+            lead_profile = type(prof)(prof.ras, prof.s[:j + 1], prof.sd[:j + 1], prof.sdd[:j], prof.lam)
+            sj, sdj = float(prof.s[j]), float(prof.sd[j])
+            h = piece.s1 - sj
+            grid = (prof.s[j:] - sj) / h
+            grid[-1] = 1.0
+            query.lead = Piece(piece.primitive, piece.path, lead_profile, piece.t0 - t, piece.entry, piece.ratio)
+            query.moving = (SubPath(piece.path, sj, piece.s1), sdj / h, grid)
+            query.start, query.velocity = piece.path(sj), dq
+        new = self._run(query)
+        if new.ok or not query.options.fallback or new.info.get("out_of_time"):
             return new
-        return self._stop_then_go(lead, current, q, dq, qT, scene, checker, dt, opts, timings, t0, new)
+        return self._stop_then_go(query, new)
 
-    def _stop_then_go(self, lead, current, q, dq, qT, scene, checker, dt, opts, timings, t0, failed) -> Plan:
+    def _query(self, scene, options: PlanOptions, t_start: float) -> "_Query":
+        """A query in flight: its scene and checker resolved (stage "resolve"), its budget running."""
+        query = _Query(options=options, t_start=t_start)
+        with query.stage("resolve"):
+            query.scene = self.scene(scene)
+            query.checker = self.checker(query.scene)
+        return query
+
+    def _stop_then_go(self, query: "_Query", failed: Plan) -> Plan:
         """No route continues at speed: brake to rest at the end of the current piece, then a fresh plan
         (library or fallback) from there; the whole motion is certified."""
-        from dataclasses import replace
-        from .search import RouteStep
-        path, sd0, grid = current
+        path, sd0, _ = query.moving
+        qg, route = self._current_graph(query.moving)
+        qe = path(1.0)
+        rest = None
+        if np.max(np.abs(qe - query.goal)) > 1e-12:
+            sub = replace(query, start=qe, origin=qe, velocity=None, moving=None, lead=None,
+                          options=replace(query.options, fallback=True))     # same budget, same timings
+            rest = self._run(sub)
+            if not rest.ok:
+                return self._out_of_time(query, "no route to the new goal at speed, and none after a stop") \
+                    if query.expired() else failed
+        if query.expired():
+            return self._out_of_time(query, "no route to the new goal at speed, and no time left to stop first")
+        method = "stop, then " + ("empty" if rest is None else rest.method)
+        plan = self._with_margins(query, route, sd0, qg, method, (0.0, 0.0), lead=query.lead,
+                                  after=() if rest is None else rest.pieces, at_rest=True)
+        return failed if plan is None else plan
+
+    def _current_graph(self, moving) -> tuple[QueryGraph, tuple]:
+        """A query graph holding only the rest of the current piece, and that one-step route."""
+        path, _, grid = moving
         qg = QueryGraph(self.library.graph)
         qg.paths["current"] = (path, [0.0, 1.0])
         qg.grids["current"] = grid
-        route = (RouteStep("current", 0.0, 1.0, 1.0),)
-        qe = path(1.0)
-        rest = None
-        if np.max(np.abs(qe - qT)) > 1e-12:
-            rest = self._plan_from(qe, None, qT, scene, checker, dt, opts["goal_speed"], True, opts["max_expansions"],
-                                   opts["fallback_time"], opts["verify_plan"], opts["dominance"], {}, time.perf_counter())
-            if not rest.ok:
-                return failed
-        def make(profiles, margin):
-            brake = self._pieces(route, profiles, qg, lead)
-            T1 = brake[-1].t0 + brake[-1].duration
-            after = [] if rest is None else [replace(p, t0=p.t0 + T1, entry="stop" if i == 0 else p.entry)
-                                             for i, p in enumerate(rest.pieces)]
-            method = "stop, then " + ("empty" if rest is None else rest.method)
-            return self._finish(brake + after, None, q, qT, dq, checker, dt, timings, t0, margin, method,
-                                opts["verify_plan"])
-        plan = self._with_margins(route, sd0, qg, (0.0, 0.0), make)
-        return failed if plan is None else plan
+        return qg, (RouteStep("current", 0.0, 1.0, 1.0),)
 
     def route_duration(self, plan: Plan, margin: float = 0.0, stop_at_switches: bool = False) -> float | None:
         """The time-optimal duration of ``plan``'s own route (with ``margin``; stopping at every switch if
         ``stop_at_switches``); None if the route cannot be traversed so. For plans from rest only."""
-        from .search import RouteStep
         if not plan.ok or not plan.pieces or plan.pieces[0].entry != "start":
             return None
         qg = QueryGraph(self.library.graph)
@@ -245,150 +264,250 @@ class Planner:
         return None if timed is None else timed[0]
 
     # ----------------------------------------------------------------- the pipeline
-    def _plan_from(self, q0, moving, qT, scene, checker, dt, goal_speed, fallback, max_expansions,
-                   fallback_time, verify_plan, dominance, timings, t_start, start_velocity=None,
-                   direct: bool = True, lead=None, start_q=None,
-                   use_library: bool = True, prefer_direct: bool = True) -> Plan:
-        names = tuple(self.robot.joint_names)
-        gs = _goal_speed(goal_speed)
-        if moving is None and np.max(np.abs(q0 - qT)) <= 1e-12:
-            return _empty_plan(self.robot, q0, dt, timings, t_start)
-        if moving is None and direct and prefer_direct:
-            plan = self._direct(q0, qT, checker, dt, gs, timings, t_start, verify_plan)
+    def _run(self, query: "_Query") -> Plan:
+        """The stages after resolve: (direct) -> attach -> search -> time -> certify -> fallback."""
+        opts = query.options
+        if query.moving is None and np.max(np.abs(query.start - query.goal)) <= 1e-12:
+            return self._empty(query)
+        if query.expired():
+            return self._out_of_time(query, "resolving the start and goal took all of it")
+        if query.moving is None and opts.direct and opts.prefer_direct:
+            plan = self._direct(query)
             if plan is not None:
                 return plan
-        qg = QueryGraph(self.library.graph)
-        start_speed = 0.0
-        if moving is not None:
-            current, sd0, grid = moving
-            if not checker.path_valid(current, self.resolution):
-                raise InfeasibleError("the rest of the current piece collides with the new scene: stop first")
-            seg = grid_segment_data(self.robot, current, grid, n_starts=self.library.params["n_starts"])
-            qg.grids["current"] = grid
-            qg.paths["current"] = (current, [0.0, 1.0])
-            prefix_end = ("current", 1.0)
-            qe = current(1.0)
-            qg.q[START], qg.q[prefix_end] = q0, qe
-            qg.add_edge(START, prefix_end, kind="segment", primitive="current", segment=seg)
-            start_speed = sd0
-            sub = QueryGraph(self.library.graph)      # attach from the end of the current piece
-            added_sub = attach(sub, self.library, self.robot, self.index, qe, qT, self.attach_k,
-                               start_dq=current(1.0, 1), checker=checker, resolution=self.resolution)
-            for u, edges in sub.extra.items():
-                for v, d in edges:
-                    qg.add_edge(prefix_end if u == START else u, v, **d)
-            qg.q.update({n: x for n, x in sub.q.items() if n != START})
-            qg.paths.update(sub.paths)
-            # or leave the current piece right away, along its direction (at speed): to the goal directly
-            # or to the library
-            now = attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k, start_dq=current(0.0, 1),
-                         checker=checker, resolution=self.resolution, goal_side=False, tag="now-")
-            added_sub.update(now)
-            # switches from the end of the current piece onto the library at that configuration
-            i = int(self.index.dep_tree.query(qe)[1])
-            if np.max(np.abs(self.index.dep_q[i] - qe)) <= 1e-9:
-                for node, _ in self.index.dep_nodes[i]:
-                    r = tangent_ratio(current(1.0, 1), self.library.primitives[node[0]](node[1], 1))
-                    qg.add_edge(prefix_end, node, kind="switch", ratio=r, at_speed=r is not None)
-            added = {name: kind for name, kind in added_sub.items()}
-        else:
-            added = attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k, direct=direct,
-                           checker=checker, resolution=self.resolution)
-        kinds = set(added.values())
-        if use_library and self.bridge_time > 0 and "direct" not in kinds:
-            for side, q in (("start", q0), ("goal", qT)):
-                if side not in kinds and not (side == "start" and moving is not None):
-                    added.update(bridge(qg, self.library, self.robot, self.index, checker, q, side,
-                                        time_limit=self.bridge_time, resolution=self.resolution))
-        timings["attach"] = time.perf_counter() - t_start - sum(timings.values())
-        valid_query: dict = {name: True for name in added}
-        valid_query["current"] = True
-
-        def validate(pid) -> bool:                      # lazy collision checking, cached per scene
-            if pid in qg.paths:
-                if pid not in valid_query:
-                    valid_query[pid] = bool(checker.path_valid(qg.paths[pid][0], self.resolution))
-                return valid_query[pid]
-            return self.primitive_valid(pid, scene)
-
-        known = self.validity(scene)
-        qg.blocked.update(pid for pid, ok in known.items() if not ok)
-        verified, last_reason = None, None
-        rp = None
-        t = time.perf_counter()
-        for _ in range(3 if use_library else 0):   # again if routes were pruned by labels later blocked
-            n_blocked = len(qg.blocked)
-            try:
-                rp = self.search.search(START, GOAL, start_speed, qg=qg, max_expansions=max_expansions,
-                                        dominance=dominance, goal_speed=gs, validate=validate)
-                break
-            except InfeasibleError as exc:
-                last_reason = str(exc)
-                if len(qg.blocked) == n_blocked or "expansions" in last_reason:
+        verified, reason = None, "no route (use_library=False)"
+        if opts.use_library:
+            if query.expired():
+                return self._out_of_time(query, "no time left to search the library")
+            qg, added, start_speed = self._attach(query)
+            if query.expired():
+                return self._out_of_time(query, "attaching the start and goal to the library took all of it")
+            found, error = self._search(query, qg, added, start_speed)
+            if found is None and error.status is not SearchStatus.TIMEOUT and self._bridge_goal(query, qg, added):
+                found, error = self._search(query, qg, added, start_speed, interval=False)
+            for _ in range(ROUTE_TRIES):
+                if found is None:
                     break
-        timings["search"] = time.perf_counter() - t
-        if rp is not None:
-            route, profiles = rp.route, rp.profiles
-            method = "direct" if [s.primitive for s in route] == ["direct"] else "library"
-            def make(profiles, margin):
-                return self._finish(self._pieces(route, profiles, qg, lead), rp,
-                                    q0 if start_q is None else start_q, qT, start_velocity, checker, dt,
-                                    timings, t_start, margin, method, verify_plan, at_rest=gs == (0.0, 0.0))
-            plan = self._with_margins(route, start_speed, qg, gs, make, profiles)
-            if plan.ok:
-                return plan
-            verified = plan
-        if fallback and moving is None:
-            fb = self._fallback(q0, qT, checker, dt, timings, t_start, fallback_time, verify_plan)
+                method = "direct" if [s.primitive for s in found.route] == ["direct"] else "library"
+                plan = self._with_margins(query, found.route, start_speed, qg, method, query.goal_speed,
+                                          profiles=found.profiles, found=found, lead=query.lead)
+                if plan is not None and plan.ok:
+                    return plan
+                verified = plan
+                # the verifier rejected the route where no margin cures it: leave out the primitive where
+                # it fails and search again (another route, if the library has one)
+                culprit = _failing_primitive(plan)
+                if culprit is None or culprit in ("current",) or query.expired():
+                    break
+                qg.blocked.add(culprit)
+                found, error = self._search(query, qg, added, start_speed, interval=False)
+            if found is None and verified is None and error.status is SearchStatus.TIMEOUT:
+                return self._out_of_time(query, f"the library search found no route in time ({error.expanded} "
+                                                "expansions)")
+            else:
+                reason = str(error)
+        if opts.fallback and query.moving is None:
+            fb = self._fallback(query)
             if fb.ok or verified is None:
                 return fb
         if verified is not None:
-            return verified
-        return Plan(False, last_reason or "no route", names, q0, qT, timings=_done(timings, t_start))
+            return replace(verified, timings=query.done())
+        return Plan(False, reason, self._names, query.origin, query.goal, dt=opts.dt, timings=query.done())
 
-    def _direct(self, q0, qT, checker, dt, gs, timings, t_start, verify_plan) -> Plan | None:
+    def _direct(self, query: "_Query") -> Plan | None:
         """The straight line from start to goal, when it is collision-free: the shortest path in joint
         space, taken without searching the library (``prefer_direct=False`` searches anyway)."""
         from pathgraph.path import HermitePath
-        from .search import RouteStep
-        t = time.perf_counter()
-        line = HermitePath(q0, qT, qT - q0, qT - q0)
-        free = checker.path_valid(line, self.resolution)
-        timings["attach"] = time.perf_counter() - t
+        q0, qT = query.start, query.goal
+        with query.stage("attach"):
+            line = HermitePath(q0, qT, qT - q0, qT - q0)
+            free = query.checker.path_valid(line, self.resolution)
         if not free:
             return None
         qg = QueryGraph(self.library.graph)
         qg.paths["direct"] = (line, [0.0, 1.0])
         route = (RouteStep("direct", 0.0, 1.0, 1.0),)
-
-        def make(profiles, margin):
-            return self._finish(self._pieces(route, profiles, qg), None, q0, qT, None, checker, dt, timings,
-                                t_start, margin, "direct", verify_plan, at_rest=gs == (0.0, 0.0))
-        plan = self._with_margins(route, 0.0, qg, gs, make)
+        plan = self._with_margins(query, route, 0.0, qg, "direct", query.goal_speed)
         return plan if plan is not None and plan.ok else None
+
+    def _attach(self, query: "_Query") -> tuple[QueryGraph, dict, float]:
+        """Stage "attach": the query's graph with the start and goal joined to the library (and, when
+        retargeting at speed, the rest of the current piece); ({name: kind} added, the start's ṡ)."""
+        opts, checker = query.options, query.checker
+        q0, qT = query.start, query.goal
+        with query.stage("attach"):
+            qg = QueryGraph(self.library.graph)
+            start_speed = 0.0
+            if query.moving is not None:
+                current, sd0, grid = query.moving
+                if not checker.path_valid(current, self.resolution):
+                    raise InfeasibleError("the rest of the current piece collides with the new scene: stop first")
+                seg = grid_segment_data(self.robot, current, grid, n_starts=self.library.params["n_starts"])
+                qg.grids["current"] = grid
+                qg.paths["current"] = (current, [0.0, 1.0])
+                prefix_end = ("current", 1.0)
+                qe = current(1.0)
+                qg.q[START], qg.q[prefix_end] = q0, qe
+                qg.add_edge(START, prefix_end, kind="segment", primitive="current", segment=seg)
+                start_speed = sd0
+                sub = QueryGraph(self.library.graph)      # attach from the end of the current piece
+                added = attach(sub, self.library, self.robot, self.index, qe, qT, self.attach_k,
+                               start_dq=current(1.0, 1), checker=checker, resolution=self.resolution)
+                for u, edges in sub.extra.items():
+                    for v, d in edges:
+                        qg.add_edge(prefix_end if u == START else u, v, **d)
+                qg.q.update({n: x for n, x in sub.q.items() if n != START})
+                qg.paths.update(sub.paths)
+                # or leave the current piece right away, along its direction (at speed): to the goal
+                # directly or to the library
+                added.update(attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k,
+                                    start_dq=current(0.0, 1), checker=checker, resolution=self.resolution,
+                                    goal_side=False, tag="now-"))
+                # switches from the end of the current piece onto the library at that configuration
+                i = int(self.index.dep_tree.query(qe)[1])
+                if np.max(np.abs(self.index.dep_q[i] - qe)) <= 1e-9:
+                    for node, _ in self.index.dep_nodes[i]:
+                        r = tangent_ratio(current(1.0, 1), self.library.primitives[node[0]](node[1], 1))
+                        qg.add_edge(prefix_end, node, kind="switch", ratio=r, at_speed=r is not None)
+            else:
+                added = attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k,
+                               direct=opts.direct, checker=checker, resolution=self.resolution)
+            kinds = set(added.values())
+            if self.bridge_time > 0 and "direct" not in kinds:
+                for side, q in (("start", q0), ("goal", qT)):
+                    if side in kinds or (side == "start" and query.moving is not None):
+                        continue
+                    # bridge() runs RRTConnect towards each of its 3 nearest library configurations
+                    limit = min(self.bridge_time, (query.left() - query.reserve()) / 3)
+                    if limit <= MIN_RRT_TIME:                 # the budget is spent: no bridges
+                        break
+                    added.update(bridge(qg, self.library, self.robot, self.index, checker, q, side,
+                                        time_limit=limit, resolution=self.resolution))
+        return qg, added, start_speed
+
+    def _bridge_goal(self, query: "_Query", qg: QueryGraph, added: dict) -> bool:
+        """Stage "attach", again, when the library holds no route: RRTConnect from the library
+        configurations that the start reaches (so far as the scene is known) to the goal, the bridge a
+        new primitive (``bridge_time`` s per attempt). True if one was added."""
+        from .lazy import reachable
+        if self.bridge_time <= 0 or query.moving is not None:
+            return False
+        with query.stage("attach"):
+            limit = min(self.bridge_time, (query.left() - query.reserve()) / 3)
+            if limit <= MIN_RRT_TIME:
+                return False
+            allowed = reachable(self.search.lazy_index(), qg, START)
+            new = bridge(qg, self.library, self.robot, self.index, query.checker, query.goal, "goal",
+                         time_limit=limit, resolution=self.resolution, allowed=allowed)
+        added.update(new)
+        return bool(new)
+
+
+    def _search(self, query: "_Query", qg: QueryGraph, added: dict, start_speed: float, interval: bool = True):
+        """Stage "search": (RoutePlan, None), or (None, the SearchError that says why there is none).
+        Collision checking is lazy (cached per scene); the search stops a reserve before the deadline.
+        The interval search first (time-optimal over simple routes); where it cannot finish, or
+        ``interval=False``, the shortest collision-free route by time bounds (planners/lazy.py)."""
+        opts, checker, scene = query.options, query.checker, query.scene
+        with query.stage("search"):
+            valid_query: dict = {name: True for name in added}
+            valid_query["current"] = True
+
+            def validate(pid) -> bool:
+                if pid in qg.paths:
+                    if pid not in valid_query:
+                        valid_query[pid] = bool(checker.path_valid(qg.paths[pid][0], self.resolution))
+                    return valid_query[pid]
+                return self.primitive_valid(pid, scene)
+
+            qg.blocked.update(pid for pid, ok in self.validity(scene).items() if not ok)
+            found, error = None, SearchError(f"no route from the start to the goal in the library ({len(qg.blocked)} primitives blocked by the scene)", SearchStatus.EXHAUSTED, 0)
+            for _ in range(3 if interval else 0):          # again if routes were pruned by labels later blocked
+                n_blocked = len(qg.blocked)
+                try:
+                    found = self.search.search(START, GOAL, start_speed, qg=qg, max_expansions=opts.max_expansions,
+                                               dominance=opts.dominance, goal_speed=query.goal_speed,
+                                               validate=validate, deadline=query.deadline - query.reserve())
+                    break
+                except SearchError as exc:
+                    error = exc
+                    if exc.status is not SearchStatus.EXHAUSTED or len(qg.blocked) == n_blocked:
+                        break
+            if found is None and error.status in (SearchStatus.EXPANSION_LIMIT, SearchStatus.EXHAUSTED):
+                found = self._lazy(query, qg, start_speed, validate, error)
+        return found, error
+
+    def _lazy(self, query: "_Query", qg: QueryGraph, start_speed: float, validate, error) -> RoutePlan | None:
+        """The interval search ran out of expansions: the shortest collision-free route by time bounds
+        (planners/lazy.py), timed exactly — at speed where its switches allow, else with stops."""
+        from .lazy import lazy_route
+        route = lazy_route(self.search.lazy_index(), qg, START, GOAL, validate, deadline=query.deadline - query.reserve())
+        if route is None:
+            return None
+        for r in (route, tuple(replace(st, ratio=None) if k else st for k, st in enumerate(route))):
+            timed = self.search.exact(r, start_speed, qg, 0.0, query.goal_speed)
+            if timed is not None:
+                return RoutePlan(r, timed[0], timed[1], error.expanded)
+        return None
 
     def _long_grid(self, path) -> np.ndarray:
         """The exact pass's grid for a path made at query time: as fine per radian as a library primitive's."""
         from pathgraph.sets import make_grid
-        return make_grid(_grid_steps(path.length(), self.library.params["n_grid"] * self.search.refine))
+        return make_grid(_grid_steps(_arc_length(path), self.library.params["n_grid"] * self.search.refine))
 
-    def _with_margins(self, route, start_speed, qg, gs, make, profiles=None) -> Plan | None:
-        """Time ``route`` and certify it, raising the margin until the verifier passes the limits between
-        samples: margin' = 1 - (1 - margin) / (worst value/limit) + 0.1 %, at most MARGIN_TRIALS times.
-        ``make(profiles, margin) -> Plan``; None if the route cannot be timed at all."""
+    def _with_margins(self, query: "_Query", route, start_speed: float, qg: QueryGraph, method: str,
+                      goal_speed, *, profiles=None, found=None, lead=None, after=(),
+                      at_rest: bool | None = None) -> Plan | None:
+        """Stages "time" and "certify" of ``route``, raising the margin until the verifier passes the limits
+        between samples: margin' = 1 - (1 - margin) / (worst value/limit) + 0.1 %, at most MARGIN_TRIALS
+        times, while the budget lasts. ``profiles``: the route's timing at margin 0, if known. None if
+        the route cannot be timed at all."""
         margin, plan = 0.0, None
         for _ in range(MARGIN_TRIALS):
+            if plan is not None and query.expired():
+                return replace(plan, reason=f"{plan.reason}; no time left for a larger margin within the "
+                                            f"{query.options.timeout:g} s budget", timings=query.done(),
+                               info={**plan.info, "out_of_time": True})
             if profiles is None or margin > 0:
-                timed = self.search.exact(route, start_speed, qg, margin, gs)
+                with query.stage("time"):
+                    timed = self.search.exact(route, start_speed, qg, margin, goal_speed)
                 if timed is None:
                     return plan
                 profiles = timed[1]
-            plan = make(profiles, margin)
+            plan = self._certified(query, route, profiles, qg, method, margin=margin, found=found, lead=lead,
+                                   after=after, at_rest=goal_speed == (0.0, 0.0) if at_rest is None else at_rest)
             if plan.ok or not _limit_failure(plan.certificate):
                 return plan
             worst = max(plan.certificate.checks[k]["value"] for k in DYNAMIC_LIMITS if k in plan.certificate.checks)
             margin = min(MAX_MARGIN, max(margin + 0.002, 1.0 - (1.0 - margin) / worst + 0.001))
         return plan
+
+    def _certified(self, query: "_Query", route, profiles, qg: QueryGraph, method: str, *, margin: float = 0.0,
+                   found=None, lead=None, after=(), at_rest: bool = True) -> Plan:
+        """The plan of a timed route (after the ``lead`` piece, followed by the pieces ``after``): sampled
+        (stage "time") and certified by the independent verifier (stage "certify")."""
+        opts = query.options
+        with query.stage("time"):
+            pieces = self._pieces(route, profiles, qg, lead)
+            if after:
+                t1 = pieces[-1].t0 + pieces[-1].duration
+                pieces += [replace(p, t0=p.t0 + t1, entry="stop" if i == 0 else p.entry) for i, p in enumerate(after)]
+            traj = sample_pieces(self.robot, pieces, opts.dt)
+            feedback = tuple(ActuationLaw(p.profile.ras) for p in pieces)
+        cert = None
+        if opts.verify_plan:
+            with query.stage("certify"):
+                q0, qT = query.origin, query.goal
+                cert = verify(self.robot, Motion(tuple(pieces)), checker=query.checker, start=q0, goal=qT,
+                              start_velocity=np.zeros_like(q0) if query.velocity is None else query.velocity,
+                              goal_velocity=np.zeros_like(qT) if at_rest else None, samples=traj,
+                              resolution=self.resolution)
+        ok = cert is None or cert.passed
+        info = {"margin": margin, "expanded": getattr(found, "expanded", 0), "pruned": getattr(found, "pruned", 0),
+                "switches_at_speed": sum(p.entry == "at-speed" for p in pieces),
+                "stops": sum(p.entry == "stop" for p in pieces)}
+        return Plan(ok, None if ok else f"the verifier rejected the plan: {cert.reason}", self._names,
+                    query.origin, query.goal, tuple(pieces), traj, feedback, cert, method, opts.dt, query.done(), info)
 
     def _pieces(self, route, profiles, qg, lead=None) -> list[Piece]:
         """Timed pieces of a route (after the ``lead`` piece of a retargeted plan, if any)."""
@@ -401,66 +520,156 @@ class Planner:
             t += prof.duration
         return pieces
 
-    def _finish(self, pieces, rp, q0, qT, v0, checker, dt, timings, t_start, margin, method, verify_plan,
-                at_rest: bool = True) -> Plan:
-        t = time.perf_counter()
-        traj = sample_pieces(self.robot, pieces, dt)
-        timings["trajectory"] = time.perf_counter() - t
-        t = time.perf_counter()
-        cert = None
-        if verify_plan:
-            from pathgraph.plan import Motion
-            cert = verify(self.robot, Motion(tuple(pieces)), checker=checker, start=q0, goal=qT,
-                          start_velocity=np.zeros_like(q0) if v0 is None else v0,
-                          goal_velocity=np.zeros_like(qT) if at_rest else None, samples=traj,
-                          resolution=self.resolution)
-        timings["verify"] = time.perf_counter() - t
-        ok = cert is None or cert.passed
-        info = {"margin": margin, "expanded": getattr(rp, "expanded", 0), "pruned": getattr(rp, "pruned", 0),
-                "switches_at_speed": sum(p.entry == "at-speed" for p in pieces),
-                "stops": sum(p.entry == "stop" for p in pieces)}
-        return Plan(ok, None if ok else f"the verifier rejected the plan: {cert.reason}", tuple(self.robot.joint_names),
-                    q0, qT, tuple(pieces), traj, tuple(ActuationLaw(p.profile.ras) for p in pieces), cert, method,
-                    dt, _done(timings, t_start), info)
-
-    def _fallback(self, q0, qT, checker, dt, timings, t_start, time_limit, verify_plan) -> Plan:
-        """RRTConnect, smoothed inside the checked region, timed with the reach-avoid machinery."""
+    def _fallback(self, query: "_Query") -> Plan:
+        """Stage "fallback": RRTConnect for what is left of the budget (less a reserve to smooth, time and
+        certify its path), smoothed inside the checked region, then timed and certified as any route."""
         from .rrt import rrt_connect, smooth_path
-        t = time.perf_counter()
-        names = tuple(self.robot.joint_names)
-        try:
-            waypoints = rrt_connect(self.robot, checker, q0, qT, time_limit=time_limit, resolution=self.resolution)
-        except InfeasibleError as exc:
-            return Plan(False, f"no route in the library, and {exc}", names, q0, qT, method="fallback (RRTConnect)",
-                        timings=_done(timings, t_start))
-        try:
-            path, smooth = smooth_path(waypoints, checker, self.resolution)
-        except (InfeasibleError, InputError) as exc:      # RRTConnect's waypoints, not the caller's input
-            return Plan(False, f"no route in the library, and the RRTConnect path cannot be smoothed: {exc}",
-                        names, q0, qT, method="fallback (RRTConnect)", timings=_done(timings, t_start))
-        timings["fallback"] = time.perf_counter() - t
+        method = "fallback (RRTConnect)"
+        q0, qT = query.start, query.goal
+        left = query.left()
+        reserve = query.reserve()
+        if left - reserve < MIN_RRT_TIME:
+            return self._out_of_time(query, "no route in the library, and no time left for RRTConnect", method)
+        error, limit = None, left - reserve
+        with query.stage("fallback"):
+            t = time.perf_counter()
+            try:
+                waypoints = rrt_connect(self.robot, query.checker, q0, qT, time_limit=limit,
+                                        resolution=self.resolution, deadline=query.deadline - reserve / 2)
+            except InfeasibleError as exc:
+                error = f"no route in the library, and {exc}"
+                gave_up = time.perf_counter() - t >= 0.9 * limit      # it had all the budget left
+        if error is not None and gave_up:
+            return self._out_of_time(query, error, method)
+        if error is None and query.expired():
+            return self._out_of_time(query, "RRTConnect found a path, but no time was left to smooth, time and "
+                                            "certify it", method)
+        if error is None:
+            with query.stage("fallback"):
+                try:
+                    path, smooth = smooth_path(waypoints, query.checker, self.resolution)
+                except (InfeasibleError, InputError) as exc:      # RRTConnect's waypoints, not the caller's input
+                    error = f"no route in the library, and the RRTConnect path cannot be smoothed: {exc}"
+                else:
+                    qg, route = self._fallback_graph(path, smooth)
+        if error is not None:
+            return Plan(False, error, self._names, q0, qT, method=method, dt=query.options.dt, timings=query.done())
+        if query.expired():
+            return self._out_of_time(query, "RRTConnect found a path, but no time was left to time and certify it",
+                                     method)
+        plan = self._with_margins(query, route, 0.0, qg, method, (0.0, 0.0), at_rest=True)
+        if plan is None:
+            return Plan(False, "no route in the library, and the RRTConnect path cannot be timed within the "
+                        "limits", self._names, q0, qT, method=method, dt=query.options.dt, timings=query.done())
+        return plan
+
+    def _fallback_graph(self, path, smooth: bool) -> tuple[QueryGraph, tuple]:
+        """The query graph and route of a fallback path: one spline, or the polyline's segments with stops."""
         qg = QueryGraph(self.library.graph)
-        from .search import RouteStep
         if smooth:
             qg.paths["fallback"] = (path, [0.0, 1.0])
             qg.grids["fallback"] = self._long_grid(path)
-            route = (RouteStep("fallback", 0.0, 1.0, 1.0),)
-        else:
-            route = []
-            for k, piece in enumerate(path.pieces):
-                qg.paths[f"fallback-{k}"] = (piece, [0.0, 1.0])
-                qg.grids[f"fallback-{k}"] = self._long_grid(piece)
-                route.append(RouteStep(f"fallback-{k}", 0.0, 1.0, 1.0 if k == 0 else None))
-            route = tuple(route)
+            return qg, (RouteStep("fallback", 0.0, 1.0, 1.0),)
+        route = []
+        for k, piece in enumerate(path.pieces):
+            qg.paths[f"fallback-{k}"] = (piece, [0.0, 1.0])
+            qg.grids[f"fallback-{k}"] = self._long_grid(piece)
+            route.append(RouteStep(f"fallback-{k}", 0.0, 1.0, 1.0 if k == 0 else None))
+        return qg, tuple(route)
 
-        def make(profiles, margin):
-            return self._finish(self._pieces(route, profiles, qg), None, q0, qT, None, checker, dt, timings,
-                                t_start, margin, "fallback (RRTConnect)", verify_plan)
-        plan = self._with_margins(route, 0.0, qg, (0.0, 0.0), make)
-        if plan is None:
-            return Plan(False, "no route in the library, and the RRTConnect path cannot be timed within the "
-                        "limits", names, q0, qT, method="fallback (RRTConnect)", timings=_done(timings, t_start))
-        return plan
+    # ----------------------------------------------------------------- answers without a route
+    @property
+    def _names(self) -> tuple[str, ...]:
+        return tuple(self.robot.joint_names)
+
+    def _out_of_time(self, query: "_Query", what: str, method: str = "library") -> Plan:
+        """The answer of a query whose budget ran out: no plan, saying where the time went."""
+        return Plan(False, f"no plan within the {query.options.timeout:g} s budget: {what}", self._names,
+                    query.origin, query.goal, method=method, dt=query.options.dt, timings=query.done(),
+                    info={"out_of_time": True})
+
+    def _empty(self, query: "_Query") -> Plan:
+        """Goal equal to start: a valid plan of one point, nothing to move."""
+        from pathgraph.trajectory import Trajectory
+        from pathgraph.verify import Certificate
+        robot, q = self.robot, query.start
+        z = np.zeros((1, robot.dof))
+        tau = robot.rnea(q[None], z, z)
+        traj = Trajectory(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), q[None].copy(), z, z, tau,
+                          tuple(robot.joint_names))
+        ok = bool(np.all(np.abs(tau[0]) <= robot.torque_limit))
+        cert = Certificate(ok, None if ok else "the robot cannot hold the start against gravity",
+                           {"torque_limits": {"passed": ok, "value": float(np.max(np.abs(tau[0]) / robot.torque_limit)),
+                                              "limit": 1.0}}, 1)
+        return Plan(ok, cert.reason, self._names, q, q.copy(), (), traj, (), cert, "empty", query.options.dt,
+                    query.done())
+
+
+@dataclass
+class _Query:
+    """One query in flight: what it asks, its budget (deadline = start + timeout) and where its time goes
+    (``timings``: wall seconds per stage; :meth:`done` adds "other" and "total", the parts add up)."""
+
+    options: PlanOptions
+    t_start: float                            # time.perf_counter() when the query arrived
+    scene: Scene | None = None
+    checker: object = None
+    start: np.ndarray | None = None           # where the new route begins (the lead-in's end when moving)
+    goal: np.ndarray | None = None
+    origin: np.ndarray | None = None          # the robot's configuration at the plan's time 0
+    velocity: np.ndarray | None = None        # its velocity then (None: at rest)
+    moving: tuple | None = None               # retarget at speed: (rest of the current piece, its ṡ, its grid)
+    lead: Piece | None = None                 # retarget at speed: the current piece up to its next grid point
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def goal_speed(self) -> tuple[float, float]:
+        return self.options.goal_speed
+
+    @property
+    def deadline(self) -> float:
+        return self.t_start + self.options.timeout
+
+    def left(self) -> float:
+        """Seconds of the budget left (negative: overrun)."""
+        return self.deadline - time.perf_counter()
+
+    def expired(self) -> bool:
+        return self.left() <= 0.0
+
+    def reserve(self) -> float:
+        """Time kept back from a search or RRTConnect to time and certify what it finds."""
+        return min(RESERVE, RESERVE_FRACTION * max(self.left(), 0.0))
+
+    @contextmanager
+    def stage(self, name: str):
+        """Add the wall time of the block to ``timings[name]``."""
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t
+
+    def done(self) -> dict:
+        """The timings so far, with "other" (time outside the stages) and "total" (since the query arrived)."""
+        total = time.perf_counter() - self.t_start
+        out = {k: v for k, v in self.timings.items() if k not in ("other", "total")}
+        out["other"] = max(0.0, total - sum(out.values()))
+        out["total"] = total
+        return out
+
+
+@functools.lru_cache(maxsize=4)
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    from scipy.special import roots_legendre
+    return roots_legendre(n)
+
+
+def _arc_length(path, n: int = 256) -> float:
+    """``path.length()`` (Gauss-Legendre quadrature of |q'(s)|) with the nodes computed once: numpy's
+    ``leggauss`` solves an eigenproblem each call, which takes ~0.5 s when OpenBLAS threads contend."""
+    x, w = _gauss_legendre(n)
+    return float(0.5 * np.sum(w * np.linalg.norm(path(0.5 * (x + 1.0), 1), axis=1)))
 
 
 def _grid_steps(length: float, base: int) -> int:
@@ -468,36 +677,19 @@ def _grid_steps(length: float, base: int) -> int:
     return int(min(10 * base, base * max(1.0, np.ceil(length / 1.5))))
 
 
+def _failing_primitive(plan: Plan | None):
+    """The primitive of the piece where the verifier found the plan's first failure, if it says when."""
+    if plan is None or plan.certificate is None or not plan.pieces:
+        return None
+    times = [c["t"] for c in plan.certificate.checks.values() if not c["passed"] and "t" in c]
+    if not times:
+        return None
+    t = min(times)
+    k = int(plan.motion.piece_index(np.array([t]))[0])
+    return plan.pieces[k].primitive
+
+
 def _limit_failure(cert) -> bool:
     """The certificate failed on torque, velocity or acceleration only (a margin can cure that)."""
     return cert is not None and not cert.passed and all(
         v["passed"] for k, v in cert.checks.items() if k not in DYNAMIC_LIMITS)
-
-
-def _done(timings: dict, t_start: float) -> dict:
-    timings = dict(timings)
-    timings["total"] = time.perf_counter() - t_start
-    return timings
-
-
-def _goal_speed(value) -> tuple[float, float]:
-    lo, hi = speed_interval(value, "goal_speed")
-    if not np.isfinite(hi):
-        raise InputError(f"goal_speed must be finite, got ({lo}, {hi})")
-    return lo, hi
-
-
-def _empty_plan(robot, q, dt, timings, t_start) -> Plan:
-    """Goal equal to start: a valid plan of one point, nothing to move."""
-    from pathgraph.trajectory import Trajectory
-    from pathgraph.verify import Certificate
-    z = np.zeros((1, robot.dof))
-    tau = robot.rnea(q[None], z, z)
-    traj = Trajectory(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), q[None].copy(), z, z, tau,
-                      tuple(robot.joint_names))
-    ok = bool(np.all(np.abs(tau[0]) <= robot.torque_limit))
-    cert = Certificate(ok, None if ok else "the robot cannot hold the start against gravity",
-                       {"torque_limits": {"passed": ok, "value": float(np.max(np.abs(tau[0]) / robot.torque_limit)),
-                                          "limit": 1.0}}, 1)
-    return Plan(ok, cert.reason, tuple(robot.joint_names), q, q.copy(), (), traj, (), cert, "empty", dt,
-                _done(timings, t_start))

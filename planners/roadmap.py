@@ -76,15 +76,36 @@ def vertex_tangents(vertices: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return t
 
 
-def build_roadmap(vertices: np.ndarray, k: int) -> Roadmap:
-    """Join every vertex to its k nearest neighbours; tangents from the neighbourhoods."""
-    if len(vertices) < 2:
-        raise InputError("a roadmap needs at least 2 vertices")
+def neighbours(vertices: np.ndarray, k: int) -> np.ndarray:
+    """Indices (V, k) of each vertex's k nearest other vertices, nearest first (-1 where fewer exist)."""
     kk = min(k + 1, len(vertices))
     _, idx = cKDTree(vertices).query(vertices, kk)
-    pairs = {(min(i, int(j)), max(i, int(j))) for i, row in enumerate(idx) for j in row[1:] if j != i}
+    idx = np.asarray(idx).reshape(len(vertices), kk)
+    out = np.full((len(vertices), k), -1, dtype=np.int64)
+    for i, row in enumerate(idx):
+        row = [int(j) for j in row if j != i][:k]
+        out[i, :len(row)] = row
+    return out
+
+
+def build_roadmap(vertices: np.ndarray, k: int, extra_edges=()) -> Roadmap:
+    """Join every vertex to its k nearest neighbours (and the ``extra_edges`` pairs); tangents from the
+    neighbourhoods."""
+    if len(vertices) < 2:
+        raise InputError("a roadmap needs at least 2 vertices")
+    nb = neighbours(vertices, k)
+    pairs = {(min(i, int(j)), max(i, int(j))) for i, row in enumerate(nb) for j in row if j >= 0}
+    pairs |= {(int(min(i, j)), int(max(i, j))) for i, j in extra_edges if i != j}
     edges = np.array(sorted(pairs), dtype=np.int64).reshape(-1, 2)
     return Roadmap(vertices, vertex_tangents(vertices, edges), edges)
+
+
+def edge_ranks(vertices: np.ndarray, edges: np.ndarray, k: int) -> np.ndarray:
+    """Per edge (i, j), how near the two are as neighbours: the smaller of j's place in i's list of
+    nearest vertices and i's in j's (0 = nearest; k for edges outside both lists, e.g. added ones)."""
+    nb = neighbours(vertices, k)
+    place = [{int(j): r for r, j in enumerate(row) if j >= 0} for row in nb]
+    return np.array([min(place[i].get(int(j), k), place[j].get(int(i), k)) for i, j in edges], dtype=np.int64)
 
 
 def edge_path(roadmap: Roadmap, i: int, j: int) -> HermitePath | None:

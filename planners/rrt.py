@@ -155,7 +155,13 @@ def _dedupe(w: np.ndarray) -> np.ndarray:
     return w if len(w) > 1 else np.vstack([w, w])
 
 
-def _solve(robot, checker, a, b, time_limit: float, resolution: float, simplify: bool, simplify_time: float):
+def _left(deadline: float | None, limit: float) -> float:
+    """``limit`` seconds, or fewer if ``deadline`` (a perf_counter value) comes first (<= 0: none left)."""
+    return limit if deadline is None else min(limit, deadline - time.perf_counter())
+
+
+def _solve(robot, checker, a, b, time_limit: float, resolution: float, simplify: bool, simplify_time: float,
+           deadline: float | None = None):
     ss = _setup(robot, checker, a, b, resolution)
     t0 = time.perf_counter()
     ss.solve(time_limit)
@@ -163,6 +169,8 @@ def _solve(robot, checker, a, b, time_limit: float, resolution: float, simplify:
     if not ss.haveExactSolutionPath():
         return None, None, t1 - t0, 0.0
     raw = _states(ss, robot.dof)
+    simplify_time = _left(deadline, simplify_time)
+    simplify = simplify and simplify_time > 0          # past the deadline: RRTConnect's own path
     if simplify:
         ss.simplifySolution(simplify_time)
     t2 = time.perf_counter()
@@ -178,20 +186,23 @@ def _bad_segments(checker, w: np.ndarray, resolution: float) -> list[int]:
 
 # --------------------------------------------------------------------------- planning
 def plan_rrt_connect(robot, checker, start, goal, time_limit: float = 1.0, resolution: float = 0.01,
-                     simplify: bool = True, simplify_time: float = 1.0, seed: int | None = None) -> RRTResult:
+                     simplify: bool = True, simplify_time: float = 1.0, seed: int | None = None,
+                     deadline: float | None = None) -> RRTResult:
     """RRTConnect from ``start`` to ``goal`` with timings (see :func:`rrt_connect`)."""
     _check_pair(robot, checker)
     time_limit = positive_number(time_limit, "time_limit")
     resolution = positive_number(resolution, "resolution")
     simplify_time = positive_number(simplify_time, "simplify_time")
+    if deadline is not None:
+        deadline = float(deadline)
     a = _endpoint(robot, checker, start, "start")
     b = _endpoint(robot, checker, goal, "goal")
     _seed(seed)
     with _ompl_log(ou.LOG_WARN):
         raw, w, t_solve, t_simplify = _solve(robot, checker, a, b, time_limit, resolution, simplify,
-                                             simplify_time)
+                                             simplify_time, deadline)
         if w is None:
-            raise InfeasibleError(f"RRTConnect found no path within {time_limit:g} s")
+            raise InfeasibleError(f"RRTConnect found no path within {time_limit:.3g} s")
         t0 = time.perf_counter()
         repaired = 0
         for _ in range(_REPAIR_ROUNDS):
@@ -202,9 +213,13 @@ def plan_rrt_connect(robot, checker, start, goal, time_limit: float = 1.0, resol
                 raise InfeasibleError(f"RRTConnect's path has {len(bad)} segments that fail the collision check at "
                                       f"resolution {resolution:g} rad although OMPL's motion check passed them "
                                       f"({repaired} re-planned already)")
+            repair_time = _left(deadline, _REPAIR_TIME)
+            if repair_time <= 0:
+                raise InfeasibleError(f"RRTConnect's path has {len(bad)} segments that fail the collision check at "
+                                      f"resolution {resolution:g} rad and no time is left to re-plan them")
             pieces, last = [], 0
             for k in bad:                         # plan each rejected segment again, 4x finer
-                _, sub, _, _ = _solve(robot, checker, w[k], w[k + 1], _REPAIR_TIME, resolution / 4, False, 1.0)
+                _, sub, _, _ = _solve(robot, checker, w[k], w[k + 1], repair_time, resolution / 4, False, 1.0)
                 pieces.append(w[last:k])
                 pieces.append(sub if sub is not None else w[k:k + 2])
                 last = k + 2
@@ -220,7 +235,8 @@ def plan_rrt_connect(robot, checker, start, goal, time_limit: float = 1.0, resol
 
 
 def rrt_connect(robot, checker, start, goal, time_limit: float = 1.0, resolution: float = 0.01,
-                simplify: bool = True, simplify_time: float = 1.0, seed: int | None = None) -> np.ndarray:
+                simplify: bool = True, simplify_time: float = 1.0, seed: int | None = None,
+                deadline: float | None = None) -> np.ndarray:
     """Collision-free waypoints (n, dof) from ``start`` to ``goal`` found by OMPL's RRTConnect.
 
     Parameters
@@ -242,9 +258,12 @@ def rrt_connect(robot, checker, start, goal, time_limit: float = 1.0, resolution
         ``simplify_time`` seconds; it usually converges in a few tens of milliseconds.
     seed : int, optional
         Reseed OMPL for this call (see the module doc); None seeds once per process.
+    deadline : float, optional
+        A ``time.perf_counter()`` value: simplification and the re-planning of rejected segments are cut
+        short so as to end by then (the solve itself is bounded by ``time_limit``).
     """
     return plan_rrt_connect(robot, checker, start, goal, time_limit, resolution, simplify, simplify_time,
-                            seed).waypoints
+                            seed, deadline).waypoints
 
 
 # --------------------------------------------------------------------------- smoothing

@@ -8,8 +8,8 @@ stop-only switch keeps only rest. The goal is reached at rest through the last s
 Time bounds are admissible (each segment at its fastest admissible speed; to the goal, the larger of the
 joint distance at the joint speed limits and a per-query Dijkstra over the reversed graph weighted by the
 segment bounds): a best-first search over simple routes (no primitive twice). A label is dropped when
-another label at the same node (and switching state) holds a superset of its speeds with a smaller time
-bound (dominance); the bound is not the time itself, so this can lose the optimum — the tests measure by
+another label at the same node (and switching state) holds a superset of its speeds with a time bound
+smaller by ``DOMINANCE_MARGIN`` (dominance); the bound is not the time itself, so this can lose the optimum — the tests measure by
 how much against brute force. A complete route goes back on the queue with its bound; when it comes out
 first it is validated (lazily, against the scene) and timed exactly (backward sets through the route, then
 the time-optimal forward profile) and queued again with that time; the first exactly timed route to come
@@ -20,17 +20,41 @@ query's own nodes and edges (attachment primitives, the start) and the primitive
 """
 from __future__ import annotations
 
+import enum
 import heapq
 import itertools
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.segment import segment_grid
 from pathgraph.sets import phase_plane
+
+
+class SearchStatus(enum.Enum):
+    """How a search ended: a route found, none in the graph, or stopped by its expansion or time limit."""
+
+    FOUND = "found"
+    EXHAUSTED = "exhausted"                   # every route tried: the graph holds none (as pruned/blocked)
+    EXPANSION_LIMIT = "expansion limit"       # max_expansions labels expanded first
+    TIMEOUT = "timeout"                       # the deadline passed first
+
+
+class SearchError(InfeasibleError):
+    """No route found; ``status`` says why (never FOUND), ``expanded`` how many labels were expanded."""
+
+    def __init__(self, message: str, status: SearchStatus, expanded: int = 0):
+        super().__init__(message)
+        self.status, self.expanded = status, expanded
+
+
+#: A label is dropped only when another one at its node holds a superset of its speeds with a time bound
+#: at least 3 % smaller: bounds are not times, and near-ties are where they mislead (measured against brute
+#: force in tests/test_search.py: with ties pruned, 10 of 12 optima within 1 %; with this margin, all).
+DOMINANCE_MARGIN = 0.97
 
 
 @dataclass(frozen=True)
@@ -51,6 +75,7 @@ class RoutePlan:
     profiles: tuple            # pathgraph.Profile per step (time-optimal inside the route's sets)
     expanded: int              # labels expanded by the search
     pruned: int = 0            # labels dropped by dominance
+    status: SearchStatus = SearchStatus.FOUND
 
 
 def segment_time_bound(seg) -> float:
@@ -81,9 +106,9 @@ class QueryGraph:
         self.extra.setdefault(u, []).append((v, data))
 
     def out_edges(self, node):
-        if node in self.base:
-            for _, v, d in self.base.out_edges(node, data=True):
-                yield v, d
+        adj = self.base._adj.get(node)          # networkx's adjacency dict: no view objects per call
+        if adj is not None:
+            yield from adj.items()
         yield from self.extra.get(node, ())
 
     def node_q(self, node) -> np.ndarray:
@@ -125,19 +150,13 @@ class RouteSearch:
         self.bound = {(u, v): segment_time_bound(d["segment"]) for u, v, d in self.graph.edges(data=True)
                       if d["kind"] == "segment"}
         self._planes: dict = {}
-        # the graph reversed, weighted by the segments' time bounds (switches ~0): per query, one Dijkstra
-        # from the goal's entry nodes gives every node an admissible time-to-goal bound (or proves it
-        # cannot reach the goal at all)
+        # per query, one Dijkstra over the reversed graph weighted by the segments' time bounds (switches
+        # ~0), from the goal's entry nodes, gives every node an admissible time-to-goal bound (or proves it
+        # cannot reach the goal at all): planners.lazy.LazyIndex, built on first use
+        self._lazy = None
+        self._node_q = None                     # (nodes, dof) configurations, for the heuristic
         self.nodes = list(self.graph.nodes)
         self.node_id = {n: k for k, n in enumerate(self.nodes)}
-        rows, cols, w = [], [], []
-        for u, v, d in self.graph.edges(data=True):
-            rows.append(self.node_id[v])
-            cols.append(self.node_id[u])
-            b = self.bound[(u, v)] if d["kind"] == "segment" else 0.0
-            w.append(max(b, 1e-12) if np.isfinite(b) else 1e12)
-        n = len(self.nodes)
-        self.reverse = csr_matrix((w, (rows, cols)), shape=(n, n))
 
     def splits(self, pid) -> list[float]:
         return [float(p.s[0]) for p in self.library.segments[pid]]
@@ -210,16 +229,22 @@ class RouteSearch:
         vmax = self.robot.velocity_limit
         return float(np.max(np.abs(q - goal_q) / vmax)) if np.all(np.isfinite(vmax)) else 0.0
 
+    def lazy_index(self):
+        """The reversed graph with per-edge primitives (planners.lazy.LazyIndex), built on first use."""
+        from .lazy import LazyIndex
+        if self._lazy is None:
+            self._lazy = LazyIndex.of(self.graph, self.bound)
+        return self._lazy
+
     def goal_bounds(self, qg: QueryGraph, goal_node) -> np.ndarray:
-        """Per library node, a lower bound of the time to the goal through the library (inf: no way)."""
-        sources = {self.node_id[u] for u, edges in qg.extra.items() if u in self.node_id
-                   for v, d in edges if v == goal_node or v in qg.q and any(
-                       w == goal_node for w, _ in qg.extra.get(v, ()))}
-        if goal_node in self.node_id:
-            sources.add(self.node_id[goal_node])
-        if not sources:
-            return np.full(len(self.nodes), np.inf)
-        return dijkstra(self.reverse, directed=True, indices=sorted(sources), min_only=True)
+        """Per library node, a lower bound of the time to the goal through the library, the scene's
+        blocked primitives left out (inf: no way); the query's own edges are followed back from the goal
+        over any number of hops (approach chains, bridges)."""
+        from .lazy import goal_bounds
+        if goal_node in self.node_id:             # the goal is a library node itself
+            return dijkstra(self.lazy_index().masked(qg.blocked), directed=True,
+                            indices=[self.node_id[goal_node]], min_only=True)
+        return goal_bounds(self.lazy_index(), qg, goal_node)
 
     def _bound(self, u, v, seg) -> float:
         b = self.bound.get((u, v))
@@ -227,26 +252,38 @@ class RouteSearch:
 
     def search(self, start_node, goal_node, start_speed: float = 0.0, max_segments: int | None = None,
                max_expansions: int = 100000, qg: QueryGraph | None = None, margin: float = 0.0,
-               dominance: bool = True, start_interval=None, goal_speed=(0.0, 0.0), validate=None) -> RoutePlan:
+               dominance: bool = True, start_interval=None, goal_speed=(0.0, 0.0), validate=None,
+               deadline: float | None = None) -> RoutePlan:
         """The fastest simple route from ``start_node`` (at ṡ = ``start_speed``) to ``goal_node``, arriving
         with ṡ in ``goal_speed`` (default at rest), of at most ``max_segments`` segments (default: any).
 
         Complete routes go back on the queue with their bound and are timed exactly only when they come
         out first (then again with the exact time: the first exactly-timed route out is the best).
         ``validate(primitive) -> bool`` (lazy collision checking) is asked on a complete route when it
-        comes out; primitives it rejects are added to ``qg.blocked``."""
+        comes out; primitives it rejects are added to ``qg.blocked``. ``deadline`` (a ``time.perf_counter()``
+        value): stop expanding when it has passed.
+
+        Without a route: a :class:`SearchError` (an InfeasibleError) whose ``status`` is EXHAUSTED (the
+        graph holds none), EXPANSION_LIMIT or TIMEOUT."""
         qg = QueryGraph(self.graph) if qg is None else qg
         for name, node in (("start", start_node), ("goal", goal_node)):
             if node not in qg:
                 raise InputError(f"{name} node {node!r} is not in the library's graph")
         goal_q = qg.node_q(goal_node)
-        to_goal = self.goal_bounds(qg, goal_node)
         node_id = self.node_id
+        # per library node at once: the larger of the joint distance at the speed limits and the
+        # Dijkstra bound through the library
+        bound = self.goal_bounds(qg, goal_node)
+        if self._node_q is None:
+            self._node_q = np.array([self.graph.nodes[n]["q"] for n in self.nodes]).reshape(len(self.nodes), -1)
+        vmax = self.robot.velocity_limit
+        if np.all(np.isfinite(vmax)) and len(self.nodes):
+            bound = np.maximum(bound, np.max(np.abs(self._node_q - goal_q) / vmax, axis=1))
+        to_goal = bound.tolist()
 
         def h(node) -> float:
             k = node_id.get(node)
-            cheb = self._heuristic(qg.node_q(node), goal_q)
-            return cheb if k is None else max(cheb, float(to_goal[k]))
+            return self._heuristic(qg.node_q(node), goal_q) if k is None else to_goal[k]
         glo, ghi = goal_speed[0] ** 2, goal_speed[1] ** 2
         tie = itertools.count()
         x0 = float(start_speed) ** 2
@@ -258,7 +295,12 @@ class RouteSearch:
                  frozenset(), False, None)]
         labels: dict = {}                                   # (node, switched) -> [(lo, hi, g)]
         expanded = pruned = 0
+        clock = time.perf_counter
+        timed_out = False
         while heap and expanded < max_expansions:
+            if deadline is not None and clock() >= deadline:
+                timed_out = True
+                break
             f, _, cost, node, (lo, hi), route, ratio, used, switched, state = heapq.heappop(heap)
             if blocked and any(s.primitive in blocked for s in route):
                 continue
@@ -277,7 +319,8 @@ class RouteSearch:
                 continue
             if dominance:
                 kept = labels.setdefault((node, switched), [])
-                if any(a <= lo * (1 + 1e-12) and b >= hi * (1 - 1e-12) and c <= cost for a, b, c in kept):
+                if any(a <= lo * (1 + 1e-12) and b >= hi * (1 - 1e-12) and c <= cost * DOMINANCE_MARGIN
+                       for a, b, c in kept):
                     pruned += 1
                     continue
                 kept.append((lo, hi, cost))
@@ -319,7 +362,11 @@ class RouteSearch:
                     else:
                         continue
                     heapq.heappush(heap, (f, next(tie), cost, nxt, out, route, r, used, True, None))
+        if timed_out:
+            raise SearchError(f"no route from {start_node} to {goal_node} found before the deadline ({expanded} "
+                              "expansions)", SearchStatus.TIMEOUT, expanded)
         if expanded >= max_expansions:
-            raise InfeasibleError(f"no route from {start_node} to {goal_node} found within {max_expansions} "
-                                  "expansions")
-        raise InfeasibleError(f"no route from {start_node} to {goal_node} in the library")
+            raise SearchError(f"no route from {start_node} to {goal_node} found within {max_expansions} "
+                              "expansions", SearchStatus.EXPANSION_LIMIT, expanded)
+        raise SearchError(f"no route from {start_node} to {goal_node} in the library", SearchStatus.EXHAUSTED,
+                          expanded)

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 import pathgraph as pg
-from library_builders.build import BuildOptions, build_library, find_endpoint_switches
+from library_builders.build import BuildOptions, build_library
+from pathgraph.switching import find_endpoint_switches
 from pathgraph.library import LibraryData, library_info
 from pathgraph.storage import LibraryFile, StorageError
 

@@ -114,7 +114,7 @@ def test_openapi_lists_the_endpoints(client):
     assert {"200", "400", "409", "422"} <= set(paths["/plan"]["post"]["responses"])
     assert "404" in paths["/retarget"]["post"]["responses"]
     schemas = spec["components"]["schemas"]
-    assert {"start", "goal", "scene", "dt"} == set(schemas["PlanRequest"]["properties"])
+    assert {"start", "goal", "scene", "dt", "timeout"} == set(schemas["PlanRequest"]["properties"])
     assert {"plan_id", "t", "goal"} <= set(schemas["RetargetRequest"]["properties"])
 
 

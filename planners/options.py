@@ -1,0 +1,82 @@
+"""The options of one planning query (:class:`PlanOptions`), shared by ``Planner.plan``, ``Planner.retarget``,
+the command line and the HTTP body.
+
+``timeout`` is one wall-clock budget for the whole query — resolving the start and goal, attaching,
+searching, timing, certifying and the RRTConnect fallback — so a query returns within it (plus the length
+of the one stage running when it runs out) whatever happens; a query that runs out of time is an answer
+``Plan(ok=False, reason="... within the 0.05 s budget ...")``, not an exception.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from pathgraph._validate import positive_int, positive_number, speed_interval
+from pathgraph.errors import InputError
+
+__all__ = ["PlanOptions", "MAX_TIMEOUT", "DEFAULT_TIMEOUT"]
+
+#: The largest budget a query may be given (s); pathgraph.service keeps the same bound for HTTP bodies.
+MAX_TIMEOUT = 600.0
+DEFAULT_TIMEOUT = 5.0
+
+_FLAGS = ("fallback", "verify_plan", "dominance", "direct", "use_library", "prefer_direct", "learn")
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """How to answer one query; every field is checked on construction (an InputError naming it).
+
+    dt: sampling step of the returned trajectory (s). goal_speed: (lo, hi) of the path speed at the goal
+    (default at rest). timeout: the wall-clock budget of the whole query (s, at most MAX_TIMEOUT), the
+    fallback included. fallback: RRTConnect when the library holds no route. max_expansions: labels the
+    library search may expand. verify_plan: certify with the independent verifier. dominance: prune
+    dominated search labels. direct: the straight line from start to goal is a candidate primitive;
+    prefer_direct: take it without searching when it is free. use_library: search the library at all.
+    learn: keep what the query found for later queries (read by the facade; the planner only carries it).
+    """
+
+    dt: float = 0.01
+    goal_speed: tuple[float, float] = (0.0, 0.0)
+    timeout: float = DEFAULT_TIMEOUT
+    fallback: bool = True
+    max_expansions: int = 5000
+    verify_plan: bool = True
+    dominance: bool = True
+    direct: bool = True
+    use_library: bool = True
+    prefer_direct: bool = True
+    learn: bool = False
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__                      # frozen: normalise the values once, here
+        set_(self, "dt", positive_number(self.dt, "dt"))
+        lo, hi = speed_interval(self.goal_speed, "goal_speed")
+        if not np.isfinite(hi):
+            raise InputError(f"goal_speed must be finite, got ({lo}, {hi})")
+        set_(self, "goal_speed", (lo, hi))
+        timeout = positive_number(self.timeout, "timeout")
+        if timeout > MAX_TIMEOUT:
+            raise InputError(f"timeout must be at most {MAX_TIMEOUT:g} s, got {self.timeout!r}")
+        set_(self, "timeout", timeout)
+        set_(self, "max_expansions", positive_int(self.max_expansions, "max_expansions"))
+        for name in _FLAGS:
+            value = getattr(self, name)
+            if not isinstance(value, (bool, np.bool_)):
+                raise InputError(f"{name} must be true or false, got {value!r}")
+            set_(self, name, bool(value))
+
+    @classmethod
+    def of(cls, options: "PlanOptions | None" = None, **kwargs) -> "PlanOptions":
+        """``options`` (default: the defaults) with the keyword arguments ``kwargs`` replaced; unknown
+        keywords are an InputError listing them."""
+        if options is not None and not isinstance(options, PlanOptions):
+            raise InputError(f"options must be a PlanOptions, got {type(options).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise InputError(f"unknown planning options: {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+        if options is None:
+            return cls(**kwargs)
+        return replace(options, **kwargs) if kwargs else options
