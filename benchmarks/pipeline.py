@@ -160,3 +160,27 @@ def pipeline_plan(robot, checker, start, goal, time_limit: float = 1.0, n_grid: 
                invalid_fraction=float(1.0 - valid.mean()),
                first_invalid_s=None if valid.all() else float(s[int(np.argmin(valid))]))
     return out
+
+
+def shared(*parts: str) -> str:
+    here = os.path.dirname(os.path.abspath(__file__))
+    for root in (os.path.join(os.path.dirname(here), "..", "shared"), "/work/shared"):
+        p = os.path.join(root, *parts)
+        if os.path.exists(p):
+            return os.path.abspath(p)
+    raise SystemExit(f"shared data not found: {os.path.join(*parts)}")
+
+
+class PipelineMotion:
+    """The pipeline's toppra trajectory as the verifier sees a motion."""
+
+    def __init__(self, out):
+        self.duration = out["duration"]
+        self._sample = out["sample"]
+
+    def state(self, t):
+        q, qd, qdd = self._sample(np.clip(np.atleast_1d(t), 0.0, self.duration))
+        return np.atleast_2d(q), np.atleast_2d(qd), np.atleast_2d(qdd)
+
+    def joins(self):
+        return []

@@ -38,7 +38,7 @@ from machine import busy_cpu_seconds, contention_warning  # noqa: E402
 from pathgraph.collision import make_checker  # noqa: E402
 from pathgraph.problem import load_problems, mbm_robot  # noqa: E402
 from pathgraph.verify import verify  # noqa: E402
-from pipeline import pipeline_plan  # noqa: E402
+from pipeline import PipelineMotion, pipeline_plan, shared  # noqa: E402
 
 FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda", "free")
 
@@ -54,29 +54,6 @@ def free_problems(robot, n: int, seed: int = 0):
         if all(checker.is_valid(x) for x in q):
             out.append(Problem(f"free/{len(out) + 1:04d}", pg.Scene.empty(), q[0], q[1]))
     return out
-
-
-def shared(*parts: str) -> str:
-    for root in (os.path.join(os.path.dirname(HERE), "..", "shared"), "/work/shared"):
-        p = os.path.join(root, *parts)
-        if os.path.exists(p):
-            return os.path.abspath(p)
-    raise SystemExit(f"shared data not found: {os.path.join(*parts)}")
-
-
-class _PipelineMotion:
-    """The pipeline's toppra trajectory as the verifier sees a motion."""
-
-    def __init__(self, out):
-        self.duration = out["duration"]
-        self._sample = out["sample"]
-
-    def state(self, t):
-        q, qd, qdd = self._sample(np.clip(np.atleast_1d(t), 0.0, self.duration))
-        return np.atleast_2d(q), np.atleast_2d(qd), np.atleast_2d(qdd)
-
-    def joins(self):
-        return []
 
 
 def pct(values, q) -> float:
@@ -122,7 +99,7 @@ def main() -> None:
                 R["pipe_lat"].append(out["timings"]["total"])
                 R["pipe_dur"].append(out["duration"])
                 R["pipe_cf"].append(out["collision_free"])
-                cert = verify(robot, _PipelineMotion(out), checker=checker, start=p.start, goal=p.goal,
+                cert = verify(robot, PipelineMotion(out), checker=checker, start=p.start, goal=p.goal,
                               start_velocity=np.zeros(robot.dof), goal_velocity=np.zeros(robot.dof),
                               resolution=lib.planner.resolution)
                 R["pipe_ver"].append(cert.passed)

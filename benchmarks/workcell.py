@@ -48,37 +48,13 @@ from pathgraph.problem import load_problems, mbm_robot  # noqa: E402
 from pathgraph.storage import LibraryFile  # noqa: E402
 from pathgraph.tasks import Task  # noqa: E402
 from pathgraph.verify import verify  # noqa: E402
-from pipeline import pipeline_plan  # noqa: E402
+from pipeline import PipelineMotion, pipeline_plan, shared  # noqa: E402
 
 FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda")
 CACHE = os.path.join(HERE, ".cache")
 LIBRARY_METHODS = ("library", "direct")
 GOALS = {"from_library": 0.90, "warm_p50": 0.010, "warm_p95": 0.050, "cold_p50": 0.050, "learn": 0.98,
          "build": 180.0}
-
-
-def shared(*parts: str) -> str:
-    """The shared data folder, found as query_vs_rrtconnect.py finds it."""
-    for root in (os.path.join(os.path.dirname(HERE), "..", "shared"), "/work/shared"):
-        p = os.path.join(root, *parts)
-        if os.path.exists(p):
-            return os.path.abspath(p)
-    raise SystemExit(f"shared data not found: {os.path.join(*parts)}")
-
-
-class _PipelineMotion:
-    """The pipeline's toppra trajectory as the verifier sees a motion (as in query_vs_rrtconnect.py)."""
-
-    def __init__(self, out):
-        self.duration = out["duration"]
-        self._sample = out["sample"]
-
-    def state(self, t):
-        q, qd, qdd = self._sample(np.clip(np.atleast_1d(t), 0.0, self.duration))
-        return np.atleast_2d(q), np.atleast_2d(qd), np.atleast_2d(qdd)
-
-    def joins(self):
-        return []
 
 
 def log(*a) -> None:
@@ -199,7 +175,7 @@ def run_pipeline(robot, p, seed: int, timeout: float, resolution: float) -> dict
     r = {"ok": bool(out["ok"]), "latency": out["timings"]["total"], "reason": out["reason"],
          "timings": {k: float(v) for k, v in out["timings"].items()}}
     if out["ok"]:
-        cert = verify(robot, _PipelineMotion(out), checker=checker, start=p.start, goal=p.goal,
+        cert = verify(robot, PipelineMotion(out), checker=checker, start=p.start, goal=p.goal,
                       start_velocity=np.zeros(robot.dof), goal_velocity=np.zeros(robot.dof),
                       resolution=resolution)
         r.update(duration=float(out["duration"]), verifier=bool(cert.passed),

@@ -227,6 +227,17 @@ class Scene:
         return cls(())
 
     @classmethod
+    def of(cls, value) -> "Scene":
+        """``value`` as a Scene: a Scene itself, a parsed document (dict), a file path, or None (empty)."""
+        if value is None:
+            return cls.empty()
+        if isinstance(value, Scene):
+            return value
+        if isinstance(value, dict):
+            return cls.from_dict(value)
+        return cls.from_file(value)
+
+    @classmethod
     def from_file(cls, path: str | os.PathLike) -> "Scene":
         """Read a MoveIt planning-scene YAML (MotionBenchMaker) or a scene in pathgraph's own format."""
         text = read_text_file(path, "scene")

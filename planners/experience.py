@@ -37,6 +37,7 @@ import numpy as np
 
 from pathgraph.errors import PathgraphError
 from pathgraph.path import HermitePath, LinearPath, PiecewisePath, SubPath, path_from_dict, path_to_dict
+from pathgraph.scene import Scene
 from pathgraph.segment import segment_data, split_segment_data
 from pathgraph.storage import LibraryFile, extended_digest
 from pathgraph.switching import find_endpoint_switches, tangent_ratio, user_switches
@@ -242,17 +243,6 @@ def covered(planner, plan, scene=None, options: dict | None = None, tolerance: f
                 and again.duration <= (1.0 + tolerance) * plan.duration)
 
 
-def _scene(scene):
-    from pathgraph.scene import Scene
-    if scene is None:
-        return Scene.empty()
-    if isinstance(scene, Scene):
-        return scene
-    if isinstance(scene, dict):
-        return Scene.from_dict(scene)
-    return Scene.from_file(scene)
-
-
 def _counts(library) -> dict:
     return {"primitives": len(library.primitives), "segments": sum(len(v) for v in library.segments.values()),
             "switches": len(library.switches)}
@@ -277,7 +267,7 @@ def learn_from(library_file, library, robot, plan, *, planner=None, scene=None, 
     if not paths:
         return Learned(library, 0, "the plan's path has no length")
     from pathgraph.collision import make_checker
-    checker = make_checker(robot, _scene(scene), backend)
+    checker = make_checker(robot, Scene.of(scene), backend)
     resolution = float(library.params["resolution"])
     if not all(checker.path_valid(p, resolution) for p in paths):
         return Learned(library, 0, "a learned primitive fails the collision check in the query's scene")

@@ -74,13 +74,7 @@ class Planner:
 
     # ----------------------------------------------------------------- scenes
     def scene(self, scene) -> Scene:
-        if scene is None:
-            return Scene.empty()
-        if isinstance(scene, Scene):
-            return scene
-        if isinstance(scene, dict):
-            return Scene.from_dict(scene)
-        return Scene.from_file(scene)
+        return Scene.of(scene)
 
     def checker(self, scene: Scene):
         """A collision checker for ``scene`` owned by the calling thread (pinocchio data is not shared)."""
