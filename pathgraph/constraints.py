@@ -92,19 +92,22 @@ def stage_rows(robot: Robot, dyn: PathDynamics, names: tuple[str, ...], margin: 
 DISCRETIZATIONS = ("collocation", "interpolation")
 
 
-def interpolate_rows(rows: StageRows, ds: np.ndarray) -> StageRows:
+def interpolate_rows(rows: StageRows, ds: np.ndarray, far: StageRows | None = None) -> StageRows:
     """First-order interpolation: stage i also enforces stage i+1's rows at x_{i+1} = x + 2Δ_i u.
 
     A row p' u + r' x <= w' of stage i+1 becomes (p' + 2Δ_i r') u + r' x <= w' in stage i's (u, x), so
     each stage's constant u satisfies the limits at both of its ends (toppra's "interpolation" scheme).
+    ``far``: the rows to use at each stage's far end, where they differ from the point's own (the left
+    limit at a joint of a piecewise path, whose q'' jumps there); default ``rows``.
     """
+    far = rows if far is None else far
     d2 = 2.0 * ds[:, None]
-    P_next = rows.P[..., 1:, :] + d2 * rows.R[..., 1:, :]
+    P_next = far.P[..., 1:, :] + d2 * far.R[..., 1:, :]
     pad = [(0, 0)] * (rows.P.ndim - 2) + [(0, 1), (0, 0)]
     def _stack(own, nxt):   # the last grid point has no stage: its extra rows are vacuous (0 <= 1)
         return np.concatenate([own, np.pad(nxt, pad)], axis=-1)
-    W_next = np.pad(rows.W[..., 1:, :], pad, constant_values=1.0)
-    return StageRows(_stack(rows.P, P_next), _stack(rows.R, rows.R[..., 1:, :]),
+    W_next = np.pad(far.W[..., 1:, :], pad, constant_values=1.0)
+    return StageRows(_stack(rows.P, P_next), _stack(rows.R, far.R[..., 1:, :]),
                      np.concatenate([rows.W, W_next], axis=-1), rows.xcap)
 
 

@@ -74,7 +74,8 @@ class PhasePlane:
         """The stage rows p u + r x <= w (derived from ``dynamics``; computed once, on first use)."""
         if self._rows is None:
             object.__setattr__(self, "_rows", _stage_rows(self.robot, self.dynamics, self.constraints,
-                                                          self.margin, self.discretization, self.ds))
+                                                          self.margin, self.discretization, self.ds,
+                                                          (self.path,)))
         return self._rows
 
     @property
@@ -279,10 +280,44 @@ def _empty_reason(plane: PhasePlane, i: int, target, s_target: float) -> str:
 _CHUNK = 64     # paths per batch chunk: the row arrays stay a few MB and are reused, not paged in anew
 
 
-def _stage_rows(robot, dyn, names, margin, discretization, ds) -> StageRows:
+_LEFT = 1e-9            # s step to the left limit at a joint of a piecewise path (q'' jumps there)
+
+
+def _joints_on_grid(path, s: np.ndarray) -> np.ndarray:
+    """Grid indices that lie on an interior joint (break) of ``path`` (a PiecewisePath), else empty."""
+    b = getattr(path, "breaks", None)
+    if b is None or len(b) <= 2:
+        return np.zeros(0, dtype=np.int64)
+    inner = np.asarray(b, dtype=float)[1:-1]
+    k = np.clip(np.searchsorted(s, inner), 1, s.size - 1)
+    k = np.where(np.abs(s[k - 1] - inner) < np.abs(s[k] - inner), k - 1, k)
+    return np.unique(k[(np.abs(s[k] - inner) <= 1e-12) & (k > 0)])
+
+
+def _left_rows(robot, paths, s, rows: StageRows, names, margin) -> StageRows | None:
+    """``rows`` with the rows at the joints of piecewise paths recomputed from the left (the piece that
+    ends there), for the far ends of the stages that end there; None where no path has a joint on the grid."""
+    from .dynamics import projected_coefficients
+    hits = [_joints_on_grid(p, s) for p in paths]
+    if not any(h.size for h in hits):
+        return None
+    one = rows.P.ndim == 2                   # one path's rows (N+1, m), else stacked (B, N+1, m)
+    P, R, W = ((a[None] if one else a).copy() for a in (rows.P, rows.R, rows.W))
+    for k, h in enumerate(hits):
+        if not h.size:
+            continue
+        sl = s[h] - _LEFT
+        q, dq, ddq = (paths[k](sl, order) for order in (0, 1, 2))
+        M, C, g = projected_coefficients(robot, q, dq, ddq)
+        left = stage_rows(robot, PathDynamics(sl, q, dq, ddq, M, C, g), names, margin)
+        P[k, h], R[k, h], W[k, h] = left.P, left.R, left.W
+    return StageRows(*((a[0] if one else a) for a in (P, R, W)), rows.xcap)
+
+
+def _stage_rows(robot, dyn, names, margin, discretization, ds, paths=()) -> StageRows:
     rows = stage_rows(robot, dyn, names, margin)
     if discretization == "interpolation":
-        rows = interpolate_rows(rows, ds)
+        rows = interpolate_rows(rows, ds, _left_rows(robot, paths, dyn.s, rows, names, margin) if paths else None)
     return StageRows(*(np.ascontiguousarray(a) for a in (rows.P, rows.R, rows.W, rows.xcap)))
 
 
@@ -321,7 +356,7 @@ def _chunk_planes(robot, paths, s, names, margin, discretization, keep_rows: boo
         what = "has non-finite values" if not finite[k] else "does not move (q'(s) = 0 on the whole grid)"
         raise InputError(f"path {paths[k]!r} {what} on the grid")
     ds = np.diff(s)
-    rows = _stage_rows(robot, dyn, names, margin, discretization, ds)
+    rows = _stage_rows(robot, dyn, names, margin, discretization, ds, paths)
     lo = np.empty(rows.xcap.shape)
     hi = np.empty(rows.xcap.shape)
     if len(paths) == 1:

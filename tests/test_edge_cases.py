@@ -458,3 +458,41 @@ def test_zero_length_path_never_gives_nan(request, robot_name):
     except pg.PathgraphError:
         return                      # rejecting the degenerate path is correct too
     assert np.all(np.isfinite(prof.sd)) and np.all(np.isfinite(prof.sdd))
+
+
+def test_stage_ending_at_a_chain_joint_uses_the_left_piece(panda):
+    """A chain of two Hermite edges is C¹ only: q'' jumps at its joint. With the interpolation scheme the
+    stage that ends at the joint enforces the limits at its far end with the piece that ends there (the left
+    limit), not with the one that starts there; the joint's own rows stay the right piece's."""
+    from pathgraph.constraints import stage_rows
+    from pathgraph.dynamics import projected_coefficients, PathDynamics
+    from pathgraph.path import HermitePath, PiecewisePath
+    from pathgraph.segment import segment_grid
+    rng = np.random.default_rng(3)
+    a = rng.uniform(-1, 1, 7) * 0.8
+    b = a + rng.uniform(-1, 1, 7) * 0.3
+    c = b + rng.uniform(-1, 1, 7) * 1.5
+    t = (c - a) / np.linalg.norm(c - a)
+    chain = PiecewisePath.chain([HermitePath(a, b, b - a, np.linalg.norm(b - a) * t),
+                                 HermitePath(b, c, np.linalg.norm(c - b) * t, c - b)])
+    joint = float(chain.breaks[1])
+    grid = segment_grid(100, [joint])
+    j = int(np.flatnonzero(grid == joint)[0])
+    assert np.max(np.abs(chain(np.array([joint - 1e-9]), 2) - chain(np.array([joint]), 2))) > 10.0   # q'' jumps
+    plane = pg.phase_plane(panda, chain, grid=grid, discretization="interpolation")
+    rows = plane.rows
+    m = rows.P.shape[1] // 2                                # own rows, then the far end's
+    ds = grid[j] - grid[j - 1]
+
+    def far_rows(s):
+        q, dq, ddq = (chain(np.array([s]), k) for k in (0, 1, 2))
+        M, C, g = projected_coefficients(panda, q, dq, ddq)
+        r = stage_rows(panda, PathDynamics(np.array([s]), q, dq, ddq, M, C, g), plane.constraints)
+        return r.P[0] + 2 * ds * r.R[0], r.W[0]
+    left_P, left_W = far_rows(joint - 1e-9)
+    right_P, _ = far_rows(joint)
+    np.testing.assert_allclose(rows.P[j - 1, m:], left_P, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(rows.W[j - 1, m:], left_W, rtol=1e-6, atol=1e-9)
+    assert np.max(np.abs(rows.P[j - 1, m:] - right_P)) > 1e-3
+    own = stage_rows(panda, plane.dynamics, plane.constraints)
+    np.testing.assert_allclose(rows.P[j, :m], own.P[j])     # the joint's own rows: the right piece's
