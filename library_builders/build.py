@@ -30,7 +30,7 @@ SEGMENT_CHUNK = 512     # primitives per unit of reach-avoid work
 WORKCELL_PRIMITIVES_PER_VERTEX = 8.0   # measured on box_panda 1-30 -> 31-50: 4, 6, 8 (with k 8, 8, 12) gave 7, 9, 11 of 20
 WORKCELL_K = 12
 #: Stored with the options: a file built by another version of the builder's algorithm is not resumed.
-BUILDER_VERSION = 2
+BUILDER_VERSION = 3
 
 
 @dataclass(frozen=True)

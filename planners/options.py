@@ -21,7 +21,7 @@ __all__ = ["PlanOptions", "MAX_TIMEOUT", "DEFAULT_TIMEOUT"]
 MAX_TIMEOUT = 600.0
 DEFAULT_TIMEOUT = 5.0
 
-_FLAGS = ("fallback", "verify_plan", "dominance", "direct", "use_library", "prefer_direct", "learn")
+_FLAGS = ("fallback", "verify_plan", "dominance", "direct", "use_library", "prefer_direct", "smooth", "learn")
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,8 @@ class PlanOptions:
     library search may expand. verify_plan: certify with the independent verifier. dominance: prune
     dominated search labels. direct: the straight line from start to goal is a candidate primitive;
     prefer_direct: take it without searching when it is free. use_library: search the library at all.
+    smooth: also time the library's route drawn tight (shortcut in the scene, a C² spline) and return the
+    faster certified plan; False keeps the library's switched route (its at-speed switches, its pieces).
     learn: keep what the query found for later queries (read by the facade; the planner only carries it).
     """
 
@@ -47,6 +49,7 @@ class PlanOptions:
     direct: bool = True
     use_library: bool = True
     prefer_direct: bool = True
+    smooth: bool = True
     learn: bool = False
 
     def __post_init__(self) -> None:

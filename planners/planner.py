@@ -52,6 +52,9 @@ RESERVE = 0.25
 RESERVE_FRACTION = 0.2
 #: RRTConnect (fallback, bridges) is not started with less than this (s).
 MIN_RRT_TIME = 1e-3
+#: Sample spacing (rad, along the path) of a library route drawn tight by Planner._smoothed.
+SMOOTH_STEP = 0.25
+SMOOTH_ROUNDS = 40             # random shortcuts after the greedy pass (seeded: the same route, the same result)
 #: Routes tried when the verifier rejects one that no margin cures (its failing primitive left out).
 ROUTE_TRIES = 3
 
@@ -286,7 +289,7 @@ class Planner:
                 plan = self._with_margins(query, found.route, start_speed, qg, method, query.goal_speed,
                                           profiles=found.profiles, found=found, lead=query.lead)
                 if plan is not None and plan.ok:
-                    return plan
+                    return self._smoothed(query, found.route, qg, plan)
                 verified = plan
                 # the verifier rejected the route where no margin cures it: leave out the primitive where
                 # it fails and search again (another route, if the library has one)
@@ -557,19 +560,50 @@ class Planner:
                         "limits", self._names, q0, qT, method=method, dt=query.options.dt, timings=query.done())
         return plan
 
-    def _fallback_graph(self, path, smooth: bool) -> tuple[QueryGraph, tuple]:
-        """The query graph and route of a fallback path: one spline, or the polyline's segments with stops."""
+    def _fallback_graph(self, path, smooth: bool, name: str = "fallback") -> tuple[QueryGraph, tuple]:
+        """The query graph and route of a path made at query time (the fallback's, a smoothed route): one
+        spline, or the polyline's segments with stops."""
         qg = QueryGraph(self.library.graph)
         if smooth:
-            qg.paths["fallback"] = (path, [0.0, 1.0])
-            qg.grids["fallback"] = self._long_grid(path)
-            return qg, (RouteStep("fallback", 0.0, 1.0, 1.0),)
+            qg.paths[name] = (path, [0.0, 1.0])
+            qg.grids[name] = self._long_grid(path)
+            return qg, (RouteStep(name, 0.0, 1.0, 1.0),)
         route = []
         for k, piece in enumerate(path.pieces):
-            qg.paths[f"fallback-{k}"] = (piece, [0.0, 1.0])
-            qg.grids[f"fallback-{k}"] = self._long_grid(piece)
-            route.append(RouteStep(f"fallback-{k}", 0.0, 1.0, 1.0 if k == 0 else None))
+            qg.paths[f"{name}-{k}"] = (piece, [0.0, 1.0])
+            qg.grids[f"{name}-{k}"] = self._long_grid(piece)
+            route.append(RouteStep(f"{name}-{k}", 0.0, 1.0, 1.0 if k == 0 else None))
         return qg, tuple(route)
+
+    def _smoothed(self, query: "_Query", route, qg: QueryGraph, plan: Plan) -> Plan:
+        """Stage "time", once more: the library's route drawn tight — sampled every ``SMOOTH_STEP`` rad,
+        shortcut where straight lines are free in the scene, a C² spline through what is left (checked
+        densely) — and timed; the faster of the two certified plans. Library routes turn where the roadmap
+        does and stop at its stop-only switches; the tightened route keeps the route's way through the
+        obstacles without them. For plans from rest only (not while retargeting at speed)."""
+        from .rrt import shortcut, smooth_path
+        if not query.options.smooth or query.moving is not None or len(route) < 2 \
+                or query.left() < 2 * query.reserve():
+            return plan
+        with query.stage("time"):
+            pts = [query.start]
+            for step in route:
+                path = qg.paths[step.primitive][0] if step.primitive in qg.paths else self.library.primitives[step.primitive]
+                s = np.linspace(step.s0, step.s1, max(2, int(np.ceil(_arc_length(path) * (step.s1 - step.s0)
+                                                                        / SMOOTH_STEP)) + 1))
+                pts.extend(path(s[1:]))
+            try:
+                w = shortcut(np.array(pts), query.checker, self.resolution, np.random.default_rng(0), SMOOTH_ROUNDS)
+                path, smooth = smooth_path(w, query.checker, self.resolution)
+            except (InfeasibleError, InputError):
+                return plan
+            tqg, troute = self._fallback_graph(path, smooth, "smoothed")
+        tight = self._with_margins(query, troute, 0.0, tqg, "library", (0.0, 0.0), at_rest=True)
+        if tight is None or not tight.ok or tight.duration >= plan.duration:
+            return replace(plan, timings=query.done())
+        tight.info["smoothed_from"] = [{"primitive": st.primitive, "s0": st.s0, "s1": st.s1} for st in route]
+        tight.info["route_duration"] = plan.duration
+        return tight
 
     # ----------------------------------------------------------------- answers without a route
     @property

@@ -39,7 +39,7 @@ from pathgraph._validate import finite_array, positive_number
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.path import LinearPath, Path, PiecewisePath, SplinePath
 
-__all__ = ["RRTResult", "plan_rrt_connect", "rrt_connect", "smooth_path", "polyline", "DEFAULT_SEED"]
+__all__ = ["RRTResult", "plan_rrt_connect", "rrt_connect", "smooth_path", "shortcut", "polyline", "DEFAULT_SEED"]
 
 #: The seed OMPL gets on first use when no seed is given.
 DEFAULT_SEED = 1
@@ -317,3 +317,29 @@ def smooth_path(waypoints, checker, resolution: float = 0.01, max_rounds: int = 
         raise InfeasibleError(f"neither a spline nor the polyline through the waypoints passes the collision "
                               f"check at resolution {resolution:g} rad")
     return line, False
+
+
+def shortcut(waypoints: np.ndarray, checker, resolution: float, rng: np.random.Generator | None = None,
+             rounds: int = 0) -> np.ndarray:
+    """Shortcutting that does not depend on the clock (unlike OMPL's simplifier): greedily from the start,
+    the farthest of the waypoints n-1, then halfway, a quarter of the way, ... that a free straight line
+    reaches (O(log n) checks a step); then ``rounds`` random shortcuts drawn from ``rng``, joined where the
+    straight line is free."""
+    n = len(waypoints)
+    w, i = [waypoints[0]], 0
+    while i < n - 1:
+        tries, gap = [], n - 1 - i
+        while gap >= 1:
+            tries.append(i + gap)
+            gap //= 2
+        j = next(j for j in tries
+                 if j == i + 1 or checker.path_valid(LinearPath(waypoints[i], waypoints[j]), resolution))
+        w.append(waypoints[j])
+        i = j
+    for _ in range(rounds):
+        if len(w) < 3:
+            break
+        i, j = sorted(int(x) for x in rng.choice(len(w), 2, replace=False))
+        if j - i >= 2 and checker.path_valid(LinearPath(w[i], w[j]), resolution):
+            w = w[:i + 1] + w[j:]
+    return np.array(w)

@@ -33,7 +33,7 @@ REGION_PAD = 0.03               # m, added around the box of the tasks' end-effe
 ORIENTATION_SIGMA = 0.15        # rad, rotation noise of task-region poses
 EXPERIENCE_STEP = 1.0          # rad (Euclidean), longest roadmap edge along a task's solution
 EXPERIENCE_TIME = 2.0          # s, RRTConnect time limit per task (reproducible while it finds a path)
-SHORTCUT_ROUNDS = 100          # shortcutting rounds per task solution
+SHORTCUT_ROUNDS = 100          # random shortcutting rounds per task solution (planners.rrt.shortcut)
 #: Shares of the vertices (after the task ends themselves) by kind; the rest are uniform.
 SHARES = {"neighbourhood": 0.2, "region": 0.35}
 
@@ -41,27 +41,6 @@ SHARES = {"neighbourhood": 0.2, "region": 0.35}
 def _rotation(rng: np.random.Generator, sigma: float) -> np.ndarray:
     import pinocchio as pin
     return pin.exp3(rng.normal(0.0, sigma, 3))
-
-
-def shortcut(waypoints: np.ndarray, checker, resolution: float, rng: np.random.Generator,
-             rounds: int = SHORTCUT_ROUNDS) -> np.ndarray:
-    """Shortcutting that does not depend on the clock (unlike OMPL's simplifier): greedily from the start,
-    the farthest waypoint a free straight line reaches; then ``rounds`` random shortcuts drawn from
-    ``rng``, joined where the straight line is free."""
-    from pathgraph.path import LinearPath
-    w, i = [waypoints[0]], 0
-    while i < len(waypoints) - 1:
-        j = next(j for j in range(len(waypoints) - 1, i, -1)
-                 if j == i + 1 or checker.path_valid(LinearPath(waypoints[i], waypoints[j]), resolution))
-        w.append(waypoints[j])
-        i = j
-    for _ in range(rounds):
-        if len(w) < 3:
-            break
-        i, j = sorted(int(x) for x in rng.choice(len(w), 2, replace=False))
-        if j - i >= 2 and checker.path_valid(LinearPath(w[i], w[j]), resolution):
-            w = w[:i + 1] + w[j:]
-    return np.array(w)
 
 
 def experience(robot, scenes, ends: np.ndarray, resolution: float, seed: int, backend: str = "coal"):
@@ -73,7 +52,7 @@ def experience(robot, scenes, ends: np.ndarray, resolution: float, seed: int, ba
     from pathgraph.collision import make_checker
     from pathgraph.errors import InfeasibleError
 
-    from .rrt import rrt_connect
+    from .rrt import rrt_connect, shortcut
     tasks = ends.reshape(-1, 2, robot.dof)
     checkers = [make_checker(robot, s, backend) for s in scenes] or [make_checker(robot, None, backend)]
     for k, (a, b) in enumerate(tasks):
@@ -86,7 +65,7 @@ def experience(robot, scenes, ends: np.ndarray, resolution: float, seed: int, ba
                             seed=int(seed) * 1000 + k)
         except InfeasibleError:
             continue
-        w = shortcut(w, c, resolution, np.random.default_rng([int(seed), k]))
+        w = shortcut(w, c, resolution, np.random.default_rng([int(seed), k]), SHORTCUT_ROUNDS)
         dense = [w[0]]
         for x, y in zip(w[:-1], w[1:]):
             m = int(np.ceil(np.linalg.norm(y - x) / EXPERIENCE_STEP))

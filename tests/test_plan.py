@@ -73,10 +73,10 @@ def test_plans_are_certified_and_end_at_the_goal(lib, panda, configs):
 
 def test_library_route_switches_at_speed(lib, panda, configs):
     """Without the direct primitive the plan goes through the library; at-speed switches make it faster
-    than stopping at every switch of the same route."""
+    than stopping at every switch of the same route (the switched route itself: smooth=False)."""
     found = 0
     for a, b in zip(configs[:6], configs[6:12]):
-        plan = lib.plan(a, b, direct=False, fallback=False)
+        plan = lib.plan(a, b, direct=False, fallback=False, smooth=False)
         if not plan.ok:
             continue
         _check_plan(plan, panda, a, b)
@@ -219,3 +219,22 @@ def test_goal_within_a_speed_interval(lib, panda, configs):
     np.testing.assert_allclose(plan.trajectory.dq[-1], last.path(1.0, 1) * last.profile.sd[-1], rtol=1e-9)
     with pytest.raises(pg.InputError, match="goal_speed"):
         lib.plan(a, b, goal_speed=(0.5, 0.1))
+
+
+def test_smoothed_library_route_is_no_slower_and_certified(lib, panda, configs):
+    """smooth=True (the default) draws the library's route tight in the scene and keeps the faster of the
+    two certified plans: never slower than the switched route itself."""
+    tightened = 0
+    for a, b in zip(configs[:6], configs[6:12]):
+        route = lib.plan(a, b, direct=False, fallback=False, smooth=False)
+        plan = lib.plan(a, b, direct=False, fallback=False)
+        if not route.ok:
+            continue
+        assert plan.ok and plan.method == "library" and plan.certificate.passed
+        _check_plan(plan, panda, a, b)
+        assert plan.duration <= route.duration * (1 + 1e-9)
+        if "smoothed_from" in plan.info:
+            tightened += 1
+            assert plan.info["route_duration"] == pytest.approx(route.duration, rel=1e-9)
+            assert [s["primitive"] for s in plan.info["smoothed_from"]] == [p.primitive for p in route.pieces]
+    assert tightened >= 1

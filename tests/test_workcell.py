@@ -131,7 +131,8 @@ def test_unseen_instance_is_answered_from_the_library(robot, cell, built):
     else:
         pytest.fail(f"no unseen box_panda problem is answered from the library: {tried}")
     assert plan.method in ("library", "direct") and plan.certificate.passed
-    assert any(isinstance(p.primitive, (int, np.integer)) for p in plan.pieces)          # library primitives used
+    route = plan.info.get("smoothed_from") or [{"primitive": p.primitive} for p in plan.pieces]
+    assert any(isinstance(r["primitive"], (int, np.integer)) for r in route)            # library primitives used
     assert all(np.max(np.abs(goal - t.goal)) > 0.1 for t in cell[1])                     # not a training goal
     np.testing.assert_allclose(plan.trajectory.q[0], start, atol=1e-9)
     np.testing.assert_allclose(plan.trajectory.q[-1], goal, atol=1e-6)
