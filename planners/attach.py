@@ -143,11 +143,14 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
         if abs(cos) >= MIN_ALIGNMENT:
             cand.append((f"goal-{i}", HermitePath(c, goal, np.sign(cos) * L * t, chord), "goal", i))
         cand.append((f"goal-line-{i}", HermitePath(c, goal, chord, chord), "goal", i))
-    approach = []                      # (name, chain) pieces: library -> retreat -> goal, at speed at the retreat
+    # approaches: library -> retreat (arriving along the way in) -> goal, at speed at the retreat;
+    # the way in ("approach-in", its line already checked) is candidate r, the ways there name it
+    way_in: dict = {}                  # approach name -> the name of its way in
     if goal_side and checker is not None and hasattr(robot, "ee_frame"):
         for r, p in enumerate(approach_configurations(robot, goal, checker, resolution)):
             into = goal - p
             n_in = float(np.linalg.norm(into))
+            cand.append((f"approach{r}-in", HermitePath(p, goal, into, into), "approach-in", r))
             for i in _nearest(index.arr_tree, p, k):
                 c = index.arr_q[i]
                 chord = p - c
@@ -157,10 +160,8 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
                 t = index.arr_nodes[i][0][2]
                 cos = float(t @ chord) / L
                 dq0 = np.sign(cos) * L * t if abs(cos) >= MIN_ALIGNMENT else chord
-                approach.append((f"approach{r}-{i}", HermitePath(c, p, dq0, L * into / n_in), i, r))
-            cand.append((f"approach{r}-in", HermitePath(p, goal, into, into), "approach-in", r))
-    for name, path, i, r in approach:
-        cand.append((name, path, "approach", i))
+                cand.append((f"approach{r}-{i}", HermitePath(c, p, dq0, L * into / n_in), "approach", i))
+                way_in[cand[-1][0]] = f"approach{r}-in"
     L = float(np.linalg.norm(goal - start))
     if direct and L > _SAME:
         chord = goal - start
@@ -172,13 +173,16 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
     if not any(c[2] == "approach" for c in cand):           # the way in is only worth it with a way there
         cand = [c for c in cand if c[2] != "approach-in"]
     # the start or goal on a library configuration counts as attached (its switches were added above)
-    on_library = {f"{tag}start-on-library": "start" for _ in (START,) if START in qg.extra}
+    on_library = {}
+    if START in qg.extra:
+        on_library[f"{tag}start-on-library"] = "start"
     if goal_side and any(v == GOAL for edges in qg.extra.values() for v, _ in edges):
         on_library["goal-on-library"] = "goal"
     if not cand:
         return on_library
     segs = segment_data(robot, [p for _, p, _, _ in cand], n_grid=library.params["n_grid"],
                         n_starts=library.params["n_starts"])
+    paths = {name: path for name, path, _, _ in cand}
     for (name, path, kind, i), seg in zip(cand, segs):
         qg.paths[name] = (path, [0.0, 1.0])
         begin = START
@@ -194,8 +198,8 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
             for node, t in index.dep_nodes[i]:
                 r = tangent_ratio(path(1.0, 1), library.primitives[node[0]](node[1], 1))
                 qg.add_edge(end, node, kind="switch", ratio=r, at_speed=r is not None)
-        elif kind == "approach-in":                       # retreat -> goal (checked when found)
-            first = (f"approach{i}", "in")
+        elif kind == "approach-in":                       # retreat -> goal
+            first = (name, 0.0)
             qg.q[first] = path(0.0)
             qg.add_edge(first, GOAL, kind="segment", primitive=name, segment=seg)
         elif kind == "approach":                          # library -> retreat, then on at speed
@@ -205,10 +209,9 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
             for u, v, t in index.arr_nodes[i]:
                 r = tangent_ratio(library.primitives[v[0]](v[1], 1), path(0.0, 1))
                 qg.add_edge(v, first, kind="switch", ratio=r, at_speed=r is not None)
-            r_in = int(name[len("approach"):name.index("-")])
-            inn = next(p for n, p, kk, _ in cand if kk == "approach-in" and n == f"approach{r_in}-in")
-            r = tangent_ratio(path(1.0, 1), inn(0.0, 1))
-            qg.add_edge(end, (f"approach{r_in}", "in"), kind="switch", ratio=r, at_speed=r is not None)
+            inn = way_in[name]
+            r = tangent_ratio(path(1.0, 1), paths[inn](0.0, 1))
+            qg.add_edge(end, (inn, 0.0), kind="switch", ratio=r, at_speed=r is not None)
         elif kind == "goal":
             first = (name, 0.0)
             qg.q[first] = path(0.0)

@@ -418,7 +418,7 @@ class Planner:
                 return self.primitive_valid(pid, scene)
 
             qg.blocked.update(pid for pid, ok in self.validity(scene).items() if not ok)
-            found, error = None, SearchError(f"no route from the start to the goal in the library ({len(qg.blocked)} primitives blocked by the scene)", SearchStatus.EXHAUSTED, 0)
+            found, error = None, SearchError(f"no route from the start to the goal in the library ({len(qg.blocked)} primitives found blocked by the scene)", SearchStatus.EXHAUSTED, 0)
             for _ in range(3 if interval else 0):          # again if routes were pruned by labels later blocked
                 n_blocked = len(qg.blocked)
                 try:
