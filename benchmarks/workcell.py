@@ -23,6 +23,7 @@ it built the file from nothing ("reused" for a complete file of the same inputs 
 
     python benchmarks/workcell.py                        # 3 families, 5,000:1-50 and 3,000:1-30, test 51-100
     python benchmarks/workcell.py --primitives 300 --train 1-4 --test 5-6 --families box_panda   # quick look
+    python benchmarks/workcell.py --only-learn             # the learn=True measure alone
 """
 from __future__ import annotations
 
@@ -344,6 +345,29 @@ def print_table(title: str, per_family: dict, pipes: dict, workcell: bool) -> No
         print(f"| {name} | {goal} | " + " | ".join(cells) + " |")
 
 
+def print_learn(results: dict, test_range) -> None:
+    """The learn=True row alone (``--only-learn``): per library and family, the second pass's answers
+    from the library (goal ≥ 98 %), the first pass's, and the primitives learned."""
+    print()
+    print(f"**learn=True, test problems {test_range[0]:04d}-{test_range[1]:04d} asked twice (goal: second pass "
+          f"≥ 98 % from the library)**")
+    print()
+    print("| library | family | 1st pass from the library | 2nd pass from the library | learned primitives | |")
+    print("|---|---|---|---|---|---|")
+    for label, per_family in results.items():
+        for fam, lr in [*per_family.items(), ("overall", None)]:
+            rows = [x for x in per_family.values() if x.get("available")] if lr is None else [lr]
+            if not rows or not all(x.get("available") for x in rows):
+                print(f"| {label} | {fam} | — | not measured | — | |")
+                continue
+            p1 = sum((x["pass1"] for x in rows), [])
+            p2 = sum((x["pass2"] for x in rows), [])
+            k1, k2, m = sum(r["from_library"] for r in p1), sum(r["from_library"] for r in p2), len(p2)
+            learned = sum(x["learned_primitives"] for x in rows)
+            print(f"| {label} | {fam} | {k1}/{m} ({k1 / m:.0%}) | {k2}/{m} ({k2 / m:.0%}) | {learned} | "
+                  f"{met(k2 >= GOALS['learn'] * m)} |")
+
+
 def print_pipeline(pipes: dict) -> None:
     print()
     print("**pipeline (RRTConnect + simplify + toppra), the same test problems, same run**")
@@ -374,6 +398,8 @@ def main() -> None:
     ap.add_argument("--no-robot-only", action="store_true", help="skip the robot-only libraries")
     ap.add_argument("--workers", type=int, default=1, help="build workers (default: %(default)s)")
     ap.add_argument("--json", default=None, help="write the per-problem results to this file")
+    ap.add_argument("--only-learn", action="store_true",
+                    help="the learn=True measure alone (two passes of the test queries), on the same libraries")
     args = ap.parse_args()
 
     if args.primitives is not None or args.train is not None:
@@ -397,7 +423,7 @@ def main() -> None:
 
     counts = sorted({n for n, _ in configs})
     robot_only_builds = {}
-    if not args.no_robot_only:
+    if not (args.no_robot_only or args.only_learn):
         for n in counts:
             path = os.path.join(CACHE, f"workcell-robot-only-panda-{n}.db")
             b = build(robot, path, BuildOptions(primitives=n, seed=1), urdf, args.workers)
@@ -413,7 +439,7 @@ def main() -> None:
         test = in_range(probs, test_range)
         if not test:
             raise SystemExit(f"{fam}: no problem in the test range {args.test}")
-        libs = []                    # (label, path, build, workcell?, robot-only count)
+        libs = []                    # (label, path, build, workcell?)
         for n, rng in configs:
             train = in_range(probs, rng)
             path = os.path.join(CACHE, f"workcell-{fam}-{n}-{rng[0]:04d}-{rng[1]:04d}.db")
@@ -426,6 +452,12 @@ def main() -> None:
             libs.append((f"workcell library, {n} primitives from {rng[0]:04d}-{rng[1]:04d}", path, b, True))
         for n, (path, b) in robot_only_builds.items():
             libs.append((f"robot-only library, {n} primitives (no scenes, no tasks)", path, b, False))
+        if args.only_learn:
+            for label, path, _, wc in libs:
+                if wc:
+                    log(f"{fam}: learn passes on a copy of {path}")
+                    results.setdefault(label, {})[fam] = learn_passes(path, robot, test, ask)
+            continue
         opened = []
         for label, path, b, wc in libs:
             lib = pg.Library.open(path, robot=robot)
@@ -465,6 +497,9 @@ def main() -> None:
                     "warm": results[label][fam]["warm"], "learn": results[label][fam]["learn"]}
             for label, path, b, _ in libs}}
     wall = time.perf_counter() - wall0
+    if args.only_learn:
+        print_learn(results, test_range)
+        return
 
     print(f"Test problems {test_range[0]:04d}-{test_range[1]:04d} of {', '.join(families)}; budget "
           f"{args.timeout:g} s per query{'' if ask.with_timeout else ' (NOT passed to lib.plan: no timeout= yet)'}; "

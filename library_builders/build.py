@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from pathgraph.errors import InputError
 from pathgraph.path import PiecewisePath, check_path, path_from_dict, path_to_dict
 from pathgraph.robot import Robot
-from pathgraph.segment import segment_data, split_segment_data
+from pathgraph.segment import segment_data, split_point, split_segment_data
 from pathgraph.storage import EDGE_COLLIDES, EDGE_MISALIGNED, EDGE_VALID, LibraryFile, blob, stored_path, unblob
 from pathgraph.switching import ENDPOINT_TOL, find_endpoint_switches, tangent_ratio, tangent_ratios, user_switches
 from planners.roadmap import Roadmap, build_roadmap, edge_path, edge_ranks, reverse, sample_configurations
@@ -486,12 +486,9 @@ def _stage_switches(lib: LibraryFile) -> None:
     if users:
         paths = [p if p is not None else stored_path(k, x) for p, (_, k, x) in zip(paths, rows)]
         found += user_switches(paths, users)
-    grid = np.linspace(0.0, 1.0, lib.meta("params")["n_grid"] + 1)
-
-    def on_grid(s: float) -> float:          # where the segments will split (make_grid snaps to grid points)
-        k = int(np.argmin(np.abs(grid - s)))
-        return float(grid[k]) if abs(grid[k] - s) <= 1e-12 else float(s)
+    n_grid = lib.meta("params")["n_grid"]
     with lib.transaction() as c:
         c.executemany("INSERT OR IGNORE INTO switches VALUES (?, ?, ?, ?, ?, ?)",
-                      [(a, b, on_grid(s_a), on_grid(s_b), r, int(r is not None)) for a, b, s_a, s_b, r in found])
+                      [(a, b, split_point(s_a, n_grid), split_point(s_b, n_grid), r, int(r is not None))
+                       for a, b, s_a, s_b, r in found])
         lib.mark_stage(c, "switches")

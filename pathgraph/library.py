@@ -39,6 +39,11 @@ def _info(lib: LibraryFile, path) -> dict:
                 "n_grid": params["n_grid"], "resolution": params["resolution"], "digest": lib.digest()}
 
 
+#: A switch meets a segment end when their s agree to this (switch points are stored where segments split;
+#: this absorbs round-off only).
+SWITCH_SNAP = 1e-9
+
+
 class LibraryData:
     """Immutable, shareable planning data (a pinocchio ``Model``-like object)."""
 
@@ -108,8 +113,19 @@ class LibraryData:
                 g.add_node(a, q=path(seg.s[0]), vertex=self.vertex_of[pid][0] if seg.s[0] == 0.0 else None)
                 g.add_node(b, q=path(seg.s[-1]), vertex=self.vertex_of[pid][1] if seg.s[-1] == 1.0 else None)
                 g.add_edge(a, b, kind="segment", primitive=pid, segment=seg)
+        ends = {pid: np.array(sorted({float(x) for seg in segs for x in (seg.s[0], seg.s[-1])}))
+                for pid, segs in self.segments.items()}
+
+        def node(pid, s):            # the segment end a switch meets (round-off of its s); None if none
+            e = ends.get(pid)
+            if e is None or e.size == 0:
+                return None
+            k = int(np.argmin(np.abs(e - s)))
+            return (pid, float(e[k])) if abs(e[k] - s) <= SWITCH_SNAP else None
         for a, b, s_a, s_b, ratio in self.switches:
-            g.add_edge((a, float(s_a)), (b, float(s_b)), kind="switch", ratio=ratio, at_speed=ratio is not None)
+            u, v = node(a, float(s_a)), node(b, float(s_b))
+            if u is not None and v is not None:
+                g.add_edge(u, v, kind="switch", ratio=ratio, at_speed=ratio is not None)
         return g
 
     def __repr__(self) -> str:

@@ -86,12 +86,22 @@ def segment_grid(n_grid: int, splits=()) -> np.ndarray:
     return make_grid(n_grid, 1.0, sorted({float(s) for s in splits}))
 
 
+def split_point(s: float, n_grid: int) -> float:
+    """Where a primitive's segments split for a switch at ``s``: the point of its ``n_grid`` equal steps
+    that ``s`` rounds to (``segment_grid`` merges points within 1e-12 of one), else ``s`` itself. Switches
+    are stored at this value, so that they meet the segments' ends exactly."""
+    k = round(float(s) * n_grid)
+    g = k / n_grid
+    return float(g) if abs(g - s) <= 1e-12 else float(s)
+
+
 def split_segment_data(robot, path, splits, n_grid: int = 100, constraints=None,
                        n_starts: int = 16) -> list[SegmentData]:
-    """SegmentData of the segments between consecutive ``splits`` (switch points, with 0 and 1)."""
+    """SegmentData of the segments between consecutive ``splits`` (switch points, with 0 and 1; points
+    that the grid merges give one split)."""
     points = sorted({0.0, 1.0, *(float(s) for s in splits)})
     plane = phase_plane(robot, path, grid=segment_grid(n_grid, points), constraints=constraints)
     rows = plane.rows
     stacked = type(rows)(rows.P[None], rows.R[None], rows.W[None], rows.xcap[None])
-    idx = [plane.index(p) for p in points]
+    idx = sorted({plane.index(p) for p in points})
     return [_segments([plane], stacked, a, b, n_starts)[0] for a, b in zip(idx[:-1], idx[1:])]

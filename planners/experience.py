@@ -38,7 +38,7 @@ import numpy as np
 from pathgraph.errors import PathgraphError
 from pathgraph.path import HermitePath, LinearPath, PiecewisePath, SubPath, path_from_dict, path_to_dict
 from pathgraph.scene import Scene
-from pathgraph.segment import segment_data, split_segment_data
+from pathgraph.segment import segment_data, split_point, split_segment_data
 from pathgraph.storage import LibraryFile, extended_digest
 from pathgraph.switching import find_endpoint_switches, tangent_ratio, user_switches
 
@@ -195,7 +195,8 @@ def learned_switches(library, paths) -> list[tuple]:
     back = [*near, *ids]                                       # index in ``sub`` -> primitive id
     for a, b, s_a, s_b, r in user_switches(sub, list(range(len(near), len(sub)))):
         a, b = back[a], back[b]
-        s_a, s_b = _snap(s_a), _snap(s_b)
+        n_grid = int(library.params["n_grid"])
+        s_a, s_b = split_point(_snap(s_a), n_grid), split_point(_snap(s_b), n_grid)
         if s_a > 0.0 and s_b < 1.0 and a != b:
             add(a, b, s_a, s_b, r)
     return [(*k, r) for k, r in sorted(found.items())]

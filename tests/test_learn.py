@@ -163,6 +163,12 @@ def test_learned_primitives_round_trip_through_the_file(learned, capsys):
     assert f"learned {k})" in capsys.readouterr().out
 
 
+def _route(plan) -> list:
+    """The library route a plan took: its pieces' primitives, or, drawn tight (smooth=True), the route's."""
+    return [r["primitive"] for r in plan.info["smoothed_from"]] if "smoothed_from" in plan.info else \
+        [p.primitive for p in plan.pieces]
+
+
 def test_the_same_and_nearby_queries_are_answered_from_the_library(learned, query, base, panda):
     path, lib, _, n0 = learned
     a, b, scene, _ = query
@@ -170,14 +176,14 @@ def test_the_same_and_nearby_queries_are_answered_from_the_library(learned, quer
         plan = library.plan(a, b, scene)
         assert plan.ok and plan.method in ("library", "direct"), plan.method
         assert plan.certificate.passed
-        assert any(isinstance(p.primitive, (int, np.integer)) and p.primitive >= n0 for p in plan.pieces)
+        assert any(isinstance(r, (int, np.integer)) and r >= n0 for r in _route(plan))
     d = np.random.default_rng(3).uniform(-1.0, 1.0, a.size) * 0.03
     lo, hi = lib.robot.position_lower + 0.01, lib.robot.position_upper - 0.01
     near = (np.clip(a + d, lo, hi), np.clip(b - d, lo, hi))
     assert not pg.Library.open(base, robot=panda).plan(*near, scene, fallback=False).ok    # before: no route
     plan = lib.plan(*near, scene, fallback=False)
     assert plan.ok and plan.method == "library" and plan.certificate.passed
-    assert any(isinstance(p.primitive, (int, np.integer)) and p.primitive >= n0 for p in plan.pieces)
+    assert any(isinstance(r, (int, np.integer)) and r >= n0 for r in _route(plan))
 
 
 def test_a_concurrent_reader_never_sees_half_a_learn(base, query, panda, tmp_path):
