@@ -118,6 +118,17 @@ def _goal_side(index: LazyIndex, qg: QueryGraph, goal) -> tuple[dict, dict]:
     return _extra_dijkstra({goal: 0.0}, lambda n: rev_extra.get(n, ()), lambda n: n in lib and n != goal)
 
 
+def _start_side(index: LazyIndex, qg: QueryGraph, start) -> tuple[dict, dict]:
+    """The query's own edges followed forwards from ``start`` up to library nodes (blocked primitives left
+    out): (distances, predecessors)."""
+    lib = index.node_id
+    blocked = qg.blocked
+    return _extra_dijkstra({start: 0.0}, lambda n: [(v, d) for v, d in qg.out_edges(n)
+                                                    if (n not in lib or v not in lib)
+                                                    and (d["kind"] != "segment" or d["primitive"] not in blocked)],
+                           lambda n: n in lib and n != start)
+
+
 def goal_bounds(index: LazyIndex, qg: QueryGraph, goal) -> np.ndarray:
     """Per library node (``index.nodes`` order), a lower bound of the time to ``goal`` by segment time
     bounds, blocked primitives left out (inf: the goal cannot be reached from there)."""
@@ -139,17 +150,13 @@ def lazy_route(index: LazyIndex, qg: QueryGraph, start, goal, validate, deadline
         if deadline is not None and time.perf_counter() > deadline:
             return None
         blocked = qg.blocked
-        ok = lambda d: d["kind"] != "segment" or d["primitive"] not in blocked   # noqa: E731
         back, back_pred = _goal_side(index, qg, goal)
         entries = sorted(lib[n] for n in back if n in lib)
         to_goal = pred = None
         if entries:
             to_goal, pred = dijkstra(index.masked(blocked), directed=True, indices=entries, min_only=True,
                                      return_predecessors=True)[:2]
-        # start side: the query's edges forwards from the start up to library nodes
-        fwd, fwd_pred = _extra_dijkstra({start: 0.0}, lambda n: [(v, d) for v, d in qg.out_edges(n)
-                                                                 if (n not in lib or v not in lib) and ok(d)],
-                                        lambda n: n in lib and n != start)
+        fwd, fwd_pred = _start_side(index, qg, start)
         best, via = np.inf, None
         if goal in fwd:
             best, via = fwd[goal], "direct"
@@ -188,14 +195,9 @@ def lazy_route(index: LazyIndex, qg: QueryGraph, start, goal, validate, deadline
 def reachable(index: LazyIndex, qg: QueryGraph, start) -> set:
     """The library nodes reachable from ``start`` through ``qg`` (its blocked primitives left out;
     primitives not validated yet count as free)."""
-    lib = index.node_id
-    blocked = qg.blocked
-    ok = lambda d: d["kind"] != "segment" or d["primitive"] not in blocked   # noqa: E731
-    fwd, _ = _extra_dijkstra({start: 0.0}, lambda n: [(v, d) for v, d in qg.out_edges(n)
-                                                      if (n not in lib or v not in lib) and ok(d)],
-                             lambda n: n in lib and n != start)
-    entries = sorted(lib[n] for n in fwd if n in lib)
+    fwd, _ = _start_side(index, qg, start)
+    entries = sorted(index.node_id[n] for n in fwd if n in index.node_id)
     if not entries:
         return set()
-    dist = dijkstra(index.masked(blocked).T.tocsr(), directed=True, indices=entries, min_only=True)
+    dist = dijkstra(index.masked(qg.blocked).T.tocsr(), directed=True, indices=entries, min_only=True)
     return {index.nodes[k] for k in np.flatnonzero(dist < 1e20)}

@@ -374,13 +374,18 @@ class Planner:
                 for side, q in (("start", q0), ("goal", qT)):
                     if side in kinds or (side == "start" and query.moving is not None):
                         continue
-                    # bridge() runs RRTConnect towards each of its 3 nearest library configurations
-                    limit = min(self.bridge_time, (query.left() - query.reserve()) / 3)
-                    if limit <= MIN_RRT_TIME:                 # the budget is spent: no bridges
+                    limit = self._bridge_limit(query)
+                    if limit is None:                         # the budget is spent: no bridges
                         break
                     added.update(bridge(qg, self.library, self.robot, self.index, checker, q, side,
                                         time_limit=limit, resolution=self.resolution))
         return qg, added, start_speed
+
+    def _bridge_limit(self, query: "_Query") -> float | None:
+        """RRTConnect's time per bridge attempt (bridge() tries its 3 nearest library configurations):
+        ``bridge_time``, within what is left of the budget; None where too little is left."""
+        limit = min(self.bridge_time, (query.left() - query.reserve()) / 3)
+        return None if limit <= MIN_RRT_TIME else limit
 
     def _bridge_goal(self, query: "_Query", qg: QueryGraph, added: dict) -> bool:
         """Stage "attach", again, when the library holds no route: RRTConnect from the library
@@ -390,8 +395,8 @@ class Planner:
         if self.bridge_time <= 0 or query.moving is not None:
             return False
         with query.stage("attach"):
-            limit = min(self.bridge_time, (query.left() - query.reserve()) / 3)
-            if limit <= MIN_RRT_TIME:
+            limit = self._bridge_limit(query)
+            if limit is None:
                 return False
             allowed = reachable(self.search.lazy_index(), qg, START)
             new = bridge(qg, self.library, self.robot, self.index, query.checker, query.goal, "goal",
