@@ -95,13 +95,16 @@ def _nearest(tree: cKDTree, q: np.ndarray, k: int) -> list[int]:
 
 def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, goal: np.ndarray, k: int = 6,
            start_dq: np.ndarray | None = None, direct: bool = True, checker=None, resolution: float = 0.02,
-           goal_side: bool = True, tag: str = "") -> dict:
+           goal_side: bool = True, tag: str = "", check: bool = True) -> dict:
     """Add the start and goal primitives (and the direct one) to ``qg``; START and GOAL are its nodes.
 
     ``start_dq``: q'(s) of the path the robot is moving along when it reaches ``start`` (the new primitives
     leave along it and START switches onto them at speed); None for a start at rest.
-    ``checker``: candidates are checked for collision (at ``resolution``) before their sets are computed,
-    and only collision-free ones are added. ``goal_side=False`` attaches the start only; ``tag`` prefixes
+    ``checker``: the goal's approach retreats are found with it; with ``check`` (eager attachment) the
+    candidates are also checked for collision (at ``resolution``) before their sets are computed and only
+    collision-free ones are added — ``check=False`` (lazy attachment) adds them all, for the search to
+    check the ones its routes use (the ways in of approaches, checked here, are collision-free either
+    way). ``goal_side=False`` attaches the start only; ``tag`` prefixes
     the start side's names. Returns {name: "start" | "goal" | "direct"} of those added."""
     qg.q[START], qg.q[GOAL] = start, goal
     start_tangent = None if start_dq is None else start_dq / np.linalg.norm(start_dq)
@@ -168,7 +171,7 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
         cand.append((f"{tag}direct", HermitePath(start, goal, chord, chord), "direct", -1))
         if start_tangent is not None and float(start_tangent @ chord) >= MIN_ALIGNMENT * L:
             cand.append((f"{tag}direct-curve", HermitePath(start, goal, L * start_tangent, chord), "direct", -1))
-    if checker is not None:
+    if checker is not None and check:
         cand = [c for c in cand if c[2] == "approach-in" or checker.path_valid(c[1], resolution)]
     if not any(c[2] == "approach" for c in cand):           # the way in is only worth it with a way there
         cand = [c for c in cand if c[2] != "approach-in"]

@@ -21,7 +21,8 @@ __all__ = ["PlanOptions", "MAX_TIMEOUT", "DEFAULT_TIMEOUT"]
 MAX_TIMEOUT = 600.0
 DEFAULT_TIMEOUT = 5.0
 
-_FLAGS = ("fallback", "verify_plan", "dominance", "direct", "use_library", "prefer_direct", "smooth", "learn")
+_FLAGS = ("fallback", "verify_plan", "dominance", "direct", "use_library", "prefer_direct", "smooth", "learn",
+          "lazy_attach")
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,8 @@ class PlanOptions:
     smooth: also time the library's route drawn tight (shortcut in the scene, a C² spline) and return the
     faster certified plan; False keeps the library's switched route (its at-speed switches, its pieces).
     learn: keep what the query found for later queries (read by the facade; the planner only carries it).
+    lazy_attach: the start and goal candidates get their sets but are collision-checked only when a
+    route that uses them comes out of the search (False: all are checked before the search; same plans).
     """
 
     dt: float = 0.01
@@ -51,6 +54,7 @@ class PlanOptions:
     prefer_direct: bool = True
     smooth: bool = True
     learn: bool = False
+    lazy_attach: bool = True
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__                      # frozen: normalise the values once, here

@@ -16,6 +16,7 @@ safe to share between threads (caches are filled idempotently; nothing is mutate
 from __future__ import annotations
 
 import functools
+import os
 import threading
 import time
 from collections import OrderedDict
@@ -74,10 +75,31 @@ class Planner:
         self.index = NodeIndex.of(library)
         self._local = threading.local()      # per thread: scene digest -> checker (pinocchio data)
         self._valid: OrderedDict = OrderedDict()   # scene digest -> {primitive: bool}, least recent first
+        self._scene_files: OrderedDict = OrderedDict()   # (path, size, mtime, inode) -> Scene
+        self._lock = threading.Lock()
 
     # ----------------------------------------------------------------- scenes
     def scene(self, scene) -> Scene:
-        return Scene.of(scene)
+        """``scene`` as a Scene (see ``Scene.of``). A scene file is parsed once: it is recognised by its
+        path, size, modification time and inode before any parse (the last MAX_SCENES files are kept)."""
+        if not isinstance(scene, (str, os.PathLike)):
+            return Scene.of(scene)
+        try:
+            st = os.stat(scene)
+        except (OSError, ValueError):
+            return Scene.of(scene)                 # Scene.of says what is wrong with the path
+        key = (os.path.realpath(scene), st.st_size, st.st_mtime_ns, st.st_ino)
+        with self._lock:
+            found = self._scene_files.get(key)
+            if found is not None:
+                self._scene_files.move_to_end(key)
+                return found
+        parsed = Scene.of(scene)
+        with self._lock:
+            self._scene_files[key] = parsed
+            while len(self._scene_files) > MAX_SCENES:
+                self._scene_files.popitem(last=False)
+        return parsed
 
     def checker(self, scene: Scene):
         """A collision checker for ``scene`` owned by the calling thread (pinocchio data is not shared)."""
@@ -279,9 +301,12 @@ class Planner:
             qg, added, start_speed = self._attach(query)
             if query.expired():
                 return self._out_of_time(query, "attaching the start and goal to the library took all of it")
-            found, error = self._search(query, qg, added, start_speed)
+            found, error = self._search(query, qg, start_speed)
+            if (found is None and error.status is not SearchStatus.TIMEOUT and opts.lazy_attach
+                    and self._lazy_bridges(query, qg, added)):
+                found, error = self._search(query, qg, start_speed)
             if found is None and error.status is not SearchStatus.TIMEOUT and self._bridge_goal(query, qg, added):
-                found, error = self._search(query, qg, added, start_speed, interval=False)
+                found, error = self._search(query, qg, start_speed, interval=False)
             for _ in range(ROUTE_TRIES):
                 if found is None:
                     break
@@ -297,7 +322,7 @@ class Planner:
                 if culprit is None or culprit in ("current",) or query.expired():
                     break
                 qg.blocked.add(culprit)
-                found, error = self._search(query, qg, added, start_speed, interval=False)
+                found, error = self._search(query, qg, start_speed, interval=False)
             if found is None and verified is None and error.status is SearchStatus.TIMEOUT:
                 return self._out_of_time(query, f"the library search found no route in time ({error.expanded} "
                                                 "expansions)")
@@ -318,7 +343,7 @@ class Planner:
         q0, qT = query.start, query.goal
         with query.stage("attach"):
             line = HermitePath(q0, qT, qT - q0, qT - q0)
-            free = query.checker.path_valid(line, self.resolution)
+            free = query.valid["direct"] = query.checker.path_valid(line, self.resolution)
         if not free:
             return None
         qg = QueryGraph(self.library.graph)
@@ -332,6 +357,7 @@ class Planner:
         retargeting at speed, the rest of the current piece); ({name: kind} added, the start's ṡ)."""
         opts, checker = query.options, query.checker
         q0, qT = query.start, query.goal
+        eager = not opts.lazy_attach
         with query.stage("attach"):
             qg = QueryGraph(self.library.graph)
             start_speed = 0.0
@@ -349,7 +375,7 @@ class Planner:
                 start_speed = sd0
                 sub = QueryGraph(self.library.graph)      # attach from the end of the current piece
                 added = attach(sub, self.library, self.robot, self.index, qe, qT, self.attach_k,
-                               start_dq=current(1.0, 1), checker=checker, resolution=self.resolution)
+                               start_dq=current(1.0, 1), checker=checker, resolution=self.resolution, check=eager)
                 for u, edges in sub.extra.items():
                     for v, d in edges:
                         qg.add_edge(prefix_end if u == START else u, v, **d)
@@ -359,7 +385,7 @@ class Planner:
                 # directly or to the library
                 added.update(attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k,
                                     start_dq=current(0.0, 1), checker=checker, resolution=self.resolution,
-                                    goal_side=False, tag="now-"))
+                                    goal_side=False, tag="now-", check=eager))
                 # switches from the end of the current piece onto the library at that configuration
                 i = int(self.index.dep_tree.query(qe)[1])
                 if np.max(np.abs(self.index.dep_q[i] - qe)) <= 1e-9:
@@ -368,18 +394,50 @@ class Planner:
                         qg.add_edge(prefix_end, node, kind="switch", ratio=r, at_speed=r is not None)
             else:
                 added = attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k,
-                               direct=opts.direct, checker=checker, resolution=self.resolution)
-            kinds = set(added.values())
-            if self.bridge_time > 0 and "direct" not in kinds:
-                for side, q in (("start", q0), ("goal", qT)):
-                    if side in kinds or (side == "start" and query.moving is not None):
-                        continue
-                    limit = self._bridge_limit(query)
-                    if limit is None:                         # the budget is spent: no bridges
-                        break
-                    added.update(bridge(qg, self.library, self.robot, self.index, checker, q, side,
-                                        time_limit=limit, resolution=self.resolution))
+                               direct=opts.direct, checker=checker, resolution=self.resolution, check=eager)
+            # what attach checked: every candidate when eager; the ways in of approaches always
+            query.valid.update({name: True for name, kind in added.items() if eager or kind == "approach-in"})
+            if eager:
+                self._bridge_unattached(query, qg, added)
         return qg, added, start_speed
+
+    def _bridge_unattached(self, query: "_Query", qg: QueryGraph, added: dict) -> bool:
+        """Bridges (RRTConnect, ``bridge_time`` s per attempt) for the start or goal where none of its
+        candidate primitives is collision-free (unless the direct one is); the candidates are checked
+        here (at once when attachment is eager; after a failed search when lazy). True if one was added."""
+        if self.bridge_time <= 0:
+            return False
+        valid = {name for name in added if self._query_valid(query, qg, name)}
+        qg.blocked.update(name for name in added if name not in valid)
+        kinds = {added[name] for name in valid}
+        if "direct" in kinds:
+            return False
+        new: dict = {}
+        for side, q in (("start", query.start), ("goal", query.goal)):
+            if side in kinds or (side == "start" and query.moving is not None):
+                continue
+            limit = self._bridge_limit(query)
+            if limit is None:                         # the budget is spent: no bridges
+                break
+            new.update(bridge(qg, self.library, self.robot, self.index, query.checker, q, side,
+                              time_limit=limit, resolution=self.resolution))
+        added.update(new)
+        query.valid.update({name: True for name in new})      # RRTConnect's bridges are checked
+        return bool(new)
+
+    def _lazy_bridges(self, query: "_Query", qg: QueryGraph, added: dict) -> bool:
+        """Lazy attachment, after a search that found no route: the bridges eager attachment would have
+        made before it (stage "attach")."""
+        with query.stage("attach"):
+            return self._bridge_unattached(query, qg, added)
+
+    def _query_valid(self, query: "_Query", qg: QueryGraph, name) -> bool:
+        """Is the query's own primitive ``name`` collision-free in its scene (checked once per query)?"""
+        ok = query.valid.get(name)
+        if ok is None:
+            ok = query.valid[name] = (name not in qg.paths or
+                                      bool(query.checker.path_valid(qg.paths[name][0], self.resolution)))
+        return ok
 
     def _bridge_limit(self, query: "_Query") -> float | None:
         """RRTConnect's time per bridge attempt (bridge() tries its 3 nearest library configurations):
@@ -402,24 +460,22 @@ class Planner:
             new = bridge(qg, self.library, self.robot, self.index, query.checker, query.goal, "goal",
                          time_limit=limit, resolution=self.resolution, allowed=allowed)
         added.update(new)
+        query.valid.update({name: True for name in new})
         return bool(new)
 
 
-    def _search(self, query: "_Query", qg: QueryGraph, added: dict, start_speed: float, interval: bool = True):
+    def _search(self, query: "_Query", qg: QueryGraph, start_speed: float, interval: bool = True):
         """Stage "search": (RoutePlan, None), or (None, the SearchError that says why there is none).
         Collision checking is lazy (cached per scene); the search stops a reserve before the deadline.
         The interval search first (time-optimal over simple routes); where it cannot finish, or
         ``interval=False``, the shortest collision-free route by time bounds (planners/lazy.py)."""
-        opts, checker, scene = query.options, query.checker, query.scene
+        opts, scene = query.options, query.scene
         with query.stage("search"):
-            valid_query: dict = {name: True for name in added}
-            valid_query["current"] = True
+            query.valid["current"] = True             # checked when the query was attached
 
             def validate(pid) -> bool:
                 if pid in qg.paths:
-                    if pid not in valid_query:
-                        valid_query[pid] = bool(checker.path_valid(qg.paths[pid][0], self.resolution))
-                    return valid_query[pid]
+                    return self._query_valid(query, qg, pid)
                 return self.primitive_valid(pid, scene)
 
             qg.blocked.update(pid for pid, ok in self.validity(scene).items() if not ok)
@@ -507,7 +563,9 @@ class Planner:
         ok = cert is None or cert.passed
         info = {"margin": margin, "expanded": getattr(found, "expanded", 0), "pruned": getattr(found, "pruned", 0),
                 "switches_at_speed": sum(p.entry == "at-speed" for p in pieces),
-                "stops": sum(p.entry == "stop" for p in pieces)}
+                "stops": sum(p.entry == "stop" for p in pieces),
+                "query_checked": sum(1 for name in query.valid if name in qg.paths and name != "current"),
+                "query_primitives": sum(1 for name in qg.paths if name != "current")}
         return Plan(ok, None if ok else f"the verifier rejected the plan: {cert.reason}", self._names,
                     query.origin, query.goal, tuple(pieces), traj, feedback, cert, method, opts.dt, query.done(), info)
 
@@ -652,6 +710,7 @@ class _Query:
     origin: np.ndarray | None = None          # the robot's configuration at the plan's time 0
     velocity: np.ndarray | None = None        # its velocity then (None: at rest)
     moving: tuple | None = None               # retarget at speed: (rest of the current piece, its ṡ, its grid)
+    valid: dict = field(default_factory=dict)  # the query's own primitives checked so far: {name: free?}
     lead: Piece | None = None                 # retarget at speed: the current piece up to its next grid point
     timings: dict = field(default_factory=dict)
 

@@ -238,3 +238,23 @@ def test_smoothed_library_route_is_no_slower_and_certified(lib, panda, configs):
             assert plan.info["route_duration"] == pytest.approx(route.duration, rel=1e-9)
             assert [s["primitive"] for s in plan.info["smoothed_from"]] == [p.primitive for p in route.pieces]
     assert tightened >= 1
+
+
+def test_scene_files_are_parsed_once(lib, panda, configs, tmp_path):
+    """A scene given as a file is recognised by path, size, mtime and inode before any parse: the same
+    Scene (and checker) serves later queries; a changed file is parsed again."""
+    import os
+    f = tmp_path / "scene.json"
+    Scene([Obstacle("far", "box", (0.1, 0.1, 0.1), (1.5, 1.5, 1.5))]).to_file(f)
+    first = lib.planner.scene(str(f))
+    assert lib.planner.scene(str(f)) is first
+    assert lib.planner.checker(first) is lib.planner.checker(lib.planner.scene(str(f)))
+    plan = lib.plan(configs[0], configs[1], str(f))
+    assert plan.ok and plan.timings["resolve"] >= 0
+    Scene([Obstacle("far", "box", (0.1, 0.1, 0.2), (1.5, 1.5, 1.5))]).to_file(f)
+    st = os.stat(f)
+    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))       # a new mtime even on coarse clocks
+    second = lib.planner.scene(str(f))
+    assert second is not first and second.digest() != first.digest()
+    with pytest.raises(pg.InputError):
+        lib.planner.scene(str(tmp_path / "missing.json"))

@@ -78,3 +78,38 @@ def test_found_route_is_continuous_and_ends_at_rest(small):
         expected = 0.0 if step.ratio is None else step.ratio * a.sd[-1]
         assert b.sd[0] == pytest.approx(expected, rel=1e-6, abs=1e-9)   # ṡ_b = ratio ṡ_a, or at rest
     assert plan.duration == pytest.approx(sum(p.duration for p in plan.profiles))
+
+
+def test_lazy_attachment_gives_the_eager_plans(small, panda):
+    """Start and goal candidates checked only when a route uses them (lazy, the default) give the same
+    plans as checking them all before the search (eager): same routes, same durations, in scenes that
+    block some of the candidates and some library primitives."""
+    from pathgraph.collision import make_checker
+    lib, _ = small
+    library = pg.Library.open(lib.path, robot=panda)
+    rng = np.random.default_rng(5)
+    qs = np.array([lib.graph.nodes[n]["q"] for n in lib.graph])
+    compared = blocked_any = fewer = 0
+    for k in range(12):
+        # a ball near the middle of a random pair of library configurations
+        a, b = qs[rng.integers(len(qs))], qs[rng.integers(len(qs))]
+        centre = panda.frame_position(0.5 * (a + b))[0] + rng.normal(0, 0.05, 3)
+        scene = pg.Scene([pg.Obstacle("ball", "sphere", (0.06 + 0.04 * rng.random(),), tuple(centre))])
+        checker = make_checker(panda, scene)
+        start = a + rng.normal(0, 0.05, a.size)
+        goal = b + rng.normal(0, 0.05, b.size)
+        if not (checker.is_valid(start) and checker.is_valid(goal)) or np.max(np.abs(start - goal)) < 0.3:
+            continue
+        plans = [library.plan(start, goal, scene, fallback=False, smooth=False, prefer_direct=False,
+                              lazy_attach=lazy) for lazy in (True, False)]
+        lazy, eager = plans
+        assert lazy.ok == eager.ok, (k, lazy.reason, eager.reason)
+        if lazy.ok:
+            compared += 1
+            assert [p.primitive for p in lazy.pieces] == [p.primitive for p in eager.pieces]
+            assert abs(lazy.duration - eager.duration) <= 1e-9 * eager.duration
+            assert lazy.certificate.passed
+            assert lazy.info["query_checked"] <= eager.info["query_checked"] == eager.info["query_primitives"]
+            fewer += lazy.info["query_checked"] < eager.info["query_checked"]
+        blocked_any += len(library.planner.validity(scene)) > 0 and not all(library.planner.validity(scene).values())
+    assert compared >= 4 and blocked_any >= 2 and fewer >= 2, (compared, blocked_any, fewer)
