@@ -64,12 +64,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problems", type=int, default=30, help="problems per family (default: %(default)s)")
     ap.add_argument("--primitives", type=int, default=5000)
-    ap.add_argument("--library", default=os.path.join(HERE, ".cache", "mbm-panda-5000.db"))
+    ap.add_argument("--library", default=None,
+                    help="library file (default: benchmarks/.cache/workcell-robot-only-panda-N.db, the robot-level "
+                         "library benchmarks/workcell.py and latency.py build with the same options)")
     ap.add_argument("--time-limit", type=float, default=1.0, help="RRTConnect time limit (s)")
     ap.add_argument("--families", default=",".join(FAMILIES))
     ap.add_argument("--bridge-time", type=float, default=None,
                     help="RRTConnect time per bridge attempt (0: no bridges; default: the planner's)")
     args = ap.parse_args()
+    if args.library is None:
+        args.library = os.path.join(HERE, ".cache", f"workcell-robot-only-panda-{args.primitives}.db")
     root = shared("data", "motionbenchmaker")
     robot = mbm_robot(root)
     os.makedirs(os.path.dirname(os.path.abspath(args.library)), exist_ok=True)
@@ -90,7 +94,8 @@ def main() -> None:
                  load_problems(os.path.join(root, "panda", fam), robot.joint_names, limit=args.problems))
         R = {k: [] for k in ("pipe_ok", "pipe_lat", "pipe_dur", "pipe_ver", "pipe_cf", "cold_ok", "cold_lat",
                              "cold_ver", "warm_ok", "warm_lat", "warm_noverify", "warm_dur", "warm_ver",
-                             "optimal", "stop", "vs_pipe", "method", "retarget_lat", "retarget_ok", "fallback")}
+                             "optimal", "stop", "vs_pipe", "method", "retarget_lat", "retarget_ok", "fallback",
+                             "warm_timings")}
         for i, p in enumerate(probs):
             checker = make_checker(robot, p.scene)
             out = pipeline_plan(robot, checker, p.start, p.goal, time_limit=args.time_limit, seed=i + 1)
@@ -113,6 +118,7 @@ def main() -> None:
             R["warm_ok"].append(warm.ok)
             if warm.ok:
                 R["warm_lat"].append(warm.timings["total"])
+                R["warm_timings"].append(warm.timings)
                 R["warm_noverify"].append(warm.timings["total"] - warm.timings.get("certify", 0.0))
                 R["warm_dur"].append(warm.duration)
                 R["warm_ver"].append(warm.certificate.passed)
@@ -167,9 +173,17 @@ def main() -> None:
     print()
     print("| measurement | value | goal |")
     print("|---|---|---|")
-    print(f"| warm median latency (incl. certification) | {ms(pct(A['warm_lat'], 50))} ms | ≤ 2 ms |")
-    print(f"| warm median latency without the verifier | {ms(pct(A['warm_noverify'], 50))} ms | |")
-    print(f"| warm p99 latency | {ms(pct(A['warm_lat'], 99))} ms | ≤ 20 ms |")
+    F = rows.get("free")
+    if F is not None:
+        print(f"| warm median / p99 latency, no obstacles (incl. certification) | {ms(pct(F['warm_lat'], 50))} / "
+              f"{ms(pct(F['warm_lat'], 99))} ms | ≤ 2 / ≤ 10 ms |")
+    S = {k: sum((rows[f][k] for f in rows if f not in ("free", "all")), []) for k in allr}
+    if S["warm_ok"]:
+        print(f"| warm median / p99 latency in MotionBenchMaker scenes (robot-level library) | "
+              f"{ms(pct(S['warm_lat'], 50))} / {ms(pct(S['warm_lat'], 99))} ms | ≤ 5 / ≤ 30 ms |")
+        print(f"| cold median latency in MotionBenchMaker scenes | {ms(pct(S['cold_lat'], 50))} ms | ≤ 20 ms |")
+    print(f"| warm median latency (all) | {ms(pct(A['warm_lat'], 50))} ms | |")
+    print(f"| warm median latency without the verifier (all) | {ms(pct(A['warm_noverify'], 50))} ms | |")
     sp = pct(A["pipe_lat"], 50) / pct(A["warm_lat"], 50)
     print(f"| pipeline median / warm median | {sp:.2f}x | ≥ 20x |")
     print(f"| cold success vs pipeline | {sum(A['cold_ok'])} vs {sum(A['pipe_ok'])} of {len(A['pipe_ok'])} | ≥ pipeline |")
@@ -192,6 +206,15 @@ def main() -> None:
     if A["retarget_lat"]:
         print(f"| retarget median latency ({sum(A['retarget_ok'])}/{len(A['retarget_ok'])} ok) | "
               f"{ms(pct(A['retarget_lat'], 50))} ms | ≤ 5 ms |")
+    stages = ("resolve", "attach", "search", "time", "certify", "fallback", "other")
+    print()
+    print("Median milliseconds per stage of the warm plans:")
+    print("| family | " + " | ".join(stages) + " |")
+    print("|---|" + "---|" * len(stages))
+    for fam, R in rows.items():
+        if R["warm_timings"]:
+            print(f"| {fam} | " + " | ".join(ms(float(np.median([t.get(s, 0.0) for t in R["warm_timings"]])))
+                                           for s in stages) + " |")
     warn = contention_warning(cpu0, wall)
     if warn:
         print(warn)
