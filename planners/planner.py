@@ -53,7 +53,7 @@ RESERVE = 0.25
 RESERVE_FRACTION = 0.2
 #: RRTConnect (fallback, bridges) is not started with less than this (s).
 MIN_RRT_TIME = 1e-3
-#: Sample spacing (rad, along the path) of a library route drawn tight by Planner._smoothed.
+#: Sample spacing (rad, along the path) of a library route drawn tight by Planner._tight.
 SMOOTH_STEP = 0.25
 SMOOTH_ROUNDS = 40             # random shortcuts after the greedy pass (seeded: the same route, the same result)
 #: Routes tried when the verifier rejects one that no margin cures (its failing primitive left out).
@@ -311,10 +311,20 @@ class Planner:
                 if found is None:
                     break
                 method = "direct" if [s.primitive for s in found.route] == ["direct"] else "library"
+                tight = self._tight(query, found.route, qg)
+                if tight is not None and tight.duration < found.duration:
+                    # drawn tight it is faster untimed by margins: certified first, the route only if needed
+                    tight = tight.certified()
+                    if tight is not None and tight.ok and tight.duration < found.duration:
+                        return self._tight_plan(tight, found.route, found.duration)
                 plan = self._with_margins(query, found.route, start_speed, qg, method, query.goal_speed,
                                           profiles=found.profiles, found=found, lead=query.lead)
                 if plan is not None and plan.ok:
-                    return self._smoothed(query, found.route, qg, plan)
+                    if tight is not None and tight.duration < plan.duration:
+                        tight = tight.certified()
+                        if tight is not None and tight.ok and tight.duration < plan.duration:
+                            return self._tight_plan(tight, found.route, found.duration)
+                    return replace(plan, timings=query.done())
                 verified = plan
                 # the verifier rejected the route where no margin cures it: leave out the primitive where
                 # it fails and search again (another route, if the library has one)
@@ -638,16 +648,17 @@ class Planner:
             route.append(RouteStep(f"{name}-{k}", 0.0, 1.0, 1.0 if k == 0 else None))
         return qg, tuple(route)
 
-    def _smoothed(self, query: "_Query", route, qg: QueryGraph, plan: Plan) -> Plan:
+    def _tight(self, query: "_Query", route, qg: QueryGraph) -> "_Tight | None":
         """Stage "time", once more: the library's route drawn tight — sampled every ``SMOOTH_STEP`` rad,
         shortcut where straight lines are free in the scene, a C² spline through what is left (checked
-        densely) — and timed; the faster of the two certified plans. Library routes turn where the roadmap
-        does and stop at its stop-only switches; the tightened route keeps the route's way through the
-        obstacles without them. For plans from rest only (not while retargeting at speed)."""
+        densely) — and timed at margin 0 (not yet certified: :meth:`_Tight.certified`). Library routes turn
+        where the roadmap does and stop at its stop-only switches; the tightened route keeps the route's
+        way through the obstacles without them. The faster of the two certified plans is returned. For
+        plans from rest only (not while retargeting at speed); None where it does not apply."""
         from .rrt import shortcut, smooth_path
         if not query.options.smooth or query.moving is not None or len(route) < 2 \
                 or query.left() < 2 * query.reserve():
-            return plan
+            return None
         with query.stage("time"):
             pts = [query.start]
             for step in route:
@@ -659,14 +670,20 @@ class Planner:
                 w = shortcut(np.array(pts), query.checker, self.resolution, np.random.default_rng(0), SMOOTH_ROUNDS)
                 path, smooth = smooth_path(w, query.checker, self.resolution)
             except (InfeasibleError, InputError):
-                return plan
+                return None
             tqg, troute = self._fallback_graph(path, smooth, "smoothed")
-        tight = self._with_margins(query, troute, 0.0, tqg, "library", (0.0, 0.0), at_rest=True)
-        if tight is None or not tight.ok or tight.duration >= plan.duration:
-            return replace(plan, timings=query.done())
-        tight.info["smoothed_from"] = [{"primitive": st.primitive, "s0": st.s0, "s1": st.s1} for st in route]
-        tight.info["route_duration"] = plan.duration
-        return tight
+            timed = self.search.exact(troute, 0.0, tqg, 0.0, (0.0, 0.0))
+        if timed is None:
+            return None
+        return _Tight(self, query, tqg, troute, timed[0], timed[1])
+
+    @staticmethod
+    def _tight_plan(tight: "_Tight", route, route_duration: float) -> Plan:
+        """The certified plan of the route drawn tight, saying what it was drawn from (``smoothed_from``) and
+        the route's own time-optimal duration (``route_duration``, at margin 0)."""
+        info = {**tight.plan.info, "route_duration": route_duration,
+                "smoothed_from": [{"primitive": st.primitive, "s0": st.s0, "s1": st.s1} for st in route]}
+        return replace(tight.plan, timings=tight.query.done(), info=info)
 
     # ----------------------------------------------------------------- answers without a route
     @property
@@ -694,6 +711,33 @@ class Planner:
                                               "limit": 1.0}}, 1)
         return Plan(ok, cert.reason, self._names, q, q.copy(), (), traj, (), cert, "empty", query.options.dt,
                     query.done())
+
+
+@dataclass
+class _Tight:
+    """A route drawn tight (Planner._tight), timed at margin 0; certified (margins raised as needed) once,
+    on demand: ``certified()`` gives the Plan (None if it cannot be timed), ``duration`` its duration."""
+
+    planner: Planner
+    query: "_Query"
+    qg: QueryGraph
+    route: tuple
+    duration: float
+    profiles: tuple
+    plan: Plan | None = None
+
+    def certified(self) -> "_Tight | None":
+        if self.plan is None:
+            self.plan = self.planner._with_margins(self.query, self.route, 0.0, self.qg, "library", (0.0, 0.0),
+                                                   profiles=self.profiles, at_rest=True)
+            if self.plan is None:
+                return None
+            self.duration = self.plan.duration
+        return self
+
+    @property
+    def ok(self) -> bool:
+        return self.plan is not None and self.plan.ok
 
 
 @dataclass

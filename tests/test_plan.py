@@ -235,7 +235,10 @@ def test_smoothed_library_route_is_no_slower_and_certified(lib, panda, configs):
         assert plan.duration <= route.duration * (1 + 1e-9)
         if "smoothed_from" in plan.info:
             tightened += 1
-            assert plan.info["route_duration"] == pytest.approx(route.duration, rel=1e-9)
+            # the route's time-optimal duration (margin 0; its certified plan may need a small margin)
+            assert plan.info["route_duration"] == pytest.approx(lib.planner.route_duration(route, margin=0.0),
+                                                                rel=1e-9)
+            assert plan.duration < plan.info["route_duration"] <= route.duration * (1 + 1e-9)
             assert [s["primitive"] for s in plan.info["smoothed_from"]] == [p.primitive for p in route.pieces]
     assert tightened >= 1
 
