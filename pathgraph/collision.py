@@ -40,6 +40,8 @@ import numpy as np
 import pinocchio as pin
 
 from ._validate import finite_array
+from .clearance import Clearance, evaluate, motion_bound_matrix, pair_bound_matrix, polynomial_segments, \
+    range_bounds, speed_bounds, _shift
 from .errors import InputError, PathError, RobotError
 from .robot import Robot
 from .scene import Obstacle, Scene
@@ -54,6 +56,14 @@ _MAX_PATH_SAMPLES = 10_000_000
 _FIRST_COLLISION_CHUNK = 256
 _THREADS = max(1, min(os.cpu_count() or 1, 8))
 _PARALLEL_MIN_BATCH = 64          # coal: pooled computeCollisionsInParallel from this many configurations
+# continuous checks (path_clearance): margins tried from the top down, a factor apart, to the floor
+CLEARANCE_TOP = 0.2               # m: largest margin tried (far from obstacles: the longest stretches)
+CLEARANCE_FACTOR = 4.0            # each level's margin is the previous one's / this
+CLEARANCE_FLOOR = 1e-4            # m: default floor; a stretch not provable above it is not certified
+_CLEARANCE_SUBINTERVALS = 4       # speed bounds start on this many equal parts of each polynomial segment
+_CLEARANCE_SLACK = (0.99, 1e-6)   # a ball's motion bound stays below 0.99 M - 1e-6 m (round-off, GJK tol)
+_MAX_CLEARANCE_QUERIES = 2_000_000
+GUARANTEES = ("sampled", "continuous")
 
 
 # --------------------------------------------------------------------------- pair selection
@@ -254,9 +264,17 @@ class CollisionChecker:
             s = s_all[order]
             q = np.concatenate([q, self._eval_path(path, new)])[order]
 
-    def path_valid(self, path, resolution: float = 0.01) -> bool:
-        """True if every configuration of :meth:`path_samples` (``resolution`` rad apart in every joint,
-        endpoints included) is valid. Samples are checked coarse-to-fine, so collisions are found early."""
+    def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
+        """``guarantee="sampled"`` (default): True if every configuration of :meth:`path_samples`
+        (``resolution`` rad apart in every joint, endpoints included) is valid; samples are checked
+        coarse-to-fine, so collisions are found early. ``guarantee="continuous"``: True if
+        :meth:`path_clearance` certifies the whole path (every configuration between samples too;
+        ``resolution`` is then unused)."""
+        if guarantee == "continuous":
+            self._resolution(resolution)
+            return self.path_clearance(path).certified
+        if guarantee != "sampled":
+            raise InputError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
         s, Q = self._samples(path, resolution)
         if not np.all((Q >= self._lower) & (Q <= self._upper)):
             return False
@@ -277,6 +295,152 @@ class CollisionChecker:
             if hit.any():
                 return float(s[start + int(np.argmax(hit))])
         return float(s[stop]) if stop < s.size else None
+
+    # ------------------------------------------------------------- continuous certificates
+    continuous = False                              # backends with margin queries set True
+
+    def _margin_collides_many(self, Q: np.ndarray, margin: float) -> np.ndarray:  # pragma: no cover
+        """Flags (n,): True where some checked pair is closer than its margin (``margin`` x its weight)."""
+        raise NotImplementedError
+
+    def _clearance_setup(self) -> np.ndarray:
+        """Unique rows G (k, dof) with ``max_rows G @ |Δq| <= M`` ensuring every pair moves less than
+        its margin at level M (computed once; see :func:`pathgraph.clearance.pair_bound_matrix`)."""
+        if getattr(self, "_clearance_rows", None) is None:
+            R = motion_bound_matrix(self.robot)
+            B, _ = pair_bound_matrix(self.robot, self.self_pairs, R)
+            scale = float(np.max(R.sum(axis=1))) or 1.0
+            moving = R.sum(axis=1) > 0
+            # weights: robot-obstacle pairs 1 (0 for geometry that never moves), self pairs in
+            # proportion to how fast their distance can change (at most 1)
+            self._robot_weight = moving.astype(float)
+            self._self_weight = np.minimum(1.0, B.sum(axis=1) / scale)
+            rows = [R[moving]]
+            w = self._self_weight
+            if np.any(w > 0):
+                rows.append(B[w > 0] / w[w > 0, None])
+            self._clearance_rows = np.unique(np.concatenate(rows), axis=0)
+        return self._clearance_rows
+
+    def path_clearance(self, path, s0: float = 0.0, s1: float = 1.0,
+                       floor: float = CLEARANCE_FLOOR) -> Clearance:
+        """Continuous certificate of the stretch s in [s0, s1] of ``path``: every configuration of it
+        (not only samples) is proven collision-free and within the joint limits, or the result says
+        why not and where.
+
+        Proof: around a query centre c with a margin-M collision query passing (every robot-obstacle
+        pair at least M apart, every self pair M x its weight), a ball |s - c| <= r is free when
+        ``max_rows G @ (v r) < M``, v bounding |q'| there (:mod:`pathgraph.clearance`). Margins go
+        from 0.2 m down by 4x to ``floor`` (m); far from obstacles the balls are long, near them
+        short. A ball that fails at the floor is *not certified*: ``reason`` says whether its centre
+        is in collision or only closer than the floor, ``s`` where. Joint limits: exact range of each
+        cubic segment (an enclosure for higher degrees).
+
+        Raises InputError for a bad path, s0/s1 or floor, PathError for a path that is not a piecewise
+        polynomial (pathgraph's path classes are), and InputError on a backend without margin queries.
+        """
+        if not self.continuous:
+            raise InputError(f"the {self.backend} checker has no continuous check (use the coal backend, "
+                             f"or path_valid(..., guarantee='sampled'))")
+        if not callable(path) or not hasattr(path, "dof"):
+            raise InputError(f"path must be a pathgraph path (callable with a dof), got {type(path).__name__}")
+        if path.dof != self.dof:
+            raise InputError(f"path has {path.dof} joints, the robot has {self.dof}")
+        try:
+            a, b, fl = float(s0), float(s1), float(floor)
+        except (TypeError, ValueError):
+            raise InputError(f"s0, s1 and floor must be numbers, got {s0!r}, {s1!r}, {floor!r}") from None
+        if isinstance(floor, bool) or not (math.isfinite(fl) and fl > 0):
+            raise InputError(f"floor must be a positive finite clearance in metres, got {floor!r}")
+        if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a <= b <= 1.0):
+            raise InputError(f"need 0 <= s0 <= s1 <= 1, got s0 = {s0!r}, s1 = {s1!r}")
+        G = self._clearance_setup()
+        breaks, C = polynomial_segments(path)
+        levels = [CLEARANCE_TOP]
+        while levels[-1] / CLEARANCE_FACTOR > fl:
+            levels.append(levels[-1] / CLEARANCE_FACTOR)
+        if fl < CLEARANCE_TOP:
+            levels.append(fl)
+        else:
+            levels = [fl]
+        # the stretch as intervals inside polynomial segments (a point stretch: one empty interval)
+        seg = np.arange(breaks.size - 1)
+        lo = np.maximum(breaks[:-1], a)
+        hi = np.minimum(breaks[1:], b)
+        keep = hi > lo
+        if not keep.any():
+            k = int(np.clip(np.searchsorted(breaks, a, side="right") - 1, 0, breaks.size - 2))
+            seg, lo, hi = np.array([k]), np.array([a]), np.array([a])
+        else:
+            seg, lo, hi = seg[keep], lo[keep], hi[keep]
+        m = _CLEARANCE_SUBINTERVALS
+        frac = np.arange(m) / m
+        u0 = (lo[:, None] + (hi - lo)[:, None] * frac).reshape(-1)
+        L = np.repeat((hi - lo) / m, m)
+        seg = np.repeat(seg, m)
+        Cu = _shift(C[seg], u0 - breaks[seg])
+        # joint limits over every interval
+        qmin, qmax = range_bounds(Cu, L)
+        out = (qmin < self._lower) | (qmax > self._upper)
+        if out.any():
+            k, j = np.argwhere(out)[0]
+            return Clearance(False, None, 0, f"outside the limits of joint {self.robot.joint_names[j]} on "
+                             f"s in [{u0[k]:.6g}, {u0[k] + L[k]:.6g}]", float(u0[k]))
+        queries, proven = 0, None
+        slack, absolute = _CLEARANCE_SLACK
+        for M in levels:
+            v = speed_bounds(Cu, L)
+            w = np.max(G @ v.T, axis=0)                         # margin used per unit radius
+            allowed = max(slack * M - absolute, 0.0)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rmax = np.where(w > 0, allowed / np.where(w > 0, w, 1.0), np.inf)
+                nb = np.where(L > 0, np.ceil(L / (2.0 * rmax)), 1.0)
+            if allowed <= 0 or not np.all(np.isfinite(nb)):
+                nb = np.where(np.isfinite(nb), nb, np.inf)
+            if not np.all(np.isfinite(nb)) or queries + nb.sum() > _MAX_CLEARANCE_QUERIES:
+                break
+            nb = np.maximum(nb, 1).astype(np.int64)
+            idx = np.repeat(np.arange(nb.size), nb)
+            j = np.arange(idx.size) - np.repeat(np.cumsum(nb) - nb, nb)
+            r = (L / (2.0 * nb))[idx]
+            off = (2 * j + 1) * r
+            Q = evaluate(Cu[idx], off)
+            hit = self._margin_collides_many(Q, M)
+            queries += int(idx.size)
+            if not hit.all():
+                proven = M
+            bad = np.flatnonzero(hit)
+            if bad.size == 0:
+                return Clearance(True, proven, queries)
+            centre_s = (u0[idx] + off)[bad]
+            last = (Q[bad], centre_s)
+            if M != levels[-1]:                                 # a centre in collision ends it early
+                Qb = np.ascontiguousarray(Q[bad])
+                if self._collides_many(Qb, "any").any():
+                    coll = self._collides_many(Qb, "all")
+                    k = int(np.argmin(np.where(coll, centre_s, np.inf)))
+                    return Clearance(False, proven, queries + 2 * int(bad.size),
+                                     f"in collision at s = {centre_s[k]:.6g}", float(centre_s[k]))
+                queries += int(bad.size)
+            start = off[bad] - r[bad]
+            u0 = u0[idx[bad]] + start
+            Cu = _shift(Cu[idx[bad]], start)
+            L = 2.0 * r[bad]
+        else:
+            Qb, sb = last
+            coll = self._collides_many(np.ascontiguousarray(Qb), "all")
+            order = np.argsort(sb)
+            if coll.any():
+                k = order[np.argmax(coll[order])]
+                return Clearance(False, proven, queries + int(Qb.shape[0]),
+                                 f"in collision at s = {sb[k]:.6g}", float(sb[k]))
+            k = order[0]
+            return Clearance(False, proven, queries + int(Qb.shape[0]),
+                             f"not certified: clearance below the floor {fl:g} m near s = {sb[k]:.6g}",
+                             float(sb[k]))
+        s_at = float(u0[0])
+        return Clearance(False, proven, queries, f"not certified: proving the stretch near s = {s_at:.6g} "
+                         f"needs more than {_MAX_CLEARANCE_QUERIES} queries", s_at)
 
     @staticmethod
     def _resolution(resolution) -> float:
@@ -394,6 +558,53 @@ class CoalChecker(CollisionChecker):
         res = pin.computeCollisionsInParallel(self.threads, self._pool, np.asfortranarray(Q.T), True,
                                               mode == "any")
         return np.asarray(res).astype(bool).reshape(-1)
+
+    continuous = True
+
+    def _margin_data(self, margin: float):
+        """(serial manager or GeometryData, pool or None) whose pair requests carry ``margin`` x weight."""
+        cache = self.__dict__.setdefault("_margin_cache", {})
+        got = cache.get(margin)
+        if got is None:
+            self._clearance_setup()
+            n_robot = len(self._robot_names)
+            self_weight = dict(zip(self.self_pairs, self._self_weight))
+            weights = np.array([self._robot_weight[cp.first] if cp.second >= n_robot
+                                else self_weight[(min(cp.first, cp.second), max(cp.first, cp.second))]
+                                for cp in self._gmodel.collisionPairs])
+            margins = margin * weights
+
+            def configure(gdata):
+                for req, m in zip(gdata.collisionRequests, margins):
+                    req.security_margin = float(m)
+                return gdata
+
+            gdata = configure(pin.GeometryData(self._gmodel))
+            serial = (pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, self._gmodel, gdata)
+                      if self.broadphase else gdata)
+            pool = None
+            if self.broadphase and self.threads >= 2:
+                pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, self._gmodel,
+                                                                                self.threads)
+                for gd in pool.getGeometryDatas():   # every worker's pair requests carry the margins
+                    configure(gd)
+            got = cache[margin] = (serial, gdata, pool)
+        return got
+
+    def _margin_collides_many(self, Q: np.ndarray, margin: float) -> np.ndarray:
+        serial, gdata, pool = self._margin_data(margin)
+        if pool is not None and Q.shape[0] >= _PARALLEL_MIN_BATCH:
+            res = pin.computeCollisionsInParallel(self.threads, pool, np.asfortranarray(Q.T), True, False)
+            return np.asarray(res).astype(bool).reshape(-1)
+        out = np.empty(Q.shape[0], dtype=bool)
+        model, data = self._model, self._data
+        if self.broadphase:
+            for k in range(Q.shape[0]):
+                out[k] = pin.computeCollisions(model, data, serial, np.ascontiguousarray(Q[k]), True)
+        else:
+            for k in range(Q.shape[0]):
+                out[k] = pin.computeCollisions(model, data, self._gmodel, gdata, np.ascontiguousarray(Q[k]), True)
+        return out
 
     def _collides(self, q: np.ndarray) -> bool:
         if self._manager is not None:
@@ -559,7 +770,7 @@ class SceneSetChecker:
     A configuration or path is accepted when some instance leaves it free: the union of all instances'
     obstacles is tried first (free there means free in every instance), then the instances one by one
     until one is free. It offers the checker methods a build uses (``is_valid``, ``valid_many``,
-    ``path_valid``, ``within_limits``, ``colliding_pairs``); like a checker it is not thread-safe and
+    ``path_valid``, ``path_clearance``, ``within_limits``, ``colliding_pairs``); like a checker it is not thread-safe and
     pickles as (robot, scenes, backend).
     """
 
@@ -598,8 +809,28 @@ class SceneSetChecker:
         """In how many instances each row of Q (n, dof) is valid."""
         return np.sum([c.valid_many(Q) for c in self.checkers], axis=0)
 
-    def path_valid(self, path, resolution: float = 0.01) -> bool:
-        return self.union.path_valid(path, resolution) or any(c.path_valid(path, resolution) for c in self.checkers)
+    def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
+        return (self.union.path_valid(path, resolution, guarantee)
+                or any(c.path_valid(path, resolution, guarantee) for c in self.checkers))
+
+    @property
+    def continuous(self) -> bool:
+        return self.union.continuous
+
+    def path_clearance(self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR) -> Clearance:
+        """Certified if free in at least one instance (the union first): that instance's result, with the
+        queries of every attempt; otherwise the first instance's failure (queries of every attempt)."""
+        res = self.union.path_clearance(path, s0, s1, floor)
+        queries, first = res.queries, None
+        if res.certified:
+            return res
+        for c in self.checkers:
+            r = c.path_clearance(path, s0, s1, floor)
+            queries += r.queries
+            if r.certified:
+                return Clearance(True, r.min_clearance, queries)
+            first = first or r
+        return Clearance(False, first.min_clearance, queries, first.reason, first.s)
 
     def __repr__(self) -> str:
         return f"SceneSetChecker({self.robot.name!r}, {len(self.scenes)} scenes)"

@@ -28,11 +28,16 @@ class Certificate:
     collision_checks: int = 0
     resolution: float = 0.0
     tolerance: float = LIMIT_TOLERANCE
+    collision_guarantee: str | None = None          # "continuous", "sampled", or None (not checked)
+    min_clearance: float | None = None              # m, proven at the query points (continuous only)
 
     def to_dict(self) -> dict:
         return {"passed": self.passed, "reason": self.reason, "checks": self.checks, "samples": self.samples,
                 "collision_checks": self.collision_checks, "resolution": self.resolution,
-                "tolerance": self.tolerance, "verifier": "pathgraph.verify (pinocchio rnea, dense collision)"}
+                "tolerance": self.tolerance, "collision_guarantee": self.collision_guarantee,
+                "min_clearance": self.min_clearance,
+                "verifier": "pathgraph.verify (pinocchio rnea, "
+                            f"{'continuous' if self.collision_guarantee == 'continuous' else 'dense'} collision)"}
 
 
 def _dense_times(duration: float, step: float, extra) -> np.ndarray:
@@ -43,14 +48,23 @@ def _dense_times(duration: float, step: float, extra) -> np.ndarray:
 
 def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity=None, goal_velocity=None,
            samples=None, step: float = 0.0025, resolution: float = 0.01,
-           tolerance: float = LIMIT_TOLERANCE, continuity_tol: float = 1e-6) -> Certificate:
+           tolerance: float = LIMIT_TOLERANCE, continuity_tol: float = 1e-6, collision: str | None = None,
+           floor: float | None = None) -> Certificate:
     """Check ``motion`` for ``robot``.
 
     ``motion`` has ``duration``, ``state(t) -> (q, q̇, q̈)`` for an array of times (inside a piece; at a
     join the later piece) and ``joins() -> [(t, q⁻, q̇⁻, q⁺, q̇⁺)]`` (the two pieces' states at each join).
     ``samples``: the sampled trajectory handed to the user (t, q, dq), checked against the motion.
     ``checker``: a collision checker (pathgraph.collision) for the scene; None skips the collision check.
+    ``collision``: ``"continuous"`` — every configuration the motion visits (each piece's path over
+    [s0, s1], whatever the timing) is proven free by ``checker.path_clearance`` (``floor`` m, default the
+    checker's); ``"sampled"`` — q(t) checked at configurations at most ``resolution`` rad apart; None
+    (default): continuous when the checker and every piece's path support it, else sampled. The
+    certificate records which (``collision_guarantee``) and the smallest clearance proven.
     """
+    if collision not in (None, "continuous", "sampled"):
+        from .errors import InputError
+        raise InputError(f"collision must be 'continuous', 'sampled' or None, got {collision!r}")
     checks: dict = {}
     failures: list[str] = []
 
@@ -115,9 +129,38 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
         err = float(max(np.max(np.abs(sq - samples.q)), np.max(np.abs(sv - samples.dq))))
         record("samples", err <= continuity_tol and abs(samples.t[-1] - T) <= 1e-9, err, continuity_tol,
                f"the sampled trajectory differs from the motion by {err:.3g}")
-    # collision, at the resolution, along the motion as executed
-    n_checks = 0
+    # collision, along the motion as executed
+    n_checks, guarantee, clearance = 0, None, None
     if checker is not None and T > 0:
+        guarantee = collision or ("continuous" if _continuous_ok(checker, motion) else "sampled")
+        if guarantee == "continuous" and not _continuous_ok(checker, motion):
+            from .errors import InputError
+            raise InputError("collision='continuous' needs a checker with path_clearance and a motion of pieces "
+                             "whose paths are piecewise polynomials (pathgraph paths)")
+    if guarantee == "continuous":
+        worst, fail = None, None
+        for piece in motion.pieces:
+            kw = {} if floor is None else {"floor": floor}
+            c = checker.path_clearance(piece.path, piece.s0, piece.s1, **kw)
+            n_checks += c.queries
+            if c.min_clearance is not None:
+                worst = c.min_clearance if worst is None else min(worst, c.min_clearance)
+            if not c.certified and fail is None:
+                fail = (piece, c)
+        clearance = worst
+        at = None
+        if fail is not None:
+            piece, c = fail
+            at = piece.t0
+            if c.s is not None:                       # the time the piece reaches s
+                ts = piece.t0 + piece.profile.times()
+                at = float(np.interp(c.s, piece.profile.s, ts))
+        record("collision", fail is None, 0.0 if worst is None else worst, 0.0,
+               None if fail is None else f"collision not certified at t = {at:.4f} s "
+                                         f"(piece {fail[0].primitive}): {fail[1].reason}", at=at)
+        checks["collision"]["guarantee"] = "continuous"
+        checks["collision"]["queries"] = n_checks
+    elif guarantee == "sampled":
         tc, qc = t, q
         for _ in range(4):                     # subdivide until neighbours are within the resolution
             gaps = np.max(np.abs(np.diff(qc, axis=0)), axis=1)
@@ -137,5 +180,16 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
         gmax = float(np.max(np.abs(np.diff(qc, axis=0)))) if qc.shape[0] > 1 else 0.0
         record("collision_resolution", gmax <= resolution * (1 + 1e-6), gmax, resolution,
                f"collision samples {gmax:.3g} rad apart, more than the resolution")
+        checks["collision"]["guarantee"] = "sampled"
     passed = not failures
-    return Certificate(passed, None if passed else failures[0], checks, int(t.size), n_checks, resolution, tolerance)
+    return Certificate(passed, None if passed else failures[0], checks, int(t.size), n_checks, resolution, tolerance,
+                       guarantee, clearance)
+
+
+def _continuous_ok(checker, motion) -> bool:
+    """True if ``checker`` has a continuous check and every piece of ``motion`` a path it can bound."""
+    from .clearance import supports
+    if not getattr(checker, "continuous", False) or not hasattr(checker, "path_clearance"):
+        return False
+    pieces = getattr(motion, "pieces", None)
+    return bool(pieces) and all(hasattr(p, "path") and hasattr(p, "profile") and supports(p.path) for p in pieces)

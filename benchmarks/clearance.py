@@ -1,0 +1,141 @@
+"""Continuous collision certificates vs the 0.02 rad sampled check, on library plans in MotionBenchMaker scenes.
+
+For each test problem of a family (default: the first 50 of problems 51-100 of box_panda, bookshelf_small_panda
+and table_pick_panda, split evenly) the workcell library of that family (benchmarks/.cache, copied to a scratch
+folder first: the cache is never written) answers the query; for every ok plan, its pieces (each a primitive's
+path over [s0, s1]) are checked
+
+* continuously: ``checker.path_clearance(piece.path, s0, s1)`` (proves every configuration free);
+* sampled: ``checker.path_valid(SubPath(piece.path, s0, s1), 0.02)`` (configurations 0.02 rad apart);
+* by a dense FCL re-check: ``FclChecker.valid_many`` on ``path_samples(..., 0.002)`` of every piece — the count
+  of plans it finds in collision must be 0.
+
+Each timing is the best of ``--repeat`` runs (default 3) on a warm checker (margin managers already built).
+Printed: per-family and overall medians and totals of time and queries (continuous / sampled ratios), the
+min clearances proven, the plans' certificate guarantee, and the FCL count.
+
+    python benchmarks/clearance.py                       # 50 plans (17/17/16 over the three families)
+    python benchmarks/clearance.py --plans 9 --repeat 1  # quick look
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+import pathgraph as pg  # noqa: E402
+from pathgraph.collision import FclChecker, make_checker  # noqa: E402
+from pathgraph.path import SubPath  # noqa: E402
+from pathgraph.problem import load_problems, mbm_robot  # noqa: E402
+
+DATA = "/work/shared/data/motionbenchmaker"
+CACHE = os.path.join(HERE, ".cache")
+FAMILIES = ("box_panda", "bookshelf_small_panda", "table_pick_panda")
+LIBRARY = "workcell-{family}-3000-0001-0030.db"
+
+
+def best_of(fn, repeat: int):
+    out, best = None, float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return out, best
+
+
+def pieces_of(plan):
+    return [(p.path, p.s0, p.s1) for p in plan.pieces if p.s1 > p.s0]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--plans", type=int, default=50)
+    ap.add_argument("--families", default=",".join(FAMILIES))
+    ap.add_argument("--first", type=int, default=51, help="first test problem number")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--timeout", type=float, default=1.0)
+    ap.add_argument("--cache", default=CACHE, help="folder of the workcell libraries (read only; copied)")
+    args = ap.parse_args(argv)
+    robot = mbm_robot(DATA)
+    families = args.families.split(",")
+    per = [args.plans // len(families) + (k < args.plans % len(families)) for k in range(len(families))]
+    scratch = tempfile.mkdtemp(prefix="clearance-bench-")
+    rows = []
+    try:
+        for family, want in zip(families, per):
+            src = os.path.join(args.cache, LIBRARY.format(family=family))
+            lib_path = os.path.join(scratch, os.path.basename(src))
+            shutil.copy(src, lib_path)
+            lib = pg.Library.open(lib_path, robot=robot)
+            problems = load_problems(os.path.join(DATA, "panda", family), robot.joint_names)
+            problems = problems[args.first - 1:]
+            got = 0
+            for p in problems:
+                if got >= want:
+                    break
+                plan = lib.plan(p.start, p.goal, p.scene, timeout=args.timeout)
+                if not plan.ok:
+                    print(f"{family}: a plan failed ({plan.reason}); skipped", file=sys.stderr)
+                    continue
+                got += 1
+                checker = make_checker(robot, p.scene)
+                pcs = pieces_of(plan)
+                cont = lambda: [checker.path_clearance(path, a, b) for path, a, b in pcs]  # noqa: E731
+                samp = lambda: [checker.path_valid(SubPath(path, a, b), 0.02) for path, a, b in pcs]  # noqa: E731
+                cont(), samp()                                   # warm: margin managers, pools
+                c_res, t_c = best_of(cont, args.repeat)
+                s_res, t_s = best_of(samp, args.repeat)
+                n_s = sum(checker.path_samples(SubPath(path, a, b), 0.02).size for path, a, b in pcs)
+                fcl = FclChecker(robot, p.scene)
+                dense = [fcl.valid_many(fcl._samples(SubPath(path, a, b), 0.002)[1]) for path, a, b in pcs]
+                fcl_bad = not all(d.all() for d in dense)
+                clear = [c.min_clearance for c in c_res if c.min_clearance is not None]
+                rows.append({"family": family, "cert": bool(all(c.certified for c in c_res)),
+                             "samp": bool(all(s_res)), "t_c": t_c, "t_s": t_s,
+                             "q_c": sum(c.queries for c in c_res), "q_s": n_s,
+                             "clear": min(clear) if clear else float("nan"), "fcl_bad": fcl_bad,
+                             "guarantee": plan.certificate.collision_guarantee if plan.certificate else None,
+                             "method": plan.method, "pieces": len(pcs),
+                             "dense": int(sum(d.size for d in dense))})
+                r = rows[-1]
+                print(f"{family:>22} {p.name if hasattr(p, 'name') else '':>12} {r['method']:>24} "
+                      f"pieces {r['pieces']:3d} cont {t_c * 1e3:7.2f} ms {r['q_c']:6d} q | sampled "
+                      f"{t_s * 1e3:7.2f} ms {r['q_s']:6d} q | ratio t {t_c / t_s:5.2f} q {r['q_c'] / r['q_s']:5.2f}"
+                      f" | clear >= {r['clear'] * 1e3:7.3f} mm | cert {r['cert']} samp {r['samp']} "
+                      f"| fcl dense {r['dense']} {'COLLIDES' if fcl_bad else 'free'} | {r['guarantee']}",
+                      flush=True)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    if not rows:
+        print("no plans")
+        return 1
+    print()
+    for fam in families + ["all"]:
+        sel = [r for r in rows if fam == "all" or r["family"] == fam]
+        if not sel:
+            continue
+        tc, ts = np.array([r["t_c"] for r in sel]), np.array([r["t_s"] for r in sel])
+        qc, qs = np.array([r["q_c"] for r in sel]), np.array([r["q_s"] for r in sel])
+        print(f"{fam:>22}: {len(sel)} plans | time cont/sampled: total {tc.sum() * 1e3:.1f} / {ts.sum() * 1e3:.1f} ms "
+              f"= {tc.sum() / ts.sum():.2f}, median per plan {np.median(tc / ts):.2f} | queries cont/sampled: total "
+              f"{qc.sum()} / {qs.sum()} = {qc.sum() / qs.sum():.2f}, median {np.median(qc / qs):.2f} | min clearance "
+              f"proven: min {np.nanmin([r['clear'] for r in sel]) * 1e3:.3f} mm, median "
+              f"{np.nanmedian([r['clear'] for r in sel]) * 1e3:.2f} mm | certified {sum(r['cert'] for r in sel)}"
+              f"/{len(sel)}, sampled-valid {sum(r['samp'] for r in sel)}/{len(sel)}")
+    print(f"plans found in collision by the 0.002 rad dense FCL re-check: {sum(r['fcl_bad'] for r in rows)} "
+          f"of {len(rows)}")
+    print(f"plan certificates' collision_guarantee: "
+          f"{ {g: sum(r['guarantee'] == g for r in rows) for g in set(r['guarantee'] for r in rows)} }")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
