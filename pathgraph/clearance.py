@@ -273,3 +273,107 @@ def range_bounds(C: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cand.append(np.where(np.isfinite(r) & (disc >= 0) | (a == 0), np.clip(r, 0.0, Lb), 0.0))
     vals = [((c3 * t + c2) * t + c1) * t + Cp[:, 0] for t in cand]
     return np.minimum.reduce(vals), np.maximum.reduce(vals)
+
+
+# --------------------------------------------------------------------------- local (configuration-dependent) bound
+def _axis(model: pin.Model, k: int) -> np.ndarray:
+    j = model.joints[k]
+    name = j.shortname()
+    for suffix, ax in (("X", (1.0, 0.0, 0.0)), ("Y", (0.0, 1.0, 0.0)), ("Z", (0.0, 0.0, 1.0))):
+        if name in (f"JointModelR{suffix}", f"JointModelP{suffix}"):
+            return np.array(ax)
+    axis = getattr(j, "axis", None)
+    if axis is None:
+        raise RobotError(f"joint {model.names[k]!r} ({name}): unknown axis, the continuous check cannot bound it")
+    a = np.asarray(axis, float).reshape(3)
+    return a / np.linalg.norm(a)
+
+
+def _rodrigues(axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Rotations (n, 3, 3) by angles theta (n,) about the unit ``axis``."""
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    s, c = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+
+
+class MotionModel:
+    """The motion bound of :func:`motion_bound_matrix`, sharpened near a configuration.
+
+    ``rows(Q0, D)`` bounds, for configurations within ``|q - q0| <= D`` (per joint) of each row of Q0, the
+    distance of every point of geometry g from the axis of each ancestor revolute joint i: its distance at
+    q0 (bounding sphere about the centroid of g's points, from a batched forward kinematics) plus how far
+    g can move relative to joint i's frame, ``sum_{k below i} R[g, k] D_k`` (joints above i move g and the
+    axis together). The result, capped by the global R, replaces R in the motion bound on that box.
+    """
+
+    def __init__(self, robot):
+        model, gm = robot.model, robot.collision_model
+        self.R = motion_bound_matrix(robot)
+        self.njoints = model.njoints
+        self.parents = [int(model.parents[k]) for k in range(model.njoints)]
+        self.kinds = [None] + [_joint_kind(model, k) for k in range(1, model.njoints)]
+        self.axes = [None] + [_axis(model, k) for k in range(1, model.njoints)]
+        self.cols = [None] + [int(model.joints[k].idx_v) for k in range(1, model.njoints)]
+        self.place = [(np.asarray(model.jointPlacements[k].rotation), np.asarray(model.jointPlacements[k].translation))
+                      for k in range(model.njoints)]
+        dof = model.nv
+        n = len(gm.geometryObjects)
+        self.gjoint = np.array([int(go.parentJoint) for go in gm.geometryObjects])
+        self.centre = np.zeros((n, 3))
+        self.radius = np.zeros(n)
+        for g, go in enumerate(gm.geometryObjects):
+            pts = geometry_points(go)
+            c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+            self.centre[g] = c
+            self.radius[g] = float(np.max(np.linalg.norm(pts - c, axis=1))) + _extent(go)
+        self.anc = np.zeros((n, dof), dtype=bool)
+        self.U = np.zeros((n, dof, dof))                # U[g, i, k] = R[g, k] for k strictly below i
+        for g in range(n):
+            chain = _ancestors(model, int(self.gjoint[g]))      # deepest first
+            for m, k in enumerate(chain):
+                self.anc[g, self.cols[k]] = True
+                for kk in chain[:m]:                             # strictly below k, on the way to g
+                    self.U[g, self.cols[k], self.cols[kk]] = self.R[g, self.cols[kk]]
+        self.revolute = np.array([self.kinds[k] == "R" for k in range(1, model.njoints)])
+        self.colorder = [self.cols[k] for k in range(1, model.njoints)]
+
+    def frames(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World rotations (n, njoints, 3, 3) and origins (n, njoints, 3) of every joint frame at the rows of Q."""
+        n = Q.shape[0]
+        Rw = np.empty((n, self.njoints, 3, 3))
+        tw = np.empty((n, self.njoints, 3))
+        Rw[:, 0] = np.eye(3)
+        tw[:, 0] = 0.0
+        for k in range(1, self.njoints):
+            p = self.parents[k]
+            Rp, tp = self.place[k]
+            Rk = Rw[:, p] @ Rp
+            tk = tw[:, p] + Rw[:, p] @ tp
+            qk = Q[:, self.cols[k]]
+            if self.kinds[k] == "R" and self.axes[k][2] == 1.0:          # about z: rotate columns x, y
+                c, s = np.cos(qk)[:, None], np.sin(qk)[:, None]
+                Rk = np.stack([c * Rk[:, :, 0] + s * Rk[:, :, 1], c * Rk[:, :, 1] - s * Rk[:, :, 0], Rk[:, :, 2]],
+                              axis=2)
+            elif self.kinds[k] == "R":
+                Rk = Rk @ _rodrigues(self.axes[k], qk)
+            else:
+                tk = tk + (Rk @ self.axes[k]) * qk[:, None]
+            Rw[:, k], tw[:, k] = Rk, tk
+        return Rw, tw
+
+    def rows(self, Q0: np.ndarray, D: np.ndarray) -> np.ndarray:
+        """(n, n_geometries, dof): motion-bound rows valid on the boxes ``|q - Q0[n]| <= D[n]``."""
+        Rw, tw = self.frames(Q0)
+        c = tw[:, self.gjoint] + np.einsum("ngab,gb->nga", Rw[:, self.gjoint], self.centre)   # (n, G, 3)
+        out = np.broadcast_to(self.R, (Q0.shape[0],) + self.R.shape).copy()
+        ks = np.arange(1, self.njoints)
+        axes = np.einsum("nkab,kb->nka", Rw[:, ks], np.stack(self.axes[1:]))                  # (n, J, 3)
+        rel = c[:, :, None, :] - tw[:, None, ks, :]                                           # (n, G, J, 3)
+        dist = np.linalg.norm(np.cross(rel, axes[:, None]), axis=-1) + self.radius[None, :, None]
+        grow = np.einsum("gik,nk->ngi", self.U, D)                                            # (n, G, dof)
+        local = np.empty_like(out)
+        local[:, :, self.colorder] = dist
+        local = local + grow
+        sharp = self.anc[None] & self.revolute[np.argsort(self.colorder)][None, None, :]
+        out = np.where(sharp, np.minimum(out, local), out)
+        return np.where(self.anc[None], out, 0.0)

@@ -40,8 +40,8 @@ import numpy as np
 import pinocchio as pin
 
 from ._validate import finite_array
-from .clearance import Clearance, evaluate, motion_bound_matrix, pair_bound_matrix, polynomial_segments, \
-    range_bounds, speed_bounds, _shift
+from .clearance import Clearance, MotionModel, evaluate, pair_bound_matrix, polynomial_segments, range_bounds, \
+    speed_bounds, _shift
 from .errors import InputError, PathError, RobotError
 from .robot import Robot
 from .scene import Obstacle, Scene
@@ -57,10 +57,11 @@ _FIRST_COLLISION_CHUNK = 256
 _THREADS = max(1, min(os.cpu_count() or 1, 8))
 _PARALLEL_MIN_BATCH = 64          # coal: pooled computeCollisionsInParallel from this many configurations
 # continuous checks (path_clearance): margins tried from the top down, a factor apart, to the floor
-CLEARANCE_TOP = 0.2               # m: largest margin tried (far from obstacles: the longest stretches)
+CLEARANCE_TOP = 0.1               # m: largest margin tried (far from obstacles: the longest stretches)
 CLEARANCE_FACTOR = 4.0            # each level's margin is the previous one's / this
 CLEARANCE_FLOOR = 1e-4            # m: default floor; a stretch not provable above it is not certified
-_CLEARANCE_SUBINTERVALS = 4       # speed bounds start on this many equal parts of each polynomial segment
+_CLEARANCE_SUBINTERVALS = 2       # speed bounds start on this many equal parts of each polynomial segment,
+_CLEARANCE_INTERVAL_MOTION = 0.3  # or more, so that no part moves a joint more than about this (rad)
 _CLEARANCE_SLACK = (0.99, 1e-6)   # a ball's motion bound stays below 0.99 M - 1e-6 m (round-off, GJK tol)
 _MAX_CLEARANCE_QUERIES = 2_000_000
 GUARANTEES = ("sampled", "continuous")
@@ -303,24 +304,37 @@ class CollisionChecker:
         """Flags (n,): True where some checked pair is closer than its margin (``margin`` x its weight)."""
         raise NotImplementedError
 
-    def _clearance_setup(self) -> np.ndarray:
-        """Unique rows G (k, dof) with ``max_rows G @ |Δq| <= M`` ensuring every pair moves less than
-        its margin at level M (computed once; see :func:`pathgraph.clearance.pair_bound_matrix`)."""
-        if getattr(self, "_clearance_rows", None) is None:
-            R = motion_bound_matrix(self.robot)
-            B, _ = pair_bound_matrix(self.robot, self.self_pairs, R)
+    def _clearance_setup(self):
+        """The motion model and pair weights of the continuous check (computed once; see
+        :mod:`pathgraph.clearance`): robot-obstacle pairs of moving geometry have weight 1, self pairs in
+        proportion to how fast their distance can change (at most 1); a pair's margin at level M is
+        M x its weight, and geometry that never moves gets margin 0 (checking it once suffices)."""
+        if getattr(self, "_motion", None) is None:
+            mm = MotionModel(self.robot)
+            R = mm.R
+            B, common = pair_bound_matrix(self.robot, self.self_pairs, R)
             scale = float(np.max(R.sum(axis=1))) or 1.0
-            moving = R.sum(axis=1) > 0
-            # weights: robot-obstacle pairs 1 (0 for geometry that never moves), self pairs in
-            # proportion to how fast their distance can change (at most 1)
-            self._robot_weight = moving.astype(float)
+            self._robot_weight = (R.sum(axis=1) > 0).astype(float)
             self._self_weight = np.minimum(1.0, B.sum(axis=1) / scale)
-            rows = [R[moving]]
-            w = self._self_weight
-            if np.any(w > 0):
-                rows.append(B[w > 0] / w[w > 0, None])
-            self._clearance_rows = np.unique(np.concatenate(rows), axis=0)
-        return self._clearance_rows
+            keep = self._self_weight > 0
+            pairs = np.array(self.self_pairs, dtype=int).reshape(-1, 2)[keep]
+            self._self_rows = (pairs[:, 0], pairs[:, 1], ~common[keep], self._self_weight[keep])
+            self._moving = np.flatnonzero(self._robot_weight > 0)
+            self._motion = mm
+        return self._motion
+
+    def _margin_per_radius(self, C: np.ndarray, L: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For intervals [u, u + L] with coefficients C about u and motion-bound ``rows`` (n, G, dof) valid
+        on a box holding every configuration of the interval: (speed bounds v (n, dof), w (n,)) where
+        ``w r`` bounds, over every checked pair, the change of distance (divided by the pair's weight)
+        within a ball of radius r (in s) about any point of the interval."""
+        v = speed_bounds(C, L)
+        A = rows * v[:, None, :]
+        w = A[:, self._moving].sum(axis=2).max(axis=1) if self._moving.size else np.zeros(L.size)
+        i1, i2, mask, weight = self._self_rows
+        if i1.size:
+            w = np.maximum(w, (((A[:, i1] + A[:, i2]) * mask).sum(axis=2) / weight).max(axis=1))
+        return v, w
 
     def path_clearance(self, path, s0: float = 0.0, s1: float = 1.0,
                        floor: float = CLEARANCE_FLOOR) -> Clearance:
@@ -354,7 +368,7 @@ class CollisionChecker:
             raise InputError(f"floor must be a positive finite clearance in metres, got {floor!r}")
         if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a <= b <= 1.0):
             raise InputError(f"need 0 <= s0 <= s1 <= 1, got s0 = {s0!r}, s1 = {s1!r}")
-        G = self._clearance_setup()
+        self._clearance_setup()
         breaks, C = polynomial_segments(path)
         levels = [CLEARANCE_TOP]
         while levels[-1] / CLEARANCE_FACTOR > fl:
@@ -373,11 +387,13 @@ class CollisionChecker:
             seg, lo, hi = np.array([k]), np.array([a]), np.array([a])
         else:
             seg, lo, hi = seg[keep], lo[keep], hi[keep]
-        m = _CLEARANCE_SUBINTERVALS
-        frac = np.arange(m) / m
-        u0 = (lo[:, None] + (hi - lo)[:, None] * frac).reshape(-1)
-        L = np.repeat((hi - lo) / m, m)
+        Cs = _shift(C[seg], lo - breaks[seg])                   # intervals of at most ~0.1 rad of motion
+        moves = np.max(speed_bounds(Cs, hi - lo), axis=1) * (hi - lo)
+        m = np.maximum(_CLEARANCE_SUBINTERVALS, np.ceil(moves / _CLEARANCE_INTERVAL_MOTION)).astype(np.int64)
         seg = np.repeat(seg, m)
+        j = np.arange(seg.size) - np.repeat(np.cumsum(m) - m, m)
+        L = np.repeat((hi - lo) / m, m)
+        u0 = np.repeat(lo, m) + j * L
         Cu = _shift(C[seg], u0 - breaks[seg])
         # joint limits over every interval
         qmin, qmax = range_bounds(Cu, L)
@@ -388,9 +404,10 @@ class CollisionChecker:
                              f"s in [{u0[k]:.6g}, {u0[k] + L[k]:.6g}]", float(u0[k]))
         queries, proven = 0, None
         slack, absolute = _CLEARANCE_SLACK
+        # motion-bound rows on each interval's box (sub-intervals keep their parent's: its box holds them)
+        rows = self._motion.rows(Cu[:, 0], speed_bounds(Cu, L) * L[:, None])
         for M in levels:
-            v = speed_bounds(Cu, L)
-            w = np.max(G @ v.T, axis=0)                         # margin used per unit radius
+            v, w = self._margin_per_radius(Cu, L, rows)          # margin used per unit radius
             allowed = max(slack * M - absolute, 0.0)
             with np.errstate(divide="ignore", invalid="ignore"):
                 rmax = np.where(w > 0, allowed / np.where(w > 0, w, 1.0), np.inf)
@@ -414,7 +431,7 @@ class CollisionChecker:
                 return Clearance(True, proven, queries)
             centre_s = (u0[idx] + off)[bad]
             last = (Q[bad], centre_s)
-            if M != levels[-1]:                                 # a centre in collision ends it early
+            if M != levels[-1] and bad.size >= max(8, idx.size // 4):   # many fail: a collision ends it early
                 Qb = np.ascontiguousarray(Q[bad])
                 if self._collides_many(Qb, "any").any():
                     coll = self._collides_many(Qb, "all")
@@ -425,6 +442,7 @@ class CollisionChecker:
             start = off[bad] - r[bad]
             u0 = u0[idx[bad]] + start
             Cu = _shift(Cu[idx[bad]], start)
+            rows = rows[idx[bad]]
             L = 2.0 * r[bad]
         else:
             Qb, sb = last
@@ -579,17 +597,35 @@ class CoalChecker(CollisionChecker):
                     req.security_margin = float(m)
                 return gdata
 
-            gdata = configure(pin.GeometryData(self._gmodel))
-            serial = (pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, self._gmodel, gdata)
+            hulls = self._hull_model()
+            gdata = configure(pin.GeometryData(hulls))
+            serial = (pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, hulls, gdata)
                       if self.broadphase else gdata)
             pool = None
             if self.broadphase and self.threads >= 2:
-                pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, self._gmodel,
-                                                                                self.threads)
+                pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, hulls, self.threads)
                 for gd in pool.getGeometryDatas():   # every worker's pair requests carry the margins
                     configure(gd)
             got = cache[margin] = (serial, gdata, pool)
         return got
+
+    def _hull_model(self) -> pin.GeometryModel:
+        """The checked GeometryModel with every robot mesh replaced by its convex hull (same pairs): a hull
+        contains its mesh, so a hull farther than a margin proves the mesh is; GJK on hulls makes margin
+        queries ~10 µs at any margin (BVH meshes with a 0.2 m margin take ~250 µs). The hull's points are
+        mesh vertices, so the motion bound of the mesh covers it."""
+        hulls = self.__dict__.get("_hulls")
+        if hulls is None:
+            import coal
+            hulls = self._gmodel.copy()
+            for go in hulls.geometryObjects:
+                g = go.geometry
+                if isinstance(g, coal.BVHModelBase):
+                    g = g.clone()
+                    g.buildConvexRepresentation(False)
+                    go.geometry = g.convex
+            self._hulls = hulls
+        return hulls
 
     def _margin_collides_many(self, Q: np.ndarray, margin: float) -> np.ndarray:
         serial, gdata, pool = self._margin_data(margin)
@@ -603,7 +639,8 @@ class CoalChecker(CollisionChecker):
                 out[k] = pin.computeCollisions(model, data, serial, np.ascontiguousarray(Q[k]), True)
         else:
             for k in range(Q.shape[0]):
-                out[k] = pin.computeCollisions(model, data, self._gmodel, gdata, np.ascontiguousarray(Q[k]), True)
+                out[k] = pin.computeCollisions(model, data, self._hull_model(), gdata, np.ascontiguousarray(Q[k]),
+                                               True)
         return out
 
     def _collides(self, q: np.ndarray) -> bool:
