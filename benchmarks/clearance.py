@@ -93,6 +93,12 @@ def main(argv=None) -> int:
                 cont(), samp()                                   # warm: margin managers, pools
                 c_res, t_c = best_of(cont, args.repeat)
                 s_res, t_s = best_of(samp, args.repeat)
+                cert_kw = dict(checker=checker, start=p.start, goal=p.goal, start_velocity=np.zeros(robot.dof),
+                               goal_velocity=np.zeros(robot.dof), samples=plan.trajectory)
+                motion = plan.motion
+                vc, t_vc = best_of(lambda: pg.verify(robot, motion, collision="continuous", **cert_kw), args.repeat)
+                vs, t_vs = best_of(lambda: pg.verify(robot, motion, collision="sampled", resolution=0.02,
+                                                     **cert_kw), args.repeat)
                 n_s = sum(checker.path_samples(SubPath(path, a, b), 0.02).size for path, a, b in pcs)
                 fcl = FclChecker(robot, p.scene)
                 dense = [fcl.valid_many(fcl._samples(SubPath(path, a, b), 0.002)[1]) for path, a, b in pcs]
@@ -104,13 +110,16 @@ def main(argv=None) -> int:
                              "clear": min(clear) if clear else float("nan"), "fcl_bad": fcl_bad,
                              "guarantee": plan.certificate.collision_guarantee if plan.certificate else None,
                              "method": plan.method, "pieces": len(pcs),
-                             "dense": int(sum(d.size for d in dense))})
+                             "dense": int(sum(d.size for d in dense)), "t_vc": t_vc, "t_vs": t_vs,
+                             "vq_c": vc.collision_checks, "vq_s": vs.collision_checks,
+                             "v_ok": (vc.passed, vs.passed)})
                 r = rows[-1]
                 print(f"{family:>22} {p.name if hasattr(p, 'name') else '':>12} {r['method']:>24} "
                       f"pieces {r['pieces']:3d} cont {t_c * 1e3:7.2f} ms {r['q_c']:6d} q | sampled "
                       f"{t_s * 1e3:7.2f} ms {r['q_s']:6d} q | ratio t {t_c / t_s:5.2f} q {r['q_c'] / r['q_s']:5.2f}"
                       f" | clear >= {r['clear'] * 1e3:7.3f} mm | cert {r['cert']} samp {r['samp']} "
-                      f"| fcl dense {r['dense']} {'COLLIDES' if fcl_bad else 'free'} | {r['guarantee']}",
+                      f"| verify cont {t_vc * 1e3:6.1f} ms ({r['vq_c']} q) sampled {t_vs * 1e3:6.1f} ms "
+                      f"({r['vq_s']} q) passed {r['v_ok']} | fcl dense {r['dense']} {'COLLIDES' if fcl_bad else 'free'} | {r['guarantee']}",
                       flush=True)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
@@ -130,6 +139,12 @@ def main(argv=None) -> int:
               f"proven: min {np.nanmin([r['clear'] for r in sel]) * 1e3:.3f} mm, median "
               f"{np.nanmedian([r['clear'] for r in sel]) * 1e3:.2f} mm | certified {sum(r['cert'] for r in sel)}"
               f"/{len(sel)}, sampled-valid {sum(r['samp'] for r in sel)}/{len(sel)}")
+    tc, ts = np.array([r["t_vc"] for r in rows]), np.array([r["t_vs"] for r in rows])
+    qc, qs = np.array([r["vq_c"] for r in rows]), np.array([r["vq_s"] for r in rows])
+    print(f"{'verify (whole cert.)':>22}: {len(rows)} plans | time continuous/sampled(0.02 rad): total "
+          f"{tc.sum() * 1e3:.1f} / {ts.sum() * 1e3:.1f} ms = {tc.sum() / ts.sum():.2f}, median per plan "
+          f"{np.median(tc / ts):.2f} | collision queries {qc.sum()} / {qs.sum()} = {qc.sum() / qs.sum():.2f} | "
+          f"passed continuous {sum(r['v_ok'][0] for r in rows)}, sampled {sum(r['v_ok'][1] for r in rows)}")
     print(f"plans found in collision by the 0.002 rad dense FCL re-check: {sum(r['fcl_bad'] for r in rows)} "
           f"of {len(rows)}")
     print(f"plan certificates' collision_guarantee: "

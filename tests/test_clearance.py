@@ -1,0 +1,290 @@
+"""Continuous collision certificates (CollisionChecker.path_clearance): the motion bound, thin obstacles
+between samples, query counts far from obstacles, margin-query soundness, verifier fields, bad input."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import pathgraph as pg
+from pathgraph.clearance import MotionModel, motion_bound_matrix, pair_bound_matrix, polynomial_segments
+from pathgraph.collision import CoalChecker, SceneSetChecker, make_checker
+from pathgraph.errors import InputError, PathError
+from pathgraph.path import SubPath
+from pathgraph.problem import mbm_robot
+from pathgraph.plan import Motion, Piece
+from pathgraph.scene import Obstacle, Scene
+from pathgraph.verify import verify
+
+from conftest import MBM  # noqa: E402
+
+Q_READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])
+
+
+@pytest.fixture(scope="module")
+def sweep() -> pg.LinearPath:
+    qa, qb = Q_READY.copy(), Q_READY.copy()
+    qa[0], qb[0] = -1.0, 1.3                                                 # joint 1 sweeps 2.3 rad
+    return pg.LinearPath(qa, qb)
+
+
+def world_points(robot, Q, per_geometry: int | None = None, seed: int = 0):
+    """World positions (n, points, 3) of the robot's collision-mesh vertices at the rows of Q, and the
+    geometry index of each point."""
+    gm = robot.collision_model
+    rng = np.random.default_rng(seed)
+    local, owner = [], []
+    for g, go in enumerate(gm.geometryObjects):
+        geom = go.geometry
+        if hasattr(geom, "vertices"):
+            v = np.asarray(geom.vertices(), float)
+        else:                                                               # the fingertip boxes: corners
+            v = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * np.asarray(geom.halfSide)
+        if per_geometry is not None and len(v) > per_geometry:
+            v = v[rng.choice(len(v), per_geometry, replace=False)]
+        local.append(v)
+        owner.append(np.full(len(v), g))
+    owner = np.concatenate(owner)
+    gd = pin.GeometryData(gm)
+    data = robot.model.createData()
+    out = np.empty((Q.shape[0], owner.size, 3))
+    for n, q in enumerate(Q):
+        pin.updateGeometryPlacements(robot.model, data, gm, gd, q)
+        out[n] = np.concatenate([v @ gd.oMg[g].rotation.T + gd.oMg[g].translation for g, v in enumerate(local)])
+    return out, owner
+
+
+def random_steps(robot, n: int, seed: int):
+    """n pairs (q, q') within the limits: steps from 1e-3 rad to the whole range, some in one joint only."""
+    rng = np.random.default_rng(seed)
+    lo, hi = robot.position_lower, robot.position_upper
+    q = rng.uniform(lo, hi, size=(n, robot.dof))
+    size = 10.0 ** rng.uniform(-3, 0.5, size=(n, 1))
+    d = rng.normal(size=(n, robot.dof)) * size
+    one = rng.random(n) < 0.2
+    d[one] *= np.eye(robot.dof)[rng.integers(0, robot.dof, one.sum())]
+    return q, np.clip(q + d, lo, hi)
+
+
+# --------------------------------------------------------------------------- the motion bound
+def test_motion_bound_never_exceeded_by_mesh_vertices(panda):
+    """|p(q') - p(q)| <= R[g] @ |q' - q| for every vertex of every collision mesh, 3000 random steps."""
+    R = motion_bound_matrix(panda)
+    assert R.shape == (len(panda.collision_model.geometryObjects), panda.dof) and np.all(R >= 0)
+    q, q2 = random_steps(panda, 3000, seed=1)
+    P, owner = world_points(panda, q)
+    P2, _ = world_points(panda, q2)
+    moved = np.linalg.norm(P2 - P, axis=2)                                  # (steps, points)
+    bound = np.abs(q2 - q) @ R.T                                            # (steps, geometries)
+    ratio = moved / np.maximum(bound[:, owner], 1e-300)
+    assert np.all(moved <= bound[:, owner] + 1e-12), f"bound exceeded: worst ratio {ratio.max():.4f}"
+    assert ratio.max() > 0.3                                                 # and not absurdly loose
+
+
+def test_local_motion_bound_and_self_pairs_never_exceeded(panda):
+    """The configuration-dependent rows (boxes |q - q0| <= D) and the self-pair bound hold on random
+    configurations inside random boxes; point-to-point distances of a self pair change by at most B_p."""
+    rng = np.random.default_rng(2)
+    mm = MotionModel(panda)
+    n = 1500
+    lo, hi = panda.position_lower, panda.position_upper
+    q0 = rng.uniform(lo, hi, size=(n, panda.dof))
+    D = 10.0 ** rng.uniform(-3, -0.5, size=(n, 1)) * rng.random((n, panda.dof))
+    qa = np.clip(q0 + D * rng.uniform(-1, 1, size=D.shape), lo, hi)
+    qb = np.clip(q0 + D * rng.uniform(-1, 1, size=D.shape), lo, hi)
+    rows = mm.rows(q0, D)
+    assert np.all(rows <= mm.R[None] + 1e-15)
+    Pa, owner = world_points(panda, qa, per_geometry=40)
+    Pb, _ = world_points(panda, qb, per_geometry=40)
+    bound = np.einsum("ngd,nd->ng", rows, np.abs(qb - qa))
+    assert np.all(np.linalg.norm(Pb - Pa, axis=2) <= bound[:, owner] + 1e-12)
+    # self pairs: every point-to-point distance between the two geometries changes by at most B_p |Δq|
+    pairs = pg.collision.self_collision_pairs(panda)
+    B, common = pair_bound_matrix(panda, pairs, mm.R)
+    assert np.all(B[common] == 0)
+    dq = np.abs(qb - qa)
+    for p, (i, j) in enumerate(pairs):
+        a, b = owner == i, owner == j
+        da = np.linalg.norm(Pa[:, a, None] - Pa[:, None, b], axis=3)
+        db = np.linalg.norm(Pb[:, a, None] - Pb[:, None, b], axis=3)
+        assert np.all(np.abs(db - da).max(axis=(1, 2)) <= dq @ B[p] + 1e-12), (i, j)
+
+
+def test_polynomial_segments_are_exact(panda):
+    rng = np.random.default_rng(3)
+    w = rng.uniform(-1, 1, size=(6, panda.dof))
+    spline = pg.SplinePath(w)
+    herm = pg.HermitePath(w[0], w[1], w[2], w[3])
+    paths = [pg.LinearPath(w[0], w[1]), herm, spline, pg.PolynomialPath(rng.normal(size=(panda.dof, 6))),
+             pg.PiecewisePath([pg.LinearPath(w[0], w[1]), pg.LinearPath(w[1], w[2]), herm.__class__(w[2], w[3], w[4], w[5])],
+                              [0.0, 0.2, 0.7, 1.0]),
+             SubPath(spline, 0.13, 0.81)]
+    s = np.linspace(0.0, 1.0, 401)
+    for path in paths:
+        breaks, C = polynomial_segments(path)
+        i = np.clip(np.searchsorted(breaks, s, side="right") - 1, 0, breaks.size - 2)
+        t = (s - breaks[i])[:, None]
+        q = sum(C[i, k] * t ** k for k in range(C.shape[1]))
+        assert np.allclose(q, path(s), atol=1e-9), type(path).__name__
+
+
+# --------------------------------------------------------------------------- thin obstacles, free paths
+def test_thin_obstacle_between_two_samples(panda):
+    """A 1 mm sphere on the way of the hand's outermost corner, midway between two consecutive 0.02 rad
+    samples: the sampled check misses it, the continuous check reports it."""
+    qa, qb = Q_READY.copy(), Q_READY.copy()
+    qa[0], qb[0] = -1.0, 1.3
+    qa[6] = qb[6] = 0.3                                  # hand turned so that a corner leads the sweep
+    sweep = pg.LinearPath(qa, qb)
+    free = make_checker(panda)
+    s = free.path_samples(sweep, 0.02)
+    k = s.size // 2
+    s_mid = 0.5 * (s[k] + s[k + 1])
+    # the vertex farthest from joint 1's axis at the midpoint, and a sphere just outside it
+    P, owner = world_points(panda, sweep(np.array([s_mid])))
+    radial = np.linalg.norm(P[0, :, :2], axis=1)
+    v = int(np.argmax(radial))
+    out = np.append(P[0, v, :2] / radial[v], 0.0)
+    scene = Scene([Obstacle("thin", "sphere", [0.001], P[0, v] + 0.0005 * out)])
+    c = make_checker(panda, scene)
+    truth = ~CoalChecker(panda, scene, threads=1).valid_many(sweep(np.linspace(s[k], s[k + 1], 2001)))
+    assert truth.any() and not truth[0] and not truth[-1]                   # in collision between them only
+    assert c.path_valid(sweep, 0.02)                                          # sampled: missed
+    assert c.path_valid(sweep, 0.02, guarantee="sampled")
+    res = c.path_clearance(sweep)                                             # continuous: caught
+    assert not res.certified and not c.path_valid(sweep, 0.02, guarantee="continuous")
+    assert s[k] < res.s < s[k + 1], (res, s[k], s[k + 1])
+    assert "collision" in res.reason or "not certified" in res.reason
+    # without the obstacle the continuous check certifies the same path
+    assert make_checker(panda, Scene([scene["thin"].moved(position=[3.0, 3.0, 3.0])])).path_clearance(sweep).certified
+
+
+def test_free_path_needs_far_fewer_queries(panda, sweep):
+    c = make_checker(panda, Scene([Obstacle("far", "box", [0.2, 0.2, 0.2], [3.0, 0.0, 0.5])]))
+    res = c.path_clearance(sweep)
+    n_sampled = c.path_samples(sweep, 0.02).size
+    assert res.certified and res.reason is None and res.s is None
+    assert res.queries * 5 <= n_sampled, (res.queries, n_sampled)
+    assert res.min_clearance is not None and res.min_clearance > 0.01
+
+
+def test_margin_queries_are_sound_against_exact_distances(panda):
+    """A passing margin query proves every pair at least its margin apart (exact mesh distances)."""
+    scene = Scene.from_file(MBM / "box_panda" / "scene0001.yaml")
+    c = CoalChecker(mbm_robot(MBM.parent), scene, threads=1)
+    c._clearance_setup()
+    rng = np.random.default_rng(4)
+    robot = c.robot
+    Q = np.clip(rng.uniform(robot.position_lower, robot.position_upper, size=(60, robot.dof)),
+                robot.position_lower, robot.position_upper)
+    gm, gd, data = c._gmodel, pin.GeometryData(c._gmodel), robot.model.createData()
+    n_robot = len(c._robot_names)
+    weight = dict(zip(c.self_pairs, c._self_weight))
+    w = np.array([c._robot_weight[cp.first] if cp.second >= n_robot else weight[(cp.first, cp.second)]
+                  for cp in gm.collisionPairs])
+    checked = 0
+    for M in (0.1, 0.025, 0.00625):
+        flags = c._margin_collides_many(Q, M)
+        for q, flag in zip(Q, flags):
+            pin.computeDistances(robot.model, data, gm, gd, q)
+            d = np.array([r.min_distance for r in gd.distanceResults])
+            if not flag:
+                checked += 1
+                assert np.all(d >= M * w - 1e-6), (M, float(np.min(d - M * w)))
+    assert checked > 0
+
+
+def test_scene_set_and_backends(panda, sweep):
+    hand = panda.frame_position(sweep(0.5), "panda_hand")[0]
+    blocking = Scene([Obstacle("b", "box", [0.3, 0.3, 0.3], hand)])
+    empty = Scene([Obstacle("far", "sphere", [0.1], [3.0, 3.0, 3.0])])
+    assert not make_checker(panda, blocking).path_clearance(sweep).certified
+    s = SceneSetChecker(panda, [blocking, empty])
+    assert s.continuous and s.path_clearance(sweep).certified and s.path_valid(sweep, guarantee="continuous")
+    assert not SceneSetChecker(panda, [blocking]).path_clearance(sweep).certified
+    fcl = make_checker(panda, backend="fcl")
+    with pytest.raises(InputError, match="no continuous check"):
+        fcl.path_clearance(sweep)
+
+
+def test_joint_limits_between_samples(panda):
+    """A cubic overshooting a joint limit between its ends is not certified."""
+    q0 = Q_READY.copy()
+    q1 = Q_READY.copy()
+    q0[3] = q1[3] = -0.2                                                     # joint 4 upper limit -0.0698
+    dq = np.zeros(panda.dof)
+    dq[3] = 1.0
+    path = pg.HermitePath(q0, q1, dq, -dq)                                   # bulges up to -0.2 + 0.25
+    c = make_checker(panda)
+    res = c.path_clearance(path)
+    assert not res.certified and "limits" in res.reason and "panda_joint4" in res.reason
+
+
+# --------------------------------------------------------------------------- the verifier
+def _motion(panda, path):
+    ras = pg.reach_avoid_set(panda, path, n_grid=60)
+    return Motion((Piece("p", path, ras.time_optimal(0.0), 0.0, "start", None),))
+
+
+def test_certificate_fields(panda, sweep):
+    path = pg.LinearPath(sweep(0.4), sweep(0.6))
+    motion = _motion(panda, path)
+    c = make_checker(panda)
+    cont = verify(panda, motion, checker=c)
+    assert cont.passed, cont.reason
+    d = json.loads(json.dumps(cont.to_dict()))
+    assert d["collision_guarantee"] == "continuous" and d["min_clearance"] > 0
+    assert d["checks"]["collision"]["guarantee"] == "continuous" and d["collision_checks"] > 0
+    samp = verify(panda, motion, checker=c, collision="sampled", resolution=0.02)
+    d = samp.to_dict()
+    assert samp.passed and d["collision_guarantee"] == "sampled" and d["min_clearance"] is None
+    assert "collision_resolution" in d["checks"]
+    assert verify(panda, motion).to_dict()["collision_guarantee"] is None       # no checker: not checked
+    assert verify(panda, motion, checker=make_checker(panda, backend="fcl")).collision_guarantee == "sampled"
+    # a thin obstacle between samples: the continuous certificate fails with a reason, the sampled passes
+    t = 0.5 * motion.duration
+    q = motion.state(np.array([t]))[0][0]
+    P, _ = world_points(panda, q[None])
+    radial = np.linalg.norm(P[0, :, :2], axis=1)
+    v = int(np.argmax(radial))
+    thin = Scene([Obstacle("thin", "sphere", [0.001], P[0, v] + 0.0005 * np.append(P[0, v, :2] / radial[v], 0))])
+    ct = make_checker(panda, thin)
+    bad = verify(panda, motion, checker=ct)
+    assert not bad.passed and "collision not certified" in bad.reason and bad.checks["collision"]["t"] > 0
+    with pytest.raises(InputError, match="collision must be"):
+        verify(panda, motion, checker=c, collision="dense")
+
+
+# --------------------------------------------------------------------------- bad input
+class _Opaque:
+    dof = 7
+
+    def __call__(self, s, order=0):
+        return np.zeros((np.size(s), 7))
+
+
+@pytest.mark.parametrize("call, exc, fragment", [
+    (lambda c, p: c.path_clearance("not a path"), InputError, "pathgraph path"),
+    (lambda c, p: c.path_clearance(pg.LinearPath([0.0, 0.0], [1.0, 1.0])), InputError, "joints"),
+    (lambda c, p: c.path_clearance(p, floor=0.0), InputError, "floor"),
+    (lambda c, p: c.path_clearance(p, floor=float("nan")), InputError, "floor"),
+    (lambda c, p: c.path_clearance(p, floor=True), InputError, "floor"),
+    (lambda c, p: c.path_clearance(p, floor="x"), InputError, "numbers"),
+    (lambda c, p: c.path_clearance(p, 0.6, 0.4), InputError, "s0 <= s1"),
+    (lambda c, p: c.path_clearance(p, -0.1, 0.4), InputError, "s0 <= s1"),
+    (lambda c, p: c.path_clearance(_Opaque()), PathError, "cannot bound"),
+    (lambda c, p: c.path_valid(p, 0.02, guarantee="exact"), InputError, "guarantee"),
+])
+def test_bad_input(panda, sweep, call, exc, fragment):
+    c = make_checker(panda)
+    with pytest.raises(exc, match=fragment):
+        call(c, sweep)
+
+
+def test_point_stretch_and_substretch(panda, sweep):
+    c = make_checker(panda)
+    assert c.path_clearance(sweep, 0.3, 0.3).certified
+    sub = c.path_clearance(sweep, 0.2, 0.4)
+    assert sub.certified and sub.queries <= c.path_clearance(sweep).queries
