@@ -167,15 +167,14 @@ def pair_bound_matrix(robot, self_pairs, R: np.ndarray | None = None) -> tuple[n
 
 # --------------------------------------------------------------------------- path segments
 def _shift(C: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """Coefficients about x0 + delta of polynomials with coefficients C (n, d+1, dof) about x0."""
+    """Coefficients about x0 + delta of polynomials with coefficients C (n, d+1, dof) about x0:
+    ``C'_k = sum_{j >= k} binom(j, k) delta^(j-k) C_j``."""
     d = C.shape[1] - 1
-    out = np.zeros_like(C)
-    for k in range(d + 1):
-        acc = np.zeros((C.shape[0], C.shape[2]))
-        for j in range(d, k - 1, -1):                 # Horner on the k-th derivative / k!
-            acc = acc * delta[:, None] + comb(j, k) * C[:, j]
-        out[:, k] = acc
-    return out
+    j = np.arange(d + 1)
+    e = j[None, :] - j[:, None]                                   # (k, j): power of delta
+    binom = np.array([[comb(jj, kk) if jj >= kk else 0 for jj in range(d + 1)] for kk in range(d + 1)], float)
+    T = binom[None] * np.asarray(delta, float)[:, None, None] ** np.maximum(e, 0)[None]
+    return T @ C
 
 
 def _pad(C: np.ndarray, degree: int) -> np.ndarray:
@@ -334,8 +333,14 @@ class MotionModel:
                 self.anc[g, self.cols[k]] = True
                 for kk in chain[:m]:                             # strictly below k, on the way to g
                     self.U[g, self.cols[k], self.cols[kk]] = self.R[g, self.cols[kk]]
-        self.revolute = np.array([self.kinds[k] == "R" for k in range(1, model.njoints)])
-        self.colorder = [self.cols[k] for k in range(1, model.njoints)]
+        colorder = [self.cols[k] for k in range(1, model.njoints)]
+        self._perm = None if colorder == list(range(dof)) else np.argsort(colorder)
+        revolute = np.zeros(dof, dtype=bool)
+        revolute[colorder] = [self.kinds[k] == "R" for k in range(1, model.njoints)]
+        self._sharp = self.anc & revolute[None, :]            # entries the local bound may sharpen
+        self._plain = np.where(self.anc, self.R, 0.0)         # the rest: the global bound (prismatic: 1)
+        self._axes_local = np.stack(self.axes[1:])
+        self._z_axes = bool(np.all(self._axes_local == [0.0, 0.0, 1.0]))
 
     def frames(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World rotations (n, njoints, 3, 3) and origins (n, njoints, 3) of every joint frame at the rows of Q."""
@@ -352,8 +357,12 @@ class MotionModel:
             qk = Q[:, self.cols[k]]
             if self.kinds[k] == "R" and self.axes[k][2] == 1.0:          # about z: rotate columns x, y
                 c, s = np.cos(qk)[:, None], np.sin(qk)[:, None]
-                Rk = np.stack([c * Rk[:, :, 0] + s * Rk[:, :, 1], c * Rk[:, :, 1] - s * Rk[:, :, 0], Rk[:, :, 2]],
-                              axis=2)
+                x, y = Rk[:, :, 0], Rk[:, :, 1]
+                Rw[:, k, :, 0] = c * x + s * y
+                Rw[:, k, :, 1] = c * y - s * x
+                Rw[:, k, :, 2] = Rk[:, :, 2]
+                tw[:, k] = tk
+                continue
             elif self.kinds[k] == "R":
                 Rk = Rk @ _rodrigues(self.axes[k], qk)
             else:
@@ -364,16 +373,20 @@ class MotionModel:
     def rows(self, Q0: np.ndarray, D: np.ndarray) -> np.ndarray:
         """(n, n_geometries, dof): motion-bound rows valid on the boxes ``|q - Q0[n]| <= D[n]``."""
         Rw, tw = self.frames(Q0)
-        c = tw[:, self.gjoint] + np.einsum("ngab,gb->nga", Rw[:, self.gjoint], self.centre)   # (n, G, 3)
-        out = np.broadcast_to(self.R, (Q0.shape[0],) + self.R.shape).copy()
-        ks = np.arange(1, self.njoints)
-        axes = np.einsum("nkab,kb->nka", Rw[:, ks], np.stack(self.axes[1:]))                  # (n, J, 3)
-        rel = c[:, :, None, :] - tw[:, None, ks, :]                                           # (n, G, J, 3)
-        dist = np.linalg.norm(np.cross(rel, axes[:, None]), axis=-1) + self.radius[None, :, None]
-        grow = np.einsum("gik,nk->ngi", self.U, D)                                            # (n, G, dof)
-        local = np.empty_like(out)
-        local[:, :, self.colorder] = dist
-        local = local + grow
-        sharp = self.anc[None] & self.revolute[np.argsort(self.colorder)][None, None, :]
-        out = np.where(sharp, np.minimum(out, local), out)
-        return np.where(self.anc[None], out, 0.0)
+        Rg = Rw[:, self.gjoint]
+        c = tw[:, self.gjoint] + (Rg @ self.centre[:, :, None])[..., 0]                     # (n, G, 3)
+        Rj, oj = Rw[:, 1:], tw[:, 1:]
+        if self._z_axes:
+            axes = Rj[..., 2]                                                              # (n, J, 3)
+        else:
+            axes = (Rj @ self._axes_local[:, :, None])[..., 0]
+        rel = c[:, :, None, :] - oj[:, None]                                               # (n, G, J, 3)
+        a = axes[:, None]
+        cx = rel[..., 1] * a[..., 2] - rel[..., 2] * a[..., 1]
+        cy = rel[..., 2] * a[..., 0] - rel[..., 0] * a[..., 2]
+        cz = rel[..., 0] * a[..., 1] - rel[..., 1] * a[..., 0]
+        dist = np.sqrt(cx * cx + cy * cy + cz * cz) + self.radius[None, :, None]             # (n, G, J)
+        if self._perm is not None:
+            dist = dist[:, :, self._perm]                                                  # joint order -> columns
+        local = dist + np.moveaxis(self.U @ D.T, 2, 0)                                     # (n, G, dof)
+        return np.where(self._sharp, np.minimum(self.R, local), self._plain)

@@ -395,9 +395,14 @@ class CollisionChecker:
         L = np.repeat((hi - lo) / m, m)
         u0 = np.repeat(lo, m) + j * L
         Cu = _shift(C[seg], u0 - breaks[seg])
-        # joint limits over every interval
-        qmin, qmax = range_bounds(Cu, L)
-        out = (qmin < self._lower) | (qmax > self._upper)
+        # joint limits over every interval: a cheap enclosure, the exact range where it is not enough
+        span = speed_bounds(Cu, L) * L[:, None]
+        out = (Cu[:, 0] - span < self._lower) | (Cu[:, 0] + span > self._upper)
+        near = np.flatnonzero(out.any(axis=1))
+        if near.size:
+            qmin, qmax = range_bounds(Cu[near], L[near])
+            out = np.zeros_like(out)
+            out[near] = (qmin < self._lower) | (qmax > self._upper)
         if out.any():
             k, j = np.argwhere(out)[0]
             return Clearance(False, None, 0, f"outside the limits of joint {self.robot.joint_names[j]} on "
@@ -405,7 +410,7 @@ class CollisionChecker:
         queries, proven = 0, None
         slack, absolute = _CLEARANCE_SLACK
         # motion-bound rows on each interval's box (sub-intervals keep their parent's: its box holds them)
-        rows = self._motion.rows(Cu[:, 0], speed_bounds(Cu, L) * L[:, None])
+        rows = self._motion.rows(Cu[:, 0], span)
         for M in levels:
             v, w = self._margin_per_radius(Cu, L, rows)          # margin used per unit radius
             allowed = max(slack * M - absolute, 0.0)
