@@ -64,6 +64,7 @@ _CLEARANCE_SUBINTERVALS = 2       # speed bounds start on this many equal parts 
 _CLEARANCE_INTERVAL_MOTION = 0.3  # or more, so that no part moves a joint more than about this (rad)
 _CLEARANCE_SLACK = (0.99, 1e-6)   # a ball's motion bound stays below 0.99 M - 1e-6 m (round-off, GJK tol)
 _MAX_CLEARANCE_QUERIES = 2_000_000
+_MIN_FLOOR = 1e-5                 # m: below this the slack would swallow the margin
 GUARANTEES = ("sampled", "continuous")
 
 
@@ -342,11 +343,13 @@ class CollisionChecker:
         (not only samples) is proven collision-free and within the joint limits, or the result says
         why not and where.
 
-        Proof: around a query centre c with a margin-M collision query passing (every robot-obstacle
-        pair at least M apart, every self pair M x its weight), a ball |s - c| <= r is free when
-        ``max_rows G @ (v r) < M``, v bounding |q'| there (:mod:`pathgraph.clearance`). Margins go
-        from 0.2 m down by 4x to ``floor`` (m); far from obstacles the balls are long, near them
-        short. A ball that fails at the floor is *not certified*: ``reason`` says whether its centre
+        Proof: around a query centre c with a margin-M collision query passing (on the convex hulls of
+        the robot meshes: every robot-obstacle pair at least M apart, every self pair M x its weight),
+        a ball |s - c| <= r is free when every pair's motion bound over it stays below its margin
+        (0.99 M - 1e-6 m, for round-off): the bound is the motion-bound row of the pair on the
+        interval's box times v r, v bounding |q'| there (:mod:`pathgraph.clearance`). Margins go from
+        0.1 m down by 4x to ``floor`` (m, at least 1e-5); far from obstacles the balls are long, near
+        them short; a failing ball is covered again by smaller ones at the next margin. A ball that fails at the floor is *not certified*: ``reason`` says whether its centre
         is in collision or only closer than the floor, ``s`` where. Joint limits: exact range of each
         cubic segment (an enclosure for higher degrees).
 
@@ -364,8 +367,9 @@ class CollisionChecker:
             a, b, fl = float(s0), float(s1), float(floor)
         except (TypeError, ValueError):
             raise InputError(f"s0, s1 and floor must be numbers, got {s0!r}, {s1!r}, {floor!r}") from None
-        if isinstance(floor, bool) or not (math.isfinite(fl) and fl > 0):
-            raise InputError(f"floor must be a positive finite clearance in metres, got {floor!r}")
+        if isinstance(floor, bool) or not (math.isfinite(fl) and fl >= _MIN_FLOOR):
+            raise InputError(f"floor must be a finite clearance of at least {_MIN_FLOOR:g} m (the query "
+                             f"tolerance), got {floor!r}")
         if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a <= b <= 1.0):
             raise InputError(f"need 0 <= s0 <= s1 <= 1, got s0 = {s0!r}, s1 = {s1!r}")
         self._clearance_setup()
@@ -413,13 +417,9 @@ class CollisionChecker:
         rows = self._motion.rows(Cu[:, 0], span)
         for M in levels:
             v, w = self._margin_per_radius(Cu, L, rows)          # margin used per unit radius
-            allowed = max(slack * M - absolute, 0.0)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                rmax = np.where(w > 0, allowed / np.where(w > 0, w, 1.0), np.inf)
-                nb = np.where(L > 0, np.ceil(L / (2.0 * rmax)), 1.0)
-            if allowed <= 0 or not np.all(np.isfinite(nb)):
-                nb = np.where(np.isfinite(nb), nb, np.inf)
-            if not np.all(np.isfinite(nb)) or queries + nb.sum() > _MAX_CLEARANCE_QUERIES:
+            allowed = slack * M - absolute                      # > 0: the floor is at least _MIN_FLOOR
+            nb = np.ceil(L * w / (2.0 * allowed))               # balls of radius <= allowed / w
+            if queries + nb.sum() > _MAX_CLEARANCE_QUERIES:
                 break
             nb = np.maximum(nb, 1).astype(np.int64)
             idx = np.repeat(np.arange(nb.size), nb)
@@ -436,7 +436,8 @@ class CollisionChecker:
                 return Clearance(True, proven, queries)
             centre_s = (u0[idx] + off)[bad]
             last = (Q[bad], centre_s)
-            if M != levels[-1] and bad.size >= max(8, idx.size // 4):   # many fail: a collision ends it early
+            if M != levels[-1] and (M >= levels[0] / CLEARANCE_FACTOR or bad.size >= max(8, idx.size // 4)):
+                # a centre in collision ends it early (always tried on the two top levels)
                 Qb = np.ascontiguousarray(Q[bad])
                 if self._collides_many(Qb, "any").any():
                     coll = self._collides_many(Qb, "all")

@@ -271,6 +271,7 @@ class _Opaque:
     (lambda c, p: c.path_clearance(p, floor=0.0), InputError, "floor"),
     (lambda c, p: c.path_clearance(p, floor=float("nan")), InputError, "floor"),
     (lambda c, p: c.path_clearance(p, floor=True), InputError, "floor"),
+    (lambda c, p: c.path_clearance(p, floor=1e-7), InputError, "at least"),
     (lambda c, p: c.path_clearance(p, floor="x"), InputError, "numbers"),
     (lambda c, p: c.path_clearance(p, 0.6, 0.4), InputError, "s0 <= s1"),
     (lambda c, p: c.path_clearance(p, -0.1, 0.4), InputError, "s0 <= s1"),
