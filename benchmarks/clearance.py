@@ -8,7 +8,12 @@ path over [s0, s1]) are checked
 * continuously: ``checker.path_clearance(piece.path, s0, s1)`` (proves every configuration free);
 * sampled: ``checker.path_valid(SubPath(piece.path, s0, s1), 0.02)`` (configurations 0.02 rad apart);
 * by a dense FCL re-check: ``FclChecker.valid_many`` on ``path_samples(..., 0.002)`` of every piece — the count
-  of plans it finds in collision must be 0.
+  of plans it finds in collision must be 0;
+* and the whole certificate both ways: ``verify(..., collision="continuous")`` vs
+  ``verify(..., collision="sampled", resolution=0.02)``.
+
+Before the plans, ``--primitives`` library primitives are checked whole in one test scene of each family (what
+the build and the query-time checks do), sampled vs continuous: time and verdicts.
 
 Each timing is the best of ``--repeat`` runs (default 3) on a warm checker (margin managers already built).
 Printed: per-family and overall medians and totals of time and queries (continuous / sampled ratios), the
@@ -63,6 +68,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--timeout", type=float, default=1.0)
     ap.add_argument("--cache", default=CACHE, help="folder of the workcell libraries (read only; copied)")
+    ap.add_argument("--primitives", type=int, default=300,
+                    help="library primitives checked whole in one test scene per family (the build's and the "
+                         "query-time check), sampled vs continuous; 0 skips")
     args = ap.parse_args(argv)
     robot = mbm_robot(DATA)
     families = args.families.split(",")
@@ -77,6 +85,23 @@ def main(argv=None) -> int:
             lib = pg.Library.open(lib_path, robot=robot)
             problems = load_problems(os.path.join(DATA, "panda", family), robot.joint_names)
             problems = problems[args.first - 1:]
+            if args.primitives:
+                prims = lib.data.primitives[:args.primitives]
+                checker = make_checker(robot, problems[10].scene)
+                for x in prims[:20]:                             # warm
+                    checker.path_valid(x, 0.02), checker.path_clearance(x)
+                t = time.perf_counter()
+                samp_ok = np.array([checker.path_valid(x, 0.02) for x in prims])
+                t_samp = time.perf_counter() - t
+                t = time.perf_counter()
+                cont = [checker.path_clearance(x) for x in prims]
+                t_cont = time.perf_counter() - t
+                cont_ok = np.array([c.certified for c in cont])
+                print(f"{family:>22} primitives: {len(prims)} in scene {problems[10].name} | sampled 0.02 rad "
+                      f"{t_samp * 1e3:.0f} ms ({samp_ok.sum()} valid) | continuous {t_cont * 1e3:.0f} ms "
+                      f"({cont_ok.sum()} certified) = {t_cont / t_samp:.2f}x | valid, not certified "
+                      f"{int((samp_ok & ~cont_ok).sum())}; certified, sampled-invalid {int((cont_ok & ~samp_ok).sum())}",
+                      flush=True)
             got = 0
             for p in problems:
                 if got >= want:
