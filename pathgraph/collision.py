@@ -25,6 +25,15 @@ geometries intersects. The checked pairs are
 Obstacles are not checked against each other. No padding or security margin is applied: touching at a
 single point may go either way, by a margin of floating-point rounding.
 
+Continuous checks
+-----------------
+``path_valid(path, resolution)`` checks samples ``resolution`` rad apart (``guarantee="sampled"``, the
+default). ``path_clearance(path, s0, s1, floor)`` (coal backend, and :class:`SceneSetChecker`) proves every
+configuration of a stretch free: collision queries with security margins on the convex hulls of the robot
+meshes, and a bound on how far any point of the robot moves for the joint motion of the path between
+queries (:mod:`pathgraph.clearance`); ``path_valid(..., guarantee="continuous")`` is its verdict. The
+FCL checker has no continuous check.
+
 Threads and pickling
 --------------------
 A checker holds pinocchio Data / GeometryData and FCL objects whose poses it rewrites on every call: it
@@ -585,8 +594,9 @@ class CoalChecker(CollisionChecker):
 
     continuous = True
 
-    def _margin_data(self, margin: float):
-        """(serial manager or GeometryData, pool or None) whose pair requests carry ``margin`` x weight."""
+    def _margin_data(self, margin: float, pooled: bool = False) -> list:
+        """[serial manager (or GeometryData without broadphase), GeometryData, pool or None] whose pair
+        requests carry ``margin`` x weight; the pool of ``threads`` workers is built on first ``pooled`` use."""
         cache = self.__dict__.setdefault("_margin_cache", {})
         got = cache.get(margin)
         if got is None:
@@ -596,23 +606,19 @@ class CoalChecker(CollisionChecker):
             weights = np.array([self._robot_weight[cp.first] if cp.second >= n_robot
                                 else self_weight[(min(cp.first, cp.second), max(cp.first, cp.second))]
                                 for cp in self._gmodel.collisionPairs])
-            margins = margin * weights
-
-            def configure(gdata):
-                for req, m in zip(gdata.collisionRequests, margins):
-                    req.security_margin = float(m)
-                return gdata
-
-            hulls = self._hull_model()
-            gdata = configure(pin.GeometryData(hulls))
-            serial = (pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, hulls, gdata)
+            gdata = pin.GeometryData(self._hull_model())
+            for req, m in zip(gdata.collisionRequests, margin * weights):
+                req.security_margin = float(m)
+            serial = (pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, self._hull_model(), gdata)
                       if self.broadphase else gdata)
-            pool = None
-            if self.broadphase and self.threads >= 2:
-                pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, hulls, self.threads)
-                for gd in pool.getGeometryDatas():   # every worker's pair requests carry the margins
-                    configure(gd)
-            got = cache[margin] = (serial, gdata, pool)
+            got = cache[margin] = [serial, gdata, None]
+        if pooled and got[2] is None:
+            pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, self._hull_model(),
+                                                                            self.threads)
+            for gd in pool.getGeometryDatas():       # every worker's pair requests carry the margins
+                for req, ref in zip(gd.collisionRequests, got[1].collisionRequests):
+                    req.security_margin = ref.security_margin
+            got[2] = pool
         return got
 
     def _hull_model(self) -> pin.GeometryModel:
@@ -628,14 +634,15 @@ class CoalChecker(CollisionChecker):
                 g = go.geometry
                 if isinstance(g, coal.BVHModelBase):
                     g = g.clone()
-                    g.buildConvexRepresentation(False)
-                    go.geometry = g.convex
+                    g.buildConvexHull(True, "Qt")     # qhull: the true hull (buildConvexRepresentation
+                    go.geometry = g.convex            # keeps a non-convex mesh as it is: unsound for GJK)
             self._hulls = hulls
         return hulls
 
     def _margin_collides_many(self, Q: np.ndarray, margin: float) -> np.ndarray:
-        serial, gdata, pool = self._margin_data(margin)
-        if pool is not None and Q.shape[0] >= _PARALLEL_MIN_BATCH:
+        pooled = self.broadphase and self.threads >= 2 and Q.shape[0] >= _PARALLEL_MIN_BATCH
+        serial, gdata, pool = self._margin_data(margin, pooled)
+        if pooled:
             res = pin.computeCollisionsInParallel(self.threads, pool, np.asfortranarray(Q.T), True, False)
             return np.asarray(res).astype(bool).reshape(-1)
         out = np.empty(Q.shape[0], dtype=bool)

@@ -177,8 +177,8 @@ def test_margin_queries_are_sound_against_exact_distances(panda):
     c._clearance_setup()
     rng = np.random.default_rng(4)
     robot = c.robot
-    Q = np.clip(rng.uniform(robot.position_lower, robot.position_upper, size=(60, robot.dof)),
-                robot.position_lower, robot.position_upper)
+    Q = rng.uniform(robot.position_lower, robot.position_upper, size=(120, robot.dof))
+    pooled = CoalChecker(robot, scene, threads=2)                          # >= 64 rows: the parallel pool
     gm, gd, data = c._gmodel, pin.GeometryData(c._gmodel), robot.model.createData()
     n_robot = len(c._robot_names)
     weight = dict(zip(c.self_pairs, c._self_weight))
@@ -187,6 +187,7 @@ def test_margin_queries_are_sound_against_exact_distances(panda):
     checked = 0
     for M in (0.1, 0.025, 0.00625):
         flags = c._margin_collides_many(Q, M)
+        assert np.array_equal(flags, pooled._margin_collides_many(Q, M))
         for q, flag in zip(Q, flags):
             pin.computeDistances(robot.model, data, gm, gd, q)
             d = np.array([r.min_distance for r in gd.distanceResults])
@@ -194,6 +195,26 @@ def test_margin_queries_are_sound_against_exact_distances(panda):
                 checked += 1
                 assert np.all(d >= M * w - 1e-6), (M, float(np.min(d - M * w)))
     assert checked > 0
+
+
+def test_hull_model_never_misses_a_mesh_collision():
+    """The margin queries run on convex hulls: every pair the meshes find in collision, the hulls do too
+    (a hull contains its mesh; link 6's mesh is not convex)."""
+    robot = mbm_robot(MBM.parent)
+    rng = np.random.default_rng(5)
+    Q = rng.uniform(robot.position_lower, robot.position_upper, size=(800, robot.dof))
+    c = CoalChecker(robot, Scene.from_file(MBM / "box_panda" / "scene0001.yaml"), threads=1)
+    hulls, gm, data = c._hull_model(), c._gmodel, robot.model.createData()
+    gd_mesh, gd_hull = pin.GeometryData(gm), pin.GeometryData(hulls)
+    both = 0
+    for q in Q:
+        pin.computeCollisions(robot.model, data, gm, gd_mesh, q, False)
+        pin.computeCollisions(robot.model, data, hulls, gd_hull, q, False)
+        mesh = np.array([r.isCollision() for r in gd_mesh.collisionResults])
+        hull = np.array([r.isCollision() for r in gd_hull.collisionResults])
+        assert not np.any(mesh & ~hull)
+        both += int(mesh.sum())
+    assert both > 50                                                        # collisions were there to miss
 
 
 def test_scene_set_and_backends(panda, sweep):
