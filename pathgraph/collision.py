@@ -310,8 +310,9 @@ class CollisionChecker:
     # ------------------------------------------------------------- continuous certificates
     continuous = False                              # backends with margin queries set True
 
-    def _margin_collides_many(self, Q: np.ndarray, margin: float) -> np.ndarray:  # pragma: no cover
-        """Flags (n,): True where some checked pair is closer than its margin (``margin`` x its weight)."""
+    def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:  # pragma: no cover
+        """Flags (n,): True where some checked pair is closer than its margin (``margin`` x its weight);
+        ``exact``: on the meshes themselves rather than on a cheaper enclosing model."""
         raise NotImplementedError
 
     def _clearance_setup(self):
@@ -420,60 +421,69 @@ class CollisionChecker:
             k, j = np.argwhere(out)[0]
             return Clearance(False, None, 0, f"outside the limits of joint {self.robot.joint_names[j]} on "
                              f"s in [{u0[k]:.6g}, {u0[k] + L[k]:.6g}]", float(u0[k]))
-        queries, proven = 0, None
-        slack, absolute = _CLEARANCE_SLACK
         # motion-bound rows on each interval's box (sub-intervals keep their parent's: its box holds them)
         rows = self._motion.rows(Cu[:, 0], span)
+        kind, queries, proven, info = self._cover(u0, L, Cu, rows, levels, exact=False)
+        if kind == "floor":
+            # the hulls are closer than the floor there: the meshes themselves (BVH, slower) may prove it
+            u0, L, Cu, rows = info
+            kind, more, proven2, info = self._cover(u0, L, Cu, rows, levels, exact=True)
+            queries += more
+            proven = proven2 if proven is None else proven if proven2 is None else min(proven, proven2)
+        if kind == "certified":
+            return Clearance(True, proven, queries)
+        if kind == "collision":
+            return Clearance(False, proven, queries, f"in collision at s = {info:.6g}", float(info))
+        if kind == "floor":
+            u0 = info[0]
+            return Clearance(False, proven, queries, f"not certified: clearance below the floor {fl:g} m near "
+                             f"s = {float(np.min(u0)):.6g}", float(np.min(u0)))
+        return Clearance(False, proven, queries, f"not certified: proving the stretch near s = {info:.6g} "
+                         f"needs more than {_MAX_CLEARANCE_QUERIES} queries", float(info))
+
+    def _cover(self, u0, L, Cu, rows, levels, exact: bool):
+        """Cover the intervals [u0, u0 + L] (coefficients Cu about u0, motion-bound rows) with balls proven
+        free by margin queries, level after level (on the hulls, or on the meshes if ``exact``).
+        Returns (kind, queries, smallest margin proven or None, info): "certified"; "collision" with the s
+        of a centre in collision; "floor" with (u0, L, Cu, rows) of the balls failing at the floor;
+        "budget" with an s where the query budget ran out."""
+        queries, proven = 0, None
+        slack, absolute = _CLEARANCE_SLACK
         for M in levels:
             v, w = self._margin_per_radius(Cu, L, rows)          # margin used per unit radius
             allowed = slack * M - absolute                      # > 0: the floor is at least _MIN_FLOOR
             nb = np.ceil(L * w / (2.0 * allowed))               # balls of radius <= allowed / w
             if queries + nb.sum() > _MAX_CLEARANCE_QUERIES:
-                break
+                return "budget", queries, proven, float(u0[0])
             nb = np.maximum(nb, 1).astype(np.int64)
             idx = np.repeat(np.arange(nb.size), nb)
             j = np.arange(idx.size) - np.repeat(np.cumsum(nb) - nb, nb)
             r = (L / (2.0 * nb))[idx]
             off = (2 * j + 1) * r
             Q = evaluate(Cu[idx], off)
-            hit = self._margin_collides_many(Q, M)
+            hit = self._margin_collides_many(Q, M, exact)
             queries += int(idx.size)
             if not hit.all():
                 proven = M
             bad = np.flatnonzero(hit)
             if bad.size == 0:
-                return Clearance(True, proven, queries)
+                return "certified", queries, proven, None
             centre_s = (u0[idx] + off)[bad]
-            last = (Q[bad], centre_s)
-            if M != levels[-1] and (M >= levels[0] / CLEARANCE_FACTOR or bad.size >= max(8, idx.size // 4)):
-                # a centre in collision ends it early (always tried on the two top levels)
+            last = M == levels[-1]
+            if last or M >= levels[0] / CLEARANCE_FACTOR or bad.size >= max(8, idx.size // 4):
+                # a centre in collision ends it early (tried on the two top levels, at the floor, and
+                # when many fail)
                 Qb = np.ascontiguousarray(Q[bad])
+                queries += int(bad.size)
                 if self._collides_many(Qb, "any").any():
                     coll = self._collides_many(Qb, "all")
-                    k = int(np.argmin(np.where(coll, centre_s, np.inf)))
-                    return Clearance(False, proven, queries + 2 * int(bad.size),
-                                     f"in collision at s = {centre_s[k]:.6g}", float(centre_s[k]))
-                queries += int(bad.size)
+                    return "collision", queries, proven, float(np.min(np.where(coll, centre_s, np.inf)))
             start = off[bad] - r[bad]
             u0 = u0[idx[bad]] + start
             Cu = _shift(Cu[idx[bad]], start)
             rows = rows[idx[bad]]
             L = 2.0 * r[bad]
-        else:
-            Qb, sb = last
-            coll = self._collides_many(np.ascontiguousarray(Qb), "all")
-            order = np.argsort(sb)
-            if coll.any():
-                k = order[np.argmax(coll[order])]
-                return Clearance(False, proven, queries + int(Qb.shape[0]),
-                                 f"in collision at s = {sb[k]:.6g}", float(sb[k]))
-            k = order[0]
-            return Clearance(False, proven, queries + int(Qb.shape[0]),
-                             f"not certified: clearance below the floor {fl:g} m near s = {sb[k]:.6g}",
-                             float(sb[k]))
-        s_at = float(u0[0])
-        return Clearance(False, proven, queries, f"not certified: proving the stretch near s = {s_at:.6g} "
-                         f"needs more than {_MAX_CLEARANCE_QUERIES} queries", s_at)
+        return "floor", queries, proven, (u0, L, Cu, rows)
 
     @staticmethod
     def _resolution(resolution) -> float:
@@ -594,11 +604,13 @@ class CoalChecker(CollisionChecker):
 
     continuous = True
 
-    def _margin_data(self, margin: float, pooled: bool = False) -> list:
+    def _margin_data(self, margin: float, pooled: bool = False, exact: bool = False) -> list:
         """[serial manager (or GeometryData without broadphase), GeometryData, pool or None] whose pair
-        requests carry ``margin`` x weight; the pool of ``threads`` workers is built on first ``pooled`` use."""
+        requests carry ``margin`` x weight, on the hull model (or the meshes if ``exact``); the pool of
+        ``threads`` workers is built on first ``pooled`` use."""
         cache = self.__dict__.setdefault("_margin_cache", {})
-        got = cache.get(margin)
+        got = cache.get((margin, exact))
+        gmodel = self._gmodel if exact else self._hull_model()
         if got is None:
             self._clearance_setup()
             n_robot = len(self._robot_names)
@@ -606,15 +618,14 @@ class CoalChecker(CollisionChecker):
             weights = np.array([self._robot_weight[cp.first] if cp.second >= n_robot
                                 else self_weight[(min(cp.first, cp.second), max(cp.first, cp.second))]
                                 for cp in self._gmodel.collisionPairs])
-            gdata = pin.GeometryData(self._hull_model())
+            gdata = pin.GeometryData(gmodel)
             for req, m in zip(gdata.collisionRequests, margin * weights):
                 req.security_margin = float(m)
-            serial = (pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, self._hull_model(), gdata)
+            serial = (pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, gmodel, gdata)
                       if self.broadphase else gdata)
-            got = cache[margin] = [serial, gdata, None]
+            got = cache[(margin, exact)] = [serial, gdata, None]
         if pooled and got[2] is None:
-            pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, self._hull_model(),
-                                                                            self.threads)
+            pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, gmodel, self.threads)
             for gd in pool.getGeometryDatas():       # every worker's pair requests carry the margins
                 for req, ref in zip(gd.collisionRequests, got[1].collisionRequests):
                     req.security_margin = ref.security_margin
@@ -639,9 +650,9 @@ class CoalChecker(CollisionChecker):
             self._hulls = hulls
         return hulls
 
-    def _margin_collides_many(self, Q: np.ndarray, margin: float) -> np.ndarray:
+    def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:
         pooled = self.broadphase and self.threads >= 2 and Q.shape[0] >= _PARALLEL_MIN_BATCH
-        serial, gdata, pool = self._margin_data(margin, pooled)
+        serial, gdata, pool = self._margin_data(margin, pooled, exact)
         if pooled:
             res = pin.computeCollisionsInParallel(self.threads, pool, np.asfortranarray(Q.T), True, False)
             return np.asarray(res).astype(bool).reshape(-1)
@@ -652,8 +663,8 @@ class CoalChecker(CollisionChecker):
                 out[k] = pin.computeCollisions(model, data, serial, np.ascontiguousarray(Q[k]), True)
         else:
             for k in range(Q.shape[0]):
-                out[k] = pin.computeCollisions(model, data, self._hull_model(), gdata, np.ascontiguousarray(Q[k]),
-                                               True)
+                out[k] = pin.computeCollisions(model, data, self._gmodel if exact else self._hull_model(), gdata,
+                                               np.ascontiguousarray(Q[k]), True)
         return out
 
     def _collides(self, q: np.ndarray) -> bool:

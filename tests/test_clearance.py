@@ -186,12 +186,14 @@ def test_margin_queries_are_sound_against_exact_distances(panda):
                   for cp in gm.collisionPairs])
     checked = 0
     for M in (0.1, 0.025, 0.00625):
-        flags = c._margin_collides_many(Q, M)
+        flags = c._margin_collides_many(Q, M)                                 # on the convex hulls
         assert np.array_equal(flags, pooled._margin_collides_many(Q, M))
-        for q, flag in zip(Q, flags):
+        exact = c._margin_collides_many(Q, M, exact=True)                     # on the meshes
+        assert not np.any(exact & ~flags)                                       # hulls: never less strict
+        for q, flag, flag_mesh in zip(Q, flags, exact):
             pin.computeDistances(robot.model, data, gm, gd, q)
             d = np.array([r.min_distance for r in gd.distanceResults])
-            if not flag:
+            if not flag_mesh:
                 checked += 1
                 assert np.all(d >= M * w - 1e-6), (M, float(np.min(d - M * w)))
     assert checked > 0
