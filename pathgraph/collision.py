@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import math
 import os
+import weakref
 
 import numpy as np
 import pinocchio as pin
@@ -321,9 +322,12 @@ class CollisionChecker:
         proportion to how fast their distance can change (at most 1); a pair's margin at level M is
         M x its weight, and geometry that never moves gets margin 0 (checking it once suffices)."""
         if getattr(self, "_motion", None) is None:
-            mm = MotionModel(self.robot)
+            cache = _robot_cache(self.robot)
+            if "motion" not in cache:                # per robot: every checker of it shares these
+                mm = MotionModel(self.robot)
+                cache["motion"] = (mm, pair_bound_matrix(self.robot, self.self_pairs, mm.R))
+            mm, (B, common) = cache["motion"]
             R = mm.R
-            B, common = pair_bound_matrix(self.robot, self.self_pairs, R)
             scale = float(np.max(R.sum(axis=1))) or 1.0
             self._robot_weight = (R.sum(axis=1) > 0).astype(float)
             self._self_weight = np.minimum(1.0, B.sum(axis=1) / scale)
@@ -525,6 +529,17 @@ class CollisionChecker:
                 f"{len(self.self_pairs)} self pairs)")
 
 
+_ROBOT_CACHES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _robot_cache(robot: Robot) -> dict:
+    """What the continuous check derives from the robot alone (motion model, hulls), shared by its checkers."""
+    try:
+        return _ROBOT_CACHES.setdefault(robot, {})
+    except TypeError:                                 # not weak-referenceable: no sharing
+        return {}
+
+
 def _rebuild(backend, robot, scene, options):
     return make_checker(robot, scene, backend=backend, **options)
 
@@ -642,13 +657,18 @@ class CoalChecker(CollisionChecker):
         hulls = self.__dict__.get("_hulls")
         if hulls is None:
             import coal
+            cache = _robot_cache(self.robot)
+            if "hulls" not in cache:                  # per robot (qhull takes ~5 ms for the Panda)
+                convex = {}
+                for k, go in enumerate(self.robot.collision_model.geometryObjects):
+                    if isinstance(go.geometry, coal.BVHModelBase):
+                        g = go.geometry.clone()
+                        g.buildConvexHull(True, "Qt")  # qhull: the true hull (buildConvexRepresentation
+                        convex[k] = g.convex           # keeps a non-convex mesh as it is: unsound for GJK)
+                cache["hulls"] = convex
             hulls = self._gmodel.copy()
-            for go in hulls.geometryObjects:
-                g = go.geometry
-                if isinstance(g, coal.BVHModelBase):
-                    g = g.clone()
-                    g.buildConvexHull(True, "Qt")     # qhull: the true hull (buildConvexRepresentation
-                    go.geometry = g.convex            # keeps a non-convex mesh as it is: unsound for GJK)
+            for k, g in cache["hulls"].items():      # robot geometries come first in the checked model
+                hulls.geometryObjects[k].geometry = g
             self._hulls = hulls
         return hulls
 

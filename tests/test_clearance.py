@@ -207,6 +207,9 @@ def test_hull_model_never_misses_a_mesh_collision():
     Q = rng.uniform(robot.position_lower, robot.position_upper, size=(800, robot.dof))
     c = CoalChecker(robot, Scene.from_file(MBM / "box_panda" / "scene0001.yaml"), threads=1)
     hulls, gm, data = c._hull_model(), c._gmodel, robot.model.createData()
+    kinds = [type(go.geometry).__name__ for go in hulls.geometryObjects[:len(c._robot_names)]]
+    assert kinds == ["Convex"] * len(kinds)                                 # really on hulls
+    assert c._hull_model() is hulls and CoalChecker(robot, c.scene, threads=1)._hull_model() is not hulls
     gd_mesh, gd_hull = pin.GeometryData(gm), pin.GeometryData(hulls)
     both = 0
     for q in Q:
