@@ -25,6 +25,15 @@ geometries intersects. The checked pairs are
 Obstacles are not checked against each other. No padding or security margin is applied: touching at a
 single point may go either way, by a margin of floating-point rounding.
 
+Continuous checks
+-----------------
+``path_valid(path, resolution)`` checks samples ``resolution`` rad apart (``guarantee="sampled"``, the
+default). ``path_clearance(path, s0, s1, floor)`` (coal backend, and :class:`SceneSetChecker`) proves every
+configuration of a stretch free: collision queries with security margins on the convex hulls of the robot
+meshes, and a bound on how far any point of the robot moves for the joint motion of the path between
+queries (:mod:`pathgraph.clearance`); ``path_valid(..., guarantee="continuous")`` is its verdict. The
+FCL checker has no continuous check.
+
 Threads and pickling
 --------------------
 A checker holds pinocchio Data / GeometryData and FCL objects whose poses it rewrites on every call: it
@@ -35,11 +44,14 @@ from __future__ import annotations
 
 import math
 import os
+import weakref
 
 import numpy as np
 import pinocchio as pin
 
 from ._validate import finite_array
+from .clearance import Clearance, MotionModel, evaluate, pair_bound_matrix, polynomial_segments, range_bounds, \
+    speed_bounds, _shift
 from .errors import InputError, PathError, RobotError
 from .robot import Robot
 from .scene import Obstacle, Scene
@@ -54,6 +66,16 @@ _MAX_PATH_SAMPLES = 10_000_000
 _FIRST_COLLISION_CHUNK = 256
 _THREADS = max(1, min(os.cpu_count() or 1, 8))
 _PARALLEL_MIN_BATCH = 64          # coal: pooled computeCollisionsInParallel from this many configurations
+# continuous checks (path_clearance): margins tried from the top down, a factor apart, to the floor
+CLEARANCE_TOP = 0.1               # m: largest margin tried (far from obstacles: the longest stretches)
+CLEARANCE_FACTOR = 4.0            # each level's margin is the previous one's / this
+CLEARANCE_FLOOR = 1e-4            # m: default floor; a stretch not provable above it is not certified
+_CLEARANCE_SUBINTERVALS = 2       # speed bounds start on this many equal parts of each polynomial segment,
+_CLEARANCE_INTERVAL_MOTION = 0.3  # or more, so that no part moves a joint more than about this (rad)
+_CLEARANCE_SLACK = (0.99, 1e-6)   # a ball's motion bound stays below 0.99 M - 1e-6 m (round-off, GJK tol)
+_MAX_CLEARANCE_QUERIES = 2_000_000
+_MIN_FLOOR = 1e-5                 # m: below this the slack would swallow the margin
+GUARANTEES = ("sampled", "continuous")
 
 
 # --------------------------------------------------------------------------- pair selection
@@ -254,9 +276,17 @@ class CollisionChecker:
             s = s_all[order]
             q = np.concatenate([q, self._eval_path(path, new)])[order]
 
-    def path_valid(self, path, resolution: float = 0.01) -> bool:
-        """True if every configuration of :meth:`path_samples` (``resolution`` rad apart in every joint,
-        endpoints included) is valid. Samples are checked coarse-to-fine, so collisions are found early."""
+    def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
+        """``guarantee="sampled"`` (default): True if every configuration of :meth:`path_samples`
+        (``resolution`` rad apart in every joint, endpoints included) is valid; samples are checked
+        coarse-to-fine, so collisions are found early. ``guarantee="continuous"``: True if
+        :meth:`path_clearance` certifies the whole path (every configuration between samples too;
+        ``resolution`` is then unused)."""
+        if guarantee == "continuous":
+            self._resolution(resolution)
+            return self.path_clearance(path).certified
+        if guarantee != "sampled":
+            raise InputError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
         s, Q = self._samples(path, resolution)
         if not np.all((Q >= self._lower) & (Q <= self._upper)):
             return False
@@ -277,6 +307,189 @@ class CollisionChecker:
             if hit.any():
                 return float(s[start + int(np.argmax(hit))])
         return float(s[stop]) if stop < s.size else None
+
+    # ------------------------------------------------------------- continuous certificates
+    continuous = False                              # backends with margin queries set True
+
+    def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:  # pragma: no cover
+        """Flags (n,): True where some checked pair is closer than its margin (``margin`` x its weight);
+        ``exact``: on the meshes themselves rather than on a cheaper enclosing model."""
+        raise NotImplementedError
+
+    def _clearance_setup(self):
+        """The motion model and pair weights of the continuous check (computed once; see
+        :mod:`pathgraph.clearance`): robot-obstacle pairs of moving geometry have weight 1, self pairs in
+        proportion to how fast their distance can change (at most 1); a pair's margin at level M is
+        M x its weight, and geometry that never moves gets margin 0 (checking it once suffices)."""
+        if getattr(self, "_motion", None) is None:
+            cache = _robot_cache(self.robot)
+            if "motion" not in cache:                # per robot: every checker of it shares these
+                mm = MotionModel(self.robot)
+                cache["motion"] = (mm, pair_bound_matrix(self.robot, self.self_pairs, mm.R))
+            mm, (B, common) = cache["motion"]
+            R = mm.R
+            scale = float(np.max(R.sum(axis=1))) or 1.0
+            self._robot_weight = (R.sum(axis=1) > 0).astype(float)
+            self._self_weight = np.minimum(1.0, B.sum(axis=1) / scale)
+            keep = self._self_weight > 0
+            pairs = np.array(self.self_pairs, dtype=int).reshape(-1, 2)[keep]
+            self._self_rows = (pairs[:, 0], pairs[:, 1], ~common[keep], self._self_weight[keep])
+            self._moving = np.flatnonzero(self._robot_weight > 0)
+            self._motion = mm
+        return self._motion
+
+    def _margin_per_radius(self, C: np.ndarray, L: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For intervals [u, u + L] with coefficients C about u and motion-bound ``rows`` (n, G, dof) valid
+        on a box holding every configuration of the interval: (speed bounds v (n, dof), w (n,)) where
+        ``w r`` bounds, over every checked pair, the change of distance (divided by the pair's weight)
+        within a ball of radius r (in s) about any point of the interval."""
+        v = speed_bounds(C, L)
+        A = rows * v[:, None, :]
+        w = A[:, self._moving].sum(axis=2).max(axis=1) if self._moving.size else np.zeros(L.size)
+        i1, i2, mask, weight = self._self_rows
+        if i1.size:
+            w = np.maximum(w, (((A[:, i1] + A[:, i2]) * mask).sum(axis=2) / weight).max(axis=1))
+        return v, w
+
+    def path_clearance(self, path, s0: float = 0.0, s1: float = 1.0,
+                       floor: float = CLEARANCE_FLOOR) -> Clearance:
+        """Continuous certificate of the stretch s in [s0, s1] of ``path``: every configuration of it
+        (not only samples) is proven collision-free and within the joint limits, or the result says
+        why not and where.
+
+        Proof: around a query centre c with a margin-M collision query passing (on the convex hulls of
+        the robot meshes: every robot-obstacle pair at least M apart, every self pair M x its weight),
+        a ball |s - c| <= r is free when every pair's motion bound over it stays below its margin
+        (0.99 M - 1e-6 m, for round-off): the bound is the motion-bound row of the pair on the
+        interval's box times v r, v bounding |q'| there (:mod:`pathgraph.clearance`). Margins go from
+        0.1 m down by 4x to ``floor`` (m, at least 1e-5); far from obstacles the balls are long, near
+        them short; a failing ball is covered again by smaller ones at the next margin. Balls the hulls
+        cannot prove above the floor are tried again on the meshes themselves (slower BVH queries).
+        The floor is a clearance: in joint space the smallest step is floor / (motion bound). A ball that fails at the floor is *not certified*: ``reason`` says whether its centre
+        is in collision or only closer than the floor, ``s`` where. Joint limits: exact range of each
+        cubic segment (an enclosure for higher degrees).
+
+        Raises InputError for a bad path, s0/s1 or floor, PathError for a path that is not a piecewise
+        polynomial (pathgraph's path classes are), and InputError on a backend without margin queries.
+        """
+        if not self.continuous:
+            raise InputError(f"the {self.backend} checker has no continuous check (use the coal backend, "
+                             f"or path_valid(..., guarantee='sampled'))")
+        if not callable(path) or not hasattr(path, "dof"):
+            raise InputError(f"path must be a pathgraph path (callable with a dof), got {type(path).__name__}")
+        if path.dof != self.dof:
+            raise InputError(f"path has {path.dof} joints, the robot has {self.dof}")
+        try:
+            a, b, fl = float(s0), float(s1), float(floor)
+        except (TypeError, ValueError):
+            raise InputError(f"s0, s1 and floor must be numbers, got {s0!r}, {s1!r}, {floor!r}") from None
+        if isinstance(floor, bool) or not (math.isfinite(fl) and fl >= _MIN_FLOOR):
+            raise InputError(f"floor must be a finite clearance of at least {_MIN_FLOOR:g} m (the query "
+                             f"tolerance), got {floor!r}")
+        if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a <= b <= 1.0):
+            raise InputError(f"need 0 <= s0 <= s1 <= 1, got s0 = {s0!r}, s1 = {s1!r}")
+        self._clearance_setup()
+        breaks, C = polynomial_segments(path)
+        levels = [CLEARANCE_TOP]
+        while levels[-1] / CLEARANCE_FACTOR > fl:
+            levels.append(levels[-1] / CLEARANCE_FACTOR)
+        if fl < CLEARANCE_TOP:
+            levels.append(fl)
+        else:
+            levels = [fl]
+        # the stretch as intervals inside polynomial segments (a point stretch: one empty interval)
+        seg = np.arange(breaks.size - 1)
+        lo = np.maximum(breaks[:-1], a)
+        hi = np.minimum(breaks[1:], b)
+        keep = hi > lo
+        if not keep.any():
+            k = int(np.clip(np.searchsorted(breaks, a, side="right") - 1, 0, breaks.size - 2))
+            seg, lo, hi = np.array([k]), np.array([a]), np.array([a])
+        else:
+            seg, lo, hi = seg[keep], lo[keep], hi[keep]
+        Cs = _shift(C[seg], lo - breaks[seg])                   # intervals of at most ~0.1 rad of motion
+        moves = np.max(speed_bounds(Cs, hi - lo), axis=1) * (hi - lo)
+        m = np.maximum(_CLEARANCE_SUBINTERVALS, np.ceil(moves / _CLEARANCE_INTERVAL_MOTION)).astype(np.int64)
+        seg = np.repeat(seg, m)
+        j = np.arange(seg.size) - np.repeat(np.cumsum(m) - m, m)
+        L = np.repeat((hi - lo) / m, m)
+        u0 = np.repeat(lo, m) + j * L
+        Cu = _shift(C[seg], u0 - breaks[seg])
+        # joint limits over every interval: a cheap enclosure, the exact range where it is not enough
+        span = speed_bounds(Cu, L) * L[:, None]
+        out = (Cu[:, 0] - span < self._lower) | (Cu[:, 0] + span > self._upper)
+        near = np.flatnonzero(out.any(axis=1))
+        if near.size:
+            qmin, qmax = range_bounds(Cu[near], L[near])
+            out = np.zeros_like(out)
+            out[near] = (qmin < self._lower) | (qmax > self._upper)
+        if out.any():
+            k, j = np.argwhere(out)[0]
+            return Clearance(False, None, 0, f"outside the limits of joint {self.robot.joint_names[j]} on "
+                             f"s in [{u0[k]:.6g}, {u0[k] + L[k]:.6g}]", float(u0[k]))
+        # motion-bound rows on each interval's box (sub-intervals keep their parent's: its box holds them)
+        rows = self._motion.rows(Cu[:, 0], span)
+        kind, queries, proven, info = self._cover(u0, L, Cu, rows, levels, exact=False)
+        if kind == "floor":
+            # the hulls are closer than the floor there: the meshes themselves (BVH, slower) may prove it
+            u0, L, Cu, rows = info
+            kind, more, proven2, info = self._cover(u0, L, Cu, rows, levels, exact=True)
+            queries += more
+            proven = proven2 if proven is None else proven if proven2 is None else min(proven, proven2)
+        if kind == "certified":
+            return Clearance(True, proven, queries)
+        if kind == "collision":
+            return Clearance(False, proven, queries, f"in collision at s = {info:.6g}", float(info))
+        if kind == "floor":
+            u0 = info[0]
+            return Clearance(False, proven, queries, f"not certified: clearance below the floor {fl:g} m near "
+                             f"s = {float(np.min(u0)):.6g}", float(np.min(u0)))
+        return Clearance(False, proven, queries, f"not certified: proving the stretch near s = {info:.6g} "
+                         f"needs more than {_MAX_CLEARANCE_QUERIES} queries", float(info))
+
+    def _cover(self, u0, L, Cu, rows, levels, exact: bool):
+        """Cover the intervals [u0, u0 + L] (coefficients Cu about u0, motion-bound rows) with balls proven
+        free by margin queries, level after level (on the hulls, or on the meshes if ``exact``).
+        Returns (kind, queries, smallest margin proven or None, info): "certified"; "collision" with the s
+        of a centre in collision; "floor" with (u0, L, Cu, rows) of the balls failing at the floor;
+        "budget" with an s where the query budget ran out."""
+        queries, proven = 0, None
+        slack, absolute = _CLEARANCE_SLACK
+        for M in levels:
+            v, w = self._margin_per_radius(Cu, L, rows)          # margin used per unit radius
+            allowed = slack * M - absolute                      # > 0: the floor is at least _MIN_FLOOR
+            nb = np.ceil(L * w / (2.0 * allowed))               # balls of radius <= allowed / w
+            if queries + nb.sum() > _MAX_CLEARANCE_QUERIES:
+                return "budget", queries, proven, float(u0[0])
+            nb = np.maximum(nb, 1).astype(np.int64)
+            idx = np.repeat(np.arange(nb.size), nb)
+            j = np.arange(idx.size) - np.repeat(np.cumsum(nb) - nb, nb)
+            r = (L / (2.0 * nb))[idx]
+            off = (2 * j + 1) * r
+            Q = evaluate(Cu[idx], off)
+            hit = self._margin_collides_many(Q, M, exact)
+            queries += int(idx.size)
+            if not hit.all():
+                proven = M
+            bad = np.flatnonzero(hit)
+            if bad.size == 0:
+                return "certified", queries, proven, None
+            centre_s = (u0[idx] + off)[bad]
+            last = M == levels[-1]
+            if last or M >= levels[0] / CLEARANCE_FACTOR or bad.size >= max(8, idx.size // 4):
+                # a centre in collision ends it early (tried on the two top levels, at the floor, and
+                # when many fail)
+                Qb = np.ascontiguousarray(Q[bad])
+                queries += int(bad.size)
+                if self._collides_many(Qb, "any").any():
+                    coll = self._collides_many(Qb, "all")
+                    return "collision", queries, proven, float(np.min(np.where(coll, centre_s, np.inf)))
+            start = off[bad] - r[bad]
+            u0 = u0[idx[bad]] + start
+            Cu = _shift(Cu[idx[bad]], start)
+            rows = rows[idx[bad]]
+            L = 2.0 * r[bad]
+        return "floor", queries, proven, (u0, L, Cu, rows)
 
     @staticmethod
     def _resolution(resolution) -> float:
@@ -314,6 +527,17 @@ class CollisionChecker:
     def __repr__(self) -> str:
         return (f"{type(self).__name__}({self.robot.name!r}, {len(self.scene)} obstacles, "
                 f"{len(self.self_pairs)} self pairs)")
+
+
+_ROBOT_CACHES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _robot_cache(robot: Robot) -> dict:
+    """What the continuous check derives from the robot alone (motion model, hulls), shared by its checkers."""
+    try:
+        return _ROBOT_CACHES.setdefault(robot, {})
+    except TypeError:                                 # not weak-referenceable: no sharing
+        return {}
 
 
 def _rebuild(backend, robot, scene, options):
@@ -394,6 +618,76 @@ class CoalChecker(CollisionChecker):
         res = pin.computeCollisionsInParallel(self.threads, self._pool, np.asfortranarray(Q.T), True,
                                               mode == "any")
         return np.asarray(res).astype(bool).reshape(-1)
+
+    continuous = True
+
+    def _margin_data(self, margin: float, pooled: bool = False, exact: bool = False) -> list:
+        """[serial manager (or GeometryData without broadphase), GeometryData, pool or None] whose pair
+        requests carry ``margin`` x weight, on the hull model (or the meshes if ``exact``); the pool of
+        ``threads`` workers is built on first ``pooled`` use."""
+        cache = self.__dict__.setdefault("_margin_cache", {})
+        got = cache.get((margin, exact))
+        gmodel = self._gmodel if exact else self._hull_model()
+        if got is None:
+            self._clearance_setup()
+            n_robot = len(self._robot_names)
+            self_weight = dict(zip(self.self_pairs, self._self_weight))
+            weights = np.array([self._robot_weight[cp.first] if cp.second >= n_robot
+                                else self_weight[(min(cp.first, cp.second), max(cp.first, cp.second))]
+                                for cp in self._gmodel.collisionPairs])
+            gdata = pin.GeometryData(gmodel)
+            for req, m in zip(gdata.collisionRequests, margin * weights):
+                req.security_margin = float(m)
+            serial = (pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, gmodel, gdata)
+                      if self.broadphase else gdata)
+            got = cache[(margin, exact)] = [serial, gdata, None]
+        if pooled and got[2] is None:
+            pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, gmodel, self.threads)
+            for gd in pool.getGeometryDatas():       # every worker's pair requests carry the margins
+                for req, ref in zip(gd.collisionRequests, got[1].collisionRequests):
+                    req.security_margin = ref.security_margin
+            got[2] = pool
+        return got
+
+    def _hull_model(self) -> pin.GeometryModel:
+        """The checked GeometryModel with every robot mesh replaced by its convex hull (same pairs): a hull
+        contains its mesh, so a hull farther than a margin proves the mesh is; GJK on hulls makes margin
+        queries ~10 µs at any margin (BVH meshes with a 0.2 m margin take ~250 µs). The hull's points are
+        mesh vertices, so the motion bound of the mesh covers it."""
+        hulls = self.__dict__.get("_hulls")
+        if hulls is None:
+            import coal
+            cache = _robot_cache(self.robot)
+            if "hulls" not in cache:                  # per robot (qhull takes ~5 ms for the Panda)
+                convex = {}
+                for k, go in enumerate(self.robot.collision_model.geometryObjects):
+                    if isinstance(go.geometry, coal.BVHModelBase):
+                        g = go.geometry.clone()
+                        g.buildConvexHull(True, "Qt")  # qhull: the true hull (buildConvexRepresentation
+                        convex[k] = g.convex           # keeps a non-convex mesh as it is: unsound for GJK)
+                cache["hulls"] = convex
+            hulls = self._gmodel.copy()
+            for k, g in cache["hulls"].items():      # robot geometries come first in the checked model
+                hulls.geometryObjects[k].geometry = g
+            self._hulls = hulls
+        return hulls
+
+    def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:
+        pooled = self.broadphase and self.threads >= 2 and Q.shape[0] >= _PARALLEL_MIN_BATCH
+        serial, gdata, pool = self._margin_data(margin, pooled, exact)
+        if pooled:
+            res = pin.computeCollisionsInParallel(self.threads, pool, np.asfortranarray(Q.T), True, False)
+            return np.asarray(res).astype(bool).reshape(-1)
+        out = np.empty(Q.shape[0], dtype=bool)
+        model, data = self._model, self._data
+        if self.broadphase:
+            for k in range(Q.shape[0]):
+                out[k] = pin.computeCollisions(model, data, serial, np.ascontiguousarray(Q[k]), True)
+        else:
+            for k in range(Q.shape[0]):
+                out[k] = pin.computeCollisions(model, data, self._gmodel if exact else self._hull_model(), gdata,
+                                               np.ascontiguousarray(Q[k]), True)
+        return out
 
     def _collides(self, q: np.ndarray) -> bool:
         if self._manager is not None:
@@ -559,7 +853,7 @@ class SceneSetChecker:
     A configuration or path is accepted when some instance leaves it free: the union of all instances'
     obstacles is tried first (free there means free in every instance), then the instances one by one
     until one is free. It offers the checker methods a build uses (``is_valid``, ``valid_many``,
-    ``path_valid``, ``within_limits``, ``colliding_pairs``); like a checker it is not thread-safe and
+    ``path_valid``, ``path_clearance``, ``within_limits``, ``colliding_pairs``); like a checker it is not thread-safe and
     pickles as (robot, scenes, backend).
     """
 
@@ -598,8 +892,28 @@ class SceneSetChecker:
         """In how many instances each row of Q (n, dof) is valid."""
         return np.sum([c.valid_many(Q) for c in self.checkers], axis=0)
 
-    def path_valid(self, path, resolution: float = 0.01) -> bool:
-        return self.union.path_valid(path, resolution) or any(c.path_valid(path, resolution) for c in self.checkers)
+    def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
+        return (self.union.path_valid(path, resolution, guarantee)
+                or any(c.path_valid(path, resolution, guarantee) for c in self.checkers))
+
+    @property
+    def continuous(self) -> bool:
+        return self.union.continuous
+
+    def path_clearance(self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR) -> Clearance:
+        """Certified if free in at least one instance (the union first): that instance's result, with the
+        queries of every attempt; otherwise the first instance's failure (queries of every attempt)."""
+        res = self.union.path_clearance(path, s0, s1, floor)
+        queries, first = res.queries, None
+        if res.certified:
+            return res
+        for c in self.checkers:
+            r = c.path_clearance(path, s0, s1, floor)
+            queries += r.queries
+            if r.certified:
+                return Clearance(True, r.min_clearance, queries)
+            first = first or r
+        return Clearance(False, first.min_clearance, queries, first.reason, first.s)
 
     def __repr__(self) -> str:
         return f"SceneSetChecker({self.robot.name!r}, {len(self.scenes)} scenes)"
