@@ -319,6 +319,10 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
         t = time.perf_counter()
         _stage_segments(lib, options, runner, show)
         timings["reach_avoid"] = time.perf_counter() - t
+        t = time.perf_counter()
+        if not lib.stage_done("sweep"):
+            _stage_sweep(lib, robot, options, show)
+        timings["sweep"] = time.perf_counter() - t
         with lib.transaction() as c:
             lib.set_meta(c, "complete", True)
         counts = lib.counts()
@@ -444,6 +448,14 @@ def _stage_segments(lib: LibraryFile, options: BuildOptions, runner: _Runner, sh
                            for pid, parts in result for d in parts])
         done += len(result)
         show("reach-avoid", done, total)
+
+
+def _stage_sweep(lib: LibraryFile, robot: Robot, options: BuildOptions, show) -> None:
+    """The swept-volume scene index of every primitive (pathgraph/sweep.py), a chunk per transaction."""
+    from pathgraph.sweep import index_library
+    index_library(lib, robot, backend=options.backend, progress=show)
+    with lib.transaction() as c:
+        lib.mark_stage(c, "sweep")
 
 
 def _chain_joint_switches(paths, chain_ids, starts, ends, d0, d1, tol: float = ENDPOINT_TOL):

@@ -106,8 +106,36 @@ def _info(args) -> int:
             print(f"  workcell: {plural(wc['scenes'], 'scene')}, {plural(wc['tasks'], 'task')}")
         else:
             print(f"  scene      {info['scene'] or 'none (serves any scene, checked at query time)'}")
+        ix = info.get("sweep")
+        if ix:
+            print(f"  index      swept volume: {ix['primitives']} primitives, {ix['bytes_per_primitive']:.0f} B per "
+                  f"primitive, voxels {ix['voxel']} / {ix['inner_voxel']} m"
+                  + ("" if ix["complete"] else " (unfinished: run pathgraph index)"))
+        else:
+            print("  index      none (pathgraph index FILE adds one)")
         print(f"  complete   {str(info['complete']).lower()}")
         print(f"  digest     {info['digest']}")
+    return EXIT_OK
+
+
+def _index(args) -> int:
+    import time
+    from .facade import library_robot
+    from .storage import LibraryFile
+    from .sweep import SweepParams, index_library
+    if not (os.access(args.file, os.W_OK) and os.access(os.path.dirname(os.path.abspath(args.file)), os.W_OK)):
+        if os.path.isfile(args.file):
+            raise PathgraphError(f"{args.file} cannot be written (the file and its folder must be writable)")
+    lib = LibraryFile.open(args.file)
+    try:
+        robot = library_robot(lib.meta("params"))
+        t = time.perf_counter()
+        index_library(lib, robot, SweepParams(voxel=args.voxel, inner_voxel=args.inner_voxel))
+        n, size = lib.conn.execute("SELECT COUNT(*), SUM(LENGTH(outer) + LENGTH(inner) + 1) FROM sweep").fetchone()
+    finally:
+        lib.close()
+    print(f"indexed {args.file}: {n} primitives, {size / max(n, 1):.0f} B per primitive, "
+          f"{time.perf_counter() - t:.1f} s")
     return EXIT_OK
 
 
@@ -194,6 +222,11 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("file")
     info.add_argument("--json", action="store_true", help="print JSON")
     info.set_defaults(func=_info)
+    index = sub.add_parser("index", help="add (or complete) a library file's swept-volume scene index")
+    index.add_argument("file")
+    index.add_argument("--voxel", type=float, default=0.05, help="outer voxel edge in m (default: %(default)s)")
+    index.add_argument("--inner-voxel", type=float, default=0.02, help="inner voxel edge in m (default: %(default)s)")
+    index.set_defaults(func=_index)
     plan = sub.add_parser("plan", help="plan a certified motion from --start to --goal on a library")
     plan.add_argument("--library", required=True, help="library file (SQLite)")
     plan.add_argument("--start", required=True, help="start joint positions q1,...,qn (rad)")

@@ -7,6 +7,7 @@ never imports it (DESIGN: core <- planners <- builders <- faces).
 """
 from __future__ import annotations
 
+import copy
 import logging
 import os
 import sqlite3
@@ -20,6 +21,7 @@ from .library import LibraryData
 from .plan import Plan
 from .robot import Robot
 from .storage import LibraryChanged, StorageError
+from .sweep import Prepared, SweepIndex, SweepParams, build_index
 
 log = logging.getLogger("pathgraph.learn")
 
@@ -148,8 +150,8 @@ class Library(LibraryData):
                 self._state = (data, planner)
         if out.added:
             planner = Planner(out.library, self.robot, **self._planner_options)
-            for prepared in list(self._prepared):    # warm before it is swapped in
-                planner.prepare(prepared)
+            for prepared, exact in list(self._prepared):    # warm before it is swapped in
+                planner.prepare(prepared, exact)
             self._state = (out.library, planner)
         return out.added, out.reason
 
@@ -157,8 +159,28 @@ class Library(LibraryData):
         """Continue the executing ``plan`` from its state at time ``t`` to a new ``goal``."""
         return self.planner.retarget(plan, t, goal, scene, **options)
 
-    def prepare(self, scene) -> int:
-        """Validate all primitives against a scene known in advance; returns how many it blocks."""
-        blocked = self.planner.prepare(scene)
-        self._prepared = [*self._prepared, scene][-MAX_PREPARED:]
-        return blocked
+    def prepare(self, scene, exact: bool = True) -> Prepared:
+        """Classify all primitives in a scene known in advance. ``exact=True``: every primitive decided
+        (the swept-volume index first, the dense check for what it leaves uncertain); ``exact=False``: the
+        index alone (uncertain primitives are checked lazily when a route needs them). Returns a
+        :class:`~pathgraph.sweep.Prepared`: an int, how many primitives are (certainly) blocked, with the
+        counts ``free``, ``blocked``, ``uncertain``."""
+        result = self.planner.prepare(scene, exact)
+        self._prepared = [*self._prepared, (scene, exact)][-MAX_PREPARED:]
+        return result
+
+    def build_index(self, params: SweepParams | None = None) -> SweepIndex:
+        """Give a library opened without a stored swept-volume index one, built in memory now (nothing is
+        written; ``pathgraph index FILE`` stores one); returns it. A library that has one keeps it."""
+        with self._learn_lock:
+            data, planner = self._state
+            if data.sweep is None:
+                index = build_index(self.robot, data.primitives, float(data.params["resolution"]), params,
+                                    self._planner_options.get("backend", data.params.get("backend", "coal")))
+                data = copy.copy(data)               # the same immutable data, with the index
+                data.sweep = index
+                planner = Planner(data, self.robot, **self._planner_options)
+                for prepared, exact in list(self._prepared):
+                    planner.prepare(prepared, exact)
+                self._state = (data, planner)
+            return data.sweep

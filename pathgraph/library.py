@@ -36,7 +36,19 @@ def _info(lib: LibraryFile, path) -> dict:
                              "tasks": (params.get("tasks") or {}).get("count", 0),
                              "scene_digests": params.get("scenes") or [],
                              "vertex_kinds": lib._meta_raw("vertex_kinds")},
-                "n_grid": params["n_grid"], "resolution": params["resolution"], "digest": lib.digest()}
+                "n_grid": params["n_grid"], "resolution": params["resolution"], "digest": lib.digest(),
+                "sweep": _sweep_info(lib)}
+
+
+def _sweep_info(lib: LibraryFile) -> dict | None:
+    """The stored swept-volume index in brief: primitives covered, bytes per primitive, parameters."""
+    meta = lib.sweep_meta()
+    if not meta:
+        return None
+    n, size = lib.conn.execute("SELECT COUNT(*), COALESCE(SUM(LENGTH(outer) + LENGTH(inner) + 1), 0) FROM sweep").fetchone()
+    return {"complete": bool(meta.get("complete")), "primitives": int(n),
+            "bytes_per_primitive": round(size / n, 1) if n else 0.0,
+            "voxel": meta["params"]["voxel"], "inner_voxel": meta["params"]["inner_voxel"]}
 
 
 #: A switch meets a segment end when their s agree to this (switch points are stored where segments split;
@@ -47,7 +59,7 @@ SWITCH_SNAP = 1e-9
 class LibraryData:
     """Immutable, shareable planning data (a pinocchio ``Model``-like object)."""
 
-    def __init__(self, path, params, primitives, kinds, vertices, segments, switches, digest):
+    def __init__(self, path, params, primitives, kinds, vertices, segments, switches, digest, sweep=None):
         self.path = str(path)
         self.params = params
         self.primitives = primitives                               # pathgraph paths, by id
@@ -56,6 +68,7 @@ class LibraryData:
         self.segments: dict[int, list[SegmentData]] = segments     # per primitive, in order of s
         self.switches = switches                                   # [(a, b, s_a, s_b, ratio | None)]
         self.digest = digest
+        self.sweep = sweep                                         # SweepIndex of primitives 0..sweep.n-1, or None
         self.graph = self._graph()
 
     @classmethod
@@ -81,7 +94,11 @@ class LibraryData:
         for r in lib.conn.execute("SELECT * FROM segments ORDER BY primitive, s0"):
             segs.setdefault(r[0], []).append(SegmentData(*(unblob(r[k]) for k in range(3, 11)), bool(r[11])))
         sw = list(lib.conn.execute("SELECT a, b, s_a, s_b, ratio FROM switches ORDER BY a, b, s_a, s_b"))
-        return cls(path, params, prims, kinds, verts, segs, sw, lib.digest())
+        from .sweep import load_index
+        index = load_index(lib, params.get("robot_identity"), params.get("resolution"))
+        if index is not None and index.n > len(prims):
+            index = None
+        return cls(path, params, prims, kinds, verts, segs, sw, lib.digest(), index)
 
     @property
     def learned(self) -> int:
@@ -103,7 +120,8 @@ class LibraryData:
         sw = sorted({tuple(r[:4]): tuple(r) for r in [*switches, *self.switches]}.values(),   # the file's kept
                     key=lambda r: r[:4])
         return LibraryData(self.path, self.params, [*self.primitives, *paths], [*self.kinds, *["learned"] * len(paths)],
-                           [*self.vertex_of, *[(None, None)] * len(paths)], segs, sw, digest)
+                           [*self.vertex_of, *[(None, None)] * len(paths)], segs, sw, digest,
+                           self.sweep)             # learned primitives are uncertain to the index
 
     def _graph(self) -> nx.DiGraph:
         g = nx.DiGraph(robot=self.params["robot"], digest=self.digest)

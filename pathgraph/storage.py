@@ -2,7 +2,8 @@
 
 Tables: ``meta`` (schema version, robot identity and limits, scene digest, build parameters, stage
 progress, completeness), ``vertices``, ``edges`` (roadmap edges and their validity), ``primitives``,
-``segments`` (reach-avoid arrays and transfer maps), ``switches``. Every chunk of work is committed in
+``segments`` (reach-avoid arrays and transfer maps), ``switches``; optionally ``sweep`` (the swept-volume
+index, pathgraph/sweep.py: derived data, outside the digest). Every chunk of work is committed in
 one transaction, so a build killed at any moment loses at most the chunk in flight, and a restart with
 the same command resumes. The digest hashes the content in key order, independent of write order.
 
@@ -195,6 +196,13 @@ class LibraryFile:
         stages = self.meta("stages")
         stages[name] = True
         self.set_meta(conn, "stages", stages)
+
+    # ------------------------------------------------------------------ swept-volume index
+    def sweep_meta(self) -> dict | None:
+        """The meta of the stored swept-volume index (pathgraph/sweep.py), or None if the file has none."""
+        if self.conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'sweep'").fetchone() is None:
+            return None
+        return self._meta_raw("sweep")
 
     # ------------------------------------------------------------------ content
     def digest(self) -> str:

@@ -31,6 +31,7 @@ from pathgraph.path import SubPath
 from pathgraph.plan import Motion, Piece, Plan, sample_pieces
 from pathgraph.scene import Scene
 from pathgraph.segment import grid_segment_data
+from pathgraph.sweep import BLOCKED, FREE, UNCERTAIN, Prepared
 from pathgraph.switching import tangent_ratio
 from pathgraph.verify import verify
 
@@ -38,7 +39,7 @@ from .attach import GOAL, START, NodeIndex, attach, bridge
 from .options import MAX_TIMEOUT, PlanOptions
 from .search import QueryGraph, RoutePlan, RouteSearch, RouteStep, SearchError, SearchStatus
 
-__all__ = ["Planner", "PlanOptions", "MAX_TIMEOUT"]
+__all__ = ["Planner", "PlanOptions", "Prepared", "MAX_TIMEOUT"]
 
 #: Timings of a route tried with growing margins until the verifier passes it (limits between grid points).
 MARGIN_TRIALS = 5
@@ -63,7 +64,10 @@ class Planner:
     """Planning workspace of one library for one robot."""
 
     def __init__(self, library, robot, *, attach_k: int = 6, refine: int = 2,
-                 discretization: str = "interpolation", backend: str = "coal", bridge_time: float = 0.1):
+                 discretization: str = "interpolation", backend: str = "coal", bridge_time: float = 0.1,
+                 sweep: bool = True):
+        if not isinstance(sweep, bool):
+            raise InputError(f"sweep must be True or False, got {sweep!r}")
         self.library = library
         self.robot = robot
         self.attach_k = int(attach_k)
@@ -74,6 +78,9 @@ class Planner:
         self.index = NodeIndex.of(library)
         self._local = threading.local()      # per thread: scene digest -> checker (pinocchio data)
         self._valid: OrderedDict = OrderedDict()   # scene digest -> {primitive: bool}, least recent first
+        #: the library's swept-volume index (pathgraph.sweep), used unless ``sweep=False``
+        self.sweep_index = getattr(library, "sweep", None) if sweep else None
+        self._verdicts: OrderedDict = OrderedDict()  # scene digest -> index verdicts (int8 per primitive)
 
     # ----------------------------------------------------------------- scenes
     def scene(self, scene) -> Scene:
@@ -108,19 +115,57 @@ class Planner:
                 pass
         return v
 
+    def verdicts(self, scene: Scene) -> np.ndarray | None:
+        """The swept-volume index's verdicts on every library primitive in ``scene`` (int8 array:
+        pathgraph.sweep FREE 1 / BLOCKED 0 / UNCERTAIN -1; computed once per scene), or None without an index."""
+        if self.sweep_index is None:
+            return None
+        key = scene.digest()
+        v = self._verdicts.get(key)
+        if v is None:
+            v = self.sweep_index.classify(scene, len(self.library.primitives))
+            v.setflags(write=False)
+            self._verdicts[key] = v
+            while len(self._verdicts) > MAX_SCENES:
+                try:
+                    self._verdicts.popitem(last=False)
+                except KeyError:
+                    break
+        return v
+
     def primitive_valid(self, pid, scene: Scene) -> bool:
-        """Is library primitive ``pid`` free of collision in ``scene`` (dense check, cached per scene)?"""
+        """Is library primitive ``pid`` free of collision in ``scene`` (dense check, cached per scene)? The
+        swept-volume index answers first where it is certain (free or blocked: the dense check's own answer,
+        pathgraph/sweep.py); only uncertain primitives are checked."""
         cache = self.validity(scene)
         ok = cache.get(pid)
         if ok is None:
-            ok = cache[pid] = bool(self.checker(scene).path_valid(self.library.primitives[pid], self.resolution))
+            v = self.verdicts(scene)
+            if v is not None and v[pid] != UNCERTAIN:
+                ok = cache[pid] = bool(v[pid] == FREE)
+            else:
+                ok = cache[pid] = bool(self.checker(scene).path_valid(self.library.primitives[pid], self.resolution))
         return ok
 
-    def prepare(self, scene) -> int:
-        """Validate every library primitive against ``scene`` now (a scene known in advance: warm
-        queries); returns how many are blocked."""
+    def prepare(self, scene, exact: bool = True) -> "Prepared":
+        """Classify every library primitive in ``scene`` now (a scene known in advance: warm queries).
+
+        ``exact=True``: every primitive decided exactly (the index first, then the dense check of those it
+        leaves uncertain); ``exact=False``: the index alone (uncertain ones are checked later, lazily, when a
+        route needs them). Returns a :class:`Prepared` — an int, the number of primitives found blocked
+        (certainly blocked for ``exact=False``), with the counts ``free``, ``blocked``, ``uncertain``."""
+        if not isinstance(exact, bool):
+            raise InputError(f"exact must be True or False, got {exact!r}")
         scene = self.scene(scene)
-        return sum(not self.primitive_valid(pid, scene) for pid in range(len(self.library.primitives)))
+        n = len(self.library.primitives)
+        v = self.verdicts(scene)
+        if v is None:
+            v = np.full(n, UNCERTAIN, dtype=np.int8)
+        idx = (int(np.sum(v == FREE)), int(np.sum(v == BLOCKED)), int(np.sum(v == UNCERTAIN)))
+        if not exact:
+            return Prepared(idx[1], free=idx[0], blocked=idx[1], uncertain=idx[2], exact=False, index=idx)
+        blocked = sum(not self.primitive_valid(pid, scene) for pid in range(n))
+        return Prepared(blocked, free=n - blocked, blocked=blocked, uncertain=0, exact=True, index=idx)
 
     # ----------------------------------------------------------------- queries
     def resolve(self, value, name: str, checker, seeds=()) -> np.ndarray:
