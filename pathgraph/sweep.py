@@ -58,9 +58,9 @@ class SweepParams:
 
     voxel: float = 0.05          # outer voxel edge (m)
     inner_voxel: float = 0.02    # inner voxel edge (m)
-    stride: int = 2              # every stride-th dense-check sample (plus cubic breaks)
+    stride: int = 1              # every stride-th dense-check sample (plus cubic breaks)
     spheres: int = 3             # balls per mesh geometry
-    points: int = 32             # surface points per geometry (inner occupancy)
+    points: int = 8              # surface points per geometry (inner occupancy)
     margin: float = 1e-3         # m: outer inflation, inner shrink (rounding, touching contacts)
     version: int = SWEEP_VERSION
 
@@ -345,29 +345,6 @@ def index_meta(robot, params: SweepParams, resolution: float) -> dict:
 
 
 # ----------------------------------------------------------------------------------------- obstacles
-def _local_distance(o, P: np.ndarray) -> np.ndarray:
-    """Distance from points P (n, 3, obstacle frame) to the obstacle (0 inside)."""
-    if o.kind == "box":
-        d = np.maximum(np.abs(P) - 0.5 * np.asarray(o.dims), 0.0)
-        return np.sqrt((d * d).sum(-1))
-    if o.kind == "cylinder":
-        height, radius = o.dims
-        dr = np.maximum(np.hypot(P[..., 0], P[..., 1]) - radius, 0.0)
-        dz = np.maximum(np.abs(P[..., 2]) - 0.5 * height, 0.0)
-        return np.hypot(dr, dz)
-    return np.maximum(np.sqrt((P * P).sum(-1)) - o.dims[0], 0.0)
-
-
-def _local_inside(o, P: np.ndarray, margin: float) -> np.ndarray:
-    """Are points P (..., 3, obstacle frame) inside the obstacle shrunk by ``margin``?"""
-    if o.kind == "box":
-        return np.all(np.abs(P) <= 0.5 * np.asarray(o.dims) - margin, axis=-1)
-    if o.kind == "cylinder":
-        height, radius = o.dims
-        return (np.hypot(P[..., 0], P[..., 1]) <= radius - margin) & (np.abs(P[..., 2]) <= 0.5 * height - margin)
-    return np.sqrt((P * P).sum(-1)) <= o.dims[0] - margin
-
-
 def _world_half_extent(o) -> np.ndarray:
     if o.kind == "box":
         half = 0.5 * np.asarray(o.dims)
@@ -378,39 +355,82 @@ def _world_half_extent(o) -> np.ndarray:
     return np.abs(o.rotation) @ half
 
 
-_CORNERS = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)], dtype=float)
+_KINDS = {"box": 0, "cylinder": 1, "sphere": 2}
 
 
-def obstacle_voxels(o, grid: Grid, inner: bool, margin: float, occupied: np.ndarray | None = None) -> np.ndarray:
-    """Flat ids of the voxels of ``grid`` an obstacle may touch (``inner=False``: centre within half a
-    diagonal + margin) or certainly contains (``inner=True``: all corners inside it shrunk by ``margin``).
-    ``occupied``: sorted voxel ids worth testing (others are left out)."""
-    pos, rot = np.asarray(o.position, dtype=float), o.rotation
-    ext = _world_half_extent(o) + (0.0 if inner else margin + grid.voxel)
-    org, h, shape = np.asarray(grid.origin), grid.voxel, np.asarray(grid.shape)
-    lo = np.clip(np.floor((pos - ext - org) / h).astype(np.int64), 0, shape - 1)
-    hi = np.clip(np.floor((pos + ext - org) / h).astype(np.int64), 0, shape - 1)
-    if np.any(pos + ext < org) or np.any(pos - ext > org + h * shape):
+@njit(cache=True)
+def _obstacle_kernel(kind, pos, rot, half, rho, margin, inner, origin, h, lo, hi, ny, nz, out):
+    """Flat ids of the voxels in the index box [lo, hi] that pass the test (c: the voxel's centre). Outer
+    (both necessary for the voxel to come within ``margin`` of the obstacle): c within ``rho`` (half a
+    diagonal + margin) of it, and, for a box, the voxel's and the box's projections on the box's axes
+    overlap. Inner (sufficient for the voxel to lie inside the obstacle shrunk by ``margin``): a box holds
+    the voxel's projections on its axes; a cylinder or sphere holds the ball of radius ``rho`` around c.
+    ``half``: box half-sides; cylinder (radius, radius, half-height); sphere (radius, ., .)."""
+    e0 = 0.5 * h * (abs(rot[0, 0]) + abs(rot[1, 0]) + abs(rot[2, 0]))      # the voxel's half-extents on the
+    e1 = 0.5 * h * (abs(rot[0, 1]) + abs(rot[1, 1]) + abs(rot[2, 1]))      # obstacle's axes
+    e2 = 0.5 * h * (abs(rot[0, 2]) + abs(rot[1, 2]) + abs(rot[2, 2]))
+    n = 0
+    for i in range(lo[0], hi[0] + 1):
+        x = origin[0] + (i + 0.5) * h - pos[0]
+        for j in range(lo[1], hi[1] + 1):
+            y = origin[1] + (j + 0.5) * h - pos[1]
+            for k in range(lo[2], hi[2] + 1):
+                z = origin[2] + (k + 0.5) * h - pos[2]
+                # local coordinates: rot^T (c - pos)
+                u = rot[0, 0] * x + rot[1, 0] * y + rot[2, 0] * z
+                v = rot[0, 1] * x + rot[1, 1] * y + rot[2, 1] * z
+                w = rot[0, 2] * x + rot[1, 2] * y + rot[2, 2] * z
+                if kind == 0:
+                    if inner:
+                        ok = (abs(u) + e0 <= half[0] - margin and abs(v) + e1 <= half[1] - margin
+                              and abs(w) + e2 <= half[2] - margin)
+                    else:
+                        du = max(abs(u) - half[0], 0.0)
+                        dv = max(abs(v) - half[1], 0.0)
+                        dw = max(abs(w) - half[2], 0.0)
+                        ok = (du * du + dv * dv + dw * dw <= rho * rho and abs(u) <= half[0] + e0 + margin
+                              and abs(v) <= half[1] + e1 + margin and abs(w) <= half[2] + e2 + margin)
+                elif kind == 1:
+                    r = math.sqrt(u * u + v * v)
+                    if inner:
+                        ok = r <= half[0] - rho and abs(w) <= half[2] - rho
+                    else:
+                        dr = max(r - half[0], 0.0)
+                        dw = max(abs(w) - half[2], 0.0)
+                        ok = dr * dr + dw * dw <= rho * rho
+                else:
+                    r = math.sqrt(u * u + v * v + w * w)
+                    ok = r <= half[0] - rho if inner else r <= half[0] + rho
+                if ok:
+                    out[n] = (i * ny + j) * nz + k
+                    n += 1
+    return n
+
+
+def _half(o) -> np.ndarray:
+    if o.kind == "box":
+        return 0.5 * np.asarray(o.dims, dtype=float)
+    if o.kind == "cylinder":
+        return np.array([o.dims[1], o.dims[1], 0.5 * o.dims[0]])
+    return np.array([o.dims[0], o.dims[0], o.dims[0]], dtype=float)
+
+
+def obstacle_voxels(o, grid: Grid, inner: bool, margin: float) -> np.ndarray:
+    """Flat ids of the voxels of ``grid`` an obstacle may come within ``margin`` of (``inner=False``) or
+    certainly holds inside it shrunk by ``margin`` (``inner=True``); tests in :func:`_obstacle_kernel`."""
+    pos, rot = np.asarray(o.position, dtype=float), np.ascontiguousarray(o.rotation, dtype=float)
+    rho = 0.5 * math.sqrt(3) * grid.voxel + margin
+    ext = _world_half_extent(o) + (0.0 if inner else rho)
+    org, h, shape = np.asarray(grid.origin, dtype=float), grid.voxel, np.asarray(grid.shape)
+    lo = np.floor((pos - ext - org) / h).astype(np.int64)
+    hi = np.floor((pos + ext - org) / h).astype(np.int64)
+    if np.any(hi < 0) or np.any(lo >= shape):
         return np.zeros(0, dtype=np.int64)
-    count = int(np.prod(hi - lo + 1))
-    if occupied is not None and count > occupied.size:
-        low = grid.lower(occupied)
-        sel = np.all((low >= org + lo * h - 1e-12) & (low <= org + hi * h + 1e-12), axis=1)
-        ids, low = occupied[sel], low[sel]
-    else:
-        ii, jj, kk = np.meshgrid(*(np.arange(a, b + 1) for a, b in zip(lo, hi)), indexing="ij")
-        ijk = np.stack([ii.ravel(), jj.ravel(), kk.ravel()], axis=1)
-        ids = grid.flat(ijk)
-        low = org + h * ijk
-    if ids.size == 0:
-        return ids
-    if inner:
-        corners = (low[:, None, :] + h * _CORNERS[None]) - pos          # (n, 8, 3)
-        keep = np.all(_local_inside(o, corners @ rot, margin), axis=1)
-    else:
-        centre = (low + 0.5 * h - pos) @ rot
-        keep = _local_distance(o, centre) <= 0.5 * math.sqrt(3) * h + margin
-    return ids[keep]
+    lo, hi = np.clip(lo, 0, shape - 1), np.clip(hi, 0, shape - 1)
+    out = np.empty(int(np.prod(hi - lo + 1)), dtype=np.int64)
+    n = _obstacle_kernel(_KINDS[o.kind], pos, rot, _half(o), rho, margin, inner, org, h, lo, hi, int(shape[1]),
+                         int(shape[2]), out)
+    return out[:n]
 
 
 # ----------------------------------------------------------------------------------------- the index
@@ -484,8 +504,8 @@ class SweepIndex:
             raise InputError(f"scene must be a pathgraph Scene, got {type(scene).__name__}")
         n = self.n if n is None else int(n)
         m = self.params.margin
-        out_ids = [obstacle_voxels(o, self.outer, False, m, self._out[0]) for o in scene]
-        in_ids = [obstacle_voxels(o, self.inner, True, m, self._in[0]) for o in scene]
+        out_ids = [obstacle_voxels(o, self.outer, False, m) for o in scene]
+        in_ids = [obstacle_voxels(o, self.inner, True, m) for o in scene]
         out_ids = np.unique(np.concatenate(out_ids)) if out_ids else np.zeros(0, np.int64)
         in_ids = np.unique(np.concatenate(in_ids)) if in_ids else np.zeros(0, np.int64)
         touched = self._hits(self._out, out_ids, self.n) | ~self.covered
