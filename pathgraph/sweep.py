@@ -340,8 +340,9 @@ def index_meta(robot, params: SweepParams, resolution: float) -> dict:
     """What the file stores beside the rows: parameters, grids, robot identity, resolution."""
     cover = RobotCover(robot, params)
     outer, inner = _grids(cover, params)
-    return {"params": asdict(params), "resolution": float(resolution), "robot_identity": robot.identity(),
+    meta = {"params": asdict(params), "resolution": float(resolution), "robot_identity": robot.identity(),
             "outer": asdict(outer), "inner": asdict(inner)}
+    return json.loads(json.dumps(meta, sort_keys=True))          # as stored (lists, not tuples)
 
 
 # ----------------------------------------------------------------------------------------- obstacles

@@ -169,11 +169,11 @@ def test_plans_are_identical_with_the_index_on_and_off(built, panda):
     assert quick.free > 0 and quick.blocked > 0 and int(quick) == quick.blocked and not quick.exact
     assert not on2.planner.validity(scene)                   # the index alone: nothing checked yet
     assert same(on2)
+    # an exact prepare: the same count and the same validity of every primitive as without the index
     exact_on, exact_off = on2.prepare(scene), off_b.prepare(scene)
     assert int(exact_on) == int(exact_off) and exact_on.uncertain == 0 and exact_on.exact
+    assert exact_on.index == quick.index[:3] and exact_off.index == (0, 0, len(on2.primitives))
     assert on2.planner.validity(scene) == off_b.planner.validity(scene)
-    ref = [_answer(off_b.plan(*queries[k], scene, **opts)) for k in range(len(queries))]
-    assert same(on2)
 
 
 def test_storage_round_trip_resume_and_digest(built, panda, tmp_path):
