@@ -97,8 +97,11 @@ def main() -> None:
           f"primitive; 0 s if the copy had one already), 3000: {t3:.1f} s; workcell "
           + ", ".join(f"{f.split('_panda')[0]} {s:.1f} s" for f, (_, s) in wc.items()), flush=True)
     out_b, in_b = 4 * ix5.entries[0] / ix5.n, 4 * ix5.entries[1] / ix5.n
-    print(f"memory per primitive (robot-level 5000): stored {ix5.bytes_per_primitive:.0f} B (outer {out_b:.0f} B = "
-          f"{ix5.entries[0] / ix5.n:.0f} voxels, inner {in_b:.0f} B), in-memory lookup {ix5.memory / ix5.n:.0f} B",
+    from pathgraph.library import library_info
+    stored = library_info(ro5.path)["sweep"]["bytes_per_primitive"]
+    print(f"memory per primitive (robot-level 5000): in the file {stored:.0f} B (zlib of id differences); "
+          f"uncompressed {ix5.bytes_per_primitive:.0f} B (outer {out_b:.0f} B = {ix5.entries[0] / ix5.n:.0f} voxels, "
+          f"inner {in_b:.0f} B = {ix5.entries[1] / ix5.n:.0f} voxels); in-memory lookup {ix5.memory / ix5.n:.0f} B",
           flush=True)
 
     # ---- 10,000 primitives: index only vs exact

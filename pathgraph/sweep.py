@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import json
 import math
-import time
+import zlib
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -47,7 +47,7 @@ __all__ = ["FREE", "BLOCKED", "UNCERTAIN", "SweepParams", "SweepIndex", "RobotCo
 
 FREE, BLOCKED, UNCERTAIN = 1, 0, -1
 #: Stored with the index: an index of another version is not used (rebuilt).
-SWEEP_VERSION = 1
+SWEEP_VERSION = 2
 _COVERED, _BASE_VALID = 1, 2             # row flags
 _EPS_S = 1e-7                            # q'' read this far (relative) inside an interval's ends
 
@@ -439,7 +439,7 @@ def _csr(rows: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Voxel-major arrays of primitive-major rows: (occupied voxel ids, indptr, primitive ids)."""
     lens = np.array([r.size for r in rows], dtype=np.int64)
     vox = np.concatenate(rows).astype(np.int64) if rows else np.zeros(0, np.int64)
-    pid = np.repeat(np.arange(len(rows), dtype=np.int32), lens)
+    pid = np.repeat(np.arange(len(rows), dtype=np.uint16 if len(rows) <= 65536 else np.int32), lens)
     order = np.argsort(vox, kind="stable")
     vox, pid = vox[order], pid[order]
     occupied, start, counts = np.unique(vox, return_index=True, return_counts=True)
@@ -466,7 +466,8 @@ class SweepIndex:
 
     @property
     def nbytes(self) -> int:
-        """Bytes of the stored rows (int32 voxel ids + a flag byte per primitive)."""
+        """Bytes of the rows uncompressed (int32 voxel ids + a flag byte per primitive); the file stores them
+        compressed (pathgraph info reports that size)."""
         return 4 * (self.entries[0] + self.entries[1]) + self.n
 
     @property
@@ -529,14 +530,24 @@ def build_index(robot, paths, resolution: float, params: SweepParams | None = No
 
 
 # ----------------------------------------------------------------------------------------- rows <-> blobs
+def _pack(ids: np.ndarray) -> bytes:
+    """Sorted voxel ids as zlib-compressed int32 differences (runs along z make them mostly 1)."""
+    d = np.diff(np.asarray(ids, dtype=np.int64), prepend=0).astype("<i4")
+    return zlib.compress(d.tobytes(), 6)
+
+
+def _unpack(b: bytes) -> np.ndarray:
+    return np.cumsum(np.frombuffer(zlib.decompress(b), dtype="<i4"), dtype=np.int64).astype(np.int32)
+
+
 def row_blobs(row) -> tuple[bytes, bytes, int]:
+    """The stored form of one row (outer, inner, flags)."""
     outer, inner, flags = row
-    return (np.ascontiguousarray(outer, dtype="<i4").tobytes(), np.ascontiguousarray(inner, dtype="<i4").tobytes(),
-            int(flags))
+    return _pack(outer), _pack(inner), int(flags)
 
 
 def row_from_blobs(outer: bytes, inner: bytes, flags: int) -> tuple[np.ndarray, np.ndarray, int]:
-    return np.frombuffer(outer, dtype="<i4").copy(), np.frombuffer(inner, dtype="<i4").copy(), int(flags)
+    return _unpack(outer), _unpack(inner), int(flags)
 
 
 def meta_json(meta: dict) -> str:

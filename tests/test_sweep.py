@@ -16,7 +16,7 @@ from pathgraph.library import LibraryData, library_info
 from pathgraph.scene import Obstacle, Scene
 from pathgraph.storage import LibraryFile
 from pathgraph.sweep import (BLOCKED, FREE, UNCERTAIN, SweepParams, build_index, index_library, load_index,
-                             sweep_rows)
+                             row_from_blobs, sweep_rows)
 from planners.planner import Planner
 
 RES = 0.02
@@ -186,8 +186,9 @@ def test_storage_round_trip_resume_and_digest(built, panda, tmp_path):
         lib = LibraryFile.open(built)
         stored = lib.conn.execute("SELECT outer, inner, flags FROM sweep WHERE primitive = ?", (k,)).fetchone()
         lib.close()
-        assert np.frombuffer(stored[0], "<i4").tolist() == outer.tolist()
-        assert np.frombuffer(stored[1], "<i4").tolist() == inner.tolist() and stored[2] == flags
+        o, i, f = row_from_blobs(*stored)
+        assert o.tolist() == outer.tolist() and i.tolist() == inner.tolist() and f == flags
+        assert len(stored[0]) < 4 * max(outer.size, 1)                   # stored compressed
     info = library_info(built)
     assert info["sweep"]["complete"] and info["sweep"]["primitives"] == len(data.primitives)
     assert 0 < info["sweep"]["bytes_per_primitive"]
