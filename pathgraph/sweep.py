@@ -39,7 +39,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from .errors import InputError, PathError
+from .errors import InputError
 from .path import HermitePath, LinearPath, PiecewisePath, PolynomialPath, SplinePath, SubPath
 
 __all__ = ["FREE", "BLOCKED", "UNCERTAIN", "SweepParams", "SweepIndex", "RobotCover", "sweep_rows",

@@ -15,8 +15,8 @@ from pathgraph.errors import InputError
 from pathgraph.library import LibraryData, library_info
 from pathgraph.scene import Obstacle, Scene
 from pathgraph.storage import LibraryFile
-from pathgraph.sweep import (BLOCKED, FREE, UNCERTAIN, SweepParams, build_index, index_library, load_index,
-                             row_from_blobs, sweep_rows)
+from pathgraph.sweep import (BLOCKED, FREE, UNCERTAIN, SweepParams, build_index, index_library, row_from_blobs,
+                             sweep_rows)
 from planners.planner import Planner
 
 RES = 0.02
@@ -260,4 +260,3 @@ def test_bad_input(built, panda):
         SweepParams(stride=0)
     with pytest.raises(InputError, match="Scene"):
         lib.sweep.classify({"obstacles": []})
-    assert load_index is not None
