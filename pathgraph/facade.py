@@ -79,7 +79,8 @@ class Library(LibraryData):
     @classmethod
     def open(cls, path, robot: Robot | None = None, writable: bool = False, **planner_options) -> "Library":
         """Open a complete library file; ``robot`` defaults to the one it was built for. ``writable``:
-        what ``plan(..., learn=True)`` learns is added to the file (else kept in memory only)."""
+        what ``plan(..., learn=True)`` learns is added to the file (else kept in memory only).
+        ``sweep=False`` (a planner option) plans without the file's swept-volume index (pathgraph/sweep.py)."""
         data = LibraryData.open(path, robot)
         if not data.primitives:
             raise StorageError(f"{path} holds no primitives: nothing to plan with")
