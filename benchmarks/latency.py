@@ -107,16 +107,22 @@ def prepare_index(lib, scene) -> dict:
     """prepare(scene, exact=False) (index only) and prepare(scene) (exact), timed, on a fresh planner."""
     out = {"primitives": len(lib.primitives)}
     fresh = pg.Library.open(lib.path, robot=lib.robot)
-    try:
-        t = time.perf_counter()
-        res = fresh.prepare(scene, exact=False)
-        out["index_seconds"] = time.perf_counter() - t
-        out["index_result"] = res if isinstance(res, (int, float)) else getattr(res, "__dict__", str(res))
-    except TypeError:
-        out["index_seconds"] = float("nan")
+    out["indexed"] = fresh.data.sweep is not None
     t = time.perf_counter()
-    fresh.prepare(scene)
+    res = fresh.prepare(scene, exact=False)
+    out["index_seconds"] = time.perf_counter() - t if out["indexed"] else float("nan")
+    out["index_result"] = {"free": res.free, "blocked": res.blocked, "uncertain": res.uncertain}
+    t = time.perf_counter()
+    exact = fresh.prepare(scene)
     out["exact_seconds"] = time.perf_counter() - t
+    out["exact_blocked"] = int(exact)
+    # uncertain primitives the exact check finds free: the index's false-"uncertain" share
+    v = fresh.planner.verdicts(fresh.planner.scene(scene))
+    if v is not None:
+        from pathgraph.sweep import UNCERTAIN
+        valid = fresh.planner.validity(fresh.planner.scene(scene))
+        unc = np.flatnonzero(v == UNCERTAIN)
+        out["uncertain_free"] = int(sum(valid[int(p)] for p in unc))
     return out
 
 
@@ -255,10 +261,11 @@ def report(R: dict) -> None:
         bad = sum(not c["dense_fcl_collision_free"] for c in C)
         print(f"| returned plans a 0.002 rad dense FCL re-check finds in collision | {bad} of {len(C)} | 0 | "
               f"{'met' if bad == 0 else 'NOT met'} |")
-    uncertain = [r["index_result"].get("uncertain", np.nan) / r["primitives"] for r in prep
-                 if isinstance(r.get("index_result"), dict) and "uncertain" in r["index_result"]]
+    uncertain = [r["index_result"]["uncertain"] / r["primitives"] for r in prep]
     if uncertain:
-        print(f"| share of primitives the index leaves uncertain (median of {len(uncertain)} instances) | "
+        false_unc = [r["uncertain_free"] / max(r["index_result"]["uncertain"], 1) for r in prep if "uncertain_free" in r]
+        print(f"| share of primitives the index leaves uncertain (median of {len(uncertain)} instances; of "
+              f"those, free by the exact check: {float(np.median(false_unc)):.0%}) | "
               f"{float(np.median(uncertain)):.1%} | reported | |")
     print()
     print("Median milliseconds per stage (ok queries):")
