@@ -44,7 +44,9 @@ class Clearance:
     limits). ``min_clearance``: the smallest margin (m) proven at a distance query point — every
     robot-obstacle pair was at least that far apart there, every self pair at least that times its
     relative-speed weight (None if no query passed). ``queries``: margin collision queries made.
-    ``reason`` / ``s``: why and where (path parameter) certification failed, else None.
+    ``reason`` / ``s``: why and where (path parameter) certification failed, else None. ``inconclusive``:
+    it failed only because the query budget ran out (a collision, a clearance below the floor or a joint
+    limit is conclusive).
     """
 
     certified: bool
@@ -52,10 +54,12 @@ class Clearance:
     queries: int
     reason: str | None = None
     s: float | None = None
+    inconclusive: bool = False
 
     def to_dict(self) -> dict:
         return {"certified": self.certified, "min_clearance": self.min_clearance, "queries": self.queries,
-                "reason": self.reason, "s": self.s, "collision_guarantee": "continuous"}
+                "reason": self.reason, "s": self.s, "inconclusive": self.inconclusive,
+                "collision_guarantee": "continuous"}
 
 
 # --------------------------------------------------------------------------- motion bound

@@ -352,7 +352,7 @@ class CollisionChecker:
         return v, w
 
     def path_clearance(self, path, s0: float = 0.0, s1: float = 1.0,
-                       floor: float = CLEARANCE_FLOOR) -> Clearance:
+                       floor: float = CLEARANCE_FLOOR, max_queries: int | None = None) -> Clearance:
         """Continuous certificate of the stretch s in [s0, s1] of ``path``: every configuration of it
         (not only samples) is proven collision-free and within the joint limits, or the result says
         why not and where.
@@ -369,8 +369,13 @@ class CollisionChecker:
         is in collision or only closer than the floor, ``s`` where. Joint limits: exact range of each
         cubic segment (an enclosure for higher degrees).
 
-        Raises InputError for a bad path, s0/s1 or floor, PathError for a path that is not a piecewise
-        polynomial (pathgraph's path classes are), and InputError on a backend without margin queries.
+        ``max_queries``: a budget of margin queries (default and upper bound 2,000,000); a stretch that
+        needs more is *not certified* and ``inconclusive`` (a clearance below the floor is conclusive:
+        it may hide a collision between samples).
+
+        Raises InputError for a bad path, s0/s1, floor or budget, PathError for a path that is not a
+        piecewise polynomial (pathgraph's path classes are), and InputError on a backend without margin
+        queries.
         """
         if not self.continuous:
             raise InputError(f"the {self.backend} checker has no continuous check (use the coal backend, "
@@ -388,6 +393,12 @@ class CollisionChecker:
                              f"tolerance), got {floor!r}")
         if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a <= b <= 1.0):
             raise InputError(f"need 0 <= s0 <= s1 <= 1, got s0 = {s0!r}, s1 = {s1!r}")
+        if max_queries is None:
+            budget = _MAX_CLEARANCE_QUERIES
+        elif isinstance(max_queries, (int, np.integer)) and not isinstance(max_queries, bool) and max_queries >= 1:
+            budget = min(int(max_queries), _MAX_CLEARANCE_QUERIES)
+        else:
+            raise InputError(f"max_queries must be a positive integer or None, got {max_queries!r}")
         self._clearance_setup()
         breaks, C = polynomial_segments(path)
         levels = [CLEARANCE_TOP]
@@ -429,11 +440,11 @@ class CollisionChecker:
                              f"s in [{u0[k]:.6g}, {u0[k] + L[k]:.6g}]", float(u0[k]))
         # motion-bound rows on each interval's box (sub-intervals keep their parent's: its box holds them)
         rows = self._motion.rows(Cu[:, 0], span)
-        kind, queries, proven, info = self._cover(u0, L, Cu, rows, levels, exact=False)
+        kind, queries, proven, info = self._cover(u0, L, Cu, rows, levels, False, budget)
         if kind == "floor":
             # the hulls are closer than the floor there: the meshes themselves (BVH, slower) may prove it
             u0, L, Cu, rows = info
-            kind, more, proven2, info = self._cover(u0, L, Cu, rows, levels, exact=True)
+            kind, more, proven2, info = self._cover(u0, L, Cu, rows, levels, True, budget - queries)
             queries += more
             proven = proven2 if proven is None else proven if proven2 is None else min(proven, proven2)
         if kind == "certified":
@@ -445,9 +456,9 @@ class CollisionChecker:
             return Clearance(False, proven, queries, f"not certified: clearance below the floor {fl:g} m near "
                              f"s = {float(np.min(u0)):.6g}", float(np.min(u0)))
         return Clearance(False, proven, queries, f"not certified: proving the stretch near s = {info:.6g} "
-                         f"needs more than {_MAX_CLEARANCE_QUERIES} queries", float(info))
+                         f"needs more than {budget} queries", float(info), inconclusive=True)
 
-    def _cover(self, u0, L, Cu, rows, levels, exact: bool):
+    def _cover(self, u0, L, Cu, rows, levels, exact: bool, budget: int = _MAX_CLEARANCE_QUERIES):
         """Cover the intervals [u0, u0 + L] (coefficients Cu about u0, motion-bound rows) with balls proven
         free by margin queries, level after level (on the hulls, or on the meshes if ``exact``).
         Returns (kind, queries, smallest margin proven or None, info): "certified"; "collision" with the s
@@ -459,7 +470,7 @@ class CollisionChecker:
             v, w = self._margin_per_radius(Cu, L, rows)          # margin used per unit radius
             allowed = slack * M - absolute                      # > 0: the floor is at least _MIN_FLOOR
             nb = np.ceil(L * w / (2.0 * allowed))               # balls of radius <= allowed / w
-            if queries + nb.sum() > _MAX_CLEARANCE_QUERIES:
+            if queries + nb.sum() > budget:
                 return "budget", queries, proven, float(u0[0])
             nb = np.maximum(nb, 1).astype(np.int64)
             idx = np.repeat(np.arange(nb.size), nb)
@@ -900,20 +911,22 @@ class SceneSetChecker:
     def continuous(self) -> bool:
         return self.union.continuous
 
-    def path_clearance(self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR) -> Clearance:
+    def path_clearance(self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR,
+                       max_queries: int | None = None) -> Clearance:
         """Certified if free in at least one instance (the union first): that instance's result, with the
-        queries of every attempt; otherwise the first instance's failure (queries of every attempt)."""
-        res = self.union.path_clearance(path, s0, s1, floor)
+        queries of every attempt; otherwise the first instance's failure (queries of every attempt).
+        ``max_queries`` is the budget of each attempt."""
+        res = self.union.path_clearance(path, s0, s1, floor, max_queries)
         queries, first = res.queries, None
         if res.certified:
             return res
         for c in self.checkers:
-            r = c.path_clearance(path, s0, s1, floor)
+            r = c.path_clearance(path, s0, s1, floor, max_queries)
             queries += r.queries
             if r.certified:
                 return Clearance(True, r.min_clearance, queries)
             first = first or r
-        return Clearance(False, first.min_clearance, queries, first.reason, first.s)
+        return Clearance(False, first.min_clearance, queries, first.reason, first.s, first.inconclusive)
 
     def __repr__(self) -> str:
         return f"SceneSetChecker({self.robot.name!r}, {len(self.scenes)} scenes)"

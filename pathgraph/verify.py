@@ -15,6 +15,13 @@ import numpy as np
 
 #: Relative slack on every limit (round-off of the arithmetic, not of the discretisation).
 LIMIT_TOLERANCE = 1e-6
+#: The default collision check (``collision=None``) proves the motion continuously with at most this many
+#: margin queries per configuration the sampled check would test (and at least CONTINUOUS_MIN_QUERIES);
+#: where that is not enough — long stretches within a millimetre or so of an obstacle — the motion is
+#: checked by sampling instead, and the certificate says so (``collision_guarantee: "sampled"``, the reason
+#: in ``checks["collision"]["continuous_reason"]``). A clearance below the floor fails the certificate.
+CONTINUOUS_BUDGET = 2.0
+CONTINUOUS_MIN_QUERIES = 500
 
 
 @dataclass(frozen=True)
@@ -59,8 +66,10 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
     ``collision``: ``"continuous"`` — every configuration the motion visits (each piece's path over
     [s0, s1], whatever the timing) is proven free by ``checker.path_clearance`` (``floor`` m, default the
     checker's); ``"sampled"`` — q(t) checked at configurations at most ``resolution`` rad apart; None
-    (default): continuous when the checker and every piece's path support it, else sampled. The
-    certificate records which (``collision_guarantee``) and the smallest clearance proven.
+    (default): continuous when the checker and every piece's path support it and the proof takes at most
+    CONTINUOUS_BUDGET queries per sampled configuration (else sampled; ``checks["collision"]`` says why),
+    sampled otherwise. The certificate records which (``collision_guarantee``) and the smallest clearance
+    proven.
     """
     if collision not in (None, "continuous", "sampled"):
         from .errors import InputError
@@ -137,17 +146,31 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
             from .errors import InputError
             raise InputError("collision='continuous' needs a checker with path_clearance and a motion of pieces "
                              "whose paths are piecewise polynomials (pathgraph paths)")
+    fallback = None                            # why the default mode went back to sampling
     if guarantee == "continuous":
         worst, fail = None, None
+        budget = None
+        if collision is None:                  # default: no dearer than CONTINUOUS_BUDGET x the sampled check
+            moved = np.ceil(np.max(np.abs(np.diff(q, axis=0)), axis=1) / resolution) if q.shape[0] > 1 else 0
+            budget = max(CONTINUOUS_MIN_QUERIES, int(CONTINUOUS_BUDGET * (np.sum(moved) + 1)))
         for piece in motion.pieces:
             kw = {} if floor is None else {"floor": floor}
+            if budget is not None:
+                kw["max_queries"] = max(1, budget - n_checks)
             c = checker.path_clearance(piece.path, piece.s0, piece.s1, **kw)
             n_checks += c.queries
             if c.min_clearance is not None:
                 worst = c.min_clearance if worst is None else min(worst, c.min_clearance)
             if not c.certified and fail is None:
                 fail = (piece, c)
+            if fail is not None and budget is not None:
+                break
         clearance = worst
+        if collision is None and fail is not None and fail[1].inconclusive:
+            # no violation found, only too dear to prove between samples: checked by sampling instead
+            fallback = {"continuous_reason": fail[1].reason, "continuous_queries": n_checks}
+            guarantee, clearance = "sampled", None
+    if guarantee == "continuous":
         at = None
         if fail is not None:
             piece, c = fail
@@ -181,6 +204,9 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
         record("collision_resolution", gmax <= resolution * (1 + 1e-6), gmax, resolution,
                f"collision samples {gmax:.3g} rad apart, more than the resolution")
         checks["collision"]["guarantee"] = "sampled"
+        if fallback is not None:
+            checks["collision"].update(fallback)
+            n_checks += fallback["continuous_queries"]
     passed = not failures
     return Certificate(passed, None if passed else failures[0], checks, int(t.size), n_checks, resolution, tolerance,
                        guarantee, clearance)

@@ -20,6 +20,12 @@ __all__ = ["PlanOptions", "MAX_TIMEOUT", "DEFAULT_TIMEOUT"]
 #: The largest budget a query may be given (s); pathgraph.service keeps the same bound for HTTP bodies.
 MAX_TIMEOUT = 600.0
 DEFAULT_TIMEOUT = 5.0
+#: Labels the interval search expands before the lazy shortest-path search (planners/lazy.py) takes over.
+#: Chosen on training data only (40 random free-space queries, seed 3, and MotionBenchMaker instances
+#: 1-20 of three families, robot-level library): 5,000 -> 1,000 halved the median latency (293 -> 146 ms)
+#: with the same plans' total duration within run-to-run noise (192 vs 197 s over 91 plans; the bridges'
+#: RRTConnect varies between runs): where the interval search needs more, the lazy search finds the route.
+DEFAULT_EXPANSIONS = 1000
 
 _FLAGS = ("fallback", "verify_plan", "dominance", "direct", "use_library", "prefer_direct", "smooth", "learn",
           "lazy_attach")
@@ -46,7 +52,7 @@ class PlanOptions:
     goal_speed: tuple[float, float] = (0.0, 0.0)
     timeout: float = DEFAULT_TIMEOUT
     fallback: bool = True
-    max_expansions: int = 5000
+    max_expansions: int = DEFAULT_EXPANSIONS
     verify_plan: bool = True
     dominance: bool = True
     direct: bool = True

@@ -70,7 +70,7 @@ def _adds_up(plan) -> None:
 def test_plan_options_are_validated():
     o = PlanOptions()
     assert (o.dt, o.goal_speed, o.timeout, o.fallback, o.max_expansions, o.learn) == (0.01, (0.0, 0.0), 5.0, True,
-                                                                                      5000, False)
+                                                                                      1000, False)
     assert ReExported is PlanOptions and service.MAX_TIMEOUT == MAX_TIMEOUT
     with pytest.raises(dataclasses.FrozenInstanceError):
         o.timeout = 1.0

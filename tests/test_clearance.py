@@ -3,6 +3,7 @@ between samples, query counts far from obstacles, margin-query soundness, verifi
 from __future__ import annotations
 
 import json
+import sys
 
 import numpy as np
 import pinocchio as pin
@@ -315,3 +316,29 @@ def test_point_stretch_and_substretch(panda, sweep):
     assert c.path_clearance(sweep, 0.3, 0.3).certified
     sub = c.path_clearance(sweep, 0.2, 0.4)
     assert sub.certified and sub.queries <= c.path_clearance(sweep).queries
+
+
+def test_query_budget_and_the_verifiers_fallback(panda, sweep, monkeypatch):
+    """A continuous proof that needs more queries than its budget is inconclusive (not certified, with the
+    reason); the verifier's default mode then checks the motion by sampling and says so."""
+    near = Scene([Obstacle("near", "box", [0.2, 0.2, 0.2], [0.75, 0.0, 0.4])])
+    c = make_checker(panda, near)
+    full = c.path_clearance(sweep)
+    tight = c.path_clearance(sweep, max_queries=3)
+    assert full.queries > 3 and not tight.certified and tight.inconclusive and "queries" in tight.reason
+    assert not full.inconclusive
+    for bad in (0, -1, 2.5, True, "10"):
+        with pytest.raises(InputError, match="max_queries"):
+            c.path_clearance(sweep, max_queries=bad)
+    path = pg.LinearPath(sweep(0.4), sweep(0.6))
+    motion = _motion(panda, path)
+    free = make_checker(panda)
+    vmod = sys.modules["pathgraph.verify"]
+    assert verify(panda, motion, checker=free).collision_guarantee == "continuous"
+    monkeypatch.setattr(vmod, "CONTINUOUS_MIN_QUERIES", 1)
+    monkeypatch.setattr(vmod, "CONTINUOUS_BUDGET", 1e-9)
+    cert = verify(panda, motion, checker=free)
+    assert cert.passed and cert.collision_guarantee == "sampled" and cert.min_clearance is None
+    assert "queries" in cert.checks["collision"]["continuous_reason"]
+    strict = verify(panda, motion, checker=free, collision="continuous")       # explicit: no budget
+    assert strict.passed and strict.collision_guarantee == "continuous"
