@@ -67,6 +67,7 @@ def row(plan, wall: float, **extra) -> dict:
     if plan is not None:
         r["timings"] = dict(plan.timings)
         r["method"] = plan.method
+        r["reason"] = plan.reason
         cert = plan.certificate.to_dict() if plan.certificate is not None else {}
         r["guarantee"] = cert.get("collision_guarantee")
         r["min_clearance"] = cert.get("min_clearance")
@@ -257,6 +258,11 @@ def report(R: dict) -> None:
               f"{qr:.2f}; {len(both)} plans) | {ratio:.2f}x | ≤ 1x | {'met' if ratio <= 1.0 else 'NOT met'} |")
     else:
         print("| continuous certificate vs sampled check | not available | no slower | NOT met |")
+    returned = [r for k in ("free", "cold", "warm", "retarget") for r in R[k] if r["ok"]]
+    if returned:
+        cont = sum(r.get("guarantee") == "continuous" for r in returned)
+        print(f"| returned plans certified continuously (the rest: sampled, the proof over its query budget) | "
+              f"{cont} of {len(returned)} | all | {'met' if cont == len(returned) else 'NOT met'} |")
     if C:
         bad = sum(not c["dense_fcl_collision_free"] for c in C)
         print(f"| returned plans a 0.002 rad dense FCL re-check finds in collision | {bad} of {len(C)} | 0 | "
