@@ -517,6 +517,12 @@ class SweepIndex:
             return v[:n]
         return np.concatenate([v, np.full(n - self.n, UNCERTAIN, dtype=np.int8)])
 
+    def warm(self) -> None:
+        """Compile the numba kernels of :meth:`classify` now (the first call compiles them, ~1 s without
+        numba's on-disk cache), so that no query's budget pays for it."""
+        from .scene import Obstacle, Scene
+        self.classify(Scene([Obstacle("warm-up", "sphere", (0.01,), (0.3, 0.0, 0.3))]), 1)
+
     def __repr__(self) -> str:
         return (f"SweepIndex({self.n} primitives, voxel {self.params.voxel} m / inner {self.params.inner_voxel} m, "
                 f"{self.bytes_per_primitive:.0f} B per primitive)")

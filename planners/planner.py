@@ -83,6 +83,8 @@ class Planner:
         self._lock = threading.Lock()
         #: the library's swept-volume index (pathgraph.sweep), used unless ``sweep=False``
         self.sweep_index = getattr(library, "sweep", None) if sweep else None
+        if self.sweep_index is not None:
+            self.sweep_index.warm()               # its kernels compiled here, not inside a query's budget
         self._verdicts: OrderedDict = OrderedDict()  # scene digest -> index verdicts (int8 per primitive)
 
     # ----------------------------------------------------------------- scenes
