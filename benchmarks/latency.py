@@ -43,19 +43,11 @@ from pathgraph.tasks import Task  # noqa: E402
 from pathgraph.verify import verify  # noqa: E402
 from pipeline import shared  # noqa: E402
 from query_vs_rrtconnect import free_problems  # noqa: E402
-from workcell import CACHE, FAMILIES, build, in_range, parse_range  # noqa: E402
+from workcell import CACHE, FAMILIES, build, in_range, ms, parse_range, pct  # noqa: E402
 
 STAGES = ("resolve", "attach", "search", "time", "certify", "fallback", "other")
 GOALS = {"free_p50": 0.002, "free_p99": 0.010, "scene_p50": 0.005, "scene_p99": 0.030, "cold_p50": 0.020,
          "prepare_10k": 0.050, "retarget_p50": 0.005}
-
-
-def pct(values, q) -> float:
-    return float(np.percentile(values, q)) if len(values) else float("nan")
-
-
-def ms(v: float) -> str:
-    return "n/a" if not np.isfinite(v) else f"{v * 1e3:.1f}"
 
 
 def met(value: float, goal: float) -> str:
@@ -90,16 +82,11 @@ def certificate_costs(robot, plan, scene, resolution: float) -> dict:
     out = {}
     for mode in ("continuous", "sampled"):
         t = time.perf_counter()
-        try:
-            cert = verify(robot, plan.motion, checker=checker, resolution=resolution, collision=mode)
-        except TypeError:                       # a verifier without the collision= switch: sampled only
-            if mode == "continuous":
-                continue
-            cert = verify(robot, plan.motion, checker=checker, resolution=resolution)
+        cert = verify(robot, plan.motion, checker=checker, resolution=resolution, collision=mode)
         out[mode] = {"seconds": time.perf_counter() - t, "queries": cert.collision_checks,
                      "passed": bool(cert.checks.get("collision", {}).get("passed", cert.passed))}
     dense = verify(robot, plan.motion, checker=make_checker(robot, scene, "fcl"), resolution=0.002,
-                   **({"collision": "sampled"} if "continuous" in out else {}))
+                   collision="sampled")
     out["dense_fcl_collision_free"] = bool(dense.checks.get("collision", {}).get("passed", False))
     return out
 

@@ -365,8 +365,9 @@ class CollisionChecker:
         0.1 m down by 4x to ``floor`` (m, at least 1e-5); far from obstacles the balls are long, near
         them short; a failing ball is covered again by smaller ones at the next margin. Balls the hulls
         cannot prove above the floor are tried again on the meshes themselves (slower BVH queries).
-        The floor is a clearance: in joint space the smallest step is floor / (motion bound). A ball that fails at the floor is *not certified*: ``reason`` says whether its centre
-        is in collision or only closer than the floor, ``s`` where. Joint limits: exact range of each
+        The floor is a clearance: in joint space the smallest step is floor / (motion bound). A ball that
+        fails at the floor is *not certified*: ``reason`` says whether its centre is in collision or only
+        closer than the floor, ``s`` where. Joint limits: exact range of each
         cubic segment (an enclosure for higher degrees).
 
         ``max_queries``: a budget of margin queries (default and upper bound 2,000,000); a stretch that

@@ -205,6 +205,9 @@ def cubic_breaks(path) -> np.ndarray | None:
 
 
 # ----------------------------------------------------------------------------------------- rasterising
+_WARM = False                 # SweepIndex.warm ran in this process (the kernels are compiled)
+
+
 @njit(cache=True)
 def _raster(centres, radii, origin, h, nx, ny, nz, mark, out):
     """Flat ids of the voxels a ball meets (exact ball-box test), each once; -1 if a ball leaves the grid."""
@@ -518,10 +521,13 @@ class SweepIndex:
         return np.concatenate([v, np.full(n - self.n, UNCERTAIN, dtype=np.int8)])
 
     def warm(self) -> None:
-        """Compile the numba kernels of :meth:`classify` now (the first call compiles them, ~1 s without
-        numba's on-disk cache), so that no query's budget pays for it."""
-        from .scene import Obstacle, Scene
-        self.classify(Scene([Obstacle("warm-up", "sphere", (0.01,), (0.3, 0.0, 0.3))]), 1)
+        """Compile the numba kernels of :meth:`classify` now (the first call in a process compiles them,
+        ~1 s without numba's on-disk cache), so that no query's budget pays for it. Once per process."""
+        global _WARM
+        if not _WARM:
+            from .scene import Obstacle, Scene
+            self.classify(Scene([Obstacle("warm-up", "sphere", (0.01,), (0.3, 0.0, 0.3))]), 1)
+            _WARM = True
 
     def __repr__(self) -> str:
         return (f"SweepIndex({self.n} primitives, voxel {self.params.voxel} m / inner {self.params.inner_voxel} m, "

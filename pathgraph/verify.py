@@ -141,8 +141,9 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
     # collision, along the motion as executed
     n_checks, guarantee, clearance = 0, None, None
     if checker is not None and T > 0:
-        guarantee = collision or ("continuous" if _continuous_ok(checker, motion) else "sampled")
-        if guarantee == "continuous" and not _continuous_ok(checker, motion):
+        possible = _continuous_ok(checker, motion)
+        guarantee = collision or ("continuous" if possible else "sampled")
+        if guarantee == "continuous" and not possible:
             from .errors import InputError
             raise InputError("collision='continuous' needs a checker with path_clearance and a motion of pieces "
                              "whose paths are piecewise polynomials (pathgraph paths)")

@@ -80,7 +80,6 @@ class Planner:
         self._local = threading.local()      # per thread: scene digest -> checker (pinocchio data)
         self._valid: OrderedDict = OrderedDict()   # scene digest -> {primitive: bool}, least recent first
         self._scene_files: OrderedDict = OrderedDict()   # (path, size, mtime, inode) -> Scene
-        self._lock = threading.Lock()
         #: the library's swept-volume index (pathgraph.sweep), used unless ``sweep=False``
         self.sweep_index = getattr(library, "sweep", None) if sweep else None
         if self.sweep_index is not None:
@@ -98,64 +97,30 @@ class Planner:
         except (OSError, ValueError):
             return Scene.of(scene)                 # Scene.of says what is wrong with the path
         key = (os.path.realpath(scene), st.st_size, st.st_mtime_ns, st.st_ino)
-        with self._lock:
-            found = self._scene_files.get(key)
-            if found is not None:
-                self._scene_files.move_to_end(key)
-                return found
-        parsed = Scene.of(scene)
-        with self._lock:
-            self._scene_files[key] = parsed
-            while len(self._scene_files) > MAX_SCENES:
-                self._scene_files.popitem(last=False)
-        return parsed
+        return _cached(self._scene_files, key, lambda: Scene.of(scene))
 
     def checker(self, scene: Scene):
         """A collision checker for ``scene`` owned by the calling thread (pinocchio data is not shared)."""
         cache = getattr(self._local, "checkers", None)
         if cache is None:
             cache = self._local.checkers = OrderedDict()
-        key = scene.digest()
-        c = cache.get(key)
-        if c is None:
-            c = cache[key] = make_checker(self.robot, scene, self.backend)
-            while len(cache) > MAX_SCENES:
-                cache.popitem(last=False)
-        cache.move_to_end(key)
-        return c
+        return _cached(cache, scene.digest(), lambda: make_checker(self.robot, scene, self.backend))
 
     def validity(self, scene: Scene) -> dict:
         """The per-scene cache {primitive: collision-free?} (the last MAX_SCENES scenes are kept)."""
-        key = scene.digest()
-        v = self._valid.get(key)
-        if v is None:
-            v = self._valid[key] = {}
-            while len(self._valid) > MAX_SCENES:
-                self._valid.popitem(last=False)
-        else:
-            try:
-                self._valid.move_to_end(key)
-            except KeyError:                  # evicted by another thread meanwhile
-                pass
-        return v
+        return _cached(self._valid, scene.digest(), dict)
 
     def verdicts(self, scene: Scene) -> np.ndarray | None:
         """The swept-volume index's verdicts on every library primitive in ``scene`` (int8 array:
         pathgraph.sweep FREE 1 / BLOCKED 0 / UNCERTAIN -1; computed once per scene), or None without an index."""
         if self.sweep_index is None:
             return None
-        key = scene.digest()
-        v = self._verdicts.get(key)
-        if v is None:
+
+        def classify() -> np.ndarray:
             v = self.sweep_index.classify(scene, len(self.library.primitives))
             v.setflags(write=False)
-            self._verdicts[key] = v
-            while len(self._verdicts) > MAX_SCENES:
-                try:
-                    self._verdicts.popitem(last=False)
-                except KeyError:
-                    break
-        return v
+            return v
+        return _cached(self._verdicts, scene.digest(), classify)
 
     def primitive_valid(self, pid, scene: Scene) -> bool:
         """Is library primitive ``pid`` free of collision in ``scene`` (dense check, cached per scene)? The
@@ -840,6 +805,26 @@ class _Query:
         out["other"] = max(0.0, total - sum(out.values()))
         out["total"] = total
         return out
+
+
+def _cached(cache: OrderedDict, key, make):
+    """``cache[key]``, made by ``make()`` when missing; the least recently used entries beyond MAX_SCENES
+    are dropped. Shared between threads without a lock: a race may make an entry twice (caches of
+    idempotent results) or evict one another thread still holds (it keeps its reference)."""
+    value = cache.get(key)
+    if value is None:
+        value = cache[key] = make()
+        while len(cache) > MAX_SCENES:
+            try:
+                cache.popitem(last=False)
+            except KeyError:                      # emptied by another thread meanwhile
+                break
+    else:
+        try:
+            cache.move_to_end(key)
+        except KeyError:                          # evicted by another thread meanwhile
+            pass
+    return value
 
 
 @functools.lru_cache(maxsize=4)
