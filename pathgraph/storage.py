@@ -18,6 +18,7 @@ import json
 import os
 import sqlite3
 from contextlib import contextmanager
+from urllib.parse import quote
 
 import numpy as np
 
@@ -90,6 +91,11 @@ class LibraryFile:
             raise StorageError(f"cannot create {path}: directory {parent} does not exist")
         exists = os.path.exists(path) and os.path.getsize(path) > 0
         if exists:
+            stored = _peek_params(path)
+            if stored is not None and stored != params:     # refused without opening it to write
+                diff = sorted(k for k in set(stored) | set(params) if stored.get(k) != params.get(k))
+                raise StorageError(f"{path} was built with other parameters ({', '.join(diff)} differ); "
+                                   "choose another --out or the same parameters to resume")
             lib = cls.open(path, require_complete=False)
             stored = lib.meta("params")
             if stored != params:
@@ -291,6 +297,21 @@ def extended_digest(digest: str, primitives, segments, switches) -> str:
             h.update(b"|")
         h.update(b"#")
     return h.hexdigest()
+
+
+def _peek_params(path: str) -> dict | None:
+    """The stored build parameters of ``path``, read without locks or WAL files (``immutable``: nothing
+    is written beside the file, as a refused resume must leave it); None where that read fails (not a
+    library, or a write in progress elsewhere): the full open then decides."""
+    try:
+        conn = sqlite3.connect(f"file:{quote(os.path.abspath(path))}?mode=ro&immutable=1", uri=True)
+        try:
+            row = conn.execute("SELECT value FROM meta WHERE key = 'params'").fetchone()
+        finally:
+            conn.close()
+        return json.loads(row[0]) if row else None
+    except (sqlite3.Error, ValueError, TypeError):
+        return None
 
 
 def _connect(path: str) -> sqlite3.Connection:
