@@ -36,10 +36,17 @@ class Robot:
         The kinematic and inertial model (revolute/prismatic joints only; nq == nv).
     dof : int
         Number of joints.
-    torque_limit, velocity_limit : ndarray (dof,)
-        Symmetric bounds |tau_j| <= torque_limit[j], |qdot_j| <= velocity_limit[j]; ``inf`` means none.
-    acceleration_limit : ndarray (dof,) or None
-        Symmetric bound on |qddot_j|, or None when the robot has none.
+    torque_bounds : (ndarray (dof,), ndarray (dof,))
+        ``(lower, upper)``: lower[j] <= tau_j <= upper[j] (the paper's U(s, ṡ)); lower < upper, either sign.
+        These are the truth every torque check reads. ``torque_limit=`` is the short form (-limit, limit).
+    torque_limit : ndarray (dof,)
+        max(-lower, upper) per joint: the symmetric bound when the bounds are symmetric, for display otherwise.
+    torque_symmetric : bool
+        True when lower == -upper.
+    velocity_limit : ndarray (dof,)
+        Symmetric bound |qdot_j| <= velocity_limit[j]; ``inf`` means none.
+    acceleration_limit, jerk_limit : ndarray (dof,) or None
+        Symmetric bounds on |qddot_j| and |qdddot_j|, or None when the robot has none.
     energy_limit : float or None
         Cap on the kinetic energy 1/2 qdot^T M(q) qdot in joules (collaborative-robot safety limit).
     ee_speed_limit : float or None
@@ -50,6 +57,7 @@ class Robot:
 
     def __init__(self, model: pin.Model, *, name: str = "robot",
                  torque_limit=None, velocity_limit=None, acceleration_limit=None,
+                 jerk_limit=None, torque_bounds=None,
                  energy_limit: float | None = None, ee_speed_limit: float | None = None,
                  ee_frame: str | None = None, position_lower=None, position_upper=None,
                  collision_model: pin.GeometryModel | None = None, srdf: str | None = None):
@@ -63,11 +71,21 @@ class Robot:
         self.dof = int(model.nv)
         self.joint_names = [model.names[i] for i in range(1, model.njoints)]
         dof = self.dof
-        self.torque_limit = self._limit(torque_limit, model.effortLimit, "torque_limit")
+        if torque_bounds is not None and torque_limit is not None:
+            raise RobotError(f"robot {name!r}: give torque_limit or torque_bounds, not both")
+        if torque_bounds is None:
+            limit = self._limit(torque_limit, model.effortLimit, "torque_limit")
+            self.torque_bounds = (-limit, limit.copy())
+        else:
+            self.torque_bounds = self._bounds(torque_bounds)
+        lower, upper = self.torque_bounds
+        self.torque_symmetric = bool(np.array_equal(-lower, upper))
+        self.torque_limit = np.maximum(-lower, upper)
         self.velocity_limit = self._limit(velocity_limit, model.velocityLimit, "velocity_limit",
                                           allow_inf=True)
         self.acceleration_limit = (None if acceleration_limit is None
                                    else self._limit(acceleration_limit, None, "acceleration_limit"))
+        self.jerk_limit = None if jerk_limit is None else self._limit(jerk_limit, None, "jerk_limit")
         self.energy_limit = self._scalar_limit(energy_limit, "energy_limit")
         self.ee_speed_limit = self._scalar_limit(ee_speed_limit, "ee_speed_limit")
         if ee_frame is None:
@@ -90,10 +108,10 @@ class Robot:
                              f"{self.position_upper}")
         self.collision_model = collision_model
         self.srdf = srdf
-        for arr in (self.torque_limit, self.velocity_limit, self.position_lower, self.position_upper):
-            arr.setflags(write=False)
-        if self.acceleration_limit is not None:
-            self.acceleration_limit.setflags(write=False)
+        for arr in (self.torque_limit, *self.torque_bounds, self.velocity_limit, self.position_lower,
+                    self.position_upper, self.acceleration_limit, self.jerk_limit):
+            if arr is not None:
+                arr.setflags(write=False)
         self._init_scratch()
 
     def _init_scratch(self) -> None:
@@ -201,6 +219,32 @@ class Robot:
             raise RobotError(f"robot {self.name!r}: {name} must be positive for every joint, got {arr.tolist()}")
         return arr
 
+    def _bounds(self, bounds) -> tuple[np.ndarray, np.ndarray]:
+        """Validated ``(lower, upper)`` torque bounds: finite, (dof,) each (or scalars), lower < upper."""
+        try:
+            lower, upper = bounds
+            lower = np.array(lower, dtype=float).reshape(-1)
+            upper = np.array(upper, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise RobotError(f"robot {self.name!r}: torque_bounds must be a pair (lower, upper) of numbers or "
+                             f"arrays of {self.dof}, got {bounds!r}") from None
+        out = []
+        for side, arr in (("lower", lower), ("upper", upper)):
+            if arr.size == 1:
+                arr = np.full(self.dof, arr[0])
+            if arr.shape != (self.dof,):
+                raise RobotError(f"robot {self.name!r}: torque_bounds {side} must have {self.dof} entries, "
+                                 f"got {arr.size}")
+            if not np.all(np.isfinite(arr)):
+                raise RobotError(f"robot {self.name!r}: torque_bounds {side} must be finite, got {arr.tolist()}")
+            out.append(arr)
+        bad = np.flatnonzero(out[0] >= out[1])
+        if bad.size:
+            j = int(bad[0])
+            raise RobotError(f"robot {self.name!r}: torque_bounds need lower < upper for every joint; "
+                             f"{self.joint_names[j]} has [{out[0][j]:.6g}, {out[1][j]:.6g}]")
+        return out[0], out[1]
+
     def _scalar_limit(self, value, name: str) -> float | None:
         if value is None:
             return None
@@ -214,12 +258,17 @@ class Robot:
 
     def with_limits(self, **limits) -> "Robot":
         """A copy of this robot with some limits replaced (the model is shared, it is never mutated)."""
-        kwargs = dict(name=self.name, torque_limit=self.torque_limit, velocity_limit=self.velocity_limit,
-                      acceleration_limit=self.acceleration_limit, energy_limit=self.energy_limit,
+        kwargs = dict(name=self.name, torque_bounds=self.torque_bounds, velocity_limit=self.velocity_limit,
+                      acceleration_limit=self.acceleration_limit, jerk_limit=self.jerk_limit,
+                      energy_limit=self.energy_limit,
                       ee_speed_limit=self.ee_speed_limit, ee_frame=self.ee_frame,
                       position_lower=self.position_lower, position_upper=self.position_upper,
                       collision_model=self.collision_model, srdf=self.srdf)
+        if "torque_limit" in limits and "torque_bounds" not in limits:
+            kwargs.pop("torque_bounds")       # the short form replaces the bounds
         kwargs.update(limits)
+        if kwargs.get("torque_limit") is not None and kwargs.get("torque_bounds") is not None:
+            raise RobotError(f"robot {self.name!r}: give torque_limit or torque_bounds, not both")
         return Robot(self.model, **kwargs)
 
     @property
@@ -248,6 +297,10 @@ class Robot:
         for arr in (self.torque_limit, self.velocity_limit, self.position_lower, self.position_upper,
                     self.acceleration_limit if self.acceleration_limit is not None else np.zeros(0)):
             h.update(np.ascontiguousarray(arr).tobytes())
+        if not self.torque_symmetric:         # (symmetric robots keep the identities they always had)
+            h.update(b"torque_bounds" + np.ascontiguousarray(self.torque_bounds[0]).tobytes())
+        if self.jerk_limit is not None:
+            h.update(b"jerk_limit" + np.ascontiguousarray(self.jerk_limit).tobytes())
         h.update(repr((self.energy_limit, self.ee_speed_limit, self.ee_frame)).encode())
         return h.hexdigest()[:16]
 
