@@ -156,7 +156,8 @@ def _plan(args) -> int:
             raise PathgraphError(f"{flag} needs {lib.robot.dof} joint positions, got {len(value)}")
     for flag, out in (("--out", args.out), ("--plot", args.plot), ("--csv", args.csv)):
         _output_file(flag, out)
-    plan = lib.plan(start, goal, args.scene, dt=args.dt, timeout=args.timeout, learn=args.learn)
+    plan = lib.plan(start, goal, args.scene, dt=args.dt, timeout=args.timeout, learn=args.learn,
+                    profile=args.profile)
     if not plan.ok:
         raise InfeasibleError(f"no plan: {plan.reason}")
     plan.write_json(args.out)
@@ -236,6 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--plot", help="PNG of the phase plane along the route and q, q̇, τ against time")
     plan.add_argument("--csv", help="CSV of the sampled trajectory")
     plan.add_argument("--dt", type=float, default=0.01, help="sample period in s (default: %(default)s)")
+    plan.add_argument("--profile", choices=("time-optimal", "jerk-limited"),
+                      help="velocity profile (default: jerk-limited where the robot has jerk limits)")
     plan.add_argument("--timeout", type=float, default=5.0, metavar="SECONDS",
                       help="wall-clock budget of the whole query, fallback included (default: %(default)s)")
     plan.add_argument("--learn", action="store_true",

@@ -47,6 +47,10 @@ class Profile:
         s = np.minimum(s, self.s[i + 1])
         return s, np.maximum(sd, 0.0), u
 
+    def head(self, j: int) -> "Profile":
+        """The same profile up to grid point ``j``."""
+        return Profile(self.ras, self.s[:j + 1], self.sd[:j + 1], self.sdd[:j], self.lam)
+
     def trajectory(self, dt: float | None = None):
         """Joint trajectory (t, q, q̇, q̈, τ) at the grid points, or resampled every ``dt`` seconds."""
         from .trajectory import Trajectory

@@ -7,8 +7,8 @@ method  path         body                                            status
 ======  ===========  ==============================================  ==========================================
 GET     /health      --                                              200 ``{"status", "library", "primitives"}``
 GET     /library     --                                              200 what ``pathgraph info`` prints
-POST    /plan        ``{"start", "goal", "scene"?, "dt"?}``          200 plan, 409 no plan, 400 bad input, 422
-POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, "dt"?}``   200 plan, 409 no plan, 404 unknown plan_id,
+POST    /plan        ``{"start", "goal", "scene"?, "dt"?, ...}``     200 plan, 409 no plan, 400 bad input, 422
+POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, ...}``     200 plan, 409 no plan, 404 unknown plan_id,
                                                                      400 bad input, 422
 ======  ===========  ==============================================  ==========================================
 
@@ -20,7 +20,9 @@ POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, "dt"?}``   200 plan, 4
   ``/retarget``. Scene *file paths* are not accepted over HTTP. ``dt``: the sampling step of the returned
   trajectory in seconds, in [1e-4, 10] (default 0.01 for ``/plan``, the old plan's for ``/retarget``).
   ``timeout``: the wall-clock budget of the query in seconds, in (0, 600] (default 5), fallback included;
-  a query that runs out of it is a 409 whose reason says so.
+  a query that runs out of it is a 409 whose reason says so. ``profile``: ``"time-optimal"`` or
+  ``"jerk-limited"`` (default: jerk-limited where the library's robot has jerk limits; asking for it on a
+  robot without is a 400).
 * 200: ``Plan.to_json()`` (ROS ``JointTrajectory`` field names: ``joint_names``, ``points`` with
   ``time_from_start``, ``positions``, ``velocities``, ``accelerations``, ``effort``; plus ``route``,
   ``certificate``, ...) and ``"plan_id"``, the id to retarget it by. The service keeps the last
@@ -51,7 +53,7 @@ import os
 import threading
 import uuid
 from collections import OrderedDict
-from typing import Annotated, Any, Optional, Union
+from typing import Annotated, Any, Literal, Optional, Union
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -114,6 +116,9 @@ Timeout = Annotated[float, Field(gt=0.0, le=MAX_TIMEOUT, allow_inf_nan=False, st
                                  description="wall-clock budget of the whole query (s), fallback included")]
 Dt = Annotated[float, Field(ge=1e-4, le=10.0, allow_inf_nan=False, strict=True,
                             description="trajectory sampling step (s)")]
+Profile = Optional[Literal["time-optimal", "jerk-limited"]]
+_PROFILE = Field(None, description="velocity profile: 'time-optimal' or 'jerk-limited'; omitted: jerk-limited "
+                                   "where the library's robot has jerk limits, else time-optimal")
 
 
 class PlanRequest(_Body):
@@ -123,6 +128,7 @@ class PlanRequest(_Body):
                                                "scene; omitted: no obstacles")
     dt: Dt = 0.01
     timeout: Timeout = 5.0
+    profile: Profile = _PROFILE
 
 
 class RetargetRequest(_Body):
@@ -132,6 +138,7 @@ class RetargetRequest(_Body):
     scene: SceneBody = Field(None, description="omitted: the scene the plan was made in")
     dt: Optional[Dt] = Field(None, description="default: the plan's")
     timeout: Timeout = 5.0
+    profile: Profile = _PROFILE
 
 
 class HealthResponse(BaseModel):
@@ -374,7 +381,7 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False) -> FastAPI
     def plan(body: PlanRequest):
         scene = _parse_scene(body.scene)
         return run(lambda: lib.plan(_target(body.start), _target(body.goal), scene, dt=body.dt,
-                                    timeout=body.timeout, learn=learn), scene)
+                                    timeout=body.timeout, learn=learn, profile=body.profile), scene)
 
     @app.post("/retarget", response_model=None, summary="Continue a plan from its state at time t to a new goal",
               responses={200: {"model": PlanResponse, "description": "the new plan; its time 0 is t of the old"},
@@ -387,7 +394,9 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False) -> FastAPI
                                     f"keeps the last {store.capacity} plans)")
         old, old_scene = item
         scene = old_scene if body.scene is None else _parse_scene(body.scene)
-        options = {"timeout": body.timeout} if body.dt is None else {"dt": body.dt, "timeout": body.timeout}
+        options = {"timeout": body.timeout, "profile": body.profile}
+        if body.dt is not None:
+            options["dt"] = body.dt
         return run(lambda: lib.retarget(old, body.t, _target(body.goal), scene, **options), scene)
 
     return app

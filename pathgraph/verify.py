@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .jerk import COMMAND_DT, command_rate_ratios
+
 #: Relative slack on every limit (round-off of the arithmetic, not of the discretisation).
 LIMIT_TOLERANCE = 1e-6
 #: The default collision check (``collision=None``) proves the motion continuously with at most this many
@@ -56,7 +58,7 @@ def _dense_times(duration: float, step: float, extra) -> np.ndarray:
 def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity=None, goal_velocity=None,
            samples=None, step: float = 0.0025, resolution: float = 0.01,
            tolerance: float = LIMIT_TOLERANCE, continuity_tol: float = 1e-6, collision: str | None = None,
-           floor: float | None = None) -> Certificate:
+           floor: float | None = None, command_dt: float = COMMAND_DT) -> Certificate:
     """Check ``motion`` for ``robot``.
 
     ``motion`` has ``duration``, ``state(t) -> (q, q̇, q̈)`` for an array of times (inside a piece; at a
@@ -69,7 +71,9 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
     (default): continuous when the checker and every piece's path support it and the proof takes at most
     CONTINUOUS_BUDGET queries per sampled configuration (else sampled; ``checks["collision"]`` says why),
     sampled otherwise. The certificate records which (``collision_guarantee``) and the smallest clearance
-    proven.
+    proven. Where the robot has jerk limits, q̈ is sampled every ``command_dt`` (the robot's command
+    period, 1 ms; the last tick at the end) and its finite differences are checked against them
+    (``checks["jerk_limits"]``; the same relative ``tolerance`` as every limit).
     """
     if collision not in (None, "continuous", "sampled"):
         from .errors import InputError
@@ -110,6 +114,16 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
         r = float(ratio[k])
         record(f"{name}_limits", r <= 1.0 + tolerance, r, 1.0 + tolerance,
                f"{name} {r:.4f} x its limit at t = {t[k[0]]:.4f} s, joint {robot.joint_names[k[1]]}", at=t[k[0]])
+    # at the robot's command rate: q̈ changes between 1 ms ticks within jerk limit x 1 ms
+    if getattr(robot, "jerk_limit", None) is not None and T > 0:
+        rate = command_rate_ratios(robot, motion, command_dt)
+        j = rate["jerk"]
+        if j is not None:
+            record("jerk_limits", j["value"] <= 1.0 + tolerance, j["value"], 1.0 + tolerance,
+                   f"jerk {j['value']:.4f} x its limit at t = {j['t']:.4f} s, joint {j['joint']} (q̈ "
+                   f"differenced between {command_dt * 1e3:g} ms command ticks)", at=j["t"])
+            checks["jerk_limits"].update({"command_dt": command_dt, "ticks": rate["ticks"],
+                                          "method": "finite differences of q̈ between command ticks"})
     # joins: q and q̇ continuous where one piece hands over to the next
     worst_q = worst_v = 0.0
     for tj, qa, va, qb, vb in joins:

@@ -14,6 +14,7 @@ import numpy as np
 
 from pathgraph._validate import positive_int, positive_number, speed_interval
 from pathgraph.errors import InputError
+from pathgraph.jerk import PROFILES
 
 __all__ = ["PlanOptions", "MAX_TIMEOUT", "DEFAULT_TIMEOUT"]
 
@@ -46,6 +47,9 @@ class PlanOptions:
     learn: keep what the query found for later queries (read by the facade; the planner only carries it).
     lazy_attach: the start and goal candidates get their sets but are collision-checked only when a
     route that uses them comes out of the search (False: all are checked before the search; same plans).
+    profile: "time-optimal" (bang-bang in s̈) or "jerk-limited" (pathgraph.jerk: the path acceleration
+    filtered in time, at-speed switches slowed to the jerk limits; needs a robot with jerk limits); None
+    (default) is "jerk-limited" where the robot has jerk limits, else "time-optimal".
     """
 
     dt: float = 0.01
@@ -61,6 +65,7 @@ class PlanOptions:
     smooth: bool = True
     learn: bool = False
     lazy_attach: bool = True
+    profile: str | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__                      # frozen: normalise the values once, here
@@ -74,6 +79,9 @@ class PlanOptions:
             raise InputError(f"timeout must be at most {MAX_TIMEOUT:g} s, got {self.timeout!r}")
         set_(self, "timeout", timeout)
         set_(self, "max_expansions", positive_int(self.max_expansions, "max_expansions"))
+        if self.profile is not None and self.profile not in PROFILES:
+            raise InputError(f"profile must be one of {', '.join(PROFILES)} (or None: the robot's default), "
+                             f"got {self.profile!r}")
         for name in _FLAGS:
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):

@@ -28,6 +28,7 @@ import numpy as np
 from pathgraph.collision import make_checker
 from pathgraph.control import ActuationLaw
 from pathgraph.errors import InfeasibleError, InputError
+from pathgraph.jerk import jerk_limited, resolve_profile
 from pathgraph.path import SubPath
 from pathgraph.plan import Motion, Piece, Plan, sample_pieces
 from pathgraph.scene import Scene
@@ -45,7 +46,7 @@ __all__ = ["Planner", "PlanOptions", "Prepared", "MAX_TIMEOUT"]
 #: Timings of a route tried with growing margins until the verifier passes it (limits between grid points).
 MARGIN_TRIALS = 5
 MAX_MARGIN = 0.3
-DYNAMIC_LIMITS = ("torque_limits", "velocity_limits", "acceleration_limits")
+DYNAMIC_LIMITS = ("torque_limits", "velocity_limits", "acceleration_limits", "jerk_limits")
 #: Scenes whose collision checkers and validation results are kept (least recently used dropped).
 MAX_SCENES = 32
 #: Of the budget left, kept back from the search and RRTConnect to time and certify what they find: at
@@ -228,7 +229,7 @@ class Planner:
             return self._run(query)
         with query.stage("resolve"):
             prof = piece.profile
-            lead_profile = type(prof)(prof.ras, prof.s[:j + 1], prof.sd[:j + 1], prof.sdd[:j], prof.lam)
+            lead_profile = prof.head(j)
             sj, sdj = float(prof.s[j]), float(prof.sd[j])
             h = piece.s1 - sj
             grid = (prof.s[j:] - sj) / h
@@ -243,7 +244,7 @@ class Planner:
 
     def _query(self, scene, options: PlanOptions, t_start: float) -> "_Query":
         """A query in flight: its scene and checker resolved (stage "resolve"), its budget running."""
-        query = _Query(options=options, t_start=t_start)
+        query = _Query(options=options, t_start=t_start, profile=resolve_profile(self.robot, options.profile))
         with query.stage("resolve"):
             query.scene = self.scene(scene)
             query.checker = self.checker(query.scene)
@@ -507,7 +508,8 @@ class Planner:
                 try:
                     found = self.search.search(START, GOAL, start_speed, qg=qg, max_expansions=opts.max_expansions,
                                                dominance=opts.dominance, goal_speed=query.goal_speed,
-                                               validate=validate, deadline=query.deadline - query.reserve())
+                                               validate=validate, deadline=query.deadline - query.reserve(),
+                                               jerk=query.jerk)
                     break
                 except SearchError as exc:
                     error = exc
@@ -525,7 +527,7 @@ class Planner:
         if route is None:
             return None
         for r in (route, tuple(replace(st, ratio=None) if k else st for k, st in enumerate(route))):
-            timed = self.search.exact(r, start_speed, qg, 0.0, query.goal_speed)
+            timed = self.search.exact(r, start_speed, qg, 0.0, query.goal_speed, query.jerk)
             if timed is not None:
                 return RoutePlan(r, timed[0], timed[1], error.expanded)
         return None
@@ -550,15 +552,17 @@ class Planner:
                                info={**plan.info, "out_of_time": True})
             if profiles is None or margin > 0:
                 with query.stage("time"):
-                    timed = self.search.exact(route, start_speed, qg, margin, goal_speed)
+                    timed = self.search.exact(route, start_speed, qg, margin, goal_speed, query.jerk)
                 if timed is None:
                     return plan
                 profiles = timed[1]
             plan = self._certified(query, route, profiles, qg, method, margin=margin, found=found, lead=lead,
                                    after=after, at_rest=goal_speed == (0.0, 0.0) if at_rest is None else at_rest)
-            if plan.ok or not _limit_failure(plan.certificate):
+            if plan.ok or not _limit_failure(plan.certificate, query.jerk):
                 return plan
             worst = max(plan.certificate.checks[k]["value"] for k in DYNAMIC_LIMITS if k in plan.certificate.checks)
+            if margin >= MAX_MARGIN:
+                return plan                    # the largest margin did not cure it: no use trying it again
             margin = min(MAX_MARGIN, max(margin + 0.002, 1.0 - (1.0 - margin) / worst + 0.001))
         return plan
 
@@ -569,6 +573,9 @@ class Planner:
         opts = query.options
         with query.stage("time"):
             pieces = self._pieces(route, profiles, qg, lead)
+            if query.jerk:                 # the route's own pieces filtered; a lead-in is kept as executed
+                own = pieces[1:] if lead is not None else pieces
+                pieces = ([lead] if lead is not None else []) + list(jerk_limited(self.robot, own, lead=lead))
             if after:
                 t1 = pieces[-1].t0 + pieces[-1].duration
                 pieces += [replace(p, t0=p.t0 + t1, entry="stop" if i == 0 else p.entry) for i, p in enumerate(after)]
@@ -684,7 +691,7 @@ class Planner:
             except (InfeasibleError, InputError):
                 return None
             tqg, troute = self._fallback_graph(path, smooth, "smoothed")
-            timed = self.search.exact(troute, 0.0, tqg, 0.0, (0.0, 0.0))
+            timed = self.search.exact(troute, 0.0, tqg, 0.0, (0.0, 0.0), query.jerk)
         if timed is None:
             return None
         return _Tight(self, query, tqg, troute, timed[0], timed[1])
@@ -768,11 +775,16 @@ class _Query:
     moving: tuple | None = None               # retarget at speed: (rest of the current piece, its ṡ, its grid)
     valid: dict = field(default_factory=dict)  # the query's own primitives checked so far: {name: free?}
     lead: Piece | None = None                 # retarget at speed: the current piece up to its next grid point
+    profile: str = "time-optimal"             # the options' profile, resolved for the robot
     timings: dict = field(default_factory=dict)
 
     @property
     def goal_speed(self) -> tuple[float, float]:
         return self.options.goal_speed
+
+    @property
+    def jerk(self) -> bool:
+        return self.profile == "jerk-limited"
 
     @property
     def deadline(self) -> float:
@@ -857,7 +869,9 @@ def _failing_primitive(plan: Plan | None):
     return plan.pieces[k].primitive
 
 
-def _limit_failure(cert) -> bool:
-    """The certificate failed on torque, velocity or acceleration only (a margin can cure that)."""
+def _limit_failure(cert, jerk: bool = True) -> bool:
+    """The certificate failed on torque, velocity or acceleration only — or jerk, for a jerk-limited
+    profile (a margin can cure that; a time-optimal profile's jumps of s̈ it cannot)."""
+    cured = DYNAMIC_LIMITS if jerk else tuple(k for k in DYNAMIC_LIMITS if k != "jerk_limits")
     return cert is not None and not cert.passed and all(
-        v["passed"] for k, v in cert.checks.items() if k not in DYNAMIC_LIMITS)
+        v["passed"] for k, v in cert.checks.items() if k not in cured)

@@ -24,12 +24,13 @@ import enum
 import heapq
 import itertools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from pathgraph.errors import InfeasibleError, InputError
+from pathgraph.jerk import jerk_window, switch_speed_cap
 from pathgraph.segment import segment_grid
 from pathgraph.sets import phase_plane
 
@@ -178,9 +179,11 @@ class RouteSearch:
         return plane
 
     def exact(self, route: tuple[RouteStep, ...], start_speed: float = 0.0, qg: QueryGraph | None = None,
-              margin: float = 0.0, goal_speed=(0.0, 0.0)):
+              margin: float = 0.0, goal_speed=(0.0, 0.0), jerk: bool = False):
         """(duration, profiles) of the time-optimal motion along ``route`` from ṡ = ``start_speed``,
-        arriving with ṡ in ``goal_speed``; None where the route cannot be traversed."""
+        arriving with ṡ in ``goal_speed``; None where the route cannot be traversed. ``jerk``: at-speed
+        switches between different primitives are crossed no faster than pathgraph.jerk.switch_speed_cap
+        (the q̈ jump there fits in a command tick's jerk budget)."""
         planes = []
         for step in route:
             if qg is not None and step.primitive in qg.paths:
@@ -188,6 +191,29 @@ class RouteSearch:
                 planes.append(self.plane(step.primitive, margin, path, splits, qg.grids.get(step.primitive)))
             else:
                 planes.append(self.plane(step.primitive, margin))
+        timed = self._timed(route, planes, start_speed, goal_speed, jerk)
+        if timed is None or not jerk:
+            return timed
+        # jerk-limited: the filter averages ṡ over ±h in time, so time the route once more inside the sets
+        # eroded by the distance covered in h (the averaged ṡ then stays under the sets' upper bounds)
+        h = 0.75 * jerk_window(self.robot, route, planes, timed[1])
+        sets = timed[2]
+        caps = [[None, None] for _ in route]       # (head, tail) x caps where an at-speed switch joins two
+        for k in range(1, len(route)):
+            step = route[k]
+            if step.ratio is None:
+                continue
+            ia = planes[k - 1].index(route[k - 1].s1)
+            ib = planes[k].index(step.s0)
+            v = min(float(sets[k].upper[ib]), float(sets[k - 1].upper[ia]) * step.ratio)   # ṡ_B at the switch
+            caps[k][0], caps[k - 1][1] = (ib, v * v), (ia, (v / step.ratio) ** 2)
+        eroded = [replace(pl, x_adm_hi=_eroded(pl.s, pl.x_adm_hi, ras.x_upper, h, *cap))
+                  for pl, ras, cap in zip(planes, sets, caps)]
+        again = self._timed(route, eroded, start_speed, goal_speed, jerk)
+        return timed[:2] if again is None else again[:2]
+
+    def _timed(self, route, planes, start_speed, goal_speed, jerk):
+        """(duration, profiles, sets) of the time-optimal motion along ``route`` on ``planes``, or None."""
         sets = [None] * len(route)
         target = goal_speed
         for k in range(len(route) - 1, -1, -1):
@@ -207,6 +233,12 @@ class RouteSearch:
                     target = (0.0, 0.0)
                 else:
                     target = (entry[0] / step.ratio, entry[1] / step.ratio)
+                    if jerk:             # (a "continue" may cross a joint of a piecewise primitive too)
+                        cap = switch_speed_cap(self.robot, planes[k - 1].path, route[k - 1].s1, planes[k].path,
+                                               step.s0, step.ratio)
+                        if target[0] > cap:
+                            return None
+                        target = (target[0], min(target[1], cap))
         sd = float(start_speed)
         lo, hi = sets[0].slice(route[0].s0)
         tol = 1e-9 * max(1.0, hi)
@@ -223,7 +255,8 @@ class RouteSearch:
             profiles.append(prof)
             total += prof.duration
             sd = float(prof.sd[-1])
-        return total, tuple(profiles)
+        return total, tuple(profiles), tuple(sets)
+
 
     def _heuristic(self, q, goal_q) -> float:
         vmax = self.robot.velocity_limit
@@ -253,7 +286,7 @@ class RouteSearch:
     def search(self, start_node, goal_node, start_speed: float = 0.0, max_segments: int | None = None,
                max_expansions: int = 100000, qg: QueryGraph | None = None, margin: float = 0.0,
                dominance: bool = True, start_interval=None, goal_speed=(0.0, 0.0), validate=None,
-               deadline: float | None = None) -> RoutePlan:
+               deadline: float | None = None, jerk: bool = False) -> RoutePlan:
         """The fastest simple route from ``start_node`` (at ṡ = ``start_speed``) to ``goal_node``, arriving
         with ṡ in ``goal_speed`` (default at rest), of at most ``max_segments`` segments (default: any).
 
@@ -261,7 +294,7 @@ class RouteSearch:
         out first (then again with the exact time: the first exactly-timed route out is the best).
         ``validate(primitive) -> bool`` (lazy collision checking) is asked on a complete route when it
         comes out; primitives it rejects are added to ``qg.blocked``. ``deadline`` (a ``time.perf_counter()``
-        value): stop expanding when it has passed.
+        value): stop expanding when it has passed. ``jerk``: as for :meth:`exact`.
 
         Without a route: a :class:`SearchError` (an InfeasibleError) whose ``status`` is EXHAUSTED (the
         graph holds none), EXPANSION_LIMIT or TIMEOUT."""
@@ -312,7 +345,7 @@ class RouteSearch:
                     if bad:
                         blocked.update(bad)
                         continue
-                timed = self.exact(route, start_speed, qg, margin, goal_speed)
+                timed = self.exact(route, start_speed, qg, margin, goal_speed, jerk)
                 if timed is not None:
                     heapq.heappush(heap, (timed[0], next(tie), timed[0], node, (lo, hi), route, ratio, used,
                                           switched, timed))
@@ -370,3 +403,35 @@ class RouteSearch:
                               "expansions", SearchStatus.EXPANSION_LIMIT, expanded)
         raise SearchError(f"no route from {start_node} to {goal_node} in the library", SearchStatus.EXHAUSTED,
                           expanded)
+
+
+def _eroded(s: np.ndarray, x_hi: np.ndarray, x_upper: np.ndarray, h: float, head=None, tail=None) -> np.ndarray:
+    """``x_hi`` lowered at each grid point to the smallest ``x_upper`` within ±ṡ h of it in s (ṡ² = x_upper,
+    a bound of the speed there), and at least over its two neighbours: a profile touching the bound at a
+    grid point (a switch, the maximum-velocity curve) is flat, not V-shaped, over the filter's window
+    there. ``head``/``tail``: (grid index, x) of an at-speed switch at this path's start/end — the speed
+    bound at the switch (from both sides) holds over the radius (and one stage) on this side. Points past
+    ``x_upper``'s end keep ``x_hi``."""
+    n = x_upper.size
+    r = np.sqrt(np.maximum(x_upper, 0.0)) * h
+    lo = np.minimum(np.searchsorted(s[:n], s[:n] - r, side="left"), np.maximum(np.arange(n) - 1, 0))
+    hi = np.maximum(np.searchsorted(s[:n], s[:n] + r, side="right"), np.minimum(np.arange(n) + 2, n))
+    out = x_hi.copy()
+    for i in range(n):
+        near = x_upper[lo[i]:max(hi[i], lo[i] + 1)]
+        near = near[near > 0.0]             # (a rest is approached braking, never in a V)
+        if near.size:
+            out[i] = min(out[i], max(float(near.min()), 0.0) if x_upper[i] > 0.0 else out[i])
+    # an at-speed switch: the other side's speed bound holds on this side too, over the same radius
+    for cap, inward in ((head, 1), (tail, -1)):
+        if cap is None:
+            continue
+        i0, x = cap
+        reach = np.sqrt(max(x, 0.0)) * h
+        j = i0
+        while 0 <= j < n:                  # up to the first grid point past the radius (at least one stage)
+            out[j] = min(out[j], x)
+            if j != i0 and abs(s[j] - s[i0]) > reach:
+                break
+            j += inward
+    return out
