@@ -289,8 +289,8 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
         ends = resolve_tasks(robot, options.tasks, checkers).reshape(-1, robot.dof)
     t0 = time.perf_counter()
     params = {"robot": robot_name or robot.name, "robot_identity": robot.identity(), "dof": robot.dof,
-              "joint_names": robot.joint_names, "torque_limit": robot.torque_limit.tolist(),
-              "velocity_limit": [float(v) for v in robot.velocity_limit],
+              "joint_names": robot.joint_names,
+              **robot.limit_params(),           # every limit: Library.open rebuilds the robot with exactly these
               "constraints": list(robot.available_constraints),
               "scene": scenes[0].digest() if len(scenes) == 1 else None, "user_primitives": user,
               "builder": BUILDER_VERSION,

@@ -1,7 +1,7 @@
 """The ``pathgraph`` command line.
 
-Exit codes: 0 success; 2 bad input (one line on stderr); 3 no feasible motion (``plan``: no plan exists,
-the reason on stderr); 1 internal error.
+Exit codes: 0 success; 2 bad input (one line on stderr: a bad ``--robot``, ``--joint-limits`` file, ...);
+3 no feasible motion (``plan``: no plan exists, the reason on stderr); 1 internal error.
 """
 from __future__ import annotations
 
@@ -55,21 +55,21 @@ def _paper_example(args) -> int:
     return EXIT_OK
 
 
-def _load_robot(name: str, srdf: str | None):
+def _load_robot(name: str, srdf: str | None, joint_limits: str | None = None):
     from .robot import Robot
     if name.endswith(".urdf") or os.path.sep in name:
-        return (Robot.from_urdf(name, srdf=srdf, package_dirs=[os.path.dirname(os.path.abspath(name))]),
-                os.path.abspath(name))
+        return (Robot.from_urdf(name, srdf=srdf, package_dirs=[os.path.dirname(os.path.abspath(name))],
+                                joint_limits=joint_limits), os.path.abspath(name))
     if srdf is not None:
         raise PathgraphError("--srdf goes with a URDF path as --robot (example robots bring their own)")
-    return Robot.from_example(name), name
+    return Robot.from_example(name, joint_limits=joint_limits), name
 
 
 def _build(args) -> int:
     from library_builders.build import BuildOptions, build_library
     from .scene import Scene
     from .tasks import load_tasks
-    robot, name = _load_robot(args.robot, args.srdf)
+    robot, name = _load_robot(args.robot, args.srdf, args.joint_limits)
     scenes = [Scene.from_file(f) for f in args.scene or ()]
     tasks = [t for f in args.tasks or () for t in load_tasks(f, robot)]
     for flag, value in (("--primitives", args.primitives), ("--workers", args.workers)):
@@ -115,7 +115,29 @@ def _info(args) -> int:
             print("  index      none (pathgraph index FILE adds one)")
         print(f"  complete   {str(info['complete']).lower()}")
         print(f"  digest     {info['digest']}")
+        _print_limits(info)
     return EXIT_OK
+
+
+def _print_limits(info: dict) -> None:
+    """The limits in force per joint: torque bounds, velocity, acceleration, jerk ("none" where absent)."""
+    lim = info.get("limits") or {}
+    names = info.get("joint_names") or [f"joint {j + 1}" for j in range(info["dof"])]
+    num = lambda v: "none" if v is None else f"{v:.6g}"                                       # noqa: E731
+    col = lambda key, j: "none" if lim.get(key) is None else num(lim[key][j])                # noqa: E731
+    print("  limits     joint: torque [lower, upper] N·m, velocity rad/s, acceleration rad/s², jerk rad/s³"
+          + ("" if lim.get("position_lower") is None else ", position [lower, upper] rad"))
+    for j, name in enumerate(names):
+        torque = ("none" if lim.get("torque_lower") is None
+                  else f"[{num(lim['torque_lower'][j])}, {num(lim['torque_upper'][j])}]")
+        line = (f"    {name}: torque {torque}, velocity {col('velocity', j)}, acceleration "
+                f"{col('acceleration', j)}, jerk {col('jerk', j)}")
+        if lim.get("position_lower") is not None:
+            line += f", position [{num(lim['position_lower'][j])}, {num(lim['position_upper'][j])}]"
+        print(line)
+    extra = [f"{k} {num(lim[k])}" for k in ("energy", "ee_speed") if lim.get(k) is not None]
+    if extra:
+        print(f"  limits     {', '.join(extra)}")
 
 
 def _index(args) -> int:
@@ -202,6 +224,9 @@ def build_parser() -> argparse.ArgumentParser:
     build = sub.add_parser("build", help="build (or resume) a primitive library")
     build.add_argument("--robot", required=True, help="example-robot-data name (panda, ur5) or a URDF path")
     build.add_argument("--srdf", help="SRDF with the disabled collision pairs (with a URDF)")
+    build.add_argument("--joint-limits", metavar="FILE",
+                       help="MoveIt joint_limits.yaml overriding the robot's limits per joint (e.g. "
+                            "pathgraph/data/franka_joint_limits.yaml for a Panda URDF); stored in the library")
     build.add_argument("--scene", action="append", metavar="FILE",
                        help="scene (MoveIt YAML or pathgraph JSON/YAML); colliding primitives are dropped. Given "
                             "several times: instances of a workcell (primitives free in at least one are kept)")

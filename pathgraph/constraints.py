@@ -54,15 +54,17 @@ _LIMIT_OF = {"velocity": "velocity_limit", "acceleration": "acceleration_limit",
 
 
 def stage_rows(robot: Robot, dyn: PathDynamics, names: tuple[str, ...], margin: float = 0.0) -> StageRows:
-    """Rows of the selected constraints at every grid point; limits are scaled by (1 - margin)."""
+    """Rows of the selected constraints at every grid point; limits are scaled by (1 - margin), the torque
+    bounds shrunk by ``margin`` toward the middle of [lower, upper] (Robot.scaled_torque_bounds: the same
+    for symmetric bounds, and inside the bounds when one of them excludes zero torque)."""
     scale = 1.0 - margin
     M, C, g, dq, ddq = dyn.M, dyn.C, dyn.g, dyn.dq, dyn.ddq
     P, R, W = [], [], []
-    if "torque" in names:                       # -τmax <= M u + C x + g <= τmax  (eq. 2, 3)
-        tau = scale * robot.torque_limit
+    if "torque" in names:                       # lower <= M u + C x + g <= upper  (eq. 2, 3)
+        lower, upper = robot.scaled_torque_bounds(margin)
         P += [M, -M]
         R += [C, -C]
-        W += [tau - g, tau + g]
+        W += [upper - g, g - lower]
     if "acceleration" in names:                 # -amax <= q' u + q'' x <= amax
         acc = scale * robot.acceleration_limit
         P += [dq, -dq]

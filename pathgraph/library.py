@@ -37,7 +37,24 @@ def _info(lib: LibraryFile, path) -> dict:
                              "scene_digests": params.get("scenes") or [],
                              "vertex_kinds": lib._meta_raw("vertex_kinds")},
                 "n_grid": params["n_grid"], "resolution": params["resolution"], "digest": lib.digest(),
-                "sweep": _sweep_info(lib)}
+                "sweep": _sweep_info(lib), "joint_names": params.get("joint_names"), "limits": stored_limits(params)}
+
+
+def stored_limits(params: dict) -> dict:
+    """The limits in force of a library's robot, per joint (None where it has none): ``torque_lower``,
+    ``torque_upper``, ``velocity`` (None for a joint without one), ``acceleration``, ``jerk``, and the
+    ``position_lower`` / ``position_upper`` stored (None in libraries stored before the limits were: the
+    loader's). Libraries stored before the limits were had no acceleration or jerk limit."""
+    bounds = params.get("torque_bounds")
+    tl = params.get("torque_limit")
+    lower, upper = (bounds if bounds is not None else
+                    ([-float(v) for v in tl], [float(v) for v in tl]) if tl is not None else (None, None))
+    vel = params.get("velocity_limit")
+    return {"torque_lower": lower, "torque_upper": upper,
+            "velocity": None if vel is None else [None if v == float("inf") else float(v) for v in vel],
+            "acceleration": params.get("acceleration_limit"), "jerk": params.get("jerk_limit"),
+            "position_lower": params.get("position_lower"), "position_upper": params.get("position_upper"),
+            "energy": params.get("energy_limit"), "ee_speed": params.get("ee_speed_limit")}
 
 
 def _sweep_info(lib: LibraryFile) -> dict | None:

@@ -28,7 +28,7 @@ def limit_ratio(profile, oversample: int = 10) -> float:
     plane = profile.plane
     robot = plane.robot
     tr = dense_trajectory(profile, oversample)
-    ratios = [np.max(np.abs(tr.tau) / robot.torque_limit)] if "torque" in plane.constraints else []
+    ratios = [np.max(robot.torque_ratio(tr.tau))] if "torque" in plane.constraints else []
     if "velocity" in plane.constraints:
         ratios.append(np.max(np.abs(tr.dq) / robot.velocity_limit))
     if "acceleration" in plane.constraints:

@@ -90,12 +90,19 @@ def run(n_grid: int = 1000, dt: float = 5e-4) -> PaperExample:
                         switch_graph(sw, slices.I_star))
 
 
+def _torque_text(robot) -> str:
+    """``(6.5, 3.5)`` for symmetric limits ±τmax, else the bounds ``[lower, upper]`` per joint."""
+    if robot.torque_symmetric:
+        return str(tuple(float(t) for t in robot.torque_limit))
+    return ", ".join(f"[{lo:g}, {hi:g}]" for lo, hi in zip(*robot.torque_bounds))
+
+
 def report(ex: PaperExample) -> str:
     """The §4 numbers beside the paper's."""
     f = lambda w: "empty" if w is None else f"[{w[0]:.4f}, {w[1]:.4f}]"   # noqa: E731
     sl, sw, act = ex.slices, ex.switch, ex.actuation
     lines = [
-        f"torque limits {tuple(float(t) for t in ex.robot.torque_limit)} N·m; targets X_T^A ṡ in {TARGET_A}, "
+        f"torque limits {_torque_text(ex.robot)} N·m; targets X_T^A ṡ in {TARGET_A}, "
         f"X_T^B ṡ in {TARGET_B}",
         f"switch      s_a = {sw.s_a:.5f}, s_b = {sw.s_b:.5f} (paper 0.5, 0.5); gap {sw.distance:.2e} rad",
         f"ratio       {sw.ratio:.5f} (paper {PAPER['ratio']}); at speed: {sw.at_speed}",
@@ -109,7 +116,7 @@ def report(ex: PaperExample) -> str:
         f"u_B* = {act.u_b:.3f} in [D_B, A_B] = [{act.D_b:.3f}, {act.A_b:.3f}] (eq. 24: {act.feasible}), "
         f"λ_B* = {act.lam_b:.3f}, torque step {act.torque_jump:.3f} N·m",
         f"closed loop A: {ex.on_a.outcome}, B: {ex.on_b.outcome} at ṡ = {ex.on_b.final[1]:.4f}; "
-        f"max |τ|/τmax {max(ex.on_a.torque_ratio(ex.robot.torque_limit), ex.on_b.torque_ratio(ex.robot.torque_limit)):.4f}",
+        f"max |τ|/τmax {max(ex.on_a.torque_ratio(ex.robot), ex.on_b.torque_ratio(ex.robot)):.4f}",
     ]
     return "\n".join(lines)
 

@@ -53,13 +53,22 @@ def plot_phase_plane(ras, profiles=(), ax=None, title: str | None = None):
     return ax
 
 
+def _torque_fraction(robot, tau):
+    """τ as a signed fraction of its bounds: (τ - mid) / half-width of [lower, upper], ±1 at the bounds
+    (τ / τmax for symmetric bounds)."""
+    lower, upper = robot.torque_bounds
+    if robot.torque_symmetric:
+        return tau / upper
+    return (tau - 0.5 * (lower + upper)) / (0.5 * (upper - lower))
+
+
 def plot_limits(traj, robot, axes=None):
     """Joint velocities and torques over time as fractions of their limits."""
     if axes is None:
         _, axes = plt.subplots(2, 1, sharex=True)
     for j, name in enumerate(traj.joint_names):
         axes[0].plot(traj.t, traj.dq[:, j] / robot.velocity_limit[j], lw=1, label=name)
-        axes[1].plot(traj.t, traj.tau[:, j] / robot.torque_limit[j], lw=1, label=name)
+        axes[1].plot(traj.t, _torque_fraction(robot, traj.tau)[:, j], lw=1, label=name)
     for ax, what in zip(axes, ("q̇ / q̇max", "τ / τmax")):
         ax.axhline(1, color="k", ls="--", lw=0.8)
         ax.axhline(-1, color="k", ls="--", lw=0.8)
@@ -95,7 +104,7 @@ def plot_plan(plan, robot, out: str) -> str:
     tr = plan.trajectory
     for ax, values, limit, label in ((axes[1], tr.q, None, "q [rad]"),
                                      (axes[2], tr.dq / robot.velocity_limit, 1.0, "q̇ / limit"),
-                                     (axes[3], tr.tau / robot.torque_limit, 1.0, "τ / limit")):
+                                     (axes[3], _torque_fraction(robot, tr.tau), 1.0, "τ / limit")):
         for j in range(values.shape[1]):
             ax.plot(tr.t, values[:, j], lw=1, label=robot.joint_names[j])
         if limit is not None:

@@ -17,6 +17,25 @@ from .errors import RobotError
 #: printed I_A = [0, 5.75]. Gravity alone needs at most 1.47 and 0.49 N·m.
 PLANAR_2LINK_TORQUE_LIMIT = (6.5, 3.5)
 
+#: Franka Emika Panda: the published joint limits (libfranka ``rate_limiting.h``; Franka's "Robot and interface
+#: specifications"), the defaults of ``Robot.from_example("panda")``.
+PANDA_LIMITS = {
+    "position_lower": (-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973),
+    "position_upper": (2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973),
+    "velocity_limit": (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61),
+    "acceleration_limit": (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0),
+    "jerk_limit": (7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0),
+    "torque_limit": (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0),
+}
+#: Universal Robots UR5: torque (ur_description joint_limits.yaml) and speed (180 °/s, the UR5 technical
+#: specifications) limits, the defaults of ``Robot.from_example("ur5")``; UR publishes no acceleration limit.
+UR5_LIMITS = {
+    "velocity_limit": (np.pi,) * 6,
+    "torque_limit": (150.0, 150.0, 150.0, 28.0, 28.0, 28.0),
+}
+#: Franka's limits as a MoveIt joint_limits.yaml (for a Panda URDF such as MotionBenchMaker's).
+FRANKA_JOINT_LIMITS = str(_FsPath(__file__).resolve().parent / "data" / "franka_joint_limits.yaml")
+
 _THREADS = max(1, min(os.cpu_count() or 1, 8))
 
 
@@ -126,8 +145,9 @@ class Robot:
     # ----------------------------------------------------------------- construction
     @classmethod
     def from_urdf(cls, urdf: str | os.PathLike, srdf: str | os.PathLike | None = None,
-                  package_dirs=None, **limits) -> "Robot":
-        """Load a URDF file (limits from its ``<limit>`` tags unless given in ``limits``)."""
+                  package_dirs=None, joint_limits: str | os.PathLike | None = None, **limits) -> "Robot":
+        """Load a URDF file: limits from its ``<limit>`` tags, overridden per joint by ``joint_limits`` (a
+        MoveIt ``joint_limits.yaml``, see :func:`read_joint_limits`), overridden by keywords in ``limits``."""
         if not isinstance(urdf, (str, os.PathLike)):
             raise RobotError(f"urdf must be a file path, got {urdf!r}")
         path = _FsPath(urdf)
@@ -147,11 +167,36 @@ class Robot:
         if srdf is not None and not _FsPath(srdf).is_file():
             raise RobotError(f"SRDF file not found: {srdf}")
         limits.setdefault("name", path.stem)
+        if joint_limits is not None:
+            base = cls(model, collision_model=collision, srdf=None if srdf is None else str(srdf), **limits)
+            limits = _merge(read_joint_limits(joint_limits, base, _urdf_joint_names(path)), limits)
         return cls(model, collision_model=collision, srdf=None if srdf is None else str(srdf), **limits)
 
     @classmethod
-    def from_example(cls, name: str, **limits) -> "Robot":
-        """A robot of example-robot-data: ``"panda"`` (7 arm joints, fingers locked) or ``"ur5"`` (and others)."""
+    def from_example(cls, name: str, joint_limits: str | os.PathLike | None = None, **limits) -> "Robot":
+        """A robot of example-robot-data: ``"panda"`` (7 arm joints, fingers locked) or ``"ur5"`` (and others),
+        with its manufacturer's published limits (below), overridden per joint by ``joint_limits`` (a MoveIt
+        ``joint_limits.yaml``, :func:`read_joint_limits`), overridden by keywords in ``limits``.
+
+        ``"panda"``: Franka Emika's published joint limits (libfranka ``include/franka/rate_limiting.h``,
+        ``kMaxJointVelocity`` / ``kMaxJointAcceleration`` / ``kMaxJointJerk`` / ``kMaxTorque``, and Franka's
+        "Robot and interface specifications" page, which gives the same figures), ``PANDA_LIMITS``:
+        position [-2.8973, 2.8973], [-1.7628, 1.7628], [-2.8973, 2.8973], [-3.0718, -0.0698],
+        [-2.8973, 2.8973], [-0.0175, 3.7525], [-2.8973, 2.8973] rad (the same as example-robot-data's URDF);
+        velocity 2.175 (joints 1-4), 2.61 (5-7) rad/s; acceleration 15, 7.5, 10, 12.5, 15, 20, 20 rad/s²;
+        jerk 7500, 3750, 5000, 6250, 7500, 10000, 10000 rad/s³; torque ±87 (1-4), ±12 (5-7) N·m.
+        The same figures ship as a MoveIt file, ``FRANKA_JOINT_LIMITS`` (pathgraph/data/franka_joint_limits.yaml).
+
+        ``"ur5"``: Universal Robots' UR5 (CB3; the e-Series UR5e has the same figures), ``UR5_LIMITS``:
+        velocity π rad/s (180 °/s) for every joint (the UR5 technical specifications, and ur_description's
+        ``config/ur5/joint_limits.yaml``); torque ±150 (base, shoulder, elbow), ±28 (wrists) N·m
+        (ur_description's ``joint_limits.yaml`` ``max_effort``; the e-Series spec sheets give 150 / 150 / 150 /
+        28 / 28 / 28); position ±2π (±360°, the spec) except the elbow ±π (ur_description limits it so the
+        arm cannot fold through itself: example-robot-data's URDF). No acceleration or jerk limit: UR
+        publishes none per joint (the controller's joint acceleration is a parameter of each move command,
+        not a robot limit), so ``acceleration_limit`` and ``jerk_limit`` are None. Other example robots keep
+        their URDF's limits.
+        """
         try:
             import example_robot_data as erd
         except ImportError:  # pragma: no cover - a dependency
@@ -169,9 +214,14 @@ class Robot:
             limits.setdefault("ee_frame", "panda_hand_tcp" if model.existFrame("panda_hand_tcp") else "panda_hand")
         elif key.startswith("ur"):
             limits.setdefault("ee_frame", "tool0")
-        srdf = _example_srdf(key)
+        srdf, urdf = _example_files(key)
         limits.setdefault("name", key)
-        return cls(model, collision_model=collision, srdf=srdf, **limits)
+        published = {"panda": PANDA_LIMITS, "ur5": UR5_LIMITS}.get(key, {})
+        if joint_limits is not None:
+            base = cls(model, collision_model=collision, srdf=srdf, **_merge(published, limits))
+            known = _urdf_joint_names(urdf) if urdf else [wrapper.model.names[i] for i in range(1, wrapper.model.njoints)]
+            published = read_joint_limits(joint_limits, base, known, defaults=published)
+        return cls(model, collision_model=collision, srdf=srdf, **_merge(published, limits))
 
     @classmethod
     def planar_2link(cls, **limits) -> "Robot":
@@ -245,6 +295,39 @@ class Robot:
                              f"{self.joint_names[j]} has [{out[0][j]:.6g}, {out[1][j]:.6g}]")
         return out[0], out[1]
 
+    def scaled_torque_bounds(self, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """The torque bounds shrunk by ``margin`` toward the middle of each joint's interval.
+
+        [lower, upper] -> [mid - (1 - margin) h, mid + (1 - margin) h] with mid = (lower + upper)/2 and
+        h = (upper - lower)/2: symmetric bounds become ±(1 - margin) τmax (as every other limit is scaled);
+        a bound that excludes zero (say [2, 10] N·m) shrinks inside itself ([2.4, 9.6] at margin 0.1) —
+        scaling both ends by (1 - margin) would loosen its lower end. margin = 0 gives the bounds exactly.
+        """
+        lower, upper = self.torque_bounds
+        if margin == 0.0:
+            return lower, upper
+        if self.torque_symmetric:             # the same arithmetic as always: ±(1 - margin) τmax
+            tau = (1.0 - margin) * upper
+            return -tau, tau
+        half = 0.5 * (upper - lower)
+        return lower + margin * half, upper - margin * half
+
+    def torque_ratio(self, tau) -> np.ndarray:
+        """|τ - mid| / h per sample and joint (mid, h: middle and half-width of [lower, upper]): <= 1 exactly
+        when lower <= τ <= upper, 1 at a bound, 1 - margin at the bounds ``scaled_torque_bounds(margin)``.
+        For symmetric bounds |τ| / τmax."""
+        tau = np.asarray(tau, dtype=float)
+        lower, upper = self.torque_bounds
+        if self.torque_symmetric:
+            return np.abs(tau) / upper
+        return np.abs(tau - 0.5 * (lower + upper)) / (0.5 * (upper - lower))
+
+    def torque_violation(self, tau) -> tuple[np.ndarray, np.ndarray]:
+        """(below, above): lower - τ and τ - upper where positive (N·m), else 0, per sample and joint."""
+        tau = np.asarray(tau, dtype=float)
+        lower, upper = self.torque_bounds
+        return np.maximum(lower - tau, 0.0), np.maximum(tau - upper, 0.0)
+
     def _scalar_limit(self, value, name: str) -> float | None:
         if value is None:
             return None
@@ -270,6 +353,16 @@ class Robot:
         if kwargs.get("torque_limit") is not None and kwargs.get("torque_bounds") is not None:
             raise RobotError(f"robot {self.name!r}: give torque_limit or torque_bounds, not both")
         return Robot(self.model, **kwargs)
+
+    def limit_params(self) -> dict:
+        """Every limit as JSON-able lists (what a library stores; :func:`limits_from_params` reads it back)."""
+        arr = lambda a: None if a is None else [float(v) for v in a]     # noqa: E731
+        return {"torque_limit": arr(self.torque_limit), "torque_bounds": [arr(self.torque_bounds[0]),
+                                                                          arr(self.torque_bounds[1])],
+                "velocity_limit": arr(self.velocity_limit), "acceleration_limit": arr(self.acceleration_limit),
+                "jerk_limit": arr(self.jerk_limit), "position_lower": arr(self.position_lower),
+                "position_upper": arr(self.position_upper), "energy_limit": self.energy_limit,
+                "ee_speed_limit": self.ee_speed_limit, "ee_frame": self.ee_frame}
 
     @property
     def available_constraints(self) -> tuple[str, ...]:
@@ -381,12 +474,200 @@ class Robot:
         return f"Robot({self.name!r}, dof={self.dof}, constraints={self.available_constraints})"
 
 
-def _example_srdf(key: str) -> str | None:
-    """Path of the SRDF that example-robot-data ships for ``key``, if any."""
+def limits_from_params(params: dict) -> dict:
+    """Robot keywords of the limits stored in a library's parameters (Robot.limit_params).
+
+    Libraries stored before the limits were (a ``torque_limit`` and a ``velocity_limit`` only) were built
+    for robots without acceleration or jerk limits, with the loader's position limits: an absent
+    acceleration/jerk key gives None (no such limit), absent positions keep the loader's."""
+    out = {"velocity_limit": params["velocity_limit"],
+           "acceleration_limit": params.get("acceleration_limit"), "jerk_limit": params.get("jerk_limit")}
+    if params.get("torque_bounds") is not None:
+        out["torque_bounds"] = tuple(params["torque_bounds"])
+    else:
+        out["torque_limit"] = params["torque_limit"]
+    for key in ("position_lower", "position_upper", "energy_limit", "ee_speed_limit", "ee_frame"):
+        if params.get(key) is not None:
+            out[key] = params[key]
+    return out
+
+
+def _example_files(key: str) -> tuple[str | None, str | None]:
+    """Paths of the SRDF and URDF that example-robot-data ships for ``key``, where it has them."""
     import example_robot_data as erd
     try:
         loader = erd.ROBOTS[key]()
-        path = getattr(loader, "srdf_path", None)
     except Exception:
-        return None
-    return str(path) if path and _FsPath(path).is_file() else None
+        return None, None
+    out = []
+    for attr in ("srdf_path", "df_path"):
+        path = getattr(loader, attr, None)
+        out.append(str(path) if path and _FsPath(path).is_file() else None)
+    return out[0], out[1]
+
+
+def _example_srdf(key: str) -> str | None:
+    """Path of the SRDF that example-robot-data ships for ``key``, if any."""
+    return _example_files(key)[0]
+
+
+def _merge(defaults: dict, given: dict) -> dict:
+    """Robot keywords ``given`` over ``defaults``; either torque form given replaces both default forms."""
+    out = dict(defaults)
+    if "torque_limit" in given or "torque_bounds" in given:
+        out.pop("torque_limit", None)
+        out.pop("torque_bounds", None)
+    out.update(given)
+    return out
+
+
+def _urdf_joint_names(urdf) -> list[str]:
+    """Names of every ``<joint>`` of a URDF file (fixed ones included); [] if it cannot be parsed."""
+    import xml.etree.ElementTree as ET
+    try:
+        root = ET.parse(str(urdf)).getroot()
+    except (ET.ParseError, OSError):
+        return []
+    return [j.get("name") for j in root.iter("joint") if j.get("name")]
+
+
+# ----------------------------------------------------------------------------- MoveIt joint_limits.yaml
+_LIMIT_KEYS = {      # yaml key -> (has_* flag, Robot keyword)
+    "max_velocity": ("has_velocity_limits", "velocity_limit"),
+    "max_acceleration": ("has_acceleration_limits", "acceleration_limit"),
+    "max_jerk": ("has_jerk_limits", "jerk_limit"),
+    "max_effort": ("has_effort_limits", "torque_limit"),
+}
+#: Per-joint keys of ros2_control / MoveIt 2 files that pathgraph accepts and does not use.
+_UNUSED_JOINT_KEYS = {"has_deceleration_limits", "max_deceleration", "angle_wraparound", "has_soft_limits",
+                      "k_position", "k_velocity", "soft_lower_limit", "soft_upper_limit", "min_velocity"}
+#: Top-level keys besides ``joint_limits``: MoveIt's request scaling defaults (ignored, see read_joint_limits)
+#: and pilz's Cartesian limits (not joint limits).
+_UNUSED_TOP_KEYS = {"default_velocity_scaling_factor", "default_acceleration_scaling_factor", "cartesian_limits"}
+
+
+def read_joint_limits(file, robot: "Robot", known_joints=(), defaults: dict | None = None) -> dict:
+    """The limits of a MoveIt ``joint_limits.yaml`` as Robot keywords (full per-joint arrays), on top of
+    ``robot``'s own limits.
+
+    The file has a top-level ``joint_limits:`` mapping joint name -> ``{has_velocity_limits, max_velocity,
+    has_acceleration_limits, max_acceleration, has_jerk_limits, max_jerk}`` (MoveIt), optionally
+    ``has_effort_limits`` / ``max_effort`` and ``has_position_limits`` / ``min_position`` / ``max_position``
+    (MoveIt 2, ros2_control). Per joint, a ``has_*: true`` limit replaces the robot's; ``has_*: false``
+    means none: no velocity limit (inf) for that joint, no acceleration (jerk) limit — which must then hold
+    for every joint, as the robot's ``acceleration_limit`` is one array or None; a torque and a position
+    range the robot always has, so ``has_effort_limits`` / ``has_position_limits: false`` keep the URDF's.
+    A ``max_*`` without its ``has_*`` flag applies. Joints the model does not move (fixed joints, locked
+    fingers: any joint of ``known_joints``, the URDF's) are ignored; any other name is an error.
+
+    ``default_velocity_scaling_factor`` / ``default_acceleration_scaling_factor``: MoveIt scales each planning
+    request by them (a request default, not a robot limit); pathgraph plans at the limits themselves, so
+    they are ignored (scale the limits with ``Robot.with_limits`` to plan slower).
+    Any fault — missing file, malformed YAML, unknown joint or key, a limit that is not a positive finite
+    number — is one RobotError line naming the file.
+    """
+    import yaml
+    where = str(file)
+    if not isinstance(file, (str, os.PathLike)):
+        raise RobotError(f"joint_limits must be a file path, got {file!r}")
+    if not _FsPath(file).is_file():
+        raise RobotError(f"joint limits file not found: {where}")
+    try:
+        with open(file, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" (line {mark.line + 1})" if mark is not None else ""
+        raise RobotError(f"{where}: malformed YAML{at}: {getattr(exc, 'problem', None) or exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RobotError(f"cannot read joint limits file {where}: {exc}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("joint_limits"), dict):
+        raise RobotError(f"{where}: a MoveIt joint_limits.yaml needs a top-level 'joint_limits:' mapping of "
+                         "joint names to limits")
+    extra = [k for k in doc if k != "joint_limits" and k not in _UNUSED_TOP_KEYS]
+    if extra:
+        raise RobotError(f"{where}: unknown top-level key {extra[0]!r} (expected joint_limits, "
+                         f"{', '.join(sorted(_UNUSED_TOP_KEYS))})")
+    dof, names = robot.dof, robot.joint_names
+    lower, upper = (np.array(b, dtype=float) for b in robot.torque_bounds)
+    arrays = {"velocity_limit": np.array(robot.velocity_limit, dtype=float),
+              "position_lower": np.array(robot.position_lower, dtype=float),
+              "position_upper": np.array(robot.position_upper, dtype=float)}
+    for key in ("acceleration_limit", "jerk_limit"):
+        given = getattr(robot, key)
+        arrays[key] = np.full(dof, np.nan) if given is None else np.array(given, dtype=float)
+    torque = np.full(dof, np.nan)              # NaN: keep the robot's bounds for that joint
+    known = set(known_joints)
+
+    def number(joint, key, value, positive=True):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise RobotError(f"{where}: {joint}.{key} must be a number, got {value!r}")
+        v = float(value)
+        if not np.isfinite(v) or (positive and v <= 0):
+            raise RobotError(f"{where}: {joint}.{key} must be {'positive and ' if positive else ''}finite, got {value!r}")
+        return v
+
+    for joint, entry in doc["joint_limits"].items():
+        joint = str(joint)
+        if joint not in names:
+            if joint in known:
+                continue                       # fixed or locked in this model: not moved, nothing to limit
+            raise RobotError(f"{where}: joint {joint!r} is not a joint of robot {robot.name!r} "
+                             f"(its joints: {', '.join(names)})")
+        if entry is None:
+            continue
+        if not isinstance(entry, dict):
+            raise RobotError(f"{where}: the limits of {joint} must be a mapping, got {entry!r}")
+        allowed = {k for pair in _LIMIT_KEYS.items() for k in (pair[0], pair[1][0])} | _UNUSED_JOINT_KEYS | {
+            "has_position_limits", "min_position", "max_position"}
+        bad = [k for k in entry if k not in allowed]
+        if bad:
+            raise RobotError(f"{where}: unknown key {joint}.{bad[0]} (MoveIt keys: has_velocity_limits, "
+                             "max_velocity, has_acceleration_limits, max_acceleration, has_jerk_limits, max_jerk, "
+                             "has_effort_limits, max_effort, has_position_limits, min_position, max_position)")
+        for flag in [k for k in entry if k.startswith("has_")]:
+            if not isinstance(entry[flag], bool):
+                raise RobotError(f"{where}: {joint}.{flag} must be true or false, got {entry[flag]!r}")
+        j = names.index(joint)
+        for key, (flag, kw) in _LIMIT_KEYS.items():
+            has = entry.get(flag, key in entry)
+            if not has:
+                if flag in entry and kw == "velocity_limit":
+                    arrays[kw][j] = np.inf
+                elif flag in entry and kw in ("acceleration_limit", "jerk_limit"):
+                    arrays[kw][j] = np.nan
+                continue
+            if key not in entry:
+                raise RobotError(f"{where}: {joint}.{flag} is true but {key} is missing")
+            v = number(joint, key, entry[key])
+            if kw == "torque_limit":
+                torque[j] = v
+            else:
+                arrays[kw][j] = v
+        if entry.get("has_position_limits", "min_position" in entry or "max_position" in entry):
+            lo = number(joint, "min_position", entry.get("min_position"), positive=False)
+            hi = number(joint, "max_position", entry.get("max_position"), positive=False)
+            if lo >= hi:
+                raise RobotError(f"{where}: {joint}: min_position {lo:g} must be below max_position {hi:g}")
+            arrays["position_lower"][j], arrays["position_upper"][j] = lo, hi
+    out = dict(defaults or {})
+    out["velocity_limit"] = arrays["velocity_limit"]
+    out["position_lower"], out["position_upper"] = arrays["position_lower"], arrays["position_upper"]
+    for kw, what in (("acceleration_limit", "max_acceleration"), ("jerk_limit", "max_jerk")):
+        arr = arrays[kw]
+        missing = np.isnan(arr)
+        if missing.all():
+            out[kw] = None
+        elif missing.any():
+            raise RobotError(f"{where}: {what} is given for some joints but not for "
+                             f"{names[int(np.flatnonzero(missing)[0])]}: give it for every moved joint or for none")
+        else:
+            out[kw] = arr
+    if np.any(np.isfinite(torque)):
+        if robot.torque_symmetric:
+            out.pop("torque_bounds", None)
+            out["torque_limit"] = np.where(np.isnan(torque), upper, torque)
+        else:
+            out.pop("torque_limit", None)
+            out["torque_bounds"] = (np.where(np.isnan(torque), lower, -torque), np.where(np.isnan(torque), upper, torque))
+    return out

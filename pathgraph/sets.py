@@ -261,19 +261,29 @@ def _empty_reason(plane: PhasePlane, i: int, target, s_target: float) -> str:
     s = plane.s[i]
     if plane.x_adm_lo[i] > plane.x_adm_hi[i]:
         g = plane.dynamics.g[i]
-        tau = plane.robot.torque_limit * (1 - plane.margin)
+        lower, upper = plane.robot.scaled_torque_bounds(plane.margin)
         M = plane.dynamics.M[i]
-        over = np.flatnonzero((np.abs(g) > tau) & (np.abs(M) <= 1e-9 * max(1.0, float(np.abs(M).max()))))
+        outside = (g > upper) | (g < lower)        # at rest τ = g: gravity alone breaks a bound
+        over = np.flatnonzero(outside & (np.abs(M) <= 1e-9 * max(1.0, float(np.abs(M).max()))))
         if over.size == 0:
-            over = np.flatnonzero(np.abs(g) > tau)
+            over = np.flatnonzero(outside)
         if over.size:
-            j = int(over[np.argmax(np.abs(g[over]) / tau[over])])
+            excess = np.maximum(g - upper, lower - g)
+            j = int(over[np.argmax(excess[over] / (upper[over] - lower[over]))])
             return (f"the limits admit no motion at s = {s:.4g}: torque limits cannot hold the arm against "
-                    f"gravity ({plane.robot.joint_names[j]} needs |g| = {abs(g[j]):.4g} N·m, limit {tau[j]:.4g})")
+                    f"gravity ({plane.robot.joint_names[j]} needs g = {g[j]:.4g} N·m, "
+                    f"{_bounds_text(lower[j], upper[j])})")
         return (f"the limits admit no motion at s = {s:.4g}: no path acceleration satisfies all "
                 f"{', '.join(plane.constraints)} limits there at any speed")
     return (f"no state at s = {s:.4g} can reach ṡ in [{target[0]:.4g}, {target[1]:.4g}] at s = {s_target:g} "
             f"within the {', '.join(plane.constraints)} limits")
+
+
+def _bounds_text(lower: float, upper: float) -> str:
+    """``limit 87`` for symmetric bounds (as messages always said), ``bounds [2, 10]`` otherwise."""
+    if lower == -upper:
+        return f"limit {upper:.4g}"
+    return f"bounds [{lower:.4g}, {upper:.4g}]"
 
 
 # ----------------------------------------------------------------------------- construction

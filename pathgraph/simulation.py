@@ -31,9 +31,13 @@ class SimulationResult:
     def final(self) -> tuple[float, float]:
         return float(self.s[-1]), float(self.sd[-1])
 
-    def torque_ratio(self, limit: np.ndarray, feedforward: bool = False) -> float:
-        """Largest |τ_j| / τmax_j over the run (of the commanded or of the feedforward torque)."""
-        return float(np.max(np.abs(self.tau_ff if feedforward else self.tau) / limit))
+    def torque_ratio(self, limit, feedforward: bool = False) -> float:
+        """Largest |τ_j| / τmax_j over the run (of the commanded or of the feedforward torque). ``limit``: the
+        symmetric τmax, or a Robot (its bounds: Robot.torque_ratio, 1 at a bound of [lower, upper])."""
+        tau = self.tau_ff if feedforward else self.tau
+        if hasattr(limit, "torque_ratio"):
+            return float(np.max(limit.torque_ratio(tau)))
+        return float(np.max(np.abs(tau) / limit))
 
 
 def _project(path, q: np.ndarray, s: float, iterations: int = 3) -> float:

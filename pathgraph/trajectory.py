@@ -63,8 +63,9 @@ class Trajectory:
         return cls(t, s, sd, sdd, q, dq, ddq, tau, tuple(robot.joint_names))
 
     def limit_ratio(self, robot) -> dict[str, float]:
-        """Largest |value| / limit over samples and joints, for torque, velocity and acceleration."""
-        out = {"torque": float(np.max(np.abs(self.tau) / robot.torque_limit))}
+        """Largest |value| / limit over samples and joints, for torque, velocity and acceleration (torque:
+        Robot.torque_ratio, |τ - mid| / half-width of [lower, upper]; 1 at a bound)."""
+        out = {"torque": float(np.max(robot.torque_ratio(self.tau)))}
         out["velocity"] = float(np.max(np.abs(self.dq) / robot.velocity_limit))
         if robot.acceleration_limit is not None:
             out["acceleration"] = float(np.max(np.abs(self.ddq) / robot.acceleration_limit))

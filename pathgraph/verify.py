@@ -101,15 +101,21 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
     record("position_limits", over <= 1e-9, over, 0.0, f"joint position outside its limits by {over:.3g} rad")
     tau = robot.rnea(q, dq, ddq)
     names = ["torque", "velocity"]
-    vals = [np.abs(tau) / robot.torque_limit, np.abs(dq) / robot.velocity_limit]
+    # torque: |τ - mid| / half-width of [lower, upper] (Robot.torque_ratio), <= 1 exactly inside the bounds
+    # (|τ| / τmax for symmetric bounds), so a bound that excludes zero torque is checked on its own side
+    vals = [robot.torque_ratio(tau), np.abs(dq) / robot.velocity_limit]
     if robot.acceleration_limit is not None:
         names.append("acceleration")
         vals.append(np.abs(ddq) / robot.acceleration_limit)
     for name, ratio in zip(names, vals):
         k = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         r = float(ratio[k])
-        record(f"{name}_limits", r <= 1.0 + tolerance, r, 1.0 + tolerance,
-               f"{name} {r:.4f} x its limit at t = {t[k[0]]:.4f} s, joint {robot.joint_names[k[1]]}", at=t[k[0]])
+        detail = f"{name} {r:.4f} x its limit at t = {t[k[0]]:.4f} s, joint {robot.joint_names[k[1]]}"
+        if name == "torque" and not robot.torque_symmetric:
+            lo, hi = robot.torque_bounds[0][k[1]], robot.torque_bounds[1][k[1]]
+            detail = (f"torque {tau[k]:.4g} N·m outside [{lo:.4g}, {hi:.4g}] at t = {t[k[0]]:.4f} s, joint "
+                      f"{robot.joint_names[k[1]]} ({r:.4f} x the half-range from the middle)")
+        record(f"{name}_limits", r <= 1.0 + tolerance, r, 1.0 + tolerance, detail, at=t[k[0]])
     # joins: q and q̇ continuous where one piece hands over to the next
     worst_q = worst_v = 0.0
     for tj, qa, va, qb, vb in joins:

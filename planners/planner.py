@@ -166,12 +166,14 @@ class Planner:
         else:
             q = self.robot.check_configuration(value, name)
         g = self.robot.rnea(q[None], np.zeros((1, q.size)), np.zeros((1, q.size)))[0]
-        over = np.abs(g) > self.robot.torque_limit
+        lower, upper = self.robot.torque_bounds
+        over = (g < lower) | (g > upper)            # at rest τ = g(q): it must lie in [lower, upper]
         if np.any(over):
             j = int(np.flatnonzero(over)[0])
+            limit = (f"limit {upper[j]:.4g}" if self.robot.torque_symmetric
+                     else f"bounds [{lower[j]:.4g}, {upper[j]:.4g}]")
             raise InfeasibleError(f"the torque limits cannot hold the robot against gravity at the {name}: "
-                                  f"{self.robot.joint_names[j]} needs |g| = {abs(g[j]):.4g} N·m, limit "
-                                  f"{self.robot.torque_limit[j]:.4g}")
+                                  f"{self.robot.joint_names[j]} needs g = {g[j]:.4g} N·m, {limit}")
         if not checker.is_valid(q):
             pairs = checker.colliding_pairs(q)
             what = ", ".join(f"{a}-{b}" for a, b in pairs[:3]) or "outside the limits"
@@ -717,9 +719,10 @@ class Planner:
         tau = robot.rnea(q[None], z, z)
         traj = Trajectory(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), q[None].copy(), z, z, tau,
                           tuple(robot.joint_names))
-        ok = bool(np.all(np.abs(tau[0]) <= robot.torque_limit))
+        lower, upper = robot.torque_bounds
+        ok = bool(np.all((lower <= tau[0]) & (tau[0] <= upper)))
         cert = Certificate(ok, None if ok else "the robot cannot hold the start against gravity",
-                           {"torque_limits": {"passed": ok, "value": float(np.max(np.abs(tau[0]) / robot.torque_limit)),
+                           {"torque_limits": {"passed": ok, "value": float(np.max(robot.torque_ratio(tau[0]))),
                                               "limit": 1.0}}, 1)
         return Plan(ok, cert.reason, self._names, q, q.copy(), (), traj, (), cert, "empty", query.options.dt,
                     query.done())

@@ -58,7 +58,7 @@ def random_spline(robot: pg.Robot, seed: int, n_waypoints: int = 5, spread: floa
 
 def toppra_instance(robot: pg.Robot, path, grid: np.ndarray, constraints=("torque", "velocity"),
                     discretization: str = "collocation"):
-    """toppra's TOPPRA with the same torque/velocity limits, rnea as inverse dynamics, seidel solver."""
+    """toppra's TOPPRA with the same torque bounds (lower, upper) and velocity limits, rnea as inverse dynamics, seidel solver."""
     import toppra as ta
     import toppra.constraint as tc
     data = robot.model.createData()
@@ -72,7 +72,7 @@ def toppra_instance(robot: pg.Robot, path, grid: np.ndarray, constraints=("torqu
     if "velocity" in constraints:
         cons.append(tc.JointVelocityConstraint(np.stack([-robot.velocity_limit, robot.velocity_limit], 1)))
     if "torque" in constraints:
-        tq = tc.JointTorqueConstraint(inv_dyn, np.stack([-robot.torque_limit, robot.torque_limit], 1),
+        tq = tc.JointTorqueConstraint(inv_dyn, np.stack(robot.torque_bounds, 1),
                                       np.zeros(robot.dof), discretization_scheme=kind)
         cons.append(tq)
     return ta.algorithm.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel",
