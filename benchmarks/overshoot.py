@@ -36,9 +36,10 @@ def main() -> None:
         for disc in ("collocation", "interpolation"):
             worst_t = worst_v = 0.0
             for p in paths:
-                prof = pg.reach_avoid_set(robot, p, n_grid=n, discretization=disc).time_optimal()
+                prof = pg.reach_avoid_set(robot, p, n_grid=n, discretization=disc,
+                                          constraints=("torque", "velocity")).time_optimal()
                 tr = dense_trajectory(prof, args.oversample)
-                worst_t = max(worst_t, float(np.max(np.abs(tr.tau) / robot.torque_limit)))
+                worst_t = max(worst_t, float(np.max(robot.torque_ratio(tr.tau))))
                 worst_v = max(worst_v, float(np.max(np.abs(tr.dq) / robot.velocity_limit)))
             row += [worst_t, worst_v]
         print(f"{n:>6} {row[0]:>19.4f} {row[1]:>9.4f} {row[2]:>21.4f} {row[3]:>9.4f}", flush=True)

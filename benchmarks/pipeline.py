@@ -9,8 +9,9 @@
 3. toppra 0.6 (``solver_wrapper="seidel"``, ``ParametrizeConstAccel``): a cubic spline through the
    simplified waypoints (``ta.SplineInterpolator``, knots at the cumulative joint-space chord length,
    not-a-knot ends), ``n_grid + 1`` equally spaced gridpoints, ``JointVelocityConstraint`` and
-   ``JointTorqueConstraint`` (toppra's default collocation, inverse dynamics ``robot.rnea``, no friction)
-   with the robot's limits; the trajectory starts and ends at rest.
+   ``JointTorqueConstraint`` (toppra's default collocation, inverse dynamics ``robot.rnea``, no friction;
+   the robot's lower/upper torque bounds), and ``JointAccelerationConstraint`` where the robot has an
+   acceleration limit, with the robot's limits; the trajectory starts and ends at rest.
 
 toppra's spline between the waypoints is not collision-checked by anyone in this pipeline: the waypoints'
 polyline is collision-free, the curve through them may cut corners. So the result also reports
@@ -83,9 +84,12 @@ def toppra_parameterize(robot, waypoints: np.ndarray, n_grid: int = 100) -> dict
         return robot.rnea(q, v, a)[0]
 
     vlim = np.stack([-robot.velocity_limit, robot.velocity_limit], axis=1)
-    tlim = np.stack([-robot.torque_limit, robot.torque_limit], axis=1)
+    tlim = np.stack(robot.torque_bounds, axis=1)           # (dof, 2): lower, upper (asymmetric bounds too)
     constraints = [tc.JointVelocityConstraint(vlim),
                    tc.JointTorqueConstraint(inv_dyn, tlim, np.zeros(robot.dof))]
+    if robot.acceleration_limit is not None:               # the same limits as pathgraph's default sets
+        alim = np.stack([-robot.acceleration_limit, robot.acceleration_limit], axis=1)
+        constraints.append(tc.JointAccelerationConstraint(alim))
     out["path"], out["gridpoints"] = path, grid
     try:
         instance = ta.algorithm.TOPPRA(constraints, path, gridpoints=grid, solver_wrapper="seidel",

@@ -271,19 +271,19 @@ def _empty_reason(plane: PhasePlane, i: int, target, s_target: float) -> str:
             excess = np.maximum(g - upper, lower - g)
             j = int(over[np.argmax(excess[over] / (upper[over] - lower[over]))])
             return (f"the limits admit no motion at s = {s:.4g}: torque limits cannot hold the arm against "
-                    f"gravity ({plane.robot.joint_names[j]} needs g = {g[j]:.4g} N·m, "
-                    f"{_bounds_text(lower[j], upper[j])})")
+                    f"gravity ({plane.robot.joint_names[j]} needs {_need_text(g[j], lower[j], upper[j])})")
         return (f"the limits admit no motion at s = {s:.4g}: no path acceleration satisfies all "
                 f"{', '.join(plane.constraints)} limits there at any speed")
     return (f"no state at s = {s:.4g} can reach ṡ in [{target[0]:.4g}, {target[1]:.4g}] at s = {s_target:g} "
             f"within the {', '.join(plane.constraints)} limits")
 
 
-def _bounds_text(lower: float, upper: float) -> str:
-    """``limit 87`` for symmetric bounds (as messages always said), ``bounds [2, 10]`` otherwise."""
+def _need_text(g: float, lower: float, upper: float) -> str:
+    """``|g| = 1.47 N·m, limit 0.5`` for symmetric bounds (as messages always said), else
+    ``g = 1.47 N·m, bounds [-0.5, 0.6]``."""
     if lower == -upper:
-        return f"limit {upper:.4g}"
-    return f"bounds [{lower:.4g}, {upper:.4g}]"
+        return f"|g| = {abs(g):.4g} N·m, limit {upper:.4g}"
+    return f"g = {g:.4g} N·m, bounds [{lower:.4g}, {upper:.4g}]"
 
 
 # ----------------------------------------------------------------------------- construction

@@ -170,10 +170,10 @@ class Planner:
         over = (g < lower) | (g > upper)            # at rest τ = g(q): it must lie in [lower, upper]
         if np.any(over):
             j = int(np.flatnonzero(over)[0])
-            limit = (f"limit {upper[j]:.4g}" if self.robot.torque_symmetric
-                     else f"bounds [{lower[j]:.4g}, {upper[j]:.4g}]")
+            need = (f"|g| = {abs(g[j]):.4g} N·m, limit {upper[j]:.4g}" if self.robot.torque_symmetric
+                    else f"g = {g[j]:.4g} N·m, bounds [{lower[j]:.4g}, {upper[j]:.4g}]")
             raise InfeasibleError(f"the torque limits cannot hold the robot against gravity at the {name}: "
-                                  f"{self.robot.joint_names[j]} needs g = {g[j]:.4g} N·m, {limit}")
+                                  f"{self.robot.joint_names[j]} needs {need}")
         if not checker.is_valid(q):
             pairs = checker.colliding_pairs(q)
             what = ", ".join(f"{a}-{b}" for a, b in pairs[:3]) or "outside the limits"
