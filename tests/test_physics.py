@@ -12,6 +12,9 @@ from conftest import random_spline
 # Tracking tolerance at the end of the path: ṡ² is tracked with a finite gain and the joint PD closes on the
 # path, so the arrival speed lags the profile by a few hundredths of the peak speed.
 ARRIVAL_TOL = 0.03
+# The Panda with Franka's acceleration limits (its default since issue 12) peaks lower on this path (0.91 1/s
+# against 1.26 with torque and velocity only) while the arrival lag stays ~0.03 1/s: 3.2 % of its peak.
+PANDA_ARRIVAL_TOL = 0.035
 # The feedback's s̈ lies in [D, A] at the actual state, so its feedforward torque is within the limits up to
 # round-off; the joint PD that holds the arm on the path adds up to 1% on top (a real drive saturates there).
 FF_TOL = 1e-9
@@ -38,7 +41,7 @@ def test_states_inside_reach_target_within_limits(panda, panda_set, index, fract
     s_end, sd_end = res.final
     assert res.outcome in ("reached_end", "stopped")
     assert s_end == pytest.approx(1.0, abs=1e-3)
-    assert sd_end <= ARRIVAL_TOL * ras.upper.max()
+    assert sd_end <= PANDA_ARRIVAL_TOL * ras.upper.max()
     assert res.inadmissible == 0
     assert res.torque_ratio(panda.torque_limit, feedforward=True) <= 1 + FF_TOL
     assert res.torque_ratio(panda.torque_limit) <= 1 + TORQUE_TOL
