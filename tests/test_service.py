@@ -100,6 +100,10 @@ def test_library_info(client, library):
     info = r.json()
     assert info == json.loads(json.dumps(library_info(library.path)))
     assert info["robot"] == "panda" and info["dof"] == 7 and info["complete"] and info["digest"] == library.digest
+    limits = info["limits"]                     # the limits in force (Franka's), None where there is none
+    assert limits["torque_upper"] == list(library.robot.torque_bounds[1])
+    assert limits["acceleration"] == list(library.robot.acceleration_limit)
+    assert limits["jerk"] == list(library.robot.jerk_limit)
 
 
 def test_openapi_lists_the_endpoints(client):
