@@ -645,6 +645,9 @@ def read_joint_limits(file, robot: "Robot", known_joints=(), defaults: dict | No
             else:
                 arrays[kw][j] = v
         if entry.get("has_position_limits", "min_position" in entry or "max_position" in entry):
+            for key in ("min_position", "max_position"):
+                if key not in entry:
+                    raise RobotError(f"{where}: {joint} has position limits but no {key}")
             lo = number(joint, "min_position", entry.get("min_position"), positive=False)
             hi = number(joint, "max_position", entry.get("max_position"), positive=False)
             if lo >= hi:

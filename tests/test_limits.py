@@ -73,6 +73,18 @@ def test_asymmetric_sets_match_toppra(panda, seed):
     assert np.max(np.abs(loose.x_upper - ras.x_upper)) > 1e-3 * scale ** 2
 
 
+def test_asymmetric_interpolation_scheme_matches_toppra(panda):
+    robot = _asym_panda(panda)
+    path = random_spline(robot, 105, n_waypoints=4, spread=0.4)
+    grid = np.linspace(0.0, 1.0, 201)
+    K = toppra_instance(robot, path, grid, discretization="interpolation").compute_controllable_sets(0.0, 0.0)
+    ras = pg.reach_avoid_set(robot, path, n_grid=200, constraints=("torque", "velocity"),
+                             discretization="interpolation")
+    scale = float(np.sqrt(K[:, 1]).max())
+    assert _close(ras.x_upper, K[:, 1], scale) < 1e-6
+    assert _close(ras.x_lower, K[:, 0], scale) < 1e-6
+
+
 def test_bound_excluding_zero_matches_toppra_and_holds_in_closed_loop():
     robot = _lifting_planar()
     assert robot.torque_bounds[0][0] > 0 and not robot.torque_symmetric
@@ -245,6 +257,10 @@ BAD_FILES = [
     ("typo", "joint_limits:\n  panda_joint1: {has_velocity_limits: true, max_velocty: 1.0}\n",
      "unknown key panda_joint1.max_velocty"),
     ("flag", "joint_limits:\n  panda_joint1: {has_velocity_limits: 3, max_velocity: 1.0}\n", "true or false"),
+    ("position-order", "joint_limits:\n  panda_joint1: {has_position_limits: true, min_position: 1, max_position: 0}\n",
+     "min_position 1 must be below max_position 0"),
+    ("position-missing", "joint_limits:\n  panda_joint1: {has_position_limits: true, min_position: -1}\n",
+     "no max_position"),
     ("some-acceleration", "joint_limits:\n  panda_joint1: {has_acceleration_limits: true, max_acceleration: 1}\n",
      "given for some joints but not for panda_joint2"),
 ]
