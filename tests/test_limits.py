@@ -273,8 +273,13 @@ def test_bad_joint_limits_files(tmp_path, case, text, match):
     assert "\n" not in str(err.value)
     if case == "some-acceleration":         # a robot with acceleration limits takes a partial override
         assert pg.Robot.from_example("panda", joint_limits=_yaml(tmp_path, text)).acceleration_limit[0] == 1.0
-    with pytest.raises(RobotError, match="not found"):
+
+
+def test_missing_joint_limits_file(tmp_path):
+    with pytest.raises(RobotError, match="joint limits file not found"):
         pg.Robot.from_example("panda", joint_limits=str(tmp_path / "missing.yaml"))
+    with pytest.raises(RobotError, match="joint_limits must be a file path"):
+        pg.Robot.from_urdf(MBM_URDF, joint_limits=3)
 
 
 def _cli(*args):
