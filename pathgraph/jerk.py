@@ -102,11 +102,12 @@ class _Leg:
     """σ(t) of one leg (piecewise quadratic in t), its antiderivative, and the filtered motion."""
 
     def __init__(self, tb, sig, vel, acc, rest_start: bool, rest_end: bool, h: float, acc_start=None):
-        self.tb, self.sig, self.vel, self.acc = tb, sig, vel, acc        # breakpoints; values at their left
+        # breakpoints tb (M + 1) and σ, σ̇, σ̈ there (σ̈ on the interval to the right; the last entries are
+        # the end state)
+        self.tb, self.sig, self.vel, self.acc = tb, sig, vel, acc
         dtau = np.diff(tb)
         self.T = float(tb[-1] - tb[0])
-        self.sig_end = float(sig[-1] + vel[-1] * dtau[-1] + 0.5 * acc[-1] * dtau[-1] ** 2) if dtau.size else float(sig[0])
-        self.vel_end = float(vel[-1] + acc[-1] * dtau[-1]) if dtau.size else float(vel[0])
+        self.sig_end, self.vel_end = float(sig[-1]), float(vel[-1])    # the values at the last breakpoint
         seg = sig[:-1] * dtau + vel[:-1] * dtau ** 2 / 2 + acc[:-1] * dtau ** 3 / 6
         self.S = np.concatenate([[0.0], np.cumsum(seg)])
         self.rest_start, self.rest_end = rest_start, rest_end

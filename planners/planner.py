@@ -281,9 +281,13 @@ class Planner:
         qg.grids["current"] = grid
         return qg, (RouteStep("current", 0.0, 1.0, 1.0),)
 
-    def route_duration(self, plan: Plan, margin: float = 0.0, stop_at_switches: bool = False) -> float | None:
+    def route_duration(self, plan: Plan, margin: float = 0.0, stop_at_switches: bool = False,
+                       profile: str | None = None) -> float | None:
         """The time-optimal duration of ``plan``'s own route (with ``margin``; stopping at every switch if
-        ``stop_at_switches``); None if the route cannot be traversed so. For plans from rest only."""
+        ``stop_at_switches``); None if the route cannot be traversed so. For plans from rest only.
+        ``profile``: as in PlanOptions (default: the robot's); for "jerk-limited" the route is timed as the
+        search times it (at-speed switches capped, the sets eroded), before the filter."""
+        jerk = resolve_profile(self.robot, profile) == "jerk-limited"
         if not plan.ok or not plan.pieces or plan.pieces[0].entry != "start":
             return None
         qg = QueryGraph(self.library.graph)
@@ -294,7 +298,7 @@ class Planner:
                 qg.grids[p.primitive] = p.profile.ras.plane.s
             ratio = p.ratio if k == 0 or p.entry == "continue" or not stop_at_switches else None
             route.append(RouteStep(p.primitive, p.s0, p.s1, 1.0 if k == 0 else ratio))
-        timed = self.search.exact(tuple(route), 0.0, qg, margin)
+        timed = self.search.exact(tuple(route), 0.0, qg, margin, jerk=jerk)
         return None if timed is None else timed[0]
 
     # ----------------------------------------------------------------- the pipeline
@@ -675,9 +679,9 @@ class Planner:
         densely) — and timed at margin 0 (not yet certified: :meth:`_Tight.certified`). Library routes turn
         where the roadmap does and stop at its stop-only switches; the tightened route keeps the route's
         way through the obstacles without them. The faster of the two certified plans is returned. For
-        plans from rest only (not while retargeting at speed); None where it does not apply."""
+        plans from rest to rest only (not while retargeting at speed); None where it does not apply."""
         from .rrt import shortcut, smooth_path
-        if not query.options.smooth or query.moving is not None or len(route) < 2 \
+        if not query.options.smooth or query.moving is not None or len(route) < 2 or query.goal_speed != (0.0, 0.0) \
                 or query.left() < 2 * query.reserve():
             return None
         with query.stage("time"):

@@ -178,5 +178,5 @@ def test_switch_speed_cap_bounds_the_acceleration_jump(franka):
 def test_jerk_limited_costs_little_time(lib, plans):
     """Median over the plans of the jerk-limited duration / the route's own time-optimal duration (margin 0,
     no switch caps; benchmarks/limits.py measures this on MotionBenchMaker problems)."""
-    ratios = [plan.duration / lib.planner.route_duration(plan) for plan in plans]
+    ratios = [plan.duration / lib.planner.route_duration(plan, profile="time-optimal") for plan in plans]
     assert min(ratios) >= 1.0 - 1e-9 and np.median(ratios) <= 1.3, ratios

@@ -88,12 +88,24 @@ def test_library_route_switches_at_speed(lib, panda, configs):
     assert found >= 3
 
 
+class _Faster:
+    """The same motion run ``k`` times faster (q̇ x k, q̈ x k²): what a tampered timing looks like."""
+
+    def __init__(self, motion, k):
+        self.m, self.k, self.duration = motion, k, motion.duration / k
+
+    def state(self, t):
+        q, dq, ddq = self.m.state(np.asarray(t, float) * self.k)
+        return q, dq * self.k, ddq * self.k ** 2
+
+    def joins(self):
+        return [(t / self.k, qa, va * self.k, qb, vb * self.k) for t, qa, va, qb, vb in self.m.joins()]
+
+
 def test_verifier_rejects_tampered_motions(lib, panda, configs):
     plan = lib.plan(configs[0], configs[1])
     assert plan.certificate.passed
-    fast = tuple(replace(p, profile=replace(p.profile, sd=p.profile.sd * 1.5, sdd=p.profile.sdd * 2.25))
-                 for p in plan.pieces)
-    cert = verify(panda, Motion(fast), start=configs[0], goal=configs[1])
+    cert = verify(panda, _Faster(plan.motion, 1.5), start=configs[0], goal=configs[1])
     assert not cert.passed and ("torque" in cert.reason or "velocity" in cert.reason)
     # an obstacle on the motion: the collision check fails
     mid = plan.state(plan.duration / 2)[0]
