@@ -5,9 +5,18 @@ Sections:
   controllable sets with the same bounds (``JointTorqueConstraint`` takes them as a (dof, 2) array),
   on random Panda splines: the largest relative difference in ṡ (goal <= 1e-6).
 
+- ``mbm_plans``: Panda plans with Franka's limits (acceleration and jerk included, so the default profile
+  is jerk-limited) on MotionBenchMaker test problems (instances 51+ of each family; the robot-level
+  library never saw any instance), against the same problems planned as before issue 12 (the MotionBenchMaker
+  Panda without acceleration or jerk limits, time-optimal, on the cached robot-level library): the largest
+  joint acceleration and jerk over Franka's limits at the 1 kHz command rate (goal <= 1.0), and the
+  duration of each jerk-limited plan against the time-optimal duration of its own route (margin 0, no
+  switch caps: ``Planner.route_duration(plan, profile="time-optimal")``), median and p95 (goal <= 1.15x).
+
 Add a section: write ``def section(args) -> None`` that prints its figures, and list it in ``SECTIONS``.
 
-Usage: ``PYTHONPATH=. python benchmarks/limits.py [--paths 20] [--n-grid 200] [--only asymmetric_vs_toppra]``
+Usage: ``PYTHONPATH=. python benchmarks/limits.py [--paths 20] [--n-grid 200] [--problems 10] [--only SECTION]``
+(about 10 minutes on 2 cores, the first run builds a 3,000-primitive library with Franka's limits, ~2 min).
 """
 from __future__ import annotations
 
@@ -77,7 +86,83 @@ def asymmetric_vs_toppra(args) -> None:
     print(f"time per path: pathgraph {t_ours / args.paths * 1e3:.1f} ms, toppra {t_ref / args.paths * 1e3:.1f} ms")
 
 
-SECTIONS = {"asymmetric_vs_toppra": asymmetric_vs_toppra}
+def _robot_library(robot, name: str, primitives: int):
+    """The robot-level library ``benchmarks/.cache/NAME`` for ``robot`` (built here when missing)."""
+    import os
+    import sys
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from library_builders.build import BuildOptions
+    from pipeline import shared
+    from workcell import CACHE, build
+    urdf = os.path.join(shared("data", "motionbenchmaker"), "robots", "panda", "panda.urdf")
+    path = os.path.join(CACHE, name)
+    os.makedirs(CACHE, exist_ok=True)
+    b = build(robot, path, BuildOptions(primitives=primitives, seed=1), urdf, 1)
+    took = "" if b["seconds"] is None else f", built in {b['seconds']:.0f} s"
+    print(f"library {path}: {b['primitives']} primitives ({b['status']}{took})", flush=True)
+    return pg.Library.open(path, robot=robot)
+
+
+def mbm_plans(args) -> None:
+    """Franka-limited plans on MotionBenchMaker test problems: acceleration and jerk at 1 kHz, durations."""
+    import os
+    import sys
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from pipeline import shared
+    from workcell import FAMILIES, in_range, pct
+    from pathgraph.jerk import command_rate_ratios
+    from pathgraph.problem import load_problems, mbm_robot
+    root = shared("data", "motionbenchmaker")
+    old = mbm_robot(root)                                  # as before issue 12: no acceleration or jerk limits
+    franka = old.with_limits(acceleration_limit=pg.robot.PANDA_LIMITS["acceleration_limit"],
+                             jerk_limit=pg.robot.PANDA_LIMITS["jerk_limit"])
+    lib = _robot_library(franka, f"limits-robot-only-franka-{args.primitives}.db", args.primitives)
+    before = _robot_library(old, f"workcell-robot-only-panda-{args.primitives}.db", args.primitives)
+    rows = {"jerk-limited": [], "before": []}
+    durations = []
+    t0 = time.perf_counter()
+    for fam in FAMILIES:
+        probs = in_range(load_problems(os.path.join(root, "panda", fam), old.joint_names), (51, 100))
+        for p in probs[:args.problems]:
+            for key, L in (("jerk-limited", lib), ("before", before)):
+                try:
+                    plan = L.plan(p.start, p.goal, p.scene, timeout=args.timeout)
+                except pg.PathgraphError as exc:
+                    rows[key].append({"ok": False, "error": str(exc)})
+                    continue
+                if not plan.ok:
+                    rows[key].append({"ok": False, "error": plan.reason})
+                    continue
+                r = command_rate_ratios(franka, plan.motion)
+                rows[key].append({"ok": True, "acc": r["acceleration"]["value"], "jerk": r["jerk"]["value"],
+                                  "method": plan.method, "profile": plan.pieces and type(plan.pieces[0].profile).__name__})
+                if key == "jerk-limited":
+                    ref = L.planner.route_duration(plan, profile="time-optimal")
+                    if ref:
+                        durations.append(plan.duration / ref)
+    n = args.problems * len(FAMILIES)
+    print(f"## Panda plans with Franka's limits on MotionBenchMaker problems ({', '.join(FAMILIES)}, "
+          f"instances 51-{50 + args.problems}; {time.perf_counter() - t0:.0f} s)")
+    print("| plans | ok | max acceleration / limit (1 kHz) | max jerk / limit (1 kHz) | goal |")
+    print("|---|---|---|---|---|")
+    for key, label in (("before", "before issue 12 (no acceleration/jerk limits, time-optimal)"),
+                       ("jerk-limited", "Franka's limits, jerk-limited (default)")):
+        ok = [r for r in rows[key] if r["ok"]]
+        acc = max((r["acc"] for r in ok), default=float("nan"))
+        jerk = max((r["jerk"] for r in ok), default=float("nan"))
+        goal = "" if key == "before" else ("met" if acc <= 1 + 1e-6 and jerk <= 1 + 1e-6 else "NOT met")
+        print(f"| {label} | {len(ok)}/{n} | {acc:.2f} | {jerk:.2f} | {goal} |")
+    fails = [r["error"] for r in rows["jerk-limited"] if not r["ok"]]
+    if fails:
+        print(f"jerk-limited plans not ok: {len(fails)}; first: {fails[0][:160]}")
+    d = np.array(durations)
+    if d.size:
+        print(f"duration of jerk-limited plans / the time-optimal duration of the same route (margin 0): median "
+              f"{np.median(d):.3f}, p95 {pct(d, 95):.3f}, max {d.max():.3f} over {d.size} plans (goal: median <= 1.15): "
+              f"{'met' if np.median(d) <= 1.15 else 'NOT met'}")
+
+
+SECTIONS = {"asymmetric_vs_toppra": asymmetric_vs_toppra, "mbm_plans": mbm_plans}
 
 
 def main(argv=None) -> None:
@@ -85,6 +170,9 @@ def main(argv=None) -> None:
     ap.add_argument("--paths", type=int, default=20)
     ap.add_argument("--n-grid", type=int, default=200)
     ap.add_argument("--seed", type=int, default=12)
+    ap.add_argument("--problems", type=int, default=10, help="test problems per MotionBenchMaker family")
+    ap.add_argument("--primitives", type=int, default=3000, help="robot-level library size")
+    ap.add_argument("--timeout", type=float, default=5.0, help="query budget (s)")
     ap.add_argument("--only", choices=sorted(SECTIONS), action="append", help="run only these sections")
     args = ap.parse_args(argv)
     for name, section in SECTIONS.items():

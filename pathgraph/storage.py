@@ -92,14 +92,13 @@ class LibraryFile:
         exists = os.path.exists(path) and os.path.getsize(path) > 0
         if exists:
             stored = _peek_params(path)
-            if stored is not None and stored != params:     # refused without opening it to write
-                diff = sorted(k for k in set(stored) | set(params) if stored.get(k) != params.get(k))
+            diff = None if stored is None else _param_diff(stored, params)
+            if diff:                                        # refused without opening it to write
                 raise StorageError(f"{path} was built with other parameters ({', '.join(diff)} differ); "
                                    "choose another --out or the same parameters to resume")
             lib = cls.open(path, require_complete=False)
-            stored = lib.meta("params")
-            if stored != params:
-                diff = sorted(k for k in set(stored) | set(params) if stored.get(k) != params.get(k))
+            diff = _param_diff(lib.meta("params"), params)
+            if diff:
                 lib.close()
                 raise StorageError(f"{path} was built with other parameters ({', '.join(diff)} differ); "
                                    "choose another --out or the same parameters to resume")
@@ -319,3 +318,15 @@ def _connect(path: str) -> sqlite3.Connection:
     conn.execute("PRAGMA journal_mode = WAL")
     conn.execute("PRAGMA synchronous = NORMAL")
     return conn
+
+
+#: Robot limits a library stores since issue 12 (Robot.limit_params); a file from before has none of them.
+_LIMIT_KEYS = ("torque_bounds", "acceleration_limit", "jerk_limit", "position_lower", "position_upper",
+               "energy_limit", "ee_speed_limit", "ee_frame")
+
+
+def _param_diff(stored: dict, params: dict) -> list[str]:
+    """Names of the build parameters that differ. Limits a file from before issue 12 does not store are
+    not compared: its robot identity (compared) hashes every limit, so equal identities mean equal limits."""
+    skip = {k for k in _LIMIT_KEYS if k not in stored}
+    return sorted(k for k in (set(stored) | set(params)) - skip if stored.get(k) != params.get(k))
