@@ -1,10 +1,13 @@
-"""Projected dynamics M(s) s̈ + C(s) ṡ² + g(s) = τ along a path (eq. 2), from batched rnea sweeps."""
+"""Projected dynamics M(s) s̈ + C(s) ṡ² + g(s) = τ along a path (eq. 2): a fused compiled pass
+(pathgraph.coefficients), or batched pinocchio rnea sweeps for models it does not handle."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from . import coefficients
+from . import robot as _robot_module
 from .robot import Robot
 
 
@@ -33,12 +36,31 @@ class PathDynamics:
         return self.M * sdd[:, None] + self.C * (sd ** 2)[:, None] + self.g
 
 
-def projected_coefficients(robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray):
-    """(M, C, g) of eq. 2 for rows of (n, dof) arrays: three batched rnea sweeps.
+#: Methods of ``projected_coefficients``: "auto" (the fused pass where the model allows, else rnea),
+#: "fused" (the fused pass; a ValueError where the model has a joint it does not handle) and "rnea"
+#: (three pinocchio rnea sweeps). ``METHOD`` is the default, for tests and comparisons.
+METHODS = ("auto", "fused", "rnea")
+METHOD = "auto"
+
+
+def projected_coefficients(robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
+                           method: str | None = None):
+    """(M, C, g) of eq. 2 for rows of (n, dof) arrays.
 
     g = rnea(q, 0, 0); M = rnea₀(q, 0, q'); C = rnea₀(q, q', q''), where rnea₀ runs on the model without
-    gravity, so M and C keep full precision where |M_L q'| << |g| (short paths, q' -> 0).
+    gravity, so M and C keep full precision where |M_L q'| << |g| (short paths, q' -> 0). ``method``
+    (default ``METHOD``): "fused" computes the three in one compiled pass sharing the joint transforms
+    (pathgraph.coefficients), "rnea" as three batched pinocchio sweeps, "auto" fused where supported.
     """
+    method = METHOD if method is None else method
+    if method != "rnea":
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        km = coefficients.kernel_model(robot)
+        if km is not None:
+            return coefficients.fused_coefficients(km, q, dq, ddq, threads=_robot_module._THREADS)
+        if method == "fused":
+            raise ValueError(f"robot {robot.name!r} has joints the fused pass does not handle; use 'rnea'")
     zero = np.zeros_like(q)
     g = robot.rnea(q, zero, zero)
     M = robot.rnea(q, zero, dq, gravity=False)
