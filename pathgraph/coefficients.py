@@ -17,10 +17,10 @@ mimic, free-flyer, spherical, ... joints), and the caller falls back to pinocchi
 """
 from __future__ import annotations
 
-import math
 import weakref
 from dataclasses import dataclass
 
+import llvmlite.binding as _llvm
 import numpy as np
 from numba import get_num_threads, njit, prange
 
@@ -128,6 +128,21 @@ def build_kernel_model(model) -> KernelModel | None:
 
 
 # ----------------------------------------------------------------------------- compiled core
+# The pass runs on blocks of _L rows with the rows innermost (structure of arrays), so that LLVM
+# vectorises each joint's arithmetic across rows. The scratch of a block is one flat array: slot 0 is the
+# universe, slot j + 1 joint j; quantity e of row r of slot j sits at (j * _NQ + e) * _L + r. Indices are
+# cast to unsigned (no negative-index wrap-around, whose selects stop the vectoriser) and the
+# vectoriser may emit the runtime alias checks that this many arrays need (the options below only
+# raise limits; they never change results).
+_llvm.set_option("", "-runtime-memory-check-threshold=4096")
+_llvm.set_option("", "-vectorize-memory-check-threshold=4096")
+
+_L = 32                     # rows per block
+_U = np.uint64
+# quantities per slot: R (9, row-major), P (3), V (6), AC (6), AM (6), AG (3), FC (6), FM (6), FG (6)
+_R, _P, _V, _AC, _AM, _AG, _FC, _FM, _FG, _NQ = 0, 9, 12, 18, 24, 30, 33, 39, 45, 51
+
+
 @njit(cache=True, inline="always")
 def _cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
@@ -135,24 +150,22 @@ def _cross(a0, a1, a2, b0, b1, b2):
 
 @njit(cache=True, inline="always")
 def _rt(R, x0, x1, x2):
-    """Rᵀ x for R stored row-major in R[0:9]."""
-    return (R[0] * x0 + R[3] * x1 + R[6] * x2,
-            R[1] * x0 + R[4] * x1 + R[7] * x2,
+    """Rᵀ x, R a row-major 9-tuple."""
+    return (R[0] * x0 + R[3] * x1 + R[6] * x2, R[1] * x0 + R[4] * x1 + R[7] * x2,
             R[2] * x0 + R[5] * x1 + R[8] * x2)
 
 
 @njit(cache=True, inline="always")
 def _r(R, x0, x1, x2):
-    """R x for R stored row-major in R[0:9]."""
-    return (R[0] * x0 + R[1] * x1 + R[2] * x2,
-            R[3] * x0 + R[4] * x1 + R[5] * x2,
+    """R x, R a row-major 9-tuple."""
+    return (R[0] * x0 + R[1] * x1 + R[2] * x2, R[3] * x0 + R[4] * x1 + R[5] * x2,
             R[6] * x0 + R[7] * x1 + R[8] * x2)
 
 
 @njit(cache=True, inline="always")
 def _act_inv(R, P, V):
-    """Motion V (linear V[0:3], angular V[3:6]) of the parent, in the child frame (R, P): pinocchio's
-    SE3.actInv: w' = Rᵀ w, v' = Rᵀ (v - P × w)."""
+    """A parent's motion V = (linear, angular) in the child frame (R, P): pinocchio's SE3.actInv,
+    w' = Rᵀ w, v' = Rᵀ (v - P × w)."""
     w0, w1, w2 = _rt(R, V[3], V[4], V[5])
     c0, c1, c2 = _cross(P[0], P[1], P[2], V[3], V[4], V[5])
     l0, l1, l2 = _rt(R, V[0] - c0, V[1] - c1, V[2] - c2)
@@ -161,86 +174,103 @@ def _act_inv(R, P, V):
 
 @njit(cache=True, inline="always")
 def _inertia_mul(Y, a0, a1, a2, w0, w1, w2):
-    """Spatial inertia Y (mass, lever c, rotational inertia I about the centre of mass) times the motion
-    (a, w): f = m (a - c × w), n = I w + c × f."""
+    """Spatial inertia Y (mass, lever c, rotational inertia I about the centre of mass, row-major) times
+    the motion (a, w): f = m (a - c × w), n = I w + c × f."""
     m = Y[0]
     c0, c1, c2 = _cross(Y[1], Y[2], Y[3], w0, w1, w2)
     f0 = m * (a0 - c0)
     f1 = m * (a1 - c1)
     f2 = m * (a2 - c2)
     d0, d1, d2 = _cross(Y[1], Y[2], Y[3], f0, f1, f2)
-    n0 = Y[4] * w0 + Y[5] * w1 + Y[6] * w2 + d0
-    n1 = Y[7] * w0 + Y[8] * w1 + Y[9] * w2 + d1
-    n2 = Y[10] * w0 + Y[11] * w1 + Y[12] * w2 + d2
-    return f0, f1, f2, n0, n1, n2
+    return (f0, f1, f2, Y[4] * w0 + Y[5] * w1 + Y[6] * w2 + d0, Y[7] * w0 + Y[8] * w1 + Y[9] * w2 + d1,
+            Y[10] * w0 + Y[11] * w1 + Y[12] * w2 + d2)
 
 
 @njit(cache=True, inline="always")
-def _add_act(R, P, F, out):
-    """out += the force F of a child (frame (R, P) in its parent) in the parent frame: f' = R f,
-    n' = R n + P × f' (pinocchio's SE3.act on a force)."""
+def _ld3(W, i):
+    return W[_U(i)], W[_U(i + _L)], W[_U(i + 2 * _L)]
+
+
+@njit(cache=True, inline="always")
+def _ld6(W, i):
+    return (W[_U(i)], W[_U(i + _L)], W[_U(i + 2 * _L)], W[_U(i + 3 * _L)], W[_U(i + 4 * _L)],
+            W[_U(i + 5 * _L)])
+
+
+@njit(cache=True, inline="always")
+def _st3(W, i, x):
+    W[_U(i)] = x[0]
+    W[_U(i + _L)] = x[1]
+    W[_U(i + 2 * _L)] = x[2]
+
+
+@njit(cache=True, inline="always")
+def _st6(W, i, x):
+    W[_U(i)] = x[0]
+    W[_U(i + _L)] = x[1]
+    W[_U(i + 2 * _L)] = x[2]
+    W[_U(i + 3 * _L)] = x[3]
+    W[_U(i + 4 * _L)] = x[4]
+    W[_U(i + 5 * _L)] = x[5]
+
+
+@njit(cache=True, inline="always")
+def _add_act(W, src, dst, R, P):
+    """W[dst] += the force W[src] of a child (frame (R, P) in its parent) in the parent frame:
+    f' = R f, n' = R n + P × f' (pinocchio's SE3.act on a force)."""
+    F = _ld6(W, src)
     f0, f1, f2 = _r(R, F[0], F[1], F[2])
     n0, n1, n2 = _r(R, F[3], F[4], F[5])
     c0, c1, c2 = _cross(P[0], P[1], P[2], f0, f1, f2)
-    out[0] += f0
-    out[1] += f1
-    out[2] += f2
-    out[3] += n0 + c0
-    out[4] += n1 + c1
-    out[5] += n2 + c2
+    O = _ld6(W, dst)
+    _st6(W, dst, (O[0] + f0, O[1] + f1, O[2] + f2, O[3] + (n0 + c0), O[4] + (n1 + c1), O[5] + (n2 + c2)))
 
 
 @njit(cache=True)
-def _rows(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, start, stop):
-    """Eq. 2 coefficients (M, C, g) of rows start..stop-1 (one kinematic pass and three RNEA recursions
-    per row; see the module docstring)."""
+def _block(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT, W, r0, nb):
+    """Eq. 2 coefficients of rows r0..r0+nb-1 (nb <= _L) of the transposed (dof, n) arrays: one kinematic
+    pass and three RNEA recursions (module docstring); W is the block's scratch."""
     nj = parent.size
-    R = np.empty((nj, 9))
-    P = np.empty((nj, 3))
-    V = np.empty((nj, 6))       # spatial velocity of the C sweep (v = q')
-    AC = np.empty((nj, 6))      # acceleration of the C sweep (a = q'')
-    AM = np.empty((nj, 6))      # acceleration of the M sweep (v = 0, a = q')
-    AG = np.empty((nj, 3))      # linear acceleration of the g sweep (v = a = 0, universe at -gravity)
-    FC = np.empty((nj, 6))
-    FM = np.empty((nj, 6))
-    FG = np.empty((nj, 6))
-    zero = np.zeros(6)
-    for r in range(start, stop):
-        for j in range(nj):
-            G = geo[j]
-            k = col[j]
-            qj = q[r, k]
-            c = cq[r, k]
-            s = sq[r, k]
-            Rj = R[j]
-            for e in range(9):
-                Rj[e] = G[e] + c * G[9 + e] + s * G[18 + e]
-            Pj = P[j]
-            Pj[0] = G[27] + qj * G[30]
-            Pj[1] = G[28] + qj * G[31]
-            Pj[2] = G[29] + qj * G[32]
-            sl0, sl1, sl2, sw0, sw1, sw2 = G[33], G[34], G[35], G[36], G[37], G[38]
-            vd = dq[r, k]
-            ad = ddq[r, k]
-            p = parent[j]
-            if p >= 0:
-                v0, v1, v2, v3, v4, v5 = _act_inv(Rj, Pj, V[p])
-                c0, c1, c2, c3, c4, c5 = _act_inv(Rj, Pj, AC[p])
-                m0, m1, m2, m3, m4, m5 = _act_inv(Rj, Pj, AM[p])
-                g0, g1, g2 = _rt(Rj, AG[p, 0], AG[p, 1], AG[p, 2])
-            else:
-                v0, v1, v2, v3, v4, v5 = _act_inv(Rj, Pj, zero)
-                c0, c1, c2, c3, c4, c5 = v0, v1, v2, v3, v4, v5
-                m0, m1, m2, m3, m4, m5 = v0, v1, v2, v3, v4, v5
-                g0, g1, g2 = _rt(Rj, a0[0], a0[1], a0[2])
-            # v_j = X v_p + S q'_j
+    for r in range(_L):                                 # the universe: at rest; g sweep at -gravity
+        for e in range(_NQ):
+            W[_U(e * _L + r)] = 0.0
+        _st3(W, _AG * _L + r, (a0[0], a0[1], a0[2]))
+    for j in range(nj):
+        G = geo[j]
+        k = col[j]
+        bp = (parent[j] + 1) * _NQ * _L
+        bj = (j + 1) * _NQ * _L
+        Cm = (G[0], G[1], G[2], G[3], G[4], G[5], G[6], G[7], G[8])
+        D = (G[9], G[10], G[11], G[12], G[13], G[14], G[15], G[16], G[17])
+        B = (G[18], G[19], G[20], G[21], G[22], G[23], G[24], G[25], G[26])
+        pp0, pp1, pp2, pu0, pu1, pu2 = G[27], G[28], G[29], G[30], G[31], G[32]
+        sl0, sl1, sl2, sw0, sw1, sw2 = G[33], G[34], G[35], G[36], G[37], G[38]
+        Y = (inertia[j, 0], inertia[j, 1], inertia[j, 2], inertia[j, 3], inertia[j, 4], inertia[j, 5],
+             inertia[j, 6], inertia[j, 7], inertia[j, 8], inertia[j, 9], inertia[j, 10], inertia[j, 11],
+             inertia[j, 12])
+        for r in range(nb):                             # kinematics and the three forward recursions
+            row = _U(r0 + r)
+            qj = qT[k, row]
+            c = cT[k, row]
+            s = sT[k, row]
+            vd = dT[k, row]
+            ad = aT[k, row]
+            R = (Cm[0] + c * D[0] + s * B[0], Cm[1] + c * D[1] + s * B[1], Cm[2] + c * D[2] + s * B[2],
+                 Cm[3] + c * D[3] + s * B[3], Cm[4] + c * D[4] + s * B[4], Cm[5] + c * D[5] + s * B[5],
+                 Cm[6] + c * D[6] + s * B[6], Cm[7] + c * D[7] + s * B[7], Cm[8] + c * D[8] + s * B[8])
+            P = (pp0 + qj * pu0, pp1 + qj * pu1, pp2 + qj * pu2)
+            v0, v1, v2, v3, v4, v5 = _act_inv(R, P, _ld6(W, bp + _V * _L + r))
+            c0, c1, c2, c3, c4, c5 = _act_inv(R, P, _ld6(W, bp + _AC * _L + r))
+            m0, m1, m2, m3, m4, m5 = _act_inv(R, P, _ld6(W, bp + _AM * _L + r))
+            g0, g1, g2 = _ld3(W, bp + _AG * _L + r)
+            g = _rt(R, g0, g1, g2)
+            # C sweep: v_j = X v_p + S q'_j;  a_j = X a_p + S q''_j + v_j × (S q'_j)
             v0 += sl0 * vd
             v1 += sl1 * vd
             v2 += sl2 * vd
             v3 += sw0 * vd
             v4 += sw1 * vd
             v5 += sw2 * vd
-            # a_j = X a_p + S q''_j + v_j × (S q'_j)   (motion cross product)
             x0, x1, x2 = _cross(v3, v4, v5, sl0 * vd, sl1 * vd, sl2 * vd)
             y0, y1, y2 = _cross(v0, v1, v2, sw0 * vd, sw1 * vd, sw2 * vd)
             z0, z1, z2 = _cross(v3, v4, v5, sw0 * vd, sw1 * vd, sw2 * vd)
@@ -250,83 +280,103 @@ def _rows(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, 
             c3 += sw0 * ad + z0
             c4 += sw1 * ad + z1
             c5 += sw2 * ad + z2
-            # M sweep: a_j = X a_p + S q'_j
+            # M sweep: v = 0, a_j = X a_p + S q'_j
             m0 += sl0 * vd
             m1 += sl1 * vd
             m2 += sl2 * vd
             m3 += sw0 * vd
             m4 += sw1 * vd
             m5 += sw2 * vd
-            Vj = V[j]
-            Vj[0], Vj[1], Vj[2], Vj[3], Vj[4], Vj[5] = v0, v1, v2, v3, v4, v5
-            A = AC[j]
-            A[0], A[1], A[2], A[3], A[4], A[5] = c0, c1, c2, c3, c4, c5
-            A = AM[j]
-            A[0], A[1], A[2], A[3], A[4], A[5] = m0, m1, m2, m3, m4, m5
-            AG[j, 0], AG[j, 1], AG[j, 2] = g0, g1, g2
-            Y = inertia[j]
-            # forces: C sweep f = I a + v ×* (I v); M sweep f = I a; g sweep f = I a (a angular = 0)
+            i = bj + r
+            for e in range(9):
+                W[_U(i + e * _L)] = R[e]
+            _st3(W, i + _P * _L, P)
+            _st6(W, i + _V * _L, (v0, v1, v2, v3, v4, v5))
+            _st6(W, i + _AC * _L, (c0, c1, c2, c3, c4, c5))
+            _st6(W, i + _AM * _L, (m0, m1, m2, m3, m4, m5))
+            _st3(W, i + _AG * _L, g)
+        for r in range(nb):                             # the bodies' forces
+            i = bj + r
+            v0, v1, v2, v3, v4, v5 = _ld6(W, i + _V * _L)
             h0, h1, h2, h3, h4, h5 = _inertia_mul(Y, v0, v1, v2, v3, v4, v5)
-            f0, f1, f2, f3, f4, f5 = _inertia_mul(Y, c0, c1, c2, c3, c4, c5)
+            a = _ld6(W, i + _AC * _L)
+            f0, f1, f2, f3, f4, f5 = _inertia_mul(Y, a[0], a[1], a[2], a[3], a[4], a[5])
             x0, x1, x2 = _cross(v3, v4, v5, h0, h1, h2)
             y0, y1, y2 = _cross(v3, v4, v5, h3, h4, h5)
             z0, z1, z2 = _cross(v0, v1, v2, h0, h1, h2)
-            F = FC[j]
-            F[0], F[1], F[2] = f0 + x0, f1 + x1, f2 + x2
-            F[3], F[4], F[5] = f3 + y0 + z0, f4 + y1 + z1, f5 + y2 + z2
-            F = FM[j]
-            F[0], F[1], F[2], F[3], F[4], F[5] = _inertia_mul(Y, m0, m1, m2, m3, m4, m5)
-            F = FG[j]
-            F[0], F[1], F[2], F[3], F[4], F[5] = _inertia_mul(Y, g0, g1, g2, 0.0, 0.0, 0.0)
-        for j in range(nj - 1, -1, -1):
-            G = geo[j]
-            k = col[j]
-            Fc = FC[j]
-            Fm = FM[j]
-            Fg = FG[j]
-            sl0, sl1, sl2, sw0, sw1, sw2 = G[33], G[34], G[35], G[36], G[37], G[38]
-            C[r, k] = (sl0 * Fc[0] + sl1 * Fc[1] + sl2 * Fc[2] + sw0 * Fc[3] + sw1 * Fc[4] + sw2 * Fc[5]
-                       + armature[k] * ddq[r, k])
-            M[r, k] = (sl0 * Fm[0] + sl1 * Fm[1] + sl2 * Fm[2] + sw0 * Fm[3] + sw1 * Fm[4] + sw2 * Fm[5]
-                       + armature[k] * dq[r, k])
-            g[r, k] = sl0 * Fg[0] + sl1 * Fg[1] + sl2 * Fg[2] + sw0 * Fg[3] + sw1 * Fg[4] + sw2 * Fg[5]
-            p = parent[j]
-            if p >= 0:
-                Rj = R[j]
-                Pj = P[j]
-                _add_act(Rj, Pj, Fc, FC[p])
-                _add_act(Rj, Pj, Fm, FM[p])
-                _add_act(Rj, Pj, Fg, FG[p])
+            # C sweep f = I a + v ×* (I v);  M sweep f = I a;  g sweep f = I a (angular a = 0)
+            _st6(W, i + _FC * _L, (f0 + x0, f1 + x1, f2 + x2, f3 + y0 + z0, f4 + y1 + z1, f5 + y2 + z2))
+            a = _ld6(W, i + _AM * _L)
+            _st6(W, i + _FM * _L, _inertia_mul(Y, a[0], a[1], a[2], a[3], a[4], a[5]))
+            g0, g1, g2 = _ld3(W, i + _AG * _L)
+            _st6(W, i + _FG * _L, _inertia_mul(Y, g0, g1, g2, 0.0, 0.0, 0.0))
+    for j in range(nj - 1, -1, -1):                     # backward: τ_j = S_jᵀ f_j, f_parent += X f_j
+        G = geo[j]
+        k = col[j]
+        bj = (j + 1) * _NQ * _L
+        sl0, sl1, sl2, sw0, sw1, sw2 = G[33], G[34], G[35], G[36], G[37], G[38]
+        arm = armature[k]
+        for r in range(nb):
+            row = _U(r0 + r)
+            i = bj + r
+            F = _ld6(W, i + _FC * _L)
+            CT[k, row] = (sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
+                          + arm * aT[k, row])
+            F = _ld6(W, i + _FM * _L)
+            MT[k, row] = (sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
+                          + arm * dT[k, row])
+            F = _ld6(W, i + _FG * _L)
+            gT[k, row] = sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
+        if parent[j] >= 0:
+            bp = (parent[j] + 1) * _NQ * _L
+            for r in range(nb):
+                i = bj + r
+                R = (W[_U(i)], W[_U(i + _L)], W[_U(i + 2 * _L)], W[_U(i + 3 * _L)], W[_U(i + 4 * _L)],
+                     W[_U(i + 5 * _L)], W[_U(i + 6 * _L)], W[_U(i + 7 * _L)], W[_U(i + 8 * _L)])
+                P = _ld3(W, i + _P * _L)
+                _add_act(W, i + _FC * _L, bp + _FC * _L + r, R, P)
+                _add_act(W, i + _FM * _L, bp + _FM * _L + r, R, P)
+                _add_act(W, i + _FG * _L, bp + _FG * _L + r, R, P)
 
 
 @njit(cache=True)
-def _fused_serial(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g):
-    _rows(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, 0, q.shape[0])
+def _blocks(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT, first, last):
+    """Blocks first..last-1 of the rows."""
+    n = qT.shape[1]
+    W = np.empty((parent.size + 1) * _NQ * _L)
+    for b in range(first, last):
+        r0 = b * _L
+        _block(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT, W, r0,
+               min(_L, n - r0))
+
+
+@njit(cache=True)
+def _fused_serial(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT):
+    nblocks = (qT.shape[1] + _L - 1) // _L
+    _blocks(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT, 0, nblocks)
 
 
 @njit(cache=True, parallel=True)
-def _fused_parallel(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, chunks):
-    n = q.shape[0]
-    for b in prange(chunks):
-        _rows(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g,
-              (b * n) // chunks, ((b + 1) * n) // chunks)
+def _fused_parallel(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT, chunks):
+    nblocks = (qT.shape[1] + _L - 1) // _L
+    for c in prange(chunks):
+        _blocks(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT,
+                (c * nblocks) // chunks, ((c + 1) * nblocks) // chunks)
 
 
 def fused_coefficients(km: KernelModel, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
                        threads: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(M, C, g) of eq. 2 for rows of (n, dof) arrays q, q', q'' in one fused pass (module docstring).
+    """(M, C, g) of eq. 2, each (n, dof), for rows of (n, dof) arrays q, q', q'' (module docstring).
 
     ``threads`` > 1 splits the rows over numba's threads when there are at least PARALLEL_MIN_ROWS.
     """
-    q, dq, ddq = (np.ascontiguousarray(np.atleast_2d(a), dtype=float) for a in (q, dq, ddq))
-    n = q.shape[0]
-    M = np.empty_like(q)
-    C = np.empty_like(q)
-    g = np.empty_like(q)
-    args = (km.parent, km.col, km.geo, km.inertia, km.armature, km.a0, q, np.cos(q), np.sin(q), dq, ddq, M, C, g)
+    qT, dT, aT = (np.ascontiguousarray(np.atleast_2d(a).T, dtype=float) for a in (q, dq, ddq))
+    out = np.empty((3,) + qT.shape)
+    args = (km.parent, km.col, km.geo, km.inertia, km.armature, km.a0, qT, np.cos(qT), np.sin(qT), dT, aT,
+            out[0], out[1], out[2])
     threads = min(int(threads), get_num_threads())
-    if threads > 1 and n >= PARALLEL_MIN_ROWS:
+    if threads > 1 and qT.shape[1] >= PARALLEL_MIN_ROWS:
         _fused_parallel(*args, threads)
     else:
         _fused_serial(*args)
-    return M, C, g
+    return out[0].T, out[1].T, out[2].T
