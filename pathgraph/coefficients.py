@@ -139,8 +139,10 @@ _llvm.set_option("", "-vectorize-memory-check-threshold=4096")
 
 _L = 32                     # rows per block
 _U = np.uint64
-# quantities per slot: R (9, row-major), P (3), V (6), AC (6), AM (6), AG (3), FC (6), FM (6), FG (6)
-_R, _P, _V, _AC, _AM, _AG, _FC, _FM, _FG, _NQ = 0, 9, 12, 18, 24, 30, 33, 39, 45, 51
+# quantities per slot: R (9, row-major), P (3), V (6), AC (6), AM (6), AG (3), FC (6), FM (6), FG (6), and
+# the joint's inputs q, cos q, sin q, q', q'' and outputs M, C, g (copied from and to the (n, dof) arrays)
+_R, _P, _V, _AC, _AM, _AG, _FC, _FM, _FG = 0, 9, 12, 18, 24, 30, 33, 39, 45
+_IQ, _IC, _IS, _ID, _IA, _OM, _OC, _OG, _NQ = 51, 52, 53, 54, 55, 56, 57, 58, 59
 
 
 @njit(cache=True, inline="always")
@@ -227,10 +229,19 @@ def _add_act(W, src, dst, R, P):
 
 
 @njit(cache=True)
-def _block(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT, W, r0, nb):
-    """Eq. 2 coefficients of rows r0..r0+nb-1 (nb <= _L) of the transposed (dof, n) arrays: one kinematic
-    pass and three RNEA recursions (module docstring); W is the block's scratch."""
+def _block(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, W, r0, nb):
+    """Eq. 2 coefficients of rows r0..r0+nb-1 (nb <= _L) of the (n, dof) arrays: one kinematic pass and
+    three RNEA recursions (module docstring); W is the block's scratch."""
     nj = parent.size
+    for j in range(nj):                                 # the block's inputs, joints outermost
+        k = col[j]
+        bj = (j + 1) * _NQ * _L
+        for r in range(nb):
+            W[bj + _IQ * _L + r] = q[r0 + r, k]
+            W[bj + _IC * _L + r] = cq[r0 + r, k]
+            W[bj + _IS * _L + r] = sq[r0 + r, k]
+            W[bj + _ID * _L + r] = dq[r0 + r, k]
+            W[bj + _IA * _L + r] = ddq[r0 + r, k]
     for r in range(_L):                                 # the universe: at rest; g sweep at -gravity
         for e in range(_NQ):
             W[_U(e * _L + r)] = 0.0
@@ -249,12 +260,12 @@ def _block(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, 
              inertia[j, 6], inertia[j, 7], inertia[j, 8], inertia[j, 9], inertia[j, 10], inertia[j, 11],
              inertia[j, 12])
         for r in range(nb):                             # kinematics and the three forward recursions
-            row = _U(r0 + r)
-            qj = qT[k, row]
-            c = cT[k, row]
-            s = sT[k, row]
-            vd = dT[k, row]
-            ad = aT[k, row]
+            i = bj + r
+            qj = W[_U(i + _IQ * _L)]
+            c = W[_U(i + _IC * _L)]
+            s = W[_U(i + _IS * _L)]
+            vd = W[_U(i + _ID * _L)]
+            ad = W[_U(i + _IA * _L)]
             R = (Cm[0] + c * D[0] + s * B[0], Cm[1] + c * D[1] + s * B[1], Cm[2] + c * D[2] + s * B[2],
                  Cm[3] + c * D[3] + s * B[3], Cm[4] + c * D[4] + s * B[4], Cm[5] + c * D[5] + s * B[5],
                  Cm[6] + c * D[6] + s * B[6], Cm[7] + c * D[7] + s * B[7], Cm[8] + c * D[8] + s * B[8])
@@ -263,7 +274,7 @@ def _block(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, 
             c0, c1, c2, c3, c4, c5 = _act_inv(R, P, _ld6(W, bp + _AC * _L + r))
             m0, m1, m2, m3, m4, m5 = _act_inv(R, P, _ld6(W, bp + _AM * _L + r))
             g0, g1, g2 = _ld3(W, bp + _AG * _L + r)
-            g = _rt(R, g0, g1, g2)
+            ag = _rt(R, g0, g1, g2)
             # C sweep: v_j = X v_p + S q'_j;  a_j = X a_p + S q''_j + v_j × (S q'_j)
             v0 += sl0 * vd
             v1 += sl1 * vd
@@ -287,14 +298,13 @@ def _block(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, 
             m3 += sw0 * vd
             m4 += sw1 * vd
             m5 += sw2 * vd
-            i = bj + r
             for e in range(9):
                 W[_U(i + e * _L)] = R[e]
             _st3(W, i + _P * _L, P)
             _st6(W, i + _V * _L, (v0, v1, v2, v3, v4, v5))
             _st6(W, i + _AC * _L, (c0, c1, c2, c3, c4, c5))
             _st6(W, i + _AM * _L, (m0, m1, m2, m3, m4, m5))
-            _st3(W, i + _AG * _L, g)
+            _st3(W, i + _AG * _L, ag)
         for r in range(nb):                             # the bodies' forces
             i = bj + r
             v0, v1, v2, v3, v4, v5 = _ld6(W, i + _V * _L)
@@ -317,16 +327,15 @@ def _block(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, 
         sl0, sl1, sl2, sw0, sw1, sw2 = G[33], G[34], G[35], G[36], G[37], G[38]
         arm = armature[k]
         for r in range(nb):
-            row = _U(r0 + r)
             i = bj + r
             F = _ld6(W, i + _FC * _L)
-            CT[k, row] = (sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
-                          + arm * aT[k, row])
+            W[_U(i + _OC * _L)] = (sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
+                                   + arm * W[_U(i + _IA * _L)])
             F = _ld6(W, i + _FM * _L)
-            MT[k, row] = (sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
-                          + arm * dT[k, row])
+            W[_U(i + _OM * _L)] = (sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
+                                   + arm * W[_U(i + _ID * _L)])
             F = _ld6(W, i + _FG * _L)
-            gT[k, row] = sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
+            W[_U(i + _OG * _L)] = sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
         if parent[j] >= 0:
             bp = (parent[j] + 1) * _NQ * _L
             for r in range(nb):
@@ -337,30 +346,37 @@ def _block(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, 
                 _add_act(W, i + _FC * _L, bp + _FC * _L + r, R, P)
                 _add_act(W, i + _FM * _L, bp + _FM * _L + r, R, P)
                 _add_act(W, i + _FG * _L, bp + _FG * _L + r, R, P)
+    for j in range(nj):                                 # the block's outputs
+        k = col[j]
+        bj = (j + 1) * _NQ * _L
+        for r in range(nb):
+            M[r0 + r, k] = W[bj + _OM * _L + r]
+            C[r0 + r, k] = W[bj + _OC * _L + r]
+            g[r0 + r, k] = W[bj + _OG * _L + r]
 
 
 @njit(cache=True)
-def _blocks(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT, first, last):
+def _blocks(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, first, last):
     """Blocks first..last-1 of the rows."""
-    n = qT.shape[1]
+    n = q.shape[0]
     W = np.empty((parent.size + 1) * _NQ * _L)
     for b in range(first, last):
         r0 = b * _L
-        _block(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT, W, r0,
+        _block(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, W, r0,
                min(_L, n - r0))
 
 
 @njit(cache=True)
-def _fused_serial(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT):
-    nblocks = (qT.shape[1] + _L - 1) // _L
-    _blocks(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT, 0, nblocks)
+def _fused_serial(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g):
+    nblocks = (q.shape[0] + _L - 1) // _L
+    _blocks(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, 0, nblocks)
 
 
 @njit(cache=True, parallel=True)
-def _fused_parallel(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT, chunks):
-    nblocks = (qT.shape[1] + _L - 1) // _L
+def _fused_parallel(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, chunks):
+    nblocks = (q.shape[0] + _L - 1) // _L
     for c in prange(chunks):
-        _blocks(parent, col, geo, inertia, armature, a0, qT, cT, sT, dT, aT, MT, CT, gT,
+        _blocks(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g,
                 (c * nblocks) // chunks, ((c + 1) * nblocks) // chunks)
 
 
@@ -370,13 +386,14 @@ def fused_coefficients(km: KernelModel, q: np.ndarray, dq: np.ndarray, ddq: np.n
 
     ``threads`` > 1 splits the rows over numba's threads when there are at least PARALLEL_MIN_ROWS.
     """
-    qT, dT, aT = (np.ascontiguousarray(np.atleast_2d(a).T, dtype=float) for a in (q, dq, ddq))
-    out = np.empty((3,) + qT.shape)
-    args = (km.parent, km.col, km.geo, km.inertia, km.armature, km.a0, qT, np.cos(qT), np.sin(qT), dT, aT,
-            out[0], out[1], out[2])
+    q, dq, ddq = (np.ascontiguousarray(np.atleast_2d(a), dtype=float) for a in (q, dq, ddq))
+    M = np.empty_like(q)
+    C = np.empty_like(q)
+    g = np.empty_like(q)
+    args = (km.parent, km.col, km.geo, km.inertia, km.armature, km.a0, q, np.cos(q), np.sin(q), dq, ddq, M, C, g)
     threads = min(int(threads), get_num_threads())
-    if threads > 1 and qT.shape[1] >= PARALLEL_MIN_ROWS:
+    if threads > 1 and q.shape[0] >= PARALLEL_MIN_ROWS:
         _fused_parallel(*args, threads)
     else:
         _fused_serial(*args)
-    return out[0].T, out[1].T, out[2].T
+    return M, C, g

@@ -8,6 +8,7 @@ import numpy as np
 
 from . import coefficients
 from . import robot as _robot_module
+from .path import SplinePath
 from .robot import Robot
 
 
@@ -81,7 +82,13 @@ def stacked_dynamics(robot: Robot, paths, s: np.ndarray) -> PathDynamics:
     q = np.empty((B, n, dof))
     dq = np.empty((B, n, dof))
     ddq = np.empty((B, n, dof))
+    checked = None
     for k, p in enumerate(paths):
-        q[k], dq[k], ddq[k] = p.jet(s) if hasattr(p, "jet") else (p(s, 0), p(s, 1), p(s, 2))
+        if isinstance(p, SplinePath) and type(p).jet is SplinePath.jet:   # compiled, straight into place
+            if checked is None:
+                checked = p._check_s(s)
+            p._jet_into(checked, q[k], dq[k], ddq[k])
+        else:
+            q[k], dq[k], ddq[k] = p.jet(s) if hasattr(p, "jet") else (p(s, 0), p(s, 1), p(s, 2))
     M, C, g = projected_coefficients(robot, q.reshape(-1, dof), dq.reshape(-1, dof), ddq.reshape(-1, dof))
     return PathDynamics(s, q, dq, ddq, M.reshape(B, n, dof), C.reshape(B, n, dof), g.reshape(B, n, dof))

@@ -2,12 +2,38 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.interpolate import CubicSpline
 
 from ._validate import finite_array
 from .errors import PathError
 
 _S_TOL = 1e-9
+
+
+@njit(cache=True)
+def _spline_jet(x, coeffs, s, q, dq, ddq):
+    """(q, q', q'') of a piecewise cubic (knots x, coefficients (intervals, 4, dof), highest power first)
+    at the points s, into the (len(s), dof) outputs: the arithmetic of the numpy form, row by row."""
+    last = x.size - 2
+    dof = coeffs.shape[2]
+    for r in range(s.size):
+        sr = s[r]
+        i = np.searchsorted(x, sr, side="right") - 1
+        if i < 0:
+            i = 0
+        elif i > last:
+            i = last
+        t = sr - x[i]
+        for j in range(dof):
+            c0 = coeffs[i, 0, j]
+            c1 = coeffs[i, 1, j]
+            c2 = coeffs[i, 2, j]
+            c3 = coeffs[i, 3, j]
+            a = c0 * t
+            q[r, j] = ((a + c1) * t + c2) * t + c3
+            dq[r, j] = (3.0 * a + 2.0 * c1) * t + c2
+            ddq[r, j] = 6.0 * a + 2.0 * c1
 
 
 class Path:
@@ -160,15 +186,15 @@ class SplinePath(Path):
         return self._derivs[order](s)
 
     def jet(self, s):
-        """(q, q', q'') from the spline's piecewise coefficients with one interval search and one gather."""
+        """(q, q', q'') from the spline's piecewise coefficients (one compiled pass over the points)."""
         s = self._check_s(s)
-        x = self._spline.x
-        i = np.clip(np.searchsorted(x, s, side="right") - 1, 0, x.size - 2)
-        t = (s - x[i])[:, None]
-        c = self._coeffs[i]                      # (n, 4, dof): cubic, quadratic, linear, constant
-        c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
-        a = c0 * t
-        return ((a + c1) * t + c2) * t + c3, (3.0 * a + 2.0 * c1) * t + c2, 6.0 * a + 2.0 * c1
+        out = np.empty((3, s.size, self.dof))
+        self._jet_into(s, out[0], out[1], out[2])
+        return out[0], out[1], out[2]
+
+    def _jet_into(self, s, q, dq, ddq) -> None:
+        """``jet`` of checked points ``s`` written into the (len(s), dof) arrays q, dq, ddq."""
+        _spline_jet(self._spline.x, self._coeffs, s, q, dq, ddq)
 
     def __repr__(self):
         return f"SplinePath({self.waypoints.shape[0]} waypoints, dof={self.dof})"
