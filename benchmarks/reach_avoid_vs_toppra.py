@@ -5,7 +5,8 @@ What is measured (median wall-clock times, ``time.perf_counter``, garbage collec
 1. one path, coefficients included (N = 100 and N = 1000)
      toppra    ``TOPPRA([velocity, torque], path, gridpoints, "seidel")`` + ``compute_controllable_sets(0, 0)``
      pathgraph ``pg.reach_avoid_set(robot, path, n_grid=N, constraints=("torque", "velocity"))``
-   Both evaluate the path and run three inverse-dynamics sweeps per grid point, then the recursion.
+   Both evaluate the path and the three inverse-dynamics terms of eq. 2 at every grid point (toppra: three
+   rnea calls; pathgraph: one fused compiled pass, pathgraph.coefficients), then the recursion.
 2. recursion alone, coefficients given (N = 100 and N = 1000)
      toppra    ``compute_controllable_sets(0, 0)`` on a pre-built instance
      pathgraph ``plane.reach_avoid_set((0, 0))`` on a pre-built ``pg.phase_plane``
@@ -14,12 +15,13 @@ What is measured (median wall-clock times, ``time.perf_counter``, garbage collec
      in paths per second; toppra's paths per second are 1 / (median time of item 1's toppra call on a
      smaller sample of the same paths).
 
-Ratios are toppra time / pathgraph time (for the batch: pathgraph paths/s / toppra paths/s). Paths are
+Ratios are toppra time / pathgraph time (for the batch: pathgraph paths/s / toppra paths/s); each row shows
+its goal (issue 12) and whether it is met (the batch goal is pathgraph's own rate). Paths are
 C² splines through 5 random Panda configurations in the middle 60 % of each joint's range (fixed seed).
 The correctness line gives the largest difference between toppra's and pathgraph's bounds of ṡ (square
 roots of the sets), relative to the path's largest ṡ bound, over every compared path: the speeds above
 are speeds of equal results. After the table, a phase breakdown shows where pathgraph's time goes
-(path evaluation, rnea sweeps, constraint rows, kernels, the rest), timed inside the real calls.
+(path evaluation, coefficients, constraint rows, kernels, the rest), timed inside the real calls.
 
 Run it on an idle machine: a warning is printed when other processes took CPU during the run. The script
 sets OMP_WAIT_POLICY=passive unless it is set, as pathgraph does (see the comment at the top of the code).
@@ -64,9 +66,10 @@ from pathgraph import dynamics, recursion, sets  # noqa: E402
 CONSTRAINTS = ("torque", "velocity")
 SINGLE_GRIDS = (100, 1000)
 BATCH_GRID = 200
-GOAL_SINGLE = 10.0          # ratio, one path with coefficients
+#: Goals of issue 12, per row: ratio toppra / pathgraph for one path with coefficients, by grid size
+GOAL_SINGLE = {100: 5.0, 1000: 10.0}
 GOAL_RECURSION = 100.0      # ratio, recursion alone
-GOAL_BATCH_RATE = 2000.0    # pathgraph paths per second, batch
+GOAL_BATCH_RATE = 5000.0    # pathgraph paths (primitives) per second, batch, coefficients included
 PHASE_REPEATS = 30          # calls per single-path phase breakdown
 
 
@@ -234,7 +237,7 @@ def single_path_rows(robot: pg.Robot, constraints: list, paths: Sequence, n_grid
 
     t_rec = median_over_paths(toppra_recursion, paths, repeats)
     p_rec = median_over_paths(pathgraph_recursion, paths, repeats)
-    return [Row(f"one path, coefficients included, N={n_grid}", t_full, p_full, GOAL_SINGLE),
+    return [Row(f"one path, coefficients included, N={n_grid}", t_full, p_full, GOAL_SINGLE[n_grid]),
             Row(f"recursion alone (coefficients given), N={n_grid}", t_rec, p_rec, GOAL_RECURSION)]
 
 
@@ -262,7 +265,7 @@ PHASES = (
 )
 PHASE_LABELS = {
     "evaluation": "path evaluation (spline calls, concatenation)",
-    "rnea": "rnea sweeps (projected_coefficients, 3 per grid point)",
+    "rnea": "coefficients M, C, g (projected_coefficients)",
     "rows": "constraint rows (stage_rows)",
     "admissible": "admissible-region kernel",
     "backward": "backward recursion kernel",

@@ -17,6 +17,7 @@ mimic, free-flyer, spherical, ... joints), and the caller falls back to pinocchi
 """
 from __future__ import annotations
 
+import math
 import weakref
 from dataclasses import dataclass
 
@@ -229,7 +230,7 @@ def _add_act(W, src, dst, R, P):
 
 
 @njit(cache=True)
-def _block(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, W, r0, nb):
+def _block(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, W, r0, nb):
     """Eq. 2 coefficients of rows r0..r0+nb-1 (nb <= _L) of the (n, dof) arrays: one kinematic pass and
     three RNEA recursions (module docstring); W is the block's scratch."""
     nj = parent.size
@@ -237,9 +238,10 @@ def _block(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g,
         k = col[j]
         bj = (j + 1) * _NQ * _L
         for r in range(nb):
-            W[bj + _IQ * _L + r] = q[r0 + r, k]
-            W[bj + _IC * _L + r] = cq[r0 + r, k]
-            W[bj + _IS * _L + r] = sq[r0 + r, k]
+            qv = q[r0 + r, k]
+            W[bj + _IQ * _L + r] = qv
+            W[bj + _IC * _L + r] = math.cos(qv)
+            W[bj + _IS * _L + r] = math.sin(qv)
             W[bj + _ID * _L + r] = dq[r0 + r, k]
             W[bj + _IA * _L + r] = ddq[r0 + r, k]
     for r in range(_L):                                 # the universe: at rest; g sweep at -gravity
@@ -356,27 +358,27 @@ def _block(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g,
 
 
 @njit(cache=True)
-def _blocks(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, first, last):
+def _blocks(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, first, last):
     """Blocks first..last-1 of the rows."""
     n = q.shape[0]
     W = np.empty((parent.size + 1) * _NQ * _L)
     for b in range(first, last):
         r0 = b * _L
-        _block(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, W, r0,
+        _block(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, W, r0,
                min(_L, n - r0))
 
 
 @njit(cache=True)
-def _fused_serial(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g):
+def _fused_serial(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g):
     nblocks = (q.shape[0] + _L - 1) // _L
-    _blocks(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, 0, nblocks)
+    _blocks(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, 0, nblocks)
 
 
 @njit(cache=True, parallel=True)
-def _fused_parallel(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g, chunks):
+def _fused_parallel(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, chunks):
     nblocks = (q.shape[0] + _L - 1) // _L
     for c in prange(chunks):
-        _blocks(parent, col, geo, inertia, armature, a0, q, cq, sq, dq, ddq, M, C, g,
+        _blocks(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g,
                 (c * nblocks) // chunks, ((c + 1) * nblocks) // chunks)
 
 
@@ -390,7 +392,7 @@ def fused_coefficients(km: KernelModel, q: np.ndarray, dq: np.ndarray, ddq: np.n
     M = np.empty_like(q)
     C = np.empty_like(q)
     g = np.empty_like(q)
-    args = (km.parent, km.col, km.geo, km.inertia, km.armature, km.a0, q, np.cos(q), np.sin(q), dq, ddq, M, C, g)
+    args = (km.parent, km.col, km.geo, km.inertia, km.armature, km.a0, q, dq, ddq, M, C, g)
     threads = min(int(threads), get_num_threads())
     if threads > 1 and q.shape[0] >= PARALLEL_MIN_ROWS:
         _fused_parallel(*args, threads)

@@ -11,6 +11,7 @@ import numpy as np
 
 from .dynamics import PathDynamics
 from .errors import InputError
+from .recursion import torque_rows
 from .robot import Robot
 
 #: The constraint names, in the order rows are stacked.
@@ -56,6 +57,8 @@ _LIMIT_OF = {"velocity": "velocity_limit", "acceleration": "acceleration_limit",
 def stage_rows(robot: Robot, dyn: PathDynamics, names: tuple[str, ...], margin: float = 0.0) -> StageRows:
     """Rows of the selected constraints at every grid point; limits are scaled by (1 - margin)."""
     scale = 1.0 - margin
+    if robot.torque_symmetric and "torque" in names and set(names) <= {"torque", "velocity"}:
+        return _torque_rows(robot, dyn, "velocity" in names, scale)
     M, C, g, dq, ddq = dyn.M, dyn.C, dyn.g, dyn.dq, dyn.ddq
     P, R, W = [], [], []
     if "torque" in names:                       # -τmax <= M u + C x + g <= τmax  (eq. 2, 3)
@@ -87,6 +90,26 @@ def stage_rows(robot: Robot, dyn: PathDynamics, names: tuple[str, ...], margin: 
         raise InputError("no constraint bounds the path acceleration")
     return StageRows(np.concatenate(P, axis=-1), np.concatenate(R, axis=-1),
                      np.concatenate(W, axis=-1), xcap)
+
+
+def _torque_rows(robot: Robot, dyn: PathDynamics, velocity: bool, scale: float) -> StageRows:
+    """``stage_rows`` for symmetric torque limits and optionally velocity limits, in one compiled pass
+    (recursion.torque_rows; the same arithmetic as the general form above)."""
+    M = np.ascontiguousarray(dyn.M, dtype=float)
+    dof = M.shape[-1]
+    lead = M.shape[:-1]
+    flat = (-1, dof)
+    P = np.empty(lead + (2 * dof,))
+    R = np.empty_like(P)
+    W = np.empty_like(P)
+    xcap = np.empty(lead)
+    vmax = scale * robot.velocity_limit if velocity else np.zeros(dof)
+    torque_rows(M.reshape(flat), np.ascontiguousarray(dyn.C, dtype=float).reshape(flat),
+                np.ascontiguousarray(dyn.g, dtype=float).reshape(flat),
+                np.ascontiguousarray(dyn.dq, dtype=float).reshape(flat), scale * robot.torque_limit,
+                vmax, velocity, P.reshape(-1, 2 * dof), R.reshape(-1, 2 * dof), W.reshape(-1, 2 * dof),
+                xcap.reshape(-1))
+    return StageRows(P, R, W, xcap)
 
 
 DISCRETIZATIONS = ("collocation", "interpolation")

@@ -261,3 +261,31 @@ def transfer_many(P, R, W, Klo, Khi, ds, i0, it, X0, lam, out):
                 continue
             profile_one(P[b], R[b], W[b], Klo[b], Khi[b], ds, i0, it, X0[b, k], lam, xs, us)
             out[b, k] = xs[it]
+
+
+@njit(cache=True)
+def torque_rows(M, C, g, dq, tau, vmax, velocity, P, R, W, xcap):
+    """Stage rows of symmetric torque limits, ±(M u + C x) <= tau ∓ g (eqs. 2-3), for rows of (n, dof)
+    arrays into (n, 2 dof) P, R, W, and the velocity caps x <= min_j (vmax_j / |q'_j|)² (where q'_j != 0)
+    into xcap when ``velocity``, else inf: the arithmetic of constraints.stage_rows, one pass."""
+    n, dof = M.shape
+    for i in range(n):
+        cap = np.inf
+        for j in range(dof):
+            m = M[i, j]
+            c = C[i, j]
+            gj = g[i, j]
+            P[i, j] = m
+            P[i, dof + j] = -m
+            R[i, j] = c
+            R[i, dof + j] = -c
+            W[i, j] = tau[j] - gj
+            W[i, dof + j] = tau[j] + gj
+            if velocity:
+                d = dq[i, j]
+                if d != 0.0:
+                    v = vmax[j] / abs(d)
+                    v = v * v
+                    if v < cap:
+                        cap = v
+        xcap[i] = cap
