@@ -307,21 +307,15 @@ def _block(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, W, r0, 
             _st6(W, i + _AC * _L, (c0, c1, c2, c3, c4, c5))
             _st6(W, i + _AM * _L, (m0, m1, m2, m3, m4, m5))
             _st3(W, i + _AG * _L, ag)
-        for r in range(nb):                             # the bodies' forces
-            i = bj + r
-            v0, v1, v2, v3, v4, v5 = _ld6(W, i + _V * _L)
+            # the body's forces: C sweep f = I a + v ×* (I v); M sweep f = I a; g sweep f = I a (angular a = 0)
             h0, h1, h2, h3, h4, h5 = _inertia_mul(Y, v0, v1, v2, v3, v4, v5)
-            a = _ld6(W, i + _AC * _L)
-            f0, f1, f2, f3, f4, f5 = _inertia_mul(Y, a[0], a[1], a[2], a[3], a[4], a[5])
+            f0, f1, f2, f3, f4, f5 = _inertia_mul(Y, c0, c1, c2, c3, c4, c5)
             x0, x1, x2 = _cross(v3, v4, v5, h0, h1, h2)
             y0, y1, y2 = _cross(v3, v4, v5, h3, h4, h5)
             z0, z1, z2 = _cross(v0, v1, v2, h0, h1, h2)
-            # C sweep f = I a + v ×* (I v);  M sweep f = I a;  g sweep f = I a (angular a = 0)
             _st6(W, i + _FC * _L, (f0 + x0, f1 + x1, f2 + x2, f3 + y0 + z0, f4 + y1 + z1, f5 + y2 + z2))
-            a = _ld6(W, i + _AM * _L)
-            _st6(W, i + _FM * _L, _inertia_mul(Y, a[0], a[1], a[2], a[3], a[4], a[5]))
-            g0, g1, g2 = _ld3(W, i + _AG * _L)
-            _st6(W, i + _FG * _L, _inertia_mul(Y, g0, g1, g2, 0.0, 0.0, 0.0))
+            _st6(W, i + _FM * _L, _inertia_mul(Y, m0, m1, m2, m3, m4, m5))
+            _st6(W, i + _FG * _L, _inertia_mul(Y, ag[0], ag[1], ag[2], 0.0, 0.0, 0.0))
     for j in range(nj - 1, -1, -1):                     # backward: τ_j = S_jᵀ f_j, f_parent += X f_j
         G = geo[j]
         k = col[j]
