@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import llvmlite.binding as _llvm
 import numpy as np
+import pinocchio as pin
 from numba import get_num_threads, njit, prange
 
 #: pinocchio joint short names the fused pass handles, as (kind, axis): kind 1 revolute, 2 prismatic;
@@ -67,15 +68,20 @@ _UNSUPPORTED = object()
 def kernel_model(robot) -> KernelModel | None:
     """The robot's KernelModel, built once per robot (a weak cache: pickling the robot is unaffected);
     None when the model has a joint the fused pass does not handle."""
-    km = _CACHE.get(robot)
+    try:
+        km = _CACHE.get(robot)
+    except TypeError:                       # not weak-referenceable: no cache
+        return build_kernel_model(getattr(robot, "model", None))
     if km is None:
-        km = build_kernel_model(robot.model)
+        km = build_kernel_model(getattr(robot, "model", None))
         _CACHE[robot] = _UNSUPPORTED if km is None else km
     return None if km is _UNSUPPORTED else km
 
 
 def build_kernel_model(model) -> KernelModel | None:
     """The KernelModel of a pinocchio ``Model``, or None if the fused pass cannot run it."""
+    if not isinstance(model, pin.Model):
+        return None
     nj = model.njoints - 1
     if nj <= 0 or model.nq != model.nv or model.nv != nj:
         return None

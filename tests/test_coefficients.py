@@ -212,3 +212,18 @@ def test_models_the_fused_pass_does_not_handle(make):
     j = make(model)
     model.appendBodyToJoint(j, pin.Inertia.Random(), pin.SE3.Identity())
     assert coefficients.build_kernel_model(model) is None
+
+
+def test_robots_without_a_pinocchio_model_use_their_rnea():
+    """A duck-typed robot (only ``rnea``) keeps the rnea sweeps."""
+    real = pg.Robot.planar_2link()
+
+    class Duck:
+        __slots__ = ()                      # not weak-referenceable either
+        name = "duck"
+        rnea = staticmethod(real.rnea)
+
+    q, dq, ddq = random_states(real, 7, seed=9)
+    got = dynamics.projected_coefficients(Duck(), q, dq, ddq)
+    for a, b in zip(got, dynamics.projected_coefficients(real, q, dq, ddq, method="rnea")):
+        np.testing.assert_array_equal(a, b)
