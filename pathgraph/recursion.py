@@ -286,6 +286,6 @@ def torque_rows(M, C, g, dq, tau, vmax, velocity, P, R, W, xcap):
                 if d != 0.0:
                     v = vmax[j] / abs(d)
                     v = v * v
-                    if v < cap:
+                    if v < cap or v != v:       # a NaN stays, as in numpy's min
                         cap = v
         xcap[i] = cap

@@ -227,3 +227,40 @@ def test_robots_without_a_pinocchio_model_use_their_rnea():
     got = dynamics.projected_coefficients(Duck(), q, dq, ddq)
     for a, b in zip(got, dynamics.projected_coefficients(real, q, dq, ddq, method="rnea")):
         np.testing.assert_array_equal(a, b)
+
+
+# ----------------------------------------------------------------------------- the other compiled phases
+def _general_rows(robot, dyn, names, margin):
+    """constraints.stage_rows through its general (numpy) form."""
+    from pathgraph import constraints
+    saved = robot.torque_symmetric
+    robot.torque_symmetric = False          # the compiled form serves symmetric limits only
+    try:
+        return constraints.stage_rows(robot, dyn, names, margin)
+    finally:
+        robot.torque_symmetric = saved
+
+
+@pytest.mark.parametrize("names", [("torque",), ("torque", "velocity"), ("velocity", "torque")])
+@pytest.mark.parametrize("margin", [0.0, 0.15])
+def test_compiled_torque_rows_equal_the_general_rows(names, margin):
+    from pathgraph import constraints
+    robot = pg.Robot.from_example("panda")
+    s = np.linspace(0.0, 1.0, 97)
+    dyn = dynamics.stacked_dynamics(robot, [random_path(robot, k) for k in range(3)], s)
+    dyn.dq[0, 4, 2] = 0.0                   # no cap from a joint at rest
+    dyn.dq[1, 9, :] = 0.0                   # no cap at all
+    for d in (dyn, dyn.path(2)):
+        fast = constraints.stage_rows(robot, d, names, margin)
+        ref = _general_rows(robot, d, names, margin)
+        for a, b in zip((fast.P, fast.R, fast.W, fast.xcap), (ref.P, ref.R, ref.W, ref.xcap)):
+            assert a.shape == b.shape
+            np.testing.assert_array_equal(a, b)
+
+
+def test_spline_jet_matches_the_spline():
+    robot = pg.Robot.from_example("ur5")
+    path = random_path(robot, 4)
+    s = np.concatenate([np.linspace(0.0, 1.0, 333), path.knots, [0.0, 1.0]])
+    for k, arr in enumerate(path.jet(s)):
+        np.testing.assert_allclose(arr, path(s, k), rtol=1e-12, atol=1e-12)
