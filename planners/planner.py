@@ -27,6 +27,7 @@ import numpy as np
 
 from pathgraph.collision import make_checker
 from pathgraph.control import ActuationLaw
+from pathgraph.dynamics import warm as warm_dynamics
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.jerk import jerk_limited, resolve_profile
 from pathgraph.path import SubPath
@@ -85,6 +86,7 @@ class Planner:
         self.sweep_index = getattr(library, "sweep", None) if sweep else None
         if self.sweep_index is not None:
             self.sweep_index.warm()               # its kernels compiled here, not inside a query's budget
+        warm_dynamics(robot)                      # so are the coefficients' (pathgraph.coefficients)
         self._verdicts: OrderedDict = OrderedDict()  # scene digest -> index verdicts (int8 per primitive)
 
     # ----------------------------------------------------------------- scenes
