@@ -112,26 +112,35 @@ class _Leg:
         self.S = np.concatenate([[0.0], np.cumsum(seg)])
         self.rest_start, self.rest_end = rest_start, rest_end
         self.acc_start = float(acc[0]) if acc_start is None else float(acc_start)   # σ̈ held at a moving start
+        # before a moving start the motion is extended with that σ̈ (the one executed), before a rest at rest
+        self.acc_before = 0.0 if rest_start else self.acc_start
         self.h = float(h)
         # output time u = t + lead: a rest start is padded with h of rest (the output starts at t = -h)
         self.lead = self.h if rest_start else 0.0
         self.duration = self.T + self.lead + (self.h if rest_end else 0.0)
+        if not rest_start:       # the quintic's span, and the gap it closes (the filter's state at the start)
+            self.settle = float(min(max(4 * 2 * self.h, 0.05), 0.5 * self.T))
+            self.gap = None
+            s_f, v_f, a_f = self.state(np.array([0.0]))
+            self.gap = (self.sig[0] - s_f[0], self.vel[0] - v_f[0], self.acc_start - a_f[0])
 
     def _raw(self, t):
-        """σ, σ̇, σ̈ and S at original times ``t`` (extended at constant speed outside the leg)."""
+        """σ, σ̇, σ̈ and S at original times ``t`` (extended outside the leg: after it at constant speed,
+        before it with σ̈ = ``acc_before``)."""
         tb = self.tb
         i = np.clip(np.searchsorted(tb, t, side="right") - 1, 0, tb.size - 2)
         tau = t - tb[i]
-        a = np.where((t < tb[0]) | (t > tb[-1]), 0.0, self.acc[i])
         before, after = t < tb[0], t > tb[-1]
+        a = np.where(after, 0.0, np.where(before, self.acc_before, self.acc[i]))
         sig = self.sig[i] + self.vel[i] * tau + 0.5 * a * tau ** 2
         vel = self.vel[i] + a * tau
         S = self.S[i] + self.sig[i] * tau + self.vel[i] * tau ** 2 / 2 + a * tau ** 3 / 6
         if np.any(before):
             tt = t[before] - tb[0]
-            sig[before] = self.sig[0] + self.vel[0] * tt
-            vel[before] = self.vel[0]
-            S[before] = self.sig[0] * tt + self.vel[0] * tt ** 2 / 2
+            ab = self.acc_before
+            sig[before] = self.sig[0] + self.vel[0] * tt + 0.5 * ab * tt ** 2
+            vel[before] = self.vel[0] + ab * tt
+            S[before] = self.sig[0] * tt + self.vel[0] * tt ** 2 / 2 + ab * tt ** 3 / 6
         if np.any(after):
             tt = t[after] - tb[-1]
             sig[after] = self.sig_end + self.vel_end * tt
@@ -150,20 +159,24 @@ class _Leg:
         vel = (sp - sm) / (2 * h)
         acc = (vp - vm) / (2 * h)
         w = 2 * h
-        for moving, x, rate in ((not self.rest_start, (t - self.tb[0]) / w, 1.0 / w),
-                                (not self.rest_end, (self.tb[-1] - t) / w, -1.0 / w)):
+        for moving, x, rate in ((not self.rest_end, (self.tb[-1] - t) / w, -1.0 / w),):
             m = x < 1.0
             if not moving or not np.any(m):
                 continue
-            if rate > 0:          # a moving start: the quadratic through the start state, σ̈ = acc_start
-                tau = t[m] - self.tb[0]
-                s0 = self.sig[0] + self.vel[0] * tau + 0.5 * self.acc_start * tau ** 2
-                v0 = self.vel[0] + self.acc_start * tau
-                a0 = np.full(tau.size, self.acc_start)
-            else:
-                s0, v0, a0, _ = self._raw(t[m])
+            s0, v0, a0, _ = self._raw(t[m])
             b, db, ddb = _smoothstep(np.clip(x[m], 0.0, 1.0))
             sig[m], vel[m], acc[m] = _blend(s0, v0, a0, sig[m], vel[m], acc[m], b, db, ddb, rate)
+        if not self.rest_start and self.gap is not None:
+            # a moving start: the filtered motion plus a quintic e(t) that takes its state at the start to the
+            # actual one (σ, σ̇ of the leg and σ̈ = acc_start, the motion already executed) and vanishes with
+            # its first two derivatives after ``settle`` (its σ̈ overshoot is about a third of the σ̈ gap)
+            tau = t - self.tb[0]
+            m = tau < self.settle
+            if np.any(m):
+                e, de, dde = _quintic(self.gap, tau[m], self.settle)
+                sig[m] += e
+                vel[m] += de
+                acc[m] += dde
         return sig, vel, acc
 
     def time_of(self, sigma):
@@ -179,6 +192,24 @@ class _Leg:
             if np.max(hi - lo) < 1e-13:
                 break
         return hi
+
+
+def _quintic(gap, t, T):
+    """e, ė, ë at ``t`` of the quintic with (e, ė, ë) = ``gap`` at 0 and (0, 0, 0) at ``T``."""
+    e0, e1, e2 = gap
+    x = np.clip(t / T, 0.0, 1.0)
+    # e(x) = (1 - x)³ (c0 + c1 x + c2 x²) in x = t / T; c's from the start conditions (scaled by T)
+    c0 = e0
+    c1 = 3 * e0 + e1 * T
+    c2 = 6 * e0 + 3 * e1 * T + 0.5 * e2 * T ** 2
+    p = c0 + c1 * x + c2 * x ** 2
+    dp = c1 + 2 * c2 * x
+    ddp = 2 * c2
+    u = 1 - x
+    e = u ** 3 * p
+    de = (-3 * u ** 2 * p + u ** 3 * dp) / T
+    dde = (6 * u * p - 6 * u ** 2 * dp + u ** 3 * ddp) / T ** 2
+    return e, de, dde
 
 
 def _smoothstep(x):

@@ -152,6 +152,7 @@ CLI_CASES = [
     ("missing-library", ["--library", "/nonexistent.db", "--start", _fmt(START), "--goal", _fmt(GOAL)], 2),
     ("out-in-missing-dir", ["--start", _fmt(START), "--goal", _fmt(GOAL), "--out", "/nonexistent/dir/p.json"], 2),
     ("no-goal", ["--start", _fmt(START)], 2),
+    ("unknown-profile", ["--start", _fmt(START), "--goal", _fmt(GOAL), "--profile", "fastest"], 2),
 ]
 
 

@@ -118,7 +118,7 @@ def test_openapi_lists_the_endpoints(client):
     assert {"200", "400", "409", "422"} <= set(paths["/plan"]["post"]["responses"])
     assert "404" in paths["/retarget"]["post"]["responses"]
     schemas = spec["components"]["schemas"]
-    assert {"start", "goal", "scene", "dt", "timeout"} == set(schemas["PlanRequest"]["properties"])
+    assert {"start", "goal", "scene", "dt", "timeout", "profile"} == set(schemas["PlanRequest"]["properties"])
     assert {"plan_id", "t", "goal"} <= set(schemas["RetargetRequest"]["properties"])
 
 
@@ -401,3 +401,15 @@ def test_planner_caches_stay_bounded(library, client, configs):
     assert len(library.planner._valid) <= MAX_SCENES
     for thread_cache in [library.planner.checker(pg.Scene.empty()) and library.planner._local.checkers]:
         assert len(thread_cache) <= MAX_SCENES
+
+
+def test_profile_over_http(client, configs):
+    """``profile``: jerk-limited by default for the Panda (Franka's jerk limits), checked at 1 kHz; a profile
+    name that is not one is a 422 naming the field."""
+    a, b = configs[0].tolist(), configs[1].tolist()
+    r = client.post("/plan", json={"start": a, "goal": b})
+    assert r.status_code == 200, r.text
+    checks = r.json()["certificate"]["checks"]
+    assert checks["jerk_limits"]["passed"] and checks["jerk_limits"]["command_dt"] == 0.001
+    r = client.post("/plan", json={"start": a, "goal": b, "profile": "fastest"})
+    assert r.status_code == 422 and "profile" in r.json()["detail"]["reason"], r.text
