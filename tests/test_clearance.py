@@ -251,8 +251,10 @@ def test_joint_limits_between_samples(panda):
 
 # --------------------------------------------------------------------------- the verifier
 def _motion(panda, path):
-    ras = pg.reach_avoid_set(panda, path, n_grid=60)
-    return Motion((Piece("p", path, ras.time_optimal(0.0), 0.0, "start", None),))
+    """A jerk-limited motion along ``path`` (the Panda has Franka's jerk limits; the verifier checks them)."""
+    from pathgraph.jerk import jerk_limited
+    ras = pg.reach_avoid_set(panda, path, n_grid=60, margin=0.05)
+    return Motion(jerk_limited(panda, (Piece("p", path, ras.time_optimal(0.0), 0.0, "start", None),)))
 
 
 def test_certificate_fields(panda, sweep):
