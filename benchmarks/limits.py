@@ -151,7 +151,7 @@ def mbm_plans(args) -> None:
         acc = max((r["acc"] for r in ok), default=float("nan"))
         jerk = max((r["jerk"] for r in ok), default=float("nan"))
         goal = "" if key == "before" else ("met" if acc <= 1 + 1e-6 and jerk <= 1 + 1e-6 else "NOT met")
-        print(f"| {label} | {len(ok)}/{n} | {acc:.2f} | {jerk:.2f} | {goal} |")
+        print(f"| {label} | {len(ok)}/{n} | {acc:.4f} | {jerk:.4f} | {goal} |")
     fails = [r["error"] for r in rows["jerk-limited"] if not r["ok"]]
     if fails:
         print(f"jerk-limited plans not ok: {len(fails)}; first: {fails[0][:160]}")

@@ -124,6 +124,11 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
     # at the robot's command rate: q̈ changes between 1 ms ticks within jerk limit x 1 ms
     if getattr(robot, "jerk_limit", None) is not None and T > 0:
         rate = command_rate_ratios(robot, motion, command_dt)
+        a = rate["acceleration"]           # the ticks are samples of the acceleration check too
+        if a is not None and a["value"] > checks["acceleration_limits"]["value"]:
+            failures[:] = [f for f in failures if not f.startswith("acceleration ")]
+            record("acceleration_limits", a["value"] <= 1.0 + tolerance, a["value"], 1.0 + tolerance,
+                   f"acceleration {a['value']:.4f} x its limit at t = {a['t']:.4f} s, joint {a['joint']}", at=a["t"])
         j = rate["jerk"]
         if j is not None:
             record("jerk_limits", j["value"] <= 1.0 + tolerance, j["value"], 1.0 + tolerance,

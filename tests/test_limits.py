@@ -20,7 +20,7 @@ from pathgraph.simulation import simulate
 from pathgraph.trajectory import Trajectory
 from pathgraph.verify import verify
 from conftest import random_spline, shared_path, toppra_instance
-from test_toppra import _close
+from test_toppra import _close, interpolation_difference
 
 MBM_URDF = shared_path("data", "motionbenchmaker", "robots", "panda", "panda.urdf")
 
@@ -75,14 +75,7 @@ def test_asymmetric_sets_match_toppra(panda, seed):
 
 def test_asymmetric_interpolation_scheme_matches_toppra(panda):
     robot = _asym_panda(panda)
-    path = random_spline(robot, 105, n_waypoints=4, spread=0.4)
-    grid = np.linspace(0.0, 1.0, 201)
-    K = toppra_instance(robot, path, grid, discretization="interpolation").compute_controllable_sets(0.0, 0.0)
-    ras = pg.reach_avoid_set(robot, path, n_grid=200, constraints=("torque", "velocity"),
-                             discretization="interpolation")
-    scale = float(np.sqrt(K[:, 1]).max())
-    assert _close(ras.x_upper, K[:, 1], scale) < 1e-6
-    assert _close(ras.x_lower, K[:, 0], scale) < 1e-6
+    assert interpolation_difference(robot, random_spline(robot, 105, n_waypoints=4, spread=0.4)) < 1e-6
 
 
 def test_bound_excluding_zero_matches_toppra_and_holds_in_closed_loop():

@@ -64,17 +64,20 @@ def test_moving_target_and_start_match_toppra(robots, name):
     assert abs(ras_end.time_optimal(sd0).duration - traj.duration) / traj.duration < 1e-4
 
 
-@pytest.mark.parametrize("name", ["panda", "ur5"])
-def test_interpolation_scheme_matches_toppra(robots, name):
-    robot = robots[name]
-    path = random_spline(robot, 31)
+def interpolation_difference(robot, path) -> float:
+    """Largest relative difference of the interpolation scheme's sets and toppra's, N = 200."""
     grid = np.linspace(0.0, 1.0, 201)
     K = toppra_instance(robot, path, grid, discretization="interpolation").compute_controllable_sets(0.0, 0.0)
     ras = pg.reach_avoid_set(robot, path, n_grid=200, constraints=("torque", "velocity"),
                              discretization="interpolation")
     scale = float(np.sqrt(K[:, 1]).max())
-    assert _close(ras.x_upper, K[:, 1], scale) < 1e-6
-    assert _close(ras.x_lower, K[:, 0], scale) < 1e-6
+    return max(_close(ras.x_upper, K[:, 1], scale), _close(ras.x_lower, K[:, 0], scale))
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_interpolation_scheme_matches_toppra(robots, name):
+    robot = robots[name]
+    assert interpolation_difference(robot, random_spline(robot, 31)) < 1e-6
 
 
 @pytest.mark.parametrize("name", ["panda", "planar_2link"])
