@@ -135,6 +135,7 @@ def mbm_plans(args) -> None:
                     continue
                 r = command_rate_ratios(franka, plan.motion)
                 rows[key].append({"ok": True, "acc": r["acceleration"]["value"], "jerk": r["jerk"]["value"],
+                                  "duration": plan.duration,
                                   "method": plan.method, "profile": plan.pieces and type(plan.pieces[0].profile).__name__})
                 if key == "jerk-limited":
                     ref = L.planner.route_duration(plan, profile="time-optimal")
@@ -143,15 +144,16 @@ def mbm_plans(args) -> None:
     n = args.problems * len(FAMILIES)
     print(f"## Panda plans with Franka's limits on MotionBenchMaker problems ({', '.join(FAMILIES)}, "
           f"instances 51-{50 + args.problems}; {time.perf_counter() - t0:.0f} s)")
-    print("| plans | ok | max acceleration / limit (1 kHz) | max jerk / limit (1 kHz) | goal |")
-    print("|---|---|---|---|---|")
+    print("| plans | ok | max acceleration / limit (1 kHz) | max jerk / limit (1 kHz) | median duration | goal |")
+    print("|---|---|---|---|---|---|")
     for key, label in (("before", "before issue 12 (no acceleration/jerk limits, time-optimal)"),
                        ("jerk-limited", "Franka's limits, jerk-limited (default)")):
         ok = [r for r in rows[key] if r["ok"]]
         acc = max((r["acc"] for r in ok), default=float("nan"))
         jerk = max((r["jerk"] for r in ok), default=float("nan"))
         goal = "" if key == "before" else ("met" if acc <= 1 + 1e-6 and jerk <= 1 + 1e-6 else "NOT met")
-        print(f"| {label} | {len(ok)}/{n} | {acc:.4f} | {jerk:.4f} | {goal} |")
+        med = float(np.median([r["duration"] for r in ok])) if ok else float("nan")
+        print(f"| {label} | {len(ok)}/{n} | {acc:.4f} | {jerk:.4f} | {med:.2f} s | {goal} |")
     fails = [r["error"] for r in rows["jerk-limited"] if not r["ok"]]
     if fails:
         print(f"jerk-limited plans not ok: {len(fails)}; first: {fails[0][:160]}")
