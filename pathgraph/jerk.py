@@ -13,9 +13,15 @@ continuous and so is σ̇. The pieces' profiles give σ̈(t), piecewise constant
 of σ(t), exactly:  σ_f(t) = (S(t+h) − S(t−h)) / 2h,  σ̇_f = (σ(t+h) − σ(t−h)) / 2h,
 σ̈_f = (σ̇(t+h) − σ̇(t−h)) / 2h,  σ⃛_f = (σ̈(t+h) − σ̈(t−h)) / 2h,
 so |σ⃛_f| <= (range of σ̈) / w and σ̇_f >= 0. A leg that starts and ends at rest is padded with rest: the
-filtered leg starts and ends at rest on the same points, and lasts w longer. Where a leg starts or ends
-in motion (a retargeted plan's first leg, a goal speed above zero) the filtered motion is blended into
-the original over one window with a C² ramp, so the state there is the original's exactly.
+filtered leg starts and ends at rest on the same points, and lasts w longer. A leg that starts in motion
+(a retargeted plan after its lead-in) is extended before its start with the σ̈ being executed, and the
+filter's remaining gap to the actual state is closed by a quintic over a few windows; a leg that ends in
+motion (a goal speed above zero) is blended into the original over one window with a C² ramp. Either way
+the state there is the original's exactly.
+
+*Inside the sets.* Averaging raises ṡ where the profile has a V (a switch, the maximum-velocity curve):
+the planner's exact pass (planners/search.py) therefore times a jerk-limited route inside sets whose upper
+bound is eroded by the distance covered in the window, so the averaged ṡ stays under the full sets' bounds.
 
 *What is left.* q̈ = Q' σ̈ + Q'' σ̇² still jumps by (Q''_B − Q''_A) σ̇² at an at-speed switch between
 primitives of different curvature, whatever σ̈ is: :func:`switch_speed_cap` gives the largest ṡ at the
