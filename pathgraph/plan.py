@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .bounds import check_samples
 from .errors import InputError
 from .trajectory import Trajectory
 
@@ -190,6 +191,7 @@ def sample_pieces(robot, pieces, dt: float) -> Trajectory:
     """The motion of ``pieces`` every ``dt`` seconds, ending exactly at its end (τ by rnea)."""
     motion = Motion(tuple(pieces))
     T = motion.duration
+    check_samples(T, dt)
     t = np.arange(0.0, T, dt)
     if t.size and T - t[-1] < 1e-9:
         t = t[:-1]

@@ -52,6 +52,7 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from ._validate import finite_number
+from .bounds import check_obstacles
 from .errors import InputError
 
 __all__ = ["Obstacle", "Scene", "KINDS"]
@@ -199,6 +200,7 @@ class Scene:
 
     def __init__(self, obstacles: Iterable[Obstacle] = (), *, source: str | None = None):
         obs = tuple(obstacles)
+        check_obstacles(len(obs))
         by_name = {}
         for o in obs:
             if not isinstance(o, Obstacle):
@@ -400,6 +402,7 @@ def _parse_own(data: dict, where: str) -> list[Obstacle]:
         items = []
     if not isinstance(items, list):
         raise InputError(f"{where}: 'obstacles' must be a list, got {type(items).__name__}")
+    check_obstacles(len(items), where)
     out = []
     for i, item in enumerate(items):
         if not isinstance(item, dict):
@@ -487,6 +490,7 @@ def _parse_moveit(data: dict, where: str) -> list[Obstacle]:
     objects = world.get("collision_objects") or []
     if not isinstance(objects, list):
         raise InputError(f"{where}: world.collision_objects must be a list, got {type(objects).__name__}")
+    check_obstacles(len(objects), where)
     base = _base_from_world(data, where)
     out = []
     for i, obj in enumerate(objects):

@@ -32,6 +32,8 @@ POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, ...}``     200 plan, 4
   ``{"detail": {"reason": "...", "plan": Plan.to_json() or null}}``.
 * 400: pathgraph rejected an input (wrong number of joints, outside the limits, start or goal in
   collision, malformed scene, unreachable pose, ``t`` outside the plan, ...): ``{"detail": {"reason"}}``.
+* 413: the body is over ``MAX_BODY_BYTES`` (8 MiB, pathgraph/bounds.py): ``{"detail": {"reason"}}``, nothing
+  read past the bound.
 * 422: the body does not have the shape above (missing field, wrong type, unknown field, NaN or infinity,
   invalid JSON): ``{"detail": {"reason": "...", "errors": [{"loc", "msg", "type"}]}}``.
 * 500 only for a bug (an exception pathgraph did not raise on purpose), still as JSON
@@ -61,6 +63,7 @@ from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
 from . import __version__
+from .bounds import DT_MAX, DT_MIN, MAX_BODY_BYTES, MAX_TIMEOUT
 from .errors import InfeasibleError, InputError, PathgraphError
 from .scene import Scene
 
@@ -109,12 +112,9 @@ Configuration = Annotated[list[FiniteFloat], Field(min_length=1, max_length=256,
 Target = Annotated[Union[Annotated[Configuration, Tag("joints")], Annotated[PoseModel, Tag("pose")]],
                    Discriminator(lambda v: "pose" if isinstance(v, (dict, PoseModel)) else "joints")]
 SceneBody = Optional[dict[str, Any]]
-#: The largest query budget (s): the same bound as planners.options.MAX_TIMEOUT (the core does not import
-#: planners; tests/test_budget.py checks that they agree).
-MAX_TIMEOUT = 600.0
 Timeout = Annotated[float, Field(gt=0.0, le=MAX_TIMEOUT, allow_inf_nan=False, strict=True,
                                  description="wall-clock budget of the whole query (s), fallback included")]
-Dt = Annotated[float, Field(ge=1e-4, le=10.0, allow_inf_nan=False, strict=True,
+Dt = Annotated[float, Field(ge=DT_MIN, le=DT_MAX, allow_inf_nan=False, strict=True,
                             description="trajectory sampling step (s)")]
 Profile = Optional[Literal["time-optimal", "jerk-limited"]]
 _PROFILE = Field(None, description="velocity profile: 'time-optimal' or 'jerk-limited'; omitted: jerk-limited "
@@ -248,6 +248,56 @@ class PlanStore:
             return len(self._items)
 
 
+class BodyLimit:
+    """ASGI middleware: a request body over ``limit`` bytes is answered 413 with a JSON reason (by its
+    Content-Length before anything is read, or once a chunked body passes the limit) and not read further."""
+
+    def __init__(self, app, limit: int = MAX_BODY_BYTES):
+        self.app, self.limit = app, int(limit)
+
+    def _reason(self, size: str) -> bytes:
+        return json.dumps({"detail": {"reason": f"request body of {size} bytes is over the bound MAX_BODY_BYTES "
+                                                f"= {self.limit:,} bytes"}}).encode()
+
+    async def _refuse(self, send, size: str) -> None:
+        body = self._reason(size)
+        await send({"type": "http.response.start", "status": 413,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
+                                (b"connection", b"close")]})
+        await send({"type": "http.response.body", "body": body})
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        length = dict(scope.get("headers") or []).get(b"content-length")
+        if length is not None:
+            try:
+                declared = int(length)
+            except ValueError:
+                declared = 0
+            if declared > self.limit:
+                return await self._refuse(send, f"{declared:,}")
+        state = {"received": 0, "refused": False}
+
+        async def limited_receive():
+            if state["refused"]:
+                return {"type": "http.disconnect"}
+            message = await receive()
+            if message["type"] == "http.request":
+                state["received"] += len(message.get("body", b""))
+                if state["received"] > self.limit:
+                    state["refused"] = True
+                    await self._refuse(send, f"more than {self.limit:,}")
+                    return {"type": "http.disconnect"}
+            return message
+
+        async def guarded_send(message):
+            if not state["refused"]:               # the 413 went out: what the app says after it is dropped
+                await send(message)
+
+        await self.app(scope, limited_receive, guarded_send)
+
+
 def _numba_thread_safe() -> bool:
     """Is numba's threading layer safe for parallel kernels launched from several threads at once?"""
     try:
@@ -327,6 +377,7 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False) -> FastAPI
                               f"({lib.params.get('robot')}, {len(lib.primitives)} primitives).")
     app.state.library = lib
     app.state.plans = store
+    app.add_middleware(BodyLimit, limit=MAX_BODY_BYTES)
     app.state.serial = serial
 
     @app.exception_handler(RequestValidationError)

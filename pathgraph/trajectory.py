@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .bounds import check_samples
 from .errors import InfeasibleError, InputError
 
 
@@ -44,6 +45,7 @@ class Trajectory:
                 raise InputError(f"dt must be a number of seconds, got {dt!r}") from None
             if not np.isfinite(dt) or dt <= 0:
                 raise InputError(f"dt must be positive and finite, got {dt}")
+            check_samples(float(T[-1]), dt)
             t = np.arange(0.0, T[-1], dt)
             if T[-1] - t[-1] < 1e-9:
                 t = t[:-1]

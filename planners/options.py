@@ -13,13 +13,13 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from pathgraph._validate import positive_int, positive_number, speed_interval
+from pathgraph.bounds import DT_MAX, DT_MIN, MAX_EXPANSIONS, MAX_TIMEOUT
 from pathgraph.errors import InputError
 from pathgraph.jerk import PROFILES
 
 __all__ = ["PlanOptions", "MAX_TIMEOUT", "DEFAULT_TIMEOUT"]
 
 #: The largest budget a query may be given (s); pathgraph.service keeps the same bound for HTTP bodies.
-MAX_TIMEOUT = 600.0
 DEFAULT_TIMEOUT = 5.0
 #: Labels the interval search expands before the lazy shortest-path search (planners/lazy.py) takes over.
 #: Chosen on training data only (40 random free-space queries, seed 3, and MotionBenchMaker instances
@@ -69,16 +69,23 @@ class PlanOptions:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__                      # frozen: normalise the values once, here
-        set_(self, "dt", positive_number(self.dt, "dt"))
+        dt = positive_number(self.dt, "dt")
+        if not DT_MIN <= dt <= DT_MAX:
+            raise InputError(f"dt must be in [DT_MIN, DT_MAX] = [{DT_MIN:g}, {DT_MAX:g}] s, got {self.dt!r}")
+        set_(self, "dt", dt)
         lo, hi = speed_interval(self.goal_speed, "goal_speed")
         if not np.isfinite(hi):
             raise InputError(f"goal_speed must be finite, got ({lo}, {hi})")
         set_(self, "goal_speed", (lo, hi))
         timeout = positive_number(self.timeout, "timeout")
         if timeout > MAX_TIMEOUT:
-            raise InputError(f"timeout must be at most {MAX_TIMEOUT:g} s, got {self.timeout!r}")
+            raise InputError(f"timeout must be at most the bound MAX_TIMEOUT = {MAX_TIMEOUT:g} s, got {self.timeout!r}")
         set_(self, "timeout", timeout)
-        set_(self, "max_expansions", positive_int(self.max_expansions, "max_expansions"))
+        expansions = positive_int(self.max_expansions, "max_expansions")
+        if expansions > MAX_EXPANSIONS:
+            raise InputError(f"max_expansions must be at most the bound MAX_EXPANSIONS = {MAX_EXPANSIONS:,}, "
+                             f"got {self.max_expansions!r}")
+        set_(self, "max_expansions", expansions)
         if self.profile is not None and self.profile not in PROFILES:
             raise InputError(f"profile must be one of {', '.join(PROFILES)} (or None: the robot's default), "
                              f"got {self.profile!r}")
