@@ -207,7 +207,8 @@ def _serve(args) -> int:
     from .service import serve
     if not 0 < args.port < 65536:
         raise PathgraphError(f"--port must lie in 1..65535, got {args.port}")
-    serve(args.library, host=args.host, port=args.port, learn=args.learn)
+    serve(args.library, host=args.host, port=args.port, learn=args.learn, token_file=args.token_file,
+          insecure=args.insecure)
     return EXIT_OK
 
 
@@ -273,6 +274,11 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--library", required=True, help="library file (SQLite)")
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default: %(default)s)")
     serve.add_argument("--port", type=int, default=8000, help="port (default: %(default)s)")
+    serve.add_argument("--token-file", metavar="FILE",
+                       help="bearer tokens, one per line (else PATHGRAPH_TOKEN): required by every endpoint but "
+                            "GET /health")
+    serve.add_argument("--insecure", action="store_true",
+                       help="serve on a non-loopback address without a token (refused otherwise)")
     serve.add_argument("--learn", action="store_true",
                        help="add the paths of fallback answers to the library file (opened for writing)")
     serve.set_defaults(func=_serve)

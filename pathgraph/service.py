@@ -48,6 +48,7 @@ by a lock instead.
 """
 from __future__ import annotations
 
+import hmac
 import json
 import logging
 import math
@@ -75,6 +76,9 @@ log = logging.getLogger("pathgraph.service")
 LIBRARY_ENV = "PATHGRAPH_SERVICE_LIBRARY"
 #: ... and whether they learn from fallback answers ("1").
 LEARN_ENV = "PATHGRAPH_SERVICE_LEARN"
+#: Bearer tokens: a file of them (worker processes read it), or one token in PATHGRAPH_TOKEN.
+TOKEN_FILE_ENV = "PATHGRAPH_SERVICE_TOKEN_FILE"
+TOKEN_ENV = "PATHGRAPH_TOKEN"
 
 #: A JSON number: finite, and not a string or a boolean (strict: "1.5" and true are type errors).
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False, strict=True)]
@@ -228,24 +232,89 @@ class PlanStore:
         self._items: OrderedDict = OrderedDict()
         self._lock = threading.Lock()
 
-    def add(self, plan, scene) -> str:
+    def add(self, plan, scene, owner=None) -> str:
+        """Store ``plan`` (made in ``scene``) for ``owner`` (the client's token index, None without auth);
+        its id is 128 random bits."""
         key = uuid.uuid4().hex
         with self._lock:
-            self._items[key] = (plan, scene)
+            self._items[key] = (plan, scene, owner)
             while len(self._items) > self.capacity:
                 self._items.popitem(last=False)
         return key
 
-    def get(self, key: str):
+    def get(self, key: str, owner=None):
+        """(plan, scene) of ``key`` if ``owner`` stored it, else None (another client's plan is unknown)."""
         with self._lock:
             item = self._items.get(key)
-            if item is not None:
-                self._items.move_to_end(key)
-            return item
+            if item is None or item[2] != owner:
+                return None
+            self._items.move_to_end(key)
+            return item[:2]
 
     def __len__(self) -> int:
         with self._lock:
             return len(self._items)
+
+
+class BearerAuth:
+    """ASGI middleware: every request but ``GET /health`` needs ``Authorization: Bearer <token>`` with one
+    of ``tokens`` (compared in constant time, against all of them); 401 with a JSON reason otherwise. The
+    index of the client's token is put in ``request.state.owner`` (each token sees only its own plans)."""
+
+    def __init__(self, app, tokens):
+        self.app = app
+        self.tokens = [t.encode() for t in tokens]
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or (scope.get("method") == "GET" and scope.get("path") == "/health"):
+            return await self.app(scope, receive, send)
+        header = dict(scope.get("headers") or []).get(b"authorization", b"")
+        scheme, _, given = header.partition(b" ")
+        owner = None
+        if scheme.lower() == b"bearer" and given:
+            for k, token in enumerate(self.tokens):      # all compared: no early exit to time
+                if hmac.compare_digest(given.strip(), token) and owner is None:
+                    owner = k
+        if owner is None:
+            reason = "missing bearer token" if not header else "invalid bearer token"
+            body = json.dumps({"detail": {"reason": f"{reason}: send Authorization: Bearer <token>"}}).encode()
+            await send({"type": "http.response.start", "status": 401,
+                        "headers": [(b"content-type", b"application/json"), (b"www-authenticate", b"Bearer"),
+                                    (b"content-length", str(len(body)).encode())]})
+            await send({"type": "http.response.body", "body": body})
+            return
+        scope.setdefault("state", {})["owner"] = owner
+        await self.app(scope, receive, send)
+
+
+def read_tokens(token_file=None) -> list[str]:
+    """Bearer tokens from ``token_file`` (one per line; blank lines and ``#`` comments skipped) or, without
+    one, the environment variable PATHGRAPH_TOKEN; [] if neither. An InputError for a missing or empty file."""
+    if token_file is None:
+        token = os.environ.get(TOKEN_ENV, "").strip()
+        return [token] if token else []
+    try:
+        with open(token_file, encoding="utf-8") as f:
+            tokens = [ln.strip() for ln in f if ln.strip() and not ln.lstrip().startswith("#")]
+    except OSError as exc:
+        raise InputError(f"--token-file {token_file}: {exc.strerror or exc}") from None
+    if not tokens:
+        raise InputError(f"--token-file {token_file} holds no token (one per line)")
+    short = [t for t in tokens if len(t) < 16]
+    if short:
+        raise InputError(f"--token-file {token_file}: tokens must be at least 16 characters")
+    return tokens
+
+
+def is_loopback(host: str) -> bool:
+    """True for localhost and loopback addresses (127.0.0.0/8, ::1)."""
+    import ipaddress
+    if host in ("localhost", "localhost.localdomain"):
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
 
 
 class BodyLimit:
@@ -348,12 +417,13 @@ def _validation_summary(errors) -> tuple[str, list[dict]]:
 
 
 # ============================================================================ the app
-def create_app(library, *, max_plans: int = 256, learn: bool = False) -> FastAPI:
+def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=None) -> FastAPI:
     """The FastAPI app serving ``library`` (a :class:`pathgraph.Library`, or the path of a library file).
 
     ``learn``: /plan adds the paths of certified fallback answers to the library (``Library.plan(...,
     learn=True)``; a path is opened for writing, a Library learns into its file if it was opened writable,
-    else in memory); /health and /library then describe the library grown."""
+    else in memory); /health and /library then describe the library grown. ``tokens``: bearer tokens, one
+    of which every endpoint but GET /health then requires (:class:`BearerAuth`); None or empty: no auth."""
     from .facade import Library
     from .library import library_info
 
@@ -378,6 +448,8 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False) -> FastAPI
     app.state.library = lib
     app.state.plans = store
     app.add_middleware(BodyLimit, limit=MAX_BODY_BYTES)
+    if tokens:
+        app.add_middleware(BearerAuth, tokens=list(tokens))    # outermost: nothing is read before it
     app.state.serial = serial
 
     @app.exception_handler(RequestValidationError)
@@ -394,13 +466,13 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False) -> FastAPI
         log.error("internal error on %s %s", request.method, request.url.path, exc_info=exc)
         return _error_response(500, f"internal error: {type(exc).__name__}: {exc}")
 
-    def answer(plan, scene) -> Response:
+    def answer(plan, scene, owner) -> Response:
         if plan.ok:
-            plan_id = store.add(plan, scene)
+            plan_id = store.add(plan, scene, owner)
             return json_response({"plan_id": plan_id, **plan.to_json()})
         return _error_response(409, plan.reason or "no plan", plan=plan.to_json())
 
-    def run(fn, scene):
+    def run(fn, scene, owner=None):
         """Call the planner; pathgraph's errors become 400 (bad input) or 409 (infeasible)."""
         try:
             with query_lock:
@@ -414,7 +486,7 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False) -> FastAPI
         except Exception as exc:
             log.error("internal error while planning", exc_info=exc)
             raise ServiceError(500, f"internal error: {type(exc).__name__}: {exc}") from None
-        return answer(plan, scene)
+        return answer(plan, scene, owner)
 
     @app.get("/health", response_model=HealthResponse, summary="Liveness and the library served")
     def health():
@@ -429,17 +501,19 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False) -> FastAPI
     @app.post("/plan", response_model=None, summary="A certified plan from start to goal",
               responses={200: {"model": PlanResponse, "description": "the plan (ROS JointTrajectory fields)"},
                          **_ERRORS})
-    def plan(body: PlanRequest):
+    def plan(body: PlanRequest, request: Request):
         scene = _parse_scene(body.scene)
         return run(lambda: lib.plan(_target(body.start), _target(body.goal), scene, dt=body.dt,
-                                    timeout=body.timeout, learn=learn, profile=body.profile), scene)
+                                    timeout=body.timeout, learn=learn, profile=body.profile), scene,
+                   _owner(request))
 
     @app.post("/retarget", response_model=None, summary="Continue a plan from its state at time t to a new goal",
               responses={200: {"model": PlanResponse, "description": "the new plan; its time 0 is t of the old"},
                          404: {"model": ErrorResponse, "description": "unknown (or evicted) plan_id"},
                          **_ERRORS})
-    def retarget(body: RetargetRequest):
-        item = store.get(body.plan_id)
+    def retarget(body: RetargetRequest, request: Request):
+        owner = _owner(request)
+        item = store.get(body.plan_id, owner)
         if item is None:
             raise ServiceError(404, f"unknown plan_id {body.plan_id!r}: never issued, or evicted (the service "
                                     f"keeps the last {store.capacity} plans)")
@@ -448,27 +522,36 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False) -> FastAPI
         options = {"timeout": body.timeout, "profile": body.profile}
         if body.dt is not None:
             options["dt"] = body.dt
-        return run(lambda: lib.retarget(old, body.t, _target(body.goal), scene, **options), scene)
+        return run(lambda: lib.retarget(old, body.t, _target(body.goal), scene, **options), scene, owner)
 
     return app
 
 
 # ============================================================================ serving
+def _owner(request: Request):
+    """The index of the client's bearer token (None without auth)."""
+    return getattr(request.state, "owner", None)
+
+
 def app_from_env() -> FastAPI:
     """App factory of the worker processes of ``serve(..., workers > 1)`` (library path from the env)."""
     path = os.environ.get(LIBRARY_ENV)
     if not path:
         raise InputError(f"{LIBRARY_ENV} is not set: start the service with pathgraph.service.serve")
-    return create_app(path, learn=os.environ.get(LEARN_ENV) == "1")
+    tokens = read_tokens(os.environ.get(TOKEN_FILE_ENV) or None)
+    return create_app(path, learn=os.environ.get(LEARN_ENV) == "1", tokens=tokens)
 
 
 def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int = 1,
-          log_level: str = "info", learn: bool = False) -> None:
+          log_level: str = "info", learn: bool = False, token_file=None, insecure: bool = False) -> None:
     """Open the library at ``library_path`` and serve it with uvicorn until interrupted; ``learn``: open
     it for writing and add the paths of fallback answers to it (see :func:`create_app`).
 
     ``workers > 1`` starts that many processes (each opens the library; plans and ``plan_id`` are per
-    process, so retarget needs sticky routing — prefer one worker, which serves requests in parallel)."""
+    process, so retarget needs sticky routing — prefer one worker, which serves requests in parallel).
+    ``token_file`` (else the environment variable PATHGRAPH_TOKEN): bearer tokens, one per line, required by
+    every endpoint but GET /health. Binding to an address other than loopback without a token is refused
+    (an InputError, before the library is opened) unless ``insecure``."""
     import uvicorn
 
     from .facade import Library
@@ -480,14 +563,22 @@ def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int 
         raise InputError(f"--port must be an integer in [0, 65535], got {port!r}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise InputError(f"--workers must be a positive integer, got {workers!r}")
+    tokens = read_tokens(token_file)
+    if not tokens and not is_loopback(host):
+        if not insecure:
+            raise InputError(f"refusing to serve on {host} without a token: anyone who reaches the port could "
+                             "command the arm (--token-file FILE or PATHGRAPH_TOKEN; --insecure to serve anyway)")
+        log.warning("serving on %s without authentication (--insecure): anyone who reaches the port may plan", host)
     path = os.path.abspath(os.fspath(library_path))
     if workers == 1:
-        uvicorn.run(create_app(Library.open(path, writable=bool(learn)), learn=learn), host=host, port=port,
-                    log_level=log_level)
+        uvicorn.run(create_app(Library.open(path, writable=bool(learn)), learn=learn, tokens=tokens), host=host,
+                    port=port, log_level=log_level)
         return
     if not library_info(path)["complete"]:       # fail here, not in every worker
         Library.open(path)
     os.environ[LIBRARY_ENV] = path
     os.environ[LEARN_ENV] = "1" if learn else "0"
+    if token_file is not None:
+        os.environ[TOKEN_FILE_ENV] = os.path.abspath(os.fspath(token_file))
     uvicorn.run("pathgraph.service:app_from_env", factory=True, host=host, port=port, workers=workers,
                 log_level=log_level)
