@@ -208,7 +208,7 @@ def _serve(args) -> int:
     if not 0 < args.port < 65536:
         raise PathgraphError(f"--port must lie in 1..65535, got {args.port}")
     serve(args.library, host=args.host, port=args.port, learn=args.learn, token_file=args.token_file,
-          insecure=args.insecure)
+          insecure=args.insecure, threads=args.threads, queue=args.queue)
     return EXIT_OK
 
 
@@ -277,6 +277,10 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--token-file", metavar="FILE",
                        help="bearer tokens, one per line (else PATHGRAPH_TOKEN): required by every endpoint but "
                             "GET /health")
+    serve.add_argument("--threads", type=int, default=2,
+                       help="planning threads, a fixed pool (default: %(default)s)")
+    serve.add_argument("--queue", type=int, default=8,
+                       help="requests that may wait for a planning thread; past them 503 (default: %(default)s)")
     serve.add_argument("--insecure", action="store_true",
                        help="serve on a non-loopback address without a token (refused otherwise)")
     serve.add_argument("--learn", action="store_true",

@@ -53,8 +53,11 @@ import json
 import logging
 import math
 import os
+import asyncio
 import threading
+import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from collections import OrderedDict
 from typing import Annotated, Any, Literal, Optional, Union
 
@@ -70,6 +73,7 @@ from .scene import Scene
 
 __all__ = ["create_app", "serve", "PlanStore"]
 
+access = logging.getLogger("pathgraph.access")
 log = logging.getLogger("pathgraph.service")
 
 #: Environment variable through which ``serve(..., workers > 1)`` hands the library path to its workers.
@@ -79,6 +83,8 @@ LEARN_ENV = "PATHGRAPH_SERVICE_LEARN"
 #: Bearer tokens: a file of them (worker processes read it), or one token in PATHGRAPH_TOKEN.
 TOKEN_FILE_ENV = "PATHGRAPH_SERVICE_TOKEN_FILE"
 TOKEN_ENV = "PATHGRAPH_TOKEN"
+#: ... and the planning pool ("threads,queue").
+POOL_ENV = "PATHGRAPH_SERVICE_POOL"
 
 #: A JSON number: finite, and not a string or a boolean (strict: "1.5" and true are type errors).
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False, strict=True)]
@@ -195,9 +201,9 @@ _ERRORS = {400: {"model": ErrorResponse, "description": "pathgraph rejected an i
 class ServiceError(Exception):
     """An HTTP error answer ``{"detail": {"reason", ...}}``."""
 
-    def __init__(self, status: int, reason: str, **extra):
+    def __init__(self, status: int, reason: str, headers: dict | None = None, **extra):
         super().__init__(reason)
-        self.status, self.reason, self.extra = status, reason, extra
+        self.status, self.reason, self.extra, self.headers = status, reason, extra, headers or {}
 
 
 def _finite(obj):
@@ -222,24 +228,48 @@ def _error_response(status: int, reason: str, **extra) -> Response:
     return json_response({"detail": {"reason": reason, **extra}}, status)
 
 
-class PlanStore:
-    """A bounded LRU map plan_id -> (Plan, Scene), safe to share between threads."""
+def plan_bytes(plan) -> int:
+    """Memory a stored plan holds, roughly: its sampled trajectory and its pieces' grids and sets."""
+    n = 0
+    tr = getattr(plan, "trajectory", None)
+    if tr is not None:
+        n += sum(getattr(tr, k).nbytes for k in ("t", "s", "sd", "sdd", "q", "dq", "ddq", "tau"))
+    for p in getattr(plan, "pieces", ()):
+        prof = p.profile
+        n += sum(getattr(prof, k).nbytes for k in ("s", "sd", "sdd") if hasattr(getattr(prof, k, None), "nbytes"))
+        ras = getattr(prof, "ras", None)
+        if ras is not None:
+            n += ras.x_lower.nbytes + ras.x_upper.nbytes + ras.plane.rows.P.nbytes * 3
+    return n + 4096
 
-    def __init__(self, capacity: int = 256):
+
+class PlanStore:
+    """A bounded LRU map plan_id -> (Plan, Scene, owner), safe to share between threads: at most
+    ``capacity`` plans and ``max_bytes`` bytes of them (:func:`plan_bytes`; the least recently used go first)."""
+
+    def __init__(self, capacity: int = 256, max_bytes: int = 256 * 1024 * 1024):
         if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
             raise InputError(f"max_plans must be a positive integer, got {capacity!r}")
-        self.capacity = capacity
+        if isinstance(max_bytes, bool) or not isinstance(max_bytes, int) or max_bytes < 1:
+            raise InputError(f"max_plan_bytes must be a positive integer, got {max_bytes!r}")
+        self.capacity, self.max_bytes = capacity, max_bytes
         self._items: OrderedDict = OrderedDict()
+        self._sizes: dict = {}
+        self.bytes = 0
         self._lock = threading.Lock()
 
     def add(self, plan, scene, owner=None) -> str:
         """Store ``plan`` (made in ``scene``) for ``owner`` (the client's token index, None without auth);
         its id is 128 random bits."""
         key = uuid.uuid4().hex
+        size = plan_bytes(plan)
         with self._lock:
             self._items[key] = (plan, scene, owner)
-            while len(self._items) > self.capacity:
-                self._items.popitem(last=False)
+            self._sizes[key] = size
+            self.bytes += size
+            while len(self._items) > 1 and (len(self._items) > self.capacity or self.bytes > self.max_bytes):
+                old, _ = self._items.popitem(last=False)
+                self.bytes -= self._sizes.pop(old)
         return key
 
     def get(self, key: str, owner=None):
@@ -367,6 +397,104 @@ class BodyLimit:
         await self.app(scope, limited_receive, guarded_send)
 
 
+class Admission:
+    """Bounded work: at most ``threads`` plans computed at once (a fixed pool) and ``queue`` more waiting;
+    a request past that is refused at once (503 with Retry-After) instead of waiting without bound."""
+
+    def __init__(self, threads: int = 2, queue: int = 8):
+        for name, v, low in (("threads", threads, 1), ("queue", queue, 0)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise InputError(f"--{name} must be an integer >= {low}, got {v!r}")
+        self.threads, self.queue = threads, queue
+        self.pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="pathgraph-plan")
+        self._lock = threading.Lock()
+        self.admitted = 0          # running or waiting
+        self.running = 0
+
+    def enter(self) -> bool:
+        with self._lock:
+            if self.admitted >= self.threads + self.queue:
+                return False
+            self.admitted += 1
+            return True
+
+    def leave(self, _=None) -> None:
+        with self._lock:
+            self.admitted -= 1
+
+    def started(self, delta: int) -> None:
+        with self._lock:
+            self.running += delta
+
+    @property
+    def waiting(self) -> int:
+        return max(self.admitted - self.running, 0)
+
+
+class Metrics:
+    """The service's Prometheus metrics (its own registry): requests by endpoint and status, latency,
+    planning threads busy and requests waiting, 503 refusals, plans stored and their bytes, the library."""
+
+    ENDPOINTS = ("/health", "/library", "/plan", "/retarget", "/metrics", "/docs", "/openapi.json")
+
+    def __init__(self, lib, admission: "Admission", store: "PlanStore"):
+        from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info
+        r = self.registry = CollectorRegistry()
+        self.requests = Counter("pathgraph_requests", "HTTP requests answered, by endpoint and status",
+                                ["endpoint", "status"], registry=r)
+        self.latency = Histogram("pathgraph_request_seconds", "wall time from request to answer, by endpoint",
+                                 ["endpoint"], registry=r,
+                                 buckets=(0.002, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30))
+        Gauge("pathgraph_planning_busy", "planning threads computing a plan", registry=r).set_function(
+            lambda: admission.running)
+        Gauge("pathgraph_queue_depth", "admitted requests waiting for a planning thread", registry=r).set_function(
+            lambda: admission.waiting)
+        Gauge("pathgraph_planning_threads", "size of the planning pool", registry=r).set(admission.threads)
+        Gauge("pathgraph_plans_stored", "plans kept for /retarget", registry=r).set_function(lambda: len(store))
+        Gauge("pathgraph_plans_bytes", "memory of the plans kept (estimate)", registry=r).set_function(
+            lambda: store.bytes)
+        Info("pathgraph_library", "the library served", registry=r).info(
+            {"digest": str(lib.digest), "robot": str(lib.params.get("robot")),
+             "primitives": str(len(lib.primitives))})
+
+    def endpoint(self, path: str) -> str:
+        return path if path in self.ENDPOINTS else "other"
+
+
+class Observe:
+    """ASGI middleware: every request counted and timed (:class:`Metrics`) and logged as one JSON line on
+    the ``pathgraph.access`` logger (method, path, status, seconds, outcome; never a plan's contents)."""
+
+    def __init__(self, app, metrics: "Metrics"):
+        self.app, self.metrics = app, metrics
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        t = time.perf_counter()
+        status = {"code": 500}
+
+        async def watched_send(message):
+            if message["type"] == "http.response.start":
+                status["code"] = message["status"]
+            await send(message)
+
+        try:
+            await self.app(scope, receive, watched_send)
+        finally:
+            code, seconds = status["code"], time.perf_counter() - t
+            endpoint = self.metrics.endpoint(scope.get("path", ""))
+            self.metrics.requests.labels(endpoint, str(code)).inc()
+            self.metrics.latency.labels(endpoint).observe(seconds)
+            access.info(json.dumps({"method": scope.get("method"), "path": scope.get("path"), "status": code,
+                                    "seconds": round(seconds, 6), "outcome": _OUTCOMES.get(code, "error" if code >= 500
+                                                                                           else "refused")}))
+
+
+_OUTCOMES = {200: "ok", 400: "bad input", 401: "unauthorised", 404: "unknown", 409: "no plan", 413: "too large",
+             422: "malformed", 503: "busy"}
+
+
 def _numba_thread_safe() -> bool:
     """Is numba's threading layer safe for parallel kernels launched from several threads at once?"""
     try:
@@ -417,13 +545,16 @@ def _validation_summary(errors) -> tuple[str, list[dict]]:
 
 
 # ============================================================================ the app
-def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=None) -> FastAPI:
+def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=None, threads: int = 2,
+               queue: int = 8, max_plan_bytes: int = 256 * 1024 * 1024) -> FastAPI:
     """The FastAPI app serving ``library`` (a :class:`pathgraph.Library`, or the path of a library file).
 
     ``learn``: /plan adds the paths of certified fallback answers to the library (``Library.plan(...,
     learn=True)``; a path is opened for writing, a Library learns into its file if it was opened writable,
     else in memory); /health and /library then describe the library grown. ``tokens``: bearer tokens, one
-    of which every endpoint but GET /health then requires (:class:`BearerAuth`); None or empty: no auth."""
+    of which every endpoint but GET /health then requires (:class:`BearerAuth`); None or empty: no auth.
+    ``threads``, ``queue``: the planning pool and how many requests may wait for it (:class:`Admission`);
+    ``max_plans``, ``max_plan_bytes``: the bounds of the plan store."""
     from .facade import Library
     from .library import library_info
 
@@ -436,7 +567,9 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
     if info.get("digest") != lib.digest:
         info = {**info, "digest": lib.digest, "note": "the file changed since it was loaded"}
     loaded = lib.digest
-    store = PlanStore(max_plans)
+    store = PlanStore(max_plans, max_plan_bytes)
+    admission = Admission(threads, queue)
+    metrics = Metrics(lib, admission, store)
     serial = not _numba_thread_safe()
     query_lock = threading.Lock() if serial else _NoLock()
     if serial:
@@ -447,9 +580,12 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
                               f"({lib.params.get('robot')}, {len(lib.primitives)} primitives).")
     app.state.library = lib
     app.state.plans = store
+    app.state.admission = admission
+    app.state.metrics = metrics
     app.add_middleware(BodyLimit, limit=MAX_BODY_BYTES)
     if tokens:
-        app.add_middleware(BearerAuth, tokens=list(tokens))    # outermost: nothing is read before it
+        app.add_middleware(BearerAuth, tokens=list(tokens))    # before the body: nothing is read before it
+    app.add_middleware(Observe, metrics=metrics)               # outermost: every answer counted and logged
     app.state.serial = serial
 
     @app.exception_handler(RequestValidationError)
@@ -459,7 +595,9 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
 
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, exc: ServiceError):
-        return _error_response(exc.status, exc.reason, **exc.extra)
+        response = _error_response(exc.status, exc.reason, **exc.extra)
+        response.headers.update(exc.headers)
+        return response
 
     @app.exception_handler(Exception)
     async def _internal(request: Request, exc: Exception):          # a bug: still JSON
@@ -488,6 +626,42 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
             raise ServiceError(500, f"internal error: {type(exc).__name__}: {exc}") from None
         return answer(plan, scene, owner)
 
+    async def admitted(request: Request, timeout: float, fn):
+        """``fn(left)`` on the planning pool, ``left`` = the request's budget less its time in the queue; a
+        503 (Retry-After) at once when the pool and its queue are full, or when the request waited past its
+        budget; a request whose client hangs up while it waits is dropped from the queue."""
+        if not admission.enter():
+            raise ServiceError(503, f"busy: all {admission.threads} planning threads and the queue of "
+                                    f"{admission.queue} are taken; retry later", headers={"Retry-After": "1"})
+        arrived = time.perf_counter()
+
+        def job():
+            admission.started(1)
+            try:
+                left = timeout - (time.perf_counter() - arrived)
+                if left < 0.05 * timeout:
+                    raise ServiceError(503, f"waited {time.perf_counter() - arrived:.3g} s for a planning thread, "
+                                            f"past its {timeout:g} s budget; retry later", headers={"Retry-After": "1"})
+                return fn(left)
+            finally:
+                admission.started(-1)
+
+        cf = admission.pool.submit(job)
+        cf.add_done_callback(admission.leave)
+        fut = asyncio.wrap_future(cf)
+        while True:
+            done, _ = await asyncio.wait({fut}, timeout=0.05)
+            if done:
+                return fut.result()
+            if not cf.running() and await request.is_disconnected():
+                cf.cancel()                          # still queued: its slot is freed
+                raise ServiceError(499, "the client hung up while its request waited")
+
+    @app.get("/metrics", summary="Prometheus metrics (text format)")
+    def metrics_endpoint():
+        from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+        return Response(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)
+
     @app.get("/health", response_model=HealthResponse, summary="Liveness and the library served")
     def health():
         return {"status": "ok", "library": lib.digest, "primitives": len(lib.primitives)}
@@ -501,25 +675,31 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
     @app.post("/plan", response_model=None, summary="A certified plan from start to goal",
               responses={200: {"model": PlanResponse, "description": "the plan (ROS JointTrajectory fields)"},
                          **_ERRORS})
-    def plan(body: PlanRequest, request: Request):
-        scene = _parse_scene(body.scene)
-        return run(lambda: lib.plan(_target(body.start), _target(body.goal), scene, dt=body.dt,
-                                    timeout=body.timeout, learn=learn, profile=body.profile), scene,
-                   _owner(request))
+    async def plan(body: PlanRequest, request: Request):
+        owner = _owner(request)
+
+        def job(left):
+            scene = _parse_scene(body.scene)
+            return run(lambda: lib.plan(_target(body.start), _target(body.goal), scene, dt=body.dt,
+                                        timeout=left, learn=learn, profile=body.profile), scene, owner)
+        return await admitted(request, body.timeout, job)
 
     @app.post("/retarget", response_model=None, summary="Continue a plan from its state at time t to a new goal",
               responses={200: {"model": PlanResponse, "description": "the new plan; its time 0 is t of the old"},
                          404: {"model": ErrorResponse, "description": "unknown (or evicted) plan_id"},
                          **_ERRORS})
-    def retarget(body: RetargetRequest, request: Request):
+    async def retarget(body: RetargetRequest, request: Request):
         owner = _owner(request)
+        return await admitted(request, body.timeout, lambda left: _retarget(body, owner, left))
+
+    def _retarget(body: RetargetRequest, owner, left: float):
         item = store.get(body.plan_id, owner)
         if item is None:
             raise ServiceError(404, f"unknown plan_id {body.plan_id!r}: never issued, or evicted (the service "
                                     f"keeps the last {store.capacity} plans)")
         old, old_scene = item
         scene = old_scene if body.scene is None else _parse_scene(body.scene)
-        options = {"timeout": body.timeout, "profile": body.profile}
+        options = {"timeout": left, "profile": body.profile}
         if body.dt is not None:
             options["dt"] = body.dt
         return run(lambda: lib.retarget(old, body.t, _target(body.goal), scene, **options), scene, owner)
@@ -539,11 +719,13 @@ def app_from_env() -> FastAPI:
     if not path:
         raise InputError(f"{LIBRARY_ENV} is not set: start the service with pathgraph.service.serve")
     tokens = read_tokens(os.environ.get(TOKEN_FILE_ENV) or None)
-    return create_app(path, learn=os.environ.get(LEARN_ENV) == "1", tokens=tokens)
+    threads, queue = (int(v) for v in os.environ.get(POOL_ENV, "2,8").split(","))
+    return create_app(path, learn=os.environ.get(LEARN_ENV) == "1", tokens=tokens, threads=threads, queue=queue)
 
 
 def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int = 1,
-          log_level: str = "info", learn: bool = False, token_file=None, insecure: bool = False) -> None:
+          log_level: str = "info", learn: bool = False, token_file=None, insecure: bool = False,
+          threads: int = 2, queue: int = 8) -> None:
     """Open the library at ``library_path`` and serve it with uvicorn until interrupted; ``learn``: open
     it for writing and add the paths of fallback answers to it (see :func:`create_app`).
 
@@ -571,8 +753,9 @@ def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int 
         log.warning("serving on %s without authentication (--insecure): anyone who reaches the port may plan", host)
     path = os.path.abspath(os.fspath(library_path))
     if workers == 1:
-        uvicorn.run(create_app(Library.open(path, writable=bool(learn)), learn=learn, tokens=tokens), host=host,
-                    port=port, log_level=log_level)
+        Admission(threads, queue).pool.shutdown()                 # the flags checked before the library opens
+        uvicorn.run(create_app(Library.open(path, writable=bool(learn)), learn=learn, tokens=tokens,
+                               threads=threads, queue=queue), host=host, port=port, log_level=log_level)
         return
     if not library_info(path)["complete"]:       # fail here, not in every worker
         Library.open(path)
@@ -580,5 +763,6 @@ def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int 
     os.environ[LEARN_ENV] = "1" if learn else "0"
     if token_file is not None:
         os.environ[TOKEN_FILE_ENV] = os.path.abspath(os.fspath(token_file))
+    os.environ[POOL_ENV] = f"{threads},{queue}"
     uvicorn.run("pathgraph.service:app_from_env", factory=True, host=host, port=port, workers=workers,
                 log_level=log_level)

@@ -209,6 +209,17 @@ def test_plan_store_is_a_bounded_lru():
         PlanStore(0)
 
 
+def test_plan_store_is_bounded_by_bytes(library, configs):
+    plan = library.plan(configs[0], configs[1])
+    from pathgraph.service import plan_bytes
+    size = plan_bytes(plan)
+    assert size > plan.trajectory.q.nbytes
+    store = PlanStore(100, max_bytes=int(2.5 * size))
+    ids = [store.add(plan, None) for _ in range(5)]
+    assert len(store) == 2 and store.bytes <= 2.5 * size
+    assert store.get(ids[0]) is None and store.get(ids[-1]) is not None
+
+
 # ----------------------------------------------------------------------------- bad input
 def _bodies(q0, q1):
     s, g = q0.tolist(), q1.tolist()
