@@ -9,6 +9,12 @@ server with the ``not_a_server_error`` check (no 5xx for anything the schema all
 
     python benchmarks/load.py                       # 50 clients, 60 s, then schemathesis
     python benchmarks/load.py --clients 8 --seconds 10 --examples 50
+    python benchmarks/load.py --rates 5,20,50,100 --seconds 60   # open loop (issue 13), no schemathesis
+
+Open loop (``--rates``): for each rate, requests are sent at fixed arrival times (rate per second, one in
+five malformed) whatever the server answers, for ``--seconds``; reported per rate: statuses, the p50/p99 of
+answered plans, the p99 of 503 refusals, goodput (ok plans/s), and the server's resident memory (VmRSS
+after the rate, VmHWM peak), with the server's ``--threads``.
 """
 from __future__ import annotations
 
@@ -38,15 +44,97 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _memory(pid: int) -> tuple[float, float]:
+    """(VmRSS, VmHWM) of process ``pid`` in MB."""
+    out = {}
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith(("VmRSS:", "VmHWM:")):
+                out[line.split(":")[0]] = int(line.split()[1]) / 1024
+    return out.get("VmRSS", float("nan")), out.get("VmHWM", float("nan"))
+
+
+def open_loop(base: str, server, pool: list, rates: list[float], args) -> None:
+    """Fixed arrival rates, one after the other, against the running server (module docstring)."""
+    from concurrent.futures import ThreadPoolExecutor
+    rows = []
+    with ThreadPoolExecutor(max_workers=256) as senders, httpx.Client(base_url=base, timeout=120,
+                                                                       limits=httpx.Limits(max_connections=256)) as c:
+        for rate in rates:
+            rng = np.random.default_rng(int(rate))
+            n = int(rate * args.seconds)
+            results = []
+            lock = threading.Lock()
+
+            def send(k: int, bad: bool, body: dict) -> None:
+                t0 = time.perf_counter()
+                try:
+                    resp = c.post("/plan", json=body)
+                    dt = time.perf_counter() - t0
+                    code = resp.status_code
+                    ok = code == 200 and bool(resp.json().get("certificate", {}).get("passed"))
+                except (httpx.HTTPError, ValueError) as exc:
+                    code, dt, ok = type(exc).__name__, time.perf_counter() - t0, False
+                with lock:
+                    results.append((code, dt, bad, ok))
+
+            start = time.perf_counter()
+            futures = []
+            for k in range(n):
+                target = start + k / rate
+                delay = target - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+                bad = k % 5 == 4
+                body = ({"start": "left", "goal": [1, 2]} if bad else
+                        {"start": pool[rng.integers(len(pool))], "goal": pool[rng.integers(len(pool))]})
+                futures.append(senders.submit(send, k, bad, body))
+            for f in futures:
+                f.result()
+            wall = time.perf_counter() - start
+            codes = Counter(r[0] for r in results)
+            answered = np.array([r[1] for r in results if r[0] == 200]) * 1e3
+            refused = np.array([r[1] for r in results if r[0] == 503]) * 1e3
+            errors = sum(1 for r in results if not isinstance(r[0], int) or (r[0] >= 500 and r[0] != 503))
+            unrefused_bad = sum(1 for r in results if r[2] and not (isinstance(r[0], int) and 400 <= r[0] < 500))
+            rss, hwm = _memory(server.pid)
+            rows.append({"rate": rate, "sent": n, "codes": dict(sorted(codes.items(), key=str)),
+                         "p50": np.percentile(answered, 50) if answered.size else float("nan"),
+                         "p99": np.percentile(answered, 99) if answered.size else float("nan"),
+                         "p99_503": np.percentile(refused, 99) if refused.size else float("nan"),
+                         "share_503": refused.size / max(n, 1), "goodput": sum(r[3] for r in results) / wall,
+                         "errors": errors + unrefused_bad, "rss": rss, "hwm": hwm})
+            print(f"rate {rate:g}/s done: {dict(codes)}", flush=True)
+    alive = httpx.get(base + "/health", timeout=10).status_code == 200
+    print(f"\nopen loop, {args.seconds:g} s per rate, server with {args.threads} planning threads (queue 8), "
+          f"one in five bodies malformed, 2 cores shared with the senders:")
+    print("| rate /s | sent | statuses | plan p50 | plan p99 | 503 share | 503 p99 | goodput ok/s | errors (5xx, drops) "
+          "| server RSS / peak |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['rate']:g} | {r['sent']} | {r['codes']} | {r['p50']:.0f} ms | {r['p99']:.0f} ms | "
+              f"{100 * r['share_503']:.0f} % | {r['p99_503']:.1f} ms | {r['goodput']:.1f} | {r['errors']} | "
+              f"{r['rss']:.0f} / {r['hwm']:.0f} MB |")
+    low = rows[0]["p99"]
+    sustained = [r for r in rows if r["share_503"] < 0.01]
+    if sustained:
+        top = sustained[-1]
+        print(f"p99 at the highest rate answered without refusals ({top['rate']:g}/s) / p99 at {rows[0]['rate']:g}/s: "
+              f"{top['p99'] / low:.2f} (goal <= 2)")
+    print(f"server alive afterwards: {alive}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clients", type=int, default=50)
     ap.add_argument("--seconds", type=float, default=60.0)
-    ap.add_argument("--library", default=os.path.join(HERE, ".cache", "panda-2000.db"))
+    ap.add_argument("--library", default=os.path.join(HERE, ".cache", "panda-franka-2000.db"))
     ap.add_argument("--examples", type=int, default=200, help="schemathesis cases per operation")
+    ap.add_argument("--rates", default=None, help="open loop: arrival rates per second, e.g. 5,20,50,100")
+    ap.add_argument("--threads", type=int, default=2, help="the server's planning threads")
     args = ap.parse_args()
     os.makedirs(os.path.dirname(args.library), exist_ok=True)
-    robot = pg.Robot.from_example("panda")
+    robot = pg.Robot.from_example("panda")                   # Franka's limits (a library of its own)
     build_library(robot, args.library, BuildOptions(primitives=2000, seed=3), robot_name="panda")
     checker = make_checker(robot)
     rng = np.random.default_rng(0)
@@ -57,7 +145,8 @@ def main() -> None:
             pool.append(q.tolist())
     port = free_port()
     server = subprocess.Popen([sys.executable, "-m", "pathgraph", "serve", "--library", args.library,
-                               "--port", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                               "--port", str(port), "--threads", str(args.threads)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     base = f"http://127.0.0.1:{port}"
     deadline = time.time() + 60
     while True:
@@ -67,8 +156,13 @@ def main() -> None:
         except httpx.HTTPError:
             pass
         if time.time() > deadline or server.poll() is not None:
-            raise SystemExit(f"the server did not start: {server.stderr.read().decode()[-500:]}")
+            raise SystemExit("the server did not start")
         time.sleep(0.1)
+    if args.rates:
+        open_loop(base, server, pool, [float(r) for r in args.rates.split(",")], args)
+        server.terminate()
+        server.wait(10)
+        return
     statuses: Counter = Counter()
     errors: Counter = Counter()
     latencies: list[float] = []

@@ -41,10 +41,14 @@ POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, ...}``     200 plan, 4
 
 Every answer is strict JSON: non-finite floats in a plan (e.g. an unbounded check value) become null.
 
-Concurrency: the endpoints are plain functions, run by FastAPI in its thread pool, so queries are served
-in parallel; the planner keeps a collision checker per thread. If numba's threading layer is the
+* 401: a bearer token is required (``tokens`` / ``--token-file``) and was missing or wrong (all but
+  ``GET /health``). 503 with ``Retry-After``: the planning pool and its queue are full (:class:`Admission`).
+
+Concurrency: /plan and /retarget run on a fixed pool of planning threads (``threads``) with at most
+``queue`` more waiting; the planner keeps a collision checker per thread. If numba's threading layer is the
 ``workqueue`` one (not thread-safe: concurrent parallel kernels abort the process), queries are serialised
-by a lock instead.
+by a lock instead. ``GET /metrics``: Prometheus text format (:class:`Metrics`); one JSON line per request on
+the ``pathgraph.access`` logger (:class:`Observe`).
 """
 from __future__ import annotations
 
