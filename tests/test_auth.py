@@ -6,35 +6,23 @@ import os
 import socket
 import subprocess
 import sys
-import threading
 import time
 
 import httpx
 import pytest
-import uvicorn
 
 from pathgraph.service import create_app, is_loopback, read_tokens
 
-from test_service import configs, library  # noqa: F401  (the library and configurations of the service tests)
+from test_service import configs, library, running  # noqa: F401  (the service tests' library, configurations, server)
 
 TOKENS = ("alpha-0123456789abcdef", "bravo-0123456789abcdef")
 
 
 @pytest.fixture(scope="module")
 def secured(library):  # noqa: F811
-    app = create_app(library, max_plans=16, tokens=TOKENS)
-    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
-    thread = threading.Thread(target=srv.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 20
-    while not srv.started:
-        assert thread.is_alive() and time.monotonic() < deadline, "uvicorn did not start"
-        time.sleep(0.01)
-    port = srv.servers[0].sockets[0].getsockname()[1]
-    with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as c:
+    with running(create_app(library, max_plans=16, tokens=TOKENS)) as base, \
+            httpx.Client(base_url=base, timeout=30) as c:
         yield c
-    srv.should_exit = True
-    thread.join(10)
 
 
 def _auth(k: int) -> dict:

@@ -3,35 +3,24 @@ Retry-After past them, and /metrics (Prometheus text format) that moves with the
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import pytest
-import uvicorn
 from prometheus_client.parser import text_string_to_metric_families
 
 from pathgraph.service import create_app
 
-from test_service import configs, library  # noqa: F401
+from test_service import configs, library, running  # noqa: F401
 
 
 @pytest.fixture(scope="module")
 def small(library):  # noqa: F811
     """One planning thread and a queue of one."""
     app = create_app(library, max_plans=16, threads=1, queue=1)
-    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
-    thread = threading.Thread(target=srv.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 20
-    while not srv.started:
-        assert thread.is_alive() and time.monotonic() < deadline, "uvicorn did not start"
-        time.sleep(0.01)
-    port = srv.servers[0].sockets[0].getsockname()[1]
-    yield f"http://127.0.0.1:{port}", app
-    srv.should_exit = True
-    thread.join(10)
+    with running(app) as base:
+        yield base, app
 
 
 def _metrics(base) -> dict:

@@ -1,6 +1,7 @@
 """The HTTP service (pathgraph.service): a real uvicorn server on loopback, real requests with httpx."""
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
@@ -30,10 +31,10 @@ def library(panda, tmp_path_factory):
     return pg.Library.open(out)
 
 
-@pytest.fixture(scope="module")
-def server(library):
-    """A real uvicorn server in a background thread on a free loopback port (port 0: the OS picks)."""
-    app = create_app(library, max_plans=64)
+@contextlib.contextmanager
+def running(app):
+    """``app`` served by a real uvicorn server in a background thread on a free loopback port (port 0: the
+    OS picks); yields its base URL."""
     srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
     thread = threading.Thread(target=srv.run, daemon=True)
     thread.start()
@@ -42,9 +43,17 @@ def server(library):
         assert thread.is_alive() and time.monotonic() < deadline, "uvicorn did not start"
         time.sleep(0.01)
     port = srv.servers[0].sockets[0].getsockname()[1]
-    yield f"http://127.0.0.1:{port}"
-    srv.should_exit = True
-    thread.join(10)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        srv.should_exit = True
+        thread.join(10)
+
+
+@pytest.fixture(scope="module")
+def server(library):
+    with running(create_app(library, max_plans=64)) as base:
+        yield base
 
 
 @pytest.fixture(scope="module")
