@@ -22,12 +22,21 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
+import sys
 import time
 
 import numpy as np
 import pinocchio as pin
 
-import pathgraph as pg
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import pathgraph as pg  # noqa: E402
+from library_builders.build import BuildOptions  # noqa: E402
+from pathgraph.jerk import command_rate_ratios  # noqa: E402
+from pathgraph.problem import load_problems, mbm_robot  # noqa: E402
+from pipeline import shared  # noqa: E402
+from workcell import CACHE, FAMILIES, build, in_range, pct  # noqa: E402
 
 #: Asymmetric Panda bounds (N·m): each interval holds the gravity load of the random paths below.
 PANDA_LOWER = (-60.0, -80.0, -40.0, -70.0, -9.0, -12.0, -5.0)
@@ -88,12 +97,6 @@ def asymmetric_vs_toppra(args) -> None:
 
 def _robot_library(robot, name: str, primitives: int):
     """The robot-level library ``benchmarks/.cache/NAME`` for ``robot`` (built here when missing)."""
-    import os
-    import sys
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from library_builders.build import BuildOptions
-    from pipeline import shared
-    from workcell import CACHE, build
     urdf = os.path.join(shared("data", "motionbenchmaker"), "robots", "panda", "panda.urdf")
     path = os.path.join(CACHE, name)
     os.makedirs(CACHE, exist_ok=True)
@@ -105,13 +108,6 @@ def _robot_library(robot, name: str, primitives: int):
 
 def mbm_plans(args) -> None:
     """Franka-limited plans on MotionBenchMaker test problems: acceleration and jerk at 1 kHz, durations."""
-    import os
-    import sys
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from pipeline import shared
-    from workcell import FAMILIES, in_range, pct
-    from pathgraph.jerk import command_rate_ratios
-    from pathgraph.problem import load_problems, mbm_robot
     root = shared("data", "motionbenchmaker")
     old = mbm_robot(root)                                  # as before issue 12: no acceleration or jerk limits
     franka = old.with_limits(acceleration_limit=pg.robot.PANDA_LIMITS["acceleration_limit"],

@@ -94,18 +94,19 @@ def stacked_dynamics(robot: Robot, paths, s: np.ndarray) -> PathDynamics:
     return PathDynamics(s, q, dq, ddq, M.reshape(B, n, dof), C.reshape(B, n, dof), g.reshape(B, n, dof))
 
 
-_WARM: set = set()              # (thread counts) whose compiled coefficient kernels ran in this process
+_WARM = False                   # the compiled coefficient kernels ran in this process
 
 
 def warm(robot: Robot) -> None:
     """Run the compiled coefficient kernels once (serial, and parallel on a batch large enough for it),
     so that their compilation or cache load happens here, not inside a query's budget."""
+    global _WARM
     from .coefficients import PARALLEL_MIN_ROWS, kernel_model
-    if kernel_model(robot) is None or "done" in _WARM:
+    if _WARM or kernel_model(robot) is None:
         return
     q = np.tile(0.5 * (robot.position_lower + robot.position_upper), (PARALLEL_MIN_ROWS, 1))
     q = np.where(np.isfinite(q), q, 0.0)
     one = np.full_like(q, 0.1)
     projected_coefficients(robot, q[:1], one[:1], one[:1])
     projected_coefficients(robot, q, one, one)
-    _WARM.add("done")
+    _WARM = True

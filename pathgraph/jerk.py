@@ -297,18 +297,12 @@ def jerk_limited(robot, pieces, *, lead=None, window: float | None = None, dt: f
         return pieces
     acc_start = None
     if lead is not None:
-        _, _, ddq_lead, _, sd_lead = lead.state(np.array([lead.t0 + lead.duration]))
+        _, _, ddq_lead, _, _ = lead.state(np.array([lead.t0 + lead.duration]))
         p0 = pieces[0]
         d1, d2 = p0.path(p0.s0, 1), p0.path(p0.s0, 2)
         sd0 = float(p0.profile.sd[0])
         acc_start = float(d1 @ (ddq_lead[0] - d2 * sd0 ** 2) / max(float(d1 @ d1), 1e-300))
-    legs, cur = [], []
-    for p in pieces:
-        if cur and p.entry == "stop":
-            legs.append(cur)
-            cur = []
-        cur.append(p)
-    legs.append(cur)
+    legs = _legs(pieces)
     J = getattr(robot, "jerk_limit", None)
     w = window
     if w is None:
@@ -337,14 +331,9 @@ def jerk_window(robot, route, planes, profiles) -> float:
     J = getattr(robot, "jerk_limit", None)
     if J is None:
         return MIN_WINDOW
-    legs, cur = [], []
-    for k, (step, plane, prof) in enumerate(zip(route, planes, profiles)):
-        entry = "start" if k == 0 else ("stop" if step.ratio is None else "at-speed")
-        if cur and entry == "stop":
-            legs.append(cur)
-            cur = []
-        cur.append(_Step(plane.path, prof, entry, step.ratio))
-    legs.append(cur)
+    steps = [_Step(plane.path, prof, "start" if k == 0 else ("stop" if step.ratio is None else "at-speed"),
+                   step.ratio) for k, (step, plane, prof) in enumerate(zip(route, planes, profiles))]
+    legs = _legs(steps)
     return float(np.clip(max(_window(leg, J) for leg in legs), MIN_WINDOW, MAX_WINDOW))
 
 
@@ -356,13 +345,28 @@ class _Step:
     ratio: float | None
 
 
+def _legs(pieces) -> list[list]:
+    """``pieces`` (or anything with ``entry``) split into legs: a new leg at every stop."""
+    legs = [[]]
+    for p in pieces:
+        if legs[-1] and p.entry == "stop":
+            legs.append([])
+        legs[-1].append(p)
+    return legs
+
+
+def _scales(leg) -> list[float]:
+    """c_k of each piece of a leg (dσ = c_k ds; c_0 = 1, c_k = c_{k-1} / r_k at the switch into piece k)."""
+    out = [1.0]
+    for p in leg[1:]:
+        out.append(out[-1] / (p.ratio if p.ratio else 1.0))
+    return out
+
+
 def _window(leg, J) -> float:
     """w with max_j |Q'_j| · (range of σ̈) / w = FILTER_SHARE · J_j over the leg."""
     amax, amin, need = 0.0, 0.0, 0.0
-    c = 1.0
-    for k, p in enumerate(leg):
-        if k > 0 and p.entry != "stop":
-            c = c / (p.ratio if p.ratio else 1.0)
+    for p, c in zip(leg, _scales(leg)):
         sdd = np.asarray(p.profile.sdd, float) * c
         if sdd.size:
             amax, amin = max(amax, float(sdd.max())), min(amin, float(sdd.min()))
@@ -376,10 +380,8 @@ def _filtered(legs, w: float, t_start: float = 0.0, acc_start=None):
     out, t_leg = [], t_start
     for n, leg in enumerate(legs):
         tb, sig, vel, acc, spans = [], [], [], [], []
-        c, sigma, t = 1.0, 0.0, 0.0
-        for k, p in enumerate(leg):
-            if k > 0:
-                c = c / (p.ratio if p.ratio else 1.0)
+        sigma, t = 0.0, 0.0
+        for p, c in zip(leg, _scales(leg)):
             prof = p.profile
             T = prof.times()
             s = np.asarray(prof.s, float)

@@ -406,14 +406,19 @@ class Admission:
     a request past that is refused at once (503 with Retry-After) instead of waiting without bound."""
 
     def __init__(self, threads: int = 2, queue: int = 8):
-        for name, v, low in (("threads", threads, 1), ("queue", queue, 0)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
-                raise InputError(f"--{name} must be an integer >= {low}, got {v!r}")
+        self.check(threads, queue)
         self.threads, self.queue = threads, queue
         self.pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="pathgraph-plan")
         self._lock = threading.Lock()
         self.admitted = 0          # running or waiting
         self.running = 0
+
+    @staticmethod
+    def check(threads, queue) -> None:
+        """An InputError unless ``threads`` >= 1 and ``queue`` >= 0 are integers."""
+        for name, v, low in (("threads", threads, 1), ("queue", queue, 0)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise InputError(f"--{name} must be an integer >= {low}, got {v!r}")
 
     def enter(self) -> bool:
         with self._lock:
@@ -755,9 +760,9 @@ def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int 
             raise InputError(f"refusing to serve on {host} without a token: anyone who reaches the port could "
                              "command the arm (--token-file FILE or PATHGRAPH_TOKEN; --insecure to serve anyway)")
         log.warning("serving on %s without authentication (--insecure): anyone who reaches the port may plan", host)
+    Admission.check(threads, queue)                               # before the library is opened
     path = os.path.abspath(os.fspath(library_path))
     if workers == 1:
-        Admission(threads, queue).pool.shutdown()                 # the flags checked before the library opens
         uvicorn.run(create_app(Library.open(path, writable=bool(learn)), learn=learn, tokens=tokens,
                                threads=threads, queue=queue), host=host, port=port, log_level=log_level)
         return

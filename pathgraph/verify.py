@@ -112,23 +112,25 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
     if robot.acceleration_limit is not None:
         names.append("acceleration")
         vals.append(np.abs(ddq) / robot.acceleration_limit)
+    # at the robot's command rate (where it has jerk limits): q̈ every command_dt, also samples of the
+    # acceleration check
+    rate = command_rate_ratios(robot, motion, command_dt) if getattr(robot, "jerk_limit", None) is not None \
+        and T > 0 else None
     for name, ratio in zip(names, vals):
         k = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-        r = float(ratio[k])
-        detail = f"{name} {r:.4f} x its limit at t = {t[k[0]]:.4f} s, joint {robot.joint_names[k[1]]}"
+        r, at = float(ratio[k]), float(t[k[0]])
+        detail = f"{name} {r:.4f} x its limit at t = {at:.4f} s, joint {robot.joint_names[k[1]]}"
         if name == "torque" and not robot.torque_symmetric:
             lo, hi = robot.torque_bounds[0][k[1]], robot.torque_bounds[1][k[1]]
-            detail = (f"torque {tau[k]:.4g} N·m outside [{lo:.4g}, {hi:.4g}] at t = {t[k[0]]:.4f} s, joint "
+            detail = (f"torque {tau[k]:.4g} N·m outside [{lo:.4g}, {hi:.4g}] at t = {at:.4f} s, joint "
                       f"{robot.joint_names[k[1]]} ({r:.4f} x the half-range from the middle)")
-        record(f"{name}_limits", r <= 1.0 + tolerance, r, 1.0 + tolerance, detail, at=t[k[0]])
-    # at the robot's command rate: q̈ changes between 1 ms ticks within jerk limit x 1 ms
-    if getattr(robot, "jerk_limit", None) is not None and T > 0:
-        rate = command_rate_ratios(robot, motion, command_dt)
-        a = rate["acceleration"]           # the ticks are samples of the acceleration check too
-        if a is not None and a["value"] > checks["acceleration_limits"]["value"]:
-            failures[:] = [f for f in failures if not f.startswith("acceleration ")]
-            record("acceleration_limits", a["value"] <= 1.0 + tolerance, a["value"], 1.0 + tolerance,
-                   f"acceleration {a['value']:.4f} x its limit at t = {a['t']:.4f} s, joint {a['joint']}", at=a["t"])
+        tick = rate["acceleration"] if rate is not None and name == "acceleration" else None
+        if tick is not None and tick["value"] > r:
+            r, at = tick["value"], tick["t"]
+            detail = f"acceleration {r:.4f} x its limit at t = {at:.4f} s, joint {tick['joint']}"
+        record(f"{name}_limits", r <= 1.0 + tolerance, r, 1.0 + tolerance, detail, at=at)
+    # q̈ changes between command ticks within jerk limit x command_dt
+    if rate is not None:
         j = rate["jerk"]
         if j is not None:
             record("jerk_limits", j["value"] <= 1.0 + tolerance, j["value"], 1.0 + tolerance,

@@ -182,8 +182,9 @@ class RouteSearch:
               margin: float = 0.0, goal_speed=(0.0, 0.0), jerk: bool = False):
         """(duration, profiles) of the time-optimal motion along ``route`` from ṡ = ``start_speed``,
         arriving with ṡ in ``goal_speed``; None where the route cannot be traversed. ``jerk``: at-speed
-        switches between different primitives are crossed no faster than pathgraph.jerk.switch_speed_cap
-        (the q̈ jump there fits in a command tick's jerk budget)."""
+        switches (a "continue" across a joint of a piecewise primitive too) are crossed no faster than
+        pathgraph.jerk.switch_speed_cap (the q̈ jump there fits in a command tick's jerk budget), and the
+        route is timed inside sets eroded for the filter (:func:`_eroded`)."""
         planes = []
         for step in route:
             if qg is not None and step.primitive in qg.paths:
@@ -256,7 +257,6 @@ class RouteSearch:
             total += prof.duration
             sd = float(prof.sd[-1])
         return total, tuple(profiles), tuple(sets)
-
 
     def _heuristic(self, q, goal_q) -> float:
         vmax = self.robot.velocity_limit
@@ -420,8 +420,8 @@ def _eroded(s: np.ndarray, x_hi: np.ndarray, x_upper: np.ndarray, h: float, head
     for i in range(n):
         near = x_upper[lo[i]:max(hi[i], lo[i] + 1)]
         near = near[near > 0.0]             # (a rest is approached braking, never in a V)
-        if near.size:
-            out[i] = min(out[i], max(float(near.min()), 0.0) if x_upper[i] > 0.0 else out[i])
+        if near.size and x_upper[i] > 0.0:
+            out[i] = min(out[i], float(near.min()))
     # an at-speed switch: the other side's speed bound holds on this side too, over the same radius
     for cap, inward in ((head, 1), (tail, -1)):
         if cap is None:
