@@ -395,6 +395,22 @@ def machine() -> dict[str, object]:
 
 
 # ----------------------------------------------------------------------------- main
+def coefficient_agreement(robot: pg.Robot, paths: Sequence, n_grid: int) -> str:
+    """The fused coefficient pass against pinocchio's three rnea sweeps on the same path grids: the largest
+    difference of M, C or g relative to that array's largest entry."""
+    from pathgraph.dynamics import projected_coefficients
+    grid = np.linspace(0.0, 1.0, n_grid + 1)
+    worst = 0.0
+    for p in paths:
+        q, dq, ddq = p.jet(grid)
+        fused = projected_coefficients(robot, q, dq, ddq, method="fused")
+        ref = projected_coefficients(robot, q, dq, ddq, method="rnea")
+        worst = max(worst, max(float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1e-300))
+                               for a, b in zip(fused, ref)))
+    return (f"coefficients: fused pass vs pinocchio's rnea, max relative difference {worst:.2e} over "
+            f"{len(paths)} paths, N={n_grid}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer paths and repeats (about 20 s)")
@@ -426,6 +442,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print()
     print(table(rows))
     print(agreement.line())
+    print(coefficient_agreement(robot, single, 1000))
 
     print("\nwhere pathgraph's time goes (median per call, timed inside the real calls):")
     phases: dict[str, dict[str, float | None]] = {}
