@@ -44,20 +44,47 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _tree(pid: int) -> list[int]:
+    """``pid`` and its descendants (the server and its planning processes)."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo.extend(children.get(p, ()))
+    return out
+
+
 def _memory(pid: int) -> tuple[float, float]:
-    """(VmRSS, VmHWM) of process ``pid`` in MB."""
-    out = {}
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith(("VmRSS:", "VmHWM:")):
-                out[line.split(":")[0]] = int(line.split()[1]) / 1024
-    return out.get("VmRSS", float("nan")), out.get("VmHWM", float("nan"))
+    """(VmRSS, VmHWM) in MB of process ``pid`` and its descendants, summed (the sum of the peaks bounds the
+    peak of the sum)."""
+    rss = hwm = 0.0
+    for p in _tree(pid):
+        try:
+            with open(f"/proc/{p}/status") as f:
+                for line in f:
+                    if line.startswith("VmRSS:"):
+                        rss += int(line.split()[1]) / 1024
+                    elif line.startswith("VmHWM:"):
+                        hwm += int(line.split()[1]) / 1024
+        except OSError:
+            continue
+    return rss, hwm
 
 
 def open_loop(base: str, server, pool: list, rates: list[float], args) -> None:
     """Fixed arrival rates, one after the other, against the running server (module docstring)."""
     from concurrent.futures import ThreadPoolExecutor
     rows = []
+    rss0, _ = _memory(server.pid)
     with ThreadPoolExecutor(max_workers=256) as senders, httpx.Client(base_url=base, timeout=120,
                                                                        limits=httpx.Limits(max_connections=256)) as c:
         for rate in rates:
@@ -106,8 +133,9 @@ def open_loop(base: str, server, pool: list, rates: list[float], args) -> None:
                          "errors": errors + unrefused_bad, "rss": rss, "hwm": hwm})
             print(f"rate {rate:g}/s done: {dict(codes)}", flush=True)
     alive = httpx.get(base + "/health", timeout=10).status_code == 200
-    print(f"\nopen loop, {args.seconds:g} s per rate, server with {args.threads} planning threads (queue 8), "
-          f"one in five bodies malformed, 2 cores shared with the senders:")
+    print(f"\nopen loop, {args.seconds:g} s per rate, server with {args.threads} planning processes (queue 8), "
+          f"one in five bodies malformed, 2 cores shared with the senders; server + planners RSS after start-up "
+          f"{rss0:.0f} MB:")
     print("| rate /s | sent | statuses | plan p50 | plan p99 | 503 share | 503 p99 | goodput ok/s | errors (5xx, drops) "
           "| server RSS / peak |")
     print("|---|---|---|---|---|---|---|---|---|---|")

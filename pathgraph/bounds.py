@@ -9,7 +9,7 @@ bound                  value           what
 ``MAX_SAMPLES``        1,000,000       trajectory samples per plan (duration / dt + 1)
 ``MAX_TIMEOUT``        600 s           a query's wall-clock budget
 ``MAX_EXPANSIONS``     1,000,000       labels one library search may expand
-``MAX_OBSTACLES``      10,000          obstacles (shapes) in one scene
+``MAX_OBSTACLES``      1,000           obstacles (shapes; a mesh is one) in one scene
 ``MAX_BODY_BYTES``     8 MiB           an HTTP request body
 =====================  ==============  ==============================================================
 """
@@ -19,7 +19,9 @@ DT_MIN, DT_MAX = 1e-4, 10.0
 MAX_SAMPLES = 1_000_000
 MAX_TIMEOUT = 600.0
 MAX_EXPANSIONS = 1_000_000
-MAX_OBSTACLES = 10_000
+#: A collision checker over n obstacles takes pinocchio's GeometryModel O(n^2) per obstacle added: 1,000
+#: build in 0.16 s, 3,000 in 9 s (and 10,000 in minutes, past any query budget).
+MAX_OBSTACLES = 1_000
 MAX_BODY_BYTES = 8 * 1024 * 1024
 
 

@@ -278,9 +278,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="bearer tokens, one per line (else PATHGRAPH_TOKEN): required by every endpoint but "
                             "GET /health")
     serve.add_argument("--threads", type=int, default=2,
-                       help="planning threads, a fixed pool (default: %(default)s)")
+                       help="planning processes, a fixed pool; each opens the library and plans one request at a "
+                            "time (default: %(default)s)")
     serve.add_argument("--queue", type=int, default=8,
-                       help="requests that may wait for a planning thread; past them 503 (default: %(default)s)")
+                       help="requests that may wait for a planning process; past them 503 (default: %(default)s)")
     serve.add_argument("--insecure", action="store_true",
                        help="serve on a non-loopback address without a token (refused otherwise)")
     serve.add_argument("--learn", action="store_true",

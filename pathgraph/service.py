@@ -25,8 +25,9 @@ POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, ...}``     200 plan, 4
   robot without is a 400).
 * 200: ``Plan.to_json()`` (ROS ``JointTrajectory`` field names: ``joint_names``, ``points`` with
   ``time_from_start``, ``positions``, ``velocities``, ``accelerations``, ``effort``; plus ``route``,
-  ``certificate``, ...) and ``"plan_id"``, the id to retarget it by. The service keeps the last
-  ``max_plans`` ok plans (least recently used first out); an evicted or never issued id gives 404.
+  ``certificate``, ...) and ``"plan_id"``, the id to retarget it by. Each planning process keeps
+  the last ``max_plans`` ok plans it made (least recently used first out); an evicted or never issued id,
+  or one of a planning process since replaced, gives 404.
 * 409 Conflict: the request is well formed but no certified plan exists (no route, the verifier rejected
   the one found, or an :class:`~pathgraph.errors.InfeasibleError`):
   ``{"detail": {"reason": "...", "plan": Plan.to_json() or null}}``.
@@ -42,27 +43,24 @@ POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, ...}``     200 plan, 4
 Every answer is strict JSON: non-finite floats in a plan (e.g. an unbounded check value) become null.
 
 * 401: a bearer token is required (``tokens`` / ``--token-file``) and was missing or wrong (all but
-  ``GET /health``). 503 with ``Retry-After``: the planning pool and its queue are full (:class:`Admission`).
+  ``GET /health``). 503 with ``Retry-After``: the planning pool and its queue are full, the request waited
+  past its budget, or its planning process overran it and was restarted.
 
-Concurrency: /plan and /retarget run on a fixed pool of planning threads (``threads``) with at most
-``queue`` more waiting; the planner keeps a collision checker per thread. If numba's threading layer is the
-``workqueue`` one (not thread-safe: concurrent parallel kernels abort the process), queries are serialised
-by a lock instead. ``GET /metrics``: Prometheus text format (:class:`Metrics`); one JSON line per request on
-the ``pathgraph.access`` logger (:class:`Observe`).
+Concurrency: /plan and /retarget are planned by a fixed pool of ``threads`` planning processes
+(:class:`~pathgraph.pool.PlanningPool`: each opens the library file and plans one request at a time, at a
+lower CPU priority) with at most ``queue`` more waiting; this process only parses, admits and forwards, so
+it answers at once however busy the planners are. ``GET /metrics``: Prometheus text format
+(:class:`Metrics`); one JSON line per request on the ``pathgraph.access`` logger (:class:`Observe`).
 """
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import hmac
 import json
 import logging
-import math
 import os
-import asyncio
-import threading
 import time
-import uuid
-from concurrent.futures import ThreadPoolExecutor
-from collections import OrderedDict
 from typing import Annotated, Any, Literal, Optional, Union
 
 from fastapi import FastAPI, Request
@@ -72,10 +70,11 @@ from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_val
 
 from . import __version__
 from .bounds import DT_MAX, DT_MIN, MAX_BODY_BYTES, MAX_TIMEOUT
-from .errors import InfeasibleError, InputError, PathgraphError
-from .scene import Scene
+from .errors import InputError
+from .pool import DEADLINE_GRACE, PlanningPool, PlanStore, ServiceError, encode, unknown_plan
 
-__all__ = ["create_app", "serve", "PlanStore"]
+
+__all__ = ["create_app", "serve", "PlanStore", "PlanningPool"]
 
 access = logging.getLogger("pathgraph.access")
 log = logging.getLogger("pathgraph.service")
@@ -202,92 +201,12 @@ _ERRORS = {400: {"model": ErrorResponse, "description": "pathgraph rejected an i
 
 
 # ============================================================================ helpers
-class ServiceError(Exception):
-    """An HTTP error answer ``{"detail": {"reason", ...}}``."""
-
-    def __init__(self, status: int, reason: str, headers: dict | None = None, **extra):
-        super().__init__(reason)
-        self.status, self.reason, self.extra, self.headers = status, reason, extra, headers or {}
-
-
-def _finite(obj):
-    """``obj`` with every non-finite float replaced by None (strict JSON has no NaN / Infinity)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if hasattr(obj, "tolist") and hasattr(obj, "dtype"):        # numpy scalar or array
-        return _finite(obj.tolist())
-    return obj
-
-
 def json_response(content, status: int = 200) -> Response:
-    body = json.dumps(_finite(content), allow_nan=False, separators=(",", ":"), default=str)
-    return Response(body, status_code=status, media_type="application/json")
+    return Response(encode(content), status_code=status, media_type="application/json")
 
 
 def _error_response(status: int, reason: str, **extra) -> Response:
     return json_response({"detail": {"reason": reason, **extra}}, status)
-
-
-def plan_bytes(plan) -> int:
-    """Memory a stored plan holds, roughly: its sampled trajectory and its pieces' grids and sets."""
-    n = 0
-    tr = getattr(plan, "trajectory", None)
-    if tr is not None:
-        n += sum(getattr(tr, k).nbytes for k in ("t", "s", "sd", "sdd", "q", "dq", "ddq", "tau"))
-    for p in getattr(plan, "pieces", ()):
-        prof = p.profile
-        n += sum(getattr(prof, k).nbytes for k in ("s", "sd", "sdd") if hasattr(getattr(prof, k, None), "nbytes"))
-        ras = getattr(prof, "ras", None)
-        if ras is not None:
-            n += ras.x_lower.nbytes + ras.x_upper.nbytes + ras.plane.rows.P.nbytes * 3
-    return n + 4096
-
-
-class PlanStore:
-    """A bounded LRU map plan_id -> (Plan, Scene, owner), safe to share between threads: at most
-    ``capacity`` plans and ``max_bytes`` bytes of them (:func:`plan_bytes`; the least recently used go first)."""
-
-    def __init__(self, capacity: int = 256, max_bytes: int = 256 * 1024 * 1024):
-        if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
-            raise InputError(f"max_plans must be a positive integer, got {capacity!r}")
-        if isinstance(max_bytes, bool) or not isinstance(max_bytes, int) or max_bytes < 1:
-            raise InputError(f"max_plan_bytes must be a positive integer, got {max_bytes!r}")
-        self.capacity, self.max_bytes = capacity, max_bytes
-        self._items: OrderedDict = OrderedDict()
-        self._sizes: dict = {}
-        self.bytes = 0
-        self._lock = threading.Lock()
-
-    def add(self, plan, scene, owner=None) -> str:
-        """Store ``plan`` (made in ``scene``) for ``owner`` (the client's token index, None without auth);
-        its id is 128 random bits."""
-        key = uuid.uuid4().hex
-        size = plan_bytes(plan)
-        with self._lock:
-            self._items[key] = (plan, scene, owner)
-            self._sizes[key] = size
-            self.bytes += size
-            while len(self._items) > 1 and (len(self._items) > self.capacity or self.bytes > self.max_bytes):
-                old, _ = self._items.popitem(last=False)
-                self.bytes -= self._sizes.pop(old)
-        return key
-
-    def get(self, key: str, owner=None):
-        """(plan, scene) of ``key`` if ``owner`` stored it, else None (another client's plan is unknown)."""
-        with self._lock:
-            item = self._items.get(key)
-            if item is None or item[2] != owner:
-                return None
-            self._items.move_to_end(key)
-            return item[:2]
-
-    def __len__(self) -> int:
-        with self._lock:
-            return len(self._items)
 
 
 class BearerAuth:
@@ -401,52 +320,13 @@ class BodyLimit:
         await self.app(scope, limited_receive, guarded_send)
 
 
-class Admission:
-    """Bounded work: at most ``threads`` plans computed at once (a fixed pool) and ``queue`` more waiting;
-    a request past that is refused at once (503 with Retry-After) instead of waiting without bound."""
-
-    def __init__(self, threads: int = 2, queue: int = 8):
-        self.check(threads, queue)
-        self.threads, self.queue = threads, queue
-        self.pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="pathgraph-plan")
-        self._lock = threading.Lock()
-        self.admitted = 0          # running or waiting
-        self.running = 0
-
-    @staticmethod
-    def check(threads, queue) -> None:
-        """An InputError unless ``threads`` >= 1 and ``queue`` >= 0 are integers."""
-        for name, v, low in (("threads", threads, 1), ("queue", queue, 0)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
-                raise InputError(f"--{name} must be an integer >= {low}, got {v!r}")
-
-    def enter(self) -> bool:
-        with self._lock:
-            if self.admitted >= self.threads + self.queue:
-                return False
-            self.admitted += 1
-            return True
-
-    def leave(self, _=None) -> None:
-        with self._lock:
-            self.admitted -= 1
-
-    def started(self, delta: int) -> None:
-        with self._lock:
-            self.running += delta
-
-    @property
-    def waiting(self) -> int:
-        return max(self.admitted - self.running, 0)
-
-
 class Metrics:
     """The service's Prometheus metrics (its own registry): requests by endpoint and status, latency,
-    planning threads busy and requests waiting, 503 refusals, plans stored and their bytes, the library."""
+    planning processes busy and requests waiting, plans stored and their bytes, restarts, the library."""
 
     ENDPOINTS = ("/health", "/library", "/plan", "/retarget", "/metrics", "/docs", "/openapi.json")
 
-    def __init__(self, lib, admission: "Admission", store: "PlanStore"):
+    def __init__(self, info: dict, pool: PlanningPool):
         from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info
         r = self.registry = CollectorRegistry()
         self.requests = Counter("pathgraph_requests", "HTTP requests answered, by endpoint and status",
@@ -454,17 +334,20 @@ class Metrics:
         self.latency = Histogram("pathgraph_request_seconds", "wall time from request to answer, by endpoint",
                                  ["endpoint"], registry=r,
                                  buckets=(0.002, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30))
-        Gauge("pathgraph_planning_busy", "planning threads computing a plan", registry=r).set_function(
-            lambda: admission.running)
-        Gauge("pathgraph_queue_depth", "admitted requests waiting for a planning thread", registry=r).set_function(
-            lambda: admission.waiting)
-        Gauge("pathgraph_planning_threads", "size of the planning pool", registry=r).set(admission.threads)
-        Gauge("pathgraph_plans_stored", "plans kept for /retarget", registry=r).set_function(lambda: len(store))
+        Gauge("pathgraph_planning_busy", "planning processes computing a plan", registry=r).set_function(
+            lambda: pool.running)
+        Gauge("pathgraph_queue_depth", "admitted requests waiting for a planning process", registry=r).set_function(
+            lambda: pool.waiting)
+        Gauge("pathgraph_planning_threads", "size of the planning pool (processes, one plan at a time each)",
+              registry=r).set(pool.processes)
+        Gauge("pathgraph_planner_restarts", "planning processes restarted (died or overran a deadline)",
+              registry=r).set_function(lambda: pool.restarts)
+        Gauge("pathgraph_plans_stored", "plans kept for /retarget", registry=r).set_function(lambda: pool.plans)
         Gauge("pathgraph_plans_bytes", "memory of the plans kept (estimate)", registry=r).set_function(
-            lambda: store.bytes)
+            lambda: pool.plan_bytes)
         Info("pathgraph_library", "the library served", registry=r).info(
-            {"digest": str(lib.digest), "robot": str(lib.params.get("robot")),
-             "primitives": str(len(lib.primitives))})
+            {"digest": str(info.get("digest")), "robot": str(info.get("robot")),
+             "primitives": str(info.get("primitives"))})
 
     def endpoint(self, path: str) -> str:
         return path if path in self.ENDPOINTS else "other"
@@ -504,37 +387,6 @@ _OUTCOMES = {200: "ok", 400: "bad input", 401: "unauthorised", 404: "unknown", 4
              422: "malformed", 503: "busy"}
 
 
-def _numba_thread_safe() -> bool:
-    """Is numba's threading layer safe for parallel kernels launched from several threads at once?"""
-    try:
-        import numba
-        from numba.np.ufunc.parallel import _launch_threads
-        _launch_threads()
-        return numba.threading_layer() != "workqueue"
-    except Exception:                       # cannot tell: be safe
-        return False
-
-
-class _NoLock:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-
-def _parse_scene(data) -> Scene:
-    if data is None:
-        return Scene.empty()
-    try:
-        return Scene.from_dict(data)
-    except PathgraphError as exc:
-        raise ServiceError(400, str(exc)) from None
-    except Exception as exc:                 # a scene pathgraph did not foresee: still the caller's input
-        log.warning("unexpected error parsing a scene: %r", exc)
-        raise ServiceError(400, f"invalid scene: {type(exc).__name__}: {exc}") from None
-
-
 def _target(value):
     return value.to_pose_dict() if isinstance(value, PoseModel) else value
 
@@ -556,46 +408,50 @@ def _validation_summary(errors) -> tuple[str, list[dict]]:
 # ============================================================================ the app
 def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=None, threads: int = 2,
                queue: int = 8, max_plan_bytes: int = 256 * 1024 * 1024) -> FastAPI:
-    """The FastAPI app serving ``library`` (a :class:`pathgraph.Library`, or the path of a library file).
+    """The FastAPI app serving ``library`` (the path of a library file, or a :class:`pathgraph.Library`
+    opened from one: its file, robot and planner options are what the planning processes open).
 
-    ``learn``: /plan adds the paths of certified fallback answers to the library (``Library.plan(...,
-    learn=True)``; a path is opened for writing, a Library learns into its file if it was opened writable,
-    else in memory); /health and /library then describe the library grown. ``tokens``: bearer tokens, one
-    of which every endpoint but GET /health then requires (:class:`BearerAuth`); None or empty: no auth.
-    ``threads``, ``queue``: the planning pool and how many requests may wait for it (:class:`Admission`);
-    ``max_plans``, ``max_plan_bytes``: the bounds of the plan store."""
+    ``threads``, ``queue``: the planning pool (:class:`~pathgraph.pool.PlanningPool`: ``threads`` processes,
+    each planning one request at a time) and how many requests may wait for it; the processes have opened
+    the library when this returns, and stop when the app shuts down. ``learn``: /plan adds the paths of
+    certified fallback answers to the library file (one planning process then; ``Library.plan(...,
+    learn=True)``); /health and /library then describe the library grown. ``tokens``: bearer tokens, one of
+    which every endpoint but GET /health then requires (:class:`BearerAuth`); None or empty: no auth.
+    ``max_plans``, ``max_plan_bytes``: the bounds of each process's plan store."""
     from .facade import Library
     from .library import library_info
 
     if isinstance(library, (str, os.PathLike)):
-        library = Library.open(library, writable=bool(learn))
-    if not isinstance(library, Library):
+        path, robot, writable, options = os.fspath(library), None, bool(learn), {}
+    elif isinstance(library, Library):
+        path, robot, writable, options = library.path, library.robot, library.writable, library._planner_options
+    else:
         raise InputError(f"create_app needs a pathgraph.Library (or a library path), got {type(library).__name__}")
-    lib = library
-    info = library_info(lib.path)            # once: it describes the library loaded, whatever the file becomes
-    if info.get("digest") != lib.digest:
-        info = {**info, "digest": lib.digest, "note": "the file changed since it was loaded"}
-    loaded = lib.digest
-    store = PlanStore(max_plans, max_plan_bytes)
-    admission = Admission(threads, queue)
-    metrics = Metrics(lib, admission, store)
-    serial = not _numba_thread_safe()
-    query_lock = threading.Lock() if serial else _NoLock()
-    if serial:
-        log.warning("numba's threading layer is not thread-safe (workqueue): queries are served one at a time")
+    info = library_info(path)            # once: it describes the library loaded, whatever the file becomes
+    pool = PlanningPool(path, robot, writable=writable, options=options, processes=threads, queue=queue,
+                        learn=learn, max_plans=max_plans, max_plan_bytes=max_plan_bytes)
+    loaded = pool.library_state["digest"]
+    if info.get("digest") != loaded:
+        info = {**info, "digest": loaded, "note": "the file changed since it was loaded"}
+    metrics = Metrics(info, pool)
 
-    app = FastAPI(title="pathgraph", version=__version__,
+    @contextlib.asynccontextmanager
+    async def lifespan(_app):
+        try:
+            yield
+        finally:
+            await asyncio.get_running_loop().run_in_executor(None, pool.close)
+
+    app = FastAPI(title="pathgraph", version=__version__, lifespan=lifespan,
                   description="Certified kinodynamic plans from a pathgraph primitive library "
-                              f"({lib.params.get('robot')}, {len(lib.primitives)} primitives).")
-    app.state.library = lib
-    app.state.plans = store
-    app.state.admission = admission
+                              f"({info.get('robot')}, {info.get('primitives')} primitives).")
+    app.state.library = library
+    app.state.pool = pool
     app.state.metrics = metrics
     app.add_middleware(BodyLimit, limit=MAX_BODY_BYTES)
     if tokens:
         app.add_middleware(BearerAuth, tokens=list(tokens))    # before the body: nothing is read before it
     app.add_middleware(Observe, metrics=metrics)               # outermost: every answer counted and logged
-    app.state.serial = serial
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError):
@@ -613,58 +469,26 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
         log.error("internal error on %s %s", request.method, request.url.path, exc_info=exc)
         return _error_response(500, f"internal error: {type(exc).__name__}: {exc}")
 
-    def answer(plan, scene, owner) -> Response:
-        if plan.ok:
-            plan_id = store.add(plan, scene, owner)
-            return json_response({"plan_id": plan_id, **plan.to_json()})
-        return _error_response(409, plan.reason or "no plan", plan=plan.to_json())
-
-    def run(fn, scene, owner=None):
-        """Call the planner; pathgraph's errors become 400 (bad input) or 409 (infeasible)."""
-        try:
-            with query_lock:
-                plan = fn()
-        except InfeasibleError as exc:
-            raise ServiceError(409, str(exc), plan=None) from None
-        except PathgraphError as exc:
-            raise ServiceError(400, str(exc)) from None
-        except ServiceError:
-            raise
-        except Exception as exc:
-            log.error("internal error while planning", exc_info=exc)
-            raise ServiceError(500, f"internal error: {type(exc).__name__}: {exc}") from None
-        return answer(plan, scene, owner)
-
-    async def admitted(request: Request, timeout: float, fn):
-        """``fn(left)`` on the planning pool, ``left`` = the request's budget less its time in the queue; a
-        503 (Retry-After) at once when the pool and its queue are full, or when the request waited past its
-        budget; a request whose client hangs up while it waits is dropped from the queue."""
-        if not admission.enter():
-            raise ServiceError(503, f"busy: all {admission.threads} planning threads and the queue of "
-                                    f"{admission.queue} are taken; retry later", headers={"Retry-After": "1"})
-        arrived = time.perf_counter()
-
-        def job():
-            admission.started(1)
-            try:
-                left = timeout - (time.perf_counter() - arrived)
-                if left < 0.05 * timeout:
-                    raise ServiceError(503, f"waited {time.perf_counter() - arrived:.3g} s for a planning thread, "
-                                            f"past its {timeout:g} s budget; retry later", headers={"Retry-After": "1"})
-                return fn(left)
-            finally:
-                admission.started(-1)
-
-        cf = admission.pool.submit(job)
-        cf.add_done_callback(admission.leave)
-        fut = asyncio.wrap_future(cf)
+    async def planned(request: Request, kind: str, body: dict, budget: float, worker=None) -> Response:
+        """The answer of the planning pool to one request: a 503 (Retry-After) at once when every process
+        is busy and the queue is full; a request whose client hangs up while it waits leaves the queue."""
+        job = pool.submit(kind, _owner(request), body, budget, worker)
+        if job is None:
+            raise ServiceError(503, f"busy: all {pool.processes} planning processes and the queue of "
+                                    f"{pool.queue} are taken; retry later", headers={"Retry-After": "1"})
+        fut = asyncio.wrap_future(job.future)
+        give_up = job.arrived + 1.5 * budget + DEADLINE_GRACE + 10.0     # its process never came back
         while True:
             done, _ = await asyncio.wait({fut}, timeout=0.05)
             if done:
-                return fut.result()
-            if not cf.running() and await request.is_disconnected():
-                cf.cancel()                          # still queued: its slot is freed
-                raise ServiceError(499, "the client hung up while its request waited")
+                status, content, headers = fut.result()
+                return Response(content, status_code=status, headers=headers, media_type="application/json")
+            if not job.started:
+                if await request.is_disconnected() and pool.cancel(job):
+                    raise ServiceError(499, "the client hung up while its request waited")
+                if time.perf_counter() > give_up and pool.cancel(job):
+                    raise ServiceError(503, "no planning process took the request in time; retry later",
+                                       headers={"Retry-After": "1"})
 
     @app.get("/metrics", summary="Prometheus metrics (text format)")
     def metrics_endpoint():
@@ -673,45 +497,35 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
 
     @app.get("/health", response_model=HealthResponse, summary="Liveness and the library served")
     def health():
-        return {"status": "ok", "library": lib.digest, "primitives": len(lib.primitives)}
+        state = pool.library_state
+        return {"status": "ok", "library": state["digest"], "primitives": state["primitives"]}
 
     @app.get("/library", response_model=dict[str, Any], summary="What `pathgraph info` prints")
     def library_endpoint():
-        if lib.digest == loaded:
+        state = pool.library_state
+        if state["digest"] == loaded:
             return json_response(info)
-        return json_response({**info, **lib.counts(), "digest": lib.digest})     # learned since it was loaded
+        return json_response({**info, **(state.get("counts") or {}), "digest": state["digest"]})   # learned
 
     @app.post("/plan", response_model=None, summary="A certified plan from start to goal",
               responses={200: {"model": PlanResponse, "description": "the plan (ROS JointTrajectory fields)"},
                          **_ERRORS})
     async def plan(body: PlanRequest, request: Request):
-        owner = _owner(request)
-
-        def job(left):
-            scene = _parse_scene(body.scene)
-            return run(lambda: lib.plan(_target(body.start), _target(body.goal), scene, dt=body.dt,
-                                        timeout=left, learn=learn, profile=body.profile), scene, owner)
-        return await admitted(request, body.timeout, job)
+        fields = {"start": _target(body.start), "goal": _target(body.goal), "scene": body.scene, "dt": body.dt,
+                  "profile": body.profile}
+        return await planned(request, "plan", fields, body.timeout)
 
     @app.post("/retarget", response_model=None, summary="Continue a plan from its state at time t to a new goal",
               responses={200: {"model": PlanResponse, "description": "the new plan; its time 0 is t of the old"},
                          404: {"model": ErrorResponse, "description": "unknown (or evicted) plan_id"},
                          **_ERRORS})
     async def retarget(body: RetargetRequest, request: Request):
-        owner = _owner(request)
-        return await admitted(request, body.timeout, lambda left: _retarget(body, owner, left))
-
-    def _retarget(body: RetargetRequest, owner, left: float):
-        item = store.get(body.plan_id, owner)
-        if item is None:
-            raise ServiceError(404, f"unknown plan_id {body.plan_id!r}: never issued, or evicted (the service "
-                                    f"keeps the last {store.capacity} plans)")
-        old, old_scene = item
-        scene = old_scene if body.scene is None else _parse_scene(body.scene)
-        options = {"timeout": left, "profile": body.profile}
-        if body.dt is not None:
-            options["dt"] = body.dt
-        return run(lambda: lib.retarget(old, body.t, _target(body.goal), scene, **options), scene, owner)
+        worker = pool.worker_of(body.plan_id)
+        if worker is None:
+            raise unknown_plan(body.plan_id, max_plans)
+        fields = {"plan_id": body.plan_id, "t": body.t, "goal": _target(body.goal), "scene": body.scene,
+                  "dt": body.dt, "profile": body.profile}
+        return await planned(request, "retarget", fields, body.timeout, worker)
 
     return app
 
@@ -760,11 +574,11 @@ def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int 
             raise InputError(f"refusing to serve on {host} without a token: anyone who reaches the port could "
                              "command the arm (--token-file FILE or PATHGRAPH_TOKEN; --insecure to serve anyway)")
         log.warning("serving on %s without authentication (--insecure): anyone who reaches the port may plan", host)
-    Admission.check(threads, queue)                               # before the library is opened
+    PlanningPool.check(threads, queue)                            # before the library is opened
     path = os.path.abspath(os.fspath(library_path))
     if workers == 1:
-        uvicorn.run(create_app(Library.open(path, writable=bool(learn)), learn=learn, tokens=tokens,
-                               threads=threads, queue=queue), host=host, port=port, log_level=log_level)
+        uvicorn.run(create_app(path, learn=learn, tokens=tokens, threads=threads, queue=queue), host=host,
+                    port=port, log_level=log_level)
         return
     if not library_info(path)["complete"]:       # fail here, not in every worker
         Library.open(path)

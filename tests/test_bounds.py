@@ -52,6 +52,13 @@ def test_obstacles_per_scene_are_bounded():
     assert len(pg.Scene.from_dict({"obstacles": [_ball(i) for i in range(50)]})) == 50
 
 
+def test_a_scene_at_the_obstacle_bound_is_planned_in(library, configs):  # noqa: F811
+    """The bound is one a query can use: MAX_OBSTACLES obstacles (away from the arm) and a certified plan."""
+    scene = pg.Scene.from_dict({"obstacles": [_ball(i) for i in range(bounds.MAX_OBSTACLES)]})
+    plan = library.plan(configs[0], configs[1], scene)
+    assert plan.ok and plan.certificate.passed, plan.reason
+
+
 def test_bounds_over_http(client, configs):  # noqa: F811
     a, b = configs[0].tolist(), configs[1].tolist()
 

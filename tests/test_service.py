@@ -18,7 +18,8 @@ from library_builders.build import BuildOptions, build_library
 from pathgraph.collision import make_checker
 from pathgraph.library import library_info
 from pathgraph.plan import Plan
-from pathgraph.service import PlanStore, _finite, create_app
+from pathgraph.pool import PlanStore, _finite
+from pathgraph.service import create_app
 
 ROS_POINT_FIELDS = {"time_from_start", "positions", "velocities", "accelerations", "effort"}
 
@@ -220,7 +221,7 @@ def test_plan_store_is_a_bounded_lru():
 
 def test_plan_store_is_bounded_by_bytes(library, configs):
     plan = library.plan(configs[0], configs[1])
-    from pathgraph.service import plan_bytes
+    from pathgraph.pool import plan_bytes
     size = plan_bytes(plan)
     assert size > plan.trajectory.q.nbytes
     store = PlanStore(100, max_bytes=int(2.5 * size))
@@ -382,27 +383,40 @@ def test_concurrent_plans_all_succeed(server, configs):
 
 
 # ----------------------------------------------------------------------------- error mapping
-def test_no_plan_is_409_and_bugs_are_json_500(client, library, configs, monkeypatch):
+def test_no_plan_is_409_and_bugs_are_json_500(library, configs, monkeypatch):
+    """How a planning process answers (pathgraph.pool._Planning, here in this process so that the
+    library's answers can be replaced): no plan 409, infeasible 409, a bug a JSON 500."""
+    from pathgraph.pool import _Planning
+    planning = _Planning(0, library, PlanStore(4))
     q = configs[0]
+    body = {"start": q.tolist(), "goal": configs[1].tolist(), "scene": None, "dt": 0.01, "profile": None}
+
+    def answer():
+        status, content, headers = planning.answer("plan", None, body, 5.0)
+        return status, json.loads(content)
+
     failed = Plan(False, "no route from ('start',) to ('goal',) in the library", tuple(library.robot.joint_names),
                   q, q, info={"score": float("inf")})
     monkeypatch.setattr(library, "plan", lambda *a, **k: failed)
-    r = client.post("/plan", json={"start": q.tolist(), "goal": configs[1].tolist()})
-    assert "no route" in _error(r, 409)
-    assert r.json()["detail"]["plan"]["ok"] is False and r.json()["detail"]["plan"]["info"]["score"] is None
+    status, data = answer()
+    assert status == 409 and "no route" in data["detail"]["reason"]
+    assert data["detail"]["plan"]["ok"] is False and data["detail"]["plan"]["info"]["score"] is None
 
     def infeasible(*a, **k):
         raise pg.InfeasibleError("no motion satisfies the limits")
     monkeypatch.setattr(library, "plan", infeasible)
-    r = client.post("/plan", json={"start": q.tolist(), "goal": configs[1].tolist()})
-    assert _error(r, 409) == "no motion satisfies the limits" and r.json()["detail"]["plan"] is None
+    status, data = answer()
+    assert status == 409 and data["detail"]["reason"] == "no motion satisfies the limits"
+    assert data["detail"]["plan"] is None
 
     def bug(*a, **k):
         raise ZeroDivisionError("oops")
     monkeypatch.setattr(library, "plan", bug)
-    r = client.post("/plan", json={"start": q.tolist(), "goal": configs[1].tolist()})
-    assert r.status_code == 500 and r.headers["content-type"].startswith("application/json")
-    assert "ZeroDivisionError" in r.json()["detail"]["reason"]
+    status, data = answer()
+    assert status == 500 and "ZeroDivisionError" in data["detail"]["reason"]
+    monkeypatch.undo()
+    status, data = answer()                                   # the real library: a plan, stored under its id
+    assert status == 200 and data["plan_id"].startswith("p0-") and len(planning.store) == 1
 
 
 def test_strict_json_helper():
