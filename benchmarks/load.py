@@ -1,7 +1,8 @@
 """The HTTP service under load: ``pathgraph serve`` in its own process, N concurrent clients for T seconds.
 
 Each client loops POST /plan between random collision-free Panda configurations (and, every fifth request,
-a malformed body that must get a 4xx). Reported: requests, throughput, latency p50/p99 of the plans, and
+a malformed body that must get a 4xx); a 503 (the pool and its queue full) is counted apart, and the client
+waits its Retry-After before the next request. Reported: requests, throughput, latency p50/p99 of the plans, and
 every status code; an error is a 5xx, a dropped connection or a malformed answer.
 
 Then ``schemathesis`` (``st run``) fuzzes every operation of the service's OpenAPI spec against the same
@@ -14,7 +15,8 @@ server with the ``not_a_server_error`` check (no 5xx for anything the schema all
 Open loop (``--rates``): for each rate, requests are sent at fixed arrival times (rate per second, one in
 five malformed) whatever the server answers, for ``--seconds``; reported per rate: statuses, the p50/p99 of
 answered plans, the p99 of 503 refusals, goodput (ok plans/s), and the server's resident memory (VmRSS
-after the rate, VmHWM peak), with the server's ``--threads``.
+after the rate, VmHWM peak; the server and its planning processes summed), with the server's ``--threads``
+(planning processes).
 """
 from __future__ import annotations
 
@@ -144,11 +146,14 @@ def open_loop(base: str, server, pool: list, rates: list[float], args) -> None:
               f"{100 * r['share_503']:.0f} % | {r['p99_503']:.1f} ms | {r['goodput']:.1f} | {r['errors']} | "
               f"{r['rss']:.0f} / {r['hwm']:.0f} MB |")
     low = rows[0]["p99"]
-    sustained = [r for r in rows if r["share_503"] < 0.01]
-    if sustained:
-        top = sustained[-1]
-        print(f"p99 at the highest rate answered without refusals ({top['rate']:g}/s) / p99 at {rows[0]['rate']:g}/s: "
-              f"{top['p99'] / low:.2f} (goal <= 2)")
+    for label, limit in (("without a refusal", 0.0), ("with under 1 % refused", 0.01)):
+        sustained = [r for r in rows if r["share_503"] <= limit]
+        if sustained:
+            top = sustained[-1]
+            print(f"p99 at the highest rate served {label} ({top['rate']:g}/s) / p99 at {rows[0]['rate']:g}/s: "
+                  f"{top['p99'] / low:.2f} (goal <= 2)")
+    print(f"server + planners memory after start-up {rss0:.0f} MB, after each rate: "
+          + ", ".join(f"{r['rss']:.0f}" for r in rows) + " MB")
     print(f"server alive afterwards: {alive}")
 
 
@@ -217,7 +222,9 @@ def main() -> None:
                     continue
                 with lock:
                     statuses[resp.status_code] += 1
-                    if resp.status_code >= 500:
+                    if resp.status_code == 503 and "retry-after" in resp.headers:
+                        pass                                   # refused under overload: wait as told, below
+                    elif resp.status_code >= 500:
                         errors[f"HTTP {resp.status_code}"] += 1
                     elif bad and not 400 <= resp.status_code < 500:
                         errors["malformed body not refused"] += 1
@@ -225,6 +232,8 @@ def main() -> None:
                         latencies.append(dt)
                         if not data.get("certificate", {}).get("passed"):
                             errors["ok plan without a passed certificate"] += 1
+                if resp.status_code == 503:
+                    time.sleep(float(resp.headers.get("retry-after", 1)))
 
     t0 = time.time()
     threads = [threading.Thread(target=client, args=(k,)) for k in range(args.clients)]

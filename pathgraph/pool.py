@@ -393,9 +393,9 @@ class PlanningPool:
     def _run(self, p: _Process, job: Job) -> tuple:
         waited = time.perf_counter() - job.arrived
         left = job.budget - waited
-        if left < 0.05 * job.budget:
-            return ServiceError(503, f"waited {waited:.3g} s for a planning process, past its {job.budget:g} s "
-                                     "budget; retry later", headers={"Retry-After": "1"}).reply()
+        if left < 0.05 * job.budget:             # as the planner answers a budget it ran out of: 409
+            return ServiceError(409, f"no plan within the {job.budget:g} s budget: {waited:.3g} s of it passed "
+                                     "waiting for a planning process", plan=None).reply()
         if not p.process.is_alive():                 # died while idle: a new one serves this request
             self._restart(p, f"exited ({p.process.exitcode}) while idle")
             if p.conn is None:

@@ -43,8 +43,9 @@ POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, ...}``     200 plan, 4
 Every answer is strict JSON: non-finite floats in a plan (e.g. an unbounded check value) become null.
 
 * 401: a bearer token is required (``tokens`` / ``--token-file``) and was missing or wrong (all but
-  ``GET /health``). 503 with ``Retry-After``: the planning pool and its queue are full, the request waited
-  past its budget, or its planning process overran it and was restarted.
+  ``GET /health``). 503 with ``Retry-After``: the planning pool and its queue are full, or the request's
+  planning process overran its budget and was restarted. A request whose budget passed while it waited in
+  the queue is a 409, as one whose planning ran out of it.
 
 Concurrency: /plan and /retarget are planned by a fixed pool of ``threads`` planning processes
 (:class:`~pathgraph.pool.PlanningPool`: each opens the library file and plans one request at a time, at a

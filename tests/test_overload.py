@@ -163,3 +163,11 @@ def test_a_planning_process_that_dies_is_replaced(small, configs):  # noqa: F811
     gone = httpx.post(f"{base}/retarget", json={"plan_id": old_id, "t": 0.1, "goal": configs[7].tolist()}, timeout=60)
     assert gone.status_code == 404 and "unknown plan_id" in gone.json()["detail"]["reason"]
     assert httpx.get(f"{base}/health", timeout=10).status_code == 200
+
+
+def test_a_budget_too_small_to_plan_is_a_409_not_a_5xx(small, configs):  # noqa: F811
+    base, _ = small
+    for timeout in (5e-324, 1e-9):
+        r = httpx.post(f"{base}/plan", json={"start": configs[0].tolist(), "goal": configs[1].tolist(),
+                                             "timeout": timeout}, timeout=60)
+        assert r.status_code == 409 and "budget" in r.json()["detail"]["reason"], r.text
