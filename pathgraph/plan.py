@@ -11,11 +11,12 @@ import csv
 import io
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._files import atomic_write
+from ._text import plural
 from .bounds import check_samples
 from .errors import InputError
 from .trajectory import Trajectory
@@ -138,8 +139,9 @@ class Plan:
     def __repr__(self) -> str:
         if not self.ok:
             return f"Plan(ok=False, reason={self.reason!r})"
-        return (f"Plan(ok=True, {self.method}, duration={self.duration:.4f} s, {len(self.pieces)} pieces, "
-                f"{len(self.trajectory.t) if self.trajectory is not None else 0} points)")
+        points = len(self.trajectory.t) if self.trajectory is not None else 0
+        return (f"Plan(ok=True, {self.method}, duration={self.duration:.4f} s, "
+                f"{plural(len(self.pieces), 'piece')}, {plural(points, 'point')})")
 
     # ----------------------------------------------------------------- export
     def to_json(self) -> dict:
@@ -165,7 +167,7 @@ class Plan:
 
     def write_json(self, path: str | os.PathLike) -> None:
         """Write ``to_json()`` atomically (a temporary file renamed into place)."""
-        _atomic_write(path, json.dumps(self.to_json(), indent=1))
+        atomic_write(path, json.dumps(self.to_json(), indent=1))
 
     def to_csv(self, path: str | os.PathLike | None = None) -> str:
         """time, positions, velocities, accelerations and efforts per sample (one row each); written
@@ -183,7 +185,7 @@ class Plan:
                                                  np.concatenate([tr.q[k], tr.dq[k], tr.ddq[k], tr.tau[k]])])
         text = buf.getvalue()
         if path is not None:
-            _atomic_write(path, text)
+            atomic_write(path, text)
         return text
 
 
@@ -219,21 +221,3 @@ def _plain(obj):
     if isinstance(obj, (np.floating, np.integer)):
         return obj.item()
     return obj
-
-
-def _atomic_write(path, text: str) -> None:
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise InputError(f"cannot write {path}: directory {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".pathgraph-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

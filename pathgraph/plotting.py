@@ -5,24 +5,21 @@ import matplotlib
 
 matplotlib.use("Agg")
 import os  # noqa: E402
-import tempfile  # noqa: E402
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ._files import atomic_path  # noqa: E402
+from ._text import plural  # noqa: E402
+
 
 def save_figure(fig, out: str, dpi: int = 110) -> str:
     """Write ``fig`` to ``out`` atomically (a temporary file in the same folder, then a rename)."""
-    directory = os.path.dirname(os.path.abspath(out))
-    fd, tmp = tempfile.mkstemp(suffix=os.path.splitext(out)[1] or ".png", dir=directory)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, out)
+        with atomic_path(out, suffix=os.path.splitext(out)[1] or ".png") as tmp:
+            fig.savefig(tmp, dpi=dpi)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return out
 
 
@@ -99,7 +96,7 @@ def plot_plan(plan, robot, out: str) -> str:
             ax.axvline(offset, color="0.5", lw=0.8, ls=":")
     ax.set_xlabel("route position (sum of s along the pieces; dotted: switches)")
     ax.set_ylabel("ṡ")
-    ax.set_title(f"{plan.method}: {len(plan.pieces)} pieces, {plan.duration:.3f} s")
+    ax.set_title(f"{plan.method}: {plural(len(plan.pieces), 'piece')}, {plan.duration:.3f} s")
     ax.legend(loc="upper right")
     tr = plan.trajectory
     for ax, values, limit, label in ((axes[1], tr.q, None, "q [rad]"),

@@ -22,6 +22,7 @@ from urllib.parse import quote
 
 import numpy as np
 
+from ._files import atomic_path
 from .errors import PathgraphError
 from .path import HermitePath, path_from_dict, path_to_dict
 
@@ -104,15 +105,16 @@ class LibraryFile:
                                    "choose another --out or the same parameters to resume")
             return lib, True
         # the file appears complete with its schema and parameters, or not at all: written aside, renamed
-        tmp = f"{path}.creating-{os.getpid()}"
-        conn = sqlite3.connect(tmp)
-        conn.executescript(_SCHEMA)
-        with conn:
-            for k, v in (("format", "pathgraph-library"), ("schema_version", SCHEMA_VERSION),
-                         ("params", params), ("complete", False), ("stages", {})):
-                conn.execute("INSERT INTO meta VALUES (?, ?)", (k, json.dumps(v, sort_keys=True)))
-        conn.close()
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".creating") as tmp:
+            conn = sqlite3.connect(tmp)
+            try:
+                conn.executescript(_SCHEMA)
+                with conn:
+                    for k, v in (("format", "pathgraph-library"), ("schema_version", SCHEMA_VERSION),
+                                 ("params", params), ("complete", False), ("stages", {})):
+                        conn.execute("INSERT INTO meta VALUES (?, ?)", (k, json.dumps(v, sort_keys=True)))
+            finally:
+                conn.close()
         return cls(path, _connect(path)), False
 
     @classmethod
