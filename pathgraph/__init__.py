@@ -12,7 +12,7 @@ import os as _os
 # starts, to one core). Set OMP_WAIT_POLICY yourself before importing pinocchio to choose otherwise.
 _os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
-from .errors import InfeasibleError, InputError, PathError, PathgraphError, RobotError
+from .errors import BindError, InfeasibleError, InputError, PathError, PathgraphError, RobotError
 from .robot import Robot
 from .path import HermitePath, LinearPath, Path, PiecewisePath, PolynomialPath, SplinePath
 from .dynamics import PathDynamics, path_dynamics
@@ -32,7 +32,7 @@ from .verify import Certificate, verify
 __version__ = "0.1.0"
 
 __all__ = [
-    "PathgraphError", "InputError", "RobotError", "PathError", "InfeasibleError",
+    "PathgraphError", "InputError", "RobotError", "PathError", "InfeasibleError", "BindError",
     "Robot", "Path", "LinearPath", "PolynomialPath", "SplinePath", "HermitePath", "PiecewisePath",
     "PathDynamics", "path_dynamics", "CONSTRAINTS",
     "PhasePlane", "SpeedSet", "ReachAvoidSet", "ReachableSet", "phase_plane", "phase_planes",

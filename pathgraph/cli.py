@@ -1,23 +1,52 @@
 """The ``pathgraph`` command line.
 
 Exit codes: 0 success; 2 bad input (one line on stderr: a bad ``--robot``, ``--joint-limits`` file, ...);
-3 no feasible motion (``plan``: no plan exists, the reason on stderr); 1 internal error.
+3 no feasible motion (``plan``: no plan exists, the reason on stderr); 4 ``serve`` cannot listen on
+``--host``/``--port`` (the port in use, ...; one line on stderr); 1 internal error; 130 interrupted.
+
+Joint lists may start with a minus: ``--start -0.3,-0.785,...`` is read as ``--start=-0.3,-0.785,...``.
 """
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 
-from .errors import InfeasibleError, PathgraphError
+from . import __version__
+from ._text import plural
+from .errors import BindError, InfeasibleError, PathgraphError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE = 0, 1, 2, 3
+EXIT_ADDRESS = 4
+#: Options whose value is a comma-separated list of numbers, which may start with a minus.
+NUMBER_LISTS = ("--start", "--goal")
+_NEGATIVE = re.compile(r"-[0-9.]")
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):          # one line, exit 2, like every other bad input
         sys.stderr.write(f"pathgraph: {message}\n")
         sys.exit(EXIT_INPUT)
+
+
+def number_list_argv(argv: list[str]) -> list[str]:
+    """``argv`` with ``--start -0.3,...`` (any option of :data:`NUMBER_LISTS` followed by a value that starts
+    with '-' and a digit or '.') joined into ``--start=-0.3,...``, which argparse does not take for an option."""
+    out: list[str] = []
+    k = 0
+    while k < len(argv):
+        arg = argv[k]
+        if arg == "--":
+            out += argv[k:]
+            break
+        if arg in NUMBER_LISTS and k + 1 < len(argv) and _NEGATIVE.match(argv[k + 1]):
+            out.append(f"{arg}={argv[k + 1]}")
+            k += 2
+        else:
+            out.append(arg)
+            k += 1
+    return out
 
 
 def _output_file(flag: str, out: str | None) -> None:
@@ -80,7 +109,7 @@ def _build(args) -> int:
     summary = build_library(robot, args.out, options, workers=args.workers or 1,
                             scheduler=args.scheduler, progress=True, robot_name=name)
     sw = summary.switches
-    print(f"{'resumed' if summary.resumed else 'built'} {summary.path}: {summary.primitives} primitives "
+    print(f"{'resumed' if summary.resumed else 'built'} {summary.path}: {plural(summary.primitives, 'primitive')} "
           f"(requested {summary.requested}), switches {sw['at_speed']} at speed / {sw['stop_only']} stop-only, "
           f"{summary.seconds:.1f} s")
     print(f"digest {summary.digest}")
@@ -96,13 +125,12 @@ def _info(args) -> int:
     else:
         sw = info["switches"]
         print(f"{info['path']}: robot {info['robot']} ({info['dof']} joints, identity {info['robot_identity']})")
-        print(f"  primitives {info['primitives']} of {info['requested']} requested ({info['chains']} chains of two "
-              f"edges, {info['user_primitives']} user, learned {info.get('learned', 0)}), "
-              f"{info['vertices']} roadmap vertices")
+        print(f"  primitives {info['primitives']} of {info['requested']} requested ({plural(info['chains'], 'chain')} "
+              f"of two edges, {info['user_primitives']} user, learned {info.get('learned', 0)}), "
+              f"{plural(info['vertices'], 'roadmap vertex', 'roadmap vertices')}")
         print(f"  switches   {sw['at_speed']} at speed, {sw['stop_only']} stop-only")
         wc = info.get("workcell")
         if wc and (wc["scenes"] > 1 or wc["tasks"]):
-            plural = lambda n, w: f"{n} {w}{'' if n == 1 else 's'}"      # noqa: E731
             print(f"  workcell: {plural(wc['scenes'], 'scene')}, {plural(wc['tasks'], 'task')}")
         else:
             print(f"  scene      {info['scene'] or 'none (serves any scene, checked at query time)'}")
@@ -156,7 +184,7 @@ def _index(args) -> int:
         n, size = lib.conn.execute("SELECT COUNT(*), SUM(LENGTH(outer) + LENGTH(inner) + 1) FROM sweep").fetchone()
     finally:
         lib.close()
-    print(f"indexed {args.file}: {n} primitives, {size / max(n, 1):.0f} B per primitive, "
+    print(f"indexed {args.file}: {plural(n, 'primitive')}, {size / max(n, 1):.0f} B per primitive, "
           f"{time.perf_counter() - t:.1f} s")
     return EXIT_OK
 
@@ -182,18 +210,20 @@ def _plan(args) -> int:
                     profile=args.profile)
     if not plan.ok:
         raise InfeasibleError(f"no plan: {plan.reason}")
-    plan.write_json(args.out)
+    if args.out:
+        plan.write_json(args.out)
     if args.csv:
         plan.to_csv(args.csv)
     if args.plot:
         from .plotting import plot_plan
         plot_plan(plan, lib.robot, args.plot)
-    print(f"{plan.method} plan: {plan.duration:.4f} s, {len(plan.pieces)} pieces "
-          f"({plan.info.get('switches_at_speed', 0)} switches at speed, {plan.info.get('stops', 0)} stops), "
-          f"{len(plan.trajectory.t)} points every {plan.dt:g} s, certificate "
+    at_speed = plural(plan.info.get("switches_at_speed", 0), "switch", "switches")
+    print(f"{plan.method} plan: {plan.duration:.4f} s, {plural(len(plan.pieces), 'piece')} "
+          f"({at_speed} at speed, {plural(plan.info.get('stops', 0), 'stop')}), "
+          f"{plural(len(plan.trajectory.t), 'point')} every {plan.dt:g} s, certificate "
           f"{'passed' if plan.certificate.passed else 'FAILED'}; planned in {plan.timings['total'] * 1e3:.1f} ms")
     if args.learn and plan.info.get("learned"):
-        print(f"learned {plan.info['learned']} primitives: {args.library} holds {len(lib.primitives)}, "
+        print(f"learned {plural(plan.info['learned'], 'primitive')}: {args.library} holds {len(lib.primitives)}, "
               f"{lib.learned} learned")
     elif args.learn:
         print(f"learned nothing: {plan.info.get('learn')}")
@@ -213,7 +243,10 @@ def _serve(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="pathgraph", description="Kinodynamic path switching for robot manipulators.")
+    parser = _Parser(prog="pathgraph", description="Kinodynamic path switching for robot manipulators.",
+                     epilog="exit codes: 0 success, 1 internal error, 2 bad input, 3 no feasible motion, "
+                            "4 serve cannot listen on --host/--port (e.g. the port is in use), 130 interrupted")
+    parser.add_argument("--version", action="version", version=f"pathgraph {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     demo = sub.add_parser("demo", help="phase-plane figure of a Panda reach-avoid set and its profiles")
     demo.add_argument("--out", default="pathgraph-demo.png", help="PNG to write (default: %(default)s)")
@@ -254,12 +287,16 @@ def build_parser() -> argparse.ArgumentParser:
     index.add_argument("--voxel", type=float, default=0.05, help="outer voxel edge in m (default: %(default)s)")
     index.add_argument("--inner-voxel", type=float, default=0.02, help="inner voxel edge in m (default: %(default)s)")
     index.set_defaults(func=_index)
-    plan = sub.add_parser("plan", help="plan a certified motion from --start to --goal on a library")
+    plan = sub.add_parser("plan", help="plan a certified motion from --start to --goal on a library",
+                          description="Plan a certified motion from --start to --goal on a library and print "
+                                      "its summary. Joint lists may start with a minus: --start "
+                                      "-0.3,-0.785,0,-2.356,0,1.571,0.785 (the same as --start=-0.3,...).")
     plan.add_argument("--library", required=True, help="library file (SQLite)")
-    plan.add_argument("--start", required=True, help="start joint positions q1,...,qn (rad)")
+    plan.add_argument("--start", required=True, help="start joint positions q1,...,qn (rad), e.g. -0.3,-0.785,...")
     plan.add_argument("--goal", required=True, help="goal joint positions q1,...,qn (rad)")
     plan.add_argument("--scene", help="obstacles (MoveIt YAML or pathgraph JSON/YAML)")
-    plan.add_argument("--out", required=True, help="plan JSON to write (ROS JointTrajectory field names)")
+    plan.add_argument("--out", help="plan JSON to write (ROS JointTrajectory field names); without it no JSON "
+                                    "is written (the summary is printed either way)")
     plan.add_argument("--plot", help="PNG of the phase plane along the route and q, q̇, τ against time")
     plan.add_argument("--csv", help="CSV of the sampled trajectory")
     plan.add_argument("--dt", type=float, default=0.01, help="sample period in s (default: %(default)s)")
@@ -290,13 +327,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(number_list_argv(sys.argv[1:] if argv is None else list(argv)))
     try:
         return args.func(args)
     except InfeasibleError as exc:
         sys.stderr.write(f"pathgraph: {exc}\n")
         return EXIT_INFEASIBLE
+    except BindError as exc:
+        sys.stderr.write(f"pathgraph: {exc}\n")
+        return EXIT_ADDRESS
     except PathgraphError as exc:
         sys.stderr.write(f"pathgraph: {exc}\n")
         return EXIT_INPUT

@@ -20,3 +20,8 @@ class PathError(InputError):
 
 class InfeasibleError(PathgraphError):
     """A request is well formed but no motion satisfies the limits (e.g. a start outside the set)."""
+
+
+class BindError(PathgraphError):
+    """The service cannot listen on its address: the port is in use, the host is not this machine's, or
+    binding is not permitted."""

@@ -5,6 +5,7 @@ import numpy as np
 from numba import njit
 from scipy.interpolate import CubicSpline
 
+from ._text import plural
 from ._validate import finite_array
 from .errors import PathError
 
@@ -265,7 +266,7 @@ class PiecewisePath(Path):
         return out
 
     def __repr__(self):
-        return f"PiecewisePath({len(self.pieces)} pieces)"
+        return f"PiecewisePath({plural(len(self.pieces), 'piece')})"
 
 
 class SubPath(Path):

@@ -56,10 +56,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import hmac
 import json
 import logging
 import os
+import socket
 import time
 from typing import Annotated, Any, Literal, Optional, Union
 
@@ -70,7 +72,7 @@ from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_val
 
 from . import __version__
 from .bounds import DT_MAX, DT_MIN, MAX_BODY_BYTES, MAX_TIMEOUT
-from .errors import InputError
+from .errors import BindError, InputError
 from .pool import DEADLINE_GRACE, PlanningPool, PlanStore, ServiceError, encode, unknown_plan
 
 
@@ -268,6 +270,27 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host.strip("[]")).is_loopback
     except ValueError:
         return False
+
+
+def check_address(host: str, port: int) -> None:
+    """A :class:`BindError` unless a server can listen on ``host``:``port`` now (bound as uvicorn binds:
+    SO_REUSEADDR, IPv6 for a host with a colon); port 0 (any free port) always can."""
+    if port == 0:
+        return
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host.strip("[]"), port))
+    except socket.gaierror as exc:
+        raise BindError(f"cannot serve on {host}:{port}: --host {host} is unknown ({exc.strerror})") from None
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise BindError(f"cannot serve on {host}:{port}: the port is in use (another server?); "
+                            "choose another --port") from None
+        raise BindError(f"cannot serve on {host}:{port}: {exc.strerror or exc}") from None
+    finally:
+        sock.close()
 
 
 class BodyLimit:
@@ -556,7 +579,8 @@ def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int 
     process, so retarget needs sticky routing — prefer one worker, which serves requests in parallel).
     ``token_file`` (else the environment variable PATHGRAPH_TOKEN): bearer tokens, one per line, required by
     every endpoint but GET /health. Binding to an address other than loopback without a token is refused
-    (an InputError, before the library is opened) unless ``insecure``."""
+    (an InputError, before the library is opened) unless ``insecure``; an address that cannot be bound (the
+    port in use, ...) is a :class:`BindError`, before the library is opened too."""
     import uvicorn
 
     from .facade import Library
@@ -575,6 +599,7 @@ def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int 
                              "command the arm (--token-file FILE or PATHGRAPH_TOKEN; --insecure to serve anyway)")
         log.warning("serving on %s without authentication (--insecure): anyone who reaches the port may plan", host)
     PlanningPool.check(threads, queue)                            # before the library is opened
+    check_address(host, port)
     path = os.path.abspath(os.fspath(library_path))
     if workers == 1:
         uvicorn.run(create_app(path, learn=learn, tokens=tokens, threads=threads, queue=queue), host=host,
