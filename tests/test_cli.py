@@ -1,0 +1,184 @@
+"""The front door: the command line as a newcomer first meets it (issue 14), through ``pathgraph.cli.main`` and
+``python -m pathgraph``; output files' permissions; LICENSE, .gitignore and the README's install facts."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import socket
+import stat
+import subprocess
+import sys
+import tomllib
+from contextlib import contextmanager
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pytest
+
+import pathgraph as pg
+from library_builders.build import BuildOptions, build_library
+from pathgraph import cli
+from pathgraph._files import atomic_path, atomic_write
+from pathgraph._text import plural
+from pathgraph.plotting import save_figure
+
+ROOT = Path(__file__).resolve().parent.parent
+START = "-0.3,-0.785,0,-2.356,0,1.571,0.785"          # leading minus: argparse alone takes it for an option
+GOAL = "-0.45,1.0,0.19,-0.86,-0.38,2.0,-0.19"
+
+
+@pytest.fixture(scope="module")
+def library(panda, tmp_path_factory) -> str:
+    out = str(tmp_path_factory.mktemp("cli") / "lib.db")
+    build_library(panda, out, BuildOptions(primitives=40, seed=3, n_grid=20), robot_name="panda")
+    return out
+
+
+@pytest.fixture(scope="module")
+def plan(library) -> pg.Plan:
+    plan = pg.Library.open(library).plan([float(v) for v in START.split(",")], [float(v) for v in GOAL.split(",")])
+    assert plan.ok, plan.reason
+    return plan
+
+
+def _run(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "pathgraph", *args], capture_output=True, text=True, timeout=120,
+                          cwd=cwd, env=env)
+
+
+@contextmanager
+def _umask(mask: int):
+    old = os.umask(mask)
+    try:
+        yield
+    finally:
+        os.umask(old)
+
+
+def _mode(path) -> int:
+    return stat.S_IMODE(os.stat(path).st_mode)
+
+
+def test_number_lists_may_start_with_a_minus():
+    assert cli.number_list_argv(["plan", "--start", START, "--goal", GOAL, "--dt", "0.02"]) == [
+        "plan", f"--start={START}", f"--goal={GOAL}", "--dt", "0.02"]
+    for value in ("-.5,1", "-1e-3,2", "-0.3"):
+        assert cli.number_list_argv(["--goal", value]) == [f"--goal={value}"]
+    unchanged = (["--start", "0.3,-1"], ["--start=-0.3,1"], ["--start", "--goal", "1"], ["--start", "-x"],
+                 ["--scene", "-0.3,1"], ["--", "--start", "-1,2"])
+    for argv in unchanged:
+        assert cli.number_list_argv(argv) == argv
+    r = _run("plan", "--help")
+    assert r.returncode == 0 and "may start with a minus" in " ".join(r.stdout.split())
+    assert all(flag in r.stdout for flag in cli.NUMBER_LISTS)
+
+
+def test_plan_with_negative_values_and_without_out(library, plan, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["plan", "--library", library, "--start", START, "--goal", GOAL]) == cli.EXIT_OK
+    out, err = capsys.readouterr()
+    assert err == "" and out.count("\n") == 1 and "certificate passed" in out
+    assert plan.method == "direct" and ", 1 piece (0 switches at speed, 0 stops), " in out
+    assert not re.search(r"\b1 (pieces|switches|stops|points)\b", out)
+    assert not os.listdir(tmp_path)                                   # nothing written without --out
+    r = _run("plan", "--library", library, "--start", START, "--goal", GOAL, "--out", "p.json", "--csv", "p.csv",
+             cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["p.csv", "p.json"]
+    assert json.loads((tmp_path / "p.json").read_text())["points"][0]["positions"][0] == pytest.approx(-0.3)
+    assert "wrote p.json" in r.stdout and "wrote p.csv" in r.stdout
+
+
+def test_plural(plan):
+    assert plural(1, "piece") == "1 piece" and plural(0, "piece") == "0 pieces" and plural(2, "piece") == "2 pieces"
+    assert plural(1, "switch", "switches") == "1 switch" and plural(3, "switch", "switches") == "3 switches"
+    n = len(plan.pieces)
+    assert f", {n} piece{'' if n == 1 else 's'}, " in repr(plan)
+    assert repr(pg.PiecewisePath([pg.LinearPath([0.0, 0.0], [1.0, 1.0])], [0.0, 1.0])) == "PiecewisePath(1 piece)"
+
+
+def test_version(capsys):
+    r = _run("--version")
+    assert r.returncode == 0 and r.stdout == f"pathgraph {pg.__version__}\n" and r.stderr == ""
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out == f"pathgraph {pg.__version__}\n"
+
+
+def test_serve_on_a_port_in_use(library):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = _run("serve", "--library", library, "--port", str(port))
+    assert r.returncode == cli.EXIT_ADDRESS == 4, r.stderr
+    assert r.stderr == f"pathgraph: cannot serve on 127.0.0.1:{port}: the port is in use (another server?); " \
+                       "choose another --port\n"
+    with socket.socket() as s:                                        # before the library is opened
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        r = _run("serve", "--library", "/nonexistent.db", "--port", str(s.getsockname()[1]))
+    assert r.returncode == 4 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    for exit_code in ("4 ", "4 serve"):
+        assert exit_code in (cli.__doc__ + cli.build_parser().epilog)
+    assert issubclass(pg.BindError, pg.PathgraphError)
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o002, 0o077])
+def test_output_files_honour_the_umask(plan, panda, tmp_path, mask):
+    with _umask(mask):
+        plan.write_json(tmp_path / "p.json")
+        plan.to_csv(tmp_path / "p.csv")
+        fig, _ = plt.subplots()
+        save_figure(fig, str(tmp_path / "p.png"))
+        atomic_write(tmp_path / "p.json", "{}")                       # replacing a file: the new one's mode
+        if mask == 0o002:
+            build_library(panda, str(tmp_path / "lib.db"), BuildOptions(primitives=4, seed=1, n_grid=10),
+                          robot_name="panda")
+    names = sorted(os.listdir(tmp_path))
+    assert names == sorted(["p.json", "p.csv", "p.png"] + (["lib.db"] if mask == 0o002 else [])), names
+    for name in names:
+        assert _mode(tmp_path / name) == 0o666 & ~mask, name
+    if mask == 0o002:
+        assert len(pg.Library.open(str(tmp_path / "lib.db")).primitives) == 4
+
+
+def test_atomic_writes_leave_the_old_file_on_failure(tmp_path):
+    target = tmp_path / "out.bin"
+    atomic_write(target, b"old")
+    with pytest.raises(RuntimeError):
+        with atomic_path(target) as tmp:
+            Path(tmp).write_bytes(b"half")
+            raise RuntimeError("writer failed")
+    assert target.read_bytes() == b"old" and os.listdir(tmp_path) == ["out.bin"]
+    with atomic_path(target, suffix=".bin") as tmp:
+        assert tmp.endswith(".bin") and os.path.dirname(tmp) == str(tmp_path)
+        Path(tmp).write_bytes(b"new")
+    assert target.read_bytes() == b"new" and os.listdir(tmp_path) == ["out.bin"]
+    with pytest.raises(pg.InputError, match="does not exist"):
+        atomic_write(tmp_path / "missing" / "x.json", "{}")
+    with pytest.raises(pg.InputError, match="is a directory"):
+        atomic_write(tmp_path, "{}")
+
+
+def test_license_gitignore_and_readme_install():
+    text = (ROOT / "LICENSE").read_text()
+    assert "Copyright (c) 2026, the pathgraph developers" in text and "Redistribution and use" in text
+    assert "Neither the name of the copyright holder" in text            # the third clause
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert project["license"] == {"text": "BSD-3-Clause"}
+    readme = (ROOT / "README.md").read_text()
+    version = project["requires-python"].removeprefix(">=")
+    assert f"Python {version} or later" in readme and "GB" in readme
+    assert re.search(r"Exit codes of the `pathgraph` command: .*4 `serve`", readme.replace("\n", " "))
+    if not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    written = ["panda.db", "box.db", "panda.db-wal", "plan.json", "plan.csv", "plan.png", "pathgraph-demo.png",
+               "paper-figures/fig1_joint_space.png", "tokens"]
+    r = subprocess.run(["git", "check-ignore", *written], cwd=ROOT, capture_output=True, text=True)
+    assert sorted(r.stdout.split()) == sorted(written), r.stdout
+    r = subprocess.run(["git", "check-ignore", "docs/demo.png", "examples/crate.json"], cwd=ROOT,
+                       capture_output=True, text=True)
+    assert r.stdout == ""
