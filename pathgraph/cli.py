@@ -37,9 +37,14 @@ def _demo(args) -> int:
     _output_file("--out", out)
     info = run_demo(out, n_grid=args.n_grid)
     lo, hi = info["slice_at_0.5"]
+    ratio = info["dense_limit_ratio"]
     print(f"time-optimal duration {info['time_optimal_s']:.4f} s; λ = 0.5: {info['lambda_0.5_s']:.4f} s; "
-          f"W(R, 0.5) = [{lo:.4f}, {hi:.4f}] 1/s; largest limit ratio 10x between grid points "
-          f"{info['dense_limit_ratio']:.4f}")
+          f"W(R, 0.5) = [{lo:.4f}, {hi:.4f}] 1/s")
+    # limit_ratio: the largest torque, speed or acceleration over its limit, sampled 10x finer than the grid
+    verdict = (f"{100 * (ratio - 1):.1f} % over, since the sets check the limits at the grid points only "
+               f"(overshoot.safe_margin removes it)" if ratio > 1 else "within them")
+    print(f"between grid points (sampled 10 times finer) the time-optimal motion reaches {ratio:.4f} × its "
+          f"limits at most: {verdict}")
     print(f"wrote {out}")
     return EXIT_OK
 

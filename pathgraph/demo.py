@@ -30,8 +30,8 @@ def run_demo(out: str = "pathgraph-demo.png", n_grid: int = 400) -> dict:
     fig = plt.figure(figsize=(10, 7.5))
     grid = fig.add_gridspec(3, 1, height_ratios=[2.2, 1, 1])
     plot_phase_plane(ras, [fastest, calm], ax=fig.add_subplot(grid[0]),
-                     title=f"Panda, spline through {len(DEMO_WAYPOINTS)} waypoints, torque + velocity limits, "
-                           f"N = {n_grid}")
+                     title=f"Panda, spline through {len(DEMO_WAYPOINTS)} waypoints, "
+                           f"{' + '.join(ras.plane.constraints)} limits, N = {n_grid}")
     ax1 = fig.add_subplot(grid[1])
     plot_limits(traj, robot, axes=[ax1, fig.add_subplot(grid[2], sharex=ax1)])
     fig.tight_layout()

@@ -31,8 +31,10 @@ def plot_phase_plane(ras, profiles=(), ax=None, title: str | None = None):
     ax = ax or plt.gca()
     adm = ras.plane.admissible()
     n = ras.s.size
-    ax.plot(adm.s[:n], np.where(adm.mask[:n], adm.upper[:n], np.nan), color="0.4", lw=1,
-            label="admissible bound (eq. 4)")
+    bound = np.where(adm.mask[:n], adm.upper[:n], np.nan)
+    # Dashed and on top: where R(X_T) reaches the admissible bound the two coincide, and a solid line
+    # under the band's edge would never be seen.
+    ax.plot(adm.s[:n], bound, color="0.25", lw=1, ls="--", zorder=3, label="admissible bound (eq. 4)")
     ax.fill_between(ras.s, ras.lower, ras.upper, where=ras.mask, color="tab:blue", alpha=0.25,
                     label="reach-avoid set R(X_T)")
     ax.plot(ras.s, np.where(ras.mask, ras.upper, np.nan), color="tab:blue", lw=1.2)
@@ -40,16 +42,23 @@ def plot_phase_plane(ras, profiles=(), ax=None, title: str | None = None):
         label = "time-optimal" if prof.lam == 1.0 else f"λ = {prof.lam:g} (eq. 6)"
         ax.plot(prof.s, prof.sd, lw=1.8, label=f"{label}: {prof.duration:.3f} s")
     lo, hi = ras.target
-    ax.plot([ras.s_target] * 2, [lo, hi], color="tab:red", lw=4, label="target X_T")
+    # A marker at each end: a target at rest ([0, 0]) is a segment of length zero, and it sits on the
+    # axes' edge (s = s_target), so it is drawn unclipped.
+    ax.plot([ras.s_target] * 2, [lo, hi], color="tab:red", lw=4, marker="o", ms=7, clip_on=False, zorder=4,
+            label="target X_T")
     ax.set_xlabel("s (path position)")
     ax.set_ylabel("ṡ (path speed, 1/s)")
     ax.set_xlim(0, ras.s_target)
     top = max([float(ras.upper[ras.mask].max()) if not ras.empty else 1.0, hi if np.isfinite(hi) else 0.0]
               + [float(p.sd.max()) for p in profiles])
-    ax.set_ylim(0, 1.3 * top)          # the admissible bound can spike where a joint's M_j(s) = 0
+    # The admissible bound in view too, but not its spikes (it can spike where a joint's M_j(s) = 0):
+    # up to a quarter above the top of the set and the profiles.
+    if np.any(np.isfinite(bound)):
+        top = max(top, min(float(np.nanmax(bound)), 1.25 * top))
+    ax.set_ylim(0, 1.12 * top)
     if title:
         ax.set_title(title)
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="best", fontsize=8, framealpha=0.9)
     return ax
 
 
@@ -74,7 +83,8 @@ def plot_limits(traj, robot, axes=None):
         ax.axhline(-1, color="k", ls="--", lw=0.8)
         ax.set_ylabel(what)
     axes[1].set_xlabel("t (s)")
-    axes[0].legend(fontsize=6, ncol=4, loc="lower right")
+    # Outside the axes, to their right: inside, seven joints' entries cover the curves.
+    axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return axes
 
 
