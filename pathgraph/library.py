@@ -1,6 +1,6 @@
 """A primitive library loaded for planning: primitives, their segment data and the switch graph.
 
-The file is the source of truth (DESIGN decision 7); the NetworkX graph is rebuilt from it on load.
+The file is the source of truth (docs/DESIGN.md, decision 7); the NetworkX graph is rebuilt from it on load.
 Nodes are primitive endpoints ``(primitive, s)`` with s in {0.0, 1.0}; edges are segment traversals
 ``(p, 0) -> (p, 1)`` (attribute ``kind="segment"``) and switches ``(a, 1) -> (b, 0)`` (``kind="switch"``,
 with ``ratio`` — ṡ_b = ratio · ṡ_a — and ``at_speed``).

@@ -1,7 +1,7 @@
 """Stagewise set recursions in x = ṡ², compiled with numba.
 
 Stage i holds rows ``p u + r x <= w`` (eqs. 3-4 in (u, x)) and the grid dynamics x_{i+1} = x_i + 2 Δ_i u_i
-(decision 1 of DESIGN.md). Eliminating u (backward) or x (forward) by Fourier-Motzkin over pairs of rows
+(docs/DESIGN.md, decision 1). Eliminating u (backward) or x (forward) by Fourier-Motzkin over pairs of rows
 is exact for a 2-D polygon, so each stage is O(rows) arithmetic on half-lines: no LP solver.
 An empty stage is reported by index, never as NaN.
 """
@@ -249,7 +249,7 @@ def transfer_many(P, R, W, Klo, Khi, ds, i0, it, X0, lam, out):
     """End states x_it of λ-profiles (eq. 6) from each start x0 = X0[b, k] at stage i0, inside K[b].
 
     λ = 1 gives the largest reachable end state and λ = 0 the smallest (the extreme profiles bound every
-    trajectory that stays inside K): the monotone transfer map of a segment (DESIGN decision 3).
+    trajectory that stays inside K): the monotone transfer map of a segment (docs/DESIGN.md, decision 3).
     """
     B, n0 = X0.shape
     for b in prange(B):

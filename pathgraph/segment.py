@@ -1,7 +1,7 @@
 """What a library stores per primitive so that queries never touch the grid: its reach-avoid sets for
 arriving at rest and for finishing at any admissible speed, and its monotone transfer map.
 
-The transfer map (DESIGN decision 3): from ṡ² = x0 at s = 0, the states reachable at s = 1 inside R_any
+The transfer map (docs/DESIGN.md, decision 3): from ṡ² = x0 at s = 0, the states reachable at s = 1 inside R_any
 form [L(x0), U(x0)], with L and U the ends of the λ = 0 and λ = 1 profiles (eq. 6); both increase with
 x0, so an interval [a, b] of entry states maps to [L(a), U(b)]. L and U are stored at ``n_starts``
 points of W(R_any, 0) and interpolated.

@@ -1,4 +1,4 @@
-"""The independent check of a motion (DESIGN decision 6): the planner proposes, this disposes.
+"""The independent check of a motion (docs/DESIGN.md, decision 6): the planner proposes, this disposes.
 
 It knows nothing of phase planes, sets or profiles. It takes the motion as a function of time — q(t),
 q̇(t), q̈(t) — and checks, densely in time: joint position, velocity and acceleration limits; torques

@@ -3,10 +3,11 @@
 The roadmap is a k-nearest PRM: configurations drawn with OMPL's random number generator under a local
 seed, kept where the validity checker accepts them, joined to their k nearest neighbours (a k-d tree).
 OMPL's own PRM grows its roadmap for a time budget in a background thread, which no seed makes
-reproducible; a library must be the same for the same seed on any machine and worker count.
+reproducible; a library must be the same for the same seed on any machine and worker count
+(docs/DESIGN.md, decision 8).
 
 Each vertex carries one unit tangent direction; every primitive through a vertex is tangent to it there
-(DESIGN decision 4), so two primitives that pass through the vertex in the same direction satisfy
+(docs/DESIGN.md, decision 4), so two primitives that pass through the vertex in the same direction satisfy
 condition (ii) of Theorem 1 and switch at speed; turns back are stop-only.
 """
 from __future__ import annotations

@@ -111,7 +111,7 @@ def test_splines_crossing_at_a_known_point():
 
 
 def test_tangent_primitives_through_a_shared_vertex_switch_at_speed():
-    """The library's construction (DESIGN decision 4): both primitives tangent to the vertex's direction."""
+    """The library's construction (docs/DESIGN.md, decision 4): both primitives tangent to the vertex's direction."""
     v, t = np.array([0.2, -0.4, 0.9]), np.array([1.0, 0.5, -0.3])
     a = pg.HermitePath([-1.0, 0.0, 0.5], v, [0.5, 0.5, 0.5], 1.5 * t)
     b = pg.HermitePath(v, [1.0, 1.0, 0.0], 0.6 * t, [0.0, 1.0, 0.0])
