@@ -5,10 +5,10 @@ import logging
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
-import pathgraph as pg
+import pathgraph as pg  # first: it sets OMP_WAIT_POLICY=passive, which libgomp reads when pinocchio loads it
+import pinocchio as pin  # noqa: E402  (after pathgraph; with libgomp's spinning waits builds run 2-3x slower)
 
 logging.getLogger("toppra").setLevel(logging.ERROR)
 
