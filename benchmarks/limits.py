@@ -142,7 +142,7 @@ def mbm_plans(args) -> None:
           f"instances 51-{50 + args.problems}; {time.perf_counter() - t0:.0f} s)")
     print("| plans | ok | max acceleration / limit (1 kHz) | max jerk / limit (1 kHz) | median duration | goal |")
     print("|---|---|---|---|---|---|")
-    for key, label in (("before", "before issue 12 (no acceleration/jerk limits, time-optimal)"),
+    for key, label in (("before", "before the jerk-limited profiles (no acceleration/jerk limits, time-optimal)"),
                        ("jerk-limited", "Franka's limits, jerk-limited (default)")):
         ok = [r for r in rows[key] if r["ok"]]
         acc = max((r["acc"] for r in ok), default=float("nan"))
