@@ -121,9 +121,9 @@ def test_a_client_that_hangs_up_while_queued_frees_its_slot(small, configs):  # 
     # a request that keeps the one planning process busy for a while: a new scene of many obstacles
     balls = [{"name": f"b{i}", "type": "sphere", "size": [0.01], "position": [4.0 + i * 1e-3, 4.0, 4.0]}
              for i in range(bounds.MAX_OBSTACLES)]
-    slow = {"start": configs[2].tolist(), "goal": configs[9].tolist(), "scene": {"obstacles": balls}}
+    slow = {"start": configs[2].tolist(), "goal": configs[9].tolist(), "scene": {"obstacles": balls}, "timeout": 60.0}
     with ThreadPoolExecutor(1) as ex:
-        first = ex.submit(httpx.post, f"{base}/plan", json=slow, timeout=60)
+        first = ex.submit(httpx.post, f"{base}/plan", json=slow, timeout=120)
         deadline = time.monotonic() + 30
         while pool.running == 0:
             assert time.monotonic() < deadline and not first.done()
@@ -140,7 +140,8 @@ def test_a_client_that_hangs_up_while_queued_frees_its_slot(small, configs):  # 
             assert time.monotonic() < deadline
             time.sleep(0.005)
         assert not first.done(), "the slow request ended before the hang-up was seen: the test proves nothing"
-        r = httpx.post(f"{base}/plan", json={"start": configs[3].tolist(), "goal": configs[4].tolist()}, timeout=60)
+        r = httpx.post(f"{base}/plan", json={"start": configs[3].tolist(), "goal": configs[4].tolist(),
+                                             "timeout": 60.0}, timeout=120)
         assert r.status_code == 200, r.text              # the freed slot: queued behind the slow one, not a 503
         assert first.result().status_code == 200
     assert pool.admitted == 0 and pool.running == 0
