@@ -14,7 +14,6 @@ import pytest
 import pathgraph as pg
 
 REL = 1e-9          # relative slack on a limit at a grid point where the discretization enforces it
-NAN, INF = float("nan"), float("inf")
 
 # Panda configuration well inside the joint limits (elbow bent, wrist up)
 Q_PANDA = np.array([0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0])
@@ -316,68 +315,7 @@ def test_batched_target_above_admissible_speeds_is_an_input_error(panda):
 
 
 # ----------------------------------------------------------------------------- 6. non-finite input
-class _NanPath:
-    """A protocol path (callable, .dof) that returns NaN positions beyond s = 0.5."""
-    dof = 2
-
-    def __call__(self, s, order=0):
-        s = np.asarray(s, dtype=float)
-        out = np.zeros(s.shape + (2,))
-        out[..., 0] = np.where(s > 0.5, NAN, s) if order == 0 else 1.0
-        return out
-
-
-_LP2 = pg.LinearPath([0.0, 0.0], [0.5, 0.5])
-NONFINITE_CASES = [
-    ("spline-waypoint-nan", lambda r: pg.SplinePath([[0, 0], [NAN, 0], [1, 1]]), pg.PathError, "finite"),
-    ("spline-waypoint-inf", lambda r: pg.SplinePath([[0, 0], [1, INF], [1, 1]]), pg.PathError, "finite"),
-    ("spline-knots-nan", lambda r: pg.SplinePath([[0, 0], [1, 0], [1, 1]], knots=[0, NAN, 1]),
-     pg.PathError, "finite"),
-    ("linear-q0-nan", lambda r: pg.LinearPath([0, NAN], [1, 1]), pg.PathError, "q0 must be finite"),
-    ("linear-q1-inf", lambda r: pg.LinearPath([0, 0], [1, -INF]), pg.PathError, "q1 must be finite"),
-    ("poly-coeffs-nan", lambda r: pg.PolynomialPath([[0, NAN], [0, 1]]), pg.PathError, "coeffs must be finite"),
-    ("hermite-dq1-inf", lambda r: pg.HermitePath([0, 0], [1, 1], [0, 0], [INF, 0]), pg.PathError,
-     "dq1 must be finite"),
-    ("torque-limit-nan", lambda r: r.with_limits(torque_limit=[NAN, 1.0]), pg.RobotError,
-     "torque_limit must be finite"),
-    ("torque-limit-inf", lambda r: r.with_limits(torque_limit=[INF, 1.0]), pg.RobotError,
-     "torque_limit must be finite"),
-    ("velocity-limit-nan", lambda r: r.with_limits(velocity_limit=[1.0, NAN]), pg.RobotError,
-     "velocity_limit must be finite"),
-    ("acceleration-limit-inf", lambda r: r.with_limits(acceleration_limit=[INF, 1.0]), pg.RobotError,
-     "acceleration_limit must be finite"),
-    ("energy-limit-nan", lambda r: r.with_limits(energy_limit=NAN), pg.RobotError, "energy_limit"),
-    ("target-nan", lambda r: pg.reach_avoid_set(r, _LP2, target=(NAN, 1.0), n_grid=10), pg.InputError,
-     "target must be finite"),
-    ("target-hi-nan", lambda r: pg.reach_avoid_set(r, _LP2, target=(0.0, NAN), n_grid=10), pg.InputError,
-     "target must be finite"),
-    ("target-inf-lo", lambda r: pg.reach_avoid_set(r, _LP2, target=(INF, INF), n_grid=10), pg.InputError,
-     "target must be finite"),
-    ("margin-nan", lambda r: pg.reach_avoid_set(r, _LP2, margin=NAN, n_grid=10), pg.InputError, "margin"),
-    ("s-target-nan", lambda r: pg.reach_avoid_set(r, _LP2, s_target=NAN, n_grid=10), pg.InputError, "s_target"),
-    ("grid-nan", lambda r: pg.reach_avoid_set(r, _LP2, grid=[0.0, NAN, 1.0]), pg.InputError,
-     "grid must be finite"),
-    ("start-nan", lambda r: pg.forward_reachable_set(r, _LP2, start=(NAN, 0.0), n_grid=10), pg.InputError,
-     "start must be finite"),
-    ("path-returns-nan", lambda r: pg.reach_avoid_set(r, _NanPath(), n_grid=10), pg.InputError, "non-finite"),
-    ("path-s-nan", lambda r: _LP2(NAN), pg.PathError, "finite"),
-    ("path-s-inf-array", lambda r: _LP2(np.array([0.1, INF])), pg.PathError, "finite"),
-    ("path-s-nan-order2", lambda r: _LP2(NAN, 2), pg.PathError, "finite"),
-    ("sd-start-nan", lambda r: pg.reach_avoid_set(r, _LP2, n_grid=10).time_optimal(NAN), pg.InputError,
-     "sd_start"),
-    ("lam-nan", lambda r: pg.reach_avoid_set(r, _LP2, n_grid=10).profile(0.0, lam=NAN), pg.InputError, "lam"),
-    ("dt-nan", lambda r: pg.reach_avoid_set(r, _LP2, n_grid=10).time_optimal().trajectory(dt=NAN),
-     pg.InputError, "dt must be positive and finite"),
-    ("slice-nan", lambda r: pg.reach_avoid_set(r, _LP2, n_grid=10).slice(NAN), pg.InputError, "finite"),
-]
-
-
-@pytest.mark.parametrize("case_id,call,exc,fragment", NONFINITE_CASES, ids=[c[0] for c in NONFINITE_CASES])
-def test_non_finite_input_raises_specific_error(planar, case_id, call, exc, fragment):
-    with pytest.raises(exc) as info:
-        call(planar)
-    assert type(info.value) is exc, f"expected exactly {exc.__name__}, got {type(info.value).__name__}"
-    assert fragment in str(info.value)
+# In the one bad-input table: tests/test_bad_input.py (CASES, the "non-finite" part).
 
 
 # ----------------------------------------------------------------------------- 7. s_target < 1
