@@ -1,7 +1,8 @@
-"""Shared robots, random paths and the toppra reference."""
+"""Shared robots, random paths, the toppra reference and the MotionBenchMaker data (the `mbm` fixture)."""
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 
 import numpy as np
@@ -15,15 +16,39 @@ logging.getLogger("toppra").setLevel(logging.ERROR)
 _ROOT = Path(__file__).resolve().parent.parent
 
 
+def _shared_base() -> Path:
+    """The project's shared/ folder: $PATHGRAPH_SHARED if set, else ../shared beside the checkout, else
+    /work/shared. Never raises: when none exists the first candidate is returned, so every path under it
+    simply does not exist and the MotionBenchMaker tests skip (the ``mbm`` fixture, ``needs_mbm``)."""
+    override = os.environ.get("PATHGRAPH_SHARED")
+    if override:
+        return Path(override)
+    candidates = (_ROOT.parent / "shared", Path("/work/shared"))
+    return next((base for base in candidates if base.is_dir()), candidates[0])
+
+
 def shared_path(*parts: str) -> Path:
-    """A file of the project's shared/ folder, which lies beside the checkout (../shared)."""
-    for base in (_ROOT.parent / "shared", Path("/work/shared")):
-        if base.is_dir():
-            return base.joinpath(*parts)
-    raise FileNotFoundError("shared/ not found beside the checkout")
+    """A file of the project's shared/ folder (it may not exist: check, or use the ``mbm`` fixture)."""
+    return _shared_base().joinpath(*parts)
 
 
 MBM = shared_path("data", "motionbenchmaker", "panda")
+MBM_MISSING = f"MotionBenchMaker data not present ({MBM}; set PATHGRAPH_SHARED to the shared/ folder)"
+needs_mbm = pytest.mark.skipif(not MBM.is_dir(), reason=MBM_MISSING)
+
+
+def require_mbm() -> Path:
+    """The MotionBenchMaker Panda folder (shared/data/motionbenchmaker/panda), or skip the calling test."""
+    if not MBM.is_dir():
+        pytest.skip(MBM_MISSING)
+    return MBM
+
+
+@pytest.fixture(scope="session")
+def mbm() -> Path:
+    """The MotionBenchMaker Panda folder (its families box_panda, ...; ``mbm.parent`` holds robots/); the
+    test skips when the shared data is absent."""
+    return require_mbm()
 
 
 @pytest.fixture(scope="session")

@@ -15,6 +15,8 @@ from pathgraph.service import create_app, is_loopback, read_tokens
 
 from test_service import configs, library, running  # noqa: F401  (the service tests' library, configurations, server)
 
+pytestmark = pytest.mark.service
+
 TOKENS = ("alpha-0123456789abcdef", "bravo-0123456789abcdef")
 
 
@@ -73,6 +75,7 @@ def _serve(*args, env=None):
                           timeout=60, env=env)
 
 
+@pytest.mark.subprocess
 def test_non_loopback_without_a_token_is_refused_before_the_library_is_opened(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "PATHGRAPH_TOKEN"}
     r = _serve("--library", str(tmp_path / "missing.db"), "--host", "0.0.0.0", env=env)
@@ -84,6 +87,7 @@ def test_non_loopback_without_a_token_is_refused_before_the_library_is_opened(tm
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and "token-file" in r.stderr, r.stderr
 
 
+@pytest.mark.subprocess
 def test_insecure_serves_and_warns(library):  # noqa: F811
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

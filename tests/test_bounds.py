@@ -59,6 +59,7 @@ def test_a_scene_at_the_obstacle_bound_is_planned_in(library, configs):  # noqa:
     assert plan.ok and plan.certificate.passed, plan.reason
 
 
+@pytest.mark.service
 def test_bounds_over_http(client, configs):  # noqa: F811
     a, b = configs[0].tolist(), configs[1].tolist()
 
@@ -97,6 +98,7 @@ def test_bounds_over_http(client, configs):  # noqa: F811
     assert r.status_code == 200, r.text
 
 
+@pytest.mark.subprocess
 def test_bounds_on_the_cli(library, configs, tmp_path):  # noqa: F811
     q = lambda v: ",".join(repr(float(x)) for x in v)      # noqa: E731
     for dt in ("1e-9", "0", "20"):

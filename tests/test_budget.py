@@ -26,27 +26,22 @@ from planners.planner import PlanOptions as ReExported
 from planners.rrt import plan_rrt_connect
 from planners.search import QueryGraph, SearchError, SearchStatus
 
-from conftest import MBM, shared_path  # noqa: E402  (shared/ beside the checkout)
+from conftest import needs_mbm  # noqa: E402  (shared/ beside the checkout)
 from test_service import client, configs, library, server  # noqa: F401  (the real-uvicorn fixtures)
 
 BAD_TIMEOUTS = [0, -1, float("nan"), float("inf"), "abc", True, MAX_TIMEOUT * 2]
 STAGES = {"resolve", "attach", "search", "time", "certify", "fallback", "other"}
 SLACK = 0.3                                           # s a query may overrun its budget by (one stage)
 
-needs_mbm = pytest.mark.skipif(not MBM.is_dir(), reason="MotionBenchMaker data not present")
-
-
 @pytest.fixture(scope="module")
-def mbm(tmp_path_factory):
+def mbm_case(mbm, tmp_path_factory):
     """(library, problem) for the MotionBenchMaker Panda: a small robot-only library and a box problem
     whose straight line collides (it needs the library or the fallback)."""
-    if not MBM.is_dir():
-        pytest.skip("MotionBenchMaker data not present")
-    robot = mbm_robot(shared_path("data", "motionbenchmaker"))
+    robot = mbm_robot(mbm.parent)
     out = str(tmp_path_factory.mktemp("budget") / "mbm.db")
     build_library(robot, out, BuildOptions(primitives=100, seed=3, n_grid=30, resolution=0.05))
     lib = pg.Library.open(out, robot=robot)
-    problem = load_problems(MBM / "box_panda", robot.joint_names, limit=1)[0]
+    problem = load_problems(mbm / "box_panda", robot.joint_names, limit=1)[0]
     lib.planner.checker(problem.scene)                # this thread's checker for the scene, built once
     return lib, problem
 
@@ -112,6 +107,8 @@ def _cli(argv) -> int:
         return exc.code
 
 
+@pytest.mark.subprocess
+@pytest.mark.slow
 def test_bad_timeouts_on_the_cli(library, configs, tmp_path, capsys):  # noqa: F811
     fmt = lambda q: ",".join(f"{v:.12g}" for v in q)  # noqa: E731
     args = ["plan", "--library", library.path, f"--start={fmt(configs[0])}", f"--goal={fmt(configs[1])}",
@@ -126,6 +123,7 @@ def test_bad_timeouts_on_the_cli(library, configs, tmp_path, capsys):  # noqa: F
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "timeout" in r.stderr, r.stderr
 
 
+@pytest.mark.service
 def test_bad_timeouts_over_http(client, configs):  # noqa: F811
     a, b = configs[0].tolist(), configs[1].tolist()
     for bad in (0, -1, "abc", True, MAX_TIMEOUT + 1, None):
@@ -151,8 +149,8 @@ def test_bad_timeouts_over_http(client, configs):  # noqa: F811
 
 # ----------------------------------------------------------------------------- the budget
 @needs_mbm
-def test_tiny_budget_is_a_no_plan_answer_within_the_budget(mbm):
-    lib, p = mbm
+def test_tiny_budget_is_a_no_plan_answer_within_the_budget(mbm_case):
+    lib, p = mbm_case
     full = lib.plan(p.start, p.goal, p.scene, direct=False, use_library=False)   # the query needs the fallback
     assert full.method == "fallback (RRTConnect)" and _certified_or_rejected(full), full.reason
     for options in ({}, {"use_library": False}, {"direct": False}):
@@ -168,10 +166,10 @@ def test_tiny_budget_is_a_no_plan_answer_within_the_budget(mbm):
 
 
 @needs_mbm
-def test_the_fallback_gets_what_is_left_of_the_budget(mbm):
+def test_the_fallback_gets_what_is_left_of_the_budget(mbm_case):
     """RRTConnect's time limit is the budget left (less a reserve), not a fixed second: a failure says
     after how long it gave up; a budget that suffices gives a certified fallback plan."""
-    lib, p = mbm
+    lib, p = mbm_case
     plan = lib.plan(p.start, p.goal, p.scene, use_library=False, timeout=0.03)
     assert not plan.ok and "within the 0.03 s budget" in plan.reason
     if "RRTConnect found no path within" in plan.reason:
@@ -183,8 +181,8 @@ def test_the_fallback_gets_what_is_left_of_the_budget(mbm):
 
 
 @needs_mbm
-def test_rrt_connect_keeps_to_its_deadline(mbm):
-    lib, p = mbm
+def test_rrt_connect_keeps_to_its_deadline(mbm_case):
+    lib, p = mbm_case
     checker = make_checker(lib.robot, p.scene)
     with pytest.raises(pg.InfeasibleError, match=r"RRTConnect found no path within 0\.0001 s"):
         plan_rrt_connect(lib.robot, checker, p.start, p.goal, time_limit=1e-4)
@@ -234,8 +232,8 @@ def test_retarget_keeps_to_the_budget(library, configs):  # noqa: F811
 
 
 @needs_mbm
-def test_timings_add_up_for_a_fallback_plan(mbm):
-    lib, p = mbm
+def test_timings_add_up_for_a_fallback_plan(mbm_case):
+    lib, p = mbm_case
     plan = lib.plan(p.start, p.goal, p.scene, use_library=False)
     assert plan.method == "fallback (RRTConnect)" and _certified_or_rejected(plan), plan.reason
     assert plan.timings["fallback"] > 0 and plan.timings["certify"] > 0

@@ -19,7 +19,6 @@ from pathgraph.plan import Motion, Piece
 from pathgraph.scene import Obstacle, Scene
 from pathgraph.verify import verify
 
-from conftest import MBM  # noqa: E402
 
 Q_READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])
 
@@ -171,10 +170,10 @@ def test_free_path_needs_far_fewer_queries(panda, sweep):
     assert res.min_clearance is not None and res.min_clearance > 0.01
 
 
-def test_margin_queries_are_sound_against_exact_distances(panda):
+def test_margin_queries_are_sound_against_exact_distances(panda, mbm):
     """A passing margin query proves every pair at least its margin apart (exact mesh distances)."""
-    scene = Scene.from_file(MBM / "box_panda" / "scene0001.yaml")
-    c = CoalChecker(mbm_robot(MBM.parent), scene, threads=1)
+    scene = Scene.from_file(mbm / "box_panda" / "scene0001.yaml")
+    c = CoalChecker(mbm_robot(mbm.parent), scene, threads=1)
     c._clearance_setup()
     rng = np.random.default_rng(4)
     robot = c.robot
@@ -200,13 +199,13 @@ def test_margin_queries_are_sound_against_exact_distances(panda):
     assert checked > 0
 
 
-def test_hull_model_never_misses_a_mesh_collision():
+def test_hull_model_never_misses_a_mesh_collision(mbm):
     """The margin queries run on convex hulls: every pair the meshes find in collision, the hulls do too
     (a hull contains its mesh; link 6's mesh is not convex)."""
-    robot = mbm_robot(MBM.parent)
+    robot = mbm_robot(mbm.parent)
     rng = np.random.default_rng(5)
     Q = rng.uniform(robot.position_lower, robot.position_upper, size=(800, robot.dof))
-    c = CoalChecker(robot, Scene.from_file(MBM / "box_panda" / "scene0001.yaml"), threads=1)
+    c = CoalChecker(robot, Scene.from_file(mbm / "box_panda" / "scene0001.yaml"), threads=1)
     hulls, gm, data = c._hull_model(), c._gmodel, robot.model.createData()
     kinds = [type(go.geometry).__name__ for go in hulls.geometryObjects[:len(c._robot_names)]]
     assert kinds == ["Convex"] * len(kinds)                                 # really on hulls

@@ -61,6 +61,7 @@ def _mode(path) -> int:
     return stat.S_IMODE(os.stat(path).st_mode)
 
 
+@pytest.mark.subprocess
 def test_number_lists_may_start_with_a_minus():
     assert cli.number_list_argv(["plan", "--start", START, "--goal", GOAL, "--dt", "0.02"]) == [
         "plan", f"--start={START}", f"--goal={GOAL}", "--dt", "0.02"]
@@ -75,6 +76,7 @@ def test_number_lists_may_start_with_a_minus():
     assert all(flag in r.stdout for flag in cli.NUMBER_LISTS)
 
 
+@pytest.mark.subprocess
 def test_plan_with_negative_values_and_without_out(library, plan, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert cli.main(["plan", "--library", library, "--start", START, "--goal", GOAL]) == cli.EXIT_OK
@@ -99,6 +101,7 @@ def test_plural(plan):
     assert repr(pg.PiecewisePath([pg.LinearPath([0.0, 0.0], [1.0, 1.0])], [0.0, 1.0])) == "PiecewisePath(1 piece)"
 
 
+@pytest.mark.subprocess
 def test_version(capsys):
     r = _run("--version")
     assert r.returncode == 0 and r.stdout == f"pathgraph {pg.__version__}\n" and r.stderr == ""
@@ -107,6 +110,8 @@ def test_version(capsys):
     assert exc.value.code == 0 and capsys.readouterr().out == f"pathgraph {pg.__version__}\n"
 
 
+@pytest.mark.subprocess
+@pytest.mark.service
 def test_serve_on_a_port_in_use(library):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -163,6 +168,7 @@ def test_atomic_writes_leave_the_old_file_on_failure(tmp_path):
         atomic_write(tmp_path, "{}")
 
 
+@pytest.mark.subprocess
 def test_license_gitignore_and_readme_install():
     text = (ROOT / "LICENSE").read_text()
     assert "Copyright (c) 2026, the pathgraph developers" in text and "Redistribution and use" in text

@@ -15,7 +15,7 @@ from pathgraph.collision import (BACKENDS, CoalChecker, CollisionChecker, FclChe
 from pathgraph.errors import InputError, PathError, RobotError
 from pathgraph.scene import Obstacle, Scene
 
-from conftest import MBM  # noqa: E402  (shared/ beside the checkout)
+from conftest import require_mbm  # noqa: E402  (shared/ beside the checkout)
 FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda")
 Q_READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])   # the SRDF's "default" state
 Q_FOLDED = np.array([0.0, -1.7, 0.0, -3.0, 0.0, 0.0, 0.0])                   # hand folded onto link 1
@@ -29,7 +29,8 @@ def random_q(panda) -> np.ndarray:
 
 
 def mbm_scene(family: str, k: int) -> Scene:
-    return Scene.from_file(MBM / family / f"scene{k:04d}.yaml")
+    """A MotionBenchMaker scene; the calling test skips when the shared data is absent."""
+    return Scene.from_file(require_mbm() / family / f"scene{k:04d}.yaml")
 
 
 def geometry_position(robot: pg.Robot, q, name: str) -> np.ndarray:

@@ -31,6 +31,8 @@ def _start_build(target: str) -> subprocess.Popen:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
+@pytest.mark.subprocess
+@pytest.mark.slow
 def test_build_killed_at_ten_random_moments_resumes_to_the_same_digest(panda, tmp_path):
     reference = build_library(panda, str(tmp_path / "reference.db"), OPTIONS)
     target = str(tmp_path / "killed.db")
@@ -53,6 +55,8 @@ def test_build_killed_at_ten_random_moments_resumes_to_the_same_digest(panda, tm
     assert info["complete"] and info["digest"] == reference.digest
 
 
+@pytest.mark.subprocess
+@pytest.mark.slow
 def test_a_library_being_written_is_never_seen_half_written(panda, tmp_path):
     """While another process builds (appends to) the file, every open either refuses it as incomplete or
     sees the complete library; never a half-written one, never a low-level error."""
@@ -95,6 +99,7 @@ def served(panda, tmp_path_factory):
     thread.join(10)
 
 
+@pytest.mark.service
 def test_clients_that_hang_up_do_not_disturb_the_service(served):
     port = served
     start = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]

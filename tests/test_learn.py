@@ -287,6 +287,8 @@ def test_covered_and_uncertified_plans_are_not_learned(base, query, panda, tmp_p
     assert lib.digest == digest and len(lib.primitives) == count and _file_digest(path) == digest
 
 
+@pytest.mark.service
+@pytest.mark.slow
 def test_cli_plan_learn_and_service_learn(base, query, panda, tmp_path, capsys):
     from fastapi.testclient import TestClient
 

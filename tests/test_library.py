@@ -156,6 +156,8 @@ def _cli(*args, timeout=600):
                           timeout=timeout, cwd=ROOT)
 
 
+@pytest.mark.subprocess
+@pytest.mark.slow
 def test_cli_build_info_and_resume_after_sigkill(tmp_path, panda):
     """A build killed (SIGKILL) mid-way, three times, then finished, equals the uninterrupted build."""
     options = BuildOptions(primitives=400, seed=4, n_grid=40, resolution=0.005)
@@ -197,6 +199,7 @@ def test_cli_build_info_and_resume_after_sigkill(tmp_path, panda):
     (["build", "--robot", "panda", "--primitives", "x", "--out", "{tmp}/x.db"], "invalid int"),
     (["info", "{tmp}/missing.db"], "not found"),
 ])
+@pytest.mark.subprocess
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, message):
     res = _cli(*[a.format(tmp=tmp_path) for a in args])
     assert res.returncode == 2
@@ -204,6 +207,7 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, message):
     assert not (tmp_path / "x.db").exists()                  # nothing written
 
 
+@pytest.mark.subprocess
 def test_resuming_with_other_parameters_is_refused_and_nothing_is_overwritten(built, tmp_path):
     out, _ = built
     copy = tmp_path / "copy.db"
@@ -246,11 +250,10 @@ def test_user_primitives_switch_anywhere_along_them(panda, tmp_path):
     assert nx.has_path(lib.graph, (ua, 0.0), (ul, 1.0)) and nx.has_path(lib.graph, (ua, 0.0), (ub, 1.0))
 
 
-def test_library_built_in_a_scene_drops_colliding_primitives(panda, tmp_path):
+def test_library_built_in_a_scene_drops_colliding_primitives(panda, mbm, tmp_path):
     from pathgraph.collision import make_checker
     from pathgraph.scene import Scene
-    from conftest import MBM
-    scene_file = str(MBM / "box_panda" / "scene0001.yaml")
+    scene_file = str(mbm / "box_panda" / "scene0001.yaml")
     scene = Scene.from_file(scene_file)
     options = BuildOptions(primitives=80, seed=3, n_grid=30, resolution=0.05)
     free = build_library(panda, str(tmp_path / "free.db"), options)

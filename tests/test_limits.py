@@ -19,7 +19,7 @@ from pathgraph.control import TrackingLaw
 from pathgraph.simulation import simulate
 from pathgraph.trajectory import Trajectory
 from pathgraph.verify import verify
-from conftest import random_spline, shared_path, toppra_instance
+from conftest import needs_mbm, random_spline, shared_path, toppra_instance
 from test_toppra import _close, interpolation_difference
 
 MBM_URDF = shared_path("data", "motionbenchmaker", "robots", "panda", "panda.urdf")
@@ -183,6 +183,7 @@ def test_ur5_has_universal_robots_figures(ur5):
     assert ur5.acceleration_limit is None and ur5.jerk_limit is None
 
 
+@needs_mbm
 def test_mbm_urdf_with_the_shipped_franka_file():
     plain = pg.Robot.from_urdf(MBM_URDF)
     assert plain.velocity_limit[0] == 2.3925 and plain.acceleration_limit is None      # the URDF's own
@@ -227,6 +228,7 @@ def test_moveit_file_round_trips(tmp_path, ur5):
     assert one.velocity_limit[2] == np.inf and one.velocity_limit[0] == np.pi
 
 
+@needs_mbm
 def test_unmoved_joints_of_the_file_are_ignored(tmp_path):
     text = ("joint_limits:\n  panda_finger_joint1: {has_velocity_limits: true, max_velocity: 0.2}\n"
             "  panda_hand_joint: {has_velocity_limits: true, max_velocity: 0.2}\n"
@@ -259,6 +261,7 @@ BAD_FILES = [
 ]
 
 
+@needs_mbm
 @pytest.mark.parametrize("case,text,match", BAD_FILES, ids=[c[0] for c in BAD_FILES])
 def test_bad_joint_limits_files(tmp_path, case, text, match):
     with pytest.raises(RobotError, match=match) as err:
@@ -268,6 +271,7 @@ def test_bad_joint_limits_files(tmp_path, case, text, match):
         assert pg.Robot.from_example("panda", joint_limits=_yaml(tmp_path, text)).acceleration_limit[0] == 1.0
 
 
+@needs_mbm
 def test_missing_joint_limits_file(tmp_path):
     with pytest.raises(RobotError, match="joint limits file not found"):
         pg.Robot.from_example("panda", joint_limits=str(tmp_path / "missing.yaml"))
@@ -279,6 +283,7 @@ def _cli(*args):
     return subprocess.run([sys.executable, "-m", "pathgraph", *args], capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.subprocess
 def test_cli_bad_joint_limits_file(tmp_path):
     bad = _yaml(tmp_path, "joint_limits:\n  panda_joint2: {has_velocity_limits: true, max_velocity: -1.0}\n")
     for limits in (bad, str(tmp_path / "missing.yaml"), _yaml(tmp_path, "joint_limits: [\n", "m.yaml")):
@@ -289,6 +294,8 @@ def test_cli_bad_joint_limits_file(tmp_path):
 
 
 # ----------------------------------------------------------------------------- libraries
+@needs_mbm
+@pytest.mark.subprocess
 def test_library_rebuilds_the_robot_with_its_limits(tmp_path):
     out = str(tmp_path / "mbm.db")
     r = _cli("build", "--robot", str(MBM_URDF), "--joint-limits", FRANKA_JOINT_LIMITS, "--primitives", "6",
@@ -305,6 +312,7 @@ def test_library_rebuilds_the_robot_with_its_limits(tmp_path):
     assert data["limits"]["jerk"] == FRANKA["jerk_limit"]
 
 
+@pytest.mark.subprocess
 def test_library_with_torque_bounds(tmp_path, panda):
     robot = _asym_panda(panda)
     out = str(tmp_path / "asym.db")
@@ -325,6 +333,7 @@ def test_library_with_torque_bounds(tmp_path, panda):
         Planner(lib.data, lifting).plan(start, [0.1] + start[1:])
 
 
+@pytest.mark.subprocess
 def test_old_format_library_still_opens(tmp_path, panda):
     """A library stored before the limits were (torque_limit and velocity_limit only), built with the
     example Panda as it was then (no acceleration or jerk limit), rebuilds exactly that robot."""

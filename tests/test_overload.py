@@ -20,6 +20,8 @@ from pathgraph.service import create_app
 
 from test_service import configs, library, running  # noqa: F401
 
+pytestmark = pytest.mark.service
+
 
 @pytest.fixture(scope="module")
 def small(library):  # noqa: F811
@@ -91,6 +93,7 @@ def _rss_mb(pids) -> float:
     return total
 
 
+@pytest.mark.slow
 def test_memory_returns_after_bursts(small, configs):  # noqa: F811
     """The plan store and the caches are bounded: after a first burst, more bursts leave the service's
     memory (this process and its planning process) where it was."""

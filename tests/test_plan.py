@@ -204,6 +204,8 @@ def test_json_csv_and_pose_goal(lib, panda, configs, tmp_path):
     assert np.linalg.norm(data.oMf[panda.model.getFrameId(panda.ee_frame)].translation - M.translation) < 1e-3
 
 
+@pytest.mark.subprocess
+@pytest.mark.slow
 def test_cli_plan(lib, configs, tmp_path):
     a, b = configs[0], configs[1]
     fmt = lambda q: ",".join(f"{v:.12g}" for v in q)  # noqa: E731

@@ -7,9 +7,9 @@ import pytest
 from pathgraph import InputError, Scene
 from pathgraph.problem import Problem, load_problems, mbm_robot, read_request
 
-from conftest import MBM, shared_path  # noqa: E402  (shared/ beside the checkout)
+from conftest import MBM, needs_mbm, shared_path  # noqa: E402  (shared/ beside the checkout)
 
-pytestmark = pytest.mark.skipif(not MBM.is_dir(), reason="MotionBenchMaker data not present")
+pytestmark = needs_mbm
 
 FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda")
 ARM = [f"panda_joint{k}" for k in range(1, 8)]

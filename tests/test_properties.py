@@ -94,6 +94,7 @@ def test_profiles_stay_inside_the_set(path, torque, speed, frac, lam, start):
 
 @given(path=paths, torque=torques, frac=st.floats(0.0, 1.0), lam=st.floats(0.3, 1.0))
 @settings(deadline=None, max_examples=8, suppress_health_check=[HealthCheck.too_slow])
+@pytest.mark.slow
 def test_profiles_respect_the_limits_in_full_dynamics(path, torque, frac, lam):
     """From a state inside R, the tracking law on the aba closed loop reaches the end with feedforward
     torques inside the limits (a 3% margin on the reference covers tracking errors)."""

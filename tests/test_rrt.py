@@ -12,9 +12,9 @@ from pathgraph.collision import make_checker
 from pathgraph.problem import load_problems, mbm_robot
 from planners.rrt import plan_rrt_connect, polyline, rrt_connect, smooth_path
 
-from conftest import MBM, shared_path  # noqa: E402  (shared/ beside the checkout)
+from conftest import MBM, needs_mbm, shared_path  # noqa: E402  (shared/ beside the checkout)
 
-pytestmark = pytest.mark.skipif(not MBM.is_dir(), reason="MotionBenchMaker data not present")
+pytestmark = needs_mbm
 
 RES = 0.01
 

@@ -15,15 +15,13 @@ from hypothesis import strategies as st
 from pathgraph.errors import InputError
 from pathgraph.scene import Obstacle, Scene, quaternion_matrix
 
-from conftest import MBM  # noqa: E402  (shared/ beside the checkout)
+from conftest import require_mbm  # noqa: E402  (shared/ beside the checkout)
 FAMILIES = {"table_pick_panda": 12, "box_panda": 7, "bookshelf_small_panda": 7}   # obstacles per scene
 
 
 def scene_files(family: str) -> list[FsPath]:
-    return sorted((MBM / family).glob("scene*.yaml"))
-
-
-pytestmark = pytest.mark.skipif(not MBM.is_dir(), reason="MotionBenchMaker data not present")
+    """A MotionBenchMaker family's scene files; the calling test skips when the shared data is absent."""
+    return sorted((require_mbm() / family).glob("scene*.yaml"))
 
 
 # --------------------------------------------------------------------------- MotionBenchMaker

@@ -36,6 +36,7 @@ def _brute(search: RouteSearch, start, goal, max_segments: int = MAX_SEGMENTS):
     return best
 
 
+@pytest.mark.slow
 def test_search_matches_brute_force(small):
     lib, search = small
     assert sum(r is not None for *_, r in lib.switches) > 20          # at-speed switches to use

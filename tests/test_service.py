@@ -21,6 +21,8 @@ from pathgraph.plan import Plan
 from pathgraph.pool import PlanStore, _finite
 from pathgraph.service import create_app
 
+pytestmark = pytest.mark.service
+
 ROS_POINT_FIELDS = {"time_from_start", "positions", "velocities", "accelerations", "effort"}
 
 

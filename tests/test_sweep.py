@@ -141,6 +141,7 @@ def test_validity_is_identical_with_the_index_on_and_off(built, panda):
     assert decided > 0.3 * 4 * len(on.primitives)
 
 
+@pytest.mark.slow
 def test_plans_are_identical_with_the_index_on_and_off(built, panda):
     """The same queries give the same routes with the index on and off: cold, after
     prepare(scene, exact=False) and after an exact prepare. The planner's time-bounded bridges (RRTConnect)

@@ -22,7 +22,7 @@ import pytest
 import yaml
 
 import pathgraph as pg
-from conftest import MBM
+from conftest import MBM  # may be absent: the robot fixture below asks for `mbm`, which skips then
 from library_builders.build import BuildOptions, build_library
 from pathgraph.collision import make_checker
 from pathgraph.errors import InputError
@@ -88,8 +88,8 @@ def _vertices(path) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
-def robot() -> pg.Robot:
-    return mbm_robot(DATA)
+def robot(mbm) -> pg.Robot:
+    return mbm_robot(mbm.parent)
 
 
 @pytest.fixture(scope="module")
@@ -141,6 +141,7 @@ def test_unseen_instance_is_answered_from_the_library(robot, cell, built):
 
 
 # ----------------------------------------------------------------------------- 2. reproducible anywhere
+@pytest.mark.slow
 def test_same_digest_on_two_workers_and_on_dask(robot, cell, built, tmp_path):
     from distributed import LocalCluster
     _, summary = built
@@ -152,6 +153,7 @@ def test_same_digest_on_two_workers_and_on_dask(robot, cell, built, tmp_path):
     assert remote.digest == summary.digest
 
 
+@pytest.mark.slow
 def test_other_tasks_or_other_scenes_give_another_library(robot, cell, tmp_path):
     scenes, tasks = cell
     other = scenes[:3] + [Scene.from_file(scene_file(5))]
@@ -167,6 +169,8 @@ def test_other_tasks_or_other_scenes_give_another_library(robot, cell, tmp_path)
 
 
 # ----------------------------------------------------------------------------- 3. resume after SIGKILL
+@pytest.mark.subprocess
+@pytest.mark.slow
 def test_cli_build_killed_by_sigkill_resumes_to_the_same_digest(built, tmp_path):
     _, summary = built                                         # the uninterrupted build (same name, same options)
     target = tmp_path / "killed.db"
@@ -192,6 +196,7 @@ def test_cli_build_killed_by_sigkill_resumes_to_the_same_digest(built, tmp_path)
 
 
 # ----------------------------------------------------------------------------- 4. resume with another cell
+@pytest.mark.subprocess
 def test_resuming_with_other_scenes_or_tasks_is_refused_and_the_file_is_untouched(robot, cell, built, tmp_path):
     out, _ = built
     copy = tmp_path / "copy.db"
@@ -321,6 +326,7 @@ def test_cli_bad_scene_or_tasks_file_is_one_line_exit_2_and_leaves_no_file(case,
     assert stdout == ""
 
 
+@pytest.mark.subprocess
 def test_cli_bad_tasks_files_in_real_processes(robot, cell, colliding, tmp_path):
     """Two of the cases through ``python -m pathgraph``: nothing else reaches stderr (warnings, logs)."""
     cases = [c for c in BAD_FILES if c[0] in ("ur5-request", "goal-collides-everywhere")]
