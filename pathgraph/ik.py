@@ -45,7 +45,7 @@ import pinocchio as pin
 from ._validate import finite_number, positive_int
 from .errors import InfeasibleError, InputError, RobotError
 from .robot import Robot
-from .scene import quaternion_matrix
+from .scene import canonical_sign, check_quaternion_norm, quaternion_matrix
 
 __all__ = ["Pose", "solve_ik", "solve_ik_all", "frame_pose", "pose_error"]
 
@@ -107,10 +107,7 @@ class Pose:
             raise InputError(f"pose frame must be a frame name (string), got {self.frame!r}")
         position = _pose_vector(self.position, 3, "pose position", "[x, y, z]")
         quat = _pose_vector(self.quaternion, 4, "pose quaternion", "[x, y, z, w]")
-        norm = float(np.linalg.norm(quat))
-        if not norm > 1e-12:
-            raise InputError(f"pose quaternion must be non-zero (it is normalised), got {quat.tolist()}")
-        quat = quat / norm
+        quat = quat / check_quaternion_norm(float(np.linalg.norm(quat)), quat.tolist(), "pose quaternion")
         position.setflags(write=False)
         quat.setflags(write=False)
         object.__setattr__(self, "position", position)
@@ -165,21 +162,14 @@ class Pose:
         return Pose(frame, self.position, self.quaternion)
 
     # ------------------------------------------------------------- equality
-    def _canonical_quaternion(self) -> tuple:
-        q = self.quaternion
-        for c in (q[3], q[0], q[1], q[2]):
-            if c != 0.0:
-                return tuple((-q if c < 0 else q).tolist())
-        return tuple(q.tolist())      # pragma: no cover - a unit quaternion has a non-zero entry
-
     def __eq__(self, other) -> bool:
         if not isinstance(other, Pose):
             return NotImplemented
         return (self.frame == other.frame and np.array_equal(self.position, other.position)
-                and self._canonical_quaternion() == other._canonical_quaternion())
+                and canonical_sign(self.quaternion) == canonical_sign(other.quaternion))
 
     def __hash__(self) -> int:
-        return hash((self.frame, tuple(self.position.tolist()), self._canonical_quaternion()))
+        return hash((self.frame, tuple(self.position.tolist()), canonical_sign(self.quaternion)))
 
     def __repr__(self) -> str:
         p = ", ".join(f"{v:.6g}" for v in self.position)

@@ -75,20 +75,32 @@ def _vector(value, n: int | None, what: str) -> tuple[float, ...]:
     return tuple(finite_number(v, f"{what}[{i}]") for i, v in enumerate(items))
 
 
-def _canonical_quaternion(q: tuple[float, ...], what: str) -> tuple[float, ...]:
-    """q normalised (left unchanged if already unit to rounding, so this is idempotent), sign canonical."""
-    norm = math.sqrt(sum(c * c for c in q))
+def check_quaternion_norm(norm: float, q, what: str) -> float:
+    """``norm`` (= |q|), or an InputError naming ``what`` if q is zero (|q| <= 1e-12 cannot be normalised)."""
     if not norm > 1e-12:
-        raise InputError(f"{what} must be a non-zero quaternion [x, y, z, w], got {list(q)}")
-    if abs(norm - 1.0) > 8 * _EPS:
-        q = tuple(c / norm for c in q)
-    x, y, z, w = q
-    for c in (w, x, y, z):                       # q and -q are one rotation: first non-zero of (w, x, y, z) > 0
+        raise InputError(f"{what} must be non-zero (any non-zero quaternion [x, y, z, w] is normalised), "
+                         f"got {list(q)}")
+    return norm
+
+
+def canonical_sign(q) -> tuple[float, ...]:
+    """q [x, y, z, w] as a tuple in the sign that names its rotation (q and -q are one rotation): the first
+    non-zero of (w, x, y, z) made positive, -0.0 made 0.0. The one rule for scenes and poses."""
+    x, y, z, w = (float(c) for c in q)
+    for c in (w, x, y, z):
         if c != 0.0:
             if c < 0.0:
-                q = tuple(-v + 0.0 for v in q)    # + 0.0 turns -0.0 into 0.0
+                return (-x + 0.0, -y + 0.0, -z + 0.0, -w + 0.0)     # + 0.0 turns -0.0 into 0.0
             break
-    return tuple(v + 0.0 for v in q)
+    return (x + 0.0, y + 0.0, z + 0.0, w + 0.0)
+
+
+def canonical_quaternion(q: tuple[float, ...], what: str) -> tuple[float, ...]:
+    """q normalised (left unchanged if already unit to rounding, so this is idempotent), sign canonical."""
+    norm = check_quaternion_norm(math.sqrt(sum(c * c for c in q)), q, what)
+    if abs(norm - 1.0) > 8 * _EPS:
+        q = tuple(c / norm for c in q)
+    return canonical_sign(q)
 
 
 def quaternion_matrix(q) -> np.ndarray:
@@ -153,7 +165,7 @@ class Obstacle:
         if any(d <= 0 for d in dims):
             raise InputError(f"{what}: {kind} dimensions {_DIMS_DOC[kind]} must be positive, got {list(dims)}")
         position = _vector(self.position, 3, f"{what}: position")
-        orientation = _canonical_quaternion(_vector(self.orientation, 4, f"{what}: orientation"),
+        orientation = canonical_quaternion(_vector(self.orientation, 4, f"{what}: orientation"),
                                             f"{what}: orientation")
         object.__setattr__(self, "kind", kind)
         object.__setattr__(self, "dims", dims)
@@ -443,14 +455,14 @@ def _pose(d, label: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
         raise InputError(f"{label} must be a mapping with position and orientation, got {d!r}")
     pos = _vector(_get(d, "position", label, (list, tuple)), 3, f"{label} position")
     quat = _vector(_get(d, "orientation", label, (list, tuple), (0.0, 0.0, 0.0, 1.0)), 4, f"{label} orientation")
-    return pos, _canonical_quaternion(quat, f"{label} orientation")
+    return pos, canonical_quaternion(quat, f"{label} orientation")
 
 
 def _compose(parent, child):
     """Pose parent * child, poses as (position, quaternion)."""
     (p1, q1), (p2, q2) = parent, child
     p = np.asarray(p1) + quaternion_matrix(q1) @ np.asarray(p2)
-    return tuple(float(v) for v in p), _canonical_quaternion(_quat_mul(q1, q2), "composed orientation")
+    return tuple(float(v) for v in p), canonical_quaternion(_quat_mul(q1, q2), "composed orientation")
 
 
 def _base_from_world(data: dict, where: str):
@@ -472,13 +484,13 @@ def _base_from_world(data: dict, where: str):
     if not isinstance(tf, dict):
         raise InputError(f"{label} must be a mapping with translation and rotation")
     t = _vector(tf.get("translation", (0, 0, 0)), 3, f"{label} translation")
-    r = _canonical_quaternion(_vector(tf.get("rotation", (0, 0, 0, 1)), 4, f"{label} rotation"),
+    r = canonical_quaternion(_vector(tf.get("rotation", (0, 0, 0, 1)), 4, f"{label} rotation"),
                               f"{label} rotation")
     if t == (0.0, 0.0, 0.0) and r == (0.0, 0.0, 0.0, 1.0):
         return None
     rinv = (-r[0], -r[1], -r[2], r[3])
     tinv = -(quaternion_matrix(rinv) @ np.asarray(t))
-    return tuple(float(v) for v in tinv), _canonical_quaternion(rinv, f"{label} rotation")
+    return tuple(float(v) for v in tinv), canonical_quaternion(rinv, f"{label} rotation")
 
 
 def _parse_moveit(data: dict, where: str) -> list[Obstacle]:

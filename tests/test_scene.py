@@ -162,6 +162,28 @@ def test_quaternion_matrix_matches_scipy():
         assert np.allclose(quaternion_matrix(q), Rotation.from_quat(q).as_matrix(), atol=1e-12)
 
 
+def test_one_canonical_sign_for_scenes_and_poses():
+    from pathgraph.ik import Pose
+    from pathgraph.scene import canonical_quaternion, canonical_sign
+    assert canonical_sign((0.0, -0.0, -0.6, -0.8)) == (0.0, 0.0, 0.6, 0.8)      # w < 0: flipped
+    assert canonical_sign((-0.6, 0.0, 0.0, 0.8)) == (-0.6, 0.0, 0.0, 0.8)        # w > 0: kept
+    assert canonical_sign((0.0, -1.0, 0.0, 0.0)) == (0.0, 1.0, 0.0, 0.0)         # w = 0: next is x, then y
+    assert all(str(v) != "-0.0" for v in canonical_sign((-0.0, -1.0, -0.0, 0.0)))
+    rng = np.random.default_rng(5)
+    for q in rng.normal(size=(50, 4)):
+        c = canonical_quaternion(tuple(q), "q")
+        assert c == canonical_quaternion(tuple(-q), "q") == canonical_quaternion(c, "q")   # q ~ -q, idempotent
+        # an obstacle and a pose given q and -q agree on the rotation's one sign
+        ob = Obstacle("o", "sphere", [0.1], [0, 0, 0], tuple(-q))
+        pose = Pose(None, [0, 0, 0], -q)
+        assert ob.orientation == c and Pose(None, [0, 0, 0], q) == pose
+        np.testing.assert_allclose(canonical_sign(pose.quaternion), c, atol=1e-15)
+    for bad in (lambda: canonical_quaternion((0.0, 0.0, 0.0, 0.0), "thing orientation"),
+                lambda: Pose(None, [0, 0, 0], [0, 0, 0, 0])):
+        with pytest.raises(InputError, match=r"(thing orientation|pose quaternion) must be non-zero"):
+            bad()
+
+
 # --------------------------------------------------------------------------- MoveIt variants
 def test_moveit_object_pose_and_multi_primitive(tmp_path):
     doc = {"world": {"collision_objects": [{
