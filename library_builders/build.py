@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 from pathgraph.errors import InputError
 from pathgraph.path import PiecewisePath, check_path, path_from_dict, path_to_dict
-from pathgraph.robot import Robot
+from pathgraph.robot import Robot, is_urdf_path
 from pathgraph.segment import segment_data, split_point, split_segment_data
 from pathgraph.storage import EDGE_COLLIDES, EDGE_MISALIGNED, EDGE_VALID, LibraryFile, blob, stored_path, unblob
 from pathgraph.switching import ENDPOINT_TOL, find_endpoint_switches, tangent_ratio, tangent_ratios, user_switches
@@ -295,7 +295,7 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
               "scene": scenes[0].digest() if len(scenes) == 1 else None, "user_primitives": user,
               "builder": BUILDER_VERSION,
               **options.stored()}
-    if robot_name is not None and robot_name.endswith(".urdf") and robot.srdf is not None:
+    if robot_name is not None and is_urdf_path(robot_name) and robot.srdf is not None:
         params["srdf"] = os.path.abspath(robot.srdf)        # Library.open rebuilds the robot from these
     lib, resumed = LibraryFile.create_or_resume(out, params)
     show = _Progress(progress)

@@ -90,13 +90,10 @@ def _paper_example(args) -> int:
 
 
 def _load_robot(name: str, srdf: str | None, joint_limits: str | None = None):
-    from .robot import Robot
-    if name.endswith(".urdf") or os.path.sep in name:
-        return (Robot.from_urdf(name, srdf=srdf, package_dirs=[os.path.dirname(os.path.abspath(name))],
-                                joint_limits=joint_limits), os.path.abspath(name))
-    if srdf is not None:
-        raise PathgraphError("--srdf goes with a URDF path as --robot (example robots bring their own)")
-    return Robot.from_example(name, joint_limits=joint_limits), name
+    """The robot of ``--robot`` (robot.robot_by_name) and the name the library stores (a URDF's absolute path)."""
+    from .robot import is_urdf_path, robot_by_name
+    return (robot_by_name(name, srdf=srdf, joint_limits=joint_limits),
+            os.path.abspath(name) if is_urdf_path(name) else name)
 
 
 def _build(args) -> int:

@@ -20,7 +20,7 @@ from planners.planner import Planner
 from .errors import PathgraphError
 from .library import LibraryData
 from .plan import Plan
-from .robot import Robot, limits_from_params
+from .robot import Robot, limits_from_params, robot_by_name
 from .storage import LibraryChanged, StorageError
 from .sweep import Prepared, SweepIndex, SweepParams, build_index
 
@@ -31,16 +31,12 @@ MAX_PREPARED = 8
 
 
 def library_robot(params: dict) -> Robot:
-    """The robot a library was built for, rebuilt from its stored name (example-robot-data name or URDF
-    path, with SRDF) and every stored limit (robot.limits_from_params: libraries stored before the
+    """The robot a library was built for, rebuilt from its stored name (robot.robot_by_name: example-robot-data
+    name or URDF path, with SRDF) and every stored limit (robot.limits_from_params: libraries stored before the
     limits were have no acceleration or jerk limit); a StorageError if it cannot be, or is not the same robot."""
     name = params["robot"]
     try:
-        if name.endswith(".urdf"):
-            robot = Robot.from_urdf(name, srdf=params.get("srdf"), package_dirs=[os.path.dirname(name)])
-        else:
-            robot = Robot.from_example(name)
-        robot = robot.with_limits(**limits_from_params(params))
+        robot = robot_by_name(name, srdf=params.get("srdf")).with_limits(**limits_from_params(params))
     except Exception as exc:
         raise StorageError(f"cannot rebuild the library's robot {name!r} ({exc}); pass robot= to Library.open") from None
     if robot.identity() != params["robot_identity"]:

@@ -202,10 +202,14 @@ class Robot:
         except ImportError:  # pragma: no cover - a dependency
             raise RobotError("example-robot-data-loaders is not installed") from None
         key = str(name).lower()
+        if key not in erd.ROBOTS:
+            others = ", ".join(k for k in sorted(erd.ROBOTS) if k not in ("panda", "ur5"))
+            raise RobotError(f"unknown robot {name!r}: neither a URDF file's path (ending .urdf) nor an "
+                             f"example-robot-data name (panda, ur5 (these two with published limits), {others})")
         try:
             wrapper = erd.load(key)
-        except Exception:
-            raise RobotError(f"unknown robot {name!r}: not an example-robot-data name (try 'panda', 'ur5')") from None
+        except Exception as exc:
+            raise RobotError(f"cannot load example robot {name!r}: {exc}") from None
         model, collision = wrapper.model, wrapper.collision_model
         if key == "panda":
             fingers = [model.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")]
@@ -472,6 +476,30 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, dof={self.dof}, constraints={self.available_constraints})"
+
+
+def is_urdf_path(name) -> bool:
+    """Whether a robot name is a URDF file's path (a path object, or a string ending in ``.urdf`` or holding a
+    path separator) rather than an example-robot-data name: the one rule of :func:`robot_by_name`."""
+    if isinstance(name, os.PathLike):
+        return True
+    return isinstance(name, str) and (name.endswith(".urdf") or os.path.sep in name)
+
+
+def robot_by_name(name, *, srdf: str | os.PathLike | None = None,
+                  joint_limits: str | os.PathLike | None = None) -> Robot:
+    """The robot ``name`` names: a URDF file (:func:`is_urdf_path`; meshes looked up beside it, ``srdf`` its
+    disabled collision pairs) or an example-robot-data robot (:meth:`Robot.from_example`, which brings its
+    own SRDF). The one lookup of the CLI's ``--robot`` and of ``Library.open`` (a library stores the name).
+    A RobotError (an InputError) names an unknown robot and lists the known ones."""
+    if is_urdf_path(name):
+        path = os.fspath(name)
+        return Robot.from_urdf(path, srdf=srdf, package_dirs=[os.path.dirname(os.path.abspath(path))],
+                               joint_limits=joint_limits)
+    if srdf is not None:
+        raise RobotError(f"an SRDF (srdf, --srdf) goes with a URDF path as the robot; example robot {name!r} "
+                         f"brings its own")
+    return Robot.from_example(name, joint_limits=joint_limits)
 
 
 def limits_from_params(params: dict) -> dict:

@@ -305,6 +305,25 @@ def test_library_rebuilds_the_robot_with_its_limits(tmp_path):
     assert data["limits"]["jerk"] == FRANKA["jerk_limit"]
 
 
+def test_one_robot_lookup_for_the_cli_and_library_open(tmp_path, panda):
+    from pathgraph.cli import _load_robot
+    from pathgraph.facade import library_robot
+    from pathgraph.robot import is_urdf_path, robot_by_name
+    assert [is_urdf_path(n) for n in ("panda", "ur5", "arm.urdf", "models/arm", tmp_path / "arm")] == \
+        [False, False, True, True, True]
+    urdf = pg.Robot.from_urdf(MBM_URDF, package_dirs=[str(MBM_URDF.parent)])
+    for name, robot in (("panda", panda), (str(MBM_URDF), urdf)):
+        assert robot_by_name(name).identity() == robot.identity()
+        found, stored = _load_robot(name, None)                                # the CLI's --robot
+        assert found.identity() == robot.identity() and is_urdf_path(stored) == (name != "panda")
+        params = {"robot": stored, "robot_identity": robot.identity(), **robot.limit_params()}
+        assert library_robot(params).identity() == robot.identity()        # Library.open's rebuild
+    with pytest.raises(RobotError, match=r"unknown robot 'wall-e'.*URDF.*panda, ur5.*talos_arm"):
+        _load_robot("wall-e", None)
+    with pytest.raises(RobotError, match="--srdf"):
+        _load_robot("panda", "panda.srdf")
+
+
 def test_library_with_torque_bounds(tmp_path, panda):
     robot = _asym_panda(panda)
     out = str(tmp_path / "asym.db")
