@@ -35,6 +35,23 @@ def positive_int(value, name: str) -> int:
     return int(value)
 
 
+def optional_positive_int(value, name: str) -> int | None:
+    """None, or ``value`` as an int >= 1; else an InputError saying both are allowed."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise InputError(f"{name} must be a positive integer or None, got {value!r}")
+    return int(value)
+
+
+def robot(value, name: str = "robot"):
+    """``value`` if it is a :class:`pathgraph.Robot`, else an InputError naming ``name``."""
+    from .robot import Robot                 # lazily: robot.py imports this module
+    if not isinstance(value, Robot):
+        raise InputError(f"{name} must be a pathgraph.Robot, got {type(value).__name__}")
+    return value
+
+
 def speed_interval(value, name: str) -> tuple[float, float]:
     """A path-speed interval (lo, hi) with 0 <= lo <= hi; hi may be +inf."""
     try:

@@ -49,7 +49,8 @@ import weakref
 import numpy as np
 import pinocchio as pin
 
-from ._validate import finite_array
+from . import _validate
+from ._validate import finite_array, finite_number, optional_positive_int, positive_number
 from .clearance import Clearance, MotionModel, evaluate, pair_bound_matrix, polynomial_segments, range_bounds, \
     speed_bounds, _shift
 from .errors import InputError, PathError, RobotError
@@ -99,8 +100,7 @@ def _parent_link(model: pin.Model, body: int) -> int | None:
 
 def self_collision_pairs(robot: Robot) -> list[tuple[int, int]]:
     """Index pairs (i < j) into ``robot.collision_model`` checked for self-collision (see module doc)."""
-    if not isinstance(robot, Robot):
-        raise InputError(f"robot must be a pathgraph Robot, got {type(robot).__name__}")
+    _validate.robot(robot)
     if robot.collision_model is None:
         raise RobotError(f"robot {robot.name!r} has no collision model (load it with Robot.from_example or "
                          f"Robot.from_urdf(..., package_dirs=...))")
@@ -246,10 +246,7 @@ class CollisionChecker:
     def _samples(self, path, resolution) -> tuple[np.ndarray, np.ndarray]:
         """(s, q(s)) of :meth:`path_samples`: the configurations checked are exactly these rows."""
         res = self._resolution(resolution)
-        if not callable(path) or not hasattr(path, "dof"):
-            raise InputError(f"path must be a pathgraph path (callable with a dof), got {type(path).__name__}")
-        if path.dof != self.dof:
-            raise InputError(f"path has {path.dof} joints, the robot has {self.dof}")
+        self._check_path(path)
         s = np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1)
         knots = getattr(path, "knots", None)
         if knots is not None:
@@ -381,25 +378,19 @@ class CollisionChecker:
         if not self.continuous:
             raise InputError(f"the {self.backend} checker has no continuous check (use the coal backend, "
                              f"or path_valid(..., guarantee='sampled'))")
-        if not callable(path) or not hasattr(path, "dof"):
-            raise InputError(f"path must be a pathgraph path (callable with a dof), got {type(path).__name__}")
-        if path.dof != self.dof:
-            raise InputError(f"path has {path.dof} joints, the robot has {self.dof}")
-        try:
-            a, b, fl = float(s0), float(s1), float(floor)
-        except (TypeError, ValueError):
-            raise InputError(f"s0, s1 and floor must be numbers, got {s0!r}, {s1!r}, {floor!r}") from None
-        if isinstance(floor, bool) or not (math.isfinite(fl) and fl >= _MIN_FLOOR):
+        self._check_path(path)
+        fl = finite_number(floor, "floor")
+        if fl < _MIN_FLOOR:
             raise InputError(f"floor must be a finite clearance of at least {_MIN_FLOOR:g} m (the query "
                              f"tolerance), got {floor!r}")
+        try:
+            a, b = float(s0), float(s1)
+        except (TypeError, ValueError):
+            raise InputError(f"s0 and s1 must be numbers, got {s0!r}, {s1!r}") from None
         if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a <= b <= 1.0):
             raise InputError(f"need 0 <= s0 <= s1 <= 1, got s0 = {s0!r}, s1 = {s1!r}")
-        if max_queries is None:
-            budget = _MAX_CLEARANCE_QUERIES
-        elif isinstance(max_queries, (int, np.integer)) and not isinstance(max_queries, bool) and max_queries >= 1:
-            budget = min(int(max_queries), _MAX_CLEARANCE_QUERIES)
-        else:
-            raise InputError(f"max_queries must be a positive integer or None, got {max_queries!r}")
+        max_queries = optional_positive_int(max_queries, "max_queries")
+        budget = _MAX_CLEARANCE_QUERIES if max_queries is None else min(max_queries, _MAX_CLEARANCE_QUERIES)
         self._clearance_setup()
         breaks, C = polynomial_segments(path)
         levels = [CLEARANCE_TOP]
@@ -505,15 +496,13 @@ class CollisionChecker:
 
     @staticmethod
     def _resolution(resolution) -> float:
-        if isinstance(resolution, bool):
-            raise InputError(f"resolution must be a positive number of radians, got {resolution!r}")
-        try:
-            r = float(resolution)
-        except (TypeError, ValueError):
-            raise InputError(f"resolution must be a positive number of radians, got {resolution!r}") from None
-        if not (math.isfinite(r) and r > 0):
-            raise InputError(f"resolution must be a positive finite number of radians, got {resolution!r}")
-        return r
+        return positive_number(resolution, "resolution")
+
+    def _check_path(self, path) -> None:
+        if not callable(path) or not hasattr(path, "dof"):
+            raise InputError(f"path must be a pathgraph path (callable with a dof), got {type(path).__name__}")
+        if path.dof != self.dof:
+            raise InputError(f"path has {path.dof} joints, the robot has {self.dof}")
 
     def _eval_path(self, path, s: np.ndarray) -> np.ndarray:
         try:
@@ -584,10 +573,7 @@ class CoalChecker(CollisionChecker):
     def __init__(self, robot: Robot, scene: Scene | None = None, *, broadphase: bool = True,
                  threads: int | None = None):
         self.broadphase = bool(broadphase)
-        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
-                                    or threads < 1):
-            raise InputError(f"threads must be a positive integer or None, got {threads!r}")
-        self._threads_option = None if threads is None else int(threads)
+        self._threads_option = threads = optional_positive_int(threads, "threads")
         if threads is None:                       # follow pathgraph.robot.set_threads (worker processes)
             from . import robot as _robot_module
             threads = getattr(_robot_module, "_THREADS", _THREADS)

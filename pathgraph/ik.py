@@ -42,7 +42,8 @@ from typing import Mapping
 import numpy as np
 import pinocchio as pin
 
-from ._validate import finite_number, positive_int
+from . import _validate
+from ._validate import finite_number, positive_int, positive_number
 from .errors import InfeasibleError, InputError, RobotError
 from .robot import Robot
 from .scene import canonical_sign, check_quaternion_norm, quaternion_matrix
@@ -195,14 +196,9 @@ def _as_pose(pose) -> Pose:
                      f"got {type(pose).__name__}")
 
 
-def _check_robot(robot) -> None:
-    if not isinstance(robot, Robot):
-        raise InputError(f"robot must be a pathgraph Robot, got {type(robot).__name__}")
-
-
 def frame_pose(robot: Robot, q, frame: str | None = None) -> Pose:
     """The pose of ``frame`` (default the robot's ee_frame) at configuration ``q`` (forward kinematics)."""
-    _check_robot(robot)
+    _validate.robot(robot)
     name, fid = _frame_id(robot, frame)
     q = robot.check_configuration(q)
     data = robot.model.createData()
@@ -212,7 +208,7 @@ def frame_pose(robot: Robot, q, frame: str | None = None) -> Pose:
 
 def pose_error(robot: Robot, q, pose) -> tuple[float, float]:
     """(position error in m, rotation error in rad) of ``pose.frame`` at ``q`` with respect to ``pose``."""
-    _check_robot(robot)
+    _validate.robot(robot)
     pose = _as_pose(pose)
     _, fid = _frame_id(robot, pose.frame)
     q = robot.check_configuration(q)
@@ -220,13 +216,6 @@ def pose_error(robot: Robot, q, pose) -> tuple[float, float]:
     pin.framesForwardKinematics(robot.model, data, q)
     iMd = data.oMf[fid].actInv(pose.to_se3())
     return float(np.linalg.norm(iMd.translation)), float(np.linalg.norm(pin.log3(iMd.rotation)))
-
-
-def _positive_float(value, name: str) -> float:
-    x = finite_number(value, name)
-    if x <= 0:
-        raise InputError(f"{name} must be positive, got {x}")
-    return x
 
 
 def _seed_box(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
@@ -365,13 +354,13 @@ class _Problem:
 
     def __init__(self, robot, pose, seeds, n_seeds, checker, tol_position, tol_rotation, max_iter,
                  rng_seed):
-        _check_robot(robot)
+        _validate.robot(robot)
         self.robot = robot
         self.pose = _as_pose(pose)
         self.frame, self.fid = _frame_id(robot, self.pose.frame)
         self.n_seeds = positive_int(n_seeds, "n_seeds")
-        self.tol_p = _positive_float(tol_position, "tol_position")
-        self.tol_r = _positive_float(tol_rotation, "tol_rotation")
+        self.tol_p = positive_number(tol_position, "tol_position")
+        self.tol_r = positive_number(tol_rotation, "tol_rotation")
         self.max_iter = positive_int(max_iter, "max_iter")
         if checker is not None:
             if not callable(getattr(checker, "is_valid", None)):
@@ -521,7 +510,7 @@ def solve_ik_all(robot: Robot, pose, seeds=None, n_seeds: int = 16, checker=None
     a valid configuration (no InfeasibleError).
     """
     p = _Problem(robot, pose, seeds, n_seeds, checker, tol_position, tol_rotation, max_iter, rng_seed)
-    tol = _positive_float(distinct_tol, "distinct_tol")
+    tol = positive_number(distinct_tol, "distinct_tol")
     count = max(0, p.n_seeds - p.given.shape[0])
     Q0 = p.given if count == 0 else np.concatenate([p.given, p.random_seeds(count)])
     p.run(Q0)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import recursion
+from . import _validate, recursion
 from ._validate import finite_array, finite_number, positive_int, speed_interval
 from .constraints import DISCRETIZATIONS, StageRows, interpolate_rows, select, stage_rows
 from .dynamics import PathDynamics, stacked_dynamics
@@ -333,8 +333,7 @@ def _stage_rows(robot, dyn, names, margin, discretization, ds, paths=()) -> Stag
 
 def _arguments(robot, paths, n_grid, constraints, margin, grid, s_target, discretization):
     """Validated (paths, constraint names, margin, grid) shared by every constructor."""
-    if not isinstance(robot, Robot):
-        raise InputError(f"robot must be a pathgraph.Robot, got {type(robot).__name__}")
+    _validate.robot(robot)
     paths = list(paths)
     if not paths:
         raise InputError("no paths given")

@@ -292,6 +292,34 @@ def test_checker_input_errors(panda, call, exc, fragment):
     assert fragment in str(info.value)
 
 
+def test_argument_checks_are_the_shared_ones(panda):
+    """collision.py, ik.py and sets.py check their arguments with pathgraph._validate: one rule, one message."""
+    from pathgraph import _validate
+    from pathgraph.ik import frame_pose, solve_ik
+    line = pg.LinearPath(Q_READY, Q_READY + 0.1)
+    pose = frame_pose(panda, Q_READY)
+
+    def message(call):
+        with pytest.raises(InputError) as info:
+            call()
+        return str(info.value)
+
+    assert {message(lambda: make_checker("panda")), message(lambda: solve_ik("panda", pose)),
+            message(lambda: pg.phase_plane("panda", line))} == {"robot must be a pathgraph.Robot, got str"}
+    checker = make_checker(panda)
+    for bad in (0, -0.1, float("nan"), True, "x", None):
+        assert message(lambda: checker.path_valid(line, resolution=bad)) == \
+            message(lambda: _validate.positive_number(bad, "resolution"))
+        assert message(lambda: solve_ik(panda, pose, tol_position=bad)) == \
+            message(lambda: _validate.positive_number(bad, "tol_position"))
+    for bad in (0, -1, 2.5, True, "2", np.int64(0)):
+        assert message(lambda: make_checker(panda, threads=bad)) == \
+            message(lambda: _validate.optional_positive_int(bad, "threads"))
+        assert "must be a positive integer or None" in message(lambda: _validate.optional_positive_int(bad, "x"))
+    assert _validate.optional_positive_int(None, "x") is None and _validate.optional_positive_int(np.int64(3), "x") == 3
+    assert make_checker(panda, threads=np.int64(1)).threads == 1
+
+
 def test_factory_and_robot_errors(panda):
     with pytest.raises(InputError, match="unknown collision backend 'bullet'"):
         make_checker(panda, backend="bullet")
@@ -303,7 +331,7 @@ def test_factory_and_robot_errors(panda):
         make_checker(panda, {"obstacles": []})
     with pytest.raises(RobotError, match="has no collision model"):
         make_checker(pg.Robot.planar_2link())
-    with pytest.raises(InputError, match="must be a pathgraph Robot"):
+    with pytest.raises(InputError, match="must be a pathgraph.Robot"):
         make_checker("panda")
     assert isinstance(make_checker(panda), CoalChecker) and isinstance(make_checker(panda), CollisionChecker)
 

@@ -305,5 +305,5 @@ def test_bad_pose_and_robot_arguments(panda):
         solve_ik(panda, [0.3, 0.0, 0.5])
     with pytest.raises(InputError, match="pose quaternion must be non-zero"):
         solve_ik(panda, {"position": [0.3, 0.0, 0.5], "quaternion": [0, 0, 0, 0]})
-    with pytest.raises(InputError, match="robot must be a pathgraph Robot"):
+    with pytest.raises(InputError, match="robot must be a pathgraph.Robot"):
         solve_ik("panda", frame_pose(panda, Q_READY))
