@@ -3,14 +3,7 @@
 Robot → path → projected dynamics (eq. 2) → constraints (eqs. 3-4) → reach-avoid sets (Definition 1)
 → profiles (eq. 6) → trajectories.
 """
-import os as _os
-
-# pinocchio's rneaInParallel runs on libgomp. With its default wait policy (spinning), a worker thread
-# that the OS put on the caller's CPU stalls every call (~8 ms whatever the batch size; seen in about half
-# of the processes on a 2-vCPU machine). Passive waiting avoids that without pinning threads to cores
-# (OMP_PROC_BIND=true also cures it, but pins the main thread, and every thread and child process it
-# starts, to one core). Set OMP_WAIT_POLICY yourself before importing pinocchio to choose otherwise.
-_os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+from . import _threads  # first: it sets OMP_WAIT_POLICY=passive (unless set) before pinocchio loads libgomp
 
 from .errors import BindError, InfeasibleError, InputError, PathError, PathgraphError, RobotError
 from .robot import Robot

@@ -43,13 +43,12 @@ as (robot, scene, backend options) and are rebuilt on unpickling.
 from __future__ import annotations
 
 import math
-import os
 import weakref
 
 import numpy as np
 import pinocchio as pin
 
-from . import _validate
+from . import _threads, _validate
 from ._validate import finite_array, finite_number, optional_positive_int, positive_number
 from .clearance import Clearance, MotionModel, evaluate, pair_bound_matrix, polynomial_segments, range_bounds, \
     speed_bounds, _shift
@@ -65,7 +64,6 @@ _OBSTACLE_PREFIX = "obstacle:"
 _INITIAL_INTERVALS = 32           # path sampling starts from this many equal steps in s (plus any knots)
 _MAX_PATH_SAMPLES = 10_000_000
 _FIRST_COLLISION_CHUNK = 256
-_THREADS = max(1, min(os.cpu_count() or 1, 8))
 _PARALLEL_MIN_BATCH = 64          # coal: pooled computeCollisionsInParallel from this many configurations
 # continuous checks (path_clearance): margins tried from the top down, a factor apart, to the floor
 CLEARANCE_TOP = 0.1               # m: largest margin tried (far from obstacles: the longest stretches)
@@ -574,10 +572,7 @@ class CoalChecker(CollisionChecker):
                  threads: int | None = None):
         self.broadphase = bool(broadphase)
         self._threads_option = threads = optional_positive_int(threads, "threads")
-        if threads is None:                       # follow pathgraph.robot.set_threads (worker processes)
-            from . import robot as _robot_module
-            threads = getattr(_robot_module, "_THREADS", _THREADS)
-        self.threads = max(1, int(threads))
+        self.threads = _threads.threads() if threads is None else threads   # None: follow set_threads
         super().__init__(robot, scene)
 
     def _options(self) -> dict:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import coefficients
-from . import robot as _robot_module
+from ._threads import threads
 from .path import SplinePath
 from .robot import Robot
 
@@ -59,7 +59,7 @@ def projected_coefficients(robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         km = coefficients.kernel_model(robot)
         if km is not None:
-            return coefficients.fused_coefficients(km, q, dq, ddq, threads=_robot_module._THREADS)
+            return coefficients.fused_coefficients(km, q, dq, ddq, threads=threads())
         if method == "fused":
             raise ValueError(f"robot {robot.name!r} has joints the fused pass does not handle; use 'rnea'")
     zero = np.zeros_like(q)

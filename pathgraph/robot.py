@@ -9,6 +9,7 @@ from pathlib import Path as _FsPath
 import numpy as np
 import pinocchio as pin
 
+from ._threads import set_threads, threads  # noqa: F401  (set_threads: pathgraph.robot.set_threads)
 from ._validate import finite_array
 from .errors import RobotError
 
@@ -36,13 +37,6 @@ UR5_LIMITS = {
 #: Franka's limits as a MoveIt joint_limits.yaml (for a Panda URDF such as MotionBenchMaker's).
 FRANKA_JOINT_LIMITS = str(_FsPath(__file__).resolve().parent / "data" / "franka_joint_limits.yaml")
 
-_THREADS = max(1, min(os.cpu_count() or 1, 8))
-
-
-def set_threads(n: int) -> None:
-    """Threads of the batched rnea (pinocchio's rneaInParallel); 1 in worker processes that share cores."""
-    global _THREADS
-    _THREADS = max(1, int(n))
 _PARALLEL_MIN_BATCH = 8     # rneaInParallel beats a Python loop from ~8 rows (measured)
 
 
@@ -407,12 +401,13 @@ class Robot:
         model, data = (self.model, self._data) if gravity else (self._free, self._free_data)
         q = np.atleast_2d(q)
         n = q.shape[0]
-        if n >= _PARALLEL_MIN_BATCH and _THREADS > 1:
+        nthreads = threads()
+        if n >= _PARALLEL_MIN_BATCH and nthreads > 1:
             with self._lock:
-                pool = self._pools.get((gravity, _THREADS))
+                pool = self._pools.get((gravity, nthreads))
                 if pool is None:
-                    pool = self._pools[(gravity, _THREADS)] = pin.ModelPool(model, _THREADS)
-                out = pin.rneaInParallel(_THREADS, pool, np.asfortranarray(q.T),
+                    pool = self._pools[(gravity, nthreads)] = pin.ModelPool(model, nthreads)
+                out = pin.rneaInParallel(nthreads, pool, np.asfortranarray(q.T),
                                          np.asfortranarray(np.atleast_2d(v).T),
                                          np.asfortranarray(np.atleast_2d(a).T))
             return np.asarray(out).T

@@ -320,6 +320,29 @@ def test_argument_checks_are_the_shared_ones(panda):
     assert make_checker(panda, threads=np.int64(1)).threads == 1
 
 
+def test_one_owner_of_the_thread_count(panda):
+    """pathgraph._threads owns the count: robot.set_threads sets it, the coal checker and the batched rnea
+    read it (no module keeps a _THREADS of its own)."""
+    import os
+    from pathgraph import _threads, collision, dynamics
+    from pathgraph import robot as robot_module
+    assert os.environ.get("OMP_WAIT_POLICY")                         # set (passive unless the user chose)
+    assert not any(hasattr(m, "_THREADS") for m in (robot_module, collision, dynamics))
+    q = np.random.default_rng(0).uniform(-1, 1, size=(16, 7))
+    before = _threads.threads()
+    try:
+        robot_module.set_threads(1)
+        assert _threads.threads() == robot_module.threads() == 1 and make_checker(panda).threads == 1
+        serial = panda.rnea(q, q, q)
+        robot_module.set_threads(2)
+        assert make_checker(panda).threads == 2 and make_checker(panda, threads=1).threads == 1
+        np.testing.assert_allclose(panda.rnea(q, q, q), serial, rtol=1e-12, atol=1e-9)
+        robot_module.set_threads(0)
+        assert _threads.threads() == 1
+    finally:
+        _threads.set_threads(before)
+
+
 def test_factory_and_robot_errors(panda):
     with pytest.raises(InputError, match="unknown collision backend 'bullet'"):
         make_checker(panda, backend="bullet")

@@ -1,0 +1,35 @@
+"""The one owner of pathgraph's thread count and of its OpenMP setting.
+
+OpenMP wait policy: pinocchio's ``rneaInParallel`` and ``computeCollisionsInParallel`` run on libgomp. With
+its default wait policy (spinning), a worker thread that the OS put on the caller's CPU stalls every call
+(~8 ms whatever the batch size; seen in about half of the processes on a 2-vCPU machine). Passive waiting
+avoids that without pinning threads to cores (OMP_PROC_BIND=true also cures it, but pins the main thread,
+and every thread and child process it starts, to one core). So this module sets ``OMP_WAIT_POLICY=passive``
+unless it is set; ``pathgraph/__init__.py`` imports it before anything loads pinocchio. Set OMP_WAIT_POLICY
+yourself before importing pinocchio to choose otherwise.
+
+Thread count: the OpenMP threads of the batched dynamics (``Robot.rnea``), of the coal checker's batches
+and the threads of the fused coefficient pass: the CPU count up to 8, until :func:`set_threads` changes it
+(1 in worker processes that already share the cores). Readers call :func:`threads` when they need it.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+
+#: The thread count a process starts with.
+DEFAULT_THREADS = max(1, min(os.cpu_count() or 1, 8))
+_threads = DEFAULT_THREADS
+
+
+def threads() -> int:
+    """The thread count pathgraph's parallel kernels use now (see the module docstring)."""
+    return _threads
+
+
+def set_threads(n: int) -> None:
+    """Threads of the batched rnea (pinocchio's rneaInParallel), of the coal checker's batches (checkers made
+    from now on) and of the fused coefficient pass; 1 in worker processes that share cores. At least 1."""
+    global _threads
+    _threads = max(1, int(n))
