@@ -236,9 +236,7 @@ def _plan(args) -> int:
 
 
 def _serve(args) -> int:
-    from .service import serve
-    if not 0 < args.port < 65536:
-        raise PathgraphError(f"--port must lie in 1..65535, got {args.port}")
+    from .service import serve                  # which checks --host and --port (0: any free port)
     serve(args.library, host=args.host, port=args.port, learn=args.learn, token_file=args.token_file,
           insecure=args.insecure, threads=args.threads, queue=args.queue)
     return EXIT_OK
@@ -312,7 +310,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve = sub.add_parser("serve", help="serve a library over HTTP (FastAPI; OpenAPI at /docs)")
     serve.add_argument("--library", required=True, help="library file (SQLite)")
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default: %(default)s)")
-    serve.add_argument("--port", type=int, default=8000, help="port (default: %(default)s)")
+    serve.add_argument("--port", type=int, default=8000,
+                       help="port, 0 for any free port (the log says which; default: %(default)s)")
     serve.add_argument("--token-file", metavar="FILE",
                        help="bearer tokens, one per line (else PATHGRAPH_TOKEN): required by every endpoint but "
                             "GET /health")

@@ -590,7 +590,7 @@ def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int 
     if not isinstance(host, str) or not host:
         raise InputError(f"--host must be a host name or address, got {host!r}")
     if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
-        raise InputError(f"--port must be an integer in [0, 65535], got {port!r}")
+        raise InputError(f"--port must be an integer in [0, 65535] (0: any free port), got {port!r}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise InputError(f"--workers must be a positive integer, got {workers!r}")
     tokens = read_tokens(token_file)

@@ -9,7 +9,9 @@ import socket
 import stat
 import subprocess
 import sys
+import threading
 import tomllib
+import urllib.request
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -124,6 +126,35 @@ def test_serve_on_a_port_in_use(library):
     for exit_code in ("4 ", "4 serve"):
         assert exit_code in (cli.__doc__ + cli.build_parser().epilog)
     assert issubclass(pg.BindError, pg.PathgraphError)
+
+
+def test_one_port_range_for_cli_and_service(library):
+    """service.serve checks the port for both faces: [0, 65535], 0 being any free port (the log names it)."""
+    from pathgraph.service import serve
+    for bad in ("65536", "-1"):
+        r = _run("serve", "--library", library, "--port", bad)
+        assert r.returncode == cli.EXIT_INPUT == 2, r.stderr
+        assert r.stderr == f"pathgraph: --port must be an integer in [0, 65535] (0: any free port), got {bad}\n"
+        with pytest.raises(pg.InputError, match=r"--port must be an integer in \[0, 65535\]"):
+            serve(library, port=int(bad))
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, "-m", "pathgraph", "serve", "--library", library, "--port", "0",
+                             "--threads", "1"], stderr=subprocess.PIPE, text=True, env=env)
+    watchdog = threading.Timer(120, proc.kill)
+    watchdog.start()
+    try:
+        port = None
+        for line in proc.stderr:
+            found = re.search(r"running on http://127\.0\.0\.1:(\d+)", line)
+            if found:
+                port = int(found.group(1))
+                break
+        assert port, "serve --port 0 did not say which port it listens on"
+        assert urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=10).status == 200
+    finally:
+        watchdog.cancel()
+        proc.terminate()
+        proc.communicate(timeout=30)
 
 
 @pytest.mark.parametrize("mask", [0o022, 0o002, 0o077])
