@@ -90,13 +90,10 @@ def _paper_example(args) -> int:
 
 
 def _load_robot(name: str, srdf: str | None, joint_limits: str | None = None):
-    from .robot import Robot
-    if name.endswith(".urdf") or os.path.sep in name:
-        return (Robot.from_urdf(name, srdf=srdf, package_dirs=[os.path.dirname(os.path.abspath(name))],
-                                joint_limits=joint_limits), os.path.abspath(name))
-    if srdf is not None:
-        raise PathgraphError("--srdf goes with a URDF path as --robot (example robots bring their own)")
-    return Robot.from_example(name, joint_limits=joint_limits), name
+    """The robot of ``--robot`` (robot.robot_by_name) and the name the library stores (a URDF's absolute path)."""
+    from .robot import is_urdf_path, robot_by_name
+    return (robot_by_name(name, srdf=srdf, joint_limits=joint_limits),
+            os.path.abspath(name) if is_urdf_path(name) else name)
 
 
 def _build(args) -> int:
@@ -239,9 +236,7 @@ def _plan(args) -> int:
 
 
 def _serve(args) -> int:
-    from .service import serve
-    if not 0 < args.port < 65536:
-        raise PathgraphError(f"--port must lie in 1..65535, got {args.port}")
+    from .service import serve                  # which checks --host and --port (0: any free port)
     serve(args.library, host=args.host, port=args.port, learn=args.learn, token_file=args.token_file,
           insecure=args.insecure, threads=args.threads, queue=args.queue)
     return EXIT_OK
@@ -315,7 +310,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve = sub.add_parser("serve", help="serve a library over HTTP (FastAPI; OpenAPI at /docs)")
     serve.add_argument("--library", required=True, help="library file (SQLite)")
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default: %(default)s)")
-    serve.add_argument("--port", type=int, default=8000, help="port (default: %(default)s)")
+    serve.add_argument("--port", type=int, default=8000,
+                       help="port, 0 for any free port (the log says which; default: %(default)s)")
     serve.add_argument("--token-file", metavar="FILE",
                        help="bearer tokens, one per line (else PATHGRAPH_TOKEN): required by every endpoint but "
                             "GET /health")

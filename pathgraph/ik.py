@@ -42,10 +42,11 @@ from typing import Mapping
 import numpy as np
 import pinocchio as pin
 
-from ._validate import finite_number, positive_int
+from . import _validate
+from ._validate import finite_number, positive_int, positive_number
 from .errors import InfeasibleError, InputError, RobotError
 from .robot import Robot
-from .scene import quaternion_matrix
+from .scene import canonical_sign, check_quaternion_norm, quaternion_matrix
 
 __all__ = ["Pose", "solve_ik", "solve_ik_all", "frame_pose", "pose_error"]
 
@@ -107,10 +108,7 @@ class Pose:
             raise InputError(f"pose frame must be a frame name (string), got {self.frame!r}")
         position = _pose_vector(self.position, 3, "pose position", "[x, y, z]")
         quat = _pose_vector(self.quaternion, 4, "pose quaternion", "[x, y, z, w]")
-        norm = float(np.linalg.norm(quat))
-        if not norm > 1e-12:
-            raise InputError(f"pose quaternion must be non-zero (it is normalised), got {quat.tolist()}")
-        quat = quat / norm
+        quat = quat / check_quaternion_norm(float(np.linalg.norm(quat)), quat.tolist(), "pose quaternion")
         position.setflags(write=False)
         quat.setflags(write=False)
         object.__setattr__(self, "position", position)
@@ -165,21 +163,14 @@ class Pose:
         return Pose(frame, self.position, self.quaternion)
 
     # ------------------------------------------------------------- equality
-    def _canonical_quaternion(self) -> tuple:
-        q = self.quaternion
-        for c in (q[3], q[0], q[1], q[2]):
-            if c != 0.0:
-                return tuple((-q if c < 0 else q).tolist())
-        return tuple(q.tolist())      # pragma: no cover - a unit quaternion has a non-zero entry
-
     def __eq__(self, other) -> bool:
         if not isinstance(other, Pose):
             return NotImplemented
         return (self.frame == other.frame and np.array_equal(self.position, other.position)
-                and self._canonical_quaternion() == other._canonical_quaternion())
+                and canonical_sign(self.quaternion) == canonical_sign(other.quaternion))
 
     def __hash__(self) -> int:
-        return hash((self.frame, tuple(self.position.tolist()), self._canonical_quaternion()))
+        return hash((self.frame, tuple(self.position.tolist()), canonical_sign(self.quaternion)))
 
     def __repr__(self) -> str:
         p = ", ".join(f"{v:.6g}" for v in self.position)
@@ -205,14 +196,9 @@ def _as_pose(pose) -> Pose:
                      f"got {type(pose).__name__}")
 
 
-def _check_robot(robot) -> None:
-    if not isinstance(robot, Robot):
-        raise InputError(f"robot must be a pathgraph Robot, got {type(robot).__name__}")
-
-
 def frame_pose(robot: Robot, q, frame: str | None = None) -> Pose:
     """The pose of ``frame`` (default the robot's ee_frame) at configuration ``q`` (forward kinematics)."""
-    _check_robot(robot)
+    _validate.robot(robot)
     name, fid = _frame_id(robot, frame)
     q = robot.check_configuration(q)
     data = robot.model.createData()
@@ -222,7 +208,7 @@ def frame_pose(robot: Robot, q, frame: str | None = None) -> Pose:
 
 def pose_error(robot: Robot, q, pose) -> tuple[float, float]:
     """(position error in m, rotation error in rad) of ``pose.frame`` at ``q`` with respect to ``pose``."""
-    _check_robot(robot)
+    _validate.robot(robot)
     pose = _as_pose(pose)
     _, fid = _frame_id(robot, pose.frame)
     q = robot.check_configuration(q)
@@ -230,13 +216,6 @@ def pose_error(robot: Robot, q, pose) -> tuple[float, float]:
     pin.framesForwardKinematics(robot.model, data, q)
     iMd = data.oMf[fid].actInv(pose.to_se3())
     return float(np.linalg.norm(iMd.translation)), float(np.linalg.norm(pin.log3(iMd.rotation)))
-
-
-def _positive_float(value, name: str) -> float:
-    x = finite_number(value, name)
-    if x <= 0:
-        raise InputError(f"{name} must be positive, got {x}")
-    return x
 
 
 def _seed_box(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
@@ -375,13 +354,13 @@ class _Problem:
 
     def __init__(self, robot, pose, seeds, n_seeds, checker, tol_position, tol_rotation, max_iter,
                  rng_seed):
-        _check_robot(robot)
+        _validate.robot(robot)
         self.robot = robot
         self.pose = _as_pose(pose)
         self.frame, self.fid = _frame_id(robot, self.pose.frame)
         self.n_seeds = positive_int(n_seeds, "n_seeds")
-        self.tol_p = _positive_float(tol_position, "tol_position")
-        self.tol_r = _positive_float(tol_rotation, "tol_rotation")
+        self.tol_p = positive_number(tol_position, "tol_position")
+        self.tol_r = positive_number(tol_rotation, "tol_rotation")
         self.max_iter = positive_int(max_iter, "max_iter")
         if checker is not None:
             if not callable(getattr(checker, "is_valid", None)):
@@ -531,7 +510,7 @@ def solve_ik_all(robot: Robot, pose, seeds=None, n_seeds: int = 16, checker=None
     a valid configuration (no InfeasibleError).
     """
     p = _Problem(robot, pose, seeds, n_seeds, checker, tol_position, tol_rotation, max_iter, rng_seed)
-    tol = _positive_float(distinct_tol, "distinct_tol")
+    tol = positive_number(distinct_tol, "distinct_tol")
     count = max(0, p.n_seeds - p.given.shape[0])
     Q0 = p.given if count == 0 else np.concatenate([p.given, p.random_seeds(count)])
     p.run(Q0)
