@@ -8,6 +8,7 @@ over primitive endpoints) against the all-pairs comparison it replaces, in the s
 build in this process (its kernels use every core), in 1 worker process and in 2 worker processes. Goals (issue 4): 10,000 primitives in <= 120 s on 2 cores;
 switch detection close to P log P; 2 workers >= 1.7x one.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,8 +30,12 @@ from pathgraph.library import LibraryData  # noqa: E402
 
 def endpoints(lib: LibraryData):
     P = lib.primitives
-    return (np.array([p(0.0) for p in P]), np.array([p(1.0) for p in P]),
-            np.array([p(0.0, 1) for p in P]), np.array([p(1.0, 1) for p in P]))
+    return (
+        np.array([p(0.0) for p in P]),
+        np.array([p(1.0) for p in P]),
+        np.array([p(0.0, 1) for p in P]),
+        np.array([p(1.0, 1) for p in P]),
+    )
 
 
 def all_pairs(starts, ends, tol=1e-9) -> int:
@@ -38,15 +43,15 @@ def all_pairs(starts, ends, tol=1e-9) -> int:
     n = 0
     for a in range(len(ends)):
         n += int(np.count_nonzero(np.linalg.norm(starts - ends[a], axis=1) <= tol)) - int(
-            np.linalg.norm(starts[a] - ends[a]) <= tol)
+            np.linalg.norm(starts[a] - ends[a]) <= tol
+        )
     return n
 
 
 def timed_build(robot, size: int, workers: int, folder: str, tag: str = "", in_process: bool = True):
     out = os.path.join(folder, f"lib_{size}_{workers}{tag}.db")
     t = time.perf_counter()
-    summary = build_library(robot, out, BuildOptions(primitives=size, seed=1), workers=workers,
-                            in_process=in_process)
+    summary = build_library(robot, out, BuildOptions(primitives=size, seed=1), workers=workers, in_process=in_process)
     return time.perf_counter() - t, summary, out
 
 
@@ -57,10 +62,12 @@ def main() -> None:
     args = ap.parse_args()
     robot = pg.Robot.from_example("panda")
     with tempfile.TemporaryDirectory() as folder:
-        timed_build(robot, 50, 1, folder)                       # compile numba kernels, warm caches
-        print(f"{'P':>6} {'build s':>8} {'roadmap':>8} {'collision':>9} {'reach-avoid':>11} {'switches':>8} "
-              f"{'kd-tree ms':>10} {'all-pairs ms':>12} {'ratio':>6} {'kd/(P log P) us':>15} {'at speed':>8} "
-              f"{'stop-only':>9}")
+        timed_build(robot, 50, 1, folder)  # compile numba kernels, warm caches
+        print(
+            f"{'P':>6} {'build s':>8} {'roadmap':>8} {'collision':>9} {'reach-avoid':>11} {'switches':>8} "
+            f"{'kd-tree ms':>10} {'all-pairs ms':>12} {'ratio':>6} {'kd/(P log P) us':>15} {'at speed':>8} "
+            f"{'stop-only':>9}"
+        )
         for size in args.sizes:
             seconds, summary, out = timed_build(robot, size, 1, folder)
             lib = LibraryData.open(out)
@@ -74,10 +81,13 @@ def main() -> None:
             assert brute == len(found), (brute, len(found))
             tm = summary.timings
             p = summary.primitives
-            print(f"{p:>6} {seconds:>8.1f} {tm['roadmap']:>8.1f} {tm['collision']:>9.1f} {tm['reach_avoid']:>11.1f} "
-                  f"{tm['switches']:>8.2f} {1e3 * kd:>10.1f} {1e3 * ap_t:>12.1f} {ap_t / kd:>5.1f}x "
-                  f"{1e6 * kd / (p * math.log(p)):>15.3f} {summary.switches['at_speed']:>8} "
-                  f"{summary.switches['stop_only']:>9}", flush=True)
+            print(
+                f"{p:>6} {seconds:>8.1f} {tm['roadmap']:>8.1f} {tm['collision']:>9.1f} {tm['reach_avoid']:>11.1f} "
+                f"{tm['switches']:>8.2f} {1e3 * kd:>10.1f} {1e3 * ap_t:>12.1f} {ap_t / kd:>5.1f}x "
+                f"{1e6 * kd / (p * math.log(p)):>15.3f} {summary.switches['at_speed']:>8} "
+                f"{summary.switches['stop_only']:>9}",
+                flush=True,
+            )
             if size == max(args.sizes):
                 status = "met" if seconds <= 120 else "NOT met"
                 print(f"goal: {p} primitives in <= 120 s: {seconds:.1f} s, {status}")
@@ -85,10 +95,14 @@ def main() -> None:
         one, s1, _ = timed_build(robot, args.workers_size, 1, folder, "-one", in_process=False)
         two, s2, _ = timed_build(robot, args.workers_size, 2, folder, "-two")
         assert s0.digest == s1.digest == s2.digest
-        print(f"workers ({args.workers_size} primitives, same digest for all three): this process (kernels on "
-              f"every core) {here:.1f} s; 1 worker process {one:.1f} s; 2 worker processes {two:.1f} s")
-        print(f"speedup 2 workers / 1 worker {one / two:.2f}x (goal >= 1.7x: "
-              f"{'met' if one / two >= 1.7 else 'NOT met'}); 2 workers / this process {here / two:.2f}x")
+        print(
+            f"workers ({args.workers_size} primitives, same digest for all three): this process (kernels on "
+            f"every core) {here:.1f} s; 1 worker process {one:.1f} s; 2 worker processes {two:.1f} s"
+        )
+        print(
+            f"speedup 2 workers / 1 worker {one / two:.2f}x (goal >= 1.7x: "
+            f"{'met' if one / two >= 1.7 else 'NOT met'}); 2 workers / this process {here / two:.2f}x"
+        )
 
 
 if __name__ == "__main__":

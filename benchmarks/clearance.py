@@ -22,6 +22,7 @@ min clearances proven, the plans' certificate guarantee, and the FCL count.
     python benchmarks/clearance.py                       # 50 plans (17/17/16 over the three families)
     python benchmarks/clearance.py --plans 9 --repeat 1  # quick look
 """
+
 from __future__ import annotations
 
 import argparse
@@ -68,9 +69,13 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--timeout", type=float, default=1.0)
     ap.add_argument("--cache", default=CACHE, help="folder of the workcell libraries (read only; copied)")
-    ap.add_argument("--primitives", type=int, default=300,
-                    help="library primitives checked whole in one test scene per family (the build's and the "
-                         "query-time check), sampled vs continuous; 0 skips")
+    ap.add_argument(
+        "--primitives",
+        type=int,
+        default=300,
+        help="library primitives checked whole in one test scene per family (the build's and the "
+        "query-time check), sampled vs continuous; 0 skips",
+    )
     args = ap.parse_args(argv)
     robot = mbm_robot(DATA)
     families = args.families.split(",")
@@ -84,11 +89,11 @@ def main(argv=None) -> int:
             shutil.copy(src, lib_path)
             lib = pg.Library.open(lib_path, robot=robot)
             problems = load_problems(os.path.join(DATA, "panda", family), robot.joint_names)
-            problems = problems[args.first - 1:]
+            problems = problems[args.first - 1 :]
             if args.primitives:
-                prims = lib.data.primitives[:args.primitives]
+                prims = lib.data.primitives[: args.primitives]
                 checker = make_checker(robot, problems[10].scene)
-                for x in prims[:20]:                             # warm
+                for x in prims[:20]:  # warm
                     checker.path_valid(x, 0.02), checker.path_clearance(x)
                 t = time.perf_counter()
                 samp_ok = np.array([checker.path_valid(x, 0.02) for x in prims])
@@ -97,11 +102,13 @@ def main(argv=None) -> int:
                 cont = [checker.path_clearance(x) for x in prims]
                 t_cont = time.perf_counter() - t
                 cont_ok = np.array([c.certified for c in cont])
-                print(f"{family:>22} primitives: {len(prims)} in scene {problems[10].name} | sampled 0.02 rad "
-                      f"{t_samp * 1e3:.0f} ms ({samp_ok.sum()} valid) | continuous {t_cont * 1e3:.0f} ms "
-                      f"({cont_ok.sum()} certified) = {t_cont / t_samp:.2f}x | valid, not certified "
-                      f"{int((samp_ok & ~cont_ok).sum())}; certified, sampled-invalid {int((cont_ok & ~samp_ok).sum())}",
-                      flush=True)
+                print(
+                    f"{family:>22} primitives: {len(prims)} in scene {problems[10].name} | sampled 0.02 rad "
+                    f"{t_samp * 1e3:.0f} ms ({samp_ok.sum()} valid) | continuous {t_cont * 1e3:.0f} ms "
+                    f"({cont_ok.sum()} certified) = {t_cont / t_samp:.2f}x | valid, not certified "
+                    f"{int((samp_ok & ~cont_ok).sum())}; certified, sampled-invalid {int((cont_ok & ~samp_ok).sum())}",
+                    flush=True,
+                )
             got = 0
             for p in problems:
                 if got >= want:
@@ -115,37 +122,59 @@ def main(argv=None) -> int:
                 pcs = pieces_of(plan)
                 cont = lambda: [checker.path_clearance(path, a, b) for path, a, b in pcs]  # noqa: E731
                 samp = lambda: [checker.path_valid(SubPath(path, a, b), 0.02) for path, a, b in pcs]  # noqa: E731
-                cont(), samp()                                   # warm: margin managers, pools
+                cont(), samp()  # warm: margin managers, pools
                 c_res, t_c = best_of(cont, args.repeat)
                 s_res, t_s = best_of(samp, args.repeat)
-                cert_kw = dict(checker=checker, start=p.start, goal=p.goal, start_velocity=np.zeros(robot.dof),
-                               goal_velocity=np.zeros(robot.dof), samples=plan.trajectory)
+                cert_kw = dict(
+                    checker=checker,
+                    start=p.start,
+                    goal=p.goal,
+                    start_velocity=np.zeros(robot.dof),
+                    goal_velocity=np.zeros(robot.dof),
+                    samples=plan.trajectory,
+                )
                 motion = plan.motion
                 vc, t_vc = best_of(lambda: pg.verify(robot, motion, collision="continuous", **cert_kw), args.repeat)
-                vs, t_vs = best_of(lambda: pg.verify(robot, motion, collision="sampled", resolution=0.02,
-                                                     **cert_kw), args.repeat)
+                vs, t_vs = best_of(
+                    lambda: pg.verify(robot, motion, collision="sampled", resolution=0.02, **cert_kw), args.repeat
+                )
                 n_s = sum(checker.path_samples(SubPath(path, a, b), 0.02).size for path, a, b in pcs)
                 fcl = FclChecker(robot, p.scene)
                 dense = [fcl.valid_many(fcl._samples(SubPath(path, a, b), 0.002)[1]) for path, a, b in pcs]
                 fcl_bad = not all(d.all() for d in dense)
                 clear = [c.min_clearance for c in c_res if c.min_clearance is not None]
-                rows.append({"family": family, "cert": bool(all(c.certified for c in c_res)),
-                             "samp": bool(all(s_res)), "t_c": t_c, "t_s": t_s,
-                             "q_c": sum(c.queries for c in c_res), "q_s": n_s,
-                             "clear": min(clear) if clear else float("nan"), "fcl_bad": fcl_bad,
-                             "guarantee": plan.certificate.collision_guarantee if plan.certificate else None,
-                             "method": plan.method, "pieces": len(pcs),
-                             "dense": int(sum(d.size for d in dense)), "t_vc": t_vc, "t_vs": t_vs,
-                             "vq_c": vc.collision_checks, "vq_s": vs.collision_checks,
-                             "v_ok": (vc.passed, vs.passed)})
+                rows.append(
+                    {
+                        "family": family,
+                        "cert": bool(all(c.certified for c in c_res)),
+                        "samp": bool(all(s_res)),
+                        "t_c": t_c,
+                        "t_s": t_s,
+                        "q_c": sum(c.queries for c in c_res),
+                        "q_s": n_s,
+                        "clear": min(clear) if clear else float("nan"),
+                        "fcl_bad": fcl_bad,
+                        "guarantee": plan.certificate.collision_guarantee if plan.certificate else None,
+                        "method": plan.method,
+                        "pieces": len(pcs),
+                        "dense": int(sum(d.size for d in dense)),
+                        "t_vc": t_vc,
+                        "t_vs": t_vs,
+                        "vq_c": vc.collision_checks,
+                        "vq_s": vs.collision_checks,
+                        "v_ok": (vc.passed, vs.passed),
+                    }
+                )
                 r = rows[-1]
-                print(f"{family:>22} {p.name if hasattr(p, 'name') else '':>12} {r['method']:>24} "
-                      f"pieces {r['pieces']:3d} cont {t_c * 1e3:7.2f} ms {r['q_c']:6d} q | sampled "
-                      f"{t_s * 1e3:7.2f} ms {r['q_s']:6d} q | ratio t {t_c / t_s:5.2f} q {r['q_c'] / r['q_s']:5.2f}"
-                      f" | clear >= {r['clear'] * 1e3:7.3f} mm | cert {r['cert']} samp {r['samp']} "
-                      f"| verify cont {t_vc * 1e3:6.1f} ms ({r['vq_c']} q) sampled {t_vs * 1e3:6.1f} ms "
-                      f"({r['vq_s']} q) passed {r['v_ok']} | fcl dense {r['dense']} {'COLLIDES' if fcl_bad else 'free'} | {r['guarantee']}",
-                      flush=True)
+                print(
+                    f"{family:>22} {p.name if hasattr(p, 'name') else '':>12} {r['method']:>24} "
+                    f"pieces {r['pieces']:3d} cont {t_c * 1e3:7.2f} ms {r['q_c']:6d} q | sampled "
+                    f"{t_s * 1e3:7.2f} ms {r['q_s']:6d} q | ratio t {t_c / t_s:5.2f} q {r['q_c'] / r['q_s']:5.2f}"
+                    f" | clear >= {r['clear'] * 1e3:7.3f} mm | cert {r['cert']} samp {r['samp']} "
+                    f"| verify cont {t_vc * 1e3:6.1f} ms ({r['vq_c']} q) sampled {t_vs * 1e3:6.1f} ms "
+                    f"({r['vq_s']} q) passed {r['v_ok']} | fcl dense {r['dense']} {'COLLIDES' if fcl_bad else 'free'} | {r['guarantee']}",
+                    flush=True,
+                )
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     if not rows:
@@ -158,22 +187,30 @@ def main(argv=None) -> int:
             continue
         tc, ts = np.array([r["t_c"] for r in sel]), np.array([r["t_s"] for r in sel])
         qc, qs = np.array([r["q_c"] for r in sel]), np.array([r["q_s"] for r in sel])
-        print(f"{fam:>22}: {len(sel)} plans | time cont/sampled: total {tc.sum() * 1e3:.1f} / {ts.sum() * 1e3:.1f} ms "
-              f"= {tc.sum() / ts.sum():.2f}, median per plan {np.median(tc / ts):.2f} | queries cont/sampled: total "
-              f"{qc.sum()} / {qs.sum()} = {qc.sum() / qs.sum():.2f}, median {np.median(qc / qs):.2f} | min clearance "
-              f"proven: min {np.nanmin([r['clear'] for r in sel]) * 1e3:.3f} mm, median "
-              f"{np.nanmedian([r['clear'] for r in sel]) * 1e3:.2f} mm | certified {sum(r['cert'] for r in sel)}"
-              f"/{len(sel)}, sampled-valid {sum(r['samp'] for r in sel)}/{len(sel)}")
+        print(
+            f"{fam:>22}: {len(sel)} plans | time cont/sampled: total {tc.sum() * 1e3:.1f} / {ts.sum() * 1e3:.1f} ms "
+            f"= {tc.sum() / ts.sum():.2f}, median per plan {np.median(tc / ts):.2f} | queries cont/sampled: total "
+            f"{qc.sum()} / {qs.sum()} = {qc.sum() / qs.sum():.2f}, median {np.median(qc / qs):.2f} | min clearance "
+            f"proven: min {np.nanmin([r['clear'] for r in sel]) * 1e3:.3f} mm, median "
+            f"{np.nanmedian([r['clear'] for r in sel]) * 1e3:.2f} mm | certified {sum(r['cert'] for r in sel)}"
+            f"/{len(sel)}, sampled-valid {sum(r['samp'] for r in sel)}/{len(sel)}"
+        )
     tc, ts = np.array([r["t_vc"] for r in rows]), np.array([r["t_vs"] for r in rows])
     qc, qs = np.array([r["vq_c"] for r in rows]), np.array([r["vq_s"] for r in rows])
-    print(f"{'verify (whole cert.)':>22}: {len(rows)} plans | time continuous/sampled(0.02 rad): total "
-          f"{tc.sum() * 1e3:.1f} / {ts.sum() * 1e3:.1f} ms = {tc.sum() / ts.sum():.2f}, median per plan "
-          f"{np.median(tc / ts):.2f} | collision queries {qc.sum()} / {qs.sum()} = {qc.sum() / qs.sum():.2f} | "
-          f"passed continuous {sum(r['v_ok'][0] for r in rows)}, sampled {sum(r['v_ok'][1] for r in rows)}")
-    print(f"plans found in collision by the 0.002 rad dense FCL re-check: {sum(r['fcl_bad'] for r in rows)} "
-          f"of {len(rows)}")
-    print(f"plan certificates' collision_guarantee: "
-          f"{ {g: sum(r['guarantee'] == g for r in rows) for g in set(r['guarantee'] for r in rows)} }")
+    print(
+        f"{'verify (whole cert.)':>22}: {len(rows)} plans | time continuous/sampled(0.02 rad): total "
+        f"{tc.sum() * 1e3:.1f} / {ts.sum() * 1e3:.1f} ms = {tc.sum() / ts.sum():.2f}, median per plan "
+        f"{np.median(tc / ts):.2f} | collision queries {qc.sum()} / {qs.sum()} = {qc.sum() / qs.sum():.2f} | "
+        f"passed continuous {sum(r['v_ok'][0] for r in rows)}, sampled {sum(r['v_ok'][1] for r in rows)}"
+    )
+    print(
+        f"plans found in collision by the 0.002 rad dense FCL re-check: {sum(r['fcl_bad'] for r in rows)} "
+        f"of {len(rows)}"
+    )
+    print(
+        f"plan certificates' collision_guarantee: "
+        f"{ {g: sum(r['guarantee'] == g for r in rows) for g in set(r['guarantee'] for r in rows)} }"
+    )
     return 0
 
 

@@ -21,6 +21,7 @@ Run (about 30 s on 2 cores; ``--quick`` about 8 s)::
 
 Run it on an idle machine: a warning is printed when other processes took CPU during the run.
 """
+
 from __future__ import annotations
 
 import os
@@ -46,8 +47,15 @@ import pathgraph as pg  # noqa: E402
 from pathgraph.collision import CoalChecker, FclChecker  # noqa: E402
 from pathgraph.scene import Scene  # noqa: E402
 
-MBM = next((d for d in (FsPath(__file__).resolve().parents[2] / "shared", FsPath("/work/shared")) if d.is_dir()),
-           FsPath("../shared")) / "data" / "motionbenchmaker" / "panda"   # shared/ beside the checkout
+MBM = (
+    next(
+        (d for d in (FsPath(__file__).resolve().parents[2] / "shared", FsPath("/work/shared")) if d.is_dir()),
+        FsPath("../shared"),
+    )
+    / "data"
+    / "motionbenchmaker"
+    / "panda"
+)  # shared/ beside the checkout
 SCENES = [("table_pick_panda", 1), ("box_panda", 1), ("bookshelf_small_panda", 1)]
 SERIAL = ("coal", "coal-pairs", "fcl")
 
@@ -94,8 +102,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     robot = pg.Robot.from_example("panda")
     rng = np.random.default_rng(args.seed)
     Q = rng.uniform(robot.position_lower, robot.position_upper, size=(n, robot.dof))
-    scenes = [(f"{fam}/scene{k:04d}", Scene.from_file(MBM / fam / f"scene{k:04d}.yaml")) for fam, k in SCENES
-              if (MBM / fam).is_dir()]
+    scenes = [
+        (f"{fam}/scene{k:04d}", Scene.from_file(MBM / fam / f"scene{k:04d}.yaml"))
+        for fam, k in SCENES
+        if (MBM / fam).is_dir()
+    ]
     scenes.append(("no obstacles", Scene.empty()))
 
     cpu_start = busy_cpu_seconds()
@@ -103,19 +114,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = []
     checkers = {}
     for label, scene in scenes:
-        c = {"coal": CoalChecker(robot, scene, threads=1),
-             "coal-pairs": CoalChecker(robot, scene, broadphase=False, threads=1),
-             "fcl": FclChecker(robot, scene)}
+        c = {
+            "coal": CoalChecker(robot, scene, threads=1),
+            "coal-pairs": CoalChecker(robot, scene, broadphase=False, threads=1),
+            "fcl": FclChecker(robot, scene),
+        }
         checkers[label] = c
-        for ch in c.values():                      # warm-up
+        for ch in c.values():  # warm-up
             for q in Q[:50]:
                 ch.is_valid(q)
         res = {name: time_serial(ch, Q, repeats) for name, ch in c.items()}
         invalid = 1.0 - res["coal"][1].mean()
         disagree = int(np.sum(res["coal"][1] != res["fcl"][1]) + np.sum(res["coal"][1] != res["coal-pairs"][1]))
-        rows.append({"scene": label, "obstacles": len(scene), "pairs": len(c["coal"].pairs),
-                     "invalid_fraction": invalid, "disagreements": disagree,
-                     **{f"{name}_us": res[name][0] * 1e6 for name in SERIAL}})
+        rows.append(
+            {
+                "scene": label,
+                "obstacles": len(scene),
+                "pairs": len(c["coal"].pairs),
+                "invalid_fraction": invalid,
+                "disagreements": disagree,
+                **{f"{name}_us": res[name][0] * 1e6 for name in SERIAL},
+            }
+        )
     for row, (label, scene) in zip(rows, scenes):  # pooled batches last
         pooled = CoalChecker(robot, scene)
         pooled.valid_many(Q[:200])
@@ -125,33 +145,58 @@ def main(argv: Sequence[str] | None = None) -> int:
         row["disagreements"] += int(np.sum(verdicts != checkers[label]["coal"].valid_many(Q)))
     wall = time.perf_counter() - wall_start
 
-    head = (f"{'scene':34} {'obst':>4} {'pairs':>5} {'invalid':>7}  {'coal':>8} {'coal-pairs':>10} {'fcl':>8}"
-            f"  {'fcl/coal':>8}  {'coal-pool':>9}  {'disagree':>8}")
-    print(f"Panda, {n} uniform random configurations (seed {args.seed}), median of {repeats} passes, "
-          f"microseconds per configuration (is_valid)\n")
+    head = (
+        f"{'scene':34} {'obst':>4} {'pairs':>5} {'invalid':>7}  {'coal':>8} {'coal-pairs':>10} {'fcl':>8}"
+        f"  {'fcl/coal':>8}  {'coal-pool':>9}  {'disagree':>8}"
+    )
+    print(
+        f"Panda, {n} uniform random configurations (seed {args.seed}), median of {repeats} passes, "
+        f"microseconds per configuration (is_valid)\n"
+    )
     print(head)
     print("-" * len(head))
     for r in rows:
         ratio = r["fcl_us"] / r["coal_us"]
         r["ratio_fcl_over_coal"] = ratio
-        print(f"{r['scene']:34} {r['obstacles']:>4} {r['pairs']:>5} {100 * r['invalid_fraction']:6.1f}%  "
-              f"{r['coal_us']:8.1f} {r['coal-pairs_us']:10.1f} {r['fcl_us']:8.1f}  {ratio:7.1f}x  "
-              f"{r['coal-pool_us']:9.1f}  {r['disagreements']:>8}")
+        print(
+            f"{r['scene']:34} {r['obstacles']:>4} {r['pairs']:>5} {100 * r['invalid_fraction']:6.1f}%  "
+            f"{r['coal_us']:8.1f} {r['coal-pairs_us']:10.1f} {r['fcl_us']:8.1f}  {ratio:7.1f}x  "
+            f"{r['coal-pool_us']:9.1f}  {r['disagreements']:>8}"
+        )
     ratios = [r["ratio_fcl_over_coal"] for r in rows]
-    print(f"\nfcl / coal: median {statistics.median(ratios):.1f}x (range {min(ratios):.1f}x - {max(ratios):.1f}x); "
-          f"coal-pool on {rows[0]['coal-pool_threads']} threads")
+    print(
+        f"\nfcl / coal: median {statistics.median(ratios):.1f}x (range {min(ratios):.1f}x - {max(ratios):.1f}x); "
+        f"coal-pool on {rows[0]['coal-pool_threads']} threads"
+    )
     total_dis = sum(r["disagreements"] for r in rows)
-    print(f"verdicts: {'all identical' if total_dis == 0 else f'{total_dis} DISAGREEMENTS'} "
-          f"({n} configurations x {len(rows)} scenes, coal vs coal-pairs vs fcl vs coal-pool)")
+    print(
+        f"verdicts: {'all identical' if total_dis == 0 else f'{total_dis} DISAGREEMENTS'} "
+        f"({n} configurations x {len(rows)} scenes, coal vs coal-pairs vs fcl vs coal-pool)"
+    )
     warning = contention_warning(cpu_start, wall)
     if warning:
         print("\n" + warning)
     if args.json:
-        info = {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count(),
-                "pinocchio": pin.__version__, "pathgraph": pg.__version__}
+        info = {
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "pinocchio": pin.__version__,
+            "pathgraph": pg.__version__,
+        }
         with open(args.json, "w") as fh:
-            json.dump({"n": n, "repeats": repeats, "seed": args.seed, "rows": rows, "machine": info,
-                       "contention_warning": warning}, fh, indent=1)
+            json.dump(
+                {
+                    "n": n,
+                    "repeats": repeats,
+                    "seed": args.seed,
+                    "rows": rows,
+                    "machine": info,
+                    "contention_warning": warning,
+                },
+                fh,
+                indent=1,
+            )
     return 0 if total_dis == 0 else 1
 
 

@@ -20,6 +20,7 @@ the dataset URDF's torque and velocity limits). Libraries come from ``benchmarks
     python benchmarks/latency.py                     # 25 instances per family, 100 free queries
     python benchmarks/latency.py --problems 5 --free 20
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,8 +47,15 @@ from query_vs_rrtconnect import free_problems  # noqa: E402
 from workcell import CACHE, FAMILIES, build, in_range, ms, parse_range, pct  # noqa: E402
 
 STAGES = ("resolve", "attach", "search", "time", "certify", "fallback", "other")
-GOALS = {"free_p50": 0.002, "free_p99": 0.010, "scene_p50": 0.005, "scene_p99": 0.030, "cold_p50": 0.020,
-         "prepare_10k": 0.050, "retarget_p50": 0.005}
+GOALS = {
+    "free_p50": 0.002,
+    "free_p99": 0.010,
+    "scene_p50": 0.005,
+    "scene_p99": 0.030,
+    "cold_p50": 0.020,
+    "prepare_10k": 0.050,
+    "retarget_p50": 0.005,
+}
 
 
 def met(value: float, goal: float) -> str:
@@ -83,10 +91,12 @@ def certificate_costs(robot, plan, scene, resolution: float) -> dict:
     for mode in ("continuous", "sampled"):
         t = time.perf_counter()
         cert = verify(robot, plan.motion, checker=checker, resolution=resolution, collision=mode)
-        out[mode] = {"seconds": time.perf_counter() - t, "queries": cert.collision_checks,
-                     "passed": bool(cert.checks.get("collision", {}).get("passed", cert.passed))}
-    dense = verify(robot, plan.motion, checker=make_checker(robot, scene, "fcl"), resolution=0.002,
-                   collision="sampled")
+        out[mode] = {
+            "seconds": time.perf_counter() - t,
+            "queries": cert.collision_checks,
+            "passed": bool(cert.checks.get("collision", {}).get("passed", cert.passed)),
+        }
+    dense = verify(robot, plan.motion, checker=make_checker(robot, scene, "fcl"), resolution=0.002, collision="sampled")
     out["dense_fcl_collision_free"] = bool(dense.checks.get("collision", {}).get("passed", False))
     return out
 
@@ -108,6 +118,7 @@ def prepare_index(lib, scene) -> dict:
     v = fresh.planner.verdicts(fresh.planner.scene(scene))
     if v is not None:
         from pathgraph.sweep import UNCERTAIN
+
         valid = fresh.planner.validity(fresh.planner.scene(scene))
         unc = np.flatnonzero(v == UNCERTAIN)
         out["uncertain_free"] = int(sum(valid[int(p)] for p in unc))
@@ -145,22 +156,26 @@ def main() -> None:
     b = build(robot, path, BuildOptions(primitives=5000, seed=1), urdf, 1)
     print(f"robot-level library {path}: {b['primitives']} primitives ({b['status']})", flush=True)
     lib = pg.Library.open(path, robot=robot)
-    lib.plan(q0, q1)                                         # the JIT and the pools
+    lib.plan(q0, q1)  # the JIT and the pools
     probs = free_problems(robot, args.free, seed=7)
     for p in probs:
         plan, wall, err = ask(lib, p.start, p.goal, None, timeout=args.timeout)
         results["free"].append(row(plan, wall, problem=p.name, error=err))
-    print(f"free: {sum(r['ok'] for r in results['free'])}/{len(probs)} ok, p50 "
-          f"{ms(pct([r['latency'] for r in results['free']], 50))} ms", flush=True)
+    print(
+        f"free: {sum(r['ok'] for r in results['free'])}/{len(probs)} ok, p50 "
+        f"{ms(pct([r['latency'] for r in results['free']], 50))} ms",
+        flush=True,
+    )
     free_lib = lib
 
     # ---------------------------------------------------------------- MotionBenchMaker scenes
     for fam in [f for f in args.families.split(",") if f]:
         all_probs = load_problems(os.path.join(root, "panda", fam), robot.joint_names)
-        train, test = in_range(all_probs, (1, 50)), in_range(all_probs, test_range)[:args.problems]
+        train, test = in_range(all_probs, (1, 50)), in_range(all_probs, test_range)[: args.problems]
         path = os.path.join(CACHE, f"workcell-{fam}-5000-0001-0050.db")
-        opts = BuildOptions(primitives=5000, seed=1, scenes=[p.scene for p in train],
-                            tasks=[Task(p.start, p.goal) for p in train])
+        opts = BuildOptions(
+            primitives=5000, seed=1, scenes=[p.scene for p in train], tasks=[Task(p.start, p.goal) for p in train]
+        )
         b = build(robot, path, opts, urdf, 1)
         print(f"{fam}: workcell library {path}: {b['primitives']} primitives ({b['status']})", flush=True)
         lib = pg.Library.open(path, robot=robot)
@@ -174,9 +189,11 @@ def main() -> None:
             goal = p.goal + 1e-4 * np.sign(0.5 * (robot.position_lower + robot.position_upper) - p.goal)
             plan, wall, err = ask(lib, p.start, goal, p.scene, timeout=args.timeout)
             results["warm"].append(row(plan, wall, problem=p.name, family=fam, error=err))
-            line = (f"  {p.name}: cold {'ok' if results['cold'][-1]['ok'] else 'FAIL'} "
-                    f"{results['cold'][-1]['latency'] * 1e3:7.1f} ms; warm "
-                    f"{plan.method if plan is not None and plan.ok else 'FAIL'} {wall * 1e3:7.1f} ms")
+            line = (
+                f"  {p.name}: cold {'ok' if results['cold'][-1]['ok'] else 'FAIL'} "
+                f"{results['cold'][-1]['latency'] * 1e3:7.1f} ms; warm "
+                f"{plan.method if plan is not None and plan.ok else 'FAIL'} {wall * 1e3:7.1f} ms"
+            )
             if plan is not None and plan.ok:
                 other = test[(i + 1) % len(test)].goal
                 if make_checker(robot, p.scene).is_valid(other) and np.max(np.abs(other - goal)) > 1e-6:
@@ -192,13 +209,17 @@ def main() -> None:
                     results["certificates"].append({"problem": p.name, **c})
             print(line, flush=True)
         del lib
-    if not args.no_certificates:                  # free-space plans too
+    if not args.no_certificates:  # free-space plans too
         for r, p in list(zip(results["free"], probs))[:20]:
             if r["ok"]:
                 plan = free_lib.plan(p.start, p.goal, timeout=args.timeout)
                 if plan.ok:
-                    results["certificates"].append({"problem": p.name, **certificate_costs(
-                        robot, plan, pg.Scene.empty(), free_lib.planner.resolution)})
+                    results["certificates"].append(
+                        {
+                            "problem": p.name,
+                            **certificate_costs(robot, plan, pg.Scene.empty(), free_lib.planner.resolution),
+                        }
+                    )
     wall = time.perf_counter() - wall0
     report(results)
     warn = contention_warning(cpu0, wall)
@@ -217,49 +238,69 @@ def report(R: dict) -> None:
     print()
     print("| measure | value | goal | |")
     print("|---|---|---|---|")
-    print(f"| warm query, no obstacles, 5,000-primitive library (p50 / p99; {n['free'][0]}/{n['free'][1]} ok) | "
-          f"{ms(pct(lat['free'], 50))} / {ms(pct(lat['free'], 99))} ms | ≤ 2 / ≤ 10 ms | "
-          f"{met(pct(lat['free'], 50), GOALS['free_p50'])} / {met(pct(lat['free'], 99), GOALS['free_p99'])} |")
-    print(f"| warm query in MotionBenchMaker scenes, workcell libraries (p50 / p99; {n['warm'][0]}/{n['warm'][1]} ok) | "
-          f"{ms(pct(lat['warm'], 50))} / {ms(pct(lat['warm'], 99))} ms | ≤ 5 / ≤ 30 ms | "
-          f"{met(pct(lat['warm'], 50), GOALS['scene_p50'])} / {met(pct(lat['warm'], 99), GOALS['scene_p99'])} |")
-    print(f"| cold query, first in a new instance (p50; {n['cold'][0]}/{n['cold'][1]} ok) | "
-          f"{ms(pct(lat['cold'], 50))} ms | ≤ 20 ms | {met(pct(lat['cold'], 50), GOALS['cold_p50'])} |")
+    print(
+        f"| warm query, no obstacles, 5,000-primitive library (p50 / p99; {n['free'][0]}/{n['free'][1]} ok) | "
+        f"{ms(pct(lat['free'], 50))} / {ms(pct(lat['free'], 99))} ms | ≤ 2 / ≤ 10 ms | "
+        f"{met(pct(lat['free'], 50), GOALS['free_p50'])} / {met(pct(lat['free'], 99), GOALS['free_p99'])} |"
+    )
+    print(
+        f"| warm query in MotionBenchMaker scenes, workcell libraries (p50 / p99; {n['warm'][0]}/{n['warm'][1]} ok) | "
+        f"{ms(pct(lat['warm'], 50))} / {ms(pct(lat['warm'], 99))} ms | ≤ 5 / ≤ 30 ms | "
+        f"{met(pct(lat['warm'], 50), GOALS['scene_p50'])} / {met(pct(lat['warm'], 99), GOALS['scene_p99'])} |"
+    )
+    print(
+        f"| cold query, first in a new instance (p50; {n['cold'][0]}/{n['cold'][1]} ok) | "
+        f"{ms(pct(lat['cold'], 50))} ms | ≤ 20 ms | {met(pct(lat['cold'], 50), GOALS['cold_p50'])} |"
+    )
     prep = [r for r in R["prepare"] if np.isfinite(r.get("index_seconds", np.nan))]
     if prep:
         per10k = [r["index_seconds"] * 10_000 / r["primitives"] for r in prep]
         exact = [r["exact_seconds"] * 10_000 / r["primitives"] for r in prep]
-        print(f"| prepare(scene, exact=False), scaled to 10,000 primitives (median of {len(prep)}; exact "
-              f"prepare {ms(float(np.median(exact)))} ms) | {ms(float(np.median(per10k)))} ms | ≤ 50 ms | "
-              f"{met(float(np.median(per10k)), GOALS['prepare_10k'])} |")
+        print(
+            f"| prepare(scene, exact=False), scaled to 10,000 primitives (median of {len(prep)}; exact "
+            f"prepare {ms(float(np.median(exact)))} ms) | {ms(float(np.median(per10k)))} ms | ≤ 50 ms | "
+            f"{met(float(np.median(per10k)), GOALS['prepare_10k'])} |"
+        )
     else:
         print("| prepare(scene, exact=False) | not available | ≤ 50 ms | NOT met |")
-    print(f"| retarget mid-motion (p50; {n['retarget'][0]}/{n['retarget'][1]} ok) | {ms(pct(lat['retarget'], 50))} ms | "
-          f"≤ 5 ms | {met(pct(lat['retarget'], 50), GOALS['retarget_p50'])} |")
+    print(
+        f"| retarget mid-motion (p50; {n['retarget'][0]}/{n['retarget'][1]} ok) | {ms(pct(lat['retarget'], 50))} ms | "
+        f"≤ 5 ms | {met(pct(lat['retarget'], 50), GOALS['retarget_p50'])} |"
+    )
     C = R["certificates"]
     both = [c for c in C if "continuous" in c and "sampled" in c]
     if both:
         ratio = float(np.median([c["continuous"]["seconds"] / c["sampled"]["seconds"] for c in both]))
         qr = float(np.median([c["continuous"]["queries"] / max(c["sampled"]["queries"], 1) for c in both]))
-        print(f"| continuous certificate / 0.02 rad sampled check, per plan (median time ratio; queries ratio "
-              f"{qr:.2f}; {len(both)} plans) | {ratio:.2f}x | ≤ 1x | {'met' if ratio <= 1.0 else 'NOT met'} |")
+        print(
+            f"| continuous certificate / 0.02 rad sampled check, per plan (median time ratio; queries ratio "
+            f"{qr:.2f}; {len(both)} plans) | {ratio:.2f}x | ≤ 1x | {'met' if ratio <= 1.0 else 'NOT met'} |"
+        )
     else:
         print("| continuous certificate vs sampled check | not available | no slower | NOT met |")
     returned = [r for k in ("free", "cold", "warm", "retarget") for r in R[k] if r["ok"]]
     if returned:
         cont = sum(r.get("guarantee") == "continuous" for r in returned)
-        print(f"| returned plans certified continuously (the rest: sampled, the proof over its query budget) | "
-              f"{cont} of {len(returned)} | all | {'met' if cont == len(returned) else 'NOT met'} |")
+        print(
+            f"| returned plans certified continuously (the rest: sampled, the proof over its query budget) | "
+            f"{cont} of {len(returned)} | all | {'met' if cont == len(returned) else 'NOT met'} |"
+        )
     if C:
         bad = sum(not c["dense_fcl_collision_free"] for c in C)
-        print(f"| returned plans a 0.002 rad dense FCL re-check finds in collision | {bad} of {len(C)} | 0 | "
-              f"{'met' if bad == 0 else 'NOT met'} |")
+        print(
+            f"| returned plans a 0.002 rad dense FCL re-check finds in collision | {bad} of {len(C)} | 0 | "
+            f"{'met' if bad == 0 else 'NOT met'} |"
+        )
     uncertain = [r["index_result"]["uncertain"] / r["primitives"] for r in prep]
     if uncertain:
-        false_unc = [r["uncertain_free"] / max(r["index_result"]["uncertain"], 1) for r in prep if "uncertain_free" in r]
-        print(f"| share of primitives the index leaves uncertain (median of {len(uncertain)} instances; of "
-              f"those, free by the exact check: {float(np.median(false_unc)):.0%}) | "
-              f"{float(np.median(uncertain)):.1%} | reported | |")
+        false_unc = [
+            r["uncertain_free"] / max(r["index_result"]["uncertain"], 1) for r in prep if "uncertain_free" in r
+        ]
+        print(
+            f"| share of primitives the index leaves uncertain (median of {len(uncertain)} instances; of "
+            f"those, free by the exact check: {float(np.median(false_unc)):.0%}) | "
+            f"{float(np.median(uncertain)):.1%} | reported | |"
+        )
     print()
     print("Median milliseconds per stage (ok queries):")
     print("| queries | " + " | ".join(STAGES) + " | total |")

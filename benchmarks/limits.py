@@ -18,6 +18,7 @@ Add a section: write ``def section(args) -> None`` that prints its figures, and 
 Usage: ``PYTHONPATH=. python benchmarks/limits.py [--paths 20] [--n-grid 200] [--problems 10] [--only SECTION]``
 (about 10 minutes on 2 cores, the first run builds a 3,000-primitive library with Franka's limits, ~2 min).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,18 +53,23 @@ def _random_spline(robot, rng, n_waypoints=4, spread=0.4):
 def _toppra_sets(robot, path, grid):
     import toppra as ta
     import toppra.constraint as tc
+
     data = robot.model.createData()
-    cons = [tc.JointVelocityConstraint(np.stack([-robot.velocity_limit, robot.velocity_limit], 1)),
-            tc.JointTorqueConstraint(lambda q, v, a: pin.rnea(robot.model, data, q, v, a),
-                                     np.stack(robot.torque_bounds, 1), np.zeros(robot.dof))]
-    inst = ta.algorithm.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel",
-                               parametrizer="ParametrizeConstAccel")
+    cons = [
+        tc.JointVelocityConstraint(np.stack([-robot.velocity_limit, robot.velocity_limit], 1)),
+        tc.JointTorqueConstraint(
+            lambda q, v, a: pin.rnea(robot.model, data, q, v, a), np.stack(robot.torque_bounds, 1), np.zeros(robot.dof)
+        ),
+    ]
+    inst = ta.algorithm.TOPPRA(
+        cons, path, gridpoints=grid, solver_wrapper="seidel", parametrizer="ParametrizeConstAccel"
+    )
     return inst.compute_controllable_sets(0.0, 0.0)
 
 
 def _rel_diff(ours_x, ref_x, scale):
     """Largest relative difference in ṡ of two ṡ² bounds, floored at 1e-3 ``scale`` near ṡ = 0 (as the tests)."""
-    sq = lambda x: np.sqrt(np.where(np.asarray(x) < 1e-12 * scale ** 2, 0.0, x))    # noqa: E731
+    sq = lambda x: np.sqrt(np.where(np.asarray(x) < 1e-12 * scale**2, 0.0, x))  # noqa: E731
     ours, ref = sq(ours_x), sq(ref_x)
     return float(np.max(np.abs(ours - ref) / np.maximum(ref, 1e-3 * scale)))
 
@@ -84,13 +90,15 @@ def asymmetric_vs_toppra(args) -> None:
         ras = pg.reach_avoid_set(robot, path, n_grid=args.n_grid, constraints=("torque", "velocity"))
         t_ours += time.perf_counter() - t
         if np.isnan(K).any() or ras.empty:
-            skipped += 1                      # infeasible for both (gravity outside the bounds somewhere)
+            skipped += 1  # infeasible for both (gravity outside the bounds somewhere)
             continue
         scale = float(np.sqrt(K[:, 1]).max())
         worst = max(worst, _rel_diff(ras.x_upper, K[:, 1], scale), _rel_diff(ras.x_lower, K[:, 0], scale))
     n = args.paths - skipped
-    print(f"## sets with asymmetric bounds vs toppra's with the same lower/upper bounds "
-          f"({n} random Panda paths, N = {args.n_grid}, torque + velocity; {skipped} infeasible skipped)")
+    print(
+        f"## sets with asymmetric bounds vs toppra's with the same lower/upper bounds "
+        f"({n} random Panda paths, N = {args.n_grid}, torque + velocity; {skipped} infeasible skipped)"
+    )
     print(f"max relative difference in ṡ: {worst:.2e} (goal <= 1e-6): {'ok' if worst <= 1e-6 else 'FAILED'}")
     print(f"time per path: pathgraph {t_ours / args.paths * 1e3:.1f} ms, toppra {t_ref / args.paths * 1e3:.1f} ms")
 
@@ -109,9 +117,10 @@ def _robot_library(robot, name: str, primitives: int):
 def mbm_plans(args) -> None:
     """Franka-limited plans on MotionBenchMaker test problems: acceleration and jerk at 1 kHz, durations."""
     root = shared("data", "motionbenchmaker")
-    old = mbm_robot(root)                                  # as before issue 12: no acceleration or jerk limits
-    franka = old.with_limits(acceleration_limit=pg.robot.PANDA_LIMITS["acceleration_limit"],
-                             jerk_limit=pg.robot.PANDA_LIMITS["jerk_limit"])
+    old = mbm_robot(root)  # as before issue 12: no acceleration or jerk limits
+    franka = old.with_limits(
+        acceleration_limit=pg.robot.PANDA_LIMITS["acceleration_limit"], jerk_limit=pg.robot.PANDA_LIMITS["jerk_limit"]
+    )
     lib = _robot_library(franka, f"limits-robot-only-franka-{args.primitives}.db", args.primitives)
     before = _robot_library(old, f"workcell-robot-only-panda-{args.primitives}.db", args.primitives)
     rows = {"jerk-limited": [], "before": []}
@@ -119,7 +128,7 @@ def mbm_plans(args) -> None:
     t0 = time.perf_counter()
     for fam in FAMILIES:
         probs = in_range(load_problems(os.path.join(root, "panda", fam), old.joint_names), (51, 100))
-        for p in probs[:args.problems]:
+        for p in probs[: args.problems]:
             for key, L in (("jerk-limited", lib), ("before", before)):
                 try:
                     plan = L.plan(p.start, p.goal, p.scene, timeout=args.timeout)
@@ -130,20 +139,31 @@ def mbm_plans(args) -> None:
                     rows[key].append({"ok": False, "error": plan.reason})
                     continue
                 r = command_rate_ratios(franka, plan.motion)
-                rows[key].append({"ok": True, "acc": r["acceleration"]["value"], "jerk": r["jerk"]["value"],
-                                  "duration": plan.duration,
-                                  "method": plan.method, "profile": plan.pieces and type(plan.pieces[0].profile).__name__})
+                rows[key].append(
+                    {
+                        "ok": True,
+                        "acc": r["acceleration"]["value"],
+                        "jerk": r["jerk"]["value"],
+                        "duration": plan.duration,
+                        "method": plan.method,
+                        "profile": plan.pieces and type(plan.pieces[0].profile).__name__,
+                    }
+                )
                 if key == "jerk-limited":
                     ref = L.planner.route_duration(plan, profile="time-optimal")
                     if ref:
                         durations.append(plan.duration / ref)
     n = args.problems * len(FAMILIES)
-    print(f"## Panda plans with Franka's limits on MotionBenchMaker problems ({', '.join(FAMILIES)}, "
-          f"instances 51-{50 + args.problems}; {time.perf_counter() - t0:.0f} s)")
+    print(
+        f"## Panda plans with Franka's limits on MotionBenchMaker problems ({', '.join(FAMILIES)}, "
+        f"instances 51-{50 + args.problems}; {time.perf_counter() - t0:.0f} s)"
+    )
     print("| plans | ok | max acceleration / limit (1 kHz) | max jerk / limit (1 kHz) | median duration | goal |")
     print("|---|---|---|---|---|---|")
-    for key, label in (("before", "before the jerk-limited profiles (no acceleration/jerk limits, time-optimal)"),
-                       ("jerk-limited", "Franka's limits, jerk-limited (default)")):
+    for key, label in (
+        ("before", "before the jerk-limited profiles (no acceleration/jerk limits, time-optimal)"),
+        ("jerk-limited", "Franka's limits, jerk-limited (default)"),
+    ):
         ok = [r for r in rows[key] if r["ok"]]
         acc = max((r["acc"] for r in ok), default=float("nan"))
         jerk = max((r["jerk"] for r in ok), default=float("nan"))
@@ -155,9 +175,11 @@ def mbm_plans(args) -> None:
         print(f"jerk-limited plans not ok: {len(fails)}; first: {fails[0][:160]}")
     d = np.array(durations)
     if d.size:
-        print(f"duration of jerk-limited plans / the time-optimal duration of the same route (margin 0): median "
-              f"{np.median(d):.3f}, p95 {pct(d, 95):.3f}, max {d.max():.3f} over {d.size} plans (goal: median <= 1.15): "
-              f"{'met' if np.median(d) <= 1.15 else 'NOT met'}")
+        print(
+            f"duration of jerk-limited plans / the time-optimal duration of the same route (margin 0): median "
+            f"{np.median(d):.3f}, p95 {pct(d, 95):.3f}, max {d.max():.3f} over {d.size} plans (goal: median <= 1.15): "
+            f"{'met' if np.median(d) <= 1.15 else 'NOT met'}"
+        )
 
 
 SECTIONS = {"asymmetric_vs_toppra": asymmetric_vs_toppra, "mbm_plans": mbm_plans}

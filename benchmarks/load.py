@@ -18,6 +18,7 @@ answered plans, the p99 of 503 refusals, goodput (ok plans/s), and the server's 
 after the rate, VmHWM peak; the server and its planning processes summed), with the server's ``--threads``
 (planning processes).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -85,10 +86,13 @@ def _memory(pid: int) -> tuple[float, float]:
 def open_loop(base: str, server, pool: list, rates: list[float], args) -> None:
     """Fixed arrival rates, one after the other, against the running server (module docstring)."""
     from concurrent.futures import ThreadPoolExecutor
+
     rows = []
     rss0, _ = _memory(server.pid)
-    with ThreadPoolExecutor(max_workers=256) as senders, httpx.Client(base_url=base, timeout=120,
-                                                                       limits=httpx.Limits(max_connections=256)) as c:
+    with (
+        ThreadPoolExecutor(max_workers=256) as senders,
+        httpx.Client(base_url=base, timeout=120, limits=httpx.Limits(max_connections=256)) as c,
+    ):
         for rate in rates:
             rng = np.random.default_rng(int(rate))
             n = int(rate * args.seconds)
@@ -115,8 +119,11 @@ def open_loop(base: str, server, pool: list, rates: list[float], args) -> None:
                 if delay > 0:
                     time.sleep(delay)
                 bad = k % 5 == 4
-                body = ({"start": "left", "goal": [1, 2]} if bad else
-                        {"start": pool[rng.integers(len(pool))], "goal": pool[rng.integers(len(pool))]})
+                body = (
+                    {"start": "left", "goal": [1, 2]}
+                    if bad
+                    else {"start": pool[rng.integers(len(pool))], "goal": pool[rng.integers(len(pool))]}
+                )
                 futures.append(senders.submit(send, k, bad, body))
             for f in futures:
                 f.result()
@@ -127,33 +134,53 @@ def open_loop(base: str, server, pool: list, rates: list[float], args) -> None:
             errors = sum(1 for r in results if not isinstance(r[0], int) or (r[0] >= 500 and r[0] != 503))
             unrefused_bad = sum(1 for r in results if r[2] and not (isinstance(r[0], int) and 400 <= r[0] < 500))
             rss, hwm = _memory(server.pid)
-            rows.append({"rate": rate, "sent": n, "codes": dict(sorted(codes.items(), key=str)),
-                         "p50": np.percentile(answered, 50) if answered.size else float("nan"),
-                         "p99": np.percentile(answered, 99) if answered.size else float("nan"),
-                         "p99_503": np.percentile(refused, 99) if refused.size else float("nan"),
-                         "share_503": refused.size / max(n, 1), "goodput": sum(r[3] for r in results) / wall,
-                         "errors": errors + unrefused_bad, "rss": rss, "hwm": hwm})
+            rows.append(
+                {
+                    "rate": rate,
+                    "sent": n,
+                    "codes": dict(sorted(codes.items(), key=str)),
+                    "p50": np.percentile(answered, 50) if answered.size else float("nan"),
+                    "p99": np.percentile(answered, 99) if answered.size else float("nan"),
+                    "p99_503": np.percentile(refused, 99) if refused.size else float("nan"),
+                    "share_503": refused.size / max(n, 1),
+                    "goodput": sum(r[3] for r in results) / wall,
+                    "errors": errors + unrefused_bad,
+                    "rss": rss,
+                    "hwm": hwm,
+                }
+            )
             print(f"rate {rate:g}/s done: {dict(codes)}", flush=True)
     alive = httpx.get(base + "/health", timeout=10).status_code == 200
-    print(f"\nopen loop, {args.seconds:g} s per rate, server with {args.threads} planning processes (queue 8), "
-          f"one in five bodies malformed, 2 cores shared with the senders; server + planners RSS after start-up "
-          f"{rss0:.0f} MB:")
-    print("| rate /s | sent | statuses | plan p50 | plan p99 | 503 share | 503 p99 | goodput ok/s | errors (5xx, drops) "
-          "| server RSS / peak |")
+    print(
+        f"\nopen loop, {args.seconds:g} s per rate, server with {args.threads} planning processes (queue 8), "
+        f"one in five bodies malformed, 2 cores shared with the senders; server + planners RSS after start-up "
+        f"{rss0:.0f} MB:"
+    )
+    print(
+        "| rate /s | sent | statuses | plan p50 | plan p99 | 503 share | 503 p99 | goodput ok/s | errors (5xx, drops) "
+        "| server RSS / peak |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['rate']:g} | {r['sent']} | {r['codes']} | {r['p50']:.0f} ms | {r['p99']:.0f} ms | "
-              f"{100 * r['share_503']:.0f} % | {r['p99_503']:.1f} ms | {r['goodput']:.1f} | {r['errors']} | "
-              f"{r['rss']:.0f} / {r['hwm']:.0f} MB |")
+        print(
+            f"| {r['rate']:g} | {r['sent']} | {r['codes']} | {r['p50']:.0f} ms | {r['p99']:.0f} ms | "
+            f"{100 * r['share_503']:.0f} % | {r['p99_503']:.1f} ms | {r['goodput']:.1f} | {r['errors']} | "
+            f"{r['rss']:.0f} / {r['hwm']:.0f} MB |"
+        )
     low = rows[0]["p99"]
     for label, limit in (("without a refusal", 0.0), ("with under 1 % refused", 0.01)):
         sustained = [r for r in rows if r["share_503"] <= limit]
         if sustained:
             top = sustained[-1]
-            print(f"p99 at the highest rate served {label} ({top['rate']:g}/s) / p99 at {rows[0]['rate']:g}/s: "
-                  f"{top['p99'] / low:.2f} (goal <= 2)")
-    print(f"server + planners memory after start-up {rss0:.0f} MB, after each rate: "
-          + ", ".join(f"{r['rss']:.0f}" for r in rows) + " MB")
+            print(
+                f"p99 at the highest rate served {label} ({top['rate']:g}/s) / p99 at {rows[0]['rate']:g}/s: "
+                f"{top['p99'] / low:.2f} (goal <= 2)"
+            )
+    print(
+        f"server + planners memory after start-up {rss0:.0f} MB, after each rate: "
+        + ", ".join(f"{r['rss']:.0f}" for r in rows)
+        + " MB"
+    )
     print(f"server alive afterwards: {alive}")
 
 
@@ -167,7 +194,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2, help="the server's planning threads")
     args = ap.parse_args()
     os.makedirs(os.path.dirname(args.library), exist_ok=True)
-    robot = pg.Robot.from_example("panda")                   # Franka's limits (a library of its own)
+    robot = pg.Robot.from_example("panda")  # Franka's limits (a library of its own)
     build_library(robot, args.library, BuildOptions(primitives=2000, seed=3), robot_name="panda")
     checker = make_checker(robot)
     rng = np.random.default_rng(0)
@@ -177,9 +204,22 @@ def main() -> None:
         if checker.is_valid(q):
             pool.append(q.tolist())
     port = free_port()
-    server = subprocess.Popen([sys.executable, "-m", "pathgraph", "serve", "--library", args.library,
-                               "--port", str(port), "--threads", str(args.threads)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    server = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pathgraph",
+            "serve",
+            "--library",
+            args.library,
+            "--port",
+            str(port),
+            "--threads",
+            str(args.threads),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     base = f"http://127.0.0.1:{port}"
     deadline = time.time() + 60
     while True:
@@ -209,8 +249,11 @@ def main() -> None:
             while time.time() < stop:
                 n += 1
                 bad = n % 5 == 0
-                body = ({"start": "left", "goal": [1, 2]} if bad else
-                        {"start": pool[r.integers(len(pool))], "goal": pool[r.integers(len(pool))]})
+                body = (
+                    {"start": "left", "goal": [1, 2]}
+                    if bad
+                    else {"start": pool[r.integers(len(pool))], "goal": pool[r.integers(len(pool))]}
+                )
                 t0 = time.perf_counter()
                 try:
                     resp = c.post("/plan", json=body)
@@ -223,7 +266,7 @@ def main() -> None:
                 with lock:
                     statuses[resp.status_code] += 1
                     if resp.status_code == 503 and "retry-after" in resp.headers:
-                        pass                                   # refused under overload: wait as told, below
+                        pass  # refused under overload: wait as told, below
                     elif resp.status_code >= 500:
                         errors[f"HTTP {resp.status_code}"] += 1
                     elif bad and not 400 <= resp.status_code < 500:
@@ -243,8 +286,20 @@ def main() -> None:
         th.join()
     wall = time.time() - t0
     alive = httpx.get(base + "/health", timeout=10).status_code == 200
-    fuzz = subprocess.run(["st", "run", f"{base}/openapi.json", "--checks", "not_a_server_error",
-                           "--max-examples", str(args.examples), "--no-color"], capture_output=True, text=True)
+    fuzz = subprocess.run(
+        [
+            "st",
+            "run",
+            f"{base}/openapi.json",
+            "--checks",
+            "not_a_server_error",
+            "--max-examples",
+            str(args.examples),
+            "--no-color",
+        ],
+        capture_output=True,
+        text=True,
+    )
     alive_after = httpx.get(base + "/health", timeout=10).status_code == 200
     server.terminate()
     server.wait(10)
@@ -253,10 +308,14 @@ def main() -> None:
     print(f"{args.clients} clients for {wall:.0f} s on loopback (2 cores shared with the clients):")
     print("| requests | throughput | plan p50 | plan p99 | statuses | errors | server alive |")
     print("|---|---|---|---|---|---|---|")
-    print(f"| {total} | {total / wall:.1f}/s | {np.percentile(lat, 50):.0f} ms | {np.percentile(lat, 99):.0f} ms | "
-          f"{dict(sorted(statuses.items()))} | {dict(errors) or 0} | {alive} |")
-    print(f"\nschemathesis (not_a_server_error, {args.examples} cases per operation): exit {fuzz.returncode}; "
-          f"server alive afterwards: {alive_after}")
+    print(
+        f"| {total} | {total / wall:.1f}/s | {np.percentile(lat, 50):.0f} ms | {np.percentile(lat, 99):.0f} ms | "
+        f"{dict(sorted(statuses.items()))} | {dict(errors) or 0} | {alive} |"
+    )
+    print(
+        f"\nschemathesis (not_a_server_error, {args.examples} cases per operation): exit {fuzz.returncode}; "
+        f"server alive afterwards: {alive_after}"
+    )
     print("\n".join(line for line in fuzz.stdout.splitlines()[-25:] if line.strip()))
 
 

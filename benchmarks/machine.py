@@ -1,4 +1,5 @@
 """What the benchmarks say about the machine while they run: CPU taken by other processes."""
+
 from __future__ import annotations
 
 import os
@@ -24,5 +25,7 @@ def contention_warning(start: tuple[float, float] | None, wall: float) -> str | 
     others = (end[0] - start[0]) - (end[1] - start[1])
     if others <= 0.1 * wall:
         return None
-    return (f"WARNING: other processes used {others:.0f} CPU-s during this {wall:.0f} s run on "
-            f"{os.cpu_count()} cpus: the times above are not reliable, rerun on an idle machine")
+    return (
+        f"WARNING: other processes used {others:.0f} CPU-s during this {wall:.0f} s run on "
+        f"{os.cpu_count()} cpus: the times above are not reliable, rerun on an idle machine"
+    )

@@ -5,6 +5,7 @@ Panda trajectories sampled 10x finer than the grid, for collocation and interpol
 
 The README's statement of the tolerance (and the test's 2% at N = 200 with interpolation) comes from here.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,16 +29,19 @@ def main() -> None:
     rng = np.random.default_rng(5)
     lo, hi = robot.position_lower, robot.position_upper
     paths = [pg.SplinePath(lo + (hi - lo) * rng.uniform(0.2, 0.8, size=(5, 7))) for _ in range(args.paths)]
-    print(f"{args.paths} random Panda splines, torque + velocity limits, {args.oversample}x the grid; "
-          "worst ratio over paths (1.0 = at the limit)")
+    print(
+        f"{args.paths} random Panda splines, torque + velocity limits, {args.oversample}x the grid; "
+        "worst ratio over paths (1.0 = at the limit)"
+    )
     print(f"{'N':>6} {'collocation torque':>19} {'velocity':>9} {'interpolation torque':>21} {'velocity':>9}")
     for n in (50, 100, 200, 1000):
         row = []
         for disc in ("collocation", "interpolation"):
             worst_t = worst_v = 0.0
             for p in paths:
-                prof = pg.reach_avoid_set(robot, p, n_grid=n, discretization=disc,
-                                          constraints=("torque", "velocity")).time_optimal()
+                prof = pg.reach_avoid_set(
+                    robot, p, n_grid=n, discretization=disc, constraints=("torque", "velocity")
+                ).time_optimal()
                 tr = dense_trajectory(prof, args.oversample)
                 worst_t = max(worst_t, float(np.max(robot.torque_ratio(tr.tau))))
                 worst_v = max(worst_v, float(np.max(np.abs(tr.dq) / robot.velocity_limit)))

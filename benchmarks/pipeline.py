@@ -26,6 +26,7 @@ Usage (from a script in benchmarks/)::
     if out["ok"]:
         q, qd, qdd = out["sample"](np.linspace(0, out["duration"], 200))
 """
+
 from __future__ import annotations
 
 import os
@@ -54,7 +55,7 @@ class _UnitPath(Path):
         self.dof = int(path.dof)
 
     def _eval(self, s, order):
-        return np.atleast_2d(self._path(s * self._length, order)) * self._length ** order
+        return np.atleast_2d(self._path(s * self._length, order)) * self._length**order
 
 
 def _grid_times(gridpoints: np.ndarray, sd: np.ndarray) -> np.ndarray:
@@ -72,8 +73,15 @@ def toppra_parameterize(robot, waypoints: np.ndarray, n_grid: int = 100) -> dict
     """
     w = np.asarray(waypoints, dtype=float)
     ss = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(w, axis=0), axis=1))])
-    out = {"ok": False, "reason": "", "path": None, "trajectory": None, "gridpoints": None,
-           "grid_times": None, "duration": float("nan")}
+    out = {
+        "ok": False,
+        "reason": "",
+        "path": None,
+        "trajectory": None,
+        "gridpoints": None,
+        "grid_times": None,
+        "duration": float("nan"),
+    }
     if ss[-1] <= 0.0:
         out["reason"] = "start and goal coincide: nothing to parameterise"
         return out
@@ -84,18 +92,18 @@ def toppra_parameterize(robot, waypoints: np.ndarray, n_grid: int = 100) -> dict
         return robot.rnea(q, v, a)[0]
 
     vlim = np.stack([-robot.velocity_limit, robot.velocity_limit], axis=1)
-    tlim = np.stack(robot.torque_bounds, axis=1)           # (dof, 2): lower, upper (asymmetric bounds too)
-    constraints = [tc.JointVelocityConstraint(vlim),
-                   tc.JointTorqueConstraint(inv_dyn, tlim, np.zeros(robot.dof))]
-    if robot.acceleration_limit is not None:               # the same limits as pathgraph's default sets
+    tlim = np.stack(robot.torque_bounds, axis=1)  # (dof, 2): lower, upper (asymmetric bounds too)
+    constraints = [tc.JointVelocityConstraint(vlim), tc.JointTorqueConstraint(inv_dyn, tlim, np.zeros(robot.dof))]
+    if robot.acceleration_limit is not None:  # the same limits as pathgraph's default sets
         alim = np.stack([-robot.acceleration_limit, robot.acceleration_limit], axis=1)
         constraints.append(tc.JointAccelerationConstraint(alim))
     out["path"], out["gridpoints"] = path, grid
     try:
-        instance = ta.algorithm.TOPPRA(constraints, path, gridpoints=grid, solver_wrapper="seidel",
-                                       parametrizer="ParametrizeConstAccel")
+        instance = ta.algorithm.TOPPRA(
+            constraints, path, gridpoints=grid, solver_wrapper="seidel", parametrizer="ParametrizeConstAccel"
+        )
         traj = instance.compute_trajectory(0.0, 0.0)
-    except Exception as exc:                      # toppra raises assorted errors on degenerate input
+    except Exception as exc:  # toppra raises assorted errors on degenerate input
         out["reason"] = f"toppra failed: {type(exc).__name__}: {exc}"
         return out
     if traj is None:
@@ -106,8 +114,17 @@ def toppra_parameterize(robot, waypoints: np.ndarray, n_grid: int = 100) -> dict
     return out
 
 
-def pipeline_plan(robot, checker, start, goal, time_limit: float = 1.0, n_grid: int = 100,
-                  seed: int | None = None, resolution: float = 0.01, simplify_time: float = 1.0) -> dict:
+def pipeline_plan(
+    robot,
+    checker,
+    start,
+    goal,
+    time_limit: float = 1.0,
+    n_grid: int = 100,
+    seed: int | None = None,
+    resolution: float = 0.01,
+    simplify_time: float = 1.0,
+) -> dict:
     """Plan with RRTConnect + OMPL simplification + toppra and measure the result.
 
     Returns a dict:
@@ -126,13 +143,34 @@ def pipeline_plan(robot, checker, start, goal, time_limit: float = 1.0, n_grid: 
     if isinstance(n_grid, bool) or not isinstance(n_grid, (int, np.integer)) or n_grid < 2:
         raise InputError(f"n_grid must be an integer >= 2, got {n_grid!r}")
     timings = {"rrt": 0.0, "simplify": 0.0, "verify": 0.0, "toppra": 0.0, "total": 0.0, "collision_check": 0.0}
-    out = {"ok": False, "reason": "", "duration": float("nan"), "timings": timings, "waypoints": None,
-           "raw_waypoints": None, "sample": None, "gridpoints": None, "grid_times": None, "trajectory": None,
-           "collision_free": None, "invalid_fraction": None, "first_invalid_s": None}
+    out = {
+        "ok": False,
+        "reason": "",
+        "duration": float("nan"),
+        "timings": timings,
+        "waypoints": None,
+        "raw_waypoints": None,
+        "sample": None,
+        "gridpoints": None,
+        "grid_times": None,
+        "trajectory": None,
+        "collision_free": None,
+        "invalid_fraction": None,
+        "first_invalid_s": None,
+    }
     t0 = time.perf_counter()
     try:
-        res = plan_rrt_connect(robot, checker, start, goal, time_limit=time_limit, resolution=resolution,
-                               simplify=True, simplify_time=simplify_time, seed=seed)
+        res = plan_rrt_connect(
+            robot,
+            checker,
+            start,
+            goal,
+            time_limit=time_limit,
+            resolution=resolution,
+            simplify=True,
+            simplify_time=simplify_time,
+            seed=seed,
+        )
     except InfeasibleError as exc:
         timings["rrt"] = timings["total"] = time.perf_counter() - t0
         out["reason"] = str(exc)
@@ -160,9 +198,14 @@ def pipeline_plan(robot, checker, start, goal, time_limit: float = 1.0, n_grid: 
     s = checker.path_samples(unit, resolution)
     valid = checker.valid_many(unit(s))
     timings["collision_check"] = time.perf_counter() - t2
-    out.update(ok=True, duration=duration, sample=sample, collision_free=bool(valid.all()),
-               invalid_fraction=float(1.0 - valid.mean()),
-               first_invalid_s=None if valid.all() else float(s[int(np.argmin(valid))]))
+    out.update(
+        ok=True,
+        duration=duration,
+        sample=sample,
+        collision_free=bool(valid.all()),
+        invalid_fraction=float(1.0 - valid.mean()),
+        first_invalid_s=None if valid.all() else float(s[int(np.argmin(valid))]),
+    )
     return out
 
 

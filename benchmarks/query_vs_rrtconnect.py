@@ -19,6 +19,7 @@ route (margin 0), with stopping at every switch of that route, and with the pipe
     python benchmarks/query_vs_rrtconnect.py                  # 30 problems per family, 5,000 primitives
     python benchmarks/query_vs_rrtconnect.py --problems 5     # quick look
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,6 +47,7 @@ FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda", "free")
 def free_problems(robot, n: int, seed: int = 0):
     """Random collision-free start/goal pairs without obstacles (the robot alone): family "free"."""
     from pathgraph.problem import Problem
+
     rng = np.random.default_rng(seed)
     checker = make_checker(robot)
     out = []
@@ -64,13 +66,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problems", type=int, default=30, help="problems per family (default: %(default)s)")
     ap.add_argument("--primitives", type=int, default=5000)
-    ap.add_argument("--library", default=None,
-                    help="library file (default: benchmarks/.cache/workcell-robot-only-panda-N.db, the robot-level "
-                         "library benchmarks/workcell.py and latency.py build with the same options)")
+    ap.add_argument(
+        "--library",
+        default=None,
+        help="library file (default: benchmarks/.cache/workcell-robot-only-panda-N.db, the robot-level "
+        "library benchmarks/workcell.py and latency.py build with the same options)",
+    )
     ap.add_argument("--time-limit", type=float, default=1.0, help="RRTConnect time limit (s)")
     ap.add_argument("--families", default=",".join(FAMILIES))
-    ap.add_argument("--bridge-time", type=float, default=None,
-                    help="RRTConnect time per bridge attempt (0: no bridges; default: the planner's)")
+    ap.add_argument(
+        "--bridge-time",
+        type=float,
+        default=None,
+        help="RRTConnect time per bridge attempt (0: no bridges; default: the planner's)",
+    )
     args = ap.parse_args()
     if args.library is None:
         args.library = os.path.join(HERE, ".cache", f"workcell-robot-only-panda-{args.primitives}.db")
@@ -80,22 +89,51 @@ def main() -> None:
     urdf = os.path.join(root, "robots", "panda", "panda.urdf")
     t = time.perf_counter()
     s = build_library(robot, args.library, BuildOptions(primitives=args.primitives, seed=1), robot_name=urdf)
-    print(f"library {args.library}: {s.primitives} primitives, {s.switches['at_speed']} at-speed / "
-          f"{s.switches['stop_only']} stop-only switches ({'resumed/reused' if s.resumed else 'built'} in "
-          f"{time.perf_counter() - t:.1f} s)")
+    print(
+        f"library {args.library}: {s.primitives} primitives, {s.switches['at_speed']} at-speed / "
+        f"{s.switches['stop_only']} stop-only switches ({'resumed/reused' if s.resumed else 'built'} in "
+        f"{time.perf_counter() - t:.1f} s)"
+    )
     opts = {} if args.bridge_time is None else {"bridge_time": args.bridge_time}
     lib = pg.Library.open(args.library, robot=robot, **opts)
-    lib.plan(robot.position_lower * 0.0 + np.array([0, -0.785, 0, -2.356, 0, 1.571, 0.785]),
-             np.array([0.1, -0.7, 0.1, -2.2, 0.1, 1.6, 0.8]))            # warm the JIT and the pools
+    lib.plan(
+        robot.position_lower * 0.0 + np.array([0, -0.785, 0, -2.356, 0, 1.571, 0.785]),
+        np.array([0.1, -0.7, 0.1, -2.2, 0.1, 1.6, 0.8]),
+    )  # warm the JIT and the pools
     cpu0, wall0 = busy_cpu_seconds(), time.perf_counter()
     rows = {}
     for fam in args.families.split(","):
-        probs = (free_problems(robot, args.problems) if fam == "free" else
-                 load_problems(os.path.join(root, "panda", fam), robot.joint_names, limit=args.problems))
-        R = {k: [] for k in ("pipe_ok", "pipe_lat", "pipe_dur", "pipe_ver", "pipe_cf", "cold_ok", "cold_lat",
-                             "cold_ver", "warm_ok", "warm_lat", "warm_noverify", "warm_dur", "warm_ver",
-                             "optimal", "stop", "vs_pipe", "method", "retarget_lat", "retarget_ok", "fallback",
-                             "warm_timings")}
+        probs = (
+            free_problems(robot, args.problems)
+            if fam == "free"
+            else load_problems(os.path.join(root, "panda", fam), robot.joint_names, limit=args.problems)
+        )
+        R = {
+            k: []
+            for k in (
+                "pipe_ok",
+                "pipe_lat",
+                "pipe_dur",
+                "pipe_ver",
+                "pipe_cf",
+                "cold_ok",
+                "cold_lat",
+                "cold_ver",
+                "warm_ok",
+                "warm_lat",
+                "warm_noverify",
+                "warm_dur",
+                "warm_ver",
+                "optimal",
+                "stop",
+                "vs_pipe",
+                "method",
+                "retarget_lat",
+                "retarget_ok",
+                "fallback",
+                "warm_timings",
+            )
+        }
         for i, p in enumerate(probs):
             checker = make_checker(robot, p.scene)
             out = pipeline_plan(robot, checker, p.start, p.goal, time_limit=args.time_limit, seed=i + 1)
@@ -104,9 +142,16 @@ def main() -> None:
                 R["pipe_lat"].append(out["timings"]["total"])
                 R["pipe_dur"].append(out["duration"])
                 R["pipe_cf"].append(out["collision_free"])
-                cert = verify(robot, PipelineMotion(out), checker=checker, start=p.start, goal=p.goal,
-                              start_velocity=np.zeros(robot.dof), goal_velocity=np.zeros(robot.dof),
-                              resolution=lib.planner.resolution)
+                cert = verify(
+                    robot,
+                    PipelineMotion(out),
+                    checker=checker,
+                    start=p.start,
+                    goal=p.goal,
+                    start_velocity=np.zeros(robot.dof),
+                    goal_velocity=np.zeros(robot.dof),
+                    resolution=lib.planner.resolution,
+                )
                 R["pipe_ver"].append(cert.passed)
             cold = lib.plan(p.start, p.goal, p.scene)
             R["cold_ok"].append(cold.ok)
@@ -128,8 +173,11 @@ def main() -> None:
                 if opt is not None:
                     R["optimal"].append(warm.duration / opt)
             # at-speed switching against stopping at every switch, on library routes (no direct primitive)
-            routed = warm if warm.ok and warm.method == "library" else lib.plan(
-                p.start, p.goal, p.scene, direct=False, prefer_direct=False, fallback=False)
+            routed = (
+                warm
+                if warm.ok and warm.method == "library"
+                else lib.plan(p.start, p.goal, p.scene, direct=False, prefer_direct=False, fallback=False)
+            )
             if routed.ok and any(x.entry == "at-speed" for x in routed.pieces):
                 stop = lib.planner.route_duration(routed, margin=routed.info["margin"], stop_at_switches=True)
                 if stop is not None:
@@ -146,11 +194,14 @@ def main() -> None:
                     R["retarget_ok"].append(bool(new is not None and new.ok))
                     if new is not None and new.ok:
                         R["retarget_lat"].append(new.timings["total"])
-            print(f"  {p.name}: pipeline {'ok' if out['ok'] else 'FAIL'} "
-                  f"{out['timings'].get('total', float('nan')) * 1e3:7.1f} ms; cold {'ok' if cold.ok else 'FAIL'} "
-                  f"{cold.timings['total'] * 1e3:7.1f} ms; warm {warm.method if warm.ok else 'FAIL'} "
-                  f"{warm.timings['total'] * 1e3:7.1f} ms {warm.duration:.2f} s vs "
-                  f"{out.get('duration', float('nan')):.2f} s", flush=True)
+            print(
+                f"  {p.name}: pipeline {'ok' if out['ok'] else 'FAIL'} "
+                f"{out['timings'].get('total', float('nan')) * 1e3:7.1f} ms; cold {'ok' if cold.ok else 'FAIL'} "
+                f"{cold.timings['total'] * 1e3:7.1f} ms; warm {warm.method if warm.ok else 'FAIL'} "
+                f"{warm.timings['total'] * 1e3:7.1f} ms {warm.duration:.2f} s vs "
+                f"{out.get('duration', float('nan')):.2f} s",
+                flush=True,
+            )
         rows[fam] = R
     wall = time.perf_counter() - wall0
     allr = {k: sum((rows[f][k] for f in rows), []) for k in next(iter(rows.values()))}
@@ -161,51 +212,79 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     for fam, R in rows.items():
         n = len(R["pipe_ok"])
-        print(f"| {fam} | pipeline (RRTConnect+simplify+toppra) | {sum(R['pipe_ok'])}/{n} | {ms(pct(R['pipe_lat'], 50))} | "
-              f"{ms(pct(R['pipe_lat'], 95))} | {ms(pct(R['pipe_lat'], 99))} | {sum(R['pipe_ver'])}/{len(R['pipe_ver'])} | "
-              f"{np.median(R['pipe_dur']) if R['pipe_dur'] else float('nan'):.2f} |")
-        print(f"| {fam} | pathgraph cold | {sum(R['cold_ok'])}/{n} | {ms(pct(R['cold_lat'], 50))} | "
-              f"{ms(pct(R['cold_lat'], 95))} | {ms(pct(R['cold_lat'], 99))} | {sum(R['cold_ver'])}/{len(R['cold_ver'])} | |")
-        print(f"| {fam} | pathgraph warm | {sum(R['warm_ok'])}/{n} | {ms(pct(R['warm_lat'], 50))} | "
-              f"{ms(pct(R['warm_lat'], 95))} | {ms(pct(R['warm_lat'], 99))} | {sum(R['warm_ver'])}/{len(R['warm_ver'])} | "
-              f"{np.median(R['warm_dur']) if R['warm_dur'] else float('nan'):.2f} |")
+        print(
+            f"| {fam} | pipeline (RRTConnect+simplify+toppra) | {sum(R['pipe_ok'])}/{n} | {ms(pct(R['pipe_lat'], 50))} | "
+            f"{ms(pct(R['pipe_lat'], 95))} | {ms(pct(R['pipe_lat'], 99))} | {sum(R['pipe_ver'])}/{len(R['pipe_ver'])} | "
+            f"{np.median(R['pipe_dur']) if R['pipe_dur'] else float('nan'):.2f} |"
+        )
+        print(
+            f"| {fam} | pathgraph cold | {sum(R['cold_ok'])}/{n} | {ms(pct(R['cold_lat'], 50))} | "
+            f"{ms(pct(R['cold_lat'], 95))} | {ms(pct(R['cold_lat'], 99))} | {sum(R['cold_ver'])}/{len(R['cold_ver'])} | |"
+        )
+        print(
+            f"| {fam} | pathgraph warm | {sum(R['warm_ok'])}/{n} | {ms(pct(R['warm_lat'], 50))} | "
+            f"{ms(pct(R['warm_lat'], 95))} | {ms(pct(R['warm_lat'], 99))} | {sum(R['warm_ver'])}/{len(R['warm_ver'])} | "
+            f"{np.median(R['warm_dur']) if R['warm_dur'] else float('nan'):.2f} |"
+        )
     A = allr
     print()
     print("| measurement | value | goal |")
     print("|---|---|---|")
     F = rows.get("free")
     if F is not None:
-        print(f"| warm median / p99 latency, no obstacles (incl. certification) | {ms(pct(F['warm_lat'], 50))} / "
-              f"{ms(pct(F['warm_lat'], 99))} ms | ≤ 2 / ≤ 10 ms |")
+        print(
+            f"| warm median / p99 latency, no obstacles (incl. certification) | {ms(pct(F['warm_lat'], 50))} / "
+            f"{ms(pct(F['warm_lat'], 99))} ms | ≤ 2 / ≤ 10 ms |"
+        )
     S = {k: sum((rows[f][k] for f in rows if f not in ("free", "all")), []) for k in allr}
     if S["warm_ok"]:
-        print(f"| warm median / p99 latency in MotionBenchMaker scenes (robot-level library) | "
-              f"{ms(pct(S['warm_lat'], 50))} / {ms(pct(S['warm_lat'], 99))} ms | ≤ 5 / ≤ 30 ms |")
+        print(
+            f"| warm median / p99 latency in MotionBenchMaker scenes (robot-level library) | "
+            f"{ms(pct(S['warm_lat'], 50))} / {ms(pct(S['warm_lat'], 99))} ms | ≤ 5 / ≤ 30 ms |"
+        )
         print(f"| cold median latency in MotionBenchMaker scenes | {ms(pct(S['cold_lat'], 50))} ms | ≤ 20 ms |")
     print(f"| warm median latency (all) | {ms(pct(A['warm_lat'], 50))} ms | |")
     print(f"| warm median latency without the verifier (all) | {ms(pct(A['warm_noverify'], 50))} ms | |")
     sp = pct(A["pipe_lat"], 50) / pct(A["warm_lat"], 50)
     print(f"| pipeline median / warm median | {sp:.2f}x | ≥ 20x |")
-    print(f"| cold success vs pipeline | {sum(A['cold_ok'])} vs {sum(A['pipe_ok'])} of {len(A['pipe_ok'])} | ≥ pipeline |")
-    print(f"| cold median vs pipeline median | {ms(pct(A['cold_lat'], 50))} vs {ms(pct(A['pipe_lat'], 50))} ms | no slower |")
-    print(f"| plans passing the verifier (returned as ok) | {sum(A['warm_ver']) + sum(A['cold_ver'])}/"
-          f"{len(A['warm_ver']) + len(A['cold_ver'])} | all |")
-    print(f"| pipeline trajectories passing the verifier | {sum(A['pipe_ver'])}/{len(A['pipe_ver'])} "
-          f"(collision-free spline {sum(A['pipe_cf'])}/{len(A['pipe_cf'])}) | |")
+    print(
+        f"| cold success vs pipeline | {sum(A['cold_ok'])} vs {sum(A['pipe_ok'])} of {len(A['pipe_ok'])} | ≥ pipeline |"
+    )
+    print(
+        f"| cold median vs pipeline median | {ms(pct(A['cold_lat'], 50))} vs {ms(pct(A['pipe_lat'], 50))} ms | no slower |"
+    )
+    print(
+        f"| plans passing the verifier (returned as ok) | {sum(A['warm_ver']) + sum(A['cold_ver'])}/"
+        f"{len(A['warm_ver']) + len(A['cold_ver'])} | all |"
+    )
+    print(
+        f"| pipeline trajectories passing the verifier | {sum(A['pipe_ver'])}/{len(A['pipe_ver'])} "
+        f"(collision-free spline {sum(A['pipe_cf'])}/{len(A['pipe_cf'])}) | |"
+    )
     if A["optimal"]:
-        print(f"| duration / time-optimal of own route (max, median) | {max(A['optimal']):.4f}, "
-              f"{np.median(A['optimal']):.4f} | ≤ 1.01 |")
+        print(
+            f"| duration / time-optimal of own route (max, median) | {max(A['optimal']):.4f}, "
+            f"{np.median(A['optimal']):.4f} | ≤ 1.01 |"
+        )
     if A["vs_pipe"]:
-        print(f"| duration / pipeline's (median, share ≤ 1.2) | {np.median(A['vs_pipe']):.3f}, "
-              f"{np.mean(np.array(A['vs_pipe']) <= 1.2):.0%} | ≤ 1.2 |")
+        print(
+            f"| duration / pipeline's (median, share ≤ 1.2) | {np.median(A['vs_pipe']):.3f}, "
+            f"{np.mean(np.array(A['vs_pipe']) <= 1.2):.0%} | ≤ 1.2 |"
+        )
     if A["stop"]:
-        print(f"| at-speed switching saves vs stopping at each switch (median, on {len(A['stop'])} routes) | "
-              f"{np.median(A['stop']):.1%} | ≥ 20% |")
-    print(f"| plans by the library / by the RRTConnect fallback | {len(A['fallback']) - sum(A['fallback'])} / "
-          f"{sum(A['fallback'])} | |")
+        print(
+            f"| at-speed switching saves vs stopping at each switch (median, on {len(A['stop'])} routes) | "
+            f"{np.median(A['stop']):.1%} | ≥ 20% |"
+        )
+    print(
+        f"| plans by the library / by the RRTConnect fallback | {len(A['fallback']) - sum(A['fallback'])} / "
+        f"{sum(A['fallback'])} | |"
+    )
     if A["retarget_lat"]:
-        print(f"| retarget median latency ({sum(A['retarget_ok'])}/{len(A['retarget_ok'])} ok) | "
-              f"{ms(pct(A['retarget_lat'], 50))} ms | ≤ 5 ms |")
+        print(
+            f"| retarget median latency ({sum(A['retarget_ok'])}/{len(A['retarget_ok'])} ok) | "
+            f"{ms(pct(A['retarget_lat'], 50))} ms | ≤ 5 ms |"
+        )
     stages = ("resolve", "attach", "search", "time", "certify", "fallback", "other")
     print()
     print("Median milliseconds per stage of the warm plans:")
@@ -213,8 +292,11 @@ def main() -> None:
     print("|---|" + "---|" * len(stages))
     for fam, R in rows.items():
         if R["warm_timings"]:
-            print(f"| {fam} | " + " | ".join(ms(float(np.median([t.get(s, 0.0) for t in R["warm_timings"]])))
-                                           for s in stages) + " |")
+            print(
+                f"| {fam} | "
+                + " | ".join(ms(float(np.median([t.get(s, 0.0) for t in R["warm_timings"]]))) for s in stages)
+                + " |"
+            )
     warn = contention_warning(cpu0, wall)
     if warn:
         print(warn)

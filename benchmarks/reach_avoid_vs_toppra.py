@@ -30,6 +30,7 @@ Run (about 1 minute on 2 cores; ``--quick`` takes about 20 s)::
 
     python benchmarks/reach_avoid_vs_toppra.py [--quick] [--json FILE] [--seed SEED]
 """
+
 from __future__ import annotations
 
 import os
@@ -68,18 +69,18 @@ SINGLE_GRIDS = (100, 1000)
 BATCH_GRID = 200
 #: Goals of issue 12, per row: ratio toppra / pathgraph for one path with coefficients, by grid size
 GOAL_SINGLE = {100: 5.0, 1000: 10.0}
-GOAL_RECURSION = 100.0      # ratio, recursion alone
-GOAL_BATCH_RATE = 5000.0    # pathgraph paths (primitives) per second, batch, coefficients included
-PHASE_REPEATS = 30          # calls per single-path phase breakdown
+GOAL_RECURSION = 100.0  # ratio, recursion alone
+GOAL_BATCH_RATE = 5000.0  # pathgraph paths (primitives) per second, batch, coefficients included
+PHASE_REPEATS = 30  # calls per single-path phase breakdown
 
 
 @dataclass(frozen=True)
 class Settings:
-    n_paths: int            # paths per single-path measurement
-    repeats: int            # timed calls per path (single-path measurements)
-    batch_paths: int        # paths in the pathgraph batch
-    batch_repeats: int      # timed batch calls
-    toppra_sample: int      # paths on which toppra's batch rate is measured
+    n_paths: int  # paths per single-path measurement
+    repeats: int  # timed calls per path (single-path measurements)
+    batch_paths: int  # paths in the pathgraph batch
+    batch_repeats: int  # timed batch calls
+    toppra_sample: int  # paths on which toppra's batch rate is measured
 
 
 FULL = Settings(n_paths=30, repeats=10, batch_paths=2000, batch_repeats=9, toppra_sample=50)
@@ -121,15 +122,19 @@ def toppra_constraints(robot: pg.Robot) -> list:
         return pin.rnea(robot.model, data, q, v, a)
 
     vel = tc.JointVelocityConstraint(np.stack([-robot.velocity_limit, robot.velocity_limit], 1))
-    tq = tc.JointTorqueConstraint(inv_dyn, np.stack([-robot.torque_limit, robot.torque_limit], 1),
-                                  np.zeros(robot.dof))
+    tq = tc.JointTorqueConstraint(inv_dyn, np.stack([-robot.torque_limit, robot.torque_limit], 1), np.zeros(robot.dof))
     return [vel, tq]
 
 
 def toppra_instance(constraints: list, path, n_grid: int):
     """A toppra TOPPRA instance; building it computes the constraint coefficients on the grid."""
-    return ta.algorithm.TOPPRA(constraints, path, gridpoints=np.linspace(0.0, 1.0, n_grid + 1),
-                               solver_wrapper="seidel", parametrizer="ParametrizeConstAccel")
+    return ta.algorithm.TOPPRA(
+        constraints,
+        path,
+        gridpoints=np.linspace(0.0, 1.0, n_grid + 1),
+        solver_wrapper="seidel",
+        parametrizer="ParametrizeConstAccel",
+    )
 
 
 def toppra_sets(constraints: list, path, n_grid: int) -> np.ndarray:
@@ -176,8 +181,7 @@ def median_time(fn: Callable[[], object], repeats: int) -> float:
     return statistics.median(time_calls(fn, repeats))
 
 
-def median_over_paths(make_call: Callable[[object], Callable[[], object]], paths: Sequence,
-                      repeats: int) -> float:
+def median_over_paths(make_call: Callable[[object], Callable[[], object]], paths: Sequence, repeats: int) -> float:
     """Median over all (path, repeat) samples of the call ``make_call(path)``."""
     return statistics.median(t for p in paths for t in time_calls(make_call(p), repeats))
 
@@ -206,23 +210,25 @@ class Agreement:
         self.max_rel_diff = max(self.max_rel_diff, float(np.abs(theirs - ours).max()) / scale)
 
     def line(self) -> str:
-        text = (f"correctness: max |sqrt(K_toppra) - sqrt(K_pathgraph)| / max sdot bound = "
-                f"{self.max_rel_diff:.2e} over {self.paths} path-grid pairs")
+        text = (
+            f"correctness: max |sqrt(K_toppra) - sqrt(K_pathgraph)| / max sdot bound = "
+            f"{self.max_rel_diff:.2e} over {self.paths} path-grid pairs"
+        )
         if self.infeasible:
             text += f" ({self.infeasible} infeasible, {self.feasibility_mismatch} disagree on feasibility)"
         return text
 
 
-def compare(constraints: list, paths: Sequence, n_grid: int, ours: Sequence[pg.ReachAvoidSet],
-            agreement: Agreement) -> None:
+def compare(
+    constraints: list, paths: Sequence, n_grid: int, ours: Sequence[pg.ReachAvoidSet], agreement: Agreement
+) -> None:
     """Add toppra's sets of ``paths`` against pathgraph's results ``ours`` (same order) to ``agreement``."""
     for p, ras in zip(paths, ours, strict=True):
         agreement.add(toppra_sets(constraints, p, n_grid), ras)
 
 
 # ----------------------------------------------------------------------------- measurements
-def single_path_rows(robot: pg.Robot, constraints: list, paths: Sequence, n_grid: int,
-                     repeats: int) -> list[Row]:
+def single_path_rows(robot: pg.Robot, constraints: list, paths: Sequence, n_grid: int, repeats: int) -> list[Row]:
     """Rows 1 and 2 of the docstring at grid ``n_grid``."""
     t_full = median_over_paths(lambda p: lambda: toppra_sets(constraints, p, n_grid), paths, repeats)
     p_full = median_over_paths(lambda p: lambda: pathgraph_set(robot, p, n_grid), paths, repeats)
@@ -237,8 +243,10 @@ def single_path_rows(robot: pg.Robot, constraints: list, paths: Sequence, n_grid
 
     t_rec = median_over_paths(toppra_recursion, paths, repeats)
     p_rec = median_over_paths(pathgraph_recursion, paths, repeats)
-    return [Row(f"one path, coefficients included, N={n_grid}", t_full, p_full, GOAL_SINGLE[n_grid]),
-            Row(f"recursion alone (coefficients given), N={n_grid}", t_rec, p_rec, GOAL_RECURSION)]
+    return [
+        Row(f"one path, coefficients included, N={n_grid}", t_full, p_full, GOAL_SINGLE[n_grid]),
+        Row(f"recursion alone (coefficients given), N={n_grid}", t_rec, p_rec, GOAL_RECURSION),
+    ]
 
 
 def batch_row(robot: pg.Robot, constraints: list, paths: Sequence, settings: Settings) -> Row:
@@ -246,8 +254,13 @@ def batch_row(robot: pg.Robot, constraints: list, paths: Sequence, settings: Set
     sample = paths[: settings.toppra_sample]
     t_per_path = median_over_paths(lambda p: lambda: toppra_sets(constraints, p, BATCH_GRID), sample, 1)
     t_batch = median_time(partial(pathgraph_sets, robot, paths), settings.batch_repeats)
-    return Row(f"batch: {len(paths)} paths, coefficients included, N={BATCH_GRID} [paths/s]",
-               1.0 / t_per_path, len(paths) / t_batch, GOAL_BATCH_RATE, rate=True)
+    return Row(
+        f"batch: {len(paths)} paths, coefficients included, N={BATCH_GRID} [paths/s]",
+        1.0 / t_per_path,
+        len(paths) / t_batch,
+        GOAL_BATCH_RATE,
+        rate=True,
+    )
 
 
 # ----------------------------------------------------------------------------- phase breakdown
@@ -278,7 +291,7 @@ PHASE_LABELS = {
 def timed_phases() -> Iterator[dict[str, float]]:
     """Wrap the PHASES functions so that each call adds its seconds to the yielded dict."""
     spent: dict[str, float] = defaultdict(float)
-    present = [entry for entry in PHASES if hasattr(entry[0], entry[1])]   # pathgraph is being edited
+    present = [entry for entry in PHASES if hasattr(entry[0], entry[1])]  # pathgraph is being edited
     saved = [(module, name, getattr(module, name)) for module, name, _ in present]
 
     def timer(fn: Callable, phase: str) -> Callable:
@@ -288,6 +301,7 @@ def timed_phases() -> Iterator[dict[str, float]]:
                 return fn(*args, **kwargs)
             finally:
                 spent[phase] += time.perf_counter() - t0
+
         return timed
 
     for (module, name, phase), (_, _, fn) in zip(present, saved):
@@ -309,11 +323,17 @@ def phase_times(call: Callable[[], object], repeats: int) -> dict[str, float]:
             t0 = time.perf_counter()
             call()
             total = time.perf_counter() - t0
-            samples.append({"evaluation": spent["dynamics"] - spent["rnea"], "rnea": spent["rnea"],
-                            "rows": spent["rows"], "admissible": spent["admissible"],
-                            "backward": spent["backward"],
-                            "rest": total - spent["dynamics"] - spent["rows"] - spent["admissible"]
-                            - spent["backward"], "total": total})
+            samples.append(
+                {
+                    "evaluation": spent["dynamics"] - spent["rnea"],
+                    "rnea": spent["rnea"],
+                    "rows": spent["rows"],
+                    "admissible": spent["admissible"],
+                    "backward": spent["backward"],
+                    "rest": total - spent["dynamics"] - spent["rows"] - spent["admissible"] - spent["backward"],
+                    "total": total,
+                }
+            )
     return {key: statistics.median(x[key] for x in samples) for key in PHASE_LABELS}
 
 
@@ -328,13 +348,14 @@ def rnea_floor(robot: pg.Robot, paths: Sequence, n_grid: int) -> Callable[[], No
     def sweeps() -> None:
         for v, a in ((zero, zero), (zero, dq), (dq, ddq)):
             pin.rneaInParallel(threads, pool, q, v, a)
+
     return sweeps
 
 
 class PhaseCase(NamedTuple):
     title: str
-    call: Callable[[], object]          # the pathgraph call of one table row
-    floor: Callable[[], None] | None    # its rnea sweeps done by pinocchio alone, if it has any
+    call: Callable[[], object]  # the pathgraph call of one table row
+    floor: Callable[[], None] | None  # its rnea sweeps done by pinocchio alone, if it has any
     repeats: int
 
 
@@ -343,13 +364,30 @@ def phase_cases(robot: pg.Robot, paths: Sequence, settings: Settings) -> list[Ph
     cases = []
     for n in SINGLE_GRIDS:
         plane = pg.phase_plane(robot, paths[0], n_grid=n, constraints=CONSTRAINTS)
-        cases.append(PhaseCase(f"pg.reach_avoid_set, one path, N={n}", partial(pathgraph_set, robot, paths[0], n),
-                               rnea_floor(robot, paths[:1], n), PHASE_REPEATS))
-        cases.append(PhaseCase(f"plane.reach_avoid_set (recursion alone), N={n}",
-                               partial(plane.reach_avoid_set, (0.0, 0.0)), None, PHASE_REPEATS))
-    cases.append(PhaseCase(f"pg.reach_avoid_sets, {len(paths)} paths, N={BATCH_GRID}",
-                           partial(pathgraph_sets, robot, paths), rnea_floor(robot, paths, BATCH_GRID),
-                           settings.batch_repeats))
+        cases.append(
+            PhaseCase(
+                f"pg.reach_avoid_set, one path, N={n}",
+                partial(pathgraph_set, robot, paths[0], n),
+                rnea_floor(robot, paths[:1], n),
+                PHASE_REPEATS,
+            )
+        )
+        cases.append(
+            PhaseCase(
+                f"plane.reach_avoid_set (recursion alone), N={n}",
+                partial(plane.reach_avoid_set, (0.0, 0.0)),
+                None,
+                PHASE_REPEATS,
+            )
+        )
+    cases.append(
+        PhaseCase(
+            f"pg.reach_avoid_sets, {len(paths)} paths, N={BATCH_GRID}",
+            partial(pathgraph_sets, robot, paths),
+            rnea_floor(robot, paths, BATCH_GRID),
+            settings.batch_repeats,
+        )
+    )
     return cases
 
 
@@ -365,12 +403,22 @@ def fmt_value(value: float, rate: bool) -> str:
 
 def table(rows: Sequence[Row]) -> str:
     head = ("measurement", "toppra", "pathgraph", "ratio", "goal", "status")
-    body = [(r.name, fmt_value(r.toppra, r.rate), fmt_value(r.pathgraph, r.rate), f"{r.ratio:,.1f}x",
-             f">= {r.goal:,.0f} paths/s" if r.rate else f">= {r.goal:g}x", "met" if r.met else "NOT met")
-            for r in rows]
+    body = [
+        (
+            r.name,
+            fmt_value(r.toppra, r.rate),
+            fmt_value(r.pathgraph, r.rate),
+            f"{r.ratio:,.1f}x",
+            f">= {r.goal:,.0f} paths/s" if r.rate else f">= {r.goal:g}x",
+            "met" if r.met else "NOT met",
+        )
+        for r in rows
+    ]
     widths = [max(len(line[k]) for line in (head, *body)) for k in range(len(head))]
-    lines = ["  ".join(c.ljust(w) if k == 0 else c.rjust(w) for k, (c, w) in enumerate(zip(line, widths)))
-             for line in (head, *body)]
+    lines = [
+        "  ".join(c.ljust(w) if k == 0 else c.rjust(w) for k, (c, w) in enumerate(zip(line, widths)))
+        for line in (head, *body)
+    ]
     lines.insert(1, "-" * len(lines[0]))
     return "\n".join(lines)
 
@@ -383,15 +431,22 @@ def phase_table(title: str, phases: dict[str, float | None], floor: float | None
         if key in ("rest", "total") or t > 0.0:
             lines.append(f"  {label.ljust(width)}  {fmt_value(t, False):>9}  {100 * t / phases['total']:5.1f} %")
     if floor is not None:
-        lines.append(f"  {'reference: the 3 sweeps in pinocchio rneaInParallel'.ljust(width)}  "
-                     f"{fmt_value(floor, False):>9}")
+        lines.append(
+            f"  {'reference: the 3 sweeps in pinocchio rneaInParallel'.ljust(width)}  {fmt_value(floor, False):>9}"
+        )
     return "\n".join(lines)
 
 
 def machine() -> dict[str, object]:
-    return {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count(),
-            "numpy": np.__version__, "pinocchio": pin.__version__, "pathgraph": pg.__version__,
-            "OMP_WAIT_POLICY": os.environ["OMP_WAIT_POLICY"]}
+    return {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "cpus": os.cpu_count(),
+        "numpy": np.__version__,
+        "pinocchio": pin.__version__,
+        "pathgraph": pg.__version__,
+        "OMP_WAIT_POLICY": os.environ["OMP_WAIT_POLICY"],
+    }
 
 
 # ----------------------------------------------------------------------------- main
@@ -399,16 +454,20 @@ def coefficient_agreement(robot: pg.Robot, paths: Sequence, n_grid: int) -> str:
     """The fused coefficient pass against pinocchio's three rnea sweeps on the same path grids: the largest
     difference of M, C or g relative to that array's largest entry."""
     from pathgraph.dynamics import projected_coefficients
+
     grid = np.linspace(0.0, 1.0, n_grid + 1)
     worst = 0.0
     for p in paths:
         q, dq, ddq = p.jet(grid)
         fused = projected_coefficients(robot, q, dq, ddq, method="fused")
         ref = projected_coefficients(robot, q, dq, ddq, method="rnea")
-        worst = max(worst, max(float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1e-300))
-                               for a, b in zip(fused, ref)))
-    return (f"coefficients: fused pass vs pinocchio's rnea, max relative difference {worst:.2e} over "
-            f"{len(paths)} paths, N={n_grid}")
+        worst = max(
+            worst, max(float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1e-300)) for a, b in zip(fused, ref))
+        )
+    return (
+        f"coefficients: fused pass vs pinocchio's rnea, max relative difference {worst:.2e} over "
+        f"{len(paths)} paths, N={n_grid}"
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -425,8 +484,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     constraints = toppra_constraints(robot)
     batch = random_paths(robot, settings.batch_paths, args.seed)
     single = batch[: settings.n_paths]
-    print(f"panda, constraints {CONSTRAINTS}, {os.cpu_count()} cpus, "
-          f"OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}, {settings}", flush=True)
+    print(
+        f"panda, constraints {CONSTRAINTS}, {os.cpu_count()} cpus, "
+        f"OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}, {settings}",
+        flush=True,
+    )
 
     # The comparisons run first, untimed: they also compile the numba kernels (one- and many-path).
     agreement = Agreement()
@@ -455,10 +517,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("\n" + warning)
 
     if args.json:
-        result = {"machine": machine(), "settings": asdict(settings), "seed": args.seed,
-                  "rows": [{**asdict(r), "ratio": r.ratio, "met": r.met,
-                            "unit": "paths/s" if r.rate else "s"} for r in rows],
-                  "correctness": asdict(agreement), "phases_s": phases, "contention_warning": warning}
+        result = {
+            "machine": machine(),
+            "settings": asdict(settings),
+            "seed": args.seed,
+            "rows": [{**asdict(r), "ratio": r.ratio, "met": r.met, "unit": "paths/s" if r.rate else "s"} for r in rows],
+            "correctness": asdict(agreement),
+            "phases_s": phases,
+            "contention_warning": warning,
+        }
         with open(args.json, "w") as fh:
             json.dump(result, fh, indent=2)
         print(f"\nwrote {args.json}")

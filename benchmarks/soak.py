@@ -8,6 +8,7 @@ plan; bad input (e.g. a random start in collision with a scene) is counted by it
     python benchmarks/soak.py                       # 10,000 queries (about an hour on 2 cores)
     python benchmarks/soak.py --queries 500
 """
+
 from __future__ import annotations
 
 import argparse
@@ -65,9 +66,14 @@ def main() -> None:
             p = problems[rng.integers(len(problems))]
             scene = p.scene
             # the problem's own query half of the time, else random configurations in its scene
-            start, goal = (p.start, p.goal) if rng.random() < 0.5 else (
-                rng.uniform(robot.position_lower, robot.position_upper),
-                rng.uniform(robot.position_lower, robot.position_upper))
+            start, goal = (
+                (p.start, p.goal)
+                if rng.random() < 0.5
+                else (
+                    rng.uniform(robot.position_lower, robot.position_upper),
+                    rng.uniform(robot.position_lower, robot.position_upper),
+                )
+            )
         else:
             scene = pg.Scene.empty()
             start, goal = (rng.uniform(robot.position_lower, robot.position_upper) for _ in range(2))
@@ -91,16 +97,25 @@ def main() -> None:
         key = scene.digest()
         if key not in strict:
             strict[key] = make_checker(robot, scene, backend="fcl")
-        cert = verify(robot, plan.motion, checker=strict[key], start=start, goal=goal,
-                      start_velocity=np.zeros(robot.dof), goal_velocity=np.zeros(robot.dof),
-                      samples=plan.trajectory, resolution=0.01)
+        cert = verify(
+            robot,
+            plan.motion,
+            checker=strict[key],
+            start=start,
+            goal=goal,
+            start_velocity=np.zeros(robot.dof),
+            goal_velocity=np.zeros(robot.dof),
+            samples=plan.trajectory,
+            resolution=0.01,
+        )
         if not cert.passed:
             failures.append((k, tag, plan.method, cert.reason))
         if (k + 1) % 500 == 0:
-            print(f"  {k + 1} queries, {time.time() - t0:.0f} s, {len(failures)} failing the strict check",
-                  flush=True)
-    print(f"\n{args.queries} queries in {time.time() - t0:.0f} s; plan latency p50 "
-          f"{np.percentile(latencies, 50) * 1e3:.1f} ms, p99 {np.percentile(latencies, 99) * 1e3:.1f} ms")
+            print(f"  {k + 1} queries, {time.time() - t0:.0f} s, {len(failures)} failing the strict check", flush=True)
+    print(
+        f"\n{args.queries} queries in {time.time() - t0:.0f} s; plan latency p50 "
+        f"{np.percentile(latencies, 50) * 1e3:.1f} ms, p99 {np.percentile(latencies, 99) * 1e3:.1f} ms"
+    )
     print("| outcome | count |\n|---|---|")
     for key, n in sorted(counts.items()):
         print(f"| {key} | {n} |")

@@ -15,6 +15,7 @@ Measures, for the MotionBenchMaker Panda:
 
 The cached libraries are copied to /tmp/sweep-bench/ before an index is added (the cache is left alone).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -73,7 +74,9 @@ def shares(v: np.ndarray) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--instances", default="51-100", help="test instances of each family (default %(default)s)")
-    ap.add_argument("--exact", type=int, default=5, help="instances per family also checked exactly (default %(default)s)")
+    ap.add_argument(
+        "--exact", type=int, default=5, help="instances per family also checked exactly (default %(default)s)"
+    )
     ap.add_argument("--voxel", type=float, default=SweepParams.voxel)
     ap.add_argument("--inner-voxel", type=float, default=SweepParams.inner_voxel)
     args = ap.parse_args()
@@ -82,8 +85,10 @@ def main() -> None:
     os.makedirs(SCRATCH, exist_ok=True)
     root = shared_root()
     robot = mbm_robot(root)
-    scenes = {f: [p.scene for p in load_problems(os.path.join(root, "panda", f), robot.joint_names)[a - 1:b]]
-              for f in FAMILIES}
+    scenes = {
+        f: [p.scene for p in load_problems(os.path.join(root, "panda", f), robot.joint_names)[a - 1 : b]]
+        for f in FAMILIES
+    }
     print(f"params {params}; instances {a}-{b} ({sum(len(s) for s in scenes.values())} scenes)", flush=True)
 
     # ---- robot-level library: build time, memory
@@ -93,28 +98,36 @@ def main() -> None:
     for f in FAMILIES:
         wc[f] = indexed(copy_lib(f"workcell-{f}-5000-0001-0050.db"), robot, params)
     ix5 = ro5.sweep
-    print(f"index build (stored, in one process): robot-level 5000: {t5:.1f} s ({1e3 * t5 / ix5.n:.1f} ms per "
-          f"primitive; 0 s if the copy had one already), 3000: {t3:.1f} s; workcell "
-          + ", ".join(f"{f.split('_panda')[0]} {s:.1f} s" for f, (_, s) in wc.items()), flush=True)
+    print(
+        f"index build (stored, in one process): robot-level 5000: {t5:.1f} s ({1e3 * t5 / ix5.n:.1f} ms per "
+        f"primitive; 0 s if the copy had one already), 3000: {t3:.1f} s; workcell "
+        + ", ".join(f"{f.split('_panda')[0]} {s:.1f} s" for f, (_, s) in wc.items()),
+        flush=True,
+    )
     out_b, in_b = 4 * ix5.entries[0] / ix5.n, 4 * ix5.entries[1] / ix5.n
     from pathgraph.library import library_info
+
     stored = library_info(ro5.path)["sweep"]["bytes_per_primitive"]
-    print(f"memory per primitive (robot-level 5000): in the file {stored:.0f} B (zlib of id differences); "
-          f"uncompressed {ix5.bytes_per_primitive:.0f} B (outer {out_b:.0f} B = {ix5.entries[0] / ix5.n:.0f} voxels, "
-          f"inner {in_b:.0f} B = {ix5.entries[1] / ix5.n:.0f} voxels); in-memory lookup {ix5.memory / ix5.n:.0f} B",
-          flush=True)
+    print(
+        f"memory per primitive (robot-level 5000): in the file {stored:.0f} B (zlib of id differences); "
+        f"uncompressed {ix5.bytes_per_primitive:.0f} B (outer {out_b:.0f} B = {ix5.entries[0] / ix5.n:.0f} voxels, "
+        f"inner {in_b:.0f} B = {ix5.entries[1] / ix5.n:.0f} voxels); in-memory lookup {ix5.memory / ix5.n:.0f} B",
+        flush=True,
+    )
 
     # ---- 10,000 primitives: index only vs exact
     box_data = wc["box_panda"][0]
     rows = []
     for data, n in ((ro5, ro5.sweep.n), (ro3, ro3.sweep.n), (box_data, 2000)):
         lib = LibraryFile.open(data.path)
-        rows += [tuple(_row(r)) for r in lib.conn.execute(
-            "SELECT outer, inner, flags FROM sweep ORDER BY primitive LIMIT ?", (n,))]
+        rows += [
+            tuple(_row(r))
+            for r in lib.conn.execute("SELECT outer, inner, flags FROM sweep ORDER BY primitive LIMIT ?", (n,))
+        ]
         lib.close()
     big = SweepIndex(index_meta(robot, params, 0.02), rows)
     all_scenes = [s for f in FAMILIES for s in scenes[f]]
-    big.classify(all_scenes[0])                           # compile
+    big.classify(all_scenes[0])  # compile
     t_index = []
     for s in all_scenes:
         t = time.perf_counter()
@@ -122,21 +135,25 @@ def main() -> None:
         t_index.append(time.perf_counter() - t)
     from planners.planner import Planner
     from pathgraph.facade import Library
+
     lib_on = Library.open(ro5.path)
     t_prep = []
     for s in all_scenes[:30]:
         t = time.perf_counter()
         lib_on.prepare(s, exact=False)
         t_prep.append(time.perf_counter() - t)
-    print(f"index only, {big.n} primitives: classify median {1e3 * np.median(t_index):.1f} ms, max "
-          f"{1e3 * np.max(t_index):.1f} ms over {len(t_index)} scenes; Library.prepare(scene, exact=False) on the "
-          f"5000 library: median {1e3 * np.median(t_prep):.1f} ms", flush=True)
+    print(
+        f"index only, {big.n} primitives: classify median {1e3 * np.median(t_index):.1f} ms, max "
+        f"{1e3 * np.max(t_index):.1f} ms over {len(t_index)} scenes; Library.prepare(scene, exact=False) on the "
+        f"5000 library: median {1e3 * np.median(t_prep):.1f} ms",
+        flush=True,
+    )
 
     # ---- exact prepare (index off / on) on the 5000 library, first instances of each family
-    ex_scenes = [(f, s) for f in FAMILIES for s in scenes[f][:args.exact]]
+    ex_scenes = [(f, s) for f in FAMILIES for s in scenes[f][: args.exact]]
     t_off, t_on, t_on_quick = [], [], []
     table = {f: {"ro": np.zeros(3), "wc": np.zeros(3), "n_ro": 0, "n_wc": 0} for f in FAMILIES}
-    fu = {f: {"ro": [0, 0], "wc": [0, 0]} for f in FAMILIES}          # [uncertain, uncertain but free]
+    fu = {f: {"ro": [0, 0], "wc": [0, 0]} for f in FAMILIES}  # [uncertain, uncertain but free]
     unsound = 0
     for f, s in ex_scenes:
         off = Planner(ro5, robot, sweep=False)
@@ -160,10 +177,13 @@ def main() -> None:
         free_unc = sum(ch.path_valid(data.primitives[k], 0.02) for k in unc)
         fu[f]["wc"][0] += int(unc.size)
         fu[f]["wc"][1] += int(free_unc)
-    print(f"exact prepare, 5000 primitives: index off median {np.median(t_off):.2f} s, index first "
-          f"{np.median(t_on):.2f} s; index only {1e3 * np.median(t_prep):.1f} ms "
-          f"(ratio exact-off / index-only {np.median(t_off) / np.median(t_prep):.0f}x); unsound verdicts {unsound} "
-          f"of {len(ex_scenes) * ix5.n} primitive-scene pairs", flush=True)
+    print(
+        f"exact prepare, 5000 primitives: index off median {np.median(t_off):.2f} s, index first "
+        f"{np.median(t_on):.2f} s; index only {1e3 * np.median(t_prep):.1f} ms "
+        f"(ratio exact-off / index-only {np.median(t_off) / np.median(t_prep):.0f}x); unsound verdicts {unsound} "
+        f"of {len(ex_scenes) * ix5.n} primitive-scene pairs",
+        flush=True,
+    )
 
     # ---- shares over all test instances
     for f in FAMILIES:
@@ -179,12 +199,15 @@ def main() -> None:
         for key, label in (("ro", "robot-level 5000"), ("wc", f"workcell {f.split('_panda')[0]} 5000")):
             sh = table[f][key] / table[f][f"n_{key}"]
             u, free_u = fu[f][key]
-            print(f"| {f} | {label} | {100 * sh[0]:.1f}% | {100 * sh[1]:.1f}% | {100 * sh[2]:.1f}% | "
-                  f"{100 * free_u / max(u, 1):.1f}% of {u} |")
+            print(
+                f"| {f} | {label} | {100 * sh[0]:.1f}% | {100 * sh[1]:.1f}% | {100 * sh[2]:.1f}% | "
+                f"{100 * free_u / max(u, 1):.1f}% of {u} |"
+            )
 
 
 def _row(r):
     from pathgraph.sweep import row_from_blobs
+
     return row_from_blobs(*r)
 
 

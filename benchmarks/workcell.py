@@ -25,6 +25,7 @@ it built the file from nothing ("reused" for a complete file of the same inputs 
     python benchmarks/workcell.py --primitives 300 --train 1-4 --test 5-6 --families box_panda   # quick look
     python benchmarks/workcell.py --only-learn             # the learn=True measure alone
 """
+
 from __future__ import annotations
 
 import argparse
@@ -54,8 +55,7 @@ from pipeline import PipelineMotion, pipeline_plan, shared  # noqa: E402
 FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda")
 CACHE = os.path.join(HERE, ".cache")
 LIBRARY_METHODS = ("library", "direct")
-GOALS = {"from_library": 0.90, "warm_p50": 0.010, "warm_p95": 0.050, "cold_p50": 0.050, "learn": 0.98,
-         "build": 180.0}
+GOALS = {"from_library": 0.90, "warm_p50": 0.010, "warm_p95": 0.050, "cold_p50": 0.050, "learn": 0.98, "build": 180.0}
 
 
 def log(*a) -> None:
@@ -64,7 +64,7 @@ def log(*a) -> None:
 
 # ----------------------------------------------------------------------------- arguments
 def parse_range(text: str) -> tuple[int, int]:
-    """"1-50" -> (1, 50): problem numbers NNNN of requestNNNN.yaml, both ends included."""
+    """ "1-50" -> (1, 50): problem numbers NNNN of requestNNNN.yaml, both ends included."""
     try:
         a, b = (int(v) for v in text.split("-"))
     except ValueError:
@@ -75,7 +75,7 @@ def parse_range(text: str) -> tuple[int, int]:
 
 
 def parse_configs(text: str) -> list[tuple[int, tuple[int, int]]]:
-    """"5000:1-50,3000:1-30" -> [(5000, (1, 50)), (3000, (1, 30))]."""
+    """ "5000:1-50,3000:1-30" -> [(5000, (1, 50)), (3000, (1, 30))]."""
     out = []
     for item in text.split(","):
         n, _, rng = item.strip().partition(":")
@@ -111,9 +111,16 @@ def build(robot, path: str, options: BuildOptions, urdf: str, workers: int) -> d
     elif before == "complete":
         status = "reused"
     else:
-        status = "resumed"          # part of it built earlier: its time is not a build time
-    return {"status": status, "seconds": wall if status == "built" else None, "wall": wall,
-            "summary_seconds": s.seconds, "primitives": s.primitives, "switches": s.switches, "digest": s.digest}
+        status = "resumed"  # part of it built earlier: its time is not a build time
+    return {
+        "status": status,
+        "seconds": wall if status == "built" else None,
+        "wall": wall,
+        "summary_seconds": s.seconds,
+        "primitives": s.primitives,
+        "switches": s.switches,
+        "digest": s.digest,
+    }
 
 
 # ----------------------------------------------------------------------------- querying
@@ -149,11 +156,16 @@ class Asker:
 def record(plan, wall: float, error: str | None, **extra) -> dict:
     r = {"ok": bool(plan is not None and plan.ok), "latency": wall, "error": error, **extra}
     if plan is not None:
-        r.update(method=plan.method, reason=plan.reason, timings_total=plan.timings.get("total"),
-                 from_library=bool(plan.ok and plan.method in LIBRARY_METHODS))
+        r.update(
+            method=plan.method,
+            reason=plan.reason,
+            timings_total=plan.timings.get("total"),
+            from_library=bool(plan.ok and plan.method in LIBRARY_METHODS),
+        )
         if plan.ok:
-            r.update(duration=float(plan.duration),
-                     certified=bool(plan.certificate is not None and plan.certificate.passed))
+            r.update(
+                duration=float(plan.duration), certified=bool(plan.certificate is not None and plan.certificate.passed)
+            )
         if isinstance(plan.info, dict) and "learned" in plan.info:
             r.update(learned=plan.info["learned"], learn=plan.info.get("learn"))
     else:
@@ -173,14 +185,26 @@ def run_pipeline(robot, p, seed: int, timeout: float, resolution: float) -> dict
         out = pipeline_plan(robot, checker, p.start, p.goal, time_limit=timeout, seed=seed)
     except pg.PathgraphError as exc:
         return {"ok": False, "latency": float("nan"), "reason": f"{type(exc).__name__}: {exc}"}
-    r = {"ok": bool(out["ok"]), "latency": out["timings"]["total"], "reason": out["reason"],
-         "timings": {k: float(v) for k, v in out["timings"].items()}}
+    r = {
+        "ok": bool(out["ok"]),
+        "latency": out["timings"]["total"],
+        "reason": out["reason"],
+        "timings": {k: float(v) for k, v in out["timings"].items()},
+    }
     if out["ok"]:
-        cert = verify(robot, PipelineMotion(out), checker=checker, start=p.start, goal=p.goal,
-                      start_velocity=np.zeros(robot.dof), goal_velocity=np.zeros(robot.dof),
-                      resolution=resolution)
-        r.update(duration=float(out["duration"]), verifier=bool(cert.passed),
-                 collision_free=bool(out["collision_free"]))
+        cert = verify(
+            robot,
+            PipelineMotion(out),
+            checker=checker,
+            start=p.start,
+            goal=p.goal,
+            start_velocity=np.zeros(robot.dof),
+            goal_velocity=np.zeros(robot.dof),
+            resolution=resolution,
+        )
+        r.update(
+            duration=float(out["duration"]), verifier=bool(cert.passed), collision_free=bool(out["collision_free"])
+        )
     return r
 
 
@@ -190,7 +214,7 @@ def learn_passes(path: str, robot, test, ask: Asker) -> dict:
     try:
         copy = os.path.join(scratch, os.path.basename(path))
         shutil.copy(path, copy)
-        for ext in ("-wal", "-shm"):              # a closed library has none; copied if a reader left them
+        for ext in ("-wal", "-shm"):  # a closed library has none; copied if a reader left them
             if os.path.exists(path + ext):
                 shutil.copy(path + ext, copy + ext)
         try:
@@ -206,12 +230,18 @@ def learn_passes(path: str, robot, test, ask: Asker) -> dict:
                 except TypeError as exc:
                     return {"available": False, "why": str(exc)}
                 rows.append(record(plan, wall, err, problem=p.name))
-                log(f"    learn pass {k} {p.name}: {short(rows[-1])}"
+                log(
+                    f"    learn pass {k} {p.name}: {short(rows[-1])}"
                     + (f"; learned {rows[-1]['learned']}" if rows[-1].get("learned") else "")
-                    + (f"; {rows[-1]['learn']}" if str(rows[-1].get("learn") or "").startswith("not") else ""))
+                    + (f"; {rows[-1]['learn']}" if str(rows[-1].get("learn") or "").startswith("not") else "")
+                )
             passes.append(rows)
-        return {"available": True, "pass1": passes[0], "pass2": passes[1],
-                "learned_primitives": int(getattr(lib, "learned", 0))}
+        return {
+            "available": True,
+            "pass1": passes[0],
+            "pass2": passes[1],
+            "learned_primitives": int(getattr(lib, "learned", 0)),
+        }
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
@@ -243,8 +273,7 @@ def measures(lib_rows: dict, pipe: list[dict], workcell: bool) -> list[tuple[str
         over = sum(r["ok"] and r["latency"] > lib_rows["timeout"] for r in rows)
         out.append((f"{k} vs {ps}" + (f" ({over} over budget)" if over else ""), k >= ps if n else None))
     w50, w95 = pct([r["latency"] for r in warm], 50), pct([r["latency"] for r in warm], 95)
-    out.append((f"{ms(w50)} / {ms(w95)} ms",
-                (w50 <= GOALS["warm_p50"] and w95 <= GOALS["warm_p95"]) if n else None))
+    out.append((f"{ms(w50)} / {ms(w95)} ms", (w50 <= GOALS["warm_p50"] and w95 <= GOALS["warm_p95"]) if n else None))
     c = [r["latency"] for r in cold if r.get("cold")]
     c50 = pct(c, 50)
     out.append((f"{ms(c50)} ms (n={len(c)})", c50 <= GOALS["cold_p50"] if c else None))
@@ -263,11 +292,15 @@ def measures(lib_rows: dict, pipe: list[dict], workcell: bool) -> list[tuple[str
         else:
             k, m = sum(r["from_library"] for r in lr["pass2"]), len(lr["pass2"])
             first = sum(r["from_library"] for r in lr["pass1"])
-            errors = sum(str(r.get("learn") or "").startswith("not learned:")
-                         for r in lr["pass1"] + lr["pass2"])
-            out.append((f"{k}/{m} ({k / m:.0%}; 1st pass {first}/{m}"
-                        + (f"; {errors} learn errors" if errors else "") + ")" if m else "—",
-                        (k >= GOALS["learn"] * m) if m else None))
+            errors = sum(str(r.get("learn") or "").startswith("not learned:") for r in lr["pass1"] + lr["pass2"])
+            out.append(
+                (
+                    f"{k}/{m} ({k / m:.0%}; 1st pass {first}/{m}" + (f"; {errors} learn errors" if errors else "") + ")"
+                    if m
+                    else "—",
+                    (k >= GOALS["learn"] * m) if m else None,
+                )
+            )
     b = lib_rows["build"]
     if b is None:
         out.append(("—", None))
@@ -275,9 +308,20 @@ def measures(lib_rows: dict, pipe: list[dict], workcell: bool) -> list[tuple[str
         out.append((b["status"], None))
     else:
         out.append((f"{b['seconds']:.0f} s", b["seconds"] <= GOALS["build"] if workcell else None))
-    ver = [r["certified"] for r in cold + warm + sum((lib_rows["learn"][k] for k in ("pass1", "pass2")
-                                                     if lib_rows.get("learn") and lib_rows["learn"]["available"]),
-                                                    []) if r["ok"]]
+    ver = [
+        r["certified"]
+        for r in cold
+        + warm
+        + sum(
+            (
+                lib_rows["learn"][k]
+                for k in ("pass1", "pass2")
+                if lib_rows.get("learn") and lib_rows["learn"]["available"]
+            ),
+            [],
+        )
+        if r["ok"]
+    ]
     out.append((f"{sum(ver)}/{len(ver)}", all(ver)))
     return out
 
@@ -298,21 +342,31 @@ MEASURES = [
 
 def pooled(per_family: dict) -> dict:
     fams = list(per_family.values())
-    out = {"cold": sum((f["cold"] for f in fams), []), "warm": sum((f["warm"] for f in fams), []),
-           "timeout": fams[0]["timeout"], "build": None, "learn": None}
+    out = {
+        "cold": sum((f["cold"] for f in fams), []),
+        "warm": sum((f["warm"] for f in fams), []),
+        "timeout": fams[0]["timeout"],
+        "build": None,
+        "learn": None,
+    }
     learns = [f.get("learn") for f in fams]
     if all(lr is not None for lr in learns):
         if all(lr["available"] for lr in learns):
-            out["learn"] = {"available": True, "pass1": sum((lr["pass1"] for lr in learns), []),
-                            "pass2": sum((lr["pass2"] for lr in learns), [])}
+            out["learn"] = {
+                "available": True,
+                "pass1": sum((lr["pass1"] for lr in learns), []),
+                "pass2": sum((lr["pass2"] for lr in learns), []),
+            }
         else:
             out["learn"] = {"available": False}
     builds = [f["build"] for f in fams if f["build"] is not None]
     if builds and all(b["seconds"] is not None for b in builds):
         out["build"] = {"status": "built", "seconds": max(b["seconds"] for b in builds)}
     elif builds:
-        out["build"] = {"status": "reused" if all(b["status"] == "reused" for b in builds) else
-                        "reused/resumed (not all built)", "seconds": None}
+        out["build"] = {
+            "status": "reused" if all(b["status"] == "reused" for b in builds) else "reused/resumed (not all built)",
+            "seconds": None,
+        }
     return out
 
 
@@ -334,7 +388,7 @@ def print_table(title: str, per_family: dict, pipes: dict, workcell: bool) -> No
             v, ok = cols[f][k]
             cells += [v, met(ok)]
         v, ok = overall[k]
-        if name.startswith("solved"):             # "on every family"
+        if name.startswith("solved"):  # "on every family"
             flags = [cols[f][k][1] for f in fams]
             ok = None if all(x is None for x in flags) else all(x is not False for x in flags)
         if name.startswith("build"):
@@ -349,8 +403,10 @@ def print_learn(results: dict, test_range) -> None:
     """The learn=True row alone (``--only-learn``): per library and family, the second pass's answers
     from the library (goal ≥ 98 %), the first pass's, and the primitives learned."""
     print()
-    print(f"**learn=True, test problems {test_range[0]:04d}-{test_range[1]:04d} asked twice (goal: second pass "
-          f"≥ 98 % from the library)**")
+    print(
+        f"**learn=True, test problems {test_range[0]:04d}-{test_range[1]:04d} asked twice (goal: second pass "
+        f"≥ 98 % from the library)**"
+    )
     print()
     print("| library | family | 1st pass from the library | 2nd pass from the library | learned primitives | |")
     print("|---|---|---|---|---|---|")
@@ -364,33 +420,43 @@ def print_learn(results: dict, test_range) -> None:
             p2 = sum((x["pass2"] for x in rows), [])
             k1, k2, m = sum(r["from_library"] for r in p1), sum(r["from_library"] for r in p2), len(p2)
             learned = sum(x["learned_primitives"] for x in rows)
-            print(f"| {label} | {fam} | {k1}/{m} ({k1 / m:.0%}) | {k2}/{m} ({k2 / m:.0%}) | {learned} | "
-                  f"{met(k2 >= GOALS['learn'] * m)} |")
+            print(
+                f"| {label} | {fam} | {k1}/{m} ({k1 / m:.0%}) | {k2}/{m} ({k2 / m:.0%}) | {learned} | "
+                f"{met(k2 >= GOALS['learn'] * m)} |"
+            )
 
 
 def print_pipeline(pipes: dict) -> None:
     print()
     print("**pipeline (RRTConnect + simplify + toppra), the same test problems, same run**")
     print()
-    print("| family | solved | p50 / p95 latency ms | median duration s | pass pathgraph's verifier | "
-          "collision-free spline |")
+    print(
+        "| family | solved | p50 / p95 latency ms | median duration s | pass pathgraph's verifier | "
+        "collision-free spline |"
+    )
     print("|---|---|---|---|---|---|")
     for fam, rows in [*pipes.items(), ("overall", sum(pipes.values(), []))]:
         ok = [r for r in rows if r["ok"]]
         lat = [r["latency"] for r in ok]
         dur = np.median([r["duration"] for r in ok]) if ok else float("nan")
-        print(f"| {fam} | {len(ok)}/{len(rows)} | {ms(pct(lat, 50))} / {ms(pct(lat, 95))} | {dur:.2f} | "
-              f"{sum(r['verifier'] for r in ok)}/{len(ok)} | {sum(r['collision_free'] for r in ok)}/{len(ok)} |")
+        print(
+            f"| {fam} | {len(ok)}/{len(rows)} | {ms(pct(lat, 50))} / {ms(pct(lat, 95))} | {dur:.2f} | "
+            f"{sum(r['verifier'] for r in ok)}/{len(ok)} | {sum(r['collision_free'] for r in ok)}/{len(ok)} |"
+        )
 
 
 # ----------------------------------------------------------------------------- main
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--families", default=",".join(FAMILIES))
-    ap.add_argument("--configs", default="5000:1-50,3000:1-30",
-                    help="workcell libraries, PRIMITIVES:TRAIN-RANGE,... (default: %(default)s)")
-    ap.add_argument("--primitives", type=int, default=None,
-                    help="one workcell library of this many primitives (replaces --configs)")
+    ap.add_argument(
+        "--configs",
+        default="5000:1-50,3000:1-30",
+        help="workcell libraries, PRIMITIVES:TRAIN-RANGE,... (default: %(default)s)",
+    )
+    ap.add_argument(
+        "--primitives", type=int, default=None, help="one workcell library of this many primitives (replaces --configs)"
+    )
     ap.add_argument("--train", default=None, help="its training range with --primitives (default 1-50)")
     ap.add_argument("--test", default="51-100", help="test range (default: %(default)s)")
     ap.add_argument("--timeout", type=float, default=5.0, help="budget per query, both planners (s)")
@@ -398,8 +464,11 @@ def main() -> None:
     ap.add_argument("--no-robot-only", action="store_true", help="skip the robot-only libraries")
     ap.add_argument("--workers", type=int, default=1, help="build workers (default: %(default)s)")
     ap.add_argument("--json", default=None, help="write the per-problem results to this file")
-    ap.add_argument("--only-learn", action="store_true",
-                    help="the learn=True measure alone (two passes of the test queries), on the same libraries")
+    ap.add_argument(
+        "--only-learn",
+        action="store_true",
+        help="the learn=True measure alone (two passes of the test queries), on the same libraries",
+    )
     args = ap.parse_args()
 
     if args.primitives is not None or args.train is not None:
@@ -408,7 +477,7 @@ def main() -> None:
         configs = parse_configs(args.configs)
     test_range = parse_range(args.test)
     families = [f for f in args.families.split(",") if f]
-    for (_, (a, b)) in configs:
+    for _, (a, b) in configs:
         if not (b < test_range[0] or a > test_range[1]):
             log(f"WARNING: training range {a}-{b} overlaps the test range {args.test}")
 
@@ -428,27 +497,32 @@ def main() -> None:
             path = os.path.join(CACHE, f"workcell-robot-only-panda-{n}.db")
             b = build(robot, path, BuildOptions(primitives=n, seed=1), urdf, args.workers)
             robot_only_builds[n] = (path, b)
-            log(f"robot-only library {path}: {b['primitives']} primitives, {b['status']}"
-                + (f" in {b['seconds']:.1f} s" if b["seconds"] is not None else ""))
+            log(
+                f"robot-only library {path}: {b['primitives']} primitives, {b['status']}"
+                + (f" in {b['seconds']:.1f} s" if b["seconds"] is not None else "")
+            )
 
     raw = {"args": vars(args), "cpus": os.cpu_count(), "families": {}}
     pipes: dict = {}
-    results: dict = {}              # label -> family -> {"cold", "warm", "build", "learn", "timeout"}
+    results: dict = {}  # label -> family -> {"cold", "warm", "build", "learn", "timeout"}
     for fam in families:
         probs = load_problems(os.path.join(root, "panda", fam), robot.joint_names)
         test = in_range(probs, test_range)
         if not test:
             raise SystemExit(f"{fam}: no problem in the test range {args.test}")
-        libs = []                    # (label, path, build, workcell?)
+        libs = []  # (label, path, build, workcell?)
         for n, rng in configs:
             train = in_range(probs, rng)
             path = os.path.join(CACHE, f"workcell-{fam}-{n}-{rng[0]:04d}-{rng[1]:04d}.db")
-            opts = BuildOptions(primitives=n, seed=1, scenes=[p.scene for p in train],
-                                tasks=[Task(p.start, p.goal) for p in train])
+            opts = BuildOptions(
+                primitives=n, seed=1, scenes=[p.scene for p in train], tasks=[Task(p.start, p.goal) for p in train]
+            )
             log(f"{fam}: workcell library {n} primitives from {len(train)} problems {rng[0]}-{rng[1]} ...")
             b = build(robot, path, opts, urdf, args.workers)
-            log(f"{fam}: {path}: {b['primitives']} primitives, {b['switches']}, {b['status']}"
-                + (f" in {b['seconds']:.1f} s" if b["seconds"] is not None else ""))
+            log(
+                f"{fam}: {path}: {b['primitives']} primitives, {b['switches']}, {b['status']}"
+                + (f" in {b['seconds']:.1f} s" if b["seconds"] is not None else "")
+            )
             libs.append((f"workcell library, {n} primitives from {rng[0]:04d}-{rng[1]:04d}", path, b, True))
         for n, (path, b) in robot_only_builds.items():
             libs.append((f"robot-only library, {n} primitives (no scenes, no tasks)", path, b, False))
@@ -461,10 +535,16 @@ def main() -> None:
         opened = []
         for label, path, b, wc in libs:
             lib = pg.Library.open(path, robot=robot)
-            lib.plan(q0, q1)                                    # warm the JIT and the pools (no test scene)
+            lib.plan(q0, q1)  # warm the JIT and the pools (no test scene)
             opened.append(lib)
-            results.setdefault(label, {})[fam] = {"cold": [], "warm": [], "build": b, "learn": None,
-                                                  "timeout": args.timeout, "workcell": wc}
+            results.setdefault(label, {})[fam] = {
+                "cold": [],
+                "warm": [],
+                "build": b,
+                "learn": None,
+                "timeout": args.timeout,
+                "workcell": wc,
+            }
         resolution = opened[0].planner.resolution
         seen = [set() for _ in opened]
         pipes[fam] = []
@@ -473,8 +553,10 @@ def main() -> None:
             pr = run_pipeline(robot, p, i + 1, args.timeout, resolution)
             pr["problem"] = p.name
             pipes[fam].append(pr)
-            line = [f"  {p.name}: pipeline " + (f"ok {pr['latency'] * 1e3:7.1f} ms {pr['duration']:5.2f} s"
-                                                if pr["ok"] else "FAIL")]
+            line = [
+                f"  {p.name}: pipeline "
+                + (f"ok {pr['latency'] * 1e3:7.1f} ms {pr['duration']:5.2f} s" if pr["ok"] else "FAIL")
+            ]
             digest = p.scene.digest()
             for k, ((label, _, _, _), lib) in enumerate(zip(libs, opened)):
                 R = results[label][fam]
@@ -492,27 +574,50 @@ def main() -> None:
                 if wc:
                     log(f"{fam}: learn passes on a copy of {path}")
                     results[label][fam]["learn"] = learn_passes(path, robot, test, ask)
-        raw["families"][fam] = {"pipeline": pipes[fam], "libraries": {
-            label: {"path": path, "build": b, "cold": results[label][fam]["cold"],
-                    "warm": results[label][fam]["warm"], "learn": results[label][fam]["learn"]}
-            for label, path, b, _ in libs}}
+        raw["families"][fam] = {
+            "pipeline": pipes[fam],
+            "libraries": {
+                label: {
+                    "path": path,
+                    "build": b,
+                    "cold": results[label][fam]["cold"],
+                    "warm": results[label][fam]["warm"],
+                    "learn": results[label][fam]["learn"],
+                }
+                for label, path, b, _ in libs
+            },
+        }
     wall = time.perf_counter() - wall0
     if args.only_learn:
         print_learn(results, test_range)
         return
 
-    print(f"Test problems {test_range[0]:04d}-{test_range[1]:04d} of {', '.join(families)}; budget "
-          f"{args.timeout:g} s per query{'' if ask.with_timeout else ' (NOT passed to lib.plan: no timeout= yet)'}; "
-          f"{os.cpu_count()} cpus; run {wall:.0f} s.")
+    print(
+        f"Test problems {test_range[0]:04d}-{test_range[1]:04d} of {', '.join(families)}; budget "
+        f"{args.timeout:g} s per query{'' if ask.with_timeout else ' (NOT passed to lib.plan: no timeout= yet)'}; "
+        f"{os.cpu_count()} cpus; run {wall:.0f} s."
+    )
     for label, per_family in results.items():
         print_table(label, per_family, pipes, next(iter(per_family.values()))["workcell"])
     print_pipeline(pipes)
-    errors = sorted({r["learn"] for per_family in results.values() for R in per_family.values()
-                     if R.get("learn") and R["learn"].get("available")
-                     for r in R["learn"]["pass1"] + R["learn"]["pass2"]
-                     if str(r.get("learn") or "").startswith("not learned:")})
-    unavailable = sorted({R["learn"].get("why", "") for per_family in results.values()
-                          for R in per_family.values() if R.get("learn") and not R["learn"]["available"]})
+    errors = sorted(
+        {
+            r["learn"]
+            for per_family in results.values()
+            for R in per_family.values()
+            if R.get("learn") and R["learn"].get("available")
+            for r in R["learn"]["pass1"] + R["learn"]["pass2"]
+            if str(r.get("learn") or "").startswith("not learned:")
+        }
+    )
+    unavailable = sorted(
+        {
+            R["learn"].get("why", "")
+            for per_family in results.values()
+            for R in per_family.values()
+            if R.get("learn") and not R["learn"]["available"]
+        }
+    )
     if errors or unavailable:
         print()
     for e in errors:

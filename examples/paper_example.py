@@ -1,4 +1,5 @@
 """Reproduce §4 of the paper: python examples/paper_example.py [OUT_DIR]  (also: pathgraph paper-example)."""
+
 import sys
 
 from pathgraph.paper import figures, report, run

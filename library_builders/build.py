@@ -2,6 +2,7 @@
 data -> switches -> one SQLite file. Resumable stage by stage and chunk by chunk; the same seed and
 parameters give the same library (the same digest) on any number of local workers or on Dask.
 """
+
 from __future__ import annotations
 
 import json
@@ -25,9 +26,11 @@ from pathgraph.switching import ENDPOINT_TOL, find_endpoint_switches, tangent_ra
 from planners.roadmap import Roadmap, build_roadmap, edge_path, edge_ranks, reverse, sample_configurations
 from planners.workcell import task_region_vertices
 
-EDGE_CHUNK = 256        # roadmap edges per unit of collision work
-SEGMENT_CHUNK = 512     # primitives per unit of reach-avoid work
-WORKCELL_PRIMITIVES_PER_VERTEX = 8.0   # measured on box_panda 1-30 -> 31-50: 4, 6, 8 (with k 8, 8, 12) gave 7, 9, 11 of 20
+EDGE_CHUNK = 256  # roadmap edges per unit of collision work
+SEGMENT_CHUNK = 512  # primitives per unit of reach-avoid work
+WORKCELL_PRIMITIVES_PER_VERTEX = (
+    8.0  # measured on box_panda 1-30 -> 31-50: 4, 6, 8 (with k 8, 8, 12) gave 7, 9, 11 of 20
+)
 WORKCELL_K = 12
 #: Stored with the options: a file built by another version of the builder's algorithm is not resumed.
 BUILDER_VERSION = 3
@@ -39,20 +42,21 @@ class BuildOptions:
 
     primitives: int
     seed: int = 0
-    k: int | None = None            # roadmap neighbours (default 8; 12 for a workcell with tasks)
-    n_grid: int = 100               # grid intervals of every primitive's sets
-    resolution: float = 0.02        # joint-space collision-check resolution (rad, infinity norm)
+    k: int | None = None  # roadmap neighbours (default 8; 12 for a workcell with tasks)
+    n_grid: int = 100  # grid intervals of every primitive's sets
+    resolution: float = 0.02  # joint-space collision-check resolution (rad, infinity norm)
     backend: str = "coal"
-    n_starts: int = 16              # transfer-map samples
-    chains: float = 0.2             # share of the primitives that are chains of two edges through a vertex
-    scenes: tuple = ()              # instances of the workcell (pathgraph Scenes): primitives free in one of them
-    tasks: tuple = ()               # example queries (pathgraph.tasks.Task): roadmap vertices where the work is
+    n_starts: int = 16  # transfer-map samples
+    chains: float = 0.2  # share of the primitives that are chains of two edges through a vertex
+    scenes: tuple = ()  # instances of the workcell (pathgraph Scenes): primitives free in one of them
+    tasks: tuple = ()  # example queries (pathgraph.tasks.Task): roadmap vertices where the work is
 
     def __post_init__(self):
         from pathgraph._validate import finite_number, positive_int
         from pathgraph.collision import BACKENDS
         from pathgraph.scene import Scene
         from pathgraph.tasks import Task
+
         for name, kind in (("scenes", Scene), ("tasks", Task)):
             value = getattr(self, name)
             if isinstance(value, (str, bytes, kind)) or not hasattr(value, "__iter__"):
@@ -62,7 +66,7 @@ class BuildOptions:
             if bad:
                 raise InputError(f"{name} must hold {kind.__name__} objects, got {bad[0]}")
             object.__setattr__(self, name, value)
-        if self.k is None:              # a workcell's scenes block about half of the edges: more neighbours
+        if self.k is None:  # a workcell's scenes block about half of the edges: more neighbours
             object.__setattr__(self, "k", WORKCELL_K if self.tasks else 8)
         for name in ("primitives", "k", "n_grid", "n_starts"):
             positive_int(getattr(self, name), f"--{name.replace('_', '-')}")
@@ -80,6 +84,7 @@ class BuildOptions:
     def stored(self) -> dict:
         """The options as stored in the library file: scenes by digest, tasks by count and digest."""
         from pathgraph.tasks import tasks_digest
+
         d = {k: v for k, v in self.__dict__.items() if k not in ("scenes", "tasks")}
         d["scenes"] = [sc.digest() for sc in self.scenes]
         d["tasks"] = {"count": len(self.tasks), "digest": tasks_digest(self.tasks) if self.tasks else None}
@@ -113,6 +118,7 @@ _WORKER: dict = {}
 def _make_checker(robot: Robot, scenes: tuple, backend: str):
     """The build's checker: robot only, one scene, or free in at least one of the workcell's instances."""
     from pathgraph.collision import SceneSetChecker, make_checker
+
     if len(scenes) > 1:
         return SceneSetChecker(robot, scenes, backend)
     return make_checker(robot, scenes[0] if scenes else None, backend)
@@ -128,8 +134,10 @@ def _init_pool_worker(robot: Robot, scenes: tuple, backend: str) -> None:
     """A local worker process: one thread in the kernels, since the workers already share the cores; any
     CPU affinity inherited from a parent whose OpenMP threads were bound is lifted."""
     import numba
+
     os.sched_setaffinity(0, range(os.cpu_count() or 1))
     from pathgraph.robot import set_threads
+
     numba.set_num_threads(1)
     set_threads(1)
     _init_worker(robot, scenes, backend)
@@ -164,33 +172,40 @@ def compute_segments(task):
     items, n_grid, n_starts, ctx = task
     robot, _ = _state(*ctx) if ctx is not None else _state()
     whole = [(pid, stored_path(kind, params)) for pid, kind, params, splits in items if not splits]
-    out = dict(zip([pid for pid, _ in whole],
-                   ([d] for d in segment_data(robot, [p for _, p in whole], n_grid=n_grid, n_starts=n_starts))
-                   if whole else []))
+    out = dict(
+        zip(
+            [pid for pid, _ in whole],
+            ([d] for d in segment_data(robot, [p for _, p in whole], n_grid=n_grid, n_starts=n_starts))
+            if whole
+            else [],
+        )
+    )
     for pid, kind, params, splits in items:
         if splits:
-            out[pid] = split_segment_data(robot, stored_path(kind, params), splits, n_grid=n_grid,
-                                          n_starts=n_starts)
+            out[pid] = split_segment_data(robot, stored_path(kind, params), splits, n_grid=n_grid, n_starts=n_starts)
     return [(pid, out[pid]) for pid, *_ in items]
 
 
 class _Runner:
     """Maps work units over the current process, local worker processes, or a Dask cluster."""
 
-    def __init__(self, robot, scenes: tuple, backend, workers: int = 1, scheduler: str | None = None,
-                 in_process: bool = True):
+    def __init__(
+        self, robot, scenes: tuple, backend, workers: int = 1, scheduler: str | None = None, in_process: bool = True
+    ):
         self.ctx = (robot, scenes, backend)
         self.pool = self.client = self._checker = None
         if scheduler is not None:
             from distributed import Client
+
             try:
                 self.client = Client(scheduler, timeout="10s")
             except (OSError, TimeoutError) as exc:
                 raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
             self.remote_ctx = self.client.scatter([self.ctx], broadcast=True)[0]
         elif workers > 1 or not in_process:
-            self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                            initializer=_init_pool_worker, initargs=self.ctx)
+            self.pool = ProcessPoolExecutor(
+                workers, mp_context=mp.get_context("spawn"), initializer=_init_pool_worker, initargs=self.ctx
+            )
         else:
             _init_worker(*self.ctx)
 
@@ -237,8 +252,10 @@ class _Progress:
             return
         width = 30
         filled = int(width * done / max(total, 1))
-        sys.stderr.write(f"\r{stage:<12} [{'#' * filled}{'.' * (width - filled)}] {done}/{total} "
-                         f"{time.perf_counter() - self.t0:6.1f} s")
+        sys.stderr.write(
+            f"\r{stage:<12} [{'#' * filled}{'.' * (width - filled)}] {done}/{total} "
+            f"{time.perf_counter() - self.t0:6.1f} s"
+        )
         if done >= total:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -251,15 +268,26 @@ def _within_limits(robot: Robot, path, k: int):
     out = (q < robot.position_lower - 1e-9) | (q > robot.position_upper + 1e-9)
     if out.any():
         i, j = np.argwhere(out)[0]
-        raise InputError(f"user path {k} leaves the joint limits: {robot.joint_names[j]} = {q[i, j]:.4g} at "
-                         f"s = {s[i]:.3g}, limits [{robot.position_lower[j]:.4g}, {robot.position_upper[j]:.4g}]")
+        raise InputError(
+            f"user path {k} leaves the joint limits: {robot.joint_names[j]} = {q[i, j]:.4g} at "
+            f"s = {s[i]:.3g}, limits [{robot.position_lower[j]:.4g}, {robot.position_upper[j]:.4g}]"
+        )
     return path
 
 
 # ----------------------------------------------------------------------------- the build
-def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, workers: int = 1,
-                  scheduler: str | None = None, progress: bool = False, robot_name: str | None = None,
-                  user_paths=(), in_process: bool = True) -> BuildSummary:
+def build_library(
+    robot: Robot,
+    out: str,
+    options: BuildOptions,
+    scene=None,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: bool = False,
+    robot_name: str | None = None,
+    user_paths=(),
+    in_process: bool = True,
+) -> BuildSummary:
     """Build (or resume) the library ``out`` for ``robot``.
 
     Without a scene the library serves any scene (checked at query time). With one (``scene``, or one in
@@ -284,19 +312,26 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
     if options.tasks:
         from pathgraph.collision import make_checker
         from pathgraph.tasks import resolve_tasks
-        checkers = [make_checker(robot, s, options.backend) for s in scenes] or [make_checker(robot, None,
-                                                                                           options.backend)]
+
+        checkers = [make_checker(robot, s, options.backend) for s in scenes] or [
+            make_checker(robot, None, options.backend)
+        ]
         ends = resolve_tasks(robot, options.tasks, checkers).reshape(-1, robot.dof)
     t0 = time.perf_counter()
-    params = {"robot": robot_name or robot.name, "robot_identity": robot.identity(), "dof": robot.dof,
-              "joint_names": robot.joint_names,
-              **robot.limit_params(),           # every limit: Library.open rebuilds the robot with exactly these
-              "constraints": list(robot.available_constraints),
-              "scene": scenes[0].digest() if len(scenes) == 1 else None, "user_primitives": user,
-              "builder": BUILDER_VERSION,
-              **options.stored()}
+    params = {
+        "robot": robot_name or robot.name,
+        "robot_identity": robot.identity(),
+        "dof": robot.dof,
+        "joint_names": robot.joint_names,
+        **robot.limit_params(),  # every limit: Library.open rebuilds the robot with exactly these
+        "constraints": list(robot.available_constraints),
+        "scene": scenes[0].digest() if len(scenes) == 1 else None,
+        "user_primitives": user,
+        "builder": BUILDER_VERSION,
+        **options.stored(),
+    }
     if robot_name is not None and is_urdf_path(robot_name) and robot.srdf is not None:
-        params["srdf"] = os.path.abspath(robot.srdf)        # Library.open rebuilds the robot from these
+        params["srdf"] = os.path.abspath(robot.srdf)  # Library.open rebuilds the robot from these
     lib, resumed = LibraryFile.create_or_resume(out, params)
     show = _Progress(progress)
     runner = None
@@ -326,31 +361,50 @@ def build_library(robot: Robot, out: str, options: BuildOptions, scene=None, wor
         with lib.transaction() as c:
             lib.set_meta(c, "complete", True)
         counts = lib.counts()
-        return BuildSummary(out, counts["primitives"], options.primitives, counts["switches"],
-                            time.perf_counter() - t0, resumed, lib.digest(), timings)
+        return BuildSummary(
+            out,
+            counts["primitives"],
+            options.primitives,
+            counts["switches"],
+            time.perf_counter() - t0,
+            resumed,
+            lib.digest(),
+            timings,
+        )
     finally:
         if runner is not None:
             runner.close()
         lib.close()
 
 
-def _stage_roadmap(lib: LibraryFile, robot: Robot, options: BuildOptions, runner: _Runner,
-                   ends: np.ndarray | None = None, scenes: tuple = ()) -> None:
+def _stage_roadmap(
+    lib: LibraryFile,
+    robot: Robot,
+    options: BuildOptions,
+    runner: _Runner,
+    ends: np.ndarray | None = None,
+    scenes: tuple = (),
+) -> None:
     """Vertices (uniform; for a workcell with tasks, at and around the tasks first: planners/workcell.py),
     their k nearest neighbours and tangents."""
     if ends is None:
-        V = sample_configurations(robot.position_lower, robot.position_upper, options.n_vertices(),
-                                  runner.checker.valid_many, options.seed)
+        V = sample_configurations(
+            robot.position_lower, robot.position_upper, options.n_vertices(), runner.checker.valid_many, options.seed
+        )
         kinds, first = None, np.zeros((0, 2), np.int64)
     else:
-        V, kinds, first = task_region_vertices(robot, runner.checker, ends, options.n_vertices(), options.seed,
-                                               scenes, options.resolution, options.backend)
+        V, kinds, first = task_region_vertices(
+            robot, runner.checker, ends, options.n_vertices(), options.seed, scenes, options.resolution, options.backend
+        )
     roadmap = build_roadmap(V, options.k, first)
     with lib.transaction() as c:
-        c.executemany("INSERT INTO vertices VALUES (?, ?, ?)",
-                      [(i, blob(q), blob(t)) for i, (q, t) in enumerate(zip(roadmap.vertices, roadmap.tangents))])
-        c.executemany("INSERT INTO edges VALUES (?, ?, ?, NULL)",
-                      [(e, int(i), int(j)) for e, (i, j) in enumerate(roadmap.edges)])
+        c.executemany(
+            "INSERT INTO vertices VALUES (?, ?, ?)",
+            [(i, blob(q), blob(t)) for i, (q, t) in enumerate(zip(roadmap.vertices, roadmap.tangents))],
+        )
+        c.executemany(
+            "INSERT INTO edges VALUES (?, ?, ?, NULL)", [(e, int(i), int(j)) for e, (i, j) in enumerate(roadmap.edges)]
+        )
         if kinds is not None:
             lib.set_meta(c, "vertex_kinds", kinds)
             lib.set_meta(c, "first_edges", first.tolist())
@@ -368,7 +422,7 @@ def _stage_edges(lib: LibraryFile, options: BuildOptions, runner: _Runner, show)
     if not todo:
         return
     V, T = _vertices(lib)
-    tasks = [(todo[c:c + EDGE_CHUNK], V, T, options.resolution, None) for c in range(0, len(todo), EDGE_CHUNK)]
+    tasks = [(todo[c : c + EDGE_CHUNK], V, T, options.resolution, None) for c in range(0, len(todo), EDGE_CHUNK)]
     done = total - len(todo)
     for result in runner.map(check_edges, tasks):
         with lib.transaction() as c:
@@ -391,7 +445,7 @@ def _stage_primitives(lib: LibraryFile, options: BuildOptions, user: list[dict],
     rank = edge_ranks(V, np.array([(i, j) for _, i, j in valid], dtype=np.int64).reshape(-1, 2), options.k)
     first = {tuple(e) for e in (lib._meta_raw("first_edges") or [])}
     order = sorted(range(len(valid)), key=lambda e: (-1 if tuple(valid[e][1:]) in first else int(rank[e]), e))
-    candidates = []                                     # both directions of every valid edge, by rank
+    candidates = []  # both directions of every valid edge, by rank
     for e in order:
         eid, i, j = valid[e]
         fwd = edge_path(roadmap, i, j)
@@ -401,16 +455,20 @@ def _stage_primitives(lib: LibraryFile, options: BuildOptions, user: list[dict],
     for k, (a, *_) in enumerate(chosen):
         leaving.setdefault(a, []).append(k)
     chains = []
-    for u, v, _, p in chosen:                           # p ends at v: continue straight through v
+    for u, v, _, p in chosen:  # p ends at v: continue straight through v
         for m in leaving.get(v, []):
             w, q = chosen[m][1], chosen[m][3]
             if len(chains) < n_chains and w != u and tangent_ratio(p(1.0, 1), q(0.0, 1)) is not None:
                 chains.append((u, w, PiecewisePath.chain([p, q])))
-    chosen = candidates[:options.primitives - len(chains)]     # too few chains: more single edges instead
-    rows = [(k, "hermite", a, b, eid, blob(np.concatenate([p.q0, p.q1, p.dq0, p.dq1])))
-            for k, (a, b, eid, p) in enumerate(chosen)]
-    rows += [(len(rows) + k, "chain", u, w, None, json.dumps(path_to_dict(c), sort_keys=True).encode())
-             for k, (u, w, c) in enumerate(chains)]
+    chosen = candidates[: options.primitives - len(chains)]  # too few chains: more single edges instead
+    rows = [
+        (k, "hermite", a, b, eid, blob(np.concatenate([p.q0, p.q1, p.dq0, p.dq1])))
+        for k, (a, b, eid, p) in enumerate(chosen)
+    ]
+    rows += [
+        (len(rows) + k, "chain", u, w, None, json.dumps(path_to_dict(c), sort_keys=True).encode())
+        for k, (u, w, c) in enumerate(chains)
+    ]
     for d in user:
         if runner.checker.path_valid(path_from_dict(d), options.resolution):
             rows.append((len(rows), "user", None, None, None, json.dumps(d, sort_keys=True).encode()))
@@ -431,21 +489,41 @@ def _splits(lib: LibraryFile) -> dict[int, list[float]]:
 
 def _stage_segments(lib: LibraryFile, options: BuildOptions, runner: _Runner, show) -> None:
     total = lib.conn.execute("SELECT COUNT(*) FROM primitives").fetchone()[0]
-    todo = lib.conn.execute("SELECT id, kind, params FROM primitives WHERE id NOT IN "
-                            "(SELECT primitive FROM segments) ORDER BY id").fetchall()
+    todo = lib.conn.execute(
+        "SELECT id, kind, params FROM primitives WHERE id NOT IN (SELECT primitive FROM segments) ORDER BY id"
+    ).fetchall()
     if not todo:
         return
     splits = _splits(lib)
     items = [(pid, kind, params, splits.get(pid, [])) for pid, kind, params in todo]
-    tasks = [(items[c:c + SEGMENT_CHUNK], options.n_grid, options.n_starts, None)
-             for c in range(0, len(items), SEGMENT_CHUNK)]
+    tasks = [
+        (items[c : c + SEGMENT_CHUNK], options.n_grid, options.n_starts, None)
+        for c in range(0, len(items), SEGMENT_CHUNK)
+    ]
     done = total - len(todo)
     for result in runner.map(compute_segments, tasks):
         with lib.transaction() as c:
-            c.executemany("INSERT INTO segments VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                          [(pid, float(d.s[0]), float(d.s[-1]), blob(d.s), blob(d.x_rest_lo), blob(d.x_rest_hi),
-                            blob(d.x_any_lo), blob(d.x_any_hi), blob(d.x0), blob(d.L), blob(d.U), int(d.empty))
-                           for pid, parts in result for d in parts])
+            c.executemany(
+                "INSERT INTO segments VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [
+                    (
+                        pid,
+                        float(d.s[0]),
+                        float(d.s[-1]),
+                        blob(d.s),
+                        blob(d.x_rest_lo),
+                        blob(d.x_rest_hi),
+                        blob(d.x_any_lo),
+                        blob(d.x_any_hi),
+                        blob(d.x0),
+                        blob(d.L),
+                        blob(d.U),
+                        int(d.empty),
+                    )
+                    for pid, parts in result
+                    for d in parts
+                ],
+            )
         done += len(result)
         show("reach-avoid", done, total)
 
@@ -453,6 +531,7 @@ def _stage_segments(lib: LibraryFile, options: BuildOptions, runner: _Runner, sh
 def _stage_sweep(lib: LibraryFile, robot: Robot, options: BuildOptions, show) -> None:
     """The swept-volume scene index of every primitive (pathgraph/sweep.py), a chunk per transaction."""
     from pathgraph.sweep import index_library
+
     index_library(lib, robot, backend=options.backend, progress=show)
     with lib.transaction() as c:
         lib.mark_stage(c, "sweep")
@@ -466,18 +545,24 @@ def _chain_joint_switches(paths, chain_ids, starts, ends, d0, d1, tol: float = E
     joints = [(c, float(s)) for c in chain_ids for s in paths[c].breaks[1:-1]]
     jq = np.array([paths[c](s) for c, s in joints])
     jd = np.array([paths[c](s, 1) for c, s in joints])
-    pairs = []                                   # (a, b, s_a, s_b, tangent of a, tangent of b)
+    pairs = []  # (a, b, s_a, s_b, tangent of a, tangent of b)
     for (c, s), q, dq, on_start, on_end, on_joint in zip(
-            joints, jq, jd, cKDTree(starts).query_ball_point(jq, tol), cKDTree(ends).query_ball_point(jq, tol),
-            cKDTree(jq).query_ball_point(jq, tol)):
+        joints,
+        jq,
+        jd,
+        cKDTree(starts).query_ball_point(jq, tol),
+        cKDTree(ends).query_ball_point(jq, tol),
+        cKDTree(jq).query_ball_point(jq, tol),
+    ):
         pairs += [(c, b, s, 0.0, dq, d0[b]) for b in on_start if b != c]
         pairs += [(a, c, 1.0, s, d1[a], dq) for a in on_end if a != c]
         pairs += [(c, joints[k][0], s, joints[k][1], dq, jd[k]) for k in on_joint if joints[k][0] != c]
     if not pairs:
         return []
     ratio, ok = tangent_ratios(np.array([p[4] for p in pairs]), np.array([p[5] for p in pairs]))
-    return [(int(a), int(b), s_a, s_b, float(r) if k else None)
-            for (a, b, s_a, s_b, _, _), r, k in zip(pairs, ratio, ok)]
+    return [
+        (int(a), int(b), s_a, s_b, float(r) if k else None) for (a, b, s_a, s_b, _, _), r, k in zip(pairs, ratio, ok)
+    ]
 
 
 def _stage_switches(lib: LibraryFile) -> None:
@@ -485,9 +570,9 @@ def _stage_switches(lib: LibraryFile) -> None:
     dof = lib.meta("params")["dof"]
     n = len(rows)
     starts, ends, d0, d1 = (np.empty((n, dof)) for _ in range(4))
-    paths: list = [None] * n                      # built only where needed (chains, user primitives)
+    paths: list = [None] * n  # built only where needed (chains, user primitives)
     for pid, kind, params in rows:
-        if kind == "hermite":                      # endpoints and end tangents are the stored parameters
+        if kind == "hermite":  # endpoints and end tangents are the stored parameters
             starts[pid], ends[pid], d0[pid], d1[pid] = unblob(params).reshape(4, dof)
         else:
             p = paths[pid] = stored_path(kind, params)
@@ -500,7 +585,11 @@ def _stage_switches(lib: LibraryFile) -> None:
         found += user_switches(paths, users)
     n_grid = lib.meta("params")["n_grid"]
     with lib.transaction() as c:
-        c.executemany("INSERT OR IGNORE INTO switches VALUES (?, ?, ?, ?, ?, ?)",
-                      [(a, b, split_point(s_a, n_grid), split_point(s_b, n_grid), r, int(r is not None))
-                       for a, b, s_a, s_b, r in found])
+        c.executemany(
+            "INSERT OR IGNORE INTO switches VALUES (?, ?, ?, ?, ?, ?)",
+            [
+                (a, b, split_point(s_a, n_grid), split_point(s_b, n_grid), r, int(r is not None))
+                for a, b, s_a, s_b, r in found
+            ],
+        )
         lib.mark_stage(c, "switches")

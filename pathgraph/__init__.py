@@ -3,6 +3,7 @@
 Robot → path → projected dynamics (eq. 2) → constraints (eqs. 3-4) → reach-avoid sets (Definition 1)
 → profiles (eq. 6) → trajectories.
 """
+
 from . import _threads  # first: it sets OMP_WAIT_POLICY=passive (unless set) before pinocchio loads libgomp
 
 from .errors import BindError, InfeasibleError, InputError, PathError, PathgraphError, RobotError
@@ -10,8 +11,17 @@ from .robot import Robot
 from .path import HermitePath, LinearPath, Path, PiecewisePath, PolynomialPath, SplinePath
 from .dynamics import PathDynamics, path_dynamics
 from .constraints import CONSTRAINTS
-from .sets import (PhasePlane, ReachableSet, ReachAvoidSet, SpeedSet, forward_reachable_set, phase_plane,
-                   phase_planes, reach_avoid_set, reach_avoid_sets)
+from .sets import (
+    PhasePlane,
+    ReachableSet,
+    ReachAvoidSet,
+    SpeedSet,
+    forward_reachable_set,
+    phase_plane,
+    phase_planes,
+    reach_avoid_set,
+    reach_avoid_sets,
+)
 from .profile import Profile, time_optimal_profile, velocity_profile
 from .trajectory import Trajectory
 from .switching import Switch, find_switches, switching_interval
@@ -25,14 +35,47 @@ from .verify import Certificate, verify
 __version__ = "0.1.0"
 
 __all__ = [
-    "PathgraphError", "InputError", "RobotError", "PathError", "InfeasibleError", "BindError",
-    "Robot", "Path", "LinearPath", "PolynomialPath", "SplinePath", "HermitePath", "PiecewisePath",
-    "PathDynamics", "path_dynamics", "CONSTRAINTS",
-    "PhasePlane", "SpeedSet", "ReachAvoidSet", "ReachableSet", "phase_plane", "phase_planes",
-    "reach_avoid_set", "reach_avoid_sets", "forward_reachable_set",
-    "Profile", "velocity_profile", "time_optimal_profile", "Trajectory",
-    "Switch", "find_switches", "switching_interval", "Scene", "Obstacle", "make_checker",
-    "StorageError", "LibraryData", "Library", "Plan", "Certificate", "verify",
+    "PathgraphError",
+    "InputError",
+    "RobotError",
+    "PathError",
+    "InfeasibleError",
+    "BindError",
+    "Robot",
+    "Path",
+    "LinearPath",
+    "PolynomialPath",
+    "SplinePath",
+    "HermitePath",
+    "PiecewisePath",
+    "PathDynamics",
+    "path_dynamics",
+    "CONSTRAINTS",
+    "PhasePlane",
+    "SpeedSet",
+    "ReachAvoidSet",
+    "ReachableSet",
+    "phase_plane",
+    "phase_planes",
+    "reach_avoid_set",
+    "reach_avoid_sets",
+    "forward_reachable_set",
+    "Profile",
+    "velocity_profile",
+    "time_optimal_profile",
+    "Trajectory",
+    "Switch",
+    "find_switches",
+    "switching_interval",
+    "Scene",
+    "Obstacle",
+    "make_checker",
+    "StorageError",
+    "LibraryData",
+    "Library",
+    "Plan",
+    "Certificate",
+    "verify",
 ]
 
 
@@ -40,5 +83,6 @@ def __getattr__(name):
     # The planning face reaches planners/, which imports this package: load it on first use only.
     if name == "Library":
         from .facade import Library
+
         return Library
     raise AttributeError(f"module 'pathgraph' has no attribute {name!r}")

@@ -4,6 +4,7 @@ A temporary file in the destination's folder is created with mode 0666 (the kern
 for any new file; ``tempfile.mkstemp`` would make it 0600), written, fsynced and renamed onto the
 destination, so readers see the old file or the new one, never half.
 """
+
 from __future__ import annotations
 
 import os

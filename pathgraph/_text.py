@@ -1,4 +1,5 @@
 """Wording shared by the printed summaries."""
+
 from __future__ import annotations
 
 

@@ -12,6 +12,7 @@ Thread count: the OpenMP threads of the batched dynamics (``Robot.rnea``), of th
 and the threads of the fused coefficient pass: the CPU count up to 8, until :func:`set_threads` changes it
 (1 in worker processes that already share the cores). Readers call :func:`threads` when they need it.
 """
+
 from __future__ import annotations
 
 import os

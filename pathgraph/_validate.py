@@ -1,4 +1,5 @@
 """Argument checks shared by the public functions (one place for the messages)."""
+
 from __future__ import annotations
 
 import math
@@ -9,8 +10,9 @@ import numpy as np
 from .errors import InputError
 
 
-def finite_array(value, name: str, *, shape: tuple | None = None, ndim: int | None = None,
-                 error: type[InputError] = InputError) -> np.ndarray:
+def finite_array(
+    value, name: str, *, shape: tuple | None = None, ndim: int | None = None, error: type[InputError] = InputError
+) -> np.ndarray:
     """``value`` as a float array, or ``error`` naming ``name`` if it is not numeric, finite and shaped."""
     try:
         arr = np.asarray(value, dtype=float)
@@ -46,7 +48,8 @@ def optional_positive_int(value, name: str) -> int | None:
 
 def robot(value, name: str = "robot"):
     """``value`` if it is a :class:`pathgraph.Robot`, else an InputError naming ``name``."""
-    from .robot import Robot                 # lazily: robot.py imports this module
+    from .robot import Robot  # lazily: robot.py imports this module
+
     if not isinstance(value, Robot):
         raise InputError(f"{name} must be a pathgraph.Robot, got {type(value).__name__}")
     return value
@@ -59,7 +62,7 @@ def speed_interval(value, name: str) -> tuple[float, float]:
         lo, hi = float(lo), float(hi)
     except (TypeError, ValueError):
         raise InputError(f"{name} must be a pair (lo, hi) of path speeds, got {value!r}") from None
-    if not (lo == lo and hi == hi) or lo == math.inf:     # NaN fails x == x
+    if not (lo == lo and hi == hi) or lo == math.inf:  # NaN fails x == x
         raise InputError(f"{name} must be finite numbers (hi may be inf), got ({lo}, {hi})")
     if lo < 0:
         raise InputError(f"{name} must have lo >= 0 (path speeds are non-negative), got ({lo}, {hi})")
@@ -68,7 +71,7 @@ def speed_interval(value, name: str) -> tuple[float, float]:
     return lo, hi
 
 
-_NUMERIC_STR = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")   # PyYAML 1.1 leaves "1e-5" a string
+_NUMERIC_STR = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")  # PyYAML 1.1 leaves "1e-5" a string
 
 
 def finite_number(value, name: str) -> float:

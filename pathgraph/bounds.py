@@ -13,6 +13,7 @@ bound                  value           what
 ``MAX_BODY_BYTES``     8 MiB           an HTTP request body
 =====================  ==============  ==============================================================
 """
+
 from __future__ import annotations
 
 DT_MIN, DT_MAX = 1e-4, 10.0
@@ -28,14 +29,18 @@ MAX_BODY_BYTES = 8 * 1024 * 1024
 def check_samples(duration: float, dt: float) -> None:
     """InputError if sampling ``duration`` seconds every ``dt`` would give more than MAX_SAMPLES points."""
     from .errors import InputError
+
     n = duration / dt + 1.0
     if not n <= MAX_SAMPLES:
-        raise InputError(f"dt = {dt:g} s would sample the {duration:.4g} s trajectory at {n:.4g} points, more "
-                         f"than the bound MAX_SAMPLES = {MAX_SAMPLES:,}; choose dt >= {duration / (MAX_SAMPLES - 1):.3g} s")
+        raise InputError(
+            f"dt = {dt:g} s would sample the {duration:.4g} s trajectory at {n:.4g} points, more "
+            f"than the bound MAX_SAMPLES = {MAX_SAMPLES:,}; choose dt >= {duration / (MAX_SAMPLES - 1):.3g} s"
+        )
 
 
 def check_obstacles(n: int, where: str = "scene") -> None:
     """InputError if a scene has more than MAX_OBSTACLES obstacles."""
     from .errors import InputError
+
     if n > MAX_OBSTACLES:
         raise InputError(f"{where}: {n:,} obstacles, more than the bound MAX_OBSTACLES = {MAX_OBSTACLES:,}")

@@ -22,6 +22,7 @@ Path stretch bound (:func:`polynomial_segments`)
     about a centre c in that interval, ``|q(s) - q(c)| <= v r`` per joint. Paths that are not piecewise
     polynomials (user callables) cannot be bounded: a :class:`~pathgraph.errors.PathError` says so.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -32,8 +33,7 @@ import pinocchio as pin
 
 from .errors import PathError, RobotError
 
-__all__ = ["Clearance", "motion_bound_matrix", "pair_bound_matrix", "polynomial_segments",
-           "geometry_points"]
+__all__ = ["Clearance", "motion_bound_matrix", "pair_bound_matrix", "polynomial_segments", "geometry_points"]
 
 
 @dataclass(frozen=True)
@@ -57,9 +57,15 @@ class Clearance:
     inconclusive: bool = False
 
     def to_dict(self) -> dict:
-        return {"certified": self.certified, "min_clearance": self.min_clearance, "queries": self.queries,
-                "reason": self.reason, "s": self.s, "inconclusive": self.inconclusive,
-                "collision_guarantee": "continuous"}
+        return {
+            "certified": self.certified,
+            "min_clearance": self.min_clearance,
+            "queries": self.queries,
+            "reason": self.reason,
+            "s": self.s,
+            "inconclusive": self.inconclusive,
+            "collision_guarantee": "continuous",
+        }
 
 
 # --------------------------------------------------------------------------- motion bound
@@ -67,6 +73,7 @@ def geometry_points(geometry_object) -> np.ndarray:
     """Points (k, 3) in the parent joint's frame whose farthest one from any point bounds the geometry:
     the mesh vertices (or convex points), or for a primitive its centre (with :func:`_extent`)."""
     import coal
+
     g = geometry_object.geometry
     M = geometry_object.placement
     if isinstance(g, coal.BVHModelBase):
@@ -83,6 +90,7 @@ def geometry_points(geometry_object) -> np.ndarray:
 def _extent(geometry_object) -> float:
     """Radius to add to the points of :func:`geometry_points` to enclose the geometry."""
     import coal
+
     g = geometry_object.geometry
     if isinstance(g, (coal.BVHModelBase, coal.ConvexBase)):
         return 0.0
@@ -98,16 +106,20 @@ def _extent(geometry_object) -> float:
         return float(np.hypot(g.radius, g.halfLength))
     if isinstance(g, coal.Ellipsoid):
         return float(np.max(g.radii))
-    raise RobotError(f"collision geometry {geometry_object.name!r} of type {type(g).__name__}: its extent is "
-                     f"unknown, the continuous check cannot bound its motion")
+    raise RobotError(
+        f"collision geometry {geometry_object.name!r} of type {type(g).__name__}: its extent is "
+        f"unknown, the continuous check cannot bound its motion"
+    )
 
 
 def _joint_kind(model: pin.Model, k: int) -> str:
     j = model.joints[k]
     name = j.shortname()
     if j.nq != 1 or j.nv != 1:
-        raise RobotError(f"joint {model.names[k]!r} ({name}) is not a 1-DoF revolute or prismatic joint: "
-                         f"the continuous check cannot bound its motion")
+        raise RobotError(
+            f"joint {model.names[k]!r} ({name}) is not a 1-DoF revolute or prismatic joint: "
+            f"the continuous check cannot bound its motion"
+        )
     if "Prismatic" in name or name.startswith("JointModelP"):
         return "P"
     if "Revolute" in name or name.startswith("JointModelR"):
@@ -136,8 +148,8 @@ def motion_bound_matrix(robot) -> np.ndarray:
         j = int(go.parentJoint)
         pts = geometry_points(go)
         rho = float(np.max(np.linalg.norm(pts, axis=1))) + _extent(go)
-        chain = _ancestors(model, j)                 # j, parent(j), ..., first moving joint
-        reach = rho                                  # bound on |point - origin of joint chain[m]|
+        chain = _ancestors(model, j)  # j, parent(j), ..., first moving joint
+        reach = rho  # bound on |point - origin of joint chain[m]|
         for m, k in enumerate(chain):
             col = model.joints[k].idx_v
             R[g, col] = 1.0 if kinds[k] == "P" else reach
@@ -175,7 +187,7 @@ def _shift(C: np.ndarray, delta: np.ndarray) -> np.ndarray:
     ``C'_k = sum_{j >= k} binom(j, k) delta^(j-k) C_j``."""
     d = C.shape[1] - 1
     j = np.arange(d + 1)
-    e = j[None, :] - j[:, None]                                   # (k, j): power of delta
+    e = j[None, :] - j[:, None]  # (k, j): power of delta
     binom = np.array([[comb(jj, kk) if jj >= kk else 0 for jj in range(d + 1)] for kk in range(d + 1)], float)
     T = binom[None] * np.asarray(delta, float)[:, None, None] ** np.maximum(e, 0)[None]
     return T @ C
@@ -191,6 +203,7 @@ def polynomial_segments(path) -> tuple[np.ndarray, np.ndarray]:
     """(breaks (m+1,), C (m, d+1, dof)): on [breaks[i], breaks[i+1]] the path is exactly
     ``sum_k C[i, k] (s - breaks[i])^k``. PathError for paths that are not piecewise polynomials."""
     from .path import HermitePath, LinearPath, PiecewisePath, PolynomialPath, SplinePath, SubPath
+
     if isinstance(path, LinearPath):
         return np.array([0.0, 1.0]), np.stack([path.q0, path.direction])[None]
     if isinstance(path, HermitePath):
@@ -216,14 +229,16 @@ def polynomial_segments(path) -> tuple[np.ndarray, np.ndarray]:
         a, e = path.a, path.b
         first = max(int(np.searchsorted(b, a, side="right")) - 1, 0)
         last = min(int(np.searchsorted(b, e, side="left")), b.size - 1)
-        bb = np.concatenate([[a], b[first + 1:last], [e]])
+        bb = np.concatenate([[a], b[first + 1 : last], [e]])
         CC = C[first:last].copy()
         CC[0] = _shift(CC[:1], np.array([a - b[first]]))[0]
         h = e - a
         return (bb - a) / h, CC * (h ** np.arange(CC.shape[1]))[None, :, None]
-    raise PathError(f"cannot bound the motion of a {type(path).__name__} between samples: the continuous "
-                    f"check needs a pathgraph LinearPath, PolynomialPath, HermitePath, SplinePath, "
-                    f"PiecewisePath or SubPath (use guarantee='sampled' for other paths)")
+    raise PathError(
+        f"cannot bound the motion of a {type(path).__name__} between samples: the continuous "
+        f"check needs a pathgraph LinearPath, PolynomialPath, HermitePath, SplinePath, "
+        f"PiecewisePath or SubPath (use guarantee='sampled' for other paths)"
+    )
 
 
 def supports(path) -> bool:
@@ -265,7 +280,7 @@ def range_bounds(C: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     c1, c2, c3 = Cp[:, 1], Cp[:, 2], Cp[:, 3]
     Lb = np.broadcast_to(L[:, None], c1.shape)
     cand = [np.zeros_like(c1), Lb]
-    a, b, c = 3 * c3, 2 * c2, c1                              # q'(t) = a t^2 + b t + c
+    a, b, c = 3 * c3, 2 * c2, c1  # q'(t) = a t^2 + b t + c
     with np.errstate(divide="ignore", invalid="ignore"):
         disc = b * b - 4 * a * c
         sq = np.sqrt(np.maximum(disc, 0.0))
@@ -317,8 +332,10 @@ class MotionModel:
         self.kinds = [None] + [_joint_kind(model, k) for k in range(1, model.njoints)]
         self.axes = [None] + [_axis(model, k) for k in range(1, model.njoints)]
         self.cols = [None] + [int(model.joints[k].idx_v) for k in range(1, model.njoints)]
-        self.place = [(np.asarray(model.jointPlacements[k].rotation), np.asarray(model.jointPlacements[k].translation))
-                      for k in range(model.njoints)]
+        self.place = [
+            (np.asarray(model.jointPlacements[k].rotation), np.asarray(model.jointPlacements[k].translation))
+            for k in range(model.njoints)
+        ]
         dof = model.nv
         n = len(gm.geometryObjects)
         self.gjoint = np.array([int(go.parentJoint) for go in gm.geometryObjects])
@@ -330,19 +347,19 @@ class MotionModel:
             self.centre[g] = c
             self.radius[g] = float(np.max(np.linalg.norm(pts - c, axis=1))) + _extent(go)
         self.anc = np.zeros((n, dof), dtype=bool)
-        self.U = np.zeros((n, dof, dof))                # U[g, i, k] = R[g, k] for k strictly below i
+        self.U = np.zeros((n, dof, dof))  # U[g, i, k] = R[g, k] for k strictly below i
         for g in range(n):
-            chain = _ancestors(model, int(self.gjoint[g]))      # deepest first
+            chain = _ancestors(model, int(self.gjoint[g]))  # deepest first
             for m, k in enumerate(chain):
                 self.anc[g, self.cols[k]] = True
-                for kk in chain[:m]:                             # strictly below k, on the way to g
+                for kk in chain[:m]:  # strictly below k, on the way to g
                     self.U[g, self.cols[k], self.cols[kk]] = self.R[g, self.cols[kk]]
         colorder = [self.cols[k] for k in range(1, model.njoints)]
         self._perm = None if colorder == list(range(dof)) else np.argsort(colorder)
         revolute = np.zeros(dof, dtype=bool)
         revolute[colorder] = [self.kinds[k] == "R" for k in range(1, model.njoints)]
-        self._sharp = self.anc & revolute[None, :]            # entries the local bound may sharpen
-        self._plain = np.where(self.anc, self.R, 0.0)         # the rest: the global bound (prismatic: 1)
+        self._sharp = self.anc & revolute[None, :]  # entries the local bound may sharpen
+        self._plain = np.where(self.anc, self.R, 0.0)  # the rest: the global bound (prismatic: 1)
         self._axes_local = np.stack(self.axes[1:])
         self._z_axes = bool(np.all(self._axes_local == [0.0, 0.0, 1.0]))
 
@@ -359,7 +376,7 @@ class MotionModel:
             Rk = Rw[:, p] @ Rp
             tk = tw[:, p] + Rw[:, p] @ tp
             qk = Q[:, self.cols[k]]
-            if self.kinds[k] == "R" and self.axes[k][2] == 1.0:          # about z: rotate columns x, y
+            if self.kinds[k] == "R" and self.axes[k][2] == 1.0:  # about z: rotate columns x, y
                 c, s = np.cos(qk)[:, None], np.sin(qk)[:, None]
                 x, y = Rk[:, :, 0], Rk[:, :, 1]
                 Rw[:, k, :, 0] = c * x + s * y
@@ -378,19 +395,19 @@ class MotionModel:
         """(n, n_geometries, dof): motion-bound rows valid on the boxes ``|q - Q0[n]| <= D[n]``."""
         Rw, tw = self.frames(Q0)
         Rg = Rw[:, self.gjoint]
-        c = tw[:, self.gjoint] + (Rg @ self.centre[:, :, None])[..., 0]                     # (n, G, 3)
+        c = tw[:, self.gjoint] + (Rg @ self.centre[:, :, None])[..., 0]  # (n, G, 3)
         Rj, oj = Rw[:, 1:], tw[:, 1:]
         if self._z_axes:
-            axes = Rj[..., 2]                                                              # (n, J, 3)
+            axes = Rj[..., 2]  # (n, J, 3)
         else:
             axes = (Rj @ self._axes_local[:, :, None])[..., 0]
-        rel = c[:, :, None, :] - oj[:, None]                                               # (n, G, J, 3)
+        rel = c[:, :, None, :] - oj[:, None]  # (n, G, J, 3)
         a = axes[:, None]
         cx = rel[..., 1] * a[..., 2] - rel[..., 2] * a[..., 1]
         cy = rel[..., 2] * a[..., 0] - rel[..., 0] * a[..., 2]
         cz = rel[..., 0] * a[..., 1] - rel[..., 1] * a[..., 0]
-        dist = np.sqrt(cx * cx + cy * cy + cz * cz) + self.radius[None, :, None]             # (n, G, J)
+        dist = np.sqrt(cx * cx + cy * cy + cz * cz) + self.radius[None, :, None]  # (n, G, J)
         if self._perm is not None:
-            dist = dist[:, :, self._perm]                                                  # joint order -> columns
-        local = dist + np.moveaxis(self.U @ D.T, 2, 0)                                     # (n, G, dof)
+            dist = dist[:, :, self._perm]  # joint order -> columns
+        local = dist + np.moveaxis(self.U @ D.T, 2, 0)  # (n, G, dof)
         return np.where(self._sharp, np.minimum(self.R, local), self._plain)

@@ -6,6 +6,7 @@ Exit codes: 0 success; 2 bad input (one line on stderr: a bad ``--robot``, ``--j
 
 Joint lists may start with a minus: ``--start -0.3,-0.785,...`` is read as ``--start=-0.3,-0.785,...``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,7 +26,7 @@ _NEGATIVE = re.compile(r"-[0-9.]")
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):          # one line, exit 2, like every other bad input
+    def error(self, message):  # one line, exit 2, like every other bad input
         sys.stderr.write(f"pathgraph: {message}\n")
         sys.exit(EXIT_INPUT)
 
@@ -62,24 +63,34 @@ def _output_file(flag: str, out: str | None) -> None:
 
 def _demo(args) -> int:
     from .demo import run_demo
+
     out = args.out
     _output_file("--out", out)
     info = run_demo(out, n_grid=args.n_grid)
     lo, hi = info["slice_at_0.5"]
     ratio = info["dense_limit_ratio"]
-    print(f"time-optimal duration {info['time_optimal_s']:.4f} s; λ = 0.5: {info['lambda_0.5_s']:.4f} s; "
-          f"W(R, 0.5) = [{lo:.4f}, {hi:.4f}] 1/s")
+    print(
+        f"time-optimal duration {info['time_optimal_s']:.4f} s; λ = 0.5: {info['lambda_0.5_s']:.4f} s; "
+        f"W(R, 0.5) = [{lo:.4f}, {hi:.4f}] 1/s"
+    )
     # limit_ratio: the largest torque, speed or acceleration over its limit, sampled 10x finer than the grid
-    verdict = (f"{100 * (ratio - 1):.1f} % over, since the sets check the limits at the grid points only "
-               f"(overshoot.safe_margin removes it)" if ratio > 1 else "within them")
-    print(f"between grid points (sampled 10 times finer) the time-optimal motion reaches {ratio:.4f} × its "
-          f"limits at most: {verdict}")
+    verdict = (
+        f"{100 * (ratio - 1):.1f} % over, since the sets check the limits at the grid points only "
+        f"(overshoot.safe_margin removes it)"
+        if ratio > 1
+        else "within them"
+    )
+    print(
+        f"between grid points (sampled 10 times finer) the time-optimal motion reaches {ratio:.4f} × its "
+        f"limits at most: {verdict}"
+    )
     print(f"wrote {out}")
     return EXIT_OK
 
 
 def _paper_example(args) -> int:
     from .paper import figures, report, run
+
     if os.path.exists(args.out_dir) and not os.path.isdir(args.out_dir):
         raise PathgraphError(f"--out-dir {args.out_dir} exists and is not a directory")
     example = run(n_grid=args.n_grid)
@@ -92,28 +103,41 @@ def _paper_example(args) -> int:
 def _load_robot(name: str, srdf: str | None, joint_limits: str | None = None):
     """The robot of ``--robot`` (robot.robot_by_name) and the name the library stores (a URDF's absolute path)."""
     from .robot import is_urdf_path, robot_by_name
-    return (robot_by_name(name, srdf=srdf, joint_limits=joint_limits),
-            os.path.abspath(name) if is_urdf_path(name) else name)
+
+    return (
+        robot_by_name(name, srdf=srdf, joint_limits=joint_limits),
+        os.path.abspath(name) if is_urdf_path(name) else name,
+    )
 
 
 def _build(args) -> int:
     from library_builders.build import BuildOptions, build_library
     from .scene import Scene
     from .tasks import load_tasks
+
     robot, name = _load_robot(args.robot, args.srdf, args.joint_limits)
     scenes = [Scene.from_file(f) for f in args.scene or ()]
     tasks = [t for f in args.tasks or () for t in load_tasks(f, robot)]
     for flag, value in (("--primitives", args.primitives), ("--workers", args.workers)):
         if value is not None and value < 1:
             raise PathgraphError(f"{flag} must be a positive integer, got {value}")
-    options = BuildOptions(primitives=args.primitives, seed=args.seed, n_grid=args.n_grid,
-                           resolution=args.resolution, scenes=scenes, tasks=tasks)
-    summary = build_library(robot, args.out, options, workers=args.workers or 1,
-                            scheduler=args.scheduler, progress=True, robot_name=name)
+    options = BuildOptions(
+        primitives=args.primitives,
+        seed=args.seed,
+        n_grid=args.n_grid,
+        resolution=args.resolution,
+        scenes=scenes,
+        tasks=tasks,
+    )
+    summary = build_library(
+        robot, args.out, options, workers=args.workers or 1, scheduler=args.scheduler, progress=True, robot_name=name
+    )
     sw = summary.switches
-    print(f"{'resumed' if summary.resumed else 'built'} {summary.path}: {plural(summary.primitives, 'primitive')} "
-          f"(requested {summary.requested}), switches {sw['at_speed']} at speed / {sw['stop_only']} stop-only, "
-          f"{summary.seconds:.1f} s")
+    print(
+        f"{'resumed' if summary.resumed else 'built'} {summary.path}: {plural(summary.primitives, 'primitive')} "
+        f"(requested {summary.requested}), switches {sw['at_speed']} at speed / {sw['stop_only']} stop-only, "
+        f"{summary.seconds:.1f} s"
+    )
     print(f"digest {summary.digest}")
     return EXIT_OK
 
@@ -121,15 +145,18 @@ def _build(args) -> int:
 def _info(args) -> int:
     import json
     from .library import library_info
+
     info = library_info(args.file)
     if args.json:
         print(json.dumps(info, indent=2, sort_keys=True))
     else:
         sw = info["switches"]
         print(f"{info['path']}: robot {info['robot']} ({info['dof']} joints, identity {info['robot_identity']})")
-        print(f"  primitives {info['primitives']} of {info['requested']} requested ({plural(info['chains'], 'chain')} "
-              f"of two edges, {info['user_primitives']} user, learned {info.get('learned', 0)}), "
-              f"{plural(info['vertices'], 'roadmap vertex', 'roadmap vertices')}")
+        print(
+            f"  primitives {info['primitives']} of {info['requested']} requested ({plural(info['chains'], 'chain')} "
+            f"of two edges, {info['user_primitives']} user, learned {info.get('learned', 0)}), "
+            f"{plural(info['vertices'], 'roadmap vertex', 'roadmap vertices')}"
+        )
         print(f"  switches   {sw['at_speed']} at speed, {sw['stop_only']} stop-only")
         wc = info.get("workcell")
         if wc and (wc["scenes"] > 1 or wc["tasks"]):
@@ -138,9 +165,11 @@ def _info(args) -> int:
             print(f"  scene      {info['scene'] or 'none (serves any scene, checked at query time)'}")
         ix = info.get("sweep")
         if ix:
-            print(f"  index      swept volume: {ix['primitives']} primitives, {ix['bytes_per_primitive']:.0f} B per "
-                  f"primitive, voxels {ix['voxel']} / {ix['inner_voxel']} m"
-                  + ("" if ix["complete"] else " (unfinished: run pathgraph index)"))
+            print(
+                f"  index      swept volume: {ix['primitives']} primitives, {ix['bytes_per_primitive']:.0f} B per "
+                f"primitive, voxels {ix['voxel']} / {ix['inner_voxel']} m"
+                + ("" if ix["complete"] else " (unfinished: run pathgraph index)")
+            )
         else:
             print("  index      none (pathgraph index FILE adds one)")
         print(f"  complete   {str(info['complete']).lower()}")
@@ -153,15 +182,22 @@ def _print_limits(info: dict) -> None:
     """The limits in force per joint: torque bounds, velocity, acceleration, jerk ("none" where absent)."""
     lim = info.get("limits") or {}
     names = info.get("joint_names") or [f"joint {j + 1}" for j in range(info["dof"])]
-    num = lambda v: "none" if v is None else f"{v:.6g}"                                       # noqa: E731
-    col = lambda key, j: "none" if lim.get(key) is None else num(lim[key][j])                # noqa: E731
-    print("  limits     joint: torque [lower, upper] N·m, velocity rad/s, acceleration rad/s², jerk rad/s³"
-          + ("" if lim.get("position_lower") is None else ", position [lower, upper] rad"))
+    num = lambda v: "none" if v is None else f"{v:.6g}"  # noqa: E731
+    col = lambda key, j: "none" if lim.get(key) is None else num(lim[key][j])  # noqa: E731
+    print(
+        "  limits     joint: torque [lower, upper] N·m, velocity rad/s, acceleration rad/s², jerk rad/s³"
+        + ("" if lim.get("position_lower") is None else ", position [lower, upper] rad")
+    )
     for j, name in enumerate(names):
-        torque = ("none" if lim.get("torque_lower") is None
-                  else f"[{num(lim['torque_lower'][j])}, {num(lim['torque_upper'][j])}]")
-        line = (f"    {name}: torque {torque}, velocity {col('velocity', j)}, acceleration "
-                f"{col('acceleration', j)}, jerk {col('jerk', j)}")
+        torque = (
+            "none"
+            if lim.get("torque_lower") is None
+            else f"[{num(lim['torque_lower'][j])}, {num(lim['torque_upper'][j])}]"
+        )
+        line = (
+            f"    {name}: torque {torque}, velocity {col('velocity', j)}, acceleration "
+            f"{col('acceleration', j)}, jerk {col('jerk', j)}"
+        )
         if lim.get("position_lower") is not None:
             line += f", position [{num(lim['position_lower'][j])}, {num(lim['position_upper'][j])}]"
         print(line)
@@ -175,6 +211,7 @@ def _index(args) -> int:
     from .facade import library_robot
     from .storage import LibraryFile
     from .sweep import SweepParams, index_library
+
     if not (os.access(args.file, os.W_OK) and os.access(os.path.dirname(os.path.abspath(args.file)), os.W_OK)):
         if os.path.isfile(args.file):
             raise PathgraphError(f"{args.file} cannot be written (the file and its folder must be writable)")
@@ -186,8 +223,10 @@ def _index(args) -> int:
         n, size = lib.conn.execute("SELECT COUNT(*), SUM(LENGTH(outer) + LENGTH(inner) + 1) FROM sweep").fetchone()
     finally:
         lib.close()
-    print(f"indexed {args.file}: {plural(n, 'primitive')}, {size / max(n, 1):.0f} B per primitive, "
-          f"{time.perf_counter() - t:.1f} s")
+    print(
+        f"indexed {args.file}: {plural(n, 'primitive')}, {size / max(n, 1):.0f} B per primitive, "
+        f"{time.perf_counter() - t:.1f} s"
+    )
     return EXIT_OK
 
 
@@ -201,6 +240,7 @@ def _joints(text: str, flag: str) -> list[float]:
 
 def _plan(args) -> int:
     from .facade import Library
+
     lib = Library.open(args.library, writable=args.learn)
     start, goal = _joints(args.start, "--start"), _joints(args.goal, "--goal")
     for flag, value in (("--start", start), ("--goal", goal)):
@@ -208,8 +248,7 @@ def _plan(args) -> int:
             raise PathgraphError(f"{flag} needs {lib.robot.dof} joint positions, got {len(value)}")
     for flag, out in (("--out", args.out), ("--plot", args.plot), ("--csv", args.csv)):
         _output_file(flag, out)
-    plan = lib.plan(start, goal, args.scene, dt=args.dt, timeout=args.timeout, learn=args.learn,
-                    profile=args.profile)
+    plan = lib.plan(start, goal, args.scene, dt=args.dt, timeout=args.timeout, learn=args.learn, profile=args.profile)
     if not plan.ok:
         raise InfeasibleError(f"no plan: {plan.reason}")
     if args.out:
@@ -218,15 +257,20 @@ def _plan(args) -> int:
         plan.to_csv(args.csv)
     if args.plot:
         from .plotting import plot_plan
+
         plot_plan(plan, lib.robot, args.plot)
     at_speed = plural(plan.info.get("switches_at_speed", 0), "switch", "switches")
-    print(f"{plan.method} plan: {plan.duration:.4f} s, {plural(len(plan.pieces), 'piece')} "
-          f"({at_speed} at speed, {plural(plan.info.get('stops', 0), 'stop')}), "
-          f"{plural(len(plan.trajectory.t), 'point')} every {plan.dt:g} s, certificate "
-          f"{'passed' if plan.certificate.passed else 'FAILED'}; planned in {plan.timings['total'] * 1e3:.1f} ms")
+    print(
+        f"{plan.method} plan: {plan.duration:.4f} s, {plural(len(plan.pieces), 'piece')} "
+        f"({at_speed} at speed, {plural(plan.info.get('stops', 0), 'stop')}), "
+        f"{plural(len(plan.trajectory.t), 'point')} every {plan.dt:g} s, certificate "
+        f"{'passed' if plan.certificate.passed else 'FAILED'}; planned in {plan.timings['total'] * 1e3:.1f} ms"
+    )
     if args.learn and plan.info.get("learned"):
-        print(f"learned {plural(plan.info['learned'], 'primitive')}: {args.library} holds {len(lib.primitives)}, "
-              f"{lib.learned} learned")
+        print(
+            f"learned {plural(plan.info['learned'], 'primitive')}: {args.library} holds {len(lib.primitives)}, "
+            f"{lib.learned} learned"
+        )
     elif args.learn:
         print(f"learned nothing: {plan.info.get('learn')}")
     for path in (args.out, args.csv, args.plot):
@@ -236,16 +280,28 @@ def _plan(args) -> int:
 
 
 def _serve(args) -> int:
-    from .service import serve                  # which checks --host and --port (0: any free port)
-    serve(args.library, host=args.host, port=args.port, learn=args.learn, token_file=args.token_file,
-          insecure=args.insecure, threads=args.threads, queue=args.queue)
+    from .service import serve  # which checks --host and --port (0: any free port)
+
+    serve(
+        args.library,
+        host=args.host,
+        port=args.port,
+        learn=args.learn,
+        token_file=args.token_file,
+        insecure=args.insecure,
+        threads=args.threads,
+        queue=args.queue,
+    )
     return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="pathgraph", description="Kinodynamic path switching for robot manipulators.",
-                     epilog="exit codes: 0 success, 1 internal error, 2 bad input, 3 no feasible motion, "
-                            "4 serve cannot listen on --host/--port (e.g. the port is in use), 130 interrupted")
+    parser = _Parser(
+        prog="pathgraph",
+        description="Kinodynamic path switching for robot manipulators.",
+        epilog="exit codes: 0 success, 1 internal error, 2 bad input, 3 no feasible motion, "
+        "4 serve cannot listen on --host/--port (e.g. the port is in use), 130 interrupted",
+    )
     parser.add_argument("--version", action="version", version=f"pathgraph {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     demo = sub.add_parser("demo", help="phase-plane figure of a Panda reach-avoid set and its profiles")
@@ -259,21 +315,33 @@ def build_parser() -> argparse.ArgumentParser:
     build = sub.add_parser("build", help="build (or resume) a primitive library")
     build.add_argument("--robot", required=True, help="example-robot-data name (panda, ur5) or a URDF path")
     build.add_argument("--srdf", help="SRDF with the disabled collision pairs (with a URDF)")
-    build.add_argument("--joint-limits", metavar="FILE",
-                       help="MoveIt joint_limits.yaml overriding the robot's limits per joint (e.g. "
-                            "pathgraph/data/franka_joint_limits.yaml for a Panda URDF); stored in the library")
-    build.add_argument("--scene", action="append", metavar="FILE",
-                       help="scene (MoveIt YAML or pathgraph JSON/YAML); colliding primitives are dropped. Given "
-                            "several times: instances of a workcell (primitives free in at least one are kept)")
-    build.add_argument("--tasks", action="append", metavar="FILE",
-                       help="example queries of the workcell: a MoveIt MotionPlanRequest YAML, or a JSON/YAML list "
-                            "of {start, goal} (joints or end-effector poses); may be given several times")
+    build.add_argument(
+        "--joint-limits",
+        metavar="FILE",
+        help="MoveIt joint_limits.yaml overriding the robot's limits per joint (e.g. "
+        "pathgraph/data/franka_joint_limits.yaml for a Panda URDF); stored in the library",
+    )
+    build.add_argument(
+        "--scene",
+        action="append",
+        metavar="FILE",
+        help="scene (MoveIt YAML or pathgraph JSON/YAML); colliding primitives are dropped. Given "
+        "several times: instances of a workcell (primitives free in at least one are kept)",
+    )
+    build.add_argument(
+        "--tasks",
+        action="append",
+        metavar="FILE",
+        help="example queries of the workcell: a MoveIt MotionPlanRequest YAML, or a JSON/YAML list "
+        "of {start, goal} (joints or end-effector poses); may be given several times",
+    )
     build.add_argument("--primitives", type=int, required=True, help="number of primitives")
     build.add_argument("--out", required=True, help="library file to write (SQLite)")
     build.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     build.add_argument("--n-grid", type=int, default=100, help="grid intervals per primitive (default: %(default)s)")
-    build.add_argument("--resolution", type=float, default=0.02,
-                       help="collision-check resolution in rad (default: %(default)s)")
+    build.add_argument(
+        "--resolution", type=float, default=0.02, help="collision-check resolution in rad (default: %(default)s)"
+    )
     where = build.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, help="local worker processes (default: 1)")
     where.add_argument("--scheduler", help="address of a Dask scheduler, e.g. tcp://127.0.0.1:8786")
@@ -287,43 +355,75 @@ def build_parser() -> argparse.ArgumentParser:
     index.add_argument("--voxel", type=float, default=0.05, help="outer voxel edge in m (default: %(default)s)")
     index.add_argument("--inner-voxel", type=float, default=0.02, help="inner voxel edge in m (default: %(default)s)")
     index.set_defaults(func=_index)
-    plan = sub.add_parser("plan", help="plan a certified motion from --start to --goal on a library",
-                          description="Plan a certified motion from --start to --goal on a library and print "
-                                      "its summary. Joint lists may start with a minus: --start "
-                                      "-0.3,-0.785,0,-2.356,0,1.571,0.785 (the same as --start=-0.3,...).")
+    plan = sub.add_parser(
+        "plan",
+        help="plan a certified motion from --start to --goal on a library",
+        description="Plan a certified motion from --start to --goal on a library and print "
+        "its summary. Joint lists may start with a minus: --start "
+        "-0.3,-0.785,0,-2.356,0,1.571,0.785 (the same as --start=-0.3,...).",
+    )
     plan.add_argument("--library", required=True, help="library file (SQLite)")
     plan.add_argument("--start", required=True, help="start joint positions q1,...,qn (rad), e.g. -0.3,-0.785,...")
     plan.add_argument("--goal", required=True, help="goal joint positions q1,...,qn (rad)")
     plan.add_argument("--scene", help="obstacles (MoveIt YAML or pathgraph JSON/YAML)")
-    plan.add_argument("--out", help="plan JSON to write (ROS JointTrajectory field names); without it no JSON "
-                                    "is written (the summary is printed either way)")
+    plan.add_argument(
+        "--out",
+        help="plan JSON to write (ROS JointTrajectory field names); without it no JSON "
+        "is written (the summary is printed either way)",
+    )
     plan.add_argument("--plot", help="PNG of the phase plane along the route and q, q̇, τ against time")
     plan.add_argument("--csv", help="CSV of the sampled trajectory")
     plan.add_argument("--dt", type=float, default=0.01, help="sample period in s (default: %(default)s)")
-    plan.add_argument("--profile", choices=("time-optimal", "jerk-limited"),
-                      help="velocity profile (default: jerk-limited where the robot has jerk limits)")
-    plan.add_argument("--timeout", type=float, default=5.0, metavar="SECONDS",
-                      help="wall-clock budget of the whole query, fallback included (default: %(default)s)")
-    plan.add_argument("--learn", action="store_true",
-                      help="add the path of a fallback answer to the library file (opened for writing)")
+    plan.add_argument(
+        "--profile",
+        choices=("time-optimal", "jerk-limited"),
+        help="velocity profile (default: jerk-limited where the robot has jerk limits)",
+    )
+    plan.add_argument(
+        "--timeout",
+        type=float,
+        default=5.0,
+        metavar="SECONDS",
+        help="wall-clock budget of the whole query, fallback included (default: %(default)s)",
+    )
+    plan.add_argument(
+        "--learn",
+        action="store_true",
+        help="add the path of a fallback answer to the library file (opened for writing)",
+    )
     plan.set_defaults(func=_plan)
     serve = sub.add_parser("serve", help="serve a library over HTTP (FastAPI; OpenAPI at /docs)")
     serve.add_argument("--library", required=True, help="library file (SQLite)")
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default: %(default)s)")
-    serve.add_argument("--port", type=int, default=8000,
-                       help="port, 0 for any free port (the log says which; default: %(default)s)")
-    serve.add_argument("--token-file", metavar="FILE",
-                       help="bearer tokens, one per line (else PATHGRAPH_TOKEN): required by every endpoint but "
-                            "GET /health")
-    serve.add_argument("--threads", type=int, default=2,
-                       help="planning processes, a fixed pool; each opens the library and plans one request at a "
-                            "time (default: %(default)s)")
-    serve.add_argument("--queue", type=int, default=8,
-                       help="requests that may wait for a planning process; past them 503 (default: %(default)s)")
-    serve.add_argument("--insecure", action="store_true",
-                       help="serve on a non-loopback address without a token (refused otherwise)")
-    serve.add_argument("--learn", action="store_true",
-                       help="add the paths of fallback answers to the library file (opened for writing)")
+    serve.add_argument(
+        "--port", type=int, default=8000, help="port, 0 for any free port (the log says which; default: %(default)s)"
+    )
+    serve.add_argument(
+        "--token-file",
+        metavar="FILE",
+        help="bearer tokens, one per line (else PATHGRAPH_TOKEN): required by every endpoint but GET /health",
+    )
+    serve.add_argument(
+        "--threads",
+        type=int,
+        default=2,
+        help="planning processes, a fixed pool; each opens the library and plans one request at a "
+        "time (default: %(default)s)",
+    )
+    serve.add_argument(
+        "--queue",
+        type=int,
+        default=8,
+        help="requests that may wait for a planning process; past them 503 (default: %(default)s)",
+    )
+    serve.add_argument(
+        "--insecure", action="store_true", help="serve on a non-loopback address without a token (refused otherwise)"
+    )
+    serve.add_argument(
+        "--learn",
+        action="store_true",
+        help="add the paths of fallback answers to the library file (opened for writing)",
+    )
     serve.set_defaults(func=_serve)
     return parser
 
@@ -341,7 +441,7 @@ def main(argv: list[str] | None = None) -> int:
     except PathgraphError as exc:
         sys.stderr.write(f"pathgraph: {exc}\n")
         return EXIT_INPUT
-    except BrokenPipeError:            # output piped into a reader that quit (e.g. head)
+    except BrokenPipeError:  # output piped into a reader that quit (e.g. head)
         return EXIT_OK
     except KeyboardInterrupt:
         sys.stderr.write("pathgraph: interrupted\n")

@@ -15,6 +15,7 @@ Supported: chains/trees of 1-dof revolute and prismatic joints (RX, RY, RZ, Revo
 PZ, PrismaticUnaligned), nq = nv. ``kernel_model(robot)`` returns None for anything else (helical,
 mimic, free-flyer, spherical, ... joints), and the caller falls back to pinocchio.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,10 +30,14 @@ from numba import get_num_threads, njit, prange
 #: pinocchio joint short names the fused pass handles, as (kind, axis): kind 1 revolute, 2 prismatic;
 #: axis None = read the joint's own (unaligned) axis.
 _JOINTS = {
-    "JointModelRX": (1, (1.0, 0.0, 0.0)), "JointModelRY": (1, (0.0, 1.0, 0.0)),
-    "JointModelRZ": (1, (0.0, 0.0, 1.0)), "JointModelRevoluteUnaligned": (1, None),
-    "JointModelPX": (2, (1.0, 0.0, 0.0)), "JointModelPY": (2, (0.0, 1.0, 0.0)),
-    "JointModelPZ": (2, (0.0, 0.0, 1.0)), "JointModelPrismaticUnaligned": (2, None),
+    "JointModelRX": (1, (1.0, 0.0, 0.0)),
+    "JointModelRY": (1, (0.0, 1.0, 0.0)),
+    "JointModelRZ": (1, (0.0, 0.0, 1.0)),
+    "JointModelRevoluteUnaligned": (1, None),
+    "JointModelPX": (2, (1.0, 0.0, 0.0)),
+    "JointModelPY": (2, (0.0, 1.0, 0.0)),
+    "JointModelPZ": (2, (0.0, 0.0, 1.0)),
+    "JointModelPrismaticUnaligned": (2, None),
 }
 
 # columns of KernelModel.geo (one row per joint)
@@ -53,12 +58,12 @@ class KernelModel:
     placement translation, Rp u (prismatic: p(q) = pp + q Rp u), and the motion subspace S = (Sl, Sw).
     """
 
-    parent: np.ndarray      # (nj,) int64, -1 for the universe
-    col: np.ndarray         # (nj,) int64, the joint's column (idx_v = idx_q)
-    geo: np.ndarray         # (nj, 39)
-    inertia: np.ndarray     # (nj, 13)
-    armature: np.ndarray    # (nv,)
-    a0: np.ndarray          # (3,) linear acceleration of the universe in the g sweep (-gravity)
+    parent: np.ndarray  # (nj,) int64, -1 for the universe
+    col: np.ndarray  # (nj,) int64, the joint's column (idx_v = idx_q)
+    geo: np.ndarray  # (nj, 39)
+    inertia: np.ndarray  # (nj, 13)
+    armature: np.ndarray  # (nv,)
+    a0: np.ndarray  # (3,) linear acceleration of the universe in the g sweep (-gravity)
 
 
 _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
@@ -70,7 +75,7 @@ def kernel_model(robot) -> KernelModel | None:
     None when the model has a joint the fused pass does not handle."""
     try:
         km = _CACHE.get(robot)
-    except TypeError:                       # not weak-referenceable: no cache
+    except TypeError:  # not weak-referenceable: no cache
         return build_kernel_model(getattr(robot, "model", None))
     if km is None:
         km = build_kernel_model(getattr(robot, "model", None))
@@ -130,8 +135,9 @@ def build_kernel_model(model) -> KernelModel | None:
     if armature.shape != (nj,):
         armature = np.zeros(nj)
     a0 = -np.asarray(model.gravity.linear, dtype=float)
-    return KernelModel(parent, col, np.ascontiguousarray(geo), np.ascontiguousarray(inertia),
-                       np.ascontiguousarray(armature), a0)
+    return KernelModel(
+        parent, col, np.ascontiguousarray(geo), np.ascontiguousarray(inertia), np.ascontiguousarray(armature), a0
+    )
 
 
 # ----------------------------------------------------------------------------- compiled core
@@ -144,7 +150,7 @@ def build_kernel_model(model) -> KernelModel | None:
 _llvm.set_option("", "-runtime-memory-check-threshold=4096")
 _llvm.set_option("", "-vectorize-memory-check-threshold=4096")
 
-_L = 32                     # rows per block
+_L = 32  # rows per block
 _U = np.uint64
 # quantities per slot: R (9, row-major), P (3), V (6), AC (6), AM (6), AG (3), FC (6), FM (6), FG (6), and
 # the joint's inputs q, cos q, sin q, q', q'' and outputs M, C, g (copied from and to the (n, dof) arrays)
@@ -160,15 +166,13 @@ def _cross(a0, a1, a2, b0, b1, b2):
 @njit(cache=True, inline="always")
 def _rt(R, x0, x1, x2):
     """Rᵀ x, R a row-major 9-tuple."""
-    return (R[0] * x0 + R[3] * x1 + R[6] * x2, R[1] * x0 + R[4] * x1 + R[7] * x2,
-            R[2] * x0 + R[5] * x1 + R[8] * x2)
+    return (R[0] * x0 + R[3] * x1 + R[6] * x2, R[1] * x0 + R[4] * x1 + R[7] * x2, R[2] * x0 + R[5] * x1 + R[8] * x2)
 
 
 @njit(cache=True, inline="always")
 def _r(R, x0, x1, x2):
     """R x, R a row-major 9-tuple."""
-    return (R[0] * x0 + R[1] * x1 + R[2] * x2, R[3] * x0 + R[4] * x1 + R[5] * x2,
-            R[6] * x0 + R[7] * x1 + R[8] * x2)
+    return (R[0] * x0 + R[1] * x1 + R[2] * x2, R[3] * x0 + R[4] * x1 + R[5] * x2, R[6] * x0 + R[7] * x1 + R[8] * x2)
 
 
 @njit(cache=True, inline="always")
@@ -191,8 +195,14 @@ def _inertia_mul(Y, a0, a1, a2, w0, w1, w2):
     f1 = m * (a1 - c1)
     f2 = m * (a2 - c2)
     d0, d1, d2 = _cross(Y[1], Y[2], Y[3], f0, f1, f2)
-    return (f0, f1, f2, Y[4] * w0 + Y[5] * w1 + Y[6] * w2 + d0, Y[7] * w0 + Y[8] * w1 + Y[9] * w2 + d1,
-            Y[10] * w0 + Y[11] * w1 + Y[12] * w2 + d2)
+    return (
+        f0,
+        f1,
+        f2,
+        Y[4] * w0 + Y[5] * w1 + Y[6] * w2 + d0,
+        Y[7] * w0 + Y[8] * w1 + Y[9] * w2 + d1,
+        Y[10] * w0 + Y[11] * w1 + Y[12] * w2 + d2,
+    )
 
 
 @njit(cache=True, inline="always")
@@ -202,8 +212,7 @@ def _ld3(W, i):
 
 @njit(cache=True, inline="always")
 def _ld6(W, i):
-    return (W[_U(i)], W[_U(i + _L)], W[_U(i + 2 * _L)], W[_U(i + 3 * _L)], W[_U(i + 4 * _L)],
-            W[_U(i + 5 * _L)])
+    return (W[_U(i)], W[_U(i + _L)], W[_U(i + 2 * _L)], W[_U(i + 3 * _L)], W[_U(i + 4 * _L)], W[_U(i + 5 * _L)])
 
 
 @njit(cache=True, inline="always")
@@ -240,7 +249,7 @@ def _block(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, W, r0, 
     """Eq. 2 coefficients of rows r0..r0+nb-1 (nb <= _L) of the (n, dof) arrays: one kinematic pass and
     three RNEA recursions (module docstring); W is the block's scratch."""
     nj = parent.size
-    for j in range(nj):                                 # the block's inputs, joints outermost
+    for j in range(nj):  # the block's inputs, joints outermost
         k = col[j]
         bj = (j + 1) * _NQ * _L
         for r in range(nb):
@@ -250,7 +259,7 @@ def _block(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, W, r0, 
             W[bj + _IS * _L + r] = math.sin(qv)
             W[bj + _ID * _L + r] = dq[r0 + r, k]
             W[bj + _IA * _L + r] = ddq[r0 + r, k]
-    for r in range(_L):                                 # the universe: at rest; g sweep at -gravity
+    for r in range(_L):  # the universe: at rest; g sweep at -gravity
         for e in range(_NQ):
             W[_U(e * _L + r)] = 0.0
         _st3(W, _AG * _L + r, (a0[0], a0[1], a0[2]))
@@ -264,19 +273,39 @@ def _block(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, W, r0, 
         B = (G[18], G[19], G[20], G[21], G[22], G[23], G[24], G[25], G[26])
         pp0, pp1, pp2, pu0, pu1, pu2 = G[27], G[28], G[29], G[30], G[31], G[32]
         sl0, sl1, sl2, sw0, sw1, sw2 = G[33], G[34], G[35], G[36], G[37], G[38]
-        Y = (inertia[j, 0], inertia[j, 1], inertia[j, 2], inertia[j, 3], inertia[j, 4], inertia[j, 5],
-             inertia[j, 6], inertia[j, 7], inertia[j, 8], inertia[j, 9], inertia[j, 10], inertia[j, 11],
-             inertia[j, 12])
-        for r in range(nb):                             # kinematics and the three forward recursions
+        Y = (
+            inertia[j, 0],
+            inertia[j, 1],
+            inertia[j, 2],
+            inertia[j, 3],
+            inertia[j, 4],
+            inertia[j, 5],
+            inertia[j, 6],
+            inertia[j, 7],
+            inertia[j, 8],
+            inertia[j, 9],
+            inertia[j, 10],
+            inertia[j, 11],
+            inertia[j, 12],
+        )
+        for r in range(nb):  # kinematics and the three forward recursions
             i = bj + r
             qj = W[_U(i + _IQ * _L)]
             c = W[_U(i + _IC * _L)]
             s = W[_U(i + _IS * _L)]
             vd = W[_U(i + _ID * _L)]
             ad = W[_U(i + _IA * _L)]
-            R = (Cm[0] + c * D[0] + s * B[0], Cm[1] + c * D[1] + s * B[1], Cm[2] + c * D[2] + s * B[2],
-                 Cm[3] + c * D[3] + s * B[3], Cm[4] + c * D[4] + s * B[4], Cm[5] + c * D[5] + s * B[5],
-                 Cm[6] + c * D[6] + s * B[6], Cm[7] + c * D[7] + s * B[7], Cm[8] + c * D[8] + s * B[8])
+            R = (
+                Cm[0] + c * D[0] + s * B[0],
+                Cm[1] + c * D[1] + s * B[1],
+                Cm[2] + c * D[2] + s * B[2],
+                Cm[3] + c * D[3] + s * B[3],
+                Cm[4] + c * D[4] + s * B[4],
+                Cm[5] + c * D[5] + s * B[5],
+                Cm[6] + c * D[6] + s * B[6],
+                Cm[7] + c * D[7] + s * B[7],
+                Cm[8] + c * D[8] + s * B[8],
+            )
             P = (pp0 + qj * pu0, pp1 + qj * pu1, pp2 + qj * pu2)
             v0, v1, v2, v3, v4, v5 = _act_inv(R, P, _ld6(W, bp + _V * _L + r))
             c0, c1, c2, c3, c4, c5 = _act_inv(R, P, _ld6(W, bp + _AC * _L + r))
@@ -322,7 +351,7 @@ def _block(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, W, r0, 
             _st6(W, i + _FC * _L, (f0 + x0, f1 + x1, f2 + x2, f3 + y0 + z0, f4 + y1 + z1, f5 + y2 + z2))
             _st6(W, i + _FM * _L, _inertia_mul(Y, m0, m1, m2, m3, m4, m5))
             _st6(W, i + _FG * _L, _inertia_mul(Y, ag[0], ag[1], ag[2], 0.0, 0.0, 0.0))
-    for j in range(nj - 1, -1, -1):                     # backward: τ_j = S_jᵀ f_j, f_parent += X f_j
+    for j in range(nj - 1, -1, -1):  # backward: τ_j = S_jᵀ f_j, f_parent += X f_j
         G = geo[j]
         k = col[j]
         bj = (j + 1) * _NQ * _L
@@ -331,24 +360,35 @@ def _block(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, W, r0, 
         for r in range(nb):
             i = bj + r
             F = _ld6(W, i + _FC * _L)
-            W[_U(i + _OC * _L)] = (sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
-                                   + arm * W[_U(i + _IA * _L)])
+            W[_U(i + _OC * _L)] = (
+                sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5] + arm * W[_U(i + _IA * _L)]
+            )
             F = _ld6(W, i + _FM * _L)
-            W[_U(i + _OM * _L)] = (sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
-                                   + arm * W[_U(i + _ID * _L)])
+            W[_U(i + _OM * _L)] = (
+                sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5] + arm * W[_U(i + _ID * _L)]
+            )
             F = _ld6(W, i + _FG * _L)
             W[_U(i + _OG * _L)] = sl0 * F[0] + sl1 * F[1] + sl2 * F[2] + sw0 * F[3] + sw1 * F[4] + sw2 * F[5]
         if parent[j] >= 0:
             bp = (parent[j] + 1) * _NQ * _L
             for r in range(nb):
                 i = bj + r
-                R = (W[_U(i)], W[_U(i + _L)], W[_U(i + 2 * _L)], W[_U(i + 3 * _L)], W[_U(i + 4 * _L)],
-                     W[_U(i + 5 * _L)], W[_U(i + 6 * _L)], W[_U(i + 7 * _L)], W[_U(i + 8 * _L)])
+                R = (
+                    W[_U(i)],
+                    W[_U(i + _L)],
+                    W[_U(i + 2 * _L)],
+                    W[_U(i + 3 * _L)],
+                    W[_U(i + 4 * _L)],
+                    W[_U(i + 5 * _L)],
+                    W[_U(i + 6 * _L)],
+                    W[_U(i + 7 * _L)],
+                    W[_U(i + 8 * _L)],
+                )
                 P = _ld3(W, i + _P * _L)
                 _add_act(W, i + _FC * _L, bp + _FC * _L + r, R, P)
                 _add_act(W, i + _FM * _L, bp + _FM * _L + r, R, P)
                 _add_act(W, i + _FG * _L, bp + _FG * _L + r, R, P)
-    for j in range(nj):                                 # the block's outputs
+    for j in range(nj):  # the block's outputs
         k = col[j]
         bj = (j + 1) * _NQ * _L
         for r in range(nb):
@@ -364,8 +404,7 @@ def _blocks(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, first,
     W = np.empty((parent.size + 1) * _NQ * _L)
     for b in range(first, last):
         r0 = b * _L
-        _block(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, W, r0,
-               min(_L, n - r0))
+        _block(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, W, r0, min(_L, n - r0))
 
 
 @njit(cache=True)
@@ -378,12 +417,27 @@ def _fused_serial(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g):
 def _fused_parallel(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g, chunks):
     nblocks = (q.shape[0] + _L - 1) // _L
     for c in prange(chunks):
-        _blocks(parent, col, geo, inertia, armature, a0, q, dq, ddq, M, C, g,
-                (c * nblocks) // chunks, ((c + 1) * nblocks) // chunks)
+        _blocks(
+            parent,
+            col,
+            geo,
+            inertia,
+            armature,
+            a0,
+            q,
+            dq,
+            ddq,
+            M,
+            C,
+            g,
+            (c * nblocks) // chunks,
+            ((c + 1) * nblocks) // chunks,
+        )
 
 
-def fused_coefficients(km: KernelModel, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                       threads: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def fused_coefficients(
+    km: KernelModel, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, threads: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(M, C, g) of eq. 2, each (n, dof), for rows of (n, dof) arrays q, q', q'' (module docstring).
 
     ``threads`` > 1 splits the rows over numba's threads when there are at least PARALLEL_MIN_ROWS.

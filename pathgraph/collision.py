@@ -40,6 +40,7 @@ A checker holds pinocchio Data / GeometryData and FCL objects whose poses it rew
 is **not thread-safe**. Use one checker per thread (``checker.copy()``) or per process: checkers pickle
 as (robot, scene, backend options) and are rebuilt on unpickling.
 """
+
 from __future__ import annotations
 
 import math
@@ -50,30 +51,45 @@ import pinocchio as pin
 
 from . import _threads, _validate
 from ._validate import finite_array, finite_number, optional_positive_int, positive_number
-from .clearance import Clearance, MotionModel, evaluate, pair_bound_matrix, polynomial_segments, range_bounds, \
-    speed_bounds, _shift
+from .clearance import (
+    Clearance,
+    MotionModel,
+    evaluate,
+    pair_bound_matrix,
+    polynomial_segments,
+    range_bounds,
+    speed_bounds,
+    _shift,
+)
 from .errors import InputError, PathError, RobotError
 from .robot import Robot
 from .scene import Obstacle, Scene
 
-__all__ = ["CollisionChecker", "CoalChecker", "FclChecker", "SceneSetChecker", "make_checker", "BACKENDS",
-           "self_collision_pairs"]
+__all__ = [
+    "CollisionChecker",
+    "CoalChecker",
+    "FclChecker",
+    "SceneSetChecker",
+    "make_checker",
+    "BACKENDS",
+    "self_collision_pairs",
+]
 
 _LIMIT_TOL = 1e-9
 _OBSTACLE_PREFIX = "obstacle:"
-_INITIAL_INTERVALS = 32           # path sampling starts from this many equal steps in s (plus any knots)
+_INITIAL_INTERVALS = 32  # path sampling starts from this many equal steps in s (plus any knots)
 _MAX_PATH_SAMPLES = 10_000_000
 _FIRST_COLLISION_CHUNK = 256
-_PARALLEL_MIN_BATCH = 64          # coal: pooled computeCollisionsInParallel from this many configurations
+_PARALLEL_MIN_BATCH = 64  # coal: pooled computeCollisionsInParallel from this many configurations
 # continuous checks (path_clearance): margins tried from the top down, a factor apart, to the floor
-CLEARANCE_TOP = 0.1               # m: largest margin tried (far from obstacles: the longest stretches)
-CLEARANCE_FACTOR = 4.0            # each level's margin is the previous one's / this
-CLEARANCE_FLOOR = 1e-4            # m: default floor; a stretch not provable above it is not certified
-_CLEARANCE_SUBINTERVALS = 2       # speed bounds start on this many equal parts of each polynomial segment,
+CLEARANCE_TOP = 0.1  # m: largest margin tried (far from obstacles: the longest stretches)
+CLEARANCE_FACTOR = 4.0  # each level's margin is the previous one's / this
+CLEARANCE_FLOOR = 1e-4  # m: default floor; a stretch not provable above it is not certified
+_CLEARANCE_SUBINTERVALS = 2  # speed bounds start on this many equal parts of each polynomial segment,
 _CLEARANCE_INTERVAL_MOTION = 0.3  # or more, so that no part moves a joint more than about this (rad)
-_CLEARANCE_SLACK = (0.99, 1e-6)   # a ball's motion bound stays below 0.99 M - 1e-6 m (round-off, GJK tol)
+_CLEARANCE_SLACK = (0.99, 1e-6)  # a ball's motion bound stays below 0.99 M - 1e-6 m (round-off, GJK tol)
 _MAX_CLEARANCE_QUERIES = 2_000_000
-_MIN_FLOOR = 1e-5                 # m: below this the slack would swallow the margin
+_MIN_FLOOR = 1e-5  # m: below this the slack would swallow the margin
 GUARANTEES = ("sampled", "continuous")
 
 
@@ -100,18 +116,22 @@ def self_collision_pairs(robot: Robot) -> list[tuple[int, int]]:
     """Index pairs (i < j) into ``robot.collision_model`` checked for self-collision (see module doc)."""
     _validate.robot(robot)
     if robot.collision_model is None:
-        raise RobotError(f"robot {robot.name!r} has no collision model (load it with Robot.from_example or "
-                         f"Robot.from_urdf(..., package_dirs=...))")
+        raise RobotError(
+            f"robot {robot.name!r} has no collision model (load it with Robot.from_example or "
+            f"Robot.from_urdf(..., package_dirs=...))"
+        )
     model = robot.model
     gm = robot.collision_model.copy()
     gm.removeAllCollisionPairs()
-    gm.addAllCollisionPairs()                     # all pairs except those on the same joint
+    gm.addAllCollisionPairs()  # all pairs except those on the same joint
     if robot.srdf is not None:
         try:
             pin.removeCollisionPairs(model, gm, str(robot.srdf))
-        except Exception as exc:                  # pinocchio raises bare RuntimeError/ValueError
-            raise RobotError(f"cannot read the disabled collision pairs of SRDF {robot.srdf}: "
-                             f"{str(exc).splitlines()[0] if str(exc) else exc}") from None
+        except Exception as exc:  # pinocchio raises bare RuntimeError/ValueError
+            raise RobotError(
+                f"cannot read the disabled collision pairs of SRDF {robot.srdf}: "
+                f"{str(exc).splitlines()[0] if str(exc) else exc}"
+            ) from None
     links = [_body_frame(model, g.parentFrame) for g in gm.geometryObjects]
     parent = {b: _parent_link(model, b) for b in set(links) if b is not None}
     pairs = []
@@ -119,9 +139,9 @@ def self_collision_pairs(robot: Robot) -> list[tuple[int, int]]:
         i, j = sorted((int(cp.first), int(cp.second)))
         a, b = links[i], links[j]
         if a is not None and b is not None and (a == b or parent.get(a) == b or parent.get(b) == a):
-            continue                              # same or adjacent links
+            continue  # same or adjacent links
         if gm.geometryObjects[i].parentJoint == gm.geometryObjects[j].parentJoint:
-            continue                              # rigidly attached to each other
+            continue  # rigidly attached to each other
         pairs.append((i, j))
     return sorted(pairs)
 
@@ -143,7 +163,7 @@ class CollisionChecker:
     backend = "base"
 
     def __init__(self, robot: Robot, scene: Scene | None = None):
-        self.self_pairs = self_collision_pairs(robot)      # validates the robot
+        self.self_pairs = self_collision_pairs(robot)  # validates the robot
         if scene is None:
             scene = Scene.empty()
         if not isinstance(scene, Scene):
@@ -204,12 +224,11 @@ class CollisionChecker:
 
         Raises InputError if q is not a finite array of ``dof`` numbers.
         """
-        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == self._shape
-                and q.flags.c_contiguous):
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == self._shape and q.flags.c_contiguous):
             q = np.ascontiguousarray(self._q(q))
-        if not ((q >= self._lower) & (q <= self._upper)).all():      # NaN fails both comparisons
+        if not ((q >= self._lower) & (q <= self._upper)).all():  # NaN fails both comparisons
             if not np.isfinite(q).all():
-                self._q(q)                                         # raises the InputError
+                self._q(q)  # raises the InputError
             return False
         return not self._collides(q)
 
@@ -259,12 +278,16 @@ class CollisionChecker:
             width = s[bad + 1] - s[bad]
             if np.any(width < 1e-12):
                 j = bad[np.argmin(width)]
-                raise PathError(f"path jumps by {step[j]:.4g} rad at s = {s[j]:.12g}: it is not continuous, "
-                                f"no sampling can meet resolution {res}")
-            m = np.ceil(step[bad] / res * (1 + 1e-12)).astype(int)       # sub-steps per bad step
+                raise PathError(
+                    f"path jumps by {step[j]:.4g} rad at s = {s[j]:.12g}: it is not continuous, "
+                    f"no sampling can meet resolution {res}"
+                )
+            m = np.ceil(step[bad] / res * (1 + 1e-12)).astype(int)  # sub-steps per bad step
             if s.size + int(m.sum()) > _MAX_PATH_SAMPLES:
-                raise InputError(f"checking this path at resolution {res} needs more than "
-                                 f"{_MAX_PATH_SAMPLES} samples; use a coarser resolution")
+                raise InputError(
+                    f"checking this path at resolution {res} needs more than "
+                    f"{_MAX_PATH_SAMPLES} samples; use a coarser resolution"
+                )
             new = np.concatenate([s[i] + (s[i + 1] - s[i]) * np.arange(1, mi) / mi for i, mi in zip(bad, m)])
             s_all = np.concatenate([s, new])
             order = np.argsort(s_all, kind="stable")
@@ -287,7 +310,7 @@ class CollisionChecker:
             return False
         k = np.arange(s.size)
         low_bit = np.where(k == 0, 1 << 62, k & -k)
-        low_bit[-1] = 1 << 62                         # both endpoints first, then halves, quarters, ...
+        low_bit[-1] = 1 << 62  # both endpoints first, then halves, quarters, ...
         order = np.argsort(-low_bit, kind="stable")
         return not bool(np.any(self._collides_many(Q[order], "any")))
 
@@ -296,17 +319,19 @@ class CollisionChecker:
         outside the joint limits), or None if the path is valid at this resolution."""
         s, Q = self._samples(path, resolution)
         bad = ~np.all((Q >= self._lower) & (Q <= self._upper), axis=1)
-        stop = int(np.argmax(bad)) if bad.any() else s.size        # first sample outside the limits
-        for start in range(0, stop, _FIRST_COLLISION_CHUNK):      # in order of s, a chunk at a time
-            hit = self._collides_many(Q[start:min(stop, start + _FIRST_COLLISION_CHUNK)], "first")
+        stop = int(np.argmax(bad)) if bad.any() else s.size  # first sample outside the limits
+        for start in range(0, stop, _FIRST_COLLISION_CHUNK):  # in order of s, a chunk at a time
+            hit = self._collides_many(Q[start : min(stop, start + _FIRST_COLLISION_CHUNK)], "first")
             if hit.any():
                 return float(s[start + int(np.argmax(hit))])
         return float(s[stop]) if stop < s.size else None
 
     # ------------------------------------------------------------- continuous certificates
-    continuous = False                              # backends with margin queries set True
+    continuous = False  # backends with margin queries set True
 
-    def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:  # pragma: no cover
+    def _margin_collides_many(
+        self, Q: np.ndarray, margin: float, exact: bool = False
+    ) -> np.ndarray:  # pragma: no cover
         """Flags (n,): True where some checked pair is closer than its margin (``margin`` x its weight);
         ``exact``: on the meshes themselves rather than on a cheaper enclosing model."""
         raise NotImplementedError
@@ -318,7 +343,7 @@ class CollisionChecker:
         M x its weight, and geometry that never moves gets margin 0 (checking it once suffices)."""
         if getattr(self, "_motion", None) is None:
             cache = _robot_cache(self.robot)
-            if "motion" not in cache:                # per robot: every checker of it shares these
+            if "motion" not in cache:  # per robot: every checker of it shares these
                 mm = MotionModel(self.robot)
                 cache["motion"] = (mm, pair_bound_matrix(self.robot, self.self_pairs, mm.R))
             mm, (B, common) = cache["motion"]
@@ -346,8 +371,9 @@ class CollisionChecker:
             w = np.maximum(w, (((A[:, i1] + A[:, i2]) * mask).sum(axis=2) / weight).max(axis=1))
         return v, w
 
-    def path_clearance(self, path, s0: float = 0.0, s1: float = 1.0,
-                       floor: float = CLEARANCE_FLOOR, max_queries: int | None = None) -> Clearance:
+    def path_clearance(
+        self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR, max_queries: int | None = None
+    ) -> Clearance:
         """Continuous certificate of the stretch s in [s0, s1] of ``path``: every configuration of it
         (not only samples) is proven collision-free and within the joint limits, or the result says
         why not and where.
@@ -374,13 +400,16 @@ class CollisionChecker:
         queries.
         """
         if not self.continuous:
-            raise InputError(f"the {self.backend} checker has no continuous check (use the coal backend, "
-                             f"or path_valid(..., guarantee='sampled'))")
+            raise InputError(
+                f"the {self.backend} checker has no continuous check (use the coal backend, "
+                f"or path_valid(..., guarantee='sampled'))"
+            )
         self._check_path(path)
         fl = finite_number(floor, "floor")
         if fl < _MIN_FLOOR:
-            raise InputError(f"floor must be a finite clearance of at least {_MIN_FLOOR:g} m (the query "
-                             f"tolerance), got {floor!r}")
+            raise InputError(
+                f"floor must be a finite clearance of at least {_MIN_FLOOR:g} m (the query tolerance), got {floor!r}"
+            )
         try:
             a, b = float(s0), float(s1)
         except (TypeError, ValueError):
@@ -408,7 +437,7 @@ class CollisionChecker:
             seg, lo, hi = np.array([k]), np.array([a]), np.array([a])
         else:
             seg, lo, hi = seg[keep], lo[keep], hi[keep]
-        Cs = _shift(C[seg], lo - breaks[seg])                   # intervals of at most ~0.1 rad of motion
+        Cs = _shift(C[seg], lo - breaks[seg])  # intervals of at most ~0.1 rad of motion
         moves = np.max(speed_bounds(Cs, hi - lo), axis=1) * (hi - lo)
         m = np.maximum(_CLEARANCE_SUBINTERVALS, np.ceil(moves / _CLEARANCE_INTERVAL_MOTION)).astype(np.int64)
         seg = np.repeat(seg, m)
@@ -426,8 +455,13 @@ class CollisionChecker:
             out[near] = (qmin < self._lower) | (qmax > self._upper)
         if out.any():
             k, j = np.argwhere(out)[0]
-            return Clearance(False, None, 0, f"outside the limits of joint {self.robot.joint_names[j]} on "
-                             f"s in [{u0[k]:.6g}, {u0[k] + L[k]:.6g}]", float(u0[k]))
+            return Clearance(
+                False,
+                None,
+                0,
+                f"outside the limits of joint {self.robot.joint_names[j]} on s in [{u0[k]:.6g}, {u0[k] + L[k]:.6g}]",
+                float(u0[k]),
+            )
         # motion-bound rows on each interval's box (sub-intervals keep their parent's: its box holds them)
         rows = self._motion.rows(Cu[:, 0], span)
         kind, queries, proven, info = self._cover(u0, L, Cu, rows, levels, False, budget)
@@ -443,10 +477,21 @@ class CollisionChecker:
             return Clearance(False, proven, queries, f"in collision at s = {info:.6g}", float(info))
         if kind == "floor":
             u0 = info[0]
-            return Clearance(False, proven, queries, f"not certified: clearance below the floor {fl:g} m near "
-                             f"s = {float(np.min(u0)):.6g}", float(np.min(u0)))
-        return Clearance(False, proven, queries, f"not certified: proving the stretch near s = {info:.6g} "
-                         f"needs more than {budget} queries", float(info), inconclusive=True)
+            return Clearance(
+                False,
+                proven,
+                queries,
+                f"not certified: clearance below the floor {fl:g} m near s = {float(np.min(u0)):.6g}",
+                float(np.min(u0)),
+            )
+        return Clearance(
+            False,
+            proven,
+            queries,
+            f"not certified: proving the stretch near s = {info:.6g} needs more than {budget} queries",
+            float(info),
+            inconclusive=True,
+        )
 
     def _cover(self, u0, L, Cu, rows, levels, exact: bool, budget: int = _MAX_CLEARANCE_QUERIES):
         """Cover the intervals [u0, u0 + L] (coefficients Cu about u0, motion-bound rows) with balls proven
@@ -457,9 +502,9 @@ class CollisionChecker:
         queries, proven = 0, None
         slack, absolute = _CLEARANCE_SLACK
         for M in levels:
-            v, w = self._margin_per_radius(Cu, L, rows)          # margin used per unit radius
-            allowed = slack * M - absolute                      # > 0: the floor is at least _MIN_FLOOR
-            nb = np.ceil(L * w / (2.0 * allowed))               # balls of radius <= allowed / w
+            v, w = self._margin_per_radius(Cu, L, rows)  # margin used per unit radius
+            allowed = slack * M - absolute  # > 0: the floor is at least _MIN_FLOOR
+            nb = np.ceil(L * w / (2.0 * allowed))  # balls of radius <= allowed / w
             if queries + nb.sum() > budget:
                 return "budget", queries, proven, float(u0[0])
             nb = np.maximum(nb, 1).astype(np.int64)
@@ -524,8 +569,10 @@ class CollisionChecker:
         return (_rebuild, (self.backend, self.robot, self.scene, self._options()))
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}({self.robot.name!r}, {len(self.scene)} obstacles, "
-                f"{len(self.self_pairs)} self pairs)")
+        return (
+            f"{type(self).__name__}({self.robot.name!r}, {len(self.scene)} obstacles, "
+            f"{len(self.self_pairs)} self pairs)"
+        )
 
 
 _ROBOT_CACHES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
@@ -535,7 +582,7 @@ def _robot_cache(robot: Robot) -> dict:
     """What the continuous check derives from the robot alone (motion model, hulls), shared by its checkers."""
     try:
         return _ROBOT_CACHES.setdefault(robot, {})
-    except TypeError:                                 # not weak-referenceable: no sharing
+    except TypeError:  # not weak-referenceable: no sharing
         return {}
 
 
@@ -546,11 +593,12 @@ def _rebuild(backend, robot, scene, options):
 # --------------------------------------------------------------------------- coal
 def _coal_shape(o: Obstacle):
     import coal
+
     if o.kind == "box":
         return coal.Box(*o.dims)
     if o.kind == "cylinder":
         height, radius = o.dims
-        return coal.Cylinder(radius, height)              # coal takes (radius, full length)
+        return coal.Cylinder(radius, height)  # coal takes (radius, full length)
     return coal.Sphere(o.dims[0])
 
 
@@ -568,11 +616,12 @@ class CoalChecker(CollisionChecker):
 
     backend = "coal"
 
-    def __init__(self, robot: Robot, scene: Scene | None = None, *, broadphase: bool = True,
-                 threads: int | None = None):
+    def __init__(
+        self, robot: Robot, scene: Scene | None = None, *, broadphase: bool = True, threads: int | None = None
+    ):
         self.broadphase = bool(broadphase)
         self._threads_option = threads = optional_positive_int(threads, "threads")
-        self.threads = _threads.threads() if threads is None else threads   # None: follow set_threads
+        self.threads = _threads.threads() if threads is None else threads  # None: follow set_threads
         super().__init__(robot, scene)
 
     def _options(self) -> dict:
@@ -587,8 +636,7 @@ class CoalChecker(CollisionChecker):
         n_robot = len(self._robot_names)
         for o in self.scene:
             placement = pin.SE3(o.rotation, np.asarray(o.position, dtype=float))
-            idx = gm.addGeometryObject(pin.GeometryObject(_OBSTACLE_PREFIX + o.name, 0, 0, placement,
-                                                          _coal_shape(o)))
+            idx = gm.addGeometryObject(pin.GeometryObject(_OBSTACLE_PREFIX + o.name, 0, 0, placement, _coal_shape(o)))
             for i in range(n_robot):
                 gm.addCollisionPair(pin.CollisionPair(i, idx))
         self._model = model
@@ -596,7 +644,7 @@ class CoalChecker(CollisionChecker):
         self._gmodel = gm
         self._gdata = pin.GeometryData(gm)
         self._manager = None
-        self._pool = None                         # BroadPhaseManagerPool for batches, built on first use
+        self._pool = None  # BroadPhaseManagerPool for batches, built on first use
         if self.broadphase:
             self._manager = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(model, gm, self._gdata)
 
@@ -605,11 +653,11 @@ class CoalChecker(CollisionChecker):
             return super()._collides_many(Q, mode)
         if self._pool is None:
             self._pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(
-                self._model, self._gmodel, self.threads)
+                self._model, self._gmodel, self.threads
+            )
         # stopping the whole batch at a collision leaves earlier rows of other threads unchecked: only
         # for "any"
-        res = pin.computeCollisionsInParallel(self.threads, self._pool, np.asfortranarray(Q.T), True,
-                                              mode == "any")
+        res = pin.computeCollisionsInParallel(self.threads, self._pool, np.asfortranarray(Q.T), True, mode == "any")
         return np.asarray(res).astype(bool).reshape(-1)
 
     continuous = True
@@ -625,18 +673,26 @@ class CoalChecker(CollisionChecker):
             self._clearance_setup()
             n_robot = len(self._robot_names)
             self_weight = dict(zip(self.self_pairs, self._self_weight))
-            weights = np.array([self._robot_weight[cp.first] if cp.second >= n_robot
-                                else self_weight[(min(cp.first, cp.second), max(cp.first, cp.second))]
-                                for cp in self._gmodel.collisionPairs])
+            weights = np.array(
+                [
+                    self._robot_weight[cp.first]
+                    if cp.second >= n_robot
+                    else self_weight[(min(cp.first, cp.second), max(cp.first, cp.second))]
+                    for cp in self._gmodel.collisionPairs
+                ]
+            )
             gdata = pin.GeometryData(gmodel)
             for req, m in zip(gdata.collisionRequests, margin * weights):
                 req.security_margin = float(m)
-            serial = (pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, gmodel, gdata)
-                      if self.broadphase else gdata)
+            serial = (
+                pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, gmodel, gdata)
+                if self.broadphase
+                else gdata
+            )
             got = cache[(margin, exact)] = [serial, gdata, None]
         if pooled and got[2] is None:
             pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, gmodel, self.threads)
-            for gd in pool.getGeometryDatas():       # every worker's pair requests carry the margins
+            for gd in pool.getGeometryDatas():  # every worker's pair requests carry the margins
                 for req, ref in zip(gd.collisionRequests, got[1].collisionRequests):
                     req.security_margin = ref.security_margin
             got[2] = pool
@@ -650,17 +706,18 @@ class CoalChecker(CollisionChecker):
         hulls = self.__dict__.get("_hulls")
         if hulls is None:
             import coal
+
             cache = _robot_cache(self.robot)
-            if "hulls" not in cache:                  # per robot (qhull takes ~5 ms for the Panda)
+            if "hulls" not in cache:  # per robot (qhull takes ~5 ms for the Panda)
                 convex = {}
                 for k, go in enumerate(self.robot.collision_model.geometryObjects):
                     if isinstance(go.geometry, coal.BVHModelBase):
                         g = go.geometry.clone()
                         g.buildConvexHull(True, "Qt")  # qhull: the true hull (buildConvexRepresentation
-                        convex[k] = g.convex           # keeps a non-convex mesh as it is: unsound for GJK)
+                        convex[k] = g.convex  # keeps a non-convex mesh as it is: unsound for GJK)
                 cache["hulls"] = convex
             hulls = self._gmodel.copy()
-            for k, g in cache["hulls"].items():      # robot geometries come first in the checked model
+            for k, g in cache["hulls"].items():  # robot geometries come first in the checked model
                 hulls.geometryObjects[k].geometry = g
             self._hulls = hulls
         return hulls
@@ -678,8 +735,9 @@ class CoalChecker(CollisionChecker):
                 out[k] = pin.computeCollisions(model, data, serial, np.ascontiguousarray(Q[k]), True)
         else:
             for k in range(Q.shape[0]):
-                out[k] = pin.computeCollisions(model, data, self._gmodel if exact else self._hull_model(), gdata,
-                                               np.ascontiguousarray(Q[k]), True)
+                out[k] = pin.computeCollisions(
+                    model, data, self._gmodel if exact else self._hull_model(), gdata, np.ascontiguousarray(Q[k]), True
+                )
         return out
 
     def _collides(self, q: np.ndarray) -> bool:
@@ -702,10 +760,10 @@ def _fcl_from_coal(geom, name: str):
     """An fcl geometry equal to a coal geometry of the robot's collision model."""
     import coal
     import fcl
+
     if isinstance(geom, coal.BVHModelBase):
         verts = np.asarray(geom.vertices(), dtype=float)
-        tris = np.array([[geom.tri_indices(k)[c] for c in range(3)] for k in range(geom.num_tris)],
-                        dtype=np.int64)
+        tris = np.array([[geom.tri_indices(k)[c] for c in range(3)] for k in range(geom.num_tris)], dtype=np.int64)
         if verts.size == 0 or tris.size == 0:
             raise RobotError(f"collision mesh of {name!r} is empty")
         m = fcl.BVHModel()
@@ -721,17 +779,20 @@ def _fcl_from_coal(geom, name: str):
         return fcl.Cylinder(float(geom.radius), 2.0 * float(geom.halfLength))
     if isinstance(geom, coal.Capsule):
         return fcl.Capsule(float(geom.radius), 2.0 * float(geom.halfLength))
-    raise RobotError(f"collision geometry {name!r} of type {type(geom).__name__} is not supported by the "
-                     f"FCL checker (meshes, boxes, spheres, cylinders and capsules are)")
+    raise RobotError(
+        f"collision geometry {name!r} of type {type(geom).__name__} is not supported by the "
+        f"FCL checker (meshes, boxes, spheres, cylinders and capsules are)"
+    )
 
 
 def _fcl_shape(o: Obstacle):
     import fcl
+
     if o.kind == "box":
         return fcl.Box(*o.dims)
     if o.kind == "cylinder":
         height, radius = o.dims
-        return fcl.Cylinder(radius, height)               # fcl takes (radius, full length) too
+        return fcl.Cylinder(radius, height)  # fcl takes (radius, full length) too
     return fcl.Sphere(o.dims[0])
 
 
@@ -746,6 +807,7 @@ class FclChecker(CollisionChecker):
 
     def _build(self) -> None:
         import fcl
+
         self._fcl = fcl
         robot = self.robot
         gm = robot.collision_model
@@ -756,8 +818,10 @@ class FclChecker(CollisionChecker):
         self._geoms = [_fcl_from_coal(g.geometry, g.name) for g in gm.geometryObjects]
         self._objs = [fcl.CollisionObject(g, fcl.Transform()) for g in self._geoms]
         self._obs_geoms = [_fcl_shape(o) for o in self.scene]
-        self._obs_objs = [fcl.CollisionObject(g, fcl.Transform(o.rotation, np.asarray(o.position, dtype=float)))
-                          for g, o in zip(self._obs_geoms, self.scene)]
+        self._obs_objs = [
+            fcl.CollisionObject(g, fcl.Transform(o.rotation, np.asarray(o.position, dtype=float)))
+            for g, o in zip(self._obs_geoms, self.scene)
+        ]
         self._robot_manager = self._obs_manager = None
         if self._obs_objs:
             self._robot_manager = fcl.DynamicAABBTreeCollisionManager()
@@ -819,7 +883,8 @@ def _fcl_stop_at_first(o1, o2, cdata):
 def _fcl_collide(*args):
     global _fcl_collide
     import fcl
-    _fcl_collide = fcl.collide                   # bound on first use: python-fcl is imported lazily
+
+    _fcl_collide = fcl.collide  # bound on first use: python-fcl is imported lazily
     return fcl.collide(*args)
 
 
@@ -835,8 +900,9 @@ def make_checker(robot: Robot, scene: Scene | None = None, backend: str = "coal"
         raise InputError(f"unknown collision backend {backend!r} (expected one of {', '.join(BACKENDS)})")
     unknown = sorted(set(options) - _OPTIONS[backend])
     if unknown:
-        raise InputError(f"unknown option(s) {unknown} for the {backend} checker "
-                         f"(allowed: {sorted(_OPTIONS[backend]) or 'none'})")
+        raise InputError(
+            f"unknown option(s) {unknown} for the {backend} checker (allowed: {sorted(_OPTIONS[backend]) or 'none'})"
+        )
     return cls(robot, scene, **options)
 
 
@@ -886,15 +952,17 @@ class SceneSetChecker:
         return np.sum([c.valid_many(Q) for c in self.checkers], axis=0)
 
     def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
-        return (self.union.path_valid(path, resolution, guarantee)
-                or any(c.path_valid(path, resolution, guarantee) for c in self.checkers))
+        return self.union.path_valid(path, resolution, guarantee) or any(
+            c.path_valid(path, resolution, guarantee) for c in self.checkers
+        )
 
     @property
     def continuous(self) -> bool:
         return self.union.continuous
 
-    def path_clearance(self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR,
-                       max_queries: int | None = None) -> Clearance:
+    def path_clearance(
+        self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR, max_queries: int | None = None
+    ) -> Clearance:
         """Certified if free in at least one instance (the union first): that instance's result, with the
         queries of every attempt; otherwise the first instance's failure (queries of every attempt).
         ``max_queries`` is the budget of each attempt."""

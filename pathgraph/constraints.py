@@ -3,6 +3,7 @@
 For fixed x the admissible u is the interval [D(x), A(x)] of eq. 3: rows with p > 0 bound u above, rows
 with p < 0 below; rows that do not involve u (velocity, energy, end-effector speed) are caps on x.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -45,13 +46,19 @@ def select(robot: Robot, constraints) -> tuple[str, ...]:
         raise InputError("select 'torque' or 'acceleration': without one the path acceleration is unbounded")
     missing = [c for c in names if c not in robot.available_constraints and c != "torque"]
     if missing:
-        raise InputError(f"constraint {missing[0]!r} selected but robot {robot.name!r} has no such limit "
-                         f"(set it with Robot(..., {_LIMIT_OF[missing[0]]}=...))")
+        raise InputError(
+            f"constraint {missing[0]!r} selected but robot {robot.name!r} has no such limit "
+            f"(set it with Robot(..., {_LIMIT_OF[missing[0]]}=...))"
+        )
     return names
 
 
-_LIMIT_OF = {"velocity": "velocity_limit", "acceleration": "acceleration_limit",
-             "energy": "energy_limit", "ee_speed": "ee_speed_limit"}
+_LIMIT_OF = {
+    "velocity": "velocity_limit",
+    "acceleration": "acceleration_limit",
+    "energy": "energy_limit",
+    "ee_speed": "ee_speed_limit",
+}
 
 
 def stage_rows(robot: Robot, dyn: PathDynamics, names: tuple[str, ...], margin: float = 0.0) -> StageRows:
@@ -63,26 +70,26 @@ def stage_rows(robot: Robot, dyn: PathDynamics, names: tuple[str, ...], margin: 
         return _torque_rows(robot, dyn, "velocity" in names, scale)
     M, C, g, dq, ddq = dyn.M, dyn.C, dyn.g, dyn.dq, dyn.ddq
     P, R, W = [], [], []
-    if "torque" in names:                       # lower <= M u + C x + g <= upper  (eq. 2, 3)
+    if "torque" in names:  # lower <= M u + C x + g <= upper  (eq. 2, 3)
         lower, upper = robot.scaled_torque_bounds(margin)
         P += [M, -M]
         R += [C, -C]
         W += [upper - g, g - lower]
-    if "acceleration" in names:                 # -amax <= q' u + q'' x <= amax
+    if "acceleration" in names:  # -amax <= q' u + q'' x <= amax
         acc = scale * robot.acceleration_limit
         P += [dq, -dq]
         R += [ddq, -ddq]
         W += [np.broadcast_to(acc, dq.shape), np.broadcast_to(acc, dq.shape)]
     xcap = np.full(dq.shape[:-1], np.inf)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):   # tiny q' -> no cap (inf)
-        if "velocity" in names:                 # q'_j² x <= vmax_j²
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # tiny q' -> no cap (inf)
+        if "velocity" in names:  # q'_j² x <= vmax_j²
             vmax = scale * robot.velocity_limit
             cap = np.where(dq != 0.0, (vmax / np.abs(dq)) ** 2, np.inf)
             xcap = np.minimum(xcap, cap.min(axis=-1))
-        if "energy" in names:                   # ½ x q'ᵀ M_L q' <= E   (q'ᵀ M_L q' = q'·M)
+        if "energy" in names:  # ½ x q'ᵀ M_L q' <= E   (q'ᵀ M_L q' = q'·M)
             quad = np.einsum("...j,...j->...", dq, M)
             xcap = np.minimum(xcap, np.where(quad > 0, 2.0 * scale * robot.energy_limit / quad, np.inf))
-        if "ee_speed" in names:                 # |J q'|² x <= v²
+        if "ee_speed" in names:  # |J q'|² x <= v²
             flat_q = dyn.q.reshape(-1, dyn.q.shape[-1])
             flat_dq = dq.reshape(-1, dq.shape[-1])
             lin = robot.frame_velocity(flat_q, flat_dq).reshape(dq.shape[:-1] + (3,))
@@ -90,8 +97,7 @@ def stage_rows(robot: Robot, dyn: PathDynamics, names: tuple[str, ...], margin: 
             xcap = np.minimum(xcap, np.where(sq > 0, (scale * robot.ee_speed_limit) ** 2 / sq, np.inf))
     if not P:
         raise InputError("no constraint bounds the path acceleration")
-    return StageRows(np.concatenate(P, axis=-1), np.concatenate(R, axis=-1),
-                     np.concatenate(W, axis=-1), xcap)
+    return StageRows(np.concatenate(P, axis=-1), np.concatenate(R, axis=-1), np.concatenate(W, axis=-1), xcap)
 
 
 def _torque_rows(robot: Robot, dyn: PathDynamics, velocity: bool, scale: float) -> StageRows:
@@ -106,11 +112,19 @@ def _torque_rows(robot: Robot, dyn: PathDynamics, velocity: bool, scale: float) 
     W = np.empty_like(P)
     xcap = np.empty(lead)
     vmax = scale * robot.velocity_limit if velocity else np.zeros(dof)
-    torque_rows(M.reshape(flat), np.ascontiguousarray(dyn.C, dtype=float).reshape(flat),
-                np.ascontiguousarray(dyn.g, dtype=float).reshape(flat),
-                np.ascontiguousarray(dyn.dq, dtype=float).reshape(flat), scale * robot.torque_limit,
-                vmax, velocity, P.reshape(-1, 2 * dof), R.reshape(-1, 2 * dof), W.reshape(-1, 2 * dof),
-                xcap.reshape(-1))
+    torque_rows(
+        M.reshape(flat),
+        np.ascontiguousarray(dyn.C, dtype=float).reshape(flat),
+        np.ascontiguousarray(dyn.g, dtype=float).reshape(flat),
+        np.ascontiguousarray(dyn.dq, dtype=float).reshape(flat),
+        scale * robot.torque_limit,
+        vmax,
+        velocity,
+        P.reshape(-1, 2 * dof),
+        R.reshape(-1, 2 * dof),
+        W.reshape(-1, 2 * dof),
+        xcap.reshape(-1),
+    )
     return StageRows(P, R, W, xcap)
 
 
@@ -129,11 +143,14 @@ def interpolate_rows(rows: StageRows, ds: np.ndarray, far: StageRows | None = No
     d2 = 2.0 * ds[:, None]
     P_next = far.P[..., 1:, :] + d2 * far.R[..., 1:, :]
     pad = [(0, 0)] * (rows.P.ndim - 2) + [(0, 1), (0, 0)]
-    def _stack(own, nxt):   # the last grid point has no stage: its extra rows are vacuous (0 <= 1)
+
+    def _stack(own, nxt):  # the last grid point has no stage: its extra rows are vacuous (0 <= 1)
         return np.concatenate([own, np.pad(nxt, pad)], axis=-1)
+
     W_next = np.pad(far.W[..., 1:, :], pad, constant_values=1.0)
-    return StageRows(_stack(rows.P, P_next), _stack(rows.R, far.R[..., 1:, :]),
-                     np.concatenate([rows.W, W_next], axis=-1), rows.xcap)
+    return StageRows(
+        _stack(rows.P, P_next), _stack(rows.R, far.R[..., 1:, :]), np.concatenate([rows.W, W_next], axis=-1), rows.xcap
+    )
 
 
 def u_bounds(rows_p: np.ndarray, rows_r: np.ndarray, rows_w: np.ndarray, x: float) -> tuple[float, float]:

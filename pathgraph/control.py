@@ -1,5 +1,6 @@
 """Feedback along a path: a law chooses s̈ = u(s, ṡ), clipped to [D, A] of eq. 3 at the actual state,
 and a computed-torque joint controller realises it on the robot."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -18,8 +19,9 @@ def stage_at(plane, s: float, q=None, dq=None, ddq=None):
     dq = path(s, 1) if dq is None else dq
     ddq = path(s, 2) if ddq is None else ddq
     M, C, g = projected_coefficients(robot, q[None], dq[None], ddq[None])
-    return stage_rows(robot, PathDynamics(np.array([s]), q[None], dq[None], ddq[None], M, C, g),
-                      plane.constraints, plane.margin)
+    return stage_rows(
+        robot, PathDynamics(np.array([s]), q[None], dq[None], ddq[None], M, C, g), plane.constraints, plane.margin
+    )
 
 
 @dataclass(frozen=True)
@@ -125,13 +127,14 @@ def switch_actuation(plane_a, plane_b, switch, sd_a: float, lam_a: float) -> Swi
     (Ma, Ca, ga), (Mb, Cb, gb) = ((c[0][0], c[1][0], c[2][0]) for c in coef)
     rows_a, rows_b = stage_at(plane_a, switch.s_a), stage_at(plane_b, switch.s_b)
     D_a, A_a = u_bounds(rows_a.P[0], rows_a.R[0], rows_a.W[0], x_a)
-    u_a = D_a + lam_a * (A_a - D_a)                           # eq. 25 (with A's own bounds)
-    rhs = Ma * u_a + Ca * x_a - Cb * x_b                      # M^B u_B = M^A u_A + C^A x_A - C^B x_B
+    u_a = D_a + lam_a * (A_a - D_a)  # eq. 25 (with A's own bounds)
+    rhs = Ma * u_a + Ca * x_a - Cb * x_b  # M^B u_B = M^A u_A + C^A x_A - C^B x_B
     nz = np.abs(Mb) > 1e-9 * max(1.0, float(np.abs(Mb).max()))
-    u_b = float(Mb @ rhs / (Mb @ Mb))                         # eq. 23, least squares over i
+    u_b = float(Mb @ rhs / (Mb @ Mb))  # eq. 23, least squares over i
     D_b, A_b = u_bounds(rows_b.P[0], rows_b.R[0], rows_b.W[0], x_b)
     feasible = bool(D_b - 1e-9 * max(1.0, abs(D_b)) <= u_b <= A_b + 1e-9 * max(1.0, abs(A_b)))
     lam_b = float(np.clip((u_b - D_b) / (A_b - D_b), 0.0, 1.0)) if A_b > D_b else 0.5
     jump = float(np.linalg.norm(Mb * u_b - rhs))
-    return SwitchActuation(x_a, x_b, float(u_a), u_b, float(lam_a), lam_b, float(D_b), float(A_b), feasible,
-                           rhs[nz] / Mb[nz], jump)
+    return SwitchActuation(
+        x_a, x_b, float(u_a), u_b, float(lam_a), lam_b, float(D_b), float(A_b), feasible, rhs[nz] / Mb[nz], jump
+    )

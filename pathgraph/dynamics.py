@@ -1,5 +1,6 @@
 """Projected dynamics M(s) s̈ + C(s) ṡ² + g(s) = τ along a path (eq. 2): a fused compiled pass
 (pathgraph.coefficients), or batched pinocchio rnea sweeps for models it does not handle."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -34,7 +35,7 @@ class PathDynamics:
 
     def torque(self, sdd: np.ndarray, sd: np.ndarray) -> np.ndarray:
         """τ = M s̈ + C ṡ² + g at the grid points (eq. 2)."""
-        return self.M * sdd[:, None] + self.C * (sd ** 2)[:, None] + self.g
+        return self.M * sdd[:, None] + self.C * (sd**2)[:, None] + self.g
 
 
 #: Methods of ``projected_coefficients``: "auto" (the fused pass where the model allows, else rnea),
@@ -44,8 +45,7 @@ METHODS = ("auto", "fused", "rnea")
 METHOD = "auto"
 
 
-def projected_coefficients(robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                           method: str | None = None):
+def projected_coefficients(robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str | None = None):
     """(M, C, g) of eq. 2 for rows of (n, dof) arrays.
 
     g = rnea(q, 0, 0); M = rnea₀(q, 0, q'); C = rnea₀(q, q', q''), where rnea₀ runs on the model without
@@ -84,7 +84,7 @@ def stacked_dynamics(robot: Robot, paths, s: np.ndarray) -> PathDynamics:
     ddq = np.empty((B, n, dof))
     checked = None
     for k, p in enumerate(paths):
-        if isinstance(p, SplinePath) and type(p).jet is SplinePath.jet:   # compiled, straight into place
+        if isinstance(p, SplinePath) and type(p).jet is SplinePath.jet:  # compiled, straight into place
             if checked is None:
                 checked = p._check_s(s)
             p._jet_into(checked, q[k], dq[k], ddq[k])
@@ -94,7 +94,7 @@ def stacked_dynamics(robot: Robot, paths, s: np.ndarray) -> PathDynamics:
     return PathDynamics(s, q, dq, ddq, M.reshape(B, n, dof), C.reshape(B, n, dof), g.reshape(B, n, dof))
 
 
-_WARM = False                   # the compiled coefficient kernels ran in this process
+_WARM = False  # the compiled coefficient kernels ran in this process
 
 
 def warm(robot: Robot) -> None:
@@ -102,6 +102,7 @@ def warm(robot: Robot) -> None:
     so that their compilation or cache load happens here, not inside a query's budget."""
     global _WARM
     from .coefficients import PARALLEL_MIN_ROWS, kernel_model
+
     if _WARM or kernel_model(robot) is None:
         return
     q = np.tile(0.5 * (robot.position_lower + robot.position_upper), (PARALLEL_MIN_ROWS, 1))

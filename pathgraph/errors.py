@@ -1,4 +1,5 @@
 """The exceptions pathgraph raises. Every error a caller can cause is a :class:`PathgraphError`."""
+
 from __future__ import annotations
 
 

@@ -6,6 +6,7 @@ goal)`` answers a query. It is the one module of the package that reaches into `
 never imports it (docs/DESIGN.md, "The packages and what each may import": core <- planners <- builders
 <- faces).
 """
+
 from __future__ import annotations
 
 import copy
@@ -38,10 +39,14 @@ def library_robot(params: dict) -> Robot:
     try:
         robot = robot_by_name(name, srdf=params.get("srdf")).with_limits(**limits_from_params(params))
     except Exception as exc:
-        raise StorageError(f"cannot rebuild the library's robot {name!r} ({exc}); pass robot= to Library.open") from None
+        raise StorageError(
+            f"cannot rebuild the library's robot {name!r} ({exc}); pass robot= to Library.open"
+        ) from None
     if robot.identity() != params["robot_identity"]:
-        raise StorageError(f"the library's robot {name!r} rebuilt here is not the one it was built for "
-                           f"(identity {robot.identity()} != {params['robot_identity']}); pass robot= to Library.open")
+        raise StorageError(
+            f"the library's robot {name!r} rebuilt here is not the one it was built for "
+            f"(identity {robot.identity()} != {params['robot_identity']}); pass robot= to Library.open"
+        )
     return robot
 
 
@@ -64,7 +69,7 @@ class Library(LibraryData):
         self.writable = bool(writable)
         self._planner_options = dict(planner_options)
         self._learn_lock = threading.Lock()
-        self._prepared: list = []               # scenes given to prepare(): prepared again after a learn
+        self._prepared: list = []  # scenes given to prepare(): prepared again after a learn
         self._state = (data, Planner(data, robot, **planner_options))
 
     def __getattr__(self, name):
@@ -84,7 +89,7 @@ class Library(LibraryData):
             raise StorageError(f"{path} holds no primitives: nothing to plan with")
         if writable:
             folder = os.path.dirname(os.path.abspath(path))
-            if not (os.access(path, os.W_OK) and os.access(folder, os.W_OK)):   # SQLite writes its WAL beside it
+            if not (os.access(path, os.W_OK) and os.access(folder, os.W_OK)):  # SQLite writes its WAL beside it
                 raise StorageError(f"{path} cannot be opened for writing (the file and its folder must be writable)")
         robot = library_robot(data.params) if robot is None else robot
         return cls(data, robot, writable=writable, **planner_options)
@@ -125,7 +130,7 @@ class Library(LibraryData):
                 except (PathgraphError, sqlite3.Error, OSError) as exc:
                     log.warning("learning from a fallback answer failed: %s", exc)
                     reason = f"not learned: {exc}"
-                except Exception as exc:            # a bug in learning must not lose the answer
+                except Exception as exc:  # a bug in learning must not lose the answer
                     log.error("learning from a fallback answer failed", exc_info=exc)
                     reason = f"not learned: internal error: {type(exc).__name__}: {exc}"
         if isinstance(plan.info, dict):
@@ -138,10 +143,18 @@ class Library(LibraryData):
         backend = self._planner_options.get("backend", "coal")
         for attempt in (0, 1):
             try:
-                out = learn_from(data.path if self.writable else None, data, self.robot, plan, planner=planner,
-                                 scene=scene, options=options, backend=backend)
+                out = learn_from(
+                    data.path if self.writable else None,
+                    data,
+                    self.robot,
+                    plan,
+                    planner=planner,
+                    scene=scene,
+                    options=options,
+                    backend=backend,
+                )
                 break
-            except LibraryChanged:                   # another process learned into the file: take its library
+            except LibraryChanged:  # another process learned into the file: take its library
                 if attempt:
                     raise
                 data = LibraryData.open(data.path, self.robot)
@@ -149,7 +162,7 @@ class Library(LibraryData):
                 self._state = (data, planner)
         if out.added:
             planner = Planner(out.library, self.robot, **self._planner_options)
-            for prepared, exact in list(self._prepared):    # warm before it is swapped in
+            for prepared, exact in list(self._prepared):  # warm before it is swapped in
                 planner.prepare(prepared, exact)
             self._state = (out.library, planner)
         return out.added, out.reason
@@ -174,9 +187,14 @@ class Library(LibraryData):
         with self._learn_lock:
             data, planner = self._state
             if data.sweep is None:
-                index = build_index(self.robot, data.primitives, float(data.params["resolution"]), params,
-                                    self._planner_options.get("backend", data.params.get("backend", "coal")))
-                data = copy.copy(data)               # the same immutable data, with the index
+                index = build_index(
+                    self.robot,
+                    data.primitives,
+                    float(data.params["resolution"]),
+                    params,
+                    self._planner_options.get("backend", data.params.get("backend", "coal")),
+                )
+                data = copy.copy(data)  # the same immutable data, with the index
                 data.sweep = index
                 planner = Planner(data, self.robot, **self._planner_options)
                 for prepared, exact in list(self._prepared):

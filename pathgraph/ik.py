@@ -30,6 +30,7 @@ whose range exceeds 2 pi are shifted by multiples of 2 pi towards the first seed
 Threads: every call creates its own pinocchio Data, so calls may run in parallel on one Robot. A
 collision checker is *not* thread-safe: pass one per thread (``checker.copy()``).
 """
+
 from __future__ import annotations
 
 import math
@@ -53,11 +54,11 @@ __all__ = ["Pose", "solve_ik", "solve_ik_all", "frame_pose", "pose_error"]
 _POSE_KEYS = ("frame", "position", "quaternion", "orientation")
 _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
 _TWO_PI = 2.0 * math.pi
-_DAMPING_GAIN = 0.05          # lambda = gain |e|^2 + bias (Sugihara's E = |e|^2 / 2 weighted by 0.1)
-_DAMPING_BIAS = 1e-4          # Sugihara's w-bar: keeps J^T J + lambda I regular at singularities
-_STALL_WINDOW = 12            # iterations without a 1 % drop of |e| that stop a seed
+_DAMPING_GAIN = 0.05  # lambda = gain |e|^2 + bias (Sugihara's E = |e|^2 / 2 weighted by 0.1)
+_DAMPING_BIAS = 1e-4  # Sugihara's w-bar: keeps J^T J + lambda I regular at singularities
+_STALL_WINDOW = 12  # iterations without a 1 % drop of |e| that stop a seed
 _STALL_RATIO = 0.99
-_DISTINCT_TOL = 1e-2          # rad (or m): solutions closer than this in every joint are one solution
+_DISTINCT_TOL = 1e-2  # rad (or m): solutions closer than this in every joint are one solution
 _LIMIT_EPS = 1e-12
 
 
@@ -126,12 +127,16 @@ class Pose:
         if isinstance(data, Pose):
             return data
         if not isinstance(data, Mapping):
-            raise InputError(f"pose must be a mapping with 'position' [x, y, z] and 'quaternion' "
-                             f"[x, y, z, w], got {type(data).__name__}: {data!r}")
+            raise InputError(
+                f"pose must be a mapping with 'position' [x, y, z] and 'quaternion' "
+                f"[x, y, z, w], got {type(data).__name__}: {data!r}"
+            )
         unknown = [k for k in data if k not in _POSE_KEYS]
         if unknown:
-            raise InputError(f"pose has unknown key(s) {', '.join(repr(k) for k in unknown)} "
-                             f"(expected 'frame', 'position', 'quaternion' or 'orientation')")
+            raise InputError(
+                f"pose has unknown key(s) {', '.join(repr(k) for k in unknown)} "
+                f"(expected 'frame', 'position', 'quaternion' or 'orientation')"
+            )
         if "position" not in data:
             raise InputError("pose needs a 'position' [x, y, z]")
         if "quaternion" in data and "orientation" in data:
@@ -166,8 +171,11 @@ class Pose:
     def __eq__(self, other) -> bool:
         if not isinstance(other, Pose):
             return NotImplemented
-        return (self.frame == other.frame and np.array_equal(self.position, other.position)
-                and canonical_sign(self.quaternion) == canonical_sign(other.quaternion))
+        return (
+            self.frame == other.frame
+            and np.array_equal(self.position, other.position)
+            and canonical_sign(self.quaternion) == canonical_sign(other.quaternion)
+        )
 
     def __hash__(self) -> int:
         return hash((self.frame, tuple(self.position.tolist()), canonical_sign(self.quaternion)))
@@ -192,8 +200,9 @@ def _as_pose(pose) -> Pose:
         return pose
     if isinstance(pose, Mapping):
         return Pose.from_dict(pose)
-    raise InputError(f"pose must be a pathgraph.ik.Pose or a mapping with 'position' and 'quaternion', "
-                     f"got {type(pose).__name__}")
+    raise InputError(
+        f"pose must be a pathgraph.ik.Pose or a mapping with 'position' and 'quaternion', got {type(pose).__name__}"
+    )
 
 
 def frame_pose(robot: Robot, q, frame: str | None = None) -> Pose:
@@ -222,8 +231,11 @@ def _seed_box(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     """Sampling box of random seeds: the joint limits, at most 2 pi wide, centred in the range."""
     lo, hi = np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float)
     finite_lo, finite_hi = np.isfinite(lo), np.isfinite(hi)
-    mid = np.where(finite_lo & finite_hi, 0.5 * (lo + hi),
-                   np.where(finite_lo, lo + math.pi, np.where(finite_hi, hi - math.pi, 0.0)))
+    mid = np.where(
+        finite_lo & finite_hi,
+        0.5 * (lo + hi),
+        np.where(finite_lo, lo + math.pi, np.where(finite_hi, hi - math.pi, 0.0)),
+    )
     return np.maximum(lo, mid - math.pi), np.minimum(hi, mid + math.pi)
 
 
@@ -258,8 +270,7 @@ def _revolute_mask(robot: Robot) -> np.ndarray:
     return mask
 
 
-def _wrap_towards(Q: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                  wrap: np.ndarray) -> np.ndarray:
+def _wrap_towards(Q: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray, wrap: np.ndarray) -> np.ndarray:
     """Rows of Q with each wrapping (revolute, range > 2 pi) joint shifted by 2 pi k towards ref, in limits."""
     if not wrap.any():
         return Q
@@ -283,17 +294,27 @@ class _Result:
         self.rotation_error = rotation_error
 
 
-def _solve_batch(model: pin.Model, data: pin.Data, fid: int, target: pin.SE3, Q0: np.ndarray,
-                 lo: np.ndarray, hi: np.ndarray, tol_p: float, tol_r: float, max_iter: int) -> _Result:
+def _solve_batch(
+    model: pin.Model,
+    data: pin.Data,
+    fid: int,
+    target: pin.SE3,
+    Q0: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    tol_p: float,
+    tol_r: float,
+    max_iter: int,
+) -> _Result:
     """Damped least squares from every row of Q0 (in the limits) at once; see the module doc."""
     k, n = Q0.shape
     Q = Q0.copy()
-    E = np.empty((k, 6))                        # log6 error per seed
-    P = np.empty((k, 3))                        # position error vector (target in the frame's coordinates)
-    JL = np.empty((k, 6, 6))                    # Jlog6 per seed
-    JF = np.empty((k, 6, n))                    # frame Jacobian (LOCAL) per seed
+    E = np.empty((k, 6))  # log6 error per seed
+    P = np.empty((k, 3))  # position error vector (target in the frame's coordinates)
+    JL = np.empty((k, 6, 6))  # Jlog6 per seed
+    JF = np.empty((k, 6, n))  # frame Jacobian (LOCAL) per seed
     converged = np.zeros(k, dtype=bool)
-    best = np.full(k, np.inf)                   # best |e| so far and the iteration it was reached
+    best = np.full(k, np.inf)  # best |e| so far and the iteration it was reached
     best_it = np.zeros(k, dtype=int)
     active = np.arange(k)
     eye = np.eye(n)
@@ -326,7 +347,7 @@ def _solve_batch(model: pin.Model, data: pin.Data, fid: int, target: pin.SE3, Q0
             active, e, sq = active[keep], e[keep], sq[keep]
         if active.size == 0 or it == max_iter:
             break
-        Ja = JL[active] @ JF[active]             # -de/dq
+        Ja = JL[active] @ JF[active]  # -de/dq
         q = Q[active]
         lam = (_DAMPING_GAIN * sq + _DAMPING_BIAS)[:, None, None] * eye
         JT = Ja.transpose(0, 2, 1)
@@ -352,8 +373,7 @@ def _solve_batch(model: pin.Model, data: pin.Data, fid: int, target: pin.SE3, Q0
 class _Problem:
     """Validated arguments shared by :func:`solve_ik` and :func:`solve_ik_all`."""
 
-    def __init__(self, robot, pose, seeds, n_seeds, checker, tol_position, tol_rotation, max_iter,
-                 rng_seed):
+    def __init__(self, robot, pose, seeds, n_seeds, checker, tol_position, tol_rotation, max_iter, rng_seed):
         _validate.robot(robot)
         self.robot = robot
         self.pose = _as_pose(pose)
@@ -364,14 +384,17 @@ class _Problem:
         self.max_iter = positive_int(max_iter, "max_iter")
         if checker is not None:
             if not callable(getattr(checker, "is_valid", None)):
-                raise InputError(f"checker must have an is_valid(q) method (see pathgraph.make_checker), "
-                                 f"got {type(checker).__name__}")
+                raise InputError(
+                    f"checker must have an is_valid(q) method (see pathgraph.make_checker), "
+                    f"got {type(checker).__name__}"
+                )
             dof = getattr(checker, "dof", robot.dof)
             if dof != robot.dof:
                 raise InputError(f"checker is for a robot with {dof} joints, the robot has {robot.dof}")
         self.checker = checker
-        if isinstance(rng_seed, bool) or not (rng_seed is None or isinstance(rng_seed, (numbers.Integral,
-                                                                                        np.random.Generator))):
+        if isinstance(rng_seed, bool) or not (
+            rng_seed is None or isinstance(rng_seed, (numbers.Integral, np.random.Generator))
+        ):
             raise InputError(f"rng_seed must be an integer, a numpy Generator or None, got {rng_seed!r}")
         self.rng_seed = rng_seed
         self.lo, self.hi, self.box_lo, self.box_hi, self.wrap = _limits(robot)
@@ -379,7 +402,7 @@ class _Problem:
         self.ref = self.given[0]
         self.target = self.pose.to_se3()
         self.model = robot.model
-        self.data = robot.model.createData()       # per call: thread-safe on a shared Robot
+        self.data = robot.model.createData()  # per call: thread-safe on a shared Robot
         self.tried = 0
         self.results: list[_Result] = []
 
@@ -390,28 +413,30 @@ class _Problem:
         try:
             S = np.asarray(seeds, dtype=float)
         except (TypeError, ValueError):
-            raise InputError(f"seeds must be a configuration ({dof} numbers) or a list of them, "
-                             f"got {seeds!r}") from None
+            raise InputError(
+                f"seeds must be a configuration ({dof} numbers) or a list of them, got {seeds!r}"
+            ) from None
         if S.ndim == 1:
             S = S[None, :]
         if S.ndim != 2 or S.shape[1] != dof or S.shape[0] == 0:
-            raise InputError(f"seeds must be a configuration ({dof} numbers) or an array (k, {dof}), "
-                             f"got shape {S.shape}")
+            raise InputError(
+                f"seeds must be a configuration ({dof} numbers) or an array (k, {dof}), got shape {S.shape}"
+            )
         if not np.all(np.isfinite(S)):
             raise InputError("seeds must be finite")
         return np.clip(S, self.lo, self.hi)
 
     def run(self, Q0: np.ndarray) -> _Result:
-        res = _solve_batch(self.model, self.data, self.fid, self.target, Q0, self.lo, self.hi,
-                           self.tol_p, self.tol_r, self.max_iter)
+        res = _solve_batch(
+            self.model, self.data, self.fid, self.target, Q0, self.lo, self.hi, self.tol_p, self.tol_r, self.max_iter
+        )
         res.Q = _wrap_towards(res.Q, self.ref, self.lo, self.hi, self.wrap)
         self.tried += Q0.shape[0]
         self.results.append(res)
         return res
 
     def random_seeds(self, count: int) -> np.ndarray:
-        rng = (self.rng_seed if isinstance(self.rng_seed, np.random.Generator)
-               else np.random.default_rng(self.rng_seed))
+        rng = self.rng_seed if isinstance(self.rng_seed, np.random.Generator) else np.random.default_rng(self.rng_seed)
         return rng.uniform(self.box_lo, self.box_hi, size=(count, self.robot.dof))
 
     def solutions(self, start: int = 0) -> np.ndarray:
@@ -431,9 +456,11 @@ class _Problem:
         j = int(np.argmin(perr / self.tol_p + rerr / self.tol_r))
         pos = ", ".join(f"{v:.4g}" for v in self.pose.position)
         quat = ", ".join(f"{v:.4g}" for v in self.pose.quaternion)
-        msg = (f"end-effector pose of {self.frame!r} (position [{pos}], quaternion [{quat}]) unreachable: "
-               f"no collision-free IK solution from {self.tried} seeds (closest: position error "
-               f"{perr[j]:.3g} m, rotation error {rerr[j]:.3g} rad")
+        msg = (
+            f"end-effector pose of {self.frame!r} (position [{pos}], quaternion [{quat}]) unreachable: "
+            f"no collision-free IK solution from {self.tried} seeds (closest: position error "
+            f"{perr[j]:.3g} m, rotation error {rerr[j]:.3g} rad"
+        )
         if n_invalid:
             msg += f"; {n_invalid} solution(s) found were in collision or invalid"
         err = InfeasibleError(msg + ")")
@@ -442,8 +469,17 @@ class _Problem:
         return err
 
 
-def solve_ik(robot: Robot, pose, seeds=None, n_seeds: int = 16, checker=None, tol_position: float = 1e-4,
-             tol_rotation: float = 1e-3, max_iter: int = 200, rng_seed=0) -> np.ndarray:
+def solve_ik(
+    robot: Robot,
+    pose,
+    seeds=None,
+    n_seeds: int = 16,
+    checker=None,
+    tol_position: float = 1e-4,
+    tol_rotation: float = 1e-3,
+    max_iter: int = 200,
+    rng_seed=0,
+) -> np.ndarray:
     """A joint configuration (dof,) that places ``pose.frame`` at ``pose``, within the joint limits.
 
     Parameters
@@ -484,7 +520,7 @@ def solve_ik(robot: Robot, pose, seeds=None, n_seeds: int = 16, checker=None, to
     """
     p = _Problem(robot, pose, seeds, n_seeds, checker, tol_position, tol_rotation, max_iter, rng_seed)
     invalid = 0
-    for batch in range(2):                  # the given seeds, then the random ones
+    for batch in range(2):  # the given seeds, then the random ones
         if batch == 0:
             Q0 = p.given
         else:
@@ -500,9 +536,18 @@ def solve_ik(robot: Robot, pose, seeds=None, n_seeds: int = 16, checker=None, to
     raise p.infeasible(invalid)
 
 
-def solve_ik_all(robot: Robot, pose, seeds=None, n_seeds: int = 16, checker=None,
-                 tol_position: float = 1e-4, tol_rotation: float = 1e-3, max_iter: int = 200,
-                 rng_seed=0, distinct_tol: float = _DISTINCT_TOL) -> np.ndarray:
+def solve_ik_all(
+    robot: Robot,
+    pose,
+    seeds=None,
+    n_seeds: int = 16,
+    checker=None,
+    tol_position: float = 1e-4,
+    tol_rotation: float = 1e-3,
+    max_iter: int = 200,
+    rng_seed=0,
+    distinct_tol: float = _DISTINCT_TOL,
+) -> np.ndarray:
     """Every distinct valid solution (k, dof) from all ``n_seeds`` seeds, closest to the first seed first.
 
     Same arguments as :func:`solve_ik`; every seed runs. Two solutions are the same when they differ by

@@ -30,6 +30,7 @@ it). The other jerk terms, 3 Q'' σ̇ σ̈ + Q''' σ̇³, come from the path at 
 slows the route where they exceed the limits. The filtered motion deviates from the time-optimal one by
 O(max|σ̈| w) in speed; the margin loop absorbs that too, and the verifier checks the motion at 1 kHz.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -48,7 +49,7 @@ FILTER_SHARE = 0.5
 MIN_WINDOW, MAX_WINDOW = 2e-3, 0.1
 
 PROFILES = ("time-optimal", "jerk-limited")
-_SIDE = 1e-9        # s step to a one-sided limit of q'' at a switch
+_SIDE = 1e-9  # s step to a one-sided limit of q'' at a switch
 
 
 def resolve_profile(robot, profile: str | None) -> str:
@@ -58,13 +59,16 @@ def resolve_profile(robot, profile: str | None) -> str:
     if profile not in PROFILES:
         raise InputError(f"profile must be one of {', '.join(PROFILES)}, got {profile!r}")
     if profile == "jerk-limited" and getattr(robot, "jerk_limit", None) is None:
-        raise InputError(f"profile 'jerk-limited' needs jerk limits, and robot {robot.name!r} has none "
-                         f"(set them with Robot(..., jerk_limit=...) or a joint_limits.yaml)")
+        raise InputError(
+            f"profile 'jerk-limited' needs jerk limits, and robot {robot.name!r} has none "
+            f"(set them with Robot(..., jerk_limit=...) or a joint_limits.yaml)"
+        )
     return profile
 
 
-def switch_speed_cap(robot, path_a, s_a: float, path_b, s_b: float, ratio: float,
-                     dt: float = COMMAND_DT, share: float = SWITCH_SHARE) -> float:
+def switch_speed_cap(
+    robot, path_a, s_a: float, path_b, s_b: float, ratio: float, dt: float = COMMAND_DT, share: float = SWITCH_SHARE
+) -> float:
     """Largest ṡ_A at an at-speed switch from ``path_a`` at ``s_a`` to ``path_b`` at ``s_b`` (ṡ_B = ratio ṡ_A)
     for which the jump of q̈, (ratio² q''_B − q''_A) ṡ_A², is at most ``share`` x jerk limit x ``dt`` in
     every joint; inf where the robot has no jerk limits or the curvatures agree. q''_A is the left limit
@@ -75,7 +79,7 @@ def switch_speed_cap(robot, path_a, s_a: float, path_b, s_b: float, ratio: float
     # one-sided: q'' of a piecewise path jumps at its joints; a switch point may lie on one
     left = np.asarray(path_a(max(s_a - _SIDE, 0.0), 2), float).reshape(-1)
     right = np.asarray(path_b(min(s_b + _SIDE, 1.0), 2), float).reshape(-1)
-    jump = ratio ** 2 * right - left
+    jump = ratio**2 * right - left
     worst = float(np.max(np.abs(jump) / J))
     return np.inf if worst <= 0 else float(np.sqrt(share * dt / worst))
 
@@ -91,10 +95,15 @@ def command_rate_ratios(robot, motion, dt: float = COMMAND_DT) -> dict:
     t = np.append(t, T)
     _, _, ddq = motion.state(t)
     out = {"acceleration": None, "jerk": None, "ticks": int(t.size), "dt": dt}
-    for name, limit, value, at in (("acceleration", robot.acceleration_limit, np.abs(ddq), t),
-                                   ("jerk", getattr(robot, "jerk_limit", None),
-                                    np.abs(np.diff(ddq, axis=0)) / np.diff(t)[:, None] if t.size > 1 else None,
-                                    t[1:])):
+    for name, limit, value, at in (
+        ("acceleration", robot.acceleration_limit, np.abs(ddq), t),
+        (
+            "jerk",
+            getattr(robot, "jerk_limit", None),
+            np.abs(np.diff(ddq, axis=0)) / np.diff(t)[:, None] if t.size > 1 else None,
+            t[1:],
+        ),
+    ):
         if limit is None or value is None or value.size == 0:
             continue
         ratio = value / limit
@@ -113,18 +122,18 @@ class _Leg:
         self.tb, self.sig, self.vel, self.acc = tb, sig, vel, acc
         dtau = np.diff(tb)
         self.T = float(tb[-1] - tb[0])
-        self.sig_end, self.vel_end = float(sig[-1]), float(vel[-1])    # the values at the last breakpoint
-        seg = sig[:-1] * dtau + vel[:-1] * dtau ** 2 / 2 + acc[:-1] * dtau ** 3 / 6
+        self.sig_end, self.vel_end = float(sig[-1]), float(vel[-1])  # the values at the last breakpoint
+        seg = sig[:-1] * dtau + vel[:-1] * dtau**2 / 2 + acc[:-1] * dtau**3 / 6
         self.S = np.concatenate([[0.0], np.cumsum(seg)])
         self.rest_start, self.rest_end = rest_start, rest_end
-        self.acc_start = float(acc[0]) if acc_start is None else float(acc_start)   # σ̈ held at a moving start
+        self.acc_start = float(acc[0]) if acc_start is None else float(acc_start)  # σ̈ held at a moving start
         # before a moving start the motion is extended with that σ̈ (the one executed), before a rest at rest
         self.acc_before = 0.0 if rest_start else self.acc_start
         self.h = float(h)
         # output time u = t + lead: a rest start is padded with h of rest (the output starts at t = -h)
         self.lead = self.h if rest_start else 0.0
         self.duration = self.T + self.lead + (self.h if rest_end else 0.0)
-        if not rest_start:       # the quintic's span, and the gap it closes (the filter's state at the start)
+        if not rest_start:  # the quintic's span, and the gap it closes (the filter's state at the start)
             self.settle = float(min(max(4 * 2 * self.h, 0.05), 0.5 * self.T))
             self.gap = None
             s_f, v_f, a_f = self.state(np.array([0.0]))
@@ -138,20 +147,20 @@ class _Leg:
         tau = t - tb[i]
         before, after = t < tb[0], t > tb[-1]
         a = np.where(after, 0.0, np.where(before, self.acc_before, self.acc[i]))
-        sig = self.sig[i] + self.vel[i] * tau + 0.5 * a * tau ** 2
+        sig = self.sig[i] + self.vel[i] * tau + 0.5 * a * tau**2
         vel = self.vel[i] + a * tau
-        S = self.S[i] + self.sig[i] * tau + self.vel[i] * tau ** 2 / 2 + a * tau ** 3 / 6
+        S = self.S[i] + self.sig[i] * tau + self.vel[i] * tau**2 / 2 + a * tau**3 / 6
         if np.any(before):
             tt = t[before] - tb[0]
             ab = self.acc_before
-            sig[before] = self.sig[0] + self.vel[0] * tt + 0.5 * ab * tt ** 2
+            sig[before] = self.sig[0] + self.vel[0] * tt + 0.5 * ab * tt**2
             vel[before] = self.vel[0] + ab * tt
-            S[before] = self.sig[0] * tt + self.vel[0] * tt ** 2 / 2 + ab * tt ** 3 / 6
+            S[before] = self.sig[0] * tt + self.vel[0] * tt**2 / 2 + ab * tt**3 / 6
         if np.any(after):
             tt = t[after] - tb[-1]
             sig[after] = self.sig_end + self.vel_end * tt
             vel[after] = self.vel_end
-            S[after] = self.S[-1] + self.sig_end * tt + self.vel_end * tt ** 2 / 2
+            S[after] = self.S[-1] + self.sig_end * tt + self.vel_end * tt**2 / 2
         return sig, vel, a, S
 
     def state(self, u):
@@ -207,21 +216,21 @@ def _quintic(gap, t, T):
     # e(x) = (1 - x)³ (c0 + c1 x + c2 x²) in x = t / T; c's from the start conditions (scaled by T)
     c0 = e0
     c1 = 3 * e0 + e1 * T
-    c2 = 6 * e0 + 3 * e1 * T + 0.5 * e2 * T ** 2
-    p = c0 + c1 * x + c2 * x ** 2
+    c2 = 6 * e0 + 3 * e1 * T + 0.5 * e2 * T**2
+    p = c0 + c1 * x + c2 * x**2
     dp = c1 + 2 * c2 * x
     ddp = 2 * c2
     u = 1 - x
-    e = u ** 3 * p
-    de = (-3 * u ** 2 * p + u ** 3 * dp) / T
-    dde = (6 * u * p - 6 * u ** 2 * dp + u ** 3 * ddp) / T ** 2
+    e = u**3 * p
+    de = (-3 * u**2 * p + u**3 * dp) / T
+    dde = (6 * u * p - 6 * u**2 * dp + u**3 * ddp) / T**2
     return e, de, dde
 
 
 def _smoothstep(x):
     """β = 10x³ − 15x⁴ + 6x⁵ and its first two derivatives (β' = β'' = 0 at both ends)."""
-    b = x ** 3 * (10 - 15 * x + 6 * x ** 2)
-    db = 30 * x ** 2 * (1 - x) ** 2
+    b = x**3 * (10 - 15 * x + 6 * x**2)
+    db = 30 * x**2 * (1 - x) ** 2
     ddb = 60 * x * (1 - x) * (1 - 2 * x)
     return b, db, ddb
 
@@ -231,7 +240,7 @@ def _blend(s0, v0, a0, s1, v1, a1, b, db, ddb, rate):
     d_s, d_v, d_a = s1 - s0, v1 - v0, a1 - a0
     sig = s0 + b * d_s
     vel = v0 + b * d_v + rate * db * d_s
-    acc = a0 + b * d_a + 2 * rate * db * d_v + rate ** 2 * ddb * d_s
+    acc = a0 + b * d_a + 2 * rate * db * d_v + rate**2 * ddb * d_s
     return sig, vel, acc
 
 
@@ -247,9 +256,9 @@ class FilteredProfile:
     sdd: np.ndarray
     lam: float
     leg: _Leg
-    scale: float             # c: dσ = c ds on this piece
-    sigma0: float            # σ at the piece's start
-    u0: float                # output time of the piece's start within the leg
+    scale: float  # c: dσ = c ds on this piece
+    sigma0: float  # σ at the piece's start
+    u0: float  # output time of the piece's start within the leg
     u1: float
     window: float
 
@@ -273,18 +282,18 @@ class FilteredProfile:
 
     def trajectory(self, dt: float | None = None):
         from .trajectory import Trajectory
+
         return Trajectory.from_profile(self, dt)
 
     def head(self, j: int) -> "FilteredProfile":
         """The same motion up to grid point ``j`` (a retarget's lead-in)."""
         T = self._times
-        prof = replace(self, s=self.s[:j + 1], sd=self.sd[:j + 1], sdd=self.sdd[:j], u1=self.u0 + float(T[j]))
-        object.__setattr__(prof, "_times", T[:j + 1])
+        prof = replace(self, s=self.s[: j + 1], sd=self.sd[: j + 1], sdd=self.sdd[:j], u1=self.u0 + float(T[j]))
+        object.__setattr__(prof, "_times", T[: j + 1])
         return prof
 
 
-def jerk_limited(robot, pieces, *, lead=None, window: float | None = None, dt: float = COMMAND_DT,
-                 tries: int = 5):
+def jerk_limited(robot, pieces, *, lead=None, window: float | None = None, dt: float = COMMAND_DT, tries: int = 5):
     """``pieces`` (timed by time-optimal profiles) with the path acceleration filtered in time (module
     docstring): the same route, jerk-limited where the path allows. ``lead``: a piece already being
     executed before ``pieces`` (a retargeted plan's lead-in), kept as it is; the first leg then starts in
@@ -292,6 +301,7 @@ def jerk_limited(robot, pieces, *, lead=None, window: float | None = None, dt: f
     that the filter's term q' σ⃛ stays within FILTER_SHARE of the jerk limits, then widened up to
     ``tries`` times while the motion at the 1 kHz command rate exceeds the jerk limits)."""
     from .plan import Motion
+
     pieces = tuple(pieces)
     if not pieces:
         return pieces
@@ -301,7 +311,7 @@ def jerk_limited(robot, pieces, *, lead=None, window: float | None = None, dt: f
         p0 = pieces[0]
         d1, d2 = p0.path(p0.s0, 1), p0.path(p0.s0, 2)
         sd0 = float(p0.profile.sd[0])
-        acc_start = float(d1 @ (ddq_lead[0] - d2 * sd0 ** 2) / max(float(d1 @ d1), 1e-300))
+        acc_start = float(d1 @ (ddq_lead[0] - d2 * sd0**2) / max(float(d1 @ d1), 1e-300))
     legs = _legs(pieces)
     J = getattr(robot, "jerk_limit", None)
     w = window
@@ -316,7 +326,7 @@ def jerk_limited(robot, pieces, *, lead=None, window: float | None = None, dt: f
             return out
         ratio = command_rate_ratios(robot, Motion(out if lead is None else (lead,) + out), dt)["jerk"]["value"]
         if best is not None and ratio > 0.95 * best[0]:
-            break                  # a wider window does not help: the excess is the path's, not the filter's
+            break  # a wider window does not help: the excess is the path's, not the filter's
         if best is None or ratio < best[0]:
             best = (ratio, out)
         if ratio <= 1.0 or w >= MAX_WINDOW:
@@ -331,8 +341,10 @@ def jerk_window(robot, route, planes, profiles) -> float:
     J = getattr(robot, "jerk_limit", None)
     if J is None:
         return MIN_WINDOW
-    steps = [_Step(plane.path, prof, "start" if k == 0 else ("stop" if step.ratio is None else "at-speed"),
-                   step.ratio) for k, (step, plane, prof) in enumerate(zip(route, planes, profiles))]
+    steps = [
+        _Step(plane.path, prof, "start" if k == 0 else ("stop" if step.ratio is None else "at-speed"), step.ratio)
+        for k, (step, plane, prof) in enumerate(zip(route, planes, profiles))
+    ]
     legs = _legs(steps)
     return float(np.clip(max(_window(leg, J) for leg in legs), MIN_WINDOW, MAX_WINDOW))
 
@@ -394,21 +406,39 @@ def _filtered(legs, w: float, t_start: float = 0.0, acc_start=None):
             t += float(T[-1])
         tb = np.append(np.concatenate(tb), t)
         first, last = leg[0].profile, leg[-1].profile
-        L = _Leg(tb, np.append(np.concatenate(sig), sigma), np.append(np.concatenate(vel), last.sd[-1] * c),
-                 np.append(np.concatenate(acc), 0.0), rest_start=float(first.sd[0]) <= 1e-12,
-                 rest_end=float(last.sd[-1]) <= 1e-12, h=w / 2, acc_start=acc_start if n == 0 else None)
+        L = _Leg(
+            tb,
+            np.append(np.concatenate(sig), sigma),
+            np.append(np.concatenate(vel), last.sd[-1] * c),
+            np.append(np.concatenate(acc), 0.0),
+            rest_start=float(first.sd[0]) <= 1e-12,
+            rest_end=float(last.sd[-1]) <= 1e-12,
+            h=w / 2,
+            acc_start=acc_start if n == 0 else None,
+        )
         grids = np.concatenate([g for *_, g in spans])
         times = L.time_of(grids)
         at = 0
         for k, (p, c, sigma0, g) in enumerate(spans):
-            tk = times[at: at + g.size].copy()
+            tk = times[at : at + g.size].copy()
             at += g.size
             u0 = 0.0 if k == 0 else tk[0]
             u1 = L.duration if k == len(spans) - 1 else tk[-1]
             tk[0], tk[-1] = u0, u1
             _, vk, ak = L.state(tk)
-            prof = FilteredProfile(p.profile.ras, np.asarray(p.profile.s, float), np.maximum(vk / c, 0.0),
-                                   ak[:-1] / c, 1.0, L, c, sigma0, float(u0), float(u1), w)
+            prof = FilteredProfile(
+                p.profile.ras,
+                np.asarray(p.profile.s, float),
+                np.maximum(vk / c, 0.0),
+                ak[:-1] / c,
+                1.0,
+                L,
+                c,
+                sigma0,
+                float(u0),
+                float(u1),
+                w,
+            )
             object.__setattr__(prof, "_times", tk - u0)
             out.append(replace(p, profile=prof, t0=t_leg + float(u0)))
         t_leg += L.duration

@@ -3,6 +3,7 @@
 The sets check limits at the grid points only (collocation) or at both ends of each stage (interpolation);
 in between, q(s), M(s), C(s), g(s) curve while s̈ is held, so torques and joint speeds can overshoot.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -36,8 +37,9 @@ def limit_ratio(profile, oversample: int = 10) -> float:
     if "energy" in plane.constraints:
         dq_s = plane.path(tr.s, 1)
         from .dynamics import projected_coefficients
+
         M, _, _ = projected_coefficients(robot, tr.q, dq_s, np.zeros_like(dq_s))
-        ratios.append(np.max(0.5 * tr.sd ** 2 * np.einsum("ij,ij->i", dq_s, M)) / robot.energy_limit)
+        ratios.append(np.max(0.5 * tr.sd**2 * np.einsum("ij,ij->i", dq_s, M)) / robot.energy_limit)
     if "ee_speed" in plane.constraints:
         ratios.append(np.max(np.linalg.norm(robot.frame_velocity(tr.q, tr.dq), axis=1)) / robot.ee_speed_limit)
     return float(max(ratios))

@@ -1,5 +1,6 @@
 """The paper's §4 example end to end: the planar arm, paths A and B, their switch, I_A, I_B, I*, the
 switched closed loop under full dynamics, and Figs. 1-4."""
+
 from __future__ import annotations
 
 import os
@@ -25,8 +26,14 @@ SWITCH_TOL = 1e-3
 TARGET_A = (0.0, 0.0)
 TARGET_B = (4.0, 6.0)
 #: The paper's printed values, for comparison.
-PAPER = {"s_a": 0.5, "s_b": 0.5, "ratio": 0.7943, "I_A": (0.0, 5.75), "I_B": (0.95, 6.6),
-         "I_B_in_A_as_printed": (0.7546, 5.29)}
+PAPER = {
+    "s_a": 0.5,
+    "s_b": 0.5,
+    "ratio": 0.7943,
+    "I_A": (0.0, 5.75),
+    "I_B": (0.95, 6.6),
+    "I_B_in_A_as_printed": (0.7546, 5.29),
+}
 
 
 @dataclass(frozen=True)
@@ -35,11 +42,11 @@ class PaperExample:
     path_a: PolynomialPath
     path_b: LinearPath
     switch: Switch
-    ras_a: ReachAvoidSet             # R_A for X_T^A
-    ras_b: ReachAvoidSet             # R_B for X_T^B
-    ras_a_star: ReachAvoidSet        # R_A(X*): states of A that reach I* at the switch
+    ras_a: ReachAvoidSet  # R_A for X_T^A
+    ras_b: ReachAvoidSet  # R_B for X_T^B
+    ras_a_star: ReachAvoidSet  # R_A(X*): states of A that reach I* at the switch
     slices: SwitchingSlices
-    actuation: SwitchActuation       # eqs. 23-24 at the switch
+    actuation: SwitchActuation  # eqs. 23-24 at the switch
     on_a: SimulationResult
     on_b: SimulationResult
     graph: nx.DiGraph
@@ -52,8 +59,9 @@ def switch_graph(switch: Switch, i_star) -> nx.DiGraph:
     g.add_node("A2", path="A", s=1.0)
     g.add_node("B1", path="B", s=0.0)
     g.add_node("B2", path="B", s=1.0)
-    g.add_node("C", path="A,B", s_a=switch.s_a, s_b=switch.s_b, ratio=switch.ratio, at_speed=switch.at_speed,
-               I_star=i_star)
+    g.add_node(
+        "C", path="A,B", s_a=switch.s_a, s_b=switch.s_b, ratio=switch.ratio, at_speed=switch.at_speed, I_star=i_star
+    )
     g.add_edge("A1", "C", path="A", s=(0.0, switch.s_a))
     g.add_edge("C", "A2", path="A", s=(switch.s_a, 1.0))
     g.add_edge("B1", "C", path="B", s=(0.0, switch.s_b))
@@ -86,8 +94,9 @@ def run(n_grid: int = 1000, dt: float = 5e-4) -> PaperExample:
     act = switch_actuation(plane_a, plane_b, sw, sd_at_switch, law_a.lam(sw.s_a, sd_at_switch))
     law_b = BlendedActuation(ActuationLaw(ras_b), act.lam_b, sw.s_b)
     on_a, on_b = simulate_switched(plane_a, law_a, sw, plane_b, law_b, 0.0, 0.0, dt=dt)
-    return PaperExample(robot, path_a, path_b, sw, ras_a, ras_b, ras_a_star, slices, act, on_a, on_b,
-                        switch_graph(sw, slices.I_star))
+    return PaperExample(
+        robot, path_a, path_b, sw, ras_a, ras_b, ras_a_star, slices, act, on_a, on_b, switch_graph(sw, slices.I_star)
+    )
 
 
 def _torque_text(robot) -> str:
@@ -99,11 +108,10 @@ def _torque_text(robot) -> str:
 
 def report(ex: PaperExample) -> str:
     """The §4 numbers beside the paper's."""
-    f = lambda w: "empty" if w is None else f"[{w[0]:.4f}, {w[1]:.4f}]"   # noqa: E731
+    f = lambda w: "empty" if w is None else f"[{w[0]:.4f}, {w[1]:.4f}]"  # noqa: E731
     sl, sw, act = ex.slices, ex.switch, ex.actuation
     lines = [
-        f"torque limits {_torque_text(ex.robot)} N·m; targets X_T^A ṡ in {TARGET_A}, "
-        f"X_T^B ṡ in {TARGET_B}",
+        f"torque limits {_torque_text(ex.robot)} N·m; targets X_T^A ṡ in {TARGET_A}, X_T^B ṡ in {TARGET_B}",
         f"switch      s_a = {sw.s_a:.5f}, s_b = {sw.s_b:.5f} (paper 0.5, 0.5); gap {sw.distance:.2e} rad",
         f"ratio       {sw.ratio:.5f} (paper {PAPER['ratio']}); at speed: {sw.at_speed}",
         f"I_A         {f(sl.I_A)}  (paper {f(PAPER['I_A'])})",
@@ -133,7 +141,7 @@ def figures(ex: PaperExample, out_dir: str) -> list[str]:
     switched = np.concatenate([ex.path_a(np.linspace(0, sw.s_a, 200)), ex.path_b(np.linspace(sw.s_b, 1, 200))])
     paths = []
 
-    fig, ax = plt.subplots(figsize=(6, 5))                                       # Fig. 1
+    fig, ax = plt.subplots(figsize=(6, 5))  # Fig. 1
     ax.plot(qa[:, 0], qa[:, 1], label="path A")
     ax.plot(qb[:, 0], qb[:, 1], label="path B")
     ax.plot(switched[:, 0], switched[:, 1], color="purple", lw=3, alpha=0.5, label="switched path A → B")
@@ -147,8 +155,10 @@ def figures(ex: PaperExample, out_dir: str) -> list[str]:
     paths.append(save_figure(fig, os.path.join(out_dir, "fig1_joint_space.png")))
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.5), sharex=True, sharey=True)  # Fig. 2
-    for ax, (title, q, color) in zip(axes, (("(a) path A", qa, "tab:blue"), ("(b) path B", qb, "tab:orange"),
-                                            ("(c) switched path", switched, "purple"))):
+    for ax, (title, q, color) in zip(
+        axes,
+        (("(a) path A", qa, "tab:blue"), ("(b) path B", qb, "tab:orange"), ("(c) switched path", switched, "purple")),
+    ):
         elbow = ex.robot.frame_position(q, "elbow")
         tip = ex.robot.frame_position(q, "ee")
         if title.startswith("(c)"):
@@ -156,8 +166,15 @@ def figures(ex: PaperExample, out_dir: str) -> list[str]:
                 ax.plot(*ex.robot.frame_position(other, "ee")[:, :2].T, color=c, lw=1, alpha=0.5)
         ax.plot(tip[:, 0], tip[:, 1], color=color, lw=2)
         for k in np.linspace(0, len(q) - 1, 9).astype(int):
-            ax.plot([0, elbow[k, 0], tip[k, 0]], [0, elbow[k, 1], tip[k, 1]], "-o", color="0.3", ms=3, lw=1,
-                    alpha=0.3 + 0.7 * k / (len(q) - 1))
+            ax.plot(
+                [0, elbow[k, 0], tip[k, 0]],
+                [0, elbow[k, 1], tip[k, 1]],
+                "-o",
+                color="0.3",
+                ms=3,
+                lw=1,
+                alpha=0.3 + 0.7 * k / (len(q) - 1),
+            )
         ax.set_title(title)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
@@ -166,7 +183,7 @@ def figures(ex: PaperExample, out_dir: str) -> list[str]:
     fig.tight_layout()
     paths.append(save_figure(fig, os.path.join(out_dir, "fig2_workspace.png")))
 
-    fig, (axa, axb) = plt.subplots(1, 2, figsize=(13, 5))                         # Fig. 3
+    fig, (axa, axb) = plt.subplots(1, 2, figsize=(13, 5))  # Fig. 3
     plot_phase_plane(ex.ras_a, ax=axa, title="(a) path A: R_A, R_A(I*) and the trajectory to I*")
     star = ex.ras_a_star
     axa.fill_between(star.s, star.lower, star.upper, where=star.mask, color="0.5", alpha=0.4, label="R_A(I*)")
@@ -185,13 +202,20 @@ def figures(ex: PaperExample, out_dir: str) -> list[str]:
     fig.tight_layout()
     paths.append(save_figure(fig, os.path.join(out_dir, "fig3_phase_planes.png")))
 
-    fig, ax = plt.subplots(figsize=(6, 4))                                       # Fig. 4
+    fig, ax = plt.subplots(figsize=(6, 4))  # Fig. 4
     pos = {"A1": (0, 1), "B1": (0, -1), "C": (1, 0), "A2": (2, 1), "B2": (2, -1)}
     colors = {"A": "tab:blue", "B": "tab:orange"}
     nx.draw_networkx_nodes(ex.graph, pos, ax=ax, node_color="white", edgecolors="k", node_size=900)
     nx.draw_networkx_labels(ex.graph, pos, ax=ax)
-    nx.draw_networkx_edges(ex.graph, pos, ax=ax, node_size=900, arrowsize=20, width=2,
-                           edge_color=[colors[d["path"]] for _, _, d in ex.graph.edges(data=True)])
+    nx.draw_networkx_edges(
+        ex.graph,
+        pos,
+        ax=ax,
+        node_size=900,
+        arrowsize=20,
+        width=2,
+        edge_color=[colors[d["path"]] for _, _, d in ex.graph.edges(data=True)],
+    )
     ax.set_title(f"Fig. 4: switch graph (C: ṡ_B = {sw.ratio:.4f} ṡ_A)")
     ax.axis("off")
     paths.append(save_figure(fig, os.path.join(out_dir, "fig4_graph.png")))

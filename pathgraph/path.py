@@ -1,4 +1,5 @@
 """Joint-space paths q(s), s in [0, 1]: any object callable as ``path(s, order)`` (toppra's protocol)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -181,7 +182,7 @@ class SplinePath(Path):
         except ValueError as exc:
             raise PathError(f"cannot build spline: {exc}") from None
         self._derivs = [self._spline] + [self._spline.derivative(k) for k in (1, 2, 3)]
-        self._coeffs = np.ascontiguousarray(np.moveaxis(self._spline.c, 0, 1))   # (intervals, 4, dof)
+        self._coeffs = np.ascontiguousarray(np.moveaxis(self._spline.c, 0, 1))  # (intervals, 4, dof)
 
     def _eval(self, s, order):
         return self._derivs[order](s)
@@ -262,7 +263,7 @@ class PiecewisePath(Path):
             m = k == i
             if m.any():
                 h = self.breaks[i + 1] - self.breaks[i]
-                out[m] = piece(np.clip((s[m] - self.breaks[i]) / h, 0.0, 1.0), order) / h ** order
+                out[m] = piece(np.clip((s[m] - self.breaks[i]) / h, 0.0, 1.0), order) / h**order
         return out
 
     def __repr__(self):
@@ -281,7 +282,7 @@ class SubPath(Path):
 
     def _eval(self, s, order):
         h = self.b - self.a
-        return self.base(np.clip(self.a + h * s, 0.0, 1.0), order) * h ** order
+        return self.base(np.clip(self.a + h * s, 0.0, 1.0), order) * h**order
 
     def __repr__(self):
         return f"SubPath({self.base!r}, {self.a:.6g}, {self.b:.6g})"
@@ -301,20 +302,30 @@ def path_to_dict(path) -> dict:
     if isinstance(path, LinearPath):
         return {"type": "linear", "q0": path.q0.tolist(), "q1": path.q1.tolist()}
     if isinstance(path, HermitePath):
-        return {"type": "hermite", "q0": path.q0.tolist(), "q1": path.q1.tolist(), "dq0": path.dq0.tolist(),
-                "dq1": path.dq1.tolist()}
+        return {
+            "type": "hermite",
+            "q0": path.q0.tolist(),
+            "q1": path.q1.tolist(),
+            "dq0": path.dq0.tolist(),
+            "dq1": path.dq1.tolist(),
+        }
     if isinstance(path, PolynomialPath):
         return {"type": "polynomial", "coeffs": path.coeffs.tolist()}
     if isinstance(path, SplinePath):
-        return {"type": "spline", "waypoints": path.waypoints.tolist(), "knots": path.knots.tolist(),
-                "bc_type": path.bc_type}
+        return {
+            "type": "spline",
+            "waypoints": path.waypoints.tolist(),
+            "knots": path.knots.tolist(),
+            "bc_type": path.bc_type,
+        }
     if isinstance(path, PiecewisePath):
-        return {"type": "piecewise", "pieces": [path_to_dict(p) for p in path.pieces],
-                "breaks": path.breaks.tolist()}
+        return {"type": "piecewise", "pieces": [path_to_dict(p) for p in path.pieces], "breaks": path.breaks.tolist()}
     if isinstance(path, SubPath):
         return {"type": "sub", "base": path_to_dict(path.base), "a": path.a, "b": path.b}
-    raise PathError(f"cannot store a {type(path).__name__}: use LinearPath, PolynomialPath, SplinePath, "
-                    "HermitePath, PiecewisePath or SubPath")
+    raise PathError(
+        f"cannot store a {type(path).__name__}: use LinearPath, PolynomialPath, SplinePath, "
+        "HermitePath, PiecewisePath or SubPath"
+    )
 
 
 def path_from_dict(d: dict) -> Path:

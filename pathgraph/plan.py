@@ -5,6 +5,7 @@ profile (s, ṡ, s̈ on the piece's grid) starting at time ``t0``. The motion as
 (q(t) = path(s(t)), q̇ = q' ṡ, q̈ = q' s̈ + q'' ṡ²); ``trajectory`` samples it every ``dt`` seconds and ends
 exactly at the goal. ``to_json`` gives the ROS ``JointTrajectory`` field names.
 """
+
 from __future__ import annotations
 
 import csv
@@ -26,12 +27,12 @@ from .trajectory import Trajectory
 class Piece:
     """One step of a route, timed: ``path`` (the primitive) from ``s0`` to ``s1`` along ``profile``."""
 
-    primitive: int | str          # library id, or "start-k" / "goal-k" / "direct" / "fallback-k" / "current"
+    primitive: int | str  # library id, or "start-k" / "goal-k" / "direct" / "fallback-k" / "current"
     path: object
-    profile: object               # pathgraph.Profile on the piece's grid (s from s0 to s1)
+    profile: object  # pathgraph.Profile on the piece's grid (s from s0 to s1)
     t0: float
-    entry: str                    # "start", "continue", "at-speed" or "stop"
-    ratio: float | None           # ṡ after / ṡ before at an at-speed switch
+    entry: str  # "start", "continue", "at-speed" or "stop"
+    ratio: float | None  # ṡ after / ṡ before at an at-speed switch
 
     @property
     def s0(self) -> float:
@@ -50,14 +51,22 @@ class Piece:
         s, sd, sdd = self.profile.sample(np.asarray(t, float) - self.t0)
         d1 = self.path(s, 1)
         q = self.path(s, 0)
-        return q, d1 * sd[:, None], d1 * sdd[:, None] + self.path(s, 2) * (sd ** 2)[:, None], s, sd
+        return q, d1 * sd[:, None], d1 * sdd[:, None] + self.path(s, 2) * (sd**2)[:, None], s, sd
 
     def describe(self) -> dict:
         q_in = self.path(self.s0)
-        return {"primitive": self.primitive, "s0": self.s0, "s1": self.s1, "t_start": self.t0,
-                "t_end": self.t0 + self.duration, "entry": self.entry, "ratio": self.ratio,
-                "sd_start": float(self.profile.sd[0]), "sd_end": float(self.profile.sd[-1]),
-                "q_start": q_in.tolist()}
+        return {
+            "primitive": self.primitive,
+            "s0": self.s0,
+            "s1": self.s1,
+            "t_start": self.t0,
+            "t_end": self.t0 + self.duration,
+            "entry": self.entry,
+            "ratio": self.ratio,
+            "sd_start": float(self.profile.sd[0]),
+            "sd_end": float(self.profile.sd[-1]),
+            "q_start": q_in.tolist(),
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,9 +116,9 @@ class Plan:
     goal: np.ndarray
     pieces: tuple[Piece, ...] = ()
     trajectory: Trajectory | None = None
-    feedback: tuple = ()                      # pathgraph.control.ActuationLaw per piece
-    certificate: object = None                # pathgraph.verify.Certificate
-    method: str = "library"                   # "library", "direct", "fallback (RRTConnect)", "empty"
+    feedback: tuple = ()  # pathgraph.control.ActuationLaw per piece
+    certificate: object = None  # pathgraph.verify.Certificate
+    method: str = "library"  # "library", "direct", "fallback (RRTConnect)", "empty"
     dt: float = 0.01
     timings: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)  # margin, route optimum, expansions, ...
@@ -140,8 +149,10 @@ class Plan:
         if not self.ok:
             return f"Plan(ok=False, reason={self.reason!r})"
         points = len(self.trajectory.t) if self.trajectory is not None else 0
-        return (f"Plan(ok=True, {self.method}, duration={self.duration:.4f} s, "
-                f"{plural(len(self.pieces), 'piece')}, {plural(points, 'point')})")
+        return (
+            f"Plan(ok=True, {self.method}, duration={self.duration:.4f} s, "
+            f"{plural(len(self.pieces), 'piece')}, {plural(points, 'point')})"
+        )
 
     # ----------------------------------------------------------------- export
     def to_json(self) -> dict:
@@ -151,19 +162,42 @@ class Plan:
         tr = self.trajectory
         if tr is not None:
             for k in range(len(tr.t)):
-                points.append({"time_from_start": float(tr.t[k]), "positions": tr.q[k].tolist(),
-                               "velocities": tr.dq[k].tolist(), "accelerations": tr.ddq[k].tolist(),
-                               "effort": tr.tau[k].tolist()})
+                points.append(
+                    {
+                        "time_from_start": float(tr.t[k]),
+                        "positions": tr.q[k].tolist(),
+                        "velocities": tr.dq[k].tolist(),
+                        "accelerations": tr.ddq[k].tolist(),
+                        "effort": tr.tau[k].tolist(),
+                    }
+                )
         feedback = []
         for p, law in zip(self.pieces, self.feedback):
             ras = law.ras
-            feedback.append({"primitive": p.primitive, "law": "actuation level λ(s, ṡ) (eq. 6)", "band": law.band,
-                             "s": ras.s.tolist(), "sd_lower": ras.lower.tolist(), "sd_upper": ras.upper.tolist()})
-        return {"ok": self.ok, "reason": self.reason, "method": self.method, "duration": self.duration,
-                "dt": self.dt, "joint_names": list(self.joint_names), "points": points, "route": self.route,
-                "feedback": feedback,
-                "certificate": None if self.certificate is None else self.certificate.to_dict(),
-                "timings": {k: float(v) for k, v in self.timings.items()}, "info": _plain(self.info)}
+            feedback.append(
+                {
+                    "primitive": p.primitive,
+                    "law": "actuation level λ(s, ṡ) (eq. 6)",
+                    "band": law.band,
+                    "s": ras.s.tolist(),
+                    "sd_lower": ras.lower.tolist(),
+                    "sd_upper": ras.upper.tolist(),
+                }
+            )
+        return {
+            "ok": self.ok,
+            "reason": self.reason,
+            "method": self.method,
+            "duration": self.duration,
+            "dt": self.dt,
+            "joint_names": list(self.joint_names),
+            "points": points,
+            "route": self.route,
+            "feedback": feedback,
+            "certificate": None if self.certificate is None else self.certificate.to_dict(),
+            "timings": {k: float(v) for k, v in self.timings.items()},
+            "info": _plain(self.info),
+        }
 
     def write_json(self, path: str | os.PathLike) -> None:
         """Write ``to_json()`` atomically (a temporary file renamed into place)."""
@@ -177,12 +211,16 @@ class Plan:
         buf = io.StringIO()
         w = csv.writer(buf)
         names = list(self.joint_names)
-        w.writerow(["time_from_start"] + [f"{k}_{n}" for k in ("position", "velocity", "acceleration", "effort")
-                                          for n in names])
+        w.writerow(
+            ["time_from_start"]
+            + [f"{k}_{n}" for k in ("position", "velocity", "acceleration", "effort") for n in names]
+        )
         tr = self.trajectory
         for k in range(len(tr.t)):
-            w.writerow([repr(float(tr.t[k]))] + [repr(float(v)) for v in
-                                                 np.concatenate([tr.q[k], tr.dq[k], tr.ddq[k], tr.tau[k]])])
+            w.writerow(
+                [repr(float(tr.t[k]))]
+                + [repr(float(v)) for v in np.concatenate([tr.q[k], tr.dq[k], tr.ddq[k], tr.tau[k]])]
+            )
         text = buf.getvalue()
         if path is not None:
             atomic_write(path, text)

@@ -1,4 +1,5 @@
 """Figures: the phase plane with its sets and profiles, and a trajectory against its limits."""
+
 from __future__ import annotations
 
 import matplotlib
@@ -32,8 +33,9 @@ def plot_phase_plane(ras, profiles=(), ax=None, title: str | None = None):
     # Dashed and on top: where R(X_T) reaches the admissible bound the two coincide, and a solid line
     # under the band's edge would never be seen.
     ax.plot(adm.s[:n], bound, color="0.25", lw=1, ls="--", zorder=3, label="admissible bound (eq. 4)")
-    ax.fill_between(ras.s, ras.lower, ras.upper, where=ras.mask, color="tab:blue", alpha=0.25,
-                    label="reach-avoid set R(X_T)")
+    ax.fill_between(
+        ras.s, ras.lower, ras.upper, where=ras.mask, color="tab:blue", alpha=0.25, label="reach-avoid set R(X_T)"
+    )
     ax.plot(ras.s, np.where(ras.mask, ras.upper, np.nan), color="tab:blue", lw=1.2)
     for prof in profiles:
         label = "time-optimal" if prof.lam == 1.0 else f"λ = {prof.lam:g} (eq. 6)"
@@ -41,13 +43,24 @@ def plot_phase_plane(ras, profiles=(), ax=None, title: str | None = None):
     lo, hi = ras.target
     # A marker at each end: a target at rest ([0, 0]) is a segment of length zero, and it sits on the
     # axes' edge (s = s_target), so it is drawn unclipped.
-    ax.plot([ras.s_target] * 2, [lo, hi], color="tab:red", lw=4, marker="o", ms=7, clip_on=False, zorder=4,
-            label="target X_T")
+    ax.plot(
+        [ras.s_target] * 2,
+        [lo, hi],
+        color="tab:red",
+        lw=4,
+        marker="o",
+        ms=7,
+        clip_on=False,
+        zorder=4,
+        label="target X_T",
+    )
     ax.set_xlabel("s (path position)")
     ax.set_ylabel("ṡ (path speed, 1/s)")
     ax.set_xlim(0, ras.s_target)
-    top = max([float(ras.upper[ras.mask].max()) if not ras.empty else 1.0, hi if np.isfinite(hi) else 0.0]
-              + [float(p.sd.max()) for p in profiles])
+    top = max(
+        [float(ras.upper[ras.mask].max()) if not ras.empty else 1.0, hi if np.isfinite(hi) else 0.0]
+        + [float(p.sd.max()) for p in profiles]
+    )
     # The admissible bound in view too, but not its spikes (it can spike where a joint's M_j(s) = 0):
     # up to a quarter above the top of the set and the profiles.
     if np.any(np.isfinite(bound)):
@@ -97,10 +110,16 @@ def plot_plan(plan, robot, out: str) -> str:
         ras = p.profile.ras
         m = (ras.s >= p.s0 - 1e-12) & ras.mask
         x = offset + (ras.s[m] - p.s0)
-        ax.fill_between(x, ras.lower[m], ras.upper[m], color="tab:blue", alpha=0.25,
-                        label="reach-avoid set R" if k == 0 else None)
-        ax.plot(offset + p.profile.s - p.s0, p.profile.sd, color="tab:red", lw=1.5,
-                label="chosen profile" if k == 0 else None)
+        ax.fill_between(
+            x, ras.lower[m], ras.upper[m], color="tab:blue", alpha=0.25, label="reach-avoid set R" if k == 0 else None
+        )
+        ax.plot(
+            offset + p.profile.s - p.s0,
+            p.profile.sd,
+            color="tab:red",
+            lw=1.5,
+            label="chosen profile" if k == 0 else None,
+        )
         offset += p.s1 - p.s0
         if k + 1 < len(plan.pieces):
             ax.axvline(offset, color="0.5", lw=0.8, ls=":")
@@ -109,9 +128,11 @@ def plot_plan(plan, robot, out: str) -> str:
     ax.set_title(f"{plan.method}: {plural(len(plan.pieces), 'piece')}, {plan.duration:.3f} s")
     ax.legend(loc="upper right")
     tr = plan.trajectory
-    for ax, values, limit, label in ((axes[1], tr.q, None, "q [rad]"),
-                                     (axes[2], tr.dq / robot.velocity_limit, 1.0, "q̇ / limit"),
-                                     (axes[3], _torque_fraction(robot, tr.tau), 1.0, "τ / limit")):
+    for ax, values, limit, label in (
+        (axes[1], tr.q, None, "q [rad]"),
+        (axes[2], tr.dq / robot.velocity_limit, 1.0, "q̇ / limit"),
+        (axes[3], _torque_fraction(robot, tr.tau), 1.0, "τ / limit"),
+    ):
         for j in range(values.shape[1]):
             ax.plot(tr.t, values[:, j], lw=1, label=robot.joint_names[j])
         if limit is not None:

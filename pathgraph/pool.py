@@ -10,6 +10,7 @@ lost: their ids then give 404); the request it was serving is answered, never dr
 Answers cross the process boundary as ready-made JSON bytes (:func:`encode`): the serving process only
 forwards them.
 """
+
 from __future__ import annotations
 
 import json
@@ -65,7 +66,7 @@ def _finite(obj):
         return {str(k): _finite(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_finite(v) for v in obj]
-    if hasattr(obj, "tolist") and hasattr(obj, "dtype"):        # numpy scalar or array
+    if hasattr(obj, "tolist") and hasattr(obj, "dtype"):  # numpy scalar or array
         return _finite(obj.tolist())
     return obj
 
@@ -135,8 +136,11 @@ class PlanStore:
 
 
 def unknown_plan(plan_id: str, capacity: int) -> ServiceError:
-    return ServiceError(404, f"unknown plan_id {plan_id!r}: never issued, or evicted (each planning process "
-                             f"keeps its last {capacity} plans)")
+    return ServiceError(
+        404,
+        f"unknown plan_id {plan_id!r}: never issued, or evicted (each planning process "
+        f"keeps its last {capacity} plans)",
+    )
 
 
 # ============================================================================ inside a planning process
@@ -148,7 +152,7 @@ def parse_scene(data) -> Scene:
         return Scene.from_dict(data)
     except PathgraphError as exc:
         raise ServiceError(400, str(exc)) from None
-    except Exception as exc:                 # a scene pathgraph did not foresee: still the caller's input
+    except Exception as exc:  # a scene pathgraph did not foresee: still the caller's input
         log.warning("unexpected error parsing a scene: %r", exc)
         raise ServiceError(400, f"invalid scene: {type(exc).__name__}: {exc}") from None
 
@@ -162,13 +166,19 @@ class _Planning:
     @classmethod
     def open(cls, index: int, spec: dict) -> "_Planning":
         from .facade import Library
+
         lib = Library.open(spec["path"], robot=spec["robot"], writable=spec["writable"], **spec["options"])
         return cls(index, lib, PlanStore(spec["max_plans"], spec["max_plan_bytes"]), spec["learn"])
 
     def state(self) -> dict:
         lib = self.lib
-        return {"plans": len(self.store), "bytes": self.store.bytes, "digest": lib.digest,
-                "primitives": len(lib.primitives), "counts": lib.counts() if self.learn else None}
+        return {
+            "plans": len(self.store),
+            "bytes": self.store.bytes,
+            "digest": lib.digest,
+            "primitives": len(lib.primitives),
+            "counts": lib.counts() if self.learn else None,
+        }
 
     def answer(self, kind: str, owner, body: dict, left: float) -> tuple:
         """(status, JSON bytes, headers) of one request; pathgraph's errors become 400 (bad input) or 409
@@ -176,8 +186,15 @@ class _Planning:
         try:
             if kind == "plan":
                 scene = parse_scene(body["scene"])
-                plan = self.lib.plan(body["start"], body["goal"], scene, dt=body["dt"], timeout=left,
-                                     learn=self.learn, profile=body["profile"])
+                plan = self.lib.plan(
+                    body["start"],
+                    body["goal"],
+                    scene,
+                    dt=body["dt"],
+                    timeout=left,
+                    learn=self.learn,
+                    profile=body["profile"],
+                )
             else:
                 item = self.store.get(body["plan_id"], owner)
                 if item is None:
@@ -206,20 +223,21 @@ class _Planning:
 def _process_main(conn, index: int, spec: dict) -> None:
     """A planning process: open the library, say ready, then answer requests until told to stop (None)
     or the serving process goes away."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)        # Ctrl-C is the serving process's to handle
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the serving process's to handle
     try:
         os.nice(PLANNER_NICENESS)
-    except OSError:                                      # not allowed here: plan at the same priority
+    except OSError:  # not allowed here: plan at the same priority
         pass
     logging.basicConfig(level=logging.WARNING, format=f"pathgraph planner {index}: %(levelname)s %(message)s")
     try:
         planning = _Planning.open(index, spec)
-    except PathgraphError as exc:                      # raised again in the serving process, as it is
+    except PathgraphError as exc:  # raised again in the serving process, as it is
         conn.send(("error", exc))
         return
     except Exception as exc:
-        conn.send(("error", StorageError(f"a planning process could not open the library: "
-                                         f"{type(exc).__name__}: {exc}")))
+        conn.send(
+            ("error", StorageError(f"a planning process could not open the library: {type(exc).__name__}: {exc}"))
+        )
         return
     conn.send(("ready", planning.state()))
     while True:
@@ -242,7 +260,7 @@ class Job:
     owner: object
     body: dict
     budget: float
-    worker: int | None                   # the process that must answer it (a retarget), or any
+    worker: int | None  # the process that must answer it (a retarget), or any
     arrived: float = field(default_factory=time.perf_counter)
     future: Future = field(default_factory=Future)
     started: bool = False
@@ -266,26 +284,44 @@ class PlanningPool:
     whatever ``processes`` says. The processes have opened the library when the constructor returns (one
     that cannot is a StorageError, with its reason)."""
 
-    def __init__(self, path, robot=None, *, writable: bool = False, options: dict | None = None,
-                 processes: int = 2, queue: int = 8, learn: bool = False, max_plans: int = 256,
-                 max_plan_bytes: int = 256 * 1024 * 1024):
+    def __init__(
+        self,
+        path,
+        robot=None,
+        *,
+        writable: bool = False,
+        options: dict | None = None,
+        processes: int = 2,
+        queue: int = 8,
+        learn: bool = False,
+        max_plans: int = 256,
+        max_plan_bytes: int = 256 * 1024 * 1024,
+    ):
         self.check(processes, queue)
-        PlanStore(max_plans, max_plan_bytes)                       # its checks, here
+        PlanStore(max_plans, max_plan_bytes)  # its checks, here
         if not path:
-            raise InputError("the service plans in worker processes, which open the library's file: "
-                             "this library has none (save it first)")
+            raise InputError(
+                "the service plans in worker processes, which open the library's file: "
+                "this library has none (save it first)"
+            )
         if learn and processes > 1:
             log.info("learning: one planning process (the library file has one writer)")
             processes = 1
         self.processes, self.queue, self.max_plans = processes, queue, max_plans
-        self._spec = {"path": os.fspath(path), "robot": robot, "writable": bool(writable),
-                      "options": dict(options or {}), "learn": bool(learn),
-                      "max_plans": max_plans, "max_plan_bytes": max_plan_bytes}
-        self._ctx = multiprocessing.get_context("spawn")       # no fork: the server has threads
+        self._spec = {
+            "path": os.fspath(path),
+            "robot": robot,
+            "writable": bool(writable),
+            "options": dict(options or {}),
+            "learn": bool(learn),
+            "max_plans": max_plans,
+            "max_plan_bytes": max_plan_bytes,
+        }
+        self._ctx = multiprocessing.get_context("spawn")  # no fork: the server has threads
         self._cond = threading.Condition()
         self._pending: deque[Job] = deque()
         self._closing = False
-        self.admitted = 0          # running or waiting
+        self.admitted = 0  # running or waiting
         self.running = 0
         self.restarts = 0
         self._procs = [_Process(k) for k in range(processes)]
@@ -298,8 +334,7 @@ class PlanningPool:
             self._stop_processes()
             raise
         for p in self._procs:
-            p.thread = threading.Thread(target=self._relay, args=(p,), name=f"pathgraph-planner-{p.index}",
-                                        daemon=True)
+            p.thread = threading.Thread(target=self._relay, args=(p,), name=f"pathgraph-planner-{p.index}", daemon=True)
             p.thread.start()
 
     @staticmethod
@@ -382,7 +417,7 @@ class PlanningPool:
                 return
             try:
                 reply = self._run(p, job)
-            except Exception as exc:                 # a bug here must not lose the request
+            except Exception as exc:  # a bug here must not lose the request
                 log.error("internal error relaying a request", exc_info=exc)
                 reply = ServiceError(500, f"internal error: {type(exc).__name__}: {exc}").reply()
             with self._cond:
@@ -393,10 +428,14 @@ class PlanningPool:
     def _run(self, p: _Process, job: Job) -> tuple:
         waited = time.perf_counter() - job.arrived
         left = job.budget - waited
-        if left < 0.05 * job.budget:             # as the planner answers a budget it ran out of: 409
-            return ServiceError(409, f"no plan within the {job.budget:g} s budget: {waited:.3g} s of it passed "
-                                     "waiting for a planning process", plan=None).reply()
-        if not p.process.is_alive():                 # died while idle: a new one serves this request
+        if left < 0.05 * job.budget:  # as the planner answers a budget it ran out of: 409
+            return ServiceError(
+                409,
+                f"no plan within the {job.budget:g} s budget: {waited:.3g} s of it passed "
+                "waiting for a planning process",
+                plan=None,
+            ).reply()
+        if not p.process.is_alive():  # died while idle: a new one serves this request
             self._restart(p, f"exited ({p.process.exitcode}) while idle")
             if p.conn is None:
                 return ServiceError(503, "the service is shutting down", headers={"Retry-After": "1"}).reply()
@@ -405,22 +444,27 @@ class PlanningPool:
             p.conn.send((job.kind, job.owner, job.body, left))
             if not p.conn.poll(left * 1.5 + DEADLINE_GRACE):
                 self._restart(p, f"overran its {job.budget:g} s budget")
-                return ServiceError(503, f"planning overran the request's {job.budget:g} s budget; its process "
-                                         "was restarted; retry later", headers={"Retry-After": "1"}).reply()
+                return ServiceError(
+                    503,
+                    f"planning overran the request's {job.budget:g} s budget; its process was restarted; retry later",
+                    headers={"Retry-After": "1"},
+                ).reply()
             status, content, headers, state = p.conn.recv()
         except (EOFError, OSError):
             code = p.process.exitcode
             self._restart(p, f"exited ({code})")
-            return ServiceError(500, f"internal error: the planning process exited ({code}) while planning; "
-                                     "it was restarted").reply()
+            return ServiceError(
+                500, f"internal error: the planning process exited ({code}) while planning; it was restarted"
+            ).reply()
         p.state = state
         return status, content, headers
 
     # ---------------------------------------------------------------- processes
     def _spawn(self, p: _Process) -> None:
         parent, child = self._ctx.Pipe()
-        p.process = self._ctx.Process(target=_process_main, args=(child, p.index, self._spec),
-                                      name=f"pathgraph-planner-{p.index}", daemon=True)
+        p.process = self._ctx.Process(
+            target=_process_main, args=(child, p.index, self._spec), name=f"pathgraph-planner-{p.index}", daemon=True
+        )
         p.process.start()
         child.close()
         p.conn = parent
@@ -431,8 +475,9 @@ class PlanningPool:
                 raise StorageError(f"a planning process did not open {self._spec['path']} in {STARTUP_TIMEOUT:g} s")
             what, detail = p.conn.recv()
         except (EOFError, OSError):
-            raise StorageError(f"a planning process exited ({p.process.exitcode}) while opening "
-                               f"{self._spec['path']}") from None
+            raise StorageError(
+                f"a planning process exited ({p.process.exitcode}) while opening {self._spec['path']}"
+            ) from None
         if what != "ready":
             raise detail
         p.state = detail
@@ -484,9 +529,10 @@ class PlanningPool:
             self.admitted -= len(left)
             self._cond.notify_all()
         for job in left:
-            job.future.set_result(ServiceError(503, "the service is shutting down",
-                                               headers={"Retry-After": "1"}).reply())
+            job.future.set_result(
+                ServiceError(503, "the service is shutting down", headers={"Retry-After": "1"}).reply()
+            )
         for p in self._procs:
             if p.thread is not None and p.thread is not threading.current_thread():
-                p.thread.join(60)                    # a running request finishes first
+                p.thread.join(60)  # a running request finishes first
         self._stop_processes()

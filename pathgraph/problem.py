@@ -12,6 +12,7 @@ A MotionBenchMaker problem is a pair of files in one family folder (``box_panda/
 Every problem with a file (missing, unreadable, malformed YAML, a missing key, a joint missing or given
 twice, a non-numeric position) raises :class:`~pathgraph.errors.InputError` naming the file and the entry.
 """
+
 from __future__ import annotations
 
 import os
@@ -49,8 +50,7 @@ class Problem:
         if not isinstance(self.name, str) or not self.name:
             raise InputError(f"problem name must be a non-empty string, got {self.name!r}")
         if not isinstance(self.scene, Scene):
-            raise InputError(f"problem {self.name!r}: scene must be a pathgraph Scene, got "
-                             f"{type(self.scene).__name__}")
+            raise InputError(f"problem {self.name!r}: scene must be a pathgraph Scene, got {type(self.scene).__name__}")
         start = finite_array(self.start, f"problem {self.name!r}: start", ndim=1).copy()
         goal = finite_array(self.goal, f"problem {self.name!r}: goal", shape=start.shape).copy()
         start.flags.writeable = False
@@ -59,8 +59,13 @@ class Problem:
         object.__setattr__(self, "goal", goal)
 
     @classmethod
-    def from_files(cls, scene_path: str | os.PathLike, request_path: str | os.PathLike,
-                   joint_names: Sequence[str], name: str | None = None) -> "Problem":
+    def from_files(
+        cls,
+        scene_path: str | os.PathLike,
+        request_path: str | os.PathLike,
+        joint_names: Sequence[str],
+        name: str | None = None,
+    ) -> "Problem":
         """The problem of a MoveIt scene file and request file; configurations ordered as ``joint_names``.
 
         ``name`` defaults to ``<folder>/<NNNN>`` for ``requestNNNN.yaml`` (else ``<folder>/<stem>``).
@@ -76,8 +81,12 @@ class Problem:
     def __eq__(self, other) -> bool:
         if not isinstance(other, Problem):
             return NotImplemented
-        return (self.name == other.name and self.scene == other.scene
-                and np.array_equal(self.start, other.start) and np.array_equal(self.goal, other.goal))
+        return (
+            self.name == other.name
+            and self.scene == other.scene
+            and np.array_equal(self.start, other.start)
+            and np.array_equal(self.goal, other.goal)
+        )
 
     def __hash__(self) -> int:
         return hash((self.name, self.scene.digest(), self.start.tobytes(), self.goal.tobytes()))
@@ -129,8 +138,10 @@ def read_request(path: str | os.PathLike, joint_names: Sequence[str]) -> tuple[n
     data = _load_yaml(path, "request")
     src = f"request file {path}"
     if not isinstance(data, dict):
-        raise InputError(f"{src}: expected a MoveIt motion plan request (a mapping with 'start_state' and "
-                         f"'goal_constraints'), got {type(data).__name__}")
+        raise InputError(
+            f"{src}: expected a MoveIt motion plan request (a mapping with 'start_state' and "
+            f"'goal_constraints'), got {type(data).__name__}"
+        )
     # start: start_state.joint_state.{name, position}
     state = _get(data, "start_state", src, dict, "a mapping")
     js = _get(state, "joint_state", f"{src}: start_state", dict, "a mapping")
@@ -166,16 +177,18 @@ def read_request(path: str | os.PathLike, joint_names: Sequence[str]) -> tuple[n
 
 
 # --------------------------------------------------------------------------- families, robot
-def load_problems(family_dir: str | os.PathLike, joint_names: Sequence[str],
-                  limit: int | None = None) -> list[Problem]:
+def load_problems(family_dir: str | os.PathLike, joint_names: Sequence[str], limit: int | None = None) -> list[Problem]:
     """Every ``requestNNNN.yaml`` of ``family_dir`` with its ``sceneNNNN.yaml``, sorted by NNNN
     (the first ``limit`` of them if given)."""
     if not isinstance(family_dir, (str, os.PathLike)):
         raise InputError(f"family_dir must be a folder path, got {family_dir!r}")
     d = _FsPath(family_dir)
     if not d.is_dir():
-        raise InputError(f"problem folder not found: {family_dir}" if not d.exists()
-                         else f"problem folder is not a folder: {family_dir}")
+        raise InputError(
+            f"problem folder not found: {family_dir}"
+            if not d.exists()
+            else f"problem folder is not a folder: {family_dir}"
+        )
     if limit is not None:
         limit = positive_int(limit, "limit")
     names = _joint_names(joint_names)
@@ -206,6 +219,8 @@ def mbm_robot(root: str | os.PathLike) -> Robot:
     urdf, srdf = d / "panda.urdf", d / "panda.srdf"
     for f in (urdf, srdf):
         if not f.is_file():
-            raise InputError(f"MotionBenchMaker robot file not found: {f} (root {root} should hold "
-                             f"robots/panda/panda.urdf and panda.srdf)")
+            raise InputError(
+                f"MotionBenchMaker robot file not found: {f} (root {root} should hold "
+                f"robots/panda/panda.urdf and panda.srdf)"
+            )
     return Robot.from_urdf(urdf, srdf=srdf, package_dirs=[d])

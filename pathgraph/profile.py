@@ -1,4 +1,5 @@
 """Velocity profiles inside a reach-avoid set: time-optimal (λ = 1) and with a margin (λ in (0, 1), eq. 6)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -43,17 +44,18 @@ class Profile:
         tau = t - T[i]
         u = self.sdd[i]
         sd = self.sd[i] + u * tau
-        s = self.s[i] + self.sd[i] * tau + 0.5 * u * tau ** 2
+        s = self.s[i] + self.sd[i] * tau + 0.5 * u * tau**2
         s = np.minimum(s, self.s[i + 1])
         return s, np.maximum(sd, 0.0), u
 
     def head(self, j: int) -> "Profile":
         """The same profile up to grid point ``j``."""
-        return Profile(self.ras, self.s[:j + 1], self.sd[:j + 1], self.sdd[:j], self.lam)
+        return Profile(self.ras, self.s[: j + 1], self.sd[: j + 1], self.sdd[:j], self.lam)
 
     def trajectory(self, dt: float | None = None):
         """Joint trajectory (t, q, q̇, q̈, τ) at the grid points, or resampled every ``dt`` seconds."""
         from .trajectory import Trajectory
+
         return Trajectory.from_profile(self, dt)
 
 
@@ -78,7 +80,7 @@ def velocity_profile(ras: ReachAvoidSet, sd_start: float = 0.0, lam: float = 1.0
     n = ras.s.size
     xs = np.zeros(n)
     us = np.zeros(n - 1)
-    x0 = min(max(sd_start ** 2, ras.x_lower[i0]), ras.x_upper[i0])
+    x0 = min(max(sd_start**2, ras.x_lower[i0]), ras.x_upper[i0])
     P, R, W = ras.plane.rows.P, ras.plane.rows.R, ras.plane.rows.W
     recursion.profile_one(P, R, W, ras.x_lower, ras.x_upper, ras.plane.ds, i0, n - 1, x0, lam, xs, us)
     if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):

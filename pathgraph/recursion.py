@@ -5,12 +5,13 @@ Stage i holds rows ``p u + r x <= w`` (eqs. 3-4 in (u, x)) and the grid dynamics
 is exact for a 2-D polygon, so each stage is O(rows) arithmetic on half-lines: no LP solver.
 An empty stage is reported by index, never as NaN.
 """
+
 from __future__ import annotations
 
 import numpy as np
 from numba import njit, prange
 
-_REL_TOL = 1e-10   # lo may exceed hi by this much (relative) before a set counts as empty
+_REL_TOL = 1e-10  # lo may exceed hi by this much (relative) before a set counts as empty
 
 
 @njit(cache=True, inline="always")
@@ -120,9 +121,9 @@ def backward_one(P, R, W, alo, ahi, ds, it, tlo, thi, Klo, Khi):
                 if p == 0.0:
                     continue
                 coef = d2 * R[i, k] - p
-                if p < 0.0:      # u >= (w - r x)/p  paired with  x + 2Δu <= xh
+                if p < 0.0:  # u >= (w - r x)/p  paired with  x + 2Δu <= xh
                     rhs = d2 * W[i, k] - p * xh
-                else:            # u <= (w - r x)/p  paired with  x + 2Δu >= xl
+                else:  # u <= (w - r x)/p  paired with  x + 2Δu >= xl
                     rhs = d2 * W[i, k] - p * xl
                 lo, hi = _apply(coef, rhs, lo, hi)
             lo, hi, ok = _close(lo, hi)
@@ -256,7 +257,7 @@ def transfer_many(P, R, W, Klo, Khi, ds, i0, it, X0, lam, out):
         xs = np.empty(it + 1)
         us = np.empty(it)
         for k in range(n0):
-            if Klo[b, i0] > Khi[b, i0]:    # an empty set has no transfer map: -1 marks it
+            if Klo[b, i0] > Khi[b, i0]:  # an empty set has no transfer map: -1 marks it
                 out[b, k] = -1.0
                 continue
             profile_one(P[b], R[b], W[b], Klo[b], Khi[b], ds, i0, it, X0[b, k], lam, xs, us)
@@ -286,6 +287,6 @@ def torque_rows(M, C, g, dq, tau, vmax, velocity, P, R, W, xcap):
                 if d != 0.0:
                     v = vmax[j] / abs(d)
                     v = v * v
-                    if v < cap or v != v:       # a NaN stays, as in numpy's min
+                    if v < cap or v != v:  # a NaN stays, as in numpy's min
                         cap = v
         xcap[i] = cap

@@ -1,4 +1,5 @@
 """The robot: an immutable pinocchio model with its limits (pinocchio's Model, not its Data)."""
+
 from __future__ import annotations
 
 import hashlib
@@ -37,7 +38,7 @@ UR5_LIMITS = {
 #: Franka's limits as a MoveIt joint_limits.yaml (for a Panda URDF such as MotionBenchMaker's).
 FRANKA_JOINT_LIMITS = str(_FsPath(__file__).resolve().parent / "data" / "franka_joint_limits.yaml")
 
-_PARALLEL_MIN_BATCH = 8     # rneaInParallel beats a Python loop from ~8 rows (measured)
+_PARALLEL_MIN_BATCH = 8  # rneaInParallel beats a Python loop from ~8 rows (measured)
 
 
 class Robot:
@@ -68,17 +69,30 @@ class Robot:
         Joint position limits.
     """
 
-    def __init__(self, model: pin.Model, *, name: str = "robot",
-                 torque_limit=None, velocity_limit=None, acceleration_limit=None,
-                 jerk_limit=None, torque_bounds=None,
-                 energy_limit: float | None = None, ee_speed_limit: float | None = None,
-                 ee_frame: str | None = None, position_lower=None, position_upper=None,
-                 collision_model: pin.GeometryModel | None = None, srdf: str | None = None):
+    def __init__(
+        self,
+        model: pin.Model,
+        *,
+        name: str = "robot",
+        torque_limit=None,
+        velocity_limit=None,
+        acceleration_limit=None,
+        jerk_limit=None,
+        torque_bounds=None,
+        energy_limit: float | None = None,
+        ee_speed_limit: float | None = None,
+        ee_frame: str | None = None,
+        position_lower=None,
+        position_upper=None,
+        collision_model: pin.GeometryModel | None = None,
+        srdf: str | None = None,
+    ):
         if not isinstance(model, pin.Model):
             raise RobotError(f"model must be a pinocchio.Model, got {type(model).__name__}")
         if model.nq != model.nv or model.nv == 0:
-            raise RobotError(f"robot {name!r}: only revolute/prismatic joints are supported "
-                             f"(nq = {model.nq}, nv = {model.nv})")
+            raise RobotError(
+                f"robot {name!r}: only revolute/prismatic joints are supported (nq = {model.nq}, nv = {model.nv})"
+            )
         self.model = model
         self.name = str(name)
         self.dof = int(model.nv)
@@ -94,10 +108,10 @@ class Robot:
         lower, upper = self.torque_bounds
         self.torque_symmetric = bool(np.array_equal(-lower, upper))
         self.torque_limit = np.maximum(-lower, upper)
-        self.velocity_limit = self._limit(velocity_limit, model.velocityLimit, "velocity_limit",
-                                          allow_inf=True)
-        self.acceleration_limit = (None if acceleration_limit is None
-                                   else self._limit(acceleration_limit, None, "acceleration_limit"))
+        self.velocity_limit = self._limit(velocity_limit, model.velocityLimit, "velocity_limit", allow_inf=True)
+        self.acceleration_limit = (
+            None if acceleration_limit is None else self._limit(acceleration_limit, None, "acceleration_limit")
+        )
         self.jerk_limit = None if jerk_limit is None else self._limit(jerk_limit, None, "jerk_limit")
         self.energy_limit = self._scalar_limit(energy_limit, "energy_limit")
         self.ee_speed_limit = self._scalar_limit(ee_speed_limit, "ee_speed_limit")
@@ -117,12 +131,18 @@ class Robot:
         if self.position_lower.shape != (dof,) or self.position_upper.shape != (dof,):
             raise RobotError(f"position limits must have {dof} entries")
         if np.any(np.isnan(self.position_lower)) or np.any(self.position_lower > self.position_upper):
-            raise RobotError(f"inconsistent position limits: lower {self.position_lower} > upper "
-                             f"{self.position_upper}")
+            raise RobotError(f"inconsistent position limits: lower {self.position_lower} > upper {self.position_upper}")
         self.collision_model = collision_model
         self.srdf = srdf
-        for arr in (self.torque_limit, *self.torque_bounds, self.velocity_limit, self.position_lower,
-                    self.position_upper, self.acceleration_limit, self.jerk_limit):
+        for arr in (
+            self.torque_limit,
+            *self.torque_bounds,
+            self.velocity_limit,
+            self.position_lower,
+            self.position_upper,
+            self.acceleration_limit,
+            self.jerk_limit,
+        ):
             if arr is not None:
                 arr.setflags(write=False)
         self._init_scratch()
@@ -138,8 +158,14 @@ class Robot:
 
     # ----------------------------------------------------------------- construction
     @classmethod
-    def from_urdf(cls, urdf: str | os.PathLike, srdf: str | os.PathLike | None = None,
-                  package_dirs=None, joint_limits: str | os.PathLike | None = None, **limits) -> "Robot":
+    def from_urdf(
+        cls,
+        urdf: str | os.PathLike,
+        srdf: str | os.PathLike | None = None,
+        package_dirs=None,
+        joint_limits: str | os.PathLike | None = None,
+        **limits,
+    ) -> "Robot":
         """Load a URDF file: limits from its ``<limit>`` tags, overridden per joint by ``joint_limits`` (a
         MoveIt ``joint_limits.yaml``, see :func:`read_joint_limits`), overridden by keywords in ``limits``."""
         if not isinstance(urdf, (str, os.PathLike)):
@@ -198,8 +224,10 @@ class Robot:
         key = str(name).lower()
         if key not in erd.ROBOTS:
             others = ", ".join(k for k in sorted(erd.ROBOTS) if k not in ("panda", "ur5"))
-            raise RobotError(f"unknown robot {name!r}: neither a URDF file's path (ending .urdf) nor an "
-                             f"example-robot-data name (panda, ur5 (these two with published limits), {others})")
+            raise RobotError(
+                f"unknown robot {name!r}: neither a URDF file's path (ending .urdf) nor an "
+                f"example-robot-data name (panda, ur5 (these two with published limits), {others})"
+            )
         try:
             wrapper = erd.load(key)
         except Exception as exc:
@@ -217,7 +245,9 @@ class Robot:
         published = {"panda": PANDA_LIMITS, "ur5": UR5_LIMITS}.get(key, {})
         if joint_limits is not None:
             base = cls(model, collision_model=collision, srdf=srdf, **_merge(published, limits))
-            known = _urdf_joint_names(urdf) if urdf else [wrapper.model.names[i] for i in range(1, wrapper.model.njoints)]
+            known = (
+                _urdf_joint_names(urdf) if urdf else [wrapper.model.names[i] for i in range(1, wrapper.model.njoints)]
+            )
             published = read_joint_limits(joint_limits, base, known, defaults=published)
         return cls(model, collision_model=collision, srdf=srdf, **_merge(published, limits))
 
@@ -238,8 +268,7 @@ class Robot:
         j2 = model.addJoint(j1, pin.JointModelRZ(), pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0])), "joint2")
         model.appendBodyToJoint(j2, pin.Inertia(0.25, np.array([0.2, 0.0, 0.0]), zero), pin.SE3.Identity())
         model.addFrame(pin.Frame("elbow", j2, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
-        model.addFrame(pin.Frame("ee", j2, 0, pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0])),
-                                 pin.FrameType.OP_FRAME))
+        model.addFrame(pin.Frame("ee", j2, 0, pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0])), pin.FrameType.OP_FRAME))
         model.lowerPositionLimit = np.full(2, -np.pi)
         model.upperPositionLimit = np.full(2, np.pi)
         model.effortLimit = np.array(PLANAR_2LINK_TORQUE_LIMIT)
@@ -274,23 +303,28 @@ class Robot:
             lower = np.array(lower, dtype=float).reshape(-1)
             upper = np.array(upper, dtype=float).reshape(-1)
         except (TypeError, ValueError):
-            raise RobotError(f"robot {self.name!r}: torque_bounds must be a pair (lower, upper) of numbers or "
-                             f"arrays of {self.dof}, got {bounds!r}") from None
+            raise RobotError(
+                f"robot {self.name!r}: torque_bounds must be a pair (lower, upper) of numbers or "
+                f"arrays of {self.dof}, got {bounds!r}"
+            ) from None
         out = []
         for side, arr in (("lower", lower), ("upper", upper)):
             if arr.size == 1:
                 arr = np.full(self.dof, arr[0])
             if arr.shape != (self.dof,):
-                raise RobotError(f"robot {self.name!r}: torque_bounds {side} must have {self.dof} entries, "
-                                 f"got {arr.size}")
+                raise RobotError(
+                    f"robot {self.name!r}: torque_bounds {side} must have {self.dof} entries, got {arr.size}"
+                )
             if not np.all(np.isfinite(arr)):
                 raise RobotError(f"robot {self.name!r}: torque_bounds {side} must be finite, got {arr.tolist()}")
             out.append(arr)
         bad = np.flatnonzero(out[0] >= out[1])
         if bad.size:
             j = int(bad[0])
-            raise RobotError(f"robot {self.name!r}: torque_bounds need lower < upper for every joint; "
-                             f"{self.joint_names[j]} has [{out[0][j]:.6g}, {out[1][j]:.6g}]")
+            raise RobotError(
+                f"robot {self.name!r}: torque_bounds need lower < upper for every joint; "
+                f"{self.joint_names[j]} has [{out[0][j]:.6g}, {out[1][j]:.6g}]"
+            )
         return out[0], out[1]
 
     def scaled_torque_bounds(self, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -304,7 +338,7 @@ class Robot:
         lower, upper = self.torque_bounds
         if margin == 0.0:
             return lower, upper
-        if self.torque_symmetric:             # the same arithmetic as always: ±(1 - margin) τmax
+        if self.torque_symmetric:  # the same arithmetic as always: ±(1 - margin) τmax
             tau = (1.0 - margin) * upper
             return -tau, tau
         half = 0.5 * (upper - lower)
@@ -339,14 +373,22 @@ class Robot:
 
     def with_limits(self, **limits) -> "Robot":
         """A copy of this robot with some limits replaced (the model is shared, it is never mutated)."""
-        kwargs = dict(name=self.name, torque_bounds=self.torque_bounds, velocity_limit=self.velocity_limit,
-                      acceleration_limit=self.acceleration_limit, jerk_limit=self.jerk_limit,
-                      energy_limit=self.energy_limit,
-                      ee_speed_limit=self.ee_speed_limit, ee_frame=self.ee_frame,
-                      position_lower=self.position_lower, position_upper=self.position_upper,
-                      collision_model=self.collision_model, srdf=self.srdf)
+        kwargs = dict(
+            name=self.name,
+            torque_bounds=self.torque_bounds,
+            velocity_limit=self.velocity_limit,
+            acceleration_limit=self.acceleration_limit,
+            jerk_limit=self.jerk_limit,
+            energy_limit=self.energy_limit,
+            ee_speed_limit=self.ee_speed_limit,
+            ee_frame=self.ee_frame,
+            position_lower=self.position_lower,
+            position_upper=self.position_upper,
+            collision_model=self.collision_model,
+            srdf=self.srdf,
+        )
         if "torque_limit" in limits and "torque_bounds" not in limits:
-            kwargs.pop("torque_bounds")       # the short form replaces the bounds
+            kwargs.pop("torque_bounds")  # the short form replaces the bounds
         kwargs.update(limits)
         if kwargs.get("torque_limit") is not None and kwargs.get("torque_bounds") is not None:
             raise RobotError(f"robot {self.name!r}: give torque_limit or torque_bounds, not both")
@@ -354,13 +396,19 @@ class Robot:
 
     def limit_params(self) -> dict:
         """Every limit as JSON-able lists (what a library stores; :func:`limits_from_params` reads it back)."""
-        arr = lambda a: None if a is None else [float(v) for v in a]     # noqa: E731
-        return {"torque_limit": arr(self.torque_limit), "torque_bounds": [arr(self.torque_bounds[0]),
-                                                                          arr(self.torque_bounds[1])],
-                "velocity_limit": arr(self.velocity_limit), "acceleration_limit": arr(self.acceleration_limit),
-                "jerk_limit": arr(self.jerk_limit), "position_lower": arr(self.position_lower),
-                "position_upper": arr(self.position_upper), "energy_limit": self.energy_limit,
-                "ee_speed_limit": self.ee_speed_limit, "ee_frame": self.ee_frame}
+        arr = lambda a: None if a is None else [float(v) for v in a]  # noqa: E731
+        return {
+            "torque_limit": arr(self.torque_limit),
+            "torque_bounds": [arr(self.torque_bounds[0]), arr(self.torque_bounds[1])],
+            "velocity_limit": arr(self.velocity_limit),
+            "acceleration_limit": arr(self.acceleration_limit),
+            "jerk_limit": arr(self.jerk_limit),
+            "position_lower": arr(self.position_lower),
+            "position_upper": arr(self.position_upper),
+            "energy_limit": self.energy_limit,
+            "ee_speed_limit": self.ee_speed_limit,
+            "ee_frame": self.ee_frame,
+        }
 
     @property
     def available_constraints(self) -> tuple[str, ...]:
@@ -385,10 +433,15 @@ class Robot:
             h.update(np.asarray(m.jointPlacements[i].homogeneous).tobytes())
             h.update(np.asarray(m.inertias[i].toDynamicParameters()).tobytes())
         h.update(np.asarray(m.gravity.linear).tobytes())
-        for arr in (self.torque_limit, self.velocity_limit, self.position_lower, self.position_upper,
-                    self.acceleration_limit if self.acceleration_limit is not None else np.zeros(0)):
+        for arr in (
+            self.torque_limit,
+            self.velocity_limit,
+            self.position_lower,
+            self.position_upper,
+            self.acceleration_limit if self.acceleration_limit is not None else np.zeros(0),
+        ):
             h.update(np.ascontiguousarray(arr).tobytes())
-        if not self.torque_symmetric:         # (symmetric robots keep the identities they always had)
+        if not self.torque_symmetric:  # (symmetric robots keep the identities they always had)
             h.update(b"torque_bounds" + np.ascontiguousarray(self.torque_bounds[0]).tobytes())
         if self.jerk_limit is not None:
             h.update(b"jerk_limit" + np.ascontiguousarray(self.jerk_limit).tobytes())
@@ -407,9 +460,13 @@ class Robot:
                 pool = self._pools.get((gravity, nthreads))
                 if pool is None:
                     pool = self._pools[(gravity, nthreads)] = pin.ModelPool(model, nthreads)
-                out = pin.rneaInParallel(nthreads, pool, np.asfortranarray(q.T),
-                                         np.asfortranarray(np.atleast_2d(v).T),
-                                         np.asfortranarray(np.atleast_2d(a).T))
+                out = pin.rneaInParallel(
+                    nthreads,
+                    pool,
+                    np.asfortranarray(q.T),
+                    np.asfortranarray(np.atleast_2d(v).T),
+                    np.asfortranarray(np.atleast_2d(a).T),
+                )
             return np.asarray(out).T
         out = np.empty((n, self.dof))
         v = np.atleast_2d(v)
@@ -448,14 +505,15 @@ class Robot:
         """``q`` as a (dof,) array, or a RobotError if it is malformed or outside the joint limits."""
         size = np.size(q) if isinstance(q, (list, tuple, np.ndarray)) else None
         if size is not None and size != self.dof:
-            raise RobotError(f"{name} must have {self.dof} joint positions ({', '.join(self.joint_names)}), "
-                             f"got {size}")
+            raise RobotError(f"{name} must have {self.dof} joint positions ({', '.join(self.joint_names)}), got {size}")
         q = finite_array(q, name, shape=(self.dof,), error=RobotError)
         bad = np.flatnonzero((q < self.position_lower - 1e-9) | (q > self.position_upper + 1e-9))
         if bad.size:
             j = bad[0]
-            raise RobotError(f"{name}[{j}] = {q[j]:.4g} is outside the limits of {self.joint_names[j]} "
-                             f"[{self.position_lower[j]:.4g}, {self.position_upper[j]:.4g}]")
+            raise RobotError(
+                f"{name}[{j}] = {q[j]:.4g} is outside the limits of {self.joint_names[j]} "
+                f"[{self.position_lower[j]:.4g}, {self.position_upper[j]:.4g}]"
+            )
         return q
 
     # ----------------------------------------------------------------- pickling (Dask workers)
@@ -481,19 +539,22 @@ def is_urdf_path(name) -> bool:
     return isinstance(name, str) and (name.endswith(".urdf") or os.path.sep in name)
 
 
-def robot_by_name(name, *, srdf: str | os.PathLike | None = None,
-                  joint_limits: str | os.PathLike | None = None) -> Robot:
+def robot_by_name(
+    name, *, srdf: str | os.PathLike | None = None, joint_limits: str | os.PathLike | None = None
+) -> Robot:
     """The robot ``name`` names: a URDF file (:func:`is_urdf_path`; meshes looked up beside it, ``srdf`` its
     disabled collision pairs) or an example-robot-data robot (:meth:`Robot.from_example`, which brings its
     own SRDF). The one lookup of the CLI's ``--robot`` and of ``Library.open`` (a library stores the name).
     A RobotError (an InputError) names an unknown robot and lists the known ones."""
     if is_urdf_path(name):
         path = os.fspath(name)
-        return Robot.from_urdf(path, srdf=srdf, package_dirs=[os.path.dirname(os.path.abspath(path))],
-                               joint_limits=joint_limits)
+        return Robot.from_urdf(
+            path, srdf=srdf, package_dirs=[os.path.dirname(os.path.abspath(path))], joint_limits=joint_limits
+        )
     if srdf is not None:
-        raise RobotError(f"an SRDF (srdf, --srdf) goes with a URDF path as the robot; example robot {name!r} "
-                         f"brings its own")
+        raise RobotError(
+            f"an SRDF (srdf, --srdf) goes with a URDF path as the robot; example robot {name!r} brings its own"
+        )
     return Robot.from_example(name, joint_limits=joint_limits)
 
 
@@ -503,8 +564,11 @@ def limits_from_params(params: dict) -> dict:
     Libraries stored before the limits were (a ``torque_limit`` and a ``velocity_limit`` only) were built
     for robots without acceleration or jerk limits, with the loader's position limits: an absent
     acceleration/jerk key gives None (no such limit), absent positions keep the loader's."""
-    out = {"velocity_limit": params["velocity_limit"],
-           "acceleration_limit": params.get("acceleration_limit"), "jerk_limit": params.get("jerk_limit")}
+    out = {
+        "velocity_limit": params["velocity_limit"],
+        "acceleration_limit": params.get("acceleration_limit"),
+        "jerk_limit": params.get("jerk_limit"),
+    }
     if params.get("torque_bounds") is not None:
         out["torque_bounds"] = tuple(params["torque_bounds"])
     else:
@@ -518,6 +582,7 @@ def limits_from_params(params: dict) -> dict:
 def _example_files(key: str) -> tuple[str | None, str | None]:
     """Paths of the SRDF and URDF that example-robot-data ships for ``key``, where it has them."""
     import example_robot_data as erd
+
     try:
         loader = erd.ROBOTS[key]()
     except Exception:
@@ -547,6 +612,7 @@ def _merge(defaults: dict, given: dict) -> dict:
 def _urdf_joint_names(urdf) -> list[str]:
     """Names of every ``<joint>`` of a URDF file (fixed ones included); [] if it cannot be parsed."""
     import xml.etree.ElementTree as ET
+
     try:
         root = ET.parse(str(urdf)).getroot()
     except (ET.ParseError, OSError):
@@ -555,15 +621,24 @@ def _urdf_joint_names(urdf) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- MoveIt joint_limits.yaml
-_LIMIT_KEYS = {      # yaml key -> (has_* flag, Robot keyword)
+_LIMIT_KEYS = {  # yaml key -> (has_* flag, Robot keyword)
     "max_velocity": ("has_velocity_limits", "velocity_limit"),
     "max_acceleration": ("has_acceleration_limits", "acceleration_limit"),
     "max_jerk": ("has_jerk_limits", "jerk_limit"),
     "max_effort": ("has_effort_limits", "torque_limit"),
 }
 #: Per-joint keys of ros2_control / MoveIt 2 files that pathgraph accepts and does not use.
-_UNUSED_JOINT_KEYS = {"has_deceleration_limits", "max_deceleration", "angle_wraparound", "has_soft_limits",
-                      "k_position", "k_velocity", "soft_lower_limit", "soft_upper_limit", "min_velocity"}
+_UNUSED_JOINT_KEYS = {
+    "has_deceleration_limits",
+    "max_deceleration",
+    "angle_wraparound",
+    "has_soft_limits",
+    "k_position",
+    "k_velocity",
+    "soft_lower_limit",
+    "soft_upper_limit",
+    "min_velocity",
+}
 #: Top-level keys besides ``joint_limits``: MoveIt's request scaling defaults (ignored, see read_joint_limits)
 #: and pilz's Cartesian limits (not joint limits).
 _UNUSED_TOP_KEYS = {"default_velocity_scaling_factor", "default_acceleration_scaling_factor", "cartesian_limits"}
@@ -590,6 +665,7 @@ def read_joint_limits(file, robot: "Robot", known_joints=(), defaults: dict | No
     number — is one RobotError line naming the file.
     """
     import yaml
+
     where = str(file)
     if not isinstance(file, (str, os.PathLike)):
         raise RobotError(f"joint_limits must be a file path, got {file!r}")
@@ -605,21 +681,26 @@ def read_joint_limits(file, robot: "Robot", known_joints=(), defaults: dict | No
     except (OSError, UnicodeDecodeError) as exc:
         raise RobotError(f"cannot read joint limits file {where}: {exc}") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("joint_limits"), dict):
-        raise RobotError(f"{where}: a MoveIt joint_limits.yaml needs a top-level 'joint_limits:' mapping of "
-                         "joint names to limits")
+        raise RobotError(
+            f"{where}: a MoveIt joint_limits.yaml needs a top-level 'joint_limits:' mapping of joint names to limits"
+        )
     extra = [k for k in doc if k != "joint_limits" and k not in _UNUSED_TOP_KEYS]
     if extra:
-        raise RobotError(f"{where}: unknown top-level key {extra[0]!r} (expected joint_limits, "
-                         f"{', '.join(sorted(_UNUSED_TOP_KEYS))})")
+        raise RobotError(
+            f"{where}: unknown top-level key {extra[0]!r} (expected joint_limits, "
+            f"{', '.join(sorted(_UNUSED_TOP_KEYS))})"
+        )
     dof, names = robot.dof, robot.joint_names
     lower, upper = (np.array(b, dtype=float) for b in robot.torque_bounds)
-    arrays = {"velocity_limit": np.array(robot.velocity_limit, dtype=float),
-              "position_lower": np.array(robot.position_lower, dtype=float),
-              "position_upper": np.array(robot.position_upper, dtype=float)}
+    arrays = {
+        "velocity_limit": np.array(robot.velocity_limit, dtype=float),
+        "position_lower": np.array(robot.position_lower, dtype=float),
+        "position_upper": np.array(robot.position_upper, dtype=float),
+    }
     for key in ("acceleration_limit", "jerk_limit"):
         given = getattr(robot, key)
         arrays[key] = np.full(dof, np.nan) if given is None else np.array(given, dtype=float)
-    torque = np.full(dof, np.nan)              # NaN: keep the robot's bounds for that joint
+    torque = np.full(dof, np.nan)  # NaN: keep the robot's bounds for that joint
     known = set(known_joints)
 
     def number(joint, key, value, positive=True):
@@ -627,27 +708,35 @@ def read_joint_limits(file, robot: "Robot", known_joints=(), defaults: dict | No
             raise RobotError(f"{where}: {joint}.{key} must be a number, got {value!r}")
         v = float(value)
         if not np.isfinite(v) or (positive and v <= 0):
-            raise RobotError(f"{where}: {joint}.{key} must be {'positive and ' if positive else ''}finite, got {value!r}")
+            raise RobotError(
+                f"{where}: {joint}.{key} must be {'positive and ' if positive else ''}finite, got {value!r}"
+            )
         return v
 
     for joint, entry in doc["joint_limits"].items():
         joint = str(joint)
         if joint not in names:
             if joint in known:
-                continue                       # fixed or locked in this model: not moved, nothing to limit
-            raise RobotError(f"{where}: joint {joint!r} is not a joint of robot {robot.name!r} "
-                             f"(its joints: {', '.join(names)})")
+                continue  # fixed or locked in this model: not moved, nothing to limit
+            raise RobotError(
+                f"{where}: joint {joint!r} is not a joint of robot {robot.name!r} (its joints: {', '.join(names)})"
+            )
         if entry is None:
             continue
         if not isinstance(entry, dict):
             raise RobotError(f"{where}: the limits of {joint} must be a mapping, got {entry!r}")
-        allowed = {k for pair in _LIMIT_KEYS.items() for k in (pair[0], pair[1][0])} | _UNUSED_JOINT_KEYS | {
-            "has_position_limits", "min_position", "max_position"}
+        allowed = (
+            {k for pair in _LIMIT_KEYS.items() for k in (pair[0], pair[1][0])}
+            | _UNUSED_JOINT_KEYS
+            | {"has_position_limits", "min_position", "max_position"}
+        )
         bad = [k for k in entry if k not in allowed]
         if bad:
-            raise RobotError(f"{where}: unknown key {joint}.{bad[0]} (MoveIt keys: has_velocity_limits, "
-                             "max_velocity, has_acceleration_limits, max_acceleration, has_jerk_limits, max_jerk, "
-                             "has_effort_limits, max_effort, has_position_limits, min_position, max_position)")
+            raise RobotError(
+                f"{where}: unknown key {joint}.{bad[0]} (MoveIt keys: has_velocity_limits, "
+                "max_velocity, has_acceleration_limits, max_acceleration, has_jerk_limits, max_jerk, "
+                "has_effort_limits, max_effort, has_position_limits, min_position, max_position)"
+            )
         for flag in [k for k in entry if k.startswith("has_")]:
             if not isinstance(entry[flag], bool):
                 raise RobotError(f"{where}: {joint}.{flag} must be true or false, got {entry[flag]!r}")
@@ -685,8 +774,10 @@ def read_joint_limits(file, robot: "Robot", known_joints=(), defaults: dict | No
         if missing.all():
             out[kw] = None
         elif missing.any():
-            raise RobotError(f"{where}: {what} is given for some joints but not for "
-                             f"{names[int(np.flatnonzero(missing)[0])]}: give it for every moved joint or for none")
+            raise RobotError(
+                f"{where}: {what} is given for some joints but not for "
+                f"{names[int(np.flatnonzero(missing)[0])]}: give it for every moved joint or for none"
+            )
         else:
             out[kw] = arr
     if np.any(np.isfinite(torque)):
@@ -695,5 +786,8 @@ def read_joint_limits(file, robot: "Robot", known_joints=(), defaults: dict | No
             out["torque_limit"] = np.where(np.isnan(torque), upper, torque)
         else:
             out.pop("torque_limit", None)
-            out["torque_bounds"] = (np.where(np.isnan(torque), lower, -torque), np.where(np.isnan(torque), upper, torque))
+            out["torque_bounds"] = (
+                np.where(np.isnan(torque), lower, -torque),
+                np.where(np.isnan(torque), upper, torque),
+            )
     return out

@@ -38,6 +38,7 @@ obstacles, nor on the file format or its formatting (key order, spacing, comment
 vs own format) — only on the obstacles' names, kinds, dimensions and poses (exact float values; a
 quaternion q and -q are the same rotation and are stored in one canonical sign).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -78,8 +79,7 @@ def _vector(value, n: int | None, what: str) -> tuple[float, ...]:
 def check_quaternion_norm(norm: float, q, what: str) -> float:
     """``norm`` (= |q|), or an InputError naming ``what`` if q is zero (|q| <= 1e-12 cannot be normalised)."""
     if not norm > 1e-12:
-        raise InputError(f"{what} must be non-zero (any non-zero quaternion [x, y, z, w] is normalised), "
-                         f"got {list(q)}")
+        raise InputError(f"{what} must be non-zero (any non-zero quaternion [x, y, z, w] is normalised), got {list(q)}")
     return norm
 
 
@@ -90,7 +90,7 @@ def canonical_sign(q) -> tuple[float, ...]:
     for c in (w, x, y, z):
         if c != 0.0:
             if c < 0.0:
-                return (-x + 0.0, -y + 0.0, -z + 0.0, -w + 0.0)     # + 0.0 turns -0.0 into 0.0
+                return (-x + 0.0, -y + 0.0, -z + 0.0, -w + 0.0)  # + 0.0 turns -0.0 into 0.0
             break
     return (x + 0.0, y + 0.0, z + 0.0, w + 0.0)
 
@@ -106,20 +106,24 @@ def canonical_quaternion(q: tuple[float, ...], what: str) -> tuple[float, ...]:
 def quaternion_matrix(q) -> np.ndarray:
     """Rotation matrix (3, 3) of a unit quaternion [x, y, z, w]."""
     x, y, z, w = (float(c) for c in q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _quat_mul(a, b) -> tuple[float, ...]:
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return (aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz)
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
 
 
 @dataclass(frozen=True)
@@ -153,20 +157,20 @@ class Obstacle:
         what = f"obstacle {self.name!r}"
         kind = self.kind.lower() if isinstance(self.kind, str) else None
         if kind not in KINDS:
-            raise InputError(f"{what}: unknown primitive type {self.kind!r} (expected one of "
-                             f"{', '.join(KINDS)})")
+            raise InputError(f"{what}: unknown primitive type {self.kind!r} (expected one of {', '.join(KINDS)})")
         n = KINDS[kind]
         if isinstance(self.dims, (str, bytes)) or not hasattr(self.dims, "__len__"):
             raise InputError(f"{what}: {kind} dimensions must be a list {_DIMS_DOC[kind]}, got {self.dims!r}")
         if len(self.dims) != n:
-            raise InputError(f"{what}: a {kind} needs {n} dimension{'s' if n > 1 else ''} "
-                             f"{_DIMS_DOC[kind]}, got {len(self.dims)}: {list(self.dims)!r}")
+            raise InputError(
+                f"{what}: a {kind} needs {n} dimension{'s' if n > 1 else ''} "
+                f"{_DIMS_DOC[kind]}, got {len(self.dims)}: {list(self.dims)!r}"
+            )
         dims = _vector(self.dims, n, f"{what}: {kind} dimensions")
         if any(d <= 0 for d in dims):
             raise InputError(f"{what}: {kind} dimensions {_DIMS_DOC[kind]} must be positive, got {list(dims)}")
         position = _vector(self.position, 3, f"{what}: position")
-        orientation = canonical_quaternion(_vector(self.orientation, 4, f"{what}: orientation"),
-                                            f"{what}: orientation")
+        orientation = canonical_quaternion(_vector(self.orientation, 4, f"{what}: orientation"), f"{what}: orientation")
         object.__setattr__(self, "kind", kind)
         object.__setattr__(self, "dims", dims)
         object.__setattr__(self, "position", tuple(p + 0.0 for p in position))
@@ -187,14 +191,23 @@ class Obstacle:
 
     def moved(self, position=None, orientation=None, name: str | None = None) -> "Obstacle":
         """A copy with another pose (and/or name)."""
-        return Obstacle(self.name if name is None else name, self.kind, self.dims,
-                        self.position if position is None else position,
-                        self.orientation if orientation is None else orientation)
+        return Obstacle(
+            self.name if name is None else name,
+            self.kind,
+            self.dims,
+            self.position if position is None else position,
+            self.orientation if orientation is None else orientation,
+        )
 
     def to_dict(self) -> dict:
         """The obstacle in pathgraph's own format."""
-        return {"name": self.name, "type": self.kind, "size": list(self.dims),
-                "position": list(self.position), "orientation": list(self.orientation)}
+        return {
+            "name": self.name,
+            "type": self.kind,
+            "size": list(self.dims),
+            "position": list(self.position),
+            "orientation": list(self.orientation),
+        }
 
     def _key(self) -> tuple:
         return (self.name, self.kind, self.dims, self.position, self.orientation)
@@ -263,15 +276,19 @@ class Scene:
         """A scene from a parsed document: own format ``{"obstacles": [...]}`` or a MoveIt planning scene."""
         where = f"scene {source}" if source else "scene"
         if not isinstance(data, dict):
-            raise InputError(f"{where}: expected a mapping with 'obstacles' (pathgraph format) or 'world' "
-                             f"(MoveIt planning scene), got {type(data).__name__}")
+            raise InputError(
+                f"{where}: expected a mapping with 'obstacles' (pathgraph format) or 'world' "
+                f"(MoveIt planning scene), got {type(data).__name__}"
+            )
         if "obstacles" in data:
             obstacles = _parse_own(data, where)
         elif "world" in data:
             obstacles = _parse_moveit(data, where)
         else:
-            raise InputError(f"{where}: neither 'obstacles' (pathgraph format) nor 'world' (MoveIt planning "
-                             f"scene) found; top-level keys are {sorted(map(str, data))}")
+            raise InputError(
+                f"{where}: neither 'obstacles' (pathgraph format) nor 'world' (MoveIt planning "
+                f"scene) found; top-level keys are {sorted(map(str, data))}"
+            )
         try:
             return cls(obstacles, source=source)
         except InputError as exc:
@@ -287,6 +304,7 @@ class Scene:
         p = _FsPath(path)
         if p.suffix.lower() in (".yaml", ".yml"):
             import yaml
+
             text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None)
         else:
             text = json.dumps(self.to_dict(), indent=1)
@@ -353,8 +371,7 @@ class Scene:
         kinds = {}
         for o in self._obstacles:
             kinds[o.kind] = kinds.get(o.kind, 0) + 1
-        detail = ", ".join(f"{n} {k}{'es' if k == 'box' and n > 1 else 's' if n > 1 else ''}"
-                           for k, n in kinds.items())
+        detail = ", ".join(f"{n} {k}{'es' if k == 'box' and n > 1 else 's' if n > 1 else ''}" for k, n in kinds.items())
         return f"Scene({len(self)} obstacles{': ' + detail if detail else ''}, digest={self.digest()[:12]})"
 
 
@@ -366,8 +383,9 @@ def _load_text(text: str, source: str, json_first: bool):
         try:
             return json.loads(text)
         except json.JSONDecodeError as exc:
-            raise InputError(f"scene file {source}: malformed JSON at line {exc.lineno}, column {exc.colno}: "
-                             f"{exc.msg}") from None
+            raise InputError(
+                f"scene file {source}: malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
+            ) from None
     try:
         import yaml  # noqa: F401  (is PyYAML installed? JSON only otherwise)
     except ImportError:  # pragma: no cover - a dependency
@@ -394,6 +412,7 @@ def read_text_file(path, what: str) -> str:
 def parse_yaml(text: str, label: str):
     """YAML text parsed safely; an InputError naming ``label``, the line and the column if it is malformed."""
     import yaml
+
     loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     try:
         return yaml.load(text, Loader=loader)
@@ -407,8 +426,7 @@ def parse_yaml(text: str, label: str):
 def _parse_own(data: dict, where: str) -> list[Obstacle]:
     extra = set(map(str, data)) - {"obstacles"}
     if extra:
-        raise InputError(f"{where}: unknown top-level key(s) {sorted(extra)} (pathgraph format has only "
-                         f"'obstacles')")
+        raise InputError(f"{where}: unknown top-level key(s) {sorted(extra)} (pathgraph format has only 'obstacles')")
     items = data["obstacles"]
     if items is None:
         items = []
@@ -427,8 +445,15 @@ def _parse_own(data: dict, where: str) -> list[Obstacle]:
             if key not in item:
                 raise InputError(f"{label}: missing '{key}'")
         try:
-            out.append(Obstacle(item["name"], item["type"], item["size"], item["position"],
-                                item.get("orientation", (0.0, 0.0, 0.0, 1.0))))
+            out.append(
+                Obstacle(
+                    item["name"],
+                    item["type"],
+                    item["size"],
+                    item["position"],
+                    item.get("orientation", (0.0, 0.0, 0.0, 1.0)),
+                )
+            )
         except InputError as exc:
             raise InputError(f"{label}: {_strip_obstacle_prefix(str(exc))}") from None
     return out
@@ -477,15 +502,16 @@ def _base_from_world(data: dict, where: str):
     if not isinstance(tfs, list) or len(tfs) == 0:
         return None
     if len(tfs) != 1:
-        raise InputError(f"{where}: robot_state.multi_dof_joint_state has {len(tfs)} transforms; only a single "
-                         f"virtual joint (world -> robot base) is supported")
+        raise InputError(
+            f"{where}: robot_state.multi_dof_joint_state has {len(tfs)} transforms; only a single "
+            f"virtual joint (world -> robot base) is supported"
+        )
     label = f"{where}: robot_state.multi_dof_joint_state.transforms[0]"
     tf = tfs[0]
     if not isinstance(tf, dict):
         raise InputError(f"{label} must be a mapping with translation and rotation")
     t = _vector(tf.get("translation", (0, 0, 0)), 3, f"{label} translation")
-    r = canonical_quaternion(_vector(tf.get("rotation", (0, 0, 0, 1)), 4, f"{label} rotation"),
-                              f"{label} rotation")
+    r = canonical_quaternion(_vector(tf.get("rotation", (0, 0, 0, 1)), 4, f"{label} rotation"), f"{label} rotation")
     if t == (0.0, 0.0, 0.0) and r == (0.0, 0.0, 0.0, 1.0):
         return None
     rinv = (-r[0], -r[1], -r[2], r[3])
@@ -517,8 +543,7 @@ def _parse_moveit(data: dict, where: str) -> list[Obstacle]:
             raise InputError(f"{label}: operation {op!r} is not supported (only ADD)")
         for unsupported in ("meshes", "planes"):
             if obj.get(unsupported):
-                raise InputError(f"{label}: {unsupported} are not supported (only box, cylinder and sphere "
-                                 f"primitives)")
+                raise InputError(f"{label}: {unsupported} are not supported (only box, cylinder and sphere primitives)")
         prims = _get(obj, "primitives", label, list, [])
         poses = _get(obj, "primitive_poses", label, list, None)
         obj_pose = _pose(obj["pose"], f"{label} pose") if obj.get("pose") is not None else None
@@ -538,8 +563,9 @@ def _parse_moveit(data: dict, where: str) -> list[Obstacle]:
             if isinstance(ptype, int) and not isinstance(ptype, bool):
                 ptype = _MOVEIT_TYPES.get(ptype, ptype)
             if not isinstance(ptype, str) or ptype.lower() not in KINDS:
-                raise InputError(f"{plabel}: unknown primitive type {prim.get('type')!r} (expected box, "
-                                 f"cylinder or sphere)")
+                raise InputError(
+                    f"{plabel}: unknown primitive type {prim.get('type')!r} (expected box, cylinder or sphere)"
+                )
             if "dimensions" not in prim:
                 raise InputError(f"{plabel}: missing 'dimensions'")
             if pose is None:

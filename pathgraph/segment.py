@@ -6,6 +6,7 @@ form [L(x0), U(x0)], with L and U the ends of the λ = 0 and λ = 1 profiles (eq
 x0, so an interval [a, b] of entry states maps to [L(a), U(b)]. L and U are stored at ``n_starts``
 points of W(R_any, 0) and interpolated.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -21,21 +22,21 @@ class SegmentData:
     """A segment [s[0], s[-1]] of a primitive between switch points: its sets on the grid ``s`` (bounds of
     ṡ²) for arriving at rest at s[-1] and for finishing it at any admissible speed, and its transfer map."""
 
-    s: np.ndarray                # the grid points of the segment
-    x_rest_lo: np.ndarray        # R_rest: arrive at rest at s = s[-1]
+    s: np.ndarray  # the grid points of the segment
+    x_rest_lo: np.ndarray  # R_rest: arrive at rest at s = s[-1]
     x_rest_hi: np.ndarray
-    x_any_lo: np.ndarray         # R_any: reach s[-1] at any admissible speed
+    x_any_lo: np.ndarray  # R_any: reach s[-1] at any admissible speed
     x_any_hi: np.ndarray
-    x0: np.ndarray               # transfer map: entry states at s[0] (in W(R_any, s[0]))
-    L: np.ndarray                # smallest reachable ṡ² at s[-1] from each x0
-    U: np.ndarray                # largest
-    empty: bool                  # R_any is empty: the primitive cannot be traversed at all
+    x0: np.ndarray  # transfer map: entry states at s[0] (in W(R_any, s[0]))
+    L: np.ndarray  # smallest reachable ṡ² at s[-1] from each x0
+    U: np.ndarray  # largest
+    empty: bool  # R_any is empty: the primitive cannot be traversed at all
 
     def transfer(self, lo: float, hi: float) -> tuple[float, float] | None:
         """Reachable ṡ² interval at s[-1] from entry ṡ² in [lo, hi] (clipped to W(R_any, s[0])), or None."""
         if self.empty:
             return None
-        tol = 1e-9 * max(1.0, self.x0[-1])          # round-off of the recursions, not of the physics
+        tol = 1e-9 * max(1.0, self.x0[-1])  # round-off of the recursions, not of the physics
         if lo > self.x0[-1] + tol or hi < self.x0[0] - tol or lo > hi:
             return None
         lo, hi = min(max(lo, self.x0[0]), self.x0[-1]), max(min(hi, self.x0[-1]), self.x0[0])
@@ -52,7 +53,7 @@ def _segments(planes, rows, i0: int, it: int, n_starts: int) -> list[SegmentData
     Khi = np.stack([r.x_upper if not r.empty else np.zeros(it + 1) for r in anyv])
     empty = [bool(r.empty or not r.mask[i0]) for r in anyv]
     frac = np.linspace(0.0, 1.0, n_starts)
-    X0 = Klo[:, i0:i0 + 1] + frac[None, :] * (Khi[:, i0:i0 + 1] - Klo[:, i0:i0 + 1])
+    X0 = Klo[:, i0 : i0 + 1] + frac[None, :] * (Khi[:, i0 : i0 + 1] - Klo[:, i0 : i0 + 1])
     L = np.empty((B, n_starts))
     U = np.empty((B, n_starts))
     ds = planes[0].ds
@@ -60,9 +61,20 @@ def _segments(planes, rows, i0: int, it: int, n_starts: int) -> list[SegmentData
     recursion.transfer_many(rows.P, rows.R, rows.W, Klo, Khi, ds, i0, it, X0, 1.0, U)
     sl = slice(i0, it + 1)
     z = np.zeros(n_starts)
-    return [SegmentData(planes[0].s[sl], rest[b].x_lower[sl], rest[b].x_upper[sl], anyv[b].x_lower[sl],
-                        anyv[b].x_upper[sl], z if empty[b] else X0[b], z if empty[b] else L[b],
-                        z if empty[b] else U[b], empty[b]) for b in range(B)]
+    return [
+        SegmentData(
+            planes[0].s[sl],
+            rest[b].x_lower[sl],
+            rest[b].x_upper[sl],
+            anyv[b].x_lower[sl],
+            anyv[b].x_upper[sl],
+            z if empty[b] else X0[b],
+            z if empty[b] else L[b],
+            z if empty[b] else U[b],
+            empty[b],
+        )
+        for b in range(B)
+    ]
 
 
 def segment_data(robot, paths, n_grid: int = 100, constraints=None, n_starts: int = 16) -> list[SegmentData]:
@@ -95,8 +107,9 @@ def split_point(s: float, n_grid: int) -> float:
     return float(g) if abs(g - s) <= 1e-12 else float(s)
 
 
-def split_segment_data(robot, path, splits, n_grid: int = 100, constraints=None,
-                       n_starts: int = 16) -> list[SegmentData]:
+def split_segment_data(
+    robot, path, splits, n_grid: int = 100, constraints=None, n_starts: int = 16
+) -> list[SegmentData]:
     """SegmentData of the segments between consecutive ``splits`` (switch points, with 0 and 1; points
     that the grid merges give one split)."""
     points = sorted({0.0, 1.0, *(float(s) for s in splits)})

@@ -53,6 +53,7 @@ lower CPU priority) with at most ``queue`` more waiting; this process only parse
 it answers at once however busy the planners are. ``GET /metrics``: Prometheus text format
 (:class:`Metrics`); one JSON line per request on the ``pathgraph.access`` logger (:class:`Observe`).
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -108,7 +109,8 @@ class PoseModel(_Body):
     position: Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
     quaternion: Optional[Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]] = None
     orientation: Optional[Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]] = Field(
-        None, description="alias of quaternion (give one of them)")
+        None, description="alias of quaternion (give one of them)"
+    )
 
     @model_validator(mode="after")
     def _one_rotation(self):
@@ -123,25 +125,41 @@ class PoseModel(_Body):
         return out
 
 
-Configuration = Annotated[list[FiniteFloat], Field(min_length=1, max_length=256,
-                                                   description="joint positions, in the robot's joint order")]
-Target = Annotated[Union[Annotated[Configuration, Tag("joints")], Annotated[PoseModel, Tag("pose")]],
-                   Discriminator(lambda v: "pose" if isinstance(v, (dict, PoseModel)) else "joints")]
+Configuration = Annotated[
+    list[FiniteFloat], Field(min_length=1, max_length=256, description="joint positions, in the robot's joint order")
+]
+Target = Annotated[
+    Union[Annotated[Configuration, Tag("joints")], Annotated[PoseModel, Tag("pose")]],
+    Discriminator(lambda v: "pose" if isinstance(v, (dict, PoseModel)) else "joints"),
+]
 SceneBody = Optional[dict[str, Any]]
-Timeout = Annotated[float, Field(gt=0.0, le=MAX_TIMEOUT, allow_inf_nan=False, strict=True,
-                                 description="wall-clock budget of the whole query (s), fallback included")]
-Dt = Annotated[float, Field(ge=DT_MIN, le=DT_MAX, allow_inf_nan=False, strict=True,
-                            description="trajectory sampling step (s)")]
+Timeout = Annotated[
+    float,
+    Field(
+        gt=0.0,
+        le=MAX_TIMEOUT,
+        allow_inf_nan=False,
+        strict=True,
+        description="wall-clock budget of the whole query (s), fallback included",
+    ),
+]
+Dt = Annotated[
+    float, Field(ge=DT_MIN, le=DT_MAX, allow_inf_nan=False, strict=True, description="trajectory sampling step (s)")
+]
 Profile = Optional[Literal["time-optimal", "jerk-limited"]]
-_PROFILE = Field(None, description="velocity profile: 'time-optimal' or 'jerk-limited'; omitted: jerk-limited "
-                                   "where the library's robot has jerk limits, else time-optimal")
+_PROFILE = Field(
+    None,
+    description="velocity profile: 'time-optimal' or 'jerk-limited'; omitted: jerk-limited "
+    "where the library's robot has jerk limits, else time-optimal",
+)
 
 
 class PlanRequest(_Body):
     start: Target
     goal: Target
-    scene: SceneBody = Field(None, description="pathgraph scene {'obstacles': [...]} or a MoveIt planning "
-                                               "scene; omitted: no obstacles")
+    scene: SceneBody = Field(
+        None, description="pathgraph scene {'obstacles': [...]} or a MoveIt planning scene; omitted: no obstacles"
+    )
     dt: Dt = 0.01
     timeout: Timeout = 5.0
     profile: Profile = _PROFILE
@@ -197,10 +215,12 @@ class ErrorResponse(BaseModel):
     detail: ErrorDetail
 
 
-_ERRORS = {400: {"model": ErrorResponse, "description": "pathgraph rejected an input"},
-           409: {"model": ErrorResponse, "description": "well formed, but no certified plan exists"},
-           422: {"model": ErrorResponse, "description": "malformed body"},
-           500: {"model": ErrorResponse, "description": "internal error (a bug)"}}
+_ERRORS = {
+    400: {"model": ErrorResponse, "description": "pathgraph rejected an input"},
+    409: {"model": ErrorResponse, "description": "well formed, but no certified plan exists"},
+    422: {"model": ErrorResponse, "description": "malformed body"},
+    500: {"model": ErrorResponse, "description": "internal error (a bug)"},
+}
 
 
 # ============================================================================ helpers
@@ -228,15 +248,23 @@ class BearerAuth:
         scheme, _, given = header.partition(b" ")
         owner = None
         if scheme.lower() == b"bearer" and given:
-            for k, token in enumerate(self.tokens):      # all compared: no early exit to time
+            for k, token in enumerate(self.tokens):  # all compared: no early exit to time
                 if hmac.compare_digest(given.strip(), token) and owner is None:
                     owner = k
         if owner is None:
             reason = "missing bearer token" if not header else "invalid bearer token"
             body = json.dumps({"detail": {"reason": f"{reason}: send Authorization: Bearer <token>"}}).encode()
-            await send({"type": "http.response.start", "status": 401,
-                        "headers": [(b"content-type", b"application/json"), (b"www-authenticate", b"Bearer"),
-                                    (b"content-length", str(len(body)).encode())]})
+            await send(
+                {
+                    "type": "http.response.start",
+                    "status": 401,
+                    "headers": [
+                        (b"content-type", b"application/json"),
+                        (b"www-authenticate", b"Bearer"),
+                        (b"content-length", str(len(body)).encode()),
+                    ],
+                }
+            )
             await send({"type": "http.response.body", "body": body})
             return
         scope.setdefault("state", {})["owner"] = owner
@@ -265,6 +293,7 @@ def read_tokens(token_file=None) -> list[str]:
 def is_loopback(host: str) -> bool:
     """True for localhost and loopback addresses (127.0.0.0/8, ::1)."""
     import ipaddress
+
     if host in ("localhost", "localhost.localdomain"):
         return True
     try:
@@ -287,8 +316,9 @@ def check_address(host: str, port: int) -> None:
         raise BindError(f"cannot serve on {host}:{port}: --host {host} is unknown ({exc.strerror})") from None
     except OSError as exc:
         if exc.errno == errno.EADDRINUSE:
-            raise BindError(f"cannot serve on {host}:{port}: the port is in use (another server?); "
-                            "choose another --port") from None
+            raise BindError(
+                f"cannot serve on {host}:{port}: the port is in use (another server?); choose another --port"
+            ) from None
         raise BindError(f"cannot serve on {host}:{port}: {exc.strerror or exc}") from None
     finally:
         sock.close()
@@ -302,14 +332,27 @@ class BodyLimit:
         self.app, self.limit = app, int(limit)
 
     def _reason(self, size: str) -> bytes:
-        return json.dumps({"detail": {"reason": f"request body of {size} bytes is over the bound MAX_BODY_BYTES "
-                                                f"= {self.limit:,} bytes"}}).encode()
+        return json.dumps(
+            {
+                "detail": {
+                    "reason": f"request body of {size} bytes is over the bound MAX_BODY_BYTES = {self.limit:,} bytes"
+                }
+            }
+        ).encode()
 
     async def _refuse(self, send, size: str) -> None:
         body = self._reason(size)
-        await send({"type": "http.response.start", "status": 413,
-                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
-                                (b"connection", b"close")]})
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 413,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(body)).encode()),
+                    (b"connection", b"close"),
+                ],
+            }
+        )
         await send({"type": "http.response.body", "body": body})
 
     async def __call__(self, scope, receive, send):
@@ -338,7 +381,7 @@ class BodyLimit:
             return message
 
         async def guarded_send(message):
-            if not state["refused"]:               # the 413 went out: what the app says after it is dropped
+            if not state["refused"]:  # the 413 went out: what the app says after it is dropped
                 await send(message)
 
         await self.app(scope, limited_receive, guarded_send)
@@ -352,26 +395,41 @@ class Metrics:
 
     def __init__(self, info: dict, pool: PlanningPool):
         from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info
+
         r = self.registry = CollectorRegistry()
-        self.requests = Counter("pathgraph_requests", "HTTP requests answered, by endpoint and status",
-                                ["endpoint", "status"], registry=r)
-        self.latency = Histogram("pathgraph_request_seconds", "wall time from request to answer, by endpoint",
-                                 ["endpoint"], registry=r,
-                                 buckets=(0.002, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30))
+        self.requests = Counter(
+            "pathgraph_requests", "HTTP requests answered, by endpoint and status", ["endpoint", "status"], registry=r
+        )
+        self.latency = Histogram(
+            "pathgraph_request_seconds",
+            "wall time from request to answer, by endpoint",
+            ["endpoint"],
+            registry=r,
+            buckets=(0.002, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30),
+        )
         Gauge("pathgraph_planning_busy", "planning processes computing a plan", registry=r).set_function(
-            lambda: pool.running)
+            lambda: pool.running
+        )
         Gauge("pathgraph_queue_depth", "admitted requests waiting for a planning process", registry=r).set_function(
-            lambda: pool.waiting)
-        Gauge("pathgraph_planning_threads", "size of the planning pool (processes, one plan at a time each)",
-              registry=r).set(pool.processes)
-        Gauge("pathgraph_planner_restarts", "planning processes restarted (died or overran a deadline)",
-              registry=r).set_function(lambda: pool.restarts)
+            lambda: pool.waiting
+        )
+        Gauge(
+            "pathgraph_planning_threads", "size of the planning pool (processes, one plan at a time each)", registry=r
+        ).set(pool.processes)
+        Gauge(
+            "pathgraph_planner_restarts", "planning processes restarted (died or overran a deadline)", registry=r
+        ).set_function(lambda: pool.restarts)
         Gauge("pathgraph_plans_stored", "plans kept for /retarget", registry=r).set_function(lambda: pool.plans)
         Gauge("pathgraph_plans_bytes", "memory of the plans kept (estimate)", registry=r).set_function(
-            lambda: pool.plan_bytes)
+            lambda: pool.plan_bytes
+        )
         Info("pathgraph_library", "the library served", registry=r).info(
-            {"digest": str(info.get("digest")), "robot": str(info.get("robot")),
-             "primitives": str(info.get("primitives"))})
+            {
+                "digest": str(info.get("digest")),
+                "robot": str(info.get("robot")),
+                "primitives": str(info.get("primitives")),
+            }
+        )
 
     def endpoint(self, path: str) -> str:
         return path if path in self.ENDPOINTS else "other"
@@ -402,13 +460,29 @@ class Observe:
             endpoint = self.metrics.endpoint(scope.get("path", ""))
             self.metrics.requests.labels(endpoint, str(code)).inc()
             self.metrics.latency.labels(endpoint).observe(seconds)
-            access.info(json.dumps({"method": scope.get("method"), "path": scope.get("path"), "status": code,
-                                    "seconds": round(seconds, 6), "outcome": _OUTCOMES.get(code, "error" if code >= 500
-                                                                                           else "refused")}))
+            access.info(
+                json.dumps(
+                    {
+                        "method": scope.get("method"),
+                        "path": scope.get("path"),
+                        "status": code,
+                        "seconds": round(seconds, 6),
+                        "outcome": _OUTCOMES.get(code, "error" if code >= 500 else "refused"),
+                    }
+                )
+            )
 
 
-_OUTCOMES = {200: "ok", 400: "bad input", 401: "unauthorised", 404: "unknown", 409: "no plan", 413: "too large",
-             422: "malformed", 503: "busy"}
+_OUTCOMES = {
+    200: "ok",
+    400: "bad input",
+    401: "unauthorised",
+    404: "unknown",
+    409: "no plan",
+    413: "too large",
+    422: "malformed",
+    503: "busy",
+}
 
 
 def _target(value):
@@ -430,8 +504,16 @@ def _validation_summary(errors) -> tuple[str, list[dict]]:
 
 
 # ============================================================================ the app
-def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=None, threads: int = 2,
-               queue: int = 8, max_plan_bytes: int = 256 * 1024 * 1024) -> FastAPI:
+def create_app(
+    library,
+    *,
+    max_plans: int = 256,
+    learn: bool = False,
+    tokens=None,
+    threads: int = 2,
+    queue: int = 8,
+    max_plan_bytes: int = 256 * 1024 * 1024,
+) -> FastAPI:
     """The FastAPI app serving ``library`` (the path of a library file, or a :class:`pathgraph.Library`
     opened from one: its file, robot and planner options are what the planning processes open).
 
@@ -451,9 +533,18 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
         path, robot, writable, options = library.path, library.robot, library.writable, library._planner_options
     else:
         raise InputError(f"create_app needs a pathgraph.Library (or a library path), got {type(library).__name__}")
-    info = library_info(path)            # once: it describes the library loaded, whatever the file becomes
-    pool = PlanningPool(path, robot, writable=writable, options=options, processes=threads, queue=queue,
-                        learn=learn, max_plans=max_plans, max_plan_bytes=max_plan_bytes)
+    info = library_info(path)  # once: it describes the library loaded, whatever the file becomes
+    pool = PlanningPool(
+        path,
+        robot,
+        writable=writable,
+        options=options,
+        processes=threads,
+        queue=queue,
+        learn=learn,
+        max_plans=max_plans,
+        max_plan_bytes=max_plan_bytes,
+    )
     loaded = pool.library_state["digest"]
     if info.get("digest") != loaded:
         info = {**info, "digest": loaded, "note": "the file changed since it was loaded"}
@@ -466,16 +557,20 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
         finally:
             await asyncio.get_running_loop().run_in_executor(None, pool.close)
 
-    app = FastAPI(title="pathgraph", version=__version__, lifespan=lifespan,
-                  description="Certified kinodynamic plans from a pathgraph primitive library "
-                              f"({info.get('robot')}, {info.get('primitives')} primitives).")
+    app = FastAPI(
+        title="pathgraph",
+        version=__version__,
+        lifespan=lifespan,
+        description="Certified kinodynamic plans from a pathgraph primitive library "
+        f"({info.get('robot')}, {info.get('primitives')} primitives).",
+    )
     app.state.library = library
     app.state.pool = pool
     app.state.metrics = metrics
     app.add_middleware(BodyLimit, limit=MAX_BODY_BYTES)
     if tokens:
-        app.add_middleware(BearerAuth, tokens=list(tokens))    # before the body: nothing is read before it
-    app.add_middleware(Observe, metrics=metrics)               # outermost: every answer counted and logged
+        app.add_middleware(BearerAuth, tokens=list(tokens))  # before the body: nothing is read before it
+    app.add_middleware(Observe, metrics=metrics)  # outermost: every answer counted and logged
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError):
@@ -489,7 +584,7 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
         return response
 
     @app.exception_handler(Exception)
-    async def _internal(request: Request, exc: Exception):          # a bug: still JSON
+    async def _internal(request: Request, exc: Exception):  # a bug: still JSON
         log.error("internal error on %s %s", request.method, request.url.path, exc_info=exc)
         return _error_response(500, f"internal error: {type(exc).__name__}: {exc}")
 
@@ -498,10 +593,13 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
         is busy and the queue is full; a request whose client hangs up while it waits leaves the queue."""
         job = pool.submit(kind, _owner(request), body, budget, worker)
         if job is None:
-            raise ServiceError(503, f"busy: all {pool.processes} planning processes and the queue of "
-                                    f"{pool.queue} are taken; retry later", headers={"Retry-After": "1"})
+            raise ServiceError(
+                503,
+                f"busy: all {pool.processes} planning processes and the queue of {pool.queue} are taken; retry later",
+                headers={"Retry-After": "1"},
+            )
         fut = asyncio.wrap_future(job.future)
-        give_up = job.arrived + 1.5 * budget + DEADLINE_GRACE + 10.0     # its process never came back
+        give_up = job.arrived + 1.5 * budget + DEADLINE_GRACE + 10.0  # its process never came back
         while True:
             done, _ = await asyncio.wait({fut}, timeout=0.05)
             if done:
@@ -511,12 +609,14 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
                 if await request.is_disconnected() and pool.cancel(job):
                     raise ServiceError(499, "the client hung up while its request waited")
                 if time.perf_counter() > give_up and pool.cancel(job):
-                    raise ServiceError(503, "no planning process took the request in time; retry later",
-                                       headers={"Retry-After": "1"})
+                    raise ServiceError(
+                        503, "no planning process took the request in time; retry later", headers={"Retry-After": "1"}
+                    )
 
     @app.get("/metrics", summary="Prometheus metrics (text format)")
     def metrics_endpoint():
         from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+
         return Response(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)
 
     @app.get("/health", response_model=HealthResponse, summary="Liveness and the library served")
@@ -529,26 +629,46 @@ def create_app(library, *, max_plans: int = 256, learn: bool = False, tokens=Non
         state = pool.library_state
         if state["digest"] == loaded:
             return json_response(info)
-        return json_response({**info, **(state.get("counts") or {}), "digest": state["digest"]})   # learned
+        return json_response({**info, **(state.get("counts") or {}), "digest": state["digest"]})  # learned
 
-    @app.post("/plan", response_model=None, summary="A certified plan from start to goal",
-              responses={200: {"model": PlanResponse, "description": "the plan (ROS JointTrajectory fields)"},
-                         **_ERRORS})
+    @app.post(
+        "/plan",
+        response_model=None,
+        summary="A certified plan from start to goal",
+        responses={200: {"model": PlanResponse, "description": "the plan (ROS JointTrajectory fields)"}, **_ERRORS},
+    )
     async def plan(body: PlanRequest, request: Request):
-        fields = {"start": _target(body.start), "goal": _target(body.goal), "scene": body.scene, "dt": body.dt,
-                  "profile": body.profile}
+        fields = {
+            "start": _target(body.start),
+            "goal": _target(body.goal),
+            "scene": body.scene,
+            "dt": body.dt,
+            "profile": body.profile,
+        }
         return await planned(request, "plan", fields, body.timeout)
 
-    @app.post("/retarget", response_model=None, summary="Continue a plan from its state at time t to a new goal",
-              responses={200: {"model": PlanResponse, "description": "the new plan; its time 0 is t of the old"},
-                         404: {"model": ErrorResponse, "description": "unknown (or evicted) plan_id"},
-                         **_ERRORS})
+    @app.post(
+        "/retarget",
+        response_model=None,
+        summary="Continue a plan from its state at time t to a new goal",
+        responses={
+            200: {"model": PlanResponse, "description": "the new plan; its time 0 is t of the old"},
+            404: {"model": ErrorResponse, "description": "unknown (or evicted) plan_id"},
+            **_ERRORS,
+        },
+    )
     async def retarget(body: RetargetRequest, request: Request):
         worker = pool.worker_of(body.plan_id)
         if worker is None:
             raise unknown_plan(body.plan_id, max_plans)
-        fields = {"plan_id": body.plan_id, "t": body.t, "goal": _target(body.goal), "scene": body.scene,
-                  "dt": body.dt, "profile": body.profile}
+        fields = {
+            "plan_id": body.plan_id,
+            "t": body.t,
+            "goal": _target(body.goal),
+            "scene": body.scene,
+            "dt": body.dt,
+            "profile": body.profile,
+        }
         return await planned(request, "retarget", fields, body.timeout, worker)
 
     return app
@@ -570,9 +690,18 @@ def app_from_env() -> FastAPI:
     return create_app(path, learn=os.environ.get(LEARN_ENV) == "1", tokens=tokens, threads=threads, queue=queue)
 
 
-def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int = 1,
-          log_level: str = "info", learn: bool = False, token_file=None, insecure: bool = False,
-          threads: int = 2, queue: int = 8) -> None:
+def serve(
+    library_path,
+    host: str = "127.0.0.1",
+    port: int = 8000,
+    workers: int = 1,
+    log_level: str = "info",
+    learn: bool = False,
+    token_file=None,
+    insecure: bool = False,
+    threads: int = 2,
+    queue: int = 8,
+) -> None:
     """Open the library at ``library_path`` and serve it with uvicorn until interrupted; ``learn``: open
     it for writing and add the paths of fallback answers to it (see :func:`create_app`).
 
@@ -596,22 +725,29 @@ def serve(library_path, host: str = "127.0.0.1", port: int = 8000, workers: int 
     tokens = read_tokens(token_file)
     if not tokens and not is_loopback(host):
         if not insecure:
-            raise InputError(f"refusing to serve on {host} without a token: anyone who reaches the port could "
-                             "command the arm (--token-file FILE or PATHGRAPH_TOKEN; --insecure to serve anyway)")
+            raise InputError(
+                f"refusing to serve on {host} without a token: anyone who reaches the port could "
+                "command the arm (--token-file FILE or PATHGRAPH_TOKEN; --insecure to serve anyway)"
+            )
         log.warning("serving on %s without authentication (--insecure): anyone who reaches the port may plan", host)
-    PlanningPool.check(threads, queue)                            # before the library is opened
+    PlanningPool.check(threads, queue)  # before the library is opened
     check_address(host, port)
     path = os.path.abspath(os.fspath(library_path))
     if workers == 1:
-        uvicorn.run(create_app(path, learn=learn, tokens=tokens, threads=threads, queue=queue), host=host,
-                    port=port, log_level=log_level)
+        uvicorn.run(
+            create_app(path, learn=learn, tokens=tokens, threads=threads, queue=queue),
+            host=host,
+            port=port,
+            log_level=log_level,
+        )
         return
-    if not library_info(path)["complete"]:       # fail here, not in every worker
+    if not library_info(path)["complete"]:  # fail here, not in every worker
         Library.open(path)
     os.environ[LIBRARY_ENV] = path
     os.environ[LEARN_ENV] = "1" if learn else "0"
     if token_file is not None:
         os.environ[TOKEN_FILE_ENV] = os.path.abspath(os.fspath(token_file))
     os.environ[POOL_ENV] = f"{threads},{queue}"
-    uvicorn.run("pathgraph.service:app_from_env", factory=True, host=host, port=port, workers=workers,
-                log_level=log_level)
+    uvicorn.run(
+        "pathgraph.service:app_from_env", factory=True, host=host, port=port, workers=workers, log_level=log_level
+    )

@@ -1,6 +1,7 @@
 """The phase plane of a path and its sets: admissible region (eq. 4), reach-avoid sets (Definition 1)
 and forward-reachable sets, as intervals of ṡ at the grid points.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -60,12 +61,12 @@ class PhasePlane:
     robot: Robot
     path: object
     s: np.ndarray
-    ds: np.ndarray                # grid steps Δ_i
+    ds: np.ndarray  # grid steps Δ_i
     dynamics: PathDynamics
     constraints: tuple[str, ...]
     margin: float
     discretization: str
-    x_adm_lo: np.ndarray          # admissible region X (eq. 4) as x = ṡ² ranges; lo > hi where empty
+    x_adm_lo: np.ndarray  # admissible region X (eq. 4) as x = ṡ² ranges; lo > hi where empty
     x_adm_hi: np.ndarray
     _rows: StageRows | None = field(default=None, repr=False)
 
@@ -73,9 +74,13 @@ class PhasePlane:
     def rows(self) -> StageRows:
         """The stage rows p u + r x <= w (derived from ``dynamics``; computed once, on first use)."""
         if self._rows is None:
-            object.__setattr__(self, "_rows", _stage_rows(self.robot, self.dynamics, self.constraints,
-                                                          self.margin, self.discretization, self.ds,
-                                                          (self.path,)))
+            object.__setattr__(
+                self,
+                "_rows",
+                _stage_rows(
+                    self.robot, self.dynamics, self.constraints, self.margin, self.discretization, self.ds, (self.path,)
+                ),
+            )
         return self._rows
 
     @property
@@ -100,7 +105,8 @@ class PhasePlane:
         if alo <= ahi and (tlo * tlo > ahi * (1 + 1e-12) + 1e-300 or thi * thi < alo * (1 - 1e-12)):
             raise InputError(
                 f"target ṡ in [{tlo:.6g}, {thi:.6g}] at s = {self.s[it]:g} lies outside the admissible speeds "
-                f"[{np.sqrt(max(alo, 0)):.6g}, {np.sqrt(ahi):.6g}] there")
+                f"[{np.sqrt(max(alo, 0)):.6g}, {np.sqrt(ahi):.6g}] there"
+            )
 
     def admissible(self) -> "SpeedSet":
         """The admissible region X (eq. 4) as a set of ṡ intervals."""
@@ -116,12 +122,12 @@ class PhasePlane:
         Klo = np.empty(it + 1)
         Khi = np.empty(it + 1)
         P, R, W = self.rows.P, self.rows.R, self.rows.W
-        empty_at = recursion.backward_one(P, R, W, self.x_adm_lo, self.x_adm_hi, self.ds, it,
-                                          xlo, xhi, Klo, Khi)
+        empty_at = recursion.backward_one(P, R, W, self.x_adm_lo, self.x_adm_hi, self.ds, it, xlo, xhi, Klo, Khi)
         return ReachAvoidSet._make(self, Klo, Khi, empty_at, (tlo, thi), float(self.s[it]))
 
-    def reachable_set(self, start=(0.0, 0.0), s_start: float = 0.0, s_end: float = 1.0,
-                      within: "SpeedSet | None" = None) -> "ReachableSet":
+    def reachable_set(
+        self, start=(0.0, 0.0), s_start: float = 0.0, s_end: float = 1.0, within: "SpeedSet | None" = None
+    ) -> "ReachableSet":
         """Forward-reachable set from ṡ in ``start`` at ``s_start``, inside ``within`` (default X)."""
         i0 = self.index(s_start, "s_start")
         it = self.index(s_end, "s_end")
@@ -142,12 +148,13 @@ class PhasePlane:
                 raise InputError(f"s_end = {s_end} lies beyond the set's end s = {within.s[-1]}")
         Llo = np.empty(self.s.size)
         Lhi = np.empty(self.s.size)
-        empty_at = recursion.forward_one(self.rows.P, self.rows.R, self.rows.W, Blo, Bhi, self.ds,
-                                         i0, it, lo * lo, hi * hi, Llo, Lhi)
+        empty_at = recursion.forward_one(
+            self.rows.P, self.rows.R, self.rows.W, Blo, Bhi, self.ds, i0, it, lo * lo, hi * hi, Llo, Lhi
+        )
         sl = slice(i0, it + 1)
         mask = np.ones(it + 1 - i0, bool)
         if empty_at >= 0:
-            mask[empty_at - i0:] = False
+            mask[empty_at - i0 :] = False
         xl = np.where(mask, Llo[sl], 0.0)
         xu = np.where(mask, Lhi[sl], 0.0)
         return ReachableSet(self, self.s[sl], xl, xu, mask, start=(lo, hi))
@@ -227,14 +234,22 @@ class ReachAvoidSet(SpeedSet):
     @classmethod
     def _make(cls, plane: PhasePlane, Klo, Khi, empty_at: int, target, s_target) -> "ReachAvoidSet":
         n = Klo.size
-        if empty_at < 0:          # the kernel wrote every entry
+        if empty_at < 0:  # the kernel wrote every entry
             return cls(plane, plane.s[:n], Klo, Khi, _all_true(n), target=target, s_target=s_target)
         mask = np.ones(n, bool)
         mask[: empty_at + 1] = False
         Klo[: empty_at + 1] = 0.0
         Khi[: empty_at + 1] = 0.0
-        return cls(plane, plane.s[:n], Klo, Khi, mask, target=target, s_target=s_target,
-                   reason=_empty_reason(plane, empty_at, target, s_target))
+        return cls(
+            plane,
+            plane.s[:n],
+            Klo,
+            Khi,
+            mask,
+            target=target,
+            s_target=s_target,
+            reason=_empty_reason(plane, empty_at, target, s_target),
+        )
 
     def reachable(self, start=(0.0, 0.0)) -> "ReachableSet":
         """States of R reachable from ṡ in ``start`` at s = 0 (condition iv of Theorem 1)."""
@@ -243,6 +258,7 @@ class ReachAvoidSet(SpeedSet):
     def profile(self, sd_start: float = 0.0, lam: float = 1.0, s_start: float = 0.0):
         """A velocity profile inside R from ṡ = ``sd_start`` (eq. 6; λ = 1 is time-optimal)."""
         from .profile import velocity_profile
+
         return velocity_profile(self, sd_start, lam=lam, s_start=s_start)
 
     def time_optimal(self, sd_start: float = 0.0, s_start: float = 0.0):
@@ -263,19 +279,25 @@ def _empty_reason(plane: PhasePlane, i: int, target, s_target: float) -> str:
         g = plane.dynamics.g[i]
         lower, upper = plane.robot.scaled_torque_bounds(plane.margin)
         M = plane.dynamics.M[i]
-        outside = (g > upper) | (g < lower)        # at rest τ = g: gravity alone breaks a bound
+        outside = (g > upper) | (g < lower)  # at rest τ = g: gravity alone breaks a bound
         over = np.flatnonzero(outside & (np.abs(M) <= 1e-9 * max(1.0, float(np.abs(M).max()))))
         if over.size == 0:
             over = np.flatnonzero(outside)
         if over.size:
             excess = np.maximum(g - upper, lower - g)
             j = int(over[np.argmax(excess[over] / (upper[over] - lower[over]))])
-            return (f"the limits admit no motion at s = {s:.4g}: torque limits cannot hold the arm against "
-                    f"gravity ({plane.robot.joint_names[j]} needs {_need_text(g[j], lower[j], upper[j])})")
-        return (f"the limits admit no motion at s = {s:.4g}: no path acceleration satisfies all "
-                f"{', '.join(plane.constraints)} limits there at any speed")
-    return (f"no state at s = {s:.4g} can reach ṡ in [{target[0]:.4g}, {target[1]:.4g}] at s = {s_target:g} "
-            f"within the {', '.join(plane.constraints)} limits")
+            return (
+                f"the limits admit no motion at s = {s:.4g}: torque limits cannot hold the arm against "
+                f"gravity ({plane.robot.joint_names[j]} needs {_need_text(g[j], lower[j], upper[j])})"
+            )
+        return (
+            f"the limits admit no motion at s = {s:.4g}: no path acceleration satisfies all "
+            f"{', '.join(plane.constraints)} limits there at any speed"
+        )
+    return (
+        f"no state at s = {s:.4g} can reach ṡ in [{target[0]:.4g}, {target[1]:.4g}] at s = {s_target:g} "
+        f"within the {', '.join(plane.constraints)} limits"
+    )
 
 
 def _need_text(g: float, lower: float, upper: float) -> str:
@@ -287,10 +309,10 @@ def _need_text(g: float, lower: float, upper: float) -> str:
 
 
 # ----------------------------------------------------------------------------- construction
-_CHUNK = 64     # paths per batch chunk: the row arrays stay a few MB and are reused, not paged in anew
+_CHUNK = 64  # paths per batch chunk: the row arrays stay a few MB and are reused, not paged in anew
 
 
-_LEFT = 1e-9            # s step to the left limit at a joint of a piecewise path (q'' jumps there)
+_LEFT = 1e-9  # s step to the left limit at a joint of a piecewise path (q'' jumps there)
 
 
 def _joints_on_grid(path, s: np.ndarray) -> np.ndarray:
@@ -308,10 +330,11 @@ def _left_rows(robot, paths, s, rows: StageRows, names, margin) -> StageRows | N
     """``rows`` with the rows at the joints of piecewise paths recomputed from the left (the piece that
     ends there), for the far ends of the stages that end there; None where no path has a joint on the grid."""
     from .dynamics import projected_coefficients
+
     hits = [_joints_on_grid(p, s) for p in paths]
     if not any(h.size for h in hits):
         return None
-    one = rows.P.ndim == 2                   # one path's rows (N+1, m), else stacked (B, N+1, m)
+    one = rows.P.ndim == 2  # one path's rows (N+1, m), else stacked (B, N+1, m)
     P, R, W = ((a[None] if one else a).copy() for a in (rows.P, rows.R, rows.W))
     for k, h in enumerate(hits):
         if not h.size:
@@ -359,8 +382,11 @@ def _chunk_planes(robot, paths, s, names, margin, discretization, keep_rows: boo
     """Planes of one chunk of paths, and the chunk's stacked rows (B, N+1, m) for the batch kernels."""
     dyn = stacked_dynamics(robot, paths, s)
     moving = np.any(dyn.dq != 0.0, axis=(1, 2))
-    finite = np.isfinite(dyn.q).all(axis=(1, 2)) & np.isfinite(dyn.dq).all(axis=(1, 2)) \
+    finite = (
+        np.isfinite(dyn.q).all(axis=(1, 2))
+        & np.isfinite(dyn.dq).all(axis=(1, 2))
         & np.isfinite(dyn.ddq).all(axis=(1, 2))
+    )
     for k in np.flatnonzero(~(moving & finite)):
         what = "has non-finite values" if not finite[k] else "does not move (q'(s) = 0 on the whole grid)"
         raise InputError(f"path {paths[k]!r} {what} on the grid")
@@ -375,26 +401,40 @@ def _chunk_planes(robot, paths, s, names, margin, discretization, keep_rows: boo
     planes = []
     for k, p in enumerate(paths):
         own = StageRows(rows.P[k], rows.R[k], rows.W[k], rows.xcap[k]) if keep_rows else None
-        planes.append(PhasePlane(robot, p, s, ds, dyn.path(k), names, margin, discretization,
-                                 lo[k], hi[k], own))
+        planes.append(PhasePlane(robot, p, s, ds, dyn.path(k), names, margin, discretization, lo[k], hi[k], own))
     return planes, rows
 
 
-def phase_plane(robot: Robot, path, n_grid: int = 200, constraints=None, margin: float = 0.0,
-                grid=None, s_target: float = 1.0, discretization: str = "collocation") -> PhasePlane:
+def phase_plane(
+    robot: Robot,
+    path,
+    n_grid: int = 200,
+    constraints=None,
+    margin: float = 0.0,
+    grid=None,
+    s_target: float = 1.0,
+    discretization: str = "collocation",
+) -> PhasePlane:
     """The phase plane of ``path`` for ``robot`` on ``grid`` (default: ``n_grid`` equal steps).
 
     ``discretization="collocation"`` checks the limits at the grid points (toppra's default);
     ``"interpolation"`` also checks each stage's constant s̈ at the stage's far end, which cuts the
     overshoot between grid points from first to second order in the step.
     """
-    paths, names, margin, s = _arguments(robot, [path], n_grid, constraints, margin, grid, s_target,
-                                         discretization)
+    paths, names, margin, s = _arguments(robot, [path], n_grid, constraints, margin, grid, s_target, discretization)
     return _chunk_planes(robot, paths, s, names, margin, discretization, keep_rows=True)[0][0]
 
 
-def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margin: float = 0.0,
-                 grid=None, s_target: float = 1.0, discretization: str = "collocation") -> list[PhasePlane]:
+def phase_planes(
+    robot: Robot,
+    paths,
+    n_grid: int = 200,
+    constraints=None,
+    margin: float = 0.0,
+    grid=None,
+    s_target: float = 1.0,
+    discretization: str = "collocation",
+) -> list[PhasePlane]:
     """Phase planes of many paths on one grid (batched rnea, parallel kernels; rows derived on use)."""
     out = []
     for planes, _ in plane_chunks(robot, paths, n_grid, constraints, margin, grid, s_target, discretization):
@@ -402,13 +442,21 @@ def phase_planes(robot: Robot, paths, n_grid: int = 200, constraints=None, margi
     return out
 
 
-def plane_chunks(robot: Robot, paths, n_grid: int = 200, constraints=None, margin: float = 0.0, grid=None,
-                 s_target: float = 1.0, discretization: str = "collocation", chunk: int = _CHUNK):
+def plane_chunks(
+    robot: Robot,
+    paths,
+    n_grid: int = 200,
+    constraints=None,
+    margin: float = 0.0,
+    grid=None,
+    s_target: float = 1.0,
+    discretization: str = "collocation",
+    chunk: int = _CHUNK,
+):
     """Yield (planes, stacked rows) for consecutive chunks of ``paths``: the batch kernels' input."""
-    paths, names, margin, s = _arguments(robot, paths, n_grid, constraints, margin, grid, s_target,
-                                         discretization)
+    paths, names, margin, s = _arguments(robot, paths, n_grid, constraints, margin, grid, s_target, discretization)
     for c in range(0, len(paths), chunk):
-        yield _chunk_planes(robot, paths[c:c + chunk], s, names, margin, discretization, keep_rows=False)
+        yield _chunk_planes(robot, paths[c : c + chunk], s, names, margin, discretization, keep_rows=False)
 
 
 def backward_batch(planes: list[PhasePlane], rows: StageRows, target, s_target: float = 1.0) -> list["ReachAvoidSet"]:
@@ -423,16 +471,24 @@ def backward_batch(planes: list[PhasePlane], rows: StageRows, target, s_target: 
     Klo = np.empty((B, it + 1))
     Khi = np.empty((B, it + 1))
     empty_at = np.empty(B, np.int64)
-    recursion.backward_many(rows.P, rows.R, rows.W, alo, ahi, planes[0].ds, it, tlo * tlo, thi * thi,
-                            Klo, Khi, empty_at)
+    recursion.backward_many(
+        rows.P, rows.R, rows.W, alo, ahi, planes[0].ds, it, tlo * tlo, thi * thi, Klo, Khi, empty_at
+    )
     s_it = float(planes[0].s[it])
-    return [ReachAvoidSet._make(pl, Klo[b], Khi[b], int(empty_at[b]), (tlo, thi), s_it)
-            for b, pl in enumerate(planes)]
+    return [ReachAvoidSet._make(pl, Klo[b], Khi[b], int(empty_at[b]), (tlo, thi), s_it) for b, pl in enumerate(planes)]
 
 
-def reach_avoid_set(robot: Robot, path, target=(0.0, 0.0), n_grid: int = 200, s_target: float = 1.0,
-                    constraints=None, margin: float = 0.0, grid=None,
-                    discretization: str = "collocation") -> ReachAvoidSet:
+def reach_avoid_set(
+    robot: Robot,
+    path,
+    target=(0.0, 0.0),
+    n_grid: int = 200,
+    s_target: float = 1.0,
+    constraints=None,
+    margin: float = 0.0,
+    grid=None,
+    discretization: str = "collocation",
+) -> ReachAvoidSet:
     """The maximal reach-avoid set R(X_T), X_T = {s = s_target, ṡ in target} (Definition 1, eq. 8).
 
     ``constraints`` selects from ``"torque", "velocity", "acceleration", "energy", "ee_speed"`` (default:
@@ -443,9 +499,17 @@ def reach_avoid_set(robot: Robot, path, target=(0.0, 0.0), n_grid: int = 200, s_
     return plane.reach_avoid_set(target, s_target)
 
 
-def reach_avoid_sets(robot: Robot, paths, target=(0.0, 0.0), n_grid: int = 200, s_target: float = 1.0,
-                     constraints=None, margin: float = 0.0, grid=None,
-                     discretization: str = "collocation") -> list[ReachAvoidSet]:
+def reach_avoid_sets(
+    robot: Robot,
+    paths,
+    target=(0.0, 0.0),
+    n_grid: int = 200,
+    s_target: float = 1.0,
+    constraints=None,
+    margin: float = 0.0,
+    grid=None,
+    discretization: str = "collocation",
+) -> list[ReachAvoidSet]:
     """``reach_avoid_set`` for many paths at once (batched dynamics, parallel recursion)."""
     speed_interval(target, "target")
     out: list[ReachAvoidSet] = []
@@ -454,8 +518,16 @@ def reach_avoid_sets(robot: Robot, paths, target=(0.0, 0.0), n_grid: int = 200, 
     return out
 
 
-def forward_reachable_set(robot: Robot, path, start=(0.0, 0.0), n_grid: int = 200, constraints=None,
-                          margin: float = 0.0, grid=None, discretization: str = "collocation") -> ReachableSet:
+def forward_reachable_set(
+    robot: Robot,
+    path,
+    start=(0.0, 0.0),
+    n_grid: int = 200,
+    constraints=None,
+    margin: float = 0.0,
+    grid=None,
+    discretization: str = "collocation",
+) -> ReachableSet:
     """States reachable from ṡ in ``start`` at s = 0 within the admissible region (forward recursion)."""
     plane = phase_plane(robot, path, n_grid, constraints, margin, grid, discretization=discretization)
     return plane.reachable_set(start)

@@ -3,6 +3,7 @@
 Independent of the set arithmetic: the robot's joint state is integrated from the torques a feedback law
 commands, and the path state (s, ṡ) is re-estimated from (q, q̇) by projection onto the path.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -19,13 +20,13 @@ class SimulationResult:
     t: np.ndarray
     q: np.ndarray
     dq: np.ndarray
-    tau: np.ndarray          # commanded torques: feedforward + joint PD correction
-    tau_ff: np.ndarray       # M(s) u + C(s) ṡ² + g(s) at the estimated path state: what the feedback asks for
+    tau: np.ndarray  # commanded torques: feedforward + joint PD correction
+    tau_ff: np.ndarray  # M(s) u + C(s) ṡ² + g(s) at the estimated path state: what the feedback asks for
     s: np.ndarray
     sd: np.ndarray
     x_cap_ratio: np.ndarray  # ṡ² / (cap on ṡ² from velocity, energy, speed limits) at each sample
-    inadmissible: int        # samples where no u satisfied the stage rows (D > A): limits were broken
-    outcome: str             # "reached_end", "stopped" (ṡ <= 0 before s_end), "timeout"
+    inadmissible: int  # samples where no u satisfied the stage rows (D > A): limits were broken
+    outcome: str  # "reached_end", "stopped" (ṡ <= 0 before s_end), "timeout"
 
     @property
     def final(self) -> tuple[float, float]:
@@ -55,8 +56,20 @@ def _project(path, q: np.ndarray, s: float, iterations: int = 3) -> float:
     return s
 
 
-def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, dt: float = 5e-4,
-             t_max: float = 30.0, kp: float = 400.0, kd: float = 40.0, q0=None, v0=None) -> SimulationResult:
+def simulate(
+    plane,
+    law,
+    s0: float,
+    sd0: float,
+    *,
+    s_end: float | None = None,
+    dt: float = 5e-4,
+    t_max: float = 30.0,
+    kp: float = 400.0,
+    kd: float = 40.0,
+    q0=None,
+    v0=None,
+) -> SimulationResult:
     """Integrate the robot from q = path(s0), q̇ = path'(s0) ṡ0 (or from ``q0``, ``v0``) under ``law``
     until s reaches ``s_end``.
 
@@ -79,7 +92,7 @@ def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, d
         rows = stage_at(plane, s, q0, d1, d2)
         D, A = u_bounds(rows.P[0], rows.R[0], rows.W[0], x)
         bad = D > A
-        lo, hi = (A, D) if bad else (D, A)   # inadmissible: stay between the crossed bounds
+        lo, hi = (A, D) if bad else (D, A)  # inadmissible: stay between the crossed bounds
         u = float(np.clip(law(s, sd, D, A), lo, hi)) if np.isfinite(lo) or np.isfinite(hi) else 0.0
         ff = d1 * u + d2 * sd * sd
         acc = ff + kp * (q0 - q) + kd * (d1 * sd - v)
@@ -100,7 +113,12 @@ def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, d
         tau, s, sd, cap, bad, ff = control(q, v)
         ffs.append(pin.rnea(model, data, *ff))
         bad_count += int(bad)
-        ts.append(t); qs.append(q.copy()); vs.append(v.copy()); taus.append(tau); ss.append(s); sds.append(sd)
+        ts.append(t)
+        qs.append(q.copy())
+        vs.append(v.copy())
+        taus.append(tau)
+        ss.append(s)
+        sds.append(sd)
         caps.append(cap)
         if s >= s_end - 1e-9:
             outcome = "reached_end"
@@ -115,8 +133,18 @@ def simulate(plane, law, s0: float, sd0: float, *, s_end: float | None = None, d
         q = q + dt / 6.0 * (k1q + 2 * k2q + 2 * k3q + k4q)
         v = v + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
         t += dt
-    return SimulationResult(np.array(ts), np.array(qs), np.array(vs), np.array(taus), np.array(ffs), np.array(ss),
-                            np.array(sds), np.array(caps), bad_count, outcome)
+    return SimulationResult(
+        np.array(ts),
+        np.array(qs),
+        np.array(vs),
+        np.array(taus),
+        np.array(ffs),
+        np.array(ss),
+        np.array(sds),
+        np.array(caps),
+        bad_count,
+        outcome,
+    )
 
 
 def simulate_switched(plane_a, law_a, switch, plane_b, law_b, s0: float, sd0: float, **options):

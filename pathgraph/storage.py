@@ -11,6 +11,7 @@ Primitives of kind ``"learned"`` are added to a complete library by :meth:`Libra
 (planners/experience.py: paths of certified fallback answers), with their segments and switches, in one
 transaction; readers that load inside :meth:`LibraryFile.snapshot` see a library before or after it.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -94,15 +95,19 @@ class LibraryFile:
         if exists:
             stored = _peek_params(path)
             diff = None if stored is None else _param_diff(stored, params)
-            if diff:                                        # refused without opening it to write
-                raise StorageError(f"{path} was built with other parameters ({', '.join(diff)} differ); "
-                                   "choose another --out or the same parameters to resume")
+            if diff:  # refused without opening it to write
+                raise StorageError(
+                    f"{path} was built with other parameters ({', '.join(diff)} differ); "
+                    "choose another --out or the same parameters to resume"
+                )
             lib = cls.open(path, require_complete=False)
             diff = _param_diff(lib.meta("params"), params)
             if diff:
                 lib.close()
-                raise StorageError(f"{path} was built with other parameters ({', '.join(diff)} differ); "
-                                   "choose another --out or the same parameters to resume")
+                raise StorageError(
+                    f"{path} was built with other parameters ({', '.join(diff)} differ); "
+                    "choose another --out or the same parameters to resume"
+                )
             return lib, True
         # the file appears complete with its schema and parameters, or not at all: written aside, renamed
         with atomic_path(path, suffix=".creating") as tmp:
@@ -110,16 +115,22 @@ class LibraryFile:
             try:
                 conn.executescript(_SCHEMA)
                 with conn:
-                    for k, v in (("format", "pathgraph-library"), ("schema_version", SCHEMA_VERSION),
-                                 ("params", params), ("complete", False), ("stages", {})):
+                    for k, v in (
+                        ("format", "pathgraph-library"),
+                        ("schema_version", SCHEMA_VERSION),
+                        ("params", params),
+                        ("complete", False),
+                        ("stages", {}),
+                    ):
                         conn.execute("INSERT INTO meta VALUES (?, ?)", (k, json.dumps(v, sort_keys=True)))
             finally:
                 conn.close()
         return cls(path, _connect(path)), False
 
     @classmethod
-    def open(cls, path: str, require_complete: bool = True, robot_identity: str | None = None,
-             check: bool = True) -> "LibraryFile":
+    def open(
+        cls, path: str, require_complete: bool = True, robot_identity: str | None = None, check: bool = True
+    ) -> "LibraryFile":
         """Open an existing library, checking that it is one, of this schema, intact (and complete);
         ``check=False`` skips the integrity scan (a file checked when it was loaded, opened again to write)."""
         path = os.fspath(path)
@@ -151,8 +162,7 @@ class LibraryFile:
         built_for = lib.meta("params").get("robot_identity")
         if robot_identity is not None and built_for != robot_identity:
             conn.close()
-            raise StorageError(f"{path} was built for another robot (identity {built_for}, "
-                               f"expected {robot_identity})")
+            raise StorageError(f"{path} was built for another robot (identity {built_for}, expected {robot_identity})")
         return lib
 
     def close(self) -> None:
@@ -216,8 +226,13 @@ class LibraryFile:
         """sha256 of the content in key order: the same for the same library however it was written."""
         h = hashlib.sha256()
         h.update(json.dumps(self.meta("params"), sort_keys=True).encode())
-        for table, key in (("vertices", "id"), ("edges", "id"), ("primitives", "id"), ("segments", "primitive, s0"),
-                           ("switches", "a, b, s_a, s_b")):
+        for table, key in (
+            ("vertices", "id"),
+            ("edges", "id"),
+            ("primitives", "id"),
+            ("segments", "primitive, s0"),
+            ("switches", "a, b, s_a, s_b"),
+        ):
             for row in self.conn.execute(f"SELECT * FROM {table} ORDER BY {key}"):
                 for v in row:
                     h.update(repr(v).encode() if not isinstance(v, bytes) else v)
@@ -226,15 +241,18 @@ class LibraryFile:
 
     def counts(self) -> dict:
         c = self.conn
-        at_speed, stop = c.execute("SELECT COALESCE(SUM(at_speed), 0), COUNT(*) - COALESCE(SUM(at_speed), 0) "
-                                   "FROM switches").fetchone()
-        return {"vertices": c.execute("SELECT COUNT(*) FROM vertices").fetchone()[0],
-                "primitives": c.execute("SELECT COUNT(*) FROM primitives").fetchone()[0],
-                "segments": c.execute("SELECT COUNT(*) FROM segments").fetchone()[0],
-                "user_primitives": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'user'").fetchone()[0],
-                "chains": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'chain'").fetchone()[0],
-                "learned": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'learned'").fetchone()[0],
-                "switches": {"at_speed": int(at_speed), "stop_only": int(stop)}}
+        at_speed, stop = c.execute(
+            "SELECT COALESCE(SUM(at_speed), 0), COUNT(*) - COALESCE(SUM(at_speed), 0) FROM switches"
+        ).fetchone()
+        return {
+            "vertices": c.execute("SELECT COUNT(*) FROM vertices").fetchone()[0],
+            "primitives": c.execute("SELECT COUNT(*) FROM primitives").fetchone()[0],
+            "segments": c.execute("SELECT COUNT(*) FROM segments").fetchone()[0],
+            "user_primitives": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'user'").fetchone()[0],
+            "chains": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'chain'").fetchone()[0],
+            "learned": c.execute("SELECT COUNT(*) FROM primitives WHERE kind = 'learned'").fetchone()[0],
+            "switches": {"at_speed": int(at_speed), "stop_only": int(stop)},
+        }
 
     # ------------------------------------------------------------------ learning
     def add_learned(self, primitives, segments, switches, expect: dict | None = None) -> str:
@@ -249,11 +267,13 @@ class LibraryFile:
         conn = self.conn
         if conn.in_transaction:
             conn.commit()
-        conn.execute("BEGIN IMMEDIATE")              # the write lock first: counts and ids stay ours
+        conn.execute("BEGIN IMMEDIATE")  # the write lock first: counts and ids stay ours
         try:
             if expect is not None:
-                have = {t: conn.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0]
-                        for t in ("primitives", "segments", "switches")}
+                have = {
+                    t: conn.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0]
+                    for t in ("primitives", "segments", "switches")
+                }
                 if any(have[k] != expect[k] for k in have):
                     raise LibraryChanged(f"{self.path} changed since it was loaded ({have} != {expect}): reload it")
             n = conn.execute("SELECT COALESCE(MAX(id) + 1, 0) FROM primitives").fetchone()[0]
@@ -273,17 +293,35 @@ class LibraryFile:
 
 def segment_row(pid: int, d) -> tuple:
     """The ``segments`` row of one SegmentData of primitive ``pid``."""
-    return (int(pid), float(d.s[0]), float(d.s[-1]), blob(d.s), blob(d.x_rest_lo), blob(d.x_rest_hi),
-            blob(d.x_any_lo), blob(d.x_any_hi), blob(d.x0), blob(d.L), blob(d.U), int(d.empty))
+    return (
+        int(pid),
+        float(d.s[0]),
+        float(d.s[-1]),
+        blob(d.s),
+        blob(d.x_rest_lo),
+        blob(d.x_rest_hi),
+        blob(d.x_any_lo),
+        blob(d.x_any_hi),
+        blob(d.x0),
+        blob(d.L),
+        blob(d.U),
+        int(d.empty),
+    )
 
 
 def learned_rows(primitives, segments, switches) -> tuple[list, list, list]:
     """The rows :meth:`LibraryFile.add_learned` writes (primitives, segments, switches), in key order."""
-    prim_rows = [(int(pid), "learned", None, None, None, json.dumps(path_to_dict(p), sort_keys=True).encode())
-                 for pid, p in sorted(primitives, key=lambda x: x[0])]
+    prim_rows = [
+        (int(pid), "learned", None, None, None, json.dumps(path_to_dict(p), sort_keys=True).encode())
+        for pid, p in sorted(primitives, key=lambda x: x[0])
+    ]
     seg_rows = sorted((segment_row(pid, d) for pid, parts in segments.items() for d in parts), key=lambda r: r[:2])
-    sw_rows = sorted({(int(a), int(b), float(s_a), float(s_b)): (None if r is None else float(r))
-                      for a, b, s_a, s_b, r in switches}.items())
+    sw_rows = sorted(
+        {
+            (int(a), int(b), float(s_a), float(s_b)): (None if r is None else float(r))
+            for a, b, s_a, s_b, r in switches
+        }.items()
+    )
     return prim_rows, seg_rows, [(*k, r, int(r is not None)) for k, r in sw_rows]
 
 
@@ -323,8 +361,16 @@ def _connect(path: str) -> sqlite3.Connection:
 
 
 #: Robot limits a library stores since issue 12 (Robot.limit_params); a file from before has none of them.
-_LIMIT_KEYS = ("torque_bounds", "acceleration_limit", "jerk_limit", "position_lower", "position_upper",
-               "energy_limit", "ee_speed_limit", "ee_frame")
+_LIMIT_KEYS = (
+    "torque_bounds",
+    "acceleration_limit",
+    "jerk_limit",
+    "position_lower",
+    "position_upper",
+    "energy_limit",
+    "ee_speed_limit",
+    "ee_frame",
+)
 
 
 def _param_diff(stored: dict, params: dict) -> list[str]:

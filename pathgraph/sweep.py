@@ -28,6 +28,7 @@ convex, so the whole voxel does). Then a primitive is
 
 A lookup is a gather over voxel-major CSR arrays: O(obstacle voxels + their entries).
 """
+
 from __future__ import annotations
 
 import json
@@ -42,26 +43,35 @@ from numba import njit
 from .errors import InputError
 from .path import HermitePath, LinearPath, PiecewisePath, PolynomialPath, SplinePath, SubPath
 
-__all__ = ["FREE", "BLOCKED", "UNCERTAIN", "SweepParams", "SweepIndex", "RobotCover", "sweep_rows",
-           "build_index", "SWEEP_VERSION"]
+__all__ = [
+    "FREE",
+    "BLOCKED",
+    "UNCERTAIN",
+    "SweepParams",
+    "SweepIndex",
+    "RobotCover",
+    "sweep_rows",
+    "build_index",
+    "SWEEP_VERSION",
+]
 
 FREE, BLOCKED, UNCERTAIN = 1, 0, -1
 #: Stored with the index: an index of another version is not used (rebuilt).
 SWEEP_VERSION = 2
-_COVERED, _BASE_VALID = 1, 2             # row flags
-_EPS_S = 1e-7                            # q'' read this far (relative) inside an interval's ends
+_COVERED, _BASE_VALID = 1, 2  # row flags
+_EPS_S = 1e-7  # q'' read this far (relative) inside an interval's ends
 
 
 @dataclass(frozen=True)
 class SweepParams:
     """How the index is built (stored with it)."""
 
-    voxel: float = 0.05          # outer voxel edge (m)
-    inner_voxel: float = 0.02    # inner voxel edge (m)
-    stride: int = 1              # every stride-th dense-check sample (plus cubic breaks)
-    spheres: int = 3             # balls per mesh geometry
-    points: int = 8              # surface points per geometry (inner occupancy)
-    margin: float = 1e-3         # m: outer inflation, inner shrink (rounding, touching contacts)
+    voxel: float = 0.05  # outer voxel edge (m)
+    inner_voxel: float = 0.02  # inner voxel edge (m)
+    stride: int = 1  # every stride-th dense-check sample (plus cubic breaks)
+    spheres: int = 3  # balls per mesh geometry
+    points: int = 8  # surface points per geometry (inner occupancy)
+    margin: float = 1e-3  # m: outer inflation, inner shrink (rounding, touching contacts)
     version: int = SWEEP_VERSION
 
     def __post_init__(self):
@@ -80,6 +90,7 @@ def _geometry_cover(geo, n_spheres: int, n_points: int):
     """(ball centres (k, 3), radii (k,), surface points (m, 3)) of one coal geometry in its own frame; the
     balls cover the geometry (every triangle of a mesh lies in one ball), the points lie on its surface."""
     import coal
+
     if hasattr(geo, "num_tris") and hasattr(geo, "vertices"):
         V = np.asarray(geo.vertices(), dtype=float).reshape(-1, 3)
         T = np.array([[geo.tri_indices(i)[k] for k in range(3)] for i in range(geo.num_tris)], dtype=np.int64)
@@ -114,7 +125,7 @@ def _geometry_cover(geo, n_spheres: int, n_points: int):
     if isinstance(geo, coal.Cylinder):
         r, hl = float(geo.radius), float(geo.halfLength)
         return np.zeros((1, 3)), np.array([math.hypot(r, hl)]), np.array([[r, 0, hl], [-r, 0, -hl]])
-    geo.computeLocalAABB()                   # anything else: a ball around its local AABB, no inner points
+    geo.computeLocalAABB()  # anything else: a ball around its local AABB, no inner points
     lo, hi = np.asarray(geo.aabb_local.min_), np.asarray(geo.aabb_local.max_)
     return (0.5 * (lo + hi))[None], np.array([0.5 * np.linalg.norm(hi - lo)]), np.zeros((0, 3))
 
@@ -129,8 +140,10 @@ class RobotCover:
         self.data = model.createData()
         nq = model.nq
         prismatic = [i for i in range(1, model.njoints) if "JointModelP" in model.joints[i].shortname()]
-        reach = sum(max(abs(robot.position_lower[model.joints[i].idx_q]), abs(robot.position_upper[model.joints[i].idx_q]))
-                    for i in prismatic)
+        reach = sum(
+            max(abs(robot.position_lower[model.joints[i].idx_q]), abs(robot.position_upper[model.joints[i].idx_q]))
+            for i in prismatic
+        )
         centres, radii, joints, coeff, pts, pt_joints, far = [], [], [], [], [], [], []
         for g in gm.geometryObjects:
             c, r, p = _geometry_cover(g.geometry, params.spheres, params.points)
@@ -141,12 +154,12 @@ class RobotCover:
             for ck, rk in zip(c, r):
                 row = np.zeros(nq)
                 length, m = float(np.linalg.norm(ck)), j
-                while m > 0:                  # joint m moves the point by at most its distance to m's origin
+                while m > 0:  # joint m moves the point by at most its distance to m's origin
                     iq = model.joints[m].idx_q
                     row[iq] = 1.0 if m in prismatic else length + reach
                     length += float(np.linalg.norm(model.jointPlacements[m].translation))
                     m = model.parents[m]
-                far.append(length + rk)       # the chain's length from the base origin, plus the radius
+                far.append(length + rk)  # the chain's length from the base origin, plus the radius
                 centres.append(ck)
                 radii.append(rk)
                 joints.append(j)
@@ -205,7 +218,7 @@ def cubic_breaks(path) -> np.ndarray | None:
 
 
 # ----------------------------------------------------------------------------------------- rasterising
-_WARM = False                 # SweepIndex.warm ran in this process (the kernels are compiled)
+_WARM = False  # SweepIndex.warm ran in this process (the kernels are compiled)
 
 
 @njit(cache=True)
@@ -271,7 +284,7 @@ class Grid:
 
 
 def _grids(cover: RobotCover, params: SweepParams) -> tuple[Grid, Grid]:
-    half = cover.reach + 0.25                     # room for the motion bounds of coarse steps
+    half = cover.reach + 0.25  # room for the motion bounds of coarse steps
     out = []
     for h in (params.voxel, params.inner_voxel):
         n = int(math.ceil(2 * half / h))
@@ -284,6 +297,7 @@ class _Sweeper:
 
     def __init__(self, robot, params: SweepParams, resolution: float, backend: str = "coal"):
         from .collision import make_checker
+
         self.params = params
         self.resolution = float(resolution)
         self.cover = RobotCover(robot, params)
@@ -297,7 +311,7 @@ class _Sweeper:
         cov, p = self.cover, self.params
         s_dense = self.checker.path_samples(path, self.resolution)
         flags = _BASE_VALID if self.checker.path_valid(path, self.resolution) else 0
-        s_in = s_dense[::p.stride]
+        s_in = s_dense[:: p.stride]
         breaks = cubic_breaks(path)
         s_out = np.union1d(np.union1d(s_in, s_dense[-1:]), breaks if breaks is not None else np.zeros(0))
         Q = np.asarray(path(s_out), dtype=float)
@@ -317,8 +331,15 @@ class _Sweeper:
             else:
                 rad = np.broadcast_to(cov.radii + p.margin, C.shape[:2])
             g = self.outer
-            n = _raster(np.ascontiguousarray(C.reshape(-1, 3)), np.ascontiguousarray(rad.reshape(-1)),
-                        np.asarray(g.origin, dtype=float), g.voxel, *g.shape, self._mark, self._out)
+            n = _raster(
+                np.ascontiguousarray(C.reshape(-1, 3)),
+                np.ascontiguousarray(rad.reshape(-1)),
+                np.asarray(g.origin, dtype=float),
+                g.voxel,
+                *g.shape,
+                self._mark,
+                self._out,
+            )
             if n >= 0:
                 outer = np.sort(self._out[:n]).astype(np.int32)
                 flags |= _COVERED
@@ -343,9 +364,14 @@ def index_meta(robot, params: SweepParams, resolution: float) -> dict:
     """What the file stores beside the rows: parameters, grids, robot identity, resolution."""
     cover = RobotCover(robot, params)
     outer, inner = _grids(cover, params)
-    meta = {"params": asdict(params), "resolution": float(resolution), "robot_identity": robot.identity(),
-            "outer": asdict(outer), "inner": asdict(inner)}
-    return json.loads(json.dumps(meta, sort_keys=True))          # as stored (lists, not tuples)
+    meta = {
+        "params": asdict(params),
+        "resolution": float(resolution),
+        "robot_identity": robot.identity(),
+        "outer": asdict(outer),
+        "inner": asdict(inner),
+    }
+    return json.loads(json.dumps(meta, sort_keys=True))  # as stored (lists, not tuples)
 
 
 # ----------------------------------------------------------------------------------------- obstacles
@@ -370,8 +396,8 @@ def _obstacle_kernel(kind, pos, rot, half, rho, margin, inner, origin, h, lo, hi
     overlap. Inner (sufficient for the voxel to lie inside the obstacle shrunk by ``margin``): a box holds
     the voxel's projections on its axes; a cylinder or sphere holds the ball of radius ``rho`` around c.
     ``half``: box half-sides; cylinder (radius, radius, half-height); sphere (radius, ., .)."""
-    e0 = 0.5 * h * (abs(rot[0, 0]) + abs(rot[1, 0]) + abs(rot[2, 0]))      # the voxel's half-extents on the
-    e1 = 0.5 * h * (abs(rot[0, 1]) + abs(rot[1, 1]) + abs(rot[2, 1]))      # obstacle's axes
+    e0 = 0.5 * h * (abs(rot[0, 0]) + abs(rot[1, 0]) + abs(rot[2, 0]))  # the voxel's half-extents on the
+    e1 = 0.5 * h * (abs(rot[0, 1]) + abs(rot[1, 1]) + abs(rot[2, 1]))  # obstacle's axes
     e2 = 0.5 * h * (abs(rot[0, 2]) + abs(rot[1, 2]) + abs(rot[2, 2]))
     n = 0
     for i in range(lo[0], hi[0] + 1):
@@ -386,14 +412,21 @@ def _obstacle_kernel(kind, pos, rot, half, rho, margin, inner, origin, h, lo, hi
                 w = rot[0, 2] * x + rot[1, 2] * y + rot[2, 2] * z
                 if kind == 0:
                     if inner:
-                        ok = (abs(u) + e0 <= half[0] - margin and abs(v) + e1 <= half[1] - margin
-                              and abs(w) + e2 <= half[2] - margin)
+                        ok = (
+                            abs(u) + e0 <= half[0] - margin
+                            and abs(v) + e1 <= half[1] - margin
+                            and abs(w) + e2 <= half[2] - margin
+                        )
                     else:
                         du = max(abs(u) - half[0], 0.0)
                         dv = max(abs(v) - half[1], 0.0)
                         dw = max(abs(w) - half[2], 0.0)
-                        ok = (du * du + dv * dv + dw * dw <= rho * rho and abs(u) <= half[0] + e0 + margin
-                              and abs(v) <= half[1] + e1 + margin and abs(w) <= half[2] + e2 + margin)
+                        ok = (
+                            du * du + dv * dv + dw * dw <= rho * rho
+                            and abs(u) <= half[0] + e0 + margin
+                            and abs(v) <= half[1] + e1 + margin
+                            and abs(w) <= half[2] + e2 + margin
+                        )
                 elif kind == 1:
                     r = math.sqrt(u * u + v * v)
                     if inner:
@@ -432,8 +465,9 @@ def obstacle_voxels(o, grid: Grid, inner: bool, margin: float) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     lo, hi = np.clip(lo, 0, shape - 1), np.clip(hi, 0, shape - 1)
     out = np.empty(int(np.prod(hi - lo + 1)), dtype=np.int64)
-    n = _obstacle_kernel(_KINDS[o.kind], pos, rot, _half(o), rho, margin, inner, org, h, lo, hi, int(shape[1]),
-                         int(shape[2]), out)
+    n = _obstacle_kernel(
+        _KINDS[o.kind], pos, rot, _half(o), rho, margin, inner, org, h, lo, hi, int(shape[1]), int(shape[2]), out
+    )
     return out[:n]
 
 
@@ -505,6 +539,7 @@ class SweepIndex:
         """Verdicts (int8: FREE 1, BLOCKED 0, UNCERTAIN -1) of primitives 0..n-1 (default: the indexed ones;
         primitives beyond them are UNCERTAIN) in ``scene`` (a pathgraph Scene), from the index alone."""
         from .scene import Scene
+
         if not isinstance(scene, Scene):
             raise InputError(f"scene must be a pathgraph Scene, got {type(scene).__name__}")
         n = self.n if n is None else int(n)
@@ -526,16 +561,20 @@ class SweepIndex:
         global _WARM
         if not _WARM:
             from .scene import Obstacle, Scene
+
             self.classify(Scene([Obstacle("warm-up", "sphere", (0.01,), (0.3, 0.0, 0.3))]), 1)
             _WARM = True
 
     def __repr__(self) -> str:
-        return (f"SweepIndex({self.n} primitives, voxel {self.params.voxel} m / inner {self.params.inner_voxel} m, "
-                f"{self.bytes_per_primitive:.0f} B per primitive)")
+        return (
+            f"SweepIndex({self.n} primitives, voxel {self.params.voxel} m / inner {self.params.inner_voxel} m, "
+            f"{self.bytes_per_primitive:.0f} B per primitive)"
+        )
 
 
-def build_index(robot, paths, resolution: float, params: SweepParams | None = None,
-                backend: str = "coal") -> SweepIndex:
+def build_index(
+    robot, paths, resolution: float, params: SweepParams | None = None, backend: str = "coal"
+) -> SweepIndex:
     """An in-memory index of ``paths`` (a library's primitives, by id)."""
     params = params or SweepParams()
     return SweepIndex(index_meta(robot, params, resolution), sweep_rows(robot, paths, resolution, params, backend))
@@ -587,8 +626,10 @@ class Prepared(int):
         return (_prepared, (int(self), self.free, self.blocked, self.uncertain, self.exact, self.index))
 
     def __repr__(self) -> str:
-        return (f"Prepared({int(self)}: free {self.free}, blocked {self.blocked}, uncertain {self.uncertain}, "
-                f"exact={self.exact})")
+        return (
+            f"Prepared({int(self)}: free {self.free}, blocked {self.blocked}, uncertain {self.uncertain}, "
+            f"exact={self.exact})"
+        )
 
 
 def _prepared(value, free, blocked, uncertain, exact, index) -> Prepared:
@@ -596,11 +637,10 @@ def _prepared(value, free, blocked, uncertain, exact, index) -> Prepared:
 
 
 # ----------------------------------------------------------------------------------------- the library file
-SWEEP_CHUNK = 200          # primitives per transaction of the index stage
+SWEEP_CHUNK = 200  # primitives per transaction of the index stage
 
 
-def index_library(lib, robot, params: SweepParams | None = None, backend: str | None = None,
-                  progress=None) -> dict:
+def index_library(lib, robot, params: SweepParams | None = None, backend: str | None = None, progress=None) -> dict:
     """Add (or complete) the swept-volume index of the library file ``lib`` (an open, writable
     :class:`~pathgraph.storage.LibraryFile`) for ``robot``: rows for every primitive that has none, a chunk
     per transaction (an interrupted run resumes); an index of other parameters is replaced. Returns the
@@ -616,13 +656,17 @@ def index_library(lib, robot, params: SweepParams | None = None, backend: str | 
             c.execute("DELETE FROM sweep")
             lib.set_meta(c, "sweep", {**meta, "complete": False})
     have = {r[0] for r in lib.conn.execute("SELECT primitive FROM sweep")}
-    todo = [(pid, kind, p) for pid, kind, p in lib.conn.execute("SELECT id, kind, params FROM primitives ORDER BY id")
-            if pid not in have]
+    todo = [
+        (pid, kind, p)
+        for pid, kind, p in lib.conn.execute("SELECT id, kind, params FROM primitives ORDER BY id")
+        if pid not in have
+    ]
     if todo:
         from .storage import stored_path
+
         sw = _Sweeper(robot, params, resolution, backend or lp.get("backend", "coal"))
         for k in range(0, len(todo), SWEEP_CHUNK):
-            chunk = todo[k:k + SWEEP_CHUNK]
+            chunk = todo[k : k + SWEEP_CHUNK]
             rows = [(pid, *row_blobs(sw.row(stored_path(kind, p)))) for pid, kind, p in chunk]
             with lib.transaction() as c:
                 c.executemany("INSERT OR REPLACE INTO sweep VALUES (?, ?, ?, ?)", rows)
@@ -633,8 +677,10 @@ def index_library(lib, robot, params: SweepParams | None = None, backend: str | 
     return meta
 
 
-SWEEP_TABLE = ("CREATE TABLE IF NOT EXISTS sweep (primitive INTEGER PRIMARY KEY, outer BLOB NOT NULL, "
-               "inner BLOB NOT NULL, flags INTEGER NOT NULL)")
+SWEEP_TABLE = (
+    "CREATE TABLE IF NOT EXISTS sweep (primitive INTEGER PRIMARY KEY, outer BLOB NOT NULL, "
+    "inner BLOB NOT NULL, flags INTEGER NOT NULL)"
+)
 
 
 def load_index(lib, robot_identity: str | None = None, resolution: float | None = None) -> SweepIndex | None:

@@ -2,6 +2,7 @@
 switch there at speed (condition ii, eqs. 11-13) or only at rest, and the switching interval I* of path
 speeds that satisfy conditions iii-iv.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -49,7 +50,7 @@ def tangent_ratios(dq_a: np.ndarray, dq_b: np.ndarray, angle_tol: float = ANGLE_
     point the same way (eq. 11); ratio is 0 where the switch is stop-only (at_speed False)."""
     na, nb = np.linalg.norm(dq_a, axis=-1), np.linalg.norm(dq_b, axis=-1)
     scale = np.maximum(np.maximum(na, nb), 1e-300)
-    moving = (na > 1e-12 * scale) & (nb > 1e-12 * scale)   # a vanishing tangent: at rest there anyway
+    moving = (na > 1e-12 * scale) & (nb > 1e-12 * scale)  # a vanishing tangent: at rest there anyway
     with np.errstate(divide="ignore", invalid="ignore"):
         cos = np.einsum("...j,...j->...", dq_a, dq_b) / (na * nb)
         ok = moving & (cos >= np.cos(angle_tol))
@@ -82,14 +83,15 @@ def _check_pair(path_a, path_b, tol, angle_tol) -> tuple[float, float]:
 
 
 # ----------------------------------------------------------------------------- closed forms (§3.1)
-def switches_linear_linear(a: LinearPath, b: LinearPath, tol: float = 1e-6,
-                           angle_tol: float = ANGLE_TOL) -> list[Switch]:
+def switches_linear_linear(
+    a: LinearPath, b: LinearPath, tol: float = 1e-6, angle_tol: float = ANGLE_TOL
+) -> list[Switch]:
     """Eq. 16: x d_A - y d_B = B_s - A_s. A crossing, or for collinear lines their overlap (eqs. 17-19)."""
     tol, angle_tol = _check_pair(a, b, tol, angle_tol)
     dA, dB, rhs = a.direction, b.direction, b.q0 - a.q0
     J = np.stack([dA, -dB], axis=1)
     sv = np.linalg.svd(J, compute_uv=False)
-    if sv[-1] > 1e-12 * max(sv[0], 1e-300):                       # not parallel: at most one point
+    if sv[-1] > 1e-12 * max(sv[0], 1e-300):  # not parallel: at most one point
         (x, y), *_ = np.linalg.lstsq(J, rhs, rcond=None)
         x, y = float(np.clip(x, 0, 1)), float(np.clip(y, 0, 1))
         if np.linalg.norm(a(x) - b(y)) <= tol:
@@ -104,7 +106,7 @@ def switches_linear_linear(a: LinearPath, b: LinearPath, tol: float = 1e-6,
     if lo > hi + tol / np.linalg.norm(dA):
         return []
     hi = max(lo, hi)
-    to_b = lambda x: float(np.clip((x - t0) / (t1 - t0), 0.0, 1.0))   # noqa: E731  (t1 != t0: B moves)
+    to_b = lambda x: float(np.clip((x - t0) / (t1 - t0), 0.0, 1.0))  # noqa: E731  (t1 != t0: B moves)
     ya, yb = to_b(lo), to_b(hi)
     if hi - lo <= 1e-12:
         return [_make_switch(a, b, lo, ya, tol, angle_tol)]
@@ -132,9 +134,9 @@ def switches_linear_quadratic(a: LinearPath, b, tol: float = 1e-6, angle_tol: fl
     if c is None:
         raise InputError("switches_linear_quadratic needs a path of degree <= 2 as b")
     d = a.direction
-    Pp = np.eye(a.dof) - np.outer(d, d) / (d @ d)            # projector perpendicular to A
+    Pp = np.eye(a.dof) - np.outer(d, d) / (d @ d)  # projector perpendicular to A
     r0, r1, r2 = Pp @ (c[:, 0] - a.q0), Pp @ c[:, 1], Pp @ c[:, 2]
-    if max(np.linalg.norm(r2), np.linalg.norm(r1)) <= 1e-12:   # B lies on A's line: an overlap
+    if max(np.linalg.norm(r2), np.linalg.norm(r1)) <= 1e-12:  # B lies on A's line: an overlap
         return _dedupe(_general(a, b, tol, angle_tol))
     # |r(y)|² is a quartic; its stationary points (roots of a cubic) hold every local closest approach,
     # so exact crossings (|r| = 0) and touchings within tol are both found
@@ -268,23 +270,33 @@ def _long_cluster(pa, pb, sA, sB, bi, bj, tol, angle_tol) -> list[Switch]:
     inside = dist <= tol
     out = []
     k = 0
-    while k < inside.size:                      # maximal runs of rows inside tol
+    while k < inside.size:  # maximal runs of rows inside tol
         if not inside[k]:
             k += 1
             continue
         e = k
         while e + 1 < inside.size and inside[e + 1]:
             e += 1
-        core = dist[k + (e - k) // 10: e + 1 - (e - k) // 10]
-        if e - k >= 2 and core.max() <= 0.5 * tol:       # distance ~0 along the run: a true overlap
+        core = dist[k + (e - k) // 10 : e + 1 - (e - k) // 10]
+        if e - k >= 2 and core.max() <= 0.5 * tol:  # distance ~0 along the run: a true overlap
             lo = _edge(pa, pb, sA, bi, sb_row, k, -1, tol)
             hi = _edge(pa, pb, sA, bi, sb_row, e, +1, tol)
             slo, _ = _project(pa, pb, lo, sb_row[k])
             shi, _ = _project(pa, pb, hi, sb_row[e])
-            out.append(_make_switch(pa, pb, lo, slo, tol, angle_tol, (float(lo), float(hi)),
-                                    (float(min(slo, shi)), float(max(slo, shi)))))
+            out.append(
+                _make_switch(
+                    pa,
+                    pb,
+                    lo,
+                    slo,
+                    tol,
+                    angle_tol,
+                    (float(lo), float(hi)),
+                    (float(min(slo, shi)), float(max(slo, shi))),
+                )
+            )
         else:
-            m = k + int(np.argmin(dist[k:e + 1]))
+            m = k + int(np.argmin(dist[k : e + 1]))
             sa, sb, d = _refine(pa, pb, sA[bi[m]], sb_row[m])
             if d <= tol:
                 out.append(_make_switch(pa, pb, sa, sb, tol, angle_tol))
@@ -321,8 +333,7 @@ def _dedupe(switches: list[Switch], eps: float = 1e-7) -> list[Switch]:
     reported overlap are dropped."""
     out: list[Switch] = []
     for sw in sorted(switches, key=lambda w: (w.s_a, w.s_b)):
-        if any(o.overlap and o.s_a_range[0] - eps <= sw.s_a <= o.s_a_range[1] + eps and not sw.overlap
-               for o in out):
+        if any(o.overlap and o.s_a_range[0] - eps <= sw.s_a <= o.s_a_range[1] + eps and not sw.overlap for o in out):
             continue
         prev = out[-1] if out else None
         if prev is not None and not (sw.overlap or prev.overlap) and _same_contact(prev, sw):
@@ -342,8 +353,9 @@ def _same_contact(u: Switch, w: Switch) -> bool:
     return bool(np.all(gap <= u.tol))
 
 
-def find_switches(path_a, path_b, tol: float = 1e-6, angle_tol: float = ANGLE_TOL,
-                  method: str = "auto") -> list[Switch]:
+def find_switches(
+    path_a, path_b, tol: float = 1e-6, angle_tol: float = ANGLE_TOL, method: str = "auto"
+) -> list[Switch]:
     """Every (s_a, s_b) with |q_A(s_a) - q_B(s_b)| <= ``tol`` (Theorem 1, condition i), with condition ii.
 
     ``method="general"``: dense samples of both paths (about 0.01 rad apart), a k-d tree for candidate
@@ -406,8 +418,10 @@ def switching_slices(ras_a, ras_b, switch: Switch, start=None) -> SwitchingSlice
         raise InputError(f"switch must be a pathgraph Switch, got {type(switch).__name__}")
     pa, pb = ras_a.plane.path, ras_b.plane.path
     if switch.path_a is not None and (pa is not switch.path_a or pb is not switch.path_b):
-        raise InputError("the reach-avoid sets belong to other paths than the switch "
-                         "(ras_a must be of the switch's path_a, ras_b of its path_b)")
+        raise InputError(
+            "the reach-avoid sets belong to other paths than the switch "
+            "(ras_a must be of the switch's path_a, ras_b of its path_b)"
+        )
     if ras_a.plane.robot is not ras_b.plane.robot:
         raise InputError("the two reach-avoid sets are of different robots")
     for name, s, ras in (("s_a", switch.s_a, ras_a), ("s_b", switch.s_b, ras_b)):
@@ -423,7 +437,7 @@ def switching_slices(ras_a, ras_b, switch: Switch, start=None) -> SwitchingSlice
     if switch.at_speed:
         I_B_in_A = None if I_B is None else (I_B[0] / switch.ratio, I_B[1] / switch.ratio)
         star = _intersect(I_A, I_B_in_A, reach)
-    else:                                  # stop-only: ṡ_A = ṡ_B = 0
+    else:  # stop-only: ṡ_A = ṡ_B = 0
         I_B_in_A = None if I_B is None or I_B[0] > 1e-12 else (0.0, 0.0)
         star = _intersect(I_A, I_B_in_A, reach, (0.0, 0.0))
     return SwitchingSlices(I_A, I_B, I_B_in_A, reach, star)
@@ -443,8 +457,9 @@ def switching_interval(ras_a, ras_b, switch: Switch, start=None) -> tuple[float,
 ENDPOINT_TOL = 1e-9
 
 
-def find_endpoint_switches(starts: np.ndarray, ends: np.ndarray, d_start: np.ndarray, d_end: np.ndarray,
-                           tol: float = ENDPOINT_TOL) -> list[tuple[int, int, float | None]]:
+def find_endpoint_switches(
+    starts: np.ndarray, ends: np.ndarray, d_start: np.ndarray, d_end: np.ndarray, tol: float = ENDPOINT_TOL
+) -> list[tuple[int, int, float | None]]:
     """(a, b, ratio) for every primitive a whose end meets primitive b's start (a k-d tree over endpoints,
     not all pairs); ratio = |q_a'(1)| / |q_b'(0)| where the tangents agree (eq. 11), None for stop-only."""
     hits = cKDTree(ends).query_ball_tree(cKDTree(starts), tol)
@@ -456,7 +471,9 @@ def find_endpoint_switches(starts: np.ndarray, ends: np.ndarray, d_start: np.nda
     return [(int(i), int(j), float(r) if k else None) for i, j, r, k in zip(a, b, ratio, ok)]
 
 
-def user_switches(paths: list, user_ids: list[int], tol: float = 1e-6) -> list[tuple[int, int, float, float, float | None]]:
+def user_switches(
+    paths: list, user_ids: list[int], tol: float = 1e-6
+) -> list[tuple[int, int, float, float, float | None]]:
     """Switches of user primitives with every primitive, anywhere along them: candidate pairs from a k-d
     tree over dense samples (about 0.02 rad apart), then ``find_switches`` on each candidate pair."""
     if not user_ids:
@@ -477,11 +494,14 @@ def user_switches(paths: list, user_ids: list[int], tol: float = 1e-6) -> list[t
     out = []
     for a, b in sorted(pairs):
         for w in find_switches(paths[a], paths[b], tol=tol, method="general"):
-            points = [(w.s_a, w.s_b)] if not w.overlap else [(w.s_a_range[0], w.s_b_range[0]),
-                                                              (w.s_a_range[1], w.s_b_range[1])]
+            points = (
+                [(w.s_a, w.s_b)]
+                if not w.overlap
+                else [(w.s_a_range[0], w.s_b_range[0]), (w.s_a_range[1], w.s_b_range[1])]
+            )
             for s_a, s_b in points:
                 r = tangent_ratio(paths[a](s_a, 1), paths[b](s_b, 1))
-                if s_a > 0.0 and s_b < 1.0:                  # leave a after moving on it, onto what is left of b
+                if s_a > 0.0 and s_b < 1.0:  # leave a after moving on it, onto what is left of b
                     out.append((a, b, float(s_a), float(s_b), r))
                 if s_b > 0.0 and s_a < 1.0:
                     out.append((b, a, float(s_b), float(s_a), None if r is None else 1.0 / r))

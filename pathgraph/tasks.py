@@ -13,6 +13,7 @@ A task is a start and a goal, each a joint configuration or an end-effector pose
 
 Every problem with a file raises :class:`~pathgraph.errors.InputError` naming the file and the entry.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -30,7 +31,7 @@ from .scene import parse_yaml, read_text_file
 
 __all__ = ["Task", "load_tasks", "resolve_tasks", "tasks_digest"]
 
-End = Union[np.ndarray, "Pose"]        # noqa: F821 - pathgraph.ik.Pose, imported lazily
+End = Union[np.ndarray, "Pose"]  # noqa: F821 - pathgraph.ik.Pose, imported lazily
 
 
 @dataclass(frozen=True, eq=False)
@@ -43,6 +44,7 @@ class Task:
 
     def __post_init__(self):
         from .ik import Pose
+
         for name in ("start", "goal"):
             end = getattr(self, name)
             where = f"task {self.source or ''}".strip() + f" {name}"
@@ -69,6 +71,7 @@ def tasks_digest(tasks: Sequence[Task]) -> str:
 
 def _end(value, robot: Robot, where: str):
     from .ik import Pose
+
     if isinstance(value, dict) and ("position" in value or "quaternion" in value or "frame" in value):
         try:
             return Pose.from_dict(value)
@@ -82,8 +85,10 @@ def _end(value, robot: Robot, where: str):
     else:
         q = finite_array(value, where, ndim=1)
         if q.size != robot.dof:
-            raise InputError(f"{where} has {q.size} joint positions; the robot {robot.name!r} has {robot.dof} "
-                             f"({', '.join(robot.joint_names)})")
+            raise InputError(
+                f"{where} has {q.size} joint positions; the robot {robot.name!r} has {robot.dof} "
+                f"({', '.join(robot.joint_names)})"
+            )
     q = q.copy()
     q.flags.writeable = False
     return q
@@ -92,6 +97,7 @@ def _end(value, robot: Robot, where: str):
 def load_tasks(path: str | os.PathLike, robot: Robot) -> list[Task]:
     """The tasks of one file (a MoveIt request, or pathgraph's own list; see the module doc)."""
     from .problem import read_request
+
     text = read_text_file(path, "tasks")
     if not text.strip():
         raise InputError(f"tasks file {path} is empty")
@@ -110,14 +116,21 @@ def load_tasks(path: str | os.PathLike, robot: Robot) -> list[Task]:
         return [Task(start, goal, str(path))]
     items = data.get("tasks") if isinstance(data, dict) else data
     if not isinstance(items, list) or not items:
-        raise InputError(f"{src}: expected a MoveIt motion plan request or a non-empty list of "
-                         f"{{start, goal}} (or {{'tasks': [...]}}), got {type(data).__name__}")
+        raise InputError(
+            f"{src}: expected a MoveIt motion plan request or a non-empty list of "
+            f"{{start, goal}} (or {{'tasks': [...]}}), got {type(data).__name__}"
+        )
     out = []
     for k, item in enumerate(items):
         if not isinstance(item, dict) or "start" not in item or "goal" not in item:
             raise InputError(f"{src}: task {k} must be a mapping with 'start' and 'goal', got {item!r}"[:300])
-        out.append(Task(_end(item["start"], robot, f"{src}: task {k}.start"),
-                        _end(item["goal"], robot, f"{src}: task {k}.goal"), f"{path}#{k}"))
+        out.append(
+            Task(
+                _end(item["start"], robot, f"{src}: task {k}.start"),
+                _end(item["goal"], robot, f"{src}: task {k}.goal"),
+                f"{path}#{k}",
+            )
+        )
     return out
 
 
@@ -127,6 +140,7 @@ def resolve_tasks(robot: Robot, tasks: Sequence[Task], checkers: Sequence) -> np
     InputError names a task whose start or goal has the wrong number of joints, lies outside the joint
     limits or collides in every scene (``checkers``: one per scene)."""
     from .ik import solve_ik
+
     out = np.empty((len(tasks), 2, robot.dof))
     for k, t in enumerate(tasks):
         for side, end in enumerate((t.start, t.goal)):
@@ -142,19 +156,24 @@ def resolve_tasks(robot: Robot, tasks: Sequence[Task], checkers: Sequence) -> np
                     except InfeasibleError:
                         continue
                 if q is None:
-                    raise InputError(f"task {t.source or k}: no IK solution of the {name} pose is free of "
-                                     "collision in any scene")
+                    raise InputError(
+                        f"task {t.source or k}: no IK solution of the {name} pose is free of collision in any scene"
+                    )
             else:
                 q = np.asarray(end, dtype=float)
                 if q.shape != (robot.dof,):
-                    raise InputError(f"task {t.source or k}: the {name} has {q.size} joint positions; the robot "
-                                     f"{robot.name!r} has {robot.dof}")
+                    raise InputError(
+                        f"task {t.source or k}: the {name} has {q.size} joint positions; the robot "
+                        f"{robot.name!r} has {robot.dof}"
+                    )
                 if not checkers[0].within_limits(q):
                     raise InputError(f"task {t.source or k}: the {name} lies outside the joint limits")
                 if not any(c.is_valid(q) for c in checkers):
                     where = "the scene" if len(checkers) == 1 else f"every one of the {len(checkers)} scenes"
                     pairs = checkers[0].colliding_pairs(q)
-                    raise InputError(f"task {t.source or k}: the {name} configuration collides in {where} "
-                                     f"({', '.join(f'{a}-{b}' for a, b in pairs[:2]) or 'self-collision'})")
+                    raise InputError(
+                        f"task {t.source or k}: the {name} configuration collides in {where} "
+                        f"({', '.join(f'{a}-{b}' for a, b in pairs[:2]) or 'self-collision'})"
+                    )
             out[k, side] = q
     return out

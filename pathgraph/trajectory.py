@@ -1,4 +1,5 @@
 """Joint-space trajectories from velocity profiles: times, q, q̇, q̈ and τ."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -60,7 +61,7 @@ class Trajectory:
         qs = path(s, 1)
         q = path(s, 0)
         dq = qs * sd[:, None]
-        ddq = qs * sdd[:, None] + path(s, 2) * (sd ** 2)[:, None]
+        ddq = qs * sdd[:, None] + path(s, 2) * (sd**2)[:, None]
         tau = robot.rnea(q, dq, ddq)
         return cls(t, s, sd, sdd, q, dq, ddq, tau, tuple(robot.joint_names))
 

@@ -8,6 +8,7 @@ times and ending exactly at the goal; where the robot has jerk limits, q̈ diffe
 1 ms command ticks against them (what a controller such as libfranka's accepts); and collision at a fine joint-space resolution (consecutive checked
 configurations at most ``resolution`` rad apart in every joint).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -33,21 +34,28 @@ class Certificate:
 
     passed: bool
     reason: str | None
-    checks: dict = field(default_factory=dict)      # name -> {"passed", "value", "limit", ...}
-    samples: int = 0                                # dense time samples of the dynamics checks
+    checks: dict = field(default_factory=dict)  # name -> {"passed", "value", "limit", ...}
+    samples: int = 0  # dense time samples of the dynamics checks
     collision_checks: int = 0
     resolution: float = 0.0
     tolerance: float = LIMIT_TOLERANCE
-    collision_guarantee: str | None = None          # "continuous", "sampled", or None (not checked)
-    min_clearance: float | None = None              # m, proven at the query points (continuous only)
+    collision_guarantee: str | None = None  # "continuous", "sampled", or None (not checked)
+    min_clearance: float | None = None  # m, proven at the query points (continuous only)
 
     def to_dict(self) -> dict:
-        return {"passed": self.passed, "reason": self.reason, "checks": self.checks, "samples": self.samples,
-                "collision_checks": self.collision_checks, "resolution": self.resolution,
-                "tolerance": self.tolerance, "collision_guarantee": self.collision_guarantee,
-                "min_clearance": self.min_clearance,
-                "verifier": "pathgraph.verify (pinocchio rnea, "
-                            f"{'continuous' if self.collision_guarantee == 'continuous' else 'dense'} collision)"}
+        return {
+            "passed": self.passed,
+            "reason": self.reason,
+            "checks": self.checks,
+            "samples": self.samples,
+            "collision_checks": self.collision_checks,
+            "resolution": self.resolution,
+            "tolerance": self.tolerance,
+            "collision_guarantee": self.collision_guarantee,
+            "min_clearance": self.min_clearance,
+            "verifier": "pathgraph.verify (pinocchio rnea, "
+            f"{'continuous' if self.collision_guarantee == 'continuous' else 'dense'} collision)",
+        }
 
 
 def _dense_times(duration: float, step: float, extra) -> np.ndarray:
@@ -56,10 +64,24 @@ def _dense_times(duration: float, step: float, extra) -> np.ndarray:
     return np.unique(np.clip(t, 0.0, duration))
 
 
-def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity=None, goal_velocity=None,
-           samples=None, step: float = 0.0025, resolution: float = 0.01,
-           tolerance: float = LIMIT_TOLERANCE, continuity_tol: float = 1e-6, collision: str | None = None,
-           floor: float | None = None, command_dt: float = COMMAND_DT) -> Certificate:
+def verify(
+    robot,
+    motion,
+    *,
+    checker=None,
+    start=None,
+    goal=None,
+    start_velocity=None,
+    goal_velocity=None,
+    samples=None,
+    step: float = 0.0025,
+    resolution: float = 0.01,
+    tolerance: float = LIMIT_TOLERANCE,
+    continuity_tol: float = 1e-6,
+    collision: str | None = None,
+    floor: float | None = None,
+    command_dt: float = COMMAND_DT,
+) -> Certificate:
     """Check ``motion`` for ``robot``.
 
     ``motion`` has ``duration``, ``state(t) -> (q, q̇, q̈)`` for an array of times (inside a piece; at a
@@ -78,6 +100,7 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
     """
     if collision not in (None, "continuous", "sampled"):
         from .errors import InputError
+
         raise InputError(f"collision must be 'continuous', 'sampled' or None, got {collision!r}")
     checks: dict = {}
     failures: list[str] = []
@@ -85,7 +108,7 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
     def record(name, ok, value, limit, detail=None, at=None):
         checks[name] = {"passed": bool(ok), "value": float(value), "limit": float(limit)}
         if at is not None and not ok:
-            checks[name]["t"] = float(at)             # where it fails first (or worst)
+            checks[name]["t"] = float(at)  # where it fails first (or worst)
         if not ok:
             failures.append(detail or f"{name}: {value:.6g} exceeds {limit:.6g}")
 
@@ -114,16 +137,21 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
         vals.append(np.abs(ddq) / robot.acceleration_limit)
     # at the robot's command rate (where it has jerk limits): q̈ every command_dt, also samples of the
     # acceleration check
-    rate = command_rate_ratios(robot, motion, command_dt) if getattr(robot, "jerk_limit", None) is not None \
-        and T > 0 else None
+    rate = (
+        command_rate_ratios(robot, motion, command_dt)
+        if getattr(robot, "jerk_limit", None) is not None and T > 0
+        else None
+    )
     for name, ratio in zip(names, vals):
         k = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         r, at = float(ratio[k]), float(t[k[0]])
         detail = f"{name} {r:.4f} x its limit at t = {at:.4f} s, joint {robot.joint_names[k[1]]}"
         if name == "torque" and not robot.torque_symmetric:
             lo, hi = robot.torque_bounds[0][k[1]], robot.torque_bounds[1][k[1]]
-            detail = (f"torque {tau[k]:.4g} N·m outside [{lo:.4g}, {hi:.4g}] at t = {at:.4f} s, joint "
-                      f"{robot.joint_names[k[1]]} ({r:.4f} x the half-range from the middle)")
+            detail = (
+                f"torque {tau[k]:.4g} N·m outside [{lo:.4g}, {hi:.4g}] at t = {at:.4f} s, joint "
+                f"{robot.joint_names[k[1]]} ({r:.4f} x the half-range from the middle)"
+            )
         tick = rate["acceleration"] if rate is not None and name == "acceleration" else None
         if tick is not None and tick["value"] > r:
             r, at = tick["value"], tick["t"]
@@ -133,39 +161,71 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
     if rate is not None:
         j = rate["jerk"]
         if j is not None:
-            record("jerk_limits", j["value"] <= 1.0 + tolerance, j["value"], 1.0 + tolerance,
-                   f"jerk {j['value']:.4f} x its limit at t = {j['t']:.4f} s, joint {j['joint']} (q̈ "
-                   f"differenced between {command_dt * 1e3:g} ms command ticks)", at=j["t"])
-            checks["jerk_limits"].update({"command_dt": command_dt, "ticks": rate["ticks"],
-                                          "method": "finite differences of q̈ between command ticks"})
+            record(
+                "jerk_limits",
+                j["value"] <= 1.0 + tolerance,
+                j["value"],
+                1.0 + tolerance,
+                f"jerk {j['value']:.4f} x its limit at t = {j['t']:.4f} s, joint {j['joint']} (q̈ "
+                f"differenced between {command_dt * 1e3:g} ms command ticks)",
+                at=j["t"],
+            )
+            checks["jerk_limits"].update(
+                {
+                    "command_dt": command_dt,
+                    "ticks": rate["ticks"],
+                    "method": "finite differences of q̈ between command ticks",
+                }
+            )
     # joins: q and q̇ continuous where one piece hands over to the next
     worst_q = worst_v = 0.0
     for tj, qa, va, qb, vb in joins:
         worst_q = max(worst_q, float(np.max(np.abs(qa - qb))))
         worst_v = max(worst_v, float(np.max(np.abs(va - vb))))
-    record("continuity_q", worst_q <= continuity_tol, worst_q, continuity_tol,
-           f"q jumps by {worst_q:.3g} rad at a switch")
-    record("continuity_dq", worst_v <= continuity_tol * 10, worst_v, continuity_tol * 10,
-           f"q̇ jumps by {worst_v:.3g} rad/s at a switch")
+    record(
+        "continuity_q", worst_q <= continuity_tol, worst_q, continuity_tol, f"q jumps by {worst_q:.3g} rad at a switch"
+    )
+    record(
+        "continuity_dq",
+        worst_v <= continuity_tol * 10,
+        worst_v,
+        continuity_tol * 10,
+        f"q̇ jumps by {worst_v:.3g} rad/s at a switch",
+    )
     # start and goal
     q0, v0, _ = motion.state(np.array([0.0]))
     qT, vT, _ = motion.state(np.array([T]))
     for name, target, actual in (("start", start, q0[0]), ("goal", goal, qT[0])):
         if target is not None:
             err = float(np.max(np.abs(actual - np.asarray(target, float))))
-            record(f"{name}_position", err <= continuity_tol, err, continuity_tol,
-                   f"the motion {'starts' if name == 'start' else 'ends'} {err:.3g} rad from the {name}")
+            record(
+                f"{name}_position",
+                err <= continuity_tol,
+                err,
+                continuity_tol,
+                f"the motion {'starts' if name == 'start' else 'ends'} {err:.3g} rad from the {name}",
+            )
     for name, target, actual in (("start", start_velocity, v0[0]), ("goal", goal_velocity, vT[0])):
         if target is not None:
             err = float(np.max(np.abs(actual - np.asarray(target, float))))
-            record(f"{name}_velocity", err <= continuity_tol * 10, err, continuity_tol * 10,
-                   f"the {name} velocity is off by {err:.3g} rad/s")
+            record(
+                f"{name}_velocity",
+                err <= continuity_tol * 10,
+                err,
+                continuity_tol * 10,
+                f"the {name} velocity is off by {err:.3g} rad/s",
+            )
     # the samples handed out are the motion, and end at the goal
     if samples is not None and len(samples.t):
         sq, sv, _ = motion.state(np.asarray(samples.t, float))
         err = float(max(np.max(np.abs(sq - samples.q)), np.max(np.abs(sv - samples.dq))))
-        record("samples", err <= continuity_tol and abs(samples.t[-1] - T) <= 1e-9, err, continuity_tol,
-               f"the sampled trajectory differs from the motion by {err:.3g}")
+        record(
+            "samples",
+            err <= continuity_tol and abs(samples.t[-1] - T) <= 1e-9,
+            err,
+            continuity_tol,
+            f"the sampled trajectory differs from the motion by {err:.3g}",
+        )
     # collision, along the motion as executed
     n_checks, guarantee, clearance = 0, None, None
     if checker is not None and T > 0:
@@ -173,13 +233,16 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
         guarantee = collision or ("continuous" if possible else "sampled")
         if guarantee == "continuous" and not possible:
             from .errors import InputError
-            raise InputError("collision='continuous' needs a checker with path_clearance and a motion of pieces "
-                             "whose paths are piecewise polynomials (pathgraph paths)")
-    fallback = None                            # why the default mode went back to sampling
+
+            raise InputError(
+                "collision='continuous' needs a checker with path_clearance and a motion of pieces "
+                "whose paths are piecewise polynomials (pathgraph paths)"
+            )
+    fallback = None  # why the default mode went back to sampling
     if guarantee == "continuous":
         worst, fail = None, None
         budget = None
-        if collision is None:                  # default: no dearer than CONTINUOUS_BUDGET x the sampled check
+        if collision is None:  # default: no dearer than CONTINUOUS_BUDGET x the sampled check
             moved = np.ceil(np.max(np.abs(np.diff(q, axis=0)), axis=1) / resolution) if q.shape[0] > 1 else 0
             budget = max(CONTINUOUS_MIN_QUERIES, int(CONTINUOUS_BUDGET * (np.sum(moved) + 1)))
         for piece in motion.pieces:
@@ -204,17 +267,24 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
         if fail is not None:
             piece, c = fail
             at = piece.t0
-            if c.s is not None:                       # the time the piece reaches s
+            if c.s is not None:  # the time the piece reaches s
                 ts = piece.t0 + piece.profile.times()
                 at = float(np.interp(c.s, piece.profile.s, ts))
-        record("collision", fail is None, 0.0 if worst is None else worst, 0.0,
-               None if fail is None else f"collision not certified at t = {at:.4f} s "
-                                         f"(piece {fail[0].primitive}): {fail[1].reason}", at=at)
+        record(
+            "collision",
+            fail is None,
+            0.0 if worst is None else worst,
+            0.0,
+            None
+            if fail is None
+            else f"collision not certified at t = {at:.4f} s (piece {fail[0].primitive}): {fail[1].reason}",
+            at=at,
+        )
         checks["collision"]["guarantee"] = "continuous"
         checks["collision"]["queries"] = n_checks
     elif guarantee == "sampled":
         tc, qc = t, q
-        for _ in range(4):                     # subdivide until neighbours are within the resolution
+        for _ in range(4):  # subdivide until neighbours are within the resolution
             gaps = np.max(np.abs(np.diff(qc, axis=0)), axis=1)
             if gaps.size == 0 or gaps.max() <= resolution:
                 break
@@ -226,24 +296,44 @@ def verify(robot, motion, *, checker=None, start=None, goal=None, start_velocity
         ok = checker.valid_many(qc)
         n_checks = int(qc.shape[0])
         bad = np.flatnonzero(~ok)
-        record("collision", bad.size == 0, float(bad.size), 0.0,
-               None if bad.size == 0 else f"in collision (or outside the joint limits) at t = {tc[bad[0]]:.4f} s",
-               at=tc[bad[0]] if bad.size else None)
+        record(
+            "collision",
+            bad.size == 0,
+            float(bad.size),
+            0.0,
+            None if bad.size == 0 else f"in collision (or outside the joint limits) at t = {tc[bad[0]]:.4f} s",
+            at=tc[bad[0]] if bad.size else None,
+        )
         gmax = float(np.max(np.abs(np.diff(qc, axis=0)))) if qc.shape[0] > 1 else 0.0
-        record("collision_resolution", gmax <= resolution * (1 + 1e-6), gmax, resolution,
-               f"collision samples {gmax:.3g} rad apart, more than the resolution")
+        record(
+            "collision_resolution",
+            gmax <= resolution * (1 + 1e-6),
+            gmax,
+            resolution,
+            f"collision samples {gmax:.3g} rad apart, more than the resolution",
+        )
         checks["collision"]["guarantee"] = "sampled"
         if fallback is not None:
             checks["collision"].update(fallback)
             n_checks += fallback["continuous_queries"]
     passed = not failures
-    return Certificate(passed, None if passed else failures[0], checks, int(t.size), n_checks, resolution, tolerance,
-                       guarantee, clearance)
+    return Certificate(
+        passed,
+        None if passed else failures[0],
+        checks,
+        int(t.size),
+        n_checks,
+        resolution,
+        tolerance,
+        guarantee,
+        clearance,
+    )
 
 
 def _continuous_ok(checker, motion) -> bool:
     """True if ``checker`` has a continuous check and every piece of ``motion`` a path it can bound."""
     from .clearance import supports
+
     if not getattr(checker, "continuous", False) or not hasattr(checker, "path_clearance"):
         return False
     pieces = getattr(motion, "pieces", None)

@@ -6,6 +6,7 @@ library can be made at speed, Theorem 1 (ii)) and by straight lines (which stop 
 a goal is joined likewise from the nearest configurations where segments end. The direct primitive from start to goal is a candidate too. The
 new primitives get their segment data (reach-avoid sets, transfer maps) at query time, batched.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -34,9 +35,9 @@ class NodeIndex:
     """k-d trees over the configurations where library segments begin (departures) and end (arrivals)."""
 
     dep_q: np.ndarray
-    dep_nodes: list            # per distinct configuration: [(node, unit tangent there)]
+    dep_nodes: list  # per distinct configuration: [(node, unit tangent there)]
     arr_q: np.ndarray
-    arr_nodes: list            # per distinct configuration: [(segment start node, node, unit tangent)]
+    arr_nodes: list  # per distinct configuration: [(segment start node, node, unit tangent)]
     dep_tree: cKDTree
     arr_tree: cKDTree
 
@@ -66,6 +67,7 @@ def approach_configurations(robot, goal: np.ndarray, checker, resolution: float 
 
     from pathgraph.errors import InfeasibleError
     from pathgraph.ik import Pose, frame_pose, solve_ik
+
     pose = frame_pose(robot, goal).to_se3()
     out = []
     for direction in APPROACH_DIRECTIONS:
@@ -74,8 +76,9 @@ def approach_configurations(robot, goal: np.ndarray, checker, resolution: float 
         for d in APPROACH:
             target = pin.SE3(pose.rotation, pose.translation + d * axis)
             try:
-                q = solve_ik(robot, Pose.from_se3(target, robot.ee_frame), seeds=seed, n_seeds=1, checker=checker,
-                             max_iter=60)
+                q = solve_ik(
+                    robot, Pose.from_se3(target, robot.ee_frame), seeds=seed, n_seeds=1, checker=checker, max_iter=60
+                )
             except InfeasibleError:
                 break
             line = HermitePath(q, goal, goal - q, goal - q)
@@ -93,9 +96,22 @@ def _nearest(tree: cKDTree, q: np.ndarray, k: int) -> list[int]:
     return [int(i) for i in np.atleast_1d(idx)]
 
 
-def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, goal: np.ndarray, k: int = 6,
-           start_dq: np.ndarray | None = None, direct: bool = True, checker=None, resolution: float = 0.02,
-           goal_side: bool = True, tag: str = "", check: bool = True) -> dict:
+def attach(
+    qg: QueryGraph,
+    library,
+    robot,
+    index: NodeIndex,
+    start: np.ndarray,
+    goal: np.ndarray,
+    k: int = 6,
+    start_dq: np.ndarray | None = None,
+    direct: bool = True,
+    checker=None,
+    resolution: float = 0.02,
+    goal_side: bool = True,
+    tag: str = "",
+    check: bool = True,
+) -> dict:
     """Add the start and goal primitives (and the direct one) to ``qg``; START and GOAL are its nodes.
 
     ``start_dq``: q'(s) of the path the robot is moving along when it reaches ``start`` (the new primitives
@@ -108,16 +124,16 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
     the start side's names. Returns {name: "start" | "goal" | "direct"} of those added."""
     qg.q[START], qg.q[GOAL] = start, goal
     start_tangent = None if start_dq is None else start_dq / np.linalg.norm(start_dq)
-    cand = []                          # (name, path, kind, configuration index)
+    cand = []  # (name, path, kind, configuration index)
     near = _nearest(index.dep_tree, start, k)
     if start_tangent is None and near and np.linalg.norm(index.dep_q[near[0]] - start) <= _SAME:
-        near = near[:1]                # at rest on a library configuration: its own primitives leave from it
+        near = near[:1]  # at rest on a library configuration: its own primitives leave from it
     for i in near:
         c = index.dep_q[i]
         chord = c - start
         L = float(np.linalg.norm(chord))
         if L <= _SAME:
-            for node, _ in index.dep_nodes[i]:       # the start is a library configuration
+            for node, _ in index.dep_nodes[i]:  # the start is a library configuration
                 if start_tangent is None:
                     qg.add_edge(START, node, kind="switch", ratio=None, at_speed=False)
             continue
@@ -125,18 +141,18 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
         cos = float(t @ chord) / L
         dq0 = chord if start_tangent is None else L * start_tangent
         forward = start_tangent is None or float(start_tangent @ chord) >= MIN_ALIGNMENT * L
-        if abs(cos) >= MIN_ALIGNMENT and forward:     # tangent to the library there: at-speed switches
+        if abs(cos) >= MIN_ALIGNMENT and forward:  # tangent to the library there: at-speed switches
             cand.append((f"{tag}start-{i}", HermitePath(start, c, dq0, np.sign(cos) * L * t), "start", i))
         # straight there (it stops at its ends, unless aligned)
         cand.append((f"{tag}start-line-{i}", HermitePath(start, c, chord, chord), "start", i))
     near = _nearest(index.arr_tree, goal, k) if goal_side else []
     if near and np.linalg.norm(index.arr_q[near[0]] - goal) <= _SAME:
-        near = near[:1]                # a library configuration: its own primitives arrive there
+        near = near[:1]  # a library configuration: its own primitives arrive there
     for i in near:
         c = index.arr_q[i]
         chord = goal - c
         L = float(np.linalg.norm(chord))
-        if L <= _SAME:                                # the goal is a library configuration
+        if L <= _SAME:  # the goal is a library configuration
             for u, v, _ in index.arr_nodes[i]:
                 d = library.graph.edges[u, v]
                 qg.add_edge(u, GOAL, **d)
@@ -148,7 +164,7 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
         cand.append((f"goal-line-{i}", HermitePath(c, goal, chord, chord), "goal", i))
     # approaches: library -> retreat (arriving along the way in) -> goal, at speed at the retreat;
     # the way in ("approach-in", its line already checked) is candidate r, the ways there name it
-    way_in: dict = {}                  # approach name -> the name of its way in
+    way_in: dict = {}  # approach name -> the name of its way in
     if goal_side and checker is not None and hasattr(robot, "ee_frame"):
         for r, p in enumerate(approach_configurations(robot, goal, checker, resolution)):
             into = goal - p
@@ -173,7 +189,7 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
             cand.append((f"{tag}direct-curve", HermitePath(start, goal, L * start_tangent, chord), "direct", -1))
     if checker is not None and check:
         cand = [c for c in cand if c[2] == "approach-in" or checker.path_valid(c[1], resolution)]
-    if not any(c[2] == "approach" for c in cand):           # the way in is only worth it with a way there
+    if not any(c[2] == "approach" for c in cand):  # the way in is only worth it with a way there
         cand = [c for c in cand if c[2] != "approach-in"]
     # the start or goal on a library configuration counts as attached (its switches were added above)
     on_library = {}
@@ -183,13 +199,14 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
         on_library["goal-on-library"] = "goal"
     if not cand:
         return on_library
-    segs = segment_data(robot, [p for _, p, _, _ in cand], n_grid=library.params["n_grid"],
-                        n_starts=library.params["n_starts"])
+    segs = segment_data(
+        robot, [p for _, p, _, _ in cand], n_grid=library.params["n_grid"], n_starts=library.params["n_starts"]
+    )
     paths = {name: path for name, path, _, _ in cand}
     for (name, path, kind, i), seg in zip(cand, segs):
         qg.paths[name] = (path, [0.0, 1.0])
         begin = START
-        if start_dq is not None and kind in ("start", "direct"):      # moving: switch onto it at speed
+        if start_dq is not None and kind in ("start", "direct"):  # moving: switch onto it at speed
             begin = (name, 0.0)
             qg.q[begin] = start
             r = tangent_ratio(start_dq, path(0.0, 1))
@@ -201,11 +218,11 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
             for node, t in index.dep_nodes[i]:
                 r = tangent_ratio(path(1.0, 1), library.primitives[node[0]](node[1], 1))
                 qg.add_edge(end, node, kind="switch", ratio=r, at_speed=r is not None)
-        elif kind == "approach-in":                       # retreat -> goal
+        elif kind == "approach-in":  # retreat -> goal
             first = (name, 0.0)
             qg.q[first] = path(0.0)
             qg.add_edge(first, GOAL, kind="segment", primitive=name, segment=seg)
-        elif kind == "approach":                          # library -> retreat, then on at speed
+        elif kind == "approach":  # library -> retreat, then on at speed
             first, end = (name, 0.0), (name, 1.0)
             qg.q[first], qg.q[end] = path(0.0), path(1.0)
             qg.add_edge(first, end, kind="segment", primitive=name, segment=seg)
@@ -227,8 +244,19 @@ def attach(qg: QueryGraph, library, robot, index: NodeIndex, start: np.ndarray, 
     return {**on_library, **{name: kind for name, _, kind, _ in cand}}
 
 
-def bridge(qg: QueryGraph, library, robot, index: NodeIndex, checker, q: np.ndarray, side: str, k: int = 3,
-           time_limit: float = 0.1, resolution: float = 0.02, allowed: set | None = None) -> dict:
+def bridge(
+    qg: QueryGraph,
+    library,
+    robot,
+    index: NodeIndex,
+    checker,
+    q: np.ndarray,
+    side: str,
+    k: int = 3,
+    time_limit: float = 0.1,
+    resolution: float = 0.02,
+    allowed: set | None = None,
+) -> dict:
     """Attach ``q`` (side "start" or "goal") where no short primitive reaches the library without
     collision: RRTConnect from ``q`` to each of the ``k`` nearest library configurations, smoothed inside
     the checked region (a C² spline), as a new primitive with its sets (stop-only at the library end
@@ -238,19 +266,21 @@ def bridge(qg: QueryGraph, library, robot, index: NodeIndex, checker, q: np.ndar
     from pathgraph.sets import make_grid
 
     from .rrt import rrt_connect, smooth_path
+
     tree, qs = (index.dep_tree, index.dep_q) if side == "start" else (index.arr_tree, index.arr_q)
     near = _nearest(tree, q, k if allowed is None else 20 * k)
-    if allowed is not None:             # only towards library configurations the other side reaches
+    if allowed is not None:  # only towards library configurations the other side reaches
         nodes = index.dep_nodes if side == "start" else index.arr_nodes
         near = [i for i in near if any(e[-2] in allowed for e in nodes[i])]
-    near = [i for i in near if checker.is_valid(qs[i])][:k]    # a library configuration free in the scene
+    near = [i for i in near if checker.is_valid(qs[i])][:k]  # a library configuration free in the scene
     added = {}
     for i in near:
         c = qs[i]
         a, b = (q, c) if side == "start" else (c, q)
         try:
-            w = rrt_connect(robot, checker, a, b, time_limit=time_limit, resolution=resolution,
-                            simplify_time=min(0.05, time_limit))
+            w = rrt_connect(
+                robot, checker, a, b, time_limit=time_limit, resolution=resolution, simplify_time=min(0.05, time_limit)
+            )
             path, smooth = smooth_path(w, checker, resolution)
         except (InfeasibleError, InputError):
             continue

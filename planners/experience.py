@@ -27,6 +27,7 @@ is returned). A library file, if given, is written in one transaction by
 The builders' switch search is reused as the builder runs it (imported when first needed: the builders
 sit above the planners).
 """
+
 from __future__ import annotations
 
 import math
@@ -42,8 +43,18 @@ from pathgraph.segment import segment_data, split_point, split_segment_data
 from pathgraph.storage import LibraryFile, extended_digest
 from pathgraph.switching import find_endpoint_switches, tangent_ratio, user_switches
 
-__all__ = ["MAX_LENGTH", "COVER_TOLERANCE", "Learned", "learnable", "learned_primitives", "learned_switches",
-           "learned_segments", "covered", "learn_from", "learn"]
+__all__ = [
+    "MAX_LENGTH",
+    "COVER_TOLERANCE",
+    "Learned",
+    "learnable",
+    "learned_primitives",
+    "learned_switches",
+    "learned_segments",
+    "covered",
+    "learn_from",
+    "learn",
+]
 
 #: Joint-space arc length of a learned primitive at most (rad): the planner's exact pass gives a path made
 #: at query time n_grid·refine grid steps per 1.5 rad, a library primitive n_grid·refine steps in all.
@@ -120,7 +131,7 @@ def _end(path) -> tuple:
     """(q(0), q(1), q'(0), q'(1)) of a path (read off a Hermite segment's parameters)."""
     if isinstance(path, HermitePath):
         return path.q0, path.q1, path.dq0, path.dq1
-    if isinstance(path, PiecewisePath):                 # a chain: its first and last pieces, rescaled
+    if isinstance(path, PiecewisePath):  # a chain: its first and last pieces, rescaled
         first, last, b = _end(path.pieces[0]), _end(path.pieces[-1]), path.breaks
         return first[0], last[1], first[2] / (b[1] - b[0]), last[3] / (b[-1] - b[-2])
     return path(0.0), path(1.0), path(0.0, 1), path(1.0, 1)
@@ -157,11 +168,11 @@ def _near(library, paths, radius: float) -> list[int]:
     lo = np.array([b[0] for b in boxes]) - radius
     hi = np.array([b[1] for b in boxes]) + radius
     samples = [p(np.linspace(0.0, 1.0, int(np.clip(np.ceil(p.length(32) / 0.02), 8, 2000)))) for p in paths]
-    step = max(float(np.max(np.abs(np.diff(x, axis=0)))) for x in samples)     # a meeting lies this near a sample
+    step = max(float(np.max(np.abs(np.diff(x, axis=0)))) for x in samples)  # a meeting lies this near a sample
     pts = np.concatenate(samples)
     near = np.zeros(len(boxes), bool)
     for c in range(0, len(pts), 256):
-        x = pts[c:c + 256, None, :]
+        x = pts[c : c + 256, None, :]
         near |= np.any(np.all((x >= lo[None] - step) & (x <= hi[None] + step), axis=2), axis=0)
     return [int(i) for i in np.flatnonzero(near)]
 
@@ -183,16 +194,16 @@ def learned_switches(library, paths) -> list[tuple]:
     def add(a, b, s_a, s_b, r):
         found.setdefault((int(a), int(b), float(s_a), float(s_b)), None if r is None else float(r))
 
-    for k in range(len(paths) - 1):                              # along the learned path
+    for k in range(len(paths) - 1):  # along the learned path
         a, b = paths[k], paths[k + 1]
         if np.max(np.abs(a(1.0) - b(0.0))) <= MEET_TOL:
             add(n + k, n + k + 1, 1.0, 0.0, tangent_ratio(a(1.0, 1), b(0.0, 1)))
-    for a, b, r in find_endpoint_switches(*_ends(every)):      # ends on the library's ends
+    for a, b, r in find_endpoint_switches(*_ends(every)):  # ends on the library's ends
         if a >= n or b >= n:
             add(a, b, 1.0, 0.0, r)
-    near = _near(library, paths, 1e-6)                         # meetings anywhere along them
+    near = _near(library, paths, 1e-6)  # meetings anywhere along them
     sub = [*(library.primitives[i] for i in near), *paths]
-    back = [*near, *ids]                                       # index in ``sub`` -> primitive id
+    back = [*near, *ids]  # index in ``sub`` -> primitive id
     for a, b, s_a, s_b, r in user_switches(sub, list(range(len(near), len(sub)))):
         a, b = back[a], back[b]
         n_grid = int(library.params["n_grid"])
@@ -233,24 +244,40 @@ def covered(planner, plan, scene=None, options: dict | None = None, tolerance: f
     ``tolerance`` of its duration? (``planner.plan`` with ``fallback=False``; the query's ``dt``,
     ``max_expansions``, ``dominance`` and ``timeout`` are kept.)"""
     opts = dict(options or {})
-    given = opts.pop("options", None)                  # a PlanOptions, if the query was given one
+    given = opts.pop("options", None)  # a PlanOptions, if the query was given one
     kept = {k: getattr(given, k) for k in REPLAN_OPTIONS if given is not None and hasattr(given, k)}
     kept.update({k: v for k, v in opts.items() if k in REPLAN_OPTIONS})
     try:
         again = planner.plan(plan.start, plan.goal, scene, fallback=False, **kept)
     except PathgraphError:
         return False
-    return bool(again.ok and not str(again.method).startswith("fallback")
-                and again.duration <= (1.0 + tolerance) * plan.duration)
+    return bool(
+        again.ok
+        and not str(again.method).startswith("fallback")
+        and again.duration <= (1.0 + tolerance) * plan.duration
+    )
 
 
 def _counts(library) -> dict:
-    return {"primitives": len(library.primitives), "segments": sum(len(v) for v in library.segments.values()),
-            "switches": len(library.switches)}
+    return {
+        "primitives": len(library.primitives),
+        "segments": sum(len(v) for v in library.segments.values()),
+        "switches": len(library.switches),
+    }
 
 
-def learn_from(library_file, library, robot, plan, *, planner=None, scene=None, options: dict | None = None,
-               max_length: float = MAX_LENGTH, backend: str = "coal") -> Learned:
+def learn_from(
+    library_file,
+    library,
+    robot,
+    plan,
+    *,
+    planner=None,
+    scene=None,
+    options: dict | None = None,
+    max_length: float = MAX_LENGTH,
+    backend: str = "coal",
+) -> Learned:
     """Learn ``plan`` into ``library``: a :class:`Learned` with the new LibraryData (or the one given).
 
     ``library_file``: the library's file (a path or an open :class:`LibraryFile`) to add the primitives
@@ -262,12 +289,16 @@ def learn_from(library_file, library, robot, plan, *, planner=None, scene=None, 
     if reason is not None:
         return Learned(library, 0, reason)
     if planner is not None and covered(planner, plan, scene, options):
-        return Learned(library, 0, "the library already covers this path (within "
-                                   f"{COVER_TOLERANCE:.0%} of its duration without the fallback)")
+        return Learned(
+            library,
+            0,
+            f"the library already covers this path (within {COVER_TOLERANCE:.0%} of its duration without the fallback)",
+        )
     paths = learned_primitives(plan, library, max_length)
     if not paths:
         return Learned(library, 0, "the plan's path has no length")
     from pathgraph.collision import make_checker
+
     checker = make_checker(robot, Scene.of(scene), backend)
     resolution = float(library.params["resolution"])
     if not all(checker.path_valid(p, resolution) for p in paths):

@@ -9,6 +9,7 @@ Dijkstra in Python; its primitives are then validated against the scene, the one
 and the search repeated until a route is free or none is left. The route is timed exactly afterwards
 (at speed where its switches allow, else with stops).
 """
+
 from __future__ import annotations
 
 import heapq
@@ -22,7 +23,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .search import QueryGraph, RouteStep, segment_time_bound
 
-_BLOCKED = 1e30          # weight of an edge of a blocked primitive (scipy has no edge removal)
+_BLOCKED = 1e30  # weight of an edge of a blocked primitive (scipy has no edge removal)
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,7 @@ class LazyIndex:
     nodes: list
     node_id: dict
     reverse: csr_matrix
-    edge_primitive: np.ndarray      # aligned with reverse.data
+    edge_primitive: np.ndarray  # aligned with reverse.data
 
     @classmethod
     def of(cls, graph, bound: dict) -> "LazyIndex":
@@ -123,10 +124,15 @@ def _start_side(index: LazyIndex, qg: QueryGraph, start) -> tuple[dict, dict]:
     out): (distances, predecessors)."""
     lib = index.node_id
     blocked = qg.blocked
-    return _extra_dijkstra({start: 0.0}, lambda n: [(v, d) for v, d in qg.out_edges(n)
-                                                    if (n not in lib or v not in lib)
-                                                    and (d["kind"] != "segment" or d["primitive"] not in blocked)],
-                           lambda n: n in lib and n != start)
+    return _extra_dijkstra(
+        {start: 0.0},
+        lambda n: [
+            (v, d)
+            for v, d in qg.out_edges(n)
+            if (n not in lib or v not in lib) and (d["kind"] != "segment" or d["primitive"] not in blocked)
+        ],
+        lambda n: n in lib and n != start,
+    )
 
 
 def goal_bounds(index: LazyIndex, qg: QueryGraph, goal) -> np.ndarray:
@@ -140,8 +146,9 @@ def goal_bounds(index: LazyIndex, qg: QueryGraph, goal) -> np.ndarray:
     return np.where(d < 1e20, d, np.inf)
 
 
-def lazy_route(index: LazyIndex, qg: QueryGraph, start, goal, validate, deadline: float | None = None,
-               max_rounds: int = 200) -> tuple[RouteStep, ...] | None:
+def lazy_route(
+    index: LazyIndex, qg: QueryGraph, start, goal, validate, deadline: float | None = None, max_rounds: int = 200
+) -> tuple[RouteStep, ...] | None:
     """The shortest route (by time bounds) from ``start`` to ``goal`` through ``qg`` whose primitives
     ``validate(primitive)`` accepts (primitives it rejects join ``qg.blocked``); None if there is none
     (or the ``deadline``, a ``time.perf_counter()`` value, passes first)."""
@@ -154,8 +161,9 @@ def lazy_route(index: LazyIndex, qg: QueryGraph, start, goal, validate, deadline
         entries = sorted(lib[n] for n in back if n in lib)
         to_goal = pred = None
         if entries:
-            to_goal, pred = dijkstra(index.masked(blocked), directed=True, indices=entries, min_only=True,
-                                     return_predecessors=True)[:2]
+            to_goal, pred = dijkstra(
+                index.masked(blocked), directed=True, indices=entries, min_only=True, return_predecessors=True
+            )[:2]
         fwd, fwd_pred = _start_side(index, qg, start)
         best, via = np.inf, None
         if goal in fwd:
@@ -169,20 +177,20 @@ def lazy_route(index: LazyIndex, qg: QueryGraph, start, goal, validate, deadline
             return None
         hops = []
         node = goal if via == "direct" else via
-        while node != start:                                  # start ... via (or the goal)
+        while node != start:  # start ... via (or the goal)
             node, d = fwd_pred[node]
             hops.append(d)
         hops.reverse()
         if via != "direct":
             k = lib[via]
             entry_set = set(entries)
-            while k not in entry_set:                         # via ... an entry node, through the library
+            while k not in entry_set:  # via ... an entry node, through the library
                 nxt = int(pred[k])
                 u, v = index.nodes[k], index.nodes[nxt]
                 hops.append(qg.base.edges[u, v])
                 k = nxt
             node = index.nodes[k]
-            while node != goal:                               # the entry node ... the goal
+            while node != goal:  # the entry node ... the goal
                 node, d = back_pred[node]
                 hops.append(d)
         bad = {d["primitive"] for d in hops if d["kind"] == "segment" and not validate(d["primitive"])}

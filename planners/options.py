@@ -6,6 +6,7 @@ searching, timing, certifying and the RRTConnect fallback — so a query returns
 of the one stage running when it runs out) whatever happens; a query that runs out of time is an answer
 ``Plan(ok=False, reason="... within the 0.05 s budget ...")``, not an exception.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
@@ -28,8 +29,17 @@ DEFAULT_TIMEOUT = 5.0
 #: RRTConnect varies between runs): where the interval search needs more, the lazy search finds the route.
 DEFAULT_EXPANSIONS = 1000
 
-_FLAGS = ("fallback", "verify_plan", "dominance", "direct", "use_library", "prefer_direct", "smooth", "learn",
-          "lazy_attach")
+_FLAGS = (
+    "fallback",
+    "verify_plan",
+    "dominance",
+    "direct",
+    "use_library",
+    "prefer_direct",
+    "smooth",
+    "learn",
+    "lazy_attach",
+)
 
 
 @dataclass(frozen=True)
@@ -68,7 +78,7 @@ class PlanOptions:
     profile: str | None = None
 
     def __post_init__(self) -> None:
-        set_ = object.__setattr__                      # frozen: normalise the values once, here
+        set_ = object.__setattr__  # frozen: normalise the values once, here
         dt = positive_number(self.dt, "dt")
         if not DT_MIN <= dt <= DT_MAX:
             raise InputError(f"dt must be in [DT_MIN, DT_MAX] = [{DT_MIN:g}, {DT_MAX:g}] s, got {self.dt!r}")
@@ -83,12 +93,15 @@ class PlanOptions:
         set_(self, "timeout", timeout)
         expansions = positive_int(self.max_expansions, "max_expansions")
         if expansions > MAX_EXPANSIONS:
-            raise InputError(f"max_expansions must be at most the bound MAX_EXPANSIONS = {MAX_EXPANSIONS:,}, "
-                             f"got {self.max_expansions!r}")
+            raise InputError(
+                f"max_expansions must be at most the bound MAX_EXPANSIONS = {MAX_EXPANSIONS:,}, "
+                f"got {self.max_expansions!r}"
+            )
         set_(self, "max_expansions", expansions)
         if self.profile is not None and self.profile not in PROFILES:
-            raise InputError(f"profile must be one of {', '.join(PROFILES)} (or None: the robot's default), "
-                             f"got {self.profile!r}")
+            raise InputError(
+                f"profile must be one of {', '.join(PROFILES)} (or None: the robot's default), got {self.profile!r}"
+            )
         for name in _FLAGS:
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):

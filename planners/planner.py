@@ -13,6 +13,7 @@ A :class:`Planner` is the per-library workspace beside the immutable library (pi
 its Model): the node index, the exact pass's phase planes and the per-scene validation caches. It is
 safe to share between threads (caches are filled idempotently; nothing is mutated in place).
 """
+
 from __future__ import annotations
 
 import functools
@@ -58,7 +59,7 @@ RESERVE_FRACTION = 0.2
 MIN_RRT_TIME = 1e-3
 #: Sample spacing (rad, along the path) of a library route drawn tight by Planner._tight.
 SMOOTH_STEP = 0.25
-SMOOTH_ROUNDS = 40             # random shortcuts after the greedy pass (seeded: the same route, the same result)
+SMOOTH_ROUNDS = 40  # random shortcuts after the greedy pass (seeded: the same route, the same result)
 #: Routes tried when the verifier rejects one that no margin cures (its failing primitive left out).
 ROUTE_TRIES = 3
 
@@ -66,9 +67,18 @@ ROUTE_TRIES = 3
 class Planner:
     """Planning workspace of one library for one robot."""
 
-    def __init__(self, library, robot, *, attach_k: int = 6, refine: int = 2,
-                 discretization: str = "interpolation", backend: str = "coal", bridge_time: float = 0.1,
-                 sweep: bool = True):
+    def __init__(
+        self,
+        library,
+        robot,
+        *,
+        attach_k: int = 6,
+        refine: int = 2,
+        discretization: str = "interpolation",
+        backend: str = "coal",
+        bridge_time: float = 0.1,
+        sweep: bool = True,
+    ):
         if not isinstance(sweep, bool):
             raise InputError(f"sweep must be True or False, got {sweep!r}")
         self.library = library
@@ -79,14 +89,14 @@ class Planner:
         self.resolution = float(library.params["resolution"])
         self.search = RouteSearch(library, robot, refine=refine, discretization=discretization)
         self.index = NodeIndex.of(library)
-        self._local = threading.local()      # per thread: scene digest -> checker (pinocchio data)
-        self._valid: OrderedDict = OrderedDict()   # scene digest -> {primitive: bool}, least recent first
-        self._scene_files: OrderedDict = OrderedDict()   # (path, size, mtime, inode) -> Scene
+        self._local = threading.local()  # per thread: scene digest -> checker (pinocchio data)
+        self._valid: OrderedDict = OrderedDict()  # scene digest -> {primitive: bool}, least recent first
+        self._scene_files: OrderedDict = OrderedDict()  # (path, size, mtime, inode) -> Scene
         #: the library's swept-volume index (pathgraph.sweep), used unless ``sweep=False``
         self.sweep_index = getattr(library, "sweep", None) if sweep else None
         if self.sweep_index is not None:
-            self.sweep_index.warm()               # its kernels compiled here, not inside a query's budget
-        warm_dynamics(robot)                      # so are the coefficients' (pathgraph.coefficients)
+            self.sweep_index.warm()  # its kernels compiled here, not inside a query's budget
+        warm_dynamics(robot)  # so are the coefficients' (pathgraph.coefficients)
         self._verdicts: OrderedDict = OrderedDict()  # scene digest -> index verdicts (int8 per primitive)
 
     # ----------------------------------------------------------------- scenes
@@ -98,7 +108,7 @@ class Planner:
         try:
             st = os.stat(scene)
         except (OSError, ValueError):
-            return Scene.of(scene)                 # Scene.of says what is wrong with the path
+            return Scene.of(scene)  # Scene.of says what is wrong with the path
         key = (os.path.realpath(scene), st.st_size, st.st_mtime_ns, st.st_ino)
         return _cached(self._scene_files, key, lambda: Scene.of(scene))
 
@@ -123,6 +133,7 @@ class Planner:
             v = self.sweep_index.classify(scene, len(self.library.primitives))
             v.setflags(write=False)
             return v
+
         return _cached(self._verdicts, scene.digest(), classify)
 
     def primitive_valid(self, pid, scene: Scene) -> bool:
@@ -164,19 +175,25 @@ class Planner:
         """A joint configuration from a configuration or an end-effector pose (IK), checked."""
         if isinstance(value, dict) or hasattr(value, "quaternion"):
             from pathgraph.ik import Pose, solve_ik
+
             pose = value if hasattr(value, "quaternion") else Pose.from_dict(value)
             q = solve_ik(self.robot, pose, seeds=[s for s in seeds if s is not None], checker=checker)
         else:
             q = self.robot.check_configuration(value, name)
         g = self.robot.rnea(q[None], np.zeros((1, q.size)), np.zeros((1, q.size)))[0]
         lower, upper = self.robot.torque_bounds
-        over = (g < lower) | (g > upper)            # at rest τ = g(q): it must lie in [lower, upper]
+        over = (g < lower) | (g > upper)  # at rest τ = g(q): it must lie in [lower, upper]
         if np.any(over):
             j = int(np.flatnonzero(over)[0])
-            need = (f"|g| = {abs(g[j]):.4g} N·m, limit {upper[j]:.4g}" if self.robot.torque_symmetric
-                    else f"g = {g[j]:.4g} N·m, bounds [{lower[j]:.4g}, {upper[j]:.4g}]")
-            raise InfeasibleError(f"the torque limits cannot hold the robot against gravity at the {name}: "
-                                  f"{self.robot.joint_names[j]} needs {need}")
+            need = (
+                f"|g| = {abs(g[j]):.4g} N·m, limit {upper[j]:.4g}"
+                if self.robot.torque_symmetric
+                else f"g = {g[j]:.4g} N·m, bounds [{lower[j]:.4g}, {upper[j]:.4g}]"
+            )
+            raise InfeasibleError(
+                f"the torque limits cannot hold the robot against gravity at the {name}: "
+                f"{self.robot.joint_names[j]} needs {need}"
+            )
         if not checker.is_valid(q):
             pairs = checker.colliding_pairs(q)
             what = ", ".join(f"{a}-{b}" for a, b in pairs[:3]) or "outside the limits"
@@ -195,8 +212,7 @@ class Planner:
             query.goal = self.resolve(goal, "goal", query.checker, seeds=[query.start])
         return self._run(query)
 
-    def retarget(self, plan: Plan, t: float, goal, scene=None, *, options: PlanOptions | None = None,
-                 **kwargs) -> Plan:
+    def retarget(self, plan: Plan, t: float, goal, scene=None, *, options: PlanOptions | None = None, **kwargs) -> Plan:
         """A plan that continues ``plan`` from its state at time ``t`` to a new ``goal`` — without stopping
         when the new route can be joined at speed. Its time 0 is ``t`` of the old plan. Options as for
         :meth:`plan`; ``dt`` defaults to the old plan's unless ``options`` is given."""
@@ -225,9 +241,10 @@ class Planner:
                     j = None
         query.origin = q
         if j is None:
-            if sd > 1e-9 and t < plan.duration:       # moving, at the last grid point of a piece
-                raise InfeasibleError(f"cannot retarget at t = {t:.6g} s: the plan is at a switch; retarget a "
-                                      "moment later")
+            if sd > 1e-9 and t < plan.duration:  # moving, at the last grid point of a piece
+                raise InfeasibleError(
+                    f"cannot retarget at t = {t:.6g} s: the plan is at a switch; retarget a moment later"
+                )
             # at rest (before the start, at a stop, at the goal): a fresh plan from where the robot is
             query.start = q
             return self._run(query)
@@ -262,17 +279,36 @@ class Planner:
         qe = path(1.0)
         rest = None
         if np.max(np.abs(qe - query.goal)) > 1e-12:
-            sub = replace(query, start=qe, origin=qe, velocity=None, moving=None, lead=None,
-                          options=replace(query.options, fallback=True))     # same budget, same timings
+            sub = replace(
+                query,
+                start=qe,
+                origin=qe,
+                velocity=None,
+                moving=None,
+                lead=None,
+                options=replace(query.options, fallback=True),
+            )  # same budget, same timings
             rest = self._run(sub)
             if not rest.ok:
-                return self._out_of_time(query, "no route to the new goal at speed, and none after a stop") \
-                    if query.expired() else failed
+                return (
+                    self._out_of_time(query, "no route to the new goal at speed, and none after a stop")
+                    if query.expired()
+                    else failed
+                )
         if query.expired():
             return self._out_of_time(query, "no route to the new goal at speed, and no time left to stop first")
         method = "stop, then " + ("empty" if rest is None else rest.method)
-        plan = self._with_margins(query, route, sd0, qg, method, (0.0, 0.0), lead=query.lead,
-                                  after=() if rest is None else rest.pieces, at_rest=True)
+        plan = self._with_margins(
+            query,
+            route,
+            sd0,
+            qg,
+            method,
+            (0.0, 0.0),
+            lead=query.lead,
+            after=() if rest is None else rest.pieces,
+            at_rest=True,
+        )
         return failed if plan is None else plan
 
     def _current_graph(self, moving) -> tuple[QueryGraph, tuple]:
@@ -283,8 +319,9 @@ class Planner:
         qg.grids["current"] = grid
         return qg, (RouteStep("current", 0.0, 1.0, 1.0),)
 
-    def route_duration(self, plan: Plan, margin: float = 0.0, stop_at_switches: bool = False,
-                       profile: str | None = None) -> float | None:
+    def route_duration(
+        self, plan: Plan, margin: float = 0.0, stop_at_switches: bool = False, profile: str | None = None
+    ) -> float | None:
         """The time-optimal duration of ``plan``'s own route (with ``margin``; stopping at every switch if
         ``stop_at_switches``); None if the route cannot be traversed so. For plans from rest only.
         ``profile``: as in PlanOptions (default: the robot's); for "jerk-limited" the route is timed as the
@@ -323,8 +360,12 @@ class Planner:
             if query.expired():
                 return self._out_of_time(query, "attaching the start and goal to the library took all of it")
             found, error = self._search(query, qg, start_speed)
-            if (found is None and error.status is not SearchStatus.TIMEOUT and opts.lazy_attach
-                    and self._lazy_bridges(query, qg, added)):
+            if (
+                found is None
+                and error.status is not SearchStatus.TIMEOUT
+                and opts.lazy_attach
+                and self._lazy_bridges(query, qg, added)
+            ):
                 found, error = self._search(query, qg, start_speed)
             if found is None and error.status is not SearchStatus.TIMEOUT and self._bridge_goal(query, qg, added):
                 found, error = self._search(query, qg, start_speed, interval=False)
@@ -338,8 +379,17 @@ class Planner:
                     tight = tight.certified()
                     if tight is not None and tight.ok and tight.duration < found.duration:
                         return self._tight_plan(tight, found.route, found.duration)
-                plan = self._with_margins(query, found.route, start_speed, qg, method, query.goal_speed,
-                                          profiles=found.profiles, found=found, lead=query.lead)
+                plan = self._with_margins(
+                    query,
+                    found.route,
+                    start_speed,
+                    qg,
+                    method,
+                    query.goal_speed,
+                    profiles=found.profiles,
+                    found=found,
+                    lead=query.lead,
+                )
                 if plan is not None and plan.ok:
                     if tight is not None and tight.duration < plan.duration:
                         tight = tight.certified()
@@ -355,8 +405,9 @@ class Planner:
                 qg.blocked.add(culprit)
                 found, error = self._search(query, qg, start_speed, interval=False)
             if found is None and verified is None and error.status is SearchStatus.TIMEOUT:
-                return self._out_of_time(query, f"the library search found no route in time ({error.expanded} "
-                                                "expansions)")
+                return self._out_of_time(
+                    query, f"the library search found no route in time ({error.expanded} expansions)"
+                )
             else:
                 reason = str(error)
         if opts.fallback and query.moving is None:
@@ -371,6 +422,7 @@ class Planner:
         """The straight line from start to goal, when it is collision-free: the shortest path in joint
         space, taken without searching the library (``prefer_direct=False`` searches anyway)."""
         from pathgraph.path import HermitePath
+
         q0, qT = query.start, query.goal
         with query.stage("attach"):
             line = HermitePath(q0, qT, qT - q0, qT - q0)
@@ -404,9 +456,20 @@ class Planner:
                 qg.q[START], qg.q[prefix_end] = q0, qe
                 qg.add_edge(START, prefix_end, kind="segment", primitive="current", segment=seg)
                 start_speed = sd0
-                sub = QueryGraph(self.library.graph)      # attach from the end of the current piece
-                added = attach(sub, self.library, self.robot, self.index, qe, qT, self.attach_k,
-                               start_dq=current(1.0, 1), checker=checker, resolution=self.resolution, check=eager)
+                sub = QueryGraph(self.library.graph)  # attach from the end of the current piece
+                added = attach(
+                    sub,
+                    self.library,
+                    self.robot,
+                    self.index,
+                    qe,
+                    qT,
+                    self.attach_k,
+                    start_dq=current(1.0, 1),
+                    checker=checker,
+                    resolution=self.resolution,
+                    check=eager,
+                )
                 for u, edges in sub.extra.items():
                     for v, d in edges:
                         qg.add_edge(prefix_end if u == START else u, v, **d)
@@ -414,9 +477,23 @@ class Planner:
                 qg.paths.update(sub.paths)
                 # or leave the current piece right away, along its direction (at speed): to the goal
                 # directly or to the library
-                added.update(attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k,
-                                    start_dq=current(0.0, 1), checker=checker, resolution=self.resolution,
-                                    goal_side=False, tag="now-", check=eager))
+                added.update(
+                    attach(
+                        qg,
+                        self.library,
+                        self.robot,
+                        self.index,
+                        q0,
+                        qT,
+                        self.attach_k,
+                        start_dq=current(0.0, 1),
+                        checker=checker,
+                        resolution=self.resolution,
+                        goal_side=False,
+                        tag="now-",
+                        check=eager,
+                    )
+                )
                 # switches from the end of the current piece onto the library at that configuration
                 i = int(self.index.dep_tree.query(qe)[1])
                 if np.max(np.abs(self.index.dep_q[i] - qe)) <= 1e-9:
@@ -424,8 +501,19 @@ class Planner:
                         r = tangent_ratio(current(1.0, 1), self.library.primitives[node[0]](node[1], 1))
                         qg.add_edge(prefix_end, node, kind="switch", ratio=r, at_speed=r is not None)
             else:
-                added = attach(qg, self.library, self.robot, self.index, q0, qT, self.attach_k,
-                               direct=opts.direct, checker=checker, resolution=self.resolution, check=eager)
+                added = attach(
+                    qg,
+                    self.library,
+                    self.robot,
+                    self.index,
+                    q0,
+                    qT,
+                    self.attach_k,
+                    direct=opts.direct,
+                    checker=checker,
+                    resolution=self.resolution,
+                    check=eager,
+                )
             # what attach checked: every candidate when eager; the ways in of approaches always
             query.valid.update({name: True for name, kind in added.items() if eager or kind == "approach-in"})
             if eager:
@@ -448,12 +536,23 @@ class Planner:
             if side in kinds or (side == "start" and query.moving is not None):
                 continue
             limit = self._bridge_limit(query)
-            if limit is None:                         # the budget is spent: no bridges
+            if limit is None:  # the budget is spent: no bridges
                 break
-            new.update(bridge(qg, self.library, self.robot, self.index, query.checker, q, side,
-                              time_limit=limit, resolution=self.resolution))
+            new.update(
+                bridge(
+                    qg,
+                    self.library,
+                    self.robot,
+                    self.index,
+                    query.checker,
+                    q,
+                    side,
+                    time_limit=limit,
+                    resolution=self.resolution,
+                )
+            )
         added.update(new)
-        query.valid.update({name: True for name in new})      # RRTConnect's bridges are checked
+        query.valid.update({name: True for name in new})  # RRTConnect's bridges are checked
         return bool(new)
 
     def _lazy_bridges(self, query: "_Query", qg: QueryGraph, added: dict) -> bool:
@@ -466,8 +565,9 @@ class Planner:
         """Is the query's own primitive ``name`` collision-free in its scene (checked once per query)?"""
         ok = query.valid.get(name)
         if ok is None:
-            ok = query.valid[name] = (name not in qg.paths or
-                                      bool(query.checker.path_valid(qg.paths[name][0], self.resolution)))
+            ok = query.valid[name] = name not in qg.paths or bool(
+                query.checker.path_valid(qg.paths[name][0], self.resolution)
+            )
         return ok
 
     def _bridge_limit(self, query: "_Query") -> float | None:
@@ -481,6 +581,7 @@ class Planner:
         configurations that the start reaches (so far as the scene is known) to the goal, the bridge a
         new primitive (``bridge_time`` s per attempt). True if one was added."""
         from .lazy import reachable
+
         if self.bridge_time <= 0 or query.moving is not None:
             return False
         with query.stage("attach"):
@@ -488,12 +589,21 @@ class Planner:
             if limit is None:
                 return False
             allowed = reachable(self.search.lazy_index(), qg, START)
-            new = bridge(qg, self.library, self.robot, self.index, query.checker, query.goal, "goal",
-                         time_limit=limit, resolution=self.resolution, allowed=allowed)
+            new = bridge(
+                qg,
+                self.library,
+                self.robot,
+                self.index,
+                query.checker,
+                query.goal,
+                "goal",
+                time_limit=limit,
+                resolution=self.resolution,
+                allowed=allowed,
+            )
         added.update(new)
         query.valid.update({name: True for name in new})
         return bool(new)
-
 
     def _search(self, query: "_Query", qg: QueryGraph, start_speed: float, interval: bool = True):
         """Stage "search": (RoutePlan, None), or (None, the SearchError that says why there is none).
@@ -502,7 +612,7 @@ class Planner:
         ``interval=False``, the shortest collision-free route by time bounds (planners/lazy.py)."""
         opts, scene = query.options, query.scene
         with query.stage("search"):
-            query.valid["current"] = True             # checked when the query was attached
+            query.valid["current"] = True  # checked when the query was attached
 
             def validate(pid) -> bool:
                 if pid in qg.paths:
@@ -510,14 +620,29 @@ class Planner:
                 return self.primitive_valid(pid, scene)
 
             qg.blocked.update(pid for pid, ok in self.validity(scene).items() if not ok)
-            found, error = None, SearchError(f"no route from the start to the goal in the library ({len(qg.blocked)} primitives found blocked by the scene)", SearchStatus.EXHAUSTED, 0)
-            for _ in range(3 if interval else 0):          # again if routes were pruned by labels later blocked
+            found, error = (
+                None,
+                SearchError(
+                    f"no route from the start to the goal in the library ({len(qg.blocked)} primitives found blocked by the scene)",
+                    SearchStatus.EXHAUSTED,
+                    0,
+                ),
+            )
+            for _ in range(3 if interval else 0):  # again if routes were pruned by labels later blocked
                 n_blocked = len(qg.blocked)
                 try:
-                    found = self.search.search(START, GOAL, start_speed, qg=qg, max_expansions=opts.max_expansions,
-                                               dominance=opts.dominance, goal_speed=query.goal_speed,
-                                               validate=validate, deadline=query.deadline - query.reserve(),
-                                               jerk=query.jerk)
+                    found = self.search.search(
+                        START,
+                        GOAL,
+                        start_speed,
+                        qg=qg,
+                        max_expansions=opts.max_expansions,
+                        dominance=opts.dominance,
+                        goal_speed=query.goal_speed,
+                        validate=validate,
+                        deadline=query.deadline - query.reserve(),
+                        jerk=query.jerk,
+                    )
                     break
                 except SearchError as exc:
                     error = exc
@@ -531,7 +656,10 @@ class Planner:
         """The interval search ran out of expansions: the shortest collision-free route by time bounds
         (planners/lazy.py), timed exactly — at speed where its switches allow, else with stops."""
         from .lazy import lazy_route
-        route = lazy_route(self.search.lazy_index(), qg, START, GOAL, validate, deadline=query.deadline - query.reserve())
+
+        route = lazy_route(
+            self.search.lazy_index(), qg, START, GOAL, validate, deadline=query.deadline - query.reserve()
+        )
         if route is None:
             return None
         for r in (route, tuple(replace(st, ratio=None) if k else st for k, st in enumerate(route))):
@@ -543,11 +671,24 @@ class Planner:
     def _long_grid(self, path) -> np.ndarray:
         """The exact pass's grid for a path made at query time: as fine per radian as a library primitive's."""
         from pathgraph.sets import make_grid
+
         return make_grid(_grid_steps(_arc_length(path), self.library.params["n_grid"] * self.search.refine))
 
-    def _with_margins(self, query: "_Query", route, start_speed: float, qg: QueryGraph, method: str,
-                      goal_speed, *, profiles=None, found=None, lead=None, after=(),
-                      at_rest: bool | None = None) -> Plan | None:
+    def _with_margins(
+        self,
+        query: "_Query",
+        route,
+        start_speed: float,
+        qg: QueryGraph,
+        method: str,
+        goal_speed,
+        *,
+        profiles=None,
+        found=None,
+        lead=None,
+        after=(),
+        at_rest: bool | None = None,
+    ) -> Plan | None:
         """Stages "time" and "certify" of ``route``, raising the margin until the verifier passes the limits
         between samples: margin' = 1 - (1 - margin) / (worst value/limit) + 0.1 %, at most MARGIN_TRIALS
         times, while the budget lasts. ``profiles``: the route's timing at margin 0, if known. None if
@@ -555,33 +696,59 @@ class Planner:
         margin, plan = 0.0, None
         for _ in range(MARGIN_TRIALS):
             if plan is not None and query.expired():
-                return replace(plan, reason=f"{plan.reason}; no time left for a larger margin within the "
-                                            f"{query.options.timeout:g} s budget", timings=query.done(),
-                               info={**plan.info, "out_of_time": True})
+                return replace(
+                    plan,
+                    reason=f"{plan.reason}; no time left for a larger margin within the "
+                    f"{query.options.timeout:g} s budget",
+                    timings=query.done(),
+                    info={**plan.info, "out_of_time": True},
+                )
             if profiles is None or margin > 0:
                 with query.stage("time"):
                     timed = self.search.exact(route, start_speed, qg, margin, goal_speed, query.jerk)
                 if timed is None:
                     return plan
                 profiles = timed[1]
-            plan = self._certified(query, route, profiles, qg, method, margin=margin, found=found, lead=lead,
-                                   after=after, at_rest=goal_speed == (0.0, 0.0) if at_rest is None else at_rest)
+            plan = self._certified(
+                query,
+                route,
+                profiles,
+                qg,
+                method,
+                margin=margin,
+                found=found,
+                lead=lead,
+                after=after,
+                at_rest=goal_speed == (0.0, 0.0) if at_rest is None else at_rest,
+            )
             if plan.ok or not _limit_failure(plan.certificate, query.jerk):
                 return plan
             worst = max(plan.certificate.checks[k]["value"] for k in DYNAMIC_LIMITS if k in plan.certificate.checks)
             if margin >= MAX_MARGIN:
-                return plan                    # the largest margin did not cure it: no use trying it again
+                return plan  # the largest margin did not cure it: no use trying it again
             margin = min(MAX_MARGIN, max(margin + 0.002, 1.0 - (1.0 - margin) / worst + 0.001))
         return plan
 
-    def _certified(self, query: "_Query", route, profiles, qg: QueryGraph, method: str, *, margin: float = 0.0,
-                   found=None, lead=None, after=(), at_rest: bool = True) -> Plan:
+    def _certified(
+        self,
+        query: "_Query",
+        route,
+        profiles,
+        qg: QueryGraph,
+        method: str,
+        *,
+        margin: float = 0.0,
+        found=None,
+        lead=None,
+        after=(),
+        at_rest: bool = True,
+    ) -> Plan:
         """The plan of a timed route (after the ``lead`` piece, followed by the pieces ``after``): sampled
         (stage "time") and certified by the independent verifier (stage "certify")."""
         opts = query.options
         with query.stage("time"):
             pieces = self._pieces(route, profiles, qg, lead)
-            if query.jerk:                 # the route's own pieces filtered; a lead-in is kept as executed
+            if query.jerk:  # the route's own pieces filtered; a lead-in is kept as executed
                 own = pieces[1:] if lead is not None else pieces
                 pieces = ([lead] if lead is not None else []) + list(jerk_limited(self.robot, own, lead=lead))
             if after:
@@ -593,26 +760,61 @@ class Planner:
         if opts.verify_plan:
             with query.stage("certify"):
                 q0, qT = query.origin, query.goal
-                cert = verify(self.robot, Motion(tuple(pieces)), checker=query.checker, start=q0, goal=qT,
-                              start_velocity=np.zeros_like(q0) if query.velocity is None else query.velocity,
-                              goal_velocity=np.zeros_like(qT) if at_rest else None, samples=traj,
-                              resolution=self.resolution)
+                cert = verify(
+                    self.robot,
+                    Motion(tuple(pieces)),
+                    checker=query.checker,
+                    start=q0,
+                    goal=qT,
+                    start_velocity=np.zeros_like(q0) if query.velocity is None else query.velocity,
+                    goal_velocity=np.zeros_like(qT) if at_rest else None,
+                    samples=traj,
+                    resolution=self.resolution,
+                )
         ok = cert is None or cert.passed
-        info = {"margin": margin, "expanded": getattr(found, "expanded", 0), "pruned": getattr(found, "pruned", 0),
-                "switches_at_speed": sum(p.entry == "at-speed" for p in pieces),
-                "stops": sum(p.entry == "stop" for p in pieces),
-                "query_checked": sum(1 for name in query.valid if name in qg.paths and name != "current"),
-                "query_primitives": sum(1 for name in qg.paths if name != "current")}
-        return Plan(ok, None if ok else f"the verifier rejected the plan: {cert.reason}", self._names,
-                    query.origin, query.goal, tuple(pieces), traj, feedback, cert, method, opts.dt, query.done(), info)
+        info = {
+            "margin": margin,
+            "expanded": getattr(found, "expanded", 0),
+            "pruned": getattr(found, "pruned", 0),
+            "switches_at_speed": sum(p.entry == "at-speed" for p in pieces),
+            "stops": sum(p.entry == "stop" for p in pieces),
+            "query_checked": sum(1 for name in query.valid if name in qg.paths and name != "current"),
+            "query_primitives": sum(1 for name in qg.paths if name != "current"),
+        }
+        return Plan(
+            ok,
+            None if ok else f"the verifier rejected the plan: {cert.reason}",
+            self._names,
+            query.origin,
+            query.goal,
+            tuple(pieces),
+            traj,
+            feedback,
+            cert,
+            method,
+            opts.dt,
+            query.done(),
+            info,
+        )
 
     def _pieces(self, route, profiles, qg, lead=None) -> list[Piece]:
         """Timed pieces of a route (after the ``lead`` piece of a retargeted plan, if any)."""
         pieces, t = ([], 0.0) if lead is None else ([lead], lead.t0 + lead.duration)
         for k, (step, prof) in enumerate(zip(route, profiles)):
-            path = qg.paths[step.primitive][0] if step.primitive in qg.paths else self.library.primitives[step.primitive]
-            entry = ("start" if lead is None else "continue") if k == 0 else ("stop" if step.ratio is None else
-                                            "continue" if route[k - 1].primitive == step.primitive else "at-speed")
+            path = (
+                qg.paths[step.primitive][0] if step.primitive in qg.paths else self.library.primitives[step.primitive]
+            )
+            entry = (
+                ("start" if lead is None else "continue")
+                if k == 0
+                else (
+                    "stop"
+                    if step.ratio is None
+                    else "continue"
+                    if route[k - 1].primitive == step.primitive
+                    else "at-speed"
+                )
+            )
             pieces.append(Piece(step.primitive, path, prof, t, entry, step.ratio))
             t += prof.duration
         return pieces
@@ -621,6 +823,7 @@ class Planner:
         """Stage "fallback": RRTConnect for what is left of the budget (less a reserve to smooth, time and
         certify its path), smoothed inside the checked region, then timed and certified as any route."""
         from .rrt import rrt_connect, smooth_path
+
         method = "fallback (RRTConnect)"
         q0, qT = query.start, query.goal
         left = query.left()
@@ -631,33 +834,50 @@ class Planner:
         with query.stage("fallback"):
             t = time.perf_counter()
             try:
-                waypoints = rrt_connect(self.robot, query.checker, q0, qT, time_limit=limit,
-                                        resolution=self.resolution, deadline=query.deadline - reserve / 2)
+                waypoints = rrt_connect(
+                    self.robot,
+                    query.checker,
+                    q0,
+                    qT,
+                    time_limit=limit,
+                    resolution=self.resolution,
+                    deadline=query.deadline - reserve / 2,
+                )
             except InfeasibleError as exc:
                 error = f"no route in the library, and {exc}"
-                gave_up = time.perf_counter() - t >= 0.9 * limit      # it had all the budget left
+                gave_up = time.perf_counter() - t >= 0.9 * limit  # it had all the budget left
         if error is not None and gave_up:
             return self._out_of_time(query, error, method)
         if error is None and query.expired():
-            return self._out_of_time(query, "RRTConnect found a path, but no time was left to smooth, time and "
-                                            "certify it", method)
+            return self._out_of_time(
+                query, "RRTConnect found a path, but no time was left to smooth, time and certify it", method
+            )
         if error is None:
             with query.stage("fallback"):
                 try:
                     path, smooth = smooth_path(waypoints, query.checker, self.resolution)
-                except (InfeasibleError, InputError) as exc:      # RRTConnect's waypoints, not the caller's input
+                except (InfeasibleError, InputError) as exc:  # RRTConnect's waypoints, not the caller's input
                     error = f"no route in the library, and the RRTConnect path cannot be smoothed: {exc}"
                 else:
                     qg, route = self._fallback_graph(path, smooth)
         if error is not None:
             return Plan(False, error, self._names, q0, qT, method=method, dt=query.options.dt, timings=query.done())
         if query.expired():
-            return self._out_of_time(query, "RRTConnect found a path, but no time was left to time and certify it",
-                                     method)
+            return self._out_of_time(
+                query, "RRTConnect found a path, but no time was left to time and certify it", method
+            )
         plan = self._with_margins(query, route, 0.0, qg, method, (0.0, 0.0), at_rest=True)
         if plan is None:
-            return Plan(False, "no route in the library, and the RRTConnect path cannot be timed within the "
-                        "limits", self._names, q0, qT, method=method, dt=query.options.dt, timings=query.done())
+            return Plan(
+                False,
+                "no route in the library, and the RRTConnect path cannot be timed within the limits",
+                self._names,
+                q0,
+                qT,
+                method=method,
+                dt=query.options.dt,
+                timings=query.done(),
+            )
         return plan
 
     def _fallback_graph(self, path, smooth: bool, name: str = "fallback") -> tuple[QueryGraph, tuple]:
@@ -683,15 +903,26 @@ class Planner:
         way through the obstacles without them. The faster of the two certified plans is returned. For
         plans from rest to rest only (not while retargeting at speed); None where it does not apply."""
         from .rrt import shortcut, smooth_path
-        if not query.options.smooth or query.moving is not None or len(route) < 2 or query.goal_speed != (0.0, 0.0) \
-                or query.left() < 2 * query.reserve():
+
+        if (
+            not query.options.smooth
+            or query.moving is not None
+            or len(route) < 2
+            or query.goal_speed != (0.0, 0.0)
+            or query.left() < 2 * query.reserve()
+        ):
             return None
         with query.stage("time"):
             pts = [query.start]
             for step in route:
-                path = qg.paths[step.primitive][0] if step.primitive in qg.paths else self.library.primitives[step.primitive]
-                s = np.linspace(step.s0, step.s1, max(2, int(np.ceil(_arc_length(path) * (step.s1 - step.s0)
-                                                                        / SMOOTH_STEP)) + 1))
+                path = (
+                    qg.paths[step.primitive][0]
+                    if step.primitive in qg.paths
+                    else self.library.primitives[step.primitive]
+                )
+                s = np.linspace(
+                    step.s0, step.s1, max(2, int(np.ceil(_arc_length(path) * (step.s1 - step.s0) / SMOOTH_STEP)) + 1)
+                )
                 pts.extend(path(s[1:]))
             try:
                 w = shortcut(np.array(pts), query.checker, self.resolution, np.random.default_rng(0), SMOOTH_ROUNDS)
@@ -708,8 +939,11 @@ class Planner:
     def _tight_plan(tight: "_Tight", route, route_duration: float) -> Plan:
         """The certified plan of the route drawn tight, saying what it was drawn from (``smoothed_from``) and
         the route's own time-optimal duration (``route_duration``, at margin 0)."""
-        info = {**tight.plan.info, "route_duration": route_duration,
-                "smoothed_from": [{"primitive": st.primitive, "s0": st.s0, "s1": st.s1} for st in route]}
+        info = {
+            **tight.plan.info,
+            "route_duration": route_duration,
+            "smoothed_from": [{"primitive": st.primitive, "s0": st.s0, "s1": st.s1} for st in route],
+        }
         return replace(tight.plan, timings=tight.query.done(), info=info)
 
     # ----------------------------------------------------------------- answers without a route
@@ -719,26 +953,40 @@ class Planner:
 
     def _out_of_time(self, query: "_Query", what: str, method: str = "library") -> Plan:
         """The answer of a query whose budget ran out: no plan, saying where the time went."""
-        return Plan(False, f"no plan within the {query.options.timeout:g} s budget: {what}", self._names,
-                    query.origin, query.goal, method=method, dt=query.options.dt, timings=query.done(),
-                    info={"out_of_time": True})
+        return Plan(
+            False,
+            f"no plan within the {query.options.timeout:g} s budget: {what}",
+            self._names,
+            query.origin,
+            query.goal,
+            method=method,
+            dt=query.options.dt,
+            timings=query.done(),
+            info={"out_of_time": True},
+        )
 
     def _empty(self, query: "_Query") -> Plan:
         """Goal equal to start: a valid plan of one point, nothing to move."""
         from pathgraph.trajectory import Trajectory
         from pathgraph.verify import Certificate
+
         robot, q = self.robot, query.start
         z = np.zeros((1, robot.dof))
         tau = robot.rnea(q[None], z, z)
-        traj = Trajectory(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), q[None].copy(), z, z, tau,
-                          tuple(robot.joint_names))
+        traj = Trajectory(
+            np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), q[None].copy(), z, z, tau, tuple(robot.joint_names)
+        )
         lower, upper = robot.torque_bounds
         ok = bool(np.all((lower <= tau[0]) & (tau[0] <= upper)))
-        cert = Certificate(ok, None if ok else "the robot cannot hold the start against gravity",
-                           {"torque_limits": {"passed": ok, "value": float(np.max(robot.torque_ratio(tau[0]))),
-                                              "limit": 1.0}}, 1)
-        return Plan(ok, cert.reason, self._names, q, q.copy(), (), traj, (), cert, "empty", query.options.dt,
-                    query.done())
+        cert = Certificate(
+            ok,
+            None if ok else "the robot cannot hold the start against gravity",
+            {"torque_limits": {"passed": ok, "value": float(np.max(robot.torque_ratio(tau[0]))), "limit": 1.0}},
+            1,
+        )
+        return Plan(
+            ok, cert.reason, self._names, q, q.copy(), (), traj, (), cert, "empty", query.options.dt, query.done()
+        )
 
 
 @dataclass
@@ -756,8 +1004,9 @@ class _Tight:
 
     def certified(self) -> "_Tight | None":
         if self.plan is None:
-            self.plan = self.planner._with_margins(self.query, self.route, 0.0, self.qg, "library", (0.0, 0.0),
-                                                   profiles=self.profiles, at_rest=True)
+            self.plan = self.planner._with_margins(
+                self.query, self.route, 0.0, self.qg, "library", (0.0, 0.0), profiles=self.profiles, at_rest=True
+            )
             if self.plan is None:
                 return None
             self.duration = self.plan.duration
@@ -774,17 +1023,17 @@ class _Query:
     (``timings``: wall seconds per stage; :meth:`done` adds "other" and "total", the parts add up)."""
 
     options: PlanOptions
-    t_start: float                            # time.perf_counter() when the query arrived
+    t_start: float  # time.perf_counter() when the query arrived
     scene: Scene | None = None
     checker: object = None
-    start: np.ndarray | None = None           # where the new route begins (the lead-in's end when moving)
+    start: np.ndarray | None = None  # where the new route begins (the lead-in's end when moving)
     goal: np.ndarray | None = None
-    origin: np.ndarray | None = None          # the robot's configuration at the plan's time 0
-    velocity: np.ndarray | None = None        # its velocity then (None: at rest)
-    moving: tuple | None = None               # retarget at speed: (rest of the current piece, its ṡ, its grid)
+    origin: np.ndarray | None = None  # the robot's configuration at the plan's time 0
+    velocity: np.ndarray | None = None  # its velocity then (None: at rest)
+    moving: tuple | None = None  # retarget at speed: (rest of the current piece, its ṡ, its grid)
     valid: dict = field(default_factory=dict)  # the query's own primitives checked so far: {name: free?}
-    lead: Piece | None = None                 # retarget at speed: the current piece up to its next grid point
-    profile: str = "time-optimal"             # the options' profile, resolved for the robot
+    lead: Piece | None = None  # retarget at speed: the current piece up to its next grid point
+    profile: str = "time-optimal"  # the options' profile, resolved for the robot
     timings: dict = field(default_factory=dict)
 
     @property
@@ -838,12 +1087,12 @@ def _cached(cache: OrderedDict, key, make):
         while len(cache) > MAX_SCENES:
             try:
                 cache.popitem(last=False)
-            except KeyError:                      # emptied by another thread meanwhile
+            except KeyError:  # emptied by another thread meanwhile
                 break
     else:
         try:
             cache.move_to_end(key)
-        except KeyError:                          # evicted by another thread meanwhile
+        except KeyError:  # evicted by another thread meanwhile
             pass
     return value
 
@@ -851,6 +1100,7 @@ def _cached(cache: OrderedDict, key, make):
 @functools.lru_cache(maxsize=4)
 def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
     from scipy.special import roots_legendre
+
     return roots_legendre(n)
 
 
@@ -882,5 +1132,4 @@ def _limit_failure(cert, jerk: bool = True) -> bool:
     """The certificate failed on torque, velocity or acceleration only — or jerk, for a jerk-limited
     profile (a margin can cure that; a time-optimal profile's jumps of s̈ it cannot)."""
     cured = DYNAMIC_LIMITS if jerk else tuple(k for k in DYNAMIC_LIMITS if k != "jerk_limits")
-    return cert is not None and not cert.passed and all(
-        v["passed"] for k, v in cert.checks.items() if k not in cured)
+    return cert is not None and not cert.passed and all(v["passed"] for k, v in cert.checks.items() if k not in cured)

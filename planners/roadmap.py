@@ -10,6 +10,7 @@ Each vertex carries one unit tangent direction; every primitive through a vertex
 (docs/DESIGN.md, decision 4), so two primitives that pass through the vertex in the same direction satisfy
 condition (ii) of Theorem 1 and switch at speed; turns back are stop-only.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -35,10 +36,11 @@ class Roadmap:
     edges: np.ndarray
 
 
-def sample_configurations(lower: np.ndarray, upper: np.ndarray, count: int, valid_many, seed: int,
-                          max_draws: int | None = None) -> np.ndarray:
+def sample_configurations(
+    lower: np.ndarray, upper: np.ndarray, count: int, valid_many, seed: int, max_draws: int | None = None
+) -> np.ndarray:
     """``count`` valid configurations drawn uniformly in [lower, upper] with OMPL's RNG (local seed)."""
-    rng = ou.RNG(int(seed) % (2 ** 32 - 1) + 1)
+    rng = ou.RNG(int(seed) % (2**32 - 1) + 1)
     dof = lower.size
     out: list[np.ndarray] = []
     drawn = 0
@@ -46,8 +48,10 @@ def sample_configurations(lower: np.ndarray, upper: np.ndarray, count: int, vali
     while len(out) < count:
         n = min(max(2 * (count - len(out)), 64), max_draws - drawn)
         if n <= 0:
-            raise InputError(f"only {len(out)} of {count} random configurations are valid after {drawn} draws "
-                             "(is the robot in collision everywhere?)")
+            raise InputError(
+                f"only {len(out)} of {count} random configurations are valid after {drawn} draws "
+                "(is the robot in collision everywhere?)"
+            )
         batch = np.array([[rng.uniformReal(lower[j], upper[j]) for j in range(dof)] for _ in range(n)])
         drawn += n
         ok = valid_many(batch)
@@ -85,7 +89,7 @@ def neighbours(vertices: np.ndarray, k: int) -> np.ndarray:
     out = np.full((len(vertices), k), -1, dtype=np.int64)
     for i, row in enumerate(idx):
         row = [int(j) for j in row if j != i][:k]
-        out[i, :len(row)] = row
+        out[i, : len(row)] = row
     return out
 
 

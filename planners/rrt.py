@@ -24,6 +24,7 @@ checked densely; where the spline cuts a corner into an obstacle, the waypoints 
 densified along the polyline (segment midpoints) so the spline hugs it, a few rounds at most. Failing
 that it returns the polyline itself, which has corners (the robot must stop at each).
 """
+
 from __future__ import annotations
 
 import time
@@ -44,11 +45,11 @@ __all__ = ["RRTResult", "plan_rrt_connect", "rrt_connect", "smooth_path", "short
 #: The seed OMPL gets on first use when no seed is given.
 DEFAULT_SEED = 1
 _SEEDED = False
-_DUP_TOL = 1e-12                 # consecutive waypoints closer than this (rad, max norm) are merged
-_REPAIR_ROUNDS = 3               # re-planning rounds for segments that fail checker.path_valid
-_REPAIR_TIME = 0.5               # s per re-planned segment
-_MAX_REPAIRED = 8                # segments re-planned per call at most
-_MAX_EXTENT_FRACTION = 0.5       # OMPL wants the fraction strictly below 1
+_DUP_TOL = 1e-12  # consecutive waypoints closer than this (rad, max norm) are merged
+_REPAIR_ROUNDS = 3  # re-planning rounds for segments that fail checker.path_valid
+_REPAIR_TIME = 0.5  # s per re-planned segment
+_MAX_REPAIRED = 8  # segments re-planned per call at most
+_MAX_EXTENT_FRACTION = 0.5  # OMPL wants the fraction strictly below 1
 
 
 @dataclass(frozen=True)
@@ -82,14 +83,14 @@ def _seed(seed: int | None) -> None:
     global _SEEDED
     if seed is None:
         if not _SEEDED:
-            with _ompl_log(ou.LOG_NONE):          # someone else may have drawn already: OMPL would log
+            with _ompl_log(ou.LOG_NONE):  # someone else may have drawn already: OMPL would log
                 ou.RNG.setSeed(DEFAULT_SEED)
             _SEEDED = True
         return
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InputError(f"seed must be a non-negative integer or None, got {seed!r}")
-    with _ompl_log(ou.LOG_NONE):                  # "already started" is logged, the reseed still happens
-        ou.RNG.setSeed(int(seed) % (2 ** 32 - 1) + 1)   # OMPL ignores 0
+    with _ompl_log(ou.LOG_NONE):  # "already started" is logged, the reseed still happens
+        ou.RNG.setSeed(int(seed) % (2**32 - 1) + 1)  # OMPL ignores 0
     _SEEDED = True
 
 
@@ -98,8 +99,11 @@ def _endpoint(robot, checker, q, what: str) -> np.ndarray:
     q = finite_array(q, what, shape=(robot.dof,))
     if not checker.within_limits(q):
         lo, hi = np.asarray(robot.position_lower), np.asarray(robot.position_upper)
-        bad = [f"{robot.joint_names[j]} = {q[j]:.6g} not in [{lo[j]:.6g}, {hi[j]:.6g}]"
-               for j in range(robot.dof) if not (lo[j] - 1e-9 <= q[j] <= hi[j] + 1e-9)]
+        bad = [
+            f"{robot.joint_names[j]} = {q[j]:.6g} not in [{lo[j]:.6g}, {hi[j]:.6g}]"
+            for j in range(robot.dof)
+            if not (lo[j] - 1e-9 <= q[j] <= hi[j] + 1e-9)
+        ]
         raise InputError(f"{what} configuration is outside the joint limits: {'; '.join(bad)}")
     if not checker.is_valid(q):
         pairs = checker.colliding_pairs(q)
@@ -118,8 +122,10 @@ def _check_pair(robot, checker) -> None:
     lo, hi = np.asarray(robot.position_lower), np.asarray(robot.position_upper)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         j = int(np.flatnonzero(~(np.isfinite(lo) & np.isfinite(hi)))[0])
-        raise InputError(f"joint {robot.joint_names[j]} has no finite position limits: RRTConnect samples "
-                         "in the box of the joint limits")
+        raise InputError(
+            f"joint {robot.joint_names[j]} has no finite position limits: RRTConnect samples "
+            "in the box of the joint limits"
+        )
 
 
 def _setup(robot, checker, a: np.ndarray, b: np.ndarray, resolution: float):
@@ -160,8 +166,17 @@ def _left(deadline: float | None, limit: float) -> float:
     return limit if deadline is None else min(limit, deadline - time.perf_counter())
 
 
-def _solve(robot, checker, a, b, time_limit: float, resolution: float, simplify: bool, simplify_time: float,
-           deadline: float | None = None):
+def _solve(
+    robot,
+    checker,
+    a,
+    b,
+    time_limit: float,
+    resolution: float,
+    simplify: bool,
+    simplify_time: float,
+    deadline: float | None = None,
+):
     ss = _setup(robot, checker, a, b, resolution)
     t0 = time.perf_counter()
     ss.solve(time_limit)
@@ -170,13 +185,13 @@ def _solve(robot, checker, a, b, time_limit: float, resolution: float, simplify:
         return None, None, t1 - t0, 0.0
     raw = _states(ss, robot.dof)
     simplify_time = _left(deadline, simplify_time)
-    simplify = simplify and simplify_time > 0          # past the deadline: RRTConnect's own path
+    simplify = simplify and simplify_time > 0  # past the deadline: RRTConnect's own path
     if simplify:
         ss.simplifySolution(simplify_time)
     t2 = time.perf_counter()
     w = _states(ss, robot.dof) if simplify else raw.copy()
     for arr in (raw, w):
-        arr[0], arr[-1] = a, b                    # OMPL's copies are exact, but be sure
+        arr[0], arr[-1] = a, b  # OMPL's copies are exact, but be sure
     return _dedupe(raw), _dedupe(w), t1 - t0, t2 - t1
 
 
@@ -185,9 +200,18 @@ def _bad_segments(checker, w: np.ndarray, resolution: float) -> list[int]:
 
 
 # --------------------------------------------------------------------------- planning
-def plan_rrt_connect(robot, checker, start, goal, time_limit: float = 1.0, resolution: float = 0.01,
-                     simplify: bool = True, simplify_time: float = 1.0, seed: int | None = None,
-                     deadline: float | None = None) -> RRTResult:
+def plan_rrt_connect(
+    robot,
+    checker,
+    start,
+    goal,
+    time_limit: float = 1.0,
+    resolution: float = 0.01,
+    simplify: bool = True,
+    simplify_time: float = 1.0,
+    seed: int | None = None,
+    deadline: float | None = None,
+) -> RRTResult:
     """RRTConnect from ``start`` to ``goal`` with timings (see :func:`rrt_connect`)."""
     _check_pair(robot, checker)
     time_limit = positive_number(time_limit, "time_limit")
@@ -199,8 +223,9 @@ def plan_rrt_connect(robot, checker, start, goal, time_limit: float = 1.0, resol
     b = _endpoint(robot, checker, goal, "goal")
     _seed(seed)
     with _ompl_log(ou.LOG_WARN):
-        raw, w, t_solve, t_simplify = _solve(robot, checker, a, b, time_limit, resolution, simplify,
-                                             simplify_time, deadline)
+        raw, w, t_solve, t_simplify = _solve(
+            robot, checker, a, b, time_limit, resolution, simplify, simplify_time, deadline
+        )
         if w is None:
             raise InfeasibleError(f"RRTConnect found no path within {time_limit:.3g} s")
         t0 = time.perf_counter()
@@ -210,33 +235,48 @@ def plan_rrt_connect(robot, checker, start, goal, time_limit: float = 1.0, resol
             if not bad:
                 break
             if repaired + len(bad) > _MAX_REPAIRED:
-                raise InfeasibleError(f"RRTConnect's path has {len(bad)} segments that fail the collision check at "
-                                      f"resolution {resolution:g} rad although OMPL's motion check passed them "
-                                      f"({repaired} re-planned already)")
+                raise InfeasibleError(
+                    f"RRTConnect's path has {len(bad)} segments that fail the collision check at "
+                    f"resolution {resolution:g} rad although OMPL's motion check passed them "
+                    f"({repaired} re-planned already)"
+                )
             repair_time = _left(deadline, _REPAIR_TIME)
             if repair_time <= 0:
-                raise InfeasibleError(f"RRTConnect's path has {len(bad)} segments that fail the collision check at "
-                                      f"resolution {resolution:g} rad and no time is left to re-plan them")
+                raise InfeasibleError(
+                    f"RRTConnect's path has {len(bad)} segments that fail the collision check at "
+                    f"resolution {resolution:g} rad and no time is left to re-plan them"
+                )
             pieces, last = [], 0
-            for k in bad:                         # plan each rejected segment again, 4x finer
+            for k in bad:  # plan each rejected segment again, 4x finer
                 _, sub, _, _ = _solve(robot, checker, w[k], w[k + 1], repair_time, resolution / 4, False, 1.0)
                 pieces.append(w[last:k])
-                pieces.append(sub if sub is not None else w[k:k + 2])
+                pieces.append(sub if sub is not None else w[k : k + 2])
                 last = k + 2
                 repaired += 1
             pieces.append(w[last:])
             w = _dedupe(np.vstack([p for p in pieces if len(p)]))
         else:
             if _bad_segments(checker, w, resolution):
-                raise InfeasibleError(f"RRTConnect's path has segments that fail the collision check at "
-                                      f"resolution {resolution:g} rad after {_REPAIR_ROUNDS} repair rounds")
+                raise InfeasibleError(
+                    f"RRTConnect's path has segments that fail the collision check at "
+                    f"resolution {resolution:g} rad after {_REPAIR_ROUNDS} repair rounds"
+                )
         t_check = time.perf_counter() - t0
     return RRTResult(w, raw, t_solve, t_simplify, t_check, repaired)
 
 
-def rrt_connect(robot, checker, start, goal, time_limit: float = 1.0, resolution: float = 0.01,
-                simplify: bool = True, simplify_time: float = 1.0, seed: int | None = None,
-                deadline: float | None = None) -> np.ndarray:
+def rrt_connect(
+    robot,
+    checker,
+    start,
+    goal,
+    time_limit: float = 1.0,
+    resolution: float = 0.01,
+    simplify: bool = True,
+    simplify_time: float = 1.0,
+    seed: int | None = None,
+    deadline: float | None = None,
+) -> np.ndarray:
     """Collision-free waypoints (n, dof) from ``start`` to ``goal`` found by OMPL's RRTConnect.
 
     Parameters
@@ -262,8 +302,9 @@ def rrt_connect(robot, checker, start, goal, time_limit: float = 1.0, resolution
         A ``time.perf_counter()`` value: simplification and the re-planning of rejected segments are cut
         short so as to end by then (the solve itself is bounded by ``time_limit``).
     """
-    return plan_rrt_connect(robot, checker, start, goal, time_limit, resolution, simplify, simplify_time,
-                            seed, deadline).waypoints
+    return plan_rrt_connect(
+        robot, checker, start, goal, time_limit, resolution, simplify, simplify_time, seed, deadline
+    ).waypoints
 
 
 # --------------------------------------------------------------------------- smoothing
@@ -299,8 +340,10 @@ def smooth_path(waypoints, checker, resolution: float = 0.01, max_rounds: int = 
         raise InputError(f"max_rounds must be a non-negative integer, got {max_rounds!r}")
     bad = _bad_segments(checker, w, resolution)
     if bad:
-        raise InputError(f"waypoint segment {bad[0]} (of {len(w) - 1}) is not collision-free at resolution "
-                         f"{resolution:g} rad: no curve along these waypoints is")
+        raise InputError(
+            f"waypoint segment {bad[0]} (of {len(w) - 1}) is not collision-free at resolution "
+            f"{resolution:g} rad: no curve along these waypoints is"
+        )
     if len(w) == 2:
         return LinearPath(w[0], w[1]), True
     for _ in range(max_rounds + 1):
@@ -314,13 +357,16 @@ def smooth_path(waypoints, checker, resolution: float = 0.01, max_rounds: int = 
         w = _insert_midpoints(w, near)
     line = polyline(waypoints)
     if not checker.path_valid(line, resolution):  # every segment passed alone; only sampling differs
-        raise InfeasibleError(f"neither a spline nor the polyline through the waypoints passes the collision "
-                              f"check at resolution {resolution:g} rad")
+        raise InfeasibleError(
+            f"neither a spline nor the polyline through the waypoints passes the collision "
+            f"check at resolution {resolution:g} rad"
+        )
     return line, False
 
 
-def shortcut(waypoints: np.ndarray, checker, resolution: float, rng: np.random.Generator | None = None,
-             rounds: int = 0) -> np.ndarray:
+def shortcut(
+    waypoints: np.ndarray, checker, resolution: float, rng: np.random.Generator | None = None, rounds: int = 0
+) -> np.ndarray:
     """Shortcutting that does not depend on the clock (unlike OMPL's simplifier): greedily from the start,
     the farthest of the waypoints n-1, then halfway, a quarter of the way, ... that a free straight line
     reaches (O(log n) checks a step); then ``rounds`` random shortcuts drawn from ``rng``, joined where the
@@ -332,8 +378,9 @@ def shortcut(waypoints: np.ndarray, checker, resolution: float, rng: np.random.G
         while gap >= 1:
             tries.append(i + gap)
             gap //= 2
-        j = next(j for j in tries
-                 if j == i + 1 or checker.path_valid(LinearPath(waypoints[i], waypoints[j]), resolution))
+        j = next(
+            j for j in tries if j == i + 1 or checker.path_valid(LinearPath(waypoints[i], waypoints[j]), resolution)
+        )
         w.append(waypoints[j])
         i = j
     for _ in range(rounds):
@@ -341,5 +388,5 @@ def shortcut(waypoints: np.ndarray, checker, resolution: float, rng: np.random.G
             break
         i, j = sorted(int(x) for x in rng.choice(len(w), 2, replace=False))
         if j - i >= 2 and checker.path_valid(LinearPath(w[i], w[j]), resolution):
-            w = w[:i + 1] + w[j:]
+            w = w[: i + 1] + w[j:]
     return np.array(w)

@@ -18,6 +18,7 @@ out is the best.
 The graph searched is a :class:`QueryGraph`: the library's graph (shared, never modified) plus the
 query's own nodes and edges (attachment primitives, the start) and the primitives a scene blocks.
 """
+
 from __future__ import annotations
 
 import enum
@@ -39,9 +40,9 @@ class SearchStatus(enum.Enum):
     """How a search ended: a route found, none in the graph, or stopped by its expansion or time limit."""
 
     FOUND = "found"
-    EXHAUSTED = "exhausted"                   # every route tried: the graph holds none (as pruned/blocked)
-    EXPANSION_LIMIT = "expansion limit"       # max_expansions labels expanded first
-    TIMEOUT = "timeout"                       # the deadline passed first
+    EXHAUSTED = "exhausted"  # every route tried: the graph holds none (as pruned/blocked)
+    EXPANSION_LIMIT = "expansion limit"  # max_expansions labels expanded first
+    TIMEOUT = "timeout"  # the deadline passed first
 
 
 class SearchError(InfeasibleError):
@@ -73,9 +74,9 @@ class RouteStep:
 class RoutePlan:
     route: tuple[RouteStep, ...]
     duration: float
-    profiles: tuple            # pathgraph.Profile per step (time-optimal inside the route's sets)
-    expanded: int              # labels expanded by the search
-    pruned: int = 0            # labels dropped by dominance
+    profiles: tuple  # pathgraph.Profile per step (time-optimal inside the route's sets)
+    expanded: int  # labels expanded by the search
+    pruned: int = 0  # labels dropped by dominance
     status: SearchStatus = SearchStatus.FOUND
 
 
@@ -96,18 +97,18 @@ class QueryGraph:
     ``at_speed``); ``paths`` and ``q`` hold the query's own primitives and node configurations.
     """
 
-    base: object                                            # networkx.DiGraph of the library
+    base: object  # networkx.DiGraph of the library
     extra: dict = field(default_factory=dict)
     q: dict = field(default_factory=dict)
-    paths: dict = field(default_factory=dict)               # name -> (path, switch points)
-    grids: dict = field(default_factory=dict)               # name -> own grid (else the library's)
-    blocked: set = field(default_factory=set)               # primitives a scene rules out
+    paths: dict = field(default_factory=dict)  # name -> (path, switch points)
+    grids: dict = field(default_factory=dict)  # name -> own grid (else the library's)
+    blocked: set = field(default_factory=set)  # primitives a scene rules out
 
     def add_edge(self, u, v, **data) -> None:
         self.extra.setdefault(u, []).append((v, data))
 
     def out_edges(self, node):
-        adj = self.base._adj.get(node)          # networkx's adjacency dict: no view objects per call
+        adj = self.base._adj.get(node)  # networkx's adjacency dict: no view objects per call
         if adj is not None:
             yield from adj.items()
         yield from self.extra.get(node, ())
@@ -148,14 +149,17 @@ class RouteSearch:
         self.graph = library.graph
         self.refine = int(refine)
         self.discretization = discretization
-        self.bound = {(u, v): segment_time_bound(d["segment"]) for u, v, d in self.graph.edges(data=True)
-                      if d["kind"] == "segment"}
+        self.bound = {
+            (u, v): segment_time_bound(d["segment"])
+            for u, v, d in self.graph.edges(data=True)
+            if d["kind"] == "segment"
+        }
         self._planes: dict = {}
         # per query, one Dijkstra over the reversed graph weighted by the segments' time bounds (switches
         # ~0), from the goal's entry nodes, gives every node an admissible time-to-goal bound (or proves it
         # cannot reach the goal at all): planners.lazy.LazyIndex, built on first use
         self._lazy = None
-        self._node_q = None                     # (nodes, dof) configurations, for the heuristic
+        self._node_q = None  # (nodes, dof) configurations, for the heuristic
         self.nodes = list(self.graph.nodes)
         self.node_id = {n: k for k, n in enumerate(self.nodes)}
 
@@ -178,8 +182,15 @@ class RouteSearch:
             self._planes[key] = plane
         return plane
 
-    def exact(self, route: tuple[RouteStep, ...], start_speed: float = 0.0, qg: QueryGraph | None = None,
-              margin: float = 0.0, goal_speed=(0.0, 0.0), jerk: bool = False):
+    def exact(
+        self,
+        route: tuple[RouteStep, ...],
+        start_speed: float = 0.0,
+        qg: QueryGraph | None = None,
+        margin: float = 0.0,
+        goal_speed=(0.0, 0.0),
+        jerk: bool = False,
+    ):
         """(duration, profiles) of the time-optimal motion along ``route`` from ṡ = ``start_speed``,
         arriving with ṡ in ``goal_speed``; None where the route cannot be traversed. ``jerk``: at-speed
         switches (a "continue" across a joint of a piecewise primitive too) are crossed no faster than
@@ -199,17 +210,19 @@ class RouteSearch:
         # eroded by the distance covered in h (the averaged ṡ then stays under the sets' upper bounds)
         h = 0.75 * jerk_window(self.robot, route, planes, timed[1])
         sets = timed[2]
-        caps = [[None, None] for _ in route]       # (head, tail) x caps where an at-speed switch joins two
+        caps = [[None, None] for _ in route]  # (head, tail) x caps where an at-speed switch joins two
         for k in range(1, len(route)):
             step = route[k]
             if step.ratio is None:
                 continue
             ia = planes[k - 1].index(route[k - 1].s1)
             ib = planes[k].index(step.s0)
-            v = min(float(sets[k].upper[ib]), float(sets[k - 1].upper[ia]) * step.ratio)   # ṡ_B at the switch
+            v = min(float(sets[k].upper[ib]), float(sets[k - 1].upper[ia]) * step.ratio)  # ṡ_B at the switch
             caps[k][0], caps[k - 1][1] = (ib, v * v), (ia, (v / step.ratio) ** 2)
-        eroded = [replace(pl, x_adm_hi=_eroded(pl.s, pl.x_adm_hi, ras.x_upper, h, *cap))
-                  for pl, ras, cap in zip(planes, sets, caps)]
+        eroded = [
+            replace(pl, x_adm_hi=_eroded(pl.s, pl.x_adm_hi, ras.x_upper, h, *cap))
+            for pl, ras, cap in zip(planes, sets, caps)
+        ]
         again = self._timed(route, eroded, start_speed, goal_speed, jerk)
         return timed[:2] if again is None else again[:2]
 
@@ -221,7 +234,7 @@ class RouteSearch:
             step = route[k]
             try:
                 ras = planes[k].reach_avoid_set(target, s_target=step.s1)
-            except InputError:                       # the target lies outside the admissible speeds
+            except InputError:  # the target lies outside the admissible speeds
                 return None
             entry = None if ras.empty else ras.slice(step.s0)
             if entry is None:
@@ -234,9 +247,10 @@ class RouteSearch:
                     target = (0.0, 0.0)
                 else:
                     target = (entry[0] / step.ratio, entry[1] / step.ratio)
-                    if jerk:             # (a "continue" may cross a joint of a piecewise primitive too)
-                        cap = switch_speed_cap(self.robot, planes[k - 1].path, route[k - 1].s1, planes[k].path,
-                                               step.s0, step.ratio)
+                    if jerk:  # (a "continue" may cross a joint of a piecewise primitive too)
+                        cap = switch_speed_cap(
+                            self.robot, planes[k - 1].path, route[k - 1].s1, planes[k].path, step.s0, step.ratio
+                        )
                         if target[0] > cap:
                             return None
                         target = (target[0], min(target[1], cap))
@@ -245,13 +259,13 @@ class RouteSearch:
         tol = 1e-9 * max(1.0, hi)
         if not lo - tol <= sd <= hi + tol:
             return None
-        sd = min(max(sd, lo), hi)                    # round-off of the recursions only
+        sd = min(max(sd, lo), hi)  # round-off of the recursions only
         profiles, total = [], 0.0
         for k, step in enumerate(route):
             if k > 0:
                 sd = 0.0 if step.ratio is None else step.ratio * sd
                 lo, hi = sets[k].slice(step.s0)
-                sd = float(np.clip(sd, lo, hi))      # round-off only: the backward sets guarantee it
+                sd = float(np.clip(sd, lo, hi))  # round-off only: the backward sets guarantee it
             prof = sets[k].time_optimal(sd, s_start=step.s0)
             profiles.append(prof)
             total += prof.duration
@@ -265,6 +279,7 @@ class RouteSearch:
     def lazy_index(self):
         """The reversed graph with per-edge primitives (planners.lazy.LazyIndex), built on first use."""
         from .lazy import LazyIndex
+
         if self._lazy is None:
             self._lazy = LazyIndex.of(self.graph, self.bound)
         return self._lazy
@@ -274,19 +289,33 @@ class RouteSearch:
         blocked primitives left out (inf: no way); the query's own edges are followed back from the goal
         over any number of hops (approach chains, bridges)."""
         from .lazy import goal_bounds
-        if goal_node in self.node_id:             # the goal is a library node itself
-            return dijkstra(self.lazy_index().masked(qg.blocked), directed=True,
-                            indices=[self.node_id[goal_node]], min_only=True)
+
+        if goal_node in self.node_id:  # the goal is a library node itself
+            return dijkstra(
+                self.lazy_index().masked(qg.blocked), directed=True, indices=[self.node_id[goal_node]], min_only=True
+            )
         return goal_bounds(self.lazy_index(), qg, goal_node)
 
     def _bound(self, u, v, seg) -> float:
         b = self.bound.get((u, v))
         return segment_time_bound(seg) if b is None else b
 
-    def search(self, start_node, goal_node, start_speed: float = 0.0, max_segments: int | None = None,
-               max_expansions: int = 100000, qg: QueryGraph | None = None, margin: float = 0.0,
-               dominance: bool = True, start_interval=None, goal_speed=(0.0, 0.0), validate=None,
-               deadline: float | None = None, jerk: bool = False) -> RoutePlan:
+    def search(
+        self,
+        start_node,
+        goal_node,
+        start_speed: float = 0.0,
+        max_segments: int | None = None,
+        max_expansions: int = 100000,
+        qg: QueryGraph | None = None,
+        margin: float = 0.0,
+        dominance: bool = True,
+        start_interval=None,
+        goal_speed=(0.0, 0.0),
+        validate=None,
+        deadline: float | None = None,
+        jerk: bool = False,
+    ) -> RoutePlan:
         """The fastest simple route from ``start_node`` (at ṡ = ``start_speed``) to ``goal_node``, arriving
         with ṡ in ``goal_speed`` (default at rest), of at most ``max_segments`` segments (default: any).
 
@@ -317,6 +346,7 @@ class RouteSearch:
         def h(node) -> float:
             k = node_id.get(node)
             return self._heuristic(qg.node_q(node), goal_q) if k is None else to_goal[k]
+
         glo, ghi = goal_speed[0] ** 2, goal_speed[1] ** 2
         tie = itertools.count()
         x0 = float(start_speed) ** 2
@@ -324,9 +354,8 @@ class RouteSearch:
         blocked = qg.blocked
         # (f, tie, g, node, (xlo, xhi), route, pending ratio, primitives used, just switched, state)
         # state: None for a label; "bound" / (time, profiles) for a complete route
-        heap = [(h(start_node), next(tie), 0.0, start_node, first, (), 1.0,
-                 frozenset(), False, None)]
-        labels: dict = {}                                   # (node, switched) -> [(lo, hi, g)]
+        heap = [(h(start_node), next(tie), 0.0, start_node, first, (), 1.0, frozenset(), False, None)]
+        labels: dict = {}  # (node, switched) -> [(lo, hi, g)]
         expanded = pruned = 0
         clock = time.perf_counter
         timed_out = False
@@ -337,7 +366,7 @@ class RouteSearch:
             f, _, cost, node, (lo, hi), route, ratio, used, switched, state = heapq.heappop(heap)
             if blocked and any(s.primitive in blocked for s in route):
                 continue
-            if state is not None:                           # a complete route
+            if state is not None:  # a complete route
                 if state != "bound":
                     return RoutePlan(route, state[0], state[1], expanded, pruned)
                 if validate is not None:
@@ -347,13 +376,15 @@ class RouteSearch:
                         continue
                 timed = self.exact(route, start_speed, qg, margin, goal_speed, jerk)
                 if timed is not None:
-                    heapq.heappush(heap, (timed[0], next(tie), timed[0], node, (lo, hi), route, ratio, used,
-                                          switched, timed))
+                    heapq.heappush(
+                        heap, (timed[0], next(tie), timed[0], node, (lo, hi), route, ratio, used, switched, timed)
+                    )
                 continue
             if dominance:
                 kept = labels.setdefault((node, switched), [])
-                if any(a <= lo * (1 + 1e-12) and b >= hi * (1 - 1e-12) and c <= cost * DOMINANCE_MARGIN
-                       for a, b, c in kept):
+                if any(
+                    a <= lo * (1 + 1e-12) and b >= hi * (1 - 1e-12) and c <= cost * DOMINANCE_MARGIN for a, b, c in kept
+                ):
                     pruned += 1
                     continue
                 kept.append((lo, hi, cost))
@@ -368,25 +399,23 @@ class RouteSearch:
                     if max_segments is not None and len(new_route) > max_segments:
                         continue
                     c = cost + self._bound(node, nxt, seg)
-                    if nxt == goal_node:                     # arrive in the goal interval
+                    if nxt == goal_node:  # arrive in the goal interval
                         if glo == ghi == 0.0:
                             ok = lo <= seg.x_rest_hi[0] * (1 + 1e-9) + 1e-15 and hi >= seg.x_rest_lo[0] * (1 - 1e-9)
                         else:
                             out = seg.transfer(lo, hi)
                             ok = out is not None and out[0] <= ghi and out[1] >= glo
                         if ok:
-                            heapq.heappush(heap, (c, next(tie), c, nxt, (lo, hi), new_route, 1.0, used, False,
-                                                  "bound"))
+                            heapq.heappush(heap, (c, next(tie), c, nxt, (lo, hi), new_route, 1.0, used, False, "bound"))
                         continue
                     out = seg.transfer(lo, hi)
                     if out is None:
                         continue
                     hn = h(nxt)
-                    if not np.isfinite(hn):                  # the goal cannot be reached from there
+                    if not np.isfinite(hn):  # the goal cannot be reached from there
                         continue
-                    heapq.heappush(heap, (c + hn, next(tie), c, nxt, out,
-                                          new_route, 1.0, used | {pid}, False, None))
-                elif not switched:                           # one switch at a time between segments
+                    heapq.heappush(heap, (c + hn, next(tie), c, nxt, out, new_route, 1.0, used | {pid}, False, None))
+                elif not switched:  # one switch at a time between segments
                     r = d["ratio"]
                     if d["at_speed"]:
                         out = (lo * r * r, hi * r * r)
@@ -396,13 +425,18 @@ class RouteSearch:
                         continue
                     heapq.heappush(heap, (f, next(tie), cost, nxt, out, route, r, used, True, None))
         if timed_out:
-            raise SearchError(f"no route from {start_node} to {goal_node} found before the deadline ({expanded} "
-                              "expansions)", SearchStatus.TIMEOUT, expanded)
+            raise SearchError(
+                f"no route from {start_node} to {goal_node} found before the deadline ({expanded} expansions)",
+                SearchStatus.TIMEOUT,
+                expanded,
+            )
         if expanded >= max_expansions:
-            raise SearchError(f"no route from {start_node} to {goal_node} found within {max_expansions} "
-                              "expansions", SearchStatus.EXPANSION_LIMIT, expanded)
-        raise SearchError(f"no route from {start_node} to {goal_node} in the library", SearchStatus.EXHAUSTED,
-                          expanded)
+            raise SearchError(
+                f"no route from {start_node} to {goal_node} found within {max_expansions} expansions",
+                SearchStatus.EXPANSION_LIMIT,
+                expanded,
+            )
+        raise SearchError(f"no route from {start_node} to {goal_node} in the library", SearchStatus.EXHAUSTED, expanded)
 
 
 def _eroded(s: np.ndarray, x_hi: np.ndarray, x_upper: np.ndarray, h: float, head=None, tail=None) -> np.ndarray:
@@ -418,8 +452,8 @@ def _eroded(s: np.ndarray, x_hi: np.ndarray, x_upper: np.ndarray, h: float, head
     hi = np.maximum(np.searchsorted(s[:n], s[:n] + r, side="right"), np.minimum(np.arange(n) + 2, n))
     out = x_hi.copy()
     for i in range(n):
-        near = x_upper[lo[i]:max(hi[i], lo[i] + 1)]
-        near = near[near > 0.0]             # (a rest is approached braking, never in a V)
+        near = x_upper[lo[i] : max(hi[i], lo[i] + 1)]
+        near = near[near > 0.0]  # (a rest is approached braking, never in a V)
         if near.size and x_upper[i] > 0.0:
             out[i] = min(out[i], float(near.min()))
     # an at-speed switch: the other side's speed bound holds on this side too, over the same radius
@@ -429,7 +463,7 @@ def _eroded(s: np.ndarray, x_hi: np.ndarray, x_upper: np.ndarray, h: float, head
         i0, x = cap
         reach = np.sqrt(max(x, 0.0)) * h
         j = i0
-        while 0 <= j < n:                  # up to the first grid point past the radius (at least one stage)
+        while 0 <= j < n:  # up to the first grid point past the radius (at least one stage)
             out[j] = min(out[j], x)
             if j != i0 and abs(s[j] - s[i0]) > reach:
                 break

@@ -19,6 +19,7 @@ are, in this order (the order in which the builder gives them edges):
 Every vertex is valid in at least one instance of the cell (a :class:`~pathgraph.collision.SceneSetChecker`).
 All draws come from one local generator seeded by the build seed: the same inputs give the same vertices.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -28,18 +29,19 @@ from pathgraph.errors import InputError
 from .attach import approach_configurations
 from .roadmap import sample_configurations
 
-NEIGHBOURHOOD_SIGMA = 0.15      # rad, joint-space spread around a task end
-REGION_PAD = 0.03               # m, added around the box of the tasks' end-effector positions
-ORIENTATION_SIGMA = 0.15        # rad, rotation noise of task-region poses
-EXPERIENCE_STEP = 1.0          # rad (Euclidean), longest roadmap edge along a task's solution
-EXPERIENCE_TIME = 2.0          # s, RRTConnect time limit per task (reproducible while it finds a path)
-SHORTCUT_ROUNDS = 100          # random shortcutting rounds per task solution (planners.rrt.shortcut)
+NEIGHBOURHOOD_SIGMA = 0.15  # rad, joint-space spread around a task end
+REGION_PAD = 0.03  # m, added around the box of the tasks' end-effector positions
+ORIENTATION_SIGMA = 0.15  # rad, rotation noise of task-region poses
+EXPERIENCE_STEP = 1.0  # rad (Euclidean), longest roadmap edge along a task's solution
+EXPERIENCE_TIME = 2.0  # s, RRTConnect time limit per task (reproducible while it finds a path)
+SHORTCUT_ROUNDS = 100  # random shortcutting rounds per task solution (planners.rrt.shortcut)
 #: Shares of the vertices (after the task ends themselves) by kind; the rest are uniform.
 SHARES = {"neighbourhood": 0.2, "region": 0.35}
 
 
 def _rotation(rng: np.random.Generator, sigma: float) -> np.ndarray:
     import pinocchio as pin
+
     return pin.exp3(rng.normal(0.0, sigma, 3))
 
 
@@ -53,6 +55,7 @@ def experience(robot, scenes, ends: np.ndarray, resolution: float, seed: int, ba
     from pathgraph.errors import InfeasibleError
 
     from .rrt import rrt_connect, shortcut
+
     tasks = ends.reshape(-1, 2, robot.dof)
     checkers = [make_checker(robot, s, backend) for s in scenes] or [make_checker(robot, None, backend)]
     for k, (a, b) in enumerate(tasks):
@@ -61,8 +64,16 @@ def experience(robot, scenes, ends: np.ndarray, resolution: float, seed: int, ba
         if c is None or np.max(np.abs(a - b)) <= 1e-9:
             continue
         try:
-            w = rrt_connect(robot, c, a, b, time_limit=EXPERIENCE_TIME, resolution=resolution, simplify=False,
-                            seed=int(seed) * 1000 + k)
+            w = rrt_connect(
+                robot,
+                c,
+                a,
+                b,
+                time_limit=EXPERIENCE_TIME,
+                resolution=resolution,
+                simplify=False,
+                seed=int(seed) * 1000 + k,
+            )
         except InfeasibleError:
             continue
         w = shortcut(w, c, resolution, np.random.default_rng([int(seed), k]), SHORTCUT_ROUNDS)
@@ -73,8 +84,9 @@ def experience(robot, scenes, ends: np.ndarray, resolution: float, seed: int, ba
         yield np.array(dense)
 
 
-def task_region_vertices(robot, checker, ends: np.ndarray, count: int, seed: int, scenes=(),
-                         resolution: float = 0.02, backend: str = "coal") -> tuple[np.ndarray, dict, np.ndarray]:
+def task_region_vertices(
+    robot, checker, ends: np.ndarray, count: int, seed: int, scenes=(), resolution: float = 0.02, backend: str = "coal"
+) -> tuple[np.ndarray, dict, np.ndarray]:
     """``count`` vertices for a workcell with task ends ``ends`` (2m, dof: start, goal, start, ...), valid
     in some instance (``checker.valid_many`` / ``is_valid``); (vertices, how many of each kind, edges
     (e, 2) that join consecutive waypoints of the tasks' solutions)."""
@@ -82,10 +94,11 @@ def task_region_vertices(robot, checker, ends: np.ndarray, count: int, seed: int
 
     from pathgraph.ik import Pose, frame_pose, solve_ik
     from pathgraph.errors import InfeasibleError
+
     rng = np.random.default_rng([int(seed), 0x70617468])
     lo, hi = robot.position_lower, robot.position_upper
     uniq = []
-    for q in ends:                                        # the ends, without repeats (starts are often shared)
+    for q in ends:  # the ends, without repeats (starts are often shared)
         if not any(np.max(np.abs(q - u)) <= 1e-9 for u in uniq):
             uniq.append(q)
     out = [np.array(uniq)[:count]]
@@ -100,6 +113,7 @@ def task_region_vertices(robot, checker, ends: np.ndarray, count: int, seed: int
                 return i
         verts.append(q)
         return len(verts) - 1
+
     n_exp = 0
     for w in experience(robot, scenes, ends, resolution, seed, backend):
         if len(verts) + len(w) > count // 2:
@@ -134,22 +148,27 @@ def task_region_vertices(robot, checker, ends: np.ndarray, count: int, seed: int
         ref = poses[int(rng.integers(len(poses)))].to_se3()
         target = pin.SE3(ref.rotation @ _rotation(rng, ORIENTATION_SIGMA), rng.uniform(box_lo, box_hi))
         try:
-            q = solve_ik(robot, Pose.from_se3(target, robot.ee_frame), n_seeds=4, checker=checker,
-                         rng_seed=int(rng.integers(2 ** 31)))
+            q = solve_ik(
+                robot,
+                Pose.from_se3(target, robot.ee_frame),
+                n_seeds=4,
+                checker=checker,
+                rng_seed=int(rng.integers(2**31)),
+            )
         except InfeasibleError:
             continue
-        chain = [q] + approach_configurations(robot, q, checker, resolution)    # and the way out
+        chain = [q] + approach_configurations(robot, q, checker, resolution)  # and the way out
         base = len(verts) + len(region)
         region.extend(chain)
         edges += [(base + a, base + a + 1) for a in range(len(chain) - 1)]
-    region = region[:max(0, count - len(verts))]
+    region = region[: max(0, count - len(verts))]
     edges = [(i, j) for i, j in edges if j < len(verts) + len(region)]
     out.append(np.array(region).reshape(-1, robot.dof))
     counts["region"] = len(region)
     # 4. uniform
     n_uniform = count - sum(len(x) for x in out)
     if n_uniform > 0:
-        out.append(sample_configurations(lo, hi, n_uniform, checker.valid_many, int(rng.integers(2 ** 31))))
+        out.append(sample_configurations(lo, hi, n_uniform, checker.valid_many, int(rng.integers(2**31))))
     counts["uniform"] = max(0, n_uniform)
     V = np.concatenate(out)
     if len(V) < 2:

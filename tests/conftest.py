@@ -1,4 +1,5 @@
 """Shared robots, random paths, the toppra reference and the MotionBenchMaker data (the `mbm` fixture)."""
+
 from __future__ import annotations
 
 import logging
@@ -81,24 +82,27 @@ def random_spline(robot: pg.Robot, seed: int, n_waypoints: int = 5, spread: floa
     return pg.SplinePath(mid + half * rng.uniform(-1, 1, size=(n_waypoints, robot.dof)))
 
 
-def toppra_instance(robot: pg.Robot, path, grid: np.ndarray, constraints=("torque", "velocity"),
-                    discretization: str = "collocation"):
+def toppra_instance(
+    robot: pg.Robot, path, grid: np.ndarray, constraints=("torque", "velocity"), discretization: str = "collocation"
+):
     """toppra's TOPPRA with the same torque bounds (lower, upper) and velocity limits, rnea as inverse dynamics, seidel solver."""
     import toppra as ta
     import toppra.constraint as tc
+
     data = robot.model.createData()
 
     def inv_dyn(q, v, a):
         return pin.rnea(robot.model, data, q, v, a)
 
-    kind = (tc.DiscretizationType.Collocation if discretization == "collocation"
-            else tc.DiscretizationType.Interpolation)
+    kind = tc.DiscretizationType.Collocation if discretization == "collocation" else tc.DiscretizationType.Interpolation
     cons = []
     if "velocity" in constraints:
         cons.append(tc.JointVelocityConstraint(np.stack([-robot.velocity_limit, robot.velocity_limit], 1)))
     if "torque" in constraints:
-        tq = tc.JointTorqueConstraint(inv_dyn, np.stack(robot.torque_bounds, 1),
-                                      np.zeros(robot.dof), discretization_scheme=kind)
+        tq = tc.JointTorqueConstraint(
+            inv_dyn, np.stack(robot.torque_bounds, 1), np.zeros(robot.dof), discretization_scheme=kind
+        )
         cons.append(tq)
-    return ta.algorithm.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel",
-                               parametrizer="ParametrizeConstAccel")
+    return ta.algorithm.TOPPRA(
+        cons, path, gridpoints=grid, solver_wrapper="seidel", parametrizer="ParametrizeConstAccel"
+    )

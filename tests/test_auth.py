@@ -1,5 +1,6 @@
 """Bearer-token authentication of the service (real uvicorn on loopback) and the refusal to serve an
 unauthenticated arm on a non-loopback address."""
+
 from __future__ import annotations
 
 import os
@@ -22,8 +23,10 @@ TOKENS = ("alpha-0123456789abcdef", "bravo-0123456789abcdef")
 
 @pytest.fixture(scope="module")
 def secured(library):  # noqa: F811
-    with running(create_app(library, max_plans=16, tokens=TOKENS)) as base, \
-            httpx.Client(base_url=base, timeout=30) as c:
+    with (
+        running(create_app(library, max_plans=16, tokens=TOKENS)) as base,
+        httpx.Client(base_url=base, timeout=30) as c,
+    ):
         yield c
 
 
@@ -34,8 +37,12 @@ def _auth(k: int) -> dict:
 def test_tokens_are_required_except_for_health(secured, configs):  # noqa: F811
     a, b = configs[0].tolist(), configs[1].tolist()
     assert secured.get("/health").status_code == 200
-    for headers in ({}, {"Authorization": "Bearer wrong-token-0123456789"}, {"Authorization": TOKENS[0]},
-                    {"Authorization": "Basic " + TOKENS[0]}):
+    for headers in (
+        {},
+        {"Authorization": "Bearer wrong-token-0123456789"},
+        {"Authorization": TOKENS[0]},
+        {"Authorization": "Basic " + TOKENS[0]},
+    ):
         r = secured.post("/plan", json={"start": a, "goal": b}, headers=headers)
         assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer", r.text
         assert "bearer token" in r.json()["detail"]["reason"]
@@ -53,7 +60,7 @@ def test_each_token_sees_only_its_own_plans(secured, configs):  # noqa: F811
     body = r.json()
     ask = {"plan_id": body["plan_id"], "t": 0.3 * body["duration"], "goal": configs[2].tolist()}
     r = secured.post("/retarget", json=ask, headers=_auth(1))
-    assert r.status_code == 404, r.text                   # another client's plan is unknown to it
+    assert r.status_code == 404, r.text  # another client's plan is unknown to it
     r = secured.post("/retarget", json=ask, headers=_auth(0))
     assert r.status_code in (200, 409), r.text
 
@@ -71,8 +78,9 @@ def test_token_files(tmp_path, monkeypatch):
 
 
 def _serve(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "pathgraph", "serve", *args], capture_output=True, text=True,
-                          timeout=60, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "pathgraph", "serve", *args], capture_output=True, text=True, timeout=60, env=env
+    )
 
 
 @pytest.mark.subprocess
@@ -93,8 +101,24 @@ def test_insecure_serves_and_warns(library):  # noqa: F811
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     env = {k: v for k, v in os.environ.items() if k != "PATHGRAPH_TOKEN"}
-    proc = subprocess.Popen([sys.executable, "-m", "pathgraph", "serve", "--library", library.path, "--host",
-                             "0.0.0.0", "--port", str(port), "--insecure"], stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pathgraph",
+            "serve",
+            "--library",
+            library.path,
+            "--host",
+            "0.0.0.0",
+            "--port",
+            str(port),
+            "--insecure",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     try:
         deadline, ok = time.monotonic() + 60, False
         while time.monotonic() < deadline and proc.poll() is None:

@@ -1,5 +1,6 @@
 """The input bounds of pathgraph/bounds.py, shared by the Python API, the command line and the HTTP service:
 out of bounds is an InputError / exit 2 / a 4xx naming the bound, and the server answers /health after."""
+
 from __future__ import annotations
 
 import json
@@ -34,7 +35,7 @@ def test_samples_per_plan_are_bounded(library, configs, monkeypatch):  # noqa: F
     a, b = configs[0], configs[1]
     plan = library.plan(a, b)
     assert plan.ok
-    monkeypatch.setattr(bounds, "MAX_SAMPLES", 50)          # a 50-point bound: a plan of > 0.5 s at dt = 0.01
+    monkeypatch.setattr(bounds, "MAX_SAMPLES", 50)  # a 50-point bound: a plan of > 0.5 s at dt = 0.01
     with pytest.raises(pg.InputError, match="MAX_SAMPLES"):
         library.plan(a, b)
     with pytest.raises(pg.InputError, match="MAX_SAMPLES"):
@@ -45,8 +46,18 @@ def test_obstacles_per_scene_are_bounded():
     n = bounds.MAX_OBSTACLES + 1
     with pytest.raises(pg.InputError, match="MAX_OBSTACLES"):
         pg.Scene.from_dict({"obstacles": [_ball(i) for i in range(n)]})
-    moveit = {"world": {"collision_objects": [{"id": f"o{i}", "primitives": [{"type": "sphere", "dimensions": [0.01]}],
-                                               "primitive_poses": [{"position": [5, 5, 5]}]} for i in range(n)]}}
+    moveit = {
+        "world": {
+            "collision_objects": [
+                {
+                    "id": f"o{i}",
+                    "primitives": [{"type": "sphere", "dimensions": [0.01]}],
+                    "primitive_poses": [{"position": [5, 5, 5]}],
+                }
+                for i in range(n)
+            ]
+        }
+    }
     with pytest.raises(pg.InputError, match="MAX_OBSTACLES"):
         pg.Scene.from_dict(moveit)
     assert len(pg.Scene.from_dict({"obstacles": [_ball(i) for i in range(50)]})) == 50
@@ -78,10 +89,12 @@ def test_bounds_over_http(client, configs):  # noqa: F811
     r = client.post("/plan", content=big, headers={"content-type": "application/json"})
     assert r.status_code == 413 and "MAX_BODY_BYTES" in r.json()["detail"]["reason"], r.text
     healthy()
+
     # the same streamed without a Content-Length (chunked): refused once it passes the bound
     def chunks():
         for k in range(0, len(big), 1 << 20):
-            yield big[k:k + (1 << 20)].encode()
+            yield big[k : k + (1 << 20)].encode()
+
     r = client.post("/plan", content=chunks(), headers={"content-type": "application/json"})
     assert r.status_code == 413 and "MAX_BODY_BYTES" in r.json()["detail"]["reason"], r.text
     healthy()
@@ -100,12 +113,26 @@ def test_bounds_over_http(client, configs):  # noqa: F811
 
 @pytest.mark.subprocess
 def test_bounds_on_the_cli(library, configs, tmp_path):  # noqa: F811
-    q = lambda v: ",".join(repr(float(x)) for x in v)      # noqa: E731
+    q = lambda v: ",".join(repr(float(x)) for x in v)  # noqa: E731
     for dt in ("1e-9", "0", "20"):
-        r = subprocess.run([sys.executable, "-m", "pathgraph", "plan", "--library", library.path,
-                            f"--start={q(configs[0])}", f"--goal={q(configs[1])}", "--out", str(tmp_path / "p.json"),
-                            f"--dt={dt}"],
-                           capture_output=True, text=True, timeout=120)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pathgraph",
+                "plan",
+                "--library",
+                library.path,
+                f"--start={q(configs[0])}",
+                f"--goal={q(configs[1])}",
+                "--out",
+                str(tmp_path / "p.json"),
+                f"--dt={dt}",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert r.returncode == 2, r.stderr
         assert r.stderr.count("\n") == 1 and "dt" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "p.json").exists()

@@ -3,6 +3,7 @@
 The HTTP cases reuse test_service's real-uvicorn server (its fixtures are imported below); the tiny-budget
 cases run in a cluttered MotionBenchMaker scene where the query needs the RRTConnect fallback.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -31,7 +32,8 @@ from test_service import client, configs, library, server  # noqa: F401  (the re
 
 BAD_TIMEOUTS = [0, -1, float("nan"), float("inf"), "abc", True, MAX_TIMEOUT * 2]
 STAGES = {"resolve", "attach", "search", "time", "certify", "fallback", "other"}
-SLACK = 0.3                                           # s a query may overrun its budget by (one stage)
+SLACK = 0.3  # s a query may overrun its budget by (one stage)
+
 
 @pytest.fixture(scope="module")
 def mbm_case(mbm, tmp_path_factory):
@@ -42,7 +44,7 @@ def mbm_case(mbm, tmp_path_factory):
     build_library(robot, out, BuildOptions(primitives=100, seed=3, n_grid=30, resolution=0.05))
     lib = pg.Library.open(out, robot=robot)
     problem = load_problems(mbm / "box_panda", robot.joint_names, limit=1)[0]
-    lib.planner.checker(problem.scene)                # this thread's checker for the scene, built once
+    lib.planner.checker(problem.scene)  # this thread's checker for the scene, built once
     return lib, problem
 
 
@@ -57,15 +59,21 @@ def _adds_up(plan) -> None:
     assert set(t) - {"total"} <= STAGES, t
     parts = sum(v for k, v in t.items() if k != "total")
     assert abs(parts - t["total"]) <= max(0.01 * t["total"], 1e-3), t
-    assert t["other"] <= 0.1 * t["total"] + 5e-3, t          # the named stages account for the time
+    assert t["other"] <= 0.1 * t["total"] + 5e-3, t  # the named stages account for the time
     assert all(v >= 0 for v in t.values()), t
 
 
 # ----------------------------------------------------------------------------- options
 def test_plan_options_are_validated():
     o = PlanOptions()
-    assert (o.dt, o.goal_speed, o.timeout, o.fallback, o.max_expansions, o.learn) == (0.01, (0.0, 0.0), 5.0, True,
-                                                                                      1000, False)
+    assert (o.dt, o.goal_speed, o.timeout, o.fallback, o.max_expansions, o.learn) == (
+        0.01,
+        (0.0, 0.0),
+        5.0,
+        True,
+        1000,
+        False,
+    )
     assert ReExported is PlanOptions and service.MAX_TIMEOUT == MAX_TIMEOUT
     with pytest.raises(dataclasses.FrozenInstanceError):
         o.timeout = 1.0
@@ -73,8 +81,14 @@ def test_plan_options_are_validated():
         with pytest.raises(pg.InputError, match="timeout"):
             PlanOptions(timeout=bad)
     assert PlanOptions(timeout=MAX_TIMEOUT).timeout == MAX_TIMEOUT
-    for field, bad in (("dt", 0), ("max_expansions", 0), ("max_expansions", 2.5), ("fallback", "yes"),
-                       ("learn", 1), ("goal_speed", (0.5, 0.1))):
+    for field, bad in (
+        ("dt", 0),
+        ("max_expansions", 0),
+        ("max_expansions", 2.5),
+        ("fallback", "yes"),
+        ("learn", 1),
+        ("goal_speed", (0.5, 0.1)),
+    ):
         with pytest.raises(pg.InputError, match=field):
             PlanOptions(**{field: bad})
     with pytest.raises(pg.InputError, match="fallback_time"):
@@ -103,7 +117,7 @@ def test_bad_timeouts_in_python(library, configs):  # noqa: F811
 def _cli(argv) -> int:
     try:
         return main(argv)
-    except SystemExit as exc:                         # argparse's own errors
+    except SystemExit as exc:  # argparse's own errors
         return exc.code
 
 
@@ -111,8 +125,15 @@ def _cli(argv) -> int:
 @pytest.mark.slow
 def test_bad_timeouts_on_the_cli(library, configs, tmp_path, capsys):  # noqa: F811
     fmt = lambda q: ",".join(f"{v:.12g}" for v in q)  # noqa: E731
-    args = ["plan", "--library", library.path, f"--start={fmt(configs[0])}", f"--goal={fmt(configs[1])}",
-            "--out", str(tmp_path / "plan.json")]
+    args = [
+        "plan",
+        "--library",
+        library.path,
+        f"--start={fmt(configs[0])}",
+        f"--goal={fmt(configs[1])}",
+        "--out",
+        str(tmp_path / "plan.json"),
+    ]
     for bad in ("0", "-1", "nan", "inf", "abc", "True", "1e9"):
         assert _cli(args + ["--timeout", bad]) == 2, bad
         err = capsys.readouterr().err
@@ -139,11 +160,13 @@ def test_bad_timeouts_over_http(client, configs):  # noqa: F811
     body = r.json()
     plan_id, duration = body["plan_id"], body["duration"]
     for bad in (0, "abc", float(MAX_TIMEOUT) * 2):
-        r = client.post("/retarget", json={"plan_id": plan_id, "t": 0.3 * duration, "goal": configs[2].tolist(),
-                                           "timeout": bad})
+        r = client.post(
+            "/retarget", json={"plan_id": plan_id, "t": 0.3 * duration, "goal": configs[2].tolist(), "timeout": bad}
+        )
         assert r.status_code == 422 and "timeout" in r.json()["detail"]["reason"], r.text
-    r = client.post("/retarget", json={"plan_id": plan_id, "t": 0.3 * duration, "goal": configs[2].tolist(),
-                                       "timeout": 20.0})
+    r = client.post(
+        "/retarget", json={"plan_id": plan_id, "t": 0.3 * duration, "goal": configs[2].tolist(), "timeout": 20.0}
+    )
     assert r.status_code == 200, r.text
 
 
@@ -151,7 +174,7 @@ def test_bad_timeouts_over_http(client, configs):  # noqa: F811
 @needs_mbm
 def test_tiny_budget_is_a_no_plan_answer_within_the_budget(mbm_case):
     lib, p = mbm_case
-    full = lib.plan(p.start, p.goal, p.scene, direct=False, use_library=False)   # the query needs the fallback
+    full = lib.plan(p.start, p.goal, p.scene, direct=False, use_library=False)  # the query needs the fallback
     assert full.method == "fallback (RRTConnect)" and _certified_or_rejected(full), full.reason
     for options in ({}, {"use_library": False}, {"direct": False}):
         for timeout in (0.02, 0.05):
@@ -186,9 +209,10 @@ def test_rrt_connect_keeps_to_its_deadline(mbm_case):
     checker = make_checker(lib.robot, p.scene)
     with pytest.raises(pg.InfeasibleError, match=r"RRTConnect found no path within 0\.0001 s"):
         plan_rrt_connect(lib.robot, checker, p.start, p.goal, time_limit=1e-4)
-    try:                                   # the deadline has passed: no simplification, no repairs
-        res = plan_rrt_connect(lib.robot, checker, p.start, p.goal, time_limit=5.0, seed=1,
-                               deadline=time.perf_counter())
+    try:  # the deadline has passed: no simplification, no repairs
+        res = plan_rrt_connect(
+            lib.robot, checker, p.start, p.goal, time_limit=5.0, seed=1, deadline=time.perf_counter()
+        )
     except pg.InfeasibleError as exc:
         assert "no time is left" in str(exc)
     else:
@@ -221,7 +245,7 @@ def test_timings_add_up_for_direct_library_and_retarget_plans(library, configs):
 def test_retarget_keeps_to_the_budget(library, configs):  # noqa: F811
     plan = library.plan(configs[0], configs[1])
     t = 0.4 * plan.duration
-    stop = library.retarget(plan, t, configs[2], use_library=False)   # no route at speed: stop, then go
+    stop = library.retarget(plan, t, configs[2], use_library=False)  # no route at speed: stop, then go
     assert stop.ok and stop.method.startswith("stop, then "), stop.reason
     np.testing.assert_allclose(stop.trajectory.q[0], plan.state(t)[0], atol=1e-9)
     _adds_up(stop)
@@ -238,7 +262,7 @@ def test_timings_add_up_for_a_fallback_plan(mbm_case):
     assert plan.method == "fallback (RRTConnect)" and _certified_or_rejected(plan), plan.reason
     assert plan.timings["fallback"] > 0 and plan.timings["certify"] > 0
     _adds_up(plan)
-    plan = lib.plan(p.start, p.goal, p.scene, timeout=0.5)          # library first, then the fallback
+    plan = lib.plan(p.start, p.goal, p.scene, timeout=0.5)  # library first, then the fallback
     _adds_up(plan)
 
 

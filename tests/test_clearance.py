@@ -1,5 +1,6 @@
 """Continuous collision certificates (CollisionChecker.path_clearance): the motion bound, thin obstacles
 between samples, query counts far from obstacles, margin-query soundness, verifier fields, bad input."""
+
 from __future__ import annotations
 
 import json
@@ -26,7 +27,7 @@ Q_READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])
 @pytest.fixture(scope="module")
 def sweep() -> pg.LinearPath:
     qa, qb = Q_READY.copy(), Q_READY.copy()
-    qa[0], qb[0] = -1.0, 1.3                                                 # joint 1 sweeps 2.3 rad
+    qa[0], qb[0] = -1.0, 1.3  # joint 1 sweeps 2.3 rad
     return pg.LinearPath(qa, qb)
 
 
@@ -40,7 +41,7 @@ def world_points(robot, Q, per_geometry: int | None = None, seed: int = 0):
         geom = go.geometry
         if hasattr(geom, "vertices"):
             v = np.asarray(geom.vertices(), float)
-        else:                                                               # the fingertip boxes: corners
+        else:  # the fingertip boxes: corners
             v = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * np.asarray(geom.halfSide)
         if per_geometry is not None and len(v) > per_geometry:
             v = v[rng.choice(len(v), per_geometry, replace=False)]
@@ -76,11 +77,11 @@ def test_motion_bound_never_exceeded_by_mesh_vertices(panda):
     q, q2 = random_steps(panda, 3000, seed=1)
     P, owner = world_points(panda, q)
     P2, _ = world_points(panda, q2)
-    moved = np.linalg.norm(P2 - P, axis=2)                                  # (steps, points)
-    bound = np.abs(q2 - q) @ R.T                                            # (steps, geometries)
+    moved = np.linalg.norm(P2 - P, axis=2)  # (steps, points)
+    bound = np.abs(q2 - q) @ R.T  # (steps, geometries)
     ratio = moved / np.maximum(bound[:, owner], 1e-300)
     assert np.all(moved <= bound[:, owner] + 1e-12), f"bound exceeded: worst ratio {ratio.max():.4f}"
-    assert ratio.max() > 0.3                                                 # and not absurdly loose
+    assert ratio.max() > 0.3  # and not absurdly loose
 
 
 def test_local_motion_bound_and_self_pairs_never_exceeded(panda):
@@ -117,16 +118,23 @@ def test_polynomial_segments_are_exact(panda):
     w = rng.uniform(-1, 1, size=(6, panda.dof))
     spline = pg.SplinePath(w)
     herm = pg.HermitePath(w[0], w[1], w[2], w[3])
-    paths = [pg.LinearPath(w[0], w[1]), herm, spline, pg.PolynomialPath(rng.normal(size=(panda.dof, 6))),
-             pg.PiecewisePath([pg.LinearPath(w[0], w[1]), pg.LinearPath(w[1], w[2]), herm.__class__(w[2], w[3], w[4], w[5])],
-                              [0.0, 0.2, 0.7, 1.0]),
-             SubPath(spline, 0.13, 0.81)]
+    paths = [
+        pg.LinearPath(w[0], w[1]),
+        herm,
+        spline,
+        pg.PolynomialPath(rng.normal(size=(panda.dof, 6))),
+        pg.PiecewisePath(
+            [pg.LinearPath(w[0], w[1]), pg.LinearPath(w[1], w[2]), herm.__class__(w[2], w[3], w[4], w[5])],
+            [0.0, 0.2, 0.7, 1.0],
+        ),
+        SubPath(spline, 0.13, 0.81),
+    ]
     s = np.linspace(0.0, 1.0, 401)
     for path in paths:
         breaks, C = polynomial_segments(path)
         i = np.clip(np.searchsorted(breaks, s, side="right") - 1, 0, breaks.size - 2)
         t = (s - breaks[i])[:, None]
-        q = sum(C[i, k] * t ** k for k in range(C.shape[1]))
+        q = sum(C[i, k] * t**k for k in range(C.shape[1]))
         assert np.allclose(q, path(s), atol=1e-9), type(path).__name__
 
 
@@ -136,7 +144,7 @@ def test_thin_obstacle_between_two_samples(panda):
     samples: the sampled check misses it, the continuous check reports it."""
     qa, qb = Q_READY.copy(), Q_READY.copy()
     qa[0], qb[0] = -1.0, 1.3
-    qa[6] = qb[6] = 0.3                                  # hand turned so that a corner leads the sweep
+    qa[6] = qb[6] = 0.3  # hand turned so that a corner leads the sweep
     sweep = pg.LinearPath(qa, qb)
     free = make_checker(panda)
     s = free.path_samples(sweep, 0.02)
@@ -150,10 +158,10 @@ def test_thin_obstacle_between_two_samples(panda):
     scene = Scene([Obstacle("thin", "sphere", [0.001], P[0, v] + 0.0005 * out)])
     c = make_checker(panda, scene)
     truth = ~CoalChecker(panda, scene, threads=1).valid_many(sweep(np.linspace(s[k], s[k + 1], 2001)))
-    assert truth.any() and not truth[0] and not truth[-1]                   # in collision between them only
-    assert c.path_valid(sweep, 0.02)                                          # sampled: missed
+    assert truth.any() and not truth[0] and not truth[-1]  # in collision between them only
+    assert c.path_valid(sweep, 0.02)  # sampled: missed
     assert c.path_valid(sweep, 0.02, guarantee="sampled")
-    res = c.path_clearance(sweep)                                             # continuous: caught
+    res = c.path_clearance(sweep)  # continuous: caught
     assert not res.certified and not c.path_valid(sweep, 0.02, guarantee="continuous")
     assert s[k] < res.s < s[k + 1], (res, s[k], s[k + 1])
     assert "collision" in res.reason or "not certified" in res.reason
@@ -178,18 +186,22 @@ def test_margin_queries_are_sound_against_exact_distances(panda, mbm):
     rng = np.random.default_rng(4)
     robot = c.robot
     Q = rng.uniform(robot.position_lower, robot.position_upper, size=(120, robot.dof))
-    pooled = CoalChecker(robot, scene, threads=2)                          # >= 64 rows: the parallel pool
+    pooled = CoalChecker(robot, scene, threads=2)  # >= 64 rows: the parallel pool
     gm, gd, data = c._gmodel, pin.GeometryData(c._gmodel), robot.model.createData()
     n_robot = len(c._robot_names)
     weight = dict(zip(c.self_pairs, c._self_weight))
-    w = np.array([c._robot_weight[cp.first] if cp.second >= n_robot else weight[(cp.first, cp.second)]
-                  for cp in gm.collisionPairs])
+    w = np.array(
+        [
+            c._robot_weight[cp.first] if cp.second >= n_robot else weight[(cp.first, cp.second)]
+            for cp in gm.collisionPairs
+        ]
+    )
     checked = 0
     for M in (0.1, 0.025, 0.00625):
-        flags = c._margin_collides_many(Q, M)                                 # on the convex hulls
+        flags = c._margin_collides_many(Q, M)  # on the convex hulls
         assert np.array_equal(flags, pooled._margin_collides_many(Q, M))
-        exact = c._margin_collides_many(Q, M, exact=True)                     # on the meshes
-        assert not np.any(exact & ~flags)                                       # hulls: never less strict
+        exact = c._margin_collides_many(Q, M, exact=True)  # on the meshes
+        assert not np.any(exact & ~flags)  # hulls: never less strict
         for q, flag, flag_mesh in zip(Q, flags, exact):
             pin.computeDistances(robot.model, data, gm, gd, q)
             d = np.array([r.min_distance for r in gd.distanceResults])
@@ -207,8 +219,8 @@ def test_hull_model_never_misses_a_mesh_collision(mbm):
     Q = rng.uniform(robot.position_lower, robot.position_upper, size=(800, robot.dof))
     c = CoalChecker(robot, Scene.from_file(mbm / "box_panda" / "scene0001.yaml"), threads=1)
     hulls, gm, data = c._hull_model(), c._gmodel, robot.model.createData()
-    kinds = [type(go.geometry).__name__ for go in hulls.geometryObjects[:len(c._robot_names)]]
-    assert kinds == ["Convex"] * len(kinds)                                 # really on hulls
+    kinds = [type(go.geometry).__name__ for go in hulls.geometryObjects[: len(c._robot_names)]]
+    assert kinds == ["Convex"] * len(kinds)  # really on hulls
     assert c._hull_model() is hulls and CoalChecker(robot, c.scene, threads=1)._hull_model() is not hulls
     gd_mesh, gd_hull = pin.GeometryData(gm), pin.GeometryData(hulls)
     both = 0
@@ -219,7 +231,7 @@ def test_hull_model_never_misses_a_mesh_collision(mbm):
         hull = np.array([r.isCollision() for r in gd_hull.collisionResults])
         assert not np.any(mesh & ~hull)
         both += int(mesh.sum())
-    assert both > 50                                                        # collisions were there to miss
+    assert both > 50  # collisions were there to miss
 
 
 def test_scene_set_and_backends(panda, sweep):
@@ -239,10 +251,10 @@ def test_joint_limits_between_samples(panda):
     """A cubic overshooting a joint limit between its ends is not certified."""
     q0 = Q_READY.copy()
     q1 = Q_READY.copy()
-    q0[3] = q1[3] = -0.2                                                     # joint 4 upper limit -0.0698
+    q0[3] = q1[3] = -0.2  # joint 4 upper limit -0.0698
     dq = np.zeros(panda.dof)
     dq[3] = 1.0
-    path = pg.HermitePath(q0, q1, dq, -dq)                                   # bulges up to -0.2 + 0.25
+    path = pg.HermitePath(q0, q1, dq, -dq)  # bulges up to -0.2 + 0.25
     c = make_checker(panda)
     res = c.path_clearance(path)
     assert not res.certified and "limits" in res.reason and "panda_joint4" in res.reason
@@ -252,6 +264,7 @@ def test_joint_limits_between_samples(panda):
 def _motion(panda, path):
     """A jerk-limited motion along ``path`` (the Panda has Franka's jerk limits; the verifier checks them)."""
     from pathgraph.jerk import jerk_limited
+
     ras = pg.reach_avoid_set(panda, path, n_grid=60, margin=0.05)
     return Motion(jerk_limited(panda, (Piece("p", path, ras.time_optimal(0.0), 0.0, "start", None),)))
 
@@ -269,7 +282,7 @@ def test_certificate_fields(panda, sweep):
     d = samp.to_dict()
     assert samp.passed and d["collision_guarantee"] == "sampled" and d["min_clearance"] is None
     assert "collision_resolution" in d["checks"]
-    assert verify(panda, motion).to_dict()["collision_guarantee"] is None       # no checker: not checked
+    assert verify(panda, motion).to_dict()["collision_guarantee"] is None  # no checker: not checked
     assert verify(panda, motion, checker=make_checker(panda, backend="fcl")).collision_guarantee == "sampled"
     # a thin obstacle between samples: the continuous certificate fails with a reason, the sampled passes
     t = 0.5 * motion.duration
@@ -293,20 +306,23 @@ class _Opaque:
         return np.zeros((np.size(s), 7))
 
 
-@pytest.mark.parametrize("call, exc, fragment", [
-    (lambda c, p: c.path_clearance("not a path"), InputError, "pathgraph path"),
-    (lambda c, p: c.path_clearance(pg.LinearPath([0.0, 0.0], [1.0, 1.0])), InputError, "joints"),
-    (lambda c, p: c.path_clearance(p, floor=0.0), InputError, "floor"),
-    (lambda c, p: c.path_clearance(p, floor=float("nan")), InputError, "floor"),
-    (lambda c, p: c.path_clearance(p, floor=True), InputError, "floor"),
-    (lambda c, p: c.path_clearance(p, floor=1e-7), InputError, "at least"),
-    (lambda c, p: c.path_clearance(p, floor="x"), InputError, "floor must be a number"),
-    (lambda c, p: c.path_clearance(p, "x", 0.4), InputError, "s0 and s1 must be numbers"),
-    (lambda c, p: c.path_clearance(p, 0.6, 0.4), InputError, "s0 <= s1"),
-    (lambda c, p: c.path_clearance(p, -0.1, 0.4), InputError, "s0 <= s1"),
-    (lambda c, p: c.path_clearance(_Opaque()), PathError, "cannot bound"),
-    (lambda c, p: c.path_valid(p, 0.02, guarantee="exact"), InputError, "guarantee"),
-])
+@pytest.mark.parametrize(
+    "call, exc, fragment",
+    [
+        (lambda c, p: c.path_clearance("not a path"), InputError, "pathgraph path"),
+        (lambda c, p: c.path_clearance(pg.LinearPath([0.0, 0.0], [1.0, 1.0])), InputError, "joints"),
+        (lambda c, p: c.path_clearance(p, floor=0.0), InputError, "floor"),
+        (lambda c, p: c.path_clearance(p, floor=float("nan")), InputError, "floor"),
+        (lambda c, p: c.path_clearance(p, floor=True), InputError, "floor"),
+        (lambda c, p: c.path_clearance(p, floor=1e-7), InputError, "at least"),
+        (lambda c, p: c.path_clearance(p, floor="x"), InputError, "floor must be a number"),
+        (lambda c, p: c.path_clearance(p, "x", 0.4), InputError, "s0 and s1 must be numbers"),
+        (lambda c, p: c.path_clearance(p, 0.6, 0.4), InputError, "s0 <= s1"),
+        (lambda c, p: c.path_clearance(p, -0.1, 0.4), InputError, "s0 <= s1"),
+        (lambda c, p: c.path_clearance(_Opaque()), PathError, "cannot bound"),
+        (lambda c, p: c.path_valid(p, 0.02, guarantee="exact"), InputError, "guarantee"),
+    ],
+)
 def test_bad_input(panda, sweep, call, exc, fragment):
     c = make_checker(panda)
     with pytest.raises(exc, match=fragment):
@@ -342,5 +358,5 @@ def test_query_budget_and_the_verifiers_fallback(panda, sweep, monkeypatch):
     cert = verify(panda, motion, checker=free)
     assert cert.passed and cert.collision_guarantee == "sampled" and cert.min_clearance is None
     assert "queries" in cert.checks["collision"]["continuous_reason"]
-    strict = verify(panda, motion, checker=free, collision="continuous")       # explicit: no budget
+    strict = verify(panda, motion, checker=free, collision="continuous")  # explicit: no budget
     assert strict.passed and strict.collision_guarantee == "continuous"

@@ -1,5 +1,6 @@
 """The front door: the command line as a newcomer first meets it (issue 14), through ``pathgraph.cli.main`` and
 ``python -m pathgraph``; output files' permissions; LICENSE, .gitignore and the README's install facts."""
+
 from __future__ import annotations
 
 import json
@@ -26,7 +27,7 @@ from pathgraph._text import plural
 from pathgraph.plotting import save_figure
 
 ROOT = Path(__file__).resolve().parent.parent
-START = "-0.3,-0.785,0,-2.356,0,1.571,0.785"          # leading minus: argparse alone takes it for an option
+START = "-0.3,-0.785,0,-2.356,0,1.571,0.785"  # leading minus: argparse alone takes it for an option
 GOAL = "-0.45,1.0,0.19,-0.86,-0.38,2.0,-0.19"
 
 
@@ -46,8 +47,9 @@ def plan(library) -> pg.Plan:
 
 def _run(*args: str, cwd=None) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-m", "pathgraph", *args], capture_output=True, text=True, timeout=120,
-                          cwd=cwd, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "pathgraph", *args], capture_output=True, text=True, timeout=120, cwd=cwd, env=env
+    )
 
 
 @contextmanager
@@ -66,11 +68,22 @@ def _mode(path) -> int:
 @pytest.mark.subprocess
 def test_number_lists_may_start_with_a_minus():
     assert cli.number_list_argv(["plan", "--start", START, "--goal", GOAL, "--dt", "0.02"]) == [
-        "plan", f"--start={START}", f"--goal={GOAL}", "--dt", "0.02"]
+        "plan",
+        f"--start={START}",
+        f"--goal={GOAL}",
+        "--dt",
+        "0.02",
+    ]
     for value in ("-.5,1", "-1e-3,2", "-0.3"):
         assert cli.number_list_argv(["--goal", value]) == [f"--goal={value}"]
-    unchanged = (["--start", "0.3,-1"], ["--start=-0.3,1"], ["--start", "--goal", "1"], ["--start", "-x"],
-                 ["--scene", "-0.3,1"], ["--", "--start", "-1,2"])
+    unchanged = (
+        ["--start", "0.3,-1"],
+        ["--start=-0.3,1"],
+        ["--start", "--goal", "1"],
+        ["--start", "-x"],
+        ["--scene", "-0.3,1"],
+        ["--", "--start", "-1,2"],
+    )
     for argv in unchanged:
         assert cli.number_list_argv(argv) == argv
     r = _run("plan", "--help")
@@ -86,9 +99,21 @@ def test_plan_with_negative_values_and_without_out(library, plan, tmp_path, monk
     assert err == "" and out.count("\n") == 1 and "certificate passed" in out
     assert plan.method == "direct" and ", 1 piece (0 switches at speed, 0 stops), " in out
     assert not re.search(r"\b1 (pieces|switches|stops|points)\b", out)
-    assert not os.listdir(tmp_path)                                   # nothing written without --out
-    r = _run("plan", "--library", library, "--start", START, "--goal", GOAL, "--out", "p.json", "--csv", "p.csv",
-             cwd=tmp_path)
+    assert not os.listdir(tmp_path)  # nothing written without --out
+    r = _run(
+        "plan",
+        "--library",
+        library,
+        "--start",
+        START,
+        "--goal",
+        GOAL,
+        "--out",
+        "p.json",
+        "--csv",
+        "p.csv",
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr
     assert sorted(os.listdir(tmp_path)) == ["p.csv", "p.json"]
     assert json.loads((tmp_path / "p.json").read_text())["points"][0]["positions"][0] == pytest.approx(-0.3)
@@ -121,9 +146,11 @@ def test_serve_on_a_port_in_use(library):
         port = s.getsockname()[1]
         r = _run("serve", "--library", library, "--port", str(port))
     assert r.returncode == cli.EXIT_ADDRESS == 4, r.stderr
-    assert r.stderr == f"pathgraph: cannot serve on 127.0.0.1:{port}: the port is in use (another server?); " \
-                       "choose another --port\n"
-    with socket.socket() as s:                                        # before the library is opened
+    assert (
+        r.stderr == f"pathgraph: cannot serve on 127.0.0.1:{port}: the port is in use (another server?); "
+        "choose another --port\n"
+    )
+    with socket.socket() as s:  # before the library is opened
         s.bind(("127.0.0.1", 0))
         s.listen()
         r = _run("serve", "--library", "/nonexistent.db", "--port", str(s.getsockname()[1]))
@@ -136,6 +163,7 @@ def test_serve_on_a_port_in_use(library):
 def test_one_port_range_for_cli_and_service(library):
     """service.serve checks the port for both faces: [0, 65535], 0 being any free port (the log names it)."""
     from pathgraph.service import serve
+
     for bad in ("65536", "-1"):
         r = _run("serve", "--library", library, "--port", bad)
         assert r.returncode == cli.EXIT_INPUT == 2, r.stderr
@@ -143,8 +171,12 @@ def test_one_port_range_for_cli_and_service(library):
         with pytest.raises(pg.InputError, match=r"--port must be an integer in \[0, 65535\]"):
             serve(library, port=int(bad))
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen([sys.executable, "-m", "pathgraph", "serve", "--library", library, "--port", "0",
-                             "--threads", "1"], stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pathgraph", "serve", "--library", library, "--port", "0", "--threads", "1"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     watchdog = threading.Timer(120, proc.kill)
     watchdog.start()
     try:
@@ -169,10 +201,11 @@ def test_output_files_honour_the_umask(plan, panda, tmp_path, mask):
         plan.to_csv(tmp_path / "p.csv")
         fig, _ = plt.subplots()
         save_figure(fig, str(tmp_path / "p.png"))
-        atomic_write(tmp_path / "p.json", "{}")                       # replacing a file: the new one's mode
+        atomic_write(tmp_path / "p.json", "{}")  # replacing a file: the new one's mode
         if mask == 0o002:
-            build_library(panda, str(tmp_path / "lib.db"), BuildOptions(primitives=4, seed=1, n_grid=10),
-                          robot_name="panda")
+            build_library(
+                panda, str(tmp_path / "lib.db"), BuildOptions(primitives=4, seed=1, n_grid=10), robot_name="panda"
+            )
     names = sorted(os.listdir(tmp_path))
     assert names == sorted(["p.json", "p.csv", "p.png"] + (["lib.db"] if mask == 0o002 else [])), names
     for name in names:
@@ -203,7 +236,7 @@ def test_atomic_writes_leave_the_old_file_on_failure(tmp_path):
 def test_license_gitignore_and_readme_install():
     text = (ROOT / "LICENSE").read_text()
     assert "Copyright (c) 2026, the pathgraph developers" in text and "Redistribution and use" in text
-    assert "Neither the name of the copyright holder" in text            # the third clause
+    assert "Neither the name of the copyright holder" in text  # the third clause
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert project["license"] == {"text": "BSD-3-Clause"}
     readme = (ROOT / "README.md").read_text()
@@ -212,10 +245,20 @@ def test_license_gitignore_and_readme_install():
     assert re.search(r"Exit codes of the `pathgraph` command: .*4 `serve`", readme.replace("\n", " "))
     if not (ROOT / ".git").exists():
         pytest.skip("not a git checkout")
-    written = ["panda.db", "box.db", "panda.db-wal", "plan.json", "plan.csv", "plan.png", "pathgraph-demo.png",
-               "paper-figures/fig1_joint_space.png", "tokens"]
+    written = [
+        "panda.db",
+        "box.db",
+        "panda.db-wal",
+        "plan.json",
+        "plan.csv",
+        "plan.png",
+        "pathgraph-demo.png",
+        "paper-figures/fig1_joint_space.png",
+        "tokens",
+    ]
     r = subprocess.run(["git", "check-ignore", *written], cwd=ROOT, capture_output=True, text=True)
     assert sorted(r.stdout.split()) == sorted(written), r.stdout
-    r = subprocess.run(["git", "check-ignore", "docs/demo.png", "examples/crate.json"], cwd=ROOT,
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        ["git", "check-ignore", "docs/demo.png", "examples/crate.json"], cwd=ROOT, capture_output=True, text=True
+    )
     assert r.stdout == ""

@@ -3,6 +3,7 @@
 M = rnea₀(q, 0, q'), C = rnea₀(q, q', q'') (model without gravity), g = rnea(q, 0, 0), computed here with
 pinocchio directly, row by row.
 """
+
 from __future__ import annotations
 
 import pickle
@@ -19,6 +20,7 @@ TOL = 1e-10
 
 def _example(name: str) -> pg.Robot:
     import example_robot_data as erd
+
     return pg.Robot(erd.load(name).model, name=name)
 
 
@@ -28,21 +30,37 @@ def _branching() -> pg.Robot:
     rng = np.random.default_rng(7)
     model = pin.Model()
     model.gravity.linear = np.array([0.3, -1.2, -9.7])
-    kinds = [pin.JointModelRZ(), pin.JointModelRevoluteUnaligned(np.array([0.3, -0.5, 0.8]) / np.sqrt(0.98)),
-             pin.JointModelPX(), pin.JointModelRY(), pin.JointModelPrismaticUnaligned(np.array([0.6, 0.0, 0.8])),
-             pin.JointModelRX(), pin.JointModelPZ(), pin.JointModelPY()]
+    kinds = [
+        pin.JointModelRZ(),
+        pin.JointModelRevoluteUnaligned(np.array([0.3, -0.5, 0.8]) / np.sqrt(0.98)),
+        pin.JointModelPX(),
+        pin.JointModelRY(),
+        pin.JointModelPrismaticUnaligned(np.array([0.6, 0.0, 0.8])),
+        pin.JointModelRX(),
+        pin.JointModelPZ(),
+        pin.JointModelPY(),
+    ]
     parents = [0, 1, 2, 3, 2, 5, 4, 6]
     for k, (jm, p) in enumerate(zip(kinds, parents)):
         placement = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(scale=0.3, size=3))
         j = model.addJoint(p, jm, placement, f"j{k}")
         A = rng.normal(size=(3, 3))
-        model.appendBodyToJoint(j, pin.Inertia(rng.uniform(0.5, 3.0), rng.normal(scale=0.2, size=3),
-                                               A @ A.T + 0.1 * np.eye(3)), pin.SE3.Identity())
+        model.appendBodyToJoint(
+            j,
+            pin.Inertia(rng.uniform(0.5, 3.0), rng.normal(scale=0.2, size=3), A @ A.T + 0.1 * np.eye(3)),
+            pin.SE3.Identity(),
+        )
     model.addFrame(pin.Frame("ee", model.njoints - 1, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
     model.armature = rng.uniform(0.0, 0.2, size=model.nv)
     n = model.nv
-    return pg.Robot(model, name="branching", torque_limit=np.full(n, 200.0), velocity_limit=np.full(n, 3.0),
-                    position_lower=np.full(n, -1.0), position_upper=np.full(n, 1.0))
+    return pg.Robot(
+        model,
+        name="branching",
+        torque_limit=np.full(n, 200.0),
+        velocity_limit=np.full(n, 3.0),
+        position_lower=np.full(n, -1.0),
+        position_upper=np.full(n, 1.0),
+    )
 
 
 def _helical() -> pg.Robot:
@@ -51,19 +69,26 @@ def _helical() -> pg.Robot:
     zero = np.zeros((3, 3))
     j1 = model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "j1")
     model.appendBodyToJoint(j1, pin.Inertia(1.0, np.array([0.2, 0.0, 0.0]), 0.01 * np.eye(3)), pin.SE3.Identity())
-    j2 = model.addJoint(j1, pin.JointModelHX(0.05), pin.SE3(pin.exp3(np.array([0.0, 1.0, 0.0])),
-                                                           np.array([0.3, 0.0, 0.0])), "j2")
+    j2 = model.addJoint(
+        j1, pin.JointModelHX(0.05), pin.SE3(pin.exp3(np.array([0.0, 1.0, 0.0])), np.array([0.3, 0.0, 0.0])), "j2"
+    )
     model.appendBodyToJoint(j2, pin.Inertia(0.5, np.array([0.1, 0.05, 0.0]), zero), pin.SE3.Identity())
     model.addFrame(pin.Frame("ee", j2, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
-    return pg.Robot(model, name="helical", torque_limit=[20.0, 8.0], velocity_limit=[2.0, 2.0],
-                    position_lower=[-2.0, -2.0], position_upper=[2.0, 2.0])
+    return pg.Robot(
+        model,
+        name="helical",
+        torque_limit=[20.0, 8.0],
+        velocity_limit=[2.0, 2.0],
+        position_lower=[-2.0, -2.0],
+        position_upper=[2.0, 2.0],
+    )
 
 
 ROBOTS = {
     "panda": lambda: pg.Robot.from_example("panda"),
     "ur5": lambda: pg.Robot.from_example("ur5"),
     "planar_2link": pg.Robot.planar_2link,
-    "talos_arm": lambda: _example("talos_arm"),       # RX/RY/RZ joints, non-zero armature
+    "talos_arm": lambda: _example("talos_arm"),  # RX/RY/RZ joints, non-zero armature
     "z1": lambda: _example("z1"),
     "branching": _branching,
 }
@@ -110,7 +135,7 @@ def test_fused_pass_handles_the_robot(robot):
     assert coefficients.kernel_model(robot) is not None
 
 
-@pytest.mark.parametrize("n", [1, 37, 1200])          # 1200 rows: the parallel pass
+@pytest.mark.parametrize("n", [1, 37, 1200])  # 1200 rows: the parallel pass
 def test_random_configurations_match_pinocchio(robot, n):
     q, dq, ddq = random_states(robot, n, seed=n)
     got = dynamics.projected_coefficients(robot, q, dq, ddq, method="fused")
@@ -176,8 +201,7 @@ def test_helical_joint_falls_back_to_rnea_with_identical_sets(monkeypatch):
     robot = _helical()
     assert coefficients.kernel_model(robot) is None
     with pytest.raises(ValueError, match="fused"):
-        dynamics.projected_coefficients(robot, np.zeros((1, 2)), np.ones((1, 2)), np.zeros((1, 2)),
-                                        method="fused")
+        dynamics.projected_coefficients(robot, np.zeros((1, 2)), np.ones((1, 2)), np.zeros((1, 2)), method="fused")
     q, dq, ddq = random_states(robot, 40, seed=2)
     auto = dynamics.projected_coefficients(robot, q, dq, ddq)
     ref = reference(robot, q, dq, ddq)
@@ -196,17 +220,19 @@ def test_helical_joint_falls_back_to_rnea_with_identical_sets(monkeypatch):
 def test_unknown_method_is_refused():
     robot = pg.Robot.planar_2link()
     with pytest.raises(ValueError, match="method"):
-        dynamics.projected_coefficients(robot, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)),
-                                        method="fast")
+        dynamics.projected_coefficients(robot, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), method="fast")
 
 
-@pytest.mark.parametrize("make", [
-    lambda m: m.addJoint(0, pin.JointModelUniversal(np.array([1.0, 0, 0]), np.array([0, 1.0, 0])),
-                         pin.SE3.Identity(), "u"),
-    lambda m: m.addJoint(0, pin.JointModelTranslation(), pin.SE3.Identity(), "t"),
-    lambda m: m.addJoint(0, pin.JointModelHelicalUnaligned(np.array([0, 0.6, 0.8]), 0.1),
-                         pin.SE3.Identity(), "h"),
-])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda m: m.addJoint(
+            0, pin.JointModelUniversal(np.array([1.0, 0, 0]), np.array([0, 1.0, 0])), pin.SE3.Identity(), "u"
+        ),
+        lambda m: m.addJoint(0, pin.JointModelTranslation(), pin.SE3.Identity(), "t"),
+        lambda m: m.addJoint(0, pin.JointModelHelicalUnaligned(np.array([0, 0.6, 0.8]), 0.1), pin.SE3.Identity(), "h"),
+    ],
+)
 def test_models_the_fused_pass_does_not_handle(make):
     model = pin.Model()
     j = make(model)
@@ -219,7 +245,7 @@ def test_robots_without_a_pinocchio_model_use_their_rnea():
     real = pg.Robot.planar_2link()
 
     class Duck:
-        __slots__ = ()                      # not weak-referenceable either
+        __slots__ = ()  # not weak-referenceable either
         name = "duck"
         rnea = staticmethod(real.rnea)
 
@@ -233,8 +259,9 @@ def test_robots_without_a_pinocchio_model_use_their_rnea():
 def _general_rows(robot, dyn, names, margin):
     """constraints.stage_rows through its general (numpy) form."""
     from pathgraph import constraints
+
     saved = robot.torque_symmetric
-    robot.torque_symmetric = False          # the compiled form serves symmetric limits only
+    robot.torque_symmetric = False  # the compiled form serves symmetric limits only
     try:
         return constraints.stage_rows(robot, dyn, names, margin)
     finally:
@@ -245,11 +272,12 @@ def _general_rows(robot, dyn, names, margin):
 @pytest.mark.parametrize("margin", [0.0, 0.15])
 def test_compiled_torque_rows_equal_the_general_rows(names, margin):
     from pathgraph import constraints
+
     robot = pg.Robot.from_example("panda")
     s = np.linspace(0.0, 1.0, 97)
     dyn = dynamics.stacked_dynamics(robot, [random_path(robot, k) for k in range(3)], s)
-    dyn.dq[0, 4, 2] = 0.0                   # no cap from a joint at rest
-    dyn.dq[1, 9, :] = 0.0                   # no cap at all
+    dyn.dq[0, 4, 2] = 0.0  # no cap from a joint at rest
+    dyn.dq[1, 9, :] = 0.0  # no cap at all
     for d in (dyn, dyn.path(2)):
         fast = constraints.stage_rows(robot, d, names, margin)
         ref = _general_rows(robot, d, names, margin)

@@ -1,4 +1,5 @@
 """Collision checkers: coal and python-fcl agree; hand-made collisions; dense path checking."""
+
 from __future__ import annotations
 
 import math
@@ -10,15 +11,15 @@ import pinocchio as pin
 import pytest
 
 import pathgraph as pg
-from pathgraph.collision import (BACKENDS, CoalChecker, CollisionChecker, FclChecker, make_checker,
-                                 self_collision_pairs)
+from pathgraph.collision import BACKENDS, CoalChecker, CollisionChecker, FclChecker, make_checker, self_collision_pairs
 from pathgraph.errors import InputError, PathError, RobotError
 from pathgraph.scene import Obstacle, Scene
 
 from conftest import require_mbm  # noqa: E402  (shared/ beside the checkout)
+
 FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda")
-Q_READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])   # the SRDF's "default" state
-Q_FOLDED = np.array([0.0, -1.7, 0.0, -3.0, 0.0, 0.0, 0.0])                   # hand folded onto link 1
+Q_READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])  # the SRDF's "default" state
+Q_FOLDED = np.array([0.0, -1.7, 0.0, -3.0, 0.0, 0.0, 0.0])  # hand folded onto link 1
 N_RANDOM = 3000
 
 
@@ -46,11 +47,16 @@ def test_self_collision_pairs_follow_srdf_and_adjacency(panda):
     gm = panda.collision_model
     names = {(gm.geometryObjects[i].name, gm.geometryObjects[j].name) for i, j in pairs}
     assert len(pairs) == 44
-    link = lambda g: g.rsplit("_", 1)[0]                                     # noqa: E731
+    link = lambda g: g.rsplit("_", 1)[0]  # noqa: E731
     links = {frozenset((link(a), link(b))) for a, b in names}
     # SRDF-disabled and adjacent pairs are absent; a pair that can really collide is present
-    for a, b in [("panda_link0", "panda_link1"), ("panda_link6", "panda_link7"), ("panda_hand", "panda_link7"),
-                 ("panda_link3", "panda_link5"), ("panda_hand", "panda_leftfinger")]:
+    for a, b in [
+        ("panda_link0", "panda_link1"),
+        ("panda_link6", "panda_link7"),
+        ("panda_hand", "panda_link7"),
+        ("panda_link3", "panda_link5"),
+        ("panda_hand", "panda_leftfinger"),
+    ]:
         assert frozenset((a, b)) not in links
     assert frozenset(("panda_link1", "panda_hand")) in links
     assert frozenset(("panda_link0", "panda_link5")) in links
@@ -64,10 +70,10 @@ def test_adjacent_links_dropped_without_srdf(panda):
     bare = panda.with_limits(srdf=None)
     gm = panda.collision_model
     pairs = {(gm.geometryObjects[i].name, gm.geometryObjects[j].name) for i, j in self_collision_pairs(bare)}
-    assert len(pairs) == 91 - 7                          # all pairs on different joints, minus 7 adjacent links
+    assert len(pairs) == 91 - 7  # all pairs on different joints, minus 7 adjacent links
     for k in range(7):
         assert (f"panda_link{k}_0", f"panda_link{k + 1}_0") not in pairs
-    assert ("panda_link3_0", "panda_link5_0") in pairs   # only the SRDF disables this one
+    assert ("panda_link3_0", "panda_link5_0") in pairs  # only the SRDF disables this one
     assert make_checker(bare).is_valid(Q_READY)
 
 
@@ -87,8 +93,9 @@ def test_coal_and_fcl_agree_on_random_configurations(panda, random_q, family):
         coal_v = CoalChecker(panda, scene).valid_many(random_q)
         fcl_v = FclChecker(panda, scene).valid_many(random_q)
         mismatch = np.flatnonzero(coal_v != fcl_v)
-        assert mismatch.size == 0, f"{family} scene {k}: {mismatch.size} verdicts differ, e.g. q = " \
-                                   f"{random_q[mismatch[0]].tolist()}"
+        assert mismatch.size == 0, (
+            f"{family} scene {k}: {mismatch.size} verdicts differ, e.g. q = {random_q[mismatch[0]].tolist()}"
+        )
         frac = 1.0 - coal_v.mean()
         assert 0.03 < frac < 0.9, f"{family} scene {k}: {frac:.1%} in collision"
         n_invalid += int((~coal_v).sum())
@@ -124,7 +131,7 @@ def test_no_scene_self_collisions_agree(panda, random_q):
     coal_v = make_checker(panda).valid_many(random_q)
     fcl_v = make_checker(panda, backend="fcl").valid_many(random_q)
     assert np.array_equal(coal_v, fcl_v)
-    assert 0.01 < 1 - coal_v.mean() < 0.2                                   # self-collisions alone: a few %
+    assert 0.01 < 1 - coal_v.mean() < 0.2  # self-collisions alone: a few %
 
 
 # --------------------------------------------------------------------------- hand-made cases
@@ -146,7 +153,7 @@ def test_hand_made_cases(panda, backend):
     assert ("panda_link1_0", "panda_hand_0") in free.colliding_pairs(Q_FOLDED)
     # outside the joint limits is invalid even when collision-free
     q = Q_READY.copy()
-    q[3] = 0.0                                                               # joint 4 upper limit is -0.0698
+    q[3] = 0.0  # joint 4 upper limit is -0.0698
     assert not free.is_valid(q) and not free.within_limits(q) and free.within_limits(Q_READY)
     assert free.valid_many(np.stack([Q_READY, q, Q_FOLDED])).tolist() == [True, False, False]
 
@@ -161,11 +168,13 @@ def test_primitive_conventions(panda, kind, dims):
     upright = ob.moved(orientation=[0, 0, 0, 1])
     verdicts = {}
     for backend in BACKENDS:
-        verdicts[backend] = (make_checker(panda, Scene([ob]), backend=backend).is_valid(Q_READY),
-                             make_checker(panda, Scene([upright]), backend=backend).is_valid(Q_READY))
+        verdicts[backend] = (
+            make_checker(panda, Scene([ob]), backend=backend).is_valid(Q_READY),
+            make_checker(panda, Scene([upright]), backend=backend).is_valid(Q_READY),
+        )
     assert verdicts["coal"] == verdicts["fcl"]
     if kind != "sphere":
-        assert verdicts["coal"] == (False, True), verdicts                 # lying along y: reaches the hand
+        assert verdicts["coal"] == (False, True), verdicts  # lying along y: reaches the hand
     else:
         assert verdicts["coal"] == (True, True)
 
@@ -181,22 +190,22 @@ def pin_scene(panda):
 @pytest.fixture(scope="module")
 def sweep() -> pg.LinearPath:
     qa, qb = Q_READY.copy(), Q_READY.copy()
-    qa[0], qb[0] = -1.0, 1.3                                                 # joint 1 sweeps 2.3 rad
+    qa[0], qb[0] = -1.0, 1.3  # joint 1 sweeps 2.3 rad
     return pg.LinearPath(qa, qb)
 
 
 @pytest.mark.parametrize("backend", sorted(BACKENDS))
 def test_path_through_thin_obstacle(panda, pin_scene, sweep, backend):
     c = make_checker(panda, pin_scene, backend=backend)
-    assert c.is_valid(sweep(0.0)) and c.is_valid(sweep(1.0)) and c.is_valid(sweep(0.5))   # naive checks pass
+    assert c.is_valid(sweep(0.0)) and c.is_valid(sweep(1.0)) and c.is_valid(sweep(0.5))  # naive checks pass
     assert not c.path_valid(sweep, resolution=0.01)
     s_hit = c.first_collision(sweep, resolution=0.01)
     # ground truth: the crossing [s_in, s_out] on a 1e-4 rad grid (coal, serial)
     s = np.linspace(0.0, 1.0, 23001)
     bad = s[~CoalChecker(panda, pin_scene, threads=1).valid_many(sweep(s))]
     s_in, s_out = bad.min(), bad.max()
-    assert s_out - s_in < 0.1                                                 # a thin crossing: < 0.23 rad
-    step_s = 0.01 / 2.3                                                       # one 0.01 rad step of joint 1
+    assert s_out - s_in < 0.1  # a thin crossing: < 0.23 rad
+    step_s = 0.01 / 2.3  # one 0.01 rad step of joint 1
     assert s_in - 1e-4 <= s_hit <= min(s_out, s_in + step_s), (s_in, s_hit, s_out)
     assert not c.is_valid(sweep(s_hit))
     # the obstacle moved out of the way: the same path is valid, first_collision None
@@ -222,15 +231,21 @@ def test_backends_agree_on_paths(panda, random_q):
 @pytest.mark.parametrize("resolution", [0.05, 0.01, 0.003])
 def test_sample_spacing_guarantee(panda, sweep, resolution):
     c = make_checker(panda)
-    paths = [sweep, pg.LinearPath(Q_READY, Q_READY + 1e-4),
-             pg.SplinePath(np.random.default_rng(5).uniform(panda.position_lower * 0.6, panda.position_upper * 0.6,
-                                                            size=(6, panda.dof)))]
+    paths = [
+        sweep,
+        pg.LinearPath(Q_READY, Q_READY + 1e-4),
+        pg.SplinePath(
+            np.random.default_rng(5).uniform(
+                panda.position_lower * 0.6, panda.position_upper * 0.6, size=(6, panda.dof)
+            )
+        ),
+    ]
     for path in paths:
         s = c.path_samples(path, resolution)
         q = path(s)
         assert s[0] == 0.0 and s[-1] == 1.0 and np.all(np.diff(s) > 0)
         assert np.max(np.abs(np.diff(q, axis=0))) <= resolution
-        if isinstance(path, pg.LinearPath):                                  # close to the minimum count
+        if isinstance(path, pg.LinearPath):  # close to the minimum count
             need = math.ceil(np.max(np.abs(path.q1 - path.q0)) / resolution)
             assert need <= len(s) - 1 <= need + 32
         else:
@@ -247,20 +262,20 @@ def test_path_valid_checks_exactly_the_samples(panda, sweep):
     assert len(seen) == len(s)
     checked = np.array(sorted(seen, key=lambda q: q[0]))
     assert np.array_equal(checked, sweep(s))
-    assert np.array_equal(seen[0], sweep(0.0)) and np.array_equal(seen[1], sweep(1.0))   # endpoints first
+    assert np.array_equal(seen[0], sweep(0.0)) and np.array_equal(seen[1], sweep(1.0))  # endpoints first
     seen.clear()
     assert c.first_collision(sweep, 0.01) is None and len(seen) == len(s)
 
 
 def test_path_checks_include_endpoints_and_limits(panda):
     c = make_checker(panda)
-    bad_end = pg.LinearPath(Q_READY, Q_FOLDED)                                # ends in self-collision
+    bad_end = pg.LinearPath(Q_READY, Q_FOLDED)  # ends in self-collision
     assert not c.path_valid(bad_end)
     s_hit = c.first_collision(bad_end)
     assert s_hit is not None and 0.0 < s_hit <= 1.0
-    assert c.first_collision(pg.LinearPath(Q_FOLDED, Q_READY)) == 0.0         # starts in collision
+    assert c.first_collision(pg.LinearPath(Q_FOLDED, Q_READY)) == 0.0  # starts in collision
     q_out = Q_READY.copy()
-    q_out[3] = 0.2                                                            # beyond joint 4's upper limit
+    q_out[3] = 0.2  # beyond joint 4's upper limit
     out = pg.LinearPath(Q_READY, q_out)
     assert not c.path_valid(out)
     s_lim = c.first_collision(out)
@@ -276,17 +291,20 @@ class _JumpPath(pg.Path):
         return Q_READY + np.where(s[:, None] < 0.4, 0.0, 0.3) * np.eye(7)[0]
 
 
-@pytest.mark.parametrize("call, exc, fragment", [
-    (lambda c: c.is_valid([0.0] * 6), InputError, "q must have shape (7,)"),
-    (lambda c: c.is_valid([np.nan] * 7), InputError, "q must be finite"),
-    (lambda c: c.valid_many(np.zeros((3, 6))), InputError, "7 columns"),
-    (lambda c: c.valid_many(np.zeros(7)), InputError, "2 dimension"),
-    (lambda c: c.path_valid(pg.LinearPath([0, 0], [1, 1])), InputError, "path has 2 joints"),
-    (lambda c: c.path_valid(lambda s: s), InputError, "must be a pathgraph path"),
-    (lambda c: c.path_valid(pg.LinearPath(Q_READY, Q_READY), resolution=0), InputError, "positive"),
-    (lambda c: c.first_collision(pg.LinearPath(Q_READY, Q_READY), resolution="x"), InputError, "resolution"),
-    (lambda c: c.path_samples(_JumpPath()), PathError, "not continuous"),
-])
+@pytest.mark.parametrize(
+    "call, exc, fragment",
+    [
+        (lambda c: c.is_valid([0.0] * 6), InputError, "q must have shape (7,)"),
+        (lambda c: c.is_valid([np.nan] * 7), InputError, "q must be finite"),
+        (lambda c: c.valid_many(np.zeros((3, 6))), InputError, "7 columns"),
+        (lambda c: c.valid_many(np.zeros(7)), InputError, "2 dimension"),
+        (lambda c: c.path_valid(pg.LinearPath([0, 0], [1, 1])), InputError, "path has 2 joints"),
+        (lambda c: c.path_valid(lambda s: s), InputError, "must be a pathgraph path"),
+        (lambda c: c.path_valid(pg.LinearPath(Q_READY, Q_READY), resolution=0), InputError, "positive"),
+        (lambda c: c.first_collision(pg.LinearPath(Q_READY, Q_READY), resolution="x"), InputError, "resolution"),
+        (lambda c: c.path_samples(_JumpPath()), PathError, "not continuous"),
+    ],
+)
 def test_checker_input_errors(panda, call, exc, fragment):
     with pytest.raises(exc) as info:
         call(make_checker(panda))
@@ -297,6 +315,7 @@ def test_argument_checks_are_the_shared_ones(panda):
     """collision.py, ik.py and sets.py check their arguments with pathgraph._validate: one rule, one message."""
     from pathgraph import _validate
     from pathgraph.ik import frame_pose, solve_ik
+
     line = pg.LinearPath(Q_READY, Q_READY + 0.1)
     pose = frame_pose(panda, Q_READY)
 
@@ -305,17 +324,23 @@ def test_argument_checks_are_the_shared_ones(panda):
             call()
         return str(info.value)
 
-    assert {message(lambda: make_checker("panda")), message(lambda: solve_ik("panda", pose)),
-            message(lambda: pg.phase_plane("panda", line))} == {"robot must be a pathgraph.Robot, got str"}
+    assert {
+        message(lambda: make_checker("panda")),
+        message(lambda: solve_ik("panda", pose)),
+        message(lambda: pg.phase_plane("panda", line)),
+    } == {"robot must be a pathgraph.Robot, got str"}
     checker = make_checker(panda)
     for bad in (0, -0.1, float("nan"), True, "x", None):
-        assert message(lambda: checker.path_valid(line, resolution=bad)) == \
-            message(lambda: _validate.positive_number(bad, "resolution"))
-        assert message(lambda: solve_ik(panda, pose, tol_position=bad)) == \
-            message(lambda: _validate.positive_number(bad, "tol_position"))
+        assert message(lambda: checker.path_valid(line, resolution=bad)) == message(
+            lambda: _validate.positive_number(bad, "resolution")
+        )
+        assert message(lambda: solve_ik(panda, pose, tol_position=bad)) == message(
+            lambda: _validate.positive_number(bad, "tol_position")
+        )
     for bad in (0, -1, 2.5, True, "2", np.int64(0)):
-        assert message(lambda: make_checker(panda, threads=bad)) == \
-            message(lambda: _validate.optional_positive_int(bad, "threads"))
+        assert message(lambda: make_checker(panda, threads=bad)) == message(
+            lambda: _validate.optional_positive_int(bad, "threads")
+        )
         assert "must be a positive integer or None" in message(lambda: _validate.optional_positive_int(bad, "x"))
     assert _validate.optional_positive_int(None, "x") is None and _validate.optional_positive_int(np.int64(3), "x") == 3
     assert make_checker(panda, threads=np.int64(1)).threads == 1
@@ -327,7 +352,8 @@ def test_one_owner_of_the_thread_count(panda):
     import os
     from pathgraph import _threads, collision, dynamics
     from pathgraph import robot as robot_module
-    assert os.environ.get("OMP_WAIT_POLICY")                         # set (passive unless the user chose)
+
+    assert os.environ.get("OMP_WAIT_POLICY")  # set (passive unless the user chose)
     assert not any(hasattr(m, "_THREADS") for m in (robot_module, collision, dynamics))
     q = np.random.default_rng(0).uniform(-1, 1, size=(16, 7))
     before = _threads.threads()

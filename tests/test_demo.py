@@ -1,5 +1,6 @@
 """The demo figure and what `pathgraph demo` prints: every legend entry drawn, the joint legend off the
 curves, and a sentence a newcomer can read."""
+
 import re
 
 import numpy as np
@@ -35,11 +36,11 @@ def test_phase_plane_draws_every_legend_entry(demo_set):
     top = ax.get_ylim()[1]
     bound = _line(ax, "admissible bound (eq. 4)")
     y = np.asarray(bound.get_ydata(), dtype=float)
-    assert np.nanmax(y) <= top                      # the bound's top is in view (no spike in this set)
-    assert bound.get_zorder() > 2                   # drawn over the band's edge, where the two coincide
+    assert np.nanmax(y) <= top  # the bound's top is in view (no spike in this set)
+    assert bound.get_zorder() > 2  # drawn over the band's edge, where the two coincide
     target = _line(ax, "target X_T")
-    assert np.ptp(target.get_ydata()) == 0.0        # at rest: a segment of length zero ...
-    assert target.get_marker() not in (None, "", "None") and not target.get_clip_on()   # ... so a marker
+    assert np.ptp(target.get_ydata()) == 0.0  # at rest: a segment of length zero ...
+    assert target.get_marker() not in (None, "", "None") and not target.get_clip_on()  # ... so a marker
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "admissible bound (eq. 4)" in labels and "target X_T" in labels
     plt.close(fig)
@@ -55,7 +56,7 @@ def test_joint_legend_is_beside_the_curves(demo_set):
     plot_limits(traj, robot, axes=list(axes))
     fig.canvas.draw()
     legend = axes[0].get_legend().get_window_extent()
-    assert legend.x0 >= axes[0].get_window_extent().x1 - 1e-6     # outside the q̇ axes, to their right
+    assert legend.x0 >= axes[0].get_window_extent().x1 - 1e-6  # outside the q̇ axes, to their right
     plt.close(fig)
 
 
@@ -65,8 +66,16 @@ def test_demo_prints_plain_sentences(tmp_path, capsys):
     text = capsys.readouterr().out
     assert out.stat().st_size > 0
     assert "largest limit ratio" not in text
-    assert re.search(r"^time-optimal duration \d+\.\d{4} s; λ = 0\.5: \d+\.\d{4} s; "
-                     r"W\(R, 0\.5\) = \[\d+\.\d{4}, \d+\.\d{4}\] 1/s$", text, re.M), text
-    assert re.search(r"^between grid points \(sampled 10 times finer\) the time-optimal motion reaches "
-                     r"\d+\.\d{4} × its limits at most: (\d+\.\d % over, since the sets check the limits at "
-                     r"the grid points only \(overshoot\.safe_margin removes it\)|within them)$", text, re.M), text
+    assert re.search(
+        r"^time-optimal duration \d+\.\d{4} s; λ = 0\.5: \d+\.\d{4} s; "
+        r"W\(R, 0\.5\) = \[\d+\.\d{4}, \d+\.\d{4}\] 1/s$",
+        text,
+        re.M,
+    ), text
+    assert re.search(
+        r"^between grid points \(sampled 10 times finer\) the time-optimal motion reaches "
+        r"\d+\.\d{4} × its limits at most: (\d+\.\d % over, since the sets check the limits at "
+        r"the grid points only \(overshoot\.safe_margin removes it\)|within them)$",
+        text,
+        re.M,
+    ), text

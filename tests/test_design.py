@@ -1,5 +1,6 @@
 """docs/DESIGN.md holds true of the code: the decisions the code cites exist there, and imports run one way
 (core <- planners <- builders <- faces), as its table "The packages and what each may import" says."""
+
 import ast
 import pathlib
 import re
@@ -9,8 +10,11 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DESIGN = ROOT / "docs" / "DESIGN.md"
 FACES = {"facade", "cli", "service", "pool", "plotting", "demo", "paper", "__main__"}
-SOURCES = sorted(p for folder in ("pathgraph", "planners", "library_builders", "tests", "benchmarks", "examples")
-                 for p in (ROOT / folder).rglob("*.py"))
+SOURCES = sorted(
+    p
+    for folder in ("pathgraph", "planners", "library_builders", "tests", "benchmarks", "examples")
+    for p in (ROOT / folder).rglob("*.py")
+)
 
 
 def _decisions() -> set[int]:
@@ -21,16 +25,20 @@ def _decisions() -> set[int]:
 
 def test_design_notes_are_in_the_repository_and_numbered():
     assert DESIGN.is_file()
-    assert _decisions() >= set(range(1, 8))          # the seven decisions the code has always cited
+    assert _decisions() >= set(range(1, 8))  # the seven decisions the code has always cited
 
 
-@pytest.mark.parametrize("path", [ROOT / "README.md"] + [p for p in SOURCES if p.name != "test_design.py"], ids=lambda p: str(p.relative_to(ROOT)))
+@pytest.mark.parametrize(
+    "path",
+    [ROOT / "README.md"] + [p for p in SOURCES if p.name != "test_design.py"],
+    ids=lambda p: str(p.relative_to(ROOT)),
+)
 def test_references_to_the_design_notes_point_to_docs_design(path):
     text = path.read_text(encoding="utf-8")
     decisions = _decisions()
     for match in re.finditer(r"DESIGN", text):
-        line = text[text.rfind("\n", 0, match.start()) + 1:text.find("\n", match.start())]
-        assert text[match.start() - 5:match.start() + 9] == "docs/DESIGN.md", f"{path.name}: {line.strip()}"
+        line = text[text.rfind("\n", 0, match.start()) + 1 : text.find("\n", match.start())]
+        assert text[match.start() - 5 : match.start() + 9] == "docs/DESIGN.md", f"{path.name}: {line.strip()}"
     for n in re.findall(r"DESIGN\.md(?:\)|\]\([^)]*\))?,? decisions? (\d+)", text):
         assert int(n) in decisions, f"{path.name} cites decision {n}, which docs/DESIGN.md does not have"
 
@@ -58,16 +66,23 @@ def _layer(module: str) -> str | None:
     return {"planners": "planners", "library_builders": "builders"}.get(parts[0])
 
 
-ALLOWED = {"core": {"core"}, "planners": {"core", "planners"}, "builders": {"core", "planners", "builders"},
-           "face": {"core", "planners", "builders", "face"}}
+ALLOWED = {
+    "core": {"core"},
+    "planners": {"core", "planners"},
+    "builders": {"core", "planners", "builders"},
+    "face": {"core", "planners", "builders", "face"},
+}
 
 
-@pytest.mark.parametrize("path", [p for p in SOURCES if p.parent.name in ("pathgraph", "planners", "library_builders")],
-                         ids=lambda p: str(p.relative_to(ROOT)))
+@pytest.mark.parametrize(
+    "path",
+    [p for p in SOURCES if p.parent.name in ("pathgraph", "planners", "library_builders")],
+    ids=lambda p: str(p.relative_to(ROOT)),
+)
 def test_imports_run_one_way(path):
     layer = _layer(f"{path.parent.name}.{path.stem}")
     if path.stem == "__init__" and path.parent.name == "pathgraph":
-        layer = "core"                                # ... whose lazy `Library` (module __getattr__) is the face's
+        layer = "core"  # ... whose lazy `Library` (module __getattr__) is the face's
     for module in _imports(path):
         target = _layer(module)
         if target is None or (path.name == "__init__.py" and module == "pathgraph.facade"):

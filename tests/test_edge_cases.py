@@ -3,6 +3,7 @@
 Every test checks a property that a wrong implementation could violate (finite values, torque limits at
 the collocation points, agreement with toppra, the exception class and message).
 """
+
 from __future__ import annotations
 
 import logging
@@ -13,7 +14,7 @@ import pytest
 
 import pathgraph as pg
 
-REL = 1e-9          # relative slack on a limit at a grid point where the discretization enforces it
+REL = 1e-9  # relative slack on a limit at a grid point where the discretization enforces it
 
 # Panda configuration well inside the joint limits (elbow bent, wrist up)
 Q_PANDA = np.array([0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0])
@@ -65,13 +66,14 @@ def _assert_profile_within_limits(robot: pg.Robot, ras: pg.ReachAvoidSet, last_p
     assert np.isfinite(T) and T > 0.0
     lo, hi = ras.target
     assert lo * (1 - 1e-9) <= prof.sd[-1] <= hi * (1 + 1e-9) + 1e-12
-    traj = prof.trajectory()          # dt=None: exactly the grid samples
+    traj = prof.trajectory()  # dt=None: exactly the grid samples
     assert traj.t.size == ras.s.size
     assert np.all(np.isfinite(traj.tau)) and np.all(np.isfinite(traj.dq))
     ratio = np.abs(traj.tau) / robot.torque_limit
     checked = ratio if last_point else ratio[:-1]
     assert checked.max() <= 1.0 + REL, (
-        f"|tau| / limit = {checked.max():.15g} at grid index {np.unravel_index(checked.argmax(), checked.shape)}")
+        f"|tau| / limit = {checked.max():.15g} at grid index {np.unravel_index(checked.argmax(), checked.shape)}"
+    )
     if "velocity" in ras.plane.constraints:
         assert np.max(np.abs(traj.dq) / robot.velocity_limit) <= 1.0 + REL
     return prof
@@ -80,18 +82,21 @@ def _assert_profile_within_limits(robot: pg.Robot, ras: pg.ReachAvoidSet, last_p
 def _toppra_controllable_sets(robot: pg.Robot, path, n: int, velocity: bool) -> np.ndarray:
     ta = pytest.importorskip("toppra")
     import toppra.constraint as tc
+
     logging.getLogger("toppra").setLevel(logging.ERROR)
     data = robot.model.createData()
 
     def inv_dyn(q, v, a):
         return pin.rnea(robot.model, data, q, v, a)
 
-    cons = [tc.JointTorqueConstraint(inv_dyn, np.stack([-robot.torque_limit, robot.torque_limit], 1),
-                                     np.zeros(robot.dof))]
+    cons = [
+        tc.JointTorqueConstraint(inv_dyn, np.stack([-robot.torque_limit, robot.torque_limit], 1), np.zeros(robot.dof))
+    ]
     if velocity:
         cons.append(tc.JointVelocityConstraint(np.stack([-robot.velocity_limit, robot.velocity_limit], 1)))
-    inst = ta.algorithm.TOPPRA(cons, path, gridpoints=np.linspace(0, 1, n + 1), solver_wrapper="seidel",
-                               parametrizer="ParametrizeConstAccel")
+    inst = ta.algorithm.TOPPRA(
+        cons, path, gridpoints=np.linspace(0, 1, n + 1), solver_wrapper="seidel", parametrizer="ParametrizeConstAccel"
+    )
     return inst.compute_controllable_sets(0, 0)
 
 
@@ -99,8 +104,7 @@ def _short_path(kind: str, length: float):
     if kind == "linear":
         return pg.LinearPath(Q_PANDA, Q_PANDA + length * DIR_A)
     # a bent spline through three waypoints, two legs of length/2 at right angles
-    return pg.SplinePath(np.stack([Q_PANDA, Q_PANDA + 0.5 * length * DIR_A,
-                                   Q_PANDA + 0.5 * length * (DIR_A + DIR_B)]))
+    return pg.SplinePath(np.stack([Q_PANDA, Q_PANDA + 0.5 * length * DIR_A, Q_PANDA + 0.5 * length * (DIR_A + DIR_B)]))
 
 
 # ----------------------------------------------------------------------------- 1. very short paths
@@ -120,7 +124,7 @@ def test_very_short_path(panda, kind, length):
     assert 0.9 * length <= path.length() <= 1.2 * length
     ras = pg.reach_avoid_set(panda, path, n_grid=100)
     assert not ras.empty and ras.mask.all() and ras.reason is None
-    _assert_set_sane(ras)                       # Panda has velocity limits: every bound is finite
+    _assert_set_sane(ras)  # Panda has velocity limits: every bound is finite
     assert ras.slice(1.0) == (0.0, 0.0)
     assert ras.upper[0] > 0.0
     _assert_profile_within_limits(panda, ras)
@@ -129,8 +133,9 @@ def test_very_short_path(panda, kind, length):
 @pytest.mark.parametrize("kind", ["linear", "spline"])
 def test_very_short_path_duration_scales_like_sqrt_length(panda, kind):
     """Far below the speed limits a rest-to-rest motion is acceleration-bound: T ∝ sqrt(length)."""
-    durations = {L: pg.reach_avoid_set(panda, _short_path(kind, L), n_grid=100).time_optimal().duration
-                 for L in (1e-4, 1e-6)}
+    durations = {
+        L: pg.reach_avoid_set(panda, _short_path(kind, L), n_grid=100).time_optimal().duration for L in (1e-4, 1e-6)
+    }
     assert durations[1e-4] / durations[1e-6] == pytest.approx(10.0, rel=1e-3)
 
 
@@ -178,8 +183,8 @@ def _turnaround(q0, d, s_star):
 def _inflection(q_star, d, s_star):
     """q(s) = q* + d (s - s*)³: q(s*) = q*, q'(s*) = q''(s*) = 0 (a stationary inflection point)."""
     c = np.zeros((q_star.size, 4))
-    c[:, 0] = q_star - d * s_star ** 3
-    c[:, 1] = 3.0 * s_star ** 2 * d
+    c[:, 0] = q_star - d * s_star**3
+    c[:, 1] = 3.0 * s_star**2 * d
     c[:, 2] = -3.0 * s_star * d
     c[:, 3] = d
     return pg.PolynomialPath(c)
@@ -189,10 +194,20 @@ Q_PLANAR = np.array([0.3, 0.4])
 D_PLANAR = np.array([1.0, -0.5])
 
 VANISHING_CASES = [
-    pytest.param("panda", lambda: pg.HermitePath(Q_PANDA, Q_PANDA + DIR_C, np.zeros(7), np.zeros(7)),
-                 (0.0, 1.0), 200, id="panda-hermite-rest-ends"),
-    pytest.param("planar", lambda: pg.HermitePath(Q_PLANAR, Q_PLANAR + D_PLANAR, np.zeros(2), np.zeros(2)),
-                 (0.0, 1.0), 200, id="planar-hermite-rest-ends"),
+    pytest.param(
+        "panda",
+        lambda: pg.HermitePath(Q_PANDA, Q_PANDA + DIR_C, np.zeros(7), np.zeros(7)),
+        (0.0, 1.0),
+        200,
+        id="panda-hermite-rest-ends",
+    ),
+    pytest.param(
+        "planar",
+        lambda: pg.HermitePath(Q_PLANAR, Q_PLANAR + D_PLANAR, np.zeros(2), np.zeros(2)),
+        (0.0, 1.0),
+        200,
+        id="planar-hermite-rest-ends",
+    ),
     pytest.param("panda", lambda: _turnaround(Q_PANDA, DIR_C, 0.4), (0.4,), 200, id="panda-turnaround"),
     pytest.param("planar", lambda: _turnaround(Q_PLANAR, D_PLANAR, 0.4), (0.4,), 200, id="planar-turnaround"),
     pytest.param("planar", lambda: _inflection(Q_PLANAR, D_PLANAR, 0.5), (0.5,), 200, id="planar-inflection"),
@@ -204,7 +219,7 @@ VANISHING_CASES = [
 def test_path_with_vanishing_derivative(request, robot_name, make_path, stationary, n):
     robot = request.getfixturevalue(robot_name)
     path = make_path()
-    for s_star in stationary:                       # the degeneracy really is there
+    for s_star in stationary:  # the degeneracy really is there
         assert np.max(np.abs(path(s_star, 1))) <= 1e-15
     ras = pg.reach_avoid_set(robot, path, n_grid=n)
     assert not ras.empty and ras.mask.all()
@@ -222,10 +237,22 @@ CROSSING_CASES = [
     # planar: M_1 = (0.01 + 0.02 c) a + 0.01 c b with c = 1 + cos q2; direction (1, -3) zeroes it at q2 = -π/2
     pytest.param("planar", [0.0, -1.0], [0.3, -1.9], ("torque",), 0, id="planar-between-grid-points"),
     pytest.param("planar", [0.0, -H + 0.45], [0.3, -H - 0.45], ("torque",), 0, id="planar-at-grid-point"),
-    pytest.param("panda", Q_PANDA, Q_PANDA + np.array([-0.671, -0.701, 0.251, 0.495, -0.082, -0.537, 0.437]),
-                 ("torque",), 0, id="panda-torque"),
-    pytest.param("panda", Q_PANDA, Q_PANDA + np.array([-0.671, -0.701, 0.251, 0.495, -0.082, -0.537, 0.437]),
-                 ("torque", "velocity"), 0, id="panda-torque-velocity"),
+    pytest.param(
+        "panda",
+        Q_PANDA,
+        Q_PANDA + np.array([-0.671, -0.701, 0.251, 0.495, -0.082, -0.537, 0.437]),
+        ("torque",),
+        0,
+        id="panda-torque",
+    ),
+    pytest.param(
+        "panda",
+        Q_PANDA,
+        Q_PANDA + np.array([-0.671, -0.701, 0.251, 0.495, -0.082, -0.537, 0.437]),
+        ("torque", "velocity"),
+        0,
+        id="panda-torque-velocity",
+    ),
 ]
 
 
@@ -258,7 +285,7 @@ def test_inertia_coefficient_exactly_zero_at_a_grid_point(planar):
 
 
 # ----------------------------------------------------------------------------- 4. limits below gravity
-GRAVITY_PATH = ([-0.3, 0.75], [0.3, -0.75])      # passes the stretched horizontal arm q = (0, 0) at s = 0.5
+GRAVITY_PATH = ([-0.3, 0.75], [0.3, -0.75])  # passes the stretched horizontal arm q = (0, 0) at s = 0.5
 
 
 def test_torque_limits_too_weak_for_gravity(weak_planar):
@@ -266,7 +293,7 @@ def test_torque_limits_too_weak_for_gravity(weak_planar):
     assert np.allclose(path(0.5), 0.0)
     ras = pg.reach_avoid_set(weak_planar, path, n_grid=100)
     g = ras.plane.dynamics.g
-    assert abs(g[50, 0]) == pytest.approx(1.4715, rel=1e-6)      # 0.25·9.81·0.2 + 0.25·9.81·0.4
+    assert abs(g[50, 0]) == pytest.approx(1.4715, rel=1e-6)  # 0.25·9.81·0.2 + 0.25·9.81·0.4
     assert ras.empty
     assert ras.reason is not None and "gravity" in ras.reason
     for arr in (ras.lower, ras.upper, ras.x_lower, ras.x_upper):
@@ -324,14 +351,13 @@ def test_batched_target_above_admissible_speeds_is_an_input_error(panda):
 @pytest.mark.parametrize("robot_name", ["planar", "panda"])
 def test_s_target_before_path_end(request, robot_name, s_target, target):
     robot = request.getfixturevalue(robot_name)
-    path = (pg.LinearPath([0.0, 0.0], [0.5, 0.5]) if robot_name == "planar"
-            else pg.LinearPath(Q_PANDA, Q_PANDA + 0.3))
+    path = pg.LinearPath([0.0, 0.0], [0.5, 0.5]) if robot_name == "planar" else pg.LinearPath(Q_PANDA, Q_PANDA + 0.3)
     ras = pg.reach_avoid_set(robot, path, target=target, n_grid=100, s_target=s_target)
     assert ras.s[0] == 0.0
     assert ras.s[-1] == pytest.approx(s_target, abs=1e-12)
     assert np.all(np.diff(ras.s) > 0)
     assert ras.s_target == pytest.approx(s_target, abs=1e-12)
-    assert ras.plane.s[-1] == 1.0 and s_target in ras.plane.s     # the grid was extended with s_target
+    assert ras.plane.s[-1] == 1.0 and s_target in ras.plane.s  # the grid was extended with s_target
     assert not ras.empty and ras.mask.all()
     _assert_set_sane(ras)
     w = ras.slice(s_target)
@@ -341,7 +367,7 @@ def test_s_target_before_path_end(request, robot_name, s_target, target):
     prof = _assert_profile_within_limits(robot, ras)
     assert prof.s[-1] == pytest.approx(s_target, abs=1e-12)
     with pytest.raises(pg.InputError):
-        ras.slice(min(1.0, s_target + 0.01))                      # beyond the set's end
+        ras.slice(min(1.0, s_target + 0.01))  # beyond the set's end
 
 
 # ----------------------------------------------------------------------------- 8. explicit emptiness
@@ -371,11 +397,10 @@ def test_empty_set_is_explicit(weak_planar):
 
 def test_partially_empty_set_is_explicit(weak_planar):
     """Admissible only on s > 0.5 (the arm must be falling through the horizontal): R is empty on a prefix."""
-    ras = pg.reach_avoid_set(weak_planar, pg.LinearPath([0.2, -0.5], [-0.2, 0.5]), target=(30.0, 50.0),
-                             n_grid=100)
+    ras = pg.reach_avoid_set(weak_planar, pg.LinearPath([0.2, -0.5], [-0.2, 0.5]), target=(30.0, 50.0), n_grid=100)
     assert not ras.empty and not ras.mask.all()
     k = int(np.flatnonzero(~ras.mask)[-1])
-    assert not ras.mask[: k + 1].any() and ras.mask[k + 1:].all()   # empty on a prefix only
+    assert not ras.mask[: k + 1].any() and ras.mask[k + 1 :].all()  # empty on a prefix only
     assert ras.reason is not None and f"s = {ras.s[k]:.4g}" in ras.reason
     _assert_explicitly_empty_where_masked(ras)
     assert ras.slice(0.0) is None and ras.slice(float(ras.s[k])) is None
@@ -394,7 +419,7 @@ def test_zero_length_path_never_gives_nan(request, robot_name):
         ras = pg.reach_avoid_set(robot, pg.LinearPath(q, q), n_grid=20)
         prof = ras.time_optimal()
     except pg.PathgraphError:
-        return                      # rejecting the degenerate path is correct too
+        return  # rejecting the degenerate path is correct too
     assert np.all(np.isfinite(prof.sd)) and np.all(np.isfinite(prof.sdd))
 
 
@@ -406,20 +431,22 @@ def test_stage_ending_at_a_chain_joint_uses_the_left_piece(panda):
     from pathgraph.dynamics import projected_coefficients, PathDynamics
     from pathgraph.path import HermitePath, PiecewisePath
     from pathgraph.segment import segment_grid
+
     rng = np.random.default_rng(3)
     a = rng.uniform(-1, 1, 7) * 0.8
     b = a + rng.uniform(-1, 1, 7) * 0.3
     c = b + rng.uniform(-1, 1, 7) * 1.5
     t = (c - a) / np.linalg.norm(c - a)
-    chain = PiecewisePath.chain([HermitePath(a, b, b - a, np.linalg.norm(b - a) * t),
-                                 HermitePath(b, c, np.linalg.norm(c - b) * t, c - b)])
+    chain = PiecewisePath.chain(
+        [HermitePath(a, b, b - a, np.linalg.norm(b - a) * t), HermitePath(b, c, np.linalg.norm(c - b) * t, c - b)]
+    )
     joint = float(chain.breaks[1])
     grid = segment_grid(100, [joint])
     j = int(np.flatnonzero(grid == joint)[0])
-    assert np.max(np.abs(chain(np.array([joint - 1e-9]), 2) - chain(np.array([joint]), 2))) > 10.0   # q'' jumps
+    assert np.max(np.abs(chain(np.array([joint - 1e-9]), 2) - chain(np.array([joint]), 2))) > 10.0  # q'' jumps
     plane = pg.phase_plane(panda, chain, grid=grid, discretization="interpolation")
     rows = plane.rows
-    m = rows.P.shape[1] // 2                                # own rows, then the far end's
+    m = rows.P.shape[1] // 2  # own rows, then the far end's
     ds = grid[j] - grid[j - 1]
 
     def far_rows(s):
@@ -427,10 +454,11 @@ def test_stage_ending_at_a_chain_joint_uses_the_left_piece(panda):
         M, C, g = projected_coefficients(panda, q, dq, ddq)
         r = stage_rows(panda, PathDynamics(np.array([s]), q, dq, ddq, M, C, g), plane.constraints)
         return r.P[0] + 2 * ds * r.R[0], r.W[0]
+
     left_P, left_W = far_rows(joint - 1e-9)
     right_P, _ = far_rows(joint)
     np.testing.assert_allclose(rows.P[j - 1, m:], left_P, rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(rows.W[j - 1, m:], left_W, rtol=1e-6, atol=1e-9)
     assert np.max(np.abs(rows.P[j - 1, m:] - right_P)) > 1e-3
     own = stage_rows(panda, plane.dynamics, plane.constraints)
-    np.testing.assert_allclose(rows.P[j, :m], own.P[j])     # the joint's own rows: the right piece's
+    np.testing.assert_allclose(rows.P[j, :m], own.P[j])  # the joint's own rows: the right piece's

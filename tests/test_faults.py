@@ -1,5 +1,6 @@
 """Faults: builds killed at random moments, a library read while another process writes it, clients that
 hang up mid-request."""
+
 from __future__ import annotations
 
 import os
@@ -27,8 +28,12 @@ OPTIONS = BuildOptions(primitives=300, seed=6, n_grid=30, resolution=0.01)
 
 
 def _start_build(target: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "pathgraph", "build", *ARGS, "--out", target], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return subprocess.Popen(
+        [sys.executable, "-m", "pathgraph", "build", *ARGS, "--out", target],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
 
 
 @pytest.mark.subprocess
@@ -38,7 +43,7 @@ def test_build_killed_at_ten_random_moments_resumes_to_the_same_digest(panda, tm
     target = str(tmp_path / "killed.db")
     rng = np.random.default_rng(2026)
     landed = 0
-    for delay in rng.uniform(0.0, 1.2, size=10):            # seconds after the file appears
+    for delay in rng.uniform(0.0, 1.2, size=10):  # seconds after the file appears
         proc = _start_build(target)
         t0 = time.time()
         while not os.path.exists(target) and proc.poll() is None and time.time() - t0 < 60:
@@ -48,7 +53,7 @@ def test_build_killed_at_ten_random_moments_resumes_to_the_same_digest(panda, tm
         proc.wait()
         if os.path.exists(target):
             landed += not library_info(target)["complete"]
-    assert landed >= 5                                       # most kills really interrupted a build
+    assert landed >= 5  # most kills really interrupted a build
     proc = _start_build(target)
     assert proc.wait(timeout=300) == 0
     info = library_info(target)
@@ -87,8 +92,9 @@ def test_a_library_being_written_is_never_seen_half_written(panda, tmp_path):
 def served(panda, tmp_path_factory):
     out = str(tmp_path_factory.mktemp("faults") / "lib.db")
     build_library(panda, out, BuildOptions(primitives=150, seed=5, n_grid=30), robot_name="panda")
-    srv = uvicorn.Server(uvicorn.Config(create_app(pg.Library.open(out)), host="127.0.0.1", port=0,
-                                        log_level="warning"))
+    srv = uvicorn.Server(
+        uvicorn.Config(create_app(pg.Library.open(out)), host="127.0.0.1", port=0, log_level="warning")
+    )
     thread = threading.Thread(target=srv.run, daemon=True)
     thread.start()
     while not srv.started:
@@ -108,10 +114,12 @@ def test_clients_that_hang_up_do_not_disturb_the_service(served):
     for partial in (True, False):
         for _ in range(5):
             s = socket.create_connection(("127.0.0.1", port))
-            head = (f"POST /plan HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
-                    f"Content-Length: {len(body)}\r\n\r\n").encode()
+            head = (
+                f"POST /plan HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                f"Content-Length: {len(body)}\r\n\r\n"
+            ).encode()
             s.sendall(head + (body[: len(body) // 2] if partial else body))
-            s.close()                                        # hang up: mid-body, or before the answer
+            s.close()  # hang up: mid-body, or before the answer
     with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as c:
         assert c.get("/health").json()["status"] == "ok"
         r = c.post("/plan", json={"start": start, "goal": goal})

@@ -1,4 +1,5 @@
 """Inverse kinematics: poses of random configurations are recovered, limits and collisions respected."""
+
 from __future__ import annotations
 
 import math
@@ -13,7 +14,7 @@ from pathgraph.errors import InfeasibleError, InputError, RobotError
 from pathgraph.ik import Pose, _wrap_towards, frame_pose, pose_error, solve_ik, solve_ik_all
 from pathgraph.scene import Obstacle, Scene, quaternion_matrix
 
-Q_READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])   # the SRDF's "default" state
+Q_READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])  # the SRDF's "default" state
 TOL_P, TOL_R = 1e-4, 1e-3
 
 
@@ -66,35 +67,39 @@ def test_pose_round_trips_and_normalises():
     pose = Pose("ee", [1.0, 2.0, 3.0], quat)
     M = pose.to_se3()
     np.testing.assert_allclose(M.rotation, quaternion_matrix(quat / np.linalg.norm(quat)), atol=1e-12)
-    np.testing.assert_allclose(M.rotation, pin.Quaternion(*(quat[[3, 0, 1, 2]] / np.linalg.norm(quat)))
-                               .toRotationMatrix(), atol=1e-12)
+    np.testing.assert_allclose(
+        M.rotation, pin.Quaternion(*(quat[[3, 0, 1, 2]] / np.linalg.norm(quat))).toRotationMatrix(), atol=1e-12
+    )
     np.testing.assert_allclose(M.translation, [1, 2, 3])
     back = Pose.from_se3(M, "ee")
     assert np.allclose(back.position, pose.position) and abs(abs(back.quaternion @ pose.quaternion) - 1) < 1e-12
 
 
-@pytest.mark.parametrize("data, message", [
-    ({"position": [0, float("nan"), 0], "quaternion": [0, 0, 0, 1]}, "pose position[1] must be finite"),
-    ({"position": [0, 0, float("inf")], "quaternion": [0, 0, 0, 1]}, "pose position[2] must be finite"),
-    ({"position": [0, 0], "quaternion": [0, 0, 0, 1]}, "pose position must have 3 entries [x, y, z], got 2"),
-    ({"position": [0, 0, 0, 0], "quaternion": [0, 0, 0, 1]}, "pose position must have 3 entries"),
-    ({"position": [0, 0, 0], "quaternion": [0, 0, 1]}, "pose quaternion must have 4 entries [x, y, z, w], got 3"),
-    ({"position": [0, 0, 0], "quaternion": [0, 0, 0, 0]}, "pose quaternion must be non-zero"),
-    ({"position": [0, 0, 0], "quaternion": [0, 0, 0, float("nan")]}, "pose quaternion[3] must be finite"),
-    ({"position": "zero", "quaternion": [0, 0, 0, 1]}, "pose position must be a list of 3 numbers"),
-    ({"position": ["left", 0, 0], "quaternion": [0, 0, 0, 1]}, "pose position[0] must be a number, got 'left'"),
-    ({"position": [0, 0, 0], "quaternion": "identity"}, "pose quaternion must be a list of 4 numbers"),
-    ({"position": [0, None, 0], "quaternion": [0, 0, 0, 1]}, "pose position[1] must be a number, got None"),
-    ({"position": [0, True, 0], "quaternion": [0, 0, 0, 1]}, "pose position[1] must be a number, got True"),
-    ({"position": 3.0, "quaternion": [0, 0, 0, 1]}, "pose position must be a list of 3 numbers"),
-    ({"quaternion": [0, 0, 0, 1]}, "pose needs a 'position'"),
-    ({"position": [0, 0, 0]}, "pose needs a 'quaternion'"),
-    ({"position": [0, 0, 0], "quaternion": [0, 0, 0, 1], "orientation": [0, 0, 0, 1]}, "gives both"),
-    ({"position": [0, 0, 0], "quaternion": [0, 0, 0, 1], "rotation": 1}, "unknown key(s) 'rotation'"),
-    ({"frame": 3, "position": [0, 0, 0], "quaternion": [0, 0, 0, 1]}, "pose frame must be a frame name"),
-    ([0, 0, 0], "pose must be a mapping"),
-    ("up", "pose must be a mapping"),
-])
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ({"position": [0, float("nan"), 0], "quaternion": [0, 0, 0, 1]}, "pose position[1] must be finite"),
+        ({"position": [0, 0, float("inf")], "quaternion": [0, 0, 0, 1]}, "pose position[2] must be finite"),
+        ({"position": [0, 0], "quaternion": [0, 0, 0, 1]}, "pose position must have 3 entries [x, y, z], got 2"),
+        ({"position": [0, 0, 0, 0], "quaternion": [0, 0, 0, 1]}, "pose position must have 3 entries"),
+        ({"position": [0, 0, 0], "quaternion": [0, 0, 1]}, "pose quaternion must have 4 entries [x, y, z, w], got 3"),
+        ({"position": [0, 0, 0], "quaternion": [0, 0, 0, 0]}, "pose quaternion must be non-zero"),
+        ({"position": [0, 0, 0], "quaternion": [0, 0, 0, float("nan")]}, "pose quaternion[3] must be finite"),
+        ({"position": "zero", "quaternion": [0, 0, 0, 1]}, "pose position must be a list of 3 numbers"),
+        ({"position": ["left", 0, 0], "quaternion": [0, 0, 0, 1]}, "pose position[0] must be a number, got 'left'"),
+        ({"position": [0, 0, 0], "quaternion": "identity"}, "pose quaternion must be a list of 4 numbers"),
+        ({"position": [0, None, 0], "quaternion": [0, 0, 0, 1]}, "pose position[1] must be a number, got None"),
+        ({"position": [0, True, 0], "quaternion": [0, 0, 0, 1]}, "pose position[1] must be a number, got True"),
+        ({"position": 3.0, "quaternion": [0, 0, 0, 1]}, "pose position must be a list of 3 numbers"),
+        ({"quaternion": [0, 0, 0, 1]}, "pose needs a 'position'"),
+        ({"position": [0, 0, 0]}, "pose needs a 'quaternion'"),
+        ({"position": [0, 0, 0], "quaternion": [0, 0, 0, 1], "orientation": [0, 0, 0, 1]}, "gives both"),
+        ({"position": [0, 0, 0], "quaternion": [0, 0, 0, 1], "rotation": 1}, "unknown key(s) 'rotation'"),
+        ({"frame": 3, "position": [0, 0, 0], "quaternion": [0, 0, 0, 1]}, "pose frame must be a frame name"),
+        ([0, 0, 0], "pose must be a mapping"),
+        ("up", "pose must be a mapping"),
+    ],
+)
 def test_malformed_poses_are_input_errors(data, message):
     with pytest.raises(InputError) as info:
         Pose.from_dict(data)
@@ -119,16 +124,16 @@ def test_nearby_seed_gives_the_nearby_solution(panda, targets):
     Q, poses = targets
     rng = np.random.default_rng(3)
     for q_true, pose in zip(Q, poses):
-        seed = np.clip(q_true + 0.05 * rng.standard_normal(panda.dof), panda.position_lower,
-                       panda.position_upper)
+        seed = np.clip(q_true + 0.05 * rng.standard_normal(panda.dof), panda.position_lower, panda.position_upper)
         q = solve_ik(panda, pose, seeds=seed)
         assert_reaches(panda, q, pose)
         # the solution found from the seed, not a far-away branch (7 dof: a continuum of solutions)
         assert np.linalg.norm(q - q_true) < 0.3
     # a random seed (with the random fallback seeds), and a seed outside the limits (clamped into them)
     for k, pose in enumerate(poses[:10]):
-        assert_reaches(panda, solve_ik(panda, pose, seeds=rng.uniform(panda.position_lower,
-                                                                        panda.position_upper)), pose)
+        assert_reaches(
+            panda, solve_ik(panda, pose, seeds=rng.uniform(panda.position_lower, panda.position_upper)), pose
+        )
     outside = Q[0] + np.where(np.arange(panda.dof) % 2, 0.5, -0.5) * 10
     assert_reaches(panda, solve_ik(panda, poses[0], seeds=outside), poses[0])
 
@@ -161,10 +166,10 @@ def test_the_closest_valid_solution_to_the_first_seed_is_chosen(panda, targets):
     sols = solve_ik_all(panda, pose, seeds=Q_READY, n_seeds=24)
     assert len(sols) >= 2
     d = np.linalg.norm(sols - Q_READY, axis=1)
-    assert np.all(np.diff(d) >= 0)                                            # closest first
+    assert np.all(np.diff(d) >= 0)  # closest first
     for q in sols:
         assert_reaches(panda, q, pose)
-    assert all(np.max(np.abs(a - b)) >= 1e-2 for i, a in enumerate(sols) for b in sols[:i])   # distinct
+    assert all(np.max(np.abs(a - b)) >= 1e-2 for i, a in enumerate(sols) for b in sols[:i])  # distinct
 
     # a checker that rejects the first choice: the next valid solution, still closest to the first seed
     first = solve_ik(panda, pose, seeds=Q_READY, n_seeds=24)
@@ -266,10 +271,10 @@ def test_ur5_wide_limits(ur5):
         q_true = rng.uniform(-np.pi, np.pi, size=ur5.dof)
         pose = frame_pose(ur5, q_true)
         seed = q_true + 0.05 * rng.standard_normal(ur5.dof)
-        seed[0] += 2 * np.pi if seed[0] < 0 else -2 * np.pi          # the same angle, one turn away
+        seed[0] += 2 * np.pi if seed[0] < 0 else -2 * np.pi  # the same angle, one turn away
         q = solve_ik(ur5, pose, seeds=seed, rng_seed=k)
         assert_reaches(ur5, q, pose)
-        assert abs(q[0] - seed[0]) < 0.5                              # stays on the seed's turn
+        assert abs(q[0] - seed[0]) < 0.5  # stays on the seed's turn
 
 
 # --------------------------------------------------------------------------- errors
@@ -282,17 +287,20 @@ def test_unknown_frame_is_a_robot_error(panda):
         frame_pose(panda, Q_READY, "x")
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    (dict(seeds=[0.0, 1.0]), "seeds must be a configuration (7 numbers) or an array (k, 7), got shape (1, 2)"),
-    (dict(seeds=[[np.nan] * 7]), "seeds must be finite"),
-    (dict(seeds="home"), "seeds must be a configuration"),
-    (dict(n_seeds=0), "n_seeds must be a positive integer"),
-    (dict(max_iter=2.5), "max_iter must be a positive integer"),
-    (dict(tol_position=-1.0), "tol_position must be positive"),
-    (dict(tol_rotation=float("nan")), "tol_rotation must be finite"),
-    (dict(checker=object()), "checker must have an is_valid(q) method"),
-    (dict(rng_seed="x"), "rng_seed must be an integer"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(seeds=[0.0, 1.0]), "seeds must be a configuration (7 numbers) or an array (k, 7), got shape (1, 2)"),
+        (dict(seeds=[[np.nan] * 7]), "seeds must be finite"),
+        (dict(seeds="home"), "seeds must be a configuration"),
+        (dict(n_seeds=0), "n_seeds must be a positive integer"),
+        (dict(max_iter=2.5), "max_iter must be a positive integer"),
+        (dict(tol_position=-1.0), "tol_position must be positive"),
+        (dict(tol_rotation=float("nan")), "tol_rotation must be finite"),
+        (dict(checker=object()), "checker must have an is_valid(q) method"),
+        (dict(rng_seed="x"), "rng_seed must be an integer"),
+    ],
+)
 def test_bad_arguments_are_input_errors(panda, kwargs, message):
     pose = frame_pose(panda, Q_READY)
     with pytest.raises(InputError) as info:

@@ -1,5 +1,6 @@
 """The error hierarchy and the public names (the bad-input cases that were here are in the one bad-input
 table, tests/test_bad_input.py)."""
+
 from __future__ import annotations
 
 import pathgraph as pg
@@ -14,8 +15,20 @@ def test_error_hierarchy():
 
 def test_public_names_of_the_issues_are_importable():
     """The names the issues spell out are the public contract."""
-    for name in ("Robot", "LinearPath", "PolynomialPath", "SplinePath", "HermitePath", "reach_avoid_set",
-                 "ReachAvoidSet", "find_switches", "Switch", "switching_interval", "Scene", "Library"):
+    for name in (
+        "Robot",
+        "LinearPath",
+        "PolynomialPath",
+        "SplinePath",
+        "HermitePath",
+        "reach_avoid_set",
+        "ReachAvoidSet",
+        "find_switches",
+        "Switch",
+        "switching_interval",
+        "Scene",
+        "Library",
+    ):
         assert hasattr(pg, name), name
     for attr in ("model", "dof", "torque_limit", "velocity_limit", "acceleration_limit"):
         assert hasattr(pg.Robot.planar_2link(), attr)

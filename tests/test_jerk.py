@@ -1,5 +1,6 @@
 """Jerk-limited profiles (pathgraph.jerk): within the jerk limits at the 1 kHz command rate, across switches,
 inside the reach-avoid sets; the verifier rejects a jerky motion."""
+
 from __future__ import annotations
 
 from dataclasses import replace
@@ -62,6 +63,7 @@ def _ticks(plan, dt=COMMAND_DT):
 
 def test_default_profile_follows_the_robot(franka, panda):
     from pathgraph.jerk import resolve_profile
+
     assert resolve_profile(franka, None) == "jerk-limited"
     assert resolve_profile(franka.with_limits(jerk_limit=None), None) == "time-optimal"
     with pytest.raises(pg.InputError, match="needs jerk limits"):
@@ -89,7 +91,7 @@ def test_time_optimal_profiles_are_rejected_by_the_jerk_check(lib, franka, plans
     """The verifier is the judge: the same route timed time-optimally fails on jerk at 1 kHz."""
     plan = plans[0]
     raw = []
-    for p in plan.pieces:                 # re-time every piece with its own time-optimal profile
+    for p in plan.pieces:  # re-time every piece with its own time-optimal profile
         ras = p.profile.ras
         raw.append(ras.time_optimal(float(p.profile.sd[0]), s_start=p.s0))
     t, pieces = 0.0, []
@@ -106,7 +108,7 @@ def test_a_tampered_jerky_trajectory_is_rejected(plans, franka):
     good = verify(franka, plan.motion)
     assert good.passed, good.reason
 
-    class Kicked:                         # the same motion with a 1 ms acceleration kick in the middle
+    class Kicked:  # the same motion with a 1 ms acceleration kick in the middle
         def __init__(self, motion):
             self.m, self.duration, self.pieces = motion, motion.duration, motion.pieces
 
@@ -130,10 +132,14 @@ def test_jerk_limited_profiles_stay_inside_the_reach_avoid_sets(plans, franka):
     for plan in plans:
         for p in plan.pieces:
             ras = p.profile.ras
-            fresh = pg.phase_plane(franka, p.path, grid=ras.plane.s, margin=0.0,
-                                   constraints=ras.plane.constraints,
-                                   discretization=getattr(ras.plane, "discretization", "collocation"),
-                                   ).reach_avoid_set(ras.target, s_target=ras.s_target)
+            fresh = pg.phase_plane(
+                franka,
+                p.path,
+                grid=ras.plane.s,
+                margin=0.0,
+                constraints=ras.plane.constraints,
+                discretization=getattr(ras.plane, "discretization", "collocation"),
+            ).reach_avoid_set(ras.target, s_target=ras.s_target)
             s, sd = p.profile.s, p.profile.sd
             lo = np.interp(s, fresh.s, fresh.lower)
             hi = np.interp(s, fresh.s, fresh.upper)
@@ -168,9 +174,9 @@ def test_filtered_rest_to_rest_piece_keeps_its_ends_and_adds_one_window(franka):
 def test_switch_speed_cap_bounds_the_acceleration_jump(franka):
     a = pg.HermitePath(np.zeros(7), np.full(7, 0.4), np.full(7, 0.4), np.array([0.4, 0.6, 0.4, 0.2, 0.4, 0.4, 0.4]))
     b = pg.HermitePath(np.full(7, 0.4), np.full(7, 0.9), np.full(7, 0.8), np.full(7, 0.3))
-    ratio = 0.5                            # q'_A(1) = 0.4 = ratio x q'_B(0) = 0.5 x 0.8
+    ratio = 0.5  # q'_A(1) = 0.4 = ratio x q'_B(0) = 0.5 x 0.8
     cap = switch_speed_cap(franka, a, 1.0, b, 0.0, ratio)
-    jump = (ratio ** 2 * b(0.0, 2) - a(1.0, 2)) * cap ** 2
+    jump = (ratio**2 * b(0.0, 2) - a(1.0, 2)) * cap**2
     assert np.max(np.abs(jump) / (FRANKA_JERK * COMMAND_DT)) == pytest.approx(SWITCH_SHARE, rel=1e-6)
     assert switch_speed_cap(franka.with_limits(jerk_limit=None), a, 1.0, b, 0.0, ratio) == np.inf
 

@@ -1,4 +1,5 @@
 """Primitive libraries: build, store, resume, reproduce on any worker count and on Dask, load, reject."""
+
 from __future__ import annotations
 
 import json
@@ -54,6 +55,7 @@ def test_two_local_workers_give_the_same_library(panda, built, tmp_path):
 
 def test_dask_local_cluster_gives_the_same_library(panda, built, tmp_path):
     from distributed import LocalCluster
+
     out, summary = built
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         remote = build_library(panda, str(tmp_path / "dask.db"), SMALL, scheduler=cluster.scheduler_address)
@@ -79,8 +81,7 @@ def test_library_graph_and_switches(built, panda):
             for s_a in points_a:
                 for s_b in points_b:
                     inside = 0.0 < s_a < 1.0 or 0.0 < s_b < 1.0
-                    if a != b and \
-                            np.linalg.norm(pa(s_a) - pb(s_b)) <= 1e-9 and (inside or (s_a, s_b) == (1.0, 0.0)):
+                    if a != b and np.linalg.norm(pa(s_a) - pb(s_b)) <= 1e-9 and (inside or (s_a, s_b) == (1.0, 0.0)):
                         brute.add((a, b, s_a, s_b))
     assert brute == {(a, b, s_a, s_b) for a, b, s_a, s_b, _ in lib.switches}
     assert any(k == "chain" for k in lib.kinds)
@@ -107,7 +108,7 @@ def test_segment_data_equals_direct_computation(built, panda):
         np.testing.assert_array_equal(anyv.x_upper, seg.x_any_hi)
         k = 7
         x0 = seg.x0[k]
-        reach = anyv.plane.reachable_set((np.sqrt(x0),) * 2, within=anyv)   # independent: Fourier-Motzkin
+        reach = anyv.plane.reachable_set((np.sqrt(x0),) * 2, within=anyv)  # independent: Fourier-Motzkin
         assert seg.L[k] == pytest.approx(reach.x_lower[-1], rel=1e-9, abs=1e-12)
         assert seg.U[k] == pytest.approx(reach.x_upper[-1], rel=1e-9, abs=1e-12)
 
@@ -115,6 +116,7 @@ def test_segment_data_equals_direct_computation(built, panda):
 def test_primitives_are_collision_free_by_the_other_checker(built, panda):
     """Built with coal; every primitive re-checked densely with python-fcl."""
     from pathgraph.collision import make_checker
+
     out, _ = built
     lib = LibraryData.open(out)
     fcl = make_checker(panda, None, "fcl")
@@ -152,8 +154,9 @@ def test_opening_bad_files_fails_clearly(built, tmp_path, ur5):
 
 # ----------------------------------------------------------------------------- the CLI
 def _cli(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "pathgraph", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "pathgraph", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT
+    )
 
 
 @pytest.mark.subprocess
@@ -163,12 +166,26 @@ def test_cli_build_info_and_resume_after_sigkill(tmp_path, panda):
     options = BuildOptions(primitives=400, seed=4, n_grid=40, resolution=0.005)
     reference = build_library(panda, str(tmp_path / "reference.db"), options)
     target = str(tmp_path / "cli.db")
-    args = ["build", "--robot", "panda", "--primitives", "400", "--seed", "4", "--n-grid", "40",
-            "--resolution", "0.005", "--out", target]
+    args = [
+        "build",
+        "--robot",
+        "panda",
+        "--primitives",
+        "400",
+        "--seed",
+        "4",
+        "--n-grid",
+        "40",
+        "--resolution",
+        "0.005",
+        "--out",
+        target,
+    ]
     interrupted = 0
     for delay in (0.3, 0.8, 1.5):
-        proc = subprocess.Popen([sys.executable, "-m", "pathgraph", *args], cwd=ROOT,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "pathgraph", *args], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
         t0 = time.time()
         while not os.path.exists(target) and time.time() - t0 < 60:
             time.sleep(0.02)
@@ -176,7 +193,7 @@ def test_cli_build_info_and_resume_after_sigkill(tmp_path, panda):
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         interrupted += not library_info(target)["complete"]
-    assert interrupted >= 2                      # the kills really landed mid-build
+    assert interrupted >= 2  # the kills really landed mid-build
     done = _cli(*args)
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("resumed") and f"digest {reference.digest}" in done.stdout
@@ -185,26 +202,34 @@ def test_cli_build_info_and_resume_after_sigkill(tmp_path, panda):
     assert set(data["switches"]) == {"at_speed", "stop_only"}
 
 
-@pytest.mark.parametrize("args,message", [
-    (["build", "--robot", "nonesuch", "--primitives", "5", "--out", "{tmp}/x.db"], "unknown robot"),
-    (["build", "--robot", "panda", "--primitives", "0", "--out", "{tmp}/x.db"], "--primitives"),
-    (["build", "--robot", "panda", "--primitives", "5", "--out", "{tmp}"], "is a directory"),
-    (["build", "--robot", "panda", "--primitives", "5", "--scene", "{tmp}/none.yaml", "--out", "{tmp}/x.db"],
-     "none.yaml"),
-    (["build", "--robot", "/nope/robot.urdf", "--primitives", "5", "--out", "{tmp}/x.db"], "URDF file not found"),
-    (["build", "--robot", "panda", "--primitives", "5", "--workers", "0", "--out", "{tmp}/x.db"], "--workers"),
-    (["build", "--robot", "panda", "--primitives", "5", "--resolution", "0", "--out", "{tmp}/x.db"], "--resolution"),
-    (["build", "--robot", "panda", "--primitives", "5", "--n-grid", "0", "--out", "{tmp}/x.db"], "--n-grid"),
-    (["build", "--robot", "panda", "--primitives", "5", "--seed", "-1", "--out", "{tmp}/x.db"], "--seed"),
-    (["build", "--robot", "panda", "--primitives", "x", "--out", "{tmp}/x.db"], "invalid int"),
-    (["info", "{tmp}/missing.db"], "not found"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["build", "--robot", "nonesuch", "--primitives", "5", "--out", "{tmp}/x.db"], "unknown robot"),
+        (["build", "--robot", "panda", "--primitives", "0", "--out", "{tmp}/x.db"], "--primitives"),
+        (["build", "--robot", "panda", "--primitives", "5", "--out", "{tmp}"], "is a directory"),
+        (
+            ["build", "--robot", "panda", "--primitives", "5", "--scene", "{tmp}/none.yaml", "--out", "{tmp}/x.db"],
+            "none.yaml",
+        ),
+        (["build", "--robot", "/nope/robot.urdf", "--primitives", "5", "--out", "{tmp}/x.db"], "URDF file not found"),
+        (["build", "--robot", "panda", "--primitives", "5", "--workers", "0", "--out", "{tmp}/x.db"], "--workers"),
+        (
+            ["build", "--robot", "panda", "--primitives", "5", "--resolution", "0", "--out", "{tmp}/x.db"],
+            "--resolution",
+        ),
+        (["build", "--robot", "panda", "--primitives", "5", "--n-grid", "0", "--out", "{tmp}/x.db"], "--n-grid"),
+        (["build", "--robot", "panda", "--primitives", "5", "--seed", "-1", "--out", "{tmp}/x.db"], "--seed"),
+        (["build", "--robot", "panda", "--primitives", "x", "--out", "{tmp}/x.db"], "invalid int"),
+        (["info", "{tmp}/missing.db"], "not found"),
+    ],
+)
 @pytest.mark.subprocess
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, message):
     res = _cli(*[a.format(tmp=tmp_path) for a in args])
     assert res.returncode == 2
     assert message in res.stderr and res.stderr.count("\n") == 1 and "Traceback" not in res.stderr
-    assert not (tmp_path / "x.db").exists()                  # nothing written
+    assert not (tmp_path / "x.db").exists()  # nothing written
 
 
 @pytest.mark.subprocess
@@ -213,8 +238,21 @@ def test_resuming_with_other_parameters_is_refused_and_nothing_is_overwritten(bu
     copy = tmp_path / "copy.db"
     copy.write_bytes(open(out, "rb").read())
     before = copy.read_bytes()
-    res = _cli("build", "--robot", "panda", "--primitives", "61", "--seed", "4", "--n-grid", "40",
-               "--resolution", "0.05", "--out", str(copy))
+    res = _cli(
+        "build",
+        "--robot",
+        "panda",
+        "--primitives",
+        "61",
+        "--seed",
+        "4",
+        "--n-grid",
+        "40",
+        "--resolution",
+        "0.05",
+        "--out",
+        str(copy),
+    )
     assert res.returncode == 2 and "other parameters" in res.stderr
     assert copy.read_bytes() == before
 
@@ -224,9 +262,9 @@ def test_user_primitives_switch_anywhere_along_them(panda, tmp_path):
     points, and their segments are split there."""
     c = 0.5 * (panda.position_lower + panda.position_upper)
     e1, e2 = np.eye(7)[0] * 0.6, np.eye(7)[1] * 0.4
-    cross_a = pg.LinearPath(c - e1, c + e1)                    # crosses cross_b at its middle: stop-only
+    cross_a = pg.LinearPath(c - e1, c + e1)  # crosses cross_b at its middle: stop-only
     cross_b = pg.LinearPath(c - e2, c + e2)
-    along = pg.LinearPath(c + 0.5 * e1, c + 1.5 * e1)          # continues cross_a on the same line: at speed
+    along = pg.LinearPath(c + 0.5 * e1, c + 1.5 * e1)  # continues cross_a on the same line: at speed
     options = BuildOptions(primitives=20, seed=2, n_grid=40, resolution=0.05)
     build_library(panda, str(tmp_path / "user.db"), options, user_paths=[cross_a, cross_b, along])
     lib = LibraryData.open(str(tmp_path / "user.db"))
@@ -240,19 +278,21 @@ def test_user_primitives_switch_anywhere_along_them(panda, tmp_path):
     ((s_a, s_b, r),) = sw[(ua, ub)]
     assert (s_a, s_b) == pytest.approx((0.5, 0.5), abs=1e-6) and r is None
     assert len(sw[(ub, ua)]) == 1
-    (s_a, s_b, r), end = sorted(sw[(ua, ul)])                  # the overlap's start and end: at speed, 2 / 1
+    (s_a, s_b, r), end = sorted(sw[(ua, ul)])  # the overlap's start and end: at speed, 2 / 1
     assert (s_a, s_b) == pytest.approx((0.75, 0.0), abs=1e-6) and r == pytest.approx(2.0, rel=1e-9)
     assert end[:2] == pytest.approx((1.0, 0.5), abs=1e-6)
     parts = lib.segments[ua]
     assert [float(p.s[0]) for p in parts] == pytest.approx([0.0, 0.5, 0.75], abs=1e-5)
     assert all(p.s[-1] == q.s[0] for p, q in zip(parts[:-1], parts[1:]))
     import networkx as nx
+
     assert nx.has_path(lib.graph, (ua, 0.0), (ul, 1.0)) and nx.has_path(lib.graph, (ua, 0.0), (ub, 1.0))
 
 
 def test_library_built_in_a_scene_drops_colliding_primitives(panda, mbm, tmp_path):
     from pathgraph.collision import make_checker
     from pathgraph.scene import Scene
+
     scene_file = str(mbm / "box_panda" / "scene0001.yaml")
     scene = Scene.from_file(scene_file)
     options = BuildOptions(primitives=80, seed=3, n_grid=30, resolution=0.05)
@@ -261,8 +301,8 @@ def test_library_built_in_a_scene_drops_colliding_primitives(panda, mbm, tmp_pat
     info = library_info(str(tmp_path / "boxed.db"))
     assert info["scene"] == scene.digest() and library_info(str(tmp_path / "free.db"))["scene"] is None
     lib = LibraryData.open(str(tmp_path / "boxed.db"))
-    fcl = make_checker(panda, scene, "fcl")                      # built with coal, checked with FCL
+    fcl = make_checker(panda, scene, "fcl")  # built with coal, checked with FCL
     assert all(fcl.path_valid(p, resolution=0.02) for p in lib.primitives)
     free_lib = LibraryData.open(str(tmp_path / "free.db"))
-    assert any(not fcl.path_valid(p, resolution=0.05) for p in free_lib.primitives)   # the scene mattered
+    assert any(not fcl.path_valid(p, resolution=0.05) for p in free_lib.primitives)  # the scene mattered
     assert boxed.digest != free.digest

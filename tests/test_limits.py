@@ -1,5 +1,6 @@
 """Issue 12: asymmetric torque bounds (the bounds are the truth) and manufacturer limits by default
 (Franka's, UR's, MoveIt joint_limits.yaml files, limits stored in a library's robot identity)."""
+
 from __future__ import annotations
 
 import json
@@ -68,9 +69,10 @@ def test_asymmetric_sets_match_toppra(panda, seed):
     assert _close(ras.x_upper, K[:, 1], scale) < 1e-6
     assert _close(ras.x_lower, K[:, 0], scale) < 1e-6
     # the asymmetry matters: the symmetric envelope max(-lower, upper) gives other sets
-    loose = pg.reach_avoid_set(robot.with_limits(torque_limit=robot.torque_limit), path, n_grid=200,
-                               constraints=("torque", "velocity"))
-    assert np.max(np.abs(loose.x_upper - ras.x_upper)) > 1e-3 * scale ** 2
+    loose = pg.reach_avoid_set(
+        robot.with_limits(torque_limit=robot.torque_limit), path, n_grid=200, constraints=("torque", "velocity")
+    )
+    assert np.max(np.abs(loose.x_upper - ras.x_upper)) > 1e-3 * scale**2
 
 
 def test_asymmetric_interpolation_scheme_matches_toppra(panda):
@@ -84,7 +86,7 @@ def test_bound_excluding_zero_matches_toppra_and_holds_in_closed_loop():
     path = _planar_path()
     grid = np.linspace(0.0, 1.0, 301)
     plane = pg.phase_plane(robot, path, n_grid=300)
-    assert np.all(plane.dynamics.g[:, 0] > robot.torque_bounds[0][0])       # gravity makes it feasible
+    assert np.all(plane.dynamics.g[:, 0] > robot.torque_bounds[0][0])  # gravity makes it feasible
     K = toppra_instance(robot, path, grid).compute_controllable_sets(0.0, 0.0)
     ras = plane.reach_avoid_set()
     assert not ras.empty and ras.mask.all()
@@ -94,14 +96,14 @@ def test_bound_excluding_zero_matches_toppra_and_holds_in_closed_loop():
     profile = ras.time_optimal(0.0)
     traj = Trajectory.from_profile(profile)
     lower, upper = robot.torque_bounds
-    tau = traj.tau[:-1]              # each grid point with its stage's s̈ (the last point has no stage)
+    tau = traj.tau[:-1]  # each grid point with its stage's s̈ (the last point has no stage)
     assert np.all(tau >= lower - 1e-9) and np.all(tau <= upper + 1e-9)
-    assert np.min(tau[:, 0]) < lower[0] + 1e-6         # the lower bound is active somewhere: the test bites
+    assert np.min(tau[:, 0]) < lower[0] + 1e-6  # the lower bound is active somewhere: the test bites
     res = simulate(plane, TrackingLaw(profile), 0.0, 0.0, dt=5e-4, t_max=3 * profile.duration + 1)
     assert res.outcome in ("reached_end", "stopped") and res.final[0] == pytest.approx(1.0, abs=1e-3)
     assert res.inadmissible == 0
-    assert res.torque_ratio(robot, feedforward=True) <= 1 + 1e-9     # feedforward within [lower, upper]
-    assert res.torque_ratio(robot) <= 1 + 1e-2                       # + the joint PD's correction
+    assert res.torque_ratio(robot, feedforward=True) <= 1 + 1e-9  # feedforward within [lower, upper]
+    assert res.torque_ratio(robot) <= 1 + 1e-2  # + the joint PD's correction
     assert np.all(res.tau_ff >= lower - 1e-9 * np.abs(lower)) and np.all(res.tau_ff <= upper * (1 + 1e-9))
 
 
@@ -110,7 +112,7 @@ def test_margin_shrinks_bounds_toward_their_middle():
     lo, hi = robot.scaled_torque_bounds(0.1)
     np.testing.assert_allclose(lo, [0.5 + 0.1 * 3.0, -3.15])
     np.testing.assert_allclose(hi, [6.5 - 0.1 * 3.0, 3.15])
-    assert robot.scaled_torque_bounds(0.0)[0] is robot.torque_bounds[0]      # margin 0: exactly the bounds
+    assert robot.scaled_torque_bounds(0.0)[0] is robot.torque_bounds[0]  # margin 0: exactly the bounds
     sym = pg.Robot.planar_2link()
     np.testing.assert_array_equal(sym.scaled_torque_bounds(0.2)[1], 0.8 * sym.torque_limit)
     # the torque ratio is 1 - margin on the shrunk bounds, so safe_margin's update stays consistent
@@ -136,7 +138,7 @@ class _Still:
 
 def test_verifier_rejects_a_violation_a_symmetric_check_would_pass():
     robot = _lifting_planar(lower1=1.0)
-    q = np.array([1.2, 0.5])                           # gravity torque on joint 1 below 1 N·m, above -6.5
+    q = np.array([1.2, 0.5])  # gravity torque on joint 1 below 1 N·m, above -6.5
     g = robot.rnea(q[None], np.zeros((1, 2)), np.zeros((1, 2)))[0]
     assert 0 < g[0] < 1.0 and np.all(np.abs(g) <= robot.torque_limit)
     cert = verify(robot, _Still(q))
@@ -154,15 +156,18 @@ def test_gravity_outside_the_bounds_is_reported():
     assert ras.empty and "gravity" in ras.reason and "bounds [-0.5, 0.6]" in ras.reason and "s = 1" in ras.reason
 
 
-@pytest.mark.parametrize("bounds,match", [
-    (([1.0, -1.0], [1.0, 2.0]), "lower < upper"),
-    (([2.0, -1.0], [1.0, 2.0]), "lower < upper"),
-    (([np.nan, -1.0], [1.0, 2.0]), "must be finite"),
-    (([-1.0, -1.0, -1.0], [1.0, 2.0]), "lower must have 2 entries"),
-    (([-1.0, -1.0], [[1.0, 2.0], [1.0, 2.0]]), "upper must have 2 entries"),
-    (([-1.0, -1.0],), "pair"),
-    (("a", "b"), "pair"),
-])
+@pytest.mark.parametrize(
+    "bounds,match",
+    [
+        (([1.0, -1.0], [1.0, 2.0]), "lower < upper"),
+        (([2.0, -1.0], [1.0, 2.0]), "lower < upper"),
+        (([np.nan, -1.0], [1.0, 2.0]), "must be finite"),
+        (([-1.0, -1.0, -1.0], [1.0, 2.0]), "lower must have 2 entries"),
+        (([-1.0, -1.0], [[1.0, 2.0], [1.0, 2.0]]), "upper must have 2 entries"),
+        (([-1.0, -1.0],), "pair"),
+        (("a", "b"), "pair"),
+    ],
+)
 def test_bad_torque_bounds(bounds, match):
     with pytest.raises(RobotError, match=match):
         pg.Robot.planar_2link(torque_bounds=bounds)
@@ -174,7 +179,7 @@ def test_panda_has_frankas_figures(panda):
         np.testing.assert_array_equal(getattr(panda, key), value, err_msg=key)
     assert panda.torque_symmetric
     assert "acceleration" in panda.available_constraints
-    assert pg.Robot.from_example("panda", acceleration_limit=3.0).acceleration_limit[0] == 3.0   # keywords win
+    assert pg.Robot.from_example("panda", acceleration_limit=3.0).acceleration_limit[0] == 3.0  # keywords win
 
 
 def test_ur5_has_universal_robots_figures(ur5):
@@ -186,7 +191,7 @@ def test_ur5_has_universal_robots_figures(ur5):
 @needs_mbm
 def test_mbm_urdf_with_the_shipped_franka_file():
     plain = pg.Robot.from_urdf(MBM_URDF)
-    assert plain.velocity_limit[0] == 2.3925 and plain.acceleration_limit is None      # the URDF's own
+    assert plain.velocity_limit[0] == 2.3925 and plain.acceleration_limit is None  # the URDF's own
     robot = pg.Robot.from_urdf(MBM_URDF, joint_limits=FRANKA_JOINT_LIMITS)
     for key, value in FRANKA.items():
         np.testing.assert_array_equal(getattr(robot, key), value, err_msg=key)
@@ -206,58 +211,107 @@ def test_moveit_file_round_trips(tmp_path, ur5):
     acc = [5.0, 4.0, 3.0, 6.0, 7.0, 8.0]
     lines = ["default_velocity_scaling_factor: 0.1", "default_acceleration_scaling_factor: 0.1", "joint_limits:"]
     for j, n in enumerate(names):
-        lines += [f"  {n}:", "    has_velocity_limits: true", f"    max_velocity: {vel[j]}",
-                  "    has_acceleration_limits: true", f"    max_acceleration: {acc[j]}",
-                  "    has_jerk_limits: false", "    max_jerk: 0"]
+        lines += [
+            f"  {n}:",
+            "    has_velocity_limits: true",
+            f"    max_velocity: {vel[j]}",
+            "    has_acceleration_limits: true",
+            f"    max_acceleration: {acc[j]}",
+            "    has_jerk_limits: false",
+            "    max_jerk: 0",
+        ]
     robot = pg.Robot.from_example("ur5", joint_limits=_yaml(tmp_path, "\n".join(lines)))
-    np.testing.assert_array_equal(robot.velocity_limit, vel)        # scaling factors ignored (documented)
+    np.testing.assert_array_equal(robot.velocity_limit, vel)  # scaling factors ignored (documented)
     np.testing.assert_array_equal(robot.acceleration_limit, acc)
     assert robot.jerk_limit is None
-    np.testing.assert_array_equal(robot.torque_limit, ur5.torque_limit)   # not in the file: kept
+    np.testing.assert_array_equal(robot.torque_limit, ur5.torque_limit)  # not in the file: kept
     # write the robot's limits back as a MoveIt file and load it: the same limits
-    doc = {"joint_limits": {n: {"has_velocity_limits": True, "max_velocity": float(robot.velocity_limit[j]),
-                                "has_acceleration_limits": True, "max_acceleration": float(acc[j]),
-                                "has_jerk_limits": False, "has_effort_limits": True,
-                                "max_effort": float(robot.torque_limit[j])} for j, n in enumerate(names)}}
+    doc = {
+        "joint_limits": {
+            n: {
+                "has_velocity_limits": True,
+                "max_velocity": float(robot.velocity_limit[j]),
+                "has_acceleration_limits": True,
+                "max_acceleration": float(acc[j]),
+                "has_jerk_limits": False,
+                "has_effort_limits": True,
+                "max_effort": float(robot.torque_limit[j]),
+            }
+            for j, n in enumerate(names)
+        }
+    }
     import yaml
+
     again = pg.Robot.from_example("ur5", joint_limits=_yaml(tmp_path, yaml.safe_dump(doc), "back.yaml"))
     assert again.identity() == robot.identity()
     # has_velocity_limits: false -> no velocity limit on that joint
-    one = pg.Robot.from_example("ur5", joint_limits=_yaml(
-        tmp_path, f"joint_limits:\n  {names[2]}:\n    has_velocity_limits: false\n    max_velocity: 0\n", "none.yaml"))
+    one = pg.Robot.from_example(
+        "ur5",
+        joint_limits=_yaml(
+            tmp_path,
+            f"joint_limits:\n  {names[2]}:\n    has_velocity_limits: false\n    max_velocity: 0\n",
+            "none.yaml",
+        ),
+    )
     assert one.velocity_limit[2] == np.inf and one.velocity_limit[0] == np.pi
 
 
 @needs_mbm
 def test_unmoved_joints_of_the_file_are_ignored(tmp_path):
-    text = ("joint_limits:\n  panda_finger_joint1: {has_velocity_limits: true, max_velocity: 0.2}\n"
-            "  panda_hand_joint: {has_velocity_limits: true, max_velocity: 0.2}\n"
-            "  panda_joint1: {has_velocity_limits: true, max_velocity: 1.0}\n")
+    text = (
+        "joint_limits:\n  panda_finger_joint1: {has_velocity_limits: true, max_velocity: 0.2}\n"
+        "  panda_hand_joint: {has_velocity_limits: true, max_velocity: 0.2}\n"
+        "  panda_joint1: {has_velocity_limits: true, max_velocity: 1.0}\n"
+    )
     robot = pg.Robot.from_urdf(MBM_URDF, joint_limits=_yaml(tmp_path, text))
     assert robot.velocity_limit[0] == 1.0 and robot.velocity_limit[1] == 2.3925
 
 
 BAD_FILES = [
-    ("unknown-joint", "joint_limits:\n  elbow_joint: {has_velocity_limits: true, max_velocity: 1.0}\n",
-     "joint 'elbow_joint' is not a joint of robot 'panda'"),
-    ("negative", "joint_limits:\n  panda_joint2: {has_velocity_limits: true, max_velocity: -1.0}\n",
-     "panda_joint2.max_velocity must be positive"),
-    ("zero", "joint_limits:\n  panda_joint2: {has_acceleration_limits: true, max_acceleration: 0}\n",
-     "panda_joint2.max_acceleration must be positive"),
-    ("text", "joint_limits:\n  panda_joint2: {has_velocity_limits: true, max_velocity: fast}\n",
-     "max_velocity must be a number"),
+    (
+        "unknown-joint",
+        "joint_limits:\n  elbow_joint: {has_velocity_limits: true, max_velocity: 1.0}\n",
+        "joint 'elbow_joint' is not a joint of robot 'panda'",
+    ),
+    (
+        "negative",
+        "joint_limits:\n  panda_joint2: {has_velocity_limits: true, max_velocity: -1.0}\n",
+        "panda_joint2.max_velocity must be positive",
+    ),
+    (
+        "zero",
+        "joint_limits:\n  panda_joint2: {has_acceleration_limits: true, max_acceleration: 0}\n",
+        "panda_joint2.max_acceleration must be positive",
+    ),
+    (
+        "text",
+        "joint_limits:\n  panda_joint2: {has_velocity_limits: true, max_velocity: fast}\n",
+        "max_velocity must be a number",
+    ),
     ("malformed", "joint_limits:\n  panda_joint1: {has_velocity_limits: true\n  bad: [\n", "malformed YAML"),
     ("no-mapping", "- panda_joint1\n", "top-level 'joint_limits:'"),
     ("missing-max", "joint_limits:\n  panda_joint1: {has_jerk_limits: true}\n", "max_jerk is missing"),
-    ("typo", "joint_limits:\n  panda_joint1: {has_velocity_limits: true, max_velocty: 1.0}\n",
-     "unknown key panda_joint1.max_velocty"),
+    (
+        "typo",
+        "joint_limits:\n  panda_joint1: {has_velocity_limits: true, max_velocty: 1.0}\n",
+        "unknown key panda_joint1.max_velocty",
+    ),
     ("flag", "joint_limits:\n  panda_joint1: {has_velocity_limits: 3, max_velocity: 1.0}\n", "true or false"),
-    ("position-order", "joint_limits:\n  panda_joint1: {has_position_limits: true, min_position: 1, max_position: 0}\n",
-     "min_position 1 must be below max_position 0"),
-    ("position-missing", "joint_limits:\n  panda_joint1: {has_position_limits: true, min_position: -1}\n",
-     "no max_position"),
-    ("some-acceleration", "joint_limits:\n  panda_joint1: {has_acceleration_limits: true, max_acceleration: 1}\n",
-     "given for some joints but not for panda_joint2"),
+    (
+        "position-order",
+        "joint_limits:\n  panda_joint1: {has_position_limits: true, min_position: 1, max_position: 0}\n",
+        "min_position 1 must be below max_position 0",
+    ),
+    (
+        "position-missing",
+        "joint_limits:\n  panda_joint1: {has_position_limits: true, min_position: -1}\n",
+        "no max_position",
+    ),
+    (
+        "some-acceleration",
+        "joint_limits:\n  panda_joint1: {has_acceleration_limits: true, max_acceleration: 1}\n",
+        "given for some joints but not for panda_joint2",
+    ),
 ]
 
 
@@ -267,7 +321,7 @@ def test_bad_joint_limits_files(tmp_path, case, text, match):
     with pytest.raises(RobotError, match=match) as err:
         pg.Robot.from_urdf(MBM_URDF, joint_limits=_yaml(tmp_path, text))
     assert "\n" not in str(err.value)
-    if case == "some-acceleration":         # a robot with acceleration limits takes a partial override
+    if case == "some-acceleration":  # a robot with acceleration limits takes a partial override
         assert pg.Robot.from_example("panda", joint_limits=_yaml(tmp_path, text)).acceleration_limit[0] == 1.0
 
 
@@ -287,8 +341,9 @@ def _cli(*args):
 def test_cli_bad_joint_limits_file(tmp_path):
     bad = _yaml(tmp_path, "joint_limits:\n  panda_joint2: {has_velocity_limits: true, max_velocity: -1.0}\n")
     for limits in (bad, str(tmp_path / "missing.yaml"), _yaml(tmp_path, "joint_limits: [\n", "m.yaml")):
-        r = _cli("build", "--robot", "panda", "--joint-limits", limits, "--primitives", "4",
-                 "--out", str(tmp_path / "x.db"))
+        r = _cli(
+            "build", "--robot", "panda", "--joint-limits", limits, "--primitives", "4", "--out", str(tmp_path / "x.db")
+        )
         assert r.returncode == 2, r.stderr
         assert r.stderr.count("\n") == 1 and r.stderr.startswith("pathgraph: ") and "Traceback" not in r.stderr
 
@@ -298,8 +353,21 @@ def test_cli_bad_joint_limits_file(tmp_path):
 @pytest.mark.subprocess
 def test_library_rebuilds_the_robot_with_its_limits(tmp_path):
     out = str(tmp_path / "mbm.db")
-    r = _cli("build", "--robot", str(MBM_URDF), "--joint-limits", FRANKA_JOINT_LIMITS, "--primitives", "6",
-             "--n-grid", "20", "--seed", "3", "--out", out)
+    r = _cli(
+        "build",
+        "--robot",
+        str(MBM_URDF),
+        "--joint-limits",
+        FRANKA_JOINT_LIMITS,
+        "--primitives",
+        "6",
+        "--n-grid",
+        "20",
+        "--seed",
+        "3",
+        "--out",
+        out,
+    )
     assert r.returncode == 0, r.stderr
     lib = pg.Library.open(out)
     for key, value in FRANKA.items():
@@ -317,15 +385,21 @@ def test_one_robot_lookup_for_the_cli_and_library_open(tmp_path, panda):
     from pathgraph.cli import _load_robot
     from pathgraph.facade import library_robot
     from pathgraph.robot import is_urdf_path, robot_by_name
-    assert [is_urdf_path(n) for n in ("panda", "ur5", "arm.urdf", "models/arm", tmp_path / "arm")] == \
-        [False, False, True, True, True]
+
+    assert [is_urdf_path(n) for n in ("panda", "ur5", "arm.urdf", "models/arm", tmp_path / "arm")] == [
+        False,
+        False,
+        True,
+        True,
+        True,
+    ]
     urdf = pg.Robot.from_urdf(MBM_URDF, package_dirs=[str(MBM_URDF.parent)])
     for name, robot in (("panda", panda), (str(MBM_URDF), urdf)):
         assert robot_by_name(name).identity() == robot.identity()
-        found, stored = _load_robot(name, None)                                # the CLI's --robot
+        found, stored = _load_robot(name, None)  # the CLI's --robot
         assert found.identity() == robot.identity() and is_urdf_path(stored) == (name != "panda")
         params = {"robot": stored, "robot_identity": robot.identity(), **robot.limit_params()}
-        assert library_robot(params).identity() == robot.identity()        # Library.open's rebuild
+        assert library_robot(params).identity() == robot.identity()  # Library.open's rebuild
     with pytest.raises(RobotError, match=r"unknown robot 'wall-e'.*URDF.*panda, ur5.*talos_arm"):
         _load_robot("wall-e", None)
     with pytest.raises(RobotError, match="--srdf"):
@@ -347,6 +421,7 @@ def test_library_with_torque_bounds(tmp_path, panda):
     # the planner's gravity check at the start reads the bounds: joint 4 holds 22 N·m at START, inside the
     # symmetric envelope ±30 but below a lower bound of 25
     from planners.planner import Planner
+
     start = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
     lifting = robot.with_limits(torque_bounds=(PANDA_LOWER[:3] + [25.0] + PANDA_LOWER[4:], PANDA_UPPER))
     with pytest.raises(pg.InfeasibleError, match=r"panda_joint4 needs g = 22.02 N·m, bounds \[25, 30\]"):
@@ -362,8 +437,16 @@ def test_old_format_library_still_opens(tmp_path, panda):
     build_library(old, out, BuildOptions(primitives=6, seed=1, n_grid=20), robot_name="panda")
     with sqlite3.connect(out) as c:
         params = json.loads(c.execute("SELECT value FROM meta WHERE key = 'params'").fetchone()[0])
-        for key in ("torque_bounds", "acceleration_limit", "jerk_limit", "position_lower", "position_upper",
-                    "energy_limit", "ee_speed_limit", "ee_frame"):
+        for key in (
+            "torque_bounds",
+            "acceleration_limit",
+            "jerk_limit",
+            "position_lower",
+            "position_upper",
+            "energy_limit",
+            "ee_speed_limit",
+            "ee_frame",
+        ):
             params.pop(key)
         c.execute("UPDATE meta SET value = ? WHERE key = 'params'", (json.dumps(params),))
     lib = pg.Library.open(out)
@@ -378,8 +461,11 @@ def test_cached_benchmark_library_still_opens(tmp_path, name):
     """A real library built before this change (read from a copy: benchmarks/.cache is never written)."""
     import shutil
     from pathlib import Path
-    for cache in (Path(__file__).resolve().parent.parent / "benchmarks" / ".cache",
-                  Path("/work/main/benchmarks/.cache")):
+
+    for cache in (
+        Path(__file__).resolve().parent.parent / "benchmarks" / ".cache",
+        Path("/work/main/benchmarks/.cache"),
+    ):
         if (cache / name).is_file():
             break
     else:

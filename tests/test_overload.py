@@ -1,6 +1,7 @@
 """Bounded work in the service (real uvicorn on loopback): a fixed pool of planning processes and a queue,
 503 with Retry-After past them, memory that stays put, slots freed by clients that hang up, processes
 replaced when they die, and /metrics (Prometheus text format) that moves with the requests."""
+
 from __future__ import annotations
 
 import json
@@ -52,13 +53,13 @@ def test_overload_is_refused_with_503_and_retry_after(small, configs):  # noqa: 
     with ThreadPoolExecutor(16) as pool:
         answers = list(pool.map(post, bodies * 2))
     codes = [r.status_code for r, _ in answers]
-    assert all(c in (200, 409, 503) for c in codes), codes           # never another 5xx
+    assert all(c in (200, 409, 503) for c in codes), codes  # never another 5xx
     busy = [(r, dt) for r, dt in answers if r.status_code == 503]
-    assert busy, codes                                                # 16 at once against 1 thread + 1 queued
+    assert busy, codes  # 16 at once against 1 thread + 1 queued
     assert sum(c != 503 for c in codes) >= 2
     for r, dt in busy:
         assert r.headers["retry-after"] == "1" and "busy" in r.json()["detail"]["reason"]
-    assert app.state.pool.admitted == 0 and app.state.pool.running == 0    # every slot given back
+    assert app.state.pool.admitted == 0 and app.state.pool.running == 0  # every slot given back
     assert httpx.get(f"{base}/health", timeout=10).status_code == 200
     m = _metrics(base)
     assert m[("pathgraph_requests_total", (("endpoint", "/plan"), ("status", "503")))] == len(busy)
@@ -82,7 +83,7 @@ def test_metrics_move_with_requests_and_requests_are_logged(small, configs, capl
     assert after[h] > before.get(h, 0.0)
     lines = [rec.getMessage() for rec in caplog.records if rec.name == "pathgraph.access"]
     assert any('"path": "/plan"' in ln and '"status": 200' in ln and '"outcome": "ok"' in ln for ln in lines), lines
-    assert not any("positions" in ln for ln in lines)                # no plan contents in the log
+    assert not any("positions" in ln for ln in lines)  # no plan contents in the log
 
 
 def _rss_mb(pids) -> float:
@@ -103,10 +104,9 @@ def test_memory_returns_after_bursts(small, configs):  # noqa: F811
 
     def burst():
         with ThreadPoolExecutor(8) as pool:
-            codes = [r.status_code for r in pool.map(lambda b: httpx.post(f"{base}/plan", json=b, timeout=60),
-                                                     bodies)]
+            codes = [r.status_code for r in pool.map(lambda b: httpx.post(f"{base}/plan", json=b, timeout=60), bodies)]
         assert all(c in (200, 409, 503) for c in codes), codes
-        for b in bodies[:20]:                              # and some answered one by one: plans stored
+        for b in bodies[:20]:  # and some answered one by one: plans stored
             assert httpx.post(f"{base}/plan", json=b, timeout=60).status_code in (200, 409)
 
     burst()
@@ -114,7 +114,7 @@ def test_memory_returns_after_bursts(small, configs):  # noqa: F811
     for _ in range(3):
         burst()
     after = _rss_mb(pids)
-    assert _metrics(base)[("pathgraph_plans_stored", ())] <= 16               # the store's bound (max_plans)
+    assert _metrics(base)[("pathgraph_plans_stored", ())] <= 16  # the store's bound (max_plans)
     assert after <= before * 1.05 + 25, (before, after)
 
 
@@ -122,8 +122,10 @@ def test_a_client_that_hangs_up_while_queued_frees_its_slot(small, configs):  # 
     base, app = small
     pool = app.state.pool
     # a request that keeps the one planning process busy for a while: a new scene of many obstacles
-    balls = [{"name": f"b{i}", "type": "sphere", "size": [0.01], "position": [4.0 + i * 1e-3, 4.0, 4.0]}
-             for i in range(bounds.MAX_OBSTACLES)]
+    balls = [
+        {"name": f"b{i}", "type": "sphere", "size": [0.01], "position": [4.0 + i * 1e-3, 4.0, 4.0]}
+        for i in range(bounds.MAX_OBSTACLES)
+    ]
     slow = {"start": configs[2].tolist(), "goal": configs[9].tolist(), "scene": {"obstacles": balls}, "timeout": 60.0}
     with ThreadPoolExecutor(1) as ex:
         first = ex.submit(httpx.post, f"{base}/plan", json=slow, timeout=120)
@@ -133,19 +135,24 @@ def test_a_client_that_hangs_up_while_queued_frees_its_slot(small, configs):  # 
             time.sleep(0.005)
         body = json.dumps({"start": configs[0].tolist(), "goal": configs[1].tolist()}).encode()
         s = socket.create_connection(("127.0.0.1", int(base.rsplit(":", 1)[1])))
-        s.sendall(b"POST /plan HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
-                  b"Content-Length: %d\r\n\r\n%s" % (len(body), body))
+        s.sendall(
+            b"POST /plan HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+            b"Content-Length: %d\r\n\r\n%s" % (len(body), body)
+        )
         while pool.waiting == 0:
             assert time.monotonic() < deadline and not first.done(), "the second request was not queued"
             time.sleep(0.005)
-        s.close()                                         # hang up while queued
+        s.close()  # hang up while queued
         while pool.waiting:
             assert time.monotonic() < deadline
             time.sleep(0.005)
         assert not first.done(), "the slow request ended before the hang-up was seen: the test proves nothing"
-        r = httpx.post(f"{base}/plan", json={"start": configs[3].tolist(), "goal": configs[4].tolist(),
-                                             "timeout": 60.0}, timeout=120)
-        assert r.status_code == 200, r.text              # the freed slot: queued behind the slow one, not a 503
+        r = httpx.post(
+            f"{base}/plan",
+            json={"start": configs[3].tolist(), "goal": configs[4].tolist(), "timeout": 60.0},
+            timeout=120,
+        )
+        assert r.status_code == 200, r.text  # the freed slot: queued behind the slow one, not a 503
         assert first.result().status_code == 200
     assert pool.admitted == 0 and pool.running == 0
 
@@ -161,7 +168,7 @@ def test_a_planning_process_that_dies_is_replaced(small, configs):  # noqa: F811
     victim = pool._procs[0].process
     os.kill(victim.pid, signal.SIGKILL)
     victim.join(10)
-    r = httpx.post(f"{base}/plan", json=body, timeout=120)        # served by its replacement
+    r = httpx.post(f"{base}/plan", json=body, timeout=120)  # served by its replacement
     assert r.status_code == 200 and r.json()["certificate"]["passed"]
     assert _metrics(base)[("pathgraph_planner_restarts", ())] == restarts + 1
     gone = httpx.post(f"{base}/retarget", json={"plan_id": old_id, "t": 0.1, "goal": configs[7].tolist()}, timeout=60)
@@ -172,6 +179,9 @@ def test_a_planning_process_that_dies_is_replaced(small, configs):  # noqa: F811
 def test_a_budget_too_small_to_plan_is_a_409_not_a_5xx(small, configs):  # noqa: F811
     base, _ = small
     for timeout in (5e-324, 1e-9):
-        r = httpx.post(f"{base}/plan", json={"start": configs[0].tolist(), "goal": configs[1].tolist(),
-                                             "timeout": timeout}, timeout=60)
+        r = httpx.post(
+            f"{base}/plan",
+            json={"start": configs[0].tolist(), "goal": configs[1].tolist(), "timeout": timeout},
+            timeout=60,
+        )
         assert r.status_code == 409 and "budget" in r.json()["detail"]["reason"], r.text

@@ -1,4 +1,5 @@
 """Against physics: full rigid-body dynamics (pinocchio aba, RK4) closed around the sets' feedback."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -55,7 +56,7 @@ def test_planar_arm_reaches_moving_target_with_margin(arm2):
     path = pg.PolynomialPath([[-1.57, 3.32, 0.0], [-0.00505, 8.984, -9.854]])
     robot = arm2.with_limits(velocity_limit=[np.inf, np.inf])
     M1 = pg.phase_plane(robot, path, n_grid=500).dynamics.M[:, 0]
-    assert np.any(np.diff(np.sign(M1)) != 0)                    # the singular point is on the path
+    assert np.any(np.diff(np.sign(M1)) != 0)  # the singular point is on the path
     ras = pg.reach_avoid_set(robot, path, target=(0.5, 1.0), n_grid=500)
     ras_margin = pg.reach_avoid_set(robot, path, target=(0.5, 1.0), n_grid=500, margin=0.03)
     sd0 = 0.5 * sum(ras_margin.slice(0.0))
@@ -81,5 +82,5 @@ def test_one_percent_above_the_boundary_cannot_brake_to_the_target(robots, name,
         overran = above.outcome == "reached_end" and above.final[1] > 1e-3 * ras.upper.max()
         assert overran or above.inadmissible > 0, (above.outcome, above.final)
         below = simulate(ras.plane, MaxBraking(), s0, 0.99 * ras.upper[index], dt=5e-4, t_max=20)
-        assert below.outcome == "stopped" and below.final[0] < 1.0   # stops short: the set's inside is safe
+        assert below.outcome == "stopped" and below.final[0] < 1.0  # stops short: the set's inside is safe
         assert below.inadmissible == 0

@@ -4,6 +4,7 @@ Independent checks: the plan's trajectory re-checked for collision with the othe
 (python-fcl), torques recomputed here with pinocchio's rnea, the verifier shown to reject tampered motions,
 and the aba closed loop driven by the plan's feedforward torques.
 """
+
 from __future__ import annotations
 
 import csv
@@ -50,7 +51,7 @@ def _check_plan(plan, robot, start, goal, scene=None):
     assert tr.t[0] == 0.0 and tr.t[-1] == pytest.approx(plan.duration, abs=1e-12)
     assert np.all(np.diff(tr.t) <= plan.dt + 1e-12)
     np.testing.assert_allclose(tr.q[0], start, atol=1e-9)
-    np.testing.assert_allclose(tr.q[-1], goal, atol=1e-9)           # ends exactly at the goal
+    np.testing.assert_allclose(tr.q[-1], goal, atol=1e-9)  # ends exactly at the goal
     np.testing.assert_allclose(tr.dq[-1], 0.0, atol=1e-6)
     # torques recomputed here, with pinocchio directly, between the samples too
     t = np.linspace(0, plan.duration, 2000)
@@ -81,7 +82,7 @@ def test_library_route_switches_at_speed(lib, panda, configs):
             continue
         _check_plan(plan, panda, a, b)
         assert plan.method == "library" and len(plan.pieces) >= 2
-        for p, nxt in zip(plan.pieces[:-1], plan.pieces[1:]):        # continuity of ṡ mapping at switches
+        for p, nxt in zip(plan.pieces[:-1], plan.pieces[1:]):  # continuity of ṡ mapping at switches
             expected = 0.0 if nxt.entry == "stop" else nxt.ratio * p.profile.sd[-1]
             assert nxt.profile.sd[0] == pytest.approx(expected, rel=1e-6, abs=1e-9)
         found += 1
@@ -96,7 +97,7 @@ class _Faster:
 
     def state(self, t):
         q, dq, ddq = self.m.state(np.asarray(t, float) * self.k)
-        return q, dq * self.k, ddq * self.k ** 2
+        return q, dq * self.k, ddq * self.k**2
 
     def joins(self):
         return [(t / self.k, qa, va * self.k, qb, vb * self.k) for t, qa, va, qb, vb in self.m.joins()]
@@ -135,7 +136,7 @@ def test_scene_at_query_time(lib, panda, configs):
         assert plan.route != free.route
     else:
         assert plan.reason
-    assert lib.planner.validity(scene)                         # validated lazily and cached for the scene
+    assert lib.planner.validity(scene)  # validated lazily and cached for the scene
 
 
 def test_retarget_continues_without_stopping(lib, panda, configs):
@@ -146,7 +147,7 @@ def test_retarget_continues_without_stopping(lib, panda, configs):
     new = lib.retarget(plan, t, c)
     assert new.ok, new.reason
     np.testing.assert_allclose(new.trajectory.q[0], q, atol=1e-9)
-    np.testing.assert_allclose(new.trajectory.dq[0], dq, atol=1e-6)       # moving: no stop at t
+    np.testing.assert_allclose(new.trajectory.dq[0], dq, atol=1e-6)  # moving: no stop at t
     assert np.linalg.norm(new.trajectory.dq[0]) > 1e-3
     np.testing.assert_allclose(new.trajectory.q[-1], c, atol=1e-9)
     assert new.certificate.passed
@@ -197,7 +198,7 @@ def test_json_csv_and_pose_goal(lib, panda, configs, tmp_path):
     data = panda.model.createData()
     pin.framesForwardKinematics(panda.model, data, b)
     M = data.oMf[panda.model.getFrameId(panda.ee_frame)]
-    quat = pin.Quaternion(M.rotation).coeffs()                  # x, y, z, w
+    quat = pin.Quaternion(M.rotation).coeffs()  # x, y, z, w
     plan = lib.plan(a, {"frame": panda.ee_frame, "position": M.translation.tolist(), "quaternion": quat.tolist()})
     assert plan.ok, plan.reason
     pin.framesForwardKinematics(panda.model, data, plan.trajectory.q[-1])
@@ -210,15 +211,65 @@ def test_cli_plan(lib, configs, tmp_path):
     a, b = configs[0], configs[1]
     fmt = lambda q: ",".join(f"{v:.12g}" for v in q)  # noqa: E731
     out, png = tmp_path / "plan.json", tmp_path / "plan.png"
-    r = subprocess.run([sys.executable, "-m", "pathgraph", "plan", "--library", lib.path, "--start", fmt(a),
-                        "--goal", fmt(b), "--out", str(out), "--plot", str(png)], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pathgraph",
+            "plan",
+            "--library",
+            lib.path,
+            "--start",
+            fmt(a),
+            "--goal",
+            fmt(b),
+            "--out",
+            str(out),
+            "--plot",
+            str(png),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     assert json.loads(out.read_text())["certificate"]["passed"] and png.stat().st_size > 10000
-    r = subprocess.run([sys.executable, "-m", "pathgraph", "plan", "--library", lib.path, "--start", "1,2,x",
-                        "--goal", fmt(b), "--out", str(out)], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pathgraph",
+            "plan",
+            "--library",
+            lib.path,
+            "--start",
+            "1,2,x",
+            "--goal",
+            fmt(b),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
-    r = subprocess.run([sys.executable, "-m", "pathgraph", "plan", "--library", str(tmp_path / "none.db"),
-                        "--start", fmt(a), "--goal", fmt(b), "--out", str(out)], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pathgraph",
+            "plan",
+            "--library",
+            str(tmp_path / "none.db"),
+            "--start",
+            fmt(a),
+            "--goal",
+            fmt(b),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and r.stderr.count("\n") == 1
 
 
@@ -250,8 +301,7 @@ def test_smoothed_library_route_is_no_slower_and_certified(lib, panda, configs):
         if "smoothed_from" in plan.info:
             tightened += 1
             # the route's time-optimal duration (margin 0; its certified plan may need a small margin)
-            assert plan.info["route_duration"] == pytest.approx(lib.planner.route_duration(route, margin=0.0),
-                                                                rel=1e-9)
+            assert plan.info["route_duration"] == pytest.approx(lib.planner.route_duration(route, margin=0.0), rel=1e-9)
             assert plan.duration < plan.info["route_duration"] <= route.duration * (1 + 1e-9)
             assert [s["primitive"] for s in plan.info["smoothed_from"]] == [p.primitive for p in route.pieces]
     assert tightened >= 1
@@ -261,6 +311,7 @@ def test_scene_files_are_parsed_once(lib, panda, configs, tmp_path):
     """A scene given as a file is recognised by path, size, mtime and inode before any parse: the same
     Scene (and checker) serves later queries; a changed file is parsed again."""
     import os
+
     f = tmp_path / "scene.json"
     Scene([Obstacle("far", "box", (0.1, 0.1, 0.1), (1.5, 1.5, 1.5))]).to_file(f)
     first = lib.planner.scene(str(f))
@@ -270,7 +321,7 @@ def test_scene_files_are_parsed_once(lib, panda, configs, tmp_path):
     assert plan.ok and plan.timings["resolve"] >= 0
     Scene([Obstacle("far", "box", (0.1, 0.1, 0.2), (1.5, 1.5, 1.5))]).to_file(f)
     st = os.stat(f)
-    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))       # a new mtime even on coarse clocks
+    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))  # a new mtime even on coarse clocks
     second = lib.planner.scene(str(f))
     assert second is not first and second.digest() != first.digest()
     with pytest.raises(pg.InputError):

@@ -1,4 +1,5 @@
 """MotionBenchMaker problems: request parsing, family loading, the dataset's Panda."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -70,11 +71,12 @@ def test_limit_and_values(robot):
     # request0001.yaml: fingers (0.065) dropped; goal entries come in mixed key order
     np.testing.assert_array_equal(p.start, [0, -0.785, 0, -2.356, 0, 1.571, 0.785])
     assert p.goal[0] == 0.4534448383669427 and p.goal[3] == -0.8667848896139277
-    assert p == Problem.from_files(MBM / "box_panda" / "scene0001.yaml", MBM / "box_panda" / "request0001.yaml",
-                                   robot.joint_names)
+    assert p == Problem.from_files(
+        MBM / "box_panda" / "scene0001.yaml", MBM / "box_panda" / "request0001.yaml", robot.joint_names
+    )
     assert len({p, problems[0]}) == 1 and p != problems[1]
     with pytest.raises(ValueError):
-        p.start[0] = 1.0                                  # read-only
+        p.start[0] = 1.0  # read-only
 
 
 def test_joint_order_follows_joint_names(tmp_path):
@@ -96,23 +98,37 @@ BAD_REQUESTS = {
     "no_start": (GOOD_REQUEST.split("start_state:")[0], "has no 'start_state'"),
     "no_names": (GOOD_REQUEST.replace("    name:", "    names:"), "start_state.joint_state has no 'name'"),
     "lengths": (GOOD_REQUEST.replace("0.04, ", ""), "8 names but 7 positions"),
-    "start_joint": (GOOD_REQUEST.replace("panda_joint6, panda_joint7", "panda_joint6, panda_joint9"),
-                    r"start_state.joint_state lacks joint\(s\) \['panda_joint7'\]"),
+    "start_joint": (
+        GOOD_REQUEST.replace("panda_joint6, panda_joint7", "panda_joint6, panda_joint9"),
+        r"start_state.joint_state lacks joint\(s\) \['panda_joint7'\]",
+    ),
     "start_value": (GOOD_REQUEST.replace("-2.356", "abc"), r"position\[4\] \(panda_joint4\) must be a number"),
     "start_twice": (GOOD_REQUEST.replace("panda_finger_joint1", "panda_joint3"), "lists joint 'panda_joint3' twice"),
     "no_goal": (GOOD_REQUEST.replace("goal_constraints:", "goals:"), "has no 'goal_constraints'"),
-    "goal_empty": ("goal_constraints: []\n" + GOOD_REQUEST.split("start_state:")[0].replace("goal_constraints:", "x:")
-                   + "start_state:" + GOOD_REQUEST.split("start_state:")[1], "goal_constraints is empty"),
-    "goal_joint": (GOOD_REQUEST.replace("{joint_name: panda_joint5, position: 0.5}",
-                                        "{joint_name: panda_joint8, position: 0.5}"),
-                   r"goal_constraints\[0\].joint_constraints lacks joint\(s\) \['panda_joint5'\]"),
-    "goal_position": (GOOD_REQUEST.replace("{joint_name: panda_joint5, position: 0.5}", "{joint_name: panda_joint5}"),
-                      r"joint_constraints\[4\] \(panda_joint5\) has no 'position'"),
+    "goal_empty": (
+        "goal_constraints: []\n"
+        + GOOD_REQUEST.split("start_state:")[0].replace("goal_constraints:", "x:")
+        + "start_state:"
+        + GOOD_REQUEST.split("start_state:")[1],
+        "goal_constraints is empty",
+    ),
+    "goal_joint": (
+        GOOD_REQUEST.replace("{joint_name: panda_joint5, position: 0.5}", "{joint_name: panda_joint8, position: 0.5}"),
+        r"goal_constraints\[0\].joint_constraints lacks joint\(s\) \['panda_joint5'\]",
+    ),
+    "goal_position": (
+        GOOD_REQUEST.replace("{joint_name: panda_joint5, position: 0.5}", "{joint_name: panda_joint5}"),
+        r"joint_constraints\[4\] \(panda_joint5\) has no 'position'",
+    ),
     "goal_nan": (GOOD_REQUEST.replace("position: 0.5}", "position: .nan}"), "must be finite"),
-    "goal_twice": (GOOD_REQUEST.replace("panda_joint5, position: 0.5", "panda_joint4, position: 0.5"),
-                   "constrains joint 'panda_joint4' twice"),
-    "goal_type": (GOOD_REQUEST.replace("  - joint_constraints:", "  - joint_constraints: 3\n    x:"),
-                  r"goal_constraints\[0\].joint_constraints must be a list"),
+    "goal_twice": (
+        GOOD_REQUEST.replace("panda_joint5, position: 0.5", "panda_joint4, position: 0.5"),
+        "constrains joint 'panda_joint4' twice",
+    ),
+    "goal_type": (
+        GOOD_REQUEST.replace("  - joint_constraints:", "  - joint_constraints: 3\n    x:"),
+        r"goal_constraints\[0\].joint_constraints must be a list",
+    ),
 }
 
 
@@ -141,8 +157,10 @@ def test_missing_files(tmp_path):
     with pytest.raises(InputError, match="limit"):
         load_problems(MBM / "box_panda", ARM, limit=0)
     bad_scene = tmp_path / "scene0003.yaml"
-    bad_scene.write_text("world: {collision_objects: [{id: a, primitives: [{type: cone, dimensions: [1, 1]}], "
-                         "primitive_poses: [{position: [0, 0, 0], orientation: [0, 0, 0, 1]}]}]}\n")
+    bad_scene.write_text(
+        "world: {collision_objects: [{id: a, primitives: [{type: cone, dimensions: [1, 1]}], "
+        "primitive_poses: [{position: [0, 0, 0], orientation: [0, 0, 0, 1]}]}]}\n"
+    )
     with pytest.raises(InputError, match="scene0003.yaml"):
         load_problems(tmp_path, ARM)
 

@@ -6,6 +6,7 @@
 - Profiles started inside them respect the limits under full-dynamics simulation (pinocchio aba).
 - Every plan the planner returns passes the independent verifier (re-run here on the returned motion).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -21,8 +22,9 @@ from pathgraph.simulation import simulate
 from pathgraph.verify import verify
 
 TOL = 1e-9
-SETTINGS = dict(deadline=None, max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                       HealthCheck.too_slow])
+SETTINGS = dict(
+    deadline=None, max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
+)
 
 
 def _planar(torque, link):
@@ -32,7 +34,11 @@ def _planar(torque, link):
 
 paths = st.builds(
     lambda a, b, c, d: pg.SplinePath([[a, b], [a + 0.5 * c, b - 0.3 * d], [a + c, b + d]]),
-    st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.3, 1.2), st.floats(-1.0, 1.0))
+    st.floats(-1.5, 1.5),
+    st.floats(-1.5, 1.5),
+    st.floats(0.3, 1.2),
+    st.floats(-1.0, 1.0),
+)
 torques = st.tuples(st.floats(2.0, 10.0), st.floats(1.0, 6.0))
 speeds = st.floats(1.0, 8.0)
 
@@ -43,8 +49,10 @@ def _contains(big, small) -> bool:
     if np.any(m & ~big.mask):
         return False
     scale = max(1.0, float(big.x_upper.max()))
-    return bool(np.all(big.x_lower[m] <= small.x_lower[m] + TOL * scale)
-                and np.all(big.x_upper[m] >= small.x_upper[m] - TOL * scale))
+    return bool(
+        np.all(big.x_lower[m] <= small.x_lower[m] + TOL * scale)
+        and np.all(big.x_upper[m] >= small.x_upper[m] - TOL * scale)
+    )
 
 
 @given(path=paths, torque=torques, speed=speeds, shrink=st.floats(0.5, 0.95))
@@ -56,7 +64,7 @@ def test_sets_shrink_as_limits_tighten(path, torque, speed, shrink):
         try:
             wide = pg.reach_avoid_set(robot, path, target=target, n_grid=80)
             narrow = pg.reach_avoid_set(tight, path, target=target, n_grid=80)
-        except pg.InputError:                  # the target lies outside the admissible speeds
+        except pg.InputError:  # the target lies outside the admissible speeds
             continue
         assert _contains(wide, narrow)
 
@@ -73,8 +81,14 @@ def test_sets_grow_with_the_target_interval(path, torque, speed, hi, grow):
     assert _contains(large, small)
 
 
-@given(path=paths, torque=torques, speed=speeds, frac=st.floats(0.0, 1.0), lam=st.floats(0.0, 1.0),
-       start=st.integers(0, 60))
+@given(
+    path=paths,
+    torque=torques,
+    speed=speeds,
+    frac=st.floats(0.0, 1.0),
+    lam=st.floats(0.0, 1.0),
+    start=st.integers(0, 60),
+)
 @settings(**SETTINGS)
 def test_profiles_stay_inside_the_set(path, torque, speed, frac, lam, start):
     robot = _planar(list(torque), speed)
@@ -89,7 +103,7 @@ def test_profiles_stay_inside_the_set(path, torque, speed, frac, lam, start):
         k = np.searchsorted(ras.s, prof.s)
         assert np.all(prof.sd <= ras.upper[k] + 1e-7 * scale)
         assert np.all(prof.sd >= ras.lower[k] - 1e-7 * scale)
-        assert prof.sd[-1] == pytest.approx(0.0, abs=1e-7 * scale)       # reaches the target: rest at s = 1
+        assert prof.sd[-1] == pytest.approx(0.0, abs=1e-7 * scale)  # reaches the target: rest at s = 1
 
 
 @given(path=paths, torque=torques, frac=st.floats(0.0, 1.0), lam=st.floats(0.3, 1.0))
@@ -121,9 +135,10 @@ def small_lib(panda, tmp_path_factory):
     return pg.Library.open(out)
 
 
-@given(seed=st.integers(0, 10 ** 6), direct=st.booleans())
-@settings(deadline=None, max_examples=12, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                  HealthCheck.too_slow])
+@given(seed=st.integers(0, 10**6), direct=st.booleans())
+@settings(
+    deadline=None, max_examples=12, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
+)
 def test_every_returned_plan_passes_the_verifier(small_lib, panda, seed, direct):
     rng = np.random.default_rng(seed)
     chk = make_checker(panda)
@@ -136,6 +151,15 @@ def test_every_returned_plan_passes_the_verifier(small_lib, panda, seed, direct)
     if not plan.ok:
         assert plan.reason
         return
-    cert = verify(panda, plan.motion, checker=chk, start=qs[0], goal=qs[1], start_velocity=np.zeros(7),
-                  goal_velocity=np.zeros(7), samples=plan.trajectory, resolution=0.01)
+    cert = verify(
+        panda,
+        plan.motion,
+        checker=chk,
+        start=qs[0],
+        goal=qs[1],
+        start_velocity=np.zeros(7),
+        goal_velocity=np.zeros(7),
+        samples=plan.trajectory,
+        resolution=0.01,
+    )
     assert cert.passed, cert.reason

@@ -7,6 +7,7 @@ compared exactly (counts, digest, identity, limits, durations, points); the few 
 time, the index's bytes per primitive, which depends on zlib) by their format. Edit a command or its output
 in the README, or the output of a command, without the other, and this fails.
 """
+
 import json
 import pathlib
 import re
@@ -38,8 +39,9 @@ def _block_after(predicate) -> tuple[str, str]:
 def _commands(text: str) -> list[list[str]]:
     """``pathgraph ...`` command lines of a bash block (continuations joined, comments dropped)."""
     joined = re.sub(r"\\\n\s*", " ", text)
-    return [shlex.split(line.split("#", 1)[0])[1:] for line in joined.splitlines()
-            if line.strip().startswith("pathgraph ")]
+    return [
+        shlex.split(line.split("#", 1)[0])[1:] for line in joined.splitlines() if line.strip().startswith("pathgraph ")
+    ]
 
 
 def _keys(text: str, depth: int) -> set[str]:
@@ -90,8 +92,8 @@ def library(tmp_path_factory):
 def test_the_readme_commands_are_the_same_library():
     (build,) = [c for c in _commands(INFO_COMMANDS) if c[0] == "build"]
     (again,) = [c for c in _commands(PLAN_COMMANDS) if c[0] == "build"]
-    assert again == build                      # "Planning queries" plans on the library "Primitive libraries" shows
-    assert "--seed" not in build               # the default seed, as the README's note says
+    assert again == build  # "Planning queries" plans on the library "Primitive libraries" shows
+    assert "--seed" not in build  # the default seed, as the README's note says
     assert re.search(r"The default seed is 0", README)
 
 
@@ -103,7 +105,7 @@ def test_info_sample_is_what_info_prints(library, capsys):
     printed = capsys.readouterr().out.replace(path, name).splitlines()
     sample = INFO_SAMPLE.splitlines()
     assert sample and printed
-    k = 0                                      # sample lines in order; "    ..." stands for joint lines
+    k = 0  # sample lines in order; "    ..." stands for joint lines
     for line in sample:
         if line.strip() == "...":
             while k < len(printed) and re.match(r"    \w+: torque ", printed[k]) and printed[k] not in sample:
@@ -129,8 +131,9 @@ def test_plan_sample_is_what_plan_prints(library, tmp_path, capsys):
     (line,) = [ln for ln in PLAN_SAMPLE.splitlines() if ln.strip()]
     # everything exact but the planning time
     head, time = re.fullmatch(rf"(.*; planned in ){NUMBER}( ms)", line).group(1, 2)
-    assert re.fullmatch(re.escape(head) + NUMBER + re.escape(time), printed[0]), \
+    assert re.fullmatch(re.escape(head) + NUMBER + re.escape(time), printed[0]), (
         f"README: {line!r}\nprinted: {printed[0]!r}"
+    )
     for flag in ("--out", "--csv", "--plot"):
         if flag in argv:
             assert f"wrote {_option(argv, flag)}" in printed
@@ -145,13 +148,11 @@ def test_plan_sample_is_what_plan_prints(library, tmp_path, capsys):
     assert re.search(rf'"duration": {written["duration"]:.4f}', sample)
 
 
-
 def test_python_plan_sample(library):
     import pathgraph as pg
 
     path, _ = library
-    block = next(text for lang, text in _blocks() if lang == "python" and "print(plan)" in text
-                 and "pg.Scene(" in text)
+    block = next(text for lang, text in _blocks() if lang == "python" and "print(plan)" in text and "pg.Scene(" in text)
     namespace = {}
     setup = [ln for ln in block.splitlines() if ln.startswith(("start =", "goal =", "scene ="))]
     exec("\n".join(setup), {"pg": pg}, namespace)

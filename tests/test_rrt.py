@@ -1,4 +1,5 @@
 """RRTConnect on MotionBenchMaker box problems (real OMPL, coal), smoothing, and the peer pipeline."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -64,9 +65,9 @@ def test_rrt_connect_solves_box(box, solved, k):
     for a, b in zip(w[:-1], w[1:]):
         assert checker.path_valid(LinearPath(a, b), RES)
     assert _dense_segments_valid(checker, w, RES / 2)
-    assert not checker.path_valid(LinearPath(p.start, p.goal), RES)   # the problem is not trivial
+    assert not checker.path_valid(LinearPath(p.start, p.goal), RES)  # the problem is not trivial
     assert res.solve_time > 0 and res.simplify_time > 0
-    assert len(w) <= len(res.raw) + 40                                  # simplification ran
+    assert len(w) <= len(res.raw) + 40  # simplification ran
     assert polyline(w).length() <= polyline(res.raw).length() + 1e-9
 
 
@@ -102,7 +103,7 @@ def test_rejected_segments_are_replanned(robot, box):
     np.testing.assert_array_equal(w[-1], p.goal)
     assert all(checker.path_valid(LinearPath(a, b), RES) for a, b in zip(w[:-1], w[1:]))
     with pytest.raises(InfeasibleError, match="fail the collision check"):
-        plan_rrt_connect(robot, _Picky(checker, 10 ** 6), p.start, p.goal, time_limit=5.0, simplify=False, seed=3)
+        plan_rrt_connect(robot, _Picky(checker, 10**6), p.start, p.goal, time_limit=5.0, simplify=False, seed=3)
 
 
 def test_smooth_path(box, solved):
@@ -112,7 +113,7 @@ def test_smooth_path(box, solved):
         assert checker.path_valid(path, RES)
         np.testing.assert_allclose(path(0.0), p.start, atol=1e-12)
         np.testing.assert_allclose(path(1.0), p.goal, atol=1e-12)
-        for q in res.waypoints:                                       # passes through every waypoint
+        for q in res.waypoints:  # passes through every waypoint
             assert np.min(np.abs(path.waypoints - q).max(axis=1)) < 1e-12
 
 
@@ -122,7 +123,7 @@ def test_smooth_path_densifies_and_falls_back(box, solved):
     assert not checker.path_valid(SplinePath(w), RES)
     path, smooth = smooth_path(w, checker, RES)
     assert smooth and len(path.waypoints) > len(w) and checker.path_valid(path, RES)
-    path, smooth = smooth_path(w, checker, RES, max_rounds=0)            # no densification allowed
+    path, smooth = smooth_path(w, checker, RES, max_rounds=0)  # no densification allowed
     assert not smooth and isinstance(path, PiecewisePath)
     assert checker.path_valid(path, RES)
     two, smooth = smooth_path(w[:2], checker, RES)
@@ -153,7 +154,7 @@ def test_invalid_endpoints(robot, box):
     with pytest.raises(InputError, match="goal configuration is in collision"):
         rrt_connect(robot, checker, p.start, q)
     out = p.start.copy()
-    out[3] = 0.5                                                        # panda_joint4 upper limit 0.0873
+    out[3] = 0.5  # panda_joint4 upper limit 0.0873
     with pytest.raises(InputError, match=r"start configuration is outside the joint limits: panda_joint4 = 0\.5"):
         rrt_connect(robot, checker, out, p.goal)
     with pytest.raises(InputError, match="start"):
@@ -185,7 +186,7 @@ def test_pipeline(robot, box):
     assert isinstance(out["collision_free"], bool)
     grid_t = out["grid_times"]
     assert len(grid_t) == 101 and abs(grid_t[-1] - out["duration"]) < 1e-9
-    q, qd, qdd = out["sample"](grid_t[:-1])          # at each gridpoint with the acceleration toppra chose there
+    q, qd, qdd = out["sample"](grid_t[:-1])  # at each gridpoint with the acceleration toppra chose there
     tau = robot.rnea(q, qd, qdd)
     assert np.all(np.abs(tau) <= 1.05 * robot.torque_limit)
     assert np.all(np.abs(qd) <= 1.05 * robot.velocity_limit)

@@ -1,4 +1,5 @@
 """Scenes: MotionBenchMaker planning scenes, pathgraph's own format, digests and every bad input."""
+
 from __future__ import annotations
 
 import json
@@ -16,7 +17,8 @@ from pathgraph.errors import InputError
 from pathgraph.scene import Obstacle, Scene, quaternion_matrix
 
 from conftest import require_mbm  # noqa: E402  (shared/ beside the checkout)
-FAMILIES = {"table_pick_panda": 12, "box_panda": 7, "bookshelf_small_panda": 7}   # obstacles per scene
+
+FAMILIES = {"table_pick_panda": 12, "box_panda": 7, "bookshelf_small_panda": 7}  # obstacles per scene
 
 
 def scene_files(family: str) -> list[FsPath]:
@@ -39,11 +41,11 @@ def test_every_motionbenchmaker_scene_parses(all_scenes):
             kinds = {o.kind for o in scene}
             assert kinds <= {"box", "cylinder"} and "box" in kinds
             for o in scene:
-                assert np.linalg.norm(o.position) < 3.0                     # within reach of the base
+                assert np.linalg.norm(o.position) < 3.0  # within reach of the base
                 assert math.isclose(np.linalg.norm(o.orientation), 1.0, abs_tol=1e-12)
                 if o.kind == "box":
                     assert len(o.dims) == 3 and 0 < min(o.dims) and max(o.dims) <= 2.5
-                else:                                                       # cans: [height, radius]
+                else:  # cans: [height, radius]
                     height, radius = o.dims
                     assert 0.05 <= height <= 0.5 and 0 < radius <= 0.1, o
 
@@ -53,7 +55,7 @@ def test_family_specific_obstacles(all_scenes):
     assert {"table_top", "table_leg_left_back"} <= names["table_pick_panda"]
     assert {"base", "side_back", "side_cap", "side_front", "side_left", "side_right"} <= names["box_panda"]
     assert "shelf_bottom" in names["bookshelf_small_panda"]
-    s = all_scenes["table_pick_panda"][0]                                  # scene0001, checked by hand
+    s = all_scenes["table_pick_panda"][0]  # scene0001, checked by hand
     can = s["Can1"]
     assert can.kind == "cylinder" and can.dims == (0.12, 0.03)
     assert can.position == (0.308907161037877, 0.8398608492910964, 0.2984669621486253)
@@ -74,7 +76,7 @@ def test_digest_ignores_order_and_formatting(tmp_path):
     src = scene_files("box_panda")[0]
     scene = Scene.from_file(src)
     doc = yaml.safe_load(src.read_text())
-    doc["world"]["collision_objects"].reverse()                     # other order, other layout, JSON
+    doc["world"]["collision_objects"].reverse()  # other order, other layout, JSON
     for o in doc["world"]["collision_objects"]:
         o.update(dict(reversed(list(o.items()))))
     reformatted = tmp_path / "reformatted.yaml"
@@ -102,8 +104,7 @@ def test_digest_changes_with_content():
     assert len({v.digest() for v in variants} | {a.digest()}) == len(variants) + 1
     # q and -q are one rotation: same obstacle, same digest
     q = [0.1, -0.2, 0.3, 0.9]
-    assert (Obstacle("b", "box", [1, 1, 1], [0, 0, 0], q)
-            == Obstacle("b", "box", [1, 1, 1], [0, 0, 0], [-c for c in q]))
+    assert Obstacle("b", "box", [1, 1, 1], [0, 0, 0], q) == Obstacle("b", "box", [1, 1, 1], [0, 0, 0], [-c for c in q])
 
 
 # --------------------------------------------------------------------------- own format
@@ -123,11 +124,15 @@ def test_own_format_round_trip(tmp_path):
 
 
 def test_own_format_defaults_and_normalisation():
-    s = Scene.from_dict({"obstacles": [
-        {"name": "a", "type": "Box", "size": [1, 2, 3], "position": [0, 0, 0]},
-        {"name": "b", "type": "sphere", "size": [0.5], "position": [1, 2, 3], "orientation": [0, 0, 2, 0]},
-        {"name": "c", "type": "cylinder", "size": ["0.2", "1e-2"], "position": [0, 0, 0]},   # YAML-1.1 strings
-    ]})
+    s = Scene.from_dict(
+        {
+            "obstacles": [
+                {"name": "a", "type": "Box", "size": [1, 2, 3], "position": [0, 0, 0]},
+                {"name": "b", "type": "sphere", "size": [0.5], "position": [1, 2, 3], "orientation": [0, 0, 2, 0]},
+                {"name": "c", "type": "cylinder", "size": ["0.2", "1e-2"], "position": [0, 0, 0]},  # YAML-1.1 strings
+            ]
+        }
+    )
     assert s["a"].kind == "box" and s["a"].orientation == (0.0, 0.0, 0.0, 1.0)
     assert s["b"].orientation == (0.0, 0.0, 1.0, 0.0)
     assert s["c"].dims == (0.2, 0.01)
@@ -138,15 +143,20 @@ def test_own_format_defaults_and_normalisation():
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.sampled_from(sorted(["box", "cylinder", "sphere"])),
-                          st.lists(st.floats(0.001, 5.0), min_size=3, max_size=3),
-                          st.lists(st.floats(-3, 3), min_size=3, max_size=3),
-                          st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
-                              lambda q: sum(c * c for c in q) > 1e-6)),
-                max_size=6))
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from(sorted(["box", "cylinder", "sphere"])),
+            st.lists(st.floats(0.001, 5.0), min_size=3, max_size=3),
+            st.lists(st.floats(-3, 3), min_size=3, max_size=3),
+            st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q: sum(c * c for c in q) > 1e-6),
+        ),
+        max_size=6,
+    )
+)
 def test_round_trip_property(items):
     n = {"box": 3, "cylinder": 2, "sphere": 1}
-    scene = Scene(Obstacle(f"o{i}", k, d[:n[k]], p, q) for i, (k, d, p, q) in enumerate(items))
+    scene = Scene(Obstacle(f"o{i}", k, d[: n[k]], p, q) for i, (k, d, p, q) in enumerate(items))
     back = Scene.from_dict(json.loads(json.dumps(scene.to_dict())))
     assert back == scene and back.to_dict() == scene.to_dict()
     assert Scene(reversed(scene.obstacles)).digest() == scene.digest()
@@ -154,6 +164,7 @@ def test_round_trip_property(items):
 
 def test_quaternion_matrix_matches_scipy():
     from scipy.spatial.transform import Rotation
+
     rng = np.random.default_rng(3)
     for q in rng.normal(size=(20, 4)):
         q /= np.linalg.norm(q)
@@ -163,55 +174,83 @@ def test_quaternion_matrix_matches_scipy():
 def test_one_canonical_sign_for_scenes_and_poses():
     from pathgraph.ik import Pose
     from pathgraph.scene import canonical_quaternion, canonical_sign
-    assert canonical_sign((0.0, -0.0, -0.6, -0.8)) == (0.0, 0.0, 0.6, 0.8)      # w < 0: flipped
-    assert canonical_sign((-0.6, 0.0, 0.0, 0.8)) == (-0.6, 0.0, 0.0, 0.8)        # w > 0: kept
-    assert canonical_sign((0.0, -1.0, 0.0, 0.0)) == (0.0, 1.0, 0.0, 0.0)         # w = 0: next is x, then y
+
+    assert canonical_sign((0.0, -0.0, -0.6, -0.8)) == (0.0, 0.0, 0.6, 0.8)  # w < 0: flipped
+    assert canonical_sign((-0.6, 0.0, 0.0, 0.8)) == (-0.6, 0.0, 0.0, 0.8)  # w > 0: kept
+    assert canonical_sign((0.0, -1.0, 0.0, 0.0)) == (0.0, 1.0, 0.0, 0.0)  # w = 0: next is x, then y
     assert all(str(v) != "-0.0" for v in canonical_sign((-0.0, -1.0, -0.0, 0.0)))
     rng = np.random.default_rng(5)
     for q in rng.normal(size=(50, 4)):
         c = canonical_quaternion(tuple(q), "q")
-        assert c == canonical_quaternion(tuple(-q), "q") == canonical_quaternion(c, "q")   # q ~ -q, idempotent
+        assert c == canonical_quaternion(tuple(-q), "q") == canonical_quaternion(c, "q")  # q ~ -q, idempotent
         # an obstacle and a pose given q and -q agree on the rotation's one sign
         ob = Obstacle("o", "sphere", [0.1], [0, 0, 0], tuple(-q))
         pose = Pose(None, [0, 0, 0], -q)
         assert ob.orientation == c and Pose(None, [0, 0, 0], q) == pose
         np.testing.assert_allclose(canonical_sign(pose.quaternion), c, atol=1e-15)
-    for bad in (lambda: canonical_quaternion((0.0, 0.0, 0.0, 0.0), "thing orientation"),
-                lambda: Pose(None, [0, 0, 0], [0, 0, 0, 0])):
+    for bad in (
+        lambda: canonical_quaternion((0.0, 0.0, 0.0, 0.0), "thing orientation"),
+        lambda: Pose(None, [0, 0, 0], [0, 0, 0, 0]),
+    ):
         with pytest.raises(InputError, match=r"(thing orientation|pose quaternion) must be non-zero"):
             bad()
 
 
 # --------------------------------------------------------------------------- MoveIt variants
 def test_moveit_object_pose_and_multi_primitive(tmp_path):
-    doc = {"world": {"collision_objects": [{
-        "id": "shelf",
-        "pose": {"position": [1.0, 0.0, 0.0], "orientation": [0, 0, math.sin(math.pi / 4), math.cos(math.pi / 4)]},
-        "primitives": [{"type": "box", "dimensions": [0.1, 0.2, 0.3]}, {"type": 2, "dimensions": [0.05]}],
-        "primitive_poses": [{"position": [0.5, 0.0, 0.0], "orientation": [0, 0, 0, 1]},
-                            {"position": [0.0, 0.0, 0.2]}],
-    }]}}
+    doc = {
+        "world": {
+            "collision_objects": [
+                {
+                    "id": "shelf",
+                    "pose": {
+                        "position": [1.0, 0.0, 0.0],
+                        "orientation": [0, 0, math.sin(math.pi / 4), math.cos(math.pi / 4)],
+                    },
+                    "primitives": [{"type": "box", "dimensions": [0.1, 0.2, 0.3]}, {"type": 2, "dimensions": [0.05]}],
+                    "primitive_poses": [
+                        {"position": [0.5, 0.0, 0.0], "orientation": [0, 0, 0, 1]},
+                        {"position": [0.0, 0.0, 0.2]},
+                    ],
+                }
+            ]
+        }
+    }
     s = Scene.from_dict(doc)
     assert s.names == ("shelf/0", "shelf/1")
-    assert np.allclose(s["shelf/0"].position, [1.0, 0.5, 0.0])          # rotated 90° about z, then moved
+    assert np.allclose(s["shelf/0"].position, [1.0, 0.5, 0.0])  # rotated 90° about z, then moved
     assert np.allclose(s["shelf/0"].rotation @ [1, 0, 0], [0, 1, 0])
     assert s["shelf/1"].kind == "sphere" and np.allclose(s["shelf/1"].position, [1.0, 0.0, 0.2])
 
 
 def test_moveit_virtual_joint_moves_obstacles_into_base_frame():
-    doc = {"robot_state": {"multi_dof_joint_state": {
-               "joint_names": ["virtual_joint"],
-               "transforms": [{"translation": [0.0, 0.0, 0.5], "rotation": [0, 0, 0, 1]}]}},
-           "world": {"collision_objects": [{
-               "id": "ball", "primitives": [{"type": "sphere", "dimensions": [0.1]}],
-               "primitive_poses": [{"position": [0.4, 0.0, 0.5], "orientation": [0, 0, 0, 1]}]}]}}
+    doc = {
+        "robot_state": {
+            "multi_dof_joint_state": {
+                "joint_names": ["virtual_joint"],
+                "transforms": [{"translation": [0.0, 0.0, 0.5], "rotation": [0, 0, 0, 1]}],
+            }
+        },
+        "world": {
+            "collision_objects": [
+                {
+                    "id": "ball",
+                    "primitives": [{"type": "sphere", "dimensions": [0.1]}],
+                    "primitive_poses": [{"position": [0.4, 0.0, 0.5], "orientation": [0, 0, 0, 1]}],
+                }
+            ]
+        },
+    }
     assert np.allclose(Scene.from_dict(doc)["ball"].position, [0.4, 0.0, 0.0])
 
 
 # --------------------------------------------------------------------------- bad inputs (table-driven)
 def _moveit(obj: dict) -> dict:
-    base = {"id": "Thing", "primitives": [{"type": "box", "dimensions": [0.1, 0.2, 0.3]}],
-            "primitive_poses": [{"position": [0.5, 0.0, 0.2], "orientation": [0, 0, 0, 1]}]}
+    base = {
+        "id": "Thing",
+        "primitives": [{"type": "box", "dimensions": [0.1, 0.2, 0.3]}],
+        "primitive_poses": [{"position": [0.5, 0.0, 0.2], "orientation": [0, 0, 0, 1]}],
+    }
     base.update(obj)
     return {"world": {"collision_objects": [base]}}
 
@@ -230,44 +269,100 @@ BAD = [
     ("malformed-json", "m.json", '{"obstacles": [', ["malformed JSON", "line 1"]),
     ("not-a-mapping", "l.yaml", "- 1\n- 2\n", ["expected a mapping"]),
     ("neither-format", "n.yaml", "foo: 1\n", ["neither 'obstacles'", "foo"]),
-    ("moveit-cone", "c.yaml", _moveit({"primitives": [{"type": "cone", "dimensions": [0.1, 0.1]}]}),
-     ["'Thing'", "unknown primitive type 'cone'"]),
-    ("moveit-type-code", "c.yaml", _moveit({"primitives": [{"type": 4, "dimensions": [0.1, 0.1]}]}),
-     ["'Thing'", "unknown primitive type 4"]),
-    ("moveit-box-2-dims", "b.yaml", _moveit({"primitives": [{"type": "box", "dimensions": [0.1, 0.2]}]}),
-     ["'Thing'", "box needs 3 dimensions [x, y, z], got 2"]),
-    ("moveit-cylinder-3-dims", "b.yaml",
-     _moveit({"primitives": [{"type": "cylinder", "dimensions": [0.1, 0.2, 0.3]}]}),
-     ["'Thing'", "cylinder needs 2 dimensions [height, radius], got 3"]),
-    ("moveit-sphere-no-dims", "b.yaml", _moveit({"primitives": [{"type": "sphere"}]}),
-     ["'Thing'", "missing 'dimensions'"]),
-    ("moveit-negative-dim", "b.yaml", _moveit({"primitives": [{"type": "sphere", "dimensions": [-0.1]}]}),
-     ["'Thing'", "must be positive"]),
-    ("moveit-text-dim", "b.yaml", _moveit({"primitives": [{"type": "box", "dimensions": [0.1, "abc", 0.3]}]}),
-     ["'Thing'", "dimensions[1] must be a number, got 'abc'"]),
-    ("moveit-nan-position", "p.yaml", _moveit({"primitive_poses": [{"position": [0.5, NAN, 0.2]}]}),
-     ["'Thing'", "position[1] must be finite"]),
-    ("moveit-inf-orientation", "p.yaml",
-     _moveit({"primitive_poses": [{"position": [0, 0, 0], "orientation": [0, 0, INF, 1]}]}),
-     ["'Thing'", "orientation[2] must be finite"]),
-    ("moveit-zero-quaternion", "p.yaml",
-     _moveit({"primitive_poses": [{"position": [0, 0, 0], "orientation": [0, 0, 0, 0]}]}),
-     ["'Thing'", "non-zero quaternion"]),
-    ("moveit-short-position", "p.yaml", _moveit({"primitive_poses": [{"position": [0, 0]}]}),
-     ["'Thing'", "position must have 3 entries, got 2"]),
-    ("moveit-pose-count", "p.yaml", _moveit({"primitive_poses": []}),
-     ["'Thing'", "1 primitives but 0 primitive_poses"]),
+    (
+        "moveit-cone",
+        "c.yaml",
+        _moveit({"primitives": [{"type": "cone", "dimensions": [0.1, 0.1]}]}),
+        ["'Thing'", "unknown primitive type 'cone'"],
+    ),
+    (
+        "moveit-type-code",
+        "c.yaml",
+        _moveit({"primitives": [{"type": 4, "dimensions": [0.1, 0.1]}]}),
+        ["'Thing'", "unknown primitive type 4"],
+    ),
+    (
+        "moveit-box-2-dims",
+        "b.yaml",
+        _moveit({"primitives": [{"type": "box", "dimensions": [0.1, 0.2]}]}),
+        ["'Thing'", "box needs 3 dimensions [x, y, z], got 2"],
+    ),
+    (
+        "moveit-cylinder-3-dims",
+        "b.yaml",
+        _moveit({"primitives": [{"type": "cylinder", "dimensions": [0.1, 0.2, 0.3]}]}),
+        ["'Thing'", "cylinder needs 2 dimensions [height, radius], got 3"],
+    ),
+    (
+        "moveit-sphere-no-dims",
+        "b.yaml",
+        _moveit({"primitives": [{"type": "sphere"}]}),
+        ["'Thing'", "missing 'dimensions'"],
+    ),
+    (
+        "moveit-negative-dim",
+        "b.yaml",
+        _moveit({"primitives": [{"type": "sphere", "dimensions": [-0.1]}]}),
+        ["'Thing'", "must be positive"],
+    ),
+    (
+        "moveit-text-dim",
+        "b.yaml",
+        _moveit({"primitives": [{"type": "box", "dimensions": [0.1, "abc", 0.3]}]}),
+        ["'Thing'", "dimensions[1] must be a number, got 'abc'"],
+    ),
+    (
+        "moveit-nan-position",
+        "p.yaml",
+        _moveit({"primitive_poses": [{"position": [0.5, NAN, 0.2]}]}),
+        ["'Thing'", "position[1] must be finite"],
+    ),
+    (
+        "moveit-inf-orientation",
+        "p.yaml",
+        _moveit({"primitive_poses": [{"position": [0, 0, 0], "orientation": [0, 0, INF, 1]}]}),
+        ["'Thing'", "orientation[2] must be finite"],
+    ),
+    (
+        "moveit-zero-quaternion",
+        "p.yaml",
+        _moveit({"primitive_poses": [{"position": [0, 0, 0], "orientation": [0, 0, 0, 0]}]}),
+        ["'Thing'", "non-zero quaternion"],
+    ),
+    (
+        "moveit-short-position",
+        "p.yaml",
+        _moveit({"primitive_poses": [{"position": [0, 0]}]}),
+        ["'Thing'", "position must have 3 entries, got 2"],
+    ),
+    (
+        "moveit-pose-count",
+        "p.yaml",
+        _moveit({"primitive_poses": []}),
+        ["'Thing'", "1 primitives but 0 primitive_poses"],
+    ),
     ("moveit-no-poses", "p.yaml", _moveit({"primitive_poses": None}), ["'Thing'", "missing 'primitive_poses'"]),
     ("moveit-no-id", "i.yaml", _moveit({"id": None}), ["collision object #0 has no 'id'"]),
     ("moveit-mesh", "x.yaml", _moveit({"meshes": [{"vertices": []}]}), ["'Thing'", "meshes are not supported"]),
     ("moveit-remove", "x.yaml", _moveit({"operation": "REMOVE"}), ["'Thing'", "operation 'REMOVE'"]),
-    ("moveit-no-primitives", "x.yaml", _moveit({"primitives": [], "primitive_poses": []}),
-     ["'Thing'", "no primitives"]),
-    ("moveit-duplicate-id", "d.yaml",
-     {"world": {"collision_objects": _moveit({})["world"]["collision_objects"] * 2}},
-     ["duplicate obstacle name 'Thing'"]),
-    ("moveit-bool-number", "b.yaml", _moveit({"primitives": [{"type": "sphere", "dimensions": [True]}]}),
-     ["'Thing'", "must be a number, got True"]),
+    (
+        "moveit-no-primitives",
+        "x.yaml",
+        _moveit({"primitives": [], "primitive_poses": []}),
+        ["'Thing'", "no primitives"],
+    ),
+    (
+        "moveit-duplicate-id",
+        "d.yaml",
+        {"world": {"collision_objects": _moveit({})["world"]["collision_objects"] * 2}},
+        ["duplicate obstacle name 'Thing'"],
+    ),
+    (
+        "moveit-bool-number",
+        "b.yaml",
+        _moveit({"primitives": [{"type": "sphere", "dimensions": [True]}]}),
+        ["'Thing'", "must be a number, got True"],
+    ),
     ("own-unknown-key", "o.json", _own(sizes=[1, 1, 1]), ["'crate'", "unknown key(s) ['sizes']"]),
     ("own-missing-size", "o.json", _own(size=...), ["'crate'", "missing 'size'"]),
     ("own-missing-name", "o.json", _own(name=...), ["obstacle #0", "missing 'name'"]),
@@ -311,16 +406,19 @@ def test_missing_file_and_bad_path(tmp_path):
         Scene.from_file(42)
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (("a", "cone", [1, 1]), "unknown primitive type 'cone'"),
-    (("a", ["box"], [1, 1, 1]), "unknown primitive type ['box']"),
-    (("a", "box", 1.0), "dimensions must be a list"),
-    (("a", "box", [1, 0, 1]), "must be positive"),
-    (("a", "box", [1, 1, 1], [0, 0, INF]), "position[2] must be finite"),
-    (("a", "box", [1, 1, 1], [0, 0, 0], [0, 0, 0, 0]), "non-zero quaternion"),
-    (("a", "box", [1, 1, 1], [0, 0, 0], [0, 0, 1]), "orientation must have 4 entries"),
-    (("", "box", [1, 1, 1]), "non-empty string"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (("a", "cone", [1, 1]), "unknown primitive type 'cone'"),
+        (("a", ["box"], [1, 1, 1]), "unknown primitive type ['box']"),
+        (("a", "box", 1.0), "dimensions must be a list"),
+        (("a", "box", [1, 0, 1]), "must be positive"),
+        (("a", "box", [1, 1, 1], [0, 0, INF]), "position[2] must be finite"),
+        (("a", "box", [1, 1, 1], [0, 0, 0], [0, 0, 0, 0]), "non-zero quaternion"),
+        (("a", "box", [1, 1, 1], [0, 0, 0], [0, 0, 1]), "orientation must have 4 entries"),
+        (("", "box", [1, 1, 1]), "non-empty string"),
+    ],
+)
 def test_obstacle_validation(args, fragment):
     with pytest.raises(InputError) as info:
         Obstacle(*args)

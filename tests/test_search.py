@@ -1,4 +1,5 @@
 """Route search against brute-force enumeration of every simple switched route on small libraries."""
+
 from __future__ import annotations
 
 import networkx as nx
@@ -39,7 +40,7 @@ def _brute(search: RouteSearch, start, goal, max_segments: int = MAX_SEGMENTS):
 @pytest.mark.slow
 def test_search_matches_brute_force(small):
     lib, search = small
-    assert sum(r is not None for *_, r in lib.switches) > 20          # at-speed switches to use
+    assert sum(r is not None for *_, r in lib.switches) > 20  # at-speed switches to use
     rng = np.random.default_rng(1)
     starts = [n for n in search.graph if n[1] == 0.0]
     goals = [n for n in search.graph if n[1] == 1.0]
@@ -56,8 +57,8 @@ def test_search_matches_brute_force(small):
             continue
         found += 1
         exact = search.search(start, goal, max_segments=MAX_SEGMENTS, dominance=False)
-        assert brute[0] * (1 - 1e-9) <= exact.duration <= brute[0] * (1 + 1e-9)   # branch and bound: the best
-        plan = search.search(start, goal, max_segments=MAX_SEGMENTS)             # with dominance pruning
+        assert brute[0] * (1 - 1e-9) <= exact.duration <= brute[0] * (1 + 1e-9)  # branch and bound: the best
+        plan = search.search(start, goal, max_segments=MAX_SEGMENTS)  # with dominance pruning
         assert plan.duration >= brute[0] * (1 - 1e-9)
         gaps.append(plan.duration / brute[0] - 1)
         at_speed += any(s.ratio not in (None, 1.0) for s in plan.route)
@@ -75,9 +76,9 @@ def test_found_route_is_continuous_and_ends_at_rest(small):
     for a, b, step in zip(plan.profiles[:-1], plan.profiles[1:], plan.route[1:]):
         qa = lib.primitives[plan.route[plan.profiles.index(a)].primitive](a.s[-1])
         qb = lib.primitives[step.primitive](b.s[0])
-        assert np.linalg.norm(qa - qb) <= 1e-9                         # the switch is on both paths
+        assert np.linalg.norm(qa - qb) <= 1e-9  # the switch is on both paths
         expected = 0.0 if step.ratio is None else step.ratio * a.sd[-1]
-        assert b.sd[0] == pytest.approx(expected, rel=1e-6, abs=1e-9)   # ṡ_b = ratio ṡ_a, or at rest
+        assert b.sd[0] == pytest.approx(expected, rel=1e-6, abs=1e-9)  # ṡ_b = ratio ṡ_a, or at rest
     assert plan.duration == pytest.approx(sum(p.duration for p in plan.profiles))
 
 
@@ -86,6 +87,7 @@ def test_lazy_attachment_gives_the_eager_plans(small, panda):
     plans as checking them all before the search (eager): same routes, same durations, in scenes that
     block some of the candidates and some library primitives."""
     from pathgraph.collision import make_checker
+
     lib, _ = small
     library = pg.Library.open(lib.path, robot=panda)
     rng = np.random.default_rng(5)
@@ -101,8 +103,10 @@ def test_lazy_attachment_gives_the_eager_plans(small, panda):
         goal = b + rng.normal(0, 0.05, b.size)
         if not (checker.is_valid(start) and checker.is_valid(goal)) or np.max(np.abs(start - goal)) < 0.3:
             continue
-        plans = [library.plan(start, goal, scene, fallback=False, smooth=False, prefer_direct=False,
-                              lazy_attach=lazy) for lazy in (True, False)]
+        plans = [
+            library.plan(start, goal, scene, fallback=False, smooth=False, prefer_direct=False, lazy_attach=lazy)
+            for lazy in (True, False)
+        ]
         lazy, eager = plans
         assert lazy.ok == eager.ok, (k, lazy.reason, eager.reason)
         if lazy.ok:

@@ -1,4 +1,5 @@
 """The HTTP service (pathgraph.service): a real uvicorn server on loopback, real requests with httpx."""
+
 from __future__ import annotations
 
 import contextlib
@@ -112,7 +113,7 @@ def test_library_info(client, library):
     info = r.json()
     assert info == json.loads(json.dumps(library_info(library.path)))
     assert info["robot"] == "panda" and info["dof"] == 7 and info["complete"] and info["digest"] == library.digest
-    limits = info["limits"]                     # the limits in force (Franka's), None where there is none
+    limits = info["limits"]  # the limits in force (Franka's), None where there is none
     assert limits["torque_upper"] == list(library.robot.torque_bounds[1])
     assert limits["acceleration"] == list(library.robot.acceleration_limit)
     assert limits["jerk"] == list(library.robot.jerk_limit)
@@ -170,51 +171,55 @@ def test_retarget(client, configs):
     plan = _ok_plan(client.post("/plan", json={"start": configs[4].tolist(), "goal": configs[5].tolist()}))
     T = plan["duration"]
     # at the end of the motion (at rest at the old goal): a new plan from there
-    new = _ok_plan(client.post("/retarget", json={"plan_id": plan["plan_id"], "t": T,
-                                                  "goal": configs[6].tolist(), "dt": 0.02}))
+    new = _ok_plan(
+        client.post("/retarget", json={"plan_id": plan["plan_id"], "t": T, "goal": configs[6].tolist(), "dt": 0.02})
+    )
     assert new["plan_id"] != plan["plan_id"] and new["dt"] == 0.02
     np.testing.assert_allclose(new["points"][0]["positions"], configs[5], atol=1e-9)
     np.testing.assert_allclose(new["points"][-1]["positions"], configs[6], atol=1e-6)
     # a retargeted plan is stored too: it can be retargeted in turn
-    again = _ok_plan(client.post("/retarget", json={"plan_id": new["plan_id"], "t": new["duration"],
-                                                    "goal": configs[4].tolist()}))
+    again = _ok_plan(
+        client.post("/retarget", json={"plan_id": new["plan_id"], "t": new["duration"], "goal": configs[4].tolist()})
+    )
     np.testing.assert_allclose(again["points"][0]["positions"], configs[6], atol=1e-9)
     # in mid-motion (at sample times): a plan that continues from the robot's state without stopping, or a
     # 409 with the planner's reason (never a 5xx); at least one of three must be possible
     joined = 0
     for frac in (0.25, 0.5, 0.75):
         mid = plan["points"][int(frac * len(plan["points"]))]
-        r = client.post("/retarget", json={"plan_id": plan["plan_id"], "t": mid["time_from_start"],
-                                           "goal": configs[6].tolist()})
+        r = client.post(
+            "/retarget", json={"plan_id": plan["plan_id"], "t": mid["time_from_start"], "goal": configs[6].tolist()}
+        )
         if r.status_code == 200:
             moving = _ok_plan(r)
             np.testing.assert_allclose(moving["points"][0]["positions"], mid["positions"], atol=1e-8)
             np.testing.assert_allclose(moving["points"][0]["velocities"], mid["velocities"], atol=1e-8)
             np.testing.assert_allclose(moving["points"][-1]["positions"], configs[6], atol=1e-6)
-            assert np.abs(mid["velocities"]).max() > 1e-3                 # it was moving
+            assert np.abs(mid["velocities"]).max() > 1e-3  # it was moving
             joined += 1
         else:
             _error(r, 409)
     assert joined >= 1
     # t outside the plan: bad input
-    assert "outside the plan" in _error(client.post("/retarget", json={"plan_id": plan["plan_id"], "t": T + 1,
-                                                                       "goal": configs[6].tolist()}), 400)
+    assert "outside the plan" in _error(
+        client.post("/retarget", json={"plan_id": plan["plan_id"], "t": T + 1, "goal": configs[6].tolist()}), 400
+    )
     # unknown plan id
-    assert "unknown plan_id" in _error(client.post("/retarget", json={"plan_id": "nope", "t": 0.0,
-                                                                      "goal": configs[6].tolist()}), 404)
+    assert "unknown plan_id" in _error(
+        client.post("/retarget", json={"plan_id": "nope", "t": 0.0, "goal": configs[6].tolist()}), 404
+    )
 
 
 def test_retarget_before_the_motion_starts(client, configs):
     plan = _ok_plan(client.post("/plan", json={"start": configs[4].tolist(), "goal": configs[5].tolist()}))
-    new = _ok_plan(client.post("/retarget", json={"plan_id": plan["plan_id"], "t": 0.0,
-                                                  "goal": configs[6].tolist()}))
+    new = _ok_plan(client.post("/retarget", json={"plan_id": plan["plan_id"], "t": 0.0, "goal": configs[6].tolist()}))
     np.testing.assert_allclose(new["points"][0]["positions"], configs[4], atol=1e-9)
 
 
 def test_plan_store_is_a_bounded_lru():
     store = PlanStore(2)
     a, b = store.add("A", None), store.add("B", None)
-    assert store.get(a) == ("A", None)                    # a is now the most recent
+    assert store.get(a) == ("A", None)  # a is now the most recent
     c = store.add("C", None)
     assert store.get(b) is None and store.get(a) is not None and store.get(c) is not None and len(store) == 2
     with pytest.raises(pg.InputError):
@@ -224,6 +229,7 @@ def test_plan_store_is_a_bounded_lru():
 def test_plan_store_is_bounded_by_bytes(library, configs):
     plan = library.plan(configs[0], configs[1])
     from pathgraph.pool import plan_bytes
+
     size = plan_bytes(plan)
     assert size > plan.trajectory.q.nbytes
     store = PlanStore(100, max_bytes=int(2.5 * size))
@@ -259,18 +265,29 @@ def _bodies(q0, q1):
         "scene a file path": ({"start": s, "goal": g, "scene": "/etc/passwd"}, (422,)),
         "scene a list": ({"start": s, "goal": g, "scene": [1, 2]}, (422,)),
         "scene without obstacles": ({"start": s, "goal": g, "scene": {"things": []}}, (400,)),
-        "scene bad obstacle": ({"start": s, "goal": g, "scene": {"obstacles": [{"name": "b", "type": "cone",
-                                                                                "size": [1], "position": [0, 0, 0]}]}},
-                               (400,)),
+        "scene bad obstacle": (
+            {
+                "start": s,
+                "goal": g,
+                "scene": {"obstacles": [{"name": "b", "type": "cone", "size": [1], "position": [0, 0, 0]}]},
+            },
+            (400,),
+        ),
         "scene bad moveit": ({"start": s, "goal": g, "scene": {"world": {"collision_objects": 3}}}, (400,)),
         "pose without rotation": ({"start": s, "goal": {"position": [0.4, 0.0, 0.5]}}, (422,)),
         "pose short position": ({"start": s, "goal": {"position": [0.4, 0.0], "quaternion": [0, 0, 0, 1]}}, (422,)),
-        "pose zero quaternion": ({"start": s, "goal": {"position": [0.4, 0.0, 0.5], "quaternion": [0, 0, 0, 0]}},
-                                 (400,)),
-        "pose unknown frame": ({"start": s, "goal": {"frame": "nowhere", "position": [0.4, 0.0, 0.5],
-                                                     "quaternion": [0, 0, 0, 1]}}, (400,)),
-        "pose unknown key": ({"start": s, "goal": {"position": [0.4, 0.0, 0.5], "quaternion": [0, 0, 0, 1],
-                                                   "speed": 1}}, (422,)),
+        "pose zero quaternion": (
+            {"start": s, "goal": {"position": [0.4, 0.0, 0.5], "quaternion": [0, 0, 0, 0]}},
+            (400,),
+        ),
+        "pose unknown frame": (
+            {"start": s, "goal": {"frame": "nowhere", "position": [0.4, 0.0, 0.5], "quaternion": [0, 0, 0, 1]}},
+            (400,),
+        ),
+        "pose unknown key": (
+            {"start": s, "goal": {"position": [0.4, 0.0, 0.5], "quaternion": [0, 0, 0, 1], "speed": 1}},
+            (422,),
+        ),
     }
 
 
@@ -286,22 +303,28 @@ def test_malformed_bodies_give_4xx_json_with_a_reason(client, configs):
             raise AssertionError(f"{name}: {exc}") from None
     r = client.post("/plan", json={"start": configs[8].tolist()})
     assert "goal" in _error(r, 422) and r.json()["detail"]["errors"][0]["loc"] == ["body", "goal"]
-    assert "start" in _error(client.post("/plan", json={"start": configs[8].tolist()[:6],
-                                                        "goal": configs[9].tolist()}), 400)
+    assert "start" in _error(
+        client.post("/plan", json={"start": configs[8].tolist()[:6], "goal": configs[9].tolist()}), 400
+    )
 
 
 @pytest.mark.parametrize("token", ["NaN", "Infinity", "-Infinity", "1e999"])
 def test_non_finite_numbers_give_422(client, configs, token):
     s = json.dumps(configs[8].tolist()[:6])[:-1] + f", {token}]"
     g = json.dumps(configs[9].tolist())
-    for raw in (f'{{"start": {s}, "goal": {g}}}', f'{{"start": {g}, "goal": {g}, "dt": {token}}}',
-                f'{{"plan_id": "x", "t": {token}, "goal": {g}}}'):
+    for raw in (
+        f'{{"start": {s}, "goal": {g}}}',
+        f'{{"start": {g}, "goal": {g}, "dt": {token}}}',
+        f'{{"plan_id": "x", "t": {token}, "goal": {g}}}',
+    ):
         url = "/retarget" if "plan_id" in raw else "/plan"
         r = client.post(url, content=raw, headers={"content-type": "application/json"})
         _error(r, 422)
     # inside a free-form scene, pathgraph's own validation answers
-    raw = (f'{{"start": {g}, "goal": {g}, "scene": {{"obstacles": [{{"name": "b", "type": "sphere", '
-           f'"size": [{token}], "position": [0, 0, 0]}}]}}}}')
+    raw = (
+        f'{{"start": {g}, "goal": {g}, "scene": {{"obstacles": [{{"name": "b", "type": "sphere", '
+        f'"size": [{token}], "position": [0, 0, 0]}}]}}}}'
+    )
     _error(client.post("/plan", content=raw, headers={"content-type": "application/json"}), 400)
 
 
@@ -317,7 +340,7 @@ def test_start_in_collision_gives_400(client, library, configs):
     checker = make_checker(robot)
     rng = np.random.default_rng(3)
     lo, hi = robot.position_lower, robot.position_upper
-    while True:                                  # a self-colliding configuration within the limits
+    while True:  # a self-colliding configuration within the limits
         q = lo + (hi - lo) * rng.uniform(0.0, 1.0, size=robot.dof)
         if checker.within_limits(q) and not checker.is_valid(q):
             break
@@ -331,8 +354,7 @@ def _box_on_the_way(library, configs):
     robot = library.robot
     for a, b in zip(configs[12::2], configs[13::2]):
         centre = robot.frame_position(0.5 * (a + b))[0]
-        scene = {"obstacles": [{"name": "box", "type": "box", "size": [0.12, 0.12, 0.12],
-                                "position": centre.tolist()}]}
+        scene = {"obstacles": [{"name": "box", "type": "box", "size": [0.12, 0.12, 0.12], "position": centre.tolist()}]}
         checker = make_checker(robot, pg.Scene.from_dict(scene))
         if checker.is_valid(a) and checker.is_valid(b) and not checker.path_valid(pg.LinearPath(a, b), 0.02):
             return a, b, scene, checker
@@ -344,22 +366,34 @@ def test_scene_in_the_body_is_honoured(client, library, configs):
     free = _ok_plan(client.post("/plan", json={"start": a.tolist(), "goal": b.tolist()}))
     body = _ok_plan(client.post("/plan", json={"start": a.tolist(), "goal": b.tolist(), "scene": scene}))
     Q = np.array([p["positions"] for p in body["points"]])
-    assert checker.valid_many(Q).all()                                 # clear of the box at every sample
+    assert checker.valid_many(Q).all()  # clear of the box at every sample
     assert [p["primitive"] for p in body["route"]] != [p["primitive"] for p in free["route"]]
-    assert not make_checker(library.robot, pg.Scene.from_dict(scene)).path_valid(
-        pg.LinearPath(a, b), 0.02)
+    assert not make_checker(library.robot, pg.Scene.from_dict(scene)).path_valid(pg.LinearPath(a, b), 0.02)
     # the same box as a MoveIt planning scene gives the same plan
     box = scene["obstacles"][0]
-    moveit = {"name": "s", "world": {"collision_objects": [{
-        "id": "box", "primitives": [{"type": "box", "dimensions": box["size"]}],
-        "primitive_poses": [{"position": box["position"], "orientation": [0, 0, 0, 1]}]}]}}
+    moveit = {
+        "name": "s",
+        "world": {
+            "collision_objects": [
+                {
+                    "id": "box",
+                    "primitives": [{"type": "box", "dimensions": box["size"]}],
+                    "primitive_poses": [{"position": box["position"], "orientation": [0, 0, 0, 1]}],
+                }
+            ]
+        },
+    }
     same = _ok_plan(client.post("/plan", json={"start": a.tolist(), "goal": b.tolist(), "scene": moveit}))
     assert same["route"] == body["route"]
     # the retarget of a plan made in a scene is checked in that scene by default
-    goal_in_box = {"obstacles": [{**box, "size": [0.3, 0.3, 0.3], "position":
-                                  library.robot.frame_position(configs[11])[0].tolist()}]}
-    reason = _error(client.post("/plan", json={"start": a.tolist(), "goal": configs[11].tolist(),
-                                               "scene": goal_in_box}), 400)
+    goal_in_box = {
+        "obstacles": [
+            {**box, "size": [0.3, 0.3, 0.3], "position": library.robot.frame_position(configs[11])[0].tolist()}
+        ]
+    }
+    reason = _error(
+        client.post("/plan", json={"start": a.tolist(), "goal": configs[11].tolist(), "scene": goal_in_box}), 400
+    )
     assert "goal configuration is in collision" in reason and "obstacle:box" in reason
     r = client.post("/retarget", json={"plan_id": body["plan_id"], "t": body["duration"], "goal": a.tolist()})
     back = _ok_plan(r)
@@ -389,6 +423,7 @@ def test_no_plan_is_409_and_bugs_are_json_500(library, configs, monkeypatch):
     """How a planning process answers (pathgraph.pool._Planning, here in this process so that the
     library's answers can be replaced): no plan 409, infeasible 409, a bug a JSON 500."""
     from pathgraph.pool import _Planning
+
     planning = _Planning(0, library, PlanStore(4))
     q = configs[0]
     body = {"start": q.tolist(), "goal": configs[1].tolist(), "scene": None, "dt": 0.01, "profile": None}
@@ -397,8 +432,14 @@ def test_no_plan_is_409_and_bugs_are_json_500(library, configs, monkeypatch):
         status, content, headers = planning.answer("plan", None, body, 5.0)
         return status, json.loads(content)
 
-    failed = Plan(False, "no route from ('start',) to ('goal',) in the library", tuple(library.robot.joint_names),
-                  q, q, info={"score": float("inf")})
+    failed = Plan(
+        False,
+        "no route from ('start',) to ('goal',) in the library",
+        tuple(library.robot.joint_names),
+        q,
+        q,
+        info={"score": float("inf")},
+    )
     monkeypatch.setattr(library, "plan", lambda *a, **k: failed)
     status, data = answer()
     assert status == 409 and "no route" in data["detail"]["reason"]
@@ -406,6 +447,7 @@ def test_no_plan_is_409_and_bugs_are_json_500(library, configs, monkeypatch):
 
     def infeasible(*a, **k):
         raise pg.InfeasibleError("no motion satisfies the limits")
+
     monkeypatch.setattr(library, "plan", infeasible)
     status, data = answer()
     assert status == 409 and data["detail"]["reason"] == "no motion satisfies the limits"
@@ -413,25 +455,31 @@ def test_no_plan_is_409_and_bugs_are_json_500(library, configs, monkeypatch):
 
     def bug(*a, **k):
         raise ZeroDivisionError("oops")
+
     monkeypatch.setattr(library, "plan", bug)
     status, data = answer()
     assert status == 500 and "ZeroDivisionError" in data["detail"]["reason"]
     monkeypatch.undo()
-    status, data = answer()                                   # the real library: a plan, stored under its id
+    status, data = answer()  # the real library: a plan, stored under its id
     assert status == 200 and data["plan_id"].startswith("p0-") and len(planning.store) == 1
 
 
 def test_strict_json_helper():
-    assert _finite({"a": [1.0, float("nan"), np.float64("inf")], "b": np.arange(2), 3: (np.int64(4),)}) == \
-        {"a": [1.0, None, None], "b": [0, 1], "3": [4]}
+    assert _finite({"a": [1.0, float("nan"), np.float64("inf")], "b": np.arange(2), 3: (np.int64(4),)}) == {
+        "a": [1.0, None, None],
+        "b": [0, 1],
+        "3": [4],
+    }
 
 
 def test_planner_caches_stay_bounded(library, client, configs):
     """Distinct scenes per request do not make the planner's per-scene caches grow without end."""
     from planners.planner import MAX_SCENES
+
     for k in range(MAX_SCENES + 4):
-        scene = {"obstacles": [{"name": "ball", "type": "sphere", "size": [0.01],
-                                "position": [2.0 + 0.01 * k, 2.0, 2.0]}]}
+        scene = {
+            "obstacles": [{"name": "ball", "type": "sphere", "size": [0.01], "position": [2.0 + 0.01 * k, 2.0, 2.0]}]
+        }
         r = client.post("/plan", json={"start": configs[0].tolist(), "goal": configs[1].tolist(), "scene": scene})
         _ok_plan(r)
     assert len(library.planner._valid) <= MAX_SCENES

@@ -1,5 +1,6 @@
 """The swept-volume scene index (pathgraph/sweep.py): soundness against the dense check, identical plans
 with the index on and off, storage, bad input."""
+
 from __future__ import annotations
 
 import shutil
@@ -15,8 +16,16 @@ from pathgraph.errors import InputError
 from pathgraph.library import LibraryData, library_info
 from pathgraph.scene import Obstacle, Scene
 from pathgraph.storage import LibraryFile
-from pathgraph.sweep import (BLOCKED, FREE, UNCERTAIN, SweepParams, build_index, index_library, row_from_blobs,
-                             sweep_rows)
+from pathgraph.sweep import (
+    BLOCKED,
+    FREE,
+    UNCERTAIN,
+    SweepParams,
+    build_index,
+    index_library,
+    row_from_blobs,
+    sweep_rows,
+)
 from planners.planner import Planner
 
 RES = 0.02
@@ -26,11 +35,21 @@ def random_scene(rng, n: int) -> Scene:
     obs = []
     for k in range(n):
         kind = ["box", "sphere", "cylinder"][rng.integers(3)]
-        dims = {"box": tuple(rng.uniform(0.03, 0.5, 3)), "sphere": (rng.uniform(0.02, 0.25),),
-                "cylinder": (rng.uniform(0.03, 0.6), rng.uniform(0.01, 0.2))}[kind]
+        dims = {
+            "box": tuple(rng.uniform(0.03, 0.5, 3)),
+            "sphere": (rng.uniform(0.02, 0.25),),
+            "cylinder": (rng.uniform(0.03, 0.6), rng.uniform(0.01, 0.2)),
+        }[kind]
         quat = rng.normal(size=4)
-        obs.append(Obstacle(f"o{k}", kind, dims, tuple(rng.uniform([-0.9, -0.9, -0.3], [0.9, 0.9, 1.2])),
-                            tuple(quat / np.linalg.norm(quat))))
+        obs.append(
+            Obstacle(
+                f"o{k}",
+                kind,
+                dims,
+                tuple(rng.uniform([-0.9, -0.9, -0.3], [0.9, 0.9, 1.2])),
+                tuple(quat / np.linalg.norm(quat)),
+            )
+        )
     return Scene(obs)
 
 
@@ -39,14 +58,20 @@ def random_paths(robot, rng, n: int) -> list:
     paths = []
     for k in range(n):
         q0, q1 = rng.uniform(lo, hi), rng.uniform(lo, hi)
-        q1 = q0 + rng.uniform(0.05, 0.6) * (q1 - q0)                 # library-like lengths
+        q1 = q0 + rng.uniform(0.05, 0.6) * (q1 - q0)  # library-like lengths
         d = q1 - q0
-        t0, t1 = d + 0.3 * np.linalg.norm(d) * rng.normal(size=robot.dof), d + 0.3 * np.linalg.norm(d) * rng.normal(size=robot.dof)
+        t0, t1 = (
+            d + 0.3 * np.linalg.norm(d) * rng.normal(size=robot.dof),
+            d + 0.3 * np.linalg.norm(d) * rng.normal(size=robot.dof),
+        )
         h = pg.HermitePath(q0, q1, t0, t1)
-        if k % 5 == 4:                                               # chains of two pieces (cubic breaks)
+        if k % 5 == 4:  # chains of two pieces (cubic breaks)
             q2 = q1 + 0.5 * (rng.uniform(lo, hi) - q1) * rng.uniform(0.05, 0.5)
-            h = pg.PiecewisePath.chain([h, pg.HermitePath(q1, q2, t1, (q2 - q1) + 0.2 * rng.normal(size=robot.dof))]) \
-                if np.linalg.norm(q2 - q1) > 1e-3 else h
+            h = (
+                pg.PiecewisePath.chain([h, pg.HermitePath(q1, q2, t1, (q2 - q1) + 0.2 * rng.normal(size=robot.dof))])
+                if np.linalg.norm(q2 - q1) > 1e-3
+                else h
+            )
         paths.append(h)
     paths.append(pg.SplinePath(rng.uniform(0.3 * lo, 0.3 * hi, size=(4, robot.dof))))
     return paths
@@ -82,6 +107,7 @@ def test_an_obstacle_on_the_path_is_never_free(panda):
     paths = random_paths(panda, rng, 30)[:30]
     index = build_index(panda, paths, RES)
     import pinocchio as pin
+
     data = panda.model.createData()
     for k, p in enumerate(paths):
         q = p(float(rng.uniform(0.1, 0.9)))
@@ -102,8 +128,12 @@ def built(panda, tmp_path_factory):
 
 
 def _scene(panda) -> Scene:
-    return Scene([Obstacle("box", "box", (0.25, 0.25, 0.25), (0.45, 0.15, 0.45)),
-                  Obstacle("post", "cylinder", (0.8, 0.05), (0.3, -0.35, 0.4))])
+    return Scene(
+        [
+            Obstacle("box", "box", (0.25, 0.25, 0.25), (0.45, 0.15, 0.45)),
+            Obstacle("post", "cylinder", (0.8, 0.05), (0.3, -0.35, 0.4)),
+        ]
+    )
 
 
 def _queries(lib, checker, n: int = 6) -> list:
@@ -156,8 +186,9 @@ def test_plans_are_identical_with_the_index_on_and_off(built, panda):
     keep = [k for k, (a, b) in enumerate(queries) if _answer(off_b.plan(a, b, scene, **opts)) == ref[k]]
     assert len(keep) >= 3 and any(ref[k][0] for k in keep)
 
-    def same(lib) -> bool:              # up to three runs: the bridges' RRTConnect may differ run to run
+    def same(lib) -> bool:  # up to three runs: the bridges' RRTConnect may differ run to run
         return all(any(_answer(lib.plan(*queries[k], scene, **opts)) == ref[k] for _ in range(3)) for k in keep)
+
     on = pg.Library.open(built)
     assert on.sweep is not None and on.planner.sweep_index is not None and off_a.planner.sweep_index is None
     assert same(on)
@@ -168,7 +199,7 @@ def test_plans_are_identical_with_the_index_on_and_off(built, panda):
     quick = on2.prepare(scene, exact=False)
     assert quick.free + quick.blocked + quick.uncertain == len(on2.primitives)
     assert quick.free > 0 and quick.blocked > 0 and int(quick) == quick.blocked and not quick.exact
-    assert not on2.planner.validity(scene)                   # the index alone: nothing checked yet
+    assert not on2.planner.validity(scene)  # the index alone: nothing checked yet
     assert same(on2)
     # an exact prepare: the same count and the same validity of every primitive as without the index
     exact_on, exact_off = on2.prepare(scene), off_b.prepare(scene)
@@ -189,7 +220,7 @@ def test_storage_round_trip_resume_and_digest(built, panda, tmp_path):
         lib.close()
         o, i, f = row_from_blobs(*stored)
         assert o.tolist() == outer.tolist() and i.tolist() == inner.tolist() and f == flags
-        assert len(stored[0]) < 4 * max(outer.size, 1)                   # stored compressed
+        assert len(stored[0]) < 4 * max(outer.size, 1)  # stored compressed
     info = library_info(built)
     assert info["sweep"]["complete"] and info["sweep"]["primitives"] == len(data.primitives)
     assert 0 < info["sweep"]["bytes_per_primitive"]
@@ -200,7 +231,11 @@ def test_storage_round_trip_resume_and_digest(built, panda, tmp_path):
     conn = sqlite3.connect(copy)
     with conn:
         conn.execute("DELETE FROM sweep WHERE primitive >= 150")
-        meta = conn.execute("SELECT value FROM meta WHERE key = 'sweep'").fetchone()[0].replace('"complete": true', '"complete": false')
+        meta = (
+            conn.execute("SELECT value FROM meta WHERE key = 'sweep'")
+            .fetchone()[0]
+            .replace('"complete": true', '"complete": false')
+        )
         conn.execute("UPDATE meta SET value = ? WHERE key = 'sweep'", (meta,))
     conn.close()
     assert LibraryData.open(copy).sweep is None
@@ -235,8 +270,10 @@ def test_learned_primitives_are_uncertain(built, panda):
 
 
 def test_workcell_build_gets_an_index(panda, tmp_path):
-    scenes = (Scene([Obstacle("a", "box", (0.2, 0.2, 0.2), (0.5, 0.0, 0.3))]),
-              Scene([Obstacle("b", "box", (0.2, 0.2, 0.2), (0.5, 0.2, 0.3))]))
+    scenes = (
+        Scene([Obstacle("a", "box", (0.2, 0.2, 0.2), (0.5, 0.0, 0.3))]),
+        Scene([Obstacle("b", "box", (0.2, 0.2, 0.2), (0.5, 0.2, 0.3))]),
+    )
     out = str(tmp_path / "wc.db")
     build_library(panda, out, BuildOptions(primitives=60, seed=1, n_grid=20, scenes=scenes), robot_name="panda")
     data = LibraryData.open(out)

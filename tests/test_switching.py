@@ -1,12 +1,20 @@
 """Path switching (§3): switch points and their kind, the special cases of §3.1, switching intervals."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 import pathgraph as pg
-from pathgraph.switching import (Switch, find_switches, switches_linear_linear, switches_linear_quadratic,
-                                 switches_reversal, switching_interval, switching_slices)
+from pathgraph.switching import (
+    Switch,
+    find_switches,
+    switches_linear_linear,
+    switches_linear_quadratic,
+    switches_reversal,
+    switching_interval,
+    switching_slices,
+)
 
 
 def _points(switches):
@@ -17,7 +25,7 @@ def _points(switches):
 @pytest.mark.parametrize("method", ["closed", "general"])
 def test_parallel_linear_paths_switch_at_speed_with_length_ratio(method):
     a = pg.LinearPath([0.0, 0.0, 0.0], [1.0, 2.0, -1.0])
-    b = pg.LinearPath([0.5, 1.0, -0.5], [2.0, 4.0, -2.0])     # same line, same direction, 3x longer
+    b = pg.LinearPath([0.5, 1.0, -0.5], [2.0, 4.0, -2.0])  # same line, same direction, 3x longer
     (w,) = find_switches(a, b, method=method)
     assert w.at_speed and w.overlap
     assert w.ratio == pytest.approx(np.linalg.norm(a.direction) / np.linalg.norm(b.direction), rel=1e-9)
@@ -46,11 +54,11 @@ def test_paths_that_never_meet_give_none():
     assert find_switches(a, b) == []
 
 
-@pytest.mark.parametrize("path", [pg.LinearPath([0, 0], [1, 2]),
-                                  pg.SplinePath([[0, 0, 0], [0.5, 1, 0.2], [1.2, 0.4, 0.9], [2, 0, 0]])])
+@pytest.mark.parametrize(
+    "path", [pg.LinearPath([0, 0], [1, 2]), pg.SplinePath([[0, 0, 0], [0.5, 1, 0.2], [1.2, 0.4, 0.9], [2, 0, 0]])]
+)
 def test_reversal_switches_only_at_rest_everywhere(path):
-    back = pg.SplinePath(path.waypoints[::-1]) if isinstance(path, pg.SplinePath) else \
-        pg.LinearPath(path.q1, path.q0)
+    back = pg.SplinePath(path.waypoints[::-1]) if isinstance(path, pg.SplinePath) else pg.LinearPath(path.q1, path.q0)
     (closed,) = switches_reversal(path, back, tol=1e-9)
     assert closed.overlap and not closed.at_speed and closed.s_a_range == (0.0, 1.0)
     general = find_switches(path, back, tol=1e-6, method="general")
@@ -65,17 +73,17 @@ def _linear_quadratic(a2, b1, c0):
 
 @pytest.mark.parametrize("method", ["closed", "general"])
 def test_linear_quadratic_switch_points_are_the_roots(method):
-    a, b = _linear_quadratic(1.0, -1.0, 0.21)                 # roots 0.3 and 0.7
+    a, b = _linear_quadratic(1.0, -1.0, 0.21)  # roots 0.3 and 0.7
     sw = find_switches(a, b, tol=1e-9, method=method)
     assert _points(sw) == [(0.3, 0.3), (0.7, 0.7)]
-    assert all(not w.at_speed for w in sw)                    # q_B' has 2 a y + b != 0 in its last joint
+    assert all(not w.at_speed for w in sw)  # q_B' has 2 a y + b != 0 in its last joint
     swapped = find_switches(b, a, tol=1e-9, method=method)
     assert _points(swapped) == [(0.3, 0.3), (0.7, 0.7)]
 
 
 @pytest.mark.parametrize("method", ["closed", "general"])
 def test_linear_quadratic_double_root_is_a_tangent_switch_at_speed(method):
-    a, b = _linear_quadratic(1.0, -1.0, 0.25)                 # double root at 0.5, tangent there
+    a, b = _linear_quadratic(1.0, -1.0, 0.25)  # double root at 0.5, tangent there
     (w,) = find_switches(a, b, tol=1e-9, method=method)
     assert (w.s_a, w.s_b) == pytest.approx((0.5, 0.5), abs=1e-4)
     assert w.at_speed and w.ratio == pytest.approx(1.0, rel=1e-6)
@@ -86,7 +94,7 @@ def test_general_method_agrees_with_closed_forms_on_random_pairs():
     for _ in range(30):
         p, d1, d2 = rng.normal(size=(3, 4))
         x, y = rng.uniform(0.05, 0.95, size=2)
-        a = pg.LinearPath(p - x * d1, p + (1 - x) * d1)       # both pass through p
+        a = pg.LinearPath(p - x * d1, p + (1 - x) * d1)  # both pass through p
         b = pg.LinearPath(p - y * d2, p + (1 - y) * d2)
         closed, general = find_switches(a, b, method="closed"), find_switches(a, b, method="general")
         assert len(closed) == len(general) == 1
@@ -96,8 +104,11 @@ def test_general_method_agrees_with_closed_forms_on_random_pairs():
         a2, r1 = rng.uniform(0.5, 2.0), rng.uniform(0.1, 0.45)
         r2 = rng.uniform(0.55, 0.9)
         a, b = _linear_quadratic(a2, -a2 * (r1 + r2), a2 * r1 * r2)
-        assert _points(find_switches(a, b, tol=1e-9, method="general")) == \
-            _points(switches_linear_quadratic(a, b, tol=1e-9)) == [(round(r1, 6),) * 2, (round(r2, 6),) * 2]
+        assert (
+            _points(find_switches(a, b, tol=1e-9, method="general"))
+            == _points(switches_linear_quadratic(a, b, tol=1e-9))
+            == [(round(r1, 6),) * 2, (round(r2, 6),) * 2]
+        )
 
 
 def test_splines_crossing_at_a_known_point():
@@ -121,7 +132,7 @@ def test_tangent_primitives_through_a_shared_vertex_switch_at_speed():
 
 
 def test_overlap_is_one_interval_not_thousands_of_points():
-    a = pg.LinearPath([0, 0, 0, 0], [10.0, 0, 0, 0])          # 1000 samples along the overlap
+    a = pg.LinearPath([0, 0, 0, 0], [10.0, 0, 0, 0])  # 1000 samples along the overlap
     b = pg.LinearPath([2.0, 0, 0, 0], [8.0, 0, 0, 0])
     sw = find_switches(a, b, method="general")
     assert len(sw) == 1 and sw[0].overlap
@@ -131,6 +142,7 @@ def test_overlap_is_one_interval_not_thousands_of_points():
 # ----------------------------------------------------------------------------- the paper's example
 def test_paper_switch_point_and_ratio():
     from pathgraph.paper import PATH_A_COEFFS, PATH_B_ENDS, SWITCH_TOL
+
     a, b = pg.PolynomialPath(PATH_A_COEFFS), pg.LinearPath(*PATH_B_ENDS)
     for method in ("closed", "general"):
         (w,) = find_switches(a, b, tol=SWITCH_TOL, method=method)
@@ -141,12 +153,13 @@ def test_paper_switch_point_and_ratio():
 @pytest.fixture(scope="module")
 def paper():
     from pathgraph.paper import run
+
     return run()
 
 
 def test_paper_intervals(paper):
     sl, sw = paper.slices, paper.switch
-    assert sl.I_A == pytest.approx((0.0, 5.75), abs=0.06)        # the torque limits were chosen for this
+    assert sl.I_A == pytest.approx((0.0, 5.75), abs=0.06)  # the torque limits were chosen for this
     # the consistent map divides by the ratio (the paper multiplies)
     assert sl.I_B_in_A == pytest.approx((sl.I_B[0] / sw.ratio, sl.I_B[1] / sw.ratio), rel=1e-12)
     lo, hi = sl.I_star
@@ -158,8 +171,8 @@ def test_paper_intervals(paper):
 def test_paper_switched_closed_loop(paper):
     robot, sw, a, b = paper.robot, paper.switch, paper.on_a, paper.on_b
     lo, hi = paper.slices.I_star
-    assert a.outcome == "reached_end" and lo <= a.sd[-1] <= hi          # arrived in I*
-    assert b.outcome == "reached_end" and 4.0 - 0.03 <= b.final[1] <= 6.0   # reached X_T^B
+    assert a.outcome == "reached_end" and lo <= a.sd[-1] <= hi  # arrived in I*
+    assert b.outcome == "reached_end" and 4.0 - 0.03 <= b.final[1] <= 6.0  # reached X_T^B
     assert a.inadmissible == 0 and b.inadmissible == 0
     for res in (a, b):
         assert res.torque_ratio(robot.torque_limit, feedforward=True) <= 1 + 1e-9
@@ -169,14 +182,15 @@ def test_paper_switched_closed_loop(paper):
     va = paper.path_a(a.s[-1], 1) * a.sd[-1]
     vb = paper.path_b(b.s[0], 1) * b.sd[0]
     assert np.linalg.norm(va - vb) <= 0.02 * np.linalg.norm(va)
-    assert b.sd[0] == pytest.approx(sw.ratio * a.sd[-1], rel=0.01)     # eqs. 12-13
+    assert b.sd[0] == pytest.approx(sw.ratio * a.sd[-1], rel=0.01)  # eqs. 12-13
     act = paper.actuation
-    assert act.feasible and act.D_b <= act.u_b <= act.A_b               # eq. 24
+    assert act.feasible and act.D_b <= act.u_b <= act.A_b  # eq. 24
 
 
 def test_starts_just_outside_fail(paper):
     from pathgraph.control import ActuationLaw, MaxBraking
     from pathgraph.simulation import simulate
+
     sw, star = paper.switch, paper.ras_a_star
     lo, hi = paper.slices.I_star
     # on A: above R_A(I*) at s = 0, the feedback cannot bring the robot into I* at the switch
@@ -217,10 +231,11 @@ def test_switching_interval_rejects_foreign_sets_and_off_path_switches(paper):
 def test_actuation_law_is_lipschitz_inside_the_set(paper):
     """λ(s, ṡ²) of the feedback changes at most proportionally to the change of state (Lipschitz)."""
     from pathgraph.control import ActuationLaw
+
     ras = paper.ras_b
     law = ActuationLaw(ras)
     rng = np.random.default_rng(3)
-    s = rng.uniform(0.05, 0.8, 400)                  # where W(R_B, s) is wide
+    s = rng.uniform(0.05, 0.8, 400)  # where W(R_B, s) is wide
     lo = np.interp(s, ras.s, ras.x_lower)
     hi = np.interp(s, ras.s, ras.x_upper)
     x = lo + rng.uniform(0, 1, s.size) * (hi - lo)
@@ -229,9 +244,9 @@ def test_actuation_law_is_lipschitz_inside_the_set(paper):
     d_s = np.array([law.lam(a + h, np.sqrt(b)) for a, b in zip(s, x)]) - lam
     d_x = np.array([law.lam(a, np.sqrt(b + h)) for a, b in zip(s, x)]) - lam
     width = np.min(hi - lo)
-    bound = 1.0 / ((1 - 2 * law.band) * width)      # |∂λ/∂x| <= 1 / ((1 - 2 band) width)
+    bound = 1.0 / ((1 - 2 * law.band) * width)  # |∂λ/∂x| <= 1 / ((1 - 2 band) width)
     assert np.max(np.abs(d_x)) / h <= bound * (1 + 1e-3)
-    assert np.max(np.abs(d_s)) / h < 50 * bound      # ∂λ/∂s: the slice bounds' slopes times the same factor
+    assert np.max(np.abs(d_s)) / h < 50 * bound  # ∂λ/∂s: the slice bounds' slopes times the same factor
     assert np.all((0 <= lam) & (lam <= 1))
 
 
@@ -249,7 +264,7 @@ def test_general_method_finds_random_crossings(s_star, y_star, seed):
     rng = np.random.default_rng(seed)
     d = rng.normal(size=3)
     b = pg.PolynomialPath(np.stack([p - y_star * d, d, 0.3 * rng.normal(size=3)], axis=1))
-    b = pg.PolynomialPath(b.coeffs - np.outer(b(y_star) - p, [1, 0, 0]))     # exactly through p at y*
+    b = pg.PolynomialPath(b.coeffs - np.outer(b(y_star) - p, [1, 0, 0]))  # exactly through p at y*
     sw = find_switches(a, b, tol=1e-8, method="general")
     assert any(abs(w.s_a - s_star) < 1e-6 and abs(w.s_b - y_star) < 1e-6 for w in sw)
 
@@ -262,7 +277,7 @@ def test_general_method_finds_random_tangent_touchings_at_speed(s_star, y_star, 
     p, v = a(s_star), a(s_star, 1)
     n = np.cross(v, np.random.default_rng(seed).normal(size=3))
     n /= np.linalg.norm(n)
-    c0 = p - y_star * v + k * y_star ** 2 * n
+    c0 = p - y_star * v + k * y_star**2 * n
     b = pg.PolynomialPath(np.stack([c0, v - 2 * k * y_star * n, k * n], axis=1))
     assert np.linalg.norm(b(y_star) - p) < 1e-12
     sw = find_switches(a, b, tol=1e-6, method="general")

@@ -1,4 +1,5 @@
 """Reach-avoid sets, reachable sets and time-optimal durations against toppra (an independent LP solver)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -14,7 +15,7 @@ def _sqrt(x: np.ndarray, scale: float) -> np.ndarray:
     """ṡ from ṡ² as toppra reports it: its LP leaves round-off of ~1e-16 where the bound is 0 (ṡ² < 1e-12
     times the largest ṡ², ``scale``², counts as 0, else its square root, 1e-8, would dominate the test)."""
     x = np.asarray(x, dtype=float)
-    return np.sqrt(np.where(x < 1e-12 * scale ** 2, 0.0, x))
+    return np.sqrt(np.where(x < 1e-12 * scale**2, 0.0, x))
 
 
 def _close(ours_x: np.ndarray, ref_x: np.ndarray, scale: float) -> float:
@@ -51,7 +52,7 @@ def test_moving_target_and_start_match_toppra(robots, name):
     grid = np.linspace(0.0, 1.0, 301)
     inst = toppra_instance(robot, path, grid)
     plane = pg.phase_plane(robot, path, n_grid=300, constraints=("torque", "velocity"))
-    cap = float(np.sqrt(plane.x_adm_hi[-1]))          # fastest admissible speed at s = 1
+    cap = float(np.sqrt(plane.x_adm_hi[-1]))  # fastest admissible speed at s = 1
     lo, hi, end = 0.2 * cap, 0.6 * cap, 0.4 * cap
     K = inst.compute_controllable_sets(lo, hi)
     ras = plane.reach_avoid_set(target=(lo, hi))
@@ -68,8 +69,9 @@ def interpolation_difference(robot, path) -> float:
     """Largest relative difference of the interpolation scheme's sets and toppra's, N = 200."""
     grid = np.linspace(0.0, 1.0, 201)
     K = toppra_instance(robot, path, grid, discretization="interpolation").compute_controllable_sets(0.0, 0.0)
-    ras = pg.reach_avoid_set(robot, path, n_grid=200, constraints=("torque", "velocity"),
-                             discretization="interpolation")
+    ras = pg.reach_avoid_set(
+        robot, path, n_grid=200, constraints=("torque", "velocity"), discretization="interpolation"
+    )
     scale = float(np.sqrt(K[:, 1]).max())
     return max(_close(ras.x_upper, K[:, 1], scale), _close(ras.x_lower, K[:, 0], scale))
 

@@ -6,6 +6,7 @@ info), to keep the module within about a minute on two shared cores.
 
 The cell: scenes and requests 1-4 of box_panda. The unseen instances: problems 5-24 of the same family.
 """
+
 from __future__ import annotations
 
 import json
@@ -33,16 +34,16 @@ from pathgraph.storage import StorageError, unblob
 from pathgraph.tasks import Task, load_tasks, tasks_digest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DATA = MBM.parent                                          # the motionbenchmaker folder
+DATA = MBM.parent  # the motionbenchmaker folder
 FAMILY = MBM / "box_panda"
 URDF = str(DATA / "robots" / "panda" / "panda.urdf")
 SRDF = str(DATA / "robots" / "panda" / "panda.srdf")
-TRAIN = (1, 2, 3, 4)                                       # the instances and tasks the library is built on
-UNSEEN = range(5, 25)                                      # instances of the same family it has not seen
+TRAIN = (1, 2, 3, 4)  # the instances and tasks the library is built on
+UNSEEN = range(5, 25)  # instances of the same family it has not seen
 SIZE = {"primitives": 200, "seed": 0, "n_grid": 30, "resolution": 0.05}
 SIZE_ARGS = ["--primitives", "200", "--seed", "0", "--n-grid", "30", "--resolution", "0.05"]
-CHEAP = {**SIZE, "n_grid": 10, "n_starts": 4}                # where only the roadmap and the digest matter
-START = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]     # the start of every box_panda request
+CHEAP = {**SIZE, "n_grid": 10, "n_starts": 4}  # where only the roadmap and the digest matter
+START = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]  # the start of every box_panda request
 
 
 def scene_file(k: int) -> str:
@@ -63,8 +64,9 @@ def build_args(out, scenes=TRAIN, requests=TRAIN) -> list[str]:
 
 
 def _popen(args) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "pathgraph", *args], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "pathgraph", *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
 
 
 def _cli_many(arg_lists: dict, timeout: float = 300) -> dict:
@@ -123,7 +125,7 @@ def test_unseen_instance_is_answered_from_the_library(robot, cell, built):
     for k in UNSEEN:
         scene = Scene.from_file(scene_file(k))
         start, goal = read_request(request_file(k), robot.joint_names)
-        assert scene.digest() not in seen                                                # really unseen
+        assert scene.digest() not in seen  # really unseen
         plan = lib.plan(start, goal, scene, fallback=False, timeout=10.0)
         tried.append((k, plan.reason))
         if plan.ok:
@@ -132,11 +134,11 @@ def test_unseen_instance_is_answered_from_the_library(robot, cell, built):
         pytest.fail(f"no unseen box_panda problem is answered from the library: {tried}")
     assert plan.method in ("library", "direct") and plan.certificate.passed
     route = plan.info.get("smoothed_from") or [{"primitive": p.primitive} for p in plan.pieces]
-    assert any(isinstance(r["primitive"], (int, np.integer)) for r in route)            # library primitives used
-    assert all(np.max(np.abs(goal - t.goal)) > 0.1 for t in cell[1])                     # not a training goal
+    assert any(isinstance(r["primitive"], (int, np.integer)) for r in route)  # library primitives used
+    assert all(np.max(np.abs(goal - t.goal)) > 0.1 for t in cell[1])  # not a training goal
     np.testing.assert_allclose(plan.trajectory.q[0], start, atol=1e-9)
     np.testing.assert_allclose(plan.trajectory.q[-1], goal, atol=1e-6)
-    fcl = make_checker(robot, scene, "fcl")                                              # the other checker
+    fcl = make_checker(robot, scene, "fcl")  # the other checker
     assert fcl.valid_many(plan.trajectory.q).all()
 
 
@@ -144,12 +146,14 @@ def test_unseen_instance_is_answered_from_the_library(robot, cell, built):
 @pytest.mark.slow
 def test_same_digest_on_two_workers_and_on_dask(robot, cell, built, tmp_path):
     from distributed import LocalCluster
+
     _, summary = built
     two = build_library(robot, str(tmp_path / "two.db"), _options(cell), workers=2, robot_name=URDF)
     assert two.digest == summary.digest
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        remote = build_library(robot, str(tmp_path / "dask.db"), _options(cell),
-                               scheduler=cluster.scheduler_address, robot_name=URDF)
+        remote = build_library(
+            robot, str(tmp_path / "dask.db"), _options(cell), scheduler=cluster.scheduler_address, robot_name=URDF
+        )
     assert remote.digest == summary.digest
 
 
@@ -164,7 +168,7 @@ def test_other_tasks_or_other_scenes_give_another_library(robot, cell, tmp_path)
         digests[name] = build_library(robot, str(tmp_path / f"{name}.db"), options, robot_name=URDF).digest
     assert len(set(digests.values())) == len(digests), digests
     V = _vertices(tmp_path / "same.db")
-    assert not np.array_equal(_vertices(tmp_path / "fewer.db"), V)          # the content differs, not only params
+    assert not np.array_equal(_vertices(tmp_path / "fewer.db"), V)  # the content differs, not only params
     assert library_info(str(tmp_path / "moved.db"))["workcell"]["scene_digests"] == [s.digest() for s in other]
 
 
@@ -172,13 +176,14 @@ def test_other_tasks_or_other_scenes_give_another_library(robot, cell, tmp_path)
 @pytest.mark.subprocess
 @pytest.mark.slow
 def test_cli_build_killed_by_sigkill_resumes_to_the_same_digest(built, tmp_path):
-    _, summary = built                                         # the uninterrupted build (same name, same options)
+    _, summary = built  # the uninterrupted build (same name, same options)
     target = tmp_path / "killed.db"
     args = build_args(target)
     interrupted = 0
-    for delay in (0.3, 1.0, 1.8):                              # seconds after the file appears
-        proc = subprocess.Popen([sys.executable, "-m", "pathgraph", *args], cwd=ROOT,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for delay in (0.3, 1.0, 1.8):  # seconds after the file appears
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "pathgraph", *args], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
         t0 = time.time()
         while not target.exists() and proc.poll() is None and time.time() - t0 < 120:
             time.sleep(0.01)
@@ -187,7 +192,7 @@ def test_cli_build_killed_by_sigkill_resumes_to_the_same_digest(built, tmp_path)
         proc.wait()
         assert target.exists()
         interrupted += not library_info(str(target))["complete"]
-    assert interrupted >= 2                                    # the kills really landed mid-build
+    assert interrupted >= 2  # the kills really landed mid-build
     done = _cli(*args)
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("resumed") and f"digest {summary.digest}" in done.stdout
@@ -201,16 +206,16 @@ def test_resuming_with_other_scenes_or_tasks_is_refused_and_the_file_is_untouche
     out, _ = built
     copy = tmp_path / "copy.db"
     copy.write_bytes(out.read_bytes())
-    os.utime(copy, ns=(1_700_000_000_000_000_000,) * 2)        # a distinct, known mtime
+    os.utime(copy, ns=(1_700_000_000_000_000_000,) * 2)  # a distinct, known mtime
     before = copy.read_bytes(), copy.stat().st_mtime_ns, sorted(os.listdir(tmp_path))
     scenes, tasks = cell
     with pytest.raises(StorageError, match=r"other parameters \(scenes differ\)"):
-        build_library(robot, str(copy), _options(cell, scenes=scenes[:3] + [Scene.from_file(scene_file(5))]),
-                      robot_name=URDF)
+        build_library(
+            robot, str(copy), _options(cell, scenes=scenes[:3] + [Scene.from_file(scene_file(5))]), robot_name=URDF
+        )
     with pytest.raises(StorageError, match=r"other parameters \(tasks differ\)"):
-        build_library(robot, str(copy), _options(cell, tasks=tasks[::-1]), robot_name=URDF)   # order matters
-    res = _cli_many({"scenes": build_args(copy, scenes=(1, 2, 3, 5)),
-                     "tasks": build_args(copy, requests=(1, 2, 3))})
+        build_library(robot, str(copy), _options(cell, tasks=tasks[::-1]), robot_name=URDF)  # order matters
+    res = _cli_many({"scenes": build_args(copy, scenes=(1, 2, 3, 5)), "tasks": build_args(copy, requests=(1, 2, 3))})
     for key, r in res.items():
         assert r.returncode == 2, (key, r.stderr)
         assert re.fullmatch(rf"pathgraph: .*other parameters \({key} differ\).*\n", r.stderr), r.stderr
@@ -240,38 +245,69 @@ def _request(drop=(), rename=None) -> dict:
     js["position"] = [js["position"][i] for i in keep]
     jcs = data["goal_constraints"][0]["joint_constraints"]
     data["goal_constraints"][0]["joint_constraints"] = [
-        {**c, "joint_name": (rename or {}).get(c["joint_name"], c["joint_name"])} for c in jcs
-        if c["joint_name"] not in drop]
+        {**c, "joint_name": (rename or {}).get(c["joint_name"], c["joint_name"])}
+        for c in jcs
+        if c["joint_name"] not in drop
+    ]
     return data
 
 
-UR5_NAMES = dict(zip([f"panda_joint{i}" for i in range(1, 7)],
-                     ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
-                      "wrist_3_joint"]))
+UR5_NAMES = dict(
+    zip(
+        [f"panda_joint{i}" for i in range(1, 7)],
+        ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"],
+    )
+)
 
 # (id, the file's name, its text: None (no file) or a function of (robot, scenes) - of (robot, a configuration
 # colliding in every training instance) for the "collides" cases -, the flag it goes with, message fragment)
 BAD_FILES = [
     ("missing-scene", "none.yaml", None, "--scene", "scene file not found"),
     ("missing-tasks", "none.json", None, "--tasks", "tasks file not found"),
-    ("malformed-scene-yaml", "bad-scene.yaml", lambda R, S: "world: {collision_objects: [\n", "--scene",
-     "malformed YAML"),
-    ("malformed-tasks-yaml", "bad-tasks.yaml", lambda R, S: "- start: [0, 1\n  goal: {\n", "--tasks",
-     "malformed YAML"),
+    (
+        "malformed-scene-yaml",
+        "bad-scene.yaml",
+        lambda R, S: "world: {collision_objects: [\n",
+        "--scene",
+        "malformed YAML",
+    ),
+    ("malformed-tasks-yaml", "bad-tasks.yaml", lambda R, S: "- start: [0, 1\n  goal: {\n", "--tasks", "malformed YAML"),
     ("malformed-tasks-json", "bad-tasks.json", lambda R, S: '[{"start": [0, 1,], ', "--tasks", "not valid JSON"),
-    ("ur5-request", "ur5-request.yaml",                  # six joints with UR5 names (and the two fingers)
-     lambda R, S: yaml.safe_dump(_request(drop=("panda_joint7",), rename=UR5_NAMES)), "--tasks",
-     "lacks joint(s) ['panda_joint1'"),
-    ("request-without-joint7", "no-joint7.yaml", lambda R, S: yaml.safe_dump(_request(drop=("panda_joint7",))),
-     "--tasks", "lacks joint(s) ['panda_joint7']"),
-    ("goal-collides-everywhere", "collides.json",
-     lambda R, q: json.dumps([{"start": START, "goal": q}]), "--tasks",
-     "goal configuration collides in every one of the 4 scenes"),
-    ("start-collides-everywhere", "collides-start.json",
-     lambda R, q: json.dumps([{"start": q, "goal": START}]), "--tasks",
-     "start configuration collides in every one of the 4 scenes"),
-    ("wrong-joint-count", "six.json", lambda R, S: json.dumps([{"start": START[:6], "goal": START}]), "--tasks",
-     "has 6 joint positions"),
+    (
+        "ur5-request",
+        "ur5-request.yaml",  # six joints with UR5 names (and the two fingers)
+        lambda R, S: yaml.safe_dump(_request(drop=("panda_joint7",), rename=UR5_NAMES)),
+        "--tasks",
+        "lacks joint(s) ['panda_joint1'",
+    ),
+    (
+        "request-without-joint7",
+        "no-joint7.yaml",
+        lambda R, S: yaml.safe_dump(_request(drop=("panda_joint7",))),
+        "--tasks",
+        "lacks joint(s) ['panda_joint7']",
+    ),
+    (
+        "goal-collides-everywhere",
+        "collides.json",
+        lambda R, q: json.dumps([{"start": START, "goal": q}]),
+        "--tasks",
+        "goal configuration collides in every one of the 4 scenes",
+    ),
+    (
+        "start-collides-everywhere",
+        "collides-start.json",
+        lambda R, q: json.dumps([{"start": q, "goal": START}]),
+        "--tasks",
+        "start configuration collides in every one of the 4 scenes",
+    ),
+    (
+        "wrong-joint-count",
+        "six.json",
+        lambda R, S: json.dumps([{"start": START[:6], "goal": START}]),
+        "--tasks",
+        "has 6 joint positions",
+    ),
     ("empty-task-list", "empty.json", lambda R, S: "[]", "--tasks", "non-empty list"),
 ]
 
@@ -298,10 +334,11 @@ def _bad_file_args(case, robot, cell, colliding, folder) -> tuple[list[str], obj
 def _main(args, capfd) -> tuple[int, str, str]:
     """``pathgraph ARGS`` in this process (pathgraph.cli.main, what the console script runs)."""
     from pathgraph.cli import main
+
     capfd.readouterr()
     try:
         code = main(args)
-    except SystemExit as exc:                      # argparse
+    except SystemExit as exc:  # argparse
         code = exc.code
     out, err = capfd.readouterr()
     return code, out, err
@@ -311,15 +348,16 @@ def _assert_refused(case, code, stderr, out):
     case_id, name, _, _, fragment = case
     assert code == 2, stderr
     assert stderr.startswith("pathgraph: ") and stderr.count("\n") == 1, stderr
-    assert fragment in stderr and name in stderr, stderr             # what is wrong, and with which file
+    assert fragment in stderr and name in stderr, stderr  # what is wrong, and with which file
     assert "Traceback" not in stderr and "internal error" not in stderr
     assert not out.exists()
-    assert not [p for p in os.listdir(out.parent) if p.startswith(out.name)]     # no temporary file either
+    assert not [p for p in os.listdir(out.parent) if p.startswith(out.name)]  # no temporary file either
 
 
 @pytest.mark.parametrize("case", BAD_FILES, ids=[c[0] for c in BAD_FILES])
-def test_cli_bad_scene_or_tasks_file_is_one_line_exit_2_and_leaves_no_file(case, robot, cell, colliding, tmp_path,
-                                                                            capfd):
+def test_cli_bad_scene_or_tasks_file_is_one_line_exit_2_and_leaves_no_file(
+    case, robot, cell, colliding, tmp_path, capfd
+):
     args, out = _bad_file_args(case, robot, cell, colliding, tmp_path)
     code, stdout, stderr = _main(args, capfd)
     _assert_refused(case, code, stderr, out)
@@ -340,10 +378,14 @@ def test_cli_bad_tasks_files_in_real_processes(robot, cell, colliding, tmp_path)
 
 def test_python_bad_scenes_or_tasks_options(robot, cell, tmp_path):
     scenes, tasks = cell
-    for kw, fragment in (({"scenes": "x"}, "scenes must be a list"), ({"tasks": [1, 2]}, "tasks must hold Task"),
-                         ({"scenes": scenes[0]}, "scenes must be a list"),
-                         ({"tasks": tasks[0]}, "tasks must be a list"),
-                         ({"scenes": [scenes[0], "x"]}, "scenes must hold Scene"), ({"tasks": None}, "tasks")):
+    for kw, fragment in (
+        ({"scenes": "x"}, "scenes must be a list"),
+        ({"tasks": [1, 2]}, "tasks must hold Task"),
+        ({"scenes": scenes[0]}, "scenes must be a list"),
+        ({"tasks": tasks[0]}, "tasks must be a list"),
+        ({"scenes": [scenes[0], "x"]}, "scenes must hold Scene"),
+        ({"tasks": None}, "tasks"),
+    ):
         with pytest.raises(InputError, match=fragment):
             BuildOptions(primitives=10, **kw)
     out = tmp_path / "never.db"
@@ -359,7 +401,7 @@ def test_python_bad_scenes_or_tasks_options(robot, cell, tmp_path):
 def test_load_tasks_reads_a_motionbenchmaker_request(robot):
     (task,) = load_tasks(request_file(1), robot)
     start, goal = read_request(request_file(1), robot.joint_names)
-    assert task.start.shape == task.goal.shape == (7,)              # the request's two finger joints ignored
+    assert task.start.shape == task.goal.shape == (7,)  # the request's two finger joints ignored
     assert len(yaml.safe_load(open(request_file(1)))["start_state"]["joint_state"]["name"]) == 9
     np.testing.assert_array_equal(task.start, start)
     np.testing.assert_array_equal(task.goal, goal)
@@ -369,12 +411,17 @@ def test_load_tasks_reads_a_motionbenchmaker_request(robot):
 
 def test_load_tasks_reads_own_lists_with_joints_mappings_and_poses(robot, tmp_path):
     from pathgraph.ik import Pose, frame_pose
+
     goal = read_request(request_file(1), robot.joint_names)[1]
     pose = frame_pose(robot, goal)
-    mapping = {**{n: float(v) for n, v in reversed(list(zip(robot.joint_names, START)))},
-               "panda_finger_joint1": 0.04}                         # any order; extra joints ignored
-    own = [{"start": START, "goal": goal.tolist()},
-           {"start": mapping, "goal": {"position": pose.position.tolist(), "quaternion": pose.quaternion.tolist()}}]
+    mapping = {
+        **{n: float(v) for n, v in reversed(list(zip(robot.joint_names, START)))},
+        "panda_finger_joint1": 0.04,
+    }  # any order; extra joints ignored
+    own = [
+        {"start": START, "goal": goal.tolist()},
+        {"start": mapping, "goal": {"position": pose.position.tolist(), "quaternion": pose.quaternion.tolist()}},
+    ]
     f = tmp_path / "tasks.json"
     f.write_text(json.dumps(own))
     a, b = load_tasks(f, robot)
@@ -382,17 +429,18 @@ def test_load_tasks_reads_own_lists_with_joints_mappings_and_poses(robot, tmp_pa
     np.testing.assert_array_equal(a.goal, goal)
     np.testing.assert_array_equal(b.start, START)
     assert isinstance(b.goal, Pose) and np.allclose(b.goal.position, pose.position)
-    g = tmp_path / "tasks.yaml"                                     # the same in YAML, under "tasks"
+    g = tmp_path / "tasks.yaml"  # the same in YAML, under "tasks"
     g.write_text(yaml.safe_dump({"tasks": own}))
     assert tasks_digest(load_tasks(g, robot)) == tasks_digest([a, b])
     assert tasks_digest([a]) != tasks_digest([a, b]) != tasks_digest([b, a])
     # the pose is solved by IK at build time: the task's goal vertex puts the hand at the pose
     out = tmp_path / "pose.db"
     scene = Scene.from_file(scene_file(1))
-    build_library(robot, str(out), BuildOptions(primitives=20, seed=0, n_grid=20, resolution=0.05,
-                                                scenes=[scene], tasks=[b]))
+    build_library(
+        robot, str(out), BuildOptions(primitives=20, seed=0, n_grid=20, resolution=0.05, scenes=[scene], tasks=[b])
+    )
     V = _vertices(out)
-    ik_goal = V[1]                                                  # vertices: the tasks' ends first
+    ik_goal = V[1]  # vertices: the tasks' ends first
     np.testing.assert_array_equal(V[0], START)
     assert np.linalg.norm(frame_pose(robot, ik_goal).position - pose.position) < 1e-3
     assert make_checker(robot, scene).is_valid(ik_goal)
