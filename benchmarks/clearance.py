@@ -172,7 +172,8 @@ def main(argv=None) -> int:
                     f"{t_s * 1e3:7.2f} ms {r['q_s']:6d} q | ratio t {t_c / t_s:5.2f} q {r['q_c'] / r['q_s']:5.2f}"
                     f" | clear >= {r['clear'] * 1e3:7.3f} mm | cert {r['cert']} samp {r['samp']} "
                     f"| verify cont {t_vc * 1e3:6.1f} ms ({r['vq_c']} q) sampled {t_vs * 1e3:6.1f} ms "
-                    f"({r['vq_s']} q) passed {r['v_ok']} | fcl dense {r['dense']} {'COLLIDES' if fcl_bad else 'free'} | {r['guarantee']}",
+                    f"({r['vq_s']} q) passed {r['v_ok']} | fcl dense {r['dense']} "
+                    f"{'COLLIDES' if fcl_bad else 'free'} | {r['guarantee']}",
                     flush=True,
                 )
     finally:

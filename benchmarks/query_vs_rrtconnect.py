@@ -213,17 +213,21 @@ def main() -> None:
     for fam, R in rows.items():
         n = len(R["pipe_ok"])
         print(
-            f"| {fam} | pipeline (RRTConnect+simplify+toppra) | {sum(R['pipe_ok'])}/{n} | {ms(pct(R['pipe_lat'], 50))} | "
-            f"{ms(pct(R['pipe_lat'], 95))} | {ms(pct(R['pipe_lat'], 99))} | {sum(R['pipe_ver'])}/{len(R['pipe_ver'])} | "
+            f"| {fam} | pipeline (RRTConnect+simplify+toppra) | {sum(R['pipe_ok'])}/{n} | "
+            f"{ms(pct(R['pipe_lat'], 50))} | "
+            f"{ms(pct(R['pipe_lat'], 95))} | {ms(pct(R['pipe_lat'], 99))} | "
+            f"{sum(R['pipe_ver'])}/{len(R['pipe_ver'])} | "
             f"{np.median(R['pipe_dur']) if R['pipe_dur'] else float('nan'):.2f} |"
         )
         print(
             f"| {fam} | pathgraph cold | {sum(R['cold_ok'])}/{n} | {ms(pct(R['cold_lat'], 50))} | "
-            f"{ms(pct(R['cold_lat'], 95))} | {ms(pct(R['cold_lat'], 99))} | {sum(R['cold_ver'])}/{len(R['cold_ver'])} | |"
+            f"{ms(pct(R['cold_lat'], 95))} | {ms(pct(R['cold_lat'], 99))} | "
+            f"{sum(R['cold_ver'])}/{len(R['cold_ver'])} | |"
         )
         print(
             f"| {fam} | pathgraph warm | {sum(R['warm_ok'])}/{n} | {ms(pct(R['warm_lat'], 50))} | "
-            f"{ms(pct(R['warm_lat'], 95))} | {ms(pct(R['warm_lat'], 99))} | {sum(R['warm_ver'])}/{len(R['warm_ver'])} | "
+            f"{ms(pct(R['warm_lat'], 95))} | {ms(pct(R['warm_lat'], 99))} | "
+            f"{sum(R['warm_ver'])}/{len(R['warm_ver'])} | "
             f"{np.median(R['warm_dur']) if R['warm_dur'] else float('nan'):.2f} |"
         )
     A = allr
@@ -251,7 +255,8 @@ def main() -> None:
         f"| cold success vs pipeline | {sum(A['cold_ok'])} vs {sum(A['pipe_ok'])} of {len(A['pipe_ok'])} | ≥ pipeline |"
     )
     print(
-        f"| cold median vs pipeline median | {ms(pct(A['cold_lat'], 50))} vs {ms(pct(A['pipe_lat'], 50))} ms | no slower |"
+        f"| cold median vs pipeline median | {ms(pct(A['cold_lat'], 50))} vs {ms(pct(A['pipe_lat'], 50))} ms "
+        "| no slower |"
     )
     print(
         f"| plans passing the verifier (returned as ok) | {sum(A['warm_ver']) + sum(A['cold_ver'])}/"

@@ -151,7 +151,7 @@ def main() -> None:
 
     # ---- exact prepare (index off / on) on the 5000 library, first instances of each family
     ex_scenes = [(f, s) for f in FAMILIES for s in scenes[f][: args.exact]]
-    t_off, t_on, t_on_quick = [], [], []
+    t_off, t_on = [], []
     table = {f: {"ro": np.zeros(3), "wc": np.zeros(3), "n_ro": 0, "n_wc": 0} for f in FAMILIES}
     fu = {f: {"ro": [0, 0], "wc": [0, 0]} for f in FAMILIES}  # [uncertain, uncertain but free]
     unsound = 0

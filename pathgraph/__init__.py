@@ -4,7 +4,7 @@ Robot → path → projected dynamics (eq. 2) → constraints (eqs. 3-4) → rea
 → profiles (eq. 6) → trajectories.
 """
 
-from . import _threads  # first: it sets OMP_WAIT_POLICY=passive (unless set) before pinocchio loads libgomp
+from . import _threads  # noqa: F401  first: it sets OMP_WAIT_POLICY=passive (unless set) before pinocchio loads libgomp
 
 from .errors import BindError, InfeasibleError, InputError, PathError, PathgraphError, RobotError
 from .robot import Robot

@@ -240,8 +240,8 @@ def _add_act(W, src, dst, R, P):
     f0, f1, f2 = _r(R, F[0], F[1], F[2])
     n0, n1, n2 = _r(R, F[3], F[4], F[5])
     c0, c1, c2 = _cross(P[0], P[1], P[2], f0, f1, f2)
-    O = _ld6(W, dst)
-    _st6(W, dst, (O[0] + f0, O[1] + f1, O[2] + f2, O[3] + (n0 + c0), O[4] + (n1 + c1), O[5] + (n2 + c2)))
+    D = _ld6(W, dst)
+    _st6(W, dst, (D[0] + f0, D[1] + f1, D[2] + f2, D[3] + (n0 + c0), D[4] + (n1 + c1), D[5] + (n2 + c2)))
 
 
 @njit(cache=True)

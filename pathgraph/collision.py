@@ -912,7 +912,8 @@ class SceneSetChecker:
     A configuration or path is accepted when some instance leaves it free: the union of all instances'
     obstacles is tried first (free there means free in every instance), then the instances one by one
     until one is free. It offers the checker methods a build uses (``is_valid``, ``valid_many``,
-    ``path_valid``, ``path_clearance``, ``within_limits``, ``colliding_pairs``); like a checker it is not thread-safe and
+    ``path_valid``, ``path_clearance``, ``within_limits``, ``colliding_pairs``); like a checker it is not
+    thread-safe and
     pickles as (robot, scenes, backend).
     """
 

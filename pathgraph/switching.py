@@ -245,7 +245,7 @@ def _general(pa, pb, tol: float, angle_tol: float) -> list[Switch]:
     out: list[Switch] = []
     for c in np.unique(label):
         members = np.flatnonzero(label == c)
-        ci, cj = ii[members], jj[members]
+        ci = ii[members]
         # the best pair of each row i of the cluster, in order of i
         order = np.lexsort((d_pair[members], ci))
         first = np.concatenate([[True], np.diff(ci[order]) != 0])

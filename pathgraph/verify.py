@@ -5,7 +5,8 @@ q̇(t), q̈(t) — and checks, densely in time: joint position, velocity and acc
 recomputed with pinocchio's rnea on (q, q̇, q̈) against the torque limits; q and q̇ continuous at every
 join between pieces; the start and goal states; the sampled trajectory equal to the motion at its sample
 times and ending exactly at the goal; where the robot has jerk limits, q̈ differenced between the robot's
-1 ms command ticks against them (what a controller such as libfranka's accepts); and collision at a fine joint-space resolution (consecutive checked
+1 ms command ticks against them (what a controller such as libfranka's accepts); and collision at a fine
+joint-space resolution (consecutive checked
 configurations at most ``resolution`` rad apart in every joint).
 """
 

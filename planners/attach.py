@@ -3,7 +3,8 @@
 A start configuration is joined to the ``k`` nearest configurations where library segments begin, by
 cubic Hermite primitives that arrive tangent to the library's direction there (so the switch onto the
 library can be made at speed, Theorem 1 (ii)) and by straight lines (which stop there unless aligned);
-a goal is joined likewise from the nearest configurations where segments end. The direct primitive from start to goal is a candidate too. The
+a goal is joined likewise from the nearest configurations where segments end. The direct primitive from start to
+goal is a candidate too. The
 new primitives get their segment data (reach-avoid sets, transfer maps) at query time, batched.
 """
 

@@ -623,7 +623,8 @@ class Planner:
             found, error = (
                 None,
                 SearchError(
-                    f"no route from the start to the goal in the library ({len(qg.blocked)} primitives found blocked by the scene)",
+                    f"no route from the start to the goal in the library ({len(qg.blocked)} primitives found "
+                    "blocked by the scene)",
                     SearchStatus.EXHAUSTED,
                     0,
                 ),

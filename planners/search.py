@@ -9,7 +9,8 @@ Time bounds are admissible (each segment at its fastest admissible speed; to the
 joint distance at the joint speed limits and a per-query Dijkstra over the reversed graph weighted by the
 segment bounds): a best-first search over simple routes (no primitive twice). A label is dropped when
 another label at the same node (and switching state) holds a superset of its speeds with a time bound
-smaller by ``DOMINANCE_MARGIN`` (dominance); the bound is not the time itself, so this can lose the optimum — the tests measure by
+smaller by ``DOMINANCE_MARGIN`` (dominance); the bound is not the time itself, so this can lose the optimum — the
+tests measure by
 how much against brute force. A complete route goes back on the queue with its bound; when it comes out
 first it is validated (lazily, against the scene) and timed exactly (backward sets through the route, then
 the time-optimal forward profile) and queued again with that time; the first exactly timed route to come

@@ -85,7 +85,8 @@ def random_spline(robot: pg.Robot, seed: int, n_waypoints: int = 5, spread: floa
 def toppra_instance(
     robot: pg.Robot, path, grid: np.ndarray, constraints=("torque", "velocity"), discretization: str = "collocation"
 ):
-    """toppra's TOPPRA with the same torque bounds (lower, upper) and velocity limits, rnea as inverse dynamics, seidel solver."""
+    """toppra's TOPPRA with the same torque bounds (lower, upper) and velocity limits, rnea as inverse
+    dynamics, seidel solver."""
     import toppra as ta
     import toppra.constraint as tc
 

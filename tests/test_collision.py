@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import pickle
-from pathlib import Path as FsPath
 
 import numpy as np
 import pinocchio as pin

@@ -15,7 +15,6 @@ import pytest
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph.switching import find_endpoint_switches
 from pathgraph.library import LibraryData, library_info
 from pathgraph.storage import LibraryFile, StorageError
 

@@ -118,7 +118,7 @@ def test_smooth_path(box, solved):
 
 
 def test_smooth_path_densifies_and_falls_back(box, solved):
-    (p, checker), w = box[0], solved[0].waypoints
+    (_, checker), w = box[0], solved[0].waypoints
     # box 0001 (seed 1): the plain spline through the waypoints cuts into an obstacle
     assert not checker.path_valid(SplinePath(w), RES)
     path, smooth = smooth_path(w, checker, RES)

@@ -9,7 +9,6 @@ import pathgraph as pg
 from pathgraph.switching import (
     Switch,
     find_switches,
-    switches_linear_linear,
     switches_linear_quadratic,
     switches_reversal,
     switching_interval,
