@@ -91,3 +91,15 @@ def test_imports_run_one_way(path):
     text = path.read_text(encoding="utf-8")
     if layer == "core":
         assert not re.search(r"^\s*(from|import) (ompl|fastapi|uvicorn|matplotlib)\b", text, re.M), path.name
+
+
+def test_the_import_contract_lists_every_core_module():
+    """pyproject's import-linter contract (run by .ci/run) names every pathgraph module but the faces."""
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["importlinter"]
+    core = next(c for c in config["contracts"] if c["name"].startswith("the core"))
+    listed = {m.removeprefix("pathgraph.") for m in core["source_modules"]}
+    modules = {p.stem for p in (ROOT / "pathgraph").glob("*.py")} - {"__init__"}
+    assert listed == modules - FACES, (modules - FACES) ^ listed
+    assert {m.removeprefix("pathgraph.") for m in core["forbidden_modules"] if m.startswith("pathgraph.")} == FACES
