@@ -120,10 +120,7 @@ def main() -> None:
     rows = []
     for data, n in ((ro5, ro5.sweep.n), (ro3, ro3.sweep.n), (box_data, 2000)):
         lib = LibraryFile.open(data.path)
-        rows += [
-            tuple(_row(r))
-            for r in lib.conn.execute("SELECT outer, inner, flags FROM sweep ORDER BY primitive LIMIT ?", (n,))
-        ]
+        rows += [tuple(_row((r.outer, r.inner, r.flags))) for r in lib.read_sweep()[:n]]
         lib.close()
     big = SweepIndex(index_meta(robot, params, 0.02), rows)
     all_scenes = [s for f in FAMILIES for s in scenes[f]]

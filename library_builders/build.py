@@ -398,35 +398,25 @@ def _stage_roadmap(
         )
     roadmap = build_roadmap(V, options.k, first)
     with lib.transaction() as c:
-        c.executemany(
-            "INSERT INTO vertices VALUES (?, ?, ?)",
-            [(i, blob(q), blob(t)) for i, (q, t) in enumerate(zip(roadmap.vertices, roadmap.tangents))],
-        )
-        c.executemany(
-            "INSERT INTO edges VALUES (?, ?, ?, NULL)", [(e, int(i), int(j)) for e, (i, j) in enumerate(roadmap.edges)]
-        )
+        lib.write_vertices(roadmap.vertices, roadmap.tangents)
+        lib.write_edges(roadmap.edges)
         if kinds is not None:
             lib.set_meta(c, "vertex_kinds", kinds)
             lib.set_meta(c, "first_edges", first.tolist())
         lib.mark_stage(c, "roadmap")
 
 
-def _vertices(lib: LibraryFile) -> tuple[np.ndarray, np.ndarray]:
-    rows = lib.conn.execute("SELECT q, tangent FROM vertices ORDER BY id").fetchall()
-    return np.array([unblob(q) for q, _ in rows]), np.array([unblob(t) for _, t in rows])
-
-
 def _stage_edges(lib: LibraryFile, options: BuildOptions, runner: _Runner, show) -> None:
-    total = lib.conn.execute("SELECT COUNT(*) FROM edges").fetchone()[0]
-    todo = lib.conn.execute("SELECT id, i, j FROM edges WHERE status IS NULL ORDER BY id").fetchall()
+    total = lib.row_count("edges")
+    todo = lib.read_unchecked_edges()
     if not todo:
         return
-    V, T = _vertices(lib)
+    V, T = lib.read_vertices()
     tasks = [(todo[c : c + EDGE_CHUNK], V, T, options.resolution, None) for c in range(0, len(todo), EDGE_CHUNK)]
     done = total - len(todo)
     for result in runner.map(check_edges, tasks):
-        with lib.transaction() as c:
-            c.executemany("UPDATE edges SET status = ? WHERE id = ?", [(s, e) for e, s in result])
+        with lib.transaction():
+            lib.write_edge_status(result)
         done += len(result)
         show("collision", done, total)
 
@@ -435,11 +425,11 @@ def _stage_primitives(lib: LibraryFile, options: BuildOptions, user: list[dict],
     """Both directions of every valid edge, in edge order; chains of two of them that pass straight
     through a vertex (the ``chains`` share of the count); then the user's primitives that are free of
     collision at the build's resolution (robot and scene)."""
-    V, T = _vertices(lib)
+    V, T = lib.read_vertices()
     roadmap = Roadmap(V, T, np.zeros((0, 2), np.int64))
     n_chains = int(round(options.chains * options.primitives))
     n_edges = options.primitives - n_chains
-    valid = lib.conn.execute("SELECT id, i, j FROM edges WHERE status = ? ORDER BY id", (EDGE_VALID,)).fetchall()
+    valid = lib.read_edges(EDGE_VALID)
     # nearest neighbours first, so that every vertex gets its shortest edges before any vertex gets long
     # ones (edges along the tasks' solutions first of all)
     rank = edge_ranks(V, np.array([(i, j) for _, i, j in valid], dtype=np.int64).reshape(-1, 2), options.k)
@@ -473,25 +463,23 @@ def _stage_primitives(lib: LibraryFile, options: BuildOptions, user: list[dict],
         if runner.checker.path_valid(path_from_dict(d), options.resolution):
             rows.append((len(rows), "user", None, None, None, json.dumps(d, sort_keys=True).encode()))
     with lib.transaction() as c:
-        c.executemany("INSERT INTO primitives VALUES (?, ?, ?, ?, ?, ?)", rows)
+        lib.write_primitives(rows)
         lib.mark_stage(c, "primitives")
 
 
 def _splits(lib: LibraryFile) -> dict[int, list[float]]:
     """Interior switch points of each primitive (where a switch leaves or enters it)."""
     out: dict[int, set] = {}
-    for a, b, s_a, s_b in lib.conn.execute("SELECT a, b, s_a, s_b FROM switches"):
-        for p, s in ((a, s_a), (b, s_b)):
+    for sw in lib.read_switches():
+        for p, s in ((sw.a, sw.s_a), (sw.b, sw.s_b)):
             if 0.0 < s < 1.0:
                 out.setdefault(p, set()).add(float(s))
     return {p: sorted(v) for p, v in out.items()}
 
 
 def _stage_segments(lib: LibraryFile, options: BuildOptions, runner: _Runner, show) -> None:
-    total = lib.conn.execute("SELECT COUNT(*) FROM primitives").fetchone()[0]
-    todo = lib.conn.execute(
-        "SELECT id, kind, params FROM primitives WHERE id NOT IN (SELECT primitive FROM segments) ORDER BY id"
-    ).fetchall()
+    total = lib.row_count("primitives")
+    todo = [(r.id, r.kind, r.params) for r in lib.read_primitives_without_segments()]
     if not todo:
         return
     splits = _splits(lib)
@@ -502,28 +490,8 @@ def _stage_segments(lib: LibraryFile, options: BuildOptions, runner: _Runner, sh
     ]
     done = total - len(todo)
     for result in runner.map(compute_segments, tasks):
-        with lib.transaction() as c:
-            c.executemany(
-                "INSERT INTO segments VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                [
-                    (
-                        pid,
-                        float(d.s[0]),
-                        float(d.s[-1]),
-                        blob(d.s),
-                        blob(d.x_rest_lo),
-                        blob(d.x_rest_hi),
-                        blob(d.x_any_lo),
-                        blob(d.x_any_hi),
-                        blob(d.x0),
-                        blob(d.L),
-                        blob(d.U),
-                        int(d.empty),
-                    )
-                    for pid, parts in result
-                    for d in parts
-                ],
-            )
+        with lib.transaction():
+            lib.write_segments(result)
         done += len(result)
         show("reach-avoid", done, total)
 
@@ -566,7 +534,7 @@ def _chain_joint_switches(paths, chain_ids, starts, ends, d0, d1, tol: float = E
 
 
 def _stage_switches(lib: LibraryFile) -> None:
-    rows = lib.conn.execute("SELECT id, kind, params FROM primitives ORDER BY id").fetchall()
+    rows = [(r.id, r.kind, r.params) for r in lib.read_primitives()]
     dof = lib.meta("params")["dof"]
     n = len(rows)
     starts, ends, d0, d1 = (np.empty((n, dof)) for _ in range(4))
@@ -585,11 +553,5 @@ def _stage_switches(lib: LibraryFile) -> None:
         found += user_switches(paths, users)
     n_grid = lib.meta("params")["n_grid"]
     with lib.transaction() as c:
-        c.executemany(
-            "INSERT OR IGNORE INTO switches VALUES (?, ?, ?, ?, ?, ?)",
-            [
-                (a, b, split_point(s_a, n_grid), split_point(s_b, n_grid), r, int(r is not None))
-                for a, b, s_a, s_b, r in found
-            ],
-        )
+        lib.write_switches((a, b, split_point(s_a, n_grid), split_point(s_b, n_grid), r) for a, b, s_a, s_b, r in found)
         lib.mark_stage(c, "switches")

@@ -220,7 +220,7 @@ def _index(args) -> int:
         robot = library_robot(lib.meta("params"))
         t = time.perf_counter()
         index_library(lib, robot, SweepParams(voxel=args.voxel, inner_voxel=args.inner_voxel))
-        n, size = lib.conn.execute("SELECT COUNT(*), SUM(LENGTH(outer) + LENGTH(inner) + 1) FROM sweep").fetchone()
+        n, size = lib.sweep_size()
     finally:
         lib.close()
     print(

@@ -12,7 +12,7 @@ import networkx as nx
 import numpy as np
 
 from .segment import SegmentData
-from .storage import LibraryFile, stored_path, unblob
+from .storage import LibraryFile, stored_path
 
 
 def library_info(path: str) -> dict:
@@ -91,9 +91,7 @@ def _sweep_info(lib: LibraryFile) -> dict | None:
     meta = lib.sweep_meta()
     if not meta:
         return None
-    n, size = lib.conn.execute(
-        "SELECT COUNT(*), COALESCE(SUM(LENGTH(outer) + LENGTH(inner) + 1), 0) FROM sweep"
-    ).fetchone()
+    n, size = lib.sweep_size()
     return {
         "complete": bool(meta.get("complete")),
         "primitives": int(n),
@@ -137,16 +135,16 @@ class LibraryData:
     def _load(cls, lib: LibraryFile, path) -> "LibraryData":
         params = lib.meta("params")
         prims, kinds, verts = [], [], []
-        for _, kind, a, b, p in lib.conn.execute(
-            "SELECT id, kind, start_vertex, end_vertex, params FROM primitives ORDER BY id"
-        ):
-            prims.append(stored_path(kind, p))
-            kinds.append(kind)
-            verts.append((a, b))
+        for row in lib.read_primitives():
+            prims.append(stored_path(row.kind, row.params))
+            kinds.append(row.kind)
+            verts.append((row.start_vertex, row.end_vertex))
         segs: dict[int, list[SegmentData]] = {}
-        for r in lib.conn.execute("SELECT * FROM segments ORDER BY primitive, s0"):
-            segs.setdefault(r[0], []).append(SegmentData(*(unblob(r[k]) for k in range(3, 11)), bool(r[11])))
-        sw = list(lib.conn.execute("SELECT a, b, s_a, s_b, ratio FROM switches ORDER BY a, b, s_a, s_b"))
+        for r in lib.read_segments():
+            segs.setdefault(r.primitive, []).append(
+                SegmentData(r.s, r.rest_lo, r.rest_hi, r.any_lo, r.any_hi, r.x0, r.lo_map, r.hi_map, r.empty)
+            )
+        sw = lib.read_switches()
         from .sweep import load_index
 
         index = load_index(lib, params.get("robot_identity"), params.get("resolution"))

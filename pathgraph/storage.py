@@ -18,7 +18,9 @@ import hashlib
 import json
 import os
 import sqlite3
+from collections.abc import Iterable
 from contextlib import contextmanager
+from typing import NamedTuple
 from urllib.parse import quote
 
 import numpy as np
@@ -44,6 +46,15 @@ CREATE TABLE IF NOT EXISTS switches (a INTEGER NOT NULL, b INTEGER NOT NULL, s_a
                                      s_b REAL NOT NULL, ratio REAL, at_speed INTEGER NOT NULL,
                                      PRIMARY KEY (a, b, s_a, s_b));
 """
+
+#: the optional swept-volume index table (pathgraph/sweep.py)
+_SWEEP_SCHEMA = (
+    "CREATE TABLE IF NOT EXISTS sweep (primitive INTEGER PRIMARY KEY, outer BLOB NOT NULL, "
+    "inner BLOB NOT NULL, flags INTEGER NOT NULL)"
+)
+
+#: tables whose rows :meth:`LibraryFile.row_count` counts
+_TABLES = ("vertices", "edges", "primitives", "segments", "switches")
 
 #: edge status values
 EDGE_VALID, EDGE_COLLIDES, EDGE_MISALIGNED = 1, 0, 2
@@ -71,6 +82,61 @@ def stored_path(kind: str, params: bytes):
         return path_from_dict(json.loads(params.decode()))
     x = unblob(params)
     return HermitePath(*x.reshape(4, -1))
+
+
+class EdgeRow(NamedTuple):
+    """A roadmap edge: its id and the vertices it joins."""
+
+    id: int
+    i: int
+    j: int
+
+
+class PrimitiveRow(NamedTuple):
+    """A ``primitives`` row: the path's parameters as stored (see :func:`stored_path`)."""
+
+    id: int
+    kind: str  # "hermite" (edge), "chain", "user", "learned"
+    start_vertex: int | None
+    end_vertex: int | None
+    edge: int | None
+    params: bytes
+
+
+class SegmentRow(NamedTuple):
+    """A ``segments`` row, its arrays decoded (the fields of a SegmentData, in its order, after the key)."""
+
+    primitive: int
+    s0: float
+    s1: float
+    s: np.ndarray
+    rest_lo: np.ndarray
+    rest_hi: np.ndarray
+    any_lo: np.ndarray
+    any_hi: np.ndarray
+    x0: np.ndarray
+    lo_map: np.ndarray
+    hi_map: np.ndarray
+    empty: bool
+
+
+class SwitchRow(NamedTuple):
+    """A switch a -> b at s_a -> s_b; ``ratio`` (ṡ_b = ratio · ṡ_a) None for a stop-only switch."""
+
+    a: int
+    b: int
+    s_a: float
+    s_b: float
+    ratio: float | None
+
+
+class SweepRow(NamedTuple):
+    """A ``sweep`` row: one primitive's swept-volume index entry, as stored (pathgraph/sweep.py decodes it)."""
+
+    primitive: int
+    outer: bytes
+    inner: bytes
+    flags: int
 
 
 class LibraryFile:
@@ -254,6 +320,117 @@ class LibraryFile:
             "switches": {"at_speed": int(at_speed), "stop_only": int(stop)},
         }
 
+    # ------------------------------------------------------------------ rows
+    # Writers write on this connection: call them inside :meth:`transaction` (one chunk, one transaction).
+    def row_count(self, table: str) -> int:
+        """How many rows ``table`` (vertices, edges, primitives, segments or switches) holds."""
+        if table not in _TABLES:
+            raise ValueError(f"no table {table!r}")
+        return self.conn.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0]
+
+    def read_vertices(self) -> tuple[np.ndarray, np.ndarray]:
+        """The roadmap vertices and their tangents, stacked in id order."""
+        rows = self.conn.execute("SELECT q, tangent FROM vertices ORDER BY id").fetchall()
+        return np.array([unblob(q) for q, _ in rows]), np.array([unblob(t) for _, t in rows])
+
+    def write_vertices(self, vertices, tangents) -> None:
+        """Vertex i with configuration ``vertices[i]`` and tangent ``tangents[i]``."""
+        self.conn.executemany(
+            "INSERT INTO vertices VALUES (?, ?, ?)",
+            [(i, blob(q), blob(t)) for i, (q, t) in enumerate(zip(vertices, tangents))],
+        )
+
+    def write_edges(self, edges) -> None:
+        """Edge e joining ``edges[e] = (i, j)``, not yet checked (status NULL)."""
+        self.conn.executemany(
+            "INSERT INTO edges VALUES (?, ?, ?, NULL)", [(e, int(i), int(j)) for e, (i, j) in enumerate(edges)]
+        )
+
+    def read_unchecked_edges(self) -> list[EdgeRow]:
+        """The edges without a status yet, in id order."""
+        rows = self.conn.execute("SELECT id, i, j FROM edges WHERE status IS NULL ORDER BY id")
+        return [EdgeRow(*r) for r in rows]
+
+    def read_edges(self, status: int) -> list[EdgeRow]:
+        """The edges of ``status`` (EDGE_VALID, EDGE_COLLIDES, EDGE_MISALIGNED), in id order."""
+        rows = self.conn.execute("SELECT id, i, j FROM edges WHERE status = ? ORDER BY id", (status,))
+        return [EdgeRow(*r) for r in rows]
+
+    def write_edge_status(self, results: Iterable[tuple[int, int]]) -> None:
+        """The status of each edge: ``results`` = [(edge id, status)]."""
+        self.conn.executemany("UPDATE edges SET status = ? WHERE id = ?", [(s, e) for e, s in results])
+
+    def read_primitives(self) -> list[PrimitiveRow]:
+        """Every primitive, in id order."""
+        rows = self.conn.execute("SELECT id, kind, start_vertex, end_vertex, edge, params FROM primitives ORDER BY id")
+        return [PrimitiveRow(*r) for r in rows]
+
+    def read_primitives_without_segments(self) -> list[PrimitiveRow]:
+        """The primitives that have no segment data yet, in id order."""
+        rows = self.conn.execute(
+            "SELECT id, kind, start_vertex, end_vertex, edge, params FROM primitives "
+            "WHERE id NOT IN (SELECT primitive FROM segments) ORDER BY id"
+        )
+        return [PrimitiveRow(*r) for r in rows]
+
+    def write_primitives(self, rows: Iterable[tuple]) -> None:
+        """Primitive rows (id, kind, start_vertex, end_vertex, edge, params), as :class:`PrimitiveRow`."""
+        self.conn.executemany("INSERT INTO primitives VALUES (?, ?, ?, ?, ?, ?)", [tuple(r) for r in rows])
+
+    def read_segments(self) -> list[SegmentRow]:
+        """Every segment, by primitive and then s0, its arrays decoded."""
+        return [
+            SegmentRow(r[0], r[1], r[2], *(unblob(r[k]) for k in range(3, 11)), bool(r[11]))
+            for r in self.conn.execute("SELECT * FROM segments ORDER BY primitive, s0")
+        ]
+
+    def write_segments(self, segments: Iterable[tuple[int, list]]) -> None:
+        """The segments of primitives: ``segments`` = [(primitive id, [SegmentData])], in that order."""
+        self.conn.executemany(
+            "INSERT INTO segments VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            [segment_row(pid, d) for pid, parts in segments for d in parts],
+        )
+
+    def read_switches(self) -> list[SwitchRow]:
+        """Every switch, in key order (a, b, s_a, s_b)."""
+        rows = self.conn.execute("SELECT a, b, s_a, s_b, ratio FROM switches ORDER BY a, b, s_a, s_b")
+        return [SwitchRow(*r) for r in rows]
+
+    def write_switches(self, rows: Iterable[tuple]) -> None:
+        """Switches (a, b, s_a, s_b, ratio | None), ``at_speed`` where ratio is not None; a switch already
+        stored (same key) is kept."""
+        self.conn.executemany(
+            "INSERT OR IGNORE INTO switches VALUES (?, ?, ?, ?, ?, ?)",
+            [(a, b, s_a, s_b, r, int(r is not None)) for a, b, s_a, s_b, r in rows],
+        )
+
+    # ------------------------------------------------------------------ swept-volume rows
+    def create_sweep(self, clear: bool = False) -> None:
+        """The ``sweep`` table, created if missing; ``clear``: emptied (an index of other parameters)."""
+        self.conn.execute(_SWEEP_SCHEMA)
+        if clear:
+            self.conn.execute("DELETE FROM sweep")
+
+    def read_sweep_ids(self) -> set[int]:
+        """The primitives the stored index has a row for."""
+        return {r[0] for r in self.conn.execute("SELECT primitive FROM sweep")}
+
+    def read_sweep(self) -> list[SweepRow]:
+        """Every row of the index, in primitive order."""
+        rows = self.conn.execute("SELECT primitive, outer, inner, flags FROM sweep ORDER BY primitive")
+        return [SweepRow(*r) for r in rows]
+
+    def write_sweep(self, rows: Iterable[tuple]) -> None:
+        """Index rows (primitive, outer, inner, flags), replacing any of the same primitive."""
+        self.conn.executemany("INSERT OR REPLACE INTO sweep VALUES (?, ?, ?, ?)", [tuple(r) for r in rows])
+
+    def sweep_size(self) -> tuple[int, int]:
+        """(rows, bytes) of the stored index: bytes counts both blobs and the flags byte of every row."""
+        n, size = self.conn.execute(
+            "SELECT COUNT(*), COALESCE(SUM(LENGTH(outer) + LENGTH(inner) + 1), 0) FROM sweep"
+        ).fetchone()
+        return int(n), int(size)
+
     # ------------------------------------------------------------------ learning
     def add_learned(self, primitives, segments, switches, expect: dict | None = None) -> str:
         """Add learned primitives to a complete library in one transaction; returns the new digest.
@@ -270,10 +447,7 @@ class LibraryFile:
         conn.execute("BEGIN IMMEDIATE")  # the write lock first: counts and ids stay ours
         try:
             if expect is not None:
-                have = {
-                    t: conn.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0]
-                    for t in ("primitives", "segments", "switches")
-                }
+                have = {t: self.row_count(t) for t in ("primitives", "segments", "switches")}
                 if any(have[k] != expect[k] for k in have):
                     raise LibraryChanged(f"{self.path} changed since it was loaded ({have} != {expect}): reload it")
             n = conn.execute("SELECT COALESCE(MAX(id) + 1, 0) FROM primitives").fetchone()[0]

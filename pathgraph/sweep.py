@@ -651,16 +651,12 @@ def index_library(lib, robot, params: SweepParams | None = None, backend: str | 
     meta = index_meta(robot, params, resolution)
     old = lib.sweep_meta()
     with lib.transaction() as c:
-        c.execute(SWEEP_TABLE)
-        if old is None or {k: v for k, v in old.items() if k != "complete"} != meta:
-            c.execute("DELETE FROM sweep")
+        stale = old is None or {k: v for k, v in old.items() if k != "complete"} != meta
+        lib.create_sweep(clear=stale)
+        if stale:
             lib.set_meta(c, "sweep", {**meta, "complete": False})
-    have = {r[0] for r in lib.conn.execute("SELECT primitive FROM sweep")}
-    todo = [
-        (pid, kind, p)
-        for pid, kind, p in lib.conn.execute("SELECT id, kind, params FROM primitives ORDER BY id")
-        if pid not in have
-    ]
+    have = lib.read_sweep_ids()
+    todo = [(r.id, r.kind, r.params) for r in lib.read_primitives() if r.id not in have]
     if todo:
         from .storage import stored_path
 
@@ -668,19 +664,13 @@ def index_library(lib, robot, params: SweepParams | None = None, backend: str | 
         for k in range(0, len(todo), SWEEP_CHUNK):
             chunk = todo[k : k + SWEEP_CHUNK]
             rows = [(pid, *row_blobs(sw.row(stored_path(kind, p)))) for pid, kind, p in chunk]
-            with lib.transaction() as c:
-                c.executemany("INSERT OR REPLACE INTO sweep VALUES (?, ?, ?, ?)", rows)
+            with lib.transaction():
+                lib.write_sweep(rows)
             if progress is not None:
                 progress("sweep", len(have) + k + len(chunk), len(have) + len(todo))
     with lib.transaction() as c:
         lib.set_meta(c, "sweep", {**meta, "complete": True})
     return meta
-
-
-SWEEP_TABLE = (
-    "CREATE TABLE IF NOT EXISTS sweep (primitive INTEGER PRIMARY KEY, outer BLOB NOT NULL, "
-    "inner BLOB NOT NULL, flags INTEGER NOT NULL)"
-)
 
 
 def load_index(lib, robot_identity: str | None = None, resolution: float | None = None) -> SweepIndex | None:
@@ -693,7 +683,9 @@ def load_index(lib, robot_identity: str | None = None, resolution: float | None 
         return None
     if resolution is not None and float(meta.get("resolution", -1)) != float(resolution):
         return None
-    rows = lib.conn.execute("SELECT primitive, outer, inner, flags FROM sweep ORDER BY primitive").fetchall()
-    if any(r[0] != k for k, r in enumerate(rows)):
+    rows = lib.read_sweep()
+    if any(r.primitive != k for k, r in enumerate(rows)):
         return None
-    return SweepIndex({k: v for k, v in meta.items() if k != "complete"}, [row_from_blobs(*r[1:]) for r in rows])
+    return SweepIndex(
+        {k: v for k, v in meta.items() if k != "complete"}, [row_from_blobs(r.outer, r.inner, r.flags) for r in rows]
+    )
