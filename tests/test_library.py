@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -305,3 +306,27 @@ def test_library_built_in_a_scene_drops_colliding_primitives(panda, mbm, tmp_pat
     free_lib = LibraryData.open(str(tmp_path / "free.db"))
     assert any(not fcl.path_valid(p, resolution=0.05) for p in free_lib.primitives)  # the scene mattered
     assert boxed.digest != free.digest
+
+
+#: SQL in source: a statement run on a connection, an SQL statement's keywords, a connection opened or used
+_SQL = re.compile(
+    r"\.execute(many|script)?\(|\b(SELECT|INSERT( OR \w+)? INTO|UPDATE \w+ SET|DELETE FROM|CREATE (TABLE|INDEX)"
+    r"|DROP TABLE|ALTER TABLE|PRAGMA)\b|sqlite3\.connect|\blib\.conn\b"
+)
+
+
+def test_storage_owns_all_sql():
+    """Only pathgraph/storage.py writes SQL: everything else calls its typed readers and writers."""
+    found = []
+    for folder in ("pathgraph", "planners", "library_builders"):
+        for base, _, files in os.walk(os.path.join(ROOT, folder)):
+            for name in sorted(files):
+                path = os.path.join(base, name)
+                if not name.endswith(".py") or path == os.path.join(ROOT, "pathgraph", "storage.py"):
+                    continue
+                with open(path, encoding="utf-8") as f:
+                    for n, line in enumerate(f, 1):
+                        if _SQL.search(line):
+                            found.append(f"{os.path.relpath(path, ROOT)}:{n}: {line.strip()}")
+    assert not found, "SQL outside pathgraph/storage.py:\n" + "\n".join(found)
+    assert _SQL.search('conn.execute("SELECT id FROM primitives")')  # the pattern finds what it should
