@@ -426,6 +426,10 @@ class PlanningPool:
             job.future.set_result(reply)
 
     def _run(self, p: _Process, job: Job) -> tuple:
+        if not p.process.is_alive():  # died while idle: a new one serves this request
+            self._restart(p, f"exited ({p.process.exitcode}) while idle")
+            if p.conn is None:
+                return ServiceError(503, "the service is shutting down", headers={"Retry-After": "1"}).reply()
         waited = time.perf_counter() - job.arrived
         left = job.budget - waited
         if left < 0.05 * job.budget:  # as the planner answers a budget it ran out of: 409
@@ -435,11 +439,6 @@ class PlanningPool:
                 "waiting for a planning process",
                 plan=None,
             ).reply()
-        if not p.process.is_alive():  # died while idle: a new one serves this request
-            self._restart(p, f"exited ({p.process.exitcode}) while idle")
-            if p.conn is None:
-                return ServiceError(503, "the service is shutting down", headers={"Retry-After": "1"}).reply()
-            left = job.budget - (time.perf_counter() - job.arrived)
         try:
             p.conn.send((job.kind, job.owner, job.body, left))
             if not p.conn.poll(left * 1.5 + DEADLINE_GRACE):
