@@ -166,3 +166,14 @@ def test_python_plan_sample(library):
     free = lib.plan(start, goal)
     said = re.search(r"`(direct plan: \d+\.\d{4} s)`", README).group(1)
     assert f"{free.method} plan: {free.duration:.4f} s" == said
+
+
+def test_the_public_api_section_lists_pathgraph_all():
+    import pathgraph as pg
+
+    section = README.split("## The public API", 1)[1].split("\n## ", 1)[0]
+    table = section.split("| for | names |", 1)[1].split("\n\n", 1)[0]
+    listed = set(re.findall(r"`(\w+)`", table))
+    assert listed == set(pg.__all__), listed ^ set(pg.__all__)
+    for name in listed:
+        assert getattr(pg, name) is not None
