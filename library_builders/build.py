@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pathgraph._extras import require_extra
 from pathgraph.errors import InputError
 from pathgraph.path import PiecewisePath, check_path, path_from_dict, path_to_dict
 from pathgraph.robot import Robot, is_urdf_path
@@ -195,6 +196,7 @@ class _Runner:
         self.ctx = (robot, scenes, backend)
         self.pool = self.client = self._checker = None
         if scheduler is not None:
+            require_extra("dask", "a library build on a Dask scheduler")
             from distributed import Client
 
             try:

@@ -1,6 +1,7 @@
 """The ``pathgraph`` command line.
 
-Exit codes: 0 success; 2 bad input (one line on stderr: a bad ``--robot``, ``--joint-limits`` file, ...);
+Exit codes: 0 success; 2 bad input or environment (one line on stderr: a bad ``--robot``, ``--joint-limits``
+file, ..., or a missing optional extra: "pathgraph serve needs the service extra: pip install 'pathgraph[service]'");
 3 no feasible motion (``plan``: no plan exists, the reason on stderr); 4 ``serve`` cannot listen on
 ``--host``/``--port`` (the port in use, ...; one line on stderr); 1 internal error; 130 interrupted.
 
@@ -15,8 +16,9 @@ import re
 import sys
 
 from . import __version__
+from ._extras import require_extra
 from ._text import plural
-from .errors import BindError, InfeasibleError, PathgraphError
+from .errors import BindError, InfeasibleError, MissingExtraError, PathgraphError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE = 0, 1, 2, 3
 EXIT_ADDRESS = 4
@@ -62,6 +64,7 @@ def _output_file(flag: str, out: str | None) -> None:
 
 
 def _demo(args) -> int:
+    require_extra("plot", "pathgraph demo")
     from .demo import run_demo
 
     out = args.out
@@ -89,6 +92,7 @@ def _demo(args) -> int:
 
 
 def _paper_example(args) -> int:
+    require_extra("plot", "pathgraph paper-example")  # before the example runs, not after
     from .paper import figures, report, run
 
     if os.path.exists(args.out_dir) and not os.path.isdir(args.out_dir):
@@ -111,6 +115,8 @@ def _load_robot(name: str, srdf: str | None, joint_limits: str | None = None):
 
 
 def _build(args) -> int:
+    if args.scheduler is not None:
+        require_extra("dask", "pathgraph build --scheduler")
     from library_builders.build import BuildOptions, build_library
     from .scene import Scene
     from .tasks import load_tasks
@@ -239,6 +245,8 @@ def _joints(text: str, flag: str) -> list[float]:
 
 
 def _plan(args) -> int:
+    if args.plot:
+        require_extra("plot", "pathgraph plan --plot")  # before planning, not after
     from .facade import Library
 
     lib = Library.open(args.library, writable=args.learn)
@@ -280,6 +288,7 @@ def _plan(args) -> int:
 
 
 def _serve(args) -> int:
+    require_extra("service", "pathgraph serve")
     from .service import serve  # which checks --host and --port (0: any free port)
 
     serve(
@@ -299,7 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="pathgraph",
         description="Kinodynamic path switching for robot manipulators.",
-        epilog="exit codes: 0 success, 1 internal error, 2 bad input, 3 no feasible motion, "
+        epilog="exit codes: 0 success, 1 internal error, 2 bad input (or a missing extra), 3 no feasible motion, "
         "4 serve cannot listen on --host/--port (e.g. the port is in use), 130 interrupted",
     )
     parser.add_argument("--version", action="version", version=f"pathgraph {__version__}")
@@ -438,6 +447,9 @@ def main(argv: list[str] | None = None) -> int:
     except BindError as exc:
         sys.stderr.write(f"pathgraph: {exc}\n")
         return EXIT_ADDRESS
+    except MissingExtraError as exc:  # "pathgraph serve needs the service extra: pip install ..."
+        sys.stderr.write(f"{exc}\n")
+        return EXIT_INPUT
     except PathgraphError as exc:
         sys.stderr.write(f"pathgraph: {exc}\n")
         return EXIT_INPUT

@@ -21,8 +21,8 @@ DEMO_WAYPOINTS = np.array(
 
 def run_demo(out: str = "pathgraph-demo.png", n_grid: int = 400) -> dict:
     """Compute the set, two profiles and their trajectories; write the figure to ``out`` (atomically)."""
+    from .plotting import plot_limits, plot_phase_plane, save_figure  # first: it checks the plot extra
     import matplotlib.pyplot as plt
-    from .plotting import plot_limits, plot_phase_plane, save_figure
 
     robot = Robot.from_example("panda")
     path = SplinePath(DEMO_WAYPOINTS)

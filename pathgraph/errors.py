@@ -26,3 +26,9 @@ class InfeasibleError(PathgraphError):
 class BindError(PathgraphError):
     """The service cannot listen on its address: the port is in use, the host is not this machine's, or
     binding is not permitted."""
+
+
+class MissingExtraError(PathgraphError, ImportError):
+    """A part of pathgraph is used without the optional extra it needs (pyproject.toml's
+    optional-dependencies: ``service``, ``dask``, ``plot``); the message names the extra and how to install it,
+    ``name`` the module that could not be imported. The command line exits 2, as for bad input."""

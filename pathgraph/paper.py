@@ -131,8 +131,8 @@ def report(ex: PaperExample) -> str:
 
 def figures(ex: PaperExample, out_dir: str) -> list[str]:
     """Figs. 1-4 of the paper as PNG files in ``out_dir``."""
+    from .plotting import plot_phase_plane, save_figure  # first: it checks the plot extra
     import matplotlib.pyplot as plt
-    from .plotting import plot_phase_plane, save_figure
 
     os.makedirs(out_dir, exist_ok=True)
     sw = ex.switch

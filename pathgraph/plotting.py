@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-import matplotlib
+from ._extras import require_extra
+
+require_extra("plot", "pathgraph.plotting")  # matplotlib: else one clear error naming the extra
+
+import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import os  # noqa: E402

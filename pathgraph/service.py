@@ -67,15 +67,18 @@ import socket
 import time
 from typing import Annotated, Any, Literal, Optional, Union
 
-from fastapi import FastAPI, Request
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import Response
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
-
 from . import __version__
+from ._extras import require_extra
 from .bounds import DT_MAX, DT_MIN, MAX_BODY_BYTES, MAX_TIMEOUT
 from .errors import BindError, InputError
 from .pool import DEADLINE_GRACE, PlanningPool, PlanStore, ServiceError, encode, unknown_plan
+
+require_extra("service", "pathgraph.service")  # fastapi, uvicorn, prometheus_client: else one clear error
+
+from fastapi import FastAPI, Request  # noqa: E402
+from fastapi.exceptions import RequestValidationError  # noqa: E402
+from fastapi.responses import Response  # noqa: E402
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator  # noqa: E402
 
 
 __all__ = ["create_app", "serve", "PlanStore", "PlanningPool"]

@@ -90,7 +90,8 @@ def test_imports_run_one_way(path):
         assert target in ALLOWED[layer], f"{path.relative_to(ROOT)} ({layer}) imports {module} ({target})"
     text = path.read_text(encoding="utf-8")
     if layer == "core":
-        assert not re.search(r"^\s*(from|import) (ompl|fastapi|uvicorn|matplotlib)\b", text, re.M), path.name
+        outside = "ompl|fastapi|uvicorn|prometheus_client|matplotlib|dask|distributed"  # planners' and the extras'
+        assert not re.search(rf"^\s*(from|import) ({outside})\b", text, re.M), path.name
 
 
 def test_the_import_contract_lists_every_core_module():
