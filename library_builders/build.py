@@ -306,6 +306,8 @@ def build_library(
     """
     if workers < 1:
         raise InputError(f"--workers must be a positive integer, got {workers}")
+    if scheduler is not None:  # before any file is written
+        require_extra("dask", "a library build on a Dask scheduler")
     user = [path_to_dict(_within_limits(robot, check_path(p, robot.dof), k)) for k, p in enumerate(user_paths)]
     scenes = ((scene,) if scene is not None else ()) + options.scenes
     if len({s.digest() for s in scenes}) < len(scenes):

@@ -155,3 +155,4 @@ except MissingExtraError as exc:
         _message("pathgraph.plotting", "plot").strip(),
         _message("a library build on a Dask scheduler", "dask").strip() + " dask",
     ]
+    assert not os.listdir(tmp_path)  # the build stopped before writing its file
