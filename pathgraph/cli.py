@@ -18,6 +18,7 @@ import sys
 from . import __version__
 from ._extras import require_extra
 from ._text import plural
+from ._validate import optional_positive_int, positive_int
 from .errors import BindError, InfeasibleError, MissingExtraError, PathgraphError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE = 0, 1, 2, 3
@@ -124,9 +125,8 @@ def _build(args) -> int:
     robot, name = _load_robot(args.robot, args.srdf, args.joint_limits)
     scenes = [Scene.from_file(f) for f in args.scene or ()]
     tasks = [t for f in args.tasks or () for t in load_tasks(f, robot)]
-    for flag, value in (("--primitives", args.primitives), ("--workers", args.workers)):
-        if value is not None and value < 1:
-            raise PathgraphError(f"{flag} must be a positive integer, got {value}")
+    positive_int(args.primitives, "--primitives")
+    optional_positive_int(args.workers, "--workers")
     options = BuildOptions(
         primitives=args.primitives,
         seed=args.seed,

@@ -13,6 +13,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from .errors import InputError, PathError
+from ._validate import positive_number
 from .path import LinearPath, PolynomialPath, check_path
 
 #: Tangents within this angle (rad) count as parallel (eq. 11).
@@ -73,13 +74,7 @@ def _make_switch(pa, pb, s_a, s_b, tol, angle_tol, s_a_range=None, s_b_range=Non
 def _check_pair(path_a, path_b, tol, angle_tol) -> tuple[float, float]:
     check_path(path_a)
     check_path(path_b, int(path_a.dof))
-    try:
-        tol, angle_tol = float(tol), float(angle_tol)
-    except (TypeError, ValueError):
-        raise InputError(f"tol and angle_tol must be numbers, got {tol!r}, {angle_tol!r}") from None
-    if not (np.isfinite(tol) and tol > 0) or not (np.isfinite(angle_tol) and angle_tol > 0):
-        raise InputError(f"tol and angle_tol must be positive and finite, got {tol}, {angle_tol}")
-    return tol, angle_tol
+    return positive_number(tol, "tol"), positive_number(angle_tol, "angle_tol")
 
 
 # ----------------------------------------------------------------------------- closed forms (§3.1)
