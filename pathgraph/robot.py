@@ -40,6 +40,21 @@ FRANKA_JOINT_LIMITS = str(_FsPath(__file__).resolve().parent / "data" / "franka_
 
 _PARALLEL_MIN_BATCH = 8  # rneaInParallel beats a Python loop from ~8 rows (measured)
 
+#: A Robot's internal caches: the only attributes set after construction (by _init_scratch, on unpickling).
+_SCRATCH_KEYS = ("_free", "_scratch")
+
+
+class _Scratch(threading.local):
+    """One thread's pinocchio Data of a robot's two models and its ModelPools (keyed (gravity, threads)).
+
+    A ``threading.local``: ``__init__`` runs again, with the same models, in each thread on its first access,
+    so every thread gets Data of its own, lazily."""
+
+    def __init__(self, model: pin.Model, free: pin.Model):
+        self.data = model.createData()
+        self.free_data = free.createData()
+        self.pools: dict = {}
+
 
 class Robot:
     """A serial manipulator: pinocchio model, joint limits and safety limits.
@@ -67,6 +82,10 @@ class Robot:
         Cap on the linear speed of ``ee_frame`` in m/s.
     position_lower, position_upper : ndarray (dof,)
         Joint position limits.
+
+    A Robot is immutable: its attributes cannot be reassigned after construction (an AttributeError; the
+    arrays are read-only), :meth:`with_limits` gives a copy with other limits. Calls from several threads at
+    once are safe: each thread computes in pinocchio Data of its own, made on its first call (no lock).
     """
 
     def __init__(
@@ -146,15 +165,28 @@ class Robot:
             if arr is not None:
                 arr.setflags(write=False)
         self._init_scratch()
+        self._frozen = True  # from here on, __setattr__ refuses every public attribute
 
     def _init_scratch(self) -> None:
-        """Per-robot scratch (pinocchio Data, pools); the model without gravity gives M and C exactly."""
-        self._lock = threading.Lock()
-        self._data = self.model.createData()
-        self._free = self.model.copy()
-        self._free.gravity.linear = np.zeros(3)
-        self._free_data = self._free.createData()
-        self._pools = {}
+        """The model without gravity (it gives M and C exactly) and the per-thread scratch: each thread that
+        calls the robot gets its own pinocchio Data (and ModelPools) on first use, so no two callers share a
+        Data and none waits on a lock (pinocchio's Model/Data split)."""
+        free = self.model.copy()
+        free.gravity.linear = np.zeros(3)
+        self._free = free
+        self._scratch = _Scratch(self.model, free)
+
+    def __setattr__(self, name: str, value) -> None:
+        if self.__dict__.get("_frozen") and name not in _SCRATCH_KEYS:
+            raise AttributeError(
+                f"Robot is immutable: cannot set {name!r} (Robot.with_limits gives a copy with other limits)"
+            )
+        object.__setattr__(self, name, value)
+
+    def __delattr__(self, name: str) -> None:
+        if self.__dict__.get("_frozen") and name not in _SCRATCH_KEYS:
+            raise AttributeError(f"Robot is immutable: cannot delete {name!r}")
+        object.__delattr__(self, name)
 
     # ----------------------------------------------------------------- construction
     @classmethod
@@ -451,29 +483,28 @@ class Robot:
     # ----------------------------------------------------------------- batched dynamics
     def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, gravity: bool = True) -> np.ndarray:
         """Inverse dynamics M(q) a + C(q, v) v (+ g(q) if ``gravity``) for rows of (n, dof) arrays, batched."""
-        model, data = (self.model, self._data) if gravity else (self._free, self._free_data)
+        scratch = self._scratch  # this thread's
+        model, data = (self.model, scratch.data) if gravity else (self._free, scratch.free_data)
         q = np.atleast_2d(q)
         n = q.shape[0]
         nthreads = threads()
         if n >= _PARALLEL_MIN_BATCH and nthreads > 1:
-            with self._lock:
-                pool = self._pools.get((gravity, nthreads))
-                if pool is None:
-                    pool = self._pools[(gravity, nthreads)] = pin.ModelPool(model, nthreads)
-                out = pin.rneaInParallel(
-                    nthreads,
-                    pool,
-                    np.asfortranarray(q.T),
-                    np.asfortranarray(np.atleast_2d(v).T),
-                    np.asfortranarray(np.atleast_2d(a).T),
-                )
+            pool = scratch.pools.get((gravity, nthreads))
+            if pool is None:
+                pool = scratch.pools[(gravity, nthreads)] = pin.ModelPool(model, nthreads)
+            out = pin.rneaInParallel(
+                nthreads,
+                pool,
+                np.asfortranarray(q.T),
+                np.asfortranarray(np.atleast_2d(v).T),
+                np.asfortranarray(np.atleast_2d(a).T),
+            )
             return np.asarray(out).T
         out = np.empty((n, self.dof))
         v = np.atleast_2d(v)
         a = np.atleast_2d(a)
-        with self._lock:
-            for k in range(n):
-                out[k] = pin.rnea(model, data, q[k], v[k], a[k])
+        for k in range(n):
+            out[k] = pin.rnea(model, data, q[k], v[k], a[k])
         return out
 
     def frame_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -482,10 +513,10 @@ class Robot:
         v = np.atleast_2d(v)
         out = np.empty((q.shape[0], 3))
         ref = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        with self._lock:
-            for k in range(q.shape[0]):
-                pin.forwardKinematics(self.model, self._data, q[k], v[k])
-                out[k] = pin.getFrameVelocity(self.model, self._data, self.ee_frame_id, ref).linear
+        data = self._scratch.data  # this thread's
+        for k in range(q.shape[0]):
+            pin.forwardKinematics(self.model, data, q[k], v[k])
+            out[k] = pin.getFrameVelocity(self.model, data, self.ee_frame_id, ref).linear
         return out
 
     def frame_position(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
@@ -495,10 +526,10 @@ class Robot:
             raise RobotError(f"robot {self.name!r} has no frame {frame!r}")
         fid = self.ee_frame_id if frame is None else int(self.model.getFrameId(frame))
         out = np.empty((q.shape[0], 3))
-        with self._lock:
-            for k in range(q.shape[0]):
-                pin.framesForwardKinematics(self.model, self._data, q[k])
-                out[k] = self._data.oMf[fid].translation
+        data = self._scratch.data  # this thread's
+        for k in range(q.shape[0]):
+            pin.framesForwardKinematics(self.model, data, q[k])
+            out[k] = data.oMf[fid].translation
         return out
 
     def check_configuration(self, q, name: str = "q") -> np.ndarray:
@@ -516,15 +547,15 @@ class Robot:
             )
         return q
 
-    # ----------------------------------------------------------------- pickling (Dask workers)
+    # ----------------------------------------------------------------- pickling (Dask workers, child processes)
     def __getstate__(self):
         state = self.__dict__.copy()
-        for key in ("_lock", "_pools", "_data", "_free", "_free_data"):
-            state.pop(key)
+        for key in _SCRATCH_KEYS:  # rebuilt by __setstate__ (a threading.local does not pickle)
+            state.pop(key, None)
         return state
 
     def __setstate__(self, state):
-        self.__dict__.update(state)
+        self.__dict__.update(state)  # (bypasses __setattr__: the state holds _frozen)
         self._init_scratch()
 
     def __repr__(self) -> str:

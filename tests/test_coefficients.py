@@ -261,11 +261,12 @@ def _general_rows(robot, dyn, names, margin):
     from pathgraph import constraints
 
     saved = robot.torque_symmetric
-    robot.torque_symmetric = False  # the compiled form serves symmetric limits only
+    # the compiled form serves symmetric limits only; a Robot is immutable, so the test goes round __setattr__
+    object.__setattr__(robot, "torque_symmetric", False)
     try:
         return constraints.stage_rows(robot, dyn, names, margin)
     finally:
-        robot.torque_symmetric = saved
+        object.__setattr__(robot, "torque_symmetric", saved)
 
 
 @pytest.mark.parametrize("names", [("torque",), ("torque", "velocity"), ("velocity", "torque")])
