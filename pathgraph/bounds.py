@@ -20,8 +20,8 @@ DT_MIN, DT_MAX = 1e-4, 10.0
 MAX_SAMPLES = 1_000_000
 MAX_TIMEOUT = 600.0
 MAX_EXPANSIONS = 1_000_000
-#: A collision checker over n obstacles takes pinocchio's GeometryModel O(n^2) per obstacle added: 1,000
-#: build in 0.16 s, 3,000 in 9 s (and 10,000 in minutes, past any query budget).
+#: A collision checker's build grows superlinearly in its obstacles (pinocchio's GeometryModel, per obstacle
+#: added): 1,000 in 0.19 s, 2,000 in 1.1 s, 3,000 in 5.3 s (python benchmarks/scene_size.py).
 MAX_OBSTACLES = 1_000
 MAX_BODY_BYTES = 8 * 1024 * 1024
 

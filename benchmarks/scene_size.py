@@ -1,0 +1,80 @@
+"""Why ``MAX_OBSTACLES`` is 1,000 (pathgraph/bounds.py): the coal checker's build time against the number of
+obstacles, and a plan's time in a scene at the bound against the same plan with no obstacles (same run).
+
+    python benchmarks/scene_size.py                       # 100 ... 3,000 obstacles
+    python benchmarks/scene_size.py --counts 100,1000
+
+Obstacles are small spheres far from the arm, so every plan is the same motion; what grows is the checker.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+import pathgraph as pg  # noqa: E402
+from pathgraph import bounds  # noqa: E402
+from pathgraph.collision import make_checker  # noqa: E402
+
+
+def balls(n: int, z: float = 5.0) -> pg.Scene:
+    return pg.Scene.from_dict(
+        {
+            "obstacles": [
+                {"name": f"b{i}", "type": "sphere", "size": [0.01], "position": [z + i * 1e-3, z, z]} for i in range(n)
+            ]
+        }
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--counts", default="100,300,1000,2000,3000")
+    args = ap.parse_args()
+    robot = pg.Robot.from_example("panda")
+    counts = [int(c) for c in args.counts.split(",")]
+    bound = bounds.MAX_OBSTACLES
+    bounds.MAX_OBSTACLES = max(counts + [bound])  # this script measures past the bound on purpose
+    make_checker(robot, balls(10))  # warm
+    print("| obstacles | checker build | / build at MAX_OBSTACLES |")
+    print("|---|---|---|")
+    rows = []
+    for n in counts:
+        scene = balls(n)
+        t = time.perf_counter()
+        make_checker(robot, scene)
+        rows.append((n, time.perf_counter() - t))
+    at_bound = dict(rows).get(bound)
+    for n, s in rows:
+        ratio = f"{s / at_bound:.1f}" if at_bound else "—"
+        print(f"| {n:,} | {s * 1e3:.0f} ms | {ratio} |")
+    q0 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    q1 = np.array([0.45, 1.0, 0.19, -0.86, -0.38, 2.0, -0.19])
+    from library_builders.build import BuildOptions, build_library
+
+    out = os.path.join(HERE, ".cache", "scene-size-panda-200.db")
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    build_library(robot, out, BuildOptions(primitives=200, seed=5, n_grid=50), robot_name="panda")
+    lib = pg.Library.open(out)
+    lib.plan(q0, q1)  # warm
+    t = time.perf_counter()
+    empty = lib.plan(q0, q1)
+    t_empty = time.perf_counter() - t
+    t = time.perf_counter()
+    full = lib.plan(q0, q1, balls(bound, z=4.0))
+    t_full = time.perf_counter() - t
+    print(
+        f"\nplan with no obstacles: {t_empty * 1e3:.0f} ms ({empty.method}, ok={empty.ok}); with MAX_OBSTACLES = "
+        f"{bound:,}: {t_full * 1e3:.0f} ms ({full.method}, ok={full.ok}); ratio {t_full / t_empty:.1f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
