@@ -54,6 +54,7 @@ import numpy as np
 
 from ._validate import finite_number
 from .bounds import check_obstacles
+from ._files import atomic_write
 from .errors import InputError
 
 __all__ = ["Obstacle", "Scene", "KINDS"]
@@ -300,7 +301,8 @@ class Scene:
         return {"obstacles": [o.to_dict() for o in self._obstacles]}
 
     def to_file(self, path: str | os.PathLike) -> None:
-        """Write the scene in pathgraph's own format: YAML if ``path`` ends in .yaml/.yml, else JSON."""
+        """Write the scene in pathgraph's own format: YAML if ``path`` ends in .yaml/.yml, else JSON; atomically,
+        with the permissions the umask gives (pathgraph/_files.py)."""
         p = _FsPath(path)
         if p.suffix.lower() in (".yaml", ".yml"):
             import yaml
@@ -309,7 +311,7 @@ class Scene:
         else:
             text = json.dumps(self.to_dict(), indent=1)
         try:
-            p.write_text(text, encoding="utf-8")
+            atomic_write(p, text)
         except OSError as exc:
             raise InputError(f"cannot write scene file {path}: {exc}") from None
 

@@ -435,3 +435,20 @@ def test_scene_is_immutable():
         s.with_obstacles(Obstacle("a", "sphere", [0.2]))
     with pytest.raises(InputError, match="holds Obstacle objects"):
         Scene([{"name": "a"}])
+
+
+def test_scene_files_are_written_atomically_with_the_umask(tmp_path):
+    import os
+
+    scene = Scene([Obstacle("crate", "box", (0.2, 0.2, 0.2), (0.45, -0.35, 0.3))])
+    old = os.umask(0o022)
+    try:
+        for name in ("s.json", "s.yaml"):
+            scene.to_file(tmp_path / name)
+            assert os.stat(tmp_path / name).st_mode & 0o777 == 0o644
+            assert Scene.from_file(str(tmp_path / name)).digest() == scene.digest()
+    finally:
+        os.umask(old)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json", "s.yaml"]  # no temporary file left
+    with pytest.raises(InputError, match="does not exist"):
+        scene.to_file(tmp_path / "missing" / "s.json")
