@@ -27,6 +27,7 @@ from collections import OrderedDict, deque
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 
+from ._validate import positive_int
 from .errors import InfeasibleError, InputError, PathgraphError
 from .scene import Scene
 from .storage import StorageError
@@ -97,11 +98,8 @@ class PlanStore:
     ``capacity`` plans and ``max_bytes`` bytes of them (:func:`plan_bytes`; the least recently used go first)."""
 
     def __init__(self, capacity: int = 256, max_bytes: int = 256 * 1024 * 1024):
-        if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
-            raise InputError(f"max_plans must be a positive integer, got {capacity!r}")
-        if isinstance(max_bytes, bool) or not isinstance(max_bytes, int) or max_bytes < 1:
-            raise InputError(f"max_plan_bytes must be a positive integer, got {max_bytes!r}")
-        self.capacity, self.max_bytes = capacity, max_bytes
+        self.capacity = positive_int(capacity, "max_plans")
+        self.max_bytes = positive_int(max_bytes, "max_plan_bytes")
         self._items: OrderedDict = OrderedDict()
         self._sizes: dict = {}
         self.bytes = 0
@@ -307,7 +305,7 @@ class PlanningPool:
         if learn and processes > 1:
             log.info("learning: one planning process (the library file has one writer)")
             processes = 1
-        self.processes, self.queue, self.max_plans = processes, queue, max_plans
+        self.processes, self.queue = processes, queue
         self._spec = {
             "path": os.fspath(path),
             "robot": robot,
@@ -345,10 +343,6 @@ class PlanningPool:
                 raise InputError(f"--{name} must be an integer >= {low}, got {v!r}")
 
     # ---------------------------------------------------------------- what the service reads
-    @property
-    def threads(self) -> int:
-        return self.processes
-
     @property
     def waiting(self) -> int:
         with self._cond:
