@@ -5,7 +5,7 @@
 For each size: a full `build_library` (roadmap, collision of every edge's curve, reach-avoid data,
 switches) into a fresh file with one worker, its stage times, and the switch detection alone (k-d tree
 over primitive endpoints) against the all-pairs comparison it replaces, in the same run. Then the same
-build in this process (its kernels use every core), in 1 worker process and in 2 worker processes. Goals (issue 4):
+build in this process (its kernels use every core), in 1 worker process and in 2 worker processes. Goals:
 10,000 primitives in <= 120 s on 2 cores;
 switch detection close to P log P; 2 workers >= 1.7x one.
 """
@@ -25,8 +25,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import pathgraph as pg  # noqa: E402
 from library_builders.build import BuildOptions, build_library  # noqa: E402
-from pathgraph.switching import find_endpoint_switches  # noqa: E402
-from pathgraph.library import LibraryData  # noqa: E402
+from pathgraph.library.switching import find_endpoint_switches  # noqa: E402
+from pathgraph.library.data import LibraryData  # noqa: E402
 
 
 def endpoints(lib: LibraryData):

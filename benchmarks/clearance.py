@@ -38,9 +38,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 import pathgraph as pg  # noqa: E402
-from pathgraph.collision import FclChecker, make_checker  # noqa: E402
-from pathgraph.path import SubPath  # noqa: E402
-from pathgraph.problem import load_problems, mbm_robot  # noqa: E402
+from pathgraph.geometry.collision import FclChecker, make_checker  # noqa: E402
+from pathgraph.geometry.path import SubPath  # noqa: E402
+from pathgraph.geometry.problem import load_problems, mbm_robot  # noqa: E402
 
 DATA = "/work/shared/data/motionbenchmaker"
 CACHE = os.path.join(HERE, ".cache")

@@ -44,8 +44,8 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
 import pathgraph as pg  # noqa: E402
-from pathgraph.collision import CoalChecker, FclChecker  # noqa: E402
-from pathgraph.scene import Scene  # noqa: E402
+from pathgraph.geometry.collision import CoalChecker, FclChecker  # noqa: E402
+from pathgraph.geometry.scene import Scene  # noqa: E402
 
 MBM = (
     next(

@@ -1,4 +1,4 @@
-"""Query latency, stage by stage: where a query's milliseconds go (issue 11's table).
+"""Query latency, stage by stage: where a query's milliseconds go (the README's latency table).
 
 Every query timed is one not asked before (plans are never cached; the per-scene validation results and
 checkers are, which is what "warm" means). The robot is the MotionBenchMaker Panda (its default profile:
@@ -38,10 +38,10 @@ sys.path.insert(0, HERE)
 import pathgraph as pg  # noqa: E402
 from library_builders.build import BuildOptions  # noqa: E402
 from machine import busy_cpu_seconds, contention_warning  # noqa: E402
-from pathgraph.collision import make_checker  # noqa: E402
-from pathgraph.problem import load_problems, mbm_robot  # noqa: E402
-from pathgraph.tasks import Task  # noqa: E402
-from pathgraph.verify import verify  # noqa: E402
+from pathgraph.geometry.collision import make_checker  # noqa: E402
+from pathgraph.geometry.problem import load_problems, mbm_robot  # noqa: E402
+from pathgraph.geometry.tasks import Task  # noqa: E402
+from pathgraph.plans.verify import verify  # noqa: E402
 from pipeline import shared  # noqa: E402
 from query_vs_rrtconnect import free_problems  # noqa: E402
 from workcell import CACHE, FAMILIES, build, in_range, ms, parse_range, pct  # noqa: E402
@@ -117,7 +117,7 @@ def prepare_index(lib, scene) -> dict:
     # uncertain primitives the exact check finds free: the index's false-"uncertain" share
     v = fresh.planner.verdicts(fresh.planner.scene(scene))
     if v is not None:
-        from pathgraph.sweep import UNCERTAIN
+        from pathgraph.library.sweep import UNCERTAIN
 
         valid = fresh.planner.validity(fresh.planner.scene(scene))
         unc = np.flatnonzero(v == UNCERTAIN)

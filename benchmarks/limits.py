@@ -1,4 +1,4 @@
-"""Benchmarks of robot limits (issue 12): one function per section, ``main()`` runs them in order.
+"""Benchmarks of robot limits: one function per section, ``main()`` runs them in order.
 
 Sections:
 - ``asymmetric_vs_toppra``: reach-avoid sets with asymmetric lower/upper torque bounds against toppra's
@@ -7,7 +7,7 @@ Sections:
 
 - ``mbm_plans``: Panda plans with Franka's limits (acceleration and jerk included, so the default profile
   is jerk-limited) on MotionBenchMaker test problems (instances 51+ of each family; the robot-level
-  library never saw any instance), against the same problems planned as before issue 12 (the MotionBenchMaker
+  library never saw any instance), against the same problems planned without them (the MotionBenchMaker
   Panda without acceleration or jerk limits, time-optimal, on the cached robot-level library): the largest
   joint acceleration and jerk over Franka's limits at the 1 kHz command rate (goal <= 1.0), and the
   duration of each jerk-limited plan against the time-optimal duration of its own route (margin 0, no
@@ -34,8 +34,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import pathgraph as pg  # noqa: E402
 from library_builders.build import BuildOptions  # noqa: E402
-from pathgraph.jerk import command_rate_ratios  # noqa: E402
-from pathgraph.problem import load_problems, mbm_robot  # noqa: E402
+from pathgraph.plans.jerk import command_rate_ratios  # noqa: E402
+from pathgraph.geometry.problem import load_problems, mbm_robot  # noqa: E402
 from pipeline import shared  # noqa: E402
 from workcell import CACHE, FAMILIES, build, in_range, pct  # noqa: E402
 
@@ -117,9 +117,10 @@ def _robot_library(robot, name: str, primitives: int):
 def mbm_plans(args) -> None:
     """Franka-limited plans on MotionBenchMaker test problems: acceleration and jerk at 1 kHz, durations."""
     root = shared("data", "motionbenchmaker")
-    old = mbm_robot(root)  # as before issue 12: no acceleration or jerk limits
+    old = mbm_robot(root)  # as it was before limits were kept: no acceleration or jerk limits
     franka = old.with_limits(
-        acceleration_limit=pg.robot.PANDA_LIMITS["acceleration_limit"], jerk_limit=pg.robot.PANDA_LIMITS["jerk_limit"]
+        acceleration_limit=pg.geometry.robot.PANDA_LIMITS["acceleration_limit"],
+        jerk_limit=pg.geometry.robot.PANDA_LIMITS["jerk_limit"],
     )
     lib = _robot_library(franka, f"limits-robot-only-franka-{args.primitives}.db", args.primitives)
     before = _robot_library(old, f"workcell-robot-only-panda-{args.primitives}.db", args.primitives)

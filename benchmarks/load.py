@@ -10,7 +10,7 @@ server with the ``not_a_server_error`` check (no 5xx for anything the schema all
 
     python benchmarks/load.py                       # 50 clients, 60 s, then schemathesis
     python benchmarks/load.py --clients 8 --seconds 10 --examples 50
-    python benchmarks/load.py --rates 5,20,50,100 --seconds 60   # open loop (issue 13), no schemathesis
+    python benchmarks/load.py --rates 5,20,50,100 --seconds 60   # open loop, no schemathesis
 
 Open loop (``--rates``): for each rate, requests are sent at fixed arrival times (rate per second, one in
 five malformed) whatever the server answers, for ``--seconds``; reported per rate: statuses, the p50/p99 of
@@ -38,7 +38,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 import pathgraph as pg  # noqa: E402
 from library_builders.build import BuildOptions, build_library  # noqa: E402
-from pathgraph.collision import make_checker  # noqa: E402
+from pathgraph.geometry.collision import make_checker  # noqa: E402
 
 
 def free_port() -> int:

@@ -17,7 +17,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import pathgraph as pg  # noqa: E402
-from pathgraph.overshoot import dense_trajectory  # noqa: E402
+from pathgraph.phase.overshoot import dense_trajectory  # noqa: E402
 
 
 def main() -> None:

@@ -40,7 +40,7 @@ import toppra.constraint as tc
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from pathgraph.errors import InfeasibleError, InputError  # noqa: E402
-from pathgraph.path import Path  # noqa: E402
+from pathgraph.geometry.path import Path  # noqa: E402
 from planners.rrt import plan_rrt_connect  # noqa: E402
 
 __all__ = ["pipeline_plan", "toppra_parameterize"]

@@ -36,9 +36,9 @@ sys.path.insert(0, HERE)
 import pathgraph as pg  # noqa: E402
 from library_builders.build import BuildOptions, build_library  # noqa: E402
 from machine import busy_cpu_seconds, contention_warning  # noqa: E402
-from pathgraph.collision import make_checker  # noqa: E402
-from pathgraph.problem import load_problems, mbm_robot  # noqa: E402
-from pathgraph.verify import verify  # noqa: E402
+from pathgraph.geometry.collision import make_checker  # noqa: E402
+from pathgraph.geometry.problem import load_problems, mbm_robot  # noqa: E402
+from pathgraph.plans.verify import verify  # noqa: E402
 from pipeline import PipelineMotion, pipeline_plan, shared  # noqa: E402
 
 FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda", "free")
@@ -46,7 +46,7 @@ FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda", "free")
 
 def free_problems(robot, n: int, seed: int = 0):
     """Random collision-free start/goal pairs without obstacles (the robot alone): family "free"."""
-    from pathgraph.problem import Problem
+    from pathgraph.geometry.problem import Problem
 
     rng = np.random.default_rng(seed)
     checker = make_checker(robot)

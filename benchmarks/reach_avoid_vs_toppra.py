@@ -6,7 +6,7 @@ What is measured (median wall-clock times, ``time.perf_counter``, garbage collec
      toppra    ``TOPPRA([velocity, torque], path, gridpoints, "seidel")`` + ``compute_controllable_sets(0, 0)``
      pathgraph ``pg.reach_avoid_set(robot, path, n_grid=N, constraints=("torque", "velocity"))``
    Both evaluate the path and the three inverse-dynamics terms of eq. 2 at every grid point (toppra: three
-   rnea calls; pathgraph: one fused compiled pass, pathgraph.coefficients), then the recursion.
+   rnea calls; pathgraph: one fused compiled pass, pathgraph.phase.coefficients), then the recursion.
 2. recursion alone, coefficients given (N = 100 and N = 1000)
      toppra    ``compute_controllable_sets(0, 0)`` on a pre-built instance
      pathgraph ``plane.reach_avoid_set((0, 0))`` on a pre-built ``pg.phase_plane``
@@ -16,7 +16,7 @@ What is measured (median wall-clock times, ``time.perf_counter``, garbage collec
      smaller sample of the same paths).
 
 Ratios are toppra time / pathgraph time (for the batch: pathgraph paths/s / toppra paths/s); each row shows
-its goal (issue 12) and whether it is met (the batch goal is pathgraph's own rate). Paths are
+its goal and whether it is met (the batch goal is pathgraph's own rate). Paths are
 C² splines through 5 random Panda configurations in the middle 60 % of each joint's range (fixed seed).
 The correctness line gives the largest difference between toppra's and pathgraph's bounds of ṡ (square
 roots of the sets), relative to the path's largest ṡ bound, over every compared path: the speeds above
@@ -62,12 +62,12 @@ import toppra as ta  # noqa: E402
 import toppra.constraint as tc  # noqa: E402
 
 import pathgraph as pg  # noqa: E402
-from pathgraph import dynamics, recursion, sets  # noqa: E402
+from pathgraph.phase import dynamics, recursion, sets  # noqa: E402
 
 CONSTRAINTS = ("torque", "velocity")
 SINGLE_GRIDS = (100, 1000)
 BATCH_GRID = 200
-#: Goals of issue 12, per row: ratio toppra / pathgraph for one path with coefficients, by grid size
+#: Goals, per row: ratio toppra / pathgraph for one path with coefficients, by grid size
 GOAL_SINGLE = {100: 5.0, 1000: 10.0}
 GOAL_RECURSION = 100.0  # ratio, recursion alone
 GOAL_BATCH_RATE = 5000.0  # pathgraph paths (primitives) per second, batch, coefficients included
@@ -453,7 +453,7 @@ def machine() -> dict[str, object]:
 def coefficient_agreement(robot: pg.Robot, paths: Sequence, n_grid: int) -> str:
     """The fused coefficient pass against pinocchio's three rnea sweeps on the same path grids: the largest
     difference of M, C or g relative to that array's largest entry."""
-    from pathgraph.dynamics import projected_coefficients
+    from pathgraph.phase.dynamics import projected_coefficients
 
     grid = np.linspace(0.0, 1.0, n_grid + 1)
     worst = 0.0

@@ -21,7 +21,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 import pathgraph as pg  # noqa: E402
 from pathgraph import bounds  # noqa: E402
-from pathgraph.collision import make_checker  # noqa: E402
+from pathgraph.geometry.collision import make_checker  # noqa: E402
 
 
 def balls(n: int, z: float = 5.0) -> pg.Scene:

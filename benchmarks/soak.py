@@ -26,9 +26,9 @@ sys.path.insert(0, HERE)
 
 import pathgraph as pg  # noqa: E402
 from library_builders.build import BuildOptions, build_library  # noqa: E402
-from pathgraph.collision import make_checker  # noqa: E402
-from pathgraph.problem import load_problems, mbm_robot  # noqa: E402
-from pathgraph.verify import verify  # noqa: E402
+from pathgraph.geometry.collision import make_checker  # noqa: E402
+from pathgraph.geometry.problem import load_problems, mbm_robot  # noqa: E402
+from pathgraph.plans.verify import verify  # noqa: E402
 from query_vs_rrtconnect import shared  # noqa: E402
 
 FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda")

@@ -1,4 +1,4 @@
-"""The swept-volume scene index (pathgraph/sweep.py) on MotionBenchMaker scenes.
+"""The swept-volume scene index (pathgraph/library/sweep.py) on MotionBenchMaker scenes.
 
 Measures, for the MotionBenchMaker Panda:
 
@@ -28,11 +28,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from pathgraph.collision import make_checker  # noqa: E402
-from pathgraph.library import LibraryData  # noqa: E402
-from pathgraph.problem import load_problems, mbm_robot  # noqa: E402
-from pathgraph.storage import LibraryFile  # noqa: E402
-from pathgraph.sweep import BLOCKED, FREE, UNCERTAIN, SweepIndex, SweepParams, index_library, index_meta  # noqa: E402
+from pathgraph.geometry.collision import make_checker  # noqa: E402
+from pathgraph.library.data import LibraryData  # noqa: E402
+from pathgraph.geometry.problem import load_problems, mbm_robot  # noqa: E402
+from pathgraph.library.storage import LibraryFile  # noqa: E402
+from pathgraph.library.sweep import BLOCKED, FREE, UNCERTAIN, SweepIndex, SweepParams, index_library, index_meta  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CACHE = os.path.join(HERE, ".cache")
@@ -105,7 +105,7 @@ def main() -> None:
         flush=True,
     )
     out_b, in_b = 4 * ix5.entries[0] / ix5.n, 4 * ix5.entries[1] / ix5.n
-    from pathgraph.library import library_info
+    from pathgraph.library.data import library_info
 
     stored = library_info(ro5.path)["sweep"]["bytes_per_primitive"]
     print(
@@ -131,7 +131,7 @@ def main() -> None:
         big.classify(s)
         t_index.append(time.perf_counter() - t)
     from planners.planner import Planner
-    from pathgraph.facade import Library
+    from pathgraph.faces.facade import Library
 
     lib_on = Library.open(ro5.path)
     t_prep = []
@@ -203,7 +203,7 @@ def main() -> None:
 
 
 def _row(r):
-    from pathgraph.sweep import row_from_blobs
+    from pathgraph.library.sweep import row_from_blobs
 
     return row_from_blobs(*r)
 

@@ -45,11 +45,11 @@ sys.path.insert(0, HERE)
 import pathgraph as pg  # noqa: E402
 from library_builders.build import BuildOptions, build_library  # noqa: E402
 from machine import busy_cpu_seconds, contention_warning  # noqa: E402
-from pathgraph.collision import make_checker  # noqa: E402
-from pathgraph.problem import load_problems, mbm_robot  # noqa: E402
-from pathgraph.storage import LibraryFile  # noqa: E402
-from pathgraph.tasks import Task  # noqa: E402
-from pathgraph.verify import verify  # noqa: E402
+from pathgraph.geometry.collision import make_checker  # noqa: E402
+from pathgraph.geometry.problem import load_problems, mbm_robot  # noqa: E402
+from pathgraph.library.storage import LibraryFile  # noqa: E402
+from pathgraph.geometry.tasks import Task  # noqa: E402
+from pathgraph.plans.verify import verify  # noqa: E402
 from pipeline import PipelineMotion, pipeline_plan, shared  # noqa: E402
 
 FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda")

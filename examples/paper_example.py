@@ -2,7 +2,7 @@
 
 import sys
 
-from pathgraph.paper import figures, report, run
+from pathgraph.faces.paper import figures, report, run
 
 if __name__ == "__main__":
     out_dir = sys.argv[1] if len(sys.argv) > 1 else "paper-figures"

@@ -1,1 +1,1 @@
-"""Offline builders of primitive libraries, local or on Dask (issue 4)."""
+"""Offline builders of primitive libraries, local or on Dask."""

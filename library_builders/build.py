@@ -18,14 +18,21 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pathgraph._extras import require_extra
+from pathgraph._threads import set_threads
 from pathgraph.errors import InputError
-from pathgraph.path import PiecewisePath, check_path, path_from_dict, path_to_dict
-from pathgraph.robot import Robot, is_urdf_path
-from pathgraph.segment import segment_data, split_point, split_segment_data
-from pathgraph.storage import EDGE_COLLIDES, EDGE_MISALIGNED, EDGE_VALID, LibraryFile, blob, stored_path, unblob
-from pathgraph.switching import ENDPOINT_TOL, find_endpoint_switches, tangent_ratio, tangent_ratios, user_switches
-from planners.roadmap import Roadmap, build_roadmap, edge_path, edge_ranks, reverse, sample_configurations
-from planners.workcell import task_region_vertices
+from pathgraph.geometry.path import PiecewisePath, check_path, path_from_dict, path_to_dict
+from pathgraph.geometry.robot import Robot, is_urdf_path
+from pathgraph.library.segment import segment_data, split_point, split_segment_data
+from pathgraph.library.storage import EDGE_COLLIDES, EDGE_MISALIGNED, EDGE_VALID, LibraryFile, blob, stored_path, unblob
+from pathgraph.library.switching import (
+    ENDPOINT_TOL,
+    find_endpoint_switches,
+    tangent_ratio,
+    tangent_ratios,
+    user_switches,
+)
+from library_builders.roadmap import Roadmap, build_roadmap, edge_path, edge_ranks, reverse, sample_configurations
+from library_builders.workcell import task_region_vertices
 
 EDGE_CHUNK = 256  # roadmap edges per unit of collision work
 SEGMENT_CHUNK = 512  # primitives per unit of reach-avoid work
@@ -50,13 +57,13 @@ class BuildOptions:
     n_starts: int = 16  # transfer-map samples
     chains: float = 0.2  # share of the primitives that are chains of two edges through a vertex
     scenes: tuple = ()  # instances of the workcell (pathgraph Scenes): primitives free in one of them
-    tasks: tuple = ()  # example queries (pathgraph.tasks.Task): roadmap vertices where the work is
+    tasks: tuple = ()  # example queries (pathgraph.geometry.tasks.Task): roadmap vertices where the work is
 
     def __post_init__(self):
         from pathgraph._validate import finite_number, positive_int
-        from pathgraph.collision import BACKENDS
-        from pathgraph.scene import Scene
-        from pathgraph.tasks import Task
+        from pathgraph.geometry.collision import BACKENDS
+        from pathgraph.geometry.scene import Scene
+        from pathgraph.geometry.tasks import Task
 
         for name, kind in (("scenes", Scene), ("tasks", Task)):
             value = getattr(self, name)
@@ -84,7 +91,7 @@ class BuildOptions:
 
     def stored(self) -> dict:
         """The options as stored in the library file: scenes by digest, tasks by count and digest."""
-        from pathgraph.tasks import tasks_digest
+        from pathgraph.geometry.tasks import tasks_digest
 
         d = {k: v for k, v in self.__dict__.items() if k not in ("scenes", "tasks")}
         d["scenes"] = [sc.digest() for sc in self.scenes]
@@ -118,7 +125,7 @@ _WORKER: dict = {}
 
 def _make_checker(robot: Robot, scenes: tuple, backend: str):
     """The build's checker: robot only, one scene, or free in at least one of the workcell's instances."""
-    from pathgraph.collision import SceneSetChecker, make_checker
+    from pathgraph.geometry.collision import SceneSetChecker, make_checker
 
     if len(scenes) > 1:
         return SceneSetChecker(robot, scenes, backend)
@@ -134,12 +141,7 @@ def _init_worker(robot: Robot, scenes: tuple, backend: str) -> None:
 def _init_pool_worker(robot: Robot, scenes: tuple, backend: str) -> None:
     """A local worker process: one thread in the kernels, since the workers already share the cores; any
     CPU affinity inherited from a parent whose OpenMP threads were bound is lifted."""
-    import numba
-
     os.sched_setaffinity(0, range(os.cpu_count() or 1))
-    from pathgraph.robot import set_threads
-
-    numba.set_num_threads(1)
     set_threads(1)
     _init_worker(robot, scenes, backend)
 
@@ -296,7 +298,7 @@ def build_library(
     ``options.scenes``) its colliding primitives are dropped. With several (a workcell's instances) a
     primitive is kept where it is free in at least one of them, and ``options.tasks`` (example queries)
     put roadmap vertices at and around the tasks' ends and in their end-effector region
-    (planners/workcell.py). Tasks are resolved, and rejected if an end collides in every scene, before
+    (library_builders/workcell.py). Tasks are resolved, and rejected if an end collides in every scene, before
     any file is written.
 
     ``user_paths``: primitives of any pathgraph path type added to the roadmap's; their switches with each
@@ -314,8 +316,8 @@ def build_library(
         raise InputError("the same scene is given twice")
     ends = None
     if options.tasks:
-        from pathgraph.collision import make_checker
-        from pathgraph.tasks import resolve_tasks
+        from pathgraph.geometry.collision import make_checker
+        from pathgraph.geometry.tasks import resolve_tasks
 
         checkers = [make_checker(robot, s, options.backend) for s in scenes] or [
             make_checker(robot, None, options.backend)
@@ -389,7 +391,7 @@ def _stage_roadmap(
     ends: np.ndarray | None = None,
     scenes: tuple = (),
 ) -> None:
-    """Vertices (uniform; for a workcell with tasks, at and around the tasks first: planners/workcell.py),
+    """Vertices (uniform; for a workcell with tasks, at and around the tasks first: library_builders/workcell.py),
     their k nearest neighbours and tangents."""
     if ends is None:
         V = sample_configurations(
@@ -501,8 +503,8 @@ def _stage_segments(lib: LibraryFile, options: BuildOptions, runner: _Runner, sh
 
 
 def _stage_sweep(lib: LibraryFile, robot: Robot, options: BuildOptions, show) -> None:
-    """The swept-volume scene index of every primitive (pathgraph/sweep.py), a chunk per transaction."""
-    from pathgraph.sweep import index_library
+    """The swept-volume scene index of every primitive (pathgraph/library/sweep.py), a chunk per transaction."""
+    from pathgraph.library.sweep import index_library
 
     index_library(lib, robot, backend=options.backend, progress=show)
     with lib.transaction() as c:

@@ -7,11 +7,11 @@ Robot → path → projected dynamics (eq. 2) → constraints (eqs. 3-4) → rea
 from . import _threads  # noqa: F401  first: it sets OMP_WAIT_POLICY=passive (unless set) before pinocchio loads libgomp
 
 from .errors import BindError, InfeasibleError, InputError, PathError, PathgraphError, RobotError
-from .robot import Robot
-from .path import HermitePath, LinearPath, Path, PiecewisePath, PolynomialPath, SplinePath
-from .dynamics import PathDynamics, path_dynamics
-from .constraints import CONSTRAINTS
-from .sets import (
+from .geometry.robot import Robot
+from .geometry.path import HermitePath, LinearPath, Path, PiecewisePath, PolynomialPath, SplinePath
+from .phase.dynamics import PathDynamics, path_dynamics
+from .phase.constraints import CONSTRAINTS
+from .phase.sets import (
     PhasePlane,
     ReachableSet,
     ReachAvoidSet,
@@ -22,15 +22,15 @@ from .sets import (
     reach_avoid_set,
     reach_avoid_sets,
 )
-from .profile import Profile, time_optimal_profile, velocity_profile
-from .trajectory import Trajectory
-from .switching import Switch, find_switches, switching_interval
-from .scene import Obstacle, Scene
-from .collision import make_checker
-from .storage import StorageError
-from .library import LibraryData
-from .plan import Plan
-from .verify import Certificate, verify
+from .phase.profile import Profile, time_optimal_profile, velocity_profile
+from .phase.trajectory import Trajectory
+from .library.switching import Switch, find_switches, switching_interval
+from .geometry.scene import Obstacle, Scene
+from .geometry.collision import make_checker
+from .library.storage import StorageError
+from .library.data import LibraryData
+from .plans.plan import Plan
+from .plans.verify import Certificate, verify
 
 __version__ = "0.1.0"
 
@@ -82,7 +82,7 @@ __all__ = [
 def __getattr__(name):
     # The planning face reaches planners/, which imports this package: load it on first use only.
     if name == "Library":
-        from .facade import Library
+        from .faces.facade import Library
 
         return Library
     raise AttributeError(f"module 'pathgraph' has no attribute {name!r}")

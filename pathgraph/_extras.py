@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import importlib
 
-from .errors import MissingExtraError
+from pathgraph.errors import MissingExtraError
 
 #: Each extra and the modules the faces that need it import. The core (``import pathgraph``,
 #: ``pathgraph.Library``, ``pathgraph plan/build/info``) imports none of them.
 EXTRAS = {
-    "service": ("fastapi", "uvicorn", "prometheus_client"),  # pathgraph serve, pathgraph.service
+    "service": ("fastapi", "uvicorn", "prometheus_client"),  # pathgraph serve, pathgraph.faces.service
     "dask": ("dask", "distributed"),  # library builds on a Dask cluster (--scheduler)
-    "plot": ("matplotlib",),  # pathgraph demo, paper-example, plan --plot, pathgraph.plotting
+    "plot": ("matplotlib",),  # pathgraph demo, paper-example, plan --plot, pathgraph.faces.plotting
 }
 
 

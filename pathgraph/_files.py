@@ -12,7 +12,7 @@ import secrets
 from contextlib import contextmanager
 from typing import Iterator
 
-from .errors import InputError
+from pathgraph.errors import InputError
 
 
 def _folder(path: str) -> str:

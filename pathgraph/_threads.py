@@ -9,8 +9,9 @@ unless it is set; ``pathgraph/__init__.py`` imports it before anything loads pin
 yourself before importing pinocchio to choose otherwise.
 
 Thread count: the OpenMP threads of the batched dynamics (``Robot.rnea``), of the coal checker's batches
-and the threads of the fused coefficient pass: the CPU count up to 8, until :func:`set_threads` changes it
-(1 in worker processes that already share the cores). Readers call :func:`threads` when they need it.
+and the threads of the fused coefficient pass and the other numba kernels: the CPU count up to 8, until
+:func:`set_threads` changes it (1 in worker processes that already share the cores). Readers call
+:func:`threads` when they need it.
 """
 
 from __future__ import annotations
@@ -31,6 +32,10 @@ def threads() -> int:
 
 def set_threads(n: int) -> None:
     """Threads of the batched rnea (pinocchio's rneaInParallel), of the coal checker's batches (checkers made
-    from now on) and of the fused coefficient pass; 1 in worker processes that share cores. At least 1."""
+    from now on), of the fused coefficient pass and of numba's parallel kernels run from the calling thread;
+    1 in worker processes that share cores. At least 1."""
     global _threads
     _threads = max(1, int(n))
+    import numba  # numba's own count is per thread: this sets the calling thread's, for its prange kernels
+
+    numba.set_num_threads(min(_threads, numba.config.NUMBA_NUM_THREADS))

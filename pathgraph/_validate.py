@@ -7,7 +7,7 @@ import re
 
 import numpy as np
 
-from .errors import InputError
+from pathgraph.errors import InputError
 
 
 def finite_array(
@@ -48,7 +48,7 @@ def optional_positive_int(value, name: str) -> int | None:
 
 def robot(value, name: str = "robot"):
     """``value`` if it is a :class:`pathgraph.Robot`, else an InputError naming ``name``."""
-    from .robot import Robot  # lazily: robot.py imports this module
+    from pathgraph.geometry.robot import Robot  # lazily: robot.py imports this module
 
     if not isinstance(value, Robot):
         raise InputError(f"{name} must be a pathgraph.Robot, got {type(value).__name__}")

@@ -28,7 +28,7 @@ MAX_BODY_BYTES = 8 * 1024 * 1024
 
 def check_samples(duration: float, dt: float) -> None:
     """InputError if sampling ``duration`` seconds every ``dt`` would give more than MAX_SAMPLES points."""
-    from .errors import InputError
+    from pathgraph.errors import InputError
 
     n = duration / dt + 1.0
     if not n <= MAX_SAMPLES:
@@ -40,7 +40,7 @@ def check_samples(duration: float, dt: float) -> None:
 
 def check_obstacles(n: int, where: str = "scene") -> None:
     """InputError if a scene has more than MAX_OBSTACLES obstacles."""
-    from .errors import InputError
+    from pathgraph.errors import InputError
 
     if n > MAX_OBSTACLES:
         raise InputError(f"{where}: {n:,} obstacles, more than the bound MAX_OBSTACLES = {MAX_OBSTACLES:,}")

@@ -1,1 +1,1 @@
-"""Planners over pathgraph's core: interval-propagation search, OMPL sampling, fallback (issues 4-5)."""
+"""Planners over pathgraph's core: interval-propagation search, OMPL sampling, fallback."""

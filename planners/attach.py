@@ -15,11 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pathgraph.path import HermitePath
-from pathgraph.segment import segment_data
-from pathgraph.switching import tangent_ratio
+from pathgraph.geometry.path import HermitePath
+from pathgraph.library.segment import segment_data
+from pathgraph.library.switching import MIN_ALIGNMENT, tangent_ratio
 
-from .roadmap import MIN_ALIGNMENT
 from .search import QueryGraph
 
 START, GOAL = ("start",), ("goal",)
@@ -67,7 +66,7 @@ def approach_configurations(robot, goal: np.ndarray, checker, resolution: float 
     import pinocchio as pin
 
     from pathgraph.errors import InfeasibleError
-    from pathgraph.ik import Pose, frame_pose, solve_ik
+    from pathgraph.geometry.ik import Pose, frame_pose, solve_ik
 
     pose = frame_pose(robot, goal).to_se3()
     out = []
@@ -263,8 +262,8 @@ def bridge(
     the checked region (a C² spline), as a new primitive with its sets (stop-only at the library end
     unless the tangents agree). Returns {name: side} of those added."""
     from pathgraph.errors import InfeasibleError, InputError
-    from pathgraph.segment import grid_segment_data
-    from pathgraph.sets import make_grid
+    from pathgraph.library.segment import grid_segment_data
+    from pathgraph.phase.sets import make_grid
 
     from .rrt import rrt_connect, smooth_path
 

@@ -4,13 +4,13 @@ A fallback answer (RRTConnect, smoothed, timed, certified) is knowledge the libr
 is split into primitives of modest length — at most :data:`MAX_LENGTH` rad of joint-space arc length each,
 cut at parameter values of equal arc length — of kind ``"learned"``, with:
 
-* reach-avoid data (``pathgraph.segment``) with the library's ``n_grid`` and ``n_starts``: n_grid
+* reach-avoid data (``pathgraph.library.segment``) with the library's ``n_grid`` and ``n_starts``: n_grid
   intervals per primitive of at most 1.5 rad, at least as fine per radian as the fallback's own grid;
 * switches between consecutive pieces: at speed where the tangents agree (cuts inside a smooth spline),
   stop-only at a polyline's corners;
 * switches into the library: endpoints that coincide with library primitives' endpoints (a k-d tree,
-  ``pathgraph.switching.find_endpoint_switches``) and meetings anywhere along library primitives
-  (``pathgraph.switching.user_switches``: ``find_switches`` on the candidate pairs). A library
+  ``pathgraph.library.switching.find_endpoint_switches``) and meetings anywhere along library primitives
+  (``pathgraph.library.switching.user_switches``: ``find_switches`` on the candidate pairs). A library
   primitive met inside is split there: its segments are recomputed with the new switch point.
 
 The learned primitives' endpoints are nodes of the new library's graph, so a planner built on it
@@ -21,9 +21,9 @@ the query's scene, and a path the library already covers is not added: the same 
 re-planned on the library alone (``fallback=False``) giving an ok plan within :data:`COVER_TOLERANCE` of
 the fallback's duration.
 
-Plain functions over the library data (a :class:`pathgraph.library.LibraryData`, never modified: a new one
+Plain functions over the library data (a :class:`pathgraph.library.data.LibraryData`, never modified: a new one
 is returned). A library file, if given, is written in one transaction by
-:meth:`pathgraph.storage.LibraryFile.add_learned`; otherwise the learned data lives in memory only.
+:meth:`pathgraph.library.storage.LibraryFile.add_learned`; otherwise the learned data lives in memory only.
 The builders' switch search is reused as the builder runs it (imported when first needed: the builders
 sit above the planners).
 """
@@ -37,11 +37,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from pathgraph.errors import PathgraphError
-from pathgraph.path import HermitePath, LinearPath, PiecewisePath, SubPath, path_from_dict, path_to_dict
-from pathgraph.scene import Scene
-from pathgraph.segment import segment_data, split_point, split_segment_data
-from pathgraph.storage import LibraryFile, extended_digest
-from pathgraph.switching import find_endpoint_switches, tangent_ratio, user_switches
+from pathgraph.geometry.path import HermitePath, LinearPath, PiecewisePath, SubPath, path_from_dict, path_to_dict
+from pathgraph.geometry.scene import Scene
+from pathgraph.library.segment import segment_data, split_point, split_segment_data
+from pathgraph.library.storage import LibraryFile, extended_digest
+from pathgraph.library.switching import find_endpoint_switches, tangent_ratio, user_switches
 
 __all__ = [
     "MAX_LENGTH",
@@ -281,7 +281,7 @@ def learn_from(
     """Learn ``plan`` into ``library``: a :class:`Learned` with the new LibraryData (or the one given).
 
     ``library_file``: the library's file (a path or an open :class:`LibraryFile`) to add the primitives
-    to in one transaction — it must still hold ``library`` (else :class:`~pathgraph.storage.LibraryChanged`
+    to in one transaction — it must still hold ``library`` (else :class:`~pathgraph.library.storage.LibraryChanged`
     and nothing is written) — or None to learn in memory only (no file is touched; the digest is the old
     one chained with what was learned). ``planner`` (a Planner on ``library``): the covering check is
     made with it (skipped without one); ``scene``, ``options``: the query's."""
@@ -297,7 +297,7 @@ def learn_from(
     paths = learned_primitives(plan, library, max_length)
     if not paths:
         return Learned(library, 0, "the plan's path has no length")
-    from pathgraph.collision import make_checker
+    from pathgraph.geometry.collision import make_checker
 
     checker = make_checker(robot, Scene.of(scene), backend)
     resolution = float(library.params["resolution"])

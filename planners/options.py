@@ -16,11 +16,11 @@ import numpy as np
 from pathgraph._validate import positive_int, positive_number, speed_interval
 from pathgraph.bounds import DT_MAX, DT_MIN, MAX_EXPANSIONS, MAX_TIMEOUT
 from pathgraph.errors import InputError
-from pathgraph.jerk import PROFILES
+from pathgraph.plans.jerk import PROFILES
 
 __all__ = ["PlanOptions", "MAX_TIMEOUT", "DEFAULT_TIMEOUT"]
 
-#: The largest budget a query may be given (s); pathgraph.service keeps the same bound for HTTP bodies.
+#: The largest budget a query may be given (s); pathgraph.faces.service keeps the same bound for HTTP bodies.
 DEFAULT_TIMEOUT = 5.0
 #: Labels the interval search expands before the lazy shortest-path search (planners/lazy.py) takes over.
 #: Chosen on training data only (40 random free-space queries, seed 3, and MotionBenchMaker instances
@@ -57,7 +57,7 @@ class PlanOptions:
     learn: keep what the query found for later queries (read by the facade; the planner only carries it).
     lazy_attach: the start and goal candidates get their sets but are collision-checked only when a
     route that uses them comes out of the search (False: all are checked before the search; same plans).
-    profile: "time-optimal" (bang-bang in s̈) or "jerk-limited" (pathgraph.jerk: the path acceleration
+    profile: "time-optimal" (bang-bang in s̈) or "jerk-limited" (pathgraph.plans.jerk: the path acceleration
     filtered in time, at-speed switches slowed to the jerk limits; needs a robot with jerk limits); None
     (default) is "jerk-limited" where the robot has jerk limits, else "time-optimal".
     """

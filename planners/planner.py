@@ -26,18 +26,18 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pathgraph.collision import make_checker
-from pathgraph.control import ActuationLaw
-from pathgraph.dynamics import warm as warm_dynamics
+from pathgraph.geometry.collision import make_checker
+from pathgraph.phase.control import ActuationLaw
+from pathgraph.phase.dynamics import warm as warm_dynamics
 from pathgraph.errors import InfeasibleError, InputError
-from pathgraph.jerk import jerk_limited, resolve_profile
-from pathgraph.path import SubPath
-from pathgraph.plan import Motion, Piece, Plan, sample_pieces
-from pathgraph.scene import Scene
-from pathgraph.segment import grid_segment_data
-from pathgraph.sweep import BLOCKED, FREE, UNCERTAIN, Prepared
-from pathgraph.switching import tangent_ratio
-from pathgraph.verify import verify
+from pathgraph.plans.jerk import jerk_limited, resolve_profile
+from pathgraph.geometry.path import SubPath
+from pathgraph.plans.plan import Motion, Piece, Plan, sample_pieces
+from pathgraph.geometry.scene import Scene
+from pathgraph.library.segment import grid_segment_data
+from pathgraph.library.sweep import BLOCKED, FREE, UNCERTAIN, Prepared
+from pathgraph.library.switching import tangent_ratio
+from pathgraph.plans.verify import verify
 
 from .attach import GOAL, START, NodeIndex, attach, bridge
 from .options import MAX_TIMEOUT, PlanOptions
@@ -92,11 +92,11 @@ class Planner:
         self._local = threading.local()  # per thread: scene digest -> checker (pinocchio data)
         self._valid: OrderedDict = OrderedDict()  # scene digest -> {primitive: bool}, least recent first
         self._scene_files: OrderedDict = OrderedDict()  # (path, size, mtime, inode) -> Scene
-        #: the library's swept-volume index (pathgraph.sweep), used unless ``sweep=False``
+        #: the library's swept-volume index (pathgraph.library.sweep), used unless ``sweep=False``
         self.sweep_index = getattr(library, "sweep", None) if sweep else None
         if self.sweep_index is not None:
             self.sweep_index.warm()  # its kernels compiled here, not inside a query's budget
-        warm_dynamics(robot)  # so are the coefficients' (pathgraph.coefficients)
+        warm_dynamics(robot)  # so are the coefficients' (pathgraph.phase.coefficients)
         self._verdicts: OrderedDict = OrderedDict()  # scene digest -> index verdicts (int8 per primitive)
 
     # ----------------------------------------------------------------- scenes
@@ -125,7 +125,8 @@ class Planner:
 
     def verdicts(self, scene: Scene) -> np.ndarray | None:
         """The swept-volume index's verdicts on every library primitive in ``scene`` (int8 array:
-        pathgraph.sweep FREE 1 / BLOCKED 0 / UNCERTAIN -1; computed once per scene), or None without an index."""
+        pathgraph.library.sweep FREE 1 / BLOCKED 0 / UNCERTAIN -1; computed once per scene), or None without an
+        index."""
         if self.sweep_index is None:
             return None
 
@@ -139,7 +140,7 @@ class Planner:
     def primitive_valid(self, pid, scene: Scene) -> bool:
         """Is library primitive ``pid`` free of collision in ``scene`` (dense check, cached per scene)? The
         swept-volume index answers first where it is certain (free or blocked: the dense check's own answer,
-        pathgraph/sweep.py); only uncertain primitives are checked."""
+        pathgraph/library/sweep.py); only uncertain primitives are checked."""
         cache = self.validity(scene)
         ok = cache.get(pid)
         if ok is None:
@@ -174,7 +175,7 @@ class Planner:
     def resolve(self, value, name: str, checker, seeds=()) -> np.ndarray:
         """A joint configuration from a configuration or an end-effector pose (IK), checked."""
         if isinstance(value, dict) or hasattr(value, "quaternion"):
-            from pathgraph.ik import Pose, solve_ik
+            from pathgraph.geometry.ik import Pose, solve_ik
 
             pose = value if hasattr(value, "quaternion") else Pose.from_dict(value)
             q = solve_ik(self.robot, pose, seeds=[s for s in seeds if s is not None], checker=checker)
@@ -421,7 +422,7 @@ class Planner:
     def _direct(self, query: "_Query") -> Plan | None:
         """The straight line from start to goal, when it is collision-free: the shortest path in joint
         space, taken without searching the library (``prefer_direct=False`` searches anyway)."""
-        from pathgraph.path import HermitePath
+        from pathgraph.geometry.path import HermitePath
 
         q0, qT = query.start, query.goal
         with query.stage("attach"):
@@ -671,7 +672,7 @@ class Planner:
 
     def _long_grid(self, path) -> np.ndarray:
         """The exact pass's grid for a path made at query time: as fine per radian as a library primitive's."""
-        from pathgraph.sets import make_grid
+        from pathgraph.phase.sets import make_grid
 
         return make_grid(_grid_steps(_arc_length(path), self.library.params["n_grid"] * self.search.refine))
 
@@ -968,8 +969,8 @@ class Planner:
 
     def _empty(self, query: "_Query") -> Plan:
         """Goal equal to start: a valid plan of one point, nothing to move."""
-        from pathgraph.trajectory import Trajectory
-        from pathgraph.verify import Certificate
+        from pathgraph.phase.trajectory import Trajectory
+        from pathgraph.plans.verify import Certificate
 
         robot, q = self.robot, query.start
         z = np.zeros((1, robot.dof))

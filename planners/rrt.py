@@ -19,7 +19,7 @@ OMPL once per process with :data:`DEFAULT_SEED` (a run of the same calls is repr
 before; the error message is silenced). Results stay reproducible as long as RRTConnect finds its path
 and the simplifier converges within their time limits.
 
-:func:`smooth_path` turns waypoints into a C² spline (:class:`~pathgraph.path.SplinePath`) that is
+:func:`smooth_path` turns waypoints into a C² spline (:class:`~pathgraph.geometry.path.SplinePath`) that is
 checked densely; where the spline cuts a corner into an obstacle, the waypoints near the collision are
 densified along the polyline (segment midpoints) so the spline hugs it, a few rounds at most. Failing
 that it returns the polyline itself, which has corners (the robot must stop at each).
@@ -38,7 +38,7 @@ from ompl import util as ou
 
 from pathgraph._validate import finite_array, positive_number
 from pathgraph.errors import InfeasibleError, InputError
-from pathgraph.path import LinearPath, Path, PiecewisePath, SplinePath
+from pathgraph.geometry.path import LinearPath, Path, PiecewisePath, SplinePath
 
 __all__ = ["RRTResult", "plan_rrt_connect", "rrt_connect", "smooth_path", "shortcut", "polyline", "DEFAULT_SEED"]
 

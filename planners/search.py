@@ -32,9 +32,9 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from pathgraph.errors import InfeasibleError, InputError
-from pathgraph.jerk import jerk_window, switch_speed_cap
-from pathgraph.segment import segment_grid
-from pathgraph.sets import phase_plane
+from pathgraph.plans.jerk import jerk_window, switch_speed_cap
+from pathgraph.library.segment import segment_grid
+from pathgraph.phase.sets import phase_plane
 
 
 class SearchStatus(enum.Enum):
@@ -195,7 +195,7 @@ class RouteSearch:
         """(duration, profiles) of the time-optimal motion along ``route`` from ṡ = ``start_speed``,
         arriving with ṡ in ``goal_speed``; None where the route cannot be traversed. ``jerk``: at-speed
         switches (a "continue" across a joint of a piecewise primitive too) are crossed no faster than
-        pathgraph.jerk.switch_speed_cap (the q̈ jump there fits in a command tick's jerk budget), and the
+        pathgraph.plans.jerk.switch_speed_cap (the q̈ jump there fits in a command tick's jerk budget), and the
         route is timed inside sets eroded for the filter (:func:`_eroded`)."""
         planes = []
         for step in route:

@@ -12,7 +12,7 @@ import time
 import httpx
 import pytest
 
-from pathgraph.service import create_app, is_loopback, read_tokens
+from pathgraph.faces.service import create_app, is_loopback, read_tokens
 
 from test_service import configs, library, running  # noqa: F401  (the service tests' library, configurations, server)
 

@@ -27,8 +27,8 @@ import pytest
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
 from pathgraph.errors import InfeasibleError, InputError, PathgraphError, RobotError
-from pathgraph.scene import Obstacle, Scene
-from pathgraph.storage import StorageError
+from pathgraph.geometry.scene import Obstacle, Scene
+from pathgraph.library.storage import StorageError
 
 NAN, INF = float("nan"), float("inf")
 Q_PANDA = np.array([0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0])

@@ -18,10 +18,10 @@ import pytest
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph import service
-from pathgraph.cli import main
-from pathgraph.collision import make_checker
-from pathgraph.problem import load_problems, mbm_robot
+from pathgraph.faces import service
+from pathgraph.faces.cli import main
+from pathgraph.geometry.collision import make_checker
+from pathgraph.geometry.problem import load_problems, mbm_robot
 from planners.options import MAX_TIMEOUT, PlanOptions
 from planners.planner import PlanOptions as ReExported
 from planners.rrt import plan_rrt_connect

@@ -11,14 +11,14 @@ import pinocchio as pin
 import pytest
 
 import pathgraph as pg
-from pathgraph.clearance import MotionModel, motion_bound_matrix, pair_bound_matrix, polynomial_segments
-from pathgraph.collision import CoalChecker, SceneSetChecker, make_checker
+from pathgraph.geometry.clearance import MotionModel, motion_bound_matrix, pair_bound_matrix, polynomial_segments
+from pathgraph.geometry.collision import CoalChecker, SceneSetChecker, make_checker
 from pathgraph.errors import InputError, PathError
-from pathgraph.path import SubPath
-from pathgraph.problem import mbm_robot
-from pathgraph.plan import Motion, Piece
-from pathgraph.scene import Obstacle, Scene
-from pathgraph.verify import verify
+from pathgraph.geometry.path import SubPath
+from pathgraph.geometry.problem import mbm_robot
+from pathgraph.plans.plan import Motion, Piece
+from pathgraph.geometry.scene import Obstacle, Scene
+from pathgraph.plans.verify import verify
 
 
 Q_READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])
@@ -102,7 +102,7 @@ def test_local_motion_bound_and_self_pairs_never_exceeded(panda):
     bound = np.einsum("ngd,nd->ng", rows, np.abs(qb - qa))
     assert np.all(np.linalg.norm(Pb - Pa, axis=2) <= bound[:, owner] + 1e-12)
     # self pairs: every point-to-point distance between the two geometries changes by at most B_p |Δq|
-    pairs = pg.collision.self_collision_pairs(panda)
+    pairs = pg.geometry.collision.self_collision_pairs(panda)
     B, common = pair_bound_matrix(panda, pairs, mm.R)
     assert np.all(B[common] == 0)
     dq = np.abs(qb - qa)
@@ -263,7 +263,7 @@ def test_joint_limits_between_samples(panda):
 # --------------------------------------------------------------------------- the verifier
 def _motion(panda, path):
     """A jerk-limited motion along ``path`` (the Panda has Franka's jerk limits; the verifier checks them)."""
-    from pathgraph.jerk import jerk_limited
+    from pathgraph.plans.jerk import jerk_limited
 
     ras = pg.reach_avoid_set(panda, path, n_grid=60, margin=0.05)
     return Motion(jerk_limited(panda, (Piece("p", path, ras.time_optimal(0.0), 0.0, "start", None),)))
@@ -351,7 +351,7 @@ def test_query_budget_and_the_verifiers_fallback(panda, sweep, monkeypatch):
     path = pg.LinearPath(sweep(0.4), sweep(0.6))
     motion = _motion(panda, path)
     free = make_checker(panda)
-    vmod = sys.modules["pathgraph.verify"]
+    vmod = sys.modules["pathgraph.plans.verify"]
     assert verify(panda, motion, checker=free).collision_guarantee == "continuous"
     monkeypatch.setattr(vmod, "CONTINUOUS_MIN_QUERIES", 1)
     monkeypatch.setattr(vmod, "CONTINUOUS_BUDGET", 1e-9)

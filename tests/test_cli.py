@@ -1,4 +1,4 @@
-"""The front door: the command line as a newcomer first meets it (issue 14), through ``pathgraph.cli.main`` and
+"""The front door: the command line as a newcomer first meets it, through ``pathgraph.faces.cli.main`` and
 ``python -m pathgraph``; output files' permissions; LICENSE, .gitignore and the README's install facts."""
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ import pytest
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph import cli
+from pathgraph.faces import cli
 from pathgraph._files import atomic_path, atomic_write
 from pathgraph._text import plural
-from pathgraph.plotting import save_figure
+from pathgraph.faces.plotting import save_figure
 
 ROOT = Path(__file__).resolve().parent.parent
 START = "-0.3,-0.785,0,-2.356,0,1.571,0.785"  # leading minus: argparse alone takes it for an option
@@ -162,7 +162,7 @@ def test_serve_on_a_port_in_use(library):
 
 def test_one_port_range_for_cli_and_service(library):
     """service.serve checks the port for both faces: [0, 65535], 0 being any free port (the log names it)."""
-    from pathgraph.service import serve
+    from pathgraph.faces.service import serve
 
     for bad in ("65536", "-1"):
         r = _run("serve", "--library", library, "--port", bad)

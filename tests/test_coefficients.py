@@ -1,4 +1,4 @@
-"""The fused pass of eq. 2's coefficients (pathgraph.coefficients) against pinocchio's rnea, the reference.
+"""The fused pass of eq. 2's coefficients (pathgraph.phase.coefficients) against pinocchio's rnea, the reference.
 
 M = rnea₀(q, 0, q'), C = rnea₀(q, q', q'') (model without gravity), g = rnea(q, 0, 0), computed here with
 pinocchio directly, row by row.
@@ -13,7 +13,7 @@ import pinocchio as pin
 import pytest
 
 import pathgraph as pg
-from pathgraph import coefficients, dynamics
+from pathgraph.phase import coefficients, dynamics
 
 TOL = 1e-10
 
@@ -258,7 +258,7 @@ def test_robots_without_a_pinocchio_model_use_their_rnea():
 # ----------------------------------------------------------------------------- the other compiled phases
 def _general_rows(robot, dyn, names, margin):
     """constraints.stage_rows through its general (numpy) form."""
-    from pathgraph import constraints
+    from pathgraph.phase import constraints
 
     saved = robot.torque_symmetric
     # the compiled form serves symmetric limits only; a Robot is immutable, so the test goes round __setattr__
@@ -272,7 +272,7 @@ def _general_rows(robot, dyn, names, margin):
 @pytest.mark.parametrize("names", [("torque",), ("torque", "velocity"), ("velocity", "torque")])
 @pytest.mark.parametrize("margin", [0.0, 0.15])
 def test_compiled_torque_rows_equal_the_general_rows(names, margin):
-    from pathgraph import constraints
+    from pathgraph.phase import constraints
 
     robot = pg.Robot.from_example("panda")
     s = np.linspace(0.0, 1.0, 97)

@@ -10,9 +10,16 @@ import pinocchio as pin
 import pytest
 
 import pathgraph as pg
-from pathgraph.collision import BACKENDS, CoalChecker, CollisionChecker, FclChecker, make_checker, self_collision_pairs
+from pathgraph.geometry.collision import (
+    BACKENDS,
+    CoalChecker,
+    CollisionChecker,
+    FclChecker,
+    make_checker,
+    self_collision_pairs,
+)
 from pathgraph.errors import InputError, PathError, RobotError
-from pathgraph.scene import Obstacle, Scene
+from pathgraph.geometry.scene import Obstacle, Scene
 
 from conftest import require_mbm  # noqa: E402  (shared/ beside the checkout)
 
@@ -313,7 +320,7 @@ def test_checker_input_errors(panda, call, exc, fragment):
 def test_argument_checks_are_the_shared_ones(panda):
     """collision.py, ik.py and sets.py check their arguments with pathgraph._validate: one rule, one message."""
     from pathgraph import _validate
-    from pathgraph.ik import frame_pose, solve_ik
+    from pathgraph.geometry.ik import frame_pose, solve_ik
 
     line = pg.LinearPath(Q_READY, Q_READY + 0.1)
     pose = frame_pose(panda, Q_READY)
@@ -346,27 +353,35 @@ def test_argument_checks_are_the_shared_ones(panda):
 
 
 def test_one_owner_of_the_thread_count(panda):
-    """pathgraph._threads owns the count: robot.set_threads sets it, the coal checker and the batched rnea
-    read it (no module keeps a _THREADS of its own)."""
+    """pathgraph._threads owns the count: set_threads sets it, the coal checker, the batched rnea and numba's
+    kernels (in the calling thread) follow it (no module keeps a _THREADS or a set_threads of its own)."""
     import os
-    from pathgraph import _threads, collision, dynamics
-    from pathgraph import robot as robot_module
+
+    import numba
+
+    from pathgraph import _threads
+    from pathgraph.geometry import collision
+    from pathgraph.phase import dynamics
+    from pathgraph.geometry import robot as robot_module
 
     assert os.environ.get("OMP_WAIT_POLICY")  # set (passive unless the user chose)
-    assert not any(hasattr(m, "_THREADS") for m in (robot_module, collision, dynamics))
+    assert not any(hasattr(m, "_THREADS") or hasattr(m, "set_threads") for m in (robot_module, collision, dynamics))
     q = np.random.default_rng(0).uniform(-1, 1, size=(16, 7))
-    before = _threads.threads()
+    before, numba_before = _threads.threads(), numba.get_num_threads()
     try:
-        robot_module.set_threads(1)
+        _threads.set_threads(1)
         assert _threads.threads() == robot_module.threads() == 1 and make_checker(panda).threads == 1
+        assert numba.get_num_threads() == 1
         serial = panda.rnea(q, q, q)
-        robot_module.set_threads(2)
+        _threads.set_threads(2)
         assert make_checker(panda).threads == 2 and make_checker(panda, threads=1).threads == 1
+        assert numba.get_num_threads() == min(2, numba.config.NUMBA_NUM_THREADS)
         np.testing.assert_allclose(panda.rnea(q, q, q), serial, rtol=1e-12, atol=1e-9)
-        robot_module.set_threads(0)
+        _threads.set_threads(0)
         assert _threads.threads() == 1
     finally:
         _threads.set_threads(before)
+        numba.set_num_threads(numba_before)
 
 
 def test_factory_and_robot_errors(panda):

@@ -9,8 +9,8 @@ import pytest
 matplotlib = pytest.importorskip("matplotlib")
 
 from pathgraph import Robot, SplinePath, reach_avoid_set  # noqa: E402
-from pathgraph.cli import main  # noqa: E402
-from pathgraph.demo import DEMO_WAYPOINTS  # noqa: E402
+from pathgraph.faces.cli import main  # noqa: E402
+from pathgraph.faces.demo import DEMO_WAYPOINTS  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +28,7 @@ def _line(ax, label):
 
 def test_phase_plane_draws_every_legend_entry(demo_set):
     import matplotlib.pyplot as plt
-    from pathgraph.plotting import plot_phase_plane
+    from pathgraph.faces.plotting import plot_phase_plane
 
     _, ras = demo_set
     fig, ax = plt.subplots()
@@ -48,7 +48,7 @@ def test_phase_plane_draws_every_legend_entry(demo_set):
 
 def test_joint_legend_is_beside_the_curves(demo_set):
     import matplotlib.pyplot as plt
-    from pathgraph.plotting import plot_limits
+    from pathgraph.faces.plotting import plot_limits
 
     robot, ras = demo_set
     traj = ras.time_optimal(0.0).trajectory(dt=0.01)

@@ -1,7 +1,7 @@
-"""docs/DESIGN.md holds true of the code: the decisions the code cites exist there, and imports run one way
-(core <- planners <- builders <- faces), as its table "The packages and what each may import" says."""
+"""docs/DESIGN.md holds true of the code: the decisions the code cites exist there, and imports run down
+its layers (foundations <- geometry <- phase <- plans, library <- planners <- builders <- faces), as its table
+"The layers and what each may import" says."""
 
-import ast
 import pathlib
 import re
 
@@ -9,7 +9,6 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DESIGN = ROOT / "docs" / "DESIGN.md"
-FACES = {"facade", "cli", "service", "pool", "plotting", "demo", "paper", "__main__"}
 SOURCES = sorted(
     p
     for folder in ("pathgraph", "planners", "library_builders", "tests", "benchmarks", "examples")
@@ -43,64 +42,23 @@ def test_references_to_the_design_notes_point_to_docs_design(path):
         assert int(n) in decisions, f"{path.name} cites decision {n}, which docs/DESIGN.md does not have"
 
 
-def _imports(path: pathlib.Path) -> set[str]:
-    """Top-level package-qualified modules imported anywhere in ``path`` (inside functions too)."""
-    package = path.parent.name
-    out = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.ImportFrom):
-            if node.level:
-                names = [node.module] if node.module else [a.name for a in node.names]
-                out |= {f"{package}.{n}" for n in names}
-            elif node.module:
-                out.add(node.module)
-        elif isinstance(node, ast.Import):
-            out |= {a.name for a in node.names}
-    return out
+def test_the_import_contracts_hold():
+    """pyproject's import-linter contracts (the layers of docs/DESIGN.md; .ci/run runs them too), imports
+    inside functions included."""
+    cli = pytest.importorskip("importlinter.cli")
+
+    assert cli.lint_imports(config_filename=str(ROOT / "pyproject.toml"), no_cache=True, no_logo=True) == 0
 
 
-def _layer(module: str) -> str | None:
-    parts = module.split(".")
-    if parts[0] == "pathgraph":
-        return "face" if len(parts) > 1 and parts[1] in FACES else "core"
-    return {"planners": "planners", "library_builders": "builders"}.get(parts[0])
-
-
-ALLOWED = {
-    "core": {"core"},
-    "planners": {"core", "planners"},
-    "builders": {"core", "planners", "builders"},
-    "face": {"core", "planners", "builders", "face"},
-}
-
-
-@pytest.mark.parametrize(
-    "path",
-    [p for p in SOURCES if p.parent.name in ("pathgraph", "planners", "library_builders")],
-    ids=lambda p: str(p.relative_to(ROOT)),
-)
-def test_imports_run_one_way(path):
-    layer = _layer(f"{path.parent.name}.{path.stem}")
-    if path.stem == "__init__" and path.parent.name == "pathgraph":
-        layer = "core"  # ... whose lazy `Library` (module __getattr__) is the face's
-    for module in _imports(path):
-        target = _layer(module)
-        if target is None or (path.name == "__init__.py" and module == "pathgraph.facade"):
-            continue
-        assert target in ALLOWED[layer], f"{path.relative_to(ROOT)} ({layer}) imports {module} ({target})"
-    text = path.read_text(encoding="utf-8")
-    if layer == "core":
-        outside = "ompl|fastapi|uvicorn|prometheus_client|matplotlib|dask|distributed"  # planners' and the extras'
-        assert not re.search(rf"^\s*(from|import) ({outside})\b", text, re.M), path.name
-
-
-def test_the_import_contract_lists_every_core_module():
-    """pyproject's import-linter contract (run by .ci/run) names every pathgraph module but the faces."""
+def test_every_pathgraph_module_is_in_a_layer():
+    """A new module directly under pathgraph/ is a foundation named in the layers contract, or it goes in a
+    subpackage (docs/DESIGN.md, "Where a new thing goes")."""
     tomllib = pytest.importorskip("tomllib")  # Python 3.11+
 
     config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["importlinter"]
-    core = next(c for c in config["contracts"] if c["name"].startswith("the core"))
-    listed = {m.removeprefix("pathgraph.") for m in core["source_modules"]}
-    modules = {p.stem for p in (ROOT / "pathgraph").glob("*.py")} - {"__init__"}
-    assert listed == modules - FACES, (modules - FACES) ^ listed
-    assert {m.removeprefix("pathgraph.") for m in core["forbidden_modules"] if m.startswith("pathgraph.")} == FACES
+    layers = next(c for c in config["contracts"] if c["type"] == "layers")["layers"]
+    named = {m.strip() for layer in layers for m in re.split(r"[|:]", layer)}
+    packages = {f"pathgraph.{p.parent.name}" for p in (ROOT / "pathgraph").glob("*/__init__.py")}
+    modules = {f"pathgraph.{p.stem}" for p in (ROOT / "pathgraph").glob("*.py")} - {"pathgraph.__init__"}
+    assert packages <= named, packages - named
+    assert modules - named == {"pathgraph.__main__"}, modules - named

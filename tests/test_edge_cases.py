@@ -427,10 +427,10 @@ def test_stage_ending_at_a_chain_joint_uses_the_left_piece(panda):
     """A chain of two Hermite edges is C¹ only: q'' jumps at its joint. With the interpolation scheme the
     stage that ends at the joint enforces the limits at its far end with the piece that ends there (the left
     limit), not with the one that starts there; the joint's own rows stay the right piece's."""
-    from pathgraph.constraints import stage_rows
-    from pathgraph.dynamics import projected_coefficients, PathDynamics
-    from pathgraph.path import HermitePath, PiecewisePath
-    from pathgraph.segment import segment_grid
+    from pathgraph.phase.constraints import stage_rows
+    from pathgraph.phase.dynamics import projected_coefficients, PathDynamics
+    from pathgraph.geometry.path import HermitePath, PiecewisePath
+    from pathgraph.library.segment import segment_grid
 
     rng = np.random.default_rng(3)
     a = rng.uniform(-1, 1, 7) * 0.8

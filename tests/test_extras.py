@@ -1,4 +1,4 @@
-"""The optional extras (issue 14): ``[service]``, ``[dask]`` and ``[plot]`` are not core dependencies; without
+"""The optional extras: ``[service]``, ``[dask]`` and ``[plot]`` are not core dependencies; without
 them ``import pathgraph``, ``pathgraph.Library`` and ``pathgraph build/info/plan`` work, and each face that needs
 one fails with one line naming it. Real child processes in which the extras' packages cannot be imported:
 a folder first on PYTHONPATH holds a package of each name whose import raises ImportError."""
@@ -120,7 +120,7 @@ print("ok", plan.method)
     ids=["serve", "demo", "paper-example", "plan-plot", "build-scheduler"],
 )
 def test_a_face_without_its_extra_says_which(without_extras, tmp_path, args, what, extra):
-    from pathgraph.cli import EXIT_INPUT
+    from pathgraph.faces.cli import EXIT_INPUT
 
     r = _python(without_extras, "-m", "pathgraph", *args, cwd=tmp_path)
     assert (r.returncode, r.stderr, r.stdout) == (EXIT_INPUT, _message(what, extra), "")
@@ -133,11 +133,11 @@ def test_the_library_faces_raise_missing_extra_error(without_extras, tmp_path):
 import pathgraph as pg
 from pathgraph.errors import MissingExtraError
 from library_builders.build import BuildOptions, build_library
-for module in ("pathgraph.plotting", "pathgraph.service", "pathgraph.demo"):
+for module in ("pathgraph.faces.plotting", "pathgraph.faces.service", "pathgraph.faces.demo"):
     try:
         __import__(module)
-        if module == "pathgraph.demo":
-            from pathgraph.demo import run_demo
+        if module == "pathgraph.faces.demo":
+            from pathgraph.faces.demo import run_demo
             run_demo("demo.png", n_grid=10)
     except ImportError as exc:  # a MissingExtraError is an ImportError and a PathgraphError
         assert isinstance(exc, MissingExtraError) and isinstance(exc, pg.PathgraphError), repr(exc)
@@ -150,9 +150,9 @@ except MissingExtraError as exc:
     r = _python(without_extras, "-c", code, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines() == [
-        _message("pathgraph.plotting", "plot").strip(),
-        _message("pathgraph.service", "service").strip(),
-        _message("pathgraph.plotting", "plot").strip(),
+        _message("pathgraph.faces.plotting", "plot").strip(),
+        _message("pathgraph.faces.service", "service").strip(),
+        _message("pathgraph.faces.plotting", "plot").strip(),
         _message("a library build on a Dask scheduler", "dask").strip() + " dask",
     ]
     assert not os.listdir(tmp_path)  # the build stopped before writing its file

@@ -18,9 +18,9 @@ import uvicorn
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph.library import LibraryData, library_info
-from pathgraph.service import create_app
-from pathgraph.storage import StorageError
+from pathgraph.library.data import LibraryData, library_info
+from pathgraph.faces.service import create_app
+from pathgraph.library.storage import StorageError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARGS = ["--robot", "panda", "--primitives", "300", "--seed", "6", "--n-grid", "30", "--resolution", "0.01"]

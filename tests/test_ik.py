@@ -11,15 +11,15 @@ import pytest
 
 import pathgraph as pg
 from pathgraph.errors import InfeasibleError, InputError, RobotError
-from pathgraph.ik import Pose, _wrap_towards, frame_pose, pose_error, solve_ik, solve_ik_all
-from pathgraph.scene import Obstacle, Scene, quaternion_matrix
+from pathgraph.geometry.ik import Pose, _wrap_towards, frame_pose, pose_error, solve_ik, solve_ik_all
+from pathgraph.geometry.scene import Obstacle, Scene, quaternion_matrix
 
 Q_READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])  # the SRDF's "default" state
 TOL_P, TOL_R = 1e-4, 1e-3
 
 
 def fk(robot: pg.Robot, q, frame: str | None = None) -> pin.SE3:
-    """Placement of ``frame`` at q, computed here independently of pathgraph.ik."""
+    """Placement of ``frame`` at q, computed here independently of pathgraph.geometry.ik."""
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, np.asarray(q, float))
     fid = robot.model.getFrameId(frame or robot.ee_frame)
@@ -309,7 +309,7 @@ def test_bad_arguments_are_input_errors(panda, kwargs, message):
 
 
 def test_bad_pose_and_robot_arguments(panda):
-    with pytest.raises(InputError, match="pose must be a pathgraph.ik.Pose or a mapping"):
+    with pytest.raises(InputError, match="pose must be a pathgraph.geometry.ik.Pose or a mapping"):
         solve_ik(panda, [0.3, 0.0, 0.5])
     with pytest.raises(InputError, match="pose quaternion must be non-zero"):
         solve_ik(panda, {"position": [0.3, 0.0, 0.5], "quaternion": [0, 0, 0, 0]})

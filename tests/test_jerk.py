@@ -1,4 +1,4 @@
-"""Jerk-limited profiles (pathgraph.jerk): within the jerk limits at the 1 kHz command rate, across switches,
+"""Jerk-limited profiles (pathgraph.plans.jerk): within the jerk limits at the 1 kHz command rate, across switches,
 inside the reach-avoid sets; the verifier rejects a jerky motion."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import pytest
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph.collision import make_checker
-from pathgraph.jerk import COMMAND_DT, SWITCH_SHARE, jerk_limited, switch_speed_cap
-from pathgraph.plan import Motion, Piece
-from pathgraph.verify import verify
+from pathgraph.geometry.collision import make_checker
+from pathgraph.plans.jerk import COMMAND_DT, SWITCH_SHARE, jerk_limited, switch_speed_cap
+from pathgraph.plans.plan import Motion, Piece
+from pathgraph.plans.verify import verify
 from planners.options import PlanOptions
 
 #: Franka's published limits (libfranka rate_limiting.h), written out here independently of Robot.from_example.
@@ -54,7 +54,7 @@ def plans(lib, franka):
 
 
 def _ticks(plan, dt=COMMAND_DT):
-    """q̈ at 1 ms ticks (the last at the end), from Plan.state — written apart from pathgraph.jerk."""
+    """q̈ at 1 ms ticks (the last at the end), from Plan.state — written apart from pathgraph.plans.jerk."""
     T = plan.duration
     t = np.append(np.arange(0.0, T - 1e-12, dt), T)
     ddq = np.array([plan.state(x)[2] for x in t])
@@ -62,7 +62,7 @@ def _ticks(plan, dt=COMMAND_DT):
 
 
 def test_default_profile_follows_the_robot(franka, panda):
-    from pathgraph.jerk import resolve_profile
+    from pathgraph.plans.jerk import resolve_profile
 
     assert resolve_profile(franka, None) == "jerk-limited"
     assert resolve_profile(franka.with_limits(jerk_limit=None), None) == "time-optimal"

@@ -20,11 +20,11 @@ import pytest
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph.cli import main
-from pathgraph.collision import make_checker
-from pathgraph.library import LibraryData, library_info
-from pathgraph.scene import Scene
-from pathgraph.storage import LibraryFile
+from pathgraph.faces.cli import main
+from pathgraph.geometry.collision import make_checker
+from pathgraph.library.data import LibraryData, library_info
+from pathgraph.geometry.scene import Scene
+from pathgraph.library.storage import LibraryFile
 from planners.attach import NodeIndex
 from planners.experience import MAX_LENGTH, learned_primitives
 
@@ -328,7 +328,7 @@ def test_covered_and_uncertified_plans_are_not_learned(base, query, panda, tmp_p
 def test_cli_plan_learn_and_service_learn(base, query, panda, tmp_path, capsys):
     from fastapi.testclient import TestClient
 
-    from pathgraph.service import create_app
+    from pathgraph.faces.service import create_app
 
     a, b, scene, _ = query
     path = _copy(base, str(tmp_path / "cli"))

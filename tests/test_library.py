@@ -16,8 +16,8 @@ import pytest
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph.library import LibraryData, library_info
-from pathgraph.storage import LibraryFile, StorageError
+from pathgraph.library.data import LibraryData, library_info
+from pathgraph.library.storage import LibraryFile, StorageError
 
 SMALL = BuildOptions(primitives=60, seed=4, n_grid=40, resolution=0.05)
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -115,7 +115,7 @@ def test_segment_data_equals_direct_computation(built, panda):
 
 def test_primitives_are_collision_free_by_the_other_checker(built, panda):
     """Built with coal; every primitive re-checked densely with python-fcl."""
-    from pathgraph.collision import make_checker
+    from pathgraph.geometry.collision import make_checker
 
     out, _ = built
     lib = LibraryData.open(out)
@@ -290,8 +290,8 @@ def test_user_primitives_switch_anywhere_along_them(panda, tmp_path):
 
 
 def test_library_built_in_a_scene_drops_colliding_primitives(panda, mbm, tmp_path):
-    from pathgraph.collision import make_checker
-    from pathgraph.scene import Scene
+    from pathgraph.geometry.collision import make_checker
+    from pathgraph.geometry.scene import Scene
 
     scene_file = str(mbm / "box_panda" / "scene0001.yaml")
     scene = Scene.from_file(scene_file)
@@ -316,17 +316,17 @@ _SQL = re.compile(
 
 
 def test_storage_owns_all_sql():
-    """Only pathgraph/storage.py writes SQL: everything else calls its typed readers and writers."""
+    """Only pathgraph/library/storage.py writes SQL: everything else calls its typed readers and writers."""
     found = []
     for folder in ("pathgraph", "planners", "library_builders"):
         for base, _, files in os.walk(os.path.join(ROOT, folder)):
             for name in sorted(files):
                 path = os.path.join(base, name)
-                if not name.endswith(".py") or path == os.path.join(ROOT, "pathgraph", "storage.py"):
+                if not name.endswith(".py") or path == os.path.join(ROOT, "pathgraph", "library", "storage.py"):
                     continue
                 with open(path, encoding="utf-8") as f:
                     for n, line in enumerate(f, 1):
                         if _SQL.search(line):
                             found.append(f"{os.path.relpath(path, ROOT)}:{n}: {line.strip()}")
-    assert not found, "SQL outside pathgraph/storage.py:\n" + "\n".join(found)
+    assert not found, "SQL outside pathgraph/library/storage.py:\n" + "\n".join(found)
     assert _SQL.search('conn.execute("SELECT id FROM primitives")')  # the pattern finds what it should

@@ -1,4 +1,4 @@
-"""Issue 12: asymmetric torque bounds (the bounds are the truth) and manufacturer limits by default
+"""Robot limits: asymmetric torque bounds (the bounds are the truth) and manufacturer limits by default
 (Franka's, UR's, MoveIt joint_limits.yaml files, limits stored in a library's robot identity)."""
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ import pytest
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
 from pathgraph.errors import RobotError
-from pathgraph.robot import FRANKA_JOINT_LIMITS
-from pathgraph.control import TrackingLaw
-from pathgraph.simulation import simulate
-from pathgraph.trajectory import Trajectory
-from pathgraph.verify import verify
+from pathgraph.geometry.robot import FRANKA_JOINT_LIMITS
+from pathgraph.phase.control import TrackingLaw
+from pathgraph.phase.simulation import simulate
+from pathgraph.phase.trajectory import Trajectory
+from pathgraph.plans.verify import verify
 from conftest import needs_mbm, random_spline, shared_path, toppra_instance
 from test_toppra import _close, interpolation_difference
 
@@ -381,9 +381,9 @@ def test_library_rebuilds_the_robot_with_its_limits(tmp_path):
 
 @needs_mbm
 def test_one_robot_lookup_for_the_cli_and_library_open(tmp_path, panda):
-    from pathgraph.cli import _load_robot
-    from pathgraph.facade import library_robot
-    from pathgraph.robot import is_urdf_path, robot_by_name
+    from pathgraph.faces.cli import _load_robot
+    from pathgraph.faces.facade import library_robot
+    from pathgraph.geometry.robot import is_urdf_path, robot_by_name
 
     assert [is_urdf_path(n) for n in ("panda", "ur5", "arm.urdf", "models/arm", tmp_path / "arm")] == [
         False,

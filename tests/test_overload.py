@@ -17,7 +17,7 @@ import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
 from pathgraph import bounds
-from pathgraph.service import create_app
+from pathgraph.faces.service import create_app
 
 from test_service import configs, library, running  # noqa: F401
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import pathgraph as pg
-from pathgraph.overshoot import dense_trajectory, limit_ratio, safe_margin
+from pathgraph.phase.overshoot import dense_trajectory, limit_ratio, safe_margin
 from conftest import random_spline
 
 # Stated tolerance (README): with discretization="interpolation" and N = 200, torques and joint speeds

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 import pathgraph as pg
-from pathgraph.control import MaxBraking, TrackingLaw
-from pathgraph.simulation import simulate
+from pathgraph.phase.control import MaxBraking, TrackingLaw
+from pathgraph.phase.simulation import simulate
 from conftest import random_spline
 
 # Tracking tolerance at the end of the path: ṡ² is tracked with a finite gain and the joint PD closes on the
 # path, so the arrival speed lags the profile by a few hundredths of the peak speed.
 ARRIVAL_TOL = 0.03
-# The Panda with Franka's acceleration limits (its default since issue 12) peaks lower on this path (0.91 1/s
+# The Panda with Franka's acceleration limits (its default) peaks lower on this path (0.91 1/s
 # against 1.26 with torque and velocity only) while the arrival lag stays ~0.03 1/s: 3.2 % of its peak.
 PANDA_ARRIVAL_TOL = 0.035
 # The feedback's s̈ lies in [D, A] at the actual state, so its feedforward torque is within the limits up to

@@ -18,10 +18,10 @@ import pytest
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph.collision import make_checker
-from pathgraph.plan import Motion, Piece
-from pathgraph.scene import Obstacle, Scene
-from pathgraph.verify import verify
+from pathgraph.geometry.collision import make_checker
+from pathgraph.plans.plan import Motion, Piece
+from pathgraph.geometry.scene import Obstacle, Scene
+from pathgraph.plans.verify import verify
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pathgraph import InputError, Scene
-from pathgraph.problem import Problem, load_problems, mbm_robot, read_request
+from pathgraph.geometry.problem import Problem, load_problems, mbm_robot, read_request
 
 from conftest import MBM, needs_mbm, shared_path  # noqa: E402  (shared/ beside the checkout)
 

@@ -16,10 +16,10 @@ from hypothesis import strategies as st
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph.collision import make_checker
-from pathgraph.control import TrackingLaw
-from pathgraph.simulation import simulate
-from pathgraph.verify import verify
+from pathgraph.geometry.collision import make_checker
+from pathgraph.phase.control import TrackingLaw
+from pathgraph.phase.simulation import simulate
+from pathgraph.plans.verify import verify
 
 TOL = 1e-9
 SETTINGS = dict(

@@ -1,7 +1,7 @@
 """The README's sample outputs are what its commands print now.
 
 Runs the README's own commands (read from the README, output paths moved to a temporary folder) through
-``pathgraph.cli.main``: the library build of "Primitive libraries" (2,000 primitives, the default seed: about
+``pathgraph.faces.cli.main``: the library build of "Primitive libraries" (2,000 primitives, the default seed: about
 20 s), ``pathgraph info`` on it and the ``pathgraph plan`` of "Planning queries". Deterministic values are
 compared exactly (counts, digest, identity, limits, durations, points); the few that are not (the planning
 time, the index's bytes per primitive, which depends on zlib) by their format. Edit a command or its output
@@ -15,7 +15,7 @@ import shlex
 
 import pytest
 
-from pathgraph.cli import main
+from pathgraph.faces.cli import main
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from pathgraph import InfeasibleError, InputError, LinearPath, PiecewisePath, SplinePath
-from pathgraph.collision import make_checker
-from pathgraph.problem import load_problems, mbm_robot
+from pathgraph.geometry.collision import make_checker
+from pathgraph.geometry.problem import load_problems, mbm_robot
 from planners.rrt import plan_rrt_connect, polyline, rrt_connect, smooth_path
 
 from conftest import MBM, needs_mbm, shared_path  # noqa: E402  (shared/ beside the checkout)

@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pathgraph.errors import InputError
-from pathgraph.scene import Obstacle, Scene, quaternion_matrix
+from pathgraph.geometry.scene import Obstacle, Scene, quaternion_matrix
 
 from conftest import require_mbm  # noqa: E402  (shared/ beside the checkout)
 
@@ -172,8 +172,8 @@ def test_quaternion_matrix_matches_scipy():
 
 
 def test_one_canonical_sign_for_scenes_and_poses():
-    from pathgraph.ik import Pose
-    from pathgraph.scene import canonical_quaternion, canonical_sign
+    from pathgraph.geometry.ik import Pose
+    from pathgraph.geometry.scene import canonical_quaternion, canonical_sign
 
     assert canonical_sign((0.0, -0.0, -0.6, -0.8)) == (0.0, 0.0, 0.6, 0.8)  # w < 0: flipped
     assert canonical_sign((-0.6, 0.0, 0.0, 0.8)) == (-0.6, 0.0, 0.0, 0.8)  # w > 0: kept

@@ -9,7 +9,7 @@ import pytest
 import pathgraph as pg
 
 from library_builders.build import BuildOptions, build_library
-from pathgraph.library import LibraryData
+from pathgraph.library.data import LibraryData
 from planners.search import RouteSearch, route_from_nodes
 
 
@@ -86,7 +86,7 @@ def test_lazy_attachment_gives_the_eager_plans(small, panda):
     """Start and goal candidates checked only when a route uses them (lazy, the default) give the same
     plans as checking them all before the search (eager): same routes, same durations, in scenes that
     block some of the candidates and some library primitives."""
-    from pathgraph.collision import make_checker
+    from pathgraph.geometry.collision import make_checker
 
     lib, _ = small
     library = pg.Library.open(lib.path, robot=panda)

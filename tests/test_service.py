@@ -1,4 +1,4 @@
-"""The HTTP service (pathgraph.service): a real uvicorn server on loopback, real requests with httpx."""
+"""The HTTP service (pathgraph.faces.service): a real uvicorn server on loopback, real requests with httpx."""
 
 from __future__ import annotations
 
@@ -16,11 +16,11 @@ import uvicorn
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph.collision import make_checker
-from pathgraph.library import library_info
-from pathgraph.plan import Plan
-from pathgraph.pool import PlanStore, _finite
-from pathgraph.service import create_app
+from pathgraph.geometry.collision import make_checker
+from pathgraph.library.data import library_info
+from pathgraph.plans.plan import Plan
+from pathgraph.faces.pool import PlanStore, _finite
+from pathgraph.faces.service import create_app
 
 pytestmark = pytest.mark.service
 
@@ -228,7 +228,7 @@ def test_plan_store_is_a_bounded_lru():
 
 def test_plan_store_is_bounded_by_bytes(library, configs):
     plan = library.plan(configs[0], configs[1])
-    from pathgraph.pool import plan_bytes
+    from pathgraph.faces.pool import plan_bytes
 
     size = plan_bytes(plan)
     assert size > plan.trajectory.q.nbytes
@@ -420,9 +420,9 @@ def test_concurrent_plans_all_succeed(server, configs):
 
 # ----------------------------------------------------------------------------- error mapping
 def test_no_plan_is_409_and_bugs_are_json_500(library, configs, monkeypatch):
-    """How a planning process answers (pathgraph.pool._Planning, here in this process so that the
+    """How a planning process answers (pathgraph.faces.pool._Planning, here in this process so that the
     library's answers can be replaced): no plan 409, infeasible 409, a bug a JSON 500."""
-    from pathgraph.pool import _Planning
+    from pathgraph.faces.pool import _Planning
 
     planning = _Planning(0, library, PlanStore(4))
     q = configs[0]

@@ -1,4 +1,4 @@
-"""The swept-volume scene index (pathgraph/sweep.py): soundness against the dense check, identical plans
+"""The swept-volume scene index (pathgraph/library/sweep.py): soundness against the dense check, identical plans
 with the index on and off, storage, bad input."""
 
 from __future__ import annotations
@@ -11,12 +11,12 @@ import pytest
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph.collision import make_checker
+from pathgraph.geometry.collision import make_checker
 from pathgraph.errors import InputError
-from pathgraph.library import LibraryData, library_info
-from pathgraph.scene import Obstacle, Scene
-from pathgraph.storage import LibraryFile
-from pathgraph.sweep import (
+from pathgraph.library.data import LibraryData, library_info
+from pathgraph.geometry.scene import Obstacle, Scene
+from pathgraph.library.storage import LibraryFile
+from pathgraph.library.sweep import (
     BLOCKED,
     FREE,
     UNCERTAIN,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import pathgraph as pg
-from pathgraph.switching import (
+from pathgraph.library.switching import (
     Switch,
     find_switches,
     switches_linear_quadratic,
@@ -140,7 +140,7 @@ def test_overlap_is_one_interval_not_thousands_of_points():
 
 # ----------------------------------------------------------------------------- the paper's example
 def test_paper_switch_point_and_ratio():
-    from pathgraph.paper import PATH_A_COEFFS, PATH_B_ENDS, SWITCH_TOL
+    from pathgraph.faces.paper import PATH_A_COEFFS, PATH_B_ENDS, SWITCH_TOL
 
     a, b = pg.PolynomialPath(PATH_A_COEFFS), pg.LinearPath(*PATH_B_ENDS)
     for method in ("closed", "general"):
@@ -151,7 +151,7 @@ def test_paper_switch_point_and_ratio():
 
 @pytest.fixture(scope="module")
 def paper():
-    from pathgraph.paper import run
+    from pathgraph.faces.paper import run
 
     return run()
 
@@ -187,8 +187,8 @@ def test_paper_switched_closed_loop(paper):
 
 
 def test_starts_just_outside_fail(paper):
-    from pathgraph.control import ActuationLaw, MaxBraking
-    from pathgraph.simulation import simulate
+    from pathgraph.phase.control import ActuationLaw, MaxBraking
+    from pathgraph.phase.simulation import simulate
 
     sw, star = paper.switch, paper.ras_a_star
     lo, hi = paper.slices.I_star
@@ -229,7 +229,7 @@ def test_switching_interval_rejects_foreign_sets_and_off_path_switches(paper):
 
 def test_actuation_law_is_lipschitz_inside_the_set(paper):
     """λ(s, ṡ²) of the feedback changes at most proportionally to the change of state (Lipschitz)."""
-    from pathgraph.control import ActuationLaw
+    from pathgraph.phase.control import ActuationLaw
 
     ras = paper.ras_b
     law = ActuationLaw(ras)

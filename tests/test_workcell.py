@@ -1,7 +1,7 @@
-"""Libraries built for a workcell (issue 10, part 1): several instances of a cell (MotionBenchMaker box_panda
+"""Libraries built for a workcell: several instances of a cell (MotionBenchMaker box_panda
 scenes) and example tasks (its requests). Real parts throughout: pinocchio, coal (FCL for the independent
 re-check), OMPL, SQLite, local worker processes and a Dask LocalCluster; the CLI in subprocesses (builds killed
-by SIGKILL, refused resumes, two bad files) or through pathgraph.cli.main in this process (the other bad files,
+by SIGKILL, refused resumes, two bad files) or through pathgraph.faces.cli.main in this process (the other bad files,
 info), to keep the module within about a minute on two shared cores.
 
 The cell: scenes and requests 1-4 of box_panda. The unseen instances: problems 5-24 of the same family.
@@ -25,13 +25,13 @@ import yaml
 import pathgraph as pg
 from conftest import MBM  # may be absent: the robot fixture below asks for `mbm`, which skips then
 from library_builders.build import BuildOptions, build_library
-from pathgraph.collision import make_checker
+from pathgraph.geometry.collision import make_checker
 from pathgraph.errors import InputError
-from pathgraph.library import library_info
-from pathgraph.problem import mbm_robot, read_request
-from pathgraph.scene import Scene
-from pathgraph.storage import StorageError, unblob
-from pathgraph.tasks import Task, load_tasks, tasks_digest
+from pathgraph.library.data import library_info
+from pathgraph.geometry.problem import mbm_robot, read_request
+from pathgraph.geometry.scene import Scene
+from pathgraph.library.storage import StorageError, unblob
+from pathgraph.geometry.tasks import Task, load_tasks, tasks_digest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = MBM.parent  # the motionbenchmaker folder
@@ -332,8 +332,8 @@ def _bad_file_args(case, robot, cell, colliding, folder) -> tuple[list[str], obj
 
 
 def _main(args, capfd) -> tuple[int, str, str]:
-    """``pathgraph ARGS`` in this process (pathgraph.cli.main, what the console script runs)."""
-    from pathgraph.cli import main
+    """``pathgraph ARGS`` in this process (pathgraph.faces.cli.main, what the console script runs)."""
+    from pathgraph.faces.cli import main
 
     capfd.readouterr()
     try:
@@ -410,7 +410,7 @@ def test_load_tasks_reads_a_motionbenchmaker_request(robot):
 
 
 def test_load_tasks_reads_own_lists_with_joints_mappings_and_poses(robot, tmp_path):
-    from pathgraph.ik import Pose, frame_pose
+    from pathgraph.geometry.ik import Pose, frame_pose
 
     goal = read_request(request_file(1), robot.joint_names)[1]
     pose = frame_pose(robot, goal)

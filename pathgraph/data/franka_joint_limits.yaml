@@ -2,7 +2,7 @@
 # ros2_control effort and position keys). Sources: libfranka include/franka/rate_limiting.h
 # (kMaxJointVelocity, kMaxJointAcceleration, kMaxJointJerk, kMaxTorque) and Franka's "Robot and interface
 # specifications" page (the same figures; joint position ranges from the same page).
-#   Robot.from_urdf("panda.urdf", joint_limits=pathgraph.robot.FRANKA_JOINT_LIMITS)
+#   Robot.from_urdf("panda.urdf", joint_limits=pathgraph.geometry.robot.FRANKA_JOINT_LIMITS)
 #   pathgraph build --robot panda.urdf --joint-limits pathgraph/data/franka_joint_limits.yaml ...
 # The finger joints are listed as franka_description's file lists them; a model that locks or fixes them
 # (example-robot-data's Panda, MotionBenchMaker's URDF) ignores them.

@@ -1,0 +1,983 @@
+"""Collision checking of a :class:`~pathgraph.geometry.robot.Robot` in a :class:`~pathgraph.geometry.scene.Scene`.
+
+Two backends with one interface (:class:`CollisionChecker`):
+
+* :class:`CoalChecker` (default, fast): the obstacles become coal geometries in a copy of the robot's
+  pinocchio GeometryModel, attached to the universe joint; ``pin.computeCollisions`` runs on a
+  broad-phase manager (DynamicAABBTree), about 4x faster than looping over the pair list.
+* :class:`FclChecker` (reference): the same geometry in python-fcl — robot meshes as ``fcl.BVHModel``
+  built from the vertices and triangles of the robot's collision meshes (the STL files in each
+  GeometryObject's ``meshPath``, as coal's loader read them), primitives as ``fcl.Box`` / ``Cylinder``
+  / ``Sphere``; robot-vs-scene through two FCL broad-phase managers, self-collision over the pair list.
+  It gives the same verdicts as coal (tested on thousands of configurations) and is several times slower.
+
+What is checked
+---------------
+A configuration q is *valid* when it lies within the joint limits (to 1e-9 rad) and no checked pair of
+geometries intersects. The checked pairs are
+
+* self-collision: every pair of robot geometries, minus pairs attached to the same joint (rigidly
+  connected, pinocchio's ``addAllCollisionPairs`` rule), minus the SRDF's ``disable_collisions`` pairs
+  (``pin.removeCollisionPairs``), minus pairs of *adjacent links* (one link is the other's parent in the
+  kinematic tree), whether or not the SRDF lists them;
+* robot-vs-scene: every robot geometry (the fixed base included) against every obstacle.
+
+Obstacles are not checked against each other. No padding or security margin is applied: touching at a
+single point may go either way, by a margin of floating-point rounding.
+
+Continuous checks
+-----------------
+``path_valid(path, resolution)`` checks samples ``resolution`` rad apart (``guarantee="sampled"``, the
+default). ``path_clearance(path, s0, s1, floor)`` (coal backend, and :class:`SceneSetChecker`) proves every
+configuration of a stretch free: collision queries with security margins on the convex hulls of the robot
+meshes, and a bound on how far any point of the robot moves for the joint motion of the path between
+queries (:mod:`pathgraph.geometry.clearance`); ``path_valid(..., guarantee="continuous")`` is its verdict. The
+FCL checker has no continuous check.
+
+Threads and pickling
+--------------------
+A checker holds pinocchio Data / GeometryData and FCL objects whose poses it rewrites on every call: it
+is **not thread-safe**. Use one checker per thread (``checker.copy()``) or per process: checkers pickle
+as (robot, scene, backend options) and are rebuilt on unpickling.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+
+import numpy as np
+import pinocchio as pin
+
+from pathgraph import _threads, _validate
+from pathgraph._validate import finite_array, finite_number, optional_positive_int, positive_number
+from pathgraph.geometry.clearance import (
+    Clearance,
+    MotionModel,
+    evaluate,
+    pair_bound_matrix,
+    polynomial_segments,
+    range_bounds,
+    speed_bounds,
+    _shift,
+)
+from pathgraph.errors import InputError, PathError, RobotError
+from pathgraph.geometry.robot import Robot
+from pathgraph.geometry.scene import Obstacle, Scene
+
+__all__ = [
+    "CollisionChecker",
+    "CoalChecker",
+    "FclChecker",
+    "SceneSetChecker",
+    "make_checker",
+    "BACKENDS",
+    "self_collision_pairs",
+]
+
+_LIMIT_TOL = 1e-9
+_OBSTACLE_PREFIX = "obstacle:"
+_INITIAL_INTERVALS = 32  # path sampling starts from this many equal steps in s (plus any knots)
+_MAX_PATH_SAMPLES = 10_000_000
+_FIRST_COLLISION_CHUNK = 256
+_PARALLEL_MIN_BATCH = 64  # coal: pooled computeCollisionsInParallel from this many configurations
+# continuous checks (path_clearance): margins tried from the top down, a factor apart, to the floor
+CLEARANCE_TOP = 0.1  # m: largest margin tried (far from obstacles: the longest stretches)
+CLEARANCE_FACTOR = 4.0  # each level's margin is the previous one's / this
+CLEARANCE_FLOOR = 1e-4  # m: default floor; a stretch not provable above it is not certified
+_CLEARANCE_SUBINTERVALS = 2  # speed bounds start on this many equal parts of each polynomial segment,
+_CLEARANCE_INTERVAL_MOTION = 0.3  # or more, so that no part moves a joint more than about this (rad)
+_CLEARANCE_SLACK = (0.99, 1e-6)  # a ball's motion bound stays below 0.99 M - 1e-6 m (round-off, GJK tol)
+_MAX_CLEARANCE_QUERIES = 2_000_000
+_MIN_FLOOR = 1e-5  # m: below this the slack would swallow the margin
+GUARANTEES = ("sampled", "continuous")
+
+
+# --------------------------------------------------------------------------- pair selection
+def _body_frame(model: pin.Model, frame_id: int) -> int | None:
+    """The BODY frame (link) a frame belongs to: itself, or the nearest BODY ancestor."""
+    seen = set()
+    f = int(frame_id)
+    while f not in seen and 0 <= f < len(model.frames):
+        seen.add(f)
+        if model.frames[f].type == pin.FrameType.BODY:
+            return f
+        f = int(model.frames[f].parentFrame)
+    return None
+
+
+def _parent_link(model: pin.Model, body: int) -> int | None:
+    """The link whose joint (moving or fixed) carries link ``body``: the next BODY frame up the frame tree."""
+    parent = int(model.frames[body].parentFrame)
+    return None if parent == body else _body_frame(model, parent)
+
+
+def self_collision_pairs(robot: Robot) -> list[tuple[int, int]]:
+    """Index pairs (i < j) into ``robot.collision_model`` checked for self-collision (see module doc)."""
+    _validate.robot(robot)
+    if robot.collision_model is None:
+        raise RobotError(
+            f"robot {robot.name!r} has no collision model (load it with Robot.from_example or "
+            f"Robot.from_urdf(..., package_dirs=...))"
+        )
+    model = robot.model
+    gm = robot.collision_model.copy()
+    gm.removeAllCollisionPairs()
+    gm.addAllCollisionPairs()  # all pairs except those on the same joint
+    if robot.srdf is not None:
+        try:
+            pin.removeCollisionPairs(model, gm, str(robot.srdf))
+        except Exception as exc:  # pinocchio raises bare RuntimeError/ValueError
+            raise RobotError(
+                f"cannot read the disabled collision pairs of SRDF {robot.srdf}: "
+                f"{str(exc).splitlines()[0] if str(exc) else exc}"
+            ) from None
+    links = [_body_frame(model, g.parentFrame) for g in gm.geometryObjects]
+    parent = {b: _parent_link(model, b) for b in set(links) if b is not None}
+    pairs = []
+    for cp in gm.collisionPairs:
+        i, j = sorted((int(cp.first), int(cp.second)))
+        a, b = links[i], links[j]
+        if a is not None and b is not None and (a == b or parent.get(a) == b or parent.get(b) == a):
+            continue  # same or adjacent links
+        if gm.geometryObjects[i].parentJoint == gm.geometryObjects[j].parentJoint:
+            continue  # rigidly attached to each other
+        pairs.append((i, j))
+    return sorted(pairs)
+
+
+# --------------------------------------------------------------------------- base class
+class CollisionChecker:
+    """Validity of configurations and paths of ``robot`` among the obstacles of ``scene``.
+
+    Not thread-safe (holds pinocchio Data): use :meth:`copy` per thread. Picklable (rebuilt on load).
+
+    Parameters
+    ----------
+    robot : Robot
+        Needs a collision model (``Robot.from_example("panda")`` has one) and ideally an SRDF.
+    scene : Scene, optional
+        Obstacles in the robot base frame; ``None`` means no obstacles (self-collision and limits only).
+    """
+
+    backend = "base"
+
+    def __init__(self, robot: Robot, scene: Scene | None = None):
+        self.self_pairs = self_collision_pairs(robot)  # validates the robot
+        if scene is None:
+            scene = Scene.empty()
+        if not isinstance(scene, Scene):
+            raise InputError(f"scene must be a pathgraph Scene (or None), got {type(scene).__name__}")
+        self.robot = robot
+        self.scene = scene
+        self.dof = robot.dof
+        self._shape = (robot.dof,)
+        self._lower = np.asarray(robot.position_lower) - _LIMIT_TOL
+        self._upper = np.asarray(robot.position_upper) + _LIMIT_TOL
+        self._robot_names = [g.name for g in robot.collision_model.geometryObjects]
+        self._build()
+
+    # ------------------------------------------------------------- backend hooks
+    def _build(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _collides(self, q: np.ndarray) -> bool:  # pragma: no cover - abstract
+        """True if q (validated, (dof,) float array) is in collision (self or scene)."""
+        raise NotImplementedError
+
+    def _colliding_pairs(self, q: np.ndarray) -> list[tuple[str, str]]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _collides_many(self, Q: np.ndarray, mode: str = "all") -> np.ndarray:
+        """Collision flags (n,) of the rows of Q (validated). ``mode``: "all" every flag exact; "first"
+        flags exact up to the first True (later ones undefined); "any" only ``flags.any()`` meaningful.
+        Serial here; backends may batch."""
+        out = np.zeros(Q.shape[0], dtype=bool)
+        for k in range(Q.shape[0]):
+            out[k] = self._collides(np.ascontiguousarray(Q[k]))
+            if mode != "all" and out[k]:
+                break
+        return out
+
+    def _options(self) -> dict:
+        return {}
+
+    # ------------------------------------------------------------- configurations
+    @property
+    def pairs(self) -> list[tuple[str, str]]:
+        """Names of every checked pair: robot geometries, obstacles as ``"obstacle:<name>"``."""
+        names = self._robot_names
+        out = [(names[i], names[j]) for i, j in self.self_pairs]
+        out += [(n, _OBSTACLE_PREFIX + o.name) for o in self.scene for n in names]
+        return out
+
+    def _q(self, q) -> np.ndarray:
+        return finite_array(q, "q", shape=(self.dof,))
+
+    def within_limits(self, q) -> bool:
+        """True if q lies within the joint limits (to 1e-9 rad)."""
+        q = self._q(q)
+        return bool(np.all(q >= self._lower) and np.all(q <= self._upper))
+
+    def is_valid(self, q) -> bool:
+        """True if q is within the joint limits and collision-free (self and scene).
+
+        Raises InputError if q is not a finite array of ``dof`` numbers.
+        """
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == self._shape and q.flags.c_contiguous):
+            q = np.ascontiguousarray(self._q(q))
+        if not ((q >= self._lower) & (q <= self._upper)).all():  # NaN fails both comparisons
+            if not np.isfinite(q).all():
+                self._q(q)  # raises the InputError
+            return False
+        return not self._collides(q)
+
+    def valid_many(self, Q) -> np.ndarray:
+        """Validity of each row of Q (n, dof) as a boolean array (n,)."""
+        Q = finite_array(Q, "Q", ndim=2)
+        if Q.shape[1] != self.dof:
+            raise InputError(f"Q must have {self.dof} columns (one per joint), got shape {Q.shape}")
+        ok = np.all((Q >= self._lower) & (Q <= self._upper), axis=1)
+        rows = np.flatnonzero(ok)
+        if rows.size:
+            ok[rows] = ~self._collides_many(Q[rows])
+        return ok
+
+    def colliding_pairs(self, q) -> list[tuple[str, str]]:
+        """Every checked pair in collision at q (names as in :attr:`pairs`); ignores joint limits."""
+        return self._colliding_pairs(self._q(q))
+
+    # ------------------------------------------------------------- paths
+    def path_samples(self, path, resolution: float = 0.01) -> np.ndarray:
+        """Increasing path parameters s, from 0 to 1 inclusive, at which :meth:`path_valid` checks ``path``.
+
+        Guarantee: consecutive samples differ by at most ``resolution`` rad in every joint,
+        ``max_j |q_j(s_{k+1}) - q_j(s_k)| <= resolution``, and both endpoints are samples. The samples come
+        from refining an initial grid (32 equal steps in s, plus the path's ``knots`` if it has them) by
+        splitting every step that moves too much into equal sub-steps until none does. Between two
+        samples the path is assumed not to swing further than its endpoints do, which holds for linear
+        paths and for smooth paths whose joints are monotone over 1/32 of s.
+        """
+        return self._samples(path, resolution)[0]
+
+    def _samples(self, path, resolution) -> tuple[np.ndarray, np.ndarray]:
+        """(s, q(s)) of :meth:`path_samples`: the configurations checked are exactly these rows."""
+        res = self._resolution(resolution)
+        self._check_path(path)
+        s = np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1)
+        knots = getattr(path, "knots", None)
+        if knots is not None:
+            k = np.asarray(knots, dtype=float).reshape(-1)
+            s = np.union1d(s, np.clip(k[np.isfinite(k)], 0.0, 1.0))
+        q = self._eval_path(path, s)
+        while True:
+            step = np.max(np.abs(np.diff(q, axis=0)), axis=1)
+            bad = np.flatnonzero(step > res)
+            if bad.size == 0:
+                return s, q
+            width = s[bad + 1] - s[bad]
+            if np.any(width < 1e-12):
+                j = bad[np.argmin(width)]
+                raise PathError(
+                    f"path jumps by {step[j]:.4g} rad at s = {s[j]:.12g}: it is not continuous, "
+                    f"no sampling can meet resolution {res}"
+                )
+            m = np.ceil(step[bad] / res * (1 + 1e-12)).astype(int)  # sub-steps per bad step
+            if s.size + int(m.sum()) > _MAX_PATH_SAMPLES:
+                raise InputError(
+                    f"checking this path at resolution {res} needs more than "
+                    f"{_MAX_PATH_SAMPLES} samples; use a coarser resolution"
+                )
+            new = np.concatenate([s[i] + (s[i + 1] - s[i]) * np.arange(1, mi) / mi for i, mi in zip(bad, m)])
+            s_all = np.concatenate([s, new])
+            order = np.argsort(s_all, kind="stable")
+            s = s_all[order]
+            q = np.concatenate([q, self._eval_path(path, new)])[order]
+
+    def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
+        """``guarantee="sampled"`` (default): True if every configuration of :meth:`path_samples`
+        (``resolution`` rad apart in every joint, endpoints included) is valid; samples are checked
+        coarse-to-fine, so collisions are found early. ``guarantee="continuous"``: True if
+        :meth:`path_clearance` certifies the whole path (every configuration between samples too;
+        ``resolution`` is then unused)."""
+        if guarantee == "continuous":
+            self._resolution(resolution)
+            return self.path_clearance(path).certified
+        if guarantee != "sampled":
+            raise InputError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
+        s, Q = self._samples(path, resolution)
+        if not np.all((Q >= self._lower) & (Q <= self._upper)):
+            return False
+        k = np.arange(s.size)
+        low_bit = np.where(k == 0, 1 << 62, k & -k)
+        low_bit[-1] = 1 << 62  # both endpoints first, then halves, quarters, ...
+        order = np.argsort(-low_bit, kind="stable")
+        return not bool(np.any(self._collides_many(Q[order], "any")))
+
+    def first_collision(self, path, resolution: float = 0.01) -> float | None:
+        """The smallest s among :meth:`path_samples` whose configuration is invalid (in collision or
+        outside the joint limits), or None if the path is valid at this resolution."""
+        s, Q = self._samples(path, resolution)
+        bad = ~np.all((Q >= self._lower) & (Q <= self._upper), axis=1)
+        stop = int(np.argmax(bad)) if bad.any() else s.size  # first sample outside the limits
+        for start in range(0, stop, _FIRST_COLLISION_CHUNK):  # in order of s, a chunk at a time
+            hit = self._collides_many(Q[start : min(stop, start + _FIRST_COLLISION_CHUNK)], "first")
+            if hit.any():
+                return float(s[start + int(np.argmax(hit))])
+        return float(s[stop]) if stop < s.size else None
+
+    # ------------------------------------------------------------- continuous certificates
+    continuous = False  # backends with margin queries set True
+
+    def _margin_collides_many(
+        self, Q: np.ndarray, margin: float, exact: bool = False
+    ) -> np.ndarray:  # pragma: no cover
+        """Flags (n,): True where some checked pair is closer than its margin (``margin`` x its weight);
+        ``exact``: on the meshes themselves rather than on a cheaper enclosing model."""
+        raise NotImplementedError
+
+    def _clearance_setup(self):
+        """The motion model and pair weights of the continuous check (computed once; see
+        :mod:`pathgraph.geometry.clearance`): robot-obstacle pairs of moving geometry have weight 1, self pairs in
+        proportion to how fast their distance can change (at most 1); a pair's margin at level M is
+        M x its weight, and geometry that never moves gets margin 0 (checking it once suffices)."""
+        if getattr(self, "_motion", None) is None:
+            cache = _robot_cache(self.robot)
+            if "motion" not in cache:  # per robot: every checker of it shares these
+                mm = MotionModel(self.robot)
+                cache["motion"] = (mm, pair_bound_matrix(self.robot, self.self_pairs, mm.R))
+            mm, (B, common) = cache["motion"]
+            R = mm.R
+            scale = float(np.max(R.sum(axis=1))) or 1.0
+            self._robot_weight = (R.sum(axis=1) > 0).astype(float)
+            self._self_weight = np.minimum(1.0, B.sum(axis=1) / scale)
+            keep = self._self_weight > 0
+            pairs = np.array(self.self_pairs, dtype=int).reshape(-1, 2)[keep]
+            self._self_rows = (pairs[:, 0], pairs[:, 1], ~common[keep], self._self_weight[keep])
+            self._moving = np.flatnonzero(self._robot_weight > 0)
+            self._motion = mm
+        return self._motion
+
+    def _margin_per_radius(self, C: np.ndarray, L: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For intervals [u, u + L] with coefficients C about u and motion-bound ``rows`` (n, G, dof) valid
+        on a box holding every configuration of the interval: (speed bounds v (n, dof), w (n,)) where
+        ``w r`` bounds, over every checked pair, the change of distance (divided by the pair's weight)
+        within a ball of radius r (in s) about any point of the interval."""
+        v = speed_bounds(C, L)
+        A = rows * v[:, None, :]
+        w = A[:, self._moving].sum(axis=2).max(axis=1) if self._moving.size else np.zeros(L.size)
+        i1, i2, mask, weight = self._self_rows
+        if i1.size:
+            w = np.maximum(w, (((A[:, i1] + A[:, i2]) * mask).sum(axis=2) / weight).max(axis=1))
+        return v, w
+
+    def path_clearance(
+        self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR, max_queries: int | None = None
+    ) -> Clearance:
+        """Continuous certificate of the stretch s in [s0, s1] of ``path``: every configuration of it
+        (not only samples) is proven collision-free and within the joint limits, or the result says
+        why not and where.
+
+        Proof: around a query centre c with a margin-M collision query passing (on the convex hulls of
+        the robot meshes: every robot-obstacle pair at least M apart, every self pair M x its weight),
+        a ball |s - c| <= r is free when every pair's motion bound over it stays below its margin
+        (0.99 M - 1e-6 m, for round-off): the bound is the motion-bound row of the pair on the
+        interval's box times v r, v bounding |q'| there (:mod:`pathgraph.geometry.clearance`). Margins go from
+        0.1 m down by 4x to ``floor`` (m, at least 1e-5); far from obstacles the balls are long, near
+        them short; a failing ball is covered again by smaller ones at the next margin. Balls the hulls
+        cannot prove above the floor are tried again on the meshes themselves (slower BVH queries).
+        The floor is a clearance: in joint space the smallest step is floor / (motion bound). A ball that
+        fails at the floor is *not certified*: ``reason`` says whether its centre is in collision or only
+        closer than the floor, ``s`` where. Joint limits: exact range of each
+        cubic segment (an enclosure for higher degrees).
+
+        ``max_queries``: a budget of margin queries (default and upper bound 2,000,000); a stretch that
+        needs more is *not certified* and ``inconclusive`` (a clearance below the floor is conclusive:
+        it may hide a collision between samples).
+
+        Raises InputError for a bad path, s0/s1, floor or budget, PathError for a path that is not a
+        piecewise polynomial (pathgraph's path classes are), and InputError on a backend without margin
+        queries.
+        """
+        if not self.continuous:
+            raise InputError(
+                f"the {self.backend} checker has no continuous check (use the coal backend, "
+                f"or path_valid(..., guarantee='sampled'))"
+            )
+        self._check_path(path)
+        fl = finite_number(floor, "floor")
+        if fl < _MIN_FLOOR:
+            raise InputError(
+                f"floor must be a finite clearance of at least {_MIN_FLOOR:g} m (the query tolerance), got {floor!r}"
+            )
+        try:
+            a, b = float(s0), float(s1)
+        except (TypeError, ValueError):
+            raise InputError(f"s0 and s1 must be numbers, got {s0!r}, {s1!r}") from None
+        if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a <= b <= 1.0):
+            raise InputError(f"need 0 <= s0 <= s1 <= 1, got s0 = {s0!r}, s1 = {s1!r}")
+        max_queries = optional_positive_int(max_queries, "max_queries")
+        budget = _MAX_CLEARANCE_QUERIES if max_queries is None else min(max_queries, _MAX_CLEARANCE_QUERIES)
+        self._clearance_setup()
+        breaks, C = polynomial_segments(path)
+        levels = [CLEARANCE_TOP]
+        while levels[-1] / CLEARANCE_FACTOR > fl:
+            levels.append(levels[-1] / CLEARANCE_FACTOR)
+        if fl < CLEARANCE_TOP:
+            levels.append(fl)
+        else:
+            levels = [fl]
+        # the stretch as intervals inside polynomial segments (a point stretch: one empty interval)
+        seg = np.arange(breaks.size - 1)
+        lo = np.maximum(breaks[:-1], a)
+        hi = np.minimum(breaks[1:], b)
+        keep = hi > lo
+        if not keep.any():
+            k = int(np.clip(np.searchsorted(breaks, a, side="right") - 1, 0, breaks.size - 2))
+            seg, lo, hi = np.array([k]), np.array([a]), np.array([a])
+        else:
+            seg, lo, hi = seg[keep], lo[keep], hi[keep]
+        Cs = _shift(C[seg], lo - breaks[seg])  # intervals of at most ~0.1 rad of motion
+        moves = np.max(speed_bounds(Cs, hi - lo), axis=1) * (hi - lo)
+        m = np.maximum(_CLEARANCE_SUBINTERVALS, np.ceil(moves / _CLEARANCE_INTERVAL_MOTION)).astype(np.int64)
+        seg = np.repeat(seg, m)
+        j = np.arange(seg.size) - np.repeat(np.cumsum(m) - m, m)
+        L = np.repeat((hi - lo) / m, m)
+        u0 = np.repeat(lo, m) + j * L
+        Cu = _shift(C[seg], u0 - breaks[seg])
+        # joint limits over every interval: a cheap enclosure, the exact range where it is not enough
+        span = speed_bounds(Cu, L) * L[:, None]
+        out = (Cu[:, 0] - span < self._lower) | (Cu[:, 0] + span > self._upper)
+        near = np.flatnonzero(out.any(axis=1))
+        if near.size:
+            qmin, qmax = range_bounds(Cu[near], L[near])
+            out = np.zeros_like(out)
+            out[near] = (qmin < self._lower) | (qmax > self._upper)
+        if out.any():
+            k, j = np.argwhere(out)[0]
+            return Clearance(
+                False,
+                None,
+                0,
+                f"outside the limits of joint {self.robot.joint_names[j]} on s in [{u0[k]:.6g}, {u0[k] + L[k]:.6g}]",
+                float(u0[k]),
+            )
+        # motion-bound rows on each interval's box (sub-intervals keep their parent's: its box holds them)
+        rows = self._motion.rows(Cu[:, 0], span)
+        kind, queries, proven, info = self._cover(u0, L, Cu, rows, levels, False, budget)
+        if kind == "floor":
+            # the hulls are closer than the floor there: the meshes themselves (BVH, slower) may prove it
+            u0, L, Cu, rows = info
+            kind, more, proven2, info = self._cover(u0, L, Cu, rows, levels, True, budget - queries)
+            queries += more
+            proven = proven2 if proven is None else proven if proven2 is None else min(proven, proven2)
+        if kind == "certified":
+            return Clearance(True, proven, queries)
+        if kind == "collision":
+            return Clearance(False, proven, queries, f"in collision at s = {info:.6g}", float(info))
+        if kind == "floor":
+            u0 = info[0]
+            return Clearance(
+                False,
+                proven,
+                queries,
+                f"not certified: clearance below the floor {fl:g} m near s = {float(np.min(u0)):.6g}",
+                float(np.min(u0)),
+            )
+        return Clearance(
+            False,
+            proven,
+            queries,
+            f"not certified: proving the stretch near s = {info:.6g} needs more than {budget} queries",
+            float(info),
+            inconclusive=True,
+        )
+
+    def _cover(self, u0, L, Cu, rows, levels, exact: bool, budget: int = _MAX_CLEARANCE_QUERIES):
+        """Cover the intervals [u0, u0 + L] (coefficients Cu about u0, motion-bound rows) with balls proven
+        free by margin queries, level after level (on the hulls, or on the meshes if ``exact``).
+        Returns (kind, queries, smallest margin proven or None, info): "certified"; "collision" with the s
+        of a centre in collision; "floor" with (u0, L, Cu, rows) of the balls failing at the floor;
+        "budget" with an s where the query budget ran out."""
+        queries, proven = 0, None
+        slack, absolute = _CLEARANCE_SLACK
+        for M in levels:
+            v, w = self._margin_per_radius(Cu, L, rows)  # margin used per unit radius
+            allowed = slack * M - absolute  # > 0: the floor is at least _MIN_FLOOR
+            nb = np.ceil(L * w / (2.0 * allowed))  # balls of radius <= allowed / w
+            if queries + nb.sum() > budget:
+                return "budget", queries, proven, float(u0[0])
+            nb = np.maximum(nb, 1).astype(np.int64)
+            idx = np.repeat(np.arange(nb.size), nb)
+            j = np.arange(idx.size) - np.repeat(np.cumsum(nb) - nb, nb)
+            r = (L / (2.0 * nb))[idx]
+            off = (2 * j + 1) * r
+            Q = evaluate(Cu[idx], off)
+            hit = self._margin_collides_many(Q, M, exact)
+            queries += int(idx.size)
+            if not hit.all():
+                proven = M
+            bad = np.flatnonzero(hit)
+            if bad.size == 0:
+                return "certified", queries, proven, None
+            centre_s = (u0[idx] + off)[bad]
+            last = M == levels[-1]
+            if last or M >= levels[0] / CLEARANCE_FACTOR or bad.size >= max(8, idx.size // 4):
+                # a centre in collision ends it early (tried on the two top levels, at the floor, and
+                # when many fail)
+                Qb = np.ascontiguousarray(Q[bad])
+                queries += int(bad.size)
+                if self._collides_many(Qb, "any").any():
+                    coll = self._collides_many(Qb, "all")
+                    return "collision", queries, proven, float(np.min(np.where(coll, centre_s, np.inf)))
+            start = off[bad] - r[bad]
+            u0 = u0[idx[bad]] + start
+            Cu = _shift(Cu[idx[bad]], start)
+            rows = rows[idx[bad]]
+            L = 2.0 * r[bad]
+        return "floor", queries, proven, (u0, L, Cu, rows)
+
+    @staticmethod
+    def _resolution(resolution) -> float:
+        return positive_number(resolution, "resolution")
+
+    def _check_path(self, path) -> None:
+        if not callable(path) or not hasattr(path, "dof"):
+            raise InputError(f"path must be a pathgraph path (callable with a dof), got {type(path).__name__}")
+        if path.dof != self.dof:
+            raise InputError(f"path has {path.dof} joints, the robot has {self.dof}")
+
+    def _eval_path(self, path, s: np.ndarray) -> np.ndarray:
+        try:
+            q = np.asarray(path(s), dtype=float)
+        except PathError:
+            raise
+        except Exception as exc:
+            raise InputError(f"cannot evaluate path at {s.size} points: {exc}") from None
+        if q.shape != (s.size, self.dof):
+            raise InputError(f"path(s) must return an array of shape ({s.size}, {self.dof}), got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise InputError("path returned non-finite configurations")
+        return q
+
+    # ------------------------------------------------------------- copies, pickling
+    def copy(self) -> "CollisionChecker":
+        """An independent checker (own Data) on the same robot and scene: one per thread."""
+        return type(self)(self.robot, self.scene, **self._options())
+
+    def __reduce__(self):
+        return (_rebuild, (self.backend, self.robot, self.scene, self._options()))
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}({self.robot.name!r}, {len(self.scene)} obstacles, "
+            f"{len(self.self_pairs)} self pairs)"
+        )
+
+
+_ROBOT_CACHES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _robot_cache(robot: Robot) -> dict:
+    """What the continuous check derives from the robot alone (motion model, hulls), shared by its checkers."""
+    try:
+        return _ROBOT_CACHES.setdefault(robot, {})
+    except TypeError:  # not weak-referenceable: no sharing
+        return {}
+
+
+def _rebuild(backend, robot, scene, options):
+    return make_checker(robot, scene, backend=backend, **options)
+
+
+# --------------------------------------------------------------------------- coal
+def _coal_shape(o: Obstacle):
+    import coal
+
+    if o.kind == "box":
+        return coal.Box(*o.dims)
+    if o.kind == "cylinder":
+        height, radius = o.dims
+        return coal.Cylinder(radius, height)  # coal takes (radius, full length)
+    return coal.Sphere(o.dims[0])
+
+
+class CoalChecker(CollisionChecker):
+    """Collision checker on pinocchio + coal (the default backend).
+
+    ``broadphase=True`` (default) runs ``pin.computeCollisions`` on a DynamicAABBTree broad-phase
+    manager; ``False`` loops over the pair list (slower, same verdicts). Batches of at least 64
+    configurations (:meth:`valid_many`, path checks) go to ``pin.computeCollisionsInParallel`` on a
+    broad-phase manager pool of ``threads`` OpenMP threads (default None: pathgraph's thread count,
+    i.e. the CPU count up to 8 unless ``pathgraph._threads.set_threads`` changed it; 1 = strictly
+    serial): ~2.6x faster per configuration on 2 idle cores, less on a loaded machine, and the OpenMP
+    workers spin briefly after each batch. The checker itself is not thread-safe.
+    """
+
+    backend = "coal"
+
+    def __init__(
+        self, robot: Robot, scene: Scene | None = None, *, broadphase: bool = True, threads: int | None = None
+    ):
+        self.broadphase = bool(broadphase)
+        self._threads_option = threads = optional_positive_int(threads, "threads")
+        self.threads = _threads.threads() if threads is None else threads  # None: follow set_threads
+        super().__init__(robot, scene)
+
+    def _options(self) -> dict:
+        return {"broadphase": self.broadphase, "threads": self._threads_option}
+
+    def _build(self) -> None:
+        model = self.robot.model
+        gm = self.robot.collision_model.copy()
+        gm.removeAllCollisionPairs()
+        for i, j in self.self_pairs:
+            gm.addCollisionPair(pin.CollisionPair(i, j))
+        n_robot = len(self._robot_names)
+        for o in self.scene:
+            placement = pin.SE3(o.rotation, np.asarray(o.position, dtype=float))
+            idx = gm.addGeometryObject(pin.GeometryObject(_OBSTACLE_PREFIX + o.name, 0, 0, placement, _coal_shape(o)))
+            for i in range(n_robot):
+                gm.addCollisionPair(pin.CollisionPair(i, idx))
+        self._model = model
+        self._data = model.createData()
+        self._gmodel = gm
+        self._gdata = pin.GeometryData(gm)
+        self._manager = None
+        self._pool = None  # BroadPhaseManagerPool for batches, built on first use
+        if self.broadphase:
+            self._manager = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(model, gm, self._gdata)
+
+    def _collides_many(self, Q: np.ndarray, mode: str = "all") -> np.ndarray:
+        if self.threads < 2 or self._manager is None or Q.shape[0] < _PARALLEL_MIN_BATCH:
+            return super()._collides_many(Q, mode)
+        if self._pool is None:
+            self._pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(
+                self._model, self._gmodel, self.threads
+            )
+        # stopping the whole batch at a collision leaves earlier rows of other threads unchecked: only
+        # for "any"
+        res = pin.computeCollisionsInParallel(self.threads, self._pool, np.asfortranarray(Q.T), True, mode == "any")
+        return np.asarray(res).astype(bool).reshape(-1)
+
+    continuous = True
+
+    def _margin_data(self, margin: float, pooled: bool = False, exact: bool = False) -> list:
+        """[serial manager (or GeometryData without broadphase), GeometryData, pool or None] whose pair
+        requests carry ``margin`` x weight, on the hull model (or the meshes if ``exact``); the pool of
+        ``threads`` workers is built on first ``pooled`` use."""
+        cache = self.__dict__.setdefault("_margin_cache", {})
+        got = cache.get((margin, exact))
+        gmodel = self._gmodel if exact else self._hull_model()
+        if got is None:
+            self._clearance_setup()
+            n_robot = len(self._robot_names)
+            self_weight = dict(zip(self.self_pairs, self._self_weight))
+            weights = np.array(
+                [
+                    self._robot_weight[cp.first]
+                    if cp.second >= n_robot
+                    else self_weight[(min(cp.first, cp.second), max(cp.first, cp.second))]
+                    for cp in self._gmodel.collisionPairs
+                ]
+            )
+            gdata = pin.GeometryData(gmodel)
+            for req, m in zip(gdata.collisionRequests, margin * weights):
+                req.security_margin = float(m)
+            serial = (
+                pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, gmodel, gdata)
+                if self.broadphase
+                else gdata
+            )
+            got = cache[(margin, exact)] = [serial, gdata, None]
+        if pooled and got[2] is None:
+            pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, gmodel, self.threads)
+            for gd in pool.getGeometryDatas():  # every worker's pair requests carry the margins
+                for req, ref in zip(gd.collisionRequests, got[1].collisionRequests):
+                    req.security_margin = ref.security_margin
+            got[2] = pool
+        return got
+
+    def _hull_model(self) -> pin.GeometryModel:
+        """The checked GeometryModel with every robot mesh replaced by its convex hull (same pairs): a hull
+        contains its mesh, so a hull farther than a margin proves the mesh is; GJK on hulls makes margin
+        queries ~10 µs at any margin (BVH meshes with a 0.2 m margin take ~250 µs). The hull's points are
+        mesh vertices, so the motion bound of the mesh covers it."""
+        hulls = self.__dict__.get("_hulls")
+        if hulls is None:
+            import coal
+
+            cache = _robot_cache(self.robot)
+            if "hulls" not in cache:  # per robot (qhull takes ~5 ms for the Panda)
+                convex = {}
+                for k, go in enumerate(self.robot.collision_model.geometryObjects):
+                    if isinstance(go.geometry, coal.BVHModelBase):
+                        g = go.geometry.clone()
+                        g.buildConvexHull(True, "Qt")  # qhull: the true hull (buildConvexRepresentation
+                        convex[k] = g.convex  # keeps a non-convex mesh as it is: unsound for GJK)
+                cache["hulls"] = convex
+            hulls = self._gmodel.copy()
+            for k, g in cache["hulls"].items():  # robot geometries come first in the checked model
+                hulls.geometryObjects[k].geometry = g
+            self._hulls = hulls
+        return hulls
+
+    def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:
+        pooled = self.broadphase and self.threads >= 2 and Q.shape[0] >= _PARALLEL_MIN_BATCH
+        serial, gdata, pool = self._margin_data(margin, pooled, exact)
+        if pooled:
+            res = pin.computeCollisionsInParallel(self.threads, pool, np.asfortranarray(Q.T), True, False)
+            return np.asarray(res).astype(bool).reshape(-1)
+        out = np.empty(Q.shape[0], dtype=bool)
+        model, data = self._model, self._data
+        if self.broadphase:
+            for k in range(Q.shape[0]):
+                out[k] = pin.computeCollisions(model, data, serial, np.ascontiguousarray(Q[k]), True)
+        else:
+            for k in range(Q.shape[0]):
+                out[k] = pin.computeCollisions(
+                    model, data, self._gmodel if exact else self._hull_model(), gdata, np.ascontiguousarray(Q[k]), True
+                )
+        return out
+
+    def _collides(self, q: np.ndarray) -> bool:
+        if self._manager is not None:
+            return bool(pin.computeCollisions(self._model, self._data, self._manager, q, True))
+        return bool(pin.computeCollisions(self._model, self._data, self._gmodel, self._gdata, q, True))
+
+    def _colliding_pairs(self, q: np.ndarray) -> list[tuple[str, str]]:
+        pin.computeCollisions(self._model, self._data, self._gmodel, self._gdata, q, False)
+        names = [g.name for g in self._gmodel.geometryObjects]
+        out = []
+        for k, cp in enumerate(self._gmodel.collisionPairs):
+            if self._gdata.collisionResults[k].isCollision():
+                out.append((names[cp.first], names[cp.second]))
+        return out
+
+
+# --------------------------------------------------------------------------- python-fcl
+def _fcl_from_coal(geom, name: str):
+    """An fcl geometry equal to a coal geometry of the robot's collision model."""
+    import coal
+    import fcl
+
+    if isinstance(geom, coal.BVHModelBase):
+        verts = np.asarray(geom.vertices(), dtype=float)
+        tris = np.array([[geom.tri_indices(k)[c] for c in range(3)] for k in range(geom.num_tris)], dtype=np.int64)
+        if verts.size == 0 or tris.size == 0:
+            raise RobotError(f"collision mesh of {name!r} is empty")
+        m = fcl.BVHModel()
+        m.beginModel(len(tris), len(verts))
+        m.addSubModel(verts, tris)
+        m.endModel()
+        return m
+    if isinstance(geom, coal.Box):
+        return fcl.Box(*(2.0 * np.asarray(geom.halfSide, dtype=float)))
+    if isinstance(geom, coal.Sphere):
+        return fcl.Sphere(float(geom.radius))
+    if isinstance(geom, coal.Cylinder):
+        return fcl.Cylinder(float(geom.radius), 2.0 * float(geom.halfLength))
+    if isinstance(geom, coal.Capsule):
+        return fcl.Capsule(float(geom.radius), 2.0 * float(geom.halfLength))
+    raise RobotError(
+        f"collision geometry {name!r} of type {type(geom).__name__} is not supported by the "
+        f"FCL checker (meshes, boxes, spheres, cylinders and capsules are)"
+    )
+
+
+def _fcl_shape(o: Obstacle):
+    import fcl
+
+    if o.kind == "box":
+        return fcl.Box(*o.dims)
+    if o.kind == "cylinder":
+        height, radius = o.dims
+        return fcl.Cylinder(radius, height)  # fcl takes (radius, full length) too
+    return fcl.Sphere(o.dims[0])
+
+
+class FclChecker(CollisionChecker):
+    """Collision checker on python-fcl (the reference backend; same verdicts as coal, slower).
+
+    Robot meshes become ``fcl.BVHModel`` (OBBRSS) with the vertices and triangles of the robot's
+    collision meshes; robot poses come from pinocchio's forward kinematics. Not thread-safe.
+    """
+
+    backend = "fcl"
+
+    def _build(self) -> None:
+        import fcl
+
+        self._fcl = fcl
+        robot = self.robot
+        gm = robot.collision_model
+        self._model = robot.model
+        self._data = robot.model.createData()
+        self._gmodel = gm
+        self._gdata = pin.GeometryData(gm)
+        self._geoms = [_fcl_from_coal(g.geometry, g.name) for g in gm.geometryObjects]
+        self._objs = [fcl.CollisionObject(g, fcl.Transform()) for g in self._geoms]
+        self._obs_geoms = [_fcl_shape(o) for o in self.scene]
+        self._obs_objs = [
+            fcl.CollisionObject(g, fcl.Transform(o.rotation, np.asarray(o.position, dtype=float)))
+            for g, o in zip(self._obs_geoms, self.scene)
+        ]
+        self._robot_manager = self._obs_manager = None
+        if self._obs_objs:
+            self._robot_manager = fcl.DynamicAABBTreeCollisionManager()
+            self._robot_manager.registerObjects(self._objs)
+            self._robot_manager.setup()
+            self._obs_manager = fcl.DynamicAABBTreeCollisionManager()
+            self._obs_manager.registerObjects(self._obs_objs)
+            self._obs_manager.setup()
+        self._request = fcl.CollisionRequest()
+        self._pair_objs = [(self._objs[i], self._objs[j]) for i, j in self.self_pairs]
+
+    def _place(self, q: np.ndarray) -> None:
+        pin.updateGeometryPlacements(self._model, self._data, self._gmodel, self._gdata, q)
+        Transform = self._fcl.Transform
+        for obj, M in zip(self._objs, self._gdata.oMg):
+            obj.setTransform(Transform(M.rotation, M.translation))
+
+    def _collides(self, q: np.ndarray) -> bool:
+        fcl = self._fcl
+        self._place(q)
+        request = self._request
+        if self._robot_manager is not None:
+            self._robot_manager.update()
+            cdata = fcl.CollisionData(request=request)
+            self._robot_manager.collide(self._obs_manager, cdata, _fcl_stop_at_first)
+            if cdata.result.is_collision:
+                return True
+        collide = fcl.collide
+        result = fcl.CollisionResult()
+        for a, b in self._pair_objs:
+            if collide(a, b, request, result):
+                return True
+        return False
+
+    def _colliding_pairs(self, q: np.ndarray) -> list[tuple[str, str]]:
+        fcl = self._fcl
+        self._place(q)
+        names = self._robot_names
+        out = []
+        for (i, j), (a, b) in zip(self.self_pairs, self._pair_objs):
+            if fcl.collide(a, b, self._request, fcl.CollisionResult()):
+                out.append((names[i], names[j]))
+        for o, ob in zip(self.scene, self._obs_objs):
+            for name, a in zip(names, self._objs):
+                if fcl.collide(a, ob, self._request, fcl.CollisionResult()):
+                    out.append((name, _OBSTACLE_PREFIX + o.name))
+        return out
+
+
+def _fcl_stop_at_first(o1, o2, cdata):
+    """Broad-phase callback: narrow-phase test of one candidate pair, stop at the first collision."""
+    if cdata.done:
+        return True
+    if _fcl_collide(o1, o2, cdata.request, cdata.result):
+        cdata.done = True
+    return cdata.done
+
+
+def _fcl_collide(*args):
+    global _fcl_collide
+    import fcl
+
+    _fcl_collide = fcl.collide  # bound on first use: python-fcl is imported lazily
+    return fcl.collide(*args)
+
+
+# --------------------------------------------------------------------------- factory
+BACKENDS = {"coal": CoalChecker, "fcl": FclChecker}
+_OPTIONS = {"coal": {"broadphase", "threads"}, "fcl": set()}
+
+
+def make_checker(robot: Robot, scene: Scene | None = None, backend: str = "coal", **options) -> CollisionChecker:
+    """A collision checker for ``robot`` in ``scene``: ``backend="coal"`` (default, fast) or ``"fcl"``."""
+    cls = BACKENDS.get(backend) if isinstance(backend, str) else None
+    if cls is None:
+        raise InputError(f"unknown collision backend {backend!r} (expected one of {', '.join(BACKENDS)})")
+    unknown = sorted(set(options) - _OPTIONS[backend])
+    if unknown:
+        raise InputError(
+            f"unknown option(s) {unknown} for the {backend} checker (allowed: {sorted(_OPTIONS[backend]) or 'none'})"
+        )
+    return cls(robot, scene, **options)
+
+
+class SceneSetChecker:
+    """Validity in *at least one* of several scenes (instances of one workcell), for library builds.
+
+    A configuration or path is accepted when some instance leaves it free: the union of all instances'
+    obstacles is tried first (free there means free in every instance), then the instances one by one
+    until one is free. It offers the checker methods a build uses (``is_valid``, ``valid_many``,
+    ``path_valid``, ``path_clearance``, ``within_limits``, ``colliding_pairs``); like a checker it is not
+    thread-safe and
+    pickles as (robot, scenes, backend).
+    """
+
+    def __init__(self, robot: Robot, scenes, backend: str = "coal"):
+        self.robot, self.scenes, self.backend = robot, tuple(scenes), backend
+        if not self.scenes:
+            raise InputError("a scene set needs at least one scene")
+        union = Scene([o.moved(name=f"{k}/{o.name}") for k, s in enumerate(self.scenes) for o in s])
+        self.union = make_checker(robot, union, backend)
+        self.checkers = [make_checker(robot, s, backend) for s in self.scenes]
+        self.dof = robot.dof
+
+    def __reduce__(self):
+        return (SceneSetChecker, (self.robot, self.scenes, self.backend))
+
+    def within_limits(self, q) -> bool:
+        return self.union.within_limits(q)
+
+    def colliding_pairs(self, q) -> list[tuple[str, str]]:
+        """The pairs in collision in the first instance."""
+        return self.checkers[0].colliding_pairs(q)
+
+    def is_valid(self, q) -> bool:
+        return self.union.is_valid(q) or any(c.is_valid(q) for c in self.checkers)
+
+    def valid_many(self, Q) -> np.ndarray:
+        ok = self.union.valid_many(Q)
+        for c in self.checkers:
+            rest = np.flatnonzero(~ok)
+            if rest.size == 0:
+                break
+            ok[rest] = c.valid_many(np.asarray(Q)[rest])
+        return ok
+
+    def free_count(self, Q) -> np.ndarray:
+        """In how many instances each row of Q (n, dof) is valid."""
+        return np.sum([c.valid_many(Q) for c in self.checkers], axis=0)
+
+    def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
+        return self.union.path_valid(path, resolution, guarantee) or any(
+            c.path_valid(path, resolution, guarantee) for c in self.checkers
+        )
+
+    @property
+    def continuous(self) -> bool:
+        return self.union.continuous
+
+    def path_clearance(
+        self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR, max_queries: int | None = None
+    ) -> Clearance:
+        """Certified if free in at least one instance (the union first): that instance's result, with the
+        queries of every attempt; otherwise the first instance's failure (queries of every attempt).
+        ``max_queries`` is the budget of each attempt."""
+        res = self.union.path_clearance(path, s0, s1, floor, max_queries)
+        queries, first = res.queries, None
+        if res.certified:
+            return res
+        for c in self.checkers:
+            r = c.path_clearance(path, s0, s1, floor, max_queries)
+            queries += r.queries
+            if r.certified:
+                return Clearance(True, r.min_clearance, queries)
+            first = first or r
+        return Clearance(False, first.min_clearance, queries, first.reason, first.s, first.inconclusive)
+
+    def __repr__(self) -> str:
+        return f"SceneSetChecker({self.robot.name!r}, {len(self.scenes)} scenes)"

@@ -1,0 +1,349 @@
+"""Joint-space paths q(s), s in [0, 1]: any object callable as ``path(s, order)`` (toppra's protocol)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from scipy.interpolate import CubicSpline
+
+from pathgraph._text import plural
+from pathgraph._validate import finite_array
+from pathgraph.errors import PathError
+
+_S_TOL = 1e-9
+
+
+@njit(cache=True)
+def _spline_jet(x, coeffs, s, q, dq, ddq):
+    """(q, q', q'') of a piecewise cubic (knots x, coefficients (intervals, 4, dof), highest power first)
+    at the points s, into the (len(s), dof) outputs: the arithmetic of the numpy form, row by row."""
+    last = x.size - 2
+    dof = coeffs.shape[2]
+    for r in range(s.size):
+        sr = s[r]
+        i = np.searchsorted(x, sr, side="right") - 1
+        if i < 0:
+            i = 0
+        elif i > last:
+            i = last
+        t = sr - x[i]
+        for j in range(dof):
+            c0 = coeffs[i, 0, j]
+            c1 = coeffs[i, 1, j]
+            c2 = coeffs[i, 2, j]
+            c3 = coeffs[i, 3, j]
+            a = c0 * t
+            q[r, j] = ((a + c1) * t + c2) * t + c3
+            dq[r, j] = (3.0 * a + 2.0 * c1) * t + c2
+            ddq[r, j] = 6.0 * a + 2.0 * c1
+
+
+class Path:
+    """Base of pathgraph's paths. ``path(s, order)`` gives the exact ``order``-th derivative in s.
+
+    ``s`` may be a scalar (result shape (dof,)) or an array (result shape (len(s), dof)).
+    """
+
+    dof: int
+    path_interval = (0.0, 1.0)
+
+    def __call__(self, s, order: int = 0) -> np.ndarray:
+        if order not in (0, 1, 2, 3):
+            raise PathError(f"order must be 0, 1, 2 or 3, got {order!r}")
+        try:
+            arr = np.asarray(s, dtype=float)
+        except (TypeError, ValueError):
+            raise PathError(f"path parameter s must be numeric, got {s!r}") from None
+        if not np.all(np.isfinite(arr)):
+            raise PathError("path parameter s must be finite")
+        if arr.size and (arr.min() < -_S_TOL or arr.max() > 1.0 + _S_TOL):
+            raise PathError(f"path parameter s must lie in [0, 1], got [{arr.min():.6g}, {arr.max():.6g}]")
+        flat = np.clip(arr.reshape(-1), 0.0, 1.0)
+        out = self._eval(flat, order)
+        return out[0] if arr.ndim == 0 else out.reshape(arr.shape + (self.dof,))
+
+    def _eval(self, s: np.ndarray, order: int) -> np.ndarray:  # (n,) -> (n, dof)
+        raise NotImplementedError
+
+    def jet(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, q', q'') at the points of the 1-D array ``s`` in one call (each (len(s), dof))."""
+        s = self._check_s(s)
+        return self._eval(s, 0), self._eval(s, 1), self._eval(s, 2)
+
+    def _check_s(self, s) -> np.ndarray:
+        arr = np.asarray(s, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(arr)) or (arr.size and (arr.min() < -_S_TOL or arr.max() > 1.0 + _S_TOL)):
+            raise PathError("path parameters s must be finite and lie in [0, 1]")
+        return np.clip(arr, 0.0, 1.0)
+
+    # toppra's Interpolator names, so a pathgraph path serves toppra's constraints unchanged
+    def eval(self, s) -> np.ndarray:
+        return self(s, 0)
+
+    def evald(self, s) -> np.ndarray:
+        return self(s, 1)
+
+    def evaldd(self, s) -> np.ndarray:
+        return self(s, 2)
+
+    @property
+    def start(self) -> np.ndarray:
+        return self(0.0)
+
+    @property
+    def end(self) -> np.ndarray:
+        return self(1.0)
+
+    def length(self, n: int = 256) -> float:
+        """Joint-space arc length (Gauss-Legendre quadrature of |q'(s)|)."""
+        x, w = np.polynomial.legendre.leggauss(n)
+        return float(0.5 * np.sum(w * np.linalg.norm(self(0.5 * (x + 1.0), 1), axis=1)))
+
+
+class LinearPath(Path):
+    """q(s) = q0 + s (q1 - q0) (eq. 14)."""
+
+    def __init__(self, q0, q1):
+        self.q0 = finite_array(q0, "q0", ndim=1, error=PathError)
+        self.q1 = finite_array(q1, "q1", shape=self.q0.shape, error=PathError)
+        self.dof = self.q0.size
+        self.direction = self.q1 - self.q0
+
+    def _eval(self, s, order):
+        if order == 0:
+            return self.q0 + s[:, None] * self.direction
+        if order == 1:
+            return np.broadcast_to(self.direction, (s.size, self.dof)).copy()
+        return np.zeros((s.size, self.dof))
+
+    def __repr__(self):
+        return f"LinearPath({self.q0.tolist()}, {self.q1.tolist()})"
+
+
+class PolynomialPath(Path):
+    """q_j(s) = sum_k coeffs[j, k] s^k: one row per joint, increasing powers of s (as the paper's q_A)."""
+
+    def __init__(self, coeffs):
+        c = finite_array(coeffs, "coeffs", error=PathError)
+        if c.ndim != 2 or c.shape[1] < 1:
+            raise PathError(f"coeffs must be a (dof, degree + 1) array, got shape {c.shape}")
+        self.coeffs = c
+        self.dof = c.shape[0]
+        self._derivs = [c]
+        for _ in range(3):
+            d = self._derivs[-1]
+            k = np.arange(1, d.shape[1])
+            self._derivs.append(d[:, 1:] * k if d.shape[1] > 1 else np.zeros((self.dof, 1)))
+
+    def _eval(self, s, order):
+        c = self._derivs[order]
+        out = np.zeros((s.size, self.dof)) + c[:, -1]
+        for k in range(c.shape[1] - 2, -1, -1):  # Horner
+            out = out * s[:, None] + c[:, k]
+        return out
+
+    def __repr__(self):
+        return f"PolynomialPath({self.coeffs.tolist()})"
+
+
+class SplinePath(Path):
+    """C² cubic spline through ``waypoints`` (rows), knots by chord length (or uniform) scaled to [0, 1]."""
+
+    def __init__(self, waypoints, knots: str | np.ndarray = "chord", bc_type="not-a-knot"):
+        w = finite_array(waypoints, "waypoints", ndim=2, error=PathError)
+        if w.shape[1] == 0:
+            raise PathError("waypoints have no joints (shape {})".format(w.shape))
+        if w.shape[0] < 2:
+            raise PathError(f"a spline needs at least 2 waypoints, got {w.shape[0]}")
+        if isinstance(knots, str):
+            if knots == "chord":
+                seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
+                if np.any(seg <= 1e-12 * max(1.0, float(np.abs(w).max()))):
+                    raise PathError("consecutive waypoints coincide; remove duplicates or pass knots")
+                u = np.concatenate([[0.0], np.cumsum(seg)])
+            elif knots == "uniform":
+                u = np.arange(w.shape[0], dtype=float)
+            else:
+                raise PathError(f"knots must be 'chord', 'uniform' or an array, got {knots!r}")
+        else:
+            u = finite_array(knots, "knots", shape=(w.shape[0],), error=PathError)
+        if np.any(np.diff(u) <= 0):
+            raise PathError("knots must be strictly increasing")
+        u = (u - u[0]) / (u[-1] - u[0])
+        self.waypoints = w
+        self.knots = u
+        self.bc_type = bc_type
+        self.dof = w.shape[1]
+        kind = "not-a-knot" if (bc_type == "not-a-knot" and w.shape[0] < 4) else bc_type
+        if w.shape[0] == 2:
+            kind = "natural"
+        try:
+            self._spline = CubicSpline(u, w, bc_type=kind, axis=0)
+        except ValueError as exc:
+            raise PathError(f"cannot build spline: {exc}") from None
+        self._derivs = [self._spline] + [self._spline.derivative(k) for k in (1, 2, 3)]
+        self._coeffs = np.ascontiguousarray(np.moveaxis(self._spline.c, 0, 1))  # (intervals, 4, dof)
+
+    def _eval(self, s, order):
+        return self._derivs[order](s)
+
+    def jet(self, s):
+        """(q, q', q'') from the spline's piecewise coefficients (one compiled pass over the points)."""
+        s = self._check_s(s)
+        out = np.empty((3, s.size, self.dof))
+        self._jet_into(s, out[0], out[1], out[2])
+        return out[0], out[1], out[2]
+
+    def _jet_into(self, s, q, dq, ddq) -> None:
+        """``jet`` of checked points ``s`` written into the (len(s), dof) arrays q, dq, ddq."""
+        _spline_jet(self._spline.x, self._coeffs, s, q, dq, ddq)
+
+    def __repr__(self):
+        return f"SplinePath({self.waypoints.shape[0]} waypoints, dof={self.dof})"
+
+
+class HermitePath(Path):
+    """Cubic Hermite segment from q0 to q1 with derivatives dq0 = q'(0), dq1 = q'(1) (w.r.t. s)."""
+
+    def __init__(self, q0, q1, dq0, dq1):
+        self.q0 = finite_array(q0, "q0", ndim=1, error=PathError)
+        n = self.q0.shape
+        self.q1 = finite_array(q1, "q1", shape=n, error=PathError)
+        self.dq0 = finite_array(dq0, "dq0", shape=n, error=PathError)
+        self.dq1 = finite_array(dq1, "dq1", shape=n, error=PathError)
+        self.dof = n[0]
+        # power-basis coefficients: q(s) = a0 + a1 s + a2 s^2 + a3 s^3
+        d = self.q1 - self.q0
+        coeffs = np.stack([self.q0, self.dq0, 3 * d - 2 * self.dq0 - self.dq1, -2 * d + self.dq0 + self.dq1], axis=1)
+        self._poly = PolynomialPath(coeffs)
+
+    def _eval(self, s, order):
+        return self._poly._eval(s, order)
+
+    def __repr__(self):
+        return f"HermitePath({self.q0.tolist()} -> {self.q1.tolist()})"
+
+
+class PiecewisePath(Path):
+    """Paths joined end to end: piece k runs over [breaks[k], breaks[k+1]] of s (each piece on its own
+    [0, 1]). Derivatives are exact; the joint is C¹ where dq_k(1) / h_k = dq_{k+1}(0) / h_{k+1}
+    (h the pieces' shares of s), which ``chain`` arranges for pieces meeting with parallel tangents."""
+
+    def __init__(self, pieces, breaks):
+        self.pieces = list(pieces)
+        if len(self.pieces) < 1:
+            raise PathError("a piecewise path needs at least one piece")
+        self.dof = int(self.pieces[0].dof)
+        for p in self.pieces:
+            check_path(p, self.dof)
+        b = finite_array(breaks, "breaks", shape=(len(self.pieces) + 1,), error=PathError)
+        if abs(b[0]) > 1e-12 or abs(b[-1] - 1) > 1e-12 or np.any(np.diff(b) <= 0):
+            raise PathError("breaks must increase strictly from 0 to 1, one more than the pieces")
+        self.breaks = b
+        for a, c in zip(self.pieces[:-1], self.pieces[1:]):
+            if np.linalg.norm(a(1.0) - c(0.0)) > 1e-9:
+                raise PathError("consecutive pieces must meet: piece end and next start differ")
+
+    @classmethod
+    def chain(cls, pieces) -> "PiecewisePath":
+        """Pieces whose tangents at the joints are parallel, with s shares proportional to |q'| at the
+        joints so that q'(s) is continuous there."""
+        pieces = list(pieces)
+        # share_k ∝ |dq_k(1)| chained: h_{k+1} = h_k |dq_{k+1}(0)| / |dq_k(1)|
+        h = [1.0]
+        for a, c in zip(pieces[:-1], pieces[1:]):
+            h.append(h[-1] * np.linalg.norm(c(0.0, 1)) / np.linalg.norm(a(1.0, 1)))
+        h = np.array(h) / np.sum(h)
+        return cls(pieces, np.concatenate([[0.0], np.cumsum(h)[:-1], [1.0]]))
+
+    def _eval(self, s, order):
+        k = np.clip(np.searchsorted(self.breaks, s, side="right") - 1, 0, len(self.pieces) - 1)
+        out = np.empty((s.size, self.dof))
+        for i, piece in enumerate(self.pieces):
+            m = k == i
+            if m.any():
+                h = self.breaks[i + 1] - self.breaks[i]
+                out[m] = piece(np.clip((s[m] - self.breaks[i]) / h, 0.0, 1.0), order) / h**order
+        return out
+
+    def __repr__(self):
+        return f"PiecewisePath({plural(len(self.pieces), 'piece')})"
+
+
+class SubPath(Path):
+    """The part [a, b] of another path, on its own [0, 1]: q(σ) = base(a + (b - a) σ)."""
+
+    def __init__(self, base, a: float, b: float):
+        check_path(base)
+        if not (0.0 <= a < b <= 1.0):
+            raise PathError(f"a sub-path needs 0 <= a < b <= 1, got a = {a}, b = {b}")
+        self.base, self.a, self.b = base, float(a), float(b)
+        self.dof = int(base.dof)
+
+    def _eval(self, s, order):
+        h = self.b - self.a
+        return self.base(np.clip(self.a + h * s, 0.0, 1.0), order) * h**order
+
+    def __repr__(self):
+        return f"SubPath({self.base!r}, {self.a:.6g}, {self.b:.6g})"
+
+
+def check_path(path, dof: int | None = None):
+    """``path`` if it follows the protocol (callable, ``dof``, values finite), else a PathError."""
+    if not callable(path) or not hasattr(path, "dof"):
+        raise PathError(f"a path must be callable as path(s, order) and have .dof, got {type(path).__name__}")
+    if dof is not None and int(path.dof) != dof:
+        raise PathError(f"path has {path.dof} joints, the robot has {dof}")
+    return path
+
+
+def path_to_dict(path) -> dict:
+    """A JSON-ready description of a pathgraph path (what a library stores for user primitives)."""
+    if isinstance(path, LinearPath):
+        return {"type": "linear", "q0": path.q0.tolist(), "q1": path.q1.tolist()}
+    if isinstance(path, HermitePath):
+        return {
+            "type": "hermite",
+            "q0": path.q0.tolist(),
+            "q1": path.q1.tolist(),
+            "dq0": path.dq0.tolist(),
+            "dq1": path.dq1.tolist(),
+        }
+    if isinstance(path, PolynomialPath):
+        return {"type": "polynomial", "coeffs": path.coeffs.tolist()}
+    if isinstance(path, SplinePath):
+        return {
+            "type": "spline",
+            "waypoints": path.waypoints.tolist(),
+            "knots": path.knots.tolist(),
+            "bc_type": path.bc_type,
+        }
+    if isinstance(path, PiecewisePath):
+        return {"type": "piecewise", "pieces": [path_to_dict(p) for p in path.pieces], "breaks": path.breaks.tolist()}
+    if isinstance(path, SubPath):
+        return {"type": "sub", "base": path_to_dict(path.base), "a": path.a, "b": path.b}
+    raise PathError(
+        f"cannot store a {type(path).__name__}: use LinearPath, PolynomialPath, SplinePath, "
+        "HermitePath, PiecewisePath or SubPath"
+    )
+
+
+def path_from_dict(d: dict) -> Path:
+    """The path ``path_to_dict`` described."""
+    try:
+        kind = d["type"]
+        if kind == "linear":
+            return LinearPath(d["q0"], d["q1"])
+        if kind == "hermite":
+            return HermitePath(d["q0"], d["q1"], d["dq0"], d["dq1"])
+        if kind == "polynomial":
+            return PolynomialPath(d["coeffs"])
+        if kind == "spline":
+            return SplinePath(d["waypoints"], knots=np.asarray(d["knots"]), bc_type=d.get("bc_type", "not-a-knot"))
+        if kind == "piecewise":
+            return PiecewisePath([path_from_dict(p) for p in d["pieces"]], d["breaks"])
+        if kind == "sub":
+            return SubPath(path_from_dict(d["base"]), d["a"], d["b"])
+    except (KeyError, TypeError) as exc:
+        raise PathError(f"malformed path description {d!r}: {exc}") from None
+    raise PathError(f"unknown path type {d.get('type')!r}")

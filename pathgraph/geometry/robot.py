@@ -1,0 +1,824 @@
+"""The robot: an immutable pinocchio model with its limits (pinocchio's Model, not its Data)."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import threading
+from pathlib import Path as _FsPath
+
+import numpy as np
+import pinocchio as pin
+
+from pathgraph._threads import threads
+from pathgraph._validate import finite_array
+from pathgraph.errors import RobotError
+
+#: Torque limits of the paper's planar arm (N·m). The paper gives none; with these, the slice of path A's
+#: reach-avoid set (arriving at rest) at its switch point s = 0.5 is [0, 5.78] 1/s against the paper's
+#: printed I_A = [0, 5.75]. Gravity alone needs at most 1.47 and 0.49 N·m.
+PLANAR_2LINK_TORQUE_LIMIT = (6.5, 3.5)
+
+#: Franka Emika Panda: the published joint limits (libfranka ``rate_limiting.h``; Franka's "Robot and interface
+#: specifications"), the defaults of ``Robot.from_example("panda")``.
+PANDA_LIMITS = {
+    "position_lower": (-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973),
+    "position_upper": (2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973),
+    "velocity_limit": (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61),
+    "acceleration_limit": (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0),
+    "jerk_limit": (7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0),
+    "torque_limit": (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0),
+}
+#: Universal Robots UR5: torque (ur_description joint_limits.yaml) and speed (180 °/s, the UR5 technical
+#: specifications) limits, the defaults of ``Robot.from_example("ur5")``; UR publishes no acceleration limit.
+UR5_LIMITS = {
+    "velocity_limit": (np.pi,) * 6,
+    "torque_limit": (150.0, 150.0, 150.0, 28.0, 28.0, 28.0),
+}
+#: Franka's limits as a MoveIt joint_limits.yaml (for a Panda URDF such as MotionBenchMaker's).
+FRANKA_JOINT_LIMITS = str(_FsPath(__file__).resolve().parents[1] / "data" / "franka_joint_limits.yaml")
+
+_PARALLEL_MIN_BATCH = 8  # rneaInParallel beats a Python loop from ~8 rows (measured)
+
+#: A Robot's internal caches: the only attributes set after construction (by _init_scratch, on unpickling).
+_SCRATCH_KEYS = ("_free", "_scratch")
+
+
+class _Scratch(threading.local):
+    """One thread's pinocchio Data of a robot's two models and its ModelPools (keyed (gravity, threads)).
+
+    A ``threading.local``: ``__init__`` runs again, with the same models, in each thread on its first access,
+    so every thread gets Data of its own, lazily."""
+
+    def __init__(self, model: pin.Model, free: pin.Model):
+        self.data = model.createData()
+        self.free_data = free.createData()
+        self.pools: dict = {}
+
+
+class Robot:
+    """A serial manipulator: pinocchio model, joint limits and safety limits.
+
+    Attributes
+    ----------
+    model : pinocchio.Model
+        The kinematic and inertial model (revolute/prismatic joints only; nq == nv).
+    dof : int
+        Number of joints.
+    torque_bounds : (ndarray (dof,), ndarray (dof,))
+        ``(lower, upper)``: lower[j] <= tau_j <= upper[j] (the paper's U(s, ṡ)); lower < upper, either sign.
+        These are the truth every torque check reads. ``torque_limit=`` is the short form (-limit, limit).
+    torque_limit : ndarray (dof,)
+        max(-lower, upper) per joint: the symmetric bound when the bounds are symmetric, for display otherwise.
+    torque_symmetric : bool
+        True when lower == -upper.
+    velocity_limit : ndarray (dof,)
+        Symmetric bound |qdot_j| <= velocity_limit[j]; ``inf`` means none.
+    acceleration_limit, jerk_limit : ndarray (dof,) or None
+        Symmetric bounds on |qddot_j| and |qdddot_j|, or None when the robot has none.
+    energy_limit : float or None
+        Cap on the kinetic energy 1/2 qdot^T M(q) qdot in joules (collaborative-robot safety limit).
+    ee_speed_limit : float or None
+        Cap on the linear speed of ``ee_frame`` in m/s.
+    position_lower, position_upper : ndarray (dof,)
+        Joint position limits.
+
+    A Robot is immutable: its attributes cannot be reassigned after construction (an AttributeError; the
+    arrays are read-only), :meth:`with_limits` gives a copy with other limits. Calls from several threads at
+    once are safe: each thread computes in pinocchio Data of its own, made on its first call (no lock).
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        *,
+        name: str = "robot",
+        torque_limit=None,
+        velocity_limit=None,
+        acceleration_limit=None,
+        jerk_limit=None,
+        torque_bounds=None,
+        energy_limit: float | None = None,
+        ee_speed_limit: float | None = None,
+        ee_frame: str | None = None,
+        position_lower=None,
+        position_upper=None,
+        collision_model: pin.GeometryModel | None = None,
+        srdf: str | None = None,
+    ):
+        if not isinstance(model, pin.Model):
+            raise RobotError(f"model must be a pinocchio.Model, got {type(model).__name__}")
+        if model.nq != model.nv or model.nv == 0:
+            raise RobotError(
+                f"robot {name!r}: only revolute/prismatic joints are supported (nq = {model.nq}, nv = {model.nv})"
+            )
+        self.model = model
+        self.name = str(name)
+        self.dof = int(model.nv)
+        self.joint_names = [model.names[i] for i in range(1, model.njoints)]
+        dof = self.dof
+        if torque_bounds is not None and torque_limit is not None:
+            raise RobotError(f"robot {name!r}: give torque_limit or torque_bounds, not both")
+        if torque_bounds is None:
+            limit = self._limit(torque_limit, model.effortLimit, "torque_limit")
+            self.torque_bounds = (-limit, limit.copy())
+        else:
+            self.torque_bounds = self._bounds(torque_bounds)
+        lower, upper = self.torque_bounds
+        self.torque_symmetric = bool(np.array_equal(-lower, upper))
+        self.torque_limit = np.maximum(-lower, upper)
+        self.velocity_limit = self._limit(velocity_limit, model.velocityLimit, "velocity_limit", allow_inf=True)
+        self.acceleration_limit = (
+            None if acceleration_limit is None else self._limit(acceleration_limit, None, "acceleration_limit")
+        )
+        self.jerk_limit = None if jerk_limit is None else self._limit(jerk_limit, None, "jerk_limit")
+        self.energy_limit = self._scalar_limit(energy_limit, "energy_limit")
+        self.ee_speed_limit = self._scalar_limit(ee_speed_limit, "ee_speed_limit")
+        if ee_frame is None:
+            ee_frame = model.frames[len(model.frames) - 1].name
+        if not isinstance(ee_frame, str) or not model.existFrame(ee_frame):
+            raise RobotError(f"robot {name!r} has no frame {ee_frame!r}")
+        self.ee_frame = ee_frame
+        self.ee_frame_id = int(model.getFrameId(ee_frame))
+        lo = model.lowerPositionLimit if position_lower is None else position_lower
+        hi = model.upperPositionLimit if position_upper is None else position_upper
+        try:
+            self.position_lower = np.array(lo, dtype=float).reshape(-1)
+            self.position_upper = np.array(hi, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise RobotError(f"robot {name!r}: position limits must be numeric, got {lo!r}, {hi!r}") from None
+        if self.position_lower.shape != (dof,) or self.position_upper.shape != (dof,):
+            raise RobotError(f"position limits must have {dof} entries")
+        if np.any(np.isnan(self.position_lower)) or np.any(self.position_lower > self.position_upper):
+            raise RobotError(f"inconsistent position limits: lower {self.position_lower} > upper {self.position_upper}")
+        self.collision_model = collision_model
+        self.srdf = srdf
+        for arr in (
+            self.torque_limit,
+            *self.torque_bounds,
+            self.velocity_limit,
+            self.position_lower,
+            self.position_upper,
+            self.acceleration_limit,
+            self.jerk_limit,
+        ):
+            if arr is not None:
+                arr.setflags(write=False)
+        self._init_scratch()
+        self._frozen = True  # from here on, __setattr__ refuses every public attribute
+
+    def _init_scratch(self) -> None:
+        """The model without gravity (it gives M and C exactly) and the per-thread scratch: each thread that
+        calls the robot gets its own pinocchio Data (and ModelPools) on first use, so no two callers share a
+        Data and none waits on a lock (pinocchio's Model/Data split)."""
+        free = self.model.copy()
+        free.gravity.linear = np.zeros(3)
+        self._free = free
+        self._scratch = _Scratch(self.model, free)
+
+    def __setattr__(self, name: str, value) -> None:
+        if self.__dict__.get("_frozen") and name not in _SCRATCH_KEYS:
+            raise AttributeError(
+                f"Robot is immutable: cannot set {name!r} (Robot.with_limits gives a copy with other limits)"
+            )
+        object.__setattr__(self, name, value)
+
+    def __delattr__(self, name: str) -> None:
+        if self.__dict__.get("_frozen") and name not in _SCRATCH_KEYS:
+            raise AttributeError(f"Robot is immutable: cannot delete {name!r}")
+        object.__delattr__(self, name)
+
+    # ----------------------------------------------------------------- construction
+    @classmethod
+    def from_urdf(
+        cls,
+        urdf: str | os.PathLike,
+        srdf: str | os.PathLike | None = None,
+        package_dirs=None,
+        joint_limits: str | os.PathLike | None = None,
+        **limits,
+    ) -> "Robot":
+        """Load a URDF file: limits from its ``<limit>`` tags, overridden per joint by ``joint_limits`` (a
+        MoveIt ``joint_limits.yaml``, see :func:`read_joint_limits`), overridden by keywords in ``limits``."""
+        if not isinstance(urdf, (str, os.PathLike)):
+            raise RobotError(f"urdf must be a file path, got {urdf!r}")
+        path = _FsPath(urdf)
+        if not path.is_file():
+            raise RobotError(f"URDF file not found: {urdf}")
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except Exception as exc:  # pinocchio raises bare ValueError/RuntimeError
+            raise RobotError(f"cannot read URDF {urdf}: {str(exc).splitlines()[0] if str(exc) else exc}") from None
+        collision = None
+        if package_dirs is not None or srdf is not None:
+            dirs = [str(d) for d in (package_dirs or [path.parent])]
+            try:
+                collision = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION, None, dirs)
+            except Exception as exc:
+                raise RobotError(f"cannot load collision meshes of {urdf}: {exc}") from None
+        if srdf is not None and not _FsPath(srdf).is_file():
+            raise RobotError(f"SRDF file not found: {srdf}")
+        limits.setdefault("name", path.stem)
+        if joint_limits is not None:
+            base = cls(model, collision_model=collision, srdf=None if srdf is None else str(srdf), **limits)
+            limits = _merge(read_joint_limits(joint_limits, base, _urdf_joint_names(path)), limits)
+        return cls(model, collision_model=collision, srdf=None if srdf is None else str(srdf), **limits)
+
+    @classmethod
+    def from_example(cls, name: str, joint_limits: str | os.PathLike | None = None, **limits) -> "Robot":
+        """A robot of example-robot-data: ``"panda"`` (7 arm joints, fingers locked) or ``"ur5"`` (and others),
+        with its manufacturer's published limits (below), overridden per joint by ``joint_limits`` (a MoveIt
+        ``joint_limits.yaml``, :func:`read_joint_limits`), overridden by keywords in ``limits``.
+
+        ``"panda"``: Franka Emika's published joint limits (libfranka ``include/franka/rate_limiting.h``,
+        ``kMaxJointVelocity`` / ``kMaxJointAcceleration`` / ``kMaxJointJerk`` / ``kMaxTorque``, and Franka's
+        "Robot and interface specifications" page, which gives the same figures), ``PANDA_LIMITS``:
+        position [-2.8973, 2.8973], [-1.7628, 1.7628], [-2.8973, 2.8973], [-3.0718, -0.0698],
+        [-2.8973, 2.8973], [-0.0175, 3.7525], [-2.8973, 2.8973] rad (the same as example-robot-data's URDF);
+        velocity 2.175 (joints 1-4), 2.61 (5-7) rad/s; acceleration 15, 7.5, 10, 12.5, 15, 20, 20 rad/s²;
+        jerk 7500, 3750, 5000, 6250, 7500, 10000, 10000 rad/s³; torque ±87 (1-4), ±12 (5-7) N·m.
+        The same figures ship as a MoveIt file, ``FRANKA_JOINT_LIMITS`` (pathgraph/data/franka_joint_limits.yaml).
+
+        ``"ur5"``: Universal Robots' UR5 (CB3; the e-Series UR5e has the same figures), ``UR5_LIMITS``:
+        velocity π rad/s (180 °/s) for every joint (the UR5 technical specifications, and ur_description's
+        ``config/ur5/joint_limits.yaml``); torque ±150 (base, shoulder, elbow), ±28 (wrists) N·m
+        (ur_description's ``joint_limits.yaml`` ``max_effort``; the e-Series spec sheets give 150 / 150 / 150 /
+        28 / 28 / 28); position ±2π (±360°, the spec) except the elbow ±π (ur_description limits it so the
+        arm cannot fold through itself: example-robot-data's URDF). No acceleration or jerk limit: UR
+        publishes none per joint (the controller's joint acceleration is a parameter of each move command,
+        not a robot limit), so ``acceleration_limit`` and ``jerk_limit`` are None. Other example robots keep
+        their URDF's limits.
+        """
+        try:
+            import example_robot_data as erd
+        except ImportError:  # pragma: no cover - a dependency
+            raise RobotError("example-robot-data-loaders is not installed") from None
+        key = str(name).lower()
+        if key not in erd.ROBOTS:
+            others = ", ".join(k for k in sorted(erd.ROBOTS) if k not in ("panda", "ur5"))
+            raise RobotError(
+                f"unknown robot {name!r}: neither a URDF file's path (ending .urdf) nor an "
+                f"example-robot-data name (panda, ur5 (these two with published limits), {others})"
+            )
+        try:
+            wrapper = erd.load(key)
+        except Exception as exc:
+            raise RobotError(f"cannot load example robot {name!r}: {exc}") from None
+        model, collision = wrapper.model, wrapper.collision_model
+        if key == "panda":
+            fingers = [model.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")]
+            q0 = pin.neutral(model)
+            model, (collision,) = pin.buildReducedModel(model, [collision], fingers, q0)
+            limits.setdefault("ee_frame", "panda_hand_tcp" if model.existFrame("panda_hand_tcp") else "panda_hand")
+        elif key.startswith("ur"):
+            limits.setdefault("ee_frame", "tool0")
+        srdf, urdf = _example_files(key)
+        limits.setdefault("name", key)
+        published = {"panda": PANDA_LIMITS, "ur5": UR5_LIMITS}.get(key, {})
+        if joint_limits is not None:
+            base = cls(model, collision_model=collision, srdf=srdf, **_merge(published, limits))
+            known = (
+                _urdf_joint_names(urdf) if urdf else [wrapper.model.names[i] for i in range(1, wrapper.model.njoints)]
+            )
+            published = read_joint_limits(joint_limits, base, known, defaults=published)
+        return cls(model, collision_model=collision, srdf=srdf, **_merge(published, limits))
+
+    @classmethod
+    def planar_2link(cls, **limits) -> "Robot":
+        """The paper's §4 arm: two 0.2 m links, 0.25 kg point masses at the elbow and the end effector.
+
+        Joints rotate about z; gravity is -9.81 m/s² along y, in the plane of motion (q = 0 points the arm
+        along +x). Torque limits default to ``PLANAR_2LINK_TORQUE_LIMIT`` = (6.5, 3.5) N·m (the paper gives
+        none; these reproduce its I_A); no velocity limit; joint positions in [-pi, pi].
+        """
+        model = pin.Model()
+        model.name = "planar_2link"
+        model.gravity.linear = np.array([0.0, -9.81, 0.0])
+        zero = np.zeros((3, 3))
+        j1 = model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "joint1")
+        model.appendBodyToJoint(j1, pin.Inertia(0.25, np.array([0.2, 0.0, 0.0]), zero), pin.SE3.Identity())
+        j2 = model.addJoint(j1, pin.JointModelRZ(), pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0])), "joint2")
+        model.appendBodyToJoint(j2, pin.Inertia(0.25, np.array([0.2, 0.0, 0.0]), zero), pin.SE3.Identity())
+        model.addFrame(pin.Frame("elbow", j2, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+        model.addFrame(pin.Frame("ee", j2, 0, pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0])), pin.FrameType.OP_FRAME))
+        model.lowerPositionLimit = np.full(2, -np.pi)
+        model.upperPositionLimit = np.full(2, np.pi)
+        model.effortLimit = np.array(PLANAR_2LINK_TORQUE_LIMIT)
+        model.velocityLimit = np.full(2, np.inf)
+        limits.setdefault("name", "planar_2link")
+        limits.setdefault("ee_frame", "ee")
+        return cls(model, **limits)
+
+    # ----------------------------------------------------------------- limits
+    def _limit(self, given, default, name: str, allow_inf: bool = False) -> np.ndarray:
+        value = default if given is None else given
+        if value is None:
+            raise RobotError(f"robot {self.name!r}: {name} is required")
+        try:
+            arr = np.array(value, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise RobotError(f"robot {self.name!r}: {name} must be numeric, got {value!r}") from None
+        if arr.size == 1:
+            arr = np.full(self.dof, arr[0])
+        if arr.shape != (self.dof,):
+            raise RobotError(f"robot {self.name!r}: {name} must have {self.dof} entries, got {arr.size}")
+        if np.any(np.isnan(arr)) or (not allow_inf and not np.all(np.isfinite(arr))):
+            raise RobotError(f"robot {self.name!r}: {name} must be finite, got {arr.tolist()}")
+        if np.any(arr <= 0):
+            raise RobotError(f"robot {self.name!r}: {name} must be positive for every joint, got {arr.tolist()}")
+        return arr
+
+    def _bounds(self, bounds) -> tuple[np.ndarray, np.ndarray]:
+        """Validated ``(lower, upper)`` torque bounds: finite, (dof,) each (or scalars), lower < upper."""
+        try:
+            lower, upper = bounds
+            lower = np.array(lower, dtype=float).reshape(-1)
+            upper = np.array(upper, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise RobotError(
+                f"robot {self.name!r}: torque_bounds must be a pair (lower, upper) of numbers or "
+                f"arrays of {self.dof}, got {bounds!r}"
+            ) from None
+        out = []
+        for side, arr in (("lower", lower), ("upper", upper)):
+            if arr.size == 1:
+                arr = np.full(self.dof, arr[0])
+            if arr.shape != (self.dof,):
+                raise RobotError(
+                    f"robot {self.name!r}: torque_bounds {side} must have {self.dof} entries, got {arr.size}"
+                )
+            if not np.all(np.isfinite(arr)):
+                raise RobotError(f"robot {self.name!r}: torque_bounds {side} must be finite, got {arr.tolist()}")
+            out.append(arr)
+        bad = np.flatnonzero(out[0] >= out[1])
+        if bad.size:
+            j = int(bad[0])
+            raise RobotError(
+                f"robot {self.name!r}: torque_bounds need lower < upper for every joint; "
+                f"{self.joint_names[j]} has [{out[0][j]:.6g}, {out[1][j]:.6g}]"
+            )
+        return out[0], out[1]
+
+    def scaled_torque_bounds(self, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """The torque bounds shrunk by ``margin`` toward the middle of each joint's interval.
+
+        [lower, upper] -> [mid - (1 - margin) h, mid + (1 - margin) h] with mid = (lower + upper)/2 and
+        h = (upper - lower)/2: symmetric bounds become ±(1 - margin) τmax (as every other limit is scaled);
+        a bound that excludes zero (say [2, 10] N·m) shrinks inside itself ([2.4, 9.6] at margin 0.1) —
+        scaling both ends by (1 - margin) would loosen its lower end. margin = 0 gives the bounds exactly.
+        """
+        lower, upper = self.torque_bounds
+        if margin == 0.0:
+            return lower, upper
+        if self.torque_symmetric:  # the same arithmetic as always: ±(1 - margin) τmax
+            tau = (1.0 - margin) * upper
+            return -tau, tau
+        half = 0.5 * (upper - lower)
+        return lower + margin * half, upper - margin * half
+
+    def torque_ratio(self, tau) -> np.ndarray:
+        """|τ - mid| / h per sample and joint (mid, h: middle and half-width of [lower, upper]): <= 1 exactly
+        when lower <= τ <= upper, 1 at a bound, 1 - margin at the bounds ``scaled_torque_bounds(margin)``.
+        For symmetric bounds |τ| / τmax."""
+        tau = np.asarray(tau, dtype=float)
+        lower, upper = self.torque_bounds
+        if self.torque_symmetric:
+            return np.abs(tau) / upper
+        return np.abs(tau - 0.5 * (lower + upper)) / (0.5 * (upper - lower))
+
+    def torque_violation(self, tau) -> tuple[np.ndarray, np.ndarray]:
+        """(below, above): lower - τ and τ - upper where positive (N·m), else 0, per sample and joint."""
+        tau = np.asarray(tau, dtype=float)
+        lower, upper = self.torque_bounds
+        return np.maximum(lower - tau, 0.0), np.maximum(tau - upper, 0.0)
+
+    def _scalar_limit(self, value, name: str) -> float | None:
+        if value is None:
+            return None
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise RobotError(f"robot {self.name!r}: {name} must be a number, got {value!r}") from None
+        if not np.isfinite(v) or v <= 0:
+            raise RobotError(f"robot {self.name!r}: {name} must be positive and finite, got {v}")
+        return v
+
+    def with_limits(self, **limits) -> "Robot":
+        """A copy of this robot with some limits replaced (the model is shared, it is never mutated)."""
+        kwargs = dict(
+            name=self.name,
+            torque_bounds=self.torque_bounds,
+            velocity_limit=self.velocity_limit,
+            acceleration_limit=self.acceleration_limit,
+            jerk_limit=self.jerk_limit,
+            energy_limit=self.energy_limit,
+            ee_speed_limit=self.ee_speed_limit,
+            ee_frame=self.ee_frame,
+            position_lower=self.position_lower,
+            position_upper=self.position_upper,
+            collision_model=self.collision_model,
+            srdf=self.srdf,
+        )
+        if "torque_limit" in limits and "torque_bounds" not in limits:
+            kwargs.pop("torque_bounds")  # the short form replaces the bounds
+        kwargs.update(limits)
+        if kwargs.get("torque_limit") is not None and kwargs.get("torque_bounds") is not None:
+            raise RobotError(f"robot {self.name!r}: give torque_limit or torque_bounds, not both")
+        return Robot(self.model, **kwargs)
+
+    def limit_params(self) -> dict:
+        """Every limit as JSON-able lists (what a library stores; :func:`limits_from_params` reads it back)."""
+        arr = lambda a: None if a is None else [float(v) for v in a]  # noqa: E731
+        return {
+            "torque_limit": arr(self.torque_limit),
+            "torque_bounds": [arr(self.torque_bounds[0]), arr(self.torque_bounds[1])],
+            "velocity_limit": arr(self.velocity_limit),
+            "acceleration_limit": arr(self.acceleration_limit),
+            "jerk_limit": arr(self.jerk_limit),
+            "position_lower": arr(self.position_lower),
+            "position_upper": arr(self.position_upper),
+            "energy_limit": self.energy_limit,
+            "ee_speed_limit": self.ee_speed_limit,
+            "ee_frame": self.ee_frame,
+        }
+
+    @property
+    def available_constraints(self) -> tuple[str, ...]:
+        """Names of the constraints this robot has limits for (the default constraint selection)."""
+        names = ["torque"]
+        if np.any(np.isfinite(self.velocity_limit)):
+            names.append("velocity")
+        if self.acceleration_limit is not None:
+            names.append("acceleration")
+        if self.energy_limit is not None:
+            names.append("energy")
+        if self.ee_speed_limit is not None:
+            names.append("ee_speed")
+        return tuple(names)
+
+    def identity(self) -> str:
+        """A hash of the model's inertias and kinematics and of all limits (libraries are tied to it)."""
+        h = hashlib.sha256()
+        m = self.model
+        for i in range(1, m.njoints):
+            h.update(m.names[i].encode())
+            h.update(np.asarray(m.jointPlacements[i].homogeneous).tobytes())
+            h.update(np.asarray(m.inertias[i].toDynamicParameters()).tobytes())
+        h.update(np.asarray(m.gravity.linear).tobytes())
+        for arr in (
+            self.torque_limit,
+            self.velocity_limit,
+            self.position_lower,
+            self.position_upper,
+            self.acceleration_limit if self.acceleration_limit is not None else np.zeros(0),
+        ):
+            h.update(np.ascontiguousarray(arr).tobytes())
+        if not self.torque_symmetric:  # (symmetric robots keep the identities they always had)
+            h.update(b"torque_bounds" + np.ascontiguousarray(self.torque_bounds[0]).tobytes())
+        if self.jerk_limit is not None:
+            h.update(b"jerk_limit" + np.ascontiguousarray(self.jerk_limit).tobytes())
+        h.update(repr((self.energy_limit, self.ee_speed_limit, self.ee_frame)).encode())
+        return h.hexdigest()[:16]
+
+    # ----------------------------------------------------------------- batched dynamics
+    def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, gravity: bool = True) -> np.ndarray:
+        """Inverse dynamics M(q) a + C(q, v) v (+ g(q) if ``gravity``) for rows of (n, dof) arrays, batched."""
+        scratch = self._scratch  # this thread's
+        model, data = (self.model, scratch.data) if gravity else (self._free, scratch.free_data)
+        q = np.atleast_2d(q)
+        n = q.shape[0]
+        nthreads = threads()
+        if n >= _PARALLEL_MIN_BATCH and nthreads > 1:
+            pool = scratch.pools.get((gravity, nthreads))
+            if pool is None:
+                pool = scratch.pools[(gravity, nthreads)] = pin.ModelPool(model, nthreads)
+            out = pin.rneaInParallel(
+                nthreads,
+                pool,
+                np.asfortranarray(q.T),
+                np.asfortranarray(np.atleast_2d(v).T),
+                np.asfortranarray(np.atleast_2d(a).T),
+            )
+            return np.asarray(out).T
+        out = np.empty((n, self.dof))
+        v = np.atleast_2d(v)
+        a = np.atleast_2d(a)
+        for k in range(n):
+            out[k] = pin.rnea(model, data, q[k], v[k], a[k])
+        return out
+
+    def frame_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Linear velocity (n, 3) of ``ee_frame`` in the world frame for rows of q and v."""
+        q = np.atleast_2d(q)
+        v = np.atleast_2d(v)
+        out = np.empty((q.shape[0], 3))
+        ref = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        data = self._scratch.data  # this thread's
+        for k in range(q.shape[0]):
+            pin.forwardKinematics(self.model, data, q[k], v[k])
+            out[k] = pin.getFrameVelocity(self.model, data, self.ee_frame_id, ref).linear
+        return out
+
+    def frame_position(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
+        """Position (n, 3) of ``frame`` (default ``ee_frame``) for rows of q."""
+        q = np.atleast_2d(q)
+        if frame is not None and not (isinstance(frame, str) and self.model.existFrame(frame)):
+            raise RobotError(f"robot {self.name!r} has no frame {frame!r}")
+        fid = self.ee_frame_id if frame is None else int(self.model.getFrameId(frame))
+        out = np.empty((q.shape[0], 3))
+        data = self._scratch.data  # this thread's
+        for k in range(q.shape[0]):
+            pin.framesForwardKinematics(self.model, data, q[k])
+            out[k] = data.oMf[fid].translation
+        return out
+
+    def check_configuration(self, q, name: str = "q") -> np.ndarray:
+        """``q`` as a (dof,) array, or a RobotError if it is malformed or outside the joint limits."""
+        size = np.size(q) if isinstance(q, (list, tuple, np.ndarray)) else None
+        if size is not None and size != self.dof:
+            raise RobotError(f"{name} must have {self.dof} joint positions ({', '.join(self.joint_names)}), got {size}")
+        q = finite_array(q, name, shape=(self.dof,), error=RobotError)
+        bad = np.flatnonzero((q < self.position_lower - 1e-9) | (q > self.position_upper + 1e-9))
+        if bad.size:
+            j = bad[0]
+            raise RobotError(
+                f"{name}[{j}] = {q[j]:.4g} is outside the limits of {self.joint_names[j]} "
+                f"[{self.position_lower[j]:.4g}, {self.position_upper[j]:.4g}]"
+            )
+        return q
+
+    # ----------------------------------------------------------------- pickling (Dask workers, child processes)
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        for key in _SCRATCH_KEYS:  # rebuilt by __setstate__ (a threading.local does not pickle)
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)  # (bypasses __setattr__: the state holds _frozen)
+        self._init_scratch()
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, dof={self.dof}, constraints={self.available_constraints})"
+
+
+def is_urdf_path(name) -> bool:
+    """Whether a robot name is a URDF file's path (a path object, or a string ending in ``.urdf`` or holding a
+    path separator) rather than an example-robot-data name: the one rule of :func:`robot_by_name`."""
+    if isinstance(name, os.PathLike):
+        return True
+    return isinstance(name, str) and (name.endswith(".urdf") or os.path.sep in name)
+
+
+def robot_by_name(
+    name, *, srdf: str | os.PathLike | None = None, joint_limits: str | os.PathLike | None = None
+) -> Robot:
+    """The robot ``name`` names: a URDF file (:func:`is_urdf_path`; meshes looked up beside it, ``srdf`` its
+    disabled collision pairs) or an example-robot-data robot (:meth:`Robot.from_example`, which brings its
+    own SRDF). The one lookup of the CLI's ``--robot`` and of ``Library.open`` (a library stores the name).
+    A RobotError (an InputError) names an unknown robot and lists the known ones."""
+    if is_urdf_path(name):
+        path = os.fspath(name)
+        return Robot.from_urdf(
+            path, srdf=srdf, package_dirs=[os.path.dirname(os.path.abspath(path))], joint_limits=joint_limits
+        )
+    if srdf is not None:
+        raise RobotError(
+            f"an SRDF (srdf, --srdf) goes with a URDF path as the robot; example robot {name!r} brings its own"
+        )
+    return Robot.from_example(name, joint_limits=joint_limits)
+
+
+def limits_from_params(params: dict) -> dict:
+    """Robot keywords of the limits stored in a library's parameters (Robot.limit_params).
+
+    Libraries stored before the limits were (a ``torque_limit`` and a ``velocity_limit`` only) were built
+    for robots without acceleration or jerk limits, with the loader's position limits: an absent
+    acceleration/jerk key gives None (no such limit), absent positions keep the loader's."""
+    out = {
+        "velocity_limit": params["velocity_limit"],
+        "acceleration_limit": params.get("acceleration_limit"),
+        "jerk_limit": params.get("jerk_limit"),
+    }
+    if params.get("torque_bounds") is not None:
+        out["torque_bounds"] = tuple(params["torque_bounds"])
+    else:
+        out["torque_limit"] = params["torque_limit"]
+    for key in ("position_lower", "position_upper", "energy_limit", "ee_speed_limit", "ee_frame"):
+        if params.get(key) is not None:
+            out[key] = params[key]
+    return out
+
+
+def _example_files(key: str) -> tuple[str | None, str | None]:
+    """Paths of the SRDF and URDF that example-robot-data ships for ``key``, where it has them."""
+    import example_robot_data as erd
+
+    try:
+        loader = erd.ROBOTS[key]()
+    except Exception:
+        return None, None
+    out = []
+    for attr in ("srdf_path", "df_path"):
+        path = getattr(loader, attr, None)
+        out.append(str(path) if path and _FsPath(path).is_file() else None)
+    return out[0], out[1]
+
+
+def _example_srdf(key: str) -> str | None:
+    """Path of the SRDF that example-robot-data ships for ``key``, if any."""
+    return _example_files(key)[0]
+
+
+def _merge(defaults: dict, given: dict) -> dict:
+    """Robot keywords ``given`` over ``defaults``; either torque form given replaces both default forms."""
+    out = dict(defaults)
+    if "torque_limit" in given or "torque_bounds" in given:
+        out.pop("torque_limit", None)
+        out.pop("torque_bounds", None)
+    out.update(given)
+    return out
+
+
+def _urdf_joint_names(urdf) -> list[str]:
+    """Names of every ``<joint>`` of a URDF file (fixed ones included); [] if it cannot be parsed."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(str(urdf)).getroot()
+    except (ET.ParseError, OSError):
+        return []
+    return [j.get("name") for j in root.iter("joint") if j.get("name")]
+
+
+# ----------------------------------------------------------------------------- MoveIt joint_limits.yaml
+_LIMIT_KEYS = {  # yaml key -> (has_* flag, Robot keyword)
+    "max_velocity": ("has_velocity_limits", "velocity_limit"),
+    "max_acceleration": ("has_acceleration_limits", "acceleration_limit"),
+    "max_jerk": ("has_jerk_limits", "jerk_limit"),
+    "max_effort": ("has_effort_limits", "torque_limit"),
+}
+#: Per-joint keys of ros2_control / MoveIt 2 files that pathgraph accepts and does not use.
+_UNUSED_JOINT_KEYS = {
+    "has_deceleration_limits",
+    "max_deceleration",
+    "angle_wraparound",
+    "has_soft_limits",
+    "k_position",
+    "k_velocity",
+    "soft_lower_limit",
+    "soft_upper_limit",
+    "min_velocity",
+}
+#: Top-level keys besides ``joint_limits``: MoveIt's request scaling defaults (ignored, see read_joint_limits)
+#: and pilz's Cartesian limits (not joint limits).
+_UNUSED_TOP_KEYS = {"default_velocity_scaling_factor", "default_acceleration_scaling_factor", "cartesian_limits"}
+
+
+def read_joint_limits(file, robot: "Robot", known_joints=(), defaults: dict | None = None) -> dict:
+    """The limits of a MoveIt ``joint_limits.yaml`` as Robot keywords (full per-joint arrays), on top of
+    ``robot``'s own limits.
+
+    The file has a top-level ``joint_limits:`` mapping joint name -> ``{has_velocity_limits, max_velocity,
+    has_acceleration_limits, max_acceleration, has_jerk_limits, max_jerk}`` (MoveIt), optionally
+    ``has_effort_limits`` / ``max_effort`` and ``has_position_limits`` / ``min_position`` / ``max_position``
+    (MoveIt 2, ros2_control). Per joint, a ``has_*: true`` limit replaces the robot's; ``has_*: false``
+    means none: no velocity limit (inf) for that joint, no acceleration (jerk) limit — which must then hold
+    for every joint, as the robot's ``acceleration_limit`` is one array or None; a torque and a position
+    range the robot always has, so ``has_effort_limits`` / ``has_position_limits: false`` keep the URDF's.
+    A ``max_*`` without its ``has_*`` flag applies. Joints the model does not move (fixed joints, locked
+    fingers: any joint of ``known_joints``, the URDF's) are ignored; any other name is an error.
+
+    ``default_velocity_scaling_factor`` / ``default_acceleration_scaling_factor``: MoveIt scales each planning
+    request by them (a request default, not a robot limit); pathgraph plans at the limits themselves, so
+    they are ignored (scale the limits with ``Robot.with_limits`` to plan slower).
+    Any fault — missing file, malformed YAML, unknown joint or key, a limit that is not a positive finite
+    number — is one RobotError line naming the file.
+    """
+    import yaml
+
+    where = str(file)
+    if not isinstance(file, (str, os.PathLike)):
+        raise RobotError(f"joint_limits must be a file path, got {file!r}")
+    if not _FsPath(file).is_file():
+        raise RobotError(f"joint limits file not found: {where}")
+    try:
+        with open(file, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" (line {mark.line + 1})" if mark is not None else ""
+        raise RobotError(f"{where}: malformed YAML{at}: {getattr(exc, 'problem', None) or exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RobotError(f"cannot read joint limits file {where}: {exc}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("joint_limits"), dict):
+        raise RobotError(
+            f"{where}: a MoveIt joint_limits.yaml needs a top-level 'joint_limits:' mapping of joint names to limits"
+        )
+    extra = [k for k in doc if k != "joint_limits" and k not in _UNUSED_TOP_KEYS]
+    if extra:
+        raise RobotError(
+            f"{where}: unknown top-level key {extra[0]!r} (expected joint_limits, "
+            f"{', '.join(sorted(_UNUSED_TOP_KEYS))})"
+        )
+    dof, names = robot.dof, robot.joint_names
+    lower, upper = (np.array(b, dtype=float) for b in robot.torque_bounds)
+    arrays = {
+        "velocity_limit": np.array(robot.velocity_limit, dtype=float),
+        "position_lower": np.array(robot.position_lower, dtype=float),
+        "position_upper": np.array(robot.position_upper, dtype=float),
+    }
+    for key in ("acceleration_limit", "jerk_limit"):
+        given = getattr(robot, key)
+        arrays[key] = np.full(dof, np.nan) if given is None else np.array(given, dtype=float)
+    torque = np.full(dof, np.nan)  # NaN: keep the robot's bounds for that joint
+    known = set(known_joints)
+
+    def number(joint, key, value, positive=True):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise RobotError(f"{where}: {joint}.{key} must be a number, got {value!r}")
+        v = float(value)
+        if not np.isfinite(v) or (positive and v <= 0):
+            raise RobotError(
+                f"{where}: {joint}.{key} must be {'positive and ' if positive else ''}finite, got {value!r}"
+            )
+        return v
+
+    for joint, entry in doc["joint_limits"].items():
+        joint = str(joint)
+        if joint not in names:
+            if joint in known:
+                continue  # fixed or locked in this model: not moved, nothing to limit
+            raise RobotError(
+                f"{where}: joint {joint!r} is not a joint of robot {robot.name!r} (its joints: {', '.join(names)})"
+            )
+        if entry is None:
+            continue
+        if not isinstance(entry, dict):
+            raise RobotError(f"{where}: the limits of {joint} must be a mapping, got {entry!r}")
+        allowed = (
+            {k for pair in _LIMIT_KEYS.items() for k in (pair[0], pair[1][0])}
+            | _UNUSED_JOINT_KEYS
+            | {"has_position_limits", "min_position", "max_position"}
+        )
+        bad = [k for k in entry if k not in allowed]
+        if bad:
+            raise RobotError(
+                f"{where}: unknown key {joint}.{bad[0]} (MoveIt keys: has_velocity_limits, "
+                "max_velocity, has_acceleration_limits, max_acceleration, has_jerk_limits, max_jerk, "
+                "has_effort_limits, max_effort, has_position_limits, min_position, max_position)"
+            )
+        for flag in [k for k in entry if k.startswith("has_")]:
+            if not isinstance(entry[flag], bool):
+                raise RobotError(f"{where}: {joint}.{flag} must be true or false, got {entry[flag]!r}")
+        j = names.index(joint)
+        for key, (flag, kw) in _LIMIT_KEYS.items():
+            has = entry.get(flag, key in entry)
+            if not has:
+                if flag in entry and kw == "velocity_limit":
+                    arrays[kw][j] = np.inf
+                elif flag in entry and kw in ("acceleration_limit", "jerk_limit"):
+                    arrays[kw][j] = np.nan
+                continue
+            if key not in entry:
+                raise RobotError(f"{where}: {joint}.{flag} is true but {key} is missing")
+            v = number(joint, key, entry[key])
+            if kw == "torque_limit":
+                torque[j] = v
+            else:
+                arrays[kw][j] = v
+        if entry.get("has_position_limits", "min_position" in entry or "max_position" in entry):
+            for key in ("min_position", "max_position"):
+                if key not in entry:
+                    raise RobotError(f"{where}: {joint} has position limits but no {key}")
+            lo = number(joint, "min_position", entry.get("min_position"), positive=False)
+            hi = number(joint, "max_position", entry.get("max_position"), positive=False)
+            if lo >= hi:
+                raise RobotError(f"{where}: {joint}: min_position {lo:g} must be below max_position {hi:g}")
+            arrays["position_lower"][j], arrays["position_upper"][j] = lo, hi
+    out = dict(defaults or {})
+    out["velocity_limit"] = arrays["velocity_limit"]
+    out["position_lower"], out["position_upper"] = arrays["position_lower"], arrays["position_upper"]
+    for kw, what in (("acceleration_limit", "max_acceleration"), ("jerk_limit", "max_jerk")):
+        arr = arrays[kw]
+        missing = np.isnan(arr)
+        if missing.all():
+            out[kw] = None
+        elif missing.any():
+            raise RobotError(
+                f"{where}: {what} is given for some joints but not for "
+                f"{names[int(np.flatnonzero(missing)[0])]}: give it for every moved joint or for none"
+            )
+        else:
+            out[kw] = arr
+    if np.any(np.isfinite(torque)):
+        if robot.torque_symmetric:
+            out.pop("torque_bounds", None)
+            out["torque_limit"] = np.where(np.isnan(torque), upper, torque)
+        else:
+            out.pop("torque_limit", None)
+            out["torque_bounds"] = (
+                np.where(np.isnan(torque), lower, -torque),
+                np.where(np.isnan(torque), upper, torque),
+            )
+    return out

@@ -1,0 +1,2 @@
+"""Plans and their check: the planned motion (route, trajectory, feedback law, certificate) and the
+independent verifier."""
