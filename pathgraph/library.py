@@ -1,18 +1,40 @@
 """A primitive library loaded for planning: primitives, their segment data and the switch graph.
 
 The file is the source of truth (docs/DESIGN.md, decision 7); the NetworkX graph is rebuilt from it on load.
-Nodes are primitive endpoints ``(primitive, s)`` with s in {0.0, 1.0}; edges are segment traversals
-``(p, 0) -> (p, 1)`` (attribute ``kind="segment"``) and switches ``(a, 1) -> (b, 0)`` (``kind="switch"``,
-with ``ratio`` — ṡ_b = ratio · ṡ_a — and ``at_speed``).
+Nodes are primitive endpoints ``(primitive, s)`` with s in {0.0, 1.0}; each edge holds one attribute
+``edge``: a :class:`SegmentEdge` (a segment traversal ``(p, 0) -> (p, 1)``) or a :class:`SwitchEdge`
+(a switch ``(a, 1) -> (b, 0)`` with ``ratio`` — ṡ_b = ratio · ṡ_a — and ``at_speed``).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import networkx as nx
 import numpy as np
 
+from .plan import PrimitiveId
 from .segment import SegmentData
 from .storage import LibraryFile, stored_path
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SegmentEdge:
+    """A segment of ``primitive`` traversed from its first to its last s, with its ``segment`` data."""
+
+    primitive: PrimitiveId
+    segment: SegmentData
+
+
+@dataclass(frozen=True, slots=True)
+class SwitchEdge:
+    """A switch: ṡ_b = ``ratio`` · ṡ_a at speed (eqs. 12-13), or stop-only (``ratio`` None)."""
+
+    ratio: float | None
+
+    @property
+    def at_speed(self) -> bool:
+        return self.ratio is not None
 
 
 def library_info(path: str) -> dict:
@@ -196,7 +218,7 @@ class LibraryData:
                 a, b = (pid, float(seg.s[0])), (pid, float(seg.s[-1]))
                 g.add_node(a, q=path(seg.s[0]), vertex=self.vertex_of[pid][0] if seg.s[0] == 0.0 else None)
                 g.add_node(b, q=path(seg.s[-1]), vertex=self.vertex_of[pid][1] if seg.s[-1] == 1.0 else None)
-                g.add_edge(a, b, kind="segment", primitive=pid, segment=seg)
+                g.add_edge(a, b, edge=SegmentEdge(pid, seg))
         ends = {
             pid: np.array(sorted({float(x) for seg in segs for x in (seg.s[0], seg.s[-1])}))
             for pid, segs in self.segments.items()
@@ -212,7 +234,7 @@ class LibraryData:
         for a, b, s_a, s_b, ratio in self.switches:
             u, v = node(a, float(s_a)), node(b, float(s_b))
             if u is not None and v is not None:
-                g.add_edge(u, v, kind="switch", ratio=ratio, at_speed=ratio is not None)
+                g.add_edge(u, v, edge=SwitchEdge(ratio))
         return g
 
     def __repr__(self) -> str:

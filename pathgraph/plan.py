@@ -23,11 +23,39 @@ from .errors import InputError
 from .trajectory import Trajectory
 
 
+@dataclass(frozen=True, slots=True)
+class QueryPrimitive:
+    """A primitive made for one query, not stored in the library: its ``role`` ("current", "direct",
+    "direct-curve", "start", "start-line", "goal", "goal-line", "approach", "approach-in", "start-bridge",
+    "fallback", "smoothed", ...), the library configuration or piece ``index`` it was made for, the approach
+    ``retreat`` it leads to or from and a ``tag``; ``str()`` is its name in plans ("now-start-line-3",
+    "approach1-4", "approach1-in", "fallback-2")."""
+
+    role: str
+    index: int | None = None
+    retreat: int | None = None
+    tag: str = ""
+
+    def __str__(self) -> str:
+        head, dash, rest = self.role.partition("-")
+        name = f"{self.tag}{head}{'' if self.retreat is None else self.retreat}{dash}{rest}"
+        return name if self.index is None else f"{name}-{self.index}"
+
+
+#: A primitive of a route: a library primitive's id, or one made for the query.
+PrimitiveId = int | QueryPrimitive
+
+
+def primitive_name(pid: PrimitiveId) -> int | str:
+    """``pid`` as plans write it: the library id, or the query primitive's name."""
+    return str(pid) if isinstance(pid, QueryPrimitive) else pid
+
+
 @dataclass(frozen=True, eq=False)
 class Piece:
     """One step of a route, timed: ``path`` (the primitive) from ``s0`` to ``s1`` along ``profile``."""
 
-    primitive: int | str  # library id, or "start-k" / "goal-k" / "direct" / "fallback-k" / "current"
+    primitive: PrimitiveId
     path: object
     profile: object  # pathgraph.Profile on the piece's grid (s from s0 to s1)
     t0: float
@@ -56,7 +84,7 @@ class Piece:
     def describe(self) -> dict:
         q_in = self.path(self.s0)
         return {
-            "primitive": self.primitive,
+            "primitive": primitive_name(self.primitive),
             "s0": self.s0,
             "s1": self.s1,
             "t_start": self.t0,
@@ -176,7 +204,7 @@ class Plan:
             ras = law.ras
             feedback.append(
                 {
-                    "primitive": p.primitive,
+                    "primitive": primitive_name(p.primitive),
                     "law": "actuation level λ(s, ṡ) (eq. 6)",
                     "band": law.band,
                     "s": ras.s.tolist(),
@@ -250,6 +278,8 @@ def sample_pieces(robot, pieces, dt: float) -> Trajectory:
 
 
 def _plain(obj):
+    if isinstance(obj, QueryPrimitive):
+        return str(obj)
     if isinstance(obj, dict):
         return {str(k): _plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

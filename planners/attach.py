@@ -15,7 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pathgraph.library import SegmentEdge, SwitchEdge
 from pathgraph.path import HermitePath
+from pathgraph.plan import QueryPrimitive
 from pathgraph.segment import segment_data
 from pathgraph.switching import tangent_ratio
 
@@ -47,10 +49,10 @@ class NodeIndex:
         g = library.graph
         dep: dict = {}
         arr: dict = {}
-        for u, v, d in g.edges(data=True):
-            if d["kind"] != "segment" or d["segment"].empty:
+        for u, v, e in g.edges(data="edge"):
+            if not isinstance(e, SegmentEdge) or e.segment.empty:
                 continue
-            path = library.primitives[d["primitive"]]
+            path = library.primitives[e.primitive]
             qu, qv = g.nodes[u]["q"], g.nodes[v]["q"]
             tu, tv = path(u[1], 1), path(v[1], 1)
             dep.setdefault(tuple(np.round(qu, 12)), []).append((u, tu / np.linalg.norm(tu)))
@@ -122,10 +124,10 @@ def attach(
     collision-free ones are added — ``check=False`` (lazy attachment) adds them all, for the search to
     check the ones its routes use (the ways in of approaches, checked here, are collision-free either
     way). ``goal_side=False`` attaches the start only; ``tag`` prefixes
-    the start side's names. Returns {name: "start" | "goal" | "direct"} of those added."""
+    the start side's names. Returns {QueryPrimitive: "start" | "goal" | "direct" | ...} of those added."""
     qg.q[START], qg.q[GOAL] = start, goal
     start_tangent = None if start_dq is None else start_dq / np.linalg.norm(start_dq)
-    cand = []  # (name, path, kind, configuration index)
+    cand = []  # (QueryPrimitive, path, kind, configuration index)
     near = _nearest(index.dep_tree, start, k)
     if start_tangent is None and near and np.linalg.norm(index.dep_q[near[0]] - start) <= _SAME:
         near = near[:1]  # at rest on a library configuration: its own primitives leave from it
@@ -136,16 +138,17 @@ def attach(
         if L <= _SAME:
             for node, _ in index.dep_nodes[i]:  # the start is a library configuration
                 if start_tangent is None:
-                    qg.add_edge(START, node, kind="switch", ratio=None, at_speed=False)
+                    qg.add_edge(START, node, SwitchEdge(None))
             continue
         t = index.dep_nodes[i][0][1]
         cos = float(t @ chord) / L
         dq0 = chord if start_tangent is None else L * start_tangent
         forward = start_tangent is None or float(start_tangent @ chord) >= MIN_ALIGNMENT * L
         if abs(cos) >= MIN_ALIGNMENT and forward:  # tangent to the library there: at-speed switches
-            cand.append((f"{tag}start-{i}", HermitePath(start, c, dq0, np.sign(cos) * L * t), "start", i))
+            curve = HermitePath(start, c, dq0, np.sign(cos) * L * t)
+            cand.append((QueryPrimitive("start", i, tag=tag), curve, "start", i))
         # straight there (it stops at its ends, unless aligned)
-        cand.append((f"{tag}start-line-{i}", HermitePath(start, c, chord, chord), "start", i))
+        cand.append((QueryPrimitive("start-line", i, tag=tag), HermitePath(start, c, chord, chord), "start", i))
     near = _nearest(index.arr_tree, goal, k) if goal_side else []
     if near and np.linalg.norm(index.arr_q[near[0]] - goal) <= _SAME:
         near = near[:1]  # a library configuration: its own primitives arrive there
@@ -155,14 +158,13 @@ def attach(
         L = float(np.linalg.norm(chord))
         if L <= _SAME:  # the goal is a library configuration
             for u, v, _ in index.arr_nodes[i]:
-                d = library.graph.edges[u, v]
-                qg.add_edge(u, GOAL, **d)
+                qg.add_edge(u, GOAL, library.graph.edges[u, v]["edge"])
             continue
         t = index.arr_nodes[i][0][2]
         cos = float(t @ chord) / L
         if abs(cos) >= MIN_ALIGNMENT:
-            cand.append((f"goal-{i}", HermitePath(c, goal, np.sign(cos) * L * t, chord), "goal", i))
-        cand.append((f"goal-line-{i}", HermitePath(c, goal, chord, chord), "goal", i))
+            cand.append((QueryPrimitive("goal", i), HermitePath(c, goal, np.sign(cos) * L * t, chord), "goal", i))
+        cand.append((QueryPrimitive("goal-line", i), HermitePath(c, goal, chord, chord), "goal", i))
     # approaches: library -> retreat (arriving along the way in) -> goal, at speed at the retreat;
     # the way in ("approach-in", its line already checked) is candidate r, the ways there name it
     way_in: dict = {}  # approach name -> the name of its way in
@@ -170,7 +172,8 @@ def attach(
         for r, p in enumerate(approach_configurations(robot, goal, checker, resolution)):
             into = goal - p
             n_in = float(np.linalg.norm(into))
-            cand.append((f"approach{r}-in", HermitePath(p, goal, into, into), "approach-in", r))
+            inn = QueryPrimitive("approach-in", retreat=r)
+            cand.append((inn, HermitePath(p, goal, into, into), "approach-in", r))
             for i in _nearest(index.arr_tree, p, k):
                 c = index.arr_q[i]
                 chord = p - c
@@ -180,14 +183,16 @@ def attach(
                 t = index.arr_nodes[i][0][2]
                 cos = float(t @ chord) / L
                 dq0 = np.sign(cos) * L * t if abs(cos) >= MIN_ALIGNMENT else chord
-                cand.append((f"approach{r}-{i}", HermitePath(c, p, dq0, L * into / n_in), "approach", i))
-                way_in[cand[-1][0]] = f"approach{r}-in"
+                name = QueryPrimitive("approach", i, retreat=r)
+                cand.append((name, HermitePath(c, p, dq0, L * into / n_in), "approach", i))
+                way_in[name] = inn
     L = float(np.linalg.norm(goal - start))
     if direct and L > _SAME:
         chord = goal - start
-        cand.append((f"{tag}direct", HermitePath(start, goal, chord, chord), "direct", -1))
+        cand.append((QueryPrimitive("direct", tag=tag), HermitePath(start, goal, chord, chord), "direct", -1))
         if start_tangent is not None and float(start_tangent @ chord) >= MIN_ALIGNMENT * L:
-            cand.append((f"{tag}direct-curve", HermitePath(start, goal, L * start_tangent, chord), "direct", -1))
+            curve = HermitePath(start, goal, L * start_tangent, chord)
+            cand.append((QueryPrimitive("direct-curve", tag=tag), curve, "direct", -1))
     if checker is not None and check:
         cand = [c for c in cand if c[2] == "approach-in" or checker.path_valid(c[1], resolution)]
     if not any(c[2] == "approach" for c in cand):  # the way in is only worth it with a way there
@@ -195,9 +200,9 @@ def attach(
     # the start or goal on a library configuration counts as attached (its switches were added above)
     on_library = {}
     if START in qg.extra:
-        on_library[f"{tag}start-on-library"] = "start"
+        on_library[QueryPrimitive("start-on-library", tag=tag)] = "start"
     if goal_side and any(v == GOAL for edges in qg.extra.values() for v, _ in edges):
-        on_library["goal-on-library"] = "goal"
+        on_library[QueryPrimitive("goal-on-library")] = "goal"
     if not cand:
         return on_library
     segs = segment_data(
@@ -211,37 +216,37 @@ def attach(
             begin = (name, 0.0)
             qg.q[begin] = start
             r = tangent_ratio(start_dq, path(0.0, 1))
-            qg.add_edge(START, begin, kind="switch", ratio=r, at_speed=r is not None)
+            qg.add_edge(START, begin, SwitchEdge(r))
         if kind == "start":
             end = (name, 1.0)
             qg.q[end] = path(1.0)
-            qg.add_edge(begin, end, kind="segment", primitive=name, segment=seg)
+            qg.add_edge(begin, end, SegmentEdge(name, seg))
             for node, t in index.dep_nodes[i]:
                 r = tangent_ratio(path(1.0, 1), library.primitives[node[0]](node[1], 1))
-                qg.add_edge(end, node, kind="switch", ratio=r, at_speed=r is not None)
+                qg.add_edge(end, node, SwitchEdge(r))
         elif kind == "approach-in":  # retreat -> goal
             first = (name, 0.0)
             qg.q[first] = path(0.0)
-            qg.add_edge(first, GOAL, kind="segment", primitive=name, segment=seg)
+            qg.add_edge(first, GOAL, SegmentEdge(name, seg))
         elif kind == "approach":  # library -> retreat, then on at speed
             first, end = (name, 0.0), (name, 1.0)
             qg.q[first], qg.q[end] = path(0.0), path(1.0)
-            qg.add_edge(first, end, kind="segment", primitive=name, segment=seg)
+            qg.add_edge(first, end, SegmentEdge(name, seg))
             for u, v, t in index.arr_nodes[i]:
                 r = tangent_ratio(library.primitives[v[0]](v[1], 1), path(0.0, 1))
-                qg.add_edge(v, first, kind="switch", ratio=r, at_speed=r is not None)
+                qg.add_edge(v, first, SwitchEdge(r))
             inn = way_in[name]
             r = tangent_ratio(path(1.0, 1), paths[inn](0.0, 1))
-            qg.add_edge(end, (inn, 0.0), kind="switch", ratio=r, at_speed=r is not None)
+            qg.add_edge(end, (inn, 0.0), SwitchEdge(r))
         elif kind == "goal":
             first = (name, 0.0)
             qg.q[first] = path(0.0)
-            qg.add_edge(first, GOAL, kind="segment", primitive=name, segment=seg)
+            qg.add_edge(first, GOAL, SegmentEdge(name, seg))
             for u, v, t in index.arr_nodes[i]:
                 r = tangent_ratio(library.primitives[v[0]](v[1], 1), path(0.0, 1))
-                qg.add_edge(v, first, kind="switch", ratio=r, at_speed=r is not None)
+                qg.add_edge(v, first, SwitchEdge(r))
         else:
-            qg.add_edge(begin, GOAL, kind="segment", primitive=name, segment=seg)
+            qg.add_edge(begin, GOAL, SegmentEdge(name, seg))
     return {**on_library, **{name: kind for name, _, kind, _ in cand}}
 
 
@@ -261,7 +266,7 @@ def bridge(
     """Attach ``q`` (side "start" or "goal") where no short primitive reaches the library without
     collision: RRTConnect from ``q`` to each of the ``k`` nearest library configurations, smoothed inside
     the checked region (a C² spline), as a new primitive with its sets (stop-only at the library end
-    unless the tangents agree). Returns {name: side} of those added."""
+    unless the tangents agree). Returns {QueryPrimitive: side} of those added."""
     from pathgraph.errors import InfeasibleError, InputError
     from pathgraph.segment import grid_segment_data
     from pathgraph.sets import make_grid
@@ -289,23 +294,23 @@ def bridge(
             continue
         n = library.params["n_grid"] * max(1, min(len(w) - 1, 8))
         seg = grid_segment_data(robot, path, make_grid(n), n_starts=library.params["n_starts"])
-        name = f"{side}-bridge-{i}"
+        name = QueryPrimitive(f"{side}-bridge", i)
         qg.paths[name] = (path, [0.0, 1.0])
         qg.grids[name] = make_grid(n)
         if side == "start":
             end = (name, 1.0)
             qg.q[end] = c
-            qg.add_edge(START, end, kind="segment", primitive=name, segment=seg)
+            qg.add_edge(START, end, SegmentEdge(name, seg))
             for node, _ in index.dep_nodes[i]:
                 r = tangent_ratio(path(1.0, 1), library.primitives[node[0]](node[1], 1))
-                qg.add_edge(end, node, kind="switch", ratio=r, at_speed=r is not None)
+                qg.add_edge(end, node, SwitchEdge(r))
         else:
             first = (name, 0.0)
             qg.q[first] = c
-            qg.add_edge(first, GOAL, kind="segment", primitive=name, segment=seg)
+            qg.add_edge(first, GOAL, SegmentEdge(name, seg))
             for u, v, _ in index.arr_nodes[i]:
                 r = tangent_ratio(library.primitives[v[0]](v[1], 1), path(0.0, 1))
-                qg.add_edge(v, first, kind="switch", ratio=r, at_speed=r is not None)
+                qg.add_edge(v, first, SwitchEdge(r))
         added[name] = side
         break
     return added

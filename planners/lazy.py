@@ -21,6 +21,9 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from pathgraph.library import SegmentEdge, SwitchEdge
+from pathgraph.plan import QueryPrimitive
+
 from .search import QueryGraph, RouteStep, segment_time_bound
 
 _BLOCKED = 1e30  # weight of an edge of a blocked primitive (scipy has no edge removal)
@@ -41,13 +44,13 @@ class LazyIndex:
         nodes = list(graph.nodes)
         node_id = {n: k for k, n in enumerate(nodes)}
         rows, cols, w, prim = [], [], [], []
-        for u, v, d in graph.edges(data=True):
+        for u, v, e in graph.edges(data="edge"):
             rows.append(node_id[v])
             cols.append(node_id[u])
-            if d["kind"] == "segment":
+            if isinstance(e, SegmentEdge):
                 b = bound.get((u, v), np.inf)
-                w.append(max(b, 1e-12) if np.isfinite(b) and not d["segment"].empty else _BLOCKED)
-                prim.append(d["primitive"])
+                w.append(max(b, 1e-12) if np.isfinite(b) and not e.segment.empty else _BLOCKED)
+                prim.append(e.primitive)
             else:
                 w.append(1e-12)
                 prim.append(-1)
@@ -61,36 +64,36 @@ class LazyIndex:
     def masked(self, blocked: set) -> csr_matrix:
         if not blocked:
             return self.reverse
-        ids = np.array([p for p in blocked if isinstance(p, (int, np.integer))], dtype=np.int64)
+        ids = np.array([p for p in blocked if not isinstance(p, QueryPrimitive)], dtype=np.int64)
         m = self.reverse.copy()
         if ids.size:
             m.data[np.isin(self.edge_primitive, ids)] = _BLOCKED
         return m
 
 
-def _edge_cost(d) -> float:
-    if d["kind"] != "segment":
+def _edge_cost(e) -> float:
+    if not isinstance(e, SegmentEdge):
         return 1e-12
-    seg = d["segment"]
+    seg = e.segment
     return np.inf if seg.empty else max(segment_time_bound(seg), 1e-12)
 
 
 def _route(hops) -> tuple[RouteStep, ...]:
-    """RouteSteps of a list of edge data along a node path (consecutive switches compose)."""
+    """RouteSteps of a list of edges along a node path (consecutive switches compose)."""
     steps, ratio = [], 1.0
-    for d in hops:
-        if d["kind"] == "switch":
-            ratio = None if ratio is None or not d["at_speed"] else ratio * d["ratio"]
+    for e in hops:
+        if isinstance(e, SwitchEdge):
+            ratio = None if ratio is None or not e.at_speed else ratio * e.ratio
         else:
-            seg = d["segment"]
-            steps.append(RouteStep(d["primitive"], float(seg.s[0]), float(seg.s[-1]), ratio))
+            seg = e.segment
+            steps.append(RouteStep(e.primitive, float(seg.s[0]), float(seg.s[-1]), ratio))
             ratio = 1.0
     return tuple(steps)
 
 
 def _extra_dijkstra(sources: dict, edges_of, stop) -> tuple[dict, dict]:
     """Dijkstra over the query's own edges from ``sources`` {node: distance}; ``stop(node)`` ends a branch
-    (library nodes). (distances, predecessors {node: (previous node, edge data)})."""
+    (library nodes). (distances, predecessors {node: (previous node, edge)})."""
     dist, pred = dict(sources), {}
     tie = itertools.count()
     heap = [(c, next(tie), n) for n, c in sources.items()]
@@ -98,10 +101,10 @@ def _extra_dijkstra(sources: dict, edges_of, stop) -> tuple[dict, dict]:
         c, _, n = heapq.heappop(heap)
         if c > dist.get(n, np.inf) or stop(n):
             continue
-        for v, d in edges_of(n):
-            w = c + _edge_cost(d)
+        for v, e in edges_of(n):
+            w = c + _edge_cost(e)
             if w < dist.get(v, np.inf):
-                dist[v], pred[v] = w, (n, d)
+                dist[v], pred[v] = w, (n, e)
                 heapq.heappush(heap, (w, next(tie), v))
     return dist, pred
 
@@ -113,9 +116,9 @@ def _goal_side(index: LazyIndex, qg: QueryGraph, goal) -> tuple[dict, dict]:
     blocked = qg.blocked
     rev_extra: dict = {}
     for u, edges in qg.extra.items():
-        for v, d in edges:
-            if d["kind"] != "segment" or d["primitive"] not in blocked:
-                rev_extra.setdefault(v, []).append((u, d))
+        for v, e in edges:
+            if not isinstance(e, SegmentEdge) or e.primitive not in blocked:
+                rev_extra.setdefault(v, []).append((u, e))
     return _extra_dijkstra({goal: 0.0}, lambda n: rev_extra.get(n, ()), lambda n: n in lib and n != goal)
 
 
@@ -127,9 +130,9 @@ def _start_side(index: LazyIndex, qg: QueryGraph, start) -> tuple[dict, dict]:
     return _extra_dijkstra(
         {start: 0.0},
         lambda n: [
-            (v, d)
-            for v, d in qg.out_edges(n)
-            if (n not in lib or v not in lib) and (d["kind"] != "segment" or d["primitive"] not in blocked)
+            (v, e)
+            for v, e in qg.out_edges(n)
+            if (n not in lib or v not in lib) and (not isinstance(e, SegmentEdge) or e.primitive not in blocked)
         ],
         lambda n: n in lib and n != start,
     )
@@ -178,8 +181,8 @@ def lazy_route(
         hops = []
         node = goal if via == "direct" else via
         while node != start:  # start ... via (or the goal)
-            node, d = fwd_pred[node]
-            hops.append(d)
+            node, e = fwd_pred[node]
+            hops.append(e)
         hops.reverse()
         if via != "direct":
             k = lib[via]
@@ -187,13 +190,13 @@ def lazy_route(
             while k not in entry_set:  # via ... an entry node, through the library
                 nxt = int(pred[k])
                 u, v = index.nodes[k], index.nodes[nxt]
-                hops.append(qg.base.edges[u, v])
+                hops.append(qg.base.edges[u, v]["edge"])
                 k = nxt
             node = index.nodes[k]
             while node != goal:  # the entry node ... the goal
-                node, d = back_pred[node]
-                hops.append(d)
-        bad = {d["primitive"] for d in hops if d["kind"] == "segment" and not validate(d["primitive"])}
+                node, e = back_pred[node]
+                hops.append(e)
+        bad = {e.primitive for e in hops if isinstance(e, SegmentEdge) and not validate(e.primitive)}
         if not bad:
             return _route(hops)
         blocked.update(bad)

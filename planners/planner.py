@@ -31,8 +31,9 @@ from pathgraph.control import ActuationLaw
 from pathgraph.dynamics import warm as warm_dynamics
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.jerk import jerk_limited, resolve_profile
+from pathgraph.library import SegmentEdge, SwitchEdge
 from pathgraph.path import SubPath
-from pathgraph.plan import Motion, Piece, Plan, sample_pieces
+from pathgraph.plan import Motion, Piece, Plan, QueryPrimitive, sample_pieces
 from pathgraph.scene import Scene
 from pathgraph.segment import grid_segment_data
 from pathgraph.sweep import BLOCKED, FREE, UNCERTAIN, Prepared
@@ -62,6 +63,8 @@ SMOOTH_STEP = 0.25
 SMOOTH_ROUNDS = 40  # random shortcuts after the greedy pass (seeded: the same route, the same result)
 #: Routes tried when the verifier rejects one that no margin cures (its failing primitive left out).
 ROUTE_TRIES = 3
+#: The rest of the piece a retargeted plan is on, and the straight line from start to goal.
+CURRENT, DIRECT = QueryPrimitive("current"), QueryPrimitive("direct")
 
 
 class Planner:
@@ -315,9 +318,9 @@ class Planner:
         """A query graph holding only the rest of the current piece, and that one-step route."""
         path, _, grid = moving
         qg = QueryGraph(self.library.graph)
-        qg.paths["current"] = (path, [0.0, 1.0])
-        qg.grids["current"] = grid
-        return qg, (RouteStep("current", 0.0, 1.0, 1.0),)
+        qg.paths[CURRENT] = (path, [0.0, 1.0])
+        qg.grids[CURRENT] = grid
+        return qg, (RouteStep(CURRENT, 0.0, 1.0, 1.0),)
 
     def route_duration(
         self, plan: Plan, margin: float = 0.0, stop_at_switches: bool = False, profile: str | None = None
@@ -332,7 +335,7 @@ class Planner:
         qg = QueryGraph(self.library.graph)
         route = []
         for k, p in enumerate(plan.pieces):
-            if not isinstance(p.primitive, (int, np.integer)):
+            if isinstance(p.primitive, QueryPrimitive):
                 qg.paths[p.primitive] = (p.path, [0.0, 1.0])
                 qg.grids[p.primitive] = p.profile.ras.plane.s
             ratio = p.ratio if k == 0 or p.entry == "continue" or not stop_at_switches else None
@@ -372,7 +375,7 @@ class Planner:
             for _ in range(ROUTE_TRIES):
                 if found is None:
                     break
-                method = "direct" if [s.primitive for s in found.route] == ["direct"] else "library"
+                method = "direct" if [s.primitive for s in found.route] == [DIRECT] else "library"
                 tight = self._tight(query, found.route, qg)
                 if tight is not None and tight.duration < found.duration:
                     # drawn tight it is faster untimed by margins: certified first, the route only if needed
@@ -400,7 +403,7 @@ class Planner:
                 # the verifier rejected the route where no margin cures it: leave out the primitive where
                 # it fails and search again (another route, if the library has one)
                 culprit = _failing_primitive(plan)
-                if culprit is None or culprit in ("current",) or query.expired():
+                if culprit is None or culprit == CURRENT or query.expired():
                     break
                 qg.blocked.add(culprit)
                 found, error = self._search(query, qg, start_speed, interval=False)
@@ -426,12 +429,12 @@ class Planner:
         q0, qT = query.start, query.goal
         with query.stage("attach"):
             line = HermitePath(q0, qT, qT - q0, qT - q0)
-            free = query.valid["direct"] = query.checker.path_valid(line, self.resolution)
+            free = query.valid[DIRECT] = query.checker.path_valid(line, self.resolution)
         if not free:
             return None
         qg = QueryGraph(self.library.graph)
-        qg.paths["direct"] = (line, [0.0, 1.0])
-        route = (RouteStep("direct", 0.0, 1.0, 1.0),)
+        qg.paths[DIRECT] = (line, [0.0, 1.0])
+        route = (RouteStep(DIRECT, 0.0, 1.0, 1.0),)
         plan = self._with_margins(query, route, 0.0, qg, "direct", query.goal_speed)
         return plan if plan is not None and plan.ok else None
 
@@ -449,12 +452,12 @@ class Planner:
                 if not checker.path_valid(current, self.resolution):
                     raise InfeasibleError("the rest of the current piece collides with the new scene: stop first")
                 seg = grid_segment_data(self.robot, current, grid, n_starts=self.library.params["n_starts"])
-                qg.grids["current"] = grid
-                qg.paths["current"] = (current, [0.0, 1.0])
-                prefix_end = ("current", 1.0)
+                qg.grids[CURRENT] = grid
+                qg.paths[CURRENT] = (current, [0.0, 1.0])
+                prefix_end = (CURRENT, 1.0)
                 qe = current(1.0)
                 qg.q[START], qg.q[prefix_end] = q0, qe
-                qg.add_edge(START, prefix_end, kind="segment", primitive="current", segment=seg)
+                qg.add_edge(START, prefix_end, SegmentEdge(CURRENT, seg))
                 start_speed = sd0
                 sub = QueryGraph(self.library.graph)  # attach from the end of the current piece
                 added = attach(
@@ -471,8 +474,8 @@ class Planner:
                     check=eager,
                 )
                 for u, edges in sub.extra.items():
-                    for v, d in edges:
-                        qg.add_edge(prefix_end if u == START else u, v, **d)
+                    for v, e in edges:
+                        qg.add_edge(prefix_end if u == START else u, v, e)
                 qg.q.update({n: x for n, x in sub.q.items() if n != START})
                 qg.paths.update(sub.paths)
                 # or leave the current piece right away, along its direction (at speed): to the goal
@@ -499,7 +502,7 @@ class Planner:
                 if np.max(np.abs(self.index.dep_q[i] - qe)) <= 1e-9:
                     for node, _ in self.index.dep_nodes[i]:
                         r = tangent_ratio(current(1.0, 1), self.library.primitives[node[0]](node[1], 1))
-                        qg.add_edge(prefix_end, node, kind="switch", ratio=r, at_speed=r is not None)
+                        qg.add_edge(prefix_end, node, SwitchEdge(r))
             else:
                 added = attach(
                     qg,
@@ -612,7 +615,7 @@ class Planner:
         ``interval=False``, the shortest collision-free route by time bounds (planners/lazy.py)."""
         opts, scene = query.options, query.scene
         with query.stage("search"):
-            query.valid["current"] = True  # checked when the query was attached
+            query.valid[CURRENT] = True  # checked when the query was attached
 
             def validate(pid) -> bool:
                 if pid in qg.paths:
@@ -779,8 +782,8 @@ class Planner:
             "pruned": getattr(found, "pruned", 0),
             "switches_at_speed": sum(p.entry == "at-speed" for p in pieces),
             "stops": sum(p.entry == "stop" for p in pieces),
-            "query_checked": sum(1 for name in query.valid if name in qg.paths and name != "current"),
-            "query_primitives": sum(1 for name in qg.paths if name != "current"),
+            "query_checked": sum(1 for name in query.valid if name in qg.paths and name != CURRENT),
+            "query_primitives": sum(1 for name in qg.paths if name != CURRENT),
         }
         return Plan(
             ok,
@@ -881,19 +884,21 @@ class Planner:
             )
         return plan
 
-    def _fallback_graph(self, path, smooth: bool, name: str = "fallback") -> tuple[QueryGraph, tuple]:
+    def _fallback_graph(self, path, smooth: bool, role: str = "fallback") -> tuple[QueryGraph, tuple]:
         """The query graph and route of a path made at query time (the fallback's, a smoothed route): one
         spline, or the polyline's segments with stops."""
         qg = QueryGraph(self.library.graph)
         if smooth:
+            name = QueryPrimitive(role)
             qg.paths[name] = (path, [0.0, 1.0])
             qg.grids[name] = self._long_grid(path)
             return qg, (RouteStep(name, 0.0, 1.0, 1.0),)
         route = []
         for k, piece in enumerate(path.pieces):
-            qg.paths[f"{name}-{k}"] = (piece, [0.0, 1.0])
-            qg.grids[f"{name}-{k}"] = self._long_grid(piece)
-            route.append(RouteStep(f"{name}-{k}", 0.0, 1.0, 1.0 if k == 0 else None))
+            name = QueryPrimitive(role, k)
+            qg.paths[name] = (piece, [0.0, 1.0])
+            qg.grids[name] = self._long_grid(piece)
+            route.append(RouteStep(name, 0.0, 1.0, 1.0 if k == 0 else None))
         return qg, tuple(route)
 
     def _tight(self, query: "_Query", route, qg: QueryGraph) -> "_Tight | None":

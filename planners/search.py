@@ -25,14 +25,18 @@ from __future__ import annotations
 import enum
 import heapq
 import itertools
+import operator
 import time
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.jerk import jerk_window, switch_speed_cap
+from pathgraph.library import SegmentEdge, SwitchEdge
+from pathgraph.plan import PrimitiveId
 from pathgraph.segment import segment_grid
 from pathgraph.sets import phase_plane
 
@@ -58,6 +62,7 @@ class SearchError(InfeasibleError):
 #: at least 3 % smaller: bounds are not times, and near-ties are where they mislead (measured against brute
 #: force in tests/test_search.py: with ties pruned, 10 of 12 optima within 1 %; with this margin, all).
 DOMINANCE_MARGIN = 0.97
+_EDGE = operator.itemgetter("edge")  # the edge of a networkx edge's attributes
 
 
 @dataclass(frozen=True)
@@ -65,10 +70,28 @@ class RouteStep:
     """Primitive ``primitive`` from s0 to s1, entered with ṡ = ``ratio`` x the previous step's final ṡ
     (None: stop-only; 1.0 for the first step and for continuing along the same primitive)."""
 
-    primitive: int | str
+    primitive: PrimitiveId
     s0: float
     s1: float
     ratio: float | None
+
+
+class Label(NamedTuple):
+    """A label on the search's queue, ordered by ``f`` (the time bound so far, ``cost``, plus the bound to
+    the goal) then ``tie``: at ``node`` with ṡ² in ``interval`` after ``route``, ``ratio`` the pending
+    switch's, ``used`` the primitives taken, ``switched`` just now; ``state`` None for a label, "bound" or
+    (time, profiles) for a complete route."""
+
+    f: float
+    tie: int
+    cost: float
+    node: object
+    interval: tuple[float, float]
+    route: tuple[RouteStep, ...]
+    ratio: float | None
+    used: frozenset
+    switched: bool
+    state: object
 
 
 @dataclass(frozen=True)
@@ -93,9 +116,8 @@ def segment_time_bound(seg) -> float:
 class QueryGraph:
     """The library's switch graph seen by one query: extra nodes/edges and blocked primitives on top.
 
-    ``extra`` maps a node to extra out-edges [(next node, edge data)] (the same data as the library's
-    edges: ``kind="segment"`` with ``segment`` and ``primitive``, or ``kind="switch"`` with ``ratio`` and
-    ``at_speed``); ``paths`` and ``q`` hold the query's own primitives and node configurations.
+    ``extra`` maps a node to extra out-edges [(next node, edge)] (a SegmentEdge or SwitchEdge, as the
+    library's edges hold); ``paths`` and ``q`` hold the query's own primitives and node configurations.
     """
 
     base: object  # networkx.DiGraph of the library
@@ -105,14 +127,17 @@ class QueryGraph:
     grids: dict = field(default_factory=dict)  # name -> own grid (else the library's)
     blocked: set = field(default_factory=set)  # primitives a scene rules out
 
-    def add_edge(self, u, v, **data) -> None:
-        self.extra.setdefault(u, []).append((v, data))
+    def add_edge(self, u, v, edge: SegmentEdge | SwitchEdge) -> None:
+        self.extra.setdefault(u, []).append((v, edge))
 
     def out_edges(self, node):
+        """(next node, edge) of the edges leaving ``node``: an iterator in C, no Python step per edge."""
         adj = self.base._adj.get(node)  # networkx's adjacency dict: no view objects per call
-        if adj is not None:
-            yield from adj.items()
-        yield from self.extra.get(node, ())
+        extra = self.extra.get(node, ())
+        if adj is None:
+            return iter(extra)
+        edges = zip(adj, map(_EDGE, adj.values()))
+        return itertools.chain(edges, extra) if extra else edges
 
     def node_q(self, node) -> np.ndarray:
         return self.q[node] if node in self.q else self.base.nodes[node]["q"]
@@ -128,14 +153,14 @@ def route_from_nodes(graph, nodes) -> tuple[RouteStep, ...] | None:
     ratio: float | None = 1.0
     switched = False
     for u, v in zip(nodes[:-1], nodes[1:]):
-        d = graph.edges[u, v]
-        if d["kind"] == "switch":
+        e = graph.edges[u, v]["edge"]
+        if isinstance(e, SwitchEdge):
             if switched:
                 return None
-            ratio, switched = d["ratio"], True
+            ratio, switched = e.ratio, True
         else:
-            seg = d["segment"]
-            steps.append(RouteStep(d["primitive"], float(seg.s[0]), float(seg.s[-1]), ratio))
+            seg = e.segment
+            steps.append(RouteStep(e.primitive, float(seg.s[0]), float(seg.s[-1]), ratio))
             ratio, switched = 1.0, False
     return tuple(steps)
 
@@ -151,9 +176,9 @@ class RouteSearch:
         self.refine = int(refine)
         self.discretization = discretization
         self.bound = {
-            (u, v): segment_time_bound(d["segment"])
-            for u, v, d in self.graph.edges(data=True)
-            if d["kind"] == "segment"
+            (u, v): segment_time_bound(e.segment)
+            for u, v, e in self.graph.edges(data="edge")
+            if isinstance(e, SegmentEdge)
         }
         self._planes: dict = {}
         # per query, one Dijkstra over the reversed graph weighted by the segments' time bounds (switches
@@ -353,9 +378,7 @@ class RouteSearch:
         x0 = float(start_speed) ** 2
         first = (x0, x0) if start_interval is None else start_interval
         blocked = qg.blocked
-        # (f, tie, g, node, (xlo, xhi), route, pending ratio, primitives used, just switched, state)
-        # state: None for a label; "bound" / (time, profiles) for a complete route
-        heap = [(h(start_node), next(tie), 0.0, start_node, first, (), 1.0, frozenset(), False, None)]
+        heap = [Label(h(start_node), next(tie), 0.0, start_node, first, (), 1.0, frozenset(), False, None)]
         labels: dict = {}  # (node, switched) -> [(lo, hi, g)]
         expanded = pruned = 0
         clock = time.perf_counter
@@ -364,12 +387,14 @@ class RouteSearch:
             if deadline is not None and clock() >= deadline:
                 timed_out = True
                 break
-            f, _, cost, node, (lo, hi), route, ratio, used, switched, state = heapq.heappop(heap)
+            label = heapq.heappop(heap)
+            cost, node, route, used, switched = label.cost, label.node, label.route, label.used, label.switched
+            lo, hi = label.interval
             if blocked and any(s.primitive in blocked for s in route):
                 continue
-            if state is not None:  # a complete route
-                if state != "bound":
-                    return RoutePlan(route, state[0], state[1], expanded, pruned)
+            if label.state is not None:  # a complete route
+                if label.state != "bound":
+                    return RoutePlan(route, label.state[0], label.state[1], expanded, pruned)
                 if validate is not None:
                     bad = {s.primitive for s in route if not validate(s.primitive)}
                     if bad:
@@ -377,9 +402,7 @@ class RouteSearch:
                         continue
                 timed = self.exact(route, start_speed, qg, margin, goal_speed, jerk)
                 if timed is not None:
-                    heapq.heappush(
-                        heap, (timed[0], next(tie), timed[0], node, (lo, hi), route, ratio, used, switched, timed)
-                    )
+                    heapq.heappush(heap, label._replace(f=timed[0], tie=next(tie), cost=timed[0], state=timed))
                 continue
             if dominance:
                 kept = labels.setdefault((node, switched), [])
@@ -390,13 +413,13 @@ class RouteSearch:
                     continue
                 kept.append((lo, hi, cost))
             expanded += 1
-            for nxt, d in qg.out_edges(node):
-                if d["kind"] == "segment":
-                    seg = d["segment"]
-                    pid = d["primitive"]
+            for nxt, e in qg.out_edges(node):
+                if isinstance(e, SegmentEdge):
+                    seg = e.segment
+                    pid = e.primitive
                     if seg.empty or pid in blocked or (pid in used and not (route and route[-1].primitive == pid)):
                         continue
-                    new_route = route + (RouteStep(pid, float(seg.s[0]), float(seg.s[-1]), ratio),)
+                    new_route = route + (RouteStep(pid, float(seg.s[0]), float(seg.s[-1]), label.ratio),)
                     if max_segments is not None and len(new_route) > max_segments:
                         continue
                     c = cost + self._bound(node, nxt, seg)
@@ -407,7 +430,9 @@ class RouteSearch:
                             out = seg.transfer(lo, hi)
                             ok = out is not None and out[0] <= ghi and out[1] >= glo
                         if ok:
-                            heapq.heappush(heap, (c, next(tie), c, nxt, (lo, hi), new_route, 1.0, used, False, "bound"))
+                            heapq.heappush(
+                                heap, Label(c, next(tie), c, nxt, (lo, hi), new_route, 1.0, used, False, "bound")
+                            )
                         continue
                     out = seg.transfer(lo, hi)
                     if out is None:
@@ -415,16 +440,18 @@ class RouteSearch:
                     hn = h(nxt)
                     if not np.isfinite(hn):  # the goal cannot be reached from there
                         continue
-                    heapq.heappush(heap, (c + hn, next(tie), c, nxt, out, new_route, 1.0, used | {pid}, False, None))
+                    heapq.heappush(
+                        heap, Label(c + hn, next(tie), c, nxt, out, new_route, 1.0, used | {pid}, False, None)
+                    )
                 elif not switched:  # one switch at a time between segments
-                    r = d["ratio"]
-                    if d["at_speed"]:
+                    r = e.ratio
+                    if e.at_speed:
                         out = (lo * r * r, hi * r * r)
                     elif lo <= 1e-12:
                         out, r = (0.0, 0.0), None
                     else:
                         continue
-                    heapq.heappush(heap, (f, next(tie), cost, nxt, out, route, r, used, True, None))
+                    heapq.heappush(heap, Label(label.f, next(tie), cost, nxt, out, route, r, used, True, None))
         if timed_out:
             raise SearchError(
                 f"no route from {start_node} to {goal_node} found before the deadline ({expanded} expansions)",

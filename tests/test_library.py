@@ -16,7 +16,7 @@ import pytest
 
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
-from pathgraph.library import LibraryData, library_info
+from pathgraph.library import LibraryData, SegmentEdge, SwitchEdge, library_info
 from pathgraph.storage import LibraryFile, StorageError
 
 SMALL = BuildOptions(primitives=60, seed=4, n_grid=40, resolution=0.05)
@@ -68,8 +68,9 @@ def test_library_graph_and_switches(built, panda):
     P = len(lib.primitives)
     g = lib.graph
     assert g.number_of_nodes() >= 2 * P
-    segments = [e for e in g.edges(data=True) if e[2]["kind"] == "segment"]
-    switches = [e for e in g.edges(data=True) if e[2]["kind"] == "switch"]
+    segments = [e for e in g.edges(data="edge") if isinstance(e[2], SegmentEdge)]
+    switches = [e for e in g.edges(data="edge") if isinstance(e[2], SwitchEdge)]
+    assert len(segments) + len(switches) == g.number_of_edges()
     assert len(segments) == sum(len(v) for v in lib.segments.values()) >= P
     assert len(switches) == len(lib.switches)
     # brute force over all pairs: the k-d trees found every meeting, and classified it right
@@ -85,12 +86,12 @@ def test_library_graph_and_switches(built, panda):
                         brute.add((a, b, s_a, s_b))
     assert brute == {(a, b, s_a, s_b) for a, b, s_a, s_b, _ in lib.switches}
     assert any(k == "chain" for k in lib.kinds)
-    for (a, s_a), (b, s_b), d in switches:
+    for (a, s_a), (b, s_b), e in switches:
         ta, tb = lib.primitives[a](s_a, 1), lib.primitives[b](s_b, 1)
         cos = ta @ tb / np.linalg.norm(ta) / np.linalg.norm(tb)
-        if d["at_speed"]:
+        if e.at_speed:
             assert cos > 1 - 1e-9
-            assert d["ratio"] == pytest.approx(np.linalg.norm(ta) / np.linalg.norm(tb), rel=1e-9)
+            assert e.ratio == pytest.approx(np.linalg.norm(ta) / np.linalg.norm(tb), rel=1e-9)
         else:
             assert cos < 1 - 1e-9
 

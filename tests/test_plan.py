@@ -19,7 +19,7 @@ import pytest
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
 from pathgraph.collision import make_checker
-from pathgraph.plan import Motion, Piece
+from pathgraph.plan import Motion, Piece, QueryPrimitive, primitive_name
 from pathgraph.scene import Obstacle, Scene
 from pathgraph.verify import verify
 
@@ -325,3 +325,25 @@ def test_scene_files_are_parsed_once(lib, panda, configs, tmp_path):
     assert second is not first and second.digest() != first.digest()
     with pytest.raises(pg.InputError):
         lib.planner.scene(str(tmp_path / "missing.json"))
+
+
+@pytest.mark.parametrize(
+    "primitive, name",
+    [
+        (QueryPrimitive("current"), "current"),
+        (QueryPrimitive("direct-curve", tag="now-"), "now-direct-curve"),
+        (QueryPrimitive("start-line", 3, tag="now-"), "now-start-line-3"),
+        (QueryPrimitive("goal", 7), "goal-7"),
+        (QueryPrimitive("approach", 4, retreat=1), "approach1-4"),
+        (QueryPrimitive("approach-in", retreat=1), "approach1-in"),
+        (QueryPrimitive("goal-on-library"), "goal-on-library"),
+        (QueryPrimitive("start-bridge", 5), "start-bridge-5"),
+        (QueryPrimitive("fallback", 2), "fallback-2"),
+    ],
+)
+def test_query_primitives_are_written_by_name(primitive, name):
+    """A primitive made for the query is a QueryPrimitive in memory and its name in a plan's JSON; a
+    library primitive stays its id."""
+    assert str(primitive) == name and primitive_name(primitive) == name and primitive_name(12) == 12
+    assert primitive == QueryPrimitive(primitive.role, primitive.index, primitive.retreat, primitive.tag)
+    assert len({primitive, QueryPrimitive(primitive.role, primitive.index, primitive.retreat, primitive.tag)}) == 1
