@@ -29,6 +29,7 @@ from .geometry.scene import Obstacle, Scene
 from .geometry.collision import make_checker
 from .library.storage import StorageError
 from .library.data import LibraryData
+from .library.graph import QueryPrimitive, SegmentEdge, SwitchEdge
 from .plans.plan import Plan
 from .plans.verify import Certificate, verify
 
@@ -72,6 +73,9 @@ __all__ = [
     "make_checker",
     "StorageError",
     "LibraryData",
+    "SegmentEdge",
+    "SwitchEdge",
+    "QueryPrimitive",
     "Library",
     "Plan",
     "Certificate",

@@ -1,5 +1,5 @@
 """docs/DESIGN.md holds true of the code: the decisions the code cites exist there, and imports run down
-its layers (foundations <- geometry <- phase <- plans, library <- planners <- builders <- faces), as its table
+its layers (foundations <- geometry <- phase <- library <- plans <- planners <- builders <- faces), as its table
 "The layers and what each may import" says."""
 
 import pathlib

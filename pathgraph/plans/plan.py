@@ -20,6 +20,7 @@ from pathgraph._files import atomic_write
 from pathgraph._text import plural
 from pathgraph.bounds import check_samples
 from pathgraph.errors import InputError
+from pathgraph.library.graph import PrimitiveId, QueryPrimitive, primitive_name
 from pathgraph.phase.trajectory import Trajectory
 
 
@@ -27,7 +28,7 @@ from pathgraph.phase.trajectory import Trajectory
 class Piece:
     """One step of a route, timed: ``path`` (the primitive) from ``s0`` to ``s1`` along ``profile``."""
 
-    primitive: int | str  # library id, or "start-k" / "goal-k" / "direct" / "fallback-k" / "current"
+    primitive: PrimitiveId
     path: object
     profile: object  # pathgraph.Profile on the piece's grid (s from s0 to s1)
     t0: float
@@ -56,7 +57,7 @@ class Piece:
     def describe(self) -> dict:
         q_in = self.path(self.s0)
         return {
-            "primitive": self.primitive,
+            "primitive": primitive_name(self.primitive),
             "s0": self.s0,
             "s1": self.s1,
             "t_start": self.t0,
@@ -176,7 +177,7 @@ class Plan:
             ras = law.ras
             feedback.append(
                 {
-                    "primitive": p.primitive,
+                    "primitive": primitive_name(p.primitive),
                     "law": "actuation level λ(s, ṡ) (eq. 6)",
                     "band": law.band,
                     "s": ras.s.tolist(),
@@ -250,6 +251,8 @@ def sample_pieces(robot, pieces, dt: float) -> Trajectory:
 
 
 def _plain(obj):
+    if isinstance(obj, QueryPrimitive):
+        return str(obj)
     if isinstance(obj, dict):
         return {str(k): _plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
