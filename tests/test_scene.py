@@ -452,3 +452,23 @@ def test_scene_files_are_written_atomically_with_the_umask(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json", "s.yaml"]  # no temporary file left
     with pytest.raises(InputError, match="does not exist"):
         scene.to_file(tmp_path / "missing" / "s.json")
+
+
+def test_digest_is_pinned():
+    """Libraries store their scenes' digests and compare them on resume: a digest computed by an older
+    pathgraph must stay valid (value computed by the code that built the cached benchmark libraries)."""
+    scene = Scene.from_dict(
+        {
+            "obstacles": [
+                {
+                    "name": "shelf",
+                    "type": "box",
+                    "size": [0.4, 0.8, 0.02],
+                    "position": [0.6, 0.0, 0.5],
+                    "orientation": [0, 0, 0, 1],
+                },
+                {"name": "ball", "type": "sphere", "size": [0.05], "position": [0.5, 0.1, 0.56]},
+            ]
+        }
+    )
+    assert scene.digest() == "c063b4491f9b29a3404753cfcd1e56085b670cecc10c80430da4ed7e86d11e20"

@@ -322,7 +322,8 @@ class Scene:
         """
         if self._digest is None:
             records = sorted(o._key() for o in self._obstacles)
-            blob = json.dumps(["pathgraph.geometry.scene/1", [list(r) for r in records]], separators=(",", ":"))
+            # "pathgraph.scene/1" is a format tag, not a module path: stored digests depend on it
+            blob = json.dumps(["pathgraph.scene/1", [list(r) for r in records]], separators=(",", ":"))
             object.__setattr__(self, "_digest", hashlib.sha256(blob.encode()).hexdigest())
         return self._digest
 
