@@ -2,9 +2,8 @@
 
 The core keeps the library's data (:class:`pathgraph.library.data.LibraryData`); this adds the robot it was
 built for and a planning workspace (planners.planner.Planner), so that ``Library.open(path).plan(start,
-goal)`` answers a query. It is the one module of the package that reaches into ``planners``; the core
-never imports it (docs/DESIGN.md, "The packages and what each may import": core <- planners <- builders
-<- faces).
+goal)`` answers a query. It is the one module of the package that reaches into ``planners`` at module level;
+nothing below the faces imports it (docs/DESIGN.md, "The layers and what each may import").
 """
 
 from __future__ import annotations
