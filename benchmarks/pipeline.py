@@ -41,6 +41,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from pathgraph.errors import InfeasibleError, InputError  # noqa: E402
 from pathgraph.geometry.path import Path  # noqa: E402
+from pathgraph.plans.verify import verify  # noqa: E402
 from planners.rrt import plan_rrt_connect  # noqa: E402
 
 __all__ = ["pipeline_plan", "toppra_parameterize"]
@@ -231,3 +232,18 @@ class PipelineMotion:
 
     def joins(self):
         return []
+
+
+def verify_pipeline(robot, out: dict, checker, problem, resolution: float):
+    """pathgraph's independent verifier on the pipeline's trajectory ``out`` for ``problem`` (at rest at both
+    ends): the same check pathgraph's own plans get."""
+    return verify(
+        robot,
+        PipelineMotion(out),
+        checker=checker,
+        start=problem.start,
+        goal=problem.goal,
+        start_velocity=np.zeros(robot.dof),
+        goal_velocity=np.zeros(robot.dof),
+        resolution=resolution,
+    )

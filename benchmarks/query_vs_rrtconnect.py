@@ -38,8 +38,7 @@ from library_builders.build import BuildOptions, build_library  # noqa: E402
 from machine import busy_cpu_seconds, contention_warning  # noqa: E402
 from pathgraph.geometry.collision import make_checker  # noqa: E402
 from pathgraph.geometry.problem import load_problems, mbm_robot  # noqa: E402
-from pathgraph.plans.verify import verify  # noqa: E402
-from pipeline import PipelineMotion, pipeline_plan, shared  # noqa: E402
+from pipeline import pipeline_plan, shared, verify_pipeline  # noqa: E402
 
 FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda", "free")
 
@@ -142,16 +141,7 @@ def main() -> None:
                 R["pipe_lat"].append(out["timings"]["total"])
                 R["pipe_dur"].append(out["duration"])
                 R["pipe_cf"].append(out["collision_free"])
-                cert = verify(
-                    robot,
-                    PipelineMotion(out),
-                    checker=checker,
-                    start=p.start,
-                    goal=p.goal,
-                    start_velocity=np.zeros(robot.dof),
-                    goal_velocity=np.zeros(robot.dof),
-                    resolution=lib.planner.resolution,
-                )
+                cert = verify_pipeline(robot, out, checker, p, lib.planner.resolution)
                 R["pipe_ver"].append(cert.passed)
             cold = lib.plan(p.start, p.goal, p.scene)
             R["cold_ok"].append(cold.ok)

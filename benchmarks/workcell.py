@@ -49,8 +49,7 @@ from pathgraph.geometry.collision import make_checker  # noqa: E402
 from pathgraph.geometry.problem import load_problems, mbm_robot  # noqa: E402
 from pathgraph.library.storage import LibraryFile  # noqa: E402
 from pathgraph.geometry.tasks import Task  # noqa: E402
-from pathgraph.plans.verify import verify  # noqa: E402
-from pipeline import PipelineMotion, pipeline_plan, shared  # noqa: E402
+from pipeline import pipeline_plan, shared, verify_pipeline  # noqa: E402
 
 FAMILIES = ("table_pick_panda", "box_panda", "bookshelf_small_panda")
 CACHE = os.path.join(HERE, ".cache")
@@ -192,16 +191,7 @@ def run_pipeline(robot, p, seed: int, timeout: float, resolution: float) -> dict
         "timings": {k: float(v) for k, v in out["timings"].items()},
     }
     if out["ok"]:
-        cert = verify(
-            robot,
-            PipelineMotion(out),
-            checker=checker,
-            start=p.start,
-            goal=p.goal,
-            start_velocity=np.zeros(robot.dof),
-            goal_velocity=np.zeros(robot.dof),
-            resolution=resolution,
-        )
+        cert = verify_pipeline(robot, out, checker, p, resolution)
         r.update(
             duration=float(out["duration"]), verifier=bool(cert.passed), collision_free=bool(out["collision_free"])
         )
