@@ -85,18 +85,18 @@ def ask(lib, start, goal, scene, **kw):
 
 def certificate_costs(robot, plan, scene, resolution: float) -> dict:
     """The plan's motion certified by the continuous and the sampled check (time, queries), and its dense
-    0.002 rad re-check with python-fcl (an independent backend)."""
-    checker = make_checker(robot, scene)
+    0.002 rad re-check with python-fcl (an independent backend), both on the verifier's own read of the
+    robot's files (verify's geometry: no pinocchio mesh loader)."""
     out = {}
     for mode in ("continuous", "sampled"):
         t = time.perf_counter()
-        cert = verify(robot, plan.motion, checker=checker, resolution=resolution, collision=mode)
+        cert = verify(robot, plan.motion, scene=scene, resolution=resolution, collision=mode)
         out[mode] = {
             "seconds": time.perf_counter() - t,
             "queries": cert.collision_checks,
             "passed": bool(cert.checks.get("collision", {}).get("passed", cert.passed)),
         }
-    dense = verify(robot, plan.motion, checker=make_checker(robot, scene, "fcl"), resolution=0.002, collision="sampled")
+    dense = verify(robot, plan.motion, scene=scene, collision_backend="fcl", resolution=0.002, collision="sampled")
     out["dense_fcl_collision_free"] = bool(dense.checks.get("collision", {}).get("passed", False))
     return out
 

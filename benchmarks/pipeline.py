@@ -234,13 +234,13 @@ class PipelineMotion:
         return []
 
 
-def verify_pipeline(robot, out: dict, checker, problem, resolution: float):
+def verify_pipeline(robot, out: dict, problem, resolution: float):
     """pathgraph's independent verifier on the pipeline's trajectory ``out`` for ``problem`` (at rest at both
-    ends): the same check pathgraph's own plans get."""
+    ends, in its scene): the same check pathgraph's own plans get."""
     return verify(
         robot,
         PipelineMotion(out),
-        checker=checker,
+        scene=problem.scene,
         start=problem.start,
         goal=problem.goal,
         start_velocity=np.zeros(robot.dof),

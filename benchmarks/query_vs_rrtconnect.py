@@ -141,7 +141,7 @@ def main() -> None:
                 R["pipe_lat"].append(out["timings"]["total"])
                 R["pipe_dur"].append(out["duration"])
                 R["pipe_cf"].append(out["collision_free"])
-                cert = verify_pipeline(robot, out, checker, p, lib.planner.resolution)
+                cert = verify_pipeline(robot, out, p, lib.planner.resolution)
                 R["pipe_ver"].append(cert.passed)
             cold = lib.plan(p.start, p.goal, p.scene)
             R["cold_ok"].append(cold.ok)

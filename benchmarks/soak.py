@@ -54,7 +54,6 @@ def main() -> None:
     problems = [p for fam in FAMILIES for p in load_problems(os.path.join(root, "panda", fam), robot.joint_names)]
     rng = np.random.default_rng(args.seed)
     free = make_checker(robot)
-    strict: dict = {}
     counts: Counter = Counter()
     reasons: Counter = Counter()
     failures = []
@@ -94,13 +93,11 @@ def main() -> None:
             continue
         counts[f"{tag}: plan ({plan.method})"] += 1
         latencies.append(plan.timings["total"])
-        key = scene.digest()
-        if key not in strict:
-            strict[key] = make_checker(robot, scene, backend="fcl")
-        cert = verify(
+        cert = verify(  # python-fcl on the verifier's own read of the robot's files
             robot,
             plan.motion,
-            checker=strict[key],
+            scene=scene,
+            collision_backend="fcl",
             start=start,
             goal=goal,
             start_velocity=np.zeros(robot.dof),

@@ -191,7 +191,7 @@ def run_pipeline(robot, p, seed: int, timeout: float, resolution: float) -> dict
         "timings": {k: float(v) for k, v in out["timings"].items()},
     }
     if out["ok"]:
-        cert = verify_pipeline(robot, out, checker, p, resolution)
+        cert = verify_pipeline(robot, out, p, resolution)
         r.update(
             duration=float(out["duration"]), verifier=bool(cert.passed), collision_free=bool(out["collision_free"])
         )

@@ -336,6 +336,9 @@ def build_library(
         "builder": BUILDER_VERSION,
         **options.stored(),
     }
+    geometry = robot.collision_geometry()
+    if geometry is not None:  # the files' geometry the library is built with (outside the digest)
+        params["collision_geometry"] = {**geometry, "report": robot.collision_report()}
     if robot_name is not None and is_urdf_path(robot_name) and robot.srdf is not None:
         params["srdf"] = os.path.abspath(robot.srdf)  # Library.open rebuilds the robot from these
     lib, resumed = LibraryFile.create_or_resume(out, params)

@@ -12,6 +12,7 @@ EXTRAS = {
     "service": ("fastapi", "uvicorn", "prometheus_client"),  # pathgraph serve, pathgraph.faces.service
     "dask": ("dask", "distributed"),  # library builds on a Dask cluster (--scheduler)
     "plot": ("matplotlib",),  # pathgraph demo, paper-example, plan --plot, pathgraph.faces.plotting
+    "dae": ("collada",),  # COLLADA collision meshes (pathgraph/geometry/meshes.py); OBJ and STL need nothing
 }
 
 

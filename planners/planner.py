@@ -768,7 +768,7 @@ class Planner:
                 cert = verify(
                     self.robot,
                     Motion(tuple(pieces)),
-                    checker=query.checker,
+                    scene=query.scene,
                     start=q0,
                     goal=qT,
                     start_velocity=np.zeros_like(q0) if query.velocity is None else query.velocity,

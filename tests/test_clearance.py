@@ -272,18 +272,17 @@ def _motion(panda, path):
 def test_certificate_fields(panda, sweep):
     path = pg.LinearPath(sweep(0.4), sweep(0.6))
     motion = _motion(panda, path)
-    c = make_checker(panda)
-    cont = verify(panda, motion, checker=c)
+    cont = verify(panda, motion, scene=Scene.empty())
     assert cont.passed, cont.reason
     d = json.loads(json.dumps(cont.to_dict()))
     assert d["collision_guarantee"] == "continuous" and d["min_clearance"] > 0
     assert d["checks"]["collision"]["guarantee"] == "continuous" and d["collision_checks"] > 0
-    samp = verify(panda, motion, checker=c, collision="sampled", resolution=0.02)
+    samp = verify(panda, motion, scene=Scene.empty(), collision="sampled", resolution=0.02)
     d = samp.to_dict()
     assert samp.passed and d["collision_guarantee"] == "sampled" and d["min_clearance"] is None
     assert "collision_resolution" in d["checks"]
-    assert verify(panda, motion).to_dict()["collision_guarantee"] is None  # no checker: not checked
-    assert verify(panda, motion, checker=make_checker(panda, backend="fcl")).collision_guarantee == "sampled"
+    assert verify(panda, motion).to_dict()["collision_guarantee"] is None  # no scene: not checked
+    assert verify(panda, motion, scene=Scene.empty(), collision_backend="fcl").collision_guarantee == "sampled"
     # a thin obstacle between samples: the continuous certificate fails with a reason, the sampled passes
     t = 0.5 * motion.duration
     q = motion.state(np.array([t]))[0][0]
@@ -291,11 +290,10 @@ def test_certificate_fields(panda, sweep):
     radial = np.linalg.norm(P[0, :, :2], axis=1)
     v = int(np.argmax(radial))
     thin = Scene([Obstacle("thin", "sphere", [0.001], P[0, v] + 0.0005 * np.append(P[0, v, :2] / radial[v], 0))])
-    ct = make_checker(panda, thin)
-    bad = verify(panda, motion, checker=ct)
+    bad = verify(panda, motion, scene=thin)
     assert not bad.passed and "collision not certified" in bad.reason and bad.checks["collision"]["t"] > 0
     with pytest.raises(InputError, match="collision must be"):
-        verify(panda, motion, checker=c, collision="dense")
+        verify(panda, motion, scene=Scene.empty(), collision="dense")
 
 
 # --------------------------------------------------------------------------- bad input
@@ -350,13 +348,13 @@ def test_query_budget_and_the_verifiers_fallback(panda, sweep, monkeypatch):
             c.path_clearance(sweep, max_queries=bad)
     path = pg.LinearPath(sweep(0.4), sweep(0.6))
     motion = _motion(panda, path)
-    free = make_checker(panda)
+    free = Scene.empty()
     vmod = sys.modules["pathgraph.plans.verify"]
-    assert verify(panda, motion, checker=free).collision_guarantee == "continuous"
+    assert verify(panda, motion, scene=free).collision_guarantee == "continuous"
     monkeypatch.setattr(vmod, "CONTINUOUS_MIN_QUERIES", 1)
     monkeypatch.setattr(vmod, "CONTINUOUS_BUDGET", 1e-9)
-    cert = verify(panda, motion, checker=free)
+    cert = verify(panda, motion, scene=free)
     assert cert.passed and cert.collision_guarantee == "sampled" and cert.min_clearance is None
     assert "queries" in cert.checks["collision"]["continuous_reason"]
-    strict = verify(panda, motion, checker=free, collision="continuous")  # explicit: no budget
+    strict = verify(panda, motion, scene=free, collision="continuous")  # explicit: no budget
     assert strict.passed and strict.collision_guarantee == "continuous"

@@ -50,7 +50,7 @@ def test_pyproject_extras():
         assert name not in core, name
     extras = project["optional-dependencies"]
     assert set(EXTRAS) <= set(extras)
-    assert "pathgraph[service,dask,plot]" in extras["test"]  # .[test]: everything the tests and the demo need
+    assert "pathgraph[service,dask,plot,dae]" in extras["test"]  # .[test]: everything the tests and the demo need
     named = {"service": ("fastapi", "uvicorn", "prometheus-client"), "dask": ("dask",), "plot": ("matplotlib",)}
     for extra, distributions in named.items():
         assert all(any(req.startswith(d) for req in extras[extra]) for d in distributions), extra

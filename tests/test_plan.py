@@ -112,7 +112,7 @@ def test_verifier_rejects_tampered_motions(lib, panda, configs):
     mid = plan.state(plan.duration / 2)[0]
     p = panda.frame_position(mid)[0]
     scene = Scene([Obstacle("blocker", "box", (0.2, 0.2, 0.2), tuple(p))])
-    cert = verify(panda, plan.motion, checker=make_checker(panda, scene))
+    cert = verify(panda, plan.motion, scene=scene)
     assert not cert.passed and "collision" in cert.reason
     # a jump between pieces
     if len(plan.pieces) == 1:

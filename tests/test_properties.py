@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 import pathgraph as pg
 from library_builders.build import BuildOptions, build_library
 from pathgraph.geometry.collision import make_checker
+from pathgraph.geometry.scene import Scene
 from pathgraph.phase.control import TrackingLaw
 from pathgraph.phase.simulation import simulate
 from pathgraph.plans.verify import verify
@@ -154,7 +155,7 @@ def test_every_returned_plan_passes_the_verifier(small_lib, panda, seed, direct)
     cert = verify(
         panda,
         plan.motion,
-        checker=chk,
+        scene=Scene.empty(),
         start=qs[0],
         goal=qs[1],
         start_velocity=np.zeros(7),

@@ -181,7 +181,30 @@ def _info(args) -> int:
         print(f"  complete   {str(info['complete']).lower()}")
         print(f"  digest     {info['digest']}")
         _print_limits(info)
+        _print_geometry(info)
     return EXIT_OK
+
+
+def _print_geometry(info: dict) -> None:
+    """The collision geometry the library was built with: its digest, and per mesh how pinocchio's load
+    compared with the file (triangles in the file, loaded, agreeing; rebuilt from the file or not)."""
+    geo = info.get("collision_geometry")
+    if geo is None:
+        print("  geometry   not recorded (built before collision geometry was checked against its files)")
+        return
+    report = geo.get("report") or ()
+    meshes = [e for e in report if e.get("file")]
+    rebuilt = geo.get("rebuilt") or []
+    print(
+        f"  geometry   digest {geo['digest']}: {plural(len(meshes), 'mesh', 'meshes')}, "
+        f"{plural(len(report) - len(meshes), 'primitive')}; "
+        + (f"rebuilt from the files: {', '.join(rebuilt)}" if rebuilt else "pinocchio's load equals the files")
+    )
+    for e in meshes:
+        print(
+            f"    {e['geometry']}: {os.path.basename(e['file'])}, {e['triangles_file']} triangles, "
+            f"{e['triangles_loaded']} loaded, {e['triangles_agree']} agree{', rebuilt' if e.get('rebuilt') else ''}"
+        )
 
 
 def _print_limits(info: dict) -> None:

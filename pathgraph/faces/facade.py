@@ -17,7 +17,7 @@ from planners.experience import learn_from, learnable
 from planners.planner import Planner
 
 from pathgraph.errors import PathgraphError
-from pathgraph.library.data import LibraryData
+from pathgraph.library.data import LibraryData, check_collision_geometry
 from pathgraph.plans.plan import Plan
 from pathgraph.geometry.robot import Robot, limits_from_params, robot_by_name
 from pathgraph.library.storage import LibraryChanged, StorageError
@@ -107,6 +107,7 @@ class Library:
             if not (os.access(path, os.W_OK) and os.access(folder, os.W_OK)):  # SQLite writes its WAL beside it
                 raise StorageError(f"{path} cannot be opened for writing (the file and its folder must be writable)")
         robot = library_robot(data.params) if robot is None else robot
+        check_collision_geometry(data.params, robot, path)
         return cls(data, robot, writable=writable, **planner_options)
 
     @property

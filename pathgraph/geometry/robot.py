@@ -13,6 +13,8 @@ import pinocchio as pin
 from pathgraph._threads import threads
 from pathgraph._validate import finite_array
 from pathgraph.errors import RobotError
+from pathgraph.geometry.joint_limits import read_joint_limits
+from pathgraph.geometry.meshes import CollisionSources, geometry_digest, urdf_collisions, verified_collision_model
 
 #: Torque limits of the paper's planar arm (N·m). The paper gives none; with these, the slice of path A's
 #: reach-avoid set (arriving at rest) at its switch point s = 0.5 is [0, 5.78] 1/s against the paper's
@@ -41,7 +43,7 @@ FRANKA_JOINT_LIMITS = str(_FsPath(__file__).resolve().parents[1] / "data" / "fra
 _PARALLEL_MIN_BATCH = 8  # rneaInParallel beats a Python loop from ~8 rows (measured)
 
 #: A Robot's internal caches: the only attributes set after construction (by _init_scratch, on unpickling).
-_SCRATCH_KEYS = ("_free", "_scratch")
+_SCRATCH_KEYS = ("_free", "_scratch", "_derived")
 
 
 class _Scratch(threading.local):
@@ -105,6 +107,7 @@ class Robot:
         position_upper=None,
         collision_model: pin.GeometryModel | None = None,
         srdf: str | None = None,
+        collision_sources=None,
     ):
         if not isinstance(model, pin.Model):
             raise RobotError(f"model must be a pinocchio.Model, got {type(model).__name__}")
@@ -153,6 +156,8 @@ class Robot:
             raise RobotError(f"inconsistent position limits: lower {self.position_lower} > upper {self.position_upper}")
         self.collision_model = collision_model
         self.srdf = srdf
+        # the files the collision geometry was read from and checked against (pathgraph/geometry/meshes.py)
+        self.collision_sources = collision_sources
         for arr in (
             self.torque_limit,
             *self.torque_bounds,
@@ -175,6 +180,7 @@ class Robot:
         free.gravity.linear = np.zeros(3)
         self._free = free
         self._scratch = _Scratch(self.model, free)
+        self._derived = {}  # values computed once from the immutable robot (the geometry digest)
 
     def __setattr__(self, name: str, value) -> None:
         if self.__dict__.get("_frozen") and name not in _SCRATCH_KEYS:
@@ -209,20 +215,23 @@ class Robot:
             model = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # pinocchio raises bare ValueError/RuntimeError
             raise RobotError(f"cannot read URDF {urdf}: {str(exc).splitlines()[0] if str(exc) else exc}") from None
-        collision = None
+        collision, sources = None, {}
         if package_dirs is not None or srdf is not None:
             dirs = [str(d) for d in (package_dirs or [path.parent])]
+            urdf_collisions(path, dirs)  # a missing or malformed <collision> named by its link, before pinocchio
             try:
                 collision = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION, None, dirs)
             except Exception as exc:
                 raise RobotError(f"cannot load collision meshes of {urdf}: {exc}") from None
+            collision, sources = _verified(model, collision, str(path.resolve()), dirs)
         if srdf is not None and not _FsPath(srdf).is_file():
             raise RobotError(f"SRDF file not found: {srdf}")
         limits.setdefault("name", path.stem)
+        srdf = None if srdf is None else str(srdf)
         if joint_limits is not None:
-            base = cls(model, collision_model=collision, srdf=None if srdf is None else str(srdf), **limits)
+            base = cls(model, collision_model=collision, srdf=srdf, **sources, **limits)
             limits = _merge(read_joint_limits(joint_limits, base, _urdf_joint_names(path)), limits)
-        return cls(model, collision_model=collision, srdf=None if srdf is None else str(srdf), **limits)
+        return cls(model, collision_model=collision, srdf=srdf, **sources, **limits)
 
     @classmethod
     def from_example(cls, name: str, joint_limits: str | os.PathLike | None = None, **limits) -> "Robot":
@@ -261,10 +270,15 @@ class Robot:
                 f"example-robot-data name (panda, ur5 (these two with published limits), {others})"
             )
         try:
-            wrapper = erd.load(key)
+            loader = erd.ROBOTS[key]()  # loads the robot (erd.load is this, and .robot)
+            wrapper = loader.robot
         except Exception as exc:
             raise RobotError(f"cannot load example robot {name!r}: {exc}") from None
         model, collision = wrapper.model, wrapper.collision_model
+        srdf, urdf = (
+            str(p) if p and _FsPath(p).is_file() else None
+            for p in (getattr(loader, "srdf_path", None), getattr(loader, "df_path", None))
+        )
         if key == "panda":
             fingers = [model.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")]
             q0 = pin.neutral(model)
@@ -272,16 +286,19 @@ class Robot:
             limits.setdefault("ee_frame", "panda_hand_tcp" if model.existFrame("panda_hand_tcp") else "panda_hand")
         elif key.startswith("ur"):
             limits.setdefault("ee_frame", "tool0")
-        srdf, urdf = _example_files(key)
+        sources = {}
+        if urdf is not None and urdf.endswith(".urdf"):  # (an SDF robot's geometry is kept as loaded)
+            dirs = [os.path.join(str(loader.model_path), "..", "..")]  # example-robot-data's package dir
+            collision, sources = _verified(model, collision, str(_FsPath(urdf).resolve()), dirs)
         limits.setdefault("name", key)
         published = {"panda": PANDA_LIMITS, "ur5": UR5_LIMITS}.get(key, {})
         if joint_limits is not None:
-            base = cls(model, collision_model=collision, srdf=srdf, **_merge(published, limits))
+            base = cls(model, collision_model=collision, srdf=srdf, **sources, **_merge(published, limits))
             known = (
                 _urdf_joint_names(urdf) if urdf else [wrapper.model.names[i] for i in range(1, wrapper.model.njoints)]
             )
             published = read_joint_limits(joint_limits, base, known, defaults=published)
-        return cls(model, collision_model=collision, srdf=srdf, **_merge(published, limits))
+        return cls(model, collision_model=collision, srdf=srdf, **sources, **_merge(published, limits))
 
     @classmethod
     def planar_2link(cls, **limits) -> "Robot":
@@ -418,9 +435,12 @@ class Robot:
             position_upper=self.position_upper,
             collision_model=self.collision_model,
             srdf=self.srdf,
+            collision_sources=self.collision_sources,
         )
         if "torque_limit" in limits and "torque_bounds" not in limits:
             kwargs.pop("torque_bounds")  # the short form replaces the bounds
+        if "collision_model" in limits and "collision_sources" not in limits:
+            kwargs["collision_sources"] = None  # another geometry: the files no longer describe it
         kwargs.update(limits)
         if kwargs.get("torque_limit") is not None and kwargs.get("torque_bounds") is not None:
             raise RobotError(f"robot {self.name!r}: give torque_limit or torque_bounds, not both")
@@ -479,6 +499,45 @@ class Robot:
             h.update(b"jerk_limit" + np.ascontiguousarray(self.jerk_limit).tobytes())
         h.update(repr((self.energy_limit, self.ee_speed_limit, self.ee_frame)).encode())
         return h.hexdigest()[:16]
+
+    # ----------------------------------------------------------------- collision geometry
+    def collision_report(self) -> list[dict]:
+        """Per collision geometry, how its load compares with its file (pathgraph/geometry/meshes.py):
+        ``{link, geometry, kind, file, triangles_file, triangles_loaded, triangles_agree, rebuilt}`` (and the
+        file's ``digest``, for meshes; ``triangles_agree``: the file's triangles the load has). ``rebuilt``: the
+        loaded geometry differed from the file's and was built again from the independent read. A robot
+        made from a GeometryModel without files reports each geometry with ``file`` None; [] without one."""
+        if self.collision_sources is not None:
+            return [dict(e) for e in self.collision_sources.report]
+        if self.collision_model is None:
+            return []
+        return [
+            {
+                "link": self.model.frames[go.parentFrame].name,
+                "geometry": go.name,
+                "kind": type(go.geometry).__name__,
+                "file": None,
+                "triangles_file": None,
+                "triangles_loaded": None,
+                "triangles_agree": None,
+                "rebuilt": False,
+            }
+            for go in self.collision_model.geometryObjects
+        ]
+
+    def collision_geometry(self) -> dict | None:
+        """``{"digest", "reader", "rebuilt"}``: the digest of the collision geometry its files give (what
+        libraries and swept-volume indexes store), the reader that read them, and the files whose pinocchio
+        load differed and were rebuilt. None without a collision model."""
+        src = self.collision_sources
+        if src is not None:
+            return {"digest": src.digest, "reader": src.reader, "rebuilt": src.rebuilt()}
+        if self.collision_model is None:
+            return None
+        digest = self.__dict__["_derived"].get("geometry_digest")
+        if digest is None:
+            digest = self._derived["geometry_digest"] = geometry_digest(self.model, None, gmodel=self.collision_model)
+        return {"digest": digest, "reader": "the GeometryModel given (no files)", "rebuilt": []}
 
     # ----------------------------------------------------------------- batched dynamics
     def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, gravity: bool = True) -> np.ndarray:
@@ -610,24 +669,12 @@ def limits_from_params(params: dict) -> dict:
     return out
 
 
-def _example_files(key: str) -> tuple[str | None, str | None]:
-    """Paths of the SRDF and URDF that example-robot-data ships for ``key``, where it has them."""
-    import example_robot_data as erd
-
-    try:
-        loader = erd.ROBOTS[key]()
-    except Exception:
-        return None, None
-    out = []
-    for attr in ("srdf_path", "df_path"):
-        path = getattr(loader, attr, None)
-        out.append(str(path) if path and _FsPath(path).is_file() else None)
-    return out[0], out[1]
-
-
-def _example_srdf(key: str) -> str | None:
-    """Path of the SRDF that example-robot-data ships for ``key``, if any."""
-    return _example_files(key)[0]
+def _verified(model: pin.Model, collision: pin.GeometryModel, urdf: str, dirs) -> tuple[pin.GeometryModel, dict]:
+    """pinocchio's collision model checked against the files (pathgraph/geometry/meshes.py): the model with
+    every geometry that differs rebuilt from the independent read, and the Robot keywords of its sources."""
+    collision, report = verified_collision_model(model, collision, urdf, dirs)
+    sources = CollisionSources(urdf, tuple(str(d) for d in dirs), report, geometry_digest(model, urdf, dirs))
+    return collision, {"collision_sources": sources}
 
 
 def _merge(defaults: dict, given: dict) -> dict:
@@ -649,176 +696,3 @@ def _urdf_joint_names(urdf) -> list[str]:
     except (ET.ParseError, OSError):
         return []
     return [j.get("name") for j in root.iter("joint") if j.get("name")]
-
-
-# ----------------------------------------------------------------------------- MoveIt joint_limits.yaml
-_LIMIT_KEYS = {  # yaml key -> (has_* flag, Robot keyword)
-    "max_velocity": ("has_velocity_limits", "velocity_limit"),
-    "max_acceleration": ("has_acceleration_limits", "acceleration_limit"),
-    "max_jerk": ("has_jerk_limits", "jerk_limit"),
-    "max_effort": ("has_effort_limits", "torque_limit"),
-}
-#: Per-joint keys of ros2_control / MoveIt 2 files that pathgraph accepts and does not use.
-_UNUSED_JOINT_KEYS = {
-    "has_deceleration_limits",
-    "max_deceleration",
-    "angle_wraparound",
-    "has_soft_limits",
-    "k_position",
-    "k_velocity",
-    "soft_lower_limit",
-    "soft_upper_limit",
-    "min_velocity",
-}
-#: Top-level keys besides ``joint_limits``: MoveIt's request scaling defaults (ignored, see read_joint_limits)
-#: and pilz's Cartesian limits (not joint limits).
-_UNUSED_TOP_KEYS = {"default_velocity_scaling_factor", "default_acceleration_scaling_factor", "cartesian_limits"}
-
-
-def read_joint_limits(file, robot: "Robot", known_joints=(), defaults: dict | None = None) -> dict:
-    """The limits of a MoveIt ``joint_limits.yaml`` as Robot keywords (full per-joint arrays), on top of
-    ``robot``'s own limits.
-
-    The file has a top-level ``joint_limits:`` mapping joint name -> ``{has_velocity_limits, max_velocity,
-    has_acceleration_limits, max_acceleration, has_jerk_limits, max_jerk}`` (MoveIt), optionally
-    ``has_effort_limits`` / ``max_effort`` and ``has_position_limits`` / ``min_position`` / ``max_position``
-    (MoveIt 2, ros2_control). Per joint, a ``has_*: true`` limit replaces the robot's; ``has_*: false``
-    means none: no velocity limit (inf) for that joint, no acceleration (jerk) limit — which must then hold
-    for every joint, as the robot's ``acceleration_limit`` is one array or None; a torque and a position
-    range the robot always has, so ``has_effort_limits`` / ``has_position_limits: false`` keep the URDF's.
-    A ``max_*`` without its ``has_*`` flag applies. Joints the model does not move (fixed joints, locked
-    fingers: any joint of ``known_joints``, the URDF's) are ignored; any other name is an error.
-
-    ``default_velocity_scaling_factor`` / ``default_acceleration_scaling_factor``: MoveIt scales each planning
-    request by them (a request default, not a robot limit); pathgraph plans at the limits themselves, so
-    they are ignored (scale the limits with ``Robot.with_limits`` to plan slower).
-    Any fault — missing file, malformed YAML, unknown joint or key, a limit that is not a positive finite
-    number — is one RobotError line naming the file.
-    """
-    import yaml
-
-    where = str(file)
-    if not isinstance(file, (str, os.PathLike)):
-        raise RobotError(f"joint_limits must be a file path, got {file!r}")
-    if not _FsPath(file).is_file():
-        raise RobotError(f"joint limits file not found: {where}")
-    try:
-        with open(file, encoding="utf-8") as fh:
-            doc = yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" (line {mark.line + 1})" if mark is not None else ""
-        raise RobotError(f"{where}: malformed YAML{at}: {getattr(exc, 'problem', None) or exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RobotError(f"cannot read joint limits file {where}: {exc}") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("joint_limits"), dict):
-        raise RobotError(
-            f"{where}: a MoveIt joint_limits.yaml needs a top-level 'joint_limits:' mapping of joint names to limits"
-        )
-    extra = [k for k in doc if k != "joint_limits" and k not in _UNUSED_TOP_KEYS]
-    if extra:
-        raise RobotError(
-            f"{where}: unknown top-level key {extra[0]!r} (expected joint_limits, "
-            f"{', '.join(sorted(_UNUSED_TOP_KEYS))})"
-        )
-    dof, names = robot.dof, robot.joint_names
-    lower, upper = (np.array(b, dtype=float) for b in robot.torque_bounds)
-    arrays = {
-        "velocity_limit": np.array(robot.velocity_limit, dtype=float),
-        "position_lower": np.array(robot.position_lower, dtype=float),
-        "position_upper": np.array(robot.position_upper, dtype=float),
-    }
-    for key in ("acceleration_limit", "jerk_limit"):
-        given = getattr(robot, key)
-        arrays[key] = np.full(dof, np.nan) if given is None else np.array(given, dtype=float)
-    torque = np.full(dof, np.nan)  # NaN: keep the robot's bounds for that joint
-    known = set(known_joints)
-
-    def number(joint, key, value, positive=True):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise RobotError(f"{where}: {joint}.{key} must be a number, got {value!r}")
-        v = float(value)
-        if not np.isfinite(v) or (positive and v <= 0):
-            raise RobotError(
-                f"{where}: {joint}.{key} must be {'positive and ' if positive else ''}finite, got {value!r}"
-            )
-        return v
-
-    for joint, entry in doc["joint_limits"].items():
-        joint = str(joint)
-        if joint not in names:
-            if joint in known:
-                continue  # fixed or locked in this model: not moved, nothing to limit
-            raise RobotError(
-                f"{where}: joint {joint!r} is not a joint of robot {robot.name!r} (its joints: {', '.join(names)})"
-            )
-        if entry is None:
-            continue
-        if not isinstance(entry, dict):
-            raise RobotError(f"{where}: the limits of {joint} must be a mapping, got {entry!r}")
-        allowed = (
-            {k for pair in _LIMIT_KEYS.items() for k in (pair[0], pair[1][0])}
-            | _UNUSED_JOINT_KEYS
-            | {"has_position_limits", "min_position", "max_position"}
-        )
-        bad = [k for k in entry if k not in allowed]
-        if bad:
-            raise RobotError(
-                f"{where}: unknown key {joint}.{bad[0]} (MoveIt keys: has_velocity_limits, "
-                "max_velocity, has_acceleration_limits, max_acceleration, has_jerk_limits, max_jerk, "
-                "has_effort_limits, max_effort, has_position_limits, min_position, max_position)"
-            )
-        for flag in [k for k in entry if k.startswith("has_")]:
-            if not isinstance(entry[flag], bool):
-                raise RobotError(f"{where}: {joint}.{flag} must be true or false, got {entry[flag]!r}")
-        j = names.index(joint)
-        for key, (flag, kw) in _LIMIT_KEYS.items():
-            has = entry.get(flag, key in entry)
-            if not has:
-                if flag in entry and kw == "velocity_limit":
-                    arrays[kw][j] = np.inf
-                elif flag in entry and kw in ("acceleration_limit", "jerk_limit"):
-                    arrays[kw][j] = np.nan
-                continue
-            if key not in entry:
-                raise RobotError(f"{where}: {joint}.{flag} is true but {key} is missing")
-            v = number(joint, key, entry[key])
-            if kw == "torque_limit":
-                torque[j] = v
-            else:
-                arrays[kw][j] = v
-        if entry.get("has_position_limits", "min_position" in entry or "max_position" in entry):
-            for key in ("min_position", "max_position"):
-                if key not in entry:
-                    raise RobotError(f"{where}: {joint} has position limits but no {key}")
-            lo = number(joint, "min_position", entry.get("min_position"), positive=False)
-            hi = number(joint, "max_position", entry.get("max_position"), positive=False)
-            if lo >= hi:
-                raise RobotError(f"{where}: {joint}: min_position {lo:g} must be below max_position {hi:g}")
-            arrays["position_lower"][j], arrays["position_upper"][j] = lo, hi
-    out = dict(defaults or {})
-    out["velocity_limit"] = arrays["velocity_limit"]
-    out["position_lower"], out["position_upper"] = arrays["position_lower"], arrays["position_upper"]
-    for kw, what in (("acceleration_limit", "max_acceleration"), ("jerk_limit", "max_jerk")):
-        arr = arrays[kw]
-        missing = np.isnan(arr)
-        if missing.all():
-            out[kw] = None
-        elif missing.any():
-            raise RobotError(
-                f"{where}: {what} is given for some joints but not for "
-                f"{names[int(np.flatnonzero(missing)[0])]}: give it for every moved joint or for none"
-            )
-        else:
-            out[kw] = arr
-    if np.any(np.isfinite(torque)):
-        if robot.torque_symmetric:
-            out.pop("torque_bounds", None)
-            out["torque_limit"] = np.where(np.isnan(torque), upper, torque)
-        else:
-            out.pop("torque_limit", None)
-            out["torque_bounds"] = (
-                np.where(np.isnan(torque), lower, -torque),
-                np.where(np.isnan(torque), upper, torque),
-            )
-    return out

@@ -9,13 +9,14 @@ Nodes are primitive endpoints ``(primitive, s)`` with s in {0.0, 1.0}; each edge
 from __future__ import annotations
 
 import copy
+import os
 
 import networkx as nx
 import numpy as np
 
 from pathgraph.library.graph import SegmentEdge, SwitchEdge
 from pathgraph.library.segment import SegmentData
-from pathgraph.library.storage import LibraryFile, stored_path
+from pathgraph.library.storage import LibraryFile, StorageError, stored_path
 
 
 def library_info(path: str) -> dict:
@@ -58,7 +59,35 @@ def _info(lib: LibraryFile, path) -> dict:
             "sweep": _sweep_info(lib),
             "joint_names": params.get("joint_names"),
             "limits": stored_limits(params),
+            "collision_geometry": params.get("collision_geometry"),
         }
+
+
+def check_collision_geometry(params: dict, robot, path) -> None:
+    """Refuse a library built with collision geometry other than its robot's files give (a StorageError, one
+    line): its stored digest (``params["collision_geometry"]``, Robot.collision_geometry) must be the robot's.
+    A library built before the digest was stored was built with pinocchio's load of the meshes: it is refused
+    where that load differs from the files (the robot rebuilt a geometry; pathgraph/geometry/meshes.py)."""
+    current = robot.collision_geometry() if robot.collision_model is not None else None
+    if current is None:
+        return  # a robot without collision geometry: nothing to compare (the planner checks limits only)
+    stored = params.get("collision_geometry")
+    if stored is None:
+        differ = current["rebuilt"]
+    elif stored.get("digest") == current["digest"]:
+        return
+    else:
+        have = {e.get("geometry"): e.get("digest") for e in stored.get("report") or ()}
+        differ = []
+        for e in robot.collision_report():  # name the files whose triangles differ, else say what does
+            name = os.path.basename(e["file"]) if e.get("file") else e["geometry"]
+            if have.get(e["geometry"]) != e.get("digest") and name not in differ:
+                differ.append(name)
+        differ = differ or ["placements or primitives"]
+    if differ:
+        raise StorageError(
+            f"{path} was built with collision geometry that differs from its files ({', '.join(differ)}); rebuild it"
+        )
 
 
 def stored_limits(params: dict) -> dict:
@@ -150,7 +179,8 @@ class LibraryData:
         sw = lib.read_switches()
         from pathgraph.library.sweep import load_index
 
-        index = load_index(lib, params.get("robot_identity"), params.get("resolution"))
+        geometry = (params.get("collision_geometry") or {}).get("digest")
+        index = load_index(lib, params.get("robot_identity"), params.get("resolution"), geometry)
         if index is not None and index.n > len(prims):
             index = None
         return cls(path, params, prims, kinds, verts, segs, sw, lib.digest(), index)

@@ -291,7 +291,8 @@ class LibraryFile:
     def digest(self) -> str:
         """sha256 of the content in key order: the same for the same library however it was written."""
         h = hashlib.sha256()
-        h.update(json.dumps(self.meta("params"), sort_keys=True).encode())
+        params = {k: v for k, v in self.meta("params").items() if k not in _OUTSIDE_DIGEST}
+        h.update(json.dumps(params, sort_keys=True).encode())
         for table, key in (
             ("vertices", "id"),
             ("edges", "id"),
@@ -547,8 +548,20 @@ _LIMIT_KEYS = (
 )
 
 
+#: Build parameters the digest leaves out: the collision geometry's digest and report (Robot.collision_geometry,
+#: pathgraph/geometry/meshes.py) describe the robot's files, which the robot identity does not hash; leaving
+#: them out keeps the digests of libraries built before they were stored.
+_OUTSIDE_DIGEST = ("collision_geometry",)
+
+
 def _param_diff(stored: dict, params: dict) -> list[str]:
     """Names of the build parameters that differ. Limits an older file does not store are
-    not compared: its robot identity (compared) hashes every limit, so equal identities mean equal limits."""
+    not compared: its robot identity (compared) hashes every limit, so equal identities mean equal limits.
+    The collision geometry is compared by its digest (its report names files by their paths on this machine)."""
     skip = {k for k in _LIMIT_KEYS if k not in stored}
-    return sorted(k for k in (set(stored) | set(params)) - skip if stored.get(k) != params.get(k))
+
+    def value(d, k):
+        v = d.get(k)
+        return (v or {}).get("digest") if k == "collision_geometry" else v
+
+    return sorted(k for k in (set(stored) | set(params)) - skip if value(stored, k) != value(params, k))

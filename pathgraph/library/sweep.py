@@ -361,13 +361,16 @@ def sweep_rows(robot, paths, resolution: float, params: SweepParams | None = Non
 
 
 def index_meta(robot, params: SweepParams, resolution: float) -> dict:
-    """What the file stores beside the rows: parameters, grids, robot identity, resolution."""
+    """What the file stores beside the rows: parameters, grids, robot identity, collision geometry digest
+    (``Robot.collision_geometry``: the cover is built from that geometry), resolution."""
     cover = RobotCover(robot, params)
     outer, inner = _grids(cover, params)
+    geometry = robot.collision_geometry()
     meta = {
         "params": asdict(params),
         "resolution": float(resolution),
         "robot_identity": robot.identity(),
+        "collision_geometry": None if geometry is None else geometry["digest"],
         "outer": asdict(outer),
         "inner": asdict(inner),
     }
@@ -673,13 +676,19 @@ def index_library(lib, robot, params: SweepParams | None = None, backend: str | 
     return meta
 
 
-def load_index(lib, robot_identity: str | None = None, resolution: float | None = None) -> SweepIndex | None:
+def load_index(
+    lib, robot_identity: str | None = None, resolution: float | None = None, geometry: str | None = None
+) -> SweepIndex | None:
     """The stored index of an open library file (inside the caller's snapshot), or None if it has none, an
-    unfinished one, one of another version, robot or resolution, or one with a gap in its rows."""
+    unfinished one, one of another version, robot, collision geometry (``geometry``: the library's stored
+    collision-geometry digest, None for a library built before it was stored) or resolution, or one with a gap
+    in its rows."""
     meta = lib.sweep_meta()
     if not meta or not meta.get("complete") or meta.get("params", {}).get("version") != SWEEP_VERSION:
         return None
     if robot_identity is not None and meta.get("robot_identity") != robot_identity:
+        return None
+    if meta.get("collision_geometry") != geometry:
         return None
     if resolution is not None and float(meta.get("resolution", -1)) != float(resolution):
         return None

@@ -8,14 +8,23 @@ times and ending exactly at the goal; where the robot has jerk limits, q̈ diffe
 1 ms command ticks against them (what a controller such as libfranka's accepts); and collision at a fine
 joint-space resolution (consecutive checked
 configurations at most ``resolution`` rad apart in every joint).
+
+Collisions are checked on geometry of the verifier's own: :func:`verifier_robot` reads the robot's URDF
+``<collision>`` elements and mesh files again (pathgraph/geometry/meshes.py, no pinocchio or assimp mesh
+loader) and the verifier builds its checkers on that model (:func:`verifier_checker`). It never receives the
+planner's checker; the certificate names the geometry it checked (``collision_geometry``: digest, reader).
 """
 
 from __future__ import annotations
 
+import threading
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from pathgraph.errors import InputError
 from pathgraph.plans.jerk import COMMAND_DT, command_rate_ratios
 
 #: Relative slack on every limit (round-off of the arithmetic, not of the discretisation).
@@ -27,6 +36,58 @@ LIMIT_TOLERANCE = 1e-6
 #: in ``checks["collision"]["continuous_reason"]``). A clearance below the floor fails the certificate.
 CONTINUOUS_BUDGET = 2.0
 CONTINUOUS_MIN_QUERIES = 500
+#: Checkers the verifier keeps per thread (one per scene and backend; least recently used dropped).
+_CHECKERS_KEPT = 8
+_VERIFIER_ROBOTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_VERIFIER_LOCK = threading.Lock()
+_LOCAL = threading.local()
+
+
+def verifier_robot(robot):
+    """``robot`` with the collision geometry its files give, read on the verifier's own path: every URDF
+    ``<collision>`` built by :func:`pathgraph.geometry.meshes.independent_collision_model` (the text OBJ,
+    numpy STL and pycollada DAE readers; no pinocchio geometry loader). A robot without source files
+    (built from a GeometryModel) is returned as it is; the certificate's ``collision_geometry`` says so.
+    Computed once per robot."""
+    src = getattr(robot, "collision_sources", None)
+    if src is None or robot.collision_model is None:
+        return robot
+    with _VERIFIER_LOCK:
+        got = _VERIFIER_ROBOTS.get(robot)
+        if got is None:
+            from pathgraph.geometry.meshes import independent_collision_model
+
+            gm = independent_collision_model(robot.model, src.urdf, src.package_dirs)
+            got = _VERIFIER_ROBOTS[robot] = robot.with_limits(collision_model=gm, collision_sources=src)
+    return got
+
+
+def verifier_checker(robot, scene=None, backend: str = "coal"):
+    """A collision checker of ``scene`` on :func:`verifier_robot`'s geometry, kept per thread (checkers are
+    not thread-safe): what :func:`verify` checks collisions with, and the reference checker of benchmarks."""
+    from pathgraph.geometry.collision import make_checker
+    from pathgraph.geometry.scene import Scene
+
+    scene = Scene.empty() if scene is None else scene
+    if not isinstance(scene, Scene):
+        raise InputError(f"scene must be a pathgraph Scene (or None), got {type(scene).__name__}")
+    vrobot = verifier_robot(robot)
+    cache = getattr(_LOCAL, "checkers", None)
+    if cache is None:
+        cache = _LOCAL.checkers = OrderedDict()
+    key = (id(vrobot), scene.digest(), backend)
+    got = cache.get(key)
+    if got is None or got[0] is not vrobot:
+        got = cache[key] = (vrobot, make_checker(vrobot, scene, backend))
+        while len(cache) > _CHECKERS_KEPT:
+            cache.popitem(last=False)
+    cache.move_to_end(key)
+    return got[1]
+
+
+def _geometry(robot) -> dict | None:
+    info = robot.collision_geometry() if getattr(robot, "collision_model", None) is not None else None
+    return None if info is None else {"digest": info["digest"], "reader": info["reader"]}
 
 
 @dataclass(frozen=True)
@@ -42,6 +103,7 @@ class Certificate:
     tolerance: float = LIMIT_TOLERANCE
     collision_guarantee: str | None = None  # "continuous", "sampled", or None (not checked)
     min_clearance: float | None = None  # m, proven at the query points (continuous only)
+    collision_geometry: dict | None = None  # {"digest", "reader"} of the geometry checked (None: not checked)
 
     def to_dict(self) -> dict:
         return {
@@ -54,6 +116,7 @@ class Certificate:
             "tolerance": self.tolerance,
             "collision_guarantee": self.collision_guarantee,
             "min_clearance": self.min_clearance,
+            "collision_geometry": self.collision_geometry,
             "verifier": "pathgraph.plans.verify (pinocchio rnea, "
             f"{'continuous' if self.collision_guarantee == 'continuous' else 'dense'} collision)",
         }
@@ -69,6 +132,8 @@ def verify(
     robot,
     motion,
     *,
+    scene=None,
+    collision_backend: str = "coal",
     checker=None,
     start=None,
     goal=None,
@@ -88,11 +153,13 @@ def verify(
     ``motion`` has ``duration``, ``state(t) -> (q, q̇, q̈)`` for an array of times (inside a piece; at a
     join the later piece) and ``joins() -> [(t, q⁻, q̇⁻, q⁺, q̇⁺)]`` (the two pieces' states at each join).
     ``samples``: the sampled trajectory handed to the user (t, q, dq), checked against the motion.
-    ``checker``: a collision checker (pathgraph.geometry.collision) for the scene; None skips the collision check.
-    ``collision``: ``"continuous"`` — every configuration the motion visits (each piece's path over
-    [s0, s1], whatever the timing) is proven free by ``checker.path_clearance`` (``floor`` m, default the
-    checker's); ``"sampled"`` — q(t) checked at configurations at most ``resolution`` rad apart; None
-    (default): continuous when the checker and every piece's path support it and the proof takes at most
+    ``scene``: the obstacles (a Scene; ``Scene.empty()`` for self-collision only); None skips the collision
+    check. Collisions are checked by :func:`verifier_checker` on the robot's geometry read again from its
+    files (``collision_backend`` "coal", or "fcl": sampled only); ``checker`` is refused (the verifier never
+    takes the planner's). ``collision``: ``"continuous"`` — every configuration the motion visits (each
+    piece's path over [s0, s1], whatever the timing) is proven free by ``path_clearance`` (``floor`` m,
+    default the checker's); ``"sampled"`` — q(t) checked at configurations at most ``resolution`` rad apart;
+    None (default): continuous when the checker and every piece's path support it and the proof takes at most
     CONTINUOUS_BUDGET queries per sampled configuration (else sampled; ``checks["collision"]`` says why),
     sampled otherwise. The certificate records which (``collision_guarantee``) and the smallest clearance
     proven. Where the robot has jerk limits, q̈ is sampled every ``command_dt`` (the robot's command
@@ -100,9 +167,14 @@ def verify(
     (``checks["jerk_limits"]``; the same relative ``tolerance`` as every limit).
     """
     if collision not in (None, "continuous", "sampled"):
-        from pathgraph.errors import InputError
-
         raise InputError(f"collision must be 'continuous', 'sampled' or None, got {collision!r}")
+    if checker is not None:
+        raise InputError(
+            "verify() checks collisions on geometry it reads from the robot's files itself: pass scene=, not a checker"
+        )
+    if collision_backend not in ("coal", "fcl"):
+        raise InputError(f"collision_backend must be 'coal' or 'fcl', got {collision_backend!r}")
+    checker = None if scene is None else verifier_checker(robot, scene, collision_backend)
     checks: dict = {}
     failures: list[str] = []
 
@@ -229,14 +301,14 @@ def verify(
         )
     # collision, along the motion as executed
     n_checks, guarantee, clearance = 0, None, None
-    if checker is not None and T > 0:
+    if checker is not None and T == 0:
+        guarantee = "sampled"  # a motion that stays at one configuration: that configuration is checked
+    elif checker is not None:
         possible = _continuous_ok(checker, motion)
         guarantee = collision or ("continuous" if possible else "sampled")
         if guarantee == "continuous" and not possible:
-            from pathgraph.errors import InputError
-
             raise InputError(
-                "collision='continuous' needs a checker with path_clearance and a motion of pieces "
+                "collision='continuous' needs collision_backend='coal' and a motion of pieces "
                 "whose paths are piecewise polynomials (pathgraph paths)"
             )
     fallback = None  # why the default mode went back to sampling
@@ -328,6 +400,7 @@ def verify(
         tolerance,
         guarantee,
         clearance,
+        _geometry(checker.robot) if guarantee is not None else None,
     )
 
 
