@@ -7,7 +7,8 @@ path over [s0, s1]) are checked
 
 * continuously: ``checker.path_clearance(piece.path, s0, s1)`` (proves every configuration free);
 * sampled: ``checker.path_valid(SubPath(piece.path, s0, s1), 0.02)`` (configurations 0.02 rad apart);
-* by a dense FCL re-check: ``FclChecker.valid_many`` on ``path_samples(..., 0.002)`` of every piece — the count
+* by a dense FCL re-check: ``valid_many`` of a python-fcl checker on the verifier's own read of the robot's files
+  (``verifier_checker(robot, scene, "fcl")``) on ``path_samples(..., 0.002)`` of every piece — the count
   of plans it finds in collision must be 0;
 * and the whole certificate both ways: ``verify(..., collision="continuous")`` vs
   ``verify(..., collision="sampled", resolution=0.02)``.
@@ -38,9 +39,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 import pathgraph as pg  # noqa: E402
-from pathgraph.geometry.collision import FclChecker, make_checker  # noqa: E402
+from pathgraph.geometry.collision import make_checker  # noqa: E402
 from pathgraph.geometry.path import SubPath  # noqa: E402
 from pathgraph.geometry.problem import load_problems, mbm_robot  # noqa: E402
+from pathgraph.plans.verify import verifier_checker  # noqa: E402
 
 DATA = "/work/shared/data/motionbenchmaker"
 CACHE = os.path.join(HERE, ".cache")
@@ -139,7 +141,7 @@ def main(argv=None) -> int:
                     lambda: pg.verify(robot, motion, collision="sampled", resolution=0.02, **cert_kw), args.repeat
                 )
                 n_s = sum(checker.path_samples(SubPath(path, a, b), 0.02).size for path, a, b in pcs)
-                fcl = FclChecker(robot, p.scene)
+                fcl = verifier_checker(robot, p.scene, "fcl")  # python-fcl on the verifier's own read
                 dense = [fcl.valid_many(fcl._samples(SubPath(path, a, b), 0.002)[1]) for path, a, b in pcs]
                 fcl_bad = not all(d.all() for d in dense)
                 clear = [c.min_clearance for c in c_res if c.min_clearance is not None]
