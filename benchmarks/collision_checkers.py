@@ -10,14 +10,22 @@ in MotionBenchMaker scenes of each family and with no obstacles (self-collision 
     coal-pool   CoalChecker.valid_many(Q) on the whole batch: computeCollisionsInParallel on a
                 broad-phase manager pool (all CPUs, at most 8), measured last (its OpenMP workers spin
                 after each batch and would slow the serial measurements)
+    spheres     SphereChecker.valid_many(Q) (backend "spheres": the conservative sphere model, compiled,
+                coal on the uncertain configurations' flagged pairs), one thread; spheres-pool: all threads.
+                Its verdict split (free / collision / uncertain: the share that went to coal) is printed.
 
 Each time is the median over ``--repeats`` passes over all configurations (garbage collector paused).
-The ratio column is fcl / coal (per-configuration, serial, same run). The verdicts of coal and fcl are
+The ratio columns are fcl / coal (per-configuration, serial, same run) and coal / spheres (coal serial
+against the one-thread spheres batch; the pooled pair below the table). The verdicts of coal and fcl are
 compared on every configuration and the number of disagreements printed (expected: 0).
 
-Run (about 30 s on 2 cores; ``--quick`` about 8 s)::
+Run (about 45 s on 2 cores; ``--quick`` about 15 s)::
 
-    python benchmarks/collision_checkers.py [--quick] [--n N] [--repeats R] [--seed SEED] [--json FILE]
+    python benchmarks/collision_checkers.py [--quick] [--robot panda|mbm] [--n N] [--repeats R] [--seed SEED]
+        [--json FILE]
+
+``--robot mbm``: the MotionBenchMaker Panda (the dataset's URDF, link6.obj as its file says) instead of
+example-robot-data's.
 
 Run it on an idle machine: a warning is printed when other processes took CPU during the run.
 """
@@ -44,7 +52,7 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
 import pathgraph as pg  # noqa: E402
-from pathgraph.geometry.collision import CoalChecker, FclChecker  # noqa: E402
+from pathgraph.geometry.collision import CoalChecker, FclChecker, make_checker  # noqa: E402
 from pathgraph.geometry.scene import Scene  # noqa: E402
 
 MBM = (
@@ -88,18 +96,104 @@ def time_batch(checker, Q: np.ndarray, repeats: int) -> tuple[float, np.ndarray]
     return statistics.median(times), verdicts
 
 
+def sphere_model_check(robot, configurations: int = 20, samples: int = 3000, seed: int = 0) -> dict:
+    """The sphere model against the meshes it must hold: every vertex and ``samples`` area-weighted surface
+    points of every mesh (corners and interior points of every box), placed by pinocchio at ``configurations``
+    random configurations, tested against the balls placed by ``SphereModel.at(q)``; counts outside."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(seed)
+    model, gm, sm = robot.model, robot.collision_model, robot.spheres
+    local = []
+    for go in gm.geometryObjects:
+        g = go.geometry
+        if hasattr(g, "num_tris"):
+            V = np.asarray(g.vertices(), dtype=float).reshape(-1, 3)
+            T = np.array([[g.tri_indices(k)[c] for c in range(3)] for k in range(g.num_tris)], dtype=np.int64)
+            C = V[T]
+            area = 0.5 * np.linalg.norm(np.cross(C[:, 1] - C[:, 0], C[:, 2] - C[:, 0]), axis=1)
+            pick = rng.choice(len(C), size=samples, p=area / area.sum())
+            u, v = rng.random(samples), rng.random(samples)
+            u, v = np.where(u + v > 1, 1 - u, u), np.where(u + v > 1, 1 - v, v)
+            P = np.concatenate(
+                [V, C[pick, 0] + u[:, None] * (C[pick, 1] - C[pick, 0]) + v[:, None] * (C[pick, 2] - C[pick, 0])]
+            )
+        else:
+            h = np.asarray(getattr(g, "halfSide", np.zeros(3)), dtype=float)
+            P = np.concatenate(
+                [
+                    np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)]) * h,
+                    rng.uniform(-h, h, (samples, 3)),
+                ]
+            )
+        local.append(P)
+    data, gdata = model.createData(), gm.createData()
+    outside = points = 0
+    t0 = time.perf_counter()
+    for _ in range(configurations):
+        q = rng.uniform(robot.position_lower, robot.position_upper)
+        pin.updateGeometryPlacements(model, data, gm, gdata, q)
+        X = sm.at(q)
+        tree, rmax = cKDTree(X), float(sm.radii.max())
+        for g, P in enumerate(local):
+            M = gdata.oMg[g]
+            W = P @ M.rotation.T + M.translation
+            pairs = cKDTree(W).sparse_distance_matrix(tree, rmax, output_type="ndarray")  # (point, ball, d)
+            held = pairs["v"] <= sm.radii[pairs["j"]] * (1 + 1e-12)
+            covered = np.zeros(len(W), dtype=bool)
+            covered[pairs["i"][held]] = True
+            outside += int(np.sum(~covered))
+            points += len(W)
+    return {
+        "balls": sm.count,
+        "points": points,
+        "outside": outside,
+        "configurations": configurations,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def checker_build_times(robot, seed: int = 0) -> dict:
+    """Seconds to build a checker of MAX_OBSTACLES small boxes scattered about the robot, coal and spheres
+    (best of 3; the sphere model itself is built before, once per robot)."""
+    from pathgraph.bounds import MAX_OBSTACLES
+    from pathgraph.geometry.scene import Obstacle
+
+    rng = np.random.default_rng(seed)
+    where = rng.uniform([-2, -2, 0], [2, 2, 2], size=(MAX_OBSTACLES, 3))
+    scene = Scene([Obstacle(f"box{k}", "box", (0.01, 0.01, 0.01), tuple(p)) for k, p in enumerate(where)])
+    robot.spheres
+    out = {"obstacles": MAX_OBSTACLES}
+    for backend in ("coal", "spheres"):
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            make_checker(robot, scene, backend=backend)
+            times.append(time.perf_counter() - t0)
+        out[f"{backend}_s"] = min(times)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="1000 configurations, 2 repeats")
     parser.add_argument("--n", type=int, default=None, help="configurations (default 3000; quick 1000)")
     parser.add_argument("--repeats", type=int, default=None, help="timed passes (default 5; quick 2)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--robot", choices=("panda", "mbm"), default="panda", help="example-robot-data's or the dataset's"
+    )
     parser.add_argument("--json", type=str, default=None, help="write the results to this file")
     args = parser.parse_args(argv)
     n = args.n or (1000 if args.quick else 3000)
     repeats = args.repeats or (2 if args.quick else 5)
 
-    robot = pg.Robot.from_example("panda")
+    if args.robot == "mbm":
+        from pathgraph.geometry.problem import mbm_robot
+
+        robot = mbm_robot(MBM.parent)
+    else:
+        robot = pg.Robot.from_example("panda")
     rng = np.random.default_rng(args.seed)
     Q = rng.uniform(robot.position_lower, robot.position_upper, size=(n, robot.dof))
     scenes = [
@@ -143,14 +237,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         row["coal-pool_us"] = t * 1e6
         row["coal-pool_threads"] = pooled.threads
         row["disagreements"] += int(np.sum(verdicts != checkers[label]["coal"].valid_many(Q)))
+        for name, threads in (("spheres", 1), ("spheres-pool", None)):
+            sph = make_checker(robot, scene, backend="spheres", threads=threads)
+            sph.valid_many(Q[:200])  # compiled kernels loaded
+            sph.stats = dict.fromkeys(sph.stats, 0)
+            t, verdicts = time_batch(sph, Q, repeats)
+            row[f"{name}_us"] = t * 1e6
+            row["disagreements"] += int(np.sum(verdicts != checkers[label]["coal"].valid_many(Q)))
+            total = sum(sph.stats.values())
+            row["spheres_verdicts"] = {k: v / total for k, v in sph.stats.items()}
+            row["spheres_count"] = sph.model.count
     wall = time.perf_counter() - wall_start
 
     head = (
         f"{'scene':34} {'obst':>4} {'pairs':>5} {'invalid':>7}  {'coal':>8} {'coal-pairs':>10} {'fcl':>8}"
-        f"  {'fcl/coal':>8}  {'coal-pool':>9}  {'disagree':>8}"
+        f"  {'fcl/coal':>8}  {'coal-pool':>9}  {'spheres':>8} {'coal/sph':>8}  {'sph-pool':>8}"
+        f"  {'free/coll/unsure':>16}  {'disagree':>8}"
     )
     print(
-        f"Panda, {n} uniform random configurations (seed {args.seed}), median of {repeats} passes, "
+        f"{'MotionBenchMaker ' if args.robot == 'mbm' else ''}Panda, {n} uniform random configurations "
+        f"(seed {args.seed}), median of {repeats} passes, "
         f"microseconds per configuration (is_valid)\n"
     )
     print(head)
@@ -161,17 +267,37 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(
             f"{r['scene']:34} {r['obstacles']:>4} {r['pairs']:>5} {100 * r['invalid_fraction']:6.1f}%  "
             f"{r['coal_us']:8.1f} {r['coal-pairs_us']:10.1f} {r['fcl_us']:8.1f}  {ratio:7.1f}x  "
-            f"{r['coal-pool_us']:9.1f}  {r['disagreements']:>8}"
+            f"{r['coal-pool_us']:9.1f}  {r['spheres_us']:8.1f} {r['coal_us'] / r['spheres_us']:7.1f}x  "
+            f"{r['spheres-pool_us']:8.1f}  "
+            + "{:>16}".format("/".join(f"{100 * v:.0f}" for v in r["spheres_verdicts"].values()))
+            + f"  {r['disagreements']:>8}"
         )
     ratios = [r["ratio_fcl_over_coal"] for r in rows]
     print(
         f"\nfcl / coal: median {statistics.median(ratios):.1f}x (range {min(ratios):.1f}x - {max(ratios):.1f}x); "
         f"coal-pool on {rows[0]['coal-pool_threads']} threads"
     )
+    sr = [r["coal_us"] / r["spheres_us"] for r in rows]
+    pr = [r["coal-pool_us"] / r["spheres-pool_us"] for r in rows]
+    print(
+        f"coal / spheres, one thread: median {statistics.median(sr):.1f}x (range {min(sr):.1f}x - {max(sr):.1f}x); "
+        f"pooled: median {statistics.median(pr):.1f}x; spheres: {rows[0]['spheres_count']} balls; "
+        f"configurations/s, spheres-pool: {1e6 / statistics.median(r['spheres-pool_us'] for r in rows):,.0f}"
+    )
     total_dis = sum(r["disagreements"] for r in rows)
     print(
         f"verdicts: {'all identical' if total_dis == 0 else f'{total_dis} DISAGREEMENTS'} "
-        f"({n} configurations x {len(rows)} scenes, coal vs coal-pairs vs fcl vs coal-pool)"
+        f"({n} configurations x {len(rows)} scenes, coal vs coal-pairs vs fcl vs coal-pool vs spheres)"
+    )
+    build = checker_build_times(robot)
+    print(
+        f"checker build, {build['obstacles']:,} boxes (MAX_OBSTACLES): coal {build['coal_s']:.3f} s, "
+        f"spheres {build['spheres_s']:.3f} s ({build['coal_s'] / build['spheres_s']:.1f}x)"
+    )
+    cover = sphere_model_check(robot, samples=1000 if args.quick else 3000)
+    print(
+        f"sphere model: {cover['balls']} balls; every vertex + area-weighted samples of every mesh at "
+        f"{cover['configurations']} random configurations: {cover['outside']} of {cover['points']:,} points outside"
     )
     warning = contention_warning(cpu_start, wall)
     if warning:
@@ -193,11 +319,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "rows": rows,
                     "machine": info,
                     "contention_warning": warning,
+                    "sphere_model": cover,
+                    "checker_build": build,
                 },
                 fh,
                 indent=1,
             )
-    return 0 if total_dis == 0 else 1
+    return 0 if total_dis == 0 and cover["outside"] == 0 else 1
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from .phase.trajectory import Trajectory
 from .library.switching import Switch, find_switches, switching_interval
 from .geometry.scene import Obstacle, Scene
 from .geometry.collision import make_checker
+from .geometry.spheres import SphereModel
 from .library.storage import StorageError
 from .library.data import LibraryData
 from .library.graph import QueryPrimitive, SegmentEdge, SwitchEdge
@@ -71,6 +72,7 @@ __all__ = [
     "Scene",
     "Obstacle",
     "make_checker",
+    "SphereModel",
     "StorageError",
     "LibraryData",
     "SegmentEdge",

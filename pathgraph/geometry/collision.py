@@ -81,6 +81,7 @@ _INITIAL_INTERVALS = 32  # path sampling starts from this many equal steps in s 
 _MAX_PATH_SAMPLES = 10_000_000
 _FIRST_COLLISION_CHUNK = 256
 _PARALLEL_MIN_BATCH = 64  # coal: pooled computeCollisionsInParallel from this many configurations
+_TOUCH = 1e-6  # m: pairs this close have their sign (collision or not) decided by the collision test
 # continuous checks (path_clearance): margins tried from the top down, a factor apart, to the floor
 CLEARANCE_TOP = 0.1  # m: largest margin tried (far from obstacles: the longest stretches)
 CLEARANCE_FACTOR = 4.0  # each level's margin is the previous one's / this
@@ -246,6 +247,26 @@ class CollisionChecker:
     def colliding_pairs(self, q) -> list[tuple[str, str]]:
         """Every checked pair in collision at q (names as in :attr:`pairs`); ignores joint limits."""
         return self._colliding_pairs(self._q(q))
+
+    def clearance_many(self, Q) -> tuple[np.ndarray, np.ndarray]:
+        """(clearance (n,) in m, pair (n,)) of the rows of Q (n, dof): the smallest signed distance over every
+        checked pair (negative = penetration, as deep as the backend's signed distance measures it; a pair
+        in collision whose depth it cannot measure gives -1e-9) and the index into :attr:`pairs` of the
+        pair that has it (-1 and +inf when nothing is checked). Ignores joint limits."""
+        Q = finite_array(Q, "Q", ndim=2)
+        if Q.shape[1] != self.dof:
+            raise InputError(f"Q must have {self.dof} columns (one per joint), got shape {Q.shape}")
+        out, pair = np.full(Q.shape[0], np.inf), np.full(Q.shape[0], -1, dtype=np.int64)
+        for k in range(Q.shape[0]):
+            d = self._pair_distances(np.ascontiguousarray(Q[k]))
+            if d.size:
+                pair[k] = j = int(np.argmin(d))
+                out[k] = d[j]
+        return out, pair
+
+    def _pair_distances(self, q: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        """Signed distances (len(pairs),) at q, in the order of :attr:`pairs`."""
+        raise NotImplementedError
 
     # ------------------------------------------------------------- paths
     def path_samples(self, path, resolution: float = 0.01) -> np.ndarray:
@@ -660,6 +681,17 @@ class CoalChecker(CollisionChecker):
         res = pin.computeCollisionsInParallel(self.threads, self._pool, np.asfortranarray(Q.T), True, mode == "any")
         return np.asarray(res).astype(bool).reshape(-1)
 
+    def _pair_distances(self, q: np.ndarray) -> np.ndarray:
+        gm, gd = self._gmodel, self._gdata
+        pin.updateGeometryPlacements(self._model, self._data, gm, gd, q)
+        d = np.array([pin.computeDistance(gm, gd, k).min_distance for k in range(len(gm.collisionPairs))])
+        for k in np.flatnonzero(d <= _TOUCH):  # the sign where the distance cannot tell it
+            if pin.computeCollision(gm, gd, int(k)):
+                d[k] = min(d[k], -1e-9)
+            else:
+                d[k] = max(d[k], 0.0)
+        return d
+
     continuous = True
 
     def _margin_data(self, margin: float, pooled: bool = False, exact: bool = False) -> list:
@@ -856,6 +888,20 @@ class FclChecker(CollisionChecker):
                 return True
         return False
 
+    def _pair_distances(self, q: np.ndarray) -> np.ndarray:
+        fcl = self._fcl
+        self._place(q)
+        objs = self._pair_objs + [(a, ob) for ob in self._obs_objs for a in self._objs]
+        request = fcl.DistanceRequest(enable_signed_distance=True)
+        d = np.array([fcl.distance(a, b, request, fcl.DistanceResult()) for a, b in objs])
+        for k in np.flatnonzero(d <= _TOUCH):
+            a, b = objs[k]
+            if fcl.collide(a, b, self._request, fcl.CollisionResult()):
+                d[k] = min(d[k], -1e-9)
+            else:
+                d[k] = max(d[k], 0.0)
+        return d
+
     def _colliding_pairs(self, q: np.ndarray) -> list[tuple[str, str]]:
         fcl = self._fcl
         self._place(q)
@@ -889,7 +935,7 @@ def _fcl_collide(*args):
 
 
 # --------------------------------------------------------------------------- factory
-BACKENDS = {"coal": CoalChecker, "fcl": FclChecker}
+BACKENDS = {"coal": CoalChecker, "fcl": FclChecker}  # "spheres": registered by sphere_checker.py, below
 _OPTIONS = {"coal": {"broadphase", "threads"}, "fcl": set()}
 
 
@@ -981,3 +1027,6 @@ class SceneSetChecker:
 
     def __repr__(self) -> str:
         return f"SceneSetChecker({self.robot.name!r}, {len(self.scenes)} scenes)"
+
+
+import pathgraph.geometry.sphere_checker  # noqa: E402, F401  (registers the "spheres" backend, a CollisionChecker)

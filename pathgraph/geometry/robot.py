@@ -539,6 +539,17 @@ class Robot:
             digest = self._derived["geometry_digest"] = geometry_digest(self.model, None, gmodel=self.collision_model)
         return {"digest": digest, "reader": "the GeometryModel given (no files)", "rebuilt": []}
 
+    @property
+    def spheres(self) -> "SphereModel":  # noqa: F821  (pathgraph.geometry.spheres, imported on first use)
+        """The conservative sphere model of the collision geometry (:class:`pathgraph.geometry.spheres.SphereModel`,
+        no padding): built from ``collision_model`` — the verified geometry — on first use, then kept."""
+        got = self.__dict__["_derived"].get("spheres")
+        if got is None:
+            from pathgraph.geometry.spheres import SphereModel
+
+            got = self._derived["spheres"] = SphereModel.of(self)
+        return got
+
     # ----------------------------------------------------------------- batched dynamics
     def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, gravity: bool = True) -> np.ndarray:
         """Inverse dynamics M(q) a + C(q, v) v (+ g(q) if ``gravity``) for rows of (n, dof) arrays, batched."""

@@ -1,0 +1,684 @@
+"""The ``"spheres"`` collision backend: batched compiled checks on the conservative sphere model, coal where
+they cannot decide.
+
+For a batch of configurations (one compiled kernel, chunks on threads without the GIL): forward kinematics
+of the joints, then per link its sphere tree (pathgraph/geometry/spheres.py) against the scene's boxes,
+cylinders and spheres — coarse to fine, a cleared node skipping its subtree — and against the trees of the
+links it may touch (``self_collision_pairs``); the exact tests are pathgraph/geometry/narrowphase.py's.
+Each configuration gets one of three verdicts, and none is a guess:
+
+* **free** — every ball clears every obstacle and every checked link, or where a leaf ball overlaps, the
+  mesh triangles it holds pieces of are separated from the obstacle (box, sphere) or from the other leaf's
+  triangles by more than 1e-6 m on a separating axis (13 axes triangle-box, 17 triangle-triangle);
+* **in collision** — a true point of a link (a mesh vertex, a point of a primitive) lies strictly inside an
+  obstacle, or two triangles overlap by more than 1e-6 m on every separating axis: coal's verdict too;
+* **uncertain** — neither: contact within 1e-6 m, a cylinder obstacle near a leaf, a robot primitive (its
+  cells carry no triangles), or two links near each other over so large an area that following the trees
+  costs more than ``_NODE_PAIRS`` node pairs. Only these configurations go to coal (``coal.collide`` on the
+  geometry and the obstacle shapes), and only on the flagged pairs.
+
+So the verdicts are coal's on the exact geometry (``tests/test_spheres.py`` compares them on thousands of
+configurations; ``stats`` counts each verdict). The continuous certificate, margin queries, distances and
+named pairs are those of a :class:`~pathgraph.geometry.collision.CoalChecker` built on first use (plain
+verdicts never build it: the checker's build is linear in the obstacles).
+
+Obstacles are bucketed on a uniform grid (built in time linear in their number) once a scene has more
+than ``_GRID_FROM`` of them; smaller scenes are scanned.
+"""
+
+from __future__ import annotations
+
+import math
+
+import coal
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+from pathgraph import _threads
+from pathgraph.errors import RobotError
+from pathgraph.geometry.narrowphase import point_dist2, point_inside, tri_obstacle, tri_tri
+from pathgraph.geometry.collision import (
+    _OPTIONS,
+    _PARALLEL_MIN_BATCH,
+    BACKENDS,
+    CoalChecker,
+    CollisionChecker,
+    _coal_shape,
+)
+
+__all__ = ["SphereChecker", "kinematic_arrays", "obstacle_arrays"]
+
+FREE, COLLISION, UNCERTAIN = 0, 1, 2
+_BOX, _CYLINDER, _SPHERE = 0, 1, 2
+_INSIDE_EPS = 1e-6  # m: a true point this far inside an obstacle is in collision beyond round-off
+_GRID_FROM = 48  # obstacles: from this many a uniform grid buckets them
+_MAX_FLAGS = 16  # flagged pairs kept per configuration (more: every pair goes to coal)
+_NODE_PAIRS = 256  # overlapping node pairs followed per link pair (more: coal decides)
+_LEAF_PAIRS = 48  # overlapping leaf pairs decided on their triangles per link pair (more: coal decides)
+_JOINT_TYPES = {  # pinocchio joint -> (0 revolute / 1 prismatic, axis)
+    "JointModelRX": (0, (1.0, 0.0, 0.0)),
+    "JointModelRY": (0, (0.0, 1.0, 0.0)),
+    "JointModelRZ": (0, (0.0, 0.0, 1.0)),
+    "JointModelPX": (1, (1.0, 0.0, 0.0)),
+    "JointModelPY": (1, (0.0, 1.0, 0.0)),
+    "JointModelPZ": (1, (0.0, 0.0, 1.0)),
+}
+
+
+# --------------------------------------------------------------------------- array forms
+def kinematic_arrays(model: pin.Model) -> tuple[np.ndarray, ...]:
+    """The kinematic tree as arrays: parent (nj,), placement rotation (nj, 3, 3) and translation (nj, 3) in
+    the parent joint, kind (nj,) 0 revolute / 1 prismatic / -1 the universe, axis (nj, 3), q index (nj,).
+    A RobotError for a joint kind it has no closed form of."""
+    nj = model.njoints
+    parent = np.zeros(nj, dtype=np.int64)
+    R = np.zeros((nj, 3, 3))
+    p = np.zeros((nj, 3))
+    kind = np.full(nj, -1, dtype=np.int64)
+    axis = np.zeros((nj, 3))
+    iq = np.zeros(nj, dtype=np.int64)
+    R[0] = np.eye(3)
+    for j in range(1, nj):
+        jm = model.joints[j]
+        name = jm.shortname()
+        if name in _JOINT_TYPES:
+            kind[j], axis[j] = _JOINT_TYPES[name][0], _JOINT_TYPES[name][1]
+        elif name in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
+            kind[j] = 0 if "Revolute" in name else 1
+            axis[j] = np.asarray(jm.extract().axis, dtype=float)
+        else:
+            raise RobotError(f"the spheres backend has no kinematics for joint {model.names[j]} ({name}); use 'coal'")
+        parent[j] = model.parents[j]
+        R[j] = model.jointPlacements[j].rotation
+        p[j] = model.jointPlacements[j].translation
+        iq[j] = jm.idx_q
+    return parent, R, p, kind, axis, iq
+
+
+def obstacle_arrays(scene) -> tuple[np.ndarray, ...]:
+    """The scene as arrays: kind (m,) 0 box / 1 cylinder / 2 sphere, rotation (m, 3, 3), position (m, 3),
+    half dimensions (m, 3) (box: half extents; cylinder: radius, radius, half height; sphere: radius x 3),
+    and each obstacle's bounding box lower / upper corners (m, 3)."""
+    m = len(scene)
+    kind = np.zeros(m, dtype=np.int64)
+    R = np.zeros((m, 3, 3))
+    P = np.zeros((m, 3))
+    H = np.zeros((m, 3))
+    for k, o in enumerate(scene):
+        R[k] = o.rotation
+        P[k] = o.position
+        if o.kind == "box":
+            kind[k], H[k] = _BOX, 0.5 * np.asarray(o.dims, dtype=float)
+        elif o.kind == "cylinder":
+            height, radius = o.dims
+            kind[k], H[k] = _CYLINDER, (radius, radius, 0.5 * height)
+        else:
+            kind[k], H[k] = _SPHERE, (o.dims[0],) * 3
+    ext = np.abs(R) @ H[:, :, None] if m else np.zeros((0, 3, 1))  # half extents of the rotated box
+    ext = ext.reshape(m, 3)
+    ext[kind == _SPHERE] = H[kind == _SPHERE]
+    return kind, R, P, H, P - ext, P + ext
+
+
+def _grid(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
+    """A uniform grid bucketing obstacle boxes [lo, hi]: (origin (3,), cell, shape (3,), CSR offsets, ids).
+    Cells are sized so the grid has about as many cells as there are obstacles x 8 (at most 2**21)."""
+    m = lo.shape[0]
+    if m == 0:
+        return np.zeros(3), 1.0, np.ones(3, dtype=np.int64), np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    a, b = lo.min(axis=0), hi.max(axis=0)
+    span = np.maximum(b - a, 1e-3)
+    typical = float(np.median((hi - lo).max(axis=1)))
+    cell = max(typical, float(np.prod(span) / min(8 * m, 1 << 21)) ** (1 / 3), 1e-3)
+    shape = np.maximum(1, np.ceil(span / cell).astype(np.int64))
+    while int(np.prod(shape)) > (1 << 21):
+        cell *= 1.25
+        shape = np.maximum(1, np.ceil(span / cell).astype(np.int64))
+    offsets, ids = _bucket(lo, hi, a, cell, shape)
+    return a, cell, shape, offsets, ids
+
+
+@njit(cache=True)
+def _bucket(lo, hi, origin, cell, shape):
+    """CSR of the cells each obstacle box overlaps: two passes over the obstacles (count, fill)."""
+    ncell = shape[0] * shape[1] * shape[2]
+    count = np.zeros(ncell + 1, dtype=np.int64)
+    m = lo.shape[0]
+    rng = np.empty((m, 6), dtype=np.int64)
+    for k in range(m):
+        for d in range(3):
+            rng[k, d] = max(0, min(shape[d] - 1, int(np.floor((lo[k, d] - origin[d]) / cell))))
+            rng[k, 3 + d] = max(0, min(shape[d] - 1, int(np.floor((hi[k, d] - origin[d]) / cell))))
+        for i in range(rng[k, 0], rng[k, 3] + 1):
+            for j in range(rng[k, 1], rng[k, 4] + 1):
+                for c in range(rng[k, 2], rng[k, 5] + 1):
+                    count[(i * shape[1] + j) * shape[2] + c + 1] += 1
+    for f in range(ncell):
+        count[f + 1] += count[f]
+    ids = np.empty(count[ncell], dtype=np.int64)
+    fill = count[:-1].copy()
+    for k in range(m):
+        for i in range(rng[k, 0], rng[k, 3] + 1):
+            for j in range(rng[k, 1], rng[k, 4] + 1):
+                for c in range(rng[k, 2], rng[k, 5] + 1):
+                    f = (i * shape[1] + j) * shape[2] + c
+                    ids[fill[f]] = k
+                    fill[f] += 1
+    return count, ids
+
+
+# --------------------------------------------------------------------------- kernels
+@njit(cache=True)
+def _place_tri(WR, Wp, j, tri, out):
+    for k in range(3):
+        x, y, z = _place(WR, Wp, j, tri[k])
+        out[k, 0], out[k, 1], out[k, 2] = x, y, z
+
+
+@njit(cache=True, inline="always")
+def _fk(q, parent, JR, Jp, jkind, axis, iq, WR, Wp):
+    """World rotations WR (nj, 3, 3) and origins Wp (nj, 3) of every joint at q."""
+    nj = parent.shape[0]
+    for a in range(3):
+        for b in range(3):
+            WR[0, a, b] = 1.0 if a == b else 0.0
+        Wp[0, a] = 0.0
+    M = np.empty((3, 3))
+    for j in range(1, nj):
+        par = parent[j]
+        # the placement in the parent, then the joint's own motion
+        for a in range(3):
+            for b in range(3):
+                s = 0.0
+                for c in range(3):
+                    s += WR[par, a, c] * JR[j, c, b]
+                M[a, b] = s
+        for a in range(3):
+            Wp[j, a] = Wp[par, a] + WR[par, a, 0] * Jp[j, 0] + WR[par, a, 1] * Jp[j, 1] + WR[par, a, 2] * Jp[j, 2]
+        v = q[iq[j]]
+        ux, uy, uz = axis[j, 0], axis[j, 1], axis[j, 2]
+        if jkind[j] == 0:  # Rodrigues: rotation by v about u
+            c, s = math.cos(v), math.sin(v)
+            t = 1.0 - c
+            r00, r01, r02 = t * ux * ux + c, t * ux * uy - s * uz, t * ux * uz + s * uy
+            r10, r11, r12 = t * ux * uy + s * uz, t * uy * uy + c, t * uy * uz - s * ux
+            r20, r21, r22 = t * ux * uz - s * uy, t * uy * uz + s * ux, t * uz * uz + c
+            for a in range(3):
+                m0, m1, m2 = M[a, 0], M[a, 1], M[a, 2]
+                WR[j, a, 0] = m0 * r00 + m1 * r10 + m2 * r20
+                WR[j, a, 1] = m0 * r01 + m1 * r11 + m2 * r21
+                WR[j, a, 2] = m0 * r02 + m1 * r12 + m2 * r22
+        else:
+            for a in range(3):
+                for b in range(3):
+                    WR[j, a, b] = M[a, b]
+                Wp[j, a] += v * (M[a, 0] * ux + M[a, 1] * uy + M[a, 2] * uz)
+
+
+@njit(cache=True, inline="always")
+def _place(WR, Wp, j, c):
+    return (
+        WR[j, 0, 0] * c[0] + WR[j, 0, 1] * c[1] + WR[j, 0, 2] * c[2] + Wp[j, 0],
+        WR[j, 1, 0] * c[0] + WR[j, 1, 1] * c[1] + WR[j, 1, 2] * c[2] + Wp[j, 1],
+        WR[j, 2, 0] * c[0] + WR[j, 2, 1] * c[1] + WR[j, 2, 2] * c[2] + Wp[j, 2],
+    )
+
+
+@njit(cache=True)
+def _check_one(q, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags):  # pragma: no cover - compiled
+    """Verdict of one configuration; flagged pairs (kind 0: link, obstacle; 1: link pair index) in flags."""
+    parent, JR, Jp, jkind, axis, iq = kin
+    ncen, nrad, njoint, nskip, nleaf, root, end, pts, leaf_pts, tris, leaf_tris, tri_ids, leaf_exact = tree
+    S = np.empty((3, 3))  # scratch of the narrow phase
+    S2 = np.empty((3, 3))
+    box = np.empty((8, 3))
+    axes = np.empty((17, 3))
+    ea = np.empty((3, 3))
+    eb = np.empty((3, 3))
+    okind, oR, oP, oH, olo, ohi = obs
+    gorigin, gcell, gshape, goff, gids, use_grid = grid
+    _fk(q, parent, JR, Jp, jkind, axis, iq, WR, Wp)
+    X[X.shape[0] - 1, 3] += 1.0  # a new configuration (the last row counts them): centres placed anew
+    nflag = 0
+    overflow = False
+    m = okind.shape[0]
+    stamp_id = stamp[m]
+    for L in range(root.shape[0]):
+        r0 = root[L]
+        _at(X, WR, Wp, njoint, ncen, r0)
+        cx, cy, cz, rr = X[r0, 0], X[r0, 1], X[r0, 2], nrad[r0]
+        # candidate obstacles: their boxes meet the root ball's box
+        nc = 0
+        if use_grid:
+            stamp_id += 1
+            lo0 = max(0, min(gshape[0] - 1, int(np.floor((cx - rr - gorigin[0]) / gcell))))
+            hi0 = max(0, min(gshape[0] - 1, int(np.floor((cx + rr - gorigin[0]) / gcell))))
+            lo1 = max(0, min(gshape[1] - 1, int(np.floor((cy - rr - gorigin[1]) / gcell))))
+            hi1 = max(0, min(gshape[1] - 1, int(np.floor((cy + rr - gorigin[1]) / gcell))))
+            lo2 = max(0, min(gshape[2] - 1, int(np.floor((cz - rr - gorigin[2]) / gcell))))
+            hi2 = max(0, min(gshape[2] - 1, int(np.floor((cz + rr - gorigin[2]) / gcell))))
+            for i in range(lo0, hi0 + 1):
+                for j in range(lo1, hi1 + 1):
+                    for c in range(lo2, hi2 + 1):
+                        f = (i * gshape[1] + j) * gshape[2] + c
+                        for t in range(goff[f], goff[f + 1]):
+                            o = gids[t]
+                            if stamp[o] != stamp_id:
+                                stamp[o] = stamp_id
+                                cand[nc] = o
+                                nc += 1
+        else:
+            for o in range(m):
+                cand[nc] = o
+                nc += 1
+        for t in range(nc):
+            o = cand[t]
+            if (
+                cx + rr < olo[o, 0]
+                or cx - rr > ohi[o, 0]
+                or cy + rr < olo[o, 1]
+                or cy - rr > ohi[o, 1]
+                or cz + rr < olo[o, 2]
+                or cz - rr > ohi[o, 2]
+            ):
+                continue
+            i = r0
+            flagged = False
+            while i < end[L]:
+                r = nrad[i]
+                _at(X, WR, Wp, njoint, ncen, i)
+                if point_dist2(okind, oR, oP, oH, o, X[i, 0], X[i, 1], X[i, 2]) > r * r:
+                    i = nskip[i]
+                    continue
+                leaf = nleaf[i]
+                if leaf >= 0:
+                    jn = njoint[i]
+                    for k in range(leaf_pts[leaf], leaf_pts[leaf + 1]):
+                        x, y, z = _place(WR, Wp, jn, pts[k])
+                        if point_inside(okind, oR, oP, oH, o, x, y, z, eps):
+                            stamp[m] = stamp_id
+                            return COLLISION, 0
+                    if leaf_exact[leaf]:  # decide on the leaf's triangles
+                        worst = 0
+                        for k in range(leaf_tris[leaf], leaf_tris[leaf + 1]):
+                            _place_tri(WR, Wp, jn, tris[tri_ids[k]], S)
+                            v = tri_obstacle(okind, oR, oP, oH, o, S, eps, S2, box, axes, ea, eb)
+                            if v == 1:
+                                stamp[m] = stamp_id
+                                return COLLISION, 0
+                            worst = max(worst, v)
+                        if worst == 0:
+                            i = nskip[i]
+                            continue
+                    flagged = True
+                    break
+                i += 1
+            if flagged:
+                if nflag < flags.shape[0]:
+                    flags[nflag, 0], flags[nflag, 1], flags[nflag, 2] = 0, L, o
+                    nflag += 1
+                else:
+                    overflow = True
+    stamp[m] = stamp_id
+    for p in range(link_pairs.shape[0]):
+        A, B = link_pairs[p, 0], link_pairs[p, 1]
+        ra, rb = root[A], root[B]
+        _at(X, WR, Wp, njoint, ncen, ra)
+        _at(X, WR, Wp, njoint, ncen, rb)
+        if not _overlap(X, nrad, ra, rb):
+            continue
+        v = _trees_overlap(
+            X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
+            ra, end[A], rb, end[B], eps, S, S2, axes, ea, eb,
+        )  # fmt: skip
+        if v == 1:
+            return COLLISION, 0
+        if v == 2:
+            if nflag < flags.shape[0]:
+                flags[nflag, 0], flags[nflag, 1], flags[nflag, 2] = 1, p, 0
+                nflag += 1
+            else:
+                overflow = True
+    if overflow:
+        return UNCERTAIN, -1
+    return (UNCERTAIN, nflag) if nflag else (FREE, 0)
+
+
+@njit(cache=True, inline="always")
+def _overlap(X, nrad, a, b):
+    dx, dy, dz = X[a, 0] - X[b, 0], X[a, 1] - X[b, 1], X[a, 2] - X[b, 2]
+    r = nrad[a] + nrad[b]
+    return dx * dx + dy * dy + dz * dz <= r * r
+
+
+@njit(cache=True, inline="always")
+def _at(X, WR, Wp, njoint, ncen, i):
+    """Node i's centre in the world, in X[i, :3], computed once per configuration: X[i, 3] holds the number of
+    the configuration it was placed for (the last row of X counts configurations)."""
+    now = X[X.shape[0] - 1, 3]
+    if X[i, 3] != now:
+        x, y, z = _place(WR, Wp, njoint[i], ncen[i])
+        X[i, 0], X[i, 1], X[i, 2], X[i, 3] = x, y, z, now
+
+
+@njit(cache=True)
+def _trees_overlap(
+    X,
+    WR,
+    Wp,
+    njoint,
+    ncen,
+    nrad,
+    nskip,
+    nleaf,
+    tris,
+    leaf_tris,
+    tri_ids,
+    leaf_exact,
+    a0,
+    a1,
+    b0,
+    b1,
+    eps,
+    S,
+    S2,
+    axes,
+    e,
+    f,
+):  # pragma: no cover - compiled
+    """Trees [a0, a1) and [b0, b1) (nodes in depth-first order: node i's children are i + 1 and nskip[i + 1]):
+    0 apart, 1 in contact (two leaves' triangles intersect), 2 uncertain. A simultaneous descent over pairs
+    of overlapping balls, splitting the larger; overlapping leaves are decided on their triangles."""
+    stack = np.empty((128, 2), dtype=np.int64)
+    stack[0, 0], stack[0, 1] = a0, b0
+    top = 1
+    budget = _LEAF_PAIRS
+    visits = _NODE_PAIRS
+    while top > 0:
+        top -= 1
+        i, j = stack[top, 0], stack[top, 1]
+        _at(X, WR, Wp, njoint, ncen, i)
+        _at(X, WR, Wp, njoint, ncen, j)
+        if not _overlap(X, nrad, i, j):
+            continue
+        visits -= 1
+        if visits < 0:
+            return 2  # near each other over a large area: coal decides
+        li, lj = nleaf[i], nleaf[j]
+        if li >= 0 and lj >= 0:
+            budget -= 1
+            if budget < 0 or not (leaf_exact[li] and leaf_exact[lj]):
+                return 2  # deep in each other (many overlapping leaves) or a primitive: coal decides
+            worst = 0
+            for s in range(leaf_tris[li], leaf_tris[li + 1]):
+                _place_tri(WR, Wp, njoint[i], tris[tri_ids[s]], S)
+                for t in range(leaf_tris[lj], leaf_tris[lj + 1]):
+                    _place_tri(WR, Wp, njoint[j], tris[tri_ids[t]], S2)
+                    v = tri_tri(S, S2, eps, axes, e, f)
+                    if v == 1:
+                        return 1
+                    worst = max(worst, v)
+            if worst == 2:
+                return 2
+            continue
+        if top + 2 > stack.shape[0]:
+            return 2  # too deep to follow: coal decides
+        if lj >= 0 or (li < 0 and nrad[i] >= nrad[j]):
+            stack[top, 0], stack[top, 1] = i + 1, j
+            stack[top + 1, 0], stack[top + 1, 1] = nskip[i + 1], j
+        else:
+            stack[top, 0], stack[top, 1] = i, j + 1
+            stack[top + 1, 0], stack[top + 1, 1] = i, nskip[j + 1]
+        top += 2
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def _check_serial(Q, kin, tree, obs, grid, link_pairs, eps, verdict, nflags, flags, first, WR, Wp, X, stamp, cand):
+    """Verdicts of the rows of Q with one workspace (WR, Wp, X, stamp, cand: no allocation); ``first``: stop
+    at the first collision (later rows FREE, undefined). Without the GIL: a batch runs as chunks on threads."""
+    for k in range(Q.shape[0]):
+        v, nf = _check_one(Q[k], kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags[k])
+        verdict[k] = v
+        nflags[k] = nf
+        if first and v == COLLISION:
+            for r in range(k + 1, Q.shape[0]):
+                verdict[r] = FREE
+                nflags[r] = 0
+            return
+
+
+_POOL = None
+
+
+def _pool():
+    """Threads for the chunks of a batch (the kernel releases the GIL), shared by every checker."""
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=8, thread_name_prefix="pathgraph-spheres")
+    return _POOL
+
+
+# --------------------------------------------------------------------------- the backend
+class SphereChecker(CollisionChecker):
+    """Collision checker on the conservative sphere model with coal as the exact tier (module docstring).
+
+    ``padding`` (m) inflates the balls (more uncertain verdicts, same answers). Its verdicts are coal's; so
+    are its continuous certificates and named pairs, which it asks the coal checker it holds. Not
+    thread-safe (like every checker; the compiled batch uses ``threads`` threads, default pathgraph's).
+    """
+
+    backend = "spheres"
+    continuous = True  # the coal checker's certificates
+
+    def __init__(self, robot, scene=None, *, padding: float = 0.0, threads: int | None = None):
+        self.padding = padding
+        self._threads_option = threads
+        super().__init__(robot, scene)
+
+    def _options(self) -> dict:
+        return {"padding": self.padding, "threads": self._threads_option}
+
+    def _build(self) -> None:
+        from pathgraph.geometry.spheres import SphereModel
+
+        robot = self.robot
+        model = robot.spheres if self.padding == 0 else SphereModel.of(robot, padding=self.padding)
+        self.model = model
+        self._exact = None  # the full coal checker: built when first needed (certificates, distances, names)
+        # the exact tier of flagged pairs: coal on the robot's geometry and the obstacles' shapes, directly
+        gm = robot.collision_model
+        self._gdata = pin.GeometryData(gm)
+        self._pdata = robot.model.createData()
+        self._shapes = [
+            (_coal_shape(o), coal.Transform3s(o.rotation, np.asarray(o.position, float))) for o in self.scene
+        ]
+        self._request = coal.CollisionRequest()
+        t = model.tree
+        self._tree = (
+            t.node_center,
+            t.node_radius,
+            t.node_joint,
+            t.node_skip,
+            t.node_leaf,
+            t.link_root,
+            t.link_end,
+            t.points,
+            t.leaf_points,
+            t.triangles,
+            t.leaf_triangles,
+            t.triangle_ids,
+            t.leaf_exact,
+        )
+        self._kin = kinematic_arrays(robot.model)
+        self._obs = obstacle_arrays(self.scene)
+        kind, R, P, H, lo, hi = self._obs
+        use = len(self.scene) >= _GRID_FROM
+        origin, cell, shape, offsets, ids = _grid(lo, hi) if use else _grid(lo[:0], hi[:0])
+        self._grid = (origin, float(cell), shape, offsets, ids, bool(use))
+        # geometries per link of the model, and the link pairs of the self-collision pairs
+        gm = robot.collision_model
+        link_index = {name: k for k, name in enumerate(model.links)}
+        frame_link = []
+        for go in gm.geometryObjects:
+            f = int(go.parentFrame)
+            while robot.model.frames[f].type != pin.FrameType.BODY and robot.model.frames[f].parentFrame != f:
+                f = int(robot.model.frames[f].parentFrame)
+            frame_link.append(link_index.get(robot.model.frames[f].name, -1))
+        self._geom_link = np.array(frame_link, dtype=np.int64)
+        self._link_geoms = [np.flatnonzero(self._geom_link == k) for k in range(len(model.links))]
+        uncovered = [k for k, li in enumerate(frame_link) if li < 0]
+        pairs: dict[tuple[int, int], list[int]] = {}
+        self._always = []  # pair indices (coal checker's) with an uncovered geometry: always exact
+        for k, (i, j) in enumerate(self.self_pairs):
+            a, b = frame_link[i], frame_link[j]
+            if a < 0 or b < 0:
+                self._always.append(k)
+                continue
+            pairs.setdefault((min(a, b), max(a, b)), []).append(k)
+        self._link_pairs = np.array(sorted(pairs), dtype=np.int64).reshape(-1, 2)
+        self._link_pair_rows = [pairs[tuple(p)] for p in self._link_pairs]
+        n_self, n_robot = len(self.self_pairs), len(self._robot_names)
+        for o in range(len(self.scene)):
+            self._always += [n_self + o * n_robot + g for g in uncovered]
+        self._n_self, self._n_robot = n_self, n_robot
+        self.threads = _threads.threads() if self._threads_option is None else int(self._threads_option)
+        self.stats = {"free": 0, "collision": 0, "uncertain": 0}
+        self._scratch = self._workspace()  # kept: a single check allocates nothing
+        self._scratches = [self._scratch]  # one per thread of a batch
+        self._one = (np.empty(1, dtype=np.int64), np.empty(1, dtype=np.int64), np.empty((1, _MAX_FLAGS, 3), np.int64))
+
+    def _workspace(self) -> tuple:
+        nj, m = self._kin[0].shape[0], len(self.scene)
+        return (
+            np.empty((nj, 3, 3)),
+            np.empty((nj, 3)),
+            np.zeros((self.model.tree.node_radius.size + 1, 4)),
+            np.zeros(m + 1, dtype=np.int64),
+            np.empty(max(m, 1), dtype=np.int64),
+        )
+
+    # ------------------------------------------------------------- verdicts
+    def verdicts(self, Q: np.ndarray, first: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(verdict (n,) 0 free / 1 collision / 2 uncertain, flagged-pair counts (n,) or -1 for "every pair",
+        flags (n, 16, 3)) of the rows of Q (validated, within limits) from the sphere model alone."""
+        Q = np.ascontiguousarray(Q, dtype=np.float64)
+        n = Q.shape[0]
+        verdict = np.empty(n, dtype=np.int64)
+        nflags = np.empty(n, dtype=np.int64)
+        flags = np.empty((n, _MAX_FLAGS, 3), dtype=np.int64)
+        if n < _PARALLEL_MIN_BATCH or self.threads < 2:
+            _check_serial(
+                Q, self._kin, self._tree, self._obs, self._grid, self._link_pairs, _INSIDE_EPS,
+                verdict, nflags, flags, bool(first), *self._scratch,
+            )  # fmt: skip
+            return verdict, nflags, flags
+        chunks = np.array_split(np.arange(n), min(self.threads, n // (_PARALLEL_MIN_BATCH // 2)))
+        while len(self._scratches) < len(chunks):
+            self._scratches.append(self._workspace())
+
+        def run(k):
+            rows = chunks[k]
+            a, b = int(rows[0]), int(rows[-1]) + 1
+            _check_serial(
+                Q[a:b], self._kin, self._tree, self._obs, self._grid, self._link_pairs, _INSIDE_EPS,
+                verdict[a:b], nflags[a:b], flags[a:b], bool(first), *self._scratches[k],
+            )  # fmt: skip
+
+        list(_pool().map(run, range(len(chunks))))
+        return verdict, nflags, flags
+
+    @property
+    def exact(self) -> CoalChecker:
+        """The coal checker of the same robot and scene (continuous certificates, margins, named pairs,
+        distances), built on first use: plain verdicts never need it."""
+        if self._exact is None:
+            self._exact = CoalChecker(self.robot, self.scene, threads=self._threads_option)
+        return self._exact
+
+    def _exact_pairs(self, q: np.ndarray, nflag: int, flags: np.ndarray) -> bool:
+        """coal on the flagged pairs of an uncertain configuration (every pair if ``nflag`` < 0), called on
+        the geometry and the obstacles' shapes directly (pair index = n_self + obstacle * n_robot + geometry,
+        as in :attr:`pairs`)."""
+        if nflag < 0:
+            rows = range(len(self.self_pairs) + len(self.scene) * self._n_robot)
+        else:
+            rows = list(self._always)
+            for kind, a, b in flags[:nflag]:
+                if kind == 0:
+                    base = self._n_self + int(b) * self._n_robot
+                    rows += [base + int(g) for g in self._link_geoms[a]]
+                else:
+                    rows += self._link_pair_rows[a]
+        gm, gd = self.robot.collision_model, self._gdata
+        pin.updateGeometryPlacements(self.robot.model, self._pdata, gm, gd, q)
+        objs, request = gm.geometryObjects, self._request
+        for k in rows:
+            if k < self._n_self:
+                i, j = self.self_pairs[k]
+                other, tf = objs[j].geometry, coal.Transform3s(gd.oMg[j])
+            else:
+                o, i = divmod(k - self._n_self, self._n_robot)
+                other, tf = self._shapes[o]
+            if coal.collide(objs[i].geometry, coal.Transform3s(gd.oMg[i]), other, tf, request, coal.CollisionResult()):
+                return True
+        return False
+
+    def _collides_many(self, Q: np.ndarray, mode: str = "all") -> np.ndarray:
+        verdict, nflags, flags = self.verdicts(Q, first=mode == "any")  # ("first": every row up to it exact)
+        out = verdict == COLLISION
+        unsure = np.flatnonzero(verdict == UNCERTAIN)
+        self.stats["free"] += int(np.sum(verdict == FREE))
+        self.stats["collision"] += int(out.sum())
+        self.stats["uncertain"] += int(unsure.size)
+        if mode == "any" and out.any():
+            return out
+        if mode == "first":  # exact up to the first collision: the uncertain rows before it, in order
+            hit = np.flatnonzero(out)
+            unsure = unsure[unsure < (hit[0] if hit.size else Q.shape[0])]
+        for k in unsure:
+            if self._exact_pairs(np.ascontiguousarray(Q[k]), int(nflags[k]), flags[k]):
+                out[k] = True
+                if mode != "all":
+                    break
+        return out
+
+    def _collides(self, q: np.ndarray) -> bool:
+        verdict, nflags, flags = self._one  # one configuration: the kept buffers, the serial kernel
+        _check_serial(
+            q[None, :], self._kin, self._tree, self._obs, self._grid, self._link_pairs, _INSIDE_EPS,
+            verdict, nflags, flags, False, *self._scratch,
+        )  # fmt: skip
+        v = int(verdict[0])
+        if v == FREE:
+            self.stats["free"] += 1
+            return False
+        if v == COLLISION:
+            self.stats["collision"] += 1
+            return True
+        self.stats["uncertain"] += 1
+        return self._exact_pairs(q, int(nflags[0]), flags[0])
+
+    def _colliding_pairs(self, q: np.ndarray) -> list[tuple[str, str]]:
+        return self.exact._colliding_pairs(q)
+
+    def _pair_distances(self, q: np.ndarray) -> np.ndarray:
+        return self.exact._pair_distances(q)  # coal's, on the exact geometry (a compiled bound: not yet)
+
+    def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:
+        return self.exact._margin_collides_many(Q, margin, exact)
+
+    def _clearance_setup(self):
+        return self.exact._clearance_setup()
+
+    def path_clearance(self, path, s0: float = 0.0, s1: float = 1.0, floor=None, max_queries=None):
+        """The coal checker's continuous certificate (:meth:`CollisionChecker.path_clearance`)."""
+        kw = {} if floor is None else {"floor": floor}
+        return self.exact.path_clearance(path, s0, s1, max_queries=max_queries, **kw)
+
+
+BACKENDS["spheres"] = SphereChecker
+_OPTIONS["spheres"] = {"padding", "threads"}
