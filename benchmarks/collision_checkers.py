@@ -21,11 +21,11 @@ compared on every configuration and the number of disagreements printed (expecte
 
 Run (about 45 s on 2 cores; ``--quick`` about 15 s)::
 
-    python benchmarks/collision_checkers.py [--quick] [--robot panda|mbm] [--n N] [--repeats R] [--seed SEED]
+    python benchmarks/collision_checkers.py [--quick] [--robot panda|mbm|ur5] [--n N] [--repeats R] [--seed SEED]
         [--json FILE]
 
 ``--robot mbm``: the MotionBenchMaker Panda (the dataset's URDF, link6.obj as its file says) instead of
-example-robot-data's.
+example-robot-data's; ``--robot ur5``: example-robot-data's UR5 in the same (Panda) scenes.
 
 Run it on an idle machine: a warning is printed when other processes took CPU during the run.
 """
@@ -66,6 +66,7 @@ MBM = (
 )  # shared/ beside the checkout
 SCENES = [("table_pick_panda", 1), ("box_panda", 1), ("bookshelf_small_panda", 1)]
 SERIAL = ("coal", "coal-pairs", "fcl")
+ROBOT_NAMES = {"mbm": "MotionBenchMaker Panda", "panda": "Panda", "ur5": "UR5"}
 
 
 def time_serial(checker, Q: np.ndarray, repeats: int) -> tuple[float, np.ndarray]:
@@ -153,6 +154,48 @@ def sphere_model_check(robot, configurations: int = 20, samples: int = 3000, see
     }
 
 
+def sphere_model_size(robot, samples: int = 200_000, seed: int = 0) -> dict:
+    """What the sphere model adds: its build time (``SphereModel.of``), the meshes' surface area and the volume
+    they enclose (signed tetrahedra; boxes exactly), the balls' union volume per link (Monte Carlo with
+    ``samples`` points in each link's box of balls) and the median and largest radius."""
+    from scipy.spatial import cKDTree
+
+    from pathgraph.geometry.meshes import geometry_triangles
+
+    t0 = time.perf_counter()
+    sm = pg.SphereModel.of(robot)
+    build = time.perf_counter() - t0
+    area = enclosed = 0.0
+    for go in robot.collision_model.geometryObjects:
+        C = geometry_triangles(go.geometry)
+        if C is None:  # a box
+            h = 2 * np.asarray(go.geometry.halfSide, dtype=float)
+            area += 2 * (h[0] * h[1] + h[1] * h[2] + h[0] * h[2])
+            enclosed += float(np.prod(h))
+            continue
+        area += 0.5 * float(np.linalg.norm(np.cross(C[:, 1] - C[:, 0], C[:, 2] - C[:, 0]), axis=1).sum())
+        enclosed += abs(float(np.einsum("ij,ij->i", C[:, 0], np.cross(C[:, 1], C[:, 2])).sum()) / 6)
+    rng = np.random.default_rng(seed)
+    union = 0.0
+    for li in range(len(sm.links)):
+        X, R = sm.centers[sm.link_of == li], sm.radii[sm.link_of == li]
+        lo, hi = (X - R[:, None]).min(axis=0), (X + R[:, None]).max(axis=0)
+        P = rng.uniform(lo, hi, size=(samples, 3))
+        pairs = cKDTree(P).sparse_distance_matrix(cKDTree(X), float(R.max()), output_type="ndarray")
+        inside = np.zeros(samples, dtype=bool)
+        inside[pairs["i"][pairs["v"] <= R[pairs["j"]]]] = True
+        union += inside.mean() * float(np.prod(hi - lo))
+    return {
+        "balls": sm.count,
+        "build_s": build,
+        "area_m2": area,
+        "enclosed_l": enclosed * 1e3,
+        "union_l": union * 1e3,
+        "median_radius_mm": float(np.median(sm.radii)) * 1e3,
+        "max_radius_mm": float(sm.radii.max()) * 1e3,
+    }
+
+
 def checker_build_times(robot, seed: int = 0) -> dict:
     """Seconds to build a checker of MAX_OBSTACLES small boxes scattered about the robot, coal and spheres
     (best of 3; the sphere model itself is built before, once per robot)."""
@@ -181,7 +224,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=None, help="timed passes (default 5; quick 2)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--robot", choices=("panda", "mbm"), default="panda", help="example-robot-data's or the dataset's"
+        "--robot",
+        choices=("panda", "mbm", "ur5"),
+        default="panda",
+        help="example-robot-data's panda or ur5, or the dataset's Panda (mbm)",
     )
     parser.add_argument("--json", type=str, default=None, help="write the results to this file")
     args = parser.parse_args(argv)
@@ -193,7 +239,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         robot = mbm_robot(MBM.parent)
     else:
-        robot = pg.Robot.from_example("panda")
+        robot = pg.Robot.from_example(args.robot)
     rng = np.random.default_rng(args.seed)
     Q = rng.uniform(robot.position_lower, robot.position_upper, size=(n, robot.dof))
     scenes = [
@@ -255,7 +301,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"  {'free/coll/unsure':>16}  {'disagree':>8}"
     )
     print(
-        f"{'MotionBenchMaker ' if args.robot == 'mbm' else ''}Panda, {n} uniform random configurations "
+        f"{ROBOT_NAMES[args.robot]}, {n} uniform random configurations "
         f"(seed {args.seed}), median of {repeats} passes, "
         f"microseconds per configuration (is_valid)\n"
     )
@@ -294,6 +340,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"checker build, {build['obstacles']:,} boxes (MAX_OBSTACLES): coal {build['coal_s']:.3f} s, "
         f"spheres {build['spheres_s']:.3f} s ({build['coal_s'] / build['spheres_s']:.1f}x)"
     )
+    size = sphere_model_size(robot)
+    print(
+        f"sphere model: built in {size['build_s']:.2f} s; surface {size['area_m2']:.3f} m², enclosing "
+        f"{size['enclosed_l']:.1f} L; balls' union {size['union_l']:.1f} L; radius median "
+        f"{size['median_radius_mm']:.1f} mm, max {size['max_radius_mm']:.1f} mm"
+    )
     cover = sphere_model_check(robot, samples=1000 if args.quick else 3000)
     print(
         f"sphere model: {cover['balls']} balls; every vertex + area-weighted samples of every mesh at "
@@ -321,6 +373,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "contention_warning": warning,
                     "sphere_model": cover,
                     "checker_build": build,
+                    "sphere_model_size": size,
                 },
                 fh,
                 indent=1,

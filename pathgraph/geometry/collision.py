@@ -607,6 +607,14 @@ def _robot_cache(robot: Robot) -> dict:
         return {}
 
 
+def _signed(d: np.ndarray, collides) -> np.ndarray:
+    """Pair distances ``d`` whose sign, within _TOUCH of contact, is the collision test's (``collides(k)``):
+    -1e-9 at most for a pair in collision, 0 at least for one that is not (:meth:`clearance_many`)."""
+    for k in np.flatnonzero(d <= _TOUCH):
+        d[k] = min(d[k], -1e-9) if collides(int(k)) else max(d[k], 0.0)
+    return d
+
+
 def _rebuild(backend, robot, scene, options):
     return make_checker(robot, scene, backend=backend, **options)
 
@@ -685,12 +693,7 @@ class CoalChecker(CollisionChecker):
         gm, gd = self._gmodel, self._gdata
         pin.updateGeometryPlacements(self._model, self._data, gm, gd, q)
         d = np.array([pin.computeDistance(gm, gd, k).min_distance for k in range(len(gm.collisionPairs))])
-        for k in np.flatnonzero(d <= _TOUCH):  # the sign where the distance cannot tell it
-            if pin.computeCollision(gm, gd, int(k)):
-                d[k] = min(d[k], -1e-9)
-            else:
-                d[k] = max(d[k], 0.0)
-        return d
+        return _signed(d, lambda k: pin.computeCollision(gm, gd, k))
 
     continuous = True
 
@@ -894,13 +897,7 @@ class FclChecker(CollisionChecker):
         objs = self._pair_objs + [(a, ob) for ob in self._obs_objs for a in self._objs]
         request = fcl.DistanceRequest(enable_signed_distance=True)
         d = np.array([fcl.distance(a, b, request, fcl.DistanceResult()) for a, b in objs])
-        for k in np.flatnonzero(d <= _TOUCH):
-            a, b = objs[k]
-            if fcl.collide(a, b, self._request, fcl.CollisionResult()):
-                d[k] = min(d[k], -1e-9)
-            else:
-                d[k] = max(d[k], 0.0)
-        return d
+        return _signed(d, lambda k: fcl.collide(*objs[k], self._request, fcl.CollisionResult()))
 
     def _colliding_pairs(self, q: np.ndarray) -> list[tuple[str, str]]:
         fcl = self._fcl

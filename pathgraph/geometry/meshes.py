@@ -449,7 +449,7 @@ def _coal_primitive(e: CollisionElement):
     return coal.Capsule(e.dims[0], e.dims[1])
 
 
-def _geometry_triangles(geom) -> np.ndarray | None:
+def geometry_triangles(geom) -> np.ndarray | None:
     """Triangles (m, 3, 3) of a coal BVH geometry as loaded, or None for a primitive."""
     import coal
 
@@ -502,7 +502,7 @@ def verified_collision_model(
     out = gmodel.copy()
     report = []
     for g, go in enumerate(out.geometryObjects):
-        link = model.frames[_link_frame_of(model, go)].name if go.parentFrame < len(model.frames) else None
+        link = model.frames[link_frame_of(model, go)].name if go.parentFrame < len(model.frames) else None
         e = elements.get(go.name)
         entry = {
             "link": e.link if e else link,
@@ -520,7 +520,7 @@ def verified_collision_model(
         frame = _link_frame(model, e.link)
         placement = _element_placement(model, frame, e) if frame is not None else go.placement
         placed_right = frame is None or np.allclose(placement.homogeneous, go.placement.homogeneous, atol=1e-9)
-        loaded = _geometry_triangles(go.geometry)
+        loaded = geometry_triangles(go.geometry)
         if e.kind == "mesh":
             mesh = read_mesh(e.file, e.link)
             coords = mesh.coordinates(e.scale)
@@ -551,7 +551,7 @@ def _coords_digest(coords: np.ndarray) -> str:
     return hashlib.sha256(np.round(coords, 9).tobytes()).hexdigest()[:16]
 
 
-def _link_frame_of(model: pin.Model, go) -> int:
+def link_frame_of(model: pin.Model, go) -> int:
     """The BODY frame a geometry hangs from (its parent frame, or the nearest BODY frame above it)."""
     f = int(go.parentFrame)
     seen = set()
@@ -601,6 +601,6 @@ def geometry_digest(model: pin.Model, urdf: str | os.PathLike | None, package_di
         for go in gmodel.geometryObjects:
             h.update(f"|{go.name}|".encode())
             h.update(np.round(np.asarray(go.placement.homogeneous), 12).tobytes())
-            tris = _geometry_triangles(go.geometry)
+            tris = geometry_triangles(go.geometry)
             h.update(np.round(tris, 9).tobytes() if tris is not None else repr(_primitive_dims(go.geometry)).encode())
     return h.hexdigest()[:16]

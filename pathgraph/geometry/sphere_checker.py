@@ -37,6 +37,7 @@ from numba import njit
 
 from pathgraph import _threads
 from pathgraph.errors import RobotError
+from pathgraph.geometry.meshes import link_frame_of
 from pathgraph.geometry.narrowphase import point_dist2, point_inside, tri_obstacle, tri_tri
 from pathgraph.geometry.collision import (
     _OPTIONS,
@@ -523,11 +524,8 @@ class SphereChecker(CollisionChecker):
         gm = robot.collision_model
         link_index = {name: k for k, name in enumerate(model.links)}
         frame_link = []
-        for go in gm.geometryObjects:
-            f = int(go.parentFrame)
-            while robot.model.frames[f].type != pin.FrameType.BODY and robot.model.frames[f].parentFrame != f:
-                f = int(robot.model.frames[f].parentFrame)
-            frame_link.append(link_index.get(robot.model.frames[f].name, -1))
+        for go in gm.geometryObjects:  # the link each geometry hangs from, as the model's links are found
+            frame_link.append(link_index.get(robot.model.frames[link_frame_of(robot.model, go)].name, -1))
         self._geom_link = np.array(frame_link, dtype=np.int64)
         self._link_geoms = [np.flatnonzero(self._geom_link == k) for k in range(len(model.links))]
         uncovered = [k for k, li in enumerate(frame_link) if li < 0]

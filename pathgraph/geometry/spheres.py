@@ -26,6 +26,7 @@ import pinocchio as pin
 from numba import njit
 
 from pathgraph.errors import InputError, RobotError
+from pathgraph.geometry.meshes import geometry_triangles, link_frame_of
 
 __all__ = ["SphereModel", "SphereTree", "LEAF_RADIUS"]
 
@@ -108,7 +109,7 @@ class SphereModel:
         per_link: dict[int, list] = {}  # BODY frame -> [(units (m, 8, 3), points (p, 3)) in the joint's frame]
         uncovered = []
         for go in gm.geometryObjects:
-            frame = _body_frame(model, go)
+            frame = link_frame_of(model, go)
             got = _units(go.geometry)
             if got is None:
                 uncovered.append(model.frames[frame].name)
@@ -189,15 +190,6 @@ class SphereModel:
 
 
 # ----------------------------------------------------------------------------- geometry
-def _body_frame(model: pin.Model, go) -> int:
-    f = int(go.parentFrame)
-    seen = set()
-    while f not in seen and 0 <= f < len(model.frames) and model.frames[f].type != pin.FrameType.BODY:
-        seen.add(f)
-        f = int(model.frames[f].parentFrame)
-    return f
-
-
 def _cells(h: np.ndarray, inside) -> tuple:
     """A solid primitive within the box of half extents ``h`` as units: the corners (m, 8, 3) of cells at most
     MAX_EDGE wide that tile the box (a ball holding a cell's corners holds the cell, so balls holding every
@@ -221,12 +213,11 @@ def _units(geom) -> tuple | None:
     None for an unknown kind."""
     import coal
 
-    if isinstance(geom, coal.BVHModelBase):
-        V = np.asarray(geom.vertices(), dtype=float).reshape(-1, 3)
-        T = np.array([[geom.tri_indices(k)[c] for c in range(3)] for k in range(geom.num_tris)], dtype=np.int64)
-        if T.size == 0:
+    originals = geometry_triangles(geom)
+    if originals is not None:
+        if originals.shape[0] == 0:
             return None
-        originals = V[T.reshape(-1, 3)]
+        V = np.asarray(geom.vertices(), dtype=float).reshape(-1, 3)
         pieces, parent = _subdivide(originals, MAX_EDGE)
         return pieces[:, [0, 1, 2, 0, 1, 2, 0, 1]], V, parent, originals
     tol = 1e-9
