@@ -352,6 +352,8 @@ def test_cli_plan_learn_and_service_learn(base, query, panda, tmp_path, capsys):
                 "--out",
                 out,
                 "--learn",
+                "--timeout",  # the fallback has time on a loaded machine too
+                "60",
             ]
         )
         == 0
@@ -364,7 +366,7 @@ def test_cli_plan_learn_and_service_learn(base, query, panda, tmp_path, capsys):
     path = _copy(base, str(tmp_path / "service"))
     with TestClient(create_app(pg.Library.open(path, robot=panda, writable=True), learn=True)) as client:
         h0 = client.get("/health").json()
-        body = {"start": a.tolist(), "goal": b.tolist(), "scene": scene.to_dict()}
+        body = {"start": a.tolist(), "goal": b.tolist(), "scene": scene.to_dict(), "timeout": 60.0}
         r = client.post("/plan", json=body)
         assert r.status_code == 200, r.text
         first = r.json()

@@ -168,8 +168,13 @@ def test_a_planning_process_that_dies_is_replaced(small, configs):  # noqa: F811
     victim = pool._procs[0].process
     os.kill(victim.pid, signal.SIGKILL)
     victim.join(10)
-    r = httpx.post(f"{base}/plan", json=body, timeout=120)  # served by its replacement
-    assert r.status_code == 200 and r.json()["certificate"]["passed"]
+    deadline = time.monotonic() + 120  # replaced while idle, before any request reaches it
+    while _metrics(base)[("pathgraph_planner_restarts", ())] == restarts and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _metrics(base)[("pathgraph_planner_restarts", ())] == restarts + 1
+    assert pool._procs[0].process is not victim
+    r = httpx.post(f"{base}/plan", json={**body, "timeout": 60.0}, timeout=120)  # served by its replacement
+    assert r.status_code == 200 and r.json()["certificate"]["passed"], r.text
     assert _metrics(base)[("pathgraph_planner_restarts", ())] == restarts + 1
     gone = httpx.post(f"{base}/retarget", json={"plan_id": old_id, "t": 0.1, "goal": configs[7].tolist()}, timeout=60)
     assert gone.status_code == 404 and "unknown plan_id" in gone.json()["detail"]["reason"]

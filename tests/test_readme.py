@@ -125,6 +125,8 @@ def test_plan_sample_is_what_plan_prints(library, tmp_path, capsys):
     path, _ = library
     (plan,) = [c for c in _commands(PLAN_COMMANDS) if c[0] == "plan"]
     argv = _moved(plan, tmp_path, library=path)
+    if "--timeout" not in argv:  # the same answer, on a machine loaded enough to need more than 5 s
+        argv += ["--timeout", "60"]
     capsys.readouterr()
     assert main(argv) == 0
     printed = capsys.readouterr().out.splitlines()

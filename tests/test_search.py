@@ -104,8 +104,10 @@ def test_lazy_attachment_gives_the_eager_plans(small, panda):
         if not (checker.is_valid(start) and checker.is_valid(goal)) or np.max(np.abs(start - goal)) < 0.3:
             continue
         plans = [
-            library.plan(start, goal, scene, fallback=False, smooth=False, prefer_direct=False, lazy_attach=lazy)
-            for lazy in (True, False)
+            library.plan(
+                start, goal, scene, fallback=False, smooth=False, prefer_direct=False, lazy_attach=lazy, timeout=120.0
+            )
+            for lazy in (True, False)  # a budget no loaded machine runs out of: the search decides, not time
         ]
         lazy, eager = plans
         assert lazy.ok == eager.ok, (k, lazy.reason, eager.reason)

@@ -44,6 +44,9 @@ PLANNER_NICENESS = 10
 #: A request's deadline: its budget, plus this grace and half the budget again, after which its planning
 #: process is killed and restarted (the planner keeps to the budget itself; this bounds a bug).
 DEADLINE_GRACE = 1.0
+#: How often an idle planning process is looked at (s): one that died while idle is replaced then, not
+#: when the next request reaches it.
+WATCH_INTERVAL = 0.2
 
 _PLAN_ID = re.compile(r"p(\d+)-[0-9a-f]{32}")
 
@@ -389,26 +392,32 @@ class PlanningPool:
         job.future.cancel()
         return True
 
-    def _take(self, index: int) -> Job | None:
-        """The oldest waiting job process ``index`` may take; None when the pool closes."""
+    def _take(self, p: _Process) -> Job | str | None:
+        """The oldest waiting job process ``p`` may take; "died" when the process died while it waited
+        (looked at every WATCH_INTERVAL); None when the pool closes."""
         with self._cond:
             while True:
                 if self._closing:
                     return None
+                if p.process is not None and not p.process.is_alive():
+                    return "died"
                 for job in self._pending:
-                    if job.worker is None or job.worker == index:
+                    if job.worker is None or job.worker == p.index:
                         self._pending.remove(job)
                         job.started = True
                         self.running += 1
                         return job
-                self._cond.wait()
+                self._cond.wait(WATCH_INTERVAL)
 
     # ---------------------------------------------------------------- the relay threads
     def _relay(self, p: _Process) -> None:
         while True:
-            job = self._take(p.index)
+            job = self._take(p)
             if job is None:
                 return
+            if job == "died":  # replaced now, while the other processes keep serving
+                self._restart(p, f"exited ({p.process.exitcode}) while idle")
+                continue
             try:
                 reply = self._run(p, job)
             except Exception as exc:  # a bug here must not lose the request
