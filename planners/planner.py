@@ -827,7 +827,7 @@ class Planner:
     def _fallback(self, query: "_Query") -> Plan:
         """Stage "fallback": RRTConnect for what is left of the budget (less a reserve to smooth, time and
         certify its path), smoothed inside the checked region, then timed and certified as any route."""
-        from .rrt import rrt_connect, smooth_path
+        from .rrt import OutOfTime, rrt_connect, smooth_path
 
         method = "fallback (RRTConnect)"
         q0, qT = query.start, query.goal
@@ -857,14 +857,21 @@ class Planner:
             return self._out_of_time(
                 query, "RRTConnect found a path, but no time was left to smooth, time and certify it", method
             )
+        late = False
         if error is None:
             with query.stage("fallback"):
                 try:
-                    path, smooth = smooth_path(waypoints, query.checker, self.resolution)
+                    path, smooth = smooth_path(waypoints, query.checker, self.resolution, deadline=query.deadline)
+                except OutOfTime:
+                    late = True
                 except (InfeasibleError, InputError) as exc:  # RRTConnect's waypoints, not the caller's input
                     error = f"no route in the library, and the RRTConnect path cannot be smoothed: {exc}"
                 else:
                     qg, route = self._fallback_graph(path, smooth)
+        if late:
+            return self._out_of_time(
+                query, "RRTConnect found a path, but no time was left to smooth, time and certify it", method
+            )
         if error is not None:
             return Plan(False, error, self._names, q0, qT, method=method, dt=query.options.dt, timings=query.done())
         if query.expired():

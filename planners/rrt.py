@@ -1,14 +1,13 @@
 """Geometric planning with OMPL's RRTConnect on a pathgraph collision checker, and smoothing of its paths.
 
 :func:`rrt_connect` plans in the robot's joint box (its position limits) with ``checker.is_valid`` as the
-state validity callback. Motions are checked by OMPL's discrete motion validator every ``resolution``
-rad: OMPL takes the resolution as a fraction of the space's maximum extent (the diagonal of the joint
-box), so the fraction passed is ``resolution / extent``, which makes OMPL's steps at most ``resolution``
-long in the Euclidean norm and hence in every joint. OMPL's samples along a segment are not those of
-``checker.path_valid``, so every segment of the result is checked again with ``path_valid`` at the same
-resolution; a segment that fails (a grazing contact between OMPL's samples) is planned again at a finer
-resolution and spliced in. Every returned segment passes ``checker.path_valid(LinearPath(a, b),
-resolution)``.
+state validity callback. Motions are checked in one batched call each, ``checker.path_valid(LinearPath(a,
+b), resolution)`` (:class:`_Motions`, an OMPL MotionValidator): not a Python callback per interpolated state,
+and the same samples the result is checked against. Every segment of the result is still checked again with
+``path_valid`` (a guard, for checkers whose verdicts could change between calls); a segment that fails is
+planned again at a finer resolution and spliced in. Every returned segment passes
+``checker.path_valid(LinearPath(a, b), resolution)``. OMPL's own resolution (a fraction of the joint box's
+diagonal: ``resolution / extent``) is still set, for the planners that interpolate themselves.
 
 Random numbers: OMPL seeds every generator it creates from one process-wide seed generator, which must
 be seeded (``ou.RNG.setSeed``) before anything draws from it; once it has been used OMPL logs an error
@@ -40,7 +39,16 @@ from pathgraph._validate import finite_array, positive_number
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.geometry.path import LinearPath, Path, PiecewisePath, SplinePath
 
-__all__ = ["RRTResult", "plan_rrt_connect", "rrt_connect", "smooth_path", "shortcut", "polyline", "DEFAULT_SEED"]
+__all__ = [
+    "RRTResult",
+    "OutOfTime",
+    "plan_rrt_connect",
+    "rrt_connect",
+    "smooth_path",
+    "shortcut",
+    "polyline",
+    "DEFAULT_SEED",
+]
 
 #: The seed OMPL gets on first use when no seed is given.
 DEFAULT_SEED = 1
@@ -142,6 +150,7 @@ def _setup(robot, checker, a: np.ndarray, b: np.ndarray, resolution: float):
     ss.setStateValidityChecker(lambda s: is_valid(np.array(s[0:dof])))
     si = ss.getSpaceInformation()
     si.setStateValidityCheckingResolution(min(resolution / space.getMaximumExtent(), _MAX_EXTENT_FRACTION))
+    si.setMotionValidator(_Motions(si, checker, dof, resolution))
     start, goal = space.allocState(), space.allocState()
     start[0:dof] = a.tolist()
     goal[0:dof] = b.tolist()
@@ -150,8 +159,25 @@ def _setup(robot, checker, a: np.ndarray, b: np.ndarray, resolution: float):
     return ss
 
 
-def _states(ss, dof: int) -> np.ndarray:
-    p = ss.getSolutionPath()
+class _Motions(ob.MotionValidator):
+    """OMPL's motion check as one batched call: ``checker.path_valid`` on the straight segment (its samples
+    ``resolution`` rad apart in every joint, coarse-to-fine, in one compiled or pooled batch), instead of a
+    Python callback per interpolated state. The motions RRTConnect and the simplifier accept are then the
+    ones the result is checked against afterwards."""
+
+    def __init__(self, si, checker, dof: int, resolution: float):
+        super().__init__(si)
+        self._path_valid, self._dof, self._resolution = checker.path_valid, dof, resolution
+
+    def checkMotion(self, s1, s2, *last_valid) -> bool:
+        if last_valid:  # the overload reporting the last valid state: no planner pathgraph runs calls it
+            raise NotImplementedError("checkMotion with a last valid state")
+        dof = self._dof
+        return self._path_valid(LinearPath(np.array(s1[0:dof]), np.array(s2[0:dof])), self._resolution)
+
+
+def _states(p, dof: int) -> np.ndarray:
+    """The states (n, dof) of an OMPL PathGeometric."""
     return np.array([p.getState(i)[0:dof] for i in range(p.getStateCount())], dtype=float)
 
 
@@ -183,13 +209,16 @@ def _solve(
     t1 = time.perf_counter()
     if not ss.haveExactSolutionPath():
         return None, None, t1 - t0, 0.0
-    raw = _states(ss, robot.dof)
+    path = ss.getSolutionPath()
+    raw = _states(path, robot.dof)
     simplify_time = _left(deadline, simplify_time)
     simplify = simplify and simplify_time > 0  # past the deadline: RRTConnect's own path
     if simplify:
-        ss.simplifySolution(simplify_time)
+        # under a deadline not one pass more than the time left (OMPL's default runs a whole pass first,
+        # however long it takes: hundreds of motion checks)
+        ss.getPathSimplifier().simplify(path, simplify_time, deadline is None)
     t2 = time.perf_counter()
-    w = _states(ss, robot.dof) if simplify else raw.copy()
+    w = _states(path, robot.dof) if simplify else raw.copy()
     for arr in (raw, w):
         arr[0], arr[-1] = a, b  # OMPL's copies are exact, but be sure
     return _dedupe(raw), _dedupe(w), t1 - t0, t2 - t1
@@ -324,13 +353,16 @@ def _insert_midpoints(w: np.ndarray, segments: np.ndarray) -> np.ndarray:
     return np.insert(w, segments + 1, mids, axis=0)
 
 
-def smooth_path(waypoints, checker, resolution: float = 0.01, max_rounds: int = 8) -> tuple[Path, bool]:
+def smooth_path(
+    waypoints, checker, resolution: float = 0.01, max_rounds: int = 8, deadline: float | None = None
+) -> tuple[Path, bool]:
     """A collision-free curve through ``waypoints`` and whether it is smooth: ``(path, smooth)``.
 
     ``smooth=True``: a C² :class:`SplinePath` (chord-length knots) through the waypoints and the midpoints
     added near collisions; ``smooth=False``: the polyline (:func:`polyline`), whose corners need stops.
     Either passes ``checker.path_valid(path, resolution)``. Two waypoints give their straight segment
-    (smooth). Raises InputError if a segment of the waypoints themselves fails the collision check.
+    (smooth). Raises InputError if a segment of the waypoints themselves fails the collision check, and
+    :class:`OutOfTime` (an InfeasibleError) when ``deadline`` (a perf_counter value) passes before a round.
     """
     w = _dedupe(finite_array(waypoints, "waypoints", ndim=2))
     if w.shape[1] != checker.dof:
@@ -338,6 +370,7 @@ def smooth_path(waypoints, checker, resolution: float = 0.01, max_rounds: int = 
     resolution = positive_number(resolution, "resolution")
     if isinstance(max_rounds, bool) or not isinstance(max_rounds, (int, np.integer)) or max_rounds < 0:
         raise InputError(f"max_rounds must be a non-negative integer, got {max_rounds!r}")
+    _in_time(deadline)
     bad = _bad_segments(checker, w, resolution)
     if bad:
         raise InputError(
@@ -347,6 +380,7 @@ def smooth_path(waypoints, checker, resolution: float = 0.01, max_rounds: int = 
     if len(w) == 2:
         return LinearPath(w[0], w[1]), True
     for _ in range(max_rounds + 1):
+        _in_time(deadline)
         spline = SplinePath(w)
         s = checker.path_samples(spline, resolution)
         ok = checker.valid_many(spline(s))
@@ -362,6 +396,15 @@ def smooth_path(waypoints, checker, resolution: float = 0.01, max_rounds: int = 
             f"check at resolution {resolution:g} rad"
         )
     return line, False
+
+
+class OutOfTime(InfeasibleError):
+    """The deadline given to :func:`smooth_path` passed before it found a curve."""
+
+
+def _in_time(deadline: float | None) -> None:
+    if deadline is not None and time.perf_counter() >= deadline:
+        raise OutOfTime("the deadline passed while smoothing the path")
 
 
 def shortcut(

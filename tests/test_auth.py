@@ -4,6 +4,7 @@ unauthenticated arm on a non-loopback address."""
 from __future__ import annotations
 
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -134,3 +135,9 @@ def test_insecure_serves_and_warns(library):  # noqa: F811
         proc.terminate()
         _, err = proc.communicate(timeout=30)
     assert "without authentication" in err
+    # the service says what it loads and when it is ready, before uvicorn's own lines
+    loading = re.search(r"INFO: +pathgraph: loading (\S+) \(([\d,]+) primitives\) in 2 planning processes", err)
+    assert loading and loading.group(1) == os.path.abspath(library.path), err
+    assert int(loading.group(2).replace(",", "")) == len(library.primitives)
+    ready = re.search(r"INFO: +pathgraph: ready in ([\d.]+) s", err)
+    assert ready and err.index("loading") < ready.start() < err.index("Uvicorn running"), err

@@ -120,6 +120,24 @@ def test_plan_with_negative_values_and_without_out(library, plan, tmp_path, monk
     assert "wrote p.json" in r.stdout and "wrote p.csv" in r.stdout
 
 
+def test_joint_lists_in_brackets_and_the_joint_count_checked_before_the_library_loads(library, monkeypatch, capsys):
+    bracketed = "[" + ", ".join(START.split(",")) + "]"  # as Python and JSON print a list
+    assert cli.main(["plan", "--library", library, "--start", bracketed, "--goal", f"[{GOAL}]"]) == cli.EXIT_OK
+    assert "certificate passed" in capsys.readouterr().out
+    from pathgraph.faces import facade
+
+    def never(*args, **kwargs):
+        raise AssertionError("the library was loaded")
+
+    monkeypatch.setattr(facade.Library, "open", never)  # a wrong joint count: refused from the stored parameters
+    six = ",".join(START.split(",")[:6])
+    assert cli.main(["plan", "--library", library, "--start", six, "--goal", GOAL]) == cli.EXIT_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--start needs 7 joint positions (panda_joint1, " in err and "got 6" in err, err
+    assert cli.main(["plan", "--library", library, "--start", START, "--goal", "[1,2"]) == cli.EXIT_INPUT
+    assert "--goal must be comma-separated joint positions" in capsys.readouterr().err
+
+
 def test_plural(plan):
     assert plural(1, "piece") == "1 piece" and plural(0, "piece") == "0 pieces" and plural(2, "piece") == "2 pieces"
     assert plural(1, "switch", "switches") == "1 switch" and plural(3, "switch", "switches") == "3 switches"

@@ -74,6 +74,9 @@ def test_metrics_move_with_requests_and_requests_are_logged(small, configs, capl
         for _ in range(3):
             httpx.get(f"{base}/health", timeout=10)
         r = httpx.post(f"{base}/plan", json={"start": configs[0].tolist(), "goal": configs[1].tolist()}, timeout=60)
+        deadline = time.monotonic() + 30  # the access line is written once the answer is sent: it may trail it
+        while time.monotonic() < deadline and not any('"/plan"' in rec.getMessage() for rec in caplog.records):
+            time.sleep(0.05)
     assert r.status_code == 200
     after = _metrics(base)
     assert after[key] - before.get(key, 0.0) == 3

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import importlib.util
 from pathlib import Path
 
@@ -11,7 +13,7 @@ import pytest
 from pathgraph import InfeasibleError, InputError, LinearPath, PiecewisePath, SplinePath
 from pathgraph.geometry.collision import make_checker
 from pathgraph.geometry.problem import load_problems, mbm_robot
-from planners.rrt import plan_rrt_connect, polyline, rrt_connect, smooth_path
+from planners.rrt import OutOfTime, plan_rrt_connect, polyline, rrt_connect, smooth_path
 
 from conftest import MBM, needs_mbm, shared_path  # noqa: E402  (shared/ beside the checkout)
 
@@ -79,34 +81,60 @@ def test_seed_reproducible(robot, box):
 
 
 class _Picky:
-    """A checker that rejects the first ``n`` segment checks of path_valid (as a grazing contact would)."""
+    """A checker that rejects the first ``n`` segment checks of path_valid once armed (as a grazing contact
+    missed by the motion checks would be)."""
 
     def __init__(self, checker, n):
-        self._checker, self._n = checker, n
+        self._checker, self._n, self.armed = checker, n, False
+        self.motions = 0  # path_valid calls before arming: RRTConnect's motion checks
 
     def __getattr__(self, name):
         return getattr(self._checker, name)
 
     def path_valid(self, path, resolution):
-        if self._n > 0 and isinstance(path, LinearPath):
+        if not self.armed:
+            self.motions += 1
+        elif self._n > 0 and isinstance(path, LinearPath):
             self._n -= 1
             return False
         return self._checker.path_valid(path, resolution)
 
 
-def test_rejected_segments_are_replanned(robot, box):
+def _armed_after_planning(monkeypatch, picky: _Picky) -> None:
+    import planners.rrt as rrt
+
+    solve = rrt._solve
+
+    def solve_then_arm(*args, **kwargs):
+        out = solve(*args, **kwargs)
+        picky.armed = True
+        return out
+
+    monkeypatch.setattr(rrt, "_solve", solve_then_arm)
+
+
+def test_rejected_segments_are_replanned(robot, box, monkeypatch):
     p, checker = box[1]
-    res = plan_rrt_connect(robot, _Picky(checker, 2), p.start, p.goal, time_limit=5.0, simplify=False, seed=3)
+    picky = _Picky(checker, 2)
+    _armed_after_planning(monkeypatch, picky)
+    res = plan_rrt_connect(robot, picky, p.start, p.goal, time_limit=5.0, simplify=False, seed=3)
+    assert picky.motions > 0  # RRTConnect's motions went through checker.path_valid (batched)
     assert res.repaired >= 2
     w = res.waypoints
     np.testing.assert_array_equal(w[0], p.start)
     np.testing.assert_array_equal(w[-1], p.goal)
     assert all(checker.path_valid(LinearPath(a, b), RES) for a, b in zip(w[:-1], w[1:]))
+    picky = _Picky(checker, 10**6)
+    _armed_after_planning(monkeypatch, picky)
     with pytest.raises(InfeasibleError, match="fail the collision check"):
-        plan_rrt_connect(robot, _Picky(checker, 10**6), p.start, p.goal, time_limit=5.0, simplify=False, seed=3)
+        plan_rrt_connect(robot, picky, p.start, p.goal, time_limit=5.0, simplify=False, seed=3)
 
 
 def test_smooth_path(box, solved):
+    (_, checker), res = box[0], solved[0]
+    assert len(res.waypoints) > 2
+    with pytest.raises(OutOfTime, match="deadline"):  # a budget's deadline, passed: not one round more
+        smooth_path(res.waypoints, checker, RES, deadline=time.perf_counter())
     for (p, checker), res in zip(box, solved):
         path, smooth = smooth_path(res.waypoints, checker, RES)
         assert smooth and isinstance(path, SplinePath)

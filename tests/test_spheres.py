@@ -248,6 +248,68 @@ def test_verdicts_equal_coals_among_boxes_cylinders_and_spheres(name, n, request
     assert stats["free"] > 0 and stats["collision"] > 0, stats
 
 
+def test_scene_arrays_agree_with_pinocchio_and_coal():
+    """obstacle_arrays (one vectorised pass over the scene): rotations equal pinocchio's quaternion matrices,
+    each bounding box holds coal's own AABB of the posed shape (and equals it for spheres and unrotated boxes)."""
+    import coal
+
+    from pathgraph.geometry.collision import _coal_shape
+    from pathgraph.geometry.scene import quaternion_matrices
+    from pathgraph.geometry.sphere_checker import obstacle_arrays
+
+    rng = np.random.default_rng(11)
+    scene = random_scene(rng, 90)
+    kind, R, P, H, lo, hi = obstacle_arrays(scene)
+    Q = np.array([o.orientation for o in scene])
+    assert np.allclose(quaternion_matrices(Q), R, atol=1e-12)
+    for k, o in enumerate(scene):
+        x, y, z, w = o.orientation
+        assert np.allclose(R[k], pin.Quaternion(w, x, y, z).toRotationMatrix(), atol=1e-12)
+        assert np.allclose(P[k], o.position)
+        local, posed = (
+            coal.CollisionObject(_coal_shape(o), coal.Transform3s(r, p))
+            for r, p in ((np.eye(3), np.zeros(3)), (R[k], P[k]))
+        )
+        for box in (local, posed):
+            box.computeAABB()
+        assert np.allclose(H[k], local.getAABB().max_, atol=1e-12), o  # half dimensions: coal's local box
+        if o.kind == "sphere":  # exact (coal bounds a posed sphere by its rotated local box: looser)
+            assert np.allclose([lo[k], hi[k]], [P[k] - H[k], P[k] + H[k]], atol=1e-12)
+        else:
+            assert np.allclose([lo[k], hi[k]], [posed.getAABB().min_, posed.getAABB().max_], atol=1e-9), o
+    unrotated = Scene([Obstacle("b", "box", (0.2, 0.4, 0.6), (1.0, 2.0, 3.0))])
+    _, _, _, H1, lo1, hi1 = obstacle_arrays(unrotated)
+    assert (
+        np.allclose(H1, [[0.1, 0.2, 0.3]])
+        and np.allclose(lo1, [[0.9, 1.8, 2.7]])
+        and np.allclose(hi1, [[1.1, 2.2, 3.3]])
+    )
+    assert [a.shape for a in obstacle_arrays(Scene())] == [(0,), (0, 3, 3), (0, 3), (0, 3), (0, 3), (0, 3)]
+
+
+def test_a_scene_of_ten_thousand_obstacles(panda, monkeypatch):
+    """10,000 small obstacles about the arm (past MAX_OBSTACLES, which the coal checker's build still
+    needs): the spheres checker builds in time linear in them (coal shapes made only for flagged pairs) and
+    gives python-fcl's verdicts on the same scene."""
+    from pathgraph import bounds
+
+    monkeypatch.setattr(bounds, "MAX_OBSTACLES", 10_000)
+    rng = np.random.default_rng(3)
+    where = [_away_from_the_base(rng) * [1.2, 1.2, 1.2] for _ in range(10_000)]
+    scene = Scene(
+        Obstacle(f"o{k}", ("box", "cylinder", "sphere")[k % 3], ((0.012,) * 3, (0.02, 0.01), (0.008,))[k % 3], tuple(p))
+        for k, p in enumerate(where)
+    )
+    sph = make_checker(panda, scene, backend="spheres")
+    assert len(sph._shapes) == 0  # nothing of coal's built up front
+    Q = rng.uniform(panda.position_lower, panda.position_upper, size=(400, panda.dof))
+    ref = make_checker(panda, scene, backend="fcl").valid_many(Q)
+    got = sph.valid_many(Q)
+    assert np.array_equal(got, ref), np.flatnonzero(got != ref)[:10]
+    assert 0 < ref.mean() < 1, ref.mean()  # both verdicts met
+    assert 0 < len(sph._shapes) < len(scene)  # the exact tier made the shapes it needed, only those
+
+
 def test_paths_equal_coals(mbm, mbm_panda):
     scene = load_problems(mbm / "bookshelf_small_panda", mbm_panda.joint_names, limit=1)[0].scene
     coal_c, sph = make_checker(mbm_panda, scene), make_checker(mbm_panda, scene, backend="spheres")

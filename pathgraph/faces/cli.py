@@ -260,8 +260,12 @@ def _index(args) -> int:
 
 
 def _joints(text: str, flag: str) -> list[float]:
+    """Comma-separated joint positions (rad), optionally in brackets as Python and JSON print them."""
+    body = text.strip()
+    if body.startswith("[") and body.endswith("]"):
+        body = body[1:-1]
     try:
-        values = [float(v) for v in text.split(",")]
+        values = [float(v) for v in body.split(",")]
     except ValueError:
         raise PathgraphError(f"{flag} must be comma-separated joint positions, got {text!r}") from None
     return values
@@ -271,14 +275,19 @@ def _plan(args) -> int:
     if args.plot:
         require_extra("plot", "pathgraph plan --plot")  # before planning, not after
     from pathgraph.faces.facade import Library
+    from pathgraph.library.data import stored_params
 
-    lib = Library.open(args.library, writable=args.learn)
+    # the input checked before the library is loaded (seconds, for a large one): values, outputs, joint count
     start, goal = _joints(args.start, "--start"), _joints(args.goal, "--goal")
-    for flag, value in (("--start", start), ("--goal", goal)):
-        if len(value) != lib.robot.dof:
-            raise PathgraphError(f"{flag} needs {lib.robot.dof} joint positions, got {len(value)}")
     for flag, out in (("--out", args.out), ("--plot", args.plot), ("--csv", args.csv)):
         _output_file(flag, out)
+    params = stored_params(args.library)
+    for flag, value in (("--start", start), ("--goal", goal)):
+        if len(value) != params["dof"]:
+            names = params.get("joint_names")
+            which = f" ({', '.join(names)})" if names else ""
+            raise PathgraphError(f"{flag} needs {params['dof']} joint positions{which}, got {len(value)}")
+    lib = Library.open(args.library, writable=args.learn)
     plan = lib.plan(start, goal, args.scene, dt=args.dt, timeout=args.timeout, learn=args.learn, profile=args.profile)
     if not plan.ok:
         raise InfeasibleError(f"no plan: {plan.reason}")
@@ -395,7 +404,11 @@ def build_parser() -> argparse.ArgumentParser:
         "-0.3,-0.785,0,-2.356,0,1.571,0.785 (the same as --start=-0.3,...).",
     )
     plan.add_argument("--library", required=True, help="library file (SQLite)")
-    plan.add_argument("--start", required=True, help="start joint positions q1,...,qn (rad), e.g. -0.3,-0.785,...")
+    plan.add_argument(
+        "--start",
+        required=True,
+        help="start joint positions q1,...,qn (rad), e.g. -0.3,-0.785,... or [-0.3, -0.785, ...]",
+    )
     plan.add_argument("--goal", required=True, help="goal joint positions q1,...,qn (rad)")
     plan.add_argument("--scene", help="obstacles (MoveIt YAML or pathgraph JSON/YAML)")
     plan.add_argument(

@@ -537,6 +537,14 @@ def create_app(
     else:
         raise InputError(f"create_app needs a pathgraph.Library (or a library path), got {type(library).__name__}")
     info = library_info(path)  # once: it describes the library loaded, whatever the file becomes
+    t_open = time.perf_counter()
+    log.info(
+        "loading %s (%s primitives) in %d planning process%s…",
+        path,
+        f"{info.get('primitives', 0):,}",
+        1 if learn else threads,
+        "" if learn or threads == 1 else "es",
+    )
     pool = PlanningPool(
         path,
         robot,
@@ -548,6 +556,7 @@ def create_app(
         max_plans=max_plans,
         max_plan_bytes=max_plan_bytes,
     )
+    log.info("ready in %.1f s", time.perf_counter() - t_open)
     loaded = pool.library_state["digest"]
     if info.get("digest") != loaded:
         info = {**info, "digest": loaded, "note": "the file changed since it was loaded"}
@@ -693,6 +702,17 @@ def app_from_env() -> FastAPI:
     return create_app(path, learn=os.environ.get(LEARN_ENV) == "1", tokens=tokens, threads=threads, queue=queue)
 
 
+def _announce_on_stderr() -> None:
+    """The service's own INFO lines ("loading ...", "ready in ...") on stderr beside uvicorn's, once."""
+    if not any(getattr(h, "pathgraph", False) for h in log.handlers):
+        handler = logging.StreamHandler()
+        handler.setFormatter(logging.Formatter("%(levelname)s:     pathgraph: %(message)s"))
+        handler.pathgraph = True
+        log.addHandler(handler)
+    if log.level == logging.NOTSET or log.level > logging.INFO:
+        log.setLevel(logging.INFO)
+
+
 def serve(
     library_path,
     host: str = "127.0.0.1",
@@ -735,6 +755,7 @@ def serve(
         log.warning("serving on %s without authentication (--insecure): anyone who reaches the port may plan", host)
     PlanningPool.check(threads, queue)  # before the library is opened
     check_address(host, port)
+    _announce_on_stderr()
     path = os.path.abspath(os.fspath(library_path))
     if workers == 1:
         uvicorn.run(

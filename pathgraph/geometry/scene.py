@@ -106,13 +106,19 @@ def canonical_quaternion(q: tuple[float, ...], what: str) -> tuple[float, ...]:
 
 def quaternion_matrix(q) -> np.ndarray:
     """Rotation matrix (3, 3) of a unit quaternion [x, y, z, w]."""
-    x, y, z, w = (float(c) for c in q)
-    return np.array(
+    return quaternion_matrices(np.asarray(q, dtype=float).reshape(1, 4))[0]
+
+
+def quaternion_matrices(Q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (m, 3, 3) of unit quaternions (m, 4) [x, y, z, w]."""
+    x, y, z, w = np.asarray(Q, dtype=float).reshape(-1, 4).T
+    return np.stack(
         [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
     )
 
 

@@ -39,6 +39,7 @@ from pathgraph import _threads
 from pathgraph.errors import RobotError
 from pathgraph.geometry.meshes import link_frame_of
 from pathgraph.geometry.narrowphase import point_dist2, point_inside, tri_obstacle, tri_tri
+from pathgraph.geometry.scene import quaternion_matrices
 from pathgraph.geometry.collision import (
     _OPTIONS,
     _PARALLEL_MIN_BATCH,
@@ -102,20 +103,17 @@ def obstacle_arrays(scene) -> tuple[np.ndarray, ...]:
     half dimensions (m, 3) (box: half extents; cylinder: radius, radius, half height; sphere: radius x 3),
     and each obstacle's bounding box lower / upper corners (m, 3)."""
     m = len(scene)
-    kind = np.zeros(m, dtype=np.int64)
-    R = np.zeros((m, 3, 3))
-    P = np.zeros((m, 3))
-    H = np.zeros((m, 3))
-    for k, o in enumerate(scene):
-        R[k] = o.rotation
-        P[k] = o.position
-        if o.kind == "box":
-            kind[k], H[k] = _BOX, 0.5 * np.asarray(o.dims, dtype=float)
-        elif o.kind == "cylinder":
-            height, radius = o.dims
-            kind[k], H[k] = _CYLINDER, (radius, radius, 0.5 * height)
-        else:
-            kind[k], H[k] = _SPHERE, (o.dims[0],) * 3
+    obstacles = list(scene)
+    codes = {"box": _BOX, "cylinder": _CYLINDER, "sphere": _SPHERE}
+    kind = np.array([codes[o.kind] for o in obstacles], dtype=np.int64)
+    R = quaternion_matrices(np.array([o.orientation for o in obstacles]).reshape(m, 4))
+    P = np.array([o.position for o in obstacles], dtype=float).reshape(m, 3)
+    D = np.array([(*o.dims, 0.0, 0.0)[:3] for o in obstacles], dtype=float).reshape(m, 3)  # dims, zero-padded
+    H = np.empty((m, 3))
+    box, cyl, ball = kind == _BOX, kind == _CYLINDER, kind == _SPHERE
+    H[box] = 0.5 * D[box]
+    H[cyl] = np.stack([D[cyl, 1], D[cyl, 1], 0.5 * D[cyl, 0]], -1)  # cylinder dims: (height, radius)
+    H[ball] = D[ball, :1]
     ext = np.abs(R) @ H[:, :, None] if m else np.zeros((0, 3, 1))  # half extents of the rotated box
     ext = ext.reshape(m, 3)
     ext[kind == _SPHERE] = H[kind == _SPHERE]
@@ -494,9 +492,8 @@ class SphereChecker(CollisionChecker):
         gm = robot.collision_model
         self._gdata = pin.GeometryData(gm)
         self._pdata = robot.model.createData()
-        self._shapes = [
-            (_coal_shape(o), coal.Transform3s(o.rotation, np.asarray(o.position, float))) for o in self.scene
-        ]
+        self._obstacles = tuple(self.scene)
+        self._shapes: dict[int, tuple] = {}  # obstacle -> (coal shape, pose), made when first flagged
         self._request = coal.CollisionRequest()
         t = model.tree
         self._tree = (
@@ -620,10 +617,19 @@ class SphereChecker(CollisionChecker):
                 other, tf = objs[j].geometry, coal.Transform3s(gd.oMg[j])
             else:
                 o, i = divmod(k - self._n_self, self._n_robot)
-                other, tf = self._shapes[o]
+                other, tf = self._obstacle_shape(o)
             if coal.collide(objs[i].geometry, coal.Transform3s(gd.oMg[i]), other, tf, request, coal.CollisionResult()):
                 return True
         return False
+
+    def _obstacle_shape(self, k: int) -> tuple:
+        """(coal shape, coal pose) of obstacle ``k``: built on first use, so a scene of thousands of obstacles
+        costs only its arrays (obstacle_arrays) until the exact tier needs one."""
+        got = self._shapes.get(k)
+        if got is None:
+            o = self._obstacles[k]
+            got = self._shapes[k] = (_coal_shape(o), coal.Transform3s(o.rotation, np.asarray(o.position, float)))
+        return got
 
     def _collides_many(self, Q: np.ndarray, mode: str = "all") -> np.ndarray:
         verdict, nflags, flags = self.verdicts(Q, first=mode == "any")  # ("first": every row up to it exact)

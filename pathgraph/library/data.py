@@ -28,6 +28,16 @@ def library_info(path: str) -> dict:
         lib.close()
 
 
+def stored_params(path: str) -> dict:
+    """The build parameters a library file stores (``robot``, ``dof``, ``joint_names``, ...), read without
+    loading its primitives or computing its digest: what a caller checks its input against before opening."""
+    lib = LibraryFile.open(path, require_complete=False)
+    try:
+        return lib.meta("params")
+    finally:
+        lib.close()
+
+
 def _info(lib: LibraryFile, path) -> dict:
     with lib.snapshot():  # counts and digest of one state (a learn may commit meanwhile)
         params = lib.meta("params")
