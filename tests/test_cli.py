@@ -17,6 +17,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pytest
 
 import pathgraph as pg
@@ -136,6 +137,25 @@ def test_joint_lists_in_brackets_and_the_joint_count_checked_before_the_library_
     assert err.count("\n") == 1 and "--start needs 7 joint positions (panda_joint1, " in err and "got 6" in err, err
     assert cli.main(["plan", "--library", library, "--start", START, "--goal", "[1,2"]) == cli.EXIT_INPUT
     assert "--goal must be comma-separated joint positions" in capsys.readouterr().err
+
+
+def test_degrees_get_a_hint(library, panda, capsys):
+    """Joint positions in degrees are refused as outside the limits, with the hint that they are radians; a
+    configuration outside the limits in radians gets no such hint."""
+    rad = np.array([float(v) for v in START.split(",")])
+    assert (
+        cli.main(
+            ["plan", "--library", library, "--start", ",".join(f"{v:.3f}" for v in np.degrees(rad)), "--goal", GOAL]
+        )
+        == cli.EXIT_INPUT
+    )
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "outside the limits" in err and "joint positions are radians" in err, err
+    wrong = rad.copy()
+    wrong[0] = 5.0  # outside joint 1's limits in radians, and no turn: no hint
+    with pytest.raises(pg.RobotError, match="outside the limits") as info:
+        panda.check_configuration(wrong, "start")
+    assert "radians" not in str(info.value)
 
 
 def test_plural(plan):

@@ -611,9 +611,18 @@ class Robot:
         bad = np.flatnonzero((q < self.position_lower - 1e-9) | (q > self.position_upper + 1e-9))
         if bad.size:
             j = bad[0]
+            rad = np.radians(q)
+            degrees = bool(np.max(np.abs(q)) > 2 * np.pi) and bool(  # a turn or more: degrees, by the look of it
+                np.all((rad >= self.position_lower - 1e-9) & (rad <= self.position_upper + 1e-9))
+            )
             raise RobotError(
                 f"{name}[{j}] = {q[j]:.4g} is outside the limits of {self.joint_names[j]} "
                 f"[{self.position_lower[j]:.4g}, {self.position_upper[j]:.4g}]"
+                + (
+                    "; read as degrees every value would be within the limits: joint positions are radians"
+                    if degrees
+                    else ""
+                )
             )
         return q
 
