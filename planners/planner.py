@@ -853,16 +853,12 @@ class Planner:
                 gave_up = time.perf_counter() - t >= 0.9 * limit  # it had all the budget left
         if error is not None and gave_up:
             return self._out_of_time(query, error, method)
-        if error is None and query.expired():
-            return self._out_of_time(
-                query, "RRTConnect found a path, but no time was left to smooth, time and certify it", method
-            )
         late = False
         if error is None:
             with query.stage("fallback"):
                 try:
                     path, smooth = smooth_path(waypoints, query.checker, self.resolution, deadline=query.deadline)
-                except OutOfTime:
+                except OutOfTime:  # also when RRTConnect used the budget up: smooth_path looks first
                     late = True
                 except (InfeasibleError, InputError) as exc:  # RRTConnect's waypoints, not the caller's input
                     error = f"no route in the library, and the RRTConnect path cannot be smoothed: {exc}"

@@ -307,8 +307,7 @@ class PlanningPool:
             )
         if learn and processes > 1:
             log.info("learning: one planning process (the library file has one writer)")
-            processes = 1
-        self.processes, self.queue = processes, queue
+        self.processes, self.queue = self.process_count(processes, learn), queue
         self._spec = {
             "path": os.fspath(path),
             "robot": robot,
@@ -325,7 +324,7 @@ class PlanningPool:
         self.admitted = 0  # running or waiting
         self.running = 0
         self.restarts = 0
-        self._procs = [_Process(k) for k in range(processes)]
+        self._procs = [_Process(k) for k in range(self.processes)]
         try:
             for p in self._procs:
                 self._spawn(p)
@@ -337,6 +336,11 @@ class PlanningPool:
         for p in self._procs:
             p.thread = threading.Thread(target=self._relay, args=(p,), name=f"pathgraph-planner-{p.index}", daemon=True)
             p.thread.start()
+
+    @staticmethod
+    def process_count(processes: int, learn: bool) -> int:
+        """How many planning processes a pool of ``processes`` runs: one when learning (one writer)."""
+        return 1 if learn else processes
 
     @staticmethod
     def check(processes, queue) -> None:

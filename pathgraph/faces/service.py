@@ -538,12 +538,13 @@ def create_app(
         raise InputError(f"create_app needs a pathgraph.Library (or a library path), got {type(library).__name__}")
     info = library_info(path)  # once: it describes the library loaded, whatever the file becomes
     t_open = time.perf_counter()
+    processes = PlanningPool.process_count(threads, learn)
     log.info(
         "loading %s (%s primitives) in %d planning process%s…",
         path,
         f"{info.get('primitives', 0):,}",
-        1 if learn else threads,
-        "" if learn or threads == 1 else "es",
+        processes,
+        "" if processes == 1 else "es",
     )
     pool = PlanningPool(
         path,
