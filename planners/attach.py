@@ -10,6 +10,7 @@ new primitives get their segment data (reach-avoid sets, transfer maps) at query
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +19,7 @@ from scipy.spatial import cKDTree
 from pathgraph.geometry.path import HermitePath
 from pathgraph.library.graph import QueryPrimitive, SegmentEdge, SwitchEdge
 from pathgraph.library.segment import segment_data
-from pathgraph.library.switching import MIN_ALIGNMENT, tangent_ratio
+from pathgraph.library.switching import MIN_ALIGNMENT, tangent_ratio, tangent_ratios
 
 from .search import QueryGraph
 
@@ -41,6 +42,8 @@ class NodeIndex:
     arr_nodes: list  # per distinct configuration: [(segment start node, node, unit tangent)]
     dep_tree: cKDTree
     arr_tree: cKDTree
+    dep_dq: list  # per distinct configuration: (m, dof) the tangents q'(s) of dep_nodes' (not unit)
+    arr_dq: list  # the same of arr_nodes'
 
     @classmethod
     def of(cls, library) -> "NodeIndex":
@@ -53,17 +56,40 @@ class NodeIndex:
             path = library.primitives[e.primitive]
             qu, qv = g.nodes[u]["q"], g.nodes[v]["q"]
             tu, tv = path(u[1], 1), path(v[1], 1)
-            dep.setdefault(tuple(np.round(qu, 12)), []).append((u, tu / np.linalg.norm(tu)))
-            arr.setdefault(tuple(np.round(qv, 12)), []).append((u, v, tv / np.linalg.norm(tv)))
-        dq, dn = np.array(list(dep)), list(dep.values())
-        aq, an = np.array(list(arr)), list(arr.values())
-        return cls(dq, dn, aq, an, cKDTree(dq), cKDTree(aq))
+            dep.setdefault(tuple(np.round(qu, 12)), []).append((u, tu / np.linalg.norm(tu), tu))
+            arr.setdefault(tuple(np.round(qv, 12)), []).append((u, v, tv / np.linalg.norm(tv), tv))
+        dq, dn = np.array(list(dep)), [[e[:2] for e in es] for es in dep.values()]
+        aq, an = np.array(list(arr)), [[e[:3] for e in es] for es in arr.values()]
+        d_dq = [np.array([e[2] for e in es]) for es in dep.values()]
+        a_dq = [np.array([e[3] for e in es]) for es in arr.values()]
+        return cls(dq, dn, aq, an, cKDTree(dq), cKDTree(aq), d_dq, a_dq)
+
+    def leaving(self, i: int, dq: np.ndarray) -> list:
+        """[(node, switch)] onto the library's departures at configuration ``i`` from a path arriving
+        there with tangent ``dq``: at speed where the tangents agree (eq. 11), else stop-only."""
+        ratio, ok = tangent_ratios(np.asarray(dq, float)[None], self.dep_dq[i])
+        return [
+            (node, SwitchEdge(float(r) if good else None))
+            for (node, _), r, good in zip(self.dep_nodes[i], ratio.tolist(), ok.tolist())
+        ]
+
+    def arriving(self, i: int, dq: np.ndarray) -> list:
+        """[(node, switch)] from the library's arrivals at configuration ``i`` onto a path leaving there
+        with tangent ``dq``."""
+        ratio, ok = tangent_ratios(self.arr_dq[i], np.asarray(dq, float)[None])
+        return [
+            (v, SwitchEdge(float(r) if good else None))
+            for (_, v, _), r, good in zip(self.arr_nodes[i], ratio.tolist(), ok.tolist())
+        ]
 
 
-def approach_configurations(robot, goal: np.ndarray, checker, resolution: float = 0.02) -> list[np.ndarray]:
+def approach_configurations(
+    robot, goal: np.ndarray, checker, resolution: float = 0.02, deadline: float | None = None
+) -> list[np.ndarray]:
     """Per direction of ``APPROACH_DIRECTIONS``, the configuration that holds the tool farthest back
     from its pose at ``goal`` (``APPROACH`` distances, nearest first, stopping at the first that fails)
-    and is joined to the goal by a collision-free straight line; IK seeded at the goal."""
+    and is joined to the goal by a collision-free straight line; IK seeded at the goal. Once ``deadline``
+    (a ``time.perf_counter()`` value) has passed, no further IK is tried."""
     import pinocchio as pin
 
     from pathgraph.errors import InfeasibleError
@@ -75,6 +101,8 @@ def approach_configurations(robot, goal: np.ndarray, checker, resolution: float 
         axis = -pose.rotation[:, 2] if direction == "tool -z" else np.array([0.0, 0.0, 1.0])
         best, seed = None, goal
         for d in APPROACH:
+            if deadline is not None and time.perf_counter() >= deadline:
+                break
             target = pin.SE3(pose.rotation, pose.translation + d * axis)
             try:
                 q = solve_ik(
@@ -112,6 +140,7 @@ def attach(
     goal_side: bool = True,
     tag: str = "",
     check: bool = True,
+    deadline: float | None = None,
 ) -> dict:
     """Add the start and goal primitives (and the direct one) to ``qg``; START and GOAL are its nodes.
 
@@ -122,7 +151,13 @@ def attach(
     collision-free ones are added — ``check=False`` (lazy attachment) adds them all, for the search to
     check the ones its routes use (the ways in of approaches, checked here, are collision-free either
     way). ``goal_side=False`` attaches the start only; ``tag`` prefixes
-    the start side's names. Returns {QueryPrimitive: "start" | "goal" | "direct" | ...} of those added."""
+    the start side's names. ``deadline`` (a ``time.perf_counter()`` value): once it has passed, nothing
+    more is made (the approaches, the checks and the sets are skipped) and nothing is added. Returns
+    {QueryPrimitive: "start" | "goal" | "direct" | ...} of those added."""
+
+    def late() -> bool:
+        return deadline is not None and time.perf_counter() >= deadline
+
     qg.q[START], qg.q[GOAL] = start, goal
     start_tangent = None if start_dq is None else start_dq / np.linalg.norm(start_dq)
     cand = []  # (QueryPrimitive, path, kind, configuration index)
@@ -166,8 +201,10 @@ def attach(
     # approaches: library -> retreat (arriving along the way in) -> goal, at speed at the retreat;
     # the way in ("approach-in", its line already checked) is candidate r, the ways there name it
     way_in: dict = {}  # approach name -> the name of its way in
+    if late():
+        return {}
     if goal_side and checker is not None and hasattr(robot, "ee_frame"):
-        for r, p in enumerate(approach_configurations(robot, goal, checker, resolution)):
+        for r, p in enumerate(approach_configurations(robot, goal, checker, resolution, deadline)):
             into = goal - p
             n_in = float(np.linalg.norm(into))
             inn = QueryPrimitive("approach-in", retreat=r)
@@ -191,6 +228,8 @@ def attach(
         if start_tangent is not None and float(start_tangent @ chord) >= MIN_ALIGNMENT * L:
             curve = HermitePath(start, goal, L * start_tangent, chord)
             cand.append((QueryPrimitive("direct-curve", tag=tag), curve, "direct", -1))
+    if late():
+        return {}
     if checker is not None and check:
         cand = [c for c in cand if c[2] == "approach-in" or checker.path_valid(c[1], resolution)]
     if not any(c[2] == "approach" for c in cand):  # the way in is only worth it with a way there
@@ -203,6 +242,8 @@ def attach(
         on_library[QueryPrimitive("goal-on-library")] = "goal"
     if not cand:
         return on_library
+    if late():
+        return {}
     segs = segment_data(
         robot, [p for _, p, _, _ in cand], n_grid=library.params["n_grid"], n_starts=library.params["n_starts"]
     )
@@ -219,9 +260,8 @@ def attach(
             end = (name, 1.0)
             qg.q[end] = path(1.0)
             qg.add_edge(begin, end, SegmentEdge(name, seg))
-            for node, t in index.dep_nodes[i]:
-                r = tangent_ratio(path(1.0, 1), library.primitives[node[0]](node[1], 1))
-                qg.add_edge(end, node, SwitchEdge(r))
+            for node, switch in index.leaving(i, path(1.0, 1)):
+                qg.add_edge(end, node, switch)
         elif kind == "approach-in":  # retreat -> goal
             first = (name, 0.0)
             qg.q[first] = path(0.0)
@@ -230,9 +270,8 @@ def attach(
             first, end = (name, 0.0), (name, 1.0)
             qg.q[first], qg.q[end] = path(0.0), path(1.0)
             qg.add_edge(first, end, SegmentEdge(name, seg))
-            for u, v, t in index.arr_nodes[i]:
-                r = tangent_ratio(library.primitives[v[0]](v[1], 1), path(0.0, 1))
-                qg.add_edge(v, first, SwitchEdge(r))
+            for v, switch in index.arriving(i, path(0.0, 1)):
+                qg.add_edge(v, first, switch)
             inn = way_in[name]
             r = tangent_ratio(path(1.0, 1), paths[inn](0.0, 1))
             qg.add_edge(end, (inn, 0.0), SwitchEdge(r))
@@ -240,9 +279,8 @@ def attach(
             first = (name, 0.0)
             qg.q[first] = path(0.0)
             qg.add_edge(first, GOAL, SegmentEdge(name, seg))
-            for u, v, t in index.arr_nodes[i]:
-                r = tangent_ratio(library.primitives[v[0]](v[1], 1), path(0.0, 1))
-                qg.add_edge(v, first, SwitchEdge(r))
+            for v, switch in index.arriving(i, path(0.0, 1)):
+                qg.add_edge(v, first, switch)
         else:
             qg.add_edge(begin, GOAL, SegmentEdge(name, seg))
     return {**on_library, **{name: kind for name, _, kind, _ in cand}}
@@ -299,16 +337,14 @@ def bridge(
             end = (name, 1.0)
             qg.q[end] = c
             qg.add_edge(START, end, SegmentEdge(name, seg))
-            for node, _ in index.dep_nodes[i]:
-                r = tangent_ratio(path(1.0, 1), library.primitives[node[0]](node[1], 1))
-                qg.add_edge(end, node, SwitchEdge(r))
+            for node, switch in index.leaving(i, path(1.0, 1)):
+                qg.add_edge(end, node, switch)
         else:
             first = (name, 0.0)
             qg.q[first] = c
             qg.add_edge(first, GOAL, SegmentEdge(name, seg))
-            for u, v, _ in index.arr_nodes[i]:
-                r = tangent_ratio(library.primitives[v[0]](v[1], 1), path(0.0, 1))
-                qg.add_edge(v, first, SwitchEdge(r))
+            for v, switch in index.arriving(i, path(0.0, 1)):
+                qg.add_edge(v, first, switch)
         added[name] = side
         break
     return added

@@ -3,10 +3,10 @@ cannot finish in its budget.
 
 Every segment whose reach-avoid set at rest is non-empty can be traversed from rest to rest, so a chain of
 segments joined by switches is dynamically feasible with a stop at every switch: finding *a* route is
-graph connectivity. The shortest route by the segments' time bounds is found with one Dijkstra over the
-library's reversed graph (scipy, from the goal's entry nodes) stitched to the query's own nodes by a small
-Dijkstra in Python; its primitives are then validated against the scene, the ones in collision removed,
-and the search repeated until a route is free or none is left. The route is timed exactly afterwards
+graph connectivity. The shortest route by the segments' time bounds is found with one compiled Dijkstra
+from the start over the graph's array form, the library's and the query's edges together (planners/labels.py's
+arrays); its primitives are then validated against the scene, the ones in collision removed, and the
+search repeated until a route is free or none is left. The route is timed exactly afterwards
 (at speed where its switches allow, else with stops).
 """
 
@@ -19,9 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import csr_matrix
+from numba import njit
 from scipy.sparse.csgraph import dijkstra
 
-from pathgraph.library.graph import QueryPrimitive, SegmentEdge, SwitchEdge
+from pathgraph.library.graph import QueryPrimitive, SegmentEdge
 
 from .search import QueryGraph, RouteStep, segment_time_bound
 
@@ -77,15 +78,15 @@ def _edge_cost(e) -> float:
     return np.inf if seg.empty else max(segment_time_bound(seg), 1e-12)
 
 
-def _route(hops) -> tuple[RouteStep, ...]:
-    """RouteSteps of a list of edges along a node path (consecutive switches compose)."""
+def _route(qa, hops) -> tuple[RouteStep, ...]:
+    """RouteSteps of (segment row or -1, switch ratio) hops along a node path of ``qa`` (consecutive
+    switches compose)."""
     steps, ratio = [], 1.0
-    for e in hops:
-        if isinstance(e, SwitchEdge):
-            ratio = None if ratio is None or not e.at_speed else ratio * e.ratio
+    for r, sw in hops:
+        if r < 0:
+            ratio = None if ratio is None or np.isnan(sw) else ratio * sw
         else:
-            seg = e.segment
-            steps.append(RouteStep(e.primitive, float(seg.s[0]), float(seg.s[-1]), ratio))
+            steps.append(RouteStep(*qa.segment(r), ratio))
             ratio = 1.0
     return tuple(steps)
 
@@ -148,57 +149,109 @@ def goal_bounds(index: LazyIndex, qg: QueryGraph, goal) -> np.ndarray:
     return np.where(d < 1e20, d, np.inf)
 
 
+@njit(cache=True)
+def _shortest(gb, gx, tb, tx, start, goal, blocked, dist, pred, via):
+    """Dijkstra from node ``start`` over the library's CSR ``gb`` and the query's ``gx`` (their segment
+    tables ``tb``, ``tx``; planners/labels.py), weighted by the segments' time bounds (switches 1e-12;
+    empty segments and those of ``blocked`` primitives left out), until ``goal`` is settled: True if it
+    was. ``pred[v]``: the edge into v (j of ``gb``, or len(gb's edges) + j of ``gx``), ``via[v]`` its tail."""
+    N, Eb, Ex = gb[0].shape[0] - 1, gb[1].shape[0], gx[1].shape[0]
+    Sb = tb[0].shape[0]
+    dist[:] = np.inf
+    pred[:] = -1
+    done = np.zeros(dist.shape[0], dtype=np.bool_)
+    hd = np.empty(Eb + Ex + 1)
+    hn = np.empty(Eb + Ex + 1, dtype=np.int64)
+    dist[start] = 0.0
+    hd[0], hn[0], size = 0.0, start, 1
+    while size:
+        d, u = hd[0], hn[0]  # pop the smallest
+        size -= 1
+        if size:
+            ld, ln = hd[size], hn[size]
+            i = 0
+            while True:
+                c = 2 * i + 1
+                if c >= size:
+                    break
+                if c + 1 < size and hd[c + 1] < hd[c]:
+                    c += 1
+                if hd[c] >= ld:
+                    break
+                hd[i], hn[i] = hd[c], hn[c]
+                i = c
+            hd[i], hn[i] = ld, ln
+        if done[u]:
+            continue
+        done[u] = True
+        if u == goal:
+            return True
+        for part in range(2):
+            if part == 0 and u >= N:
+                continue
+            g = gb if part == 0 else gx
+            for j in range(g[0][u], g[0][u + 1]):
+                v, r = g[1][j], g[2][j]
+                if done[v]:
+                    continue
+                if r >= 0:
+                    t = tb if r < Sb else tx
+                    rr = r if r < Sb else r - Sb
+                    b = t[8][rr]
+                    if t[3][rr] or blocked[t[0][rr]] or not np.isfinite(b):
+                        continue
+                    w = d + max(b, 1e-12)
+                else:
+                    w = d + 1e-12
+                if w < dist[v]:
+                    dist[v], pred[v], via[v] = w, j if part == 0 else Eb + j, u
+                    i = size  # push
+                    size += 1
+                    while i > 0:
+                        p = (i - 1) >> 1
+                        if hd[p] <= w:
+                            break
+                        hd[i], hn[i] = hd[p], hn[p]
+                        i = p
+                    hd[i], hn[i] = w, v
+    return False
+
+
 def lazy_route(
-    index: LazyIndex, qg: QueryGraph, start, goal, validate, deadline: float | None = None, max_rounds: int = 200
+    search, qg: QueryGraph, start, goal, validate, deadline: float | None = None, max_rounds: int = 200
 ) -> tuple[RouteStep, ...] | None:
     """The shortest route (by time bounds) from ``start`` to ``goal`` through ``qg`` whose primitives
     ``validate(primitive)`` accepts (primitives it rejects join ``qg.blocked``); None if there is none
-    (or the ``deadline``, a ``time.perf_counter()`` value, passes first)."""
-    lib = index.node_id
+    (or the ``deadline``, a ``time.perf_counter()`` value, passes first). ``search``: the library's
+    planners.search.RouteSearch (its graph's array form and time bounds)."""
+    qa = qg.arrays(search.arrays, search._bound)
+    base = search.arrays
+    gb = (base.indptr, base.dst, base.seg, base.ratio)
+    tb, tx = base.segments.columns(), qa.segments.columns()
+    blocked = np.zeros(qa.n_primitives, dtype=bool)
+    search._block(qa, blocked, qg.blocked)
+    n = qa.n_nodes
+    dist, pred, via = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    s, g = qa.id_of(start), qa.id_of(goal)
+    Eb = base.dst.size
     for _ in range(max_rounds):
         if deadline is not None and time.perf_counter() > deadline:
             return None
-        blocked = qg.blocked
-        back, back_pred = _goal_side(index, qg, goal)
-        entries = sorted(lib[n] for n in back if n in lib)
-        to_goal = pred = None
-        if entries:
-            to_goal, pred = dijkstra(
-                index.masked(blocked), directed=True, indices=entries, min_only=True, return_predecessors=True
-            )[:2]
-        fwd, fwd_pred = _start_side(index, qg, start)
-        best, via = np.inf, None
-        if goal in fwd:
-            best, via = fwd[goal], "direct"
-        if to_goal is not None:
-            for n, c in fwd.items():
-                k = lib.get(n)
-                if k is not None and c + to_goal[k] < best and to_goal[k] < 1e20:
-                    best, via = c + to_goal[k], n
-        if via is None:
+        if not _shortest(gb, qa.csr, tb, tx, s, g, blocked, dist, pred, via):
             return None
-        hops = []
-        node = goal if via == "direct" else via
-        while node != start:  # start ... via (or the goal)
-            node, e = fwd_pred[node]
-            hops.append(e)
-        hops.reverse()
-        if via != "direct":
-            k = lib[via]
-            entry_set = set(entries)
-            while k not in entry_set:  # via ... an entry node, through the library
-                nxt = int(pred[k])
-                u, v = index.nodes[k], index.nodes[nxt]
-                hops.append(qg.base.edges[u, v]["edge"])
-                k = nxt
-            node = index.nodes[k]
-            while node != goal:  # the entry node ... the goal
-                node, e = back_pred[node]
-                hops.append(e)
-        bad = {e.primitive for e in hops if isinstance(e, SegmentEdge) and not validate(e.primitive)}
+        hops = []  # (segment row or -1, switch ratio), goal back to start
+        v = g
+        while v != s:
+            j = int(pred[v])
+            seg, ratio = (base.seg[j], base.ratio[j]) if j < Eb else (qa.csr[2][j - Eb], qa.csr[3][j - Eb])
+            hops.append((int(seg), float(ratio)))
+            v = int(via[v])
+        route = _route(qa, hops[::-1])
+        bad = {step.primitive for step in route if not validate(step.primitive)}
         if not bad:
-            return _route(hops)
-        blocked.update(bad)
+            return route
+        qg.blocked.update(bad)
+        search._block(qa, blocked, bad)
     return None
 
 

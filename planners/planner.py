@@ -32,12 +32,11 @@ from pathgraph.phase.dynamics import warm as warm_dynamics
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.plans.jerk import jerk_limited, resolve_profile
 from pathgraph.geometry.path import SubPath
-from pathgraph.library.graph import QueryPrimitive, SegmentEdge, SwitchEdge
+from pathgraph.library.graph import QueryPrimitive, SegmentEdge
 from pathgraph.plans.plan import Motion, Piece, Plan, sample_pieces
 from pathgraph.geometry.scene import Scene
 from pathgraph.library.segment import grid_segment_data
 from pathgraph.library.sweep import BLOCKED, FREE, UNCERTAIN, Prepared
-from pathgraph.library.switching import tangent_ratio
 from pathgraph.plans.verify import verify
 
 from .attach import GOAL, START, NodeIndex, attach, bridge
@@ -473,6 +472,7 @@ class Planner:
                     checker=checker,
                     resolution=self.resolution,
                     check=eager,
+                    deadline=query.deadline,
                 )
                 for u, edges in sub.extra.items():
                     for v, e in edges:
@@ -496,14 +496,14 @@ class Planner:
                         goal_side=False,
                         tag="now-",
                         check=eager,
+                        deadline=query.deadline,
                     )
                 )
                 # switches from the end of the current piece onto the library at that configuration
                 i = int(self.index.dep_tree.query(qe)[1])
                 if np.max(np.abs(self.index.dep_q[i] - qe)) <= 1e-9:
-                    for node, _ in self.index.dep_nodes[i]:
-                        r = tangent_ratio(current(1.0, 1), self.library.primitives[node[0]](node[1], 1))
-                        qg.add_edge(prefix_end, node, SwitchEdge(r))
+                    for node, switch in self.index.leaving(i, current(1.0, 1)):
+                        qg.add_edge(prefix_end, node, switch)
             else:
                 added = attach(
                     qg,
@@ -517,6 +517,7 @@ class Planner:
                     checker=checker,
                     resolution=self.resolution,
                     check=eager,
+                    deadline=query.deadline,
                 )
             # what attach checked: every candidate when eager; the ways in of approaches always
             query.valid.update({name: True for name, kind in added.items() if eager or kind == "approach-in"})
@@ -662,9 +663,7 @@ class Planner:
         (planners/lazy.py), timed exactly — at speed where its switches allow, else with stops."""
         from .lazy import lazy_route
 
-        route = lazy_route(
-            self.search.lazy_index(), qg, START, GOAL, validate, deadline=query.deadline - query.reserve()
-        )
+        route = lazy_route(self.search, qg, START, GOAL, validate, deadline=query.deadline - query.reserve())
         if route is None:
             return None
         for r in (route, tuple(replace(st, ratio=None) if k else st for k, st in enumerate(route))):

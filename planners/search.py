@@ -23,7 +23,6 @@ query's own nodes and edges (attachment primitives, the start) and the primitive
 from __future__ import annotations
 
 import enum
-import heapq
 import itertools
 import operator
 import time
@@ -36,8 +35,11 @@ from scipy.sparse.csgraph import dijkstra
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.plans.jerk import jerk_window, switch_speed_cap
 from pathgraph.library.graph import PrimitiveId, SegmentEdge, SwitchEdge
-from pathgraph.library.segment import segment_grid
+from pathgraph.library.graph import GraphArrays
+from pathgraph.library.segment import segment_grid, segment_time_bound
 from pathgraph.phase.sets import phase_plane
+
+from . import labels
 
 
 class SearchStatus(enum.Enum):
@@ -103,14 +105,6 @@ class RoutePlan:
     status: SearchStatus = SearchStatus.FOUND
 
 
-def segment_time_bound(seg) -> float:
-    """A lower bound of the time to traverse a segment: the sum over stages of Δs / the fastest ṡ in R_any."""
-    hi = np.sqrt(np.maximum(seg.x_any_hi, 0.0))
-    v = np.maximum(hi[:-1], hi[1:])
-    with np.errstate(divide="ignore"):
-        return float(np.sum(np.where(v > 0, np.diff(seg.s) / np.where(v > 0, v, 1.0), np.inf)))
-
-
 @dataclass
 class QueryGraph:
     """The library's switch graph seen by one query: extra nodes/edges and blocked primitives on top.
@@ -128,6 +122,15 @@ class QueryGraph:
 
     def add_edge(self, u, v, edge: SegmentEdge | SwitchEdge) -> None:
         self.extra.setdefault(u, []).append((v, edge))
+
+    def arrays(self, base, bound) -> "labels.QueryArrays":
+        """This graph's own part as arrays beside the library's ``base`` (planners/labels.py), built again
+        only when edges or nodes were added since; ``bound(u, v, segment)``: a segment's time bound."""
+        key = (id(base), sum(map(len, self.extra.values())), len(self.q))
+        cached = self.__dict__.get("_arrays")
+        if cached is None or cached[0] != key:
+            cached = self.__dict__["_arrays"] = (key, labels.QueryArrays.of(base, self, bound))
+        return cached[1]
 
     def out_edges(self, node):
         """(next node, edge) of the edges leaving ``node``: an iterator in C, no Python step per edge."""
@@ -174,10 +177,13 @@ class RouteSearch:
         self.graph = library.graph
         self.refine = int(refine)
         self.discretization = discretization
-        self.bound = {
-            (u, v): segment_time_bound(e.segment)
-            for u, v, e in self.graph.edges(data="edge")
-            if isinstance(e, SegmentEdge)
+        self.arrays: GraphArrays = library.arrays  # the graph's array form, which the label search runs on
+        a = self.arrays
+        is_seg = a.seg >= 0
+        src = np.repeat(np.arange(len(a.nodes)), np.diff(a.indptr))[is_seg].tolist()
+        self.bound = {  # per segment edge (u, v), its time bound
+            (a.nodes[u], a.nodes[v]): b
+            for u, v, b in zip(src, a.dst[is_seg].tolist(), a.segments.bound[a.seg[is_seg]].tolist())
         }
         self._planes: dict = {}
         # per query, one Dijkstra over the reversed graph weighted by the segments' time bounds (switches
@@ -357,106 +363,72 @@ class RouteSearch:
             if node not in qg:
                 raise InputError(f"{name} node {node!r} is not in the library's graph")
         goal_q = qg.node_q(goal_node)
-        node_id = self.node_id
-        # per library node at once: the larger of the joint distance at the speed limits and the
-        # Dijkstra bound through the library
+        qa = qg.arrays(self.arrays, self._bound)
+        # per node at once: the larger of the joint distance at the speed limits and the Dijkstra bound
+        # through the library (the query's own nodes: the joint distance)
         bound = self.goal_bounds(qg, goal_node)
         if self._node_q is None:
             self._node_q = np.array([self.graph.nodes[n]["q"] for n in self.nodes]).reshape(len(self.nodes), -1)
         vmax = self.robot.velocity_limit
         if np.all(np.isfinite(vmax)) and len(self.nodes):
             bound = np.maximum(bound, np.max(np.abs(self._node_q - goal_q) / vmax, axis=1))
-        to_goal = bound.tolist()
-
-        def h(node) -> float:
-            k = node_id.get(node)
-            return self._heuristic(qg.node_q(node), goal_q) if k is None else to_goal[k]
-
-        glo, ghi = goal_speed[0] ** 2, goal_speed[1] ** 2
-        tie = itertools.count()
+        h = np.concatenate(
+            [np.asarray(bound, dtype=float).reshape(-1), [self._heuristic(qg.node_q(n), goal_q) for n in qa.nodes]]
+        )
+        blocked = np.zeros(qa.n_primitives, dtype=bool)
+        self._block(qa, blocked, qg.blocked)
+        ws = labels.workspace()
+        ws.reset(qa.n_nodes)
         x0 = float(start_speed) ** 2
-        first = (x0, x0) if start_interval is None else start_interval
-        blocked = qg.blocked
-        heap = [Label(h(start_node), next(tie), 0.0, start_node, first, (), 1.0, frozenset(), False, None)]
-        labels: dict = {}  # (node, switched) -> [(lo, hi, g)]
-        expanded = pruned = 0
+        lo, hi = (x0, x0) if start_interval is None else start_interval
+        ws.push(h[qa.id_of(start_node)], 0.0, qa.id_of(start_node), lo, hi, 1.0, 1.0, -1, -1, 0, 0, labels.OPEN, -1)
+        goal = qa.id_of(goal_node)
+        glo, ghi = goal_speed[0] ** 2, goal_speed[1] ** 2
+        gb = (self.arrays.indptr, self.arrays.dst, self.arrays.seg, self.arrays.ratio)
+        tb, tx = self.arrays.segments.columns(), qa.segments.columns()
+        room = qa.max_degree + 1
+        cap = np.iinfo(np.int64).max if max_segments is None else int(max_segments)
+        timed_routes: dict = {}
         clock = time.perf_counter
-        timed_out = False
-        while heap and expanded < max_expansions:
+        st = ws.st
+        while True:
             if deadline is not None and clock() >= deadline:
-                timed_out = True
-                break
-            label = heapq.heappop(heap)
-            cost, node, route, used, switched = label.cost, label.node, label.route, label.used, label.switched
-            lo, hi = label.interval
-            if blocked and any(s.primitive in blocked for s in route):
-                continue
-            if label.state is not None:  # a complete route
-                if label.state != "bound":
-                    return RoutePlan(route, label.state[0], label.state[1], expanded, pruned)
+                raise SearchError(
+                    f"no route from {start_node} to {goal_node} found before the deadline ({st[labels.EXPANDED]} "
+                    "expansions)",
+                    SearchStatus.TIMEOUT,
+                    int(st[labels.EXPANDED]),
+                )
+            status = labels.run(
+                gb, qa.csr, tb, tx, h, goal, glo, ghi, cap, bool(dominance), DOMINANCE_MARGIN, blocked,
+                ws.LF, ws.LI, ws.H, ws.head, ws.KF, ws.KN, st, int(max_expansions), room, labels.POPS,
+            )  # fmt: skip
+            if status == labels.FULL:
+                ws.grow()
+            elif status == labels.COMPLETE:
+                lab = int(st[labels.OUT])
+                route = self._route(qa, ws.steps(lab))
+                if lab in timed_routes:
+                    timed = timed_routes[lab]
+                    return RoutePlan(route, timed[0], timed[1], int(st[labels.EXPANDED]), int(st[labels.PRUNED]))
                 if validate is not None:
-                    bad = {s.primitive for s in route if not validate(s.primitive)}
+                    bad = {step.primitive for step in route if not validate(step.primitive)}
                     if bad:
-                        blocked.update(bad)
+                        qg.blocked.update(bad)
+                        self._block(qa, blocked, bad)
                         continue
                 timed = self.exact(route, start_speed, qg, margin, goal_speed, jerk)
                 if timed is not None:
-                    heapq.heappush(heap, label._replace(f=timed[0], tie=next(tie), cost=timed[0], state=timed))
-                continue
-            if dominance:
-                kept = labels.setdefault((node, switched), [])
-                if any(
-                    a <= lo * (1 + 1e-12) and b >= hi * (1 - 1e-12) and c <= cost * DOMINANCE_MARGIN for a, b, c in kept
-                ):
-                    pruned += 1
-                    continue
-                kept.append((lo, hi, cost))
-            expanded += 1
-            for nxt, e in qg.out_edges(node):
-                if isinstance(e, SegmentEdge):
-                    seg = e.segment
-                    pid = e.primitive
-                    if seg.empty or pid in blocked or (pid in used and not (route and route[-1].primitive == pid)):
-                        continue
-                    new_route = route + (RouteStep(pid, float(seg.s[0]), float(seg.s[-1]), label.ratio),)
-                    if max_segments is not None and len(new_route) > max_segments:
-                        continue
-                    c = cost + self._bound(node, nxt, seg)
-                    if nxt == goal_node:  # arrive in the goal interval
-                        if glo == ghi == 0.0:
-                            ok = lo <= seg.x_rest_hi[0] * (1 + 1e-9) + 1e-15 and hi >= seg.x_rest_lo[0] * (1 - 1e-9)
-                        else:
-                            out = seg.transfer(lo, hi)
-                            ok = out is not None and out[0] <= ghi and out[1] >= glo
-                        if ok:
-                            heapq.heappush(
-                                heap, Label(c, next(tie), c, nxt, (lo, hi), new_route, 1.0, used, False, "bound")
-                            )
-                        continue
-                    out = seg.transfer(lo, hi)
-                    if out is None:
-                        continue
-                    hn = h(nxt)
-                    if not np.isfinite(hn):  # the goal cannot be reached from there
-                        continue
-                    heapq.heappush(
-                        heap, Label(c + hn, next(tie), c, nxt, out, new_route, 1.0, used | {pid}, False, None)
-                    )
-                elif not switched:  # one switch at a time between segments
-                    r = e.ratio
-                    if e.at_speed:
-                        out = (lo * r * r, hi * r * r)
-                    elif lo <= 1e-12:
-                        out, r = (0.0, 0.0), None
-                    else:
-                        continue
-                    heapq.heappush(heap, Label(label.f, next(tie), cost, nxt, out, route, r, used, True, None))
-        if timed_out:
-            raise SearchError(
-                f"no route from {start_node} to {goal_node} found before the deadline ({expanded} expansions)",
-                SearchStatus.TIMEOUT,
-                expanded,
-            )
+                    LF, LI = ws.LF, ws.LI
+                    copy = ws.push(
+                        timed[0], timed[0], int(LI[lab, labels.NODE]), LF[lab, labels.LO], LF[lab, labels.HI], 1.0,
+                        LF[lab, labels.STEP_RATIO], int(LI[lab, labels.PARENT]), int(LI[lab, labels.SEG]),
+                        int(LI[lab, labels.DEPTH]), 0, labels.TIMED, int(LI[lab, labels.LAST]),
+                    )  # fmt: skip
+                    timed_routes[copy] = timed
+            elif status != labels.AGAIN:
+                break
+        expanded = int(st[labels.EXPANDED])
         if expanded >= max_expansions:
             raise SearchError(
                 f"no route from {start_node} to {goal_node} found within {max_expansions} expansions",
@@ -464,6 +436,16 @@ class RouteSearch:
                 expanded,
             )
         raise SearchError(f"no route from {start_node} to {goal_node} in the library", SearchStatus.EXHAUSTED, expanded)
+
+    @staticmethod
+    def _block(qa, flags: np.ndarray, pids) -> None:
+        """Set ``flags`` (per primitive of ``qa``) of the primitives ``pids``."""
+        index = [qa.prim_index(p) for p in pids]
+        flags[[i for i in index if i is not None]] = True
+
+    @staticmethod
+    def _route(qa, steps) -> tuple[RouteStep, ...]:
+        return tuple(RouteStep(*qa.segment(r), None if np.isnan(ratio) else ratio) for r, ratio in steps)
 
 
 def _eroded(s: np.ndarray, x_hi: np.ndarray, x_upper: np.ndarray, h: float, head=None, tail=None) -> np.ndarray:

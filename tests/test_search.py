@@ -120,3 +120,140 @@ def test_lazy_attachment_gives_the_eager_plans(small, panda):
             fewer += lazy.info["query_checked"] < eager.info["query_checked"]
         blocked_any += len(library.planner.validity(scene)) > 0 and not all(library.planner.validity(scene).values())
     assert compared >= 4 and blocked_any >= 2 and fewer >= 2, (compared, blocked_any, fewer)
+
+
+def _python_search(search: RouteSearch, start, goal, max_segments=None, dominance=True, max_expansions=100000):
+    """The label search as a plain Python loop over the NetworkX graph (the search before it was compiled,
+    validation and deadlines left out): the reference the compiled loop (planners/labels.py) must equal,
+    route for route and label for label. (route, duration, expanded, pruned), or (None, status, expanded)."""
+    import heapq
+    import itertools
+
+    from pathgraph.library.graph import SegmentEdge
+    from planners.search import DOMINANCE_MARGIN, RouteStep, SearchStatus
+
+    graph = search.graph
+    goal_q = graph.nodes[goal]["q"]
+    from planners.search import QueryGraph
+
+    bound = search.goal_bounds(QueryGraph(graph), goal)
+    qs = np.array([graph.nodes[n]["q"] for n in search.nodes])
+    bound = np.maximum(bound, np.max(np.abs(qs - goal_q) / search.robot.velocity_limit, axis=1))
+    h = {n: bound[k] for k, n in enumerate(search.nodes)}
+    tie = itertools.count()
+    # (f, tie, cost, node, (lo, hi), route, ratio, used, switched, state)
+    heap = [(h[start], next(tie), 0.0, start, (0.0, 0.0), (), 1.0, frozenset(), False, None)]
+    labels: dict = {}
+    expanded = pruned = 0
+    while heap and expanded < max_expansions:
+        f, _, cost, node, (lo, hi), route, ratio, used, switched, state = heapq.heappop(heap)
+        if state is not None:
+            if state != "bound":
+                return route, state[0], expanded, pruned
+            timed = search.exact(route)
+            if timed is not None:
+                heapq.heappush(heap, (timed[0], next(tie), timed[0], node, (lo, hi), route, 1.0, used, False, timed))
+            continue
+        if dominance:
+            kept = labels.setdefault((node, switched), [])
+            margin = DOMINANCE_MARGIN
+            if any(a <= lo * (1 + 1e-12) and b >= hi * (1 - 1e-12) and c <= cost * margin for a, b, c in kept):
+                pruned += 1
+                continue
+            kept.append((lo, hi, cost))
+        expanded += 1
+        for nxt, attrs in graph._adj[node].items():
+            e = attrs["edge"]
+            if isinstance(e, SegmentEdge):
+                seg, pid = e.segment, e.primitive
+                if seg.empty or (pid in used and not (route and route[-1].primitive == pid)):
+                    continue
+                new_route = route + (RouteStep(pid, float(seg.s[0]), float(seg.s[-1]), ratio),)
+                if max_segments is not None and len(new_route) > max_segments:
+                    continue
+                c = cost + search.bound[(node, nxt)]
+                if nxt == goal:
+                    if lo <= seg.x_rest_hi[0] * (1 + 1e-9) + 1e-15 and hi >= seg.x_rest_lo[0] * (1 - 1e-9):
+                        heapq.heappush(heap, (c, next(tie), c, nxt, (lo, hi), new_route, 1.0, used, False, "bound"))
+                    continue
+                out = seg.transfer(lo, hi)
+                if out is None or not np.isfinite(h[nxt]):
+                    continue
+                heapq.heappush(heap, (c + h[nxt], next(tie), c, nxt, out, new_route, 1.0, used | {pid}, False, None))
+            elif not switched:
+                r = e.ratio
+                if e.at_speed:
+                    out = (lo * r * r, hi * r * r)
+                elif lo <= 1e-12:
+                    out, r = (0.0, 0.0), None
+                else:
+                    continue
+                heapq.heappush(heap, (f, next(tie), cost, nxt, out, route, r, used, True, None))
+    return None, (SearchStatus.EXPANSION_LIMIT if expanded >= max_expansions else SearchStatus.EXHAUSTED), expanded
+
+
+def test_compiled_search_equals_the_python_loop(small):
+    """The compiled label loop gives the Python loop's routes, durations and label counts (expanded,
+    pruned), with and without dominance and a segment cap, where routes exist and where none does."""
+    _, search = small
+    rng = np.random.default_rng(3)
+    starts = [n for n in search.graph if n[1] == 0.0]
+    goals = [n for n in search.graph if n[1] == 1.0]
+    found = failed = 0
+    for _ in range(12):
+        start, goal = starts[rng.integers(len(starts))], goals[rng.integers(len(goals))]
+        for dominance, max_segments in ((True, None), (False, MAX_SEGMENTS), (True, MAX_SEGMENTS)):
+            ref = _python_search(search, start, goal, max_segments, dominance, max_expansions=3000)
+            try:
+                plan = search.search(start, goal, max_segments=max_segments, dominance=dominance, max_expansions=3000)
+            except pg.InfeasibleError as exc:
+                assert ref[0] is None and (exc.status, exc.expanded) == ref[1:], (start, goal, ref, exc)
+                failed += 1
+                continue
+            assert ref[0] == plan.route and ref[1] == plan.duration, (start, goal, ref, plan.route)
+            assert (plan.expanded, plan.pruned) == ref[2:]
+            found += 1
+    assert found >= 8 and failed >= 2, (found, failed)
+
+
+def test_lazy_route_is_the_shortest_path(small):
+    """The compiled Dijkstra of planners/lazy.py finds a route as short by time bounds as NetworkX's
+    Dijkstra over the same graph (blocked primitives removed), and none where NetworkX finds none."""
+    from pathgraph.library.graph import SegmentEdge
+    from planners.lazy import lazy_route
+    from planners.search import QueryGraph
+
+    _, search = small
+    rng = np.random.default_rng(4)
+    nodes = list(search.graph)
+    prims = sorted({e.primitive for *_, e in search.graph.edges(data="edge") if isinstance(e, SegmentEdge)})
+    routes = none = 0
+    for k in range(20):
+        start, goal = nodes[rng.integers(len(nodes))], nodes[rng.integers(len(nodes))]
+        blocked = set(rng.choice(prims, size=len(prims) // 4, replace=False).tolist()) if k % 2 else set()
+        qg = QueryGraph(search.graph, blocked=set(blocked))
+
+        def weight(u, v, attrs):
+            e = attrs["edge"]
+            if not isinstance(e, SegmentEdge):
+                return 1e-12
+            if e.segment.empty or e.primitive in blocked or not np.isfinite(search.bound[(u, v)]):
+                return None
+            return max(search.bound[(u, v)], 1e-12)
+
+        try:
+            expected = nx.dijkstra_path_length(search.graph, start, goal, weight=weight)
+        except nx.NetworkXNoPath:
+            expected = None
+        route = lazy_route(search, qg, start, goal, lambda pid: True) if start != goal else ()
+        if expected is None:
+            assert route is None
+            none += 1
+            continue
+        assert route is not None
+        # the route's own length, by the same bounds, edge by edge
+        length = sum(max(search.bound[((st.primitive, st.s0), (st.primitive, st.s1))], 1e-12) for st in route)
+        assert length == pytest.approx(expected, rel=1e-9, abs=1e-9 * len(route) + 1e-10)
+        assert all(st.primitive not in blocked for st in route)
+        routes += start != goal
+    assert routes >= 5 and none >= 1, (routes, none)

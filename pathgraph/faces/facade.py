@@ -77,6 +77,7 @@ class Library:
     digest = _data_attribute("digest", "The digest of the library's contents.")
     sweep = _data_attribute("sweep", "The swept-volume scene index, or None.")
     graph = _data_attribute("graph", "The switch graph (NetworkX DiGraph).")
+    arrays = _data_attribute("arrays", "The switch graph's array form (CSR), which queries search.")
     learned = _data_attribute("learned", "How many primitives were learned from answers.")
 
     def __init__(self, data: LibraryData, robot: Robot, *, writable: bool = False, **planner_options):

@@ -9,12 +9,13 @@ Nodes are primitive endpoints ``(primitive, s)`` with s in {0.0, 1.0}; each edge
 from __future__ import annotations
 
 import copy
+import functools
 import os
 
 import networkx as nx
 import numpy as np
 
-from pathgraph.library.graph import SegmentEdge, SwitchEdge
+from pathgraph.library.graph import GraphArrays, SegmentEdge, SwitchEdge
 from pathgraph.library.segment import SegmentData
 from pathgraph.library.storage import LibraryFile, StorageError, stored_path
 
@@ -194,6 +195,11 @@ class LibraryData:
         if index is not None and index.n > len(prims):
             index = None
         return cls(path, params, prims, kinds, verts, segs, sw, lib.digest(), index)
+
+    @functools.cached_property
+    def arrays(self) -> GraphArrays:
+        """The switch graph's array form (CSR; library/graph.py), built on first use."""
+        return GraphArrays.of(self.graph)
 
     @property
     def learned(self) -> int:

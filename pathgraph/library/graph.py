@@ -1,12 +1,17 @@
 """The switch graph's vocabulary: primitive ids (a library id, or a primitive made for one query) and the
 two kinds of edge, a segment traversal and a switch. The graph itself is a NetworkX DiGraph whose nodes are
 primitive endpoints ``(primitive, s)`` and whose edges hold one attribute, ``edge`` (library/data.py builds
-the library's, planners/attach.py a query's)."""
+the library's, planners/attach.py a query's).
+
+:class:`GraphArrays` is the graph's one array form (CSR), which the compiled label search runs on
+(planners/labels.py): the NetworkX graph stays the build's and the user's view."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 if TYPE_CHECKING:
     from pathgraph.library.segment import SegmentData
@@ -57,3 +62,117 @@ class SwitchEdge:
     @property
     def at_speed(self) -> bool:
         return self.ratio is not None
+
+
+@dataclass(frozen=True)
+class SegmentTable:
+    """Segments as arrays, one row each, for compiled searches: the primitive (an index into the table's
+    owner's primitive list), the bounds of R_rest at the segment's first s (``rest_lo``, ``rest_hi``),
+    ``empty``, the transfer map's ``n`` points ``x0``, ``L``, ``U`` (rows padded to the widest), the
+    time bound and the segment's first and last s."""
+
+    prim: np.ndarray  # (S,) int64
+    rest_lo: np.ndarray  # (S,)
+    rest_hi: np.ndarray
+    empty: np.ndarray  # (S,) bool
+    n: np.ndarray  # (S,) int64
+    x0: np.ndarray  # (S, K)
+    L: np.ndarray
+    U: np.ndarray
+    bound: np.ndarray  # (S,) the time bound (library/segment.py segment_time_bound)
+    s0: np.ndarray
+    s1: np.ndarray
+
+    @classmethod
+    def of(cls, segments: list, prims, bounds) -> "SegmentTable":
+        """The table of ``segments`` (SegmentData) of primitives ``prims`` (indices) with time ``bounds``."""
+        S = len(segments)
+        K = max([len(seg.x0) for seg in segments], default=1)
+        x0, L, U = (np.zeros((S, K)) for _ in range(3))
+        for r, seg in enumerate(segments):
+            k = len(seg.x0)
+            x0[r, :k], L[r, :k], U[r, :k] = seg.x0, seg.L, seg.U
+        return cls(
+            np.asarray(prims, dtype=np.int64).reshape(S),
+            np.array([float(seg.x_rest_lo[0]) for seg in segments]).reshape(S),
+            np.array([float(seg.x_rest_hi[0]) for seg in segments]).reshape(S),
+            np.array([bool(seg.empty) for seg in segments], dtype=bool).reshape(S),
+            np.array([len(seg.x0) for seg in segments], dtype=np.int64).reshape(S),
+            x0,
+            L,
+            U,
+            np.asarray(bounds, dtype=float).reshape(S),
+            np.array([float(seg.s[0]) for seg in segments]).reshape(S),
+            np.array([float(seg.s[-1]) for seg in segments]).reshape(S),
+        )
+
+    def columns(self) -> tuple:
+        """The arrays the compiled search reads, in its order."""
+        return (self.prim, self.rest_lo, self.rest_hi, self.empty, self.n, self.x0, self.L, self.U, self.bound)
+
+
+@dataclass(frozen=True)
+class GraphArrays:
+    """A switch graph in CSR form: node ``k`` is ``nodes[k]``; its out-edges are ``indptr[k]:indptr[k+1]``
+    in the graph's adjacency order, each to ``dst``, a segment (``seg`` its row in ``segments``) or a
+    switch (``seg`` -1, ``ratio`` its ratio, NaN stop-only); primitive ``i`` is ``primitives[i]``."""
+
+    nodes: list
+    node_id: dict
+    indptr: np.ndarray  # (N+1,) int64
+    dst: np.ndarray  # (E,) int64
+    seg: np.ndarray  # (E,) int64
+    ratio: np.ndarray  # (E,) float
+    primitives: list
+    prim_id: dict
+    segments: SegmentTable
+
+    @classmethod
+    def of(cls, graph, bound=None) -> "GraphArrays":
+        """The array form of a switch graph (NetworkX DiGraph, ``edge`` attributes); ``bound(u, v, segment)``
+        gives a segment edge's time bound (default library/segment.py segment_time_bound)."""
+        from pathgraph.library.segment import segment_time_bound
+
+        nodes = list(graph.nodes)
+        node_id = {n: k for k, n in enumerate(nodes)}
+        adj = graph._adj  # networkx's adjacency dict, in insertion order
+        indptr = np.zeros(len(nodes) + 1, dtype=np.int64)
+        dst, seg, ratio = [], [], []
+        prims: list = []
+        prim_id: dict = {}
+        segs, seg_prim, seg_bound, seg_row = [], [], [], {}
+        for k, u in enumerate(nodes):
+            for v, attrs in adj[u].items():
+                e = attrs["edge"]
+                dst.append(node_id[v])
+                if isinstance(e, SegmentEdge):
+                    row = seg_row.get(id(e))
+                    if row is None:
+                        i = prim_id.setdefault(e.primitive, len(prims))
+                        if i == len(prims):
+                            prims.append(e.primitive)
+                        row = seg_row[id(e)] = len(segs)
+                        segs.append(e.segment)
+                        seg_prim.append(i)
+                        seg_bound.append(segment_time_bound(e.segment) if bound is None else bound(u, v, e.segment))
+                    seg.append(row)
+                    ratio.append(1.0)
+                else:
+                    seg.append(-1)
+                    ratio.append(np.nan if e.ratio is None else float(e.ratio))
+            indptr[k + 1] = len(dst)
+        return cls(
+            nodes,
+            node_id,
+            indptr,
+            np.array(dst, dtype=np.int64),
+            np.array(seg, dtype=np.int64),
+            np.array(ratio, dtype=float),
+            prims,
+            prim_id,
+            SegmentTable.of(segs, seg_prim, seg_bound),
+        )
+
+    @property
+    def max_degree(self) -> int:
+        return int(np.diff(self.indptr).max(initial=0))

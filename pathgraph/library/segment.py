@@ -43,6 +43,14 @@ class SegmentData:
         return float(np.interp(lo, self.x0, self.L)), float(np.interp(hi, self.x0, self.U))
 
 
+def segment_time_bound(seg) -> float:
+    """A lower bound of the time to traverse a segment: the sum over stages of Δs / the fastest ṡ in R_any."""
+    hi = np.sqrt(np.maximum(seg.x_any_hi, 0.0))
+    v = np.maximum(hi[:-1], hi[1:])
+    with np.errstate(divide="ignore"):
+        return float(np.sum(np.where(v > 0, np.diff(seg.s) / np.where(v > 0, v, 1.0), np.inf)))
+
+
 def _segments(planes, rows, i0: int, it: int, n_starts: int) -> list[SegmentData]:
     """SegmentData of [s_i0, s_it] for a chunk of planes sharing a grid."""
     s_end = float(planes[0].s[it])
