@@ -13,13 +13,14 @@ A label's route is its chain of parents; ``used`` (no primitive twice) and the b
 
 from __future__ import annotations
 
+import functools
 import threading
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from pathgraph.library.graph import GraphArrays, SegmentEdge, SegmentTable
+from pathgraph.library.graph import GraphArrays, SegmentEdge, SegmentTable, reverse_csr
 
 # label columns: floats
 F, COST, LO, HI, RATIO, STEP_RATIO = range(6)
@@ -304,6 +305,11 @@ class QueryArrays:
             np.array(ratio, dtype=float)[order],
         )
         return cls(base, nodes, node_id, csr, SegmentTable.of(segs, seg_prim, seg_bound), prims, prim_id)
+
+    @functools.cached_property
+    def reverse(self) -> tuple:
+        """The query's edges reversed (planners/lazy.py's distances to the goal)."""
+        return reverse_csr(*self.csr)
 
     @property
     def n_nodes(self) -> int:

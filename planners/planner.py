@@ -77,7 +77,7 @@ class Planner:
         attach_k: int = 6,
         refine: int = 2,
         discretization: str = "interpolation",
-        backend: str = "coal",
+        backend: str = "spheres",
         bridge_time: float = 0.1,
         sweep: bool = True,
     ):
@@ -90,6 +90,11 @@ class Planner:
         self.backend = backend
         self.resolution = float(library.params["resolution"])
         self.search = RouteSearch(library, robot, refine=refine, discretization=discretization)
+        self.search.warm()  # its compiled kernels loaded here, not inside a query's budget
+        if backend == "spheres":
+            from pathgraph.geometry.sphere_checker import warm
+
+            warm(robot)  # the sphere model built and its kernels loaded here, too
         self.index = NodeIndex.of(library)
         self._local = threading.local()  # per thread: scene digest -> checker (pinocchio data)
         self._valid: OrderedDict = OrderedDict()  # scene digest -> {primitive: bool}, least recent first
@@ -593,7 +598,7 @@ class Planner:
             limit = self._bridge_limit(query)
             if limit is None:
                 return False
-            allowed = reachable(self.search.lazy_index(), qg, START)
+            allowed = reachable(self.search, qg, START)
             new = bridge(
                 qg,
                 self.library,

@@ -17,7 +17,10 @@ the time-optimal forward profile) and queued again with that time; the first exa
 out is the best.
 
 The graph searched is a :class:`QueryGraph`: the library's graph (shared, never modified) plus the
-query's own nodes and edges (attachment primitives, the start) and the primitives a scene blocks.
+query's own nodes and edges (attachment primitives, the start) and the primitives a scene blocks. The
+loop over labels runs compiled on their array forms (planners/labels.py: the library's GraphArrays beside
+the query's QueryArrays); this module keeps what needs Python — validating a complete route against the
+scene and timing it exactly — and the deadline.
 """
 
 from __future__ import annotations
@@ -27,10 +30,9 @@ import itertools
 import operator
 import time
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
 
 import numpy as np
-from scipy.sparse.csgraph import dijkstra
+from numba import njit
 
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.plans.jerk import jerk_window, switch_speed_cap
@@ -75,24 +77,6 @@ class RouteStep:
     s0: float
     s1: float
     ratio: float | None
-
-
-class Label(NamedTuple):
-    """A label on the search's queue, ordered by ``f`` (the time bound so far, ``cost``, plus the bound to
-    the goal) then ``tie``: at ``node`` with ṡ² in ``interval`` after ``route``, ``ratio`` the pending
-    switch's, ``used`` the primitives taken, ``switched`` just now; ``state`` None for a label, "bound" or
-    (time, profiles) for a complete route."""
-
-    f: float
-    tie: int
-    cost: float
-    node: object
-    interval: tuple[float, float]
-    route: tuple[RouteStep, ...]
-    ratio: float | None
-    used: frozenset
-    switched: bool
-    state: object
 
 
 @dataclass(frozen=True)
@@ -186,13 +170,18 @@ class RouteSearch:
             for u, v, b in zip(src, a.dst[is_seg].tolist(), a.segments.bound[a.seg[is_seg]].tolist())
         }
         self._planes: dict = {}
-        # per query, one Dijkstra over the reversed graph weighted by the segments' time bounds (switches
-        # ~0), from the goal's entry nodes, gives every node an admissible time-to-goal bound (or proves it
-        # cannot reach the goal at all): planners.lazy.LazyIndex, built on first use
-        self._lazy = None
         self._node_q = None  # (nodes, dof) configurations, for the heuristic
         self.nodes = list(self.graph.nodes)
         self.node_id = {n: k for k, n in enumerate(self.nodes)}
+
+    def warm(self) -> None:
+        """Compile the search's kernels (planners/labels.py, planners/lazy.py) now, or load them from numba's
+        on-disk cache, so that no query's budget pays for it: one expansion from a library node."""
+        if self.nodes:
+            try:
+                self.search(self.nodes[0], self.nodes[-1], max_expansions=1)
+            except SearchError:
+                pass
 
     def splits(self, pid) -> list[float]:
         return [float(p.s[0]) for p in self.library.segments[pid]]
@@ -307,25 +296,13 @@ class RouteSearch:
         vmax = self.robot.velocity_limit
         return float(np.max(np.abs(q - goal_q) / vmax)) if np.all(np.isfinite(vmax)) else 0.0
 
-    def lazy_index(self):
-        """The reversed graph with per-edge primitives (planners.lazy.LazyIndex), built on first use."""
-        from .lazy import LazyIndex
-
-        if self._lazy is None:
-            self._lazy = LazyIndex.of(self.graph, self.bound)
-        return self._lazy
-
     def goal_bounds(self, qg: QueryGraph, goal_node) -> np.ndarray:
-        """Per library node, a lower bound of the time to the goal through the library, the scene's
-        blocked primitives left out (inf: no way); the query's own edges are followed back from the goal
-        over any number of hops (approach chains, bridges)."""
-        from .lazy import goal_bounds
+        """Per library node, a lower bound of the time to the goal: the shortest distance by segment time
+        bounds through the library and the query's own edges (any number of hops: attachments, approach
+        chains, bridges), the scene's blocked primitives left out (inf: no way; planners/lazy.py)."""
+        from .lazy import distances
 
-        if goal_node in self.node_id:  # the goal is a library node itself
-            return dijkstra(
-                self.lazy_index().masked(qg.blocked), directed=True, indices=[self.node_id[goal_node]], min_only=True
-            )
-        return goal_bounds(self.lazy_index(), qg, goal_node)
+        return distances(self, qg, goal_node, reverse=True)[: len(self.nodes)]
 
     def _bound(self, u, v, seg) -> float:
         b = self.bound.get((u, v))
@@ -448,6 +425,21 @@ class RouteSearch:
         return tuple(RouteStep(*qa.segment(r), None if np.isnan(ratio) else ratio) for r, ratio in steps)
 
 
+@njit(cache=True)
+def _window_min(x_upper, lo, hi, out) -> None:
+    """out[i] lowered to the smallest positive x_upper[lo[i]:hi[i]] (at least one point) where x_upper[i] > 0
+    (a rest is approached braking, never in a V)."""
+    for i in range(x_upper.size):
+        if x_upper[i] <= 0.0:
+            continue
+        best = np.inf
+        for j in range(lo[i], max(hi[i], lo[i] + 1)):
+            if x_upper[j] > 0.0 and x_upper[j] < best:
+                best = x_upper[j]
+        if best < out[i]:
+            out[i] = best
+
+
 def _eroded(s: np.ndarray, x_hi: np.ndarray, x_upper: np.ndarray, h: float, head=None, tail=None) -> np.ndarray:
     """``x_hi`` lowered at each grid point to the smallest ``x_upper`` within ±ṡ h of it in s (ṡ² = x_upper,
     a bound of the speed there), and at least over its two neighbours: a profile touching the bound at a
@@ -460,11 +452,7 @@ def _eroded(s: np.ndarray, x_hi: np.ndarray, x_upper: np.ndarray, h: float, head
     lo = np.minimum(np.searchsorted(s[:n], s[:n] - r, side="left"), np.maximum(np.arange(n) - 1, 0))
     hi = np.maximum(np.searchsorted(s[:n], s[:n] + r, side="right"), np.minimum(np.arange(n) + 2, n))
     out = x_hi.copy()
-    for i in range(n):
-        near = x_upper[lo[i] : max(hi[i], lo[i] + 1)]
-        near = near[near > 0.0]  # (a rest is approached braking, never in a V)
-        if near.size and x_upper[i] > 0.0:
-            out[i] = min(out[i], float(near.min()))
+    _window_min(np.ascontiguousarray(x_upper, dtype=float), lo, hi, out)
     # an at-speed switch: the other side's speed bound holds on this side too, over the same radius
     for cap, inward in ((head, 1), (tail, -1)):
         if cap is None:

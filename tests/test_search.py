@@ -122,7 +122,7 @@ def test_lazy_attachment_gives_the_eager_plans(small, panda):
     assert compared >= 4 and blocked_any >= 2 and fewer >= 2, (compared, blocked_any, fewer)
 
 
-def _python_search(search: RouteSearch, start, goal, max_segments=None, dominance=True, max_expansions=100000):
+def _python_search(search: RouteSearch, start, goal, max_segments=None, dominance=True, max_expansions=100000, qg=None):
     """The label search as a plain Python loop over the NetworkX graph (the search before it was compiled,
     validation and deadlines left out): the reference the compiled loop (planners/labels.py) must equal,
     route for route and label for label. (route, duration, expanded, pruned), or (None, status, expanded)."""
@@ -132,14 +132,18 @@ def _python_search(search: RouteSearch, start, goal, max_segments=None, dominanc
     from pathgraph.library.graph import SegmentEdge
     from planners.search import DOMINANCE_MARGIN, RouteStep, SearchStatus
 
-    graph = search.graph
-    goal_q = graph.nodes[goal]["q"]
     from planners.search import QueryGraph
 
-    bound = search.goal_bounds(QueryGraph(graph), goal)
+    graph = search.graph
+    qg = QueryGraph(graph) if qg is None else qg
+    goal_q = qg.node_q(goal)
+    bound = search.goal_bounds(qg, goal)
     qs = np.array([graph.nodes[n]["q"] for n in search.nodes])
-    bound = np.maximum(bound, np.max(np.abs(qs - goal_q) / search.robot.velocity_limit, axis=1))
+    vmax = search.robot.velocity_limit
+    bound = np.maximum(bound, np.max(np.abs(qs - goal_q) / vmax, axis=1))
     h = {n: bound[k] for k, n in enumerate(search.nodes)}
+    for n in [*qg.q, *qg.extra, *(v for edges in qg.extra.values() for v, _ in edges)]:
+        h.setdefault(n, float(np.max(np.abs(qg.node_q(n) - goal_q) / vmax)))
     tie = itertools.count()
     # (f, tie, cost, node, (lo, hi), route, ratio, used, switched, state)
     heap = [(h[start], next(tie), 0.0, start, (0.0, 0.0), (), 1.0, frozenset(), False, None)]
@@ -150,7 +154,7 @@ def _python_search(search: RouteSearch, start, goal, max_segments=None, dominanc
         if state is not None:
             if state != "bound":
                 return route, state[0], expanded, pruned
-            timed = search.exact(route)
+            timed = search.exact(route, qg=qg)
             if timed is not None:
                 heapq.heappush(heap, (timed[0], next(tie), timed[0], node, (lo, hi), route, 1.0, used, False, timed))
             continue
@@ -162,16 +166,15 @@ def _python_search(search: RouteSearch, start, goal, max_segments=None, dominanc
                 continue
             kept.append((lo, hi, cost))
         expanded += 1
-        for nxt, attrs in graph._adj[node].items():
-            e = attrs["edge"]
+        for nxt, e in qg.out_edges(node):
             if isinstance(e, SegmentEdge):
                 seg, pid = e.segment, e.primitive
-                if seg.empty or (pid in used and not (route and route[-1].primitive == pid)):
+                if seg.empty or pid in qg.blocked or (pid in used and not (route and route[-1].primitive == pid)):
                     continue
                 new_route = route + (RouteStep(pid, float(seg.s[0]), float(seg.s[-1]), ratio),)
                 if max_segments is not None and len(new_route) > max_segments:
                     continue
-                c = cost + search.bound[(node, nxt)]
+                c = cost + search._bound(node, nxt, seg)
                 if nxt == goal:
                     if lo <= seg.x_rest_hi[0] * (1 + 1e-9) + 1e-15 and hi >= seg.x_rest_lo[0] * (1 - 1e-9):
                         heapq.heappush(heap, (c, next(tie), c, nxt, (lo, hi), new_route, 1.0, used, False, "bound"))
@@ -214,6 +217,35 @@ def test_compiled_search_equals_the_python_loop(small):
             assert (plan.expanded, plan.pruned) == ref[2:]
             found += 1
     assert found >= 8 and failed >= 2, (found, failed)
+
+
+def test_compiled_search_equals_the_python_loop_with_query_nodes(small, panda):
+    """The same on query graphs: start and goal joined to the library by attachment primitives (the query's
+    own nodes, edges and primitives beside the library's arrays), with a third of the library blocked."""
+    from planners.attach import GOAL, START, NodeIndex, attach
+    from planners.search import QueryGraph
+
+    lib, search = small
+    index = NodeIndex.of(lib)
+    rng = np.random.default_rng(6)
+    qs = np.array([lib.graph.nodes[n]["q"] for n in lib.graph])
+    compared = 0
+    for k in range(6):
+        start = qs[rng.integers(len(qs))] + rng.normal(0, 0.05, qs.shape[1])
+        goal = qs[rng.integers(len(qs))] + rng.normal(0, 0.05, qs.shape[1])
+        blocked = set(rng.choice(len(lib.primitives), len(lib.primitives) // 3, replace=False).tolist())
+        qg = QueryGraph(lib.graph, blocked=set(blocked) if k % 2 else set())
+        attach(qg, lib, panda, index, start, goal, direct=False)
+        ref = _python_search(search, START, GOAL, None, True, 2000, qg=qg)
+        try:
+            plan = search.search(START, GOAL, qg=qg, max_expansions=2000)
+        except pg.InfeasibleError as exc:
+            assert ref[0] is None and (exc.status, exc.expanded) == ref[1:], (k, ref, exc)
+            continue
+        assert ref[0] == plan.route and ref[1] == plan.duration, (k, ref, plan.route)
+        assert any(not isinstance(st.primitive, int) for st in plan.route)  # through the query's own primitives
+        compared += 1
+    assert compared >= 3, compared
 
 
 def test_lazy_route_is_the_shortest_path(small):

@@ -309,7 +309,11 @@ class CollisionChecker:
                     f"checking this path at resolution {res} needs more than "
                     f"{_MAX_PATH_SAMPLES} samples; use a coarser resolution"
                 )
-            new = np.concatenate([s[i] + (s[i + 1] - s[i]) * np.arange(1, mi) / mi for i, mi in zip(bad, m)])
+            # m - 1 new samples inside each bad step, s[i] + (s[i+1] - s[i]) * (1..m-1) / m, all at once
+            reps = m - 1
+            at = np.repeat(bad, reps)
+            k = np.arange(1, reps.sum() + 1) - np.repeat(np.cumsum(reps) - reps, reps)
+            new = s[at] + (s[at + 1] - s[at]) * k / np.repeat(m, reps)
             s_all = np.concatenate([s, new])
             order = np.argsort(s_all, kind="stable")
             s = s_all[order]

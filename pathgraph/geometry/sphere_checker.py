@@ -461,6 +461,33 @@ def _pool():
     return _POOL
 
 
+_WARM = False
+
+
+def warm(robot) -> None:
+    """Build ``robot``'s sphere model (kept on the robot) and, once per process, compile the kernels (or
+    load them from numba's on-disk cache: the first compile in a fresh checkout takes tens of seconds)
+    now, so that no query's budget pays for them: a batch, a single check and a path, in a scene large
+    enough for the obstacle grid."""
+    global _WARM
+    robot.spheres
+    if _WARM:
+        return
+    from pathgraph.geometry.path import LinearPath
+    from pathgraph.geometry.scene import Obstacle, Scene
+
+    far = [Obstacle(f"warm-{k}", "sphere", (0.01,), (5.0 + 0.05 * k, 5.0, 5.0)) for k in range(_GRID_FROM)]
+    far += [Obstacle("warm-box", "box", (0.01, 0.01, 0.01), (-5.0, 5.0, 5.0))]
+    far += [Obstacle("warm-cylinder", "cylinder", (0.01, 0.02), (-5.0, -5.0, 5.0))]
+    checker = SphereChecker(robot, Scene(far))
+    lo, hi = np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float)
+    q = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+    checker.valid_many(np.stack([q, q]))
+    checker.is_valid(q)
+    checker.path_valid(LinearPath(q, q + 1e-3 * np.sign(hi - q)), 0.01)
+    _WARM = True
+
+
 # --------------------------------------------------------------------------- the backend
 class SphereChecker(CollisionChecker):
     """Collision checker on the conservative sphere model with coal as the exact tier (module docstring).
@@ -560,7 +587,7 @@ class SphereChecker(CollisionChecker):
     def verdicts(self, Q: np.ndarray, first: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(verdict (n,) 0 free / 1 collision / 2 uncertain, flagged-pair counts (n,) or -1 for "every pair",
         flags (n, 16, 3)) of the rows of Q (validated, within limits) from the sphere model alone."""
-        Q = np.ascontiguousarray(Q, dtype=np.float64)
+        Q = np.require(Q, np.float64, ["C", "W"])  # (a read-only array would be a second compiled signature)
         n = Q.shape[0]
         verdict = np.empty(n, dtype=np.int64)
         nflags = np.empty(n, dtype=np.int64)
@@ -652,8 +679,9 @@ class SphereChecker(CollisionChecker):
 
     def _collides(self, q: np.ndarray) -> bool:
         verdict, nflags, flags = self._one  # one configuration: the kept buffers, the serial kernel
+        row = np.require(q[None, :], np.float64, ["C", "W"])  # (read-only: a second compiled signature)
         _check_serial(
-            q[None, :], self._kin, self._tree, self._obs, self._grid, self._link_pairs, _INSIDE_EPS,
+            row, self._kin, self._tree, self._obs, self._grid, self._link_pairs, _INSIDE_EPS,
             verdict, nflags, flags, False, *self._scratch,
         )  # fmt: skip
         v = int(verdict[0])

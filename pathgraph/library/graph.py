@@ -8,6 +8,7 @@ the library's, planners/attach.py a query's).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -176,3 +177,18 @@ class GraphArrays:
     @property
     def max_degree(self) -> int:
         return int(np.diff(self.indptr).max(initial=0))
+
+    @functools.cached_property
+    def reverse(self) -> tuple:
+        """The reversed CSR (indptr, tail, seg, ratio): each node's in-edges (built on first use)."""
+        return reverse_csr(self.indptr, self.dst, self.seg, self.ratio)
+
+
+def reverse_csr(indptr: np.ndarray, dst: np.ndarray, seg: np.ndarray, ratio: np.ndarray) -> tuple:
+    """(indptr, tail, seg, ratio) of the in-edges of each node of a CSR (indptr, dst, seg, ratio)."""
+    n = indptr.size - 1
+    tail = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+    order = np.argsort(dst, kind="stable")
+    rindptr = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(rindptr, dst + 1, 1)
+    return np.cumsum(rindptr), tail[order], seg[order], ratio[order]
