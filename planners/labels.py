@@ -35,6 +35,8 @@ OPEN, BOUND, TIMED = range(3)
 
 #: pops per call of the compiled loop between the deadline checks in Python
 POPS = 128
+#: labels a thread's workspace keeps between searches (more are freed when the search ends)
+TRIM = 1 << 18
 
 
 @njit(cache=True, inline="always")
@@ -351,7 +353,7 @@ class Workspace:
     """Labels, heap and dominance lists of one search at a time (per thread; grown when full)."""
 
     def __init__(self, capacity: int = 1 << 12):
-        self._alloc(int(capacity))
+        self._alloc(int(capacity))  # (trim() returns to 1 << 12)
         self.head = np.full(0, -1, dtype=np.int64)
         self.st = np.zeros(7, dtype=np.int64)
 
@@ -369,6 +371,11 @@ class Workspace:
             self.head = np.empty(2 * n_nodes, dtype=np.int64)
         self.head[: 2 * n_nodes] = -1
         self.st[:] = 0
+
+    def trim(self) -> None:
+        """Back to the initial room once a search has grown it past TRIM labels (~40 MB)."""
+        if self.LF.shape[0] > TRIM:
+            self._alloc(1 << 12)
 
     def grow(self) -> None:
         """Twice the room, the labels, heap and lists kept."""

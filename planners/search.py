@@ -368,51 +368,56 @@ class RouteSearch:
         timed_routes: dict = {}
         clock = time.perf_counter
         st = ws.st
-        while True:
-            if deadline is not None and clock() >= deadline:
+        try:
+            while True:
+                if deadline is not None and clock() >= deadline:
+                    raise SearchError(
+                        f"no route from {start_node} to {goal_node} found before the deadline ({st[labels.EXPANDED]} "
+                        "expansions)",
+                        SearchStatus.TIMEOUT,
+                        int(st[labels.EXPANDED]),
+                    )
+                status = labels.run(
+                    gb, qa.csr, tb, tx, h, goal, glo, ghi, cap, bool(dominance), DOMINANCE_MARGIN, blocked,
+                    ws.LF, ws.LI, ws.H, ws.head, ws.KF, ws.KN, st, int(max_expansions), room, labels.POPS,
+                )  # fmt: skip
+                if status == labels.FULL:
+                    ws.grow()
+                elif status == labels.COMPLETE:
+                    lab = int(st[labels.OUT])
+                    route = self._route(qa, ws.steps(lab))
+                    if lab in timed_routes:
+                        timed = timed_routes[lab]
+                        return RoutePlan(route, timed[0], timed[1], int(st[labels.EXPANDED]), int(st[labels.PRUNED]))
+                    if validate is not None:
+                        bad = {step.primitive for step in route if not validate(step.primitive)}
+                        if bad:
+                            qg.blocked.update(bad)
+                            self._block(qa, blocked, bad)
+                            continue
+                    timed = self.exact(route, start_speed, qg, margin, goal_speed, jerk)
+                    if timed is not None:
+                        LF, LI = ws.LF, ws.LI
+                        copy = ws.push(
+                            timed[0], timed[0], int(LI[lab, labels.NODE]), LF[lab, labels.LO], LF[lab, labels.HI], 1.0,
+                            LF[lab, labels.STEP_RATIO], int(LI[lab, labels.PARENT]), int(LI[lab, labels.SEG]),
+                            int(LI[lab, labels.DEPTH]), 0, labels.TIMED, int(LI[lab, labels.LAST]),
+                        )  # fmt: skip
+                        timed_routes[copy] = timed
+                elif status != labels.AGAIN:
+                    break
+            expanded = int(st[labels.EXPANDED])
+            if expanded >= max_expansions:
                 raise SearchError(
-                    f"no route from {start_node} to {goal_node} found before the deadline ({st[labels.EXPANDED]} "
-                    "expansions)",
-                    SearchStatus.TIMEOUT,
-                    int(st[labels.EXPANDED]),
+                    f"no route from {start_node} to {goal_node} found within {max_expansions} expansions",
+                    SearchStatus.EXPANSION_LIMIT,
+                    expanded,
                 )
-            status = labels.run(
-                gb, qa.csr, tb, tx, h, goal, glo, ghi, cap, bool(dominance), DOMINANCE_MARGIN, blocked,
-                ws.LF, ws.LI, ws.H, ws.head, ws.KF, ws.KN, st, int(max_expansions), room, labels.POPS,
-            )  # fmt: skip
-            if status == labels.FULL:
-                ws.grow()
-            elif status == labels.COMPLETE:
-                lab = int(st[labels.OUT])
-                route = self._route(qa, ws.steps(lab))
-                if lab in timed_routes:
-                    timed = timed_routes[lab]
-                    return RoutePlan(route, timed[0], timed[1], int(st[labels.EXPANDED]), int(st[labels.PRUNED]))
-                if validate is not None:
-                    bad = {step.primitive for step in route if not validate(step.primitive)}
-                    if bad:
-                        qg.blocked.update(bad)
-                        self._block(qa, blocked, bad)
-                        continue
-                timed = self.exact(route, start_speed, qg, margin, goal_speed, jerk)
-                if timed is not None:
-                    LF, LI = ws.LF, ws.LI
-                    copy = ws.push(
-                        timed[0], timed[0], int(LI[lab, labels.NODE]), LF[lab, labels.LO], LF[lab, labels.HI], 1.0,
-                        LF[lab, labels.STEP_RATIO], int(LI[lab, labels.PARENT]), int(LI[lab, labels.SEG]),
-                        int(LI[lab, labels.DEPTH]), 0, labels.TIMED, int(LI[lab, labels.LAST]),
-                    )  # fmt: skip
-                    timed_routes[copy] = timed
-            elif status != labels.AGAIN:
-                break
-        expanded = int(st[labels.EXPANDED])
-        if expanded >= max_expansions:
             raise SearchError(
-                f"no route from {start_node} to {goal_node} found within {max_expansions} expansions",
-                SearchStatus.EXPANSION_LIMIT,
-                expanded,
+                f"no route from {start_node} to {goal_node} in the library", SearchStatus.EXHAUSTED, expanded
             )
-        raise SearchError(f"no route from {start_node} to {goal_node} in the library", SearchStatus.EXHAUSTED, expanded)
+        finally:
+            ws.trim()  # a search that grew it past TRIM labels gives the memory back
 
     @staticmethod
     def _block(qa, flags: np.ndarray, pids) -> None:

@@ -289,3 +289,34 @@ def test_lazy_route_is_the_shortest_path(small):
         assert all(st.primitive not in blocked for st in route)
         routes += start != goal
     assert routes >= 5 and none >= 1, (routes, none)
+
+
+def test_a_workspace_that_grows_mid_search_gives_the_same_route(small):
+    """Labels, heap and dominance lists copied when the workspace doubles (from 4 labels here, so it grows
+    many times inside one search) give the route a roomy workspace gives; one grown past TRIM is trimmed."""
+    import threading
+
+    from planners import labels
+
+    _, search = small
+    start, goal = (75, 0.0), (95, 1.0)
+    roomy = search.search(start, goal)
+    out = {}
+
+    def tight():  # a fresh thread: its own workspace, made small
+        labels._local.workspace = labels.Workspace(capacity=4)
+        out["plan"] = search.search(start, goal)
+        ws = labels._local.workspace
+        out["grown"] = ws.LF.shape[0]
+        ws.grow()
+        while ws.LF.shape[0] <= labels.TRIM:
+            ws.grow()
+        ws.trim()
+        out["trimmed"] = ws.LF.shape[0]
+
+    t = threading.Thread(target=tight)
+    t.start()
+    t.join()
+    assert out["plan"].route == roomy.route and out["plan"].duration == roomy.duration
+    assert (out["plan"].expanded, out["plan"].pruned) == (roomy.expanded, roomy.pruned)
+    assert out["grown"] > 4 and out["trimmed"] == 1 << 12
