@@ -5,7 +5,7 @@ Two backends with one interface (:class:`CollisionChecker`):
 * :class:`CoalChecker` (default, fast): the obstacles become coal geometries in a copy of the robot's
   pinocchio GeometryModel, attached to the universe joint; ``pin.computeCollisions`` runs on a
   broad-phase manager (DynamicAABBTree), about 4x faster than looping over the pair list.
-* :class:`FclChecker` (reference): the same geometry in python-fcl — robot meshes as ``fcl.BVHModel``
+* :class:`FclChecker` (reference; pathgraph/geometry/fcl_checker.py): the same geometry in python-fcl — robot meshes as ``fcl.BVHModel``
   built from the vertices and triangles of the robot's collision meshes (the STL files in each
   GeometryObject's ``meshPath``, as coal's loader read them), primitives as ``fcl.Box`` / ``Cylinder``
   / ``Sphere``; robot-vs-scene through two FCL broad-phase managers, self-collision over the pair list.
@@ -28,7 +28,8 @@ single point may go either way, by a margin of floating-point rounding.
 Continuous checks
 -----------------
 ``path_valid(path, resolution)`` checks samples ``resolution`` rad apart (``guarantee="sampled"``, the
-default). ``path_clearance(path, s0, s1, floor)`` (coal backend, and :class:`SceneSetChecker`) proves every
+default). ``path_clearance(path, s0, s1, floor)`` (coal backend, and :class:`SceneSetChecker` of
+pathgraph/geometry/scene_set.py) proves every
 configuration of a stretch free: collision queries with security margins on the convex hulls of the robot
 meshes, and a bound on how far any point of the robot moves for the joint motion of the path between
 queries (:mod:`pathgraph.geometry.clearance`); ``path_valid(..., guarantee="continuous")`` is its verdict. The
@@ -794,150 +795,8 @@ class CoalChecker(CollisionChecker):
         return out
 
 
-# --------------------------------------------------------------------------- python-fcl
-def _fcl_from_coal(geom, name: str):
-    """An fcl geometry equal to a coal geometry of the robot's collision model."""
-    import coal
-    import fcl
-
-    if isinstance(geom, coal.BVHModelBase):
-        verts = np.asarray(geom.vertices(), dtype=float)
-        tris = np.array([[geom.tri_indices(k)[c] for c in range(3)] for k in range(geom.num_tris)], dtype=np.int64)
-        if verts.size == 0 or tris.size == 0:
-            raise RobotError(f"collision mesh of {name!r} is empty")
-        m = fcl.BVHModel()
-        m.beginModel(len(tris), len(verts))
-        m.addSubModel(verts, tris)
-        m.endModel()
-        return m
-    if isinstance(geom, coal.Box):
-        return fcl.Box(*(2.0 * np.asarray(geom.halfSide, dtype=float)))
-    if isinstance(geom, coal.Sphere):
-        return fcl.Sphere(float(geom.radius))
-    if isinstance(geom, coal.Cylinder):
-        return fcl.Cylinder(float(geom.radius), 2.0 * float(geom.halfLength))
-    if isinstance(geom, coal.Capsule):
-        return fcl.Capsule(float(geom.radius), 2.0 * float(geom.halfLength))
-    raise RobotError(
-        f"collision geometry {name!r} of type {type(geom).__name__} is not supported by the "
-        f"FCL checker (meshes, boxes, spheres, cylinders and capsules are)"
-    )
-
-
-def _fcl_shape(o: Obstacle):
-    import fcl
-
-    if o.kind == "box":
-        return fcl.Box(*o.dims)
-    if o.kind == "cylinder":
-        height, radius = o.dims
-        return fcl.Cylinder(radius, height)  # fcl takes (radius, full length) too
-    return fcl.Sphere(o.dims[0])
-
-
-class FclChecker(CollisionChecker):
-    """Collision checker on python-fcl (the reference backend; same verdicts as coal, slower).
-
-    Robot meshes become ``fcl.BVHModel`` (OBBRSS) with the vertices and triangles of the robot's
-    collision meshes; robot poses come from pinocchio's forward kinematics. Not thread-safe.
-    """
-
-    backend = "fcl"
-
-    def _build(self) -> None:
-        import fcl
-
-        self._fcl = fcl
-        robot = self.robot
-        gm = robot.collision_model
-        self._model = robot.model
-        self._data = robot.model.createData()
-        self._gmodel = gm
-        self._gdata = pin.GeometryData(gm)
-        self._geoms = [_fcl_from_coal(g.geometry, g.name) for g in gm.geometryObjects]
-        self._objs = [fcl.CollisionObject(g, fcl.Transform()) for g in self._geoms]
-        self._obs_geoms = [_fcl_shape(o) for o in self.scene]
-        self._obs_objs = [
-            fcl.CollisionObject(g, fcl.Transform(o.rotation, np.asarray(o.position, dtype=float)))
-            for g, o in zip(self._obs_geoms, self.scene)
-        ]
-        self._robot_manager = self._obs_manager = None
-        if self._obs_objs:
-            self._robot_manager = fcl.DynamicAABBTreeCollisionManager()
-            self._robot_manager.registerObjects(self._objs)
-            self._robot_manager.setup()
-            self._obs_manager = fcl.DynamicAABBTreeCollisionManager()
-            self._obs_manager.registerObjects(self._obs_objs)
-            self._obs_manager.setup()
-        self._request = fcl.CollisionRequest()
-        self._pair_objs = [(self._objs[i], self._objs[j]) for i, j in self.self_pairs]
-
-    def _place(self, q: np.ndarray) -> None:
-        pin.updateGeometryPlacements(self._model, self._data, self._gmodel, self._gdata, q)
-        Transform = self._fcl.Transform
-        for obj, M in zip(self._objs, self._gdata.oMg):
-            obj.setTransform(Transform(M.rotation, M.translation))
-
-    def _collides(self, q: np.ndarray) -> bool:
-        fcl = self._fcl
-        self._place(q)
-        request = self._request
-        if self._robot_manager is not None:
-            self._robot_manager.update()
-            cdata = fcl.CollisionData(request=request)
-            self._robot_manager.collide(self._obs_manager, cdata, _fcl_stop_at_first)
-            if cdata.result.is_collision:
-                return True
-        collide = fcl.collide
-        result = fcl.CollisionResult()
-        for a, b in self._pair_objs:
-            if collide(a, b, request, result):
-                return True
-        return False
-
-    def _pair_distances(self, q: np.ndarray) -> np.ndarray:
-        fcl = self._fcl
-        self._place(q)
-        objs = self._pair_objs + [(a, ob) for ob in self._obs_objs for a in self._objs]
-        request = fcl.DistanceRequest(enable_signed_distance=True)
-        d = np.array([fcl.distance(a, b, request, fcl.DistanceResult()) for a, b in objs])
-        return _signed(d, lambda k: fcl.collide(*objs[k], self._request, fcl.CollisionResult()))
-
-    def _colliding_pairs(self, q: np.ndarray) -> list[tuple[str, str]]:
-        fcl = self._fcl
-        self._place(q)
-        names = self._robot_names
-        out = []
-        for (i, j), (a, b) in zip(self.self_pairs, self._pair_objs):
-            if fcl.collide(a, b, self._request, fcl.CollisionResult()):
-                out.append((names[i], names[j]))
-        for o, ob in zip(self.scene, self._obs_objs):
-            for name, a in zip(names, self._objs):
-                if fcl.collide(a, ob, self._request, fcl.CollisionResult()):
-                    out.append((name, _OBSTACLE_PREFIX + o.name))
-        return out
-
-
-def _fcl_stop_at_first(o1, o2, cdata):
-    """Broad-phase callback: narrow-phase test of one candidate pair, stop at the first collision."""
-    if cdata.done:
-        return True
-    if _fcl_collide(o1, o2, cdata.request, cdata.result):
-        cdata.done = True
-    return cdata.done
-
-
-def _fcl_collide(*args):
-    global _fcl_collide
-    import fcl
-
-    _fcl_collide = fcl.collide  # bound on first use: python-fcl is imported lazily
-    return fcl.collide(*args)
-
-
-# --------------------------------------------------------------------------- factory
-BACKENDS = {"coal": CoalChecker, "fcl": FclChecker}  # "spheres": registered by sphere_checker.py, below
-_OPTIONS = {"coal": {"broadphase", "threads"}, "fcl": set()}
+BACKENDS = {"coal": CoalChecker}  # "fcl" and "spheres": registered by fcl_checker.py and sphere_checker.py, below
+_OPTIONS = {"coal": {"broadphase", "threads"}}
 
 
 def make_checker(robot: Robot, scene: Scene | None = None, backend: str = "coal", **options) -> CollisionChecker:
@@ -953,81 +812,6 @@ def make_checker(robot: Robot, scene: Scene | None = None, backend: str = "coal"
     return cls(robot, scene, **options)
 
 
-class SceneSetChecker:
-    """Validity in *at least one* of several scenes (instances of one workcell), for library builds.
-
-    A configuration or path is accepted when some instance leaves it free: the union of all instances'
-    obstacles is tried first (free there means free in every instance), then the instances one by one
-    until one is free. It offers the checker methods a build uses (``is_valid``, ``valid_many``,
-    ``path_valid``, ``path_clearance``, ``within_limits``, ``colliding_pairs``); like a checker it is not
-    thread-safe and
-    pickles as (robot, scenes, backend).
-    """
-
-    def __init__(self, robot: Robot, scenes, backend: str = "coal"):
-        self.robot, self.scenes, self.backend = robot, tuple(scenes), backend
-        if not self.scenes:
-            raise InputError("a scene set needs at least one scene")
-        union = Scene([o.moved(name=f"{k}/{o.name}") for k, s in enumerate(self.scenes) for o in s])
-        self.union = make_checker(robot, union, backend)
-        self.checkers = [make_checker(robot, s, backend) for s in self.scenes]
-        self.dof = robot.dof
-
-    def __reduce__(self):
-        return (SceneSetChecker, (self.robot, self.scenes, self.backend))
-
-    def within_limits(self, q) -> bool:
-        return self.union.within_limits(q)
-
-    def colliding_pairs(self, q) -> list[tuple[str, str]]:
-        """The pairs in collision in the first instance."""
-        return self.checkers[0].colliding_pairs(q)
-
-    def is_valid(self, q) -> bool:
-        return self.union.is_valid(q) or any(c.is_valid(q) for c in self.checkers)
-
-    def valid_many(self, Q) -> np.ndarray:
-        ok = self.union.valid_many(Q)
-        for c in self.checkers:
-            rest = np.flatnonzero(~ok)
-            if rest.size == 0:
-                break
-            ok[rest] = c.valid_many(np.asarray(Q)[rest])
-        return ok
-
-    def free_count(self, Q) -> np.ndarray:
-        """In how many instances each row of Q (n, dof) is valid."""
-        return np.sum([c.valid_many(Q) for c in self.checkers], axis=0)
-
-    def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
-        return self.union.path_valid(path, resolution, guarantee) or any(
-            c.path_valid(path, resolution, guarantee) for c in self.checkers
-        )
-
-    @property
-    def continuous(self) -> bool:
-        return self.union.continuous
-
-    def path_clearance(
-        self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR, max_queries: int | None = None
-    ) -> Clearance:
-        """Certified if free in at least one instance (the union first): that instance's result, with the
-        queries of every attempt; otherwise the first instance's failure (queries of every attempt).
-        ``max_queries`` is the budget of each attempt."""
-        res = self.union.path_clearance(path, s0, s1, floor, max_queries)
-        queries, first = res.queries, None
-        if res.certified:
-            return res
-        for c in self.checkers:
-            r = c.path_clearance(path, s0, s1, floor, max_queries)
-            queries += r.queries
-            if r.certified:
-                return Clearance(True, r.min_clearance, queries)
-            first = first or r
-        return Clearance(False, first.min_clearance, queries, first.reason, first.s, first.inconclusive)
-
-    def __repr__(self) -> str:
-        return f"SceneSetChecker({self.robot.name!r}, {len(self.scenes)} scenes)"
-
-
+from pathgraph.geometry.fcl_checker import FclChecker  # noqa: E402  (registers the "fcl" backend)
+from pathgraph.geometry.scene_set import SceneSetChecker  # noqa: E402
 import pathgraph.geometry.sphere_checker  # noqa: E402, F401  (registers the "spheres" backend, a CollisionChecker)
