@@ -247,6 +247,44 @@ def test_scene_set_and_backends(panda, sweep):
         fcl.path_clearance(sweep)
 
 
+def test_a_workcell_past_the_obstacle_bound_in_all_is_checked_instance_by_instance(panda, sweep):
+    """50 instances of 21 obstacles (1,050 in all, past MAX_OBSTACLES = 1,000 in one scene) make a scene set:
+    no union is built past the bound, and every verdict is "free in some instance", as brute force says."""
+    from pathgraph import bounds
+
+    rng = np.random.default_rng(3)
+    base = rng.uniform([-0.8, -0.8, 0.0], [0.8, 0.8, 1.0], size=(60, 3))
+    base = base[np.linalg.norm(base[:, :2], axis=1) > 0.25][:21]  # none through the base
+    shift = rng.uniform(-0.15, 0.15, size=(50, 3))
+    scenes = [
+        Scene(
+            [
+                Obstacle(
+                    f"o{i}",
+                    ("box", "sphere", "cylinder")[i % 3],
+                    ((0.2, 0.1, 0.15), (0.08,), (0.2, 0.06))[i % 3],
+                    p + d,
+                )
+                for i, p in enumerate(base)
+            ]
+        )
+        for d in shift
+    ]
+    assert sum(len(s) for s in scenes) > bounds.MAX_OBSTACLES
+    cell = SceneSetChecker(panda, scenes)
+    assert cell.union is None
+    Q = np.random.default_rng(4).uniform(panda.position_lower, panda.position_upper, size=(300, 7))
+    each = np.array([make_checker(panda, s).valid_many(Q) for s in scenes])
+    assert np.array_equal(cell.valid_many(Q), each.any(axis=0))
+    assert 0 < each.any(axis=0).sum() < Q.shape[0] and (each.any(axis=0) != each.all(axis=0)).any()
+    assert [cell.is_valid(q) for q in Q[:40]] == list(each.any(axis=0)[:40])
+    assert np.array_equal(cell.free_count(Q), each.sum(axis=0))
+    free_in = [make_checker(panda, s).path_valid(sweep) for s in scenes]
+    assert cell.path_valid(sweep) == any(free_in)
+    small = SceneSetChecker(panda, scenes[:2])  # within the bound: the union first, the same verdicts
+    assert small.union is not None and np.array_equal(small.valid_many(Q), each[:2].any(axis=0))
+
+
 def test_joint_limits_between_samples(panda):
     """A cubic overshooting a joint limit between its ends is not certified."""
     q0 = Q_READY.copy()

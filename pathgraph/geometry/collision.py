@@ -1,15 +1,16 @@
 """Collision checking of a :class:`~pathgraph.geometry.robot.Robot` in a :class:`~pathgraph.geometry.scene.Scene`.
 
-Two backends with one interface (:class:`CollisionChecker`):
+Backends with one interface (:class:`CollisionChecker`; the third, ``"spheres"``, in sphere_checker.py):
 
 * :class:`CoalChecker` (default, fast): the obstacles become coal geometries in a copy of the robot's
   pinocchio GeometryModel, attached to the universe joint; ``pin.computeCollisions`` runs on a
   broad-phase manager (DynamicAABBTree), about 4x faster than looping over the pair list.
-* :class:`FclChecker` (reference; pathgraph/geometry/fcl_checker.py): the same geometry in python-fcl — robot meshes as ``fcl.BVHModel``
-  built from the vertices and triangles of the robot's collision meshes (the STL files in each
-  GeometryObject's ``meshPath``, as coal's loader read them), primitives as ``fcl.Box`` / ``Cylinder``
-  / ``Sphere``; robot-vs-scene through two FCL broad-phase managers, self-collision over the pair list.
-  It gives the same verdicts as coal (tested on thousands of configurations) and is several times slower.
+* :class:`FclChecker` (reference; pathgraph/geometry/fcl_checker.py): the same geometry in python-fcl —
+  robot meshes as ``fcl.BVHModel`` built from the vertices and triangles of the robot's collision meshes
+  (the STL files in each GeometryObject's ``meshPath``, as coal's loader read them), primitives as
+  ``fcl.Box`` / ``Cylinder`` / ``Sphere``; robot-vs-scene through two FCL broad-phase managers,
+  self-collision over the pair list. It gives the same verdicts as coal (tested on thousands of
+  configurations) and is several times slower.
 
 What is checked
 ---------------

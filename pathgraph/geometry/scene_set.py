@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pathgraph import bounds
 from pathgraph.errors import InputError
 from pathgraph.geometry.clearance import Clearance
 from pathgraph.geometry.collision import CLEARANCE_FLOOR, make_checker
@@ -19,37 +20,42 @@ class SceneSetChecker:
 
     A configuration or path is accepted when some instance leaves it free: the union of all instances'
     obstacles is tried first (free there means free in every instance), then the instances one by one
-    until one is free. It offers the checker methods a build uses (``is_valid``, ``valid_many``,
-    ``path_valid``, ``path_clearance``, ``within_limits``, ``colliding_pairs``); like a checker it is not
-    thread-safe and
-    pickles as (robot, scenes, backend).
+    until one is free. The union only saves time, so it is built only while it holds at most
+    ``MAX_OBSTACLES`` obstacles (``union`` None past that; a coal checker's build grows superlinearly in
+    its obstacles): a workcell is bounded by MAX_OBSTACLES per instance, not in all. It offers the
+    checker methods a build uses (``is_valid``, ``valid_many``, ``path_valid``, ``path_clearance``,
+    ``within_limits``, ``colliding_pairs``); like a checker it is not thread-safe and pickles as
+    (robot, scenes, backend).
     """
 
     def __init__(self, robot: Robot, scenes, backend: str = "coal"):
         self.robot, self.scenes, self.backend = robot, tuple(scenes), backend
         if not self.scenes:
             raise InputError("a scene set needs at least one scene")
-        union = Scene([o.moved(name=f"{k}/{o.name}") for k, s in enumerate(self.scenes) for o in s])
-        self.union = make_checker(robot, union, backend)
         self.checkers = [make_checker(robot, s, backend) for s in self.scenes]
+        self.union = None
+        if sum(len(s) for s in self.scenes) <= bounds.MAX_OBSTACLES and len(self.scenes) > 1:
+            union = Scene([o.moved(name=f"{k}/{o.name}") for k, s in enumerate(self.scenes) for o in s])
+            self.union = make_checker(robot, union, backend)
+        self._first = self.checkers if self.union is None else [self.union, *self.checkers]
         self.dof = robot.dof
 
     def __reduce__(self):
         return (SceneSetChecker, (self.robot, self.scenes, self.backend))
 
     def within_limits(self, q) -> bool:
-        return self.union.within_limits(q)
+        return self.checkers[0].within_limits(q)
 
     def colliding_pairs(self, q) -> list[tuple[str, str]]:
         """The pairs in collision in the first instance."""
         return self.checkers[0].colliding_pairs(q)
 
     def is_valid(self, q) -> bool:
-        return self.union.is_valid(q) or any(c.is_valid(q) for c in self.checkers)
+        return any(c.is_valid(q) for c in self._first)
 
     def valid_many(self, Q) -> np.ndarray:
-        ok = self.union.valid_many(Q)
-        for c in self.checkers:
+        ok = self._first[0].valid_many(Q)
+        for c in self._first[1:]:
             rest = np.flatnonzero(~ok)
             if rest.size == 0:
                 break
@@ -61,13 +67,11 @@ class SceneSetChecker:
         return np.sum([c.valid_many(Q) for c in self.checkers], axis=0)
 
     def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
-        return self.union.path_valid(path, resolution, guarantee) or any(
-            c.path_valid(path, resolution, guarantee) for c in self.checkers
-        )
+        return any(c.path_valid(path, resolution, guarantee) for c in self._first)
 
     @property
     def continuous(self) -> bool:
-        return self.union.continuous
+        return self.checkers[0].continuous
 
     def path_clearance(
         self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR, max_queries: int | None = None
@@ -75,10 +79,12 @@ class SceneSetChecker:
         """Certified if free in at least one instance (the union first): that instance's result, with the
         queries of every attempt; otherwise the first instance's failure (queries of every attempt).
         ``max_queries`` is the budget of each attempt."""
-        res = self.union.path_clearance(path, s0, s1, floor, max_queries)
-        queries, first = res.queries, None
-        if res.certified:
-            return res
+        queries, first = 0, None
+        if self.union is not None:
+            res = self.union.path_clearance(path, s0, s1, floor, max_queries)
+            if res.certified:
+                return res
+            queries = res.queries
         for c in self.checkers:
             r = c.path_clearance(path, s0, s1, floor, max_queries)
             queries += r.queries
