@@ -83,6 +83,7 @@ _INITIAL_INTERVALS = 32  # path sampling starts from this many equal steps in s 
 _MAX_PATH_SAMPLES = 10_000_000
 _FIRST_COLLISION_CHUNK = 256
 _PARALLEL_MIN_BATCH = 64  # coal: pooled computeCollisionsInParallel from this many configurations
+_COARSE_FIRST = 16  # path_valid: the coarsest samples checked alone first (the rest only if they are free)
 _TOUCH = 1e-6  # m: pairs this close have their sign (collision or not) decided by the collision test
 # continuous checks (path_clearance): margins tried from the top down, a factor apart, to the floor
 CLEARANCE_TOP = 0.1  # m: largest margin tried (far from obstacles: the longest stretches)
@@ -338,8 +339,13 @@ class CollisionChecker:
         k = np.arange(s.size)
         low_bit = np.where(k == 0, 1 << 62, k & -k)
         low_bit[-1] = 1 << 62  # both endpoints first, then halves, quarters, ...
-        order = np.argsort(-low_bit, kind="stable")
-        return not bool(np.any(self._collides_many(Q[order], "any")))
+        Q = Q[np.argsort(-low_bit, kind="stable")]
+        # the coarsest samples alone first: a path through an obstacle is usually caught among them, before
+        # a batch of every sample (spread over threads, each chunk to its end) is paid for
+        head = _COARSE_FIRST if Q.shape[0] > 2 * _COARSE_FIRST else Q.shape[0]
+        if np.any(self._collides_many(Q[:head], "any")):
+            return False
+        return head == Q.shape[0] or not bool(np.any(self._collides_many(Q[head:], "any")))
 
     def first_collision(self, path, resolution: float = 0.01) -> float | None:
         """The smallest s among :meth:`path_samples` whose configuration is invalid (in collision or
