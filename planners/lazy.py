@@ -3,12 +3,13 @@ cannot finish in its budget; and the search's admissible time-to-goal bounds.
 
 Every segment whose reach-avoid set at rest is non-empty can be traversed from rest to rest, so a chain of
 segments joined by switches is dynamically feasible with a stop at every switch: finding *a* route is
-graph connectivity. The shortest route by the segments' time bounds is found with one compiled Dijkstra
-from the start over the graph's array form, the library's and the query's edges together (planners/labels.py's
+graph connectivity. The shortest route by the segments' time bounds is found with one compiled shortest-path
+kernel over the graph's array form, the library's and the query's edges together (planners/labels.py's
 arrays); its primitives are then validated against the scene, the ones in collision removed, and the
-search repeated until a route is free or none is left. The route is timed exactly afterwards
-(at speed where its switches allow, else with stops). The same Dijkstra over the reversed arrays gives
-every node its time-bound distance to the goal (:func:`distances`).
+search repeated until a route is free or none is left — A* guided by every node's distance to the goal
+(the same kernel over the reversed arrays, once per query), so a round settles little beyond its route.
+The route is timed exactly afterwards (at speed where its switches allow, else with stops). Dijkstra over
+the reversed arrays also gives the search its time-to-goal bounds (:func:`distances`).
 """
 
 from __future__ import annotations
@@ -35,12 +36,14 @@ def _route(qa, hops) -> tuple[RouteStep, ...]:
 
 
 @njit(cache=True)
-def _shortest(gb, gx, tb, tx, start, goal, blocked, dist, pred, via):
+def _shortest(gb, gx, tb, tx, start, goal, blocked, h, dist, pred, via):
     """Dijkstra from node ``start`` over the library's CSR ``gb`` and the query's ``gx`` (their segment
     tables ``tb``, ``tx``; planners/labels.py; reversed CSRs give distances to ``start``), weighted by the
     segments' time bounds (switches 1e-12; empty segments and those of ``blocked`` primitives left out),
-    until ``goal`` is settled (-1: every node): True if it was. ``pred[v]``: the edge into v (j of ``gb``,
-    or len(gb's edges) + j of ``gx``), ``via[v]`` its tail."""
+    until ``goal`` is settled (-1: every node): True if it was. ``h``: a consistent lower bound of each
+    node's distance to ``goal`` (A*: nodes come out by dist + h; zeros: Dijkstra; inf: no way on, never
+    entered). ``pred[v]``: the edge into v (j of ``gb``, or len(gb's edges) + j of ``gx``), ``via[v]`` its
+    tail."""
     N, Eb, Ex = gb[0].shape[0] - 1, gb[1].shape[0], gx[1].shape[0]
     Sb = tb[0].shape[0]
     dist[:] = np.inf
@@ -48,10 +51,12 @@ def _shortest(gb, gx, tb, tx, start, goal, blocked, dist, pred, via):
     done = np.zeros(dist.shape[0], dtype=np.bool_)
     hd = np.empty(Eb + Ex + 1)
     hn = np.empty(Eb + Ex + 1, dtype=np.int64)
+    if not np.isfinite(h[start]):
+        return False
     dist[start] = 0.0
-    hd[0], hn[0], size = 0.0, start, 1
+    hd[0], hn[0], size = h[start], start, 1
     while size:
-        d, u = hd[0], hn[0]  # pop the smallest
+        u = hn[0]  # pop the smallest
         size -= 1
         if size:
             ld, ln = hd[size], hn[size]
@@ -72,6 +77,7 @@ def _shortest(gb, gx, tb, tx, start, goal, blocked, dist, pred, via):
         done[u] = True
         if u == goal:
             return True
+        d = dist[u]
         for part in range(2):
             if part == 0 and u >= N:
                 continue
@@ -89,17 +95,18 @@ def _shortest(gb, gx, tb, tx, start, goal, blocked, dist, pred, via):
                     w = d + max(b, 1e-12)
                 else:
                     w = d + 1e-12
-                if w < dist[v]:
+                if w < dist[v] and np.isfinite(h[v]):
                     dist[v], pred[v], via[v] = w, j if part == 0 else Eb + j, u
+                    key = w + h[v]
                     i = size  # push
                     size += 1
                     while i > 0:
                         p = (i - 1) >> 1
-                        if hd[p] <= w:
+                        if hd[p] <= key:
                             break
                         hd[i], hn[i] = hd[p], hn[p]
                         i = p
-                    hd[i], hn[i] = w, v
+                    hd[i], hn[i] = key, v
     return False
 
 
@@ -119,7 +126,9 @@ def distances(search, qg: QueryGraph, node, reverse: bool = False) -> np.ndarray
     gb, gx = (base.reverse, qa.reverse) if reverse else ((base.indptr, base.dst, base.seg, base.ratio), qa.csr)
     n = qa.n_nodes
     dist, pred, via = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
-    _shortest(gb, gx, tb, tx, qa.id_of(node), -1, blocked, dist, pred, via)
+    _shortest(gb, gx, tb, tx, qa.id_of(node), -1, blocked, np.zeros(n), dist, pred, via)
+    if reverse:  # kept for lazy_route's A* (a lower bound still once more primitives are blocked)
+        qg.__dict__["_to_goal"] = (node, qa, dist)
     return dist
 
 
@@ -137,10 +146,17 @@ def lazy_route(
     dist, pred, via = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
     s, g = qa.id_of(start), qa.id_of(goal)
     Eb = base.dst.size
+    # A*: every node's distance to the goal with today's blocked primitives, a consistent lower bound for
+    # every later round (blocking only lengthens routes); each round then settles little beyond its route
+    kept = qg.__dict__.get("_to_goal")
+    if kept is not None and kept[0] == goal and kept[1] is qa:
+        h = kept[2]  # the search's, with fewer primitives blocked then
+    else:
+        h = distances(search, qg, goal, reverse=True)
     for _ in range(max_rounds):
         if deadline is not None and time.perf_counter() > deadline:
             return None
-        if not _shortest(gb, qa.csr, tb, tx, s, g, blocked, dist, pred, via):
+        if not _shortest(gb, qa.csr, tb, tx, s, g, blocked, h, dist, pred, via):
             return None
         hops = []  # (segment row or -1, switch ratio), goal back to start
         v = g

@@ -249,8 +249,9 @@ def test_compiled_search_equals_the_python_loop_with_query_nodes(small, panda):
 
 
 def test_lazy_route_is_the_shortest_path(small):
-    """The compiled Dijkstra of planners/lazy.py finds a route as short by time bounds as NetworkX's
-    Dijkstra over the same graph (blocked primitives removed), and none where NetworkX finds none."""
+    """The compiled shortest paths of planners/lazy.py find a route as short by time bounds as NetworkX's
+    Dijkstra over the same graph (blocked primitives removed, and those the validation rejects), and none
+    where NetworkX finds none."""
     from pathgraph.library.graph import SegmentEdge
     from planners.lazy import lazy_route
     from planners.search import QueryGraph
@@ -259,17 +260,21 @@ def test_lazy_route_is_the_shortest_path(small):
     rng = np.random.default_rng(4)
     nodes = list(search.graph)
     prims = sorted({e.primitive for *_, e in search.graph.edges(data="edge") if isinstance(e, SegmentEdge)})
-    routes = none = 0
+    routes = none = rejected = 0
     for k in range(20):
         start, goal = nodes[rng.integers(len(nodes))], nodes[rng.integers(len(nodes))]
         blocked = set(rng.choice(prims, size=len(prims) // 4, replace=False).tolist()) if k % 2 else set()
         qg = QueryGraph(search.graph, blocked=set(blocked))
+        # every third query finds a quarter of the primitives in collision only when it validates a route
+        # (lazy rounds, A* after the first): the route is then the shortest with those removed as well
+        hidden = set(rng.choice(prims, size=len(prims) // 4, replace=False).tolist()) if k % 3 == 0 else set()
+        out = blocked | hidden
 
         def weight(u, v, attrs):
             e = attrs["edge"]
             if not isinstance(e, SegmentEdge):
                 return 1e-12
-            if e.segment.empty or e.primitive in blocked or not np.isfinite(search.bound[(u, v)]):
+            if e.segment.empty or e.primitive in out or not np.isfinite(search.bound[(u, v)]):
                 return None
             return max(search.bound[(u, v)], 1e-12)
 
@@ -277,7 +282,13 @@ def test_lazy_route_is_the_shortest_path(small):
             expected = nx.dijkstra_path_length(search.graph, start, goal, weight=weight)
         except nx.NetworkXNoPath:
             expected = None
-        route = lazy_route(search, qg, start, goal, lambda pid: True) if start != goal else ()
+
+        def validate(pid):
+            nonlocal rejected
+            rejected += pid in hidden
+            return pid not in hidden
+
+        route = lazy_route(search, qg, start, goal, validate) if start != goal else ()
         if expected is None:
             assert route is None
             none += 1
@@ -286,8 +297,9 @@ def test_lazy_route_is_the_shortest_path(small):
         # the route's own length, by the same bounds, edge by edge
         length = sum(max(search.bound[((st.primitive, st.s0), (st.primitive, st.s1))], 1e-12) for st in route)
         assert length == pytest.approx(expected, rel=1e-9, abs=1e-9 * len(route) + 1e-10)
-        assert all(st.primitive not in blocked for st in route)
+        assert all(st.primitive not in out for st in route)
         routes += start != goal
+    assert rejected >= 3, rejected  # rounds after a rejection were searched
     assert routes >= 5 and none >= 1, (routes, none)
 
 
