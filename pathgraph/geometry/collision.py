@@ -64,6 +64,7 @@ from pathgraph.geometry.clearance import (
     _shift,
 )
 from pathgraph.errors import InputError, PathError, RobotError
+from pathgraph.geometry.path import LinearPath
 from pathgraph.geometry.robot import Robot
 from pathgraph.geometry.scene import Obstacle, Scene
 
@@ -83,6 +84,8 @@ _INITIAL_INTERVALS = 32  # path sampling starts from this many equal steps in s 
 _MAX_PATH_SAMPLES = 10_000_000
 _FIRST_COLLISION_CHUNK = 256
 _PARALLEL_MIN_BATCH = 64  # coal: pooled computeCollisionsInParallel from this many configurations
+_S_INITIAL = np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1)
+_S_INITIAL.flags.writeable = False
 _COARSE_FIRST = 16  # path_valid: the coarsest samples checked alone first (the rest only if they are free)
 _TOUCH = 1e-6  # m: pairs this close have their sign (collision or not) decided by the collision test
 # continuous checks (path_clearance): margins tried from the top down, a factor apart, to the floor
@@ -288,12 +291,13 @@ class CollisionChecker:
         """(s, q(s)) of :meth:`path_samples`: the configurations checked are exactly these rows."""
         res = self._resolution(resolution)
         self._check_path(path)
-        s = np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1)
-        knots = getattr(path, "knots", None)
+        s = _S_INITIAL
+        linear = type(path) is LinearPath  # (validated at construction: evaluated here without the checks)
+        knots = None if linear else getattr(path, "knots", None)
         if knots is not None:
             k = np.asarray(knots, dtype=float).reshape(-1)
             s = np.union1d(s, np.clip(k[np.isfinite(k)], 0.0, 1.0))
-        q = self._eval_path(path, s)
+        q = path.q0 + s[:, None] * path.direction if linear else self._eval_path(path, s)
         while True:
             step = np.max(np.abs(np.diff(q, axis=0)), axis=1)
             bad = np.flatnonzero(step > res)
@@ -320,7 +324,8 @@ class CollisionChecker:
             s_all = np.concatenate([s, new])
             order = np.argsort(s_all, kind="stable")
             s = s_all[order]
-            q = np.concatenate([q, self._eval_path(path, new)])[order]
+            q_new = path.q0 + new[:, None] * path.direction if linear else self._eval_path(path, new)
+            q = np.concatenate([q, q_new])[order]
 
     def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
         """``guarantee="sampled"`` (default): True if every configuration of :meth:`path_samples`
