@@ -95,6 +95,9 @@ class Planner:
             from pathgraph.geometry.sphere_checker import warm
 
             warm(robot)  # the sphere model built and its kernels loaded here, too
+            from .connect import warm as warm_connect
+
+            warm_connect(robot)  # and the fallback's compiled RRTConnect
         self.index = NodeIndex.of(library)
         self._local = threading.local()  # per thread: scene digest -> checker (pinocchio data)
         self._valid: OrderedDict = OrderedDict()  # scene digest -> {primitive: bool}, least recent first

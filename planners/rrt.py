@@ -58,6 +58,7 @@ _REPAIR_ROUNDS = 3  # re-planning rounds for segments that fail checker.path_val
 _REPAIR_TIME = 0.5  # s per re-planned segment
 _MAX_REPAIRED = 8  # segments re-planned per call at most
 _MAX_EXTENT_FRACTION = 0.5  # OMPL wants the fraction strictly below 1
+SHORTCUT_ROUNDS = 40  # random shortcuts after the greedy pass, for the compiled RRTConnect's paths
 
 
 @dataclass(frozen=True)
@@ -202,7 +203,10 @@ def _solve(
     simplify: bool,
     simplify_time: float,
     deadline: float | None = None,
+    seed: int | None = None,
 ):
+    if getattr(checker, "backend", None) == "spheres" and hasattr(checker, "kernel"):
+        return _solve_compiled(checker, a, b, time_limit, resolution, simplify, seed)
     ss = _setup(robot, checker, a, b, resolution)
     t0 = time.perf_counter()
     ss.solve(time_limit)
@@ -222,6 +226,23 @@ def _solve(
     for arr in (raw, w):
         arr[0], arr[-1] = a, b  # OMPL's copies are exact, but be sure
     return _dedupe(raw), _dedupe(w), t1 - t0, t2 - t1
+
+
+def _solve_compiled(checker, a, b, time_limit: float, resolution: float, simplify: bool, seed: int | None):
+    """:func:`_solve` by the compiled RRTConnect of planners/connect.py (the spheres backend), its path
+    shortened by :func:`shortcut` (greedy, then SHORTCUT_ROUNDS random tries; seeded) instead of OMPL's
+    simplifier."""
+    from .connect import connect
+
+    t0 = time.perf_counter()
+    raw, _ = connect(checker, a, b, time_limit, resolution, DEFAULT_SEED if seed is None else int(seed))
+    t1 = time.perf_counter()
+    if raw is None:
+        return None, None, t1 - t0, 0.0
+    raw[0], raw[-1] = a, b
+    raw = _dedupe(raw)
+    w = shortcut(raw, checker, resolution, np.random.default_rng(0), SHORTCUT_ROUNDS) if simplify else raw.copy()
+    return raw, _dedupe(w), t1 - t0, time.perf_counter() - t1
 
 
 def _bad_segments(checker, w: np.ndarray, resolution: float) -> list[int]:
@@ -253,7 +274,7 @@ def plan_rrt_connect(
     _seed(seed)
     with _ompl_log(ou.LOG_WARN):
         raw, w, t_solve, t_simplify = _solve(
-            robot, checker, a, b, time_limit, resolution, simplify, simplify_time, deadline
+            robot, checker, a, b, time_limit, resolution, simplify, simplify_time, deadline, seed
         )
         if w is None:
             raise InfeasibleError(f"RRTConnect found no path within {time_limit:.3g} s")

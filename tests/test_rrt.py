@@ -73,6 +73,42 @@ def test_rrt_connect_solves_box(box, solved, k):
     assert polyline(w).length() <= polyline(res.raw).length() + 1e-9
 
 
+def test_compiled_rrt_connect_on_the_spheres_backend(robot):
+    """On the spheres backend RRTConnect runs compiled (planners/connect.py): its tree path and the shortened
+    one start and end exactly, and every segment is free on coal's exact geometry sampled every RES / 2
+    (independently of path_valid and of the sphere model); the same seed gives the same path."""
+    from planners import connect
+
+    probs = load_problems(MBM / "box_panda", robot.joint_names, limit=3)
+    hard = 0
+    for p in probs:
+        spheres, coal = make_checker(robot, p.scene, backend="spheres"), make_checker(robot, p.scene)
+        r = plan_rrt_connect(robot, spheres, p.start, p.goal, time_limit=5.0, seed=3)
+        for w in (r.raw, r.waypoints):
+            np.testing.assert_array_equal(w[0], p.start)
+            np.testing.assert_array_equal(w[-1], p.goal)
+            assert _dense_segments_valid(coal, w, RES / 2), p.name
+        assert polyline(r.waypoints).length() <= polyline(r.raw).length() + 1e-9
+        hard += not coal.path_valid(LinearPath(p.start, p.goal), RES)
+        raw, nodes = connect.connect(spheres, p.start, p.goal, 5.0, RES, seed=3)
+        keep = np.r_[True, np.abs(np.diff(raw, axis=0)).max(axis=1) > 1e-12]  # the trees meet at one node
+        np.testing.assert_array_equal(raw[keep], r.raw)  # the planner's search, seeded: the same tree path
+        assert nodes >= len(raw)
+    assert hard >= 1  # not only straight lines
+
+
+def test_compiled_rrt_connect_gives_up_in_time(robot):
+    """A problem it does not solve in 5 s (bookshelf_small 0054, seed 1; the search is the same whatever the
+    limit, in rounds) is no path within 0.3 s either, and it stops within a round of that."""
+    p = load_problems(MBM / "bookshelf_small_panda", robot.joint_names)[53]
+    assert p.name.endswith("0054")
+    checker = make_checker(robot, p.scene, backend="spheres")
+    t = time.perf_counter()
+    with pytest.raises(InfeasibleError, match="no path within 0.3 s"):
+        plan_rrt_connect(robot, checker, p.start, p.goal, time_limit=0.3, seed=1)
+    assert time.perf_counter() - t < 2.0
+
+
 def test_seed_reproducible(robot, box):
     p, checker = box[1]
     a = rrt_connect(robot, checker, p.start, p.goal, time_limit=5.0, simplify=False, seed=7)

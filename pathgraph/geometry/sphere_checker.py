@@ -49,7 +49,7 @@ from pathgraph.geometry.collision import (
     _coal_shape,
 )
 
-__all__ = ["SphereChecker", "kinematic_arrays", "obstacle_arrays"]
+__all__ = ["SphereChecker", "kinematic_arrays", "obstacle_arrays", "check_one", "FREE", "COLLISION", "UNCERTAIN"]
 
 FREE, COLLISION, UNCERTAIN = 0, 1, 2
 _BOX, _CYLINDER, _SPHERE = 0, 1, 2
@@ -448,6 +448,11 @@ def _check_serial(Q, kin, tree, obs, grid, link_pairs, eps, verdict, nflags, fla
             return
 
 
+#: The compiled verdict of one configuration (FREE, COLLISION or UNCERTAIN, and the flagged-pair count), for
+#: compiled callers: ``check_one(q, *checker.kernel(), flags)`` with ``flags`` a (_MAX_FLAGS, 3) int64 row.
+check_one = _check_one
+MAX_FLAGS = _MAX_FLAGS
+
 _POOL = None
 
 
@@ -582,6 +587,12 @@ class SphereChecker(CollisionChecker):
             np.zeros(m + 1, dtype=np.int64),
             np.empty(max(m, 1), dtype=np.int64),
         )
+
+    def kernel(self) -> tuple:
+        """The arguments of :func:`check_one` after the configuration and before the flags row (this
+        checker's arrays and its single-check workspace), for compiled loops of other modules that check
+        configurations one at a time (planners/connect.py). Not thread-safe, as the checker."""
+        return (self._kin, self._tree, self._obs, self._grid, self._link_pairs, _INSIDE_EPS, *self._scratch)
 
     # ------------------------------------------------------------- verdicts
     def verdicts(self, Q: np.ndarray, first: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,0 +1,271 @@
+"""RRTConnect compiled over the sphere checker's kernel (Kuffner & LaValle 2000): the fallback's search for a
+path when the checker is the ``"spheres"`` backend (issue 22, item 3).
+
+OMPL's RRTConnect calls back into Python for every motion it checks (``checker.path_valid``, ~0.3–0.8 ms a
+call), so a hard scene costs seconds. Here the whole loop — uniform samples in the joint box, nearest
+neighbours by a scan of the tree (L2 in joint space, as OMPL's RealVectorStateSpace), extend by at most
+``step`` (OMPL's default range: a fifth of the box's diagonal), connect — runs in numba, each motion checked
+coarse to fine at configurations at most ``resolution`` rad apart in every joint by the sphere kernel
+(pathgraph/geometry/sphere_checker.py ``check_one``). Its three verdicts are used conservatively: only
+*free* passes, so an *uncertain* configuration (contact within a micrometre, a case only coal decides) counts
+as blocked, never as free. The loop runs in rounds of ``_ROUND`` iterations between which Python checks the
+deadline; the trees persist across rounds, and numba's generator is seeded once per search (the same seed,
+the same path).
+
+What it returns is a polyline of tree configurations, each segment of which the kernel found free at that
+resolution; :func:`pathgraph.planners.rrt.plan_rrt_connect` checks every segment again with the checker's
+own ``path_valid`` (coal deciding what the spheres leave uncertain) before anything uses it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from numba import njit
+
+from pathgraph.geometry.sphere_checker import FREE, MAX_FLAGS, check_one
+
+__all__ = ["connect", "warm"]
+
+_ROUND = 256  # iterations between deadline checks
+_MAX_NODES = 50_000  # per tree (then it gives up)
+_TRAPPED, _ADVANCED, _REACHED = 0, 1, 2
+
+
+@njit(cache=True)
+def _seed(seed):  # pragma: no cover - compiled
+    np.random.seed(seed)
+
+
+@njit(cache=True)
+def _free(q, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags):  # pragma: no cover
+    for j in range(q.size):
+        if q[j] < lo[j] or q[j] > hi[j]:
+            return False
+    v, _ = check_one(q, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags)
+    return v == FREE
+
+
+@njit(cache=True)
+def _motion(
+    a, b, res, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags, q
+):  # pragma: no cover
+    """True if the configurations a + (k / n)(b - a), k = 1..n, n = ceil(max |b - a| / res), are free (a is
+    not checked: it is a tree node); checked coarse to fine (b first, then halves, quarters, ...)."""
+    gap = 0.0
+    for j in range(a.size):
+        gap = max(gap, abs(b[j] - a[j]))
+    n = max(int(np.ceil(gap / res * (1 + 1e-12))), 1)
+    stride = 1
+    while stride * 2 <= n:
+        stride *= 2
+    # k = n first, then multiples of stride, stride / 2, ... not yet checked
+    for j in range(a.size):
+        q[j] = b[j]
+    if not _free(q, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags):
+        return False
+    top = stride
+    while stride >= 1:
+        for k in range(stride, n, stride):
+            if stride != top and (k // stride) % 2 == 0:
+                continue  # checked at a coarser level
+            t = k / n
+            for j in range(a.size):
+                q[j] = a[j] + t * (b[j] - a[j])
+            if not _free(q, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags):
+                return False
+        stride //= 2
+    return True
+
+
+@njit(cache=True)
+def _nearest(T, count, q):  # pragma: no cover - compiled
+    best, arg = np.inf, 0
+    for i in range(count):
+        d = 0.0
+        for j in range(q.size):
+            e = T[i, j] - q[j]
+            d += e * e
+        if d < best:
+            best, arg = d, i
+    return arg, np.sqrt(best)
+
+
+@njit(cache=True)
+def _extend(
+    T, P, count, target, step, res, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags, q, new
+):  # pragma: no cover
+    """Extend tree (T, P, count[0]) towards ``target`` by at most ``step``: (status, index of the new node)."""
+    i, d = _nearest(T, count[0], target)
+    if d <= 0.0:
+        return _REACHED, i
+    reach = d <= step
+    f = 1.0 if reach else step / d
+    for j in range(target.size):
+        new[j] = T[i, j] + f * (target[j] - T[i, j])
+    if count[0] >= T.shape[0]:
+        return _TRAPPED, -1
+    if not _motion(T[i], new, res, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags, q):
+        return _TRAPPED, -1
+    k = count[0]
+    T[k] = new
+    P[k] = i
+    count[0] = k + 1
+    return (_REACHED if reach else _ADVANCED), k
+
+
+@njit(cache=True)
+def _rounds(
+    TA,
+    PA,
+    nA,
+    TB,
+    PB,
+    nB,
+    swap,
+    iters,
+    step,
+    res,
+    lo,
+    hi,
+    kin,
+    tree,
+    obs,
+    grid,
+    link_pairs,
+    eps,
+    WR,
+    Wp,
+    X,
+    stamp,
+    cand,
+    flags,
+    link,
+):  # pragma: no cover
+    """``iters`` RRTConnect iterations on trees A (from the start) and B (from the goal); True and ``link`` =
+    (node of A, node of B) when they meet. ``swap[0]``: which tree extends first next (kept across rounds)."""
+    dof = lo.size
+    q = np.empty(dof)
+    new = np.empty(dof)
+    target = np.empty(dof)
+    for _ in range(iters):
+        for j in range(dof):
+            target[j] = lo[j] + np.random.random() * (hi[j] - lo[j])
+        first = swap[0] == 0
+        T1, P1, n1 = (TA, PA, nA) if first else (TB, PB, nB)
+        T2, P2, n2 = (TB, PB, nB) if first else (TA, PA, nA)
+        swap[0] = 1 - swap[0]
+        st, i = _extend(
+            T1,
+            P1,
+            n1,
+            target,
+            step,
+            res,
+            lo,
+            hi,
+            kin,
+            tree,
+            obs,
+            grid,
+            link_pairs,
+            eps,
+            WR,
+            Wp,
+            X,
+            stamp,
+            cand,
+            flags,
+            q,
+            new,
+        )
+        if st == _TRAPPED:
+            continue
+        goal = T1[i].copy()
+        while True:
+            st2, k = _extend(
+                T2,
+                P2,
+                n2,
+                goal,
+                step,
+                res,
+                lo,
+                hi,
+                kin,
+                tree,
+                obs,
+                grid,
+                link_pairs,
+                eps,
+                WR,
+                Wp,
+                X,
+                stamp,
+                cand,
+                flags,
+                q,
+                new,
+            )
+            if st2 == _REACHED:
+                link[0], link[1] = (i, k) if first else (k, i)
+                return True
+            if st2 == _TRAPPED:
+                break
+    return False
+
+
+def _chain(T, P, k) -> list[np.ndarray]:
+    out = []
+    while k >= 0:
+        out.append(T[k].copy())
+        k = int(P[k])
+    return out
+
+
+def connect(checker, a: np.ndarray, b: np.ndarray, time_limit: float, resolution: float, seed: int = 1):
+    """(waypoints (m, dof) from ``a`` to ``b`` or None, nodes grown) by compiled RRTConnect on a
+    SphereChecker ``checker`` within ``time_limit`` seconds (rounds of _ROUND iterations: it may overrun by one
+    round). ``a`` and ``b`` must be valid (the caller checked them)."""
+    args = checker.kernel()
+    robot = checker.robot
+    lo = np.ascontiguousarray(robot.position_lower, dtype=float)
+    hi = np.ascontiguousarray(robot.position_upper, dtype=float)
+    dof = lo.size
+    step = 0.2 * float(np.linalg.norm(hi - lo))  # OMPL's default range for RRTConnect
+    cap = _MAX_NODES
+    TA, TB = np.empty((cap, dof)), np.empty((cap, dof))
+    PA, PB = np.full(cap, -1, dtype=np.int64), np.full(cap, -1, dtype=np.int64)
+    TA[0], TB[0] = a, b
+    nA, nB = np.ones(1, dtype=np.int64), np.ones(1, dtype=np.int64)
+    swap, link = np.zeros(1, dtype=np.int64), np.zeros(2, dtype=np.int64)
+    flags = np.empty((MAX_FLAGS, 3), dtype=np.int64)
+    _seed(int(seed))
+    deadline = time.perf_counter() + float(time_limit)
+    while True:
+        found = _rounds(TA, PA, nA, TB, PB, nB, swap, _ROUND, step, float(resolution), lo, hi, *args, flags, link)
+        if found:
+            path = _chain(TA, PA, int(link[0]))[::-1] + _chain(TB, PB, int(link[1]))
+            return np.array(path), int(nA[0] + nB[0])
+        if time.perf_counter() >= deadline or nA[0] >= cap or nB[0] >= cap:
+            return None, int(nA[0] + nB[0])
+
+
+_WARM = False
+
+
+def warm(robot) -> None:
+    """Compile the kernels (or load them from numba's on-disk cache) once per process, so that no query's
+    budget pays for them: one search in an empty scene."""
+    global _WARM
+    if _WARM:
+        return
+    from pathgraph.geometry.scene import Scene
+    from pathgraph.geometry.sphere_checker import SphereChecker
+
+    checker = SphereChecker(robot, Scene.empty())
+    lo, hi = np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float)
+    q = 0.5 * (lo + hi)
+    connect(checker, q, q + 1e-3 * np.sign(hi - q), 0.0, 0.01)
+    _WARM = True
