@@ -28,7 +28,8 @@ from pathgraph.geometry.sphere_checker import FREE, MAX_FLAGS, check_one
 
 __all__ = ["connect", "warm"]
 
-_ROUND = 256  # iterations between deadline checks
+_ROUND = 256  # iterations between deadline checks (the first rounds fewer: 16, 32, ...)
+_FIRST_ROUND = 16
 _MAX_NODES = 50_000  # per tree (then it gives up)
 _TRAPPED, _ADVANCED, _REACHED = 0, 1, 2
 
@@ -227,7 +228,7 @@ def _chain(T, P, k) -> list[np.ndarray]:
 def connect(checker, a: np.ndarray, b: np.ndarray, time_limit: float, resolution: float, seed: int = 1):
     """(waypoints (m, dof) from ``a`` to ``b`` or None, nodes grown) by compiled RRTConnect on a
     SphereChecker ``checker`` within ``time_limit`` seconds (rounds of _ROUND iterations: it may overrun by one
-    round). ``a`` and ``b`` must be valid (the caller checked them)."""
+    round, the first rounds being shorter). ``a`` and ``b`` must be valid (the caller checked them)."""
     args = checker.kernel()
     robot = checker.robot
     lo = np.ascontiguousarray(robot.position_lower, dtype=float)
@@ -243,8 +244,10 @@ def connect(checker, a: np.ndarray, b: np.ndarray, time_limit: float, resolution
     flags = np.empty((MAX_FLAGS, 3), dtype=np.int64)
     _seed(int(seed))
     deadline = time.perf_counter() + float(time_limit)
+    iters = _FIRST_ROUND
     while True:
-        found = _rounds(TA, PA, nA, TB, PB, nB, swap, _ROUND, step, float(resolution), lo, hi, *args, flags, link)
+        found = _rounds(TA, PA, nA, TB, PB, nB, swap, iters, step, float(resolution), lo, hi, *args, flags, link)
+        iters = min(2 * iters, _ROUND)
         if found:
             path = _chain(TA, PA, int(link[0]))[::-1] + _chain(TB, PB, int(link[1]))
             return np.array(path), int(nA[0] + nB[0])

@@ -47,6 +47,9 @@ __all__ = ["Planner", "PlanOptions", "Prepared", "MAX_TIMEOUT"]
 
 #: Timings of a route tried with growing margins until the verifier passes it (limits between grid points).
 MARGIN_TRIALS = 5
+#: A fallback path the certificate finds in collision between its samples is smoothed once more against
+#: samples this many times closer.
+FALLBACK_REFINE = 4
 MAX_MARGIN = 0.3
 DYNAMIC_LIMITS = ("torque_limits", "velocity_limits", "acceleration_limits", "jerk_limits")
 #: Scenes whose collision checkers and validation results are kept (least recently used dropped).
@@ -860,39 +863,52 @@ class Planner:
                 gave_up = time.perf_counter() - t >= 0.9 * limit  # it had all the budget left
         if error is not None and gave_up:
             return self._out_of_time(query, error, method)
-        late = False
-        if error is None:
-            with query.stage("fallback"):
-                try:
-                    path, smooth = smooth_path(waypoints, query.checker, self.resolution, deadline=query.deadline)
-                except OutOfTime:  # also when RRTConnect used the budget up: smooth_path looks first
-                    late = True
-                except (InfeasibleError, InputError) as exc:  # RRTConnect's waypoints, not the caller's input
-                    error = f"no route in the library, and the RRTConnect path cannot be smoothed: {exc}"
-                else:
-                    qg, route = self._fallback_graph(path, smooth)
-        if late:
-            return self._out_of_time(
-                query, "RRTConnect found a path, but no time was left to smooth, time and certify it", method
-            )
         if error is not None:
             return Plan(False, error, self._names, q0, qT, method=method, dt=query.options.dt, timings=query.done())
-        if query.expired():
-            return self._out_of_time(
-                query, "RRTConnect found a path, but no time was left to time and certify it", method
-            )
-        plan = self._with_margins(query, route, 0.0, qg, method, (0.0, 0.0), at_rest=True)
-        if plan is None:
-            return Plan(
-                False,
-                "no route in the library, and the RRTConnect path cannot be timed within the limits",
-                self._names,
-                q0,
-                qT,
-                method=method,
-                dt=query.options.dt,
-                timings=query.done(),
-            )
+        plan = None
+        for k, resolution in enumerate((self.resolution, self.resolution / FALLBACK_REFINE)):
+            # a curve free at the samples may still graze an obstacle between them, which the certificate
+            # finds: smoothed once more against samples FALLBACK_REFINE x closer (the waypoints' segments too)
+            with query.stage("fallback"):
+                try:
+                    path, smooth = smooth_path(waypoints, query.checker, resolution, deadline=query.deadline)
+                except OutOfTime:  # also when RRTConnect used the budget up: smooth_path looks first
+                    if plan is not None:
+                        return plan
+                    return self._out_of_time(
+                        query, "RRTConnect found a path, but no time was left to smooth, time and certify it", method
+                    )
+                except (InfeasibleError, InputError) as exc:  # RRTConnect's waypoints, not the caller's input
+                    if plan is not None:
+                        return plan
+                    error = f"no route in the library, and the RRTConnect path cannot be smoothed: {exc}"
+                    return Plan(
+                        False, error, self._names, q0, qT, method=method, dt=query.options.dt, timings=query.done()
+                    )
+                qg, route = self._fallback_graph(path, smooth)
+            if query.expired():
+                if plan is not None:
+                    return plan
+                return self._out_of_time(
+                    query, "RRTConnect found a path, but no time was left to time and certify it", method
+                )
+            got = self._with_margins(query, route, 0.0, qg, method, (0.0, 0.0), at_rest=True)
+            if got is None:
+                if plan is not None:
+                    return plan
+                return Plan(
+                    False,
+                    "no route in the library, and the RRTConnect path cannot be timed within the limits",
+                    self._names,
+                    q0,
+                    qT,
+                    method=method,
+                    dt=query.options.dt,
+                    timings=query.done(),
+                )
+            plan = replace(got, info={**got.info, "fallback_resolution": resolution})
+            if plan.ok or plan.certificate is None or plan.certificate.checks.get("collision", {}).get("passed", True):
+                return plan
         return plan
 
     def _fallback_graph(self, path, smooth: bool, role: str = "fallback") -> tuple[QueryGraph, tuple]:
