@@ -13,7 +13,7 @@ deadline; the trees persist across rounds, and numba's generator is seeded once 
 the same path).
 
 What it returns is a polyline of tree configurations, each segment of which the kernel found free at that
-resolution; :func:`pathgraph.planners.rrt.plan_rrt_connect` checks every segment again with the checker's
+resolution; :func:`planners.rrt.plan_rrt_connect` checks every segment again with the checker's
 own ``path_valid`` (coal deciding what the spheres leave uncertain) before anything uses it.
 """
 

@@ -866,7 +866,7 @@ class Planner:
         if error is not None:
             return Plan(False, error, self._names, q0, qT, method=method, dt=query.options.dt, timings=query.done())
         plan = None
-        for k, resolution in enumerate((self.resolution, self.resolution / FALLBACK_REFINE)):
+        for resolution in (self.resolution, self.resolution / FALLBACK_REFINE):
             # a curve free at the samples may still graze an obstacle between them, which the certificate
             # finds: smoothed once more against samples FALLBACK_REFINE x closer (the waypoints' segments too)
             with query.stage("fallback"):

@@ -1,7 +1,9 @@
-"""Geometric planning with OMPL's RRTConnect on a pathgraph collision checker, and smoothing of its paths.
+"""Geometric planning by RRTConnect on a pathgraph collision checker, and smoothing of its paths.
 
-:func:`rrt_connect` plans in the robot's joint box (its position limits) with ``checker.is_valid`` as the
-state validity callback. Motions are checked in one batched call each, ``checker.path_valid(LinearPath(a,
+:func:`rrt_connect` plans in the robot's joint box (its position limits). On the ``"spheres"`` backend the
+search is compiled over the sphere kernel (planners/connect.py), its path shortened by :func:`shortcut`
+instead of OMPL's simplifier; on the others it is OMPL's RRTConnect with ``checker.is_valid`` as the state
+validity callback. Motions are checked in one batched call each, ``checker.path_valid(LinearPath(a,
 b), resolution)`` (:class:`_Motions`, an OMPL MotionValidator): not a Python callback per interpolated state,
 and the same samples the result is checked against. Every segment of the result is still checked again with
 ``path_valid`` (a guard, for checkers whose verdicts could change between calls); a segment that fails is
@@ -206,6 +208,7 @@ def _solve(
     seed: int | None = None,
 ):
     if getattr(checker, "backend", None) == "spheres" and hasattr(checker, "kernel"):
+        simplify = simplify and _left(deadline, simplify_time) > 0  # past the deadline: the tree's own path
         return _solve_compiled(checker, a, b, time_limit, resolution, simplify, seed)
     ss = _setup(robot, checker, a, b, resolution)
     t0 = time.perf_counter()
