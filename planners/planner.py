@@ -785,6 +785,7 @@ class Planner:
                     goal_velocity=np.zeros_like(qT) if at_rest else None,
                     samples=traj,
                     resolution=self.resolution,
+                    fail_fast=True,  # a limit failure is re-timed with a margin: its collision proof would be lost
                 )
         ok = cert is None or cert.passed
         info = {

@@ -172,7 +172,8 @@ def test_bad_timeouts_over_http(client, configs):  # noqa: F811
 
 # ----------------------------------------------------------------------------- the budget
 @needs_mbm
-def test_tiny_budget_is_a_no_plan_answer_within_the_budget(mbm_case):
+def test_tiny_budget_is_answered_within_the_budget(mbm_case):
+    """A 20 or 50 ms budget: a no-plan answer saying so, or a certified plan, within the budget either way."""
     lib, p = mbm_case
     full = lib.plan(p.start, p.goal, p.scene, direct=False, use_library=False)  # the query needs the fallback
     assert full.method == "fallback (RRTConnect)" and _certified_or_rejected(full), full.reason
@@ -181,11 +182,13 @@ def test_tiny_budget_is_a_no_plan_answer_within_the_budget(mbm_case):
             t = time.perf_counter()
             plan = lib.plan(p.start, p.goal, p.scene, timeout=timeout, **options)
             elapsed = time.perf_counter() - t
-            assert not plan.ok, (options, timeout)
-            assert f"within the {timeout:g} s budget" in plan.reason, plan.reason
             assert elapsed <= timeout + SLACK and plan.timings["total"] <= timeout + SLACK, (elapsed, plan.timings)
-            assert plan.info.get("out_of_time") is True
             _adds_up(plan)
+            if plan.ok:  # the compiled fallback can answer in tens of milliseconds: certified, in the budget
+                assert plan.certificate.passed, (options, timeout)
+                continue
+            assert f"within the {timeout:g} s budget" in plan.reason, plan.reason
+            assert plan.info.get("out_of_time") is True
 
 
 @needs_mbm

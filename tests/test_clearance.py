@@ -332,6 +332,14 @@ def test_certificate_fields(panda, sweep):
     assert not bad.passed and "collision not certified" in bad.reason and bad.checks["collision"]["t"] > 0
     with pytest.raises(InputError, match="collision must be"):
         verify(panda, motion, scene=Scene.empty(), collision="dense")
+    # fail_fast: a limit already failed (velocity limits halved), the collision check is not made; by default
+    # it is, and finds the thin obstacle as well
+    slow = panda.with_limits(velocity_limit=0.5 * panda.velocity_limit)
+    full, fast = verify(slow, motion, scene=thin), verify(slow, motion, scene=thin, fail_fast=True)
+    assert not full.passed and not fast.passed and full.reason == fast.reason and "velocity" in fast.reason
+    assert not full.checks["collision"]["passed"] and "collision" not in fast.checks
+    assert fast.collision_guarantee is None and fast.collision_checks == 0
+    assert verify(panda, motion, scene=thin, fail_fast=True).checks["collision"]["passed"] is False
 
 
 # --------------------------------------------------------------------------- bad input

@@ -147,6 +147,7 @@ def verify(
     collision: str | None = None,
     floor: float | None = None,
     command_dt: float = COMMAND_DT,
+    fail_fast: bool = False,
 ) -> Certificate:
     """Check ``motion`` for ``robot``.
 
@@ -164,7 +165,10 @@ def verify(
     sampled otherwise. The certificate records which (``collision_guarantee``) and the smallest clearance
     proven. Where the robot has jerk limits, q̈ is sampled every ``command_dt`` (the robot's command
     period, 1 ms; the last tick at the end) and its finite differences are checked against them
-    (``checks["jerk_limits"]``; the same relative ``tolerance`` as every limit).
+    (``checks["jerk_limits"]``; the same relative ``tolerance`` as every limit). ``fail_fast``: when a
+    limit, continuity, endpoint or sample check has failed, the collision check is not made (the certificate
+    fails all the same; ``checks`` has no "collision" and ``collision_guarantee`` is None) — for a planner's
+    candidate that it times again with a margin when a limit fails.
     """
     if collision not in (None, "continuous", "sampled"):
         raise InputError(f"collision must be 'continuous', 'sampled' or None, got {collision!r}")
@@ -301,6 +305,8 @@ def verify(
         )
     # collision, along the motion as executed
     n_checks, guarantee, clearance = 0, None, None
+    if fail_fast and failures:
+        checker = None  # failed already: the collision check is not made (checks["collision"] absent)
     if checker is not None and T == 0:
         guarantee = "sampled"  # a motion that stays at one configuration: that configuration is checked
     elif checker is not None:
