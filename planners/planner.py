@@ -47,6 +47,10 @@ __all__ = ["Planner", "PlanOptions", "Prepared", "MAX_TIMEOUT"]
 
 #: Timings of a route tried with growing margins until the verifier passes it (limits between grid points).
 MARGIN_TRIALS = 5
+#: The margin a route is first timed with (limits x (1 - margin)). A time-optimal profile rides its limits,
+#: and between the grid points it is timed on the dense verifier finds them exceeded by ~1e-5: at margin 0,
+#: 9 of 10 warm plans on bookshelf_small 51-60 were timed and certified twice. Durations grow by ~0.1 %.
+FIRST_MARGIN = 0.002
 #: A fallback path the certificate finds in collision between its samples is smoothed once more against
 #: samples this many times closer.
 FALLBACK_REFINE = 4
@@ -659,6 +663,7 @@ class Planner:
                         validate=validate,
                         deadline=query.deadline - query.reserve(),
                         jerk=query.jerk,
+                        margin=FIRST_MARGIN,
                     )
                     break
                 except SearchError as exc:
@@ -678,7 +683,7 @@ class Planner:
         if route is None:
             return None
         for r in (route, tuple(replace(st, ratio=None) if k else st for k, st in enumerate(route))):
-            timed = self.search.exact(r, start_speed, qg, 0.0, query.goal_speed, query.jerk)
+            timed = self.search.exact(r, start_speed, qg, FIRST_MARGIN, query.goal_speed, query.jerk)
             if timed is not None:
                 return RoutePlan(r, timed[0], timed[1], error.expanded)
         return None
@@ -704,12 +709,12 @@ class Planner:
         after=(),
         at_rest: bool | None = None,
     ) -> Plan | None:
-        """Stages "time" and "certify" of ``route``, raising the margin until the verifier passes the limits
-        between samples: margin' = 1 - (1 - margin) / (worst value/limit) + 0.1 %, at most MARGIN_TRIALS
-        times, while the budget lasts. ``profiles``: the route's timing at margin 0, if known. None if
-        the route cannot be timed at all."""
-        margin, plan = 0.0, None
-        for _ in range(MARGIN_TRIALS):
+        """Stages "time" and "certify" of ``route``, from FIRST_MARGIN, raising the margin until the verifier
+        passes the limits between samples: margin' = 1 - (1 - margin) / (worst value/limit) + 0.1 %, at most
+        MARGIN_TRIALS times, while the budget lasts. ``profiles``: the route's timing at FIRST_MARGIN, if
+        known. None if the route cannot be timed at all."""
+        margin, plan = FIRST_MARGIN, None
+        for trial in range(MARGIN_TRIALS):
             if plan is not None and query.expired():
                 return replace(
                     plan,
@@ -718,7 +723,7 @@ class Planner:
                     timings=query.done(),
                     info={**plan.info, "out_of_time": True},
                 )
-            if profiles is None or margin > 0:
+            if profiles is None or trial > 0:
                 with query.stage("time"):
                     timed = self.search.exact(route, start_speed, qg, margin, goal_speed, query.jerk)
                 if timed is None:
@@ -932,7 +937,7 @@ class Planner:
     def _tight(self, query: "_Query", route, qg: QueryGraph) -> "_Tight | None":
         """Stage "time", once more: the library's route drawn tight — sampled every ``SMOOTH_STEP`` rad,
         shortcut where straight lines are free in the scene, a C² spline through what is left (checked
-        densely) — and timed at margin 0 (not yet certified: :meth:`_Tight.certified`). Library routes turn
+        densely) — and timed at FIRST_MARGIN (not yet certified: :meth:`_Tight.certified`). Library routes turn
         where the roadmap does and stop at its stop-only switches; the tightened route keeps the route's
         way through the obstacles without them. The faster of the two certified plans is returned. For
         plans from rest to rest only (not while retargeting at speed); None where it does not apply."""
@@ -964,7 +969,7 @@ class Planner:
             except (InfeasibleError, InputError):
                 return None
             tqg, troute = self._fallback_graph(path, smooth, "smoothed")
-            timed = self.search.exact(troute, 0.0, tqg, 0.0, (0.0, 0.0), query.jerk)
+            timed = self.search.exact(troute, 0.0, tqg, FIRST_MARGIN, (0.0, 0.0), query.jerk)
         if timed is None:
             return None
         return _Tight(self, query, tqg, troute, timed[0], timed[1])
@@ -972,7 +977,7 @@ class Planner:
     @staticmethod
     def _tight_plan(tight: "_Tight", route, route_duration: float) -> Plan:
         """The certified plan of the route drawn tight, saying what it was drawn from (``smoothed_from``) and
-        the route's own time-optimal duration (``route_duration``, at margin 0)."""
+        the route's own time-optimal duration (``route_duration``, at FIRST_MARGIN)."""
         info = {
             **tight.plan.info,
             "route_duration": route_duration,
@@ -1025,7 +1030,7 @@ class Planner:
 
 @dataclass
 class _Tight:
-    """A route drawn tight (Planner._tight), timed at margin 0; certified (margins raised as needed) once,
+    """A route drawn tight (Planner._tight), timed at FIRST_MARGIN; certified (margins raised as needed) once,
     on demand: ``certified()`` gives the Plan (None if it cannot be timed), ``duration`` its duration."""
 
     planner: Planner

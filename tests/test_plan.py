@@ -23,6 +23,7 @@ from pathgraph.library.graph import QueryPrimitive, primitive_name
 from pathgraph.plans.plan import Motion, Piece
 from pathgraph.geometry.scene import Obstacle, Scene
 from pathgraph.plans.verify import verify
+from planners.planner import FIRST_MARGIN
 
 
 @pytest.fixture(scope="module")
@@ -300,8 +301,9 @@ def test_smoothed_library_route_is_no_slower_and_certified(lib, panda, configs):
         assert plan.duration <= route.duration * (1 + 1e-9)
         if "smoothed_from" in plan.info:
             tightened += 1
-            # the route's time-optimal duration (margin 0; its certified plan may need a small margin)
-            assert plan.info["route_duration"] == pytest.approx(lib.planner.route_duration(route, margin=0.0), rel=1e-9)
+            # the route's time-optimal duration at the first margin (its certified plan may need a larger one)
+            first = lib.planner.route_duration(route, margin=FIRST_MARGIN)
+            assert plan.info["route_duration"] == pytest.approx(first, rel=1e-9)
             assert plan.duration < plan.info["route_duration"] <= route.duration * (1 + 1e-9)
             assert [s["primitive"] for s in plan.info["smoothed_from"]] == [p.primitive for p in route.pieces]
     assert tightened >= 1
