@@ -40,18 +40,18 @@ def _seed(seed):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _free(q, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags):  # pragma: no cover
+def _free(q, lo, hi, ck):  # pragma: no cover - compiled
+    """True if q is inside the joint box and the sphere kernel finds it free (``ck``: the arguments of
+    ``check_one`` after q, :meth:`SphereChecker.kernel` and a flags row)."""
     for j in range(q.size):
         if q[j] < lo[j] or q[j] > hi[j]:
             return False
-    v, _ = check_one(q, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags)
+    v, _ = check_one(q, *ck)
     return v == FREE
 
 
 @njit(cache=True)
-def _motion(
-    a, b, res, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags, q
-):  # pragma: no cover
+def _motion(a, b, res, lo, hi, ck, q):  # pragma: no cover - compiled
     """True if the configurations a + (k / n)(b - a), k = 1..n, n = ceil(max |b - a| / res), are free (a is
     not checked: it is a tree node); checked coarse to fine (b first, then halves, quarters, ...)."""
     gap = 0.0
@@ -64,7 +64,7 @@ def _motion(
     # k = n first, then multiples of stride, stride / 2, ... not yet checked
     for j in range(a.size):
         q[j] = b[j]
-    if not _free(q, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags):
+    if not _free(q, lo, hi, ck):
         return False
     top = stride
     while stride >= 1:
@@ -74,7 +74,7 @@ def _motion(
             t = k / n
             for j in range(a.size):
                 q[j] = a[j] + t * (b[j] - a[j])
-            if not _free(q, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags):
+            if not _free(q, lo, hi, ck):
                 return False
         stride //= 2
     return True
@@ -94,9 +94,7 @@ def _nearest(T, count, q):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _extend(
-    T, P, count, target, step, res, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags, q, new
-):  # pragma: no cover
+def _extend(T, P, count, target, step, res, lo, hi, ck, q, new):  # pragma: no cover - compiled
     """Extend tree (T, P, count[0]) towards ``target`` by at most ``step``: (status, index of the new node)."""
     i, d = _nearest(T, count[0], target)
     if d <= 0.0:
@@ -107,7 +105,7 @@ def _extend(
         new[j] = T[i, j] + f * (target[j] - T[i, j])
     if count[0] >= T.shape[0]:
         return _TRAPPED, -1
-    if not _motion(T[i], new, res, lo, hi, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags, q):
+    if not _motion(T[i], new, res, lo, hi, ck, q):
         return _TRAPPED, -1
     k = count[0]
     T[k] = new
@@ -117,33 +115,7 @@ def _extend(
 
 
 @njit(cache=True)
-def _rounds(
-    TA,
-    PA,
-    nA,
-    TB,
-    PB,
-    nB,
-    swap,
-    iters,
-    step,
-    res,
-    lo,
-    hi,
-    kin,
-    tree,
-    obs,
-    grid,
-    link_pairs,
-    eps,
-    WR,
-    Wp,
-    X,
-    stamp,
-    cand,
-    flags,
-    link,
-):  # pragma: no cover
+def _rounds(TA, PA, nA, TB, PB, nB, swap, iters, step, res, lo, hi, ck, link):  # pragma: no cover - compiled
     """``iters`` RRTConnect iterations on trees A (from the start) and B (from the goal); True and ``link`` =
     (node of A, node of B) when they meet. ``swap[0]``: which tree extends first next (kept across rounds)."""
     dof = lo.size
@@ -157,58 +129,12 @@ def _rounds(
         T1, P1, n1 = (TA, PA, nA) if first else (TB, PB, nB)
         T2, P2, n2 = (TB, PB, nB) if first else (TA, PA, nA)
         swap[0] = 1 - swap[0]
-        st, i = _extend(
-            T1,
-            P1,
-            n1,
-            target,
-            step,
-            res,
-            lo,
-            hi,
-            kin,
-            tree,
-            obs,
-            grid,
-            link_pairs,
-            eps,
-            WR,
-            Wp,
-            X,
-            stamp,
-            cand,
-            flags,
-            q,
-            new,
-        )
+        st, i = _extend(T1, P1, n1, target, step, res, lo, hi, ck, q, new)
         if st == _TRAPPED:
             continue
         goal = T1[i].copy()
         while True:
-            st2, k = _extend(
-                T2,
-                P2,
-                n2,
-                goal,
-                step,
-                res,
-                lo,
-                hi,
-                kin,
-                tree,
-                obs,
-                grid,
-                link_pairs,
-                eps,
-                WR,
-                Wp,
-                X,
-                stamp,
-                cand,
-                flags,
-                q,
-                new,
-            )
+            st2, k = _extend(T2, P2, n2, goal, step, res, lo, hi, ck, q, new)
             if st2 == _REACHED:
                 link[0], link[1] = (i, k) if first else (k, i)
                 return True
@@ -229,7 +155,6 @@ def connect(checker, a: np.ndarray, b: np.ndarray, time_limit: float, resolution
     """(waypoints (m, dof) from ``a`` to ``b`` or None, nodes grown) by compiled RRTConnect on a
     SphereChecker ``checker`` within ``time_limit`` seconds (rounds of _ROUND iterations: it may overrun by one
     round, the first rounds being shorter). ``a`` and ``b`` must be valid (the caller checked them)."""
-    args = checker.kernel()
     robot = checker.robot
     lo = np.ascontiguousarray(robot.position_lower, dtype=float)
     hi = np.ascontiguousarray(robot.position_upper, dtype=float)
@@ -241,12 +166,12 @@ def connect(checker, a: np.ndarray, b: np.ndarray, time_limit: float, resolution
     TA[0], TB[0] = a, b
     nA, nB = np.ones(1, dtype=np.int64), np.ones(1, dtype=np.int64)
     swap, link = np.zeros(1, dtype=np.int64), np.zeros(2, dtype=np.int64)
-    flags = np.empty((MAX_FLAGS, 3), dtype=np.int64)
+    ck = (*checker.kernel(), np.empty((MAX_FLAGS, 3), dtype=np.int64))
     _seed(int(seed))
     deadline = time.perf_counter() + float(time_limit)
     iters = _FIRST_ROUND
     while True:
-        found = _rounds(TA, PA, nA, TB, PB, nB, swap, iters, step, float(resolution), lo, hi, *args, flags, link)
+        found = _rounds(TA, PA, nA, TB, PB, nB, swap, iters, step, float(resolution), lo, hi, ck, link)
         iters = min(2 * iters, _ROUND)
         if found:
             path = _chain(TA, PA, int(link[0]))[::-1] + _chain(TB, PB, int(link[1]))
