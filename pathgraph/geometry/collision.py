@@ -292,12 +292,12 @@ class CollisionChecker:
         res = self._resolution(resolution)
         self._check_path(path)
         s = _S_INITIAL
-        linear = type(path) is LinearPath  # (validated at construction: evaluated here without the checks)
+        linear = type(path) is LinearPath  # validated when made: its own formula, without __call__'s checks
         knots = None if linear else getattr(path, "knots", None)
         if knots is not None:
             k = np.asarray(knots, dtype=float).reshape(-1)
             s = np.union1d(s, np.clip(k[np.isfinite(k)], 0.0, 1.0))
-        q = path.q0 + s[:, None] * path.direction if linear else self._eval_path(path, s)
+        q = path._eval(s, 0) if linear else self._eval_path(path, s)
         while True:
             step = np.max(np.abs(np.diff(q, axis=0)), axis=1)
             bad = np.flatnonzero(step > res)
@@ -324,7 +324,7 @@ class CollisionChecker:
             s_all = np.concatenate([s, new])
             order = np.argsort(s_all, kind="stable")
             s = s_all[order]
-            q_new = path.q0 + new[:, None] * path.direction if linear else self._eval_path(path, new)
+            q_new = path._eval(new, 0) if linear else self._eval_path(path, new)
             q = np.concatenate([q, q_new])[order]
 
     def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
