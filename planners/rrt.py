@@ -208,8 +208,7 @@ def _solve(
     seed: int | None = None,
 ):
     if getattr(checker, "backend", None) == "spheres" and hasattr(checker, "kernel"):
-        simplify = simplify and _left(deadline, simplify_time) > 0  # past the deadline: the tree's own path
-        return _solve_compiled(checker, a, b, time_limit, resolution, simplify, seed)
+        return _solve_compiled(checker, a, b, time_limit, resolution, simplify, simplify_time, deadline, seed)
     ss = _setup(robot, checker, a, b, resolution)
     t0 = time.perf_counter()
     ss.solve(time_limit)
@@ -231,10 +230,12 @@ def _solve(
     return _dedupe(raw), _dedupe(w), t1 - t0, t2 - t1
 
 
-def _solve_compiled(checker, a, b, time_limit: float, resolution: float, simplify: bool, seed: int | None):
+def _solve_compiled(
+    checker, a, b, time_limit: float, resolution: float, simplify: bool, simplify_time: float, deadline, seed
+):
     """:func:`_solve` by the compiled RRTConnect of planners/connect.py (the spheres backend), its path
     shortened by :func:`shortcut` (greedy, then SHORTCUT_ROUNDS random tries; seeded) instead of OMPL's
-    simplifier."""
+    simplifier — as there, not once the deadline has passed during the search."""
     from .connect import connect
 
     t0 = time.perf_counter()
@@ -244,6 +245,7 @@ def _solve_compiled(checker, a, b, time_limit: float, resolution: float, simplif
         return None, None, t1 - t0, 0.0
     raw[0], raw[-1] = a, b
     raw = _dedupe(raw)
+    simplify = simplify and _left(deadline, simplify_time) > 0  # past the deadline: the tree's own path
     w = shortcut(raw, checker, resolution, np.random.default_rng(0), SHORTCUT_ROUNDS) if simplify else raw.copy()
     return raw, _dedupe(w), t1 - t0, time.perf_counter() - t1
 
