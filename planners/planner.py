@@ -716,13 +716,7 @@ class Planner:
         margin, plan = FIRST_MARGIN, None
         for trial in range(MARGIN_TRIALS):
             if plan is not None and query.expired():
-                return replace(
-                    plan,
-                    reason=f"{plan.reason}; no time left for a larger margin within the "
-                    f"{query.options.timeout:g} s budget",
-                    timings=query.done(),
-                    info={**plan.info, "out_of_time": True},
-                )
+                return _no_time_for(query, plan, "a larger margin")
             if profiles is None or trial > 0:
                 with query.stage("time"):
                     timed = self.search.exact(route, start_speed, qg, margin, goal_speed, query.jerk)
@@ -880,7 +874,7 @@ class Planner:
                     path, smooth = smooth_path(waypoints, query.checker, resolution, deadline=query.deadline)
                 except OutOfTime:  # also when RRTConnect used the budget up: smooth_path looks first
                     if plan is not None:
-                        return plan
+                        return _no_time_for(query, plan, "smoothing it again")
                     return self._out_of_time(
                         query, "RRTConnect found a path, but no time was left to smooth, time and certify it", method
                     )
@@ -894,7 +888,7 @@ class Planner:
                 qg, route = self._fallback_graph(path, smooth)
             if query.expired():
                 if plan is not None:
-                    return plan
+                    return _no_time_for(query, plan, "timing and certifying it smoothed again")
                 return self._out_of_time(
                     query, "RRTConnect found a path, but no time was left to time and certify it", method
                 )
@@ -1165,6 +1159,16 @@ def _failing_primitive(plan: Plan | None):
     t = min(times)
     k = int(plan.motion.piece_index(np.array([t]))[0])
     return plan.pieces[k].primitive
+
+
+def _no_time_for(query: "_Query", plan: Plan, what: str) -> Plan:
+    """``plan`` (rejected by the verifier) as the answer of a query whose budget ran out before ``what``."""
+    return replace(
+        plan,
+        reason=f"{plan.reason}; no time left for {what} within the {query.options.timeout:g} s budget",
+        timings=query.done(),
+        info={**plan.info, "out_of_time": True},
+    )
 
 
 def _limit_failure(cert, jerk: bool = True) -> bool:
