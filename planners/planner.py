@@ -1,13 +1,15 @@
 """Answering queries on a library: attach, search, validate lazily against the scene, time exactly, sample,
 certify — and fall back to RRTConnect when the library holds no route.
 
-A query is a :class:`_Query` (its start, goal, scene, checker, :class:`PlanOptions` and budget) passed
-through named stages: resolve -> attach -> search -> time -> certify -> fallback (the straight line is
-tried first: attach, time, certify). Each stage adds its wall time to ``plan.timings[stage]``; "other" is
-the rest, and the parts add up to ``timings["total"]``. ``options.timeout`` is one budget for all of it:
-every stage checks the deadline, the search and RRTConnect get what is left (less a reserve to time and
-certify what they find), and a query that runs out is ``Plan(ok=False, reason="no plan within the ... s
-budget: ...")``. Answers are never cached (the per-scene validation results are).
+A query is a :class:`~planners.query.Query` (its start, goal, scene, checker, :class:`PlanOptions` and
+budget) passed through named stages: resolve -> attach -> search -> time -> certify -> fallback (the
+straight line is tried first: attach, time, certify). Each stage adds its wall time to
+``plan.timings[stage]``; "other" is the rest, and the parts add up to ``timings["total"]``.
+``options.timeout`` is one budget for all of it: every stage checks the deadline, the search and
+RRTConnect get what is left (less a reserve to time and certify what they find), and a query that runs out
+is ``Plan(ok=False, reason="no plan within the ... s budget: ...")``. Answers are never cached (the
+per-scene validation results are). Resolve, attach and search are here; time and certify in
+planners/margins.py, the fallback and the drawn-tight route in planners/fallback.py.
 
 A :class:`Planner` is the per-library workspace beside the immutable library (pinocchio's Data beside
 its Model): the node index, the exact pass's phase planes and the per-scene validation caches. It is
@@ -16,61 +18,39 @@ safe to share between threads (caches are filled idempotently; nothing is mutate
 
 from __future__ import annotations
 
-import functools
 import os
 import threading
 import time
 from collections import OrderedDict
-from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
 from pathgraph.geometry.collision import make_checker
-from pathgraph.phase.control import ActuationLaw
 from pathgraph.phase.dynamics import warm as warm_dynamics
 from pathgraph.errors import InfeasibleError, InputError
-from pathgraph.plans.jerk import jerk_limited, resolve_profile
+from pathgraph.plans.jerk import resolve_profile
 from pathgraph.geometry.path import SubPath
 from pathgraph.library.graph import QueryPrimitive, SegmentEdge
-from pathgraph.plans.plan import Motion, Piece, Plan, sample_pieces
+from pathgraph.plans.plan import Piece, Plan
 from pathgraph.geometry.scene import Scene
 from pathgraph.library.segment import grid_segment_data
 from pathgraph.library.sweep import BLOCKED, FREE, UNCERTAIN, Prepared
-from pathgraph.plans.verify import verify
 
 from .attach import GOAL, START, NodeIndex, attach, bridge
+from .fallback import FALLBACK_REFINE, MIN_RRT_TIME, fallback, tight_plan
+from .fallback import tight as draw_tight
+from .margins import FIRST_MARGIN, failing_primitive, with_margins
 from .options import MAX_TIMEOUT, PlanOptions
+from .query import CURRENT, DIRECT, Query
 from .search import QueryGraph, RoutePlan, RouteSearch, RouteStep, SearchError, SearchStatus
 
-__all__ = ["Planner", "PlanOptions", "Prepared", "MAX_TIMEOUT"]
+__all__ = ["Planner", "PlanOptions", "Prepared", "MAX_TIMEOUT", "FIRST_MARGIN", "FALLBACK_REFINE"]
 
-#: Timings of a route tried with growing margins until the verifier passes it (limits between grid points).
-MARGIN_TRIALS = 5
-#: The margin a route is first timed with (limits x (1 - margin)). A time-optimal profile rides its limits,
-#: and between the grid points it is timed on the dense verifier finds them exceeded by ~1e-5: at margin 0,
-#: 9 of 10 warm plans on bookshelf_small 51-60 were timed and certified twice. Durations grow by ~0.1 %.
-FIRST_MARGIN = 0.002
-#: A fallback path the certificate finds in collision between its samples is smoothed once more against
-#: samples this many times closer.
-FALLBACK_REFINE = 4
-MAX_MARGIN = 0.3
-DYNAMIC_LIMITS = ("torque_limits", "velocity_limits", "acceleration_limits", "jerk_limits")
 #: Scenes whose collision checkers and validation results are kept (least recently used dropped).
 MAX_SCENES = 32
-#: Of the budget left, kept back from the search and RRTConnect to time and certify what they find: at
-#: most RESERVE s, and RESERVE_FRACTION of what is left.
-RESERVE = 0.25
-RESERVE_FRACTION = 0.2
-#: RRTConnect (fallback, bridges) is not started with less than this (s).
-MIN_RRT_TIME = 1e-3
-#: Sample spacing (rad, along the path) of a library route drawn tight by Planner._tight.
-SMOOTH_STEP = 0.25
-SMOOTH_ROUNDS = 40  # random shortcuts after the greedy pass (seeded: the same route, the same result)
 #: Routes tried when the verifier rejects one that no margin cures (its failing primitive left out).
 ROUTE_TRIES = 3
-#: The rest of the piece a retargeted plan is on, and the straight line from start to goal.
-CURRENT, DIRECT = QueryPrimitive("current"), QueryPrimitive("direct")
 
 
 class Planner:
@@ -281,15 +261,20 @@ class Planner:
             return new
         return self._stop_then_go(query, new)
 
-    def _query(self, scene, options: PlanOptions, t_start: float) -> "_Query":
+    def _query(self, scene, options: PlanOptions, t_start: float) -> Query:
         """A query in flight: its scene and checker resolved (stage "resolve"), its budget running."""
-        query = _Query(options=options, t_start=t_start, profile=resolve_profile(self.robot, options.profile))
+        query = Query(
+            options=options,
+            t_start=t_start,
+            names=tuple(self.robot.joint_names),
+            profile=resolve_profile(self.robot, options.profile),
+        )
         with query.stage("resolve"):
             query.scene = self.scene(scene)
             query.checker = self.checker(query.scene)
         return query
 
-    def _stop_then_go(self, query: "_Query", failed: Plan) -> Plan:
+    def _stop_then_go(self, query: Query, failed: Plan) -> Plan:
         """No route continues at speed: brake to rest at the end of the current piece, then a fresh plan
         (library or fallback) from there; the whole motion is certified."""
         path, sd0, _ = query.moving
@@ -309,14 +294,15 @@ class Planner:
             rest = self._run(sub)
             if not rest.ok:
                 return (
-                    self._out_of_time(query, "no route to the new goal at speed, and none after a stop")
+                    query.out_of_time("no route to the new goal at speed, and none after a stop")
                     if query.expired()
                     else failed
                 )
         if query.expired():
-            return self._out_of_time(query, "no route to the new goal at speed, and no time left to stop first")
+            return query.out_of_time("no route to the new goal at speed, and no time left to stop first")
         method = "stop, then " + ("empty" if rest is None else rest.method)
-        plan = self._with_margins(
+        plan = with_margins(
+            self,
             query,
             route,
             sd0,
@@ -359,13 +345,13 @@ class Planner:
         return None if timed is None else timed[0]
 
     # ----------------------------------------------------------------- the pipeline
-    def _run(self, query: "_Query") -> Plan:
+    def _run(self, query: Query) -> Plan:
         """The stages after resolve: (direct) -> attach -> search -> time -> certify -> fallback."""
         opts = query.options
         if query.moving is None and np.max(np.abs(query.start - query.goal)) <= 1e-12:
             return self._empty(query)
         if query.expired():
-            return self._out_of_time(query, "resolving the start and goal took all of it")
+            return query.out_of_time("resolving the start and goal took all of it")
         if query.moving is None and opts.direct and opts.prefer_direct:
             plan = self._direct(query)
             if plan is not None:
@@ -373,10 +359,10 @@ class Planner:
         verified, reason = None, "no route (use_library=False)"
         if opts.use_library:
             if query.expired():
-                return self._out_of_time(query, "no time left to search the library")
+                return query.out_of_time("no time left to search the library")
             qg, added, start_speed = self._attach(query)
             if query.expired():
-                return self._out_of_time(query, "attaching the start and goal to the library took all of it")
+                return query.out_of_time("attaching the start and goal to the library took all of it")
             found, error = self._search(query, qg, start_speed)
             if (
                 found is None
@@ -391,13 +377,14 @@ class Planner:
                 if found is None:
                     break
                 method = "direct" if [s.primitive for s in found.route] == [DIRECT] else "library"
-                tight = self._tight(query, found.route, qg)
+                tight = draw_tight(self, query, found.route, qg)
                 if tight is not None and tight.duration < found.duration:
                     # drawn tight it is faster untimed by margins: certified first, the route only if needed
                     tight = tight.certified()
                     if tight is not None and tight.ok and tight.duration < found.duration:
-                        return self._tight_plan(tight, found.route, found.duration)
-                plan = self._with_margins(
+                        return tight_plan(tight, found.route, found.duration)
+                plan = with_margins(
+                    self,
                     query,
                     found.route,
                     start_speed,
@@ -412,31 +399,29 @@ class Planner:
                     if tight is not None and tight.duration < plan.duration:
                         tight = tight.certified()
                         if tight is not None and tight.ok and tight.duration < plan.duration:
-                            return self._tight_plan(tight, found.route, found.duration)
+                            return tight_plan(tight, found.route, found.duration)
                     return replace(plan, timings=query.done())
                 verified = plan
                 # the verifier rejected the route where no margin cures it: leave out the primitive where
                 # it fails and search again (another route, if the library has one)
-                culprit = _failing_primitive(plan)
+                culprit = failing_primitive(plan)
                 if culprit is None or culprit == CURRENT or query.expired():
                     break
                 qg.blocked.add(culprit)
                 found, error = self._search(query, qg, start_speed, interval=False)
             if found is None and verified is None and error.status is SearchStatus.TIMEOUT:
-                return self._out_of_time(
-                    query, f"the library search found no route in time ({error.expanded} expansions)"
-                )
+                return query.out_of_time(f"the library search found no route in time ({error.expanded} expansions)")
             else:
                 reason = str(error)
         if opts.fallback and query.moving is None:
-            fb = self._fallback(query)
+            fb = fallback(self, query)
             if fb.ok or verified is None:
                 return fb
         if verified is not None:
             return replace(verified, timings=query.done())
-        return Plan(False, reason, self._names, query.origin, query.goal, dt=opts.dt, timings=query.done())
+        return query.no_plan(reason)
 
-    def _direct(self, query: "_Query") -> Plan | None:
+    def _direct(self, query: Query) -> Plan | None:
         """The straight line from start to goal, when it is collision-free: the shortest path in joint
         space, taken without searching the library (``prefer_direct=False`` searches anyway)."""
         from pathgraph.geometry.path import HermitePath
@@ -450,10 +435,10 @@ class Planner:
         qg = QueryGraph(self.library.graph)
         qg.paths[DIRECT] = (line, [0.0, 1.0])
         route = (RouteStep(DIRECT, 0.0, 1.0, 1.0),)
-        plan = self._with_margins(query, route, 0.0, qg, "direct", query.goal_speed)
+        plan = with_margins(self, query, route, 0.0, qg, "direct", query.goal_speed)
         return plan if plan is not None and plan.ok else None
 
-    def _attach(self, query: "_Query") -> tuple[QueryGraph, dict, float]:
+    def _attach(self, query: Query) -> tuple[QueryGraph, dict, float]:
         """Stage "attach": the query's graph with the start and goal joined to the library (and, when
         retargeting at speed, the rest of the current piece); ({name: kind} added, the start's ṡ)."""
         opts, checker = query.options, query.checker
@@ -540,7 +525,7 @@ class Planner:
                 self._bridge_unattached(query, qg, added)
         return qg, added, start_speed
 
-    def _bridge_unattached(self, query: "_Query", qg: QueryGraph, added: dict) -> bool:
+    def _bridge_unattached(self, query: Query, qg: QueryGraph, added: dict) -> bool:
         """Bridges (RRTConnect, ``bridge_time`` s per attempt) for the start or goal where none of its
         candidate primitives is collision-free (unless the direct one is); the candidates are checked
         here (at once when attachment is eager; after a failed search when lazy). True if one was added."""
@@ -575,13 +560,13 @@ class Planner:
         query.valid.update({name: True for name in new})  # RRTConnect's bridges are checked
         return bool(new)
 
-    def _lazy_bridges(self, query: "_Query", qg: QueryGraph, added: dict) -> bool:
+    def _lazy_bridges(self, query: Query, qg: QueryGraph, added: dict) -> bool:
         """Lazy attachment, after a search that found no route: the bridges eager attachment would have
         made before it (stage "attach")."""
         with query.stage("attach"):
             return self._bridge_unattached(query, qg, added)
 
-    def _query_valid(self, query: "_Query", qg: QueryGraph, name) -> bool:
+    def _query_valid(self, query: Query, qg: QueryGraph, name) -> bool:
         """Is the query's own primitive ``name`` collision-free in its scene (checked once per query)?"""
         ok = query.valid.get(name)
         if ok is None:
@@ -590,13 +575,13 @@ class Planner:
             )
         return ok
 
-    def _bridge_limit(self, query: "_Query") -> float | None:
+    def _bridge_limit(self, query: Query) -> float | None:
         """RRTConnect's time per bridge attempt (bridge() tries its 3 nearest library configurations):
         ``bridge_time``, within what is left of the budget; None where too little is left."""
         limit = min(self.bridge_time, (query.left() - query.reserve()) / 3)
         return None if limit <= MIN_RRT_TIME else limit
 
-    def _bridge_goal(self, query: "_Query", qg: QueryGraph, added: dict) -> bool:
+    def _bridge_goal(self, query: Query, qg: QueryGraph, added: dict) -> bool:
         """Stage "attach", again, when the library holds no route: RRTConnect from the library
         configurations that the start reaches (so far as the scene is known) to the goal, the bridge a
         new primitive (``bridge_time`` s per attempt). True if one was added."""
@@ -625,7 +610,7 @@ class Planner:
         query.valid.update({name: True for name in new})
         return bool(new)
 
-    def _search(self, query: "_Query", qg: QueryGraph, start_speed: float, interval: bool = True):
+    def _search(self, query: Query, qg: QueryGraph, start_speed: float, interval: bool = True):
         """Stage "search": (RoutePlan, None), or (None, the SearchError that says why there is none).
         Collision checking is lazy (cached per scene); the search stops a reserve before the deadline.
         The interval search first (time-optimal over simple routes); where it cannot finish, or
@@ -674,7 +659,7 @@ class Planner:
                 found = self._lazy(query, qg, start_speed, validate, error)
         return found, error
 
-    def _lazy(self, query: "_Query", qg: QueryGraph, start_speed: float, validate, error) -> RoutePlan | None:
+    def _lazy(self, query: Query, qg: QueryGraph, start_speed: float, validate, error) -> RoutePlan | None:
         """The interval search ran out of expansions: the shortest collision-free route by time bounds
         (planners/lazy.py), timed exactly — at speed where its switches allow, else with stops."""
         from .lazy import lazy_route
@@ -688,317 +673,7 @@ class Planner:
                 return RoutePlan(r, timed[0], timed[1], error.expanded)
         return None
 
-    def _long_grid(self, path) -> np.ndarray:
-        """The exact pass's grid for a path made at query time: as fine per radian as a library primitive's."""
-        from pathgraph.phase.sets import make_grid
-
-        return make_grid(_grid_steps(_arc_length(path), self.library.params["n_grid"] * self.search.refine))
-
-    def _with_margins(
-        self,
-        query: "_Query",
-        route,
-        start_speed: float,
-        qg: QueryGraph,
-        method: str,
-        goal_speed,
-        *,
-        profiles=None,
-        found=None,
-        lead=None,
-        after=(),
-        at_rest: bool | None = None,
-    ) -> Plan | None:
-        """Stages "time" and "certify" of ``route``, from FIRST_MARGIN, raising the margin until the verifier
-        passes the limits between samples: margin' = 1 - (1 - margin) / (worst value/limit) + 0.1 %, at most
-        MARGIN_TRIALS times, while the budget lasts. ``profiles``: the route's timing at FIRST_MARGIN, if
-        known. None if the route cannot be timed at all."""
-        margin, plan = FIRST_MARGIN, None
-        for trial in range(MARGIN_TRIALS):
-            if plan is not None and query.expired():
-                return _no_time_for(query, plan, "a larger margin")
-            if profiles is None or trial > 0:
-                with query.stage("time"):
-                    timed = self.search.exact(route, start_speed, qg, margin, goal_speed, query.jerk)
-                if timed is None:
-                    return plan
-                profiles = timed[1]
-            plan = self._certified(
-                query,
-                route,
-                profiles,
-                qg,
-                method,
-                margin=margin,
-                found=found,
-                lead=lead,
-                after=after,
-                at_rest=goal_speed == (0.0, 0.0) if at_rest is None else at_rest,
-            )
-            if plan.ok or not _limit_failure(plan.certificate, query.jerk):
-                return plan
-            worst = max(plan.certificate.checks[k]["value"] for k in DYNAMIC_LIMITS if k in plan.certificate.checks)
-            if margin >= MAX_MARGIN:
-                return plan  # the largest margin did not cure it: no use trying it again
-            margin = min(MAX_MARGIN, max(margin + 0.002, 1.0 - (1.0 - margin) / worst + 0.001))
-        return plan
-
-    def _certified(
-        self,
-        query: "_Query",
-        route,
-        profiles,
-        qg: QueryGraph,
-        method: str,
-        *,
-        margin: float = 0.0,
-        found=None,
-        lead=None,
-        after=(),
-        at_rest: bool = True,
-    ) -> Plan:
-        """The plan of a timed route (after the ``lead`` piece, followed by the pieces ``after``): sampled
-        (stage "time") and certified by the independent verifier (stage "certify")."""
-        opts = query.options
-        with query.stage("time"):
-            pieces = self._pieces(route, profiles, qg, lead)
-            if query.jerk:  # the route's own pieces filtered; a lead-in is kept as executed
-                own = pieces[1:] if lead is not None else pieces
-                pieces = ([lead] if lead is not None else []) + list(jerk_limited(self.robot, own, lead=lead))
-            if after:
-                t1 = pieces[-1].t0 + pieces[-1].duration
-                pieces += [replace(p, t0=p.t0 + t1, entry="stop" if i == 0 else p.entry) for i, p in enumerate(after)]
-            traj = sample_pieces(self.robot, pieces, opts.dt)
-            feedback = tuple(ActuationLaw(p.profile.ras) for p in pieces)
-        cert = None
-        if opts.verify_plan:
-            with query.stage("certify"):
-                q0, qT = query.origin, query.goal
-                cert = verify(
-                    self.robot,
-                    Motion(tuple(pieces)),
-                    scene=query.scene,
-                    start=q0,
-                    goal=qT,
-                    start_velocity=np.zeros_like(q0) if query.velocity is None else query.velocity,
-                    goal_velocity=np.zeros_like(qT) if at_rest else None,
-                    samples=traj,
-                    resolution=self.resolution,
-                    fail_fast=True,  # a limit failure is re-timed with a margin: its collision proof would be lost
-                )
-        ok = cert is None or cert.passed
-        info = {
-            "margin": margin,
-            "expanded": getattr(found, "expanded", 0),
-            "pruned": getattr(found, "pruned", 0),
-            "switches_at_speed": sum(p.entry == "at-speed" for p in pieces),
-            "stops": sum(p.entry == "stop" for p in pieces),
-            "query_checked": sum(1 for name in query.valid if name in qg.paths and name != CURRENT),
-            "query_primitives": sum(1 for name in qg.paths if name != CURRENT),
-        }
-        return Plan(
-            ok,
-            None if ok else f"the verifier rejected the plan: {cert.reason}",
-            self._names,
-            query.origin,
-            query.goal,
-            tuple(pieces),
-            traj,
-            feedback,
-            cert,
-            method,
-            opts.dt,
-            query.done(),
-            info,
-        )
-
-    def _pieces(self, route, profiles, qg, lead=None) -> list[Piece]:
-        """Timed pieces of a route (after the ``lead`` piece of a retargeted plan, if any)."""
-        pieces, t = ([], 0.0) if lead is None else ([lead], lead.t0 + lead.duration)
-        for k, (step, prof) in enumerate(zip(route, profiles)):
-            path = (
-                qg.paths[step.primitive][0] if step.primitive in qg.paths else self.library.primitives[step.primitive]
-            )
-            entry = (
-                ("start" if lead is None else "continue")
-                if k == 0
-                else (
-                    "stop"
-                    if step.ratio is None
-                    else "continue"
-                    if route[k - 1].primitive == step.primitive
-                    else "at-speed"
-                )
-            )
-            pieces.append(Piece(step.primitive, path, prof, t, entry, step.ratio))
-            t += prof.duration
-        return pieces
-
-    def _fallback(self, query: "_Query") -> Plan:
-        """Stage "fallback": RRTConnect for what is left of the budget (less a reserve to smooth, time and
-        certify its path), smoothed inside the checked region, then timed and certified as any route."""
-        from .rrt import OutOfTime, rrt_connect, smooth_path
-
-        method = "fallback (RRTConnect)"
-        q0, qT = query.start, query.goal
-        left = query.left()
-        reserve = query.reserve()
-        if left - reserve < MIN_RRT_TIME:
-            return self._out_of_time(query, "no route in the library, and no time left for RRTConnect", method)
-        error, limit = None, left - reserve
-        with query.stage("fallback"):
-            t = time.perf_counter()
-            try:
-                waypoints = rrt_connect(
-                    self.robot,
-                    query.checker,
-                    q0,
-                    qT,
-                    time_limit=limit,
-                    resolution=self.resolution,
-                    deadline=query.deadline - reserve / 2,
-                )
-            except InfeasibleError as exc:
-                error = f"no route in the library, and {exc}"
-                gave_up = time.perf_counter() - t >= 0.9 * limit  # it had all the budget left
-        if error is not None and gave_up:
-            return self._out_of_time(query, error, method)
-        if error is not None:
-            return Plan(False, error, self._names, q0, qT, method=method, dt=query.options.dt, timings=query.done())
-        plan = None
-        for resolution in (self.resolution, self.resolution / FALLBACK_REFINE):
-            # a curve free at the samples may still graze an obstacle between them, which the certificate
-            # finds: smoothed once more against samples FALLBACK_REFINE x closer (the waypoints' segments too)
-            with query.stage("fallback"):
-                try:
-                    path, smooth = smooth_path(waypoints, query.checker, resolution, deadline=query.deadline)
-                except OutOfTime:  # also when RRTConnect used the budget up: smooth_path looks first
-                    if plan is not None:
-                        return _no_time_for(query, plan, "smoothing it again")
-                    return self._out_of_time(
-                        query, "RRTConnect found a path, but no time was left to smooth, time and certify it", method
-                    )
-                except (InfeasibleError, InputError) as exc:  # RRTConnect's waypoints, not the caller's input
-                    if plan is not None:
-                        return plan
-                    error = f"no route in the library, and the RRTConnect path cannot be smoothed: {exc}"
-                    return Plan(
-                        False, error, self._names, q0, qT, method=method, dt=query.options.dt, timings=query.done()
-                    )
-                qg, route = self._fallback_graph(path, smooth)
-            if query.expired():
-                if plan is not None:
-                    return _no_time_for(query, plan, "timing and certifying it smoothed again")
-                return self._out_of_time(
-                    query, "RRTConnect found a path, but no time was left to time and certify it", method
-                )
-            got = self._with_margins(query, route, 0.0, qg, method, (0.0, 0.0), at_rest=True)
-            if got is None:
-                if plan is not None:
-                    return plan
-                return Plan(
-                    False,
-                    "no route in the library, and the RRTConnect path cannot be timed within the limits",
-                    self._names,
-                    q0,
-                    qT,
-                    method=method,
-                    dt=query.options.dt,
-                    timings=query.done(),
-                )
-            plan = replace(got, info={**got.info, "fallback_resolution": resolution})
-            if plan.ok or plan.certificate is None or plan.certificate.checks.get("collision", {}).get("passed", True):
-                return plan
-        return plan
-
-    def _fallback_graph(self, path, smooth: bool, role: str = "fallback") -> tuple[QueryGraph, tuple]:
-        """The query graph and route of a path made at query time (the fallback's, a smoothed route): one
-        spline, or the polyline's segments with stops."""
-        qg = QueryGraph(self.library.graph)
-        if smooth:
-            name = QueryPrimitive(role)
-            qg.paths[name] = (path, [0.0, 1.0])
-            qg.grids[name] = self._long_grid(path)
-            return qg, (RouteStep(name, 0.0, 1.0, 1.0),)
-        route = []
-        for k, piece in enumerate(path.pieces):
-            name = QueryPrimitive(role, k)
-            qg.paths[name] = (piece, [0.0, 1.0])
-            qg.grids[name] = self._long_grid(piece)
-            route.append(RouteStep(name, 0.0, 1.0, 1.0 if k == 0 else None))
-        return qg, tuple(route)
-
-    def _tight(self, query: "_Query", route, qg: QueryGraph) -> "_Tight | None":
-        """Stage "time", once more: the library's route drawn tight — sampled every ``SMOOTH_STEP`` rad,
-        shortcut where straight lines are free in the scene, a C² spline through what is left (checked
-        densely) — and timed at FIRST_MARGIN (not yet certified: :meth:`_Tight.certified`). Library routes turn
-        where the roadmap does and stop at its stop-only switches; the tightened route keeps the route's
-        way through the obstacles without them. The faster of the two certified plans is returned. For
-        plans from rest to rest only (not while retargeting at speed); None where it does not apply."""
-        from .rrt import shortcut, smooth_path
-
-        if (
-            not query.options.smooth
-            or query.moving is not None
-            or len(route) < 2
-            or query.goal_speed != (0.0, 0.0)
-            or query.left() < 2 * query.reserve()
-        ):
-            return None
-        with query.stage("time"):
-            pts = [query.start]
-            for step in route:
-                path = (
-                    qg.paths[step.primitive][0]
-                    if step.primitive in qg.paths
-                    else self.library.primitives[step.primitive]
-                )
-                s = np.linspace(
-                    step.s0, step.s1, max(2, int(np.ceil(_arc_length(path) * (step.s1 - step.s0) / SMOOTH_STEP)) + 1)
-                )
-                pts.extend(path(s[1:]))
-            try:
-                w = shortcut(np.array(pts), query.checker, self.resolution, np.random.default_rng(0), SMOOTH_ROUNDS)
-                path, smooth = smooth_path(w, query.checker, self.resolution)
-            except (InfeasibleError, InputError):
-                return None
-            tqg, troute = self._fallback_graph(path, smooth, "smoothed")
-            timed = self.search.exact(troute, 0.0, tqg, FIRST_MARGIN, (0.0, 0.0), query.jerk)
-        if timed is None:
-            return None
-        return _Tight(self, query, tqg, troute, timed[0], timed[1])
-
-    @staticmethod
-    def _tight_plan(tight: "_Tight", route, route_duration: float) -> Plan:
-        """The certified plan of the route drawn tight, saying what it was drawn from (``smoothed_from``) and
-        the route's own time-optimal duration (``route_duration``, at FIRST_MARGIN)."""
-        info = {
-            **tight.plan.info,
-            "route_duration": route_duration,
-            "smoothed_from": [{"primitive": st.primitive, "s0": st.s0, "s1": st.s1} for st in route],
-        }
-        return replace(tight.plan, timings=tight.query.done(), info=info)
-
-    # ----------------------------------------------------------------- answers without a route
-    @property
-    def _names(self) -> tuple[str, ...]:
-        return tuple(self.robot.joint_names)
-
-    def _out_of_time(self, query: "_Query", what: str, method: str = "library") -> Plan:
-        """The answer of a query whose budget ran out: no plan, saying where the time went."""
-        return Plan(
-            False,
-            f"no plan within the {query.options.timeout:g} s budget: {what}",
-            self._names,
-            query.origin,
-            query.goal,
-            method=method,
-            dt=query.options.dt,
-            timings=query.done(),
-            info={"out_of_time": True},
-        )
-
-    def _empty(self, query: "_Query") -> Plan:
+    def _empty(self, query: Query) -> Plan:
         """Goal equal to start: a valid plan of one point, nothing to move."""
         from pathgraph.phase.trajectory import Trajectory
         from pathgraph.plans.verify import Certificate
@@ -1018,96 +693,8 @@ class Planner:
             1,
         )
         return Plan(
-            ok, cert.reason, self._names, q, q.copy(), (), traj, (), cert, "empty", query.options.dt, query.done()
+            ok, cert.reason, query.names, q, q.copy(), (), traj, (), cert, "empty", query.options.dt, query.done()
         )
-
-
-@dataclass
-class _Tight:
-    """A route drawn tight (Planner._tight), timed at FIRST_MARGIN; certified (margins raised as needed) once,
-    on demand: ``certified()`` gives the Plan (None if it cannot be timed), ``duration`` its duration."""
-
-    planner: Planner
-    query: "_Query"
-    qg: QueryGraph
-    route: tuple
-    duration: float
-    profiles: tuple
-    plan: Plan | None = None
-
-    def certified(self) -> "_Tight | None":
-        if self.plan is None:
-            self.plan = self.planner._with_margins(
-                self.query, self.route, 0.0, self.qg, "library", (0.0, 0.0), profiles=self.profiles, at_rest=True
-            )
-            if self.plan is None:
-                return None
-            self.duration = self.plan.duration
-        return self
-
-    @property
-    def ok(self) -> bool:
-        return self.plan is not None and self.plan.ok
-
-
-@dataclass
-class _Query:
-    """One query in flight: what it asks, its budget (deadline = start + timeout) and where its time goes
-    (``timings``: wall seconds per stage; :meth:`done` adds "other" and "total", the parts add up)."""
-
-    options: PlanOptions
-    t_start: float  # time.perf_counter() when the query arrived
-    scene: Scene | None = None
-    checker: object = None
-    start: np.ndarray | None = None  # where the new route begins (the lead-in's end when moving)
-    goal: np.ndarray | None = None
-    origin: np.ndarray | None = None  # the robot's configuration at the plan's time 0
-    velocity: np.ndarray | None = None  # its velocity then (None: at rest)
-    moving: tuple | None = None  # retarget at speed: (rest of the current piece, its ṡ, its grid)
-    valid: dict = field(default_factory=dict)  # the query's own primitives checked so far: {name: free?}
-    lead: Piece | None = None  # retarget at speed: the current piece up to its next grid point
-    profile: str = "time-optimal"  # the options' profile, resolved for the robot
-    timings: dict = field(default_factory=dict)
-
-    @property
-    def goal_speed(self) -> tuple[float, float]:
-        return self.options.goal_speed
-
-    @property
-    def jerk(self) -> bool:
-        return self.profile == "jerk-limited"
-
-    @property
-    def deadline(self) -> float:
-        return self.t_start + self.options.timeout
-
-    def left(self) -> float:
-        """Seconds of the budget left (negative: overrun)."""
-        return self.deadline - time.perf_counter()
-
-    def expired(self) -> bool:
-        return self.left() <= 0.0
-
-    def reserve(self) -> float:
-        """Time kept back from a search or RRTConnect to time and certify what it finds."""
-        return min(RESERVE, RESERVE_FRACTION * max(self.left(), 0.0))
-
-    @contextmanager
-    def stage(self, name: str):
-        """Add the wall time of the block to ``timings[name]``."""
-        t = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t
-
-    def done(self) -> dict:
-        """The timings so far, with "other" (time outside the stages) and "total" (since the query arrived)."""
-        total = time.perf_counter() - self.t_start
-        out = {k: v for k, v in self.timings.items() if k not in ("other", "total")}
-        out["other"] = max(0.0, total - sum(out.values()))
-        out["total"] = total
-        return out
 
 
 def _cached(cache: OrderedDict, key, make):
@@ -1128,51 +715,3 @@ def _cached(cache: OrderedDict, key, make):
         except KeyError:  # evicted by another thread meanwhile
             pass
     return value
-
-
-@functools.lru_cache(maxsize=4)
-def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
-    from scipy.special import roots_legendre
-
-    return roots_legendre(n)
-
-
-def _arc_length(path, n: int = 256) -> float:
-    """``path.length()`` (Gauss-Legendre quadrature of |q'(s)|) with the nodes computed once: numpy's
-    ``leggauss`` solves an eigenproblem each call, which takes ~0.5 s when OpenBLAS threads contend."""
-    x, w = _gauss_legendre(n)
-    return float(0.5 * np.sum(w * np.linalg.norm(path(0.5 * (x + 1.0), 1), axis=1)))
-
-
-def _grid_steps(length: float, base: int) -> int:
-    """Grid steps for a path of joint-space ``length`` rad: ``base`` per 1.5 rad (at least ``base``)."""
-    return int(min(10 * base, base * max(1.0, np.ceil(length / 1.5))))
-
-
-def _failing_primitive(plan: Plan | None):
-    """The primitive of the piece where the verifier found the plan's first failure, if it says when."""
-    if plan is None or plan.certificate is None or not plan.pieces:
-        return None
-    times = [c["t"] for c in plan.certificate.checks.values() if not c["passed"] and "t" in c]
-    if not times:
-        return None
-    t = min(times)
-    k = int(plan.motion.piece_index(np.array([t]))[0])
-    return plan.pieces[k].primitive
-
-
-def _no_time_for(query: "_Query", plan: Plan, what: str) -> Plan:
-    """``plan`` (rejected by the verifier) as the answer of a query whose budget ran out before ``what``."""
-    return replace(
-        plan,
-        reason=f"{plan.reason}; no time left for {what} within the {query.options.timeout:g} s budget",
-        timings=query.done(),
-        info={**plan.info, "out_of_time": True},
-    )
-
-
-def _limit_failure(cert, jerk: bool = True) -> bool:
-    """The certificate failed on torque, velocity or acceleration only — or jerk, for a jerk-limited
-    profile (a margin can cure that; a time-optimal profile's jumps of s̈ it cannot)."""
-    cured = DYNAMIC_LIMITS if jerk else tuple(k for k in DYNAMIC_LIMITS if k != "jerk_limits")
-    return cert is not None and not cert.passed and all(v["passed"] for k, v in cert.checks.items() if k not in cured)

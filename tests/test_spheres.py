@@ -156,7 +156,7 @@ def test_ball_distances_never_exceed_coals(mbm, mbm_panda, family):
     boxes, and random poses of boxes, cylinders and spheres."""
     import coal
 
-    from pathgraph.geometry.collision import _coal_shape
+    from pathgraph.geometry.coal_checker import _coal_shape
 
     if family == "random":
         scene = random_scene(np.random.default_rng(4), 24)
@@ -253,7 +253,7 @@ def test_scene_arrays_agree_with_pinocchio_and_coal():
     each bounding box holds coal's own AABB of the posed shape (and equals it for spheres and unrotated boxes)."""
     import coal
 
-    from pathgraph.geometry.collision import _coal_shape
+    from pathgraph.geometry.coal_checker import _coal_shape
     from pathgraph.geometry.scene import quaternion_matrices
     from pathgraph.geometry.sphere_checker import obstacle_arrays
 

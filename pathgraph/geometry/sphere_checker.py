@@ -40,13 +40,12 @@ from pathgraph.errors import RobotError
 from pathgraph.geometry.meshes import link_frame_of
 from pathgraph.geometry.narrowphase import point_dist2, point_inside, tri_obstacle, tri_tri
 from pathgraph.geometry.scene import quaternion_matrices
+from pathgraph.geometry.coal_checker import CoalChecker, _coal_shape
 from pathgraph.geometry.collision import (
     _OPTIONS,
     _PARALLEL_MIN_BATCH,
     BACKENDS,
-    CoalChecker,
     CollisionChecker,
-    _coal_shape,
 )
 
 __all__ = ["SphereChecker", "kinematic_arrays", "obstacle_arrays", "check_one", "FREE", "COLLISION", "UNCERTAIN"]
