@@ -22,6 +22,7 @@ from pathgraph._threads import set_threads
 from pathgraph.errors import InputError
 from pathgraph.geometry.path import PiecewisePath, check_path, path_from_dict, path_to_dict
 from pathgraph.geometry.robot import Robot, is_urdf_path
+from pathgraph.library.data import write_sidecar
 from pathgraph.library.segment import segment_data, split_point, split_segment_data
 from pathgraph.library.storage import EDGE_COLLIDES, EDGE_MISALIGNED, EDGE_VALID, LibraryFile, blob, stored_path, unblob
 from pathgraph.library.switching import (
@@ -369,7 +370,11 @@ def build_library(
         timings["sweep"] = time.perf_counter() - t
         with lib.transaction() as c:
             lib.set_meta(c, "complete", True)
+            lib.store_digest(c)  # read back by every open (pathgraph info --verify recomputes it)
         counts = lib.counts()
+        t = time.perf_counter()
+        write_sidecar(out, robot)  # what an open would derive, stored beside the file
+        timings["sidecar"] = time.perf_counter() - t
         return BuildSummary(
             out,
             counts["primitives"],
@@ -377,7 +382,7 @@ def build_library(
             counts["switches"],
             time.perf_counter() - t0,
             resumed,
-            lib.digest(),
+            lib.stored_digest(),
             timings,
         )
     finally:

@@ -47,17 +47,23 @@ class NodeIndex:
 
     @classmethod
     def of(cls, library) -> "NodeIndex":
-        g = library.graph
+        """The index of a library's non-empty segments, from its segment endpoints (``library.endpoints``:
+        rows in the order of primitive id, then s, which is the order of the graph's segment edges)."""
+        ends = library.endpoints
+        Q0, Q1 = np.round(ends["q0"], 12), np.round(ends["q1"], 12)
+        T0, T1 = np.asarray(ends["dq0"]), np.asarray(ends["dq1"])
         dep: dict = {}
         arr: dict = {}
-        for u, v, e in g.edges(data="edge"):
-            if not isinstance(e, SegmentEdge) or e.segment.empty:
-                continue
-            path = library.primitives[e.primitive]
-            qu, qv = g.nodes[u]["q"], g.nodes[v]["q"]
-            tu, tv = path(u[1], 1), path(v[1], 1)
-            dep.setdefault(tuple(np.round(qu, 12)), []).append((u, tu / np.linalg.norm(tu), tu))
-            arr.setdefault(tuple(np.round(qv, 12)), []).append((u, v, tv / np.linalg.norm(tv), tv))
+        row = 0
+        for pid in range(len(library.primitives)):
+            for seg in library.segments.get(pid, []):
+                k, row = row, row + 1
+                if seg.empty:
+                    continue
+                u, v = (pid, float(seg.s[0])), (pid, float(seg.s[-1]))
+                tu, tv = T0[k], T1[k]  # (each normed alone, as the tangent of one configuration always is)
+                dep.setdefault(tuple(Q0[k].tolist()), []).append((u, tu / np.linalg.norm(tu), tu))
+                arr.setdefault(tuple(Q1[k].tolist()), []).append((u, v, tv / np.linalg.norm(tv), tv))
         dq, dn = np.array(list(dep)), [[e[:2] for e in es] for es in dep.values()]
         aq, an = np.array(list(arr)), [[e[:3] for e in es] for es in arr.values()]
         d_dq = [np.array([e[2] for e in es]) for es in dep.values()]

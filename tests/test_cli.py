@@ -245,9 +245,14 @@ def test_output_files_honour_the_umask(plan, panda, tmp_path, mask):
                 panda, str(tmp_path / "lib.db"), BuildOptions(primitives=4, seed=1, n_grid=10), robot_name="panda"
             )
     names = sorted(os.listdir(tmp_path))
-    assert names == sorted(["p.json", "p.csv", "p.png"] + (["lib.db"] if mask == 0o002 else [])), names
+    assert names == sorted(["p.json", "p.csv", "p.png"] + (["lib.db", "lib.db.arrays"] if mask == 0o002 else [])), names
     for name in names:
-        assert _mode(tmp_path / name) == 0o666 & ~mask, name
+        if name != "lib.db.arrays":
+            assert _mode(tmp_path / name) == 0o666 & ~mask, name
+    for folder, dirs, files in os.walk(tmp_path / "lib.db.arrays"):  # the library's sidecar, too
+        assert _mode(folder) == 0o777 & ~mask, folder
+        for name in files:
+            assert _mode(os.path.join(folder, name)) == 0o666 & ~mask, name
     if mask == 0o002:
         assert len(pg.Library.open(str(tmp_path / "lib.db")).primitives) == 4
 

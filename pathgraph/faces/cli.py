@@ -152,7 +152,7 @@ def _info(args) -> int:
     import json
     from pathgraph.library.data import library_info
 
-    info = library_info(args.file)
+    info = library_info(args.file, verify=args.verify)
     if args.json:
         print(json.dumps(info, indent=2, sort_keys=True))
     else:
@@ -179,7 +179,7 @@ def _info(args) -> int:
         else:
             print("  index      none (pathgraph index FILE adds one)")
         print(f"  complete   {str(info['complete']).lower()}")
-        print(f"  digest     {info['digest']}")
+        print(f"  digest     {info['digest']}" + (" (verified: recomputed from the contents)" if args.verify else ""))
         _print_limits(info)
         _print_geometry(info)
     return EXIT_OK
@@ -390,6 +390,11 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="describe a library file")
     info.add_argument("file")
     info.add_argument("--json", action="store_true", help="print JSON")
+    info.add_argument(
+        "--verify",
+        action="store_true",
+        help="recompute the digest from the contents and compare it with the stored one (exit 2 if they differ)",
+    )
     info.set_defaults(func=_info)
     index = sub.add_parser("index", help="add (or complete) a library file's swept-volume scene index")
     index.add_argument("file")

@@ -17,7 +17,8 @@ from planners.experience import learn_from, learnable
 from planners.planner import Planner
 
 from pathgraph.errors import PathgraphError
-from pathgraph.library.data import LibraryData, check_collision_geometry
+from pathgraph.library.data import LibraryData, check_collision_geometry, load_spheres
+from pathgraph.library.sidecar import Sidecar
 from pathgraph.plans.plan import Plan
 from pathgraph.geometry.robot import Robot, limits_from_params, robot_by_name
 from pathgraph.library.storage import LibraryChanged, StorageError
@@ -100,7 +101,7 @@ class Library:
         """Open a complete library file; ``robot`` defaults to the one it was built for. ``writable``:
         what ``plan(..., learn=True)`` learns is added to the file (else kept in memory only).
         ``sweep=False`` (a planner option) plans without the file's swept-volume index (pathgraph/library/sweep.py)."""
-        data = LibraryData.open(path, robot)
+        data = LibraryData.open(path, robot, writable=writable)
         if not data.primitives:
             raise StorageError(f"{path} holds no primitives: nothing to plan with")
         if writable:
@@ -109,6 +110,7 @@ class Library:
                 raise StorageError(f"{path} cannot be opened for writing (the file and its folder must be writable)")
         robot = library_robot(data.params) if robot is None else robot
         check_collision_geometry(data.params, robot, path)
+        load_spheres(robot, Sidecar(path, writable))  # the sphere model stored beside the library, if it is
         return cls(data, robot, writable=writable, **planner_options)
 
     @property

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from scipy.interpolate import CubicSpline
 
 from pathgraph._text import plural
 from pathgraph._validate import finite_array
@@ -177,6 +176,8 @@ class SplinePath(Path):
         kind = "not-a-knot" if (bc_type == "not-a-knot" and w.shape[0] < 4) else bc_type
         if w.shape[0] == 2:
             kind = "natural"
+        from scipy.interpolate import CubicSpline  # here: scipy.interpolate is a third of import pathgraph
+
         try:
             self._spline = CubicSpline(u, w, bc_type=kind, axis=0)
         except ValueError as exc:

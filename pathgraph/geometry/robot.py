@@ -550,6 +550,11 @@ class Robot:
             got = self._derived["spheres"] = SphereModel.of(self)
         return got
 
+    def use_spheres(self, model) -> None:
+        """Keep ``model`` — this robot's sphere model, made by :meth:`SphereModel.of` and stored (a library's
+        sidecar, pathgraph/library/sidecar.py) — as :attr:`spheres`, unless one was made here already."""
+        self.__dict__["_derived"].setdefault("spheres", model)
+
     # ----------------------------------------------------------------- batched dynamics
     def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, gravity: bool = True) -> np.ndarray:
         """Inverse dynamics M(q) a + C(q, v) v (+ g(q) if ``gravity``) for rows of (n, dof) arrays, batched."""

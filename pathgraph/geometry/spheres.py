@@ -19,7 +19,7 @@ Built from ``robot.collision_model`` — the verified geometry (pathgraph/geomet
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import pinocchio as pin
@@ -148,6 +148,33 @@ class SphereModel:
             link_centers[rows] = (centers[rows] - M.translation) @ M.rotation
         out = cls(links, link_centers, radii, link_of, sorted(set(uncovered)), padding, tree, joint_of, frames)
         out._robot = robot  # the kinematics of at()
+        return out
+
+    def to_arrays(self) -> tuple[dict[str, np.ndarray], dict]:
+        """(arrays, meta) of the model: what a library's sidecar stores (pathgraph/library/sidecar.py)."""
+        frames = np.array([M.homogeneous for M in self._link_frames]).reshape(-1, 4, 4)
+        arrays = {"centers": self.centers, "radii": self.radii, "link_of": self.link_of, "joint_of": self.joint_of}
+        arrays["link_frames"] = frames
+        arrays.update({f"tree_{f.name}": getattr(self.tree, f.name) for f in fields(SphereTree)})
+        return arrays, {"links": list(self.links), "uncovered": list(self.uncovered), "padding": self.padding}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, meta: dict, robot=None) -> "SphereModel":
+        """The model of :meth:`to_arrays`' (arrays, meta); ``robot`` places it in :meth:`at`."""
+        tree = SphereTree(**{f.name: arrays[f"tree_{f.name}"] for f in fields(SphereTree)})
+        frames = [pin.SE3(np.array(M)) for M in arrays["link_frames"]]
+        out = cls(
+            meta["links"],
+            arrays["centers"],
+            arrays["radii"],
+            arrays["link_of"],
+            meta["uncovered"],
+            meta["padding"],
+            tree,
+            arrays["joint_of"],
+            frames,
+        )
+        out._robot = robot
         return out
 
     # ------------------------------------------------------------- use

@@ -11,20 +11,33 @@ from __future__ import annotations
 import copy
 import functools
 import os
+from collections.abc import Sequence
 
 import networkx as nx
 import numpy as np
 
 from pathgraph.library.graph import GraphArrays, SegmentEdge, SwitchEdge
 from pathgraph.library.segment import SegmentData
+from pathgraph.library.sidecar import Sidecar, code_key, group_key
 from pathgraph.library.storage import LibraryFile, StorageError, stored_path
 
 
-def library_info(path: str) -> dict:
-    """What ``pathgraph info`` prints: robot, counts, switches by kind, completeness and digest."""
+def library_info(path: str, verify: bool = False) -> dict:
+    """What ``pathgraph info`` prints: robot, counts, switches by kind, completeness and digest (the stored one;
+    ``verify``: recomputed from the contents and compared, a StorageError if they differ)."""
     lib = LibraryFile.open(path, require_complete=False)
     try:
-        return _info(lib, path)
+        info = _info(lib, path)
+        if verify:
+            with lib.snapshot():
+                computed, stored = lib.digest(), lib._meta_raw("digest")
+            if stored is not None and computed != stored:
+                raise StorageError(
+                    f"{path}: its contents give digest {computed[:16]}..., not the {stored[:16]}... it stores "
+                    "(changed outside pathgraph?): rebuild it"
+                )
+            info["digest"], info["digest_verified"] = computed, True
+        return info
     finally:
         lib.close()
 
@@ -66,7 +79,7 @@ def _info(lib: LibraryFile, path) -> dict:
             },
             "n_grid": params["n_grid"],
             "resolution": params["resolution"],
-            "digest": lib.digest(),
+            "digest": lib.stored_digest(),
             "sweep": _sweep_info(lib),
             "joint_names": params.get("joint_names"),
             "limits": stored_limits(params),
@@ -144,44 +157,126 @@ def _sweep_info(lib: LibraryFile) -> dict | None:
     }
 
 
+def load_spheres(robot, sidecar: Sidecar) -> None:
+    """Give ``robot`` its sphere model (Robot.spheres) from a library's ``sidecar``, where it is stored by the
+    robot's identity and collision-geometry digest (made from the robot there once)."""
+    if robot.collision_model is None or ("spheres" in robot.__dict__["_derived"] and not sidecar.writable):
+        return
+    from pathgraph.geometry.spheres import SphereModel
+
+    geometry = robot.collision_geometry()["digest"]
+    key = group_key(robot.identity(), geometry, code_key("pathgraph.geometry.spheres", "pathgraph.library.sidecar"))
+    arrays, meta = sidecar.group("spheres", key, lambda: robot.spheres.to_arrays())
+    robot.use_spheres(SphereModel.from_arrays(arrays, meta, robot))
+
+
+def write_sidecar(path, robot) -> LibraryData:
+    """Open the library at ``path`` writable and store every derived array its sidecar lacks (the build does
+    this as it completes); returns the data opened."""
+    data = LibraryData.open(path, robot, writable=True)
+    load_spheres(robot, Sidecar(path, writable=True))
+    return data
+
+
+def segment_endpoints(primitives, segments: dict, only: set | None = None) -> dict[str, np.ndarray]:
+    """Each segment's first and last configuration and tangent, ``q0``, ``q1``, ``dq0``, ``dq1`` (S, dof), rows
+    in the order of primitive id, then s: what the switch graph's nodes and the attachment index read.
+    ``only``: of these primitives alone (their ids, in order, also under ``"pids"``, a set)."""
+    q0, q1, d0, d1 = [], [], [], []
+    for pid in range(len(primitives)) if only is None else sorted(only):
+        parts = segments.get(pid, [])
+        if not parts:
+            continue
+        path = primitives[pid]
+        s0 = np.array([float(seg.s[0]) for seg in parts])
+        s1 = np.array([float(seg.s[-1]) for seg in parts])
+        for s, q, d in ((s0, q0, d0), (s1, q1, d1)):
+            for k in range(s.size):  # one configuration per call: the same floats as path(s) everywhere else
+                q.append(path(s[k]))
+                d.append(path(s[k], 1))
+    dof = q0[0].size if q0 else 0
+    out = {k: np.array(v, dtype=float).reshape(-1, dof) for k, v in (("q0", q0), ("q1", q1), ("dq0", d0), ("dq1", d1))}
+    if only is not None:
+        out["pids"] = set(only)
+    return out
+
+
 #: A switch meets a segment end when their s agree to this (switch points are stored where segments split;
 #: this absorbs round-off only).
 SWITCH_SNAP = 1e-9
 
 
+class Primitives(Sequence):
+    """A library's primitive paths by id, each made from its stored row when first read (a query reads a few
+    of thousands); ``list(...)`` or iteration makes every one."""
+
+    def __init__(self, rows: list[tuple[str, bytes]]):
+        self._rows = rows  # (kind, params) as stored (storage.stored_path)
+        self._paths: list = [None] * len(rows)
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        path = self._paths[i]
+        if path is None:
+            path = self._paths[i] = stored_path(*self._rows[i])
+        return path
+
+    def plus(self, paths) -> "Primitives":
+        """These primitives followed by ``paths`` (made already), sharing what is made of these."""
+        out = Primitives.__new__(Primitives)
+        out._rows = [*self._rows, *[None] * len(paths)]
+        out._paths = [*self._paths, *paths]
+        return out
+
+
 class LibraryData:
     """Immutable, shareable planning data (a pinocchio ``Model``-like object)."""
 
-    def __init__(self, path, params, primitives, kinds, vertices, segments, switches, digest, sweep=None):
+    def __init__(
+        self, path, params, primitives, kinds, vertices, segments, switches, digest, sweep=None, endpoints=None
+    ):
         self.path = str(path)
         self.params = params
-        self.primitives = primitives  # pathgraph paths, by id
+        self.primitives = primitives  # pathgraph paths, by id (a list, or Primitives made on first read)
         self.kinds: list[str] = kinds  # "hermite" (edge), "chain", "user", "learned"
         self.vertex_of: list[tuple] = vertices  # (start, end) roadmap vertex, None for user
         self.segments: dict[int, list[SegmentData]] = segments  # per primitive, in order of s
         self.switches = switches  # [(a, b, s_a, s_b, ratio | None)]
         self.digest = digest
         self.sweep = sweep  # SweepIndex of primitives 0..sweep.n-1, or None
+        if endpoints is None:
+            endpoints = segment_endpoints(self.primitives, self.segments)
+        self.endpoints: dict[str, np.ndarray] = endpoints  # see segment_endpoints
         self.graph = self._graph()
 
     @classmethod
-    def open(cls, path, robot=None) -> "LibraryData":
-        """Load a complete library (of ``robot``, if given: its identity must match)."""
+    def open(cls, path, robot=None, writable: bool = False) -> "LibraryData":
+        """Load a complete library (of ``robot``, if given: its identity must match). Derived arrays come from
+        the library's sidecar (pathgraph/library/sidecar.py) where it holds them; ``writable``: those it
+        lacks are written to it (else kept in memory)."""
         lib = LibraryFile.open(path, robot_identity=None if robot is None else robot.identity())
         try:
+            if writable and lib._meta_raw("digest") is None:  # a file written before the digest was stored
+                with lib.transaction() as c:
+                    lib.store_digest(c)
             with lib.snapshot():  # one state of the file, even while a learn commits
-                return cls._load(lib, path)
+                return cls._load(lib, path, Sidecar(path, writable))
         finally:
             lib.close()
 
     @classmethod
-    def _load(cls, lib: LibraryFile, path) -> "LibraryData":
+    def _load(cls, lib: LibraryFile, path, sidecar: Sidecar | None = None) -> "LibraryData":
         params = lib.meta("params")
-        prims, kinds, verts = [], [], []
+        rows, kinds, verts = [], [], []
         for row in lib.read_primitives():
-            prims.append(stored_path(row.kind, row.params))
+            rows.append((row.kind, row.params))
             kinds.append(row.kind)
             verts.append((row.start_vertex, row.end_vertex))
+        prims = Primitives(rows)
         segs: dict[int, list[SegmentData]] = {}
         for r in lib.read_segments():
             segs.setdefault(r.primitive, []).append(
@@ -190,11 +285,16 @@ class LibraryData:
         sw = lib.read_switches()
         from pathgraph.library.sweep import load_index
 
+        digest = lib.stored_digest()
         geometry = (params.get("collision_geometry") or {}).get("digest")
-        index = load_index(lib, params.get("robot_identity"), params.get("resolution"), geometry)
+        index = load_index(lib, params.get("robot_identity"), params.get("resolution"), geometry, sidecar, digest)
         if index is not None and index.n > len(prims):
             index = None
-        return cls(path, params, prims, kinds, verts, segs, sw, lib.digest(), index)
+        endpoints = None
+        if sidecar is not None:
+            key = group_key(digest, code_key("pathgraph.library.data", "pathgraph.library.sidecar"))
+            endpoints = sidecar.group("endpoints", key, lambda: (segment_endpoints(prims, segs), {}))[0]
+        return cls(path, params, prims, kinds, verts, segs, sw, digest, index, endpoints)
 
     @functools.cached_property
     def arrays(self) -> GraphArrays:
@@ -226,16 +326,31 @@ class LibraryData:
             {tuple(r[:4]): tuple(r) for r in [*switches, *self.switches]}.values(),  # the file's kept
             key=lambda r: r[:4],
         )
+        prims = self.primitives
+        prims = prims.plus(paths) if isinstance(prims, Primitives) else [*prims, *paths]
+        # the endpoints of the primitives whose segments are unchanged are kept, the others' made
+        n_old = len(self.primitives)
+        old, rows = self.endpoints, np.cumsum([0] + [len(self.segments.get(p, [])) for p in range(n_old)])
+        fresh = segment_endpoints(prims, segs, only=set(segments) | set(range(n_old, len(prims))))
+        parts, k = {name: [] for name in old}, 0
+        for pid in range(len(prims)):
+            made = pid in fresh["pids"]
+            n = len(segs.get(pid, [])) if made else 0
+            for name in old:
+                parts[name].append(fresh[name][k : k + n] if made else old[name][rows[pid] : rows[pid + 1]])
+            k += n
+        endpoints = {name: np.concatenate(parts[name]) if parts[name] else old[name] for name in old}
         return LibraryData(
             self.path,
             self.params,
-            [*self.primitives, *paths],
+            prims,
             [*self.kinds, *["learned"] * len(paths)],
             [*self.vertex_of, *[(None, None)] * len(paths)],
             segs,
             sw,
             digest,
             self.sweep,
+            endpoints,
         )  # learned primitives are uncertain to the index
 
     def with_sweep(self, sweep) -> "LibraryData":
@@ -246,28 +361,41 @@ class LibraryData:
 
     def _graph(self) -> nx.DiGraph:
         g = nx.DiGraph(robot=self.params["robot"], digest=self.digest)
-        for pid, path in enumerate(self.primitives):
+        q0, q1 = self.endpoints["q0"], self.endpoints["q1"]
+        row = 0
+        for pid in range(len(self.primitives)):
             for seg in self.segments.get(pid, []):
                 a, b = (pid, float(seg.s[0])), (pid, float(seg.s[-1]))
-                g.add_node(a, q=path(seg.s[0]), vertex=self.vertex_of[pid][0] if seg.s[0] == 0.0 else None)
-                g.add_node(b, q=path(seg.s[-1]), vertex=self.vertex_of[pid][1] if seg.s[-1] == 1.0 else None)
+                g.add_node(a, q=np.array(q0[row]), vertex=self.vertex_of[pid][0] if seg.s[0] == 0.0 else None)
+                g.add_node(b, q=np.array(q1[row]), vertex=self.vertex_of[pid][1] if seg.s[-1] == 1.0 else None)
                 g.add_edge(a, b, edge=SegmentEdge(pid, seg))
-        ends = {
-            pid: np.array(sorted({float(x) for seg in segs for x in (seg.s[0], seg.s[-1])}))
-            for pid, segs in self.segments.items()
-        }
+                row += 1
+        # the segment end each switch meets (round-off of its s), all at once: per primitive its sorted ends
+        # in one array keyed 2 pid + s, the nearest of the two neighbours of each switch's key
+        ends = [
+            np.array(sorted({float(x) for seg in self.segments.get(p, []) for x in (seg.s[0], seg.s[-1])}))
+            for p in range(len(self.primitives))
+        ]
+        E = np.concatenate([e.reshape(-1) for e in ends]) if ends else np.zeros(0)
+        off = np.cumsum([0] + [e.size for e in ends])
+        key = 2.0 * np.repeat(np.arange(len(ends)), np.diff(off)) + E
 
-        def node(pid, s):  # the segment end a switch meets (round-off of its s); None if none
-            e = ends.get(pid)
-            if e is None or e.size == 0:
-                return None
-            k = int(np.argmin(np.abs(e - s)))
-            return (pid, float(e[k])) if abs(e[k] - s) <= SWITCH_SNAP else None
+        def nodes(pid: np.ndarray, s: np.ndarray):
+            lo, hi = off[pid], off[pid + 1]
+            at = np.searchsorted(key, 2.0 * pid + s)
+            left, right = np.clip(at - 1, lo, hi - 1), np.clip(at, lo, hi - 1)
+            k = np.where(np.abs(E[left] - s) <= np.abs(E[right] - s), left, right)  # argmin: the first of a tie
+            return k, (hi > lo) & (np.abs(E[k] - s) <= SWITCH_SNAP)
 
-        for a, b, s_a, s_b, ratio in self.switches:
-            u, v = node(a, float(s_a)), node(b, float(s_b))
-            if u is not None and v is not None:
-                g.add_edge(u, v, edge=SwitchEdge(ratio))
+        if self.switches and E.size:
+            a, b = (np.array([r[i] for r in self.switches], dtype=np.int64) for i in (0, 1))
+            s_a, s_b = (np.array([r[i] for r in self.switches], dtype=float) for i in (2, 3))
+            ku, oku = nodes(a, s_a)
+            kv, okv = nodes(b, s_b)
+            Es = E.tolist()
+            for j in np.flatnonzero(oku & okv).tolist():
+                u, v = (int(a[j]), Es[ku[j]]), (int(b[j]), Es[kv[j]])
+                g.add_edge(u, v, edge=SwitchEdge(self.switches[j][4]))
         return g
 
     def __repr__(self) -> str:

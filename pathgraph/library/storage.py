@@ -306,6 +306,19 @@ class LibraryFile:
                 h.update(b"|")
         return h.hexdigest()
 
+    def stored_digest(self) -> str:
+        """The digest the file stores (written with the content it covers: by the build as it completes, by
+        :meth:`add_learned`); computed (:meth:`digest`) for a file written before it was stored.
+        ``pathgraph info --verify`` recomputes it and compares."""
+        stored = self._meta_raw("digest")
+        return stored if isinstance(stored, str) else self.digest()
+
+    def store_digest(self, conn) -> str:
+        """Compute the digest and store it in the same transaction (``conn``); returns it."""
+        digest = self.digest()
+        self.set_meta(conn, "digest", digest)
+        return digest
+
     def counts(self) -> dict:
         c = self.conn
         at_speed, stop = c.execute(
@@ -425,6 +438,11 @@ class LibraryFile:
         """Index rows (primitive, outer, inner, flags), replacing any of the same primitive."""
         self.conn.executemany("INSERT OR REPLACE INTO sweep VALUES (?, ?, ?, ?)", [tuple(r) for r in rows])
 
+    def sweep_span(self) -> tuple[int, int, int]:
+        """(rows, smallest primitive, largest primitive) of the stored index, from its key alone (no blob read)."""
+        n, lo, hi = self.conn.execute("SELECT COUNT(*), MIN(primitive), MAX(primitive) FROM sweep").fetchone()
+        return int(n), -1 if lo is None else int(lo), -1 if hi is None else int(hi)
+
     def sweep_size(self) -> tuple[int, int]:
         """(rows, bytes) of the stored index: bytes counts both blobs and the flags byte of every row."""
         n, size = self.conn.execute(
@@ -458,7 +476,7 @@ class LibraryFile:
             conn.executemany("DELETE FROM segments WHERE primitive = ?", [(pid,) for pid in sorted(segments)])
             conn.executemany("INSERT INTO segments VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", seg_rows)
             conn.executemany("INSERT OR IGNORE INTO switches VALUES (?, ?, ?, ?, ?, ?)", sw_rows)
-            digest = self.digest()
+            digest = self.store_digest(conn)
         except BaseException:
             conn.rollback()
             raise

@@ -491,18 +491,36 @@ class SweepIndex:
     """The swept-volume index of a library's primitives (immutable); :meth:`classify` a scene."""
 
     def __init__(self, meta: dict, rows: list[tuple[np.ndarray, np.ndarray, int]]):
+        flags = np.array([f for *_, f in rows], dtype=np.int8).reshape(-1)
+        self._setup(meta, flags, _csr([r[0] for r in rows]), _csr([r[1] for r in rows]))
+
+    def _setup(self, meta: dict, flags: np.ndarray, outer: tuple, inner: tuple) -> None:
         self.meta = meta
         p = dict(meta["params"])
         self.params = SweepParams(**p)
         self.outer = Grid(tuple(meta["outer"]["origin"]), float(meta["outer"]["voxel"]), tuple(meta["outer"]["shape"]))
         self.inner = Grid(tuple(meta["inner"]["origin"]), float(meta["inner"]["voxel"]), tuple(meta["inner"]["shape"]))
-        self.n = len(rows)
-        self.flags = np.array([f for *_, f in rows], dtype=np.int8).reshape(-1)
-        self._out = _csr([r[0] for r in rows])
-        self._in = _csr([r[1] for r in rows])
+        self.n = int(flags.size)
+        self.flags = flags
+        self._out, self._in = tuple(outer), tuple(inner)
         self.covered = (self.flags & _COVERED) != 0
         self.base_valid = (self.flags & _BASE_VALID) != 0
-        self.entries = (int(sum(r[0].size for r in rows)), int(sum(r[1].size for r in rows)))
+        self.entries = (int(self._out[2].size), int(self._in[2].size))  # one primitive id per row voxel
+
+    #: The names of :meth:`to_arrays`, in the order of the CSR tuples (occupied voxels, indptr, primitive ids).
+    ARRAYS = ("flags", "outer_voxels", "outer_indptr", "outer_pids", "inner_voxels", "inner_indptr", "inner_pids")
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The index as named arrays (the library's sidecar stores them: pathgraph/library/sidecar.py)."""
+        return dict(zip(self.ARRAYS, (self.flags, *self._out, *self._in)))
+
+    @classmethod
+    def from_arrays(cls, meta: dict, arrays: dict) -> "SweepIndex":
+        """The index of :meth:`to_arrays`' arrays (read-only, memory-mapped or not) and its ``meta``."""
+        a = [arrays[k] for k in cls.ARRAYS]
+        out = cls.__new__(cls)
+        out._setup(meta, a[0], tuple(a[1:4]), tuple(a[4:7]))
+        return out
 
     @property
     def nbytes(self) -> int:
@@ -677,12 +695,18 @@ def index_library(lib, robot, params: SweepParams | None = None, backend: str | 
 
 
 def load_index(
-    lib, robot_identity: str | None = None, resolution: float | None = None, geometry: str | None = None
+    lib,
+    robot_identity: str | None = None,
+    resolution: float | None = None,
+    geometry: str | None = None,
+    sidecar=None,
+    digest: str | None = None,
 ) -> SweepIndex | None:
     """The stored index of an open library file (inside the caller's snapshot), or None if it has none, an
     unfinished one, one of another version, robot, collision geometry (``geometry``: the library's stored
     collision-geometry digest, None for a library built before it was stored) or resolution, or one with a gap
-    in its rows."""
+    in its rows. With a ``sidecar`` (pathgraph/library/sidecar.py) and the library's ``digest``, its arrays
+    are read from there (made from the rows once)."""
     meta = lib.sweep_meta()
     if not meta or not meta.get("complete") or meta.get("params", {}).get("version") != SWEEP_VERSION:
         return None
@@ -692,9 +716,21 @@ def load_index(
         return None
     if resolution is not None and float(meta.get("resolution", -1)) != float(resolution):
         return None
-    rows = lib.read_sweep()
-    if any(r.primitive != k for k, r in enumerate(rows)):
-        return None
-    return SweepIndex(
-        {k: v for k, v in meta.items() if k != "complete"}, [row_from_blobs(r.outer, r.inner, r.flags) for r in rows]
-    )
+    meta = {k: v for k, v in meta.items() if k != "complete"}
+    if sidecar is None or digest is None:
+        rows = lib.read_sweep()
+        if any(r.primitive != k for k, r in enumerate(rows)):
+            return None
+        return SweepIndex(meta, [row_from_blobs(r.outer, r.inner, r.flags) for r in rows])
+    from pathgraph.library.sidecar import code_key, group_key
+
+    n, lo, hi = lib.sweep_span()
+    if n and (lo != 0 or hi != n - 1):
+        return None  # a gap in its rows
+
+    def make():
+        rows = lib.read_sweep()
+        return SweepIndex(meta, [row_from_blobs(r.outer, r.inner, r.flags) for r in rows]).to_arrays(), {}
+
+    key = group_key(digest, meta, n, code_key("pathgraph.library.sweep", "pathgraph.library.sidecar"))
+    return SweepIndex.from_arrays(meta, sidecar.group("sweep", key, make)[0])
