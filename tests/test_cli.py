@@ -121,7 +121,9 @@ def test_plan_with_negative_values_and_without_out(library, plan, tmp_path, monk
     assert "wrote p.json" in r.stdout and "wrote p.csv" in r.stdout
 
 
-def test_joint_lists_in_brackets_and_the_joint_count_checked_before_the_library_loads(library, monkeypatch, capsys):
+def test_joint_lists_in_brackets_and_the_joint_count_checked_before_the_library_loads(
+    library, monkeypatch, capsys, tmp_path
+):
     bracketed = "[" + ", ".join(START.split(",")) + "]"  # as Python and JSON print a list
     assert cli.main(["plan", "--library", library, "--start", bracketed, "--goal", f"[{GOAL}]"]) == cli.EXIT_OK
     assert "certificate passed" in capsys.readouterr().out
@@ -137,6 +139,18 @@ def test_joint_lists_in_brackets_and_the_joint_count_checked_before_the_library_
     assert err.count("\n") == 1 and "--start needs 7 joint positions (panda_joint1, " in err and "got 6" in err, err
     assert cli.main(["plan", "--library", library, "--start", START, "--goal", "[1,2"]) == cli.EXIT_INPUT
     assert "--goal must be comma-separated joint positions" in capsys.readouterr().err
+    # malformed values and a malformed scene file, also before the library is opened
+    bad_scene = tmp_path / "scene.yaml"
+    bad_scene.write_text("world: [unclosed\n")
+    for extra, words in (
+        (["--dt", "-1"], "dt"),
+        (["--timeout", "0"], "timeout"),
+        (["--scene", str(bad_scene)], "scene"),
+        (["--scene", str(tmp_path / "missing.yaml")], "missing.yaml"),
+    ):
+        assert cli.main(["plan", "--library", library, "--start", START, "--goal", GOAL, *extra]) == cli.EXIT_INPUT
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and words in err and "the library was loaded" not in err, (extra, err)
 
 
 def test_degrees_get_a_hint(library, panda, capsys):

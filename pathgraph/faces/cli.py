@@ -281,6 +281,11 @@ def _plan(args) -> int:
     start, goal = _joints(args.start, "--start"), _joints(args.goal, "--goal")
     for flag, out in (("--out", args.out), ("--plot", args.plot), ("--csv", args.csv)):
         _output_file(flag, out)
+    from planners.options import PlanOptions
+    from pathgraph.geometry.scene import Scene
+
+    options = PlanOptions.of(dt=args.dt, timeout=args.timeout, profile=args.profile)  # --dt, --timeout, --profile
+    scene = None if args.scene is None else Scene.of(args.scene)  # a malformed scene file, before the library
     params = stored_params(args.library)
     for flag, value in (("--start", start), ("--goal", goal)):
         if len(value) != params["dof"]:
@@ -288,7 +293,7 @@ def _plan(args) -> int:
             which = f" ({', '.join(names)})" if names else ""
             raise PathgraphError(f"{flag} needs {params['dof']} joint positions{which}, got {len(value)}")
     lib = Library.open(args.library, writable=args.learn)
-    plan = lib.plan(start, goal, args.scene, dt=args.dt, timeout=args.timeout, learn=args.learn, profile=args.profile)
+    plan = lib.plan(start, goal, scene, options=options, learn=args.learn)
     if not plan.ok:
         raise InfeasibleError(f"no plan: {plan.reason}")
     if args.out:

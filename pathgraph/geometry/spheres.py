@@ -90,6 +90,8 @@ class SphereModel:
         self._link_frames = tuple(link_frames)  # per link: its frame's placement in its joint (SE3)
         for a in (self.centers, self.radii, self.link_of, self.joint_of):
             a.setflags(write=False)
+        for f in fields(SphereTree):  # read-only however made (stored models are mapped read-only): the kernels
+            getattr(tree, f.name).setflags(write=False)  # see one array type, so one compiled signature
 
     # ------------------------------------------------------------- construction
     @classmethod

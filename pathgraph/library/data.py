@@ -17,7 +17,7 @@ import networkx as nx
 import numpy as np
 
 from pathgraph.library.graph import GraphArrays, SegmentEdge, SwitchEdge
-from pathgraph.library.segment import SegmentData
+from pathgraph.library.segment import SegmentData, segment_time_bound
 from pathgraph.library.sidecar import Sidecar, code_key, group_key
 from pathgraph.library.storage import LibraryFile, StorageError, stored_path
 
@@ -157,6 +157,16 @@ def _sweep_info(lib: LibraryFile) -> dict | None:
     }
 
 
+#: The modules whose code the segment endpoints derive from (the sidecar group's key hashes their source).
+_ENDPOINTS_CODE = (
+    "pathgraph.library.data",
+    "pathgraph.library.segment",
+    "pathgraph.library.storage",
+    "pathgraph.geometry.path",
+    "pathgraph.library.sidecar",
+)
+
+
 def load_spheres(robot, sidecar: Sidecar) -> None:
     """Give ``robot`` its sphere model (Robot.spheres) from a library's ``sidecar``, where it is stored by the
     robot's identity and collision-geometry digest (made from the robot there once)."""
@@ -165,7 +175,11 @@ def load_spheres(robot, sidecar: Sidecar) -> None:
     from pathgraph.geometry.spheres import SphereModel
 
     geometry = robot.collision_geometry()["digest"]
-    key = group_key(robot.identity(), geometry, code_key("pathgraph.geometry.spheres", "pathgraph.library.sidecar"))
+    key = group_key(
+        robot.identity(),
+        geometry,
+        code_key("pathgraph.geometry.spheres", "pathgraph.geometry.meshes", "pathgraph.library.sidecar"),
+    )
     arrays, meta = sidecar.group("spheres", key, lambda: robot.spheres.to_arrays())
     robot.use_spheres(SphereModel.from_arrays(arrays, meta, robot))
 
@@ -179,14 +193,16 @@ def write_sidecar(path, robot) -> LibraryData:
 
 
 def segment_endpoints(primitives, segments: dict, only: set | None = None) -> dict[str, np.ndarray]:
-    """Each segment's first and last configuration and tangent, ``q0``, ``q1``, ``dq0``, ``dq1`` (S, dof), rows
-    in the order of primitive id, then s: what the switch graph's nodes and the attachment index read.
+    """Each segment's first and last configuration and tangent, ``q0``, ``q1``, ``dq0``, ``dq1`` (S, dof), and
+    its time bound ``bound`` (S,) (segment_time_bound), rows in the order of primitive id, then s: what the
+    switch graph's nodes, its array form and the attachment index read.
     ``only``: of these primitives alone (their ids, in order, also under ``"pids"``, a set)."""
-    q0, q1, d0, d1 = [], [], [], []
+    q0, q1, d0, d1, bound = [], [], [], [], []
     for pid in range(len(primitives)) if only is None else sorted(only):
         parts = segments.get(pid, [])
         if not parts:
             continue
+        bound.extend(segment_time_bound(seg) for seg in parts)
         path = primitives[pid]
         s0 = np.array([float(seg.s[0]) for seg in parts])
         s1 = np.array([float(seg.s[-1]) for seg in parts])
@@ -196,6 +212,7 @@ def segment_endpoints(primitives, segments: dict, only: set | None = None) -> di
                 d.append(path(s[k], 1))
     dof = q0[0].size if q0 else 0
     out = {k: np.array(v, dtype=float).reshape(-1, dof) for k, v in (("q0", q0), ("q1", q1), ("dq0", d0), ("dq1", d1))}
+    out["bound"] = np.array(bound, dtype=float)
     if only is not None:
         out["pids"] = set(only)
     return out
@@ -236,6 +253,8 @@ class Primitives(Sequence):
 class LibraryData:
     """Immutable, shareable planning data (a pinocchio ``Model``-like object)."""
 
+    sidecar: Sidecar | None = None  # the sidecar it was opened with (open), if any
+
     def __init__(
         self, path, params, primitives, kinds, vertices, segments, switches, digest, sweep=None, endpoints=None
     ):
@@ -264,7 +283,10 @@ class LibraryData:
                 with lib.transaction() as c:
                     lib.store_digest(c)
             with lib.snapshot():  # one state of the file, even while a learn commits
-                return cls._load(lib, path, Sidecar(path, writable))
+                sidecar = Sidecar(path, writable)
+                data = cls._load(lib, path, sidecar)
+                data.sidecar = sidecar  # which groups it read, which it made
+                return data
         finally:
             lib.close()
 
@@ -292,14 +314,20 @@ class LibraryData:
             index = None
         endpoints = None
         if sidecar is not None:
-            key = group_key(digest, code_key("pathgraph.library.data", "pathgraph.library.sidecar"))
+            key = group_key(digest, code_key(*_ENDPOINTS_CODE))
             endpoints = sidecar.group("endpoints", key, lambda: (segment_endpoints(prims, segs), {}))[0]
         return cls(path, params, prims, kinds, verts, segs, sw, digest, index, endpoints)
 
     @functools.cached_property
     def arrays(self) -> GraphArrays:
-        """The switch graph's array form (CSR; library/graph.py), built on first use."""
-        return GraphArrays.of(self.graph)
+        """The switch graph's array form (CSR; library/graph.py), built on first use; the segments' time bounds
+        are the endpoints' (``bound``: segment_time_bound of each, made once, stored in the sidecar)."""
+        row, k = {}, 0
+        for pid in range(len(self.primitives)):
+            for seg in self.segments.get(pid, []):
+                row[pid, float(seg.s[0])], k = k, k + 1
+        bound = self.endpoints["bound"]
+        return GraphArrays.of(self.graph, lambda u, v, seg: float(bound[row[u]]))
 
     @property
     def learned(self) -> int:
@@ -361,15 +389,17 @@ class LibraryData:
 
     def _graph(self) -> nx.DiGraph:
         g = nx.DiGraph(robot=self.params["robot"], digest=self.digest)
-        q0, q1 = self.endpoints["q0"], self.endpoints["q1"]
-        row = 0
-        for pid in range(len(self.primitives)):
+        q0, q1 = np.array(self.endpoints["q0"]), np.array(self.endpoints["q1"])
+        nodes, edges, row = [], [], 0
+        for pid in range(len(self.primitives)):  # nodes and edges in one order (the search's tie-breaks follow it)
             for seg in self.segments.get(pid, []):
                 a, b = (pid, float(seg.s[0])), (pid, float(seg.s[-1]))
-                g.add_node(a, q=np.array(q0[row]), vertex=self.vertex_of[pid][0] if seg.s[0] == 0.0 else None)
-                g.add_node(b, q=np.array(q1[row]), vertex=self.vertex_of[pid][1] if seg.s[-1] == 1.0 else None)
-                g.add_edge(a, b, edge=SegmentEdge(pid, seg))
+                nodes.append((a, {"q": q0[row], "vertex": self.vertex_of[pid][0] if seg.s[0] == 0.0 else None}))
+                nodes.append((b, {"q": q1[row], "vertex": self.vertex_of[pid][1] if seg.s[-1] == 1.0 else None}))
+                edges.append((a, b, {"edge": SegmentEdge(pid, seg)}))
                 row += 1
+        g.add_nodes_from(nodes)
+        g.add_edges_from(edges)
         # the segment end each switch meets (round-off of its s), all at once: per primitive its sorted ends
         # in one array keyed 2 pid + s, the nearest of the two neighbours of each switch's key
         ends = [
@@ -392,10 +422,11 @@ class LibraryData:
             s_a, s_b = (np.array([r[i] for r in self.switches], dtype=float) for i in (2, 3))
             ku, oku = nodes(a, s_a)
             kv, okv = nodes(b, s_b)
-            Es = E.tolist()
-            for j in np.flatnonzero(oku & okv).tolist():
-                u, v = (int(a[j]), Es[ku[j]]), (int(b[j]), Es[kv[j]])
-                g.add_edge(u, v, edge=SwitchEdge(self.switches[j][4]))
+            Es, A, B, KU, KV = E.tolist(), a.tolist(), b.tolist(), ku.tolist(), kv.tolist()
+            g.add_edges_from(
+                ((A[j], Es[KU[j]]), (B[j], Es[KV[j]]), {"edge": SwitchEdge(self.switches[j][4])})
+                for j in np.flatnonzero(oku & okv).tolist()
+            )
         return g
 
     def __repr__(self) -> str:

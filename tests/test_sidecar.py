@@ -1,0 +1,231 @@
+"""The library's sidecar of derived arrays (pathgraph/library/sidecar.py): written by the build, read back
+memory-mapped and shared between processes, rebuilt when missing, damaged or another library's, never a
+reason for an open to fail — and the same plans as a library opened without it."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import sqlite3
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import pathgraph as pg
+from library_builders.build import BuildOptions, build_library
+from pathgraph.library.storage import StorageError
+from pathgraph.faces.cli import main as cli_main
+from pathgraph.library.data import LibraryData, library_info
+from pathgraph.library.sidecar import Sidecar, folder_of
+from pathgraph.library.storage import LibraryFile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+GROUPS = ("endpoints", "spheres", "sweep")
+
+
+@pytest.fixture(scope="module")
+def built(panda, tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("sidecar") / "lib.db")
+    build_library(panda, out, BuildOptions(primitives=150, seed=3, n_grid=30), robot_name="panda")
+    return out
+
+
+def _copy(built, folder, sidecar: bool = True) -> str:
+    out = str(folder / "lib.db")
+    shutil.copy(built, out)
+    if sidecar:
+        shutil.copytree(folder_of(built), folder_of(out))
+    return out
+
+
+def _groups(path) -> dict:
+    return {e.split("-")[0]: os.path.join(folder_of(path), e) for e in os.listdir(folder_of(path)) if "-" in e}
+
+
+def _queries(lib, n: int = 4) -> list:
+    rng = np.random.default_rng(5)
+    nodes = [d["q"] for _, d in lib.graph.nodes(data=True)]
+    picks = rng.choice(len(nodes), size=2 * n, replace=False)
+    return [(nodes[a], nodes[b]) for a, b in zip(picks[0::2], picks[1::2])]
+
+
+def _answers(lib, queries) -> list:
+    out = []
+    for a, b in queries:
+        p = lib.plan(a, b, prefer_direct=False, direct=False, smooth=False)
+        out.append((p.ok, [(r["primitive"], r["s0"], r["s1"]) for r in p.route] if p.ok else p.reason, p.duration))
+    return out
+
+
+def test_the_build_writes_it_and_an_open_reads_it(built, panda):
+    groups = _groups(built)
+    assert sorted(groups) == list(GROUPS)
+    data = LibraryData.open(built)
+    assert sorted(data.sidecar.read) == ["endpoints", "sweep"] and data.sidecar.made == []
+    assert isinstance(data.sweep.to_arrays()["outer_pids"], np.memmap)  # mapped, not copied
+    lib = pg.Library.open(built)
+    assert isinstance(lib.robot.spheres.tree.node_center, np.memmap)  # the robot's model: the stored one
+    stored = lib.robot.spheres.to_arrays()[0]
+    made = pg.SphereModel.of(panda).to_arrays()[0]
+    assert sorted(stored) == sorted(made) and all(np.array_equal(stored[k], made[k]) for k in made)
+    # the arrays equal those made from the file's rows
+    data_made = LibraryData._load(LibraryFile.open(built), built, None)
+    for k, v in data_made.sweep.to_arrays().items():
+        assert np.array_equal(v, data.sweep.to_arrays()[k]), k
+    for k, v in data_made.endpoints.items():
+        assert np.array_equal(v, data.endpoints[k]), k
+
+
+def test_plans_are_the_same_with_and_without_it(built, tmp_path):
+    with_it = pg.Library.open(built)
+    queries = _queries(with_it)
+    bare = _copy(built, tmp_path, sidecar=False)
+    without = pg.Library.open(bare)
+    assert sorted(without.data.sidecar.made) == ["endpoints", "sweep"] and not os.path.exists(folder_of(bare))
+    assert _answers(with_it, queries) == _answers(without, queries)
+
+
+def test_damaged_missing_or_foreign_groups_are_made_again(built, tmp_path, panda, caplog):
+    path = _copy(built, tmp_path)
+    groups = _groups(path)
+    # truncated: a file shorter than its manifest says
+    f = os.path.join(groups["sweep"], "outer_pids.npy")
+    with open(f, "r+b") as fh:
+        fh.truncate(os.path.getsize(f) // 2)
+    shutil.rmtree(groups["endpoints"])  # missing
+    with caplog.at_level(logging.INFO, logger="pathgraph.sidecar"):
+        data = LibraryData.open(path)  # read-only: made in memory, one notice each, nothing written
+    assert sorted(data.sidecar.made) == ["endpoints", "sweep"]
+    assert sum("made in memory" in r.getMessage() for r in caplog.records) == 2
+    assert not os.path.exists(os.path.join(folder_of(path), os.path.basename(groups["endpoints"])))
+    data = LibraryData.open(path, writable=True)  # writable: written back, then read
+    assert sorted(data.sidecar.made) == ["endpoints", "sweep"]
+    again = LibraryData.open(path)
+    assert sorted(again.sidecar.read) == ["endpoints", "sweep"] and again.sidecar.made == []
+    # another library's sidecar beside this file: its keys are not this library's
+    other = str(tmp_path / "other.db")
+    build_library(panda, other, BuildOptions(primitives=60, seed=9, n_grid=30), robot_name="panda")
+    shutil.rmtree(folder_of(path))
+    shutil.copytree(folder_of(other), folder_of(path))
+    data = LibraryData.open(path)
+    assert sorted(data.sidecar.made) == ["endpoints", "sweep"]
+    assert data.sweep.n == len(data.primitives) == LibraryData.open(built).sweep.n
+
+
+def test_a_writer_that_dies_leaves_the_library_usable(built, tmp_path, monkeypatch):
+    path = _copy(built, tmp_path, sidecar=False)
+    calls = {"n": 0}
+    real = np.save
+
+    def dies(*args, **kwargs):  # the third array of the group: the writer stops half-way
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise OSError("disk full")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(np, "save", dies)
+    data = LibraryData.open(path, writable=True)  # a group that cannot be written costs time, not the open
+    monkeypatch.setattr(np, "save", real)
+    assert data.sweep is not None and len(data.primitives) == 150
+    names = os.listdir(folder_of(path))
+    assert not [n for n in names if n.startswith(".tmp-")]  # the half-written folder removed
+    # a folder a killed writer left (no manifest) is ignored by readers and removed by the next writer
+    leftover = os.path.join(folder_of(path), ".tmp-sweep-deadbeef0000")
+    os.makedirs(leftover)
+    open(os.path.join(leftover, "flags.npy"), "wb").close()
+    LibraryData.open(path, writable=True)
+    assert not os.path.exists(leftover)
+    assert sorted(LibraryData.open(path).sidecar.read) == ["endpoints", "sweep"]
+
+
+def test_a_library_of_the_previous_format_opens_and_gains_its_sidecar(built, tmp_path):
+    path = _copy(built, tmp_path, sidecar=False)
+    conn = sqlite3.connect(path)
+    with conn:
+        digest = conn.execute("SELECT value FROM meta WHERE key = 'digest'").fetchone()[0]
+        conn.execute("DELETE FROM meta WHERE key = 'digest'")  # written before the digest was stored
+    conn.close()
+    old = pg.Library.open(path)
+    assert old.digest == json.loads(digest) and not os.path.exists(folder_of(path))
+    queries = _queries(old)
+    before = _answers(old, queries)
+    new = pg.Library.open(path, writable=True)
+    assert sorted(_groups(path)) == list(GROUPS)
+    lib = LibraryFile.open(path)
+    assert lib._meta_raw("digest") == old.digest
+    lib.close()
+    assert _answers(pg.Library.open(path), queries) == before == _answers(new, queries)
+
+
+def test_info_verify_recomputes_the_digest(built, tmp_path, capsys):
+    path = _copy(built, tmp_path)
+    assert library_info(path, verify=True)["digest_verified"]
+    assert cli_main(["info", "--verify", path]) == 0
+    assert "(verified" in capsys.readouterr().out
+    conn = sqlite3.connect(path)
+    with conn:
+        conn.execute("UPDATE switches SET ratio = ratio * 1.5 WHERE ratio IS NOT NULL")  # changed outside
+    conn.close()
+    assert library_info(path)["digest"] == LibraryData.open(built).digest  # a plain open trusts the stored one
+    with pytest.raises(StorageError, match="not the .* it stores"):
+        library_info(path, verify=True)
+    assert cli_main(["info", "--verify", path]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "rebuild it" in err
+
+
+PROBE = r"""
+import os, sys, time
+import numpy as np
+from pathgraph.library.data import LibraryData
+data = LibraryData.open(sys.argv[1])
+total = sum(float(np.asarray(a, dtype=float).sum()) for a in data.sweep.to_arrays().values())  # every page read
+folder = os.path.realpath(sys.argv[1] + ".arrays")
+shared = private = 0
+current = None
+for line in open("/proc/self/smaps"):
+    head = line.split()
+    if head and head[0].count("-") == 1 and head[0].replace("-", "").isalnum() and not head[0].endswith(":"):
+        current = head[5] if len(head) > 5 and head[5].startswith(folder) else None  # a mapping's header
+    elif current and head[0] in ("Shared_Clean:", "Shared_Dirty:"):
+        shared += int(head[1])
+    elif current and head[0] in ("Private_Clean:", "Private_Dirty:"):
+        private += int(head[1])
+print(shared, private, flush=True)
+sys.stdin.readline()  # held open until the parent is done
+"""
+
+
+def test_two_processes_share_the_arrays(built):
+    """The sweep arrays of two processes that opened the same library are one copy in the page cache: the
+    second one's mappings of the sidecar are shared pages (/proc/self/smaps), not private ones."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")])}
+    procs = []
+    try:
+        for _ in range(2):
+            p = subprocess.Popen(
+                [sys.executable, "-c", PROBE, built], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env
+            )
+            procs.append((p, [int(x) for x in p.stdout.readline().split()]))
+        (_, first), (_, second) = procs
+        assert second[0] > 0 and second[1] == 0, (first, second)  # kB shared, kB private
+    finally:
+        for p, _ in procs:
+            p.communicate("\n", timeout=60)
+
+
+def test_a_sidecar_is_not_written_beside_a_library_opened_read_only(built, tmp_path):
+    path = _copy(built, tmp_path, sidecar=False)
+    os.chmod(tmp_path, 0o555)
+    try:
+        data = LibraryData.open(path)
+        assert sorted(data.sidecar.made) == ["endpoints", "sweep"] and not os.path.exists(folder_of(path))
+    finally:
+        os.chmod(tmp_path, 0o755)
+    side = Sidecar(path, writable=True)
+    arrays, meta = side.group("probe", "k1", lambda: ({"x": np.arange(5)}, {"n": 5}))
+    assert Sidecar(path).group("probe", "k1", lambda: pytest.fail("made again"))[1] == {"n": 5}
