@@ -17,6 +17,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -84,6 +85,74 @@ def probe(path: str, repeat: int, env, query: bool) -> dict:
     return out
 
 
+def private_kb(pid: int) -> int:
+    """Private memory of a process (Private_Clean + Private_Dirty of /proc/PID/smaps_rollup), kB."""
+    total = 0
+    with open(f"/proc/{pid}/smaps_rollup") as f:
+        for line in f:
+            if line.startswith(("Private_Clean:", "Private_Dirty:")):
+                total += int(line.split()[1])
+    return total
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(entry))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
+def serve_row(path: str, env) -> tuple[float, list[int], int]:
+    """Seconds from ``pathgraph serve`` (2 planning processes) to /health 200 and one /plan answered; the
+    private memory (kB) of each planning process and of a bare ``import pathgraph`` process beside it."""
+    import urllib.error
+    import urllib.request
+
+    bare = [sys.executable, "-c", "import pathgraph, sys; sys.stdin.readline()"]
+    bare = subprocess.Popen(bare, stdin=subprocess.PIPE, env=env)
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pathgraph", "serve", "--library", path, "--port", "0", "--threads", "2"],
+        stdout=subprocess.DEVNULL,  # uvicorn's access log
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
+    try:
+        port = None
+        for line in proc.stderr:
+            if "running on http://127.0.0.1:" in line:
+                port = int(line.split("127.0.0.1:")[1].split()[0])
+                break
+        threading.Thread(target=proc.stderr.read, daemon=True).start()  # the access log, drained
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=30) as r:
+                    if r.status == 200:
+                        break
+            except urllib.error.HTTPError:
+                time.sleep(0.01)
+        body = json.dumps({"start": START, "goal": GOAL}).encode()
+        req = urllib.request.Request(f"http://127.0.0.1:{port}/plan", body, {"Content-Type": "application/json"})
+        with urllib.request.urlopen(req, timeout=60) as r:
+            assert r.status == 200
+        seconds = time.perf_counter() - t0
+        kids = children(proc.pid)
+        sizes = sorted((private_kb(k) for k in kids), reverse=True)[:2]  # the planning processes (not the tracker)
+        return seconds, sizes, private_kb(bare.pid)
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
+        bare.communicate(b"\n", timeout=30)
+
+
 def library(path: str) -> str:
     """The 5,000-primitive robot-level library of benchmarks/latency.py (built if missing)."""
     if not os.path.exists(path):
@@ -130,6 +199,12 @@ def main() -> None:
     first = f"first library query in a fresh process (`planned in`, {planned['method']})"
     row(first, planned["planned_in"], "s", "<= 0.1 s")
     row("`pathgraph plan`, a free-space query (wall)", t_cli, "s", "<= 1.5 s", t_np)
+    runs = [serve_row(path, env) for _ in range(args.repeat)]
+    t_serve = min(r[0] for r in runs)
+    sizes, bare = runs[-1][1], runs[-1][2]
+    row("`pathgraph serve`, 2 planning processes: until /health is 200 and a /plan is answered", t_serve, "s", "<= 3 s")
+    extra = ", ".join(f"{(k - bare) / 1024:.0f} MB" for k in sizes)
+    print(f"| each planning process of `serve`: private memory beyond a bare-import process | {extra} | | <= 50 MB |")
     print(
         f"\nopen + plan probe: open {planned['open']:.3f} s, plan call {planned['plan_wall']:.3f} s "
         f"(ok={planned['ok']}); RssAnon added by open alone {opened['anon_added'] / 2**20:.0f} MB"

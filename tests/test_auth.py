@@ -140,4 +140,5 @@ def test_insecure_serves_and_warns(library):  # noqa: F811
     assert loading and loading.group(1) == os.path.abspath(library.path), err
     assert int(loading.group(2).replace(",", "")) == len(library.primitives)
     ready = re.search(r"INFO: +pathgraph: ready in ([\d.]+) s", err)
-    assert ready and err.index("loading") < ready.start() < err.index("Uvicorn running"), err
+    # it listens while the planning processes load (/health: 503 "loading" meanwhile, tests/test_cli.py)
+    assert ready and err.index("loading") < err.index("Uvicorn running") and err.index("loading") < ready.start(), err

@@ -11,7 +11,9 @@ import stat
 import subprocess
 import sys
 import threading
+import time
 import tomllib
+import urllib.error
 import urllib.request
 from contextlib import contextmanager
 from pathlib import Path
@@ -239,11 +241,76 @@ def test_one_port_range_for_cli_and_service(library):
                 port = int(found.group(1))
                 break
         assert port, "serve --port 0 did not say which port it listens on"
-        assert urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=10).status == 200
+        assert _until_ready(port)[-1] == (200, "ok")
     finally:
         watchdog.cancel()
         proc.terminate()
         proc.communicate(timeout=30)
+
+
+def _health(port: int) -> tuple[int, str]:
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=10) as r:
+            return r.status, json.loads(r.read())["status"]
+    except urllib.error.HTTPError as e:
+        return e.code, json.loads(e.read())["status"]
+
+
+def _until_ready(port: int, limit: float = 90.0) -> list[tuple[int, str]]:
+    """Every /health answer, polled every 20 ms, until the first 200 (or ``limit`` s)."""
+    seen, t0 = [], time.monotonic()
+    while time.monotonic() - t0 < limit:
+        seen.append(_health(port))
+        if seen[-1][0] == 200:
+            break
+        time.sleep(0.02)
+    return seen
+
+
+def test_serve_says_loading_until_every_process_has_opened_the_library(library):
+    """serve binds at once, logs "loading LIBRARY (N primitives)…", answers /health with 503 {"status": "loading"}
+    (and /plan with a 503 saying so) until both planning processes have opened the library, then logs
+    "ready in X s" and answers 200 and plans."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pathgraph", "serve", "--library", library, "--port", "0", "--threads", "2"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    watchdog = threading.Timer(120, proc.kill)
+    watchdog.start()
+    lines = []
+    try:
+        port = None
+        for line in proc.stderr:
+            lines.append(line)
+            found = re.search(r"running on http://127\.0\.0\.1:(\d+)", line)
+            if found:
+                port = int(found.group(1))
+                break
+        assert port, "".join(lines)
+        body = json.dumps({"start": [float(v) for v in START.split(",")], "goal": [float(v) for v in GOAL.split(",")]})
+        early = urllib.request.Request(
+            f"http://127.0.0.1:{port}/plan", body.encode(), {"Content-Type": "application/json"}
+        )
+        try:
+            early_status = urllib.request.urlopen(early, timeout=60).status
+        except urllib.error.HTTPError as e:
+            early_status = e.code
+            assert e.code == 503 and json.loads(e.read())["detail"]["library"] == "loading"
+        seen = _until_ready(port)
+        assert seen[-1] == (200, "ok") and all(a == (503, "loading") for a in seen[:-1]), seen
+        assert len(seen) > 1 or early_status == 503, "the processes were ready before the server answered"
+        with urllib.request.urlopen(early, timeout=60) as r:
+            assert r.status == 200 and json.loads(r.read())["ok"]
+    finally:
+        watchdog.cancel()
+        proc.terminate()
+        _, rest = proc.communicate(timeout=30)
+    log = "".join(lines) + rest
+    assert re.search(r"pathgraph: loading .*lib.db \([0-9,]+ primitives\) in 2 planning processes…", log), log
+    assert re.search(r"pathgraph: ready in [0-9.]+ s", log), log
 
 
 @pytest.mark.parametrize("mask", [0o022, 0o002, 0o077])
@@ -319,3 +386,24 @@ def test_license_gitignore_and_readme_install():
         ["git", "check-ignore", "docs/demo.png", "examples/crate.json"], cwd=ROOT, capture_output=True, text=True
     )
     assert r.stdout == ""
+
+
+def test_serve_stops_when_its_planning_processes_cannot_open_the_library(library, tmp_path):
+    """A library the planning processes cannot open (here its robot cannot be rebuilt) is found after the
+    server listens: /health says "failed", the server stops, and serve exits 2 saying why."""
+    import shutil
+    import sqlite3
+
+    broken = str(tmp_path / "broken.db")
+    shutil.copy(library, broken)
+    conn = sqlite3.connect(broken)
+    with conn:
+        params = json.loads(conn.execute("SELECT value FROM meta WHERE key = 'params'").fetchone()[0])
+        params["robot"] = "no-such-robot"
+        conn.execute("UPDATE meta SET value = ? WHERE key = 'params'", (json.dumps(params, sort_keys=True),))
+    conn.close()
+    r = _run("serve", "--library", broken, "--port", "0")
+    assert r.returncode == cli.EXIT_INPUT, r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("pathgraph: ") and "cannot rebuild the library's robot 'no-such-robot'" in last, r.stderr
+    assert "Traceback" not in r.stderr

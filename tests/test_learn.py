@@ -177,6 +177,13 @@ def test_learned_primitives_round_trip_through_the_file(learned, capsys):
 
     assert _file_digest(path) == lib.digest
     again = LibraryData.open(path)
+    # the learn extended the sidecar (pathgraph/library/sidecar.py): read, and equal to what the file gives
+    assert "endpoints" in again.sidecar.read and "endpoints" not in again.sidecar.made
+    from pathgraph.library.storage import LibraryFile
+
+    made = LibraryData._load(LibraryFile.open(path), path, None)
+    for name, values in made.endpoints.items():
+        np.testing.assert_array_equal(values, again.endpoints[name], err_msg=name)
     assert len(again.primitives) == len(lib.primitives) and again.learned == k and again.digest == lib.digest
     assert again.kinds == lib.kinds
     assert set(map(tuple, again.switches)) == set(map(tuple, lib.switches))

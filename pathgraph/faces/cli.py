@@ -252,6 +252,9 @@ def _index(args) -> int:
         n, size = lib.sweep_size()
     finally:
         lib.close()
+    from pathgraph.library.data import write_sidecar
+
+    write_sidecar(args.file, robot)  # the new index's arrays, as an open reads them
     print(
         f"indexed {args.file}: {plural(n, 'primitive')}, {size / max(n, 1):.0f} B per primitive, "
         f"{time.perf_counter() - t:.1f} s"

@@ -79,6 +79,7 @@ class Library:
     sweep = _data_attribute("sweep", "The swept-volume scene index, or None.")
     graph = _data_attribute("graph", "The switch graph (NetworkX DiGraph).")
     arrays = _data_attribute("arrays", "The switch graph's array form (CSR), which queries search.")
+    endpoints = _data_attribute("endpoints", "Each segment's end configurations, tangents and time bound (arrays).")
     learned = _data_attribute("learned", "How many primitives were learned from answers.")
 
     def __init__(self, data: LibraryData, robot: Robot, *, writable: bool = False, **planner_options):
@@ -180,6 +181,11 @@ class Library:
                 planner = Planner(data, self.robot, **self._planner_options)
                 self._state = (data, planner)
         if out.added:
+            if self.writable:
+                try:  # the sidecar extended by what was learned (else the next open makes it again)
+                    out.library.store_sidecar()
+                except OSError as exc:
+                    log.warning("the sidecar of %s was not extended: %s", data.path, exc)
             planner = Planner(out.library, self.robot, **self._planner_options)
             for prepared, exact in list(self._prepared):  # warm before it is swapped in
                 planner.prepare(prepared, exact)

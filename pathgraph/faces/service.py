@@ -5,7 +5,9 @@ Endpoints (all bodies and answers are JSON; the OpenAPI spec is at ``/openapi.js
 ======  ===========  ==============================================  ==========================================
 method  path         body                                            status
 ======  ===========  ==============================================  ==========================================
-GET     /health      --                                              200 ``{"status", "library", "primitives"}``
+GET     /health      --                                              200 ``{"status", "library", "primitives"}``;
+                                                                     503 ``{"status": "loading"}`` until the
+                                                                     planning processes have opened the library
 GET     /library     --                                              200 what ``pathgraph info`` prints
 POST    /plan        ``{"start", "goal", "scene"?, "dt"?, ...}``     200 plan, 409 no plan, 400 bad input, 422
 POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, ...}``     200 plan, 409 no plan, 404 unknown plan_id,
@@ -64,6 +66,7 @@ import json
 import logging
 import os
 import socket
+import threading
 import time
 from typing import Annotated, Any, Literal, Optional, Union
 
@@ -396,8 +399,11 @@ class Metrics:
 
     ENDPOINTS = ("/health", "/library", "/plan", "/retarget", "/metrics", "/docs", "/openapi.json")
 
-    def __init__(self, info: dict, pool: PlanningPool):
+    def __init__(self, info: dict, starting: "Starting", processes: int):
         from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info
+
+        def of(name: str):  # a gauge of the pool: 0 while it starts
+            return lambda: getattr(starting.pool, name) if starting.loaded else 0
 
         r = self.registry = CollectorRegistry()
         self.requests = Counter(
@@ -410,22 +416,18 @@ class Metrics:
             registry=r,
             buckets=(0.002, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30),
         )
-        Gauge("pathgraph_planning_busy", "planning processes computing a plan", registry=r).set_function(
-            lambda: pool.running
-        )
+        Gauge("pathgraph_planning_busy", "planning processes computing a plan", registry=r).set_function(of("running"))
         Gauge("pathgraph_queue_depth", "admitted requests waiting for a planning process", registry=r).set_function(
-            lambda: pool.waiting
+            of("waiting")
         )
         Gauge(
             "pathgraph_planning_threads", "size of the planning pool (processes, one plan at a time each)", registry=r
-        ).set(pool.processes)
+        ).set(processes)
         Gauge(
             "pathgraph_planner_restarts", "planning processes restarted (died or overran a deadline)", registry=r
-        ).set_function(lambda: pool.restarts)
-        Gauge("pathgraph_plans_stored", "plans kept for /retarget", registry=r).set_function(lambda: pool.plans)
-        Gauge("pathgraph_plans_bytes", "memory of the plans kept (estimate)", registry=r).set_function(
-            lambda: pool.plan_bytes
-        )
+        ).set_function(of("restarts"))
+        Gauge("pathgraph_plans_stored", "plans kept for /retarget", registry=r).set_function(of("plans"))
+        Gauge("pathgraph_plans_bytes", "memory of the plans kept (estimate)", registry=r).set_function(of("plan_bytes"))
         Info("pathgraph_library", "the library served", registry=r).info(
             {
                 "digest": str(info.get("digest")),
@@ -507,6 +509,56 @@ def _validation_summary(errors) -> tuple[str, list[dict]]:
 
 
 # ============================================================================ the app
+class Starting:
+    """The planning pool while its processes open the library, started in a thread (``serve``): :attr:`pool`
+    is the pool once every process has opened it; before, a 503 ``{"status": "loading"}`` (Retry-After);
+    ``error`` the reason it could not start (then ``on_error`` is called, once)."""
+
+    def __init__(self, make, on_ready=None):
+        self._pool: PlanningPool | None = None
+        self.error: BaseException | None = None
+        self.on_error = None  # called with the error (serve stops the server: the CLI then exits 2)
+        self._make, self._on_ready = make, on_ready
+        self._thread = threading.Thread(target=self._run, name="pathgraph-loading", daemon=True)
+        self._thread.start()
+
+    @classmethod
+    def ready(cls, pool: PlanningPool) -> "Starting":
+        out = cls.__new__(cls)
+        out._pool, out.error, out.on_error, out._thread = pool, None, None, None
+        return out
+
+    def _run(self) -> None:
+        try:
+            pool = self._make()
+            if self._on_ready is not None:
+                self._on_ready(pool)
+            self._pool = pool
+        except BaseException as exc:  # reported by /health and the log, then the server stops
+            self.error = exc
+            log.error("the planning processes could not open the library: %s", exc)
+            if self.on_error is not None:
+                self.on_error(exc)
+
+    @property
+    def loaded(self) -> bool:
+        return self._pool is not None
+
+    @property
+    def pool(self) -> PlanningPool:
+        if self._pool is None:
+            if self.error is not None:
+                raise ServiceError(503, f"the library could not be opened: {self.error}", library="failed")
+            why = "loading the library: the planning processes are opening it"
+            raise ServiceError(503, why, {"Retry-After": "1"}, library="loading")
+        return self._pool
+
+    def wait(self, timeout: float | None = None) -> PlanningPool | None:
+        if self._thread is not None:
+            self._thread.join(timeout)
+        return self._pool
+
+
 def create_app(
     library,
     *,
@@ -516,16 +568,20 @@ def create_app(
     threads: int = 2,
     queue: int = 8,
     max_plan_bytes: int = 256 * 1024 * 1024,
+    background: bool = False,
 ) -> FastAPI:
     """The FastAPI app serving ``library`` (the path of a library file, or a :class:`pathgraph.Library`
     opened from one: its file, robot and planner options are what the planning processes open).
 
     ``threads``, ``queue``: the planning pool (:class:`~pathgraph.faces.pool.PlanningPool`: ``threads`` processes,
     each planning one request at a time) and how many requests may wait for it; the processes have opened
-    the library when this returns, and stop when the app shuts down. ``learn``: /plan adds the paths of
-    certified fallback answers to the library file (one planning process then; ``Library.plan(...,
-    learn=True)``); /health and /library then describe the library grown. ``tokens``: bearer tokens, one of
-    which every endpoint but GET /health then requires (:class:`BearerAuth`); None or empty: no auth.
+    the library when this returns (``background=True``, as ``serve`` does: they open it in a thread
+    meanwhile; until they have, /health answers 503 ``{"status": "loading"}`` and the other endpoints but
+    /metrics 503 with ``detail.library`` "loading"; ``app.state.starting``), and stop when the app shuts down.
+    ``learn``: /plan adds the paths of certified fallback answers to the library file (one planning process
+    then; ``Library.plan(..., learn=True)``); /health and /library then describe the library grown.
+    ``tokens``: bearer tokens, one of which every endpoint but GET /health then requires (:class:`BearerAuth`);
+    None or empty: no auth.
     ``max_plans``, ``max_plan_bytes``: the bounds of each process's plan store."""
     from pathgraph.faces.facade import Library
     from pathgraph.library.data import library_info
@@ -546,29 +602,44 @@ def create_app(
         processes,
         "" if processes == 1 else "es",
     )
-    pool = PlanningPool(
-        path,
-        robot,
-        writable=writable,
-        options=options,
-        processes=threads,
-        queue=queue,
-        learn=learn,
-        max_plans=max_plans,
-        max_plan_bytes=max_plan_bytes,
-    )
-    log.info("ready in %.1f s", time.perf_counter() - t_open)
-    loaded = pool.library_state["digest"]
-    if info.get("digest") != loaded:
-        info = {**info, "digest": loaded, "note": "the file changed since it was loaded"}
-    metrics = Metrics(info, pool)
+
+    def make() -> PlanningPool:
+        return PlanningPool(
+            path,
+            robot,
+            writable=writable,
+            options=options,
+            processes=threads,
+            queue=queue,
+            learn=learn,
+            max_plans=max_plans,
+            max_plan_bytes=max_plan_bytes,
+        )
+
+    described = {"info": info, "loaded": info.get("digest")}
+
+    def on_ready(pool: PlanningPool) -> None:
+        log.info("ready in %.1f s", time.perf_counter() - t_open)
+        loaded = described["loaded"] = pool.library_state["digest"]
+        if info.get("digest") != loaded:
+            described["info"] = {**info, "digest": loaded, "note": "the file changed since it was loaded"}
+
+    if background:
+        starting = Starting(make, on_ready)
+    else:
+        pool = make()
+        on_ready(pool)
+        starting = Starting.ready(pool)
+    metrics = Metrics(described["info"], starting, processes)
 
     @contextlib.asynccontextmanager
     async def lifespan(_app):
         try:
             yield
         finally:
-            await asyncio.get_running_loop().run_in_executor(None, pool.close)
+            pool = await asyncio.get_running_loop().run_in_executor(None, starting.wait)
+            if pool is not None:
+                await asyncio.get_running_loop().run_in_executor(None, pool.close)
 
     app = FastAPI(
         title="pathgraph",
@@ -578,7 +649,9 @@ def create_app(
         f"({info.get('robot')}, {info.get('primitives')} primitives).",
     )
     app.state.library = library
-    app.state.pool = pool
+    app.state.starting = starting
+    if not background:
+        app.state.pool = starting.pool
     app.state.metrics = metrics
     app.add_middleware(BodyLimit, limit=MAX_BODY_BYTES)
     if tokens:
@@ -604,6 +677,7 @@ def create_app(
     async def planned(request: Request, kind: str, body: dict, budget: float, worker=None) -> Response:
         """The answer of the planning pool to one request: a 503 (Retry-After) at once when every process
         is busy and the queue is full; a request whose client hangs up while it waits leaves the queue."""
+        pool = starting.pool
         job = pool.submit(kind, _owner(request), body, budget, worker)
         if job is None:
             raise ServiceError(
@@ -634,13 +708,18 @@ def create_app(
 
     @app.get("/health", response_model=HealthResponse, summary="Liveness and the library served")
     def health():
-        state = pool.library_state
+        if not starting.loaded:  # 503 until every planning process has opened the library
+            failed = starting.error is not None
+            body = {"status": "failed" if failed else "loading", "reason": str(starting.error) if failed else None}
+            headers = {} if failed else {"Retry-After": "1"}
+            return Response(encode(body), status_code=503, headers=headers, media_type="application/json")
+        state = starting.pool.library_state
         return {"status": "ok", "library": state["digest"], "primitives": state["primitives"]}
 
     @app.get("/library", response_model=dict[str, Any], summary="What `pathgraph info` prints")
     def library_endpoint():
-        state = pool.library_state
-        if state["digest"] == loaded:
+        state, info = starting.pool.library_state, described["info"]
+        if state["digest"] == described["loaded"]:
             return json_response(info)
         return json_response({**info, **(state.get("counts") or {}), "digest": state["digest"]})  # learned
 
@@ -671,7 +750,7 @@ def create_app(
         },
     )
     async def retarget(body: RetargetRequest, request: Request):
-        worker = pool.worker_of(body.plan_id)
+        worker = starting.pool.worker_of(body.plan_id)
         if worker is None:
             raise unknown_plan(body.plan_id, max_plans)
         fields = {
@@ -759,12 +838,16 @@ def serve(
     _announce_on_stderr()
     path = os.path.abspath(os.fspath(library_path))
     if workers == 1:
-        uvicorn.run(
-            create_app(path, learn=learn, tokens=tokens, threads=threads, queue=queue),
-            host=host,
-            port=port,
-            log_level=log_level,
-        )
+        # the address is bound at once; /health answers 503 {"status": "loading"} until every planning process
+        # has opened the library ("ready in X s"); if they cannot, the server stops and this raises why
+        app = create_app(path, learn=learn, tokens=tokens, threads=threads, queue=queue, background=True)
+        server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level=log_level))
+        starting = app.state.starting
+        starting.on_error = lambda exc: setattr(server, "should_exit", True)
+        if starting.error is None:
+            server.run()
+        if starting.error is not None:
+            raise starting.error
         return
     if not library_info(path)["complete"]:  # fail here, not in every worker
         Library.open(path)

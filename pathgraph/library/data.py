@@ -167,6 +167,11 @@ _ENDPOINTS_CODE = (
 )
 
 
+def endpoints_key(digest: str) -> str:
+    """The sidecar key of a library's segment endpoints (its digest and the code that derives them)."""
+    return group_key(digest, code_key(*_ENDPOINTS_CODE))
+
+
 def load_spheres(robot, sidecar: Sidecar) -> None:
     """Give ``robot`` its sphere model (Robot.spheres) from a library's ``sidecar``, where it is stored by the
     robot's identity and collision-geometry digest (made from the robot there once)."""
@@ -211,7 +216,9 @@ def segment_endpoints(primitives, segments: dict, only: set | None = None) -> di
                 q.append(path(s[k]))
                 d.append(path(s[k], 1))
     dof = q0[0].size if q0 else 0
-    out = {k: np.array(v, dtype=float).reshape(-1, dof) for k, v in (("q0", q0), ("q1", q1), ("dq0", d0), ("dq1", d1))}
+    out = {
+        k: np.array(v, dtype=float).reshape(len(v), dof) for k, v in (("q0", q0), ("q1", q1), ("dq0", d0), ("dq1", d1))
+    }
     out["bound"] = np.array(bound, dtype=float)
     if only is not None:
         out["pids"] = set(only)
@@ -314,9 +321,20 @@ class LibraryData:
             index = None
         endpoints = None
         if sidecar is not None:
-            key = group_key(digest, code_key(*_ENDPOINTS_CODE))
-            endpoints = sidecar.group("endpoints", key, lambda: (segment_endpoints(prims, segs), {}))[0]
+            make = lambda: (segment_endpoints(prims, segs), {})  # noqa: E731
+            endpoints = sidecar.group("endpoints", endpoints_key(digest), make)[0]
         return cls(path, params, prims, kinds, verts, segs, sw, digest, index, endpoints)
+
+    def store_sidecar(self) -> None:
+        """Write this data's derived arrays to its file's sidecar under its digest, as they are in memory: after
+        a learn (Library.learn on a writable library) the sidecar is extended, not made again from the file."""
+        side = Sidecar(self.path, writable=True)
+        side.group("endpoints", endpoints_key(self.digest), lambda: (dict(self.endpoints), {}))
+        if self.sweep is not None:
+            from pathgraph.library.sweep import sweep_key
+
+            key = sweep_key(self.digest, self.sweep.meta, self.sweep.n)
+            side.group("sweep", key, lambda: (self.sweep.to_arrays(), {}))
 
     @functools.cached_property
     def arrays(self) -> GraphArrays:

@@ -722,8 +722,6 @@ def load_index(
         if any(r.primitive != k for k, r in enumerate(rows)):
             return None
         return SweepIndex(meta, [row_from_blobs(r.outer, r.inner, r.flags) for r in rows])
-    from pathgraph.library.sidecar import code_key, group_key
-
     n, lo, hi = lib.sweep_span()
     if n and (lo != 0 or hi != n - 1):
         return None  # a gap in its rows
@@ -732,5 +730,11 @@ def load_index(
         rows = lib.read_sweep()
         return SweepIndex(meta, [row_from_blobs(r.outer, r.inner, r.flags) for r in rows]).to_arrays(), {}
 
-    key = group_key(digest, meta, n, code_key("pathgraph.library.sweep", "pathgraph.library.sidecar"))
-    return SweepIndex.from_arrays(meta, sidecar.group("sweep", key, make)[0])
+    return SweepIndex.from_arrays(meta, sidecar.group("sweep", sweep_key(digest, meta, n), make)[0])
+
+
+def sweep_key(digest: str, meta: dict, n: int) -> str:
+    """The sidecar key of a library's index arrays: its digest, the index's meta and rows, the deriving code."""
+    from pathgraph.library.sidecar import code_key, group_key
+
+    return group_key(digest, meta, n, code_key("pathgraph.library.sweep", "pathgraph.library.sidecar"))
