@@ -89,7 +89,7 @@ def test_plans_are_the_same_with_and_without_it(built, tmp_path):
     assert _answers(with_it, queries) == _answers(without, queries)
 
 
-def test_damaged_missing_or_foreign_groups_are_made_again(built, tmp_path, panda, caplog):
+def test_damaged_missing_or_foreign_groups_are_made_again(built, tmp_path, panda, caplog, monkeypatch):
     path = _copy(built, tmp_path)
     groups = _groups(path)
     # truncated: a file shorter than its manifest says
@@ -97,6 +97,8 @@ def test_damaged_missing_or_foreign_groups_are_made_again(built, tmp_path, panda
     with open(f, "r+b") as fh:
         fh.truncate(os.path.getsize(f) // 2)
     shutil.rmtree(groups["endpoints"])  # missing
+    # (a logging.config.dictConfig elsewhere in the process, Dask's or uvicorn's, may have disabled the logger)
+    monkeypatch.setattr(logging.getLogger("pathgraph.sidecar"), "disabled", False)
     with caplog.at_level(logging.INFO, logger="pathgraph.sidecar"):
         data = LibraryData.open(path)  # read-only: made in memory, one notice each, nothing written
     assert sorted(data.sidecar.made) == ["endpoints", "sweep"]
