@@ -542,3 +542,53 @@ class PlanningPool:
             if p.thread is not None and p.thread is not threading.current_thread():
                 p.thread.join(60)  # a running request finishes first
         self._stop_processes()
+
+
+class Starting:
+    """The planning pool while its processes open the library, started in a thread (``serve``): :attr:`pool`
+    is the pool once every process has opened it; before, a 503 ``{"status": "loading"}`` (Retry-After);
+    ``error`` the reason it could not start (then ``on_error`` is called, once)."""
+
+    def __init__(self, make, on_ready=None):
+        self._pool: PlanningPool | None = None
+        self.error: BaseException | None = None
+        self.on_error = None  # called with the error (serve stops the server: the CLI then exits 2)
+        self._make, self._on_ready = make, on_ready
+        self._thread = threading.Thread(target=self._run, name="pathgraph-loading", daemon=True)
+        self._thread.start()
+
+    @classmethod
+    def ready(cls, pool: PlanningPool) -> "Starting":
+        out = cls.__new__(cls)
+        out._pool, out.error, out.on_error, out._thread = pool, None, None, None
+        return out
+
+    def _run(self) -> None:
+        try:
+            pool = self._make()
+            if self._on_ready is not None:
+                self._on_ready(pool)
+            self._pool = pool
+        except BaseException as exc:  # reported by /health and the log, then the server stops
+            self.error = exc
+            log.error("the planning processes could not open the library: %s", exc)
+            if self.on_error is not None:
+                self.on_error(exc)
+
+    @property
+    def loaded(self) -> bool:
+        return self._pool is not None
+
+    @property
+    def pool(self) -> PlanningPool:
+        if self._pool is None:
+            if self.error is not None:
+                raise ServiceError(503, f"the library could not be opened: {self.error}", library="failed")
+            why = "loading the library: the planning processes are opening it"
+            raise ServiceError(503, why, {"Retry-After": "1"}, library="loading")
+        return self._pool
+
+    def wait(self, timeout: float | None = None) -> PlanningPool | None:
+        if self._thread is not None:
+            self._thread.join(timeout)
+        return self._pool

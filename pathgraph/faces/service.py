@@ -66,7 +66,6 @@ import json
 import logging
 import os
 import socket
-import threading
 import time
 from typing import Annotated, Any, Literal, Optional, Union
 
@@ -74,7 +73,15 @@ from pathgraph import __version__
 from pathgraph._extras import require_extra
 from pathgraph.bounds import DT_MAX, DT_MIN, MAX_BODY_BYTES, MAX_TIMEOUT
 from pathgraph.errors import BindError, InputError
-from pathgraph.faces.pool import DEADLINE_GRACE, PlanningPool, PlanStore, ServiceError, encode, unknown_plan
+from pathgraph.faces.pool import (
+    DEADLINE_GRACE,
+    PlanningPool,
+    PlanStore,
+    ServiceError,
+    Starting,
+    encode,
+    unknown_plan,
+)
 
 require_extra("service", "pathgraph.faces.service")  # fastapi, uvicorn, prometheus_client: else one clear error
 
@@ -509,56 +516,6 @@ def _validation_summary(errors) -> tuple[str, list[dict]]:
 
 
 # ============================================================================ the app
-class Starting:
-    """The planning pool while its processes open the library, started in a thread (``serve``): :attr:`pool`
-    is the pool once every process has opened it; before, a 503 ``{"status": "loading"}`` (Retry-After);
-    ``error`` the reason it could not start (then ``on_error`` is called, once)."""
-
-    def __init__(self, make, on_ready=None):
-        self._pool: PlanningPool | None = None
-        self.error: BaseException | None = None
-        self.on_error = None  # called with the error (serve stops the server: the CLI then exits 2)
-        self._make, self._on_ready = make, on_ready
-        self._thread = threading.Thread(target=self._run, name="pathgraph-loading", daemon=True)
-        self._thread.start()
-
-    @classmethod
-    def ready(cls, pool: PlanningPool) -> "Starting":
-        out = cls.__new__(cls)
-        out._pool, out.error, out.on_error, out._thread = pool, None, None, None
-        return out
-
-    def _run(self) -> None:
-        try:
-            pool = self._make()
-            if self._on_ready is not None:
-                self._on_ready(pool)
-            self._pool = pool
-        except BaseException as exc:  # reported by /health and the log, then the server stops
-            self.error = exc
-            log.error("the planning processes could not open the library: %s", exc)
-            if self.on_error is not None:
-                self.on_error(exc)
-
-    @property
-    def loaded(self) -> bool:
-        return self._pool is not None
-
-    @property
-    def pool(self) -> PlanningPool:
-        if self._pool is None:
-            if self.error is not None:
-                raise ServiceError(503, f"the library could not be opened: {self.error}", library="failed")
-            why = "loading the library: the planning processes are opening it"
-            raise ServiceError(503, why, {"Retry-After": "1"}, library="loading")
-        return self._pool
-
-    def wait(self, timeout: float | None = None) -> PlanningPool | None:
-        if self._thread is not None:
-            self._thread.join(timeout)
-        return self._pool
-
-
 def create_app(
     library,
     *,
