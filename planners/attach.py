@@ -196,8 +196,9 @@ def attach(
         chord = goal - c
         L = float(np.linalg.norm(chord))
         if L <= _SAME:  # the goal is a library configuration
-            for u, v, _ in index.arr_nodes[i]:
-                qg.add_edge(u, GOAL, library.graph.edges[u, v]["edge"])
+            for u, v, _ in index.arr_nodes[i]:  # the library segment u -> v, then on to the goal
+                seg = next(seg for seg in library.segments[u[0]] if float(seg.s[0]) == u[1])
+                qg.add_edge(u, GOAL, SegmentEdge(u[0], seg))
             continue
         t = index.arr_nodes[i][0][2]
         cos = float(t @ chord) / L

@@ -100,7 +100,7 @@ def fallback(planner, query: Query) -> Plan:
 def fallback_graph(planner, path, smooth: bool, role: str = "fallback") -> tuple[QueryGraph, tuple]:
     """The query graph and route of a path made at query time (the fallback's, a smoothed route): one
     spline, or the polyline's segments with stops."""
-    qg = QueryGraph(planner.library.graph)
+    qg = QueryGraph(planner.library)
     if smooth:
         name = QueryPrimitive(role)
         qg.paths[name] = (path, [0.0, 1.0])

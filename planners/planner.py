@@ -318,7 +318,7 @@ class Planner:
     def _current_graph(self, moving) -> tuple[QueryGraph, tuple]:
         """A query graph holding only the rest of the current piece, and that one-step route."""
         path, _, grid = moving
-        qg = QueryGraph(self.library.graph)
+        qg = QueryGraph(self.library)
         qg.paths[CURRENT] = (path, [0.0, 1.0])
         qg.grids[CURRENT] = grid
         return qg, (RouteStep(CURRENT, 0.0, 1.0, 1.0),)
@@ -333,7 +333,7 @@ class Planner:
         jerk = resolve_profile(self.robot, profile) == "jerk-limited"
         if not plan.ok or not plan.pieces or plan.pieces[0].entry != "start":
             return None
-        qg = QueryGraph(self.library.graph)
+        qg = QueryGraph(self.library)
         route = []
         for k, p in enumerate(plan.pieces):
             if isinstance(p.primitive, QueryPrimitive):
@@ -432,7 +432,7 @@ class Planner:
             free = query.valid[DIRECT] = query.checker.path_valid(line, self.resolution)
         if not free:
             return None
-        qg = QueryGraph(self.library.graph)
+        qg = QueryGraph(self.library)
         qg.paths[DIRECT] = (line, [0.0, 1.0])
         route = (RouteStep(DIRECT, 0.0, 1.0, 1.0),)
         plan = with_margins(self, query, route, 0.0, qg, "direct", query.goal_speed)
@@ -445,7 +445,7 @@ class Planner:
         q0, qT = query.start, query.goal
         eager = not opts.lazy_attach
         with query.stage("attach"):
-            qg = QueryGraph(self.library.graph)
+            qg = QueryGraph(self.library)
             start_speed = 0.0
             if query.moving is not None:
                 current, sd0, grid = query.moving
@@ -459,7 +459,7 @@ class Planner:
                 qg.q[START], qg.q[prefix_end] = q0, qe
                 qg.add_edge(START, prefix_end, SegmentEdge(CURRENT, seg))
                 start_speed = sd0
-                sub = QueryGraph(self.library.graph)  # attach from the end of the current piece
+                sub = QueryGraph(self.library)  # attach from the end of the current piece
                 added = attach(
                     sub,
                     self.library,

@@ -97,12 +97,16 @@ class QueryGraph:
     library's edges hold); ``paths`` and ``q`` hold the query's own primitives and node configurations.
     """
 
-    base: object  # networkx.DiGraph of the library
+    base: object  # the library (its arrays and node_q: what queries use), or a networkx.DiGraph of it
     extra: dict = field(default_factory=dict)
     q: dict = field(default_factory=dict)
     paths: dict = field(default_factory=dict)  # name -> (path, switch points)
     grids: dict = field(default_factory=dict)  # name -> own grid (else the library's)
     blocked: set = field(default_factory=set)  # primitives a scene rules out
+
+    def __post_init__(self):
+        arrays = getattr(self.base, "arrays", None)
+        self._arrays_of_base = arrays if isinstance(arrays, GraphArrays) else None  # else a DiGraph
 
     def add_edge(self, u, v, edge: SegmentEdge | SwitchEdge) -> None:
         self.extra.setdefault(u, []).append((v, edge))
@@ -117,19 +121,35 @@ class QueryGraph:
         return cached[1]
 
     def out_edges(self, node):
-        """(next node, edge) of the edges leaving ``node``: an iterator in C, no Python step per edge."""
-        adj = self.base._adj.get(node)  # networkx's adjacency dict: no view objects per call
+        """(next node, edge) of the edges leaving ``node``, the library's (in its order) then the query's."""
         extra = self.extra.get(node, ())
-        if adj is None:
-            return iter(extra)
-        edges = zip(adj, map(_EDGE, adj.values()))
-        return itertools.chain(edges, extra) if extra else edges
+        a = self._arrays_of_base
+        if a is None:  # a DiGraph: its adjacency dict, no view objects per call
+            adj = self.base._adj.get(node)
+            edges = () if adj is None else zip(adj, map(_EDGE, adj.values()))
+        else:
+            k = a.node_id.get(node)
+            edges = () if k is None else [_edge_of(a, j) for j in range(int(a.indptr[k]), int(a.indptr[k + 1]))]
+        return itertools.chain(edges, extra)
 
     def node_q(self, node) -> np.ndarray:
-        return self.q[node] if node in self.q else self.base.nodes[node]["q"]
+        if node in self.q:
+            return self.q[node]
+        a = self._arrays_of_base
+        return self.base.nodes[node]["q"] if a is None else self.base.node_q[a.node_id[node]]
 
     def __contains__(self, node) -> bool:
-        return node in self.q or node in self.base or node in self.extra
+        a = self._arrays_of_base
+        return node in self.q or node in (self.base if a is None else a.node_id) or node in self.extra
+
+
+def _edge_of(a: GraphArrays, j: int) -> tuple:
+    """(next node, edge) of edge ``j`` of a library's arrays: a SegmentEdge of its segment, or a SwitchEdge."""
+    r = int(a.seg[j])
+    if r >= 0:
+        return a.nodes[a.dst[j]], SegmentEdge(a.primitives[a.segments.prim[r]], a.segment_data[r])
+    ratio = float(a.ratio[j])
+    return a.nodes[a.dst[j]], SwitchEdge(None if np.isnan(ratio) else ratio)
 
 
 def route_from_nodes(graph, nodes) -> tuple[RouteStep, ...] | None:
@@ -158,7 +178,6 @@ class RouteSearch:
     def __init__(self, library, robot, refine: int = 1, discretization: str = "collocation"):
         self.library = library
         self.robot = robot
-        self.graph = library.graph
         self.refine = int(refine)
         self.discretization = discretization
         self.arrays: GraphArrays = library.arrays  # the graph's array form, which the label search runs on
@@ -171,8 +190,13 @@ class RouteSearch:
         }
         self._planes: dict = {}
         self._node_q = None  # (nodes, dof) configurations, for the heuristic
-        self.nodes = list(self.graph.nodes)
-        self.node_id = {n: k for k, n in enumerate(self.nodes)}
+        self.nodes = a.nodes
+        self.node_id = a.node_id
+
+    @property
+    def graph(self):
+        """The library's switch graph (NetworkX; made on first use: the search runs on :attr:`arrays`)."""
+        return self.library.graph
 
     def warm(self) -> None:
         """Compile the search's kernels (planners/labels.py, planners/lazy.py) now, or load them from numba's
@@ -335,7 +359,7 @@ class RouteSearch:
 
         Without a route: a :class:`SearchError` (an InfeasibleError) whose ``status`` is EXHAUSTED (the
         graph holds none), EXPANSION_LIMIT or TIMEOUT."""
-        qg = QueryGraph(self.graph) if qg is None else qg
+        qg = QueryGraph(self.library) if qg is None else qg
         for name, node in (("start", start_node), ("goal", goal_node)):
             if node not in qg:
                 raise InputError(f"{name} node {node!r} is not in the library's graph")
@@ -345,7 +369,7 @@ class RouteSearch:
         # through the library (the query's own nodes: the joint distance)
         bound = self.goal_bounds(qg, goal_node)
         if self._node_q is None:
-            self._node_q = np.array([self.graph.nodes[n]["q"] for n in self.nodes]).reshape(len(self.nodes), -1)
+            self._node_q = np.asarray(self.library.node_q).reshape(len(self.nodes), -1)
         vmax = self.robot.velocity_limit
         if np.all(np.isfinite(vmax)) and len(self.nodes):
             bound = np.maximum(bound, np.max(np.abs(self._node_q - goal_q) / vmax, axis=1))

@@ -231,3 +231,52 @@ def test_a_sidecar_is_not_written_beside_a_library_opened_read_only(built, tmp_p
     side = Sidecar(path, writable=True)
     arrays, meta = side.group("probe", "k1", lambda: ({"x": np.arange(5)}, {"n": 5}))
     assert Sidecar(path).group("probe", "k1", lambda: pytest.fail("made again"))[1] == {"n": 5}
+
+
+def test_queries_never_build_the_networkx_graph(built):
+    """A query searches the arrays; ``lib.graph`` (NetworkX) is made on first access, and the arrays and node
+    configurations made without it equal those made from it (GraphArrays.of)."""
+    from pathgraph.library.graph import GraphArrays
+
+    lib = pg.Library.open(built)
+    rng = np.random.default_rng(8)
+    q = lib.node_q
+    for _ in range(3):
+        a, b = rng.choice(len(q), size=2, replace=False)
+        lib.plan(q[a], q[b], prefer_direct=False, direct=False)
+    assert "graph" not in lib.data.__dict__  # never made by open or plan
+    made, of = lib.arrays, GraphArrays.of(lib.graph)
+    assert made.nodes == of.nodes and made.primitives == of.primitives
+    for name in ("indptr", "dst", "seg", "ratio"):
+        assert np.array_equal(getattr(made, name), getattr(of, name), equal_nan=True), name
+    for name in ("prim", "rest_lo", "rest_hi", "empty", "n", "x0", "L", "U", "bound", "s0", "s1"):
+        assert np.array_equal(getattr(made.segments, name), getattr(of.segments, name)), name
+    assert all(np.array_equal(lib.node_q[k], lib.graph.nodes[n]["q"]) for k, n in enumerate(made.nodes))
+
+
+def test_graph_arrays_keep_networkx_rules_for_edges_added_twice(built):
+    """GraphArrays.build of edges with repeats (a switch added twice, a switch onto a segment's own ends)
+    equals GraphArrays.of of the DiGraph the same additions make: first place, last data."""
+    import networkx as nx
+
+    from pathgraph.library.graph import GraphArrays, SegmentEdge, SwitchEdge
+
+    data = LibraryData.open(built)
+    segs = [data.segments[p][0] for p in range(3)]
+    nodes = [(p, e) for p in range(3) for e in (0.0, 1.0)]
+    seg_u, seg_v = np.array([0, 2, 4]), np.array([1, 3, 5])
+    sw_u, sw_v = np.array([1, 1, 3, 1, 0]), np.array([2, 4, 4, 2, 1])
+    sw_ratio = np.array([0.5, np.nan, 2.0, 0.75, 1.25])  # 1 -> 2 twice; 0 -> 1 is segment 0's own edge
+    g = nx.DiGraph()
+    g.add_nodes_from(nodes)
+    for k in range(3):
+        g.add_edge(nodes[seg_u[k]], nodes[seg_v[k]], edge=SegmentEdge(k, segs[k]))
+    for u, v, r in zip(sw_u, sw_v, sw_ratio):
+        g.add_edge(nodes[u], nodes[v], edge=SwitchEdge(None if np.isnan(r) else float(r)))
+    bounds = np.array([1.0, 2.0, 3.0])
+    of = GraphArrays.of(g, bound=lambda u, v, seg: bounds[u[0]])
+    made = GraphArrays.build(nodes, seg_u, seg_v, np.arange(3), segs, bounds, sw_u, sw_v, sw_ratio)
+    for name in ("indptr", "dst", "seg", "ratio"):
+        assert np.array_equal(getattr(made, name), getattr(of, name), equal_nan=True), name
+    assert made.primitives == of.primitives and np.array_equal(made.segments.bound, of.segments.bound)
+    assert made.ratio[made.indptr[1] : made.indptr[2]].tolist()[0] == 0.75  # 1 -> 2: the last ratio

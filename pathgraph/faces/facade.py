@@ -80,6 +80,7 @@ class Library:
     graph = _data_attribute("graph", "The switch graph (NetworkX DiGraph).")
     arrays = _data_attribute("arrays", "The switch graph's array form (CSR), which queries search.")
     endpoints = _data_attribute("endpoints", "Each segment's end configurations, tangents and time bound (arrays).")
+    node_q = _data_attribute("node_q", "Each node's configuration, rows aligned with arrays.nodes.")
     learned = _data_attribute("learned", "How many primitives were learned from answers.")
 
     def __init__(self, data: LibraryData, robot: Robot, *, writable: bool = False, **planner_options):

@@ -277,7 +277,6 @@ class LibraryData:
         if endpoints is None:
             endpoints = segment_endpoints(self.primitives, self.segments)
         self.endpoints: dict[str, np.ndarray] = endpoints  # see segment_endpoints
-        self.graph = self._graph()
 
     @classmethod
     def open(cls, path, robot=None, writable: bool = False) -> "LibraryData":
@@ -338,14 +337,19 @@ class LibraryData:
 
     @functools.cached_property
     def arrays(self) -> GraphArrays:
-        """The switch graph's array form (CSR; library/graph.py), built on first use; the segments' time bounds
-        are the endpoints' (``bound``: segment_time_bound of each, made once, stored in the sidecar)."""
-        row, k = {}, 0
-        for pid in range(len(self.primitives)):
-            for seg in self.segments.get(pid, []):
-                row[pid, float(seg.s[0])], k = k, k + 1
-        bound = self.endpoints["bound"]
-        return GraphArrays.of(self.graph, lambda u, v, seg: float(bound[row[u]]))
+        """The switch graph's array form (CSR; library/graph.py), built on first use without the NetworkX graph
+        (equal to ``GraphArrays.of(graph)``); the segments' time bounds are the endpoints' (``bound``:
+        segment_time_bound of each, made once, stored in the sidecar)."""
+        st = self._structure
+        ratio = (
+            np.array([np.nan if r[4] is None else float(r[4]) for r in self.switches])[st["sw"]]
+            if st["sw"].size
+            else np.zeros(0)
+        )
+        return GraphArrays.build(
+            st["nodes"], st["seg_u"], st["seg_v"], st["seg_pid"], st["segs"], self.endpoints["bound"],
+            st["sw_u"], st["sw_v"], ratio,
+        )  # fmt: skip
 
     @property
     def learned(self) -> int:
@@ -405,19 +409,40 @@ class LibraryData:
         out.sweep = sweep
         return out
 
-    def _graph(self) -> nx.DiGraph:
-        g = nx.DiGraph(robot=self.params["robot"], digest=self.digest)
-        q0, q1 = np.array(self.endpoints["q0"]), np.array(self.endpoints["q1"])
-        nodes, edges, row = [], [], 0
+    @functools.cached_property
+    def _structure(self) -> dict:
+        """The switch graph as plain arrays, what both its forms are made of: ``nodes`` (primitive, s) in the
+        order they are first met (each segment's first end, then its last, in the order of primitive id, then
+        s), each node's ``q`` (N, dof) and ``vertex`` (set last, as NetworkX's add_node does), the segments'
+        ends ``seg_u``/``seg_v`` (node ids), and the switches met (``sw``: their indices into
+        :attr:`switches`) with their ends ``sw_u``/``sw_v``."""
+        q0, q1 = self.endpoints["q0"], self.endpoints["q1"]
+        nodes, node_id, vertex, at = [], {}, [], []
+        seg_u, seg_v, seg_pid, segs = [], [], [], []
         for pid in range(len(self.primitives)):  # nodes and edges in one order (the search's tie-breaks follow it)
+            start, end = self.vertex_of[pid]
             for seg in self.segments.get(pid, []):
-                a, b = (pid, float(seg.s[0])), (pid, float(seg.s[-1]))
-                nodes.append((a, {"q": q0[row], "vertex": self.vertex_of[pid][0] if seg.s[0] == 0.0 else None}))
-                nodes.append((b, {"q": q1[row], "vertex": self.vertex_of[pid][1] if seg.s[-1] == 1.0 else None}))
-                edges.append((a, b, {"edge": SegmentEdge(pid, seg)}))
-                row += 1
-        g.add_nodes_from(nodes)
-        g.add_edges_from(edges)
+                s0, s1 = float(seg.s[0]), float(seg.s[-1])
+                for n, vtx, row in (
+                    ((pid, s0), start if s0 == 0.0 else None, 0),
+                    ((pid, s1), end if s1 == 1.0 else None, 1),
+                ):
+                    k = node_id.get(n)
+                    if k is None:
+                        k = node_id[n] = len(nodes)
+                        nodes.append(n)
+                        vertex.append(vtx)
+                        at.append(None)
+                    vertex[k] = vtx
+                    at[k] = (row, len(segs))  # its q: the last end that named it
+                seg_u.append(node_id[pid, s0])
+                seg_v.append(node_id[pid, s1])
+                seg_pid.append(pid)
+                segs.append(seg)
+        dof = q0.shape[1] if q0.ndim == 2 else 0
+        q = np.empty((len(nodes), dof))
+        for k, (row, j) in enumerate(at):
+            q[k] = q1[j] if row else q0[j]
         # the segment end each switch meets (round-off of its s), all at once: per primitive its sorted ends
         # in one array keyed 2 pid + s, the nearest of the two neighbours of each switch's key
         ends = [
@@ -428,23 +453,58 @@ class LibraryData:
         off = np.cumsum([0] + [e.size for e in ends])
         key = 2.0 * np.repeat(np.arange(len(ends)), np.diff(off)) + E
 
-        def nodes(pid: np.ndarray, s: np.ndarray):
+        def meet(pid: np.ndarray, s: np.ndarray):
             lo, hi = off[pid], off[pid + 1]
             at = np.searchsorted(key, 2.0 * pid + s)
             left, right = np.clip(at - 1, lo, hi - 1), np.clip(at, lo, hi - 1)
             k = np.where(np.abs(E[left] - s) <= np.abs(E[right] - s), left, right)  # argmin: the first of a tie
             return k, (hi > lo) & (np.abs(E[k] - s) <= SWITCH_SNAP)
 
+        sw = np.zeros(0, dtype=np.int64)
+        sw_u = sw_v = np.zeros(0, dtype=np.int64)
         if self.switches and E.size:
             a, b = (np.array([r[i] for r in self.switches], dtype=np.int64) for i in (0, 1))
             s_a, s_b = (np.array([r[i] for r in self.switches], dtype=float) for i in (2, 3))
-            ku, oku = nodes(a, s_a)
-            kv, okv = nodes(b, s_b)
+            ku, oku = meet(a, s_a)
+            kv, okv = meet(b, s_b)
+            sw = np.flatnonzero(oku & okv)
             Es, A, B, KU, KV = E.tolist(), a.tolist(), b.tolist(), ku.tolist(), kv.tolist()
-            g.add_edges_from(
-                ((A[j], Es[KU[j]]), (B[j], Es[KV[j]]), {"edge": SwitchEdge(self.switches[j][4])})
-                for j in np.flatnonzero(oku & okv).tolist()
-            )
+            sw_u = np.array([node_id[A[j], Es[KU[j]]] for j in sw.tolist()], dtype=np.int64)
+            sw_v = np.array([node_id[B[j], Es[KV[j]]] for j in sw.tolist()], dtype=np.int64)
+        return {
+            "nodes": nodes,
+            "q": q,
+            "vertex": vertex,
+            "seg_u": np.array(seg_u, dtype=np.int64),
+            "seg_v": np.array(seg_v, dtype=np.int64),
+            "seg_pid": np.array(seg_pid, dtype=np.int64),
+            "segs": segs,
+            "sw": sw,
+            "sw_u": sw_u,
+            "sw_v": sw_v,
+        }
+
+    @property
+    def node_q(self) -> np.ndarray:
+        """(N, dof) each node's configuration, rows aligned with ``arrays.nodes``."""
+        return self._structure["q"]
+
+    @functools.cached_property
+    def graph(self) -> nx.DiGraph:
+        """The switch graph as a NetworkX DiGraph (the build's and the user's view), made on first use: no
+        query needs it (they search :attr:`arrays`)."""
+        st = self._structure
+        g = nx.DiGraph(robot=self.params["robot"], digest=self.digest)
+        g.add_nodes_from((n, {"q": st["q"][k], "vertex": st["vertex"][k]}) for k, n in enumerate(st["nodes"]))
+        nodes = st["nodes"]
+        g.add_edges_from(
+            (nodes[u], nodes[v], {"edge": SegmentEdge(pid, seg)})
+            for u, v, pid, seg in zip(st["seg_u"].tolist(), st["seg_v"].tolist(), st["seg_pid"].tolist(), st["segs"])
+        )
+        g.add_edges_from(
+            (nodes[u], nodes[v], {"edge": SwitchEdge(self.switches[j][4])})
+            for u, v, j in zip(st["sw_u"].tolist(), st["sw_v"].tolist(), st["sw"].tolist())
+        )
         return g
 
     def __repr__(self) -> str:

@@ -127,6 +127,55 @@ class GraphArrays:
     primitives: list
     prim_id: dict
     segments: SegmentTable
+    segment_data: list = None  # the SegmentData of each row of ``segments``
+
+    @classmethod
+    def build(
+        cls,
+        nodes: list,
+        seg_u: np.ndarray,
+        seg_v: np.ndarray,
+        seg_pid: np.ndarray,
+        segs: list,
+        seg_bound: np.ndarray,
+        sw_u: np.ndarray,
+        sw_v: np.ndarray,
+        sw_ratio: np.ndarray,
+    ) -> "GraphArrays":
+        """The array form of the graph whose nodes are ``nodes`` (ids their positions) and whose edges were
+        added in this order: segment ``k`` (``segs[k]`` of primitive ``seg_pid[k]``, time bound
+        ``seg_bound[k]``) from node ``seg_u[k]`` to ``seg_v[k]``, then switch ``j`` from ``sw_u[j]`` to
+        ``sw_v[j]`` (``sw_ratio[j]``, NaN stop-only). An edge added twice keeps its first place and its last
+        data, as a NetworkX DiGraph's does: the arrays equal ``GraphArrays.of`` of that DiGraph, without it."""
+        N, S = len(nodes), len(segs)
+        u = np.concatenate([np.asarray(seg_u, np.int64), np.asarray(sw_u, np.int64)])
+        v = np.concatenate([np.asarray(seg_v, np.int64), np.asarray(sw_v, np.int64)])
+        key = u * max(N, 1) + v
+        _, first = np.unique(key, return_index=True)  # an edge's place: where it was first added
+        _, last_rev = np.unique(key[::-1], return_index=True)
+        last = key.size - 1 - last_rev  # its data: the last addition's (both sorted by key, so aligned)
+        order = np.lexsort((first, u[first]))  # per node, in the order its edges were first added
+        pos, data = first[order], last[order]
+        indptr = np.zeros(N + 1, dtype=np.int64)
+        np.add.at(indptr, u[pos] + 1, 1)
+        is_seg = data < S
+        seg = np.full(data.size, -1, dtype=np.int64)
+        seg[is_seg] = np.arange(int(is_seg.sum()))  # rows in the order the edges are met
+        ratio = np.ones(data.size)
+        ratio[~is_seg] = np.asarray(sw_ratio, dtype=float)[data[~is_seg] - S]
+        rows = data[is_seg]
+        pids = np.asarray(seg_pid, np.int64)[rows].tolist()
+        prims, prim_id = [], {}
+        for pid in pids:
+            if pid not in prim_id:
+                prim_id[pid] = len(prims)
+                prims.append(pid)
+        table_segs = [segs[k] for k in rows.tolist()]
+        table = SegmentTable.of(table_segs, [prim_id[p] for p in pids], np.asarray(seg_bound, dtype=float)[rows])
+        return cls(
+            list(nodes), {n: k for k, n in enumerate(nodes)}, np.cumsum(indptr), v[pos], seg, ratio, prims, prim_id,
+            table, table_segs,
+        )  # fmt: skip
 
     @classmethod
     def of(cls, graph, bound=None) -> "GraphArrays":
@@ -172,6 +221,7 @@ class GraphArrays:
             prims,
             prim_id,
             SegmentTable.of(segs, seg_prim, seg_bound),
+            segs,
         )
 
     @property
