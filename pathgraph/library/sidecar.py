@@ -26,6 +26,7 @@ import logging
 import os
 import secrets
 import shutil
+import threading
 from typing import Callable
 
 import numpy as np
@@ -35,6 +36,9 @@ __all__ = ["Sidecar", "code_key", "folder_of"]
 log = logging.getLogger("pathgraph.sidecar")
 
 FORMAT = "pathgraph-sidecar"
+#: np.load parses each .npy header with ast.literal_eval, which CPython 3.11 does not survive in two threads at
+#: once ("AST constructor recursion depth mismatch"): libraries opened in threads read their headers in turn.
+_LOAD_LOCK = threading.Lock()
 
 
 def folder_of(library_path: str) -> str:
@@ -115,7 +119,8 @@ class Sidecar:
                 file = os.path.join(where, a + ".npy")
                 if os.path.getsize(file) != spec["bytes"]:
                     return None  # truncated (or replaced)
-                arr = np.load(file, mmap_mode="r", allow_pickle=False) if spec["bytes"] > 4096 else np.load(file)
+                with _LOAD_LOCK:
+                    arr = np.load(file, mmap_mode="r" if spec["bytes"] > 4096 else None, allow_pickle=False)
                 if list(arr.shape) != spec["shape"] or arr.dtype.str != spec["dtype"]:
                     return None
                 arrays[a] = arr
