@@ -214,6 +214,18 @@ def _fk(q, parent, JR, Jp, jkind, axis, iq, WR, Wp):
                 Wp[j, a] += v * (M[a, 0] * ux + M[a, 1] * uy + M[a, 2] * uz)
 
 
+@njit(cache=True)
+def fk_many(Q, parent, JR, Jp, jkind, axis, iq):  # pragma: no cover - compiled
+    """World rotations (n, nj, 3, 3) and origins (n, nj, 3) of every joint at each row of Q: ``_fk`` over a
+    batch (the kinematics of :func:`kinematic_arrays`; pinocchio's data.oMi to round-off)."""
+    n, nj = Q.shape[0], parent.shape[0]
+    R = np.empty((n, nj, 3, 3))
+    P = np.empty((n, nj, 3))
+    for k in range(n):
+        _fk(Q[k], parent, JR, Jp, jkind, axis, iq, R[k], P[k])
+    return R, P
+
+
 @njit(cache=True, inline="always")
 def _place(WR, Wp, j, c):
     return (

@@ -41,6 +41,7 @@ import pinocchio as pin
 from numba import njit
 
 from pathgraph.errors import InputError
+from pathgraph.geometry.sphere_checker import fk_many, kinematic_arrays
 from pathgraph.geometry.path import HermitePath, LinearPath, PiecewisePath, PolynomialPath, SplinePath, SubPath
 
 __all__ = [
@@ -135,9 +136,15 @@ class RobotCover:
     centre's motion coefficients r[ball, joint] (|Δp| <= Σ_i r_i |Δq_i|)."""
 
     def __init__(self, robot, params: SweepParams):
+        from pathgraph.errors import RobotError
+
         model, gm = robot.model, robot.collision_model
         self.model = model
         self.data = model.createData()
+        try:
+            self._kin = kinematic_arrays(model)
+        except RobotError:  # a joint with no closed form there: pinocchio's kinematics
+            self._kin = None
         nq = model.nq
         prismatic = [i for i in range(1, model.njoints) if "JointModelP" in model.joints[i].shortname()]
         reach = sum(
@@ -176,7 +183,10 @@ class RobotCover:
         self.reach = float(max(far)) if far else 1.0
 
     def placements(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Joint rotations (n, njoints, 3, 3) and origins (n, njoints, 3) at the rows of Q."""
+        """Joint rotations (n, njoints, 3, 3) and origins (n, njoints, 3) at the rows of Q: compiled over the
+        batch (sphere_checker.fk_many), or pinocchio's forward kinematics for joints it has no closed form of."""
+        if self._kin is not None:
+            return fk_many(np.ascontiguousarray(Q, dtype=float), *self._kin)
         model, data = self.model, self.data
         n, nj = Q.shape[0], model.njoints
         R = np.empty((n, nj, 3, 3))
