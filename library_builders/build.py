@@ -366,7 +366,7 @@ def build_library(
         timings["reach_avoid"] = time.perf_counter() - t
         t = time.perf_counter()
         if not lib.stage_done("sweep"):
-            _stage_sweep(lib, robot, options, show)
+            _stage_sweep(lib, robot, options, runner, show)
         timings["sweep"] = time.perf_counter() - t
         with lib.transaction() as c:
             lib.set_meta(c, "complete", True)
@@ -510,11 +510,34 @@ def _stage_segments(lib: LibraryFile, options: BuildOptions, runner: _Runner, sh
         show("reach-avoid", done, total)
 
 
-def _stage_sweep(lib: LibraryFile, robot: Robot, options: BuildOptions, show) -> None:
-    """The swept-volume scene index of every primitive (pathgraph/library/sweep.py), a chunk per transaction."""
+def sweep_rows_task(task) -> list[tuple]:
+    """The stored index rows of a chunk of primitives (pathgraph/library/sweep.py); the worker keeps one row
+    maker per index parameters. The last item of the task is the worker context, as for check_edges."""
+    from pathgraph.library.sweep import SweepParams, sweep_chunk, sweeper
+
+    params, resolution, backend, chunk, ctx = task
+    robot, _ = _state(*ctx) if ctx is not None else _state()
+    key = ("sweeper", json.dumps(params, sort_keys=True), resolution, backend)
+    sw = _WORKER.get(key)
+    if sw is None:
+        sw = _WORKER[key] = sweeper(robot, SweepParams(**params), resolution, backend)
+    return sweep_chunk(sw, chunk)
+
+
+def _stage_sweep(lib: LibraryFile, robot: Robot, options: BuildOptions, runner: _Runner, show) -> None:
+    """The swept-volume scene index of every primitive (pathgraph/library/sweep.py), a chunk per transaction;
+    the chunks over the runner's worker processes (or Dask) when it has them, as the other stages'."""
+    from dataclasses import asdict
+
     from pathgraph.library.sweep import index_library
 
-    index_library(lib, robot, backend=options.backend, progress=show)
+    rows = None
+    if not runner.local:
+
+        def rows(params, resolution, backend, chunks):
+            return runner.map(sweep_rows_task, [(asdict(params), resolution, backend, c, None) for c in chunks])
+
+    index_library(lib, robot, backend=options.backend, progress=show, rows=rows)
     with lib.transaction() as c:
         lib.mark_stage(c, "sweep")
 

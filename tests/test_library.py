@@ -48,10 +48,21 @@ def test_rebuild_gives_the_same_digest_and_another_seed_does_not(panda, built, t
     assert other.digest != summary.digest
 
 
+def _sweep_rows(path) -> list:
+    """The stored swept-volume index rows of a library file (derived data, outside the digest)."""
+    lib = LibraryFile.open(path)
+    try:
+        return [tuple(r) for r in lib.read_sweep()]
+    finally:
+        lib.close()
+
+
 def test_two_local_workers_give_the_same_library(panda, built, tmp_path):
     out, summary = built
     two = build_library(panda, str(tmp_path / "two.db"), SMALL, workers=2)
     assert two.digest == summary.digest
+    rows = _sweep_rows(out)  # the index too: its chunks made in the worker processes
+    assert rows and _sweep_rows(two.path) == rows
 
 
 def test_dask_local_cluster_gives_the_same_library(panda, built, tmp_path):
@@ -61,6 +72,7 @@ def test_dask_local_cluster_gives_the_same_library(panda, built, tmp_path):
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         remote = build_library(panda, str(tmp_path / "dask.db"), SMALL, scheduler=cluster.scheduler_address)
     assert remote.digest == summary.digest
+    assert _sweep_rows(remote.path) == _sweep_rows(out)
 
 
 def test_library_graph_and_switches(built, panda):

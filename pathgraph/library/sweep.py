@@ -671,11 +671,27 @@ def _prepared(value, free, blocked, uncertain, exact, index) -> Prepared:
 SWEEP_CHUNK = 200  # primitives per transaction of the index stage
 
 
-def index_library(lib, robot, params: SweepParams | None = None, backend: str | None = None, progress=None) -> dict:
+def sweep_chunk(sweeper: "_Sweeper", chunk) -> list[tuple]:
+    """The stored rows (primitive, outer blob, inner blob, flags) of a chunk of (primitive, kind, params)."""
+    from pathgraph.library.storage import stored_path
+
+    return [(pid, *row_blobs(sweeper.row(stored_path(kind, p)))) for pid, kind, p in chunk]
+
+
+def sweeper(robot, params: SweepParams, resolution: float, backend: str) -> "_Sweeper":
+    """The per-process row maker of an index (pinocchio Data and scratch: one per thread or process)."""
+    return _Sweeper(robot, params, resolution, backend)
+
+
+def index_library(
+    lib, robot, params: SweepParams | None = None, backend: str | None = None, progress=None, rows=None
+) -> dict:
     """Add (or complete) the swept-volume index of the library file ``lib`` (an open, writable
     :class:`~pathgraph.library.storage.LibraryFile`) for ``robot``: rows for every primitive that has none, a chunk
     per transaction (an interrupted run resumes); an index of other parameters is replaced. Returns the
-    index meta. The library's digest does not cover the index (it is derived data)."""
+    index meta. The library's digest does not cover the index (it is derived data). ``rows(params,
+    resolution, backend, chunks)``: the stored rows of each chunk, in order (the build maps them over its
+    worker processes or Dask: library_builders/build.py); default: made here, one chunk after another."""
     lp = lib.meta("params")
     params = params or SweepParams()
     resolution = float(lp["resolution"])
@@ -689,16 +705,20 @@ def index_library(lib, robot, params: SweepParams | None = None, backend: str | 
     have = lib.read_sweep_ids()
     todo = [(r.id, r.kind, r.params) for r in lib.read_primitives() if r.id not in have]
     if todo:
-        from pathgraph.library.storage import stored_path
-
-        sw = _Sweeper(robot, params, resolution, backend or lp.get("backend", "coal"))
-        for k in range(0, len(todo), SWEEP_CHUNK):
-            chunk = todo[k : k + SWEEP_CHUNK]
-            rows = [(pid, *row_blobs(sw.row(stored_path(kind, p)))) for pid, kind, p in chunk]
+        backend = backend or lp.get("backend", "coal")
+        chunks = [todo[k : k + SWEEP_CHUNK] for k in range(0, len(todo), SWEEP_CHUNK)]
+        if rows is None:
+            sw = sweeper(robot, params, resolution, backend)
+            results = (sweep_chunk(sw, chunk) for chunk in chunks)
+        else:
+            results = rows(params, resolution, backend, chunks)
+        done = len(have)
+        for result in results:
             with lib.transaction():
-                lib.write_sweep(rows)
+                lib.write_sweep(result)
+            done += len(result)
             if progress is not None:
-                progress("sweep", len(have) + k + len(chunk), len(have) + len(todo))
+                progress("sweep", done, len(have) + len(todo))
     with lib.transaction() as c:
         lib.set_meta(c, "sweep", {**meta, "complete": True})
     return meta
