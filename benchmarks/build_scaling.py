@@ -5,8 +5,9 @@
 For each size: a full `build_library` (roadmap, collision of every edge's curve, reach-avoid data,
 switches) into a fresh file with one worker, its stage times, and the switch detection alone (k-d tree
 over primitive endpoints) against the all-pairs comparison it replaces, in the same run. Then the same
-build in this process (its kernels use every core), in 1 worker process and in 2 worker processes. Goals:
-10,000 primitives in <= 120 s on 2 cores;
+build in this process (its kernels use every core), in 1 worker process and in 2 worker processes (every
+stage, the swept-volume index too, maps its chunks over the workers). Goals: 10,000 primitives in <= 120 s
+on 2 cores (<= 60 s with the index complete: the issue "open in a blink");
 switch detection close to P log P; 2 workers >= 1.7x one.
 """
 
@@ -66,6 +67,7 @@ def main() -> None:
         timed_build(robot, 50, 1, folder)  # compile numba kernels, warm caches
         print(
             f"{'P':>6} {'build s':>8} {'roadmap':>8} {'collision':>9} {'reach-avoid':>11} {'switches':>8} "
+            f"{'sweep':>6} {'sidecar':>7} "
             f"{'kd-tree ms':>10} {'all-pairs ms':>12} {'ratio':>6} {'kd/(P log P) us':>15} {'at speed':>8} "
             f"{'stop-only':>9}"
         )
@@ -84,7 +86,8 @@ def main() -> None:
             p = summary.primitives
             print(
                 f"{p:>6} {seconds:>8.1f} {tm['roadmap']:>8.1f} {tm['collision']:>9.1f} {tm['reach_avoid']:>11.1f} "
-                f"{tm['switches']:>8.2f} {1e3 * kd:>10.1f} {1e3 * ap_t:>12.1f} {ap_t / kd:>5.1f}x "
+                f"{tm['switches']:>8.2f} {tm.get('sweep', 0.0):>6.1f} {tm.get('sidecar', 0.0):>7.1f} "
+                f"{1e3 * kd:>10.1f} {1e3 * ap_t:>12.1f} {ap_t / kd:>5.1f}x "
                 f"{1e6 * kd / (p * math.log(p)):>15.3f} {summary.switches['at_speed']:>8} "
                 f"{summary.switches['stop_only']:>9}",
                 flush=True,
@@ -103,6 +106,13 @@ def main() -> None:
         print(
             f"speedup 2 workers / 1 worker {one / two:.2f}x (goal >= 1.7x: "
             f"{'met' if one / two >= 1.7 else 'NOT met'}); 2 workers / this process {here / two:.2f}x"
+        )
+        stages = ", ".join(f"{k} {v:.1f} s" for k, v in s2.timings.items())
+        best = min(here, two)
+        print(
+            f"{args.workers_size} primitives, index complete, 2 cores: best {best:.1f} s (2 workers: {stages}); "
+            f"goal <= 60 s at 10,000 (the issue 'open in a blink'): "
+            + ("not shown" if args.workers_size < 10_000 else "met" if best <= 60 else "NOT met")
         )
 
 
