@@ -172,6 +172,11 @@ def endpoints_key(digest: str) -> str:
     return group_key(digest, code_key(*_ENDPOINTS_CODE))
 
 
+def graph_key(digest: str) -> str:
+    """The sidecar key of a library's graph arrays (its digest and the code that derives them)."""
+    return group_key("graph", digest, code_key(*_ENDPOINTS_CODE, "pathgraph.library.graph"))
+
+
 def load_spheres(robot, sidecar: Sidecar) -> None:
     """Give ``robot`` its sphere model (Robot.spheres) from a library's ``sidecar``, where it is stored by the
     robot's identity and collision-geometry digest (made from the robot there once)."""
@@ -322,13 +327,23 @@ class LibraryData:
         if sidecar is not None:
             make = lambda: (segment_endpoints(prims, segs), {})  # noqa: E731
             endpoints = sidecar.group("endpoints", endpoints_key(digest), make)[0]
-        return cls(path, params, prims, kinds, verts, segs, sw, digest, index, endpoints)
+        data = cls(path, params, prims, kinds, verts, segs, sw, digest, index, endpoints)
+        if sidecar is not None:  # the graph's array form and node configurations, as the search reads them
+            stored, _ = sidecar.group("graph", graph_key(digest), data._graph_arrays)
+            data.__dict__["arrays"] = GraphArrays.from_arrays(stored, segs)
+            data.__dict__["node_q"] = stored["node_q"]
+        return data
+
+    def _graph_arrays(self) -> tuple[dict, dict]:
+        """(arrays, meta) of the sidecar's "graph" group: :attr:`arrays` and :attr:`node_q`."""
+        return {**self.arrays.to_arrays(self.segments), "node_q": self.node_q}, {}
 
     def store_sidecar(self) -> None:
         """Write this data's derived arrays to its file's sidecar under its digest, as they are in memory: after
         a learn (Library.learn on a writable library) the sidecar is extended, not made again from the file."""
         side = Sidecar(self.path, writable=True)
         side.group("endpoints", endpoints_key(self.digest), lambda: (dict(self.endpoints), {}))
+        side.group("graph", graph_key(self.digest), self._graph_arrays)
         if self.sweep is not None:
             from pathgraph.library.sweep import sweep_key
 
@@ -484,7 +499,7 @@ class LibraryData:
             "sw_v": sw_v,
         }
 
-    @property
+    @functools.cached_property
     def node_q(self) -> np.ndarray:
         """(N, dof) each node's configuration, rows aligned with ``arrays.nodes``."""
         return self._structure["q"]

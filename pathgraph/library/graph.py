@@ -9,7 +9,7 @@ the library's, planners/attach.py a query's).
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -84,6 +84,10 @@ class SegmentTable:
     s0: np.ndarray
     s1: np.ndarray
 
+    def __post_init__(self):  # read-only however made (stored ones are mapped read-only): one compiled signature
+        for f in fields(self):
+            getattr(self, f.name).setflags(write=False)
+
     @classmethod
     def of(cls, segments: list, prims, bounds) -> "SegmentTable":
         """The table of ``segments`` (SegmentData) of primitives ``prims`` (indices) with time ``bounds``."""
@@ -128,6 +132,10 @@ class GraphArrays:
     prim_id: dict
     segments: SegmentTable
     segment_data: list = None  # the SegmentData of each row of ``segments``
+
+    def __post_init__(self):  # read-only however made, as SegmentTable's
+        for a in (self.indptr, self.dst, self.seg, self.ratio):
+            a.setflags(write=False)
 
     @classmethod
     def build(
@@ -223,6 +231,40 @@ class GraphArrays:
             SegmentTable.of(segs, seg_prim, seg_bound),
             segs,
         )
+
+    #: The names of :meth:`to_arrays` besides the segment table's columns (``table_<column>``).
+    ARRAYS = ("node_pid", "node_s", "indptr", "dst", "seg", "ratio", "prims", "row_k")
+
+    def to_arrays(self, segments: dict) -> dict[str, np.ndarray]:
+        """The arrays of a library's graph (its nodes (primitive id, s), primitives library ids): what the
+        library's sidecar stores; ``segments`` (the library's, per primitive) locate each row's SegmentData."""
+        where = {id(seg): k for parts in segments.values() for k, seg in enumerate(parts)}
+        out = {
+            "node_pid": np.array([n[0] for n in self.nodes], dtype=np.int64),
+            "node_s": np.array([n[1] for n in self.nodes], dtype=float),
+            "indptr": self.indptr,
+            "dst": self.dst,
+            "seg": self.seg,
+            "ratio": self.ratio,
+            "prims": np.array(self.primitives, dtype=np.int64),
+            "row_k": np.array([where[id(seg)] for seg in self.segment_data], dtype=np.int64),
+        }
+        out.update({f"table_{f.name}": getattr(self.segments, f.name) for f in fields(SegmentTable)})
+        return out
+
+    @classmethod
+    def from_arrays(cls, a: dict, segments: dict) -> "GraphArrays":
+        """The graph of :meth:`to_arrays`' arrays (read-only, memory-mapped or not) over the library's
+        ``segments``: the same nodes, CSR, primitives, table and SegmentData."""
+        nodes = list(zip(a["node_pid"].tolist(), a["node_s"].tolist()))
+        prims = a["prims"].tolist()
+        table = SegmentTable(**{f.name: a[f"table_{f.name}"] for f in fields(SegmentTable)})
+        row_pid = a["prims"][a["table_prim"]].tolist()
+        data = [segments[p][k] for p, k in zip(row_pid, a["row_k"].tolist())]
+        return cls(
+            nodes, {n: k for k, n in enumerate(nodes)}, a["indptr"], a["dst"], a["seg"], a["ratio"], prims,
+            {p: i for i, p in enumerate(prims)}, table, data,
+        )  # fmt: skip
 
     @property
     def max_degree(self) -> int:
