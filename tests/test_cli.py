@@ -224,28 +224,38 @@ def test_one_port_range_for_cli_and_service(library):
         assert r.stderr == f"pathgraph: --port must be an integer in [0, 65535] (0: any free port), got {bad}\n"
         with pytest.raises(pg.InputError, match=r"--port must be an integer in \[0, 65535\]"):
             serve(library, port=int(bad))
+    with _serving(library, threads=1) as (port, _):
+        assert _until_ready(port)[-1] == (200, "ok")
+
+
+@contextmanager
+def _serving(library: str, threads: int):
+    """``pathgraph serve --port 0`` in a subprocess: (the port it says it listens on, its stderr lines so far;
+    the rest are appended when it has been stopped)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "pathgraph", "serve", "--library", library, "--port", "0", "--threads", "1"],
+        [sys.executable, "-m", "pathgraph", "serve", "--library", library, "--port", "0", "--threads", str(threads)],
         stderr=subprocess.PIPE,
         text=True,
         env=env,
     )
     watchdog = threading.Timer(120, proc.kill)
     watchdog.start()
+    lines = []
     try:
         port = None
         for line in proc.stderr:
+            lines.append(line)
             found = re.search(r"running on http://127\.0\.0\.1:(\d+)", line)
             if found:
                 port = int(found.group(1))
                 break
-        assert port, "serve --port 0 did not say which port it listens on"
-        assert _until_ready(port)[-1] == (200, "ok")
+        assert port, "serve --port 0 did not say which port it listens on: " + "".join(lines)
+        yield port, lines
     finally:
         watchdog.cancel()
         proc.terminate()
-        proc.communicate(timeout=30)
+        lines.append(proc.communicate(timeout=30)[1])
 
 
 def _health(port: int) -> tuple[int, str]:
@@ -271,25 +281,7 @@ def test_serve_says_loading_until_every_process_has_opened_the_library(library):
     """serve binds at once, logs "loading LIBRARY (N primitives)…", answers /health with 503 {"status": "loading"}
     (and /plan with a 503 saying so) until both planning processes have opened the library, then logs
     "ready in X s" and answers 200 and plans."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "pathgraph", "serve", "--library", library, "--port", "0", "--threads", "2"],
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
-    watchdog = threading.Timer(120, proc.kill)
-    watchdog.start()
-    lines = []
-    try:
-        port = None
-        for line in proc.stderr:
-            lines.append(line)
-            found = re.search(r"running on http://127\.0\.0\.1:(\d+)", line)
-            if found:
-                port = int(found.group(1))
-                break
-        assert port, "".join(lines)
+    with _serving(library, threads=2) as (port, lines):
         body = json.dumps({"start": [float(v) for v in START.split(",")], "goal": [float(v) for v in GOAL.split(",")]})
         early = urllib.request.Request(
             f"http://127.0.0.1:{port}/plan", body.encode(), {"Content-Type": "application/json"}
@@ -304,11 +296,7 @@ def test_serve_says_loading_until_every_process_has_opened_the_library(library):
         assert len(seen) > 1 or early_status == 503, "the processes were ready before the server answered"
         with urllib.request.urlopen(early, timeout=60) as r:
             assert r.status == 200 and json.loads(r.read())["ok"]
-    finally:
-        watchdog.cancel()
-        proc.terminate()
-        _, rest = proc.communicate(timeout=30)
-    log = "".join(lines) + rest
+    log = "".join(lines)
     assert re.search(r"pathgraph: loading .*lib.db \([0-9,]+ primitives\) in 2 planning processes…", log), log
     assert re.search(r"pathgraph: ready in [0-9.]+ s", log), log
 
