@@ -330,8 +330,9 @@ class LibraryData:
         data = cls(path, params, prims, kinds, verts, segs, sw, digest, index, endpoints)
         if sidecar is not None:  # the graph's array form and node configurations, as the search reads them
             stored, _ = sidecar.group("graph", graph_key(digest), data._graph_arrays)
-            data.__dict__["arrays"] = GraphArrays.from_arrays(stored, segs)
-            data.__dict__["node_q"] = stored["node_q"]
+            if "arrays" not in data.__dict__:  # read, not made here (making it leaves the made ones in place)
+                data.__dict__["arrays"] = GraphArrays.from_arrays(stored, segs)
+                data.__dict__["node_q"] = stored["node_q"]
         return data
 
     def _graph_arrays(self) -> tuple[dict, dict]:
