@@ -237,8 +237,10 @@ def attach(
             cand.append((QueryPrimitive("direct-curve", tag=tag), curve, "direct", -1))
     if late():
         return {}
-    if checker is not None and check:
-        cand = [c for c in cand if c[2] == "approach-in" or checker.path_valid(c[1], resolution)]
+    if checker is not None and check:  # one batch (the ways in of approaches are checked already)
+        ask = [c for c in cand if c[2] != "approach-in"]
+        free = {id(c) for c, ok in zip(ask, checker.paths_valid([c[1] for c in ask], resolution)) if ok}
+        cand = [c for c in cand if c[2] == "approach-in" or id(c) in free]
     if not any(c[2] == "approach" for c in cand):  # the way in is only worth it with a way there
         cand = [c for c in cand if c[2] != "approach-in"]
     # the start or goal on a library configuration counts as attached (its switches were added above)

@@ -192,9 +192,10 @@ def _expand(gi, gd, gs, gr, u, lab, tb, tx, Sb, h, goal, glo, ghi, max_segments,
 
 @njit(cache=True)
 def run(gb, gx, tb, tx, h, goal, glo, ghi, max_segments, dominance, margin, blocked, LF, LI, H, head, KF, KN, st,
-        max_expansions, room, pops):  # fmt: skip
-    """Pop and expand up to ``pops`` labels; returns COMPLETE (a complete route's label in st[OUT]), EMPTY,
-    LIMIT (max_expansions expanded), AGAIN (pops done) or FULL (fewer than ``room`` free label slots)."""
+        max_expansions, room, pops, cutoff):  # fmt: skip
+    """Pop and expand up to ``pops`` labels; returns COMPLETE (a complete route's label in st[OUT]), EMPTY
+    (no label left, or none whose bound is below ``cutoff``: no route is faster than it), LIMIT
+    (max_expansions expanded), AGAIN (pops done) or FULL (fewer than ``room`` free label slots)."""
     Sb = tb[0].shape[0]
     N = gb[0].shape[0] - 1
     for _ in range(pops):
@@ -205,6 +206,8 @@ def run(gb, gx, tb, tx, h, goal, glo, ghi, max_segments, dominance, margin, bloc
         if st[N_LABELS] + room > LF.shape[0]:
             return FULL
         lab = _heap_pop(H, st, LF, LI)
+        if LF[lab, F] >= cutoff:  # labels leave in the order of their bounds: none after it is faster
+            return EMPTY
         if _in_route(LI, tb, tx, Sb, lab, blocked):
             continue
         if LI[lab, STATE] != OPEN:

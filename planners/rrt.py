@@ -251,7 +251,8 @@ def _solve_compiled(
 
 
 def _bad_segments(checker, w: np.ndarray, resolution: float) -> list[int]:
-    return [k for k in range(len(w) - 1) if not checker.path_valid(LinearPath(w[k], w[k + 1]), resolution)]
+    ok = checker.paths_valid([LinearPath(w[k], w[k + 1]) for k in range(len(w) - 1)], resolution)
+    return [int(k) for k in np.flatnonzero(~ok)]
 
 
 # --------------------------------------------------------------------------- planning

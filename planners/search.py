@@ -326,6 +326,9 @@ class RouteSearch:
         chains, bridges), the scene's blocked primitives left out (inf: no way; planners/lazy.py)."""
         from .lazy import distances
 
+        kept = qg.__dict__.get("_to_goal")  # lazy_route's, with fewer primitives blocked then: still a bound
+        if kept is not None and kept[0] == goal_node and kept[1] is qg.arrays(self.arrays, self._bound):
+            return kept[2][: len(self.nodes)]
         return distances(self, qg, goal_node, reverse=True)[: len(self.nodes)]
 
     def _bound(self, u, v, seg) -> float:
@@ -347,6 +350,7 @@ class RouteSearch:
         validate=None,
         deadline: float | None = None,
         jerk: bool = False,
+        cutoff: float = np.inf,
     ) -> RoutePlan:
         """The fastest simple route from ``start_node`` (at ṡ = ``start_speed``) to ``goal_node``, arriving
         with ṡ in ``goal_speed`` (default at rest), of at most ``max_segments`` segments (default: any).
@@ -355,7 +359,9 @@ class RouteSearch:
         out first (then again with the exact time: the first exactly-timed route out is the best).
         ``validate(primitive) -> bool`` (lazy collision checking) is asked on a complete route when it
         comes out; primitives it rejects are added to ``qg.blocked``. ``deadline`` (a ``time.perf_counter()``
-        value): stop expanding when it has passed. ``jerk``: as for :meth:`exact`.
+        value): stop expanding when it has passed. ``jerk``: as for :meth:`exact`. ``cutoff``: only a route
+        faster than it is wanted (an incumbent's duration): the search ends EXHAUSTED once every label left
+        is bounded below by it.
 
         Without a route: a :class:`SearchError` (an InfeasibleError) whose ``status`` is EXHAUSTED (the
         graph holds none), EXPANSION_LIMIT or TIMEOUT."""
@@ -404,6 +410,7 @@ class RouteSearch:
                 status = labels.run(
                     gb, qa.csr, tb, tx, h, goal, glo, ghi, cap, bool(dominance), DOMINANCE_MARGIN, blocked,
                     ws.LF, ws.LI, ws.H, ws.head, ws.KF, ws.KN, st, int(max_expansions), room, labels.POPS,
+                    float(cutoff),
                 )  # fmt: skip
                 if status == labels.FULL:
                     ws.grow()
@@ -443,10 +450,22 @@ class RouteSearch:
         finally:
             ws.trim()  # a search that grew it past TRIM labels gives the memory back
 
-    @staticmethod
-    def _block(qa, flags: np.ndarray, pids) -> None:
-        """Set ``flags`` (per primitive of ``qa``) of the primitives ``pids``."""
-        index = [qa.prim_index(p) for p in pids]
+    def _block(self, qa, flags: np.ndarray, pids) -> None:
+        """Set ``flags`` (per primitive of ``qa``) of the primitives ``pids`` (the library's by one lookup)."""
+        lookup = self.__dict__.get("_prim_lookup")
+        if lookup is None or lookup[0] is not qa.base:
+            ids = np.fromiter(qa.base.prim_id, dtype=np.int64, count=len(qa.base.prim_id))
+            table = np.full(int(ids.max(initial=-1)) + 2, -1, dtype=np.int64)  # the last entry: unknown ids
+            table[ids] = np.arange(ids.size)
+            lookup = self.__dict__["_prim_lookup"] = (qa.base, table)
+        table = lookup[1]
+        lib, own = [], []
+        for p in pids:
+            (lib if isinstance(p, (int, np.integer)) else own).append(p)
+        ids = np.asarray(lib, dtype=np.int64)
+        index = table[np.where((ids >= 0) & (ids < table.size - 1), ids, table.size - 1)]
+        flags[index[index >= 0]] = True
+        index = [qa.prim_index(p) for p in own]
         flags[[i for i in index if i is not None]] = True
 
     @staticmethod

@@ -196,11 +196,14 @@ def test_the_fallback_gets_what_is_left_of_the_budget(mbm_case):
     """RRTConnect's time limit is the budget left (less a reserve), not a fixed second: a failure says
     after how long it gave up; a budget that suffices gives a certified fallback plan."""
     lib, p = mbm_case
-    plan = lib.plan(p.start, p.goal, p.scene, use_library=False, timeout=0.03)
-    assert not plan.ok and "within the 0.03 s budget" in plan.reason
-    if "RRTConnect found no path within" in plan.reason:
-        limit = float(plan.reason.split("found no path within ")[1].split(" s")[0])
-        assert 0.001 <= limit < 0.03
+    plan = lib.plan(p.start, p.goal, p.scene, use_library=False, timeout=0.01)
+    if plan.ok:  # RRTConnect on the sphere kernels (and warm pair tables) can solve it that fast: in budget
+        assert plan.timings["total"] <= 0.01 + SLACK and _certified_or_rejected(plan), plan.reason
+    else:
+        assert "within the 0.01 s budget" in plan.reason, plan.reason
+        if "RRTConnect found no path within" in plan.reason:
+            limit = float(plan.reason.split("found no path within ")[1].split(" s")[0])
+            assert 0.001 <= limit < 0.01
     plan = lib.plan(p.start, p.goal, p.scene, use_library=False, timeout=30.0)
     assert plan.method == "fallback (RRTConnect)" and _certified_or_rejected(plan), plan.reason
     assert plan.timings["total"] <= 30.0 + SLACK

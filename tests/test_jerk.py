@@ -108,7 +108,9 @@ def test_a_tampered_jerky_trajectory_is_rejected(plans, franka):
     good = verify(franka, plan.motion)
     assert good.passed, good.reason
 
-    class Kicked:  # the same motion with a 1 ms acceleration kick in the middle
+    class Kicked:  # the same motion with a 1 ms acceleration kick in the middle: twice the jerk limit (a kick
+        # of half the acceleration limit over one 1 ms tick is exactly the Franka's jerk limit, so whether it
+        # passed depended on the plan's own jerk there)
         def __init__(self, motion):
             self.m, self.duration, self.pieces = motion, motion.duration, motion.pieces
 
@@ -116,7 +118,7 @@ def test_a_tampered_jerky_trajectory_is_rejected(plans, franka):
             q, dq, ddq = self.m.state(t)
             t = np.atleast_1d(t)
             mid = self.duration / 2
-            ddq = ddq + np.where(np.abs(t - mid) < 0.6e-3, 1.0, 0.0)[:, None] * 0.5 * FRANKA_ACC
+            ddq = ddq + np.where(np.abs(t - mid) < 0.6e-3, 1.0, 0.0)[:, None] * FRANKA_ACC
             return q, dq, ddq
 
         def joins(self):

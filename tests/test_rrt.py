@@ -135,6 +135,9 @@ class _Picky:
             return False
         return self._checker.path_valid(path, resolution)
 
+    def paths_valid(self, paths, resolution):  # the batch, through the same rejections
+        return np.array([self.path_valid(path, resolution) for path in paths], dtype=bool)
+
 
 def _armed_after_planning(monkeypatch, picky: _Picky) -> None:
     import planners.rrt as rrt

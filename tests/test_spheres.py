@@ -325,6 +325,26 @@ def test_paths_equal_coals(mbm, mbm_panda):
     assert 0 < sum(results) < len(results)  # free and colliding paths both met
 
 
+@pytest.mark.parametrize("backend", ["spheres", "coal", "fcl"])
+def test_paths_valid_is_path_valid_per_path(mbm, mbm_panda, backend):
+    """The batch (one check of every path's samples) gives each path's own verdict, free and colliding
+    paths mixed, short paths among long ones; a path outside the joint limits is invalid."""
+    scene = load_problems(mbm / "bookshelf_small_panda", mbm_panda.joint_names, limit=1)[0].scene
+    checker = make_checker(mbm_panda, scene, backend=backend)
+    rng = np.random.default_rng(8)
+    lo, hi = mbm_panda.position_lower, mbm_panda.position_upper
+    paths = []
+    for k in range(30):
+        a = rng.uniform(lo, hi)
+        paths.append(LinearPath(a, a + rng.normal(0, 0.05 if k % 2 else 0.6, a.size)))
+    paths.append(LinearPath(lo, lo - 0.1))  # outside the limits
+    got = checker.paths_valid(paths, 0.02)
+    want = np.array([checker.path_valid(p, 0.02) for p in paths])
+    assert np.array_equal(got, want), np.flatnonzero(got != want)
+    assert 0 < want.sum() < len(want) - 1 and not got[-1]
+    assert checker.paths_valid([], 0.02).shape == (0,)
+
+
 def test_an_obstacle_in_a_ball_but_off_the_surface_is_free(panda):
     """A 1 mm cube 4.5 mm off the link's surface, inside one of its balls: the balls do not clear it, the
     triangles the ball holds (or coal) do — free, as coal says; centred on the vertex it is a collision.

@@ -353,6 +353,25 @@ class CollisionChecker:
             return False
         return head == Q.shape[0] or not bool(np.any(self._collides_many(Q[head:], "any")))
 
+    def paths_valid(self, paths, resolution: float = 0.01) -> np.ndarray:
+        """:meth:`path_valid` (``guarantee="sampled"``) of each of ``paths``, as a boolean array: the same
+        samples, checked in one batch — for paths expected to be free (attachment candidates, a polyline's
+        segments), where one batch costs less than a call per path with its coarse-first early exit."""
+        res = self._resolution(resolution)
+        parts = [self._samples(path, res)[1] for path in paths]
+        ok = np.array([bool(np.all((Q >= self._lower) & (Q <= self._upper))) for Q in parts], dtype=bool)
+        rows = [Q for Q, good in zip(parts, ok) if good]
+        if rows:
+            owner = np.repeat(np.flatnonzero(ok), [Q.shape[0] for Q in rows])
+            ok[np.unique(owner[self._collides_groups(np.concatenate(rows), owner)])] = False
+        return ok
+
+    def _collides_groups(self, Q: np.ndarray, owner: np.ndarray) -> np.ndarray:
+        """Collision flags (n,) of the rows of Q (validated), exact enough that a group of rows (one
+        ``owner``) has a True if and only if one of its rows collides (backends may skip the rest of a group
+        once one row of it collides)."""
+        return self._collides_many(Q, "all")
+
     def first_collision(self, path, resolution: float = 0.01) -> float | None:
         """The smallest s among :meth:`path_samples` whose configuration is invalid (in collision or
         outside the joint limits), or None if the path is valid at this resolution."""

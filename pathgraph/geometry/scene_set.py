@@ -69,6 +69,16 @@ class SceneSetChecker:
     def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
         return any(c.path_valid(path, resolution, guarantee) for c in self._first)
 
+    def paths_valid(self, paths, resolution: float = 0.01) -> np.ndarray:
+        """:meth:`path_valid` of each of ``paths`` (each free in some instance), as a boolean array."""
+        ok = np.zeros(len(paths), dtype=bool)
+        for c in self._first:  # the union first: what it leaves free needs no instance
+            rest = np.flatnonzero(~ok)
+            if rest.size == 0:
+                break
+            ok[rest] = c.paths_valid([paths[int(k)] for k in rest], resolution)
+        return ok
+
     @property
     def continuous(self) -> bool:
         return self.checkers[0].continuous

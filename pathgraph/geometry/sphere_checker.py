@@ -57,6 +57,7 @@ _GRID_FROM = 48  # obstacles: from this many a uniform grid buckets them
 _MAX_FLAGS = 16  # flagged pairs kept per configuration (more: every pair goes to coal)
 _NODE_PAIRS = 256  # overlapping node pairs followed per link pair (more: coal decides)
 _LEAF_PAIRS = 48  # overlapping leaf pairs decided on their triangles per link pair (more: coal decides)
+_PROOF_PAIRS = 1024  # node pairs a pair table's proof of a cell may follow (pathgraph/geometry/pair_table.py)
 _JOINT_TYPES = {  # pinocchio joint -> (0 revolute / 1 prismatic, axis)
     "JointModelRX": (0, (1.0, 0.0, 0.0)),
     "JointModelRY": (0, (0.0, 1.0, 0.0)),
@@ -236,7 +237,7 @@ def _place(WR, Wp, j, c):
 
 
 @njit(cache=True)
-def _check_one(q, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags):  # pragma: no cover - compiled
+def _check_one(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags):  # pragma: no cover - compiled
     """Verdict of one configuration; flagged pairs (kind 0: link, obstacle; 1: link pair index) in flags."""
     parent, JR, Jp, jkind, axis, iq = kin
     ncen, nrad, njoint, nskip, nleaf, root, end, pts, leaf_pts, tris, leaf_tris, tri_ids, leaf_exact = tree
@@ -331,16 +332,35 @@ def _check_one(q, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand,
                 else:
                     overflow = True
     stamp[m] = stamp_id
+    link_pairs, ptab, tjoint, tlower, tstep, tcells, toffset, tpad, tstate = pairs
     for p in range(link_pairs.shape[0]):
         A, B = link_pairs[p, 0], link_pairs[p, 1]
         ra, rb = root[A], root[B]
         _at(X, WR, Wp, njoint, ncen, ra)
         _at(X, WR, Wp, njoint, ncen, rb)
-        if not _overlap(X, nrad, ra, rb):
+        if not _overlap(X, nrad, ra, rb, 0.0):
             continue
+        t = ptab[p]
+        if t >= 0:  # the pair's joint-space table (pathgraph/geometry/pair_table.py)
+            c = _cell(q, t, tjoint, tlower, tstep, tcells, toffset)
+            if c >= 0 and tstate[c] == 0:  # first met: prove the cell at q, remember the outcome
+                pad = tpad[t]
+                v = 2
+                if not _overlap(X, nrad, ra, rb, pad):
+                    v = 0
+                else:
+                    v = _trees_overlap(
+                        X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
+                        ra, end[A], rb, end[B], pad, S, S2, axes, ea, eb, pad, _PROOF_PAIRS, _LEAF_PAIRS,
+                    )  # fmt: skip
+                if v == 1:
+                    return COLLISION, 0  # triangles overlapping by more than pad on every axis intersect
+                tstate[c] = 1 if v == 0 else 2
+            if c >= 0 and tstate[c] == 1:
+                continue
         v = _trees_overlap(
             X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
-            ra, end[A], rb, end[B], eps, S, S2, axes, ea, eb,
+            ra, end[A], rb, end[B], eps, S, S2, axes, ea, eb, 0.0, _NODE_PAIRS, _LEAF_PAIRS,
         )  # fmt: skip
         if v == 1:
             return COLLISION, 0
@@ -356,9 +376,30 @@ def _check_one(q, kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand,
 
 
 @njit(cache=True, inline="always")
-def _overlap(X, nrad, a, b):
+def _cell(q, t, joint, lower, step, cells, offset):
+    """The index into the states of pair table ``t`` (pathgraph/geometry/pair_table.py) of the cell holding
+    ``q``'s one or two joints; -1 outside the table's joint box."""
+    ia = 0
+    ib = 0
+    for d in range(2):
+        j = joint[t, d]
+        if j >= 0:
+            x = (q[j] - lower[t, d]) / step[t, d]
+            if x < 0.0 or x > cells[t, d]:
+                return -1
+            i = min(int(x), cells[t, d] - 1)
+            if d == 0:
+                ia = i
+            else:
+                ib = i
+    return offset[t] + ia * cells[t, 1] + ib
+
+
+@njit(cache=True, inline="always")
+def _overlap(X, nrad, a, b, pad):
+    """Do nodes a and b come within ``pad`` of each other?"""
     dx, dy, dz = X[a, 0] - X[b, 0], X[a, 1] - X[b, 1], X[a, 2] - X[b, 2]
-    r = nrad[a] + nrad[b]
+    r = nrad[a] + nrad[b] + pad
     return dx * dx + dy * dy + dz * dz <= r * r
 
 
@@ -396,21 +437,24 @@ def _trees_overlap(
     axes,
     e,
     f,
+    pad,
+    visits,
+    budget,
 ):  # pragma: no cover - compiled
     """Trees [a0, a1) and [b0, b1) (nodes in depth-first order: node i's children are i + 1 and nskip[i + 1]):
-    0 apart, 1 in contact (two leaves' triangles intersect), 2 uncertain. A simultaneous descent over pairs
-    of overlapping balls, splitting the larger; overlapping leaves are decided on their triangles."""
+    0 apart (by more than ``pad``: balls inflated by it, triangles' gap by ``eps``), 1 in contact (two
+    leaves' triangles intersect), 2 uncertain (or more than ``visits`` node pairs or ``budget`` leaf pairs
+    to follow). A simultaneous descent over pairs of overlapping balls, splitting the larger; overlapping
+    leaves are decided on their triangles."""
     stack = np.empty((128, 2), dtype=np.int64)
     stack[0, 0], stack[0, 1] = a0, b0
     top = 1
-    budget = _LEAF_PAIRS
-    visits = _NODE_PAIRS
     while top > 0:
         top -= 1
         i, j = stack[top, 0], stack[top, 1]
         _at(X, WR, Wp, njoint, ncen, i)
         _at(X, WR, Wp, njoint, ncen, j)
-        if not _overlap(X, nrad, i, j):
+        if not _overlap(X, nrad, i, j, pad):
             continue
         visits -= 1
         if visits < 0:
@@ -445,11 +489,11 @@ def _trees_overlap(
 
 
 @njit(cache=True, nogil=True)
-def _check_serial(Q, kin, tree, obs, grid, link_pairs, eps, verdict, nflags, flags, first, WR, Wp, X, stamp, cand):
+def _check_serial(Q, kin, tree, obs, grid, pairs, eps, verdict, nflags, flags, first, WR, Wp, X, stamp, cand):
     """Verdicts of the rows of Q with one workspace (WR, Wp, X, stamp, cand: no allocation); ``first``: stop
     at the first collision (later rows FREE, undefined). Without the GIL: a batch runs as chunks on threads."""
     for k in range(Q.shape[0]):
-        v, nf = _check_one(Q[k], kin, tree, obs, grid, link_pairs, eps, WR, Wp, X, stamp, cand, flags[k])
+        v, nf = _check_one(Q[k], kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags[k])
         verdict[k] = v
         nflags[k] = nf
         if first and v == COLLISION:
@@ -504,6 +548,29 @@ def warm(robot) -> None:
     _WARM = True
 
 
+def _tree_arrays(t) -> tuple:
+    """A SphereTree's arrays in the order the kernels take them."""
+    return (
+        t.node_center, t.node_radius, t.node_joint, t.node_skip, t.node_leaf, t.link_root, t.link_end,
+        t.points, t.leaf_points, t.triangles, t.leaf_triangles, t.triangle_ids, t.leaf_exact,
+    )  # fmt: skip
+
+
+def _pair_table(robot, link_pairs, kin):
+    """The joint-space tables of the link pairs (pathgraph/geometry/pair_table.py), proven on the robot's
+    unpadded sphere model (a statement about the geometry itself, so one for every padding), made once per
+    robot and kept on it."""
+    from pathgraph.geometry.pair_table import pair_table
+
+    model = robot.spheres
+    cache = robot.__dict__["_derived"].setdefault("pair_tables", {})
+    key = (id(model), link_pairs.tobytes())
+    got = cache.get(key)
+    if got is None or got[0] is not model:
+        got = cache[key] = (model, pair_table(robot, model, link_pairs, kin, _tree_arrays(model.tree)))
+    return got[1]
+
+
 # --------------------------------------------------------------------------- the backend
 class SphereChecker(CollisionChecker):
     """Collision checker on the conservative sphere model with coal as the exact tier (module docstring).
@@ -538,22 +605,7 @@ class SphereChecker(CollisionChecker):
         self._obstacles = tuple(self.scene)
         self._shapes: dict[int, tuple] = {}  # obstacle -> (coal shape, pose), made when first flagged
         self._request = coal.CollisionRequest()
-        t = model.tree
-        self._tree = (
-            t.node_center,
-            t.node_radius,
-            t.node_joint,
-            t.node_skip,
-            t.node_leaf,
-            t.link_root,
-            t.link_end,
-            t.points,
-            t.leaf_points,
-            t.triangles,
-            t.leaf_triangles,
-            t.triangle_ids,
-            t.leaf_exact,
-        )
+        self._tree = _tree_arrays(model.tree)
         self._kin = kinematic_arrays(robot.model)
         self._obs = obstacle_arrays(self.scene)
         kind, R, P, H, lo, hi = self._obs
@@ -579,6 +631,8 @@ class SphereChecker(CollisionChecker):
             pairs.setdefault((min(a, b), max(a, b)), []).append(k)
         self._link_pairs = np.array(sorted(pairs), dtype=np.int64).reshape(-1, 2)
         self._link_pair_rows = [pairs[tuple(p)] for p in self._link_pairs]
+        self.pair_table = _pair_table(robot, self._link_pairs, self._kin)
+        self._pairs = (self._link_pairs, *self.pair_table.arrays())
         n_self, n_robot = len(self.self_pairs), len(self._robot_names)
         for o in range(len(self.scene)):
             self._always += [n_self + o * n_robot + g for g in uncovered]
@@ -603,7 +657,7 @@ class SphereChecker(CollisionChecker):
         """The arguments of :func:`check_one` after the configuration and before the flags row (this
         checker's arrays and its single-check workspace), for compiled loops of other modules that check
         configurations one at a time (planners/connect.py). Not thread-safe, as the checker."""
-        return (self._kin, self._tree, self._obs, self._grid, self._link_pairs, _INSIDE_EPS, *self._scratch)
+        return (self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS, *self._scratch)
 
     # ------------------------------------------------------------- verdicts
     def verdicts(self, Q: np.ndarray, first: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -616,7 +670,7 @@ class SphereChecker(CollisionChecker):
         flags = np.empty((n, _MAX_FLAGS, 3), dtype=np.int64)
         if n < _PARALLEL_MIN_BATCH or self.threads < 2:
             _check_serial(
-                Q, self._kin, self._tree, self._obs, self._grid, self._link_pairs, _INSIDE_EPS,
+                Q, self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS,
                 verdict, nflags, flags, bool(first), *self._scratch,
             )  # fmt: skip
             return verdict, nflags, flags
@@ -628,7 +682,7 @@ class SphereChecker(CollisionChecker):
             rows = chunks[k]
             a, b = int(rows[0]), int(rows[-1]) + 1
             _check_serial(
-                Q[a:b], self._kin, self._tree, self._obs, self._grid, self._link_pairs, _INSIDE_EPS,
+                Q[a:b], self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS,
                 verdict[a:b], nflags[a:b], flags[a:b], bool(first), *self._scratches[k],
             )  # fmt: skip
 
@@ -680,13 +734,28 @@ class SphereChecker(CollisionChecker):
             got = self._shapes[k] = (_coal_shape(o), coal.Transform3s(o.rotation, np.asarray(o.position, float)))
         return got
 
-    def _collides_many(self, Q: np.ndarray, mode: str = "all") -> np.ndarray:
-        verdict, nflags, flags = self.verdicts(Q, first=mode == "any")  # ("first": every row up to it exact)
+    def _counted(self, verdict: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(collision flags, uncertain rows) of a batch's verdicts, counted in ``stats``."""
         out = verdict == COLLISION
         unsure = np.flatnonzero(verdict == UNCERTAIN)
         self.stats["free"] += int(np.sum(verdict == FREE))
         self.stats["collision"] += int(out.sum())
         self.stats["uncertain"] += int(unsure.size)
+        return out, unsure
+
+    def _collides_groups(self, Q: np.ndarray, owner: np.ndarray) -> np.ndarray:
+        verdict, nflags, flags = self.verdicts(Q)
+        out, unsure = self._counted(verdict)
+        done = np.zeros(int(owner.max()) + 1, dtype=bool)
+        done[owner[out]] = True
+        for k in unsure:  # coal only where the group is not decided yet
+            if not done[owner[k]] and self._exact_pairs(np.ascontiguousarray(Q[k]), int(nflags[k]), flags[k]):
+                out[k] = done[owner[k]] = True
+        return out
+
+    def _collides_many(self, Q: np.ndarray, mode: str = "all") -> np.ndarray:
+        verdict, nflags, flags = self.verdicts(Q, first=mode == "any")  # ("first": every row up to it exact)
+        out, unsure = self._counted(verdict)
         if mode == "any" and out.any():
             return out
         if mode == "first":  # exact up to the first collision: the uncertain rows before it, in order
@@ -703,7 +772,7 @@ class SphereChecker(CollisionChecker):
         verdict, nflags, flags = self._one  # one configuration: the kept buffers, the serial kernel
         row = np.require(q[None, :], np.float64, ["C", "W"])  # (read-only: a second compiled signature)
         _check_serial(
-            row, self._kin, self._tree, self._obs, self._grid, self._link_pairs, _INSIDE_EPS,
+            row, self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS,
             verdict, nflags, flags, False, *self._scratch,
         )  # fmt: skip
         v = int(verdict[0])

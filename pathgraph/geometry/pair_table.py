@@ -1,0 +1,126 @@
+"""Joint-space tables of self-collision pairs: where two links' relative pose depends on one or two joints,
+a grid over those joints says in which cells the pair is certainly apart.
+
+The sphere backend's most expensive checks are link pairs that stay close to each other — on the Panda,
+link 5 against link 7 and the hand, a few millimetres apart over large areas — where following the two
+sphere trees visits hundreds of node pairs and often ends "uncertain" (coal decides). But their relative
+pose is a function of the joints between them only (here q6 and q7), so it can be tabulated once per robot.
+
+A cell of the grid is **proven** when, at a configuration q inside it, the pair's geometry is apart by more
+than ``δ = Σ_j ρ_j h_j`` over the chain's joints, with ``h_j`` the cell's width in joint j (every other
+configuration of the cell is within one width of q) and ``ρ_j`` a bound on how far a point of the lower link
+moves relative to the upper one per radian of joint j (its distance from joint j's origin: the root ball of
+the lower link, plus the joint offsets below j). Distances are 1-Lipschitz in the points' displacement, so
+every configuration of a proven cell keeps the pair apart: the pair is skipped, and its verdict "free" is
+exact. The proof is the trees' own test (``_trees_overlap`` of pathgraph/geometry/sphere_checker.py) with
+every ball inflated by ``δ`` and the triangles' separating axes asked for a gap of more than ``δ``.
+
+Cells are proven when a check first meets them (the table starts empty, costs nothing to make, and fills as
+the robot's checks visit its joint space); a cell not proven — near contact, in contact, or beyond the
+test's budget — is remembered as such and falls through to the sphere trees and coal as before. So the table
+only ever removes work and never changes a verdict (tests/test_pair_table.py checks both against coal).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+__all__ = ["PairTable", "pair_table", "STEP"]
+
+#: Cell width (rad).
+STEP = 0.01
+
+
+@dataclass(frozen=True)
+class PairTable:
+    """The tables of one robot's link pairs, as arrays (the compiled check's one array form).
+
+    ``pair_table`` (P,) the table of each checked link pair (rows of the checker's link pairs) or -1;
+    per table t: ``joint`` (t, 2) the q indices of its one or two joints (-1: none), ``lower`` (t, 2) the
+    grid's start, ``step`` (t, 2) its cell widths, ``cells`` (t, 2) its cell counts, ``offset`` (t + 1,) CSR
+    offsets into ``state`` (cells row-major), ``pad`` (t,) the gap a proof at any configuration of a cell
+    asks for. ``state``: 0 not yet tried, 1 proven apart, 2 not proven — the one writable array, filled by
+    the checks as they meet cells (idempotent: threads racing on a cell write the same value)."""
+
+    pair_table: np.ndarray
+    joint: np.ndarray
+    lower: np.ndarray
+    step: np.ndarray
+    cells: np.ndarray
+    offset: np.ndarray
+    pad: np.ndarray
+    state: np.ndarray
+
+    def arrays(self) -> tuple:
+        return tuple(getattr(self, f.name) for f in fields(self))
+
+    def shares(self) -> np.ndarray:
+        """(t, 3): per table, the shares of its cells not yet tried, proven apart and not proven."""
+        o = self.offset
+        rows = [
+            np.bincount(self.state[o[t] : o[t + 1]], minlength=3)[:3] / (o[t + 1] - o[t]) for t in range(o.size - 1)
+        ]
+        return np.array(rows).reshape(-1, 3)
+
+
+def _chain(parent: np.ndarray, upper: int, lower: int) -> list[int] | None:
+    """The joints from ``upper`` (exclusive) down to ``lower`` (inclusive), if ``upper`` is an ancestor of
+    (or is) ``lower``; else None."""
+    out, j = [], lower
+    while j != upper:
+        if j <= 0:
+            return None
+        out.append(j)
+        j = int(parent[j])
+    return out[::-1]
+
+
+def pair_table(robot, model, link_pairs: np.ndarray, kin: tuple, tree: tuple, step: float = STEP) -> PairTable:
+    """The (empty) tables of ``link_pairs`` (P, 2) rows into ``model.links`` (a SphereModel) whose relative
+    pose depends on one or two revolute joints with finite limits, cells about ``step`` rad wide; ``kin``
+    and ``tree`` the checker's kinematic and tree arrays (pathgraph/geometry/sphere_checker.py)."""
+    parent, _, Jp, jkind, _, iq = kin
+    node_center, node_radius, root = tree[0], tree[1], tree[5]
+    lo_q, hi_q = np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float)
+    P = link_pairs.shape[0]
+    which = np.full(P, -1, dtype=np.int64)
+    rows = []  # (joints, rho) per table
+    for p in range(P):
+        a, b = int(link_pairs[p, 0]), int(link_pairs[p, 1])
+        ja, jb = int(model.joint_of[a]), int(model.joint_of[b])
+        chain, lower = _chain(parent, ja, jb), b
+        if chain is None:
+            chain, lower = _chain(parent, jb, ja), a
+        if chain is None or not 1 <= len(chain) <= 2 or any(jkind[j] != 0 for j in chain):
+            continue
+        if not all(np.isfinite(lo_q[iq[j]]) and np.isfinite(hi_q[iq[j]]) for j in chain):
+            continue
+        r0 = int(root[lower])
+        reach = float(np.linalg.norm(node_center[r0]) + node_radius[r0])  # the lower link from its joint's origin
+        rho = [reach + sum(float(np.linalg.norm(Jp[k])) for k in chain[i + 1 :]) for i in range(len(chain))]
+        which[p] = len(rows)
+        rows.append((chain, rho))
+    T = len(rows)
+    joint = np.full((T, 2), -1, dtype=np.int64)
+    lower = np.zeros((T, 2))
+    width = np.ones((T, 2))
+    cells = np.ones((T, 2), dtype=np.int64)
+    rho = np.zeros((T, 2))
+    for t, (chain, r) in enumerate(rows):
+        for i, j in enumerate(chain):
+            k = int(iq[j])
+            joint[t, i] = k
+            lower[t, i] = lo_q[k]
+            cells[t, i] = max(1, int(np.ceil((hi_q[k] - lo_q[k]) / step)))
+            width[t, i] = (hi_q[k] - lo_q[k]) / cells[t, i]
+            rho[t, i] = r[i]
+    offset = np.zeros(T + 1, dtype=np.int64)
+    offset[1:] = np.cumsum(cells[:, 0] * cells[:, 1])
+    pad = (rho * width).sum(axis=1)  # a cell lies within one step of each of its configurations
+    out = PairTable(which, joint, lower, width, cells, offset, pad, np.zeros(int(offset[-1]), dtype=np.uint8))
+    for f in fields(out):
+        if f.name != "state":
+            getattr(out, f.name).setflags(write=False)
+    return out

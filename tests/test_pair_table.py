@@ -1,0 +1,144 @@
+"""Joint-space tables of self-collision pairs (pathgraph/geometry/pair_table.py) in the spheres backend.
+
+* which pairs get one: on the MotionBenchMaker Panda, link 5 against link 7, the hand and the fingers (their
+  relative pose depends on q6 and q7 alone), and no pair with more joints between;
+* every cell the table marks proven is free on the meshes: coal's own distance of the pair at random
+  configurations inside those cells (every other joint random) is positive — and a table whose proofs ask
+  for no gap (``pad`` 0, coarse cells) is caught by the same test, so the test can fail;
+* the checker with its tables filled gives coal's verdicts on thousands of configurations, self-collision
+  only and in MotionBenchMaker scenes, and skips the pairs it proved (the proven path is exercised).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import coal
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from pathgraph.geometry.collision import make_checker
+from pathgraph.geometry.pair_table import pair_table
+from pathgraph.geometry.problem import load_problems, mbm_robot
+from pathgraph.geometry.scene import Scene
+
+
+@pytest.fixture(scope="module")
+def robot(mbm):
+    return mbm_robot(mbm.parent)
+
+
+@pytest.fixture(scope="module")
+def checker(robot):
+    return make_checker(robot, Scene.empty(), backend="spheres", threads=1)
+
+
+def _fill(checker, robot, n=20000, seed=0):
+    """Configurations spread over q6 x q7 (every other joint random), checked: the tables fill."""
+    rng = np.random.default_rng(seed)
+    Q = rng.uniform(robot.position_lower, robot.position_upper, (n, robot.dof))
+    checker.verdicts(Q)
+    return Q
+
+
+def _pair_distances(robot, pairs, Q):
+    """coal's distance of each named link pair (geometry names) at each row of Q: (n, len(pairs))."""
+    gm, model = robot.collision_model, robot.model
+    data, gdata = model.createData(), pin.GeometryData(gm)
+    ids = [(gm.getGeometryId(a), gm.getGeometryId(b)) for a, b in pairs]
+    out = np.empty((len(Q), len(ids)))
+    req = coal.DistanceRequest()
+    for k, q in enumerate(Q):
+        pin.updateGeometryPlacements(model, data, gm, gdata, q)
+        for c, (i, j) in enumerate(ids):
+            out[k, c] = coal.distance(
+                gm.geometryObjects[i].geometry,
+                coal.Transform3s(gdata.oMg[i]),
+                gm.geometryObjects[j].geometry,
+                coal.Transform3s(gdata.oMg[j]),
+                req,
+                coal.DistanceResult(),
+            )
+    return out
+
+
+def _cell_samples(table, t, robot, rng, n):
+    """n random configurations inside cells of table t marked proven (state 1), every other joint random."""
+    lo, step, cells, off = table.lower[t], table.step[t], table.cells[t], table.offset[t]
+    proven = np.flatnonzero(table.state[off : table.offset[t + 1]] == 1)
+    pick = rng.choice(proven, size=n)
+    ia, ib = np.divmod(pick, cells[1])
+    Q = rng.uniform(robot.position_lower, robot.position_upper, (n, robot.dof))
+    Q[:, table.joint[t, 0]] = lo[0] + (ia + rng.random(n)) * step[0]
+    if table.joint[t, 1] >= 0:
+        Q[:, table.joint[t, 1]] = lo[1] + (ib + rng.random(n)) * step[1]
+    return Q
+
+
+def _tabled(checker):
+    links = checker.model.links
+    return {(links[a], links[b]): int(t) for (a, b), t in zip(checker._link_pairs, checker.pair_table.pair_table)}
+
+
+def test_the_pairs_that_get_a_table(checker):
+    tabled = {pair for pair, t in _tabled(checker).items() if t >= 0}
+    assert tabled == {
+        ("panda_link5", "panda_link7"),
+        ("panda_link5", "panda_hand"),
+        ("panda_link5", "panda_leftfinger"),
+        ("panda_link5", "panda_rightfinger"),
+    }
+    table = checker.pair_table
+    assert (table.joint == [5, 6]).all()  # q6 and q7
+    assert np.all(table.pad > 0) and np.all(table.pad < 0.01)  # a gap of a few millimetres per cell
+
+
+def _proven_cells_are_free(robot, checker, table, n=300, seed=1):
+    """The smallest coal distance of each tabled pair over configurations inside its proven cells."""
+    rng = np.random.default_rng(seed)
+    gm = robot.collision_model
+    names = {go.name.rsplit("_", 1)[0]: go.name for go in gm.geometryObjects}
+    worst = {}
+    for pair, t in _tabled(checker).items():
+        if t < 0:
+            continue
+        Q = _cell_samples(table, t, robot, rng, n)
+        worst[pair] = float(_pair_distances(robot, [(names[pair[0]], names[pair[1]])], Q).min())
+    return worst
+
+
+def test_every_proven_cell_is_free_on_the_meshes(robot, checker):
+    _fill(checker, robot)
+    shares = checker.pair_table.shares()
+    assert np.all(shares[:, 1] > 0)  # cells of every table were proven
+    worst = _proven_cells_are_free(robot, checker, checker.pair_table)
+    assert min(worst.values()) > 0, worst
+
+
+def test_a_table_proving_without_a_gap_is_caught(robot):
+    """The same test on a table with coarse cells whose proofs ask for no gap: it marks cells proven that
+    hold contacts, and coal finds them."""
+    ck = make_checker(robot, Scene.empty(), backend="spheres", threads=1)
+    bad = pair_table(robot, robot.spheres, ck._link_pairs, ck._kin, ck._tree, step=0.4)
+    bad = replace(bad, pad=np.zeros_like(bad.pad), state=bad.state.copy())
+    bad.pad.setflags(write=False)
+    ck.pair_table, ck._pairs = bad, (ck._link_pairs, *bad.arrays())
+    _fill(ck, robot, n=4000)
+    worst = _proven_cells_are_free(robot, ck, bad, n=400)
+    assert min(worst.values()) <= 0, worst
+
+
+@pytest.mark.parametrize("family", [None, "bookshelf_small_panda", "box_panda"])
+def test_verdicts_with_filled_tables_are_coals(robot, checker, mbm, family):
+    _fill(checker, robot)  # filled: most configurations meet proven cells
+    scene = Scene.empty() if family is None else load_problems(mbm / family, robot.joint_names)[0].scene
+    spheres = checker if family is None else make_checker(robot, scene, backend="spheres", threads=1)
+    rng = np.random.default_rng(7)
+    Q = rng.uniform(robot.position_lower, robot.position_upper, (3000, robot.dof))
+    coal_ok = make_checker(robot, scene, backend="coal").valid_many(Q)
+    assert (spheres.valid_many(Q) == coal_ok).all()
+    table = spheres.pair_table  # the proven path was taken: rows in proven cells of link 5 / link 7
+    t = _tabled(spheres)[("panda_link5", "panda_link7")]
+    i = np.minimum(((Q[:, table.joint[t]] - table.lower[t]) / table.step[t]).astype(int), table.cells[t] - 1)
+    assert np.mean(table.state[table.offset[t] + i[:, 0] * table.cells[t, 1] + i[:, 1]] == 1) > 0.03
