@@ -141,12 +141,7 @@ CASES = [
         "outside the limits",
     ),
     ("start-in-collision", lambda L, F, R: L.plan(START, GOAL, _blocking_scene(R)), InputError, "in collision"),
-    (
-        "unreachable-pose",
-        lambda L, F, R: L.plan(START, {"position": [3.0, 0, 0], "quaternion": [0, 0, 0, 1]}),
-        InfeasibleError,
-        "unreachable",
-    ),
+    ("goal-unknown-named-state", lambda L, F, R: L.plan(START, "nowhere"), InputError, "known states default"),
     (
         "unknown-frame",
         lambda L, F, R: L.plan(START, {"frame": "nose", "position": [0.3, 0, 0.5], "quaternion": [0, 0, 0, 1]}),
@@ -608,14 +603,36 @@ def test_goal_equal_to_start_is_an_empty_plan(lib):
 
 
 def test_gravity_too_strong_for_the_limits(lib, panda):
-    """Limits that cannot hold the arm at the start: a specific error, never a motion."""
+    """Limits that cannot hold the arm at the start (or at a new goal): no plan, saying why — an answer,
+    never a motion and not an exception."""
     from planners.planner import Planner
 
     robot = panda.with_limits(torque_limit=0.5)
     g = robot.rnea(np.array(START)[None], np.zeros((1, 7)), np.zeros((1, 7)))[0]
     assert np.any(np.abs(g) > 0.5)  # gravity needs more than 0.5 N·m
-    with pytest.raises(InfeasibleError, match="against gravity"):
-        Planner(lib, robot).plan(START, GOAL)
+    weak = Planner(lib.data, robot)
+    plan = weak.plan(START, GOAL)
+    assert not plan.ok and "cannot hold the robot against gravity at the start" in plan.reason, plan.reason
+    assert plan.pieces == () and "resolve" in plan.timings
+    moving = lib.plan(START, GOAL)
+    assert moving.ok
+    again = weak.retarget(moving, 0.2 * moving.duration, START)
+    assert not again.ok and "against gravity at the goal" in again.reason, again.reason
+
+
+def test_unreachable_pose_is_no_plan(lib):
+    """A pose no IK solution reaches: Plan(ok=False) from plan and retarget, with IK's reason (exit 3 on the
+    command line, HTTP 409), as a search that finds nothing."""
+    far = {"position": [3.0, 0, 0], "quaternion": [0, 0, 0, 1]}
+    plan = lib.plan(START, far)
+    assert not plan.ok and "unreachable" in plan.reason and "IK" in plan.reason, plan.reason
+    moving = lib.plan(START, GOAL)
+    again = lib.retarget(moving, 0.3, far)
+    assert not again.ok and "unreachable" in again.reason
+    with pytest.raises(InfeasibleError):  # IK itself still raises
+        from pathgraph.geometry.ik import solve_ik
+
+        solve_ik(lib.robot, far)
 
 
 def _fmt(q) -> str:

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import re
 import sqlite3
 import subprocess
 import sys
@@ -399,8 +400,9 @@ def test_one_robot_lookup_for_the_cli_and_library_open(tmp_path, panda):
         assert found.identity() == robot.identity() and is_urdf_path(stored) == (name != "panda")
         params = {"robot": stored, "robot_identity": robot.identity(), **robot.limit_params()}
         assert library_robot(params).identity() == robot.identity()  # Library.open's rebuild
-    with pytest.raises(RobotError, match=r"unknown robot 'wall-e'.*URDF.*panda, ur5.*talos_arm"):
-        _load_robot("wall-e", None)
+    with pytest.raises(RobotError, match=r"unknown robot 'pandas'.*URDF.*the closest names: panda, ") as info:
+        _load_robot("pandas", None)  # one line, three names (difflib), not every example-robot-data robot
+    assert str(info.value).count("\n") == 0 and len(str(info.value)) < 250
     with pytest.raises(RobotError, match="--srdf"):
         _load_robot("panda", "panda.srdf")
 
@@ -423,8 +425,8 @@ def test_library_with_torque_bounds(tmp_path, panda):
 
     start = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
     lifting = robot.with_limits(torque_bounds=(PANDA_LOWER[:3] + [25.0] + PANDA_LOWER[4:], PANDA_UPPER))
-    with pytest.raises(pg.InfeasibleError, match=r"panda_joint4 needs g = 22.02 N·m, bounds \[25, 30\]"):
-        Planner(lib.data, lifting).plan(start, [0.1] + start[1:])
+    plan = Planner(lib.data, lifting).plan(start, [0.1] + start[1:])  # no plan, saying why
+    assert not plan.ok and re.search(r"panda_joint4 needs g = 22.02 N·m, bounds \[25, 30\]", plan.reason)
 
 
 @pytest.mark.subprocess

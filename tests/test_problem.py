@@ -104,12 +104,10 @@ BAD_REQUESTS = {
     ),
     "start_value": (GOOD_REQUEST.replace("-2.356", "abc"), r"position\[4\] \(panda_joint4\) must be a number"),
     "start_twice": (GOOD_REQUEST.replace("panda_finger_joint1", "panda_joint3"), "lists joint 'panda_joint3' twice"),
-    "no_goal": (GOOD_REQUEST.replace("goal_constraints:", "goals:"), "has no 'goal_constraints'"),
+    "no_goal": ("start_state:" + GOOD_REQUEST.split("start_state:")[1], "has no 'goal_constraints'"),
+    "unknown_key": (GOOD_REQUEST.replace("goal_constraints:", "goals:"), r"unknown key\(s\) \['goals'\]"),
     "goal_empty": (
-        "goal_constraints: []\n"
-        + GOOD_REQUEST.split("start_state:")[0].replace("goal_constraints:", "x:")
-        + "start_state:"
-        + GOOD_REQUEST.split("start_state:")[1],
+        "goal_constraints: []\nstart_state:" + GOOD_REQUEST.split("start_state:")[1],
         "goal_constraints is empty",
     ),
     "goal_joint": (

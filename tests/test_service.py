@@ -245,7 +245,9 @@ def _bodies(q0, q1):
         "missing goal": ({"start": s}, (422,)),
         "missing start": ({"goal": g}, (422,)),
         "empty body": ({}, (422,)),
-        "start is a string": ({"start": "home", "goal": g}, (422,)),
+        "start is a string no named state has": ({"start": "home", "goal": g}, (400,)),  # (names: the SRDF's)
+        "start is an empty string": ({"start": "", "goal": g}, (422,)),
+        "goal is a number": ({"start": s, "goal": 3}, (422,)),
         "joint is a string": ({"start": ["a"] * 7, "goal": g}, (422,)),
         "joint is a numeric string": ({"start": [str(v) for v in s], "goal": g}, (422,)),
         "joint is a boolean": ({"start": s[:6] + [True], "goal": g}, (422,)),

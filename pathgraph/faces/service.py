@@ -15,16 +15,17 @@ POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, ...}``     200 plan, 4
 ======  ===========  ==============================================  ==========================================
 
 * ``start`` / ``goal``: a joint configuration ``[q1, ..., qn]`` (the library robot's joint order, see
-  ``/library``), or an end-effector pose ``{"frame"?, "position": [x, y, z], "quaternion": [x, y, z, w]}``
-  (``"orientation"`` is accepted instead of ``"quaternion"``). ``scene``: pathgraph's own scene format
-  ``{"obstacles": [...]}`` or a MoveIt planning-scene mapping (``{"world": {"collision_objects": ...}}``);
-  omitted or null = no obstacles for ``/plan``, and the scene of the plan being retargeted for
-  ``/retarget``. Scene *file paths* are not accepted over HTTP. ``dt``: the sampling step of the returned
-  trajectory in seconds, in [1e-4, 10] (default 0.01 for ``/plan``, the old plan's for ``/retarget``).
-  ``timeout``: the wall-clock budget of the query in seconds, in (0, 600] (default 5), fallback included;
-  a query that runs out of it is a 409 whose reason says so. ``profile``: ``"time-optimal"`` or
-  ``"jerk-limited"`` (default: jerk-limited where the library's robot has jerk limits; asking for it on a
-  robot without is a 400).
+  ``/library``), an end-effector pose ``{"frame"?, "position": [x, y, z], "quaternion": [x, y, z, w]}``
+  (``"orientation"`` is accepted instead of ``"quaternion"``; in the robot's root frame), or a named state of
+  the robot's SRDF such as ``"ready"`` (an unknown name is a 400 listing the known ones). ``scene``:
+  pathgraph's own scene format ``{"obstacles": [...]}`` or a MoveIt planning-scene mapping (``{"world":
+  {"collision_objects": ...}}``); omitted or null = no obstacles for ``/plan``, and the scene of the plan
+  being retargeted for ``/retarget``. Scene *file paths* are not accepted over HTTP. ``dt``: the sampling step
+  of the returned trajectory in seconds, in [1e-4, 10] (default 0.01 for ``/plan``, the old plan's for
+  ``/retarget``). ``timeout``: the wall-clock budget of the query in seconds, in (0, 600] (default 5),
+  fallback included; a query that runs out of it is a 409 whose reason says so. ``profile``:
+  ``"time-optimal"`` or ``"jerk-limited"`` (default: jerk-limited where the library's robot has jerk limits;
+  asking for it on a robot without is a 400).
 * 200: ``Plan.to_json()`` (ROS ``JointTrajectory`` field names: ``joint_names``, ``points`` with
   ``time_from_start``, ``positions``, ``velocities``, ``accelerations``, ``effort``; plus ``route``,
   ``certificate``, ...) and ``"plan_id"``, the id to retarget it by. Each planning process keeps
@@ -34,7 +35,8 @@ POST    /retarget    ``{"plan_id", "t", "goal", "scene"?, ...}``     200 plan, 4
   the one found, or an :class:`~pathgraph.errors.InfeasibleError`):
   ``{"detail": {"reason": "...", "plan": Plan.to_json() or null}}``.
 * 400: pathgraph rejected an input (wrong number of joints, outside the limits, start or goal in
-  collision, malformed scene, unreachable pose, ``t`` outside the plan, ...): ``{"detail": {"reason"}}``.
+  collision, malformed scene, an unknown named state, ``t`` outside the plan, ...): ``{"detail": {"reason"}}``.
+  An unreachable pose, or a start or goal the torque limits cannot hold against gravity, is a 409.
 * 413: the body is over ``MAX_BODY_BYTES`` (8 MiB, pathgraph/bounds.py): ``{"detail": {"reason"}}``, nothing
   read past the bound.
 * 422: the body does not have the shape above (missing field, wrong type, unknown field, NaN or infinity,
@@ -141,9 +143,15 @@ class PoseModel(_Body):
 Configuration = Annotated[
     list[FiniteFloat], Field(min_length=1, max_length=256, description="joint positions, in the robot's joint order")
 ]
+StateName = Annotated[
+    str,
+    Field(min_length=1, max_length=128, description="a named state of the library robot's SRDF, e.g. 'ready'"),
+]
 Target = Annotated[
-    Union[Annotated[Configuration, Tag("joints")], Annotated[PoseModel, Tag("pose")]],
-    Discriminator(lambda v: "pose" if isinstance(v, (dict, PoseModel)) else "joints"),
+    Union[
+        Annotated[Configuration, Tag("joints")], Annotated[PoseModel, Tag("pose")], Annotated[StateName, Tag("name")]
+    ],
+    Discriminator(lambda v: "pose" if isinstance(v, (dict, PoseModel)) else "name" if isinstance(v, str) else "joints"),
 ]
 SceneBody = Optional[dict[str, Any]]
 Timeout = Annotated[

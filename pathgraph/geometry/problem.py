@@ -3,11 +3,12 @@
 A MotionBenchMaker problem is a pair of files in one family folder (``box_panda/``, ...):
 
 * ``sceneNNNN.yaml``: a MoveIt planning scene, read by :meth:`pathgraph.Scene.from_file`;
-* ``requestNNNN.yaml``: a MoveIt motion plan request. The start is ``start_state.joint_state`` (parallel
-  lists ``name`` and ``position``; joints not in ``joint_names``, such as the Panda's fingers, are
-  ignored); the goal is ``goal_constraints[0].joint_constraints`` (one ``{joint_name, position}`` entry
-  per joint). Tolerances, weights, further goal constraints, the planner id and the time budget of the
-  request are not used.
+* ``requestNNNN.yaml``: a MoveIt motion plan request, read by
+  :meth:`pathgraph.geometry.request.MotionRequest.from_moveit` (the rules of ``pathgraph plan --request``).
+  The start is ``start_state.joint_state`` (parallel lists ``name`` and ``position``; joints not in
+  ``joint_names``, such as the Panda's fingers, are ignored); the goal is
+  ``goal_constraints[0].joint_constraints`` (one ``{joint_name, position}`` entry per joint; tolerances
+  accepted). The planner id and the time budget of the request are not used here.
 
 Every problem with a file (missing, unreadable, malformed YAML, a missing key, a joint missing or given
 twice, a non-numeric position) raises :class:`~pathgraph.errors.InputError` naming the file and the entry.
@@ -23,10 +24,11 @@ from typing import Sequence
 
 import numpy as np
 
-from pathgraph._validate import finite_array, finite_number, positive_int
+from pathgraph._validate import finite_array, positive_int
 from pathgraph.errors import InputError
 from pathgraph.geometry.robot import Robot
-from pathgraph.geometry.scene import Scene, parse_yaml, read_text_file
+from pathgraph.geometry.request import MotionRequest
+from pathgraph.geometry.scene import Scene
 
 __all__ = ["Problem", "load_problems", "mbm_robot", "read_request"]
 
@@ -107,73 +109,11 @@ def _joint_names(joint_names) -> list[str]:
     return names
 
 
-def _load_yaml(path: str | os.PathLike, what: str):
-    text = read_text_file(path, what)
-    if not text.strip():
-        raise InputError(f"{what} file {path} is empty")
-    return parse_yaml(text, f"{what} file {path}")
-
-
-def _get(mapping, key: str, where: str, kind: type, kind_name: str):
-    if not isinstance(mapping, dict):
-        raise InputError(f"{where} must be a mapping, got {type(mapping).__name__}")
-    if key not in mapping:
-        raise InputError(f"{where} has no '{key}' (keys: {sorted(map(str, mapping))})")
-    value = mapping[key]
-    if not isinstance(value, kind):
-        raise InputError(f"{where}.{key} must be {kind_name}, got {type(value).__name__}: {value!r}"[:300])
-    return value
-
-
-def _pick(values: dict[str, float], joint_names: list[str], where: str) -> np.ndarray:
-    missing = [n for n in joint_names if n not in values]
-    if missing:
-        raise InputError(f"{where} lacks joint(s) {missing} (it has {sorted(values)})")
-    return np.array([values[n] for n in joint_names], dtype=float)
-
-
 def read_request(path: str | os.PathLike, joint_names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
-    """(start, goal) of a MoveIt motion plan request file, ordered as ``joint_names`` (see module doc)."""
+    """(start, goal) of a MoveIt motion plan request file, ordered as ``joint_names``: the joint start and
+    joint goal :class:`~pathgraph.geometry.request.MotionRequest` reads (see module doc)."""
     names = _joint_names(joint_names)
-    data = _load_yaml(path, "request")
-    src = f"request file {path}"
-    if not isinstance(data, dict):
-        raise InputError(
-            f"{src}: expected a MoveIt motion plan request (a mapping with 'start_state' and "
-            f"'goal_constraints'), got {type(data).__name__}"
-        )
-    # start: start_state.joint_state.{name, position}
-    state = _get(data, "start_state", src, dict, "a mapping")
-    js = _get(state, "joint_state", f"{src}: start_state", dict, "a mapping")
-    where = f"{src}: start_state.joint_state"
-    jn = _get(js, "name", where, list, "a list of joint names")
-    jp = _get(js, "position", where, list, "a list of numbers")
-    if len(jn) != len(jp):
-        raise InputError(f"{where} has {len(jn)} names but {len(jp)} positions")
-    start_values: dict[str, float] = {}
-    for k, (n, v) in enumerate(zip(jn, jp)):
-        if not isinstance(n, str):
-            raise InputError(f"{where}.name[{k}] must be a joint name, got {n!r}")
-        if n in start_values:
-            raise InputError(f"{where} lists joint {n!r} twice")
-        start_values[n] = finite_number(v, f"{where}.position[{k}] ({n})") if n in names else np.nan
-    start = _pick(start_values, names, where)
-    # goal: goal_constraints[0].joint_constraints[*].{joint_name, position}
-    goals = _get(data, "goal_constraints", src, list, "a list of constraint sets")
-    if not goals:
-        raise InputError(f"{src}: goal_constraints is empty")
-    jcs = _get(goals[0], "joint_constraints", f"{src}: goal_constraints[0]", list, "a list")
-    where = f"{src}: goal_constraints[0].joint_constraints"
-    goal_values: dict[str, float] = {}
-    for k, c in enumerate(jcs):
-        n = _get(c, "joint_name", f"{where}[{k}]", str, "a joint name")
-        if "position" not in c:
-            raise InputError(f"{where}[{k}] ({n}) has no 'position'")
-        if n in goal_values:
-            raise InputError(f"{where} constrains joint {n!r} twice")
-        goal_values[n] = finite_number(c["position"], f"{where}[{k}].position ({n})") if n in names else np.nan
-    goal = _pick(goal_values, names, where)
-    return start, goal
+    return MotionRequest.from_moveit(path).joint_ends(names)
 
 
 # --------------------------------------------------------------------------- families, robot

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import os
 import threading
@@ -264,10 +265,10 @@ class Robot:
             raise RobotError("example-robot-data-loaders is not installed") from None
         key = str(name).lower()
         if key not in erd.ROBOTS:
-            others = ", ".join(k for k in sorted(erd.ROBOTS) if k not in ("panda", "ur5"))
+            closest = difflib.get_close_matches(key, sorted(erd.ROBOTS), n=3, cutoff=0.0)
             raise RobotError(
-                f"unknown robot {name!r}: neither a URDF file's path (ending .urdf) nor an "
-                f"example-robot-data name (panda, ur5 (these two with published limits), {others})"
+                f"unknown robot {name!r}: neither a URDF file's path (ending .urdf) nor an example-robot-data "
+                f"name; the closest names: {', '.join(closest)} (panda and ur5 have published limits)"
             )
         try:
             loader = erd.ROBOTS[key]()  # loads the robot (erd.load is this, and .robot)
@@ -617,17 +618,19 @@ class Robot:
         if bad.size:
             j = bad[0]
             rad = np.radians(q)
-            degrees = bool(np.max(np.abs(q)) > 2 * np.pi) and bool(  # a turn or more: degrees, by the look of it
-                np.all((rad >= self.position_lower - 1e-9) & (rad <= self.position_upper + 1e-9))
-            )
+            turn = int(np.argmax(np.abs(q)))
+            hint = ""
+            if abs(q[turn]) > 2 * np.pi:  # a turn or more: degrees, by the look of it
+                inside = np.all((rad >= self.position_lower - 1e-9) & (rad <= self.position_upper + 1e-9))
+                hint = (
+                    "; radians? read as degrees every value would be within the limits: joint positions are radians"
+                    if inside
+                    else f"; radians? {name}[{turn}] = {q[turn]:.4g} is more than a full turn (2π): joint positions "
+                    "are radians"
+                )
             raise RobotError(
                 f"{name}[{j}] = {q[j]:.4g} is outside the limits of {self.joint_names[j]} "
-                f"[{self.position_lower[j]:.4g}, {self.position_upper[j]:.4g}]"
-                + (
-                    "; read as degrees every value would be within the limits: joint positions are radians"
-                    if degrees
-                    else ""
-                )
+                f"[{self.position_lower[j]:.4g}, {self.position_upper[j]:.4g}]" + hint
             )
         return q
 
@@ -714,10 +717,15 @@ def _merge(defaults: dict, given: dict) -> dict:
 
 def _urdf_joint_names(urdf) -> list[str]:
     """Names of every ``<joint>`` of a URDF file (fixed ones included); [] if it cannot be parsed."""
+    return list(urdf_joint_types(urdf))
+
+
+def urdf_joint_types(urdf) -> dict[str, str]:
+    """``{name: type}`` of every ``<joint>`` of a URDF file ("revolute", "fixed", ...); {} if it cannot be parsed."""
     import xml.etree.ElementTree as ET
 
     try:
         root = ET.parse(str(urdf)).getroot()
     except (ET.ParseError, OSError):
-        return []
-    return [j.get("name") for j in root.iter("joint") if j.get("name")]
+        return {}
+    return {j.get("name"): j.get("type", "") for j in root.iter("joint") if j.get("name")}

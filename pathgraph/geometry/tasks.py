@@ -3,9 +3,9 @@
 A task is a start and a goal, each a joint configuration or an end-effector pose. Files:
 
 * a MoveIt motion plan request (MotionBenchMaker's ``requestNNNN.yaml``): one task; its start is
-  ``start_state.joint_state``, its goal ``goal_constraints[0].joint_constraints`` (read by
-  :func:`pathgraph.geometry.problem.read_request`): joints the robot does not have (a gripper's) are ignored,
-  joints it has but the request lacks are an error;
+  ``start_state.joint_state``, its goal ``goal_constraints`` — joints or a pose (read by
+  :class:`pathgraph.geometry.request.MotionRequest`, as ``pathgraph plan --request`` reads it): joints the
+  robot does not have (a gripper's) are ignored, joints it has but the request lacks are an error;
 * pathgraph's own JSON or YAML: a list ``[{"start": ..., "goal": ...}, ...]`` (or ``{"tasks": [...]}``),
   where each end is a list of joint positions in the robot's joint order, a mapping ``{joint name:
   position}`` (extra joints ignored, missing ones an error) or a pose ``{"position": [x, y, z],
@@ -97,7 +97,7 @@ def _end(value, robot: Robot, where: str):
 
 def load_tasks(path: str | os.PathLike, robot: Robot) -> list[Task]:
     """The tasks of one file (a MoveIt request, or pathgraph's own list; see the module doc)."""
-    from pathgraph.geometry.problem import read_request
+    from pathgraph.geometry.request import MotionRequest
 
     text = read_text_file(path, "tasks")
     if not text.strip():
@@ -111,10 +111,8 @@ def load_tasks(path: str | os.PathLike, robot: Robot) -> list[Task]:
     else:
         data = parse_yaml(text, src)
     if isinstance(data, dict) and "start_state" in data:
-        start, goal = read_request(path, robot.joint_names)
-        for q in (start, goal):
-            q.flags.writeable = False
-        return [Task(start, goal, str(path))]
+        request = MotionRequest.from_moveit(path)  # the rules of ``pathgraph plan --request``
+        return [Task(request.start_for(robot), request.goal_for(robot), str(path))]
     items = data.get("tasks") if isinstance(data, dict) else data
     if not isinstance(items, list) or not items:
         raise InputError(

@@ -82,6 +82,7 @@ def _info(lib: LibraryFile, path) -> dict:
             "digest": lib.stored_digest(),
             "sweep": _sweep_info(lib),
             "joint_names": params.get("joint_names"),
+            "ee_frame": params.get("ee_frame"),  # None in libraries stored before it was: the robot's last frame
             "limits": stored_limits(params),
             "collision_geometry": params.get("collision_geometry"),
         }
