@@ -13,6 +13,8 @@ EXTRAS = {
     "dask": ("dask", "distributed"),  # library builds on a Dask cluster (--scheduler)
     "plot": ("matplotlib",),  # pathgraph demo, paper-example, plan --plot, pathgraph.faces.plotting
     "dae": ("collada",),  # COLLADA collision meshes (pathgraph/geometry/meshes.py); OBJ and STL need nothing
+    "view": ("meshcat", "umsgpack"),  # the 3-D view of a plan: pathgraph view, plan --html, Library.view
+    "ros2": ("rosbags",),  # rosbag2 output: pathgraph plan --bag, pathgraph.plans.ros2.write_bag
 }
 
 

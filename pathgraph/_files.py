@@ -1,4 +1,4 @@
-"""Output files (plans, figures, libraries): written atomically, with the permissions the umask gives.
+"""Output files (plans, figures, libraries, bags): written atomically, with the permissions the umask gives.
 
 A temporary file in the destination's folder is created with mode 0666 (the kernel applies the umask, as
 for any new file; ``tempfile.mkstemp`` would make it 0600), written, fsynced and renamed onto the
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import shutil
 from contextlib import contextmanager
 from typing import Iterator
 
@@ -68,3 +69,27 @@ def atomic_write(path: str | os.PathLike, data: str | bytes) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+@contextmanager
+def new_folder(path: str | os.PathLike) -> Iterator[str]:
+    """For a writer that makes a folder itself (a rosbag2): the name of a folder not yet made, in a temporary
+    folder beside ``path``; when the block ends it is renamed onto ``path``, or removed if the block raised.
+    ``path`` must not exist (an InputError before anything is written)."""
+    path = os.fspath(path)
+    if os.path.lexists(path):
+        raise InputError(f"cannot write {path}: it exists (a new folder is written, never into an old one)")
+    folder = _folder(path)
+    while True:
+        tmp = os.path.join(folder, f".pathgraph-{secrets.token_hex(6)}")
+        try:
+            os.mkdir(tmp, 0o777)
+            break
+        except FileExistsError:
+            continue
+    try:
+        inner = os.path.join(tmp, os.path.basename(os.path.abspath(path)))
+        yield inner
+        os.rename(inner, path)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -57,6 +57,16 @@ def panda() -> pg.Robot:
     return pg.Robot.from_example("panda")
 
 
+@pytest.fixture(scope="module")
+def small_library(panda, tmp_path_factory) -> str:
+    """A library file of 40 example-Panda primitives (a few seconds to build): what a test of a face plans on."""
+    from library_builders.build import BuildOptions, build_library
+
+    out = str(tmp_path_factory.mktemp("library") / "lib.db")
+    build_library(panda, out, BuildOptions(primitives=40, seed=3, n_grid=20), robot_name="panda")
+    return out
+
+
 @pytest.fixture(scope="session")
 def ur5() -> pg.Robot:
     return pg.Robot.from_example("ur5")

@@ -50,8 +50,14 @@ def test_pyproject_extras():
         assert name not in core, name
     extras = project["optional-dependencies"]
     assert set(EXTRAS) <= set(extras)
-    assert "pathgraph[service,dask,plot,dae]" in extras["test"]  # .[test]: everything the tests and the demo need
-    named = {"service": ("fastapi", "uvicorn", "prometheus-client"), "dask": ("dask",), "plot": ("matplotlib",)}
+    assert "pathgraph[service,dask,plot,dae,view,ros2]" in extras["test"]  # .[test]: all the tests and the demo need
+    named = {
+        "service": ("fastapi", "uvicorn", "prometheus-client"),
+        "dask": ("dask",),
+        "plot": ("matplotlib",),
+        "view": ("meshcat",),
+        "ros2": ("rosbags",),
+    }
     for extra, distributions in named.items():
         assert all(any(req.startswith(d) for req in extras[extra]) for d in distributions), extra
 
@@ -116,8 +122,19 @@ print("ok", plan.method)
             "pathgraph build --scheduler",
             "dask",
         ),
+        (
+            ["plan", "--library", "lib.db", "--start", START, "--goal", GOAL, "--html", "p.html"],
+            "pathgraph plan --html",
+            "view",
+        ),
+        (["view", "p.json", "--library", "lib.db", "--out", "p.html"], "pathgraph view", "view"),
+        (
+            ["plan", "--library", "lib.db", "--start", START, "--goal", GOAL, "--bag", "bag"],
+            "pathgraph plan --bag",
+            "ros2",
+        ),
     ],
-    ids=["serve", "demo", "paper-example", "plan-plot", "build-scheduler"],
+    ids=["serve", "demo", "paper-example", "plan-plot", "build-scheduler", "plan-html", "view", "plan-bag"],
 )
 def test_a_face_without_its_extra_says_which(without_extras, tmp_path, args, what, extra):
     from pathgraph.faces.cli import EXIT_INPUT

@@ -40,11 +40,13 @@ __all__ = [
     "MeshRead",
     "READER",
     "urdf_collisions",
+    "urdf_visuals",
     "read_mesh",
     "same_triangles",
     "verified_collision_model",
     "independent_collision_model",
     "geometry_digest",
+    "geometry_shape",
 ]
 
 #: What :func:`read_mesh` is, as certificates and reports name it.
@@ -57,8 +59,9 @@ MESH_FORMATS = (".obj", ".stl", ".dae")
 
 @dataclass(frozen=True)
 class CollisionElement:
-    """One ``<collision>`` of a URDF link: ``kind`` "mesh" (``file``, ``scale``) or a primitive (``dims``:
-    box (x, y, z), cylinder / capsule (radius, length), sphere (radius,)), at ``origin`` (4x4, link frame)."""
+    """One ``<collision>`` (or ``<visual>``) of a URDF link: ``kind`` "mesh" (``file``, ``scale``) or a primitive
+    (``dims``: box (x, y, z), cylinder / capsule (radius, length), sphere (radius,)), at ``origin`` (4x4, link
+    frame)."""
 
     link: str
     index: int  # the element's position among the link's <collision> elements (pinocchio names it link_index)
@@ -143,6 +146,16 @@ def urdf_collisions(urdf: str | os.PathLike, package_dirs=()) -> list[CollisionE
 
     A collision whose geometry is malformed, or whose mesh file cannot be found, is a RobotError naming the
     link and the file."""
+    return _urdf_elements(urdf, package_dirs, "collision")
+
+
+def urdf_visuals(urdf: str | os.PathLike, package_dirs=()) -> list[CollisionElement]:
+    """Every ``<visual>`` of the URDF's links, read as :func:`urdf_collisions` reads collisions (what the 3-D
+    view of a plan draws the robot with, pathgraph/faces/view.py)."""
+    return _urdf_elements(urdf, package_dirs, "visual")
+
+
+def _urdf_elements(urdf, package_dirs, tag: str) -> list[CollisionElement]:
     where = str(urdf)
     try:
         root = ET.parse(where).getroot()
@@ -151,8 +164,8 @@ def urdf_collisions(urdf: str | os.PathLike, package_dirs=()) -> list[CollisionE
     out = []
     for link in root.iter("link"):
         name = link.get("name")
-        for k, col in enumerate(link.findall("collision")):
-            here = f"{where}: link {name}, collision {k}"
+        for k, col in enumerate(link.findall(tag)):
+            here = f"{where}: link {name}, {tag} {k}"
             o = col.find("origin")
             xyz = _floats(None if o is None else o.get("xyz"), 3, (0.0, 0.0, 0.0), f"{here} origin xyz")
             rpy = _floats(None if o is None else o.get("rpy"), 3, (0.0, 0.0, 0.0), f"{here} origin rpy")
@@ -470,6 +483,16 @@ def _primitive_dims(geom) -> tuple | None:
     if isinstance(geom, (coal.Cylinder, coal.Capsule)):
         return (float(geom.radius), 2.0 * float(geom.halfLength))
     return None
+
+
+def geometry_shape(geom) -> tuple[str, object] | None:
+    """A coal geometry as a URDF writes it: ``("mesh", triangles (m, 3, 3))`` or ``(kind, dims)`` of a box
+    (x, y, z), sphere (radius,), cylinder or capsule (radius, length); None for another kind."""
+    tris = geometry_triangles(geom)
+    if tris is not None:
+        return "mesh", tris
+    dims = _primitive_dims(geom)
+    return None if dims is None else (type(geom).__name__.lower(), dims)
 
 
 def _link_frame(model: pin.Model, link: str) -> int | None:

@@ -20,6 +20,7 @@ from pathgraph._files import atomic_write
 from pathgraph._text import plural
 from pathgraph.bounds import check_samples
 from pathgraph.errors import InputError
+from pathgraph.geometry.scene import read_text_file
 from pathgraph.library.graph import PrimitiveId, QueryPrimitive, primitive_name
 from pathgraph.phase.trajectory import Trajectory
 
@@ -262,3 +263,49 @@ def _plain(obj):
     if isinstance(obj, (np.floating, np.integer)):
         return obj.item()
     return obj
+
+
+def read_plan(source, joint_names=None) -> dict:
+    """The JSON document of a plan (:meth:`Plan.to_json`) from a Plan, that document as a dict, or a file that
+    :meth:`Plan.write_json` (``pathgraph plan --out``) wrote — checked: an InputError names what is wrong
+    (no such file, not JSON, not a plan, no trajectory, or, with ``joint_names``, another robot's joints)."""
+    if isinstance(source, Plan):
+        doc, where = source.to_json(), "the plan"
+    elif isinstance(source, dict):
+        doc, where = source, "the plan"
+    else:
+        text = read_text_file(source, "plan")
+        where = f"plan file {source}"
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{where} is not JSON: {exc}") from None
+    if not isinstance(doc, dict) or not {"joint_names", "points"} <= set(doc):
+        raise InputError(f"{where} is not a pathgraph plan (a JSON object with joint_names and points)")
+    names = doc["joint_names"]
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        raise InputError(f"{where}: joint_names must be a list of joint names")
+    points = doc["points"]
+    if not isinstance(points, list) or not points:
+        raise InputError(f"{where} has no trajectory: {doc.get('reason') or 'no points'}")
+    try:
+        t = np.array([p["time_from_start"] for p in points], dtype=float)
+        q = np.array([p["positions"] for p in points], dtype=float)
+    except (TypeError, KeyError, ValueError):
+        raise InputError(f"{where}: every point needs a time_from_start and {len(names)} positions") from None
+    if q.shape != (len(points), len(names)) or not (np.all(np.isfinite(q)) and np.all(np.isfinite(t))):
+        raise InputError(f"{where}: every point needs a time_from_start and {len(names)} finite positions")
+    if t[0] != 0.0 or np.any(np.diff(t) <= 0):
+        raise InputError(f"{where}: time_from_start must start at 0 and increase")
+    route = doc.get("route") or []
+    if not isinstance(route, list) or not all(
+        isinstance(r, dict) and all(isinstance(r.get(k), (int, float)) for k in ("t_start", "t_end")) for r in route
+    ):
+        raise InputError(f"{where}: route must be a list of pieces with t_start and t_end")
+    if not isinstance(doc.get("certificate") or {}, dict):
+        raise InputError(f"{where}: certificate must be an object")
+    if joint_names is not None and list(joint_names) != names:
+        raise InputError(
+            f"{where} is for the joints {', '.join(names)}; the robot's are {', '.join(joint_names)} (another robot?)"
+        )
+    return doc
