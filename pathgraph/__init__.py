@@ -26,12 +26,13 @@ from .phase.profile import Profile, time_optimal_profile, velocity_profile
 from .phase.trajectory import Trajectory
 from .library.switching import Switch, find_switches, switching_interval
 from .geometry.scene import Obstacle, Scene
+from .geometry.request import MotionRequest
 from .geometry.collision import make_checker
 from .geometry.spheres import SphereModel
 from .library.storage import StorageError
 from .library.data import LibraryData
 from .library.graph import QueryPrimitive, SegmentEdge, SwitchEdge
-from .plans.plan import Plan
+from .plans.plan import Plan, read_plan
 from .plans.verify import Certificate, verify
 
 __version__ = "0.1.0"
@@ -71,6 +72,7 @@ __all__ = [
     "switching_interval",
     "Scene",
     "Obstacle",
+    "MotionRequest",
     "make_checker",
     "SphereModel",
     "StorageError",
@@ -79,7 +81,9 @@ __all__ = [
     "SwitchEdge",
     "QueryPrimitive",
     "Library",
+    "PlanView",
     "Plan",
+    "read_plan",
     "Certificate",
     "verify",
 ]
@@ -91,4 +95,8 @@ def __getattr__(name):
         from .faces.facade import Library
 
         return Library
+    if name == "PlanView":  # the 3-D view's page (a face: Library.view makes it)
+        from .faces.view import PlanView
+
+        return PlanView
     raise AttributeError(f"module 'pathgraph' has no attribute {name!r}")

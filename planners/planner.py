@@ -205,9 +205,12 @@ class Planner:
         reason=...)``; malformed ones an InputError."""
         t0 = time.perf_counter()
         query = self._query(scene, PlanOptions.of(options, **kwargs), t0)
-        with query.stage("resolve"):
-            query.origin = query.start = self.resolve(start, "start", query.checker)
-            query.goal = self.resolve(goal, "goal", query.checker, seeds=[query.start])
+        try:
+            with query.stage("resolve"):
+                query.origin = query.start = self.resolve(start, "start", query.checker)
+                query.goal = self.resolve(goal, "goal", query.checker, seeds=[query.start])
+        except InfeasibleError as exc:  # an unreachable pose, an end the torques cannot hold: an answer
+            return query.no_plan(str(exc))
         return self._run(query)
 
     def retarget(self, plan: Plan, t: float, goal, scene=None, *, options: PlanOptions | None = None, **kwargs) -> Plan:
@@ -226,8 +229,12 @@ class Planner:
         if options is None:
             kwargs.setdefault("dt", plan.dt)
         query = self._query(scene, PlanOptions.of(options, **kwargs), t0)
+        try:
+            with query.stage("resolve"):
+                query.goal = self.resolve(goal, "goal", query.checker, seeds=[plan.goal])
+        except InfeasibleError as exc:  # as in plan()
+            return query.no_plan(str(exc))
         with query.stage("resolve"):
-            query.goal = self.resolve(goal, "goal", query.checker, seeds=[plan.goal])
             q, dq, _, k, s, sd = plan.state(t)
             # keep to the current piece up to its next grid point (a few ms), then the new route: the lead-in
             # ends on the grid the old plan was timed on, so its state lies in the new sets there
@@ -373,11 +380,18 @@ class Planner:
                 found, error = self._search(query, qg, start_speed)
             if found is None and error.status is not SearchStatus.TIMEOUT and self._bridge_goal(query, qg, added):
                 found, error = self._search(query, qg, start_speed, interval=False)
-            for _ in range(ROUTE_TRIES):
+            for trial in range(ROUTE_TRIES):
                 if found is None:
                     break
-                method = "direct" if [s.primitive for s in found.route] == [DIRECT] else "library"
                 tight = draw_tight(self, query, found.route, qg)
+                if trial == 0 and found.expanded == 0:  # a faster library route than both, if there is one
+                    faster = self._faster(
+                        query, qg, start_speed, found, min(found.duration, np.inf if tight is None else tight.duration)
+                    )
+                    if faster.route != found.route:
+                        tight = draw_tight(self, query, faster.route, qg)
+                    found = faster
+                method = "direct" if [s.primitive for s in found.route] == [DIRECT] else "library"
                 if tight is not None and tight.duration < found.duration:
                     # drawn tight it is faster untimed by margins: certified first, the route only if needed
                     tight = tight.certified()
@@ -611,57 +625,79 @@ class Planner:
         return bool(new)
 
     def _search(self, query: Query, qg: QueryGraph, start_speed: float, interval: bool = True):
-        """Stage "search": (RoutePlan, None), or (None, the SearchError that says why there is none).
+        """Stage "search": (RoutePlan or None, the SearchError that says why there is none — or would be).
         Collision checking is lazy (cached per scene); the search stops a reserve before the deadline.
-        The interval search first (time-optimal over simple routes); where it cannot finish, or
-        ``interval=False``, the shortest collision-free route by time bounds (planners/lazy.py)."""
-        opts, scene = query.options, query.scene
+        The shortest collision-free route by time bounds, timed exactly (planners/lazy.py); where there is
+        none that can be timed, the interval search (unless ``interval=False``). A faster route is looked
+        for once the route is known (:meth:`_faster`)."""
         with query.stage("search"):
-            query.valid[CURRENT] = True  # checked when the query was attached
-
-            def validate(pid) -> bool:
-                if pid in qg.paths:
-                    return self._query_valid(query, qg, pid)
-                return self.primitive_valid(pid, scene)
-
-            qg.blocked.update(pid for pid, ok in self.validity(scene).items() if not ok)
-            found, error = (
-                None,
-                SearchError(
-                    f"no route from the start to the goal in the library ({len(qg.blocked)} primitives found "
-                    "blocked by the scene)",
-                    SearchStatus.EXHAUSTED,
-                    0,
-                ),
+            validate = self._validator(query, qg)
+            found = self._lazy(query, qg, start_speed, validate)
+            status = SearchStatus.TIMEOUT if time.perf_counter() >= query.deadline - query.reserve() else None
+            error = SearchError(
+                "no route from the start to the goal in the library "
+                + ("found in time" if status else f"({len(qg.blocked)} primitives found blocked by the scene)"),
+                status or SearchStatus.EXHAUSTED,
+                0,
             )
-            for _ in range(3 if interval else 0):  # again if routes were pruned by labels later blocked
-                n_blocked = len(qg.blocked)
-                try:
-                    found = self.search.search(
-                        START,
-                        GOAL,
-                        start_speed,
-                        qg=qg,
-                        max_expansions=opts.max_expansions,
-                        dominance=opts.dominance,
-                        goal_speed=query.goal_speed,
-                        validate=validate,
-                        deadline=query.deadline - query.reserve(),
-                        jerk=query.jerk,
-                        margin=FIRST_MARGIN,
-                    )
-                    break
-                except SearchError as exc:
-                    error = exc
-                    if exc.status is not SearchStatus.EXHAUSTED or len(qg.blocked) == n_blocked:
-                        break
-            if found is None and error.status in (SearchStatus.EXPANSION_LIMIT, SearchStatus.EXHAUSTED):
-                found = self._lazy(query, qg, start_speed, validate, error)
+            if found is None and interval and status is None:
+                found, error = self._interval(query, qg, start_speed, validate, np.inf, error)
         return found, error
 
-    def _lazy(self, query: Query, qg: QueryGraph, start_speed: float, validate, error) -> RoutePlan | None:
-        """The interval search ran out of expansions: the shortest collision-free route by time bounds
-        (planners/lazy.py), timed exactly — at speed where its switches allow, else with stops."""
+    def _faster(self, query: Query, qg: QueryGraph, start_speed: float, found: RoutePlan, cutoff: float) -> RoutePlan:
+        """Stage "search", again: the interval search (time-optimal over simple routes) for a route faster than
+        ``cutoff`` (the duration of the route ``found``, or of the route drawn tight where that is less) —
+        it stops as soon as no label left can beat it; ``found`` (its expansions recorded) where there is
+        none, or none within the search's expansions."""
+        with query.stage("search"):
+            better, error = self._interval(query, qg, start_speed, self._validator(query, qg), cutoff, None)
+        return better if better is not None else replace(found, expanded=error.expanded)
+
+    def _validator(self, query: Query, qg: QueryGraph):
+        """``validate(primitive) -> bool`` of the query's searches (checked once per query or scene), the
+        scene's blocked primitives added to ``qg.blocked``."""
+        query.valid[CURRENT] = True  # checked when the query was attached
+        scene = query.scene
+        qg.blocked.update(pid for pid, ok in self.validity(scene).items() if not ok)
+
+        def validate(pid) -> bool:
+            if pid in qg.paths:
+                return self._query_valid(query, qg, pid)
+            return self.primitive_valid(pid, scene)
+
+        return validate
+
+    def _interval(self, query: Query, qg: QueryGraph, start_speed: float, validate, cutoff: float, error):
+        """The interval search (planners/search.py) for a route faster than ``cutoff``: (RoutePlan, None) or
+        (None, the SearchError); again if routes were pruned by labels of primitives blocked later."""
+        opts = query.options
+        for _ in range(3):
+            n_blocked = len(qg.blocked)
+            try:
+                found = self.search.search(
+                    START,
+                    GOAL,
+                    start_speed,
+                    qg=qg,
+                    max_expansions=opts.max_expansions,
+                    dominance=opts.dominance,
+                    goal_speed=query.goal_speed,
+                    validate=validate,
+                    deadline=query.deadline - query.reserve(),
+                    jerk=query.jerk,
+                    margin=FIRST_MARGIN,
+                    cutoff=cutoff,
+                )
+                return found, None
+            except SearchError as exc:
+                error = exc
+                if exc.status is not SearchStatus.EXHAUSTED or len(qg.blocked) == n_blocked:
+                    break
+        return None, error
+
+    def _lazy(self, query: Query, qg: QueryGraph, start_speed: float, validate) -> RoutePlan | None:
+        """The shortest collision-free route by time bounds (planners/lazy.py), timed exactly — at speed
+        where its switches allow, else with stops; None if there is none (or no time is left)."""
         from .lazy import lazy_route
 
         route = lazy_route(self.search, qg, START, GOAL, validate, deadline=query.deadline - query.reserve())
@@ -670,7 +706,7 @@ class Planner:
         for r in (route, tuple(replace(st, ratio=None) if k else st for k, st in enumerate(route))):
             timed = self.search.exact(r, start_speed, qg, FIRST_MARGIN, query.goal_speed, query.jerk)
             if timed is not None:
-                return RoutePlan(r, timed[0], timed[1], error.expanded)
+                return RoutePlan(r, timed[0], timed[1], 0)
         return None
 
     def _empty(self, query: Query) -> Plan:

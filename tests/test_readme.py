@@ -179,3 +179,45 @@ def test_the_public_api_section_lists_pathgraph_all():
     assert listed == set(pg.__all__), listed ^ set(pg.__all__)
     for name in listed:
         assert getattr(pg, name) is not None
+
+
+MOVEIT_COMMANDS, MOVEIT_SAMPLE = _block_after(lambda t: "pathgraph plan " in t and "--request" in t)
+
+
+def _pasted(text: str, tmp: pathlib.Path) -> tuple[str, pathlib.Path]:
+    """A README block as pasted: its ``F=...; B=...`` expanded, the dataset where the tests find it (``../shared``
+    beside the checkout, or PATHGRAPH_SHARED), its library ``mbm.db`` in ``tmp``."""
+    from conftest import shared_path
+
+    data = shared_path("data", "motionbenchmaker")
+    text = text.replace("../shared/data/motionbenchmaker", str(data))
+    first = text.splitlines()[0].split("#", 1)[0]
+    for name, value in re.findall(r"(\w+)=(\S+?);?(?:\s|$)", first):
+        text = text.replace(f"${name}", value.replace("$F", str(data)))
+    return text.replace("mbm.db", str(tmp / "mbm.db")), data
+
+
+def test_moveit_sample_works_when_pasted(tmp_path, capsys):
+    """The MoveIt section's commands and Python, as pasted: each command exits 0; the request's stderr line is
+    the sample's, its summary the sample's but for the planning time (a 100-primitive library: a few seconds)."""
+    text, data = _pasted(MOVEIT_COMMANDS, tmp_path)
+    if not data.is_dir():
+        pytest.skip(f"MotionBenchMaker data not present ({data})")
+    said_err, said_out = [ln for ln in MOVEIT_SAMPLE.splitlines() if ln.strip()]
+    for argv in _commands(text):
+        argv = _moved(argv, tmp_path)
+        capsys.readouterr()
+        assert main(argv) == 0, argv
+        out, err = capsys.readouterr()
+        if "--request" in argv:
+            assert err == said_err + "\n", f"README: {said_err!r}\nprinted: {err!r}"
+            head, time = re.fullmatch(rf"(.*; planned in ){NUMBER}( ms)", said_out).group(1, 2)
+            assert re.fullmatch(re.escape(head) + NUMBER + re.escape(time), out.splitlines()[0]), out
+        elif argv[0] == "plan":
+            assert err == "" and "certificate passed" in out, (argv, out, err)
+    block = next(t for lang, t in _blocks() if lang == "python" and "plan_request(" in t)
+    code, _ = _pasted(block, tmp_path)
+    capsys.readouterr()
+    exec(code, {})
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0].startswith("True ['planner_id BKPIECEGood',") and printed[1] == "True", printed

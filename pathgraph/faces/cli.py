@@ -5,7 +5,9 @@ file, ..., or a missing optional extra: "pathgraph serve needs the service extra
 3 no feasible motion (``plan``: no plan exists, the reason on stderr); 4 ``serve`` cannot listen on
 ``--host``/``--port`` (the port in use, ...; one line on stderr); 1 internal error; 130 interrupted.
 
-Joint lists may start with a minus: ``--start -0.3,-0.785,...`` is read as ``--start=-0.3,-0.785,...``.
+Joint lists may start with a minus: ``--start -0.3,-0.785,...`` is read as ``--start=-0.3,-0.785,...`` (so is
+``--goal-pose``). ``plan``'s targets (``--start``, ``--goal``, ``--goal-pose``, ``--frame``, ``--request``, named
+states) are read by pathgraph/faces/moveit.py.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from pathgraph.errors import BindError, InfeasibleError, MissingExtraError, Path
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE = 0, 1, 2, 3
 EXIT_ADDRESS = 4
 #: Options whose value is a comma-separated list of numbers, which may start with a minus.
-NUMBER_LISTS = ("--start", "--goal")
+NUMBER_LISTS = ("--start", "--goal", "--goal-pose")
 _NEGATIVE = re.compile(r"-[0-9.]")
 
 
@@ -180,6 +182,8 @@ def _info(args) -> int:
             print("  index      none (pathgraph index FILE adds one)")
         print(f"  complete   {str(info['complete']).lower()}")
         print(f"  digest     {info['digest']}" + (" (verified: recomputed from the contents)" if args.verify else ""))
+        frame = info.get("ee_frame") or "the model's last frame"
+        print(f"  ee frame   {frame} (what plan --goal-pose places; --frame another)")
         _print_limits(info)
         _print_geometry(info)
     return EXIT_OK
@@ -262,41 +266,30 @@ def _index(args) -> int:
     return EXIT_OK
 
 
-def _joints(text: str, flag: str) -> list[float]:
-    """Comma-separated joint positions (rad), optionally in brackets as Python and JSON print them."""
-    body = text.strip()
-    if body.startswith("[") and body.endswith("]"):
-        body = body[1:-1]
-    try:
-        values = [float(v) for v in body.split(",")]
-    except ValueError:
-        raise PathgraphError(f"{flag} must be comma-separated joint positions, got {text!r}") from None
-    return values
-
-
 def _plan(args) -> int:
     if args.plot:
         require_extra("plot", "pathgraph plan --plot")  # before planning, not after
+    _check_exports(args)  # --html, --ros2, --bag
     from pathgraph.faces.facade import Library
+    from pathgraph.faces.moveit import PlanTargets
     from pathgraph.library.data import stored_params
 
     # the input checked before the library is loaded (seconds, for a large one): values, outputs, joint count
-    start, goal = _joints(args.start, "--start"), _joints(args.goal, "--goal")
+    targets = PlanTargets.of(args)  # --start, --goal, --goal-pose, --frame, --request, checked together
     for flag, out in (("--out", args.out), ("--plot", args.plot), ("--csv", args.csv)):
         _output_file(flag, out)
     from planners.options import PlanOptions
     from pathgraph.geometry.scene import Scene
 
-    options = PlanOptions.of(dt=args.dt, timeout=args.timeout, profile=args.profile)  # --dt, --timeout, --profile
+    fields = {"dt": args.dt, "profile": args.profile}  # --timeout: default 5 s, or the request's budget
+    fields.update({} if args.timeout is None else {"timeout": args.timeout})
+    PlanOptions.of(**fields)  # --dt, --timeout, --profile
     scene = None if args.scene is None else Scene.of(args.scene)  # a malformed scene file, before the library
-    params = stored_params(args.library)
-    for flag, value in (("--start", start), ("--goal", goal)):
-        if len(value) != params["dof"]:
-            names = params.get("joint_names")
-            which = f" ({', '.join(names)})" if names else ""
-            raise PathgraphError(f"{flag} needs {params['dof']} joint positions{which}, got {len(value)}")
+    targets.check_counts(stored_params(args.library))
     lib = Library.open(args.library, writable=args.learn)
-    plan = lib.plan(start, goal, scene, options=options, learn=args.learn)
+    plan = targets.plan(lib, scene, scene_file=args.scene, learn=args.learn, **fields)
+    for line in targets.notes(plan):  # with --request: what it gives that is not used, warnings
+        sys.stderr.write(f"pathgraph: {line}\n")
     if not plan.ok:
         raise InfeasibleError(f"no plan: {plan.reason}")
     if args.out:
@@ -307,6 +300,7 @@ def _plan(args) -> int:
         from pathgraph.faces.plotting import plot_plan
 
         plot_plan(plan, lib.robot, args.plot)
+    _write_exports(args, plan, lib, scene)
     at_speed = plural(plan.info.get("switches_at_speed", 0), "switch", "switches")
     print(
         f"{plan.method} plan: {plan.duration:.4f} s, {plural(len(plan.pieces), 'piece')} "
@@ -321,9 +315,52 @@ def _plan(args) -> int:
         )
     elif args.learn:
         print(f"learned nothing: {plan.info.get('learn')}")
-    for path in (args.out, args.csv, args.plot):
+    for path in (args.out, args.csv, args.plot, args.html, args.ros2, args.bag):
         if path:
             print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _check_exports(args) -> None:
+    """The extras and output paths of ``plan --html / --ros2 / --bag``, checked before planning."""
+    if args.html:
+        require_extra("view", "pathgraph plan --html")
+    if args.bag:
+        require_extra("ros2", "pathgraph plan --bag")
+        if os.path.lexists(args.bag):
+            raise PathgraphError(f"--bag {args.bag} exists (a bag is written to a new folder)")
+    for flag, out in (("--html", args.html), ("--ros2", args.ros2), ("--bag", args.bag)):
+        _output_file(flag, out)
+
+
+def _write_exports(args, plan, lib, scene) -> None:
+    """The plan's 3-D view (``--html``), ROS 2 JointTrajectory YAML (``--ros2``) and rosbag2 (``--bag``)."""
+    if args.html:
+        lib.view(plan, scene, args.html)
+    if args.ros2 or args.bag:
+        from pathgraph.plans import ros2
+
+        frame = ros2.base_frame(lib.robot)
+        if args.ros2:
+            ros2.write_yaml(plan, args.ros2, frame)
+        if args.bag:
+            ros2.write_bag(plan, args.bag, frame)
+
+
+def _view(args) -> int:
+    require_extra("view", "pathgraph view")
+    from pathgraph.faces.facade import library_robot
+    from pathgraph.faces.view import view_plan
+    from pathgraph.geometry.scene import Scene
+    from pathgraph.library.data import stored_params
+    from pathgraph.plans.plan import read_plan
+
+    _output_file("--out", args.out)
+    params = stored_params(args.library)
+    doc = read_plan(args.plan, params.get("joint_names"))  # not a plan, another robot's: before the robot is made
+    scene = None if args.scene is None else Scene.of(args.scene)
+    view = view_plan(library_robot(params), doc, scene, args.out)
+    print(f"wrote {view.path} ({len(view.html.encode()) / 1e6:.1f} MB)")
     return EXIT_OK
 
 
@@ -384,7 +421,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="example queries of the workcell: a MoveIt MotionPlanRequest YAML, or a JSON/YAML list "
         "of {start, goal} (joints or end-effector poses); may be given several times",
     )
-    build.add_argument("--primitives", type=int, required=True, help="number of primitives")
+    build.add_argument("--primitives", type=int, default=2000, help="number of primitives (default: %(default)s)")
     build.add_argument("--out", required=True, help="library file to write (SQLite)")
     build.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     build.add_argument("--n-grid", type=int, default=100, help="grid intervals per primitive (default: %(default)s)")
@@ -412,17 +449,30 @@ def build_parser() -> argparse.ArgumentParser:
     plan = sub.add_parser(
         "plan",
         help="plan a certified motion from --start to --goal on a library",
-        description="Plan a certified motion from --start to --goal on a library and print "
-        "its summary. Joint lists may start with a minus: --start "
-        "-0.3,-0.785,0,-2.356,0,1.571,0.785 (the same as --start=-0.3,...).",
+        description="Plan a certified motion from --start to --goal (or --goal-pose), or for a MoveIt "
+        "--request, on a library and print its summary. Joint lists may start with a minus: --start "
+        "-0.3,-0.785,0,-2.356,0,1.571,0.785 (the same as --start=-0.3,...; --goal-pose too).",
     )
     plan.add_argument("--library", required=True, help="library file (SQLite)")
     plan.add_argument(
         "--start",
-        required=True,
-        help="start joint positions q1,...,qn (rad), e.g. -0.3,-0.785,... or [-0.3, -0.785, ...]",
+        help="start joint positions q1,...,qn (rad), e.g. -0.3,-0.785,... or [-0.3, -0.785, ...], or a named "
+        "state of the robot's SRDF (ready); with --request: replaces the request's start",
     )
-    plan.add_argument("--goal", required=True, help="goal joint positions q1,...,qn (rad)")
+    plan.add_argument("--goal", help="goal joint positions q1,...,qn (rad), or a named state (ready)")
+    plan.add_argument(
+        "--goal-pose",
+        metavar="X,Y,Z,QX,QY,QZ,QW",
+        help="goal pose of the end-effector frame (pathgraph info prints it; --frame another) in the robot's "
+        "root frame: position in m, quaternion [x, y, z, w]",
+    )
+    plan.add_argument("--frame", help="the frame of the robot --goal-pose places (any frame of the model)")
+    plan.add_argument(
+        "--request",
+        metavar="FILE",
+        help="a MoveIt MotionPlanRequest YAML: start, goal (joints or a pose), budget (allowed_planning_time, "
+        "unless --timeout), scaling factors; what it gives that is not used is listed on stderr",
+    )
     plan.add_argument("--scene", help="obstacles (MoveIt YAML or pathgraph JSON/YAML)")
     plan.add_argument(
         "--out",
@@ -431,6 +481,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     plan.add_argument("--plot", help="PNG of the phase plane along the route and q, q̇, τ against time")
     plan.add_argument("--csv", help="CSV of the sampled trajectory")
+    plan.add_argument("--html", help="the plan's 3-D view: one self-contained HTML page (pathgraph view)")
+    plan.add_argument("--ros2", metavar="YAML", help="the plan as a ROS 2 trajectory_msgs/msg/JointTrajectory (YAML)")
+    plan.add_argument("--bag", metavar="DIR", help="a rosbag2 (sqlite3) in the new folder DIR, on /joint_trajectory")
     plan.add_argument("--dt", type=float, default=0.01, help="sample period in s (default: %(default)s)")
     plan.add_argument(
         "--profile",
@@ -440,9 +493,9 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument(
         "--timeout",
         type=float,
-        default=5.0,
         metavar="SECONDS",
-        help="wall-clock budget of the whole query, fallback included (default: %(default)s)",
+        help="wall-clock budget of the whole query, fallback included (default: 5, or the request's "
+        "allowed_planning_time)",
     )
     plan.add_argument(
         "--learn",
@@ -450,6 +503,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="add the path of a fallback answer to the library file (opened for writing)",
     )
     plan.set_defaults(func=_plan)
+    view = sub.add_parser("view", help="a plan's 3-D view: one self-contained HTML page (opens offline)")
+    view.add_argument("plan", help="plan JSON (pathgraph plan --out)")
+    view.add_argument("--library", required=True, help="the library the plan was made on (its robot is drawn)")
+    view.add_argument("--scene", help="obstacles (MoveIt YAML or pathgraph JSON/YAML)")
+    view.add_argument("--out", required=True, help="HTML file to write")
+    view.set_defaults(func=_view)
     serve = sub.add_parser("serve", help="serve a library over HTTP (FastAPI; OpenAPI at /docs)")
     serve.add_argument("--library", required=True, help="library file (SQLite)")
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default: %(default)s)")

@@ -21,6 +21,7 @@ from pathgraph.library.data import LibraryData, check_collision_geometry, load_s
 from pathgraph.library.sidecar import Sidecar
 from pathgraph.plans.plan import Plan
 from pathgraph.geometry.robot import Robot, limits_from_params, robot_by_name
+from pathgraph.geometry.srdf import target
 from pathgraph.library.storage import LibraryChanged, StorageError
 from pathgraph.library.sweep import Prepared, SweepIndex, SweepParams, build_index
 
@@ -126,13 +127,14 @@ class Library:
         return self._state[1]
 
     def plan(self, start, goal, scene=None, *, learn: bool = False, **options) -> Plan:
-        """A certified plan from ``start`` to ``goal`` (joint configurations, or end-effector poses
-        ``{"frame", "position", "quaternion"}``) in ``scene`` (a Scene, a dict, or a file path).
+        """A certified plan from ``start`` to ``goal`` (joint configurations, end-effector poses
+        ``{"frame", "position", "quaternion"}``, or named states of the robot's SRDF such as ``"ready"``) in
+        ``scene`` (a Scene, a dict, or a file path).
 
         ``learn``: a certified fallback answer is added to the library (:meth:`learn`); the plan's
         ``info`` then says how many primitives were learned (``"learned"``) and why (``"learn"``)."""
         learn = bool(learn) or bool(getattr(options.get("options"), "learn", False))
-        plan = self.planner.plan(start, goal, scene, **options)
+        plan = self.planner.plan(target(self.robot, start, "start"), target(self.robot, goal), scene, **options)
         if learn:
             self.learn(plan, scene, **options)
         return plan
@@ -195,7 +197,22 @@ class Library:
 
     def retarget(self, plan: Plan, t: float, goal, scene=None, **options) -> Plan:
         """Continue the executing ``plan`` from its state at time ``t`` to a new ``goal``."""
-        return self.planner.retarget(plan, t, goal, scene, **options)
+        return self.planner.retarget(plan, t, target(self.robot, goal), scene, **options)
+
+    def plan_request(self, request, scene=None, **options) -> Plan:
+        """A certified plan for a MoveIt motion plan request: a :class:`~pathgraph.MotionRequest` or its YAML
+        file (pathgraph/faces/moveit.py has the rules: budget, scaling, ``start=`` / ``goal=`` overrides)."""
+        from pathgraph.faces.moveit import plan_request
+
+        return plan_request(self, request, scene, **options)
+
+    def view(self, plan, scene=None, path=None):
+        """The 3-D view of ``plan`` (a Plan, its JSON or a plan file) in ``scene``: a
+        :class:`~pathgraph.PlanView`, one self-contained HTML page (shown inline in a notebook), written to
+        ``path`` if given (pathgraph/faces/view.py; the ``[view]`` extra)."""
+        from pathgraph.faces.view import view_plan
+
+        return view_plan(self.robot, plan, scene, path)
 
     def prepare(self, scene, exact: bool = True) -> Prepared:
         """Classify all primitives in a scene known in advance. ``exact=True``: every primitive decided
