@@ -1,6 +1,7 @@
 """Joint-space tables of self-collision pairs (pathgraph/geometry/pair_table.py) in the spheres backend.
 
-* which pairs get one: on the MotionBenchMaker Panda, link 5 against link 7, the hand and the fingers (their
+* which pairs get one (and the blocks proven when a table is prefilled): on the MotionBenchMaker Panda,
+  link 5 against link 7, the hand and the fingers (their
   relative pose depends on q6 and q7 alone), and no pair with more joints between;
 * every cell the table marks proven is free on the meshes: coal's own distance of the pair at random
   configurations inside those cells (every other joint random) is positive — and a table whose proofs ask
@@ -19,7 +20,7 @@ import pinocchio as pin
 import pytest
 
 from pathgraph.geometry.collision import make_checker
-from pathgraph.geometry.pair_table import pair_table
+from pathgraph.geometry.pair_table import pair_table, prefill
 from pathgraph.geometry.problem import load_problems, mbm_robot
 from pathgraph.geometry.scene import Scene
 
@@ -113,6 +114,19 @@ def test_every_proven_cell_is_free_on_the_meshes(robot, checker):
     shares = checker.pair_table.shares()
     assert np.all(shares[:, 1] > 0)  # cells of every table were proven
     worst = _proven_cells_are_free(robot, checker, checker.pair_table)
+    assert min(worst.values()) > 0, worst
+
+
+@pytest.mark.slow
+def test_prefilled_blocks_are_free_on_the_meshes(robot, checker):
+    """The blocks proven at their centres (pair_table.prefill) cover most of q6 x q7 for link 5 against link 7,
+    and every configuration inside them is free on the meshes."""
+    table = pair_table(robot, robot.spheres, checker._link_pairs, checker._kin, checker._tree)
+    prefill(table, robot, checker._kin, checker._tree)
+    t = _tabled(checker)[("panda_link5", "panda_link7")]
+    shares = table.shares()
+    assert shares[t, 1] > 0.5 and shares[t, 2] == 0  # proven or left for the checks, never marked unproven
+    worst = _proven_cells_are_free(robot, checker, table, n=400, seed=3)
     assert min(worst.values()) > 0, worst
 
 

@@ -15,10 +15,12 @@ every configuration of a proven cell keeps the pair apart: the pair is skipped, 
 exact. The proof is the trees' own test (``_trees_overlap`` of pathgraph/geometry/sphere_checker.py) with
 every ball inflated by ``δ`` and the triangles' separating axes asked for a gap of more than ``δ``.
 
-Cells are proven when a check first meets them (the table starts empty, costs nothing to make, and fills as
-the robot's checks visit its joint space); a cell not proven — near contact, in contact, or beyond the
-test's budget — is remembered as such and falls through to the sphere trees and coal as before. So the table
-only ever removes work and never changes a verdict (tests/test_pair_table.py checks both against coal).
+When a table is made, blocks of ``2**TOP`` cells a side are proven at their centres (δ for the block's
+half-widths), unproven blocks split in four down to ``2**BOTTOM`` cells (:func:`prefill`: most of the joint
+box, far from contact, in a fraction of a second); the cells left are proven when a check first meets one.
+A cell not proven — near contact, in contact, or beyond the test's budget — is remembered as such and falls
+through to the sphere trees and coal as before. So the table only ever removes work and never changes a
+verdict (tests/test_pair_table.py checks both against coal).
 """
 
 from __future__ import annotations
@@ -26,11 +28,16 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
+from numba import njit
 
-__all__ = ["PairTable", "pair_table", "STEP"]
+from pathgraph.geometry.sphere_checker import _LEAF_PAIRS, _PROOF_PAIRS, _at, _fk, _overlap, _trees_overlap
+
+__all__ = ["PairTable", "pair_table", "prefill", "STEP", "TOP", "BOTTOM"]
 
 #: Cell width (rad).
 STEP = 0.01
+#: Blocks of 2**TOP cells a side are proven first; unproven blocks are split down to 2**BOTTOM cells a side.
+TOP, BOTTOM = 5, 2
 
 
 @dataclass(frozen=True)
@@ -41,7 +48,8 @@ class PairTable:
     per table t: ``joint`` (t, 2) the q indices of its one or two joints (-1: none), ``lower`` (t, 2) the
     grid's start, ``step`` (t, 2) its cell widths, ``cells`` (t, 2) its cell counts, ``offset`` (t + 1,) CSR
     offsets into ``state`` (cells row-major), ``pad`` (t,) the gap a proof at any configuration of a cell
-    asks for. ``state``: 0 not yet tried, 1 proven apart, 2 not proven — the one writable array, filled by
+    asks for, ``links`` (t, 2) its pair's links, ``reach`` (t, 2) ρ per joint (m per rad). ``state``: 0 not
+    yet tried, 1 proven apart, 2 not proven — the one writable array, filled by
     the checks as they meet cells (idempotent: threads racing on a cell write the same value)."""
 
     pair_table: np.ndarray
@@ -52,9 +60,12 @@ class PairTable:
     offset: np.ndarray
     pad: np.ndarray
     state: np.ndarray
+    links: np.ndarray
+    reach: np.ndarray
 
     def arrays(self) -> tuple:
-        return tuple(getattr(self, f.name) for f in fields(self))
+        """The arrays the check takes (``pair_table`` to ``state``)."""
+        return tuple(getattr(self, f.name) for f in fields(self))[:8]
 
     def shares(self) -> np.ndarray:
         """(t, 3): per table, the shares of its cells not yet tried, proven apart and not proven."""
@@ -101,14 +112,16 @@ def pair_table(robot, model, link_pairs: np.ndarray, kin: tuple, tree: tuple, st
         reach = float(np.linalg.norm(node_center[r0]) + node_radius[r0])  # the lower link from its joint's origin
         rho = [reach + sum(float(np.linalg.norm(Jp[k])) for k in chain[i + 1 :]) for i in range(len(chain))]
         which[p] = len(rows)
-        rows.append((chain, rho))
+        rows.append((chain, rho, (a, b)))
     T = len(rows)
     joint = np.full((T, 2), -1, dtype=np.int64)
     lower = np.zeros((T, 2))
     width = np.ones((T, 2))
     cells = np.ones((T, 2), dtype=np.int64)
     rho = np.zeros((T, 2))
-    for t, (chain, r) in enumerate(rows):
+    links = np.zeros((T, 2), dtype=np.int64)
+    for t, (chain, r, ab) in enumerate(rows):
+        links[t] = ab
         for i, j in enumerate(chain):
             k = int(iq[j])
             joint[t, i] = k
@@ -119,8 +132,102 @@ def pair_table(robot, model, link_pairs: np.ndarray, kin: tuple, tree: tuple, st
     offset = np.zeros(T + 1, dtype=np.int64)
     offset[1:] = np.cumsum(cells[:, 0] * cells[:, 1])
     pad = (rho * width).sum(axis=1)  # a cell lies within one step of each of its configurations
-    out = PairTable(which, joint, lower, width, cells, offset, pad, np.zeros(int(offset[-1]), dtype=np.uint8))
+    state = np.zeros(int(offset[-1]), dtype=np.uint8)
+    out = PairTable(which, joint, lower, width, cells, offset, pad, state, links, rho)
     for f in fields(out):
         if f.name != "state":
             getattr(out, f.name).setflags(write=False)
     return out
+
+
+def prefill(table: PairTable, robot, kin: tuple, tree: tuple) -> None:
+    """Prove ``table``'s cells block by block, coarse to fine (module docstring): blocks of 2**TOP cells a side
+    at their centres, unproven ones split down to 2**BOTTOM; the cells of proven blocks are marked proven."""
+    if table.links.shape[0] == 0:
+        return
+    lo, hi = np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float)
+    base = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+    t = table
+    _prefill(
+        base,
+        kin,
+        tree,
+        t.links,
+        t.joint,
+        t.lower,
+        t.step,
+        t.cells,
+        t.offset,
+        t.reach,
+        t.state,
+        TOP,
+        BOTTOM,
+        _PROOF_PAIRS,
+    )
+
+
+@njit(cache=True, nogil=True)
+def _prefill(base, kin, tree, links, joint, lower, width, cells, offset, reach, state, top, bottom, visits):
+    """:func:`prefill`'s loop (compiled, without the GIL)."""
+    parent, JR, Jp, jkind, axis, iq = kin
+    ncen, nrad, njoint, nskip, nleaf, root, end, pts, leaf_pts, tris, leaf_tris, tri_ids, leaf_exact = tree
+    nj = parent.shape[0]
+    WR = np.empty((nj, 3, 3))
+    Wp = np.empty((nj, 3))
+    X = np.zeros((nrad.size + 1, 4))
+    S = np.empty((3, 3))
+    S2 = np.empty((3, 3))
+    axes = np.empty((17, 3))
+    e = np.empty((3, 3))
+    f = np.empty((3, 3))
+    q = base.copy()
+    stack = np.empty((4 * (top + 2), 4), dtype=np.int64)
+    block, least = 1 << top, 1 << bottom
+    for t in range(links.shape[0]):
+        A, B = links[t, 0], links[t, 1]
+        na, nb = cells[t, 0], cells[t, 1]
+        for ia in range(0, na, block):
+            for ib in range(0, nb, block):
+                stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = ia, ib, min(block, na - ia), min(block, nb - ib)
+                n = 1
+                while n > 0:
+                    n -= 1
+                    a0, b0, sa, sb = stack[n, 0], stack[n, 1], stack[n, 2], stack[n, 3]
+                    pad = 0.0
+                    for d in range(2):
+                        if joint[t, d] >= 0:
+                            first, size = (a0, sa) if d == 0 else (b0, sb)
+                            q[joint[t, d]] = lower[t, d] + (first + 0.5 * size) * width[t, d]
+                            pad += reach[t, d] * 0.5 * size * width[t, d]
+                    _fk(q, parent, JR, Jp, jkind, axis, iq, WR, Wp)
+                    X[X.shape[0] - 1, 3] += 1.0  # a new configuration: centres placed anew
+                    ra, rb = root[A], root[B]
+                    _at(X, WR, Wp, njoint, ncen, ra)
+                    _at(X, WR, Wp, njoint, ncen, rb)
+                    v = 0
+                    if _overlap(X, nrad, ra, rb, pad):
+                        v = _trees_overlap(
+                            X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
+                            ra, end[A], rb, end[B], pad, S, S2, axes, e, f, pad, visits, _LEAF_PAIRS,
+                        )  # fmt: skip
+                    if v == 0:
+                        for i in range(a0, a0 + sa):
+                            for j in range(b0, b0 + sb):
+                                state[offset[t] + i * nb + j] = 1
+                    elif v == 2 and (sa > least or sb > least):
+                        ha, hb = (sa + 1) // 2, (sb + 1) // 2
+                        for da in range(2):
+                            for db in range(2):
+                                wa = ha if da == 0 else sa - ha
+                                wb = hb if db == 0 else sb - hb
+                                if wa > 0 and wb > 0:
+                                    stack[n, 0], stack[n, 1], stack[n, 2], stack[n, 3] = (
+                                        a0 + da * ha,
+                                        b0 + db * hb,
+                                        wa,
+                                        wb,
+                                    )
+                                    n += 1
+        for d in range(2):  # the chain's joints back to the base configuration for the next table
+            if joint[t, d] >= 0:
+                q[joint[t, d]] = base[joint[t, d]]

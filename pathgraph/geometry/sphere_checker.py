@@ -525,27 +525,27 @@ _WARM = False
 
 
 def warm(robot) -> None:
-    """Build ``robot``'s sphere model (kept on the robot) and, once per process, compile the kernels (or
-    load them from numba's on-disk cache: the first compile in a fresh checkout takes tens of seconds)
-    now, so that no query's budget pays for them: a batch, a single check and a path, in a scene large
-    enough for the obstacle grid."""
+    """Build ``robot``'s sphere model (kept on the robot), start proving its pair tables' blocks in the
+    background, and, once per process, compile the kernels (or load them from numba's on-disk cache: the
+    first compile in a fresh checkout takes tens of seconds) now, so that no query's budget pays for them: a
+    batch, a single check and a path, in a scene large enough for the obstacle grid."""
     global _WARM
     robot.spheres
-    if _WARM:
-        return
-    from pathgraph.geometry.path import LinearPath
-    from pathgraph.geometry.scene import Obstacle, Scene
+    if not _WARM:
+        from pathgraph.geometry.path import LinearPath
+        from pathgraph.geometry.scene import Obstacle, Scene
 
-    far = [Obstacle(f"warm-{k}", "sphere", (0.01,), (5.0 + 0.05 * k, 5.0, 5.0)) for k in range(_GRID_FROM)]
-    far += [Obstacle("warm-box", "box", (0.01, 0.01, 0.01), (-5.0, 5.0, 5.0))]
-    far += [Obstacle("warm-cylinder", "cylinder", (0.01, 0.02), (-5.0, -5.0, 5.0))]
-    checker = SphereChecker(robot, Scene(far))
-    lo, hi = np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float)
-    q = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
-    checker.valid_many(np.stack([q, q]))
-    checker.is_valid(q)
-    checker.path_valid(LinearPath(q, q + 1e-3 * np.sign(hi - q)), 0.01)
-    _WARM = True
+        far = [Obstacle(f"warm-{k}", "sphere", (0.01,), (5.0 + 0.05 * k, 5.0, 5.0)) for k in range(_GRID_FROM)]
+        far += [Obstacle("warm-box", "box", (0.01, 0.01, 0.01), (-5.0, 5.0, 5.0))]
+        far += [Obstacle("warm-cylinder", "cylinder", (0.01, 0.02), (-5.0, -5.0, 5.0))]
+        checker = SphereChecker(robot, Scene(far))
+        lo, hi = np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float)
+        q = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+        checker.valid_many(np.stack([q, q]))
+        checker.is_valid(q)
+        checker.path_valid(LinearPath(q, q + 1e-3 * np.sign(hi - q)), 0.01)
+        _WARM = True
+    _prefill_soon(robot, SphereChecker(robot))
 
 
 def _tree_arrays(t) -> tuple:
@@ -569,6 +569,23 @@ def _pair_table(robot, link_pairs, kin):
     if got is None or got[0] is not model:
         got = cache[key] = (model, pair_table(robot, model, link_pairs, kin, _tree_arrays(model.tree)))
     return got[1]
+
+
+def _prefill_soon(robot, checker) -> None:
+    """Prove the blocks of ``checker``'s pair tables (pair_table.prefill, ~1 s for the MotionBenchMaker
+    Panda's four) on a background thread (the kernel runs without the GIL), once per table: checks meanwhile
+    fill cells themselves, and either writes only proven statements."""
+    from pathgraph.geometry.pair_table import prefill
+
+    table = checker.pair_table
+    started = robot.__dict__["_derived"].setdefault("pair_tables_prefilled", set())
+    if id(table) in started or table.links.shape[0] == 0:
+        return
+    started.add(id(table))
+    import threading
+
+    args = (table, robot, checker._kin, _tree_arrays(robot.spheres.tree))
+    threading.Thread(target=prefill, args=args, name="pathgraph-pair-tables", daemon=True).start()
 
 
 # --------------------------------------------------------------------------- the backend
