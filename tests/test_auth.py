@@ -35,6 +35,7 @@ def _auth(k: int) -> dict:
     return {"Authorization": f"Bearer {TOKENS[k]}"}
 
 
+@pytest.mark.slow
 def test_tokens_are_required_except_for_health(secured, configs):  # noqa: F811
     a, b = configs[0].tolist(), configs[1].tolist()
     assert secured.get("/health").status_code == 200
@@ -84,6 +85,7 @@ def _serve(*args, env=None):
     )
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_non_loopback_without_a_token_is_refused_before_the_library_is_opened(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "PATHGRAPH_TOKEN"}
@@ -96,6 +98,7 @@ def test_non_loopback_without_a_token_is_refused_before_the_library_is_opened(tm
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and "token-file" in r.stderr, r.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_insecure_serves_and_warns(library):  # noqa: F811
     with socket.socket() as s:

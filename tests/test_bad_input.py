@@ -652,6 +652,7 @@ CLI_CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", CLI_CASES, ids=[c[0] for c in CLI_CASES])
 @pytest.mark.subprocess
 def test_cli_bad_input(case, lib, tmp_path):

@@ -31,6 +31,7 @@ def test_plan_options_bounds():
         PlanOptions(max_expansions=bounds.MAX_EXPANSIONS + 1)
 
 
+@pytest.mark.slow
 def test_samples_per_plan_are_bounded(library, configs, monkeypatch):  # noqa: F811
     a, b = configs[0], configs[1]
     plan = library.plan(a, b)
@@ -70,6 +71,7 @@ def test_a_scene_at_the_obstacle_bound_is_planned_in(library, configs):  # noqa:
     assert plan.ok and plan.certificate.passed, plan.reason
 
 
+@pytest.mark.slow
 @pytest.mark.service
 def test_bounds_over_http(client, configs):  # noqa: F811
     a, b = configs[0].tolist(), configs[1].tolist()
@@ -111,6 +113,7 @@ def test_bounds_over_http(client, configs):  # noqa: F811
     assert r.status_code == 200, r.text
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_bounds_on_the_cli(library, configs, tmp_path):  # noqa: F811
     q = lambda v: ",".join(repr(float(x)) for x in v)  # noqa: E731

@@ -96,6 +96,7 @@ def test_plan_options_are_validated():
     assert PlanOptions.of(PlanOptions(timeout=2.0), direct=False) == PlanOptions(timeout=2.0, direct=False)
 
 
+@pytest.mark.slow
 def test_bad_timeouts_in_python(library, configs):  # noqa: F811
     a, b = configs[0], configs[1]
     for bad in BAD_TIMEOUTS:
@@ -144,6 +145,7 @@ def test_bad_timeouts_on_the_cli(library, configs, tmp_path, capsys):  # noqa: F
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "timeout" in r.stderr, r.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.service
 def test_bad_timeouts_over_http(client, configs):  # noqa: F811
     a, b = configs[0].tolist(), configs[1].tolist()
@@ -171,6 +173,7 @@ def test_bad_timeouts_over_http(client, configs):  # noqa: F811
 
 
 # ----------------------------------------------------------------------------- the budget
+@pytest.mark.slow
 @needs_mbm
 def test_tiny_budget_is_answered_within_the_budget(mbm_case):
     """A 20 or 50 ms budget: a no-plan answer saying so, or a certified plan, within the budget either way."""
@@ -209,6 +212,7 @@ def test_the_fallback_gets_what_is_left_of_the_budget(mbm_case):
     assert plan.timings["total"] <= 30.0 + SLACK
 
 
+@pytest.mark.slow
 @needs_mbm
 def test_a_fallback_curve_grazing_between_samples_is_smoothed_finer(mbm, tmp_path_factory):
     """bookshelf_small 0057 by the fallback alone: the compiled RRTConnect's path (seed 1), smoothed against

@@ -84,6 +84,7 @@ def test_motion_bound_never_exceeded_by_mesh_vertices(panda):
     assert ratio.max() > 0.3  # and not absurdly loose
 
 
+@pytest.mark.slow
 def test_local_motion_bound_and_self_pairs_never_exceeded(panda):
     """The configuration-dependent rows (boxes |q - q0| <= D) and the self-pair bound hold on random
     configurations inside random boxes; point-to-point distances of a self pair change by at most B_p."""
@@ -178,6 +179,7 @@ def test_free_path_needs_far_fewer_queries(panda, sweep):
     assert res.min_clearance is not None and res.min_clearance > 0.01
 
 
+@pytest.mark.slow
 def test_margin_queries_are_sound_against_exact_distances(panda, mbm):
     """A passing margin query proves every pair at least its margin apart (exact mesh distances)."""
     scene = Scene.from_file(mbm / "box_panda" / "scene0001.yaml")
@@ -247,6 +249,7 @@ def test_scene_set_and_backends(panda, sweep):
         fcl.path_clearance(sweep)
 
 
+@pytest.mark.slow
 def test_a_workcell_past_the_obstacle_bound_in_all_is_checked_instance_by_instance(panda, sweep):
     """50 instances of 21 obstacles (1,050 in all, past MAX_OBSTACLES = 1,000 in one scene) make a scene set:
     no union is built past the bound, and every verdict is "free in some instance", as brute force says."""

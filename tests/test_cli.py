@@ -94,6 +94,7 @@ def test_number_lists_may_start_with_a_minus():
     assert all(flag in r.stdout for flag in cli.NUMBER_LISTS)
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_plan_with_negative_values_and_without_out(library, plan, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
@@ -191,6 +192,7 @@ def test_version(capsys):
     assert exc.value.code == 0 and capsys.readouterr().out == f"pathgraph {pg.__version__}\n"
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 @pytest.mark.service
 def test_serve_on_a_port_in_use(library):
@@ -214,6 +216,7 @@ def test_serve_on_a_port_in_use(library):
     assert issubclass(pg.BindError, pg.PathgraphError)
 
 
+@pytest.mark.slow
 def test_one_port_range_for_cli_and_service(library):
     """service.serve checks the port for both faces: [0, 65535], 0 being any free port (the log names it)."""
     from pathgraph.faces.service import serve
@@ -277,6 +280,7 @@ def _until_ready(port: int, limit: float = 90.0) -> list[tuple[int, str]]:
     return seen
 
 
+@pytest.mark.slow
 def test_serve_says_loading_until_every_process_has_opened_the_library(library):
     """serve binds at once, logs "loading LIBRARY (N primitives)…", answers /health with 503 {"status": "loading"}
     (and /plan with a 503 saying so) until both planning processes have opened the library, then logs
@@ -376,6 +380,7 @@ def test_license_gitignore_and_readme_install():
     assert r.stdout == ""
 
 
+@pytest.mark.slow
 def test_serve_stops_when_its_planning_processes_cannot_open_the_library(library, tmp_path):
     """A library the planning processes cannot open (here its robot cannot be rebuilt) is found after the
     server listens: /health says "failed", the server stops, and serve exits 2 saying why."""

@@ -91,6 +91,7 @@ def test_pairs_listing(panda):
 
 
 # --------------------------------------------------------------------------- agreement
+@pytest.mark.slow
 @pytest.mark.parametrize("family", FAMILIES)
 def test_coal_and_fcl_agree_on_random_configurations(panda, random_q, family):
     n_invalid = 0

@@ -62,6 +62,7 @@ def test_pyproject_extras():
         assert all(any(req.startswith(d) for req in extras[extra]) for d in distributions), extra
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_the_core_works_without_the_extras(without_extras, tmp_path):
     env = without_extras

@@ -72,6 +72,7 @@ def test_default_profile_follows_the_robot(franka, panda):
         PlanOptions(profile="smooth")
 
 
+@pytest.mark.slow
 def test_jerk_limited_plans_stay_within_jerk_and_acceleration_limits_at_1khz(plans, franka):
     assert any(p.info["switches_at_speed"] for p in plans), "no plan crosses an at-speed switch"
     for plan in plans:

@@ -156,6 +156,7 @@ def learned(base, query, panda, tmp_path_factory):
     return path, lib, plan, n0
 
 
+@pytest.mark.slow
 def test_learned_primitives_round_trip_through_the_file(learned, capsys):
     path, lib, plan, n0 = learned
     assert plan.ok and plan.method.startswith("fallback") and plan.certificate.passed

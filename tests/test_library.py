@@ -57,6 +57,7 @@ def _sweep_rows(path) -> list:
         lib.close()
 
 
+@pytest.mark.slow
 def test_two_local_workers_give_the_same_library(panda, built, tmp_path):
     out, summary = built
     two = build_library(panda, str(tmp_path / "two.db"), SMALL, workers=2)
@@ -65,6 +66,7 @@ def test_two_local_workers_give_the_same_library(panda, built, tmp_path):
     assert rows and _sweep_rows(two.path) == rows
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_gives_the_same_library(panda, built, tmp_path):
     from distributed import LocalCluster
 
@@ -238,6 +240,7 @@ def test_cli_build_info_and_resume_after_sigkill(tmp_path, panda):
         (["info", "{tmp}/missing.db"], "not found"),
     ],
 )
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, message):
     res = _cli(*[a.format(tmp=tmp_path) for a in args])
@@ -246,6 +249,7 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, message):
     assert not (tmp_path / "x.db").exists()  # nothing written
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_resuming_with_other_parameters_is_refused_and_nothing_is_overwritten(built, tmp_path):
     out, _ = built
@@ -303,6 +307,7 @@ def test_user_primitives_switch_anywhere_along_them(panda, tmp_path):
     assert nx.has_path(lib.graph, (ua, 0.0), (ul, 1.0)) and nx.has_path(lib.graph, (ua, 0.0), (ub, 1.0))
 
 
+@pytest.mark.slow
 def test_library_built_in_a_scene_drops_colliding_primitives(panda, mbm, tmp_path):
     from pathgraph.geometry.collision import make_checker
     from pathgraph.geometry.scene import Scene

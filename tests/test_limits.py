@@ -80,6 +80,7 @@ def test_asymmetric_interpolation_scheme_matches_toppra(panda):
     assert interpolation_difference(robot, random_spline(robot, 105, n_waypoints=4, spread=0.4)) < 1e-6
 
 
+@pytest.mark.slow
 def test_bound_excluding_zero_matches_toppra_and_holds_in_closed_loop():
     robot = _lifting_planar()
     assert robot.torque_bounds[0][0] > 0 and not robot.torque_symmetric
@@ -188,6 +189,7 @@ def test_ur5_has_universal_robots_figures(ur5):
     assert ur5.acceleration_limit is None and ur5.jerk_limit is None
 
 
+@pytest.mark.slow
 @needs_mbm
 def test_mbm_urdf_with_the_shipped_franka_file():
     plain = pg.Robot.from_urdf(MBM_URDF)
@@ -205,6 +207,7 @@ def _yaml(tmp_path, text, name="limits.yaml"):
     return str(path)
 
 
+@pytest.mark.slow
 def test_moveit_file_round_trips(tmp_path, ur5):
     names = ur5.joint_names
     vel = [1.0, 1.1, 1.2, 1.3, 1.4, 1.5]
@@ -337,6 +340,7 @@ def _cli(*args):
     return subprocess.run([sys.executable, "-m", "pathgraph", *args], capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_cli_bad_joint_limits_file(tmp_path):
     bad = _yaml(tmp_path, "joint_limits:\n  panda_joint2: {has_velocity_limits: true, max_velocity: -1.0}\n")
@@ -349,6 +353,7 @@ def test_cli_bad_joint_limits_file(tmp_path):
 
 
 # ----------------------------------------------------------------------------- libraries
+@pytest.mark.slow
 @needs_mbm
 @pytest.mark.subprocess
 def test_library_rebuilds_the_robot_with_its_limits(tmp_path):
@@ -380,6 +385,7 @@ def test_library_rebuilds_the_robot_with_its_limits(tmp_path):
     assert data["limits"]["jerk"] == FRANKA["jerk_limit"]
 
 
+@pytest.mark.slow
 @needs_mbm
 def test_one_robot_lookup_for_the_cli_and_library_open(tmp_path, panda):
     from pathgraph.faces.cli import _load_robot
@@ -407,6 +413,7 @@ def test_one_robot_lookup_for_the_cli_and_library_open(tmp_path, panda):
         _load_robot("panda", "panda.srdf")
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_library_with_torque_bounds(tmp_path, panda):
     robot = _asym_panda(panda)
@@ -429,6 +436,7 @@ def test_library_with_torque_bounds(tmp_path, panda):
     assert not plan.ok and re.search(r"panda_joint4 needs g = 22.02 N·m, bounds \[25, 30\]", plan.reason)
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_old_format_library_still_opens(tmp_path, panda):
     """A library stored before the limits were (torque_limit and velocity_limit only), built with the

@@ -237,6 +237,7 @@ def test_pickled_robot_keeps_the_rebuilt_geometry(mbm_panda):
 
 
 # --------------------------------------------------------------------------- 2. readers against trimesh
+@pytest.mark.slow
 def test_obj_reader_agrees_with_trimesh_on_every_mbm_mesh(mbm):
     files = sorted((mbm.parent / "robots" / "panda" / "meshes").glob("*/*.obj"))
     assert len(files) >= 18, files  # collision (10) and visual (8) meshes
@@ -382,6 +383,7 @@ def test_malformed_obj_is_a_robot_error_naming_the_file(tmp_path, case, text, ma
     assert str(f) in str(err.value) and "forearm_link" in str(err.value)
 
 
+@pytest.mark.slow
 def test_obj_line_continuations_terminate(tmp_path):
     f = tmp_path / "continued.obj"
     f.write_text("v 0 \\\n0 \\\n0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")

@@ -243,6 +243,7 @@ def test_refusals_are_one_line_and_exit_2(case, tmp_path, robot, library, capsys
     assert code == cli.EXIT_INPUT and out == "" and err.count("\n") == 1 and fragment in err, err
 
 
+@pytest.mark.slow
 def test_frames_and_groups_need_the_robot(tmp_path, robot, lib, example, capsys):
     """What only the robot can say: poses in a frame other than its root, a group_name of another robot."""
     placement = _fk(robot, np.zeros(7), "panda_hand")
@@ -363,6 +364,7 @@ def test_scaled_limits_slow_the_plan(tmp_path, example):
 
 
 # ----------------------------------------------------------------------------- the command line
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_cli_request_end_to_end(library, tmp_path):
     out = tmp_path / "plan.json"
@@ -408,6 +410,7 @@ def test_cli_targets_exclude_each_other(library, capsys, tmp_path):
     assert code == cli.EXIT_OK and "certificate passed" in out, err
 
 
+@pytest.mark.slow
 def test_cli_named_states_and_the_start_override(library, robot, capsys, tmp_path):
     states = named_states(robot)
     out = tmp_path / "p.json"
@@ -493,6 +496,7 @@ def test_values_past_a_full_turn_get_a_radians_hint(library, capsys):
     assert code == cli.EXIT_INPUT and "radians? read as degrees every value would be within the limits" in err
 
 
+@pytest.mark.slow
 @pytest.mark.service
 def test_named_states_and_unreachable_poses_over_http(library):
     import httpx

@@ -41,6 +41,7 @@ def _metrics(base) -> dict:
     return out
 
 
+@pytest.mark.slow
 def test_overload_is_refused_with_503_and_retry_after(small, configs):  # noqa: F811
     base, app = small
     bodies = [{"start": configs[i].tolist(), "goal": configs[i + 8].tolist()} for i in range(8)]
@@ -160,6 +161,7 @@ def test_a_client_that_hangs_up_while_queued_frees_its_slot(small, configs):  # 
     assert pool.admitted == 0 and pool.running == 0
 
 
+@pytest.mark.slow
 def test_a_planning_process_that_dies_is_replaced(small, configs):  # noqa: F811
     base, app = small
     pool = app.state.pool

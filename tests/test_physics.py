@@ -31,6 +31,7 @@ def panda_set(panda):
     return pg.reach_avoid_set(panda, _short_spline(panda, 3), n_grid=400)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("index,fraction,lam", [(0, 0.0, 1.0), (100, 0.5, 0.5), (250, 0.9, 1.0), (320, 0.2, 0.3)])
 def test_states_inside_reach_target_within_limits(panda, panda_set, index, fraction, lam):
     ras = panda_set
@@ -70,6 +71,7 @@ def test_planar_arm_reaches_moving_target_with_margin(arm2):
     assert res.torque_ratio(robot.torque_limit) <= 1 + TORQUE_TOL
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,seed", [("panda", 5), ("ur5", 6), ("planar_2link", 7)])
 def test_one_percent_above_the_boundary_cannot_brake_to_the_target(robots, name, seed):
     """Torque-only sets: the upper boundary is the max-braking curve into X_T; above it, braking fails."""

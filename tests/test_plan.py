@@ -66,6 +66,7 @@ def _check_plan(plan, robot, start, goal, scene=None):
     assert fcl.valid_many(q[::4]).all()
 
 
+@pytest.mark.slow
 def test_plans_are_certified_and_end_at_the_goal(lib, panda, configs):
     for a, b in zip(configs[:4], configs[4:8]):
         plan = lib.plan(a, b)
@@ -287,6 +288,7 @@ def test_goal_within_a_speed_interval(lib, panda, configs):
         lib.plan(a, b, goal_speed=(0.5, 0.1))
 
 
+@pytest.mark.slow
 def test_smoothed_library_route_is_no_slower_and_certified(lib, panda, configs):
     """smooth=True (the default) draws the library's route tight in the scene and keeps the faster of the
     two certified plans: never slower than the switched route itself."""

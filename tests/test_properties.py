@@ -170,6 +170,7 @@ def small_lib(panda, tmp_path_factory):
 @settings(
     deadline=None, max_examples=12, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
 )
+@pytest.mark.slow
 def test_every_returned_plan_passes_the_verifier(small_lib, panda, seed, direct):
     rng = np.random.default_rng(seed)
     chk = make_checker(panda)

@@ -21,6 +21,59 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 NUMBER = r"\d+(?:\.\d+)?"
 
+#: The versions the README's samples were printed with: what a library build's numbers (sampling, dynamics,
+#: meshes, compiled kernels) depend on. With these installed, samples are compared exactly; with others a
+#: build may round differently, so digests, identities, counts and durations are compared by their form
+#: (the text around them exact). That one environment gives one digest, whatever else differs, is
+#: tests/test_library.py's (a rebuild, two workers and a Dask cluster give the same digest).
+SAMPLE_VERSIONS = {
+    "numpy": "2.4.6",
+    "scipy": "1.17.1",
+    "pin": "4.1.0",
+    "coal": "3.0.3",
+    "eigenpy": "3.13.0",
+    "ompl": "2.0.1",
+    "example-robot-data": "5.0.0",
+    "numba": "0.68.1",
+    "cmeel-assimp": "6.0.5",
+}
+
+
+def _installed(dist: str) -> str | None:
+    from importlib import metadata
+
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+SAME_VERSIONS = all(_installed(d) == v for d, v in SAMPLE_VERSIONS.items())
+
+
+def _form(text: str) -> str:
+    """``text`` with its hex digests and numbers replaced by placeholders: how a sample reads on any versions."""
+    return re.sub(r"-?\d+(?:\.\d+)?(?:e-?\d+)?", "<n>", re.sub(r"\b[0-9a-f]{8,}\b", "<hex>", text))
+
+
+def _agrees(printed: str, said: str) -> bool:
+    """A printed line against the README's: equal with the sample's versions installed, of one form otherwise."""
+    return printed == said if SAME_VERSIONS else _form(printed) == _form(said)
+
+
+def test_the_form_of_a_line_keeps_its_words():
+    """Compared by form, other digests and counts agree; other words do not."""
+    line = "  switches   5058 at speed, 8875 stop-only; digest a1e2977fb81f4cf9, 2.0617 s"
+    assert _form(line) == _form("  switches   5061 at speed, 8870 stop-only; digest 0b3c44de19aa02f7, 2.1 s")
+    assert _form(line) != _form("  switches   5058 at rest, 8875 stop-only; digest a1e2977fb81f4cf9, 2.0617 s")
+
+
+def test_the_sample_versions_are_dependencies():
+    """Every distribution the samples' versions name is installed with the project (else the exact check could
+    never run)."""
+    missing = [d for d in SAMPLE_VERSIONS if _installed(d) is None]
+    assert not missing, missing
+
 
 def _blocks() -> list[tuple[str, str]]:
     """The README's fenced code blocks as (language, text)."""
@@ -97,6 +150,7 @@ def test_the_readme_commands_are_the_same_library():
     assert re.search(r"The default seed is 0", README)
 
 
+@pytest.mark.slow
 def test_info_sample_is_what_info_prints(library, capsys):
     path, name = library
     (info,) = [c for c in _commands(INFO_COMMANDS) if c[0] == "info"]
@@ -116,11 +170,12 @@ def test_info_sample_is_what_info_prints(library, capsys):
             pattern = re.escape(line).replace(re.escape(re.search(r"(\d+) B per", line).group(1)), r"\d+", 1)
             assert re.fullmatch(pattern, printed[k]), f"README: {line!r}\nprinted: {printed[k]!r}"
         else:
-            assert printed[k] == line, f"README: {line!r}\nprinted: {printed[k]!r}"
+            assert _agrees(printed[k], line), f"README: {line!r}\nprinted: {printed[k]!r}"
         k += 1
     assert k == len(printed), f"`pathgraph info` prints lines the README's sample lacks: {printed[k:]}"
 
 
+@pytest.mark.slow
 def test_plan_sample_is_what_plan_prints(library, tmp_path, capsys):
     path, _ = library
     (plan,) = [c for c in _commands(PLAN_COMMANDS) if c[0] == "plan"]
@@ -133,9 +188,8 @@ def test_plan_sample_is_what_plan_prints(library, tmp_path, capsys):
     (line,) = [ln for ln in PLAN_SAMPLE.splitlines() if ln.strip()]
     # everything exact but the planning time
     head, time = re.fullmatch(rf"(.*; planned in ){NUMBER}( ms)", line).group(1, 2)
-    assert re.fullmatch(re.escape(head) + NUMBER + re.escape(time), printed[0]), (
-        f"README: {line!r}\nprinted: {printed[0]!r}"
-    )
+    got = re.fullmatch(rf"(.*; planned in ){NUMBER}( ms)", printed[0])
+    assert got and got.group(2) == time and _agrees(got.group(1), head), f"README: {line!r}\nprinted: {printed[0]!r}"
     for flag in ("--out", "--csv", "--plot"):
         if flag in argv:
             assert f"wrote {_option(argv, flag)}" in printed
@@ -147,9 +201,10 @@ def test_plan_sample_is_what_plan_prints(library, tmp_path, capsys):
     assert top == set(written), f"README's plan.json sample: {sorted(top)}; written: {sorted(written)}"
     route = re.search(r'"route": (\[.*?\}\])', sample, re.S).group(1)
     assert _keys(route, depth=2) == set(written["route"][0])
-    assert re.search(rf'"duration": {written["duration"]:.4f}', sample)
+    assert re.search(rf'"duration": {written["duration"]:.4f}' if SAME_VERSIONS else r'"duration": \d', sample)
 
 
+@pytest.mark.slow
 def test_python_plan_sample(library):
     import pathgraph as pg
 
@@ -160,14 +215,14 @@ def test_python_plan_sample(library):
     exec("\n".join(setup), {"pg": pg}, namespace)
     said = re.search(r"print\(plan\)\s+# (Plan\(.*\))", block).group(1)
     lib = pg.Library.open(path)
-    assert repr(lib.plan(namespace["start"], namespace["goal"], namespace["scene"])) == said
+    assert _agrees(repr(lib.plan(namespace["start"], namespace["goal"], namespace["scene"])), said)
     # "`--scene` omitted, the straight line is free and taken: `direct plan: ... s`" (the CLI's line, whose
     # format test_plan_sample_is_what_plan_prints checks)
     (plan,) = [c for c in _commands(PLAN_COMMANDS) if c[0] == "plan"]
     start, goal = ([float(v) for v in _option(plan, flag).split(",")] for flag in ("--start", "--goal"))
     free = lib.plan(start, goal)
     said = re.search(r"`(direct plan: \d+\.\d{4} s)`", README).group(1)
-    assert f"{free.method} plan: {free.duration:.4f} s" == said
+    assert _agrees(f"{free.method} plan: {free.duration:.4f} s", said)
 
 
 def test_the_public_api_section_lists_pathgraph_all():
@@ -197,6 +252,7 @@ def _pasted(text: str, tmp: pathlib.Path) -> tuple[str, pathlib.Path]:
     return text.replace("mbm.db", str(tmp / "mbm.db")), data
 
 
+@pytest.mark.slow
 def test_moveit_sample_works_when_pasted(tmp_path, capsys):
     """The MoveIt section's commands and Python, as pasted: each command exits 0; the request's stderr line is
     the sample's, its summary the sample's but for the planning time (a 100-primitive library: a few seconds)."""
@@ -210,9 +266,10 @@ def test_moveit_sample_works_when_pasted(tmp_path, capsys):
         assert main(argv) == 0, argv
         out, err = capsys.readouterr()
         if "--request" in argv:
-            assert err == said_err + "\n", f"README: {said_err!r}\nprinted: {err!r}"
+            assert err.endswith("\n") and _agrees(err[:-1], said_err), f"README: {said_err!r}\nprinted: {err!r}"
             head, time = re.fullmatch(rf"(.*; planned in ){NUMBER}( ms)", said_out).group(1, 2)
-            assert re.fullmatch(re.escape(head) + NUMBER + re.escape(time), out.splitlines()[0]), out
+            got = re.fullmatch(rf"(.*; planned in ){NUMBER}( ms)", out.splitlines()[0])
+            assert got and got.group(2) == time and _agrees(got.group(1), head), out
         elif argv[0] == "plan":
             assert err == "" and "certificate passed" in out, (argv, out, err)
     block = next(t for lang, t in _blocks() if lang == "python" and "plan_request(" in t)

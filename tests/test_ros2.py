@@ -79,6 +79,7 @@ def _compare(msg, samples) -> None:
         assert abs(t - samples["t"][k]) <= 1e-9 and 0 <= point.time_from_start.nanosec < 1_000_000_000
 
 
+@pytest.mark.slow
 def test_the_yaml_is_a_joint_trajectory_as_ros2_topic_echo_prints_it(written, store):
     text = (written / "plan.yaml").read_text()
     doc = yaml.safe_load(text)  # one YAML document

@@ -152,6 +152,7 @@ def _armed_after_planning(monkeypatch, picky: _Picky) -> None:
     monkeypatch.setattr(rrt, "_solve", solve_then_arm)
 
 
+@pytest.mark.slow
 def test_rejected_segments_are_replanned(robot, box, monkeypatch):
     p, checker = box[1]
     picky = _Picky(checker, 2)

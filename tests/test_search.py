@@ -82,6 +82,7 @@ def test_found_route_is_continuous_and_ends_at_rest(small):
     assert plan.duration == pytest.approx(sum(p.duration for p in plan.profiles))
 
 
+@pytest.mark.slow
 def test_lazy_attachment_gives_the_eager_plans(small, panda):
     """Start and goal candidates checked only when a route uses them (lazy, the default) give the same
     plans as checking them all before the search (eager): same routes, same durations, in scenes that

@@ -100,6 +100,7 @@ def _error(r: httpx.Response, *statuses) -> str:
 
 
 # ----------------------------------------------------------------------------- read-only endpoints
+@pytest.mark.slow
 def test_health(client, library):
     r = client.get("/health")
     assert r.status_code == 200

@@ -61,6 +61,7 @@ def _answers(lib, queries) -> list:
     return out
 
 
+@pytest.mark.slow
 def test_the_build_writes_it_and_an_open_reads_it(built, panda):
     groups = _groups(built)
     assert sorted(groups) == list(GROUPS)
@@ -80,6 +81,7 @@ def test_the_build_writes_it_and_an_open_reads_it(built, panda):
         assert np.array_equal(v, data.endpoints[k]), k
 
 
+@pytest.mark.slow
 def test_plans_are_the_same_with_and_without_it(built, tmp_path):
     with_it = pg.Library.open(built)
     queries = _queries(with_it)
@@ -89,6 +91,7 @@ def test_plans_are_the_same_with_and_without_it(built, tmp_path):
     assert _answers(with_it, queries) == _answers(without, queries)
 
 
+@pytest.mark.slow
 def test_damaged_missing_or_foreign_groups_are_made_again(built, tmp_path, panda, caplog, monkeypatch):
     path = _copy(built, tmp_path)
     groups = _groups(path)
@@ -144,6 +147,7 @@ def test_a_writer_that_dies_leaves_the_library_usable(built, tmp_path, monkeypat
     assert sorted(LibraryData.open(path).sidecar.read) == ["endpoints", "graph", "sweep"]
 
 
+@pytest.mark.slow
 def test_a_library_of_the_previous_format_opens_and_gains_its_sidecar(built, tmp_path):
     path = _copy(built, tmp_path, sidecar=False)
     conn = sqlite3.connect(path)
@@ -202,6 +206,7 @@ sys.stdin.readline()  # held open until the parent is done
 """
 
 
+@pytest.mark.slow
 def test_two_processes_share_the_arrays(built):
     """The sweep arrays of two processes that opened the same library are one copy in the page cache: the
     second one's mappings of the sidecar are shared pages (/proc/self/smaps), not private ones."""

@@ -77,6 +77,7 @@ def link_points(robot: pg.Robot, samples: int, seed: int = 0) -> dict[str, np.nd
 
 
 # --------------------------------------------------------------------------- 1. the model holds the geometry
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["mbm", "panda", "ur5"])
 def test_every_point_of_every_link_is_inside_a_ball(name, request):
     robot = request.getfixturevalue("mbm_panda" if name == "mbm" else name)
@@ -95,6 +96,7 @@ def test_every_point_of_every_link_is_inside_a_ball(name, request):
         sm.radii[0] = 1.0  # read-only
 
 
+@pytest.mark.slow
 def test_a_shrunk_model_fails_the_containment_test(mbm_panda):
     """The containment test can fail: balls 1 % smaller leave points of the meshes out."""
     sm = mbm_panda.spheres
@@ -149,6 +151,7 @@ def _box_signed_distance(X: np.ndarray, o: Obstacle) -> np.ndarray:
     return np.linalg.norm(np.maximum(d, 0), axis=1) + np.minimum(d.max(axis=1), 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", [*FAMILIES, "random"])
 def test_ball_distances_never_exceed_coals(mbm, mbm_panda, family):
     """min over a link's balls of (distance of the centre to an obstacle - radius) <= coal's distance of the
@@ -384,6 +387,7 @@ def test_options_and_bad_input(panda):
 
 
 # --------------------------------------------------------------------------- 5. clearance_many, every backend
+@pytest.mark.slow
 def test_clearance_many_on_every_backend(mbm, mbm_panda):
     """The sign is the verdict; coal's and python-fcl's distances agree where free, on the same pair; the
     balls' distance bounds the clearance from below; bad input is refused."""
@@ -419,6 +423,7 @@ def test_clearance_many_on_every_backend(mbm, mbm_panda):
 
 
 # --------------------------------------------------------------------------- 6. the planner on it
+@pytest.mark.slow
 def test_library_plans_on_spheres_equal_coals(panda, tmp_path):
     """A library opened with backend="spheres" answers as with coal: the same routes and durations, every
     plan certified (the verifier reads its own geometry either way)."""

@@ -77,6 +77,7 @@ def random_paths(robot, rng, n: int) -> list:
     return paths
 
 
+@pytest.mark.slow
 def test_index_is_sound_against_the_dense_check(panda):
     """Over thousands of primitive-scene pairs (random Hermite paths and chains, random box / sphere /
     cylinder scenes): nothing the dense check blocks is called free, nothing it passes is called blocked —
@@ -155,6 +156,7 @@ def _answer(plan) -> tuple:
     return (plan.ok, [(r["primitive"], round(r["s0"], 9), round(r["s1"], 9)) for r in plan.route] if plan.ok else None)
 
 
+@pytest.mark.slow
 def test_validity_is_identical_with_the_index_on_and_off(built, panda):
     """What the search sees: every primitive's validity, with the index on (free and blocked from the index,
     uncertain ones checked) and off (all checked), in random scenes — identical."""
@@ -208,6 +210,7 @@ def test_plans_are_identical_with_the_index_on_and_off(built, panda):
     assert on2.planner.validity(scene) == off_b.planner.validity(scene)
 
 
+@pytest.mark.slow
 def test_storage_round_trip_resume_and_digest(built, panda, tmp_path):
     """The stored index is the one built in memory; an interrupted index stage resumes; the digest does
     not cover the index; info reports its size; a library without one opens read-only untouched."""
@@ -269,6 +272,7 @@ def test_learned_primitives_are_uncertain(built, panda):
     assert v.shape == (len(data.primitives) + 3,) and np.all(v[-3:] == UNCERTAIN)
 
 
+@pytest.mark.slow
 def test_workcell_build_gets_an_index(panda, tmp_path):
     scenes = (
         Scene([Obstacle("a", "box", (0.2, 0.2, 0.2), (0.5, 0.0, 0.3))]),

@@ -156,6 +156,7 @@ def paper():
     return run()
 
 
+@pytest.mark.slow
 def test_paper_intervals(paper):
     sl, sw = paper.slices, paper.switch
     assert sl.I_A == pytest.approx((0.0, 5.75), abs=0.06)  # the torque limits were chosen for this
@@ -268,6 +269,7 @@ def test_general_method_finds_random_crossings(s_star, y_star, seed):
     assert any(abs(w.s_a - s_star) < 1e-6 and abs(w.s_b - y_star) < 1e-6 for w in sw)
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(s_star=st.floats(0.05, 0.95), y_star=st.floats(0.05, 0.95), k=st.floats(0.2, 3.0), seed=st.integers(0, 10**6))
 def test_general_method_finds_random_tangent_touchings_at_speed(s_star, y_star, k, seed):

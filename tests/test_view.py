@@ -56,6 +56,7 @@ def page_file(lib, plan, tmp_path_factory) -> str:
     return path
 
 
+@pytest.mark.slow
 def test_the_page_is_one_file_with_everything_inlined(lib, plan, page_file):
     text = open(page_file, encoding="utf-8").read()
     assert text.startswith("<!DOCTYPE html>") and text.count("<script") == 2  # the viewer, then the page's own

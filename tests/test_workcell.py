@@ -115,6 +115,7 @@ def built(robot, cell, tmp_path_factory):
 
 
 # ----------------------------------------------------------------------------- 1. an unseen instance
+@pytest.mark.slow
 def test_unseen_instance_is_answered_from_the_library(robot, cell, built):
     """The first of box_panda's unseen problems (5, 6, ...) that the library answers without the fallback
     (7, then 5 while the builder and planner changed), checked in full."""
@@ -201,6 +202,7 @@ def test_cli_build_killed_by_sigkill_resumes_to_the_same_digest(built, tmp_path)
 
 
 # ----------------------------------------------------------------------------- 4. resume with another cell
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_resuming_with_other_scenes_or_tasks_is_refused_and_the_file_is_untouched(robot, cell, built, tmp_path):
     out, _ = built
@@ -364,6 +366,7 @@ def test_cli_bad_scene_or_tasks_file_is_one_line_exit_2_and_leaves_no_file(
     assert stdout == ""
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_cli_bad_tasks_files_in_real_processes(robot, cell, colliding, tmp_path):
     """Two of the cases through ``python -m pathgraph``: nothing else reaches stderr (warnings, logs)."""
@@ -472,6 +475,7 @@ def test_info_shows_the_workcell(built, capfd):
 
 
 # ----------------------------------------------------------------------------- a single scene given as scene=
+@pytest.mark.slow
 def test_single_scene_argument_with_tasks_is_a_one_instance_workcell(robot, tmp_path):
     """build_library(scene=S) with tasks: every roadmap vertex is free in S, and the roadmap is the one
     of scenes=[S] (the docstring: one scene, "``scene``, or one in ``options.scenes``")."""
