@@ -1,4 +1,4 @@
-"""Query latency, stage by stage: where a query's milliseconds go (the README's latency table).
+"""Query latency, stage by stage: where a query's milliseconds go (docs/benchmarks.md's latency table).
 
 Every query timed is one not asked before (plans are never cached; the per-scene validation results and
 checkers are, which is what "warm" means). The robot is the MotionBenchMaker Panda (its default profile:
