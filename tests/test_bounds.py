@@ -64,6 +64,7 @@ def test_obstacles_per_scene_are_bounded():
     assert len(pg.Scene.from_dict({"obstacles": [_ball(i) for i in range(50)]})) == 50
 
 
+@pytest.mark.slow
 def test_a_scene_at_the_obstacle_bound_is_planned_in(library, configs):  # noqa: F811
     """The bound is one a query can use: MAX_OBSTACLES obstacles (away from the arm) and a certified plan."""
     scene = pg.Scene.from_dict({"obstacles": [_ball(i) for i in range(bounds.MAX_OBSTACLES)]})

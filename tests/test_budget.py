@@ -255,6 +255,7 @@ def test_rrt_connect_keeps_to_its_deadline(mbm_case):
 
 
 # ----------------------------------------------------------------------------- timings
+@pytest.mark.slow
 def test_timings_add_up_for_direct_library_and_retarget_plans(library, configs):  # noqa: F811
     direct = library.plan(configs[0], configs[1])
     assert direct.ok and direct.method == "direct", direct.reason

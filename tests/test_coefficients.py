@@ -269,6 +269,7 @@ def _general_rows(robot, dyn, names, margin):
         object.__setattr__(robot, "torque_symmetric", saved)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("names", [("torque",), ("torque", "velocity"), ("velocity", "torque")])
 @pytest.mark.parametrize("margin", [0.0, 0.15])
 def test_compiled_torque_rows_equal_the_general_rows(names, margin):

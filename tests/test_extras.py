@@ -137,6 +137,7 @@ print("ok", plan.method)
     ],
     ids=["serve", "demo", "paper-example", "plan-plot", "build-scheduler", "plan-html", "view", "plan-bag"],
 )
+@pytest.mark.slow
 def test_a_face_without_its_extra_says_which(without_extras, tmp_path, args, what, extra):
     from pathgraph.faces.cli import EXIT_INPUT
 

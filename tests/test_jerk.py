@@ -88,6 +88,7 @@ def test_jerk_limited_plans_stay_within_jerk_and_acceleration_limits_at_1khz(pla
         assert max(isinstance(p.profile, pg.Profile) for p in plan.pieces) is False
 
 
+@pytest.mark.slow
 def test_time_optimal_profiles_are_rejected_by_the_jerk_check(lib, franka, plans):
     """The verifier is the judge: the same route timed time-optimally fails on jerk at 1 kHz."""
     plan = plans[0]

@@ -67,6 +67,7 @@ def test_overload_is_refused_with_503_and_retry_after(small, configs):  # noqa: 
     assert m[("pathgraph_planning_threads", ())] == 1 and m[("pathgraph_queue_depth", ())] == 0
 
 
+@pytest.mark.slow
 def test_metrics_move_with_requests_and_requests_are_logged(small, configs, caplog):  # noqa: F811
     base, _ = small
     before = _metrics(base)

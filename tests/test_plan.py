@@ -74,6 +74,7 @@ def test_plans_are_certified_and_end_at_the_goal(lib, panda, configs):
         assert plan.method in ("direct", "library")
 
 
+@pytest.mark.slow
 def test_library_route_switches_at_speed(lib, panda, configs):
     """Without the direct primitive the plan goes through the library; at-speed switches make it faster
     than stopping at every switch of the same route (the switched route itself: smooth=False)."""

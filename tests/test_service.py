@@ -108,6 +108,7 @@ def test_health(client, library):
     assert len(library.primitives) == 200
 
 
+@pytest.mark.slow
 def test_library_info(client, library):
     r = client.get("/library")
     assert r.status_code == 200

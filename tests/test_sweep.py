@@ -266,6 +266,7 @@ def test_storage_round_trip_resume_and_digest(built, panda, tmp_path):
     assert LibraryFile.open(bare).sweep_meta() is None
 
 
+@pytest.mark.slow
 def test_learned_primitives_are_uncertain(built, panda):
     data = LibraryData.open(built)
     v = data.sweep.classify(_scene(panda), len(data.primitives) + 3)

@@ -168,6 +168,7 @@ def test_paper_intervals(paper):
     assert switching_interval(paper.ras_a, paper.ras_b, sw) == sl.I_star
 
 
+@pytest.mark.slow
 def test_paper_switched_closed_loop(paper):
     robot, sw, a, b = paper.robot, paper.switch, paper.on_a, paper.on_b
     lo, hi = paper.slices.I_star
