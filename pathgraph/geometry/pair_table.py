@@ -32,7 +32,7 @@ from numba import njit
 
 from pathgraph.geometry.sphere_checker import _LEAF_PAIRS, _PROOF_PAIRS, _at, _fk, _overlap, _trees_overlap
 
-__all__ = ["PairTable", "pair_table", "prefill", "STEP", "TOP", "BOTTOM"]
+__all__ = ["PairTable", "pair_table", "prefill", "compile_prefill", "STEP", "TOP", "BOTTOM"]
 
 #: Cell width (rad).
 STEP = 0.01
@@ -164,6 +164,22 @@ def prefill(table: PairTable, robot, kin: tuple, tree: tuple) -> None:
         BOTTOM,
         _PROOF_PAIRS,
     )
+
+
+_COMPILED = False
+
+
+def compile_prefill(robot, kin: tuple, tree: tuple) -> None:
+    """Compile (or load from numba's cache) :func:`prefill`'s kernel, once per process, on a table of no
+    pairs with the arrays a real one has: a thread that proves blocks then never runs numba's compiler,
+    which holds the GIL for seconds."""
+    global _COMPILED
+    if _COMPILED:
+        return
+    t = pair_table(robot, robot.spheres, np.zeros((0, 2), dtype=np.int64), kin, tree)
+    base = np.zeros(len(np.asarray(robot.position_lower)))
+    _prefill(base, kin, tree, t.links, t.joint, t.lower, t.step, t.cells, t.offset, t.reach, t.state, TOP, BOTTOM, 1)
+    _COMPILED = True
 
 
 @njit(cache=True, nogil=True)

@@ -575,7 +575,7 @@ def _prefill_soon(robot, checker) -> None:
     """Prove the blocks of ``checker``'s pair tables (pair_table.prefill, ~1 s for the MotionBenchMaker
     Panda's four) on a background thread (the kernel runs without the GIL), once per table: checks meanwhile
     fill cells themselves, and either writes only proven statements."""
-    from pathgraph.geometry.pair_table import prefill
+    from pathgraph.geometry.pair_table import compile_prefill, prefill
 
     table = checker.pair_table
     started = robot.__dict__["_derived"].setdefault("pair_tables_prefilled", set())
@@ -584,7 +584,9 @@ def _prefill_soon(robot, checker) -> None:
     started.add(id(table))
     import threading
 
-    args = (table, robot, checker._kin, _tree_arrays(robot.spheres.tree))
+    tree = _tree_arrays(robot.spheres.tree)
+    compile_prefill(robot, checker._kin, tree)  # here, not on the thread: numba's compiler holds the GIL
+    args = (table, robot, checker._kin, tree)
     threading.Thread(target=prefill, args=args, name="pathgraph-pair-tables", daemon=True).start()
 
 
