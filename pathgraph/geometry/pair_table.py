@@ -30,9 +30,18 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numba import njit
 
-from pathgraph.geometry.sphere_checker import _LEAF_PAIRS, _PROOF_PAIRS, _at, _fk, _overlap, _trees_overlap
+from pathgraph.geometry.sphere_checker import (
+    _LEAF_PAIRS,
+    _PROOF_PAIRS,
+    _at,
+    _fk,
+    _overlap,
+    _tree_arrays,
+    _trees_overlap,
+)
 
-__all__ = ["PairTable", "pair_table", "prefill", "compile_prefill", "STEP", "TOP", "BOTTOM"]
+__all__ = ["PairTable", "pair_table", "tables_of", "prefill", "prefill_soon", "compile_prefill"]
+__all__ += ["STEP", "TOP", "BOTTOM"]
 
 #: Cell width (rad).
 STEP = 0.01
@@ -138,6 +147,36 @@ def pair_table(robot, model, link_pairs: np.ndarray, kin: tuple, tree: tuple, st
         if f.name != "state":
             getattr(out, f.name).setflags(write=False)
     return out
+
+
+def tables_of(robot, link_pairs: np.ndarray, kin: tuple) -> PairTable:
+    """The tables of a checker's link pairs, proven on the robot's unpadded sphere model (a statement about
+    the geometry itself, so one for every padding), made once per robot and kept on it: every checker of the
+    robot shares its cells."""
+    model = robot.spheres
+    cache = robot.__dict__["_derived"].setdefault("pair_tables", {})
+    key = (id(model), link_pairs.tobytes())
+    got = cache.get(key)
+    if got is None or got[0] is not model:
+        got = cache[key] = (model, pair_table(robot, model, link_pairs, kin, _tree_arrays(model.tree)))
+    return got[1]
+
+
+def prefill_soon(robot, checker) -> None:
+    """Prove the blocks of ``checker``'s pair tables (:func:`prefill`, ~1 s for the MotionBenchMaker Panda's
+    four) on a background thread (the kernel runs without the GIL), once per table: checks meanwhile prove
+    cells themselves, and either writes only proven statements."""
+    import threading
+
+    table = checker.pair_table
+    started = robot.__dict__["_derived"].setdefault("pair_tables_prefilled", set())
+    if id(table) in started or table.links.shape[0] == 0:
+        return
+    started.add(id(table))
+    tree = _tree_arrays(robot.spheres.tree)
+    compile_prefill(robot, checker._kin, tree)  # here, not on the thread: numba's compiler holds the GIL
+    args = (table, robot, checker._kin, tree)
+    threading.Thread(target=prefill, args=args, name="pathgraph-pair-tables", daemon=True).start()
 
 
 def prefill(table: PairTable, robot, kin: tuple, tree: tuple) -> None:

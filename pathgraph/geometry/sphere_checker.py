@@ -545,7 +545,9 @@ def warm(robot) -> None:
         checker.is_valid(q)
         checker.path_valid(LinearPath(q, q + 1e-3 * np.sign(hi - q)), 0.01)
         _WARM = True
-    _prefill_soon(robot, SphereChecker(robot))
+    from pathgraph.geometry.pair_table import prefill_soon
+
+    prefill_soon(robot, SphereChecker(robot))
 
 
 def _tree_arrays(t) -> tuple:
@@ -554,40 +556,6 @@ def _tree_arrays(t) -> tuple:
         t.node_center, t.node_radius, t.node_joint, t.node_skip, t.node_leaf, t.link_root, t.link_end,
         t.points, t.leaf_points, t.triangles, t.leaf_triangles, t.triangle_ids, t.leaf_exact,
     )  # fmt: skip
-
-
-def _pair_table(robot, link_pairs, kin):
-    """The joint-space tables of the link pairs (pathgraph/geometry/pair_table.py), proven on the robot's
-    unpadded sphere model (a statement about the geometry itself, so one for every padding), made once per
-    robot and kept on it."""
-    from pathgraph.geometry.pair_table import pair_table
-
-    model = robot.spheres
-    cache = robot.__dict__["_derived"].setdefault("pair_tables", {})
-    key = (id(model), link_pairs.tobytes())
-    got = cache.get(key)
-    if got is None or got[0] is not model:
-        got = cache[key] = (model, pair_table(robot, model, link_pairs, kin, _tree_arrays(model.tree)))
-    return got[1]
-
-
-def _prefill_soon(robot, checker) -> None:
-    """Prove the blocks of ``checker``'s pair tables (pair_table.prefill, ~1 s for the MotionBenchMaker
-    Panda's four) on a background thread (the kernel runs without the GIL), once per table: checks meanwhile
-    fill cells themselves, and either writes only proven statements."""
-    from pathgraph.geometry.pair_table import compile_prefill, prefill
-
-    table = checker.pair_table
-    started = robot.__dict__["_derived"].setdefault("pair_tables_prefilled", set())
-    if id(table) in started or table.links.shape[0] == 0:
-        return
-    started.add(id(table))
-    import threading
-
-    tree = _tree_arrays(robot.spheres.tree)
-    compile_prefill(robot, checker._kin, tree)  # here, not on the thread: numba's compiler holds the GIL
-    args = (table, robot, checker._kin, tree)
-    threading.Thread(target=prefill, args=args, name="pathgraph-pair-tables", daemon=True).start()
 
 
 # --------------------------------------------------------------------------- the backend
@@ -650,7 +618,9 @@ class SphereChecker(CollisionChecker):
             pairs.setdefault((min(a, b), max(a, b)), []).append(k)
         self._link_pairs = np.array(sorted(pairs), dtype=np.int64).reshape(-1, 2)
         self._link_pair_rows = [pairs[tuple(p)] for p in self._link_pairs]
-        self.pair_table = _pair_table(robot, self._link_pairs, self._kin)
+        from pathgraph.geometry.pair_table import tables_of
+
+        self.pair_table = tables_of(robot, self._link_pairs, self._kin)
         self._pairs = (self._link_pairs, *self.pair_table.arrays())
         n_self, n_robot = len(self.self_pairs), len(self._robot_names)
         for o in range(len(self.scene)):
