@@ -54,12 +54,13 @@ def _certified_or_rejected(plan) -> bool:
     return plan.ok or (plan.certificate is not None and plan.reason.startswith("the verifier rejected"))
 
 
-def _adds_up(plan) -> None:
+def _adds_up(plan, stall: float = 5e-3) -> None:
+    """The timings add up and the named stages account for the time (all but 10 % and ``stall`` s)."""
     t = plan.timings
     assert set(t) - {"total"} <= STAGES, t
     parts = sum(v for k, v in t.items() if k != "total")
     assert abs(parts - t["total"]) <= max(0.01 * t["total"], 1e-3), t
-    assert t["other"] <= 0.1 * t["total"] + 5e-3, t  # the named stages account for the time
+    assert t["other"] <= 0.1 * t["total"] + stall, t
     assert all(v >= 0 for v in t.values()), t
 
 
@@ -186,7 +187,9 @@ def test_tiny_budget_is_answered_within_the_budget(mbm_case):
             plan = lib.plan(p.start, p.goal, p.scene, timeout=timeout, **options)
             elapsed = time.perf_counter() - t
             assert elapsed <= timeout + SLACK and plan.timings["total"] <= timeout + SLACK, (elapsed, plan.timings)
-            _adds_up(plan)
+            # a 20-50 ms plan in a loaded run: the process descheduled once between two stages (8 and 14 ms
+            # seen, the stages' own gaps are ~0.1 ms) is no stage missing
+            _adds_up(plan, stall=0.02)
             if plan.ok:  # the compiled fallback can answer in tens of milliseconds: certified, in the budget
                 assert plan.certificate.passed, (options, timeout)
                 continue
