@@ -454,9 +454,9 @@ class RouteSearch:
         """Set ``flags`` (per primitive of ``qa``) of the primitives ``pids`` (the library's by one lookup)."""
         lookup = self.__dict__.get("_prim_lookup")
         if lookup is None or lookup[0] is not qa.base:
-            ids = np.fromiter(qa.base.prim_id, dtype=np.int64, count=len(qa.base.prim_id))
+            ids = np.fromiter(qa.base.prim_id.keys(), dtype=np.int64, count=len(qa.base.prim_id))
             table = np.full(int(ids.max(initial=-1)) + 2, -1, dtype=np.int64)  # the last entry: unknown ids
-            table[ids] = np.arange(ids.size)
+            table[ids] = np.fromiter(qa.base.prim_id.values(), dtype=np.int64, count=ids.size)
             lookup = self.__dict__["_prim_lookup"] = (qa.base, table)
         table = lookup[1]
         lib, own = [], []

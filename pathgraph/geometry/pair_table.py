@@ -30,15 +30,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numba import njit
 
-from pathgraph.geometry.sphere_checker import (
-    _LEAF_PAIRS,
-    _PROOF_PAIRS,
-    _at,
-    _fk,
-    _overlap,
-    _tree_arrays,
-    _trees_overlap,
-)
+from pathgraph.geometry.sphere_checker import _PROOF_PAIRS, _apart, _at, _fk, _tree_arrays
 
 __all__ = ["PairTable", "pair_table", "tables_of", "prefill", "prefill_soon", "compile_prefill"]
 __all__ += ["STEP", "TOP", "BOTTOM"]
@@ -73,8 +65,8 @@ class PairTable:
     reach: np.ndarray
 
     def arrays(self) -> tuple:
-        """The arrays the check takes (``pair_table`` to ``state``)."""
-        return tuple(getattr(self, f.name) for f in fields(self))[:8]
+        """The arrays the check takes, in its order."""
+        return (self.pair_table, self.joint, self.lower, self.step, self.cells, self.offset, self.pad, self.state)
 
     def shares(self) -> np.ndarray:
         """(t, 3): per table, the shares of its cells not yet tried, proven apart and not proven."""
@@ -182,43 +174,26 @@ def prefill_soon(robot, checker) -> None:
 def prefill(table: PairTable, robot, kin: tuple, tree: tuple) -> None:
     """Prove ``table``'s cells block by block, coarse to fine (module docstring): blocks of 2**TOP cells a side
     at their centres, unproven ones split down to 2**BOTTOM; the cells of proven blocks are marked proven."""
-    if table.links.shape[0] == 0:
-        return
     lo, hi = np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float)
     base = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
     t = table
     _prefill(
-        base,
-        kin,
-        tree,
-        t.links,
-        t.joint,
-        t.lower,
-        t.step,
-        t.cells,
-        t.offset,
-        t.reach,
-        t.state,
-        TOP,
-        BOTTOM,
+        base, kin, tree, t.links, t.joint, t.lower, t.step, t.cells, t.offset, t.reach, t.state, TOP, BOTTOM,
         _PROOF_PAIRS,
-    )
+    )  # fmt: skip
 
 
 _COMPILED = False
 
 
 def compile_prefill(robot, kin: tuple, tree: tuple) -> None:
-    """Compile (or load from numba's cache) :func:`prefill`'s kernel, once per process, on a table of no
-    pairs with the arrays a real one has: a thread that proves blocks then never runs numba's compiler,
-    which holds the GIL for seconds."""
+    """Compile (or load from numba's cache) :func:`prefill`'s kernel, once per process, by proving a table of
+    no pairs (the arrays a real one has): a thread that proves blocks then never runs numba's compiler, which
+    holds the GIL for seconds."""
     global _COMPILED
-    if _COMPILED:
-        return
-    t = pair_table(robot, robot.spheres, np.zeros((0, 2), dtype=np.int64), kin, tree)
-    base = np.zeros(len(np.asarray(robot.position_lower)))
-    _prefill(base, kin, tree, t.links, t.joint, t.lower, t.step, t.cells, t.offset, t.reach, t.state, TOP, BOTTOM, 1)
-    _COMPILED = True
+    if not _COMPILED:
+        prefill(pair_table(robot, robot.spheres, np.zeros((0, 2), dtype=np.int64), kin, tree), robot, kin, tree)
+        _COMPILED = True
 
 
 @njit(cache=True, nogil=True)
@@ -259,12 +234,10 @@ def _prefill(base, kin, tree, links, joint, lower, width, cells, offset, reach, 
                     ra, rb = root[A], root[B]
                     _at(X, WR, Wp, njoint, ncen, ra)
                     _at(X, WR, Wp, njoint, ncen, rb)
-                    v = 0
-                    if _overlap(X, nrad, ra, rb, pad):
-                        v = _trees_overlap(
-                            X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
-                            ra, end[A], rb, end[B], pad, S, S2, axes, e, f, pad, visits, _LEAF_PAIRS,
-                        )  # fmt: skip
+                    v = _apart(
+                        X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
+                        ra, end[A], rb, end[B], pad, S, S2, axes, e, f, visits,
+                    )  # fmt: skip
                     if v == 0:
                         for i in range(a0, a0 + sa):
                             for j in range(b0, b0 + sb):

@@ -344,15 +344,10 @@ def _check_one(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flag
         if t >= 0:  # the pair's joint-space table (pathgraph/geometry/pair_table.py)
             c = _cell(q, t, tjoint, tlower, tstep, tcells, toffset)
             if c >= 0 and tstate[c] == 0:  # first met: prove the cell at q, remember the outcome
-                pad = tpad[t]
-                v = 2
-                if not _overlap(X, nrad, ra, rb, pad):
-                    v = 0
-                else:
-                    v = _trees_overlap(
-                        X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
-                        ra, end[A], rb, end[B], pad, S, S2, axes, ea, eb, pad, _PROOF_PAIRS, _LEAF_PAIRS,
-                    )  # fmt: skip
+                v = _apart(
+                    X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
+                    ra, end[A], rb, end[B], tpad[t], S, S2, axes, ea, eb, _PROOF_PAIRS,
+                )  # fmt: skip
                 if v == 1:
                     return COLLISION, 0  # triangles overlapping by more than pad on every axis intersect
                 tstate[c] = 1 if v == 0 else 2
@@ -373,6 +368,21 @@ def _check_one(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flag
     if overflow:
         return UNCERTAIN, -1
     return (UNCERTAIN, nflag) if nflag else (FREE, 0)
+
+
+@njit(cache=True)
+def _apart(X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact, a0, a1, b0, b1, pad,
+           S, S2, axes, e, f, visits):  # fmt: skip  # pragma: no cover - compiled
+    """A pair table's proof (pathgraph/geometry/pair_table.py) on trees [a0, a1) and [b0, b1) whose roots are
+    placed in X: 0 apart by more than ``pad`` (balls inflated by it, triangles' gap more than it), 1 triangles
+    overlapping by more than ``pad`` on every axis (they intersect), 2 not proven (or more than ``visits``
+    node pairs to follow)."""
+    if not _overlap(X, nrad, a0, b0, pad):
+        return 0
+    return _trees_overlap(
+        X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
+        a0, a1, b0, b1, pad, S, S2, axes, e, f, pad, visits, _LEAF_PAIRS,
+    )  # fmt: skip
 
 
 @njit(cache=True, inline="always")
