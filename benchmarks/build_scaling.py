@@ -1,6 +1,7 @@
 """Library build time against size, switch detection against all pairs, and 1 vs 2 workers (Panda).
 
     python benchmarks/build_scaling.py [--sizes 500 1000 2000 5000 10000] [--workers-size 2000]
+    python benchmarks/build_scaling.py --sizes --workers-size 0 --dask-size 100000   # the Dask build alone
 
 For each size: a full `build_library` (roadmap, collision of every edge's curve, reach-avoid data,
 switches) into a fresh file with one worker, its stage times, and the switch detection alone (k-d tree
@@ -8,7 +9,10 @@ over primitive endpoints) against the all-pairs comparison it replaces, in the s
 build in this process (its kernels use every core), in 1 worker process and in 2 worker processes (every
 stage, the swept-volume index too, maps its chunks over the workers). Goals: 10,000 primitives in <= 120 s
 on 2 cores (<= 60 s with the index complete: the issue "open in a blink");
-switch detection close to P log P; 2 workers >= 1.7x one.
+switch detection close to P log P; 2 workers >= 1.7x one. ``--dask-size N``: a build of N primitives on a
+Dask LocalCluster of this machine (one single-threaded worker process per core), its stage times and its peak
+memory — the proportional set size (PSS, /proc/PID/smaps_rollup: shared pages counted once) summed over this
+process and every process under it, sampled every 0.5 s; goal 100,000 in <= 15 min, <= 8 GB.
 """
 
 from __future__ import annotations
@@ -57,10 +61,66 @@ def timed_build(robot, size: int, workers: int, folder: str, tag: str = "", in_p
     return time.perf_counter() - t, summary, out
 
 
+def tree_pss() -> int:
+    """PSS (bytes) of this process and every process below it."""
+    me, kids, total = os.getpid(), {}, 0
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    kids.setdefault(int(f.read().rsplit(")", 1)[1].split()[1]), []).append(int(entry))
+            except (OSError, ValueError, IndexError):
+                pass
+    todo = [me]
+    while todo:
+        pid = todo.pop()
+        todo.extend(kids.get(pid, []))
+        try:
+            with open(f"/proc/{pid}/smaps_rollup") as f:
+                total += sum(int(line.split()[1]) * 1024 for line in f if line.startswith("Pss:"))
+        except OSError:
+            pass
+    return total
+
+
+def dask_build(robot, size: int, folder: str) -> None:
+    """``size`` primitives on a Dask LocalCluster (a worker process per core, one thread each)."""
+    import threading
+
+    from distributed import LocalCluster
+
+    cores = os.cpu_count() or 1
+    peak, done = [0], threading.Event()
+
+    def sample() -> None:
+        while not done.wait(0.5):
+            peak[0] = max(peak[0], tree_pss())
+
+    with LocalCluster(n_workers=cores, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        out = os.path.join(folder, f"dask-{size}.db")
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
+        t = time.perf_counter()
+        summary = build_library(robot, out, BuildOptions(primitives=size, seed=1), scheduler=cluster.scheduler_address)
+        seconds = time.perf_counter() - t
+        done.set()
+        sampler.join()
+    stages = ", ".join(f"{k} {v:.0f} s ({100 * v / seconds:.0f} %)" for k, v in summary.timings.items())
+    minutes, gb = seconds / 60, peak[0] / 1e9
+    print(
+        f"Dask LocalCluster, {cores} workers: {summary.primitives:,} primitives in {minutes:.1f} min "
+        f"({stages}); peak memory (PSS, all processes) {gb:.2f} GB; {os.path.getsize(out) / 1e6:.0f} MB file"
+    )
+    ok = minutes <= 15 and gb <= 8
+    verdict = "NOT met" if not ok else "met" if size >= 100_000 else "not shown"
+    print(f"goal: 100,000 in <= 15 min, <= 8 GB: {verdict}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000, 5000, 10000])
-    ap.add_argument("--workers-size", type=int, default=10000, help="size of the 1-vs-2-worker comparison")
+    ap.add_argument("--sizes", type=int, nargs="*", default=[500, 1000, 2000, 5000, 10000])
+    ap.add_argument("--workers-size", type=int, default=10000, help="size of the 1-vs-2-worker comparison (0: none)")
+    ap.add_argument("--dask-size", type=int, default=0, help="a build of this size on a Dask LocalCluster (0: none)")
     args = ap.parse_args()
     robot = pg.Robot.from_example("panda")
     with tempfile.TemporaryDirectory() as folder:
@@ -95,6 +155,10 @@ def main() -> None:
             if size == max(args.sizes):
                 status = "met" if seconds <= 120 else "NOT met"
                 print(f"goal: {p} primitives in <= 120 s: {seconds:.1f} s, {status}")
+        if args.dask_size:
+            dask_build(robot, args.dask_size, folder)
+        if not args.workers_size:
+            return
         here, s0, _ = timed_build(robot, args.workers_size, 1, folder, "-here")
         one, s1, _ = timed_build(robot, args.workers_size, 1, folder, "-one", in_process=False)
         two, s2, _ = timed_build(robot, args.workers_size, 2, folder, "-two")

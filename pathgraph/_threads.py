@@ -39,3 +39,29 @@ def set_threads(n: int) -> None:
     import numba  # numba's own count is per thread: this sets the calling thread's, for its prange kernels
 
     numba.set_num_threads(min(_threads, numba.config.NUMBA_NUM_THREADS))
+
+
+_POOL = None  # (pid, ThreadPoolExecutor) of batch_pool
+
+
+def batch_pool():
+    """The threads the chunks of a batch run on (compiled kernels that release the GIL: the spheres backend's
+    checks), shared by every caller in the process and made on first use."""
+    global _POOL
+    if _POOL is None or _POOL[0] != os.getpid():
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=8, thread_name_prefix="pathgraph-batch"))
+    return _POOL[1]
+
+
+def release_batch_pool() -> None:
+    """End the batch threads (made again when next needed): before a fork (faces/preload.py), which copies no
+    thread. A forked child drops its parent's pool unused (a pool's threads live in the process that made it)."""
+    global _POOL
+    got, _POOL = _POOL, None
+    if got is not None and got[0] == os.getpid():
+        got[1].shutdown(wait=True)
+
+
+os.register_at_fork(after_in_child=release_batch_pool)

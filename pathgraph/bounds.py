@@ -9,20 +9,25 @@ bound                  value           what
 ``MAX_SAMPLES``        1,000,000       trajectory samples per plan (duration / dt + 1)
 ``MAX_TIMEOUT``        600 s           a query's wall-clock budget
 ``MAX_EXPANSIONS``     1,000,000       labels one library search may expand
-``MAX_OBSTACLES``      1,000           obstacles (shapes; a mesh is one) in one scene
+``MAX_OBSTACLES``      10,000          obstacles (shapes; a mesh is one) in one scene; a workcell's union x instances
 ``MAX_BODY_BYTES``     8 MiB           an HTTP request body
 =====================  ==============  ==============================================================
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+from typing import Iterator
+
 DT_MIN, DT_MAX = 1e-4, 10.0
 MAX_SAMPLES = 1_000_000
 MAX_TIMEOUT = 600.0
 MAX_EXPANSIONS = 1_000_000
-#: A collision checker's build grows superlinearly in its obstacles (pinocchio's GeometryModel, per obstacle
-#: added): 1,000 in 0.19 s, 2,000 in 1.1 s, 3,000 in 5.3 s (python benchmarks/scene_size.py).
-MAX_OBSTACLES = 1_000
+#: Every backend's checker build is linear in the obstacles (coal keeps them in a coal broad-phase manager,
+#: outside pinocchio's GeometryModel, whose build was superlinear); 10,000 build in well under 0.5 s on each
+#: (python benchmarks/scene_size.py). A workcell's union scene holds up to MAX_OBSTACLES x its instances.
+MAX_OBSTACLES = 10_000
 MAX_BODY_BYTES = 8 * 1024 * 1024
 
 
@@ -38,9 +43,25 @@ def check_samples(duration: float, dt: float) -> None:
         )
 
 
+_INSTANCES: contextvars.ContextVar[int] = contextvars.ContextVar("pathgraph_union_instances", default=1)
+
+
+@contextlib.contextmanager
+def union_of(instances: int) -> Iterator[None]:
+    """Within it, a scene may hold MAX_OBSTACLES x ``instances`` obstacles: a workcell's union of its
+    instances (``SceneSetChecker``), each of which holds at most MAX_OBSTACLES."""
+    token = _INSTANCES.set(max(1, int(instances)))
+    try:
+        yield
+    finally:
+        _INSTANCES.reset(token)
+
+
 def check_obstacles(n: int, where: str = "scene") -> None:
-    """InputError if a scene has more than MAX_OBSTACLES obstacles."""
+    """InputError if a scene has more than MAX_OBSTACLES obstacles (x the instances in :func:`union_of`)."""
     from pathgraph.errors import InputError
 
-    if n > MAX_OBSTACLES:
-        raise InputError(f"{where}: {n:,} obstacles, more than the bound MAX_OBSTACLES = {MAX_OBSTACLES:,}")
+    k = _INSTANCES.get()
+    if n > MAX_OBSTACLES * k:
+        bound = f"MAX_OBSTACLES = {MAX_OBSTACLES:,}" + (f" x {k} instances" if k > 1 else "")
+        raise InputError(f"{where}: {n:,} obstacles, more than the bound {bound}")

@@ -11,10 +11,11 @@ new primitives get their segment data (reach-avoid sets, transfer maps) at query
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from pathgraph.geometry.path import HermitePath
 from pathgraph.library.graph import QueryPrimitive, SegmentEdge, SwitchEdge
@@ -22,6 +23,9 @@ from pathgraph.library.segment import segment_data
 from pathgraph.library.switching import MIN_ALIGNMENT, tangent_ratio, tangent_ratios
 
 from .search import QueryGraph
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 START, GOAL = ("start",), ("goal",)
 _SAME = 1e-9
@@ -32,42 +36,71 @@ APPROACH = (0.06, 0.12, 0.24)
 APPROACH_DIRECTIONS = ("tool -z", "world +z")
 
 
+class _Groups(Sequence):
+    """Per distinct configuration, the list ``make(rows)`` of the segment rows ending there (made when read)."""
+
+    def __init__(self, rows: np.ndarray, ptr: np.ndarray, make):
+        self._rows, self._ptr, self._make, self._made = rows, ptr, make, {}
+
+    def __len__(self) -> int:
+        return int(self._ptr.size - 1)
+
+    def __getitem__(self, i: int):
+        got = self._made.get(i)
+        if got is None:
+            if not -len(self) <= i < len(self):
+                raise IndexError(i)
+            i %= len(self)
+            got = self._made[i] = self._make(self._rows[self._ptr[i] : self._ptr[i + 1]])
+        return got
+
+
+def _group(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct rows of ``Q`` in order of first appearance, the rows grouped by them (in row order) and
+    each group's slice of those (pointer array)."""
+    Q = Q + 0.0  # -0.0 and 0.0 are one configuration
+    uq, first, inv = np.unique(Q, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    g = rank[inv.reshape(-1)]
+    rows = np.argsort(g, kind="stable")
+    return uq[order], rows, np.searchsorted(g[rows], np.arange(order.size + 1))
+
+
 @dataclass(frozen=True)
 class NodeIndex:
     """k-d trees over the configurations where library segments begin (departures) and end (arrivals)."""
 
     dep_q: np.ndarray
-    dep_nodes: list  # per distinct configuration: [(node, unit tangent there)]
+    dep_nodes: Sequence  # per distinct configuration: [(node, unit tangent there)]
     arr_q: np.ndarray
-    arr_nodes: list  # per distinct configuration: [(segment start node, node, unit tangent)]
+    arr_nodes: Sequence  # per distinct configuration: [(segment start node, node, unit tangent)]
     dep_tree: cKDTree
     arr_tree: cKDTree
-    dep_dq: list  # per distinct configuration: (m, dof) the tangents q'(s) of dep_nodes' (not unit)
-    arr_dq: list  # the same of arr_nodes'
+    dep_dq: Sequence  # per distinct configuration: (m, dof) the tangents q'(s) of dep_nodes' (not unit)
+    arr_dq: Sequence  # the same of arr_nodes'
 
     @classmethod
     def of(cls, library) -> "NodeIndex":
         """The index of a library's non-empty segments, from its segment endpoints (``library.endpoints``:
-        rows in the order of primitive id, then s, which is the order of the graph's segment edges)."""
-        ends = library.endpoints
-        Q0, Q1 = np.round(ends["q0"], 12), np.round(ends["q1"], 12)
-        T0, T1 = np.asarray(ends["dq0"]), np.asarray(ends["dq1"])
-        dep: dict = {}
-        arr: dict = {}
-        row = 0
-        for pid in range(len(library.primitives)):
-            for seg in library.segments.get(pid, []):
-                k, row = row, row + 1
-                if seg.empty:
-                    continue
-                u, v = (pid, float(seg.s[0])), (pid, float(seg.s[-1]))
-                tu, tv = T0[k], T1[k]  # (each normed alone, as the tangent of one configuration always is)
-                dep.setdefault(tuple(Q0[k].tolist()), []).append((u, tu / np.linalg.norm(tu), tu))
-                arr.setdefault(tuple(Q1[k].tolist()), []).append((u, v, tv / np.linalg.norm(tv), tv))
-        dq, dn = np.array(list(dep)), [[e[:2] for e in es] for es in dep.values()]
-        aq, an = np.array(list(arr)), [[e[:3] for e in es] for es in arr.values()]
-        d_dq = [np.array([e[2] for e in es]) for es in dep.values()]
-        a_dq = [np.array([e[3] for e in es]) for es in arr.values()]
+        rows in the order of primitive id, then s, which is the order of the graph's segment edges and of
+        their table, ``library.arrays.segments``); each configuration's lists are made when first read."""
+        from scipy.spatial import cKDTree  # loaded by the warm-up or the first query, not by the open
+
+        ends, table = library.endpoints, library.arrays.segments
+        keep = np.flatnonzero(~np.asarray(table.empty, dtype=bool))
+        pid = np.asarray(library.arrays.primitives, dtype=np.int64)[table.prim][keep].tolist()
+        s0, s1 = table.s0[keep].tolist(), table.s1[keep].tolist()
+        T0, T1 = np.asarray(ends["dq0"])[keep], np.asarray(ends["dq1"])[keep]
+        U0 = T0 / np.linalg.norm(T0, axis=1, keepdims=True) if T0.size else T0
+        U1 = T1 / np.linalg.norm(T1, axis=1, keepdims=True) if T1.size else T1
+        dq, d_rows, d_ptr = _group(np.round(np.asarray(ends["q0"])[keep], 12))
+        aq, a_rows, a_ptr = _group(np.round(np.asarray(ends["q1"])[keep], 12))
+        dn = _Groups(d_rows, d_ptr, lambda rs: [((pid[r], s0[r]), U0[r]) for r in rs.tolist()])
+        an = _Groups(a_rows, a_ptr, lambda rs: [((pid[r], s0[r]), (pid[r], s1[r]), U1[r]) for r in rs.tolist()])
+        d_dq = _Groups(d_rows, d_ptr, lambda rs: T0[rs])
+        a_dq = _Groups(a_rows, a_ptr, lambda rs: T1[rs])
         return cls(dq, dn, aq, an, cKDTree(dq), cKDTree(aq), d_dq, a_dq)
 
     def leaving(self, i: int, dq: np.ndarray) -> list:

@@ -18,6 +18,7 @@ safe to share between threads (caches are filled idempotently; nothing is mutate
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
 import time
@@ -27,7 +28,6 @@ from dataclasses import replace
 import numpy as np
 
 from pathgraph.geometry.collision import make_checker
-from pathgraph.phase.dynamics import warm as warm_dynamics
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.plans.jerk import resolve_profile
 from pathgraph.geometry.path import SubPath
@@ -43,7 +43,10 @@ from .fallback import tight as draw_tight
 from .margins import FIRST_MARGIN, failing_primitive, with_margins
 from .options import MAX_TIMEOUT, PlanOptions
 from .query import CURRENT, DIRECT, Query
+from .warmup import warm_up
 from .search import QueryGraph, RoutePlan, RouteSearch, RouteStep, SearchError, SearchStatus
+
+log = logging.getLogger("pathgraph.planner")
 
 __all__ = ["Planner", "PlanOptions", "Prepared", "MAX_TIMEOUT", "FIRST_MARGIN", "FALLBACK_REFINE"]
 
@@ -67,9 +70,11 @@ class Planner:
         backend: str = "spheres",
         bridge_time: float = 0.1,
         sweep: bool = True,
+        warm: bool = True,
     ):
-        if not isinstance(sweep, bool):
-            raise InputError(f"sweep must be True or False, got {sweep!r}")
+        for name, value in (("sweep", sweep), ("warm", warm)):
+            if not isinstance(value, bool):
+                raise InputError(f"{name} must be True or False, got {value!r}")
         self.library = library
         self.robot = robot
         self.attach_k = int(attach_k)
@@ -77,24 +82,43 @@ class Planner:
         self.backend = backend
         self.resolution = float(library.params["resolution"])
         self.search = RouteSearch(library, robot, refine=refine, discretization=discretization)
-        self.search.warm()  # its compiled kernels loaded here, not inside a query's budget
-        if backend == "spheres":
-            from pathgraph.geometry.sphere_checker import warm
-
-            warm(robot)  # the sphere model built and its kernels loaded here, too
-            from .connect import warm as warm_connect
-
-            warm_connect(robot)  # and the fallback's compiled RRTConnect
-        self.index = NodeIndex.of(library)
+        self._index: NodeIndex | None = None
+        self._index_lock = threading.Lock()
         self._local = threading.local()  # per thread: scene digest -> checker (pinocchio data)
         self._valid: OrderedDict = OrderedDict()  # scene digest -> {primitive: bool}, least recent first
         self._scene_files: OrderedDict = OrderedDict()  # (path, size, mtime, inode) -> Scene
         #: the library's swept-volume index (pathgraph.library.sweep), used unless ``sweep=False``
         self.sweep_index = getattr(library, "sweep", None) if sweep else None
-        if self.sweep_index is not None:
-            self.sweep_index.warm()  # its kernels compiled here, not inside a query's budget
-        warm_dynamics(robot)  # so are the coefficients' (pathgraph.phase.coefficients)
+        self._warmed = threading.Event()  # set once the warm-up (planners/warmup.py) is done
+        if warm:
+            threading.Thread(target=warm_up, args=(self, self._warmed), name="pathgraph-warm", daemon=True).start()
+        else:
+            self._warmed.set()
         self._verdicts: OrderedDict = OrderedDict()  # scene digest -> index verdicts (int8 per primitive)
+
+    # ----------------------------------------------------------------- warm-up
+    def ready(self, timeout: float | None = None) -> bool:
+        """Wait (at most ``timeout`` s; None: as long as it takes) for the warm-up begun by the constructor;
+        True once it is done (at once with ``warm=False``). Queries call it first: one arriving during the
+        warm-up waits for it (``plan.timings["warm"]``), and its budget starts after."""
+        return self._warmed.wait(timeout)
+
+    def _wait_warm(self) -> float:
+        """Seconds this query waited for the warm-up (0.0 once it is done)."""
+        if self._warmed.is_set():
+            return 0.0
+        t = time.perf_counter()
+        self.ready()
+        return time.perf_counter() - t
+
+    @property
+    def index(self) -> NodeIndex:
+        """The node index of the library's segment ends (planners/attach.py), built on first use."""
+        if self._index is None:
+            with self._index_lock:
+                if self._index is None:
+                    self._index = NodeIndex.of(self.library)
+        return self._index
 
     # ----------------------------------------------------------------- scenes
     def scene(self, scene) -> Scene:
@@ -157,6 +181,7 @@ class Planner:
         (certainly blocked for ``exact=False``), with the counts ``free``, ``blocked``, ``uncertain``."""
         if not isinstance(exact, bool):
             raise InputError(f"exact must be True or False, got {exact!r}")
+        self.ready()
         scene = self.scene(scene)
         n = len(self.library.primitives)
         v = self.verdicts(scene)
@@ -204,7 +229,10 @@ class Planner:
         Infeasible queries, and queries that run out of their ``timeout``, give ``Plan(ok=False,
         reason=...)``; malformed ones an InputError."""
         t0 = time.perf_counter()
-        query = self._query(scene, PlanOptions.of(options, **kwargs), t0)
+        return self._plan(start, goal, scene, PlanOptions.of(options, **kwargs), t0, self._wait_warm())
+
+    def _plan(self, start, goal, scene, options: PlanOptions, t0: float, waited: float = 0.0) -> Plan:
+        query = self._query(scene, options, t0, waited)
         try:
             with query.stage("resolve"):
                 query.origin = query.start = self.resolve(start, "start", query.checker)
@@ -218,6 +246,7 @@ class Planner:
         when the new route can be joined at speed. Its time 0 is ``t`` of the old plan. Options as for
         :meth:`plan`; ``dt`` defaults to the old plan's unless ``options`` is given."""
         t0 = time.perf_counter()
+        waited = self._wait_warm()
         if not isinstance(plan, Plan) or not plan.ok:
             raise InputError("retarget needs an ok Plan that is being executed")
         try:
@@ -228,7 +257,7 @@ class Planner:
             raise InputError(f"t = {t} lies outside the plan [0, {plan.duration:.6g}] s")
         if options is None:
             kwargs.setdefault("dt", plan.dt)
-        query = self._query(scene, PlanOptions.of(options, **kwargs), t0)
+        query = self._query(scene, PlanOptions.of(options, **kwargs), t0, waited)
         try:
             with query.stage("resolve"):
                 query.goal = self.resolve(goal, "goal", query.checker, seeds=[plan.goal])
@@ -268,11 +297,13 @@ class Planner:
             return new
         return self._stop_then_go(query, new)
 
-    def _query(self, scene, options: PlanOptions, t_start: float) -> Query:
-        """A query in flight: its scene and checker resolved (stage "resolve"), its budget running."""
+    def _query(self, scene, options: PlanOptions, t_start: float, waited: float = 0.0) -> Query:
+        """A query in flight: its scene and checker resolved (stage "resolve"), its budget running (from
+        ``waited`` s after ``t_start``: the time it waited for the warm-up, stage "warm")."""
         query = Query(
             options=options,
             t_start=t_start,
+            waited=waited,
             names=tuple(self.robot.joint_names),
             profile=resolve_profile(self.robot, options.profile),
         )

@@ -32,6 +32,7 @@ class Query:
 
     options: PlanOptions
     t_start: float  # time.perf_counter() when the query arrived
+    waited: float = 0.0  # seconds it waited for the planner's warm-up (stage "warm"); the budget starts after
     names: tuple = ()  # the robot's joint names (a plan's)
     scene: Scene | None = None
     checker: object = None
@@ -45,6 +46,10 @@ class Query:
     profile: str = "time-optimal"  # the options' profile, resolved for the robot
     timings: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        if self.waited > 0.0:
+            self.timings["warm"] = self.waited
+
     @property
     def goal_speed(self) -> tuple[float, float]:
         return self.options.goal_speed
@@ -55,7 +60,7 @@ class Query:
 
     @property
     def deadline(self) -> float:
-        return self.t_start + self.options.timeout
+        return self.t_start + self.waited + self.options.timeout
 
     def left(self) -> float:
         """Seconds of the budget left (negative: overrun)."""

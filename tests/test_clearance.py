@@ -17,6 +17,7 @@ from pathgraph.errors import InputError, PathError
 from pathgraph.geometry.path import SubPath
 from pathgraph.geometry.problem import mbm_robot
 from pathgraph.plans.plan import Motion, Piece
+from test_coal_scene import reference_model  # the old coal checker's model
 from pathgraph.geometry.scene import Obstacle, Scene
 from pathgraph.plans.verify import verify
 
@@ -189,7 +190,8 @@ def test_margin_queries_are_sound_against_exact_distances(panda, mbm):
     robot = c.robot
     Q = rng.uniform(robot.position_lower, robot.position_upper, size=(120, robot.dof))
     pooled = CoalChecker(robot, scene, threads=2)  # >= 64 rows: the parallel pool
-    gm, gd, data = c._gmodel, pin.GeometryData(c._gmodel), robot.model.createData()
+    gm = reference_model(c)  # the robot's geometry with every obstacle paired with it, as pinocchio holds it
+    gd, data = pin.GeometryData(gm), robot.model.createData()
     n_robot = len(c._robot_names)
     weight = dict(zip(c.self_pairs, c._self_weight))
     w = np.array(
@@ -220,10 +222,11 @@ def test_hull_model_never_misses_a_mesh_collision(mbm):
     rng = np.random.default_rng(5)
     Q = rng.uniform(robot.position_lower, robot.position_upper, size=(800, robot.dof))
     c = CoalChecker(robot, Scene.from_file(mbm / "box_panda" / "scene0001.yaml"), threads=1)
-    hulls, gm, data = c._hull_model(), c._gmodel, robot.model.createData()
+    hulls, gm, data = reference_model(c, hulls=True), reference_model(c), robot.model.createData()
     kinds = [type(go.geometry).__name__ for go in hulls.geometryObjects[: len(c._robot_names)]]
     assert kinds == ["Convex"] * len(kinds)  # really on hulls
-    assert c._hull_model() is hulls and CoalChecker(robot, c.scene, threads=1)._hull_model() is not hulls
+    own = c._hull_model()
+    assert c._hull_model() is own and CoalChecker(robot, c.scene, threads=1)._hull_model() is not own
     gd_mesh, gd_hull = pin.GeometryData(gm), pin.GeometryData(hulls)
     both = 0
     for q in Q:
@@ -250,9 +253,10 @@ def test_scene_set_and_backends(panda, sweep):
 
 
 @pytest.mark.slow
-def test_a_workcell_past_the_obstacle_bound_in_all_is_checked_instance_by_instance(panda, sweep):
-    """50 instances of 21 obstacles (1,050 in all, past MAX_OBSTACLES = 1,000 in one scene) make a scene set:
-    no union is built past the bound, and every verdict is "free in some instance", as brute force says."""
+def test_a_workcell_of_50_instances_is_checked_through_its_union(panda, sweep):
+    """50 instances of 21 obstacles (1,050 in all, refused when MAX_OBSTACLES was 1,000) make a scene set
+    whose union is built (bounded by MAX_OBSTACLES x instances), and every verdict is "free in some
+    instance", as brute force says."""
     from pathgraph import bounds
 
     rng = np.random.default_rng(3)
@@ -273,9 +277,8 @@ def test_a_workcell_past_the_obstacle_bound_in_all_is_checked_instance_by_instan
         )
         for d in shift
     ]
-    assert sum(len(s) for s in scenes) > bounds.MAX_OBSTACLES
     cell = SceneSetChecker(panda, scenes)
-    assert cell.union is None
+    assert cell.union is not None and len(cell.union.scene) == 1_050
     Q = np.random.default_rng(4).uniform(panda.position_lower, panda.position_upper, size=(300, 7))
     each = np.array([make_checker(panda, s).valid_many(Q) for s in scenes])
     assert np.array_equal(cell.valid_many(Q), each.any(axis=0))
@@ -284,8 +287,13 @@ def test_a_workcell_past_the_obstacle_bound_in_all_is_checked_instance_by_instan
     assert np.array_equal(cell.free_count(Q), each.sum(axis=0))
     free_in = [make_checker(panda, s).path_valid(sweep) for s in scenes]
     assert cell.path_valid(sweep) == any(free_in)
-    small = SceneSetChecker(panda, scenes[:2])  # within the bound: the union first, the same verdicts
+    small = SceneSetChecker(panda, scenes[:2])
     assert small.union is not None and np.array_equal(small.valid_many(Q), each[:2].any(axis=0))
+    # the union's bound is MAX_OBSTACLES x instances: instances at the bound make a union past it
+    one = Scene([Obstacle(f"b{i}", "sphere", (0.01,), (3.0 + 0.05 * (i % 100), 3.0 + 0.05 * (i // 100), 3.0))
+                 for i in range(bounds.MAX_OBSTACLES)])  # fmt: skip
+    big = SceneSetChecker(panda, [one, one])
+    assert len(big.union.scene) == 2 * bounds.MAX_OBSTACLES and big.is_valid(Q_READY)
 
 
 def test_joint_limits_between_samples(panda):

@@ -142,3 +142,33 @@ def test_the_robot_is_immutable(panda):
     assert slower.model is panda.model and slower.identity() != panda.identity()
     with pytest.raises(AttributeError, match="immutable"):
         slower.velocity_limit = panda.velocity_limit
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_an_example_robot_is_the_one_its_loader_builds(name):
+    """``Robot.from_example`` builds the model and collision geometry of example-robot-data's loader itself,
+    without the visual meshes (robot.py ``_example_models``): the same joints, inertias, limits, collision
+    objects (meshes, placements, parents) and collision pairs as the loader's own robot."""
+    import example_robot_data as erd
+    import pinocchio as pin
+
+    from pathgraph.geometry.robot import _example_models
+
+    loader = erd.ROBOTS[name]()
+    model, collision, srdf, urdf, model_path = _example_models(erd.ROBOTS[name])
+    want, want_geom = loader.robot.model, loader.robot.collision_model
+    assert (urdf, srdf, model_path) == (loader.df_path, loader.srdf_path, loader.model_path)
+    assert list(model.names) == list(want.names) and model.nq == want.nq
+    assert [f.name for f in model.frames] == [f.name for f in want.frames]
+    for a, b in zip(model.inertias, want.inertias):
+        assert a == b
+    for field in ("lowerPositionLimit", "upperPositionLimit", "velocityLimit", "effortLimit", "rotorInertia"):
+        np.testing.assert_array_equal(getattr(model, field), getattr(want, field), err_msg=field)
+    assert collision.ngeoms == want_geom.ngeoms and collision.ngeoms > 0
+    for a, b in zip(collision.geometryObjects, want_geom.geometryObjects):
+        assert (a.name, a.parentJoint, a.parentFrame, a.meshPath) == (b.name, b.parentJoint, b.parentFrame, b.meshPath)
+        assert a.placement == b.placement
+        np.testing.assert_array_equal(a.meshScale, b.meshScale)
+    pairs = lambda g: [(p.first, p.second) for p in g.collisionPairs]  # noqa: E731
+    assert pairs(collision) == pairs(want_geom) and len(pairs(collision)) > 0
+    assert pin.WITH_COLLISION

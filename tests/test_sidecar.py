@@ -24,7 +24,8 @@ from pathgraph.library.sidecar import Sidecar, folder_of
 from pathgraph.library.storage import LibraryFile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-GROUPS = ("endpoints", "graph", "spheres", "sweep")
+GROUPS = ("endpoints", "graph", "records", "spheres", "sweep")
+DATA = ["endpoints", "graph", "records", "sweep"]  # the groups LibraryData reads (spheres: the robot's)
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +67,7 @@ def test_the_build_writes_it_and_an_open_reads_it(built, panda):
     groups = _groups(built)
     assert sorted(groups) == list(GROUPS)
     data = LibraryData.open(built)
-    assert sorted(data.sidecar.read) == ["endpoints", "graph", "sweep"] and data.sidecar.made == []
+    assert sorted(data.sidecar.read) == DATA and data.sidecar.made == []
     assert isinstance(data.sweep.to_arrays()["outer_pids"], np.memmap)  # mapped, not copied
     lib = pg.Library.open(built)
     assert isinstance(lib.robot.spheres.tree.node_center, np.memmap)  # the robot's model: the stored one
@@ -87,7 +88,7 @@ def test_plans_are_the_same_with_and_without_it(built, tmp_path):
     queries = _queries(with_it)
     bare = _copy(built, tmp_path, sidecar=False)
     without = pg.Library.open(bare)
-    assert sorted(without.data.sidecar.made) == ["endpoints", "graph", "sweep"] and not os.path.exists(folder_of(bare))
+    assert sorted(without.data.sidecar.made) == DATA and not os.path.exists(folder_of(bare))
     assert _answers(with_it, queries) == _answers(without, queries)
 
 
@@ -104,20 +105,20 @@ def test_damaged_missing_or_foreign_groups_are_made_again(built, tmp_path, panda
     monkeypatch.setattr(logging.getLogger("pathgraph.sidecar"), "disabled", False)
     with caplog.at_level(logging.INFO, logger="pathgraph.sidecar"):
         data = LibraryData.open(path)  # read-only: made in memory, one notice each, nothing written
-    assert sorted(data.sidecar.made) == ["endpoints", "sweep"] and data.sidecar.read == ["graph"]
+    assert sorted(data.sidecar.made) == ["endpoints", "sweep"] and sorted(data.sidecar.read) == ["graph", "records"]
     assert sum("made in memory" in r.getMessage() for r in caplog.records) == 2
     assert not os.path.exists(os.path.join(folder_of(path), os.path.basename(groups["endpoints"])))
     data = LibraryData.open(path, writable=True)  # writable: written back, then read
     assert sorted(data.sidecar.made) == ["endpoints", "sweep"]
     again = LibraryData.open(path)
-    assert sorted(again.sidecar.read) == ["endpoints", "graph", "sweep"] and again.sidecar.made == []
+    assert sorted(again.sidecar.read) == DATA and again.sidecar.made == []
     # another library's sidecar beside this file: its keys are not this library's
     other = str(tmp_path / "other.db")
     build_library(panda, other, BuildOptions(primitives=60, seed=9, n_grid=30), robot_name="panda")
     shutil.rmtree(folder_of(path))
     shutil.copytree(folder_of(other), folder_of(path))
     data = LibraryData.open(path)
-    assert sorted(data.sidecar.made) == ["endpoints", "graph", "sweep"]
+    assert sorted(data.sidecar.made) == DATA
     assert data.sweep.n == len(data.primitives) == LibraryData.open(built).sweep.n
 
 
@@ -139,12 +140,12 @@ def test_a_writer_that_dies_leaves_the_library_usable(built, tmp_path, monkeypat
     names = os.listdir(folder_of(path))
     assert not [n for n in names if n.startswith(".tmp-")]  # the half-written folder removed
     # a folder a killed writer left (no manifest) is ignored by readers and removed by the next writer
-    leftover = os.path.join(folder_of(path), ".tmp-sweep-deadbeef0000")
+    leftover = os.path.join(folder_of(path), ".tmp-records-deadbeef0000")  # the group that died above
     os.makedirs(leftover)
     open(os.path.join(leftover, "flags.npy"), "wb").close()
     LibraryData.open(path, writable=True)
     assert not os.path.exists(leftover)
-    assert sorted(LibraryData.open(path).sidecar.read) == ["endpoints", "graph", "sweep"]
+    assert sorted(LibraryData.open(path).sidecar.read) == DATA
 
 
 @pytest.mark.slow
@@ -230,7 +231,7 @@ def test_a_sidecar_is_not_written_beside_a_library_opened_read_only(built, tmp_p
     os.chmod(tmp_path, 0o555)
     try:
         data = LibraryData.open(path)
-        assert sorted(data.sidecar.made) == ["endpoints", "graph", "sweep"] and not os.path.exists(folder_of(path))
+        assert sorted(data.sidecar.made) == DATA and not os.path.exists(folder_of(path))
     finally:
         os.chmod(tmp_path, 0o755)
     side = Sidecar(path, writable=True)

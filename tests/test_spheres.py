@@ -290,13 +290,9 @@ def test_scene_arrays_agree_with_pinocchio_and_coal():
     assert [a.shape for a in obstacle_arrays(Scene())] == [(0,), (0, 3, 3), (0, 3), (0, 3), (0, 3), (0, 3)]
 
 
-def test_a_scene_of_ten_thousand_obstacles(panda, monkeypatch):
-    """10,000 small obstacles about the arm (past MAX_OBSTACLES, which the coal checker's build still
-    needs): the spheres checker builds in time linear in them (coal shapes made only for flagged pairs) and
-    gives python-fcl's verdicts on the same scene."""
-    from pathgraph import bounds
-
-    monkeypatch.setattr(bounds, "MAX_OBSTACLES", 10_000)
+def test_a_scene_of_ten_thousand_obstacles(panda):
+    """10,000 small obstacles about the arm (MAX_OBSTACLES): the spheres checker builds in time linear in
+    them (coal shapes made only for flagged pairs) and gives python-fcl's verdicts on the same scene."""
     rng = np.random.default_rng(3)
     where = [_away_from_the_base(rng) * [1.2, 1.2, 1.2] for _ in range(10_000)]
     scene = Scene(

@@ -286,7 +286,9 @@ def _plan(args) -> int:
     PlanOptions.of(**fields)  # --dt, --timeout, --profile
     scene = None if args.scene is None else Scene.of(args.scene)  # a malformed scene file, before the library
     targets.check_counts(stored_params(args.library))
-    lib = Library.open(args.library, writable=args.learn)
+    # one query: it loads the kernels it uses itself (its "planned in" includes that); a warm-up thread would
+    # load more than this query needs, and compete with it for the interpreter (planners/warmup.py)
+    lib = Library.open(args.library, writable=args.learn, warm=False)
     plan = targets.plan(lib, scene, scene_file=args.scene, learn=args.learn, **fields)
     for line in targets.notes(plan):  # with --request: what it gives that is not used, warnings
         sys.stderr.write(f"pathgraph: {line}\n")

@@ -126,6 +126,13 @@ class Library:
         """The planner of the library data planned on now."""
         return self._state[1]
 
+    def ready(self, timeout: float | None = None) -> bool:
+        """Wait (at most ``timeout`` s) until the planner's warm-up is done: ``Library.open`` returns before
+        the compiled kernels are loaded and the node index is built, which a background thread does (the
+        planner option ``warm=False`` leaves them to the first query). A query arriving earlier waits for it
+        (``plan.timings["warm"]``; its budget starts after). True once warm."""
+        return self.planner.ready(timeout)
+
     def plan(self, start, goal, scene=None, *, learn: bool = False, **options) -> Plan:
         """A certified plan from ``start`` to ``goal`` (joint configurations, end-effector poses
         ``{"frame", "position", "quaternion"}``, or named states of the robot's SRDF such as ``"ready"``) in

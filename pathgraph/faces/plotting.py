@@ -107,7 +107,9 @@ def plot_plan(plan, robot, out: str) -> str:
     profile, against time-scaled route position) and q, q̇, τ against time with their limits."""
     if plan.trajectory is None or not plan.pieces:
         raise ValueError(f"the plan has no motion to plot: {plan.reason or 'goal equals start'}")
-    fig, axes = plt.subplots(4, 1, figsize=(9, 11), constrained_layout=True)
+    fig, axes = plt.subplots(4, 1, figsize=(9, 11))
+    # fixed margins: a layout engine draws the figure once more to measure it (a third of the CLI's plot time)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.045, top=0.975, hspace=0.32)
     ax = axes[0]
     offset = 0.0
     for k, p in enumerate(plan.pieces):

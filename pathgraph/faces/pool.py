@@ -20,6 +20,7 @@ import multiprocessing
 import os
 import re
 import signal
+import sys
 import threading
 import time
 import uuid
@@ -161,15 +162,22 @@ def parse_scene(data) -> Scene:
 class _Planning:
     """One planning process's library and plan store, and how it answers a request."""
 
-    def __init__(self, index: int, lib, store: PlanStore, learn: bool = False):
+    def __init__(self, index: int, lib, store: PlanStore, learn: bool = False, preloaded: bool = False):
         self.index, self.lib, self.store, self.learn = index, lib, store, learn
+        self.preloaded = preloaded  # the forkserver's library (faces/preload.py), not opened here
 
     @classmethod
     def open(cls, index: int, spec: dict) -> "_Planning":
+        """The process's library: the forkserver's preloaded one (faces/preload.py) if it is this spec's, else
+        opened here."""
         from pathgraph.faces.facade import Library
 
-        lib = Library.open(spec["path"], robot=spec["robot"], writable=spec["writable"], **spec["options"])
-        return cls(index, lib, PlanStore(spec["max_plans"], spec["max_plan_bytes"]), spec["learn"])
+        preloaded = sys.modules.get("pathgraph.faces.preload")  # imported by the forkserver, if at all
+        lib = None if preloaded is None else preloaded.take(spec)
+        taken = lib is not None
+        if lib is None:
+            lib = Library.open(spec["path"], robot=spec["robot"], writable=spec["writable"], **spec["options"])
+        return cls(index, lib, PlanStore(spec["max_plans"], spec["max_plan_bytes"]), spec["learn"], taken)
 
     def state(self) -> dict:
         lib = self.lib
@@ -179,6 +187,7 @@ class _Planning:
             "digest": lib.digest,
             "primitives": len(lib.primitives),
             "counts": lib.counts() if self.learn else None,
+            "preloaded": self.preloaded,
         }
 
     def answer(self, kind: str, owner, body: dict, left: float) -> tuple:
@@ -276,6 +285,33 @@ class _Process:
         self.thread: threading.Thread | None = None
 
 
+#: The environment variable that gives the forkserver the spec of the library to preload (faces/preload.py).
+PRELOAD_ENV = "PATHGRAPH_PRELOAD"
+
+
+def spec_json(spec: dict) -> str | None:
+    """The pool's library spec as the preload reads it (JSON: path, writable, planner options), or None where
+    it cannot: a pool given a Robot (its processes then open the library themselves), options not JSON."""
+    if spec.get("robot") is not None:
+        return None
+    try:
+        return json.dumps({k: spec[k] for k in ("path", "writable", "options")}, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError):
+        return None
+
+
+def _context(spec: dict):
+    """The multiprocessing context of the planning processes: a forkserver (not fork: the server has threads)
+    that preloads ``spec``'s library (faces/preload.py), so that every process is a fork sharing it. The
+    preload is the forkserver's first: a later pool of another library in the same server opens its own."""
+    ctx = multiprocessing.get_context("forkserver")
+    text = spec_json(spec)
+    if text is not None:
+        os.environ[PRELOAD_ENV] = text  # read by the forkserver when it starts (with the first process)
+    ctx.set_forkserver_preload(["pathgraph.faces.preload"])
+    return ctx
+
+
 class PlanningPool:
     """``processes`` planning processes for the library file ``path`` and at most ``queue`` more requests
     waiting for one; :meth:`submit` refuses past that (None: answer 503).
@@ -317,7 +353,7 @@ class PlanningPool:
             "max_plans": max_plans,
             "max_plan_bytes": max_plan_bytes,
         }
-        self._ctx = multiprocessing.get_context("spawn")  # no fork: the server has threads
+        self._ctx = _context(self._spec)
         self._cond = threading.Condition()
         self._pending: deque[Job] = deque()
         self._closing = False

@@ -2,10 +2,11 @@
 
 Backends with one interface (:class:`CollisionChecker`; the third, ``"spheres"``, in sphere_checker.py):
 
-* :class:`CoalChecker` (default, fast; pathgraph/geometry/coal_checker.py): the obstacles become coal
-  geometries in a copy of the robot's pinocchio GeometryModel, attached to the universe joint;
-  ``pin.computeCollisions`` runs on a broad-phase manager (DynamicAABBTree), about 4x faster than looping
-  over the pair list.
+* :class:`CoalChecker` (default, fast; pathgraph/geometry/coal_checker.py): the robot's geometry and its
+  self pairs in a copy of its pinocchio GeometryModel (``pin.computeCollisions`` on a DynamicAABBTree
+  broad-phase manager); the obstacles of a small scene (``PINOCCHIO_OBSTACLES``) in that model too, those
+  of a larger one in a coal broad-phase manager of their own (built in time linear in their number),
+  collided with the robot's placed objects by coal on pinocchio's shapes and requests.
 * :class:`FclChecker` (reference; pathgraph/geometry/fcl_checker.py): the same geometry in python-fcl —
   robot meshes as ``fcl.BVHModel`` built from the vertices and triangles of the robot's collision meshes
   (the STL files in each GeometryObject's ``meshPath``, as coal's loader read them), primitives as
@@ -84,7 +85,7 @@ _OBSTACLE_PREFIX = "obstacle:"
 _INITIAL_INTERVALS = 32  # path sampling starts from this many equal steps in s (plus any knots)
 _MAX_PATH_SAMPLES = 10_000_000
 _FIRST_COLLISION_CHUNK = 256
-_PARALLEL_MIN_BATCH = 64  # coal: pooled computeCollisionsInParallel from this many configurations
+_PARALLEL_MIN_BATCH = 64  # batches spread over threads from this many configurations (coal, spheres)
 _S_INITIAL = np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1)
 _S_INITIAL.flags.writeable = False
 _COARSE_FIRST = 16  # path_valid: the coarsest samples checked alone first (the rest only if they are free)
@@ -265,11 +266,17 @@ class CollisionChecker:
             raise InputError(f"Q must have {self.dof} columns (one per joint), got shape {Q.shape}")
         out, pair = np.full(Q.shape[0], np.inf), np.full(Q.shape[0], -1, dtype=np.int64)
         for k in range(Q.shape[0]):
-            d = self._pair_distances(np.ascontiguousarray(Q[k]))
-            if d.size:
-                pair[k] = j = int(np.argmin(d))
-                out[k] = d[j]
+            out[k], pair[k] = self._nearest(np.ascontiguousarray(Q[k]))
         return out, pair
+
+    def _nearest(self, q: np.ndarray) -> tuple[float, int]:
+        """(distance, pair) of the argmin of :meth:`_pair_distances` (the first of equals; +inf, -1 when
+        nothing is checked). Backends may skip pairs that cannot be the nearest (coal: a broad phase)."""
+        d = self._pair_distances(q)
+        if not d.size:
+            return np.inf, -1
+        j = int(np.argmin(d))
+        return float(d[j]), j
 
     def _pair_distances(self, q: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         """Signed distances (len(pairs),) at q, in the order of :attr:`pairs`."""

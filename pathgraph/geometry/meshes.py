@@ -25,7 +25,9 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+import threading
 import xml.etree.ElementTree as ET
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path as _FsPath
 
@@ -204,10 +206,38 @@ def _urdf_elements(urdf, package_dirs, tag: str) -> list[CollisionElement]:
 
 
 # --------------------------------------------------------------------------- mesh files
+#: Mesh files read in this process, by (real path, size, mtime, inode): a robot's files are read once, not
+#: once to check pinocchio's load, once for the geometry digest and once for the verifier's own model.
+_READS: "OrderedDict[tuple, MeshRead]" = OrderedDict()
+_READS_KEPT = 256
+_READS_LOCK = threading.Lock()
+
+
 def read_mesh(file: str | os.PathLike, link: str | None = None) -> MeshRead:
     """Read a mesh file (OBJ, STL or DAE, by its extension) without assimp; a RobotError names the file (and
-    ``link``) where it cannot be read consistently."""
+    ``link``) where it cannot be read consistently. A file read before, unchanged (same size, modification
+    time and inode), is not read again (the arrays are read-only)."""
     path = str(file)
+    try:
+        st = os.stat(path)
+        key = (os.path.realpath(path), st.st_size, st.st_mtime_ns, st.st_ino)
+    except OSError:
+        key = None  # _read_mesh says what is wrong with it
+    with _READS_LOCK:
+        got = _READS.get(key) if key is not None else None
+        if got is not None:
+            _READS.move_to_end(key)
+            return got
+    got = _read_mesh(path, link)
+    if key is not None:
+        with _READS_LOCK:
+            _READS[key] = got
+            while len(_READS) > _READS_KEPT:
+                _READS.popitem(last=False)
+    return got
+
+
+def _read_mesh(path: str, link: str | None) -> MeshRead:
     ext = os.path.splitext(path)[1].lower()
     whose = f" (link {link})" if link else ""
     try:
@@ -247,9 +277,13 @@ def _read_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
     faces: list[list[int]] = []
     with open(path, encoding="utf-8", errors="strict") as fh:
         try:
-            lines = fh.read().splitlines()
+            text = fh.read()
         except UnicodeDecodeError as exc:
             raise _MeshError(f"not a text OBJ file ({exc.reason})") from None
+    fast = _read_obj_triangles(text)
+    if fast is not None:
+        return fast
+    lines = text.splitlines()
     k = 0
     while k < len(lines):
         raw, lineno = lines[k], k + 1
@@ -294,6 +328,32 @@ def _read_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
             raise _MeshError(f"face index {bad[0] + 1} beyond the {len(V)} vertices")
         tris.extend(_triangulate(V, f))
     return V, np.array(tris, dtype=np.int64).reshape(-1, 3)
+
+
+_OBJ_DATA = re.compile(r"^[ \t]*[vf][ \t]", re.M)  # every v and f line
+_OBJ_V = re.compile(r"^v[ \t]+(\S+[ \t]+\S+[ \t]+\S+)[ \t]*$", re.M)  # v x y z
+_OBJ_F = re.compile(r"^f[ \t]+([1-9]\d*)(?:/\S*)?[ \t]+([1-9]\d*)(?:/\S*)?[ \t]+([1-9]\d*)(?:/\S*)?[ \t]*$", re.M)
+
+
+def _read_obj_triangles(text: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """The common OBJ — ``v x y z`` lines and triangles of positive indices, no continued lines, comments
+    or other tokens on them — read by regular expressions over the whole text: the same arrays as the
+    line-by-line reader gives; None for anything else (which that reader then reads, or says where it is
+    malformed)."""
+    if "\\" in text:
+        return None
+    coords = _OBJ_V.findall(text)
+    faces = _OBJ_F.findall(text)
+    if len(_OBJ_DATA.findall(text)) != len(coords) + len(faces) or any("#" in c for c in coords):
+        return None
+    try:
+        V = np.array([float(x) for c in coords for x in c.split()], dtype=float).reshape(-1, 3)
+    except ValueError:
+        return None
+    T = np.array(faces, dtype=np.int64).reshape(-1, 3) - 1
+    if T.size and T.max() >= len(V):
+        return None
+    return V, T
 
 
 def _triangulate(V: np.ndarray, f: list[int]) -> list[tuple[int, int, int]]:
@@ -398,14 +458,34 @@ def _nondegenerate(C: np.ndarray, tol: float) -> np.ndarray:
     return np.all(d > tol, axis=1)
 
 
+class _Near:
+    """Rows (n, d) asked whether one lies within ``r`` of a point in every coordinate (strictly): the
+    points sorted by their first coordinate, the candidates of each query those within ``r`` in it."""
+
+    def __init__(self, Y: np.ndarray, r: float):
+        order = np.argsort(Y[:, 0], kind="stable")
+        self.Y, self.x, self.r = Y[order], Y[order, 0], r
+
+    def has(self, X: np.ndarray) -> np.ndarray:
+        lo = np.searchsorted(self.x, X[:, 0] - self.r, side="right")
+        hi = np.searchsorted(self.x, X[:, 0] + self.r, side="left")
+        n = np.maximum(hi - lo, 0)
+        out = np.zeros(X.shape[0], dtype=bool)
+        if not n.any():
+            return out
+        q = np.repeat(np.arange(X.shape[0]), n)  # every (query, candidate) pair
+        c = np.repeat(lo - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
+        hit = np.all(np.abs(self.Y[c] - X[q]) < self.r, axis=1)
+        out[q[hit]] = True
+        return out
+
+
 def same_triangles(A: np.ndarray, B: np.ndarray, size: float | None = None) -> tuple[int, int]:
     """How many triangles of A (m, 3, 3) have a counterpart in B, and of B in A: triangles as unordered
     triples of vertex coordinates, equal to ``TRIANGLE_TOLERANCE`` x ``size`` (default: the diagonal of A's
     bounding box) in every coordinate. Duplicate vertices, winding and order are no differences; degenerate
     triangles (coinciding corners) are counted as matched. Two meshes are the same geometry when both counts
     equal their sizes."""
-    from scipy.spatial import cKDTree
-
     A = np.asarray(A, dtype=float).reshape(-1, 3, 3)
     B = np.asarray(B, dtype=float).reshape(-1, 3, 3)
     if size is None:
@@ -420,15 +500,13 @@ def same_triangles(A: np.ndarray, B: np.ndarray, size: float | None = None) -> t
         Yr = Y[_nondegenerate(Y, tol)]
         if Yr.shape[0] == 0:
             return int((~real).sum())
-        tree = cKDTree(_canonical(Yr, tol))
+        near = _Near(_canonical(Yr, tol), 2 * tol)
         Xr = X[real]
-        d, _ = tree.query(_canonical(Xr, tol), p=np.inf, distance_upper_bound=2 * tol)
-        miss = np.flatnonzero(~np.isfinite(d))
+        miss = np.flatnonzero(~near.has(_canonical(Xr, tol)))
         for perm in ((0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0), (0, 1, 2)):
             if miss.size == 0:
                 break  # a rounding tie can order near-equal corners differently: try every order
-            d2, _ = tree.query(Xr[miss][:, perm].reshape(-1, 9), p=np.inf, distance_upper_bound=2 * tol)
-            miss = miss[~np.isfinite(d2)]
+            miss = miss[~near.has(Xr[miss][:, perm].reshape(-1, 9))]
         return int(X.shape[0] - miss.size)
 
     return matched(A, B), matched(B, A)

@@ -271,15 +271,11 @@ class Robot:
                 f"name; the closest names: {', '.join(closest)} (panda and ur5 have published limits)"
             )
         try:
-            loader = erd.ROBOTS[key]()  # loads the robot (erd.load is this, and .robot)
-            wrapper = loader.robot
+            model, collision, srdf, urdf, model_path = _example_models(erd.ROBOTS[key])
         except Exception as exc:
             raise RobotError(f"cannot load example robot {name!r}: {exc}") from None
-        model, collision = wrapper.model, wrapper.collision_model
-        srdf, urdf = (
-            str(p) if p and _FsPath(p).is_file() else None
-            for p in (getattr(loader, "srdf_path", None), getattr(loader, "df_path", None))
-        )
+        srdf, urdf = (str(p) if p and _FsPath(p).is_file() else None for p in (srdf, urdf))
+        full = model
         if key == "panda":
             fingers = [model.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")]
             q0 = pin.neutral(model)
@@ -289,15 +285,13 @@ class Robot:
             limits.setdefault("ee_frame", "tool0")
         sources = {}
         if urdf is not None and urdf.endswith(".urdf"):  # (an SDF robot's geometry is kept as loaded)
-            dirs = [os.path.join(str(loader.model_path), "..", "..")]  # example-robot-data's package dir
+            dirs = [os.path.join(str(model_path), "..", "..")]  # example-robot-data's package dir
             collision, sources = _verified(model, collision, str(_FsPath(urdf).resolve()), dirs)
         limits.setdefault("name", key)
         published = {"panda": PANDA_LIMITS, "ur5": UR5_LIMITS}.get(key, {})
         if joint_limits is not None:
             base = cls(model, collision_model=collision, srdf=srdf, **sources, **_merge(published, limits))
-            known = (
-                _urdf_joint_names(urdf) if urdf else [wrapper.model.names[i] for i in range(1, wrapper.model.njoints)]
-            )
+            known = _urdf_joint_names(urdf) if urdf else [full.names[i] for i in range(1, full.njoints)]
             published = read_joint_limits(joint_limits, base, known, defaults=published)
         return cls(model, collision_model=collision, srdf=srdf, **sources, **_merge(published, limits))
 
@@ -695,6 +689,38 @@ def limits_from_params(params: dict) -> dict:
         if params.get(key) is not None:
             out[key] = params[key]
     return out
+
+
+def _example_models(loader_class) -> tuple:
+    """(model, collision model, SRDF path, URDF path, model path) of an example-robot-data loader: what
+    ``loader_class()`` builds, without its visual meshes (pinocchio reads them through assimp: 0.6 s of the
+    Panda's 0.62 s, and nothing here draws them). A URDF robot without a free flyer or rotor parameters is
+    built here exactly as ``RobotLoader.__init__`` builds it (the model, the collision geometry, every pair
+    but the SRDF's disabled ones: tests/test_robot.py compares the two); any other runs the loader."""
+    from os.path import join
+
+    from example_robot_data.robots_loader import RobotLoader
+
+    c = loader_class
+    own = c.__init__ is not RobotLoader.__init__  # a loader that builds its robot its own way
+    if own or not c.urdf_filename or c.sdf_filename or c.free_flyer or c.has_rotor_parameters:
+        loader = c()
+        w = loader.robot
+        return w.model, w.collision_model, getattr(loader, "srdf_path", None), loader.df_path, loader.model_path
+    from example_robot_data.robots_loader import getModelPath
+
+    relative = join(c.path, c.urdf_subpath, c.urdf_filename)
+    model_path = c.model_path if c.model_path is not None else getModelPath(relative)
+    urdf = join(model_path, relative)
+    model = pin.buildModelFromUrdf(urdf)
+    collision = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION, None, [join(model_path, "../..")])
+    srdf = None
+    if c.srdf_filename:
+        srdf = join(model_path, c.path, c.srdf_subpath, c.srdf_filename)
+        if pin.WITH_COLLISION:
+            collision.addAllCollisionPairs()
+            pin.removeCollisionPairs(model, collision, srdf, False)
+    return model, collision, srdf, urdf, model_path
 
 
 def _verified(model: pin.Model, collision: pin.GeometryModel, urdf: str, dirs) -> tuple[pin.GeometryModel, dict]:

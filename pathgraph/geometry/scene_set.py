@@ -20,9 +20,9 @@ class SceneSetChecker:
 
     A configuration or path is accepted when some instance leaves it free: the union of all instances'
     obstacles is tried first (free there means free in every instance), then the instances one by one
-    until one is free. The union only saves time, so it is built only while it holds at most
-    ``MAX_OBSTACLES`` obstacles (``union`` None past that; a coal checker's build grows superlinearly in
-    its obstacles): a workcell is bounded by MAX_OBSTACLES per instance, not in all. It offers the
+    until one is free. Each instance is bounded by ``MAX_OBSTACLES``, the union by ``MAX_OBSTACLES`` x the
+    instances (its checker builds in time linear in its obstacles; ``union`` is None for one instance,
+    where it would be that instance). It offers the
     checker methods a build uses (``is_valid``, ``valid_many``, ``path_valid``, ``path_clearance``,
     ``within_limits``, ``colliding_pairs``); like a checker it is not thread-safe and pickles as
     (robot, scenes, backend).
@@ -33,9 +33,14 @@ class SceneSetChecker:
         if not self.scenes:
             raise InputError("a scene set needs at least one scene")
         self.checkers = [make_checker(robot, s, backend) for s in self.scenes]
+        for k, s in enumerate(self.scenes):
+            if not isinstance(s, Scene):
+                raise InputError(f"scene {k} of the set must be a pathgraph Scene, got {type(s).__name__}")
+            bounds.check_obstacles(len(s), f"scene {k} of the set")
         self.union = None
-        if sum(len(s) for s in self.scenes) <= bounds.MAX_OBSTACLES and len(self.scenes) > 1:
-            union = Scene([o.moved(name=f"{k}/{o.name}") for k, s in enumerate(self.scenes) for o in s])
+        if len(self.scenes) > 1:
+            with bounds.union_of(len(self.scenes)):
+                union = Scene([o.moved(name=f"{k}/{o.name}") for k, s in enumerate(self.scenes) for o in s])
             self.union = make_checker(robot, union, backend)
         self._first = self.checkers if self.union is None else [self.union, *self.checkers]
         self.dof = robot.dof

@@ -518,19 +518,6 @@ def _check_serial(Q, kin, tree, obs, grid, pairs, eps, verdict, nflags, flags, f
 check_one = _check_one
 MAX_FLAGS = _MAX_FLAGS
 
-_POOL = None
-
-
-def _pool():
-    """Threads for the chunks of a batch (the kernel releases the GIL), shared by every checker."""
-    global _POOL
-    if _POOL is None:
-        from concurrent.futures import ThreadPoolExecutor
-
-        _POOL = ThreadPoolExecutor(max_workers=8, thread_name_prefix="pathgraph-spheres")
-    return _POOL
-
-
 _WARM = False
 
 
@@ -685,7 +672,7 @@ class SphereChecker(CollisionChecker):
                 verdict[a:b], nflags[a:b], flags[a:b], bool(first), *self._scratches[k],
             )  # fmt: skip
 
-        list(_pool().map(run, range(len(chunks))))
+        list(_threads.batch_pool().map(run, range(len(chunks))))
         return verdict, nflags, flags
 
     @property
@@ -789,6 +776,9 @@ class SphereChecker(CollisionChecker):
 
     def _pair_distances(self, q: np.ndarray) -> np.ndarray:
         return self.exact._pair_distances(q)  # coal's, on the exact geometry (a compiled bound: not yet)
+
+    def _nearest(self, q: np.ndarray) -> tuple[float, int]:
+        return self.exact._nearest(q)  # coal's, which skips pairs farther apart than the nearest found
 
     def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:
         return self.exact._margin_collides_many(Q, margin, exact)

@@ -11,15 +11,20 @@ from __future__ import annotations
 import copy
 import functools
 import os
-from collections.abc import Sequence
+import threading
+import sqlite3
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
-import networkx as nx
 import numpy as np
 
 from pathgraph.library.graph import GraphArrays, SegmentEdge, SwitchEdge
 from pathgraph.library.segment import SegmentData, segment_time_bound
 from pathgraph.library.sidecar import Sidecar, code_key, group_key
 from pathgraph.library.storage import LibraryFile, StorageError, stored_path
+
+if TYPE_CHECKING:
+    import networkx as nx
 
 
 def library_info(path: str, verify: bool = False) -> dict:
@@ -44,10 +49,13 @@ def library_info(path: str, verify: bool = False) -> dict:
 
 def stored_params(path: str) -> dict:
     """The build parameters a library file stores (``robot``, ``dof``, ``joint_names``, ...), read without
-    loading its primitives or computing its digest: what a caller checks its input against before opening."""
-    lib = LibraryFile.open(path, require_complete=False)
+    loading its primitives or computing its digest: what a caller checks its input against before opening.
+    No integrity scan: the open that follows makes it (one scan, not two, per CLI command)."""
+    lib = LibraryFile.open(path, require_complete=False, check=False)
     try:
         return lib.meta("params")
+    except sqlite3.DatabaseError as exc:
+        raise StorageError(f"{path} is not a pathgraph library or is corrupt/truncated ({exc})") from None
     finally:
         lib.close()
 
@@ -173,6 +181,21 @@ def endpoints_key(digest: str) -> str:
     return group_key(digest, code_key(*_ENDPOINTS_CODE))
 
 
+def records_key(digest: str) -> str:
+    """The sidecar key of a library's segments and switches as arrays (:func:`pack_records`)."""
+    return group_key("records", digest, code_key(*_ENDPOINTS_CODE))
+
+
+def read_records(lib: LibraryFile) -> tuple[dict[int, list[SegmentData]], list]:
+    """The segments ({primitive id: [SegmentData]}, in order of s) and switches of a library file."""
+    segs: dict[int, list[SegmentData]] = {}
+    for r in lib.read_segments():
+        segs.setdefault(r.primitive, []).append(
+            SegmentData(r.s, r.rest_lo, r.rest_hi, r.any_lo, r.any_hi, r.x0, r.lo_map, r.hi_map, r.empty)
+        )
+    return segs, lib.read_switches()
+
+
 def graph_key(digest: str) -> str:
     """The sidecar key of a library's graph arrays (its digest and the code that derives them)."""
     return group_key("graph", digest, code_key(*_ENDPOINTS_CODE, "pathgraph.library.graph"))
@@ -263,6 +286,113 @@ class Primitives(Sequence):
         return out
 
 
+#: A segment's arrays on its grid, and its transfer map's: the columns of the sidecar's "records" group.
+_GRID_FIELDS = ("s", "x_rest_lo", "x_rest_hi", "x_any_lo", "x_any_hi")
+_MAP_FIELDS = ("x0", "L", "U")
+
+
+def pack_records(segments: Mapping, switches) -> tuple[dict[str, np.ndarray], dict]:
+    """A library's segments and switches as flat arrays, what the sidecar's "records" group holds (and
+    :class:`Segments` / :class:`Switches` read back): per segment row (primitive id, then s) ``seg_pid``,
+    ``empty`` and offsets ``grid_at`` / ``map_at`` into the concatenated grid and transfer-map columns; per
+    switch ``sw_a``, ``sw_b``, ``sw_sa``, ``sw_sb``, ``sw_ratio`` (NaN: stop-only)."""
+    rows = [(pid, seg) for pid in sorted(segments) for seg in segments[pid]]
+    out: dict[str, np.ndarray] = {
+        "seg_pid": np.array([pid for pid, _ in rows], dtype=np.int64),
+        "empty": np.array([bool(seg.empty) for _, seg in rows], dtype=bool),
+    }
+    for fields_, at in ((_GRID_FIELDS, "grid_at"), (_MAP_FIELDS, "map_at")):
+        sizes = [len(getattr(seg, fields_[0])) for _, seg in rows]
+        out[at] = np.cumsum([0, *sizes]).astype(np.int64)
+        for f in fields_:
+            cols = [np.asarray(getattr(seg, f), dtype=float).reshape(-1) for _, seg in rows]
+            out[f] = np.concatenate(cols) if cols else np.zeros(0)
+    sw = list(switches)
+    out["sw_a"] = np.array([r[0] for r in sw], dtype=np.int64)
+    out["sw_b"] = np.array([r[1] for r in sw], dtype=np.int64)
+    out["sw_sa"] = np.array([r[2] for r in sw], dtype=float)
+    out["sw_sb"] = np.array([r[3] for r in sw], dtype=float)
+    out["sw_ratio"] = np.array([np.nan if r[4] is None else float(r[4]) for r in sw], dtype=float)
+    return out, {}
+
+
+class Segments(Mapping):
+    """A library's segment data by primitive id ({id: [SegmentData]}, as a dict of them reads) over the
+    arrays of :func:`pack_records`: a primitive's list is made when first read (a query reads a few of
+    thousands), its arrays copied out of the (memory-mapped) columns."""
+
+    def __init__(self, a: dict):
+        self._a = a
+        pid = np.asarray(a["seg_pid"])
+        self._keys, self._first = np.unique(pid, return_index=True)
+        self._last = np.append(self._first[1:], pid.size)
+        self._made: dict[int, list] = {}
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return int(self._keys.size)
+
+    def __iter__(self):
+        return iter(self._keys.tolist())
+
+    def __contains__(self, pid) -> bool:
+        return self._where(pid) is not None
+
+    def _where(self, pid) -> int | None:
+        if isinstance(pid, bool) or not isinstance(pid, (int, np.integer)):
+            return None
+        k = int(np.searchsorted(self._keys, pid))
+        return k if k < self._keys.size and self._keys[k] == pid else None
+
+    def __getitem__(self, pid) -> list:
+        got = self._made.get(pid)
+        if got is not None:
+            return got
+        k = self._where(pid)
+        if k is None:
+            raise KeyError(pid)
+        a = self._a
+        parts = []
+        for r in range(int(self._first[k]), int(self._last[k])):
+            g0, g1, m0, m1 = a["grid_at"][r], a["grid_at"][r + 1], a["map_at"][r], a["map_at"][r + 1]
+            grid = [np.array(a[f][g0:g1]) for f in _GRID_FIELDS]
+            tmap = [np.array(a[f][m0:m1]) for f in _MAP_FIELDS]
+            parts.append(SegmentData(*grid, *tmap, bool(a["empty"][r])))
+        with self._lock:  # one list per primitive (the graph's arrays locate rows by identity)
+            return self._made.setdefault(int(pid), parts)
+
+
+class Switches(Sequence):
+    """A library's switches (a, b, s_a, s_b, ratio or None for stop-only) over the arrays of
+    :func:`pack_records`, each tuple made when read."""
+
+    def __init__(self, a: dict):
+        self._a = a
+
+    def __len__(self) -> int:
+        return int(self._a["sw_a"].size)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        a, r = self._a, float(self._a["sw_ratio"][i])
+        return (int(a["sw_a"][i]), int(a["sw_b"][i]), float(a["sw_sa"][i]), float(a["sw_sb"][i]), None if r != r else r)
+
+    def __iter__(self):
+        a = self._a
+        cols = (a["sw_a"], a["sw_b"], a["sw_sa"], a["sw_sb"], a["sw_ratio"])
+        for row in zip(*(c.tolist() for c in cols)):
+            yield (*row[:4], None if row[4] != row[4] else row[4])
+
+    def at_speed(self) -> int:
+        return int(np.count_nonzero(~np.isnan(self._a["sw_ratio"])))
+
+
+def _at_speed(switches) -> int:
+    """How many of ``switches`` are at speed."""
+    return switches.at_speed() if isinstance(switches, Switches) else sum(r[4] is not None for r in switches)
+
+
 class LibraryData:
     """Immutable, shareable planning data (a pinocchio ``Model``-like object)."""
 
@@ -311,15 +441,14 @@ class LibraryData:
             kinds.append(row.kind)
             verts.append((row.start_vertex, row.end_vertex))
         prims = Primitives(rows)
-        segs: dict[int, list[SegmentData]] = {}
-        for r in lib.read_segments():
-            segs.setdefault(r.primitive, []).append(
-                SegmentData(r.s, r.rest_lo, r.rest_hi, r.any_lo, r.any_hi, r.x0, r.lo_map, r.hi_map, r.empty)
-            )
-        sw = lib.read_switches()
+        digest = lib.stored_digest()
+        if sidecar is None:
+            segs, sw = read_records(lib)
+        else:  # the segments and switches as arrays (made from the file once), each read when first used
+            stored, _ = sidecar.group("records", records_key(digest), lambda: pack_records(*read_records(lib)))
+            segs, sw = Segments(stored), Switches(stored)
         from pathgraph.library.sweep import load_index
 
-        digest = lib.stored_digest()
         geometry = (params.get("collision_geometry") or {}).get("digest")
         index = load_index(lib, params.get("robot_identity"), params.get("resolution"), geometry, sidecar, digest)
         if index is not None and index.n > len(prims):
@@ -344,6 +473,7 @@ class LibraryData:
         """Write this data's derived arrays to its file's sidecar under its digest, as they are in memory: after
         a learn (Library.learn on a writable library) the sidecar is extended, not made again from the file."""
         side = Sidecar(self.path, writable=True)
+        side.group("records", records_key(self.digest), lambda: pack_records(self.segments, self.switches))
         side.group("endpoints", endpoints_key(self.digest), lambda: (dict(self.endpoints), {}))
         side.group("graph", graph_key(self.digest), self._graph_arrays)
         if self.sweep is not None:
@@ -375,7 +505,7 @@ class LibraryData:
 
     def counts(self) -> dict:
         """The counts ``library_info`` reads from the file, of the data loaded (and learned since)."""
-        at = sum(r is not None for *_, r in self.switches)
+        at = _at_speed(self.switches)
         return {
             "primitives": len(self.primitives),
             "chains": self.kinds.count("chain"),
@@ -507,10 +637,12 @@ class LibraryData:
         return self._structure["q"]
 
     @functools.cached_property
-    def graph(self) -> nx.DiGraph:
+    def graph(self) -> "nx.DiGraph":
         """The switch graph as a NetworkX DiGraph (the build's and the user's view), made on first use: no
         query needs it (they search :attr:`arrays`)."""
         st = self._structure
+        import networkx as nx  # the user's view, made on first access: no query, and no open, loads NetworkX
+
         g = nx.DiGraph(robot=self.params["robot"], digest=self.digest)
         g.add_nodes_from((n, {"q": st["q"][k], "vertex": st["vertex"][k]}) for k, n in enumerate(st["nodes"]))
         nodes = st["nodes"]
@@ -525,7 +657,7 @@ class LibraryData:
         return g
 
     def __repr__(self) -> str:
-        at = sum(r is not None for *_, r in self.switches)
+        at = _at_speed(self.switches)
         return (
             f"Library({self.params['robot']!r}, {len(self.primitives)} primitives, "
             f"{at} at-speed / {len(self.switches) - at} stop-only switches)"

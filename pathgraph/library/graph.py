@@ -9,6 +9,7 @@ the library's, planners/attach.py a query's).
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
@@ -259,8 +260,7 @@ class GraphArrays:
         nodes = list(zip(a["node_pid"].tolist(), a["node_s"].tolist()))
         prims = a["prims"].tolist()
         table = SegmentTable(**{f.name: a[f"table_{f.name}"] for f in fields(SegmentTable)})
-        row_pid = a["prims"][a["table_prim"]].tolist()
-        data = [segments[p][k] for p, k in zip(row_pid, a["row_k"].tolist())]
+        data = SegmentRows(segments, a["prims"][a["table_prim"]], a["row_k"])
         return cls(
             nodes, {n: k for k, n in enumerate(nodes)}, a["indptr"], a["dst"], a["seg"], a["ratio"], prims,
             {p: i for i, p in enumerate(prims)}, table, data,
@@ -274,6 +274,22 @@ class GraphArrays:
     def reverse(self) -> tuple:
         """The reversed CSR (indptr, tail, seg, ratio): each node's in-edges (built on first use)."""
         return reverse_csr(self.indptr, self.dst, self.seg, self.ratio)
+
+
+class SegmentRows(Sequence):
+    """The SegmentData of each row of a graph's segment table, ``segments[row_pid[r]][row_k[r]]``, looked up
+    when read (a library's segments are made per primitive on first read: library/data.py Segments)."""
+
+    def __init__(self, segments, row_pid: np.ndarray, row_k: np.ndarray):
+        self._segments, self._pid, self._k = segments, row_pid, row_k
+
+    def __len__(self) -> int:
+        return int(self._pid.size)
+
+    def __getitem__(self, r):
+        if isinstance(r, slice):
+            return [self[k] for k in range(*r.indices(len(self)))]
+        return self._segments[int(self._pid[r])][int(self._k[r])]
 
 
 def reverse_csr(indptr: np.ndarray, dst: np.ndarray, seg: np.ndarray, ratio: np.ndarray) -> tuple:

@@ -8,9 +8,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from pathgraph.errors import InputError, PathError
 from pathgraph._validate import positive_number
@@ -221,6 +218,8 @@ def _general(pa, pb, tol: float, angle_tol: float) -> list[Switch]:
     sA, qA, hA = _samples(pa)
     sB, qB, hB = _samples(pb)
     radius = tol + 0.5 * (hA + hB) + 1e-12
+    from scipy.spatial import cKDTree  # scipy loaded by the build, not by import pathgraph
+
     tree = cKDTree(qB)
     hits = tree.query_ball_point(qA, radius)
     ii = np.repeat(np.arange(len(hits)), [len(h) for h in hits])
@@ -240,6 +239,9 @@ def _general(pa, pb, tol: float, angle_tol: float) -> list[Switch]:
                     rows.append(k)
                     cols.append(other)
     n = len(key)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
     _, label = connected_components(graph, directed=False)
     d_pair = np.linalg.norm(qA[ii] - qB[jj], axis=1)
@@ -463,6 +465,8 @@ def find_endpoint_switches(
 ) -> list[tuple[int, int, float | None]]:
     """(a, b, ratio) for every primitive a whose end meets primitive b's start (a k-d tree over endpoints,
     not all pairs); ratio = |q_a'(1)| / |q_b'(0)| where the tangents agree (eq. 11), None for stop-only."""
+    from scipy.spatial import cKDTree
+
     hits = cKDTree(ends).query_ball_tree(cKDTree(starts), tol)
     a = np.repeat(np.arange(len(hits)), [len(h) for h in hits])
     b = np.fromiter((j for h in hits for j in sorted(h)), dtype=np.int64, count=a.size)
@@ -487,6 +491,8 @@ def user_switches(
         owner.append(np.full(n, pid))
     pts, who = np.concatenate(samples), np.concatenate(owner)
     step = max(float(np.max(np.linalg.norm(np.diff(s, axis=0), axis=1))) for s in samples)
+    from scipy.spatial import cKDTree
+
     tree = cKDTree(pts)
     pairs = set()
     for u in user_ids:

@@ -1,0 +1,85 @@
+"""Warming a planner up (docs/DESIGN.md, decision 7): everything a first query would otherwise pay for — numba
+loading the compiled kernels from its on-disk cache (compiling them on a fresh checkout), the node index,
+the verifier's own geometry — paid on a background thread that ``Planner`` starts, so that
+``Library.open`` returns at once. Queries wait for it (``Planner.ready``; ``plan.timings["warm"]``) and their
+budgets start after; the fallback's kernels load last, and queries do not wait for them (a fallback that
+comes first waits on numba's compile lock instead).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import numpy as np
+
+log = logging.getLogger("pathgraph.planner")
+
+__all__ = ["warm_up", "warm_query"]
+
+
+def warm_up(planner, warmed: threading.Event) -> None:
+    """Load the kernels of ``planner``'s queries, build its node index and answer one small query
+    (:func:`warm_query`); set ``warmed``; then load the fallback's kernels. Failures are logged, never raised:
+    a query loads what it needs itself, the warm-up only moves that cost."""
+    from pathgraph.phase.dynamics import warm as warm_dynamics
+
+    try:
+        planner.search.warm()
+        if planner.backend == "spheres":
+            from pathgraph.geometry.sphere_checker import warm
+
+            warm(planner.robot)  # the sphere model built and its kernels loaded
+        if planner.sweep_index is not None:
+            planner.sweep_index.warm()
+        warm_dynamics(planner.robot)  # the coefficients' kernels (pathgraph.phase.coefficients)
+        planner.index
+        warm_query(planner)
+    except Exception:
+        log.exception("warming the planner up failed; queries load their kernels themselves")
+    finally:
+        warmed.set()
+    try:  # a fallback's smoothing and quadrature: scipy's interpolation (0.2 s to import), the spline's kernel
+        import scipy.special  # noqa: F401
+
+        from pathgraph.geometry.path import SplinePath
+
+        dof = planner.robot.dof
+        SplinePath(np.array([np.zeros(dof), np.full(dof, 0.1), np.full(dof, 0.3)])).jet(np.linspace(0.0, 1.0, 3))
+    except Exception:
+        log.exception("warming the fallback's smoothing up failed; it loads what it needs itself")
+    if planner.backend == "spheres":
+        try:
+            from .connect import warm as warm_connect
+
+            warm_connect(planner.robot)
+        except Exception:
+            log.exception("warming the fallback up failed; it loads its kernels itself")
+
+
+def warm_query(planner) -> bool:
+    """Answer one query without obstacles between two configurations near the ends of a library segment
+    (attach, sets, search, timing and the certificate, on the verifier's geometry): every kernel of a
+    library query loaded. True if it gave a plan; no fallback, a budget of 2 s."""
+    from .options import PlanOptions
+
+    lib = planner.library
+    a = lib.arrays
+    seg = np.flatnonzero(a.seg >= 0)
+    if seg.size == 0 or lib.node_q.shape[0] == 0:
+        return False
+    j = int(seg[0])
+    u = int(np.searchsorted(a.indptr, j, side="right") - 1)
+    v = int(a.dst[j])
+    robot = planner.robot
+    lo, hi = np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float)
+    mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+    ends = [q + 0.02 * np.sign(mid - q) for q in (lib.node_q[u], lib.node_q[v])]
+    options = PlanOptions.of(None, timeout=2.0, fallback=False, prefer_direct=False, direct=False)
+    try:
+        plan = planner._plan(ends[0], ends[1], None, options, time.perf_counter())
+    except Exception as exc:  # a start or goal in collision, ...: the kernels it reached are loaded
+        log.debug("the warm-up query failed: %s", exc)
+        return False
+    return bool(plan.ok)

@@ -1,0 +1,250 @@
+"""Opening a library in a blink: what ``Library.open`` no longer does, and proof that what it does instead gives
+the same library — the segments and switches read as arrays (library/data.py Segments, Switches), the node
+index made from arrays (planners/attach.py NodeIndex), the text OBJ reader's one-pass form, a mesh file read
+once, and the planner's warm-up on a background thread (planners/warmup.py)."""
+
+from __future__ import annotations
+
+import glob
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import pathgraph as pg
+from library_builders.build import BuildOptions, build_library
+from pathgraph.geometry import meshes
+from pathgraph.library.data import LibraryData, Segments, Switches, pack_records, read_records
+from pathgraph.library.sidecar import folder_of
+from pathgraph.library.storage import LibraryFile
+from planners.attach import NodeIndex
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from conftest import shared_path  # noqa: E402  (shared/ beside the checkout)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def built(panda, tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("open") / "lib.db")
+    build_library(panda, out, BuildOptions(primitives=120, seed=4, n_grid=30), robot_name="panda")
+    return out
+
+
+def test_segments_and_switches_read_as_arrays_are_the_files(built):
+    """Every primitive's segments and every switch, read through the sidecar's arrays, equal the file's rows."""
+    data = LibraryData.open(built)
+    assert isinstance(data.segments, Segments) and isinstance(data.switches, Switches)
+    lib = LibraryFile.open(built)
+    try:
+        segs, sw = read_records(lib)
+    finally:
+        lib.close()
+    assert list(data.segments) == sorted(segs) and len(data.segments) == len(segs)
+    for pid, parts in segs.items():
+        got = data.segments[pid]
+        assert got is data.segments[pid]  # one list per primitive: the graph's arrays locate rows by identity
+        assert len(got) == len(parts)
+        for a, b in zip(got, parts):
+            for f in ("s", "x_rest_lo", "x_rest_hi", "x_any_lo", "x_any_hi", "x0", "L", "U"):
+                assert np.array_equal(getattr(a, f), getattr(b, f)), (pid, f)
+                assert getattr(a, f).flags.writeable  # copied out of the mapped columns, as the file's are
+            assert a.empty == b.empty
+    assert len(data.switches) == len(sw) and list(data.switches) == [tuple(r) for r in sw]
+    assert [data.switches[k] for k in (0, len(sw) - 1)] == [tuple(sw[0]), tuple(sw[-1])]
+    assert data.counts() == LibraryData._load(LibraryFile.open(built), built, None).counts()
+    assert 10**6 not in data.segments and "1" not in data.segments and data.segments.get(10**6) is None
+    with pytest.raises(KeyError):
+        data.segments[10**6]
+    packed, _ = pack_records(segs, sw)  # packing what was read back gives the stored arrays again
+    stored = Segments(packed)
+    assert list(stored) == list(data.segments)
+
+
+def _index_reference(library) -> tuple:
+    """The node index as dicts: each distinct departure / arrival configuration (rounded to 1e-12, in the
+    order first met) with its nodes and tangents, straight from the segments."""
+    ends = library.endpoints
+    dep: dict = {}
+    arr: dict = {}
+    row = 0
+    for pid in range(len(library.primitives)):
+        for seg in library.segments.get(pid, []):
+            k, row = row, row + 1
+            if seg.empty:
+                continue
+            u, v = (pid, float(seg.s[0])), (pid, float(seg.s[-1]))
+            dep.setdefault(tuple(np.round(ends["q0"][k], 12).tolist()), []).append((u, ends["dq0"][k]))
+            arr.setdefault(tuple(np.round(ends["q1"][k], 12).tolist()), []).append((u, v, ends["dq1"][k]))
+    return dep, arr
+
+
+def test_the_node_index_is_the_segments(built):
+    data = LibraryData.open(built)
+    index = NodeIndex.of(data)
+    dep, arr = _index_reference(data)
+    assert np.array_equal(index.dep_q, np.array(list(dep))) and np.array_equal(index.arr_q, np.array(list(arr)))
+    for i, entries in enumerate(dep.values()):
+        assert [n for n, _ in index.dep_nodes[i]] == [n for n, _ in entries]
+        assert np.array_equal(index.dep_dq[i], np.array([t for _, t in entries]))
+        for (_, unit), (_, t) in zip(index.dep_nodes[i], entries):
+            assert np.allclose(unit, t / np.linalg.norm(t), rtol=0, atol=1e-15)
+    for i, entries in enumerate(arr.values()):
+        assert [e[:2] for e in index.arr_nodes[i]] == [e[:2] for e in entries]
+        assert np.array_equal(index.arr_dq[i], np.array([e[2] for e in entries]))
+    assert index.dep_tree.n == len(dep) and index.arr_tree.n == len(arr)
+    with pytest.raises(IndexError):
+        index.dep_nodes[len(dep)]
+
+
+def test_an_open_loads_no_networkx_and_no_scipy(built):
+    """``Library.open`` reads what queries need and nothing more: NetworkX (``lib.graph``) and scipy (the k-d
+    trees, the build's graphs) are loaded by the warm-up or the first query, not by the open (tested in a
+    fresh process, by what is loaded)."""
+    code = (
+        "import sys, pathgraph as pg; lib = pg.Library.open(sys.argv[1], warm=False); "
+        "print(sorted(m for m in ('networkx', 'scipy.sparse', 'scipy.spatial') if m in sys.modules)); "
+        "lib.graph; print('networkx' in sys.modules)"
+    )
+    env = {**os.environ, "PYTHONPATH": ROOT}
+    out = subprocess.run([sys.executable, "-c", code, built], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[:2] == ["[]", "True"], out.stdout
+
+
+def test_queries_wait_for_the_warm_up_and_their_budget_starts_after(built):
+    lib = pg.Library.open(built, warm=False)
+    assert lib.ready(0.0)  # nothing to wait for
+    a, b = lib.node_q[0], lib.node_q[-1]
+    plan = lib.plan(a, b, prefer_direct=False, direct=False)
+    assert "warm" not in plan.timings
+    warm = pg.Library.open(built)  # warm-up on a background thread
+    early = warm.plan(a, b, prefer_direct=False, direct=False, timeout=5.0)
+    assert warm.ready(0.0)
+    assert early.ok == plan.ok and early.duration == pytest.approx(plan.duration, abs=1e-12)
+    if "warm" in early.timings:  # it waited: the wait is a stage of its own, inside the total
+        parts = sum(v for k, v in early.timings.items() if k != "total")
+        assert early.timings["warm"] > 0 and parts == pytest.approx(early.timings["total"], rel=1e-9, abs=1e-9)
+    with pytest.raises(pg.InputError, match="warm must be True or False"):
+        pg.Library.open(built, warm="yes")
+
+
+def test_the_warm_up_query_plans(built):
+    from planners.warmup import warm_query
+
+    lib = pg.Library.open(built, warm=False)
+    assert warm_query(lib.planner)
+
+
+def test_the_planning_processes_are_forks_of_the_preloaded_library(built):
+    """``PlanningPool`` forks its processes from a forkserver that opened and warmed the library once
+    (faces/preload.py): each process reports the preloaded library, plans on it, and a pool of a Robot
+    object (not JSON: nothing to preload) opens its own. In a fresh process: a forkserver preloads once."""
+    code = (
+        "import sys, numpy as np, pathgraph as pg\n"
+        "from pathgraph.faces.pool import PlanningPool\n"
+        "pool = PlanningPool(sys.argv[1], processes=2)\n"
+        "print([p.state['preloaded'] for p in pool._procs])\n"
+        "lib = pg.Library.open(sys.argv[1], warm=False)\n"
+        "body = {'start': lib.node_q[0].tolist(), 'goal': lib.node_q[-1].tolist(), 'scene': None}\n"
+        "job = pool.submit('plan', None, {**body, 'dt': 0.01, 'profile': None}, 30.0)\n"
+        "print(job.future.result(60)[0])\n"
+        "pool.close()\n"
+        "other = PlanningPool(sys.argv[1], robot=lib.robot, processes=1)\n"
+        "print([p.state['preloaded'] for p in other._procs]); other.close()\n"
+    )
+    env = {**os.environ, "PYTHONPATH": ROOT}
+    out = subprocess.run([sys.executable, "-c", code, built], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[:3] == ["[True, True]", "200", "[False]"], out.stdout + out.stderr
+
+
+# ------------------------------------------------------------------------------------------ mesh files
+def _obj_files() -> list[str]:
+    here = glob.glob(str(shared_path("data", "**", "*.obj")), recursive=True)
+    import example_robot_data
+
+    erd = os.path.dirname(example_robot_data.__file__)
+    return sorted(set(here + glob.glob(os.path.join(erd, "..", "**", "*.obj"), recursive=True)))[:40]
+
+
+def _line_by_line(path, monkeypatch) -> tuple:
+    with monkeypatch.context() as m:
+        m.setattr(meshes, "_read_obj_triangles", lambda text: None)
+        return meshes._read_obj(path)
+
+
+def test_the_one_pass_obj_reader_gives_the_line_readers_arrays(tmp_path, monkeypatch):
+    files = _obj_files()
+    for f in files:
+        fast = meshes._read_obj_triangles(open(f).read())
+        slow = _line_by_line(f, monkeypatch)
+        if fast is not None:
+            assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[1], slow[1]), f
+    assert any(meshes._read_obj_triangles(open(f).read()) is not None for f in files)
+    # what it leaves to the line reader: every case that reader treats in its own way
+    cases = {
+        "indented": "v 0 0 0\n  v 1 0 0\nv 0 1 0\nf 1 2 3\n",
+        "quad": "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n",
+        "negative": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n",
+        "comment": "v 0 0 0 # corner\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+        "continued": "v 0 0 \\\n0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+        "four coordinates": "v 0 0 0 1\nv 1 0 0 1\nv 0 1 0 1\nf 1 2 3\n",
+        "tabs": "v\t0 0 0\nv 1 0 0\nv 0 1 0\nf\t1/1 2/2 3/3\n",
+    }
+    for name, text in cases.items():
+        path = tmp_path / f"{name.replace(' ', '-')}.obj"
+        path.write_text(text)
+        got = meshes._read_obj(str(path))
+        slow = _line_by_line(str(path), monkeypatch)
+        assert np.array_equal(got[0], slow[0]) and np.array_equal(got[1], slow[1]), name
+    bad = tmp_path / "bad.obj"
+    bad.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")  # beyond the vertices: the line reader says so
+    with pytest.raises(pg.RobotError, match="beyond the 3 vertices"):
+        meshes.read_mesh(str(bad))
+
+
+def test_a_mesh_file_is_read_once_until_it_changes(tmp_path):
+    path = tmp_path / "t.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    first = meshes.read_mesh(str(path))
+    assert meshes.read_mesh(str(path)) is first
+    time.sleep(0.01)
+    path.write_text("v 0 0 0\nv 2 0 0\nv 0 2 0\nf 1 2 3\n")  # changed: read again
+    again = meshes.read_mesh(str(path))
+    assert again is not first and again.vertices[1, 0] == 2.0
+    assert not again.vertices.flags.writeable
+
+
+def test_near_rows_match_a_kd_trees_answer():
+    """The comparison of meshes' triangles (same_triangles) asks which rows lie within r of another set in
+    every coordinate: against scipy's k-d tree (p = inf, strictly within), on rows with shared coordinates."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        m = int(rng.integers(1, 200))
+        Y = rng.normal(size=(m, 9))
+        if trial % 2:
+            Y = np.round(Y, 1)
+        X = np.concatenate([Y[: m // 2] + rng.normal(scale=1e-6, size=(m // 2, 9)), rng.normal(size=(m, 9))])
+        r = float(rng.choice([1e-7, 1e-6, 1e-5, 0.2]))
+        d, _ = cKDTree(Y).query(X, p=np.inf, distance_upper_bound=r)
+        assert np.array_equal(meshes._Near(Y, r).has(X), np.isfinite(d)), trial
+
+
+def test_a_library_without_its_records_group_makes_it(built, tmp_path):
+    path = str(tmp_path / "lib.db")
+    shutil.copy(built, path)
+    shutil.copytree(folder_of(built), folder_of(path))
+    for e in os.listdir(folder_of(path)):
+        if e.startswith("records-"):
+            shutil.rmtree(os.path.join(folder_of(path), e))
+    data = LibraryData.open(path)
+    assert "records" in data.sidecar.made
+    assert list(data.switches) == list(LibraryData.open(built).switches)
