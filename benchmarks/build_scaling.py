@@ -90,23 +90,30 @@ def dask_build(robot, size: int, folder: str) -> None:
     from distributed import LocalCluster
 
     cores = os.cpu_count() or 1
-    peak, done = [0], threading.Event()
+    samples, done = [], threading.Event()  # (seconds since the build began, PSS)
 
     def sample() -> None:
         while not done.wait(0.5):
-            peak[0] = max(peak[0], tree_pss())
+            samples.append((time.perf_counter() - t, tree_pss()))
 
     with LocalCluster(n_workers=cores, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         out = os.path.join(folder, f"dask-{size}.db")
+        t = time.perf_counter()
         sampler = threading.Thread(target=sample, daemon=True)
         sampler.start()
-        t = time.perf_counter()
         summary = build_library(robot, out, BuildOptions(primitives=size, seed=1), scheduler=cluster.scheduler_address)
         seconds = time.perf_counter() - t
         done.set()
         sampler.join()
-    stages = ", ".join(f"{k} {v:.0f} s ({100 * v / seconds:.0f} %)" for k, v in summary.timings.items())
-    minutes, gb = seconds / 60, peak[0] / 1e9
+    ends = np.cumsum(list(summary.timings.values()))  # the stages run in this order, one after another
+    peaks = {k: 0 for k in summary.timings}
+    for at, pss in samples:
+        k = min(int(np.searchsorted(ends, at)), len(ends) - 1)
+        peaks[list(summary.timings)[k]] = max(peaks[list(summary.timings)[k]], pss)
+    stages = ", ".join(
+        f"{k} {v:.0f} s ({100 * v / seconds:.0f} %, peak {peaks[k] / 1e9:.1f} GB)" for k, v in summary.timings.items()
+    )
+    minutes, gb = seconds / 60, max((p for _, p in samples), default=0) / 1e9
     print(
         f"Dask LocalCluster, {cores} workers: {summary.primitives:,} primitives in {minutes:.1f} min "
         f"({stages}); peak memory (PSS, all processes) {gb:.2f} GB; {os.path.getsize(out) / 1e6:.0f} MB file"

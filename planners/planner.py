@@ -89,26 +89,29 @@ class Planner:
         self._scene_files: OrderedDict = OrderedDict()  # (path, size, mtime, inode) -> Scene
         #: the library's swept-volume index (pathgraph.library.sweep), used unless ``sweep=False``
         self.sweep_index = getattr(library, "sweep", None) if sweep else None
-        self._warmed = threading.Event()  # set once the warm-up (planners/warmup.py) is done
+        self._warmed = threading.Event()  # set once what queries wait for is warm (planners/warmup.py)
+        self._finished = threading.Event()  # set once the whole warm-up has ended (the fallback's kernels too)
         if warm:
-            threading.Thread(target=warm_up, args=(self, self._warmed), name="pathgraph-warm", daemon=True).start()
+            args = (self, self._warmed, self._finished)
+            threading.Thread(target=warm_up, args=args, name="pathgraph-warm", daemon=True).start()
         else:
             self._warmed.set()
+            self._finished.set()
         self._verdicts: OrderedDict = OrderedDict()  # scene digest -> index verdicts (int8 per primitive)
 
     # ----------------------------------------------------------------- warm-up
     def ready(self, timeout: float | None = None) -> bool:
-        """Wait (at most ``timeout`` s; None: as long as it takes) for the warm-up begun by the constructor;
-        True once it is done (at once with ``warm=False``). Queries call it first: one arriving during the
-        warm-up waits for it (``plan.timings["warm"]``), and its budget starts after."""
-        return self._warmed.wait(timeout)
+        """Wait (at most ``timeout`` s; None: as long as it takes) for the warm-up begun by the constructor to
+        end; True once it has (at once with ``warm=False``). A query waits only for its own part (the library
+        query's kernels, ``plan.timings["warm"]``; its budget starts after), not for the fallback's."""
+        return self._finished.wait(timeout)
 
     def _wait_warm(self) -> float:
-        """Seconds this query waited for the warm-up (0.0 once it is done)."""
+        """Seconds this query waited for the warm-up of a library query (0.0 once it is done)."""
         if self._warmed.is_set():
             return 0.0
         t = time.perf_counter()
-        self.ready()
+        self._warmed.wait()
         return time.perf_counter() - t
 
     @property
@@ -181,7 +184,7 @@ class Planner:
         (certainly blocked for ``exact=False``), with the counts ``free``, ``blocked``, ``uncertain``."""
         if not isinstance(exact, bool):
             raise InputError(f"exact must be True or False, got {exact!r}")
-        self.ready()
+        self._wait_warm()
         scene = self.scene(scene)
         n = len(self.library.primitives)
         v = self.verdicts(scene)

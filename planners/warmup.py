@@ -1,9 +1,9 @@
-"""Warming a planner up (docs/DESIGN.md, decision 7): everything a first query would otherwise pay for — numba
+"""Warming a planner up (docs/DESIGN.md, decision 13): everything a first query would otherwise pay for — numba
 loading the compiled kernels from its on-disk cache (compiling them on a fresh checkout), the node index,
 the verifier's own geometry — paid on a background thread that ``Planner`` starts, so that
-``Library.open`` returns at once. Queries wait for it (``Planner.ready``; ``plan.timings["warm"]``) and their
-budgets start after; the fallback's kernels load last, and queries do not wait for them (a fallback that
-comes first waits on numba's compile lock instead).
+``Library.open`` returns at once. Queries wait for the library query's part (``plan.timings["warm"]``) and
+their budgets start after; the fallback's kernels and modules load last, and queries do not wait for them
+(a fallback that comes first waits on numba's compile lock instead); ``Planner.ready`` waits for the end.
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ log = logging.getLogger("pathgraph.planner")
 __all__ = ["warm_up", "warm_query"]
 
 
-def warm_up(planner, warmed: threading.Event) -> None:
+def warm_up(planner, warmed: threading.Event, finished: threading.Event | None = None) -> None:
     """Load the kernels of ``planner``'s queries, build its node index and answer one small query
-    (:func:`warm_query`); set ``warmed``; then load the fallback's kernels. Failures are logged, never raised:
-    a query loads what it needs itself, the warm-up only moves that cost."""
+    (:func:`warm_query`); set ``warmed``; then load the fallback's kernels and modules, and set ``finished``.
+    Failures are logged, never raised: a query loads what it needs itself, the warm-up only moves that cost."""
     from pathgraph.phase.dynamics import warm as warm_dynamics
 
     try:
@@ -49,13 +49,16 @@ def warm_up(planner, warmed: threading.Event) -> None:
         SplinePath(np.array([np.zeros(dof), np.full(dof, 0.1), np.full(dof, 0.3)])).jet(np.linspace(0.0, 1.0, 3))
     except Exception:
         log.exception("warming the fallback's smoothing up failed; it loads what it needs itself")
-    if planner.backend == "spheres":
-        try:
+    try:
+        if planner.backend == "spheres":
             from .connect import warm as warm_connect
 
             warm_connect(planner.robot)
-        except Exception:
-            log.exception("warming the fallback up failed; it loads its kernels itself")
+    except Exception:
+        log.exception("warming the fallback up failed; it loads its kernels itself")
+    finally:
+        if finished is not None:
+            finished.set()
 
 
 def warm_query(planner) -> bool:

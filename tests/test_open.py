@@ -125,7 +125,8 @@ def test_queries_wait_for_the_warm_up_and_their_budget_starts_after(built):
     assert "warm" not in plan.timings
     warm = pg.Library.open(built)  # warm-up on a background thread
     early = warm.plan(a, b, prefer_direct=False, direct=False, timeout=5.0)
-    assert warm.ready(0.0)
+    assert warm.planner._warmed.is_set()  # what a query waits for; the fallback's part may still run
+    assert warm.ready(60.0) and warm.ready(0.0)
     assert early.ok == plan.ok and early.duration == pytest.approx(plan.duration, abs=1e-12)
     if "warm" in early.timings:  # it waited: the wait is a stage of its own, inside the total
         parts = sum(v for k, v in early.timings.items() if k != "total")

@@ -303,3 +303,28 @@ def test_bad_input(built, panda):
         SweepParams(stride=0)
     with pytest.raises(InputError, match="Scene"):
         lib.sweep.classify({"obstacles": []})
+
+
+def test_the_index_arrays_are_a_sort_of_the_rows():
+    """``sweep._csr`` (a counting sort) against the sort it replaced: argsort of the voxel ids (stable), the
+    occupied voxels and their offsets from np.unique — the same arrays, dtypes included, for no rows, empty
+    rows, and more rows than a uint16 primitive id holds."""
+    from pathgraph.library.sweep import _csr
+
+    def by_sorting(rows):
+        lens = np.array([r.size for r in rows], dtype=np.int64)
+        vox = np.concatenate(rows).astype(np.int64) if rows else np.zeros(0, np.int64)
+        pid = np.repeat(np.arange(len(rows), dtype=np.uint16 if len(rows) <= 65536 else np.int32), lens)
+        order = np.argsort(vox, kind="stable")
+        vox, pid = vox[order], pid[order]
+        occupied, start = np.unique(vox, return_index=True)
+        return occupied, np.concatenate([start, [vox.size]]).astype(np.int64), pid
+
+    rng = np.random.default_rng(3)
+    for n, top in ((0, 10), (1, 10), (7, 3), (400, 5000), (70_000, 200_000)):
+        rows = [np.unique(rng.integers(0, top, rng.integers(0, 12))).astype(np.int32) for _ in range(n)]
+        got, want = _csr(rows), by_sorting(rows)
+        for g, w in zip(got, want):
+            assert g.dtype == w.dtype and np.array_equal(g, w), n
+    with pytest.raises(ValueError, match="non-negative"):
+        _csr([np.array([-1, 2], dtype=np.int32)])

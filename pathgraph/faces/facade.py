@@ -129,8 +129,9 @@ class Library:
     def ready(self, timeout: float | None = None) -> bool:
         """Wait (at most ``timeout`` s) until the planner's warm-up is done: ``Library.open`` returns before
         the compiled kernels are loaded and the node index is built, which a background thread does (the
-        planner option ``warm=False`` leaves them to the first query). A query arriving earlier waits for it
-        (``plan.timings["warm"]``; its budget starts after). True once warm."""
+        planner option ``warm=False`` leaves them to the first query). A query arriving earlier waits for the
+        library query's part of it (``plan.timings["warm"]``; its budget starts after), not for the
+        fallback's. True once the whole warm-up has ended."""
         return self.planner.ready(timeout)
 
     def plan(self, start, goal, scene=None, *, learn: bool = False, **options) -> Plan:

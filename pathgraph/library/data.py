@@ -11,8 +11,8 @@ from __future__ import annotations
 import copy
 import functools
 import os
-import threading
 import sqlite3
+import threading
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
 

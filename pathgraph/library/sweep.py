@@ -486,15 +486,48 @@ def obstacle_voxels(o, grid: Grid, inner: bool, margin: float) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------------- the index
 def _csr(rows: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Voxel-major arrays of primitive-major rows: (occupied voxel ids, indptr, primitive ids)."""
+    """Voxel-major arrays of primitive-major rows: (occupied voxel ids, indptr, primitive ids), each voxel's
+    primitive ids ascending. A counting sort over the voxel ids (:func:`_counting_csr`): linear in the
+    entries, and no sort's int64 copies (100,000 Panda primitives have 390 million entries)."""
     lens = np.array([r.size for r in rows], dtype=np.int64)
-    vox = np.concatenate(rows).astype(np.int64) if rows else np.zeros(0, np.int64)
-    pid = np.repeat(np.arange(len(rows), dtype=np.uint16 if len(rows) <= 65536 else np.int32), lens)
-    order = np.argsort(vox, kind="stable")
-    vox, pid = vox[order], pid[order]
-    occupied, start, counts = np.unique(vox, return_index=True, return_counts=True)
-    indptr = np.concatenate([start, [vox.size]]).astype(np.int64)
-    return occupied, indptr, pid
+    vox = np.concatenate(rows) if rows else np.zeros(0, np.int32)
+    if vox.size and int(vox.min()) < 0:
+        raise ValueError("voxel ids are non-negative")
+    pids = np.empty(vox.size, dtype=np.uint16 if len(rows) <= 65536 else np.int32)
+    occupied, indptr = _counting_csr(vox, lens, int(vox.max()) + 1 if vox.size else 0, pids)
+    return occupied, indptr, pids
+
+
+@njit(cache=True)
+def _counting_csr(vox, lens, nvox, pids):
+    """:func:`_csr`'s counting sort: ``pids`` filled voxel-major (stable: rows in order); (occupied, indptr)."""
+    cursor = np.zeros(nvox, np.int64)
+    for v in vox:
+        cursor[v] += 1
+    m = 0
+    for k in range(nvox):
+        if cursor[k] > 0:
+            m += 1
+    occupied = np.empty(m, np.int64)
+    indptr = np.empty(m + 1, np.int64)
+    j, total = 0, 0
+    for k in range(nvox):
+        c = cursor[k]
+        if c > 0:
+            occupied[j] = k
+            indptr[j] = total
+            j += 1
+        cursor[k] = total
+        total += c
+    indptr[m] = total
+    p = 0
+    for r in range(lens.size):
+        for _ in range(lens[r]):
+            v = vox[p]
+            pids[cursor[v]] = r
+            cursor[v] += 1
+            p += 1
+    return occupied, indptr
 
 
 class SweepIndex:
