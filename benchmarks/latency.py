@@ -105,6 +105,7 @@ def prepare_index(lib, scene) -> dict:
     """prepare(scene, exact=False) (index only) and prepare(scene) (exact), timed, on a fresh planner."""
     out = {"primitives": len(lib.primitives)}
     fresh = pg.Library.open(lib.path, robot=lib.robot)
+    fresh.ready()  # its warm-up (a background thread) first: prepare alone is timed
     out["indexed"] = fresh.data.sweep is not None
     t = time.perf_counter()
     res = fresh.prepare(scene, exact=False)

@@ -280,7 +280,11 @@ def main() -> None:
     sizes, bare, server = runs[-1][1], runs[-1][2], runs[-1][3]
     row("`pathgraph serve`, 2 planning processes: until /health is 200 and a /plan is answered", t_serve, "s", "<= 3 s")
     extra = ", ".join(f"{(k - bare) / 1024:.0f} MB" for k in sizes)
-    print(f"| each planning process of `serve`: private memory beyond a bare-import process | {extra} | | <= 50 MB |")
+    own = ", ".join(f"{k / 1024:.0f}" for k in sizes)
+    print(
+        f"| each planning process of `serve`: private memory beyond a bare-import process ({own} MB private; the "
+        f"bare import {bare / 1024:.0f} MB) | {extra} | | <= 50 MB |"
+    )
     held = ", ".join(f"{(k - bare) / 1024:.0f} MB" for k in server) or "none"
     print(f"| the forkserver they are forked from (the preloaded copy they share), beyond a bare import | {held} | | |")
     print(
