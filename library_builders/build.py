@@ -5,6 +5,7 @@ parameters give the same library (the same digest) on any number of local worker
 
 from __future__ import annotations
 
+from collections import deque
 import json
 import math
 import os
@@ -190,6 +191,11 @@ def compute_segments(task):
     return [(pid, out[pid]) for pid, *_ in items]
 
 
+def _remote(fn, task, ctx):
+    """One work unit on a Dask worker: ``task`` with the worker's context in its last place."""
+    return fn(task[:-1] + (ctx,))
+
+
 class _Runner:
     """Maps work units over the current process, local worker processes, or a Dask cluster."""
 
@@ -207,6 +213,7 @@ class _Runner:
             except (OSError, TimeoutError) as exc:
                 raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
             self.remote_ctx = self.client.scatter([self.ctx], broadcast=True)[0]
+            self.in_flight = 4 * max(1, len(self.client.scheduler_info().get("workers", {})))
         elif workers > 1 or not in_process:
             self.pool = ProcessPoolExecutor(
                 workers, mp_context=mp.get_context("spawn"), initializer=_init_pool_worker, initargs=self.ctx
@@ -231,9 +238,15 @@ class _Runner:
     def map(self, fn, tasks):
         """Results in the order of ``tasks``, yielded as soon as each (and all before it) is done."""
         if self.client is not None:
-            futures = self.client.map(lambda t, c: fn(t[:-1] + (c,)), tasks, c=self.remote_ctx, pure=False)
-            for f in futures:
-                yield f.result()
+            # a window of units in flight, each its own small graph: one graph of a stage's units is tens of MB at
+            # 100,000 primitives (Dask warns), and scattering them all keeps every unit on the workers at once
+            window: deque = deque()
+            for t in tasks:
+                window.append(self.client.submit(_remote, fn, t, self.remote_ctx, pure=False))
+                if len(window) >= self.in_flight:
+                    yield window.popleft().result()
+            while window:
+                yield window.popleft().result()
         elif self.pool is not None:
             yield from self.pool.map(fn, tasks)
         else:

@@ -16,7 +16,7 @@ import numpy as np
 
 log = logging.getLogger("pathgraph.planner")
 
-__all__ = ["warm_up", "warm_query"]
+__all__ = ["warm_up", "warm_query", "release_freed_memory"]
 
 
 def warm_up(planner, warmed: threading.Event, finished: threading.Event | None = None) -> None:
@@ -57,8 +57,21 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
     except Exception:
         log.exception("warming the fallback up failed; it loads its kernels itself")
     finally:
+        release_freed_memory()
         if finished is not None:
             finished.set()
+
+
+def release_freed_memory() -> None:
+    """Give the memory the warm-up allocated and freed back to the OS (glibc's ``malloc_trim``): its compile
+    and query temporaries, in this thread's malloc arena, would otherwise stay resident (~20 MB of the
+    Panda's ~105 MB). Nothing where the C library is not glibc."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc
+        pass
 
 
 def warm_query(planner) -> bool:
