@@ -102,6 +102,14 @@ def test_the_node_index_is_the_segments(built):
         index.dep_nodes[len(dep)]
 
 
+def _in_a_fresh_process(code: str, *args: str) -> list[str]:
+    """The lines ``python -c code *args`` prints, run from the checkout; it must exit 0."""
+    env = {**os.environ, "PYTHONPATH": ROOT}
+    out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split("\n")
+
+
 def test_an_open_loads_no_networkx_and_no_scipy(built):
     """``Library.open`` reads what queries need and nothing more: NetworkX (``lib.graph``) and scipy (the k-d
     trees, the build's graphs) are loaded by the warm-up or the first query, not by the open (tested in a
@@ -111,10 +119,7 @@ def test_an_open_loads_no_networkx_and_no_scipy(built):
         "print(sorted(m for m in ('networkx', 'scipy.sparse', 'scipy.spatial') if m in sys.modules)); "
         "lib.graph; print('networkx' in sys.modules)"
     )
-    env = {**os.environ, "PYTHONPATH": ROOT}
-    out = subprocess.run([sys.executable, "-c", code, built], capture_output=True, text=True, env=env, timeout=300)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split("\n")[:2] == ["[]", "True"], out.stdout
+    assert _in_a_fresh_process(code, built)[:2] == ["[]", "True"]
 
 
 def test_queries_wait_for_the_warm_up_and_their_budget_starts_after(built):
@@ -159,10 +164,7 @@ def test_the_planning_processes_are_forks_of_the_preloaded_library(built):
         "other = PlanningPool(sys.argv[1], robot=lib.robot, processes=1)\n"
         "print([p.state['preloaded'] for p in other._procs]); other.close()\n"
     )
-    env = {**os.environ, "PYTHONPATH": ROOT}
-    out = subprocess.run([sys.executable, "-c", code, built], capture_output=True, text=True, env=env, timeout=300)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split("\n")[:3] == ["[True, True]", "200", "[False]"], out.stdout + out.stderr
+    assert _in_a_fresh_process(code, built)[:3] == ["[True, True]", "200", "[False]"]
 
 
 # ------------------------------------------------------------------------------------------ mesh files
@@ -224,19 +226,23 @@ def test_a_mesh_file_is_read_once_until_it_changes(tmp_path):
 
 def test_near_rows_match_a_kd_trees_answer():
     """The comparison of meshes' triangles (same_triangles) asks which rows lie within r of another set in
-    every coordinate: against scipy's k-d tree (p = inf, strictly within), on rows with shared coordinates."""
+    every coordinate: against scipy's k-d tree (p = inf, strictly within), on rows with shared coordinates,
+    rows in one plane (a first coordinate shared by all), and rows too far out for integer cells."""
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(3)
-    for trial in range(60):
+    for trial in range(90):
         m = int(rng.integers(1, 200))
         Y = rng.normal(size=(m, 9))
-        if trial % 2:
+        if trial % 3 == 1:
             Y = np.round(Y, 1)
+        if trial % 3 == 2:
+            Y[:, 0] = 0.0
         X = np.concatenate([Y[: m // 2] + rng.normal(scale=1e-6, size=(m // 2, 9)), rng.normal(size=(m, 9))])
-        r = float(rng.choice([1e-7, 1e-6, 1e-5, 0.2]))
-        d, _ = cKDTree(Y).query(X, p=np.inf, distance_upper_bound=r)
-        assert np.array_equal(meshes._Near(Y, r).has(X), np.isfinite(d)), trial
+        r = float(rng.choice([1e-7, 1e-6, 1e-5, 0.2, 1.0]))
+        for Q in (X, X * 1e13):
+            d, _ = cKDTree(Y).query(Q, p=np.inf, distance_upper_bound=r)
+            assert np.array_equal(meshes._Near(Y, r).has(Q), np.isfinite(d)), trial
 
 
 def test_a_library_without_its_records_group_makes_it(built, tmp_path):

@@ -459,22 +459,45 @@ def _nondegenerate(C: np.ndarray, tol: float) -> np.ndarray:
 
 
 class _Near:
-    """Rows (n, d) asked whether one lies within ``r`` of a point in every coordinate (strictly): the
-    points sorted by their first coordinate, the candidates of each query those within ``r`` in it."""
+    """Rows (n, d) asked whether one lies within ``r`` of a point in every coordinate (strictly): the points
+    bucketed by cells of side ``r`` over their first three coordinates, the candidates of each query the
+    points of its cell and the 26 around it. In same_triangles a row's first three coordinates are a
+    triangle's lexicographically first corner, so a cell holds only triangles sharing that corner (a
+    vertex's valence), however many triangles share a plane."""
+
+    _AROUND = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], dtype=np.int64)
 
     def __init__(self, Y: np.ndarray, r: float):
-        order = np.argsort(Y[:, 0], kind="stable")
-        self.Y, self.x, self.r = Y[order], Y[order, 0], r
+        self.Y, self.r = np.asarray(Y, dtype=float), float(r)
 
     def has(self, X: np.ndarray) -> np.ndarray:
-        lo = np.searchsorted(self.x, X[:, 0] - self.r, side="right")
-        hi = np.searchsorted(self.x, X[:, 0] + self.r, side="left")
-        n = np.maximum(hi - lo, 0)
+        X = np.asarray(X, dtype=float)
         out = np.zeros(X.shape[0], dtype=bool)
+        if X.shape[0] == 0 or self.Y.shape[0] == 0:
+            return out
+        origin = np.minimum(self.Y[:, :3].min(axis=0), X[:, :3].min(axis=0))
+        fy, fx = (np.floor((P[:, :3] - origin) / self.r) for P in (self.Y, X))
+        if not (np.all(np.abs(fy) < 2.0**52) and np.all(np.abs(fx) < 2.0**52)):  # cells past exact integers
+            from scipy.spatial import cKDTree
+
+            d, _ = cKDTree(self.Y).query(X, p=np.inf, distance_upper_bound=self.r)
+            return np.isfinite(d)
+        cy = fy.astype(np.int64) + 1  # >= 1: a query's cells around it are >= 0
+        cq = (fx.astype(np.int64)[:, None, :] + 1 + self._AROUND[None]).reshape(-1, 3)  # 27 per query
+        ext = np.maximum(cy.max(axis=0), cq.max(axis=0)) + 1
+        if float(np.prod(ext.astype(float))) < 2.0**62:  # each cell one integer
+            yid = (cy[:, 0] * ext[1] + cy[:, 1]) * ext[2] + cy[:, 2]
+            qid = (cq[:, 0] * ext[1] + cq[:, 1]) * ext[2] + cq[:, 2]
+        else:  # cells too many to number so: numbered by their rank
+            _, ids = np.unique(np.concatenate([cy, cq]), axis=0, return_inverse=True)
+            yid, qid = ids.reshape(-1)[: cy.shape[0]], ids.reshape(-1)[cy.shape[0] :]
+        order = np.argsort(yid, kind="stable")
+        lo = np.searchsorted(yid[order], qid, side="left")
+        n = np.searchsorted(yid[order], qid, side="right") - lo
         if not n.any():
             return out
-        q = np.repeat(np.arange(X.shape[0]), n)  # every (query, candidate) pair
-        c = np.repeat(lo - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
+        q = np.repeat(np.arange(qid.size) // len(self._AROUND), n)  # every (query, candidate) pair
+        c = order[np.repeat(lo - np.cumsum(n) + n, n) + np.arange(int(n.sum()))]
         hit = np.all(np.abs(self.Y[c] - X[q]) < self.r, axis=1)
         out[q[hit]] = True
         return out

@@ -32,11 +32,11 @@ class SceneSetChecker:
         self.robot, self.scenes, self.backend = robot, tuple(scenes), backend
         if not self.scenes:
             raise InputError("a scene set needs at least one scene")
-        self.checkers = [make_checker(robot, s, backend) for s in self.scenes]
-        for k, s in enumerate(self.scenes):
+        for k, s in enumerate(self.scenes):  # before any checker is built
             if not isinstance(s, Scene):
                 raise InputError(f"scene {k} of the set must be a pathgraph Scene, got {type(s).__name__}")
             bounds.check_obstacles(len(s), f"scene {k} of the set")
+        self.checkers = [make_checker(robot, s, backend) for s in self.scenes]
         self.union = None
         if len(self.scenes) > 1:
             with bounds.union_of(len(self.scenes)):
