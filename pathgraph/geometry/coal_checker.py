@@ -39,7 +39,7 @@ from pathgraph.geometry.collision import (
     _signed,
 )
 from pathgraph.geometry.robot import Robot
-from pathgraph.geometry.scene import Obstacle, Scene, quaternion_matrices
+from pathgraph.geometry.scene import Obstacle, Scene
 
 __all__ = ["CoalChecker", "PINOCCHIO_OBSTACLES", "LAYOUTS"]
 
@@ -327,11 +327,8 @@ class _ManagerChecker(CoalChecker):
         self._manager = pin.BroadPhaseManager_NaiveCollisionManager(self._model, gm, self._gdata)
         self._tree = self._managers()[0](self._model, gm, self._gdata)  # the robot's coal objects, placed
         self._robot_tree = self._tree.getManager()
-        obstacles = list(self.scene)
-        n = len(obstacles)
-        self._n_obs = n
-        R = quaternion_matrices(np.array([o.orientation for o in obstacles]).reshape(n, 4))
-        P = np.array([o.position for o in obstacles], dtype=float).reshape(n, 3)
+        n = self._n_obs = len(self.scene)
+        R, P = self.scene.poses()
         self._obs_shapes = self._obstacle_shapes()
         Transform = coal.Transform3s
         self._obs_tf = [Transform(R[k], P[k]) for k in range(n)]  # = the universe joint's placement x pose

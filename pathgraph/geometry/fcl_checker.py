@@ -13,7 +13,7 @@ import pinocchio as pin
 
 from pathgraph.errors import RobotError
 from pathgraph.geometry.collision import _OBSTACLE_PREFIX, _OPTIONS, BACKENDS, CollisionChecker, _signed
-from pathgraph.geometry.scene import Obstacle, quaternion_matrices
+from pathgraph.geometry.scene import Obstacle
 
 __all__ = ["FclChecker"]
 
@@ -79,12 +79,9 @@ class FclChecker(CollisionChecker):
         self._gdata = pin.GeometryData(gm)
         self._geoms = [_fcl_from_coal(g.geometry, g.name) for g in gm.geometryObjects]
         self._objs = [fcl.CollisionObject(g, fcl.Transform()) for g in self._geoms]
-        obstacles = list(self.scene)
-        n = len(obstacles)
-        R = quaternion_matrices(np.array([o.orientation for o in obstacles]).reshape(n, 4))  # = o.rotation
-        P = np.array([o.position for o in obstacles], dtype=float).reshape(n, 3)
+        R, P = self.scene.poses()
         shapes: dict = {}  # equal primitives share one fcl shape
-        self._obs_geoms = [shapes.setdefault((o.kind, o.dims), _fcl_shape(o)) for o in obstacles]
+        self._obs_geoms = [shapes.setdefault((o.kind, o.dims), _fcl_shape(o)) for o in self.scene]
         self._obs_objs = [fcl.CollisionObject(g, fcl.Transform(R[k], P[k])) for k, g in enumerate(self._obs_geoms)]
         self._robot_manager = self._obs_manager = None
         if self._obs_objs:

@@ -342,6 +342,13 @@ class Scene:
     def names(self) -> tuple[str, ...]:
         return tuple(o.name for o in self._obstacles)
 
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every obstacle's rotation (m, 3, 3) (``o.rotation``, from its quaternion) and position (m, 3), in
+        order: one vectorised pass, what a checker's build places its obstacles with."""
+        m = len(self._obstacles)
+        R = quaternion_matrices(np.array([o.orientation for o in self._obstacles], dtype=float).reshape(m, 4))
+        return R, np.array([o.position for o in self._obstacles], dtype=float).reshape(m, 3)
+
     def with_obstacles(self, *obstacles: Obstacle) -> "Scene":
         """A new scene with these obstacles added."""
         return Scene(self._obstacles + tuple(obstacles))

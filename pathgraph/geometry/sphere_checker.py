@@ -39,7 +39,6 @@ from pathgraph import _threads
 from pathgraph.errors import RobotError
 from pathgraph.geometry.meshes import link_frame_of
 from pathgraph.geometry.narrowphase import point_dist2, point_inside, tri_obstacle, tri_tri
-from pathgraph.geometry.scene import quaternion_matrices
 from pathgraph.geometry.coal_checker import CoalChecker, _coal_shape
 from pathgraph.geometry.collision import (
     _OPTIONS,
@@ -106,8 +105,7 @@ def obstacle_arrays(scene) -> tuple[np.ndarray, ...]:
     obstacles = list(scene)
     codes = {"box": _BOX, "cylinder": _CYLINDER, "sphere": _SPHERE}
     kind = np.array([codes[o.kind] for o in obstacles], dtype=np.int64)
-    R = quaternion_matrices(np.array([o.orientation for o in obstacles]).reshape(m, 4))
-    P = np.array([o.position for o in obstacles], dtype=float).reshape(m, 3)
+    R, P = scene.poses()
     D = np.array([(*o.dims, 0.0, 0.0)[:3] for o in obstacles], dtype=float).reshape(m, 3)  # dims, zero-padded
     H = np.empty((m, 3))
     box, cyl, ball = kind == _BOX, kind == _CYLINDER, kind == _SPHERE
