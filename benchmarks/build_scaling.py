@@ -32,6 +32,7 @@ import pathgraph as pg  # noqa: E402
 from library_builders.build import BuildOptions, build_library  # noqa: E402
 from pathgraph.library.switching import find_endpoint_switches  # noqa: E402
 from pathgraph.library.data import LibraryData  # noqa: E402
+from machine import descendants, smaps_kb  # noqa: E402
 
 
 def endpoints(lib: LibraryData):
@@ -63,24 +64,7 @@ def timed_build(robot, size: int, workers: int, folder: str, tag: str = "", in_p
 
 def tree_pss() -> int:
     """PSS (bytes) of this process and every process below it."""
-    me, kids, total = os.getpid(), {}, 0
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    kids.setdefault(int(f.read().rsplit(")", 1)[1].split()[1]), []).append(int(entry))
-            except (OSError, ValueError, IndexError):
-                pass
-    todo = [me]
-    while todo:
-        pid = todo.pop()
-        todo.extend(kids.get(pid, []))
-        try:
-            with open(f"/proc/{pid}/smaps_rollup") as f:
-                total += sum(int(line.split()[1]) * 1024 for line in f if line.startswith("Pss:"))
-        except OSError:
-            pass
-    return total
+    return 1024 * sum(smaps_kb(pid, "Pss:") for pid in descendants(os.getpid()))
 
 
 def dask_build(robot, size: int, folder: str) -> None:

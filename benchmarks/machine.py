@@ -1,4 +1,5 @@
-"""What the benchmarks say about the machine while they run: CPU taken by other processes."""
+"""What the benchmarks say about the machine while they run: CPU taken by other processes, and the processes
+and memory of a run (/proc)."""
 
 from __future__ import annotations
 
@@ -29,3 +30,35 @@ def contention_warning(start: tuple[float, float] | None, wall: float) -> str | 
         f"WARNING: other processes used {others:.0f} CPU-s during this {wall:.0f} s run on "
         f"{os.cpu_count()} cpus: the times above are not reliable, rerun on an idle machine"
     )
+
+
+def child_map() -> dict[int, list[int]]:
+    """{pid: the pids of its children} of every process now (one pass over /proc)."""
+    kids: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    kids.setdefault(int(f.read().rsplit(")", 1)[1].split()[1]), []).append(int(entry))
+            except (OSError, ValueError, IndexError):
+                pass
+    return kids
+
+
+def descendants(pid: int) -> list[int]:
+    """``pid`` and every process below it."""
+    kids, out, todo = child_map(), [], [pid]
+    while todo:
+        out.append(todo.pop())
+        todo.extend(kids.get(out[-1], []))
+    return out
+
+
+def smaps_kb(pid: int, *fields: str) -> int:
+    """The sum of ``fields`` ("Pss:", "Private_Dirty:", ...) of /proc/PID/smaps_rollup, kB; 0 for a process
+    gone."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            return sum(int(line.split()[1]) for line in f if line.startswith(fields))
+    except OSError:
+        return 0

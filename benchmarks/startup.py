@@ -30,6 +30,8 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
 
+from machine import child_map, smaps_kb  # noqa: E402
+
 #: One probe: run in a fresh process, prints one JSON line of its own measurements.
 PROBE = r"""
 import json, sys, time
@@ -97,26 +99,7 @@ def probe(path: str, repeat: int, env, query: bool, wait: bool = True) -> dict:
 
 def private_kb(pid: int) -> int:
     """Private memory of a process (Private_Clean + Private_Dirty of /proc/PID/smaps_rollup), kB."""
-    total = 0
-    with open(f"/proc/{pid}/smaps_rollup") as f:
-        for line in f:
-            if line.startswith(("Private_Clean:", "Private_Dirty:")):
-                total += int(line.split()[1])
-    return total
-
-
-def children(pid: int) -> list[int]:
-    """The processes whose parent is ``pid``."""
-    out = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
-                        out.append(int(entry))
-            except (OSError, ValueError, IndexError):
-                pass
-    return out
+    return smaps_kb(pid, "Private_Clean:", "Private_Dirty:")
 
 
 def _cmdline(pid: int) -> str:
@@ -165,8 +148,9 @@ def serve_row(path: str, env) -> tuple[float, list[int], int, list[int]]:
             assert r.status == 200
         seconds = time.perf_counter() - t0
         # the planning processes: forks of the pool's forkserver (faces/preload.py), which holds the copy they share
-        servers = [k for k in children(proc.pid) if "forkserver" in _cmdline(k)]
-        kids = [k for f in servers for k in children(f)]
+        family = child_map()
+        servers = [k for k in family.get(proc.pid, []) if "forkserver" in _cmdline(k)]
+        kids = [k for f in servers for k in family.get(f, [])]
         sizes = sorted((private_kb(k) for k in kids), reverse=True)[:2]
         return seconds, sizes, private_kb(bare.pid), [private_kb(f) for f in servers]
     finally:

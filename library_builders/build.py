@@ -5,13 +5,13 @@ parameters give the same library (the same digest) on any number of local worker
 
 from __future__ import annotations
 
-from collections import deque
 import json
 import math
 import os
 import sys
 import multiprocessing as mp
 import time
+from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 

@@ -699,7 +699,7 @@ def _example_models(loader_class) -> tuple:
     but the SRDF's disabled ones: tests/test_robot.py compares the two); any other runs the loader."""
     from os.path import join
 
-    from example_robot_data.robots_loader import RobotLoader
+    from example_robot_data.robots_loader import RobotLoader, getModelPath
 
     c = loader_class
     own = c.__init__ is not RobotLoader.__init__  # a loader that builds its robot its own way
@@ -707,8 +707,6 @@ def _example_models(loader_class) -> tuple:
         loader = c()
         w = loader.robot
         return w.model, w.collision_model, getattr(loader, "srdf_path", None), loader.df_path, loader.model_path
-    from example_robot_data.robots_loader import getModelPath
-
     relative = join(c.path, c.urdf_subpath, c.urdf_filename)
     model_path = c.model_path if c.model_path is not None else getModelPath(relative)
     urdf = join(model_path, relative)
