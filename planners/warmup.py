@@ -16,50 +16,66 @@ import numpy as np
 
 log = logging.getLogger("pathgraph.planner")
 
-__all__ = ["warm_up", "warm_query", "release_freed_memory"]
+__all__ = ["warm_up", "warm_kernels", "warm_query", "release_freed_memory"]
 
 
 def warm_up(planner, warmed: threading.Event, finished: threading.Event | None = None) -> None:
     """Load the kernels of ``planner``'s queries, build its node index and answer one small query
     (:func:`warm_query`); set ``warmed``; then load the fallback's kernels and modules, and set ``finished``.
     Failures are logged, never raised: a query loads what it needs itself, the warm-up only moves that cost."""
-    from pathgraph.phase.dynamics import warm as warm_dynamics
-
     try:
-        planner.search.warm()
-        if planner.backend == "spheres":
-            from pathgraph.geometry.sphere_checker import warm
-
-            warm(planner.robot)  # the sphere model built and its kernels loaded
-        if planner.sweep_index is not None:
-            planner.sweep_index.warm()
-        warm_dynamics(planner.robot)  # the coefficients' kernels (pathgraph.phase.coefficients)
+        _library_kernels(planner, prefill=True)
         planner.index
         warm_query(planner)
     except Exception:
         log.exception("warming the planner up failed; queries load their kernels themselves")
     finally:
         warmed.set()
-    try:  # a fallback's smoothing and quadrature: scipy's interpolation (0.2 s to import), the spline's kernel
-        import scipy.special  # noqa: F401
-
-        from pathgraph.geometry.path import SplinePath
-
-        dof = planner.robot.dof
-        SplinePath(np.array([np.zeros(dof), np.full(dof, 0.1), np.full(dof, 0.3)])).jet(np.linspace(0.0, 1.0, 3))
-    except Exception:
-        log.exception("warming the fallback's smoothing up failed; it loads what it needs itself")
     try:
-        if planner.backend == "spheres":
-            from .connect import warm as warm_connect
-
-            warm_connect(planner.robot)
+        _fallback_kernels(planner)
     except Exception:
-        log.exception("warming the fallback up failed; it loads its kernels itself")
+        log.exception("warming the fallback up failed; it loads what it needs itself")
     finally:
         release_freed_memory()
         if finished is not None:
             finished.set()
+
+
+def warm_kernels(planner) -> None:
+    """Load — on a first run after an install, compile — every kernel a query may run (the search's, the
+    spheres', the index's, the dynamics', the spline's and the fallback's), and nothing more: no node index,
+    no query, no pair-table proofs. What a process that asks one query (the CLI's ``plan``) pays before the
+    query, on its own thread, so that the query's budget never holds a compile."""
+    _library_kernels(planner, prefill=False)
+    _fallback_kernels(planner)
+
+
+def _library_kernels(planner, prefill: bool) -> None:
+    from pathgraph.phase.dynamics import warm as warm_dynamics
+
+    planner.search.warm()
+    if planner.backend == "spheres":
+        from pathgraph.geometry.sphere_checker import warm
+
+        warm(planner.robot, prefill=prefill)  # the sphere model built and its kernels loaded
+    if planner.sweep_index is not None:
+        planner.sweep_index.warm()
+    warm_dynamics(planner.robot)  # the coefficients' kernels (pathgraph.phase.coefficients)
+
+
+def _fallback_kernels(planner) -> None:
+    """A fallback's smoothing and quadrature (scipy's interpolation, 0.2 s to import; the spline's kernel) and
+    its compiled RRTConnect."""
+    import scipy.special  # noqa: F401
+
+    from pathgraph.geometry.path import SplinePath
+
+    dof = planner.robot.dof
+    SplinePath(np.array([np.zeros(dof), np.full(dof, 0.1), np.full(dof, 0.3)])).jet(np.linspace(0.0, 1.0, 3))
+    if planner.backend == "spheres":
+        from .connect import warm as warm_connect
+
+        warm_connect(planner.robot)
 
 
 def release_freed_memory() -> None:

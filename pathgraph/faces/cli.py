@@ -273,6 +273,7 @@ def _plan(args) -> int:
     from pathgraph.faces.facade import Library
     from pathgraph.faces.moveit import PlanTargets
     from pathgraph.library.data import stored_params
+    from planners.warmup import warm_kernels
 
     # the input checked before the library is loaded (seconds, for a large one): values, outputs, joint count
     targets = PlanTargets.of(args)  # --start, --goal, --goal-pose, --frame, --request, checked together
@@ -286,9 +287,11 @@ def _plan(args) -> int:
     PlanOptions.of(**fields)  # --dt, --timeout, --profile
     scene = None if args.scene is None else Scene.of(args.scene)  # a malformed scene file, before the library
     targets.check_counts(stored_params(args.library))
-    # one query: it loads the kernels it uses itself (its "planned in" includes that); a warm-up thread would
-    # load more than this query needs, and compete with it for the interpreter (planners/warmup.py)
+    # one query: the kernels it may run loaded here first (compiled, on a first run after an install), so its
+    # budget never holds a compile; no warm-up thread, which would load more and compete with the query for
+    # the interpreter (planners/warmup.py)
     lib = Library.open(args.library, writable=args.learn, warm=False)
+    warm_kernels(lib.planner)
     plan = targets.plan(lib, scene, scene_file=args.scene, learn=args.learn, **fields)
     for line in targets.notes(plan):  # with --request: what it gives that is not used, warnings
         sys.stderr.write(f"pathgraph: {line}\n")

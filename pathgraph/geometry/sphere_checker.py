@@ -519,9 +519,9 @@ MAX_FLAGS = _MAX_FLAGS
 _WARM = False
 
 
-def warm(robot) -> None:
+def warm(robot, prefill: bool = True) -> None:
     """Build ``robot``'s sphere model (kept on the robot), start proving its pair tables' blocks in the
-    background, and, once per process, compile the kernels (or load them from numba's on-disk cache: the
+    background (``prefill``), and, once per process, compile the kernels (or load them from numba's on-disk cache: the
     first compile in a fresh checkout takes tens of seconds) now, so that no query's budget pays for them: a
     batch, a single check and a path, in a scene large enough for the obstacle grid."""
     global _WARM
@@ -540,9 +540,10 @@ def warm(robot) -> None:
         checker.is_valid(q)
         checker.path_valid(LinearPath(q, q + 1e-3 * np.sign(hi - q)), 0.01)
         _WARM = True
-    from pathgraph.geometry.pair_table import prefill_soon
+    if prefill:
+        from pathgraph.geometry.pair_table import prefill_soon
 
-    prefill_soon(robot, SphereChecker(robot))
+        prefill_soon(robot, SphereChecker(robot))
 
 
 def _tree_arrays(t) -> tuple:
