@@ -259,6 +259,21 @@ def test_sample_spacing_guarantee(panda, sweep, resolution):
             assert np.all(np.isin(path.knots, s))
 
 
+def test_a_lines_samples_are_the_refinements(panda):
+    """A straight line's samples are computed in closed form: the same as the general refinement of the
+    same line written as a one-piece PiecewisePath."""
+    c = make_checker(panda)
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        a = rng.uniform(panda.position_lower, panda.position_upper)
+        b = a + rng.normal(0, rng.choice([1e-4, 0.05, 0.5, 2.0]), a.size)
+        res = float(rng.choice([0.002, 0.01, 0.02, 0.05]))
+        s, q = c._samples(pg.LinearPath(a, b), res)
+        s2, q2 = c._samples(pg.PiecewisePath([pg.LinearPath(a, b)], [0.0, 1.0]), res)
+        assert s.shape == s2.shape and np.allclose(s, s2, rtol=0, atol=1e-12) and np.allclose(q, q2, atol=1e-12)
+        assert np.max(np.abs(np.diff(q, axis=0))) <= res
+
+
 def test_path_valid_checks_exactly_the_samples(panda, sweep):
     c = CoalChecker(panda, threads=1)
     seen = []

@@ -324,6 +324,47 @@ def test_paths_equal_coals(mbm, mbm_panda):
     assert 0 < sum(results) < len(results)  # free and colliding paths both met
 
 
+def test_the_serial_path_pass_equals_coals_and_stops_at_the_first_collision(mbm, mbm_panda):
+    """Paths of up to _SERIAL_SAMPLES samples are checked in one compiled pass, coarse to fine: the same
+    verdicts as coal's on short lines near the shelf (uncertain samples among them, left to coal) and on
+    splines; the pass visits rows in the order given and marks the rows after the first collision free."""
+    from pathgraph.geometry import sphere_checker as sc
+    from pathgraph.geometry.collision import coarse_to_fine
+    from pathgraph.geometry.path import SplinePath
+
+    scene = load_problems(mbm / "bookshelf_small_panda", mbm_panda.joint_names, limit=1)[0].scene
+    coal_c, sph = make_checker(mbm_panda, scene), make_checker(mbm_panda, scene, backend="spheres")
+    rng = np.random.default_rng(11)
+    lo, hi = mbm_panda.position_lower, mbm_panda.position_upper
+    free = [q for q in rng.uniform(lo, hi, (400, mbm_panda.dof)) if coal_c.is_valid(q)][:60]
+    paths = [LinearPath(a, a + rng.normal(0, 0.15, a.size)) for a in free[:40]]
+    paths += [SplinePath(np.stack([a, a + rng.normal(0, 0.1, a.size), a + rng.normal(0, 0.2, a.size)])) for a in free[40:]]
+    n = [len(sph.path_samples(p, 0.02)) for p in paths]
+    assert max(n) <= sc._SERIAL_SAMPLES  # every one in the serial pass
+    before = dict(sph.stats)
+    got = [sph.path_valid(p, 0.02) for p in paths]
+    assert got == [coal_c.path_valid(p, 0.02) for p in paths]
+    assert 0 < sum(got) < len(got)
+    assert sph.stats["uncertain"] > before["uncertain"]  # the exact tier decided some samples
+    # the pass itself: rows visited in order, to the first collision
+    R = rng.uniform(lo, hi, (600, mbm_panda.dof))
+    v, _, _ = sph.verdicts(R)
+    Q = R[v == sc.FREE][:200].copy()  # free rows, and where the pass visits its 50th and 120th: collisions
+    order = np.ascontiguousarray(coarse_to_fine(len(Q)))
+    Q[order[[50, 120]]] = R[v == sc.COLLISION][:2]
+    Q = np.ascontiguousarray(Q)
+    ref, _, _ = sph.verdicts(Q)
+    verdict, nflags, flags = (np.full(len(Q), -1), np.empty(len(Q), np.int64), np.empty((len(Q), 16, 3), np.int64))
+    sc._check_serial(
+        Q, order, sph._kin, sph._tree, sph._obs, sph._grid, sph._pairs, sc._INSIDE_EPS,
+        verdict, nflags, flags, True, *sph._scratch,
+    )  # fmt: skip
+    hit = int(np.argmax(ref[order] == sc.COLLISION))
+    assert hit == 50
+    assert np.array_equal(verdict[order[: hit + 1]], ref[order[: hit + 1]])
+    assert np.all(verdict[order[hit + 1 :]] == sc.FREE)
+
+
 @pytest.mark.parametrize("backend", ["spheres", "coal", "fcl"])
 def test_paths_valid_is_path_valid_per_path(mbm, mbm_panda, backend):
     """The batch (one check of every path's samples) gives each path's own verdict, free and colliding

@@ -47,6 +47,7 @@ as (robot, scene, backend options) and are rebuilt on unpickling.
 
 from __future__ import annotations
 
+import functools
 import math
 import weakref
 
@@ -156,6 +157,19 @@ def self_collision_pairs(robot: Robot) -> list[tuple[int, int]]:
 
 
 # --------------------------------------------------------------------------- base class
+@functools.lru_cache(maxsize=256)
+def coarse_to_fine(n: int) -> np.ndarray:
+    """The order (read-only, n indices) in which :meth:`CollisionChecker.path_valid` checks n samples: both
+    endpoints, then every sample whose index has the largest power of two as its lowest bit (halves), then
+    the next (quarters), ... A path through an obstacle is usually caught among the first few."""
+    k = np.arange(n)
+    low_bit = np.where(k == 0, 1 << 62, k & -k)
+    low_bit[-1] = 1 << 62
+    order = np.argsort(-low_bit, kind="stable")
+    order.flags.writeable = False
+    return order
+
+
 class CollisionChecker:
     """Validity of configurations and paths of ``robot`` among the obstacles of ``scene``.
 
@@ -301,7 +315,17 @@ class CollisionChecker:
         self._check_path(path)
         s = _S_INITIAL
         linear = type(path) is LinearPath  # validated when made: its own formula, without __call__'s checks
-        knots = None if linear else getattr(path, "knots", None)
+        if linear:  # the refinement below in closed form: every initial step moves max |q1 - q0| / 32
+            gap = float(np.max(np.abs(path.direction))) / _INITIAL_INTERVALS
+            m = math.ceil(gap / res * (1 + 1e-12)) if gap > res else 1
+            if _INITIAL_INTERVALS * m + 1 > _MAX_PATH_SAMPLES:
+                raise InputError(
+                    f"checking this path at resolution {res} needs more than "
+                    f"{_MAX_PATH_SAMPLES} samples; use a coarser resolution"
+                )
+            s = _S_INITIAL if m == 1 else np.linspace(0.0, 1.0, _INITIAL_INTERVALS * m + 1)
+            return s, path._eval(s, 0)
+        knots = getattr(path, "knots", None)
         if knots is not None:
             k = np.asarray(knots, dtype=float).reshape(-1)
             s = np.union1d(s, np.clip(k[np.isfinite(k)], 0.0, 1.0))
@@ -346,13 +370,14 @@ class CollisionChecker:
             return self.path_clearance(path).certified
         if guarantee != "sampled":
             raise InputError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
-        s, Q = self._samples(path, resolution)
+        return self._samples_valid(self._samples(path, resolution)[1])
+
+    def _samples_valid(self, Q: np.ndarray) -> bool:
+        """:meth:`path_valid` of a path's samples Q (in order of s): within the limits and collision-free,
+        checked coarse to fine (both endpoints, then halves, quarters, ...)."""
         if not np.all((Q >= self._lower) & (Q <= self._upper)):
             return False
-        k = np.arange(s.size)
-        low_bit = np.where(k == 0, 1 << 62, k & -k)
-        low_bit[-1] = 1 << 62  # both endpoints first, then halves, quarters, ...
-        Q = Q[np.argsort(-low_bit, kind="stable")]
+        Q = Q[coarse_to_fine(Q.shape[0])]
         # the coarsest samples alone first: a path through an obstacle is usually caught among them, before
         # a batch of every sample (spread over threads, each chunk to its end) is paid for
         head = _COARSE_FIRST if Q.shape[0] > 2 * _COARSE_FIRST else Q.shape[0]

@@ -210,6 +210,7 @@ def _prefill(base, kin, tree, links, joint, lower, width, cells, offset, reach, 
     axes = np.empty((17, 3))
     e = np.empty((3, 3))
     f = np.empty((3, 3))
+    descent = np.empty((128, 2), dtype=np.int64)  # the tree descent's stack (sphere_checker._trees_overlap)
     q = base.copy()
     stack = np.empty((4 * (top + 2), 4), dtype=np.int64)
     block, least = 1 << top, 1 << bottom
@@ -236,7 +237,7 @@ def _prefill(base, kin, tree, links, joint, lower, width, cells, offset, reach, 
                     _at(X, WR, Wp, njoint, ncen, rb)
                     v = _apart(
                         X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
-                        ra, end[A], rb, end[B], pad, S, S2, axes, e, f, visits,
+                        ra, end[A], rb, end[B], pad, S, S2, axes, e, f, descent, visits,
                     )  # fmt: skip
                     if v == 0:
                         for i in range(a0, a0 + sa):

@@ -45,6 +45,7 @@ from pathgraph.geometry.collision import (
     _PARALLEL_MIN_BATCH,
     BACKENDS,
     CollisionChecker,
+    coarse_to_fine,
 )
 
 __all__ = ["SphereChecker", "kinematic_arrays", "obstacle_arrays", "check_one", "FREE", "COLLISION", "UNCERTAIN"]
@@ -166,11 +167,13 @@ def _bucket(lo, hi, origin, cell, shape):
 
 
 # --------------------------------------------------------------------------- kernels
-@njit(cache=True)
-def _place_tri(WR, Wp, j, tri, out):
+@njit(cache=True, inline="always")
+def _place_tri(WR, Wp, j, tris, t, out):
+    """Triangle t of tris (T, 3, 3), in joint j's frame, placed in the world into out (3, 3)."""
     for k in range(3):
-        x, y, z = _place(WR, Wp, j, tri[k])
-        out[k, 0], out[k, 1], out[k, 2] = x, y, z
+        cx, cy, cz = tris[t, k, 0], tris[t, k, 1], tris[t, k, 2]
+        for a in range(3):
+            out[k, a] = WR[j, a, 0] * cx + WR[j, a, 1] * cy + WR[j, a, 2] * cz + Wp[j, a]
 
 
 @njit(cache=True, inline="always")
@@ -181,36 +184,31 @@ def _fk(q, parent, JR, Jp, jkind, axis, iq, WR, Wp):
         for b in range(3):
             WR[0, a, b] = 1.0 if a == b else 0.0
         Wp[0, a] = 0.0
-    M = np.empty((3, 3))
     for j in range(1, nj):
         par = parent[j]
-        # the placement in the parent, then the joint's own motion
-        for a in range(3):
-            for b in range(3):
-                s = 0.0
-                for c in range(3):
-                    s += WR[par, a, c] * JR[j, c, b]
-                M[a, b] = s
         for a in range(3):
             Wp[j, a] = Wp[par, a] + WR[par, a, 0] * Jp[j, 0] + WR[par, a, 1] * Jp[j, 1] + WR[par, a, 2] * Jp[j, 2]
         v = q[iq[j]]
         ux, uy, uz = axis[j, 0], axis[j, 1], axis[j, 2]
-        if jkind[j] == 0:  # Rodrigues: rotation by v about u
+        revolute = jkind[j] == 0
+        if revolute:  # Rodrigues: rotation by v about u
             c, s = math.cos(v), math.sin(v)
             t = 1.0 - c
             r00, r01, r02 = t * ux * ux + c, t * ux * uy - s * uz, t * ux * uz + s * uy
             r10, r11, r12 = t * ux * uy + s * uz, t * uy * uy + c, t * uy * uz - s * ux
             r20, r21, r22 = t * ux * uz - s * uy, t * uy * uz + s * ux, t * uz * uz + c
-            for a in range(3):
-                m0, m1, m2 = M[a, 0], M[a, 1], M[a, 2]
+        for a in range(3):  # row a of the placement in the parent (WR[par] JR[j]), then the joint's own motion
+            w0, w1, w2 = WR[par, a, 0], WR[par, a, 1], WR[par, a, 2]
+            m0 = w0 * JR[j, 0, 0] + w1 * JR[j, 1, 0] + w2 * JR[j, 2, 0]
+            m1 = w0 * JR[j, 0, 1] + w1 * JR[j, 1, 1] + w2 * JR[j, 2, 1]
+            m2 = w0 * JR[j, 0, 2] + w1 * JR[j, 1, 2] + w2 * JR[j, 2, 2]
+            if revolute:
                 WR[j, a, 0] = m0 * r00 + m1 * r10 + m2 * r20
                 WR[j, a, 1] = m0 * r01 + m1 * r11 + m2 * r21
                 WR[j, a, 2] = m0 * r02 + m1 * r12 + m2 * r22
-        else:
-            for a in range(3):
-                for b in range(3):
-                    WR[j, a, b] = M[a, b]
-                Wp[j, a] += v * (M[a, 0] * ux + M[a, 1] * uy + M[a, 2] * uz)
+            else:
+                WR[j, a, 0], WR[j, a, 1], WR[j, a, 2] = m0, m1, m2
+                Wp[j, a] += v * (m0 * ux + m1 * uy + m2 * uz)
 
 
 @njit(cache=True)
@@ -226,25 +224,38 @@ def fk_many(Q, parent, JR, Jp, jkind, axis, iq):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _place(WR, Wp, j, c):
+def _place_at(WR, Wp, j, C, i):
+    """Row i of C (n, 3), a point in joint j's frame, in the world (indexing, not a view: no refcount)."""
+    cx, cy, cz = C[i, 0], C[i, 1], C[i, 2]
     return (
-        WR[j, 0, 0] * c[0] + WR[j, 0, 1] * c[1] + WR[j, 0, 2] * c[2] + Wp[j, 0],
-        WR[j, 1, 0] * c[0] + WR[j, 1, 1] * c[1] + WR[j, 1, 2] * c[2] + Wp[j, 1],
-        WR[j, 2, 0] * c[0] + WR[j, 2, 1] * c[1] + WR[j, 2, 2] * c[2] + Wp[j, 2],
+        WR[j, 0, 0] * cx + WR[j, 0, 1] * cy + WR[j, 0, 2] * cz + Wp[j, 0],
+        WR[j, 1, 0] * cx + WR[j, 1, 1] * cy + WR[j, 1, 2] * cz + Wp[j, 1],
+        WR[j, 2, 0] * cx + WR[j, 2, 1] * cy + WR[j, 2, 2] * cz + Wp[j, 2],
     )
+
+
+@njit(cache=True, inline="always")
+def _scratch():
+    """The narrow phase's scratch (two triangles, a box's corners, separating axes, two edge sets) and the
+    tree descent's stack: allocated once per batch, not per configuration."""
+    return (
+        np.empty((3, 3)), np.empty((3, 3)), np.empty((8, 3)), np.empty((17, 3)), np.empty((3, 3)),
+        np.empty((3, 3)), np.empty((128, 2), dtype=np.int64),
+    )  # fmt: skip
 
 
 @njit(cache=True)
 def _check_one(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags):  # pragma: no cover - compiled
     """Verdict of one configuration; flagged pairs (kind 0: link, obstacle; 1: link pair index) in flags."""
+    return _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags, _scratch())
+
+
+@njit(cache=True, inline="always")
+def _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags, scratch):  # pragma: no cover
+    """:func:`_check_one` with its scratch given (:func:`_scratch`), inlined into the loops that call it."""
     parent, JR, Jp, jkind, axis, iq = kin
     ncen, nrad, njoint, nskip, nleaf, root, end, pts, leaf_pts, tris, leaf_tris, tri_ids, leaf_exact = tree
-    S = np.empty((3, 3))  # scratch of the narrow phase
-    S2 = np.empty((3, 3))
-    box = np.empty((8, 3))
-    axes = np.empty((17, 3))
-    ea = np.empty((3, 3))
-    eb = np.empty((3, 3))
+    S, S2, box, axes, ea, eb, stack = scratch
     okind, oR, oP, oH, olo, ohi = obs
     gorigin, gcell, gshape, goff, gids, use_grid = grid
     _fk(q, parent, JR, Jp, jkind, axis, iq, WR, Wp)
@@ -304,14 +315,14 @@ def _check_one(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flag
                 if leaf >= 0:
                     jn = njoint[i]
                     for k in range(leaf_pts[leaf], leaf_pts[leaf + 1]):
-                        x, y, z = _place(WR, Wp, jn, pts[k])
+                        x, y, z = _place_at(WR, Wp, jn, pts, k)
                         if point_inside(okind, oR, oP, oH, o, x, y, z, eps):
                             stamp[m] = stamp_id
                             return COLLISION, 0
                     if leaf_exact[leaf]:  # decide on the leaf's triangles
                         worst = 0
                         for k in range(leaf_tris[leaf], leaf_tris[leaf + 1]):
-                            _place_tri(WR, Wp, jn, tris[tri_ids[k]], S)
+                            _place_tri(WR, Wp, jn, tris, tri_ids[k], S)
                             v = tri_obstacle(okind, oR, oP, oH, o, S, eps, S2, box, axes, ea, eb)
                             if v == 1:
                                 stamp[m] = stamp_id
@@ -344,7 +355,7 @@ def _check_one(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flag
             if c >= 0 and tstate[c] == 0:  # first met: prove the cell at q, remember the outcome
                 v = _apart(
                     X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
-                    ra, end[A], rb, end[B], tpad[t], S, S2, axes, ea, eb, _PROOF_PAIRS,
+                    ra, end[A], rb, end[B], tpad[t], S, S2, axes, ea, eb, stack, _PROOF_PAIRS,
                 )  # fmt: skip
                 if v == 1:
                     return COLLISION, 0  # triangles overlapping by more than pad on every axis intersect
@@ -353,7 +364,7 @@ def _check_one(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flag
                 continue
         v = _trees_overlap(
             X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
-            ra, end[A], rb, end[B], eps, S, S2, axes, ea, eb, 0.0, _NODE_PAIRS, _LEAF_PAIRS,
+            ra, end[A], rb, end[B], eps, S, S2, axes, ea, eb, stack, 0.0, _NODE_PAIRS, _LEAF_PAIRS,
         )  # fmt: skip
         if v == 1:
             return COLLISION, 0
@@ -370,7 +381,7 @@ def _check_one(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flag
 
 @njit(cache=True)
 def _apart(X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact, a0, a1, b0, b1, pad,
-           S, S2, axes, e, f, visits):  # fmt: skip  # pragma: no cover - compiled
+           S, S2, axes, e, f, stack, visits):  # fmt: skip  # pragma: no cover - compiled
     """A pair table's proof (pathgraph/geometry/pair_table.py) on trees [a0, a1) and [b0, b1) whose roots are
     placed in X: 0 apart by more than ``pad`` (balls inflated by it, triangles' gap more than it), 1 triangles
     overlapping by more than ``pad`` on every axis (they intersect), 2 not proven (or more than ``visits``
@@ -379,7 +390,7 @@ def _apart(X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids
         return 0
     return _trees_overlap(
         X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
-        a0, a1, b0, b1, pad, S, S2, axes, e, f, pad, visits, _LEAF_PAIRS,
+        a0, a1, b0, b1, pad, S, S2, axes, e, f, stack, pad, visits, _LEAF_PAIRS,
     )  # fmt: skip
 
 
@@ -417,7 +428,7 @@ def _at(X, WR, Wp, njoint, ncen, i):
     the configuration it was placed for (the last row of X counts configurations)."""
     now = X[X.shape[0] - 1, 3]
     if X[i, 3] != now:
-        x, y, z = _place(WR, Wp, njoint[i], ncen[i])
+        x, y, z = _place_at(WR, Wp, njoint[i], ncen, i)
         X[i, 0], X[i, 1], X[i, 2], X[i, 3] = x, y, z, now
 
 
@@ -445,6 +456,7 @@ def _trees_overlap(
     axes,
     e,
     f,
+    stack,
     pad,
     visits,
     budget,
@@ -454,7 +466,6 @@ def _trees_overlap(
     leaves' triangles intersect), 2 uncertain (or more than ``visits`` node pairs or ``budget`` leaf pairs
     to follow). A simultaneous descent over pairs of overlapping balls, splitting the larger; overlapping
     leaves are decided on their triangles."""
-    stack = np.empty((128, 2), dtype=np.int64)
     stack[0, 0], stack[0, 1] = a0, b0
     top = 1
     while top > 0:
@@ -474,9 +485,9 @@ def _trees_overlap(
                 return 2  # deep in each other (many overlapping leaves) or a primitive: coal decides
             worst = 0
             for s in range(leaf_tris[li], leaf_tris[li + 1]):
-                _place_tri(WR, Wp, njoint[i], tris[tri_ids[s]], S)
+                _place_tri(WR, Wp, njoint[i], tris, tri_ids[s], S)
                 for t in range(leaf_tris[lj], leaf_tris[lj + 1]):
-                    _place_tri(WR, Wp, njoint[j], tris[tri_ids[t]], S2)
+                    _place_tri(WR, Wp, njoint[j], tris, tri_ids[t], S2)
                     v = tri_tri(S, S2, eps, axes, e, f)
                     if v == 1:
                         return 1
@@ -497,18 +508,31 @@ def _trees_overlap(
 
 
 @njit(cache=True, nogil=True)
-def _check_serial(Q, kin, tree, obs, grid, pairs, eps, verdict, nflags, flags, first, WR, Wp, X, stamp, cand):
-    """Verdicts of the rows of Q with one workspace (WR, Wp, X, stamp, cand: no allocation); ``first``: stop
-    at the first collision (later rows FREE, undefined). Without the GIL: a batch runs as chunks on threads."""
-    for k in range(Q.shape[0]):
-        v, nf = _check_one(Q[k], kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags[k])
+def _check_serial(Q, order, kin, tree, obs, grid, pairs, eps, verdict, nflags, flags, first, WR, Wp, X, stamp, cand):
+    """Verdicts of the rows of Q with one workspace (WR, Wp, X, stamp, cand: no allocation), visited in the
+    order of the row indices ``order`` (empty: 0, 1, 2, ...); ``first``: stop at the first collision (the rows
+    not visited FREE, undefined). Without the GIL: a batch runs as chunks on threads."""
+    scratch = _scratch()
+    n = Q.shape[0]
+    ordered = order.shape[0] == n and n > 0
+    for t in range(n):
+        k = order[t] if ordered else t
+        v, nf = _verdict(Q[k], kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags[k], scratch)
         verdict[k] = v
         nflags[k] = nf
         if first and v == COLLISION:
-            for r in range(k + 1, Q.shape[0]):
-                verdict[r] = FREE
-                nflags[r] = 0
+            for r in range(t + 1, n):
+                u = order[r] if ordered else r
+                verdict[u] = FREE
+                nflags[u] = 0
             return
+
+
+_IN_ORDER = np.zeros(0, dtype=np.int64)  # _check_serial's order for rows visited as they come
+_IN_ORDER.flags.writeable = False
+#: path_valid checks paths of up to this many samples in one serial compiled pass (coarse to fine, to the first
+#: collision); longer ones as batches over threads (a thread pool's round trip costs what ~30 checks do)
+_SERIAL_SAMPLES = 256
 
 
 #: The compiled verdict of one configuration (FREE, COLLISION or UNCERTAIN, and the flagged-pair count), for
@@ -655,7 +679,7 @@ class SphereChecker(CollisionChecker):
         flags = np.empty((n, _MAX_FLAGS, 3), dtype=np.int64)
         if n < _PARALLEL_MIN_BATCH or self.threads < 2:
             _check_serial(
-                Q, self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS,
+                Q, _IN_ORDER, self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS,
                 verdict, nflags, flags, bool(first), *self._scratch,
             )  # fmt: skip
             return verdict, nflags, flags
@@ -667,7 +691,7 @@ class SphereChecker(CollisionChecker):
             rows = chunks[k]
             a, b = int(rows[0]), int(rows[-1]) + 1
             _check_serial(
-                Q[a:b], self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS,
+                Q[a:b], _IN_ORDER, self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS,
                 verdict[a:b], nflags[a:b], flags[a:b], bool(first), *self._scratches[k],
             )  # fmt: skip
 
@@ -753,11 +777,43 @@ class SphereChecker(CollisionChecker):
                     break
         return out
 
+    def _samples_valid(self, Q: np.ndarray) -> bool:
+        """A path's samples (:meth:`CollisionChecker._samples_valid`): up to ``_SERIAL_SAMPLES`` of them in one
+        compiled pass, coarse to fine, stopping at the first collision; coal then decides the uncertain ones
+        (in the same order) until one collides. Longer paths: batches over threads."""
+        n = Q.shape[0]
+        if n > _SERIAL_SAMPLES:
+            return super()._samples_valid(Q)
+        if not np.all((Q >= self._lower) & (Q <= self._upper)):
+            return False
+        Q = np.require(Q, np.float64, ["C", "W"])
+        order = coarse_to_fine(n)
+        verdict, nflags, flags = self._path_buffers(n)
+        _check_serial(
+            Q, order, self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS,
+            verdict, nflags, flags, True, *self._scratch,
+        )  # fmt: skip
+        out, unsure = self._counted(verdict)
+        if out.any():
+            return False
+        unsure = order[np.isin(order, unsure)] if unsure.size > 1 else unsure  # coarse to fine
+        return not any(self._exact_pairs(np.ascontiguousarray(Q[k]), int(nflags[k]), flags[k]) for k in unsure)
+
+    def _path_buffers(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Kept verdict, flag-count and flag buffers for a path's n samples (views of ``_SERIAL_SAMPLES`` rows)."""
+        buf = self.__dict__.get("_path_buf")
+        if buf is None:
+            m = _SERIAL_SAMPLES
+            buf = self._path_buf = (
+                np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty((m, _MAX_FLAGS, 3), np.int64)
+            )  # fmt: skip
+        return buf[0][:n], buf[1][:n], buf[2][:n]
+
     def _collides(self, q: np.ndarray) -> bool:
         verdict, nflags, flags = self._one  # one configuration: the kept buffers, the serial kernel
         row = np.require(q[None, :], np.float64, ["C", "W"])  # (read-only: a second compiled signature)
         _check_serial(
-            row, self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS,
+            row, _IN_ORDER, self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS,
             verdict, nflags, flags, False, *self._scratch,
         )  # fmt: skip
         v = int(verdict[0])
