@@ -156,3 +156,35 @@ def test_verdicts_with_filled_tables_are_coals(robot, checker, mbm, family):
     t = _tabled(spheres)[("panda_link5", "panda_link7")]
     i = np.minimum(((Q[:, table.joint[t]] - table.lower[t]) / table.step[t]).astype(int), table.cells[t] - 1)
     assert np.mean(table.state[table.offset[t] + i[:, 0] * table.cells[t, 1] + i[:, 1]] == 1) > 0.03
+
+
+def test_cells_where_the_trees_gave_up_go_to_coal_at_once(robot):
+    """Where a check in a cell of link 5 / the hand or link 7 ends uncertain (the links close over a large area),
+    the cell is marked (state 3) and later checks in it leave the pair to coal without following the trees:
+    verdicts equal coal's on the first pass and on the second, and the second is not slower than the first."""
+    import time
+
+    import pathgraph as pg
+
+    checker = make_checker(robot, Scene.empty(), backend="spheres", threads=1)
+    coal_c = make_checker(robot, Scene.empty(), backend="coal")
+    rng, lines = np.random.default_rng(7), []  # lines between random free configurations (some pass the wrist)
+    while len(lines) < 30:
+        a, b = rng.uniform(robot.position_lower, robot.position_upper, (2, robot.dof))
+        if coal_c.is_valid(a) and coal_c.is_valid(b):
+            lines.append(pg.LinearPath(a, b))
+    Q = np.concatenate([checker._samples(line, 0.01)[1] for line in lines])
+    want = coal_c.valid_many(Q)
+    t = time.perf_counter()
+    first = checker.valid_many(Q)
+    t1 = time.perf_counter() - t
+    state = checker.pair_table.state
+    assert np.any(state == 3)
+    t = time.perf_counter()
+    second = checker.valid_many(Q)
+    t2 = time.perf_counter() - t
+    assert np.array_equal(first, want) and np.array_equal(second, want)
+    assert 0 < want.sum() < len(want)
+    verdict, _, _ = checker.verdicts(Q)
+    assert np.mean(verdict == 2) > 0.005  # the marked cells' rows are coal's to decide
+    assert t2 < 1.5 * t1  # (a loose bound: the second pass skips the trees in the marked cells)

@@ -50,8 +50,10 @@ class PairTable:
     grid's start, ``step`` (t, 2) its cell widths, ``cells`` (t, 2) its cell counts, ``offset`` (t + 1,) CSR
     offsets into ``state`` (cells row-major), ``pad`` (t,) the gap a proof at any configuration of a cell
     asks for, ``links`` (t, 2) its pair's links, ``reach`` (t, 2) ρ per joint (m per rad). ``state``: 0 not
-    yet tried, 1 proven apart, 2 not proven — the one writable array, filled by
-    the checks as they meet cells (idempotent: threads racing on a cell write the same value)."""
+    yet tried, 1 proven apart, 2 not proven, 3 not proven and the trees left a check in it uncertain (later
+    checks in the cell leave the pair to coal without following the trees) — the one writable array, filled
+    by the checks as they meet cells (threads racing on a cell may write different values, every one of
+    them true of the cell: a race costs work, never a verdict)."""
 
     pair_table: np.ndarray
     joint: np.ndarray
@@ -71,9 +73,10 @@ class PairTable:
     def shares(self) -> np.ndarray:
         """(t, 3): per table, the shares of its cells not yet tried, proven apart and not proven."""
         o = self.offset
-        rows = [
-            np.bincount(self.state[o[t] : o[t + 1]], minlength=3)[:3] / (o[t + 1] - o[t]) for t in range(o.size - 1)
-        ]
+        rows = []
+        for t in range(o.size - 1):
+            n = np.bincount(self.state[o[t] : o[t + 1]], minlength=4)
+            rows.append(np.array([n[0], n[1], n[2] + n[3]]) / (o[t + 1] - o[t]))
         return np.array(rows).reshape(-1, 3)
 
 

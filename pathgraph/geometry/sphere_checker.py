@@ -350,6 +350,7 @@ def _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags,
         if not _overlap(X, nrad, ra, rb, 0.0):
             continue
         t = ptab[p]
+        c = -1
         if t >= 0:  # the pair's joint-space table (pathgraph/geometry/pair_table.py)
             c = _cell(q, t, tjoint, tlower, tstep, tcells, toffset)
             if c >= 0 and tstate[c] == 0:  # first met: prove the cell at q, remember the outcome
@@ -362,10 +363,15 @@ def _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags,
                 tstate[c] = 1 if v == 0 else 2
             if c >= 0 and tstate[c] == 1:
                 continue
-        v = _trees_overlap(
-            X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
-            ra, end[A], rb, end[B], eps, S, S2, axes, ea, eb, stack, 0.0, _NODE_PAIRS, _LEAF_PAIRS,
-        )  # fmt: skip
+        if c >= 0 and tstate[c] == 3:
+            v = 2  # the trees could not decide in this cell before: coal decides at once
+        else:
+            v = _trees_overlap(
+                X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
+                ra, end[A], rb, end[B], eps, S, S2, axes, ea, eb, stack, 0.0, _NODE_PAIRS, _LEAF_PAIRS,
+            )  # fmt: skip
+            if v == 2 and c >= 0:
+                tstate[c] = 3  # remembered: the next check in this cell skips the trees
         if v == 1:
             return COLLISION, 0
         if v == 2:
@@ -531,8 +537,9 @@ def _check_serial(Q, order, kin, tree, obs, grid, pairs, eps, verdict, nflags, f
 _IN_ORDER = np.zeros(0, dtype=np.int64)  # _check_serial's order for rows visited as they come
 _IN_ORDER.flags.writeable = False
 #: path_valid checks paths of up to this many samples in one serial compiled pass (coarse to fine, to the first
-#: collision); longer ones as batches over threads (a thread pool's round trip costs what ~30 checks do)
-_SERIAL_SAMPLES = 256
+#: collision); longer ones the coarsest alone first, then the rest in a batch over threads (a free path's samples
+#: are all checked: on two threads in half the time, from about as many as a batch is spread from)
+_SERIAL_SAMPLES = _PARALLEL_MIN_BATCH
 
 
 #: The compiled verdict of one configuration (FREE, COLLISION or UNCERTAIN, and the flagged-pair count), for
