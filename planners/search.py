@@ -298,7 +298,12 @@ class RouteSearch:
                         if target[0] > cap:
                             return None
                         target = (target[0], min(target[1], cap))
-        sd = float(start_speed)
+        # the first step is entered from ṡ = start_speed across its switch (a moving start's switch onto a new
+        # primitive: ṡ x its tangent ratio; a stop-only one cannot be taken at speed)
+        ratio0 = route[0].ratio
+        if ratio0 is None and start_speed > 1e-12:
+            return None
+        sd = 0.0 if ratio0 is None else float(start_speed) * ratio0
         lo, hi = sets[0].slice(route[0].s0)
         tol = 1e-9 * max(1.0, hi)
         if not lo - tol <= sd <= hi + tol:

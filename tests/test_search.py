@@ -10,7 +10,7 @@ import pathgraph as pg
 
 from library_builders.build import BuildOptions, build_library
 from pathgraph.library.data import LibraryData
-from planners.search import RouteSearch, route_from_nodes
+from planners.search import RouteSearch, RouteStep, route_from_nodes
 
 
 MAX_SEGMENTS = 4
@@ -333,3 +333,26 @@ def test_a_workspace_that_grows_mid_search_gives_the_same_route(small):
     assert out["plan"].route == roomy.route and out["plan"].duration == roomy.duration
     assert (out["plan"].expanded, out["plan"].pruned) == (roomy.expanded, roomy.pruned)
     assert out["grown"] > 4 and out["trimmed"] == 1 << 12
+
+
+def test_a_moving_start_enters_the_first_step_across_its_switch(small):
+    """exact() from ṡ = start_speed enters the route's first step at ṡ x its ratio (a moving start's switch onto
+    a new primitive), and not at all across a stop-only one (None): such a route timed as if the speed carried
+    over unchanged had q̇ jump at the start, which the verifier caught (3 rad/s) after a retarget's search."""
+    from dataclasses import replace
+
+    lib, search = small
+    for pid, seg in ((p, s) for p, segs in lib.segments.items() for s in segs):
+        step = RouteStep(pid, float(seg.s[0]), float(seg.s[-1]), 1.0)
+        ras = search.plane(pid, 0.0).reach_avoid_set((0.0, 0.0), s_target=step.s1)
+        if not ras.empty and ras.slice(step.s0)[1] > 0.2:
+            break
+    else:
+        pytest.fail("no segment that can be entered at speed")
+    v = 0.5 * ras.slice(step.s0)[1]
+    carried = search.exact((step,), v)
+    assert carried is not None and carried[1][0].sd[0] == pytest.approx(v)
+    halved = search.exact((replace(step, ratio=0.5),), 2 * v)
+    assert halved is not None and halved[1][0].sd[0] == pytest.approx(v) and halved[0] == pytest.approx(carried[0])
+    assert search.exact((replace(step, ratio=None),), v) is None  # no stop at speed
+    assert search.exact((replace(step, ratio=None),), 0.0) is not None  # from rest it is the same step
