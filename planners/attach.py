@@ -328,6 +328,68 @@ def attach(
     return {**on_library, **{name: kind for name, _, kind, _ in cand}}
 
 
+def departures(
+    qg: QueryGraph,
+    library,
+    robot,
+    index: NodeIndex,
+    start: np.ndarray,
+    checker,
+    k: int = 6,
+    resolution: float = 0.02,
+    deadline: float | None = None,
+) -> dict:
+    """The start's way out, as a goal's approach is its way in: start -> retreat (a line, "depart-out": the
+    retreats of :func:`approach_configurations`, checked there) -> each of the ``k`` library configurations
+    nearest the retreat where segments begin ("depart": at speed at the retreat, tangent to the library
+    where aligned), the collision-free ones only, with their sets. For a start at rest inside a box or
+    between shelf boards (where a retargeted plan stopped, a pick's next motion), whose straight candidates
+    all collide: tried before a bridge (RRTConnect). Returns {QueryPrimitive: "depart-out" | "depart"}."""
+    if checker is None or not hasattr(robot, "ee_frame"):
+        return {}
+    cand = []  # (name, path, kind, library configuration index or -1, the way out's name)
+    for r, p in enumerate(approach_configurations(robot, start, checker, resolution, deadline)):
+        out = p - start
+        n_out = float(np.linalg.norm(out))
+        way = QueryPrimitive("depart-out", retreat=r)
+        ways = []
+        for i in _nearest(index.dep_tree, p, k):
+            c = index.dep_q[i]
+            chord = c - p
+            L = float(np.linalg.norm(chord))
+            if L <= _SAME:
+                continue
+            t = index.dep_nodes[i][0][1]
+            cos = float(t @ chord) / L
+            dq1 = np.sign(cos) * L * t if abs(cos) >= MIN_ALIGNMENT else chord
+            curve = HermitePath(p, c, L * out / n_out, dq1)
+            ways.append((QueryPrimitive("depart", i, retreat=r), curve, "depart", i, way))
+        free = checker.paths_valid([w[1] for w in ways], resolution) if ways else np.zeros(0, dtype=bool)
+        ways = [w for w, ok in zip(ways, free) if ok]
+        if ways:
+            cand += [(way, HermitePath(start, p, out, out), "depart-out", -1, way), *ways]
+    if not cand or (deadline is not None and time.perf_counter() >= deadline):
+        return {}
+    segs = segment_data(
+        robot, [c[1] for c in cand], n_grid=library.params["n_grid"], n_starts=library.params["n_starts"]
+    )
+    paths = {c[0]: c[1] for c in cand}
+    for (name, path, kind, i, way), seg in zip(cand, segs):
+        qg.paths[name] = (path, [0.0, 1.0])
+        end = (name, 1.0)
+        qg.q[end] = path(1.0)
+        if kind == "depart-out":  # start -> retreat
+            qg.add_edge(START, end, SegmentEdge(name, seg))
+            continue
+        first = (name, 0.0)  # retreat -> library, on from the way out at speed
+        qg.q[first] = path(0.0)
+        qg.add_edge((way, 1.0), first, SwitchEdge(tangent_ratio(paths[way](1.0, 1), path(0.0, 1))))
+        qg.add_edge(first, end, SegmentEdge(name, seg))
+        for node, switch in index.leaving(i, path(1.0, 1)):
+            qg.add_edge(end, node, switch)
+    return {c[0]: c[2] for c in cand}
+
+
 def bridge(
     qg: QueryGraph,
     library,

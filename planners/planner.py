@@ -37,7 +37,7 @@ from pathgraph.geometry.scene import Scene
 from pathgraph.library.segment import grid_segment_data
 from pathgraph.library.sweep import BLOCKED, FREE, UNCERTAIN, Prepared
 
-from .attach import GOAL, START, NodeIndex, attach, bridge
+from .attach import GOAL, START, NodeIndex, attach, bridge, departures
 from .fallback import FALLBACK_REFINE, MIN_RRT_TIME, fallback, tight_plan
 from .fallback import tight as draw_tight
 from .margins import FIRST_MARGIN, failing_primitive, with_margins
@@ -575,8 +575,10 @@ class Planner:
 
     def _bridge_unattached(self, query: Query, qg: QueryGraph, added: dict) -> bool:
         """Bridges (RRTConnect, ``bridge_time`` s per attempt) for the start or goal where none of its
-        candidate primitives is collision-free (unless the direct one is); the candidates are checked
-        here (at once when attachment is eager; after a failed search when lazy). True if one was added."""
+        candidate primitives is collision-free (unless the direct one is) — for a start at rest, first its
+        departures (planners/attach.py: out along its approach retreats), RRTConnect only if it has none;
+        the candidates are checked here (at once when attachment is eager; after a failed search when
+        lazy). True if one was added."""
         if self.bridge_time <= 0:
             return False
         valid = {name for name in added if self._query_valid(query, qg, name)}
@@ -588,6 +590,14 @@ class Planner:
         for side, q in (("start", query.start), ("goal", query.goal)):
             if side in kinds or (side == "start" and query.moving is not None):
                 continue
+            if side == "start":  # out the way a goal is approached (its lines checked), before RRTConnect
+                ways = departures(
+                    qg, self.library, self.robot, self.index, q, query.checker, self.attach_k,
+                    self.resolution, query.deadline,
+                )  # fmt: skip
+                if ways:
+                    new.update(ways)
+                    continue
             limit = self._bridge_limit(query)
             if limit is None:  # the budget is spent: no bridges
                 break
@@ -605,7 +615,7 @@ class Planner:
                 )
             )
         added.update(new)
-        query.valid.update({name: True for name in new})  # RRTConnect's bridges are checked
+        query.valid.update({name: True for name in new})  # the departures and RRTConnect's bridges are checked
         return bool(new)
 
     def _lazy_bridges(self, query: Query, qg: QueryGraph, added: dict) -> bool:

@@ -338,7 +338,8 @@ def test_the_serial_path_pass_equals_coals_and_stops_at_the_first_collision(mbm,
     lo, hi = mbm_panda.position_lower, mbm_panda.position_upper
     free = [q for q in rng.uniform(lo, hi, (400, mbm_panda.dof)) if coal_c.is_valid(q)][:60]
     paths = [LinearPath(a, a + rng.normal(0, 0.15, a.size)) for a in free[:40]]
-    paths += [SplinePath(np.stack([a, a + rng.normal(0, 0.05, a.size), a + rng.normal(0, 0.08, a.size)])) for a in free[40:]]
+    bends = [np.stack([a, a + rng.normal(0, 0.05, a.size), a + rng.normal(0, 0.08, a.size)]) for a in free[40:]]
+    paths += [SplinePath(w) for w in bends]
     n = [len(sph.path_samples(p, 0.02)) for p in paths]
     assert max(n) <= sc._SERIAL_SAMPLES  # every one in the serial pass
     before = dict(sph.stats)

@@ -28,6 +28,7 @@ from library_builders.build import BuildOptions, build_library
 from pathgraph.geometry.collision import make_checker
 from pathgraph.errors import InputError
 from pathgraph.library.data import library_info
+from pathgraph.library.graph import QueryPrimitive
 from pathgraph.geometry.problem import mbm_robot, read_request
 from pathgraph.geometry.scene import Scene
 from pathgraph.library.storage import StorageError, unblob
@@ -141,6 +142,44 @@ def test_unseen_instance_is_answered_from_the_library(robot, cell, built):
     np.testing.assert_allclose(plan.trajectory.q[-1], goal, atol=1e-6)
     fcl = make_checker(robot, scene, "fcl")  # the other checker
     assert fcl.valid_many(plan.trajectory.q).all()
+
+
+def test_a_start_inside_the_box_departs_along_its_retreats(robot, built):
+    """A start at rest inside the box (unseen instance 7's goal): its departures (planners/attach.py) leave
+    it the way a goal is approached — the way out a line from the start, collision-free; the ways on from its
+    end collision-free too, entered at speed, ending on library configurations where segments begin and
+    switching onto them — and the plan from there back home is certified; a start at rest in the open gets
+    no departures needed (its own candidates are free) but may have them."""
+    from planners.attach import START as START_NODE, departures
+    from planners.search import QueryGraph
+
+    out, _ = built
+    lib = pg.Library.open(str(out), robot=robot)
+    planner = lib.planner
+    scene = Scene.from_file(scene_file(7))
+    _, inside = read_request(request_file(7), robot.joint_names)
+    checker = make_checker(robot, scene)
+    qg = QueryGraph(planner.library)
+    ways = departures(qg, planner.library, robot, planner.index, inside, checker, planner.attach_k, planner.resolution)
+    kinds = list(ways.values())
+    assert "depart-out" in kinds and "depart" in kinds, ways
+    outs = {end for end, _ in qg.extra[START_NODE]}
+    for name, kind in ways.items():
+        path = qg.paths[name][0]
+        assert checker.path_valid(path, planner.resolution), name
+        if kind == "depart-out":
+            np.testing.assert_allclose(path(0.0), inside, atol=1e-12)
+            assert (name, 1.0) in outs
+        else:
+            d = np.linalg.norm(planner.index.dep_q - path(1.0), axis=1)
+            assert d.min() <= 1e-9  # a library configuration where segments begin
+            out_end = (QueryPrimitive("depart-out", retreat=name.retreat), 1.0)
+            way_in = [e for v, e in qg.extra[out_end] if v == (name, 0.0)]
+            assert len(way_in) == 1 and way_in[0].ratio is not None  # entered at speed from the way out
+            assert qg.extra.get((name, 1.0))  # and on to the library
+    plan = lib.plan(inside, np.array(START), scene)
+    assert plan.ok and plan.certificate.passed, plan.reason
+    assert make_checker(robot, scene, "fcl").valid_many(plan.trajectory.q).all()
 
 
 # ----------------------------------------------------------------------------- 2. reproducible anywhere

@@ -22,10 +22,10 @@ if TYPE_CHECKING:
 @dataclass(frozen=True, slots=True)
 class QueryPrimitive:
     """A primitive made for one query, not stored in the library: its ``role`` ("current", "direct",
-    "direct-curve", "start", "start-line", "goal", "goal-line", "approach", "approach-in", "start-bridge",
-    "fallback", "smoothed", ...), the library configuration or piece ``index`` it was made for, the approach
-    ``retreat`` it leads to or from and a ``tag``; ``str()`` is its name in plans ("now-start-line-3",
-    "approach1-4", "approach1-in", "fallback-2")."""
+    "direct-curve", "start", "start-line", "goal", "goal-line", "approach", "approach-in", "depart",
+    "depart-out", "start-bridge", "fallback", "smoothed", ...), the library configuration or piece ``index`` it
+    was made for, the approach ``retreat`` it leads to or from and a ``tag``; ``str()`` is its name in plans
+    ("now-start-line-3", "approach1-4", "approach1-in", "depart0-out", "fallback-2")."""
 
     role: str
     index: int | None = None
