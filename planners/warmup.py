@@ -16,7 +16,7 @@ import numpy as np
 
 log = logging.getLogger("pathgraph.planner")
 
-__all__ = ["warm_up", "warm_kernels", "warm_query", "release_freed_memory"]
+__all__ = ["warm_up", "warm_kernels", "kernels_cached", "warm_query", "release_freed_memory"]
 
 
 def warm_up(planner, warmed: threading.Event, finished: threading.Event | None = None) -> None:
@@ -41,11 +41,49 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
             finished.set()
 
 
+#: One kernel a query may run from each source file of compiled kernels: numba's on-disk cache is keyed by
+#: the file (its modification time and size) and numba's version, so an edit or an upgrade leaves every
+#: kernel of the file to compile again at once.
+_ENTRY_KERNELS = (
+    ("pathgraph.geometry.narrowphase", "tri_tri"),
+    ("pathgraph.geometry.path", "_spline_jet"),
+    ("pathgraph.geometry.sphere_checker", "_check_serial"),
+    ("pathgraph.geometry.spheres", "_tree_kernel"),
+    ("pathgraph.library.sweep", "_raster"),
+    ("pathgraph.phase.coefficients", "_fused_parallel"),
+    ("pathgraph.phase.recursion", "transfer_many"),
+    ("planners.connect", "_rounds"),
+    ("planners.labels", "run"),
+    ("planners.lazy", "_shortest"),
+    ("planners.search", "_window_min"),
+)
+
+
+def kernels_cached() -> bool:
+    """True if numba's on-disk cache holds a compiled kernel of every source file a query may run kernels
+    from (for these sources and this numba): a query then loads what it runs, milliseconds a kernel. False
+    on a first run after an install or an edit — or when numba's cache cannot be read (its layout is not
+    public API: in doubt, compile first)."""
+    import importlib
+
+    try:
+        for module, name in _ENTRY_KERNELS:
+            if not getattr(importlib.import_module(module), name)._cache._cache_file._load_index():
+                return False
+    except Exception:  # noqa: BLE001 - any failure to read the cache means: compile first
+        return False
+    return True
+
+
 def warm_kernels(planner) -> None:
-    """Load — on a first run after an install, compile — every kernel a query may run (the search's, the
-    spheres', the index's, the dynamics', the spline's and the fallback's), and nothing more: no node index,
-    no query, no pair-table proofs. What a process that asks one query (the CLI's ``plan``) pays before the
-    query, on its own thread, so that the query's budget never holds a compile."""
+    """On a first run after an install or an edit (:func:`kernels_cached` False), compile every kernel a
+    query may run (the search's, the spheres', the index's, the dynamics', the spline's and the fallback's)
+    and nothing more: no node index, no query, no pair-table proofs — what a process that asks one query
+    (the CLI's ``plan``) pays before the query, so that the query's budget never holds a compile. With
+    the cache filled, nothing: the query loads the kernels it runs (a free-space plan needs neither the
+    search's nor the fallback's; loading every kernel first cost ~1 s of a ~2 s command)."""
+    if kernels_cached():
+        return
     _library_kernels(planner, prefill=False)
     _fallback_kernels(planner)
 
