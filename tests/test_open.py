@@ -122,6 +122,27 @@ def test_an_open_loads_no_networkx_and_no_scipy(built):
     assert _in_a_fresh_process(code, built)[:2] == ["[]", "True"]
 
 
+def test_kernels_cached_says_whether_numba_must_compile(built, tmp_path):
+    """The CLI compiles its query's kernels first only where numba's cache misses one: after a warm-up here
+    every kernel file is cached; in a fresh process whose numba cache folder is empty, none is."""
+    from planners.warmup import kernels_cached, warm_kernels
+
+    lib = pg.Library.open(built, warm=False)
+    warm_kernels(lib.planner)
+    lib.robot.spheres  # the sphere model's kernels too (built here or read from the library)
+    from pathgraph.geometry.spheres import SphereModel
+
+    SphereModel.of(lib.robot, padding=0.001)  # (built: its kernels compiled and cached)
+    assert kernels_cached()
+    code = "from planners.warmup import kernels_cached; print(kernels_cached())"
+    env = {"NUMBA_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ, "PYTHONPATH": ROOT, **env}
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False"]
+
+
 def test_queries_wait_for_the_warm_up_and_their_budget_starts_after(built):
     lib = pg.Library.open(built, warm=False)
     assert lib.ready(0.0)  # nothing to wait for
