@@ -55,6 +55,7 @@ from dataclasses import asdict, dataclass  # noqa: E402
 from functools import partial  # noqa: E402
 from typing import Callable, Iterator, NamedTuple, Sequence  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the checkout, installed or not
 from machine import busy_cpu_seconds, contention_warning  # noqa: E402  (benchmarks/machine.py)
 import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
