@@ -316,53 +316,87 @@ class Planner:
         return query
 
     def _stop_then_go(self, query: Query, failed: Plan) -> Plan:
-        """No route continues at speed: brake to rest at the end of the current piece, then a fresh plan
-        (library or fallback) from there; the whole motion is certified."""
+        """No route continues at speed: brake to rest on the current piece as early as it can
+        (:meth:`_earliest_stop`; at its end where that braking fails to certify, and always for a
+        jerk-limited profile, whose filter turns the sudden full braking into accelerations over the limits
+        that no margin cures), then a fresh plan (library or fallback) from there; the whole motion is
+        certified."""
         path, sd0, _ = query.moving
-        qg, route = self._current_graph(query.moving)
-        qe = path(1.0)
-        rest = None
-        if np.max(np.abs(qe - query.goal)) > 1e-12:
-            sub = replace(
+        earliest = 1.0 if query.jerk else self._earliest_stop(query)
+        for s_stop in (earliest, 1.0) if earliest < 1.0 else (1.0,):
+            qg, route = self._current_graph(query.moving, s_stop)
+            if s_stop < 1.0 and self.search.exact(route, sd0, qg, FIRST_MARGIN, (0.0, 0.0), query.jerk) is None:
+                continue  # (a jerk-limited timing need not brake that hard)
+            qe = path(s_stop)
+            rest = None
+            if np.max(np.abs(qe - query.goal)) > 1e-12:
+                sub = replace(
+                    query,
+                    start=qe,
+                    origin=qe,
+                    velocity=None,
+                    moving=None,
+                    lead=None,
+                    options=replace(query.options, fallback=True),
+                )  # same budget, same timings
+                rest = self._run(sub)
+                if not rest.ok:
+                    if query.expired():
+                        return query.out_of_time("no route to the new goal at speed, and none after a stop")
+                    continue
+            if query.expired():
+                return query.out_of_time("no route to the new goal at speed, and no time left to stop first")
+            method = "stop, then " + ("empty" if rest is None else rest.method)
+            plan = with_margins(
+                self,
                 query,
-                start=qe,
-                origin=qe,
-                velocity=None,
-                moving=None,
-                lead=None,
-                options=replace(query.options, fallback=True),
-            )  # same budget, same timings
-            rest = self._run(sub)
-            if not rest.ok:
-                return (
-                    query.out_of_time("no route to the new goal at speed, and none after a stop")
-                    if query.expired()
-                    else failed
-                )
-        if query.expired():
-            return query.out_of_time("no route to the new goal at speed, and no time left to stop first")
-        method = "stop, then " + ("empty" if rest is None else rest.method)
-        plan = with_margins(
-            self,
-            query,
-            route,
-            sd0,
-            qg,
-            method,
-            (0.0, 0.0),
-            lead=query.lead,
-            after=() if rest is None else rest.pieces,
-            at_rest=True,
-        )
-        return failed if plan is None else plan
+                route,
+                sd0,
+                qg,
+                method,
+                (0.0, 0.0),
+                lead=query.lead,
+                after=() if rest is None else rest.pieces,
+                at_rest=True,
+            )
+            if plan is not None and plan.ok:
+                return plan
+        return failed
 
-    def _current_graph(self, moving) -> tuple[QueryGraph, tuple]:
-        """A query graph holding only the rest of the current piece, and that one-step route."""
+    def _current_graph(self, moving, s1: float = 1.0) -> tuple[QueryGraph, tuple]:
+        """A query graph holding only the rest of the current piece, and the one-step route along it to ``s1``."""
         path, _, grid = moving
         qg = QueryGraph(self.library)
         qg.paths[CURRENT] = (path, [0.0, 1.0])
         qg.grids[CURRENT] = grid
-        return qg, (RouteStep(CURRENT, 0.0, 1.0, 1.0),)
+        return qg, (RouteStep(CURRENT, 0.0, float(s1), 1.0),)
+
+    def _earliest_stop(self, query: Query) -> float:
+        """Where stop-then-go brakes to rest on the current piece: the first of its grid points at which the
+        robot, at ṡ0 on it now, can be at rest (its reach-avoid set for rest there holds ṡ0 at the start),
+        at the margin a route is first timed with — or the piece's end. Before, the brake came at the end of the
+        piece: for a drawn-tight plan, one spline, that was the old goal."""
+        path, sd0, grid = query.moving
+        plane = self.search.plane(CURRENT, FIRST_MARGIN, path, [0.0, 1.0], grid)
+
+        def stops(i: int) -> bool:
+            try:
+                ras = plane.reach_avoid_set((0.0, 0.0), s_target=float(grid[i]))
+            except InputError:
+                return False
+            w = None if ras.empty else ras.slice(0.0)
+            return w is not None and w[0] - 1e-9 <= sd0 <= w[1] * (1 + 1e-9)
+
+        lo, hi = 1, len(grid) - 1
+        if hi < 1 or not stops(hi):
+            return 1.0
+        while lo < hi:  # the first grid point where it can stop (stopping later is possible once it is)
+            mid = (lo + hi) // 2
+            if stops(mid):
+                hi = mid
+            else:
+                lo = mid + 1
+        return float(grid[lo])
 
     def route_duration(
         self, plan: Plan, margin: float = 0.0, stop_at_switches: bool = False, profile: str | None = None

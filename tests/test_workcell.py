@@ -182,6 +182,35 @@ def test_a_start_inside_the_box_departs_along_its_retreats(robot, built):
     assert make_checker(robot, scene, "fcl").valid_many(plan.trajectory.q).all()
 
 
+def test_stop_then_go_brakes_as_early_as_it_can(robot, built):
+    """With no route at speed (library off), a retarget brakes to rest on the current piece at the first grid
+    point it can — not at the piece's end (for a drawn-tight plan, its one spline: the old goal, inside the
+    box) — and plans on from there; the whole motion is certified, at rest where it stops. (The dataset's
+    limits, time-optimal; a jerk-limited profile still brakes at the piece's end.)"""
+    out, _ = built
+    lib = pg.Library.open(str(out), robot=robot)
+    scene = Scene.from_file(scene_file(7))
+    start, goal = read_request(request_file(7), robot.joint_names)
+    plan = lib.plan(start, goal, scene)
+    assert plan.ok, plan.reason
+    t = 0.3 * plan.duration
+    k = int(plan.motion.piece_index(np.array([t]))[0])
+    home = np.array(START) + 0.05  # a new goal near the start
+    new = lib.retarget(plan, t, home, scene, use_library=False)
+    assert new.ok and new.method.startswith("stop, then "), new.reason
+    assert new.certificate.passed
+    brake = new.pieces[1]  # after the lead-in to the grid point: the rest of the current piece, braking
+    assert brake.entry == "continue" and brake.profile.s[-1] < 1.0 - 1e-9  # stopped before its end
+    assert brake.profile.sd[-1] == pytest.approx(0.0, abs=1e-9)
+    stop_q = brake.path(float(brake.profile.s[-1]))
+    assert np.max(np.abs(stop_q - plan.pieces[k].path(plan.pieces[k].s1))) > 1e-3  # not the old piece's end
+    q, dq, *_ = new.state(brake.t0 + brake.duration)
+    np.testing.assert_allclose(q, stop_q, atol=1e-6)
+    np.testing.assert_allclose(dq, 0.0, atol=1e-6)
+    np.testing.assert_allclose(new.trajectory.q[-1], home, atol=1e-9)
+    assert make_checker(robot, scene, "fcl").valid_many(new.trajectory.q).all()
+
+
 # ----------------------------------------------------------------------------- 2. reproducible anywhere
 @pytest.mark.slow
 def test_same_digest_on_two_workers_and_on_dask(robot, cell, built, tmp_path):
