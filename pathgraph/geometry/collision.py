@@ -370,20 +370,21 @@ class CollisionChecker:
             return self.path_clearance(path).certified
         if guarantee != "sampled":
             raise InputError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
-        return self._samples_valid(self._samples(path, resolution)[1])
-
-    def _samples_valid(self, Q: np.ndarray) -> bool:
-        """:meth:`path_valid` of a path's samples Q (in order of s): within the limits and collision-free,
-        checked coarse to fine (both endpoints, then halves, quarters, ...)."""
+        Q = self._samples(path, resolution)[1]
         if not np.all((Q >= self._lower) & (Q <= self._upper)):
             return False
-        Q = Q[coarse_to_fine(Q.shape[0])]
+        return not self._path_collides(Q, coarse_to_fine(Q.shape[0]))
+
+    def _path_collides(self, Q: np.ndarray, order: np.ndarray) -> bool:
+        """Does a row of a path's samples Q (validated, within the limits) collide? Rows checked in ``order``
+        (coarse to fine: both endpoints, then halves, quarters, ...)."""
+        Q = Q[order]
         # the coarsest samples alone first: a path through an obstacle is usually caught among them, before
         # a batch of every sample (spread over threads, each chunk to its end) is paid for
         head = _COARSE_FIRST if Q.shape[0] > 2 * _COARSE_FIRST else Q.shape[0]
         if np.any(self._collides_many(Q[:head], "any")):
-            return False
-        return head == Q.shape[0] or not bool(np.any(self._collides_many(Q[head:], "any")))
+            return True
+        return head != Q.shape[0] and bool(np.any(self._collides_many(Q[head:], "any")))
 
     def paths_valid(self, paths, resolution: float = 0.01) -> np.ndarray:
         """:meth:`path_valid` (``guarantee="sampled"``) of each of ``paths``, as a boolean array: the same

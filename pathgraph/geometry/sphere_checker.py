@@ -45,7 +45,6 @@ from pathgraph.geometry.collision import (
     _PARALLEL_MIN_BATCH,
     BACKENDS,
     CollisionChecker,
-    coarse_to_fine,
 )
 
 __all__ = ["SphereChecker", "kinematic_arrays", "obstacle_arrays", "check_one", "FREE", "COLLISION", "UNCERTAIN"]
@@ -784,17 +783,14 @@ class SphereChecker(CollisionChecker):
                     break
         return out
 
-    def _samples_valid(self, Q: np.ndarray) -> bool:
-        """A path's samples (:meth:`CollisionChecker._samples_valid`): up to ``_SERIAL_SAMPLES`` of them in one
-        compiled pass, coarse to fine, stopping at the first collision; coal then decides the uncertain ones
-        (in the same order) until one collides. Longer paths: batches over threads."""
+    def _path_collides(self, Q: np.ndarray, order: np.ndarray) -> bool:
+        """A path's samples (:meth:`CollisionChecker._path_collides`): up to ``_SERIAL_SAMPLES`` of them in one
+        compiled pass, in ``order``, stopping at the first collision; coal then decides the uncertain ones (in
+        the same order) until one collides. Longer paths: batches over threads."""
         n = Q.shape[0]
         if n > _SERIAL_SAMPLES:
-            return super()._samples_valid(Q)
-        if not np.all((Q >= self._lower) & (Q <= self._upper)):
-            return False
+            return super()._path_collides(Q, order)
         Q = np.require(Q, np.float64, ["C", "W"])
-        order = coarse_to_fine(n)
         verdict, nflags, flags = self._path_buffers(n)
         _check_serial(
             Q, order, self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS,
@@ -802,9 +798,9 @@ class SphereChecker(CollisionChecker):
         )  # fmt: skip
         out, unsure = self._counted(verdict)
         if out.any():
-            return False
-        unsure = order[np.isin(order, unsure)] if unsure.size > 1 else unsure  # coarse to fine
-        return not any(self._exact_pairs(np.ascontiguousarray(Q[k]), int(nflags[k]), flags[k]) for k in unsure)
+            return True
+        unsure = order[np.isin(order, unsure)] if unsure.size > 1 else unsure  # in the order given
+        return any(self._exact_pairs(np.ascontiguousarray(Q[k]), int(nflags[k]), flags[k]) for k in unsure)
 
     def _path_buffers(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Kept verdict, flag-count and flag buffers for a path's n samples (views of ``_SERIAL_SAMPLES`` rows)."""
