@@ -158,6 +158,30 @@ def approach_configurations(
     return out
 
 
+def _retreat_links(index: NodeIndex, p: np.ndarray, along: np.ndarray, k: int, arrive: bool) -> list:
+    """[(i, curve)] joining a retreat ``p`` and each of the ``k`` library configurations c nearest it where
+    segments end (``arrive``: c -> p, an approach's way there) or begin (else p -> c, a departure's way on):
+    cubic Hermites tangent to the library at c where aligned (else along the chord) and along ``along`` at p,
+    both tangents the chord's length (the switch at p is at speed)."""
+    tree, qs, nodes = (
+        (index.arr_tree, index.arr_q, index.arr_nodes) if arrive else (index.dep_tree, index.dep_q, index.dep_nodes)
+    )
+    n_along = float(np.linalg.norm(along))
+    out = []
+    for i in _nearest(tree, p, k):
+        c = qs[i]
+        chord = p - c if arrive else c - p
+        L = float(np.linalg.norm(chord))
+        if L <= _SAME:
+            continue
+        t = nodes[i][0][2] if arrive else nodes[i][0][1]  # the library's tangent at c
+        cos = float(t @ chord) / L
+        at_c = np.sign(cos) * L * t if abs(cos) >= MIN_ALIGNMENT else chord
+        at_p = L * along / n_along
+        out.append((i, HermitePath(c, p, at_c, at_p) if arrive else HermitePath(p, c, at_p, at_c)))
+    return out
+
+
 def _nearest(tree: cKDTree, q: np.ndarray, k: int) -> list[int]:
     k = min(k, tree.n)
     _, idx = tree.query(q, k)
@@ -246,20 +270,11 @@ def attach(
     if goal_side and checker is not None and hasattr(robot, "ee_frame"):
         for r, p in enumerate(approach_configurations(robot, goal, checker, resolution, deadline)):
             into = goal - p
-            n_in = float(np.linalg.norm(into))
             inn = QueryPrimitive("approach-in", retreat=r)
             cand.append((inn, HermitePath(p, goal, into, into), "approach-in", r))
-            for i in _nearest(index.arr_tree, p, k):
-                c = index.arr_q[i]
-                chord = p - c
-                L = float(np.linalg.norm(chord))
-                if L <= _SAME:
-                    continue
-                t = index.arr_nodes[i][0][2]
-                cos = float(t @ chord) / L
-                dq0 = np.sign(cos) * L * t if abs(cos) >= MIN_ALIGNMENT else chord
+            for i, curve in _retreat_links(index, p, into, k, arrive=True):
                 name = QueryPrimitive("approach", i, retreat=r)
-                cand.append((name, HermitePath(c, p, dq0, L * into / n_in), "approach", i))
+                cand.append((name, curve, "approach", i))
                 way_in[name] = inn
     L = float(np.linalg.norm(goal - start))
     if direct and L > _SAME:
@@ -350,22 +365,12 @@ def departures(
     cand = []  # (name, path, kind, library configuration index or -1, the way out's name)
     for r, p in enumerate(approach_configurations(robot, start, checker, resolution, deadline)):
         out = p - start
-        n_out = float(np.linalg.norm(out))
         way = QueryPrimitive("depart-out", retreat=r)
-        ways = []
-        for i in _nearest(index.dep_tree, p, k):
-            c = index.dep_q[i]
-            chord = c - p
-            L = float(np.linalg.norm(chord))
-            if L <= _SAME:
-                continue
-            t = index.dep_nodes[i][0][1]
-            cos = float(t @ chord) / L
-            dq1 = np.sign(cos) * L * t if abs(cos) >= MIN_ALIGNMENT else chord
-            curve = HermitePath(p, c, L * out / n_out, dq1)
-            ways.append((QueryPrimitive("depart", i, retreat=r), curve, "depart", i, way))
-        free = checker.paths_valid([w[1] for w in ways], resolution) if ways else np.zeros(0, dtype=bool)
-        ways = [w for w, ok in zip(ways, free) if ok]
+        ways = [
+            (QueryPrimitive("depart", i, retreat=r), curve, "depart", i, way)
+            for i, curve in _retreat_links(index, p, out, k, arrive=False)
+        ]
+        ways = [w for w, ok in zip(ways, checker.paths_valid([w[1] for w in ways], resolution)) if ok]
         if ways:
             cand += [(way, HermitePath(start, p, out, out), "depart-out", -1, way), *ways]
     if not cand or (deadline is not None and time.perf_counter() >= deadline):
