@@ -41,33 +41,45 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
             finished.set()
 
 
-#: One kernel a query may run from each source file of compiled kernels: numba's on-disk cache is keyed by
-#: the file (its modification time and size) and numba's version, so an edit or an upgrade leaves every
-#: kernel of the file to compile again at once.
+#: Kernels a query runs, called from Python (numba caches each on disk, keyed by its file's modification time
+#: and size and by numba's version: an edit or an upgrade leaves a file's kernels to compile again at once;
+#: one never run has no cache at all). :func:`kernels_cached` adds the sphere model's build where the robot has
+#: no model yet and the jerk-limited erosion where its profile is jerk-limited.
 _ENTRY_KERNELS = (
     ("pathgraph.geometry.narrowphase", "tri_tri"),
     ("pathgraph.geometry.path", "_spline_jet"),
     ("pathgraph.geometry.sphere_checker", "_check_serial"),
-    ("pathgraph.geometry.spheres", "_tree_kernel"),
-    ("pathgraph.library.sweep", "_raster"),
+    ("pathgraph.library.sweep", "_obstacle_kernel"),
     ("pathgraph.phase.coefficients", "_fused_parallel"),
+    ("pathgraph.phase.recursion", "admissible_many"),
+    ("pathgraph.phase.recursion", "backward_one"),
+    ("pathgraph.phase.recursion", "profile_one"),
     ("pathgraph.phase.recursion", "transfer_many"),
     ("planners.connect", "_rounds"),
     ("planners.labels", "run"),
     ("planners.lazy", "_shortest"),
-    ("planners.search", "_window_min"),
 )
 
 
-def kernels_cached() -> bool:
-    """True if numba's on-disk cache holds a compiled kernel of every source file a query may run kernels
-    from (for these sources and this numba): a query then loads what it runs, milliseconds a kernel. False
-    on a first run after an install or an edit — or when numba's cache cannot be read (its layout is not
-    public API: in doubt, compile first)."""
+#: The budget of :func:`warm_kernels`' query, which compiles what it runs on a first run (a minute or more).
+_COMPILE_TIMEOUT = 600.0
+
+
+def kernels_cached(planner) -> bool:
+    """True if numba's on-disk cache holds every kernel a query of ``planner`` may run (for these sources and
+    this numba): a query then loads what it runs, milliseconds a kernel. False on a first run after an install
+    or an edit — or when numba's cache cannot be read (its layout is not public API: in doubt, compile first)."""
     import importlib
 
+    from pathgraph.plans.jerk import resolve_profile
+
+    entries = list(_ENTRY_KERNELS)
+    if "spheres" not in planner.robot._derived:  # the model built at the first check (not read with the library)
+        entries.append(("pathgraph.geometry.spheres", "_tree_kernel"))
+    if resolve_profile(planner.robot, None) == "jerk-limited":
+        entries.append(("planners.search", "_window_min"))
     try:
-        for module, name in _ENTRY_KERNELS:
+        for module, name in entries:
             if not getattr(importlib.import_module(module), name)._cache._cache_file._load_index():
                 return False
     except Exception:  # noqa: BLE001 - any failure to read the cache means: compile first
@@ -77,14 +89,17 @@ def kernels_cached() -> bool:
 
 def warm_kernels(planner) -> None:
     """On a first run after an install or an edit (:func:`kernels_cached` False), compile every kernel a
-    query may run (the search's, the spheres', the index's, the dynamics', the spline's and the fallback's)
-    and nothing more: no node index, no query, no pair-table proofs — what a process that asks one query
-    (the CLI's ``plan``) pays before the query, so that the query's budget never holds a compile. With
-    the cache filled, nothing: the query loads the kernels it runs (a free-space plan needs neither the
-    search's nor the fallback's; loading every kernel first cost ~1 s of a ~2 s command)."""
-    if kernels_cached():
+    query may run (the search's, the spheres', the index's, the dynamics', then one small library query's —
+    the exact pass's recursions, the attachment sets' transfer maps, the lazy route's search — and the
+    spline's and the fallback's), but no pair-table proofs: what a process that asks one query (the CLI's
+    ``plan``) pays before the query, so that the query's budget never holds a compile (without the small
+    query, the README's crate query on an empty numba cache compiled the exact pass in its budget and found
+    no plan). With the cache filled, nothing: the query loads the kernels it runs (a free-space plan needs
+    neither the search's nor the fallback's; loading every kernel first cost ~1 s of a ~2 s command)."""
+    if kernels_cached(planner):
         return
     _library_kernels(planner, prefill=False)
+    warm_query(planner, timeout=_COMPILE_TIMEOUT)  # what the library's kernels leave: the query path's own
     _fallback_kernels(planner)
 
 
@@ -128,10 +143,10 @@ def release_freed_memory() -> None:
         pass
 
 
-def warm_query(planner) -> bool:
+def warm_query(planner, timeout: float = 2.0) -> bool:
     """Answer one query without obstacles between two configurations near the ends of a library segment
     (attach, sets, search, timing and the certificate, on the verifier's geometry): every kernel of a
-    library query loaded. True if it gave a plan; no fallback, a budget of 2 s."""
+    library query loaded. True if it gave a plan; no fallback, a budget of ``timeout`` s."""
     from .options import PlanOptions
 
     lib = planner.library
@@ -146,7 +161,7 @@ def warm_query(planner) -> bool:
     lo, hi = np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float)
     mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
     ends = [q + 0.02 * np.sign(mid - q) for q in (lib.node_q[u], lib.node_q[v])]
-    options = PlanOptions.of(None, timeout=2.0, fallback=False, prefer_direct=False, direct=False)
+    options = PlanOptions.of(None, timeout=timeout, fallback=False, prefer_direct=False, direct=False)
     try:
         plan = planner._plan(ends[0], ends[1], None, options, time.perf_counter())
     except Exception as exc:  # a start or goal in collision, ...: the kernels it reached are loaded

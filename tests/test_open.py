@@ -123,24 +123,45 @@ def test_an_open_loads_no_networkx_and_no_scipy(built):
 
 
 def test_kernels_cached_says_whether_numba_must_compile(built, tmp_path):
-    """The CLI compiles its query's kernels first only where numba's cache misses one: after a warm-up here
-    every kernel file is cached; in a fresh process whose numba cache folder is empty, none is."""
+    """The CLI compiles its query's kernels first only where numba's cache misses one: after they are compiled
+    here, every one is cached; in a fresh process whose numba cache folder is empty, none is."""
     from planners.warmup import kernels_cached, warm_kernels
 
     lib = pg.Library.open(built, warm=False)
     warm_kernels(lib.planner)
-    lib.robot.spheres  # the sphere model's kernels too (built here or read from the library)
-    from pathgraph.geometry.spheres import SphereModel
-
-    SphereModel.of(lib.robot, padding=0.001)  # (built: its kernels compiled and cached)
-    assert kernels_cached()
-    code = "from planners.warmup import kernels_cached; print(kernels_cached())"
-    env = {"NUMBA_CACHE_DIR": str(tmp_path)}
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ, "PYTHONPATH": ROOT, **env}
+    assert kernels_cached(lib.planner)
+    code = (
+        "import sys, pathgraph as pg; from planners.warmup import kernels_cached; "
+        "print(kernels_cached(pg.Library.open(sys.argv[1], warm=False).planner))"
     )
+    env = {**os.environ, "PYTHONPATH": ROOT, "NUMBA_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code, built], capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["False"]
+
+
+@pytest.mark.slow
+def test_after_warm_kernels_a_query_compiles_nothing(built, tmp_path):
+    """On an empty numba cache (a first run after an install), ``warm_kernels`` compiles what a library query
+    runs, so the query after it writes no new kernel to the cache (none was compiled within its budget) and
+    the cache then counts as filled (a fresh process, ~1.5 min of compiling)."""
+    code = """
+import os, sys, numpy as np, pathgraph as pg
+from planners.warmup import kernels_cached, warm_kernels
+lib = pg.Library.open(sys.argv[1], warm=False)
+warm_kernels(lib.planner)
+files = lambda: {os.path.join(r, f) for r, _, fs in os.walk(os.environ["NUMBA_CACHE_DIR"]) for f in fs}
+before = files()
+mid = 0.5 * (lib.robot.position_lower + lib.robot.position_upper)
+far = int(np.argmax(np.linalg.norm(lib.node_q - lib.node_q[0], axis=1)))
+a, b = (q + 0.05 * np.sign(mid - q) for q in (lib.node_q[0], lib.node_q[far]))  # off the library: attached
+plan = lib.plan(a, b, prefer_direct=False, direct=False)
+print(plan.ok, plan.method, sorted(os.path.basename(f) for f in files() - before), kernels_cached(lib.planner))
+"""
+    env = {**os.environ, "PYTHONPATH": ROOT, "NUMBA_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code, built], capture_output=True, text=True, env=env, timeout=900)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "library", "[]", "True"], out.stdout
 
 
 def test_queries_wait_for_the_warm_up_and_their_budget_starts_after(built):
