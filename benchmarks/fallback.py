@@ -56,7 +56,8 @@ def main() -> None:
     libs = {b: pg.Library.open(path, robot=robot, backend=b) for b in BACKENDS}
     q0 = np.array([0, -0.785, 0, -2.356, 0, 1.571, 0.785])
     for lib in libs.values():
-        lib.plan(q0, q0 + 0.1, use_library=False)  # the JIT and the pools
+        lib.plan(q0, q0 + 0.1, use_library=False)  # the pools
+        lib.ready()  # the warm-up thread's end: the fallback's kernels loaded (compiled on an empty cache)
     cpu0, wall0 = busy_cpu_seconds(), time.perf_counter()
     rows = []
     for fam in FAMILIES:

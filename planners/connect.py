@@ -15,6 +15,13 @@ the same path).
 What it returns is a polyline of tree configurations, each segment of which the kernel found free at that
 resolution; :func:`planners.rrt.plan_rrt_connect` checks every segment again with the checker's
 own ``path_valid`` (coal deciding what the spheres leave uncertain) before anything uses it.
+
+The trees grow at :data:`EXPLORE` times the resolution asked for (as OMPL's default checks motions at 1 % of
+the joint box's diagonal, ~0.13 rad on the Panda): a search checks most configurations along motions it then
+discards, and one of a path's segments seldom hides a contact between samples 0.04 rad apart. Those few are
+caught by ``plan_rrt_connect``'s check at the full resolution and planned again, 4x finer — here that is the
+full resolution. Measured on MotionBenchMaker bookshelf_small and box instances 51-58 (two seeds each, 3 s):
+mean search 449 → 133 ms, searches out of time 2 of 32 → 0, segments to re-plan (over all 32 paths) 1 → 2.
 """
 
 from __future__ import annotations
@@ -26,8 +33,10 @@ from numba import njit
 
 from pathgraph.geometry.sphere_checker import FREE, MAX_FLAGS, check_one
 
-__all__ = ["connect", "warm"]
+__all__ = ["connect", "warm", "EXPLORE"]
 
+#: The trees' motions are checked at this multiple of the resolution asked for (module docstring).
+EXPLORE = 4
 _ROUND = 256  # iterations between deadline checks (the first rounds fewer: 16, 32, ...)
 _FIRST_ROUND = 16
 _MAX_NODES = 50_000  # per tree (then it gives up)
@@ -154,7 +163,8 @@ def _chain(T, P, k) -> list[np.ndarray]:
 def connect(checker, a: np.ndarray, b: np.ndarray, time_limit: float, resolution: float, seed: int = 1):
     """(waypoints (m, dof) from ``a`` to ``b`` or None, nodes grown) by compiled RRTConnect on a
     SphereChecker ``checker`` within ``time_limit`` seconds (rounds of _ROUND iterations: it may overrun by one
-    round, the first rounds being shorter). ``a`` and ``b`` must be valid (the caller checked them)."""
+    round, the first rounds being shorter), motions checked every ``resolution`` rad (the caller's
+    :data:`EXPLORE` multiple of its own). ``a`` and ``b`` must be valid (the caller checked them)."""
     robot = checker.robot
     lo = np.ascontiguousarray(robot.position_lower, dtype=float)
     hi = np.ascontiguousarray(robot.position_upper, dtype=float)

@@ -206,9 +206,16 @@ def _solve(
     simplify_time: float,
     deadline: float | None = None,
     seed: int | None = None,
+    explore: float | None = None,
 ):
+    """(raw waypoints, simplified waypoints, search s, simplification s); (None, None, ...) if none found.
+    The compiled search checks its motions every ``explore`` rad (default ``EXPLORE * resolution``: the caller
+    checks the result at ``resolution``); OMPL's every ``resolution``."""
     if getattr(checker, "backend", None) == "spheres" and hasattr(checker, "kernel"):
-        return _solve_compiled(checker, a, b, time_limit, resolution, simplify, simplify_time, deadline, seed)
+        from .connect import EXPLORE
+
+        explore = EXPLORE * resolution if explore is None else explore
+        return _solve_compiled(checker, a, b, time_limit, resolution, explore, simplify, simplify_time, deadline, seed)
     ss = _setup(robot, checker, a, b, resolution)
     t0 = time.perf_counter()
     ss.solve(time_limit)
@@ -231,20 +238,32 @@ def _solve(
 
 
 def _solve_compiled(
-    checker, a, b, time_limit: float, resolution: float, simplify: bool, simplify_time: float, deadline, seed
-):
-    """:func:`_solve` by the compiled RRTConnect of planners/connect.py (the spheres backend), its path
-    shortened by :func:`shortcut` (greedy, then SHORTCUT_ROUNDS random tries; seeded) instead of OMPL's
-    simplifier — as there, not once the deadline has passed during the search."""
+    checker, a, b, time_limit: float, resolution: float, explore: float, simplify: bool, simplify_time: float,
+    deadline, seed,
+):  # fmt: skip
+    """:func:`_solve` by the compiled RRTConnect of planners/connect.py (the spheres backend; its trees grow
+    with motions checked every ``explore`` rad), its path shortened by :func:`shortcut` at ``resolution``
+    (greedy, then SHORTCUT_ROUNDS random tries; seeded) instead of OMPL's simplifier — as there, not once the
+    deadline has passed during the search. A coarse search's path with a segment that fails at ``resolution``
+    (a contact between its samples, where a gap is narrow) is dropped for a search at ``resolution`` in the
+    time left: the segment's ends are seldom joined by a repair when the way between them is that narrow."""
     from .connect import connect
 
     t0 = time.perf_counter()
-    raw, _ = connect(checker, a, b, time_limit, resolution, DEFAULT_SEED if seed is None else int(seed))
+    seed = DEFAULT_SEED if seed is None else int(seed)
+    raw, _ = connect(checker, a, b, time_limit, explore, seed)
+    if raw is not None:
+        raw[0], raw[-1] = a, b
+        raw = _dedupe(raw)
+        if explore > resolution and _bad_segments(checker, raw, resolution):
+            left = time_limit - (time.perf_counter() - t0)
+            raw = connect(checker, a, b, left, resolution, seed)[0] if left > 0 else None
+            if raw is not None:
+                raw[0], raw[-1] = a, b
+                raw = _dedupe(raw)
     t1 = time.perf_counter()
     if raw is None:
         return None, None, t1 - t0, 0.0
-    raw[0], raw[-1] = a, b
-    raw = _dedupe(raw)
     simplify = simplify and _left(deadline, simplify_time) > 0  # past the deadline: the tree's own path
     w = shortcut(raw, checker, resolution, np.random.default_rng(0), SHORTCUT_ROUNDS) if simplify else raw.copy()
     return raw, _dedupe(w), t1 - t0, time.perf_counter() - t1
@@ -303,8 +322,9 @@ def plan_rrt_connect(
                     f"resolution {resolution:g} rad and no time is left to re-plan them"
                 )
             pieces, last = [], 0
-            for k in bad:  # plan each rejected segment again, 4x finer
-                _, sub, _, _ = _solve(robot, checker, w[k], w[k + 1], repair_time, resolution / 4, False, 1.0)
+            for k in bad:  # plan each rejected segment again: OMPL 4x finer, the compiled search at resolution
+                a, b, fine = w[k], w[k + 1], resolution / 4
+                _, sub, _, _ = _solve(robot, checker, a, b, repair_time, fine, False, 1.0, explore=resolution)
                 pieces.append(w[last:k])
                 pieces.append(sub if sub is not None else w[k : k + 2])
                 last = k + 2

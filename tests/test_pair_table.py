@@ -5,7 +5,8 @@
   relative pose depends on q6 and q7 alone), and no pair with more joints between;
 * every cell the table marks proven is free on the meshes: coal's own distance of the pair at random
   configurations inside those cells (every other joint random) is positive — and a table whose proofs ask
-  for no gap (``pad`` 0, coarse cells) is caught by the same test, so the test can fail;
+  for no gap (``pad`` 0, coarse cells) is caught by the same test, so the test can fail; likewise every
+  cell marked in contact collides on the meshes everywhere inside it (coal's collide);
 * the checker with its tables filled gives coal's verdicts on thousands of configurations, self-collision
   only and in MotionBenchMaker scenes, and skips the pairs it proved (the proven path is exercised).
 """
@@ -64,10 +65,13 @@ def _pair_distances(robot, pairs, Q):
     return out
 
 
-def _cell_samples(table, t, robot, rng, n):
-    """n random configurations inside cells of table t marked proven (state 1), every other joint random."""
+def _cell_samples(table, t, robot, rng, n, state=1):
+    """n random configurations inside cells of table t marked ``state`` (1 proven apart, 4 proven in contact),
+    every other joint random."""
     lo, step, cells, off = table.lower[t], table.step[t], table.cells[t], table.offset[t]
-    proven = np.flatnonzero(table.state[off : table.offset[t + 1]] == 1)
+    proven = np.flatnonzero(table.state[off : table.offset[t + 1]] == state)
+    if proven.size == 0:
+        return np.zeros((0, robot.dof))
     pick = rng.choice(proven, size=n)
     ia, ib = np.divmod(pick, cells[1])
     Q = rng.uniform(robot.position_lower, robot.position_upper, (n, robot.dof))
@@ -109,12 +113,70 @@ def _proven_cells_are_free(robot, checker, table, n=300, seed=1):
     return worst
 
 
+def _in_contact(robot, pair_rows, Q):
+    """coal's collide of the link pairs' geometries at each row of Q: (n, len(pair_rows)) bools."""
+    gm, model = robot.collision_model, robot.model
+    data, gdata = model.createData(), pin.GeometryData(gm)
+    out = np.empty((len(Q), len(pair_rows)), dtype=bool)
+    req = coal.CollisionRequest()
+    for k, q in enumerate(Q):
+        pin.updateGeometryPlacements(model, data, gm, gdata, q)
+        for c, (i, j) in enumerate(pair_rows):
+            out[k, c] = coal.collide(
+                gm.geometryObjects[i].geometry,
+                coal.Transform3s(gdata.oMg[i]),
+                gm.geometryObjects[j].geometry,
+                coal.Transform3s(gdata.oMg[j]),
+                req,
+                coal.CollisionResult(),
+            )
+    return out
+
+
+def _contact_cells_collide(robot, checker, table, n=300, seed=2):
+    """Per tabled pair, the share of configurations inside its cells marked in contact (state 4) where coal
+    finds the pair's meshes colliding (every other joint random)."""
+    rng = np.random.default_rng(seed)
+    gm = robot.collision_model
+    names = {go.name.rsplit("_", 1)[0]: go.name for go in gm.geometryObjects}
+    share = {}
+    for pair, t in _tabled(checker).items():
+        Q = _cell_samples(table, t, robot, rng, n, state=4) if t >= 0 else np.zeros((0, robot.dof))
+        if len(Q):
+            rows = [(gm.getGeometryId(names[pair[0]]), gm.getGeometryId(names[pair[1]]))]
+            share[pair] = float(_in_contact(robot, rows, Q).mean())
+    return share
+
+
 def test_every_proven_cell_is_free_on_the_meshes(robot, checker):
     _fill(checker, robot)
     shares = checker.pair_table.shares()
     assert np.all(shares[:, 1] > 0)  # cells of every table were proven
     worst = _proven_cells_are_free(robot, checker, checker.pair_table)
     assert min(worst.values()) > 0, worst
+
+
+def test_every_cell_proven_in_contact_collides_on_the_meshes(robot, checker):
+    """Cells whose proof found two triangles overlapping by more than the cell's gap on every axis (state 4:
+    later checks answer "collision" at once) collide on the meshes everywhere inside them."""
+    _fill(checker, robot)
+    shares = checker.pair_table.shares()
+    assert shares[:, 3].sum() > 0  # cells were proven in contact
+    share = _contact_cells_collide(robot, checker, checker.pair_table)
+    assert share and min(share.values()) == 1.0, share
+
+
+def test_a_table_proving_contact_without_a_gap_is_caught(robot):
+    """A table with coarse cells whose proofs ask for no gap marks cells in contact that hold free
+    configurations, and coal finds them: the test above can fail."""
+    ck = make_checker(robot, Scene.empty(), backend="spheres", threads=1)
+    bad = pair_table(robot, robot.spheres, ck._link_pairs, ck._kin, ck._tree, step=0.4)
+    bad = replace(bad, pad=np.zeros_like(bad.pad), state=bad.state.copy())
+    bad.pad.setflags(write=False)
+    ck.pair_table, ck._pairs = bad, (ck._link_pairs, *bad.arrays())
+    _fill(ck, robot, n=4000)
+    share = _contact_cells_collide(robot, ck, bad, n=400)
+    assert share and min(share.values()) < 1.0, share
 
 
 @pytest.mark.slow

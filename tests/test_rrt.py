@@ -90,11 +90,27 @@ def test_compiled_rrt_connect_on_the_spheres_backend(robot):
             assert _dense_segments_valid(coal, w, RES / 2), p.name
         assert polyline(r.waypoints).length() <= polyline(r.raw).length() + 1e-9
         hard += not coal.path_valid(LinearPath(p.start, p.goal), RES)
-        raw, nodes = connect.connect(spheres, p.start, p.goal, 5.0, RES, seed=3)
+        raw, nodes = connect.connect(spheres, p.start, p.goal, 5.0, connect.EXPLORE * RES, seed=3)
         keep = np.r_[True, np.abs(np.diff(raw, axis=0)).max(axis=1) > 1e-12]  # the trees meet at one node
         np.testing.assert_array_equal(raw[keep], r.raw)  # the planner's search, seeded: the same tree path
         assert nodes >= len(raw)
     assert hard >= 1  # not only straight lines
+
+
+def test_a_coarse_path_through_a_gap_is_searched_again_at_the_resolution(robot):
+    """The compiled trees grow at EXPLORE times the resolution; where their path has a segment that collides
+    between those samples (bookshelf_small 0054, seed 1: its last segment, into the shelf, fails at 0.02 rad),
+    the search runs again at the resolution, and every segment of what it returns is free at it."""
+    from planners import connect, rrt
+
+    p = load_problems(MBM / "bookshelf_small_panda", robot.joint_names)[53]
+    checker, res = make_checker(robot, p.scene, backend="spheres"), 0.02
+    coarse, _ = connect.connect(checker, p.start, p.goal, 5.0, connect.EXPLORE * res, seed=1)
+    segments = [LinearPath(a, b) for a, b in zip(coarse[:-1], coarse[1:])]
+    assert not checker.paths_valid(segments, res).all()  # the coarse search's path collides between samples
+    raw, _, _, _ = rrt._solve(robot, checker, p.start, p.goal, 10.0, res, False, 1.0, seed=1)
+    assert raw is not None
+    assert all(checker.path_valid(LinearPath(a, b), res) for a, b in zip(raw[:-1], raw[1:]))
 
 
 def test_compiled_rrt_connect_gives_up_in_time(robot):

@@ -12,13 +12,17 @@ configuration of the cell is within one width of q) and ``ρ_j`` a bound on how 
 moves relative to the upper one per radian of joint j (its distance from joint j's origin: the root ball of
 the lower link, plus the joint offsets below j). Distances are 1-Lipschitz in the points' displacement, so
 every configuration of a proven cell keeps the pair apart: the pair is skipped, and its verdict "free" is
-exact. The proof is the trees' own test (``_trees_overlap`` of pathgraph/geometry/sphere_checker.py) with
-every ball inflated by ``δ`` and the triangles' separating axes asked for a gap of more than ``δ``.
+exact. The same test proves a cell **in contact**: two triangles whose projections overlap by more than ``δ``
+on every separating axis (the facet normals of their Minkowski difference among them) penetrate by more than
+``δ``, and moving their vertices by at most ``δ`` cannot part them — every configuration of the cell is in
+collision, at once. The proof is the trees' own test (``_trees_overlap`` of
+pathgraph/geometry/sphere_checker.py) with every ball inflated by ``δ`` and the triangles' separating axes
+asked for a gap of more than ``δ``.
 
 When a table is made, blocks of ``2**TOP`` cells a side are proven at their centres (δ for the block's
 half-widths), unproven blocks split in four down to ``2**BOTTOM`` cells (:func:`prefill`: most of the joint
 box, far from contact, in a fraction of a second); the cells left are proven when a check first meets one.
-A cell not proven — near contact, in contact, or beyond the test's budget — is remembered as such and falls
+A cell proven neither way — near contact, or beyond the test's budget — is remembered as such and falls
 through to the sphere trees and coal as before. So the table only ever removes work and never changes a
 verdict (tests/test_pair_table.py checks both against coal).
 """
@@ -51,9 +55,10 @@ class PairTable:
     offsets into ``state`` (cells row-major), ``pad`` (t,) the gap a proof at any configuration of a cell
     asks for, ``links`` (t, 2) its pair's links, ``reach`` (t, 2) ρ per joint (m per rad). ``state``: 0 not
     yet tried, 1 proven apart, 2 not proven, 3 not proven and the trees left a check in it uncertain (later
-    checks in the cell leave the pair to coal without following the trees) — the one writable array, filled
-    by the checks as they meet cells (threads racing on a cell may write different values, every one of
-    them true of the cell: a race costs work, never a verdict)."""
+    checks in the cell leave the pair to coal without following the trees), 4 proven in contact (every
+    configuration of the cell collides: checks in it answer at once) — the one writable array, filled by the
+    checks as they meet cells (threads racing on a cell may write different values, every one of them true
+    of the cell: a race costs work, never a verdict)."""
 
     pair_table: np.ndarray
     joint: np.ndarray
@@ -71,13 +76,14 @@ class PairTable:
         return (self.pair_table, self.joint, self.lower, self.step, self.cells, self.offset, self.pad, self.state)
 
     def shares(self) -> np.ndarray:
-        """(t, 3): per table, the shares of its cells not yet tried, proven apart and not proven."""
+        """(t, 4): per table, the shares of its cells not yet tried, proven apart, not proven and proven in
+        contact."""
         o = self.offset
         rows = []
         for t in range(o.size - 1):
-            n = np.bincount(self.state[o[t] : o[t + 1]], minlength=4)
-            rows.append(np.array([n[0], n[1], n[2] + n[3]]) / (o[t + 1] - o[t]))
-        return np.array(rows).reshape(-1, 3)
+            n = np.bincount(self.state[o[t] : o[t + 1]], minlength=5)
+            rows.append(np.array([n[0], n[1], n[2] + n[3], n[4]]) / (o[t + 1] - o[t]))
+        return np.array(rows).reshape(-1, 4)
 
 
 def _chain(parent: np.ndarray, upper: int, lower: int) -> list[int] | None:
@@ -242,10 +248,10 @@ def _prefill(base, kin, tree, links, joint, lower, width, cells, offset, reach, 
                         X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
                         ra, end[A], rb, end[B], pad, S, S2, axes, e, f, descent, visits,
                     )  # fmt: skip
-                    if v == 0:
+                    if v == 0 or v == 1:  # apart / in contact throughout the block
                         for i in range(a0, a0 + sa):
                             for j in range(b0, b0 + sb):
-                                state[offset[t] + i * nb + j] = 1
+                                state[offset[t] + i * nb + j] = 1 if v == 0 else 4
                     elif v == 2 and (sa > least or sb > least):
                         ha, hb = (sa + 1) // 2, (sb + 1) // 2
                         for da in range(2):

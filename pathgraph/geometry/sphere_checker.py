@@ -14,7 +14,8 @@ Each configuration gets one of three verdicts, and none is a guess:
   obstacle, or two triangles overlap by more than 1e-6 m on every separating axis: coal's verdict too;
 * **uncertain** — neither: contact within 1e-6 m, a cylinder obstacle near a leaf, a robot primitive (its
   cells carry no triangles), or two links near each other over so large an area that following the trees
-  costs more than ``_NODE_PAIRS`` node pairs. Only these configurations go to coal (``coal.collide`` on the
+  costs more than ``_NODE_PAIRS`` node pairs (a leaf pair too close to tell does not end the descent: a
+  contact found elsewhere still decides). Only these configurations go to coal (``coal.collide`` on the
   geometry and the obstacle shapes), and only on the flagged pairs.
 
 So the verdicts are coal's on the exact geometry (``tests/test_spheres.py`` compares them on thousands of
@@ -357,11 +358,11 @@ def _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags,
                     X, WR, Wp, njoint, ncen, nrad, nskip, nleaf, tris, leaf_tris, tri_ids, leaf_exact,
                     ra, end[A], rb, end[B], tpad[t], S, S2, axes, ea, eb, stack, _PROOF_PAIRS,
                 )  # fmt: skip
-                if v == 1:
-                    return COLLISION, 0  # triangles overlapping by more than pad on every axis intersect
-                tstate[c] = 1 if v == 0 else 2
+                tstate[c] = 1 if v == 0 else (4 if v == 1 else 2)
             if c >= 0 and tstate[c] == 1:
                 continue
+            if c >= 0 and tstate[c] == 4:
+                return COLLISION, 0  # triangles overlapping by more than the cell's pad: in contact throughout
         if c >= 0 and tstate[c] == 3:
             v = 2  # the trees could not decide in this cell before: coal decides at once
         else:
@@ -473,6 +474,7 @@ def _trees_overlap(
     leaves are decided on their triangles."""
     stack[0, 0], stack[0, 1] = a0, b0
     top = 1
+    unsure = False  # a leaf pair too close to tell: 2 at the end, unless a contact is found first
     while top > 0:
         top -= 1
         i, j = stack[top, 0], stack[top, 1]
@@ -486,9 +488,11 @@ def _trees_overlap(
         li, lj = nleaf[i], nleaf[j]
         if li >= 0 and lj >= 0:
             budget -= 1
-            if budget < 0 or not (leaf_exact[li] and leaf_exact[lj]):
-                return 2  # deep in each other (many overlapping leaves) or a primitive: coal decides
-            worst = 0
+            if budget < 0:
+                return 2  # deep in each other (many overlapping leaves): coal decides
+            if not (leaf_exact[li] and leaf_exact[lj]):
+                unsure = True  # a primitive: coal decides, unless a contact is found elsewhere
+                continue
             for s in range(leaf_tris[li], leaf_tris[li + 1]):
                 _place_tri(WR, Wp, njoint[i], tris, tri_ids[s], S)
                 for t in range(leaf_tris[lj], leaf_tris[lj + 1]):
@@ -496,9 +500,8 @@ def _trees_overlap(
                     v = tri_tri(S, S2, eps, axes, e, f)
                     if v == 1:
                         return 1
-                    worst = max(worst, v)
-            if worst == 2:
-                return 2
+                    if v == 2:
+                        unsure = True
             continue
         if top + 2 > stack.shape[0]:
             return 2  # too deep to follow: coal decides
@@ -509,7 +512,7 @@ def _trees_overlap(
             stack[top, 0], stack[top, 1] = i, j + 1
             stack[top + 1, 0], stack[top + 1, 1] = i, nskip[j + 1]
         top += 2
-    return 0
+    return 2 if unsure else 0
 
 
 @njit(cache=True, nogil=True)
