@@ -31,9 +31,10 @@ import time
 import numpy as np
 from numba import njit
 
+from pathgraph.geometry.collision import _INITIAL_INTERVALS
 from pathgraph.geometry.sphere_checker import FREE, MAX_FLAGS, check_one
 
-__all__ = ["connect", "warm", "EXPLORE"]
+__all__ = ["connect", "shortcut_indices", "warm", "EXPLORE"]
 
 #: The trees' motions are checked at this multiple of the resolution asked for (module docstring).
 EXPLORE = 4
@@ -152,6 +153,92 @@ def _rounds(TA, PA, nA, TB, PB, nB, swap, iters, step, res, lo, hi, ck, link):  
     return False
 
 
+@njit(cache=True)
+def _line_free(a, b, res, lo, hi, ck, q):  # pragma: no cover - compiled
+    """True if every sample of ``CollisionChecker.path_valid(LinearPath(a, b), res)`` — s = k / N, N = 32 m
+    equal steps with m = ceil(max |b - a| / 32 / res) (one when that is within res), q = a + s (b - a), the
+    same floating-point values — is inside the joint box and free in the sphere kernel, visited coarse to
+    fine (both ends, then halves, quarters, ...; stops at the first that is not). *Uncertain* counts as not
+    free (coal is not asked here): True implies path_valid's True."""
+    gap = 0.0
+    for j in range(a.size):
+        gap = max(gap, abs(b[j] - a[j]))
+    step = gap / _INITIAL_INTERVALS
+    m = int(np.ceil(step / res * (1 + 1e-12))) if step > res else 1
+    N = _INITIAL_INTERVALS * m
+    ds = 1.0 / N
+    stride = 1
+    while stride * 2 <= N:
+        stride *= 2
+    for k in (0, N):
+        t = 1.0 if k == N else 0.0
+        for j in range(a.size):
+            q[j] = a[j] + t * (b[j] - a[j])
+        if not _free(q, lo, hi, ck):
+            return False
+    top = stride
+    while stride >= 1:
+        for k in range(stride, N, stride):
+            if stride != top and (k // stride) % 2 == 0:
+                continue  # checked at a coarser level
+            t = k * ds
+            for j in range(a.size):
+                q[j] = a[j] + t * (b[j] - a[j])
+            if not _free(q, lo, hi, ck):
+                return False
+        stride //= 2
+    return True
+
+
+@njit(cache=True)
+def _shortcut(W, res, rounds, seed, lo, hi, ck):  # pragma: no cover - compiled
+    """planners.rrt.shortcut's two passes over the waypoints W (rows), each straight line checked by
+    :func:`_line_free`: the indices of the waypoints kept."""
+    n = W.shape[0]
+    q = np.empty(W.shape[1])
+    keep = np.empty(n, dtype=np.int64)
+    keep[0], k, i = 0, 1, 0
+    while i < n - 1:
+        gap = n - 1 - i
+        j = i + 1
+        while gap >= 1:
+            if gap == 1 or _line_free(W[i], W[i + gap], res, lo, hi, ck, q):
+                j = i + gap
+                break
+            gap //= 2
+        keep[k] = j
+        k += 1
+        i = j
+    np.random.seed(seed)
+    for _ in range(rounds):
+        if k < 3:
+            break
+        a = np.random.randint(0, k)
+        b = np.random.randint(0, k - 1)
+        if b >= a:
+            b += 1
+        a, b = min(a, b), max(a, b)
+        if b - a >= 2 and _line_free(W[keep[a]], W[keep[b]], res, lo, hi, ck, q):
+            drop = b - a - 1
+            for r in range(a + 1, k - drop):
+                keep[r] = keep[r + drop]
+            k -= drop
+    return keep[:k].copy()
+
+
+def shortcut_indices(checker, W: np.ndarray, resolution: float, rounds: int, seed: int) -> np.ndarray:
+    """The waypoints (indices into ``W``) :func:`planners.rrt.shortcut` keeps, in one compiled pass over
+    a SphereChecker's kernel (:func:`_shortcut`): greedy from the start, then ``rounds`` random shortcuts
+    (numba's generator seeded with ``seed``). Every line it takes passes ``checker.path_valid`` at
+    ``resolution``; one with an uncertain sample (contact within a micrometre: coal's to decide) is not
+    taken."""
+    lo = np.ascontiguousarray(checker._lower, dtype=float)  # path_valid's box (the limits, within round-off)
+    hi = np.ascontiguousarray(checker._upper, dtype=float)
+    ck = (*checker.kernel(), np.empty((MAX_FLAGS, 3), dtype=np.int64))
+    W = np.ascontiguousarray(W, dtype=float)
+    return _shortcut(W, float(resolution), int(rounds), int(seed), lo, hi, ck)
+
+
 def _chain(T, P, k) -> list[np.ndarray]:
     out = []
     while k >= 0:
@@ -190,14 +277,15 @@ def connect(checker, a: np.ndarray, b: np.ndarray, time_limit: float, resolution
             return None, int(nA[0] + nB[0])
 
 
-_WARM = False
+_WARM: set = set()
 
 
-def warm(robot) -> None:
+def warm(robot, search: bool = True) -> None:
     """Compile the kernels (or load them from numba's on-disk cache) once per process, so that no query's
-    budget pays for them: one search in an empty scene."""
-    global _WARM
-    if _WARM:
+    budget pays for them: the shortcut's (a library query's tight drawing runs it) and, with ``search``, the
+    search's (one search in an empty scene)."""
+    want = {"shortcut", "search"} if search else {"shortcut"}
+    if want <= _WARM:
         return
     from pathgraph.geometry.scene import Scene
     from pathgraph.geometry.sphere_checker import SphereChecker
@@ -205,5 +293,7 @@ def warm(robot) -> None:
     checker = SphereChecker(robot, Scene.empty())
     lo, hi = np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float)
     q = 0.5 * (lo + hi)
-    connect(checker, q, q + 1e-3 * np.sign(hi - q), 0.0, 0.01)
-    _WARM = True
+    shortcut_indices(checker, np.stack([q, q + 1e-3 * np.sign(hi - q), q + 2e-3 * np.sign(hi - q)]), 0.01, 1, 0)
+    if search:
+        connect(checker, q, q + 1e-3 * np.sign(hi - q), 0.0, 0.01)
+    _WARM.update(want)

@@ -460,7 +460,15 @@ def shortcut(
     """Shortcutting that does not depend on the clock (unlike OMPL's simplifier): greedily from the start,
     the farthest of the waypoints n-1, then halfway, a quarter of the way, ... that a free straight line
     reaches (O(log n) checks a step); then ``rounds`` random shortcuts drawn from ``rng``, joined where the
-    straight line is free."""
+    straight line is free. On the spheres backend both passes run compiled over its kernel
+    (planners/connect.py ``shortcut_indices``, numba's generator seeded from ``rng``), a line with a sample
+    only coal could decide left untaken; elsewhere each line is a ``checker.path_valid`` call."""
+    if getattr(checker, "backend", None) == "spheres" and hasattr(checker, "kernel"):
+        from .connect import shortcut_indices
+
+        seed = 0 if rng is None else int(rng.integers(2**31 - 1))
+        W = np.asarray(waypoints, dtype=float)
+        return W[shortcut_indices(checker, W, resolution, rounds, seed)]
     n = len(waypoints)
     w, i = [waypoints[0]], 0
     while i < n - 1:

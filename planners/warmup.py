@@ -56,6 +56,7 @@ _ENTRY_KERNELS = (
     ("pathgraph.phase.recursion", "profile_one"),
     ("pathgraph.phase.recursion", "transfer_many"),
     ("planners.connect", "_rounds"),
+    ("planners.connect", "_shortcut"),
     ("planners.labels", "run"),
     ("planners.lazy", "_shortest"),
 )
@@ -111,6 +112,9 @@ def _library_kernels(planner, prefill: bool) -> None:
         from pathgraph.geometry.sphere_checker import warm
 
         warm(planner.robot, prefill=prefill)  # the sphere model built and its kernels loaded
+        from .connect import warm as warm_connect
+
+        warm_connect(planner.robot, search=False)  # the compiled shortcut a library query's tight drawing runs
     if planner.sweep_index is not None:
         planner.sweep_index.warm()
     warm_dynamics(planner.robot)  # the coefficients' kernels (pathgraph.phase.coefficients)

@@ -113,6 +113,46 @@ def test_a_coarse_path_through_a_gap_is_searched_again_at_the_resolution(robot):
     assert all(checker.path_valid(LinearPath(a, b), res) for a, b in zip(raw[:-1], raw[1:]))
 
 
+def test_compiled_lines_and_shortcuts_agree_with_path_valid(robot):
+    """The compiled shortcut's line check (planners/connect.py ``_line_free``) visits path_valid's own
+    samples: on random lines near the start of a shelf instance it is never free where path_valid is not,
+    and it agrees wherever no sample is one only coal decides. The compiled shortcut (greedy alone) keeps
+    the waypoints the path_valid loop keeps on densified RRTConnect paths, and every line it takes passes
+    path_valid; with random rounds too, every line still does."""
+    from planners import connect
+    from planners.rrt import shortcut
+
+    class _PathValidOnly:  # the checker seen without its kernel: shortcut's path_valid loop
+        def __init__(self, checker):
+            self.path_valid = checker.path_valid
+
+    p = load_problems(MBM / "bookshelf_small_panda", robot.joint_names)[51]
+    checker = make_checker(robot, p.scene, backend="spheres")
+    rng = np.random.default_rng(1)
+    ck, q = (*checker.kernel(), np.empty((connect.MAX_FLAGS, 3), dtype=np.int64)), np.empty(robot.dof)
+    agree = free = 0
+    for _ in range(200):
+        a = np.clip(p.start + rng.normal(0, 0.3, robot.dof), robot.position_lower, robot.position_upper)
+        b = np.clip(a + rng.normal(0, 0.5, robot.dof), robot.position_lower, robot.position_upper)
+        x = connect._line_free(a, b, 0.02, checker._lower, checker._upper, ck, q)
+        y = checker.path_valid(LinearPath(a, b), 0.02)
+        assert y or not x
+        unsure = (checker.verdicts(checker._samples(LinearPath(a, b), 0.02)[1])[0] == 2).any()
+        agree += x == y or unsure
+        free += x
+    assert agree == 200 and 20 < free < 180
+    for p in load_problems(MBM / "box_panda", robot.joint_names, limit=3):
+        checker = make_checker(robot, p.scene, backend="spheres")
+        raw = plan_rrt_connect(robot, checker, p.start, p.goal, time_limit=5.0, seed=2, simplify=False).raw
+        W = np.concatenate([np.linspace(a, b, 8, endpoint=False) for a, b in zip(raw[:-1], raw[1:])] + [raw[-1:]])
+        mine = shortcut(W, checker, RES)
+        np.testing.assert_array_equal(mine, shortcut(W, _PathValidOnly(checker), RES))
+        for w in (mine, shortcut(W, checker, RES, np.random.default_rng(0), 40)):
+            assert len(w) < len(W)
+            np.testing.assert_array_equal(w[[0, -1]], W[[0, -1]])
+            assert all(checker.path_valid(LinearPath(a, b), RES) for a, b in zip(w[:-1], w[1:]))
+
+
 def test_compiled_rrt_connect_gives_up_in_time(robot):
     """A problem it does not solve in 5 s (bookshelf_small 0054, seed 1; the search is the same whatever the
     limit, in rounds) is no path within 0.3 s either, and it stops within a round of that."""

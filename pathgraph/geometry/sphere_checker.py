@@ -264,7 +264,7 @@ def _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags,
     overflow = False
     m = okind.shape[0]
     stamp_id = stamp[m]
-    for L in range(root.shape[0]):
+    for L in range(root.shape[0] - 1, -1, -1):  # distal links first: the ones most often in contact
         r0 = root[L]
         _at(X, WR, Wp, njoint, ncen, r0)
         cx, cy, cz, rr = X[r0, 0], X[r0, 1], X[r0, 2], nrad[r0]
