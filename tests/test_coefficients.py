@@ -153,6 +153,28 @@ def test_random_paths_match_pinocchio(robot):
         assert max(errs) < TOL, errs
 
 
+def test_stacked_paths_are_each_paths_own_values(robot):
+    """Hermite segments (evaluated together, PolynomialPath.jets_into) among splines and lines: every path's
+    q, q', q'' in the stack are the values it gives itself (a Hermite's to the bit), and its coefficients
+    pinocchio's."""
+    rng = np.random.default_rng(5)
+    s = np.linspace(0.0, 1.0, 101)
+    lo = np.maximum(robot.position_lower, -np.pi)
+    hi = np.minimum(robot.position_upper, np.pi)
+    a, b, t0, t1 = lo + (hi - lo) * rng.uniform(0.2, 0.8, size=(4, 6, robot.dof))
+    paths = [pg.HermitePath(a[k], b[k], t0[k], t1[k]) for k in range(4)]
+    paths[2:2] = [random_path(robot, 7), pg.LinearPath(a[4], b[4])]
+    dyn = dynamics.stacked_dynamics(robot, paths, s)
+    for k, path in enumerate(paths):
+        for order, got in enumerate((dyn.q[k], dyn.dq[k], dyn.ddq[k])):
+            if type(path) is pg.HermitePath:
+                np.testing.assert_array_equal(got, path(s, order))
+            else:  # the spline's compiled jet, not scipy's: equal to round-off
+                np.testing.assert_allclose(got, path(s, order), rtol=1e-12, atol=1e-12)
+        d = dyn.path(k)
+        assert max(rel_errors((d.M, d.C, d.g), reference(robot, d.q, d.dq, d.ddq))) < TOL
+
+
 def test_fused_equals_the_rnea_sweeps_and_keeps_small_terms(robot):
     """M and C keep full precision where q' -> 0 while g is large (the model without gravity)."""
     q, dq, ddq = random_states(robot, 50, seed=3)

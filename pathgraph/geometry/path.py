@@ -144,6 +144,18 @@ class PolynomialPath(Path):
     def __repr__(self):
         return f"PolynomialPath({self.coeffs.tolist()})"
 
+    @staticmethod
+    def jets_into(polys, s: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> None:
+        """(q, q', q'') of PolynomialPaths of one degree at the checked points ``s``, all at once, into the
+        (B, len(s), dof) arrays ``q``, ``dq``, ``ddq``: :meth:`_eval`'s Horner steps over the batch (the same
+        floating-point operations, so the same values)."""
+        for order, out in enumerate((q, dq, ddq)):
+            C = np.stack([p._derivs[order] for p in polys])  # (B, dof, degree + 1 - order)
+            acc = np.zeros((len(polys), s.size, C.shape[1])) + C[:, None, :, -1]
+            for k in range(C.shape[2] - 2, -1, -1):
+                acc = acc * s[None, :, None] + C[:, None, :, k]
+            out[...] = acc
+
 
 class SplinePath(Path):
     """C² cubic spline through ``waypoints`` (rows), knots by chord length (or uniform) scaled to [0, 1]."""

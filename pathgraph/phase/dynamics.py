@@ -9,7 +9,7 @@ import numpy as np
 
 from pathgraph.phase import coefficients
 from pathgraph._threads import threads
-from pathgraph.geometry.path import SplinePath
+from pathgraph.geometry.path import HermitePath, PolynomialPath, SplinePath
 from pathgraph.geometry.robot import Robot
 
 
@@ -83,13 +83,21 @@ def stacked_dynamics(robot: Robot, paths, s: np.ndarray) -> PathDynamics:
     dq = np.empty((B, n, dof))
     ddq = np.empty((B, n, dof))
     checked = None
+    cubic = []  # Hermite segments (attachment candidates: dozens a query), evaluated together
     for k, p in enumerate(paths):
-        if isinstance(p, SplinePath) and type(p).jet is SplinePath.jet:  # compiled, straight into place
+        if type(p) is HermitePath:
+            cubic.append(k)
+        elif isinstance(p, SplinePath) and type(p).jet is SplinePath.jet:  # compiled, straight into place
             if checked is None:
                 checked = p._check_s(s)
             p._jet_into(checked, q[k], dq[k], ddq[k])
         else:
             q[k], dq[k], ddq[k] = p.jet(s) if hasattr(p, "jet") else (p(s, 0), p(s, 1), p(s, 2))
+    if cubic:
+        polys = [paths[k]._poly for k in cubic]
+        Qc, dQc, ddQc = (np.empty((len(cubic), n, dof)) for _ in range(3))
+        PolynomialPath.jets_into(polys, polys[0]._check_s(s), Qc, dQc, ddQc)
+        q[cubic], dq[cubic], ddq[cubic] = Qc, dQc, ddQc
     M, C, g = projected_coefficients(robot, q.reshape(-1, dof), dq.reshape(-1, dof), ddq.reshape(-1, dof))
     return PathDynamics(s, q, dq, ddq, M.reshape(B, n, dof), C.reshape(B, n, dof), g.reshape(B, n, dof))
 
