@@ -18,10 +18,12 @@ own ``path_valid`` (coal deciding what the spheres leave uncertain) before anyth
 
 The trees grow at :data:`EXPLORE` times the resolution asked for (as OMPL's default checks motions at 1 % of
 the joint box's diagonal, ~0.13 rad on the Panda): a search checks most configurations along motions it then
-discards, and one of a path's segments seldom hides a contact between samples 0.04 rad apart. Those few are
-caught by ``plan_rrt_connect``'s check at the full resolution and planned again, 4x finer — here that is the
-full resolution. Measured on MotionBenchMaker bookshelf_small and box instances 51-58 (two seeds each, 3 s):
-mean search 449 → 133 ms, searches out of time 2 of 32 → 0, segments to re-plan (over all 32 paths) 1 → 2.
+discards, and one of a path's segments seldom hides a contact between samples that far apart. Where one
+does, the caller's check at the full resolution finds it when the trees meet; that edge is cut from its tree
+with the nodes below it, and the search goes on with the rest (lazy checking, as Lazy PRM's). Measured on
+MotionBenchMaker table_pick, box and bookshelf_small instances 51-58 (``lib.plan(..., use_library=False)``,
+5 s, same process, alternating): EXPLORE 1 / 4 / 8 solved 24 / 24 / 24, median 52 / 38 / 47 ms, mean 199 /
+99 / 97 ms, slowest 2.7 / 1.1 / 0.9 s.
 """
 
 from __future__ import annotations
@@ -239,19 +241,37 @@ def shortcut_indices(checker, W: np.ndarray, resolution: float, rounds: int, see
     return _shortcut(W, float(resolution), int(rounds), int(seed), lo, hi, ck)
 
 
-def _chain(T, P, k) -> list[np.ndarray]:
+def _chain(P, k) -> list[int]:
+    """Node ``k`` and its ancestors up to the root (parents ``P``)."""
     out = []
     while k >= 0:
-        out.append(T[k].copy())
+        out.append(int(k))
         k = int(P[k])
     return out
 
 
-def connect(checker, a: np.ndarray, b: np.ndarray, time_limit: float, resolution: float, seed: int = 1):
+def _cut(T, P, n: int, k: int) -> None:
+    """Remove node ``k`` and its subtree from a tree: their rows become +inf, so that no nearest-neighbour
+    scan picks them again (a child is always stored after its parent: one pass in order finds the subtree)."""
+    dead = np.zeros(n, dtype=bool)
+    dead[k] = True
+    for i in range(k + 1, n):
+        dead[i] = dead[P[i]]
+    T[:n][dead] = np.inf
+
+
+def connect(
+    checker, a: np.ndarray, b: np.ndarray, time_limit: float, resolution: float, seed: int = 1, bad_segments=None
+):
     """(waypoints (m, dof) from ``a`` to ``b`` or None, nodes grown) by compiled RRTConnect on a
     SphereChecker ``checker`` within ``time_limit`` seconds (rounds of _ROUND iterations: it may overrun by one
     round, the first rounds being shorter), motions checked every ``resolution`` rad (the caller's
-    :data:`EXPLORE` multiple of its own). ``a`` and ``b`` must be valid (the caller checked them)."""
+    :data:`EXPLORE` multiple of its own). ``a`` and ``b`` must be valid (the caller checked them).
+
+    ``bad_segments(waypoints) -> [segment index]``: the segments of a path found that fail the caller's own
+    check (at its finer resolution). Their edges are cut from the trees with what hangs below them (Lazy
+    PRM's way, Bohlin & Kavraki 2000, on trees) and the search goes on with the rest of the trees, until a
+    path passes or the time is up."""
     robot = checker.robot
     lo = np.ascontiguousarray(robot.position_lower, dtype=float)
     hi = np.ascontiguousarray(robot.position_upper, dtype=float)
@@ -271,8 +291,19 @@ def connect(checker, a: np.ndarray, b: np.ndarray, time_limit: float, resolution
         found = _rounds(TA, PA, nA, TB, PB, nB, swap, iters, step, float(resolution), lo, hi, ck, link)
         iters = min(2 * iters, _ROUND)
         if found:
-            path = _chain(TA, PA, int(link[0]))[::-1] + _chain(TB, PB, int(link[1]))
-            return np.array(path), int(nA[0] + nB[0])
+            # (tree, node) along the path: tree A root -> link, then tree B link -> root (the trees meet at
+            # one configuration: B's last node was made at A's)
+            nodes = [(0, k) for k in _chain(PA, int(link[0]))[::-1]] + [(1, k) for k in _chain(PB, int(link[1]))]
+            path = np.array([(TA if t == 0 else TB)[k] for t, k in nodes])
+            bad = [] if bad_segments is None else bad_segments(path)
+            if not bad:
+                return path, int(nA[0] + nB[0])
+            for j in bad:  # the edge's lower end (the node farther from its tree's root) and its subtree
+                (t0, k0), (t1, k1) = nodes[j], nodes[j + 1]
+                if t0 == t1 == 0:
+                    _cut(TA, PA, int(nA[0]), k1)
+                elif t0 == t1 == 1:
+                    _cut(TB, PB, int(nB[0]), k0)
         if time.perf_counter() >= deadline or nA[0] >= cap or nB[0] >= cap:
             return None, int(nA[0] + nB[0])
 

@@ -64,8 +64,22 @@ def fallback(planner, query: Query) -> Plan:
     plan = None
     for resolution in (planner.resolution, planner.resolution / FALLBACK_REFINE):
         # a curve free at the samples may still graze an obstacle between them, which the certificate
-        # finds: smoothed once more against samples FALLBACK_REFINE x closer (the waypoints' segments too)
+        # finds: smoothed once more against samples FALLBACK_REFINE x closer (the waypoints' segments too;
+        # where one of those grazes as well, RRTConnect searches again at that resolution in the time left)
         with query.stage("fallback"):
+            if plan is not None and not query.checker.paths_valid(_segments(waypoints), resolution).all():
+                try:
+                    waypoints = rrt_connect(
+                        planner.robot,
+                        query.checker,
+                        q0,
+                        qT,
+                        time_limit=max(query.left() - reserve, MIN_RRT_TIME),
+                        resolution=resolution,
+                        deadline=query.deadline - reserve / 2,
+                    )
+                except InfeasibleError:
+                    return plan
             try:
                 path, smooth = smooth_path(waypoints, query.checker, resolution, deadline=query.deadline)
             except OutOfTime:  # also when RRTConnect used the budget up: smooth_path looks first
@@ -95,6 +109,12 @@ def fallback(planner, query: Query) -> Plan:
         if plan.ok or plan.certificate is None or plan.certificate.checks.get("collision", {}).get("passed", True):
             return plan
     return plan
+
+
+def _segments(waypoints: np.ndarray) -> list:
+    from pathgraph.geometry.path import LinearPath
+
+    return [LinearPath(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])]
 
 
 def fallback_graph(planner, path, smooth: bool, role: str = "fallback") -> tuple[QueryGraph, tuple]:

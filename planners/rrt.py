@@ -244,23 +244,18 @@ def _solve_compiled(
     """:func:`_solve` by the compiled RRTConnect of planners/connect.py (the spheres backend; its trees grow
     with motions checked every ``explore`` rad), its path shortened by :func:`shortcut` at ``resolution``
     (greedy, then SHORTCUT_ROUNDS random tries; seeded) instead of OMPL's simplifier — as there, not once the
-    deadline has passed during the search. A coarse search's path with a segment that fails at ``resolution``
-    (a contact between its samples, where a gap is narrow) is dropped for a search at ``resolution`` in the
-    time left: the segment's ends are seldom joined by a repair when the way between them is that narrow."""
+    deadline has passed during the search. Where the trees grow coarser than ``resolution``, a path they find
+    with a segment that fails at ``resolution`` (a contact between their samples, where a gap is narrow) has
+    that edge cut from its tree and the search goes on (planners/connect.py)."""
     from .connect import connect
 
     t0 = time.perf_counter()
     seed = DEFAULT_SEED if seed is None else int(seed)
-    raw, _ = connect(checker, a, b, time_limit, explore, seed)
+    check = (lambda w: _bad_segments(checker, w, resolution)) if explore > resolution else None  # w's segments
+    raw, _ = connect(checker, a, b, time_limit, explore, seed, bad_segments=check)
     if raw is not None:
         raw[0], raw[-1] = a, b
         raw = _dedupe(raw)
-        if explore > resolution and _bad_segments(checker, raw, resolution):
-            left = time_limit - (time.perf_counter() - t0)
-            raw = connect(checker, a, b, left, resolution, seed)[0] if left > 0 else None
-            if raw is not None:
-                raw[0], raw[-1] = a, b
-                raw = _dedupe(raw)
     t1 = time.perf_counter()
     if raw is None:
         return None, None, t1 - t0, 0.0

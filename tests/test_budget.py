@@ -218,9 +218,10 @@ def test_the_fallback_gets_what_is_left_of_the_budget(mbm_case):
 @pytest.mark.slow
 @needs_mbm
 def test_a_fallback_curve_grazing_between_samples_is_smoothed_finer(mbm, tmp_path_factory):
-    """bookshelf_small 0057 by the fallback alone: the compiled RRTConnect's path (seed 1), smoothed against
+    """bookshelf_small 0073 by the fallback alone: the compiled RRTConnect's path (seed 1), smoothed against
     samples 0.02 rad apart, grazes the shelf between them — dense coal finds it, and so does the certificate;
-    smoothed again against samples FALLBACK_REFINE x closer it is certified."""
+    its own segments graze at FALLBACK_REFINE x closer samples too, so RRTConnect searches again at that
+    resolution, and the path it finds, smoothed there, is certified."""
     from planners.planner import FALLBACK_REFINE
     from planners.rrt import rrt_connect, smooth_path
 
@@ -229,15 +230,21 @@ def test_a_fallback_curve_grazing_between_samples_is_smoothed_finer(mbm, tmp_pat
     build_library(robot, out, BuildOptions(primitives=30, seed=3, n_grid=30))
     lib = pg.Library.open(out, robot=robot)
     res = lib.planner.resolution
-    p = load_problems(mbm / "bookshelf_small_panda", robot.joint_names)[56]
-    assert p.name.endswith("0057")
+    p = load_problems(mbm / "bookshelf_small_panda", robot.joint_names)[72]
+    assert p.name.endswith("0073")
     w = rrt_connect(robot, make_checker(robot, p.scene, backend="spheres"), p.start, p.goal, resolution=res)
     curve, _ = smooth_path(w, make_checker(robot, p.scene, backend="spheres"), res)
     coal = make_checker(robot, p.scene)
     assert coal.path_valid(curve, res) and not coal.valid_many(curve(np.linspace(0, 1, 20001))).all()
+    fine = res / FALLBACK_REFINE
+    assert (
+        not make_checker(robot, p.scene, backend="spheres")
+        .paths_valid([pg.LinearPath(a, b) for a, b in zip(w[:-1], w[1:])], fine)
+        .all()
+    )  # the waypoints themselves graze at the finer samples: smoothing them again cannot help
     plan = lib.plan(p.start, p.goal, p.scene, use_library=False, direct=False, timeout=10)
     assert plan.ok and plan.certificate.passed, plan.reason
-    assert plan.info["fallback_resolution"] == res / FALLBACK_REFINE
+    assert plan.info["fallback_resolution"] == fine
     assert coal.valid_many(plan.trajectory.q).all()
 
 

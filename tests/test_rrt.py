@@ -97,10 +97,11 @@ def test_compiled_rrt_connect_on_the_spheres_backend(robot):
     assert hard >= 1  # not only straight lines
 
 
-def test_a_coarse_path_through_a_gap_is_searched_again_at_the_resolution(robot):
+def test_a_coarse_path_through_a_gap_has_its_edge_cut_and_the_search_goes_on(robot):
     """The compiled trees grow at EXPLORE times the resolution; where their path has a segment that collides
     between those samples (bookshelf_small 0054, seed 1: its last segment, into the shelf, fails at 0.02 rad),
-    the search runs again at the resolution, and every segment of what it returns is free at it."""
+    that edge is cut from its tree and the search goes on: every segment of what it returns is free at the
+    resolution."""
     from planners import connect, rrt
 
     p = load_problems(MBM / "bookshelf_small_panda", robot.joint_names)[53]
@@ -151,6 +152,20 @@ def test_compiled_lines_and_shortcuts_agree_with_path_valid(robot):
             assert len(w) < len(W)
             np.testing.assert_array_equal(w[[0, -1]], W[[0, -1]])
             assert all(checker.path_valid(LinearPath(a, b), RES) for a, b in zip(w[:-1], w[1:]))
+
+
+def test_cutting_an_edge_removes_the_subtree_below_it():
+    """planners/connect.py _cut: node k and every node whose chain of parents passes k become +inf (never
+    nearest again); the others keep their rows."""
+    from planners.connect import _cut
+
+    P = np.array([-1, 0, 0, 1, 2, 3, 1, 5, -1])  # 0 -> 1 -> 3 -> 5 -> 7, 1 -> 6, 0 -> 2 -> 4 (8 unused)
+    T = np.arange(9 * 2, dtype=float).reshape(9, 2)
+    kept = T.copy()
+    _cut(T, P, 8, 3)
+    gone = np.isinf(T).all(axis=1)
+    assert gone.tolist() == [False, False, False, True, False, True, False, True, False]
+    np.testing.assert_array_equal(T[~gone], kept[~gone])
 
 
 def test_compiled_rrt_connect_gives_up_in_time(robot):
