@@ -30,12 +30,16 @@ SMOOTH_STEP = 0.25
 SMOOTH_ROUNDS = 40  # random shortcuts after the greedy pass (seeded: the same route, the same result)
 
 
-def fallback(planner, query: Query) -> Plan:
+def fallback(planner, query: Query, seed: int | None = None, tries: int = 2) -> Plan:
     """Stage "fallback": RRTConnect for what is left of the budget (less a reserve to smooth, time and
-    certify its path), smoothed inside the checked region, then timed and certified as any route."""
-    from .rrt import OutOfTime, rrt_connect, smooth_path
+    certify its path), smoothed inside the checked region, then timed and certified as any route. Where the
+    certificate still finds the path too close to an obstacle after its refinement (a waypoint segment of
+    RRTConnect's own within a tenth of a millimetre, between every set of samples: no smoothing helps), RRTConnect
+    searches again with the next seed in the time left (``tries`` searches at most)."""
+    from .rrt import DEFAULT_SEED, OutOfTime, rrt_connect, smooth_path
 
     method = "fallback (RRTConnect)"
+    used = DEFAULT_SEED if seed is None else seed
     q0, qT = query.start, query.goal
     left = query.left()
     reserve = query.reserve()
@@ -53,6 +57,7 @@ def fallback(planner, query: Query) -> Plan:
                 time_limit=limit,
                 resolution=planner.resolution,
                 deadline=query.deadline - reserve / 2,
+                seed=used,
             )
         except InfeasibleError as exc:
             error = f"no route in the library, and {exc}"
@@ -105,9 +110,13 @@ def fallback(planner, query: Query) -> Plan:
             return query.no_plan(
                 "no route in the library, and the RRTConnect path cannot be timed within the limits", method
             )
-        plan = replace(got, info={**got.info, "fallback_resolution": resolution})
+        plan = replace(got, info={**got.info, "fallback_resolution": resolution, "fallback_seed": used})
         if plan.ok or plan.certificate is None or plan.certificate.checks.get("collision", {}).get("passed", True):
             return plan
+    if tries > 1 and query.left() - reserve >= MIN_RRT_TIME:
+        again = fallback(planner, query, seed=used + 1, tries=tries - 1)
+        if again.ok:
+            return again
     return plan
 
 

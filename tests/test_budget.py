@@ -248,6 +248,35 @@ def test_a_fallback_curve_grazing_between_samples_is_smoothed_finer(mbm, tmp_pat
     assert coal.valid_many(plan.trajectory.q).all()
 
 
+@pytest.mark.slow
+@needs_mbm
+def test_a_fallback_path_that_cannot_be_certified_is_searched_again_with_the_next_seed(mbm, tmp_path_factory):
+    """bookshelf_small 0072 by the fallback alone: RRTConnect's path (seed 1) has a segment that passes
+    within 0.1 mm of a can (the verifier's own distance: below the certificate's floor, so no smoothing of
+    it can be certified, at any resolution); the fallback searches again with seed 2 and that plan is
+    certified and free on coal's dense samples."""
+    from planners.rrt import DEFAULT_SEED, rrt_connect
+    from pathgraph.plans.verify import verifier_checker
+
+    robot = mbm_robot(mbm.parent)
+    out = str(tmp_path_factory.mktemp("seed") / "lib.db")
+    build_library(robot, out, BuildOptions(primitives=30, seed=3, n_grid=30))
+    lib = pg.Library.open(out, robot=robot)
+    p = load_problems(mbm / "bookshelf_small_panda", robot.joint_names)[71]
+    assert p.name.endswith("0072")
+    spheres = make_checker(robot, p.scene, backend="spheres")
+    w = rrt_connect(robot, spheres, p.start, p.goal, resolution=lib.planner.resolution, seed=DEFAULT_SEED)
+    near = verifier_checker(robot, p.scene)
+    closest = min(
+        near.clearance_many(a + np.linspace(0, 1, 2001)[:, None] * (b - a))[0].min() for a, b in zip(w[:-1], w[1:])
+    )
+    assert 0 < closest < 1e-4
+    plan = lib.plan(p.start, p.goal, p.scene, use_library=False, direct=False, timeout=10)
+    assert plan.ok and plan.certificate.passed, plan.reason
+    assert plan.info["fallback_seed"] == DEFAULT_SEED + 1
+    assert make_checker(robot, p.scene).valid_many(plan.motion.state(np.linspace(0, plan.duration, 4001))[0]).all()
+
+
 @needs_mbm
 def test_rrt_connect_keeps_to_its_deadline(mbm_case):
     lib, p = mbm_case
