@@ -82,6 +82,7 @@ def fallback(planner, query: Query, seed: int | None = None, tries: int = 2) -> 
                         time_limit=max(query.left() - reserve, MIN_RRT_TIME),
                         resolution=resolution,
                         deadline=query.deadline - reserve / 2,
+                        seed=used,
                     )
                 except InfeasibleError:
                     return plan
