@@ -63,33 +63,51 @@ def _free(q, lo, hi, ck):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _motion(a, b, res, lo, hi, ck, q):  # pragma: no cover - compiled
-    """True if the configurations a + (k / n)(b - a), k = 1..n, n = ceil(max |b - a| / res), are free (a is
-    not checked: it is a tree node); checked coarse to fine (b first, then halves, quarters, ...)."""
-    gap = 0.0
-    for j in range(a.size):
-        gap = max(gap, abs(b[j] - a[j]))
-    n = max(int(np.ceil(gap / res * (1 + 1e-12))), 1)
+def _walk(a, b, N, start, lo, hi, ck, q):  # pragma: no cover - compiled
+    """True if the configurations a + s (b - a), s = k / N (k * (1 / N), numpy's linspace values), k = 1..N —
+    and k = 0 with ``start`` — are free; visited coarse to fine (the ends, then halves, quarters, ...),
+    stopping at the first that is not (:func:`_free`)."""
+    ds = 1.0 / N
     stride = 1
-    while stride * 2 <= n:
+    while stride * 2 <= N:
         stride *= 2
-    # k = n first, then multiples of stride, stride / 2, ... not yet checked
-    for j in range(a.size):
-        q[j] = b[j]
-    if not _free(q, lo, hi, ck):
-        return False
+    for k in (0, N):
+        if k == 0 and not start:
+            continue
+        t = 1.0 if k == N else 0.0
+        for j in range(a.size):
+            q[j] = a[j] + t * (b[j] - a[j])
+        if not _free(q, lo, hi, ck):
+            return False
     top = stride
     while stride >= 1:
-        for k in range(stride, n, stride):
+        for k in range(stride, N, stride):
             if stride != top and (k // stride) % 2 == 0:
                 continue  # checked at a coarser level
-            t = k / n
+            t = k * ds
             for j in range(a.size):
                 q[j] = a[j] + t * (b[j] - a[j])
             if not _free(q, lo, hi, ck):
                 return False
         stride //= 2
     return True
+
+
+@njit(cache=True, inline="always")
+def _gap(a, b):  # pragma: no cover - compiled
+    """max_j |b_j - a_j|."""
+    gap = 0.0
+    for j in range(a.size):
+        gap = max(gap, abs(b[j] - a[j]))
+    return gap
+
+
+@njit(cache=True)
+def _motion(a, b, res, lo, hi, ck, q):  # pragma: no cover - compiled
+    """True if the configurations a + (k / n)(b - a), k = 1..n, n = ceil(max |b - a| / res), are free (a is
+    not checked: it is a tree node); checked coarse to fine (b first, then halves, quarters, ...)."""
+    n = max(int(np.ceil(_gap(a, b) / res * (1 + 1e-12))), 1)
+    return _walk(a, b, n, False, lo, hi, ck, q)
 
 
 @njit(cache=True)
@@ -160,36 +178,11 @@ def _line_free(a, b, res, lo, hi, ck, q):  # pragma: no cover - compiled
     """True if every sample of ``CollisionChecker.path_valid(LinearPath(a, b), res)`` — s = k / N, N = 32 m
     equal steps with m = ceil(max |b - a| / 32 / res) (one when that is within res), q = a + s (b - a), the
     same floating-point values — is inside the joint box and free in the sphere kernel, visited coarse to
-    fine (both ends, then halves, quarters, ...; stops at the first that is not). *Uncertain* counts as not
-    free (coal is not asked here): True implies path_valid's True."""
-    gap = 0.0
-    for j in range(a.size):
-        gap = max(gap, abs(b[j] - a[j]))
-    step = gap / _INITIAL_INTERVALS
+    fine (:func:`_walk`). *Uncertain* counts as not free (coal is not asked here): True implies path_valid's
+    True."""
+    step = _gap(a, b) / _INITIAL_INTERVALS
     m = int(np.ceil(step / res * (1 + 1e-12))) if step > res else 1
-    N = _INITIAL_INTERVALS * m
-    ds = 1.0 / N
-    stride = 1
-    while stride * 2 <= N:
-        stride *= 2
-    for k in (0, N):
-        t = 1.0 if k == N else 0.0
-        for j in range(a.size):
-            q[j] = a[j] + t * (b[j] - a[j])
-        if not _free(q, lo, hi, ck):
-            return False
-    top = stride
-    while stride >= 1:
-        for k in range(stride, N, stride):
-            if stride != top and (k // stride) % 2 == 0:
-                continue  # checked at a coarser level
-            t = k * ds
-            for j in range(a.size):
-                q[j] = a[j] + t * (b[j] - a[j])
-            if not _free(q, lo, hi, ck):
-                return False
-        stride //= 2
-    return True
+    return _walk(a, b, _INITIAL_INTERVALS * m, True, lo, hi, ck, q)
 
 
 @njit(cache=True)

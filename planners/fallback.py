@@ -36,29 +36,32 @@ def fallback(planner, query: Query, seed: int | None = None, tries: int = 2) -> 
     certificate still finds the path too close to an obstacle after its refinement (a waypoint segment of
     RRTConnect's own within a tenth of a millimetre, between every set of samples: no smoothing helps), RRTConnect
     searches again with the next seed in the time left (``tries`` searches at most)."""
-    from .rrt import DEFAULT_SEED, OutOfTime, rrt_connect, smooth_path
+    from .rrt import DEFAULT_SEED, OutOfTime, _bad_segments, rrt_connect, smooth_path
 
     method = "fallback (RRTConnect)"
     used = DEFAULT_SEED if seed is None else seed
-    q0, qT = query.start, query.goal
     left = query.left()
     reserve = query.reserve()
+
+    def search(time_limit: float, resolution: float) -> np.ndarray:
+        return rrt_connect(
+            planner.robot,
+            query.checker,
+            query.start,
+            query.goal,
+            time_limit=time_limit,
+            resolution=resolution,
+            deadline=query.deadline - reserve / 2,
+            seed=used,
+        )
+
     if left - reserve < MIN_RRT_TIME:
         return query.out_of_time("no route in the library, and no time left for RRTConnect", method)
     error, limit = None, left - reserve
     with query.stage("fallback"):
         t = time.perf_counter()
         try:
-            waypoints = rrt_connect(
-                planner.robot,
-                query.checker,
-                q0,
-                qT,
-                time_limit=limit,
-                resolution=planner.resolution,
-                deadline=query.deadline - reserve / 2,
-                seed=used,
-            )
+            waypoints = search(limit, planner.resolution)
         except InfeasibleError as exc:
             error = f"no route in the library, and {exc}"
             gave_up = time.perf_counter() - t >= 0.9 * limit  # it had all the budget left
@@ -72,18 +75,9 @@ def fallback(planner, query: Query, seed: int | None = None, tries: int = 2) -> 
         # finds: smoothed once more against samples FALLBACK_REFINE x closer (the waypoints' segments too;
         # where one of those grazes as well, RRTConnect searches again at that resolution in the time left)
         with query.stage("fallback"):
-            if plan is not None and not query.checker.paths_valid(_segments(waypoints), resolution).all():
+            if plan is not None and _bad_segments(query.checker, waypoints, resolution):
                 try:
-                    waypoints = rrt_connect(
-                        planner.robot,
-                        query.checker,
-                        q0,
-                        qT,
-                        time_limit=max(query.left() - reserve, MIN_RRT_TIME),
-                        resolution=resolution,
-                        deadline=query.deadline - reserve / 2,
-                        seed=used,
-                    )
+                    waypoints = search(max(query.left() - reserve, MIN_RRT_TIME), resolution)
                 except InfeasibleError:
                     return plan
             try:
@@ -119,12 +113,6 @@ def fallback(planner, query: Query, seed: int | None = None, tries: int = 2) -> 
         if again.ok:
             return again
     return plan
-
-
-def _segments(waypoints: np.ndarray) -> list:
-    from pathgraph.geometry.path import LinearPath
-
-    return [LinearPath(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])]
 
 
 def fallback_graph(planner, path, smooth: bool, role: str = "fallback") -> tuple[QueryGraph, tuple]:

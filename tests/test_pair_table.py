@@ -44,25 +44,33 @@ def _fill(checker, robot, n=20000, seed=0):
     return Q
 
 
-def _pair_distances(robot, pairs, Q):
-    """coal's distance of each named link pair (geometry names) at each row of Q: (n, len(pairs))."""
+def _per_pair(robot, ids, Q, ask):
+    """``ask(geometry a, placement a, geometry b, placement b)`` of each pair of geometry ids at each row of Q:
+    (n, len(ids)), coal on the robot's own geometry."""
     gm, model = robot.collision_model, robot.model
     data, gdata = model.createData(), pin.GeometryData(gm)
-    ids = [(gm.getGeometryId(a), gm.getGeometryId(b)) for a, b in pairs]
-    out = np.empty((len(Q), len(ids)))
-    req = coal.DistanceRequest()
-    for k, q in enumerate(Q):
+    out = []
+    for q in Q:
         pin.updateGeometryPlacements(model, data, gm, gdata, q)
-        for c, (i, j) in enumerate(ids):
-            out[k, c] = coal.distance(
-                gm.geometryObjects[i].geometry,
-                coal.Transform3s(gdata.oMg[i]),
-                gm.geometryObjects[j].geometry,
-                coal.Transform3s(gdata.oMg[j]),
-                req,
-                coal.DistanceResult(),
-            )
-    return out
+        out.append(
+            [
+                ask(
+                    gm.geometryObjects[i].geometry,
+                    coal.Transform3s(gdata.oMg[i]),
+                    gm.geometryObjects[j].geometry,
+                    coal.Transform3s(gdata.oMg[j]),
+                )
+                for i, j in ids
+            ]
+        )
+    return np.array(out).reshape(len(Q), len(ids))
+
+
+def _pair_distances(robot, pairs, Q):
+    """coal's distance of each named link pair (geometry names) at each row of Q: (n, len(pairs))."""
+    gm, req = robot.collision_model, coal.DistanceRequest()
+    ids = [(gm.getGeometryId(a), gm.getGeometryId(b)) for a, b in pairs]
+    return _per_pair(robot, ids, Q, lambda *g: coal.distance(*g, req, coal.DistanceResult())).astype(float)
 
 
 def _cell_samples(table, t, robot, rng, n, state=1):
@@ -115,22 +123,8 @@ def _proven_cells_are_free(robot, checker, table, n=300, seed=1):
 
 def _in_contact(robot, pair_rows, Q):
     """coal's collide of the link pairs' geometries at each row of Q: (n, len(pair_rows)) bools."""
-    gm, model = robot.collision_model, robot.model
-    data, gdata = model.createData(), pin.GeometryData(gm)
-    out = np.empty((len(Q), len(pair_rows)), dtype=bool)
     req = coal.CollisionRequest()
-    for k, q in enumerate(Q):
-        pin.updateGeometryPlacements(model, data, gm, gdata, q)
-        for c, (i, j) in enumerate(pair_rows):
-            out[k, c] = coal.collide(
-                gm.geometryObjects[i].geometry,
-                coal.Transform3s(gdata.oMg[i]),
-                gm.geometryObjects[j].geometry,
-                coal.Transform3s(gdata.oMg[j]),
-                req,
-                coal.CollisionResult(),
-            )
-    return out
+    return _per_pair(robot, pair_rows, Q, lambda *g: bool(coal.collide(*g, req, coal.CollisionResult()))).astype(bool)
 
 
 def _contact_cells_collide(robot, checker, table, n=300, seed=2):
