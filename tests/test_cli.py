@@ -124,6 +124,42 @@ def test_plan_with_negative_values_and_without_out(library, plan, tmp_path, monk
     assert "wrote p.json" in r.stdout and "wrote p.csv" in r.stdout
 
 
+@pytest.mark.slow
+def test_plot_drawn_in_a_forked_process_is_the_figure_drawn_here(library, plan, tmp_path, monkeypatch, capsys):
+    """``plan --plot`` draws in a child forked before the library opens (pathgraph/faces/drawing.py): the file
+    is the one plot_plan draws in this process, byte for byte; a drawing that fails is one line and exit 2
+    (the plan's other files still written); a plan that fails stops the child, which writes nothing."""
+    from pathgraph.faces import plotting
+
+    png, here = tmp_path / "p.png", tmp_path / "here.png"
+    argv = ["plan", "--library", library, "--start", START, "--goal", GOAL]
+    assert cli.main(argv + ["--plot", str(png)]) == cli.EXIT_OK
+    assert f"wrote {png}" in capsys.readouterr().out
+    plotting.plot_plan(plan, pg.Library.open(library).robot, str(here))
+    assert png.read_bytes() == here.read_bytes()
+
+    def fails(figure, out, dpi=110):
+        if out != "warm":
+            raise OSError("disk full")
+
+    monkeypatch.setattr(plotting, "draw_plan", fails)  # in the child too: it is a fork of this process
+    monkeypatch.setattr(plotting, "warm_drawing", lambda: None)
+    bad = tmp_path / "bad.png"
+    assert cli.main(argv + ["--plot", str(bad), "--out", str(tmp_path / "b.json")]) == cli.EXIT_INPUT
+    err = capsys.readouterr().err
+    assert err == f"pathgraph: could not draw --plot {bad}: OSError: disk full\n", err
+    assert not bad.exists() and (tmp_path / "b.json").exists()
+    monkeypatch.undo()
+    none, scene = tmp_path / "none.png", tmp_path / "ball.json"
+    ball = {"name": "ball", "type": "sphere", "size": [3.0], "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}
+    scene.write_text(json.dumps({"obstacles": [ball]}))  # the whole arm inside it: refused once planning
+    assert cli.main(argv + ["--scene", str(scene), "--plot", str(none)]) == cli.EXIT_INPUT
+    assert "collision" in capsys.readouterr().err
+    assert not none.exists()
+    with pytest.raises(ChildProcessError):  # every child reaped
+        os.waitpid(-1, os.WNOHANG)
+
+
 def test_joint_lists_in_brackets_and_the_joint_count_checked_before_the_library_loads(
     library, monkeypatch, capsys, tmp_path
 ):

@@ -24,8 +24,8 @@ from pathgraph.library.sidecar import Sidecar, folder_of
 from pathgraph.library.storage import LibraryFile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-GROUPS = ("endpoints", "graph", "records", "spheres", "sweep")
-DATA = ["endpoints", "graph", "records", "sweep"]  # the groups LibraryData reads (spheres: the robot's)
+GROUPS = ("endpoints", "graph", "pairs", "records", "spheres", "sweep")
+DATA = ["endpoints", "graph", "records", "sweep"]  # the groups LibraryData reads (spheres, pairs: the robot's)
 
 
 @pytest.fixture(scope="module")
@@ -83,6 +83,42 @@ def test_the_build_writes_it_and_an_open_reads_it(built, panda):
 
 
 @pytest.mark.slow
+def _tables(robot):
+    from pathgraph.geometry.sphere_checker import SphereChecker
+
+    return SphereChecker(robot).pair_table
+
+
+def test_the_pair_tables_proven_blocks_are_stored_and_taken(built, tmp_path, caplog, monkeypatch):
+    """The build stores the pair tables' proven blocks (pathgraph/geometry/pair_table.py): an open takes them
+    (no prefill runs: warm=False starts none) and they equal a prefill's own; without the group a read-only
+    open leaves them to the warm-up's background prefill, with a notice; a writable one stores them."""
+    from pathgraph.geometry import pair_table
+    from pathgraph.geometry.sphere_checker import SphereChecker
+
+    fresh = pg.Robot.from_example("panda")
+    proven = pair_table.prefilled(fresh, SphereChecker(fresh)).copy()
+    assert (proven == 1).mean() > 0.5  # most cells proven apart: a table worth storing
+    lib = pg.Library.open(built, robot=pg.Robot.from_example("panda"), warm=False)
+    taken = _tables(lib.robot)
+    assert np.array_equal(taken.state, proven) and taken.state.flags.writeable
+    assert id(taken) in lib.robot.__dict__["_derived"]["pair_tables_prefilled"]  # no prefill of its own
+    path = _copy(built, tmp_path)
+    shutil.rmtree(_groups(path)["pairs"])
+    monkeypatch.setattr(logging.getLogger("pathgraph.sidecar"), "disabled", False)
+    with caplog.at_level(logging.INFO, logger="pathgraph.sidecar"):
+        lib = pg.Library.open(path, robot=pg.Robot.from_example("panda"), warm=False)
+    assert not _tables(lib.robot).state.any() and "pairs" not in _groups(path)
+    assert any("'pairs' absent" in r.getMessage() for r in caplog.records)
+    lib = pg.Library.open(path, robot=pg.Robot.from_example("panda"), writable=True, warm=False)
+    assert np.array_equal(_tables(lib.robot).state, proven) and "pairs" in _groups(path)
+    # a stored table of another shape (a damaged or foreign one the key did not catch) is not taken
+    robot = pg.Robot.from_example("panda")
+    assert not pair_table.adopt(robot, SphereChecker(robot), proven[:-1])
+    assert not pair_table.adopt(robot, SphereChecker(robot), np.full_like(proven, 7))
+    assert not _tables(robot).state.any()
+
+
 def test_plans_are_the_same_with_and_without_it(built, tmp_path):
     with_it = pg.Library.open(built)
     queries = _queries(with_it)

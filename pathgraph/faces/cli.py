@@ -13,6 +13,7 @@ states) are read by pathgraph/faces/moveit.py.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import sys
@@ -270,6 +271,7 @@ def _plan(args) -> int:
     if args.plot:
         require_extra("plot", "pathgraph plan --plot")  # before planning, not after
     _check_exports(args)  # --html, --ros2, --bag
+    from pathgraph.faces.drawing import Drawing, plan_figure
     from pathgraph.faces.facade import Library
     from pathgraph.faces.moveit import PlanTargets
     from pathgraph.library.data import stored_params
@@ -287,25 +289,28 @@ def _plan(args) -> int:
     PlanOptions.of(**fields)  # --dt, --timeout, --profile
     scene = None if args.scene is None else Scene.of(args.scene)  # a malformed scene file, before the library
     targets.check_counts(stored_params(args.library))
-    # one query: the kernels it may run loaded here first (compiled, on a first run after an install), so its
-    # budget never holds a compile; no warm-up thread, which would load more and compete with the query for
-    # the interpreter (planners/warmup.py)
-    lib = Library.open(args.library, writable=args.learn, warm=False)
-    warm_kernels(lib.planner)
-    plan = targets.plan(lib, scene, scene_file=args.scene, learn=args.learn, **fields)
-    for line in targets.notes(plan):  # with --request: what it gives that is not used, warnings
-        sys.stderr.write(f"pathgraph: {line}\n")
-    if not plan.ok:
-        raise InfeasibleError(f"no plan: {plan.reason}")
-    if args.out:
-        plan.write_json(args.out)
-    if args.csv:
-        plan.to_csv(args.csv)
-    if args.plot:
-        from pathgraph.faces.plotting import plot_plan
-
-        plot_plan(plan, lib.robot, args.plot)
-    _write_exports(args, plan, lib, scene)
+    # --plot: matplotlib imported and the figure drawn in a forked process while this one plans (before any
+    # thread starts here; pathgraph/faces/drawing.py)
+    with Drawing(args.plot) if args.plot else contextlib.nullcontext() as drawing:
+        # one query: the kernels it may run loaded here first (compiled, on a first run after an install), so
+        # its budget never holds a compile; no warm-up thread, which would load more and compete with the query
+        # for the interpreter (planners/warmup.py)
+        lib = Library.open(args.library, writable=args.learn, warm=False)
+        warm_kernels(lib.planner)
+        plan = targets.plan(lib, scene, scene_file=args.scene, learn=args.learn, **fields)
+        for line in targets.notes(plan):  # with --request: what it gives that is not used, warnings
+            sys.stderr.write(f"pathgraph: {line}\n")
+        if not plan.ok:
+            raise InfeasibleError(f"no plan: {plan.reason}")
+        if drawing is not None:
+            drawing.send(plan_figure(plan, lib.robot))
+        if args.out:
+            plan.write_json(args.out)
+        if args.csv:
+            plan.to_csv(args.csv)
+        _write_exports(args, plan, lib, scene)
+        if drawing is not None:
+            drawing.wait()
     at_speed = plural(plan.info.get("switches_at_speed", 0), "switch", "switches")
     print(
         f"{plan.method} plan: {plan.duration:.4f} s, {plural(len(plan.pieces), 'piece')} "
@@ -371,6 +376,10 @@ def _view(args) -> int:
 
 def _serve(args) -> int:
     require_extra("service", "pathgraph serve")
+    if os.path.isfile(args.library):  # the planning processes' forkserver opens it while the web stack imports
+        from pathgraph.faces.pool import start_preload
+
+        start_preload(os.path.abspath(args.library), writable=args.learn)
     from pathgraph.faces.service import serve  # which checks --host and --port (0: any free port)
 
     serve(

@@ -16,6 +16,7 @@ import numpy as np  # noqa: E402
 
 from pathgraph._files import atomic_path  # noqa: E402
 from pathgraph._text import plural  # noqa: E402
+from pathgraph.faces.drawing import plan_figure, torque_fraction  # noqa: E402
 
 
 def save_figure(fig, out: str, dpi: int = 110) -> str:
@@ -76,22 +77,13 @@ def plot_phase_plane(ras, profiles=(), ax=None, title: str | None = None):
     return ax
 
 
-def _torque_fraction(robot, tau):
-    """τ as a signed fraction of its bounds: (τ - mid) / half-width of [lower, upper], ±1 at the bounds
-    (τ / τmax for symmetric bounds)."""
-    lower, upper = robot.torque_bounds
-    if robot.torque_symmetric:
-        return tau / upper
-    return (tau - 0.5 * (lower + upper)) / (0.5 * (upper - lower))
-
-
 def plot_limits(traj, robot, axes=None):
     """Joint velocities and torques over time as fractions of their limits."""
     if axes is None:
         _, axes = plt.subplots(2, 1, sharex=True)
     for j, name in enumerate(traj.joint_names):
         axes[0].plot(traj.t, traj.dq[:, j] / robot.velocity_limit[j], lw=1, label=name)
-        axes[1].plot(traj.t, _torque_fraction(robot, traj.tau)[:, j], lw=1, label=name)
+        axes[1].plot(traj.t, torque_fraction(robot, traj.tau)[:, j], lw=1, label=name)
     for ax, what in zip(axes, ("q̇ / q̇max", "τ / τmax")):
         ax.axhline(1, color="k", ls="--", lw=0.8)
         ax.axhline(-1, color="k", ls="--", lw=0.8)
@@ -103,50 +95,66 @@ def plot_limits(traj, robot, axes=None):
 
 
 def plot_plan(plan, robot, out: str) -> str:
-    """A plan's figure: the phase plane along the route (each piece's reach-avoid band and the chosen
-    profile, against time-scaled route position) and q, q̇, τ against time with their limits."""
-    if plan.trajectory is None or not plan.pieces:
-        raise ValueError(f"the plan has no motion to plot: {plan.reason or 'goal equals start'}")
+    """A plan's figure (:func:`draw_plan` of pathgraph.faces.drawing.plan_figure) written to ``out``."""
+    return draw_plan(plan_figure(plan, robot), out)
+
+
+def warm_drawing() -> None:
+    """Draw a small figure of every kind of artist :func:`draw_plan` uses into memory: what matplotlib loads
+    on its first drawing (its fonts, the modules of its artists) paid before the data arrives
+    (pathgraph/faces/drawing.py's child does this while the command plans)."""
+    import io
+
+    x = np.linspace(0.0, 1.0, 3)
+    figure = {"method": "warm", "duration": 1.0, "t": x, "q": x[:, None], "dq": x[:, None], "tau": x[:, None]}
+    figure["joint_names"] = ["j"]
+    figure["pieces"] = [{"s": x, "lower": x, "upper": x, "profile_s": x, "profile_sd": x, "length": 1.0, "t0": 0.0}] * 2
+    draw_plan(figure, io.BytesIO(), dpi=20)
+
+
+def draw_plan(figure: dict, out, dpi: int = 110) -> str:
+    """A plan's figure from its data (pathgraph.faces.drawing.plan_figure): the phase plane along the route
+    (each piece's reach-avoid band and the chosen profile, against time-scaled route position) and q, q̇, τ
+    against time with their limits."""
     fig, axes = plt.subplots(4, 1, figsize=(9, 11))
     # fixed margins: a layout engine draws the figure once more to measure it (a third of the CLI's plot time)
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.045, top=0.975, hspace=0.32)
     ax = axes[0]
     offset = 0.0
-    for k, p in enumerate(plan.pieces):
-        ras = p.profile.ras
-        m = (ras.s >= p.s0 - 1e-12) & ras.mask
-        x = offset + (ras.s[m] - p.s0)
-        ax.fill_between(
-            x, ras.lower[m], ras.upper[m], color="tab:blue", alpha=0.25, label="reach-avoid set R" if k == 0 else None
-        )
-        ax.plot(
-            offset + p.profile.s - p.s0,
-            p.profile.sd,
-            color="tab:red",
-            lw=1.5,
-            label="chosen profile" if k == 0 else None,
-        )
-        offset += p.s1 - p.s0
-        if k + 1 < len(plan.pieces):
+    pieces = figure["pieces"]
+    for k, p in enumerate(pieces):
+        x = offset + p["s"]
+        label = "reach-avoid set R" if k == 0 else None
+        ax.fill_between(x, p["lower"], p["upper"], color="tab:blue", alpha=0.25, label=label)
+        label = "chosen profile" if k == 0 else None
+        ax.plot(offset + p["profile_s"], p["profile_sd"], color="tab:red", lw=1.5, label=label)
+        offset += p["length"]
+        if k + 1 < len(pieces):
             ax.axvline(offset, color="0.5", lw=0.8, ls=":")
     ax.set_xlabel("route position (sum of s along the pieces; dotted: switches)")
     ax.set_ylabel("ṡ")
-    ax.set_title(f"{plan.method}: {plural(len(plan.pieces), 'piece')}, {plan.duration:.3f} s")
+    ax.set_title(f"{figure['method']}: {plural(len(pieces), 'piece')}, {figure['duration']:.3f} s")
     ax.legend(loc="upper right")
-    tr = plan.trajectory
+    t = figure["t"]
     for ax, values, limit, label in (
-        (axes[1], tr.q, None, "q [rad]"),
-        (axes[2], tr.dq / robot.velocity_limit, 1.0, "q̇ / limit"),
-        (axes[3], _torque_fraction(robot, tr.tau), 1.0, "τ / limit"),
+        (axes[1], figure["q"], None, "q [rad]"),
+        (axes[2], figure["dq"], 1.0, "q̇ / limit"),
+        (axes[3], figure["tau"], 1.0, "τ / limit"),
     ):
         for j in range(values.shape[1]):
-            ax.plot(tr.t, values[:, j], lw=1, label=robot.joint_names[j])
+            ax.plot(t, values[:, j], lw=1, label=figure["joint_names"][j])
         if limit is not None:
             for y in (-limit, limit):
                 ax.axhline(y, color="k", lw=0.8, ls="--")
-        for p in plan.pieces[1:]:
-            ax.axvline(p.t0, color="0.6", lw=0.6, ls=":")
+        for p in pieces[1:]:
+            ax.axvline(p["t0"], color="0.6", lw=0.6, ls=":")
         ax.set_ylabel(label)
         ax.set_xlabel("t [s]")
     axes[1].legend(fontsize=7, ncol=4, loc="best")
-    return save_figure(fig, out)
+    if not isinstance(out, str):  # a file object (warm_drawing)
+        try:
+            fig.savefig(out, dpi=dpi, format="png")
+        finally:
+            plt.close(fig)
+        return ""
+    return save_figure(fig, out, dpi=dpi)

@@ -33,7 +33,7 @@ from pathgraph.errors import InfeasibleError, InputError, PathgraphError
 from pathgraph.geometry.scene import Scene
 from pathgraph.library.storage import StorageError
 
-__all__ = ["PlanningPool", "PlanStore", "ServiceError", "encode", "plan_bytes"]
+__all__ = ["PlanningPool", "PlanStore", "ServiceError", "encode", "plan_bytes", "start_preload"]
 
 log = logging.getLogger("pathgraph.service")
 
@@ -310,6 +310,17 @@ def _context(spec: dict):
         os.environ[PRELOAD_ENV] = text  # read by the forkserver when it starts (with the first process)
     ctx.set_forkserver_preload(["pathgraph.faces.preload"])
     return ctx
+
+
+def start_preload(path, writable: bool = False) -> None:
+    """Start the planning processes' forkserver now, preloading the library file at ``path`` as a pool of it
+    (no robot, default options) will ask (faces/preload.py): it opens the library in its own process while
+    the caller goes on (``serve`` imports the web stack meanwhile). A pool of another spec made later in this
+    process still works: its processes open their library themselves."""
+    from multiprocessing import forkserver
+
+    _context({"path": os.fspath(path), "robot": None, "writable": bool(writable), "options": {}})
+    forkserver.ensure_running()
 
 
 class PlanningPool:

@@ -36,7 +36,7 @@ from numba import njit
 
 from pathgraph.geometry.sphere_checker import _PROOF_PAIRS, _apart, _at, _fk, _tree_arrays
 
-__all__ = ["PairTable", "pair_table", "tables_of", "prefill", "prefill_soon", "compile_prefill"]
+__all__ = ["PairTable", "pair_table", "tables_of", "prefill", "prefill_soon", "compile_prefill", "prefilled", "adopt"]
 __all__ += ["STEP", "TOP", "BOTTOM"]
 
 #: Cell width (rad).
@@ -170,7 +170,7 @@ def prefill_soon(robot, checker) -> None:
     import threading
 
     table = checker.pair_table
-    started = robot.__dict__["_derived"].setdefault("pair_tables_prefilled", set())
+    started = _started(robot)
     if id(table) in started or table.links.shape[0] == 0:
         return
     started.add(id(table))
@@ -178,6 +178,40 @@ def prefill_soon(robot, checker) -> None:
     compile_prefill(robot, checker._kin, tree)  # here, not on the thread: numba's compiler holds the GIL
     args = (table, robot, checker._kin, tree)
     threading.Thread(target=prefill, args=args, name="pathgraph-pair-tables", daemon=True).start()
+
+
+def prefilled(robot, checker) -> np.ndarray:
+    """The cell states of ``checker``'s pair tables once their blocks are proven (:func:`prefill`, here, on
+    this thread): what a library's sidecar stores (pathgraph/library/data.py, ``load_pair_tables``), so that
+    no open proves them again. The tables, kept on the robot, are proven in place and marked so."""
+    table = checker.pair_table
+    started = _started(robot)
+    if id(table) not in started and table.links.shape[0]:
+        started.add(id(table))
+        tree = _tree_arrays(robot.spheres.tree)
+        compile_prefill(robot, checker._kin, tree)
+        prefill(table, robot, checker._kin, tree)
+    return table.state
+
+
+def adopt(robot, checker, state: np.ndarray) -> bool:
+    """Give ``checker``'s pair tables (kept on the robot, shared by all its checkers) the cell states
+    ``state`` (:func:`prefilled`'s, read from a sidecar) and mark their blocks proven: True if taken; False
+    where the shapes differ or a prefill of these tables has begun already (it proves them itself)."""
+    table = checker.pair_table
+    started = _started(robot)
+    if id(table) in started or state.shape != table.state.shape or state.dtype != table.state.dtype:
+        return False
+    if int(state.max(initial=0)) > 4:
+        return False
+    started.add(id(table))
+    np.copyto(table.state, state, where=table.state == 0)  # cells checks have met meanwhile keep their own
+    return True
+
+
+def _started(robot) -> set:
+    """The ids of ``robot``'s pair tables whose blocks are proven or being proven."""
+    return robot.__dict__["_derived"].setdefault("pair_tables_prefilled", set())
 
 
 def prefill(table: PairTable, robot, kin: tuple, tree: tuple) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import logging
 import os
 import sqlite3
 import threading
@@ -25,6 +26,8 @@ from pathgraph.library.storage import LibraryFile, StorageError, stored_path
 
 if TYPE_CHECKING:
     import networkx as nx
+
+log = logging.getLogger("pathgraph.sidecar")
 
 
 def library_info(path: str, verify: bool = False) -> dict:
@@ -216,6 +219,46 @@ def load_spheres(robot, sidecar: Sidecar) -> None:
     )
     arrays, meta = sidecar.group("spheres", key, lambda: robot.spheres.to_arrays())
     robot.use_spheres(SphereModel.from_arrays(arrays, meta, robot))
+    load_pair_tables(robot, sidecar)
+
+
+#: The code the pair tables' proven cells derive from (beside the sphere model's).
+_PAIRS_CODE = (
+    "pathgraph.geometry.pair_table",
+    "pathgraph.geometry.sphere_checker",
+    "pathgraph.geometry.spheres",
+    "pathgraph.geometry.meshes",
+    "pathgraph.library.sidecar",
+)
+
+
+def load_pair_tables(robot, sidecar: Sidecar) -> None:
+    """Give ``robot``'s self-collision pair tables (pathgraph/geometry/pair_table.py) their proven blocks from
+    ``sidecar``, stored by the robot's identity, collision geometry and link pairs: made there (~1.7 s for
+    the MotionBenchMaker Panda) only where the sidecar is writable; otherwise a query's warm-up proves them
+    in the background (planners/warmup.py), as before the sidecar held them."""
+    from pathgraph.geometry import pair_table
+    from pathgraph.geometry.sphere_checker import SphereChecker
+
+    checker = SphereChecker(robot)
+    if checker.pair_table.links.shape[0] == 0:
+        return
+    key = group_key(
+        "pairs",
+        robot.identity(),
+        robot.collision_geometry()["digest"],
+        checker._link_pairs.tolist(),
+        code_key(*_PAIRS_CODE),
+    )
+    if sidecar.writable:
+        got = sidecar.group("pairs", key, lambda: ({"state": pair_table.prefilled(robot, checker).copy()}, {}))
+    else:
+        got = sidecar.get("pairs", key)
+        if got is None:
+            why = "sidecar group 'pairs' absent: the pair tables are proven in the background"
+            log.info("%s: %s", sidecar.library_path, why)
+            return
+    pair_table.adopt(robot, checker, np.asarray(got[0]["state"]))
 
 
 def write_sidecar(path, robot) -> LibraryData:

@@ -2,7 +2,8 @@
 
 The SQLite file stays the one source of truth; what ``Library.open`` would otherwise recompute from it — the
 swept-volume index's CSR arrays, the switch graph's node configurations, the departures and arrivals
-attachment searches, the robot's sphere model — lives in ``FILE.arrays/``, one folder per *group*::
+attachment searches, the robot's sphere model and its pair tables' proven cells — lives in ``FILE.arrays/``,
+one folder per *group*::
 
     FILE.arrays/sweep-<key>/manifest.json, outer_occupied.npy, ...
 
@@ -102,6 +103,14 @@ class Sidecar:
                 name,
             )
         return arrays, meta
+
+    def get(self, name: str, key: str) -> tuple[dict[str, np.ndarray], dict] | None:
+        """(arrays, meta) of group ``name`` under ``key`` if the folder holds them intact, else None (nothing
+        made): for a group too costly to make during an open that may not write it back."""
+        got = self._read(name, key)
+        if got is not None:
+            self.read.append(name)
+        return got
 
     # ----------------------------------------------------------------- reading
     def _path(self, name: str, key: str) -> str:
