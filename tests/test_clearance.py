@@ -171,6 +171,21 @@ def test_thin_obstacle_between_two_samples(panda):
     assert make_checker(panda, Scene([scene["thin"].moved(position=[3.0, 3.0, 3.0])])).path_clearance(sweep).certified
 
 
+def test_a_motion_through_an_obstacle_ends_early_at_a_colliding_centre(panda, sweep):
+    """A stretch that runs through an obstacle is found in collision above the floor (path_clearance checks a
+    spread of the centres failing their margin exactly, then all of them where one collides): few queries,
+    and ``s`` a configuration in collision."""
+    q = sweep(np.array([0.5]))[0]
+    P, _ = world_points(panda, q[None])
+    box = Obstacle("wall", "box", [0.3, 0.3, 0.3], P[0].mean(axis=0))  # about the arm's middle
+    c = make_checker(panda, Scene([box]))
+    res = c.path_clearance(sweep)
+    assert not res.certified and res.reason.startswith("in collision at s = "), res
+    assert not c.is_valid(sweep(np.array([res.s]))[0])
+    assert not CoalChecker(panda, Scene([box]), threads=1).is_valid(sweep(np.array([res.s]))[0])
+    assert res.queries < 300, res.queries
+
+
 def test_free_path_needs_far_fewer_queries(panda, sweep):
     c = make_checker(panda, Scene([Obstacle("far", "box", [0.2, 0.2, 0.2], [3.0, 0.0, 0.5])]))
     res = c.path_clearance(sweep)

@@ -95,6 +95,7 @@ _TOUCH = 1e-6  # m: pairs this close have their sign (collision or not) decided 
 CLEARANCE_TOP = 0.1  # m: largest margin tried (far from obstacles: the longest stretches)
 CLEARANCE_FACTOR = 4.0  # each level's margin is the previous one's / this
 CLEARANCE_FLOOR = 1e-4  # m: default floor; a stretch not provable above it is not certified
+_PROBES = 8  # centres failing a margin above the floor checked for collision first (path_clearance's early end)
 _CLEARANCE_SUBINTERVALS = 2  # speed bounds start on this many equal parts of each polynomial segment,
 _CLEARANCE_INTERVAL_MOTION = 0.3  # or more, so that no part moves a joint more than about this (rad)
 _CLEARANCE_SLACK = (0.99, 1e-6)  # a ball's motion bound stays below 0.99 M - 1e-6 m (round-off, GJK tol)
@@ -614,12 +615,19 @@ class CollisionChecker:
             centre_s = (u0[idx] + off)[bad]
             last = M == levels[-1]
             if last or M >= levels[0] / CLEARANCE_FACTOR or bad.size >= max(8, idx.size // 4):
-                # a centre in collision ends it early (tried on the two top levels, at the floor, and
-                # when many fail)
-                Qb = np.ascontiguousarray(Q[bad])
-                queries += int(bad.size)
-                if self._collides_many(Qb, "any").any():
-                    coll = self._collides_many(Qb, "all")
+                # a centre in collision ends it early (tried on the two top levels, at the floor, and when
+                # many fail): at the floor every failing centre; above it an even spread of _PROBES of them,
+                # and all only where one of those collides — a motion through an obstacle collides at many
+                # centres, and one that does not (a planner's, nearly always) pays a few exact checks per
+                # level, not one per ball that failed its margin
+                probe = bad
+                if not last and bad.size > _PROBES:
+                    probe = bad[np.unique(np.linspace(0, bad.size - 1, _PROBES).round().astype(np.int64))]
+                queries += int(probe.size)
+                if self._collides_many(np.ascontiguousarray(Q[probe]), "any").any():
+                    if probe.size < bad.size:
+                        queries += int(bad.size)
+                    coll = self._collides_many(np.ascontiguousarray(Q[bad]), "all")
                     return "collision", queries, proven, float(np.min(np.where(coll, centre_s, np.inf)))
             start = off[bad] - r[bad]
             u0 = u0[idx[bad]] + start

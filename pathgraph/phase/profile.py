@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,11 @@ class Profile:
 
     def times(self) -> np.ndarray:
         """Time at each grid point: Δt_i = 2 Δ_i / (ṡ_i + ṡ_{i+1}) (exact for constant s̈ on a stage)."""
+        return self._times.copy()
+
+    @functools.cached_property
+    def _times(self) -> np.ndarray:
+        """:meth:`times`, computed once (a profile's arrays are not changed after it is made)."""
         denom = self.sd[:-1] + self.sd[1:]
         with np.errstate(divide="ignore"):
             dt = np.where(denom > 0, 2.0 * np.diff(self.s) / np.where(denom > 0, denom, 1.0), np.inf)
@@ -34,11 +40,11 @@ class Profile:
 
     @property
     def duration(self) -> float:
-        return float(self.times()[-1])
+        return float(self._times[-1])
 
     def sample(self, t: np.ndarray):
         """(s, ṡ, s̈) at times ``t`` (clipped to [0, duration])."""
-        T = self.times()
+        T = self._times
         t = np.clip(np.asarray(t, dtype=float), 0.0, T[-1])
         i = np.clip(np.searchsorted(T, t, side="right") - 1, 0, self.sdd.size - 1)
         tau = t - T[i]

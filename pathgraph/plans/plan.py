@@ -51,9 +51,9 @@ class Piece:
     def state(self, t: np.ndarray):
         """(q, q̇, q̈, s, ṡ) at times ``t`` relative to the plan's start (clipped to the piece)."""
         s, sd, sdd = self.profile.sample(np.asarray(t, float) - self.t0)
-        d1 = self.path(s, 1)
-        q = self.path(s, 0)
-        return q, d1 * sd[:, None], d1 * sdd[:, None] + self.path(s, 2) * (sd**2)[:, None], s, sd
+        jet = getattr(self.path, "jet", None)  # pathgraph's paths: (q, q', q'') in one call
+        q, d1, d2 = jet(s) if jet is not None else (self.path(s, 0), self.path(s, 1), self.path(s, 2))
+        return q, d1 * sd[:, None], d1 * sdd[:, None] + d2 * (sd**2)[:, None], s, sd
 
     def describe(self) -> dict:
         q_in = self.path(self.s0)
