@@ -54,6 +54,11 @@ __all__ = ["CoalChecker", "PINOCCHIO_OBSTACLES", "LAYOUTS"]
 # 2.5 - 12 ms up to 32 obstacles (then superlinear: 1,000 take 0.2 s, 4,000 52 s).
 PINOCCHIO_OBSTACLES = 32
 LAYOUTS = ("model", "manager")
+# The model layout's margin queries (the continuous certificate's) go to the parallel pool from this many
+# configurations: measured on a MotionBenchMaker shelf (the verifier's hulls, 2 threads), pool / serial ms
+# at 8 configurations 0.07 / 0.07, at 16 0.09-0.11 / 0.13-0.14, at 32 0.15 / 0.27-0.28 (serial pays ~3 us of
+# Python per configuration; the pool's fixed cost is ~50 us).
+_MARGIN_POOL_MIN = 16
 _SLACK = 1e-5  # m: an AABB gap this much above the nearest distance found cannot hold a nearer pair (GJK tol)
 
 
@@ -169,8 +174,8 @@ class CoalChecker(CollisionChecker):
                     req.security_margin = ref.security_margin
         return pool
 
-    def _pooled(self, n: int) -> bool:
-        return self.threads >= 2 and n >= _PARALLEL_MIN_BATCH
+    def _pooled(self, n: int, least: int = _PARALLEL_MIN_BATCH) -> bool:
+        return self.threads >= 2 and n >= least
 
     def _parallel(self, pool, Q: np.ndarray, stop: bool) -> np.ndarray:
         """Flags of the rows of Q on ``pool`` (``stop``: the batch ends at a collision, flags after it
@@ -287,7 +292,7 @@ class _ModelChecker(CoalChecker):
 
     def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:
         serial, gdata, gmodel = self._margin_data(margin, exact)
-        if serial is not None and self._pooled(Q.shape[0]):
+        if serial is not None and self._pooled(Q.shape[0], _MARGIN_POOL_MIN):
             pools = self.__dict__.setdefault("_margin_pools", {})
             if (margin, exact) not in pools:
                 pools[(margin, exact)] = self._new_pool(gmodel, gdata.collisionRequests)
