@@ -129,8 +129,15 @@ def test_plot_drawn_in_a_forked_process_is_the_figure_drawn_here(library, plan, 
     """``plan --plot`` draws in a child forked before the library opens (pathgraph/faces/drawing.py): the file
     is the one plot_plan draws in this process, byte for byte; a drawing that fails is one line and exit 2
     (the plan's other files still written); a plan that fails stops the child, which writes nothing."""
-    from pathgraph.faces import plotting
+    from pathgraph.faces import drawing, plotting
 
+    forked, init = [], drawing.Drawing.__init__
+
+    def recorded(self, out):
+        init(self, out)
+        forked.append(self.pid)
+
+    monkeypatch.setattr(drawing.Drawing, "__init__", recorded)
     png, here = tmp_path / "p.png", tmp_path / "here.png"
     argv = ["plan", "--library", library, "--start", START, "--goal", GOAL]
     assert cli.main(argv + ["--plot", str(png)]) == cli.EXIT_OK
@@ -142,6 +149,7 @@ def test_plot_drawn_in_a_forked_process_is_the_figure_drawn_here(library, plan, 
         if out != "warm":
             raise OSError("disk full")
 
+    real_draw, real_warm = plotting.draw_plan, plotting.warm_drawing
     monkeypatch.setattr(plotting, "draw_plan", fails)  # in the child too: it is a fork of this process
     monkeypatch.setattr(plotting, "warm_drawing", lambda: None)
     bad = tmp_path / "bad.png"
@@ -149,15 +157,18 @@ def test_plot_drawn_in_a_forked_process_is_the_figure_drawn_here(library, plan, 
     err = capsys.readouterr().err
     assert err == f"pathgraph: could not draw --plot {bad}: OSError: disk full\n", err
     assert not bad.exists() and (tmp_path / "b.json").exists()
-    monkeypatch.undo()
+    monkeypatch.setattr(plotting, "draw_plan", real_draw)
+    monkeypatch.setattr(plotting, "warm_drawing", real_warm)
     none, scene = tmp_path / "none.png", tmp_path / "ball.json"
     ball = {"name": "ball", "type": "sphere", "size": [3.0], "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}
     scene.write_text(json.dumps({"obstacles": [ball]}))  # the whole arm inside it: refused once planning
     assert cli.main(argv + ["--scene", str(scene), "--plot", str(none)]) == cli.EXIT_INPUT
     assert "collision" in capsys.readouterr().err
     assert not none.exists()
-    with pytest.raises(ChildProcessError):  # every child reaped
-        os.waitpid(-1, os.WNOHANG)
+    assert len(forked) == 3 and all(forked)  # a child per command, each reaped:
+    for pid in forked:
+        with pytest.raises(ChildProcessError):
+            os.waitpid(pid, os.WNOHANG)
 
 
 def test_joint_lists_in_brackets_and_the_joint_count_checked_before_the_library_loads(
