@@ -103,6 +103,9 @@ def test_the_pair_tables_proven_blocks_are_stored_and_taken(built, tmp_path, cap
     taken = _tables(lib.robot)
     assert np.array_equal(taken.state, proven) and taken.state.flags.writeable
     assert id(taken) in lib.robot.__dict__["_derived"]["pair_tables_prefilled"]  # no prefill of its own
+    robot = pg.Robot.from_example("panda")
+    robot.spheres  # a model of its own already (a checker made before the open): the tables are still read
+    assert np.array_equal(_tables(pg.Library.open(built, robot=robot, warm=False).robot).state, proven)
     path = _copy(built, tmp_path)
     shutil.rmtree(_groups(path)["pairs"])
     monkeypatch.setattr(logging.getLogger("pathgraph.sidecar"), "disabled", False)

@@ -206,8 +206,12 @@ def graph_key(digest: str) -> str:
 
 def load_spheres(robot, sidecar: Sidecar) -> None:
     """Give ``robot`` its sphere model (Robot.spheres) from a library's ``sidecar``, where it is stored by the
-    robot's identity and collision-geometry digest (made from the robot there once)."""
-    if robot.collision_model is None or ("spheres" in robot.__dict__["_derived"] and not sidecar.writable):
+    robot's identity and collision-geometry digest (made from the robot there once), and its pair tables'
+    proven blocks (:func:`load_pair_tables`)."""
+    if robot.collision_model is None:
+        return
+    if "spheres" in robot.__dict__["_derived"] and not sidecar.writable:  # its model made here already
+        load_pair_tables(robot, sidecar)
         return
     from pathgraph.geometry.spheres import SphereModel
 
