@@ -29,7 +29,7 @@ verdict (tests/test_pair_table.py checks both against coal).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from numba import njit
@@ -181,17 +181,18 @@ def prefill_soon(robot, checker) -> None:
 
 
 def prefilled(robot, checker) -> np.ndarray:
-    """The cell states of ``checker``'s pair tables once their blocks are proven (:func:`prefill`, here, on
-    this thread): what a library's sidecar stores (pathgraph/library/data.py, ``load_pair_tables``), so that
-    no open proves them again. The tables, kept on the robot, are proven in place and marked so."""
+    """The cell states of ``checker``'s pair tables with their blocks proven (:func:`prefill`, here, on this
+    thread, on empty tables: what the geometry and this code give, whichever cells checks have met): what a
+    library's sidecar stores (pathgraph/library/data.py, ``load_pair_tables``), so that no open proves them
+    again. The checker's tables, kept on the robot, take them (:func:`adopt`)."""
     table = checker.pair_table
-    started = _started(robot)
-    if id(table) not in started and table.links.shape[0]:
-        started.add(id(table))
+    fresh = replace(table, state=np.zeros_like(table.state))  # the other arrays shared (read-only)
+    if table.links.shape[0]:
         tree = _tree_arrays(robot.spheres.tree)
         compile_prefill(robot, checker._kin, tree)
-        prefill(table, robot, checker._kin, tree)
-    return table.state
+        prefill(fresh, robot, checker._kin, tree)
+        adopt(robot, checker, fresh.state)
+    return fresh.state
 
 
 def adopt(robot, checker, state: np.ndarray) -> bool:

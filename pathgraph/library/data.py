@@ -255,7 +255,7 @@ def load_pair_tables(robot, sidecar: Sidecar) -> None:
         code_key(*_PAIRS_CODE),
     )
     if sidecar.writable:
-        got = sidecar.group("pairs", key, lambda: ({"state": pair_table.prefilled(robot, checker).copy()}, {}))
+        got = sidecar.group("pairs", key, lambda: ({"state": pair_table.prefilled(robot, checker)}, {}))
     else:
         got = sidecar.get("pairs", key)
         if got is None:
