@@ -1,5 +1,3 @@
-import sys
+from .faces.cli import run
 
-from .faces.cli import main
-
-sys.exit(main())
+run()

@@ -560,7 +560,54 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one ``pathgraph`` command (``argv``, default the process's arguments); its exit code."""
+    return _main(argv)[0]
+
+
+#: Commands after which the ``pathgraph`` program ends without the interpreter's teardown (:func:`run`).
+_QUICK_EXIT = ("plan", "info", "view")
+
+
+def run() -> None:
+    """The ``pathgraph`` program (``python -m pathgraph``, the console script): :func:`main`, then, after the
+    commands of ``_QUICK_EXIT`` (and ``plan`` without ``--learn``), the process ends as soon as its output
+    is out — its exit handlers run and its streams flushed, as at any exit — without the interpreter's
+    teardown of every module and object (numba's and LLVM's, pinocchio's models: ~0.4 s of a 2 s command;
+    multiprocessing's children end the same way, ``os._exit``). Every file a command writes is closed and
+    renamed into place before it returns."""
+    code, args = _main(None)
+    quick = args is not None and args.command in _QUICK_EXIT and not getattr(args, "learn", False)
+    if not quick:
+        sys.exit(code)
+    _quick_exit(code)
+
+
+def _quick_exit(code: int) -> None:
+    import atexit
+    import threading
+
+    shutdown = getattr(threading, "_shutdown", None)
+    run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
+    if shutdown is None or run_exit_handlers is None:  # not CPython: the ordinary exit
+        sys.exit(code)
+    try:
+        shutdown()  # as the interpreter's exit: threading's exit hooks (thread pools), non-daemon threads joined
+        run_exit_handlers()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a reader that quit (head), a closed stream
+                pass
+    os._exit(code)
+
+
+def _main(argv: list[str] | None) -> tuple[int, argparse.Namespace | None]:
     args = build_parser().parse_args(number_list_argv(sys.argv[1:] if argv is None else list(argv)))
+    return _run_command(args), args
+
+
+def _run_command(args) -> int:
     try:
         return args.func(args)
     except InfeasibleError as exc:
@@ -586,4 +633,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
