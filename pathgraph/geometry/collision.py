@@ -131,6 +131,13 @@ def self_collision_pairs(robot: Robot) -> list[tuple[int, int]]:
             f"robot {robot.name!r} has no collision model (load it with Robot.from_example or "
             f"Robot.from_urdf(..., package_dirs=...))"
         )
+    cache = _robot_cache(robot)  # a function of the robot alone: made once per robot (~1 ms), every checker's
+    if "self_pairs" not in cache:
+        cache["self_pairs"] = tuple(_self_pairs(robot))
+    return list(cache["self_pairs"])
+
+
+def _self_pairs(robot: Robot) -> list[tuple[int, int]]:
     model = robot.model
     gm = robot.collision_model.copy()
     gm.removeAllCollisionPairs()
