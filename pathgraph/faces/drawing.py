@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import signal
 
 import numpy as np
 
@@ -75,9 +76,10 @@ class Drawing:
         self.out = out
         self.pid: int | None = None
         self._figure: dict | None = None  # drawn here at wait() where there is no child
+        self._sent = False
         try:
-            to_child, from_parent = os.pipe()
-            to_parent, from_child = os.pipe()
+            data_r, data_w = os.pipe()  # the figure's data: parent -> child
+            status_r, status_w = os.pipe()  # why it failed: child -> parent
         except OSError:
             return
         try:
@@ -85,19 +87,20 @@ class Drawing:
         except OSError:
             pid = -1
         if pid == 0:
-            os.close(from_parent)
-            os.close(to_parent)
-            _child(to_child, from_child, out)  # never returns
+            os.close(data_w)
+            os.close(status_r)
+            _child(data_r, status_w, out)  # never returns
         if pid < 0:
-            for fd in (to_child, from_parent, to_parent, from_child):
+            for fd in (data_r, data_w, status_r, status_w):
                 os.close(fd)
             return
-        os.close(to_child)
-        os.close(from_child)
-        self.pid, self._send, self._status = pid, from_parent, to_parent
+        os.close(data_r)
+        os.close(status_w)
+        self.pid, self._send, self._status = pid, data_w, status_r
 
     def send(self, figure: dict) -> None:
         """Give the child the figure's data (:func:`plan_figure`); it starts drawing."""
+        self._sent = True
         if self.pid is None:
             self._figure = figure
             return
@@ -126,9 +129,15 @@ class Drawing:
             raise PathgraphError(f"could not draw --plot {self.out}: {why or 'the drawing process ended'}")
 
     def close(self) -> None:
-        """Stop a child that was sent nothing (it draws nothing) and reap it; nothing once waited for."""
+        """Stop a child that was sent nothing (it draws nothing: ended at once, not after its import) and reap
+        it; nothing once waited for."""
         if self.pid is None:
             return
+        if not self._sent:
+            try:
+                os.kill(self.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
         self._close_send()
         if self._status is not None:
             os.close(self._status)
