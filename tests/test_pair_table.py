@@ -160,15 +160,22 @@ def test_every_cell_proven_in_contact_collides_on_the_meshes(robot, checker):
     assert share and min(share.values()) == 1.0, share
 
 
-def test_a_table_proving_contact_without_a_gap_is_caught(robot):
-    """A table with coarse cells whose proofs ask for no gap marks cells in contact that hold free
-    configurations, and coal finds them: the test above can fail."""
+def _gapless(robot):
+    """A spheres checker whose tables have coarse cells (0.4 rad) and proofs that ask for no gap, filled by
+    4,000 checks: (checker, its table)."""
     ck = make_checker(robot, Scene.empty(), backend="spheres", threads=1)
     bad = pair_table(robot, robot.spheres, ck._link_pairs, ck._kin, ck._tree, step=0.4)
     bad = replace(bad, pad=np.zeros_like(bad.pad), state=bad.state.copy())
     bad.pad.setflags(write=False)
     ck.pair_table, ck._pairs = bad, (ck._link_pairs, *bad.arrays())
     _fill(ck, robot, n=4000)
+    return ck, bad
+
+
+def test_a_table_proving_contact_without_a_gap_is_caught(robot):
+    """A table with coarse cells whose proofs ask for no gap marks cells in contact that hold free
+    configurations, and coal finds them: the test above can fail."""
+    ck, bad = _gapless(robot)
     share = _contact_cells_collide(robot, ck, bad, n=400)
     assert share and min(share.values()) < 1.0, share
 
@@ -189,12 +196,7 @@ def test_prefilled_blocks_are_free_on_the_meshes(robot, checker):
 def test_a_table_proving_without_a_gap_is_caught(robot):
     """The same test on a table with coarse cells whose proofs ask for no gap: it marks cells proven that
     hold contacts, and coal finds them."""
-    ck = make_checker(robot, Scene.empty(), backend="spheres", threads=1)
-    bad = pair_table(robot, robot.spheres, ck._link_pairs, ck._kin, ck._tree, step=0.4)
-    bad = replace(bad, pad=np.zeros_like(bad.pad), state=bad.state.copy())
-    bad.pad.setflags(write=False)
-    ck.pair_table, ck._pairs = bad, (ck._link_pairs, *bad.arrays())
-    _fill(ck, robot, n=4000)
+    ck, bad = _gapless(robot)
     worst = _proven_cells_are_free(robot, ck, bad, n=400)
     assert min(worst.values()) <= 0, worst
 

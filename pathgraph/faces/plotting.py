@@ -19,9 +19,13 @@ from pathgraph._text import plural  # noqa: E402
 from pathgraph.faces.drawing import plan_figure, torque_fraction  # noqa: E402
 
 
-def save_figure(fig, out: str, dpi: int = 110) -> str:
-    """Write ``fig`` to ``out`` atomically (a temporary file in the same folder, then a rename)."""
+def save_figure(fig, out, dpi: int = 110):
+    """Write ``fig`` to the file ``out`` atomically (a temporary file in the same folder, then a rename), or
+    as PNG into ``out`` if it is a binary file object; the figure is closed. Returns ``out``."""
     try:
+        if not isinstance(out, (str, os.PathLike)):
+            fig.savefig(out, dpi=dpi, format="png")
+            return out
         with atomic_path(out, suffix=os.path.splitext(out)[1] or ".png") as tmp:
             fig.savefig(tmp, dpi=dpi)
     finally:
@@ -112,7 +116,7 @@ def warm_drawing() -> None:
     draw_plan(figure, io.BytesIO(), dpi=20)
 
 
-def draw_plan(figure: dict, out, dpi: int = 110) -> str:
+def draw_plan(figure: dict, out, dpi: int = 110):
     """A plan's figure from its data (pathgraph.faces.drawing.plan_figure): the phase plane along the route
     (each piece's reach-avoid band and the chosen profile, against time-scaled route position) and q, q̇, τ
     against time with their limits."""
@@ -151,10 +155,4 @@ def draw_plan(figure: dict, out, dpi: int = 110) -> str:
         ax.set_ylabel(label)
         ax.set_xlabel("t [s]")
     axes[1].legend(fontsize=7, ncol=4, loc="best")
-    if not isinstance(out, str):  # a file object (warm_drawing)
-        try:
-            fig.savefig(out, dpi=dpi, format="png")
-        finally:
-            plt.close(fig)
-        return ""
     return save_figure(fig, out, dpi=dpi)

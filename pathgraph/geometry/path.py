@@ -301,6 +301,13 @@ class SubPath(Path):
         return f"SubPath({self.base!r}, {self.a:.6g}, {self.b:.6g})"
 
 
+def path_jet(path, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q, q', q'') of any path at the points ``s``: its ``jet`` in one call where it has one (pathgraph's
+    paths), else ``path(s, 0)``, ``path(s, 1)``, ``path(s, 2)``."""
+    jet = getattr(path, "jet", None)
+    return jet(s) if jet is not None else (path(s, 0), path(s, 1), path(s, 2))
+
+
 def check_path(path, dof: int | None = None):
     """``path`` if it follows the protocol (callable, ``dof``, values finite), else a PathError."""
     if not callable(path) or not hasattr(path, "dof"):

@@ -9,7 +9,7 @@ import numpy as np
 
 from pathgraph.phase import coefficients
 from pathgraph._threads import threads
-from pathgraph.geometry.path import HermitePath, PolynomialPath, SplinePath
+from pathgraph.geometry.path import HermitePath, PolynomialPath, SplinePath, path_jet
 from pathgraph.geometry.robot import Robot
 
 
@@ -92,7 +92,7 @@ def stacked_dynamics(robot: Robot, paths, s: np.ndarray) -> PathDynamics:
                 checked = p._check_s(s)
             p._jet_into(checked, q[k], dq[k], ddq[k])
         else:
-            q[k], dq[k], ddq[k] = p.jet(s) if hasattr(p, "jet") else (p(s, 0), p(s, 1), p(s, 2))
+            q[k], dq[k], ddq[k] = path_jet(p, s)
     if cubic:
         polys = [paths[k]._poly for k in cubic]
         Qc, dQc, ddQc = (np.empty((len(cubic), n, dof)) for _ in range(3))

@@ -20,6 +20,7 @@ from pathgraph._files import atomic_write
 from pathgraph._text import plural
 from pathgraph.bounds import check_samples
 from pathgraph.errors import InputError
+from pathgraph.geometry.path import path_jet
 from pathgraph.geometry.scene import read_text_file
 from pathgraph.library.graph import PrimitiveId, QueryPrimitive, primitive_name
 from pathgraph.phase.trajectory import Trajectory
@@ -51,8 +52,7 @@ class Piece:
     def state(self, t: np.ndarray):
         """(q, q̇, q̈, s, ṡ) at times ``t`` relative to the plan's start (clipped to the piece)."""
         s, sd, sdd = self.profile.sample(np.asarray(t, float) - self.t0)
-        jet = getattr(self.path, "jet", None)  # pathgraph's paths: (q, q', q'') in one call
-        q, d1, d2 = jet(s) if jet is not None else (self.path(s, 0), self.path(s, 1), self.path(s, 2))
+        q, d1, d2 = path_jet(self.path, s)
         return q, d1 * sd[:, None], d1 * sdd[:, None] + d2 * (sd**2)[:, None], s, sd
 
     def describe(self) -> dict:
