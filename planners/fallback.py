@@ -164,7 +164,8 @@ def tight(planner, query: Query, route, qg: QueryGraph) -> "Tight | None":
             pts.extend(path(s[1:]))
         try:
             w = shortcut(np.array(pts), query.checker, planner.resolution, np.random.default_rng(0), SMOOTH_ROUNDS)
-            path, smooth = smooth_path(w, query.checker, planner.resolution)
+            # the curve is checked densely: the chords between the route's samples need no check first
+            path, smooth = smooth_path(w, query.checker, planner.resolution, check_waypoints=False)
         except (InfeasibleError, InputError):
             return None
         tqg, troute = fallback_graph(planner, path, smooth, "smoothed")

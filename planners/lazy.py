@@ -36,36 +36,32 @@ def _route(qa, hops) -> tuple[RouteStep, ...]:
 
 
 @njit(cache=True)
-def _shortest(gb, gx, tb, tx, start, goal, blocked, h, dist, pred, via):
-    """Dijkstra from node ``start`` over the library's CSR ``gb`` and the query's ``gx`` (their segment
-    tables ``tb``, ``tx``; planners/labels.py; reversed CSRs give distances to ``start``), weighted by the
-    segments' time bounds (switches 1e-12; empty segments and those of ``blocked`` primitives left out),
-    until ``goal`` is settled (-1: every node): True if it was. ``h``: a consistent lower bound of each
-    node's distance to ``goal`` (A*: nodes come out by dist + h; zeros: Dijkstra; inf: no way on, never
-    entered). ``pred[v]``: the edge into v (j of ``gb``, or len(gb's edges) + j of ``gx``), ``via[v]`` its
-    tail."""
-    N, Eb, Ex = gb[0].shape[0] - 1, gb[1].shape[0], gx[1].shape[0]
+def _shortest(gb, gx, tb, tx, goal, radius, blocked, h, dist, pred, via, done, hd, hn, size):
+    """Dijkstra (A* where ``h`` is not zero) over the library's CSR ``gb`` and the query's ``gx`` (their
+    segment tables ``tb``, ``tx``; planners/labels.py; reversed CSRs give distances to the start), weighted
+    by the segments' time bounds (switches 1e-12; empty segments and those of ``blocked`` primitives left
+    out), from the state it is given — ``dist``, ``pred``, ``via``, ``done`` and the heap ``hd`` (keys
+    dist + h), ``hn`` (nodes), ``size[0]`` (:class:`ShortestPaths`) — and left in it, so that it can go on:
+    until ``goal`` is settled (True; -1: none) or every key left exceeds ``radius`` or none is left (False).
+    ``h``: a consistent lower bound of each node's distance to ``goal`` (inf: no way on, never entered).
+    ``pred[v]``: the edge into v (j of ``gb``, or len(gb's edges) + j of ``gx``), ``via[v]`` its tail."""
+    N, Eb = gb[0].shape[0] - 1, gb[1].shape[0]
     Sb = tb[0].shape[0]
-    dist[:] = np.inf
-    pred[:] = -1
-    done = np.zeros(dist.shape[0], dtype=np.bool_)
-    hd = np.empty(Eb + Ex + 1)
-    hn = np.empty(Eb + Ex + 1, dtype=np.int64)
-    if not np.isfinite(h[start]):
-        return False
-    dist[start] = 0.0
-    hd[0], hn[0], size = h[start], start, 1
-    while size:
-        u = hn[0]  # pop the smallest
-        size -= 1
-        if size:
-            ld, ln = hd[size], hn[size]
+    n = size[0]
+    while n:
+        if done[hn[0]] or hd[0] <= radius:  # pop the smallest (a settled node's stale entry: always)
+            u = hn[0]
+        else:
+            break
+        n -= 1
+        if n:
+            ld, ln = hd[n], hn[n]
             i = 0
             while True:
                 c = 2 * i + 1
-                if c >= size:
+                if c >= n:
                     break
-                if c + 1 < size and hd[c + 1] < hd[c]:
+                if c + 1 < n and hd[c + 1] < hd[c]:
                     c += 1
                 if hd[c] >= ld:
                     break
@@ -76,6 +72,7 @@ def _shortest(gb, gx, tb, tx, start, goal, blocked, h, dist, pred, via):
             continue
         done[u] = True
         if u == goal:
+            size[0] = n
             return True
         d = dist[u]
         for part in range(2):
@@ -98,8 +95,8 @@ def _shortest(gb, gx, tb, tx, start, goal, blocked, h, dist, pred, via):
                 if w < dist[v] and np.isfinite(h[v]):
                     dist[v], pred[v], via[v] = w, j if part == 0 else Eb + j, u
                     key = w + h[v]
-                    i = size  # push
-                    size += 1
+                    i = n  # push
+                    n += 1
                     while i > 0:
                         p = (i - 1) >> 1
                         if hd[p] <= key:
@@ -107,6 +104,7 @@ def _shortest(gb, gx, tb, tx, start, goal, blocked, h, dist, pred, via):
                         hd[i], hn[i] = hd[p], hn[p]
                         i = p
                     hd[i], hn[i] = key, v
+    size[0] = n
     return False
 
 
@@ -118,18 +116,89 @@ def _setup(search, qg: QueryGraph):
     return qa, search.arrays.segments.columns(), qa.segments.columns(), blocked
 
 
+class ShortestPaths:
+    """One shortest-path search over a query graph's arrays (planners/labels.py), forward or reversed, its
+    state kept between calls: :meth:`run` settles nodes until a goal or out to a radius and can be called
+    again with a wider one (a truncated search is as good as a whole one wherever it has reached)."""
+
+    def __init__(self, search, qg: QueryGraph, reverse: bool = False):
+        self.qa, self.tb, self.tx, self.blocked = _setup(search, qg)
+        base = search.arrays
+        self.Eb = base.dst.size
+        self.gb, self.gx = (
+            (base.reverse, self.qa.reverse) if reverse else ((base.indptr, base.dst, base.seg, base.ratio), self.qa.csr)
+        )
+        n = self.qa.n_nodes
+        self.dist, self.done = np.empty(n), np.empty(n, dtype=np.bool_)
+        self.pred, self.via = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+        m = self.Eb + self.gx[1].size + 1  # every push relaxes an edge: the heap never holds more
+        self.hd, self.hn, self.size = np.empty(m), np.empty(m, dtype=np.int64), np.zeros(1, dtype=np.int64)
+        self.h = np.zeros(n)
+
+    def restart(self, node, h: np.ndarray | None = None) -> "ShortestPaths":
+        """Start again from ``node`` (A* towards a goal when ``h`` is given: consistent lower bounds of every
+        node's distance to it)."""
+        self.h = np.zeros(self.dist.size) if h is None else h
+        self.dist[:] = np.inf
+        self.pred[:] = -1
+        self.done[:] = False
+        k = self.qa.id_of(node) if not isinstance(node, (int, np.integer)) else int(node)
+        self.size[0] = 0
+        if np.isfinite(self.h[k]):
+            self.dist[k], self.hd[0], self.hn[0], self.size[0] = 0.0, self.h[k], k, 1
+        return self
+
+    def run(self, goal: int = -1, radius: float = np.inf) -> bool:
+        """Settle nodes until node ``goal`` (an index of the arrays; -1: none) is settled (True) or every
+        node left is farther than ``radius`` (False)."""
+        return bool(
+            _shortest(
+                self.gb, self.gx, self.tb, self.tx, goal, float(radius), self.blocked, self.h,
+                self.dist, self.pred, self.via, self.done, self.hd, self.hn, self.size,
+            )
+        )  # fmt: skip
+
+    @property
+    def frontier(self) -> float:
+        """A lower bound of the distance of every node not settled yet (inf once none is reachable)."""
+        return float(self.hd[0]) if self.size[0] else np.inf
+
+    def bounds(self) -> np.ndarray:
+        """Per node, a consistent lower bound of its distance: exact where settled, else :attr:`frontier`
+        (so inf wherever the search is complete and did not reach)."""
+        return np.where(self.done, self.dist, self.frontier)
+
+    def hops(self, start: int, goal: int) -> list:
+        """(segment row or -1, switch ratio) of the edges of the settled path ``start`` -> ``goal``, in order."""
+        out, v, Eb = [], goal, self.Eb
+        seg, ratio = self.gb[2], self.gb[3]
+        while v != start:
+            j = int(self.pred[v])
+            out.append((int(seg[j]), float(ratio[j])) if j < Eb else (int(self.gx[2][j - Eb]), float(self.gx[3][j - Eb])))
+            v = int(self.via[v])
+        return out[::-1]
+
+
 def distances(search, qg: QueryGraph, node, reverse: bool = False) -> np.ndarray:
     """Per node of ``qg``'s arrays (the library's first, then the query's own), the shortest distance by
     time bounds from ``node`` (``reverse``: to it), blocked primitives left out; inf where there is no way."""
-    qa, tb, tx, blocked = _setup(search, qg)
-    base = search.arrays
-    gb, gx = (base.reverse, qa.reverse) if reverse else ((base.indptr, base.dst, base.seg, base.ratio), qa.csr)
-    n = qa.n_nodes
-    dist, pred, via = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
-    _shortest(gb, gx, tb, tx, qa.id_of(node), -1, blocked, np.zeros(n), dist, pred, via)
-    if reverse:  # kept for lazy_route's A* (a lower bound still once more primitives are blocked)
-        qg.__dict__["_to_goal"] = (node, qa, dist)
-    return dist
+    sp = to_goal(search, qg, node) if reverse else ShortestPaths(search, qg).restart(node)
+    sp.run()
+    return sp.bounds()
+
+
+def to_goal(search, qg: QueryGraph, goal) -> ShortestPaths:
+    """The reversed search from ``goal`` of ``qg`` (kept on it for the query's searches: a lower bound of
+    the time to the goal still once more primitives are blocked), made on first use and settled only as
+    far as asked (``run(radius=...)``, then ``bounds()``): the lazy route's A* and the interval search's
+    pruning need only the nodes nearer than the route they find."""
+    qa = qg.arrays(search.arrays, search._bound)
+    kept = qg.__dict__.get("_to_goal")
+    if kept is not None and kept[0] == goal and kept[1].qa is qa:
+        return kept[1]
+    sp = ShortestPaths(search, qg, reverse=True).restart(goal)
+    qg.__dict__["_to_goal"] = (goal, sp)
+    return sp
 
 
 def lazy_route(
@@ -139,38 +208,25 @@ def lazy_route(
     ``validate(primitive)`` accepts (primitives it rejects join ``qg.blocked``); None if there is none
     (or the ``deadline``, a ``time.perf_counter()`` value, passes first). ``search``: the library's
     planners.search.RouteSearch (its graph's array form and time bounds)."""
-    qa, tb, tx, blocked = _setup(search, qg)
-    base = search.arrays
-    gb = (base.indptr, base.dst, base.seg, base.ratio)
-    n = qa.n_nodes
-    dist, pred, via = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    back = to_goal(search, qg, goal)
+    qa = back.qa
     s, g = qa.id_of(start), qa.id_of(goal)
-    Eb = base.dst.size
-    # A*: every node's distance to the goal with today's blocked primitives, a consistent lower bound for
-    # every later round (blocking only lengthens routes); each round then settles little beyond its route
-    kept = qg.__dict__.get("_to_goal")
-    if kept is not None and kept[0] == goal and kept[1] is qa:
-        h = kept[2]  # the search's, with fewer primitives blocked then
-    else:
-        h = distances(search, qg, goal, reverse=True)
+    # A*: every node's distance to the goal, settled out to the start first and then out to the last
+    # round's route (blocking only lengthens routes: a round settles little beyond its route)
+    back.run(s)
+    ahead = ShortestPaths(search, qg)
     for _ in range(max_rounds):
         if deadline is not None and time.perf_counter() > deadline:
             return None
-        if not _shortest(gb, qa.csr, tb, tx, s, g, blocked, h, dist, pred, via):
+        if not ahead.restart(s, back.bounds()).run(g):
             return None
-        hops = []  # (segment row or -1, switch ratio), goal back to start
-        v = g
-        while v != s:
-            j = int(pred[v])
-            seg, ratio = (base.seg[j], base.ratio[j]) if j < Eb else (qa.csr[2][j - Eb], qa.csr[3][j - Eb])
-            hops.append((int(seg), float(ratio)))
-            v = int(via[v])
-        route = _route(qa, hops[::-1])
+        route = _route(qa, ahead.hops(s, g))
         bad = {step.primitive for step in route if not validate(step.primitive)}
         if not bad:
             return route
         qg.blocked.update(bad)
-        search._block(qa, blocked, bad)
+        search._block(qa, ahead.blocked, bad)
+        back.run(radius=float(ahead.dist[g]))
     return None
 
 

@@ -737,6 +737,8 @@ class Planner:
         query.valid[CURRENT] = True  # checked when the query was attached
         scene = query.scene
         qg.blocked.update(pid for pid, ok in self.validity(scene).items() if not ok)
+        # the query's own found in collision already (the direct line, when it was tried first)
+        qg.blocked.update(name for name, ok in query.valid.items() if not ok and name in qg.paths)
 
         def validate(pid) -> bool:
             if pid in qg.paths:

@@ -396,15 +396,22 @@ def _insert_midpoints(w: np.ndarray, segments: np.ndarray) -> np.ndarray:
 
 
 def smooth_path(
-    waypoints, checker, resolution: float = 0.01, max_rounds: int = 8, deadline: float | None = None
+    waypoints,
+    checker,
+    resolution: float = 0.01,
+    max_rounds: int = 8,
+    deadline: float | None = None,
+    check_waypoints: bool = True,
 ) -> tuple[Path, bool]:
     """A collision-free curve through ``waypoints`` and whether it is smooth: ``(path, smooth)``.
 
     ``smooth=True``: a C² :class:`SplinePath` (chord-length knots) through the waypoints and the midpoints
     added near collisions; ``smooth=False``: the polyline (:func:`polyline`), whose corners need stops.
     Either passes ``checker.path_valid(path, resolution)``. Two waypoints give their straight segment
-    (smooth). Raises InputError if a segment of the waypoints themselves fails the collision check, and
-    :class:`OutOfTime` (an InfeasibleError) when ``deadline`` (a perf_counter value) passes before a round.
+    (smooth). Raises InputError if a segment of the waypoints themselves fails the collision check (with
+    ``check_waypoints=False`` they are not checked first: the curve's own checks still decide, and a
+    polyline that fails is an InfeasibleError), and :class:`OutOfTime` (an InfeasibleError) when
+    ``deadline`` (a perf_counter value) passes before a round.
     """
     w = _dedupe(finite_array(waypoints, "waypoints", ndim=2))
     if w.shape[1] != checker.dof:
@@ -413,7 +420,7 @@ def smooth_path(
     if isinstance(max_rounds, bool) or not isinstance(max_rounds, (int, np.integer)) or max_rounds < 0:
         raise InputError(f"max_rounds must be a non-negative integer, got {max_rounds!r}")
     _in_time(deadline)
-    bad = _bad_segments(checker, w, resolution)
+    bad = _bad_segments(checker, w, resolution) if check_waypoints or len(w) == 2 else []
     if bad:
         raise InputError(
             f"waypoint segment {bad[0]} (of {len(w) - 1}) is not collision-free at resolution "

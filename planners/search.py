@@ -325,16 +325,16 @@ class RouteSearch:
         vmax = self.robot.velocity_limit
         return float(np.max(np.abs(q - goal_q) / vmax)) if np.all(np.isfinite(vmax)) else 0.0
 
-    def goal_bounds(self, qg: QueryGraph, goal_node) -> np.ndarray:
+    def goal_bounds(self, qg: QueryGraph, goal_node, radius: float = np.inf) -> np.ndarray:
         """Per library node, a lower bound of the time to the goal: the shortest distance by segment time
         bounds through the library and the query's own edges (any number of hops: attachments, approach
-        chains, bridges), the scene's blocked primitives left out (inf: no way; planners/lazy.py)."""
-        from .lazy import distances
+        chains, bridges), the scene's blocked primitives left out (inf: no way; planners/lazy.py) — exact
+        out to ``radius``, beyond it a bound above ``radius`` (all a search with that cutoff needs)."""
+        from .lazy import to_goal
 
-        kept = qg.__dict__.get("_to_goal")  # lazy_route's, with fewer primitives blocked then: still a bound
-        if kept is not None and kept[0] == goal_node and kept[1] is qg.arrays(self.arrays, self._bound):
-            return kept[2][: len(self.nodes)]
-        return distances(self, qg, goal_node, reverse=True)[: len(self.nodes)]
+        back = to_goal(self, qg, goal_node)  # lazy_route's, with fewer primitives blocked then: still a bound
+        back.run(radius=radius)
+        return back.bounds()[: len(self.nodes)]
 
     def _bound(self, u, v, seg) -> float:
         b = self.bound.get((u, v))
@@ -378,7 +378,7 @@ class RouteSearch:
         qa = qg.arrays(self.arrays, self._bound)
         # per node at once: the larger of the joint distance at the speed limits and the Dijkstra bound
         # through the library (the query's own nodes: the joint distance)
-        bound = self.goal_bounds(qg, goal_node)
+        bound = self.goal_bounds(qg, goal_node, cutoff)  # labels beyond the cutoff are pruned either way
         if self._node_q is None:
             self._node_q = np.asarray(self.library.node_q).reshape(len(self.nodes), -1)
         vmax = self.robot.velocity_limit

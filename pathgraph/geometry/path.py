@@ -194,11 +194,14 @@ class SplinePath(Path):
             self._spline = CubicSpline(u, w, bc_type=kind, axis=0)
         except ValueError as exc:
             raise PathError(f"cannot build spline: {exc}") from None
-        self._derivs = [self._spline] + [self._spline.derivative(k) for k in (1, 2, 3)]
+        self._derivs = [self._spline, None, None, None]  # the derivatives' PPolys made when first asked
         self._coeffs = np.ascontiguousarray(np.moveaxis(self._spline.c, 0, 1))  # (intervals, 4, dof)
 
     def _eval(self, s, order):
-        return self._derivs[order](s)
+        d = self._derivs[order]
+        if d is None:
+            d = self._derivs[order] = self._spline.derivative(order)
+        return d(s)
 
     def jet(self, s):
         """(q, q', q'') from the spline's piecewise coefficients (one compiled pass over the points)."""
