@@ -171,10 +171,10 @@ class ShortestPaths:
     def hops(self, start: int, goal: int) -> list:
         """(segment row or -1, switch ratio) of the edges of the settled path ``start`` -> ``goal``, in order."""
         out, v, Eb = [], goal, self.Eb
-        seg, ratio = self.gb[2], self.gb[3]
+        (_, _, seg, ratio), (_, _, xseg, xratio) = self.gb, self.gx
         while v != start:
             j = int(self.pred[v])
-            out.append((int(seg[j]), float(ratio[j])) if j < Eb else (int(self.gx[2][j - Eb]), float(self.gx[3][j - Eb])))
+            out.append((int(seg[j]), float(ratio[j])) if j < Eb else (int(xseg[j - Eb]), float(xratio[j - Eb])))
             v = int(self.via[v])
         return out[::-1]
 
