@@ -615,11 +615,15 @@ class Planner:
         lazy). True if one was added."""
         if self.bridge_time <= 0:
             return False
-        valid = {name for name in added if self._query_valid(query, qg, name)}
-        qg.blocked.update(name for name in added if name not in valid)
-        kinds = {added[name] for name in valid}
-        if "direct" in kinds:
-            return False
+        kinds = set()  # the kinds that have a collision-free candidate: checked until each has one
+        for kind in ("direct", "start", "goal"):
+            for name in (n for n, k in added.items() if k == kind):
+                if self._query_valid(query, qg, name):
+                    kinds.add(kind)
+                    break
+                qg.blocked.add(name)
+            if "direct" in kinds:
+                return False
         new: dict = {}
         for side, q in (("start", query.start), ("goal", query.goal)):
             if side in kinds or (side == "start" and query.moving is not None):

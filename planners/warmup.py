@@ -46,6 +46,7 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
 #: one never run has no cache at all). :func:`kernels_cached` adds the sphere model's build where the robot has
 #: no model yet and the jerk-limited erosion where its profile is jerk-limited.
 _ENTRY_KERNELS = (
+    ("pathgraph.geometry.ik", "_dls"),
     ("pathgraph.geometry.narrowphase", "tri_tri"),
     ("pathgraph.geometry.path", "_spline_jet"),
     ("pathgraph.geometry.sphere_checker", "_check_serial"),
@@ -105,9 +106,11 @@ def warm_kernels(planner) -> None:
 
 
 def _library_kernels(planner, prefill: bool) -> None:
+    from pathgraph.geometry.ik import warm as warm_ik
     from pathgraph.phase.dynamics import warm as warm_dynamics
 
     planner.search.warm()
+    warm_ik(planner.robot)  # the approach configurations' inverse kinematics
     if planner.backend == "spheres":
         from pathgraph.geometry.sphere_checker import warm
 

@@ -51,6 +51,42 @@ def self_checker(panda):
     return pg.make_checker(panda)
 
 
+# --------------------------------------------------------------------------- the compiled SE(3) log
+def test_compiled_log6_and_jlog6_are_pinocchios():
+    """The kernel's log6 and Jlog6 against pinocchio's, for generic, tiny (Taylor branch) and near-pi rotations;
+    and its Jacobian against a finite difference of its own log (so a sign slip shows even where both agree)."""
+    from pathgraph.geometry.ik import _jlog6, _log6
+
+    rng = np.random.default_rng(11)
+    for k in range(600):
+        kind = k % 3
+        if kind == 0:
+            M = pin.exp6(pin.Motion(rng.normal(size=6)))
+        elif kind == 1:
+            M = pin.exp6(pin.Motion(rng.normal(size=6) * 10 ** rng.uniform(-8, -3)))
+        else:
+            axis = rng.normal(size=3)
+            M = pin.SE3(
+                pin.exp3(axis / np.linalg.norm(axis) * (math.pi - 10 ** rng.uniform(-9, -2))), rng.normal(size=3)
+            )
+        e, J = np.empty(6), np.empty((6, 6))
+        _log6(M.rotation, M.translation, e)
+        _jlog6(M.rotation, M.translation, J)
+        assert np.allclose(e, pin.log6(M).vector, atol=1e-9), (kind, e, pin.log6(M).vector)
+        assert np.allclose(J, pin.Jlog6(M), atol=1e-6), kind
+        if kind == 0:  # d log6(M exp(d)) / dd = Jlog6(M)
+            h, fd = 1e-6, np.empty((6, 6))
+            for i in range(6):
+                d = np.zeros(6)
+                d[i] = h
+                Mp, Mm = M * pin.exp6(pin.Motion(d)), M * pin.exp6(pin.Motion(-d))
+                ep, em = np.empty(6), np.empty(6)
+                _log6(Mp.rotation, Mp.translation, ep)
+                _log6(Mm.rotation, Mm.translation, em)
+                fd[:, i] = (ep - em) / (2 * h)
+            assert np.allclose(fd, J, atol=1e-5)
+
+
 # --------------------------------------------------------------------------- poses
 def test_pose_round_trips_and_normalises():
     p = Pose.from_dict({"frame": "ee", "position": [0.1, 0.2, 0.3], "quaternion": [0, 0, 2, 0]})

@@ -10,8 +10,10 @@ from it; no line search). Every step is clamped into the joint limits; a joint a
 pushes outwards is frozen for that step (its column of J removed) so the other joints still make
 progress.
 
-Seeds run as one batch: pinocchio evaluates the kinematics seed by seed (a few microseconds each) and
-numpy solves the damping systems of all active seeds at once. A seed stops when its frame is within
+The iteration is one compiled kernel (numba) over the seeds: the kinematics of
+:func:`pathgraph.geometry.sphere_checker.kinematic_arrays` (pinocchio's to round-off), log6 and Jlog6 in closed
+form (pinocchio's ``log6`` / ``Jlog6``), the damped system solved by Cholesky; tens of microseconds a solve
+where pinocchio's calls and numpy's small arrays took a millisecond. A seed stops when its frame is within
 ``tol_position`` (m, Euclidean) and ``tol_rotation`` (rad, angle of the relative rotation) of the pose,
 when it stalls (no 1 % improvement in 12 iterations, a local minimum or a joint-limit corner), or after
 ``max_iter`` iterations.
@@ -42,14 +44,16 @@ from typing import Mapping
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from pathgraph import _validate
 from pathgraph._validate import finite_number, positive_int, positive_number
 from pathgraph.errors import InfeasibleError, InputError, RobotError
 from pathgraph.geometry.robot import Robot
+from pathgraph.geometry.sphere_checker import _fk, kinematic_arrays
 from pathgraph.geometry.scene import canonical_sign, check_quaternion_norm, quaternion_matrix
 
-__all__ = ["Pose", "solve_ik", "solve_ik_all", "frame_pose", "pose_error"]
+__all__ = ["Pose", "solve_ik", "solve_ik_all", "frame_pose", "pose_error", "warm"]
 
 _POSE_KEYS = ("frame", "position", "quaternion", "orientation")
 _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
@@ -262,6 +266,31 @@ def _limits(robot: Robot) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarra
     return value
 
 
+_KINEMATICS_CACHE: "weakref.WeakKeyDictionary[Robot, tuple]" = weakref.WeakKeyDictionary()
+
+
+def _kinematics(robot: Robot, fid: int) -> tuple[tuple, tuple]:
+    """(the robot's ``kinematic_arrays``, the frame ``fid`` as (its joint, placement rotation, placement translation,
+    the joints moving it)), cached per robot; a RobotError for a joint without a closed form."""
+    with _LIMITS_LOCK:
+        cached = _KINEMATICS_CACHE.get(robot)
+    if cached is None or cached[0] is not robot.model:
+        try:
+            kin = kinematic_arrays(robot.model)
+        except RobotError as exc:
+            raise RobotError(f"inverse kinematics of robot {robot.name!r}: {exc}") from None
+        cached = (robot.model, kin, {})
+        with _LIMITS_LOCK:
+            _KINEMATICS_CACHE[robot] = cached
+    frames = cached[2]
+    if fid not in frames:
+        f = robot.model.frames[fid]
+        joint = int(f.parentJoint)
+        support = np.array([j for j in robot.model.supports[joint] if j > 0], dtype=np.int64)
+        frames[fid] = (joint, np.array(f.placement.rotation), np.array(f.placement.translation), support)
+    return cached[1], frames[fid]
+
+
 def _revolute_mask(robot: Robot) -> np.ndarray:
     model = robot.model
     mask = np.zeros(robot.dof, dtype=bool)
@@ -295,10 +324,15 @@ class _Result:
         self.rotation_error = rotation_error
 
 
+def warm(robot: Robot) -> None:
+    """Load (on a first run, compile) the iteration's kernel: one solve at the middle of the joint ranges."""
+    q = 0.5 * (np.asarray(robot.position_lower, float) + np.asarray(robot.position_upper, float))
+    solve_ik(robot, frame_pose(robot, q), seeds=q, n_seeds=1, max_iter=2)
+
+
 def _solve_batch(
-    model: pin.Model,
-    data: pin.Data,
-    fid: int,
+    kin: tuple,
+    frame: tuple,
     target: pin.SE3,
     Q0: np.ndarray,
     lo: np.ndarray,
@@ -307,68 +341,254 @@ def _solve_batch(
     tol_r: float,
     max_iter: int,
 ) -> _Result:
-    """Damped least squares from every row of Q0 (in the limits) at once; see the module doc."""
-    k, n = Q0.shape
-    Q = Q0.copy()
-    E = np.empty((k, 6))  # log6 error per seed
-    P = np.empty((k, 3))  # position error vector (target in the frame's coordinates)
-    JL = np.empty((k, 6, 6))  # Jlog6 per seed
-    JF = np.empty((k, 6, n))  # frame Jacobian (LOCAL) per seed
-    converged = np.zeros(k, dtype=bool)
-    best = np.full(k, np.inf)  # best |e| so far and the iteration it was reached
-    best_it = np.zeros(k, dtype=int)
-    active = np.arange(k)
-    eye = np.eye(n)
-    lo_eps, hi_eps = lo + _LIMIT_EPS, hi - _LIMIT_EPS
-    local = pin.ReferenceFrame.LOCAL
-    computeJointJacobians, updateFramePlacement = pin.computeJointJacobians, pin.updateFramePlacement
-    getFrameJacobian, log6, Jlog6 = pin.getFrameJacobian, pin.log6, pin.Jlog6
-    oMf = data.oMf
-    for it in range(max_iter + 1):
-        for i in active.tolist():
-            computeJointJacobians(model, data, Q[i])
-            updateFramePlacement(model, data, fid)
-            iMd = oMf[fid].actInv(target)
-            E[i] = log6(iMd).vector
-            P[i] = iMd.translation
-            JL[i] = Jlog6(iMd.inverse())
-            JF[i] = getFrameJacobian(model, data, fid, local)
-        e = E[active]
-        p = P[active]
-        sq_rot = np.einsum("ij,ij->i", e[:, 3:], e[:, 3:])
-        done = (np.einsum("ij,ij->i", p, p) <= tol_p * tol_p) & (sq_rot <= tol_r * tol_r)
-        sq = np.einsum("ij,ij->i", e, e)
-        improved = sq < (_STALL_RATIO * _STALL_RATIO) * best[active]
-        best_it[active[improved]] = it
-        best[active[improved]] = sq[improved]
-        keep = ~(done | ((it - best_it[active]) >= _STALL_WINDOW))
-        if done.any():
-            converged[active[done]] = True
-        if not keep.all():
-            active, e, sq = active[keep], e[keep], sq[keep]
-        if active.size == 0 or it == max_iter:
-            break
-        Ja = JL[active] @ JF[active]  # -de/dq
-        q = Q[active]
-        lam = (_DAMPING_GAIN * sq + _DAMPING_BIAS)[:, None, None] * eye
-        JT = Ja.transpose(0, 2, 1)
-        dq = np.linalg.solve(JT @ Ja + lam, JT @ e[..., None])[..., 0]
-        qn = q + dq
-        if ((qn < lo) | (qn > hi)).any():
-            # joints at a limit that the step pushes outwards are frozen for this step
-            blocked = ((q <= lo_eps) & (dq < 0)) | ((q >= hi_eps) & (dq > 0))
-            if blocked.any():
-                rows = np.flatnonzero(blocked.any(axis=1))
-                free = ~blocked[rows]
-                Jb = Ja[rows] * free[:, None, :]
-                JbT = Jb.transpose(0, 2, 1)
-                dq[rows] = np.linalg.solve(JbT @ Jb + lam[rows], JbT @ e[rows, :, None])[..., 0] * free
-                qn = q + dq
-            qn = np.minimum(np.maximum(qn, lo), hi)
-        Q[active] = qn
-    # errors of every seed at its last evaluated configuration (for the report of the closest one)
+    """Damped least squares from every row of Q0 (in the limits); see the module doc."""
+    fj, fR, fp, support = frame
+    Q, converged, E, P = _dls(
+        np.ascontiguousarray(Q0, dtype=float), kin, fj, fR, fp, support,
+        np.ascontiguousarray(target.rotation), np.ascontiguousarray(target.translation),
+        lo, hi, tol_p, tol_r, max_iter,
+    )  # fmt: skip
     rerr = np.sqrt(np.einsum("ij,ij->i", E[:, 3:], E[:, 3:]))
     return _Result(Q, converged, np.sqrt(np.einsum("ij,ij->i", P, P)), rerr)
+
+
+# --------------------------------------------------------------------------- the compiled kernels
+
+
+@njit(cache=True, inline="always")
+def _log3(R, w):
+    """w = log3(R) (axis times angle, rad) into w; returns the angle theta (pinocchio's log3)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    c = min(1.0, max(-1.0, 0.5 * (tr - 1.0)))
+    ax, ay, az = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    th = math.atan2(0.5 * math.sqrt(ax * ax + ay * ay + az * az), c)  # |a| = 2 sin(theta); exact near 0
+    if th < 1e-4:
+        f = 0.5 * (1.0 + th * th / 6.0)
+        w[0], w[1], w[2] = f * ax, f * ay, f * az
+    elif th > math.pi - 1e-4:  # the antisymmetric part vanishes: the axis from the symmetric part
+        i = 0
+        if R[1, 1] > R[i, i]:
+            i = 1
+        if R[2, 2] > R[i, i]:
+            i = 2
+        d = max(1e-300, 1.0 - c)
+        wi = math.sqrt(max(0.0, (R[i, i] - c) / d))
+        a = (ax, ay, az)
+        if a[i] < 0.0:
+            wi = -wi
+        for j in range(3):
+            if j == i:
+                w[j] = th * wi
+            else:
+                w[j] = th * 0.5 * (R[i, j] + R[j, i]) / (d * wi)
+    else:
+        f = th / (2.0 * math.sin(th))
+        w[0], w[1], w[2] = f * ax, f * ay, f * az
+    return th
+
+
+@njit(cache=True, inline="always")
+def _alpha_beta(th):
+    """(alpha, beta, beta'(theta) / theta) of SE(3)'s log at angle theta (Taylor series below 1e-4 rad)."""
+    t2 = th * th
+    if th < 1e-4:
+        return 1.0 - t2 / 12.0 - t2 * t2 / 720.0, 1.0 / 12.0 + t2 / 720.0, 1.0 / 360.0
+    st, ct = math.sin(th), math.cos(th)
+    inv = 1.0 / (2.0 * (1.0 - ct))
+    return th * st * inv, 1.0 / t2 - st / th * inv, -2.0 / (t2 * t2) + (1.0 + st / th) / t2 * inv
+
+
+@njit(cache=True)
+def _log6(R, p, e):
+    """e (6,) = pinocchio's log6 of (R, p): (V(w)^-1 p, w) with w = log3(R)."""
+    w = e[3:]
+    th = _log3(R, w)
+    alpha, beta, _ = _alpha_beta(th)
+    wp = w[0] * p[0] + w[1] * p[1] + w[2] * p[2]
+    cx = w[1] * p[2] - w[2] * p[1]
+    cy = w[2] * p[0] - w[0] * p[2]
+    cz = w[0] * p[1] - w[1] * p[0]
+    e[0] = alpha * p[0] - 0.5 * cx + beta * wp * w[0]
+    e[1] = alpha * p[1] - 0.5 * cy + beta * wp * w[1]
+    e[2] = alpha * p[2] - 0.5 * cz + beta * wp * w[2]
+
+
+@njit(cache=True, inline="always")
+def _add_skew(M, v, f):
+    """M += f [v]x (the cross-product matrix of v)."""
+    M[0, 1] -= f * v[2]
+    M[0, 2] += f * v[1]
+    M[1, 0] += f * v[2]
+    M[1, 2] -= f * v[0]
+    M[2, 0] -= f * v[1]
+    M[2, 1] += f * v[0]
+
+
+@njit(cache=True)
+def _jlog6(R, p, J):
+    """J (6, 6) = pinocchio's Jlog6 of (R, p): [[Jlog3, C Jlog3], [0, Jlog3]], Jlog3 = alpha I + beta ww^T + [w]x/2."""
+    w = np.empty(3)
+    th = _log3(R, w)
+    alpha, beta, bdot = _alpha_beta(th)
+    J3, C = np.empty((3, 3)), np.empty((3, 3))
+    wp = w[0] * p[0] + w[1] * p[1] + w[2] * p[2]
+    for a in range(3):
+        v = bdot * wp * w[a] - (th * th * bdot + 2.0 * beta) * p[a]
+        for b in range(3):
+            J3[a, b] = beta * w[a] * w[b] + (alpha if a == b else 0.0)
+            C[a, b] = v * w[b] + beta * w[a] * p[b] + (wp * beta if a == b else 0.0)
+    _add_skew(J3, w, 0.5)
+    _add_skew(C, p, 0.5)
+    J[:] = 0.0
+    for a in range(3):
+        for b in range(3):
+            J[a, b] = J[3 + a, 3 + b] = J3[a, b]
+            J[a, 3 + b] = C[a, 0] * J3[0, b] + C[a, 1] * J3[1, b] + C[a, 2] * J3[2, b]
+
+
+@njit(cache=True, inline="always")
+def _spd_solve(A, b, x):
+    """x = A^-1 b for a symmetric positive definite A (n, n), by Cholesky in place of A."""
+    n = b.shape[0]
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= A[j, k] * A[j, k]
+        d = math.sqrt(d)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            v = A[i, j]
+            for k in range(j):
+                v -= A[i, k] * A[j, k]
+            A[i, j] = v / d
+    for i in range(n):
+        v = b[i]
+        for k in range(i):
+            v -= A[i, k] * x[k]
+        x[i] = v / A[i, i]
+    for i in range(n - 1, -1, -1):
+        v = x[i]
+        for k in range(i + 1, n):
+            v -= A[k, i] * x[k]
+        x[i] = v / A[i, i]
+
+
+@njit(cache=True, inline="always")
+def _damped_step(Ja, e, lam, free, A, b, dq):
+    """dq = (Ja^T Ja + lam I)^-1 Ja^T e over the joints ``free`` (the others 0): the step of the module doc."""
+    n = dq.shape[0]
+    for i in range(n):
+        for j in range(i + 1):
+            v = 0.0
+            if free[i] and free[j]:
+                for r in range(6):
+                    v += Ja[r, i] * Ja[r, j]
+            A[i, j] = v
+            A[j, i] = v
+        A[i, i] += lam
+        v = 0.0
+        if free[i]:
+            for r in range(6):
+                v += Ja[r, i] * e[r]
+        b[i] = v
+    _spd_solve(A, b, dq)
+    for i in range(n):
+        if not free[i]:
+            dq[i] = 0.0
+
+
+@njit(cache=True)
+def _dls(Q0, kin, fj, fR, fp, support, tR, tp, lo, hi, tol_p, tol_r, max_iter):  # pragma: no cover - compiled
+    """The module doc's iteration from every row of Q0: (Q, converged, log6 error (k, 6), position error vector
+    (k, 3)), the errors at each seed's last evaluated configuration. The kinematics are those of
+    ``kinematic_arrays`` (the frame on joint fj at (fR, fp); ``support`` the joints moving it)."""
+    parent, JR, Jp, jkind, axis, iq = kin
+    k, n = Q0.shape
+    nj = parent.shape[0]
+    Q = Q0.copy()
+    E = np.zeros((k, 6))
+    P = np.zeros((k, 3))
+    converged = np.zeros(k, dtype=np.bool_)
+    WR, Wp = np.empty((nj, 3, 3)), np.empty((nj, 3))
+    Rf, pf = np.empty((3, 3)), np.empty(3)
+    R, p, Ri, pi = np.empty((3, 3)), np.empty(3), np.empty((3, 3)), np.empty(3)
+    JL, JF, Ja = np.empty((6, 6)), np.zeros((6, n)), np.empty((6, n))
+    A, b, dq, qn, e = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n), np.empty(6)
+    free = np.ones(n, dtype=np.bool_)
+    ratio2 = _STALL_RATIO * _STALL_RATIO
+    for s in range(k):
+        q = Q[s]
+        best, best_it = np.inf, 0
+        for it in range(max_iter + 1):
+            _fk(q, parent, JR, Jp, jkind, axis, iq, WR, Wp)
+            for a in range(3):  # the frame's placement, then iMd = oMf^-1 target
+                for c in range(3):
+                    Rf[a, c] = WR[fj, a, 0] * fR[0, c] + WR[fj, a, 1] * fR[1, c] + WR[fj, a, 2] * fR[2, c]
+                pf[a] = WR[fj, a, 0] * fp[0] + WR[fj, a, 1] * fp[1] + WR[fj, a, 2] * fp[2] + Wp[fj, a]
+            for a in range(3):
+                for c in range(3):
+                    R[a, c] = Rf[0, a] * tR[0, c] + Rf[1, a] * tR[1, c] + Rf[2, a] * tR[2, c]
+                p[a] = Rf[0, a] * (tp[0] - pf[0]) + Rf[1, a] * (tp[1] - pf[1]) + Rf[2, a] * (tp[2] - pf[2])
+            _log6(R, p, e)
+            E[s] = e
+            P[s] = p
+            sq = 0.0
+            for a in range(6):
+                sq += e[a] * e[a]
+            pp = p[0] * p[0] + p[1] * p[1] + p[2] * p[2]
+            rr = e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
+            if sq < ratio2 * best:
+                best, best_it = sq, it
+            if pp <= tol_p * tol_p and rr <= tol_r * tol_r:
+                converged[s] = True
+                break
+            if it - best_it >= _STALL_WINDOW or it == max_iter:
+                break
+            for a in range(3):  # Jlog6 of iMd^-1 = (R^T, -R^T p)
+                for c in range(3):
+                    Ri[a, c] = R[c, a]
+                pi[a] = -(R[0, a] * p[0] + R[1, a] * p[1] + R[2, a] * p[2])
+            _jlog6(Ri, pi, JL)
+            for j in support:  # the frame Jacobian in the frame's own (LOCAL) coordinates
+                col = iq[j]
+                ux = WR[j, 0, 0] * axis[j, 0] + WR[j, 0, 1] * axis[j, 1] + WR[j, 0, 2] * axis[j, 2]
+                uy = WR[j, 1, 0] * axis[j, 0] + WR[j, 1, 1] * axis[j, 1] + WR[j, 1, 2] * axis[j, 2]
+                uz = WR[j, 2, 0] * axis[j, 0] + WR[j, 2, 1] * axis[j, 1] + WR[j, 2, 2] * axis[j, 2]
+                if jkind[j] == 0:
+                    dx, dy, dz = pf[0] - Wp[j, 0], pf[1] - Wp[j, 1], pf[2] - Wp[j, 2]
+                    lx, ly, lz = uy * dz - uz * dy, uz * dx - ux * dz, ux * dy - uy * dx
+                    wx, wy, wz = ux, uy, uz
+                else:
+                    lx, ly, lz, wx, wy, wz = ux, uy, uz, 0.0, 0.0, 0.0
+                for a in range(3):
+                    JF[a, col] = Rf[0, a] * lx + Rf[1, a] * ly + Rf[2, a] * lz
+                    JF[3 + a, col] = Rf[0, a] * wx + Rf[1, a] * wy + Rf[2, a] * wz
+            for r in range(6):  # -de/dq
+                for c in range(n):
+                    v = 0.0
+                    for m in range(6):
+                        v += JL[r, m] * JF[m, c]
+                    Ja[r, c] = v
+            lam = _DAMPING_GAIN * sq + _DAMPING_BIAS
+            free[:] = True
+            _damped_step(Ja, e, lam, free, A, b, dq)
+            outside, blocked = False, False
+            for c in range(n):
+                qn[c] = q[c] + dq[c]
+                if qn[c] < lo[c] or qn[c] > hi[c]:
+                    outside = True
+            if outside:  # joints at a limit that the step pushes outwards are frozen for this step
+                for c in range(n):
+                    if (q[c] <= lo[c] + _LIMIT_EPS and dq[c] < 0) or (q[c] >= hi[c] - _LIMIT_EPS and dq[c] > 0):
+                        free[c] = False
+                        blocked = True
+                if blocked:
+                    _damped_step(Ja, e, lam, free, A, b, dq)
+                for c in range(n):
+                    qn[c] = min(max(q[c] + dq[c], lo[c]), hi[c])
+            for c in range(n):
+                q[c] = qn[c]
+    return Q, converged, E, P
 
 
 class _Problem:
@@ -402,8 +622,7 @@ class _Problem:
         self.given = self._seeds(seeds)
         self.ref = self.given[0]
         self.target = self.pose.to_se3()
-        self.model = robot.model
-        self.data = robot.model.createData()  # per call: thread-safe on a shared Robot
+        self.kin, self.frame_arrays = _kinematics(robot, self.fid)  # read-only: thread-safe on a shared Robot
         self.tried = 0
         self.results: list[_Result] = []
 
@@ -429,7 +648,7 @@ class _Problem:
 
     def run(self, Q0: np.ndarray) -> _Result:
         res = _solve_batch(
-            self.model, self.data, self.fid, self.target, Q0, self.lo, self.hi, self.tol_p, self.tol_r, self.max_iter
+            self.kin, self.frame_arrays, self.target, Q0, self.lo, self.hi, self.tol_p, self.tol_r, self.max_iter
         )
         res.Q = _wrap_towards(res.Q, self.ref, self.lo, self.hi, self.wrap)
         self.tried += Q0.shape[0]
