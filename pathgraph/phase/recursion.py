@@ -196,11 +196,23 @@ def profile_one(P, R, W, Klo, Khi, ds, i0, it, x0, lam, xs, us):
     D̃, Ã are eq. 3's bounds further restricted so that x_{i+1} stays in K_{i+1}. Returns the number of
     stages where round-off made D̃ exceed Ã (the midpoint was used there).
     """
+    return _profile(P, R, W, Klo, Khi, ds, i0, it, x0, lam, xs, us, xs, False)[0]
+
+
+@njit(cache=True, inline="always")
+def _profile(P, R, W, Klo, Khi, ds, i0, it, x0, lam, xs, us, prev, merge):
+    """:func:`profile_one`, and with ``merge`` stopping at the first stage i > i0 where it meets ``prev`` (a
+    profile of the same λ in the same K): from one state the recursion is one sequence of operations, so the
+    rest of it is ``prev``'s, bit for bit (copied into xs; us is left unset there). (slips, that stage or -1)."""
     m = P.shape[1]
     xs[i0] = x0
     slips = 0
     for i in range(i0, it):
         x = xs[i]
+        if merge and i > i0 and x == prev[i]:
+            for j in range(i + 1, it + 1):
+                xs[j] = prev[j]
+            return slips, i
         d2 = 2.0 * ds[i]
         D = (Klo[i + 1] - x) / d2
         A = (Khi[i + 1] - x) / d2
@@ -228,7 +240,7 @@ def profile_one(P, R, W, Klo, Khi, ds, i0, it, x0, lam, xs, us):
             xn = 0.0
         xs[i + 1] = xn
         us[i] = (xn - x) / d2
-    return slips
+    return slips, -1
 
 
 @njit(cache=True, parallel=True)
@@ -254,14 +266,17 @@ def transfer_many(P, R, W, Klo, Khi, ds, i0, it, X0, lam, out):
     """
     B, n0 = X0.shape
     for b in prange(B):
-        xs = np.empty(it + 1)
+        xs, prev = np.empty(it + 1), np.empty(it + 1)
         us = np.empty(it)
         for k in range(n0):
             if Klo[b, i0] > Khi[b, i0]:  # an empty set has no transfer map: -1 marks it
                 out[b, k] = -1.0
                 continue
-            profile_one(P[b], R[b], W[b], Klo[b], Khi[b], ds, i0, it, X0[b, k], lam, xs, us)
+            # from the second start on, a profile that meets the one before ends as it does (most meet
+            # where both run along K's boundary)
+            _profile(P[b], R[b], W[b], Klo[b], Khi[b], ds, i0, it, X0[b, k], lam, xs, us, prev, k > 0)
             out[b, k] = xs[it]
+            xs, prev = prev, xs
 
 
 @njit(cache=True)
