@@ -430,12 +430,11 @@ def _overlap(X, nrad, a, b, pad):
 
 @njit(cache=True, inline="always")
 def _at(X, WR, Wp, njoint, ncen, i):
-    """Node i's centre in the world, in X[i, :3], computed once per configuration: X[i, 3] holds the number of
-    the configuration it was placed for (the last row of X counts configurations)."""
-    now = X[X.shape[0] - 1, 3]
-    if X[i, 3] != now:
-        x, y, z = _place_at(WR, Wp, njoint[i], ncen, i)
-        X[i, 0], X[i, 1], X[i, 2], X[i, 3] = x, y, z, now
+    """Node i's centre in the world, in X[i, :3]. Placed at every call, without a branch: a cached placement
+    (a stamp per node, checked before placing) cost ~50 ns a call where this costs a few — numba could not
+    prune the array reference counts around the branch of an inlined helper."""
+    x, y, z = _place_at(WR, Wp, njoint[i], ncen, i)
+    X[i, 0], X[i, 1], X[i, 2] = x, y, z
 
 
 @njit(cache=True)
