@@ -274,6 +274,37 @@ def test_a_lines_samples_are_the_refinements(panda):
         assert np.max(np.abs(np.diff(q, axis=0))) <= res
 
 
+class _Generic(pg.Path):
+    """A polynomial path seen as any path: the checker refines its samples with the general (numpy) loop."""
+
+    def __init__(self, path):
+        self.path, self.dof = path, path.dof
+
+    def _eval(self, s, order):
+        return self.path._eval(s, order)
+
+
+def test_polynomial_samples_are_the_refinements_to_the_bit(panda):
+    """Hermite and polynomial paths are sampled by a compiled copy of the refinement: the same samples and the
+    same configurations, bit for bit, as the general loop gives the same path; and its too-many error."""
+    c = make_checker(panda)
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        a = rng.uniform(panda.position_lower, panda.position_upper)
+        b = a + rng.normal(0, rng.choice([1e-4, 0.05, 0.5, 2.0]), a.size)
+        paths = [
+            pg.HermitePath(a, b, (b - a) * rng.uniform(0, 3), (b - a) * rng.uniform(-1, 3)),
+            pg.PolynomialPath(rng.normal(0, rng.choice([0.01, 0.5, 3.0]), (a.size, int(rng.integers(1, 7))))),
+        ]
+        res = float(rng.choice([0.002, 0.01, 0.02, 0.05]))
+        for path in paths:
+            s, q = c._samples(path, res)
+            s2, q2 = c._samples(_Generic(path), res)
+            assert np.array_equal(s, s2) and np.array_equal(q, q2)
+    with pytest.raises(InputError, match="more than"):
+        c.path_samples(pg.HermitePath(Q_READY, Q_READY + 1e4, np.zeros(7), np.zeros(7)), 1e-3)
+
+
 def test_path_valid_checks_exactly_the_samples(panda, sweep):
     c = CoalChecker(panda, threads=1)
     seen = []

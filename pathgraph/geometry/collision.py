@@ -67,7 +67,7 @@ from pathgraph.geometry.clearance import (
     _shift,
 )
 from pathgraph.errors import InputError, PathError, RobotError
-from pathgraph.geometry.path import LinearPath
+from pathgraph.geometry.path import HermitePath, LinearPath, PolynomialPath, polynomial_samples
 from pathgraph.geometry.robot import Robot
 from pathgraph.geometry.scene import Scene
 
@@ -334,6 +334,26 @@ class CollisionChecker:
             s = _S_INITIAL if m == 1 else np.linspace(0.0, 1.0, _INITIAL_INTERVALS * m + 1)
             return s, path._eval(s, 0)
         knots = getattr(path, "knots", None)
+        if knots is None and type(path) in (
+            HermitePath,
+            PolynomialPath,
+        ):  # the refinement below, compiled (the same values)
+            coeffs = path._poly.coeffs if type(path) is HermitePath else path.coeffs
+            s, q, status, at = polynomial_samples(coeffs, _S_INITIAL, res, _MAX_PATH_SAMPLES)
+            if status == 0 and not np.all(np.isfinite(q)):
+                raise InputError("path returned non-finite configurations")
+            if status == 1:
+                step = float(np.max(np.abs(q[at + 1] - q[at])))
+                raise PathError(
+                    f"path jumps by {step:.4g} rad at s = {s[at]:.12g}: it is not continuous, "
+                    f"no sampling can meet resolution {res}"
+                )
+            if status == 2:
+                raise InputError(
+                    f"checking this path at resolution {res} needs more than "
+                    f"{_MAX_PATH_SAMPLES} samples; use a coarser resolution"
+                )
+            return s, q
         if knots is not None:
             k = np.asarray(knots, dtype=float).reshape(-1)
             s = np.union1d(s, np.clip(k[np.isfinite(k)], 0.0, 1.0))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -216,6 +218,66 @@ class SplinePath(Path):
 
     def __repr__(self):
         return f"SplinePath({self.waypoints.shape[0]} waypoints, dof={self.dof})"
+
+
+@njit(cache=True, inline="always")
+def _horner(C, x, q, r):
+    """Row r of q = the polynomial path of coefficients C (dof, degree + 1) at x: PolynomialPath._eval's
+    arithmetic, operation for operation (the same values)."""
+    d = C.shape[1] - 1
+    for j in range(C.shape[0]):
+        v = 0.0 + C[j, d]
+        for k in range(d - 1, -1, -1):
+            v = v * x + C[j, k]
+        q[r, j] = v
+
+
+@njit(cache=True)
+def polynomial_samples(C, s0, res, max_samples):  # pragma: no cover - compiled
+    """pathgraph.geometry.collision's CollisionChecker._samples of the polynomial path of coefficients C (dof,
+    degree + 1), compiled: (s, q, status, interval) —
+    status 0 done, 1 a step narrower than 1e-12 still moves more than ``res`` at that interval (a jump),
+    2 more than ``max_samples`` needed. The same refinement and the same floating-point values as the
+    numpy loop (each bad step split into m equal sub-steps, s_i + (s_i+1 - s_i) k / m)."""
+    s = s0.copy()
+    n, dof = s.size, C.shape[0]
+    q = np.empty((n, dof))
+    for r in range(n):
+        _horner(C, s[r], q, r)
+    while True:
+        n = s.size
+        m = np.ones(n - 1, dtype=np.int64)
+        extra, msum, worst, at = 0, 0, np.inf, -1
+        for i in range(n - 1):
+            step = 0.0
+            for j in range(dof):
+                step = max(step, abs(q[i + 1, j] - q[i, j]))
+            if step > res:
+                width = s[i + 1] - s[i]
+                if width < 1e-12 and width < worst:
+                    worst, at = width, i
+                m[i] = math.ceil(step / res * (1 + 1e-12))
+                msum += m[i]
+                extra += m[i] - 1
+        if at >= 0:
+            return s, q, 1, at
+        if extra == 0:
+            return s, q, 0, -1
+        if n + msum > max_samples:
+            return s, q, 2, -1
+        s2 = np.empty(n + extra)
+        q2 = np.empty((n + extra, dof))
+        r = 0
+        for i in range(n):
+            s2[r] = s[i]
+            q2[r] = q[i]
+            r += 1
+            if i < n - 1:
+                for k in range(1, m[i]):
+                    s2[r] = s[i] + (s[i + 1] - s[i]) * k / m[i]
+                    _horner(C, s2[r], q2, r)
+                    r += 1
+        s, q = s2, q2
 
 
 class HermitePath(Path):
