@@ -21,6 +21,9 @@ from numba import njit
 
 from .search import QueryGraph, RouteStep
 
+#: Reopenings of a node a search's heap has room for (one per lazy round that rejects only goal connectors).
+_REOPENS = 256
+
 
 def _route(qa, hops) -> tuple[RouteStep, ...]:
     """RouteSteps of (segment row or -1, switch ratio) hops along a node path of ``qa`` (consecutive
@@ -50,7 +53,7 @@ def _shortest(gb, gx, tb, tx, goal, radius, blocked, h, dist, pred, via, done, h
     n = size[0]
     while n:
         if done[hn[0]] or hd[0] <= radius:  # pop the smallest (a settled node's stale entry: always)
-            u = hn[0]
+            u, key = hn[0], hd[0]
         else:
             break
         n -= 1
@@ -68,7 +71,7 @@ def _shortest(gb, gx, tb, tx, goal, radius, blocked, h, dist, pred, via, done, h
                 hd[i], hn[i] = hd[c], hn[c]
                 i = c
             hd[i], hn[i] = ld, ln
-        if done[u]:
+        if done[u] or key != dist[u] + h[u]:  # settled, or an entry its distance no longer has (reopen)
             continue
         done[u] = True
         if u == goal:
@@ -108,6 +111,51 @@ def _shortest(gb, gx, tb, tx, goal, radius, blocked, h, dist, pred, via, done, h
     return False
 
 
+@njit(cache=True)
+def _reopen(gb, gx, rx, tb, tx, node, blocked, h, dist, pred, via, done, hd, hn, size):
+    """Node ``node`` (a query node: every edge into it is the query's, ``rx`` their reversed CSR) unsettled
+    again after primitives were blocked: its distance recomputed from the settled nodes' edges into it that
+    are left, and pushed (the nodes not settled yet relax their edges into it when they are). False if the
+    heap is full (start again instead)."""
+    if size[0] >= hd.shape[0]:
+        return False
+    Eb, Sb = gb[1].shape[0], tb[0].shape[0]
+    done[node] = False
+    best, bj, bu = np.inf, -1, -1
+    for e in range(rx[0][node], rx[0][node + 1]):
+        u = rx[1][e]
+        if not done[u]:
+            continue
+        for j in range(gx[0][u], gx[0][u + 1]):
+            if gx[1][j] != node:
+                continue
+            r = gx[2][j]
+            if r >= 0:
+                t = tb if r < Sb else tx
+                rr = r if r < Sb else r - Sb
+                b = t[8][rr]
+                if t[3][rr] or blocked[t[0][rr]] or not np.isfinite(b):
+                    continue
+                w = dist[u] + max(b, 1e-12)
+            else:
+                w = dist[u] + 1e-12
+            if w < best:
+                best, bj, bu = w, j, u
+    dist[node], pred[node], via[node] = best, (Eb + bj) if bj >= 0 else -1, bu
+    if np.isfinite(best) and np.isfinite(h[node]):
+        key = best + h[node]
+        i = size[0]  # push
+        size[0] += 1
+        while i > 0:
+            p = (i - 1) >> 1
+            if hd[p] <= key:
+                break
+            hd[i], hn[i] = hd[p], hn[p]
+            i = p
+        hd[i], hn[i] = key, node
+    return True
+
+
 def _setup(search, qg: QueryGraph):
     """(query arrays, the library's and the query's segment tables, blocked flags) of ``qg``."""
     qa = qg.arrays(search.arrays, search._bound)
@@ -131,7 +179,8 @@ class ShortestPaths:
         n = self.qa.n_nodes
         self.dist, self.done = np.empty(n), np.empty(n, dtype=np.bool_)
         self.pred, self.via = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
-        m = self.Eb + self.gx[1].size + 1  # every push relaxes an edge: the heap never holds more
+        # every push relaxes an edge, or reopens a node (:meth:`reopen`, once a lazy round): never more
+        m = self.Eb + self.gx[1].size + 1 + _REOPENS
         self.hd, self.hn, self.size = np.empty(m), np.empty(m, dtype=np.int64), np.zeros(1, dtype=np.int64)
         self.h = np.zeros(n)
 
@@ -154,6 +203,18 @@ class ShortestPaths:
         return bool(
             _shortest(
                 self.gb, self.gx, self.tb, self.tx, goal, float(radius), self.blocked, self.h,
+                self.dist, self.pred, self.via, self.done, self.hd, self.hn, self.size,
+            )
+        )  # fmt: skip
+
+    def reopen(self, node: int) -> bool:
+        """Go on after primitives whose every edge ends at query node ``node`` were blocked (in
+        ``self.blocked``): only its distance can change, so it alone is unsettled and its distance recomputed
+        (the heuristic kept: blocking only lengthens the ways, it is still a lower bound). False where the
+        search must start again instead."""
+        return bool(
+            _reopen(
+                self.gb, self.gx, self.qa.reverse, self.tb, self.tx, int(node), self.blocked, self.h,
                 self.dist, self.pred, self.via, self.done, self.hd, self.hn, self.size,
             )
         )  # fmt: skip
@@ -215,10 +276,14 @@ def lazy_route(
     # round's route (blocking only lengthens routes: a round settles little beyond its route)
     back.run(s)
     ahead = ShortestPaths(search, qg)
+    into_goal = _into_only(qa, ahead.tx, len(search.arrays.segments.prim), g)
+    fresh = True
     for _ in range(max_rounds):
         if deadline is not None and time.perf_counter() > deadline:
             return None
-        if not ahead.restart(s, back.bounds()).run(g):
+        if fresh:
+            ahead.restart(s, back.bounds())
+        if not ahead.run(g):
             return None
         route = _route(qa, ahead.hops(s, g))
         bad = {step.primitive for step in route if not validate(step.primitive)}
@@ -226,8 +291,25 @@ def lazy_route(
             return route
         qg.blocked.update(bad)
         search._block(qa, ahead.blocked, bad)
-        back.run(radius=float(ahead.dist[g]))
+        # the query's primitives into the goal (its connectors, nearly all a round rejects) change only the
+        # goal's distance: the search goes on from where it stopped; any other, it starts again
+        ids = [qa.prim_index(p) for p in bad]
+        fresh = not (all(i is not None and into_goal[i] for i in ids) and ahead.reopen(g))
+        if fresh:
+            back.run(radius=float(ahead.dist[g]))
     return None
+
+
+def _into_only(qa, tx, Sb: int, g: int) -> np.ndarray:
+    """Per primitive of ``qa``: is it the query's own and does every edge of its segments end at node ``g``?"""
+    _, dst, seg, _ = qa.csr
+    own = seg >= Sb  # the query's segment rows (all of its edges' segments)
+    prims = tx[0][seg[own] - Sb]
+    ok = np.zeros(qa.n_primitives, dtype=bool)
+    ok[prims] = True
+    ok[prims[dst[own] != g]] = False
+    ok[: len(qa.base.primitives)] = False
+    return ok
 
 
 def reachable(search, qg: QueryGraph, start) -> set:

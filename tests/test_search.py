@@ -304,6 +304,72 @@ def test_lazy_route_is_the_shortest_path(small):
     assert routes >= 5 and none >= 1, (routes, none)
 
 
+def test_lazy_rounds_that_reject_goal_connectors_go_on_as_a_new_search_would(small):
+    """A query goal joined to the library by many connectors of its own, most of them in collision: the
+    rounds that reject only connectors into the goal go on with the search they have (the goal reopened)
+    rather than starting again — and still find the route NetworkX's Dijkstra finds with them removed."""
+    from pathgraph.library.graph import QueryPrimitive, SegmentEdge
+    from planners.lazy import lazy_route
+    from planners.search import QueryGraph
+
+    _, search = small
+    rng = np.random.default_rng(8)
+    nodes = list(search.graph)
+    segs = [(u, v, e) for u, v, e in search.graph.edges(data="edge") if isinstance(e, SegmentEdge)]
+    goal = ("goal",)
+    checked = 0
+    for k in range(12):
+        start = nodes[rng.integers(len(nodes))]
+        qg = QueryGraph(search.graph)
+        qg.q[goal] = np.zeros(7)
+        G = search.graph.copy()
+        connectors = {}
+        for i, c in enumerate(rng.choice(len(nodes), size=25, replace=False).tolist()):
+            u, v, e = segs[rng.integers(len(segs))]  # a library segment's sets, for a connector of the query's
+            name = QueryPrimitive("goal-line", i)
+            qg.add_edge(nodes[c], goal, SegmentEdge(name, e.segment))
+            connectors[name] = (nodes[c], search.bound[(u, v)])
+        hidden = {n for n in connectors if rng.random() < 0.8}  # "in collision": found when a route uses them
+        for name, (u, b) in connectors.items():
+            if name not in hidden and np.isfinite(b):
+                w = max(b, 1e-12)
+                if not G.has_edge(u, goal) or G[u][goal]["w"] > w:
+                    G.add_edge(u, goal, w=w)
+
+        def weight(u, v, attrs):
+            if v == goal:
+                return attrs["w"]
+            e = attrs["edge"]
+            if not isinstance(e, SegmentEdge):
+                return 1e-12
+            if e.segment.empty or not np.isfinite(search.bound[(u, v)]):
+                return None
+            return max(search.bound[(u, v)], 1e-12)
+
+        try:
+            expected = nx.dijkstra_path_length(G, start, goal, weight=weight)
+        except nx.NetworkXNoPath:
+            expected = None
+        rejected = []
+
+        def validate(pid):
+            if pid in hidden:
+                rejected.append(pid)
+            return pid not in hidden
+
+        route = lazy_route(search, qg, start, goal, validate)
+        if expected is None:
+            assert route is None
+            continue
+        assert route is not None and route[-1].primitive in connectors
+        assert not any(st.primitive in hidden for st in route)
+        u, b = connectors[route[-1].primitive]
+        length = sum(max(search.bound[((st.primitive, st.s0), (st.primitive, st.s1))], 1e-12) for st in route[:-1])
+        assert length + max(b, 1e-12) == pytest.approx(expected, rel=1e-9, abs=1e-9 * len(route) + 1e-10)
+        checked += len(rejected) >= 2
+    assert checked >= 3, checked  # routes found after several goal connectors were rejected
+
+
 def test_a_workspace_that_grows_mid_search_gives_the_same_route(small):
     """Labels, heap and dominance lists copied when the workspace doubles (from 4 labels here, so it grows
     many times inside one search) give the route a roomy workspace gives; one grown past TRIM is trimmed."""
