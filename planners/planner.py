@@ -39,6 +39,7 @@ from pathgraph.library.sweep import BLOCKED, FREE, UNCERTAIN, Prepared
 
 from .attach import GOAL, START, NodeIndex, attach, bridge, departures
 from .fallback import FALLBACK_REFINE, MIN_RRT_TIME, fallback, tight_plan
+from .scenes import MAX_SCENES, Validity, cached  # noqa: F401  (MAX_SCENES: a name of this module too)
 from .fallback import tight as draw_tight
 from .margins import FIRST_MARGIN, failing_primitive, with_margins
 from .options import MAX_TIMEOUT, PlanOptions
@@ -50,8 +51,6 @@ log = logging.getLogger("pathgraph.planner")
 
 __all__ = ["Planner", "PlanOptions", "Prepared", "MAX_TIMEOUT", "FIRST_MARGIN", "FALLBACK_REFINE"]
 
-#: Scenes whose collision checkers and validation results are kept (least recently used dropped).
-MAX_SCENES = 32
 #: Routes tried when the verifier rejects one that no margin cures (its failing primitive left out).
 ROUTE_TRIES = 3
 
@@ -134,18 +133,18 @@ class Planner:
         except (OSError, ValueError):
             return Scene.of(scene)  # Scene.of says what is wrong with the path
         key = (os.path.realpath(scene), st.st_size, st.st_mtime_ns, st.st_ino)
-        return _cached(self._scene_files, key, lambda: Scene.of(scene))
+        return cached(self._scene_files, key, lambda: Scene.of(scene))
 
     def checker(self, scene: Scene):
         """A collision checker for ``scene`` owned by the calling thread (pinocchio data is not shared)."""
         cache = getattr(self._local, "checkers", None)
         if cache is None:
             cache = self._local.checkers = OrderedDict()
-        return _cached(cache, scene.digest(), lambda: make_checker(self.robot, scene, self.backend))
+        return cached(cache, scene.digest(), lambda: make_checker(self.robot, scene, self.backend))
 
     def validity(self, scene: Scene) -> dict:
         """The per-scene cache {primitive: collision-free?} (the last MAX_SCENES scenes are kept)."""
-        return _cached(self._valid, scene.digest(), dict)
+        return cached(self._valid, scene.digest(), Validity)
 
     def verdicts(self, scene: Scene) -> np.ndarray | None:
         """The swept-volume index's verdicts on every library primitive in ``scene`` (int8 array:
@@ -159,7 +158,7 @@ class Planner:
             v.setflags(write=False)
             return v
 
-        return _cached(self._verdicts, scene.digest(), classify)
+        return cached(self._verdicts, scene.digest(), classify)
 
     def primitive_valid(self, pid, scene: Scene) -> bool:
         """Is library primitive ``pid`` free of collision in ``scene`` (dense check, cached per scene)? The
@@ -740,7 +739,7 @@ class Planner:
         scene's blocked primitives added to ``qg.blocked``."""
         query.valid[CURRENT] = True  # checked when the query was attached
         scene = query.scene
-        qg.blocked.update(pid for pid, ok in self.validity(scene).items() if not ok)
+        qg.blocked.update(self.validity(scene).blocked())
         # the query's own found in collision already (the direct line, when it was tried first)
         qg.blocked.update(name for name, ok in query.valid.items() if not ok and name in qg.paths)
 
@@ -815,23 +814,3 @@ class Planner:
         return Plan(
             ok, cert.reason, query.names, q, q.copy(), (), traj, (), cert, "empty", query.options.dt, query.done()
         )
-
-
-def _cached(cache: OrderedDict, key, make):
-    """``cache[key]``, made by ``make()`` when missing; the least recently used entries beyond MAX_SCENES
-    are dropped. Shared between threads without a lock: a race may make an entry twice (caches of
-    idempotent results) or evict one another thread still holds (it keeps its reference)."""
-    value = cache.get(key)
-    if value is None:
-        value = cache[key] = make()
-        while len(cache) > MAX_SCENES:
-            try:
-                cache.popitem(last=False)
-            except KeyError:  # emptied by another thread meanwhile
-                break
-    else:
-        try:
-            cache.move_to_end(key)
-        except KeyError:  # evicted by another thread meanwhile
-            pass
-    return value

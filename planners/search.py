@@ -321,9 +321,12 @@ class RouteSearch:
             sd = float(prof.sd[-1])
         return total, tuple(profiles), tuple(sets)
 
-    def _heuristic(self, q, goal_q) -> float:
+    def _heuristics(self, Q: np.ndarray, goal_q) -> np.ndarray:
+        """Per row of Q (k, dof), a lower bound of the time to ``goal_q``: the slowest joint at its speed limit."""
         vmax = self.robot.velocity_limit
-        return float(np.max(np.abs(q - goal_q) / vmax)) if np.all(np.isfinite(vmax)) else 0.0
+        if not np.all(np.isfinite(vmax)):
+            return np.zeros(Q.shape[0])
+        return np.max(np.abs(Q - goal_q) / vmax, axis=1, initial=0.0)
 
     def goal_bounds(self, qg: QueryGraph, goal_node, radius: float = np.inf) -> np.ndarray:
         """Per library node, a lower bound of the time to the goal: the shortest distance by segment time
@@ -384,9 +387,8 @@ class RouteSearch:
         vmax = self.robot.velocity_limit
         if np.all(np.isfinite(vmax)) and len(self.nodes):
             bound = np.maximum(bound, np.max(np.abs(self._node_q - goal_q) / vmax, axis=1))
-        h = np.concatenate(
-            [np.asarray(bound, dtype=float).reshape(-1), [self._heuristic(qg.node_q(n), goal_q) for n in qa.nodes]]
-        )
+        own = np.array([qg.node_q(n) for n in qa.nodes], dtype=float).reshape(len(qa.nodes), goal_q.size)
+        h = np.concatenate([np.asarray(bound, dtype=float).reshape(-1), self._heuristics(own, goal_q)])
         blocked = np.zeros(qa.n_primitives, dtype=bool)
         self._block(qa, blocked, qg.blocked)
         ws = labels.workspace()
