@@ -240,6 +240,16 @@ class ShortestPaths:
         return out[::-1]
 
 
+def warm(search) -> None:
+    """Load (on a first run, compile) :func:`_reopen`, which only a query whose lazy round rejects a goal
+    connector reaches: once on a throwaway search over the library's graph (the arrays a query passes)."""
+    if not search.nodes:
+        return
+    sp = ShortestPaths(search, QueryGraph(search.library)).restart(search.nodes[0])
+    sp.run(0)
+    sp.reopen(0)
+
+
 def distances(search, qg: QueryGraph, node, reverse: bool = False) -> np.ndarray:
     """Per node of ``qg``'s arrays (the library's first, then the query's own), the shortest distance by
     time bounds from ``node`` (``reverse``: to it), blocked primitives left out; inf where there is no way."""

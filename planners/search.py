@@ -206,6 +206,9 @@ class RouteSearch:
                 self.search(self.nodes[0], self.nodes[-1], max_expansions=1)
             except SearchError:
                 pass
+            from .lazy import warm
+
+            warm(self)  # the reopening of a lazy round, which that search does not reach
 
     def splits(self, pid) -> list[float]:
         return [float(p.s[0]) for p in self.library.segments[pid]]

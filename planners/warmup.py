@@ -24,9 +24,12 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
     (:func:`warm_query`); set ``warmed``; then load the fallback's kernels and modules, and set ``finished``.
     Failures are logged, never raised: a query loads what it needs itself, the warm-up only moves that cost."""
     try:
+        cached = kernels_cached(planner)
         _library_kernels(planner, prefill=True)
         planner.index
-        warm_query(planner)
+        # on a first run its kernels compile in the query: a budget for that, else the kernels it does not
+        # reach in 2 s (the exact pass's, the profile's) compiled in the first query that does
+        warm_query(planner) if cached else warm_query(planner, timeout=_COMPILE_TIMEOUT)
     except Exception:
         log.exception("warming the planner up failed; queries load their kernels themselves")
     finally:
@@ -49,6 +52,7 @@ _ENTRY_KERNELS = (
     ("pathgraph.geometry.ik", "_dls"),
     ("pathgraph.geometry.narrowphase", "tri_tri"),
     ("pathgraph.geometry.path", "_spline_jet"),
+    ("pathgraph.geometry.path", "polynomial_samples"),
     ("pathgraph.geometry.sphere_checker", "_check_serial"),
     ("pathgraph.library.sweep", "_obstacle_kernel"),
     ("pathgraph.phase.coefficients", "_fused_parallel"),
@@ -59,6 +63,7 @@ _ENTRY_KERNELS = (
     ("planners.connect", "_rounds"),
     ("planners.connect", "_shortcut"),
     ("planners.labels", "run"),
+    ("planners.lazy", "_reopen"),
     ("planners.lazy", "_shortest"),
 )
 
@@ -106,11 +111,13 @@ def warm_kernels(planner) -> None:
 
 
 def _library_kernels(planner, prefill: bool) -> None:
+    from pathgraph.geometry.collision import warm_samples
     from pathgraph.geometry.ik import warm as warm_ik
     from pathgraph.phase.dynamics import warm as warm_dynamics
 
     planner.search.warm()
     warm_ik(planner.robot)  # the approach configurations' inverse kinematics
+    warm_samples()  # path checks' samples of the query's Hermite primitives
     if planner.backend == "spheres":
         from pathgraph.geometry.sphere_checker import warm
 

@@ -249,6 +249,9 @@ def _process_main(conn, index: int, spec: dict) -> None:
             ("error", StorageError(f"a planning process could not open the library: {type(exc).__name__}: {exc}"))
         )
         return
+    # warm before it says ready: a process that loaded (on a first run: compiled) its kernels in a request would
+    # overrun the request's budget and be restarted (a forkserver's preloaded library is warm already)
+    planning.lib.ready(STARTUP_TIMEOUT)
     conn.send(("ready", planning.state()))
     while True:
         try:

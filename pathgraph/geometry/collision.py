@@ -338,7 +338,7 @@ class CollisionChecker:
             HermitePath,
             PolynomialPath,
         ):  # the refinement below, compiled (the same values)
-            coeffs = path._poly.coeffs if type(path) is HermitePath else path.coeffs
+            coeffs = np.ascontiguousarray(path._poly.coeffs if type(path) is HermitePath else path.coeffs)
             s, q, status, at = polynomial_samples(coeffs, _S_INITIAL, res, _MAX_PATH_SAMPLES)
             if status == 0 and not np.all(np.isfinite(q)):
                 raise InputError("path returned non-finite configurations")
@@ -722,6 +722,12 @@ def _signed(d: np.ndarray, collides) -> np.ndarray:
 
 def _rebuild(backend, robot, scene, options):
     return make_checker(robot, scene, backend=backend, **options)
+
+
+def warm_samples() -> None:
+    """Load (on a first run, compile) the compiled refinement of polynomial paths' samples (with the read-only
+    initial grid every check passes it)."""
+    polynomial_samples(np.zeros((1, 4)), _S_INITIAL, 0.5, _MAX_PATH_SAMPLES)
 
 
 # --------------------------------------------------------------------------- coal
