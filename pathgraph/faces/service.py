@@ -578,7 +578,7 @@ def create_app(
 
     @app.get("/health", response_model=HealthResponse, summary="Liveness and the library served")
     def health():
-        if not starting.loaded:  # 503 until every planning process has opened the library
+        if not starting.loaded:  # 503 until every planning process has opened the library and warmed it
             failed = starting.error is not None
             body = {"status": "failed" if failed else "loading", "reason": str(starting.error) if failed else None}
             headers = {} if failed else {"Retry-After": "1"}
