@@ -38,6 +38,36 @@ def _route(qa, hops) -> tuple[RouteStep, ...]:
     return tuple(steps)
 
 
+@njit(cache=True, inline="always")
+def _bound(r, Sb, tb, tx, blocked) -> float:
+    """The weight of an edge whose segment row is ``r`` (-1: a switch, 1e-12) — a row of the library's table
+    ``tb`` below ``Sb``, else of the query's ``tx``: the segment's time bound, at least 1e-12; inf for an empty
+    segment, one of a ``blocked`` primitive or one without a finite bound. (:func:`_shortest` has it written
+    out: as a call, its loop took twice as long — a full Dijkstra over 11,000 nodes 3.3 -> 7.1 ms.)"""
+    if r < 0:
+        return 1e-12
+    t = tb if r < Sb else tx
+    rr = r if r < Sb else r - Sb
+    b = t[8][rr]
+    if t[3][rr] or blocked[t[0][rr]] or not np.isfinite(b):
+        return np.inf
+    return max(b, 1e-12)
+
+
+@njit(cache=True, inline="always")
+def _push(hd, hn, n, key, v) -> int:
+    """Push node ``v`` with ``key`` onto the binary heap (hd keys, hn nodes) of ``n`` entries; the new size."""
+    i = n
+    while i > 0:
+        p = (i - 1) >> 1
+        if hd[p] <= key:
+            break
+        hd[i], hn[i] = hd[p], hn[p]
+        i = p
+    hd[i], hn[i] = key, v
+    return n + 1
+
+
 @njit(cache=True)
 def _shortest(gb, gx, tb, tx, goal, radius, blocked, h, dist, pred, via, done, hd, hn, size):
     """Dijkstra (A* where ``h`` is not zero) over the library's CSR ``gb`` and the query's ``gx`` (their
@@ -86,7 +116,7 @@ def _shortest(gb, gx, tb, tx, goal, radius, blocked, h, dist, pred, via, done, h
                 v, r = g[1][j], g[2][j]
                 if done[v]:
                     continue
-                if r >= 0:
+                if r >= 0:  # the weight, as _bound gives it (written out here: see _bound)
                     t = tb if r < Sb else tx
                     rr = r if r < Sb else r - Sb
                     b = t[8][rr]
@@ -97,16 +127,7 @@ def _shortest(gb, gx, tb, tx, goal, radius, blocked, h, dist, pred, via, done, h
                     w = d + 1e-12
                 if w < dist[v] and np.isfinite(h[v]):
                     dist[v], pred[v], via[v] = w, j if part == 0 else Eb + j, u
-                    key = w + h[v]
-                    i = n  # push
-                    n += 1
-                    while i > 0:
-                        p = (i - 1) >> 1
-                        if hd[p] <= key:
-                            break
-                        hd[i], hn[i] = hd[p], hn[p]
-                        i = p
-                    hd[i], hn[i] = key, v
+                    n = _push(hd, hn, n, w + h[v], v)
     size[0] = n
     return False
 
@@ -129,30 +150,12 @@ def _reopen(gb, gx, rx, tb, tx, node, blocked, h, dist, pred, via, done, hd, hn,
         for j in range(gx[0][u], gx[0][u + 1]):
             if gx[1][j] != node:
                 continue
-            r = gx[2][j]
-            if r >= 0:
-                t = tb if r < Sb else tx
-                rr = r if r < Sb else r - Sb
-                b = t[8][rr]
-                if t[3][rr] or blocked[t[0][rr]] or not np.isfinite(b):
-                    continue
-                w = dist[u] + max(b, 1e-12)
-            else:
-                w = dist[u] + 1e-12
+            w = dist[u] + _bound(gx[2][j], Sb, tb, tx, blocked)
             if w < best:
                 best, bj, bu = w, j, u
     dist[node], pred[node], via[node] = best, (Eb + bj) if bj >= 0 else -1, bu
     if np.isfinite(best) and np.isfinite(h[node]):
-        key = best + h[node]
-        i = size[0]  # push
-        size[0] += 1
-        while i > 0:
-            p = (i - 1) >> 1
-            if hd[p] <= key:
-                break
-            hd[i], hn[i] = hd[p], hn[p]
-            i = p
-        hd[i], hn[i] = key, node
+        size[0] = _push(hd, hn, size[0], best + h[node], node)
     return True
 
 
