@@ -387,9 +387,7 @@ class RouteSearch:
         bound = self.goal_bounds(qg, goal_node, cutoff)  # labels beyond the cutoff are pruned either way
         if self._node_q is None:
             self._node_q = np.asarray(self.library.node_q).reshape(len(self.nodes), -1)
-        vmax = self.robot.velocity_limit
-        if np.all(np.isfinite(vmax)) and len(self.nodes):
-            bound = np.maximum(bound, np.max(np.abs(self._node_q - goal_q) / vmax, axis=1))
+        bound = np.maximum(bound, self._heuristics(self._node_q, goal_q))
         own = np.array([qg.node_q(n) for n in qa.nodes], dtype=float).reshape(len(qa.nodes), goal_q.size)
         h = np.concatenate([np.asarray(bound, dtype=float).reshape(-1), self._heuristics(own, goal_q)])
         blocked = np.zeros(qa.n_primitives, dtype=bool)

@@ -27,9 +27,10 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
         cached = kernels_cached(planner)
         _library_kernels(planner, prefill=True)
         planner.index
-        # on a first run its kernels compile in the query: a budget for that, else the kernels it does not
-        # reach in 2 s (the exact pass's, the profile's) compiled in the first query that does
-        warm_query(planner) if cached else warm_query(planner, timeout=_COMPILE_TIMEOUT)
+        if cached:
+            warm_query(planner)
+        else:  # its kernels compile in it: a budget for that (in 2 s it did not reach the exact pass's and the
+            warm_query(planner, timeout=_COMPILE_TIMEOUT)  # profile's, compiled then in the first real query)
     except Exception:
         log.exception("warming the planner up failed; queries load their kernels themselves")
     finally:

@@ -322,42 +322,29 @@ class CollisionChecker:
         res = self._resolution(resolution)
         self._check_path(path)
         s = _S_INITIAL
-        linear = type(path) is LinearPath  # validated when made: its own formula, without __call__'s checks
-        if linear:  # the refinement below in closed form: every initial step moves max |q1 - q0| / 32
+        if type(path) is LinearPath:  # the refinement below in closed form: each initial step moves max |q1 - q0| / 32
             gap = float(np.max(np.abs(path.direction))) / _INITIAL_INTERVALS
             m = math.ceil(gap / res * (1 + 1e-12)) if gap > res else 1
             if _INITIAL_INTERVALS * m + 1 > _MAX_PATH_SAMPLES:
-                raise InputError(
-                    f"checking this path at resolution {res} needs more than "
-                    f"{_MAX_PATH_SAMPLES} samples; use a coarser resolution"
-                )
+                raise _too_many_samples(res)
             s = _S_INITIAL if m == 1 else np.linspace(0.0, 1.0, _INITIAL_INTERVALS * m + 1)
-            return s, path._eval(s, 0)
+            return s, path._eval(s, 0)  # validated when made: its own formula, without __call__'s checks
         knots = getattr(path, "knots", None)
-        if knots is None and type(path) in (
-            HermitePath,
-            PolynomialPath,
-        ):  # the refinement below, compiled (the same values)
+        if knots is None and type(path) in (HermitePath, PolynomialPath):  # the refinement below, compiled
             coeffs = np.ascontiguousarray(path._poly.coeffs if type(path) is HermitePath else path.coeffs)
             s, q, status, at = polynomial_samples(coeffs, _S_INITIAL, res, _MAX_PATH_SAMPLES)
             if status == 0 and not np.all(np.isfinite(q)):
                 raise InputError("path returned non-finite configurations")
             if status == 1:
                 step = float(np.max(np.abs(q[at + 1] - q[at])))
-                raise PathError(
-                    f"path jumps by {step:.4g} rad at s = {s[at]:.12g}: it is not continuous, "
-                    f"no sampling can meet resolution {res}"
-                )
+                raise _jump(step, float(s[at]), res)
             if status == 2:
-                raise InputError(
-                    f"checking this path at resolution {res} needs more than "
-                    f"{_MAX_PATH_SAMPLES} samples; use a coarser resolution"
-                )
+                raise _too_many_samples(res)
             return s, q
         if knots is not None:
             k = np.asarray(knots, dtype=float).reshape(-1)
             s = np.union1d(s, np.clip(k[np.isfinite(k)], 0.0, 1.0))
-        q = path._eval(s, 0) if linear else self._eval_path(path, s)
+        q = self._eval_path(path, s)
         while True:
             step = np.max(np.abs(np.diff(q, axis=0)), axis=1)
             bad = np.flatnonzero(step > res)
@@ -366,16 +353,10 @@ class CollisionChecker:
             width = s[bad + 1] - s[bad]
             if np.any(width < 1e-12):
                 j = bad[np.argmin(width)]
-                raise PathError(
-                    f"path jumps by {step[j]:.4g} rad at s = {s[j]:.12g}: it is not continuous, "
-                    f"no sampling can meet resolution {res}"
-                )
+                raise _jump(float(step[j]), float(s[j]), res)
             m = np.ceil(step[bad] / res * (1 + 1e-12)).astype(int)  # sub-steps per bad step
             if s.size + int(m.sum()) > _MAX_PATH_SAMPLES:
-                raise InputError(
-                    f"checking this path at resolution {res} needs more than "
-                    f"{_MAX_PATH_SAMPLES} samples; use a coarser resolution"
-                )
+                raise _too_many_samples(res)
             # m - 1 new samples inside each bad step, s[i] + (s[i+1] - s[i]) * (1..m-1) / m, all at once
             reps = m - 1
             at = np.repeat(bad, reps)
@@ -384,7 +365,7 @@ class CollisionChecker:
             s_all = np.concatenate([s, new])
             order = np.argsort(s_all, kind="stable")
             s = s_all[order]
-            q_new = path._eval(new, 0) if linear else self._eval_path(path, new)
+            q_new = self._eval_path(path, new)
             q = np.concatenate([q, q_new])[order]
 
     def path_valid(self, path, resolution: float = 0.01, guarantee: str = "sampled") -> bool:
@@ -722,6 +703,18 @@ def _signed(d: np.ndarray, collides) -> np.ndarray:
 
 def _rebuild(backend, robot, scene, options):
     return make_checker(robot, scene, backend=backend, **options)
+
+
+def _too_many_samples(res: float) -> InputError:
+    return InputError(
+        f"checking this path at resolution {res} needs more than {_MAX_PATH_SAMPLES} samples; use a coarser resolution"
+    )
+
+
+def _jump(step: float, s: float, res: float) -> PathError:
+    return PathError(
+        f"path jumps by {step:.4g} rad at s = {s:.12g}: it is not continuous, no sampling can meet resolution {res}"
+    )
 
 
 def warm_samples() -> None:

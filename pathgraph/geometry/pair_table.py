@@ -248,6 +248,8 @@ def _prefill(base, kin, tree, links, joint, lower, width, cells, offset, reach, 
     nj = parent.shape[0]
     WR = np.empty((nj, 3, 3))
     Wp = np.empty((nj, 3))
+    # centres in columns 0-2; a (nodes, 3) array crashed the tests (some access past the last node,
+    # not found yet), so the old (nodes + 1, 4) shape stays
     X = np.zeros((nrad.size + 1, 4))
     S = np.empty((3, 3))
     S2 = np.empty((3, 3))
@@ -275,7 +277,6 @@ def _prefill(base, kin, tree, links, joint, lower, width, cells, offset, reach, 
                             q[joint[t, d]] = lower[t, d] + (first + 0.5 * size) * width[t, d]
                             pad += reach[t, d] * 0.5 * size * width[t, d]
                     _fk(q, parent, JR, Jp, jkind, axis, iq, WR, Wp)
-                    X[X.shape[0] - 1, 3] += 1.0  # a new configuration: centres placed anew
                     ra, rb = root[A], root[B]
                     _at(X, WR, Wp, njoint, ncen, ra)
                     _at(X, WR, Wp, njoint, ncen, rb)

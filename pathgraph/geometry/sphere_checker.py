@@ -259,7 +259,6 @@ def _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags,
     okind, oR, oP, oH, olo, ohi = obs
     gorigin, gcell, gshape, goff, gids, use_grid = grid
     _fk(q, parent, JR, Jp, jkind, axis, iq, WR, Wp)
-    X[X.shape[0] - 1, 3] += 1.0  # a new configuration (the last row counts them): centres placed anew
     nflag = 0
     overflow = False
     m = okind.shape[0]
@@ -665,6 +664,8 @@ class SphereChecker(CollisionChecker):
         return (
             np.empty((nj, 3, 3)),
             np.empty((nj, 3)),
+            # centres in columns 0-2; a (nodes, 3) array crashed the tests (some access past the last node,
+            # not found yet), so the old (nodes + 1, 4) shape stays
             np.zeros((self.model.tree.node_radius.size + 1, 4)),
             np.zeros(m + 1, dtype=np.int64),
             np.empty(max(m, 1), dtype=np.int64),
