@@ -98,7 +98,8 @@ import pathgraph as pg
 lib = pg.Library.open({lib!r})
 plan = lib.plan([{START}], [{GOAL}])
 assert plan.ok and plan.certificate.passed, plan.reason
-loaded = sorted(m for m in sys.modules if m.split(".")[0] in {HIDDEN!r})
+lib.ready()  # the warm-up's thread done importing too (it counts; and sys.modules no longer changes)
+loaded = sorted(m for m in list(sys.modules) if m.split(".")[0] in {HIDDEN!r})
 assert not loaded, loaded
 print("ok", plan.method)
 """
