@@ -8,7 +8,9 @@ neighbours by a scan of the tree (L2 in joint space, as OMPL's RealVectorStateSp
 coarse to fine at configurations at most ``resolution`` rad apart in every joint by the sphere kernel
 (pathgraph/geometry/sphere_checker.py ``check_one``). Its three verdicts are used conservatively: only
 *free* passes, so an *uncertain* configuration (contact within a micrometre, a case only coal decides) counts
-as blocked, never as free. The loop runs in rounds of ``_ROUND`` iterations between which Python checks the
+as blocked, never as free — so the kernel is asked for no flagged pairs and stops at the first pair its spheres
+cannot clear, with one scratch per search (bookshelf_small, box and table_pick 51-60, seeds 1-2: the same
+trees, 3.88 -> 1.31 s in all). The loop runs in rounds of ``_ROUND`` iterations between which Python checks the
 deadline; the trees persist across rounds, and numba's generator is seeded once per search (the same seed,
 the same path).
 
@@ -34,7 +36,7 @@ import numpy as np
 from numba import njit
 
 from pathgraph.geometry.collision import _INITIAL_INTERVALS
-from pathgraph.geometry.sphere_checker import FREE, MAX_FLAGS, check_one
+from pathgraph.geometry.sphere_checker import FREE, check_one, scratch
 
 __all__ = ["connect", "shortcut_indices", "warm", "EXPLORE"]
 
@@ -44,6 +46,8 @@ _ROUND = 256  # iterations between deadline checks (the first rounds fewer: 16, 
 _FIRST_ROUND = 16
 _MAX_NODES = 50_000  # per tree (then it gives up)
 _TRAPPED, _ADVANCED, _REACHED = 0, 1, 2
+#: check_one's flags row here: none (only *free* passes, so the kernel stops at the first pair it cannot clear)
+_NO_FLAGS = np.empty((0, 3), dtype=np.int64)
 
 
 @njit(cache=True)
@@ -54,7 +58,7 @@ def _seed(seed):  # pragma: no cover - compiled
 @njit(cache=True)
 def _free(q, lo, hi, ck):  # pragma: no cover - compiled
     """True if q is inside the joint box and the sphere kernel finds it free (``ck``: the arguments of
-    ``check_one`` after q, :meth:`SphereChecker.kernel` and a flags row)."""
+    ``check_one`` after q: :meth:`SphereChecker.kernel`, a flags row and a scratch — :func:`_kernel`)."""
     for j in range(q.size):
         if q[j] < lo[j] or q[j] > hi[j]:
             return False
@@ -221,6 +225,12 @@ def _shortcut(W, res, rounds, seed, lo, hi, ck):  # pragma: no cover - compiled
     return keep[:k].copy()
 
 
+def _kernel(checker) -> tuple:
+    """The arguments of ``check_one`` after the configuration for the loops of this module: the checker's
+    arrays, no flags row, and a scratch of this call's own."""
+    return (*checker.kernel(), _NO_FLAGS, scratch())
+
+
 def shortcut_indices(checker, W: np.ndarray, resolution: float, rounds: int, seed: int) -> np.ndarray:
     """The waypoints (indices into ``W``) :func:`planners.rrt.shortcut` keeps, in one compiled pass over
     a SphereChecker's kernel (:func:`_shortcut`): greedy from the start, then ``rounds`` random shortcuts
@@ -229,7 +239,7 @@ def shortcut_indices(checker, W: np.ndarray, resolution: float, rounds: int, see
     taken."""
     lo = np.ascontiguousarray(checker._lower, dtype=float)  # path_valid's box (the limits, within round-off)
     hi = np.ascontiguousarray(checker._upper, dtype=float)
-    ck = (*checker.kernel(), np.empty((MAX_FLAGS, 3), dtype=np.int64))
+    ck = _kernel(checker)
     W = np.ascontiguousarray(W, dtype=float)
     return _shortcut(W, float(resolution), int(rounds), int(seed), lo, hi, ck)
 
@@ -276,7 +286,7 @@ def connect(
     TA[0], TB[0] = a, b
     nA, nB = np.ones(1, dtype=np.int64), np.ones(1, dtype=np.int64)
     swap, link = np.zeros(1, dtype=np.int64), np.zeros(2, dtype=np.int64)
-    ck = (*checker.kernel(), np.empty((MAX_FLAGS, 3), dtype=np.int64))
+    ck = _kernel(checker)
     _seed(int(seed))
     deadline = time.perf_counter() + float(time_limit)
     iters = _FIRST_ROUND

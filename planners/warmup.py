@@ -8,6 +8,7 @@ their budgets start after; the fallback's kernels and modules load last, and que
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -22,7 +23,13 @@ __all__ = ["warm_up", "warm_kernels", "kernels_cached", "warm_query", "release_f
 def warm_up(planner, warmed: threading.Event, finished: threading.Event | None = None) -> None:
     """Load the kernels of ``planner``'s queries, build its node index and answer one small query
     (:func:`warm_query`); set ``warmed``; then load the fallback's kernels and modules, and set ``finished``.
-    Failures are logged, never raised: a query loads what it needs itself, the warm-up only moves that cost."""
+    Failures are logged, never raised: a query loads what it needs itself, the warm-up only moves that cost.
+
+    At the end the objects alive are moved out of the garbage collector's generations (``gc.freeze``): a
+    full collection over the ~210,000 objects of an open Panda library took ~135 ms, a pause in whichever
+    query set it off (one in ~40 warm bookshelf queries); frozen, it takes microseconds. Frozen objects are
+    never collected, so what was garbage in a reference cycle at that moment stays allocated (the warm-up's
+    own, a few MB at most); forked planning processes share the frozen pages, which no collection touches."""
     try:
         cached = kernels_cached(planner)
         _library_kernels(planner, prefill=True)
@@ -41,6 +48,7 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
         log.exception("warming the fallback up failed; it loads what it needs itself")
     finally:
         release_freed_memory()
+        gc.freeze()  # what lives now (the library, the modules) lives as long as the process: see below
         if finished is not None:
             finished.set()
 

@@ -130,7 +130,7 @@ def test_compiled_lines_and_shortcuts_agree_with_path_valid(robot):
     p = load_problems(MBM / "bookshelf_small_panda", robot.joint_names)[51]
     checker = make_checker(robot, p.scene, backend="spheres")
     rng = np.random.default_rng(1)
-    ck, q = (*checker.kernel(), np.empty((connect.MAX_FLAGS, 3), dtype=np.int64)), np.empty(robot.dof)
+    ck, q = connect._kernel(checker), np.empty(robot.dof)
     agree = free = 0
     for _ in range(200):
         a = np.clip(p.start + rng.normal(0, 0.3, robot.dof), robot.position_lower, robot.position_upper)
@@ -169,14 +169,14 @@ def test_cutting_an_edge_removes_the_subtree_below_it():
 
 
 def test_compiled_rrt_connect_gives_up_in_time(robot):
-    """A problem it does not solve in 5 s (bookshelf_small 0054, seed 1; the search is the same whatever the
-    limit, in rounds) is no path within 0.3 s either, and it stops within a round of that."""
+    """A problem it solves only after ~1 s (bookshelf_small 0054, seed 1; the search is the same whatever the
+    limit, in rounds) is no path within 0.1 s, and it stops within a round of that."""
     p = load_problems(MBM / "bookshelf_small_panda", robot.joint_names)[53]
     assert p.name.endswith("0054")
     checker = make_checker(robot, p.scene, backend="spheres")
     t = time.perf_counter()
-    with pytest.raises(InfeasibleError, match="no path within 0.3 s"):
-        plan_rrt_connect(robot, checker, p.start, p.goal, time_limit=0.3, seed=1)
+    with pytest.raises(InfeasibleError, match="no path within 0.1 s"):
+        plan_rrt_connect(robot, checker, p.start, p.goal, time_limit=0.1, seed=1)
     assert time.perf_counter() - t < 2.0
 
 

@@ -511,3 +511,26 @@ def test_a_shape_without_a_cover_is_left_to_coal(panda):
     Q = rng.uniform(robot.position_lower, robot.position_upper, size=(1500, robot.dof))
     stats = _compare(robot, random_scene(rng, 12), Q)
     assert stats["collision"] > 0 and stats["free"] > 0
+
+
+@pytest.mark.parametrize("family", FAMILIES + ("random-60",))
+def test_free_or_not_stops_early_and_agrees(mbm, mbm_panda, family):
+    """``check_one`` with a flags row of no rows (planners/connect.py: only *free* counts) stops at the first
+    pair the spheres cannot clear: FREE exactly where the full verdict is FREE, on the same workspace one
+    configuration after another (60 obstacles: the grid's stamps survive the early returns)."""
+    from pathgraph.geometry.sphere_checker import FREE, check_one, scratch
+
+    rng = np.random.default_rng(7)
+    if family == "random-60":
+        scene = random_scene(rng, 60)
+    else:
+        scene = load_problems(mbm / family, mbm_panda.joint_names, limit=1)[0].scene
+    sph = make_checker(mbm_panda, scene, backend="spheres")
+    lo, hi = mbm_panda.position_lower, mbm_panda.position_upper
+    walks = rng.uniform(lo, hi, size=(30, 1, 7)) + np.cumsum(rng.normal(scale=0.01, size=(30, 50, 7)), axis=1)
+    Q = np.clip(walks.reshape(-1, 7), lo, hi)  # as the trees' motions: each configuration near the last
+    full, _, _ = sph.verdicts(Q)
+    ck = (*sph.kernel(), np.empty((0, 3), dtype=np.int64), scratch())
+    quick = np.array([check_one(q, *ck)[0] for q in Q])
+    assert np.array_equal(quick == FREE, full == FREE)
+    assert 0 < np.sum(full == FREE) < len(Q) and np.any(full == 2)  # both kinds met, uncertain ones too

@@ -48,7 +48,9 @@ from pathgraph.geometry.collision import (
     CollisionChecker,
 )
 
-__all__ = ["SphereChecker", "kinematic_arrays", "obstacle_arrays", "check_one", "FREE", "COLLISION", "UNCERTAIN"]
+__all__ = [
+    "SphereChecker", "kinematic_arrays", "obstacle_arrays", "check_one", "scratch", "FREE", "COLLISION", "UNCERTAIN",
+]  # fmt: skip
 
 FREE, COLLISION, UNCERTAIN = 0, 1, 2
 _BOX, _CYLINDER, _SPHERE = 0, 1, 2
@@ -244,15 +246,12 @@ def _scratch():
     )  # fmt: skip
 
 
-@njit(cache=True)
-def _check_one(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags):  # pragma: no cover - compiled
-    """Verdict of one configuration; flagged pairs (kind 0: link, obstacle; 1: link pair index) in flags."""
-    return _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags, _scratch())
-
-
 @njit(cache=True, inline="always")
 def _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags, scratch):  # pragma: no cover
-    """:func:`_check_one` with its scratch given (:func:`_scratch`), inlined into the loops that call it."""
+    """Verdict of one configuration (FREE, COLLISION, UNCERTAIN) and the number of flagged pairs, written to
+    ``flags`` (kind 0: link, obstacle; 1: link pair index; -1: more than its rows — a flags row of no rows
+    stops at the first pair the spheres cannot clear). ``scratch``: :func:`_scratch`'s. Inlined into the
+    loops that call it."""
     parent, JR, Jp, jkind, axis, iq = kin
     ncen, nrad, njoint, nskip, nleaf, root, end, pts, leaf_pts, tris, leaf_tris, tri_ids, leaf_exact = tree
     S, S2, box, axes, ea, eb, stack = scratch
@@ -337,6 +336,9 @@ def _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags,
                 if nflag < flags.shape[0]:
                     flags[nflag, 0], flags[nflag, 1], flags[nflag, 2] = 0, L, o
                     nflag += 1
+                elif flags.shape[0] == 0:  # no flags wanted: not free is all the caller asks
+                    stamp[m] = stamp_id
+                    return UNCERTAIN, -1
                 else:
                     overflow = True
     stamp[m] = stamp_id
@@ -377,6 +379,8 @@ def _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags,
             if nflag < flags.shape[0]:
                 flags[nflag, 0], flags[nflag, 1], flags[nflag, 2] = 1, p, 0
                 nflag += 1
+            elif flags.shape[0] == 0:
+                return UNCERTAIN, -1
             else:
                 overflow = True
     if overflow:
@@ -542,10 +546,19 @@ _IN_ORDER.flags.writeable = False
 _SERIAL_SAMPLES = _PARALLEL_MIN_BATCH
 
 
-#: The compiled verdict of one configuration (FREE, COLLISION or UNCERTAIN, and the flagged-pair count), for
-#: compiled callers: ``check_one(q, *checker.kernel(), flags)`` with ``flags`` a (_MAX_FLAGS, 3) int64 row.
-check_one = _check_one
+#: The workspace of :func:`check_one`'s narrow phase (made once per loop, not per check).
+scratch = _scratch
 MAX_FLAGS = _MAX_FLAGS
+
+
+@njit(cache=True)
+def check_one(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags, scratch):  # pragma: no cover
+    """The verdict of one configuration (FREE, COLLISION or UNCERTAIN, and the flagged-pair count), for compiled
+    callers: ``check_one(q, *checker.kernel(), flags, scratch)`` with ``flags`` a (MAX_FLAGS, 3) int64 row, or a
+    (0, 3) one for only "free or not", and ``scratch`` from :data:`scratch`. :func:`_verdict` called, not inlined
+    (numba inlines no call with unpacked arguments)."""
+    return _verdict(q, kin, tree, obs, grid, pairs, eps, WR, Wp, X, stamp, cand, flags, scratch)
+
 
 _WARM = False
 
