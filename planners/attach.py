@@ -407,11 +407,15 @@ def bridge(
     time_limit: float = 0.1,
     resolution: float = 0.02,
     allowed: set | None = None,
+    failed: set | None = None,
 ) -> dict:
     """Attach ``q`` (side "start" or "goal") where no short primitive reaches the library without
     collision: RRTConnect from ``q`` to each of the ``k`` nearest library configurations, smoothed inside
     the checked region (a C² spline), as a new primitive with its sets (stop-only at the library end
-    unless the tangents agree). Returns {QueryPrimitive: side} of those added."""
+    unless the tangents agree). ``failed``: the query's (side, library configuration) attempts that found
+    no bridge, added to here; those among the ``k`` are not tried again (RRTConnect is seeded: the same
+    attempt fails the same way).
+    Returns {QueryPrimitive: side} of those added."""
     from pathgraph.errors import InfeasibleError, InputError
     from pathgraph.library.segment import grid_segment_data
     from pathgraph.phase.sets import make_grid
@@ -423,7 +427,9 @@ def bridge(
     if allowed is not None:  # only towards library configurations the other side reaches
         nodes = index.dep_nodes if side == "start" else index.arr_nodes
         near = [i for i in near if any(e[-2] in allowed for e in nodes[i])]
+    failed = set() if failed is None else failed
     near = [i for i in near if checker.is_valid(qs[i])][:k]  # a library configuration free in the scene
+    near = [i for i in near if (side, i) not in failed]
     added = {}
     for i in near:
         c = qs[i]
@@ -434,8 +440,10 @@ def bridge(
             )
             path, smooth = smooth_path(w, checker, resolution)
         except (InfeasibleError, InputError):
+            failed.add((side, i))
             continue
         if not smooth:
+            failed.add((side, i))
             continue
         n = library.params["n_grid"] * max(1, min(len(w) - 1, 8))
         seg = grid_segment_data(robot, path, make_grid(n), n_starts=library.params["n_starts"])

@@ -649,6 +649,7 @@ class Planner:
                     side,
                     time_limit=limit,
                     resolution=self.resolution,
+                    failed=query.bridges_failed,
                 )
             )
         added.update(new)
@@ -700,6 +701,7 @@ class Planner:
                 time_limit=limit,
                 resolution=self.resolution,
                 allowed=allowed,
+                failed=query.bridges_failed,
             )
         added.update(new)
         query.valid.update({name: True for name in new})

@@ -43,6 +43,7 @@ class Query:
     moving: tuple | None = None  # retarget at speed: (rest of the current piece, its ṡ, its grid)
     valid: dict = field(default_factory=dict)  # the query's own primitives checked so far: {name: free?}
     lead: Piece | None = None  # retarget at speed: the current piece up to its next grid point
+    bridges_failed: set = field(default_factory=set)  # (side, library configuration) bridges not found
     profile: str = "time-optimal"  # the options' profile, resolved for the robot
     timings: dict = field(default_factory=dict)
 

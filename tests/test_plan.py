@@ -353,3 +353,35 @@ def test_query_primitives_are_written_by_name(primitive, name):
     assert str(primitive) == name and primitive_name(primitive) == name and primitive_name(12) == 12
     assert primitive == QueryPrimitive(primitive.role, primitive.index, primitive.retreat, primitive.tag)
     assert len({primitive, QueryPrimitive(primitive.role, primitive.index, primitive.retreat, primitive.tag)}) == 1
+
+
+def test_a_bridge_that_failed_is_not_tried_again(small_library, panda, monkeypatch):
+    """planners/attach.py bridge: an attempt that finds no bridge is added to the query's ``failed`` set, and
+    a second call (the planner's goal bridge after the search, on the same k nearest) does not run it again —
+    RRTConnect is seeded, so it would fail the same way (bookshelf_small 0054 spent 0.3 s repeating three)."""
+    import planners.rrt as rrt
+    from planners.attach import bridge
+    from planners.search import QueryGraph
+
+    lib = pg.Library.open(small_library)
+    planner = lib.planner
+    tried = []
+    real = rrt.rrt_connect
+
+    def spy(robot, checker, a, b, **kw):
+        tried.append(tuple(np.round(a, 9)))
+        return real(robot, checker, a, b, **kw)
+
+    monkeypatch.setattr(rrt, "rrt_connect", spy)
+    checker = make_checker(panda, Scene.empty(), backend="spheres")
+    q = np.array(panda.position_upper, dtype=float)  # at every upper limit: RRTConnect refuses it at once
+    q[3] = panda.position_lower[3]
+    assert not checker.is_valid(q)
+    failed: set = set()
+    args = (QueryGraph(lib.planner.library), planner.library, panda, planner.index, checker, q, "goal")
+    assert bridge(*args, k=3, time_limit=0.05, failed=failed) == {}
+    assert len(tried) == 3 and len(failed) == 3 and all(side == "goal" for side, _ in failed)
+    assert bridge(*args, k=3, time_limit=0.05, failed=failed) == {}
+    assert len(tried) == 3  # the same three: none run again
+    assert bridge(*args, k=4, time_limit=0.05, failed=failed) == {}
+    assert len(tried) == 4 and len(failed) == 4  # the fourth nearest is new
