@@ -28,8 +28,9 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
     At the end the objects alive are moved out of the garbage collector's generations (``gc.freeze``): a
     full collection over the ~210,000 objects of an open Panda library took ~135 ms, a pause in whichever
     query set it off (one in ~40 warm bookshelf queries); frozen, it takes microseconds. Frozen objects are
-    never collected, so what was garbage in a reference cycle at that moment stays allocated (the warm-up's
-    own, a few MB at most); forked planning processes share the frozen pages, which no collection touches."""
+    never collected, so what was garbage in a reference cycle at that moment stays allocated (45 objects
+    after opening that library and one plan); forked planning processes share the frozen pages, which no
+    collection touches."""
     try:
         cached = kernels_cached(planner)
         _library_kernels(planner, prefill=True)
@@ -48,7 +49,7 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
         log.exception("warming the fallback up failed; it loads what it needs itself")
     finally:
         release_freed_memory()
-        gc.freeze()  # what lives now (the library, the modules) lives as long as the process: see below
+        gc.freeze()  # what lives now (the library, the modules) lives as long as the process (docstring)
         if finished is not None:
             finished.set()
 
