@@ -202,16 +202,31 @@ class CoalChecker(CollisionChecker):
 
     def _margin_gdata(self, gmodel: pin.GeometryModel, margin: float) -> pin.GeometryData:
         """A GeometryData of ``gmodel`` (robot geometry first, then any obstacles) whose pair requests carry
-        ``margin`` x the pair's weight: a self pair's, or the robot geometry's against an obstacle."""
-        self._clearance_setup()
-        n_robot = len(self._robot_names)
-        self_weight = dict(zip(self.self_pairs, self._self_weight))
+        ``margin`` x the pair's weight (:meth:`_pair_weights`; ``gmodel`` is the checked model or its hulls:
+        the same pairs)."""
         gdata = pin.GeometryData(gmodel)
-        for req, cp in zip(gdata.collisionRequests, gmodel.collisionPairs):
-            i, j = min(cp.first, cp.second), max(cp.first, cp.second)
-            w = self._robot_weight[i] if j >= n_robot else self_weight[(i, j)]
-            req.security_margin = float(margin * w)
+        self._set_margin(gdata, margin)
         return gdata
+
+    def _set_margin(self, gdata: pin.GeometryData, margin: float) -> None:
+        """``gdata``'s pair requests set to ``margin`` x their weights (:meth:`_margin_gdata`'s)."""
+        for req, w in zip(gdata.collisionRequests, self._pair_weights()):
+            req.security_margin = float(margin * w)
+
+    def _pair_weights(self) -> list:
+        """The margin weight of each pair of the checked model, in its pair order: a self pair's, or the
+        robot geometry's against an obstacle (:meth:`_margin_gdata`)."""
+        got = self.__dict__.get("_weights_of_pairs")
+        if got is None:
+            self._clearance_setup()
+            n_robot = len(self._robot_names)
+            self_weight = dict(zip(self.self_pairs, self._self_weight))
+            got = []
+            for cp in self._gmodel.collisionPairs:
+                i, j = min(cp.first, cp.second), max(cp.first, cp.second)
+                got.append(float(self._robot_weight[i] if j >= n_robot else self_weight[(i, j)]))
+            self._weights_of_pairs = got
+        return got
 
     def _hull_model(self) -> pin.GeometryModel:
         """The checked GeometryModel with every robot mesh replaced by its convex hull (same pairs): a hull
@@ -278,25 +293,36 @@ class _ModelChecker(CoalChecker):
 
     def _margin_data(self, margin: float, exact: bool) -> tuple:
         """(serial manager or None, GeometryData, model) of a margin-``margin`` query on the hull model (or
-        the meshes if ``exact``)."""
+        the meshes if ``exact``): one GeometryData per model, its pair requests set to ``margin`` x their
+        weight when the margin changes (pinocchio's broad phase inflates each object's box by its pairs'
+        margins at every update, so a margin set in place holds; a new data and manager per margin cost
+        ~0.3 ms, a new pool ~1.5 ms, several per scene's first certificate)."""
         cache = self.__dict__.setdefault("_margin_cache", {})
-        got = cache.get((margin, exact))
+        got = cache.get(exact)
         if got is None:
             gmodel = self._gmodel if exact else self._hull_model()
             gdata = self._margin_gdata(gmodel, margin)
             serial = None
             if self.broadphase:
                 serial = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, gmodel, gdata)
-            got = cache[(margin, exact)] = (serial, gdata, gmodel)
-        return got
+            got = cache[exact] = [serial, gdata, gmodel, margin]
+        elif got[3] != margin:
+            self._set_margin(got[1], margin)
+            got[3] = margin
+        return tuple(got[:3])
 
     def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:
         serial, gdata, gmodel = self._margin_data(margin, exact)
         if serial is not None and self._pooled(Q.shape[0], _MARGIN_POOL_MIN):
             pools = self.__dict__.setdefault("_margin_pools", {})
-            if (margin, exact) not in pools:
-                pools[(margin, exact)] = self._new_pool(gmodel, gdata.collisionRequests)
-            return self._parallel(pools[(margin, exact)], Q, False)
+            got = pools.get(exact)
+            if got is None:
+                got = pools[exact] = [self._new_pool(gmodel, gdata.collisionRequests), margin]
+            elif got[1] != margin:
+                for gd in got[0].getGeometryDatas():
+                    self._set_margin(gd, margin)
+                got[1] = margin
+            return self._parallel(got[0], Q, False)
         out = np.empty(Q.shape[0], dtype=bool)
         model, data = self._model, self._data
         for k in range(Q.shape[0]):
