@@ -37,8 +37,9 @@ from pathgraph.geometry.scene import Scene
 from pathgraph.library.segment import grid_segment_data
 from pathgraph.library.sweep import BLOCKED, FREE, UNCERTAIN, Prepared
 
-from .attach import GOAL, START, NodeIndex, attach, bridge, departures
-from .fallback import FALLBACK_REFINE, MIN_RRT_TIME, fallback, tight_plan
+from . import bridges
+from .attach import GOAL, START, NodeIndex, attach
+from .fallback import FALLBACK_REFINE, fallback, tight_plan
 from .scenes import MAX_SCENES, Validity, cached  # noqa: F401  (MAX_SCENES: a name of this module too)
 from .fallback import tight as draw_tight
 from .margins import FIRST_MARGIN, failing_primitive, with_margins
@@ -97,6 +98,7 @@ class Planner:
             self._warmed.set()
             self._finished.set()
         self._verdicts: OrderedDict = OrderedDict()  # scene digest -> index verdicts (int8 per primitive)
+        self._index_blocked: OrderedDict = OrderedDict()  # scene digest -> the primitives the index blocks
 
     # ----------------------------------------------------------------- warm-up
     def ready(self, timeout: float | None = None) -> bool:
@@ -159,6 +161,14 @@ class Planner:
             return v
 
         return cached(self._verdicts, scene.digest(), classify)
+
+    def index_blocked(self, scene: Scene) -> list:
+        """The library primitives the swept-volume index finds certainly blocked in ``scene`` (the dense
+        check's own answer: pathgraph/library/sweep.py), listed once per scene; [] without an index."""
+        v = self.verdicts(scene)
+        if v is None:
+            return []
+        return cached(self._index_blocked, scene.digest(), lambda: np.flatnonzero(v == BLOCKED).tolist())
 
     def primitive_valid(self, pid, scene: Scene) -> bool:
         """Is library primitive ``pid`` free of collision in ``scene`` (dense check, cached per scene)? The
@@ -442,10 +452,10 @@ class Planner:
                 found is None
                 and error.status is not SearchStatus.TIMEOUT
                 and opts.lazy_attach
-                and self._lazy_bridges(query, qg, added)
+                and bridges.lazy(self, query, qg, added)
             ):
                 found, error = self._search(query, qg, start_speed)
-            if found is None and error.status is not SearchStatus.TIMEOUT and self._bridge_goal(query, qg, added):
+            if found is None and error.status is not SearchStatus.TIMEOUT and bridges.to_goal(self, query, qg, added):
                 found, error = self._search(query, qg, start_speed, interval=False)
             for trial in range(ROUTE_TRIES):
                 if found is None:
@@ -603,64 +613,8 @@ class Planner:
             # what attach checked: every candidate when eager; the ways in of approaches always
             query.valid.update({name: True for name, kind in added.items() if eager or kind == "approach-in"})
             if eager:
-                self._bridge_unattached(query, qg, added)
+                bridges.unattached(self, query, qg, added)
         return qg, added, start_speed
-
-    def _bridge_unattached(self, query: Query, qg: QueryGraph, added: dict) -> bool:
-        """Bridges (RRTConnect, ``bridge_time`` s per attempt) for the start or goal where none of its
-        candidate primitives is collision-free (unless the direct one is) — for a start at rest, first its
-        departures (planners/attach.py: out along its approach retreats), RRTConnect only if it has none;
-        the candidates are checked here (at once when attachment is eager; after a failed search when
-        lazy). True if one was added."""
-        if self.bridge_time <= 0:
-            return False
-        kinds = set()  # the kinds that have a collision-free candidate: checked until each has one
-        for kind in ("direct", "start", "goal"):
-            for name in (n for n, k in added.items() if k == kind):
-                if self._query_valid(query, qg, name):
-                    kinds.add(kind)
-                    break
-                qg.blocked.add(name)
-            if "direct" in kinds:
-                return False
-        new: dict = {}
-        for side, q in (("start", query.start), ("goal", query.goal)):
-            if side in kinds or (side == "start" and query.moving is not None):
-                continue
-            if side == "start":  # out the way a goal is approached (its lines checked), before RRTConnect
-                ways = departures(
-                    qg, self.library, self.robot, self.index, q, query.checker, self.attach_k,
-                    self.resolution, query.deadline,
-                )  # fmt: skip
-                if ways:
-                    new.update(ways)
-                    continue
-            limit = self._bridge_limit(query)
-            if limit is None:  # the budget is spent: no bridges
-                break
-            new.update(
-                bridge(
-                    qg,
-                    self.library,
-                    self.robot,
-                    self.index,
-                    query.checker,
-                    q,
-                    side,
-                    time_limit=limit,
-                    resolution=self.resolution,
-                    failed=query.bridges_failed,
-                )
-            )
-        added.update(new)
-        query.valid.update({name: True for name in new})  # the departures and RRTConnect's bridges are checked
-        return bool(new)
-
-    def _lazy_bridges(self, query: Query, qg: QueryGraph, added: dict) -> bool:
-        """Lazy attachment, after a search that found no route: the bridges eager attachment would have
-        made before it (stage "attach")."""
-        with query.stage("attach"):
-            return self._bridge_unattached(query, qg, added)
 
     def _query_valid(self, query: Query, qg: QueryGraph, name) -> bool:
         """Is the query's own primitive ``name`` collision-free in its scene (checked once per query)?"""
@@ -670,42 +624,6 @@ class Planner:
                 query.checker.path_valid(qg.paths[name][0], self.resolution)
             )
         return ok
-
-    def _bridge_limit(self, query: Query) -> float | None:
-        """RRTConnect's time per bridge attempt (bridge() tries its 3 nearest library configurations):
-        ``bridge_time``, within what is left of the budget; None where too little is left."""
-        limit = min(self.bridge_time, (query.left() - query.reserve()) / 3)
-        return None if limit <= MIN_RRT_TIME else limit
-
-    def _bridge_goal(self, query: Query, qg: QueryGraph, added: dict) -> bool:
-        """Stage "attach", again, when the library holds no route: RRTConnect from the library
-        configurations that the start reaches (so far as the scene is known) to the goal, the bridge a
-        new primitive (``bridge_time`` s per attempt). True if one was added."""
-        from .lazy import reachable
-
-        if self.bridge_time <= 0 or query.moving is not None:
-            return False
-        with query.stage("attach"):
-            limit = self._bridge_limit(query)
-            if limit is None:
-                return False
-            allowed = reachable(self.search, qg, START)
-            new = bridge(
-                qg,
-                self.library,
-                self.robot,
-                self.index,
-                query.checker,
-                query.goal,
-                "goal",
-                time_limit=limit,
-                resolution=self.resolution,
-                allowed=allowed,
-                failed=query.bridges_failed,
-            )
-        added.update(new)
-        query.valid.update({name: True for name in new})
-        return bool(new)
 
     def _search(self, query: Query, qg: QueryGraph, start_speed: float, interval: bool = True):
         """Stage "search": (RoutePlan or None, the SearchError that says why there is none — or would be).
@@ -742,6 +660,7 @@ class Planner:
         query.valid[CURRENT] = True  # checked when the query was attached
         scene = query.scene
         qg.blocked.update(self.validity(scene).blocked())
+        qg.blocked.update(self.index_blocked(scene))  # known without a check: no lazy round finds them
         # the query's own found in collision already (the direct line, when it was tried first)
         qg.blocked.update(name for name, ok in query.valid.items() if not ok and name in qg.paths)
 

@@ -119,7 +119,8 @@ def test_lazy_attachment_gives_the_eager_plans(small, panda):
             assert lazy.certificate.passed
             assert lazy.info["query_checked"] <= eager.info["query_checked"] == eager.info["query_primitives"]
             fewer += lazy.info["query_checked"] < eager.info["query_checked"]
-        blocked_any += len(library.planner.validity(scene)) > 0 and not all(library.planner.validity(scene).values())
+        checked = library.planner.validity(scene)  # blocked by a check, or known blocked from the index
+        blocked_any += not all(checked.values()) or bool(library.planner.index_blocked(scene))
     assert compared >= 4 and blocked_any >= 2 and fewer >= 2, (compared, blocked_any, fewer)
 
 

@@ -170,6 +170,10 @@ def test_validity_is_identical_with_the_index_on_and_off(built, panda):
         a = [on.planner.primitive_valid(pid, scene) for pid in range(len(on.primitives))]
         b = [off.planner.primitive_valid(pid, scene) for pid in range(len(off.primitives))]
         assert a == b
+        # what the searches block before their first round: the index's certainly blocked, each blocked
+        blocked = on.planner.index_blocked(scene)
+        assert blocked == np.flatnonzero(v == BLOCKED).tolist() and not any(b[pid] for pid in blocked)
+        assert off.planner.index_blocked(scene) == []
     assert decided > 0.3 * 4 * len(on.primitives)
 
 
