@@ -25,12 +25,8 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
     (:func:`warm_query`); set ``warmed``; then load the fallback's kernels and modules, and set ``finished``.
     Failures are logged, never raised: a query loads what it needs itself, the warm-up only moves that cost.
 
-    At the end the objects alive are moved out of the garbage collector's generations (``gc.freeze``): a
-    full collection over the ~210,000 objects of an open Panda library took ~135 ms, a pause in whichever
-    query set it off (one in ~40 warm bookshelf queries); frozen, it takes microseconds. Frozen objects are
-    never collected, so what was garbage in a reference cycle at that moment stays allocated (45 objects
-    after opening that library and one plan); forked planning processes share the frozen pages, which no
-    collection touches."""
+    At the end of the first warm-up in a process the objects alive are moved out of the garbage collector's
+    generations (:func:`_freeze_once`)."""
     try:
         cached = kernels_cached(planner)
         _library_kernels(planner, prefill=True)
@@ -49,7 +45,7 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
         log.exception("warming the fallback up failed; it loads what it needs itself")
     finally:
         release_freed_memory()
-        gc.freeze()  # what lives now (the library, the modules) lives as long as the process (docstring)
+        _freeze_once()
         if finished is not None:
             finished.set()
 
@@ -153,6 +149,22 @@ def _fallback_kernels(planner) -> None:
         from .connect import warm as warm_connect
 
         warm_connect(planner.robot)
+
+
+_FROZEN = threading.Event()
+
+
+def _freeze_once() -> None:
+    """``gc.freeze()``, once per process: a full collection over the ~210,000 objects of an open 5,000-primitive
+    Panda library took ~135 ms, a pause in whichever query set it off (one in ~40 warm bookshelf queries);
+    frozen, it takes microseconds, and forked planning processes share the frozen pages, which no collection
+    touches. Frozen objects are never collected by the cycle collector (reference counts still free them), so
+    an object in a reference cycle alive then and dropped later stays allocated: hence once, when the first
+    library is warm (45 unreachable objects at that moment after that library and one plan), not at every
+    open (a process that opens and drops libraries would keep each one's cycles)."""
+    if not _FROZEN.is_set():
+        _FROZEN.set()
+        gc.freeze()
 
 
 def release_freed_memory() -> None:
