@@ -8,6 +8,7 @@ their budgets start after; the fallback's kernels and modules load last, and que
 
 from __future__ import annotations
 
+import atexit
 import gc
 import logging
 import threading
@@ -165,6 +166,9 @@ def _freeze_once() -> None:
     if not _FROZEN.is_set():
         _FROZEN.set()
         gc.freeze()
+        # thawed at exit, so that the interpreter's last collection frees them as before (else nanobind, which
+        # OMPL's bindings use, reports every frozen instance of theirs as leaked, on stderr)
+        atexit.register(gc.unfreeze)
 
 
 def release_freed_memory() -> None:

@@ -464,12 +464,13 @@ def test_clearance_many_on_every_backend(mbm, mbm_panda):
 @pytest.mark.slow
 def test_library_plans_on_spheres_equal_coals(panda, tmp_path):
     """A library opened with backend="spheres" answers as with coal: the same routes and durations, every
-    plan certified (the verifier reads its own geometry either way)."""
+    plan certified (the verifier reads its own geometry either way). Without RRTConnect bridges
+    (``bridge_time=0``): those are OMPL's on coal and compiled on the spheres, and differ."""
     from library_builders.build import BuildOptions, build_library
 
     out = str(tmp_path / "lib.db")
     build_library(panda, out, BuildOptions(primitives=150, seed=4, n_grid=40), robot_name="panda")
-    libs = {b: pg.Library.open(out, backend=b) for b in ("coal", "spheres")}
+    libs = {b: pg.Library.open(out, backend=b, bridge_time=0.0) for b in ("coal", "spheres")}
     scene = Scene(
         [
             Obstacle("post", "cylinder", (0.8, 0.05), (0.45, 0.25, 0.4)),
