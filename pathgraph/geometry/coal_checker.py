@@ -205,13 +205,14 @@ class CoalChecker(CollisionChecker):
         ``margin`` x the pair's weight (:meth:`_pair_weights`; ``gmodel`` is the checked model or its hulls:
         the same pairs)."""
         gdata = pin.GeometryData(gmodel)
-        self._set_margin(gdata, margin)
+        self._set_margin(list(gdata.collisionRequests), margin)
         return gdata
 
-    def _set_margin(self, gdata: pin.GeometryData, margin: float) -> None:
-        """``gdata``'s pair requests set to ``margin`` x their weights (:meth:`_margin_gdata`'s)."""
-        for req, w in zip(gdata.collisionRequests, self._pair_weights()):
-            req.security_margin = float(margin * w)
+    def _set_margin(self, requests: list, margin: float) -> None:
+        """The pair requests ``requests`` (a GeometryData's, listed once: the list's items are its requests,
+        not copies) set to ``margin`` x their weights (:meth:`_pair_weights`)."""
+        for req, w in zip(requests, self._pair_weights()):
+            req.security_margin = margin * w
 
     def _pair_weights(self) -> list:
         """The margin weight of each pair of the checked model, in its pair order: a self pair's, or the
@@ -293,36 +294,38 @@ class _ModelChecker(CoalChecker):
 
     def _margin_data(self, margin: float, exact: bool) -> tuple:
         """(serial manager or None, GeometryData, model) of a margin-``margin`` query on the hull model (or
-        the meshes if ``exact``): one GeometryData per model, its pair requests set to ``margin`` x their
-        weight when the margin changes (pinocchio's broad phase inflates each object's box by its pairs'
-        margins at every update, so a margin set in place holds; a new data and manager per margin cost
-        ~0.3 ms, a new pool ~1.5 ms, several per scene's first certificate)."""
+        the meshes if ``exact``), one per margin (made at a scene's first query at that margin, ~0.3 ms)."""
         cache = self.__dict__.setdefault("_margin_cache", {})
-        got = cache.get(exact)
+        got = cache.get((margin, exact))
         if got is None:
             gmodel = self._gmodel if exact else self._hull_model()
             gdata = self._margin_gdata(gmodel, margin)
             serial = None
             if self.broadphase:
                 serial = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, gmodel, gdata)
-            got = cache[exact] = [serial, gdata, gmodel, margin]
-        elif got[3] != margin:
-            self._set_margin(got[1], margin)
-            got[3] = margin
-        return tuple(got[:3])
+            got = cache[(margin, exact)] = (serial, gdata, gmodel)
+        return got
+
+    def _margin_pool(self, margin: float, exact: bool):
+        """The pool of margin queries on the hull model (or the meshes if ``exact``): one per model (a new pool
+        costs ~1.5 ms, several a scene's first certificate), its workers' pair requests set to ``margin`` x
+        their weight when the margin changes (~25 µs a worker; pinocchio's broad phase inflates each object's
+        box by its pairs' margins at every update, so a margin set in place holds)."""
+        pools = self.__dict__.setdefault("_margin_pools", {})
+        got = pools.get(exact)
+        if got is None:
+            pool = self._new_pool(self._gmodel if exact else self._hull_model())
+            got = pools[exact] = [pool, None, [list(gd.collisionRequests) for gd in pool.getGeometryDatas()]]
+        if got[1] != margin:
+            for requests in got[2]:
+                self._set_margin(requests, margin)
+            got[1] = margin
+        return got[0]
 
     def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:
+        if self.broadphase and self._pooled(Q.shape[0], _MARGIN_POOL_MIN):
+            return self._parallel(self._margin_pool(margin, exact), Q, False)
         serial, gdata, gmodel = self._margin_data(margin, exact)
-        if serial is not None and self._pooled(Q.shape[0], _MARGIN_POOL_MIN):
-            pools = self.__dict__.setdefault("_margin_pools", {})
-            got = pools.get(exact)
-            if got is None:
-                got = pools[exact] = [self._new_pool(gmodel, gdata.collisionRequests), margin]
-            elif got[1] != margin:
-                for gd in got[0].getGeometryDatas():
-                    self._set_margin(gd, margin)
-                got[1] = margin
-            return self._parallel(got[0], Q, False)
         out = np.empty(Q.shape[0], dtype=bool)
         model, data = self._model, self._data
         for k in range(Q.shape[0]):
