@@ -152,15 +152,17 @@ def tight(planner, query: Query, route, qg: QueryGraph) -> "Tight | None":
         return None
     with query.stage("time"):
         pts = [query.start]
+        lengths = planner.arc_lengths
         for step in route:
-            path = (
-                qg.paths[step.primitive][0]
-                if step.primitive in qg.paths
-                else planner.library.primitives[step.primitive]
-            )
-            s = np.linspace(
-                step.s0, step.s1, max(2, int(np.ceil(arc_length(path) * (step.s1 - step.s0) / SMOOTH_STEP)) + 1)
-            )
+            if step.primitive in qg.paths:
+                path = qg.paths[step.primitive][0]
+                length = arc_length(path)
+            else:  # a library primitive: its length once per planner
+                path = planner.library.primitives[step.primitive]
+                length = lengths.get(step.primitive)
+                if length is None:
+                    length = lengths[step.primitive] = arc_length(path)
+            s = np.linspace(step.s0, step.s1, max(2, int(np.ceil(length * (step.s1 - step.s0) / SMOOTH_STEP)) + 1))
             pts.extend(path(s[1:]))
         try:
             w = shortcut(np.array(pts), query.checker, planner.resolution, np.random.default_rng(0), SMOOTH_ROUNDS)

@@ -99,6 +99,8 @@ class Planner:
             self._finished.set()
         self._verdicts: OrderedDict = OrderedDict()  # scene digest -> index verdicts (int8 per primitive)
         self._index_blocked: OrderedDict = OrderedDict()  # scene digest -> the primitives the index blocks
+        #: library primitive -> its joint-space arc length (the tight drawing's sampling: fallback.tight)
+        self.arc_lengths: dict = {}
 
     # ----------------------------------------------------------------- warm-up
     def ready(self, timeout: float | None = None) -> bool:
