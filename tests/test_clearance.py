@@ -230,22 +230,23 @@ def test_margin_queries_are_sound_against_exact_distances(panda, mbm):
     assert checked > 0
 
 
-def test_margins_set_in_place_equal_fresh_checkers(mbm):
-    """A checker's margin queries reuse one GeometryData (and one pool) per model, its requests' margins set
-    in place when the margin changes: margins going down and back up give the flags of a checker made fresh
-    for each margin, serially and on the pool, on the hulls and on the meshes."""
+@pytest.mark.parametrize("layout", ["model", "manager"])
+def test_margins_set_in_place_equal_fresh_checkers(mbm, layout):
+    """A checker's margin queries reuse one pool per model, its workers' margins set in place when the margin
+    changes: margins going down and back up give the flags of a checker made fresh for each margin, serially
+    and on the pool, on the hulls and on the meshes, in both layouts."""
     scene = Scene.from_file(mbm / "bookshelf_small_panda" / "scene0001.yaml")
     robot = mbm_robot(mbm.parent)
     rng = np.random.default_rng(9)
     Q = rng.uniform(robot.position_lower, robot.position_upper, size=(80, robot.dof))
     Q[::2] = 0.5 * (robot.position_lower + robot.position_upper) + 0.4 * rng.normal(size=(40, robot.dof))
     Q = np.clip(Q, robot.position_lower, robot.position_upper)
-    reused = {threads: CoalChecker(robot, scene, threads=threads) for threads in (1, 2)}
+    reused = {threads: CoalChecker(robot, scene, threads=threads, layout=layout) for threads in (1, 2)}
     seen = set()
     for M, exact in ((0.1, False), (0.00625, False), (0.1, False), (0.025, True), (0.1, True), (0.025, False)):
         for threads, c in reused.items():
             got = c._margin_collides_many(Q, M, exact)
-            fresh = CoalChecker(robot, scene, threads=threads)._margin_collides_many(Q, M, exact)
+            fresh = CoalChecker(robot, scene, threads=threads, layout=layout)._margin_collides_many(Q, M, exact)
             assert np.array_equal(got, fresh), (M, exact, threads)
             seen.add(tuple(got))
     assert len(seen) >= 2  # the margins change the answers

@@ -164,15 +164,10 @@ class CoalChecker(CollisionChecker):
         shapes: dict = {}
         return [shapes.setdefault((o.kind, o.dims), _coal_shape(o)) for o in self.scene]
 
-    def _new_pool(self, gmodel: pin.GeometryModel, requests=None):
-        """A pinocchio pool of ``threads`` DynamicAABBTree managers on ``gmodel``, every worker's pair
-        requests' security margins copied from ``requests`` (a GeometryData's) if given."""
-        pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, gmodel, self.threads)
-        if requests is not None:
-            for gd in pool.getGeometryDatas():
-                for req, ref in zip(gd.collisionRequests, requests):
-                    req.security_margin = ref.security_margin
-        return pool
+    def _new_pool(self, gmodel: pin.GeometryModel):
+        """A pinocchio pool of ``threads`` DynamicAABBTree managers on ``gmodel`` (its pairs' margins 0: a margin
+        query's are set by :meth:`_margin_pool`)."""
+        return pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(self._model, gmodel, self.threads)
 
     def _pooled(self, n: int, least: int = _PARALLEL_MIN_BATCH) -> bool:
         return self.threads >= 2 and n >= least
@@ -228,6 +223,23 @@ class CoalChecker(CollisionChecker):
                 got.append(float(self._robot_weight[i] if j >= n_robot else self_weight[(i, j)]))
             self._weights_of_pairs = got
         return got
+
+    def _margin_pool(self, margin: float, exact: bool):
+        """The pool of margin queries on the checked model's hulls (or its meshes if ``exact``; in the manager
+        layout the robot's geometry and self pairs): one per model (a new pool
+        costs ~1.5 ms, several a scene's first certificate), its workers' pair requests set to ``margin`` x
+        their weight when the margin changes (~25 µs a worker; pinocchio's broad phase inflates each object's
+        box by its pairs' margins at every update, so a margin set in place holds)."""
+        pools = self.__dict__.setdefault("_margin_pools", {})
+        got = pools.get(exact)
+        if got is None:
+            pool = self._new_pool(self._gmodel if exact else self._hull_model())
+            got = pools[exact] = [pool, None, [list(gd.collisionRequests) for gd in pool.getGeometryDatas()]]
+        if got[1] != margin:
+            for requests in got[2]:
+                self._set_margin(requests, margin)
+            got[1] = margin
+        return got[0]
 
     def _hull_model(self) -> pin.GeometryModel:
         """The checked GeometryModel with every robot mesh replaced by its convex hull (same pairs): a hull
@@ -305,22 +317,6 @@ class _ModelChecker(CoalChecker):
                 serial = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self._model, gmodel, gdata)
             got = cache[(margin, exact)] = (serial, gdata, gmodel)
         return got
-
-    def _margin_pool(self, margin: float, exact: bool):
-        """The pool of margin queries on the hull model (or the meshes if ``exact``): one per model (a new pool
-        costs ~1.5 ms, several a scene's first certificate), its workers' pair requests set to ``margin`` x
-        their weight when the margin changes (~25 µs a worker; pinocchio's broad phase inflates each object's
-        box by its pairs' margins at every update, so a margin set in place holds)."""
-        pools = self.__dict__.setdefault("_margin_pools", {})
-        got = pools.get(exact)
-        if got is None:
-            pool = self._new_pool(self._gmodel if exact else self._hull_model())
-            got = pools[exact] = [pool, None, [list(gd.collisionRequests) for gd in pool.getGeometryDatas()]]
-        if got[1] != margin:
-            for requests in got[2]:
-                self._set_margin(requests, margin)
-            got[1] = margin
-        return got[0]
 
     def _margin_collides_many(self, Q: np.ndarray, margin: float, exact: bool = False) -> np.ndarray:
         if self.broadphase and self._pooled(Q.shape[0], _MARGIN_POOL_MIN):
@@ -575,11 +571,8 @@ class _ManagerChecker(CoalChecker):
         if fixed or Q.shape[0] == 0:
             return np.full(Q.shape[0], bool(fixed))
         if self._pooled(Q.shape[0]):
-            pools = self.__dict__.setdefault("_margin_pools", {})
-            if (margin, exact) not in pools:
-                gmodel = self._gmodel if exact else self._hull_model()
-                pools[(margin, exact)] = self._new_pool(gmodel, gdata.collisionRequests)
-            return self._batched(Q, "all", pools[(margin, exact)], mgm, mgd, (mmanager, mtree), obstacles, request)
+            pool = self._margin_pool(margin, exact)
+            return self._batched(Q, "all", pool, mgm, mgd, (mmanager, mtree), obstacles, request)
         out = np.empty(Q.shape[0], dtype=bool)
         model, data, hits = self._model, self._data, self._hits
         check = self._n_obs > 0 and mgm.ngeoms > 0
