@@ -17,11 +17,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pathgraph.errors import InfeasibleError
 from pathgraph.geometry.path import HermitePath
 from pathgraph.library.graph import QueryPrimitive, SegmentEdge, SwitchEdge
-from pathgraph.library.segment import segment_data
+from pathgraph.library.segment import grid_segment_data, segment_data
 from pathgraph.library.switching import MIN_ALIGNMENT, tangent_ratio, tangent_ratios
 
+from .query import CURRENT
 from .search import QueryGraph
 
 if TYPE_CHECKING:
@@ -204,6 +206,8 @@ def attach(
     tag: str = "",
     check: bool = True,
     deadline: float | None = None,
+    at_speed: float = 0.0,
+    start_side: bool = True,
 ) -> dict:
     """Add the start and goal primitives (and the direct one) to ``qg``; START and GOAL are its nodes.
 
@@ -215,7 +219,10 @@ def attach(
     check the ones its routes use (the ways in of approaches, checked here, are collision-free either
     way). ``goal_side=False`` attaches the start only; ``tag`` prefixes
     the start side's names. ``deadline`` (a ``time.perf_counter()`` value): once it has passed, nothing
-    more is made (the approaches, the checks and the sets are skipped) and nothing is added. Returns
+    more is made (the approaches, the checks and the sets are skipped) and nothing is added. ``at_speed``: the
+    robot's ṡ (> 0) along the path of ``start_dq`` as it passes ``start``: a start primitive it can only enter at
+    rest (a stop-only switch, eq. 11) or whose set does not hold the entry speed (eqs. 12-13: ratio x ṡ in
+    W(R_any, 0)) is never part of a route, and is left out. ``start_side=False`` attaches the goal only. Returns
     {QueryPrimitive: "start" | "goal" | "direct" | ...} of those added."""
 
     def late() -> bool:
@@ -224,7 +231,7 @@ def attach(
     qg.q[START], qg.q[GOAL] = start, goal
     start_tangent = None if start_dq is None else start_dq / np.linalg.norm(start_dq)
     cand = []  # (QueryPrimitive, path, kind, configuration index)
-    near = _nearest(index.dep_tree, start, k)
+    near = _nearest(index.dep_tree, start, k) if start_side else []
     if start_tangent is None and near and np.linalg.norm(index.dep_q[near[0]] - start) <= _SAME:
         near = near[:1]  # at rest on a library configuration: its own primitives leave from it
     for i in near:
@@ -244,7 +251,8 @@ def attach(
             curve = HermitePath(start, c, dq0, np.sign(cos) * L * t)
             cand.append((QueryPrimitive("start", i, tag=tag), curve, "start", i))
         # straight there (it stops at its ends, unless aligned)
-        cand.append((QueryPrimitive("start-line", i, tag=tag), HermitePath(start, c, chord, chord), "start", i))
+        if at_speed <= 0.0 or tangent_ratio(start_dq, chord) is not None:
+            cand.append((QueryPrimitive("start-line", i, tag=tag), HermitePath(start, c, chord, chord), "start", i))
     near = _nearest(index.arr_tree, goal, k) if goal_side else []
     if near and np.linalg.norm(index.arr_q[near[0]] - goal) <= _SAME:
         near = near[:1]  # a library configuration: its own primitives arrive there
@@ -277,9 +285,10 @@ def attach(
                 cand.append((name, curve, "approach", i))
                 way_in[name] = inn
     L = float(np.linalg.norm(goal - start))
-    if direct and L > _SAME:
+    if direct and start_side and L > _SAME:
         chord = goal - start
-        cand.append((QueryPrimitive("direct", tag=tag), HermitePath(start, goal, chord, chord), "direct", -1))
+        if at_speed <= 0.0 or tangent_ratio(start_dq, chord) is not None:
+            cand.append((QueryPrimitive("direct", tag=tag), HermitePath(start, goal, chord, chord), "direct", -1))
         if start_tangent is not None and float(start_tangent @ chord) >= MIN_ALIGNMENT * L:
             curve = HermitePath(start, goal, L * start_tangent, chord)
             cand.append((QueryPrimitive("direct-curve", tag=tag), curve, "direct", -1))
@@ -305,13 +314,20 @@ def attach(
         robot, [p for _, p, _, _ in cand], n_grid=library.params["n_grid"], n_starts=library.params["n_starts"]
     )
     paths = {name: path for name, path, _, _ in cand}
+    kept = []
     for (name, path, kind, i), seg in zip(cand, segs):
+        r = None
+        if start_dq is not None and kind in ("start", "direct"):  # moving: switch onto it at speed
+            r = tangent_ratio(start_dq, path(0.0, 1))
+            x = None if r is None else (r * at_speed) ** 2  # ṡ² on it, entered at speed (eq. 12)
+            if at_speed > 0.0 and (x is None or seg.transfer(x, x) is None):
+                continue  # never entered at this speed
+        kept.append((name, kind))
         qg.paths[name] = (path, [0.0, 1.0])
         begin = START
-        if start_dq is not None and kind in ("start", "direct"):  # moving: switch onto it at speed
+        if start_dq is not None and kind in ("start", "direct"):
             begin = (name, 0.0)
             qg.q[begin] = start
-            r = tangent_ratio(start_dq, path(0.0, 1))
             qg.add_edge(START, begin, SwitchEdge(r))
         if kind == "start":
             end = (name, 1.0)
@@ -340,7 +356,83 @@ def attach(
                 qg.add_edge(v, first, switch)
         else:
             qg.add_edge(begin, GOAL, SegmentEdge(name, seg))
-    return {**on_library, **{name: kind for name, _, kind, _ in cand}}
+    return {**on_library, **dict(kept)}
+
+
+def attach_moving(qg: QueryGraph, library, robot, index: NodeIndex, query, k: int, resolution: float) -> dict:
+    """Retarget at speed (``query.moving``: the rest of the current piece, ṡ on it, its grid): the start and goal
+    attached for a robot that passes ``query.start`` moving.
+
+    The rest of the current piece is the query's segment START -> its end, attached there at the speed it
+    ends with (and onto the library's switches where its end is a library configuration) — unless it ends at
+    rest (``query.current_stops``: a stop, and stop-then-go stops as early as it can). The robot may also
+    leave the piece right away along its direction, onto the primitives it can enter at its speed
+    (``attach(at_speed=...)``): to the goal directly or to the library. Where neither way leaves START, nothing
+    more is attached. Returns {QueryPrimitive: kind} of those added, as :func:`attach`."""
+    current, sd0, grid = query.moving
+    checker, eager = query.checker, not query.options.lazy_attach
+    if not checker.path_valid(current, resolution):
+        raise InfeasibleError("the rest of the current piece collides with the new scene: stop first")
+    qg.grids[CURRENT] = grid
+    qg.paths[CURRENT] = (current, [0.0, 1.0])
+    qg.q[START] = query.start
+    added: dict = {}
+    end, qe = (CURRENT, 1.0), current(1.0)
+    if not query.current_stops:  # on along the current piece, at speed onto what follows its end
+        seg = grid_segment_data(robot, current, grid, n_starts=library.params["n_starts"])
+        qg.q[end] = qe
+        qg.add_edge(START, end, SegmentEdge(CURRENT, seg))
+        sub = QueryGraph(library)  # attached from the end of the current piece
+        added = attach(sub, library, robot, index, qe, query.goal, k, start_dq=current(1.0, 1), checker=checker,
+                       resolution=resolution, check=eager, deadline=query.deadline)  # fmt: skip
+        for u, edges in sub.extra.items():
+            for v, e in edges:
+                qg.add_edge(end if u == START else u, v, e)
+        qg.q.update({n: x for n, x in sub.q.items() if n != START})
+        qg.paths.update(sub.paths)
+    # or off the current piece right away, along its direction (at speed)
+    added.update(
+        attach(
+            qg,
+            library,
+            robot,
+            index,
+            query.start,
+            query.goal,
+            k,
+            start_dq=current(0.0, 1),
+            checker=checker,
+            resolution=resolution,
+            goal_side=False,
+            tag="now-",
+            check=eager,
+            deadline=query.deadline,
+            at_speed=sd0,
+        )  # fmt: skip
+    )
+    if query.current_stops and START in qg.extra:  # the goal side, where the piece's end did not attach it
+        added.update(
+            attach(
+                qg,
+                library,
+                robot,
+                index,
+                query.start,
+                query.goal,
+                k,
+                checker=checker,
+                resolution=resolution,
+                check=eager,
+                deadline=query.deadline,
+                start_side=False,
+            )  # fmt: skip
+        )
+    if not query.current_stops:  # switches from the end of the piece onto the library at that configuration
+        i = int(index.dep_tree.query(qe)[1])
+        if np.max(np.abs(index.dep_q[i] - qe)) <= 1e-9:
+            for node, switch in index.leaving(i, current(1.0, 1)):
+                qg.add_edge(end, node, switch)
+    return added
 
 
 def departures(
@@ -416,8 +508,7 @@ def bridge(
     no bridge, added to here; those among the ``k`` are not tried again (RRTConnect is seeded: the same
     attempt fails the same way).
     Returns {QueryPrimitive: side} of those added."""
-    from pathgraph.errors import InfeasibleError, InputError
-    from pathgraph.library.segment import grid_segment_data
+    from pathgraph.errors import InputError
     from pathgraph.phase.sets import make_grid
 
     from .rrt import rrt_connect, smooth_path

@@ -31,14 +31,13 @@ from pathgraph.geometry.collision import make_checker
 from pathgraph.errors import InfeasibleError, InputError
 from pathgraph.plans.jerk import resolve_profile
 from pathgraph.geometry.path import SubPath
-from pathgraph.library.graph import QueryPrimitive, SegmentEdge
+from pathgraph.library.graph import QueryPrimitive
 from pathgraph.plans.plan import Piece, Plan
 from pathgraph.geometry.scene import Scene
-from pathgraph.library.segment import grid_segment_data
 from pathgraph.library.sweep import BLOCKED, FREE, UNCERTAIN, Prepared
 
 from . import bridges
-from .attach import GOAL, START, NodeIndex, attach
+from .attach import GOAL, START, NodeIndex, attach, attach_moving
 from .fallback import FALLBACK_REFINE, fallback, tight_plan
 from .scenes import MAX_SCENES, Validity, cached  # noqa: F401  (MAX_SCENES: a name of this module too)
 from .fallback import tight as draw_tight
@@ -305,6 +304,7 @@ class Planner:
             grid[-1] = 1.0
             query.lead = Piece(piece.primitive, piece.path, lead_profile, piece.t0 - t, piece.entry, piece.ratio)
             query.moving = (SubPath(piece.path, sj, piece.s1), sdj / h, grid)
+            query.current_stops = bool(prof.sd[-1] <= 1e-9) and query.options.fallback
             query.start, query.velocity = piece.path(sj), dq
         new = self._run(query)
         if new.ok or not query.options.fallback or new.info.get("out_of_time"):
@@ -449,6 +449,8 @@ class Planner:
             qg, added, start_speed = self._attach(query)
             if query.expired():
                 return query.out_of_time("attaching the start and goal to the library took all of it")
+            if query.moving is not None and START not in qg.extra:
+                return query.no_plan("no route at speed: no primitive can be entered at the current speed")
             found, error = self._search(query, qg, start_speed)
             if (
                 found is None
@@ -541,62 +543,8 @@ class Planner:
             qg = QueryGraph(self.library)
             start_speed = 0.0
             if query.moving is not None:
-                current, sd0, grid = query.moving
-                if not checker.path_valid(current, self.resolution):
-                    raise InfeasibleError("the rest of the current piece collides with the new scene: stop first")
-                seg = grid_segment_data(self.robot, current, grid, n_starts=self.library.params["n_starts"])
-                qg.grids[CURRENT] = grid
-                qg.paths[CURRENT] = (current, [0.0, 1.0])
-                prefix_end = (CURRENT, 1.0)
-                qe = current(1.0)
-                qg.q[START], qg.q[prefix_end] = q0, qe
-                qg.add_edge(START, prefix_end, SegmentEdge(CURRENT, seg))
-                start_speed = sd0
-                sub = QueryGraph(self.library)  # attach from the end of the current piece
-                added = attach(
-                    sub,
-                    self.library,
-                    self.robot,
-                    self.index,
-                    qe,
-                    qT,
-                    self.attach_k,
-                    start_dq=current(1.0, 1),
-                    checker=checker,
-                    resolution=self.resolution,
-                    check=eager,
-                    deadline=query.deadline,
-                )
-                for u, edges in sub.extra.items():
-                    for v, e in edges:
-                        qg.add_edge(prefix_end if u == START else u, v, e)
-                qg.q.update({n: x for n, x in sub.q.items() if n != START})
-                qg.paths.update(sub.paths)
-                # or leave the current piece right away, along its direction (at speed): to the goal
-                # directly or to the library
-                added.update(
-                    attach(
-                        qg,
-                        self.library,
-                        self.robot,
-                        self.index,
-                        q0,
-                        qT,
-                        self.attach_k,
-                        start_dq=current(0.0, 1),
-                        checker=checker,
-                        resolution=self.resolution,
-                        goal_side=False,
-                        tag="now-",
-                        check=eager,
-                        deadline=query.deadline,
-                    )
-                )
-                # switches from the end of the current piece onto the library at that configuration
-                i = int(self.index.dep_tree.query(qe)[1])
-                if np.max(np.abs(self.index.dep_q[i] - qe)) <= 1e-9:
-                    for node, switch in self.index.leaving(i, current(1.0, 1)):
-                        qg.add_edge(prefix_end, node, switch)
+                start_speed = query.moving[1]
+                added = attach_moving(qg, self.library, self.robot, self.index, query, self.attach_k, self.resolution)
             else:
                 added = attach(
                     qg,

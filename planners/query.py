@@ -41,6 +41,7 @@ class Query:
     origin: np.ndarray | None = None  # the robot's configuration at the plan's time 0
     velocity: np.ndarray | None = None  # its velocity then (None: at rest)
     moving: tuple | None = None  # retarget at speed: (rest of the current piece, its ṡ, its grid)
+    current_stops: bool = False  # retarget at speed: the current piece ends at rest (a stop), stop-then-go follows
     valid: dict = field(default_factory=dict)  # the query's own primitives checked so far: {name: free?}
     lead: Piece | None = None  # retarget at speed: the current piece up to its next grid point
     bridges_failed: set = field(default_factory=set)  # (side, library configuration) bridges not found

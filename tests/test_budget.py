@@ -31,7 +31,7 @@ from conftest import needs_mbm  # noqa: E402  (shared/ beside the checkout)
 from test_service import client, configs, library, server  # noqa: F401  (the real-uvicorn fixtures)
 
 BAD_TIMEOUTS = [0, -1, float("nan"), float("inf"), "abc", True, MAX_TIMEOUT * 2]
-STAGES = {"resolve", "attach", "search", "time", "certify", "fallback", "other"}
+STAGES = {"warm", "resolve", "attach", "search", "time", "certify", "fallback", "other"}  # warm: waited for warm-up
 SLACK = 0.3  # s a query may overrun its budget by (one stage)
 
 

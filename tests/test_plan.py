@@ -156,6 +156,40 @@ def test_retarget_continues_without_stopping(lib, panda, configs):
     assert new.certificate.passed
 
 
+def test_attach_at_speed_leaves_out_what_the_speed_cannot_enter(lib, panda, configs):
+    """A moving start (retarget) attaches only the primitives the robot can switch onto at its speed: each
+    one left out cannot be timed from that speed (the exact pass, time-optimal to its end at any speed), and
+    each one kept can — at a tenth of the plan's speed there, at its speed and at three times it."""
+    from planners.attach import START, attach
+    from planners.search import QueryGraph, RouteStep
+    from pathgraph.library.switching import tangent_ratio
+
+    planner = lib.planner
+    plan = lib.plan(configs[0], configs[1])
+    _, _, _, k, s, sd = plan.state(0.4 * plan.duration)
+    path = plan.pieces[k].path
+    q0, dq0 = path(s), path(s, 1)
+    dropped = kept_any = 0
+    for speed in (0.1 * sd, sd, 3.0 * sd):
+        graphs = []
+        for at_speed in (0.0, speed):
+            qg = QueryGraph(planner.library)
+            attach(qg, planner.library, panda, planner.index, q0, configs[2], planner.attach_k, start_dq=dq0,
+                   goal_side=False, at_speed=at_speed)  # fmt: skip
+            graphs.append(qg)
+        every, kept = graphs
+        assert set(kept.paths) <= set(every.paths)
+        for name, (curve, _) in every.paths.items():
+            ratio = tangent_ratio(dq0, curve(0.0, 1))
+            route = (RouteStep(name, 0.0, 1.0, ratio),)
+            timed = planner.search.exact(route, speed, every, 0.0, (0.0, np.inf))
+            assert (timed is not None) == (name in kept.paths), (name, speed)
+            dropped += name not in kept.paths
+        assert all(v[0] in kept.paths for v, _ in kept.extra.get(START, ()))
+        kept_any += len(kept.paths)
+    assert dropped > 0 and kept_any > 0
+
+
 def test_fallback_rrtconnect(lib, panda, configs):
     """The RRTConnect fallback (forced: library off) still gives a certified plan, saying how it was found;
     without the fallback the same query has no plan."""
