@@ -10,6 +10,7 @@
   random scenes of boxes, cylinders and spheres (all three of its verdicts exercised), and so do
   ``path_valid`` and ``first_collision``;
 * an obstacle inside a ball but off the surface is free (the exact tier decides it);
+* the triangle-triangle test against coal's on random, touching and coplanar pairs;
 * bad input.
 """
 
@@ -535,3 +536,35 @@ def test_free_or_not_stops_early_and_agrees(mbm, mbm_panda, family):
     quick = np.array([check_one(q, *ck)[0] for q in Q])
     assert np.array_equal(quick == FREE, full == FREE)
     assert 0 < np.sum(full == FREE) < len(Q) and np.any(full == 2)  # both kinds met, uncertain ones too
+
+
+def test_triangle_pairs_agree_with_coal():
+    """``tri_tri`` (17 separating axes, made one at a time) against coal's GJK on two TriangleP shapes: apart
+    where coal finds no contact, intersecting where coal finds one — on random pairs near each other, pairs
+    pushed into touching (one vertex moved onto the other triangle's plane, just in front of or behind it) and
+    coplanar pairs; "too close to tell" only for coplanar ones (touching within eps: in one plane)."""
+    import coal
+
+    from pathgraph.geometry.narrowphase import tri_tri
+
+    rng = np.random.default_rng(3)
+    req, eps = coal.CollisionRequest(), 1e-6
+    counts = np.zeros(3, dtype=int)
+    for k in range(3000):
+        T = rng.normal(size=(3, 3)) * 0.02
+        U = rng.normal(size=(3, 3)) * 0.02 + rng.normal(size=3) * 0.015
+        if k % 3 == 1:  # a vertex of U put 1e-4 in front of or behind T's plane, over T's centroid
+            n = np.cross(T[1] - T[0], T[2] - T[0])
+            n /= np.linalg.norm(n)
+            U[0] = T.mean(axis=0) + rng.choice([-1e-4, 1e-4]) * n
+        elif k % 3 == 2:  # coplanar
+            T[:, 2] = U[:, 2] = 0.0
+        v = tri_tri(T, U, eps)
+        counts[v] += 1
+        tris = [coal.TriangleP(*map(np.ascontiguousarray, X)) for X in (T, U)]
+        hit = coal.collide(tris[0], coal.Transform3s(), tris[1], coal.Transform3s(), req, coal.CollisionResult())
+        if v != 2:
+            assert bool(hit) == (v == 1), (k, v, T, U)
+        else:  # too close to tell: only a coplanar pair (in contact within eps: in one plane)
+            assert k % 3 == 2, (k, T, U)
+    assert counts[0] > 300 and counts[1] > 300, counts

@@ -83,25 +83,87 @@ def _cross(a, b, out, k):
     out[k, 2] = a[0] * b[1] - a[1] * b[0]
 
 
+@njit(cache=True, inline="always")
+def _tri_axis(T, U, lx, ly, lz, eps) -> int:
+    """Triangles T, U on axis (lx, ly, lz), unnormalised: 0 separated by more than eps, 1 overlapping by more
+    than eps, 2 neither, 3 no axis (parallel edges)."""
+    n2 = lx * lx + ly * ly + lz * lz
+    if n2 < 1e-24:
+        return 3
+    a = T[0, 0] * lx + T[0, 1] * ly + T[0, 2] * lz
+    b = T[1, 0] * lx + T[1, 1] * ly + T[1, 2] * lz
+    c = T[2, 0] * lx + T[2, 1] * ly + T[2, 2] * lz
+    t0, t1 = min(a, b, c), max(a, b, c)
+    a = U[0, 0] * lx + U[0, 1] * ly + U[0, 2] * lz
+    b = U[1, 0] * lx + U[1, 1] * ly + U[1, 2] * lz
+    c = U[2, 0] * lx + U[2, 1] * ly + U[2, 2] * lz
+    u0, u1 = min(a, b, c), max(a, b, c)
+    gap = max(u0 - t1, t0 - u1)
+    tol = eps * math.sqrt(n2)  # the gap along the unit axis against eps, without dividing every projection
+    if gap > tol:
+        return 0
+    return 2 if gap > -tol else 1
+
+
 @njit(cache=True)
-def tri_tri(T, U, eps, axes, e, f):
-    """Triangles T, U (3, 3): 0 apart, 1 intersecting, 2 too close to tell (by eps): 17 separating axes."""
-    for k in range(3):
-        for d in range(3):
-            e[k, d] = T[(k + 1) % 3, d] - T[k, d]
-            f[k, d] = U[(k + 1) % 3, d] - U[k, d]
-    _cross(e[0], e[1], axes, 0)
-    _cross(f[0], f[1], axes, 1)
-    m = 2
+def tri_tri(T, U, eps):
+    """Triangles T, U (3, 3): 0 apart, 1 intersecting, 2 too close to tell (by eps). The 17 separating axes
+    (the two normals, the 9 edge x edge crosses, the 6 in-plane edge normals of a coplanar pair) made and
+    tried one at a time, the normals first: a separated pair mostly ends at one of them."""
+    e0x, e0y, e0z = T[1, 0] - T[0, 0], T[1, 1] - T[0, 1], T[1, 2] - T[0, 2]
+    e1x, e1y, e1z = T[2, 0] - T[1, 0], T[2, 1] - T[1, 1], T[2, 2] - T[1, 2]
+    e2x, e2y, e2z = T[0, 0] - T[2, 0], T[0, 1] - T[2, 1], T[0, 2] - T[2, 2]
+    f0x, f0y, f0z = U[1, 0] - U[0, 0], U[1, 1] - U[0, 1], U[1, 2] - U[0, 2]
+    f1x, f1y, f1z = U[2, 0] - U[1, 0], U[2, 1] - U[1, 1], U[2, 2] - U[1, 2]
+    f2x, f2y, f2z = U[0, 0] - U[2, 0], U[0, 1] - U[2, 1], U[0, 2] - U[2, 2]
+    sure = True
+    # the normals
+    nx, ny, nz = e0y * e1z - e0z * e1y, e0z * e1x - e0x * e1z, e0x * e1y - e0y * e1x
+    v = _tri_axis(T, U, nx, ny, nz, eps)
+    if v == 0:
+        return 0
+    sure = sure and v != 2
+    mx, my, mz = f0y * f1z - f0z * f1y, f0z * f1x - f0x * f1z, f0x * f1y - f0y * f1x
+    v = _tri_axis(T, U, mx, my, mz, eps)
+    if v == 0:
+        return 0
+    sure = sure and v != 2
+    # edge x edge
     for i in range(3):
+        if i == 0:
+            ax, ay, az = e0x, e0y, e0z
+        elif i == 1:
+            ax, ay, az = e1x, e1y, e1z
+        else:
+            ax, ay, az = e2x, e2y, e2z
         for j in range(3):
-            _cross(e[i], f[j], axes, m)
-            m += 1
+            if j == 0:
+                bx, by, bz = f0x, f0y, f0z
+            elif j == 1:
+                bx, by, bz = f1x, f1y, f1z
+            else:
+                bx, by, bz = f2x, f2y, f2z
+            v = _tri_axis(T, U, ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx, eps)
+            if v == 0:
+                return 0
+            sure = sure and v != 2
+    # in-plane edge normals (a coplanar pair)
     for i in range(3):
-        _cross(axes[0], e[i], axes, m)
-        _cross(axes[1], f[i], axes, m + 1)
-        m += 2
-    return _sat(T, U, axes, m, eps)
+        if i == 0:
+            ax, ay, az, bx, by, bz = e0x, e0y, e0z, f0x, f0y, f0z
+        elif i == 1:
+            ax, ay, az, bx, by, bz = e1x, e1y, e1z, f1x, f1y, f1z
+        else:
+            ax, ay, az, bx, by, bz = e2x, e2y, e2z, f2x, f2y, f2z
+        v = _tri_axis(T, U, ny * az - nz * ay, nz * ax - nx * az, nx * ay - ny * ax, eps)
+        if v == 0:
+            return 0
+        sure = sure and v != 2
+        v = _tri_axis(T, U, my * bz - mz * by, mz * bx - mx * bz, mx * by - my * bx, eps)
+        if v == 0:
+            return 0
+        sure = sure and v != 2
+    return 1 if sure else 2
 
 
 @njit(cache=True)

@@ -499,7 +499,7 @@ def _trees_overlap(
                 _place_tri(WR, Wp, njoint[i], tris, tri_ids[s], S)
                 for t in range(leaf_tris[lj], leaf_tris[lj + 1]):
                     _place_tri(WR, Wp, njoint[j], tris, tri_ids[t], S2)
-                    v = tri_tri(S, S2, eps, axes, e, f)
+                    v = tri_tri(S, S2, eps)
                     if v == 1:
                         return 1
                     if v == 2:

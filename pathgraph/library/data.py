@@ -229,6 +229,7 @@ def load_spheres(robot, sidecar: Sidecar) -> None:
 #: The code the pair tables' proven cells derive from (beside the sphere model's).
 _PAIRS_CODE = (
     "pathgraph.geometry.pair_table",
+    "pathgraph.geometry.narrowphase",
     "pathgraph.geometry.sphere_checker",
     "pathgraph.geometry.spheres",
     "pathgraph.geometry.meshes",
