@@ -30,6 +30,7 @@ MotionBenchMaker table_pick, box and bookshelf_small instances 51-58 (``lib.plan
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -38,19 +39,24 @@ from numba import njit
 from pathgraph.geometry.collision import _INITIAL_INTERVALS
 from pathgraph.geometry.sphere_checker import FREE, check_one, scratch
 
-__all__ = ["connect", "shortcut_indices", "warm", "EXPLORE"]
+__all__ = ["connect", "shortcut_indices", "warm", "EXPLORE", "MAX_SEARCHES", "SOLO_ROUNDS", "SEED_STRIDE"]
 
 #: The trees' motions are checked at this multiple of the resolution asked for (module docstring).
 EXPLORE = 4
 _ROUND = 256  # iterations between deadline checks (the first rounds fewer: 16, 32, ...)
 _FIRST_ROUND = 16
 _MAX_NODES = 50_000  # per tree (then it gives up)
+#: Searches :func:`connect` runs side by side at most (one per thread), the first alone for this many rounds,
+#: and the seed stride between them.
+MAX_SEARCHES = 4
+SOLO_ROUNDS = 3
+SEED_STRIDE = 1_000_003
 _TRAPPED, _ADVANCED, _REACHED = 0, 1, 2
 #: check_one's flags row here: none (only *free* passes, so the kernel stops at the first pair it cannot clear)
 _NO_FLAGS = np.empty((0, 3), dtype=np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _seed(seed):  # pragma: no cover - compiled
     np.random.seed(seed)
 
@@ -148,7 +154,7 @@ def _extend(T, P, count, target, step, res, lo, hi, ck, q, new):  # pragma: no c
     return (_REACHED if reach else _ADVANCED), k
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rounds(TA, PA, nA, TB, PB, nB, swap, iters, step, res, lo, hi, ck, link):  # pragma: no cover - compiled
     """``iters`` RRTConnect iterations on trees A (from the start) and B (from the goal); True and ``link`` =
     (node of A, node of B) when they meet. ``swap[0]``: which tree extends first next (kept across rounds)."""
@@ -225,10 +231,11 @@ def _shortcut(W, res, rounds, seed, lo, hi, ck):  # pragma: no cover - compiled
     return keep[:k].copy()
 
 
-def _kernel(checker) -> tuple:
+def _kernel(checker, own: bool = False) -> tuple:
     """The arguments of ``check_one`` after the configuration for the loops of this module: the checker's
-    arrays, no flags row, and a scratch of this call's own."""
-    return (*checker.kernel(), _NO_FLAGS, scratch())
+    arrays, no flags row, and a scratch of this call's own (``own``: its check workspace too, for a search on
+    another thread)."""
+    return (*checker.kernel(own=own), _NO_FLAGS, scratch())
 
 
 def shortcut_indices(checker, W: np.ndarray, resolution: float, rounds: int, seed: int) -> np.ndarray:
@@ -263,52 +270,148 @@ def _cut(T, P, n: int, k: int) -> None:
     T[:n][dead] = np.inf
 
 
+class _Trees:
+    """One RRTConnect search: its two trees (A from ``a``, B from ``b``), whose extends first next, where they
+    met, and the check kernel's arguments with a workspace of its own (``ck``)."""
+
+    def __init__(self, a: np.ndarray, b: np.ndarray, ck: tuple):
+        cap, dof = _MAX_NODES, a.size
+        self.TA, self.TB = np.empty((cap, dof)), np.empty((cap, dof))
+        self.PA, self.PB = np.full(cap, -1, dtype=np.int64), np.full(cap, -1, dtype=np.int64)
+        self.TA[0], self.TB[0] = a, b
+        self.nA, self.nB = np.ones(1, dtype=np.int64), np.ones(1, dtype=np.int64)
+        self.swap, self.link = np.zeros(1, dtype=np.int64), np.zeros(2, dtype=np.int64)
+        self.ck = ck
+
+    def round(self, iters: int, step: float, res: float, lo: np.ndarray, hi: np.ndarray) -> bool:
+        return bool(
+            _rounds(
+                self.TA, self.PA, self.nA, self.TB, self.PB, self.nB, self.swap, iters, step, res, lo, hi, self.ck,
+                self.link,
+            )
+        )  # fmt: skip
+
+    @property
+    def nodes(self) -> int:
+        return int(self.nA[0] + self.nB[0])
+
+    @property
+    def full(self) -> bool:
+        return self.nA[0] >= _MAX_NODES or self.nB[0] >= _MAX_NODES
+
+    def path(self) -> tuple[np.ndarray, list]:
+        """The path where the trees met, and its (tree, node) sequence: tree A root -> link, then tree B link ->
+        root (the trees meet at one configuration: B's last node was made at A's)."""
+        nodes = [(0, k) for k in _chain(self.PA, int(self.link[0]))[::-1]]
+        nodes += [(1, k) for k in _chain(self.PB, int(self.link[1]))]
+        return np.array([(self.TA if t == 0 else self.TB)[k] for t, k in nodes]), nodes
+
+    def cut(self, nodes: list, bad) -> None:
+        """Cut the path's ``bad`` segments' edges: each edge's lower end (the node farther from its tree's
+        root) and its subtree."""
+        for j in bad:
+            (t0, k0), (t1, k1) = nodes[j], nodes[j + 1]
+            if t0 == t1 == 0:
+                _cut(self.TA, self.PA, int(self.nA[0]), k1)
+            elif t0 == t1 == 1:
+                _cut(self.TB, self.PB, int(self.nB[0]), k0)
+
+
 def connect(
-    checker, a: np.ndarray, b: np.ndarray, time_limit: float, resolution: float, seed: int = 1, bad_segments=None
+    checker,
+    a: np.ndarray,
+    b: np.ndarray,
+    time_limit: float,
+    resolution: float,
+    seed: int = 1,
+    bad_segments=None,
+    searches: int | None = None,
 ):
     """(waypoints (m, dof) from ``a`` to ``b`` or None, nodes grown) by compiled RRTConnect on a
     SphereChecker ``checker`` within ``time_limit`` seconds (rounds of _ROUND iterations: it may overrun by one
     round, the first rounds being shorter), motions checked every ``resolution`` rad (the caller's
     :data:`EXPLORE` multiple of its own). ``a`` and ``b`` must be valid (the caller checked them).
 
+    ``searches`` (default: pathgraph's thread count, at most :data:`MAX_SEARCHES`): independent searches,
+    each on a thread of its own in lockstep rounds — the first alone for its first :data:`SOLO_ROUNDS` rounds
+    (an easy query pays for no thread), then all of them round for round, the first path of a round taken
+    in the searches' order. Search k is seeded ``seed + k * SEED_STRIDE``: the same seed and count, the same
+    path (and search 0 alone is the single search's). RRTConnect's time to a path is heavy-tailed, so the
+    first of two searches comes sooner than one search on average (one-off measurement, 2 cores, seeds 1-12,
+    the planner's check at 0.02 rad cutting failing edges: bookshelf_small 0054 mean 441 -> 315 ms, median
+    324 -> 226 ms; 0053 mean 161 -> 94 ms, slowest 539 -> 322 ms).
+
     ``bad_segments(waypoints) -> [segment index]``: the segments of a path found that fail the caller's own
     check (at its finer resolution). Their edges are cut from the trees with what hangs below them (Lazy
     PRM's way, Bohlin & Kavraki 2000, on trees) and the search goes on with the rest of the trees, until a
     path passes or the time is up."""
+    import threading
+
+    from pathgraph import _threads
+
     robot = checker.robot
     lo = np.ascontiguousarray(robot.position_lower, dtype=float)
     hi = np.ascontiguousarray(robot.position_upper, dtype=float)
-    dof = lo.size
     step = 0.2 * float(np.linalg.norm(hi - lo))  # OMPL's default range for RRTConnect
-    cap = _MAX_NODES
-    TA, TB = np.empty((cap, dof)), np.empty((cap, dof))
-    PA, PB = np.full(cap, -1, dtype=np.int64), np.full(cap, -1, dtype=np.int64)
-    TA[0], TB[0] = a, b
-    nA, nB = np.ones(1, dtype=np.int64), np.ones(1, dtype=np.int64)
-    swap, link = np.zeros(1, dtype=np.int64), np.zeros(2, dtype=np.int64)
-    ck = _kernel(checker)
+    n = max(1, min(MAX_SEARCHES, _threads.threads() if searches is None else int(searches)))
+    trees = [_Trees(a, b, _kernel(checker))]
     _seed(int(seed))
     deadline = time.perf_counter() + float(time_limit)
-    iters = _FIRST_ROUND
-    while True:
-        found = _rounds(TA, PA, nA, TB, PB, nB, swap, iters, step, float(resolution), lo, hi, ck, link)
-        iters = min(2 * iters, _ROUND)
-        if found:
-            # (tree, node) along the path: tree A root -> link, then tree B link -> root (the trees meet at
-            # one configuration: B's last node was made at A's)
-            nodes = [(0, k) for k in _chain(PA, int(link[0]))[::-1]] + [(1, k) for k in _chain(PB, int(link[1]))]
-            path = np.array([(TA if t == 0 else TB)[k] for t, k in nodes])
-            bad = [] if bad_segments is None else bad_segments(path)
-            if not bad:
-                return path, int(nA[0] + nB[0])
-            for j in bad:  # the edge's lower end (the node farther from its tree's root) and its subtree
-                (t0, k0), (t1, k1) = nodes[j], nodes[j + 1]
-                if t0 == t1 == 0:
-                    _cut(TA, PA, int(nA[0]), k1)
-                elif t0 == t1 == 1:
-                    _cut(TB, PB, int(nB[0]), k0)
-        if time.perf_counter() >= deadline or nA[0] >= cap or nB[0] >= cap:
-            return None, int(nA[0] + nB[0])
+    res = float(resolution)
+    state = {"iters": _FIRST_ROUND, "stop": False, "error": None}
+    found = [False] * n
+    barrier = threading.Barrier(n) if n > 1 else None
+    workers: list = []
+
+    def work(k: int) -> None:  # search k >= 1, on its own thread (numba's generator is per thread)
+        try:
+            _seed(int(seed) + k * SEED_STRIDE)
+            while True:
+                barrier.wait()
+                if state["stop"]:
+                    return
+                found[k] = trees[k].round(state["iters"], step, res, lo, hi)
+                barrier.wait()
+        except threading.BrokenBarrierError:
+            return
+        except BaseException as exc:  # pragma: no cover - a kernel error: the caller raises it
+            state["error"] = exc
+            barrier.abort()
+
+    try:
+        for r in itertools.count():
+            if r == SOLO_ROUNDS and n > 1:  # the other searches join, round for round from here
+                trees += [_Trees(a, b, _kernel(checker, own=True)) for _ in range(n - 1)]
+                workers = [threading.Thread(target=work, args=(k,), daemon=True) for k in range(1, n)]
+                for w in workers:
+                    w.start()
+            if workers:
+                barrier.wait()
+            found[0] = trees[0].round(state["iters"], step, res, lo, hi)
+            if workers:
+                barrier.wait()
+                if state["error"] is not None:
+                    raise state["error"]
+            state["iters"] = min(2 * state["iters"], _ROUND)
+            for k, t in enumerate(trees):
+                if not found[k]:
+                    continue
+                path, nodes = t.path()
+                bad = [] if bad_segments is None else bad_segments(path)
+                if not bad:
+                    return path, sum(x.nodes for x in trees)
+                t.cut(nodes, bad)
+            if time.perf_counter() >= deadline or any(t.full for t in trees):
+                return None, sum(x.nodes for x in trees)
+    finally:
+        if workers:
+            state["stop"] = True
+            try:
+                barrier.wait(timeout=5.0)
+            except threading.BrokenBarrierError:
+                pass
+            for w in workers:
+                w.join(timeout=5.0)
 
 
 _WARM: set = set()

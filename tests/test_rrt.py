@@ -97,6 +97,35 @@ def test_compiled_rrt_connect_on_the_spheres_backend(robot):
     assert hard >= 1  # not only straight lines
 
 
+def test_searches_side_by_side_are_deterministic_and_free(robot):
+    """connect(searches=2): two searches in lockstep rounds on two threads, the first path of a round taken in
+    the searches' order. The same seed gives the same path; every segment is free on coal's geometry sampled
+    every RES / 2; a query the first search solves alone (its solo rounds) gets the single search's path, and on
+    a shelf instance where RRTConnect takes hundreds of iterations the second search wins for some seeds (its
+    path is not the single search's) — so both run. Paths are checked as the planner checks them (segments
+    failing at RES cut from the trees)."""
+    from planners import connect, rrt
+
+    p = load_problems(MBM / "bookshelf_small_panda", robot.joint_names)[53]
+    spheres, coal = make_checker(robot, p.scene, backend="spheres"), make_checker(robot, p.scene)
+    res, other = connect.EXPLORE * RES, 0
+    check = lambda w: rrt._bad_segments(spheres, w, RES)  # noqa: E731  (the planner's: cut, and go on)
+    for seed in range(1, 7):
+        single, n1 = connect.connect(spheres, p.start, p.goal, 10.0, res, seed, check, searches=1)
+        pair, n2 = connect.connect(spheres, p.start, p.goal, 10.0, res, seed, check, searches=2)
+        again, _ = connect.connect(spheres, p.start, p.goal, 10.0, res, seed, check, searches=2)
+        np.testing.assert_array_equal(pair, again)
+        assert _dense_segments_valid(coal, pair, RES / 2)
+        other += pair.shape != single.shape or not np.array_equal(pair, single)
+    assert other >= 1
+    easy = load_problems(MBM / "box_panda", robot.joint_names, limit=1)[0]
+    spheres = make_checker(robot, easy.scene, backend="spheres")
+    single, n1 = connect.connect(spheres, easy.start, easy.goal, 5.0, res, seed=1, searches=1)
+    pair, n2 = connect.connect(spheres, easy.start, easy.goal, 5.0, res, seed=1, searches=2)
+    if n1 <= 16 + 32 + 64:  # found within the solo rounds' iterations: nothing else ran
+        np.testing.assert_array_equal(pair, single)
+
+
 def test_a_coarse_path_through_a_gap_has_its_edge_cut_and_the_search_goes_on(robot):
     """The compiled trees grow at EXPLORE times the resolution; where their path has a segment that collides
     between those samples (bookshelf_small 0054, seed 1: its last segment, into the shelf, fails at 0.02 rad),

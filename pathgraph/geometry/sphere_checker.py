@@ -684,11 +684,14 @@ class SphereChecker(CollisionChecker):
             np.empty(max(m, 1), dtype=np.int64),
         )
 
-    def kernel(self) -> tuple:
+    def kernel(self, own: bool = False) -> tuple:
         """The arguments of :func:`check_one` after the configuration and before the flags row (this
         checker's arrays and its single-check workspace), for compiled loops of other modules that check
-        configurations one at a time (planners/connect.py). Not thread-safe, as the checker."""
-        return (self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS, *self._scratch)
+        configurations one at a time (planners/connect.py). Not thread-safe, as the checker — except with
+        ``own``: a workspace of its own, for a loop on another thread beside the checker's (the arrays are
+        read only, but for the pair tables' cell states: a race on a cell costs work, never a verdict)."""
+        work = self._workspace() if own else self._scratch
+        return (self._kin, self._tree, self._obs, self._grid, self._pairs, _INSIDE_EPS, *work)
 
     # ------------------------------------------------------------- verdicts
     def verdicts(self, Q: np.ndarray, first: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
