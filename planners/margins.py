@@ -42,13 +42,14 @@ def with_margins(
     lead=None,
     after=(),
     at_rest: bool | None = None,
+    trials: int | None = None,
 ) -> Plan | None:
     """Stages "time" and "certify" of ``route``, from FIRST_MARGIN, raising the margin until the verifier
     passes the limits between samples: margin' = 1 - (1 - margin) / (worst value/limit) + 0.1 %, at most
-    MARGIN_TRIALS times, while the budget lasts. ``profiles``: the route's timing at FIRST_MARGIN, if
-    known. None if the route cannot be timed at all."""
+    ``trials`` (default MARGIN_TRIALS) times, while the budget lasts. ``profiles``: the route's timing at
+    FIRST_MARGIN, if known. None if the route cannot be timed at all."""
     margin, plan = FIRST_MARGIN, None
-    for trial in range(MARGIN_TRIALS):
+    for trial in range(MARGIN_TRIALS if trials is None else trials):
         if plan is not None and query.expired():
             return query.no_time_for(plan, "a larger margin")
         if profiles is None or trial > 0:

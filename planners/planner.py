@@ -339,39 +339,45 @@ class Planner:
             if s_stop < 1.0 and self.search.exact(route, sd0, qg, FIRST_MARGIN, (0.0, 0.0), query.jerk) is None:
                 continue  # (a jerk-limited timing need not brake that hard)
             qe = path(s_stop)
-            rest = None
-            if np.max(np.abs(qe - query.goal)) > 1e-12:
-                sub = replace(
+            # the plan on from the stop is first made uncertified: the whole motion is certified below (its
+            # part after the stop too); only where that fails is the rest planned again, certified on its own
+            for verify_rest in (False, True) if query.options.verify_plan else (False,):
+                rest = None
+                if np.max(np.abs(qe - query.goal)) > 1e-12:
+                    sub = replace(
+                        query,
+                        start=qe,
+                        origin=qe,
+                        velocity=None,
+                        moving=None,
+                        lead=None,
+                        options=replace(query.options, fallback=True, verify_plan=verify_rest),
+                    )  # same budget, same timings
+                    rest = self._run(sub)
+                    if not rest.ok:
+                        if query.expired():
+                            return query.out_of_time("no route to the new goal at speed, and none after a stop")
+                        break
+                if query.expired():
+                    return query.out_of_time("no route to the new goal at speed, and no time left to stop first")
+                method = "stop, then " + ("empty" if rest is None else rest.method)
+                plan = with_margins(
+                    self,
                     query,
-                    start=qe,
-                    origin=qe,
-                    velocity=None,
-                    moving=None,
-                    lead=None,
-                    options=replace(query.options, fallback=True),
-                )  # same budget, same timings
-                rest = self._run(sub)
-                if not rest.ok:
-                    if query.expired():
-                        return query.out_of_time("no route to the new goal at speed, and none after a stop")
-                    continue
-            if query.expired():
-                return query.out_of_time("no route to the new goal at speed, and no time left to stop first")
-            method = "stop, then " + ("empty" if rest is None else rest.method)
-            plan = with_margins(
-                self,
-                query,
-                route,
-                sd0,
-                qg,
-                method,
-                (0.0, 0.0),
-                lead=query.lead,
-                after=() if rest is None else rest.pieces,
-                at_rest=True,
-            )
-            if plan is not None and plan.ok:
-                return plan
+                    route,
+                    sd0,
+                    qg,
+                    method,
+                    (0.0, 0.0),
+                    lead=query.lead,
+                    after=() if rest is None else rest.pieces,
+                    at_rest=True,
+                    trials=1 if not verify_rest and query.options.verify_plan else None,
+                )
+                if plan is not None and plan.ok:
+                    return plan
+                if rest is None:
+                    break
         return failed
 
     def _current_graph(self, moving, s1: float = 1.0) -> tuple[QueryGraph, tuple]:
