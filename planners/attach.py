@@ -408,7 +408,7 @@ def attach_moving(qg: QueryGraph, library, robot, index: NodeIndex, query, k: in
             check=eager,
             deadline=query.deadline,
             at_speed=sd0,
-        )  # fmt: skip
+        )
     )
     if query.current_stops and START in qg.extra:  # the goal side, where the piece's end did not attach it
         added.update(
@@ -425,7 +425,7 @@ def attach_moving(qg: QueryGraph, library, robot, index: NodeIndex, query, k: in
                 check=eager,
                 deadline=query.deadline,
                 start_side=False,
-            )  # fmt: skip
+            )
         )
     if not query.current_stops:  # switches from the end of the piece onto the library at that configuration
         i = int(index.dep_tree.query(qe)[1])
