@@ -378,20 +378,26 @@ def connect(
             state["error"] = exc
             barrier.abort()
 
+    def sync() -> None:  # the searches' rounds start and end together
+        if workers:
+            try:
+                barrier.wait()
+            except threading.BrokenBarrierError:
+                raise state["error"] or RuntimeError("a search thread ended") from None
+
     try:
         for r in itertools.count():
             if r == SOLO_ROUNDS and n > 1:  # the other searches join, round for round from here
                 trees += [_Trees(a, b, _kernel(checker, own=True)) for _ in range(n - 1)]
-                workers = [threading.Thread(target=work, args=(k,), daemon=True) for k in range(1, n)]
+                workers = [
+                    threading.Thread(target=work, args=(k,), name=f"pathgraph-search-{k}", daemon=True)
+                    for k in range(1, n)
+                ]
                 for w in workers:
                     w.start()
-            if workers:
-                barrier.wait()
+            sync()
             found[0] = trees[0].round(state["iters"], step, res, lo, hi)
-            if workers:
-                barrier.wait()
-                if state["error"] is not None:
-                    raise state["error"]
+            sync()
             state["iters"] = min(2 * state["iters"], _ROUND)
             for k, t in enumerate(trees):
                 if not found[k]:
@@ -404,14 +410,11 @@ def connect(
             if time.perf_counter() >= deadline or any(t.full for t in trees):
                 return None, sum(x.nodes for x in trees)
     finally:
-        if workers:
+        if workers:  # each worker ends at its next wait (after the round it may be in)
             state["stop"] = True
-            try:
-                barrier.wait(timeout=5.0)
-            except threading.BrokenBarrierError:
-                pass
+            barrier.abort()
             for w in workers:
-                w.join(timeout=5.0)
+                w.join()
 
 
 _WARM: set = set()

@@ -102,13 +102,16 @@ def test_searches_side_by_side_are_deterministic_and_free(robot):
     the searches' order. The same seed gives the same path; every segment is free on coal's geometry sampled
     every RES / 2; a query the first search solves alone (its solo rounds) gets the single search's path, and on
     a shelf instance where RRTConnect takes hundreds of iterations the second search wins for some seeds (its
-    path is not the single search's) — so both run. Paths are checked as the planner checks them (segments
-    failing at RES cut from the trees)."""
+    path is not the single search's) — so both run — and their threads end with the call. Paths are checked
+    as the planner checks them (segments failing at RES cut from the trees)."""
+    import threading
+
     from planners import connect, rrt
 
     p = load_problems(MBM / "bookshelf_small_panda", robot.joint_names)[53]
     spheres, coal = make_checker(robot, p.scene, backend="spheres"), make_checker(robot, p.scene)
     res, other = connect.EXPLORE * RES, 0
+    searching = lambda: [t for t in threading.enumerate() if t.name.startswith("pathgraph-search")]  # noqa: E731
     check = lambda w: rrt._bad_segments(spheres, w, RES)  # noqa: E731  (the planner's: cut, and go on)
     for seed in range(1, 7):
         single, n1 = connect.connect(spheres, p.start, p.goal, 10.0, res, seed, check, searches=1)
@@ -118,6 +121,7 @@ def test_searches_side_by_side_are_deterministic_and_free(robot):
         assert _dense_segments_valid(coal, pair, RES / 2)
         other += pair.shape != single.shape or not np.array_equal(pair, single)
     assert other >= 1
+    assert not searching()  # the searches' threads end with the call
     easy = load_problems(MBM / "box_panda", robot.joint_names, limit=1)[0]
     spheres = make_checker(robot, easy.scene, backend="spheres")
     single, n1 = connect.connect(spheres, easy.start, easy.goal, 5.0, res, seed=1, searches=1)
