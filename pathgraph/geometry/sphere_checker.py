@@ -632,6 +632,8 @@ class SphereChecker(CollisionChecker):
         self._obstacles = tuple(self.scene)
         self._shapes: dict[int, tuple] = {}  # obstacle -> (coal shape, pose), made when first flagged
         self._request = coal.CollisionRequest()
+        self._result = coal.CollisionResult()  # cleared before each call
+        self._geoms = [go.geometry for go in gm.geometryObjects]  # (each access makes a new wrapper)
         self._tree = _tree_arrays(model.tree)
         self._kin = kinematic_arrays(robot.model)
         self._obs = obstacle_arrays(self.scene)
@@ -747,15 +749,24 @@ class SphereChecker(CollisionChecker):
                     rows += self._link_pair_rows[a]
         gm, gd = self.robot.collision_model, self._gdata
         pin.updateGeometryPlacements(self.robot.model, self._pdata, gm, gd, q)
-        objs, request = gm.geometryObjects, self._request
+        geoms, request, result = self._geoms, self._request, self._result
+        placed: dict = {}  # geometry -> its coal pose at q, made once per call
+
+        def pose(g: int):
+            tf = placed.get(g)
+            if tf is None:
+                tf = placed[g] = coal.Transform3s(gd.oMg[g])
+            return tf
+
         for k in rows:
             if k < self._n_self:
                 i, j = self.self_pairs[k]
-                other, tf = objs[j].geometry, coal.Transform3s(gd.oMg[j])
+                other, tf = geoms[j], pose(j)
             else:
                 o, i = divmod(k - self._n_self, self._n_robot)
                 other, tf = self._obstacle_shape(o)
-            if coal.collide(objs[i].geometry, coal.Transform3s(gd.oMg[i]), other, tf, request, coal.CollisionResult()):
+            result.clear()
+            if coal.collide(geoms[i], pose(i), other, tf, request, result):
                 return True
         return False
 
