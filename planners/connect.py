@@ -6,7 +6,7 @@ call), so a hard scene costs seconds. Here the whole loop — uniform samples in
 neighbours by a scan of the tree (L2 in joint space, as OMPL's RealVectorStateSpace), extend by at most
 ``step`` (OMPL's default range: a fifth of the box's diagonal), connect — runs in numba, each motion checked
 coarse to fine at configurations at most ``resolution`` rad apart in every joint by the sphere kernel
-(pathgraph/geometry/sphere_checker.py ``check_one``). Its three verdicts are used conservatively: only
+(pathgraph/geometry/sphere_kernels.py ``check_one``). Its three verdicts are used conservatively: only
 *free* passes, so an *uncertain* configuration (contact within a micrometre, a case only coal decides) counts
 as blocked, never as free — so the kernel is asked for no flagged pairs and stops at the first pair its spheres
 cannot clear, with one scratch per search (bookshelf_small, box and table_pick 51-60, seeds 1-2: the same
@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 
 from pathgraph.geometry.collision import _INITIAL_INTERVALS
-from pathgraph.geometry.sphere_checker import FREE, check_one, scratch
+from pathgraph.geometry.sphere_kernels import FREE, check_one, scratch
 
 __all__ = ["connect", "shortcut_indices", "warm", "EXPLORE", "MAX_SEARCHES", "SOLO_ROUNDS", "SEED_STRIDE"]
 

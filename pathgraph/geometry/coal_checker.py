@@ -439,7 +439,7 @@ class _ManagerChecker(CoalChecker):
 
     def _boxes(self) -> tuple[np.ndarray, np.ndarray]:
         if self._obs_boxes is None:
-            from pathgraph.geometry.sphere_checker import obstacle_arrays
+            from pathgraph.geometry.sphere_kernels import obstacle_arrays
 
             self._obs_boxes = obstacle_arrays(self.scene)[4:]
         return self._obs_boxes

@@ -11,7 +11,7 @@ pushes outwards is frozen for that step (its column of J removed) so the other j
 progress.
 
 The iteration is one compiled kernel (numba) over the seeds: the kinematics of
-:func:`pathgraph.geometry.sphere_checker.kinematic_arrays` (pinocchio's to round-off), log6 and Jlog6 in closed
+:func:`pathgraph.geometry.sphere_kernels.kinematic_arrays` (pinocchio's to round-off), log6 and Jlog6 in closed
 form (pinocchio's ``log6`` / ``Jlog6``), the damped system solved by Cholesky; tens of microseconds a solve
 where pinocchio's calls and numpy's small arrays took a millisecond. A seed stops when its frame is within
 ``tol_position`` (m, Euclidean) and ``tol_rotation`` (rad, angle of the relative rotation) of the pose,
@@ -50,7 +50,7 @@ from pathgraph import _validate
 from pathgraph._validate import finite_number, positive_int, positive_number
 from pathgraph.errors import InfeasibleError, InputError, RobotError
 from pathgraph.geometry.robot import Robot
-from pathgraph.geometry.sphere_checker import _fk, kinematic_arrays
+from pathgraph.geometry.sphere_kernels import _fk, kinematic_arrays
 from pathgraph.geometry.scene import canonical_sign, check_quaternion_norm, quaternion_matrix
 
 __all__ = ["Pose", "solve_ik", "solve_ik_all", "frame_pose", "pose_error", "warm"]

@@ -1,6 +1,6 @@
 """Exact narrow-phase tests of the "spheres" backend (pathgraph/geometry/sphere_checker.py), compiled:
 a point's squared distance to and containment in a box, cylinder or sphere obstacle (the array form of
-:func:`~pathgraph.geometry.sphere_checker.obstacle_arrays`), separating-axis tests of two triangles (17 axes)
+:func:`~pathgraph.geometry.sphere_kernels.obstacle_arrays`), separating-axis tests of two triangles (17 axes)
 and of a triangle and a box (13 axes), and a triangle's closest point to a point (a triangle against a
 sphere). Each test answers 0 separated (by more than ``eps``), 1 overlapping (by more than ``eps`` on every
 axis) or 2 too close to tell: the backend sends only the last to coal.

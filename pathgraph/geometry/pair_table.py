@@ -16,7 +16,7 @@ exact. The same test proves a cell **in contact**: two triangles whose projectio
 on every separating axis (the facet normals of their Minkowski difference among them) penetrate by more than
 ``δ``, and moving their vertices by at most ``δ`` cannot part them — every configuration of the cell is in
 collision, at once. The proof is the trees' own test (``_trees_overlap`` of
-pathgraph/geometry/sphere_checker.py) with every ball inflated by ``δ`` and the triangles' separating axes
+pathgraph/geometry/sphere_kernels.py) with every ball inflated by ``δ`` and the triangles' separating axes
 asked for a gap of more than ``δ``.
 
 When a table is made, blocks of ``2**TOP`` cells a side are proven at their centres (δ for the block's
@@ -34,7 +34,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from numba import njit
 
-from pathgraph.geometry.sphere_checker import _PROOF_PAIRS, _apart, _at, _fk, _tree_arrays
+from pathgraph.geometry.sphere_kernels import _PROOF_PAIRS, _apart, _at, _fk, _tree_arrays
 
 __all__ = ["PairTable", "pair_table", "tables_of", "prefill", "prefill_soon", "compile_prefill", "prefilled", "adopt"]
 __all__ += ["STEP", "TOP", "BOTTOM"]
@@ -256,7 +256,7 @@ def _prefill(base, kin, tree, links, joint, lower, width, cells, offset, reach, 
     axes = np.empty((17, 3))
     e = np.empty((3, 3))
     f = np.empty((3, 3))
-    descent = np.empty((128, 2), dtype=np.int64)  # the tree descent's stack (sphere_checker._trees_overlap)
+    descent = np.empty((128, 2), dtype=np.int64)  # the tree descent's stack (sphere_kernels._trees_overlap)
     q = base.copy()
     stack = np.empty((4 * (top + 2), 4), dtype=np.int64)
     block, least = 1 << top, 1 << bottom

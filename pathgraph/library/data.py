@@ -230,6 +230,7 @@ def load_spheres(robot, sidecar: Sidecar) -> None:
 _PAIRS_CODE = (
     "pathgraph.geometry.pair_table",
     "pathgraph.geometry.narrowphase",
+    "pathgraph.geometry.sphere_kernels",
     "pathgraph.geometry.sphere_checker",
     "pathgraph.geometry.spheres",
     "pathgraph.geometry.meshes",

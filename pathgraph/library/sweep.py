@@ -41,7 +41,7 @@ import pinocchio as pin
 from numba import njit
 
 from pathgraph.errors import InputError
-from pathgraph.geometry.sphere_checker import fk_many, kinematic_arrays
+from pathgraph.geometry.sphere_kernels import fk_many, kinematic_arrays
 from pathgraph.geometry.path import HermitePath, LinearPath, PiecewisePath, PolynomialPath, SplinePath, SubPath
 
 __all__ = [
@@ -184,7 +184,7 @@ class RobotCover:
 
     def placements(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Joint rotations (n, njoints, 3, 3) and origins (n, njoints, 3) at the rows of Q: compiled over the
-        batch (sphere_checker.fk_many), or pinocchio's forward kinematics for joints it has no closed form of."""
+        batch (sphere_kernels.fk_many), or pinocchio's forward kinematics for joints it has no closed form of."""
         if self._kin is not None:
             return fk_many(np.ascontiguousarray(Q, dtype=float), *self._kin)
         model, data = self.model, self.data
