@@ -105,61 +105,39 @@ def _tri_axis(T, U, lx, ly, lz, eps) -> int:
     return 2 if gap > -tol else 1
 
 
+@njit(cache=True, inline="always")
+def _edge(T, i):
+    """Edge i of triangle T: T[i + 1] - T[i] (indices mod 3)."""
+    j = (i + 1) % 3
+    return T[j, 0] - T[i, 0], T[j, 1] - T[i, 1], T[j, 2] - T[i, 2]
+
+
+@njit(cache=True, inline="always")
+def _cross3(a, b):
+    """a x b of two 3-tuples."""
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
 @njit(cache=True)
 def tri_tri(T, U, eps):
     """Triangles T, U (3, 3): 0 apart, 1 intersecting, 2 too close to tell (by eps). The 17 separating axes
     (the two normals, the 9 edge x edge crosses, the 6 in-plane edge normals of a coplanar pair) made and
     tried one at a time, the normals first: a separated pair mostly ends at one of them."""
-    e0x, e0y, e0z = T[1, 0] - T[0, 0], T[1, 1] - T[0, 1], T[1, 2] - T[0, 2]
-    e1x, e1y, e1z = T[2, 0] - T[1, 0], T[2, 1] - T[1, 1], T[2, 2] - T[1, 2]
-    e2x, e2y, e2z = T[0, 0] - T[2, 0], T[0, 1] - T[2, 1], T[0, 2] - T[2, 2]
-    f0x, f0y, f0z = U[1, 0] - U[0, 0], U[1, 1] - U[0, 1], U[1, 2] - U[0, 2]
-    f1x, f1y, f1z = U[2, 0] - U[1, 0], U[2, 1] - U[1, 1], U[2, 2] - U[1, 2]
-    f2x, f2y, f2z = U[0, 0] - U[2, 0], U[0, 1] - U[2, 1], U[0, 2] - U[2, 2]
+    n = _cross3(_edge(T, 0), _edge(T, 1))
+    m = _cross3(_edge(U, 0), _edge(U, 1))
     sure = True
-    # the normals
-    nx, ny, nz = e0y * e1z - e0z * e1y, e0z * e1x - e0x * e1z, e0x * e1y - e0y * e1x
-    v = _tri_axis(T, U, nx, ny, nz, eps)
-    if v == 0:
-        return 0
-    sure = sure and v != 2
-    mx, my, mz = f0y * f1z - f0z * f1y, f0z * f1x - f0x * f1z, f0x * f1y - f0y * f1x
-    v = _tri_axis(T, U, mx, my, mz, eps)
-    if v == 0:
-        return 0
-    sure = sure and v != 2
-    # edge x edge
-    for i in range(3):
-        if i == 0:
-            ax, ay, az = e0x, e0y, e0z
-        elif i == 1:
-            ax, ay, az = e1x, e1y, e1z
+    for a in range(17):
+        if a == 0:  # the normals
+            axis = n
+        elif a == 1:
+            axis = m
+        elif a < 11:  # edge x edge
+            axis = _cross3(_edge(T, (a - 2) // 3), _edge(U, (a - 2) % 3))
+        elif a < 14:  # in-plane edge normals (a coplanar pair)
+            axis = _cross3(n, _edge(T, a - 11))
         else:
-            ax, ay, az = e2x, e2y, e2z
-        for j in range(3):
-            if j == 0:
-                bx, by, bz = f0x, f0y, f0z
-            elif j == 1:
-                bx, by, bz = f1x, f1y, f1z
-            else:
-                bx, by, bz = f2x, f2y, f2z
-            v = _tri_axis(T, U, ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx, eps)
-            if v == 0:
-                return 0
-            sure = sure and v != 2
-    # in-plane edge normals (a coplanar pair)
-    for i in range(3):
-        if i == 0:
-            ax, ay, az, bx, by, bz = e0x, e0y, e0z, f0x, f0y, f0z
-        elif i == 1:
-            ax, ay, az, bx, by, bz = e1x, e1y, e1z, f1x, f1y, f1z
-        else:
-            ax, ay, az, bx, by, bz = e2x, e2y, e2z, f2x, f2y, f2z
-        v = _tri_axis(T, U, ny * az - nz * ay, nz * ax - nx * az, nx * ay - ny * ax, eps)
-        if v == 0:
-            return 0
-        sure = sure and v != 2
-        v = _tri_axis(T, U, my * bz - mz * by, mz * bx - mx * bz, mx * by - my * bx, eps)
+            axis = _cross3(m, _edge(U, a - 14))
+        v = _tri_axis(T, U, axis[0], axis[1], axis[2], eps)
         if v == 0:
             return 0
         sure = sure and v != 2
