@@ -316,19 +316,17 @@ def attach(
     paths = {name: path for name, path, _, _ in cand}
     kept = []
     for (name, path, kind, i), seg in zip(cand, segs):
-        r = None
+        begin = START
         if start_dq is not None and kind in ("start", "direct"):  # moving: switch onto it at speed
             r = tangent_ratio(start_dq, path(0.0, 1))
             x = None if r is None else (r * at_speed) ** 2  # ṡ² on it, entered at speed (eq. 12)
             if at_speed > 0.0 and (x is None or seg.transfer(x, x) is None):
                 continue  # never entered at this speed
-        kept.append((name, kind))
-        qg.paths[name] = (path, [0.0, 1.0])
-        begin = START
-        if start_dq is not None and kind in ("start", "direct"):
             begin = (name, 0.0)
             qg.q[begin] = start
             qg.add_edge(START, begin, SwitchEdge(r))
+        kept.append((name, kind))
+        qg.paths[name] = (path, [0.0, 1.0])
         if kind == "start":
             end = (name, 1.0)
             qg.q[end] = path(1.0)
@@ -370,7 +368,9 @@ def attach_moving(qg: QueryGraph, library, robot, index: NodeIndex, query, k: in
     (``attach(at_speed=...)``): to the goal directly or to the library. Where neither way leaves START, nothing
     more is attached. Returns {QueryPrimitive: kind} of those added, as :func:`attach`."""
     current, sd0, grid = query.moving
-    checker, eager = query.checker, not query.options.lazy_attach
+    checker = query.checker
+    # what every attachment here is made with
+    common = dict(checker=checker, resolution=resolution, check=not query.options.lazy_attach, deadline=query.deadline)
     if not checker.path_valid(current, resolution):
         raise InfeasibleError("the rest of the current piece collides with the new scene: stop first")
     qg.grids[CURRENT] = grid
@@ -383,50 +383,18 @@ def attach_moving(qg: QueryGraph, library, robot, index: NodeIndex, query, k: in
         qg.q[end] = qe
         qg.add_edge(START, end, SegmentEdge(CURRENT, seg))
         sub = QueryGraph(library)  # attached from the end of the current piece
-        added = attach(sub, library, robot, index, qe, query.goal, k, start_dq=current(1.0, 1), checker=checker,
-                       resolution=resolution, check=eager, deadline=query.deadline)  # fmt: skip
+        added = attach(sub, library, robot, index, qe, query.goal, k, start_dq=current(1.0, 1), **common)
         for u, edges in sub.extra.items():
             for v, e in edges:
                 qg.add_edge(end if u == START else u, v, e)
         qg.q.update({n: x for n, x in sub.q.items() if n != START})
         qg.paths.update(sub.paths)
     # or off the current piece right away, along its direction (at speed)
-    added.update(
-        attach(
-            qg,
-            library,
-            robot,
-            index,
-            query.start,
-            query.goal,
-            k,
-            start_dq=current(0.0, 1),
-            checker=checker,
-            resolution=resolution,
-            goal_side=False,
-            tag="now-",
-            check=eager,
-            deadline=query.deadline,
-            at_speed=sd0,
-        )
-    )
+    now = attach(qg, library, robot, index, query.start, query.goal, k, start_dq=current(0.0, 1), goal_side=False,
+                 tag="now-", at_speed=sd0, **common)  # fmt: skip
+    added.update(now)
     if query.current_stops and START in qg.extra:  # the goal side, where the piece's end did not attach it
-        added.update(
-            attach(
-                qg,
-                library,
-                robot,
-                index,
-                query.start,
-                query.goal,
-                k,
-                checker=checker,
-                resolution=resolution,
-                check=eager,
-                deadline=query.deadline,
-                start_side=False,
-            )
-        )
+        added.update(attach(qg, library, robot, index, query.start, query.goal, k, start_side=False, **common))
     if not query.current_stops:  # switches from the end of the piece onto the library at that configuration
         i = int(index.dep_tree.query(qe)[1])
         if np.max(np.abs(index.dep_q[i] - qe)) <= 1e-9:
