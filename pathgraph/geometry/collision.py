@@ -436,6 +436,33 @@ class CollisionChecker:
         ``exact``: on the meshes themselves rather than on a cheaper enclosing model."""
         raise NotImplementedError
 
+    def _margin_hits(self, Q: np.ndarray, margin: float, exact: bool) -> np.ndarray:
+        """The margin query of the continuous check: configurations the separation bounds prove
+        (:mod:`pathgraph.geometry.separation`, compiled, on this checker's own geometry) are free at the
+        margin; coal's query (:meth:`_margin_collides_many`) decides the rest."""
+        sep = self.__dict__.get("_separation", False)
+        if sep is False:
+            from pathgraph.geometry.separation import SeparationBounds
+
+            sep = self._separation = SeparationBounds.of(
+                self.robot, self.scene, self._robot_weight, self.self_pairs, self._self_weight, _robot_cache(self.robot)
+            )
+        if sep is None or Q.shape[0] == 0:
+            return self._margin_collides_many(Q, margin, exact)
+        hit = ~sep.apart(Q, margin)
+        rest = np.flatnonzero(hit)
+        if rest.size:
+            hit[rest] = self._margin_collides_many(np.ascontiguousarray(Q[rest]), margin, exact)
+        return hit
+
+    def _centres_collide(self, Q: np.ndarray) -> bool:
+        """Whether some row of Q is in collision: rows the separation bounds prove apart at margin 0 are not
+        (their hulls are disjoint, so are the meshes); the collision check decides the rest."""
+        sep = self.__dict__.get("_separation")
+        if sep is not None:
+            Q = Q[~sep.apart(Q, 0.0)]
+        return Q.shape[0] > 0 and bool(self._collides_many(np.ascontiguousarray(Q), "any").any())
+
     def _clearance_setup(self):
         """The motion model and pair weights of the continuous check (computed once; see
         :mod:`pathgraph.geometry.clearance`): robot-obstacle pairs of moving geometry have weight 1, self pairs in
@@ -613,7 +640,7 @@ class CollisionChecker:
             r = (L / (2.0 * nb))[idx]
             off = (2 * j + 1) * r
             Q = evaluate(Cu[idx], off)
-            hit = self._margin_collides_many(Q, M, exact)
+            hit = self._margin_hits(Q, M, exact)
             queries += int(idx.size)
             if not hit.all():
                 proven = M
@@ -632,7 +659,7 @@ class CollisionChecker:
                 if not last and bad.size > _PROBES:
                     probe = bad[np.unique(np.linspace(0, bad.size - 1, _PROBES).round().astype(np.int64))]
                 queries += int(probe.size)
-                if self._collides_many(np.ascontiguousarray(Q[probe]), "any").any():
+                if self._centres_collide(Q[probe]):
                     if probe.size < bad.size:
                         queries += int(bad.size)
                     coll = self._collides_many(np.ascontiguousarray(Q[bad]), "all")
