@@ -1,6 +1,7 @@
 """The continuous certificate's separation bounds (pathgraph/geometry/separation.py): a configuration they
-prove apart at a margin is that far apart on coal's exact hull distances, for every primitive type and for self
-pairs; a deliberately shrunk model is caught; certificates are the same with and without them."""
+prove apart at a margin is that far apart on coal's exact hull distances, and one they find certainly nearer is
+nearer for coal, for every primitive type and for self pairs; a deliberately shrunk model is caught;
+certificates are the same with and without them."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pathgraph as pg
 from pathgraph.geometry.collision import CoalChecker
 from pathgraph.geometry.problem import load_problems, mbm_robot
 from pathgraph.geometry.scene import Obstacle, Scene
-from pathgraph.geometry.separation import MAX_OBSTACLES, SeparationBounds
+from pathgraph.geometry.separation import APART, MAX_OBSTACLES, NEAR, SeparationBounds
 from pathgraph.plans.verify import verifier_robot
 from test_coal_scene import _scattered, reference_model
 
@@ -35,8 +36,9 @@ def _bounds(c: CoalChecker) -> SeparationBounds:
 
 
 def _violations(c: CoalChecker, sep: SeparationBounds, Q: np.ndarray) -> tuple[int, int, int]:
-    """(configurations proven apart at some margin whose exact hull distances say otherwise, configurations
-    proven, configurations coal finds free at the margin), over MARGINS."""
+    """(configurations proven apart at some margin whose exact hull distances say otherwise, or certainly near
+    where coal finds them free; configurations proven; configurations coal finds free at the margin), over
+    MARGINS."""
     gm = reference_model(c, hulls=True)  # the checker's hulls, every pair, as pinocchio holds them
     gd, data = pin.GeometryData(gm), c.robot.model.createData()
     n_robot = len(c._robot_names)
@@ -51,10 +53,14 @@ def _violations(c: CoalChecker, sep: SeparationBounds, Q: np.ndarray) -> tuple[i
     D = np.array(D)
     bad = proven = free = 0
     for M in MARGINS:
-        ok = sep.apart(Q, M)
-        bad += int(np.sum(ok & np.any(D <= M * w, axis=1)))
+        verdict = sep.verdicts(Q, M)
+        coal = c._margin_collides_many(Q, M)
+        ok, near = verdict == APART, verdict == NEAR
+        assert np.array_equal(ok, sep.apart(Q, M))
+        bad += int(np.sum(ok & np.any(D <= M * w, axis=1)))  # proven apart, but closer than a margin
+        bad += int(np.sum(near & ~(coal & np.any(D < M * w, axis=1))))  # certainly near, but coal finds it free
         proven += int(ok.sum())
-        free += int(np.sum(~c._margin_collides_many(Q, M)))
+        free += int(np.sum(~coal))
     return bad, proven, free
 
 
@@ -67,7 +73,7 @@ def test_bounds_never_exceed_exact_distances(panda, kind):
     c = CoalChecker(panda, scene, threads=1)
     bad, proven, free = _violations(c, _bounds(c), _configurations(panda, 300, 3))
     assert bad == 0
-    assert proven >= 0.5 * free  # they settle most queries, not a handful
+    assert proven >= 0.9 * free  # they settle nearly every query coal would pass, not a handful
 
 
 def test_bounds_of_self_pairs_and_another_robot(ur5):
@@ -75,7 +81,7 @@ def test_bounds_of_self_pairs_and_another_robot(ur5):
     for scene in (Scene.empty(), _scattered(30, 5)):
         c = CoalChecker(ur5, scene, threads=1)
         bad, proven, free = _violations(c, _bounds(c), _configurations(ur5, 300, 4))
-        assert bad == 0 and proven >= 0.5 * free
+        assert bad == 0 and proven >= 0.9 * free
 
 
 def test_a_shrunk_model_is_caught(panda):
@@ -97,12 +103,12 @@ def test_bounds_on_a_motionbenchmaker_shelf(mbm):
     scene = load_problems(mbm / "bookshelf_small_panda", robot.joint_names, limit=1)[0].scene
     c = CoalChecker(robot, scene, threads=1)
     bad, proven, free = _violations(c, _bounds(c), _configurations(robot, 200, 6))
-    assert bad == 0 and proven >= 0.5 * free
+    assert bad == 0 and proven >= 0.9 * free
 
 
 def test_certificates_are_the_same_with_and_without_the_bounds(panda):
     """The bounds only skip coal queries that would pass: path_clearance gives the same certificate, proven
-    margin and query count, with fewer coal queries."""
+    margin and query count, with a tenth of the coal queries or fewer."""
     scene = _scattered(40, 8)
     rng = np.random.default_rng(2)
     lo, hi = np.asarray(panda.position_lower), np.asarray(panda.position_upper)
@@ -126,7 +132,7 @@ def test_certificates_are_the_same_with_and_without_the_bounds(panda):
         assert a == b
         outcomes.add(a.certified)
     assert outcomes == {True, False}  # both kinds of answer compared
-    assert coal_rows["with"] < 0.8 * coal_rows["without"]
+    assert coal_rows["with"] <= 0.1 * coal_rows["without"]
 
 
 def test_bounds_decline_what_they_do_not_cover(panda):

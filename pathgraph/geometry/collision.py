@@ -70,6 +70,7 @@ from pathgraph.errors import InputError, PathError, RobotError
 from pathgraph.geometry.path import HermitePath, LinearPath, PolynomialPath, polynomial_samples
 from pathgraph.geometry.robot import Robot
 from pathgraph.geometry.scene import Scene
+from pathgraph.geometry.separation import APART, UNDECIDED, SeparationBounds
 
 __all__ = [
     "CollisionChecker",
@@ -442,15 +443,14 @@ class CollisionChecker:
         margin; coal's query (:meth:`_margin_collides_many`) decides the rest."""
         sep = self.__dict__.get("_separation", False)
         if sep is False:
-            from pathgraph.geometry.separation import SeparationBounds
-
             sep = self._separation = SeparationBounds.of(
                 self.robot, self.scene, self._robot_weight, self.self_pairs, self._self_weight, _robot_cache(self.robot)
             )
         if sep is None or Q.shape[0] == 0:
             return self._margin_collides_many(Q, margin, exact)
-        hit = ~sep.apart(Q, margin)
-        rest = np.flatnonzero(hit)
+        verdict = sep.verdicts(Q, margin, upper=not exact)  # certainly near: a point of the hulls' difference is
+        hit = verdict != APART
+        rest = np.flatnonzero(verdict == UNDECIDED)
         if rest.size:
             hit[rest] = self._margin_collides_many(np.ascontiguousarray(Q[rest]), margin, exact)
         return hit

@@ -1,23 +1,25 @@
 """Separation bounds: the continuous certificate's first, compiled tier (:meth:`CollisionChecker.path_clearance`).
 
 A margin query asks whether every robot geometry is at least M from every obstacle and every self pair at
-least M x its weight apart. Coal answers it with GJK on the convex hulls (~10 µs a configuration); most of
-its pairs are far apart, and a lower bound on their distance settles them. For two convex sets A and B and
-any unit vector n, ``dist(A, B) >= min_A n·x - max_B n·x`` (projection onto n is 1-Lipschitz), and the
-maximum of a linear function over a convex hull is its maximum over the hull's vertices. So with
+least M x its weight apart. Coal answers it with GJK on the convex hulls (~10-20 µs a configuration through
+pinocchio). Here each pair is bounded both ways: for convex sets A and B and any unit vector n,
+``dist(A, B) >= min_B n·x - max_A n·x`` (projection onto n is 1-Lipschitz; over a hull the extremes are at
+its vertices), and ``dist(A, B) <= |x|`` for any point x of the difference B - A. With
 
-- each robot geometry as the convex hull of its points (mesh vertices, in its joint's frame) grown by a
-  radius (0 for a mesh; a primitive's extent, :func:`pathgraph.geometry.clearance.geometry_points`), and a
-  ball holding it;
-- each obstacle by its support function (box ``n·c + Σ h_i |n·a_i|``, cylinder ``n·c + h |n·a| + r
-  sqrt(1 - (n·a)^2)``, sphere ``n·c + r``);
+- each robot geometry the convex hull of its points (mesh vertices, in its joint's frame) grown by a radius
+  (0 for a mesh; a primitive is its centre grown by its extent, :func:`pathgraph.geometry.clearance.geometry_points`),
+  with a ball and a box (in the joint's frame) holding it;
+- each obstacle its support function (box ``n·c + Σ h_i |n·a_i|``, cylinder ``n·c + h |n·a| + r
+  sqrt(1 - (n·a)^2)``, sphere ``n·c + r``) and support point;
 
-a pair is proven apart by more than its margin when its balls are (a point's distance to the obstacle less
-the ball's radius), or along one of a few axes: from the obstacle's closest point to the hull's centre, then
-to the hull's vertex that came closest (a step of GJK), and the box's face normals or the cylinder's axis; two
-hulls along the line of their centres, then between their closest vertices. A configuration whose every pair
-is proven needs no coal query; the rest go to coal as before — a bound can only decline, never pass a pair
-coal would fail (tested against coal's distances).
+a pair is tried on its balls, then along a few axes on the geometry's box (from the obstacle's closest point
+to the centre, a box's face normals, a cylinder's axis; two hulls: their centres' line), then by GJK on the
+vertices: a simplex of up to three points of the difference, the support point along the direction to its
+point nearest the origin added at each step (Ericson's closest point of a triangle). It is **apart** once
+a lower bound clears its margin, **near** once a point of the difference lies inside it (only where the
+hulls are the shapes queried, not for the meshes), else undecided after 16 steps. A configuration with every
+pair apart, or one pair near, needs no coal query; the rest go to coal as before, so the answers are coal's
+(tested against coal's exact hull distances).
 
 The model is the checker's robot's own geometry (for the verifier: its independent read of the files,
 pathgraph/plans/verify.py), hulled here by scipy's qhull — not the planner's sphere model or checker.
@@ -36,18 +38,22 @@ from pathgraph.errors import RobotError
 from pathgraph.geometry.narrowphase import point_dist2
 from pathgraph.geometry.sphere_kernels import _fk, kinematic_arrays, obstacle_arrays
 
-__all__ = ["SeparationBounds", "MAX_OBSTACLES"]
+__all__ = ["SeparationBounds", "MAX_OBSTACLES", "APART", "NEAR", "UNDECIDED"]
 
 #: Scenes of more obstacles skip the bounds (every obstacle is visited per geometry; coal's broad phase is
 #: the better tool there).
 MAX_OBSTACLES = 256
 _TOL = 1e-7  # m: a bound must exceed its margin by this much (round-off of the projections)
+_NEAR = 1e-6  # m: a pair is certainly within its margin when a point of their difference is this much closer
+_CONVERGED = 1e-7  # m: upper and lower bounds this close: no further step
+_ITERATIONS = 16  # GJK steps per pair at most
+APART, NEAR, UNDECIDED = 1, 2, 0
 
 
 class SeparationBounds:
-    """The array form of the bounds for one robot and scene. ``apart(Q, margin)`` (n,) is True where every
-    robot-obstacle pair of configuration Q[k] is proven farther apart than ``margin`` x the geometry's weight
-    and every self pair farther than ``margin`` x the pair's weight. ``of`` gives None where the bounds do
+    """The array form of the bounds for one robot and scene: :meth:`verdicts` per configuration at a margin
+    (robot-obstacle pairs at ``margin`` x the geometry's weight, self pairs at ``margin`` x the pair's weight),
+    :meth:`apart` where every pair is proven farther than its margin. ``of`` gives None where the bounds do
     not apply (a joint kind without closed-form kinematics, or more than MAX_OBSTACLES obstacles)."""
 
     def __init__(self, hulls: tuple, kin: tuple, scene, weight, pairs, pair_weight):
@@ -58,7 +64,7 @@ class SeparationBounds:
         p = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
         self._pairs = (np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]))
         self._pair_weight = np.ascontiguousarray(pair_weight, dtype=float)
-        self.stats = {"proven": 0, "declined": 0}  # configurations settled here / left to coal
+        self.stats = {"proven": 0, "near": 0, "declined": 0}  # configurations proven, certainly near, left to coal
 
     @classmethod
     def of(cls, robot, scene, weight, pairs, pair_weight, cache: dict | None = None) -> "SeparationBounds | None":
@@ -77,14 +83,21 @@ class SeparationBounds:
             return None
         return cls(got[0], got[1], scene, weight, pairs, pair_weight)
 
-    def apart(self, Q: np.ndarray, margin: float) -> np.ndarray:
+    def verdicts(self, Q: np.ndarray, margin: float, upper: bool = True) -> np.ndarray:
+        """(n,) int8 per configuration: APART (every pair proven farther than its margin), NEAR (some pair
+        certainly closer: a point of the two shapes' difference is; only with ``upper``, where the hulls are the
+        shapes checked) or UNDECIDED (coal decides)."""
         Q = np.ascontiguousarray(Q, dtype=float)
-        out = np.zeros(Q.shape[0], dtype=np.bool_)
-        _apart_many(Q, self._kin, self._hulls, self._obs, self._weight, self._pairs, self._pair_weight, margin, out)
-        proven = int(out.sum())
-        self.stats["proven"] += proven
-        self.stats["declined"] += Q.shape[0] - proven
+        out = np.zeros(Q.shape[0], dtype=np.int8)
+        args = (self._kin, self._hulls, self._obs, self._weight, self._pairs, self._pair_weight)
+        _verdicts(Q, *args, margin, upper, out)
+        for name, code in (("proven", APART), ("near", NEAR), ("declined", UNDECIDED)):
+            self.stats[name] += int(np.count_nonzero(out == code))
         return out
+
+    def apart(self, Q: np.ndarray, margin: float) -> np.ndarray:
+        """(n,) True where every pair of Q[k] is proven farther apart than its margin."""
+        return self.verdicts(Q, margin, upper=False) == APART
 
 
 def hull_arrays(gmodel) -> tuple:
@@ -203,125 +216,262 @@ def _box_lowest(WR, Wp, j, bc, bh, g, nx, ny, nz):
 
 
 @njit(cache=True, inline="always")
-def _obstacle_apart(WR, Wp, g, o, m, hulls, obs, axes):
-    """True if geometry g is proven farther than m from obstacle o (``axes`` (4, 3) scratch)."""
+def _support_point(kind, R, P, H, o, nx, ny, nz):
+    """A point of obstacle o where n·x is largest (n a unit vector)."""
+    if kind[o] == 2:
+        return P[o, 0] + H[o, 0] * nx, P[o, 1] + H[o, 0] * ny, P[o, 2] + H[o, 0] * nz
+    a0 = nx * R[o, 0, 0] + ny * R[o, 1, 0] + nz * R[o, 2, 0]
+    a1 = nx * R[o, 0, 1] + ny * R[o, 1, 1] + nz * R[o, 2, 1]
+    a2 = nx * R[o, 0, 2] + ny * R[o, 1, 2] + nz * R[o, 2, 2]
+    if kind[o] == 0:
+        l0 = H[o, 0] if a0 >= 0.0 else -H[o, 0]
+        l1 = H[o, 1] if a1 >= 0.0 else -H[o, 1]
+    else:
+        rr = math.sqrt(a0 * a0 + a1 * a1)
+        l0, l1 = (H[o, 0] * a0 / rr, H[o, 0] * a1 / rr) if rr > 1e-12 else (0.0, 0.0)
+    l2 = H[o, 2] if a2 >= 0.0 else -H[o, 2]
+    return (
+        P[o, 0] + R[o, 0, 0] * l0 + R[o, 0, 1] * l1 + R[o, 0, 2] * l2,
+        P[o, 1] + R[o, 1, 0] * l0 + R[o, 1, 1] * l1 + R[o, 1, 2] * l2,
+        P[o, 2] + R[o, 2, 0] * l0 + R[o, 2, 1] * l1 + R[o, 2, 2] * l2,
+    )
+
+
+@njit(cache=True, inline="always")
+def _triangle_closest(ax, ay, az, bx, by, bz, cx, cy, cz):
+    """The point of triangle abc closest to the origin and which corners it needs (bits 1 a, 2 b, 4 c)
+    (Ericson, Real-Time Collision Detection, 5.1.5)."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    d1 = -(abx * ax + aby * ay + abz * az)
+    d2 = -(acx * ax + acy * ay + acz * az)
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az, 1
+    d3 = -(abx * bx + aby * by + abz * bz)
+    d4 = -(acx * bx + acy * by + acz * bz)
+    if d3 >= 0.0 and d4 <= d3:
+        return bx, by, bz, 2
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return ax + v * abx, ay + v * aby, az + v * abz, 3
+    d5 = -(abx * cx + aby * cy + abz * cz)
+    d6 = -(acx * cx + acy * cy + acz * cz)
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz, 4
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return ax + w * acx, ay + w * acy, az + w * acz, 5
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz), 6
+    den = va + vb + vc
+    if den <= 0.0:  # degenerate (a line): its corners' nearest
+        return ax, ay, az, 1
+    v, w = vb / den, vc / den
+    return ax + v * abx + w * acx, ay + v * aby + w * acy, az + v * abz + w * acz, 7
+
+
+@njit(cache=True, inline="always")
+def _keep(S, mask, a, b, c):
+    """S[:k] = the rows a, b, c (3-vectors) that ``mask`` selects; returns k."""
+    k = 0
+    for bit, r in ((1, a), (2, b), (4, c)):
+        if mask & bit:
+            S[k, 0], S[k, 1], S[k, 2] = r[0], r[1], r[2]
+            k += 1
+    return k
+
+
+@njit(cache=True, inline="always")
+def _simplex_add(S, k, wx, wy, wz):
+    """GJK's step: add w to the simplex S[:k] (points of the shapes' difference), keep the face of the result
+    nearest the origin. Returns (its size, the nearest point); the size is 0 where w brought nothing nearer."""
+    w = (wx, wy, wz)
+    a = (S[0, 0], S[0, 1], S[0, 2])
+    if k == 1:  # the segment a-w
+        dx, dy, dz = wx - a[0], wy - a[1], wz - a[2]
+        dd = dx * dx + dy * dy + dz * dz
+        t = -(a[0] * dx + a[1] * dy + a[2] * dz) / dd if dd > 0.0 else 0.0
+        if t <= 0.0:
+            return 0, a[0], a[1], a[2]
+        if t >= 1.0:
+            S[0, 0], S[0, 1], S[0, 2] = wx, wy, wz
+            return 1, wx, wy, wz
+        S[1, 0], S[1, 1], S[1, 2] = wx, wy, wz
+        return 2, a[0] + t * dx, a[1] + t * dy, a[2] + t * dz
+    b = (S[1, 0], S[1, 1], S[1, 2])
+    if k == 2:
+        px, py, pz, mask = _triangle_closest(a[0], a[1], a[2], b[0], b[1], b[2], wx, wy, wz)
+        if mask & 4 == 0:
+            return 0, px, py, pz
+        return _keep(S, mask, a, b, w), px, py, pz
+    c = (S[2, 0], S[2, 1], S[2, 2])
+    best, bx_, by_, bz_, bm, which = np.inf, 0.0, 0.0, 0.0, 0, 0
+    for t in range(3):  # the faces of the tetrahedron through w (abc was the nearest before)
+        u, v = (a, b) if t == 0 else ((b, c) if t == 1 else (a, c))
+        px, py, pz, mask = _triangle_closest(u[0], u[1], u[2], v[0], v[1], v[2], wx, wy, wz)
+        d = px * px + py * py + pz * pz
+        if d < best:
+            best, bx_, by_, bz_, bm, which = d, px, py, pz, mask, t
+    if bm & 4 == 0:
+        return 0, bx_, by_, bz_
+    u, v = (a, b) if which == 0 else ((b, c) if which == 1 else (a, c))
+    return _keep(S, bm, u, v, w), bx_, by_, bz_
+
+
+@njit(cache=True, inline="always")
+def _obstacle_pair(WR, Wp, g, o, m, hulls, obs, upper, S):
+    """APART if geometry g is proven farther than m from obstacle o, NEAR if it is certainly closer (with
+    ``upper``: the hull itself is the checked shape), else UNDECIDED."""
     joint, V, start, grow, centre, radius, bc, bh = hulls
     kind, R, P, H = obs
     j = joint[g]
+    need = m + _TOL + grow[g]
     cx, cy, cz = _world(WR, Wp, j, centre[g, 0], centre[g, 1], centre[g, 2])
-    if math.sqrt(point_dist2(kind, R, P, H, o, cx, cy, cz)) - radius[g] > m + _TOL:
-        return True
-    # axes: from the obstacle's closest point to the centre, a box's face normals or a cylinder's axis (each
-    # turned towards the centre); tried on the geometry's box first, then on its vertices
-    na = 0
+    # cheap axes on the geometry's box: from the obstacle's closest point to the centre, a box's face normals or
+    # a cylinder's axis (each turned towards the centre)
     px, py, pz = _closest(kind, R, P, H, o, cx, cy, cz)
     nx, ny, nz = cx - px, cy - py, cz - pz
     n = math.sqrt(nx * nx + ny * ny + nz * nz)
     if n > 1e-12:
-        axes[0, 0], axes[0, 1], axes[0, 2] = nx / n, ny / n, nz / n
-        na = 1
+        nx, ny, nz = nx / n, ny / n, nz / n
+        if _box_lowest(WR, Wp, j, bc, bh, g, nx, ny, nz) - _support(kind, R, P, H, o, nx, ny, nz) > need:
+            return APART
+    else:
+        nx, ny, nz = cx - P[o, 0], cy - P[o, 1], cz - P[o, 2] + 1e-9
+        n = math.sqrt(nx * nx + ny * ny + nz * nz)
+        nx, ny, nz = nx / n, ny / n, nz / n
     if kind[o] != 2:
         for a in range(0 if kind[o] == 0 else 2, 3):
-            nx, ny, nz = R[o, 0, a], R[o, 1, a], R[o, 2, a]
-            if nx * (cx - P[o, 0]) + ny * (cy - P[o, 1]) + nz * (cz - P[o, 2]) < 0.0:
-                nx, ny, nz = -nx, -ny, -nz
-            axes[na, 0], axes[na, 1], axes[na, 2] = nx, ny, nz
-            na += 1
-    need = m + _TOL + grow[g]
-    for a in range(na):
-        nx, ny, nz = axes[a, 0], axes[a, 1], axes[a, 2]
-        if _box_lowest(WR, Wp, j, bc, bh, g, nx, ny, nz) - _support(kind, R, P, H, o, nx, ny, nz) > need:
-            return True
+            ax, ay, az = R[o, 0, a], R[o, 1, a], R[o, 2, a]
+            if ax * (cx - P[o, 0]) + ay * (cy - P[o, 1]) + az * (cz - P[o, 2]) < 0.0:
+                ax, ay, az = -ax, -ay, -az
+            if _box_lowest(WR, Wp, j, bc, bh, g, ax, ay, az) - _support(kind, R, P, H, o, ax, ay, az) > need:
+                return APART
+    # GJK on the difference D = hull - obstacle: x the point of a simplex of D nearest the origin (|x| bounds
+    # the distance from above), n = x / |x| bounds it from below by min over D of n·d (the hull's lowest
+    # vertex less the obstacle's highest point along n)
     v0, v1 = start[g], start[g + 1]
-    arg = v0
-    for a in range(na):
-        nx, ny, nz = axes[a, 0], axes[a, 1], axes[a, 2]
-        sup = _support(kind, R, P, H, o, nx, ny, nz) + need
-        low, at = _lowest(WR, Wp, j, V, v0, v1, nx, ny, nz, sup)
-        if low > sup:
-            return True
-        if a == 0:
-            arg = at
-    if na == 0:
-        return False
-    # a step of GJK: the direction from the obstacle's point closest to the vertex that came closest
-    x, y, z = _world(WR, Wp, j, V[arg, 0], V[arg, 1], V[arg, 2])
-    px, py, pz = _closest(kind, R, P, H, o, x, y, z)
-    nx, ny, nz = x - px, y - py, z - pz
-    n = math.sqrt(nx * nx + ny * ny + nz * nz)
-    if n < 1e-12:
-        return False
-    nx, ny, nz = nx / n, ny / n, nz / n
-    sup = _support(kind, R, P, H, o, nx, ny, nz) + need
-    low, _ = _lowest(WR, Wp, j, V, v0, v1, nx, ny, nz, sup)
-    return low > sup
+    _, arg = _lowest(WR, Wp, j, V, v0, v1, nx, ny, nz, -np.inf)
+    hx, hy, hz = _world(WR, Wp, j, V[arg, 0], V[arg, 1], V[arg, 2])
+    px, py, pz = _closest(kind, R, P, H, o, hx, hy, hz)
+    x, y, z = hx - px, hy - py, hz - pz
+    S[0, 0], S[0, 1], S[0, 2] = x, y, z
+    k = 1
+    for _ in range(_ITERATIONS):
+        n = math.sqrt(x * x + y * y + z * z)
+        if upper and n < m - _NEAR:
+            return NEAR
+        if n < 1e-12:
+            return NEAR if upper and m > _NEAR else UNDECIDED
+        nx, ny, nz = x / n, y / n, z / n
+        low, arg = _lowest(WR, Wp, j, V, v0, v1, nx, ny, nz, -np.inf)
+        sx, sy, sz = _support_point(kind, R, P, H, o, nx, ny, nz)
+        hx, hy, hz = _world(WR, Wp, j, V[arg, 0], V[arg, 1], V[arg, 2])
+        wx, wy, wz = hx - sx, hy - sy, hz - sz
+        lower = nx * wx + ny * wy + nz * wz
+        if lower > need:
+            return APART
+        if n - lower < _CONVERGED:
+            break
+        k, x, y, z = _simplex_add(S, k, wx, wy, wz)
+        if k == 0:
+            break
+    return UNDECIDED
 
 
 @njit(cache=True, inline="always")
-def _self_apart(WR, Wp, a, b, m, hulls):
-    """True if geometries a and b are proven farther than m apart."""
+def _self_pair(WR, Wp, a, b, m, hulls, upper, S):
+    """APART if geometries a and b are proven farther than m apart, NEAR if certainly closer (``upper``), else
+    UNDECIDED."""
     joint, V, start, grow, centre, radius, bc, bh = hulls
     ja, jb = joint[a], joint[b]
+    need = m + _TOL + grow[a] + grow[b]
     ax, ay, az = _world(WR, Wp, ja, centre[a, 0], centre[a, 1], centre[a, 2])
     bx, by, bz = _world(WR, Wp, jb, centre[b, 0], centre[b, 1], centre[b, 2])
     nx, ny, nz = bx - ax, by - ay, bz - az
-    for it in range(2):  # the centres' line, then the line between the vertices that came closest
-        n = math.sqrt(nx * nx + ny * ny + nz * nz)
+    n = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if n < 1e-12:
+        return UNDECIDED
+    nx, ny, nz = nx / n, ny / n, nz / n
+    if _box_lowest(WR, Wp, jb, bc, bh, b, nx, ny, nz) + _box_lowest(WR, Wp, ja, bc, bh, a, -nx, -ny, -nz) > need:
+        return APART
+    # GJK on D = B - A from the difference of the two vertices extreme along the centres' line
+    sa, sb = start[a], start[a + 1]
+    tb, te = start[b], start[b + 1]
+    _, va = _lowest(WR, Wp, ja, V, sa, sb, -nx, -ny, -nz, -np.inf)
+    _, vb = _lowest(WR, Wp, jb, V, tb, te, nx, ny, nz, -np.inf)
+    px, py, pz = _world(WR, Wp, ja, V[va, 0], V[va, 1], V[va, 2])
+    qx, qy, qz = _world(WR, Wp, jb, V[vb, 0], V[vb, 1], V[vb, 2])
+    x, y, z = qx - px, qy - py, qz - pz
+    S[0, 0], S[0, 1], S[0, 2] = x, y, z
+    k = 1
+    for _ in range(_ITERATIONS):
+        n = math.sqrt(x * x + y * y + z * z)
+        if upper and n < m - _NEAR:
+            return NEAR
         if n < 1e-12:
-            return False
-        nx, ny, nz = nx / n, ny / n, nz / n
-        if it == 0:
-            if n - radius[a] - radius[b] > m + _TOL:
-                return True
-            low = _box_lowest(WR, Wp, jb, bc, bh, b, nx, ny, nz) + _box_lowest(WR, Wp, ja, bc, bh, a, -nx, -ny, -nz)
-            if low - grow[a] - grow[b] > m + _TOL:
-                return True
-        neg_a, va = _lowest(WR, Wp, ja, V, start[a], start[a + 1], -nx, -ny, -nz, -np.inf)
-        need = m + _TOL + grow[a] + grow[b] - neg_a
-        low_b, vb = _lowest(WR, Wp, jb, V, start[b], start[b + 1], nx, ny, nz, need)
-        if low_b > need:
-            return True
+            return NEAR if upper and m > _NEAR else UNDECIDED
+        nx, ny, nz = x / n, y / n, z / n
+        low_b, vb = _lowest(WR, Wp, jb, V, tb, te, nx, ny, nz, -np.inf)
+        neg_a, va = _lowest(WR, Wp, ja, V, sa, sb, -nx, -ny, -nz, -np.inf)
+        lower = low_b + neg_a
+        if lower > need:
+            return APART
+        if n - lower < _CONVERGED:
+            break
         px, py, pz = _world(WR, Wp, ja, V[va, 0], V[va, 1], V[va, 2])
         qx, qy, qz = _world(WR, Wp, jb, V[vb, 0], V[vb, 1], V[vb, 2])
-        nx, ny, nz = qx - px, qy - py, qz - pz
-    return False
+        k, x, y, z = _simplex_add(S, k, qx - px, qy - py, qz - pz)
+        if k == 0:
+            break
+    return UNDECIDED
 
 
 @njit(cache=True, nogil=True)
-def _apart_many(Q, kin, hulls, obs, weight, pairs, pair_weight, margin, out):  # pragma: no cover - compiled
+def _verdicts(Q, kin, hulls, obs, weight, pairs, pair_weight, margin, upper, out):  # pragma: no cover - compiled
+    """out[k]: APART (every pair proven), NEAR (some pair certainly within its margin) or UNDECIDED."""
     parent, JR, Jp, jkind, axis, iq = kin
     nj = parent.shape[0]
     WR = np.empty((nj, 3, 3))
     Wp = np.empty((nj, 3))
+    S = np.empty((3, 3))  # the GJK simplex
     G, n_obs = weight.shape[0], obs[0].shape[0]
-    axes = np.empty((4, 3))
     pa, pb = pairs
     joint, centre, radius = hulls[0], hulls[4], hulls[5]
     kind, R, P, H = obs
     for k in range(Q.shape[0]):
         _fk(Q[k], parent, JR, Jp, jkind, axis, iq, WR, Wp)
-        ok = True
+        verdict = APART
         for g in range(G):
-            need = margin * weight[g] + _TOL + radius[g]
+            m = margin * weight[g]
+            need = m + _TOL + radius[g]
             cx, cy, cz = _world(WR, Wp, joint[g], centre[g, 0], centre[g, 1], centre[g, 2])
-            for o in range(n_obs):  # the balls here (no call, no reference counting); the rest by axes
-                d2 = point_dist2(kind, R, P, H, o, cx, cy, cz)
-                if d2 > need * need:
+            for o in range(n_obs):  # the balls here (no call, no reference counting); the rest pair by pair
+                if point_dist2(kind, R, P, H, o, cx, cy, cz) > need * need:
                     continue
-                if not _obstacle_apart(WR, Wp, g, o, margin * weight[g], hulls, obs, axes):
-                    ok = False
-                    break
-            if not ok:
+                got = _obstacle_pair(WR, Wp, g, o, m, hulls, obs, upper, S)
+                if got != APART:
+                    verdict = got
+                    if got == NEAR:
+                        break
+            if verdict == NEAR:
                 break
-        if ok:
+        if verdict != NEAR:
             for p in range(pa.shape[0]):
                 a, b = pa[p], pb[p]
+                m = margin * pair_weight[p]
                 ax, ay, az = _world(WR, Wp, joint[a], centre[a, 0], centre[a, 1], centre[a, 2])
                 bx, by, bz = _world(WR, Wp, joint[b], centre[b, 0], centre[b, 1], centre[b, 2])
-                reach = margin * pair_weight[p] + _TOL + radius[a] + radius[b]
+                reach = m + _TOL + radius[a] + radius[b]
                 if (bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2 > reach * reach:
                     continue
-                if not _self_apart(WR, Wp, pa[p], pb[p], margin * pair_weight[p], hulls):
-                    ok = False
-                    break
-        out[k] = ok
+                got = _self_pair(WR, Wp, a, b, m, hulls, upper, S)
+                if got != APART:
+                    verdict = got
+                    if got == NEAR:
+                        break
+        out[k] = verdict
