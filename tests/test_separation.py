@@ -88,11 +88,22 @@ def test_a_shrunk_model_is_caught(panda):
     """The check above can fail: hull vertices pulled 15 % towards their centres make it fail."""
     c = CoalChecker(panda, _scattered(60, 11), threads=1)
     sep = _bounds(c)
-    joint, V, start, grow, centre, radius, bc, bh = sep._hulls
+    joint, V, start, grow, centre, radius, bc, bh, nptr, nbr = sep._hulls
     g = np.repeat(np.arange(start.size - 1), np.diff(start))
     shrunk = SeparationBounds.__new__(SeparationBounds)
     shrunk.__dict__.update(sep.__dict__)
-    shrunk._hulls = (joint, centre[g] + 0.85 * (V - centre[g]), start, grow, centre, 0.85 * radius, bc, 0.85 * bh)
+    shrunk._hulls = (
+        joint,
+        centre[g] + 0.85 * (V - centre[g]),
+        start,
+        grow,
+        centre,
+        0.85 * radius,
+        bc,
+        0.85 * bh,
+        nptr,
+        nbr,
+    )
     bad, _, _ = _violations(c, shrunk, _configurations(panda, 300, 3))
     assert bad > 0
 

@@ -102,15 +102,16 @@ class SeparationBounds:
 
 def hull_arrays(gmodel) -> tuple:
     """Each geometry of ``gmodel`` as (parent joint (G,), hull vertices in the joint's frame (V, 3) with
-    offsets (G + 1,), growth radius (G,), ball centre (G, 3) and radius (G,) holding the grown hull, and the
-    box holding the vertices: centre (G, 3), half sides (G, 3), in the joint's frame)."""
+    offsets (G + 1,), growth radius (G,), ball centre (G, 3) and radius (G,) holding the grown hull, the
+    box holding the vertices: centre (G, 3), half sides (G, 3), in the joint's frame, and the hull's edge graph
+    as CSR over the vertices: offsets (V + 1,), neighbours)."""
     from scipy.spatial import ConvexHull, QhullError
 
     from pathgraph.geometry.clearance import _extent, geometry_points
 
     objects = list(gmodel.geometryObjects)
     joint = np.array([int(go.parentJoint) for go in objects], dtype=np.int64)
-    verts, start = [], [0]
+    verts, start, edges = [], [0], []
     grow = np.zeros(len(objects))
     centre = np.zeros((len(objects), 3))
     radius = np.zeros(len(objects))
@@ -118,11 +119,24 @@ def hull_arrays(gmodel) -> tuple:
     for g, go in enumerate(objects):
         pts = geometry_points(go)
         grow[g] = _extent(go)
-        if pts.shape[0] > 4:
+        n = pts.shape[0]
+        pairs = None
+        if n > 4:
             try:
-                pts = pts[ConvexHull(pts).vertices]  # the same hull, fewer points to project
-            except QhullError:  # flat or degenerate: every point
+                hull = ConvexHull(pts)
+            except QhullError:  # flat or degenerate: every point, every pair an edge
                 pass
+            else:
+                keep = hull.vertices  # the same hull, fewer points to project
+                local = np.full(n, -1, dtype=np.int64)
+                local[keep] = np.arange(keep.size)
+                tri = local[hull.simplices]  # facets' corners are hull vertices
+                pairs = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+                pts = pts[keep]
+        if pairs is None:
+            i, k = np.triu_indices(pts.shape[0], 1)
+            pairs = np.stack([i, k], axis=1)
+        edges.append(np.concatenate([pairs, pairs[:, ::-1]]) + start[-1])
         c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
         centre[g] = c
         half[g] = 0.5 * (pts.max(axis=0) - pts.min(axis=0))
@@ -130,7 +144,11 @@ def hull_arrays(gmodel) -> tuple:
         verts.append(pts)
         start.append(start[-1] + pts.shape[0])
     V = np.ascontiguousarray(np.concatenate(verts) if verts else np.zeros((0, 3)))
-    return joint, V, np.array(start, dtype=np.int64), grow, centre, radius, centre.copy(), half
+    E = np.unique(np.concatenate(edges), axis=0) if edges else np.zeros((0, 2), dtype=np.int64)
+    nptr = np.zeros(V.shape[0] + 1, dtype=np.int64)
+    np.add.at(nptr, E[:, 0] + 1, 1)
+    nbr = np.ascontiguousarray(E[:, 1], dtype=np.int64)  # sorted by the first column: CSR rows in order
+    return joint, V, np.array(start, dtype=np.int64), grow, centre, radius, centre.copy(), half, np.cumsum(nptr), nbr
 
 
 # --------------------------------------------------------------------------- kernels
@@ -143,23 +161,26 @@ def _world(WR, Wp, j, x, y, z):
     )
 
 
-@njit(cache=True)
-def _lowest(WR, Wp, j, V, v0, v1, nx, ny, nz, floor):
-    """(min of n·x over the vertices V[v0:v1] of a geometry on joint j, placed; the vertex attaining it), or
-    as soon as a vertex is at or below ``floor``: (its n·x, it) — the bound has failed there."""
-    lx = WR[j, 0, 0] * nx + WR[j, 1, 0] * ny + WR[j, 2, 0] * nz  # n in the joint's frame
+@njit(cache=True, inline="always")
+def _climb(WR, Wp, j, V, nptr, nbr, v, nx, ny, nz):
+    """(min of n·x over a hull's vertices, placed on joint j; the vertex attaining it) by steepest descent on
+    the hull's edge graph from vertex v: on a convex polytope a vertex no neighbour improves on is a minimum
+    of any linear function (its edges span the polytope's cone there)."""
+    lx = WR[j, 0, 0] * nx + WR[j, 1, 0] * ny + WR[j, 2, 0] * nz
     ly = WR[j, 0, 1] * nx + WR[j, 1, 1] * ny + WR[j, 2, 1] * nz
     lz = WR[j, 0, 2] * nx + WR[j, 1, 2] * ny + WR[j, 2, 2] * nz
-    shift = nx * Wp[j, 0] + ny * Wp[j, 1] + nz * Wp[j, 2]
-    stop = floor - shift
-    best, arg = np.inf, v0
-    for v in range(v0, v1):
-        d = lx * V[v, 0] + ly * V[v, 1] + lz * V[v, 2]
-        if d < best:
-            best, arg = d, v
-            if d <= stop:
-                break
-    return best + shift, arg
+    best = lx * V[v, 0] + ly * V[v, 1] + lz * V[v, 2]
+    while True:
+        nxt = v
+        for e in range(nptr[v], nptr[v + 1]):
+            u = nbr[e]
+            d = lx * V[u, 0] + ly * V[u, 1] + lz * V[u, 2]
+            if d < best:
+                best, nxt = d, u
+        if nxt == v:
+            break
+        v = nxt
+    return best + nx * Wp[j, 0] + ny * Wp[j, 1] + nz * Wp[j, 2], v
 
 
 @njit(cache=True, inline="always")
@@ -326,7 +347,7 @@ def _simplex_add(S, k, wx, wy, wz):
 def _obstacle_pair(WR, Wp, g, o, m, hulls, obs, upper, S):
     """APART if geometry g is proven farther than m from obstacle o, NEAR if it is certainly closer (with
     ``upper``: the hull itself is the checked shape), else UNDECIDED."""
-    joint, V, start, grow, centre, radius, bc, bh = hulls
+    joint, V, start, grow, centre, radius, bc, bh, nptr, nbr = hulls
     kind, R, P, H = obs
     j = joint[g]
     need = m + _TOL + grow[g]
@@ -354,8 +375,7 @@ def _obstacle_pair(WR, Wp, g, o, m, hulls, obs, upper, S):
     # GJK on the difference D = hull - obstacle: x the point of a simplex of D nearest the origin (|x| bounds
     # the distance from above), n = x / |x| bounds it from below by min over D of n·d (the hull's lowest
     # vertex less the obstacle's highest point along n)
-    v0, v1 = start[g], start[g + 1]
-    _, arg = _lowest(WR, Wp, j, V, v0, v1, nx, ny, nz, -np.inf)
+    _, arg = _climb(WR, Wp, j, V, nptr, nbr, start[g], nx, ny, nz)
     hx, hy, hz = _world(WR, Wp, j, V[arg, 0], V[arg, 1], V[arg, 2])
     px, py, pz = _closest(kind, R, P, H, o, hx, hy, hz)
     x, y, z = hx - px, hy - py, hz - pz
@@ -368,7 +388,7 @@ def _obstacle_pair(WR, Wp, g, o, m, hulls, obs, upper, S):
         if n < 1e-12:
             return NEAR if upper and m > _NEAR else UNDECIDED
         nx, ny, nz = x / n, y / n, z / n
-        low, arg = _lowest(WR, Wp, j, V, v0, v1, nx, ny, nz, -np.inf)
+        low, arg = _climb(WR, Wp, j, V, nptr, nbr, arg, nx, ny, nz)
         sx, sy, sz = _support_point(kind, R, P, H, o, nx, ny, nz)
         hx, hy, hz = _world(WR, Wp, j, V[arg, 0], V[arg, 1], V[arg, 2])
         wx, wy, wz = hx - sx, hy - sy, hz - sz
@@ -387,7 +407,7 @@ def _obstacle_pair(WR, Wp, g, o, m, hulls, obs, upper, S):
 def _self_pair(WR, Wp, a, b, m, hulls, upper, S):
     """APART if geometries a and b are proven farther than m apart, NEAR if certainly closer (``upper``), else
     UNDECIDED."""
-    joint, V, start, grow, centre, radius, bc, bh = hulls
+    joint, V, start, grow, centre, radius, bc, bh, nptr, nbr = hulls
     ja, jb = joint[a], joint[b]
     need = m + _TOL + grow[a] + grow[b]
     ax, ay, az = _world(WR, Wp, ja, centre[a, 0], centre[a, 1], centre[a, 2])
@@ -400,10 +420,8 @@ def _self_pair(WR, Wp, a, b, m, hulls, upper, S):
     if _box_lowest(WR, Wp, jb, bc, bh, b, nx, ny, nz) + _box_lowest(WR, Wp, ja, bc, bh, a, -nx, -ny, -nz) > need:
         return APART
     # GJK on D = B - A from the difference of the two vertices extreme along the centres' line
-    sa, sb = start[a], start[a + 1]
-    tb, te = start[b], start[b + 1]
-    _, va = _lowest(WR, Wp, ja, V, sa, sb, -nx, -ny, -nz, -np.inf)
-    _, vb = _lowest(WR, Wp, jb, V, tb, te, nx, ny, nz, -np.inf)
+    _, va = _climb(WR, Wp, ja, V, nptr, nbr, start[a], -nx, -ny, -nz)
+    _, vb = _climb(WR, Wp, jb, V, nptr, nbr, start[b], nx, ny, nz)
     px, py, pz = _world(WR, Wp, ja, V[va, 0], V[va, 1], V[va, 2])
     qx, qy, qz = _world(WR, Wp, jb, V[vb, 0], V[vb, 1], V[vb, 2])
     x, y, z = qx - px, qy - py, qz - pz
@@ -416,8 +434,8 @@ def _self_pair(WR, Wp, a, b, m, hulls, upper, S):
         if n < 1e-12:
             return NEAR if upper and m > _NEAR else UNDECIDED
         nx, ny, nz = x / n, y / n, z / n
-        low_b, vb = _lowest(WR, Wp, jb, V, tb, te, nx, ny, nz, -np.inf)
-        neg_a, va = _lowest(WR, Wp, ja, V, sa, sb, -nx, -ny, -nz, -np.inf)
+        low_b, vb = _climb(WR, Wp, jb, V, nptr, nbr, vb, nx, ny, nz)
+        neg_a, va = _climb(WR, Wp, ja, V, nptr, nbr, va, -nx, -ny, -nz)
         lower = low_b + neg_a
         if lower > need:
             return APART
