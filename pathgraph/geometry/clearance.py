@@ -26,12 +26,14 @@ Path stretch bound (:func:`polynomial_segments`)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import comb
+import math
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from pathgraph.errors import PathError, RobotError
+from pathgraph.geometry.sphere_kernels import _fk, kinematic_arrays
 
 __all__ = ["Clearance", "motion_bound_matrix", "pair_bound_matrix", "polynomial_segments", "geometry_points"]
 
@@ -185,12 +187,78 @@ def pair_bound_matrix(robot, self_pairs, R: np.ndarray | None = None) -> tuple[n
 def _shift(C: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """Coefficients about x0 + delta of polynomials with coefficients C (n, d+1, dof) about x0:
     ``C'_k = sum_{j >= k} binom(j, k) delta^(j-k) C_j``."""
-    d = C.shape[1] - 1
-    j = np.arange(d + 1)
-    e = j[None, :] - j[:, None]  # (k, j): power of delta
-    binom = np.array([[comb(jj, kk) if jj >= kk else 0 for jj in range(d + 1)] for kk in range(d + 1)], float)
-    T = binom[None] * np.asarray(delta, float)[:, None, None] ** np.maximum(e, 0)[None]
-    return T @ C
+    C = np.ascontiguousarray(C, dtype=float)
+    return _shift_kernel(C, np.ascontiguousarray(np.broadcast_to(np.asarray(delta, float), C.shape[:1])))
+
+
+@njit(cache=True, nogil=True)
+def _shift_kernel(C, delta):  # pragma: no cover - compiled
+    n, d1, dof = C.shape
+    out = np.zeros_like(C)
+    for i in range(n):  # Horner's synthetic division, d times: exact in the same operations for every row
+        for j in range(dof):
+            for k in range(d1):
+                out[i, k, j] = C[i, k, j]
+            for m in range(d1 - 1):
+                for k in range(d1 - 2, m - 1, -1):
+                    out[i, k, j] += delta[i] * out[i, k + 1, j]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def cover_balls(C, L, rows, moving, i1, i2, mask, weight, allowed, budget):  # pragma: no cover - compiled
+    """The balls of one margin level of a continuous check (:meth:`CollisionChecker.path_clearance`): for
+    intervals [u, u + L] with coefficients C (n, d+1, dof) about u and motion-bound rows (n, G, dof), per
+    interval the speed bound v (:func:`speed_bounds`), the margin used per unit radius w (the largest over
+    moving geometries of rows·v, and over self pairs of their non-common rows·v over their weight), and
+    ceil(L w / (2 allowed)) balls of radius <= allowed / w (at least one). Returns (how many before the
+    "at least one", interval of each ball, its centre's offset from u, its radius, its configuration); with
+    more than ``budget`` balls only the count (empty arrays)."""
+    n, d1, dof = C.shape
+    nb = np.empty(n, dtype=np.int64)
+    v = np.empty(dof)
+    raw = 0
+    for k in range(n):
+        for j in range(dof):
+            acc = 0.0
+            for m in range(d1 - 1, 0, -1):
+                acc = acc * L[k] + m * abs(C[k, m, j])
+            v[j] = acc
+        w = 0.0
+        for g in moving:
+            t = 0.0
+            for j in range(dof):
+                t += rows[k, g, j] * v[j]
+            w = max(w, t)
+        for p in range(i1.shape[0]):
+            t = 0.0
+            for j in range(dof):
+                if mask[p, j]:
+                    t += (rows[k, i1[p], j] + rows[k, i2[p], j]) * v[j]
+            w = max(w, t / weight[p])
+        c = math.ceil(L[k] * w / (2.0 * allowed))
+        raw += c
+        nb[k] = max(c, 1)
+    total = int(nb.sum())
+    if raw > budget:
+        return raw, np.empty(0, np.int64), np.empty(0), np.empty(0), np.empty((0, dof))
+    idx = np.empty(total, dtype=np.int64)
+    off = np.empty(total)
+    r = np.empty(total)
+    Q = np.empty((total, dof))
+    b = 0
+    for k in range(n):
+        rk = L[k] / (2.0 * nb[k])
+        for jj in range(nb[k]):
+            t = (2 * jj + 1) * rk
+            idx[b], off[b], r[b] = k, t, rk
+            for j in range(dof):
+                acc = 0.0
+                for m in range(d1 - 1, -1, -1):
+                    acc = acc * t + C[k, m, j]
+                Q[b, j] = acc
+            b += 1
+    return raw, idx, off, r, Q
 
 
 def _pad(C: np.ndarray, degree: int) -> np.ndarray:
@@ -307,13 +375,6 @@ def _axis(model: pin.Model, k: int) -> np.ndarray:
     return a / np.linalg.norm(a)
 
 
-def _rodrigues(axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """Rotations (n, 3, 3) by angles theta (n,) about the unit ``axis``."""
-    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    s, c = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
-
-
 class MotionModel:
     """The motion bound of :func:`motion_bound_matrix`, sharpened near a configuration.
 
@@ -327,15 +388,9 @@ class MotionModel:
     def __init__(self, robot):
         model, gm = robot.model, robot.collision_model
         self.R = motion_bound_matrix(robot)
-        self.njoints = model.njoints
-        self.parents = [int(model.parents[k]) for k in range(model.njoints)]
         self.kinds = [None] + [_joint_kind(model, k) for k in range(1, model.njoints)]
         self.axes = [None] + [_axis(model, k) for k in range(1, model.njoints)]
         self.cols = [None] + [int(model.joints[k].idx_v) for k in range(1, model.njoints)]
-        self.place = [
-            (np.asarray(model.jointPlacements[k].rotation), np.asarray(model.jointPlacements[k].translation))
-            for k in range(model.njoints)
-        ]
         dof = model.nv
         n = len(gm.geometryObjects)
         self.gjoint = np.array([int(go.parentJoint) for go in gm.geometryObjects])
@@ -355,59 +410,55 @@ class MotionModel:
                 for kk in chain[:m]:  # strictly below k, on the way to g
                     self.U[g, self.cols[k], self.cols[kk]] = self.R[g, self.cols[kk]]
         colorder = [self.cols[k] for k in range(1, model.njoints)]
-        self._perm = None if colorder == list(range(dof)) else np.argsort(colorder)
         revolute = np.zeros(dof, dtype=bool)
         revolute[colorder] = [self.kinds[k] == "R" for k in range(1, model.njoints)]
         self._sharp = self.anc & revolute[None, :]  # entries the local bound may sharpen
         self._plain = np.where(self.anc, self.R, 0.0)  # the rest: the global bound (prismatic: 1)
-        self._axes_local = np.stack(self.axes[1:])
-        self._z_axes = bool(np.all(self._axes_local == [0.0, 0.0, 1.0]))
-
-    def frames(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World rotations (n, njoints, 3, 3) and origins (n, njoints, 3) of every joint frame at the rows of Q."""
-        n = Q.shape[0]
-        Rw = np.empty((n, self.njoints, 3, 3))
-        tw = np.empty((n, self.njoints, 3))
-        Rw[:, 0] = np.eye(3)
-        tw[:, 0] = 0.0
-        for k in range(1, self.njoints):
-            p = self.parents[k]
-            Rp, tp = self.place[k]
-            Rk = Rw[:, p] @ Rp
-            tk = tw[:, p] + Rw[:, p] @ tp
-            qk = Q[:, self.cols[k]]
-            if self.kinds[k] == "R" and self.axes[k][2] == 1.0:  # about z: rotate columns x, y
-                c, s = np.cos(qk)[:, None], np.sin(qk)[:, None]
-                x, y = Rk[:, :, 0], Rk[:, :, 1]
-                Rw[:, k, :, 0] = c * x + s * y
-                Rw[:, k, :, 1] = c * y - s * x
-                Rw[:, k, :, 2] = Rk[:, :, 2]
-                tw[:, k] = tk
-                continue
-            elif self.kinds[k] == "R":
-                Rk = Rk @ _rodrigues(self.axes[k], qk)
-            else:
-                tk = tk + (Rk @ self.axes[k]) * qk[:, None]
-            Rw[:, k], tw[:, k] = Rk, tk
-        return Rw, tw
+        self._axes_arr = np.zeros((model.njoints, 3))  # each joint's axis in its own frame (unit)
+        self._axes_arr[1:] = np.stack(self.axes[1:])
+        self._col_joint = np.zeros(dof, dtype=np.int64)  # the joint of each column
+        self._col_joint[colorder] = np.arange(1, model.njoints)
+        self._kin = kinematic_arrays(model)
 
     def rows(self, Q0: np.ndarray, D: np.ndarray) -> np.ndarray:
-        """(n, n_geometries, dof): motion-bound rows valid on the boxes ``|q - Q0[n]| <= D[n]``."""
-        Rw, tw = self.frames(Q0)
-        Rg = Rw[:, self.gjoint]
-        c = tw[:, self.gjoint] + (Rg @ self.centre[:, :, None])[..., 0]  # (n, G, 3)
-        Rj, oj = Rw[:, 1:], tw[:, 1:]
-        if self._z_axes:
-            axes = Rj[..., 2]  # (n, J, 3)
-        else:
-            axes = (Rj @ self._axes_local[:, :, None])[..., 0]
-        rel = c[:, :, None, :] - oj[:, None]  # (n, G, J, 3)
-        a = axes[:, None]
-        cx = rel[..., 1] * a[..., 2] - rel[..., 2] * a[..., 1]
-        cy = rel[..., 2] * a[..., 0] - rel[..., 0] * a[..., 2]
-        cz = rel[..., 0] * a[..., 1] - rel[..., 1] * a[..., 0]
-        dist = np.sqrt(cx * cx + cy * cy + cz * cz) + self.radius[None, :, None]  # (n, G, J)
-        if self._perm is not None:
-            dist = dist[:, :, self._perm]  # joint order -> columns
-        local = dist + np.moveaxis(self.U @ D.T, 2, 0)  # (n, G, dof)
-        return np.where(self._sharp, np.minimum(self.R, local), self._plain)
+        """(n, n_geometries, dof): motion-bound rows valid on the boxes ``|q - Q0[n]| <= D[n]`` (compiled:
+        :func:`_motion_rows`, the joints placed by :func:`pathgraph.geometry.sphere_kernels.kinematic_arrays`'
+        kinematics)."""
+        Q0 = np.ascontiguousarray(Q0, dtype=float)
+        D = np.ascontiguousarray(D, dtype=float)
+        out = np.empty((Q0.shape[0], self.gjoint.size, self.R.shape[1]))
+        _motion_rows(Q0, D, self._kin, self._axes_arr, self._col_joint, self.gjoint, self.centre, self.radius,
+                     self.U, self._sharp, self._plain, self.R, out)  # fmt: skip
+        return out
+
+
+@njit(cache=True, nogil=True)
+def _motion_rows(Q0, D, kin, axes, col_joint, gjoint, centre, radius, U, sharp, plain, R, out):  # pragma: no cover
+    """:meth:`MotionModel.rows` for each row of Q0: where the bound may be sharpened (an ancestor revolute
+    joint i of geometry g), min(R[g, i], |(c_g - o_i) x a_i| + radius_g + sum_k U[g, i, k] D_k), else R's."""
+    parent, JR, Jp, jkind, axis, iq = kin
+    nj = parent.shape[0]
+    WR = np.empty((nj, 3, 3))
+    Wp = np.empty((nj, 3))
+    G, dof = gjoint.shape[0], D.shape[1]
+    for k in range(Q0.shape[0]):
+        _fk(Q0[k], parent, JR, Jp, jkind, axis, iq, WR, Wp)
+        for g in range(G):
+            j = gjoint[g]
+            cx = WR[j, 0, 0] * centre[g, 0] + WR[j, 0, 1] * centre[g, 1] + WR[j, 0, 2] * centre[g, 2] + Wp[j, 0]
+            cy = WR[j, 1, 0] * centre[g, 0] + WR[j, 1, 1] * centre[g, 1] + WR[j, 1, 2] * centre[g, 2] + Wp[j, 1]
+            cz = WR[j, 2, 0] * centre[g, 0] + WR[j, 2, 1] * centre[g, 1] + WR[j, 2, 2] * centre[g, 2] + Wp[j, 2]
+            for i in range(dof):
+                if not sharp[g, i]:
+                    out[k, g, i] = plain[g, i]
+                    continue
+                t = col_joint[i]
+                ax = WR[t, 0, 0] * axes[t, 0] + WR[t, 0, 1] * axes[t, 1] + WR[t, 0, 2] * axes[t, 2]
+                ay = WR[t, 1, 0] * axes[t, 0] + WR[t, 1, 1] * axes[t, 1] + WR[t, 1, 2] * axes[t, 2]
+                az = WR[t, 2, 0] * axes[t, 0] + WR[t, 2, 1] * axes[t, 1] + WR[t, 2, 2] * axes[t, 2]
+                rx, ry, rz = cx - Wp[t, 0], cy - Wp[t, 1], cz - Wp[t, 2]
+                ex, ey, ez = ry * az - rz * ay, rz * ax - rx * az, rx * ay - ry * ax
+                local = math.sqrt(ex * ex + ey * ey + ez * ez) + radius[g]
+                for kk in range(dof):
+                    local += U[g, i, kk] * D[k, kk]
+                out[k, g, i] = min(R[g, i], local)

@@ -59,7 +59,7 @@ from pathgraph._validate import finite_array, finite_number, optional_positive_i
 from pathgraph.geometry.clearance import (
     Clearance,
     MotionModel,
-    evaluate,
+    cover_balls,
     pair_bound_matrix,
     polynomial_segments,
     range_bounds,
@@ -480,23 +480,12 @@ class CollisionChecker:
             self._self_weight = np.minimum(1.0, B.sum(axis=1) / scale)
             keep = self._self_weight > 0
             pairs = np.array(self.self_pairs, dtype=int).reshape(-1, 2)[keep]
-            self._self_rows = (pairs[:, 0], pairs[:, 1], ~common[keep], self._self_weight[keep])
+            self._self_rows = tuple(  # (first, second, the joints that change their distance, weight)
+                np.ascontiguousarray(a) for a in (pairs[:, 0], pairs[:, 1], ~common[keep], self._self_weight[keep])
+            )
             self._moving = np.flatnonzero(self._robot_weight > 0)
             self._motion = mm
         return self._motion
-
-    def _margin_per_radius(self, C: np.ndarray, L: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """For intervals [u, u + L] with coefficients C about u and motion-bound ``rows`` (n, G, dof) valid
-        on a box holding every configuration of the interval: (speed bounds v (n, dof), w (n,)) where
-        ``w r`` bounds, over every checked pair, the change of distance (divided by the pair's weight)
-        within a ball of radius r (in s) about any point of the interval."""
-        v = speed_bounds(C, L)
-        A = rows * v[:, None, :]
-        w = A[:, self._moving].sum(axis=2).max(axis=1) if self._moving.size else np.zeros(L.size)
-        i1, i2, mask, weight = self._self_rows
-        if i1.size:
-            w = np.maximum(w, (((A[:, i1] + A[:, i2]) * mask).sum(axis=2) / weight).max(axis=1))
-        return v, w
 
     def path_clearance(
         self, path, s0: float = 0.0, s1: float = 1.0, floor: float = CLEARANCE_FLOOR, max_queries: int | None = None
@@ -629,17 +618,10 @@ class CollisionChecker:
         queries, proven = 0, None
         slack, absolute = _CLEARANCE_SLACK
         for M in levels:
-            v, w = self._margin_per_radius(Cu, L, rows)  # margin used per unit radius
             allowed = slack * M - absolute  # > 0: the floor is at least _MIN_FLOOR
-            nb = np.ceil(L * w / (2.0 * allowed))  # balls of radius <= allowed / w
-            if queries + nb.sum() > budget:
+            raw, idx, off, r, Q = cover_balls(Cu, L, rows, self._moving, *self._self_rows, allowed, budget - queries)
+            if raw > budget - queries:  # balls of radius <= allowed / (margin used per unit radius)
                 return "budget", queries, proven, float(u0[0])
-            nb = np.maximum(nb, 1).astype(np.int64)
-            idx = np.repeat(np.arange(nb.size), nb)
-            j = np.arange(idx.size) - np.repeat(np.cumsum(nb) - nb, nb)
-            r = (L / (2.0 * nb))[idx]
-            off = (2 * j + 1) * r
-            Q = evaluate(Cu[idx], off)
             hit = self._margin_hits(Q, M, exact)
             queries += int(idx.size)
             if not hit.all():

@@ -270,8 +270,7 @@ def verify(
         f"q̇ jumps by {worst_v:.3g} rad/s at a switch",
     )
     # start and goal
-    q0, v0, _ = motion.state(np.array([0.0]))
-    qT, vT, _ = motion.state(np.array([T]))
+    q0, v0, qT, vT = q[:1], dq[:1], q[-1:], dq[-1:]  # the dense times run from 0 to T
     for name, target, actual in (("start", start, q0[0]), ("goal", goal, qT[0])):
         if target is not None:
             err = float(np.max(np.abs(actual - np.asarray(target, float))))
@@ -294,7 +293,12 @@ def verify(
             )
     # the samples handed out are the motion, and end at the goal
     if samples is not None and len(samples.t):
-        sq, sv, _ = motion.state(np.asarray(samples.t, float))
+        st = np.asarray(samples.t, float)
+        at = np.minimum(np.searchsorted(t, st), t.size - 1)  # the sample times are dense times
+        if np.array_equal(t[at], st):
+            sq, sv = q[at], dq[at]
+        else:
+            sq, sv, _ = motion.state(st)
         err = float(max(np.max(np.abs(sq - samples.q)), np.max(np.abs(sv - samples.dq))))
         record(
             "samples",
