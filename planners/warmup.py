@@ -56,6 +56,9 @@ def warm_up(planner, warmed: threading.Event, finished: threading.Event | None =
 #: one never run has no cache at all). :func:`kernels_cached` adds the sphere model's build where the robot has
 #: no model yet and the jerk-limited erosion where its profile is jerk-limited.
 _ENTRY_KERNELS = (
+    ("pathgraph.geometry.clearance", "_motion_rows"),
+    ("pathgraph.geometry.clearance", "_shift_kernel"),
+    ("pathgraph.geometry.clearance", "cover_balls"),
     ("pathgraph.geometry.ik", "_dls"),
     ("pathgraph.geometry.narrowphase", "tri_tri"),
     ("pathgraph.geometry.path", "_spline_jet"),
