@@ -34,7 +34,10 @@ LIMIT_TOLERANCE = 1e-6
 #: where that is not enough — long stretches within a millimetre or so of an obstacle — the motion is
 #: checked by sampling instead, and the certificate says so (``collision_guarantee: "sampled"``, the reason
 #: in ``checks["collision"]["continuous_reason"]``). A clearance below the floor fails the certificate.
-CONTINUOUS_BUDGET = 2.0
+#: 4 since the separation bounds (pathgraph/geometry/separation.py) answer margin queries in a few µs, a
+#: fifth of a sampled check's coal query or less (one-off, bookshelf_small 0054's fallback plans: 2,055-2,203
+#: queries, ~10 ms, where the budget of 2 allowed 1,910 and sampling took 2,590 coal checks).
+CONTINUOUS_BUDGET = 4.0
 CONTINUOUS_MIN_QUERIES = 500
 #: Checkers the verifier keeps per thread (one per scene and backend; least recently used dropped).
 _CHECKERS_KEPT = 8
