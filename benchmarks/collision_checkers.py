@@ -11,11 +11,8 @@ in MotionBenchMaker scenes of each family and with no obstacles (self-collision 
                 broad-phase manager pool (all CPUs, at most 8), measured last (its OpenMP workers spin
                 after each batch and would slow the serial measurements)
     spheres     SphereChecker.valid_many(Q) (backend "spheres": the conservative sphere model, compiled,
-                the hulls' separation bounds and then coal on the uncertain configurations' flagged pairs), one
-                thread; spheres-pool: all threads.
-                Its verdict split (free / collision / uncertain) is printed, and the share of configurations
-                that went to coal ("coal": uncertain ones whose flagged pairs the hulls' separation bounds,
-                pathgraph/geometry/separation.py, did not all prove apart).
+                coal on the uncertain configurations' flagged pairs), one thread; spheres-pool: all threads.
+                Its verdict split (free / collision / uncertain: the share that went to coal) is printed.
 
 Each time is the median over ``--repeats`` passes over all configurations (garbage collector paused).
 The ratio columns are fcl / coal (per-configuration, serial, same run) and coal / spheres (coal serial
@@ -294,17 +291,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             t, verdicts = time_batch(sph, Q, repeats)
             row[f"{name}_us"] = t * 1e6
             row["disagreements"] += int(np.sum(verdicts != checkers[label]["coal"].valid_many(Q)))
-            verdicts3 = {k: sph.stats[k] for k in ("free", "collision", "uncertain")}
-            total = sum(verdicts3.values())
-            row["spheres_verdicts"] = {k: v / total for k, v in verdicts3.items()}
-            row["coal_share"] = sph.stats["coal"] / total  # uncertain ones the hulls' bounds left to coal
+            total = sum(sph.stats.values())
+            row["spheres_verdicts"] = {k: v / total for k, v in sph.stats.items()}
             row["spheres_count"] = sph.model.count
     wall = time.perf_counter() - wall_start
 
     head = (
         f"{'scene':34} {'obst':>4} {'pairs':>5} {'invalid':>7}  {'coal':>8} {'coal-pairs':>10} {'fcl':>8}"
         f"  {'fcl/coal':>8}  {'coal-pool':>9}  {'spheres':>8} {'coal/sph':>8}  {'sph-pool':>8}"
-        f"  {'free/coll/unsure':>16} {'coal':>5}  {'disagree':>8}"
+        f"  {'free/coll/unsure':>16}  {'disagree':>8}"
     )
     print(
         f"{ROBOT_NAMES[args.robot]}, {n} uniform random configurations "
@@ -322,7 +317,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{r['coal-pool_us']:9.1f}  {r['spheres_us']:8.1f} {r['coal_us'] / r['spheres_us']:7.1f}x  "
             f"{r['spheres-pool_us']:8.1f}  "
             + "{:>16}".format("/".join(f"{100 * v:.0f}" for v in r["spheres_verdicts"].values()))
-            + f" {100 * r['coal_share']:4.1f}%  {r['disagreements']:>8}"
+            + f"  {r['disagreements']:>8}"
         )
     ratios = [r["ratio_fcl_over_coal"] for r in rows]
     print(

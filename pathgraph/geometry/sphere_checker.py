@@ -187,8 +187,7 @@ class SphereChecker(CollisionChecker):
             robot, self.scene, ones[0], self.self_pairs, ones[1], _robot_cache(robot), max_obstacles=10**9
         )
         self.threads = _threads.threads() if self._threads_option is None else int(self._threads_option)
-        # verdicts of the sphere model; "coal": uncertain configurations the hulls' bounds left to coal
-        self.stats = {"free": 0, "collision": 0, "uncertain": 0, "coal": 0}
+        self.stats = {"free": 0, "collision": 0, "uncertain": 0}
         self._scratch = self._workspace()  # kept: a single check allocates nothing
         self._scratches = [self._scratch]  # one per thread of a batch
         self._one = (np.empty(1, dtype=np.int64), np.empty(1, dtype=np.int64), np.empty((1, _MAX_FLAGS, 3), np.int64))
@@ -273,7 +272,6 @@ class SphereChecker(CollisionChecker):
             rows = rows[~sep.rows_apart(q, a[rows], b[rows], obstacle[rows])]
             if rows.size == 0:
                 return False
-        self.stats["coal"] += 1
         gm, gd = self.robot.collision_model, self._gdata
         pin.updateGeometryPlacements(self.robot.model, self._pdata, gm, gd, q)
         geoms, request, result = self._geoms, self._request, self._result
