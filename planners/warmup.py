@@ -63,7 +63,6 @@ _ENTRY_KERNELS = (
     ("pathgraph.geometry.narrowphase", "tri_tri"),
     ("pathgraph.geometry.path", "_spline_jet"),
     ("pathgraph.geometry.path", "polynomial_samples"),
-    ("pathgraph.geometry.separation", "_rows_apart"),
     ("pathgraph.geometry.separation", "_verdicts"),
     ("pathgraph.geometry.sphere_kernels", "_check_serial"),
     ("pathgraph.library.sweep", "_obstacle_kernel"),

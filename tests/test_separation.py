@@ -154,34 +154,3 @@ def test_bounds_decline_what_they_do_not_cover(panda):
     assert SeparationBounds.of(panda, many, c._robot_weight, c.self_pairs, c._self_weight) is None
     few = _scattered(5, 1)
     assert SeparationBounds.of(panda, few, c._robot_weight, c.self_pairs, c._self_weight) is not None
-
-
-def test_the_spheres_exact_tier_asks_coal_less(mbm, monkeypatch):
-    """The "spheres" backend's exact tier tries the hulls' bounds on its flagged pairs first: the same
-    verdicts as coal's checker on random configurations in a shelf, with a fraction of the coal calls."""
-    import coal
-
-    from pathgraph.geometry.collision import make_checker
-
-    robot = mbm_robot(mbm.parent)
-    scene = load_problems(mbm / "bookshelf_small_panda", robot.joint_names, limit=1)[0].scene
-    Q = _configurations(robot, 3000, 8)
-    reference = make_checker(robot, scene, backend="coal").valid_many(Q)
-    calls = {"n": 0}
-    collide = coal.collide
-
-    def counted(*args):
-        calls["n"] += 1
-        return collide(*args)
-
-    monkeypatch.setattr(coal, "collide", counted)
-    got = {}
-    for tier in (True, False):
-        c = make_checker(robot, scene, backend="spheres", threads=1)
-        if not tier:
-            c._separation = None
-        calls["n"] = 0
-        got[tier] = (c.valid_many(Q), calls["n"], c.stats["uncertain"])
-    assert np.array_equal(got[True][0], reference) and np.array_equal(got[False][0], reference)
-    assert got[True][2] == got[False][2] > 50  # the same uncertain configurations: the tier decides them
-    assert got[True][1] < 0.2 * got[False][1]

@@ -67,14 +67,10 @@ class SeparationBounds:
         self.stats = {"proven": 0, "near": 0, "declined": 0}  # configurations proven, certainly near, left to coal
 
     @classmethod
-    def of(
-        cls, robot, scene, weight, pairs, pair_weight, cache: dict | None = None, max_obstacles: int = MAX_OBSTACLES
-    ) -> "SeparationBounds | None":
+    def of(cls, robot, scene, weight, pairs, pair_weight, cache: dict | None = None) -> "SeparationBounds | None":
         """The bounds of ``robot`` (its collision model) in ``scene``, or None where they do not apply.
-        ``cache``: a per-robot dict to keep the hulls in (they depend on the robot alone); ``max_obstacles``:
-        the scene's size beyond which :meth:`verdicts` (every pair) is not worth it (:meth:`rows_apart`, a
-        few pairs, is at any size)."""
-        if len(scene) > max_obstacles or robot.collision_model is None:
+        ``cache``: a per-robot dict to keep the hulls in (they depend on the robot alone)."""
+        if len(scene) > MAX_OBSTACLES or robot.collision_model is None:
             return None
         cache = {} if cache is None else cache
         if "separation" not in cache:
@@ -102,15 +98,6 @@ class SeparationBounds:
     def apart(self, Q: np.ndarray, margin: float) -> np.ndarray:
         """(n,) True where every pair of Q[k] is proven farther apart than its margin."""
         return self.verdicts(Q, margin, upper=False) == APART
-
-    def rows_apart(self, q: np.ndarray, first: np.ndarray, second: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
-        """(k,) True where pair k at configuration q is proven apart (margin 0, on the hulls: so are the shapes
-        inside them): geometry ``first[k]`` and obstacle ``second[k]`` where ``obstacle[k]``, else geometries
-        ``first[k]`` and ``second[k]``."""
-        out = np.zeros(first.shape[0], dtype=np.bool_)
-        q = np.ascontiguousarray(q, dtype=float)
-        _rows_apart(q, self._kin, self._hulls, self._obs, first, second, obstacle, out)
-        return out
 
 
 def hull_arrays(gmodel) -> tuple:
@@ -506,19 +493,3 @@ def _verdicts(Q, kin, hulls, obs, weight, pairs, pair_weight, margin, upper, out
                     if got == NEAR:
                         break
         out[k] = verdict
-
-
-@njit(cache=True, nogil=True)
-def _rows_apart(q, kin, hulls, obs, first, second, obstacle, out):  # pragma: no cover - compiled
-    """out[k]: pair k (:meth:`SeparationBounds.rows_apart`) proven apart at q."""
-    parent, JR, Jp, jkind, axis, iq = kin
-    nj = parent.shape[0]
-    WR = np.empty((nj, 3, 3))
-    Wp = np.empty((nj, 3))
-    S = np.empty((3, 3))
-    _fk(q, parent, JR, Jp, jkind, axis, iq, WR, Wp)
-    for k in range(first.shape[0]):
-        if obstacle[k]:
-            out[k] = _obstacle_pair(WR, Wp, first[k], second[k], 0.0, hulls, obs, False, S) == APART
-        else:
-            out[k] = _self_pair(WR, Wp, first[k], second[k], 0.0, hulls, False, S) == APART

@@ -42,9 +42,7 @@ from pathgraph.geometry.collision import (
     _PARALLEL_MIN_BATCH,
     BACKENDS,
     CollisionChecker,
-    _robot_cache,
 )
-from pathgraph.geometry.separation import SeparationBounds
 from pathgraph.geometry.sphere_kernels import (
     _GRID_FROM,
     _IN_ORDER,
@@ -96,7 +94,6 @@ def warm(robot, prefill: bool = True) -> None:
         checker.valid_many(np.stack([q, q]))
         checker.is_valid(q)
         checker.path_valid(LinearPath(q, q + 1e-3 * np.sign(hi - q)), 0.01)
-        checker._exact_pairs(q, -1, checker._one[2][0])  # the exact tier: the hulls' bounds, then coal
         _WARM = True
     if prefill:
         from pathgraph.geometry.pair_table import prefill_soon
@@ -174,18 +171,6 @@ class SphereChecker(CollisionChecker):
         for o in range(len(self.scene)):
             self._always += [n_self + o * n_robot + g for g in uncovered]
         self._n_self, self._n_robot = n_self, n_robot
-        # the exact tier's pairs as (first, second, against an obstacle) per pair index, for the hulls' bounds
-        sp = np.asarray(self.self_pairs, dtype=np.int64).reshape(-1, 2)
-        obstacle_rows = np.arange(len(self.scene) * n_robot, dtype=np.int64)
-        self._row_pairs = (
-            np.concatenate([sp[:, 0], obstacle_rows % n_robot]),
-            np.concatenate([sp[:, 1], obstacle_rows // n_robot]),
-            np.concatenate([np.zeros(n_self, dtype=np.bool_), np.ones(obstacle_rows.size, dtype=np.bool_)]),
-        )
-        ones = np.ones(n_robot), np.ones(n_self)  # (weights: the exact tier asks at margin 0)
-        self._separation = SeparationBounds.of(
-            robot, self.scene, ones[0], self.self_pairs, ones[1], _robot_cache(robot), max_obstacles=10**9
-        )
         self.threads = _threads.threads() if self._threads_option is None else int(self._threads_option)
         self.stats = {"free": 0, "collision": 0, "uncertain": 0}
         self._scratch = self._workspace()  # kept: a single check allocates nothing
@@ -265,13 +250,6 @@ class SphereChecker(CollisionChecker):
                     rows += [base + int(g) for g in self._link_geoms[a]]
                 else:
                     rows += self._link_pair_rows[a]
-        rows = np.asarray(rows, dtype=np.int64)
-        sep = self._separation
-        if sep is not None and rows.size:  # what the hulls prove apart needs no coal (pathgraph/geometry/separation.py)
-            a, b, obstacle = self._row_pairs
-            rows = rows[~sep.rows_apart(q, a[rows], b[rows], obstacle[rows])]
-            if rows.size == 0:
-                return False
         gm, gd = self.robot.collision_model, self._gdata
         pin.updateGeometryPlacements(self.robot.model, self._pdata, gm, gd, q)
         geoms, request, result = self._geoms, self._request, self._result
@@ -283,7 +261,7 @@ class SphereChecker(CollisionChecker):
                 tf = placed[g] = coal.Transform3s(gd.oMg[g])
             return tf
 
-        for k in rows.tolist():
+        for k in rows:
             if k < self._n_self:
                 i, j = self.self_pairs[k]
                 other, tf = geoms[j], pose(j)
