@@ -28,7 +28,9 @@ from __future__ import annotations
 import enum
 import itertools
 import operator
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -65,6 +67,7 @@ class SearchError(InfeasibleError):
 #: at least 3 % smaller: bounds are not times, and near-ties are where they mislead (measured against brute
 #: force in tests/test_search.py: with ties pruned, 10 of 12 optima within 1 %; with this margin, all).
 DOMINANCE_MARGIN = 0.97
+_OWN_PLANES = 8  # query paths' phase planes kept (RouteSearch.plane)
 _EDGE = operator.itemgetter("edge")  # the edge of a networkx edge's attributes
 
 
@@ -189,6 +192,8 @@ class RouteSearch:
             for u, v, b in zip(src, a.dst[is_seg].tolist(), a.segments.bound[a.seg[is_seg]].tolist())
         }
         self._planes: dict = {}
+        self._own_planes: OrderedDict = OrderedDict()  # the last few query paths' planes (:meth:`plane`)
+        self._own_lock = threading.Lock()
         self._node_q = None  # (nodes, dof) configurations, for the heuristic
         self.nodes = a.nodes
         self.node_id = a.node_id
@@ -220,13 +225,25 @@ class RouteSearch:
         if path is None and key in self._planes:
             return self._planes[key]
         own = path is not None
+        if own:  # a query's own path, asked again (a retarget's current piece: its braking point, then the route)
+            own_key = (id(path), margin, id(grid), None if splits is None else tuple(splits))
+            with self._own_lock:
+                got = self._own_planes.get(own_key)
+            if got is not None and got[0] is path and got[1] is grid:  # (the entry holds both: ids not reused)
+                return got[2]
         path = self.library.primitives[pid] if path is None else path
+        given = grid
         splits = self.splits(pid) if splits is None else splits
         if grid is None:
             grid = segment_grid(self.library.params["n_grid"] * self.refine, splits)
         plane = phase_plane(self.robot, path, grid=grid, margin=margin, discretization=self.discretization)
         if not own:
             self._planes[key] = plane
+        else:
+            with self._own_lock:
+                self._own_planes[own_key] = (path, given, plane)
+                while len(self._own_planes) > _OWN_PLANES:
+                    self._own_planes.popitem(last=False)
         return plane
 
     def exact(

@@ -423,3 +423,28 @@ def test_a_moving_start_enters_the_first_step_across_its_switch(small):
     assert halved is not None and halved[1][0].sd[0] == pytest.approx(v) and halved[0] == pytest.approx(carried[0])
     assert search.exact((replace(step, ratio=None),), v) is None  # no stop at speed
     assert search.exact((replace(step, ratio=None),), 0.0) is not None  # from rest it is the same step
+
+
+def test_a_query_paths_plane_is_made_once(small, panda):
+    """The phase plane of a query's own path is kept for the next asks of the same path, grid and margin (a
+    retarget's current piece: its braking point, then the route), equal to one made afresh; another margin, or
+    another path object, is made anew; only the last few are kept."""
+    from pathgraph.library.segment import segment_grid
+    from pathgraph.phase.sets import phase_plane
+
+    from planners import search as search_module
+
+    _, search = small
+    q0 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    path = pg.LinearPath(q0, q0 + 0.3)
+    grid = segment_grid(40, [0.0])
+    a = search.plane("p", 0.002, path, [0.0, 1.0], grid)
+    assert search.plane("p", 0.002, path, [0.0, 1.0], grid) is a
+    fresh = phase_plane(panda, path, grid=grid, margin=0.002, discretization=search.discretization)
+    assert np.array_equal(a.x_adm_hi, fresh.x_adm_hi) and np.array_equal(a.x_adm_lo, fresh.x_adm_lo)
+    assert search.plane("p", 0.01, path, [0.0, 1.0], grid) is not a  # another margin
+    assert search.plane("p", 0.002, pg.LinearPath(q0, q0 + 0.3), [0.0, 1.0], grid) is not a  # another path
+    for k in range(search_module._OWN_PLANES):
+        search.plane("p", 0.002, pg.LinearPath(q0, q0 + 0.1 * (k + 1)), [0.0, 1.0], grid)
+    assert search.plane("p", 0.002, path, [0.0, 1.0], grid) is not a  # dropped: only the last few are kept
+    assert len(search._own_planes) <= search_module._OWN_PLANES
