@@ -21,6 +21,10 @@ Path stretch bound (:func:`polynomial_segments`)
     ``sup |q'(s)| <= sum_k k |c_k(u)| L^(k-1)`` (c the coefficients about u), so within a ball of radius r
     about a centre c in that interval, ``|q(s) - q(c)| <= v r`` per joint. Paths that are not piecewise
     polynomials (user callables) cannot be bounded: a :class:`~pathgraph.errors.PathError` says so.
+
+Compiled here for :meth:`CollisionChecker.path_clearance`'s loop: the sharpened rows (:meth:`MotionModel.rows`,
+:func:`_motion_rows`), each margin level's balls and their configurations (:func:`cover_balls`) and the
+polynomial shift (:func:`_shift`).
 """
 
 from __future__ import annotations
@@ -195,7 +199,7 @@ def _shift(C: np.ndarray, delta: np.ndarray) -> np.ndarray:
 def _shift_kernel(C, delta):  # pragma: no cover - compiled
     n, d1, dof = C.shape
     out = np.zeros_like(C)
-    for i in range(n):  # Horner's synthetic division, d times: exact in the same operations for every row
+    for i in range(n):  # the Taylor shift by repeated synthetic division (Horner), O(d^2) a joint
         for j in range(dof):
             for k in range(d1):
                 out[i, k, j] = C[i, k, j]

@@ -438,9 +438,10 @@ class CollisionChecker:
         raise NotImplementedError
 
     def _margin_hits(self, Q: np.ndarray, margin: float, exact: bool) -> np.ndarray:
-        """The margin query of the continuous check: configurations the separation bounds prove
-        (:mod:`pathgraph.geometry.separation`, compiled, on this checker's own geometry) are free at the
-        margin; coal's query (:meth:`_margin_collides_many`) decides the rest."""
+        """The margin query of the continuous check (True: some pair closer than its margin). The separation
+        bounds (:mod:`pathgraph.geometry.separation`, compiled, on this checker's own geometry) decide what they
+        can — every pair proven apart, or one certainly nearer (on the hulls only, not for ``exact``) — and
+        coal's query (:meth:`_margin_collides_many`) the rest."""
         sep = self.__dict__.get("_separation", False)
         if sep is False:
             sep = self._separation = SeparationBounds.of(
