@@ -372,39 +372,15 @@ def _obstacle_pair(WR, Wp, g, o, m, hulls, obs, upper, S):
                 ax, ay, az = -ax, -ay, -az
             if _box_lowest(WR, Wp, j, bc, bh, g, ax, ay, az) - _support(kind, R, P, H, o, ax, ay, az) > need:
                 return APART
-    # GJK on the difference D = hull - obstacle: x the point of a simplex of D nearest the origin (|x| bounds
-    # the distance from above), n = x / |x| bounds it from below by min over D of n·d (the hull's lowest
-    # vertex less the obstacle's highest point along n)
+    # GJK on D = hull - obstacle, from the hull's vertex lowest along that axis less the obstacle's point nearest it
     _, arg = _climb(WR, Wp, j, V, nptr, nbr, start[g], nx, ny, nz)
     hx, hy, hz = _world(WR, Wp, j, V[arg, 0], V[arg, 1], V[arg, 2])
     px, py, pz = _closest(kind, R, P, H, o, hx, hy, hz)
-    x, y, z = hx - px, hy - py, hz - pz
-    S[0, 0], S[0, 1], S[0, 2] = x, y, z
-    k = 1
-    for _ in range(_ITERATIONS):
-        n = math.sqrt(x * x + y * y + z * z)
-        if upper and n < m - _NEAR:
-            return NEAR
-        if n < 1e-12:
-            return NEAR if upper and m > _NEAR else UNDECIDED
-        nx, ny, nz = x / n, y / n, z / n
-        low, arg = _climb(WR, Wp, j, V, nptr, nbr, arg, nx, ny, nz)
-        sx, sy, sz = _support_point(kind, R, P, H, o, nx, ny, nz)
-        hx, hy, hz = _world(WR, Wp, j, V[arg, 0], V[arg, 1], V[arg, 2])
-        wx, wy, wz = hx - sx, hy - sy, hz - sz
-        lower = nx * wx + ny * wy + nz * wz
-        if lower > need:
-            return APART
-        if n - lower < _CONVERGED:
-            break
-        k, x, y, z = _simplex_add(S, k, wx, wy, wz)
-        if k == 0:
-            break
-    return UNDECIDED
+    return _gjk(WR, Wp, hulls, obs, g, arg, o, -1, hx - px, hy - py, hz - pz, m, need, upper, S)
 
 
 @njit(cache=True, inline="always")
-def _self_pair(WR, Wp, a, b, m, hulls, upper, S):
+def _self_pair(WR, Wp, a, b, m, hulls, obs, upper, S):
     """APART if geometries a and b are proven farther than m apart, NEAR if certainly closer (``upper``), else
     UNDECIDED."""
     joint, V, start, grow, centre, radius, bc, bh, nptr, nbr = hulls
@@ -419,12 +395,24 @@ def _self_pair(WR, Wp, a, b, m, hulls, upper, S):
     nx, ny, nz = nx / n, ny / n, nz / n
     if _box_lowest(WR, Wp, jb, bc, bh, b, nx, ny, nz) + _box_lowest(WR, Wp, ja, bc, bh, a, -nx, -ny, -nz) > need:
         return APART
-    # GJK on D = B - A from the difference of the two vertices extreme along the centres' line
+    # GJK on D = B - A, from the difference of the two vertices extreme along the centres' line
     _, va = _climb(WR, Wp, ja, V, nptr, nbr, start[a], -nx, -ny, -nz)
     _, vb = _climb(WR, Wp, jb, V, nptr, nbr, start[b], nx, ny, nz)
     px, py, pz = _world(WR, Wp, ja, V[va, 0], V[va, 1], V[va, 2])
     qx, qy, qz = _world(WR, Wp, jb, V[vb, 0], V[vb, 1], V[vb, 2])
-    x, y, z = qx - px, qy - py, qz - pz
+    return _gjk(WR, Wp, hulls, obs, b, vb, a, va, qx - px, qy - py, qz - pz, m, need, upper, S)
+
+
+@njit(cache=True, inline="always")
+def _gjk(WR, Wp, hulls, obs, b, vb, other, va, x, y, z, m, need, upper, S):
+    """GJK on D = B - A from the point (x, y, z) of D: B the hull of geometry b (``vb`` its vertex there), A
+    obstacle ``other`` (``va`` < 0) or the hull of geometry ``other`` (``va`` its vertex there). x is the point
+    of a simplex of D nearest the origin (|x| bounds the distance from above), n = x / |x| bounds it from below
+    by min over D of n·d (B's lowest vertex less A's highest point along n): APART once that clears ``need``,
+    NEAR (with ``upper``) once |x| is inside the margin m, else UNDECIDED."""
+    joint, V, nptr, nbr = hulls[0], hulls[1], hulls[8], hulls[9]
+    kind, R, P, H = obs
+    jb, ja = joint[b], joint[other] if va >= 0 else 0
     S[0, 0], S[0, 1], S[0, 2] = x, y, z
     k = 1
     for _ in range(_ITERATIONS):
@@ -434,16 +422,20 @@ def _self_pair(WR, Wp, a, b, m, hulls, upper, S):
         if n < 1e-12:
             return NEAR if upper and m > _NEAR else UNDECIDED
         nx, ny, nz = x / n, y / n, z / n
-        low_b, vb = _climb(WR, Wp, jb, V, nptr, nbr, vb, nx, ny, nz)
-        neg_a, va = _climb(WR, Wp, ja, V, nptr, nbr, va, -nx, -ny, -nz)
-        lower = low_b + neg_a
+        _, vb = _climb(WR, Wp, jb, V, nptr, nbr, vb, nx, ny, nz)
+        qx, qy, qz = _world(WR, Wp, jb, V[vb, 0], V[vb, 1], V[vb, 2])
+        if va < 0:
+            px, py, pz = _support_point(kind, R, P, H, other, nx, ny, nz)
+        else:
+            _, va = _climb(WR, Wp, ja, V, nptr, nbr, va, -nx, -ny, -nz)
+            px, py, pz = _world(WR, Wp, ja, V[va, 0], V[va, 1], V[va, 2])
+        wx, wy, wz = qx - px, qy - py, qz - pz
+        lower = nx * wx + ny * wy + nz * wz
         if lower > need:
             return APART
         if n - lower < _CONVERGED:
             break
-        px, py, pz = _world(WR, Wp, ja, V[va, 0], V[va, 1], V[va, 2])
-        qx, qy, qz = _world(WR, Wp, jb, V[vb, 0], V[vb, 1], V[vb, 2])
-        k, x, y, z = _simplex_add(S, k, qx - px, qy - py, qz - pz)
+        k, x, y, z = _simplex_add(S, k, wx, wy, wz)
         if k == 0:
             break
     return UNDECIDED
@@ -487,7 +479,7 @@ def _verdicts(Q, kin, hulls, obs, weight, pairs, pair_weight, margin, upper, out
                 reach = m + _TOL + radius[a] + radius[b]
                 if (bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2 > reach * reach:
                     continue
-                got = _self_pair(WR, Wp, a, b, m, hulls, upper, S)
+                got = _self_pair(WR, Wp, a, b, m, hulls, obs, upper, S)
                 if got != APART:
                     verdict = got
                     if got == NEAR:
