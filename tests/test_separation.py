@@ -13,7 +13,7 @@ import pathgraph as pg
 from pathgraph.geometry.collision import CoalChecker
 from pathgraph.geometry.problem import load_problems, mbm_robot
 from pathgraph.geometry.scene import Obstacle, Scene
-from pathgraph.geometry.separation import APART, MAX_OBSTACLES, NEAR, SeparationBounds
+from pathgraph.geometry.separation import APART, MAX_BOUNDED_OBSTACLES, NEAR, SeparationBounds
 from pathgraph.plans.verify import verifier_robot
 from test_coal_scene import _scattered, reference_model
 
@@ -88,7 +88,7 @@ def test_a_shrunk_model_is_caught(panda):
     """The check above can fail: hull vertices pulled 15 % towards their centres make it fail."""
     c = CoalChecker(panda, _scattered(60, 11), threads=1)
     sep = _bounds(c)
-    joint, V, start, grow, centre, radius, bc, bh, nptr, nbr = sep._hulls
+    joint, V, start, grow, centre, radius, half, nptr, nbr = sep._hulls
     g = np.repeat(np.arange(start.size - 1), np.diff(start))
     shrunk = SeparationBounds.__new__(SeparationBounds)
     shrunk.__dict__.update(sep.__dict__)
@@ -99,8 +99,7 @@ def test_a_shrunk_model_is_caught(panda):
         grow,
         centre,
         0.85 * radius,
-        bc,
-        0.85 * bh,
+        0.85 * half,
         nptr,
         nbr,
     )
@@ -147,8 +146,9 @@ def test_certificates_are_the_same_with_and_without_the_bounds(panda):
 
 
 def test_bounds_decline_what_they_do_not_cover(panda):
-    """More obstacles than MAX_OBSTACLES: no bounds (coal alone decides, through its broad phase)."""
-    many = Scene([Obstacle(f"s{k}", "sphere", (0.01,), (1.0 + 0.03 * k, 2.0, 0.5)) for k in range(MAX_OBSTACLES + 1)])
+    """More obstacles than MAX_BOUNDED_OBSTACLES: no bounds (coal alone decides, through its broad phase)."""
+    spheres = range(MAX_BOUNDED_OBSTACLES + 1)
+    many = Scene([Obstacle(f"s{k}", "sphere", (0.01,), (1.0 + 0.03 * k, 2.0, 0.5)) for k in spheres])
     c = CoalChecker(panda, many, threads=1)
     c._clearance_setup()
     assert SeparationBounds.of(panda, many, c._robot_weight, c.self_pairs, c._self_weight) is None

@@ -332,14 +332,6 @@ def speed_bounds(C: np.ndarray, L: np.ndarray) -> np.ndarray:
     return v
 
 
-def evaluate(C: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Values (n, dof) of polynomials C (n, d+1, dof) at offsets t (n,)."""
-    out = np.zeros((C.shape[0], C.shape[2]))
-    for k in range(C.shape[1] - 1, -1, -1):
-        out = out * t[:, None] + C[:, k]
-    return out
-
-
 def range_bounds(C: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) (n, dof) of the polynomials C (about u) over [u, u + L]: exact for degree <= 3
     (ends and interior stationary points), an enclosure (value at u ± speed bound x L) above."""

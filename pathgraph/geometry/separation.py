@@ -38,11 +38,11 @@ from pathgraph.errors import RobotError
 from pathgraph.geometry.narrowphase import point_dist2
 from pathgraph.geometry.sphere_kernels import _fk, kinematic_arrays, obstacle_arrays
 
-__all__ = ["SeparationBounds", "MAX_OBSTACLES", "APART", "NEAR", "UNDECIDED"]
+__all__ = ["SeparationBounds", "MAX_BOUNDED_OBSTACLES", "APART", "NEAR", "UNDECIDED"]
 
 #: Scenes of more obstacles skip the bounds (every obstacle is visited per geometry; coal's broad phase is
 #: the better tool there).
-MAX_OBSTACLES = 256
+MAX_BOUNDED_OBSTACLES = 256
 _TOL = 1e-7  # m: a bound must exceed its margin by this much (round-off of the projections)
 _NEAR = 1e-6  # m: a pair is certainly within its margin when a point of their difference is this much closer
 _CONVERGED = 1e-7  # m: upper and lower bounds this close: no further step
@@ -54,7 +54,7 @@ class SeparationBounds:
     """The array form of the bounds for one robot and scene: :meth:`verdicts` per configuration at a margin
     (robot-obstacle pairs at ``margin`` x the geometry's weight, self pairs at ``margin`` x the pair's weight),
     :meth:`apart` where every pair is proven farther than its margin. ``of`` gives None where the bounds do
-    not apply (a joint kind without closed-form kinematics, or more than MAX_OBSTACLES obstacles)."""
+    not apply (a joint kind without closed-form kinematics, or more than MAX_BOUNDED_OBSTACLES obstacles)."""
 
     def __init__(self, hulls: tuple, kin: tuple, scene, weight, pairs, pair_weight):
         self._kin = kin
@@ -64,13 +64,12 @@ class SeparationBounds:
         p = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
         self._pairs = (np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]))
         self._pair_weight = np.ascontiguousarray(pair_weight, dtype=float)
-        self.stats = {"proven": 0, "near": 0, "declined": 0}  # configurations proven, certainly near, left to coal
 
     @classmethod
     def of(cls, robot, scene, weight, pairs, pair_weight, cache: dict | None = None) -> "SeparationBounds | None":
         """The bounds of ``robot`` (its collision model) in ``scene``, or None where they do not apply.
         ``cache``: a per-robot dict to keep the hulls in (they depend on the robot alone)."""
-        if len(scene) > MAX_OBSTACLES or robot.collision_model is None:
+        if len(scene) > MAX_BOUNDED_OBSTACLES or robot.collision_model is None:
             return None
         cache = {} if cache is None else cache
         if "separation" not in cache:
@@ -91,8 +90,6 @@ class SeparationBounds:
         out = np.zeros(Q.shape[0], dtype=np.int8)
         args = (self._kin, self._hulls, self._obs, self._weight, self._pairs, self._pair_weight)
         _verdicts(Q, *args, margin, upper, out)
-        for name, code in (("proven", APART), ("near", NEAR), ("declined", UNDECIDED)):
-            self.stats[name] += int(np.count_nonzero(out == code))
         return out
 
     def apart(self, Q: np.ndarray, margin: float) -> np.ndarray:
@@ -102,9 +99,9 @@ class SeparationBounds:
 
 def hull_arrays(gmodel) -> tuple:
     """Each geometry of ``gmodel`` as (parent joint (G,), hull vertices in the joint's frame (V, 3) with
-    offsets (G + 1,), growth radius (G,), ball centre (G, 3) and radius (G,) holding the grown hull, the
-    box holding the vertices: centre (G, 3), half sides (G, 3), in the joint's frame, and the hull's edge graph
-    as CSR over the vertices: offsets (V + 1,), neighbours)."""
+    offsets (G + 1,), growth radius (G,), centre (G, 3) of the box holding the vertices, the ball's radius (G,)
+    about it holding the grown hull, the box's half sides (G, 3) (in the joint's frame), and the hull's edge
+    graph as CSR over the vertices: offsets (V + 1,), neighbours)."""
     from scipy.spatial import ConvexHull, QhullError
 
     from pathgraph.geometry.clearance import _extent, geometry_points
@@ -148,7 +145,7 @@ def hull_arrays(gmodel) -> tuple:
     nptr = np.zeros(V.shape[0] + 1, dtype=np.int64)
     np.add.at(nptr, E[:, 0] + 1, 1)
     nbr = np.ascontiguousarray(E[:, 1], dtype=np.int64)  # sorted by the first column: CSR rows in order
-    return joint, V, np.array(start, dtype=np.int64), grow, centre, radius, centre.copy(), half, np.cumsum(nptr), nbr
+    return joint, V, np.array(start, dtype=np.int64), grow, centre, radius, half, np.cumsum(nptr), nbr
 
 
 # --------------------------------------------------------------------------- kernels
@@ -185,16 +182,9 @@ def _climb(WR, Wp, j, V, nptr, nbr, v, nx, ny, nz):
 
 @njit(cache=True, inline="always")
 def _support(kind, R, P, H, o, nx, ny, nz):
-    """max of n·x over obstacle o (n a unit vector)."""
-    c = nx * P[o, 0] + ny * P[o, 1] + nz * P[o, 2]
-    if kind[o] == 2:
-        return c + H[o, 0]
-    a0 = nx * R[o, 0, 0] + ny * R[o, 1, 0] + nz * R[o, 2, 0]
-    a1 = nx * R[o, 0, 1] + ny * R[o, 1, 1] + nz * R[o, 2, 1]
-    a2 = nx * R[o, 0, 2] + ny * R[o, 1, 2] + nz * R[o, 2, 2]
-    if kind[o] == 0:
-        return c + H[o, 0] * abs(a0) + H[o, 1] * abs(a1) + H[o, 2] * abs(a2)
-    return c + H[o, 2] * abs(a2) + H[o, 0] * math.sqrt(max(0.0, 1.0 - a2 * a2))
+    """max of n·x over obstacle o (n a unit vector): n at its support point."""
+    sx, sy, sz = _support_point(kind, R, P, H, o, nx, ny, nz)
+    return nx * sx + ny * sy + nz * sz
 
 
 @njit(cache=True, inline="always")
@@ -226,13 +216,14 @@ def _closest(kind, R, P, H, o, x, y, z):
 
 
 @njit(cache=True, inline="always")
-def _box_lowest(WR, Wp, j, bc, bh, g, nx, ny, nz):
+def _box_lowest(WR, Wp, j, centre, half, g, nx, ny, nz):
     """A lower bound of n·x over geometry g on joint j: its box (centre bc[g], half sides bh[g] in the joint's
     frame, holding its vertices)."""
     lx = WR[j, 0, 0] * nx + WR[j, 1, 0] * ny + WR[j, 2, 0] * nz
     ly = WR[j, 0, 1] * nx + WR[j, 1, 1] * ny + WR[j, 2, 1] * nz
     lz = WR[j, 0, 2] * nx + WR[j, 1, 2] * ny + WR[j, 2, 2] * nz
-    c = lx * bc[g, 0] + ly * bc[g, 1] + lz * bc[g, 2] - abs(lx) * bh[g, 0] - abs(ly) * bh[g, 1] - abs(lz) * bh[g, 2]
+    c = lx * centre[g, 0] + ly * centre[g, 1] + lz * centre[g, 2]
+    c -= abs(lx) * half[g, 0] + abs(ly) * half[g, 1] + abs(lz) * half[g, 2]
     return c + nx * Wp[j, 0] + ny * Wp[j, 1] + nz * Wp[j, 2]
 
 
@@ -347,7 +338,7 @@ def _simplex_add(S, k, wx, wy, wz):
 def _obstacle_pair(WR, Wp, g, o, m, hulls, obs, upper, S):
     """APART if geometry g is proven farther than m from obstacle o, NEAR if it is certainly closer (with
     ``upper``: the hull itself is the checked shape), else UNDECIDED."""
-    joint, V, start, grow, centre, radius, bc, bh, nptr, nbr = hulls
+    joint, V, start, grow, centre, radius, half, nptr, nbr = hulls
     kind, R, P, H = obs
     j = joint[g]
     need = m + _TOL + grow[g]
@@ -359,7 +350,7 @@ def _obstacle_pair(WR, Wp, g, o, m, hulls, obs, upper, S):
     n = math.sqrt(nx * nx + ny * ny + nz * nz)
     if n > 1e-12:
         nx, ny, nz = nx / n, ny / n, nz / n
-        if _box_lowest(WR, Wp, j, bc, bh, g, nx, ny, nz) - _support(kind, R, P, H, o, nx, ny, nz) > need:
+        if _box_lowest(WR, Wp, j, centre, half, g, nx, ny, nz) - _support(kind, R, P, H, o, nx, ny, nz) > need:
             return APART
     else:
         nx, ny, nz = cx - P[o, 0], cy - P[o, 1], cz - P[o, 2] + 1e-9
@@ -370,7 +361,7 @@ def _obstacle_pair(WR, Wp, g, o, m, hulls, obs, upper, S):
             ax, ay, az = R[o, 0, a], R[o, 1, a], R[o, 2, a]
             if ax * (cx - P[o, 0]) + ay * (cy - P[o, 1]) + az * (cz - P[o, 2]) < 0.0:
                 ax, ay, az = -ax, -ay, -az
-            if _box_lowest(WR, Wp, j, bc, bh, g, ax, ay, az) - _support(kind, R, P, H, o, ax, ay, az) > need:
+            if _box_lowest(WR, Wp, j, centre, half, g, ax, ay, az) - _support(kind, R, P, H, o, ax, ay, az) > need:
                 return APART
     # GJK on D = hull - obstacle, from the hull's vertex lowest along that axis less the obstacle's point nearest it
     _, arg = _climb(WR, Wp, j, V, nptr, nbr, start[g], nx, ny, nz)
@@ -383,7 +374,7 @@ def _obstacle_pair(WR, Wp, g, o, m, hulls, obs, upper, S):
 def _self_pair(WR, Wp, a, b, m, hulls, obs, upper, S):
     """APART if geometries a and b are proven farther than m apart, NEAR if certainly closer (``upper``), else
     UNDECIDED."""
-    joint, V, start, grow, centre, radius, bc, bh, nptr, nbr = hulls
+    joint, V, start, grow, centre, radius, half, nptr, nbr = hulls
     ja, jb = joint[a], joint[b]
     need = m + _TOL + grow[a] + grow[b]
     ax, ay, az = _world(WR, Wp, ja, centre[a, 0], centre[a, 1], centre[a, 2])
@@ -393,7 +384,8 @@ def _self_pair(WR, Wp, a, b, m, hulls, obs, upper, S):
     if n < 1e-12:
         return UNDECIDED
     nx, ny, nz = nx / n, ny / n, nz / n
-    if _box_lowest(WR, Wp, jb, bc, bh, b, nx, ny, nz) + _box_lowest(WR, Wp, ja, bc, bh, a, -nx, -ny, -nz) > need:
+    low = _box_lowest(WR, Wp, jb, centre, half, b, nx, ny, nz)
+    if low + _box_lowest(WR, Wp, ja, centre, half, a, -nx, -ny, -nz) > need:
         return APART
     # GJK on D = B - A, from the difference of the two vertices extreme along the centres' line
     _, va = _climb(WR, Wp, ja, V, nptr, nbr, start[a], -nx, -ny, -nz)
@@ -410,7 +402,7 @@ def _gjk(WR, Wp, hulls, obs, b, vb, other, va, x, y, z, m, need, upper, S):
     of a simplex of D nearest the origin (|x| bounds the distance from above), n = x / |x| bounds it from below
     by min over D of n·d (B's lowest vertex less A's highest point along n): APART once that clears ``need``,
     NEAR (with ``upper``) once |x| is inside the margin m, else UNDECIDED."""
-    joint, V, nptr, nbr = hulls[0], hulls[1], hulls[8], hulls[9]
+    joint, V, nptr, nbr = hulls[0], hulls[1], hulls[7], hulls[8]
     kind, R, P, H = obs
     jb, ja = joint[b], joint[other] if va >= 0 else 0
     S[0, 0], S[0, 1], S[0, 2] = x, y, z
