@@ -349,15 +349,16 @@ class RouteSearch:
         return np.max(np.abs(Q - goal_q) / vmax, axis=1, initial=0.0)
 
     def goal_bounds(self, qg: QueryGraph, goal_node, radius: float = np.inf) -> np.ndarray:
-        """Per library node, a lower bound of the time to the goal: the shortest distance by segment time
-        bounds through the library and the query's own edges (any number of hops: attachments, approach
-        chains, bridges), the scene's blocked primitives left out (inf: no way; planners/lazy.py) — exact
-        out to ``radius``, beyond it a bound above ``radius`` (all a search with that cutoff needs)."""
+        """Per node of ``qg``'s arrays (the library's, then the query's own), a lower bound of the time to the
+        goal: the shortest distance by segment time bounds through the library and the query's own edges (any
+        number of hops: attachments, approach chains, bridges), the scene's blocked primitives left out (inf:
+        no way; planners/lazy.py) — exact out to ``radius``, beyond it a bound above ``radius`` (all a search
+        with that cutoff needs)."""
         from .lazy import to_goal
 
         back = to_goal(self, qg, goal_node)  # lazy_route's, with fewer primitives blocked then: still a bound
         back.run(radius=radius)
-        return back.bounds()[: len(self.nodes)]
+        return back.bounds()
 
     def _bound(self, u, v, seg) -> float:
         b = self.bound.get((u, v))
@@ -399,14 +400,17 @@ class RouteSearch:
                 raise InputError(f"{name} node {node!r} is not in the library's graph")
         goal_q = qg.node_q(goal_node)
         qa = qg.arrays(self.arrays, self._bound)
-        # per node at once: the larger of the joint distance at the speed limits and the Dijkstra bound
-        # through the library (the query's own nodes: the joint distance)
+        # per node at once, the library's and the query's own: the larger of the joint distance at the speed
+        # limits and the Dijkstra bound through the library and the query's edges (the start's own bound
+        # above the cutoff: the search ends at once)
         bound = self.goal_bounds(qg, goal_node, cutoff)  # labels beyond the cutoff are pruned either way
+        if bound[qa.id_of(start_node)] >= cutoff:  # the start's label would be: no route is faster
+            raise SearchError(f"no route from {start_node} to {goal_node} in the library", SearchStatus.EXHAUSTED, 0)
         if self._node_q is None:
             self._node_q = np.asarray(self.library.node_q).reshape(len(self.nodes), -1)
-        bound = np.maximum(bound, self._heuristics(self._node_q, goal_q))
         own = np.array([qg.node_q(n) for n in qa.nodes], dtype=float).reshape(len(qa.nodes), goal_q.size)
-        h = np.concatenate([np.asarray(bound, dtype=float).reshape(-1), self._heuristics(own, goal_q)])
+        joint = np.concatenate([self._heuristics(self._node_q, goal_q), self._heuristics(own, goal_q)])
+        h = np.maximum(np.asarray(bound, dtype=float), joint)
         blocked = np.zeros(qa.n_primitives, dtype=bool)
         self._block(qa, blocked, qg.blocked)
         ws = labels.workspace()

@@ -139,13 +139,12 @@ def _python_search(search: RouteSearch, start, goal, max_segments=None, dominanc
     graph = search.graph
     qg = QueryGraph(graph) if qg is None else qg
     goal_q = qg.node_q(goal)
-    bound = search.goal_bounds(qg, goal)
-    qs = np.array([graph.nodes[n]["q"] for n in search.nodes])
+    bound = search.goal_bounds(qg, goal)  # per node of the query's arrays: the library's, then its own
+    qa = qg.arrays(search.arrays, search._bound)
     vmax = search.robot.velocity_limit
-    bound = np.maximum(bound, np.max(np.abs(qs - goal_q) / vmax, axis=1))
-    h = {n: bound[k] for k, n in enumerate(search.nodes)}
-    for n in [*qg.q, *qg.extra, *(v for edges in qg.extra.values() for v, _ in edges)]:
-        h.setdefault(n, float(np.max(np.abs(qg.node_q(n) - goal_q) / vmax)))
+    h = {}
+    for n in [*search.nodes, *qg.q, *qg.extra, *(v for edges in qg.extra.values() for v, _ in edges)]:
+        h.setdefault(n, max(float(bound[qa.id_of(n)]), float(np.max(np.abs(qg.node_q(n) - goal_q) / vmax))))
     tie = itertools.count()
     # (f, tie, cost, node, (lo, hi), route, ratio, used, switched, state)
     heap = [(h[start], next(tie), 0.0, start, (0.0, 0.0), (), 1.0, frozenset(), False, None)]
