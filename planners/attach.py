@@ -82,6 +82,8 @@ class NodeIndex:
     arr_tree: cKDTree
     dep_dq: Sequence  # per distinct configuration: (m, dof) the tangents q'(s) of dep_nodes' (not unit)
     arr_dq: Sequence  # the same of arr_nodes'
+    dep_ids: Sequence  # per distinct configuration: (m,) the library's node ids (its arrays') of dep_nodes'
+    arr_ids: Sequence  # per distinct configuration: (m,) the node ids of arr_nodes' ends
 
     @classmethod
     def of(cls, library) -> "NodeIndex":
@@ -90,8 +92,15 @@ class NodeIndex:
         their table, ``library.arrays.segments``); each configuration's lists are made when first read."""
         from scipy.spatial import cKDTree  # loaded by the warm-up or the first query, not by the open
 
-        ends, table = library.endpoints, library.arrays.segments
+        ends, arrays = library.endpoints, library.arrays
+        table = arrays.segments
         keep = np.flatnonzero(~np.asarray(table.empty, dtype=bool))
+        # each segment row's edge in the graph's arrays: its first and last node ids
+        j = np.flatnonzero(arrays.seg >= 0)
+        src = np.repeat(np.arange(len(arrays.nodes), dtype=np.int64), np.diff(arrays.indptr))
+        row_u, row_v = np.full(len(table.prim), -1, dtype=np.int64), np.full(len(table.prim), -1, dtype=np.int64)
+        row_u[arrays.seg[j]], row_v[arrays.seg[j]] = src[j], arrays.dst[j]
+        row_u, row_v = row_u[keep], row_v[keep]
         pid = np.asarray(library.arrays.primitives, dtype=np.int64)[table.prim][keep].tolist()
         s0, s1 = table.s0[keep].tolist(), table.s1[keep].tolist()
         T0, T1 = np.asarray(ends["dq0"])[keep], np.asarray(ends["dq1"])[keep]
@@ -103,25 +112,22 @@ class NodeIndex:
         an = _Groups(a_rows, a_ptr, lambda rs: [((pid[r], s0[r]), (pid[r], s1[r]), U1[r]) for r in rs.tolist()])
         d_dq = _Groups(d_rows, d_ptr, lambda rs: T0[rs])
         a_dq = _Groups(a_rows, a_ptr, lambda rs: T1[rs])
-        return cls(dq, dn, aq, an, cKDTree(dq), cKDTree(aq), d_dq, a_dq)
+        d_ids = _Groups(d_rows, d_ptr, lambda rs: row_u[rs])
+        a_ids = _Groups(a_rows, a_ptr, lambda rs: row_v[rs])
+        return cls(dq, dn, aq, an, cKDTree(dq), cKDTree(aq), d_dq, a_dq, d_ids, a_ids)
 
-    def leaving(self, i: int, dq: np.ndarray) -> list:
-        """[(node, switch)] onto the library's departures at configuration ``i`` from a path arriving
-        there with tangent ``dq``: at speed where the tangents agree (eq. 11), else stop-only."""
+    def leaving(self, i: int, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The switches onto the library's departures at configuration ``i`` from a path arriving there with
+        tangent ``dq``, as (the library's node ids, ratios): at speed where the tangents agree (eq. 11),
+        else stop-only (NaN) — for :meth:`QueryGraph.add_switches`."""
         ratio, ok = tangent_ratios(np.asarray(dq, float)[None], self.dep_dq[i])
-        return [
-            (node, SwitchEdge(float(r) if good else None))
-            for (node, _), r, good in zip(self.dep_nodes[i], ratio.tolist(), ok.tolist())
-        ]
+        return self.dep_ids[i], np.where(ok, ratio, np.nan)
 
-    def arriving(self, i: int, dq: np.ndarray) -> list:
-        """[(node, switch)] from the library's arrivals at configuration ``i`` onto a path leaving there
-        with tangent ``dq``."""
+    def arriving(self, i: int, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The switches from the library's arrivals at configuration ``i`` onto a path leaving there with
+        tangent ``dq``, as (the library's node ids, ratios; NaN stop-only)."""
         ratio, ok = tangent_ratios(self.arr_dq[i], np.asarray(dq, float)[None])
-        return [
-            (v, SwitchEdge(float(r) if good else None))
-            for (_, v, _), r, good in zip(self.arr_nodes[i], ratio.tolist(), ok.tolist())
-        ]
+        return self.arr_ids[i], np.where(ok, ratio, np.nan)
 
 
 def approach_configurations(
@@ -239,9 +245,9 @@ def attach(
         chord = c - start
         L = float(np.linalg.norm(chord))
         if L <= _SAME:
-            for node, _ in index.dep_nodes[i]:  # the start is a library configuration
-                if start_tangent is None:
-                    qg.add_edge(START, node, SwitchEdge(None))
+            if start_tangent is None:  # the start is a library configuration: on at rest
+                ids = index.dep_ids[i]
+                qg.add_switches(START, ids, np.full(ids.size, np.nan))
             continue
         t = index.dep_nodes[i][0][1]
         cos = float(t @ chord) / L
@@ -302,7 +308,7 @@ def attach(
         cand = [c for c in cand if c[2] != "approach-in"]
     # the start or goal on a library configuration counts as attached (its switches were added above)
     on_library = {}
-    if START in qg.extra:
+    if qg.leaves(START):
         on_library[QueryPrimitive("start-on-library", tag=tag)] = "start"
     if goal_side and any(v == GOAL for edges in qg.extra.values() for v, _ in edges):
         on_library[QueryPrimitive("goal-on-library")] = "goal"
@@ -331,8 +337,7 @@ def attach(
             end = (name, 1.0)
             qg.q[end] = path(1.0)
             qg.add_edge(begin, end, SegmentEdge(name, seg))
-            for node, switch in index.leaving(i, path(1.0, 1)):
-                qg.add_edge(end, node, switch)
+            qg.add_switches(end, *index.leaving(i, path(1.0, 1)))
         elif kind == "approach-in":  # retreat -> goal
             first = (name, 0.0)
             qg.q[first] = path(0.0)
@@ -341,8 +346,8 @@ def attach(
             first, end = (name, 0.0), (name, 1.0)
             qg.q[first], qg.q[end] = path(0.0), path(1.0)
             qg.add_edge(first, end, SegmentEdge(name, seg))
-            for v, switch in index.arriving(i, path(0.0, 1)):
-                qg.add_edge(v, first, switch)
+            ids, ratios = index.arriving(i, path(0.0, 1))
+            qg.add_switches(ids, first, ratios)
             inn = way_in[name]
             r = tangent_ratio(path(1.0, 1), paths[inn](0.0, 1))
             qg.add_edge(end, (inn, 0.0), SwitchEdge(r))
@@ -350,8 +355,8 @@ def attach(
             first = (name, 0.0)
             qg.q[first] = path(0.0)
             qg.add_edge(first, GOAL, SegmentEdge(name, seg))
-            for v, switch in index.arriving(i, path(0.0, 1)):
-                qg.add_edge(v, first, switch)
+            ids, ratios = index.arriving(i, path(0.0, 1))
+            qg.add_switches(ids, first, ratios)
         else:
             qg.add_edge(begin, GOAL, SegmentEdge(name, seg))
     return {**on_library, **dict(kept)}
@@ -387,19 +392,19 @@ def attach_moving(qg: QueryGraph, library, robot, index: NodeIndex, query, k: in
         for u, edges in sub.extra.items():
             for v, e in edges:
                 qg.add_edge(end if u == START else u, v, e)
+        qg.switches.extend((end if own == START else own, ids, r, out) for own, ids, r, out in sub.switches)
         qg.q.update({n: x for n, x in sub.q.items() if n != START})
         qg.paths.update(sub.paths)
     # or off the current piece right away, along its direction (at speed)
     now = attach(qg, library, robot, index, query.start, query.goal, k, start_dq=current(0.0, 1), goal_side=False,
                  tag="now-", at_speed=sd0, **common)  # fmt: skip
     added.update(now)
-    if query.current_stops and START in qg.extra:  # the goal side, where the piece's end did not attach it
+    if query.current_stops and qg.leaves(START):  # the goal side, where the piece's end did not attach it
         added.update(attach(qg, library, robot, index, query.start, query.goal, k, start_side=False, **common))
     if not query.current_stops:  # switches from the end of the piece onto the library at that configuration
         i = int(index.dep_tree.query(qe)[1])
         if np.max(np.abs(index.dep_q[i] - qe)) <= 1e-9:
-            for node, switch in index.leaving(i, current(1.0, 1)):
-                qg.add_edge(end, node, switch)
+            qg.add_switches(end, *index.leaving(i, current(1.0, 1)))
     return added
 
 
@@ -450,8 +455,7 @@ def departures(
         qg.q[first] = path(0.0)
         qg.add_edge((way, 1.0), first, SwitchEdge(tangent_ratio(paths[way](1.0, 1), path(0.0, 1))))
         qg.add_edge(first, end, SegmentEdge(name, seg))
-        for node, switch in index.leaving(i, path(1.0, 1)):
-            qg.add_edge(end, node, switch)
+        qg.add_switches(end, *index.leaving(i, path(1.0, 1)))
     return {c[0]: c[2] for c in cand}
 
 
@@ -513,14 +517,13 @@ def bridge(
             end = (name, 1.0)
             qg.q[end] = c
             qg.add_edge(START, end, SegmentEdge(name, seg))
-            for node, switch in index.leaving(i, path(1.0, 1)):
-                qg.add_edge(end, node, switch)
+            qg.add_switches(end, *index.leaving(i, path(1.0, 1)))
         else:
             first = (name, 0.0)
             qg.q[first] = c
             qg.add_edge(first, GOAL, SegmentEdge(name, seg))
-            for v, switch in index.arriving(i, path(0.0, 1)):
-                qg.add_edge(v, first, switch)
+            ids, ratios = index.arriving(i, path(0.0, 1))
+            qg.add_switches(ids, first, ratios)
         added[name] = side
         break
     return added

@@ -299,16 +299,17 @@ class QueryArrays:
                 else:
                     seg.append(-1)
                     ratio.append(np.nan if e.ratio is None else float(e.ratio))
-        src = np.array(src, dtype=np.int64)
+        # the switches in array form (qg.add_switches), after the edges one at a time
+        parts = [(np.array(src, dtype=np.int64), np.array(dst, dtype=np.int64), np.array(seg, dtype=np.int64),
+                  np.array(ratio, dtype=float))]  # fmt: skip
+        for own, ids, r, out in qg.switches:
+            one, no_seg = np.full(ids.size, nid(own), dtype=np.int64), np.full(ids.size, -1, dtype=np.int64)
+            parts.append((one, ids, no_seg, r) if out else (ids, one, no_seg, r))
+        src, dst, seg, ratio = (np.concatenate(c) for c in zip(*parts))
         order = np.argsort(src, kind="stable")  # per node, in the order the edges were added
         indptr = np.zeros(N + len(nodes) + 1, dtype=np.int64)
         np.add.at(indptr, src + 1, 1)
-        csr = (
-            np.cumsum(indptr),
-            np.array(dst, dtype=np.int64)[order],
-            np.array(seg, dtype=np.int64)[order],
-            np.array(ratio, dtype=float)[order],
-        )
+        csr = (np.cumsum(indptr), dst[order], seg[order], ratio[order])
         return cls(base, nodes, node_id, csr, SegmentTable.of(segs, seg_prim, seg_bound), prims, prim_id)
 
     @functools.cached_property

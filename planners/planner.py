@@ -455,7 +455,7 @@ class Planner:
             qg, added, start_speed = self._attach(query)
             if query.expired():
                 return query.out_of_time("attaching the start and goal to the library took all of it")
-            if query.moving is not None and START not in qg.extra:
+            if query.moving is not None and not qg.leaves(START):
                 return query.no_plan("no route at speed: no primitive can be entered at the current speed")
             found, error = self._search(query, qg, start_speed)
             if (

@@ -97,7 +97,9 @@ class QueryGraph:
     """The library's switch graph seen by one query: extra nodes/edges and blocked primitives on top.
 
     ``extra`` maps a node to extra out-edges [(next node, edge)] (a SegmentEdge or SwitchEdge, as the
-    library's edges hold); ``paths`` and ``q`` hold the query's own primitives and node configurations.
+    library's edges hold); ``switches`` holds the switches between one of the query's nodes and many of the
+    library's in array form (:meth:`add_switches`: what attaching a primitive to a library configuration
+    adds); ``paths`` and ``q`` hold the query's own primitives and node configurations.
     """
 
     base: object  # the library (its arrays and node_q: what queries use), or a networkx.DiGraph of it
@@ -106,6 +108,7 @@ class QueryGraph:
     paths: dict = field(default_factory=dict)  # name -> (path, switch points)
     grids: dict = field(default_factory=dict)  # name -> own grid (else the library's)
     blocked: set = field(default_factory=set)  # primitives a scene rules out
+    switches: list = field(default_factory=list)  # [(node, library node ids, ratios, out)]: add_switches
 
     def __post_init__(self):
         arrays = getattr(self.base, "arrays", None)
@@ -114,10 +117,28 @@ class QueryGraph:
     def add_edge(self, u, v, edge: SegmentEdge | SwitchEdge) -> None:
         self.extra.setdefault(u, []).append((v, edge))
 
+    def add_switches(self, u, v, ratios: np.ndarray) -> None:
+        """Switches from node ``u`` to each of the library's nodes ``v`` (an int array of ids in its arrays),
+        or from each of ``u`` (such an array) to node ``v``, with ``ratios`` (NaN: stop-only) — the
+        SwitchEdges they stand for, without an object each (planners/attach.py's NodeIndex gives them).
+        Kept in :attr:`switches` as (the query's node, the ids, the ratios, True where it leaves the node)."""
+        if self._arrays_of_base is None:
+            raise InputError("switches by node id need the library's arrays (a QueryGraph of a Library)")
+        out = isinstance(v, np.ndarray)
+        ratios = np.asarray(ratios, dtype=float)
+        if out == isinstance(u, np.ndarray) or (v if out else u).shape != ratios.shape:
+            raise InputError("add_switches: one of u and v is an array of node ids, as long as ratios")
+        self.switches.append((u if out else v, np.asarray(v if out else u, dtype=np.int64), ratios, out))
+
+    def leaves(self, node) -> bool:
+        """Has the query added an edge leaving ``node`` (one at a time or among :attr:`switches`)?"""
+        return node in self.extra or any(out and own == node for own, _, _, out in self.switches)
+
     def arrays(self, base, bound) -> "labels.QueryArrays":
         """This graph's own part as arrays beside the library's ``base`` (planners/labels.py), built again
         only when edges or nodes were added since; ``bound(u, v, segment)``: a segment's time bound."""
-        key = (id(base), sum(map(len, self.extra.values())), len(self.q))
+        n_edges = sum(map(len, self.extra.values())) + sum(r.size for _, _, r, _ in self.switches)
+        key = (id(base), n_edges, len(self.q))
         cached = self.__dict__.get("_arrays")
         if cached is None or cached[0] != key:
             cached = self.__dict__["_arrays"] = (key, labels.QueryArrays.of(base, self, bound))
@@ -133,7 +154,18 @@ class QueryGraph:
         else:
             k = a.node_id.get(node)
             edges = () if k is None else [_edge_of(a, j) for j in range(int(a.indptr[k]), int(a.indptr[k + 1]))]
-        return itertools.chain(edges, extra)
+        return itertools.chain(edges, extra, self._switches_from(node))
+
+    def _switches_from(self, node) -> list:
+        """(next node, SwitchEdge) of :attr:`switches` leaving ``node``."""
+        a, found = self._arrays_of_base, []
+        k = None if a is None else a.node_id.get(node)
+        for own, ids, ratios, out in self.switches:
+            if out and own == node:
+                found += zip([a.nodes[i] for i in ids.tolist()], ratios.tolist())
+            elif not out and k is not None:
+                found += [(own, r) for r in ratios[ids == k].tolist()]
+        return [(w, SwitchEdge(None if np.isnan(r) else r)) for w, r in found]
 
     def node_q(self, node) -> np.ndarray:
         if node in self.q:

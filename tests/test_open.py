@@ -89,13 +89,16 @@ def test_the_node_index_is_the_segments(built):
     index = NodeIndex.of(data)
     dep, arr = _index_reference(data)
     assert np.array_equal(index.dep_q, np.array(list(dep))) and np.array_equal(index.arr_q, np.array(list(arr)))
+    ids = data.arrays.node_id
     for i, entries in enumerate(dep.values()):
         assert [n for n, _ in index.dep_nodes[i]] == [n for n, _ in entries]
+        assert index.dep_ids[i].tolist() == [ids[n] for n, _ in entries]  # the switches' array form
         assert np.array_equal(index.dep_dq[i], np.array([t for _, t in entries]))
         for (_, unit), (_, t) in zip(index.dep_nodes[i], entries):
             assert np.allclose(unit, t / np.linalg.norm(t), rtol=0, atol=1e-15)
     for i, entries in enumerate(arr.values()):
         assert [e[:2] for e in index.arr_nodes[i]] == [e[:2] for e in entries]
+        assert index.arr_ids[i].tolist() == [ids[e[1]] for e in entries]
         assert np.array_equal(index.arr_dq[i], np.array([e[2] for e in entries]))
     assert index.dep_tree.n == len(dep) and index.arr_tree.n == len(arr)
     with pytest.raises(IndexError):

@@ -235,7 +235,7 @@ def test_compiled_search_equals_the_python_loop_with_query_nodes(small, panda):
         start = qs[rng.integers(len(qs))] + rng.normal(0, 0.05, qs.shape[1])
         goal = qs[rng.integers(len(qs))] + rng.normal(0, 0.05, qs.shape[1])
         blocked = set(rng.choice(len(lib.primitives), len(lib.primitives) // 3, replace=False).tolist())
-        qg = QueryGraph(lib.graph, blocked=set(blocked) if k % 2 else set())
+        qg = QueryGraph(lib, blocked=set(blocked) if k % 2 else set())  # (attach's switches: by the arrays' ids)
         attach(qg, lib, panda, index, start, goal, direct=False)
         ref = _python_search(search, START, GOAL, None, True, 2000, qg=qg)
         try:
