@@ -162,8 +162,7 @@ def _reopen(gb, gx, rx, tb, tx, node, blocked, h, dist, pred, via, done, hd, hn,
 def _setup(search, qg: QueryGraph):
     """(query arrays, the library's and the query's segment tables, blocked flags) of ``qg``."""
     qa = qg.arrays(search.arrays, search._bound)
-    blocked = np.zeros(qa.n_primitives, dtype=bool)
-    search._block(qa, blocked, qg.blocked)
+    blocked = search.blocked_flags(qa, qg)
     return qa, search.arrays.segments.columns(), qa.segments.columns(), blocked
 
 

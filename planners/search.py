@@ -443,8 +443,7 @@ class RouteSearch:
         own = np.array([qg.node_q(n) for n in qa.nodes], dtype=float).reshape(len(qa.nodes), goal_q.size)
         joint = np.concatenate([self._heuristics(self._node_q, goal_q), self._heuristics(own, goal_q)])
         h = np.maximum(np.asarray(bound, dtype=float), joint)
-        blocked = np.zeros(qa.n_primitives, dtype=bool)
-        self._block(qa, blocked, qg.blocked)
+        blocked = self.blocked_flags(qa, qg)
         ws = labels.workspace()
         ws.reset(qa.n_nodes)
         x0 = float(start_speed) ** 2
@@ -510,6 +509,20 @@ class RouteSearch:
             )
         finally:
             ws.trim()  # a search that grew it past TRIM labels gives the memory back
+
+    def blocked_flags(self, qa, qg: QueryGraph) -> np.ndarray:
+        """Per primitive of ``qa`` (``qg``'s arrays), is it in ``qg.blocked`` — a copy for the caller to add
+        to; the flags are kept on ``qg`` and only the primitives blocked since are looked up (the set only grows:
+        a query's searches ask for them again and again, with a scene's hundreds blocked)."""
+        kept = qg.__dict__.get("_blocked_flags")
+        if kept is None or kept[0] is not qa:
+            kept = qg.__dict__["_blocked_flags"] = (qa, np.zeros(qa.n_primitives, dtype=bool), set())
+        _, flags, applied = kept
+        new = qg.blocked - applied
+        if new:
+            self._block(qa, flags, new)
+            applied |= new
+        return flags.copy()
 
     def _block(self, qa, flags: np.ndarray, pids) -> None:
         """Set ``flags`` (per primitive of ``qa``) of the primitives ``pids`` (the library's by one lookup)."""
