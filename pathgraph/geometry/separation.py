@@ -102,8 +102,6 @@ def hull_arrays(gmodel) -> tuple:
     offsets (G + 1,), growth radius (G,), centre (G, 3) of the box holding the vertices, the ball's radius (G,)
     about it holding the grown hull, the box's half sides (G, 3) (in the joint's frame), and the hull's edge
     graph as CSR over the vertices: offsets (V + 1,), neighbours)."""
-    from scipy.spatial import ConvexHull, QhullError
-
     from pathgraph.geometry.clearance import _extent, geometry_points
 
     objects = list(gmodel.geometryObjects)
@@ -116,20 +114,11 @@ def hull_arrays(gmodel) -> tuple:
     for g, go in enumerate(objects):
         pts = geometry_points(go)
         grow[g] = _extent(go)
-        n = pts.shape[0]
         pairs = None
-        if n > 4:
-            try:
-                hull = ConvexHull(pts)
-            except QhullError:  # flat or degenerate: every point, every pair an edge
-                pass
-            else:
-                keep = hull.vertices  # the same hull, fewer points to project
-                local = np.full(n, -1, dtype=np.int64)
-                local[keep] = np.arange(keep.size)
-                tri = local[hull.simplices]  # facets' corners are hull vertices
-                pairs = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
-                pts = pts[keep]
+        if pts.shape[0] > 4:
+            hull = _hull(go)
+            if hull is not None:  # else flat or degenerate: every point, every pair an edge
+                pts, pairs = hull
         if pairs is None:
             i, k = np.triu_indices(pts.shape[0], 1)
             pairs = np.stack([i, k], axis=1)
@@ -146,6 +135,32 @@ def hull_arrays(gmodel) -> tuple:
     np.add.at(nptr, E[:, 0] + 1, 1)
     nbr = np.ascontiguousarray(E[:, 1], dtype=np.int64)  # sorted by the first column: CSR rows in order
     return joint, V, np.array(start, dtype=np.int64), grow, centre, radius, half, np.cumsum(nptr), nbr
+
+
+def _hull(go) -> tuple[np.ndarray, np.ndarray] | None:
+    """The convex hull of a mesh (or convex) geometry object, by coal's qhull: (its vertices (k, 3) in the
+    parent joint's frame, its edges (m, 2) as index pairs into them), or None where qhull finds no hull (flat
+    or degenerate). Coal's qhull, not scipy's: the verifier needs coal anyway, scipy.spatial would cost its
+    import (~0.15-0.4 s) in every process's first certificate."""
+    import coal
+
+    g = go.geometry
+    try:
+        if isinstance(g, coal.BVHModelBase):
+            g = g.clone()
+            g.buildConvexHull(True, "Qt")  # as the verifier's coal checker does (coal_checker.py)
+            c = g.convex
+        else:
+            c = g  # a Convex already: its points and edge graph
+        local = np.asarray(c.points(), dtype=float).reshape(-1, 3)
+        nb = [c.neighbors(i) for i in range(int(c.num_points))]
+    except Exception:  # noqa: BLE001 - qhull's error on a flat set: every point kept instead
+        return None
+    if local.shape[0] < 4 or not all(nb):
+        return None
+    M = go.placement
+    pairs = np.array([(i, k) for i, row in enumerate(nb) for k in row], dtype=np.int64).reshape(-1, 2)
+    return local @ M.rotation.T + M.translation, pairs
 
 
 # --------------------------------------------------------------------------- kernels
