@@ -5,9 +5,7 @@ Robot → path → projected dynamics (eq. 2) → constraints (eqs. 3-4) → rea
 """
 
 from . import _threads  # noqa: F401  first: it sets OMP_WAIT_POLICY=passive (unless set) before pinocchio loads libgomp
-from . import _blas
-
-_blas.register()  # before numba's first kernel: its BLAS without scipy.linalg's package (pathgraph/_blas.py)
+from . import _blas  # noqa: F401  before numba's first kernel: its BLAS without scipy.linalg's package
 
 from .errors import BindError, InfeasibleError, InputError, PathError, PathgraphError, RobotError
 from .geometry.robot import Robot

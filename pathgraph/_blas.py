@@ -8,13 +8,13 @@ first one when its numpy registries load, before any kernel runs, cached or not 
 attributes, importing ``numpy.f2py``, and parses hundreds of docstrings): 0.31-0.33 s on this machine,
 against 0.03 s for the two extension modules themselves.
 
-:func:`register` loads both extension modules from scipy's files under their own names into
-``sys.modules`` before numba asks: numba finds them there, reads the same ``__pyx_capi__`` function
-pointers as it would otherwise, and the package's ``__init__`` is not run. A later ``import scipy.linalg``
-(anyone's) runs it then and finds these modules registered: one copy of each, as an ordinary import makes.
-Where anything is unusual — scipy missing, its files elsewhere, numba's registries loaded already — nothing
-is done and numba imports scipy.linalg itself, as before. Set ``PATHGRAPH_SCIPY_BLAS=package`` to keep the
-ordinary import.
+:func:`register` (run when this module is imported, as ``import pathgraph`` does first) loads both
+extension modules from scipy's files under their own names into ``sys.modules`` before numba asks: numba
+finds them there and reads the same ``__pyx_capi__`` function pointers as it would otherwise, and the
+package's ``__init__`` is not run. A later ``import scipy.linalg`` (anyone's) runs it then and finds these
+modules registered: one copy of each, as an ordinary import makes. Where anything is unusual — scipy
+missing, its files elsewhere, numba's registries loaded already — nothing is done and numba imports
+scipy.linalg itself, as before. Set ``PATHGRAPH_SCIPY_BLAS=package`` to keep the ordinary import.
 """
 
 from __future__ import annotations
@@ -57,3 +57,6 @@ def register() -> bool:
         return False
     sys.modules.update(loaded)
     return True
+
+
+register()  # on import: pathgraph/__init__.py imports this module before anything runs a kernel

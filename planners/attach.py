@@ -13,9 +13,8 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
 import numpy as np
+from numba import njit
 
 from pathgraph.errors import InfeasibleError
 from pathgraph.geometry.path import HermitePath
@@ -25,9 +24,6 @@ from pathgraph.library.switching import MIN_ALIGNMENT, tangent_ratio, tangent_ra
 
 from .query import CURRENT
 from .search import QueryGraph
-
-if TYPE_CHECKING:
-    from scipy.spatial import cKDTree
 
 START, GOAL = ("start",), ("goal",)
 _SAME = 1e-9
@@ -72,14 +68,13 @@ def _group(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class NodeIndex:
-    """k-d trees over the configurations where library segments begin (departures) and end (arrivals)."""
+    """The configurations where library segments begin (departures) and end (arrivals), the nodes and tangents
+    there; the nearest ones to a configuration by :func:`_nearest` (a compiled scan: no tree to build)."""
 
     dep_q: np.ndarray
     dep_nodes: Sequence  # per distinct configuration: [(node, unit tangent there)]
     arr_q: np.ndarray
     arr_nodes: Sequence  # per distinct configuration: [(segment start node, node, unit tangent)]
-    dep_tree: cKDTree
-    arr_tree: cKDTree
     dep_dq: Sequence  # per distinct configuration: (m, dof) the tangents q'(s) of dep_nodes' (not unit)
     arr_dq: Sequence  # the same of arr_nodes'
     dep_ids: Sequence  # per distinct configuration: (m,) the library's node ids (its arrays') of dep_nodes'
@@ -90,8 +85,6 @@ class NodeIndex:
         """The index of a library's non-empty segments, from its segment endpoints (``library.endpoints``:
         rows in the order of primitive id, then s, which is the order of the graph's segment edges and of
         their table, ``library.arrays.segments``); each configuration's lists are made when first read."""
-        from scipy.spatial import cKDTree  # loaded by the warm-up or the first query, not by the open
-
         ends, arrays = library.endpoints, library.arrays
         table = arrays.segments
         keep = np.flatnonzero(~np.asarray(table.empty, dtype=bool))
@@ -114,7 +107,7 @@ class NodeIndex:
         a_dq = _Groups(a_rows, a_ptr, lambda rs: T1[rs])
         d_ids = _Groups(d_rows, d_ptr, lambda rs: row_u[rs])
         a_ids = _Groups(a_rows, a_ptr, lambda rs: row_v[rs])
-        return cls(dq, dn, aq, an, cKDTree(dq), cKDTree(aq), d_dq, a_dq, d_ids, a_ids)
+        return cls(dq, dn, aq, an, d_dq, a_dq, d_ids, a_ids)
 
     def leaving(self, i: int, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The switches onto the library's departures at configuration ``i`` from a path arriving there with
@@ -171,12 +164,10 @@ def _retreat_links(index: NodeIndex, p: np.ndarray, along: np.ndarray, k: int, a
     segments end (``arrive``: c -> p, an approach's way there) or begin (else p -> c, a departure's way on):
     cubic Hermites tangent to the library at c where aligned (else along the chord) and along ``along`` at p,
     both tangents the chord's length (the switch at p is at speed)."""
-    tree, qs, nodes = (
-        (index.arr_tree, index.arr_q, index.arr_nodes) if arrive else (index.dep_tree, index.dep_q, index.dep_nodes)
-    )
+    qs, nodes = (index.arr_q, index.arr_nodes) if arrive else (index.dep_q, index.dep_nodes)
     n_along = float(np.linalg.norm(along))
     out = []
-    for i in _nearest(tree, p, k):
+    for i in _nearest(qs, p, k):
         c = qs[i]
         chord = p - c if arrive else c - p
         L = float(np.linalg.norm(chord))
@@ -190,10 +181,33 @@ def _retreat_links(index: NodeIndex, p: np.ndarray, along: np.ndarray, k: int, a
     return out
 
 
-def _nearest(tree: cKDTree, q: np.ndarray, k: int) -> list[int]:
-    k = min(k, tree.n)
-    _, idx = tree.query(q, k)
-    return [int(i) for i in np.atleast_1d(idx)]
+def _nearest(Q: np.ndarray, q: np.ndarray, k: int) -> list[int]:
+    """The rows of ``Q`` nearest ``q`` (Euclidean), at most ``k``, nearest first (ties: the lower row)."""
+    out = np.empty(max(0, min(int(k), Q.shape[0])), dtype=np.int64)
+    Q = np.ascontiguousarray(Q, dtype=float)
+    Q = Q if Q.flags.writeable else Q.copy()  # one signature (numba types read-only arrays apart)
+    _k_nearest(Q, np.array(q, dtype=float), out)
+    return out.tolist()
+
+
+@njit(cache=True)
+def _k_nearest(Q, q, out) -> None:  # pragma: no cover - compiled
+    """``out`` (k,) := the k rows of Q nearest q, nearest first (ties: the lower row): one pass, a sorted
+    insertion into the k kept (k is a handful; a library's few thousand configurations scan in microseconds)."""
+    k = out.size
+    best = np.full(k, np.inf)
+    for i in range(Q.shape[0]):
+        d = 0.0
+        for j in range(q.size):
+            e = Q[i, j] - q[j]
+            d += e * e
+        if k == 0 or d >= best[k - 1]:
+            continue
+        m = k - 1
+        while m > 0 and best[m - 1] > d:
+            best[m], out[m] = best[m - 1], out[m - 1]
+            m -= 1
+        best[m], out[m] = d, i
 
 
 def attach(
@@ -237,7 +251,7 @@ def attach(
     qg.q[START], qg.q[GOAL] = start, goal
     start_tangent = None if start_dq is None else start_dq / np.linalg.norm(start_dq)
     cand = []  # (QueryPrimitive, path, kind, configuration index)
-    near = _nearest(index.dep_tree, start, k) if start_side else []
+    near = _nearest(index.dep_q, start, k) if start_side else []
     if start_tangent is None and near and np.linalg.norm(index.dep_q[near[0]] - start) <= _SAME:
         near = near[:1]  # at rest on a library configuration: its own primitives leave from it
     for i in near:
@@ -259,7 +273,7 @@ def attach(
         # straight there (it stops at its ends, unless aligned)
         if at_speed <= 0.0 or tangent_ratio(start_dq, chord) is not None:
             cand.append((QueryPrimitive("start-line", i, tag=tag), HermitePath(start, c, chord, chord), "start", i))
-    near = _nearest(index.arr_tree, goal, k) if goal_side else []
+    near = _nearest(index.arr_q, goal, k) if goal_side else []
     if near and np.linalg.norm(index.arr_q[near[0]] - goal) <= _SAME:
         near = near[:1]  # a library configuration: its own primitives arrive there
     for i in near:
@@ -402,9 +416,9 @@ def attach_moving(qg: QueryGraph, library, robot, index: NodeIndex, query, k: in
     if query.current_stops and qg.leaves(START):  # the goal side, where the piece's end did not attach it
         added.update(attach(qg, library, robot, index, query.start, query.goal, k, start_side=False, **common))
     if not query.current_stops:  # switches from the end of the piece onto the library at that configuration
-        i = int(index.dep_tree.query(qe)[1])
-        if np.max(np.abs(index.dep_q[i] - qe)) <= 1e-9:
-            qg.add_switches(end, *index.leaving(i, current(1.0, 1)))
+        for i in _nearest(index.dep_q, qe, 1):  # (none in a library without segments)
+            if np.max(np.abs(index.dep_q[i] - qe)) <= 1e-9:
+                qg.add_switches(end, *index.leaving(i, current(1.0, 1)))
     return added
 
 
@@ -485,8 +499,8 @@ def bridge(
 
     from .rrt import rrt_connect, smooth_path
 
-    tree, qs = (index.dep_tree, index.dep_q) if side == "start" else (index.arr_tree, index.arr_q)
-    near = _nearest(tree, q, k if allowed is None else 20 * k)
+    qs = index.dep_q if side == "start" else index.arr_q
+    near = _nearest(qs, q, k if allowed is None else 20 * k)
     if allowed is not None:  # only towards library configurations the other side reaches
         nodes = index.dep_nodes if side == "start" else index.arr_nodes
         near = [i for i in near if any(e[-2] in allowed for e in nodes[i])]

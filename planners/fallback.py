@@ -233,9 +233,25 @@ def long_grid(planner, path) -> np.ndarray:
 
 @functools.lru_cache(maxsize=4)
 def gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
-    from scipy.special import roots_legendre
-
-    return roots_legendre(n)
+    """The n-point Gauss-Legendre nodes (ascending) and weights on [-1, 1]: Newton's method on P_n from
+    Tricomi's initial guesses, P_n and P_n' by the three-term recurrence (no eigenproblem, no scipy.special:
+    equal to scipy's roots_legendre to round-off, tests/test_coefficients.py)."""
+    k = np.arange(1, n + 1)
+    x = np.cos(np.pi * (k - 0.25) / (n + 0.5)) * (1 - (n - 1) / (8.0 * n**3))
+    for _ in range(20):  # quadratic convergence from these guesses: 3-5 steps
+        p0, p1 = np.ones_like(x), x.copy()
+        for m in range(2, n + 1):
+            p0, p1 = p1, ((2 * m - 1) * x * p1 - (m - 1) * p0) / m
+        dp = n * (p0 - x * p1) / (1.0 - x * x)
+        step = p1 / dp
+        x = x - step
+        if np.max(np.abs(step)) <= 1e-15:
+            break
+    p0, p1 = np.ones_like(x), x.copy()
+    for m in range(2, n + 1):
+        p0, p1 = p1, ((2 * m - 1) * x * p1 - (m - 1) * p0) / m
+    dp = n * (p0 - x * p1) / (1.0 - x * x)
+    return x[::-1].copy(), (2.0 / ((1.0 - x * x) * dp * dp))[::-1].copy()
 
 
 def arc_length(path, n: int = 256) -> float:

@@ -61,6 +61,8 @@ _ENTRY_KERNELS = (
     ("pathgraph.geometry.clearance", "cover_balls"),
     ("pathgraph.geometry.ik", "_dls"),
     ("pathgraph.geometry.narrowphase", "tri_tri"),
+    ("pathgraph.geometry.path", "_spline_coefficients"),
+    ("pathgraph.geometry.path", "_spline_eval"),
     ("pathgraph.geometry.path", "_spline_jet"),
     ("pathgraph.geometry.path", "polynomial_samples"),
     ("pathgraph.geometry.separation", "_verdicts"),
@@ -71,6 +73,7 @@ _ENTRY_KERNELS = (
     ("pathgraph.phase.recursion", "backward_one"),
     ("pathgraph.phase.recursion", "profile_one"),
     ("pathgraph.phase.recursion", "transfer_many"),
+    ("planners.attach", "_k_nearest"),
     ("planners.connect", "_rounds"),
     ("planners.connect", "_shortcut"),
     ("planners.labels", "run"),
@@ -129,6 +132,7 @@ def _library_kernels(planner, prefill: bool) -> None:
     planner.search.warm()
     warm_ik(planner.robot)  # the approach configurations' inverse kinematics
     warm_samples()  # path checks' samples of the query's Hermite primitives
+    _spline_kernels(planner.robot.dof)  # a route drawn tight is a spline (and a fallback's path)
     if planner.backend == "spheres":
         from pathgraph.geometry.sphere_checker import warm
 
@@ -141,15 +145,17 @@ def _library_kernels(planner, prefill: bool) -> None:
     warm_dynamics(planner.robot)  # the coefficients' kernels (pathgraph.phase.coefficients)
 
 
-def _fallback_kernels(planner) -> None:
-    """A fallback's smoothing and quadrature (scipy's interpolation, 0.2 s to import; the spline's kernel) and
-    its compiled RRTConnect."""
-    import scipy.special  # noqa: F401
-
+def _spline_kernels(dof: int) -> None:
+    """SplinePath's kernels: its coefficients, its values, its jets."""
     from pathgraph.geometry.path import SplinePath
 
-    dof = planner.robot.dof
-    SplinePath(np.array([np.zeros(dof), np.full(dof, 0.1), np.full(dof, 0.3)])).jet(np.linspace(0.0, 1.0, 3))
+    path = SplinePath(np.array([np.zeros(dof), np.full(dof, 0.1), np.full(dof, 0.3)]))
+    path.jet(np.linspace(0.0, 1.0, 3))
+    path(np.linspace(0.0, 1.0, 3))
+
+
+def _fallback_kernels(planner) -> None:
+    """A fallback's compiled RRTConnect."""
     if planner.backend == "spheres":
         from .connect import warm as warm_connect
 

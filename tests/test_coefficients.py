@@ -316,3 +316,45 @@ def test_spline_jet_matches_the_spline():
     s = np.concatenate([np.linspace(0.0, 1.0, 333), path.knots, [0.0, 1.0]])
     for k, arr in enumerate(path.jet(s)):
         np.testing.assert_allclose(arr, path(s, k), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("bc_type", ["not-a-knot", "natural", "clamped"])
+def test_spline_is_scipys_cubic_spline(bc_type):
+    """SplinePath's compiled C² cubic (pathgraph/geometry/path.py) is scipy's CubicSpline with the same end
+    conditions — values and the three derivatives, at random points and at the knots, for 2 to 40 waypoints,
+    chord-length and uniform knots — and its polynomial pieces (the continuous certificate's) are scipy's; a
+    condition scipy has and SplinePath does not is a PathError."""
+    from scipy.interpolate import CubicSpline
+
+    from pathgraph.geometry.clearance import polynomial_segments
+
+    rng = np.random.default_rng(11)
+    for trial in range(60):
+        n, dof = int(rng.integers(2, 41)), int(rng.integers(1, 8))
+        w = np.cumsum(rng.normal(size=(n, dof)), axis=0)
+        path = pg.SplinePath(w, knots="chord" if trial % 2 else "uniform", bc_type=bc_type)
+        ref = CubicSpline(path.knots, w, bc_type="natural" if n == 2 else bc_type, axis=0)
+        s = np.concatenate([rng.random(40), path.knots])
+        for order in range(4):
+            want = ref(s, order)
+            np.testing.assert_allclose(path(s, order), want, rtol=0, atol=1e-10 * max(1.0, np.abs(want).max()))
+        breaks, C = polynomial_segments(path)
+        want = np.asarray(ref.c)[::-1].transpose(1, 0, 2)
+        np.testing.assert_allclose(breaks, ref.x, rtol=0, atol=0)
+        np.testing.assert_allclose(C, want, rtol=0, atol=1e-10 * max(1.0, np.abs(want).max()))  # cubic terms: t / dx²
+    with pytest.raises(pg.PathError, match="bc_type"):
+        pg.SplinePath(np.eye(3), bc_type="periodic")
+
+
+def test_gauss_legendre_nodes_are_scipys():
+    """The quadrature of planners/fallback.py's arc lengths (Newton on the Legendre recurrence) gives scipy's
+    roots_legendre nodes and weights."""
+    from scipy.special import roots_legendre
+
+    from planners.fallback import gauss_legendre
+
+    for n in (1, 2, 3, 7, 64, 256):
+        x, w = gauss_legendre(n)
+        xr, wr = roots_legendre(n)
+        np.testing.assert_allclose(x, xr, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(w, wr, rtol=0, atol=5e-14)

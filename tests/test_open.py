@@ -100,9 +100,31 @@ def test_the_node_index_is_the_segments(built):
         assert [e[:2] for e in index.arr_nodes[i]] == [e[:2] for e in entries]
         assert index.arr_ids[i].tolist() == [ids[e[1]] for e in entries]
         assert np.array_equal(index.arr_dq[i], np.array([e[2] for e in entries]))
-    assert index.dep_tree.n == len(dep) and index.arr_tree.n == len(arr)
     with pytest.raises(IndexError):
         index.dep_nodes[len(dep)]
+
+
+def test_the_nearest_configurations_are_scipys(built):
+    """The attachment's k nearest library configurations (a compiled scan, planners/attach.py ``_nearest``)
+    are scipy's cKDTree's, in its order, on the library's configurations and on random ones with ties."""
+    from scipy.spatial import cKDTree
+
+    from planners.attach import _nearest
+
+    index = NodeIndex.of(LibraryData.open(built))
+    rng = np.random.default_rng(3)
+    grid = rng.integers(0, 3, size=(200, 7)).astype(float)  # many equal distances
+    for Q in (index.dep_q, index.arr_q, rng.normal(size=(500, 7)), grid):
+        tree = cKDTree(Q)
+        for q in [*Q[:5], *rng.normal(size=(20, 7))]:
+            for k in (1, 6, 20):
+                m = min(k, len(Q))
+                d, ref = (np.atleast_1d(x) for x in tree.query(q, min(m + 1, len(Q))))  # one more: ties past k
+                got = _nearest(Q, q, k)
+                np.testing.assert_allclose(np.linalg.norm(Q[got] - q, axis=1), d[:m], rtol=0, atol=1e-12)
+                if np.all(np.diff(d) > 1e-12):  # no ties: the same rows
+                    assert got == ref[:m].tolist()
+    assert _nearest(index.dep_q, index.dep_q[0], 0) == [] and len(_nearest(index.dep_q[:3], index.dep_q[0], 6)) == 3
 
 
 def _in_a_fresh_process(code: str, *args: str) -> list[str]:

@@ -176,7 +176,7 @@ def test_a_start_inside_the_box_departs_along_its_retreats(robot, built):
             out_end = (QueryPrimitive("depart-out", retreat=name.retreat), 1.0)
             way_in = [e for v, e in qg.extra[out_end] if v == (name, 0.0)]
             assert len(way_in) == 1 and way_in[0].ratio is not None  # entered at speed from the way out
-            assert qg.extra.get((name, 1.0))  # and on to the library
+            assert qg.leaves((name, 1.0))  # and on to the library (its switches there: qg.switches)
     plan = lib.plan(inside, np.array(START), scene)
     assert plan.ok and plan.certificate.passed, plan.reason
     assert make_checker(robot, scene, "fcl").valid_many(plan.trajectory.q).all()

@@ -283,8 +283,7 @@ def polynomial_segments(path) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(path, PolynomialPath):
         return np.array([0.0, 1.0]), path.coeffs.T[None].copy()
     if isinstance(path, SplinePath):
-        sp = path._spline
-        return np.asarray(sp.x, float), np.ascontiguousarray(np.asarray(sp.c)[::-1].transpose(1, 0, 2))
+        return path.knots.copy(), np.ascontiguousarray(path._coeffs[:, ::-1, :])  # lowest power first
     if isinstance(path, PiecewisePath):
         parts_b, parts_c = [np.zeros(1)], []
         for i, piece in enumerate(path.pieces):

@@ -39,6 +39,108 @@ def _spline_jet(x, coeffs, s, q, dq, ddq):
             ddq[r, j] = 6.0 * a + 2.0 * c1
 
 
+#: The end conditions of a :class:`SplinePath`, as scipy's CubicSpline names them: the third derivative
+#: continuous across the second and the second-to-last knots, the second derivative zero, the first zero.
+SPLINE_ENDS = ("not-a-knot", "natural", "clamped")
+
+
+@njit(cache=True)
+def _spline_coefficients(x, y, start, end, c):  # pragma: no cover - compiled
+    """The C² cubic through (x[i], y[i]) (n >= 2 knots, y (n, dof)) with end conditions ``start``, ``end``
+    (indices into SPLINE_ENDS): coefficients into c (n - 1, 4, dof), highest power first, in powers of
+    s - x[i] — scipy's CubicSpline (its slopes from the same tridiagonal system, solved by elimination: the
+    system is diagonally dominant but for not-a-knot's end rows, whose elimination keeps a positive pivot;
+    three knots with not-a-knot at both ends are one parabola, as scipy makes them)."""
+    n, dof = y.shape
+    dx = np.empty(n - 1)
+    for i in range(n - 1):
+        dx[i] = x[i + 1] - x[i]
+    slope = np.empty((n - 1, dof))
+    for i in range(n - 1):
+        for j in range(dof):
+            slope[i, j] = (y[i + 1, j] - y[i, j]) / dx[i]
+    sd = np.empty((n, dof))  # the first derivative at the knots
+    if n == 3 and start == 0 and end == 0:  # one parabola: y' linear, through the two chords' midpoints
+        for j in range(dof):
+            a = (slope[1, j] - slope[0, j]) / (x[2] - x[0])  # half the second derivative
+            sd[0, j] = slope[0, j] - a * dx[0]
+            sd[1, j] = slope[0, j] + a * dx[0]
+            sd[2, j] = slope[1, j] + a * dx[1]
+    else:
+        lo, di, up = np.zeros(n), np.empty(n), np.zeros(n)
+        b = np.empty((n, dof))
+        for i in range(1, n - 1):
+            lo[i], di[i], up[i] = dx[i], 2.0 * (dx[i - 1] + dx[i]), dx[i - 1]
+            for j in range(dof):
+                b[i, j] = 3.0 * (dx[i] * slope[i - 1, j] + dx[i - 1] * slope[i, j])
+        if start == 0 and n > 2:
+            d = x[2] - x[0]
+            di[0], up[0] = dx[1], d
+            for j in range(dof):
+                b[0, j] = ((dx[0] + 2.0 * d) * dx[1] * slope[0, j] + dx[0] * dx[0] * slope[1, j]) / d
+        elif start == 2:
+            di[0], up[0] = 1.0, 0.0
+            b[0, :] = 0.0
+        else:  # natural (or not-a-knot with two knots: the line)
+            di[0], up[0] = 2.0 * dx[0], dx[0]
+            for j in range(dof):
+                b[0, j] = 3.0 * (y[1, j] - y[0, j])
+        m = n - 1
+        if end == 0 and n > 2:
+            d = x[m] - x[m - 2]
+            lo[m], di[m] = d, dx[m - 2]
+            for j in range(dof):
+                b[m, j] = (
+                    dx[m - 1] * dx[m - 1] * slope[m - 2, j] + (2.0 * d + dx[m - 1]) * dx[m - 2] * slope[m - 1, j]
+                ) / d
+        elif end == 2:
+            lo[m], di[m] = 0.0, 1.0
+            b[m, :] = 0.0
+        else:
+            lo[m], di[m] = dx[m - 1], 2.0 * dx[m - 1]
+            for j in range(dof):
+                b[m, j] = 3.0 * (y[m, j] - y[m - 1, j])
+        for i in range(1, n):  # forward elimination
+            f = lo[i] / di[i - 1]
+            di[i] -= f * up[i - 1]
+            for j in range(dof):
+                b[i, j] -= f * b[i - 1, j]
+        for j in range(dof):
+            sd[m, j] = b[m, j] / di[m]
+        for i in range(m - 1, -1, -1):
+            for j in range(dof):
+                sd[i, j] = (b[i, j] - up[i] * sd[i + 1, j]) / di[i]
+    for i in range(n - 1):
+        for j in range(dof):
+            t = (sd[i, j] + sd[i + 1, j] - 2.0 * slope[i, j]) / dx[i]
+            c[i, 0, j] = t / dx[i]
+            c[i, 1, j] = (slope[i, j] - sd[i, j]) / dx[i] - t
+            c[i, 2, j] = sd[i, j]
+            c[i, 3, j] = y[i, j]
+
+
+@njit(cache=True)
+def _spline_eval(x, coeffs, s, order, out):  # pragma: no cover - compiled
+    """The ``order``-th derivative (0-3) of the piecewise cubic at the points s into out (len(s), dof):
+    :func:`_spline_jet`'s arithmetic (the same values), the third derivative 6 c0."""
+    last = x.size - 2
+    for r in range(s.size):
+        i = np.searchsorted(x, s[r], side="right") - 1
+        i = 0 if i < 0 else (last if i > last else i)
+        t = s[r] - x[i]
+        for j in range(coeffs.shape[2]):
+            c0, c1, c2, c3 = coeffs[i, 0, j], coeffs[i, 1, j], coeffs[i, 2, j], coeffs[i, 3, j]
+            a = c0 * t
+            if order == 0:
+                out[r, j] = ((a + c1) * t + c2) * t + c3
+            elif order == 1:
+                out[r, j] = (3.0 * a + 2.0 * c1) * t + c2
+            elif order == 2:
+                out[r, j] = 6.0 * a + 2.0 * c1
+            else:
+                out[r, j] = 6.0 * c0
+
+
 class Path:
     """Base of pathgraph's paths. ``path(s, order)`` gives the exact ``order``-th derivative in s.
 
@@ -183,27 +285,22 @@ class SplinePath(Path):
         if np.any(np.diff(u) <= 0):
             raise PathError("knots must be strictly increasing")
         u = (u - u[0]) / (u[-1] - u[0])
+        if not isinstance(bc_type, str) or bc_type not in SPLINE_ENDS:
+            raise PathError(f"cannot build spline: bc_type must be one of {SPLINE_ENDS}, got {bc_type!r}")
         self.waypoints = w
         self.knots = u
         self.bc_type = bc_type
         self.dof = w.shape[1]
-        kind = "not-a-knot" if (bc_type == "not-a-knot" and w.shape[0] < 4) else bc_type
-        if w.shape[0] == 2:
-            kind = "natural"
-        from scipy.interpolate import CubicSpline  # here: scipy.interpolate is a third of import pathgraph
-
-        try:
-            self._spline = CubicSpline(u, w, bc_type=kind, axis=0)
-        except ValueError as exc:
-            raise PathError(f"cannot build spline: {exc}") from None
-        self._derivs = [self._spline, None, None, None]  # the derivatives' PPolys made when first asked
-        self._coeffs = np.ascontiguousarray(np.moveaxis(self._spline.c, 0, 1))  # (intervals, 4, dof)
+        kind = SPLINE_ENDS.index("natural" if w.shape[0] == 2 else bc_type)  # two waypoints: the line
+        self._coeffs = np.empty((w.shape[0] - 1, 4, self.dof))  # (intervals, 4, dof), highest power first
+        _spline_coefficients(u, np.array(w, dtype=float, order="C"), kind, kind, self._coeffs)  # (a writable copy)
+        if not np.all(np.isfinite(self._coeffs)):
+            raise PathError("cannot build spline: its coefficients are not finite (knots too close?)")
 
     def _eval(self, s, order):
-        d = self._derivs[order]
-        if d is None:
-            d = self._derivs[order] = self._spline.derivative(order)
-        return d(s)
+        out = np.empty((s.size, self.dof))
+        _spline_eval(self.knots, self._coeffs, np.array(s, dtype=float), order, out)  # (a copy: writable, C)
+        return out
 
     def jet(self, s):
         """(q, q', q'') from the spline's piecewise coefficients (one compiled pass over the points)."""
@@ -214,7 +311,7 @@ class SplinePath(Path):
 
     def _jet_into(self, s, q, dq, ddq) -> None:
         """``jet`` of checked points ``s`` written into the (len(s), dof) arrays q, dq, ddq."""
-        _spline_jet(self._spline.x, self._coeffs, s, q, dq, ddq)
+        _spline_jet(self.knots, self._coeffs, s, q, dq, ddq)
 
     def __repr__(self):
         return f"SplinePath({self.waypoints.shape[0]} waypoints, dof={self.dof})"
