@@ -147,6 +147,32 @@ def test_an_open_loads_no_networkx_and_no_scipy(built):
     assert _in_a_fresh_process(code, built)[:2] == ["[]", "True"]
 
 
+def test_a_library_query_imports_no_scipy(built):
+    """A fresh process's library queries — around an obstacle (the attachment's nearest configurations, the
+    route drawn tight as a spline, its arc length, the verifier's hulls) and the fallback's — import no scipy
+    package beyond its top (scipy's array-API layer alone cost ~0.3 s), and numba's BLAS and LAPACK work through
+    scipy's two Cython modules that pathgraph/_blas.py registers (numba's own matmul and solve, compiled there)."""
+    code = (
+        "import sys, numpy as np, pathgraph as pg, numba; from planners.fallback import arc_length; "
+        "lib = pg.Library.open(sys.argv[1], warm=False); "
+        "start = np.array([0, -0.785, 0, -2.356, 0, 1.571, 0.785]); goal = start + 0.3; "
+        "box = pg.Scene([pg.Obstacle('post', 'box', [0.1, 0.1, 0.1], [0.0, 0.7, 0.05])]); "
+        "plans = [lib.plan(start, goal, box, direct=False, fallback=False), lib.plan(start, goal, box)]; "
+        "spline = pg.SplinePath(np.array([start, start + 0.1, goal])); "
+        "print(plans[1].ok and plans[1].certificate.passed, arc_length(spline) > 0, spline(0.5).shape); "
+        "print(sorted(m for m in sys.modules if m.startswith('scipy.') and m.count('.') == 1 "
+        "and not m.startswith(('scipy._', 'scipy.version')))); "
+        "print(sorted(m for m in sys.modules if m.startswith('scipy.linalg'))); "
+        "f = numba.njit(lambda a, b: np.linalg.solve(a @ a.T + np.eye(3), b)); "
+        "A, b = np.arange(9.0).reshape(3, 3), np.ones(3); "
+        "print(bool(np.allclose(f(A, b), np.linalg.solve(A @ A.T + np.eye(3), b))))"
+    )
+    lines = _in_a_fresh_process(code, built)
+    assert lines[0] == "True True (7,)", lines
+    assert lines[1] == "[]", lines  # no scipy.linalg, .spatial, .interpolate, .special, .sparse
+    assert lines[2] == "['scipy.linalg.cython_blas', 'scipy.linalg.cython_lapack']" and lines[3] == "True", lines
+
+
 def test_kernels_cached_says_whether_numba_must_compile(built, tmp_path):
     """The CLI compiles its query's kernels first only where numba's cache misses one: after they are compiled
     here, every one is cached; in a fresh process whose numba cache folder is empty, none is."""
