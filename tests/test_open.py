@@ -151,7 +151,8 @@ def test_a_library_query_imports_no_scipy(built):
     """A fresh process's library queries — around an obstacle (the attachment's nearest configurations, the
     route drawn tight as a spline, its arc length, the verifier's hulls) and the fallback's — import no scipy
     package beyond its top (scipy's array-API layer alone cost ~0.3 s), and numba's BLAS and LAPACK work through
-    scipy's two Cython modules that pathgraph/_blas.py registers (numba's own matmul and solve, compiled there)."""
+    scipy's two Cython modules that pathgraph/_blas.py registers (numba's own matmul and solve, compiled there),
+    which a later ``import scipy.linalg`` uses as they are."""
     code = (
         "import sys, numpy as np, pathgraph as pg, numba; from planners.fallback import arc_length; "
         "lib = pg.Library.open(sys.argv[1], warm=False); "
@@ -165,12 +166,15 @@ def test_a_library_query_imports_no_scipy(built):
         "print(sorted(m for m in sys.modules if m.startswith('scipy.linalg'))); "
         "f = numba.njit(lambda a, b: np.linalg.solve(a @ a.T + np.eye(3), b)); "
         "A, b = np.arange(9.0).reshape(3, 3), np.ones(3); "
-        "print(bool(np.allclose(f(A, b), np.linalg.solve(A @ A.T + np.eye(3), b))))"
+        "print(bool(np.allclose(f(A, b), np.linalg.solve(A @ A.T + np.eye(3), b)))); "
+        "import scipy.linalg; from scipy.linalg import cython_blas; "  # a later ordinary import: one copy
+        "print(cython_blas is sys.modules['scipy.linalg.cython_blas'], scipy.linalg.solve(2 * np.eye(2), b[:2]))"
     )
     lines = _in_a_fresh_process(code, built)
     assert lines[0] == "True True (7,)", lines
     assert lines[1] == "[]", lines  # no scipy.linalg, .spatial, .interpolate, .special, .sparse
     assert lines[2] == "['scipy.linalg.cython_blas', 'scipy.linalg.cython_lapack']" and lines[3] == "True", lines
+    assert lines[4] == "True [0.5 0.5]", lines
 
 
 def test_kernels_cached_says_whether_numba_must_compile(built, tmp_path):
