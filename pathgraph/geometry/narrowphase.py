@@ -13,7 +13,17 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["point_dist2", "point_inside", "tri_obstacle", "tri_tri"]
+__all__ = ["point_dist2", "point_inside", "to_frame", "tri_obstacle", "tri_tri"]
+
+
+@njit(cache=True, inline="always")
+def to_frame(R, i, x, y, z):
+    """The vector (x, y, z) in frame i of the rotations R (n, 3, 3): R[i]ᵀ (x, y, z)."""
+    return (
+        R[i, 0, 0] * x + R[i, 1, 0] * y + R[i, 2, 0] * z,
+        R[i, 0, 1] * x + R[i, 1, 1] * y + R[i, 2, 1] * z,
+        R[i, 0, 2] * x + R[i, 1, 2] * y + R[i, 2, 2] * z,
+    )
 
 
 @njit(cache=True, inline="always")
@@ -23,9 +33,7 @@ def point_dist2(kind, R, P, H, o, x, y, z):
     if kind[o] == 2:
         d = math.sqrt(dx * dx + dy * dy + dz * dz) - H[o, 0]
         return d * d if d > 0 else 0.0
-    lx = R[o, 0, 0] * dx + R[o, 1, 0] * dy + R[o, 2, 0] * dz
-    ly = R[o, 0, 1] * dx + R[o, 1, 1] * dy + R[o, 2, 1] * dz
-    lz = R[o, 0, 2] * dx + R[o, 1, 2] * dy + R[o, 2, 2] * dz
+    lx, ly, lz = to_frame(R, o, dx, dy, dz)
     if kind[o] == 0:
         ex = max(abs(lx) - H[o, 0], 0.0)
         ey = max(abs(ly) - H[o, 1], 0.0)
@@ -42,9 +50,7 @@ def point_inside(kind, R, P, H, o, x, y, z, eps):
     dx, dy, dz = x - P[o, 0], y - P[o, 1], z - P[o, 2]
     if kind[o] == 2:
         return dx * dx + dy * dy + dz * dz < (H[o, 0] - eps) ** 2 and H[o, 0] > eps
-    lx = R[o, 0, 0] * dx + R[o, 1, 0] * dy + R[o, 2, 0] * dz
-    ly = R[o, 0, 1] * dx + R[o, 1, 1] * dy + R[o, 2, 1] * dz
-    lz = R[o, 0, 2] * dx + R[o, 1, 2] * dy + R[o, 2, 2] * dz
+    lx, ly, lz = to_frame(R, o, dx, dy, dz)
     if kind[o] == 0:
         return abs(lx) < H[o, 0] - eps and abs(ly) < H[o, 1] - eps and abs(lz) < H[o, 2] - eps
     return math.sqrt(lx * lx + ly * ly) < H[o, 0] - eps and abs(lz) < H[o, 2] - eps

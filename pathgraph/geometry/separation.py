@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from pathgraph.errors import RobotError
-from pathgraph.geometry.narrowphase import point_dist2
+from pathgraph.geometry.narrowphase import point_dist2, to_frame
 from pathgraph.geometry.sphere_kernels import _fk, kinematic_arrays, obstacle_arrays
 
 __all__ = ["SeparationBounds", "MAX_BOUNDED_OBSTACLES", "APART", "NEAR", "UNDECIDED"]
@@ -178,9 +178,7 @@ def _climb(WR, Wp, j, V, nptr, nbr, v, nx, ny, nz):
     """(min of n·x over a hull's vertices, placed on joint j; the vertex attaining it) by steepest descent on
     the hull's edge graph from vertex v: on a convex polytope a vertex no neighbour improves on is a minimum
     of any linear function (its edges span the polytope's cone there)."""
-    lx = WR[j, 0, 0] * nx + WR[j, 1, 0] * ny + WR[j, 2, 0] * nz
-    ly = WR[j, 0, 1] * nx + WR[j, 1, 1] * ny + WR[j, 2, 1] * nz
-    lz = WR[j, 0, 2] * nx + WR[j, 1, 2] * ny + WR[j, 2, 2] * nz
+    lx, ly, lz = to_frame(WR, j, nx, ny, nz)
     best = lx * V[v, 0] + ly * V[v, 1] + lz * V[v, 2]
     while True:
         nxt = v
@@ -212,9 +210,7 @@ def _closest(kind, R, P, H, o, x, y, z):
             return x, y, z
         f = H[o, 0] / d
         return P[o, 0] + f * dx, P[o, 1] + f * dy, P[o, 2] + f * dz
-    lx = R[o, 0, 0] * dx + R[o, 1, 0] * dy + R[o, 2, 0] * dz
-    ly = R[o, 0, 1] * dx + R[o, 1, 1] * dy + R[o, 2, 1] * dz
-    lz = R[o, 0, 2] * dx + R[o, 1, 2] * dy + R[o, 2, 2] * dz
+    lx, ly, lz = to_frame(R, o, dx, dy, dz)
     if kind[o] == 0:
         lx = min(max(lx, -H[o, 0]), H[o, 0])
         ly = min(max(ly, -H[o, 1]), H[o, 1])
@@ -223,20 +219,14 @@ def _closest(kind, R, P, H, o, x, y, z):
         if rr > H[o, 0]:
             lx, ly = lx * H[o, 0] / rr, ly * H[o, 0] / rr
     lz = min(max(lz, -H[o, 2]), H[o, 2])
-    return (
-        P[o, 0] + R[o, 0, 0] * lx + R[o, 0, 1] * ly + R[o, 0, 2] * lz,
-        P[o, 1] + R[o, 1, 0] * lx + R[o, 1, 1] * ly + R[o, 1, 2] * lz,
-        P[o, 2] + R[o, 2, 0] * lx + R[o, 2, 1] * ly + R[o, 2, 2] * lz,
-    )
+    return _world(R, P, o, lx, ly, lz)
 
 
 @njit(cache=True, inline="always")
 def _box_lowest(WR, Wp, j, centre, half, g, nx, ny, nz):
     """A lower bound of n·x over geometry g on joint j: its box (centre bc[g], half sides bh[g] in the joint's
     frame, holding its vertices)."""
-    lx = WR[j, 0, 0] * nx + WR[j, 1, 0] * ny + WR[j, 2, 0] * nz
-    ly = WR[j, 0, 1] * nx + WR[j, 1, 1] * ny + WR[j, 2, 1] * nz
-    lz = WR[j, 0, 2] * nx + WR[j, 1, 2] * ny + WR[j, 2, 2] * nz
+    lx, ly, lz = to_frame(WR, j, nx, ny, nz)
     c = lx * centre[g, 0] + ly * centre[g, 1] + lz * centre[g, 2]
     c -= abs(lx) * half[g, 0] + abs(ly) * half[g, 1] + abs(lz) * half[g, 2]
     return c + nx * Wp[j, 0] + ny * Wp[j, 1] + nz * Wp[j, 2]
@@ -247,9 +237,7 @@ def _support_point(kind, R, P, H, o, nx, ny, nz):
     """A point of obstacle o where n·x is largest (n a unit vector)."""
     if kind[o] == 2:
         return P[o, 0] + H[o, 0] * nx, P[o, 1] + H[o, 0] * ny, P[o, 2] + H[o, 0] * nz
-    a0 = nx * R[o, 0, 0] + ny * R[o, 1, 0] + nz * R[o, 2, 0]
-    a1 = nx * R[o, 0, 1] + ny * R[o, 1, 1] + nz * R[o, 2, 1]
-    a2 = nx * R[o, 0, 2] + ny * R[o, 1, 2] + nz * R[o, 2, 2]
+    a0, a1, a2 = to_frame(R, o, nx, ny, nz)
     if kind[o] == 0:
         l0 = H[o, 0] if a0 >= 0.0 else -H[o, 0]
         l1 = H[o, 1] if a1 >= 0.0 else -H[o, 1]
@@ -257,11 +245,7 @@ def _support_point(kind, R, P, H, o, nx, ny, nz):
         rr = math.sqrt(a0 * a0 + a1 * a1)
         l0, l1 = (H[o, 0] * a0 / rr, H[o, 0] * a1 / rr) if rr > 1e-12 else (0.0, 0.0)
     l2 = H[o, 2] if a2 >= 0.0 else -H[o, 2]
-    return (
-        P[o, 0] + R[o, 0, 0] * l0 + R[o, 0, 1] * l1 + R[o, 0, 2] * l2,
-        P[o, 1] + R[o, 1, 0] * l0 + R[o, 1, 1] * l1 + R[o, 1, 2] * l2,
-        P[o, 2] + R[o, 2, 0] * l0 + R[o, 2, 1] * l1 + R[o, 2, 2] * l2,
-    )
+    return _world(R, P, o, l0, l1, l2)
 
 
 @njit(cache=True, inline="always")
